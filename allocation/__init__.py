@@ -1,0 +1,44 @@
+"""Redundancy resolution: strategies that choose joint forces among those that hold the platform.
+
+Every strategy is a module exposing ``allocate(problem, options) -> Allocation``
+(see :mod:`allocation.problem`); this registry maps method names to them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from allocation import dc, dc_full, mp, wpinv
+from allocation.problem import Allocation, AllocationProblem, SampleStatus
+from dynamics.errors import ConfigError
+
+Allocator = Callable[[AllocationProblem, Mapping[str, Any]], Allocation]
+
+#: Method name → strategy.
+ALLOCATORS: dict[str, Allocator] = {
+    "mp": mp.allocate,
+    "wpinv": wpinv.allocate,
+    "dc": dc.allocate,
+    "dc-full": dc_full.allocate,
+}
+
+
+def get_allocator(name: str) -> Allocator:
+    """The strategy registered as ``name``; an unknown name lists the known ones."""
+    try:
+        return ALLOCATORS[name]
+    except KeyError:
+        raise ConfigError(
+            f"allocation.method: unknown method {name!r}; known: {', '.join(ALLOCATORS)}"
+        ) from None
+
+
+__all__ = [
+    "ALLOCATORS",
+    "Allocation",
+    "AllocationProblem",
+    "Allocator",
+    "SampleStatus",
+    "get_allocator",
+]

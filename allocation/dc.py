@@ -1,0 +1,18 @@
+"""``dc`` — deformation compatibility in closed form (MODEL.md §5).
+
+f = K Gᵀ (G K Gᵀ)⁻¹ w with K = diag(1/c): the compliance-weighted
+pseudo-inverse, the minimiser of the complementary strain energy Σ c_k f_k².
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from allocation.linear import weighted_pinv_solve
+from allocation.problem import Allocation, AllocationProblem
+
+
+def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+    """Joint forces compatible with the elastic deformation of the rods."""
+    return Allocation.ok(weighted_pinv_solve(problem.G, problem.w, 1.0 / problem.compliance))

@@ -1,0 +1,16 @@
+"""``mp`` — the Moore–Penrose solution f = G⁺ w (MODEL.md §5): no internal force."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from allocation.linear import weighted_pinv_solve
+from allocation.problem import Allocation, AllocationProblem
+
+
+def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+    """Least-norm joint forces that hold the platform."""
+    return Allocation.ok(weighted_pinv_solve(problem.G, problem.w, np.ones(problem.G.shape[-1])))

@@ -1,0 +1,115 @@
+"""The allocation problem every strategy receives, and the result it returns.
+
+At each sample the unknown spherical-joint force components f (shape (m,),
+m = 8 for the paper's machine) must satisfy the platform equations G f = w
+(MODEL.md §4). The family of solutions has dimension m − 6; a strategy picks
+one member. The symbols map to MODEL.md: ``G`` and ``w`` of §4, the
+compliances c of §5, ``drive = D f + d0`` of §5 (`qp`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+class SampleStatus(StrEnum):
+    """Outcome of an allocation at one sample."""
+
+    OK = "ok"
+    INFEASIBLE = "infeasible"
+    SOLVER_FAILED = "solver-failed"
+
+
+@dataclass(frozen=True)
+class AllocationProblem:
+    """A batch of allocation problems, one per sample.
+
+    Attributes
+    ----------
+    G : ndarray, shape (n, 6, m)
+        Platform equations: column c is [e; (S_i − C) × e] for component c.
+    w : ndarray, shape (n, 6)
+        Required wrench less the known (passive, external) parts, N and N·m.
+    compliance : ndarray, shape (n, m)
+        Rod tip compliance along each unknown component, m/N.
+    drive_matrix : ndarray, shape (n_act, m)
+        D in drive = D f + d0 (selects each actuator's component).
+    drive_offset : ndarray, shape (n, n_act)
+        d0: carriage inertia, weight and friction of each actuator, N.
+    G_full : ndarray, shape (n, 6, 3 n_pos)
+        Platform equations over every component of every joint force.
+    w_full : ndarray, shape (n, 6)
+        Required wrench less the external load only.
+    compliance_full : ndarray, shape (n, 3 n_pos)
+        Tip compliance along every component, m/N.
+    unknown : ndarray of int, shape (m,)
+        Positions of the unknown components among the 3 n_pos.
+    known_value : ndarray, shape (n, 3 n_pos)
+        Values of the components fixed by passive axes (0 elsewhere), N.
+    passive : ndarray of int, shape (k,)
+        Positions among the 3 n_pos of the components along passive axes.
+    component_names : tuple of str
+        Names of the unknown components, e.g. ``"F1x"``.
+    actuator_names : tuple of str
+        Names of the actuators, e.g. ``"1z"``.
+    t : ndarray, shape (n,)
+        Sample times, s (for messages).
+    """
+
+    G: Array
+    w: Array
+    compliance: Array
+    drive_matrix: Array
+    drive_offset: Array
+    G_full: Array
+    w_full: Array
+    compliance_full: Array
+    unknown: NDArray[np.intp]
+    known_value: Array
+    passive: NDArray[np.intp]
+    component_names: tuple[str, ...]
+    actuator_names: tuple[str, ...]
+    t: Array
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.G.shape[0])
+
+    def residual(self, f: Array) -> Array:
+        """‖G f − w‖₂ per sample, shape (n,)."""
+        return np.asarray(np.linalg.norm(np.einsum("nim,nm->ni", self.G, f) - self.w, axis=1))
+
+    def drive(self, f: Array) -> Array:
+        """Driving forces D f + d0, shape (n, n_act), N."""
+        return np.asarray(f @ self.drive_matrix.T + self.drive_offset)
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """What a strategy returns.
+
+    Attributes
+    ----------
+    f : ndarray, shape (n, m)
+        The chosen components, N.
+    status : ndarray of SampleStatus, shape (n,)
+        Per-sample outcome.
+    message : str
+        Human-readable note on non-OK samples ('' when all are OK).
+    """
+
+    f: Array
+    status: NDArray[np.object_]
+    message: str = ""
+
+    @classmethod
+    def ok(cls, f: Array) -> Allocation:
+        """An allocation whose every sample is OK."""
+        return cls(f=f, status=np.full(f.shape[0], SampleStatus.OK, dtype=object))

@@ -1,0 +1,1 @@
+"""The mechanism model: geometry, kinematics, friction and Newton–Euler inverse dynamics."""

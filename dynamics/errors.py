@@ -1,0 +1,27 @@
+"""The project's exception hierarchy.
+
+Every error the library raises on purpose derives from :class:`PostureAlignError`,
+so the command line can tell a user mistake (exit 2) from an infeasible problem
+(exit 3) from a bug (a traceback).
+"""
+
+from __future__ import annotations
+
+
+class PostureAlignError(Exception):
+    """Root of every error raised on purpose by posture-align."""
+
+
+class ConfigError(PostureAlignError, ValueError):
+    """Bad user input: a configuration field, a file, an expression.
+
+    The message names the field, the value and what was expected.
+    """
+
+
+class InfeasibleError(PostureAlignError):
+    """The problem has no solution within the given limits (exit code 3)."""
+
+
+class SolverError(PostureAlignError):
+    """A numerical solver failed to return a usable solution."""

@@ -1,0 +1,294 @@
+"""The mechanism as data: positioners, their prismatic axes, rods and the platform.
+
+A positioner is a stack of prismatic axes from the ground up, each along a
+global unit axis, ending in a rod that carries a spherical joint at a point of
+the platform (MODEL.md §1). Directions that a positioner's stack lacks are
+constrained: the spherical joint cannot move along them. This description is
+general enough for other layouts; :mod:`dynamics.presets` holds the paper's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.errors import ConfigError
+from dynamics.friction import FrictionParams
+
+#: Global unit axes by name.
+UNIT = {
+    "x": np.array([1.0, 0.0, 0.0]),
+    "y": np.array([0.0, 1.0, 0.0]),
+    "z": np.array([0.0, 0.0, 1.0]),
+}
+#: Index of a global axis by name.
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One prismatic axis of a positioner.
+
+    Attributes
+    ----------
+    direction : {"x", "y", "z"}
+        Global axis it slides along.
+    active : bool
+        True for a motor-driven axis, False for a passive (follow-up) one.
+    mass : float
+        Mass of the carriage this axis moves, kg; for the top axis, the rod.
+    friction : FrictionParams
+        Friction model of the axis guide.
+    """
+
+    direction: str
+    active: bool
+    mass: float
+    friction: FrictionParams = field(default_factory=FrictionParams)
+
+
+@dataclass(frozen=True)
+class Rod:
+    """The telescopic rod of a positioner as an elastic cantilever (MODEL.md §5).
+
+    Attributes
+    ----------
+    E : float
+        Young's modulus, Pa.
+    A : float
+        Cross-section area, m².
+    I : float
+        Second moment of area, m⁴.
+    free_length : float
+        Length above the guide at the home height, l_z^Fu, m.
+    guide_span : float
+        Guide span l_z^Fd, m.
+    home_height : float
+        Rod joint displacement d_iz at which ``free_length`` applies, m.
+    cantilever_factor : float
+        k in c_L = L_f³ / (k E I); 3 for a cantilever with a tip load.
+    """
+
+    E: float = 2.05e11
+    A: float = 5.5e-3
+    I: float = 4.0e-6  # noqa: E741 - the symbol of MODEL.md
+    free_length: float = 0.3825
+    guide_span: float = 0.308
+    home_height: float = 1.000
+    cantilever_factor: float = 3.0
+
+    def compliance(
+        self, d_rod: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Tip compliance across and along the rod.
+
+        Parameters
+        ----------
+        d_rod : ndarray, shape (n,)
+            Rod joint displacement d_iz, m.
+
+        Returns
+        -------
+        c_lateral, c_axial : ndarray, shape (n,)
+            c_L = L_f³ / (k E I) and c_A = (L_f + l_z^Fd) / (E A), m/N.
+        """
+        L_f = self.free_length + (d_rod - self.home_height)
+        if np.any(L_f <= 0.0):
+            k = int(np.argmax(L_f <= 0.0))
+            raise ConfigError(
+                f"rod free length L_f = {L_f[k]:.6g} m at sample {k} is not positive; "
+                "the rod is retracted below its guide (check the strokes)"
+            )
+        c_lateral = L_f**3 / (self.cantilever_factor * self.E * self.I)
+        c_axial = (L_f + self.guide_span) / (self.E * self.A)
+        return c_lateral, c_axial
+
+
+@dataclass(frozen=True)
+class Positioner:
+    """A numerically controlled positioner.
+
+    Attributes
+    ----------
+    index : int
+        Positioner number i (1-based), used in joint names such as ``"3x"``.
+    axes : tuple of Axis
+        Prismatic axes from the ground up; the last one carries the rod.
+    origin : ndarray, shape (3,)
+        Joint-zero position O_i in the global frame, m.
+    anchor : ndarray, shape (3,)
+        Spherical joint centre λ_i in the platform frame, m.
+    rod : Rod
+        Elastic data of the rod.
+    """
+
+    index: int
+    axes: tuple[Axis, ...]
+    origin: NDArray[np.float64]
+    anchor: NDArray[np.float64]
+    rod: Rod = field(default_factory=Rod)
+
+    def joint_name(self, axis: Axis) -> str:
+        """Name of an axis of this positioner, e.g. ``"3x"``."""
+        return f"{self.index}{axis.direction}"
+
+    @property
+    def constrained(self) -> tuple[str, ...]:
+        """Global directions the spherical joint cannot move along."""
+        have = {a.direction for a in self.axes}
+        return tuple(d for d in "xyz" if d not in have)
+
+
+@dataclass(frozen=True)
+class Platform:
+    """The moving platform (bracket with the panel).
+
+    Attributes
+    ----------
+    mass : float
+        m_t, kg.
+    com : ndarray, shape (3,)
+        Centre of mass c in the platform frame, m.
+    inertia : ndarray, shape (3, 3)
+        Inertia about the centre of mass in the platform frame, kg·m².
+    """
+
+    mass: float
+    com: NDArray[np.float64]
+    inertia: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """A posture alignment mechanism: positioners carrying one platform.
+
+    Attributes
+    ----------
+    positioners : tuple of Positioner
+        In order of their index.
+    platform : Platform
+        The moving platform.
+    gravity : float
+        Magnitude of gravity along −z, m/s².
+    external_force : ndarray, shape (3,)
+        Force at O_t in the global frame, N (drilling/riveting load).
+    external_moment : ndarray, shape (3,)
+        Free moment in the global frame, N·m.
+    """
+
+    positioners: tuple[Positioner, ...]
+    platform: Platform
+    gravity: float = 9.8
+    external_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    external_moment: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    @cached_property
+    def joints(self) -> tuple[tuple[int, int], ...]:
+        """(positioner position, axis position in its stack) per joint, in name order."""
+        pairs = [(p, k) for p, pos in enumerate(self.positioners) for k in range(len(pos.axes))]
+        return tuple(sorted(pairs, key=lambda pk: self._name(*pk)))
+
+    def _name(self, p: int, k: int) -> str:
+        pos = self.positioners[p]
+        return pos.joint_name(pos.axes[k])
+
+    @cached_property
+    def joint_names(self) -> tuple[str, ...]:
+        """Joint names, e.g. ``("1z", "2x", ...)``: positioner, then direction."""
+        return tuple(self._name(p, k) for p, k in self.joints)
+
+    @cached_property
+    def actuator_names(self) -> tuple[str, ...]:
+        """Names of the active joints, in joint-name order."""
+        return tuple(
+            n
+            for n, (p, k) in zip(self.joint_names, self.joints, strict=True)
+            if self.positioners[p].axes[k].active
+        )
+
+    @cached_property
+    def active_mask(self) -> NDArray[np.bool_]:
+        """Shape (n_joints,): True where the joint is active."""
+        return np.array([self.positioners[p].axes[k].active for p, k in self.joints])
+
+    @cached_property
+    def joint_direction(self) -> NDArray[np.intp]:
+        """Shape (n_joints,): global axis index (0, 1, 2) of each joint."""
+        return np.array(
+            [AXIS_INDEX[self.positioners[p].axes[k].direction] for p, k in self.joints]
+        )
+
+    @cached_property
+    def joint_positioner(self) -> NDArray[np.intp]:
+        """Shape (n_joints,): position of each joint's positioner in ``positioners``."""
+        return np.array([p for p, _ in self.joints])
+
+    @cached_property
+    def components(self) -> tuple[tuple[int, int], ...]:
+        """(positioner position, global axis) of the unknown spherical-joint force components.
+
+        Every component of F_i except those along passive axes, whose value is
+        fixed by friction and carriage inertia (MODEL.md §4).
+        """
+        out = []
+        for p, pos in enumerate(self.positioners):
+            passive = {AXIS_INDEX[a.direction] for a in pos.axes if not a.active}
+            out += [(p, e) for e in range(3) if e not in passive]
+        return tuple(out)
+
+    @cached_property
+    def component_names(self) -> tuple[str, ...]:
+        """Names of the unknown components, e.g. ``("F1x", ..., "F4z")``."""
+        return tuple(f"F{self.positioners[p].index}{'xyz'[e]}" for p, e in self.components)
+
+    @cached_property
+    def origins(self) -> NDArray[np.float64]:
+        """Shape (n_positioners, 3): O_i in the global frame, m."""
+        return np.array([p.origin for p in self.positioners], dtype=float)
+
+    @cached_property
+    def anchors(self) -> NDArray[np.float64]:
+        """Shape (n_positioners, 3): λ_i in the platform frame, m."""
+        return np.array([p.anchor for p in self.positioners], dtype=float)
+
+    @property
+    def gravity_vector(self) -> NDArray[np.float64]:
+        """Shape (3,): g in the global frame, m/s²."""
+        return np.array([0.0, 0.0, -self.gravity])
+
+    def joint_index(self, name: str) -> int:
+        """Position of a joint in :attr:`joint_names`."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise ConfigError(
+                f"unknown joint {name!r}; the joints are {' '.join(self.joint_names)}"
+            ) from None
+
+
+def replace_axes(mech: Mechanism, **changes_by_joint: Mapping[str, object]) -> Mechanism:
+    """A copy of ``mech`` with fields of some axes replaced, keyed by joint name.
+
+    Example: ``replace_axes(m, **{"3x": {"mass": 80.0}})``.
+    """
+    from dataclasses import replace
+
+    positioners = []
+    for pos in mech.positioners:
+        axes = tuple(
+            replace(a, **changes_by_joint.get(pos.joint_name(a), {}))  # type: ignore[arg-type]
+            for a in pos.axes
+        )
+        positioners.append(replace(pos, axes=axes))
+    return replace(mech, positioners=tuple(positioners))
+
+
+def without_friction(mech: Mechanism) -> Mechanism:
+    """A copy of ``mech`` with friction ``none`` on every axis."""
+    from dynamics.friction import FrictionParams
+
+    return replace_axes(mech, **{n: {"friction": FrictionParams()} for n in mech.joint_names})

@@ -1,0 +1,366 @@
+"""Newton–Euler inverse dynamics with friction coupling (MODEL.md §4).
+
+For each sample: the platform's required wrench, the spherical-joint force
+components fixed by the passive axes, the allocation of the rest by a chosen
+strategy, then transmitted forces, normal loads, friction and driving forces.
+Friction depends on the normal loads, which depend on the allocated forces:
+the loop runs to a fixed point and reports the samples that do not converge.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from allocation import AllocationProblem, SampleStatus, get_allocator
+from allocation.linear import nullspace_projection
+from dynamics.friction import NormalLoad, friction_force, is_stateful
+from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
+from dynamics.mechanism import AXIS_INDEX, Mechanism
+from dynamics.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+Array = NDArray[np.float64]
+_E = np.eye(3)
+
+#: Fixed-point tolerance on the friction forces, N (MODEL.md §4).
+FRICTION_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class BranchInertia:
+    """Carriage inertia of every joint's branch, as diagonal mass matrices.
+
+    The transmitted force of joint j is T_j = F_i + mu_j ⊙ a_Si − m_j g: every
+    part the joint moves (its carriage and everything above it) accelerates
+    with S_i projected on the axes at or below it (MODEL.md §1, §4).
+
+    Attributes
+    ----------
+    mu : ndarray, shape (n_joints, 3)
+        Effective mass of the moved parts along x, y, z, kg.
+    mass : ndarray, shape (n_joints,)
+        Total mass of the moved parts, kg.
+    """
+
+    mu: Array
+    mass: Array
+
+    @classmethod
+    def of(cls, mech: Mechanism) -> BranchInertia:
+        """Compute the branch inertia of every joint of ``mech``."""
+        mu = np.zeros((len(mech.joints), 3))
+        mass = np.zeros(len(mech.joints))
+        for j, (p, k) in enumerate(mech.joints):
+            axes = mech.positioners[p].axes
+            for m in range(k, len(axes)):
+                dirs = [AXIS_INDEX[a.direction] for a in axes[: m + 1]]
+                mu[j, dirs] += axes[m].mass
+                mass[j] += axes[m].mass
+        return cls(mu=mu, mass=mass)
+
+
+@dataclass(frozen=True)
+class InverseDynamicsResult:
+    """Everything the inverse dynamics computes, with the sample axis first.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time, s.
+    traj : Trajectory
+        The input trajectory.
+    platform : PlatformState
+        Platform kinematics.
+    joints : JointState
+        Joint displacement, velocity, acceleration, shape (n, 9).
+    joint_force : ndarray, shape (n, n_pos, 3)
+        F_i, force of spherical joint i on the platform, global frame, N.
+    transmitted_force : ndarray, shape (n, n_joints, 3)
+        T_j, N.
+    normal_load : ndarray, shape (n, n_joints)
+        N_j on each guide, N.
+    friction : ndarray, shape (n, n_joints)
+        F_fr,j, N.
+    drive : ndarray, shape (n, n_act)
+        Driving forces of the actuators, N.
+    internal_force : ndarray, shape (n,)
+        ‖f_int‖₂, N.
+    residual : ndarray, shape (n,)
+        ‖G f − w‖₂, N (mixed N and N·m rows).
+    converged : ndarray of bool, shape (n,)
+        Whether the friction fixed point converged at each sample.
+    iterations : int
+        Fixed-point iterations used.
+    status : ndarray of SampleStatus, shape (n,)
+        The allocation's per-sample outcome.
+    problem : AllocationProblem
+        The last allocation problem solved.
+    f : ndarray, shape (n, m)
+        The allocated unknown components, N.
+    method : str
+        Allocation method name.
+    joint_names : tuple of str
+        Joint names, in the order of the joint axes of the arrays.
+    message : str
+        The allocation's note on non-OK samples.
+    """
+
+    t: Array
+    traj: Trajectory
+    platform: PlatformState
+    joints: JointState
+    joint_force: Array
+    transmitted_force: Array
+    normal_load: Array
+    friction: Array
+    drive: Array
+    internal_force: Array
+    residual: Array
+    converged: NDArray[np.bool_]
+    iterations: int
+    status: NDArray[np.object_]
+    problem: AllocationProblem
+    f: Array
+    method: str
+    joint_names: tuple[str, ...]
+    message: str
+
+    @cached_property
+    def lateral_force(self) -> Array:
+        """‖F_i,⊥‖, the force across each rod (bending load), shape (n, n_pos), N."""
+        return np.asarray(np.hypot(self.joint_force[..., 0], self.joint_force[..., 1]))
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+
+class _Model:
+    """The friction-independent parts of the inverse dynamics on one trajectory."""
+
+    def __init__(self, mech: Mechanism, traj: Trajectory) -> None:
+        self.mech = mech
+        ps = platform_state(mech, traj)
+        self.ps = ps
+        self.js = joint_state(mech, ps)
+        n, npos = traj.n, len(mech.positioners)
+        g = mech.gravity_vector
+        plat = mech.platform
+        rho = ps.R @ plat.com
+        omega, omega_dot = ps.omega, ps.omega_dot
+        a_C = ps.a_P + np.cross(omega_dot, rho) + np.cross(omega, np.cross(omega, rho))
+        I_b = ps.R @ plat.inertia @ np.swapaxes(ps.R, 1, 2)
+        Iw = np.einsum("nij,nj->ni", I_b, omega)
+        F_req = plat.mass * (a_C - g) - mech.external_force
+        M_req = (
+            np.einsum("nij,nj->ni", I_b, omega_dot)
+            + np.cross(omega, Iw)
+            - mech.external_moment
+            - np.cross(-rho, mech.external_force)
+        )
+        self.w_full = np.concatenate([F_req, M_req], axis=1)
+        r = ps.S - (ps.P + rho)[:, None, :]
+        G_full = np.empty((n, 6, 3 * npos))
+        for p in range(npos):
+            G_full[:, :3, 3 * p : 3 * p + 3] = _E
+            G_full[:, 3:, 3 * p : 3 * p + 3] = np.cross(r[:, p, None, :], _E[None]).transpose(
+                0, 2, 1
+            )
+        self.G_full = G_full
+        inertia = BranchInertia.of(mech)
+        jp = mech.joint_positioner
+        self.load = inertia.mu[None] * ps.a_S[:, jp, :] - inertia.mass[None, :, None] * g
+        comp = np.array([3 * p + e for p, e in mech.components])
+        self.unknown = comp
+        self.passive_joints = np.flatnonzero(~mech.active_mask)
+        self.passive = 3 * jp[self.passive_joints] + mech.joint_direction[self.passive_joints]
+        self.active_joints = np.flatnonzero(mech.active_mask)
+        self.compliance_full = self._compliance()
+        D = np.zeros((self.active_joints.size, comp.size))
+        for a, j in enumerate(self.active_joints):
+            D[a, list(comp).index(3 * jp[j] + mech.joint_direction[j])] = 1.0
+        self.drive_matrix = D
+
+    def _compliance(self) -> Array:
+        mech = self.mech
+        n = self.js.d.shape[0]
+        c = np.empty((n, 3 * len(mech.positioners)))
+        for p, pos in enumerate(mech.positioners):
+            rod_axis = AXIS_INDEX[pos.axes[-1].direction]
+            j = mech.joint_names.index(pos.joint_name(pos.axes[-1]))
+            c_lat, c_ax = pos.rod.compliance(self.js.d[:, j])
+            for e in range(3):
+                c[:, 3 * p + e] = c_ax if e == rod_axis else c_lat
+        return c
+
+    def problem(self, friction: Array, t: Array) -> AllocationProblem:
+        """The allocation problem with the given friction forces, shape (n, n_joints)."""
+        mech = self.mech
+        known = np.zeros_like(self.compliance_full)
+        pj = self.passive_joints
+        e = mech.joint_direction[pj]
+        known[:, self.passive] = -friction[:, pj] - self.load[:, pj, e]
+        w = self.w_full - np.einsum("nrc,nc->nr", self.G_full, known)
+        aj = self.active_joints
+        offset = self.load[:, aj, mech.joint_direction[aj]] + friction[:, aj]
+        return AllocationProblem(
+            G=self.G_full[:, :, self.unknown],
+            w=w,
+            compliance=self.compliance_full[:, self.unknown],
+            drive_matrix=self.drive_matrix,
+            drive_offset=offset,
+            G_full=self.G_full,
+            w_full=self.w_full,
+            compliance_full=self.compliance_full,
+            unknown=self.unknown,
+            known_value=known,
+            passive=self.passive,
+            component_names=mech.component_names,
+            actuator_names=mech.actuator_names,
+            t=t,
+        )
+
+
+def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
+    """Normal load on every guide from the transmitted forces (MODEL.md §3).
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine (each axis's friction says which norm to use).
+    transmitted : ndarray, shape (n, n_joints, 3)
+        T_j, N.
+
+    Returns
+    -------
+    ndarray, shape (n, n_joints)
+        N_j, N: the Euclidean norm (``euclidean``) or the sum of absolute values
+        (``sum_abs``) of T_j across the axis.
+    """
+    out = np.empty(transmitted.shape[:2])
+    for j, (p, k) in enumerate(mech.joints):
+        axis = mech.positioners[p].axes[k]
+        across = [e for e in range(3) if e != AXIS_INDEX[axis.direction]]
+        Tc = transmitted[:, j, across]
+        if axis.friction.normal is NormalLoad.EUCLIDEAN:
+            out[:, j] = np.hypot(Tc[:, 0], Tc[:, 1])
+        else:
+            out[:, j] = np.abs(Tc).sum(axis=1)
+    return out
+
+
+def _friction(mech: Mechanism, t: Array, v: Array, N: Array) -> Array:
+    out = np.zeros_like(v)
+    for j, (p, k) in enumerate(mech.joints):
+        out[:, j] = friction_force(mech.positioners[p].axes[k].friction, t, v[:, j], N[:, j])
+    return out
+
+
+def inverse_dynamics(
+    mech: Mechanism,
+    traj: Trajectory,
+    method: str = "dc",
+    options: Mapping[str, Any] | None = None,
+    *,
+    tol: float = FRICTION_TOL,
+    max_iter: int = 50,
+) -> InverseDynamicsResult:
+    """Driving forces, joint forces and friction along a trajectory.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    traj : Trajectory
+        Samples of q = (z, α, β) with derivatives, shape (n, 3).
+    method : str
+        Allocation strategy name (see :data:`allocation.ALLOCATORS`).
+    options : mapping, optional
+        Options of the strategy.
+    tol : float
+        Fixed-point tolerance on the friction forces, N.
+    max_iter : int
+        Largest number of fixed-point iterations.
+
+    Returns
+    -------
+    InverseDynamicsResult
+        With ``converged`` False at samples whose friction did not settle.
+    """
+    allocator = get_allocator(method)
+    options = options or {}
+    model = _Model(mech, traj)
+    t = traj.t
+    jp, jd = mech.joint_positioner, mech.joint_direction
+    friction = np.zeros((traj.n, len(mech.joints)))
+    iteration = 0
+    while iteration < max_iter:
+        iteration += 1
+        problem = model.problem(friction, t)
+        alloc = allocator(problem, options)
+        F = problem.known_value.copy()
+        F[:, problem.unknown] = alloc.f
+        F = F.reshape(traj.n, len(mech.positioners), 3)
+        T = F[:, jp, :] + model.load
+        N = normal_loads(mech, T)
+        new = _friction(mech, t, model.js.v, N)
+        delta = np.max(np.abs(new - friction), axis=1)
+        friction = new
+        if np.all(delta <= tol):
+            break
+    converged = delta <= tol
+    if not np.all(converged):
+        log.warning(
+            "friction did not converge at %d of %d samples after %d iterations",
+            int(np.sum(~converged)),
+            traj.n,
+            iteration,
+        )
+    aj = model.active_joints
+    drive = T[:, aj, jd[aj]] + friction[:, aj]
+    f_int = np.linalg.norm(nullspace_projection(problem.G, alloc.f), axis=1)
+    return InverseDynamicsResult(
+        t=t,
+        traj=traj,
+        platform=model.ps,
+        joints=model.js,
+        joint_force=F,
+        transmitted_force=T,
+        normal_load=N,
+        friction=friction,
+        drive=drive,
+        internal_force=f_int,
+        residual=problem.residual(alloc.f),
+        converged=converged,
+        iterations=iteration,
+        status=alloc.status,
+        problem=problem,
+        f=alloc.f,
+        method=method,
+        joint_names=mech.joint_names,
+        message=alloc.message,
+    )
+
+
+def stateful_friction(mech: Mechanism) -> bool:
+    """Whether any axis carries friction with a state (integrated along the trajectory)."""
+    return any(is_stateful(a.friction) for pos in mech.positioners for a in pos.axes)
+
+
+__all__ = [
+    "FRICTION_TOL",
+    "BranchInertia",
+    "InverseDynamicsResult",
+    "SampleStatus",
+    "inverse_dynamics",
+    "normal_loads",
+    "stateful_friction",
+]

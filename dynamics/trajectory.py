@@ -1,0 +1,434 @@
+"""Sampled platform trajectories q(t) = (z, α, β) with their time derivatives.
+
+A :class:`Trajectory` holds the independent coordinates of MODEL.md §1 (Pose)
+and their first and second time derivatives at the sample times. It is built
+from formulas of ``t`` (exact derivatives, :mod:`dynamics.expression`), from a
+CSV file (derivatives of an interpolating or smoothing spline), or as the
+paper's reference case (MODEL.md §7, Eq. 69).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from os import PathLike
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
+
+from dynamics.errors import ConfigError
+from dynamics.expression import parse_expression
+
+__all__ = [
+    "COORDINATES",
+    "MAX_SAMPLES",
+    "PAPER_ALPHA",
+    "PAPER_BETA",
+    "PAPER_Z",
+    "Trajectory",
+    "check_times",
+    "paper_trajectory",
+    "time_grid",
+    "trajectory_from_csv",
+    "trajectory_from_expressions",
+]
+
+#: Names of the independent coordinates, in the column order of ``q``.
+COORDINATES = ("z", "alpha", "beta")
+#: Largest number of samples :func:`time_grid` produces.
+MAX_SAMPLES = 50_000_000
+#: The paper's reference motion (MODEL.md §7, Eq. 69): z in m, α and β in rad.
+PAPER_Z = "1.240 + 0.060*sin(t)"
+PAPER_ALPHA = "t/300"
+PAPER_BETA = "t/600"
+#: Time span of the reference motion, s.
+PAPER_DURATION = 20.0
+
+_INTEGRAL_TOLERANCE = 1e-9
+_QUINTIC_ROWS = 6
+_SMOOTHING_ROWS = 5
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Platform coordinates and their time derivatives at sample times.
+
+    Build one with :meth:`from_arrays` (which validates) or one of the module
+    functions; the arrays are read-only.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (n,)
+        Sample times, strictly increasing, s.
+    q : numpy.ndarray, shape (n, 3)
+        Coordinates (z m, α rad, β rad).
+    qd : numpy.ndarray, shape (n, 3)
+        First time derivatives (m/s, rad/s, rad/s).
+    qdd : numpy.ndarray, shape (n, 3)
+        Second time derivatives (m/s², rad/s², rad/s²).
+    """
+
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    qdd: NDArray[np.float64]
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+    @classmethod
+    def from_arrays(
+        cls,
+        t: ArrayLike,
+        q: ArrayLike,
+        qd: ArrayLike,
+        qdd: ArrayLike,
+        field: str = "trajectory",
+    ) -> Trajectory:
+        """Validate arrays and build a trajectory from them.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Sample times, s; at least 2, finite and strictly increasing.
+        q, qd, qdd : array_like, shape (n, 3)
+            Coordinates (z m, α rad, β rad) and their first and second time
+            derivatives; finite.
+        field : str, optional
+            Configuration field named in error messages.
+
+        Returns
+        -------
+        Trajectory
+            A trajectory holding read-only float64 copies of the arrays.
+
+        Raises
+        ------
+        ConfigError
+            If a shape is wrong, a value is not finite or ``t`` is not
+            strictly increasing.
+        """
+        times = check_times(t, f"{field}.t")
+        arrays = {}
+        for name, value in (("q", q), ("qd", qd), ("qdd", qdd)):
+            array = np.array(value, dtype=np.float64)
+            if array.shape != (times.size, 3):
+                raise ConfigError(
+                    f"{field}.{name}: shape {array.shape}; expected ({times.size}, 3)"
+                )
+            if not np.all(np.isfinite(array)):
+                row = int(np.flatnonzero(~np.isfinite(array).all(axis=1))[0])
+                raise ConfigError(
+                    f"{field}.{name}: sample {row} is {array[row].tolist()}; "
+                    "expected finite values"
+                )
+            array.setflags(write=False)
+            arrays[name] = array
+        return cls(times, arrays["q"], arrays["qd"], arrays["qdd"])
+
+
+def check_times(t: ArrayLike, field: str) -> NDArray[np.float64]:
+    """Validate sample times.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s.
+    field : str
+        Configuration field named in error messages.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        A read-only float64 copy of ``t``.
+
+    Raises
+    ------
+    ConfigError
+        If ``t`` is not 1-D, has fewer than 2 samples, a non-finite value or a
+        step that is not strictly positive.
+    """
+    times = np.array(t, dtype=np.float64)
+    if times.ndim != 1 or times.size < 2:
+        raise ConfigError(f"{field}: shape {times.shape}; expected (n,) with n >= 2 samples")
+    if not np.all(np.isfinite(times)):
+        index = int(np.flatnonzero(~np.isfinite(times))[0])
+        raise ConfigError(
+            f"{field}: sample {index} is {float(times[index])!r}; expected a finite time"
+        )
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        index = int(np.flatnonzero(steps <= 0.0)[0]) + 1
+        raise ConfigError(
+            f"{field}: sample {index} is t = {float(times[index])!r} s, not after "
+            f"t = {float(times[index - 1])!r} s; "
+            "expected strictly increasing times"
+        )
+    times.setflags(write=False)
+    return times
+
+
+def time_grid(
+    start: float, stop: float, step: float, field: str = "trajectory.time"
+) -> NDArray[np.float64]:
+    """Evenly spaced sample times from ``start``, including ``stop`` when it falls on the grid.
+
+    Parameters
+    ----------
+    start, stop : float
+        First time and end of the span, s; ``stop > start``.
+    step : float
+        Spacing, s; ``step > 0``. When ``(stop - start) / step`` is an integer
+        to within 1e-9 relative, the last sample is exactly ``stop``; otherwise
+        the grid ends at the last whole step before ``stop``.
+    field : str, optional
+        Configuration field named in error messages.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        Sample times, s, built with :func:`numpy.linspace` (no accumulation).
+
+    Raises
+    ------
+    ConfigError
+        If a value is not finite, ``step <= 0``, ``stop <= start``, or the grid
+        would have fewer than 2 or more than ``MAX_SAMPLES`` samples.
+    """
+    values = {}
+    for name, value in (("start", start), ("stop", stop), ("step", step)):
+        try:
+            number = float(value)
+            shown = repr(number)
+        except (TypeError, ValueError):
+            number, shown = math.nan, repr(value)
+        if isinstance(value, bool) or not math.isfinite(number):
+            shown = repr(value) if isinstance(value, bool) else shown
+            raise ConfigError(f"{field}: {name} = {shown}; expected a finite number of seconds")
+        values[name] = number
+    start, stop, step = values["start"], values["stop"], values["step"]
+    if step <= 0.0:
+        raise ConfigError(f"{field}: step = {step!r} s; expected a step > 0")
+    if stop <= start:
+        raise ConfigError(
+            f"{field}: stop = {stop!r} s with start = {start!r} s; expected stop > start"
+        )
+    span = (stop - start) / step
+    if not span < MAX_SAMPLES or round(span) + 1 > MAX_SAMPLES:
+        raise ConfigError(
+            f"{field}: start = {start!r}, stop = {stop!r}, step = {step!r} s gives about "
+            f"{span + 1:.3g} samples; expected at most {MAX_SAMPLES}"
+        )
+    intervals = round(span)
+    on_grid = abs(span - intervals) <= _INTEGRAL_TOLERANCE * span
+    if not on_grid:
+        intervals = math.floor(span)
+    if intervals < 1:
+        raise ConfigError(
+            f"{field}: step = {step!r} s is longer than the span {start!r} to {stop!r} s; "
+            "expected at least 2 samples"
+        )
+    last = stop if on_grid else start + intervals * step
+    return np.linspace(start, last, intervals + 1)
+
+
+def trajectory_from_expressions(
+    t: ArrayLike, z: str, alpha: str, beta: str, field: str = "trajectory"
+) -> Trajectory:
+    """Trajectory from formulas of time, with exact derivatives.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s; at least 2, strictly increasing.
+    z, alpha, beta : str
+        Expressions of ``t`` for z (m), α (rad) and β (rad); see
+        :func:`dynamics.expression.parse_expression` for the language.
+    field : str, optional
+        Configuration prefix; errors name ``<field>.z`` and so on.
+
+    Returns
+    -------
+    Trajectory
+        q, q̇ and q̈ at ``t``, the derivatives exact to rounding.
+
+    Raises
+    ------
+    ConfigError
+        If ``t`` is invalid, an expression does not parse, or an expression or
+        one of its derivatives is not finite somewhere on ``t``.
+    """
+    times = check_times(t, f"{field}.time")
+    jets = [
+        parse_expression(text, "t", f"{field}.{name}").evaluate(times, order=2)
+        for name, text in zip(COORDINATES, (z, alpha, beta), strict=True)
+    ]
+    stacked = np.stack(jets, axis=-1)  # (3 orders, n, 3 coordinates)
+    return Trajectory.from_arrays(times, stacked[0], stacked[1], stacked[2], field)
+
+
+def paper_trajectory(step: float = 0.01) -> Trajectory:
+    """Build the paper's reference motion (MODEL.md §7, Eq. 69).
+
+    z = 1.240 + 0.060 sin t (m), α = t / 300 (rad), β = t / 600 (rad) on
+    t ∈ [0, 20] s.
+
+    Parameters
+    ----------
+    step : float, optional
+        Sample spacing, s. The default 0.01 gives 2001 samples.
+
+    Returns
+    -------
+    Trajectory
+        The reference trajectory with exact derivatives.
+    """
+    times = time_grid(0.0, PAPER_DURATION, step)
+    return trajectory_from_expressions(times, PAPER_Z, PAPER_ALPHA, PAPER_BETA)
+
+
+def trajectory_from_csv(
+    path: str | PathLike[str], field: str = "trajectory.file", smoothing: float | None = None
+) -> Trajectory:
+    """Trajectory from a CSV file of sampled coordinates.
+
+    The file has a header row naming at least the columns ``t`` (s), ``z``
+    (m), ``alpha`` and ``beta`` (rad), in any order and case; other columns
+    are ignored, as are blank lines. Derivatives come from a spline through
+    the samples, evaluated at the file's own times: an interpolating spline
+    of degree 5 (C4) with 6 or more rows, else of the largest odd degree
+    below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+    field : str, optional
+        Configuration field named in error messages.
+    smoothing : float or None, optional
+        If given (>= 0), fit a cubic smoothing spline with this regularisation
+        ``lam`` (:func:`scipy.interpolate.make_smoothing_spline`) instead of
+        interpolating, for noisy measured data; needs at least 5 rows.
+
+    Returns
+    -------
+    Trajectory
+        q from the spline at the file's times (equal to the file's values
+        when interpolating), q̇ and q̈ from its derivatives.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read, a column is missing, a value is not a
+        finite number (the row is named), there are fewer than 2 rows, the
+        times are not strictly increasing (the row is named) or ``smoothing``
+        is invalid.
+    """
+    if smoothing is not None:
+        if isinstance(smoothing, bool) or not (
+            isinstance(smoothing, int | float) and math.isfinite(smoothing) and smoothing >= 0
+        ):
+            raise ConfigError(
+                f"{field}: smoothing = {smoothing!r}; expected None or a finite number >= 0"
+            )
+    lines, table = _read_columns(path, field)
+    times, values = table[:, 0], table[:, 1:]
+    where = f"{field}: {str(path)!r}"
+    if times.size < 2:
+        raise ConfigError(f"{where} has {times.size} data rows; expected at least 2")
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        index = int(np.flatnonzero(steps <= 0.0)[0]) + 1
+        raise ConfigError(
+            f"{where}: row {lines[index]}: t = {float(times[index])!r} is not after the previous "
+            f"t = {float(times[index - 1])!r}; expected strictly increasing times"
+        )
+    splines = _fit_splines(times, values, smoothing, where)
+    q, qd, qdd = (
+        np.column_stack([_derivative(spline, order)(times) for spline in splines])
+        for order in range(3)
+    )
+    return Trajectory.from_arrays(times, q, qd, qdd, field)
+
+
+def _read_columns(path: str | PathLike[str], field: str) -> tuple[list[int], NDArray[np.float64]]:
+    """Read the t, z, alpha, beta columns: file line numbers and a (n, 4) table."""
+    where = f"{field}: {str(path)!r}"
+    required = ("t", *COORDINATES)
+    lines: list[int] = []
+    rows: list[list[float]] = []
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as handle:
+            reader = csv.reader(handle)
+            header = next((row for row in reader if any(cell.strip() for cell in row)), None)
+            if header is None:
+                raise ConfigError(
+                    f"{where} is empty; expected a header with {', '.join(required)}"
+                )
+            names = [cell.strip().lower() for cell in header]
+            missing = [name for name in required if name not in names]
+            if missing:
+                raise ConfigError(
+                    f"{where}: header {header} lacks column(s) {', '.join(missing)}; "
+                    f"expected columns {', '.join(required)}"
+                )
+            columns = [names.index(name) for name in required]
+            for row in reader:
+                if not any(cell.strip() for cell in row):
+                    continue
+                rows.append(_parse_row(row, columns, required, f"{where}: row {reader.line_num}"))
+                lines.append(reader.line_num)
+    except OSError as error:
+        raise ConfigError(
+            f"{where} cannot be read ({error.strerror or error}); expected a CSV file"
+        ) from error
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
+    return lines, np.array(rows, dtype=np.float64).reshape(-1, len(required))
+
+
+def _parse_row(
+    row: list[str], columns: list[int], names: tuple[str, ...], where: str
+) -> list[float]:
+    """Parse the required cells of one CSV row as finite floats."""
+    values = []
+    for column, name in zip(columns, names, strict=True):
+        cell = row[column].strip() if column < len(row) else ""
+        try:
+            value = float(cell)
+        except ValueError:
+            raise ConfigError(f"{where}: {name} = {cell!r}; expected a number") from None
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: {name} = {cell!r}; expected a finite number")
+        values.append(value)
+    return values
+
+
+def _fit_splines(
+    t: NDArray[np.float64], y: NDArray[np.float64], smoothing: float | None, where: str
+) -> list[BSpline]:
+    """One spline per column of ``y`` (shape (n, 3)) over ``t`` (shape (n,))."""
+    if smoothing is None:
+        degree = 5 if t.size >= _QUINTIC_ROWS else (3 if t.size >= 4 else 1)
+        return [make_interp_spline(t, y[:, j], k=degree) for j in range(y.shape[1])]
+    if t.size < _SMOOTHING_ROWS:
+        raise ConfigError(
+            f"{where} has {t.size} data rows; smoothing needs at least {_SMOOTHING_ROWS}"
+        )
+    try:
+        return [make_smoothing_spline(t, y[:, j], lam=float(smoothing)) for j in range(y.shape[1])]
+    except ValueError as error:
+        raise ConfigError(f"{where}: smoothing = {smoothing!r} failed ({error})") from error
+
+
+def _derivative(spline: BSpline, order: int) -> BSpline:
+    """Differentiate ``spline`` ``order`` times; zero beyond its degree."""
+    if order == 0:
+        return spline
+    if order > spline.k:
+        return BSpline(spline.t, np.zeros_like(spline.c), spline.k)
+    return spline.derivative(order)

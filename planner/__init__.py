@@ -1,0 +1,1 @@
+"""Trajectory planning (TOPPRA, CasADi/IPOPT): not yet implemented."""

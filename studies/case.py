@@ -1,0 +1,236 @@
+"""From a validated case configuration to the objects the library computes with."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynamics.errors import ConfigError
+from dynamics.friction import FrictionParams
+from dynamics.limits import Limits
+from dynamics.mechanism import Mechanism, Platform
+from dynamics.presets import preset
+from dynamics.trajectory import (
+    PAPER_ALPHA,
+    PAPER_BETA,
+    PAPER_Z,
+    Trajectory,
+    time_grid,
+    trajectory_from_csv,
+    trajectory_from_expressions,
+)
+from studies.config import CaseConfig, FrictionAxisConfig, MechanismConfig, TrajectoryConfig
+
+
+@dataclass(frozen=True)
+class Case:
+    """Everything one run needs.
+
+    Attributes
+    ----------
+    name : str
+        Case name (from the config, or the file's stem).
+    mechanism : Mechanism
+        The machine.
+    trajectory : Trajectory
+        The motion.
+    method : str
+        Allocation strategy.
+    options : dict
+        Options of the strategy.
+    limits : Limits
+        Limits per joint and actuator.
+    friction_tol : float
+        Fixed-point tolerance, N.
+    max_iter : int
+        Fixed-point iteration cap.
+    config : CaseConfig
+        The validated configuration (for provenance).
+    """
+
+    name: str
+    mechanism: Mechanism
+    trajectory: Trajectory
+    method: str
+    options: dict[str, Any]
+    limits: Limits
+    friction_tol: float
+    max_iter: int
+    config: CaseConfig
+
+
+def _set(obj: Any, changes: dict[str, Any]) -> Any:
+    return replace(obj, **{k: v for k, v in changes.items() if v is not None})
+
+
+def _friction(base: FrictionParams, cfg: FrictionAxisConfig, field: str) -> FrictionParams:
+    changes = {k: v for k, v in cfg.model_dump().items() if k != "axes" and v is not None}
+    if not changes:
+        return base
+    params = replace(base, **changes)
+    params.validate(field)
+    return params
+
+
+def build_mechanism(cfg: MechanismConfig) -> Mechanism:
+    """The preset with every configured value applied."""
+    mech = preset(cfg.preset)
+    names = mech.joint_names
+    for table, keys in (
+        ("mechanism.masses", cfg.masses),
+        ("mechanism.friction.axes", cfg.friction.axes),
+    ):
+        for key in keys:
+            if key not in names:
+                raise ConfigError(
+                    f"{table}.{key}: unknown joint; the joints are {' '.join(names)}"
+                )
+    rod_ids = {str(p.index) for p in mech.positioners}
+    for key in cfg.rods.per_rod:
+        if key not in rod_ids:
+            raise ConfigError(
+                f"mechanism.rods.{key}: unknown positioner; known: {' '.join(sorted(rod_ids))}"
+            )
+    all_rods = {k: v for k, v in cfg.rods.model_dump().items() if k != "per_rod"}
+    positioners = []
+    for pos in mech.positioners:
+        rod = _set(pos.rod, all_rods)
+        if str(pos.index) in cfg.rods.per_rod:
+            rod = _set(rod, cfg.rods.per_rod[str(pos.index)].model_dump())
+        axes = []
+        for axis in pos.axes:
+            name = pos.joint_name(axis)
+            fr = _friction(axis.friction, cfg.friction, "mechanism.friction")
+            if name in cfg.friction.axes:
+                fr = _friction(fr, cfg.friction.axes[name], f"mechanism.friction.axes.{name}")
+            mass = cfg.masses.get(name, axis.mass)
+            if not mass >= 0.0:
+                raise ConfigError(f"mechanism.masses.{name}: expected a mass >= 0 kg, got {mass}")
+            axes.append(replace(axis, friction=fr, mass=mass))
+        positioners.append(replace(pos, rod=rod, axes=tuple(axes)))
+    pc = cfg.platform
+    inertia = mech.platform.inertia if pc.inertia is None else np.asarray(pc.inertia, float)
+    if inertia.shape == (3,):
+        inertia = np.diag(inertia)
+    _check_inertia(inertia)
+    platform = Platform(
+        mass=mech.platform.mass if pc.mass is None else pc.mass,
+        com=mech.platform.com if pc.com is None else np.asarray(pc.com, float),
+        inertia=inertia,
+    )
+    return replace(
+        mech,
+        positioners=tuple(positioners),
+        platform=platform,
+        gravity=mech.gravity if cfg.gravity is None else cfg.gravity,
+        external_force=np.asarray(cfg.external.force, float),
+        external_moment=np.asarray(cfg.external.moment, float),
+    )
+
+
+def _check_inertia(inertia: np.ndarray) -> None:
+    if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-9 * np.abs(inertia).max()):
+        raise ConfigError(
+            f"mechanism.platform.inertia: expected a symmetric matrix, got {inertia.tolist()}"
+        )
+    eig = np.linalg.eigvalsh(inertia)
+    if eig.min() <= 0:
+        raise ConfigError(
+            f"mechanism.platform.inertia: expected a positive definite matrix "
+            f"(principal moments {eig.tolist()} kg·m²)"
+        )
+
+
+def build_trajectory(cfg: TrajectoryConfig, base_dir: Path) -> Trajectory:
+    """The trajectory of a case; relative CSV paths are relative to the case file."""
+    if cfg.kind == "csv":
+        if cfg.file is None:
+            raise ConfigError("trajectory.file: required when trajectory.kind = 'csv'")
+        extra = [k for k in ("z", "alpha", "beta") if getattr(cfg, k) is not None]
+        if extra:
+            raise ConfigError(f"trajectory.{extra[0]}: not used when trajectory.kind = 'csv'")
+        path = Path(cfg.file)
+        return trajectory_from_csv(
+            path if path.is_absolute() else base_dir / path, smoothing=cfg.smoothing
+        )
+    t = time_grid(cfg.time.start, cfg.time.stop, cfg.time.step)
+    if cfg.kind == "paper":
+        exprs = (PAPER_Z, PAPER_ALPHA, PAPER_BETA)
+    else:
+        missing = [k for k in ("z", "alpha", "beta") if getattr(cfg, k) is None]
+        if missing:
+            raise ConfigError(
+                f"trajectory.{missing[0]}: required when trajectory.kind = "
+                "'expression' (an expression of t)"
+            )
+        exprs = (cfg.z, cfg.alpha, cfg.beta)  # type: ignore[assignment]
+    return trajectory_from_expressions(t, *exprs)
+
+
+def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
+    """Default limits with the configured ones applied."""
+    lim = Limits.defaults(mech)
+    lc = cfg.limits
+    stroke, vel, acc, drive = (
+        lim.stroke.copy(),
+        lim.velocity.copy(),
+        lim.acceleration.copy(),
+        lim.drive.copy(),
+    )
+    for table, values, names, target in (
+        ("stroke", lc.stroke, mech.joint_names, stroke),
+        ("velocity", lc.velocity, mech.joint_names, vel),
+        ("acceleration", lc.acceleration, mech.joint_names, acc),
+        ("drive", lc.drive, mech.actuator_names, drive),
+    ):
+        for key, value in values.items():
+            if key not in names:
+                what = "actuator" if table == "drive" else "joint"
+                raise ConfigError(
+                    f"limits.{table}.{key}: unknown {what}; known: {' '.join(names)}"
+                )
+            arr = np.asarray(value, float)
+            if arr.ndim == 1 and not arr[0] < arr[1]:
+                raise ConfigError(
+                    f"limits.{table}.{key}: expected [lower, upper] with "
+                    f"lower < upper, got {arr.tolist()}"
+                )
+            if arr.ndim == 0 and not arr > 0:
+                raise ConfigError(f"limits.{table}.{key}: expected a bound > 0, got {value}")
+            target[names.index(key)] = arr
+    return Limits(
+        stroke=stroke,
+        velocity=vel,
+        acceleration=acc,
+        drive=drive,
+        internal_force=lim.internal_force if lc.internal_force is None else lc.internal_force,
+    )
+
+
+def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case") -> Case:
+    """Turn a validated configuration into a :class:`Case`."""
+    from allocation import get_allocator
+
+    get_allocator(cfg.allocation.method)
+    mech = build_mechanism(cfg.mechanism)
+    traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd())
+    options: dict[str, Any] = {}
+    if cfg.allocation.weights is not None:
+        options["weights"] = cfg.allocation.weights
+    return Case(
+        name=cfg.name or name,
+        mechanism=mech,
+        trajectory=traj,
+        method=cfg.allocation.method,
+        options=options,
+        limits=build_limits(cfg, mech),
+        friction_tol=cfg.dynamics.friction_tol,
+        max_iter=cfg.dynamics.max_iter,
+        config=cfg,
+    )
+
+
+__all__ = ["Case", "build_case", "build_limits", "build_mechanism", "build_trajectory"]

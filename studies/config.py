@@ -1,0 +1,260 @@
+"""The case configuration: schema, loading and field-level error messages.
+
+A case file (TOML, or YAML) describes the machine, the trajectory, the
+allocation and the limits. Validation is done by pydantic in strict mode with
+unknown keys forbidden and non-finite numbers refused; every failure becomes a
+:class:`~dynamics.errors.ConfigError` whose message names the dotted field, the
+value and what was expected, with a near-miss suggestion for unknown keys.
+The reference of every key, with units and defaults, is ``docs/config.md``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from dynamics.errors import ConfigError
+
+_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+Vec3 = tuple[float, float, float]
+Bounds = tuple[float, float]
+
+
+class _Model(BaseModel):
+    model_config = _STRICT
+
+
+class PlatformConfig(_Model):
+    """``[mechanism.platform]``: mass (kg), com (m, frame t), inertia (kg·m² about the CoM)."""
+
+    mass: float | None = Field(default=None, gt=0)
+    com: Vec3 | None = None
+    inertia: Vec3 | tuple[Vec3, Vec3, Vec3] | None = None
+
+
+class RodConfig(_Model):
+    """One rod's elastic data; every key optional (falls back to the preset)."""
+
+    E: float | None = Field(default=None, gt=0)
+    A: float | None = Field(default=None, gt=0)
+    I: float | None = Field(default=None, gt=0)  # noqa: E741 - the symbol of MODEL.md
+    free_length: float | None = Field(default=None, gt=0)
+    guide_span: float | None = Field(default=None, ge=0)
+    cantilever_factor: float | None = Field(default=None, gt=0)
+
+
+class RodsConfig(RodConfig):
+    """``[mechanism.rods]``: values for every rod, and ``[mechanism.rods.<i>]`` overrides."""
+
+    per_rod: dict[str, RodConfig] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _split_overrides(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = dict(data)
+            per = {k: data.pop(k) for k in list(data) if isinstance(k, str) and k.isdigit()}
+            if per:
+                data["per_rod"] = per
+        return data
+
+
+class FrictionAxisConfig(_Model):
+    """Friction of one axis (MODEL.md §3); keys not given keep the preset's value."""
+
+    model: Literal["none", "coulomb", "elastoplastic"] | None = None
+    mu_c: float | None = Field(default=None, ge=0)
+    F_c0: float | None = Field(default=None, ge=0)
+    F_s: float | None = Field(default=None, ge=0)
+    sigma0: float | None = Field(default=None, gt=0)
+    sigma1: float | None = Field(default=None, ge=0)
+    sigma2: float | None = Field(default=None, ge=0)
+    v_s: float | None = Field(default=None, gt=0)
+    j_s: float | None = Field(default=None, gt=0)
+    k_ba: float | None = Field(default=None, gt=0, lt=1)
+    normal: Literal["euclidean", "sum_abs"] | None = None
+    z0: float | None = None
+
+
+class FrictionConfig(FrictionAxisConfig):
+    """``[mechanism.friction]``: keys for every axis; ``axes.<joint>`` tables override."""
+
+    axes: dict[str, FrictionAxisConfig] = Field(default_factory=dict)
+
+
+class ExternalConfig(_Model):
+    """``[mechanism.external]``: force at O_t (N) and free moment (N·m), global frame."""
+
+    force: Vec3 = (0.0, 0.0, 0.0)
+    moment: Vec3 = (0.0, 0.0, 0.0)
+
+
+class MechanismConfig(_Model):
+    """``[mechanism]``."""
+
+    preset: str = "wang2023"
+    gravity: float | None = Field(default=None, ge=0)
+    platform: PlatformConfig = Field(default_factory=PlatformConfig)
+    rods: RodsConfig = Field(default_factory=RodsConfig)
+    masses: dict[str, float] = Field(default_factory=dict)
+    friction: FrictionConfig = Field(default_factory=FrictionConfig)
+    external: ExternalConfig = Field(default_factory=ExternalConfig)
+
+
+class TimeConfig(_Model):
+    """``trajectory.time``: the time grid, s."""
+
+    start: float = 0.0
+    stop: float = 20.0
+    step: float = 0.01
+
+
+class TrajectoryConfig(_Model):
+    """``[trajectory]``: ``paper`` (Eq. 69), ``expression`` of t, or ``csv`` samples."""
+
+    kind: Literal["paper", "expression", "csv"] = "paper"
+    time: TimeConfig = Field(default_factory=TimeConfig)
+    z: str | None = None
+    alpha: str | None = None
+    beta: str | None = None
+    file: str | None = None
+    smoothing: float | None = Field(default=None, ge=0)
+
+
+class AllocationConfig(_Model):
+    """``[allocation]``: the strategy and its options."""
+
+    method: str = "dc"
+    weights: dict[str, float] | None = None
+
+
+class LimitsConfig(_Model):
+    """``[limits]``: strokes (m), velocities (m/s), accelerations (m/s²), drives (N)."""
+
+    stroke: dict[str, Bounds] = Field(default_factory=dict)
+    velocity: dict[str, float] = Field(default_factory=dict)
+    acceleration: dict[str, float] = Field(default_factory=dict)
+    drive: dict[str, Bounds] = Field(default_factory=dict)
+    internal_force: float | None = Field(default=None, gt=0)
+
+
+class DynamicsConfig(_Model):
+    """``[dynamics]``: the friction fixed point."""
+
+    friction_tol: float = Field(default=1e-9, gt=0)
+    max_iter: int = Field(default=50, ge=1)
+
+
+class CaseConfig(_Model):
+    """A whole case file."""
+
+    name: str | None = None
+    mechanism: MechanismConfig = Field(default_factory=MechanismConfig)
+    trajectory: TrajectoryConfig = Field(default_factory=TrajectoryConfig)
+    allocation: AllocationConfig = Field(default_factory=AllocationConfig)
+    limits: LimitsConfig = Field(default_factory=LimitsConfig)
+    dynamics: DynamicsConfig = Field(default_factory=DynamicsConfig)
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def _unwrap(tp: Any) -> list[Any]:
+    """The concrete types inside Optional/Union annotations."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return [t for a in typing.get_args(tp) for t in _unwrap(a)]
+    return [tp]
+
+
+def _model_at(root: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The model class that owns the last key of ``loc``, if it is a model."""
+    current: Any = root
+    for key in loc:
+        nxt = None
+        for tp in _unwrap(current):
+            if isinstance(tp, type) and issubclass(tp, BaseModel):
+                if key in tp.model_fields:
+                    nxt = tp.model_fields[key].annotation
+                    break
+            elif typing.get_origin(tp) is dict:
+                nxt = typing.get_args(tp)[1]
+                break
+        if nxt is None:
+            return None
+        current = nxt
+    for tp in _unwrap(current):
+        if isinstance(tp, type) and issubclass(tp, BaseModel):
+            return tp
+    return None
+
+
+def _dotted(loc: tuple[Any, ...]) -> str:
+    return ".".join(str(k) for k in loc if k != "per_rod")
+
+
+def _message(root: type[BaseModel], err: Any, prefix: str) -> str:
+    loc = tuple(err["loc"])
+    # pydantic reports union members as extra loc entries ("float", "tuple[...]"); drop them
+    loc = tuple(
+        k for k in loc if not (isinstance(k, str) and ("[" in k or k in ("float", "str", "int")))
+    )
+    field = prefix + _dotted(loc)
+    value = err.get("input")
+    if err["type"] == "extra_forbidden":
+        owner = _model_at(root, loc[:-1])
+        known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
+        near = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
+        hint = f"; did you mean {'.'.join([*map(str, loc[:-1]), near[0]])!r}?" if near else ""
+        allowed = f" (allowed here: {', '.join(known)})" if known else ""
+        return f"{field}: unknown key{hint}{allowed}"
+    return f"{field}: {err['msg'].lower()}, got {value!r}"
+
+
+def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
+    """Validate a parsed case mapping.
+
+    Raises
+    ------
+    ConfigError
+        One line per problem, each naming the dotted field and the value.
+    """
+    try:
+        return CaseConfig.model_validate(data)
+    except ValidationError as exc:
+        lines = [_message(CaseConfig, e, "") for e in exc.errors(include_url=False)]
+        raise ConfigError(f"{source}: " + f"\n{source}: ".join(dict.fromkeys(lines))) from None
+
+
+def read_mapping(path: Path) -> dict[str, Any]:
+    """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file")
+    text = path.read_text(encoding="utf-8")
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            data = yaml.safe_load(text)
+        else:
+            data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.')}: {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{path}: expected a table of keys at the top, got {type(data).__name__}"
+        )
+    return data
+
+
+def load_case(path: str | Path) -> CaseConfig:
+    """Read and validate a case file."""
+    p = Path(path)
+    return validate_case(read_mapping(p), str(p))

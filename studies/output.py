@@ -1,0 +1,64 @@
+"""Files a run writes: ``forces.csv`` and ``summary.json``, written atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynamics.newton_euler import InverseDynamicsResult
+
+
+def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray]:
+    """Column names and values of ``forces.csv``, shape (n, n_columns), SI units."""
+    mech_joints = result.joint_names
+    ps, js = result.platform, result.joints
+    names = ["t", "z", "alpha", "beta", "x", "y"]
+    cols = [result.t, *result.traj.q.T, ps.P[:, 0], ps.P[:, 1]]
+    for j, name in enumerate(mech_joints):
+        names += [f"d_{name}", f"v_{name}", f"a_{name}"]
+        cols += [js.d[:, j], js.v[:, j], js.a[:, j]]
+    npos = result.joint_force.shape[1]
+    for i in range(npos):
+        for e, axis in enumerate("xyz"):
+            names.append(f"F{i + 1}{axis}")
+            cols.append(result.joint_force[:, i, e])
+    for a, name in enumerate(result.problem.actuator_names):
+        names.append(f"drive_{name}")
+        cols.append(result.drive[:, a])
+    for j, name in enumerate(mech_joints):
+        names.append(f"fric_{name}")
+        cols.append(result.friction[:, j])
+    names += ["f_int", "residual"]
+    cols += [result.internal_force, result.residual]
+    return names, np.column_stack(cols)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_forces_csv(path: Path, result: InverseDynamicsResult) -> None:
+    """Write ``forces.csv``: one row per sample, floats at full (round-trip) precision."""
+    names, values = forces_columns(result)
+    lines = [",".join(names)]
+    lines += [",".join(repr(float(v)) for v in row) for row in values]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write a JSON file atomically."""
+    atomic_write_text(path, json.dumps(data, indent=2) + "\n")

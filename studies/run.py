@@ -1,0 +1,28 @@
+"""Running a case: the stroke check, then the inverse dynamics."""
+
+from __future__ import annotations
+
+from dynamics.kinematics import joint_state, platform_state
+from dynamics.limits import check_strokes
+from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
+from studies.case import Case
+
+
+def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
+    """Refuse a motion that leaves the strokes, then compute its inverse dynamics.
+
+    Raises
+    ------
+    ConfigError
+        If a joint leaves its stroke (naming the joint and the time).
+    """
+    js = joint_state(case.mechanism, platform_state(case.mechanism, case.trajectory))
+    check_strokes(case.mechanism, case.limits, js.d, case.trajectory.t)
+    return inverse_dynamics(
+        case.mechanism,
+        case.trajectory,
+        case.method,
+        case.options,
+        tol=case.friction_tol,
+        max_iter=case.max_iter,
+    )

@@ -1,0 +1,69 @@
+"""Scalar figures of an inverse-dynamics result: what a person compares first."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dynamics.newton_euler import InverseDynamicsResult
+
+
+def summarize(result: InverseDynamicsResult, seconds: float) -> dict[str, Any]:
+    """Peak and RMS |drive| per actuator, peak internal force, max residual and timing.
+
+    Parameters
+    ----------
+    result : InverseDynamicsResult
+        The computed case.
+    seconds : float
+        Wall time of the computation, s.
+
+    Returns
+    -------
+    dict
+        JSON-ready: forces in N, times in s.
+    """
+    names = result.problem.actuator_names
+    drive = np.abs(result.drive)
+    bad = np.flatnonzero(~result.converged)
+    return {
+        "method": result.method,
+        "samples": result.n,
+        "peak_drive": {n: float(v) for n, v in zip(names, drive.max(axis=0), strict=True)},
+        "rms_drive": {
+            n: float(v) for n, v in zip(names, np.sqrt((drive**2).mean(axis=0)), strict=True)
+        },
+        "peak_internal_force": float(result.internal_force.max()),
+        "peak_lateral_force": float(result.lateral_force.max()),
+        "max_residual": float(result.residual.max()),
+        "friction_iterations": result.iterations,
+        "friction_not_converged": int(bad.size),
+        "friction_not_converged_times": [float(result.t[k]) for k in bad[:20]],
+        "seconds": seconds,
+        "seconds_per_sample": seconds / result.n,
+    }
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """The summary as a terminal table: one row per actuator, then the scalars."""
+    rows = [f"{'actuator':<10}{'peak |drive| N':>16}{'RMS |drive| N':>16}"]
+    for name, peak in summary["peak_drive"].items():
+        rows.append(f"{name:<10}{peak:>16.3f}{summary['rms_drive'][name]:>16.3f}")
+    rows += [
+        "",
+        f"method                {summary['method']}",
+        f"samples               {summary['samples']}",
+        f"peak internal force   {summary['peak_internal_force']:.6g} N",
+        f"peak rod lateral force {summary['peak_lateral_force']:.6g} N",
+        f"max residual          {summary['max_residual']:.3g}",
+        f"friction iterations   {summary['friction_iterations']}"
+        + (
+            f" ({summary['friction_not_converged']} samples NOT converged)"
+            if summary["friction_not_converged"]
+            else ""
+        ),
+        f"time                  {summary['seconds']:.4g} s "
+        f"({1e6 * summary['seconds_per_sample']:.3g} µs per sample)",
+    ]
+    return "\n".join(rows)

@@ -1,0 +1,285 @@
+"""Tests for dynamics.trajectory: time grids, formula and CSV trajectories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from dynamics.errors import ConfigError
+from dynamics.trajectory import (
+    MAX_SAMPLES,
+    PAPER_ALPHA,
+    PAPER_BETA,
+    PAPER_Z,
+    Trajectory,
+    paper_trajectory,
+    time_grid,
+    trajectory_from_csv,
+    trajectory_from_expressions,
+)
+
+Array = NDArray[np.float64]
+
+# Formula trajectories are exact to rounding of values of order 1.
+EXACT = 1e-14
+
+
+# --------------------------------------------------------------------------- time_grid
+
+
+@pytest.mark.parametrize(
+    ("start", "stop", "step", "count"),
+    [
+        (0.0, 20.0, 0.01, 2001),
+        (0.0, 1.0, 0.1, 11),
+        (1.5, 2.5, 0.25, 5),
+        (-1.0, 1.0, 2.0, 2),
+        (0.0, 0.3, 0.1, 4),  # 0.3 / 0.1 = 2.9999999999999996: integral within 1e-9
+    ],
+)
+def test_time_grid_includes_stop_on_the_grid(
+    start: float, stop: float, step: float, count: int
+) -> None:
+    t = time_grid(start, stop, step)
+    assert t.shape == (count,)
+    assert t[0] == start and t[-1] == stop
+    np.testing.assert_allclose(np.diff(t), step, rtol=1e-9)
+
+
+def test_time_grid_stops_at_the_last_whole_step() -> None:
+    t = time_grid(0.0, 1.0, 0.3)
+    np.testing.assert_allclose(t, [0.0, 0.3, 0.6, 0.9], rtol=0, atol=1e-15)
+
+
+def test_time_grid_does_not_accumulate_rounding() -> None:
+    t = time_grid(0.0, 1000.0, 0.001)
+    assert t.size == 1_000_001 and t[-1] == 1000.0
+    np.testing.assert_allclose(t, np.arange(t.size) * 0.001, rtol=1e-15, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("start", "stop", "step", "text"),
+    [
+        (np.nan, 1.0, 0.1, "start = nan"),
+        (0.0, np.inf, 0.1, "stop = inf"),
+        (0.0, 1.0, np.nan, "step = nan"),
+        (0.0, 1.0, "a", "step = 'a'"),
+        (0.0, 1.0, True, "step = True"),
+        (0.0, 1.0, 0.0, "step = 0.0"),
+        (0.0, 1.0, -0.1, "step = -0.1"),
+        (1.0, 1.0, 0.1, "stop = 1.0"),
+        (2.0, 1.0, 0.1, "stop = 1.0"),
+        (0.0, 1.0, 2.0, "at least 2 samples"),
+        (0.0, 1.0, 1e-8, f"at most {MAX_SAMPLES}"),
+        (0.0, 1.0, 1e-300, f"at most {MAX_SAMPLES}"),
+    ],
+)
+def test_time_grid_errors_name_field_and_value(
+    start: float, stop: float, step: float, text: str
+) -> None:
+    with pytest.raises(ConfigError) as info:
+        time_grid(start, stop, step, field="plan.time")
+    message = str(info.value)
+    assert message.startswith("plan.time: ") and text in message
+
+
+# --------------------------------------------------------------------------- expressions
+
+
+def test_paper_trajectory_matches_eq_69_and_its_derivatives() -> None:
+    assert (PAPER_Z, PAPER_ALPHA, PAPER_BETA) == ("1.240 + 0.060*sin(t)", "t/300", "t/600")
+    trajectory = paper_trajectory()
+    t = trajectory.t
+    assert trajectory.n == 2001 and t[0] == 0.0 and t[-1] == 20.0
+    ones = np.ones_like(t)
+    expected_q = np.column_stack([1.24 + 0.06 * np.sin(t), t / 300, t / 600])
+    expected_qd = np.column_stack([0.06 * np.cos(t), ones / 300, ones / 600])
+    expected_qdd = np.column_stack([-0.06 * np.sin(t), 0 * t, 0 * t])
+    np.testing.assert_allclose(trajectory.q, expected_q, rtol=0, atol=EXACT)
+    np.testing.assert_allclose(trajectory.qd, expected_qd, rtol=0, atol=EXACT)
+    np.testing.assert_allclose(trajectory.qdd, expected_qdd, rtol=0, atol=EXACT)
+    assert trajectory.q[0, 0] == pytest.approx(1.24)  # the home pose of MODEL.md §1
+
+
+def test_paper_trajectory_step() -> None:
+    assert paper_trajectory(step=0.5).n == 41
+
+
+def test_trajectory_arrays_are_read_only() -> None:
+    trajectory = paper_trajectory(step=1.0)
+    for array in (trajectory.t, trajectory.q, trajectory.qd, trajectory.qdd):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0.0
+
+
+def test_expression_trajectory_derivatives_are_consistent_with_differences() -> None:
+    t = np.linspace(0.0, 2.0, 2001)
+    trajectory = trajectory_from_expressions(t, "1 + 0.1*t**3", "0.01*cos(2*t)", "exp(-t)/50")
+    h = t[1] - t[0]
+    # Central differences of q and qd agree with qd and qdd to O(h^2).
+    qd_fd = (trajectory.q[2:] - trajectory.q[:-2]) / (2 * h)
+    qdd_fd = (trajectory.qd[2:] - trajectory.qd[:-2]) / (2 * h)
+    np.testing.assert_allclose(qd_fd, trajectory.qd[1:-1], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(qdd_fd, trajectory.qdd[1:-1], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("t", "z", "alpha", "beta", "text"),
+    [
+        ([0.0], "1", "0", "0", "traj.time: shape (1,)"),
+        ([0.0, 1.0, 1.0], "1", "0", "0", "traj.time: sample 2"),
+        ([0.0, np.nan], "1", "0", "0", "traj.time: sample 1 is nan"),
+        ([0.0, 1.0], "1", "alpha", "0", "traj.alpha: 'alpha' uses 'alpha'"),
+        ([0.0, 1.0], "1", "0", "log(t)", "traj.beta: 'log(t)' is not finite at t = 0"),
+        ([0.0, 1.0], "sin(t", "0", "0", "traj.z: 'sin(t' is not a valid expression"),
+    ],
+)
+def test_expression_trajectory_errors(
+    t: list[float], z: str, alpha: str, beta: str, text: str
+) -> None:
+    with pytest.raises(ConfigError) as info:
+        trajectory_from_expressions(t, z, alpha, beta, field="traj")
+    assert str(info.value).startswith(text)
+
+
+def test_from_arrays_checks_shapes_and_values() -> None:
+    t = [0.0, 1.0]
+    good = np.zeros((2, 3))
+    assert Trajectory.from_arrays(t, good, good, good).n == 2
+    with pytest.raises(ConfigError, match=r"trajectory\.qd: shape \(2, 2\); expected \(2, 3\)"):
+        Trajectory.from_arrays(t, good, np.zeros((2, 2)), good)
+    bad = good.copy()
+    bad[1, 2] = np.inf
+    with pytest.raises(ConfigError, match=r"trajectory\.qdd: sample 1"):
+        Trajectory.from_arrays(t, good, good, bad)
+
+
+# --------------------------------------------------------------------------- CSV
+
+
+def _smooth(t: Array) -> tuple[Array, Array, Array]:
+    """A smooth motion and its exact first and second derivatives, shape (n, 3) each."""
+    q = np.column_stack(
+        [1.2 + 0.05 * np.sin(t), 0.01 * np.cos(0.7 * t), 0.02 * np.sin(0.3 * t) + 0.001 * t]
+    )
+    qd = np.column_stack(
+        [0.05 * np.cos(t), -0.007 * np.sin(0.7 * t), 0.006 * np.cos(0.3 * t) + 0.001]
+    )
+    qdd = np.column_stack(
+        [-0.05 * np.sin(t), -0.0049 * np.cos(0.7 * t), -0.0018 * np.sin(0.3 * t)]
+    )
+    return q, qd, qdd
+
+
+def _write_csv(path: Path, t: Array, q: Array) -> Path:
+    """Write columns in a shuffled order with an extra column the reader must ignore."""
+    lines = ["beta, note ,T,alpha,z"]
+    lines += [
+        f"{b:.17g},x,{tt:.17g},{a:.17g},{z:.17g}" for tt, (z, a, b) in zip(t, q, strict=True)
+    ]
+    path.write_text("\n".join(lines) + "\n\n")
+    return path
+
+
+def _interior_errors(tmp_path: Path, count: int) -> tuple[float, float, float]:
+    t = np.linspace(0.0, 10.0, count)
+    q, qd, qdd = _smooth(t)
+    trajectory = trajectory_from_csv(_write_csv(tmp_path / f"{count}.csv", t, q))
+    np.testing.assert_array_equal(trajectory.t, t)
+    inside = (t > 1.0) & (t < 9.0)
+    return (
+        float(np.max(np.abs(trajectory.q - q))),
+        float(np.max(np.abs(trajectory.qd - qd)[inside])),
+        float(np.max(np.abs(trajectory.qdd - qdd)[inside])),
+    )
+
+
+def test_csv_round_trip_recovers_exact_derivatives(tmp_path: Path) -> None:
+    q_error, qd_error, qdd_error = _interior_errors(tmp_path, 101)
+    # The interpolating spline reproduces the samples; a quintic's derivative
+    # errors are O(h^5) and O(h^4) (h = 0.1 s here) away from the ends.
+    assert q_error < 1e-15
+    assert qd_error < 1e-9
+    assert qdd_error < 1e-7
+
+
+def test_csv_spline_error_falls_with_refinement(tmp_path: Path) -> None:
+    coarse = _interior_errors(tmp_path, 51)
+    fine = _interior_errors(tmp_path, 101)
+    finer = _interior_errors(tmp_path, 201)
+    # Halving h divides the q'' error by about 2^4 = 16 for a quintic.
+    assert fine[2] < coarse[2] / 8 and finer[2] < fine[2] / 8
+    assert fine[1] < coarse[1] / 8 and finer[1] < fine[1] / 8
+
+
+@pytest.mark.parametrize("degree", [1, 3, 5])
+def test_csv_spline_reproduces_polynomials_of_its_degree(tmp_path: Path, degree: int) -> None:
+    # 2 rows -> linear, 4 rows -> cubic, 6 rows -> quintic: each exact for its degree.
+    t = np.linspace(0.0, 1.0, degree + 1)
+    p = np.polynomial.Polynomial(np.arange(1.0, degree + 2.0) / 10)
+    q = np.column_stack([p(t), 2 * p(t), -p(t)])
+    trajectory = trajectory_from_csv(_write_csv(tmp_path / "p.csv", t, q))
+    scale = np.array([1.0, 2.0, -1.0])
+    np.testing.assert_allclose(trajectory.q, q, atol=1e-13)
+    np.testing.assert_allclose(trajectory.qd, p.deriv(1)(t)[:, None] * scale, atol=1e-11)
+    np.testing.assert_allclose(trajectory.qdd, p.deriv(2)(t)[:, None] * scale, atol=1e-9)
+
+
+def test_csv_smoothing_spline_reduces_noise(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 10.0, 201)
+    q, qd, _ = _smooth(t)
+    path = _write_csv(tmp_path / "noisy.csv", t, q + rng.normal(0.0, 1e-5, q.shape))
+    inside = (t > 1.0) & (t < 9.0)
+    interpolated = trajectory_from_csv(path)
+    smoothed = trajectory_from_csv(path, smoothing=1e-3)
+    interpolated_error = np.max(np.abs(interpolated.qd - qd)[inside])
+    smoothed_error = np.max(np.abs(smoothed.qd - qd)[inside])
+    assert smoothed_error < interpolated_error / 5
+
+
+@pytest.mark.parametrize("smoothing", [-1.0, np.nan, np.inf, "1", True])
+def test_csv_bad_smoothing(tmp_path: Path, smoothing: object) -> None:
+    t = np.linspace(0.0, 1.0, 10)
+    path = _write_csv(tmp_path / "s.csv", t, _smooth(t)[0])
+    with pytest.raises(ConfigError, match=r"trajectory\.file: smoothing = "):
+        trajectory_from_csv(path, smoothing=smoothing)  # type: ignore[arg-type]
+
+
+def test_csv_smoothing_needs_five_rows(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 1.0, 4)
+    path = _write_csv(tmp_path / "s.csv", t, _smooth(t)[0])
+    with pytest.raises(ConfigError, match="smoothing needs at least 5"):
+        trajectory_from_csv(path, smoothing=0.1)
+
+
+@pytest.mark.parametrize(
+    ("content", "text"),
+    [
+        ("", "is empty"),
+        ("t,z,alpha\n0,1,0\n1,1,0\n", "lacks column(s) beta"),
+        ("t,z,alpha,beta\n", "has 0 data rows"),
+        ("t,z,alpha,beta\n0,1,0,0\n", "has 1 data rows"),
+        ("t,z,alpha,beta\n0,1,0,0\n1,abc,0,0\n", "row 3: z = 'abc'; expected a number"),
+        ("t,z,alpha,beta\n0,1,0,0\n1,1,nan,0\n", "row 3: alpha = 'nan'; expected a finite"),
+        ("t,z,alpha,beta\n0,1,0,0\n1,1,0\n", "row 3: beta = ''"),
+        ("t,z,alpha,beta\n0,1,0,0\n\n1,1,0,0\n1,1,0,0\n", "row 5: t = 1.0 is not after"),
+        ("t,z,alpha,beta\n2,1,0,0\n1,1,0,0\n", "row 3: t = 1.0 is not after"),
+    ],
+)
+def test_csv_errors_name_the_problem(tmp_path: Path, content: str, text: str) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    with pytest.raises(ConfigError) as info:
+        trajectory_from_csv(path, field="run.trajectory")
+    message = str(info.value)
+    assert message.startswith("run.trajectory: ") and str(path) in message
+    assert text in message
+
+
+def test_csv_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"trajectory\.file: .*missing\.csv.* cannot be read"):
+        trajectory_from_csv(tmp_path / "missing.csv")
