@@ -11,21 +11,35 @@ The reference of every key, with units and defaults, is ``docs/config.md``.
 from __future__ import annotations
 
 import difflib
+import math
+import re
 import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from dynamics.errors import ConfigError
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
-Vec3 = tuple[float, float, float]
-Bounds = tuple[float, float]
+#: TOML and YAML give lists; strict mode would refuse them as tuples.
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Bounds = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
 class _Model(BaseModel):
@@ -37,7 +51,22 @@ class PlatformConfig(_Model):
 
     mass: float | None = Field(default=None, gt=0)
     com: Vec3 | None = None
-    inertia: Vec3 | tuple[Vec3, Vec3, Vec3] | None = None
+    inertia: list[Any] | None = None
+
+    @field_validator("inertia")
+    @classmethod
+    def _inertia_shape(cls, value: list[Any] | None) -> list[Any] | None:
+        if value is None:
+            return value
+        ok_diag = len(value) == 3 and all(_is_number(v) for v in value)
+        ok_full = len(value) == 3 and all(
+            isinstance(r, list) and len(r) == 3 and all(_is_number(v) for v in r) for r in value
+        )
+        if not (ok_diag or ok_full):
+            raise ValueError(
+                "expected 3 finite numbers (the diagonal, kg·m²) or a 3×3 list of them"
+            )
+        return value
 
 
 class RodConfig(_Model):
@@ -93,8 +122,8 @@ class FrictionConfig(FrictionAxisConfig):
 class ExternalConfig(_Model):
     """``[mechanism.external]``: force at O_t (N) and free moment (N·m), global frame."""
 
-    force: Vec3 = (0.0, 0.0, 0.0)
-    moment: Vec3 = (0.0, 0.0, 0.0)
+    force: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    moment: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
 class MechanismConfig(_Model):
@@ -233,6 +262,17 @@ def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
         raise ConfigError(f"{source}: " + f"\n{source}: ".join(dict.fromkeys(lines))) from None
 
 
+class _YamlLoader(yaml.SafeLoader):
+    """YAML 1.2-style floats: ``2.05e11`` and ``1e-3`` are numbers, not strings."""
+
+
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
 def read_mapping(path: Path) -> dict[str, Any]:
     """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping."""
     if not path.is_file():
@@ -240,17 +280,27 @@ def read_mapping(path: Path) -> dict[str, Any]:
     text = path.read_text(encoding="utf-8")
     try:
         if path.suffix.lower() in (".yaml", ".yml"):
-            data = yaml.safe_load(text)
+            data = yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
         else:
             data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.')}: {exc}") from None
     if data is None:
         data = {}
+    data = _string_keys(data)
     if not isinstance(data, dict):
         raise ConfigError(
             f"{path}: expected a table of keys at the top, got {type(data).__name__}"
         )
+    return data
+
+
+def _string_keys(data: Any) -> Any:
+    """Mapping keys as strings (YAML reads ``3:`` as the integer 3)."""
+    if isinstance(data, dict):
+        return {str(k): _string_keys(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_string_keys(v) for v in data]
     return data
 
 

@@ -1,0 +1,201 @@
+import csv
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from studies.cli import main
+
+SHORT = """
+[trajectory]
+kind = "expression"
+time = { start = 0.0, stop = 2.0, step = 0.1 }
+z = "1.240 + 0.060*sin(t)"
+alpha = "t/300"
+beta = "t/600"
+"""
+
+
+def write(tmp_path, text, name="case.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    return path
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+EXPECTED_COLUMNS = (
+    "t z alpha beta x y "
+    + " ".join(f"d_{j} v_{j} a_{j}" for j in "1z 2x 2z 3x 3y 3z 4x 4y 4z".split())
+    + " F1x F1y F1z F2x F2y F2z F3x F3y F3z F4x F4y F4z"
+    + " drive_1z drive_2x drive_2z drive_3z drive_4z "
+    + " ".join(f"fric_{j}" for j in "1z 2x 2z 3x 3y 3z 4x 4y 4z".split())
+    + " f_int residual"
+).split()
+
+
+def test_inverse_dynamics_writes_outputs(tmp_path, capsys):
+    case = write(tmp_path, SHORT)
+    code, out, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 0, err
+    with open(tmp_path / "o" / "forces.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == EXPECTED_COLUMNS
+    assert len(rows) == 1 + 21
+    values = np.array(rows[1:], dtype=float)
+    # equilibrium residual at round-off, and the vertical drives carry the machine
+    assert values[:, -1].max() < 1e-9
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["samples"] == 21
+    assert set(summary["peak_drive"]) == {"1z", "2x", "2z", "3z", "4z"}
+    peak = np.abs(values[:, [EXPECTED_COLUMNS.index(f"drive_{a}") for a in summary["peak_drive"]]])
+    np.testing.assert_array_equal(peak.max(axis=0), list(summary["peak_drive"].values()))
+    assert (tmp_path / "o" / "drives.png").stat().st_size > 10_000
+    assert "peak |drive|" in out and "1z" in out
+
+
+def test_floats_round_trip(tmp_path, capsys):
+    from dynamics.newton_euler import inverse_dynamics
+    from studies.case import build_case
+    from studies.config import load_case
+
+    path = write(tmp_path, SHORT)
+    case = build_case(load_case(path), tmp_path)
+    r = inverse_dynamics(case.mechanism, case.trajectory, case.method)
+    assert main(["inverse-dynamics", str(path), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    with open(tmp_path / "o" / "forces.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    drive = np.array(
+        [[float(row[f"drive_{a}"]) for a in case.mechanism.actuator_names] for row in rows]
+    )
+    np.testing.assert_array_equal(drive, r.drive)  # bit for bit
+
+
+def test_builtin_case_runs_without_a_file(tmp_path, capsys):
+    code, out, _ = run(capsys, "inverse-dynamics", "--out", tmp_path, "--no-plots")
+    assert code == 0
+    assert "2001 samples" in out
+
+
+def test_yaml_case(tmp_path, capsys):
+    case = write(
+        tmp_path,
+        """
+        mechanism:
+          rods:
+            E: 2.05e11
+            3: {A: 2.75e-3}
+        trajectory: {kind: paper, time: {start: 0, stop: 1, step: 0.5}}
+        """,
+        "case.yaml",
+    )
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        ('[mechanism.platform]\nmass = "heavy"\n', "mechanism.platform.mass"),
+        ("[mechanism.platfrom]\nmass = 1.0\n", "did you mean 'mechanism.platform'"),
+        ("[mechanism.platform]\nmas = 500.0\n", "did you mean 'mechanism.platform.mass'"),
+        ("[mechanism.platform]\nmass = inf\n", "finite"),
+        ("[mechanism.platform]\nmass = -3.0\n", "greater than 0"),
+        ("[mechanism.platform]\ninertia = [1.0, 2.0]\n", "mechanism.platform.inertia"),
+        ('[mechanism]\npreset = "wang2024"\n', "known: wang2023"),
+        ("[mechanism.rods.7]\nI = 1e-6\n", "mechanism.rods.7"),
+        (
+            "[mechanism.friction.axes.5x]\nmu_c = 0.1\n",
+            "mechanism.friction.axes.5x: unknown joint",
+        ),
+        ('[mechanism.friction]\nmodel = "stribeck"\n', "mechanism.friction.model"),
+        ("[mechanism.friction.axes.3x]\nk_ba = 1.5\n", "k_ba"),
+        ('[allocation]\nmethod = "magic"\n', "known: mp, wpinv, dc, dc-full"),
+        (
+            '[trajectory]\nkind = "expression"\nz = "__import__(\'os\')"\n'
+            'alpha = "0"\nbeta = "0"\n',
+            "trajectory.z",
+        ),
+        (
+            '[trajectory]\nkind = "expression"\nz = "1.24"\nalpha = "t.real"\nbeta = "0"\n',
+            "trajectory.alpha",
+        ),
+        (
+            '[trajectory]\nkind = "expression"\nz = "1.24"\nalpha = "0"\n',
+            "trajectory.beta: required",
+        ),
+        ("[trajectory]\ntime = { start = 0.0, stop = 0.005, step = 0.01 }\n", "trajectory.time"),
+        ('[trajectory]\nkind = "csv"\nfile = "nowhere.csv"\n', "nowhere.csv"),
+        (
+            '[trajectory]\nkind = "expression"\nz = "1.24 + 0.5*sin(t)"\nalpha = "0"\nbeta = "0"\n'
+            "time = { start = 0.0, stop = 4.0, step = 0.01 }\n",
+            "joint 1z leaves its stroke",
+        ),
+        ("[limits.stroke]\n1z = [1.2, 0.8]\n", "lower < upper"),
+        ("[limits.drive]\n9z = [-1.0, 1.0]\n", "limits.drive.9z: unknown actuator"),
+        ("name = 3\n", "name"),
+        ("this is not toml\n", "not valid toml"),
+    ],
+)
+def test_bad_input_exits_2_with_a_message(tmp_path, capsys, text, expect):
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 2
+    assert expect in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "o" / "forces.csv").exists()
+
+
+def test_stroke_message_names_the_time(tmp_path, capsys):
+    case = write(
+        tmp_path,
+        '[trajectory]\nkind = "expression"\nz = "1.24 + 0.5*sin(t)"\n'
+        'alpha = "0"\nbeta = "0"\ntime = { start = 0.0, stop = 4.0, step = 0.01 }\n',
+    )
+    _, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    # d_1z = z - h = 1.0 + 0.5 sin t > 1.30 first when sin t > 0.6, i.e. t > 0.6435 s
+    assert "t = 0.65 s" in err
+
+
+def test_missing_case_file(tmp_path, capsys):
+    code, _, err = run(capsys, "inverse-dynamics", tmp_path / "absent.toml", "--out", tmp_path)
+    assert code == 2 and "no such file" in err
+
+
+def test_help_explains_itself():
+    for args in (["--help"], ["inverse-dynamics", "--help"]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "studies.cli", *args],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert proc.returncode == 0
+        assert "posture-align" in proc.stdout
+
+
+def test_no_traceback_from_the_console(tmp_path):
+    case = write(tmp_path, "[mechanism.platform]\nmass = nan\n")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "studies.cli",
+            "inverse-dynamics",
+            str(case),
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "mechanism.platform.mass" in proc.stderr and "Traceback" not in proc.stderr
