@@ -1,0 +1,75 @@
+"""Samples per second of the rigid inverse dynamics (friction off) on the paper case.
+
+Run:  python benchmarks/inverse_dynamics.py [--samples 100000] [--repeat 5]
+
+BLAS is pinned to one thread before numpy loads, so the figures are one core.
+Each method is timed end to end (kinematics, Newton–Euler, allocation,
+internal force) and for the allocation step alone; the best of ``--repeat``
+runs is reported, and ratios are taken within this one run.
+"""
+
+from __future__ import annotations
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[var] = "1"
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from allocation import get_allocator  # noqa: E402
+from dynamics.mechanism import without_friction  # noqa: E402
+from dynamics.newton_euler import _Model, inverse_dynamics  # noqa: E402
+from dynamics.presets import wang2023  # noqa: E402
+from dynamics.trajectory import paper_trajectory  # noqa: E402
+
+METHODS = ("dc", "dc-full", "mp", "wpinv")
+
+
+def best_of(repeat: int, fn) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=100_000)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--methods", default=",".join(METHODS))
+    args = parser.parse_args()
+    mech = without_friction(wang2023())
+    traj = paper_trajectory(step=20.0 / (args.samples - 1))
+    n = traj.n
+    model = _Model(mech, traj)
+    problem = model.problem(np.zeros((n, len(mech.joints))), traj.t)
+    t_model = best_of(args.repeat, lambda: _Model(mech, traj))
+    print(f"paper case, {n} samples, friction off, one BLAS thread, best of {args.repeat}")
+    print(f"kinematics + Newton–Euler set-up: {t_model:.4f} s ({n / t_model:,.0f} samples/s)")
+    print(
+        f"{'method':<10}{'end to end s':>14}{'samples/s':>14}{'allocation s':>14}{'samples/s':>14}"
+    )
+    alloc_time = {}
+    for method in args.methods.split(","):
+        allocator = get_allocator(method)
+        t_all = best_of(args.repeat, lambda m=method: inverse_dynamics(mech, traj, m))
+        t_alloc = best_of(args.repeat, lambda a=allocator: a(problem, {}))
+        alloc_time[method] = t_alloc
+        print(
+            f"{method:<10}{t_all:>14.4f}{n / t_all:>14,.0f}{t_alloc:>14.4f}{n / t_alloc:>14,.0f}"
+        )
+    if "dc" in alloc_time and "mp" in alloc_time:
+        print(
+            f"dc/mp allocation time ratio: {alloc_time['dc'] / alloc_time['mp']:.3f} "
+            "(paper: 13.85 / 31.68 = 0.437)"
+        )
+
+
+if __name__ == "__main__":
+    main()
