@@ -182,6 +182,36 @@ class DynamicsConfig(_Model):
     max_iter: int = Field(default=50, ge=1)
 
 
+class PathConfig(_Model):
+    """``[path]``: a geometric path q(s), s ∈ [0, 1], for planning."""
+
+    kind: Literal["waypoints", "expression"] = "waypoints"
+    points: list[Vec3] | None = None
+    z: str | None = None
+    alpha: str | None = None
+    beta: str | None = None
+
+
+class PlanConfig(_Model):
+    """``[plan]``: the planner and its settings."""
+
+    method: Literal["toppra", "ocp"] = "toppra"
+    allocation: str = "dc"
+    grid: int = Field(default=200, ge=2)
+    start_velocity: float = Field(default=0.0, ge=0)
+    end_velocity: float = Field(default=0.0, ge=0)
+    friction_iterations: int = Field(default=10, ge=1)
+    recheck_density: int = Field(default=10, ge=10)
+    nodes: int = Field(default=100, ge=3)
+    objective: Literal["time", "time+effort", "time+energy", "effort"] = "time"
+    weights: dict[str, float] = Field(default_factory=dict)
+    duration: float | None = Field(default=None, gt=0)
+    start: Vec3 | None = None
+    goal: Vec3 | None = None
+    via: list[Vec3] = Field(default_factory=list)
+    jerk: dict[str, float] = Field(default_factory=dict)
+
+
 class CaseConfig(_Model):
     """A whole case file."""
 
@@ -191,6 +221,8 @@ class CaseConfig(_Model):
     allocation: AllocationConfig = Field(default_factory=AllocationConfig)
     limits: LimitsConfig = Field(default_factory=LimitsConfig)
     dynamics: DynamicsConfig = Field(default_factory=DynamicsConfig)
+    path: PathConfig | None = None
+    plan: PlanConfig = Field(default_factory=PlanConfig)
 
 
 # --------------------------------------------------------------------------- errors

@@ -1,0 +1,8 @@
+"""One module per command, each with ``register(subparsers)``; :data:`COMMANDS` lists them."""
+
+from __future__ import annotations
+
+from studies.commands import inverse_dynamics
+
+#: Command modules, in the order ``--help`` lists them.
+COMMANDS = [inverse_dynamics]

@@ -1,0 +1,78 @@
+"""``posture-align inverse-dynamics``: forces along a trajectory."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from studies.commands.common import EXIT_OK, load_case_arg
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the inverse dynamics of one case and write its outputs."""
+    from allocation import get_allocator
+    from studies.output import write_forces_csv, write_json
+    from studies.plots import plot_drives
+    from studies.run import run_inverse_dynamics
+    from studies.summary import format_table, summarize
+
+    case = load_case_arg(args.case)
+    if args.method:
+        get_allocator(args.method)
+        case = replace(case, method=args.method)
+    out = Path(args.out)
+    start = time.perf_counter()
+    result = run_inverse_dynamics(case)
+    seconds = time.perf_counter() - start
+    summary = summarize(result, seconds)
+    summary["case"] = case.name
+    write_forces_csv(out / "forces.csv", result)
+    write_json(out / "summary.json", summary)
+    if not args.no_plots:
+        plot_drives(out / "drives.png", result, f"Driving forces — {case.name} ({case.method})")
+    print(f"case {case.name}: {result.n} samples, allocation {case.method}")
+    print(format_table(summary))
+    print(
+        f"wrote {out / 'forces.csv'}, {out / 'summary.json'}"
+        + ("" if args.no_plots else f", {out / 'drives.png'}")
+    )
+    if summary["friction_not_converged"]:
+        print(
+            f"warning: friction did not converge at {summary['friction_not_converged']} "
+            f"samples (first at t = {summary['friction_not_converged_times'][0]:.6g} s)",
+            file=sys.stderr,
+        )
+    return EXIT_OK
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the command to the ``posture-align`` parser."""
+    p = sub.add_parser(
+        "inverse-dynamics",
+        help="driving, joint and internal forces along a trajectory",
+        description="Compute spherical-joint forces, driving forces of the 5 actuators, "
+        "friction, internal force and the equilibrium residual at every sample "
+        "of a case's trajectory. Writes DIR/forces.csv (one row per sample, SI "
+        "units), DIR/summary.json and DIR/drives.png, and prints a summary. "
+        "Without CASE it runs the built-in paper case (Eq. 69, t in [0, 20] s).",
+    )
+    p.add_argument(
+        "case",
+        nargs="?",
+        metavar="CASE",
+        help="case file (.toml, .yaml); default: the built-in paper case",
+    )
+    p.add_argument(
+        "--out", default="out", metavar="DIR", help="output directory (created; default: ./out)"
+    )
+    p.add_argument(
+        "--method",
+        default=None,
+        metavar="NAME",
+        help="override [allocation] method (see allocation.ALLOCATORS)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG")
+    p.set_defaults(func=run)
