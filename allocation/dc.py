@@ -9,10 +9,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from allocation.linear import weighted_pinv_solve
+from allocation.linear import weighted_pinv
 from allocation.problem import Allocation, AllocationProblem
 
 
 def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
     """Joint forces compatible with the elastic deformation of the rods."""
-    return Allocation.ok(weighted_pinv_solve(problem.G, problem.w, 1.0 / problem.compliance))
+    return Allocation.ok(weighted_pinv(problem.matrix, problem.w, 1.0 / problem.compliance))

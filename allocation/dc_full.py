@@ -33,15 +33,16 @@ def system(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
     b : ndarray, shape (n, N)
         N = 3 n_pos + 6 + k, k the number of passive components.
     """
-    n, _, nc = problem.G_full.shape
+    G_full = problem.G_full
+    n, _, nc = G_full.shape
     k = problem.passive.size
     size = nc + 6 + k
     A = np.zeros((n, size, size))
     b = np.zeros((n, size))
-    A[:, :6, :nc] = problem.G_full
+    A[:, :6, :nc] = G_full
     b[:, :6] = problem.w_full
     rows = 6 + np.arange(nc)
-    A[:, 6 : 6 + nc, nc : nc + 6] = np.swapaxes(problem.G_full, 1, 2)
+    A[:, 6 : 6 + nc, nc : nc + 6] = np.swapaxes(G_full, 1, 2)
     A[:, rows, np.arange(nc)] = problem.compliance_full
     A[:, 6 + problem.passive, nc + 6 + np.arange(k)] = -1.0
     A[:, 6 + nc + np.arange(k), problem.passive] = 1.0

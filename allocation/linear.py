@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation.platform_matrix import PlatformMatrix
+
 Array = NDArray[np.float64]
 
 
@@ -34,7 +36,22 @@ def weighted_pinv_solve(G: Array, w: Array, k: Array) -> Array:
 
 
 def nullspace_projection(G: Array, f: Array) -> Array:
-    """The internal force f_int = (I − G⁺ G) f, shape (n, m), batched."""
+    """The internal force f_int = (I − G⁺ G) f, shape (n, m), batched (dense G)."""
     Gf = np.einsum("nrm,nm->nr", G, f)
     ones = np.ones(G.shape[-1])
     return f - weighted_pinv_solve(G, Gf, ones)
+
+
+def internal_force_norm(matrix: PlatformMatrix, f: Array) -> Array:
+    """‖f_int‖₂ = ‖(I − G⁺ G) f‖₂ per sample, shape (n,), from f of shape (n, m)."""
+    fT = np.ascontiguousarray(f.T)
+    ones = np.ones((matrix.m, 1))
+    d = fT - matrix.weighted_pinv_soa(matrix.matvec_soa(fT), ones)
+    return np.asarray(np.sqrt(np.einsum("in,in->n", d, d)))
+
+
+def weighted_pinv(problem_matrix: PlatformMatrix, w: Array, k: Array) -> Array:
+    """:func:`weighted_pinv_solve` on the sparse-column G; w (n, 6), k (m,) or (n, m) → (n, m)."""
+    kk = np.asarray(k, dtype=float)
+    kT = kk[:, None] if kk.ndim == 1 else np.ascontiguousarray(kk.T)
+    return problem_matrix.weighted_pinv_soa(np.ascontiguousarray(w.T), kT).T

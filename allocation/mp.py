@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from allocation.linear import weighted_pinv_solve
+from allocation.linear import weighted_pinv
 from allocation.problem import Allocation, AllocationProblem
 
 
 def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
     """Least-norm joint forces that hold the platform."""
-    return Allocation.ok(weighted_pinv_solve(problem.G, problem.w, np.ones(problem.G.shape[-1])))
+    return Allocation.ok(weighted_pinv(problem.matrix, problem.w, np.ones(problem.m)))

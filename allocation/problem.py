@@ -11,9 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
+
+from allocation.platform_matrix import PlatformMatrix
 
 Array = NDArray[np.float64]
 
@@ -32,8 +35,9 @@ class AllocationProblem:
 
     Attributes
     ----------
-    G : ndarray, shape (n, 6, m)
-        Platform equations: column c is [e; (S_i − C) × e] for component c.
+    matrix : PlatformMatrix
+        G in sparse-column form; :attr:`G` is its dense (n, 6, m) array:
+        column c is [e; (S_i − C) × e] for component c.
     w : ndarray, shape (n, 6)
         Required wrench less the known (passive, external) parts, N and N·m.
     compliance : ndarray, shape (n, m)
@@ -42,8 +46,9 @@ class AllocationProblem:
         D in drive = D f + d0 (selects each actuator's component).
     drive_offset : ndarray, shape (n, n_act)
         d0: carriage inertia, weight and friction of each actuator, N.
-    G_full : ndarray, shape (n, 6, 3 n_pos)
-        Platform equations over every component of every joint force.
+    matrix_full : PlatformMatrix
+        G over every component of every joint force (:attr:`G_full`, shape
+        (n, 6, 3 n_pos)).
     w_full : ndarray, shape (n, 6)
         Required wrench less the external load only.
     compliance_full : ndarray, shape (n, 3 n_pos)
@@ -62,12 +67,12 @@ class AllocationProblem:
         Sample times, s (for messages).
     """
 
-    G: Array
+    matrix: PlatformMatrix
     w: Array
     compliance: Array
     drive_matrix: Array
     drive_offset: Array
-    G_full: Array
+    matrix_full: PlatformMatrix
     w_full: Array
     compliance_full: Array
     unknown: NDArray[np.intp]
@@ -77,14 +82,30 @@ class AllocationProblem:
     actuator_names: tuple[str, ...]
     t: Array
 
+    @cached_property
+    def G(self) -> Array:
+        """Dense platform matrix, shape (n, 6, m)."""
+        return self.matrix.dense()
+
+    @cached_property
+    def G_full(self) -> Array:
+        """Dense platform matrix over every component, shape (n, 6, 3 n_pos)."""
+        return self.matrix_full.dense()
+
     @property
     def n(self) -> int:
         """Number of samples."""
-        return int(self.G.shape[0])
+        return self.matrix.n
+
+    @property
+    def m(self) -> int:
+        """Number of unknown components."""
+        return self.matrix.m
 
     def residual(self, f: Array) -> Array:
-        """‖G f − w‖₂ per sample, shape (n,)."""
-        return np.asarray(np.linalg.norm(np.einsum("nim,nm->ni", self.G, f) - self.w, axis=1))
+        """‖G f − w‖₂ per sample, shape (n,); f has shape (n, m)."""
+        r = self.matrix.matvec_soa(np.ascontiguousarray(f.T)) - self.w.T
+        return np.asarray(np.sqrt(np.einsum("in,in->n", r, r)))
 
     def drive(self, f: Array) -> Array:
         """Driving forces D f + d0, shape (n, n_act), N."""

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from allocation.linear import weighted_pinv_solve
+from allocation.linear import weighted_pinv
 from allocation.problem import Allocation, AllocationProblem
 from dynamics.errors import ConfigError
 
@@ -22,7 +22,7 @@ from dynamics.errors import ConfigError
 def weights_from_options(problem: AllocationProblem, options: Mapping[str, Any]) -> np.ndarray:
     """The diagonal of W, shape (m,) or (n, m), validated."""
     raw = options.get("weights")
-    m = problem.G.shape[-1]
+    m = problem.m
     if raw is None:
         return np.ones(m)
     if isinstance(raw, Mapping):
@@ -49,4 +49,4 @@ def weights_from_options(problem: AllocationProblem, options: Mapping[str, Any])
 def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
     """Joint forces of least weighted norm that hold the platform."""
     W = weights_from_options(problem, options)
-    return Allocation.ok(weighted_pinv_solve(problem.G, problem.w, 1.0 / W))
+    return Allocation.ok(weighted_pinv(problem.matrix, problem.w, 1.0 / W))

@@ -66,6 +66,13 @@ class JointState:
     a: Array
 
 
+def cross(a: Array, b: Array) -> Array:
+    """Cross product over the last axis (length 3), broadcast; faster than np.cross here."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def rotation(alpha: Array, beta: Array) -> Array:
     """R = Ry(β) Rx(α), shape (n, 3, 3), from angles of shape (n,) in rad."""
     ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
@@ -128,9 +135,9 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
     q, qd, qdd = traj.q, traj.qd, traj.qdd
     R = rotation(q[:, 1], q[:, 2])
     omega, omega_dot = angular_rates(q, qd, qdd)
-    zeta = np.einsum("nij,pj->npi", R, mech.anchors)
-    w_zeta = np.cross(omega[:, None, :], zeta)
-    acc_rel = np.cross(omega_dot[:, None, :], zeta) + np.cross(omega[:, None, :], w_zeta)
+    zeta = np.einsum("nij,pj->npi", R, mech.anchors, optimize=True)
+    w_zeta = cross(omega[:, None, :], zeta)
+    acc_rel = cross(omega_dot[:, None, :], zeta) + cross(omega[:, None, :], w_zeta)
     P = np.empty_like(q)
     v_P = np.empty_like(q)
     a_P = np.empty_like(q)

@@ -19,15 +19,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation import AllocationProblem, SampleStatus, get_allocator
-from allocation.linear import nullspace_projection
+from allocation.linear import internal_force_norm
+from allocation.platform_matrix import PlatformMatrix
 from dynamics.friction import NormalLoad, friction_force, is_stateful
-from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
+from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
-_E = np.eye(3)
 
 #: Fixed-point tolerance on the friction forces, N (MODEL.md §4).
 FRICTION_TOL = 1e-9
@@ -151,35 +151,31 @@ class _Model:
         ps = platform_state(mech, traj)
         self.ps = ps
         self.js = joint_state(mech, ps)
-        n, npos = traj.n, len(mech.positioners)
+        npos = len(mech.positioners)
         g = mech.gravity_vector
         plat = mech.platform
         rho = ps.R @ plat.com
         omega, omega_dot = ps.omega, ps.omega_dot
-        a_C = ps.a_P + np.cross(omega_dot, rho) + np.cross(omega, np.cross(omega, rho))
-        I_b = ps.R @ plat.inertia @ np.swapaxes(ps.R, 1, 2)
+        a_C = ps.a_P + cross(omega_dot, rho) + cross(omega, cross(omega, rho))
+        I_b = np.einsum("nij,jk,nlk->nil", ps.R, plat.inertia, ps.R, optimize=True)
         Iw = np.einsum("nij,nj->ni", I_b, omega)
         F_req = plat.mass * (a_C - g) - mech.external_force
         M_req = (
             np.einsum("nij,nj->ni", I_b, omega_dot)
-            + np.cross(omega, Iw)
+            + cross(omega, Iw)
             - mech.external_moment
-            - np.cross(-rho, mech.external_force)
+            + cross(rho, mech.external_force)
         )
         self.w_full = np.concatenate([F_req, M_req], axis=1)
-        r = ps.S - (ps.P + rho)[:, None, :]
-        G_full = np.empty((n, 6, 3 * npos))
-        for p in range(npos):
-            G_full[:, :3, 3 * p : 3 * p + 3] = _E
-            G_full[:, 3:, 3 * p : 3 * p + 3] = np.cross(r[:, p, None, :], _E[None]).transpose(
-                0, 2, 1
-            )
-        self.G_full = G_full
+        lever = ps.S - (ps.P + rho)[:, None, :]
+        every = np.arange(3 * npos)
+        self.matrix_full = PlatformMatrix(lever, every // 3, every % 3)
         inertia = BranchInertia.of(mech)
         jp = mech.joint_positioner
         self.load = inertia.mu[None] * ps.a_S[:, jp, :] - inertia.mass[None, :, None] * g
         comp = np.array([3 * p + e for p, e in mech.components])
         self.unknown = comp
+        self.matrix = PlatformMatrix(lever, comp // 3, comp % 3)
         self.passive_joints = np.flatnonzero(~mech.active_mask)
         self.passive = 3 * jp[self.passive_joints] + mech.joint_direction[self.passive_joints]
         self.active_joints = np.flatnonzero(mech.active_mask)
@@ -208,16 +204,16 @@ class _Model:
         pj = self.passive_joints
         e = mech.joint_direction[pj]
         known[:, self.passive] = -friction[:, pj] - self.load[:, pj, e]
-        w = self.w_full - np.einsum("nrc,nc->nr", self.G_full, known)
+        w = self.w_full - self.matrix_full.matvec_soa(np.ascontiguousarray(known.T)).T
         aj = self.active_joints
         offset = self.load[:, aj, mech.joint_direction[aj]] + friction[:, aj]
         return AllocationProblem(
-            G=self.G_full[:, :, self.unknown],
+            matrix=self.matrix,
             w=w,
             compliance=self.compliance_full[:, self.unknown],
             drive_matrix=self.drive_matrix,
             drive_offset=offset,
-            G_full=self.G_full,
+            matrix_full=self.matrix_full,
             w_full=self.w_full,
             compliance_full=self.compliance_full,
             unknown=self.unknown,
@@ -326,7 +322,7 @@ def inverse_dynamics(
         )
     aj = model.active_joints
     drive = T[:, aj, jd[aj]] + friction[:, aj]
-    f_int = np.linalg.norm(nullspace_projection(problem.G, alloc.f), axis=1)
+    f_int = internal_force_norm(problem.matrix, alloc.f)
     return InverseDynamicsResult(
         t=t,
         traj=traj,

@@ -1,0 +1,164 @@
+"""The platform matrix G in sparse-column form, and batched SPD solves with the sample axis last.
+
+Every unknown component c of a spherical-joint force is along a global axis
+e_c, so its column of G (MODEL.md §4) is [e_c; r × e_c] with r = S_i − C:
+three non-zeros, 1 at row e_c and r_b, −r_a at rows 3 + a, 3 + b, where
+(e, a, b) is a cyclic permutation of (x, y, z). Working with these columns,
+one (n,)-array per scalar, avoids materialising the (n, 6, m) matrix: the
+Gram matrix G K Gᵀ and its Cholesky factor are built entry by entry over all
+samples at once. This is the hot path of the linear allocations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlatformMatrix:
+    """G (6 × m per sample) from the lever arms and the components' positioners and axes.
+
+    Attributes
+    ----------
+    lever : ndarray, shape (n, n_pos, 3)
+        r_i = S_i − C, from the platform's centre of mass to joint i, m.
+    positioner : ndarray of int, shape (m,)
+        Positioner (position in the mechanism) of each column's component.
+    axis : ndarray of int, shape (m,)
+        Global axis (0, 1, 2) of each column's component.
+    """
+
+    lever: Array
+    positioner: NDArray[np.intp]
+    axis: NDArray[np.intp]
+
+    @cached_property
+    def _entries(self) -> list[tuple[int, int, int, int]]:
+        """Per column: (row e, row 3+a, row 3+b, positioner)."""
+        return [
+            (int(e), 3 + (int(e) + 1) % 3, 3 + (int(e) + 2) % 3, int(p))
+            for p, e in zip(self.positioner, self.axis, strict=True)
+        ]
+
+    @cached_property
+    def _lever_soa(self) -> Array:
+        """Lever arms as contiguous rows, shape (n_pos, 3, n)."""
+        return np.ascontiguousarray(np.transpose(self.lever, (1, 2, 0)))
+
+    def _values(self, c: int) -> tuple[Array, Array]:
+        """The two moment-row values (r_b, −r_a) of column c, each shape (n,)."""
+        e, _, _, p = self._entries[c]
+        lev = self._lever_soa[p]
+        return lev[(e + 2) % 3], -lev[(e + 1) % 3]
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.lever.shape[0])
+
+    @property
+    def m(self) -> int:
+        """Number of columns (unknown components)."""
+        return int(self.positioner.size)
+
+    def dense(self) -> Array:
+        """G as a dense array, shape (n, 6, m)."""
+        G = np.zeros((self.n, 6, self.m))
+        for c, (e, ra, rb, _) in enumerate(self._entries):
+            va, vb = self._values(c)
+            G[:, e, c] = 1.0
+            G[:, ra, c] = va
+            G[:, rb, c] = vb
+        return G
+
+    def matvec_soa(self, f: Array) -> Array:
+        """G f with f of shape (m, n); returns shape (6, n)."""
+        out = np.zeros((6, f.shape[1]))
+        for c, (e, ra, rb, _) in enumerate(self._entries):
+            va, vb = self._values(c)
+            out[e] += f[c]
+            out[ra] += va * f[c]
+            out[rb] += vb * f[c]
+        return out
+
+    def rmatvec_soa(self, y: Array) -> Array:
+        """Gᵀ y with y of shape (6, n); returns shape (m, n)."""
+        out = np.empty((self.m, y.shape[1]))
+        for c, (e, ra, rb, _) in enumerate(self._entries):
+            va, vb = self._values(c)
+            out[c] = y[e] + va * y[ra] + vb * y[rb]
+        return out
+
+    def gram_soa(self, k: Array) -> Array:
+        """G K Gᵀ with K = diag(k), k of shape (m, n) or (m, 1); returns shape (6, 6, n)."""
+        A = np.zeros((6, 6, self.n))
+        for c, (e, ra, rb, _) in enumerate(self._entries):
+            va, vb = self._values(c)
+            kc = k[c]
+            kva, kvb = kc * va, kc * vb
+            A[e, e] += kc
+            A[e, ra] += kva
+            A[e, rb] += kvb
+            A[ra, ra] += kva * va
+            A[ra, rb] += kva * vb
+            A[rb, rb] += kvb * vb
+        # every off-diagonal pair was filled in exactly one triangle: symmetrise
+        A = A + np.swapaxes(A, 0, 1)
+        A[np.arange(6), np.arange(6)] *= 0.5
+        return A
+
+    def weighted_pinv_soa(self, w: Array, k: Array) -> Array:
+        """Minimise Σ f_c² / k_c subject to G f = w; w (6, n), k (m, n) or (m, 1); f (m, n)."""
+        y = cholesky_solve_soa(self.gram_soa(k), w)
+        return k * self.rmatvec_soa(y)
+
+
+def cholesky_solve_soa(A: Array, b: Array) -> Array:
+    """Solve A x = b for symmetric positive-definite A, batched with the sample axis last.
+
+    Parameters
+    ----------
+    A : ndarray, shape (r, r, n)
+        Symmetric positive-definite matrices (only the lower triangle is read).
+    b : ndarray, shape (r, n)
+        Right-hand sides.
+
+    Returns
+    -------
+    ndarray, shape (r, n)
+        The solutions. Non-positive pivots (a singular A) give non-finite values.
+    """
+    r = A.shape[0]
+    L: list[list[Array]] = [[np.empty(0)] * r for _ in range(r)]
+    inv = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(r):
+            s = A[j, j].copy()
+            for k in range(j):
+                s -= L[j][k] * L[j][k]
+            d = np.sqrt(s)
+            inv.append(1.0 / d)
+            for i in range(j + 1, r):
+                s = A[i, j].copy()
+                for k in range(j):
+                    s -= L[i][k] * L[j][k]
+                L[i][j] = s * inv[j]
+        z = []
+        for i in range(r):
+            s = b[i].copy()
+            for k in range(i):
+                s -= L[i][k] * z[k]
+            z.append(s * inv[i])
+        x: list[Array] = [np.empty(0)] * r
+        for i in reversed(range(r)):
+            s = z[i]
+            for k in range(i + 1, r):
+                s = s - L[k][i] * x[k]
+            x[i] = s * inv[i]
+    return np.stack(x)
