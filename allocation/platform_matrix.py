@@ -149,7 +149,7 @@ def cholesky_solve_soa(A: Array, b: Array) -> Array:
                 for k in range(j):
                     s -= L[i][k] * L[j][k]
                 L[i][j] = s * inv[j]
-        z = []
+        z: list[Array] = []
         for i in range(r):
             s = b[i].copy()
             for k in range(i):
