@@ -24,6 +24,15 @@ ALLOCATORS: dict[str, Allocator] = {
 }
 
 
+#: Method name → the option names it reads (a case passes it only those).
+OPTIONS: dict[str, tuple[str, ...]] = {
+    "mp": (),
+    "wpinv": ("weights",),
+    "dc": (),
+    "dc-full": (),
+}
+
+
 def get_allocator(name: str) -> Allocator:
     """The strategy registered as ``name``; an unknown name lists the known ones."""
     try:
@@ -36,6 +45,7 @@ def get_allocator(name: str) -> Allocator:
 
 __all__ = [
     "ALLOCATORS",
+    "OPTIONS",
     "Allocation",
     "AllocationProblem",
     "Allocator",

@@ -10,9 +10,10 @@ from collections.abc import Mapping
 from typing import Any
 
 from allocation.linear import weighted_pinv
-from allocation.problem import Allocation, AllocationProblem
+from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
 
 
 def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
     """Joint forces compatible with the elastic deformation of the rods."""
+    refuse_unknown_options(options, "dc", ())
     return Allocation.ok(weighted_pinv(problem.matrix, problem.w, 1.0 / problem.compliance))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from allocation.problem import Allocation, AllocationProblem
+from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
 
 
 def system(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
@@ -52,6 +52,7 @@ def system(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
 
 def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
     """Joint forces from the assembled compatibility system."""
+    refuse_unknown_options(options, "dc-full", ())
     A, b = system(problem)
     x = np.linalg.solve(A, b[..., None])[..., 0]
     return Allocation.ok(x[:, problem.unknown])

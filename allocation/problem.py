@@ -9,9 +9,11 @@ compliances c of §5, ``drive = D f + d0`` of §5 (`qp`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +29,20 @@ class SampleStatus(StrEnum):
     OK = "ok"
     INFEASIBLE = "infeasible"
     SOLVER_FAILED = "solver-failed"
+
+
+def refuse_unknown_options(
+    options: Mapping[str, Any], method: str, known: tuple[str, ...]
+) -> None:
+    """Raise ConfigError for an option ``method`` does not read (a typo would pass silently)."""
+    from dynamics.errors import ConfigError
+
+    for key in options:
+        if key not in known:
+            raise ConfigError(
+                f"allocation.{key}: not an option of method {method!r}; "
+                + (f"known: {', '.join(known)}" if known else "it takes none")
+            )
 
 
 @dataclass(frozen=True)

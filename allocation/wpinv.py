@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from allocation.linear import weighted_pinv
-from allocation.problem import Allocation, AllocationProblem
+from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
 from dynamics.errors import ConfigError
 
 
@@ -48,5 +48,6 @@ def weights_from_options(problem: AllocationProblem, options: Mapping[str, Any])
 
 def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
     """Joint forces of least weighted norm that hold the platform."""
+    refuse_unknown_options(options, "wpinv", ("weights",))
     W = weights_from_options(problem, options)
     return Allocation.ok(weighted_pinv(problem.matrix, problem.w, 1.0 / W))

@@ -22,7 +22,12 @@ from dynamics.trajectory import (
     trajectory_from_csv,
     trajectory_from_expressions,
 )
-from studies.config import CaseConfig, FrictionAxisConfig, MechanismConfig, TrajectoryConfig
+from studies.config import (
+    CaseConfig,
+    FrictionAxisConfig,
+    MechanismConfig,
+    TrajectoryConfig,
+)
 
 
 @dataclass(frozen=True)
@@ -217,20 +222,49 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
     get_allocator(cfg.allocation.method)
     mech = build_mechanism(cfg.mechanism)
     traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd())
-    options: dict[str, Any] = {}
-    if cfg.allocation.weights is not None:
-        options["weights"] = cfg.allocation.weights
+    limits = build_limits(cfg, mech)
     return Case(
         name=cfg.name or name,
         mechanism=mech,
         trajectory=traj,
         method=cfg.allocation.method,
-        options=options,
-        limits=build_limits(cfg, mech),
+        options=allocation_options(cfg, limits, cfg.allocation.method),
+        limits=limits,
         friction_tol=cfg.dynamics.friction_tol,
         max_iter=cfg.dynamics.max_iter,
         config=cfg,
     )
 
 
-__all__ = ["Case", "build_case", "build_limits", "build_mechanism", "build_trajectory"]
+def allocation_options(cfg: CaseConfig, limits: Limits, method: str) -> dict[str, Any]:
+    """The options of ``method``: the case's limits and the [allocation] keys it reads.
+
+    A key set in ``[allocation]`` for the configured method is passed on even
+    if the method does not read it, so that the strategy refuses it by name
+    (``allocation.<key>: not an option of ...``); when another method is
+    chosen (on the command line, in a comparison) only the keys it reads go.
+    """
+    from allocation import OPTIONS
+
+    known = OPTIONS.get(method, ())
+    given = {
+        k: v for k, v in cfg.allocation.model_dump().items() if k != "method" and v is not None
+    }
+    options: dict[str, Any] = {
+        "drive_bounds": limits.drive,
+        "internal_force": limits.internal_force,
+        **given,
+    }
+    if method != cfg.allocation.method:
+        return {k: v for k, v in options.items() if k in known}
+    return {k: v for k, v in options.items() if k in known or k in given}
+
+
+__all__ = [
+    "Case",
+    "allocation_options",
+    "build_case",
+    "build_limits",
+    "build_mechanism",
+    "build_trajectory",
+]

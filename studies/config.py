@@ -163,6 +163,11 @@ class AllocationConfig(_Model):
 
     method: str = "dc"
     weights: dict[str, float] | None = None
+    f_ref: Literal["dc", "mp"] | None = None
+    solver: str | None = None
+    layout: Literal["block", "sample"] | None = None
+    rule: Literal["nearest", "center", "minmax"] | None = None
+    scale: dict[str, float] | None = None
 
 
 class LimitsConfig(_Model):
@@ -202,6 +207,11 @@ class PlanConfig(_Model):
     end_velocity: float = Field(default=0.0, ge=0)
     friction_iterations: int = Field(default=10, ge=1)
     recheck_density: int = Field(default=10, ge=10)
+    friction_rtol: float = Field(default=1e-3, gt=0)
+    violation_tol: float = Field(default=5e-3, ge=0)
+    backoff: int = Field(default=3, ge=0)
+    polygon_sides: int = Field(default=16, ge=3)
+    recheck_allocation: str | None = None
     nodes: int = Field(default=100, ge=3)
     objective: Literal["time", "time+effort", "time+energy", "effort"] = "time"
     weights: dict[str, float] = Field(default_factory=dict)

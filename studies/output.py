@@ -38,6 +38,11 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
     return names, np.column_stack(cols)
 
 
+def status_column(result: InverseDynamicsResult) -> list[str]:
+    """The ``status`` column: the allocation's per-sample outcome (``ok``, ``infeasible``, ...)."""
+    return [str(s) for s in result.status]
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -52,10 +57,14 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def write_forces_csv(path: Path, result: InverseDynamicsResult) -> None:
-    """Write ``forces.csv``: one row per sample, floats at full (round-trip) precision."""
+    """Write ``forces.csv``: one row per sample at full (round-trip) precision, then status."""
     names, values = forces_columns(result)
-    lines = [",".join(names)]
-    lines += [",".join(repr(float(v)) for v in row) for row in values]
+    status = status_column(result)
+    lines = [",".join([*names, "status"])]
+    lines += [
+        ",".join([*(repr(float(v)) for v in row), s])
+        for row, s in zip(values, status, strict=True)
+    ]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 

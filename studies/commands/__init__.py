@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from studies.commands import inverse_dynamics
+from studies.commands import compare, inverse_dynamics, plan, study
 
 #: Command modules, in the order ``--help`` lists them.
-COMMANDS = [inverse_dynamics]
+COMMANDS = [inverse_dynamics, compare, study, plan]

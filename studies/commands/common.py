@@ -4,8 +4,12 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from studies.case import Case
+
+if TYPE_CHECKING:
+    from dynamics.newton_euler import InverseDynamicsResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
 
@@ -28,3 +32,25 @@ def load_case_arg(case: str | None) -> Case:
 
     path = Path(case) if case else builtin_case_path()
     return build_case(load_case(path), base_dir=path.parent, name=path.stem)
+
+
+def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
+    """Print the allocation's note on non-OK samples; exit 3 if there are any, else 0."""
+    import sys
+
+    import numpy as np
+
+    from allocation import SampleStatus
+
+    bad = np.flatnonzero(result.status != SampleStatus.OK)
+    if bad.size == 0:
+        return EXIT_OK
+    k = int(bad[0])
+    head = f"{label}: " if label else ""
+    print(
+        f"infeasible: {head}{bad.size} of {result.n} samples not allocated within the limits "
+        f"(first: sample {k}, t = {result.t[k]:.6g} s, {result.status[k]}); "
+        f"{result.message or 'no allocation meets the bounds there'}",
+        file=sys.stderr,
+    )
+    return EXIT_INFEASIBLE

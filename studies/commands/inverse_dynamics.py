@@ -8,12 +8,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from studies.commands.common import EXIT_OK, load_case_arg
+from studies.commands.common import infeasible_exit, load_case_arg
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the inverse dynamics of one case and write its outputs."""
     from allocation import get_allocator
+    from studies.case import allocation_options
     from studies.output import write_forces_csv, write_json
     from studies.plots import plot_drives
     from studies.run import run_inverse_dynamics
@@ -22,7 +23,11 @@ def run(args: argparse.Namespace) -> int:
     case = load_case_arg(args.case)
     if args.method:
         get_allocator(args.method)
-        case = replace(case, method=args.method)
+        case = replace(
+            case,
+            method=args.method,
+            options=allocation_options(case.config, case.limits, args.method),
+        )
     out = Path(args.out)
     start = time.perf_counter()
     result = run_inverse_dynamics(case)
@@ -45,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             f"samples (first at t = {summary['friction_not_converged_times'][0]:.6g} s)",
             file=sys.stderr,
         )
-    return EXIT_OK
+    return infeasible_exit(result)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -37,7 +37,7 @@ EXPECTED_COLUMNS = (
     + " F1x F1y F1z F2x F2y F2z F3x F3y F3z F4x F4y F4z"
     + " drive_1z drive_2x drive_2z drive_3z drive_4z "
     + " ".join(f"fric_{j}" for j in "1z 2x 2z 3x 3y 3z 4x 4y 4z".split())
-    + " f_int residual"
+    + " f_int residual status"
 ).split()
 
 
@@ -49,9 +49,10 @@ def test_inverse_dynamics_writes_outputs(tmp_path, capsys):
         rows = list(csv.reader(fh))
     assert rows[0] == EXPECTED_COLUMNS
     assert len(rows) == 1 + 21
-    values = np.array(rows[1:], dtype=float)
+    assert {row[-1] for row in rows[1:]} == {"ok"}
+    values = np.array([row[:-1] for row in rows[1:]], dtype=float)
     # equilibrium residual at round-off, and the vertical drives carry the machine
-    assert values[:, -1].max() < 1e-9
+    assert values[:, EXPECTED_COLUMNS.index("residual")].max() < 1e-9
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["samples"] == 21
     assert set(summary["peak_drive"]) == {"1z", "2x", "2z", "3z", "4z"}

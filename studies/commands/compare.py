@@ -1,0 +1,112 @@
+"""``posture-align compare``: allocation strategies side by side on one case."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
+
+DEFAULT_METHODS = "dc,mp,qp,minmax,polygon"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every method, write the table and the plots, print the table."""
+    import sys
+
+    from studies.compare import format_comparison, metrics, parse_methods, run_methods
+    from studies.output import atomic_write_text, write_forces_csv
+
+    case = load_case_arg(args.case)
+    methods = parse_methods(args.methods)
+    if args.at is not None and not case.trajectory.t[0] <= args.at <= case.trajectory.t[-1]:
+        from dynamics.errors import ConfigError
+
+        raise ConfigError(
+            f"--at: t = {args.at:g} s is outside the trajectory "
+            f"[{case.trajectory.t[0]:g}, {case.trajectory.t[-1]:g}] s"
+        )
+    runs = run_methods(case, methods)
+    rows = [metrics(r, case) for r in runs]
+    out = Path(args.out)
+    cols = list(rows[0])
+    text = (
+        ",".join(cols)
+        + "\n"
+        + "".join(
+            ",".join(str(row[c]) if isinstance(row[c], str) else repr(row[c]) for c in cols) + "\n"
+            for row in rows
+        )
+    )
+    atomic_write_text(out / "comparison.csv", text)
+    for r in runs:
+        write_forces_csv(out / f"forces_{r.label.replace(':', '-')}.csv", r.result)
+    print(f"case {case.name}: {case.trajectory.n} samples, methods {args.methods}")
+    print(format_comparison(rows))
+    written = [out / "comparison.csv"]
+    if not args.no_plots:
+        from studies.plots_compare import plot_drives_overlay, plot_internal_force, plot_polygon
+
+        plot_drives_overlay(out / "drives.png", runs, case.limits.drive)
+        plot_internal_force(out / "internal_force.png", runs, case.limits.internal_force)
+        written += [out / "drives.png", out / "internal_force.png"]
+        at = args.at if args.at is not None else _busiest_time(runs)
+        t_drawn = plot_polygon(
+            out / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
+        )
+        written.append(out / "polygon.png")
+        print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
+    print("wrote " + ", ".join(str(p) for p in written) + f" and forces_<method>.csv in {out}")
+    bad = [row for row in rows if row["infeasible_samples"]]
+    for row in bad:
+        print(
+            f"infeasible: {row['method']}: {row['infeasible_samples']} samples could not be "
+            "allocated within the limits (status column of its forces CSV)",
+            file=sys.stderr,
+        )
+    return EXIT_INFEASIBLE if bad else EXIT_OK
+
+
+def _busiest_time(runs: list[Any]) -> float:
+    """The time of the largest drive magnitude over all methods (default for --at)."""
+    import numpy as np
+
+    best = max(runs, key=lambda r: float(np.abs(r.result.drive).max()))
+    k = int(np.argmax(np.abs(best.result.drive).max(axis=1)))
+    return float(best.result.t[k])
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the command to the ``posture-align`` parser."""
+    p = sub.add_parser(
+        "compare",
+        help="allocation strategies side by side on one case",
+        description="Run the case's inverse dynamics once per allocation method and compare "
+        "them: peak and RMS |drive| per actuator, peak internal force, peak rod lateral "
+        "force, max residual, max bound violation, infeasible samples, time per sample. "
+        "Writes DIR/comparison.csv, DIR/forces_<method>.csv, and the plots DIR/drives.png, "
+        "DIR/internal_force.png and DIR/polygon.png (the feasible set of the redundancy "
+        "parameters at one sample, with each method's choice). Exit 3 if any method "
+        "leaves samples infeasible.",
+    )
+    p.add_argument(
+        "case", nargs="?", metavar="CASE", help="case file; default: the built-in paper case"
+    )
+    p.add_argument(
+        "--methods",
+        default=DEFAULT_METHODS,
+        metavar="LIST",
+        help=f"comma-separated methods, polygon:RULE for a polygon rule "
+        f"(default: {DEFAULT_METHODS})",
+    )
+    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
+    p.add_argument(
+        "--at",
+        type=float,
+        default=None,
+        metavar="T",
+        help="time (s) of the polygon plot; default: where the largest drive occurs",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.set_defaults(func=run)
