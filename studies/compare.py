@@ -1,0 +1,130 @@
+"""Allocation strategies side by side on one case: the figures users compare them by."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from allocation import SampleStatus, get_allocator
+from dynamics.errors import ConfigError
+from dynamics.newton_euler import InverseDynamicsResult
+from studies.case import Case, allocation_options
+from studies.run import run_inverse_dynamics
+
+
+@dataclass(frozen=True)
+class MethodRun:
+    """One strategy's result on the case.
+
+    Attributes
+    ----------
+    label : str
+        As given on the command line, e.g. ``"polygon:center"``.
+    result : InverseDynamicsResult
+        The computed case.
+    seconds : float
+        Wall time of the whole inverse dynamics with this strategy, s.
+    """
+
+    label: str
+    result: InverseDynamicsResult
+    seconds: float
+
+
+def parse_methods(text: str) -> list[tuple[str, str, dict[str, Any]]]:
+    """``"dc,qp,polygon:center"`` → [(label, method, extra options)], validated.
+
+    A ``:rule`` suffix selects the rule of ``polygon``.
+    """
+    out = []
+    for raw in (m.strip() for m in text.split(",")):
+        if not raw:
+            continue
+        method, _, rule = raw.partition(":")
+        get_allocator(method)
+        extra: dict[str, Any] = {}
+        if rule:
+            if method != "polygon":
+                raise ConfigError(f"--methods: {raw!r}: only polygon takes a ':rule' suffix")
+            extra["rule"] = rule
+        out.append((raw, method, extra))
+    if not out:
+        raise ConfigError(f"--methods: {text!r} names no method")
+    labels = [label for label, _, _ in out]
+    dup = {x for x in labels if labels.count(x) > 1}
+    if dup:
+        raise ConfigError(f"--methods: {', '.join(sorted(dup))} given twice")
+    return out
+
+
+def run_methods(case: Case, methods: list[tuple[str, str, dict[str, Any]]]) -> list[MethodRun]:
+    """Run the case once per strategy (stroke check included)."""
+    runs = []
+    for label, method, extra in methods:
+        options = {**allocation_options(case.config, case.limits, method), **extra}
+        c = replace(case, method=method, options=options)
+        start = time.perf_counter()
+        result = run_inverse_dynamics(c)
+        runs.append(MethodRun(label, result, time.perf_counter() - start))
+    return runs
+
+
+def bound_violation(result: InverseDynamicsResult, case: Case) -> tuple[float, float]:
+    """Largest excess of any drive over its bounds and of ‖f_int‖ over its bound, N (≥ 0)."""
+    lo, hi = case.limits.drive[:, 0], case.limits.drive[:, 1]
+    drive = np.max(np.maximum(result.drive - hi, lo - result.drive), initial=0.0)
+    internal = np.max(result.internal_force - case.limits.internal_force, initial=0.0)
+    return float(max(drive, 0.0)), float(max(internal, 0.0))
+
+
+def metrics(run: MethodRun, case: Case) -> dict[str, Any]:
+    """One row of the comparison table."""
+    r = run.result
+    names = r.problem.actuator_names
+    drive = np.abs(r.drive)
+    v_drive, v_int = bound_violation(r, case)
+    row: dict[str, Any] = {"method": run.label}
+    for k, name in enumerate(names):
+        row[f"peak_drive_{name}"] = float(drive[:, k].max())
+    for k, name in enumerate(names):
+        row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
+    row.update(
+        peak_f_int=float(r.internal_force.max()),
+        peak_lateral_force=float(r.lateral_force.max()),
+        max_residual=float(r.residual.max()),
+        max_drive_violation=v_drive,
+        max_f_int_violation=v_int,
+        infeasible_samples=int(np.sum(r.status != SampleStatus.OK)),
+        friction_not_converged=int(np.sum(~r.converged)),
+        seconds=run.seconds,
+        seconds_per_sample=run.seconds / r.n,
+    )
+    return row
+
+
+def format_comparison(rows: list[dict[str, Any]]) -> str:
+    """The comparison as a terminal table: one row per method."""
+    if not rows:
+        return ""
+    acts = [k.removeprefix("peak_drive_") for k in rows[0] if k.startswith("peak_drive_")]
+    head = (
+        f"{'method':<16}"
+        + "".join(f"{'peak ' + a:>11}" for a in acts)
+        + f"{'peak f_int':>12}{'lateral':>10}{'residual':>10}{'violation':>11}"
+        f"{'infeas.':>8}{'µs/sample':>11}"
+    )
+    lines = [head, "-" * len(head)]
+    for row in rows:
+        viol = max(row["max_drive_violation"], row["max_f_int_violation"])
+        lines.append(
+            f"{row['method']:<16}"
+            + "".join(f"{row['peak_drive_' + a]:>11.2f}" for a in acts)
+            + f"{row['peak_f_int']:>12.3f}{row['peak_lateral_force']:>10.2f}"
+            f"{row['max_residual']:>10.1e}{viol:>11.3g}{row['infeasible_samples']:>8d}"
+            f"{1e6 * row['seconds_per_sample']:>11.2f}"
+        )
+    lines.append("forces N; violation = largest excess over a drive or internal-force bound, N")
+    return "\n".join(lines)
