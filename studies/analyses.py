@@ -1,0 +1,176 @@
+"""What a study computes on one case: runs its analyses and records rows and time series.
+
+:func:`run_case` is the unit of work a worker process (local or Dask) executes;
+it writes the case's files itself, so that the results of a finished case
+survive whatever happens to the process that scheduled it.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynamics.errors import InfeasibleError, PostureAlignError
+from studies.store import StudyStore
+
+#: Methods of a ``compare`` analysis that names none.
+COMPARE_METHODS = ("dc", "mp", "qp", "minmax", "polygon")
+#: The metric columns every inverse-dynamics row carries.
+DRIVE_METRICS = ("peak_drive", "rms_drive")
+
+
+def analysis_labels(analyses: list[dict[str, Any]]) -> list[str]:
+    """A unique label per analysis: its ``label``, else its kind (numbered if repeated)."""
+    base = [
+        a.get("label") or a["kind"] + (f"-{a['method']}" if a.get("method") else "")
+        for a in analyses
+    ]
+    return [b if base.count(b) == 1 else f"{b}-{i}" for i, b in enumerate(base)]
+
+
+def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
+    """Run every analysis of one case and write its files; returns its summary rows.
+
+    Parameters
+    ----------
+    payload : dict
+        ``root`` (study directory), ``case_id``, ``values`` (swept path →
+        value), ``data`` (the case mapping), ``base_dir``, ``analyses`` (list of
+        dicts).
+
+    Returns
+    -------
+    list of dict
+        One row per analysis × method, with ``status`` ``ok``, ``infeasible``
+        or ``failed`` and the ``error`` message when not ok.
+    """
+    from studies.case import build_case
+    from studies.config import validate_case
+
+    store = StudyStore(Path(payload["root"]))
+    case_id, values = payload["case_id"], payload["values"]
+    rows: list[dict[str, Any]] = []
+    labels = analysis_labels(payload["analyses"])
+    try:
+        case = build_case(
+            validate_case(payload["data"], case_id), Path(payload["base_dir"]), name=case_id
+        )
+    except PostureAlignError as exc:
+        rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]
+        store.write_rows(case_id, rows)
+        return rows
+    for label, analysis in zip(labels, payload["analyses"], strict=True):
+        rows += _run_analysis(store, case, case_id, label, analysis, values)
+    store.write_rows(case_id, rows)
+    return rows
+
+
+def _row(
+    case_id: str,
+    label: str,
+    method: str,
+    values: dict[str, Any],
+    metrics: dict[str, Any],
+    seconds: float,
+    status: str,
+    error: str,
+) -> dict[str, Any]:
+    return {
+        "case": case_id,
+        "analysis": label,
+        "method": method,
+        **values,
+        **metrics,
+        "seconds": seconds,
+        "status": status,
+        "error": error,
+    }
+
+
+def _methods(analysis: dict[str, Any], case: Any) -> list[str]:
+    if analysis.get("allocations"):
+        return list(analysis["allocations"])
+    if analysis["kind"] == "compare":
+        return list(COMPARE_METHODS)
+    return [case.method]
+
+
+def _run_analysis(
+    store: StudyStore,
+    case: Any,
+    case_id: str,
+    label: str,
+    analysis: dict[str, Any],
+    values: dict[str, Any],
+) -> list[dict[str, Any]]:
+    rows = []
+    for method in _methods(analysis, case):
+        start = time.perf_counter()
+        try:
+            if analysis["kind"] == "plan":
+                metrics, status = _plan(store, case, case_id, label, analysis, method)
+            else:
+                metrics, status = _inverse_dynamics(store, case, case_id, label, method)
+            error = "" if status == "ok" else metrics.pop("message", "")
+        except InfeasibleError as exc:
+            metrics, status, error = {}, "infeasible", str(exc)
+        except PostureAlignError as exc:
+            metrics, status, error = {}, "failed", str(exc)
+        except Exception as exc:  # noqa: BLE001 - a study records a case's bug and goes on
+            metrics, status = {}, "failed"
+            error = f"{type(exc).__name__}: {exc} ({traceback.format_exc(limit=-1).strip()})"
+        rows.append(
+            _row(
+                case_id, label, method, values, metrics, time.perf_counter() - start, status, error
+            )
+        )
+    return rows
+
+
+def _inverse_dynamics(
+    store: StudyStore, case: Any, case_id: str, label: str, method: str
+) -> tuple[dict[str, Any], str]:
+    from dataclasses import replace
+
+    from allocation import SampleStatus
+    from studies.case import allocation_options
+    from studies.compare import MethodRun, metrics
+    from studies.output import forces_columns
+    from studies.run import run_inverse_dynamics
+
+    name, _, rule = method.partition(":")
+    options = allocation_options(case.config, case.limits, name)
+    if rule:
+        options["rule"] = rule
+    c = replace(case, method=name, options=options)
+    start = time.perf_counter()
+    result = run_inverse_dynamics(c)
+    seconds = time.perf_counter() - start
+    row = metrics(MethodRun(method, result, seconds), c)
+    row.pop("method")
+    row["duration"] = None
+    names, cols = forces_columns(result)
+    series: dict[str, Any] = {n: cols[:, k] for k, n in enumerate(names)}
+    series["status"] = [str(s) for s in result.status]
+    store.write_series(case_id, f"{label}-{method.replace(':', '-')}", series)
+    bad = int(np.sum(result.status != SampleStatus.OK))
+    if bad:
+        row["message"] = (
+            f"{bad} samples infeasible; first at t = "
+            f"{result.t[np.flatnonzero(result.status != SampleStatus.OK)[0]]:.6g} s: "
+            f"{result.message}"
+        )
+        return row, "infeasible"
+    return row, "ok"
+
+
+def _plan(
+    store: StudyStore, case: Any, case_id: str, label: str, analysis: dict[str, Any], method: str
+) -> tuple[dict[str, Any], str]:
+    from studies.plan_study import plan_metrics
+
+    return plan_metrics(store, case, case_id, label, analysis["method"], method)

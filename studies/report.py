@@ -1,0 +1,198 @@
+"""The study report: ``report.html``, self-contained (plots embedded as PNG data)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import platform
+from collections import defaultdict
+from importlib import metadata
+from typing import Any
+
+from studies.plots import _pyplot
+
+#: Metrics where lower is better, shown in the plots and the best-strategy table.
+PLOTTED = (
+    "peak_drive_1z",
+    "peak_drive_2x",
+    "peak_drive_2z",
+    "peak_drive_3z",
+    "peak_drive_4z",
+    "peak_f_int",
+    "duration",
+    "seconds",
+)
+PACKAGES = (
+    "posture-align",
+    "numpy",
+    "scipy",
+    "pydantic",
+    "qpsolvers",
+    "osqp",
+    "toppra",
+    "casadi",
+    "dask",
+    "distributed",
+    "pyarrow",
+    "matplotlib",
+)
+
+
+def _png(fig: Any) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or v is None:
+        return None
+    if isinstance(v, int | float):
+        return float(v)
+    return None
+
+
+def metric_plots(rows: list[dict[str, Any]], paths: list[str]) -> list[tuple[str, str]]:
+    """(title, base64 PNG) per swept path: metrics against the value, a line per strategy."""
+    plt = _pyplot()
+    out = []
+    ok = [r for r in rows if r.get("status") == "ok"]
+    metrics = [m for m in PLOTTED if any(_number(r.get(m)) is not None for r in ok)]
+    for path in paths:
+        if not metrics or not all(_number(r.get(path)) is not None for r in ok):
+            continue
+        others = [p for p in paths if p != path]
+        cols = min(3, len(metrics))
+        nrow = -(-len(metrics) // cols)
+        fig, axes = plt.subplots(nrow, cols, figsize=(4.2 * cols, 3.2 * nrow), squeeze=False)
+        for ax, metric in zip(axes.flat, metrics, strict=False):
+            lines: dict[str, list[tuple[float, float]]] = defaultdict(list)
+            for r in ok:
+                y = _number(r.get(metric))
+                if y is None:
+                    continue
+                key = f"{r['analysis']}:{r['method']}" + "".join(
+                    f", {p.split('.')[-1]}={r[p]:g}" for p in others
+                )
+                lines[key].append((float(r[path]), y))
+            for key, pts in sorted(lines.items()):
+                pts.sort()
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, lw=1.2, label=key)
+            ax.set_xlabel(path)
+            ax.set_ylabel(metric)
+            ax.grid(True, alpha=0.3)
+        for ax in list(axes.flat)[len(metrics) :]:
+            ax.set_visible(False)
+        axes.flat[0].legend(fontsize=7)
+        fig.tight_layout()
+        out.append((f"metrics against {path}", _png(fig)))
+        plt.close(fig)
+    return out
+
+
+def best_strategies(rows: list[dict[str, Any]]) -> list[tuple[str, str, float, int, int]]:
+    """Per metric: (metric, best strategy by mean over cases, its mean, cases it wins, cases)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    out = []
+    for metric in PLOTTED:
+        by_strategy: dict[str, list[float]] = defaultdict(list)
+        by_case: dict[str, list[tuple[float, str]]] = defaultdict(list)
+        for r in ok:
+            y = _number(r.get(metric))
+            if y is None:
+                continue
+            s = f"{r['analysis']}:{r['method']}"
+            by_strategy[s].append(y)
+            by_case[r["case"]].append((y, s))
+        if len(by_strategy) < 1:
+            continue
+        means = {s: sum(v) / len(v) for s, v in by_strategy.items()}
+        best = min(means, key=lambda s: means[s])
+        wins = sum(1 for vals in by_case.values() if min(vals)[1] == best)
+        out.append((metric, best, means[best], wins, len(by_case)))
+    return out
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of the packages that shape the results."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _table(header: list[str], rows: list[list[Any]]) -> str:
+    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(_fmt(c))}</td>" for c in r) + "</tr>" for r in rows
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return "" if v is None else str(v)
+
+
+def render(
+    name: str,
+    rows: list[dict[str, Any]],
+    columns: list[str],
+    paths: list[str],
+    source: dict[str, Any],
+    seconds: float,
+    extra_html: str = "",
+) -> str:
+    """The whole report as one HTML string."""
+    plots = metric_plots(rows, paths)
+    best = best_strategies(rows)
+    failed = [r for r in rows if r.get("status") != "ok"]
+    parts = [
+        f"<h1>Study {html.escape(name)}</h1>",
+        f"<p>{len({r['case'] for r in rows})} cases, {len(rows)} rows, "
+        f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
+        extra_html,
+        "<h2>Best strategy per metric</h2>",
+        "<p>Lower is better; the mean over the cases where the strategy ran without error.</p>",
+        _table(
+            ["metric", "best strategy", "mean", "cases it is best in", "cases"],
+            [list(b) for b in best],
+        ),
+    ]
+    for title, png in plots:
+        parts += [
+            f"<h2>{html.escape(title)}</h2>",
+            f'<img alt="{html.escape(title)}" src="data:image/png;base64,{png}">',
+        ]
+    if failed:
+        parts += [
+            "<h2>Rows not ok</h2>",
+            _table(
+                ["case", "analysis", "method", "status", "error"],
+                [[r["case"], r["analysis"], r["method"], r["status"], r["error"]] for r in failed],
+            ),
+        ]
+    parts += [
+        "<h2>Summary</h2>",
+        _table(columns, [[r.get(c) for c in columns] for r in rows]),
+        "<h2>Study configuration</h2>",
+        f"<pre>{html.escape(json.dumps(source, indent=2, default=str))}</pre>",
+        "<h2>Versions</h2>",
+        _table(["package", "version"], [[k, v] for k, v in versions().items()]),
+    ]
+    style = (
+        "body{font-family:sans-serif;margin:2em;max-width:1400px}"
+        "table{border-collapse:collapse;font-size:12px}"
+        "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+        "img{max-width:100%}pre{background:#f6f6f6;padding:1em}"
+    )
+    return (
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(name)}"
+        f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>\n"
+    )

@@ -1,0 +1,245 @@
+import csv
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from dynamics.errors import ConfigError
+from studies.cli import main
+from studies.sweep import expand, load_study
+
+ROOT = Path(__file__).resolve().parents[2]
+#: Columns that measure time: they differ between any two runs.
+TIMING = {"seconds", "seconds_per_sample"}
+
+STUDY = """
+[study]
+name = "t"
+[base.trajectory]
+kind = "paper"
+time = {{ start = 0.0, stop = {stop}, step = 0.05 }}
+[base.mechanism.friction]
+model = "none"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["dc", "mp"]
+[sweep]
+mode = "{mode}"
+"mechanism.platform.mass" = [400.0, 561.0, 800.0]
+"mechanism.rods.3.A" = {areas}
+"""
+
+
+def write_study(tmp_path, mode="grid", areas="[5.5e-3, 2.75e-3]", stop=2.0, extra=""):
+    path = tmp_path / "study.toml"
+    path.write_text(STUDY.format(mode=mode, areas=areas, stop=stop) + textwrap.dedent(extra))
+    return path
+
+
+def summary(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [{k: v for k, v in row.items() if k not in TIMING} for row in rows]
+
+
+def test_grid_and_zip_expansion():
+    grid = expand("grid", {"a": [1, 2, 3], "b": ["x", "y"]})
+    assert len(grid) == 6 and grid[0] == {"a": 1, "b": "x"} and grid[-1] == {"a": 3, "b": "y"}
+    zipped = expand("zip", {"a": [1, 2], "b": ["x", "y"]})
+    assert zipped == [{"a": 1, "b": "x"}, {"a": 2, "b": "y"}]
+    with pytest.raises(ConfigError, match="equal length"):
+        expand("zip", {"a": [1, 2], "b": ["x"]})
+    assert expand("grid", {}) == [{}]
+
+
+def test_study_cases_carry_the_swept_values(tmp_path):
+    study = load_study(write_study(tmp_path))
+    assert len(study.cases) == 6
+    assert study.paths == ["mechanism.platform.mass", "mechanism.rods.3.A"]
+    c = study.cases[1]
+    assert c.values == {"mechanism.platform.mass": 400.0, "mechanism.rods.3.A": 2.75e-3}
+    assert c.data["mechanism"]["rods"]["3"]["A"] == 2.75e-3
+    assert (
+        len(load_study(write_study(tmp_path, mode="zip", areas="[1e-3, 2e-3, 3e-3]")).cases) == 3
+    )
+
+
+def test_run_writes_summary_and_physics_holds(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert (
+        main(
+            [
+                "study",
+                str(write_study(tmp_path)),
+                "--out",
+                str(out),
+                "--workers",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    rows = summary(out / "summary.csv")
+    assert len(rows) == 12
+    assert list(rows[0])[:5] == [
+        "case",
+        "analysis",
+        "method",
+        "mechanism.platform.mass",
+        "mechanism.rods.3.A",
+    ]
+    assert {r["status"] for r in rows} == {"ok"}
+    # heavier platform: every vertical peak grows, for both allocations
+    for method in ("dc", "mp"):
+        peaks = [
+            float(r["peak_drive_1z"])
+            for r in rows
+            if r["method"] == method and r["mechanism.rods.3.A"] == "0.0055"
+        ]
+        assert peaks == sorted(peaks) and peaks[0] < peaks[-1]
+    # mp has no internal force; dc with a softer rod 3 does
+    assert all(float(r["peak_f_int"]) < 1e-8 for r in rows if r["method"] == "mp")
+    assert all(
+        float(r["peak_f_int"]) > 100
+        for r in rows
+        if r["method"] == "dc" and r["mechanism.rods.3.A"] == "0.00275"
+    )
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and "Best strategy per metric" in html
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "cases" / "case-0000" / "inverse-dynamics-dc.parquet")
+    assert table.num_rows == 41 and "drive_3z" in table.column_names
+
+
+def test_bad_dotted_path_exits_2_before_running(tmp_path, capsys):
+    path = write_study(tmp_path, extra='"mechanism.platform.mas" = [1.0]\n')
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "mechanism.platform.mas" in err and "did you mean" in err
+    assert not out.exists()
+
+
+def test_bad_value_exits_2_naming_the_path(tmp_path, capsys):
+    path = write_study(tmp_path, areas='[5.5e-3, "thick"]')
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "mechanism.rods.3.A" in err and "thick" in err
+
+
+def test_failing_case_is_recorded_and_others_finish(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        textwrap.dedent("""
+        [base.trajectory]
+        kind = "expression"
+        time = { start = 0.0, stop = 2.0, step = 0.1 }
+        alpha = "0"
+        beta = "0"
+        [[analyses]]
+        kind = "inverse-dynamics"
+        allocations = ["dc"]
+        [sweep]
+        "trajectory.z" = ["1.24 + 0.05*sin(t)", "1.24 + 0.5*sin(t)", "1.24 - 0.05*sin(t)"]
+        """)
+    )
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--workers", "2", "--no-progress"]) == 1
+    rows = summary(out / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert "leaves its stroke" in rows[1]["error"]
+
+
+def _run_cli(args, **kw):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "studies.cli", *args], env=env, **kw)
+
+
+def test_resume_after_kill_gives_identical_summary(tmp_path):
+    path = write_study(tmp_path, stop=20.0)
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    assert (
+        _run_cli(["study", str(path), "--out", str(ref), "--workers", "1", "--no-progress"]).wait(
+            timeout=300
+        )
+        == 0
+    )
+    proc = _run_cli(
+        ["study", str(path), "--out", str(out), "--workers", "1", "--no-progress"],
+        start_new_session=True,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(out.glob("cases/*/result.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the scheduler and its worker, mid-study
+    proc.wait()
+    done = len(list(out.glob("cases/*/result.json")))
+    assert 1 <= done < 6, "the kill should land mid-study"
+    assert not (out / "summary.csv").exists()
+    assert (
+        _run_cli(["study", str(path), "--out", str(out), "--workers", "1", "--no-progress"]).wait(
+            timeout=300
+        )
+        == 0
+    )
+    assert summary(out / "summary.csv") == summary(ref / "summary.csv")
+
+
+def test_dask_local_cluster_matches_local_processes(tmp_path, capsys):
+    pytest.importorskip("dask.distributed")
+    path = write_study(tmp_path, areas="[5.5e-3]")
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["study", str(path), "--out", str(a), "--workers", "2", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "study",
+                str(path),
+                "--out",
+                str(b),
+                "--workers",
+                "2",
+                "--scheduler",
+                "local",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert summary(a / "summary.csv") == summary(b / "summary.csv")
+
+
+def test_other_study_in_the_same_directory_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert (
+        main(
+            [
+                "study",
+                str(write_study(tmp_path, areas="[5.5e-3]")),
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "study",
+                str(write_study(tmp_path, areas="[2.0e-3]")),
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
+    assert "different study" in capsys.readouterr().err
