@@ -1,0 +1,167 @@
+"""Plan time of TOPPRA on the paper's path geometry, against kinematic-only TOPPRA.
+
+Run:  python benchmarks/plan_toppra.py [--grid 500] [--repeat 5]
+
+The path is the paper's Eq. 69 traced over t ∈ [0, 20] as a geometric path,
+z = 1.240 + 0.060 sin(20 s), α = 20 s / 300, β = 20 s / 600, s ∈ [0, 1], on a
+grid of ``--grid`` points. BLAS is pinned to one thread before numpy loads;
+each figure is the best of ``--repeat`` runs, all measured in this one run:
+
+- kinematic only, this planner: the joint velocity and acceleration limits of
+  all 9 joints (J and h from the project's kinematics) and toppra;
+- kinematic only, stock toppra: ``JointVelocityConstraint`` and
+  ``JointAccelerationConstraint`` on a cubic spline through the 9 joint
+  displacements at the grid points;
+- with dynamics (friction off, one toppra pass), for ``dc`` and ``free``: the
+  Newton–Euler path coefficients, the velocity, acceleration, drive and
+  internal-force rows, and toppra — the figure compared with the goal of at
+  most 3 × the kinematic-only time;
+- the same rows from toppra's ``SecondOrderConstraint`` with a per-point
+  inverse-dynamics callback (the alternative to the batched custom constraint);
+- the whole ``plan()`` with the preset's friction: friction iteration, dense
+  re-check on the full model at 10 × the grid, feasible sets.
+"""
+
+from __future__ import annotations
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[var] = "1"
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+import numpy as np  # noqa: E402
+import toppra  # noqa: E402
+import toppra.algorithm  # noqa: E402
+import toppra.constraint  # noqa: E402
+
+from dynamics.kinematics import joint_state, platform_state  # noqa: E402
+from dynamics.limits import Limits  # noqa: E402
+from dynamics.mechanism import without_friction  # noqa: E402
+from dynamics.newton_euler import inverse_dynamics  # noqa: E402
+from dynamics.presets import wang2023  # noqa: E402
+from dynamics.trajectory import Trajectory  # noqa: E402
+from planner import PlanProblem, get_planner  # noqa: E402
+from planner.coefficients import path_coefficients  # noqa: E402
+from planner.constraints import GridLimits, acceleration_rows, velocity_bound  # noqa: E402
+from planner.path import path_from_expressions  # noqa: E402
+from planner.stage import Stage, build_rows  # noqa: E402
+from planner.toppra_ import _UnitPath, solve  # noqa: E402
+
+PAPER_PATH = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
+
+
+def best_of(repeat: int, fn):
+    times, out = [], None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - start)
+    return min(times), out
+
+
+def kinematic_only(mech, lim, path, s):
+    """This planner with the joint velocity and acceleration limits only."""
+    p = path.evaluate(s)
+    zero = np.zeros_like(p.q)
+    rate = joint_state(mech, platform_state(mech, Trajectory.from_arrays(s, p.q, p.dq, zero)))
+    curve = joint_state(mech, platform_state(mech, Trajectory.from_arrays(s, p.q, p.dq, p.ddq)))
+    coef = SimpleNamespace(J=rate.v, h=curve.a, joint_names=mech.joint_names)
+    glim = GridLimits.of(lim, s.size)
+    xmax, vjoint = velocity_bound(coef, glim)
+    stage = solve(Stage(acceleration_rows(coef, glim), xmax, vjoint), path, s, 0.0, 0.0)
+    return stage
+
+
+def stock_toppra(mech, lim, path, s):
+    """toppra's own joint constraints on a cubic spline of the 9 joint displacements."""
+    p = path.evaluate(s)
+    zero = np.zeros_like(p.q)
+    d = joint_state(mech, platform_state(mech, Trajectory.from_arrays(s, p.q, zero, zero))).d
+    spline = toppra.SplineInterpolator(s, d)
+    vel = toppra.constraint.JointVelocityConstraint(lim.velocity)
+    acc = toppra.constraint.JointAccelerationConstraint(lim.acceleration)
+    inst = toppra.algorithm.TOPPRA([vel, acc], spline, gridpoints=s, solver_wrapper="seidel")
+    sdd, sd, _, _ = inst.compute_parameterization(0.0, 0.0, return_data=True)
+    return sd
+
+
+def with_dynamics(mech, lim, path, s, allocation):
+    """Path coefficients, every row, one toppra pass (friction off)."""
+    coef = path_coefficients(mech, path.evaluate(s), "mp" if allocation == "free" else allocation)
+    stage = build_rows(coef, GridLimits.of(lim, s.size), allocation == "free", 16)
+    return solve(stage, path, s, 0.0, 0.0)
+
+
+def second_order(mech, lim, path, s):
+    """toppra's SecondOrderConstraint: inverse dynamics called per grid point (3 per point)."""
+    rigid = without_friction(mech)
+
+    def inv_dyn(q, qd, qdd):
+        traj = Trajectory.from_arrays([0.0, 1.0], [q, q], [qd, qd], [qdd, qdd])
+        return inverse_dynamics(rigid, traj, "dc").drive[0]
+
+    n_act = lim.drive.shape[0]
+    F = np.vstack([np.eye(n_act), -np.eye(n_act)])
+    g = np.concatenate([lim.drive[:, 1], -lim.drive[:, 0]])
+    drive = toppra.constraint.SecondOrderConstraint(
+        inv_dyn, lambda q: F, lambda q: g, dof=3, discretization_scheme=1
+    )
+    return drive.compute_constraint_params(_UnitPath(path), s)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--grid", type=int, default=500)
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    mech = wang2023()
+    rigid = without_friction(mech)
+    lim = Limits.defaults(mech)
+    path = path_from_expressions(*PAPER_PATH)
+    s = np.linspace(0.0, 1.0, args.grid)
+    n = args.grid
+
+    t_kin, kin = best_of(args.repeat, lambda: kinematic_only(rigid, lim, path, s))
+    t_stock, _ = best_of(args.repeat, lambda: stock_toppra(rigid, lim, path, s))
+    t_dc, dc = best_of(args.repeat, lambda: with_dynamics(rigid, lim, path, s, "dc"))
+    t_free, _ = best_of(args.repeat, lambda: with_dynamics(rigid, lim, path, s, "free"))
+    t_coef, _ = best_of(args.repeat, lambda: path_coefficients(rigid, path.evaluate(s), "dc"))
+    t_so, _ = best_of(max(1, args.repeat // 2), lambda: second_order(mech, lim, path, s))
+    problem = PlanProblem(mechanism=mech, limits=lim, path=path, grid=n)
+    t_plan, result = best_of(max(1, args.repeat // 2), lambda: get_planner("toppra")(problem))
+
+    def dur(stage) -> float:
+        sd = np.sqrt(stage.x)
+        return float(np.sum(2 * np.diff(s) / (sd[:-1] + sd[1:])))
+
+    print(f"paper path (Eq. 69 as q(s)), grid {n}, one BLAS thread, best of {args.repeat}")
+    print(f"{'stage':<58}{'time ms':>10}{'× kin.':>8}")
+    rows = [
+        ("kinematic only: this planner (9 joints, v and a)", t_kin),
+        ("kinematic only: stock toppra joint constraints", t_stock),
+        ("with dynamics, dc: coefficients + rows + toppra", t_dc),
+        ("with dynamics, free: coefficients + projection + toppra", t_free),
+        ("  of which Newton–Euler path coefficients (dc, batched)", t_coef),
+        ("drive rows by toppra SecondOrderConstraint (per point)", t_so),
+        ("whole plan(), preset friction, dense re-check", t_plan),
+    ]
+    for label, t in rows:
+        print(f"{label:<58}{1e3 * t:>10.2f}{t / t_kin:>8.2f}")
+    print(
+        f"goal: dynamics ≤ 3 × kinematic only — dc {t_dc / t_kin:.2f} ×, "
+        f"free {t_free / t_kin:.2f} ×"
+    )
+    print(
+        f"durations: kinematic only {dur(kin):.4f} s, dc {dur(dc):.4f} s, "
+        f"whole plan {result.duration:.4f} s ({result.friction_iterations} friction plans, "
+        f"{result.backoffs} back-offs, worst re-checked excess {100 * result.check.worst:.3g} %)"
+    )
+    print("whole plan stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,358 @@
+"""``toppra`` — time-optimal path parameterisation by reachability analysis (TOPP-RA).
+
+The planner hands toppra (seidel solver wrapper) custom constraints built from
+the project's own model, batched over the grid (:mod:`planner.stage`):
+
+- the joint velocity limits as a bound on ṡ² (:func:`planner.constraints.velocity_bound`);
+- canonical linear constraints holding every other row A u + B x ≤ C (joint
+  accelerations, the drives and internal force of a fixed allocation, or the
+  exactly projected rows of the free allocation) in toppra's *interpolation*
+  discretisation: each segment's (s̈_i, ṡ²_i) must satisfy the rows at both
+  of its ends, with ṡ²_{i+1} = ṡ²_i + 2 Δs_i s̈_i. The rows go to toppra with
+  F = I in chunks of :data:`ROWS_PER_CONSTRAINT`, which lets its seidel
+  wrapper build its LPs with a few small matrix products instead of a Python
+  loop per grid point. (toppra's ``SecondOrderConstraint`` with a per-point
+  inverse-dynamics callback gives the same rows some 200 times slower; see
+  ``benchmarks/plan_toppra.py``.)
+
+Friction is not of the form a s̈ + b ṡ² + c. It is handled by iteration, not
+bounded: plan the rigid model, evaluate the full model (friction of every
+axis, stateful elastoplastic friction integrated along the retimed time) on
+the result, fold the difference into c(s) at every grid point, plan again,
+until the duration changes by less than ``friction_rtol`` (0.1 %). Then a
+dense re-check on the full model measures every limit; an excess above
+``violation_tol`` (0.5 %) — toppra's overshoot between grid points — backs the
+exceeded limits off at the grid points next to it
+(:func:`planner.recheck.backed_off`) and plans again, at most ``backoff``
+times; if it persists the plan is an :class:`~dynamics.errors.InfeasibleError`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import toppra
+import toppra.algorithm
+from numpy.typing import NDArray
+from toppra.constraint import DiscretizationType, LinearConstraint
+from toppra.interpolator import AbstractGeometricPath
+
+from dynamics.errors import ConfigError, InfeasibleError
+from dynamics.friction import FrictionModel
+from dynamics.mechanism import Mechanism
+from dynamics.newton_euler import inverse_dynamics
+from planner.coefficients import path_coefficients
+from planner.constraints import GridLimits, Rows
+from planner.path import Path, check_path_strokes
+from planner.problem import PlanProblem, PlanResult
+from planner.recheck import backed_off, recheck
+from planner.retime import retime, segment_accelerations
+from planner.stage import Stage, binding_stretches, build_rows, friction_fold
+
+log = logging.getLogger(__name__)
+Array = NDArray[np.float64]
+
+#: Allocations tried, in order, for the re-check of a ``free`` plan.
+FREE_RECHECK = ("polygon", "qp", "dc")
+#: Stroke samples per grid point (at least 2001 in all).
+STROKE_DENSITY = 20
+
+
+class _UnitPath(AbstractGeometricPath):
+    """The project's path as toppra's geometric path on [0, 1] (toppra reads its interval)."""
+
+    def __init__(self, path: Path) -> None:
+        self._path = path
+
+    def __call__(self, s: Any, order: int = 0) -> Array:
+        p = self._path.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))
+        out = (p.q, p.dq, p.ddq)[order]
+        return out if np.ndim(s) else out[0]
+
+    @property
+    def dof(self) -> int:
+        return 3
+
+    @property
+    def path_interval(self) -> Array:
+        return np.array([0.0, 1.0])
+
+    @property
+    def duration(self) -> float:
+        return 1.0
+
+    def get_duration(self) -> float:
+        return 1.0
+
+
+#: Rows per toppra constraint: seidel multiplies each constraint's rows by its
+#: F (here an identity), so k rows in one constraint cost n k², in chunks n k c.
+ROWS_PER_CONSTRAINT = 8
+
+
+class _RowConstraint(LinearConstraint):
+    """Rows A u + B x ≤ C as toppra's canonical linear constraint (F = I, g = 0)."""
+
+    def __init__(self, A: Array, B: Array, C: Array, s: Array) -> None:
+        super().__init__()
+        self.set_discretization_type(DiscretizationType.Interpolation)
+        self.identical = True
+        self.dof = 3
+        delta = np.diff(s)[:, None]
+        A2 = np.concatenate([A, np.concatenate([A[1:] + 2 * delta * B[1:], A[-1:]])], axis=1)
+        B2 = np.concatenate([B, np.concatenate([B[1:], B[-1:]])], axis=1)
+        C2 = np.concatenate([C, np.concatenate([C[1:], C[-1:]])], axis=1)
+        k = A2.shape[1]
+        self._params = (A2, B2, -C2, np.eye(k), np.zeros(k), None, None)
+        self._format_string = f"    {k} rows\n"
+
+    def compute_constraint_params(self, path: Any, gridpoints: Any, *args: Any, **kw: Any) -> Any:
+        return self._params
+
+
+def row_constraints(rows: Rows, s: Array) -> list[_RowConstraint]:
+    """Toppra constraints holding ``rows``, :data:`ROWS_PER_CONSTRAINT` rows each."""
+    out = []
+    for k in range(0, rows.count, ROWS_PER_CONSTRAINT):
+        cut = slice(k, k + ROWS_PER_CONSTRAINT)
+        out.append(_RowConstraint(rows.A[:, cut], rows.B[:, cut], rows.C[:, cut], s))
+    return out
+
+
+class _SpeedBound(LinearConstraint):
+    """0 ≤ ṡ² ≤ xmax at the grid points."""
+
+    def __init__(self, xmax: Array) -> None:
+        super().__init__()
+        self.dof = 3
+        self._xbound = np.stack([np.zeros_like(xmax), xmax], axis=1)
+        self._format_string = "    path speed bound\n"
+
+    def compute_constraint_params(self, path: Any, gridpoints: Any, *args: Any, **kw: Any) -> Any:
+        return None, None, None, None, None, None, self._xbound
+
+
+def has_friction(mech: Mechanism) -> bool:
+    """Whether any axis of ``mech`` has friction."""
+    return any(
+        a.friction.model is not FrictionModel.NONE for p in mech.positioners for a in p.axes
+    )
+
+
+def recheck_allocation(problem: PlanProblem) -> tuple[str, Mapping[str, Any]]:
+    """The allocation (and options) the dense re-check runs.
+
+    A fixed allocation re-checks itself. ``free`` is re-checked with the
+    configured ``recheck_allocation``, else the first of :data:`FREE_RECHECK`
+    registered in :data:`allocation.ALLOCATORS` (the limit-aware ones get the
+    drive bounds and the internal-force bound).
+    """
+    from allocation import ALLOCATORS
+
+    if problem.allocation != "free":
+        return problem.allocation, problem.options
+    name = problem.recheck_allocation or next(m for m in FREE_RECHECK if m in ALLOCATORS)
+    if name == "dc" and problem.recheck_allocation is None:
+        log.warning(
+            "no limit-aware allocation (polygon, qp) is registered: the free plan is "
+            "re-checked with dc, which need not carry it"
+        )
+    if name not in ALLOCATORS:
+        raise ConfigError(
+            f"plan.recheck_allocation: unknown method {name!r}; known: {', '.join(ALLOCATORS)}"
+        )
+    if problem.recheck_options is not None:
+        return name, problem.recheck_options
+    if name in ("polygon", "qp", "minmax"):
+        lim = problem.limits
+        return name, {"drive_bounds": lim.drive, "internal_force": lim.internal_force}
+    return name, {}
+
+
+# --------------------------------------------------------------------------- toppra
+
+
+def _diagnose(stage: Stage, s: Array, sd_start: float, sd_end: float, code: Any) -> str:
+    X = stage.instance.compute_feasible_sets()
+    K = stage.K
+    if sd_end**2 > X[-1, 1] * (1 + 1e-9) + 1e-12:
+        return (
+            f"plan.end_velocity = {sd_end:g} 1/s exceeds the largest feasible path speed at "
+            f"s = 1, {np.sqrt(X[-1, 1]):.6g} 1/s"
+        )
+    if K is not None and K.size and not np.isnan(K[0]).any() and sd_start**2 > K[0, 1]:
+        return (
+            f"plan.start_velocity = {sd_start:g} 1/s is too fast: from s = 0 the end state is "
+            f"reachable only for ṡ ≤ {np.sqrt(K[0, 1]):.6g} 1/s"
+        )
+    if K is not None and np.isnan(K).any():
+        i = int(np.flatnonzero(np.isnan(K).any(axis=1))[-1])
+        return (
+            f"toppra: the path cannot be traversed; no admissible path acceleration leads on "
+            f"from s = {s[i]:.6g} ({code})"
+        )
+    return f"toppra failed: {code}"
+
+
+def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) -> Stage:
+    """Run toppra on a stage's rows; fills ``stage.x`` (ṡ² at the grid) and ``stage.K``.
+
+    Raises
+    ------
+    InfeasibleError
+        With toppra's reason translated (start or end speed, or the s from
+        which the path cannot be traversed).
+    """
+    constraints = [_SpeedBound(stage.xmax), *row_constraints(stage.rows, s)]
+    instance = toppra.algorithm.TOPPRA(
+        constraints, _UnitPath(path), gridpoints=s, solver_wrapper="seidel"
+    )
+    stage.instance = instance
+    sdd, sd, _, K = instance.compute_parameterization(sd_start, sd_end, return_data=True)
+    stage.K = K
+    code = instance.problem_data.return_code
+    if code != toppra.algorithm.ParameterizationReturnCode.Ok or sd is None:
+        raise InfeasibleError(_diagnose(stage, s, sd_start, sd_end, code))
+    stage.x = np.asarray(sd, dtype=float) ** 2
+    return stage
+
+
+# --------------------------------------------------------------------------- the planner
+
+
+def plan(problem: PlanProblem) -> PlanResult:
+    """Plan the time-optimal motion along a path and re-check it on the full model.
+
+    Parameters
+    ----------
+    problem : PlanProblem
+        The path, the machine, its limits and the settings.
+
+    Returns
+    -------
+    PlanResult
+        Every limit re-checked on the full model to within ``violation_tol``.
+
+    Raises
+    ------
+    ConfigError
+        If the path leaves a stroke (naming the joint and s) or does not move.
+    InfeasibleError
+        If no motion satisfies the limits (naming what fails and where), or a
+        limit is still exceeded after ``backoff`` re-plans.
+    """
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def lap(name: str, since: float) -> float:
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - since
+        return now
+
+    mech, path, lim = problem.mechanism, problem.path, problem.limits
+    free = problem.allocation == "free"
+    s = np.linspace(0.0, 1.0, problem.grid)
+    check_path_strokes(mech, lim, path, STROKE_DENSITY * problem.grid)
+    points = path.evaluate(s)
+    coef = path_coefficients(mech, points, "mp" if free else problem.allocation, problem.options)
+    if not np.any(np.abs(coef.J) > 1e-12):
+        raise ConfigError("path: no joint moves along it (q'(s) = 0); expected a path that moves")
+    method, options = recheck_allocation(problem)
+    now = lap("coefficients", start)
+    friction = has_friction(mech)
+    fold: Array | None = None
+    lam_fold: Array | None = None
+    planning = GridLimits.of(lim, s.size)
+    durations: list[float] = []
+    plans = backoffs = 0
+    settled = not friction
+    while True:
+        stage = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
+        now = lap("constraints", now)
+        solve(stage, path, s, problem.start_velocity, problem.end_velocity)
+        now = lap("toppra", now)
+        retimed = retime(s, stage.x, problem.recheck_density)
+        traj = retimed.trajectory(path)
+        result = inverse_dynamics(
+            mech, traj, method, options, tol=problem.friction_tol, max_iter=problem.max_iter
+        )
+        now = lap("evaluation", now)
+        durations.append(retimed.duration)
+        plans += 1
+        if friction and not settled:
+            settled = len(durations) >= 2 and abs(durations[-1] - durations[-2]) <= (
+                problem.friction_rtol * durations[-1]
+            )
+            if not settled and plans < problem.friction_iterations:
+                fold, lam_fold = friction_fold(coef, result, retimed, free)
+                log.info("friction iteration %d: duration %.6g s", plans, durations[-1])
+                continue
+        check = recheck(result, lim, retimed)
+        now = lap("recheck", now)
+        if check.ok(problem.violation_tol):
+            break
+        worst = max(check.checks, key=lambda c: c.excess)
+        if backoffs >= problem.backoff:
+            raise InfeasibleError(
+                f"after {backoffs} back-offs the re-checked motion still exceeds "
+                f"{worst.kind} {worst.name}: {worst.value:.6g} {worst.unit} against "
+                f"{worst.bound:.6g} {worst.unit} ({100 * worst.excess:.3g} %) at "
+                f"s = {worst.s:.6g}, t = {worst.t:.6g} s; refine plan.grid"
+            )
+        log.info(
+            "re-check: %s %s exceeded by %.3g %%; backing off",
+            worst.kind,
+            worst.name,
+            100 * worst.excess,
+        )
+        planning = backed_off(planning, check, retimed, lim)
+        backoffs += 1
+        if friction:
+            fold, lam_fold = friction_fold(coef, result, retimed, free)
+    if friction and not settled:
+        log.warning(
+            "friction iteration did not settle to %.3g %% in %d plans (durations %s)",
+            100 * problem.friction_rtol,
+            plans,
+            durations,
+        )
+    X = stage.instance.compute_feasible_sets()
+    now = lap("feasible_sets", now)
+    binding = binding_stretches(stage, s, stage.x, mech.joint_names)
+    timings["total"] = time.perf_counter() - start
+    return PlanResult(
+        planner="toppra",
+        allocation=problem.allocation,
+        recheck_allocation=method,
+        s=s,
+        sd=np.sqrt(stage.x),
+        sdd=segment_accelerations(s, stage.x),
+        t_grid=retimed.t[retimed.grid_index],
+        max_velocity=np.sqrt(np.maximum(X[:, 1], 0.0)),
+        controllable=np.sqrt(np.maximum(stage.K, 0.0)),
+        retimed=retimed,
+        trajectory=traj,
+        evaluation=result,
+        check=check,
+        binding=binding,
+        friction_iterations=plans - backoffs,
+        friction_converged=settled,
+        backoffs=backoffs,
+        durations=tuple(durations),
+        planning_limits=planning,
+        seconds=timings["total"],
+        timings=timings,
+    )
+
+
+__all__ = [
+    "FREE_RECHECK",
+    "has_friction",
+    "plan",
+    "recheck_allocation",
+    "solve",
+]
