@@ -9,7 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from allocation import dc, dc_full, mp, wpinv
+from allocation import dc, dc_full, minmax, mp, polygon, qp, wpinv
+from allocation.bounds import KNOWN_OPTIONS
 from allocation.problem import Allocation, AllocationProblem, SampleStatus
 from dynamics.errors import ConfigError
 
@@ -21,6 +22,9 @@ ALLOCATORS: dict[str, Allocator] = {
     "wpinv": wpinv.allocate,
     "dc": dc.allocate,
     "dc-full": dc_full.allocate,
+    "qp": qp.allocate,
+    "minmax": minmax.allocate,
+    "polygon": polygon.allocate,
 }
 
 
@@ -30,6 +34,9 @@ OPTIONS: dict[str, tuple[str, ...]] = {
     "wpinv": ("weights",),
     "dc": (),
     "dc-full": (),
+    "qp": KNOWN_OPTIONS["qp"],
+    "minmax": KNOWN_OPTIONS["minmax"],
+    "polygon": KNOWN_OPTIONS["polygon"],
 }
 
 

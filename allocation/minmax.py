@@ -1,0 +1,113 @@
+"""``minmax`` — joint forces that minimise the largest scaled driving force.
+
+Minimise max_k |drive_k| / s_k subject to G f = w, lb ≤ drive ≤ ub and
+‖f_int‖₂ ≤ r (MODEL.md §5). Options: see :mod:`allocation.bounds` (``scale``
+gives s_k, default max(|lb_k|, |ub_k|)).
+
+Formulation
+-----------
+In null-space coordinates f = f_mp + N λ, x = λ / r (:mod:`allocation.qp`),
+with the epigraph variable τ:
+
+    minimise τ + (ε/2) ‖x − x_ref‖²
+    subject to ±(A r x + b)_k / s_k ≤ τ ,  [A; −A] x ≤ [ub − b; b − lb] / r ,  ‖x‖ ≤ 1
+
+solved through qpsolvers as a QP, the disc by cutting planes as in ``qp``.
+
+The regulariser is needed: the minimiser of the LP alone is not unique, or
+barely so, on this machine. The four rods' drives depend almost only on the
+vertical "twist" coordinate of λ and 2x's only on the horizontal "squeeze"
+one, so once the rods fix the optimal value λ may slide along a segment on
+which the objective is constant (exactly so at α = β = 0) or changes by
+1e-8 of itself. With ε = 1e-6 (x and τ are of order 1) the term picks, among
+these, a point near f_ref (default ``dc``); the value moves by at most
+(ε/2) ‖x* − x_ref‖², below 1e-7 of it here. :mod:`allocation.polygon`
+(``rule="minmax"``) returns the exact minimum and, among the minimisers, the
+one nearest f_ref: the two agree in value to 1e-7 relative (the tests) while
+the points may differ by a few hundredths of a newton along the flat
+direction, so compare values, not points.
+
+Where the disc is active the LP optimum sits at a vertex of the cuts and the
+cutting planes converge more slowly than for ``qp`` (about 15 rounds to 1e-9
+on the test cases, each re-solving only the samples still outside).
+
+Backend
+-------
+The default backend is Clarabel (the ``solvers`` extra) when it is installed,
+else OSQP. OSQP's ADMM does not converge on this LP at the 1e-9 tolerances:
+on the 2001 samples of the paper case it reached its 1e5-iteration limit on
+the block and then on every single sample (92 s, every sample
+``SOLVER_FAILED``), where Clarabel, an interior-point method, solves them in
+0.3 s. With OSQP, failures are reported, never hidden.
+
+Infeasible samples and solver failures are reported as in ``qp``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+from allocation.bounds import (
+    KNOWN_OPTIONS,
+    bounds_from_options,
+    layout,
+    reference_forces,
+    scales,
+    solver_name,
+    solver_settings,
+)
+from allocation.nullspace import family, project
+from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
+from allocation.qp import QPBatch, finish, solve_batch
+
+log = logging.getLogger(__name__)
+
+#: Weight of the regulariser toward f_ref, in the scaled variables.
+REGULARISATION = 1e-6
+#: Default backend when clarabel is installed (see the module docstring).
+PREFERRED_SOLVER = "clarabel"
+
+
+def objective(drive: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """max_k |drive_k| / s_k per sample, shape (n,), from drives (n, n_act) and scales (n_act,)."""
+    return np.asarray(np.max(np.abs(drive) / scale, axis=-1))
+
+
+def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+    """Joint forces that minimise the largest scaled driving force within the bounds."""
+    refuse_unknown_options(options, "minmax", KNOWN_OPTIONS["minmax"])
+    bounds = bounds_from_options(problem, options)
+    s = scales(problem, options, bounds)
+    f_ref = reference_forces(problem, options)
+    default = PREFERRED_SOLVER if PREFERRED_SOLVER in qpsolvers.available_solvers else "osqp"
+    solver = solver_name(options, default)
+    if solver == "osqp":
+        log.warning("minmax with OSQP: its ADMM converges poorly on this degenerate LP")
+    settings = solver_settings(options, solver)
+    how = layout(options)
+    fam = family(problem, bounds, "minmax")
+    lam_ref = fam.coordinates(f_ref)
+    feasible = project(fam, lam_ref)[1]
+    sub = fam.take(feasible)
+    nf, a = sub.b.shape
+    rho = sub.radius[:, None]
+    eps = REGULARISATION
+    P = np.zeros((nf, 3, 3))
+    P[:, 0, 0] = P[:, 1, 1] = eps
+    q = np.concatenate([-eps * lam_ref[feasible] / rho, np.ones((nf, 1))], axis=1)
+    piece = sub.A * (rho / s)[..., None]
+    H, h = sub.half_planes()
+    Gc = np.zeros((nf, 4 * a, 3))
+    Gc[:, :a, :2] = piece
+    Gc[:, a : 2 * a, :2] = -piece
+    Gc[:, : 2 * a, 2] = -1.0
+    Gc[:, 2 * a :, :2] = H
+    hc = np.concatenate([-sub.b / s, sub.b / s, h / rho], axis=1)
+    batch = QPBatch(P=P, q=q, Gc=Gc, h=hc)
+    solution = solve_batch(batch, solver, settings, how)
+    return finish(problem, fam, lam_ref, feasible, solution.x[:, :2] * rho, solution, solver)

@@ -1,0 +1,224 @@
+"""``polygon`` — exact planar geometry of the feasible joint forces, batched over samples.
+
+With f = f_mp + N λ (:mod:`allocation.nullspace`) the forces that hold the
+platform within the bounds are the λ of a convex polygon (10 half-planes for
+5 actuators, lb ≤ A λ + b ≤ ub) cut by the disc ‖λ‖ ≤ r. Each rule picks a
+point of that set by enumerating the few candidate points where its optimum
+can lie, evaluating every candidate exactly and keeping the best feasible one;
+the work is numpy over all samples at once (loops run over candidate
+combinations and over chunks of samples, never over single samples).
+
+Rules (option ``rule``)
+-----------------------
+``nearest`` (default)
+    The Euclidean projection of λ_ref = Nᵀ (f_ref − f_mp): the feasible f
+    nearest f_ref, which is ``qp`` with W = I. Unique.
+``minmax``
+    Minimise max_k |drive_k| / s_k (as ``minmax``). The minimiser is often not
+    unique on this machine (see :mod:`allocation.minmax`); the one returned is
+    the point nearest λ_ref among those whose objective is within the
+    feasibility tolerance of the optimum (stage 2: a projection onto the
+    optimal level set). Compare objective values, not points, with ``minmax``.
+``center``
+    The point of largest margin δ to every bound in N (ub − drive ≥ δ,
+    drive − lb ≥ δ, r − ‖λ‖ ≥ δ), the nearest λ_ref among such points.
+
+Where the set is empty the sample is ``INFEASIBLE`` and f there is the
+least-violation point of :func:`allocation.nullspace.least_violation` (the
+``center`` point, which then minimises the largest violation).
+
+Bound lines that cannot cut the disc at any sample, and signed pieces that
+cannot be the largest anywhere in the disc, are left out of the candidates
+(the feasibility test and the objective still use every bound and actuator).
+
+Speed (``benchmarks/qp_layout.py``, 1e5 samples, one core, seconds and
+samples/s): on the paper case with the default bounds nearest 0.34 (3.0e5),
+center 0.45 (2.2e5), minmax 1.07 (9.4e4); on the tight case (rod 3 at half
+section, 2z, 4z ≤ 1900 N, every sample on the disc) nearest 0.45 (2.2e5),
+center 0.49 (2.0e5), minmax 1.33 (7.5e4), against 535 samples/s for ``qp``
+solved per sample (500 times slower than nearest) and 1.9e4 for ``qp`` in
+blocks. The times include the null-space basis and the ``dc`` reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import replace
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from allocation.bounds import (
+    KNOWN_OPTIONS,
+    bounds_from_options,
+    reference_forces,
+    rule,
+    scales,
+)
+from allocation.nullspace import (
+    Family,
+    Planar,
+    chunks,
+    family,
+    infeasible_message,
+    least_violation,
+    line_circle,
+    meet,
+    project,
+    vertex_pairs,
+)
+from allocation.problem import (
+    Allocation,
+    AllocationProblem,
+    SampleStatus,
+    refuse_unknown_options,
+)
+
+Array = NDArray[np.float64]
+
+
+def minmax_candidates(
+    pl: Planar, scale: Array, pieces: NDArray[np.intp], lines: NDArray[np.intp]
+) -> tuple[Array, Array]:
+    """Every point where max_k |drive_k| / s_k can attain its minimum on the set, (C, n).
+
+    With the signed pieces σ (A_k λ + b_k) / s_k: where three pieces are
+    equal; where two are equal on a bound line, and on the circle; the
+    vertices of the bound lines; a piece's minimum on the circle (tangency);
+    the bound lines on the circle. ``pieces`` (k for +, a + k for −) and
+    ``lines`` select the ones that can matter; with all of them C = 730 for
+    5 actuators.
+    """
+    s = scale[:, None]
+    P0 = np.concatenate([pl.A0 / s, -pl.A0 / s])[pieces]
+    P1 = np.concatenate([pl.A1 / s, -pl.A1 / s])[pieces]
+    q = np.concatenate([pl.b / s, -pl.b / s])[pieces]
+    L0, L1, c = (x[lines] for x in pl.lines())
+    r = pl.r
+    p = pieces.size
+    i, j, k = np.array(list(combinations(range(p), 3)), dtype=np.intp).reshape(-1, 3).T
+    tx, ty = meet(
+        P0[i] - P0[j], P1[i] - P1[j], q[j] - q[i], P0[i] - P0[k], P1[i] - P1[k], q[k] - q[i]
+    )
+    i, j = np.array(list(combinations(range(p), 2)), dtype=np.intp).reshape(-1, 2).T
+    B0, B1, bc = P0[i] - P0[j], P1[i] - P1[j], q[j] - q[i]
+    nb, nl = B0.shape[0], L0.shape[0]
+    bi, li = np.repeat(np.arange(nb), nl), np.tile(np.arange(nl), nb)
+    ox, oy = meet(B0[bi], B1[bi], bc[bi], L0[li], L1[li], c[li])
+    vi, vj = vertex_pairs(lines, pl.a)
+    vx, vy = meet(L0[vi], L1[vi], c[vi], L0[vj], L1[vj], c[vj])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tangent = r / np.sqrt(P0 * P0 + P1 * P1)
+    bx, by = line_circle(B0, B1, bc, r)
+    cx, cy = line_circle(L0, L1, c, r)
+    X = np.concatenate([tx, ox, vx, -tangent * P0, bx, cx])
+    Y = np.concatenate([ty, oy, vy, -tangent * P1, by, cy])
+    return X, Y
+
+
+def signed_pieces(pl: Planar) -> NDArray[np.intp]:
+    """Signed pieces that can be the largest somewhere in the disc (k: +, a + k: −).
+
+    Where drive_k > 0 on the whole disc at every sample, −drive_k / s_k < 0 is
+    never the maximum, and likewise for drive_k < 0.
+    """
+    reach = pl.r * np.sqrt(pl.A0 * pl.A0 + pl.A1 * pl.A1) * (1.0 + 1e-9) + pl.tol
+    positive = np.all(pl.b > reach, axis=1)
+    negative = np.all(pl.b < -reach, axis=1)
+    return np.flatnonzero(np.concatenate([~negative, ~positive]))
+
+
+def minmax_value(fam: Family, scale: Array) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The exact minimum of max_k |drive_k| / s_k over the feasible set, batched.
+
+    Parameters
+    ----------
+    fam : Family
+        Feasible sets.
+    scale : ndarray, shape (n_act,)
+        s_k, N.
+
+    Returns
+    -------
+    lam : ndarray, shape (n, 2)
+        A minimiser (not unique in general; zeros where the set is empty).
+    value : ndarray, shape (n,)
+        The minimum (inf where the set is empty).
+    found : ndarray of bool, shape (n,)
+        Whether the set is non-empty.
+    """
+    lam = np.zeros((fam.n, 2))
+    value = np.full(fam.n, np.inf)
+    if fam.n == 0:
+        return lam, value, np.isfinite(value)
+    a = fam.A.shape[1]
+    whole = Planar.of(fam, slice(None))
+    pieces, lines = signed_pieces(whole), whole.cutting_lines()
+    p, nl = pieces.size, lines.size
+    pairs = p * (p - 1) // 2
+    per = pairs * max(p - 2, 0) // 3 + pairs * (nl + 2) + nl * nl + p + 2 * nl
+    for sl in chunks(fam.n, per):
+        pl = Planar.of(fam, sl)
+        X, Y = minmax_candidates(pl, scale, pieces, lines)
+        with np.errstate(invalid="ignore"):
+            obj = np.zeros_like(X)
+            for k in range(a):
+                d = np.abs(pl.A0[k] * X + pl.A1[k] * Y + pl.b[k]) / scale[k]
+                np.maximum(obj, d, out=obj)
+        obj = np.where(pl.feasible(X, Y) & np.isfinite(obj), obj, np.inf)
+        best = np.argmin(obj, axis=0)
+        cols = np.arange(best.size)
+        value[sl] = obj[best, cols]
+        hit = np.isfinite(value[sl])
+        lam[sl, 0] = np.where(hit, X[best, cols], 0.0)
+        lam[sl, 1] = np.where(hit, Y[best, cols], 0.0)
+    return lam, value, np.isfinite(value)
+
+
+def minmax_point(fam: Family, lam_ref: Array, scale: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """The minimiser of max_k |drive_k| / s_k nearest λ_ref, batched.
+
+    Stage 1 is :func:`minmax_value`; stage 2 projects λ_ref on the level set
+    {λ : |drive_k| ≤ value · s_k} within the bounds.
+
+    Returns
+    -------
+    lam : ndarray, shape (n, 2)
+        The point (λ_ref where the set is empty).
+    found : ndarray of bool, shape (n,)
+        Whether the set is non-empty.
+    """
+    lam1, value, found = minmax_value(fam, scale)
+    level = np.where(found, value, 0.0)[:, None] * scale
+    moved = replace(fam, lower=np.maximum(fam.lower, -level), upper=np.minimum(fam.upper, level))
+    lam2, found2 = project(moved, lam_ref)
+    lam = np.where(found2[:, None], lam2, lam1)
+    return np.where(found[:, None], lam, lam_ref), found
+
+
+def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+    """Joint forces chosen in the planar feasible set by the rule of ``options``."""
+    refuse_unknown_options(options, "polygon", KNOWN_OPTIONS["polygon"])
+    bounds = bounds_from_options(problem, options)
+    how = rule(options)
+    f_ref = reference_forces(problem, options)
+    fam = family(problem, bounds, "polygon")
+    lam_ref = fam.coordinates(f_ref)
+    if how == "nearest":
+        lam, feasible = project(fam, lam_ref)
+    elif how == "minmax":
+        lam, feasible = minmax_point(fam, lam_ref, scales(problem, options, bounds))
+    else:
+        lam, delta = least_violation(fam, lam_ref)
+        feasible = delta >= -fam.tolerance
+    status = np.full(problem.n, SampleStatus.OK, dtype=object)
+    message = ""
+    if not feasible.all():
+        bad = ~feasible
+        if how != "center":
+            lam[bad] = least_violation(fam.take(bad), lam_ref[bad])[0]
+        status[bad] = SampleStatus.INFEASIBLE
+        message = infeasible_message(problem, fam, bad, lam)
+    return Allocation(fam.forces(lam), status, message)

@@ -1,0 +1,112 @@
+"""Physics checks of allocation/minmax.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+
+from allocation import dc, minmax, polygon, qp
+from allocation.bounds import bounds_from_options, scales
+from allocation.problem import SampleStatus
+from dynamics.errors import ConfigError
+from dynamics.mechanism import without_friction
+from dynamics.presets import wang2023
+from tests.allocation.test_nullspace import CLASH, TIGHT, make_problem, soft_rod3
+from tests.allocation.test_qp import check_bounds
+
+pytestmark = pytest.mark.skipif(
+    "clarabel" not in qpsolvers.available_solvers,
+    reason="minmax is solved with clarabel (OSQP's ADMM converges poorly on its LP)",
+)
+
+# Tolerances, stated once.
+# The objective is dimensionless, about 0.43. Clarabel stops at 1e-10 and the
+# cutting planes at 1e-9 of r; where the disc is active the optimum is reached
+# from outside the disc, so the value agrees with the exact enumeration of
+# polygon to 1e-7 relative.
+RTOL_OBJECTIVE = 1e-7
+
+
+@pytest.fixture(scope="module")
+def soft_problem():
+    return make_problem(soft_rod3(without_friction(wang2023())))
+
+
+@pytest.fixture(scope="module")
+def rigid_problem():
+    return make_problem(without_friction(wang2023()))
+
+
+def objective(problem, alloc, opts):
+    s = scales(problem, opts, bounds_from_options(problem, opts))
+    return minmax.objective(problem.drive(alloc.f), s)
+
+
+@pytest.mark.parametrize("opts", [{}, TIGHT])
+def test_holds_platform_and_respects_bounds(soft_problem, opts):
+    alloc = minmax.allocate(soft_problem, opts)
+    assert np.all(alloc.status == SampleStatus.OK), alloc.message
+    check_bounds(soft_problem, alloc, opts)
+
+
+@pytest.mark.parametrize(
+    "opts", [{}, TIGHT, CLASH, {**TIGHT, "scale": [4000, 100, 4000, 4000, 4000]}]
+)
+def test_objective_equals_exact_polygon_minimum(soft_problem, opts):
+    a = minmax.allocate(soft_problem, opts)
+    b = polygon.allocate(soft_problem, {**opts, "rule": "minmax"})
+    np.testing.assert_array_equal(a.status, b.status)
+    ok = a.status == SampleStatus.OK
+    np.testing.assert_allclose(
+        objective(soft_problem, a, opts)[ok],
+        objective(soft_problem, b, opts)[ok],
+        rtol=RTOL_OBJECTIVE,
+    )
+
+
+def test_no_feasible_allocation_has_a_smaller_largest_drive(soft_problem):
+    # Compare with other feasible allocations: qp's and polygon's centre.
+    a = minmax.allocate(soft_problem, TIGHT)
+    mine = objective(soft_problem, a, TIGHT)
+    for other in (
+        qp.allocate(soft_problem, TIGHT),
+        polygon.allocate(soft_problem, {**TIGHT, "rule": "center"}),
+    ):
+        assert np.all(mine <= objective(soft_problem, other, TIGHT) * (1 + RTOL_OBJECTIVE))
+
+
+def test_minmax_lowers_the_peak_rod_force_of_dc(soft_problem):
+    # dc loads rods 2 and 4 near 2000 N with the soft rod 3; minmax spreads it.
+    peak_dc = np.max(soft_problem.drive(dc.allocate(soft_problem, {}).f)[:, [0, 2, 3, 4]])
+    a = minmax.allocate(soft_problem, {})
+    assert np.max(soft_problem.drive(a.f)[:, [0, 2, 3, 4]]) < peak_dc - 100.0
+
+
+def test_infeasible_samples_are_reported(soft_problem):
+    alloc = minmax.allocate(soft_problem, CLASH)
+    bad = alloc.status == SampleStatus.INFEASIBLE
+    assert bad.any()
+    k = int(np.flatnonzero(bad)[0])
+    assert f"sample {k} " in alloc.message and "drive 1z upper 1715 N" in alloc.message
+    check_bounds(soft_problem, alloc, CLASH)
+    assert np.all(soft_problem.residual(alloc.f) < 1e-8)
+
+
+def test_default_scale_is_bound_magnitude(rigid_problem):
+    b = bounds_from_options(rigid_problem, {})
+    np.testing.assert_array_equal(scales(rigid_problem, {}, b), [4000, 1500, 4000, 4000, 4000])
+
+
+@pytest.mark.parametrize(
+    ("opts", "field"),
+    [
+        ({"scale": [1, 2]}, "allocation.scale"),
+        ({"scale": {"1z": -1.0}}, "allocation.scale.1z"),
+        ({"scale": {"7x": 1.0}}, "allocation.scale.7x"),
+        ({"weights": [1] * 8}, "allocation.weights"),
+    ],
+)
+def test_bad_options_name_the_field(rigid_problem, opts, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        minmax.allocate(rigid_problem, opts)
