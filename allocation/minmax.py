@@ -33,7 +33,7 @@ on the test cases, each re-solving only the samples still outside).
 
 Backend
 -------
-The default backend is Clarabel (the ``solvers`` extra) when it is installed,
+The default backend is Clarabel (a core dependency) when it is installed,
 else OSQP. OSQP's ADMM does not converge on this LP at the 1e-9 tolerances:
 on the 2001 samples of the paper case it reached its 1e5-iteration limit on
 the block and then on every single sample (92 s, every sample
