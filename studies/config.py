@@ -220,6 +220,12 @@ class PlanConfig(_Model):
     goal: Vec3 | None = None
     via: list[Vec3] = Field(default_factory=list)
     jerk: dict[str, float] = Field(default_factory=dict)
+    # ocp only (planner.ocp.OcpOptions): the control, the initial guess, the width of
+    # the smooth friction sign (m/s) and compiling the derivatives with the C compiler.
+    control: Literal["acceleration", "jerk"] | None = None
+    warm_start: Literal["auto", "toppra", "polynomial"] = "auto"
+    friction_smoothing: float = Field(default=1e-4, gt=0)
+    jit: bool = False
 
 
 class CaseConfig(_Model):
