@@ -11,6 +11,7 @@ from studies.plots import _pyplot
 
 if TYPE_CHECKING:
     from dynamics.limits import Limits
+    from dynamics.newton_euler import InverseDynamicsResult
     from planner.problem import PlanResult
 
 
@@ -48,11 +49,13 @@ def plot_phase(path: Path, result: PlanResult, title: str = "") -> None:
     _save(fig, path)
 
 
-def plot_joint_limits(path: Path, result: PlanResult, limits: Limits, title: str = "") -> None:
+def plot_joint_limits(
+    path: Path, evaluation: InverseDynamicsResult, limits: Limits, title: str = ""
+) -> None:
     """Joint velocities and accelerations over time, each against its bound (dashed)."""
     plt = _pyplot()
-    js, t = result.evaluation.joints, result.retimed.t
-    names = result.evaluation.joint_names
+    js, t = evaluation.joints, evaluation.t
+    names = evaluation.joint_names
     fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for ax, values, bounds, unit, what in (
         (axes[0], js.v, limits.velocity, "m/s", "velocity"),
@@ -71,10 +74,12 @@ def plot_joint_limits(path: Path, result: PlanResult, limits: Limits, title: str
     _save(fig, path)
 
 
-def plot_drives_limits(path: Path, result: PlanResult, limits: Limits, title: str = "") -> None:
+def plot_drives_limits(
+    path: Path, evaluation: InverseDynamicsResult, limits: Limits, title: str = ""
+) -> None:
     """Driving forces over time against their bounds, and the internal force against its bound."""
     plt = _pyplot()
-    ev, t = result.evaluation, result.retimed.t
+    ev, t = evaluation, evaluation.t
     names = ev.problem.actuator_names
     fig, axes = plt.subplots(len(names) + 1, 1, figsize=(9, 1.7 * (len(names) + 1)), sharex=True)
     for k, name in enumerate(names):

@@ -156,13 +156,17 @@ def format_plan(summary: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Plan one case and write its outputs."""
-    from planner import PLANNERS, get_planner
+    from planner import get_planner
     from studies.output import write_forces_csv, write_json
 
     case = load_case_arg(args.case)
     method = case.config.plan.method
-    if method == "ocp" and "ocp" not in PLANNERS:
-        raise ConfigError("plan.method = 'ocp': not implemented yet; use plan.method = 'toppra'")
+    if method == "ocp":
+        from studies.commands.plan_ocp import run_ocp
+
+        return run_ocp(case, args)
+    if args.compare:
+        raise ConfigError("--compare: only with [plan] method = 'ocp' (it solves TOPPRA beside)")
     planner = get_planner(method)
     problem = build_plan_problem(case)
     result = planner(problem)
@@ -177,8 +181,8 @@ def run(args: argparse.Namespace) -> int:
 
         title = f"{case.name} ({result.planner}, {result.allocation})"
         plot_phase(out / "phase.png", result, title)
-        plot_joint_limits(out / "joints.png", result, problem.limits, title)
-        plot_drives_limits(out / "drives.png", result, problem.limits, title)
+        plot_joint_limits(out / "joints.png", result.evaluation, problem.limits, title)
+        plot_drives_limits(out / "drives.png", result.evaluation, problem.limits, title)
         written += [out / "phase.png", out / "joints.png", out / "drives.png"]
     print(f"case {case.name}: {result.planner} plan, allocation {result.allocation}")
     print(format_plan(summary))
@@ -196,16 +200,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the command to the ``posture-align`` parser."""
     p = sub.add_parser(
         "plan",
-        help="time-optimal motion along a [path], re-checked on the full model",
-        description="Time-optimal path parameterisation (TOPPRA) of the case's [path] under "
+        help="time-optimal motion (TOPPRA along a [path], or optimal control), re-checked",
+        description="With [plan] method = 'toppra' (default): time-optimal path "
+        "parameterisation of the case's [path] under "
         "the joint velocity, acceleration, drive and internal-force limits, for the "
         "[plan] allocation (dc, dc-full, mp, wpinv, or free: any allocation). Friction is "
         "folded in by iteration; the motion is re-checked on the full model at "
         "plan.recheck_density samples per grid segment. Writes DIR/trajectory.csv, "
         "DIR/forces.csv, DIR/summary.json and the plots phase.png, joints.png, drives.png. "
-        "Exit 3 when no motion meets the limits.",
+        "With method = 'ocp': optimal control in CasADi/IPOPT, rest-to-rest from "
+        "[plan] start to goal (through via), or along the [path]; the joint forces are "
+        "decision variables (allocation 'free') or fixed by dc/mp; objective time, "
+        "time+effort, time+energy or effort (at plan.duration); the same outputs. "
+        "Exit 3 when no motion meets the limits or IPOPT fails.",
     )
-    p.add_argument("case", metavar="CASE", help="case file (.toml, .yaml) with a [path] table")
+    p.add_argument(
+        "case",
+        metavar="CASE",
+        help="case file (.toml, .yaml) with a [path] table or [plan] start/goal",
+    )
+    p.add_argument(
+        "--compare",
+        choices=["toppra"],
+        default=None,
+        help="(ocp) also solve TOPPRA on the same path and limits and print both durations",
+    )
     p.add_argument(
         "--out", default="out", metavar="DIR", help="output directory (created; default: ./out)"
     )

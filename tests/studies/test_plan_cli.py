@@ -5,7 +5,6 @@ import textwrap
 import numpy as np
 import pytest
 
-from planner import PLANNERS
 from studies.cli import main
 
 PAPER_PATH = """
@@ -118,14 +117,6 @@ def test_plan_refuses_with_a_named_reason(tmp_path, capsys, extra, code, expect)
     assert expect in err
 
 
-@pytest.mark.skipif("ocp" in PLANNERS, reason="the ocp planner is registered")
-def test_ocp_is_not_implemented_yet(tmp_path, capsys):
-    case = write(tmp_path, PAPER_PATH + 'method = "ocp"\n')
-    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
-    assert code == 2
-    assert "plan.method = 'ocp': not implemented yet" in err
-
-
 def test_plan_without_a_path_table(tmp_path, capsys):
     case = write(tmp_path, "[plan]\ngrid = 40\n")
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o")
@@ -143,3 +134,47 @@ def test_free_allocation_infeasible_message(tmp_path, capsys):
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
     assert code == 3
     assert "infeasible: no allocation can hold the platform at s = 0" in err
+
+
+OCP_R2R = """
+[plan]
+method = "ocp"
+nodes = 30
+allocation = "free"
+start = [1.24, 0.0, 0.0]
+goal = [1.28, 0.02, 0.01]
+"""
+
+
+def test_ocp_rest_to_rest_writes_the_planner_outputs(tmp_path, capsys):
+    case = tmp_path / "ocp.toml"
+    case.write_text(OCP_R2R)
+    out = tmp_path / "o"
+    assert main(["plan", str(case), "--out", str(out), "--compare", "toppra"]) == 0
+    text = capsys.readouterr().out
+    assert "toppra" in text and "ocp" in text
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header == ("t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot "
+                      "alpha_ddot beta_ddot").split()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["planner"] == "ocp" and summary["ipopt"]["iterations"] > 0
+    # every limit holds on the dense re-check with the exact model
+    assert all(c["excess"] <= 5e-3 for c in summary["max_violation"].values())
+    c = summary["compare"]
+    assert c["ocp_duration"] == summary["duration"]
+    for name in ("trajectory.csv", "forces.csv", "joints.png", "drives.png"):
+        assert (out / name).is_file()
+
+
+def test_ocp_start_without_goal_exits_2(tmp_path, capsys):
+    case = tmp_path / "bad.toml"
+    case.write_text('[plan]\nmethod = "ocp"\nstart = [1.24, 0.0, 0.0]\n')
+    assert main(["plan", str(case), "--out", str(tmp_path / "o")]) == 2
+    assert "plan.goal" in capsys.readouterr().err
+
+
+def test_compare_needs_ocp(tmp_path, capsys):
+    case = tmp_path / "t.toml"
+    case.write_text('[path]\nkind = "waypoints"\npoints = [[1.24, 0, 0], [1.26, 0, 0]]\n')
+    assert main(["plan", str(case), "--out", str(tmp_path / "o"), "--compare", "toppra"]) == 2
+    assert "--compare" in capsys.readouterr().err
