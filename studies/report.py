@@ -54,6 +54,25 @@ def _number(v: Any) -> float | None:
     return None
 
 
+def _axis(rows: list[dict[str, Any]], path: str) -> tuple[str, dict[int, float]] | None:
+    """The x-axis of a swept path: its number, or the one varying entry of a list value.
+
+    Returns the axis label and the x of each row (by position), or None when the
+    values cannot be placed on a number line.
+    """
+    values = [r.get(path) for r in rows]
+    if all(_number(v) is not None for v in values):
+        return path, {i: float(v) for i, v in enumerate(values)}
+    if all(isinstance(v, list) and all(_number(x) is not None for x in v) for v in values):
+        lengths = {len(v) for v in values}
+        if len(lengths) == 1:
+            varying = [k for k in range(lengths.pop()) if len({v[k] for v in values}) > 1]
+            if len(varying) == 1:
+                k = varying[0]
+                return f"{path}[{k}]", {i: float(v[k]) for i, v in enumerate(values)}
+    return None
+
+
 def metric_plots(rows: list[dict[str, Any]], paths: list[str]) -> list[tuple[str, str]]:
     """(title, base64 PNG) per swept path: metrics against the value, a line per strategy."""
     plt = _pyplot()
@@ -61,26 +80,28 @@ def metric_plots(rows: list[dict[str, Any]], paths: list[str]) -> list[tuple[str
     ok = [r for r in rows if r.get("status") == "ok"]
     metrics = [m for m in PLOTTED if any(_number(r.get(m)) is not None for r in ok)]
     for path in paths:
-        if not metrics or not all(_number(r.get(path)) is not None for r in ok):
+        axis = _axis(ok, path) if ok else None
+        if not metrics or axis is None:
             continue
+        xlabel, xs = axis
         others = [p for p in paths if p != path]
         cols = min(3, len(metrics))
         nrow = -(-len(metrics) // cols)
         fig, axes = plt.subplots(nrow, cols, figsize=(4.2 * cols, 3.2 * nrow), squeeze=False)
         for ax, metric in zip(axes.flat, metrics, strict=False):
             lines: dict[str, list[tuple[float, float]]] = defaultdict(list)
-            for r in ok:
+            for i, r in enumerate(ok):
                 y = _number(r.get(metric))
                 if y is None:
                     continue
                 key = f"{r['analysis']}:{r['method']}" + "".join(
-                    f", {p.split('.')[-1]}={r[p]:g}" for p in others
+                    f", {p.split('.')[-1]}={r[p]}" for p in others
                 )
-                lines[key].append((float(r[path]), y))
+                lines[key].append((xs[i], y))
             for key, pts in sorted(lines.items()):
                 pts.sort()
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, lw=1.2, label=key)
-            ax.set_xlabel(path)
+            ax.set_xlabel(xlabel)
             ax.set_ylabel(metric)
             ax.grid(True, alpha=0.3)
         for ax in list(axes.flat)[len(metrics) :]:

@@ -247,7 +247,8 @@ def test_other_study_in_the_same_directory_is_refused(tmp_path, capsys):
 
 def test_plan_analysis_free_never_slower(tmp_path, capsys):
     path = tmp_path / "plan.toml"
-    path.write_text(textwrap.dedent("""
+    path.write_text(
+        textwrap.dedent("""
         [base.path]
         kind = "waypoints"
         points = [[1.24, 0.0, 0.0], [1.27, 0.01, 0.005], [1.30, 0.02, 0.01]]
@@ -261,16 +262,43 @@ def test_plan_analysis_free_never_slower(tmp_path, capsys):
         allocations = ["dc", "mp", "free"]
         [sweep]
         "mechanism.platform.mass" = [561.0, 600.0]
-        """))
+        """)
+    )
     out = tmp_path / "out"
     # with 600 kg, dc and mp cannot hold the platform within 1760 N on 2z; free can
     assert main(["study", str(path), "--out", str(out), "--workers", "2", "--no-progress"]) == 3
     rows = summary(out / "summary.csv")
     status = {(r["case"], r["method"]): r["status"] for r in rows}
-    assert status == {("case-0000", "dc"): "ok", ("case-0000", "mp"): "ok",
-                      ("case-0000", "free"): "ok", ("case-0001", "dc"): "infeasible",
-                      ("case-0001", "mp"): "infeasible", ("case-0001", "free"): "ok"}
+    assert status == {
+        ("case-0000", "dc"): "ok",
+        ("case-0000", "mp"): "ok",
+        ("case-0000", "free"): "ok",
+        ("case-0001", "dc"): "infeasible",
+        ("case-0001", "mp"): "infeasible",
+        ("case-0001", "free"): "ok",
+    }
     assert all("limits.drive.2z" in r["error"] for r in rows if r["status"] == "infeasible")
     d = {r["method"]: float(r["duration"]) for r in rows if r["case"] == "case-0000"}
     assert d["free"] <= min(d["dc"], d["mp"]) * (1 + 1e-6)
     assert all(float(r["max_limit_excess"]) <= 5e-3 for r in rows if r["status"] == "ok")
+
+
+@pytest.mark.parametrize("name", ["paper", "mass", "planning"])
+def test_shipped_examples_run_by_name(tmp_path, capsys, name):
+    out = tmp_path / name
+    assert main(["study", name, "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    rows = summary(out / "summary.csv")
+    assert rows and {r["status"] for r in rows} == {"ok"}
+    html = (out / "report.html").read_text()
+    if name == "paper":
+        assert "Table II" in html and "31.68" in html
+    if name == "planning":
+        # any allocation is never slower than a fixed one; TOPPRA and ocp agree on a fixed path
+        for case in {r["case"] for r in rows}:
+            d = {
+                (r["analysis"], r["method"]): float(r["duration"])
+                for r in rows
+                if r["case"] == case
+            }
+            assert d[("plan-toppra", "free")] <= d[("plan-toppra", "dc")] * (1 + 1e-6)
+            assert d[("plan-ocp", "dc")] == pytest.approx(d[("plan-toppra", "dc")], rel=0.01)
