@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from dynamics.errors import InfeasibleError
 from studies.store import StudyStore
 
 
@@ -68,6 +69,8 @@ def _ocp_metrics(
     problem, _ = ocp_problem(case)
     result = solve_ocp(case.mechanism, case.limits, problem, ocp_options(case))
     rc = result.recheck
+    if rc is None:  # pragma: no cover - solve_ocp always re-checks
+        raise InfeasibleError("the optimal-control plan was not re-checked")
     seconds = result.setup_time + result.solve_time
     row = metrics(MethodRun(allocation, rc.evaluation, seconds), case)
     row.pop("method")

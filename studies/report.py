@@ -61,15 +61,15 @@ def _axis(rows: list[dict[str, Any]], path: str) -> tuple[str, dict[int, float]]
     values cannot be placed on a number line.
     """
     values = [r.get(path) for r in rows]
-    if all(_number(v) is not None for v in values):
-        return path, {i: float(v) for i, v in enumerate(values)}
-    if all(isinstance(v, list) and all(_number(x) is not None for x in v) for v in values):
-        lengths = {len(v) for v in values}
-        if len(lengths) == 1:
-            varying = [k for k in range(lengths.pop()) if len({v[k] for v in values}) > 1]
-            if len(varying) == 1:
-                k = varying[0]
-                return f"{path}[{k}]", {i: float(v[k]) for i, v in enumerate(values)}
+    numbers = [_number(v) for v in values]
+    if all(x is not None for x in numbers):
+        return path, {i: float(x) for i, x in enumerate(numbers) if x is not None}
+    lists = [v for v in values if isinstance(v, list) and all(_number(x) is not None for x in v)]
+    if len(lists) == len(values) and len({len(v) for v in lists}) == 1:
+        varying = [k for k in range(len(lists[0])) if len({v[k] for v in lists}) > 1]
+        if len(varying) == 1:
+            k = varying[0]
+            return f"{path}[{k}]", {i: float(v[k]) for i, v in enumerate(lists)}
     return None
 
 
