@@ -3,6 +3,8 @@
 Run:  python benchmarks/inverse_dynamics.py [--samples 100000] [--repeat 5]
 
 BLAS is pinned to one thread before numpy loads, so the figures are one core.
+Every allocation runs with its default limits (MODEL.md §6), which the paper
+case meets: qp, minmax and polygon then do their bound checks but rarely move.
 Each method is timed end to end (kinematics, Newton–Euler, allocation,
 internal force) and for the allocation step alone; the best of ``--repeat``
 runs is reported, and ratios are taken within this one run.
@@ -26,15 +28,28 @@ from dynamics.newton_euler import _Model, inverse_dynamics  # noqa: E402
 from dynamics.presets import wang2023  # noqa: E402
 from dynamics.trajectory import paper_trajectory  # noqa: E402
 
-METHODS = ("dc", "dc-full", "mp", "wpinv")
+METHODS = (
+    "dc",
+    "dc-full",
+    "mp",
+    "wpinv",
+    "polygon",
+    "polygon:center",
+    "polygon:minmax",
+    "qp",
+    "minmax",
+)
 
 
 def best_of(repeat: int, fn) -> float:
+    """Best wall time of ``repeat`` runs (one run when it takes over 2 s)."""
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
+        if times[-1] > 2.0:
+            break
     return min(times)
 
 
@@ -53,16 +68,21 @@ def main() -> None:
     print(f"paper case, {n} samples, friction off, one BLAS thread, best of {args.repeat}")
     print(f"kinematics + Newton–Euler set-up: {t_model:.4f} s ({n / t_model:,.0f} samples/s)")
     print(
-        f"{'method':<10}{'end to end s':>14}{'samples/s':>14}{'allocation s':>14}{'samples/s':>14}"
+        f"{'method':<16}{'end to end s':>14}{'samples/s':>14}{'allocation s':>14}{'samples/s':>14}"
     )
     alloc_time = {}
-    for method in args.methods.split(","):
+    for label in args.methods.split(","):
+        method, _, rule = label.partition(":")
+        options = {"rule": rule} if rule else {}
         allocator = get_allocator(method)
-        t_all = best_of(args.repeat, lambda m=method: inverse_dynamics(mech, traj, m))
-        t_alloc = best_of(args.repeat, lambda a=allocator: a(problem, {}))
+        t_all = best_of(
+            args.repeat, lambda m=method, o=options: inverse_dynamics(mech, traj, m, o)
+        )
+        t_alloc = best_of(args.repeat, lambda a=allocator, o=options: a(problem, o))
+        method = label
         alloc_time[method] = t_alloc
         print(
-            f"{method:<10}{t_all:>14.4f}{n / t_all:>14,.0f}{t_alloc:>14.4f}{n / t_alloc:>14,.0f}"
+            f"{method:<16}{t_all:>14.4f}{n / t_all:>14,.0f}{t_alloc:>14.4f}{n / t_alloc:>14,.0f}"
         )
     if "dc" in alloc_time and "mp" in alloc_time:
         print(
