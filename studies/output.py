@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -56,16 +57,39 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
+def write_numeric_csv(
+    path: Path,
+    names: Sequence[str],
+    values: np.ndarray,
+    text: Sequence[str] | None = None,
+    text_name: str = "status",
+) -> None:
+    """Write a CSV of floats at full (round-trip) precision, atomically.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Where to write.
+    names : sequence of str
+        Column names of ``values``.
+    values : ndarray, shape (n, len(names))
+        One row per line.
+    text : sequence of str, optional
+        A last text column of n entries, named ``text_name``.
+    text_name : str
+        Name of the text column.
+    """
+    header = [*names, text_name] if text is not None else list(names)
+    cells = [",".join(repr(float(v)) for v in row) for row in values]
+    if text is not None:
+        cells = [f"{c},{s}" for c, s in zip(cells, text, strict=True)]
+    atomic_write_text(path, "\n".join([",".join(header), *cells]) + "\n")
+
+
 def write_forces_csv(path: Path, result: InverseDynamicsResult) -> None:
     """Write ``forces.csv``: one row per sample at full (round-trip) precision, then status."""
     names, values = forces_columns(result)
-    status = status_column(result)
-    lines = [",".join([*names, "status"])]
-    lines += [
-        ",".join([*(repr(float(v)) for v in row), s])
-        for row, s in zip(values, status, strict=True)
-    ]
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    write_numeric_csv(path, names, values, status_column(result))
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:

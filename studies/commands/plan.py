@@ -93,13 +93,11 @@ def write_trajectory_csv(path: FilePath, result: PlanResult) -> None:
     """Write ``trajectory.csv``: the dense samples, floats at full (round-trip) precision."""
     import numpy as np
 
-    from studies.output import atomic_write_text
+    from studies.output import write_numeric_csv
 
     r, tr = result.retimed, result.trajectory
     values = np.column_stack([r.t, r.s, r.sd, r.sdd, tr.q, tr.qd, tr.qdd])
-    lines = [",".join(TRAJECTORY_COLUMNS)]
-    lines += [",".join(repr(float(v)) for v in row) for row in values]
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    write_numeric_csv(path, TRAJECTORY_COLUMNS, values)
 
 
 def plan_summary(result: PlanResult, case_name: str) -> dict[str, Any]:

@@ -107,13 +107,11 @@ def ocp_summary(result: OcpResult, case_name: str) -> dict[str, Any]:
 def write_ocp_trajectory(path: FilePath, result: OcpResult, density: int) -> None:
     """``trajectory.csv`` in the TOPPRA planner's columns (s = t / T when rest-to-rest)."""
     from studies.commands.plan import TRAJECTORY_COLUMNS
-    from studies.output import atomic_write_text
+    from studies.output import write_numeric_csv
 
     d = result.dense(density)
     values = np.column_stack([d["t"], d["s"], d["sd"], d["sdd"], d["q"], d["qd"], d["qdd"]])
-    lines = [",".join(TRAJECTORY_COLUMNS)]
-    lines += [",".join(repr(float(v)) for v in row) for row in values]
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    write_numeric_csv(path, TRAJECTORY_COLUMNS, values)
 
 
 def format_ocp(summary: dict[str, Any]) -> str:
