@@ -44,7 +44,12 @@ def parse_methods(text: str) -> list[tuple[str, str, dict[str, Any]]]:
         if not raw:
             continue
         method, _, rule = raw.partition(":")
-        get_allocator(method)
+        try:
+            get_allocator(method)
+        except ConfigError as exc:
+            raise ConfigError(
+                f"--methods: {str(exc).removeprefix('allocation.method: ')}"
+            ) from None
         extra: dict[str, Any] = {}
         if rule:
             if method != "polygon":
