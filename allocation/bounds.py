@@ -34,7 +34,7 @@ rule : {"nearest", "center", "minmax"}
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -141,6 +141,63 @@ def default_drive_bounds(actuator_names: tuple[str, ...]) -> Array:
     return out
 
 
+def per_actuator(
+    field: str,
+    raw: Any,
+    names: tuple[str, ...],
+    default: Array,
+    entry: Callable[[str, Any], Any],
+    what: str,
+) -> Array:
+    """An option given per actuator: a mapping by name over ``default``, or a full array.
+
+    Parameters
+    ----------
+    field : str
+        The option's name in messages (``limits.drive``).
+    raw : mapping, array_like or None
+        As given; None keeps ``default``.
+    names : tuple of str
+        Actuator names, in the order of the rows.
+    default : ndarray, shape (n_act, ...)
+        Values for the actuators a mapping does not name.
+    entry : callable
+        ``entry(field_of_one, value)`` converts one actuator's value or raises.
+    what : str
+        What one actuator's value is, for the shape message.
+
+    Returns
+    -------
+    ndarray, shape of ``default``
+    """
+    out = default.copy()
+    if raw is None:
+        return out
+    if isinstance(raw, Mapping):
+        for name, value in raw.items():
+            if name not in names:
+                raise ConfigError(f"{field}.{name}: unknown actuator; known: {' '.join(names)}")
+            out[names.index(name)] = entry(f"{field}.{name}", value)
+        return out
+    try:
+        arr = np.array(raw, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.empty(0)
+    if arr.shape != default.shape:
+        raise ConfigError(
+            f"{field}: expected shape {default.shape}, {what} for each of {' '.join(names)}; "
+            f"got {raw!r}"
+        )
+    return arr
+
+
+def _scale(field: str, value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{field}: expected a scale > 0 in N, got {value!r}") from None
+
+
 def _pair(field: str, value: Any) -> Array:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (2,):
@@ -152,26 +209,9 @@ def drive_bounds(problem: AllocationProblem, options: Mapping[str, Any]) -> Arra
     """The validated drive bounds, shape (n_act, 2), N."""
     names = problem.actuator_names
     raw = options.get("drive_bounds")
-    out = default_drive_bounds(names)
-    if raw is None:
-        pass
-    elif isinstance(raw, Mapping):
-        for name, value in raw.items():
-            if name not in names:
-                raise ConfigError(
-                    f"limits.drive.{name}: unknown actuator; known: {' '.join(names)}"
-                )
-            out[names.index(name)] = _pair(f"limits.drive.{name}", value)
-    else:
-        try:
-            out = np.array(raw, dtype=float)
-        except (TypeError, ValueError):
-            out = np.empty(0)
-        if out.shape != (len(names), 2):
-            raise ConfigError(
-                f"limits.drive: expected shape ({len(names)}, 2), [lower, upper] N for "
-                f"{' '.join(names)}; got {raw!r}"
-            )
+    out = per_actuator(
+        "limits.drive", raw, names, default_drive_bounds(names), _pair, "[lower, upper] N"
+    )
     for k, name in enumerate(names):
         lo, hi = out[k]
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
@@ -271,32 +311,10 @@ def layout(options: Mapping[str, Any]) -> str:
 def scales(problem: AllocationProblem, options: Mapping[str, Any], bounds: Bounds) -> Array:
     """The validated ``minmax`` scales s_k, shape (n_act,), N."""
     names = problem.actuator_names
-    out = np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))
-    raw = options.get("scale")
-    if raw is None:
-        pass
-    elif isinstance(raw, Mapping):
-        for name, value in raw.items():
-            if name not in names:
-                raise ConfigError(
-                    f"allocation.scale.{name}: unknown actuator; known: {' '.join(names)}"
-                )
-            try:
-                out[names.index(name)] = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    f"allocation.scale.{name}: expected a scale > 0 in N, got {value!r}"
-                ) from None
-    else:
-        try:
-            out = np.array(raw, dtype=float)
-        except (TypeError, ValueError):
-            out = np.empty(0)
-        if out.shape != (len(names),):
-            raise ConfigError(
-                f"allocation.scale: expected {len(names)} scales in N (one per actuator "
-                f"{' '.join(names)}), got {raw!r}"
-            )
+    default = np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))
+    out = per_actuator(
+        "allocation.scale", options.get("scale"), names, default, _scale, "a scale in N"
+    )
     for k, name in enumerate(names):
         if not (math.isfinite(out[k]) and out[k] > 0.0):
             raise ConfigError(
