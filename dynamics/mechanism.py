@@ -43,12 +43,18 @@ class Axis:
         Mass of the carriage this axis moves, kg; for the top axis, the rod.
     friction : FrictionParams
         Friction model of the axis guide.
+    servo_compliance : float
+        Compliance of the axis's position loop, m/N, in series with the rod
+        tip along this axis in `dc`. 0 (the default) holds the axis rigid, as
+        MODEL.md §5 does; a forward simulation with PD servos of stiffness
+        k_p is matched by 1 / k_p.
     """
 
     direction: str
     active: bool
     mass: float
     friction: FrictionParams = field(default_factory=FrictionParams)
+    servo_compliance: float = 0.0
 
 
 @dataclass(frozen=True)

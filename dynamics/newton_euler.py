@@ -195,6 +195,9 @@ class _Model:
             c_lat, c_ax = pos.rod.compliance(self.js.d[:, j])
             for e in range(3):
                 c[:, 3 * p + e] = c_ax if e == rod_axis else c_lat
+            for axis in pos.axes:
+                if axis.active and axis.servo_compliance:
+                    c[:, 3 * p + AXIS_INDEX[axis.direction]] += axis.servo_compliance
         return c
 
     def problem(self, friction: Array, t: Array) -> AllocationProblem:

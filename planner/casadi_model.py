@@ -268,9 +268,13 @@ class CasadiModel:
             j = mech.joint_names.index(pos.joint_name(pos.axes[-1]))
             L_f = rod.free_length + (d[j] - rod.home_height)
             if e == AXIS_INDEX[pos.axes[-1].direction]:
-                out.append((L_f + rod.guide_span) / (rod.E * rod.A))
+                c = (L_f + rod.guide_span) / (rod.E * rod.A)
             else:
-                out.append(L_f**3 / (rod.cantilever_factor * rod.E * rod.I))
+                c = L_f**3 / (rod.cantilever_factor * rod.E * rod.I)
+            servo = sum(
+                a.servo_compliance for a in pos.axes if a.active and AXIS_INDEX[a.direction] == e
+            )
+            out.append(c + servo)
         return ca.vertcat(*out)
 
     def _platform(self, kin: dict[str, Any]) -> dict[str, Any]:
