@@ -1,0 +1,231 @@
+"""The MuJoCo simulation against the model: the physics checks of issue 7."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dynamics.errors import ConfigError, SolverError
+from dynamics.mechanism import Mechanism, without_friction
+from dynamics.newton_euler import inverse_dynamics
+from dynamics.presets import wang2023
+from dynamics.trajectory import Trajectory, paper_trajectory, trajectory_from_expressions
+from verification.compare import compare_simulation
+from verification.mjcf import build_mjcf
+from verification.simulate import (
+    SimulationOptions,
+    Simulator,
+    quintic_hermite,
+    with_servo_compliance,
+)
+
+POSITION = SimulationOptions(force_controlled=())
+PAPER = SimulationOptions()
+
+
+def head(traj: Trajectory, seconds: float) -> Trajectory:
+    k = int(np.searchsorted(traj.t, traj.t[0] + seconds + 1e-9))
+    return Trajectory.from_arrays(traj.t[:k], traj.q[:k], traj.qd[:k], traj.qdd[:k])
+
+
+@pytest.fixture(scope="module")
+def motion() -> Trajectory:
+    """The first 1.5 s of the paper case, at 0.01 s."""
+    return head(paper_trajectory(0.01), 1.5)
+
+
+def soft_rod(mech: Mechanism, index: int = 3, factor: float = 0.05) -> Mechanism:
+    """``mech`` with rod ``index``'s section (so its axial stiffness) times ``factor``."""
+    return replace(
+        mech,
+        positioners=tuple(
+            replace(p, rod=replace(p.rod, A=p.rod.A * factor)) if p.index == index else p
+            for p in mech.positioners
+        ),
+    )
+
+
+def simulate(mech, traj, options, method="dc"):
+    model = inverse_dynamics(mech, traj, method)
+    forced = [mech.actuator_names.index(a) for a in options.force_controlled]
+    return Simulator(mech, options).run(traj, model.drive[:, forced]), model
+
+
+def relative(a, b):
+    """Largest |a − b| over the largest |b| per actuator, shape (k,)."""
+    return np.abs(a - b).max(axis=0) / np.abs(b).max(axis=0)
+
+
+@pytest.fixture(scope="module")
+def nominal_position(motion):
+    mech = without_friction(wang2023())
+    return mech, simulate(mech, motion, POSITION)[0]
+
+
+@pytest.fixture(scope="module")
+def soft_position(motion):
+    mech = soft_rod(without_friction(wang2023()))
+    return mech, simulate(mech, motion, POSITION)[0]
+
+
+def test_all_position_controlled_matches_dc_with_series_servo_compliance(soft_position, motion):
+    mech, sim = soft_position
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), motion, "dc")
+    mp = inverse_dynamics(mech, motion, "mp")
+    z = [mech.actuator_names.index(a) for a in ("1z", "2z", "3z", "4z")]
+    rel = relative(sim.drive[:, z], compliant.drive[:, z])
+    assert rel.max() < 0.01
+    # It is the compliances that decide: the compliance-blind mp is far off.
+    assert relative(sim.drive[:, z], mp.drive[:, z]).max() > 0.2
+    # and the horizontal axis, which carries a fraction of a newton, to within 0.1 N.
+    k = mech.actuator_names.index("2x")
+    assert np.abs(sim.drive[:, k] - compliant.drive[:, k]).max() < 0.1
+
+
+@pytest.mark.parametrize("method", ["mp", "dc"])
+def test_force_controlled_axes_at_an_allocations_setpoints(method, motion):
+    # With 2x and 4z at the setpoints of an allocation the sharing is fixed:
+    # the position-controlled drives follow that allocation, whichever it is.
+    mech = soft_rod(without_friction(wang2023()))
+    sim, model = simulate(mech, motion, PAPER, method)
+    other = inverse_dynamics(mech, motion, "dc" if method == "mp" else "mp")
+    held = [mech.actuator_names.index(a) for a in ("1z", "2z", "3z")]
+    assert relative(sim.drive[:, held], model.drive[:, held]).max() < 0.01
+    assert relative(sim.drive[:, held], other.drive[:, held]).max() > 0.1
+    forced = [mech.actuator_names.index(a) for a in PAPER.force_controlled]
+    np.testing.assert_allclose(sim.drive[:, forced], model.drive[:, forced], rtol=1e-12)
+
+
+def test_softening_a_rod_shifts_the_sharing_as_dc_predicts(
+    nominal_position, soft_position, motion
+):
+    mech, sim = nominal_position
+    soft_mech, soft_sim = soft_position
+    shift_sim = soft_sim.drive - sim.drive
+    shift_dc = (
+        inverse_dynamics(with_servo_compliance(soft_mech, POSITION), motion, "dc").drive
+        - inverse_dynamics(with_servo_compliance(mech, POSITION), motion, "dc").drive
+    )
+    shift_mp = (
+        inverse_dynamics(soft_mech, motion, "mp").drive
+        - inverse_dynamics(mech, motion, "mp").drive
+    )
+    names = mech.actuator_names
+    three = names.index("3z")
+    # The softer rod sheds load; its neighbours in the twist mode take it up.
+    assert shift_sim[:, three].max() < -300.0
+    assert shift_sim[:, names.index("2z")].min() > 300.0
+    assert np.abs(shift_sim - shift_dc).max() < 0.01 * np.abs(shift_dc).max()
+    # mp does not see the compliance at all.
+    assert np.abs(shift_mp).max() < 1e-9
+    # The paper's rigid-servo dc predicts a shift of the same sign, larger.
+    rigid_shift = (
+        inverse_dynamics(soft_mech, motion, "dc").drive
+        - inverse_dynamics(mech, motion, "dc").drive
+    )
+    assert np.all(np.sign(rigid_shift[:, three]) == np.sign(shift_sim[:, three]))
+
+
+def test_static_pose_carries_the_weight():
+    # At rest the four vertical drives carry the platform and the rods: an
+    # independent check of MuJoCo's gravity, masses and springs.
+    mech = without_friction(wang2023())
+    t = np.linspace(0.0, 0.2, 21)
+    traj = trajectory_from_expressions(t, "1.24", "0.01", "-0.02")
+    sim, _ = simulate(mech, traj, POSITION)
+    weight = (mech.platform.mass + sum(p.axes[-1].mass for p in mech.positioners)) * mech.gravity
+    z = [mech.actuator_names.index(a) for a in ("1z", "2z", "3z", "4z")]
+    np.testing.assert_allclose(sim.drive[:, z].sum(axis=1), weight, rtol=1e-9)
+    # and the spherical joints hold the platform alone.
+    np.testing.assert_allclose(
+        sim.joint_force[:, :, 2].sum(axis=1), mech.platform.mass * mech.gravity, rtol=1e-9
+    )
+
+
+def test_halving_the_step_changes_the_drives_by_little(motion):
+    mech = soft_rod(without_friction(wang2023()))
+    short = head(motion, 0.5)
+    coarse = Simulator(mech, replace(POSITION, timestep=4e-5)).run(short)
+    fine = Simulator(mech, replace(POSITION, timestep=2e-5)).run(short)
+    finer = Simulator(mech, replace(POSITION, timestep=1e-5)).run(short)
+    first = np.abs(coarse.drive - fine.drive).max()
+    second = np.abs(fine.drive - finer.drive).max()
+    assert second < 1e-2  # N, on drives of 0.8–2.6 kN
+    assert second <= first
+
+
+def test_an_unstable_step_is_reported_not_hidden(motion):
+    mech = without_friction(wang2023())
+    with pytest.raises(SolverError, match="unstable"):
+        Simulator(mech, replace(POSITION, timestep=2e-4)).run(head(motion, 0.1))
+
+
+def test_tracking_and_internal_force_are_reported(soft_position, motion):
+    mech, sim = soft_position
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), motion, "dc")
+    cmp = compare_simulation(sim, compliant)
+    assert cmp.within_design_accuracy
+    assert 0 < cmp.position_error.max() < 1e-4  # a few µm of deflection, m
+    # The internal force of the simulated joint forces is dc's (hundreds of N here).
+    assert cmp.internal_force_model.max() > 100.0
+    np.testing.assert_allclose(
+        cmp.internal_force_sim, cmp.internal_force_model, rtol=0.01, atol=0.5
+    )
+    summary = cmp.summary()
+    assert summary["tracking"]["within_design_accuracy"] is True
+    assert summary["drives"]["1z"]["max_pct"] < 1.0
+
+
+def test_quintic_hermite_is_exact_for_a_quintic():
+    c = np.array([0.3, -1.0, 2.0, 0.5, -0.7, 0.25])
+    f = np.polynomial.Polynomial(c)
+    df, d2f = f.deriv(), f.deriv(2)
+    h, t0 = 0.37, 1.1
+    s = np.linspace(0, 1, 11)
+    y, v = quintic_hermite(
+        h,
+        s,
+        np.array([f(t0)]),
+        np.array([df(t0)]),
+        np.array([d2f(t0)]),
+        np.array([f(t0 + h)]),
+        np.array([df(t0 + h)]),
+        np.array([d2f(t0 + h)]),
+    )
+    np.testing.assert_allclose(y[:, 0], f(t0 + h * s), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(v[:, 0], df(t0 + h * s), rtol=0, atol=1e-12)
+
+
+def test_generated_model_has_the_mechanisms_masses_and_joints():
+    import mujoco
+
+    mech = wang2023()
+    layout = build_mjcf(mech, np.array([0.0, 1.025, 1.24]), np.eye(3), ("2x", "4z"), 1e-4)
+    model = mujoco.MjModel.from_xml_string(layout.xml)
+    total = mech.platform.mass + sum(a.mass for p in mech.positioners for a in p.axes)
+    assert model.body_mass.sum() == pytest.approx(total)
+    assert model.njnt == len(mech.joint_names) + 1
+    assert layout.servo_names == ("1z", "2z", "3z")
+    assert layout.motor_names == ("2x", "4z")
+    assert len(layout.spring_names) == 12
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        (SimulationOptions(force_controlled=("3x",)), r"verify\.force_controlled: '3x'"),
+        (SimulationOptions(force_controlled=("1z", "2x", "4z")), "at most the redundancy"),
+        (SimulationOptions(servo_stiffness=-1.0), r"verify\.servo_stiffness"),
+        (SimulationOptions(timestep=0.0), r"verify\.timestep"),
+    ],
+)
+def test_bad_options_are_refused_by_name(options, match):
+    with pytest.raises(ConfigError, match=match):
+        options.validate(wang2023())
+
+
+def test_missing_setpoints_are_refused(motion):
+    with pytest.raises(ConfigError, match="force setpoints"):
+        Simulator(without_friction(wang2023()), PAPER).run(motion)

@@ -1,0 +1,1 @@
+"""Verification of the model: forward simulation in MuJoCo and measured drive-force logs."""
