@@ -1,0 +1,432 @@
+"""Aligning a measured drive log with the model, and the deviation between them.
+
+Time convention used throughout: the **lag** τ (s) is the delay of the log
+behind the model,
+
+    log(t) ≈ model(t − τ),
+
+so τ > 0 when the log shows an event τ seconds after the model does. The log
+sample taken at file time t is compared with the model at t − τ, and the
+compared times reported are t − τ, on the model's time base.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
+from scipy.signal import correlate, correlation_lags
+
+from dynamics.errors import ConfigError
+from dynamics.trajectory import check_times
+from verification.denoise import DenoiseOptions, spacing_note, wavelet_denoise
+from verification.measured import MIN_ROWS, MeasuredLog
+
+__all__ = ["MeasuredComparison", "compare_measured", "estimate_lag"]
+
+#: A model channel whose standard deviation over the window is at most this
+#: fraction of its largest magnitude is taken as constant: it carries no
+#: information on the lag (1e-6 is far above rounding, far below any motion).
+CONSTANT_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class MeasuredComparison:
+    """A measured log against the model, after denoising and alignment.
+
+    Attributes
+    ----------
+    actuators : tuple of str
+        The k actuator names, in the column order of the arrays.
+    lag : float
+        Delay τ of the log behind the model, s (estimated, or the given
+        ``time_offset``); see the module docstring.
+    t : numpy.ndarray, shape (n,)
+        Compared times on the model's time base (log file time − τ), s: the
+        log samples that fall inside the model's time span.
+    model : numpy.ndarray, shape (n, k)
+        Model drive at ``t`` (cubic spline through the model's samples), N.
+    raw : numpy.ndarray, shape (n, k)
+        Logged drive as read, N.
+    denoised : numpy.ndarray, shape (n, k)
+        Logged drive after wavelet denoising, N.
+    max_deviation : numpy.ndarray, shape (k,)
+        max |denoised − model| over ``t``, N.
+    max_deviation_pct : numpy.ndarray, shape (k,)
+        ``max_deviation`` as a percentage of the actuator's peak |model| over
+        ``t``; NaN for an actuator whose model drive is zero there. For a
+        lightly loaded actuator (2x, a few N) this is large even when the
+        deviation in N is small.
+    rms_deviation : numpy.ndarray, shape (k,)
+        Root mean square of denoised − model over ``t``, N.
+    notes : tuple of str
+        Warnings and facts worth reporting (uneven sampling, samples dropped
+        outside the model's span, how the lag was found).
+    """
+
+    actuators: tuple[str, ...]
+    lag: float
+    t: NDArray[np.float64]
+    model: NDArray[np.float64]
+    raw: NDArray[np.float64]
+    denoised: NDArray[np.float64]
+    max_deviation: NDArray[np.float64]
+    max_deviation_pct: NDArray[np.float64]
+    rms_deviation: NDArray[np.float64]
+    notes: tuple[str, ...] = ()
+
+    @property
+    def deviation(self) -> NDArray[np.float64]:
+        """Denoised log minus model, shape (n, k), N."""
+        return self.denoised - self.model
+
+    def summary(self) -> dict[str, Any]:
+        """The figures of the comparison as plain JSON-serialisable values.
+
+        Returns
+        -------
+        dict
+            ``lag_s``, ``samples``, ``t_start_s``, ``t_stop_s``, and per
+            actuator (dicts keyed by name) ``max_deviation_N``,
+            ``max_deviation_pct``, ``rms_deviation_N``, ``peak_model_N``;
+            ``notes`` as a list. A non-finite figure (the percentage of a
+            zero model drive) is None.
+        """
+        peak = np.max(np.abs(self.model), axis=0)
+
+        def per_actuator(values: NDArray[np.float64]) -> dict[str, float | None]:
+            return {
+                name: float(v) if math.isfinite(float(v)) else None
+                for name, v in zip(self.actuators, values, strict=True)
+            }
+
+        return {
+            "lag_s": float(self.lag),
+            "samples": int(self.t.size),
+            "t_start_s": float(self.t[0]),
+            "t_stop_s": float(self.t[-1]),
+            "actuators": list(self.actuators),
+            "max_deviation_N": per_actuator(self.max_deviation),
+            "max_deviation_pct": per_actuator(self.max_deviation_pct),
+            "rms_deviation_N": per_actuator(self.rms_deviation),
+            "peak_model_N": per_actuator(peak),
+            "notes": list(self.notes),
+        }
+
+
+def estimate_lag(
+    t_log: ArrayLike,
+    y_log: ArrayLike,
+    t_model: ArrayLike,
+    y_model: ArrayLike,
+    max_lag: float,
+    *,
+    field: str = "verify.measured",
+) -> float:
+    """The delay of a log behind the model, by cross-correlation.
+
+    Both series are resampled on a uniform grid over the overlap of their time
+    spans, spacing h = the median step of ``t_log`` (the log linearly, the
+    model by a cubic spline); each channel's mean over the grid is removed;
+    the cross-correlation summed over channels, less the energies of the
+    overlapping segments (so that neither the shrinking overlap nor noise
+    biases it: equivalently, the mean squared difference of the two
+    mean-removed segments is minimised), is maximised over the whole-sample
+    lags with |τ| <= ``max_lag``; a parabola through the peak and its two
+    neighbours gives the sub-sample lag. Channels are not normalised, so
+    those that vary most (in N) weigh most.
+
+    Parameters
+    ----------
+    t_log : array_like, shape (n,)
+        Log times, strictly increasing, s.
+    y_log : array_like, shape (n, k) or (n,)
+        Logged drives (preferably denoised), N.
+    t_model : array_like, shape (m,)
+        Model times, strictly increasing, s.
+    y_model : array_like, shape (m, k) or (m,)
+        Model drives of the same k channels, N.
+    max_lag : float
+        Largest |τ| searched, s; at least h and under half the overlap.
+    field : str, optional
+        Configuration prefix named in error messages.
+
+    Returns
+    -------
+    float
+        τ in s such that log(t) ≈ model(t − τ): positive when the log is late.
+
+    Raises
+    ------
+    ConfigError
+        If the inputs are malformed, the spans do not overlap, ``max_lag`` is
+        out of range, every model channel is constant over the overlap (the
+        lag is not identifiable: set a fixed ``time_offset``), or the best lag
+        lies on the bound ±``max_lag``.
+    """
+    tl, yl = _series(t_log, y_log, f"{field}.log")
+    tm, ym = _series(t_model, y_model, f"{field}.model")
+    if yl.shape[1] != ym.shape[1]:
+        raise ConfigError(
+            f"{field}: the log has {yl.shape[1]} channels and the model {ym.shape[1]}; "
+            "expected the same actuators in both"
+        )
+    h = float(np.median(np.diff(tl)))
+    grid = _overlap_grid(tl, tm, h, field)
+    steps = _lag_steps(max_lag, h, grid.size, field)
+    a = np.column_stack([np.interp(grid, tl, yl[:, c]) for c in range(yl.shape[1])])
+    b = CubicSpline(tm, ym, axis=0)(grid)
+    _check_identifiable(b, grid, field)
+    score, lags = _correlation(a - a.mean(axis=0), b - b.mean(axis=0), steps)
+    best = int(np.argmax(score))
+    if abs(int(lags[best])) == steps:
+        raise ConfigError(
+            f"{field}.max_lag = {max_lag!r} s: the best alignment lies on the bound "
+            f"({float(lags[best]) * h:+.6g} s); expected a larger max_lag, or set a fixed "
+            f"{field}.time_offset"
+        )
+    return (float(lags[best]) + _parabola_vertex(score[best - 1 : best + 2])) * h
+
+
+def compare_measured(
+    log: MeasuredLog,
+    model_t: ArrayLike,
+    model_drive: ArrayLike,
+    *,
+    denoise: DenoiseOptions,
+    time_offset: float | None = None,
+    max_lag: float = 1.0,
+    field: str = "verify.measured",
+) -> MeasuredComparison:
+    """Compare a measured log with the model's drives.
+
+    The log is denoised (:func:`verification.denoise.wavelet_denoise`, on
+    all its samples), the lag τ estimated (:func:`estimate_lag`, on the
+    denoised log) unless ``time_offset`` gives it, the log's times shifted to
+    t − τ, the samples inside the model's time span kept, and the model
+    interpolated at them by a cubic spline; the deviations are those of the
+    *denoised* log from the model.
+
+    Parameters
+    ----------
+    log : MeasuredLog
+        The measured log, k actuators.
+    model_t : array_like, shape (m,)
+        Model times, strictly increasing, s.
+    model_drive : array_like, shape (m, k)
+        Model drives in the actuator order of ``log.actuators``, N.
+    denoise : DenoiseOptions
+        How to denoise the log.
+    time_offset : float or None, optional
+        The lag τ (s, log behind model) to use instead of estimating it.
+    max_lag : float, optional
+        Largest |τ| searched when estimating, s.
+    field : str, optional
+        Configuration prefix named in error messages.
+
+    Returns
+    -------
+    MeasuredComparison
+        The compared series and the deviations per actuator.
+
+    Raises
+    ------
+    ConfigError
+        If the model arrays do not match the log, an option is invalid, the
+        lag cannot be estimated, or fewer than 8 log samples fall inside the
+        model's time span once shifted (both spans named).
+    """
+    tm, ym = _series(model_t, model_drive, f"{field}.model")
+    k = len(log.actuators)
+    if ym.shape[1] != k:
+        raise ConfigError(
+            f"{field}: the model has {ym.shape[1]} drive columns and the log {k} "
+            f"({', '.join(log.actuators)}); expected the log's actuators in its order"
+        )
+    notes = [note for note in (spacing_note(log.t),) if note is not None]
+    denoised = wavelet_denoise(log.drive, denoise, field)
+    if time_offset is None:
+        lag = estimate_lag(log.t, denoised, tm, ym, max_lag, field=field)
+        notes.append(f"lag {lag:+.6g} s estimated by least squares within ±{max_lag:g} s")
+    else:
+        lag = _check_offset(time_offset, field)
+        notes.append(f"lag {lag:+.6g} s given by {field}.time_offset")
+    shifted = log.t - lag
+    inside = (shifted >= tm[0]) & (shifted <= tm[-1])
+    count = int(np.count_nonzero(inside))
+    if count < MIN_ROWS:
+        raise ConfigError(
+            f"{field}: {count} log samples fall inside the model's span {tm[0]:g} to "
+            f"{tm[-1]:g} s once shifted by the lag {lag:+.6g} s (log span {shifted[0]:g} to "
+            f"{shifted[-1]:g} s on the model's time base); expected at least {MIN_ROWS}"
+        )
+    if count < log.n:
+        notes.append(f"{log.n - count} of {log.n} log samples lie outside the model's span")
+    t = shifted[inside]
+    model = np.asarray(CubicSpline(tm, ym, axis=0)(t), dtype=np.float64)
+    return _comparison(log.actuators, lag, t, model, log.drive[inside], denoised[inside], notes)
+
+
+def _comparison(
+    actuators: tuple[str, ...],
+    lag: float,
+    t: NDArray[np.float64],
+    model: NDArray[np.float64],
+    raw: NDArray[np.float64],
+    denoised: NDArray[np.float64],
+    notes: list[str],
+) -> MeasuredComparison:
+    """Build the comparison and its per-actuator figures from the compared series."""
+    deviation = np.abs(denoised - model)
+    peak = np.max(np.abs(model), axis=0)
+    largest = np.max(deviation, axis=0)
+    pct = np.divide(100.0 * largest, peak, out=np.full_like(peak, np.nan), where=peak > 0.0)
+    return MeasuredComparison(
+        actuators=actuators,
+        lag=float(lag),
+        t=t,
+        model=model,
+        raw=raw,
+        denoised=denoised,
+        max_deviation=largest,
+        max_deviation_pct=pct,
+        rms_deviation=np.sqrt(np.mean(deviation**2, axis=0)),
+        notes=tuple(notes),
+    )
+
+
+def _series(
+    t: ArrayLike, y: ArrayLike, field: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Validated times (n,) and values (n, k) of one series; 1-D values become (n, 1)."""
+    times = check_times(t, f"{field}.t")
+    values = np.asarray(y, dtype=np.float64)
+    if values.ndim == 1:
+        values = values[:, np.newaxis]
+    if values.ndim != 2 or values.shape[0] != times.size or values.shape[1] == 0:
+        raise ConfigError(
+            f"{field}: drives of shape {values.shape}; expected ({times.size}, k), one row "
+            "per time"
+        )
+    if not np.all(np.isfinite(values)):
+        row, column = (int(i) for i in np.argwhere(~np.isfinite(values))[0])
+        raise ConfigError(
+            f"{field}: drive at sample {row}, column {column} is "
+            f"{float(values[row, column])!r}; expected finite values"
+        )
+    return times, values
+
+
+def _overlap_grid(
+    t_log: NDArray[np.float64], t_model: NDArray[np.float64], h: float, field: str
+) -> NDArray[np.float64]:
+    """Uniform grid of spacing h (s) over the overlap of the two time spans."""
+    start, stop = max(t_log[0], t_model[0]), min(t_log[-1], t_model[-1])
+    if stop <= start:
+        raise ConfigError(
+            f"{field}: the log ({t_log[0]:g} to {t_log[-1]:g} s) and the model "
+            f"({t_model[0]:g} to {t_model[-1]:g} s) do not overlap in time; expected "
+            f"overlapping spans, or set {field}.time_offset"
+        )
+    return start + h * np.arange(math.floor((stop - start) / h + 1e-9) + 1)
+
+
+def _lag_steps(max_lag: float, h: float, n: int, field: str) -> int:
+    """``max_lag`` in whole grid steps: at least 1 and under half the grid."""
+    ok = isinstance(max_lag, int | float) and not isinstance(max_lag, bool)
+    if not (ok and math.isfinite(max_lag) and max_lag > 0.0):
+        raise ConfigError(f"{field}.max_lag = {max_lag!r}; expected a finite number of s > 0")
+    steps = math.floor(max_lag / h + 1e-9)
+    if steps < 1 or 2 * steps >= n:
+        raise ConfigError(
+            f"{field}.max_lag = {max_lag!r} s; expected at least the log's sample spacing "
+            f"{h:.6g} s and under half the overlap of log and model ({(n - 1) * h / 2:.6g} s)"
+        )
+    return steps
+
+
+def _check_identifiable(b: NDArray[np.float64], grid: NDArray[np.float64], field: str) -> None:
+    """Raise when every model channel (columns of b) is constant over the grid."""
+    spread = np.std(b, axis=0)
+    scale = np.maximum(np.max(np.abs(b), axis=0), np.finfo(np.float64).tiny)
+    if np.all(spread <= CONSTANT_TOLERANCE * scale):
+        raise ConfigError(
+            f"{field}: the model's drives are constant over {grid[0]:g} to {grid[-1]:g} s, so "
+            f"the lag between log and model cannot be identified; expected a varying motion, "
+            f"or set a fixed {field}.time_offset (s)"
+        )
+
+
+def _correlation(
+    a: NDArray[np.float64], b: NDArray[np.float64], steps: int
+) -> tuple[NDArray[np.float64], NDArray[np.int_]]:
+    """Channel-summed cross-correlation of a (n, k) against b (n, k), energy-corrected.
+
+    For a whole-sample lag L the overlapping segments are a[i + L] and b[i];
+    each channel's covariance cov and variances var_a, var_b are taken over
+    them (each segment's own mean removed) and the entry is
+    Σ_c (2 cov − var_a − var_b) = −Σ_c mean((a − ā) − (b − b̄))²: twice the
+    cross-correlation summed over channels, less the energies of the two
+    segments. Where those energies do not change with L this peaks where
+    the cross-correlation does; where they do (a slow motion over a short
+    window) the correction removes the bias the plain correlation would have,
+    and it peaks (at 0) exactly at L = d when a[i] = b[i − d]. White noise in
+    a adds the same amount at every L, so it biases nothing either. Returns
+    the entries and the lags |L| <= ``steps``.
+    """
+    n = a.shape[0]
+    lags = correlation_lags(n, n, mode="full")
+    window = np.abs(lags) <= steps
+    lags = lags[window]
+    count = (n - np.abs(lags)).astype(np.float64)
+    score = np.zeros(lags.size)
+    for c in range(a.shape[1]):
+        product = correlate(a[:, c], b[:, c], mode="full", method="fft")[window]
+        sum_a, square_a = _segment_sums(a[:, c], lags, late=True)
+        sum_b, square_b = _segment_sums(b[:, c], lags, late=False)
+        cov = product / count - sum_a * sum_b / count**2
+        var_a = square_a / count - (sum_a / count) ** 2
+        var_b = square_b / count - (sum_b / count) ** 2
+        score += 2.0 * cov - var_a - var_b
+    return score, lags
+
+
+def _segment_sums(
+    x: NDArray[np.float64], lags: NDArray[np.int_], late: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Sums of x and x² over the segment of x that overlaps at each lag.
+
+    The segment is x[L:] for L >= 0 and x[:n + L] for L < 0 when ``late``
+    (the series shifted by L), and x[:n - L] or x[-L:] otherwise.
+    """
+    n = x.size
+    first = np.concatenate(([0.0], np.cumsum(x)))
+    second = np.concatenate(([0.0], np.cumsum(x**2)))
+    shift = lags if late else -lags
+    start = np.maximum(shift, 0)
+    stop = n + np.minimum(shift, 0)
+    return first[stop] - first[start], second[stop] - second[start]
+
+
+def _parabola_vertex(three: NDArray[np.float64]) -> float:
+    """Offset (in samples, within ±0.5) of the vertex of the parabola through 3 points."""
+    left, middle, right = (float(v) for v in three)
+    curvature = left - 2.0 * middle + right
+    if curvature >= 0.0:
+        return 0.0
+    return 0.5 * (left - right) / curvature
+
+
+def _check_offset(time_offset: float, field: str) -> float:
+    """``time_offset`` as a finite float, s."""
+    ok = isinstance(time_offset, int | float) and not isinstance(time_offset, bool)
+    if not (ok and math.isfinite(time_offset)):
+        raise ConfigError(
+            f"{field}.time_offset = {time_offset!r}; expected None (estimate the lag) or a "
+            "finite number of s"
+        )
+    return float(time_offset)
