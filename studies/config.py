@@ -228,6 +228,36 @@ class PlanConfig(_Model):
     jit: bool = False
 
 
+class MeasuredConfig(_Model):
+    """``[verify.measured]``: a measured drive-force log and how to denoise and align it."""
+
+    file: str | None = None
+    time_column: str = "t"
+    columns: dict[str, str] = Field(default_factory=dict)
+    unit: Literal["N", "A"] = "N"
+    force_constant: dict[str, float] = Field(default_factory=dict)
+    wavelet: str = "sym8"
+    level: int | None = Field(default=None, ge=1)
+    rule: Literal["universal", "bayes"] = "universal"
+    mode: Literal["soft", "hard"] = "soft"
+    time_offset: float | None = None
+    max_lag: float = Field(default=1.0, gt=0)
+
+
+class VerifyConfig(_Model):
+    """``[verify]``: the forward simulation (MuJoCo) and the measured-log comparison."""
+
+    force_controlled: list[str] = Field(default_factory=lambda: ["2x", "4z"])
+    servo_stiffness: float = Field(default=1e9, gt=0)
+    servo_damping: float = Field(default=1.0, gt=0)
+    spring_damping: float = Field(default=0.3, gt=0)
+    timestep: float | None = Field(default=None, gt=0)
+    settle: float = Field(default=0.2, ge=0)
+    check_step: bool = False
+    exclude_start: float = Field(default=0.0, ge=0)
+    measured: MeasuredConfig = Field(default_factory=MeasuredConfig)
+
+
 class CaseConfig(_Model):
     """A whole case file."""
 
@@ -239,6 +269,7 @@ class CaseConfig(_Model):
     dynamics: DynamicsConfig = Field(default_factory=DynamicsConfig)
     path: PathConfig | None = None
     plan: PlanConfig = Field(default_factory=PlanConfig)
+    verify: VerifyConfig = Field(default_factory=VerifyConfig)
 
 
 # --------------------------------------------------------------------------- errors

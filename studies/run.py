@@ -8,8 +8,8 @@ from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
 from studies.case import Case
 
 
-def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
-    """Refuse a motion that leaves the strokes, then compute its inverse dynamics.
+def check_case_strokes(case: Case) -> None:
+    """Refuse a motion that leaves the strokes.
 
     Raises
     ------
@@ -18,6 +18,17 @@ def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
     """
     js = joint_state(case.mechanism, platform_state(case.mechanism, case.trajectory))
     check_strokes(case.mechanism, case.limits, js.d, case.trajectory.t)
+
+
+def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
+    """Refuse a motion that leaves the strokes, then compute its inverse dynamics.
+
+    Raises
+    ------
+    ConfigError
+        If a joint leaves its stroke (naming the joint and the time).
+    """
+    check_case_strokes(case)
     return inverse_dynamics(
         case.mechanism,
         case.trajectory,

@@ -1,0 +1,269 @@
+"""``posture-align verify``: the model against a MuJoCo simulation and against measured logs."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from studies.commands.common import EXIT_OK, load_case_arg
+
+#: ``--mode`` names and the force-controlled axes they mean.
+MODES = {"paper": ("2x", "4z"), "position": ()}
+
+
+def _sim_options(args: argparse.Namespace, cfg: Any) -> Any:
+    from verification.simulate import SimulationOptions
+
+    forced = tuple(cfg.force_controlled) if args.mode is None else MODES[args.mode]
+    return SimulationOptions(
+        force_controlled=forced,
+        servo_stiffness=cfg.servo_stiffness
+        if args.servo_stiffness is None
+        else args.servo_stiffness,
+        servo_damping=cfg.servo_damping,
+        spring_damping=cfg.spring_damping,
+        timestep=cfg.timestep if args.timestep is None else args.timestep,
+        settle=cfg.settle,
+        progress=True,
+    )
+
+
+def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
+    rows = [
+        heading,
+        f"  {'actuator':<9}{'control':<10}{'max |diff| N':>14}{'max %':>10}{'RMS N':>12}",
+    ]
+    for name, d in summary["drives"].items():
+        pct = "–" if d["max_pct"] is None else f"{d['max_pct']:.4f}"
+        rows.append(
+            f"  {name:<9}{d['controlled']:<10}{d['max_abs_N']:>14.4f}{pct:>10}{d['rms_N']:>12.4f}"
+        )
+    return rows
+
+
+def _simulate(args: argparse.Namespace, case: Any, method: str, out: Path) -> dict[str, Any]:
+    from studies.case import allocation_options
+    from studies.output import write_numeric_csv
+    from studies.plots_verify import plot_sim_drives, plot_sim_internal_force, plot_tracking
+    from verification.verify import simulation_columns, verify_by_simulation
+
+    cfg = case.config.verify
+    opt = _sim_options(args, cfg)
+    opt.validate(case.mechanism)
+    check_step = cfg.check_step or args.check_step
+    result = verify_by_simulation(
+        case.mechanism,
+        case.trajectory,
+        method,
+        allocation_options(case.config, case.limits, method),
+        opt,
+        exclude_start=cfg.exclude_start,
+        check_step=check_step,
+    )
+    summary = result.summary()
+    names, values = simulation_columns(result)
+    write_numeric_csv(out / "simulation.csv", names, values)
+    if not args.no_plots:
+        mode = (
+            "all position-controlled"
+            if not opt.force_controlled
+            else ("force-controlled " + " ".join(opt.force_controlled))
+        )
+        plot_sim_drives(
+            out / "sim_drives.png",
+            result.comparison,
+            f"MuJoCo against the model ({method}) — {case.name}, {mode}",
+        )
+        plot_tracking(out / "tracking.png", result.comparison)
+        plot_sim_internal_force(out / "sim_internal_force.png", result.comparison)
+    sim = summary["simulation"]
+    track = summary["model"]["tracking"]
+    lines = [
+        f"simulated {case.trajectory.t[-1] - case.trajectory.t[0]:.6g} s in "
+        f"{sim['wall_time_s']:.2f} s ({sim['steps']} steps of {sim['timestep_s']:.3g} s); "
+        f"force-controlled: {' '.join(sim['force_controlled']) or 'none'}",
+        *_format_deviations(summary["model"], f"simulation against the model ({method}):"),
+        *(
+            []
+            if summary["dc_with_servo_compliance"] is None
+            else _format_deviations(
+                summary["dc_with_servo_compliance"],
+                "simulation against dc with the servo compliance (1/k_p = "
+                f"{1.0 / opt.servo_stiffness:.3g} m/N) in series with the rods:",
+            )
+        ),
+        f"tracking: max {track['max_position_error_mm']:.4g} mm, "
+        f"{track['max_angle_error_deg']:.4g}° (design accuracy 0.5 mm, 0.5°: "
+        f"{'within' if track['within_design_accuracy'] else 'EXCEEDED'})",
+        f"internal force: simulation max {summary['model']['internal_force']['sim_max_N']:.4g} N, "
+        f"model max {summary['model']['internal_force']['model_max_N']:.4g} N",
+    ]
+    if result.step_change is not None:
+        lines.append(f"step halving: the drives change by at most {result.step_change:.3g} N")
+    print("\n".join(lines))
+    return summary
+
+
+def _measured(args: argparse.Namespace, case: Any, method: str, out: Path) -> dict[str, Any]:
+    from studies.case import allocation_options
+    from studies.output import write_numeric_csv
+    from studies.run import run_inverse_dynamics
+    from verification.align import compare_measured
+    from verification.denoise import DenoiseOptions
+    from verification.measured import read_log
+
+    mcfg = case.config.verify.measured
+    if args.wavelet is not None:
+        mcfg = mcfg.model_copy(update={"wavelet": args.wavelet})
+    if args.level is not None:
+        mcfg = mcfg.model_copy(update={"level": args.level})
+    path = Path(args.measured)
+    log = read_log(
+        path,
+        case.mechanism.actuator_names,
+        time_column=mcfg.time_column,
+        columns=mcfg.columns or None,
+        unit=mcfg.unit,
+        force_constant=mcfg.force_constant or None,
+    )
+    denoise = DenoiseOptions(
+        wavelet=mcfg.wavelet, level=mcfg.level, rule=mcfg.rule, mode=mcfg.mode
+    )
+    denoise.validate("verify.measured")
+    model_case = replace(
+        case, method=method, options=allocation_options(case.config, case.limits, method)
+    )
+    model = run_inverse_dynamics(model_case)
+    cmp = compare_measured(
+        log,
+        model.t,
+        model.drive,
+        denoise=denoise,
+        time_offset=mcfg.time_offset,
+        max_lag=mcfg.max_lag,
+    )
+    summary = cmp.summary()
+    import numpy as np
+
+    names = ["t"]
+    cols = [cmp.t]
+    for a, name in enumerate(cmp.actuators):
+        names += [f"raw_{name}", f"denoised_{name}", f"model_{name}"]
+        cols += [cmp.raw[:, a], cmp.denoised[:, a], cmp.model[:, a]]
+    write_numeric_csv(out / "measured.csv", names, np.column_stack(cols))
+    if not args.no_plots:
+        from studies.plots_measured import plot_measured
+
+        plot_measured(
+            out / "measured.png",
+            cmp,
+            f"Measured (denoised, {mcfg.wavelet}) against the model ({method}) — {case.name}",
+        )
+    rows = [
+        f"measured log {path}: {log.t.size} samples, lag {cmp.lag:.4g} s "
+        f"({'given' if mcfg.time_offset is not None else 'estimated'}), model {method} "
+        "with friction",
+        f"  {'actuator':<9}{'max dev N':>12}{'max dev %':>12}{'RMS N':>12}",
+    ]
+    for a, name in enumerate(cmp.actuators):
+        pct = cmp.max_deviation_pct[a]
+        pct_s = "–" if pct is None or not math.isfinite(pct) else f"{pct:.3f}"
+        rows.append(
+            f"  {name:<9}{cmp.max_deviation[a]:>12.3f}{pct_s:>12}{cmp.rms_deviation[a]:>12.3f}"
+        )
+    rows += [f"note: {n}" for n in cmp.notes]
+    print("\n".join(rows))
+    return summary
+
+
+def run(args: argparse.Namespace) -> int:
+    """Verify one case by simulation and/or against a measured log."""
+    from allocation import get_allocator
+    from studies.output import write_json
+    from studies.run import check_case_strokes
+
+    case = load_case_arg(args.case)
+    method = args.allocation or case.method
+    get_allocator(method)
+    check_case_strokes(case)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    measured = args.measured or case.config.verify.measured.file
+    if args.measured is None and measured is not None and args.case:
+        measured = str(Path(args.case).parent / measured)
+    args.measured = measured
+    report: dict[str, Any] = {"case": case.name, "allocation": method}
+    if not args.no_simulation:
+        report["simulation"] = _simulate(args, case, method, out)
+    if measured is not None:
+        report["measured"] = _measured(args, case, method, out)
+    if args.no_simulation and measured is None:
+        from dynamics.errors import ConfigError
+
+        raise ConfigError(
+            "verify: --no-simulation without --measured (or verify.measured.file) leaves "
+            "nothing to verify"
+        )
+    write_json(out / "verify.json", report)
+    print(f"wrote {out}/verify.json and the CSV files and plots beside it")
+    return EXIT_OK
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the command to the ``posture-align`` parser."""
+    p = sub.add_parser(
+        "verify",
+        help="check the model against a MuJoCo simulation and measured logs",
+        description="Simulate the case's trajectory in MuJoCo (compliant rods, PD servos on "
+        "the position-controlled axes, the allocation's setpoints on the force-controlled "
+        "ones) and compare the simulated drives, tracking and internal force with the "
+        "model, as the paper's Fig. 5 does; and/or compare a measured drive-force or "
+        "motor-current log, wavelet-denoised and aligned in time, with the model. Writes "
+        "DIR/verify.json, DIR/simulation.csv, DIR/measured.csv and plots. Friction is "
+        "left out of the simulation and of the model it is compared with; the measured "
+        "log is compared with the full model. See docs/verify.md.",
+    )
+    p.add_argument("case", nargs="?", metavar="CASE", help="case file; default: the paper case")
+    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
+    p.add_argument(
+        "--allocation",
+        default=None,
+        metavar="NAME",
+        help="allocation compared and set on the force-controlled axes (default: the case's)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=sorted(MODES),
+        default=None,
+        help="paper: 1z 2z 3z position-, 2x 4z force-controlled; position: all five "
+        "position-controlled (default: verify.force_controlled, i.e. paper)",
+    )
+    p.add_argument(
+        "--servo-stiffness",
+        type=float,
+        default=None,
+        metavar="N_PER_M",
+        help="k_p of the position loops (default verify.servo_stiffness = 1e9 N/m)",
+    )
+    p.add_argument(
+        "--timestep", type=float, default=None, metavar="S", help="integration step (default auto)"
+    )
+    p.add_argument(
+        "--check-step",
+        action="store_true",
+        help="run again at half the step and report how much the drives change",
+    )
+    p.add_argument(
+        "--measured",
+        default=None,
+        metavar="LOG.csv",
+        help="measured log of drive forces (or currents, see verify.measured)",
+    )
+    p.add_argument("--wavelet", default=None, help="override verify.measured.wavelet")
+    p.add_argument("--level", type=int, default=None, help="override verify.measured.level")
+    p.add_argument("--no-simulation", action="store_true", help="only compare the measured log")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.set_defaults(func=run)

@@ -1,0 +1,225 @@
+"""``posture-align verify``: the simulation half from the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from tests.studies.test_cli import run, write
+
+CASE = """
+[trajectory]
+kind = "expression"
+time = { start = 0.0, stop = 0.6, step = 0.01 }
+z = "1.240 + 0.060*sin(t)"
+alpha = "t/300"
+beta = "t/600"
+
+[mechanism.rods.per_rod.3]
+A = 2.75e-4
+"""
+
+
+def test_verify_simulates_and_writes_its_report(tmp_path, capsys):
+    case = write(tmp_path, CASE)
+    code, out, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position")
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())
+    sim = report["simulation"]
+    assert sim["simulation"]["force_controlled"] == []
+    compliant = sim["dc_with_servo_compliance"]["drives"]
+    assert all(d["max_pct"] is None or d["max_pct"] < 1.0 for d in compliant.values())
+    # The rigid-servo model the case uses is off by much more on this soft rod.
+    assert sim["model"]["drives"]["3z"]["max_pct"] > 5.0
+    assert sim["model"]["tracking"]["within_design_accuracy"] is True
+    for png in ("sim_drives.png", "tracking.png", "sim_internal_force.png"):
+        assert (tmp_path / "o" / png).stat().st_size > 10_000
+    with open(tmp_path / "o" / "simulation.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 61
+    assert {"sim_drive_1z", "model_drive_1z", "dc_servo_drive_1z", "sim_F3z"} <= set(rows[0])
+    assert "simulation against dc with the servo compliance" in out
+
+
+def test_verify_in_the_papers_mode_matches_the_setpoint_allocation(tmp_path, capsys):
+    case = write(tmp_path, CASE)
+    code, out, err = run(
+        capsys,
+        "verify",
+        case,
+        "--out",
+        tmp_path / "o",
+        "--allocation",
+        "mp",
+        "--no-plots",
+        "--check-step",
+    )
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())["simulation"]
+    drives = report["model"]["drives"]
+    assert drives["2x"]["controlled"] == "force" and drives["4z"]["controlled"] == "force"
+    assert max(drives[a]["max_pct"] for a in ("1z", "2z", "3z")) < 1.0
+    assert report["dc_with_servo_compliance"] is None
+    assert report["step_halving"]["max_drive_change_N"] < 1e-2
+    assert "step halving" in out
+
+
+@pytest.mark.parametrize(
+    ("extra", "args", "expect"),
+    [
+        ('[verify]\nforce_controled = ["2x"]\n', [], "verify.force_controled"),
+        ('[verify]\nforce_controlled = ["3x"]\n', [], "verify.force_controlled: '3x'"),
+        ("[verify]\nservo_stiffness = -5.0\n", [], "verify.servo_stiffness"),
+        ("", ["--timestep", "-1"], "verify.timestep"),
+        ("", ["--allocation", "nope"], "nope"),
+        ("", ["--no-simulation"], "nothing to verify"),
+    ],
+)
+def test_verify_bad_input_exits_2(tmp_path, capsys, extra, args, expect):
+    case = write(tmp_path, CASE + extra)
+    code, _, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--no-plots", *args)
+    assert code == 2
+    assert expect in err
+    assert "Traceback" not in err
+
+
+MEASURED_CASE = """
+[trajectory]
+kind = "expression"
+time = {{ start = 0.0, stop = 6.0, step = {step} }}
+z = "1.240 + 0.060*sin(t)"
+alpha = "t/300"
+beta = "t/600"
+"""
+
+
+def synthetic_log(tmp_path, sigma=5.0, lag=0.05, scale=None):
+    """A log of the model's drives at 1 kHz, ``lag`` s late, with Gaussian noise of σ N."""
+    import numpy as np
+
+    from studies.case import build_case
+    from studies.config import load_case
+    from studies.run import run_inverse_dynamics
+
+    fine = write(tmp_path, MEASURED_CASE.format(step=0.001), "fine.toml")
+    result = run_inverse_dynamics(build_case(load_case(fine), tmp_path))
+    rng = np.random.default_rng(7)
+    drive = result.drive + rng.normal(0.0, sigma, result.drive.shape)
+    names = result.problem.actuator_names
+    if scale is not None:
+        drive = drive / np.array([scale[n] for n in names])
+    keep = result.t + lag <= result.t[-1]
+    lines = ["time," + ",".join(f"I_{n}" for n in names)]
+    lines += [
+        ",".join(repr(float(v)) for v in (t + lag, *row))
+        for t, row in zip(result.t[keep], drive[keep], strict=True)
+    ]
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return path, names
+
+
+MEASURED_KEYS = """
+[verify.measured]
+time_column = "time"
+columns = {{ {columns} }}
+{extra}
+"""
+
+
+def measured_case(tmp_path, names, extra=""):
+    columns = ", ".join(f'"{n}" = "I_{n}"' for n in names)
+    text = MEASURED_CASE.format(step=0.01) + MEASURED_KEYS.format(columns=columns, extra=extra)
+    return write(tmp_path, text)
+
+
+def test_verify_a_measured_log(tmp_path, capsys):
+    log, names = synthetic_log(tmp_path)
+    case = measured_case(tmp_path, names)
+    code, out, err = run(
+        capsys, "verify", case, "--measured", log, "--no-simulation", "--out", tmp_path / "o"
+    )
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())["measured"]
+    assert abs(report["lag_s"] - 0.05) < 5e-3
+    for name in ("1z", "2z", "3z", "4z"):
+        # σ = 5 N on about 1.7 kN: the denoised log lies well inside the paper's 1.61 %.
+        assert report["max_deviation_pct"][name] < 0.3
+    assert (tmp_path / "o" / "measured.png").stat().st_size > 10_000
+    assert (tmp_path / "o" / "measured.csv").exists()
+    assert "lag" in out
+
+
+def test_verify_a_current_log_with_force_constants(tmp_path, capsys):
+    constants = {"1z": 250.0, "2x": 120.0, "2z": 250.0, "3z": 260.0, "4z": 240.0}
+    log, names = synthetic_log(tmp_path, scale=constants)
+    extra = (
+        'unit = "A"\nforce_constant = { '
+        + ", ".join(f'"{n}" = {k}' for n, k in constants.items())
+        + " }"
+    )
+    case = measured_case(tmp_path, names, extra)
+    code, _, err = run(
+        capsys,
+        "verify",
+        case,
+        "--measured",
+        log,
+        "--no-simulation",
+        "--out",
+        tmp_path / "o",
+        "--no-plots",
+    )
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())["measured"]
+    assert max(report["max_deviation_pct"][n] for n in ("1z", "2z", "3z", "4z")) < 0.3
+
+
+def test_verify_a_log_with_a_missing_column_exits_2(tmp_path, capsys):
+    log, names = synthetic_log(tmp_path)
+    text = log.read_text().splitlines()
+    header = text[0].split(",")
+    drop = header.index("I_3z")
+    log.write_text(
+        "\n".join(",".join(c for i, c in enumerate(r.split(",")) if i != drop) for r in text)
+    )
+    case = measured_case(tmp_path, names)
+    code, _, err = run(
+        capsys, "verify", case, "--measured", log, "--no-simulation", "--out", tmp_path / "o"
+    )
+    assert code == 2
+    assert "I_3z" in err and "Traceback" not in err
+
+
+def test_verify_a_log_with_time_going_back_exits_2(tmp_path, capsys):
+    log, names = synthetic_log(tmp_path)
+    text = log.read_text().splitlines()
+    text[100], text[101] = text[101], text[100]
+    log.write_text("\n".join(text) + "\n")
+    case = measured_case(tmp_path, names)
+    code, _, err = run(
+        capsys, "verify", case, "--measured", log, "--no-simulation", "--out", tmp_path / "o"
+    )
+    assert code == 2
+    assert "increasing" in err and "Traceback" not in err
+
+
+def test_verify_a_bad_wavelet_exits_2(tmp_path, capsys):
+    log, names = synthetic_log(tmp_path)
+    case = measured_case(tmp_path, names)
+    code, _, err = run(
+        capsys,
+        "verify",
+        case,
+        "--measured",
+        log,
+        "--no-simulation",
+        "--wavelet",
+        "sym88",
+        "--out",
+        tmp_path / "o",
+    )
+    assert code == 2
+    assert "verify.measured.wavelet" in err
