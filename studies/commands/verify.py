@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from studies.commands.common import EXIT_OK, load_case_arg
+from studies.commands.common import EXIT_OK, infeasible_exit, load_case_arg
 
 #: ``--mode`` names and the force-controlled axes they mean.
 MODES = {"paper": ("2x", "4z"), "position": ()}
@@ -44,7 +44,9 @@ def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
     return rows
 
 
-def _simulate(args: argparse.Namespace, case: Any, method: str, out: Path) -> dict[str, Any]:
+def _simulate(
+    args: argparse.Namespace, case: Any, method: str, out: Path
+) -> tuple[dict[str, Any], int]:
     from studies.case import allocation_options
     from studies.output import write_numeric_csv
     from studies.plots_verify import plot_sim_drives, plot_sim_internal_force, plot_tracking
@@ -104,10 +106,12 @@ def _simulate(args: argparse.Namespace, case: Any, method: str, out: Path) -> di
     if result.step_change is not None:
         lines.append(f"step halving: the drives change by at most {result.step_change:.3g} N")
     print("\n".join(lines))
-    return summary
+    return summary, infeasible_exit(result.model, f"simulation setpoints ({method})")
 
 
-def _measured(args: argparse.Namespace, case: Any, method: str, out: Path) -> dict[str, Any]:
+def _measured(
+    args: argparse.Namespace, case: Any, method: str, out: Path
+) -> tuple[dict[str, Any], int]:
     from studies.case import allocation_options
     from studies.output import write_numeric_csv
     from studies.run import run_inverse_dynamics
@@ -176,7 +180,7 @@ def _measured(args: argparse.Namespace, case: Any, method: str, out: Path) -> di
         )
     rows += [f"note: {n}" for n in cmp.notes]
     print("\n".join(rows))
-    return summary
+    return summary, infeasible_exit(model, f"model for the log ({method})")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -196,10 +200,12 @@ def run(args: argparse.Namespace) -> int:
         measured = str(Path(args.case).parent / measured)
     args.measured = measured
     report: dict[str, Any] = {"case": case.name, "allocation": method}
+    code = EXIT_OK
     if not args.no_simulation:
-        report["simulation"] = _simulate(args, case, method, out)
+        report["simulation"], code = _simulate(args, case, method, out)
     if measured is not None:
-        report["measured"] = _measured(args, case, method, out)
+        report["measured"], measured_code = _measured(args, case, method, out)
+        code = max(code, measured_code)
     if args.no_simulation and measured is None:
         from dynamics.errors import ConfigError
 
@@ -209,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
         )
     write_json(out / "verify.json", report)
     print(f"wrote {out}/verify.json and the CSV files and plots beside it")
-    return EXIT_OK
+    return code
 
 
 def register(sub: argparse._SubParsersAction) -> None:

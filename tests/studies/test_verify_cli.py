@@ -223,3 +223,12 @@ def test_verify_a_bad_wavelet_exits_2(tmp_path, capsys):
     )
     assert code == 2
     assert "verify.measured.wavelet" in err
+
+
+def test_verify_with_an_infeasible_allocation_writes_everything_and_exits_3(tmp_path, capsys):
+    tight = CASE + '[allocation]\nmethod = "qp"\n[limits.drive]\n3z = [-4000.0, 900.0]\n'
+    case = write(tmp_path, tight)
+    code, _, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 3
+    assert "infeasible" in err and "simulation setpoints (qp)" in err
+    assert (tmp_path / "o" / "verify.json").exists()
