@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
 
@@ -380,7 +381,7 @@ def _read_columns(path: str | PathLike[str], field: str) -> tuple[list[int], NDA
             for row in reader:
                 if not any(cell.strip() for cell in row):
                     continue
-                rows.append(_parse_row(row, columns, required, f"{where}: row {reader.line_num}"))
+                rows.append(parse_cells(row, columns, required, f"{where}: row {reader.line_num}"))
                 lines.append(reader.line_num)
     except OSError as error:
         raise ConfigError(
@@ -391,10 +392,28 @@ def _read_columns(path: str | PathLike[str], field: str) -> tuple[list[int], NDA
     return lines, np.array(rows, dtype=np.float64).reshape(-1, len(required))
 
 
-def _parse_row(
-    row: list[str], columns: list[int], names: tuple[str, ...], where: str
+def parse_cells(
+    row: list[str], columns: list[int], names: Sequence[str], where: str
 ) -> list[float]:
-    """Parse the required cells of one CSV row as finite floats."""
+    """The cells of one CSV row at ``columns`` as finite floats.
+
+    Parameters
+    ----------
+    row : list of str
+        The row's cells.
+    columns : list of int
+        Positions of the cells to read.
+    names : sequence of str
+        Their column names, for messages.
+    where : str
+        File and line, for messages.
+
+    Raises
+    ------
+    ConfigError
+        Naming the row, the column and the cell for a missing, non-numeric or
+        non-finite cell.
+    """
     values = []
     for column, name in zip(columns, names, strict=True):
         cell = row[column].strip() if column < len(row) else ""

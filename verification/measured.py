@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.errors import ConfigError
+from dynamics.trajectory import parse_cells
 
 __all__ = ["MIN_ROWS", "UNITS", "MeasuredLog", "read_log"]
 
@@ -250,7 +251,7 @@ def _read_table(
     labels = [header[i].strip() for i in index]
     table = np.empty((len(data), len(index)), dtype=np.float64)
     for r, (number, cells) in enumerate(data):
-        table[r] = _parse_cells(cells, index, labels, f"{where} line {number}")
+        table[r] = parse_cells(cells, index, labels, f"{where} line {number}")
     return [number for number, _ in data], table
 
 
@@ -290,21 +291,6 @@ def _locate(
             f"{field}.columns to map actuators to columns"
         )
     return index
-
-
-def _parse_cells(cells: list[str], index: list[int], labels: list[str], where: str) -> list[float]:
-    """The cells at ``index`` of one row as finite floats."""
-    values = []
-    for column, label in zip(index, labels, strict=True):
-        cell = cells[column].strip() if column < len(cells) else ""
-        try:
-            value = float(cell)
-        except ValueError:
-            raise ConfigError(f"{where}, column {label!r}: {cell!r}; expected a number") from None
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}, column {label!r}: {cell!r}; expected a finite number")
-        values.append(value)
-    return values
 
 
 def _check_rows(t: NDArray[np.float64], lines: list[int], time_column: str, where: str) -> None:
