@@ -290,6 +290,7 @@ class Simulator:
             Forces and pose at the sample times.
         """
         import mujoco
+        from mujoco import rollout
 
         mech, opt = self.mech, self.options
         forced = tuple(opt.force_controlled)
@@ -394,6 +395,22 @@ class Simulator:
             rotation[k] = R_now.reshape(3, 3)
             displacement[k] = data.qpos[qadr]
 
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state = np.empty(mujoco.mj_stateSize(model, spec))
+        control = np.zeros((1, 0, model.nu))
+
+        def advance(ctrl_servo: Array, ctrl_motor: Array) -> None:
+            """Step through one sample interval in MuJoCo's C rollout loop."""
+            nonlocal control
+            m = ctrl_servo.shape[0]
+            if control.shape[1] != m:
+                control = np.zeros((1, m, model.nu))
+            control[0][:, servo_id] = ctrl_servo
+            control[0][:, motor_id] = ctrl_motor
+            mujoco.mj_getState(model, data, state, spec)
+            states, _ = rollout.rollout(model, data, state, control)
+            mujoco.mj_setState(model, data, states[0, -1], spec)
+
         steps = 0
         start = time.perf_counter()
         intervals = range(n - 1)
@@ -414,10 +431,7 @@ class Simulator:
             )
             ctrl_servo = servo_ctrl(d_ref, v_ref)
             ctrl_motor = sp[k] + (sp[k + 1] - sp[k]) * s[:, None]
-            for i in range(m):
-                data.ctrl[servo_id] = ctrl_servo[i]
-                data.ctrl[motor_id] = ctrl_motor[i]
-                mujoco.mj_step(model, data)
+            advance(ctrl_servo, ctrl_motor)
             steps += m
             check_stable(f"between t = {t[k]:.6g} s and {t[k + 1]:.6g} s", h / m)
         record(n - 1)
