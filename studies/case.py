@@ -93,6 +93,16 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
                 raise ConfigError(
                     f"{table}.{key}: unknown joint; the joints are {' '.join(names)}"
                 )
+    for key, value in cfg.servo_compliance.items():
+        if key not in mech.actuator_names:
+            raise ConfigError(
+                f"mechanism.servo_compliance.{key}: not an actuator; the actuators are "
+                f"{' '.join(mech.actuator_names)}"
+            )
+        if not value >= 0.0:
+            raise ConfigError(
+                f"mechanism.servo_compliance.{key}: expected a compliance >= 0 m/N, got {value}"
+            )
     rod_ids = {str(p.index) for p in mech.positioners}
     for key in cfg.rods.per_rod:
         if key not in rod_ids:
@@ -114,7 +124,8 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
             mass = cfg.masses.get(name, axis.mass)
             if not mass >= 0.0:
                 raise ConfigError(f"mechanism.masses.{name}: expected a mass >= 0 kg, got {mass}")
-            axes.append(replace(axis, friction=fr, mass=mass))
+            servo = cfg.servo_compliance.get(name, axis.servo_compliance)
+            axes.append(replace(axis, friction=fr, mass=mass, servo_compliance=servo))
         positioners.append(replace(pos, rod=rod, axes=tuple(axes)))
     pc = cfg.platform
     inertia = mech.platform.inertia if pc.inertia is None else np.asarray(pc.inertia, float)

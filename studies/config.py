@@ -134,6 +134,7 @@ class MechanismConfig(_Model):
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
     rods: RodsConfig = Field(default_factory=RodsConfig)
     masses: dict[str, float] = Field(default_factory=dict)
+    servo_compliance: dict[str, float] = Field(default_factory=dict)
     friction: FrictionConfig = Field(default_factory=FrictionConfig)
     external: ExternalConfig = Field(default_factory=ExternalConfig)
 

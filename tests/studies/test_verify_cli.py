@@ -232,3 +232,28 @@ def test_verify_with_an_infeasible_allocation_writes_everything_and_exits_3(tmp_
     assert code == 3
     assert "infeasible" in err and "simulation setpoints (qp)" in err
     assert (tmp_path / "o" / "verify.json").exists()
+
+
+def test_servo_compliance_from_the_case_file_is_what_dc_uses(tmp_path, capsys):
+    # With the simulation's own servo compliance in the case, the case's dc is
+    # the simulated machine's: simulation and model agree as dc-with-servo does.
+    servo = "[mechanism.servo_compliance]\n" + "\n".join(
+        f"{a} = 1e-9" for a in ("1z", "2x", "2z", "3z", "4z")
+    )
+    case = write(tmp_path, CASE + servo + "\n")
+    code, _, err = run(
+        capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position", "--no-plots"
+    )
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())["simulation"]
+    model, compliant = report["model"]["drives"], report["dc_with_servo_compliance"]["drives"]
+    for name in ("1z", "2z", "3z", "4z"):
+        assert model[name]["max_pct"] < 0.1  # measured 0.025 % on this soft rod
+        assert model[name]["max_abs_N"] == pytest.approx(compliant[name]["max_abs_N"], abs=1e-6)
+
+
+def test_servo_compliance_of_a_passive_axis_is_refused(tmp_path, capsys):
+    case = write(tmp_path, CASE + "[mechanism.servo_compliance]\n3x = 1e-9\n")
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 2
+    assert "mechanism.servo_compliance.3x: not an actuator" in err
