@@ -334,8 +334,9 @@ class Simulator:
         rod_mass = np.array([max(pos.axes[-1].mass, 1e-3) for pos in mech.positioners])
         axis_of_rod = np.array([AXIS_INDEX[p.axes[-1].direction] for p in mech.positioners])
 
-        def set_springs() -> None:
-            k_lat, k_ax = self.stiffness(data.qpos[qadr[rod_index]])
+        def set_springs(ahead: Array | float = 0.0) -> None:
+            """Tip stiffness from the rod extensions, ``ahead`` (m) further along the plan."""
+            k_lat, k_ax = self.stiffness(data.qpos[qadr[rod_index]] + ahead)
             k = np.repeat(k_lat[:, None], 3, axis=1)
             k[np.arange(k.shape[0]), axis_of_rod] = k_ax
             c = 2 * opt.spring_damping * np.sqrt(k * rod_mass[:, None])
@@ -421,7 +422,8 @@ class Simulator:
         t = traj.t
         for k in intervals:
             record(k)
-            set_springs()
+            # at the interval's midpoint, so that the stiffness does not lag the motion
+            set_springs(0.5 * (js.d[k + 1, rod_index] - js.d[k, rod_index]))
             h = float(t[k + 1] - t[k])
             m = max(1, math.ceil(h / dt_max - 1e-9))
             model.opt.timestep = h / m
