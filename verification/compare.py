@@ -43,6 +43,10 @@ class DriveDeviation:
         carries almost nothing, such as 2x here: read it in N).
     rms : float
         Root mean square of the difference, N.
+    p99 : float
+        99th percentile of |simulated − model|, N: the largest difference
+        without the few samples at steps of the planned acceleration (where a
+        servo cannot follow an infinite jerk).
     t_max : float
         Time of the largest difference, s.
     peak : float
@@ -53,6 +57,7 @@ class DriveDeviation:
     max_abs: float
     max_pct: float | None
     rms: float
+    p99: float
     t_max: float
     peak: float
 
@@ -90,6 +95,7 @@ def drive_deviations(
                 max_abs=max_abs,
                 max_pct=None if small else 100.0 * max_abs / float(peak[k]),
                 rms=float(np.sqrt(np.mean(diff[:, k] ** 2))),
+                p99=float(np.percentile(np.abs(diff[:, k]), 99)),
                 t_max=float(t[i]),
                 peak=float(peak[k]),
             )
@@ -163,6 +169,7 @@ class SimulationComparison:
                     "max_abs_N": d.max_abs,
                     "max_pct": d.max_pct,
                     "rms_N": d.rms,
+                    "p99_N": d.p99,
                     "t_max": d.t_max,
                     "peak_N": d.peak,
                     "controlled": "force" if d.actuator in self.force_controlled else "position",

@@ -34,12 +34,14 @@ def _sim_options(args: argparse.Namespace, cfg: Any) -> Any:
 def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
     rows = [
         heading,
-        f"  {'actuator':<9}{'control':<10}{'max |diff| N':>14}{'max %':>10}{'RMS N':>12}",
+        f"  {'actuator':<9}{'control':<10}{'max |diff| N':>14}{'max %':>10}{'RMS N':>10}"
+        f"{'99 % N':>10}",
     ]
     for name, d in summary["drives"].items():
         pct = "–" if d["max_pct"] is None else f"{d['max_pct']:.4f}"
         rows.append(
-            f"  {name:<9}{d['controlled']:<10}{d['max_abs_N']:>14.4f}{pct:>10}{d['rms_N']:>12.4f}"
+            f"  {name:<9}{d['controlled']:<10}{d['max_abs_N']:>14.4f}{pct:>10}"
+            f"{d['rms_N']:>10.4f}{d['p99_N']:>10.4f}"
         )
     return rows
 
