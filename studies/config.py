@@ -251,7 +251,7 @@ class VerifyConfig(_Model):
     force_controlled: list[str] = Field(default_factory=lambda: ["2x", "4z"])
     servo_stiffness: float = Field(default=1e9, gt=0)
     servo_damping: float = Field(default=1.0, gt=0)
-    spring_damping: float = Field(default=0.3, gt=0)
+    spring_damping: float = Field(default=1.0, gt=0)
     timestep: float | None = Field(default=None, gt=0)
     settle: float = Field(default=0.2, ge=0)
     check_step: bool = False

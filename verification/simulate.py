@@ -14,21 +14,50 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError, SolverError
+from dynamics.errors import ConfigError
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.mechanism import AXIS_INDEX, Mechanism, replace_axes
 from dynamics.trajectory import Trajectory
-from verification.mjcf import build_mjcf
+
+if TYPE_CHECKING:
+    from verification.session import Session
 
 Array = NDArray[np.float64]
 
 #: The paper's experimental mode: these axes are force-controlled.
 PAPER_FORCE_CONTROLLED = ("2x", "4z")
+#: Smallest carriage or rod mass the simulation accepts, kg.
+MIN_SIMULATED_MASS = 0.1
+#: Largest number of integration steps a run may take.
+MAX_STEPS = 50_000_000
+
+
+def held_rank(mech: Mechanism, force_controlled: tuple[str, ...]) -> int:
+    """Rank of the platform directions held by the ground and the position-held axes.
+
+    A spherical-joint force component is held when its positioner has no axis
+    in that direction (the ground holds it) or an active axis in position
+    control; passive and force-controlled axes only pass a known force. The
+    columns [e; (S_i − C) × e] of the held components at the home pose must
+    span the platform's 6 directions.
+    """
+    columns = []
+    for pos in mech.positioners:
+        lever = pos.anchor - mech.platform.com
+        along = {AXIS_INDEX[a.direction]: a for a in pos.axes}
+        for e in range(3):
+            axis = along.get(e)
+            if axis is None or (axis.active and pos.joint_name(axis) not in force_controlled):
+                unit = np.eye(3)[e]
+                columns.append(np.concatenate([unit, np.cross(lever, unit)]))
+    return int(np.linalg.matrix_rank(np.array(columns).T)) if columns else 0
 
 
 @dataclass(frozen=True)
@@ -62,7 +91,7 @@ class SimulationOptions:
     force_controlled: tuple[str, ...] = PAPER_FORCE_CONTROLLED
     servo_stiffness: float = 1e9
     servo_damping: float = 1.0
-    spring_damping: float = 0.3
+    spring_damping: float = 1.0
     timestep: float | None = None
     settle: float = 0.2
     progress: bool = False
@@ -83,13 +112,35 @@ class SimulationOptions:
                     f"{field}.force_controlled: {name!r} is not an actuator; "
                     f"expected some of {' '.join(actuators)}"
                 )
+        repeated = sorted({n for n in self.force_controlled if self.force_controlled.count(n) > 1})
+        if repeated:
+            raise ConfigError(
+                f"{field}.force_controlled: {', '.join(repeated)} named more than once; "
+                "expected each actuator at most once"
+            )
         redundancy = len(actuators) - 3
-        if len(set(self.force_controlled)) > redundancy:
+        if len(self.force_controlled) > redundancy:
             raise ConfigError(
                 f"{field}.force_controlled: {list(self.force_controlled)} force-controls "
                 f"{len(self.force_controlled)} axes; at most the redundancy ({redundancy}) can "
                 "be, or the platform is not held in position"
             )
+        rank = held_rank(mech, self.force_controlled)
+        if rank < 6:
+            raise ConfigError(
+                f"{field}.force_controlled: with {' '.join(self.force_controlled)} "
+                f"force-controlled the position-held axes and the ground hold the platform in "
+                f"only {rank} of its 6 directions (it would drift); expected a set such as "
+                f"{' '.join(PAPER_FORCE_CONTROLLED)}"
+            )
+        for pos in mech.positioners:
+            for axis in pos.axes:
+                if axis.mass < MIN_SIMULATED_MASS:
+                    raise ConfigError(
+                        f"mechanism.masses.{pos.joint_name(axis)}: {axis.mass} kg cannot be "
+                        f"simulated; expected at least {MIN_SIMULATED_MASS} kg for every "
+                        "carriage and rod in verify (the step would shrink without bound)"
+                    )
         for key in ("servo_stiffness", "servo_damping", "spring_damping"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
@@ -232,6 +283,11 @@ class Simulator:
         pos = mech.positioners[p]
         return sum(a.mass for a in pos.axes[k:]) + mech.platform.mass / len(mech.positioners)
 
+    def servo_damping_gain(self, name: str) -> float:
+        """k_v of the loop on ``name`` from the damping ratio and its moved mass, N·s/m."""
+        opt = self.options
+        return 2 * opt.servo_damping * math.sqrt(opt.servo_stiffness * self._moved_mass(name))
+
     def stiffness(self, d_rod: Array) -> tuple[Array, Array]:
         """Tip spring stiffness across and along each rod, N/m, shape (n_pos,) each."""
         lat, ax = [], []
@@ -242,38 +298,24 @@ class Simulator:
         return np.array(lat), np.array(ax)
 
     def auto_timestep(self, d_rod: Array) -> float:
-        """A stable step for the stiffest rod, s.
+        """A stable step for the stiffest mode, s.
 
-        The smaller of 0.2 / ω_max, ω_max the fastest axial rod mode (rod mass
-        on its spring and servo) at the shortest rod extension, and
-        0.5 m_rod / k_v, since the servo damping is integrated explicitly.
+        The smaller of 0.2 / ω_max, ω_max the fastest mode of the lightest body
+        of a positioner on its stiffest tip spring and servo, at the shortest
+        rod extension, and 0.5 m / k_v (a quarter of the explicit limit
+        2 m / k_v), since the servo damping is integrated explicitly.
         """
         opt = self.options
         kp = opt.servo_stiffness
-        _, k_ax = self.stiffness(d_rod)
-        masses = np.maximum([pos.axes[-1].mass for pos in self.mech.positioners], 1e-3)
-        omega = np.sqrt((k_ax + kp) / masses)
+        k_lat, k_ax = self.stiffness(d_rod)
+        lightest = np.array([min(a.mass for a in pos.axes) for pos in self.mech.positioners])
+        omega = np.sqrt((np.maximum(k_lat, k_ax) + kp) / lightest)
         servo = [n for n in self.mech.actuator_names if n not in opt.force_controlled]
-        kv = max(
-            (2 * opt.servo_damping * math.sqrt(kp * self._moved_mass(n)) for n in servo),
-            default=0.0,
-        )
-        damping_limit = 0.5 * float(masses.min()) / kv if kv > 0 else math.inf
+        kv = max((self.servo_damping_gain(n) for n in servo), default=0.0)
+        damping_limit = 0.5 * float(lightest.min()) / kv if kv > 0 else math.inf
         return float(min(0.2 / omega.max(), damping_limit))
 
     def run(self, traj: Trajectory, setpoint: Array | None = None) -> SimulationResult:
-        """Simulate a trajectory (see :meth:`_run`), keeping MuJoCo's warnings off files."""
-        import mujoco
-
-        previous = mujoco.get_mju_user_warning()
-        self.warnings: list[str] = []
-        mujoco.set_mju_user_warning(self.warnings.append)
-        try:
-            return self._run(traj, setpoint)
-        finally:
-            mujoco.set_mju_user_warning(previous)
-
-    def _run(self, traj: Trajectory, setpoint: Array | None = None) -> SimulationResult:
         """Simulate a trajectory.
 
         Parameters
@@ -288,9 +330,17 @@ class Simulator:
         -------
         SimulationResult
             Forces and pose at the sample times.
+
+        Raises
+        ------
+        ConfigError
+            For missing setpoints or a run of more than :data:`MAX_STEPS` steps.
+        SolverError
+            If the simulation goes unstable (the time named).
         """
         import mujoco
-        from mujoco import rollout
+
+        from verification.session import Session
 
         mech, opt = self.mech, self.options
         forced = tuple(opt.force_controlled)
@@ -303,141 +353,55 @@ class Simulator:
         sp = np.zeros((traj.n, 0)) if setpoint is None else np.asarray(setpoint, float)
         ps = platform_state(mech, traj)
         js = joint_state(mech, ps)
-        rod_index = [mech.joint_index(pos.joint_name(pos.axes[-1])) for pos in mech.positioners]
-        dt_max = opt.timestep or self.auto_timestep(js.d[:, rod_index].min(axis=0))
-        layout = build_mjcf(mech, ps.P[0], ps.R[0], forced, dt_max)
-        model = mujoco.MjModel.from_xml_string(layout.xml)
-        data = mujoco.MjData(model)
+        rods = [mech.joint_index(pos.joint_name(pos.axes[-1])) for pos in mech.positioners]
+        dt = opt.timestep or self.auto_timestep(js.d[:, rods].min(axis=0))
+        steps_needed = (traj.t[-1] - traj.t[0] + opt.settle) / dt
+        if steps_needed > MAX_STEPS:
+            raise ConfigError(
+                f"verify: {steps_needed:.3g} steps of {dt:.3g} s would be needed (more than "
+                f"{MAX_STEPS:.0e}); set a larger verify.timestep, stiffer-free masses or a "
+                "shorter trajectory"
+            )
+        warnings: list[str] = []
+        previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(warnings.append)  # not into MUJOCO_LOG.TXT
+        try:
+            return self._run(Session(self, ps, js, sp, dt, warnings), traj)
+        finally:
+            mujoco.set_mju_user_warning(previous)
 
-        def ids(kind: mujoco.mjtObj, names: tuple[str, ...] | list[str]) -> NDArray[np.intp]:
-            return np.array([mujoco.mj_name2id(model, kind, n) for n in names], dtype=np.intp)
-
-        act = mujoco.mjtObj.mjOBJ_ACTUATOR
-        spring_id = ids(act, layout.spring_names)
-        servo_id = ids(act, [f"servo{n}" for n in layout.servo_names])
-        motor_id = ids(act, [f"force{n}" for n in layout.motor_names])
-        joint_id = ids(mujoco.mjtObj.mjOBJ_JOINT, list(mech.joint_names))
-        qadr = model.jnt_qposadr[joint_id]
-        vadr = model.jnt_dofadr[joint_id]
-        servo_joint = np.array([mech.joint_index(n) for n in layout.servo_names], dtype=np.intp)
-        drive_of = {n: i for i, n in enumerate(mech.actuator_names)}
-        kp = opt.servo_stiffness
-        kv = np.array(
-            [
-                2 * opt.servo_damping * math.sqrt(kp * self._moved_mass(n))
-                for n in layout.servo_names
-            ]
-        )
-        model.actuator_gainprm[servo_id, 0] = kp
-        model.actuator_biasprm[servo_id, 1] = -kp
-        model.actuator_biasprm[servo_id, 2] = -kv
-        rod_mass = np.array([max(pos.axes[-1].mass, 1e-3) for pos in mech.positioners])
-        axis_of_rod = np.array([AXIS_INDEX[p.axes[-1].direction] for p in mech.positioners])
-
-        def set_springs(ahead: Array | float = 0.0) -> None:
-            """Tip stiffness from the rod extensions, ``ahead`` (m) further along the plan."""
-            k_lat, k_ax = self.stiffness(data.qpos[qadr[rod_index]] + ahead)
-            k = np.repeat(k_lat[:, None], 3, axis=1)
-            k[np.arange(k.shape[0]), axis_of_rod] = k_ax
-            c = 2 * opt.spring_damping * np.sqrt(k * rod_mass[:, None])
-            model.actuator_biasprm[spring_id, 1] = -k.ravel()
-            model.actuator_biasprm[spring_id, 2] = -c.ravel()
-
-        free_q = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "platform")]
-        free_v = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "platform")]
-        data.qpos[qadr] = js.d[0]
-        set_springs()
-
-        def servo_ctrl(d_ref: Array, v_ref: Array) -> Array:
-            return d_ref + (kv / kp) * v_ref
-
-        def check_stable(where: str, step: float) -> None:
-            if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
-                said = f" (MuJoCo: {self.warnings[-1].strip()})" if self.warnings else ""
-                raise SolverError(
-                    f"verify: the simulation went unstable {where} with a step of {step:.3g} s"
-                    f"{said}; set a smaller verify.timestep (or leave it out for the automatic "
-                    "one)"
-                )
-
-        # Settle at rest at the start pose: the springs take up the static load.
-        settle_steps = int(math.ceil(opt.settle / dt_max))
-        data.ctrl[servo_id] = servo_ctrl(js.d[0, servo_joint], 0.0 * kv)
-        data.ctrl[motor_id] = sp[0]
-        model.opt.timestep = dt_max
-        for _ in range(settle_steps):
-            mujoco.mj_step(model, data)
-        check_stable("while settling at the start pose", dt_max)
-        data.qvel[vadr] = js.v[0]
-        data.qvel[free_v : free_v + 3] = ps.v_P[0]
-        R_now = np.empty(9)
-        mujoco.mju_quat2Mat(R_now, data.qpos[free_q + 3 : free_q + 7])
-        data.qvel[free_v + 3 : free_v + 6] = R_now.reshape(3, 3).T @ ps.omega[0]
-
+    def _run(self, session: Session, traj: Trajectory) -> SimulationResult:
+        """Settle, then record and advance sample by sample."""
+        mech, opt = self.mech, self.options
         n = traj.n
         drive = np.empty((n, len(mech.actuator_names)))
         joint_force = np.empty((n, len(mech.positioners), 3))
         position = np.empty((n, 3))
         rotation = np.empty((n, 3, 3))
         displacement = np.empty((n, len(mech.joint_names)))
-        servo_cols = [drive_of[nm] for nm in layout.servo_names]
-        motor_cols = [drive_of[nm] for nm in layout.motor_names]
-        dd, dv, da = js.d[:, servo_joint], js.v[:, servo_joint], js.a[:, servo_joint]
-
-        def record(k: int) -> None:
-            data.ctrl[servo_id] = servo_ctrl(dd[k], dv[k])
-            data.ctrl[motor_id] = sp[k]
-            mujoco.mj_forward(model, data)
-            drive[k, servo_cols] = data.actuator_force[servo_id]
-            drive[k, motor_cols] = data.actuator_force[motor_id]
-            joint_force[k] = data.actuator_force[spring_id].reshape(-1, 3)
-            position[k] = data.qpos[free_q : free_q + 3]
-            mujoco.mju_quat2Mat(R_now, data.qpos[free_q + 3 : free_q + 7])
-            rotation[k] = R_now.reshape(3, 3)
-            displacement[k] = data.qpos[qadr]
-
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        state = np.empty(mujoco.mj_stateSize(model, spec))
-        control = np.zeros((1, 0, model.nu))
-
-        def advance(ctrl_servo: Array, ctrl_motor: Array) -> None:
-            """Step through one sample interval in MuJoCo's C rollout loop."""
-            nonlocal control
-            m = ctrl_servo.shape[0]
-            if control.shape[1] != m:
-                control = np.zeros((1, m, model.nu))
-            control[0][:, servo_id] = ctrl_servo
-            control[0][:, motor_id] = ctrl_motor
-            mujoco.mj_getState(model, data, state, spec)
-            states, _ = rollout.rollout(model, data, state, control)
-            mujoco.mj_setState(model, data, states[0, -1], spec)
-
-        steps = 0
-        start = time.perf_counter()
-        intervals = range(n - 1)
+        layout = session.layout
+        columns = [
+            mech.actuator_names.index(a) for a in (*layout.servo_names, *layout.motor_names)
+        ]
+        session.settle(opt.settle)
+        intervals: Iterable[int] = range(n - 1)
         if opt.progress:
             from tqdm import tqdm
 
             intervals = tqdm(intervals, desc="simulating", unit="sample", disable=None)
         t = traj.t
+        steps = 0
+        start = time.perf_counter()
+
+        def record(k: int) -> None:
+            drive[k, columns], joint_force[k], position[k], rotation[k], displacement[k] = (
+                session.record(k)
+            )
+
         for k in intervals:
             record(k)
-            # at the interval's midpoint, so that the stiffness does not lag the motion
-            set_springs(0.5 * (js.d[k + 1, rod_index] - js.d[k, rod_index]))
-            h = float(t[k + 1] - t[k])
-            m = max(1, math.ceil(h / dt_max - 1e-9))
-            model.opt.timestep = h / m
-            s = np.arange(m) / m
-            d_ref, v_ref = quintic_hermite(
-                h, s, dd[k], dv[k], da[k], dd[k + 1], dv[k + 1], da[k + 1]
-            )
-            ctrl_servo = servo_ctrl(d_ref, v_ref)
-            ctrl_motor = sp[k] + (sp[k + 1] - sp[k]) * s[:, None]
-            advance(ctrl_servo, ctrl_motor)
-            steps += m
-            check_stable(f"between t = {t[k]:.6g} s and {t[k + 1]:.6g} s", h / m)
+            steps += session.advance(k, float(t[k]), float(t[k + 1]))
         record(n - 1)
-        wall = time.perf_counter() - start
         return SimulationResult(
             t=np.array(t),
             drive=drive,
@@ -446,9 +410,9 @@ class Simulator:
             rotation=rotation,
             joint_displacement=displacement,
             actuators=mech.actuator_names,
-            force_controlled=forced,
-            timestep=dt_max,
+            force_controlled=tuple(opt.force_controlled),
+            timestep=session.timestep,
             steps=steps,
-            wall_time=wall,
+            wall_time=time.perf_counter() - start,
             options=opt,
         )

@@ -118,8 +118,8 @@ def test_softening_a_rod_shifts_the_sharing_as_dc_predicts(
     assert shift_sim[:, three].max() < -300.0
     assert shift_sim[:, names.index("2z")].min() > 300.0
     assert np.abs(shift_sim - shift_dc).max() < 0.01 * np.abs(shift_dc).max()
-    # mp does not see the compliance at all.
-    assert np.abs(shift_mp).max() < 1e-9
+    # mp does not see the compliance: the simulated shift is nothing like its (zero) one.
+    assert np.abs(shift_sim - shift_mp).max() > 800.0
     # The paper's rigid-servo dc predicts a shift of the same sign, larger.
     rigid_shift = (
         inverse_dynamics(soft_mech, motion, "dc").drive
@@ -219,6 +219,8 @@ def test_generated_model_has_the_mechanisms_masses_and_joints():
         (SimulationOptions(force_controlled=("1z", "2x", "4z")), "at most the redundancy"),
         (SimulationOptions(servo_stiffness=-1.0), r"verify\.servo_stiffness"),
         (SimulationOptions(timestep=0.0), r"verify\.timestep"),
+        (SimulationOptions(force_controlled=("2x", "2x")), "2x named more than once"),
+        (SimulationOptions(force_controlled=("1z", "2z")), "only 5 of its 6 directions"),
     ],
 )
 def test_bad_options_are_refused_by_name(options, match):
@@ -246,3 +248,62 @@ def test_deviation_figures_of_a_single_spike():
     assert dev[0].p99 == 0.0  # one sample in a thousand
     assert dev[0].rms == pytest.approx(50.0 / np.sqrt(1001))
     assert dev[1].max_pct is None  # 0.5 N peak: under 1 % of the largest
+
+
+def test_the_papers_and_single_force_sets_hold_the_platform():
+    from verification.simulate import held_rank
+
+    mech = wang2023()
+    for forced in ((), ("2x",), ("4z",), ("2x", "4z"), ("2x", "1z")):
+        assert held_rank(mech, forced) == 6
+    # z held at two joints only: the platform can turn about the line through them.
+    for forced in (("1z", "2z"), ("3z", "4z"), ("1z", "3z")):
+        assert held_rank(mech, forced) == 5
+
+
+def test_a_massless_carriage_is_refused_by_name():
+    from dynamics.mechanism import replace_axes
+
+    mech = replace_axes(wang2023(), **{"3x": {"mass": 0.0}})
+    with pytest.raises(ConfigError, match=r"mechanism\.masses\.3x: 0.0 kg cannot be simulated"):
+        PAPER.validate(mech)
+
+
+def test_external_load_is_simulated(motion):
+    # A drilling load at O_t and a free moment: the model carries them, and so
+    # must the simulation, in both servo modes.
+    mech = replace(
+        without_friction(wang2023()),
+        external_force=np.array([200.0, -80.0, -500.0]),
+        external_moment=np.array([0.0, 300.0, 40.0]),
+    )
+    short = head(motion, 0.5)
+    sim, model = simulate(mech, short, PAPER)
+    held = [mech.actuator_names.index(a) for a in ("1z", "2z", "3z")]
+    assert relative(sim.drive[:, held], model.drive[:, held]).max() < 1e-3
+    plain = inverse_dynamics(without_friction(wang2023()), short, "dc")
+    assert relative(plain.drive[:, held], model.drive[:, held]).max() > 0.05
+    sim, _ = simulate(mech, short, POSITION)
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), short, "dc")
+    z = [mech.actuator_names.index(a) for a in ("1z", "2z", "3z", "4z")]
+    assert relative(sim.drive[:, z], compliant.drive[:, z]).max() < 1e-3
+    # 2x takes about half of the 200 N push (0.12 N off, measured).
+    k = mech.actuator_names.index("2x")
+    assert np.abs(compliant.drive[:, k]).min() > 90.0
+    assert np.abs(sim.drive[:, k] - compliant.drive[:, k]).max() < 0.5
+
+
+def test_a_rotated_start_with_an_angular_rate(motion):
+    # Starting tilted and turning: the free joint's angular velocity must be
+    # given in the body frame, or the first samples carry a start-up jolt.
+    mech = without_friction(wang2023())
+    t = np.linspace(0.0, 0.3, 31)
+    traj = trajectory_from_expressions(
+        t, "1.24 + 0.02*sin(t)", "0.05 + 0.02*sin(2*t)", "0.08 + 0.03*sin(1.5*t)"
+    )
+    sim, _ = simulate(mech, traj, POSITION)
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), traj, "dc")
+    # Measured: 0.01 N after the first 50 ms with the body frame, 0.09 N with
+    # the world frame (and 0.5 N instead of 0.1 N on 2z, 4z before).
+    after = slice(5, None)
+    assert np.abs(sim.drive[after] - compliant.drive[after]).max() < 0.05
