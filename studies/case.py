@@ -158,6 +158,12 @@ def _check_inertia(inertia: np.ndarray) -> None:
             f"mechanism.platform.inertia: expected a positive definite matrix "
             f"(principal moments {eig.tolist()} kg·m²)"
         )
+    if eig[0] + eig[1] < eig[2] * (1 - 1e-12):
+        raise ConfigError(
+            f"mechanism.platform.inertia: principal moments {eig.tolist()} kg·m² break the "
+            "triangle inequality (the two smaller must add up to at least the largest, as for "
+            "any rigid body)"
+        )
 
 
 def build_trajectory(cfg: TrajectoryConfig, base_dir: Path) -> Trajectory:

@@ -324,7 +324,8 @@ def _message(root: type[BaseModel], err: Any, prefix: str) -> str:
         hint = f"; did you mean {'.'.join([*map(str, loc[:-1]), near[0]])!r}?" if near else ""
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
-    return f"{field}: {err['msg'].lower()}, got {value!r}"
+    msg = err["msg"]
+    return f"{field}: {msg[:1].lower()}{msg[1:]}, got {value!r}"
 
 
 def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:

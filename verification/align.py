@@ -23,6 +23,7 @@ from scipy.signal import correlate, correlation_lags
 
 from dynamics.errors import ConfigError
 from dynamics.trajectory import check_times
+from verification.compare import SMALL_DRIVE_SHARE
 from verification.denoise import DenoiseOptions, spacing_note, wavelet_denoise
 from verification.measured import MIN_ROWS, MeasuredLog
 
@@ -58,9 +59,8 @@ class MeasuredComparison:
         max |denoised − model| over ``t``, N.
     max_deviation_pct : numpy.ndarray, shape (k,)
         ``max_deviation`` as a percentage of the actuator's peak |model| over
-        ``t``; NaN for an actuator whose model drive is zero there. For a
-        lightly loaded actuator (2x, a few N) this is large even when the
-        deviation in N is small.
+        ``t``; NaN for an actuator whose peak is zero or under 1 % of the
+        largest actuator's (2x, a few N: read it in N).
     rms_deviation : numpy.ndarray, shape (k,)
         Root mean square of denoised − model over ``t``, N.
     notes : tuple of str
@@ -256,7 +256,9 @@ def compare_measured(
         lag = _check_offset(time_offset, field)
         notes.append(f"lag {lag:+.6g} s given by {field}.time_offset")
     shifted = log.t - lag
-    inside = (shifted >= tm[0]) & (shifted <= tm[-1])
+    # A round-off lag (an exact log) must not drop the end samples.
+    slack = 1e-9 * float(np.median(np.diff(log.t)))
+    inside = (shifted >= tm[0] - slack) & (shifted <= tm[-1] + slack)
     count = int(np.count_nonzero(inside))
     if count < MIN_ROWS:
         raise ConfigError(
@@ -284,7 +286,9 @@ def _comparison(
     deviation = np.abs(denoised - model)
     peak = np.max(np.abs(model), axis=0)
     largest = np.max(deviation, axis=0)
-    pct = np.divide(100.0 * largest, peak, out=np.full_like(peak, np.nan), where=peak > 0.0)
+    # As for the simulation: no % for an axis that carries almost nothing (2x).
+    shown = (peak > 0.0) & (peak >= SMALL_DRIVE_SHARE * peak.max())
+    pct = np.divide(100.0 * largest, peak, out=np.full_like(peak, np.nan), where=shown)
     return MeasuredComparison(
         actuators=actuators,
         lag=float(lag),
@@ -342,9 +346,15 @@ def _lag_steps(max_lag: float, h: float, n: int, field: str) -> int:
         raise ConfigError(f"{field}.max_lag = {max_lag!r}; expected a finite number of s > 0")
     steps = math.floor(max_lag / h + 1e-9)
     if steps < 1 or 2 * steps >= n:
+        hint = (
+            " (the log's spacing is larger than max_lag: is its time column in seconds?)"
+            if steps < 1
+            else ""
+        )
         raise ConfigError(
             f"{field}.max_lag = {max_lag!r} s; expected at least the log's sample spacing "
             f"{h:.6g} s and under half the overlap of log and model ({(n - 1) * h / 2:.6g} s)"
+            f"{hint}"
         )
     return steps
 

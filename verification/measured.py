@@ -270,6 +270,7 @@ def _locate(
         *((name, wanted[name]) for name in actuators),
     ]
     index: list[int] = []
+    reader: dict[int, str] = {}
     missing: list[str] = []
     for label, candidates in requests:
         found = next((_normalise(c) for c in candidates if _normalise(c) in names), None)
@@ -283,7 +284,14 @@ def _locate(
                 f"{where}: column {found!r} appears {len(positions)} times (columns "
                 f"{', '.join(map(str, positions))}); expected it once"
             )
-        index.append(names.index(found))
+        column = names.index(found)
+        if column in reader:
+            raise ConfigError(
+                f"{where}: {reader[column]} and {label} would both read column "
+                f"{header[column].strip()!r}; expected one column each (set {field}.columns)"
+            )
+        reader[column] = label
+        index.append(column)
     if missing:
         raise ConfigError(
             f"{where} lacks column(s) for {'; '.join(missing)}; the file has columns "

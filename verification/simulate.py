@@ -78,9 +78,8 @@ class SimulationOptions:
     spring_damping : float
         Damping ratio of the rod-tip springs against the rod's mass.
     timestep : float or None
-        Integration step, s; None: 0.2 / ω_max, ω_max the fastest rod mode
-        (rod mass on its axial spring and servo). Rounded down so that a
-        whole number of steps spans every sample interval.
+        Integration step, s; None: :meth:`Simulator.auto_timestep`. Rounded
+        down so that a whole number of steps spans every sample interval.
     settle : float
         Time held at the start pose, at rest, before the motion starts, s: the
         springs take up the static load there instead of in the first samples.

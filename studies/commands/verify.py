@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -111,13 +111,17 @@ def _simulate(
     return summary, infeasible_exit(result.model, f"simulation setpoints ({method})")
 
 
-def _measured(
-    args: argparse.Namespace, case: Any, method: str, out: Path
-) -> tuple[dict[str, Any], int]:
-    from studies.case import allocation_options
-    from studies.output import write_numeric_csv
-    from studies.run import run_inverse_dynamics
-    from verification.align import compare_measured
+@dataclass(frozen=True)
+class _Log:
+    """A measured log read and its options checked, before anything runs."""
+
+    path: Path
+    log: Any
+    denoise: Any
+    config: Any
+
+
+def _read_measured(args: argparse.Namespace, case: Any, measured: str) -> _Log:
     from verification.denoise import DenoiseOptions
     from verification.measured import read_log
 
@@ -126,7 +130,7 @@ def _measured(
         mcfg = mcfg.model_copy(update={"wavelet": args.wavelet})
     if args.level is not None:
         mcfg = mcfg.model_copy(update={"level": args.level})
-    path = Path(args.measured)
+    path = Path(measured)
     log = read_log(
         path,
         case.mechanism.actuator_names,
@@ -139,6 +143,21 @@ def _measured(
         wavelet=mcfg.wavelet, level=mcfg.level, rule=mcfg.rule, mode=mcfg.mode
     )
     denoise.validate("verify.measured")
+    denoise.resolve_level(log.n, "verify.measured")
+    return _Log(path=path, log=log, denoise=denoise, config=mcfg)
+
+
+def _measured(
+    args: argparse.Namespace, case: Any, method: str, out: Path, given: _Log
+) -> tuple[dict[str, Any], int]:
+    import numpy as np
+
+    from studies.case import allocation_options
+    from studies.output import write_numeric_csv
+    from studies.run import run_inverse_dynamics
+    from verification.align import compare_measured
+
+    mcfg, log = given.config, given.log
     model_case = replace(
         case, method=method, options=allocation_options(case.config, case.limits, method)
     )
@@ -147,13 +166,11 @@ def _measured(
         log,
         model.t,
         model.drive,
-        denoise=denoise,
+        denoise=given.denoise,
         time_offset=mcfg.time_offset,
         max_lag=mcfg.max_lag,
     )
     summary = cmp.summary()
-    import numpy as np
-
     names = ["t"]
     cols = [cmp.t]
     for a, name in enumerate(cmp.actuators):
@@ -169,7 +186,7 @@ def _measured(
             f"Measured (denoised, {mcfg.wavelet}) against the model ({method}) — {case.name}",
         )
     rows = [
-        f"measured log {path}: {log.t.size} samples, lag {cmp.lag:.4g} s "
+        f"measured log {given.path}: {log.t.size} samples, lag {cmp.lag:.4g} s "
         f"({'given' if mcfg.time_offset is not None else 'estimated'}), model {method} "
         "with friction",
         f"  {'actuator':<9}{'max dev N':>12}{'max dev %':>12}{'RMS N':>12}",
@@ -195,19 +212,9 @@ def run(args: argparse.Namespace) -> int:
     method = args.allocation or case.method
     get_allocator(method)
     check_case_strokes(case)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     measured = args.measured or case.config.verify.measured.file
     if args.measured is None and measured is not None and args.case:
         measured = str(Path(args.case).parent / measured)
-    args.measured = measured
-    report: dict[str, Any] = {"case": case.name, "allocation": method}
-    code = EXIT_OK
-    if not args.no_simulation:
-        report["simulation"], code = _simulate(args, case, method, out)
-    if measured is not None:
-        report["measured"], measured_code = _measured(args, case, method, out)
-        code = max(code, measured_code)
     if args.no_simulation and measured is None:
         from dynamics.errors import ConfigError
 
@@ -215,6 +222,17 @@ def run(args: argparse.Namespace) -> int:
             "verify: --no-simulation without --measured (or verify.measured.file) leaves "
             "nothing to verify"
         )
+    # Read the log first: a mistake in it must not wait for the simulation.
+    given = None if measured is None else _read_measured(args, case, measured)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {"case": case.name, "allocation": method}
+    code = EXIT_OK
+    if not args.no_simulation:
+        report["simulation"], code = _simulate(args, case, method, out)
+    if given is not None:
+        report["measured"], measured_code = _measured(args, case, method, out, given)
+        code = max(code, measured_code)
     write_json(out / "verify.json", report)
     print(f"wrote {out}/verify.json and the CSV files and plots beside it")
     return code

@@ -257,3 +257,20 @@ def test_servo_compliance_of_a_passive_axis_is_refused(tmp_path, capsys):
     code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
     assert code == 2
     assert "mechanism.servo_compliance.3x: not an actuator" in err
+
+
+def test_an_impossible_inertia_is_refused_before_anything_runs(tmp_path, capsys):
+    case = write(tmp_path, CASE + "[mechanism.platform]\ninertia = [100.0, 900.0, 1105.6]\n")
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 2
+    assert "triangle inequality" in err
+
+
+def test_a_bad_log_is_reported_before_the_simulation_runs(tmp_path, capsys):
+    case = write(tmp_path, CASE)
+    code, out, err = run(
+        capsys, "verify", case, "--measured", tmp_path / "missing.csv", "--out", tmp_path / "o"
+    )
+    assert code == 2
+    assert "missing.csv" in err
+    assert "simulated" not in out

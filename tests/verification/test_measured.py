@@ -362,3 +362,18 @@ def test_compare_refuses_mismatched_model() -> None:
             truth(model_times())[:, :3],
             denoise=DenoiseOptions(),
         )
+
+
+def test_two_actuators_on_one_column_are_refused(tmp_path: Path) -> None:
+    path = small_log(tmp_path / "a.csv", good_rows())
+    with pytest.raises(ConfigError, match="1z and 2x would both read column '1z'"):
+        read_log(path, ["1z", "2x"], columns={"2x": "1z"})
+
+
+def test_an_exact_log_keeps_every_sample() -> None:
+    t = np.linspace(0.0, 6.0, 601)
+    drive = np.column_stack([1700 + 20 * np.sin(t), 5 * np.cos(2 * t)])
+    log = MeasuredLog(t=t, drive=drive, actuators=("1z", "2x"), path="exact", unit="N")
+    cmp = compare_measured(log, t, drive, denoise=DenoiseOptions())
+    assert cmp.t.size == t.size
+    assert not any("outside" in note for note in cmp.notes)
