@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -25,6 +26,13 @@ DESIGN_POSITION_ACCURACY = 0.5e-3
 DESIGN_ANGLE_ACCURACY = math.radians(0.5)
 #: An actuator whose peak drive is below this share of the largest peak gets no %.
 SMALL_DRIVE_SHARE = 0.01
+
+
+class Accuracy(StrEnum):
+    """The platform's tracking against the machine's design accuracy."""
+
+    WITHIN = "within"
+    EXCEEDED = "exceeded"
 
 
 @dataclass(frozen=True)
@@ -150,12 +158,13 @@ class SimulationComparison:
     force_controlled: tuple[str, ...]
 
     @property
-    def within_design_accuracy(self) -> bool:
-        """True if the platform stayed within 0.5 mm and 0.5° of the plan throughout."""
-        return bool(
+    def accuracy(self) -> Accuracy:
+        """Whether the platform stayed within 0.5 mm and 0.5° of the plan throughout."""
+        within = (
             self.position_error.max() <= DESIGN_POSITION_ACCURACY
             and self.angle_error.max() <= DESIGN_ANGLE_ACCURACY
         )
+        return Accuracy.WITHIN if within else Accuracy.EXCEEDED
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready figures of the comparison."""
@@ -181,7 +190,7 @@ class SimulationComparison:
                 "max_angle_error_deg": math.degrees(float(self.angle_error.max())),
                 "design_accuracy_mm": 1e3 * DESIGN_POSITION_ACCURACY,
                 "design_accuracy_deg": math.degrees(DESIGN_ANGLE_ACCURACY),
-                "within_design_accuracy": self.within_design_accuracy,
+                "accuracy": str(self.accuracy),
             },
             "internal_force": {
                 "sim_max_N": float(self.internal_force_sim.max()),

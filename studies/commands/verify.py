@@ -101,7 +101,7 @@ def _simulate(
         ),
         f"tracking: max {track['max_position_error_mm']:.4g} mm, "
         f"{track['max_angle_error_deg']:.4g}° (design accuracy 0.5 mm, 0.5°: "
-        f"{'within' if track['within_design_accuracy'] else 'EXCEEDED'})",
+        f"{track['accuracy'].upper() if track['accuracy'] != 'within' else 'within'})",
         f"internal force: simulation max {summary['model']['internal_force']['sim_max_N']:.4g} N, "
         f"model max {summary['model']['internal_force']['model_max_N']:.4g} N",
     ]

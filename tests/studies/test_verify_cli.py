@@ -33,7 +33,7 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys):
     assert all(d["max_pct"] is None or d["max_pct"] < 1.0 for d in compliant.values())
     # The rigid-servo model the case uses is off by much more on this soft rod.
     assert sim["model"]["drives"]["3z"]["max_pct"] > 5.0
-    assert sim["model"]["tracking"]["within_design_accuracy"] is True
+    assert sim["model"]["tracking"]["accuracy"] == "within"
     for png in ("sim_drives.png", "tracking.png", "sim_internal_force.png"):
         assert (tmp_path / "o" / png).stat().st_size > 10_000
     with open(tmp_path / "o" / "simulation.csv", newline="") as fh:

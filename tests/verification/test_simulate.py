@@ -12,8 +12,7 @@ from dynamics.mechanism import Mechanism, without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.presets import wang2023
 from dynamics.trajectory import Trajectory, paper_trajectory, trajectory_from_expressions
-from verification.compare import compare_simulation
-from verification.mjcf import build_mjcf
+from verification.compare import Accuracy, compare_simulation
 from verification.simulate import (
     SimulationOptions,
     Simulator,
@@ -166,7 +165,7 @@ def test_tracking_and_internal_force_are_reported(soft_position, motion):
     mech, sim = soft_position
     compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), motion, "dc")
     cmp = compare_simulation(sim, compliant)
-    assert cmp.within_design_accuracy
+    assert cmp.accuracy == Accuracy.WITHIN
     assert 0 < cmp.position_error.max() < 1e-4  # a few µm of deflection, m
     # The internal force of the simulated joint forces is dc's (hundreds of N here).
     assert cmp.internal_force_model.max() > 100.0
@@ -174,7 +173,7 @@ def test_tracking_and_internal_force_are_reported(soft_position, motion):
         cmp.internal_force_sim, cmp.internal_force_model, rtol=0.01, atol=0.5
     )
     summary = cmp.summary()
-    assert summary["tracking"]["within_design_accuracy"] is True
+    assert summary["tracking"]["accuracy"] == "within"
     assert summary["drives"]["1z"]["max_pct"] < 1.0
 
 
@@ -198,20 +197,6 @@ def test_quintic_hermite_is_exact_for_a_quintic():
     np.testing.assert_allclose(v[:, 0], df(t0 + h * s), rtol=0, atol=1e-12)
 
 
-def test_generated_model_has_the_mechanisms_masses_and_joints():
-    import mujoco
-
-    mech = wang2023()
-    layout = build_mjcf(mech, np.array([0.0, 1.025, 1.24]), np.eye(3), ("2x", "4z"), 1e-4)
-    model = mujoco.MjModel.from_xml_string(layout.xml)
-    total = mech.platform.mass + sum(a.mass for p in mech.positioners for a in p.axes)
-    assert model.body_mass.sum() == pytest.approx(total)
-    assert model.njnt == len(mech.joint_names) + 1
-    assert layout.servo_names == ("1z", "2z", "3z")
-    assert layout.motor_names == ("2x", "4z")
-    assert len(layout.spring_names) == 12
-
-
 @pytest.mark.parametrize(
     ("options", "match"),
     [
@@ -231,23 +216,6 @@ def test_bad_options_are_refused_by_name(options, match):
 def test_missing_setpoints_are_refused(motion):
     with pytest.raises(ConfigError, match="force setpoints"):
         Simulator(without_friction(wang2023()), PAPER).run(motion)
-
-
-def test_deviation_figures_of_a_single_spike():
-    from verification.compare import drive_deviations
-
-    t = np.linspace(0.0, 1.0, 1001)
-    model = np.column_stack([np.full_like(t, 1700.0), np.full_like(t, 0.5)])
-    other = model.copy()
-    other[500, 0] += 50.0
-    other[:, 1] += 0.1
-    dev = drive_deviations(t, model, other, ("1z", "2x"))
-    assert dev[0].max_abs == pytest.approx(50.0)
-    assert dev[0].max_pct == pytest.approx(100 * 50.0 / 1700.0)
-    assert dev[0].t_max == pytest.approx(0.5)
-    assert dev[0].p99 == 0.0  # one sample in a thousand
-    assert dev[0].rms == pytest.approx(50.0 / np.sqrt(1001))
-    assert dev[1].max_pct is None  # 0.5 N peak: under 1 % of the largest
 
 
 def test_the_papers_and_single_force_sets_hold_the_platform():

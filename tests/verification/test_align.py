@@ -1,0 +1,133 @@
+"""The lag of a log behind the model, and the comparison of a log with the model."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynamics.errors import ConfigError
+from studies.plots_measured import plot_measured
+from tests.verification.synthetic import (
+    ACTUATORS,
+    DENOISED_RMS_BOUND,
+    H_LOG,
+    SIGMA,
+    TAU,
+    log_times,
+    model_times,
+    noisy,
+    truth,
+)
+from verification.align import compare_measured, estimate_lag
+from verification.denoise import DenoiseOptions, wavelet_denoise
+from verification.measured import MeasuredLog
+
+
+@pytest.mark.parametrize("tau", [TAU, -TAU])
+def test_lag_of_a_shifted_log_is_recovered_to_a_fraction_of_the_spacing(tau: float) -> None:
+    t = log_times()
+    lag = estimate_lag(t, truth(t - tau), model_times(), truth(model_times()), 1.0)
+    # Measured error: 4e-6 of the spacing (+τ) and 3e-6 (−τ).
+    assert abs(lag - tau) < 0.01 * H_LOG
+
+
+@pytest.mark.parametrize("tau", [TAU, -TAU])
+def test_lag_of_a_noisy_log(tau: float) -> None:
+    t = log_times()
+    denoised = wavelet_denoise(noisy(t, seed=2, lag=tau))
+    lag = estimate_lag(t, denoised, model_times(), truth(model_times()), 1.0)
+    # With σ = 1 % noise the lag itself is uncertain: over 30 seeds the error
+    # had a spread of 1.4 ms (the spacing is 1 ms), the order of the
+    # least-squares figure σ √Σẏ² / Σẏ² ≈ 1.8 ms for these channels. 5 ms is
+    # 3.5 of those spreads. Measured for this seed: 1.44 ms (+τ), 1.28 ms (−τ).
+    assert abs(lag - tau) < 5e-3
+
+
+def test_constant_model_has_no_identifiable_lag() -> None:
+    t = log_times()
+    flat = np.full((model_times().size, 2), 1700.0)
+    with pytest.raises(ConfigError, match="cannot be identified.*time_offset"):
+        estimate_lag(t, noisy(t)[:, :2], model_times(), flat, 1.0)
+
+
+def test_lag_at_the_search_bound_is_refused() -> None:
+    t = log_times()
+    with pytest.raises(ConfigError, match=r"max_lag = 0\.05 s: the best alignment lies on"):
+        estimate_lag(t, truth(t - TAU), model_times(), truth(model_times()), 0.05)
+
+
+def synthetic_log(seed: int = 3, lag: float = TAU) -> MeasuredLog:
+    t = log_times()
+    return MeasuredLog(t, noisy(t, seed, lag), ACTUATORS, "synthetic", "N")
+
+
+def test_compare_measured_on_a_noisy_delayed_log(tmp_path: Path) -> None:
+    log = synthetic_log()
+    comparison = compare_measured(
+        log, model_times(), truth(model_times()), denoise=DenoiseOptions()
+    )
+    assert abs(comparison.lag - TAU) < 5e-3
+    # Measured: lag error 0.27 ms; max deviation 0.38, 0.29, 0.41, 0.41 % of
+    # the peak model drive, RMS 0.12-0.13 σ. The denoised noise (σ/8 RMS, about
+    # 300 independent values in 20 s in the level-6 band) peaks near
+    # 3.5 σ/8 ≈ 0.45 % of the level; over 40 seeds the largest was 0.71 %. The
+    # paper reports ≤ 1.61 % for its measured drives; 1 % is above every seed
+    # tried and the same order as the paper's figure.
+    assert np.all(comparison.max_deviation_pct < 1.0), comparison.max_deviation_pct
+    assert np.all(comparison.rms_deviation / SIGMA < DENOISED_RMS_BOUND)
+    # The samples shifted before the model's start are dropped.
+    assert comparison.t[0] >= 0.0 and comparison.t.size == log.n - math.ceil(
+        comparison.lag / H_LOG
+    )
+    summary = comparison.summary()
+    assert summary["actuators"] == list(ACTUATORS)
+    json.dumps(summary, allow_nan=False)
+    plot_measured(tmp_path / "measured.png", comparison, "synthetic")
+    assert (tmp_path / "measured.png").stat().st_size > 10_000
+
+
+def test_compare_with_a_given_time_offset() -> None:
+    comparison = compare_measured(
+        synthetic_log(),
+        model_times(),
+        truth(model_times()),
+        denoise=DenoiseOptions(),
+        time_offset=TAU,
+    )
+    assert comparison.lag == TAU
+    assert any("time_offset" in note for note in comparison.notes)
+    assert math.isclose(comparison.t[0], 138 * H_LOG - TAU, abs_tol=1e-12)
+
+
+def test_compare_refuses_a_log_outside_the_model_span() -> None:
+    with pytest.raises(ConfigError, match=r"0 log samples fall inside the model's span 0 to 20"):
+        compare_measured(
+            synthetic_log(),
+            model_times(),
+            truth(model_times()),
+            denoise=DenoiseOptions(),
+            time_offset=100.0,
+        )
+
+
+def test_compare_refuses_mismatched_model() -> None:
+    with pytest.raises(ConfigError, match="the model has 3 drive columns and the log 4"):
+        compare_measured(
+            synthetic_log(),
+            model_times(),
+            truth(model_times())[:, :3],
+            denoise=DenoiseOptions(),
+        )
+
+
+def test_an_exact_log_keeps_every_sample() -> None:
+    t = np.linspace(0.0, 6.0, 601)
+    drive = np.column_stack([1700 + 20 * np.sin(t), 5 * np.cos(2 * t)])
+    log = MeasuredLog(t=t, drive=drive, actuators=("1z", "2x"), path="exact", unit="N")
+    cmp = compare_measured(log, t, drive, denoise=DenoiseOptions())
+    assert cmp.t.size == t.size
+    assert not any("outside" in note for note in cmp.notes)
