@@ -339,15 +339,7 @@ def trajectory_from_csv(
     lines, table = _read_columns(path, field)
     times, values = table[:, 0], table[:, 1:]
     where = f"{field}: {str(path)!r}"
-    if times.size < 2:
-        raise ConfigError(f"{where} has {times.size} data rows; expected at least 2")
-    steps = np.diff(times)
-    if np.any(steps <= 0.0):
-        index = int(np.flatnonzero(steps <= 0.0)[0]) + 1
-        raise ConfigError(
-            f"{where}: row {lines[index]}: t = {float(times[index])!r} is not after the previous "
-            f"t = {float(times[index - 1])!r}; expected strictly increasing times"
-        )
+    check_file_times(times, lines, where, "t", minimum=2)
     splines = _fit_splines(times, values, smoothing, where)
     q, qd, qdd = (
         np.column_stack([_derivative(spline, order)(times) for spline in splines])
@@ -390,6 +382,40 @@ def _read_columns(path: str | PathLike[str], field: str) -> tuple[list[int], NDA
     except (UnicodeDecodeError, csv.Error) as error:
         raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
     return lines, np.array(rows, dtype=np.float64).reshape(-1, len(required))
+
+
+def check_file_times(
+    times: NDArray[np.float64], lines: list[int], where: str, name: str, minimum: int
+) -> None:
+    """Refuse a file's time column with too few rows or times that do not increase.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        The times read, s.
+    lines : list of int
+        The file row of each time, for messages.
+    where : str
+        The field and file, for messages.
+    name : str
+        The time column's name.
+    minimum : int
+        Fewest rows accepted.
+
+    Raises
+    ------
+    ConfigError
+        Naming the count, or the row, its time and the previous one.
+    """
+    if times.size < minimum:
+        raise ConfigError(f"{where} has {times.size} data rows; expected at least {minimum}")
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        i = int(np.flatnonzero(steps <= 0.0)[0]) + 1
+        raise ConfigError(
+            f"{where}: row {lines[i]}: {name} = {float(times[i])!r} s is not after "
+            f"{float(times[i - 1])!r} s on row {lines[i - 1]}; expected strictly increasing times"
+        )
 
 
 def parse_cells(

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.errors import ConfigError
-from dynamics.trajectory import parse_cells
+from dynamics.trajectory import check_file_times, parse_cells
 
 __all__ = ["MIN_ROWS", "UNITS", "MeasuredLog", "read_log"]
 
@@ -112,8 +112,8 @@ def read_log(
     ConfigError
         If an argument is invalid, the file cannot be read, a column is
         missing or ambiguous (every missing one and the file's columns are
-        named), a value is not a finite number (line and column named), the
-        times are not strictly increasing (the line and both times named), or
+        named), a value is not a finite number (row and column named), the
+        times are not strictly increasing (the row and both times named), or
         there are fewer than :data:`MIN_ROWS` data rows.
     """
     names = _check_actuators(actuators, field)
@@ -123,7 +123,7 @@ def read_log(
     where = f"{field}: {str(path)!r}"
     lines, table = _read_table(path, time_column, names, wanted, where, field)
     t, drive = table[:, 0].copy(), table[:, 1:].copy()
-    _check_rows(t, lines, time_column, where)
+    check_file_times(t, lines, where, time_column, minimum=MIN_ROWS)
     if constants is not None:
         drive = drive * constants
     t.setflags(write=False)
@@ -251,7 +251,7 @@ def _read_table(
     labels = [header[i].strip() for i in index]
     table = np.empty((len(data), len(index)), dtype=np.float64)
     for r, (number, cells) in enumerate(data):
-        table[r] = parse_cells(cells, index, labels, f"{where} line {number}")
+        table[r] = parse_cells(cells, index, labels, f"{where}: row {number}")
     return [number for number, _ in data], table
 
 
@@ -299,16 +299,3 @@ def _locate(
             f"{field}.columns to map actuators to columns"
         )
     return index
-
-
-def _check_rows(t: NDArray[np.float64], lines: list[int], time_column: str, where: str) -> None:
-    """Raise unless there are enough rows and the times strictly increase."""
-    if t.size < MIN_ROWS:
-        raise ConfigError(f"{where} has {t.size} data rows; expected at least {MIN_ROWS}")
-    steps = np.diff(t)
-    if np.any(steps <= 0.0):
-        i = int(np.flatnonzero(steps <= 0.0)[0]) + 1
-        raise ConfigError(
-            f"{where} line {lines[i]}: {time_column} = {float(t[i])!r} s is not after "
-            f"{float(t[i - 1])!r} s on line {lines[i - 1]}; expected strictly increasing times"
-        )
