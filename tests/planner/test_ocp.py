@@ -25,27 +25,14 @@ from planner.ocp import (
     solve_ocp,
 )
 from planner.path import path_from_expressions, path_from_waypoints
+from tests.planner.test_toppra import z_only_limits
 
 #: Relative agreement of two optimal durations (the issue's 1 %).
 DURATION_RTOL = 0.01
 #: Relative excess of a limit accepted on the dense re-check (the issue's 0.5 %).
 LIMIT_TOL = 5e-3
-HUGE = 1e6
 START, GOAL = (1.24, 0.0, 0.0), (1.30, 0.03, 0.02)
 FAST = OcpOptions(nodes=30, warm_start="polynomial")
-
-
-def z_only_limits(mech, vmax=0.1, amax=0.5):
-    """Only the rods' speed and acceleration bind; every other limit is huge."""
-    z = np.array([name.endswith("z") for name in mech.joint_names])
-    lim = Limits.defaults(mech)
-    return replace(
-        lim,
-        velocity=np.where(z, vmax, HUGE),
-        acceleration=np.where(z, amax, HUGE),
-        drive=np.array([[-HUGE, HUGE]] * 5),
-        internal_force=HUGE,
-    )
 
 
 def tight_1z(mech, upper=1750.0):

@@ -1,11 +1,11 @@
 import csv
 import json
-import textwrap
 
 import numpy as np
 import pytest
 
 from studies.cli import main
+from tests.studies.test_cli import run, write
 
 PAPER_PATH = """
 name = "paper-path"
@@ -23,18 +23,6 @@ grid = 80
 COLUMNS = (
     "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot".split()
 )
-
-
-def write(tmp_path, text, name="case.toml"):
-    path = tmp_path / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
-
-
-def run(capsys, *args):
-    code = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def read_csv(path):
@@ -154,8 +142,12 @@ def test_ocp_rest_to_rest_writes_the_planner_outputs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "toppra" in text and "ocp" in text
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
-    assert header == ("t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot "
-                      "alpha_ddot beta_ddot").split()
+    assert (
+        header
+        == (
+            "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot"
+        ).split()
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["planner"] == "ocp" and summary["ipopt"]["iterations"] > 0
     # every limit holds on the dense re-check with the exact model

@@ -177,6 +177,22 @@ def test_verify_a_current_log_with_force_constants(tmp_path, capsys):
     assert max(report["max_deviation_pct"][n] for n in ("1z", "2z", "3z", "4z")) < 0.3
 
 
+def verify_log(tmp_path, capsys, log, names, *extra):
+    """``verify --measured LOG --no-simulation`` on the measured case: code, out, err."""
+    case = measured_case(tmp_path, names)
+    return run(
+        capsys,
+        "verify",
+        case,
+        "--measured",
+        log,
+        "--no-simulation",
+        "--out",
+        tmp_path / "o",
+        *extra,
+    )
+
+
 def test_verify_a_log_with_a_missing_column_exits_2(tmp_path, capsys):
     log, names = synthetic_log(tmp_path)
     text = log.read_text().splitlines()
@@ -185,10 +201,7 @@ def test_verify_a_log_with_a_missing_column_exits_2(tmp_path, capsys):
     log.write_text(
         "\n".join(",".join(c for i, c in enumerate(r.split(",")) if i != drop) for r in text)
     )
-    case = measured_case(tmp_path, names)
-    code, _, err = run(
-        capsys, "verify", case, "--measured", log, "--no-simulation", "--out", tmp_path / "o"
-    )
+    code, _, err = verify_log(tmp_path, capsys, log, names)
     assert code == 2
     assert "I_3z" in err and "Traceback" not in err
 
@@ -198,29 +211,14 @@ def test_verify_a_log_with_time_going_back_exits_2(tmp_path, capsys):
     text = log.read_text().splitlines()
     text[100], text[101] = text[101], text[100]
     log.write_text("\n".join(text) + "\n")
-    case = measured_case(tmp_path, names)
-    code, _, err = run(
-        capsys, "verify", case, "--measured", log, "--no-simulation", "--out", tmp_path / "o"
-    )
+    code, _, err = verify_log(tmp_path, capsys, log, names)
     assert code == 2
     assert "increasing" in err and "Traceback" not in err
 
 
 def test_verify_a_bad_wavelet_exits_2(tmp_path, capsys):
     log, names = synthetic_log(tmp_path)
-    case = measured_case(tmp_path, names)
-    code, _, err = run(
-        capsys,
-        "verify",
-        case,
-        "--measured",
-        log,
-        "--no-simulation",
-        "--wavelet",
-        "sym88",
-        "--out",
-        tmp_path / "o",
-    )
+    code, _, err = verify_log(tmp_path, capsys, log, names, "--wavelet", "sym88")
     assert code == 2
     assert "verify.measured.wavelet" in err
 
