@@ -12,7 +12,7 @@ from typing import Any
 from allocation import dc, dc_full, minmax, mp, polygon, qp, wpinv
 from allocation.bounds import KNOWN_OPTIONS
 from allocation.problem import Allocation, AllocationProblem, SampleStatus
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 Allocator = Callable[[AllocationProblem, Mapping[str, Any]], Allocation]
 

@@ -1,7 +1,7 @@
 """Options of the limit-respecting allocations ``qp``, ``minmax`` and ``polygon``.
 
 The three strategies share one set of options, read and validated here. Every
-error is a :class:`~dynamics.errors.ConfigError` naming the field (``limits.drive``,
+error is a :class:`~posture_align.errors.ConfigError` naming the field (``limits.drive``,
 ``limits.internal_force``, ``allocation.<option>``), the value and what was
 expected.
 
@@ -44,8 +44,8 @@ from numpy.typing import NDArray
 
 from allocation import dc, mp
 from allocation.problem import AllocationProblem
-from dynamics.errors import ConfigError
 from dynamics.limits import DRIVE, INTERNAL_FORCE
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 

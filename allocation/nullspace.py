@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from allocation.bounds import Bounds
 from allocation.platform_matrix import PlatformMatrix, cholesky_solve_soa
 from allocation.problem import AllocationProblem
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 Index = NDArray[np.intp] | NDArray[np.bool_] | slice

@@ -35,7 +35,7 @@ def refuse_unknown_options(
     options: Mapping[str, Any], method: str, known: tuple[str, ...]
 ) -> None:
     """Raise ConfigError for an option ``method`` does not read (a typo would pass silently)."""
-    from dynamics.errors import ConfigError
+    from posture_align.errors import ConfigError
 
     for key in options:
         if key not in known:

@@ -16,7 +16,7 @@ import numpy as np
 
 from allocation.linear import weighted_pinv
 from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 
 def weights_from_options(problem: AllocationProblem, options: Mapping[str, Any]) -> np.ndarray:

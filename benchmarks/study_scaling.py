@@ -59,10 +59,12 @@ def main() -> None:
         with open(out / "summary.csv", newline="") as fh:
             compute = sum(float(r["seconds"]) for r in csv.DictReader(fh))
         per_case = wall[w] * w / args.cases
-        print(f"{w} worker(s): {wall[w]:.2f} s wall for {args.cases} cases; compute "
-              f"{compute / args.cases * 1e3:.1f} ms per case, overhead "
-              f"{(per_case - compute / args.cases) * 1e3:.1f} ms per case (worker-seconds "
-              "per case minus compute, including process start-up)")
+        print(
+            f"{w} worker(s): {wall[w]:.2f} s wall for {args.cases} cases; compute "
+            f"{compute / args.cases * 1e3:.1f} ms per case, overhead "
+            f"{(per_case - compute / args.cases) * 1e3:.1f} ms per case (worker-seconds "
+            "per case minus compute, including process start-up)"
+        )
     if 1 in wall and 2 in wall:
         print(f"speed-up 2 workers vs 1: {wall[1] / wall[2]:.2f}x")
     shutil.rmtree(tmp)

@@ -27,7 +27,7 @@ from dataclasses import field as dataclass_field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 __all__ = ["FUNCTIONS", "MAX_ORDER", "Expression", "parse_expression"]
 

@@ -55,7 +55,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 __all__ = [
     "FrictionModel",

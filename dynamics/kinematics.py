@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.trajectory import Trajectory
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 

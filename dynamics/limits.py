@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.mechanism import Mechanism
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 

@@ -16,8 +16,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.friction import FrictionParams
+from posture_align.errors import ConfigError
 
 #: Global unit axes by name.
 UNIT = {

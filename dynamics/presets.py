@@ -6,9 +6,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dynamics.errors import ConfigError
 from dynamics.friction import FrictionModel, FrictionParams, NormalLoad
 from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
+from posture_align.errors import ConfigError
 
 #: Geometry of the paper's machine, m (MODEL.md §1).
 L_SPACING, W_SPACING, H_DEPTH = 4.410, 2.050, 0.240

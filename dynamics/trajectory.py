@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
 
-from dynamics.errors import ConfigError
 from dynamics.expression import parse_expression
+from posture_align.errors import ConfigError
 
 __all__ = [
     "COORDINATES",

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from dynamics.errors import ConfigError
 from planner.problem import PLAN_ALLOCATIONS, PlanProblem, PlanResult, Stretch
+from posture_align.errors import ConfigError
 
 Planner = Callable[[PlanProblem], PlanResult]
 

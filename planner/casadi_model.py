@@ -32,7 +32,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from dynamics.errors import ConfigError
 from dynamics.friction import NormalLoad
 from dynamics.kinematics import _closure_rows
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -43,6 +42,7 @@ from planner.smooth_friction import (
     smooth_friction_force,
     smooth_norm2,
 )
+from posture_align.errors import ConfigError
 
 __all__ = ["CasadiModel"]
 

@@ -73,7 +73,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from allocation.linear import weighted_pinv_solve
-from dynamics.errors import ConfigError, InfeasibleError, PostureAlignError
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
@@ -91,6 +90,7 @@ from planner.recheck import LimitCheck, Recheck
 from planner.recheck import recheck as measure_limits
 from planner.retime import Retimed
 from planner.smooth_friction import FrictionSmoothing, smooth_abs
+from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError
 
 __all__ = [
     "ALLOCATIONS",

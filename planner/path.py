@@ -24,12 +24,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline, make_interp_spline
 
-from dynamics.errors import ConfigError
 from dynamics.expression import parse_expression
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.limits import Limits, check_strokes
 from dynamics.mechanism import Mechanism
 from dynamics.trajectory import COORDINATES, Trajectory
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 

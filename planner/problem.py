@@ -10,7 +10,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import FRICTION_TOL, InverseDynamicsResult
@@ -20,6 +19,7 @@ from planner.constraints import GridLimits
 from planner.path import Path
 from planner.recheck import Recheck
 from planner.retime import Retimed
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 

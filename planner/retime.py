@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import InfeasibleError
 from dynamics.trajectory import Trajectory
 from planner.path import Path
+from posture_align.errors import InfeasibleError
 
 Array = NDArray[np.float64]
 

@@ -28,8 +28,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from dynamics.errors import ConfigError
 from dynamics.friction import FrictionModel, FrictionParams
+from posture_align.errors import ConfigError
 
 __all__ = [
     "FrictionSmoothing",

@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import InfeasibleError
 from dynamics.newton_euler import InverseDynamicsResult
 from planner.coefficients import PathCoefficients
 from planner.constraints import (
@@ -32,6 +31,7 @@ from planner.constraints import (
 from planner.free import Projection, free_rows, static_failure
 from planner.problem import Stretch
 from planner.retime import Retimed, segment_accelerations
+from posture_align.errors import InfeasibleError
 
 Array = NDArray[np.float64]
 

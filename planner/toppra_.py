@@ -24,7 +24,7 @@ dense re-check on the full model measures every limit; an excess above
 ``violation_tol`` (0.5 %) — toppra's overshoot between grid points — backs the
 exceeded limits off at the grid points next to it
 (:func:`planner.recheck.backed_off`) and plans again, at most ``backoff``
-times; if it persists the plan is an :class:`~dynamics.errors.InfeasibleError`.
+times; if it persists the plan is an :class:`~posture_align.errors.InfeasibleError`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ from numpy.typing import NDArray
 from toppra.constraint import DiscretizationType, LinearConstraint
 from toppra.interpolator import AbstractGeometricPath
 
-from dynamics.errors import ConfigError, InfeasibleError
 from dynamics.friction import FrictionModel
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import inverse_dynamics
@@ -52,6 +51,7 @@ from planner.problem import PlanProblem, PlanResult
 from planner.recheck import backed_off, recheck
 from planner.retime import retime, segment_accelerations
 from planner.stage import Stage, binding_stretches, build_rows, friction_fold
+from posture_align.errors import ConfigError, InfeasibleError
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.errors import InfeasibleError, PostureAlignError
+from posture_align.errors import InfeasibleError, PostureAlignError
 from studies.store import StudyStore
 
 #: Methods of a ``compare`` analysis that names none.

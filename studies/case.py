@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.errors import ConfigError
 from dynamics.friction import FrictionParams
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism, Platform
@@ -22,6 +21,7 @@ from dynamics.trajectory import (
     trajectory_from_csv,
     trajectory_from_expressions,
 )
+from posture_align.errors import ConfigError
 from studies.config import (
     CaseConfig,
     FrictionAxisConfig,

@@ -12,7 +12,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from dynamics.errors import ConfigError, InfeasibleError, PostureAlignError
+from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_USAGE
 
 

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 
 from allocation import SampleStatus, get_allocator
-from dynamics.errors import ConfigError
 from dynamics.newton_euler import InverseDynamicsResult
+from posture_align.errors import ConfigError
 from studies.case import Case, allocation_options
 from studies.run import run_inverse_dynamics
 

@@ -3,7 +3,7 @@
 A case file (TOML, or YAML) describes the machine, the trajectory, the
 allocation and the limits. Validation is done by pydantic in strict mode with
 unknown keys forbidden and non-finite numbers refused; every failure becomes a
-:class:`~dynamics.errors.ConfigError` whose message names the dotted field, the
+:class:`~posture_align.errors.ConfigError` whose message names the dotted field, the
 value and what was expected, with a near-miss suggestion for unknown keys.
 The reference of every key, with units and defaults, is ``docs/config.md``.
 """
@@ -29,7 +29,7 @@ from pydantic import (
     model_validator,
 )
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 

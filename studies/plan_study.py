@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.errors import InfeasibleError
+from posture_align.errors import InfeasibleError
 from studies.store import StudyStore
 
 

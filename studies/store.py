@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from studies.output import atomic_write_text
 
 #: Columns every summary row has, in this order, before the swept paths and metrics.

@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from studies.config import _message, read_mapping, validate_case
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)

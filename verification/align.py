@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 from scipy.signal import correlate, correlation_lags
 
-from dynamics.errors import ConfigError
 from dynamics.trajectory import check_times
+from posture_align.errors import ConfigError
 from verification.compare import SMALL_DRIVE_SHARE
 from verification.denoise import DenoiseOptions, spacing_note, wavelet_denoise
 from verification.measured import MIN_ROWS, MeasuredLog

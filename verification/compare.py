@@ -229,7 +229,7 @@ def compare_simulation(
     SimulationComparison
         Deviations, tracking error and internal forces.
     """
-    from dynamics.errors import ConfigError
+    from posture_align.errors import ConfigError
 
     if sim.t.shape != model.t.shape or not np.allclose(sim.t, model.t, rtol=0, atol=1e-12):
         raise ConfigError("verify: the simulation and the model are not on the same samples")

@@ -31,7 +31,7 @@ import numpy as np
 import pywt
 from numpy.typing import ArrayLike, NDArray
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 
 __all__ = [
     "MAX_DEFAULT_LEVEL",

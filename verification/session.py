@@ -15,9 +15,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError, SolverError
 from dynamics.kinematics import JointState, PlatformState
 from dynamics.mechanism import AXIS_INDEX
+from posture_align.errors import ConfigError, SolverError
 from verification.mjcf import build_mjcf
 
 if TYPE_CHECKING:

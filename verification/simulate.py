@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.mechanism import AXIS_INDEX, Mechanism, replace_axes
 from dynamics.trajectory import Trajectory
+from posture_align.errors import ConfigError
 
 if TYPE_CHECKING:
     from verification.session import Session

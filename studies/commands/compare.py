@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
     case = load_case_arg(args.case)
     methods = parse_methods(args.methods)
     if args.at is not None and not case.trajectory.t[0] <= args.at <= case.trajectory.t[-1]:
-        from dynamics.errors import ConfigError
+        from posture_align.errors import ConfigError
 
         raise ConfigError(
             f"--at: t = {args.at:g} s is outside the trajectory "

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path as FilePath
 from typing import TYPE_CHECKING, Any
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from studies.commands.common import EXIT_OK, load_case_arg
 
 if TYPE_CHECKING:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dynamics.errors import ConfigError, InfeasibleError
+from posture_align.errors import ConfigError, InfeasibleError
 from studies.commands.common import EXIT_OK
 
 if TYPE_CHECKING:

@@ -9,7 +9,7 @@ import time
 from importlib import resources
 from pathlib import Path
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
 
 

@@ -216,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
     if args.measured is None and measured is not None and args.case:
         measured = str(Path(args.case).parent / measured)
     if args.no_simulation and measured is None:
-        from dynamics.errors import ConfigError
+        from posture_align.errors import ConfigError
 
         raise ConfigError(
             "verify: --no-simulation without --measured (or verify.measured.file) leaves "

@@ -9,9 +9,9 @@ import qpsolvers
 from allocation import dc, minmax, polygon, qp
 from allocation.bounds import bounds_from_options, scales
 from allocation.problem import SampleStatus
-from dynamics.errors import ConfigError
 from dynamics.mechanism import without_friction
 from dynamics.presets import wang2023
+from posture_align.errors import ConfigError
 from tests.allocation.test_nullspace import CLASH, TIGHT, make_problem, soft_rod3
 from tests.allocation.test_qp import check_bounds
 

@@ -10,11 +10,11 @@ from allocation import dc, qp
 from allocation.bounds import bounds_from_options
 from allocation.nullspace import family, least_violation
 from allocation.problem import SampleStatus
-from dynamics.errors import ConfigError
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.presets import wang2023
 from dynamics.trajectory import paper_trajectory
+from posture_align.errors import ConfigError
 from tests.allocation.test_nullspace import CLASH, TIGHT, make_problem, soft_rod3
 
 # Tolerances, stated once.

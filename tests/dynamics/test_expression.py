@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.expression import parse_expression
+from posture_align.errors import ConfigError
 
 # Jets are exact up to rounding: a few ulps of the largest value in a row, so the
 # comparison is relative to the row's scale (rows cross zero).

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.friction import (
     FrictionModel,
     FrictionParams,
@@ -20,6 +19,7 @@ from dynamics.friction import (
     is_stateful,
     stribeck,
 )
+from posture_align.errors import ConfigError
 
 # Tolerances, stated once.
 # Closed-form results (Coulomb, Stribeck, the pure-spring regime, the steady

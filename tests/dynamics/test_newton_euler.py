@@ -191,7 +191,7 @@ def test_non_converged_samples_are_reported(machine):
 
 
 def test_unknown_method_lists_known(rigid):
-    from dynamics.errors import ConfigError
+    from posture_align.errors import ConfigError
 
     with pytest.raises(ConfigError, match="known: mp, wpinv, dc, dc-full"):
         inverse_dynamics(rigid, paper_trajectory(step=1.0), "nope")

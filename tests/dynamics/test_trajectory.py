@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from dynamics.errors import ConfigError
 from dynamics.trajectory import (
     MAX_SAMPLES,
     PAPER_ALPHA,
@@ -20,6 +19,7 @@ from dynamics.trajectory import (
     trajectory_from_csv,
     trajectory_from_expressions,
 )
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 

@@ -211,7 +211,7 @@ def test_smooth_friction_tends_to_the_exact_models():
 
 
 def test_bad_smoothing_is_a_config_error():
-    from dynamics.errors import ConfigError
+    from posture_align.errors import ConfigError
 
     with pytest.raises(ConfigError, match="friction_smoothing.velocity"):
         FrictionSmoothing(velocity=0.0)

@@ -11,7 +11,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError, InfeasibleError
 from dynamics.limits import Limits
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.trajectory import Trajectory
@@ -25,6 +24,7 @@ from planner.ocp import (
     solve_ocp,
 )
 from planner.path import path_from_expressions, path_from_waypoints
+from posture_align.errors import ConfigError, InfeasibleError
 from tests.planner.test_toppra import z_only_limits
 
 #: Relative agreement of two optimal durations (the issue's 1 %).

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError
 from dynamics.limits import Limits
 from planner.path import (
     check_path_strokes,
@@ -9,6 +8,7 @@ from planner.path import (
     path_from_expressions,
     path_from_waypoints,
 )
+from posture_align.errors import ConfigError
 
 # Central differences of a C2+ path: error O(h^2); h = 1e-5 on O(1) derivatives.
 FD_TOL = 1e-6

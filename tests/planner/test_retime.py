@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from dynamics.errors import InfeasibleError
 from planner.path import path_from_expressions
 from planner.retime import grid_times, retime
+from posture_align.errors import InfeasibleError
 
 
 def test_constant_acceleration_segments_are_exact():

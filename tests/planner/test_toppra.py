@@ -5,12 +5,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError, InfeasibleError
 from dynamics.limits import Limits
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics
 from planner import PlanProblem, get_planner
 from planner.path import path_from_expressions, path_from_waypoints
+from posture_align.errors import ConfigError, InfeasibleError
 
 plan = get_planner("toppra")
 PAPER = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")

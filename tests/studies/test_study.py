@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from studies.cli import main
 from studies.sweep import expand, load_study
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from studies.plots_measured import plot_measured
 from tests.verification.synthetic import (
     ACTUATORS,

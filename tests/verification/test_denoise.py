@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError
+from posture_align.errors import ConfigError
 from tests.verification.synthetic import (
     DENOISED_RMS_BOUND,
     H_LOG,

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.presets import wang2023
 from dynamics.trajectory import paper_trajectory
+from posture_align.errors import ConfigError
 from studies.output import write_forces_csv
 from tests.verification.synthetic import (
     ACTUATORS,

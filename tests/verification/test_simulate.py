@@ -7,11 +7,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dynamics.errors import ConfigError, SolverError
 from dynamics.mechanism import Mechanism, without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.presets import wang2023
 from dynamics.trajectory import Trajectory, paper_trajectory, trajectory_from_expressions
+from posture_align.errors import ConfigError, SolverError
 from verification.compare import Accuracy, compare_simulation
 from verification.simulate import (
     SimulationOptions,
