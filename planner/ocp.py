@@ -73,6 +73,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from allocation.linear import weighted_pinv_solve
+from dynamics.hermite import QUINTIC_HERMITE
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
@@ -191,18 +192,6 @@ def _to_casadi(node: ast.AST, s: Any) -> Any:
     raise ConfigError(f"path: expression construct {type(node).__name__} is not supported")
 
 
-_HERMITE5 = np.array(
-    [  # rows: p0, p0', p0'', p1, p1', p1'' (derivatives in u); columns: u^0 … u^5
-        [1.0, 0.0, 0.0, -10.0, 15.0, -6.0],
-        [0.0, 1.0, 0.0, -6.0, 8.0, -3.0],
-        [0.0, 0.0, 0.5, -1.5, 1.5, -0.5],
-        [0.0, 0.0, 0.0, 10.0, -15.0, 6.0],
-        [0.0, 0.0, 0.0, -4.0, 7.0, -3.0],
-        [0.0, 0.0, 0.0, 0.5, -1.0, 0.5],
-    ]
-)
-
-
 class SymbolicPath:
     """A :class:`planner.path.Path` for use inside CasADi.
 
@@ -259,7 +248,7 @@ class SymbolicPath:
             ],
             axis=1,
         )  # (M, 6, 3)
-        coefficients = np.einsum("mrc,rk->mkc", ends, _HERMITE5)  # (M, 6 powers, 3)
+        coefficients = np.einsum("mrc,rk->mkc", ends, QUINTIC_HERMITE)  # (M, 6 powers, 3)
         inner = ca.DM(grid[1:-1])
         start = ca.pw_const(s, inner, ca.DM(grid[:-1]))
         u = (s - start) / ca.pw_const(s, inner, ca.DM(np.diff(grid)))

@@ -213,7 +213,7 @@ class Session:
 
     def advance(self, k: int, t0: float, t1: float) -> int:
         """Integrate from sample k at t0 to sample k + 1 at t1; the number of steps taken."""
-        from verification.simulate import quintic_hermite
+        from dynamics.hermite import quintic_hermite
 
         js, sp = self.js, self.setpoint
         # At the interval's midpoint, so that the stiffness does not lag the motion.

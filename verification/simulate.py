@@ -222,43 +222,6 @@ def with_servo_compliance(mech: Mechanism, options: SimulationOptions) -> Mechan
     )
 
 
-def quintic_hermite(
-    h: float, s: Array, y0: Array, v0: Array, a0: Array, y1: Array, v1: Array, a1: Array
-) -> tuple[Array, Array]:
-    """Value and rate of the quintic through (y, ẏ, ÿ) at both ends of an interval.
-
-    Parameters
-    ----------
-    h : float
-        Interval length, s.
-    s : ndarray, shape (k,)
-        Normalised times in [0, 1].
-    y0, v0, a0, y1, v1, a1 : ndarray, shape (m,)
-        Value, rate and second rate at the start and the end.
-
-    Returns
-    -------
-    y, v : ndarray, shape (k, m)
-        The interpolant and its time derivative.
-    """
-    s = s[:, None]
-    s2, s3, s4, s5 = s**2, s**3, s**4, s**5
-    h00 = 1 - 10 * s3 + 15 * s4 - 6 * s5
-    h10 = s - 6 * s3 + 8 * s4 - 3 * s5
-    h20 = 0.5 * (s2 - 3 * s3 + 3 * s4 - s5)
-    h01 = 10 * s3 - 15 * s4 + 6 * s5
-    h11 = -4 * s3 + 7 * s4 - 3 * s5
-    h21 = 0.5 * (s3 - 2 * s4 + s5)
-    y = h00 * y0 + h10 * h * v0 + h20 * h**2 * a0 + h01 * y1 + h11 * h * v1 + h21 * h**2 * a1
-    d00 = -30 * s2 + 60 * s3 - 30 * s4
-    d10 = 1 - 18 * s2 + 32 * s3 - 15 * s4
-    d20 = 0.5 * (2 * s - 9 * s2 + 12 * s3 - 5 * s4)
-    d11 = -12 * s2 + 28 * s3 - 15 * s4
-    d21 = 0.5 * (3 * s2 - 8 * s3 + 5 * s4)
-    v = (d00 * y0 - d00 * y1) / h + d10 * v0 + d20 * h * a0 + d11 * v1 + d21 * h * a1
-    return y, v
-
-
 class Simulator:
     """A MuJoCo model of a mechanism, ready to run planned trajectories.
 

@@ -16,7 +16,6 @@ from verification.compare import Accuracy, compare_simulation
 from verification.simulate import (
     SimulationOptions,
     Simulator,
-    quintic_hermite,
     with_servo_compliance,
 )
 
@@ -175,26 +174,6 @@ def test_tracking_and_internal_force_are_reported(soft_position, motion):
     summary = cmp.summary()
     assert summary["tracking"]["accuracy"] == "within"
     assert summary["drives"]["1z"]["max_pct"] < 1.0
-
-
-def test_quintic_hermite_is_exact_for_a_quintic():
-    c = np.array([0.3, -1.0, 2.0, 0.5, -0.7, 0.25])
-    f = np.polynomial.Polynomial(c)
-    df, d2f = f.deriv(), f.deriv(2)
-    h, t0 = 0.37, 1.1
-    s = np.linspace(0, 1, 11)
-    y, v = quintic_hermite(
-        h,
-        s,
-        np.array([f(t0)]),
-        np.array([df(t0)]),
-        np.array([d2f(t0)]),
-        np.array([f(t0 + h)]),
-        np.array([df(t0 + h)]),
-        np.array([d2f(t0 + h)]),
-    )
-    np.testing.assert_allclose(y[:, 0], f(t0 + h * s), rtol=0, atol=1e-13)
-    np.testing.assert_allclose(v[:, 0], df(t0 + h * s), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize(
