@@ -9,31 +9,133 @@ so ``import posture_align`` loads no numerical backend; see ``docs/api.md``.
 from __future__ import annotations
 
 import importlib
-from importlib import metadata
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-try:
-    __version__ = metadata.version("posture-align")
-except metadata.PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
+if TYPE_CHECKING:  # what a type checker and an IDE see; at run time, __getattr__ below
+    from allocation import ALLOCATORS, SampleStatus
+    from dynamics import presets
+    from dynamics.limits import Limits
+    from dynamics.mechanism import (
+        Axis,
+        Mechanism,
+        Platform,
+        Positioner,
+        Rod,
+        replace_axes,
+        without_friction,
+    )
+    from dynamics.newton_euler import InverseDynamicsResult
+    from dynamics.trajectory import (
+        Trajectory,
+        paper_trajectory,
+        trajectory_from_csv,
+        trajectory_from_expressions,
+    )
+    from planner import PLANNERS, PlanProblem, PlanResult
+    from posture_align import errors
+    from posture_align.api import inverse_dynamics
+    from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError, SolverError
+    from studies.case import Case
+    from studies.entry import StudyOutcome, load_case, run_study, simulation_options
+    from studies.entry import verify_case as verify
 
-#: Public name → the module that defines it.
-_EXPORTS: dict[str, str] = {
+    __version__: str
+
+#: Public name → the module that defines it (imported on first access).
+_EXPORTS: dict[str, str | tuple[str, str]] = {
+    # errors: the one exception root and its children
     "PostureAlignError": "posture_align.errors",
     "ConfigError": "posture_align.errors",
     "InfeasibleError": "posture_align.errors",
     "SolverError": "posture_align.errors",
+    # the machine, its motion and limits
+    "Mechanism": "dynamics.mechanism",
+    "Axis": "dynamics.mechanism",
+    "Positioner": "dynamics.mechanism",
+    "Platform": "dynamics.mechanism",
+    "Rod": "dynamics.mechanism",
+    "replace_axes": "dynamics.mechanism",
+    "without_friction": "dynamics.mechanism",
+    "Limits": "dynamics.limits",
+    "Trajectory": "dynamics.trajectory",
+    "paper_trajectory": "dynamics.trajectory",
+    "trajectory_from_expressions": "dynamics.trajectory",
+    "trajectory_from_csv": "dynamics.trajectory",
+    "InverseDynamicsResult": "dynamics.newton_euler",
+    # allocation and planning
+    "ALLOCATORS": "allocation",
+    "SampleStatus": "allocation",
+    "PLANNERS": "planner",
+    "PlanProblem": "planner",
+    "PlanResult": "planner",
+    # cases, studies, verification
+    "Case": "studies.case",
+    "load_case": "studies.entry",
+    "run_study": "studies.entry",
+    "StudyOutcome": "studies.entry",
+    "verify": ("studies.entry", "verify_case"),
+    "simulation_options": "studies.entry",
+    "inverse_dynamics": "posture_align.api",
 }
+#: Subpackages and modules exposed as attributes.
+_MODULES: dict[str, str] = {"presets": "dynamics.presets", "errors": "posture_align.errors"}
 
-__all__ = ["__version__", *_EXPORTS]
+__all__ = [
+    "__version__",
+    "PostureAlignError",
+    "ConfigError",
+    "InfeasibleError",
+    "SolverError",
+    "Mechanism",
+    "Axis",
+    "Positioner",
+    "Platform",
+    "Rod",
+    "replace_axes",
+    "without_friction",
+    "Limits",
+    "Trajectory",
+    "paper_trajectory",
+    "trajectory_from_expressions",
+    "trajectory_from_csv",
+    "InverseDynamicsResult",
+    "ALLOCATORS",
+    "SampleStatus",
+    "PLANNERS",
+    "PlanProblem",
+    "PlanResult",
+    "Case",
+    "load_case",
+    "run_study",
+    "StudyOutcome",
+    "verify",
+    "simulation_options",
+    "inverse_dynamics",
+    "presets",
+    "errors",
+]
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("posture-align")
+    except metadata.PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
 
 
 def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'posture_align' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
+    if name == "__version__":
+        value: Any = _version()
+    elif name in _MODULES:
+        value = importlib.import_module(_MODULES[name])
+    elif name in _EXPORTS:
+        where = _EXPORTS[name]
+        module, attribute = where if isinstance(where, tuple) else (where, name)
+        value = getattr(importlib.import_module(module), attribute)
+    else:
+        raise AttributeError(f"module 'posture_align' has no attribute {name!r}")
     globals()[name] = value
     return value
 

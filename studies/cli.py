@@ -16,6 +16,19 @@ from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_USAGE
 
 
+class _Version(argparse.Action):
+    """``--version``: looked up only when asked, so ``--help`` stays fast."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object, **kwargs: object) -> None:
+        import posture_align
+
+        print(f"posture-align {posture_align.__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every command."""
     from studies.commands import COMMANDS
@@ -27,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Exit codes: 0 ok, 2 bad input, 3 infeasible. Config reference: docs/config.md.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
         command.register(sub)

@@ -2,21 +2,13 @@
 
 from __future__ import annotations
 
-from importlib import resources
-from pathlib import Path
 from typing import TYPE_CHECKING
-
-from studies.case import Case
 
 if TYPE_CHECKING:
     from dynamics.newton_euler import InverseDynamicsResult
+    from studies.case import Case
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
-
-
-def builtin_case_path() -> Path:
-    """The built-in paper case shipped with the package."""
-    return Path(str(resources.files("studies") / "examples" / "paper.toml"))
 
 
 def load_case_arg(case: str | None) -> Case:
@@ -27,11 +19,9 @@ def load_case_arg(case: str | None) -> Case:
     ConfigError
         For a missing file or a configuration that fails validation.
     """
-    from studies.case import build_case
-    from studies.config import load_case
+    from studies.entry import load_case
 
-    path = Path(case) if case else builtin_case_path()
-    return build_case(load_case(path), base_dir=path.parent, name=path.stem)
+    return load_case(case)
 
 
 def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:

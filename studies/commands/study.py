@@ -5,60 +5,29 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
-from importlib import resources
 from pathlib import Path
 
 from posture_align.errors import ConfigError
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
 
 
-def example_path(name: str) -> Path | None:
-    """The shipped example study called ``name`` (``studies/examples/study_<name>.toml``)."""
-    path = Path(str(resources.files("studies") / "examples" / f"study_{name}.toml"))
-    return path if path.is_file() else None
-
-
-def examples() -> list[str]:
-    """Names of the shipped example studies."""
-    folder = Path(str(resources.files("studies") / "examples"))
-    return sorted(p.stem.removeprefix("study_") for p in folder.glob("study_*.toml"))
-
-
-def resolve(arg: str) -> Path:
-    """A study file path, or the name of a shipped example."""
-    path = Path(arg)
-    if path.is_file():
-        return path
-    example = example_path(arg)
-    if example is not None:
-        return example
-    raise ConfigError(
-        f"{arg}: no such study file, and no example of that name "
-        f"(examples: {', '.join(examples())})"
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     """Expand, validate, run (or resume) the study, then write summary.csv and report.html."""
-    from studies.executor import execute
-    from studies.report import render
-    from studies.store import StudyStore, summary_columns
-    from studies.study_extras import extra_report_html
+    from studies.entry import resolve_study, run_study
+    from studies.store import StudyStore
     from studies.sweep import load_study
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers: expected at least 1, got {args.workers}")
-    study = load_study(resolve(args.study))
+    study = load_study(resolve_study(args.study))
     out = Path(args.out)
     workers = args.workers or os.cpu_count() or 1
-    start = time.perf_counter()
     print(
         f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
         f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
     )
     try:
-        ran, skipped = execute(study, out, workers, args.scheduler, progress=not args.no_progress)
+        outcome = run_study(study, out, workers, args.scheduler, progress=not args.no_progress)
     except KeyboardInterrupt:
         store = StudyStore(out)
         done = sum(store.done(c.case_id) for c in study.cases)
@@ -68,30 +37,10 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    seconds = time.perf_counter() - start
-    store = StudyStore(out)
-    rows = [row for c in study.cases for row in store.read_rows(c.case_id)]
-    columns = summary_columns(rows, study.paths)
-    store.write_summary(rows, study.paths)
-    from studies.output import atomic_write_text
-
-    atomic_write_text(
-        out / "report.html",
-        render(
-            study.name,
-            rows,
-            columns,
-            study.paths,
-            study.source,
-            seconds,
-            extra_report_html(study, rows),
-        ),
-    )
-    failed = [r for r in rows if r["status"] == "failed"]
-    infeasible = [r for r in rows if r["status"] == "infeasible"]
+    failed, infeasible = outcome.failed, outcome.infeasible
     print(
-        f"{ran} cases run, {skipped} already done; {len(rows)} rows, "
-        f"{len(failed)} failed, {len(infeasible)} infeasible; {seconds:.1f} s"
+        f"{outcome.ran} cases run, {outcome.skipped} already done; {len(outcome.rows)} rows, "
+        f"{len(failed)} failed, {len(infeasible)} infeasible; {outcome.seconds:.1f} s"
     )
     print(f"wrote {out / 'summary.csv'}, {out / 'report.html'}")
     for r in failed[:5]:

@@ -1,0 +1,300 @@
+"""Library entry points that the command line and the Python API share.
+
+Each takes what a user names (a case file, a study file, an output folder) and
+returns a result object; none prints or exits. The command modules of
+:mod:`studies.commands` format these results for the terminal.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from posture_align.errors import ConfigError
+
+if TYPE_CHECKING:
+    from studies.case import Case
+    from studies.sweep import Study
+    from verification.simulate import SimulationOptions
+    from verification.verify import SimulationVerification
+
+__all__ = [
+    "SERVO_MODES",
+    "StudyOutcome",
+    "builtin_case_path",
+    "example_study_path",
+    "example_studies",
+    "load_case",
+    "resolve_study",
+    "run_study",
+    "simulation_options",
+    "verify_case",
+    "with_method",
+]
+
+#: ``--mode`` of ``verify`` → the force-controlled actuators.
+SERVO_MODES: dict[str, tuple[str, ...]] = {"paper": ("2x", "4z"), "position": ()}
+
+
+def builtin_case_path() -> Path:
+    """The built-in paper case shipped with the package."""
+    return Path(str(resources.files("studies") / "examples" / "paper.toml"))
+
+
+def load_case(path: str | os.PathLike[str] | None = None) -> Case:
+    """Read, validate and build a case file (TOML or YAML), as the command line does.
+
+    Parameters
+    ----------
+    path : path-like, optional
+        The case file; None loads the built-in paper case.
+
+    Returns
+    -------
+    Case
+        The machine, trajectory, allocation, limits and the validated config.
+
+    Raises
+    ------
+    ConfigError
+        For a missing file or a configuration that fails validation, naming the field.
+    """
+    from studies.case import build_case
+    from studies.config import load_case as load_config
+
+    file = Path(path) if path is not None else builtin_case_path()
+    return build_case(load_config(file), base_dir=file.parent, name=file.stem)
+
+
+def with_method(case: Case, method: str) -> Case:
+    """The case with another allocation method, its options read from the case's config.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown method (listing the known ones) or options it cannot read.
+    """
+    from dataclasses import replace
+
+    from allocation import get_allocator
+    from studies.case import allocation_options
+
+    get_allocator(method)
+    return replace(
+        case, method=method, options=allocation_options(case.config, case.limits, method)
+    )
+
+
+def example_study_path(name: str) -> Path | None:
+    """The shipped example study called ``name`` (``studies/examples/study_<name>.toml``)."""
+    path = Path(str(resources.files("studies") / "examples" / f"study_{name}.toml"))
+    return path if path.is_file() else None
+
+
+def example_studies() -> list[str]:
+    """Names of the shipped example studies."""
+    folder = Path(str(resources.files("studies") / "examples"))
+    return sorted(p.stem.removeprefix("study_") for p in folder.glob("study_*.toml"))
+
+
+def resolve_study(arg: str | os.PathLike[str]) -> Path:
+    """A study file path, or the name of a shipped example.
+
+    Raises
+    ------
+    ConfigError
+        If ``arg`` is neither a file nor an example's name (listing the examples).
+    """
+    path = Path(arg)
+    if path.is_file():
+        return path
+    example = example_study_path(str(arg))
+    if example is not None:
+        return example
+    raise ConfigError(
+        f"{arg}: no such study file, and no example of that name "
+        f"(examples: {', '.join(example_studies())})"
+    )
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    """What a finished study run produced.
+
+    Attributes
+    ----------
+    name : str
+        The study's name.
+    out : Path
+        Its results folder (``summary.csv``, ``report.html``, ``cases/``).
+    cases : int
+        Number of cases in the study.
+    ran, skipped : int
+        Cases computed in this run, and cases found done from an earlier one.
+    rows : list of dict
+        Every summary row (case × analysis × method), in case order.
+    seconds : float
+        Wall time of this run, s.
+    """
+
+    name: str
+    out: Path
+    cases: int
+    ran: int
+    skipped: int
+    rows: list[dict[str, Any]]
+    seconds: float
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """Rows whose computation failed."""
+        return [r for r in self.rows if r["status"] == "failed"]
+
+    @property
+    def infeasible(self) -> list[dict[str, Any]]:
+        """Rows with samples that no allocation holds within the limits."""
+        return [r for r in self.rows if r["status"] == "infeasible"]
+
+
+def run_study(
+    study: Study | str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> StudyOutcome:
+    """Expand, validate and run (or resume) a study; write ``summary.csv`` and ``report.html``.
+
+    Parameters
+    ----------
+    study : Study, path-like or str
+        A loaded study, a study file, or the name of a shipped example
+        (``paper``, ``mass``, …).
+    out : path-like
+        The results folder; a folder holding this same study is resumed.
+    workers : int, optional
+        Worker processes (default: the number of cores).
+    scheduler : str, optional
+        A Dask scheduler: ``"local"`` or an address.
+    progress : bool
+        Show a progress bar on stderr.
+
+    Raises
+    ------
+    ConfigError
+        For a bad study file or sweep, naming the field.
+    """
+    from studies.executor import execute
+    from studies.output import atomic_write_text
+    from studies.report import render
+    from studies.store import StudyStore, summary_columns
+    from studies.study_extras import extra_report_html
+    from studies.sweep import Study, load_study
+
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers: expected at least 1, got {workers}")
+    spec = study if isinstance(study, Study) else load_study(resolve_study(study))
+    folder = Path(out)
+    start = time.perf_counter()
+    ran, skipped = execute(spec, folder, workers or os.cpu_count() or 1, scheduler, progress)
+    seconds = time.perf_counter() - start
+    store = StudyStore(folder)
+    rows = [row for c in spec.cases for row in store.read_rows(c.case_id)]
+    store.write_summary(rows, spec.paths)
+    atomic_write_text(
+        folder / "report.html",
+        render(
+            spec.name,
+            rows,
+            summary_columns(rows, spec.paths),
+            spec.paths,
+            spec.source,
+            seconds,
+            extra_report_html(spec, rows),
+        ),
+    )
+    return StudyOutcome(spec.name, folder, len(spec.cases), ran, skipped, rows, seconds)
+
+
+def simulation_options(
+    case: Case,
+    mode: str | None = None,
+    servo_stiffness: float | None = None,
+    timestep: float | None = None,
+    progress: bool = False,
+) -> SimulationOptions:
+    """The simulation settings of a case's ``[verify]`` table, with overrides.
+
+    Parameters
+    ----------
+    case : Case
+        The case.
+    mode : {"paper", "position"}, optional
+        Servo modes: the paper's (2x, 4z force-controlled) or all positions
+        held; None takes ``[verify] force_controlled``.
+    servo_stiffness, timestep : float, optional
+        Override k_p (N/m) and the integration step (s).
+    progress : bool
+        Show a progress bar on stderr.
+    """
+    from verification.simulate import SimulationOptions
+
+    cfg = case.config.verify
+    if mode is not None and mode not in SERVO_MODES:
+        raise ConfigError(f"--mode: expected one of {', '.join(SERVO_MODES)}, got {mode!r}")
+    options = SimulationOptions(
+        force_controlled=tuple(cfg.force_controlled) if mode is None else SERVO_MODES[mode],
+        servo_stiffness=cfg.servo_stiffness if servo_stiffness is None else servo_stiffness,
+        servo_damping=cfg.servo_damping,
+        spring_damping=cfg.spring_damping,
+        timestep=cfg.timestep if timestep is None else timestep,
+        settle=cfg.settle,
+        progress=progress,
+    )
+    options.validate(case.mechanism)
+    return options
+
+
+def verify_case(
+    case: Case,
+    method: str | None = None,
+    options: SimulationOptions | Mapping[str, Any] | None = None,
+    check_step: bool | None = None,
+) -> SimulationVerification:
+    """Simulate a case's trajectory in MuJoCo and compare it with the model.
+
+    Parameters
+    ----------
+    case : Case
+        The case (machine, trajectory, ``[allocation]``, ``[verify]``).
+    method : str, optional
+        The allocation compared (and set on the force-controlled axes);
+        default the case's ``[allocation] method``.
+    options : SimulationOptions or mapping, optional
+        Simulation settings, or keyword overrides of :func:`simulation_options`
+        (``mode``, ``servo_stiffness``, ``timestep``, ``progress``).
+    check_step : bool, optional
+        Run again at half the step; default ``[verify] check_step``.
+    """
+    from studies.case import allocation_options
+    from verification.simulate import SimulationOptions
+    from verification.verify import verify_by_simulation
+
+    cfg = case.config.verify
+    name = method or case.method
+    if not isinstance(options, SimulationOptions):
+        options = simulation_options(case, **dict(options or {}))
+    return verify_by_simulation(
+        case.mechanism,
+        case.trajectory,
+        name,
+        allocation_options(case.config, case.limits, name),
+        options,
+        exclude_start=cfg.exclude_start,
+        check_step=cfg.check_step if check_step is None else check_step,
+    )
