@@ -10,23 +10,85 @@ general enough for other layouts; :mod:`dynamics.presets` holds the paper's.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from dynamics.friction import FrictionParams
+from dynamics.pose import Z_ALPHA_BETA, Closure, PoseCoordinates
 from posture_align.errors import ConfigError
 
-#: Global unit axes by name.
+
+def _read_only(array: NDArray[Any]) -> NDArray[Any]:
+    """``array`` made read-only, so that nothing derived from it can go stale."""
+    array.setflags(write=False)
+    return array
+
+
+#: Global unit axes by name (read-only).
 UNIT = {
-    "x": np.array([1.0, 0.0, 0.0]),
-    "y": np.array([0.0, 1.0, 0.0]),
-    "z": np.array([0.0, 0.0, 1.0]),
+    "x": _read_only(np.array([1.0, 0.0, 0.0])),
+    "y": _read_only(np.array([0.0, 1.0, 0.0])),
+    "z": _read_only(np.array([0.0, 0.0, 1.0])),
 }
 #: Index of a global axis by name.
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+
+
+def frozen_array(value: ArrayLike, shape: tuple[int, ...], field: str) -> NDArray[np.float64]:
+    """A read-only float64 copy of ``value``, checked to have ``shape``.
+
+    Parameters
+    ----------
+    value : array_like
+        The data.
+    shape : tuple of int
+        The shape expected.
+    field : str
+        Name of the field, for messages.
+
+    Raises
+    ------
+    ConfigError
+        If ``value`` is not numeric or has another shape.
+    """
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{field}: {value!r} is not numeric; expected shape {shape}") from exc
+    if array.shape != shape:
+        raise ConfigError(f"{field}: shape {array.shape}; expected {shape}")
+    return _read_only(array)
+
+
+def _value_key(value: object) -> object:
+    """A hashable stand-in for a field value that compares arrays by value."""
+    if isinstance(value, np.ndarray):
+        return ("ndarray", value.shape, tuple(value.ravel().tolist()))
+    return value
+
+
+class _ValueEquality:
+    """``==`` and ``hash`` of a frozen dataclass over its fields, arrays by value.
+
+    The generated dataclass ``__eq__`` compares tuples of fields, which raises
+    for numpy arrays; the arrays here are read-only, so a hash over their
+    values stays valid.
+    """
+
+    def _key(self) -> tuple[object, ...]:
+        return tuple(_value_key(getattr(self, f.name)) for f in fields(self))  # type: ignore[arg-type]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, _ValueEquality) or other.__class__ is not self.__class__:
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
 
 @dataclass(frozen=True)
@@ -114,8 +176,8 @@ class Rod:
         return c_lateral, c_axial
 
 
-@dataclass(frozen=True)
-class Positioner:
+@dataclass(frozen=True, eq=False)
+class Positioner(_ValueEquality):
     """A numerically controlled positioner.
 
     Attributes
@@ -130,6 +192,9 @@ class Positioner:
         Spherical joint centre λ_i in the platform frame, m.
     rod : Rod
         Elastic data of the rod.
+
+    ``origin`` and ``anchor`` are stored as read-only float64 copies; equality
+    compares every field by value.
     """
 
     index: int
@@ -137,6 +202,12 @@ class Positioner:
     origin: NDArray[np.float64]
     anchor: NDArray[np.float64]
     rod: Rod = field(default_factory=Rod)
+
+    def __post_init__(self) -> None:
+        where = f"mechanism.positioners.{self.index}"
+        object.__setattr__(self, "axes", tuple(self.axes))
+        object.__setattr__(self, "origin", frozen_array(self.origin, (3,), f"{where}.origin"))
+        object.__setattr__(self, "anchor", frozen_array(self.anchor, (3,), f"{where}.anchor"))
 
     def joint_name(self, axis: Axis) -> str:
         """Name of an axis of this positioner, e.g. ``"3x"``."""
@@ -149,8 +220,8 @@ class Positioner:
         return tuple(d for d in "xyz" if d not in have)
 
 
-@dataclass(frozen=True)
-class Platform:
+@dataclass(frozen=True, eq=False)
+class Platform(_ValueEquality):
     """The moving platform (bracket with the panel).
 
     Attributes
@@ -161,21 +232,31 @@ class Platform:
         Centre of mass c in the platform frame, m.
     inertia : ndarray, shape (3, 3)
         Inertia about the centre of mass in the platform frame, kg·m².
+
+    The arrays are stored as read-only float64 copies; equality compares by
+    value.
     """
 
     mass: float
     com: NDArray[np.float64]
     inertia: NDArray[np.float64]
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "com", frozen_array(self.com, (3,), "mechanism.platform.com"))
+        object.__setattr__(
+            self, "inertia", frozen_array(self.inertia, (3, 3), "mechanism.platform.inertia")
+        )
 
-@dataclass(frozen=True)
-class Mechanism:
+
+@dataclass(frozen=True, eq=False)
+class Mechanism(_ValueEquality):
     """A posture alignment mechanism: positioners carrying one platform.
 
     Attributes
     ----------
     positioners : tuple of Positioner
-        In order of their index.
+        The positioners, in the machine's order (the paper's: by index). This
+        order is the order of the joints and of the force components.
     platform : Platform
         The moving platform.
     gravity : float
@@ -184,6 +265,20 @@ class Mechanism:
         Force at O_t in the global frame, N (drilling/riveting load).
     external_moment : ndarray, shape (3,)
         Free moment in the global frame, N·m.
+    coordinates : PoseCoordinates
+        The independent pose coordinates of a trajectory on this machine
+        (MODEL.md §8); the paper's (z, α, β) by default.
+
+    Every array, here and in the parts, is a read-only float64 copy, so the
+    cached derived values (:attr:`origins`, :attr:`joints`, ...) cannot go
+    stale; :func:`dataclasses.replace` builds a new mechanism. Equality
+    compares every field by value.
+
+    Raises
+    ------
+    ConfigError
+        On construction, for an array of the wrong shape or two joints with
+        the same name.
     """
 
     positioners: tuple[Positioner, ...]
@@ -191,12 +286,35 @@ class Mechanism:
     gravity: float = 9.8
     external_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     external_moment: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    coordinates: PoseCoordinates = Z_ALPHA_BETA
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "positioners", tuple(self.positioners))
+        for name in ("external_force", "external_moment"):
+            value = frozen_array(getattr(self, name), (3,), f"mechanism.{name}")
+            object.__setattr__(self, name, value)
+        names = [pos.joint_name(a) for pos in self.positioners for a in pos.axes]
+        twice = [n for k, n in enumerate(names) if n in names[:k]]
+        if twice:
+            raise ConfigError(
+                f"mechanism: joint {twice[0]!r} occurs twice; expected distinct positioner "
+                "indices and at most one axis per direction in each positioner"
+            )
 
     @cached_property
     def joints(self) -> tuple[tuple[int, int], ...]:
-        """(positioner position, axis position in its stack) per joint, in name order."""
-        pairs = [(p, k) for p, pos in enumerate(self.positioners) for k in range(len(pos.axes))]
-        return tuple(sorted(pairs, key=lambda pk: self._name(*pk)))
+        """(positioner position, axis position in its stack) per joint, in joint order.
+
+        Joint order: positioners in the machine's order, then, within one,
+        the global directions x, y, z (not the stack order: MODEL.md §1 lists
+        3x before 3y while positioner 3's stack is y, x, z). Never by the
+        text of the name, which would put ``10z`` before ``2x``.
+        """
+        return tuple(
+            (p, k)
+            for p, pos in enumerate(self.positioners)
+            for k in sorted(range(len(pos.axes)), key=lambda k: AXIS_INDEX[pos.axes[k].direction])
+        )
 
     def _name(self, p: int, k: int) -> str:
         pos = self.positioners[p]
@@ -219,19 +337,19 @@ class Mechanism:
     @cached_property
     def active_mask(self) -> NDArray[np.bool_]:
         """Shape (n_joints,): True where the joint is active."""
-        return np.array([self.positioners[p].axes[k].active for p, k in self.joints])
+        return _read_only(np.array([self.positioners[p].axes[k].active for p, k in self.joints]))
 
     @cached_property
     def joint_direction(self) -> NDArray[np.intp]:
         """Shape (n_joints,): global axis index (0, 1, 2) of each joint."""
-        return np.array(
-            [AXIS_INDEX[self.positioners[p].axes[k].direction] for p, k in self.joints]
+        return _read_only(
+            np.array([AXIS_INDEX[self.positioners[p].axes[k].direction] for p, k in self.joints])
         )
 
     @cached_property
     def joint_positioner(self) -> NDArray[np.intp]:
         """Shape (n_joints,): position of each joint's positioner in ``positioners``."""
-        return np.array([p for p, _ in self.joints])
+        return _read_only(np.array([p for p, _ in self.joints]))
 
     @cached_property
     def components(self) -> tuple[tuple[int, int], ...]:
@@ -254,12 +372,20 @@ class Mechanism:
     @cached_property
     def origins(self) -> NDArray[np.float64]:
         """Shape (n_positioners, 3): O_i in the global frame, m."""
-        return np.array([p.origin for p in self.positioners], dtype=float)
+        return _read_only(np.array([p.origin for p in self.positioners], dtype=float))
 
     @cached_property
     def anchors(self) -> NDArray[np.float64]:
         """Shape (n_positioners, 3): λ_i in the platform frame, m."""
-        return np.array([p.anchor for p in self.positioners], dtype=float)
+        return _read_only(np.array([p.anchor for p in self.positioners], dtype=float))
+
+    @cached_property
+    def closure(self) -> Closure:
+        """The constraints (S_p − O_p)·e = 0 along the directions stacks lack (MODEL.md §8)."""
+        held = tuple(
+            (p, AXIS_INDEX[d]) for p, pos in enumerate(self.positioners) for d in pos.constrained
+        )
+        return Closure(origins=self.origins, anchors=self.anchors, held=held)
 
     @property
     def gravity_vector(self) -> NDArray[np.float64]:
@@ -281,8 +407,6 @@ def replace_axes(mech: Mechanism, **changes_by_joint: Mapping[str, object]) -> M
 
     Example: ``replace_axes(m, **{"3x": {"mass": 80.0}})``.
     """
-    from dataclasses import replace
-
     positioners = []
     for pos in mech.positioners:
         axes = tuple(
@@ -295,6 +419,4 @@ def replace_axes(mech: Mechanism, **changes_by_joint: Mapping[str, object]) -> M
 
 def without_friction(mech: Mechanism) -> Mechanism:
     """A copy of ``mech`` with friction ``none`` on every axis."""
-    from dynamics.friction import FrictionParams
-
     return replace_axes(mech, **{n: {"friction": FrictionParams()} for n in mech.joint_names})

@@ -1,7 +1,8 @@
 """Sampled platform trajectories q(t) = (z, α, β) with their time derivatives.
 
 A :class:`Trajectory` holds the independent coordinates of MODEL.md §1 (Pose)
-and their first and second time derivatives at the sample times. It is built
+— a :class:`dynamics.pose.PoseCoordinates`, today :data:`Z_ALPHA_BETA` — and
+their first and second time derivatives at the sample times. It is built
 from formulas of ``t`` (exact derivatives, :mod:`dynamics.expression`), from a
 CSV file (derivatives of an interpolating or smoothing spline), or as the
 paper's reference case (MODEL.md §7, Eq. 69).
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from os import PathLike
 
@@ -20,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
 
 from dynamics.expression import parse_expression
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from posture_align.errors import ConfigError
 
 __all__ = [
@@ -31,13 +33,15 @@ __all__ = [
     "Trajectory",
     "check_times",
     "paper_trajectory",
+    "trajectory_from_formulas",
     "time_grid",
     "trajectory_from_csv",
     "trajectory_from_expressions",
 ]
 
-#: Names of the independent coordinates, in the column order of ``q``.
-COORDINATES = ("z", "alpha", "beta")
+#: Names of the paper's independent coordinates, in the column order of ``q``: an alias
+#: of ``Z_ALPHA_BETA.names`` for modules that do not take a mechanism's coordinates yet.
+COORDINATES = Z_ALPHA_BETA.names
 #: Largest number of samples :func:`time_grid` produces.
 MAX_SAMPLES = 50_000_000
 #: The paper's reference motion (MODEL.md §7, Eq. 69): z in m, α and β in rad.
@@ -63,18 +67,22 @@ class Trajectory:
     ----------
     t : numpy.ndarray, shape (n,)
         Sample times, strictly increasing, s.
-    q : numpy.ndarray, shape (n, 3)
-        Coordinates (z m, α rad, β rad).
-    qd : numpy.ndarray, shape (n, 3)
+    q : numpy.ndarray, shape (n, dimension)
+        Coordinates, in the order of ``coordinates.names`` (today z m, α rad,
+        β rad).
+    qd : numpy.ndarray, shape (n, dimension)
         First time derivatives (m/s, rad/s, rad/s).
-    qdd : numpy.ndarray, shape (n, 3)
+    qdd : numpy.ndarray, shape (n, dimension)
         Second time derivatives (m/s², rad/s², rad/s²).
+    coordinates : PoseCoordinates
+        Which coordinates the columns are; :data:`Z_ALPHA_BETA` by default.
     """
 
     t: NDArray[np.float64]
     q: NDArray[np.float64]
     qd: NDArray[np.float64]
     qdd: NDArray[np.float64]
+    coordinates: PoseCoordinates = Z_ALPHA_BETA
 
     @property
     def n(self) -> int:
@@ -89,6 +97,7 @@ class Trajectory:
         qd: ArrayLike,
         qdd: ArrayLike,
         field: str = "trajectory",
+        coordinates: PoseCoordinates = Z_ALPHA_BETA,
     ) -> Trajectory:
         """Validate arrays and build a trajectory from them.
 
@@ -96,11 +105,13 @@ class Trajectory:
         ----------
         t : array_like, shape (n,)
             Sample times, s; at least 2, finite and strictly increasing.
-        q, qd, qdd : array_like, shape (n, 3)
-            Coordinates (z m, α rad, β rad) and their first and second time
-            derivatives; finite.
+        q, qd, qdd : array_like, shape (n, dimension)
+            Coordinates (today z m, α rad, β rad) and their first and second
+            time derivatives; finite.
         field : str, optional
             Configuration field named in error messages.
+        coordinates : PoseCoordinates, optional
+            Which coordinates the columns are.
 
         Returns
         -------
@@ -117,9 +128,10 @@ class Trajectory:
         arrays = {}
         for name, value in (("q", q), ("qd", qd), ("qdd", qdd)):
             array = np.array(value, dtype=np.float64)
-            if array.shape != (times.size, 3):
+            if array.shape != (times.size, coordinates.dimension):
                 raise ConfigError(
-                    f"{field}.{name}: shape {array.shape}; expected ({times.size}, 3)"
+                    f"{field}.{name}: shape {array.shape}; expected "
+                    f"({times.size}, {coordinates.dimension}) for {' '.join(coordinates.names)}"
                 )
             if not np.all(np.isfinite(array)):
                 row = int(np.flatnonzero(~np.isfinite(array).all(axis=1))[0])
@@ -129,7 +141,7 @@ class Trajectory:
                 )
             array.setflags(write=False)
             arrays[name] = array
-        return cls(times, arrays["q"], arrays["qd"], arrays["qdd"])
+        return cls(times, arrays["q"], arrays["qd"], arrays["qdd"], coordinates)
 
 
 def check_times(t: ArrayLike, field: str) -> NDArray[np.float64]:
@@ -263,13 +275,54 @@ def trajectory_from_expressions(
         If ``t`` is invalid, an expression does not parse, or an expression or
         one of its derivatives is not finite somewhere on ``t``.
     """
+    return trajectory_from_formulas(t, {"z": z, "alpha": alpha, "beta": beta}, field)
+
+
+def trajectory_from_formulas(
+    t: ArrayLike,
+    formulas: Mapping[str, str],
+    field: str = "trajectory",
+    coordinates: PoseCoordinates = Z_ALPHA_BETA,
+) -> Trajectory:
+    """Trajectory from one formula of time per coordinate, with exact derivatives.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s; at least 2, strictly increasing.
+    formulas : mapping of str to str
+        An expression of ``t`` for each of ``coordinates.names`` (m or rad).
+    field : str, optional
+        Configuration prefix; errors name ``<field>.<coordinate>``.
+    coordinates : PoseCoordinates, optional
+        The coordinates the formulas give.
+
+    Returns
+    -------
+    Trajectory
+        q, q̇ and q̈ at ``t``, the derivatives exact to rounding.
+
+    Raises
+    ------
+    ConfigError
+        If ``t`` is invalid, a coordinate has no formula or an unknown one is
+        given, an expression does not parse, or an expression or one of its
+        derivatives is not finite somewhere on ``t``.
+    """
+    missing = [n for n in coordinates.names if n not in formulas]
+    unknown = [n for n in formulas if n not in coordinates.names]
+    if missing or unknown:
+        raise ConfigError(
+            f"{field}: formulas for {' '.join(formulas) or 'nothing'}; expected one for each "
+            f"of {' '.join(coordinates.names)}"
+        )
     times = check_times(t, f"{field}.time")
     jets = [
-        parse_expression(text, "t", f"{field}.{name}").evaluate(times, order=2)
-        for name, text in zip(COORDINATES, (z, alpha, beta), strict=True)
+        parse_expression(formulas[name], "t", f"{field}.{name}").evaluate(times, order=2)
+        for name in coordinates.names
     ]
-    stacked = np.stack(jets, axis=-1)  # (3 orders, n, 3 coordinates)
-    return Trajectory.from_arrays(times, stacked[0], stacked[1], stacked[2], field)
+    stacked = np.stack(jets, axis=-1)  # (3 orders, n, dimension)
+    return Trajectory.from_arrays(times, stacked[0], stacked[1], stacked[2], field, coordinates)
 
 
 def paper_trajectory(step: float = 0.01) -> Trajectory:
@@ -293,13 +346,16 @@ def paper_trajectory(step: float = 0.01) -> Trajectory:
 
 
 def trajectory_from_csv(
-    path: str | PathLike[str], field: str = "trajectory.file", smoothing: float | None = None
+    path: str | PathLike[str],
+    field: str = "trajectory.file",
+    smoothing: float | None = None,
+    coordinates: PoseCoordinates = Z_ALPHA_BETA,
 ) -> Trajectory:
     """Trajectory from a CSV file of sampled coordinates.
 
-    The file has a header row naming at least the columns ``t`` (s), ``z``
-    (m), ``alpha`` and ``beta`` (rad), in any order and case; other columns
-    are ignored, as are blank lines. Derivatives come from a spline through
+    The file has a header row naming at least the columns ``t`` (s) and the
+    coordinates (today ``z`` (m), ``alpha`` and ``beta`` (rad)), in any order
+    and case; other columns are ignored, as are blank lines. Derivatives come from a spline through
     the samples, evaluated at the file's own times: an interpolating spline
     of degree 5 (C4) with 6 or more rows, else of the largest odd degree
     below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
@@ -314,6 +370,8 @@ def trajectory_from_csv(
         If given (>= 0), fit a cubic smoothing spline with this regularisation
         ``lam`` (:func:`scipy.interpolate.make_smoothing_spline`) instead of
         interpolating, for noisy measured data; needs at least 5 rows.
+    coordinates : PoseCoordinates, optional
+        The coordinate columns to read.
 
     Returns
     -------
@@ -336,7 +394,7 @@ def trajectory_from_csv(
             raise ConfigError(
                 f"{field}: smoothing = {smoothing!r}; expected None or a finite number >= 0"
             )
-    lines, table = _read_columns(path, field)
+    lines, table = _read_columns(path, field, coordinates)
     times, values = table[:, 0], table[:, 1:]
     where = f"{field}: {str(path)!r}"
     check_file_times(times, lines, where, "t", minimum=2)
@@ -345,13 +403,15 @@ def trajectory_from_csv(
         np.column_stack([_derivative(spline, order)(times) for spline in splines])
         for order in range(3)
     )
-    return Trajectory.from_arrays(times, q, qd, qdd, field)
+    return Trajectory.from_arrays(times, q, qd, qdd, field, coordinates)
 
 
-def _read_columns(path: str | PathLike[str], field: str) -> tuple[list[int], NDArray[np.float64]]:
-    """Read the t, z, alpha, beta columns: file line numbers and a (n, 4) table."""
+def _read_columns(
+    path: str | PathLike[str], field: str, coordinates: PoseCoordinates
+) -> tuple[list[int], NDArray[np.float64]]:
+    """Read the t and coordinate columns: file line numbers and a (n, 1 + dimension) table."""
     where = f"{field}: {str(path)!r}"
-    required = ("t", *COORDINATES)
+    required = ("t", *coordinates.names)
     lines: list[int] = []
     rows: list[list[float]] = []
     try:

@@ -1,0 +1,333 @@
+"""The platform's pose coordinates as one object (MODEL.md §1 Pose, §8).
+
+A pose is always six coordinates q = (x, y, z, α, β, γ): P = (x, y, z) the
+position of O_t in the global frame and R = Rz(γ) Ry(β) Rx(α). A machine
+names some of them as its independent coordinates (those of a trajectory or
+a path); the others are dependent and follow from its closure, the
+constraints (S_p − O_p)·e = 0 along the directions e that positioner p's
+stack lacks (:class:`Closure`). :class:`PoseCoordinates` is that choice: the
+names, their number, and the pose and its rates from them, batched over
+samples.
+
+:data:`Z_ALPHA_BETA` is the paper's choice (MODEL.md §1): q = (z, α, β), the
+platform does not turn about z (γ ≡ 0), and x, y follow from the joints held
+along x and y (paper Eq. 2), differentiated exactly: v_P and a_P come from
+the time derivatives of the closure, without finite differences.
+
+This module depends on nothing of the mechanism: a layout passes its closure
+in (``Mechanism.closure``), so that the dependency runs mechanism → pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from posture_align.errors import ConfigError
+
+__all__ = [
+    "FULL_COORDINATES",
+    "Z_ALPHA_BETA",
+    "Closure",
+    "PoseCoordinates",
+    "PoseRates",
+    "angular_rates",
+    "cross",
+    "rotation",
+]
+
+Array = NDArray[np.float64]
+
+#: The six pose coordinates of MODEL.md §8, in this order: x, y, z (m) and α, β, γ (rad).
+FULL_COORDINATES = ("x", "y", "z", "alpha", "beta", "gamma")
+_TRANSLATIONS = ("x", "y", "z")
+_AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+def cross(a: Array, b: Array) -> Array:
+    """Cross product over the last axis (length 3), broadcast; faster than np.cross here."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def rotation(alpha: Array, beta: Array) -> Array:
+    """R = Ry(β) Rx(α), shape (n, 3, 3), from angles of shape (n,) in rad (γ = 0)."""
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    R = np.empty(alpha.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cb, sb * sa, sb * ca
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = 0.0, ca, -sa
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sb, cb * sa, cb * ca
+    return R
+
+
+def angular_rates(
+    beta: Array, alpha_d: Array, beta_d: Array, alpha_dd: Array, beta_dd: Array
+) -> tuple[Array, Array]:
+    """ω and ω̇ in the global frame for R = Ry(β) Rx(α) (paper Eqs. 6–13; MODEL.md §8 at γ = 0).
+
+    Parameters
+    ----------
+    beta : ndarray, shape (n,)
+        β, rad.
+    alpha_d, beta_d : ndarray, shape (n,)
+        α̇, β̇, rad/s.
+    alpha_dd, beta_dd : ndarray, shape (n,)
+        α̈, β̈, rad/s².
+
+    Returns
+    -------
+    omega, omega_dot : ndarray, shape (n, 3)
+        rad/s and rad/s².
+    """
+    ad, bd, add, bdd = alpha_d, beta_d, alpha_dd, beta_dd
+    cb, sb = np.cos(beta), np.sin(beta)
+    omega = np.stack([cb * ad, bd, -sb * ad], axis=1)
+    omega_dot = np.stack([cb * add - sb * ad * bd, bdd, -sb * add - cb * ad * bd], axis=1)
+    return omega, omega_dot
+
+
+@dataclass(frozen=True, eq=False)
+class Closure:
+    """The constraints of a layout on the pose (MODEL.md §8, Closure and mobility).
+
+    Attributes
+    ----------
+    origins : ndarray, shape (n_pos, 3)
+        Positioner origins O_p in the global frame, m.
+    anchors : ndarray, shape (n_pos, 3)
+        Spherical-joint centres λ_p in the platform frame, m.
+    held : tuple of (int, int)
+        (positioner position p, global axis e) of every constraint
+        (S_p − O_p)·e = 0, in positioner order, then x, y, z.
+    """
+
+    origins: Array
+    anchors: Array
+    held: tuple[tuple[int, int], ...]
+
+
+@dataclass(frozen=True, eq=False)
+class PoseRates:
+    """The platform pose from the coordinates, its rates and those of the ζ_p.
+
+    Attributes
+    ----------
+    R : ndarray, shape (n, 3, 3)
+        Rotation from the platform frame to the global frame.
+    P, v_P, a_P : ndarray, shape (n, 3)
+        Position of O_t (m), its velocity (m/s) and acceleration (m/s²).
+    omega, omega_dot : ndarray, shape (n, 3)
+        Angular velocity (rad/s) and acceleration (rad/s²), global frame.
+    zeta : ndarray, shape (n, n_pos, 3)
+        ζ_p = R λ_p, m.
+    zeta_d : ndarray, shape (n, n_pos, 3)
+        ζ̇_p = ω × ζ_p, m/s.
+    zeta_dd : ndarray, shape (n, n_pos, 3)
+        ζ̈_p = ω̇ × ζ_p + ω × (ω × ζ_p), m/s².
+    """
+
+    R: Array
+    P: Array
+    v_P: Array
+    a_P: Array
+    omega: Array
+    omega_dot: Array
+    zeta: Array
+    zeta_d: Array
+    zeta_dd: Array
+
+
+@dataclass(frozen=True)
+class PoseCoordinates:
+    """A machine's independent pose coordinates and the pose they give (MODEL.md §8).
+
+    Only the paper's choice is implemented for now, :data:`Z_ALPHA_BETA`:
+    names ``("z", "alpha", "beta")``, γ ≡ 0, and x, y from the closure (Eq. 2).
+    A layout with other independent coordinates needs the closure solve of
+    MODEL.md §8 and is refused by name.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The independent coordinates, in the column order of a trajectory's
+        ``q``; a subset of :data:`FULL_COORDINATES`.
+
+    Raises
+    ------
+    ConfigError
+        On construction, for names that are not pose coordinates, repeated,
+        or a choice not implemented yet.
+    """
+
+    names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        names = tuple(self.names)
+        object.__setattr__(self, "names", names)
+        unknown = [n for n in names if n not in FULL_COORDINATES]
+        if unknown or len(set(names)) != len(names):
+            raise ConfigError(
+                f"coordinates: {' '.join(names)}; expected distinct names among "
+                f"{' '.join(FULL_COORDINATES)}"
+            )
+        if names != ("z", "alpha", "beta"):
+            raise ConfigError(
+                f"coordinates: {' '.join(names)} are not implemented yet; "
+                "expected z alpha beta (MODEL.md §1)"
+            )
+
+    # ------------------------------------------------------------------ names
+
+    @property
+    def dimension(self) -> int:
+        """Number of independent coordinates (the platform's degrees of freedom)."""
+        return len(self.names)
+
+    @property
+    def full_names(self) -> tuple[str, ...]:
+        """The six pose coordinates, :data:`FULL_COORDINATES`."""
+        return FULL_COORDINATES
+
+    @property
+    def dependent(self) -> tuple[str, ...]:
+        """The pose coordinates that follow from the closure, in :data:`FULL_COORDINATES` order."""
+        return tuple(n for n in FULL_COORDINATES if n not in self.names)
+
+    def index(self, name: str) -> int:
+        """Column of coordinate ``name`` in ``q``; an unknown name lists the known ones."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ConfigError(
+                f"coordinates: unknown coordinate {name!r}; the coordinates are "
+                f"{' '.join(self.names)}"
+            ) from None
+
+    @property
+    def _translations(self) -> tuple[tuple[int, int], ...]:
+        """(global axis, column in q) of the independent translations."""
+        return tuple((_AXIS[n], k) for k, n in enumerate(self.names) if n in _TRANSLATIONS)
+
+    # ------------------------------------------------------------------ closure
+
+    def holding(self, closure: Closure) -> dict[int, int]:
+        """For each dependent translation's global axis e, the positioner held along it.
+
+        Parameters
+        ----------
+        closure : Closure
+            The layout's constraints.
+
+        Returns
+        -------
+        dict of int to int
+            Global axis e → position p of the first positioner held along e.
+
+        Raises
+        ------
+        ConfigError
+            If a dependent translation is not held, or an independent one is
+            (the layout does not fit these coordinates).
+        """
+        rows: dict[int, int] = {}
+        for p, e in closure.held:
+            rows.setdefault(e, p)
+        dependent = {_AXIS[n] for n in _TRANSLATIONS if n not in self.names}
+        if set(rows) != dependent:
+            held = " ".join("xyz"[e] for e in sorted(dependent))
+            raise ConfigError(
+                f"mechanism: the layout must hold one spherical joint along each of {held} "
+                f"and none along the other directions, so that {' '.join(self.names)} are "
+                "the independent coordinates"
+            )
+        return rows
+
+    # ------------------------------------------------------------------ pose
+
+    def rotation(self, q: Array) -> Array:
+        """R from the coordinates, shape (n, 3, 3), for ``q`` of shape (n, dimension)."""
+        return rotation(q[:, 1], q[:, 2])
+
+    def pose(self, q: Array, closure: Closure) -> tuple[Array, Array]:
+        """Position of O_t and rotation from the coordinates.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n, dimension)
+            The independent coordinates.
+        closure : Closure
+            The layout's constraints, which fix the dependent coordinates.
+
+        Returns
+        -------
+        P : ndarray, shape (n, 3)
+            O_t in the global frame, m.
+        R : ndarray, shape (n, 3, 3)
+            Rotation from the platform frame to the global frame.
+        """
+        R = self.rotation(q)
+        zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
+        P = np.empty((q.shape[0], 3))
+        for e, p in self.holding(closure).items():
+            P[:, e] = closure.origins[p, e] - zeta[:, p, e]
+        for e, k in self._translations:
+            P[:, e] = q[:, k]
+        return P, R
+
+    def full(self, q: Array, closure: Closure) -> Array:
+        """All six pose coordinates (x, y, z, α, β, γ), shape (n, 6), from ``q``."""
+        P, _ = self.pose(q, closure)
+        return np.column_stack([P, q[:, 1], q[:, 2], np.zeros(q.shape[0])])
+
+    def rates(self, q: Array, qd: Array, qdd: Array, closure: Closure) -> PoseRates:
+        """The pose and its first and second time derivatives.
+
+        The closure's held components of S_p, differentiated twice, give the
+        dependent translations' rates exactly: v_P·e = −(ω × ζ_p)·e and
+        a_P·e = −(ω̇ × ζ_p + ω × (ω × ζ_p))·e.
+
+        Parameters
+        ----------
+        q, qd, qdd : ndarray, shape (n, dimension)
+            The coordinates and their first and second time derivatives.
+        closure : Closure
+            The layout's constraints.
+
+        Returns
+        -------
+        PoseRates
+            Arrays with the sample axis first.
+        """
+        R = self.rotation(q)
+        omega, omega_dot = angular_rates(q[:, 2], qd[:, 1], qd[:, 2], qdd[:, 1], qdd[:, 2])
+        zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
+        zeta_d = cross(omega[:, None, :], zeta)
+        zeta_dd = cross(omega_dot[:, None, :], zeta) + cross(omega[:, None, :], zeta_d)
+        P = np.empty((q.shape[0], 3))
+        v_P = np.empty_like(P)
+        a_P = np.empty_like(P)
+        # (S_p − O_p)·e = 0 along a held direction e, and its time derivatives.
+        for e, p in self.holding(closure).items():
+            P[:, e] = closure.origins[p, e] - zeta[:, p, e]
+            v_P[:, e] = -zeta_d[:, p, e]
+            a_P[:, e] = -zeta_dd[:, p, e]
+        for e, k in self._translations:
+            P[:, e], v_P[:, e], a_P[:, e] = q[:, k], qd[:, k], qdd[:, k]
+        return PoseRates(
+            R=R,
+            P=P,
+            v_P=v_P,
+            a_P=a_P,
+            omega=omega,
+            omega_dot=omega_dot,
+            zeta=zeta,
+            zeta_d=zeta_d,
+            zeta_dd=zeta_dd,
+        )
+
+
+#: The paper's independent coordinates (MODEL.md §1): z (m), α, β (rad); γ ≡ 0.
+Z_ALPHA_BETA = PoseCoordinates(("z", "alpha", "beta"))
