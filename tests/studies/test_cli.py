@@ -51,8 +51,23 @@ def test_inverse_dynamics_writes_outputs(tmp_path, capsys):
     assert len(rows) == 1 + 21
     assert {row[-1] for row in rows[1:]} == {"ok"}
     values = np.array([row[:-1] for row in rows[1:]], dtype=float)
-    # equilibrium residual at round-off, and the vertical drives carry the machine
-    assert values[:, EXPECTED_COLUMNS.index("residual")].max() < 1e-9
+    col = {name: values[:, EXPECTED_COLUMNS.index(name)] for name in EXPECTED_COLUMNS[:-1]}
+    # equilibrium residual at round-off, and the vertical drives carry the machine:
+    # on the platform and the four z carriages, Newton's law along z is
+    # sum(drive_z) = sum(fric_z) + m_p (g + z'') + sum_j m_j (g + a_jz), with
+    # z'' = -0.06 sin t from the case's formula (not from the tool).
+    assert col["residual"].max() < 1e-9
+    from dynamics.presets import wang2023
+
+    mech = wang2023()
+    z_joints = ("1z", "2z", "3z", "4z")
+    carriage = {f"{p + 1}z": pos.axes[-1].mass for p, pos in enumerate(mech.positioners)}
+    g = mech.gravity
+    need = mech.platform.mass * (g - 0.06 * np.sin(col["t"])) + sum(
+        carriage[j] * (g + col[f"a_{j}"]) for j in z_joints
+    )
+    carried = sum(col[f"drive_{j}"] - col[f"fric_{j}"] for j in z_joints)
+    np.testing.assert_allclose(carried, need, rtol=1e-12, atol=1e-9)
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["samples"] == 21
     assert set(summary["peak_drive"]) == {"1z", "2x", "2z", "3z", "4z"}
@@ -97,8 +112,37 @@ def test_yaml_case(tmp_path, capsys):
         """,
         "case.yaml",
     )
-    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o", "--no-plots")
-    assert code == 0, err
+    same = write(
+        tmp_path,
+        """
+        [mechanism.rods]
+        E = 2.05e11
+        3 = { A = 2.75e-3 }
+        [trajectory]
+        kind = "paper"
+        time = { start = 0, stop = 1, step = 0.5 }
+        """,
+    )
+    stiff = write(
+        tmp_path,
+        '[trajectory]\nkind = "paper"\ntime = { start = 0, stop = 1, step = 0.5 }\n',
+        "stiff.toml",
+    )
+    drives = {}
+    for name, path in (("yaml", case), ("toml", same), ("stiff", stiff)):
+        code, _, err = run(
+            capsys, "inverse-dynamics", path, "--out", tmp_path / name, "--no-plots"
+        )
+        assert code == 0, err
+        with open(tmp_path / name / "forces.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        drives[name] = np.array(
+            [[float(r[f"drive_{a}"]) for a in "1z 2x 2z 3z 4z".split()] for r in rows]
+        )
+    # The YAML values were applied: the same drives as the TOML case with the same values,
+    # and not those of the preset's stiffer rod 3 (dc sheds load from a softer rod).
+    np.testing.assert_array_equal(drives["yaml"], drives["toml"])
+    assert np.abs(drives["yaml"] - drives["stiff"]).max() > 1.0
 
 
 @pytest.mark.parametrize(
