@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from allocation.linear import internal_force_norm
 from dynamics.newton_euler import InverseDynamicsResult
-from verification.simulate import SimulationResult
+from verification.options import SimulationResult
 
 Array = NDArray[np.float64]
 

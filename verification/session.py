@@ -10,18 +10,15 @@ applies the external load, and turns MuJoCo's warnings into errors.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.kinematics import JointState, PlatformState
-from dynamics.mechanism import AXIS_INDEX
+from dynamics.mechanism import AXIS_INDEX, Mechanism
 from posture_align.errors import ConfigError, SolverError
 from verification.mjcf import build_mjcf
-
-if TYPE_CHECKING:
-    from verification.simulate import Simulator
+from verification.options import SimulationOptions, servo_damping_gain, tip_stiffness
 
 Array = NDArray[np.float64]
 
@@ -31,8 +28,10 @@ class Session:
 
     Parameters
     ----------
-    sim : Simulator
-        The mechanism and the options.
+    mech : Mechanism
+        The machine.
+    options : SimulationOptions
+        Servo modes, gains and integration settings (validated).
     ps, js : PlatformState, JointState
         The planned platform and joint motion, n samples.
     setpoint : ndarray, shape (n, n_force)
@@ -45,7 +44,8 @@ class Session:
 
     def __init__(
         self,
-        sim: Simulator,
+        mech: Mechanism,
+        options: SimulationOptions,
         ps: PlatformState,
         js: JointState,
         setpoint: Array,
@@ -54,8 +54,9 @@ class Session:
     ) -> None:
         import mujoco
 
-        mech, opt = sim.mech, sim.options
-        self.sim, self.ps, self.js, self.setpoint = sim, ps, js, setpoint
+        opt = options
+        self.mech, self.options = mech, options
+        self.ps, self.js, self.setpoint = ps, js, setpoint
         self.timestep, self.warnings = timestep, warnings
         layout = build_mjcf(mech, ps.P[0], ps.R[0], tuple(opt.force_controlled), timestep)
         try:
@@ -87,7 +88,7 @@ class Session:
             [mech.joint_index(n) for n in layout.servo_names], dtype=np.intp
         )
         self.kp = opt.servo_stiffness
-        self.kv = np.array([sim.servo_damping_gain(n) for n in layout.servo_names])
+        self.kv = np.array([servo_damping_gain(mech, opt, n) for n in layout.servo_names])
         self.model.actuator_gainprm[self.servo_id, 0] = self.kp
         self.model.actuator_biasprm[self.servo_id, 1] = -self.kp
         self.model.actuator_biasprm[self.servo_id, 2] = -self.kv
@@ -111,7 +112,7 @@ class Session:
         """Tip stiffness and damping from the rod extensions, ``ahead`` (m) along the plan."""
         d_rod = self.data.qpos[self.qadr[self.rod_index]] + ahead
         try:
-            k_lat, k_ax = self.sim.stiffness(d_rod)
+            k_lat, k_ax = tip_stiffness(self.mech, d_rod)
         except ConfigError as exc:
             when = "" if t is None else f" at t = {t:.6g} s"
             raise SolverError(
@@ -120,7 +121,7 @@ class Session:
             ) from exc
         k = np.repeat(k_lat[:, None], 3, axis=1)
         k[np.arange(k.shape[0]), self.rod_axis] = k_ax
-        c = 2 * self.sim.options.spring_damping * np.sqrt(k * self.rod_mass[:, None])
+        c = 2 * self.options.spring_damping * np.sqrt(k * self.rod_mass[:, None])
         self.model.actuator_biasprm[self.spring_id, 1] = -k.ravel()
         self.model.actuator_biasprm[self.spring_id, 2] = -c.ravel()
 
@@ -130,7 +131,7 @@ class Session:
 
     def external_load(self) -> Array:
         """The platform's xfrc_applied, shape (6,): F_ext and M_ext + (O_t − C) × F_ext."""
-        mech = self.sim.mech
+        mech = self.mech
         import mujoco
 
         mujoco.mju_quat2Mat(self.R, self.data.qpos[self.free_q + 3 : self.free_q + 7])

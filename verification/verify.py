@@ -12,12 +12,8 @@ from dynamics.mechanism import Mechanism, without_friction
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
 from dynamics.trajectory import Trajectory
 from verification.compare import SimulationComparison, compare_simulation, step_change
-from verification.simulate import (
-    SimulationOptions,
-    SimulationResult,
-    Simulator,
-    with_servo_compliance,
-)
+from verification.options import SimulationOptions, SimulationResult, with_servo_compliance
+from verification.simulate import Simulator
 
 
 @dataclass(frozen=True)
