@@ -1,7 +1,11 @@
 """Redundancy resolution: strategies that choose joint forces among those that hold the platform.
 
 Every strategy is a module exposing ``allocate(problem, options) -> Allocation``
-(see :mod:`allocation.problem`); this registry maps method names to them.
+(see :mod:`allocation.problem`), ``options`` its typed options object
+(:mod:`allocation.options`) or a mapping of them. :data:`ALLOCATORS` maps
+method names to these functions; it imports a strategy's module (and its
+solver backend) only when the strategy is first looked up, so importing this
+package loads no strategy.
 """
 
 from __future__ import annotations
@@ -9,53 +13,77 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from allocation import dc, dc_full, minmax, mp, polygon, qp, wpinv
-from allocation.bounds import KNOWN_OPTIONS
+from allocation.options import (
+    OPTION_CLASSES,
+    AllocationOptions,
+    DcFullOptions,
+    DcOptions,
+    LimitOptions,
+    MethodOptions,
+    MinmaxOptions,
+    MpOptions,
+    PolygonOptions,
+    QpOptions,
+    WpinvOptions,
+    options_for,
+)
 from allocation.problem import Allocation, AllocationProblem, SampleStatus
-from posture_align.errors import ConfigError
+from allocation.registry import LazyRegistry, UnknownNameError
 
-Allocator = Callable[[AllocationProblem, Mapping[str, Any]], Allocation]
+Allocator = Callable[[AllocationProblem, MethodOptions | Mapping[str, Any] | None], Allocation]
 
-#: Method name → strategy.
-ALLOCATORS: dict[str, Allocator] = {
-    "mp": mp.allocate,
-    "wpinv": wpinv.allocate,
-    "dc": dc.allocate,
-    "dc-full": dc_full.allocate,
-    "qp": qp.allocate,
-    "minmax": minmax.allocate,
-    "polygon": polygon.allocate,
-}
+#: Method name → strategy, imported on first access (read-only).
+ALLOCATORS: LazyRegistry[Allocator] = LazyRegistry(
+    {
+        "mp": "allocation.mp:allocate",
+        "wpinv": "allocation.wpinv:allocate",
+        "dc": "allocation.dc:allocate",
+        "dc-full": "allocation.dc_full:allocate",
+        "qp": "allocation.qp:allocate",
+        "minmax": "allocation.minmax:allocate",
+        "polygon": "allocation.polygon:allocate",
+    },
+    field="allocation.method",
+)
 
-
-#: Method name → the option names it reads (a case passes it only those).
-OPTIONS: dict[str, tuple[str, ...]] = {
-    "mp": (),
-    "wpinv": ("weights",),
-    "dc": (),
-    "dc-full": (),
-    "qp": KNOWN_OPTIONS["qp"],
-    "minmax": KNOWN_OPTIONS["minmax"],
-    "polygon": KNOWN_OPTIONS["polygon"],
-}
+#: Method name → the option names it reads (a case passes it only those),
+#: derived from the fields of its options class.
+OPTIONS: dict[str, tuple[str, ...]] = {name: OPTION_CLASSES[name].names() for name in ALLOCATORS}
 
 
 def get_allocator(name: str) -> Allocator:
-    """The strategy registered as ``name``; an unknown name lists the known ones."""
-    try:
-        return ALLOCATORS[name]
-    except KeyError:
-        raise ConfigError(
-            f"allocation.method: unknown method {name!r}; known: {', '.join(ALLOCATORS)}"
-        ) from None
+    """The strategy registered as ``name``; an unknown name lists the known ones.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name (:class:`~allocation.registry.UnknownNameError`).
+    SolverError
+        When the strategy's module needs a package that is not installed.
+    """
+    return ALLOCATORS[name]
 
 
 __all__ = [
     "ALLOCATORS",
     "OPTIONS",
+    "OPTION_CLASSES",
     "Allocation",
+    "AllocationOptions",
     "AllocationProblem",
     "Allocator",
+    "DcFullOptions",
+    "DcOptions",
+    "LazyRegistry",
+    "LimitOptions",
+    "MethodOptions",
+    "MinmaxOptions",
+    "MpOptions",
+    "PolygonOptions",
+    "QpOptions",
     "SampleStatus",
+    "UnknownNameError",
+    "WpinvOptions",
     "get_allocator",
+    "options_for",
 ]

@@ -1,34 +1,28 @@
-"""Options of the limit-respecting allocations ``qp``, ``minmax`` and ``polygon``.
+"""The options of the limit-aware allocations resolved against a problem.
 
-The three strategies share one set of options, read and validated here. Every
-error is a :class:`~posture_align.errors.ConfigError` naming the field (``limits.drive``,
-``limits.internal_force``, ``allocation.<option>``), the value and what was
-expected.
+:mod:`allocation.options` holds the typed options (``QpOptions``,
+``MinmaxOptions``, ``PolygonOptions``); what depends on the problem is
+resolved and validated here. Every error is a
+:class:`~posture_align.errors.ConfigError` naming the field
+(``limits.drive``, ``limits.internal_force``, ``allocation.<option>``), the
+value and what was expected.
 
-Options
--------
+Resolved here
+-------------
 drive_bounds : array_like, shape (n_act, 2), or mapping of actuator name to [lower, upper]
     Driving-force bounds, N, in ``problem.actuator_names`` order. Actuators a
-    mapping does not name keep their default. Default (MODEL.md §6): ±4000 N
-    for z actuators, ±1500 N for x actuators, chosen by the last letter of the
-    actuator's name.
+    mapping does not name keep the problem's default
+    (``AllocationProblem.default_drive_bounds``, which the Newton–Euler driver
+    fills from :func:`dynamics.limits.default_drive_bounds`, by axis
+    direction); a problem without defaults needs every bound given.
 internal_force : float
-    Bound r on ‖f_int‖₂, N, finite and > 0. Default 500 N (MODEL.md §6).
+    Bound r on ‖f_int‖₂, N, finite and > 0. Default the problem's
+    ``default_internal_force``.
 f_ref : {"dc", "mp"} or array_like, shape (n, m) or (m,)
-    Reference joint forces, N. Default ``"dc"``.
-weights : array_like or mapping
-    Diagonal of W in the objective of ``qp`` (as for ``wpinv``). Default ones.
-solver : str
-    A qpsolvers backend name (``qp``, ``minmax``). Default ``"osqp"`` for ``qp``;
-    ``"clarabel"`` for ``minmax`` when installed (see :mod:`allocation.minmax`).
-solver_options : mapping
-    Extra settings for the backend, over the defaults of :data:`SOLVER_DEFAULTS`.
-layout : {"block", "sample"}
-    One block QP over all samples, or one QP per sample (``qp``, ``minmax``).
+    Reference joint forces, N.
 scale : array_like, shape (n_act,), or mapping of actuator name to scale
-    Scales s_k of ``minmax``, N. Default max(|lb_k|, |ub_k|).
-rule : {"nearest", "center", "minmax"}
-    Rule of ``polygon``. Default ``"nearest"``.
+    Scales s_k of ``minmax`` (and ``polygon``'s minmax rule), N. Default
+    max(|lb_k|, |ub_k|).
 """
 
 from __future__ import annotations
@@ -39,57 +33,25 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import qpsolvers
 from numpy.typing import NDArray
 
 from allocation import dc, mp
+from allocation.options import MethodOptions
 from allocation.problem import AllocationProblem
-from dynamics.limits import DRIVE, INTERNAL_FORCE
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 
-#: Backend settings used unless ``solver_options`` overrides them: tight
-#: tolerances, so that the result is the optimum to about 1e-9 of the force
-#: scale (the variables are scaled by the internal-force bound).
-SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "osqp": {
-        "eps_abs": 1e-9,
-        "eps_rel": 1e-9,
-        "polish": True,
-        "max_iter": 100_000,
-    },
-    "clarabel": {
-        "tol_gap_abs": 1e-10,
-        "tol_gap_rel": 1e-10,
-        "tol_feas": 1e-10,
-        "tol_ktratio": 1e-8,
-    },
-}
-#: Options each method reads (``allocation.OPTIONS``); any other is refused by name.
-KNOWN_OPTIONS: dict[str, tuple[str, ...]] = {
-    "qp": (
-        "drive_bounds",
-        "internal_force",
-        "f_ref",
-        "weights",
-        "solver",
-        "solver_options",
-        "layout",
-    ),
-    "minmax": (
-        "drive_bounds",
-        "internal_force",
-        "f_ref",
-        "scale",
-        "solver",
-        "solver_options",
-        "layout",
-    ),
-    "polygon": ("drive_bounds", "internal_force", "f_ref", "scale", "rule"),
-}
-RULES = ("nearest", "center", "minmax")
-LAYOUTS = ("block", "sample")
+
+def option(
+    options: MethodOptions | Mapping[str, Any] | None, name: str, default: Any = None
+) -> Any:
+    """The option ``name`` of an options object or a mapping (``default`` if absent)."""
+    if options is None:
+        return default
+    if isinstance(options, Mapping):
+        return options.get(name, default)
+    return getattr(options, name, default)
 
 
 @dataclass(frozen=True)
@@ -110,35 +72,6 @@ class Bounds:
     upper: Array
     internal_force: float
     actuator_names: tuple[str, ...]
-
-
-def default_drive_bounds(actuator_names: tuple[str, ...]) -> Array:
-    """MODEL.md §6 drive bounds by the last letter of each actuator name.
-
-    Parameters
-    ----------
-    actuator_names : tuple of str
-        Names such as ``"1z"``, ``"2x"``.
-
-    Returns
-    -------
-    ndarray, shape (n_act, 2)
-        [lower, upper] per actuator, N: ±4000 for ``z``, ±1500 for ``x``.
-
-    Raises
-    ------
-    ConfigError
-        For an actuator whose direction has no default.
-    """
-    out = np.empty((len(actuator_names), 2))
-    for k, name in enumerate(actuator_names):
-        if name[-1:] not in DRIVE:
-            raise ConfigError(
-                f"limits.drive.{name}: no default bound for direction {name[-1:]!r} "
-                f"(defaults exist for {', '.join(DRIVE)}); give limits.drive"
-            )
-        out[k] = DRIVE[name[-1]]
-    return out
 
 
 def per_actuator(
@@ -205,13 +138,36 @@ def _pair(field: str, value: Any) -> Array:
     return arr
 
 
-def drive_bounds(problem: AllocationProblem, options: Mapping[str, Any]) -> Array:
-    """The validated drive bounds, shape (n_act, 2), N."""
+def drive_bounds(problem: AllocationProblem, raw: Any) -> Array:
+    """The validated drive bounds, shape (n_act, 2), N.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        For the actuator names and the default bounds.
+    raw : array_like, mapping or None
+        As given (``drive_bounds``); None keeps the defaults.
+    """
     names = problem.actuator_names
-    raw = options.get("drive_bounds")
-    out = per_actuator(
-        "limits.drive", raw, names, default_drive_bounds(names), _pair, "[lower, upper] N"
-    )
+    default = problem.default_drive_bounds
+    if default is None:
+        given = set(names) if raw is not None and not isinstance(raw, Mapping) else set(raw or ())
+        missing = [name for name in names if name not in given]
+        if missing:
+            raise ConfigError(
+                f"limits.drive.{missing[0]}: no default bound in this allocation problem "
+                f"(AllocationProblem.default_drive_bounds is None); give limits.drive for "
+                f"{' '.join(missing)}"
+            )
+        base = np.zeros((len(names), 2))
+    else:
+        base = np.array(default, dtype=float)
+        if base.shape != (len(names), 2):
+            raise ConfigError(
+                f"AllocationProblem.default_drive_bounds: expected shape ({len(names)}, 2), "
+                f"[lower, upper] N for each of {' '.join(names)}; got shape {base.shape}"
+            )
+    out = per_actuator("limits.drive", raw, names, base, _pair, "[lower, upper] N")
     for k, name in enumerate(names):
         lo, hi = out[k]
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
@@ -222,9 +178,15 @@ def drive_bounds(problem: AllocationProblem, options: Mapping[str, Any]) -> Arra
     return out
 
 
-def internal_force_bound(options: Mapping[str, Any]) -> float:
-    """The validated bound r on ‖f_int‖₂, N."""
-    raw = options.get("internal_force", INTERNAL_FORCE)
+def internal_force_bound(problem: AllocationProblem, raw: Any) -> float:
+    """The validated bound r on ‖f_int‖₂, N (``raw`` None: the problem's default)."""
+    if raw is None:
+        raw = problem.default_internal_force
+        if raw is None:
+            raise ConfigError(
+                "limits.internal_force: no default bound in this allocation problem "
+                "(AllocationProblem.default_internal_force is None); give one in N"
+            )
     try:
         r = float(raw)
     except (TypeError, ValueError):
@@ -237,24 +199,25 @@ def internal_force_bound(options: Mapping[str, Any]) -> float:
     return r
 
 
-def bounds_from_options(problem: AllocationProblem, options: Mapping[str, Any]) -> Bounds:
-    """Drive and internal-force bounds of ``options``, validated."""
-    db = drive_bounds(problem, options)
+def bounds_from_options(
+    problem: AllocationProblem, options: MethodOptions | Mapping[str, Any] | None
+) -> Bounds:
+    """Drive and internal-force bounds of ``options`` (an options object or a mapping)."""
+    db = drive_bounds(problem, option(options, "drive_bounds"))
     return Bounds(
         lower=db[:, 0].copy(),
         upper=db[:, 1].copy(),
-        internal_force=internal_force_bound(options),
+        internal_force=internal_force_bound(problem, option(options, "internal_force")),
         actuator_names=problem.actuator_names,
     )
 
 
-def reference_forces(problem: AllocationProblem, options: Mapping[str, Any]) -> Array:
+def reference_forces(problem: AllocationProblem, raw: Any = "dc") -> Array:
     """The reference joint forces f_ref, shape (n, m), N.
 
     ``"dc"`` (default) and ``"mp"`` call those strategies; an array of shape
     (m,) is used at every sample.
     """
-    raw = options.get("f_ref", "dc")
     m = problem.G.shape[-1]
     if isinstance(raw, str):
         if raw == "dc":
@@ -279,41 +242,14 @@ def reference_forces(problem: AllocationProblem, options: Mapping[str, Any]) -> 
     return f
 
 
-def solver_name(options: Mapping[str, Any], default: str = "osqp") -> str:
-    """The validated qpsolvers backend name (``default`` when not given)."""
-    name = options.get("solver", default)
-    if not isinstance(name, str) or name not in qpsolvers.available_solvers:
-        raise ConfigError(
-            f"allocation.solver: {name!r} is not an available qpsolvers backend; "
-            f"available: {', '.join(qpsolvers.available_solvers)}"
-        )
-    return name
-
-
-def solver_settings(options: Mapping[str, Any], solver: str) -> dict[str, Any]:
-    """Backend keyword arguments: :data:`SOLVER_DEFAULTS` updated by ``solver_options``."""
-    raw = options.get("solver_options", {})
-    if not isinstance(raw, Mapping):
-        raise ConfigError(
-            f"allocation.solver_options: expected a mapping of {solver} settings, got {raw!r}"
-        )
-    return {**SOLVER_DEFAULTS.get(solver, {}), **raw}
-
-
-def layout(options: Mapping[str, Any]) -> str:
-    """The validated QP layout, ``"block"`` (default) or ``"sample"``."""
-    raw = options.get("layout", "block")
-    if raw not in LAYOUTS:
-        raise ConfigError(f"allocation.layout: expected one of {', '.join(LAYOUTS)}, got {raw!r}")
-    return str(raw)
-
-
-def scales(problem: AllocationProblem, options: Mapping[str, Any], bounds: Bounds) -> Array:
-    """The validated ``minmax`` scales s_k, shape (n_act,), N."""
+def scales(
+    problem: AllocationProblem, options: MethodOptions | Mapping[str, Any] | None, bounds: Bounds
+) -> Array:
+    """The validated ``minmax`` scales s_k, shape (n_act,), N (option ``scale``)."""
     names = problem.actuator_names
     default = np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))
     out = per_actuator(
-        "allocation.scale", options.get("scale"), names, default, _scale, "a scale in N"
+        "allocation.scale", option(options, "scale"), names, default, _scale, "a scale in N"
     )
     for k, name in enumerate(names):
         if not (math.isfinite(out[k]) and out[k] > 0.0):
@@ -321,11 +257,3 @@ def scales(problem: AllocationProblem, options: Mapping[str, Any], bounds: Bound
                 f"allocation.scale.{name}: expected a finite scale > 0 in N, got {out[k]:g}"
             )
     return out
-
-
-def rule(options: Mapping[str, Any]) -> str:
-    """The validated ``polygon`` rule."""
-    raw = options.get("rule", "nearest")
-    if raw not in RULES:
-        raise ConfigError(f"allocation.rule: expected one of {', '.join(RULES)}, got {raw!r}")
-    return str(raw)

@@ -10,10 +10,13 @@ from collections.abc import Mapping
 from typing import Any
 
 from allocation.linear import weighted_pinv
-from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
+from allocation.options import DcOptions
+from allocation.problem import Allocation, AllocationProblem
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
-    """Joint forces compatible with the elastic deformation of the rods."""
-    refuse_unknown_options(options, "dc", ())
+def allocate(
+    problem: AllocationProblem, options: DcOptions | Mapping[str, Any] | None = None
+) -> Allocation:
+    """Joint forces compatible with the elastic deformation of the rods (no options)."""
+    DcOptions.coerce(options)
     return Allocation.ok(weighted_pinv(problem.matrix, problem.w, 1.0 / problem.compliance))

@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
+from allocation.options import DcFullOptions
+from allocation.problem import Allocation, AllocationProblem
 
 
 def system(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
@@ -50,9 +51,11 @@ def system(problem: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
     return A, b
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
-    """Joint forces from the assembled compatibility system."""
-    refuse_unknown_options(options, "dc-full", ())
+def allocate(
+    problem: AllocationProblem, options: DcFullOptions | Mapping[str, Any] | None = None
+) -> Allocation:
+    """Joint forces from the assembled compatibility system (no options)."""
+    DcFullOptions.coerce(options)
     A, b = system(problem)
     x = np.linalg.solve(A, b[..., None])[..., 0]
     return Allocation.ok(x[:, problem.unknown])

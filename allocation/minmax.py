@@ -1,8 +1,8 @@
 """``minmax`` — joint forces that minimise the largest scaled driving force.
 
 Minimise max_k |drive_k| / s_k subject to G f = w, lb ≤ drive ≤ ub and
-‖f_int‖₂ ≤ r (MODEL.md §5). Options: see :mod:`allocation.bounds` (``scale``
-gives s_k, default max(|lb_k|, |ub_k|)).
+‖f_int‖₂ ≤ r (MODEL.md §5). Options: :class:`allocation.options.MinmaxOptions`
+(``scale`` gives s_k, default max(|lb_k|, |ub_k|)).
 
 Formulation
 -----------
@@ -52,18 +52,11 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from allocation.bounds import (
-    KNOWN_OPTIONS,
-    bounds_from_options,
-    layout,
-    reference_forces,
-    scales,
-    solver_name,
-    solver_settings,
-)
+from allocation.bounds import bounds_from_options, reference_forces, scales
 from allocation.nullspace import family, project
-from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
-from allocation.qp import QPBatch, finish, solve_batch
+from allocation.options import MinmaxOptions
+from allocation.problem import Allocation, AllocationProblem
+from allocation.qp import QPBatch, finish, solve_batch, solver_name, solver_settings
 
 log = logging.getLogger(__name__)
 
@@ -78,18 +71,20 @@ def objective(drive: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return np.asarray(np.max(np.abs(drive) / scale, axis=-1))
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+def allocate(
+    problem: AllocationProblem, options: MinmaxOptions | Mapping[str, Any] | None = None
+) -> Allocation:
     """Joint forces that minimise the largest scaled driving force within the bounds."""
-    refuse_unknown_options(options, "minmax", KNOWN_OPTIONS["minmax"])
-    bounds = bounds_from_options(problem, options)
-    s = scales(problem, options, bounds)
-    f_ref = reference_forces(problem, options)
+    opts = MinmaxOptions.coerce(options)
+    bounds = bounds_from_options(problem, opts)
+    s = scales(problem, opts, bounds)
+    f_ref = reference_forces(problem, opts.f_ref)
     default = PREFERRED_SOLVER if PREFERRED_SOLVER in qpsolvers.available_solvers else "osqp"
-    solver = solver_name(options, default)
+    solver = solver_name(default if opts.solver is None else opts.solver)
     if solver == "osqp":
         log.warning("minmax with OSQP: its ADMM converges poorly on this degenerate LP")
-    settings = solver_settings(options, solver)
-    how = layout(options)
+    settings = solver_settings(opts.solver_options, solver)
+    how = opts.layout
     fam = family(problem, bounds, "minmax")
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]

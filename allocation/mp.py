@@ -8,10 +8,13 @@ from typing import Any
 import numpy as np
 
 from allocation.linear import weighted_pinv
-from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
+from allocation.options import MpOptions
+from allocation.problem import Allocation, AllocationProblem
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
-    """Least-norm joint forces that hold the platform."""
-    refuse_unknown_options(options, "mp", ())
+def allocate(
+    problem: AllocationProblem, options: MpOptions | Mapping[str, Any] | None = None
+) -> Allocation:
+    """Least-norm joint forces that hold the platform (no options)."""
+    MpOptions.coerce(options)
     return Allocation.ok(weighted_pinv(problem.matrix, problem.w, np.ones(problem.m)))

@@ -50,13 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation.bounds import (
-    KNOWN_OPTIONS,
-    bounds_from_options,
-    reference_forces,
-    rule,
-    scales,
-)
+from allocation.bounds import bounds_from_options, reference_forces, scales
 from allocation.nullspace import (
     Family,
     Planar,
@@ -69,12 +63,8 @@ from allocation.nullspace import (
     project,
     vertex_pairs,
 )
-from allocation.problem import (
-    Allocation,
-    AllocationProblem,
-    SampleStatus,
-    refuse_unknown_options,
-)
+from allocation.options import PolygonOptions
+from allocation.problem import Allocation, AllocationProblem, SampleStatus
 
 Array = NDArray[np.float64]
 
@@ -198,18 +188,20 @@ def minmax_point(fam: Family, lam_ref: Array, scale: Array) -> tuple[Array, NDAr
     return np.where(found[:, None], lam, lam_ref), found
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+def allocate(
+    problem: AllocationProblem, options: PolygonOptions | Mapping[str, Any] | None = None
+) -> Allocation:
     """Joint forces chosen in the planar feasible set by the rule of ``options``."""
-    refuse_unknown_options(options, "polygon", KNOWN_OPTIONS["polygon"])
-    bounds = bounds_from_options(problem, options)
-    how = rule(options)
-    f_ref = reference_forces(problem, options)
+    opts = PolygonOptions.coerce(options)
+    bounds = bounds_from_options(problem, opts)
+    how = opts.rule
+    f_ref = reference_forces(problem, opts.f_ref)
     fam = family(problem, bounds, "polygon")
     lam_ref = fam.coordinates(f_ref)
     if how == "nearest":
         lam, feasible = project(fam, lam_ref)
     elif how == "minmax":
-        lam, feasible = minmax_point(fam, lam_ref, scales(problem, options, bounds))
+        lam, feasible = minmax_point(fam, lam_ref, scales(problem, opts, bounds))
     else:
         lam, delta = least_violation(fam, lam_ref)
         feasible = delta >= -fam.tolerance

@@ -9,11 +9,9 @@ compliances c of §5, ``drive = D f + d0`` of §5 (`qp`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,20 +27,6 @@ class SampleStatus(StrEnum):
     OK = "ok"
     INFEASIBLE = "infeasible"
     SOLVER_FAILED = "solver-failed"
-
-
-def refuse_unknown_options(
-    options: Mapping[str, Any], method: str, known: tuple[str, ...]
-) -> None:
-    """Raise ConfigError for an option ``method`` does not read (a typo would pass silently)."""
-    from posture_align.errors import ConfigError
-
-    for key in options:
-        if key not in known:
-            raise ConfigError(
-                f"allocation.{key}: not an option of method {method!r}; "
-                + (f"known: {', '.join(known)}" if known else "it takes none")
-            )
 
 
 @dataclass(frozen=True)
@@ -81,6 +65,14 @@ class AllocationProblem:
         Names of the actuators, e.g. ``"1z"``.
     t : ndarray, shape (n,)
         Sample times, s (for messages).
+    default_drive_bounds : ndarray, shape (n_act, 2), optional
+        The machine's default drive bounds [lower, upper] per actuator, N
+        (the Newton–Euler driver fills them from
+        :func:`dynamics.limits.default_drive_bounds`, by axis direction). The
+        limit-aware strategies use them for the actuators whose bounds the
+        options do not give; None: every bound must be given.
+    default_internal_force : float, optional
+        The machine's default bound on ‖f_int‖₂, N (None: it must be given).
     """
 
     matrix: PlatformMatrix
@@ -97,6 +89,8 @@ class AllocationProblem:
     component_names: tuple[str, ...]
     actuator_names: tuple[str, ...]
     t: Array
+    default_drive_bounds: Array | None = None
+    default_internal_force: float | None = None
 
     @cached_property
     def G(self) -> Array:

@@ -1,7 +1,8 @@
 """``qp`` — joint forces nearest a reference within the drive and internal-force bounds.
 
 Minimise ½ (f − f_ref)ᵀ W (f − f_ref) subject to G f = w, lb ≤ D f + d0 ≤ ub and
-‖f_int‖₂ ≤ r (MODEL.md §5, §6). Options: see :mod:`allocation.bounds`.
+‖f_int‖₂ ≤ r (MODEL.md §5, §6). Options: :class:`allocation.options.QpOptions`
+(resolved against the problem by :mod:`allocation.bounds`).
 
 Formulation
 -----------
@@ -78,14 +79,7 @@ import qpsolvers
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from allocation.bounds import (
-    KNOWN_OPTIONS,
-    bounds_from_options,
-    layout,
-    reference_forces,
-    solver_name,
-    solver_settings,
-)
+from allocation.bounds import bounds_from_options, reference_forces
 from allocation.nullspace import (
     FEASIBILITY_RTOL,
     Family,
@@ -94,13 +88,10 @@ from allocation.nullspace import (
     least_violation,
     project,
 )
-from allocation.problem import (
-    Allocation,
-    AllocationProblem,
-    SampleStatus,
-    refuse_unknown_options,
-)
+from allocation.options import QpOptions
+from allocation.problem import Allocation, AllocationProblem, SampleStatus
 from allocation.wpinv import weights_from_options
+from posture_align.errors import ConfigError
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
@@ -114,6 +105,42 @@ ACCEPT_RTOL = 1e-9
 BLOCK_SAMPLES = 200
 #: Largest number of cutting-plane rounds per sample.
 MAX_CUTS = 60
+#: Backend settings used unless ``solver_options`` overrides them: tight
+#: tolerances, so that the result is the optimum to about 1e-9 of the force
+#: scale (the variables are scaled by the internal-force bound).
+SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
+    "osqp": {
+        "eps_abs": 1e-9,
+        "eps_rel": 1e-9,
+        "polish": True,
+        "max_iter": 100_000,
+    },
+    "clarabel": {
+        "tol_gap_abs": 1e-10,
+        "tol_gap_rel": 1e-10,
+        "tol_feas": 1e-10,
+        "tol_ktratio": 1e-8,
+    },
+}
+
+
+def solver_name(name: Any) -> str:
+    """The validated qpsolvers backend name (option ``solver``)."""
+    if not isinstance(name, str) or name not in qpsolvers.available_solvers:
+        raise ConfigError(
+            f"allocation.solver: {name!r} is not an available qpsolvers backend; "
+            f"available: {', '.join(qpsolvers.available_solvers)}"
+        )
+    return name
+
+
+def solver_settings(raw: Any, solver: str) -> dict[str, Any]:
+    """Backend keyword arguments: :data:`SOLVER_DEFAULTS` updated by ``solver_options``."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError(
+            f"allocation.solver_options: expected a mapping of {solver} settings, got {raw!r}"
+        )
+    return {**SOLVER_DEFAULTS.get(solver, {}), **raw}
 
 
 @dataclass(frozen=True)
@@ -406,15 +433,17 @@ def finish(
     return Allocation(fam.forces(lam), status, "; ".join(parts))
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+def allocate(
+    problem: AllocationProblem, options: QpOptions | Mapping[str, Any] | None = None
+) -> Allocation:
     """Joint forces nearest f_ref (weighted) that hold the platform within the bounds."""
-    refuse_unknown_options(options, "qp", KNOWN_OPTIONS["qp"])
-    bounds = bounds_from_options(problem, options)
-    f_ref = reference_forces(problem, options)
-    W = np.broadcast_to(weights_from_options(problem, options), f_ref.shape)
-    solver = solver_name(options)
-    settings = solver_settings(options, solver)
-    how = layout(options)
+    opts = QpOptions.coerce(options)
+    bounds = bounds_from_options(problem, opts)
+    f_ref = reference_forces(problem, opts.f_ref)
+    W = np.broadcast_to(weights_from_options(problem, opts), f_ref.shape)
+    solver = solver_name(opts.solver)
+    settings = solver_settings(opts.solver_options, solver)
+    how = opts.layout
     fam = family(problem, bounds, "qp")
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]

@@ -15,13 +15,19 @@ from typing import Any
 import numpy as np
 
 from allocation.linear import weighted_pinv
-from allocation.problem import Allocation, AllocationProblem, refuse_unknown_options
+from allocation.options import MethodOptions, WpinvOptions
+from allocation.problem import Allocation, AllocationProblem
 from posture_align.errors import ConfigError
 
 
-def weights_from_options(problem: AllocationProblem, options: Mapping[str, Any]) -> np.ndarray:
-    """The diagonal of W, shape (m,) or (n, m), validated."""
-    raw = options.get("weights")
+def weights_from_options(
+    problem: AllocationProblem, options: MethodOptions | Mapping[str, Any] | None
+) -> np.ndarray:
+    """The diagonal of W, shape (m,) or (n, m), validated (option ``weights``)."""
+    if isinstance(options, Mapping):
+        raw = options.get("weights")
+    else:
+        raw = getattr(options, "weights", None)
     m = problem.m
     if raw is None:
         return np.ones(m)
@@ -46,8 +52,9 @@ def weights_from_options(problem: AllocationProblem, options: Mapping[str, Any])
     return W
 
 
-def allocate(problem: AllocationProblem, options: Mapping[str, Any]) -> Allocation:
+def allocate(
+    problem: AllocationProblem, options: WpinvOptions | Mapping[str, Any] | None = None
+) -> Allocation:
     """Joint forces of least weighted norm that hold the platform."""
-    refuse_unknown_options(options, "wpinv", ("weights",))
-    W = weights_from_options(problem, options)
+    W = weights_from_options(problem, WpinvOptions.coerce(options))
     return Allocation.ok(weighted_pinv(problem.matrix, problem.w, 1.0 / W))

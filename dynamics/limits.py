@@ -1,4 +1,11 @@
-"""Limits of the machine for checking and planning (MODEL.md §6; assumed defaults)."""
+"""Limits of the machine for checking and planning (MODEL.md §6, §8; assumed defaults).
+
+This module is the one source of the default limits: every default is keyed
+on the axis (its direction, and whether it carries the rod), never on a joint
+name. The Newton–Euler driver hands the default drive and internal-force
+bounds to the allocation (``AllocationProblem.default_drive_bounds``), so the
+limit-aware strategies and :meth:`Limits.defaults` agree.
+"""
 
 from __future__ import annotations
 
@@ -7,20 +14,21 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.mechanism import Mechanism
+from dynamics.mechanism import Axis, Mechanism
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 
-#: Default rod strokes, m, and passive/x strokes |d| ≤ 0.15 m.
+#: Default stroke of a z rod, m, and of every other axis, |d| ≤ 0.15 m.
 ROD_STROKE = (0.70, 1.30)
 CARRIAGE_STROKE = (-0.15, 0.15)
 #: Default |v| bounds, m/s: z axes and x/y axes.
 VELOCITY = {"z": 0.10, "x": 0.05, "y": 0.05}
 #: Default |a| bound, m/s².
 ACCELERATION = 0.5
-#: Default drive bounds, N.
-DRIVE = {"z": (-4000.0, 4000.0), "x": (-1500.0, 1500.0)}
+#: Default drive bounds by axis direction, N (MODEL.md §8: ±4000 N for a z
+#: axis, ±1500 N for an x or y axis).
+DRIVE = {"z": (-4000.0, 4000.0), "x": (-1500.0, 1500.0), "y": (-1500.0, 1500.0)}
 #: Default bound on ‖f_int‖₂, N.
 INTERNAL_FORCE = 500.0
 
@@ -51,19 +59,42 @@ class Limits:
 
     @classmethod
     def defaults(cls, mech: Mechanism) -> Limits:
-        """MODEL.md §6 defaults for every joint and actuator of ``mech``."""
-        dirs = [n[-1] for n in mech.joint_names]
-        stroke = np.array([ROD_STROKE if d == "z" else CARRIAGE_STROKE for d in dirs])
-        velocity = np.array([VELOCITY[d] for d in dirs])
-        acceleration = np.full(len(dirs), ACCELERATION)
-        drive = np.array([DRIVE.get(n[-1], DRIVE["z"]) for n in mech.actuator_names])
+        """MODEL.md §6, §8 defaults for every joint and actuator of ``mech``, by axis."""
+        stroke = []
+        for p, k in mech.joints:
+            axes = mech.positioners[p].axes
+            rod = k == len(axes) - 1 and axes[k].direction == "z"
+            stroke.append(ROD_STROKE if rod else CARRIAGE_STROKE)
+        dirs = [axis.direction for axis in joint_axes(mech)]
         return cls(
-            stroke=stroke,
-            velocity=velocity,
-            acceleration=acceleration,
-            drive=drive,
+            stroke=np.array(stroke),
+            velocity=np.array([VELOCITY[d] for d in dirs]),
+            acceleration=np.full(len(dirs), ACCELERATION),
+            drive=default_drive_bounds(mech),
             internal_force=INTERNAL_FORCE,
         )
+
+
+def joint_axes(mech: Mechanism) -> list[Axis]:
+    """The axis of every joint of ``mech``, in :attr:`Mechanism.joint_names` order."""
+    return [mech.positioners[p].axes[k] for p, k in mech.joints]
+
+
+def default_drive_bounds(mech: Mechanism) -> Array:
+    """Default drive bounds of every actuator, by its axis direction (:data:`DRIVE`).
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+
+    Returns
+    -------
+    ndarray, shape (n_act, 2)
+        [lower, upper] per actuator, N, in :attr:`Mechanism.actuator_names` order.
+    """
+    drive = [DRIVE[axis.direction] for axis in joint_axes(mech) if axis.active]
+    return np.array(drive, dtype=float).reshape(len(drive), 2)
 
 
 def check_strokes(

@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation import AllocationProblem, SampleStatus, get_allocator
+from allocation import AllocationProblem, MethodOptions, SampleStatus, get_allocator, options_for
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from dynamics.friction import NormalLoad, friction_force, is_stateful
 from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
+from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.trajectory import Trajectory
 
@@ -184,6 +185,7 @@ class _Model:
         for a, j in enumerate(self.active_joints):
             D[a, list(comp).index(3 * jp[j] + mech.joint_direction[j])] = 1.0
         self.drive_matrix = D
+        self.default_drive_bounds = default_drive_bounds(mech)
 
     def _compliance(self) -> Array:
         mech = self.mech
@@ -225,6 +227,8 @@ class _Model:
             component_names=mech.component_names,
             actuator_names=mech.actuator_names,
             t=t,
+            default_drive_bounds=self.default_drive_bounds,
+            default_internal_force=INTERNAL_FORCE,
         )
 
 
@@ -267,7 +271,7 @@ def inverse_dynamics(
     mech: Mechanism,
     traj: Trajectory,
     method: str = "dc",
-    options: Mapping[str, Any] | None = None,
+    options: MethodOptions | Mapping[str, Any] | None = None,
     *,
     tol: float = FRICTION_TOL,
     max_iter: int = 50,
@@ -282,8 +286,11 @@ def inverse_dynamics(
         Samples of q = (z, α, β) with derivatives, shape (n, 3).
     method : str
         Allocation strategy name (see :data:`allocation.ALLOCATORS`).
-    options : mapping, optional
-        Options of the strategy.
+    options : MethodOptions or mapping, optional
+        Options of the strategy: its typed options object
+        (:mod:`allocation.options`) or a mapping of them. Drive and
+        internal-force bounds the options do not give default to the
+        machine's (:func:`dynamics.limits.default_drive_bounds`, by axis).
     tol : float
         Fixed-point tolerance on the friction forces, N.
     max_iter : int
@@ -295,7 +302,7 @@ def inverse_dynamics(
         With ``converged`` False at samples whose friction did not settle.
     """
     allocator = get_allocator(method)
-    options = options or {}
+    typed = options_for(method, options)
     model = _Model(mech, traj)
     t = traj.t
     jp, jd = mech.joint_positioner, mech.joint_direction
@@ -304,7 +311,7 @@ def inverse_dynamics(
     while iteration < max_iter:
         iteration += 1
         problem = model.problem(friction, t)
-        alloc = allocator(problem, options)
+        alloc = allocator(problem, typed)
         F = problem.known_value.copy()
         F[:, problem.unknown] = alloc.f
         F = F.reshape(traj.n, len(mech.positioners), 3)

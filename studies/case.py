@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from studies.config import (
     TrajectoryConfig,
 )
 
+if TYPE_CHECKING:
+    from allocation.options import MethodOptions
+
 
 @dataclass(frozen=True)
 class Case:
@@ -44,8 +47,9 @@ class Case:
         The motion.
     method : str
         Allocation strategy.
-    options : dict
-        Options of the strategy.
+    options : MethodOptions
+        Typed options of the strategy (:mod:`allocation.options`; also a
+        read-only mapping of its fields).
     limits : Limits
         Limits per joint and actuator.
     friction_tol : float
@@ -60,7 +64,7 @@ class Case:
     mechanism: Mechanism
     trajectory: Trajectory
     method: str
-    options: dict[str, Any]
+    options: MethodOptions
     limits: Limits
     friction_tol: float
     max_iter: int
@@ -253,15 +257,38 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
     )
 
 
-def allocation_options(cfg: CaseConfig, limits: Limits, method: str) -> dict[str, Any]:
-    """The options of ``method``: the case's limits and the [allocation] keys it reads.
+def allocation_options(
+    cfg: CaseConfig, limits: Limits, method: str, **extra: Any
+) -> MethodOptions:
+    """The typed options of ``method``: the case's limits and the [allocation] keys it reads.
 
     A key set in ``[allocation]`` for the configured method is passed on even
-    if the method does not read it, so that the strategy refuses it by name
+    if the method does not read it, so that it is refused by name
     (``allocation.<key>: not an option of ...``); when another method is
     chosen (on the command line, in a comparison) only the keys it reads go.
+
+    Parameters
+    ----------
+    cfg : CaseConfig
+        The validated case.
+    limits : Limits
+        Its limits (``drive_bounds`` and ``internal_force`` come from them).
+    method : str
+        The allocation method.
+    **extra
+        Further options (``rule="center"``), always passed on.
+
+    Returns
+    -------
+    MethodOptions
+        E.g. :class:`allocation.QpOptions` for ``qp``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown method or an option it does not read, naming the field.
     """
-    from allocation import OPTIONS
+    from allocation import OPTIONS, options_for
 
     known = OPTIONS.get(method, ())
     given = {
@@ -273,8 +300,10 @@ def allocation_options(cfg: CaseConfig, limits: Limits, method: str) -> dict[str
         **given,
     }
     if method != cfg.allocation.method:
-        return {k: v for k, v in options.items() if k in known}
-    return {k: v for k, v in options.items() if k in known or k in given}
+        chosen = {k: v for k, v in options.items() if k in known}
+    else:
+        chosen = {k: v for k, v in options.items() if k in known or k in given}
+    return options_for(method, {**chosen, **extra})
 
 
 __all__ = [

@@ -69,7 +69,7 @@ def run_methods(case: Case, methods: list[tuple[str, str, dict[str, Any]]]) -> l
     """Run the case once per strategy (stroke check included)."""
     runs = []
     for label, method, extra in methods:
-        options = {**allocation_options(case.config, case.limits, method), **extra}
+        options = allocation_options(case.config, case.limits, method, **extra)
         c = replace(case, method=method, options=options)
         start = time.perf_counter()
         result = run_inverse_dynamics(c)
