@@ -125,7 +125,7 @@ class SimulationOptions:
                 "be, or the platform is not held in position"
             )
         rank = held_rank(mech, self.force_controlled)
-        if rank < 6:
+        if rank < len(mech.coordinates.full_names):
             raise ConfigError(
                 f"{field}.force_controlled: with {' '.join(self.force_controlled)} "
                 f"force-controlled the position-held axes and the ground hold the platform in "
@@ -184,6 +184,11 @@ class SimulationResult:
         Number of integration steps of the motion (the settling phase excluded).
     wall_time : float
         Seconds spent simulating.
+    options : SimulationOptions
+        The options of the run.
+    positioners : tuple of str
+        Name of each positioner (its index, ``"1"`` ...), in the order of
+        ``joint_force``'s second axis; ``()`` when not recorded.
     """
 
     t: Array
@@ -198,6 +203,7 @@ class SimulationResult:
     steps: int
     wall_time: float
     options: SimulationOptions = field(default_factory=SimulationOptions)
+    positioners: tuple[str, ...] = ()
 
     @property
     def position_controlled(self) -> tuple[str, ...]:

@@ -197,4 +197,5 @@ class Simulator:
             steps=steps,
             wall_time=time.perf_counter() - start,
             options=opt,
+            positioners=tuple(str(pos.index) for pos in mech.positioners),
         )

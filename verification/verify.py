@@ -145,9 +145,10 @@ def simulation_columns(v: SimulationVerification) -> tuple[list[str], np.ndarray
         if v.compliant_model is not None:
             names.append(f"dc_servo_drive_{name}")
             cols.append(v.compliant_model.drive[keep, a])
-    for i in range(sim.joint_force.shape[1]):
+    positioners = sim.positioners or tuple(str(i + 1) for i in range(sim.joint_force.shape[1]))
+    for i, positioner in enumerate(positioners):
         for e, axis in enumerate("xyz"):
-            names.append(f"sim_F{i + 1}{axis}")
+            names.append(f"sim_F{positioner}{axis}")
             cols.append(sim.joint_force[keep, i, e])
     names += ["position_error", "angle_error", "sim_f_int", "model_f_int"]
     cols += [

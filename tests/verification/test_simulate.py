@@ -254,3 +254,21 @@ def test_a_rotated_start_with_an_angular_rate(motion):
     # the world frame (and 0.5 N instead of 0.1 N on 2z, 4z before).
     after = slice(5, None)
     assert np.abs(sim.drive[after] - compliant.drive[after]).max() < 0.05
+
+
+def test_simulation_columns_name_the_positioners_not_their_places():
+    """Positioners numbered 5 to 8: the joint-force columns say sim_F5x ... sim_F8z."""
+    from verification.verify import simulation_columns, verify_by_simulation
+
+    mech = without_friction(wang2023())
+    renumbered = replace(
+        mech, positioners=tuple(replace(p, index=p.index + 4) for p in mech.positioners)
+    )
+    options = SimulationOptions(force_controlled=("6x", "8z"), settle=0.05)
+    traj = head(paper_trajectory(0.01), 0.05)
+    result = verify_by_simulation(renumbered, traj, "dc", {}, options)
+    assert result.sim.positioners == ("5", "6", "7", "8")
+    names, table = simulation_columns(result)
+    forces = [n for n in names if n.startswith("sim_F")]
+    assert forces == [f"sim_F{i}{e}" for i in range(5, 9) for e in "xyz"]
+    assert table.shape == (traj.n, len(names))
