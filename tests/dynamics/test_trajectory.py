@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from dynamics.pose import Z_ALPHA_BETA
 from dynamics.trajectory import (
     MAX_SAMPLES,
     PAPER_ALPHA,
@@ -18,6 +19,7 @@ from dynamics.trajectory import (
     time_grid,
     trajectory_from_csv,
     trajectory_from_expressions,
+    trajectory_from_formulas,
 )
 from posture_align.errors import ConfigError
 
@@ -286,3 +288,19 @@ def test_csv_errors_name_the_problem(tmp_path: Path, content: str, text: str) ->
 def test_csv_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"trajectory\.file: .*missing\.csv.* cannot be read"):
         trajectory_from_csv(tmp_path / "missing.csv")
+
+
+def test_formulas_by_coordinate_name_are_the_expressions():
+    t = np.linspace(0.0, 2.0, 5)
+    formulas = {"beta": "t/600", "z": "1.24 + 0.06*sin(t)", "alpha": "t/300"}
+    by_name = trajectory_from_formulas(t, formulas)
+    by_position = trajectory_from_expressions(
+        t, formulas["z"], formulas["alpha"], formulas["beta"]
+    )
+    assert by_name.coordinates is Z_ALPHA_BETA
+    for name in ("t", "q", "qd", "qdd"):
+        np.testing.assert_array_equal(getattr(by_name, name), getattr(by_position, name))
+    with pytest.raises(ConfigError, match="expected one for each of z alpha beta"):
+        trajectory_from_formulas(t, {"z": "1.24", "alpha": "0"})
+    with pytest.raises(ConfigError, match="expected one for each of z alpha beta"):
+        trajectory_from_formulas(t, {**formulas, "gamma": "0"})
