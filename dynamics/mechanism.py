@@ -90,6 +90,13 @@ class _ValueEquality:
     def __hash__(self) -> int:
         return hash(self._key())
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        """Unpickling and ``copy.deepcopy``: the arrays come back read-only."""
+        for value in state.values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+        self.__dict__.update(state)
+
 
 @dataclass(frozen=True)
 class Axis:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -77,6 +79,18 @@ def test_every_array_is_read_only(make):
         assert not array.flags.writeable, name
         with pytest.raises(ValueError, match="read-only"):
             array[...] = 0
+
+
+@pytest.mark.parametrize(
+    "copy_of", [lambda m: pickle.loads(pickle.dumps(m)), copy.deepcopy, copy.copy]
+)
+def test_copies_stay_equal_and_read_only(copy_of):
+    mech = wang2023()
+    mech.closure  # noqa: B018 - fill the caches, which are copied too
+    other = copy_of(mech)
+    assert other == mech
+    for name, array in every_array(other).items():
+        assert not array.flags.writeable, name
 
 
 def test_a_cached_value_cannot_go_stale():
