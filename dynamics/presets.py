@@ -8,6 +8,7 @@ import numpy as np
 
 from dynamics.friction import FrictionModel, FrictionParams, NormalLoad
 from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
+from dynamics.pose import Z_ALPHA_BETA
 from posture_align.errors import ConfigError
 
 #: Geometry of the paper's machine, m (MODEL.md §1).
@@ -16,7 +17,7 @@ L_SPACING, W_SPACING, H_DEPTH = 4.410, 2.050, 0.240
 PLATFORM_MASS, ROD_MASS, X_CARRIAGE_MASS, Y_CARRIAGE_MASS = 561.0, 33.3, 75.9, 35.2
 #: Assumed inertia of the platform about its CoM, frame t, kg·m² (uniform box l × w × h).
 PLATFORM_INERTIA = (199.2, 911.9, 1105.6)
-#: Home pose (z, α, β).
+#: Home pose in the preset's coordinates (z, α, β), ``Z_ALPHA_BETA``.
 HOME_POSE = (1.240, 0.0, 0.0)
 
 
@@ -71,7 +72,9 @@ def wang2023() -> Mechanism:
         for i in (1, 2, 3, 4)
     )
     platform = Platform(mass=PLATFORM_MASS, com=np.zeros(3), inertia=np.diag(PLATFORM_INERTIA))
-    return Mechanism(positioners=positioners, platform=platform, gravity=9.8)
+    return Mechanism(
+        positioners=positioners, platform=platform, gravity=9.8, coordinates=Z_ALPHA_BETA
+    )
 
 
 PRESETS: dict[str, Callable[[], Mechanism]] = {"wang2023": wang2023}

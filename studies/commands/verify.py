@@ -15,7 +15,7 @@ MODES = {"paper": ("2x", "4z"), "position": ()}
 
 
 def _sim_options(args: argparse.Namespace, cfg: Any) -> Any:
-    from verification.simulate import SimulationOptions
+    from verification.options import SimulationOptions
 
     forced = tuple(cfg.force_controlled) if args.mode is None else MODES[args.mode]
     return SimulationOptions(
