@@ -53,8 +53,9 @@ import numpy as np
 import qpsolvers
 
 from allocation.bounds import bounds_from_options, reference_forces, scales
-from allocation.nullspace import family, project
+from allocation.nullspace import family
 from allocation.options import MinmaxOptions
+from allocation.planar import project
 from allocation.problem import Allocation, AllocationProblem
 from allocation.qp import QPBatch, finish, solve_batch, solver_name, solver_settings
 
@@ -85,7 +86,7 @@ def allocate(
         log.warning("minmax with OSQP: its ADMM converges poorly on this degenerate LP")
     settings = solver_settings(opts.solver_options, solver)
     how = opts.layout
-    fam = family(problem, bounds, "minmax")
+    fam = family(problem, bounds, "minmax", dimension=2)
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)

@@ -62,6 +62,10 @@ class PlatformMatrix:
         """Number of samples."""
         return int(self.lever.shape[0])
 
+    def take(self, index: NDArray[np.intp] | NDArray[np.bool_] | slice) -> PlatformMatrix:
+        """The samples selected by ``index`` (integer, boolean or a slice)."""
+        return PlatformMatrix(self.lever[index], self.positioner, self.axis)
+
     @property
     def m(self) -> int:
         """Number of columns (unknown components)."""

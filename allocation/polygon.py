@@ -24,7 +24,7 @@ Rules (option ``rule``)
     drive − lb ≥ δ, r − ‖λ‖ ≥ δ), the nearest λ_ref among such points.
 
 Where the set is empty the sample is ``INFEASIBLE`` and f there is the
-least-violation point of :func:`allocation.nullspace.least_violation` (the
+least-violation point of :func:`allocation.planar.least_violation` (the
 ``center`` point, which then minimises the largest violation).
 
 Bound lines that cannot cut the disc at any sample, and signed pieces that
@@ -51,19 +51,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation.bounds import bounds_from_options, reference_forces, scales
-from allocation.nullspace import (
-    Family,
+from allocation.nullspace import Family, family, infeasible_message
+from allocation.options import PolygonOptions
+from allocation.planar import (
     Planar,
     chunks,
-    family,
-    infeasible_message,
     least_violation,
     line_circle,
     meet,
     project,
     vertex_pairs,
 )
-from allocation.options import PolygonOptions
 from allocation.problem import Allocation, AllocationProblem, SampleStatus
 
 Array = NDArray[np.float64]
@@ -196,7 +194,7 @@ def allocate(
     bounds = bounds_from_options(problem, opts)
     how = opts.rule
     f_ref = reference_forces(problem, opts.f_ref)
-    fam = family(problem, bounds, "polygon")
+    fam = family(problem, bounds, "polygon", dimension=2)
     lam_ref = fam.coordinates(f_ref)
     if how == "nearest":
         lam, feasible = project(fam, lam_ref)

@@ -26,7 +26,7 @@ answered without the solver (it is the optimum). Samples whose feasible set
 is empty are found beforehand, exactly, by the planar geometry of
 :mod:`allocation.nullspace`; they are not sent to the solver and are reported
 as ``INFEASIBLE``, with f there the least-violation point
-(:func:`allocation.nullspace.least_violation`: the point minimising the largest
+(:func:`allocation.planar.least_violation`: the point minimising the largest
 violation of any bound, in N, nearest f_ref). A sample the solver fails on is
 ``SOLVER_FAILED``, with f there the largest-margin point (feasible, not
 optimal). A solver's answer that misses a bound by more than 1e-9 of the force
@@ -80,15 +80,9 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from allocation.bounds import bounds_from_options, reference_forces
-from allocation.nullspace import (
-    FEASIBILITY_RTOL,
-    Family,
-    family,
-    infeasible_message,
-    least_violation,
-    project,
-)
+from allocation.nullspace import FEASIBILITY_RTOL, Family, family, infeasible_message
 from allocation.options import QpOptions
+from allocation.planar import least_violation, project
 from allocation.problem import Allocation, AllocationProblem, SampleStatus
 from allocation.wpinv import weights_from_options
 from posture_align.errors import ConfigError
@@ -444,7 +438,7 @@ def allocate(
     solver = solver_name(opts.solver)
     settings = solver_settings(opts.solver_options, solver)
     how = opts.layout
-    fam = family(problem, bounds, "qp")
+    fam = family(problem, bounds, "qp", dimension=2)
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)

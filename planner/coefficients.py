@@ -10,8 +10,10 @@ dynamics is affine in q̈ and quadratic in q̇, so
 
     drive = a(s) s̈ + b(s) ṡ² + c(s) ,    λ = a_λ(s) s̈ + b_λ(s) ṡ² + c_λ(s)
 
-with λ = Nᵀ f the internal force in the coordinates of an orthonormal basis N
-of null(G) (‖f_int‖₂ = ‖λ‖₂). As toppra's ``SecondOrderConstraint`` does,
+with λ = Nᵀ f the internal force in the coordinates of the orthonormal basis N
+of null(G) that the allocations use (:func:`allocation.nullspace.nullspace_basis`,
+so λ here and in :mod:`allocation.polygon` are the same coordinates;
+‖f_int‖₂ = ‖λ‖₂). As toppra's ``SecondOrderConstraint`` does,
 the coefficients come from the inverse dynamics itself, here the project's
 Newton–Euler model (friction off) evaluated once on 3 n batched samples:
 
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation.nullspace import nullspace_basis
 from dynamics.mechanism import Mechanism, without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.trajectory import Trajectory
@@ -58,7 +61,8 @@ class PathCoefficients:
     lam_a, lam_b, lam_c : ndarray, shape (n, d)
         Internal-force coefficients in null-space coordinates, N·s², N·s², N.
     null_basis : ndarray, shape (n, m, d)
-        Orthonormal basis N of null(G) (d = 2 for the paper's machine).
+        Orthonormal basis N of null(G) (d = 2 for the paper's machine), from
+        :func:`allocation.nullspace.nullspace_basis`.
     drive_per_lambda : ndarray, shape (n, n_act, d)
         D N: change of the drives per unit λ (the free allocation's freedom).
     allocation : str
@@ -94,31 +98,6 @@ class PathCoefficients:
     def lam(self, sdd: Array, x: Array) -> Array:
         """a_λ s̈ + b_λ ṡ² + c_λ, shape (n, d), N."""
         return np.asarray(self.lam_a * sdd[:, None] + self.lam_b * x[:, None] + self.lam_c)
-
-
-def null_basis(G: Array) -> Array:
-    """Orthonormal bases of null(G), shape (n, m, m − r), for G of shape (n, r, m).
-
-    The basis of the first sample E comes from its SVD; every sample projects
-    it onto its own null space, P E with P = I − Gᵀ (G Gᵀ)⁻¹ G, and
-    orthonormalises the columns (modified Gram–Schmidt). This is a smooth basis
-    along a path, and several times cheaper than a batched SVD; samples where
-    the projection is nearly singular take their own SVD basis.
-    """
-    r = G.shape[1]
-    E = np.linalg.svd(G[0])[2][r:].T
-    Gt = np.swapaxes(G, 1, 2)
-    Y = E[None] - Gt @ np.linalg.solve(G @ Gt, G @ E)
-    bad = np.zeros(G.shape[0], dtype=bool)
-    for k in range(Y.shape[2]):
-        for j in range(k):
-            Y[:, :, k] -= np.einsum("nm,nm->n", Y[:, :, j], Y[:, :, k])[:, None] * Y[:, :, j]
-        norm = np.linalg.norm(Y[:, :, k], axis=1)
-        bad |= norm < 1e-3
-        Y[:, :, k] /= np.maximum(norm, 1e-300)[:, None]
-    if np.any(bad):
-        Y[bad] = np.swapaxes(np.linalg.svd(G[bad])[2][:, r:, :], 1, 2)
-    return np.asarray(Y)
 
 
 def path_coefficients(
@@ -157,8 +136,8 @@ def path_coefficients(
     )
     res = inverse_dynamics(without_friction(mech), traj, allocation, options)
     c, a, b = (res.drive[k * n : (k + 1) * n] for k in range(3))
-    G = res.problem.G[:n]
-    N = null_basis(G)
+    first = slice(0, n)
+    N = nullspace_basis(res.problem.matrix.take(first), res.problem.w[first])[0]
     lam = np.einsum("nmd,nm->nd", np.concatenate([N] * 3), res.f)
     lc, la, lb = (lam[k * n : (k + 1) * n] for k in range(3))
     if allocation == "mp":
@@ -181,4 +160,4 @@ def path_coefficients(
     )
 
 
-__all__ = ["LINEAR_ALLOCATIONS", "PathCoefficients", "null_basis", "path_coefficients"]
+__all__ = ["LINEAR_ALLOCATIONS", "PathCoefficients", "path_coefficients"]

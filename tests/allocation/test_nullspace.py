@@ -11,13 +11,8 @@ from scipy.optimize import minimize
 from allocation import dc, mp
 from allocation.bounds import bounds_from_options
 from allocation.linear import internal_force_norm
-from allocation.nullspace import (
-    family,
-    infeasible_message,
-    least_violation,
-    max_margin,
-    project,
-)
+from allocation.nullspace import family, infeasible_message
+from allocation.planar import least_violation, max_margin, project
 from dynamics.mechanism import Mechanism, without_friction
 from dynamics.newton_euler import _Model
 from dynamics.presets import wang2023

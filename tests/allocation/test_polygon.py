@@ -8,7 +8,8 @@ import qpsolvers
 
 from allocation import dc, minmax, mp, polygon, qp
 from allocation.bounds import bounds_from_options, scales
-from allocation.nullspace import family, max_margin
+from allocation.nullspace import family
+from allocation.planar import max_margin
 from allocation.problem import SampleStatus
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics

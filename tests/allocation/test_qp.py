@@ -8,7 +8,8 @@ import qpsolvers
 
 from allocation import dc, qp
 from allocation.bounds import bounds_from_options
-from allocation.nullspace import family, least_violation
+from allocation.nullspace import family
+from allocation.planar import least_violation
 from allocation.problem import SampleStatus
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics

@@ -3,10 +3,12 @@
 import numpy as np
 import pytest
 
+from allocation.bounds import bounds_from_options
+from allocation.nullspace import family, nullspace_basis
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.trajectory import Trajectory
-from planner.coefficients import null_basis, path_coefficients
+from planner.coefficients import path_coefficients
 from planner.path import path_from_expressions
 
 # Forces of ~2 kN computed through ~10 floating-point stages: 1e-9 relative.
@@ -31,6 +33,11 @@ def test_affine_in_sdd_quadratic_in_sd(rigid, allocation):
     lam = np.einsum("nmd,nm->nd", coef.null_basis, direct.f)
     np.testing.assert_allclose(coef.lam(sdd, sd**2), lam, atol=FORCE_RTOL * scale)
     np.testing.assert_allclose(np.linalg.norm(lam, axis=1), direct.internal_force, atol=1e-9)
+    # One basis: the path's λ are the allocations' coordinates of the same forces.
+    fam = family(direct.problem, bounds_from_options(direct.problem, {}))
+    np.testing.assert_allclose(
+        coef.lam(sdd, sd**2), fam.coordinates(direct.f), atol=FORCE_RTOL * scale
+    )
     # Joint kinematics: v = J ṡ, a = J s̈ + h ṡ².
     np.testing.assert_allclose(coef.J * sd[:, None], direct.joints.v, atol=1e-14)
     np.testing.assert_allclose(
@@ -60,8 +67,9 @@ def test_J_and_h_are_path_derivatives_of_the_joints(rigid):
 def test_null_basis_is_orthonormal_and_spans_null_G(rigid):
     path = path_from_expressions(*PAPER)
     traj = path.evaluate(np.linspace(0, 1, 50)).trajectory()
-    G = inverse_dynamics(rigid, traj, "mp").problem.G
-    N = null_basis(G)
+    problem = inverse_dynamics(rigid, traj, "mp").problem
+    G = problem.G
+    N = nullspace_basis(problem.matrix, problem.w)[0]
     np.testing.assert_allclose(G @ N, 0, atol=1e-12)
     np.testing.assert_allclose(
         np.swapaxes(N, 1, 2) @ N, np.broadcast_to(np.eye(2), (50, 2, 2)), atol=1e-12
