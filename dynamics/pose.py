@@ -247,9 +247,15 @@ class PoseCoordinates:
 
     # ------------------------------------------------------------------ pose
 
+    @property
+    def _angles(self) -> tuple[int, int]:
+        """Columns of α and β in ``q``."""
+        return self.names.index("alpha"), self.names.index("beta")
+
     def rotation(self, q: Array) -> Array:
         """R from the coordinates, shape (n, 3, 3), for ``q`` of shape (n, dimension)."""
-        return rotation(q[:, 1], q[:, 2])
+        a, b = self._angles
+        return rotation(q[:, a], q[:, b])
 
     def pose(self, q: Array, closure: Closure) -> tuple[Array, Array]:
         """Position of O_t and rotation from the coordinates.
@@ -280,7 +286,8 @@ class PoseCoordinates:
     def full(self, q: Array, closure: Closure) -> Array:
         """All six pose coordinates (x, y, z, α, β, γ), shape (n, 6), from ``q``."""
         P, _ = self.pose(q, closure)
-        return np.column_stack([P, q[:, 1], q[:, 2], np.zeros(q.shape[0])])
+        a, b = self._angles
+        return np.column_stack([P, q[:, a], q[:, b], np.zeros(q.shape[0])])
 
     def rates(self, q: Array, qd: Array, qdd: Array, closure: Closure) -> PoseRates:
         """The pose and its first and second time derivatives.
@@ -301,8 +308,9 @@ class PoseCoordinates:
         PoseRates
             Arrays with the sample axis first.
         """
-        R = self.rotation(q)
-        omega, omega_dot = angular_rates(q[:, 2], qd[:, 1], qd[:, 2], qdd[:, 1], qdd[:, 2])
+        a, b = self._angles
+        R = rotation(q[:, a], q[:, b])
+        omega, omega_dot = angular_rates(q[:, b], qd[:, a], qd[:, b], qdd[:, a], qdd[:, b])
         zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
         zeta_d = cross(omega[:, None, :], zeta)
         zeta_dd = cross(omega_dot[:, None, :], zeta) + cross(omega[:, None, :], zeta_d)

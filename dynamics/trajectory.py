@@ -516,7 +516,7 @@ def parse_cells(
 def _fit_splines(
     t: NDArray[np.float64], y: NDArray[np.float64], smoothing: float | None, where: str
 ) -> list[BSpline]:
-    """One spline per column of ``y`` (shape (n, 3)) over ``t`` (shape (n,))."""
+    """One spline per column of ``y`` (shape (n, dimension)) over ``t`` (shape (n,))."""
     if smoothing is None:
         degree = 5 if t.size >= _QUINTIC_ROWS else (3 if t.size >= 4 else 1)
         return [make_interp_spline(t, y[:, j], k=degree) for j in range(y.shape[1])]
