@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import ast
 import math
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +41,14 @@ FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt")
 MAX_LENGTH = 10_000
 
 _BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
+#: The allowed binary operators on any operands (numbers, arrays, CasADi symbols).
+_OPERATORS: dict[str, Callable[[Any, Any], Any]] = {
+    "+": operator.add,
+    "-": operator.sub,
+    "*": operator.mul,
+    "/": operator.truediv,
+    "**": operator.pow,
+}
 _UNARY = {ast.UAdd: "+", ast.USub: "-"}
 _OPERATOR_SYMBOLS = {
     ast.Mod: "%",
@@ -164,6 +174,10 @@ class _Node:
         """Jet of shape (order + 1, n) or (order + 1, 1) at the samples ``x``."""
         raise NotImplementedError
 
+    def build(self, x: Any, library: Any) -> Any:
+        """The node on ``x`` with the operators of its type and ``library``'s functions."""
+        raise NotImplementedError
+
 
 class _Constant(_Node):
     def __init__(self, value: float) -> None:
@@ -173,6 +187,9 @@ class _Constant(_Node):
         out = np.zeros((order + 1, 1))
         out[0, 0] = self.value
         return out
+
+    def build(self, x: Any, library: Any) -> Any:
+        return self.value
 
 
 class _Variable(_Node):
@@ -185,6 +202,9 @@ class _Variable(_Node):
             out[1] = 1.0
         return out
 
+    def build(self, x: Any, library: Any) -> Any:
+        return x
+
 
 class _Negate(_Node):
     def __init__(self, operand: _Node) -> None:
@@ -194,9 +214,13 @@ class _Negate(_Node):
     def jet(self, x: NDArray[np.float64], order: int) -> Jet:
         return -self.operand.jet(x, order)
 
+    def build(self, x: Any, library: Any) -> Any:
+        return -self.operand.build(x, library)
+
 
 class _Call(_Node):
     def __init__(self, name: str, argument: _Node) -> None:
+        self.name = name
         self.rule = _FUNCTION_RULES[name]
         self.argument = argument
         self.constant = argument.constant
@@ -204,6 +228,9 @@ class _Call(_Node):
     def jet(self, x: NDArray[np.float64], order: int) -> Jet:
         u = self.argument.jet(x, order)
         return _compose(u, self.rule(u[0], order))
+
+    def build(self, x: Any, library: Any) -> Any:
+        return getattr(library, self.name)(self.argument.build(x, library))
 
 
 class _Binary(_Node):
@@ -232,6 +259,9 @@ class _Binary(_Node):
         log_a = _compose(a, _log(a[0], order))
         product = _mul(b, log_a)
         return _compose(product, _exp(product[0], order))
+
+    def build(self, x: Any, library: Any) -> Any:
+        return _OPERATORS[self.symbol](self.left.build(x, library), self.right.build(x, library))
 
 
 # --------------------------------------------------------------------------- parsing
@@ -402,6 +432,32 @@ class Expression:
                 "expected a finite value and derivatives over the whole range"
             )
         return result
+
+    def build(self, x: Any, library: Any) -> Any:
+        """The validated expression applied to ``x``, in another arithmetic.
+
+        The tree :func:`parse_expression` accepted is walked once more: numbers
+        and ``pi`` become floats, the variable becomes ``x``, the operators
+        ``+ - * / **`` and negation are those of ``x``'s type, and each call
+        ``f(...)`` is ``getattr(library, f)`` (every name of :data:`FUNCTIONS`).
+        This is how the optimal-control planner gets a CasADi expression
+        (``expression.build(ca.SX.sym("s"), casadi)``) without parsing the
+        text again.
+
+        Parameters
+        ----------
+        x : object
+            The variable: a number, an array or a symbolic expression.
+        library : module or object
+            Provides the functions of :data:`FUNCTIONS` by name (``numpy``,
+            ``casadi``).
+
+        Returns
+        -------
+        object
+            The expression in ``x``'s arithmetic (a float if it is constant).
+        """
+        return self._root.build(x, library)
 
 
 def parse_expression(text: str, variable: str, field: str) -> Expression:

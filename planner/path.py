@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline, make_interp_spline
 
-from dynamics.expression import parse_expression
+from dynamics.expression import Expression, parse_expression
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.limits import Limits, check_strokes
 from dynamics.mechanism import Mechanism
@@ -158,6 +158,12 @@ class ExpressionPath(Path):
             parse_expression(text, "s", f"{field}.{name}")
             for name, text in zip(COORDINATES, self.texts, strict=True)
         ]
+
+    @property
+    def expressions(self) -> tuple[Expression, Expression, Expression]:
+        """The parsed (validated) expressions of z, α, β."""
+        z, alpha, beta = self._expressions
+        return z, alpha, beta
 
     def _evaluate(self, s: Array) -> tuple[Array, Array, Array]:
         jets = np.stack([e.evaluate(s, order=2) for e in self._expressions], axis=-1)
