@@ -1,14 +1,26 @@
-"""A validated planning problem in, a self-checking plan out (shared by the planners)."""
+"""A validated planning problem in, a self-checking plan out: one of each for every planner.
+
+:class:`PlanProblem` says what to plan — along a fixed path, or rest to rest
+between poses (through optional via poses) — for which allocation, and how
+(the shared settings, and the options of one method, e.g.
+:class:`planner.ocp.OcpOptions`). :class:`PlanResult` is what every planner
+returns: the duration, the motion densely sampled, the full model on it and the
+dense re-check (:class:`planner.recheck.Recheck`, the largest excess of every
+limit), timings and the solver's status; what only one planner produces is in
+its section (``toppra``: :class:`ToppraDetails`, ``ocp``:
+:class:`planner.ocp.OcpResult`).
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
@@ -16,20 +28,32 @@ from dynamics.newton_euler import FRICTION_TOL, InverseDynamicsResult
 from dynamics.trajectory import Trajectory
 from planner.coefficients import LINEAR_ALLOCATIONS
 from planner.constraints import GridLimits
-from planner.path import Path
+from planner.path import Path, path_from_waypoints
 from planner.recheck import Recheck
 from planner.retime import Retimed
 from posture_align.errors import ConfigError
 
+if TYPE_CHECKING:
+    from planner.ocp.problem import OcpOptions
+    from planner.ocp.result import OcpResult
+
 Array = NDArray[np.float64]
 
+#: Planner name → ``"module:attribute"`` of its ``plan(problem) -> PlanResult``
+#: (the entries of :data:`planner.PLANNERS`, which imports them on first use).
+PLANNER_TARGETS = {"toppra": "planner.toppra_:plan", "ocp": "planner.ocp.solve:plan"}
 #: Allocations a plan can assume: the fixed linear ones, or the redundancy left free.
 PLAN_ALLOCATIONS = (*LINEAR_ALLOCATIONS, "free")
 
 
 @dataclass(frozen=True)
 class PlanProblem:
-    """What to plan: a path, the machine and its limits, and the planner's settings.
+    """What to plan: the machine and its limits, a path or poses, and the planner's settings.
+
+    Give either ``path`` or ``start`` and ``goal`` (with optional ``via``).
+    TOPPRA plans along ``path``, or along the C² spline through start, vias
+    and goal (:meth:`geometric_path`); the optimal control moves rest to rest
+    along ``path``, or freely between the poses.
 
     Attributes
     ----------
@@ -37,23 +61,47 @@ class PlanProblem:
         The machine, with its friction (used in the iteration and the re-check).
     limits : Limits
         Velocity, acceleration, drive, internal-force (and stroke) limits.
-    path : Path
+    path : Path, optional
         q(s) on [0, 1].
+    start, goal : array_like, shape (3,), optional
+        Poses (z m, α rad, β rad) of a rest-to-rest problem.
+    via : sequence of array_like, shape (3,) each
+        Poses to pass through, in order.
+    method : str
+        The planner :func:`planner.plan` runs: a name of :data:`planner.PLANNERS`
+        (``toppra`` or ``ocp``).
     allocation : str
         A fixed linear allocation (``dc``, ``dc-full``, ``mp``, ``wpinv``) or
         ``free`` (any allocation: the fastest motion any could carry).
     options : mapping
         Options of the allocation (``weights`` for ``wpinv``).
+    objective : str
+        ``time`` (both planners), or — optimal control only — ``time+effort``,
+        ``time+energy``, ``effort`` (at ``duration``).
+    weights : mapping of str to float
+        Weights of the objective terms (optimal control; see
+        :class:`planner.ocp.OcpProblem`).
+    duration : float, optional
+        The fixed duration of ``effort``, s (optimal control).
+    jerk : array_like of shape (n_joints,) or mapping of joint name to limit, optional
+        Joint jerk limits, m/s³ (optimal control; the re-check then measures
+        the jerk too).
+    ocp : OcpOptions, optional
+        Options of the optimal control (nodes, control, warm start, IPOPT, ...);
+        None: the defaults. Its own re-check settings give way to
+        ``recheck_density`` and ``recheck_allocation`` here.
     grid : int
-        Number of grid points (≥ 2).
+        Number of grid points (≥ 2; toppra).
     start_velocity, end_velocity : float
-        ṡ at s = 0 and s = 1, 1/s (≥ 0; 0 is rest).
+        ṡ at s = 0 and s = 1, 1/s (≥ 0; 0 is rest; toppra — the optimal
+        control is rest to rest).
     friction_iterations : int
         Largest number of plans in the friction iteration (≥ 1).
     friction_rtol : float
         The iteration stops when the duration changes by less than this (relative).
     recheck_density : int
-        Re-check samples per grid segment (≥ 1; the configuration asks ≥ 10).
+        Re-check samples per grid segment or per interval between nodes (≥ 1;
+        the configuration and the optimal control ask ≥ 10).
     violation_tol : float
         Largest relative excess of any limit accepted after the re-check.
     backoff : int
@@ -73,9 +121,18 @@ class PlanProblem:
 
     mechanism: Mechanism
     limits: Limits
-    path: Path
+    path: Path | None = None
+    start: ArrayLike | None = None
+    goal: ArrayLike | None = None
+    via: Sequence[ArrayLike] = ()
+    method: str = "toppra"
     allocation: str = "dc"
     options: Mapping[str, Any] = field(default_factory=dict)
+    objective: str = "time"
+    weights: Mapping[str, float] = field(default_factory=dict)
+    duration: float | None = None
+    jerk: ArrayLike | Mapping[str, float] | None = None
+    ocp: OcpOptions | None = None
     grid: int = 200
     start_velocity: float = 0.0
     end_velocity: float = 0.0
@@ -91,6 +148,12 @@ class PlanProblem:
     max_iter: int = 50
 
     def __post_init__(self) -> None:
+        if self.method not in PLANNER_TARGETS:
+            raise ConfigError(
+                f"plan.method: unknown planner {self.method!r}; "
+                f"known: {', '.join(PLANNER_TARGETS)}"
+            )
+        self._check_ends()
         if self.allocation not in PLAN_ALLOCATIONS:
             raise ConfigError(
                 f"plan.allocation: {self.allocation!r} is not a fixed linear allocation or "
@@ -121,6 +184,44 @@ class PlanProblem:
                     f"plan.{name}: expected a finite number {op} {floor}, got {number!r}"
                 )
 
+    def _check_ends(self) -> None:
+        """Refuse a problem without a path or both poses, or with both."""
+        poses = self.start is not None or self.goal is not None
+        if (self.start is None) != (self.goal is None):
+            missing, given = ("goal", "start") if self.goal is None else ("start", "goal")
+            raise ConfigError(
+                f"plan.{missing}: required with plan.{given} (a pose [z, alpha, beta], m and rad)"
+            )
+        if len(self.via) and not poses:
+            raise ConfigError("plan.via: only with plan.start and plan.goal")
+        if poses and self.path is not None:
+            raise ConfigError(
+                "path: give either a path ([path]) or start/goal poses ([plan] start, goal), "
+                "not both (a path fixes its own ends)"
+            )
+        if not poses and self.path is None:
+            raise ConfigError(
+                "path: required; give a path ([path]) or start and goal poses ([plan] start, goal)"
+            )
+
+    @property
+    def rest_to_rest(self) -> bool:
+        """Whether the problem is between poses (else along a fixed path)."""
+        return self.path is None
+
+    @property
+    def poses(self) -> Array:
+        """Start, vias and goal, shape (P + 1, 3) (empty (0, 3) for a fixed path)."""
+        if self.start is None or self.goal is None:
+            return np.empty((0, 3))
+        return np.array([self.start, *self.via, self.goal], dtype=float)
+
+    def geometric_path(self) -> Path:
+        """The fixed path, or the C² spline through start, vias and goal."""
+        if self.path is not None:
+            return self.path
+        return path_from_waypoints(self.poses, self.mechanism, "plan.start/via/goal")
+
 
 @dataclass(frozen=True)
 class Stretch:
@@ -139,39 +240,24 @@ class Stretch:
     constraint: str
 
 
+class PlanStatus(StrEnum):
+    """How a plan ended (a plan that fails raises InfeasibleError instead)."""
+
+    OPTIMAL = "optimal"
+    ACCEPTABLE = "acceptable"
+
+
 @dataclass(frozen=True)
-class PlanResult:
-    """A time-optimal parameterisation, re-checked on the full model.
+class ToppraDetails:
+    """What only TOPPRA produces: the phase plane, the binding limits, its iterations.
 
     Attributes
     ----------
-    planner : str
-        ``"toppra"``.
-    allocation : str
-        The allocation planned for.
-    recheck_allocation : str
-        The allocation of the dense re-check (for ``free``: ``polygon``, ``qp`` or ``dc``).
-    s : ndarray, shape (N + 1,)
-        Grid of the path parameter.
-    sd : ndarray, shape (N + 1,)
-        ṡ at the grid, 1/s.
-    sdd : ndarray, shape (N,)
-        s̈ on each segment, 1/s².
-    t_grid : ndarray, shape (N + 1,)
-        Time at the grid points, s.
     max_velocity : ndarray, shape (N + 1,)
         Largest feasible ṡ at each grid point (the maximum-velocity curve,
         from toppra's feasible sets), 1/s.
     controllable : ndarray, shape (N + 1, 2)
         Controllable ṡ range at each grid point (toppra's controllable sets), 1/s.
-    retimed : Retimed
-        The dense samples in time (grid points among them).
-    trajectory : Trajectory
-        q, q̇, q̈ at the dense samples.
-    evaluation : InverseDynamicsResult
-        The full model on the dense samples.
-    check : Recheck
-        Every limit on the dense samples.
     binding : tuple of Stretch
         The active constraint along the path.
     friction_iterations : int
@@ -184,43 +270,103 @@ class PlanResult:
         Duration of every plan made, s.
     planning_limits : GridLimits
         The limits of the last plan at each grid point (backed off where needed).
-    seconds : float
-        Wall time of the whole plan, s.
-    timings : dict of str to float
-        Wall time of its stages, s.
     """
 
-    planner: str
-    allocation: str
-    recheck_allocation: str
-    s: Array
-    sd: Array
-    sdd: Array
-    t_grid: Array
     max_velocity: Array
     controllable: Array
-    retimed: Retimed
-    trajectory: Trajectory
-    evaluation: InverseDynamicsResult
-    check: Recheck
     binding: tuple[Stretch, ...]
     friction_iterations: int
     friction_converged: bool
     backoffs: int
     durations: tuple[float, ...]
     planning_limits: GridLimits
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planned motion, re-checked densely on the full model — the result of every planner.
+
+    Attributes
+    ----------
+    planner : str
+        ``"toppra"`` or ``"ocp"``.
+    allocation : str
+        The allocation planned for.
+    recheck_allocation : str
+        The allocation of the dense re-check (for ``free``: ``polygon``, ``qp`` or ``dc``).
+    duration : float
+        Motion time, s.
+    s : ndarray, shape (N + 1,)
+        The path parameter at the grid points (toppra) or the nodes (optimal
+        control; s = t / T when rest-to-rest).
+    sd : ndarray, shape (N + 1,)
+        ṡ there, 1/s.
+    sdd : ndarray, shape (N,)
+        s̈ on each segment, 1/s².
+    t_grid : ndarray, shape (N + 1,)
+        Time at the grid points (nodes), s.
+    retimed : Retimed
+        The dense samples in time (grid points among them).
+    trajectory : Trajectory
+        q, q̇, q̈ at the dense samples.
+    evaluation : InverseDynamicsResult
+        The full model on the dense samples.
+    check : Recheck
+        Every limit on the dense samples, with the largest excess of each
+        (``check.by_kind()``; ``jerk`` when jerk is limited).
+    status : PlanStatus
+        ``optimal`` or ``acceptable``.
+    solver_status : str
+        The solver's own word for it (toppra's return code, IPOPT's status).
+    iterations : int or None
+        Solver iterations (IPOPT's; None for toppra, which does not iterate).
+    seconds : float
+        Wall time of planning, s (for the optimal control: set-up and solve).
+    timings : dict of str to float
+        Wall time of its stages, s.
+    toppra : ToppraDetails or None
+        What only TOPPRA produces.
+    ocp : OcpResult or None
+        The optimal-control solution at the nodes (objective, effort, energy,
+        IPOPT's statistics).
+    """
+
+    planner: str
+    allocation: str
+    recheck_allocation: str
+    duration: float
+    s: Array
+    sd: Array
+    sdd: Array
+    t_grid: Array
+    retimed: Retimed
+    trajectory: Trajectory
+    evaluation: InverseDynamicsResult
+    check: Recheck
+    status: PlanStatus
+    solver_status: str
+    iterations: int | None
     seconds: float
     timings: dict[str, float]
-
-    @property
-    def duration(self) -> float:
-        """Motion time, s."""
-        return float(self.t_grid[-1])
+    toppra: ToppraDetails | None = None
+    ocp: OcpResult | None = None
 
     @property
     def grid(self) -> int:
-        """Number of grid points."""
+        """Number of grid points (nodes)."""
         return int(self.s.size)
 
+    def ok(self, tol: float = 5e-3) -> bool:
+        """Whether every limit holds on the re-check to within ``tol`` (relative)."""
+        return self.check.ok(tol)
 
-__all__ = ["PLAN_ALLOCATIONS", "PlanProblem", "PlanResult", "Stretch"]
+
+__all__ = [
+    "PLANNER_TARGETS",
+    "PLAN_ALLOCATIONS",
+    "PlanProblem",
+    "PlanResult",
+    "PlanStatus",
+    "Stretch",
+    "ToppraDetails",
+]

@@ -1,21 +1,28 @@
-"""The dense re-check: every limit on the full model along the retimed motion.
+"""The dense re-check: every limit on the full model along a planned motion.
 
-toppra enforces its constraints at the grid points only; between them a
-limit can be exceeded (toppra issues #56, #150, #198), and friction was only
-folded in approximately. The re-check evaluates the full model — kinematics,
-Newton–Euler with the case's friction (stateful friction integrated along the
-retimed time), the allocation — on a trajectory sampled at least 10 times more
-densely than the grid, and measures every limit.
+One check for every planner. toppra enforces its constraints at the grid
+points only; between them a limit can be exceeded (toppra issues #56, #150,
+#198), and friction was only folded in approximately. The optimal-control
+planner holds its limits at the nodes (and the middle of every interval) with
+a smooth friction model. So both plans are re-checked the same way: the full
+model — kinematics, Newton–Euler with the case's friction (stateful friction
+integrated along the planned time), the allocation — is evaluated on a
+trajectory sampled at least 10 times more densely than the grid (or the
+nodes), and every limit is measured by :func:`recheck`.
 
-Excesses are relative: (|v| − v_max) / v_max for joint speeds and
-accelerations, (drive − ub) / max(|lb|, |ub|) and (lb − drive) / max(|lb|, |ub|)
-for drives, (‖f_int‖ − r) / r for the internal force, and the distance outside
-a stroke over the stroke's length. Negative values are margins.
+Excesses are relative: (|v| − v_max) / v_max for joint speeds, accelerations
+and (when jerk limits are given) jerks, (drive − ub) / max(|lb|, |ub|) and
+(lb − drive) / max(|lb|, |ub|) for drives, (‖f_int‖ − r) / r for the internal
+force, and the distance outside a stroke over the stroke's length. Negative
+values are margins.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,11 +31,17 @@ from dynamics.limits import Limits
 from dynamics.newton_euler import InverseDynamicsResult
 from planner.constraints import GridLimits
 from planner.retime import Retimed
+from posture_align.errors import ConfigError
 
+log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
 
-#: Limit kinds, in report order.
-KINDS = ("velocity", "acceleration", "drive", "internal_force", "stroke")
+#: Limit kinds, in report order (``jerk`` only when jerk limits are given).
+KINDS = ("velocity", "acceleration", "drive", "internal_force", "stroke", "jerk")
+#: Allocations tried, in order, for the re-check of a ``free`` plan.
+FREE_RECHECK = ("polygon", "qp", "dc")
+#: Allocations that take the drive bounds and the internal-force bound as options.
+LIMIT_AWARE = ("polygon", "qp", "minmax")
 
 
 @dataclass(frozen=True)
@@ -44,7 +57,7 @@ class LimitCheck:
     excess : float
         Relative excess over the bound (≤ 0: within, by that margin).
     value : float
-        The value there (m/s, m/s², N or m).
+        The value there (m/s, m/s², m/s³, N or m).
     bound : float
         The bound it is measured against.
     unit : str
@@ -89,13 +102,21 @@ class Recheck:
         Largest relative excess of ‖f_int‖₂.
     stroke : ndarray, shape (n_joints,)
         Largest distance outside the stroke over its length.
+    jerk : ndarray, shape (n_joints,), or None
+        Largest relative excess of the joint jerk (−inf for a joint without a
+        jerk limit); None when no jerk is limited.
     checks : tuple of LimitCheck
-        The worst sample of each kind, in :data:`KINDS` order.
+        The worst sample of each kind, in :data:`KINDS` order (``jerk`` only
+        when jerk is limited).
     infeasible_samples : int
         Samples the allocation reported as not OK.
     sample_excess : dict of str to ndarray
         Per-sample relative excesses: ``velocity``, ``acceleration`` (k, n_joints),
         ``drive_upper``, ``drive_lower`` (k, n_act), ``internal_force`` (k,).
+    allocation : str
+        The allocation of the evaluation.
+    samples : int
+        Number of samples k.
     """
 
     velocity: Array
@@ -104,18 +125,93 @@ class Recheck:
     drive_lower: Array
     internal_force: float
     stroke: Array
+    jerk: Array | None
     checks: tuple[LimitCheck, ...]
     infeasible_samples: int
     sample_excess: dict[str, Array]
+    allocation: str
+    samples: int
 
     @property
-    def worst(self) -> float:
-        """Largest relative excess of any limit."""
-        return max(c.excess for c in self.checks)
+    def worst(self) -> LimitCheck:
+        """The check with the largest relative excess."""
+        return max(self.checks, key=lambda c: c.excess)
 
-    def ok(self, tol: float) -> bool:
-        """Whether every limit holds to within ``tol`` (relative)."""
-        return self.worst <= tol
+    @property
+    def largest_excess(self) -> float:
+        """Largest relative excess of any limit."""
+        return self.worst.excess
+
+    def by_kind(self) -> dict[str, LimitCheck]:
+        """The worst sample of each kind of limit, by kind, in :data:`KINDS` order."""
+        return {c.kind: c for c in self.checks}
+
+    def ok(self, tol: float = 5e-3) -> bool:
+        """Whether every limit holds to within ``tol`` (relative).
+
+        A sample the allocation could not fit within its bounds counts through
+        the excess of the forces it returned there (its least-violation point).
+        """
+        return self.largest_excess <= tol
+
+
+def recheck_allocation(
+    allocation: str,
+    limits: Limits,
+    name: str | None = None,
+    options: Mapping[str, Any] | None = None,
+    allocation_options: Mapping[str, Any] | None = None,
+) -> tuple[str, Mapping[str, Any]]:
+    """The allocation (and options) the dense re-check of a plan runs.
+
+    A plan for a fixed allocation re-checks itself (with its
+    ``allocation_options``). A ``free`` plan is re-checked with ``name``, else
+    the first of :data:`FREE_RECHECK` registered in
+    :data:`allocation.ALLOCATORS`; the limit-aware ones (:data:`LIMIT_AWARE`)
+    get the drive bounds and the internal-force bound unless ``options`` are
+    given.
+
+    Parameters
+    ----------
+    allocation : str
+        The allocation planned for.
+    limits : Limits
+        The limits (for the options of a limit-aware allocation).
+    name : str, optional
+        The re-check's allocation of a ``free`` plan.
+    options : mapping, optional
+        Its options.
+    allocation_options : mapping, optional
+        Options of a fixed ``allocation``.
+
+    Returns
+    -------
+    tuple of (str, mapping)
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is not a registered allocation.
+    """
+    from allocation import ALLOCATORS
+
+    if allocation != "free":
+        return allocation, allocation_options if allocation_options is not None else {}
+    chosen = name or next(m for m in FREE_RECHECK if m in ALLOCATORS)
+    if chosen == "dc" and name is None:
+        log.warning(
+            "no limit-aware allocation (polygon, qp) is registered: the free plan is "
+            "re-checked with dc, which need not carry it"
+        )
+    if chosen not in ALLOCATORS:
+        raise ConfigError(
+            f"plan.recheck_allocation: unknown method {chosen!r}; known: {', '.join(ALLOCATORS)}"
+        )
+    if options is not None:
+        return chosen, options
+    if chosen in LIMIT_AWARE:
+        return chosen, {"drive_bounds": limits.drive, "internal_force": limits.internal_force}
+    return chosen, {}
 
 
 def _worst(
@@ -141,17 +237,28 @@ def _worst(
     )
 
 
-def recheck(result: InverseDynamicsResult, limits: Limits, retimed: Retimed) -> Recheck:
+def recheck(
+    result: InverseDynamicsResult,
+    limits: Limits,
+    retimed: Retimed,
+    jerk: Array | None = None,
+    jerk_limits: Array | None = None,
+) -> Recheck:
     """Measure every limit on a dense evaluation of the full model.
 
     Parameters
     ----------
     result : InverseDynamicsResult
-        The full model on the retimed trajectory (``retimed.t``).
+        The full model on the planned trajectory (``retimed.t``).
     limits : Limits
         The limits to hold (not the backed-off ones).
     retimed : Retimed
         The samples (for s).
+    jerk : ndarray, shape (k, n_joints), optional
+        Joint jerks at the samples, m/s³ (needed with ``jerk_limits``).
+    jerk_limits : ndarray, shape (n_joints,), optional
+        Joint jerk limits, m/s³ (``inf``: none). The jerk term is checked only
+        when some limit is finite.
 
     Returns
     -------
@@ -176,7 +283,7 @@ def recheck(result: InverseDynamicsResult, limits: Limits, retimed: Retimed) -> 
     drive_ex = np.maximum(up_ex, lo_ex)
     drive_bound = np.where(up_ex >= lo_ex, ub, lb)
     stroke_bound = np.where(js.d - hi_d >= lo_d - js.d, hi_d, lo_d)
-    checks = (
+    checks = [
         _worst(
             "velocity",
             v_ex,
@@ -209,7 +316,28 @@ def recheck(result: InverseDynamicsResult, limits: Limits, retimed: Retimed) -> 
             t,
         ),
         _worst("stroke", st_ex, js.d, stroke_bound, joints, "m", s, t),
-    )
+    ]
+    jerk_max = None
+    if jerk_limits is not None and np.any(np.isfinite(jerk_limits)):
+        if jerk is None:
+            raise ValueError("recheck: jerk limits need the joint jerks at the samples")
+        finite = np.flatnonzero(np.isfinite(jerk_limits))
+        bound = np.asarray(jerk_limits, float)[finite]
+        j_ex = np.abs(jerk[:, finite]) / bound - 1.0
+        checks.append(
+            _worst(
+                "jerk",
+                j_ex,
+                jerk[:, finite],
+                np.broadcast_to(bound, j_ex.shape),
+                tuple(joints[j] for j in finite),
+                "m/s³",
+                s,
+                t,
+            )
+        )
+        jerk_max = np.full(len(joints), -np.inf)
+        jerk_max[finite] = j_ex.max(axis=0)
     return Recheck(
         velocity=v_ex.max(axis=0),
         acceleration=a_ex.max(axis=0),
@@ -217,7 +345,8 @@ def recheck(result: InverseDynamicsResult, limits: Limits, retimed: Retimed) -> 
         drive_lower=lo_ex.max(axis=0),
         internal_force=float(f_ex.max()),
         stroke=st_ex.max(axis=0),
-        checks=checks,
+        jerk=jerk_max,
+        checks=tuple(checks),
         infeasible_samples=int(np.sum(result.status != SampleStatus.OK)),
         sample_excess={
             "velocity": v_ex,
@@ -226,6 +355,8 @@ def recheck(result: InverseDynamicsResult, limits: Limits, retimed: Retimed) -> 
             "drive_lower": lo_ex,
             "internal_force": f_ex,
         },
+        allocation=result.method,
+        samples=int(n),
     )
 
 
@@ -272,7 +403,6 @@ def backed_off(
     -------
     GridLimits
     """
-    from dataclasses import replace
 
     def cut(key: str) -> Array:
         e = _per_grid_point(check.sample_excess[key], retimed)
@@ -295,4 +425,13 @@ def backed_off(
     )
 
 
-__all__ = ["KINDS", "LimitCheck", "Recheck", "backed_off", "recheck"]
+__all__ = [
+    "FREE_RECHECK",
+    "KINDS",
+    "LIMIT_AWARE",
+    "LimitCheck",
+    "Recheck",
+    "backed_off",
+    "recheck",
+    "recheck_allocation",
+]

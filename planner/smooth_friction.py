@@ -22,10 +22,10 @@ Every function works on floats and numpy arrays (with numpy) and on CasADi
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from dynamics.friction import FrictionModel, FrictionParams
@@ -70,12 +70,16 @@ class FrictionSmoothing:
                 )
 
 
-_CASADI = (ca.SX, ca.MX, ca.DM)
-
-
 def _lib(x: Any) -> Any:
-    """The module of elementwise functions for ``x``: casadi or numpy."""
-    return ca if isinstance(x, _CASADI) else np
+    """The module of elementwise functions for ``x``: casadi or numpy.
+
+    CasADi is not imported here (a problem's options need this module, the
+    solver CasADi): a CasADi expression exists only once CasADi is loaded.
+    """
+    ca = sys.modules.get("casadi")
+    if ca is not None and isinstance(x, ca.SX | ca.MX | ca.DM):
+        return ca
+    return np
 
 
 def smooth_sign(v: Any, eps: float) -> Any:

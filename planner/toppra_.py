@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -47,8 +46,8 @@ from dynamics.newton_euler import inverse_dynamics
 from planner.coefficients import path_coefficients
 from planner.constraints import GridLimits, Rows
 from planner.path import Path, check_path_strokes
-from planner.problem import PlanProblem, PlanResult
-from planner.recheck import backed_off, recheck
+from planner.problem import PlanProblem, PlanResult, PlanStatus, ToppraDetails
+from planner.recheck import backed_off, recheck, recheck_allocation
 from planner.retime import retime, segment_accelerations
 from planner.stage import Stage, binding_stretches, build_rows, friction_fold
 from posture_align.errors import ConfigError, InfeasibleError
@@ -56,8 +55,6 @@ from posture_align.errors import ConfigError, InfeasibleError
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
 
-#: Allocations tried, in order, for the re-check of a ``free`` plan.
-FREE_RECHECK = ("polygon", "qp", "dc")
 #: Stroke samples per grid point (at least 2001 in all).
 STROKE_DENSITY = 20
 
@@ -143,36 +140,6 @@ def has_friction(mech: Mechanism) -> bool:
     )
 
 
-def recheck_allocation(problem: PlanProblem) -> tuple[str, Mapping[str, Any]]:
-    """The allocation (and options) the dense re-check runs.
-
-    A fixed allocation re-checks itself. ``free`` is re-checked with the
-    configured ``recheck_allocation``, else the first of :data:`FREE_RECHECK`
-    registered in :data:`allocation.ALLOCATORS` (the limit-aware ones get the
-    drive bounds and the internal-force bound).
-    """
-    from allocation import ALLOCATORS
-
-    if problem.allocation != "free":
-        return problem.allocation, problem.options
-    name = problem.recheck_allocation or next(m for m in FREE_RECHECK if m in ALLOCATORS)
-    if name == "dc" and problem.recheck_allocation is None:
-        log.warning(
-            "no limit-aware allocation (polygon, qp) is registered: the free plan is "
-            "re-checked with dc, which need not carry it"
-        )
-    if name not in ALLOCATORS:
-        raise ConfigError(
-            f"plan.recheck_allocation: unknown method {name!r}; known: {', '.join(ALLOCATORS)}"
-        )
-    if problem.recheck_options is not None:
-        return name, problem.recheck_options
-    if name in ("polygon", "qp", "minmax"):
-        lim = problem.limits
-        return name, {"drive_bounds": lim.drive, "internal_force": lim.internal_force}
-    return name, {}
-
-
 # --------------------------------------------------------------------------- toppra
 
 
@@ -253,7 +220,14 @@ def plan(problem: PlanProblem) -> PlanResult:
         timings[name] = timings.get(name, 0.0) + now - since
         return now
 
-    mech, path, lim = problem.mechanism, problem.path, problem.limits
+    mech, lim = problem.mechanism, problem.limits
+    path = problem.geometric_path()
+    if problem.objective != "time" or problem.jerk is not None:
+        log.warning(
+            "toppra minimises the time without jerk limits: plan.objective = %r and "
+            "plan.jerk are for method 'ocp' and are not used",
+            problem.objective,
+        )
     free = problem.allocation == "free"
     s = np.linspace(0.0, 1.0, problem.grid)
     check_path_strokes(mech, lim, path, STROKE_DENSITY * problem.grid)
@@ -261,7 +235,13 @@ def plan(problem: PlanProblem) -> PlanResult:
     coef = path_coefficients(mech, points, "mp" if free else problem.allocation, problem.options)
     if not np.any(np.abs(coef.J) > 1e-12):
         raise ConfigError("path: no joint moves along it (q'(s) = 0); expected a path that moves")
-    method, options = recheck_allocation(problem)
+    method, options = recheck_allocation(
+        problem.allocation,
+        lim,
+        problem.recheck_allocation,
+        problem.recheck_options,
+        problem.options,
+    )
     now = lap("coefficients", start)
     friction = has_friction(mech)
     fold: Array | None = None
@@ -295,7 +275,7 @@ def plan(problem: PlanProblem) -> PlanResult:
         now = lap("recheck", now)
         if check.ok(problem.violation_tol):
             break
-        worst = max(check.checks, key=lambda c: c.excess)
+        worst = check.worst
         if backoffs >= problem.backoff:
             raise InfeasibleError(
                 f"after {backoffs} back-offs the re-checked motion still exceeds "
@@ -328,31 +308,31 @@ def plan(problem: PlanProblem) -> PlanResult:
         planner="toppra",
         allocation=problem.allocation,
         recheck_allocation=method,
+        duration=float(retimed.t[retimed.grid_index][-1]),
         s=s,
         sd=np.sqrt(stage.x),
         sdd=segment_accelerations(s, stage.x),
         t_grid=retimed.t[retimed.grid_index],
-        max_velocity=np.sqrt(np.maximum(X[:, 1], 0.0)),
-        controllable=np.sqrt(np.maximum(stage.K, 0.0)),
         retimed=retimed,
         trajectory=traj,
         evaluation=result,
         check=check,
-        binding=binding,
-        friction_iterations=plans - backoffs,
-        friction_converged=settled,
-        backoffs=backoffs,
-        durations=tuple(durations),
-        planning_limits=planning,
+        status=PlanStatus.OPTIMAL,
+        solver_status=str(stage.instance.problem_data.return_code),
+        iterations=None,
         seconds=timings["total"],
         timings=timings,
+        toppra=ToppraDetails(
+            max_velocity=np.sqrt(np.maximum(X[:, 1], 0.0)),
+            controllable=np.sqrt(np.maximum(stage.K, 0.0)),
+            binding=binding,
+            friction_iterations=plans - backoffs,
+            friction_converged=settled,
+            backoffs=backoffs,
+            durations=tuple(durations),
+            planning_limits=planning,
+        ),
     )
 
 
-__all__ = [
-    "FREE_RECHECK",
-    "has_friction",
-    "plan",
-    "recheck_allocation",
-    "solve",
-]
+__all__ = ["has_friction", "plan", "solve"]

@@ -25,7 +25,7 @@ from planner.ocp import (
 )
 from planner.path import path_from_expressions, path_from_waypoints
 from posture_align.errors import ConfigError, InfeasibleError
-from tests.planner.test_toppra import z_only_limits
+from tests._helpers import z_only_limits
 
 #: Relative agreement of two optimal durations (the issue's 1 %).
 DURATION_RTOL = 0.01
@@ -109,7 +109,8 @@ def test_a_tighter_internal_force_bound_is_respected_and_costs_time(rigid):
     assert r_tight.T > r_loose.T * 1.02  # it binds here
     assert r_tight.internal_force.max() <= 20.0 * (1 + 1e-6)
     assert r_tight.recheck is not None and r_tight.recheck.ok(LIMIT_TOL), r_tight.recheck.worst
-    assert r_tight.recheck.evaluation.internal_force.max() <= 20.0 * (1 + LIMIT_TOL)
+    assert r_tight.evaluation is not None
+    assert r_tight.evaluation.internal_force.max() <= 20.0 * (1 + LIMIT_TOL)
 
 
 def test_every_limit_holds_on_the_exact_model_with_friction(machine):

@@ -11,23 +11,10 @@ from dynamics.newton_euler import inverse_dynamics
 from planner import PlanProblem, get_planner
 from planner.path import path_from_expressions, path_from_waypoints
 from posture_align.errors import ConfigError, InfeasibleError
+from tests._helpers import z_only_limits
 
 plan = get_planner("toppra")
 PAPER = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
-HUGE = 1e6
-
-
-def z_only_limits(mech, vmax=0.1, amax=0.5):
-    """Only the rods' speed and acceleration bind; every other limit is huge."""
-    z = np.array([name.endswith("z") for name in mech.joint_names])
-    lim = Limits.defaults(mech)
-    return replace(
-        lim,
-        velocity=np.where(z, vmax, HUGE),
-        acceleration=np.where(z, amax, HUGE),
-        drive=np.array([[-HUGE, HUGE]] * 5),
-        internal_force=HUGE,
-    )
 
 
 def bang_coast_bang(L, vmax, amax):
@@ -51,13 +38,13 @@ def test_straight_move_has_the_bang_coast_bang_duration(rigid, straight):
     # The error is the switching point falling between grid points: O(Δs).
     assert errors[-1] < 2e-3
     assert errors[-1] < errors[0] / 4
-    assert [b.constraint for b in r.binding] == [
+    assert [b.constraint for b in r.toppra.binding] == [
         "acceleration 1z (max)",
         "velocity 1z",
         "acceleration 1z (min)",
     ]
     # the switch is at s = (v²/2a)/L
-    assert r.binding[0].s_end == pytest.approx(0.01 / 0.23, abs=2 / 400)
+    assert r.toppra.binding[0].s_end == pytest.approx(0.01 / 0.23, abs=2 / 400)
 
 
 def test_rechecked_limits_hold_on_the_full_model(machine):
@@ -117,7 +104,7 @@ def test_free_is_never_slower_than_a_fixed_allocation(rigid):
                 violation_tol=1.0,
             )
         )
-        first[allocation] = r.durations[0]
+        first[allocation] = r.toppra.durations[0]
     assert first["free"] <= first["dc"] * (1 + 1e-6)
     assert first["free"] <= first["mp"] * (1 + 1e-6)
     assert first["free"] < min(first["dc"], first["mp"]) * 0.999  # the redundancy is used
@@ -127,7 +114,7 @@ def test_drive_bounds_bind_and_are_held(rigid):
     path = path_from_waypoints([[1.10, 0.0, 0.0], [1.30, 0.0, 0.0]], rigid)
     lim = replace(z_only_limits(rigid, vmax=1.0, amax=50.0), drive=np.array([[0.0, 2000.0]] * 5))
     r = plan(PlanProblem(mechanism=rigid, limits=lim, path=path, grid=200))
-    assert any("drive" in b.constraint for b in r.binding)
+    assert any("drive" in b.constraint for b in r.toppra.binding)
     assert r.evaluation.drive.max() <= 2000.0 * 1.005
     assert r.evaluation.drive.max() > 1990.0
 
@@ -141,12 +128,12 @@ def test_friction_iteration_converges(machine):
         ),
     )
     r = plan(PlanProblem(mechanism=machine, limits=lim, path=path, grid=120))
-    assert r.friction_converged
-    assert 2 <= r.friction_iterations <= 10
-    d = np.array(r.durations[: r.friction_iterations])
+    assert r.toppra.friction_converged
+    assert 2 <= r.toppra.friction_iterations <= 10
+    d = np.array(r.toppra.durations[: r.toppra.friction_iterations])
     assert abs(d[-1] - d[-2]) <= 1e-3 * d[-1]
     rigid = plan(PlanProblem(mechanism=without_friction(machine), limits=lim, path=path, grid=120))
-    assert rigid.friction_iterations == 1
+    assert rigid.toppra.friction_iterations == 1
     assert r.duration != pytest.approx(rigid.duration, rel=1e-6)  # friction mattered
     assert r.check.ok(5e-3)
 
@@ -235,8 +222,16 @@ def test_problem_validation_names_the_field(rigid, straight):
         plan(
             PlanProblem(mechanism=rigid, limits=lim, path=path_from_expressions("1.24", "0", "0"))
         )
-    with pytest.raises(ConfigError, match="unknown or unavailable planner 'nope'"):
+    with pytest.raises(ConfigError, match="plan.method: unknown method 'nope'; known: toppra, ocp"):
         get_planner("nope")
+    with pytest.raises(ConfigError, match="plan.method: unknown planner 'nope'"):
+        PlanProblem(mechanism=rigid, limits=lim, path=straight, method="nope")
+    with pytest.raises(ConfigError, match="plan.goal: required with plan.start"):
+        PlanProblem(mechanism=rigid, limits=lim, start=(1.24, 0, 0))
+    with pytest.raises(ConfigError, match="path: give either a path"):
+        PlanProblem(mechanism=rigid, limits=lim, path=straight, start=(1.0, 0, 0), goal=(1.2, 0, 0))
+    with pytest.raises(ConfigError, match="path: required"):
+        PlanProblem(mechanism=rigid, limits=lim)
 
 
 def test_overshoot_between_grid_points_is_backed_off(rigid):
@@ -247,9 +242,9 @@ def test_overshoot_between_grid_points_is_backed_off(rigid):
     raw = plan(
         PlanProblem(mechanism=rigid, limits=lim, path=path, grid=30, backoff=0, violation_tol=1.0)
     )
-    assert raw.check.worst > 0.05
+    assert raw.check.largest_excess > 0.05
     r = plan(PlanProblem(mechanism=rigid, limits=lim, path=path, grid=30))
-    assert r.backoffs >= 1
+    assert r.toppra.backoffs >= 1
     assert r.check.ok(5e-3)
     assert r.duration > raw.duration
     with pytest.raises(InfeasibleError, match="after 0 back-offs .* exceeds velocity .*refine"):
