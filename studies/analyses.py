@@ -143,9 +143,9 @@ def _inverse_dynamics(
     from studies.run import run_inverse_dynamics
 
     name, _, rule = method.partition(":")
-    options = allocation_options(case.config, case.limits, name)
-    if rule:
-        options["rule"] = rule
+    options = allocation_options(
+        case.config, case.limits, name, **({"rule": rule} if rule else {})
+    )
     c = replace(case, method=name, options=options)
     start = time.perf_counter()
     result = run_inverse_dynamics(c)

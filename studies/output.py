@@ -7,11 +7,19 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from dynamics.newton_euler import InverseDynamicsResult
+
+if TYPE_CHECKING:
+    from planner.problem import PlanResult
+
+#: Columns of a plan's ``trajectory.csv`` (and of its time series in a study), in order.
+TRAJECTORY_COLUMNS = (
+    "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot".split()
+)
 
 
 def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray]:
@@ -37,6 +45,21 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
     names += ["f_int", "residual"]
     cols += [result.internal_force, result.residual]
     return names, np.column_stack(cols)
+
+
+def trajectory_values(result: PlanResult) -> np.ndarray:
+    """A plan's dense samples in :data:`TRAJECTORY_COLUMNS` order, shape (k, 13), SI units.
+
+    t (s), s, ṡ (1/s), s̈ (1/s²), then q, q̇, q̈ (m, rad and their rates); for a
+    rest-to-rest plan s = t / T.
+    """
+    r, tr = result.retimed, result.trajectory
+    return np.column_stack([r.t, r.s, r.sd, r.sdd, tr.q, tr.qd, tr.qdd])
+
+
+def write_trajectory_csv(path: Path, result: PlanResult) -> None:
+    """Write ``trajectory.csv``: the dense samples, floats at full (round-trip) precision."""
+    write_numeric_csv(path, TRAJECTORY_COLUMNS, trajectory_values(result))
 
 
 def status_column(result: InverseDynamicsResult) -> list[str]:

@@ -1,29 +1,29 @@
-"""Planning analyses of a study: plan the case's [path] with a planner and an allocation."""
+"""Planning analyses of a study: plan the case with a planner and an allocation."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 from typing import Any
 
-import numpy as np
-
-from posture_align.errors import InfeasibleError
 from studies.store import StudyStore
 
 
 def plan_metrics(
     store: StudyStore, case: Any, case_id: str, label: str, planner: str, allocation: str
 ) -> tuple[dict[str, Any], str]:
-    """Plan the case's path and return (metrics, status); writes the trajectory as Parquet.
+    """Plan the case and return (metrics, status); writes the trajectory as Parquet.
 
+    The case is planned with ``planner`` (``[plan] method``) for
+    ``allocation`` through the one planner API (:func:`studies.planning.plan_case`).
     The metrics are those of an inverse-dynamics row evaluated densely on the
     plan (peak and RMS drives, internal force, ...), the ``duration`` (s),
-    the plan time and the largest relative excess of any limit on the
-    re-check (``max_limit_excess``).
+    the largest relative excess of any limit on the re-check
+    (``max_limit_excess``) and, for a solver that iterates, its iterations
+    (``ipopt_iterations``). A plan whose re-check exceeds ``[plan]
+    violation_tol`` is ``infeasible``.
     """
-    from planner import get_planner
-    from studies.commands.plan import build_plan_problem
     from studies.compare import MethodRun, metrics
+    from studies.planning import plan_case
 
     config = case.config.model_copy(
         update={
@@ -33,57 +33,29 @@ def plan_metrics(
         }
     )
     case = replace(case, config=config)
-    if planner == "ocp":
-        return _ocp_metrics(store, case, case_id, label, allocation)
-    problem = build_plan_problem(case)
-    result = get_planner(planner)(problem)
+    problem, result = plan_case(case)
     row = metrics(MethodRun(allocation, result.evaluation, result.seconds), case)
     row.pop("method")
     row["duration"] = float(result.duration)
-    row["max_limit_excess"] = float(max((c.excess for c in result.check.checks), default=0.0))
-    r, tr = result.retimed, result.trajectory
-    values = np.column_stack([r.t, r.s, r.sd, r.sdd, tr.q, tr.qd, tr.qdd])
-    _write(store, case_id, f"{label}-{allocation}", values, result.evaluation)
-    return row, "ok"
-
-
-def _write(
-    store: StudyStore, case_id: str, name: str, values: np.ndarray, evaluation: Any
-) -> None:
-    from studies.commands.plan import TRAJECTORY_COLUMNS
-    from studies.output import forces_columns
-
-    series: dict[str, Any] = {n: values[:, k] for k, n in enumerate(TRAJECTORY_COLUMNS)}
-    names, cols = forces_columns(evaluation)
-    series.update({f"force_{n}" if n in series else n: cols[:, k] for k, n in enumerate(names)})
-    store.write_series(case_id, name, series)
-
-
-def _ocp_metrics(
-    store: StudyStore, case: Any, case_id: str, label: str, allocation: str
-) -> tuple[dict[str, Any], str]:
-    from planner.ocp import solve_ocp
-    from studies.commands.plan_ocp import ocp_options, ocp_problem
-    from studies.compare import MethodRun, metrics
-
-    problem, _ = ocp_problem(case)
-    result = solve_ocp(case.mechanism, case.limits, problem, ocp_options(case))
-    rc = result.recheck
-    if rc is None:  # pragma: no cover - solve_ocp always re-checks
-        raise InfeasibleError("the optimal-control plan was not re-checked")
-    seconds = result.setup_time + result.solve_time
-    row = metrics(MethodRun(allocation, rc.evaluation, seconds), case)
-    row.pop("method")
-    row["duration"] = float(result.T)
-    row["max_limit_excess"] = float(rc.worst.excess)
-    row["ipopt_iterations"] = int(result.iterations)
-    d = result.dense(case.config.plan.recheck_density)
-    values = np.column_stack([d["t"], d["s"], d["sd"], d["sdd"], d["q"], d["qd"], d["qdd"]])
-    _write(store, case_id, f"{label}-{allocation}", values, rc.evaluation)
-    if not rc.ok(case.config.plan.violation_tol):
+    row["max_limit_excess"] = float(result.check.largest_excess)
+    if result.iterations is not None:
+        row["ipopt_iterations"] = int(result.iterations)
+    _write(store, case_id, f"{label}-{allocation}", result)
+    if not result.ok(problem.violation_tol):
+        worst = result.check.worst
         row["message"] = (
-            f"the re-check finds {rc.worst.kind} {rc.worst.name} beyond its "
-            f"bound by {100 * rc.worst.excess:.3g} %"
+            f"the re-check finds {worst.kind} {worst.name} beyond its "
+            f"bound by {100 * worst.excess:.3g} %"
         )
         return row, "infeasible"
     return row, "ok"
+
+
+def _write(store: StudyStore, case_id: str, name: str, result: Any) -> None:
+    from studies.output import TRAJECTORY_COLUMNS, forces_columns, trajectory_values
+
+    values = trajectory_values(result)
+    series: dict[str, Any] = {n: values[:, k] for k, n in enumerate(TRAJECTORY_COLUMNS)}
+    names, cols = forces_columns(result.evaluation)
+    series.update({f"force_{n}" if n in series else n: cols[:, k] for k, n in enumerate(names)})
+    store.write_series(case_id, name, series)

@@ -24,14 +24,20 @@ def _save(fig: object, path: Path) -> None:
 
 
 def plot_phase(path: Path, result: PlanResult, title: str = "") -> None:
-    """The s–ṡ phase plane: the profile, the maximum-velocity curve, the controllable set."""
+    """The s–ṡ phase plane: the profile, the maximum-velocity curve, the controllable set.
+
+    Needs TOPPRA's feasible and controllable sets (``result.toppra``).
+    """
+    if result.toppra is None:
+        raise ValueError(f"plot_phase: a {result.planner} plan has no feasible sets to draw")
+    details = result.toppra
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    mvc = np.where(result.max_velocity > 0, result.max_velocity, np.nan)
+    mvc = np.where(details.max_velocity > 0, details.max_velocity, np.nan)
     ax.plot(result.s, mvc, color="tab:red", lw=1.2, label="maximum-velocity curve (feasible)")
     ax.plot(
         result.s,
-        result.controllable[:, 1],
+        details.controllable[:, 1],
         color="tab:orange",
         lw=1.0,
         ls="--",

@@ -1,130 +1,23 @@
-"""``posture-align plan``: the time-optimal motion along a path, re-checked on the full model."""
+"""``posture-align plan``: a planned motion (TOPPRA or optimal control), re-checked.
+
+The command only reads the case, prints and writes: the problem is built and
+planned by :mod:`studies.planning` through the one planner API, and the files
+are written by :mod:`studies.output`.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path as FilePath
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.commands.common import EXIT_OK, load_case_arg
+from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
 
-if TYPE_CHECKING:
-    from dynamics.mechanism import Mechanism
-    from planner.path import Path
-    from planner.problem import PlanProblem, PlanResult
-    from studies.case import Case
-    from studies.config import PathConfig
-
-#: Columns of ``trajectory.csv``, in order.
-TRAJECTORY_COLUMNS = (
-    "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot".split()
-)
-
-
-def build_path(cfg: PathConfig | None, mech: Mechanism) -> Path:
-    """The ``[path]`` of a case.
-
-    Raises
-    ------
-    ConfigError
-        If the table is missing, a key its kind needs is missing, or a key of
-        the other kind is given.
-    """
-    from planner.path import path_from_expressions, path_from_waypoints
-
-    if cfg is None:
-        raise ConfigError(
-            "path: required by 'posture-align plan'; give a [path] table "
-            "(kind = 'waypoints' with points, or kind = 'expression' with z, alpha, beta of s)"
-        )
-    exprs = ("z", "alpha", "beta")
-    if cfg.kind == "waypoints":
-        extra = [k for k in exprs if getattr(cfg, k) is not None]
-        if extra:
-            raise ConfigError(f"path.{extra[0]}: not used when path.kind = 'waypoints'")
-        if cfg.points is None:
-            raise ConfigError(
-                "path.points: required when path.kind = 'waypoints' "
-                "(a list of [z, alpha, beta], m and rad)"
-            )
-        return path_from_waypoints(cfg.points, mech)
-    if cfg.points is not None:
-        raise ConfigError("path.points: not used when path.kind = 'expression'")
-    missing = [k for k in exprs if getattr(cfg, k) is None]
-    if missing:
-        raise ConfigError(
-            f"path.{missing[0]}: required when path.kind = 'expression' (an expression of s)"
-        )
-    return path_from_expressions(cfg.z, cfg.alpha, cfg.beta)  # type: ignore[arg-type]
-
-
-def build_plan_problem(case: Case) -> PlanProblem:
-    """The :class:`~planner.problem.PlanProblem` of a case's ``[path]`` and ``[plan]``."""
-    from planner.problem import PlanProblem
-
-    cfg = case.config.plan
-    options: dict[str, Any] = {}
-    if cfg.allocation == "wpinv" and case.config.allocation.weights is not None:
-        options["weights"] = case.config.allocation.weights
-    return PlanProblem(
-        mechanism=case.mechanism,
-        limits=case.limits,
-        path=build_path(case.config.path, case.mechanism),
-        allocation=cfg.allocation,
-        options=options,
-        grid=cfg.grid,
-        start_velocity=cfg.start_velocity,
-        end_velocity=cfg.end_velocity,
-        friction_iterations=cfg.friction_iterations,
-        friction_rtol=cfg.friction_rtol,
-        recheck_density=cfg.recheck_density,
-        violation_tol=cfg.violation_tol,
-        backoff=cfg.backoff,
-        polygon_sides=cfg.polygon_sides,
-        recheck_allocation=cfg.recheck_allocation,
-        friction_tol=case.friction_tol,
-        max_iter=case.max_iter,
-    )
-
-
-def write_trajectory_csv(path: FilePath, result: PlanResult) -> None:
-    """Write ``trajectory.csv``: the dense samples, floats at full (round-trip) precision."""
-    import numpy as np
-
-    from studies.output import write_numeric_csv
-
-    r, tr = result.retimed, result.trajectory
-    values = np.column_stack([r.t, r.s, r.sd, r.sdd, tr.q, tr.qd, tr.qdd])
-    write_numeric_csv(path, TRAJECTORY_COLUMNS, values)
-
-
-def plan_summary(result: PlanResult, case_name: str) -> dict[str, Any]:
-    """The JSON-ready summary of a plan (durations in s, forces in N)."""
-    return {
-        "case": case_name,
-        "planner": result.planner,
-        "allocation": result.allocation,
-        "recheck_allocation": result.recheck_allocation,
-        "duration": result.duration,
-        "grid": result.grid,
-        "recheck_samples": int(result.retimed.t.size),
-        "iterations": {
-            "friction": result.friction_iterations,
-            "friction_converged": result.friction_converged,
-            "backoffs": result.backoffs,
-            "durations": list(result.durations),
-        },
-        "max_violation": {c.kind: c.as_dict() for c in result.check.checks},
-        "recheck_infeasible_samples": result.check.infeasible_samples,
-        "binding": [
-            {"s_start": b.s_start, "s_end": b.s_end, "constraint": b.constraint}
-            for b in result.binding
-        ],
-        "plan_seconds": result.seconds,
-        "timings": result.timings,
-    }
+# Transitional: the old home of the library function, for callers not yet moved to
+# studies.planning (studies.sweep); nothing in this module uses it.
+from studies.planning import build_plan_problem  # noqa: F401
 
 
 def format_plan(summary: dict[str, Any]) -> str:
@@ -152,24 +45,47 @@ def format_plan(summary: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def format_ocp(summary: dict[str, Any]) -> str:
+    """The summary as terminal text."""
+    ip = summary["ipopt"]
+    rows = [
+        f"duration              {summary['duration']:.6g} s",
+        f"nodes                 {summary['nodes']}, re-checked at {summary['recheck_samples']} "
+        f"samples ({summary['recheck_allocation']})",
+        f"IPOPT                 {ip['status']}, {ip['iterations']} iterations, "
+        f"{ip['solve_seconds']:.3g} s (functions {ip['function_seconds']:.3g} s, set-up "
+        f"{ip['setup_seconds']:.3g} s; start from {ip['initial_guess']})",
+        f"effort, energy        {summary['effort']:.6g} N²·s, {summary['energy']:.6g} J",
+        "",
+        f"{'limit':<16}{'where':<8}{'worst value':>14}{'bound':>12}  {'excess':>9}",
+    ]
+    for kind, c in summary["max_violation"].items():
+        rows.append(
+            f"{kind:<16}{c['name']:<8}{c['value']:>14.6g}{c['bound']:>12.6g}  "
+            f"{100 * c['excess']:>8.3g}%   ({c['unit']})"
+        )
+    return "\n".join(rows)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A plan's summary as terminal text, in its planner's layout."""
+    return format_ocp(summary) if summary["planner"] == "ocp" else format_plan(summary)
+
+
 def run(args: argparse.Namespace) -> int:
     """Plan one case and write its outputs."""
-    from planner import get_planner
-    from studies.output import write_forces_csv, write_json
+    from studies.output import write_forces_csv, write_json, write_trajectory_csv
+    from studies.planning import compare_with_toppra, plan_case, plan_summary
 
     case = load_case_arg(args.case)
-    method = case.config.plan.method
-    if method == "ocp":
-        from studies.commands.plan_ocp import run_ocp
-
-        return run_ocp(case, args)
-    if args.compare:
+    cfg = case.config.plan
+    if args.compare and cfg.method != "ocp":
         raise ConfigError("--compare: only with [plan] method = 'ocp' (it solves TOPPRA beside)")
-    planner = get_planner(method)
-    problem = build_plan_problem(case)
-    result = planner(problem)
+    problem, result = plan_case(case)
     out = FilePath(args.out)
     summary = plan_summary(result, case.name)
+    if args.compare == "toppra":
+        summary["compare"] = compare_with_toppra(problem, result)
     write_trajectory_csv(out / "trajectory.csv", result)
     write_forces_csv(out / "forces.csv", result.evaluation)
     write_json(out / "summary.json", summary)
@@ -178,19 +94,39 @@ def run(args: argparse.Namespace) -> int:
         from studies.plots_plan import plot_drives_limits, plot_joint_limits, plot_phase
 
         title = f"{case.name} ({result.planner}, {result.allocation})"
-        plot_phase(out / "phase.png", result, title)
+        if result.ocp is not None:
+            title = f"{case.name} (ocp, {result.allocation}, {result.ocp.objective})"
+        if result.toppra is not None:  # the phase plane: toppra's feasible sets
+            plot_phase(out / "phase.png", result, title)
+            written.append(out / "phase.png")
         plot_joint_limits(out / "joints.png", result.evaluation, problem.limits, title)
         plot_drives_limits(out / "drives.png", result.evaluation, problem.limits, title)
-        written += [out / "phase.png", out / "joints.png", out / "drives.png"]
+        written += [out / "joints.png", out / "drives.png"]
     print(f"case {case.name}: {result.planner} plan, allocation {result.allocation}")
-    print(format_plan(summary))
-    print("wrote " + ", ".join(str(p) for p in written))
-    if not result.friction_converged:
+    print(format_summary(summary))
+    if "compare" in summary:
+        c = summary["compare"]
         print(
-            f"warning: the friction iteration did not settle in {result.friction_iterations} "
-            "plans (plan.friction_iterations); every limit was still re-checked",
+            f"\n{'planner':<10}{'duration s':>14}\n{'toppra':<10}{c['toppra_duration']:>14.6g}\n"
+            f"{'ocp':<10}{c['ocp_duration']:>14.6g}   ({100 * c['relative_difference']:+.3g} %"
+            f" against toppra; {c['note']})"
+        )
+    print("wrote " + ", ".join(str(p) for p in written))
+    if result.toppra is not None and not result.toppra.friction_converged:
+        print(
+            f"warning: the friction iteration did not settle in "
+            f"{result.toppra.friction_iterations} plans (plan.friction_iterations); every "
+            "limit was still re-checked",
             file=sys.stderr,
         )
+    if not result.ok(cfg.violation_tol):
+        w = result.check.worst
+        print(
+            f"infeasible: the re-check finds {w.kind} {w.name} beyond its bound by "
+            f"{100 * w.excess:.3g} % (allowed {100 * cfg.violation_tol:g} %)",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
     return EXIT_OK
 
 

@@ -1,0 +1,250 @@
+"""Planning from a case: its ``[path]`` and ``[plan]`` as a :class:`~planner.PlanProblem`, planned.
+
+The command ``posture-align plan`` and the plan analyses of a study both go
+through here, and through the one planner API (:func:`planner.plan`), for
+either method: :func:`build_plan_problem` turns a case into the problem (a
+fixed path, or rest-to-rest poses; the allocation; the shared settings and the
+optimal control's options), :func:`plan_case` plans it, :func:`plan_summary`
+is the JSON-ready summary of the result and :func:`compare_with_toppra` plans
+the same problem with TOPPRA beside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
+
+from posture_align.errors import ConfigError
+
+if TYPE_CHECKING:
+    from dynamics.mechanism import Mechanism
+    from planner.ocp.problem import OcpOptions
+    from planner.ocp.result import OcpResult
+    from planner.path import Path
+    from planner.problem import PlanProblem, PlanResult, ToppraDetails
+    from studies.case import Case
+    from studies.config import PathConfig, PlanConfig
+
+__all__ = [
+    "build_path",
+    "build_plan_problem",
+    "compare_with_toppra",
+    "ocp_options",
+    "plan_case",
+    "plan_summary",
+]
+
+
+def build_path(cfg: PathConfig | None, mech: Mechanism) -> Path:
+    """The ``[path]`` of a case.
+
+    Raises
+    ------
+    ConfigError
+        If the table is missing, a key its kind needs is missing, or a key of
+        the other kind is given.
+    """
+    from planner.path import path_from_expressions, path_from_waypoints
+
+    if cfg is None:
+        raise ConfigError(
+            "path: required by 'posture-align plan'; give a [path] table "
+            "(kind = 'waypoints' with points, or kind = 'expression' with z, alpha, beta of s)"
+        )
+    exprs = ("z", "alpha", "beta")
+    if cfg.kind == "waypoints":
+        extra = [k for k in exprs if getattr(cfg, k) is not None]
+        if extra:
+            raise ConfigError(f"path.{extra[0]}: not used when path.kind = 'waypoints'")
+        if cfg.points is None:
+            raise ConfigError(
+                "path.points: required when path.kind = 'waypoints' "
+                "(a list of [z, alpha, beta], m and rad)"
+            )
+        return path_from_waypoints(cfg.points, mech)
+    if cfg.points is not None:
+        raise ConfigError("path.points: not used when path.kind = 'expression'")
+    missing = [k for k in exprs if getattr(cfg, k) is None]
+    if missing:
+        raise ConfigError(
+            f"path.{missing[0]}: required when path.kind = 'expression' (an expression of s)"
+        )
+    return path_from_expressions(cfg.z, cfg.alpha, cfg.beta)  # type: ignore[arg-type]
+
+
+def ocp_options(cfg: PlanConfig) -> OcpOptions:
+    """The optimal control's options of a ``[plan]`` (its re-check is the problem's)."""
+    from planner.ocp.problem import OcpOptions
+    from planner.smooth_friction import FrictionSmoothing
+
+    return OcpOptions(
+        nodes=cfg.nodes,
+        control=cfg.control,
+        warm_start=cfg.warm_start,
+        smoothing=FrictionSmoothing(velocity=cfg.friction_smoothing),
+        jit=cfg.jit,
+        recheck_density=cfg.recheck_density,
+        recheck_allocation=cfg.recheck_allocation,
+    )
+
+
+def build_plan_problem(case: Case) -> PlanProblem:
+    """The :class:`~planner.PlanProblem` of a case's ``[path]`` and ``[plan]``.
+
+    Rest-to-rest when ``[plan] start`` and ``goal`` are given (TOPPRA then
+    plans along the spline through start, vias and goal); otherwise along
+    ``[path]``. The method is ``[plan] method``.
+
+    Raises
+    ------
+    ConfigError
+        For a missing or bad ``[path]``, a start without a goal, or both a
+        path and poses.
+    """
+    from planner.problem import PlanProblem
+
+    cfg = case.config.plan
+    options: dict[str, Any] = {}
+    if cfg.allocation == "wpinv" and case.config.allocation.weights is not None:
+        options["weights"] = case.config.allocation.weights
+    poses = cfg.start is not None or cfg.goal is not None or bool(cfg.via)
+    ends: dict[str, Any]
+    if poses and case.config.path is None:
+        ends = {"start": cfg.start, "goal": cfg.goal, "via": [list(v) for v in cfg.via]}
+    elif poses:
+        raise ConfigError(
+            "path: give either [path] or [plan] start/goal, not both (a path fixes its own ends)"
+        )
+    else:
+        ends = {"path": build_path(case.config.path, case.mechanism)}
+    return PlanProblem(
+        mechanism=case.mechanism,
+        limits=case.limits,
+        **ends,
+        method=cfg.method,
+        allocation=cfg.allocation,
+        options=options,
+        objective=cfg.objective,
+        weights=cfg.weights,
+        duration=cfg.duration,
+        jerk=cfg.jerk or None,
+        ocp=ocp_options(cfg),
+        grid=cfg.grid,
+        start_velocity=cfg.start_velocity,
+        end_velocity=cfg.end_velocity,
+        friction_iterations=cfg.friction_iterations,
+        friction_rtol=cfg.friction_rtol,
+        recheck_density=cfg.recheck_density,
+        violation_tol=cfg.violation_tol,
+        backoff=cfg.backoff,
+        polygon_sides=cfg.polygon_sides,
+        recheck_allocation=cfg.recheck_allocation,
+        friction_tol=case.friction_tol,
+        max_iter=case.max_iter,
+    )
+
+
+def plan_case(case: Case) -> tuple[PlanProblem, PlanResult]:
+    """Plan a case with its ``[plan] method``: the problem and its result.
+
+    Raises
+    ------
+    ConfigError
+        For a bad ``[path]`` or ``[plan]``.
+    InfeasibleError
+        If no motion meets the limits (or IPOPT fails).
+    """
+    from planner import plan
+
+    problem = build_plan_problem(case)
+    return problem, plan(problem)
+
+
+def compare_with_toppra(problem: PlanProblem, result: PlanResult) -> dict[str, Any]:
+    """Plan the same problem with TOPPRA: both durations and their difference.
+
+    For a rest-to-rest problem TOPPRA plans along the spline through start,
+    vias and goal (which the optimal control may leave).
+    """
+    from planner import plan
+
+    toppra = plan(replace(problem, method="toppra"))
+    rel = (result.duration - toppra.duration) / toppra.duration
+    note = (
+        "TOPPRA on the spline through start, vias and goal; ocp may leave it"
+        if problem.rest_to_rest
+        else "the same fixed path"
+    )
+    return {
+        "toppra_duration": float(toppra.duration),
+        "ocp_duration": float(result.duration),
+        "relative_difference": float(rel),
+        "note": note,
+    }
+
+
+def plan_summary(result: PlanResult, case_name: str) -> dict[str, Any]:
+    """The JSON-ready summary of a plan (durations in s, forces in N).
+
+    Every summary has the case, planner, allocation, duration, the re-check
+    (its allocation, samples and the worst sample of every limit,
+    ``max_violation``); then what the planner adds (TOPPRA: grid, iterations,
+    binding constraints, timings; optimal control: objective, effort, energy,
+    IPOPT's statistics).
+    """
+    if result.ocp is not None:
+        return _ocp_summary(result, result.ocp, case_name)
+    if result.toppra is not None:
+        return _toppra_summary(result, result.toppra, case_name)
+    raise ValueError(f"plan_summary: a {result.planner} result without its details")
+
+
+def _toppra_summary(result: PlanResult, details: ToppraDetails, case_name: str) -> dict[str, Any]:
+    return {
+        "case": case_name,
+        "planner": result.planner,
+        "allocation": result.allocation,
+        "recheck_allocation": result.recheck_allocation,
+        "duration": result.duration,
+        "grid": result.grid,
+        "recheck_samples": int(result.retimed.t.size),
+        "iterations": {
+            "friction": details.friction_iterations,
+            "friction_converged": details.friction_converged,
+            "backoffs": details.backoffs,
+            "durations": list(details.durations),
+        },
+        "max_violation": {c.kind: c.as_dict() for c in result.check.checks},
+        "recheck_infeasible_samples": result.check.infeasible_samples,
+        "binding": [
+            {"s_start": b.s_start, "s_end": b.s_end, "constraint": b.constraint}
+            for b in details.binding
+        ],
+        "plan_seconds": result.seconds,
+        "timings": result.timings,
+    }
+
+
+def _ocp_summary(result: PlanResult, ocp: OcpResult, case_name: str) -> dict[str, Any]:
+    return {
+        "case": case_name,
+        "planner": result.planner,
+        "allocation": result.allocation,
+        "objective": str(ocp.objective),
+        "duration": float(result.duration),
+        "phase_durations": [float(x) for x in ocp.phase_durations],
+        "nodes": int(ocp.t.size),
+        "effort": float(ocp.effort),
+        "energy": float(ocp.energy),
+        "ipopt": {
+            "status": result.solver_status,
+            "iterations": int(ocp.iterations),
+            "solve_seconds": float(ocp.solve_time),
+            "setup_seconds": float(ocp.setup_time),
+            "function_seconds": float(ocp.function_time),
+            "initial_guess": ocp.guess,
+        },
+        "recheck_allocation": result.recheck_allocation,
+        "recheck_samples": result.check.samples,
+        "max_violation": {c.kind: c.as_dict() for c in result.check.checks},
+    }
