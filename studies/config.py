@@ -33,6 +33,50 @@ from posture_align.errors import ConfigError
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
+#: Largest case or study file read, bytes: a configuration, not a data set.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+#: Deepest nesting of tables and lists in a case or study file.
+MAX_DEPTH = 32
+#: Characters of a value echoed in an error message.
+MAX_ECHO = 200
+#: Problems listed in one error message; the rest are counted.
+MAX_ERRORS = 20
+#: Largest ``[plan] nodes`` (optimal-control intervals) and ``[plan] grid`` (TOPPRA points).
+MAX_PLAN_NODES = 2000
+MAX_PLAN_GRID = 100_000
+#: A name that becomes part of a file name: letters, digits, ``_ . + -``, at most 64.
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}")
+SAFE_NAME_RULE = (
+    "expected a plain name (letters, digits, '_', '.', '+', '-'; at most 64 characters, "
+    "starting with a letter or digit; no path separators or '..')"
+)
+
+
+def echo(value: Any, limit: int = MAX_ECHO) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for error messages."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a repr that fails must not hide the real error
+        text = f"<{type(value).__name__}>"
+    if len(text) > limit:
+        return f"{text[:limit]}… ({len(text)} characters)"
+    return text
+
+
+def check_safe_name(value: str, field: str) -> str:
+    """Refuse a name that would not stay one plain file name inside the output folder.
+
+    Raises
+    ------
+    ConfigError
+        For path separators, ``..``, an absolute path, or characters outside
+        letters, digits and ``_ . + -`` (at most 64, starting with a letter or digit).
+    """
+    if not SAFE_NAME.fullmatch(value) or ".." in value:
+        raise ConfigError(f"{field}: {SAFE_NAME_RULE}, got {echo(value)}")
+    return value
+
+
 #: TOML and YAML give lists; strict mode would refuse them as tuples.
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Bounds = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -203,7 +247,7 @@ class PlanConfig(_Model):
 
     method: Literal["toppra", "ocp"] = "toppra"
     allocation: str = "dc"
-    grid: int = Field(default=200, ge=2)
+    grid: int = Field(default=200, ge=2, le=MAX_PLAN_GRID)
     start_velocity: float = Field(default=0.0, ge=0)
     end_velocity: float = Field(default=0.0, ge=0)
     friction_iterations: int = Field(default=10, ge=1)
@@ -213,7 +257,7 @@ class PlanConfig(_Model):
     backoff: int = Field(default=3, ge=0)
     polygon_sides: int = Field(default=16, ge=3)
     recheck_allocation: str | None = None
-    nodes: int = Field(default=100, ge=3)
+    nodes: int = Field(default=100, ge=3, le=MAX_PLAN_NODES)
     objective: Literal["time", "time+effort", "time+energy", "effort"] = "time"
     weights: dict[str, float] = Field(default_factory=dict)
     duration: float | None = Field(default=None, gt=0)
@@ -316,16 +360,31 @@ def _message(root: type[BaseModel], err: Any, prefix: str) -> str:
         k for k in loc if not (isinstance(k, str) and ("[" in k or k in ("float", "str", "int")))
     )
     field = prefix + _dotted(loc)
+    if len(field) > MAX_ECHO:
+        field = f"{field[:MAX_ECHO]}…"
     value = err.get("input")
     if err["type"] == "extra_forbidden":
         owner = _model_at(root, loc[:-1])
         known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
-        near = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
+        near = difflib.get_close_matches(str(loc[-1])[:MAX_ECHO], known, n=1, cutoff=0.6)
         hint = f"; did you mean {'.'.join([*map(str, loc[:-1]), near[0]])!r}?" if near else ""
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
-    msg = err["msg"]
-    return f"{field}: {msg[:1].lower()}{msg[1:]}, got {value!r}"
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    return f"{field}: {msg[:1].lower()}{msg[1:]}, got {echo(value)}"
+
+
+def error_lines(root: type[BaseModel], exc: ValidationError, prefix: str = "") -> list[str]:
+    """One message per problem pydantic found (duplicates dropped), at most ``MAX_ERRORS``."""
+    lines = list(dict.fromkeys(_message(root, e, prefix) for e in exc.errors(include_url=False)))
+    if len(lines) > MAX_ERRORS:
+        lines = [*lines[:MAX_ERRORS], f"… and {len(lines) - MAX_ERRORS} more problems"]
+    return lines
+
+
+def join_errors(source: str, lines: list[str]) -> str:
+    """The lines of a ConfigError, each prefixed by ``source``."""
+    return f"{source}: " + f"\n{source}: ".join(lines)
 
 
 def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
@@ -334,17 +393,35 @@ def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
     Raises
     ------
     ConfigError
-        One line per problem, each naming the dotted field and the value.
+        One line per problem (every problem at once, at most ``MAX_ERRORS``),
+        each naming the dotted field and the value.
     """
     try:
         return CaseConfig.model_validate(data)
     except ValidationError as exc:
-        lines = [_message(CaseConfig, e, "") for e in exc.errors(include_url=False)]
-        raise ConfigError(f"{source}: " + f"\n{source}: ".join(dict.fromkeys(lines))) from None
+        raise ConfigError(join_errors(source, error_lines(CaseConfig, exc))) from None
 
 
 class _YamlLoader(yaml.SafeLoader):
-    """YAML 1.2-style floats: ``2.05e11`` and ``1e-3`` are numbers, not strings."""
+    """A safe loader with YAML 1.2-style floats and no aliases.
+
+    ``2.05e11`` and ``1e-3`` are numbers, not strings. Aliases (``*name``, and
+    the ``<<`` merges that use them) are refused: a few hundred bytes of nested
+    aliases expand to billions of nodes.
+    """
+
+    def compose_node(self, parent: Any, index: Any) -> Any:  # noqa: D102 - PyYAML's hook
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise _AliasError(
+                f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) are not "
+                "supported in case and study files; write the values out"
+            )
+        return super().compose_node(parent, index)
+
+
+class _AliasError(Exception):
+    """An alias met while composing (turned into a ConfigError by :func:`read_mapping`)."""
 
 
 _YamlLoader.add_implicit_resolver(
@@ -354,21 +431,57 @@ _YamlLoader.add_implicit_resolver(
 )
 
 
-def read_mapping(path: Path) -> dict[str, Any]:
-    """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping."""
+def _read_text(path: Path) -> str:
+    """The file's text, with every way of not being a readable UTF-8 file as a ConfigError."""
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a case or study file")
     if not path.is_file():
         raise ConfigError(f"{path}: no such file")
-    text = path.read_text(encoding="utf-8")
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(
+                f"{path}: {size} bytes; a case or study file is at most {MAX_FILE_BYTES} bytes"
+            )
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})"
+        ) from None
+
+
+def read_mapping(path: Path) -> dict[str, Any]:
+    """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping.
+
+    Raises
+    ------
+    ConfigError
+        For a missing, unreadable, oversized (``MAX_FILE_BYTES``) or non-UTF-8
+        file, a syntax error, a YAML alias, nesting deeper than ``MAX_DEPTH``,
+        or a top level that is not a table.
+    """
+    text = _read_text(path)
+    kind = path.suffix.lstrip(".") or "toml"
     try:
         if path.suffix.lower() in (".yaml", ".yml"):
             data = yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
         else:
             data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.')}: {exc}") from None
+        raise ConfigError(f"{path}: not valid {kind}: {echo(str(exc), 400)}") from None
+    except _AliasError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(
+            f"{path}: nested too deeply (at most {MAX_DEPTH} levels of tables and lists)"
+        ) from None
     if data is None:
         data = {}
-    data = _string_keys(data)
+    data = _string_keys(data, path)
     if not isinstance(data, dict):
         raise ConfigError(
             f"{path}: expected a table of keys at the top, got {type(data).__name__}"
@@ -376,12 +489,16 @@ def read_mapping(path: Path) -> dict[str, Any]:
     return data
 
 
-def _string_keys(data: Any) -> Any:
-    """Mapping keys as strings (YAML reads ``3:`` as the integer 3)."""
+def _string_keys(data: Any, path: Path, depth: int = 0) -> Any:
+    """Mapping keys as strings (YAML reads ``3:`` as the integer 3); refuse deep nesting."""
+    if depth > MAX_DEPTH:
+        raise ConfigError(
+            f"{path}: nested too deeply (at most {MAX_DEPTH} levels of tables and lists)"
+        )
     if isinstance(data, dict):
-        return {str(k): _string_keys(v) for k, v in data.items()}
+        return {str(k): _string_keys(v, path, depth + 1) for k, v in data.items()}
     if isinstance(data, list):
-        return [_string_keys(v) for v in data]
+        return [_string_keys(v, path, depth + 1) for v in data]
     return data
 
 
