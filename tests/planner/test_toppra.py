@@ -196,18 +196,14 @@ def test_internal_force_of_dc_at_rest_is_infeasible_but_free_is_not(rigid):
         r"r = 500 N",
     ):
         plan(PlanProblem(mechanism=soft, limits=lim, path=path, grid=40))
-    r = plan(
-        PlanProblem(
-            mechanism=soft,
-            limits=lim,
-            path=path,
-            grid=40,
-            allocation="free",
-            backoff=0,
-            violation_tol=10.0,
-        )
-    )
+    # free can shift the load so that the internal force stays within r: the plan
+    # holds every limit on the dense re-check at the normal tolerance, at once.
+    r = plan(PlanProblem(mechanism=soft, limits=lim, path=path, grid=40, allocation="free"))
     assert r.duration > 0
+    assert r.check.ok(5e-3), r.check.worst
+    assert r.toppra.backoffs == 0
+    assert r.check.infeasible_samples == 0
+    assert r.evaluation.internal_force.max() <= lim.internal_force * (1 + 5e-3)
 
 
 def test_problem_validation_names_the_field(rigid, straight):
@@ -222,14 +218,14 @@ def test_problem_validation_names_the_field(rigid, straight):
         plan(
             PlanProblem(mechanism=rigid, limits=lim, path=path_from_expressions("1.24", "0", "0"))
         )
-    with pytest.raises(ConfigError, match="plan.method: unknown method 'nope'; known: toppra, ocp"):
+    with pytest.raises(ConfigError, match="plan.method: unknown method 'nope'; known: toppra"):
         get_planner("nope")
     with pytest.raises(ConfigError, match="plan.method: unknown planner 'nope'"):
         PlanProblem(mechanism=rigid, limits=lim, path=straight, method="nope")
     with pytest.raises(ConfigError, match="plan.goal: required with plan.start"):
         PlanProblem(mechanism=rigid, limits=lim, start=(1.24, 0, 0))
     with pytest.raises(ConfigError, match="path: give either a path"):
-        PlanProblem(mechanism=rigid, limits=lim, path=straight, start=(1.0, 0, 0), goal=(1.2, 0, 0))
+        PlanProblem(mechanism=rigid, limits=lim, path=straight, start=(1, 0, 0), goal=(1.2, 0, 0))
     with pytest.raises(ConfigError, match="path: required"):
         PlanProblem(mechanism=rigid, limits=lim)
 
