@@ -62,7 +62,7 @@ from allocation.planar import (
     project,
     vertex_pairs,
 )
-from allocation.problem import Allocation, AllocationProblem, SampleStatus
+from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array
 
 Array = NDArray[np.float64]
 
@@ -203,7 +203,7 @@ def allocate(
     else:
         lam, delta = least_violation(fam, lam_ref)
         feasible = delta >= -fam.tolerance
-    status = np.full(problem.n, SampleStatus.OK, dtype=object)
+    status = status_array(problem.n)
     message = ""
     if not feasible.all():
         bad = ~feasible

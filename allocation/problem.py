@@ -22,11 +22,30 @@ Array = NDArray[np.float64]
 
 
 class SampleStatus(StrEnum):
-    """Outcome of an allocation at one sample."""
+    """Outcome at one sample, with readable values (the ``status`` column of ``forces.csv``).
+
+    ``OK``, ``INFEASIBLE`` and ``SOLVER_FAILED`` are an allocation's outcomes;
+    ``FRICTION_NOT_CONVERGED`` is the Newton–Euler driver's, for a sample
+    whose friction fixed point did not settle
+    (``InverseDynamicsResult.friction_status``).
+    """
 
     OK = "ok"
     INFEASIBLE = "infeasible"
     SOLVER_FAILED = "solver-failed"
+    FRICTION_NOT_CONVERGED = "friction-not-converged"
+
+
+def status_array(n: int, fill: SampleStatus = SampleStatus.OK) -> NDArray[np.object_]:
+    """An object array of ``n`` :class:`SampleStatus` members, all ``fill``.
+
+    Not ``np.full(n, fill, dtype=object)``: that converts a ``StrEnum`` member
+    through a ``<U`` array and stores plain strings. Assign single members
+    into the result (``status[mask] = SampleStatus.INFEASIBLE`` keeps them).
+    """
+    out = np.empty(n, dtype=object)
+    out.fill(fill)
+    return out
 
 
 @dataclass(frozen=True)
@@ -143,4 +162,4 @@ class Allocation:
     @classmethod
     def ok(cls, f: Array) -> Allocation:
         """An allocation whose every sample is OK."""
-        return cls(f=f, status=np.full(f.shape[0], SampleStatus.OK, dtype=object))
+        return cls(f=f, status=status_array(f.shape[0]))

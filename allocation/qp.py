@@ -83,7 +83,7 @@ from allocation.bounds import bounds_from_options, reference_forces
 from allocation.nullspace import FEASIBILITY_RTOL, Family, family, infeasible_message
 from allocation.options import QpOptions
 from allocation.planar import least_violation, project
-from allocation.problem import Allocation, AllocationProblem, SampleStatus
+from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array
 from allocation.wpinv import weights_from_options
 from posture_align.errors import ConfigError
 
@@ -392,7 +392,7 @@ def finish(
     """
     n = problem.n
     lam = np.zeros((n, 2))
-    status = np.full(n, SampleStatus.OK, dtype=object)
+    status = status_array(n)
     fidx = np.flatnonzero(feasible)
     reason = list(solution.reason)
     if fidx.size:

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from allocation import AllocationProblem, MethodOptions, SampleStatus, get_allocator, options_for
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
+from allocation.problem import status_array
 from dynamics.friction import NormalLoad, friction_force, is_stateful
 from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
@@ -95,8 +96,9 @@ class InverseDynamicsResult:
         ‖f_int‖₂, N.
     residual : ndarray, shape (n,)
         ‖G f − w‖₂, N (mixed N and N·m rows).
-    converged : ndarray of bool, shape (n,)
-        Whether the friction fixed point converged at each sample.
+    friction_status : ndarray of SampleStatus, shape (n,)
+        The friction fixed point's outcome per sample: ``OK``, or
+        ``FRICTION_NOT_CONVERGED`` (see :attr:`converged`).
     iterations : int
         Fixed-point iterations used.
     status : ndarray of SampleStatus, shape (n,)
@@ -124,7 +126,7 @@ class InverseDynamicsResult:
     drive: Array
     internal_force: Array
     residual: Array
-    converged: NDArray[np.bool_]
+    friction_status: NDArray[np.object_]
     iterations: int
     status: NDArray[np.object_]
     problem: AllocationProblem
@@ -142,6 +144,11 @@ class InverseDynamicsResult:
     def n(self) -> int:
         """Number of samples."""
         return int(self.t.shape[0])
+
+    @property
+    def converged(self) -> NDArray[np.bool_]:
+        """Whether the friction fixed point converged at each sample, shape (n,)."""
+        return np.asarray(self.friction_status == SampleStatus.OK)
 
 
 class _Model:
@@ -345,7 +352,7 @@ def inverse_dynamics(
         drive=drive,
         internal_force=f_int,
         residual=problem.residual(alloc.f),
-        converged=converged,
+        friction_status=friction_status(converged),
         iterations=iteration,
         status=alloc.status,
         problem=problem,
@@ -354,6 +361,17 @@ def inverse_dynamics(
         joint_names=mech.joint_names,
         message=alloc.message,
     )
+
+
+def friction_status(converged: NDArray[np.bool_]) -> NDArray[np.object_]:
+    """``SampleStatus`` per sample from the fixed point's convergence, shape (n,), objects.
+
+    Built with :func:`allocation.problem.status_array`: ``np.where`` or
+    ``np.full`` on members would store their text as plain strings instead.
+    """
+    out = status_array(converged.shape[0])
+    out[~converged] = SampleStatus.FRICTION_NOT_CONVERGED
+    return out
 
 
 def stateful_friction(mech: Mechanism) -> bool:

@@ -210,3 +210,18 @@ def test_kernel_minimises_weighted_norm():
         for _ in range(5):
             g = f[n] + null @ rng.normal(size=2) * 0.1
             assert np.sum(g**2 / k[n]) > np.sum(f[n] ** 2 / k[n])
+
+
+def test_every_stored_status_is_a_sample_status_member(machine):
+    from allocation import SampleStatus
+    from tests._helpers import CLASH, soft_rod3
+
+    r = inverse_dynamics(machine, smooth_motion(np.linspace(0, 5, 101), seed=11), "dc", max_iter=1)
+    r_qp = inverse_dynamics(soft_rod3(machine), paper_trajectory(0.5), "qp", CLASH)
+    for status in (r.status, r.friction_status, r_qp.status, r_qp.friction_status):
+        assert status.dtype == object
+        assert all(type(s) is SampleStatus for s in status)
+    assert SampleStatus.FRICTION_NOT_CONVERGED in set(r.friction_status)
+    np.testing.assert_array_equal(r.converged, r.friction_status == SampleStatus.OK)
+    # the readable values (the status column of forces.csv) are unchanged
+    assert {str(s) for s in r_qp.status} == {"ok", "infeasible"}
