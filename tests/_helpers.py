@@ -26,6 +26,7 @@ def z_only_limits(mech, vmax=0.1, amax=0.5):
         internal_force=HUGE,
     )
 
+
 # --------------------------------------------------------------------------- allocation
 
 # The tight case of studies/examples/tight.toml.

@@ -12,8 +12,7 @@ from allocation.problem import SampleStatus
 from dynamics.mechanism import without_friction
 from dynamics.presets import wang2023
 from posture_align.errors import ConfigError
-from tests.allocation.test_nullspace import CLASH, TIGHT, make_problem, soft_rod3
-from tests.allocation.test_qp import check_bounds
+from tests._helpers import CLASH, TIGHT, check_bounds, make_problem, soft_rod3
 
 pytestmark = pytest.mark.skipif(
     "clarabel" not in qpsolvers.available_solvers,

@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from allocation import dc, mp
+from allocation import dc, mp, polygon
 from allocation.bounds import bounds_from_options
 from allocation.linear import internal_force_norm
-from allocation.nullspace import family, infeasible_message
+from allocation.nullspace import family, infeasible_message, nullspace_basis
 from allocation.planar import least_violation, max_margin, project
-from dynamics.mechanism import Mechanism, without_friction
-from dynamics.newton_euler import _Model
+from dynamics.mechanism import without_friction
 from dynamics.presets import wang2023
-from dynamics.trajectory import paper_trajectory
+from posture_align.errors import ConfigError
+from tests._helpers import CLASH, TIGHT, make_problem, soft_rod3
 
 # Tolerances, stated once.
 # Identities of the basis (orthonormality, G N = 0, ‖f_int‖ = ‖λ‖) hold to a
@@ -29,25 +27,6 @@ TOL_BOUND = 1e-6
 # 500 N disc (it stops at 2e-4 N on some samples); the exact enumeration must
 # agree to 1e-3 N and never be farther from the reference point.
 TOL_SLSQP = 1e-3
-
-# The tight case of studies/examples/tight.toml.
-TIGHT = {"drive_bounds": {"2z": [-4000.0, 1900.0], "4z": [-4000.0, 1900.0]}}
-# A case that is infeasible at part of the motion: a 3 N internal-force bound
-# with 1z held below its rigid-case load.
-CLASH = {"internal_force": 3.0, "drive_bounds": {"1z": [-4000.0, 1715.0]}}
-
-
-def soft_rod3(mech: Mechanism) -> Mechanism:
-    """Rod 3 with half its section (MODEL.md §7): dc then has ‖f_int‖ ≈ 574 N."""
-    pos = list(mech.positioners)
-    pos[2] = replace(pos[2], rod=replace(pos[2].rod, A=5.5e-3 / 2))
-    return replace(mech, positioners=tuple(pos))
-
-
-def make_problem(mech: Mechanism, step: float = 0.1):
-    """The allocation problem of the paper's motion with zero friction forces."""
-    traj = paper_trajectory(step)
-    return _Model(mech, traj).problem(np.zeros((traj.n, len(mech.joints))), traj.t)
 
 
 @pytest.fixture(scope="module")
@@ -187,3 +166,48 @@ def test_infeasible_message_names_sample_time_and_bounds(soft_problem):
     assert f"sample {k} " in msg
     assert f"t = {soft_problem.t[k]:.6g} s" in msg
     assert "internal-force bound 3 N" in msg and "drive 1z upper 1715 N" in msg
+
+
+def test_basis_of_a_three_dimensional_redundancy():
+    # 3y driven as well: m = 9 unknown components, redundancy 3.
+    from dynamics.mechanism import replace_axes
+
+    mech = replace_axes(without_friction(wang2023()), **{"3y": {"active": True}})
+    problem = make_problem(mech, step=0.2)
+    N, f_mp = nullspace_basis(problem.matrix, problem.w)
+    assert N.shape == (problem.n, 9, 3)
+    NtN = np.swapaxes(N, 1, 2) @ N
+    np.testing.assert_allclose(NtN, np.broadcast_to(np.eye(3), NtN.shape), atol=TOL_IDENTITY)
+    np.testing.assert_allclose(problem.G @ N, 0.0, atol=TOL_IDENTITY)
+    assert np.max(np.abs(np.diff(N, axis=0))) < 1e-2  # continuous: no flips
+    np.testing.assert_allclose(f_mp, mp.allocate(problem).f, atol=TOL_IDENTITY * 2e3)
+    fam = family(problem, bounds_from_options(problem, {}))
+    assert fam.dim == 3
+    with pytest.raises(
+        ConfigError, match="polygon needs a redundancy m - 6 = 2; this machine has 3"
+    ):
+        polygon.allocate(problem, {})
+
+
+def test_planar_closed_form_is_the_general_alignment(soft_problem):
+    # The d = 2 closed form of (YᵀY)^{-1/2} is the eigh route of any d.
+    from allocation.nullspace import _align, _align_planar
+
+    rng = np.random.default_rng(4)
+    Y = rng.normal(size=(50, 8, 2))
+    N2, bad2 = _align_planar(
+        np.ascontiguousarray(Y[:, :, 0].T), np.ascontiguousarray(Y[:, :, 1].T)
+    )
+    N, bad = _align(Y)
+    assert not bad.any() and not bad2.any()
+    np.testing.assert_allclose(N2, N, atol=1e-12)
+
+
+def test_a_platform_the_components_do_not_hold_is_refused():
+    # Every rod passive: no unknown component along z, G has rank < 6.
+    from dynamics.mechanism import replace_axes
+
+    rods = {name: {"active": False} for name in ("1z", "2z", "3z", "4z")}
+    problem = make_problem(replace_axes(without_friction(wang2023()), **rods), step=1.0)
+    with pytest.raises(ConfigError, match="the platform is not held"):
+        nullspace_basis(problem.matrix, problem.w)

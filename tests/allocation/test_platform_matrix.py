@@ -8,17 +8,15 @@ from allocation.linear import (
 )
 from allocation.platform_matrix import PlatformMatrix, cholesky_solve_soa
 
-rng = np.random.default_rng(21)
 
-
-def random_matrix(n=200):
+def random_matrix(rng, n=200):
     lever = rng.normal(size=(n, 4, 3))
     comp = np.array([0, 1, 2, 3, 4, 5, 8, 11])  # the paper machine's unknown components
     return PlatformMatrix(lever, comp // 3, comp % 3)
 
 
 def test_dense_columns_are_e_and_r_cross_e():
-    pm = random_matrix()
+    pm = random_matrix(np.random.default_rng(21))
     G = pm.dense()
     for c, (p, e) in enumerate(zip(pm.positioner, pm.axis, strict=True)):
         unit = np.eye(3)[e]
@@ -27,7 +25,8 @@ def test_dense_columns_are_e_and_r_cross_e():
 
 
 def test_sparse_products_equal_dense():
-    pm = random_matrix()
+    rng = np.random.default_rng(22)
+    pm = random_matrix(rng)
     G = pm.dense()
     f = rng.normal(size=(pm.m, pm.n))
     y = rng.normal(size=(6, pm.n))
@@ -38,6 +37,7 @@ def test_sparse_products_equal_dense():
 
 
 def test_cholesky_solve_matches_lapack():
+    rng = np.random.default_rng(23)
     n = 300
     B = rng.normal(size=(n, 6, 6))
     A = B @ np.swapaxes(B, 1, 2) + 0.1 * np.eye(6)
@@ -47,7 +47,8 @@ def test_cholesky_solve_matches_lapack():
 
 
 def test_sparse_weighted_pinv_equals_dense_kernel():
-    pm = random_matrix()
+    rng = np.random.default_rng(24)
+    pm = random_matrix(rng)
     w = rng.normal(size=(pm.n, 6))
     k = rng.uniform(0.1, 3.0, size=(pm.n, pm.m))
     np.testing.assert_allclose(

@@ -16,8 +16,15 @@ from dynamics.newton_euler import inverse_dynamics
 from dynamics.presets import wang2023
 from dynamics.trajectory import paper_trajectory
 from posture_align.errors import ConfigError
-from tests.allocation.test_nullspace import CLASH, TIGHT, make_problem, soft_rod3
-from tests.allocation.test_qp import FORCE_SCALE, RTOL_BACKENDS, check_bounds
+from tests._helpers import (
+    CLASH,
+    FORCE_SCALE,
+    RTOL_BACKENDS,
+    TIGHT,
+    check_bounds,
+    make_problem,
+    soft_rod3,
+)
 
 # Tolerances, stated once.
 # polygon is exact to rounding; qp through OSQP is exact to ~1e-9 of the scaled

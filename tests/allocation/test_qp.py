@@ -10,24 +10,26 @@ from allocation import dc, qp
 from allocation.bounds import bounds_from_options
 from allocation.nullspace import family
 from allocation.planar import least_violation
-from allocation.problem import SampleStatus
+from allocation.problem import SampleStatus, status_array
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.presets import wang2023
 from dynamics.trajectory import paper_trajectory
 from posture_align.errors import ConfigError
-from tests.allocation.test_nullspace import CLASH, TIGHT, make_problem, soft_rod3
+from tests._helpers import (
+    CLASH,
+    FORCE_SCALE,
+    RTOL_BACKENDS,
+    TIGHT,
+    TOL_BOUND,
+    TOL_RESIDUAL,
+    check_bounds,
+    make_problem,
+    soft_rod3,
+)
 
-# Tolerances, stated once.
-# Equilibrium: f = f_mp + N λ holds G f = w to rounding (forces of O(2e3) N).
-TOL_RESIDUAL = 1e-8
-# Bounds: the solver's tolerance (1e-9 of the scaled variables) and the disc's
-# cutting-plane stop (1e-9 of r) keep every bound to well within 1e-6 N.
-TOL_BOUND = 1e-6
-# Two backends (OSQP, Clarabel), each at ~1e-9 of the scaled variables: agree
-# to 1e-6 of the force scale (about 2e3 N).
-RTOL_BACKENDS = 1e-6
-FORCE_SCALE = 2e3
+# Tolerances (TOL_RESIDUAL, TOL_BOUND, RTOL_BACKENDS × FORCE_SCALE) are stated
+# once, with their reasons, in tests/_helpers.py.
 
 needs_clarabel = pytest.mark.skipif(
     "clarabel" not in qpsolvers.available_solvers, reason="clarabel not installed"
@@ -42,18 +44,6 @@ def rigid_problem():
 @pytest.fixture(scope="module")
 def soft_problem():
     return make_problem(soft_rod3(without_friction(wang2023())))
-
-
-def check_bounds(problem, alloc, options):
-    """Every OK sample holds the platform and keeps every bound."""
-    b = bounds_from_options(problem, options)
-    ok = alloc.status == SampleStatus.OK
-    drive = problem.drive(alloc.f)[ok]
-    assert np.all(problem.residual(alloc.f) < TOL_RESIDUAL)
-    assert np.all(drive <= b.upper + TOL_BOUND) and np.all(drive >= b.lower - TOL_BOUND)
-    fam = family(problem, b, "qp")
-    f_int = np.linalg.norm(fam.coordinates(alloc.f), axis=1)[ok]
-    assert np.all(f_int <= b.internal_force + TOL_BOUND)
 
 
 @pytest.mark.parametrize("layout", ["block", "sample"])
@@ -162,7 +152,7 @@ def test_solver_failure_is_reported(soft_problem):
 def replace_status_ok(alloc):
     from dataclasses import replace
 
-    return replace(alloc, status=np.full(alloc.status.shape, SampleStatus.OK, dtype=object))
+    return replace(alloc, status=status_array(alloc.status.shape[0]))
 
 
 def test_end_to_end_inverse_dynamics_with_friction():
@@ -216,3 +206,78 @@ def test_f_ref_mp_and_array(rigid_problem):
     np.testing.assert_allclose(
         qp.allocate(rigid_problem, {"f_ref": f_mp}).f, f_mp, atol=RTOL_BACKENDS * FORCE_SCALE
     )
+
+
+# --------------------------------------------------------------------------- a direct route
+
+# Clarabel on the joint-force formulation stops at an absolute duality gap of
+# 1e-9 N² (the relative gap is switched off: the objective is ~1.6e5 N², so a
+# relative stop would allow 1.6e-3 N²) and a feasibility tolerance of 1e-8. The
+# objective is 1-strongly convex in f (W ≥ 1), so its point is within
+# sqrt(2 · 1e-9) ≈ 4.5e-5 N of the optimum; qp's is within 1e-9 of r. Measured
+# agreement: ≤ 2e-9 N with TIGHT, ≤ 1.2e-6 N with CLASH.
+ATOL_DIRECT = 5e-5
+
+
+def direct_qp(problem, k, options, f_ref, weights):
+    """qp at sample k solved directly in f, without the null-space reduction.
+
+    minimise ½ (f − f_ref)ᵀ W (f − f_ref) s.t. G f = w, lb ≤ D f + d0 ≤ ub,
+    ‖(I − G⁺ G) f‖ ≤ r, as a second-order cone programme given to Clarabel
+    itself (not through qpsolvers), G⁺ from numpy's SVD-based pinv.
+    """
+    import clarabel
+    import scipy.sparse as sp
+
+    b = bounds_from_options(problem, options)
+    G, w = problem.G[k], problem.w[k]
+    D, d0 = problem.drive_matrix, problem.drive_offset[k]
+    m, a = G.shape[1], D.shape[0]
+    P_int = np.eye(m) - np.linalg.pinv(G) @ G
+    W = np.broadcast_to(np.asarray(weights, float), (m,))
+    A = np.vstack([G, D, -D, np.zeros((1, m)), -P_int])
+    rhs = np.concatenate([w, b.upper - d0, d0 - b.lower, [b.internal_force], np.zeros(m)])
+    cones = [
+        clarabel.ZeroConeT(6),
+        clarabel.NonnegativeConeT(2 * a),
+        clarabel.SecondOrderConeT(m + 1),
+    ]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs, settings.tol_gap_rel, settings.tol_feas = 1e-9, 1e-14, 1e-8
+    solver = clarabel.DefaultSolver(
+        sp.csc_matrix(np.diag(W)), -W * f_ref[k], sp.csc_matrix(A), rhs, cones, settings
+    )
+    sol = solver.solve()
+    return np.asarray(sol.x), str(sol.status)
+
+
+@needs_clarabel
+@pytest.mark.parametrize(
+    ("opts", "weights"),
+    [
+        (TIGHT, np.ones(8)),
+        ({**TIGHT, "weights": [1, 1, 3, 1, 1, 2, 5, 1]}, [1, 1, 3, 1, 1, 2, 5, 1]),
+    ],
+)
+def test_qp_agrees_with_a_direct_cone_programme_in_the_joint_forces(soft_problem, opts, weights):
+    # Rod 3 soft and 2z, 4z ≤ 1900 N: the disc and the drive bounds are active.
+    alloc = qp.allocate(soft_problem, opts)
+    f_ref = dc.allocate(soft_problem, {}).f
+    for k in range(0, soft_problem.n, 2):
+        f, status = direct_qp(soft_problem, k, opts, f_ref, weights)
+        assert status == "Solved" and alloc.status[k] == SampleStatus.OK
+        np.testing.assert_allclose(alloc.f[k], f, atol=ATOL_DIRECT)
+
+
+@needs_clarabel
+def test_qp_infeasible_samples_are_those_of_the_direct_cone_programme(soft_problem):
+    alloc = qp.allocate(soft_problem, CLASH)
+    f_ref = dc.allocate(soft_problem, {}).f
+    for k in range(soft_problem.n):
+        f, status = direct_qp(soft_problem, k, CLASH, f_ref, np.ones(8))
+        if alloc.status[k] == SampleStatus.INFEASIBLE:
+            assert status == "PrimalInfeasible"
+        else:
+            assert status == "Solved"
+            np.testing.assert_allclose(alloc.f[k], f, atol=ATOL_DIRECT)

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from scipy.optimize import linprog
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from dynamics.limits import Limits
 from planner.coefficients import path_coefficients
@@ -81,13 +81,38 @@ def test_static_failure_names_the_grid_point(rigid):
     assert "drive" in proj.names[k]
 
 
-def test_inscribed_polygon_lies_inside_the_disc():
+def test_inscribed_polygon_has_its_vertices_on_the_circle():
+    # The K-gon of the rows n_kᵀ λ ≤ r cos(π/K), intersected by qhull (not by
+    # the angles free.project uses): its vertices lie on the circle, so it is
+    # inscribed, and its area is that of the regular K-gon.
     sides, r = 16, 500.0
     U = polygon_normals(sides)
-    angle = 2 * np.pi * (np.arange(sides) + 0.5) / sides
-    vertices = r * np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    np.testing.assert_allclose(vertices @ U.T <= inscribed_radius(r, sides) + 1e-9, True)
-    np.testing.assert_allclose(np.linalg.norm(vertices, axis=1), r)
+    halfspaces = np.hstack([U, -np.full((sides, 1), inscribed_radius(r, sides))])
+    V = HalfspaceIntersection(halfspaces, np.zeros(2)).intersections
+    V = np.unique(np.round(V, 9), axis=0)
+    assert V.shape == (sides, 2)
+    np.testing.assert_allclose(np.linalg.norm(V, axis=1), r, rtol=1e-12)
+    area = ConvexHull(V).volume
+    assert area == pytest.approx(0.5 * sides * r**2 * np.sin(2 * np.pi / sides), rel=1e-12)
+
+
+def test_single_drive_rows_are_shifted_by_the_support_of_the_polygon(tight):
+    # One drive row p·(u, x) + e·λ ≤ h holds for some λ of the K-gon iff
+    # p·(u, x) ≤ h − min_λ e·λ: the minimum from an LP over the K-gon's rows.
+    coef, lim, glim = tight
+    proj = project(coef, glim, 16)
+    n_act = len(coef.actuator_names)
+    mag = np.concatenate([glim.drive_magnitude.max(axis=0)] * 2)
+    U = polygon_normals(16)
+    rho = np.full(16, inscribed_radius(lim.internal_force, 16))
+    for i in range(0, 40, 7):
+        e = np.concatenate([coef.drive_per_lambda[i], -coef.drive_per_lambda[i]])
+        c = coef.drive_c[i]
+        h = np.concatenate([lim.drive[:, 1] - c, c - lim.drive[:, 0]])
+        for k in range(2 * n_act):
+            lp = linprog(e[k], A_ub=U, b_ub=rho, bounds=[(None, None)] * 2)
+            assert lp.status == 0
+            assert proj.p0[i, k] == pytest.approx((h[k] - lp.fun) / mag[k], abs=1e-9)
 
 
 def test_hull_mask_matches_qhull_with_garbage_in_invalid_slots():
