@@ -26,7 +26,13 @@ import time  # noqa: E402
 
 from dynamics.limits import Limits  # noqa: E402
 from dynamics.presets import wang2023  # noqa: E402
-from planner.ocp import OcpOptions, OcpProblem, OcpSolver, recheck, toppra_guess  # noqa: E402
+from planner.ocp import (  # noqa: E402
+    OcpOptions,
+    OcpProblem,
+    OcpSolver,
+    evaluate_plan,
+    toppra_guess,
+)
 
 START, GOAL = (1.24, 0.0, 0.0), (1.30, 0.03, 0.02)
 
@@ -62,7 +68,8 @@ def main() -> None:
     t_toppra = time.perf_counter() - start
     cold = [solver.solve() for _ in range(args.repeat)]
     warm = [solver.solve(guess) for _ in range(args.repeat)]
-    check = recheck(mech, lim, warm[-1], 10)
+    check = evaluate_plan(mech, lim, warm[-1], 10).recheck
+    assert check is not None
     print(
         f"rest-to-rest minimum time {START} -> {GOAL}, {args.nodes} nodes, allocation "
         f"{args.allocation}, friction on, one thread, best of {args.repeat}"

@@ -157,8 +157,9 @@ def main() -> None:
     )
     print(
         f"durations: kinematic only {dur(kin):.4f} s, dc {dur(dc):.4f} s, "
-        f"whole plan {result.duration:.4f} s ({result.friction_iterations} friction plans, "
-        f"{result.backoffs} back-offs, worst re-checked excess {100 * result.check.worst:.3g} %)"
+        f"whole plan {result.duration:.4f} s ({result.toppra.friction_iterations} friction "
+        f"plans, {result.toppra.backoffs} back-offs, worst re-checked excess "
+        f"{100 * result.check.largest_excess:.3g} %)"
     )
     print("whole plan stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()))
 
