@@ -1,7 +1,11 @@
 """The allocation-free bound: drive limits with the redundancy left free.
 
 At a grid point every joint-force solution is f = f_mp(w) + N λ with λ ∈ R²
-(MODEL.md §4–§5; N an orthonormal basis of null(G), so ‖f_int‖₂ = ‖λ‖₂).
+(MODEL.md §4–§5; N the orthonormal basis of null(G) of
+:func:`allocation.nullspace.nullspace_basis`, carried by the path
+coefficients, so ‖f_int‖₂ = ‖λ‖₂ and λ are the coordinates ``polygon`` uses).
+The elimination below is the planar case: a redundancy other than 2 is
+refused by name.
 The drives are then affine in (u, x, λ), u = s̈, x = ṡ²,
 
     drive_k = a_k u + b_k x + c_k + e_kᵀ λ ,   e_k = (D N)_k ,
@@ -41,6 +45,7 @@ from numpy.typing import NDArray
 from planner.coefficients import PathCoefficients
 from planner.constraints import GridLimits, Rows, inscribed_radius, polygon_normals
 from planner.hull import hull_mask
+from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
 
@@ -180,8 +185,18 @@ def project(
         pairs of drive rows with each K-gon row, then the triples of drive
         rows); ``valid`` marks the ones that apply at each grid point. Rows are
         scaled so that their weights times the bounds sum to 1.
+
+    Raises
+    ------
+    ConfigError
+        When the redundancy is not 2.
     """
     n, n_act = coef.drive_a.shape
+    if coef.drive_per_lambda.shape[2] != 2:
+        raise ConfigError(
+            f"plan.allocation: free needs a redundancy m - 6 = 2 (the exact planar "
+            f"projection); this machine has {coef.drive_per_lambda.shape[2]}"
+        )
     c = coef.drive_c if fold is None else coef.drive_c + fold
     lb, ub = limits.drive_lower, limits.drive_upper
     # Row scaling (any positive weights would do): the largest bound magnitudes.
