@@ -222,12 +222,10 @@ def plan(problem: PlanProblem) -> PlanResult:
 
     mech, lim = problem.mechanism, problem.limits
     path = problem.geometric_path()
-    if problem.objective != "time" or problem.jerk is not None:
-        log.warning(
-            "toppra minimises the time without jerk limits: plan.objective = %r and "
-            "plan.jerk are for method 'ocp' and are not used",
-            problem.objective,
-        )
+    if problem.jerk is not None:
+        log.warning("toppra plans without jerk limits: plan.jerk is for method 'ocp', not used")
+    if problem.objective != "time":
+        log.info("toppra minimises the time: plan.objective = %r is not used", problem.objective)
     free = problem.allocation == "free"
     s = np.linspace(0.0, 1.0, problem.grid)
     check_path_strokes(mech, lim, path, STROKE_DENSITY * problem.grid)

@@ -164,11 +164,15 @@ def compare_with_toppra(problem: PlanProblem, result: PlanResult) -> dict[str, A
     """Plan the same problem with TOPPRA: both durations and their difference.
 
     For a rest-to-rest problem TOPPRA plans along the spline through start,
-    vias and goal (which the optimal control may leave).
+    vias and goal (which the optimal control may leave). TOPPRA minimises the
+    time without jerk limits, whatever the optimal control's objective.
     """
     from planner import plan
 
-    toppra = plan(replace(problem, method="toppra"))
+    toppra_problem = replace(
+        problem, method="toppra", objective="time", weights={}, duration=None, jerk=None
+    )
+    toppra = plan(toppra_problem)
     rel = (result.duration - toppra.duration) / toppra.duration
     note = (
         "TOPPRA on the spline through start, vias and goal; ocp may leave it"
