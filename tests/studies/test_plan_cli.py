@@ -170,3 +170,52 @@ def test_compare_needs_ocp(tmp_path, capsys):
     case.write_text('[path]\nkind = "waypoints"\npoints = [[1.24, 0, 0], [1.26, 0, 0]]\n')
     assert main(["plan", str(case), "--out", str(tmp_path / "o"), "--compare", "toppra"]) == 2
     assert "--compare" in capsys.readouterr().err
+
+
+def test_toppra_plans_between_start_and_goal_without_a_path(tmp_path, capsys):
+    # The same problem type for both planners: start/goal make toppra plan the
+    # spline through the poses.
+    case = write(
+        tmp_path,
+        """
+        [mechanism.friction]
+        model = "none"
+        [plan]
+        grid = 60
+        start = [1.24, 0.0, 0.0]
+        goal = [1.28, 0.02, 0.01]
+        """,
+    )
+    code, out, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    _, rows = read_csv(tmp_path / "o" / "trajectory.csv")
+    traj = np.array(rows, dtype=float)
+    np.testing.assert_allclose(traj[0, 4:7], [1.24, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(traj[-1, 4:7], [1.28, 0.02, 0.01], atol=1e-9)
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["planner"] == "toppra"
+    assert max(v["excess"] for v in summary["max_violation"].values()) <= 5e-3
+
+
+def test_a_path_and_poses_together_are_refused(tmp_path, capsys):
+    case = write(tmp_path, PAPER_PATH + "start = [1.24, 0.0, 0.0]\ngoal = [1.28, 0.0, 0.0]\n")
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 2
+    assert "path: give either [path] or [plan] start/goal, not both" in err
+
+
+def test_planning_library_does_not_import_the_commands():
+    # studies.planning (case -> problem -> plan) and the study's plan analyses use
+    # the library; only the command modules may import studies.commands.
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "studies"
+    for name in ("planning.py", "plan_study.py", "analyses.py", "output.py", "plots_plan.py"):
+        tree = ast.parse((root / name).read_text())
+        imported = [
+            node.module
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module
+        ] + [a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names]
+        assert not [m for m in imported if m.startswith("studies.commands")], name
