@@ -167,6 +167,7 @@ def run_study(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
+    connect_timeout: float = 10.0,
 ) -> StudyOutcome:
     """Expand, validate and run (or resume) a study; write ``summary.csv`` and ``report.html``.
 
@@ -178,46 +179,66 @@ def run_study(
     out : path-like
         The results folder; a folder holding this same study is resumed.
     workers : int, optional
-        Worker processes (default: the number of cores).
+        Worker processes (default, and at most: the number of cores).
     scheduler : str, optional
         A Dask scheduler: ``"local"`` or an address.
     progress : bool
         Show a progress bar on stderr.
+    connect_timeout : float
+        Seconds to wait for the scheduler at an address.
 
     Raises
     ------
     ConfigError
-        For a bad study file or sweep, naming the field.
+        For a bad study file or sweep, naming the field; an ``out`` that is
+        not a writable folder; a malformed or unreachable scheduler; a folder
+        holding another study or this one computed from other input files.
+    PostureAlignError
+        When the summary or the report cannot be written.
     """
-    from studies.executor import execute
-    from studies.output import atomic_write_text
+    import logging
+
+    from posture_align.errors import PostureAlignError
+    from studies.executor import check_scheduler, execute, worker_count
     from studies.report import render
-    from studies.store import StudyStore, summary_columns
+    from studies.store import StudyStore, check_out_dir, summary_columns, write_text_durable
     from studies.study_extras import extra_report_html
     from studies.sweep import Study, load_study
 
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers: expected at least 1, got {workers}")
-    spec = study if isinstance(study, Study) else load_study(resolve_study(study))
+    n_workers, warning = worker_count(workers)
+    if warning:
+        logging.getLogger(__name__).warning("%s", warning)
+    if not connect_timeout > 0:
+        raise ConfigError(f"--connect-timeout: expected seconds > 0, got {connect_timeout}")
+    if scheduler:
+        check_scheduler(scheduler)
     folder = Path(out)
+    check_out_dir(folder)
+    spec = study if isinstance(study, Study) else load_study(resolve_study(study))
     start = time.perf_counter()
-    ran, skipped = execute(spec, folder, workers or os.cpu_count() or 1, scheduler, progress)
+    ran, skipped = execute(spec, folder, n_workers, scheduler, progress, connect_timeout)
     seconds = time.perf_counter() - start
     store = StudyStore(folder)
     rows = [row for c in spec.cases for row in store.read_rows(c.case_id)]
-    store.write_summary(rows, spec.paths)
-    atomic_write_text(
-        folder / "report.html",
-        render(
-            spec.name,
-            rows,
-            summary_columns(rows, spec.paths),
-            spec.paths,
-            spec.source,
-            seconds,
-            extra_report_html(spec, rows),
-        ),
-    )
+    try:
+        store.write_summary(rows, spec.paths)
+        write_text_durable(
+            folder / "report.html",
+            render(
+                spec.name,
+                rows,
+                summary_columns(rows, spec.paths),
+                spec.paths,
+                spec.source,
+                seconds,
+                extra_report_html(spec, rows),
+            ),
+        )
+    except OSError as exc:
+        raise PostureAlignError(
+            f"{folder}: cannot write the summary or the report: {exc}; the cases are saved, "
+            "run the same command again to write them"
+        ) from None
     return StudyOutcome(spec.name, folder, len(spec.cases), ran, skipped, rows, seconds)
 
 

@@ -5,11 +5,15 @@ Layout of ``DIR``::
     study.json                 name, digest of what determines the results, case count
     cases/<case-id>/*.parquet  per-case time series, one file per analysis × method
     cases/<case-id>/result.json the case's summary rows — written last: it marks the case done
+    cases/<case-id>/retry.json  the rows of a case that failed for a transient reason
+                               (an OSError, MemoryError, a dead worker): not done, run again
     summary.csv                every row, in case order (rebuilt at the end of each run)
     report.html                the report
 
-Every file is written to a temporary name and renamed into place, so a case
-killed mid-way leaves no partial result and is simply run again on resume.
+Every file is written to a temporary name, flushed to disk (fsync) and renamed
+into place, so a case killed mid-way leaves no partial result and is simply
+run again on resume; a ``result.json`` found empty or truncated all the same
+(a crash of the machine) marks its case as not done.
 """
 
 from __future__ import annotations
@@ -17,15 +21,24 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from posture_align.errors import ConfigError
-from studies.output import atomic_write_text
+from posture_align.errors import ConfigError, PostureAlignError
+from studies.config import SAFE_NAME
+
+log = logging.getLogger(__name__)
+
+#: Exceptions whose failure of a case says nothing about the case: it is run again on resume.
+TRANSIENT_ERRORS: tuple[type[BaseException], ...] = (OSError, MemoryError)
+#: Characters of an ``error`` cell in ``summary.csv`` (one line).
+MAX_ERROR_CELL = 500
 
 #: Columns every summary row has, in this order, before the swept paths and metrics.
 LEAD_COLUMNS = ("case", "analysis", "method")
@@ -39,48 +52,163 @@ class StudyStore:
         self.root = root
 
     def case_dir(self, case_id: str) -> Path:
-        """Directory of one case's results."""
+        """Directory of one case's results (``case_id`` must be a plain name)."""
+        _plain(case_id, "case id")
         return self.root / "cases" / case_id
 
-    def open(self, name: str, digest: str, n_cases: int) -> None:
-        """Create the directory, or check it holds this same study (for resuming)."""
+    def open(
+        self,
+        name: str,
+        digest: str,
+        n_cases: int,
+        inputs: dict[str, str] | None = None,
+        version: str = "",
+    ) -> None:
+        """Create the directory, or check it holds this same study (for resuming).
+
+        Raises
+        ------
+        ConfigError
+            If the directory holds another study, or this one computed from
+            other input files (named) or by another posture-align version, or
+            its ``study.json`` is unreadable.
+        """
         manifest = self.root / "study.json"
         if manifest.exists():
-            old = json.loads(manifest.read_text(encoding="utf-8"))
+            old = self._manifest(manifest)
             if old.get("digest") != digest:
-                raise ConfigError(
-                    f"{self.root}: holds results of a different study ({old.get('name')!r}, "
-                    "or this one with other settings); choose another --out or remove it"
-                )
+                raise ConfigError(self._mismatch(old, name, inputs or {}, version))
             return
-        atomic_write_text(
+        write_text_durable(
             manifest,
-            json.dumps({"name": name, "digest": digest, "cases": n_cases}, indent=2) + "\n",
+            json.dumps(
+                {
+                    "name": name,
+                    "digest": digest,
+                    "cases": n_cases,
+                    "version": version,
+                    "inputs": inputs or {},
+                },
+                indent=2,
+            )
+            + "\n",
+        )
+
+    def _manifest(self, manifest: Path) -> dict[str, Any]:
+        try:
+            old = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(
+                f"{manifest}: unreadable or truncated ({type(exc).__name__}: {exc}); the "
+                "results in this folder cannot be matched to a study: choose another --out, "
+                "or remove the folder to start over"
+            ) from None
+        if not isinstance(old, dict):
+            raise ConfigError(
+                f"{manifest}: not a study manifest; choose another --out or remove the folder"
+            )
+        return old
+
+    def _mismatch(
+        self, old: dict[str, Any], name: str, inputs: dict[str, str], version: str
+    ) -> str:
+        advice = "choose another --out, or remove the folder to compute the study afresh"
+        old_inputs = old.get("inputs")
+        if old.get("name") == name and isinstance(old_inputs, dict):
+            changed = sorted(
+                f for f in set(old_inputs) | set(inputs) if old_inputs.get(f) != inputs.get(f)
+            )
+            if changed:
+                return (
+                    f"{self.root}: holds results of study {name!r} computed from other "
+                    f"input files; changed since: {', '.join(changed)}. Resuming would mix "
+                    f"results of old and new inputs: {advice}"
+                )
+            if old.get("version") != version:
+                return (
+                    f"{self.root}: holds results of study {name!r} computed by posture-align "
+                    f"{old.get('version')}, this is {version}; resuming would mix results of "
+                    f"two versions: {advice}"
+                )
+        return (
+            f"{self.root}: holds results of a different study ({old.get('name')!r}, "
+            f"or this one with other settings); {advice}"
         )
 
     def done(self, case_id: str) -> bool:
-        """Whether the case finished (its result.json exists)."""
-        return (self.case_dir(case_id) / "result.json").is_file()
+        """Whether the case finished: its ``result.json`` exists and holds its rows.
+
+        An empty, truncated or otherwise unreadable ``result.json`` (a crash
+        of the machine before the data reached the disk) is not done: the
+        case is computed again.
+        """
+        return self._load(self.case_dir(case_id) / "result.json") is not None
 
     def write_rows(self, case_id: str, rows: list[dict[str, Any]]) -> None:
-        """Record the case's summary rows: the last write of a case."""
-        atomic_write_text(
-            self.case_dir(case_id) / "result.json",
-            json.dumps(rows, indent=1, default=_jsonable) + "\n",
-        )
+        """Record the case's summary rows: the last write of a case.
+
+        Rows that failed for a transient reason (``TRANSIENT_ERRORS``: the
+        error text starts with the name of such an exception) go to
+        ``retry.json`` instead: the case is not done and runs again on resume.
+        """
+        if any(_transient_row(r) for r in rows):
+            self.write_retry(case_id, rows)
+            return
+        text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
+        write_text_durable(self.case_dir(case_id) / "result.json", text)
+        (self.case_dir(case_id) / "retry.json").unlink(missing_ok=True)
+
+    def write_retry(self, case_id: str, rows: list[dict[str, Any]]) -> None:
+        """Record the rows of a case that failed transiently; it stays not done."""
+        rows = [
+            {**r, "error": _mark_transient(r["error"])} if _transient_row(r) else r for r in rows
+        ]
+        text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
+        write_text_durable(self.case_dir(case_id) / "retry.json", text)
 
     def read_rows(self, case_id: str) -> list[dict[str, Any]]:
-        """The summary rows of a finished case."""
-        data: list[dict[str, Any]] = json.loads(
-            (self.case_dir(case_id) / "result.json").read_text(encoding="utf-8")
-        )
+        """The summary rows of a case: finished, else failed transiently in the last run.
+
+        A case with neither (never run, or its files lost) gives one ``failed``
+        row that says so, never no row at all.
+        """
+        folder = self.case_dir(case_id)
+        for name in ("result.json", "retry.json"):
+            rows = self._load(folder / name)
+            if rows is not None:
+                return rows
+        return [
+            {
+                "case": case_id,
+                "analysis": "-",
+                "method": "-",
+                "seconds": None,
+                "status": "failed",
+                "error": "no result recorded (the case did not finish); rerun to compute it",
+            }
+        ]
+
+    @staticmethod
+    def _load(path: Path) -> list[dict[str, Any]] | None:
+        """The rows in ``path``, or None when it is missing, empty or not a list of rows."""
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            log.warning("%s: unreadable (%s); the case is computed again", path, exc)
+            return None
+        if not isinstance(data, list) or not data or not all(isinstance(r, dict) for r in data):
+            log.warning("%s: holds no summary rows; the case is computed again", path)
+            return None
         return data
 
     def write_series(self, case_id: str, name: str, columns: dict[str, Any]) -> Path:
-        """Write a per-case time series as Parquet (atomically)."""
+        """Write a per-case time series as Parquet (atomically, flushed to disk)."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        _plain(name, "series name")
         path = self.case_dir(case_id) / f"{name}.parquet"
         path.parent.mkdir(parents=True, exist_ok=True)
         table = pa.table(
@@ -90,7 +218,9 @@ class StudyStore:
         os.close(fd)
         try:
             pq.write_table(table, tmp)
+            _fsync_path(tmp)
             os.replace(tmp, path)
+            _fsync_dir(path.parent)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
@@ -103,10 +233,141 @@ class StudyStore:
         writer = csv.DictWriter(buf, fieldnames=cols, extrasaction="raise", lineterminator="\n")
         writer.writeheader()
         for row in rows:
-            writer.writerow({c: _cell(row.get(c)) for c in cols})
+            writer.writerow(
+                {c: _cell(row.get(c), MAX_ERROR_CELL if c == "error" else None) for c in cols}
+            )
         path = self.root / "summary.csv"
-        atomic_write_text(path, buf.getvalue())
+        write_text_durable(path, buf.getvalue())
         return path
+
+
+def write_text_durable(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``: a temporary file, fsync, rename, fsync of the folder.
+
+    Whatever happens — a kill, a crash of the machine — ``path`` holds either
+    its old content or all of ``text``.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _fsync_path(path: str | Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        _fsync_path(path)
+    except OSError:  # pragma: no cover - folders cannot be fsync'ed on some systems
+        pass
+
+
+def retry_count(root: Path, case_ids: list[str]) -> int:
+    """How many of the cases failed transiently in the last run (they have a retry.json)."""
+    store = StudyStore(root)
+    return sum(
+        1 for c in case_ids if not store.done(c) and (store.case_dir(c) / "retry.json").is_file()
+    )
+
+
+def check_out_dir(path: Path) -> None:
+    """Check that ``path`` is, or can be created as, a writable folder; create nothing.
+
+    Raises
+    ------
+    ConfigError
+        When ``path`` is a file, lies under a file, or the folder (or the
+        nearest existing one above it) is not writable.
+    """
+    where = Path(path)
+    if where.exists() and not where.is_dir():
+        raise ConfigError(f"--out {path}: is a file, not a folder")
+    probe = where
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ConfigError(f"--out {path}: {probe} is a file, so no folder can be made under it")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {path}: {probe} is not writable")
+
+
+def is_transient(exc: BaseException) -> bool:
+    """Whether a case that raised ``exc`` may succeed when run again."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    return isinstance(exc, TRANSIENT_ERRORS + (BrokenProcessPool,))
+
+
+def _transient_names() -> frozenset[str]:
+    names = set()
+    todo: list[type[BaseException]] = list(TRANSIENT_ERRORS)
+    while todo:
+        cls = todo.pop()
+        names.add(cls.__name__)
+        todo += cls.__subclasses__()
+    return frozenset(names)
+
+
+_TRANSIENT_MARK = "[transient: computed again on resume]"
+_ERROR_HEAD = re.compile(r"([A-Za-z_][A-Za-z0-9_]*): ")
+
+
+def _transient_row(row: dict[str, Any]) -> bool:
+    """Whether the row failed for a transient reason (its error names such an exception)."""
+    if row.get("status") != "failed":
+        return False
+    error = str(row.get("error") or "")
+    if _TRANSIENT_MARK in error:
+        return True
+    head = _ERROR_HEAD.match(error)
+    return head is not None and head.group(1) in _transient_names()
+
+
+def _mark_transient(error: str) -> str:
+    return error if _TRANSIENT_MARK in error else f"{error} {_TRANSIENT_MARK}"
+
+
+def transient_rows(case_id: str, labels: list[str], exc: BaseException) -> list[dict[str, Any]]:
+    """The rows of a case whose worker failed with ``exc`` (a dead process, no memory)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    what = (
+        "its worker process died (killed, out of memory?)"
+        if isinstance(exc, BrokenProcessPool)
+        else f"{type(exc).__name__}: {exc}"
+    )
+    return [
+        {
+            "case": case_id,
+            "analysis": label,
+            "method": "-",
+            "seconds": None,
+            "status": "failed",
+            "error": _mark_transient(what),
+        }
+        for label in labels
+    ]
+
+
+def _plain(name: str, what: str) -> None:
+    if not SAFE_NAME.fullmatch(name) or ".." in name:
+        raise PostureAlignError(f"{what} {name!r}: not a plain file name")
 
 
 def summary_columns(rows: list[dict[str, Any]], paths: list[str]) -> list[str]:
@@ -120,12 +381,16 @@ def summary_columns(rows: list[dict[str, Any]], paths: list[str]) -> list[str]:
     return [*LEAD_COLUMNS, *paths, *metrics, *TAIL_COLUMNS]
 
 
-def _cell(v: Any) -> str:
+def _cell(v: Any, limit: int | None = None) -> str:
+    """One CSV cell on one line: numbers round-trip, line breaks folded, text cut at ``limit``."""
     if v is None:
         return ""
     if isinstance(v, float):
         return repr(v)
-    return str(v)
+    text = " ".join(line.strip() for line in str(v).splitlines() if line.strip())
+    if limit is not None and len(text) > limit:
+        text = text[:limit] + "…"
+    return text
 
 
 def _jsonable(v: Any) -> Any:

@@ -1,7 +1,11 @@
 """Study configuration: a base case, analyses, and a sweep over dotted config paths.
 
 Every swept case is validated (and built) before anything runs, so a bad
-dotted path or value is reported at once, naming it.
+dotted path or value is reported at once, naming it; every problem of the
+file is reported together. The number of cases is counted (and capped at
+``MAX_CASES``) before any is materialised. The study's digest covers the
+content of every file its cases read and the tool version, so a resumed
+study never mixes results computed from other inputs.
 """
 
 from __future__ import annotations
@@ -10,15 +14,41 @@ import copy
 import hashlib
 import itertools
 import json
+import logging
+import math
+import typing
+import warnings
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from posture_align.errors import ConfigError
-from studies.config import _message, read_mapping, validate_case
+from posture_align.errors import ConfigError, PostureAlignError
+from studies.config import (
+    MAX_ERRORS,
+    SAFE_NAME,
+    SAFE_NAME_RULE,
+    AllocationConfig,
+    CaseConfig,
+    echo,
+    error_lines,
+    join_errors,
+    read_mapping,
+    validate_case,
+)
+
+log = logging.getLogger(__name__)
+
+#: Most cases one study may expand to (counted before any case is built).
+MAX_CASES = 10_000
+#: The polygon rules an allocation ``polygon:<rule>`` may name.
+POLYGON_RULES: tuple[str, ...] = tuple(
+    a
+    for t in typing.get_args(AllocationConfig.model_fields["rule"].annotation)
+    for a in typing.get_args(t)
+)
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
@@ -40,6 +70,14 @@ class AnalysisConfig(BaseModel):
     allocations: list[str] | None = None
     method: Literal["toppra", "ocp"] | None = None
     label: str | None = None
+
+    @field_validator("label")
+    @classmethod
+    def _plain_label(cls, value: str | None) -> str | None:
+        # the label names the Parquet files of the analysis: it must stay one file name
+        if value is not None and (not SAFE_NAME.fullmatch(value) or ".." in value):
+            raise ValueError(SAFE_NAME_RULE)
+        return value
 
 
 class SweepConfig(BaseModel):
@@ -100,7 +138,15 @@ class Study:
     base_dir : pathlib.Path
         Directory relative paths in the base case resolve against.
     digest : str
-        Hash of everything that determines the results (for resuming).
+        Hash of everything that determines the results (for resuming): the
+        analyses, every case mapping, the content of every file the cases
+        read and the tool version.
+    inputs : dict
+        Each file the cases read (as named in the configuration) → the
+        SHA-256 of its content; recorded in ``study.json`` so that a resume
+        with a changed file names it.
+    version : str
+        The posture-align version that computes the results.
     """
 
     name: str
@@ -110,6 +156,8 @@ class Study:
     source: dict[str, Any]
     base_dir: Path
     digest: str
+    inputs: dict[str, str] = field(default_factory=dict)
+    version: str = ""
 
 
 def set_path(data: dict[str, Any], path: str, value: Any) -> None:
@@ -124,8 +172,25 @@ def set_path(data: dict[str, Any], path: str, value: Any) -> None:
     node[keys[-1]] = value
 
 
+def count_cases(mode: str, values: dict[str, list[Any]]) -> int:
+    """How many cases :func:`expand` gives, without expanding (0 for unequal zip lists)."""
+    lengths = [len(v) for v in values.values()]
+    if not lengths:
+        return 1
+    if mode == "zip":
+        return lengths[0] if len(set(lengths)) == 1 else 0
+    return math.prod(lengths)
+
+
 def expand(mode: str, values: dict[str, list[Any]]) -> list[dict[str, Any]]:
-    """The swept combinations: the Cartesian product (``grid``) or element-wise (``zip``)."""
+    """The swept combinations: the Cartesian product (``grid``) or element-wise (``zip``).
+
+    Raises
+    ------
+    ConfigError
+        For zip lists of unequal length, or more than ``MAX_CASES`` combinations
+        (counted before any is built).
+    """
     paths = list(values)
     if not paths:
         return [{}]
@@ -134,86 +199,253 @@ def expand(mode: str, values: dict[str, list[Any]]) -> list[dict[str, Any]]:
         if len(set(lengths.values())) > 1:
             detail = ", ".join(f"{p}: {n}" for p, n in lengths.items())
             raise ConfigError(f"sweep: mode 'zip' needs lists of equal length, got {detail}")
-        combos: Iterable[tuple[Any, ...]] = zip(*values.values(), strict=True)
+    n = count_cases(mode, values)
+    if n > MAX_CASES:
+        detail = " × ".join(str(len(v)) for v in values.values())
+        raise ConfigError(
+            f"sweep: {n} cases ({detail}, mode {mode!r}); a study has at most {MAX_CASES} "
+            "cases: split it into several studies"
+        )
+    combos: Iterable[tuple[Any, ...]]
+    if mode == "zip":
+        combos = zip(*values.values(), strict=True)
     else:
         combos = itertools.product(*values.values())
     return [dict(zip(paths, c, strict=True)) for c in combos]
 
 
-def _sweep_values(sweep: SweepConfig) -> dict[str, list[Any]]:
+def _sweep_values(sweep: SweepConfig) -> tuple[dict[str, list[Any]], list[str]]:
+    """The swept paths and their value lists, and the problems found in them."""
     out: dict[str, list[Any]] = {}
+    errors: list[str] = []
     for path, vals in (sweep.model_extra or {}).items():
+        name = echo(path)[1:-1]
         if not isinstance(vals, list) or not vals:
-            raise ConfigError(f"sweep.{path}: expected a non-empty list of values, got {vals!r}")
-        if not all(p for p in path.split(".")):
-            raise ConfigError(f"sweep.{path}: not a dotted path")
-        out[path] = vals
+            errors.append(f"sweep.{name}: expected a non-empty list of values, got {echo(vals)}")
+        elif not all(p for p in path.split(".")):
+            errors.append(f"sweep.{name}: not a dotted path")
+        else:
+            out[path] = vals
+    return out, errors
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _case_inputs(cfg: CaseConfig, base_dir: Path) -> dict[str, Path]:
+    """The files a case reads, as named in its configuration → where they are."""
+    named = []
+    if cfg.trajectory.kind == "csv" and cfg.trajectory.file is not None:
+        named.append(cfg.trajectory.file)
+    if cfg.verify.measured.file is not None:
+        named.append(cfg.verify.measured.file)
+    out = {}
+    for name in named:
+        p = Path(name)
+        out[name] = p if p.is_absolute() else base_dir / p
     return out
+
+
+def _digest_inputs(files: dict[str, Path]) -> tuple[dict[str, str], list[str]]:
+    digests, errors = {}, []
+    for name, where in sorted(files.items()):
+        try:
+            digests[name] = _file_digest(where)
+        except OSError as exc:
+            errors.append(f"{name}: cannot read: {exc.strerror or exc}")
+    return digests, errors
+
+
+def _tool_version() -> str:
+    import posture_align
+
+    return str(posture_align.__version__)
 
 
 def load_study(path: Path) -> Study:
     """Read, expand and validate a study file; every case is validated before returning.
 
+    Every problem found is reported together: the study file's fields, the
+    base case, the analyses, and (for up to ``MAX_ERRORS`` lines) the swept
+    cases that are invalid.
+
     Raises
     ------
     ConfigError
         Naming the study field, or the swept dotted path and value that make a
-        case invalid.
+        case invalid; for more than ``MAX_CASES`` cases.
     """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        study = _load_study(path)
+    for w in caught:
+        log.info("%s: %s (while loading the study)", w.category.__name__, w.message)
+    return study
+
+
+def _load_study(path: Path) -> Study:
     source = read_mapping(path)
+    errors: list[str] = []
+    sf: StudyFile | None = None
     try:
         sf = StudyFile.model_validate(source)
     except ValidationError as exc:
-        lines = [_message(StudyFile, e, "") for e in exc.errors(include_url=False)]
-        raise ConfigError(f"{path}: " + f"\n{path}: ".join(dict.fromkeys(lines))) from None
+        errors += error_lines(StudyFile, exc)
+    # the base, read even when other study fields are wrong, so its problems show too
+    header = source.get("study")
+    header = header if isinstance(header, dict) else {}
+    base_name = header.get("base") if isinstance(header.get("base"), str) else None
+    inline = source.get("base")
     base_dir = path.parent
-    if sf.base is not None and sf.study.base is not None:
-        raise ConfigError(f"{path}: study.base and an inline [base] table are both given")
-    if sf.study.base is not None:
-        base_path = Path(sf.study.base)
+    files: dict[str, Path] = {}
+    base: dict[str, Any] | None = None
+    if base_name is not None and inline is not None:
+        errors.append("study.base and an inline [base] table are both given")
+    elif base_name is not None:
+        base_path = Path(base_name)
         base_path = base_path if base_path.is_absolute() else path.parent / base_path
-        base = read_mapping(base_path)
         base_dir = base_path.parent
-    else:
-        base = sf.base or {}
-    validate_case(base, f"{path}: base")
-    values = _sweep_values(sf.sweep)
-    cases = []
-    for i, combo in enumerate(expand(sf.sweep.mode, values)):
-        data = copy.deepcopy(base)
-        for p, v in combo.items():
-            set_path(data, p, v)
-        label = ", ".join(f"{p} = {v!r}" for p, v in combo.items()) or "the base case"
+        files[base_name] = base_path
         try:
-            cfg = validate_case(data, f"sweep ({label})")
-            from studies.case import build_case
-
-            build_case(cfg, base_dir, name=f"case-{i:04d}")
+            base = read_mapping(base_path)
         except ConfigError as exc:
-            raise ConfigError(f"{path}: {exc}") from None
+            errors.append(f"study.base: {exc}")
+    elif isinstance(inline, dict):
+        base = inline
+    elif inline is None:
+        base = {}
+    base_ok = False
+    if base is not None:
+        try:
+            validate_case(base, "base")
+            base_ok = True
+        except ConfigError as exc:
+            errors += str(exc).splitlines()
+    values: dict[str, list[Any]] = {}
+    if sf is not None:
+        values, sweep_errors = _sweep_values(sf.sweep)
+        errors += sweep_errors
+        errors += _check_allocations(sf.analyses)
+    if sf is None or base is None or not base_ok:
+        raise ConfigError(join_errors(str(path), _capped(errors)))
+    try:
+        combos = expand(sf.sweep.mode, values)
+    except ConfigError as exc:
+        raise ConfigError(join_errors(str(path), _capped([*errors, str(exc)]))) from None
+    cases = []
+    case_errors: dict[str, list[str]] = {}  # problem → the cases that have it
+    for i, combo in enumerate(combos):
+        data = copy.deepcopy(base)
+        label = ", ".join(f"{p} = {echo(v)}" for p, v in combo.items()) or "the base case"
+        try:
+            for p, v in combo.items():
+                set_path(data, p, v)
+            cfg = validate_case(data, "\0")
+            _build(cfg, base_dir, i, sf.analyses)
+            files.update(_case_inputs(cfg, base_dir))
+        except ConfigError as exc:
+            for line in str(exc).splitlines():
+                case_errors.setdefault(line.removeprefix("\0: "), []).append(label)
+            if len(case_errors) > MAX_ERRORS:
+                break
         cases.append(CaseSpec(i, f"case-{i:04d}", combo, data))
-    _check_analyses(sf.analyses)
+    for problem, labels in case_errors.items():
+        if len(labels) == len(combos) > 1:
+            errors.append(f"sweep (every case): {problem}")
+        else:
+            more = f" and {len(labels) - 1} other cases" if len(labels) > 1 else ""
+            errors.append(f"sweep ({labels[0]}{more}): {problem}")
+    if errors:
+        raise ConfigError(join_errors(str(path), _capped(errors)))
+    inputs, input_errors = _digest_inputs(files)
+    if input_errors:
+        raise ConfigError(join_errors(str(path), input_errors))
+    version = _tool_version()
     digest = hashlib.sha256(
         json.dumps(
-            {"analyses": [a.model_dump() for a in sf.analyses], "cases": [c.data for c in cases]},
+            {
+                "analyses": [a.model_dump() for a in sf.analyses],
+                "cases": [c.data for c in cases],
+                "inputs": inputs,
+                "version": version,
+            },
             sort_keys=True,
             default=str,
         ).encode()
     ).hexdigest()[:16]
-    return Study(sf.study.name, sf.analyses, list(values), cases, source, base_dir, digest)
+    return Study(
+        sf.study.name, sf.analyses, list(values), cases, source, base_dir, digest, inputs, version
+    )
 
 
-def _check_analyses(analyses: list[AnalysisConfig]) -> None:
-    from allocation import get_allocator
+def _capped(lines: list[str]) -> list[str]:
+    if len(lines) > MAX_ERRORS:
+        return [*lines[:MAX_ERRORS], f"… and {len(lines) - MAX_ERRORS} more problems"]
+    return lines
 
+
+def _build(cfg: CaseConfig, base_dir: Path, index: int, analyses: list[AnalysisConfig]) -> None:
+    """Build the case, and the planning problem of each plan analysis, without running them."""
+    from dataclasses import replace
+
+    from studies.case import build_case
+
+    case = build_case(cfg, base_dir, name=f"case-{index:04d}")
     for k, a in enumerate(analyses):
-        for m in a.allocations or []:
-            method = m.partition(":")[0]
-            if a.kind == "plan" and method == "free":
+        if a.kind != "plan" or a.method is None:
+            continue
+        for allocation in a.allocations or [cfg.plan.allocation]:
+            plan = cfg.plan.model_copy(update={"method": a.method, "allocation": allocation})
+            planned = replace(case, config=cfg.model_copy(update={"plan": plan}))
+            try:
+                _plan_problem(planned)
+            except ConfigError as exc:
+                raise ConfigError(f"analyses[{k}] ({a.method}, {allocation}): {exc}") from None
+
+
+def _plan_problem(case: Any) -> None:
+    """Build (not solve) the planning problem of a case: its [path] and [plan] checked."""
+    try:
+        from studies.planning import build_plan_problem
+    except ImportError:  # pragma: no cover - the layout before studies.planning
+        if case.config.plan.method == "ocp":
+            from studies.commands.plan_ocp import ocp_problem
+
+            ocp_problem(case)
+            return
+        from studies.commands.plan import build_plan_problem
+    build_plan_problem(case)
+
+
+def _check_allocations(analyses: list[AnalysisConfig]) -> list[str]:
+    """The problems of the analyses' methods: unknown names, bad polygon rules, no planner."""
+    from allocation import OPTIONS, get_allocator
+
+    errors = []
+    for k, a in enumerate(analyses):
+        for j, m in enumerate(a.allocations or []):
+            where = f"analyses[{k}].allocations[{j}]"
+            method, colon, rule = m.partition(":")
+            if a.kind == "plan" and method == "free" and not colon:
                 continue
             try:
                 get_allocator(method)
-            except ConfigError as exc:
-                raise ConfigError(f"analyses[{k}].allocations: {exc}") from None
+            except PostureAlignError as exc:
+                errors.append(f"{where}: {exc}")
+                continue
+            if colon:
+                if "rule" not in OPTIONS.get(method, ()):
+                    errors.append(f"{where}: {echo(m)}: method {method!r} takes no ':<rule>'")
+                elif rule not in POLYGON_RULES:
+                    errors.append(
+                        f"{where}: {echo(m)}: unknown rule; expected one of "
+                        f"{', '.join(POLYGON_RULES)}"
+                    )
         if a.kind == "plan" and a.method is None:
-            raise ConfigError(f"analyses[{k}].method: required for kind 'plan' (toppra or ocp)")
+            errors.append(f"analyses[{k}].method: required for kind 'plan' (toppra or ocp)")
+    return errors

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -14,20 +13,33 @@ from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
 def run(args: argparse.Namespace) -> int:
     """Expand, validate, run (or resume) the study, then write summary.csv and report.html."""
     from studies.entry import resolve_study, run_study
-    from studies.store import StudyStore
+    from studies.executor import check_scheduler, worker_count
+    from studies.store import StudyStore, check_out_dir, retry_count
     from studies.sweep import load_study
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers: expected at least 1, got {args.workers}")
-    study = load_study(resolve_study(args.study))
+    workers, warning = worker_count(args.workers)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+    if not args.connect_timeout > 0:
+        raise ConfigError(f"--connect-timeout: expected seconds > 0, got {args.connect_timeout}")
+    if args.scheduler:
+        check_scheduler(args.scheduler)
     out = Path(args.out)
-    workers = args.workers or os.cpu_count() or 1
+    check_out_dir(out)
+    study = load_study(resolve_study(args.study))
     print(
         f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
         f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
     )
     try:
-        outcome = run_study(study, out, workers, args.scheduler, progress=not args.no_progress)
+        outcome = run_study(
+            study,
+            out,
+            workers,
+            args.scheduler,
+            progress=not args.no_progress,
+            connect_timeout=args.connect_timeout,
+        )
     except KeyboardInterrupt:
         store = StudyStore(out)
         done = sum(store.done(c.case_id) for c in study.cases)
@@ -45,6 +57,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out / 'summary.csv'}, {out / 'report.html'}")
     for r in failed[:5]:
         print(f"failed: {r['case']} {r['analysis']} {r['method']}: {r['error']}", file=sys.stderr)
+    retry = retry_count(out, [c.case_id for c in study.cases])
+    if retry:
+        print(
+            f"{retry} cases failed for a transient reason (I/O, memory, a dead worker); "
+            "run the same command again to compute them",
+            file=sys.stderr,
+        )
     if failed:
         return EXIT_FAILURE
     return EXIT_INFEASIBLE if infeasible else EXIT_OK
@@ -61,7 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "command resumes an interrupted study. Writes DIR/summary.csv and DIR/report.html. "
         "STUDY is a file or the name of a shipped example "
         "(studies/examples/study_<name>.toml). Exit 0 when every case succeeded, 3 when "
-        "some were infeasible, 1 when some failed, 2 for a bad study file.",
+        "some were infeasible, 1 when some failed, 2 for a bad study file, an --out that is "
+        "not a writable folder or an unreachable scheduler; 130 on Ctrl-C.",
     )
     p.add_argument("study", metavar="STUDY", help="study file (.toml/.yaml) or example name")
     p.add_argument(
@@ -72,13 +92,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="worker processes (default: all cores)",
+        help="worker processes (default and at most: the available cores)",
     )
     p.add_argument(
         "--scheduler",
         default=None,
         metavar="ADDRESS|local",
         help="run on Dask: 'local' starts a LocalCluster, an address connects",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="how long to wait for a Dask scheduler at an address (default 10)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

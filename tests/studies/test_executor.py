@@ -1,0 +1,232 @@
+"""Faults while a study runs: changed inputs, damaged state, dead workers, schedulers, Ctrl-C."""
+
+import csv
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studies.cli import main
+from studies.executor import FAULT_ENV, available_cores
+
+ROOT = Path(__file__).resolve().parents[2]
+TIMING = {"seconds", "seconds_per_sample"}
+
+CSV_STUDY = """
+[study]
+name = "csv"
+[base.trajectory]
+kind = "csv"
+file = "traj.csv"
+[base.mechanism.friction]
+model = "none"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["dc"]
+[sweep]
+"mechanism.platform.mass" = [400.0, 561.0, 800.0]
+"""
+
+
+def write_csv(path, amplitude):
+    t = np.arange(0.0, 1.0 + 1e-9, 0.05)
+    z = 1.24 + amplitude * np.sin(t)
+    lines = [
+        "t,z,alpha,beta",
+        *(f"{a!r},{b!r},0.0,0.0" for a, b in zip(t.tolist(), z.tolist(), strict=True)),
+    ]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def summary(path):
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(fh)]
+
+
+def study(tmp_path, text=CSV_STUDY):
+    path = tmp_path / "study.toml"
+    path.write_text(textwrap.dedent(text))
+    write_csv(tmp_path / "traj.csv", 0.01)
+    return path
+
+
+def run(path, out, *extra):
+    return main(["study", str(path), "--out", str(out), "--no-progress", *extra])
+
+
+def test_a_changed_csv_refuses_the_resume_naming_it(tmp_path, capsys):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--workers", "2") == 0
+    before = (out / "summary.csv").read_text()
+    # as after a kill mid-study: one case not finished, no summary yet
+    (out / "cases" / "case-0002" / "result.json").unlink()
+    (out / "summary.csv").unlink()
+    write_csv(tmp_path / "traj.csv", 0.02)
+    capsys.readouterr()
+    assert run(path, out, "--workers", "2") == 2
+    err = capsys.readouterr().err
+    assert "changed since: traj.csv" in err and "mix" in err
+    assert not (out / "summary.csv").exists()  # nothing mixed was written
+    write_csv(tmp_path / "traj.csv", 0.01)  # the old input back: the resume goes on
+    assert run(path, out, "--workers", "2") == 0
+    assert (out / "summary.csv").read_text().splitlines()[0] == before.splitlines()[0]
+
+
+def test_a_changed_base_file_is_named(tmp_path, capsys):
+    (tmp_path / "base.toml").write_text(
+        "[trajectory]\nkind = 'paper'\ntime = { start = 0.0, stop = 0.5, step = 0.05 }\n"
+    )
+    path = tmp_path / "s.toml"
+    path.write_text(
+        "[study]\nname = 'b'\nbase = 'base.toml'\n[[analyses]]\n"
+        "kind = 'inverse-dynamics'\nallocations = ['dc']\n"
+    )
+    out = tmp_path / "out"
+    assert run(path, out, "--workers", "1") == 0
+    (tmp_path / "base.toml").write_text(
+        "[trajectory]\nkind = 'paper'\ntime = { start = 0.0, stop = 0.6, step = 0.05 }\n"
+    )
+    assert run(path, out, "--workers", "1") == 2
+    assert "changed since: base.toml" in capsys.readouterr().err
+
+
+def test_an_empty_result_is_computed_again(tmp_path, capsys):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--workers", "2") == 0
+    ref = summary(out / "summary.csv")
+    (out / "cases" / "case-0001" / "result.json").write_text("")
+    capsys.readouterr()
+    assert run(path, out, "--workers", "2") == 0
+    assert "1 cases run, 2 already done" in capsys.readouterr().out
+    assert summary(out / "summary.csv") == ref
+
+
+def test_a_truncated_manifest_is_refused_clearly(tmp_path, capsys):
+    path, out = study(tmp_path), tmp_path / "out"
+    out.mkdir()
+    (out / "study.json").write_text('{"name": "csv", "di')
+    assert run(path, out, "--workers", "1") == 2
+    assert "study.json: unreadable or truncated" in capsys.readouterr().err
+
+
+def test_a_dead_worker_fails_only_its_case_and_is_retried(tmp_path, capsys, monkeypatch):
+    path, out = study(tmp_path), tmp_path / "out"
+    monkeypatch.setenv(FAULT_ENV, "die:case-0001")
+    assert run(path, out, "--workers", "2") == 1
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    assert "1 cases failed for a transient reason" in captured.err
+    rows = {r["case"]: r for r in summary(out / "summary.csv")}
+    assert rows["case-0000"]["status"] == rows["case-0002"]["status"] == "ok"
+    assert rows["case-0001"]["status"] == "failed"
+    assert "worker process died" in rows["case-0001"]["error"]
+    monkeypatch.delenv(FAULT_ENV)
+    assert run(path, out, "--workers", "2") == 0
+    assert "1 cases run, 2 already done" in capsys.readouterr().out
+    assert {r["status"] for r in summary(out / "summary.csv")} == {"ok"}
+
+
+@pytest.mark.parametrize("fault", ["oserror", "memory"])
+def test_os_and_memory_errors_are_transient(tmp_path, capsys, monkeypatch, fault):
+    path, out = study(tmp_path), tmp_path / "out"
+    monkeypatch.setenv(FAULT_ENV, f"{fault}:case-0000")
+    assert run(path, out, "--workers", "2") == 1
+    rows = {r["case"]: r for r in summary(out / "summary.csv")}
+    assert rows["case-0000"]["status"] == "failed"
+    assert "computed again on resume" in rows["case-0000"]["error"]
+    monkeypatch.delenv(FAULT_ENV)
+    assert run(path, out, "--workers", "2") == 0
+    assert {r["status"] for r in summary(out / "summary.csv")} == {"ok"}
+
+
+def test_an_unreachable_scheduler_exits_2_quietly(tmp_path, capsys):
+    pytest.importorskip("dask.distributed")
+    path, out = study(tmp_path), tmp_path / "out"
+    start = time.perf_counter()
+    code = run(path, out, "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5")
+    assert code == 2 and time.perf_counter() - start < 30
+    err = capsys.readouterr().err
+    assert "no Dask scheduler answered within 0.5 s" in err
+    assert "distributed." not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("address", ["not an address", "tcp://", "127.0.0.1", "tcp://h:x"])
+def test_a_malformed_scheduler_exits_2_before_anything(tmp_path, capsys, address):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--scheduler", address) == 2
+    assert "--scheduler: expected 'local' or an address" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_workers_are_capped_at_the_cores(tmp_path, capsys):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--workers", "999") == 0
+    captured = capsys.readouterr()
+    cores = available_cores()
+    assert f"--workers 999: only {cores} cores available; using {cores}" in captured.err
+    assert f"{cores} workers" in captured.out
+
+
+@pytest.mark.parametrize("where", ["file", "file/sub"])
+def test_out_that_cannot_be_a_folder_exits_2_before_computing(tmp_path, capsys, where):
+    path = study(tmp_path)
+    (tmp_path / "file").write_text("")
+    assert run(path, tmp_path / where) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_at_once_and_counts_the_saved_cases(tmp_path):
+    text = CSV_STUDY.replace(
+        '"mechanism.platform.mass" = [400.0, 561.0, 800.0]',
+        '"mechanism.platform.mass" = [400.0, 450.0, 500.0, 561.0, 600.0, 700.0, 800.0, 900.0]',
+    ).replace('kind = "csv"\nfile = "traj.csv"', 'kind = "paper"')
+    path, out = study(tmp_path, text), tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "studies.cli",
+            "study",
+            str(path),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(out.glob("cases/*/result.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
+    start = time.perf_counter()
+    _, err = proc.communicate(timeout=60)
+    assert time.perf_counter() - start < 20
+    assert proc.returncode == 130, err
+    match = re.search(r"interrupted: (\d+) of 8 cases are saved", err)
+    assert match, err
+    time.sleep(1.0)  # no worker goes on writing after the count
+    assert int(match.group(1)) == len(list(out.glob("cases/*/result.json")))
+    assert int(match.group(1)) < 8
+    assert "Traceback" not in err
+
+
+def test_plain_study_json_records_inputs_and_version(tmp_path):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--workers", "1") == 0
+    manifest = json.loads((out / "study.json").read_text())
+    assert set(manifest["inputs"]) == {"traj.csv"} and manifest["version"]
