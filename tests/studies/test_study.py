@@ -302,3 +302,84 @@ def test_shipped_examples_run_by_name(tmp_path, capsys, name):
             }
             assert d[("plan-toppra", "free")] <= d[("plan-toppra", "dc")] * (1 + 1e-6)
             assert d[("plan-ocp", "dc")] == pytest.approx(d[("plan-toppra", "dc")], rel=0.01)
+
+
+MINI = """
+[study]
+name = "mini"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 0.5, step = 0.05 }
+[[analyses]]
+"""
+
+
+def test_a_label_cannot_escape_out(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        MINI + 'kind = "inverse-dynamics"\nallocations = ["dc"]\nlabel = "../../escape"\n'
+    )
+    out = tmp_path / "a" / "b" / "out"
+    assert main(["study", str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "analyses.0.label: expected a plain name" in err and "'../../escape'" in err
+    assert not list(tmp_path.rglob("*.parquet")) and not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("analysis", "message"),
+    [
+        (
+            'kind = "compare"\nallocations = ["polygon:bogus"]',
+            "analyses[0].allocations[0]: 'polygon:bogus': unknown rule",
+        ),
+        ('kind = "compare"\nallocations = ["polygon:../../x"]', "unknown rule"),
+        ('kind = "compare"\nallocations = ["dc:center"]', "method 'dc' takes no ':<rule>'"),
+        ('kind = "compare"\nallocations = ["nope"]', "analyses[0].allocations[0]:"),
+        (
+            'kind = "plan"\nmethod = "toppra"\nallocations = ["dc"]',
+            "sweep (the base case): analyses[0] (toppra, dc): path: required",
+        ),
+        ('kind = "plan"', "analyses[0].method: required for kind 'plan'"),
+    ],
+)
+def test_analyses_are_validated_at_load(tmp_path, capsys, analysis, message):
+    path = tmp_path / "s.toml"
+    path.write_text(MINI + analysis + "\n")
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--no-progress"]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_too_many_cases_are_refused_before_expanding(tmp_path, capsys):
+    values = "[" + ", ".join(str(400.0 + i) for i in range(10_000)) + "]"
+    areas = "[" + ", ".join(f"{1e-3 + i * 1e-7!r}" for i in range(10_000)) + "]"
+    path = tmp_path / "s.toml"
+    path.write_text(
+        MINI + 'kind = "inverse-dynamics"\n[sweep]\n'
+        f'"mechanism.platform.mass" = {values}\n"mechanism.rods.3.A" = {areas}\n'
+    )
+    start = time.perf_counter()
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert time.perf_counter() - start < 10
+    err = capsys.readouterr().err
+    assert "sweep: 100000000 cases (10000 × 10000, mode 'grid'); a study has at most 10000" in err
+
+
+def test_every_problem_of_a_study_file_at_once(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        textwrap.dedent("""
+        [study]
+        name = 3
+        [base.mechanism.platform]
+        mass = "heavy"
+        [[analyses]]
+        kind = "inverse-dynamics"
+        """)
+    )
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "study.name: input should be a valid string" in err
+    assert "base: mechanism.platform.mass: input should be a valid number" in err
