@@ -146,6 +146,11 @@ class InverseDynamicsResult:
         return int(self.t.shape[0])
 
     @property
+    def actuators(self) -> tuple[str, ...]:
+        """Names of the actuators, in the column order of :attr:`drive`."""
+        return self.problem.actuator_names
+
+    @property
     def converged(self) -> NDArray[np.bool_]:
         """Whether the friction fixed point converged at each sample, shape (n,)."""
         return np.asarray(self.friction_status == SampleStatus.OK)
