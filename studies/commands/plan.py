@@ -15,10 +15,6 @@ from typing import Any
 from posture_align.errors import ConfigError
 from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
 
-# Transitional: the old home of the library function, for callers not yet moved to
-# studies.planning (studies.sweep); nothing in this module uses it.
-from studies.planning import build_plan_problem  # noqa: F401
-
 
 def format_plan(summary: dict[str, Any]) -> str:
     """The summary as terminal text: figures, the limits table, the binding constraints."""
