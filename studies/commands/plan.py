@@ -132,7 +132,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "plan",
         help="time-optimal motion (TOPPRA along a [path], or optimal control), re-checked",
         description="With [plan] method = 'toppra' (default): time-optimal path "
-        "parameterisation of the case's [path] under "
+        "parameterisation of the case's [path] (or of the spline through [plan] start, "
+        "via, goal) under "
         "the joint velocity, acceleration, drive and internal-force limits, for the "
         "[plan] allocation (dc, dc-full, mp, wpinv, or free: any allocation). Friction is "
         "folded in by iteration; the motion is re-checked on the full model at "
@@ -141,8 +142,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "With method = 'ocp': optimal control in CasADi/IPOPT, rest-to-rest from "
         "[plan] start to goal (through via), or along the [path]; the joint forces are "
         "decision variables (allocation 'free') or fixed by dc/mp; objective time, "
-        "time+effort, time+energy or effort (at plan.duration); the same outputs. "
-        "Exit 3 when no motion meets the limits or IPOPT fails.",
+        "time+effort, time+energy or effort (at plan.duration); the same outputs and the "
+        "same dense re-check. Exit 3 when no motion meets the limits, IPOPT fails or the "
+        "re-check exceeds plan.violation_tol.",
     )
     p.add_argument(
         "case",
