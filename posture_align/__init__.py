@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # what a type checker and an IDE see; at run time, __getattr_
     )
     from planner import PLANNERS, PlanProblem, PlanResult
     from posture_align import errors
-    from posture_align.api import inverse_dynamics
+    from posture_align.api import inverse_dynamics, plan
     from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError, SolverError
     from studies.case import Case
     from studies.entry import StudyOutcome, load_case, run_study, simulation_options
@@ -76,6 +76,7 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "verify": ("studies.entry", "verify_case"),
     "simulation_options": "studies.entry",
     "inverse_dynamics": "posture_align.api",
+    "plan": "posture_align.api",
 }
 #: Subpackages and modules exposed as attributes.
 _MODULES: dict[str, str] = {"presets": "dynamics.presets", "errors": "posture_align.errors"}
@@ -111,6 +112,7 @@ __all__ = [
     "verify",
     "simulation_options",
     "inverse_dynamics",
+    "plan",
     "presets",
     "errors",
 ]

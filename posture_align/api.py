@@ -9,9 +9,10 @@ if TYPE_CHECKING:
     from dynamics.mechanism import Mechanism
     from dynamics.newton_euler import InverseDynamicsResult
     from dynamics.trajectory import Trajectory
+    from planner import PlanProblem, PlanResult
     from studies.case import Case
 
-__all__ = ["inverse_dynamics"]
+__all__ = ["inverse_dynamics", "plan"]
 
 
 def inverse_dynamics(
@@ -65,3 +66,36 @@ def inverse_dynamics(
     from studies.run import run_inverse_dynamics
 
     return run_inverse_dynamics(case if method is None else with_method(case, method))
+
+
+def plan(case: Case | PlanProblem) -> PlanResult:
+    """Plan a case with its ``[plan] method`` (``toppra`` or ``ocp``), or plan a problem.
+
+    Parameters
+    ----------
+    case : Case or PlanProblem
+        A loaded case with ``[plan]`` (and ``[path]`` or start and goal), or a
+        problem built in Python.
+
+    Returns
+    -------
+    PlanResult
+        ``duration`` (s), the planned ``trajectory``, the dense re-check with
+        the largest excess per limit, timings and the solver's status; the same
+        type for both planners.
+
+    Raises
+    ------
+    ConfigError
+        For a bad ``[path]`` or ``[plan]``, naming the field.
+    InfeasibleError
+        If no motion meets the limits.
+    """
+    from planner import PlanProblem
+    from planner import plan as run
+
+    if isinstance(case, PlanProblem):
+        return run(case)
+    from studies.planning import plan_case
+
+    return plan_case(case)[1]

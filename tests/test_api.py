@@ -1,0 +1,102 @@
+"""The public facade: light to import, every name resolves, and docs/api.md runs as written."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import posture_align as pa
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Backends a plain import must not load (the issue's list).
+HEAVY = (
+    "osqp",
+    "qpsolvers",
+    "clarabel",
+    "casadi",
+    "toppra",
+    "mujoco",
+    "matplotlib",
+    "dask",
+    "pyarrow",
+)
+
+
+def _loaded_after(statement: str) -> list[str]:
+    code = f"import sys; {statement}; print(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    return out.stdout.split()
+
+
+@pytest.mark.parametrize(
+    "statement",
+    [
+        "import posture_align",
+        "import dynamics.newton_euler",
+        "import allocation, planner",
+        "from studies.cli import build_parser; build_parser()",
+    ],
+)
+def test_imports_load_no_backend(statement):
+    assert _loaded_after(statement) == []
+
+
+def test_a_backend_loads_when_first_used():
+    # The check above can fail: the same probe sees osqp once qp has run.
+    assert "osqp" in _loaded_after(
+        "import posture_align as pa; pa.inverse_dynamics(pa.load_case(), method='qp')"
+    )
+
+
+def test_every_exported_name_resolves():
+    for name in pa.__all__:
+        assert getattr(pa, name) is not None, name
+    assert set(dir(pa)) == set(pa.__all__)
+    with pytest.raises(AttributeError, match="no attribute 'bogus'"):
+        _ = pa.bogus  # type: ignore[attr-defined]
+
+
+def test_errors_are_one_hierarchy():
+    for cls in (pa.ConfigError, pa.InfeasibleError, pa.SolverError):
+        assert issubclass(cls, pa.PostureAlignError)
+    with pytest.raises(pa.ConfigError, match="no such|not found|does not exist"):
+        pa.load_case(ROOT / "no-such-case.toml")
+
+
+def test_inverse_dynamics_of_a_case_equals_the_library_call():
+    case = pa.load_case()
+    from dynamics.newton_euler import inverse_dynamics
+
+    direct = inverse_dynamics(case.mechanism, case.trajectory, case.method, case.options)
+    via = pa.inverse_dynamics(case)
+    assert (via.drive == direct.drive).all()
+    with pytest.raises(pa.ConfigError, match="carries its own trajectory"):
+        pa.inverse_dynamics(case, case.trajectory)
+    with pytest.raises(pa.ConfigError, match="needs a trajectory"):
+        pa.inverse_dynamics(case.mechanism)
+
+
+def test_version_on_the_command_line(capsys):
+    from studies.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"posture-align {pa.__version__}"
+
+
+def test_docs_api_example_runs(capsys, monkeypatch):
+    text = (ROOT / "docs" / "api.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    example = max(blocks, key=len)
+    assert "pa.plan(" in example and "pa.inverse_dynamics(" in example
+    monkeypatch.chdir(ROOT)
+    exec(compile(example, "docs/api.md", "exec"), {"__name__": "docs_api"})
+    printed = capsys.readouterr().out.splitlines()
+    assert len(printed) >= 5
