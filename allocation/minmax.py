@@ -2,7 +2,9 @@
 
 Minimise max_k |drive_k| / s_k subject to G f = w, lb ≤ drive ≤ ub and
 ‖f_int‖₂ ≤ r (MODEL.md §5). Options: :class:`allocation.options.MinmaxOptions`
-(``scale`` gives s_k, default max(|lb_k|, |ub_k|)).
+(``scale`` gives s_k, default max(|lb_k|, |ub_k|)). Below is the planar case
+(redundancy 2); any other is one cone programme per sample
+(:mod:`allocation.conic`).
 
 Formulation
 -----------
@@ -52,6 +54,7 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
+from allocation import conic
 from allocation.bounds import bounds_from_options, reference_forces, scales
 from allocation.nullspace import family
 from allocation.options import MinmaxOptions
@@ -86,7 +89,9 @@ def allocate(
         log.warning("minmax with OSQP: its ADMM converges poorly on this degenerate LP")
     settings = solver_settings(opts.solver_options, solver)
     how = opts.layout
-    fam = family(problem, bounds, "minmax", dimension=2)
+    fam = family(problem, bounds, "minmax")
+    if fam.dim != 2:  # no planar kernels: one cone programme per sample
+        return conic.minmax(problem, fam, f_ref, s)
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)

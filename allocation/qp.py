@@ -2,7 +2,9 @@
 
 Minimise ½ (f − f_ref)ᵀ W (f − f_ref) subject to G f = w, lb ≤ D f + d0 ≤ ub and
 ‖f_int‖₂ ≤ r (MODEL.md §5, §6). Options: :class:`allocation.options.QpOptions`
-(resolved against the problem by :mod:`allocation.bounds`).
+(resolved against the problem by :mod:`allocation.bounds`). What follows is
+the planar case, a redundancy m − 6 = 2 (the paper's machine); any other is
+solved as one cone programme per sample (:mod:`allocation.conic`).
 
 Formulation
 -----------
@@ -79,6 +81,7 @@ import qpsolvers
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from allocation import conic
 from allocation.bounds import bounds_from_options, reference_forces
 from allocation.nullspace import FEASIBILITY_RTOL, Family, family, infeasible_message
 from allocation.options import QpOptions
@@ -438,7 +441,9 @@ def allocate(
     solver = solver_name(opts.solver)
     settings = solver_settings(opts.solver_options, solver)
     how = opts.layout
-    fam = family(problem, bounds, "qp", dimension=2)
+    fam = family(problem, bounds, "qp")
+    if fam.dim != 2:  # no planar kernels: one cone programme per sample
+        return conic.qp(problem, fam, f_ref, np.ascontiguousarray(W))
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)

@@ -109,3 +109,18 @@ def test_default_scale_is_bound_magnitude(rigid_problem):
 def test_bad_options_name_the_field(rigid_problem, opts, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         minmax.allocate(rigid_problem, opts)
+
+
+def test_minmax_of_a_redundancy_of_3_is_no_worse_than_any_feasible_allocation():
+    from dynamics.mechanism import replace_axes
+
+    mech = replace_axes(soft_rod3(without_friction(wang2023())), **{"3y": {"active": True}})
+    problem = make_problem(mech, step=0.2)
+    a = minmax.allocate(problem, TIGHT)
+    assert np.all(a.status == SampleStatus.OK), a.message
+    check_bounds(problem, a, TIGHT)
+    mine = objective(problem, a, TIGHT)
+    other = qp.allocate(problem, TIGHT)
+    assert np.all(other.status == SampleStatus.OK)
+    assert np.all(mine <= objective(problem, other, TIGHT) * (1 + RTOL_OBJECTIVE))
+    assert np.any(mine < objective(problem, other, TIGHT) * (1 - 1e-3))  # and really lower

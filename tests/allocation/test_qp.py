@@ -281,3 +281,33 @@ def test_qp_infeasible_samples_are_those_of_the_direct_cone_programme(soft_probl
         else:
             assert status == "Solved"
             np.testing.assert_allclose(alloc.f[k], f, atol=ATOL_DIRECT)
+
+
+@pytest.fixture(scope="module")
+def redundancy_3_problem():
+    # 3y driven as well: 9 unknown components, a redundancy of 3 (no planar kernels).
+    from dynamics.mechanism import replace_axes
+
+    mech = replace_axes(soft_rod3(without_friction(wang2023())), **{"3y": {"active": True}})
+    return make_problem(mech, step=0.2)
+
+
+@needs_clarabel
+@pytest.mark.parametrize("opts", [TIGHT, CLASH])
+def test_qp_of_a_redundancy_of_3_agrees_with_the_direct_cone_programme(redundancy_3_problem, opts):
+    problem = redundancy_3_problem
+    assert problem.m - 6 == 3
+    alloc = qp.allocate(problem, opts)
+    check_bounds(problem, alloc, opts)
+    f_ref = dc.allocate(problem, {}).f
+    for k in range(problem.n):
+        f, status = direct_qp(problem, k, opts, f_ref, np.ones(problem.m))
+        if alloc.status[k] == SampleStatus.INFEASIBLE:
+            assert status == "PrimalInfeasible"
+        else:
+            assert status == "Solved" and alloc.status[k] == SampleStatus.OK
+            np.testing.assert_allclose(alloc.f[k], f, atol=ATOL_DIRECT)
+    if opts is CLASH:
+        bad = alloc.status == SampleStatus.INFEASIBLE
+        assert bad.any() and not bad.all()
+        assert "internal-force bound 3 N" in alloc.message

@@ -1,0 +1,234 @@
+"""``qp`` and ``minmax`` for a redundancy of any dimension: one cone programme per sample.
+
+With d = m − 6 ≠ 2 (``3ppps``: 3, ``4ppps``: 6, or the paper's machine with
+3y driven: 3) the exact planar kernels of :mod:`allocation.planar` do not
+apply. In the coordinates x = λ / r of :mod:`allocation.nullspace` the
+internal-force bound is the unit ball ‖x‖ ≤ 1, a second-order cone, so each
+sample is a small second-order cone programme solved by Clarabel directly
+(not through qpsolvers, whose QPs have no cones):
+
+- ``qp``: minimise ½ xᵀ (Nᵀ W N) x + xᵀ Nᵀ W (f_mp − f_ref) / r subject to
+  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1;
+- ``minmax``: the same constraints with the epigraph variable τ,
+  minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ;
+- a sample Clarabel reports primal infeasible is ``INFEASIBLE``, with f there
+  the point of largest margin δ to every bound (maximise δ subject to
+  ub − drive ≥ δ, drive − lb ≥ δ, r − ‖λ‖ ≥ δ, margins in N): the point of
+  least violation (not necessarily the one nearest f_ref, as in the planar
+  case);
+- a sample it fails on, or whose answer misses a bound by more than 1e-9 of
+  the force scale, is ``SOLVER_FAILED``, with the largest-margin point.
+
+The options ``solver``, ``solver_options`` and ``layout`` choose the QP
+backend of the planar case only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from allocation.nullspace import FEASIBILITY_RTOL, Family, infeasible_message
+from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array
+from posture_align.errors import SolverError
+
+try:
+    import clarabel
+    import scipy.sparse as sp
+except ImportError as exc:  # a core dependency; named if it is missing all the same
+    raise SolverError(
+        f"allocation: qp and minmax with a redundancy other than 2 need the package "
+        f"{exc.name!r}, which is not installed"
+    ) from exc
+
+Array = NDArray[np.float64]
+
+#: Clarabel's tolerances (those of ``qp``'s Clarabel backend).
+SETTINGS = {
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-10,
+    "tol_ktratio": 1e-8,
+}
+#: An answer may miss a bound by at most 1e-9 of the force scale (as in ``qp``).
+ACCEPT_RTOL = 1e-9
+#: Weight of ``minmax``'s regulariser toward f_ref (as in :mod:`allocation.minmax`).
+REGULARISATION = 1e-6
+
+
+@dataclass(frozen=True)
+class ConeBatch:
+    """Independent cone programmes, one per sample, in variables z (the first d are x).
+
+    minimise ½ zᵀ P z + qᵀ z subject to G z ≤ h and ‖z[:d]‖ ≤ 1 − tᵀ z.
+
+    Attributes
+    ----------
+    P : ndarray, shape (n, v, v)
+        Symmetric positive semidefinite Hessians.
+    q : ndarray, shape (n, v)
+        Linear terms.
+    G : ndarray, shape (n, c, v)
+        Inequality matrices.
+    h : ndarray, shape (n, c)
+        Inequality right-hand sides.
+    t : ndarray, shape (v,)
+        How the ball's radius shrinks with z (0 for a fixed unit ball).
+    d : int
+        Dimension of x.
+    """
+
+    P: Array
+    q: Array
+    G: Array
+    h: Array
+    t: Array
+    d: int
+
+
+def solve(batch: ConeBatch) -> tuple[Array, list[str]]:
+    """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses."""
+    n, v = batch.q.shape
+    c, d = batch.h.shape[1], batch.d
+    ball = np.zeros((d + 1, v))
+    ball[0] = batch.t
+    ball[1:, :d] = -np.eye(d)
+    cones = [clarabel.NonnegativeConeT(c), clarabel.SecondOrderConeT(d + 1)]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    for key, value in SETTINGS.items():
+        setattr(settings, key, value)
+    b_ball = np.zeros(d + 1)
+    b_ball[0] = 1.0
+    x = np.full((n, v), np.nan)
+    status = []
+    for k in range(n):
+        A = sp.csc_matrix(np.vstack([batch.G[k], ball]))
+        P = sp.triu(sp.csc_matrix(batch.P[k])).tocsc()
+        rhs = np.concatenate([batch.h[k], b_ball])
+        sol = clarabel.DefaultSolver(P, batch.q[k], A, rhs, cones, settings).solve()
+        status.append(str(sol.status))
+        if status[-1] in ("Solved", "AlmostSolved"):
+            x[k] = np.asarray(sol.x)
+    return x, status
+
+
+def max_margin(fam: Family) -> tuple[Array, Array]:
+    """The point of largest margin to every bound, and that margin (N), for any d.
+
+    Returns
+    -------
+    lam : ndarray, shape (n, d)
+        A maximiser (zeros where Clarabel fails).
+    delta : ndarray, shape (n,)
+        The largest margin, N: negative where the bounds cannot be met.
+    """
+    n, d = fam.n, fam.dim
+    rho = fam.radius[:, None]
+    H, h = fam.half_planes()
+    G = np.concatenate([H, np.ones((n, H.shape[1], 1))], axis=2)
+    t = np.zeros(d + 1)
+    t[d] = 1.0
+    q = np.zeros((n, d + 1))
+    q[:, d] = -1.0
+    z, _ = solve(ConeBatch(np.zeros((n, d + 1, d + 1)), q, G, h / rho, t, d))
+    z = np.where(np.isfinite(z), z, 0.0)
+    lam = z[:, :d] * rho
+    return lam, np.min(fam.margins(lam), axis=1)
+
+
+def finish(
+    problem: AllocationProblem, fam: Family, z: Array, status: list[str], method: str
+) -> Allocation:
+    """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported."""
+    d = fam.dim
+    lam = z[:, :d] * fam.radius[:, None]
+    infeasible = np.array([s == "PrimalInfeasible" for s in status], dtype=bool)
+    solved = np.all(np.isfinite(lam), axis=1) & ~infeasible
+    scale = fam.tolerance / FEASIBILITY_RTOL
+    worst = np.min(fam.margins(np.where(solved[:, None], lam, 0.0)), axis=1)
+    failed = ~infeasible & (~solved | (worst < -ACCEPT_RTOL * scale))
+    out = status_array(problem.n)
+    out[infeasible] = SampleStatus.INFEASIBLE
+    out[failed] = SampleStatus.SOLVER_FAILED
+    bad = infeasible | failed
+    parts = []
+    if bad.any():
+        lam[bad] = max_margin(fam.take(bad))[0]
+    if infeasible.any():
+        parts.append(infeasible_message(problem, fam, infeasible, lam))
+    if failed.any():
+        k = int(np.flatnonzero(failed)[0])
+        why = (
+            f"Clarabel status {status[k]!r}"
+            if not solved[k]
+            else f"the solution misses a bound by {-worst[k]:.3g} N"
+        )
+        parts.append(
+            f"{method} (Clarabel, redundancy {d}) failed at {int(failed.sum())} of "
+            f"{problem.n} samples; first at sample {k} (t = {problem.t[k]:.6g} s): {why}; "
+            "the largest-margin point is returned there"
+        )
+    return Allocation(fam.forces(lam), out, "; ".join(parts))
+
+
+def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Allocation:
+    """``qp`` for any redundancy: the nearest feasible f to f_ref in the W-norm.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        The problem.
+    fam : Family
+        Its solution family with the bounds.
+    f_ref : ndarray, shape (n, m)
+        Reference joint forces, N.
+    W : ndarray, shape (n, m)
+        Diagonal of the objective's weight.
+    """
+    rho = fam.radius[:, None]
+    WN = W[..., None] * fam.N
+    P = np.swapaxes(fam.N, 1, 2) @ WN
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref) / rho
+    H, h = fam.half_planes()
+    z, status = solve(ConeBatch(P, q, H, h / rho, np.zeros(fam.dim), fam.dim))
+    return finish(problem, fam, z, status, "qp")
+
+
+def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) -> Allocation:
+    """``minmax`` for any redundancy: the least largest scaled drive, regularised toward f_ref.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        The problem.
+    fam : Family
+        Its solution family with the bounds.
+    f_ref : ndarray, shape (n, m)
+        Reference joint forces, N.
+    scale : ndarray, shape (n_act,)
+        Scales s_k, N.
+    """
+    n, a = fam.b.shape
+    d = fam.dim
+    rho = fam.radius[:, None]
+    eps = REGULARISATION
+    P = np.zeros((n, d + 1, d + 1))
+    P[:, np.arange(d), np.arange(d)] = eps
+    q = np.concatenate([-eps * fam.coordinates(f_ref) / rho, np.ones((n, 1))], axis=1)
+    piece = fam.A * (rho / scale)[..., None]
+    H, h = fam.half_planes()
+    G = np.zeros((n, 4 * a, d + 1))
+    G[:, :a, :d] = piece
+    G[:, a : 2 * a, :d] = -piece
+    G[:, : 2 * a, d] = -1.0
+    G[:, 2 * a :, :d] = H
+    hc = np.concatenate([-fam.b / scale, fam.b / scale, h / rho], axis=1)
+    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d))
+    return finish(problem, fam, z, status, "minmax")
+
+
+__all__ = ["ConeBatch", "finish", "max_margin", "minmax", "qp", "solve"]
