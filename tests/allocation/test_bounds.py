@@ -101,3 +101,15 @@ def test_given_bounds_override_the_defaults_by_name():
     b = bounds_from_options(problem, {"drive_bounds": {"2x": [-10.0, 20.0]}})
     np.testing.assert_array_equal(b.lower, [-4000, -10, -4000, -4000, -4000])
     np.testing.assert_array_equal(b.upper, [4000, 20, 4000, 4000, 4000])
+
+
+@pytest.mark.parametrize("method", ["qp", "minmax"])
+def test_limit_aware_methods_run_with_3y_driven_beside_2x(method):
+    # 3y driven as well as 2x: 6 actuators, a redundancy of 3, every bound given.
+    mech = without_friction(replace_axes(wang2023(), **{"3y": {"active": True}}))
+    bounds = {**ALL_BOUNDS, "2x": [-1500.0, 1500.0]}
+    options = {"drive_bounds": bounds, "internal_force": 400.0}
+    r = inverse_dynamics(mech, paper_trajectory(0.5), method, options)
+    assert mech.actuator_names == ("1z", "2x", "2z", "3y", "3z", "4z")
+    assert np.all(r.status == SampleStatus.OK), r.message
+    check_bounds(r.problem, Allocation(r.f, r.status), options)
