@@ -353,17 +353,41 @@ def _dotted(loc: tuple[Any, ...]) -> str:
     return ".".join(str(k) for k in loc if k != "per_rod")
 
 
-def _message(root: type[BaseModel], err: Any, prefix: str) -> str:
-    loc = tuple(err["loc"])
-    # pydantic reports union members as extra loc entries ("float", "tuple[...]"); drop them
-    loc = tuple(
-        k for k in loc if not (isinstance(k, str) and ("[" in k or k in ("float", "str", "int")))
-    )
+def _is_tag(key: Any) -> bool:
+    return isinstance(key, str) and ("[" in key or key in ("float", "str", "int", "per_rod"))
+
+
+def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
+    """The keys of ``loc`` the user wrote.
+
+    pydantic adds union members (``float``, ``list[float]``) and moved keys
+    (``per_rod``); they are dropped unless the input has such a key there.
+    """
+    out = []
+    node = data
+    for k in loc:
+        if isinstance(node, dict) and k in node:
+            out.append(k)
+            node = node[k]
+        elif isinstance(node, list) and isinstance(k, int) and 0 <= k < len(node):
+            out.append(k)
+            node = node[k]
+        elif not _is_tag(k):  # a key the input lacks (a missing field): named, not descended
+            out.append(k)
+            node = _NO_DATA
+    return tuple(out)
+
+
+_NO_DATA: Any = object()
+
+
+def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA) -> str:
+    loc = _clean_loc(tuple(err["loc"]), data)
     field = prefix + _dotted(loc)
     if len(field) > MAX_ECHO:
         field = f"{field[:MAX_ECHO]}…"
     value = err.get("input")
-    if err["type"] == "extra_forbidden":
+    if err["type"] == "extra_forbidden" and loc:
         owner = _model_at(root, loc[:-1])
         known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
         near = difflib.get_close_matches(str(loc[-1])[:MAX_ECHO], known, n=1, cutoff=0.6)
@@ -374,9 +398,15 @@ def _message(root: type[BaseModel], err: Any, prefix: str) -> str:
     return f"{field}: {msg[:1].lower()}{msg[1:]}, got {echo(value)}"
 
 
-def error_lines(root: type[BaseModel], exc: ValidationError, prefix: str = "") -> list[str]:
-    """One message per problem pydantic found (duplicates dropped), at most ``MAX_ERRORS``."""
-    lines = list(dict.fromkeys(_message(root, e, prefix) for e in exc.errors(include_url=False)))
+def error_lines(
+    root: type[BaseModel], exc: ValidationError, data: Any = _NO_DATA, prefix: str = ""
+) -> list[str]:
+    """One message per problem pydantic found in ``data`` (duplicates dropped).
+
+    At most ``MAX_ERRORS`` lines, the rest counted.
+    """
+    errors = exc.errors(include_url=False)
+    lines = list(dict.fromkeys(_message(root, e, prefix, data) for e in errors))
     if len(lines) > MAX_ERRORS:
         lines = [*lines[:MAX_ERRORS], f"… and {len(lines) - MAX_ERRORS} more problems"]
     return lines
@@ -399,7 +429,7 @@ def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
     try:
         return CaseConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(join_errors(source, error_lines(CaseConfig, exc))) from None
+        raise ConfigError(join_errors(source, error_lines(CaseConfig, exc, data))) from None
 
 
 class _YamlLoader(yaml.SafeLoader):

@@ -197,6 +197,7 @@ def run_study(
         When the summary or the report cannot be written.
     """
     import logging
+    import warnings
 
     from posture_align.errors import PostureAlignError
     from studies.executor import check_scheduler, execute, worker_count
@@ -222,9 +223,9 @@ def run_study(
     rows = [row for c in spec.cases for row in store.read_rows(c.case_id)]
     try:
         store.write_summary(rows, spec.paths)
-        write_text_durable(
-            folder / "report.html",
-            render(
+        with warnings.catch_warnings(record=True) as caught:  # matplotlib's, logged
+            warnings.simplefilter("always")
+            report = render(
                 spec.name,
                 rows,
                 summary_columns(rows, spec.paths),
@@ -232,8 +233,10 @@ def run_study(
                 spec.source,
                 seconds,
                 extra_report_html(spec, rows),
-            ),
-        )
+            )
+        for w in caught:
+            logging.getLogger(__name__).info("report: %s: %s", w.category.__name__, w.message)
+        write_text_durable(folder / "report.html", report)
     except OSError as exc:
         raise PostureAlignError(
             f"{folder}: cannot write the summary or the report: {exc}; the cases are saved, "

@@ -295,7 +295,7 @@ def _load_study(path: Path) -> Study:
     try:
         sf = StudyFile.model_validate(source)
     except ValidationError as exc:
-        errors += error_lines(StudyFile, exc)
+        errors += error_lines(StudyFile, exc, source)
     # the base, read even when other study fields are wrong, so its problems show too
     header = source.get("study")
     header = header if isinstance(header, dict) else {}
@@ -410,15 +410,8 @@ def _build(cfg: CaseConfig, base_dir: Path, index: int, analyses: list[AnalysisC
 
 def _plan_problem(case: Any) -> None:
     """Build (not solve) the planning problem of a case: its [path] and [plan] checked."""
-    try:
-        from studies.planning import build_plan_problem
-    except ImportError:  # pragma: no cover - the layout before studies.planning
-        if case.config.plan.method == "ocp":
-            from studies.commands.plan_ocp import ocp_problem
+    from studies.planning import build_plan_problem
 
-            ocp_problem(case)
-            return
-        from studies.commands.plan import build_plan_problem
     build_plan_problem(case)
 
 
