@@ -238,16 +238,21 @@ def _file_digest(path: Path) -> str:
 
 
 def _case_inputs(cfg: CaseConfig, base_dir: Path) -> dict[str, Path]:
-    """The files a case reads, as named in its configuration → where they are."""
-    named = []
-    if cfg.trajectory.kind == "csv" and cfg.trajectory.file is not None:
-        named.append(cfg.trajectory.file)
-    if cfg.verify.measured.file is not None:
-        named.append(cfg.verify.measured.file)
+    """The files a case reads, as named in its configuration → where they are.
+
+    The CSV trajectory is relative to the base case's folder (and was read when
+    the case was built); a measured log, which no analysis of a study reads,
+    counts when it is found there or as named.
+    """
     out = {}
-    for name in named:
-        p = Path(name)
-        out[name] = p if p.is_absolute() else base_dir / p
+    if cfg.trajectory.kind == "csv" and cfg.trajectory.file is not None:
+        p = Path(cfg.trajectory.file)
+        out[cfg.trajectory.file] = p if p.is_absolute() else base_dir / p
+    if cfg.verify.measured.file is not None:
+        p = Path(cfg.verify.measured.file)
+        found = [q for q in (base_dir / p, p) if q.is_file()]
+        if found:
+            out[cfg.verify.measured.file] = found[0]
     return out
 
 

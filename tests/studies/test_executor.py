@@ -230,3 +230,16 @@ def test_plain_study_json_records_inputs_and_version(tmp_path):
     assert run(path, out, "--workers", "1") == 0
     manifest = json.loads((out / "study.json").read_text())
     assert set(manifest["inputs"]) == {"traj.csv"} and manifest["version"]
+
+
+def test_a_changed_measured_log_is_named(tmp_path, capsys):
+    text = CSV_STUDY.replace(
+        "[base.mechanism.friction]",
+        '[base.verify.measured]\nfile = "log.csv"\n[base.mechanism.friction]',
+    )
+    path, out = study(tmp_path, text), tmp_path / "out"
+    (tmp_path / "log.csv").write_text("t,1z\n0.0,1.0\n")
+    assert run(path, out, "--workers", "2") == 0
+    (tmp_path / "log.csv").write_text("t,1z\n0.0,2.0\n")
+    assert run(path, out, "--workers", "2") == 2
+    assert "changed since: log.csv" in capsys.readouterr().err
