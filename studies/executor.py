@@ -252,18 +252,19 @@ def _run_pool(
 
 @contextmanager
 def _quiet_dask() -> Iterator[None]:
-    """Dask's own log lines hidden unless the command line asked for ``-v``."""
-    if log.isEnabledFor(logging.INFO):
-        yield
-        return
-    saved = {n: logging.getLogger(n).level for n in _DASK_LOGGERS}
-    for n in _DASK_LOGGERS:
-        logging.getLogger(n).setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        for n, level in saved.items():
-            logging.getLogger(n).setLevel(level)
+    """Dask's own log lines hidden unless the command line asked for ``-v``.
+
+    The levels stay set after the run: Dask's client thread may log after
+    the cluster closed (``Couldn't gather keys``), and that is noise too.
+    """
+    import distributed  # noqa: F401 - its import sets its loggers' levels: set ours after
+
+    if not log.isEnabledFor(logging.INFO):
+        names = [*_DASK_LOGGERS, *logging.root.manager.loggerDict]
+        for n in names:  # the children too: Dask's config gives some their own level
+            if n.partition(".")[0] in _DASK_LOGGERS:
+                logging.getLogger(n).setLevel(logging.CRITICAL)
+    yield
 
 
 def check_scheduler(scheduler: str) -> None:

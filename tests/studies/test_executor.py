@@ -243,3 +243,17 @@ def test_a_changed_measured_log_is_named(tmp_path, capsys):
     (tmp_path / "log.csv").write_text("t,1z\n0.0,2.0\n")
     assert run(path, out, "--workers", "2") == 2
     assert "changed since: log.csv" in capsys.readouterr().err
+
+
+def test_dask_is_quiet_and_a_killed_worker_fails_only_its_case(tmp_path):
+    pytest.importorskip("dask.distributed")
+    path, out = study(tmp_path), tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), FAULT_ENV: "die:case-0001"}
+    args = [sys.executable, "-m", "studies.cli", "study", str(path), "--out", str(out)]
+    args += ["--scheduler", "local", "--workers", "2", "--no-progress"]
+    proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr
+    assert "distributed" not in proc.stderr and "Traceback" not in proc.stderr
+    rows = {r["case"]: r["status"] for r in summary(out / "summary.csv")}
+    assert rows == {"case-0000": "ok", "case-0001": "failed", "case-0002": "ok"}
+    assert (out / "cases" / "case-0001" / "retry.json").is_file()
