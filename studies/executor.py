@@ -36,7 +36,8 @@ log = logging.getLogger(__name__)
 #: One BLAS thread per worker: the cases are the parallelism.
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: Test hook read by the worker: ``die:<case-id>`` ends the worker process abruptly
-#: (as the OOM killer would), ``oserror:<case-id>`` and ``memory:<case-id>`` raise.
+#: (as the OOM killer would), ``oserror:<case-id>`` and ``memory:<case-id>`` raise,
+#: ``warn:<case-id>`` issues a RuntimeWarning as a library would.
 FAULT_ENV = "POSTURE_ALIGN_TEST_FAULT"
 #: Seconds to wait for a Dask scheduler at an address (``--connect-timeout``).
 CONNECT_TIMEOUT = 10.0
@@ -103,9 +104,9 @@ def run_one(payload: dict[str, Any]) -> list[dict[str, Any]]:
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(str(os.getpid()), encoding="utf-8")
     try:
-        _inject_fault(case_id)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
+            _inject_fault(case_id)
             rows = run_case(payload)
     finally:
         marker.unlink(missing_ok=True)
@@ -124,6 +125,8 @@ def _inject_fault(case_id: str) -> None:
         raise OSError(28, "No space left on device (injected)")
     if kind == "memory":
         raise MemoryError("injected")
+    if kind == "warn":
+        warnings.warn("invalid value encountered in divide (injected)", RuntimeWarning, 2)
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:

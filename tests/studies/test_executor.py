@@ -257,3 +257,11 @@ def test_dask_is_quiet_and_a_killed_worker_fails_only_its_case(tmp_path):
     rows = {r["case"]: r["status"] for r in summary(out / "summary.csv")}
     assert rows == {"case-0000": "ok", "case-0001": "failed", "case-0002": "ok"}
     assert (out / "cases" / "case-0001" / "retry.json").is_file()
+
+
+def test_library_warnings_in_workers_are_not_printed(tmp_path, capfd, monkeypatch):
+    path, out = study(tmp_path), tmp_path / "out"
+    monkeypatch.setenv(FAULT_ENV, "warn:case-0000")
+    assert run(path, out, "--workers", "2") == 0
+    err = capfd.readouterr().err
+    assert "RuntimeWarning" not in err and "invalid value" not in err

@@ -112,3 +112,9 @@ def test_out_checks(tmp_path):
                 check_out_dir(ro / "out")
         finally:
             ro.chmod(0o700)
+
+
+def test_a_read_only_out_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(os, "access", lambda path, mode: False)  # as for a non-root user
+    with pytest.raises(ConfigError, match="is not writable"):
+        check_out_dir(tmp_path / "out")
