@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import replace
 
 import numpy as np
@@ -74,3 +75,49 @@ def check_bounds(problem, alloc, options):
     assert np.all(drive <= b.upper + TOL_BOUND) and np.all(drive >= b.lower - TOL_BOUND)
     f_int = internal_force_norm(problem.matrix, alloc.f)[ok]
     assert np.all(f_int <= b.internal_force + TOL_BOUND)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def write(tmp_path, text, name="case.toml"):
+    """Write a (dedented) case file into ``tmp_path`` and return its path."""
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    return path
+
+
+def run(capsys, *args):
+    """Run the CLI in-process: exit code, stdout, stderr."""
+    from studies.cli import main
+
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+# --------------------------------------------------------------------------- CasADi model
+
+#: Agreement of the CasADi model with the numpy model (both exact to rounding).
+CASADI_RTOL = 1e-9
+
+
+def random_states(n, seed=0):
+    """n random platform states (q, q', q'') inside the paper machine's strokes."""
+    rng = np.random.default_rng(seed)
+    q = np.column_stack(
+        [rng.uniform(1.0, 1.4, n), rng.uniform(-0.05, 0.05, n), rng.uniform(-0.05, 0.05, n)]
+    )
+    qd = rng.uniform(-0.1, 0.1, (n, 3)) * [1.0, 0.3, 0.3]
+    qdd = rng.uniform(-0.5, 0.5, (n, 3)) * [1.0, 0.3, 0.3]
+    return q, qd, qdd
+
+
+def mapped(fn, n, *args):
+    """Evaluate a CasADi function on n samples (sample axis first in and out)."""
+    import casadi as ca
+
+    out = fn.map(n)(*[np.asarray(a).T for a in args])
+    if isinstance(out, ca.DM):
+        out = (out,)
+    return [np.array(o).T for o in out]

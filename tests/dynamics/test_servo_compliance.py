@@ -7,7 +7,8 @@ import numpy as np
 from dynamics.mechanism import replace_axes
 from dynamics.newton_euler import inverse_dynamics
 from dynamics.trajectory import Trajectory
-from tests.planner.test_casadi_model import RTOL, mapped, random_states
+from tests._helpers import CASADI_RTOL as RTOL
+from tests._helpers import mapped, random_states
 
 
 def held(mech, compliance=2e-9, axes=("1z", "2x", "2z", "3z")):

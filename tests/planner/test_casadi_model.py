@@ -26,9 +26,10 @@ from planner.smooth_friction import (
     smooth_friction_force,
     smooth_sign,
 )
+from tests._helpers import CASADI_RTOL, mapped, random_states
 
 #: Agreement of two formulations of the same model, relative to the force scale (~2e3 N).
-RTOL = 1e-9
+RTOL = CASADI_RTOL
 #: A smooth sign sharp enough to be the sign at |v| > 1e-6 m/s (tanh(1e8) = 1).
 SHARP = FrictionSmoothing(velocity=1e-14, force=1e-9)
 
@@ -48,23 +49,6 @@ def coulomb_everywhere(mech):
                 )
             }
     return replace_axes(mech, **changes)
-
-
-def random_states(n, seed=0):
-    rng = np.random.default_rng(seed)
-    q = np.column_stack(
-        [rng.uniform(1.0, 1.4, n), rng.uniform(-0.05, 0.05, n), rng.uniform(-0.05, 0.05, n)]
-    )
-    qd = rng.uniform(-0.1, 0.1, (n, 3)) * [1.0, 0.3, 0.3]
-    qdd = rng.uniform(-0.5, 0.5, (n, 3)) * [1.0, 0.3, 0.3]
-    return q, qd, qdd
-
-
-def mapped(fn, n, *args):
-    out = fn.map(n)(*[np.asarray(a).T for a in args])
-    if isinstance(out, ca.DM):
-        out = (out,)
-    return [np.array(o).T for o in out]
 
 
 @pytest.fixture

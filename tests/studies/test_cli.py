@@ -2,12 +2,12 @@ import csv
 import json
 import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
 
 from studies.cli import main
+from tests._helpers import run, write
 
 SHORT = """
 [trajectory]
@@ -17,18 +17,6 @@ z = "1.240 + 0.060*sin(t)"
 alpha = "t/300"
 beta = "t/600"
 """
-
-
-def write(tmp_path, text, name="case.toml"):
-    path = tmp_path / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
-
-
-def run(capsys, *args):
-    code = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 EXPECTED_COLUMNS = (

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from studies.cli import main
-from tests.studies.test_cli import run, write
+from tests._helpers import run, write
 
 PAPER_PATH = """
 name = "paper-path"

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from tests.studies.test_cli import run, write
+from tests._helpers import run, write
 
 CASE = """
 [trajectory]
