@@ -11,7 +11,7 @@ import pytest
 
 from posture_align.errors import ConfigError
 from studies.plots_measured import plot_measured
-from tests.verification.synthetic import (
+from tests._helpers import (
     ACTUATORS,
     DENOISED_RMS_BOUND,
     H_LOG,

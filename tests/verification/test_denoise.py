@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from posture_align.errors import ConfigError
-from tests.verification.synthetic import (
+from tests._helpers import (
     DENOISED_RMS_BOUND,
     H_LOG,
     SIGMA,

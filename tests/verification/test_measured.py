@@ -13,7 +13,7 @@ from dynamics.presets import wang2023
 from dynamics.trajectory import paper_trajectory
 from posture_align.errors import ConfigError
 from studies.output import write_forces_csv
-from tests.verification.synthetic import (
+from tests._helpers import (
     ACTUATORS,
     good_rows,
     log_times,
