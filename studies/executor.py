@@ -209,6 +209,11 @@ def run_local(items: list[dict[str, Any]], workers: int, on_done: OnDone) -> Non
                 )
                 on_done(_record_failure(item, BrokenProcessPool("worker died")))
             continue
+        started = [item for item in broken if _started(item)]
+        if not started:  # the pool broke before any case began: it cannot run them at all
+            for item in broken:
+                on_done(_record_failure(item, BrokenProcessPool("the worker pool broke")))
+            continue
         for item in broken:
             (suspects if _started(item) else queue).append(item)
             _clear_started(item)
@@ -263,6 +268,8 @@ def _quiet_dask() -> Iterator[None]:
     import distributed  # noqa: F401 - its import sets its loggers' levels: set ours after
 
     if not log.isEnabledFor(logging.INFO):
+        # the worker processes of a LocalCluster read their logging config at import
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "critical")
         names = [*_DASK_LOGGERS, *logging.root.manager.loggerDict]
         for n in names:  # the children too: Dask's config gives some their own level
             if n.partition(".")[0] in _DASK_LOGGERS:

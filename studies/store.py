@@ -165,6 +165,7 @@ class StudyStore:
         ]
         text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
         write_text_durable(self.case_dir(case_id) / "retry.json", text)
+        (self.case_dir(case_id) / "result.json").unlink(missing_ok=True)  # a damaged one
 
     def read_rows(self, case_id: str) -> list[dict[str, Any]]:
         """The summary rows of a case: finished, else failed transiently in the last run.
