@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from posture_align.errors import ConfigError, PostureAlignError
 from studies.config import (
+    MAX_ECHO,
     MAX_ERRORS,
     SAFE_NAME,
     SAFE_NAME_RULE,
@@ -219,7 +220,7 @@ def _sweep_values(sweep: SweepConfig) -> tuple[dict[str, list[Any]], list[str]]:
     out: dict[str, list[Any]] = {}
     errors: list[str] = []
     for path, vals in (sweep.model_extra or {}).items():
-        name = echo(path)[1:-1]
+        name = _short(path)
         if not isinstance(vals, list) or not vals:
             errors.append(f"sweep.{name}: expected a non-empty list of values, got {echo(vals)}")
         elif not all(p for p in path.split(".")):
@@ -346,7 +347,7 @@ def _load_study(path: Path) -> Study:
     case_errors: dict[str, list[str]] = {}  # problem → the cases that have it
     for i, combo in enumerate(combos):
         data = copy.deepcopy(base)
-        label = ", ".join(f"{p} = {echo(v)}" for p, v in combo.items()) or "the base case"
+        label = ", ".join(f"{_short(p)} = {echo(v)}" for p, v in combo.items()) or "the base case"
         try:
             for p, v in combo.items():
                 set_path(data, p, v)
@@ -386,6 +387,11 @@ def _load_study(path: Path) -> Study:
     return Study(
         sf.study.name, sf.analyses, list(values), cases, source, base_dir, digest, inputs, version
     )
+
+
+def _short(name: str) -> str:
+    """A user-written path cut to ``MAX_ECHO`` characters for a message."""
+    return name if len(name) <= MAX_ECHO else f"{name[:MAX_ECHO]}…"
 
 
 def _capped(lines: list[str]) -> list[str]:
