@@ -23,8 +23,9 @@ from studies.cli import main
 ALLOWED = {0, 2, 3}
 #: Examples per test; ``POSTURE_ALIGN_FUZZ_EXAMPLES=1000`` for a deeper local search.
 SETTINGS = settings(
-    max_examples=int(os.environ.get("POSTURE_ALIGN_FUZZ_EXAMPLES", "25")),
+    max_examples=int(os.environ.get("POSTURE_ALIGN_FUZZ_EXAMPLES", "100")),
     deadline=None,
+    database=None,  # no .hypothesis folder in the work tree; failures print their example
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )
 #: A small grid put under every case, so that a valid case runs in milliseconds.
