@@ -118,18 +118,11 @@ __all__ = [
 ]
 
 
-def _version() -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version("posture-align")
-    except metadata.PackageNotFoundError:  # a source tree that was never installed
-        return "0+unknown"
-
-
 def __getattr__(name: str) -> Any:
     if name == "__version__":
-        value: Any = _version()
+        from posture_align.version import version
+
+        value: Any = version()
     elif name in _MODULES:
         value = importlib.import_module(_MODULES[name])
     elif name in _EXPORTS:

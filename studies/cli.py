@@ -23,9 +23,9 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
 
     def __call__(self, parser: argparse.ArgumentParser, *args: object, **kwargs: object) -> None:
-        import posture_align
+        from posture_align.version import version
 
-        print(f"posture-align {posture_align.__version__}")
+        print(f"posture-align {version()}")
         parser.exit()
 
 

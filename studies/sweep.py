@@ -26,6 +26,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from posture_align.errors import ConfigError, PostureAlignError
+from posture_align.version import version
 from studies.config import (
     MAX_ECHO,
     MAX_ERRORS,
@@ -267,12 +268,6 @@ def _digest_inputs(files: dict[str, Path]) -> tuple[dict[str, str], list[str]]:
     return digests, errors
 
 
-def _tool_version() -> str:
-    import posture_align
-
-    return str(posture_align.__version__)
-
-
 def load_study(path: Path) -> Study:
     """Read, expand and validate a study file; every case is validated before returning.
 
@@ -371,21 +366,29 @@ def _load_study(path: Path) -> Study:
     inputs, input_errors = _digest_inputs(files)
     if input_errors:
         raise ConfigError(join_errors(str(path), input_errors))
-    version = _tool_version()
+    tool_version = version()
     digest = hashlib.sha256(
         json.dumps(
             {
                 "analyses": [a.model_dump() for a in sf.analyses],
                 "cases": [c.data for c in cases],
                 "inputs": inputs,
-                "version": version,
+                "version": tool_version,
             },
             sort_keys=True,
             default=str,
         ).encode()
     ).hexdigest()[:16]
     return Study(
-        sf.study.name, sf.analyses, list(values), cases, source, base_dir, digest, inputs, version
+        sf.study.name,
+        sf.analyses,
+        list(values),
+        cases,
+        source,
+        base_dir,
+        digest,
+        inputs,
+        tool_version,
     )
 
 
