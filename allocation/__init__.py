@@ -28,7 +28,8 @@ from allocation.options import (
     options_for,
 )
 from allocation.problem import Allocation, AllocationProblem, SampleStatus
-from allocation.registry import LazyRegistry, UnknownNameError
+from allocation.registry import LazyRegistry
+from posture_align.errors import UnknownNameError
 
 Allocator = Callable[[AllocationProblem, MethodOptions | Mapping[str, Any] | None], Allocation]
 
@@ -57,7 +58,7 @@ def get_allocator(name: str) -> Allocator:
     Raises
     ------
     ConfigError
-        For an unknown name (:class:`~allocation.registry.UnknownNameError`).
+        For an unknown name (:class:`~posture_align.errors.UnknownNameError`).
     SolverError
         When the strategy's module needs a package that is not installed.
     """

@@ -12,17 +12,9 @@ import importlib
 from collections.abc import Iterator, Mapping
 from typing import Generic, TypeVar
 
-from posture_align.errors import ConfigError, SolverError
+from posture_align.errors import SolverError, UnknownNameError
 
 V = TypeVar("V")
-
-
-class UnknownNameError(ConfigError, KeyError):
-    """A name a registry does not hold: a ``ConfigError`` that ``Mapping.get`` understands."""
-
-    def __str__(self) -> str:
-        # KeyError would print the message in quotes.
-        return str(self.args[0]) if self.args else ""
 
 
 class LazyRegistry(Mapping[str, V], Generic[V]):

@@ -25,3 +25,14 @@ class InfeasibleError(PostureAlignError):
 
 class SolverError(PostureAlignError):
     """A numerical solver failed to return a usable solution."""
+
+
+class UnknownNameError(ConfigError, KeyError):
+    """A name a registry does not hold (a method, a planner).
+
+    A :class:`ConfigError` that is also a ``KeyError``, so ``Mapping.get`` understands it.
+    """
+
+    def __str__(self) -> str:
+        # KeyError would print the message in quotes.
+        return str(self.args[0]) if self.args else ""
