@@ -65,6 +65,19 @@ def get_allocator(name: str) -> Allocator:
     return ALLOCATORS[name]
 
 
+def check_method(name: str) -> str:
+    """``name`` if it is a registered method, without importing its strategy or backend.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name (:class:`~posture_align.errors.UnknownNameError`),
+        listing the known ones.
+    """
+    ALLOCATORS.target(name)
+    return name
+
+
 __all__ = [
     "ALLOCATORS",
     "OPTIONS",
@@ -84,6 +97,7 @@ __all__ = [
     "QpOptions",
     "SampleStatus",
     "UnknownNameError",
+    "check_method",
     "WpinvOptions",
     "get_allocator",
     "options_for",

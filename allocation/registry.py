@@ -95,4 +95,4 @@ class LazyRegistry(Mapping[str, V], Generic[V]):
         return tuple(self._loaded)
 
 
-__all__ = ["LazyRegistry", "UnknownNameError"]
+__all__ = ["LazyRegistry"]

@@ -238,9 +238,9 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
 
 def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case") -> Case:
     """Turn a validated configuration into a :class:`Case`."""
-    from allocation import get_allocator
+    from allocation import check_method
 
-    get_allocator(cfg.allocation.method)
+    check_method(cfg.allocation.method)
     mech = build_mechanism(cfg.mechanism)
     traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd())
     limits = build_limits(cfg, mech)

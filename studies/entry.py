@@ -20,7 +20,7 @@ from posture_align.errors import ConfigError
 if TYPE_CHECKING:
     from studies.case import Case
     from studies.sweep import Study
-    from verification.simulate import SimulationOptions
+    from verification.options import SimulationOptions
     from verification.verify import SimulationVerification
 
 __all__ = [
@@ -81,10 +81,10 @@ def with_method(case: Case, method: str) -> Case:
     """
     from dataclasses import replace
 
-    from allocation import get_allocator
+    from allocation import check_method
     from studies.case import allocation_options
 
-    get_allocator(method)
+    check_method(method)
     return replace(
         case, method=method, options=allocation_options(case.config, case.limits, method)
     )
@@ -265,12 +265,24 @@ def simulation_options(
         Override k_p (N/m) and the integration step (s).
     progress : bool
         Show a progress bar on stderr.
+
+    Returns
+    -------
+    SimulationOptions
+        Servo modes, gains (N/m, N·s/m), the step (s, None: chosen from the
+        fastest mode) and the settling time (s), checked against the machine.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown mode, or force-controlled axes that leave the platform
+        unheld or name no actuator.
     """
-    from verification.simulate import SimulationOptions
+    from verification.options import SimulationOptions
 
     cfg = case.config.verify
     if mode is not None and mode not in SERVO_MODES:
-        raise ConfigError(f"--mode: expected one of {', '.join(SERVO_MODES)}, got {mode!r}")
+        raise ConfigError(f"mode: expected one of {', '.join(SERVO_MODES)}, got {mode!r}")
     options = SimulationOptions(
         force_controlled=tuple(cfg.force_controlled) if mode is None else SERVO_MODES[mode],
         servo_stiffness=cfg.servo_stiffness if servo_stiffness is None else servo_stiffness,
@@ -304,15 +316,39 @@ def verify_case(
         (``mode``, ``servo_stiffness``, ``timestep``, ``progress``).
     check_step : bool, optional
         Run again at half the step; default ``[verify] check_step``.
+
+    Returns
+    -------
+    SimulationVerification
+        The model, the simulation and their comparison (drives in N, tracking
+        in m and rad, internal force in N); ``summary()`` gives the report.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown method or simulation setting (naming it), bad
+        ``[verify]`` settings, or a motion that leaves a stroke.
+    SolverError
+        If MuJoCo reports an unstable or diverging run.
     """
     from studies.case import allocation_options
-    from verification.simulate import SimulationOptions
+    from studies.run import check_case_strokes
+    from verification.options import SimulationOptions
     from verification.verify import verify_by_simulation
 
+    check_case_strokes(case)
     cfg = case.config.verify
     name = method or case.method
     if not isinstance(options, SimulationOptions):
-        options = simulation_options(case, **dict(options or {}))
+        given = dict(options or {})
+        known = ("mode", "servo_stiffness", "timestep", "progress")
+        for key in given:
+            if key not in known:
+                raise ConfigError(
+                    f"verify options: unknown setting {key!r}; known: {', '.join(known)}, "
+                    "or pass a SimulationOptions"
+                )
+        options = simulation_options(case, **given)
     return verify_by_simulation(
         case.mechanism,
         case.trajectory,

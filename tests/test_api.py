@@ -100,3 +100,19 @@ def test_docs_api_example_runs(capsys, monkeypatch):
     exec(compile(example, "docs/api.md", "exec"), {"__name__": "docs_api"})
     printed = capsys.readouterr().out.splitlines()
     assert len(printed) >= 5
+
+
+def test_verify_refuses_an_unknown_setting_by_name():
+    case = pa.load_case()
+    with pytest.raises(pa.ConfigError, match="unknown setting 'bogus'"):
+        pa.verify(case, options={"bogus": 1})
+    with pytest.raises(pa.ConfigError, match="mode: expected one of"):
+        pa.verify(case, options={"mode": "sideways"})
+
+
+def test_loading_a_case_loads_no_solver():
+    # tight.toml uses qp: the name is checked at load, the backend imported only when solving.
+    assert (
+        _loaded_after("import posture_align as pa; pa.load_case('studies/examples/tight.toml')")
+        == []
+    )

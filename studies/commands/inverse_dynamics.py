@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from studies.commands.common import infeasible_exit, load_case_arg
@@ -13,8 +12,7 @@ from studies.commands.common import infeasible_exit, load_case_arg
 
 def run(args: argparse.Namespace) -> int:
     """Run the inverse dynamics of one case and write its outputs."""
-    from allocation import get_allocator
-    from studies.case import allocation_options
+    from studies.entry import with_method
     from studies.output import write_forces_csv, write_json
     from studies.plots import plot_drives
     from studies.run import run_inverse_dynamics
@@ -22,12 +20,7 @@ def run(args: argparse.Namespace) -> int:
 
     case = load_case_arg(args.case)
     if args.method:
-        get_allocator(args.method)
-        case = replace(
-            case,
-            method=args.method,
-            options=allocation_options(case.config, case.limits, args.method),
-        )
+        case = with_method(case, args.method)
     out = Path(args.out)
     start = time.perf_counter()
     result = run_inverse_dynamics(case)

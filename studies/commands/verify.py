@@ -9,26 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from studies.commands.common import EXIT_OK, infeasible_exit, load_case_arg
-
-#: ``--mode`` names and the force-controlled axes they mean.
-MODES = {"paper": ("2x", "4z"), "position": ()}
-
-
-def _sim_options(args: argparse.Namespace, cfg: Any) -> Any:
-    from verification.options import SimulationOptions
-
-    forced = tuple(cfg.force_controlled) if args.mode is None else MODES[args.mode]
-    return SimulationOptions(
-        force_controlled=forced,
-        servo_stiffness=cfg.servo_stiffness
-        if args.servo_stiffness is None
-        else args.servo_stiffness,
-        servo_damping=cfg.servo_damping,
-        spring_damping=cfg.spring_damping,
-        timestep=cfg.timestep if args.timestep is None else args.timestep,
-        settle=cfg.settle,
-        progress=True,
-    )
+from studies.entry import SERVO_MODES
 
 
 def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
@@ -49,24 +30,20 @@ def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
 def _simulate(
     args: argparse.Namespace, case: Any, method: str, out: Path
 ) -> tuple[dict[str, Any], int]:
-    from studies.case import allocation_options
+    from studies.entry import simulation_options, verify_case
     from studies.output import write_numeric_csv
     from studies.plots_verify import plot_sim_drives, plot_sim_internal_force, plot_tracking
-    from verification.verify import simulation_columns, verify_by_simulation
+    from verification.verify import simulation_columns
 
-    cfg = case.config.verify
-    opt = _sim_options(args, cfg)
-    opt.validate(case.mechanism)
-    check_step = cfg.check_step or args.check_step
-    result = verify_by_simulation(
-        case.mechanism,
-        case.trajectory,
-        method,
-        allocation_options(case.config, case.limits, method),
-        opt,
-        exclude_start=cfg.exclude_start,
-        check_step=check_step,
+    opt = simulation_options(
+        case,
+        mode=args.mode,
+        servo_stiffness=args.servo_stiffness,
+        timestep=args.timestep,
+        progress=True,
     )
+    # --check-step adds the halved run to what [verify] check_step asks; it never removes it.
+    result = verify_case(case, method, opt, check_step=True if args.check_step else None)
     summary = result.summary()
     names, values = simulation_columns(result)
     write_numeric_csv(out / "simulation.csv", names, values)
@@ -262,7 +239,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--mode",
-        choices=sorted(MODES),
+        choices=sorted(SERVO_MODES),
         default=None,
         help="paper: 1z 2z 3z position-, 2x 4z force-controlled; position: all five "
         "position-controlled (default: verify.force_controlled, i.e. paper)",
