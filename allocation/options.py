@@ -22,6 +22,8 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Self
 
+import numpy as np
+
 from posture_align.errors import ConfigError
 
 #: Rules of ``polygon``.
@@ -30,6 +32,54 @@ RULES = ("nearest", "center", "minmax")
 LAYOUTS = ("block", "sample")
 #: Named references f_ref.
 REFERENCES = ("dc", "mp")
+
+
+class FrozenMapping(Mapping[str, Any]):
+    """A read-only, hashable copy of a mapping (an option's settings, weights by name)."""
+
+    def __init__(self, items: Mapping[str, Any]) -> None:
+        self._items = {k: freeze(v) for k, v in items.items()}
+
+    def __getitem__(self, key: str) -> Any:
+        return self._items[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __hash__(self) -> int:
+        return hash(tuple((k, _value_key(v)) for k, v in self._items.items()))
+
+    def __repr__(self) -> str:
+        return f"FrozenMapping({self._items!r})"
+
+
+def freeze(value: Any) -> Any:
+    """``value`` made immutable: mappings frozen, lists as tuples, arrays read-only copies."""
+    if isinstance(value, FrozenMapping):
+        return value
+    if isinstance(value, Mapping):
+        return FrozenMapping(value)
+    if isinstance(value, list | tuple):
+        return tuple(freeze(v) for v in value)
+    if isinstance(value, np.ndarray):
+        array = value.copy()
+        array.setflags(write=False)
+        return array
+    return value
+
+
+def _value_key(value: Any) -> Any:
+    """A hashable stand-in for a frozen value that compares arrays by value."""
+    if isinstance(value, np.ndarray):
+        return ("ndarray", value.shape, value.dtype.str, value.tobytes())
+    if isinstance(value, FrozenMapping):
+        return ("mapping", tuple((k, _value_key(v)) for k, v in value.items()))
+    if isinstance(value, tuple):
+        return ("tuple", tuple(_value_key(v) for v in value))
+    return value
 
 
 def refuse_unknown_options(
@@ -44,7 +94,7 @@ def refuse_unknown_options(
             )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MethodOptions(Mapping[str, Any]):
     """Base of the options of one allocation method (``method`` names it).
 
@@ -54,6 +104,24 @@ class MethodOptions(Mapping[str, Any]):
     """
 
     method: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        # Deeply immutable and hashable: a frozen dataclass whose dict could change
+        # under it is not frozen. object.__setattr__ is how a frozen dataclass sets
+        # its own fields.
+        for f in fields(self):
+            object.__setattr__(self, f.name, freeze(getattr(self, f.name)))
+
+    def _key(self) -> tuple[Any, ...]:
+        return (type(self), tuple(_value_key(getattr(self, f.name)) for f in fields(self)))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MethodOptions):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     def __getitem__(self, name: str) -> Any:
         if name not in self.names():
@@ -104,28 +172,28 @@ class MethodOptions(Mapping[str, Any]):
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MpOptions(MethodOptions):
     """``mp`` takes no options."""
 
     method: ClassVar[str] = "mp"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DcOptions(MethodOptions):
     """``dc`` takes no options."""
 
     method: ClassVar[str] = "dc"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DcFullOptions(MethodOptions):
     """``dc-full`` takes no options."""
 
     method: ClassVar[str] = "dc-full"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class WpinvOptions(MethodOptions):
     """Options of ``wpinv``.
 
@@ -159,7 +227,7 @@ def _check_choice(name: str, raw: Any, choices: tuple[str, ...]) -> None:
         raise ConfigError(f"allocation.{name}: expected one of {', '.join(choices)}, got {raw!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LimitOptions(MethodOptions):
     """Options shared by the limit-aware methods ``qp``, ``minmax`` and ``polygon``.
 
@@ -182,6 +250,7 @@ class LimitOptions(MethodOptions):
     f_ref: Any = "dc"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         _check_internal_force(self.internal_force)
         if isinstance(self.f_ref, str) and self.f_ref not in REFERENCES:
             raise ConfigError(
@@ -200,7 +269,7 @@ def _check_solver(solver: Any, solver_options: Any) -> None:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class QpOptions(LimitOptions):
     """Options of ``qp`` (and those of :class:`LimitOptions`).
 
@@ -228,7 +297,7 @@ class QpOptions(LimitOptions):
         _check_choice("layout", self.layout, LAYOUTS)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MinmaxOptions(LimitOptions):
     """Options of ``minmax`` (and those of :class:`LimitOptions`).
 
@@ -257,7 +326,7 @@ class MinmaxOptions(LimitOptions):
         _check_choice("layout", self.layout, LAYOUTS)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PolygonOptions(LimitOptions):
     """Options of ``polygon`` (and those of :class:`LimitOptions`).
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.mechanism import Axis, Mechanism
+from dynamics.mechanism import Axis, Mechanism, ValueEquality, frozen_array
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
@@ -33,8 +33,8 @@ DRIVE = {"z": (-4000.0, 4000.0), "x": (-1500.0, 1500.0), "y": (-1500.0, 1500.0)}
 INTERNAL_FORCE = 500.0
 
 
-@dataclass(frozen=True)
-class Limits:
+@dataclass(frozen=True, eq=False)
+class Limits(ValueEquality):
     """Limits per joint and actuator.
 
     Attributes
@@ -56,6 +56,19 @@ class Limits:
     acceleration: Array
     drive: Array
     internal_force: float
+
+    def __post_init__(self) -> None:
+        # Read-only copies, compared by value (as the machine's arrays are).
+        n_joints = np.shape(self.stroke)[0] if np.ndim(self.stroke) == 2 else -1
+        n_act = np.shape(self.drive)[0] if np.ndim(self.drive) == 2 else -1
+        object.__setattr__(
+            self, "stroke", frozen_array(self.stroke, (n_joints, 2), "limits.stroke")
+        )
+        for name in ("velocity", "acceleration"):
+            value = frozen_array(getattr(self, name), (n_joints,), f"limits.{name}")
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "drive", frozen_array(self.drive, (n_act, 2), "limits.drive"))
+        object.__setattr__(self, "internal_force", float(self.internal_force))
 
     @classmethod
     def defaults(cls, mech: Mechanism) -> Limits:

@@ -71,7 +71,7 @@ def _value_key(value: object) -> object:
     return value
 
 
-class _ValueEquality:
+class ValueEquality:
     """``==`` and ``hash`` of a frozen dataclass over its fields, arrays by value.
 
     The generated dataclass ``__eq__`` compares tuples of fields, which raises
@@ -83,7 +83,7 @@ class _ValueEquality:
         return tuple(_value_key(getattr(self, f.name)) for f in fields(self))  # type: ignore[arg-type]
 
     def __eq__(self, other: object) -> bool:
-        if not isinstance(other, _ValueEquality) or other.__class__ is not self.__class__:
+        if not isinstance(other, ValueEquality) or other.__class__ is not self.__class__:
             return NotImplemented
         return self._key() == other._key()
 
@@ -184,7 +184,7 @@ class Rod:
 
 
 @dataclass(frozen=True, eq=False)
-class Positioner(_ValueEquality):
+class Positioner(ValueEquality):
     """A numerically controlled positioner.
 
     Attributes
@@ -228,7 +228,7 @@ class Positioner(_ValueEquality):
 
 
 @dataclass(frozen=True, eq=False)
-class Platform(_ValueEquality):
+class Platform(ValueEquality):
     """The moving platform (bracket with the panel).
 
     Attributes
@@ -256,7 +256,7 @@ class Platform(_ValueEquality):
 
 
 @dataclass(frozen=True, eq=False)
-class Mechanism(_ValueEquality):
+class Mechanism(ValueEquality):
     """A posture alignment mechanism: positioners carrying one platform.
 
     Attributes

@@ -88,3 +88,22 @@ def test_typed_and_mapping_options_give_the_same_forces(problem):
         wpinv.allocate(problem, WpinvOptions(weights=w)).f,
         wpinv.allocate(problem, {"weights": w}).f,
     )
+
+
+def test_options_are_deeply_frozen_and_hashable():
+    from allocation import QpOptions
+
+    settings = {"eps_abs": 1e-6}
+    weights = np.ones(8)
+    opts = QpOptions(solver_options=settings, weights=weights)
+    settings["eps_abs"] = 1.0  # the caller's dict changes ...
+    weights[0] = 5.0  # ... and so does the caller's array
+    assert opts.solver_options["eps_abs"] == 1e-6  # the options do not
+    assert opts.weights[0] == 1.0
+    with pytest.raises(TypeError):
+        opts.solver_options["eps_abs"] = 2.0  # type: ignore[index]
+    with pytest.raises(ValueError):
+        opts.weights[0] = 2.0
+    same = QpOptions(solver_options={"eps_abs": 1e-6}, weights=np.ones(8))
+    assert opts == same and hash(opts) == hash(same)
+    assert opts != QpOptions(solver_options={"eps_abs": 1e-7}, weights=np.ones(8))
