@@ -374,7 +374,27 @@ OPTION_CLASSES: dict[str, type[MethodOptions]] = {
 
 
 def options_for(method: str, options: MethodOptions | Mapping[str, Any] | None) -> MethodOptions:
-    """The typed options of ``method`` from ``options`` (an options object or a mapping)."""
+    """The typed options of ``method`` from ``options`` (an options object or a mapping).
+
+    Parameters
+    ----------
+    method : str
+        A registered allocation method (``"qp"``, ``"dc"``, …).
+    options : MethodOptions, mapping or None
+        Its options: an object of its options class, a case-file mapping of
+        option name to value, or None for the defaults.
+
+    Returns
+    -------
+    MethodOptions
+        The options object of ``method``'s class (e.g. :class:`QpOptions`).
+
+    Raises
+    ------
+    ConfigError
+        For an unknown method, an option the method does not read, or an
+        options object of another method.
+    """
     try:
         cls = OPTION_CLASSES[method]
     except KeyError:

@@ -74,6 +74,19 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
 def with_method(case: Case, method: str) -> Case:
     """The case with another allocation method, its options read from the case's config.
 
+    Parameters
+    ----------
+    case : Case
+        A loaded case.
+    method : str
+        A registered allocation method; its backend is not imported here.
+
+    Returns
+    -------
+    Case
+        A copy with ``method`` and that method's typed options (the case's
+        limits and the ``[allocation]`` keys it reads).
+
     Raises
     ------
     ConfigError

@@ -47,6 +47,18 @@ def held_rank(mech: Mechanism, force_controlled: tuple[str, ...]) -> int:
     control; passive and force-controlled axes only pass a known force. The
     columns [e; (S_i − C) × e] of the held components at the home pose must
     span the platform's 6 directions.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    force_controlled : tuple of str
+        Names of the actuators in force control.
+
+    Returns
+    -------
+    int
+        The rank, 0 … 6; below 6 the platform is not held in some direction.
     """
     columns = []
     for pos in mech.positioners:
@@ -216,6 +228,19 @@ def with_servo_compliance(mech: Mechanism, options: SimulationOptions) -> Mechan
 
     `dc` on this mechanism is the deformation-compatible allocation of the
     simulated machine: rods in series with the position loops.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    options : SimulationOptions
+        The servo modes and the position loops' stiffness k_p, N/m.
+
+    Returns
+    -------
+    Mechanism
+        A copy whose position-controlled actuators carry the servo compliance
+        1/k_p, m/N, in series with their rods.
     """
     c = options.position_controlled_compliance
     return replace_axes(
