@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 
 from dynamics.presets import wang2023  # noqa: E402
 from dynamics.trajectory import paper_trajectory  # noqa: E402
-from verification.simulate import SimulationOptions  # noqa: E402
+from verification.options import SimulationOptions  # noqa: E402
 from verification.verify import verify_by_simulation  # noqa: E402
 
 

@@ -24,28 +24,15 @@ from dynamics.mechanism import Mechanism
 from dynamics.trajectory import Trajectory
 from posture_align.errors import ConfigError
 from verification.options import (
-    MIN_SIMULATED_MASS,
-    PAPER_FORCE_CONTROLLED,
     SimulationOptions,
     SimulationResult,
-    held_rank,
     moved_mass,
     servo_damping_gain,
     tip_stiffness,
-    with_servo_compliance,
 )
 from verification.session import Session
 
-__all__ = [
-    "MAX_STEPS",
-    "MIN_SIMULATED_MASS",
-    "PAPER_FORCE_CONTROLLED",
-    "SimulationOptions",
-    "SimulationResult",
-    "Simulator",
-    "held_rank",
-    "with_servo_compliance",
-]
+__all__ = ["MAX_STEPS", "Simulator"]
 
 Array = NDArray[np.float64]
 

@@ -13,11 +13,8 @@ from dynamics.presets import wang2023
 from dynamics.trajectory import Trajectory, paper_trajectory, trajectory_from_expressions
 from posture_align.errors import ConfigError, SolverError
 from verification.compare import Accuracy, compare_simulation
-from verification.simulate import (
-    SimulationOptions,
-    Simulator,
-    with_servo_compliance,
-)
+from verification.options import SimulationOptions, with_servo_compliance
+from verification.simulate import Simulator
 
 POSITION = SimulationOptions(force_controlled=())
 PAPER = SimulationOptions()
@@ -198,7 +195,7 @@ def test_missing_setpoints_are_refused(motion):
 
 
 def test_the_papers_and_single_force_sets_hold_the_platform():
-    from verification.simulate import held_rank
+    from verification.options import held_rank
 
     mech = wang2023()
     for forced in ((), ("2x",), ("4z",), ("2x", "4z"), ("2x", "1z")):
