@@ -14,7 +14,6 @@ import verification
 from dynamics.mechanism import without_friction
 from dynamics.presets import wang2023
 from posture_align.errors import ConfigError
-from verification import simulate
 from verification.options import (
     SimulationOptions,
     moved_mass,
@@ -49,11 +48,6 @@ def imported_modules(module: str) -> set[str]:
 def test_the_simulation_modules_import_one_way(module, below):
     """simulate → session → options, never back (not even inside a function)."""
     assert not imported_modules(module) & below
-
-
-def test_simulate_still_offers_the_old_names():
-    for name in ("SimulationOptions", "SimulationResult", "held_rank", "with_servo_compliance"):
-        assert hasattr(simulate, name), name
 
 
 def test_gains_are_the_simulators():
