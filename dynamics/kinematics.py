@@ -16,7 +16,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.mechanism import Mechanism
-from dynamics.pose import angular_rates as _angular_rates
 from dynamics.pose import cross, rotation
 from dynamics.trajectory import Trajectory
 from posture_align.errors import ConfigError
@@ -24,7 +23,6 @@ from posture_align.errors import ConfigError
 __all__ = [
     "JointState",
     "PlatformState",
-    "angular_rates",
     "constraint_residual",
     "cross",
     "joint_state",
@@ -78,31 +76,6 @@ class JointState:
     d: Array
     v: Array
     a: Array
-
-
-def angular_rates(q: Array, qd: Array, qdd: Array) -> tuple[Array, Array]:
-    """ω and ω̇ in the global frame from (z, α, β) and their derivatives (paper Eqs. 6–13).
-
-    Parameters
-    ----------
-    q, qd, qdd : ndarray, shape (n, 3)
-        (z, α, β) and their first and second time derivatives.
-
-    Returns
-    -------
-    omega, omega_dot : ndarray, shape (n, 3)
-        rad/s and rad/s².
-    """
-    return _angular_rates(q[:, 2], qd[:, 1], qd[:, 2], qdd[:, 1], qdd[:, 2])
-
-
-def _closure_rows(mech: Mechanism) -> dict[int, int]:
-    """For global x and y, the positioner whose joint is held along it.
-
-    Kept for modules that still use it; :meth:`PoseCoordinates.holding` is the
-    general form.
-    """
-    return mech.coordinates.holding(mech.closure)
 
 
 def _check_coordinates(mech: Mechanism, traj: Trajectory) -> None:

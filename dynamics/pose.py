@@ -20,7 +20,9 @@ in (``Mechanism.closure``), so that the dependency runs mechanism → pose.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +38,7 @@ __all__ = [
     "angular_rates",
     "cross",
     "rotation",
+    "rotation_entries",
 ]
 
 Array = NDArray[np.float64]
@@ -53,13 +56,72 @@ def cross(a: Array, b: Array) -> Array:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def _elementary(axis: int, angle: Any, library: Any) -> list[list[Any]]:
+    """The rotation by ``angle`` about global axis ``axis`` (0, 1, 2), as rows of entries."""
+    i, j = (axis + 1) % 3, (axis + 2) % 3  # the plane it turns, right-handed
+    R: list[list[Any]] = [[1.0 if r == c else 0.0 for c in range(3)] for r in range(3)]
+    R[i][i], R[i][j] = library.cos(angle), -library.sin(angle)
+    R[j][i], R[j][j] = library.sin(angle), library.cos(angle)
+    return R
+
+
+def _is(value: Any, number: float) -> bool:
+    """Whether ``value`` is the literal ``number`` (a Python float, not an array or symbol)."""
+    return isinstance(value, float) and value == number
+
+
+def _product(A: list[list[Any]], B: list[list[Any]]) -> list[list[Any]]:
+    """A B of rows of entries, skipping literal zeros and ones (of elementary rotations).
+
+    Each entry sums its terms left to right, as CasADi's ``mtimes`` does.
+    """
+    out: list[list[Any]] = []
+    for i in range(len(A)):
+        row = []
+        for j in range(len(B[0])):
+            terms = []
+            for k in range(len(B)):
+                a, b = A[i][k], B[k][j]
+                if _is(a, 0.0) or _is(b, 0.0):
+                    continue
+                terms.append(b if _is(a, 1.0) else a if _is(b, 1.0) else a * b)
+            entry = terms[0] if terms else 0.0
+            for t in terms[1:]:
+                entry = entry + t
+            row.append(entry)
+        out.append(row)
+    return out
+
+
+def rotation_entries(alpha: Any, beta: Any, library: Any = np) -> list[list[Any]]:
+    """The entries of R = Ry(β) Rx(α) (γ = 0), rows of columns, in generic arithmetic.
+
+    The one formula of the rotation: the product of the elementary rotations,
+    their zeros and ones skipped. :func:`rotation` fills an array with it, the
+    optimal control (:mod:`planner.casadi_model`) builds CasADi expressions
+    from it.
+
+    Parameters
+    ----------
+    alpha, beta : array_like or CasADi expression
+        α and β, rad; numpy arrays of any shape, or symbols.
+    library : module
+        Where ``sin`` and ``cos`` come from: :mod:`numpy` or :mod:`casadi`.
+
+    Returns
+    -------
+    list of list
+        ``R[i][j]``, each broadcast like ``alpha`` (the 0 is the number 0.0).
+    """
+    return _product(_elementary(1, beta, library), _elementary(0, alpha, library))
+
+
 def rotation(alpha: Array, beta: Array) -> Array:
     """R = Ry(β) Rx(α), shape (n, 3, 3), from angles of shape (n,) in rad (γ = 0)."""
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
     R = np.empty(alpha.shape + (3, 3))
-    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cb, sb * sa, sb * ca
-    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = 0.0, ca, -sa
-    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sb, cb * sa, cb * ca
+    for i, row in enumerate(rotation_entries(alpha, beta)):
+        for j, entry in enumerate(row):
+            R[..., i, j] = entry
     return R
 
 
@@ -206,6 +268,38 @@ class PoseCoordinates:
                 f"{' '.join(self.names)}"
             ) from None
 
+    def vector(self, value: Any, field: str) -> Array:
+        """A pose in these coordinates as an array of shape (dimension,).
+
+        Parameters
+        ----------
+        value : mapping of str to float, or sequence of float
+            The coordinates by name (every one of :attr:`names`, no other), or
+            in their order; m and rad, finite.
+        field : str
+            Configuration field named in messages.
+
+        Raises
+        ------
+        ConfigError
+            Naming ``field``, the coordinates and their number.
+        """
+        expected = (
+            f"expected a pose [{', '.join(self.names)}] (m, rad) of {self.dimension} finite "
+            f"numbers, in this order or by name"
+        )
+        if isinstance(value, Mapping):
+            if set(value) != set(self.names):
+                raise ConfigError(f"{field}: {expected}, got {dict(value)!r}")
+            value = [value[n] for n in self.names]
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.empty(0)
+        if arr.shape != (self.dimension,) or not np.all(np.isfinite(arr)):
+            raise ConfigError(f"{field}: {expected}, got {value!r}")
+        return arr
+
     @property
     def _translations(self) -> tuple[tuple[int, int], ...]:
         """(global axis, column in q) of the independent translations."""
@@ -282,6 +376,47 @@ class PoseCoordinates:
         for e, k in self._translations:
             P[:, e] = q[:, k]
         return P, R
+
+    def pose_expr(
+        self, q: Any, closure: Closure, library: Any = np
+    ) -> tuple[list[Any], list[list[Any]], list[list[Any]]]:
+        """P, R and the ζ_p from the coordinates, in generic arithmetic (numpy or CasADi).
+
+        The formula of :meth:`pose` (which batches the sums ζ_p = R λ_p with
+        ``einsum``, so the two agree to rounding), entry by entry: R from
+        :func:`rotation_entries`, ζ_p = R λ_p summed left to right, and every
+        dependent translation from its held joint, P·e = (O_p − ζ_p)·e. The
+        optimal control's CasADi model (:mod:`planner.casadi_model`) is built
+        from it.
+
+        Parameters
+        ----------
+        q : sequence or CasADi column
+            The independent coordinates, ``q[k]`` the k-th of :attr:`names`;
+            each a numpy array (any shape) or a CasADi expression.
+        closure : Closure
+            The layout's constraints, which fix the dependent coordinates.
+        library : module
+            :mod:`numpy` or :mod:`casadi` (``sin``, ``cos``).
+
+        Returns
+        -------
+        P : list of 3
+            x, y, z of O_t in the global frame, m.
+        R : list of 3 lists of 3
+            ``R[i][j]``, the rotation from the platform frame to the global frame.
+        zeta : list of n_pos lists of 3
+            ζ_p = R λ_p, m (the spherical joints are S_p = P + ζ_p).
+        """
+        a, b = self._angles
+        R = rotation_entries(q[a], q[b], library)
+        zeta = [_product(R, [[float(c)] for c in lam]) for lam in closure.anchors]
+        P: list[Any] = [None, None, None]
+        for e, p in self.holding(closure).items():
+            P[e] = float(closure.origins[p, e]) - zeta[p][e][0]
+        for e, k in self._translations:
+            P[e] = q[k]
+        return P, R, [[z[0] for z in zp] for zp in zeta]
 
     def full(self, q: Array, closure: Closure) -> Array:
         """All six pose coordinates (x, y, z, α, β, γ), shape (n, 6), from ``q``."""

@@ -33,7 +33,6 @@ import casadi as ca
 import numpy as np
 
 from dynamics.friction import NormalLoad
-from dynamics.kinematics import _closure_rows
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.newton_euler import BranchInertia
 from planner.smooth_friction import (
@@ -48,21 +47,6 @@ __all__ = ["CasadiModel"]
 
 #: Default number of unrolled passes of the passive-friction fixed point.
 FRICTION_PASSES = 5
-
-
-def _rotation(alpha: ca.SX, beta: ca.SX) -> ca.SX:
-    """R = Ry(β) Rx(α), 3 × 3."""
-    Rx = ca.vertcat(
-        ca.horzcat(1, 0, 0),
-        ca.horzcat(0, ca.cos(alpha), -ca.sin(alpha)),
-        ca.horzcat(0, ca.sin(alpha), ca.cos(alpha)),
-    )
-    Ry = ca.vertcat(
-        ca.horzcat(ca.cos(beta), 0, ca.sin(beta)),
-        ca.horzcat(0, 1, 0),
-        ca.horzcat(-ca.sin(beta), 0, ca.cos(beta)),
-    )
-    return ca.mtimes(Ry, Rx)
 
 
 def _rates(x: ca.SX, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -90,7 +74,8 @@ class CasadiModel:
     Attributes
     ----------
     kinematics : casadi.Function
-        ``(q, qd, qdd) -> (d, v, a)``: q (3,) = (z m, α rad, β rad) and its
+        ``(q, qd, qdd) -> (d, v, a)``: q (dimension,), the machine's coordinates
+        (:attr:`Mechanism.coordinates`; the paper's z m, α rad, β rad), and its
         derivatives to joint displacements (m), velocities (m/s) and
         accelerations (m/s²) of every joint, shape (n_joints,), joint-name order.
     joint_jerk : casadi.Function
@@ -129,7 +114,8 @@ class CasadiModel:
         self.passive_joints = [int(j) for j in np.flatnonzero(~mech.active_mask)]
         self.passive = [3 * int(jp[j]) + int(jd[j]) for j in self.passive_joints]
         self._functions: dict[str, ca.Function] = {}
-        q, qd, qdd, qddd = (ca.SX.sym(n, 3) for n in ("q", "qd", "qdd", "qddd"))
+        self.nq = mech.coordinates.dimension
+        q, qd, qdd, qddd = (ca.SX.sym(n, self.nq) for n in ("q", "qd", "qdd", "qddd"))
         kin = self._kinematics(q, qd, qdd)
         d, v, a = kin["d"], kin["v"], kin["a"]
         jerk = ca.jtimes(a, q, qd) + ca.jtimes(a, qd, qdd) + ca.jtimes(a, qdd, qddd)
@@ -167,7 +153,7 @@ class CasadiModel:
                 f"plan.allocation: {allocation!r} is not an allocation of the optimal-control "
                 "planner; expected free, dc or mp"
             )
-        q, qd, qdd = (ca.SX.sym(n, 3) for n in ("q", "qd", "qdd"))
+        q, qd, qdd = (ca.SX.sym(n, self.nq) for n in ("q", "qd", "qdd"))
         kin = self._kinematics(q, qd, qdd)
         plat = self._platform(kin)
         compliance = self._compliance(kin["d"])
@@ -219,12 +205,10 @@ class CasadiModel:
 
     def _kinematics(self, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> dict[str, Any]:
         mech = self.mech
-        R = _rotation(q[1], q[2])
-        anchors = mech.anchors
-        zeta = [ca.mtimes(R, ca.DM(anchors[p])) for p in range(len(mech.positioners))]
-        P: list[Any] = [None, None, q[0]]
-        for e, p in _closure_rows(mech).items():
-            P[e] = float(mech.origins[p, e]) - zeta[p][e]
+        # The pose from the machine's coordinates: the formula of the numpy model.
+        P, rows, zetas = mech.coordinates.pose_expr(q, mech.closure, ca)
+        R = ca.vertcat(*[ca.horzcat(*row) for row in rows])
+        zeta = [ca.vertcat(*z) for z in zetas]
         P_vec = ca.vertcat(*P)
         C = P_vec + ca.mtimes(R, ca.DM(mech.platform.com))
         S = [P_vec + z for z in zeta]
