@@ -13,17 +13,15 @@ from typing import Any
 
 from studies.plots import _pyplot
 
-#: Metrics where lower is better, shown in the plots and the best-strategy table.
-PLOTTED = (
-    "peak_drive_1z",
-    "peak_drive_2x",
-    "peak_drive_2z",
-    "peak_drive_3z",
-    "peak_drive_4z",
-    "peak_f_int",
-    "duration",
-    "seconds",
-)
+#: Metrics where lower is better, shown in the plots and the best-strategy table, besides
+#: one ``peak_drive_<actuator>`` per actuator of the machine. Wall time is never ranked:
+#: it measures the machine the study ran on, not the strategy.
+RANKED = ("peak_f_int", "duration")
+#: Relative tolerance of a limit: an excess below LIMIT_RTOL × the row's largest force
+#: (peak drive or internal force, N) is round-off, not a violation (4.55e-13 N is not).
+LIMIT_RTOL = 1e-9
+#: Two means within TIE_RTOL of each other (relative) are a tie, reported as one.
+TIE_RTOL = 1e-6
 PACKAGES = (
     "posture-align",
     "numpy",
@@ -73,12 +71,34 @@ def _axis(rows: list[dict[str, Any]], path: str) -> tuple[str, dict[int, float]]
     return None
 
 
+def ranked_metrics(rows: list[dict[str, Any]]) -> list[str]:
+    """The metrics to plot and rank: each actuator's peak drive, then :data:`RANKED`."""
+    drives = sorted({k for r in rows for k in r if k.startswith("peak_drive_")})
+    return [*drives, *RANKED]
+
+
+def holds_limits(row: dict[str, Any]) -> bool:
+    """Whether a row is ok and holds every drive and internal-force limit (see LIMIT_RTOL)."""
+    if row.get("status") != "ok":
+        return False
+    forces = [_number(v) for k, v in row.items() if k.startswith("peak_drive_")]
+    scale = max(
+        [abs(f) for f in forces if f is not None]
+        + [abs(_number(row.get("peak_f_int")) or 0.0), 1.0]
+    )
+    for key in ("max_drive_violation", "max_f_int_violation"):
+        excess = _number(row.get(key))
+        if excess is not None and excess > LIMIT_RTOL * scale:
+            return False
+    return True
+
+
 def metric_plots(rows: list[dict[str, Any]], paths: list[str]) -> list[tuple[str, str]]:
     """(title, base64 PNG) per swept path: metrics against the value, a line per strategy."""
     plt = _pyplot()
     out = []
     ok = [r for r in rows if r.get("status") == "ok"]
-    metrics = [m for m in PLOTTED if any(_number(r.get(m)) is not None for r in ok)]
+    metrics = [m for m in ranked_metrics(ok) if any(_number(r.get(m)) is not None for r in ok)]
     for path in paths:
         axis = _axis(ok, path) if ok else None
         if not metrics or axis is None:
@@ -113,26 +133,40 @@ def metric_plots(rows: list[dict[str, Any]], paths: list[str]) -> list[tuple[str
     return out
 
 
+def _tied(values: dict[str, float]) -> list[str]:
+    """The keys whose value is within TIE_RTOL of the smallest (relative to its size)."""
+    low = min(values.values())
+    tol = TIE_RTOL * max(abs(low), 1e-300)
+    return sorted(k for k, v in values.items() if v - low <= tol)
+
+
 def best_strategies(rows: list[dict[str, Any]]) -> list[tuple[str, str, float, int, int]]:
-    """Per metric: (metric, best strategy by mean over cases, its mean, cases it wins, cases)."""
-    ok = [r for r in rows if r.get("status") == "ok"]
+    """Per metric: (metric, best strategies, their mean, cases they are best in, cases).
+
+    Only rows that hold every limit (:func:`holds_limits`) are ranked, so a
+    strategy that breaks a limit is never crowned. Strategies whose means are
+    within :data:`TIE_RTOL` are a tie and listed together ("dc = wpinv"); a
+    case counts for a strategy when it is within TIE_RTOL of that case's best.
+    Lower is better.
+    """
+    eligible = [r for r in rows if holds_limits(r)]
     out = []
-    for metric in PLOTTED:
+    for metric in ranked_metrics(eligible):
         by_strategy: dict[str, list[float]] = defaultdict(list)
-        by_case: dict[str, list[tuple[float, str]]] = defaultdict(list)
-        for r in ok:
+        by_case: dict[str, dict[str, float]] = defaultdict(dict)
+        for r in eligible:
             y = _number(r.get(metric))
             if y is None:
                 continue
             s = f"{r['analysis']}:{r['method']}"
             by_strategy[s].append(y)
-            by_case[r["case"]].append((y, s))
-        if len(by_strategy) < 1:
+            by_case[r["case"]][s] = y
+        if not by_strategy:
             continue
         means = {s: sum(v) / len(v) for s, v in by_strategy.items()}
-        best = min(means, key=lambda s: means[s])
-        wins = sum(1 for vals in by_case.values() if min(vals)[1] == best)
-        out.append((metric, best, means[best], wins, len(by_case)))
+        best = _tied(means)
+        wins = sum(1 for vals in by_case.values() if set(best) & set(_tied(vals)))
+        out.append((metric, " = ".join(best), means[best[0]], wins, len(by_case)))
     return out
 
 
@@ -174,15 +208,21 @@ def render(
     plots = metric_plots(rows, paths)
     best = best_strategies(rows)
     failed = [r for r in rows if r.get("status") != "ok"]
+    breaking = sum(1 for r in rows if r.get("status") == "ok" and not holds_limits(r))
     parts = [
         f"<h1>Study {html.escape(name)}</h1>",
         f"<p>{len({r['case'] for r in rows})} cases, {len(rows)} rows, "
         f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
         extra_html,
         "<h2>Best strategy per metric</h2>",
-        "<p>Lower is better; the mean over the cases where the strategy ran without error.</p>",
+        "<p>Lower is better; the mean over the cases where the strategy ran without error "
+        "<em>and held every drive and internal-force limit</em> (an excess below "
+        f"{LIMIT_RTOL:g} of the row's largest force is round-off). Means within a relative "
+        f"{TIE_RTOL:g} are a tie, listed as <code>a = b</code>. Wall time is not ranked."
+        + (f" {breaking} rows break a limit and are not ranked." if breaking else "")
+        + "</p>",
         _table(
-            ["metric", "best strategy", "mean", "cases it is best in", "cases"],
+            ["metric", "best strategy (ties joined by =)", "mean", "cases it is best in", "cases"],
             [list(b) for b in best],
         ),
     ]

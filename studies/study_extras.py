@@ -12,25 +12,28 @@ PAPER_TABLE_II_MS = {"dc": 13.85, "mp": 31.68}
 
 
 def extra_report_html(study: Study, rows: list[dict[str, Any]]) -> str:
-    """Table II beside our times when the study compares dc and mp."""
-    ours: dict[str, list[float]] = {}
-    for r in rows:
-        if r.get("status") == "ok" and r["method"] in PAPER_TABLE_II_MS and r.get("seconds"):
-            ours.setdefault(r["method"], []).append(1e3 * float(r["seconds"]))
-    if set(ours) != set(PAPER_TABLE_II_MS):
+    """The paper's Table II when the study compares dc and mp — without a timing of ours.
+
+    A study's per-case wall time is not a measurement of a method's speed
+    (whichever method runs first pays the warm-up; nothing is repeated or
+    interleaved), so none is shown beside the paper's; the benchmark that
+    measures it properly is named instead.
+    """
+    methods = {r["method"] for r in rows if r.get("status") == "ok"}
+    if not set(PAPER_TABLE_II_MS) <= methods:
         return ""
     body = "".join(
-        f"<tr><td>{m}</td><td>{PAPER_TABLE_II_MS[m]:.2f}</td><td>{min(v):.2f}</td></tr>"
-        for m, v in ours.items()
+        f"<tr><td>{html.escape(m)}</td><td>{t:.2f}</td></tr>" for m, t in PAPER_TABLE_II_MS.items()
     )
     ratio_paper = PAPER_TABLE_II_MS["dc"] / PAPER_TABLE_II_MS["mp"]
-    ratio_ours = min(ours["dc"]) / min(ours["mp"])
     return (
-        "<h2>Solution time beside the paper's Table II</h2>"
-        "<p>The paper's times are MATLAB on an i7-9750H, for Eq. 69 (what they cover is not "
-        "stated); ours are the whole inverse dynamics per case (kinematics, Newton–Euler, "
-        "friction fixed point, allocation), best over the cases, on this machine.</p>"
-        "<table><tr><th>method</th><th>paper (ms)</th><th>posture-align (ms)</th></tr>"
-        f"{body}<tr><td>dc/mp</td><td>{ratio_paper:.3f}</td><td>{ratio_ours:.3f}</td></tr>"
-        f"</table><p>{html.escape('')}</p>"
+        "<h2>The paper's Table II</h2>"
+        "<p>The paper's solution times, MATLAB on an i7-9750H, for Eq. 69 (what they cover is "
+        "not stated). This study's wall times are not comparable and are not shown: each case "
+        "runs once, unrepeated, and whichever method runs first pays the warm-up. "
+        "<code>python benchmarks/inverse_dynamics.py</code> measures the methods as a "
+        "benchmark does (after a warm-up, per sample, best of repeated runs in one process) "
+        "and prints the dc/mp ratio beside the paper's.</p>"
+        "<table><tr><th>method</th><th>paper (ms)</th></tr>"
+        f"{body}<tr><td>dc/mp</td><td>{ratio_paper:.3f}</td></tr></table>"
     )
