@@ -9,6 +9,7 @@ general enough for other layouts; :mod:`dynamics.presets` holds the paper's.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -36,6 +37,12 @@ UNIT = {
 }
 #: Index of a global axis by name.
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+#: A positioner name: letters, digits, ``_`` and ``-`` (it becomes part of joint,
+#: column and file names), at most 32 characters.
+POSITIONER_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
+#: Singular values of G below this fraction of the largest count as zero
+#: (the rank test of :meth:`Mechanism.check_held`; G is O(1) in m).
+RANK_RTOL = 1e-9
 
 
 def frozen_array(value: ArrayLike, shape: tuple[int, ...], field: str) -> NDArray[np.float64]:
@@ -189,10 +196,13 @@ class Positioner(ValueEquality):
 
     Attributes
     ----------
-    index : int
-        Positioner number i (1-based), used in joint names such as ``"3x"``.
+    name : str
+        Positioner name (letters, digits, ``_``, ``-``): joint names are the
+        name followed by the direction (``"3x"``, ``"Az"``), force components
+        ``F`` + joint name (``"F3x"``). The paper's machine uses ``"1"`` .. ``"4"``.
     axes : tuple of Axis
-        Prismatic axes from the ground up; the last one carries the rod.
+        Prismatic axes from the ground up, at least one, each global direction
+        at most once; the last one carries the rod.
     origin : ndarray, shape (3,)
         Joint-zero position O_i in the global frame, m.
     anchor : ndarray, shape (3,)
@@ -202,23 +212,50 @@ class Positioner(ValueEquality):
 
     ``origin`` and ``anchor`` are stored as read-only float64 copies; equality
     compares every field by value.
+
+    Raises
+    ------
+    ConfigError
+        On construction, for a name that is not plain, no axis, a direction
+        that is not x, y or z, a direction twice in the stack, or an array of
+        the wrong shape; the message names the positioner.
     """
 
-    index: int
+    name: str
     axes: tuple[Axis, ...]
     origin: NDArray[np.float64]
     anchor: NDArray[np.float64]
     rod: Rod = field(default_factory=Rod)
 
     def __post_init__(self) -> None:
-        where = f"mechanism.positioners.{self.index}"
+        if not isinstance(self.name, str) or not POSITIONER_NAME.fullmatch(self.name):
+            raise ConfigError(
+                f"mechanism.positioners: name {self.name!r}; expected 1 to 32 letters, "
+                "digits, '_' or '-' (it becomes part of joint and file names)"
+            )
+        where = f"mechanism.positioners.{self.name}"
         object.__setattr__(self, "axes", tuple(self.axes))
+        if not self.axes:
+            raise ConfigError(f"{where}.axes: empty; expected at least one axis")
+        seen: list[str] = []
+        for axis in self.axes:
+            if axis.direction not in AXIS_INDEX:
+                raise ConfigError(
+                    f"{where}.axes: direction {axis.direction!r}; expected 'x', 'y' or 'z'"
+                )
+            if axis.direction in seen:
+                raise ConfigError(
+                    f"{where}.axes: direction {axis.direction!r} twice in one stack "
+                    f"({' '.join(a.direction for a in self.axes)}); expected each of "
+                    "x, y, z at most once"
+                )
+            seen.append(axis.direction)
         object.__setattr__(self, "origin", frozen_array(self.origin, (3,), f"{where}.origin"))
         object.__setattr__(self, "anchor", frozen_array(self.anchor, (3,), f"{where}.anchor"))
 
     def joint_name(self, axis: Axis) -> str:
         """Name of an axis of this positioner, e.g. ``"3x"``."""
-        return f"{self.index}{axis.direction}"
+        return f"{self.name}{axis.direction}"
 
     @property
     def constrained(self) -> tuple[str, ...]:
@@ -262,8 +299,9 @@ class Mechanism(ValueEquality):
     Attributes
     ----------
     positioners : tuple of Positioner
-        The positioners, in the machine's order (the paper's: by index). This
-        order is the order of the joints and of the force components.
+        The positioners, at least one, with distinct names, in the machine's
+        order (the paper's: 1, 2, 3, 4). This order is the order of the joints
+        and of the force components.
     platform : Platform
         The moving platform.
     gravity : float
@@ -284,8 +322,9 @@ class Mechanism(ValueEquality):
     Raises
     ------
     ConfigError
-        On construction, for an array of the wrong shape or two joints with
-        the same name.
+        On construction, for an array of the wrong shape, no positioner or two
+        positioners of the same name. Whether the platform is held is checked
+        by :meth:`check_held` (a case does it when it builds the machine).
     """
 
     positioners: tuple[Positioner, ...]
@@ -300,12 +339,14 @@ class Mechanism(ValueEquality):
         for name in ("external_force", "external_moment"):
             value = frozen_array(getattr(self, name), (3,), f"mechanism.{name}")
             object.__setattr__(self, name, value)
-        names = [pos.joint_name(a) for pos in self.positioners for a in pos.axes]
+        if not self.positioners:
+            raise ConfigError("mechanism.positioners: empty; expected at least one positioner")
+        names = [pos.name for pos in self.positioners]
         twice = [n for k, n in enumerate(names) if n in names[:k]]
         if twice:
             raise ConfigError(
-                f"mechanism: joint {twice[0]!r} occurs twice; expected distinct positioner "
-                "indices and at most one axis per direction in each positioner"
+                f"mechanism.positioners: name {twice[0]!r} occurs twice; expected distinct "
+                f"positioner names (given: {' '.join(names)})"
             )
 
     @cached_property
@@ -374,7 +415,113 @@ class Mechanism(ValueEquality):
     @cached_property
     def component_names(self) -> tuple[str, ...]:
         """Names of the unknown components, e.g. ``("F1x", ..., "F4z")``."""
-        return tuple(f"F{self.positioners[p].index}{'xyz'[e]}" for p, e in self.components)
+        return tuple(f"F{self.positioners[p].name}{'xyz'[e]}" for p, e in self.components)
+
+    # ------------------------------------------------------------- mobility
+
+    @property
+    def positioner_names(self) -> tuple[str, ...]:
+        """The positioners' names, in the machine's order."""
+        return tuple(pos.name for pos in self.positioners)
+
+    @property
+    def n_constraints(self) -> int:
+        """c: the closure constraints, one per direction a stack lacks (MODEL.md §8)."""
+        return sum(len(pos.constrained) for pos in self.positioners)
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom of the platform, 6 − c (the constraints taken independent).
+
+        Whether they are independent, and which coordinates are independent,
+        is the closure's business (MODEL.md §8); for every preset they are.
+        """
+        return 6 - self.n_constraints
+
+    @property
+    def n_unknowns(self) -> int:
+        """m: the unknown spherical-joint force components (:attr:`components`)."""
+        return len(self.components)
+
+    @property
+    def redundancy(self) -> int:
+        """The redundancy r = m − 6: the dimension of the family of joint forces (MODEL.md §8)."""
+        return self.n_unknowns - 6
+
+    def home_wrench_matrix(self) -> NDArray[np.float64]:
+        """G at the home orientation, shape (6, m): columns [e; λ_i × e] (platform frame, O_t).
+
+        The columns of :attr:`components`; with R = I the spherical-joint
+        centres are the λ_i. Its rank is the number of wrench directions the
+        unknown components can hold (:meth:`check_held`).
+        """
+        G = np.zeros((6, self.n_unknowns))
+        for k, (p, e) in enumerate(self.components):
+            unit = UNIT["xyz"[e]]
+            G[:3, k] = unit
+            G[3:, k] = np.cross(self.anchors[p], unit)
+        return G
+
+    def check_held(self) -> None:
+        """Refuse a layout whose platform is not held in every direction (MODEL.md §8).
+
+        The unknown components must span all six wrench directions: G of
+        :meth:`home_wrench_matrix` has rank 6. A left null vector (u_F, u_M)
+        of G is a small platform motion (translation u_F, rotation u_M about
+        O_t) that no unknown component resists, i.e. a free direction.
+
+        Raises
+        ------
+        ConfigError
+            Naming the free direction(s): a translation along x, y or z (with
+            the passive axes that leave it free), a rotation about one of them,
+            or the motion's six numbers.
+        """
+        G = self.home_wrench_matrix()
+        U, s, _ = np.linalg.svd(G, full_matrices=True)
+        scale = s.max() if s.size else 1.0
+        rank = int(np.sum(s > RANK_RTOL * scale))
+        if rank == 6:
+            return
+        null = U[:, rank:]  # orthonormal basis of the free motions
+        free = []
+        for k in range(6):
+            unit = np.eye(6)[k]
+            if np.linalg.norm(unit - null @ (null.T @ unit)) < 1e-9:
+                free.append(k)
+        found = len(free)
+        causes = []
+        for k in free:
+            d = "xyz"[k % 3]
+            if k < 3:
+                passive = [
+                    pos.joint_name(a)
+                    for pos in self.positioners
+                    for a in pos.axes
+                    if a.direction == d and not a.active
+                ]
+                causes.append(
+                    f"every {d} axis is passive ({' '.join(passive)}): nothing holds the "
+                    f"platform along {d}"
+                )
+            else:
+                causes.append(f"nothing holds the platform in rotation about {d} (through O_t)")
+        if found < 6 - rank:
+            # a free motion that is not along a unit direction, for the message
+            basis = np.eye(6)[:, free]
+            residual = null - basis @ (basis.T @ null)
+            v = np.linalg.svd(residual)[0][:, 0]
+            v = v / v[np.argmax(np.abs(v))]
+            causes.append(
+                "nothing holds the platform in the motion "
+                f"(translation {np.round(v[:3], 6).tolist()}, rotation "
+                f"{np.round(v[3:], 6).tolist()} about O_t)"
+            )
+        raise ConfigError(
+            f"mechanism: the platform is not held: {'; '.join(causes)}. The unknown force "
+            f"components {' '.join(self.component_names)} hold {rank} of the 6 wrench "
+            "directions; expected 6 (drive or constrain the free direction)"
+        )
 
     @cached_property
     def origins(self) -> NDArray[np.float64]:

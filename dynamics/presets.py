@@ -1,10 +1,18 @@
-"""Built-in machines. ``wang2023`` is the PS-PPS-2PPPS machine of MODEL.md §1–§3."""
+"""Built-in machines (MODEL.md §1–§3, §8).
+
+``wang2023`` is the paper's PS-PPS-2PPPS machine; ``3ppps`` (a wing-panel
+3-PPPS, 6 DOF, r = 3) and ``4ppps`` (a fuselage-section cradle: the paper's
+geometry with four full PPPS stacks, 6 DOF, r = 6) are assumed machines of
+MODEL.md §8: their values are not from the paper.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dynamics.friction import FrictionModel, FrictionParams, NormalLoad
 from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
@@ -63,7 +71,7 @@ def wang2023() -> Mechanism:
     }
     positioners = tuple(
         Positioner(
-            index=i,
+            name=str(i),
             axes=tuple(Axis(d, act, m, default_friction(d, act)) for d, act, m in stacks[i]),
             origin=np.array(origins[i]),
             anchor=np.array(anchors[i]),
@@ -77,7 +85,82 @@ def wang2023() -> Mechanism:
     )
 
 
-PRESETS: dict[str, Callable[[], Mechanism]] = {"wang2023": wang2023}
+#: 3-PPPS (assumed, MODEL.md §8): spherical-joint centres λ_A, λ_B, λ_C in frame t, m.
+PPPS3_ANCHORS = {"A": (-1.5, -0.8, -0.2), "B": (1.5, -0.8, -0.2), "C": (0.0, 0.8, -0.2)}
+#: 3-PPPS platform: mass, kg, and the uniform box it is taken as, m (inertia about O_t).
+PPPS3_PLATFORM_MASS, PPPS3_BOX = 420.0, (3.4, 1.9, 0.2)
+#: 3-PPPS carriage masses by direction, kg: x and y carriages, and the z rod.
+PPPS3_MASSES = {"x": 90.0, "y": 60.0, "z": 35.0}
+#: Home pose of the 3-PPPS: P = (0, 0, 1.2) m, R = I (every d_z = 1.000, d_x = d_y = 0).
+PPPS3_HOME = (0.0, 0.0, 1.2, 0.0, 0.0, 0.0)
+
+
+def box_inertia(mass: float, sides: tuple[float, float, float]) -> NDArray[np.float64]:
+    """Inertia of a uniform box about its centre, shape (3, 3), kg·m².
+
+    Parameters
+    ----------
+    mass : float
+        kg.
+    sides : tuple of 3 float
+        Edge lengths along x, y, z, m.
+    """
+    a, b, c = sides
+    return np.diag([mass * (b * b + c * c), mass * (a * a + c * c), mass * (a * a + b * b)]) / 12
+
+
+def _active_stack(directions: str, masses: dict[str, float]) -> tuple[Axis, ...]:
+    """Axes of a stack, all active, with the preset's friction defaults."""
+    return tuple(Axis(d, True, masses[d], default_friction(d, True)) for d in directions)
+
+
+def ppps3() -> Mechanism:
+    """An assumed wing-panel 3-PPPS machine (MODEL.md §8, preset ``3ppps``).
+
+    Three positioners A, B, C, each the stack x, y, z (from the ground up), all
+    9 axes active; O_i = λ_i with z = 0, so the home pose :data:`PPPS3_HOME`
+    gives d_z = 1.000 and d_x = d_y = 0. Platform 420 kg, CoM at O_t, inertia
+    of a uniform 3.4 × 1.9 × 0.2 m box; carriages x 90 kg, y 60 kg, rod 35 kg;
+    rods as the paper's (MODEL.md §2). Every value is assumed.
+    """
+    positioners = tuple(
+        Positioner(
+            name=name,
+            axes=_active_stack("xyz", PPPS3_MASSES),
+            origin=np.array([lam[0], lam[1], 0.0]),
+            anchor=np.array(lam),
+            rod=Rod(),
+        )
+        for name, lam in PPPS3_ANCHORS.items()
+    )
+    platform = Platform(
+        mass=PPPS3_PLATFORM_MASS,
+        com=np.zeros(3),
+        inertia=box_inertia(PPPS3_PLATFORM_MASS, PPPS3_BOX),
+    )
+    return Mechanism(positioners=positioners, platform=platform, gravity=9.8)
+
+
+def ppps4() -> Mechanism:
+    """An assumed fuselage-section cradle (MODEL.md §8, preset ``4ppps``).
+
+    The paper's geometry, platform and masses (MODEL.md §1–§2) with every
+    positioner a full y, x, z stack and all 12 axes active. The stacks and
+    their actuation are assumed.
+    """
+    paper = wang2023()
+    masses = {"y": Y_CARRIAGE_MASS, "x": X_CARRIAGE_MASS, "z": ROD_MASS}
+    positioners = tuple(
+        replace(pos, axes=_active_stack("yxz", masses)) for pos in paper.positioners
+    )
+    return replace(paper, positioners=positioners)
+
+
+PRESETS: dict[str, Callable[[], Mechanism]] = {
+    "wang2023": wang2023,
+    "3ppps": ppps3,
+    "4ppps": ppps4,
+}
 
 
 def preset(name: str) -> Mechanism:

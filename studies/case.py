@@ -10,8 +10,8 @@ import numpy as np
 
 from dynamics.friction import FrictionParams
 from dynamics.limits import Limits
-from dynamics.mechanism import Mechanism, Platform
-from dynamics.presets import preset
+from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
+from dynamics.presets import default_friction, preset
 from dynamics.trajectory import (
     PAPER_ALPHA,
     PAPER_BETA,
@@ -26,6 +26,7 @@ from studies.config import (
     CaseConfig,
     FrictionAxisConfig,
     MechanismConfig,
+    PositionerConfig,
     TrajectoryConfig,
 )
 
@@ -84,9 +85,46 @@ def _friction(base: FrictionParams, cfg: FrictionAxisConfig, field: str) -> Fric
     return params
 
 
+def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
+    """The positioners of a written-out layout (``[[mechanism.positioners]]``, MODEL.md §8).
+
+    Every axis takes the presets' friction by direction and activity
+    (:func:`dynamics.presets.default_friction`), every rod key not given the
+    paper's value (:class:`dynamics.mechanism.Rod`).
+
+    Raises
+    ------
+    ConfigError
+        Naming the positioner, for a direction twice in one stack.
+    """
+    out = []
+    for item in items:
+        axes = tuple(
+            Axis(a.direction, a.active, a.mass, default_friction(a.direction, a.active))
+            for a in item.axes
+        )
+        out.append(
+            Positioner(
+                name=item.name,
+                axes=axes,
+                origin=np.asarray(item.origin, float),
+                anchor=np.asarray(item.anchor, float),
+                rod=_set(Rod(), item.rod.model_dump()),
+            )
+        )
+    return tuple(out)
+
+
 def build_mechanism(cfg: MechanismConfig) -> Mechanism:
-    """The preset with every configured value applied."""
+    """The preset, or the layout written out, with every configured value applied.
+
+    Given ``positioners`` replace the preset's; platform keys not given keep
+    the preset's. The machine is checked to hold its platform
+    (:meth:`Mechanism.check_held`).
+    """
     mech = preset(cfg.preset)
+    if cfg.positioners is not None:
+        mech = replace(mech, positioners=layout_positioners(cfg.positioners))
     names = mech.joint_names
     for table, keys in (
         ("mechanism.masses", cfg.masses),
@@ -107,18 +145,18 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
             raise ConfigError(
                 f"mechanism.servo_compliance.{key}: expected a compliance >= 0 m/N, got {value}"
             )
-    rod_ids = {str(p.index) for p in mech.positioners}
+    rod_ids = mech.positioner_names
     for key in cfg.rods.per_rod:
         if key not in rod_ids:
             raise ConfigError(
-                f"mechanism.rods.{key}: unknown positioner; known: {' '.join(sorted(rod_ids))}"
+                f"mechanism.rods.{key}: unknown positioner; known: {' '.join(rod_ids)}"
             )
     all_rods = {k: v for k, v in cfg.rods.model_dump().items() if k != "per_rod"}
     positioners = []
     for pos in mech.positioners:
         rod = _set(pos.rod, all_rods)
-        if str(pos.index) in cfg.rods.per_rod:
-            rod = _set(rod, cfg.rods.per_rod[str(pos.index)].model_dump())
+        if pos.name in cfg.rods.per_rod:
+            rod = _set(rod, cfg.rods.per_rod[pos.name].model_dump())
         axes = []
         for axis in pos.axes:
             name = pos.joint_name(axis)
@@ -141,7 +179,7 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         com=mech.platform.com if pc.com is None else np.asarray(pc.com, float),
         inertia=inertia,
     )
-    return replace(
+    built = replace(
         mech,
         positioners=tuple(positioners),
         platform=platform,
@@ -149,6 +187,8 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         external_force=np.asarray(cfg.external.force, float),
         external_moment=np.asarray(cfg.external.moment, float),
     )
+    built.check_held()
+    return built
 
 
 def _check_inertia(inertia: np.ndarray) -> None:
@@ -312,5 +352,6 @@ __all__ = [
     "build_case",
     "build_limits",
     "build_mechanism",
+    "layout_positioners",
     "build_trajectory",
 ]

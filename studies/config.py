@@ -121,11 +121,16 @@ class RodConfig(_Model):
     I: float | None = Field(default=None, gt=0)  # noqa: E741 - the symbol of MODEL.md
     free_length: float | None = Field(default=None, gt=0)
     guide_span: float | None = Field(default=None, ge=0)
+    home_height: float | None = Field(default=None, gt=0)
     cantilever_factor: float | None = Field(default=None, gt=0)
 
 
 class RodsConfig(RodConfig):
-    """``[mechanism.rods]``: values for every rod, and ``[mechanism.rods.<i>]`` overrides."""
+    """``[mechanism.rods]``: values for every rod, and ``[mechanism.rods.<name>]`` overrides.
+
+    A table under ``[mechanism.rods]`` is the override of the positioner of
+    that name; a plain key is a value for every rod.
+    """
 
     per_rod: dict[str, RodConfig] = Field(default_factory=dict)
 
@@ -134,10 +139,53 @@ class RodsConfig(RodConfig):
     def _split_overrides(cls, data: Any) -> Any:
         if isinstance(data, dict):
             data = dict(data)
-            per = {k: data.pop(k) for k in list(data) if isinstance(k, str) and k.isdigit()}
+            per = {
+                k: data.pop(k)
+                for k in list(data)
+                if isinstance(k, str) and k != "per_rod" and isinstance(data[k], dict)
+            }
             if per:
-                data["per_rod"] = per
+                given = data.get("per_rod")
+                data["per_rod"] = {**given, **per} if isinstance(given, dict) else per
         return data
+
+
+#: A positioner name in a layout (:data:`dynamics.mechanism.POSITIONER_NAME`).
+_POSITIONER_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
+
+
+class AxisConfig(_Model):
+    """One axis of a layout's stack: global direction, motor or not, carriage mass (kg)."""
+
+    direction: Literal["x", "y", "z"]
+    active: bool
+    mass: float = Field(ge=0)
+
+
+class PositionerConfig(_Model):
+    """``[[mechanism.positioners]]``: one positioner of a layout (MODEL.md §8).
+
+    ``origin`` is O_i, the joint zeros in the global frame (m); ``anchor`` is
+    λ_i, the spherical-joint centre in the platform frame (m); ``axes`` the
+    stack from the ground up; ``rod`` the top axis's elastic data (keys not
+    given take the paper's values, MODEL.md §2).
+    """
+
+    name: str
+    origin: Vec3
+    anchor: Vec3
+    axes: list[AxisConfig] = Field(min_length=1)
+    rod: RodConfig = Field(default_factory=RodConfig)
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, value: str) -> str:
+        if not _POSITIONER_NAME.fullmatch(value):
+            raise ValueError(
+                "expected 1 to 32 letters, digits, '_' or '-' (the name becomes part of "
+                "joint and file names)"
+            )
+        return value
 
 
 class FrictionAxisConfig(_Model):
@@ -176,6 +224,7 @@ class MechanismConfig(_Model):
     preset: str = "wang2023"
     gravity: float | None = Field(default=None, ge=0)
     platform: PlatformConfig = Field(default_factory=PlatformConfig)
+    positioners: list[PositionerConfig] | None = Field(default=None, min_length=1)
     rods: RodsConfig = Field(default_factory=RodsConfig)
     masses: dict[str, float] = Field(default_factory=dict)
     servo_compliance: dict[str, float] = Field(default_factory=dict)
@@ -339,6 +388,9 @@ def _model_at(root: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | 
                     break
             elif typing.get_origin(tp) is dict:
                 nxt = typing.get_args(tp)[1]
+                break
+            elif typing.get_origin(tp) is list and isinstance(key, int):
+                nxt = typing.get_args(tp)[0]
                 break
         if nxt is None:
             return None

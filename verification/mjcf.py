@@ -141,7 +141,7 @@ def build_mjcf(
                 diaginertia=_vec([CARRIAGE_INERTIA] * 3),
             )
             parent, at = body, np.zeros(3)
-        ET.SubElement(parent, "site", name=f"tip{pos.index}", pos="0 0 0")
+        ET.SubElement(parent, "site", name=f"tip{pos.name}", pos="0 0 0")
         rod_joints.append(pos.joint_name(pos.axes[-1]))
     plat = mech.platform
     body = ET.SubElement(
@@ -161,16 +161,16 @@ def build_mjcf(
         fullinertia=_vec([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]),
     )
     for pos in mech.positioners:
-        ET.SubElement(body, "site", name=f"S{pos.index}", pos=_vec(pos.anchor))
+        ET.SubElement(body, "site", name=f"S{pos.name}", pos=_vec(pos.anchor))
     for pos in mech.positioners:
         for e, axis_name in enumerate("xyz"):
-            name = f"spring{pos.index}{axis_name}"
+            name = f"spring{pos.name}{axis_name}"
             ET.SubElement(
                 actuators,
                 "general",
                 name=name,
-                site=f"S{pos.index}",
-                refsite=f"tip{pos.index}",
+                site=f"S{pos.name}",
+                refsite=f"tip{pos.name}",
                 gear=_vec(list(np.eye(3)[e]) + [0.0, 0.0, 0.0]),
                 gainprm="0",
                 biastype="affine",

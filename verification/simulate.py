@@ -184,5 +184,5 @@ class Simulator:
             steps=steps,
             wall_time=time.perf_counter() - start,
             options=opt,
-            positioners=tuple(str(pos.index) for pos in mech.positioners),
+            positioners=tuple(pos.name for pos in mech.positioners),
         )

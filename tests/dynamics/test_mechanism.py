@@ -18,7 +18,7 @@ from dynamics.mechanism import (
     replace_axes,
     without_friction,
 )
-from dynamics.presets import wang2023
+from dynamics.presets import ppps3, ppps4, wang2023
 from posture_align.errors import ConfigError
 from tests.conftest import smooth_motion
 
@@ -68,8 +68,8 @@ def every_array(mech: Mechanism) -> dict[str, np.ndarray]:
         "closure.anchors": mech.closure.anchors,
     }
     for pos in mech.positioners:
-        arrays[f"{pos.index}.origin"] = pos.origin
-        arrays[f"{pos.index}.anchor"] = pos.anchor
+        arrays[f"{pos.name}.origin"] = pos.origin
+        arrays[f"{pos.name}.anchor"] = pos.anchor
     return arrays
 
 
@@ -140,7 +140,7 @@ def many_positioners(count: int) -> Mechanism:
     extra = tuple(
         replace(
             template,
-            index=i,
+            name=str(i),
             origin=template.origin + [0.1 * i, 0.0, 0.0],
             anchor=template.anchor + [0.1 * i, 0.0, 0.0],
         )
@@ -155,19 +155,17 @@ def test_joints_are_ordered_by_positioner_then_direction_not_by_text():
     expected = PAPER_JOINTS + tuple(f"{i}{d}" for i in range(5, 12) for d in "xyz")
     assert mech.joint_names == expected
     assert mech.joint_names.index("2x") < mech.joint_names.index("10x")
-    assert [mech.positioners[p].index for p, _ in mech.joints] == [
-        int(name[:-1]) for name in expected
-    ]
+    assert [mech.positioners[p].name for p, _ in mech.joints] == [name[:-1] for name in expected]
     assert mech.actuator_names[-3:] == ("9z", "10z", "11z")
     assert mech.joint_index("10y") == expected.index("10y")
 
 
-def test_joint_order_follows_the_machine_not_the_index():
+def test_joint_order_follows_the_machine_not_the_name():
     """Positioners listed 10, 2: their joints come in that order."""
     mech = wang2023()
     second, fourth = mech.positioners[1], mech.positioners[3]
-    ten = replace(fourth, index=10)
-    two = replace(second, index=2)
+    ten = replace(fourth, name="10")
+    two = replace(second, name="2")
     machine = replace(mech, positioners=(mech.positioners[0], ten, mech.positioners[2], two))
     assert machine.joint_names == ("1z", "10x", "10y", "10z", "3x", "3y", "3z", "2x", "2z")
 
@@ -178,21 +176,113 @@ def test_joint_state_columns_follow_the_joint_names():
     ps = platform_state(mech, smooth_motion(np.linspace(0.0, 2.0, 21), seed=3))
     js = joint_state(mech, ps)
     for j, name in enumerate(mech.joint_names):
-        p = next(k for k, pos in enumerate(mech.positioners) if str(pos.index) == name[:-1])
+        p = next(k for k, pos in enumerate(mech.positioners) if pos.name == name[:-1])
         e = "xyz".index(name[-1])
         np.testing.assert_array_equal(js.d[:, j], ps.S[:, p, e] - mech.origins[p, e])
 
 
-def test_two_joints_of_the_same_name_are_refused():
+def test_two_positioners_of_the_same_name_are_refused():
     mech = wang2023()
-    twin = replace(mech.positioners[3], index=3)
-    with pytest.raises(ConfigError, match="joint '3y' occurs twice"):
+    twin = replace(mech.positioners[3], name="3")
+    with pytest.raises(ConfigError, match="name '3' occurs twice"):
         replace(mech, positioners=(*mech.positioners[:3], twin))
-    doubled = Positioner(
-        index=7,
-        axes=(Axis("z", True, 1.0), Axis("z", True, 1.0)),
-        origin=np.zeros(3),
-        anchor=np.zeros(3),
+
+
+def test_a_direction_twice_in_one_stack_is_refused_naming_the_positioner():
+    with pytest.raises(ConfigError, match=r"positioners\.7\.axes: direction 'z' twice"):
+        Positioner(
+            name="7",
+            axes=(Axis("z", True, 1.0), Axis("z", True, 1.0)),
+            origin=np.zeros(3),
+            anchor=np.zeros(3),
+        )
+
+
+# ---------------------------------------------------------------- names
+
+
+def test_joint_and_component_names_follow_the_positioner_names():
+    mech = ppps3()
+    assert mech.positioner_names == ("A", "B", "C")
+    assert mech.joint_names == ("Ax", "Ay", "Az", "Bx", "By", "Bz", "Cx", "Cy", "Cz")
+    assert mech.component_names == tuple(f"F{n}" for n in mech.joint_names)
+    assert mech.joint_index("By") == 4
+
+
+@pytest.mark.parametrize("name", ["", "a/b", "..", "A B", "x" * 33, "ü", 3])
+def test_a_name_that_is_not_plain_is_refused(name):
+    with pytest.raises(ConfigError, match="letters, digits, '_' or '-'"):
+        Positioner(name=name, axes=(Axis("z", True, 1.0),), origin=np.zeros(3), anchor=np.zeros(3))
+
+
+def test_a_positioner_without_axes_is_refused():
+    with pytest.raises(ConfigError, match=r"positioners\.A\.axes: empty"):
+        Positioner(name="A", axes=(), origin=np.zeros(3), anchor=np.zeros(3))
+
+
+# ---------------------------------------------------------------- mobility
+
+
+@pytest.mark.parametrize(
+    ("make", "c", "m", "r"),
+    [(wang2023, 3, 8, 2), (ppps3, 0, 9, 3), (ppps4, 0, 12, 6)],
+)
+def test_constraints_unknowns_and_redundancy(make, c, m, r):
+    mech = make()
+    assert mech.n_constraints == c
+    assert mech.dof == 6 - c
+    assert mech.n_unknowns == m == len(mech.component_names)
+    assert mech.redundancy == r
+    mech.check_held()
+
+
+def test_wang2023_unknowns_are_the_papers():
+    names = wang2023().component_names
+    assert names == ("F1x", "F1y", "F1z", "F2x", "F2y", "F2z", "F3z", "F4z")
+
+
+def with_passive(mech: Mechanism, direction: str) -> Mechanism:
+    """``mech`` with every axis along ``direction`` passive."""
+    changes = {
+        pos.joint_name(a): {"active": False}
+        for pos in mech.positioners
+        for a in pos.axes
+        if a.direction == direction
+    }
+    return replace_axes(mech, **changes)
+
+
+@pytest.mark.parametrize("direction", ["x", "y"])
+def test_a_platform_free_along_a_direction_is_refused_naming_it(direction):
+    mech = with_passive(ppps3(), direction)
+    with pytest.raises(ConfigError, match=f"every {direction} axis is passive") as err:
+        mech.check_held()
+    assert f"nothing holds the platform along {direction}" in str(err.value)
+    assert "hold 5 of the 6 wrench directions" in str(err.value)
+
+
+def test_a_platform_free_in_rotation_is_refused_naming_it():
+    """Three z rods only, on a line along x: nothing resists rotation about x... nor x, y, γ."""
+    positioners = tuple(
+        Positioner(
+            name=n,
+            axes=(Axis("z", True, 1.0),),
+            origin=np.array([x, 0.0, 0.0]),
+            anchor=np.array([x, 0.0, 0.0]),
+        )
+        for n, x in (("A", -1.0), ("B", 0.0), ("C", 1.0))
     )
-    with pytest.raises(ConfigError, match="joint '7z' occurs twice"):
-        replace(mech, positioners=(*mech.positioners, doubled))
+    # x and y components are unknown (the stacks lack x and y), so translations are held.
+    mech = Mechanism(positioners=positioners, platform=ppps3().platform)
+    with pytest.raises(ConfigError, match="rotation about x"):
+        mech.check_held()
+
+
+def test_a_free_motion_off_the_unit_directions_is_described():
+    """Every x axis of 3ppps passive and B's y too: the free motions mix."""
+    mech = with_passive(ppps3(), "x")
+    mech = replace_axes(mech, By={"active": False}, Cy={"active": False})
+    with pytest.raises(ConfigError, match="not held") as err:
+        mech.check_held()
+    assert "along x" in str(err.value)
+    assert "hold 4 of the 6" in str(err.value)

@@ -183,7 +183,7 @@ def test_internal_force_of_dc_at_rest_is_infeasible_but_free_is_not(rigid):
     soft = replace(
         rigid,
         positioners=tuple(
-            replace(p, rod=Rod(A=2.75e-3)) if p.index == 3 else p for p in rigid.positioners
+            replace(p, rod=Rod(A=2.75e-3)) if p.name == "3" else p for p in rigid.positioners
         ),
     )
     path = path_from_waypoints(

@@ -142,7 +142,7 @@ def test_yaml_case(tmp_path, capsys):
         ("[mechanism.platform]\nmass = inf\n", "finite"),
         ("[mechanism.platform]\nmass = -3.0\n", "greater than 0"),
         ("[mechanism.platform]\ninertia = [1.0, 2.0]\n", "mechanism.platform.inertia"),
-        ('[mechanism]\npreset = "wang2024"\n', "known: wang2023"),
+        ('[mechanism]\npreset = "wang2024"\n', "known: 3ppps, 4ppps, wang2023"),
         ("[mechanism.rods.7]\nI = 1e-6\n", "mechanism.rods.7"),
         (
             "[mechanism.friction.axes.5x]\nmu_c = 0.1\n",

@@ -31,12 +31,12 @@ def motion() -> Trajectory:
     return head(paper_trajectory(0.01), 1.5)
 
 
-def soft_rod(mech: Mechanism, index: int = 3, factor: float = 0.05) -> Mechanism:
-    """``mech`` with rod ``index``'s section (so its axial stiffness) times ``factor``."""
+def soft_rod(mech: Mechanism, name: str = "3", factor: float = 0.05) -> Mechanism:
+    """``mech`` with rod ``name``'s section (so its axial stiffness) times ``factor``."""
     return replace(
         mech,
         positioners=tuple(
-            replace(p, rod=replace(p.rod, A=p.rod.A * factor)) if p.index == index else p
+            replace(p, rod=replace(p.rod, A=p.rod.A * factor)) if p.name == name else p
             for p in mech.positioners
         ),
     )
@@ -259,7 +259,7 @@ def test_simulation_columns_name_the_positioners_not_their_places():
 
     mech = without_friction(wang2023())
     renumbered = replace(
-        mech, positioners=tuple(replace(p, index=p.index + 4) for p in mech.positioners)
+        mech, positioners=tuple(replace(p, name=str(int(p.name) + 4)) for p in mech.positioners)
     )
     options = SimulationOptions(force_controlled=("6x", "8z"), settle=0.05)
     traj = head(paper_trajectory(0.01), 0.05)
