@@ -133,6 +133,7 @@ def path_coefficients(
         np.concatenate([zero, zero, points.dq]),
         np.concatenate([zero, points.dq, points.ddq]),
         "path",
+        points.coordinates,
     )
     res = inverse_dynamics(without_friction(mech), traj, allocation, options)
     c, a, b = (res.drive[k * n : (k + 1) * n] for k in range(3))

@@ -1,7 +1,8 @@
-"""Geometric paths q(s) = (z, α, β), s ∈ [0, 1], for planning (MODEL.md §6).
+"""Geometric paths q(s), s ∈ [0, 1], for planning (MODEL.md §6).
 
-A path is a curve in the platform's independent coordinates with its first two
-derivatives with respect to the path parameter s. Two kinds:
+A path is a curve in the platform's independent coordinates (a machine's
+:class:`~dynamics.pose.PoseCoordinates`; the paper's q = (z, α, β)) with its
+first two derivatives with respect to the path parameter s. Two kinds:
 
 - waypoints: an interpolating B-spline through the points, of degree
   k = min(5, n − 1) for n points (a single polynomial of degree n − 1 for
@@ -10,14 +11,14 @@ derivatives with respect to the path parameter s. Two kinds:
   waypoint k is the accumulated length Σ ‖d(q_{i+1}) − d(q_i)‖ of the 9 joint
   displacements (m), normalised to [0, 1]. Joint space is where lengths have
   one unit (z is in m, α and β in rad) and where the limits act.
-- expression: z, α, β as whitelisted expressions of ``s``
+- expression: every coordinate as a whitelisted expression of ``s``
   (:mod:`dynamics.expression`), differentiated exactly.
 """
 
 from __future__ import annotations
 
 import abc
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,8 @@ from dynamics.expression import Expression, parse_expression
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.limits import Limits, check_strokes
 from dynamics.mechanism import Mechanism
-from dynamics.trajectory import COORDINATES, Trajectory
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
+from dynamics.trajectory import Trajectory
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
@@ -47,24 +49,32 @@ class PathPoints:
     ----------
     s : ndarray, shape (n,)
         Path parameter, in [0, 1].
-    q : ndarray, shape (n, 3)
-        (z m, α rad, β rad).
-    dq : ndarray, shape (n, 3)
+    q : ndarray, shape (n, dimension)
+        The coordinates (the paper's z m, α rad, β rad).
+    dq : ndarray, shape (n, dimension)
         q'(s) = dq/ds (m, rad, rad per unit s).
-    ddq : ndarray, shape (n, 3)
+    ddq : ndarray, shape (n, dimension)
         q''(s) = d²q/ds².
+    coordinates : PoseCoordinates
+        Which coordinates the columns are (the path's).
     """
 
     s: Array
     q: Array
     dq: Array
     ddq: Array
+    coordinates: PoseCoordinates = Z_ALPHA_BETA
 
     def trajectory(self, qd: Array | None = None, qdd: Array | None = None) -> Trajectory:
         """A :class:`Trajectory` at these poses, with ``t = s`` and the given rates (default 0)."""
         zero = np.zeros_like(self.q)
         return Trajectory.from_arrays(
-            self.s, self.q, zero if qd is None else qd, zero if qdd is None else qdd, "path"
+            self.s,
+            self.q,
+            zero if qd is None else qd,
+            zero if qdd is None else qdd,
+            "path",
+            self.coordinates,
         )
 
 
@@ -73,10 +83,17 @@ class Path(abc.ABC):
 
     #: ``"waypoints"`` or ``"expression"``.
     kind: str
+    #: The coordinates of q (the machine's).
+    coordinates: PoseCoordinates
+
+    @property
+    def dimension(self) -> int:
+        """Number of coordinates, the columns of q."""
+        return self.coordinates.dimension
 
     @abc.abstractmethod
     def _evaluate(self, s: Array) -> tuple[Array, Array, Array]:
-        """q, q', q'' at ``s``, each shape (n, 3)."""
+        """q, q', q'' at ``s``, each shape (n, dimension)."""
 
     def evaluate(self, s: ArrayLike) -> PathPoints:
         """Evaluate the path.
@@ -106,7 +123,7 @@ class Path(abc.ABC):
                     f"path: {what}(s) is not finite at s = {ss[k]:.6g} ({arr[k].tolist()}); "
                     "expected a finite path on [0, 1]"
                 )
-        return PathPoints(s=ss, q=q, dq=dq, ddq=ddq)
+        return PathPoints(s=ss, q=q, dq=dq, ddq=ddq, coordinates=self.coordinates)
 
 
 class WaypointPath(Path):
@@ -114,15 +131,20 @@ class WaypointPath(Path):
 
     Parameters
     ----------
-    points : ndarray, shape (n, 3)
-        Waypoints (z m, α rad, β rad), n ≥ 2.
+    points : ndarray, shape (n, dimension)
+        Waypoints in the coordinates (the paper's z m, α rad, β rad), n ≥ 2.
     knots : ndarray, shape (n,)
         Path parameter of each waypoint, 0 = knots[0] < … < knots[-1] = 1.
+    coordinates : PoseCoordinates
+        Which coordinates the columns are.
     """
 
     kind = "waypoints"
 
-    def __init__(self, points: Array, knots: Array) -> None:
+    def __init__(
+        self, points: Array, knots: Array, coordinates: PoseCoordinates = Z_ALPHA_BETA
+    ) -> None:
+        self.coordinates = coordinates
         self.points = points
         self.knots = knots
         self.degree = min(MAX_DEGREE, points.shape[0] - 1)
@@ -135,35 +157,60 @@ class WaypointPath(Path):
                 self._splines.append(BSpline(spline.t, np.zeros_like(spline.c), spline.k))
 
     def _evaluate(self, s: Array) -> tuple[Array, Array, Array]:
-        q, dq, ddq = (np.asarray(sp(s), dtype=float).reshape(-1, 3) for sp in self._splines)
+        n = self.dimension
+        q, dq, ddq = (np.asarray(sp(s), dtype=float).reshape(-1, n) for sp in self._splines)
         return q, dq, ddq
 
 
 class ExpressionPath(Path):
-    """z, α, β as expressions of ``s``, differentiated exactly.
+    """Every coordinate as an expression of ``s``, differentiated exactly.
 
     Parameters
     ----------
-    z, alpha, beta : str
-        Expressions of ``s`` (:func:`dynamics.expression.parse_expression`).
+    expressions : mapping of str to str
+        Coordinate name → expression of ``s``
+        (:func:`dynamics.expression.parse_expression`), one for each of the
+        coordinates' names (in any order; q's columns follow the coordinates).
+    coordinates : PoseCoordinates
+        Which coordinates the path is in (the machine's).
     field : str
         Configuration prefix for messages.
+
+    Raises
+    ------
+    ConfigError
+        For a missing or unknown coordinate (naming the expected ones) or a bad
+        expression (naming ``field.<coordinate>``).
     """
 
     kind = "expression"
 
-    def __init__(self, z: str, alpha: str, beta: str, field: str = "path") -> None:
-        self.texts = (z, alpha, beta)
-        self._expressions = [
+    def __init__(
+        self,
+        expressions: Mapping[str, str],
+        coordinates: PoseCoordinates = Z_ALPHA_BETA,
+        field: str = "path",
+    ) -> None:
+        names = coordinates.names
+        missing = [n for n in names if n not in expressions]
+        unknown = [n for n in expressions if n not in names]
+        if missing or unknown:
+            raise ConfigError(
+                f"{field}: expressions of {' '.join(map(str, expressions)) or 'nothing'}; "
+                f"expected one of s for each of the {coordinates.dimension} coordinates "
+                f"{' '.join(names)}"
+            )
+        self.coordinates = coordinates
+        self.texts = tuple(expressions[n] for n in names)
+        self._expressions = tuple(
             parse_expression(text, "s", f"{field}.{name}")
-            for name, text in zip(COORDINATES, self.texts, strict=True)
-        ]
+            for name, text in zip(names, self.texts, strict=True)
+        )
 
     @property
-    def expressions(self) -> tuple[Expression, Expression, Expression]:
-        """The parsed (validated) expressions of z, α, β."""
-        z, alpha, beta = self._expressions
-        return z, alpha, beta
+    def expressions(self) -> tuple[Expression, ...]:
+        """The parsed (validated) expressions, in the order of the coordinates."""
+        return self._expressions
 
     def _evaluate(self, s: Array) -> tuple[Array, Array, Array]:
         jets = np.stack([e.evaluate(s, order=2) for e in self._expressions], axis=-1)
@@ -171,10 +218,12 @@ class ExpressionPath(Path):
 
 
 def joint_displacements(mech: Mechanism, q: Array) -> Array:
-    """Joint displacements at poses ``q`` (shape (n, 3)), shape (n, n_joints), m."""
+    """Joint displacements at poses ``q`` (shape (n, dimension)), shape (n, n_joints), m."""
     n = q.shape[0]
     zero = np.zeros_like(q)
-    traj = Trajectory.from_arrays(np.arange(n, dtype=float), q, zero, zero, "path")
+    traj = Trajectory.from_arrays(
+        np.arange(n, dtype=float), q, zero, zero, "path", mech.coordinates
+    )
     return joint_state(mech, platform_state(mech, traj)).d
 
 
@@ -185,10 +234,12 @@ def path_from_waypoints(
 
     Parameters
     ----------
-    points : array_like, shape (n, 3)
-        Waypoints (z m, α rad, β rad), n ≥ 2, finite.
+    points : array_like, shape (n, dimension)
+        Waypoints in the machine's coordinates (the paper's z m, α rad, β rad),
+        n ≥ 2, finite.
     mech : Mechanism
-        The machine: the knots are chord lengths of its joint displacements.
+        The machine: its coordinates, and the knots are chord lengths of its
+        joint displacements.
     field : str
         Configuration field named in messages.
 
@@ -202,10 +253,11 @@ def path_from_waypoints(
         For fewer than 2 points, a wrong shape, a non-finite value, or two
         consecutive waypoints at the same joint displacements.
     """
+    coords = mech.coordinates
     pts = np.array(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 2:
+    if pts.ndim != 2 or pts.shape[1] != coords.dimension or pts.shape[0] < 2:
         raise ConfigError(
-            f"{field}: shape {pts.shape}; expected at least 2 points [z, alpha, beta]"
+            f"{field}: shape {pts.shape}; expected at least 2 points [{', '.join(coords.names)}]"
         )
     if not np.all(np.isfinite(pts)):
         k = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
@@ -221,12 +273,27 @@ def path_from_waypoints(
     knots = np.concatenate([[0.0], np.cumsum(chord)])
     knots /= knots[-1]
     knots[-1] = 1.0
-    return WaypointPath(pts, knots)
+    return WaypointPath(pts, knots, coords)
 
 
-def path_from_expressions(z: str, alpha: str, beta: str, field: str = "path") -> ExpressionPath:
-    """A path from expressions of ``s`` (see :class:`ExpressionPath`)."""
-    return ExpressionPath(z, alpha, beta, field)
+def path_from_expressions(
+    *texts: str, coordinates: PoseCoordinates = Z_ALPHA_BETA, field: str = "path"
+) -> ExpressionPath:
+    """A path from expressions of ``s``, one per coordinate, in their order.
+
+    See :class:`ExpressionPath`.
+
+    Raises
+    ------
+    ConfigError
+        If the number of expressions is not the coordinates' dimension.
+    """
+    if len(texts) != coordinates.dimension:
+        raise ConfigError(
+            f"{field}: {len(texts)} expressions; expected {coordinates.dimension}, "
+            f"one for each of {' '.join(coordinates.names)}"
+        )
+    return ExpressionPath(dict(zip(coordinates.names, texts, strict=True)), coordinates, field)
 
 
 def check_path_strokes(

@@ -63,10 +63,12 @@ class PlanProblem:
         Velocity, acceleration, drive, internal-force (and stroke) limits.
     path : Path, optional
         q(s) on [0, 1].
-    start, goal : array_like, shape (3,), optional
-        Poses (z m, α rad, β rad) of a rest-to-rest problem.
-    via : sequence of array_like, shape (3,) each
-        Poses to pass through, in order.
+    start, goal : array_like, shape (dimension,), or mapping, optional
+        Poses of a rest-to-rest problem in the mechanism's coordinates
+        (:attr:`Mechanism.coordinates`; the paper's z m, α rad, β rad), in
+        their order or by name.
+    via : sequence of poses
+        Poses to pass through, in order, like ``start``.
     method : str
         The planner :func:`planner.plan` runs: a name of :data:`planner.PLANNERS`
         (``toppra`` or ``ocp``).
@@ -211,10 +213,21 @@ class PlanProblem:
 
     @property
     def poses(self) -> Array:
-        """Start, vias and goal, shape (P + 1, 3) (empty (0, 3) for a fixed path)."""
+        """Start, vias and goal, shape (P + 1, dimension) (empty (0, dimension) for a fixed path).
+
+        Raises
+        ------
+        ConfigError
+            For a pose that is not the mechanism's coordinates (by name or in
+            order), naming it.
+        """
+        coords = self.mechanism.coordinates
         if self.start is None or self.goal is None:
-            return np.empty((0, 3))
-        return np.array([self.start, *self.via, self.goal], dtype=float)
+            return np.empty((0, coords.dimension))
+        poses = [coords.vector(self.start, "plan.start")]
+        poses += [coords.vector(v, f"plan.via[{i}]") for i, v in enumerate(self.via)]
+        poses.append(coords.vector(self.goal, "plan.goal"))
+        return np.array(poses)
 
     def geometric_path(self) -> Path:
         """The fixed path, or the C² spline through start, vias and goal."""

@@ -56,7 +56,7 @@ class Retimed:
         p = path.evaluate(self.s)
         qd = p.dq * self.sd[:, None]
         qdd = p.dq * self.sdd[:, None] + p.ddq * (self.sd**2)[:, None]
-        return Trajectory.from_arrays(self.t, p.q, qd, qdd, "plan")
+        return Trajectory.from_arrays(self.t, p.q, qd, qdd, "plan", path.coordinates)
 
 
 def segment_accelerations(s: Array, x: Array) -> Array:

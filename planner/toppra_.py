@@ -72,7 +72,7 @@ class _UnitPath(AbstractGeometricPath):
 
     @property
     def dof(self) -> int:
-        return 3
+        return self._path.dimension
 
     @property
     def path_interval(self) -> Array:
@@ -94,11 +94,11 @@ ROWS_PER_CONSTRAINT = 8
 class _RowConstraint(LinearConstraint):
     """Rows A u + B x ≤ C as toppra's canonical linear constraint (F = I, g = 0)."""
 
-    def __init__(self, A: Array, B: Array, C: Array, s: Array) -> None:
+    def __init__(self, A: Array, B: Array, C: Array, s: Array, dof: int) -> None:
         super().__init__()
         self.set_discretization_type(DiscretizationType.Interpolation)
         self.identical = True
-        self.dof = 3
+        self.dof = dof
         delta = np.diff(s)[:, None]
         A2 = np.concatenate([A, np.concatenate([A[1:] + 2 * delta * B[1:], A[-1:]])], axis=1)
         B2 = np.concatenate([B, np.concatenate([B[1:], B[-1:]])], axis=1)
@@ -111,21 +111,24 @@ class _RowConstraint(LinearConstraint):
         return self._params
 
 
-def row_constraints(rows: Rows, s: Array) -> list[_RowConstraint]:
-    """Toppra constraints holding ``rows``, :data:`ROWS_PER_CONSTRAINT` rows each."""
+def row_constraints(rows: Rows, s: Array, dof: int) -> list[_RowConstraint]:
+    """Toppra constraints holding ``rows``, :data:`ROWS_PER_CONSTRAINT` rows each.
+
+    ``dof`` is the path's number of coordinates (toppra's degrees of freedom).
+    """
     out = []
     for k in range(0, rows.count, ROWS_PER_CONSTRAINT):
         cut = slice(k, k + ROWS_PER_CONSTRAINT)
-        out.append(_RowConstraint(rows.A[:, cut], rows.B[:, cut], rows.C[:, cut], s))
+        out.append(_RowConstraint(rows.A[:, cut], rows.B[:, cut], rows.C[:, cut], s, dof))
     return out
 
 
 class _SpeedBound(LinearConstraint):
     """0 ≤ ṡ² ≤ xmax at the grid points."""
 
-    def __init__(self, xmax: Array) -> None:
+    def __init__(self, xmax: Array, dof: int) -> None:
         super().__init__()
-        self.dof = 3
+        self.dof = dof
         self._xbound = np.stack([np.zeros_like(xmax), xmax], axis=1)
         self._format_string = "    path speed bound\n"
 
@@ -174,7 +177,8 @@ def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) ->
         With toppra's reason translated (start or end speed, or the s from
         which the path cannot be traversed).
     """
-    constraints = [_SpeedBound(stage.xmax), *row_constraints(stage.rows, s)]
+    dof = path.dimension
+    constraints = [_SpeedBound(stage.xmax, dof), *row_constraints(stage.rows, s, dof)]
     instance = toppra.algorithm.TOPPRA(
         constraints, _UnitPath(path), gridpoints=s, solver_wrapper="seidel"
     )

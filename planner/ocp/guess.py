@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from dynamics.hermite import QUINTIC_HERMITE
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 from dynamics.trajectory import Trajectory
@@ -73,11 +74,24 @@ class InitialGuess:
         return cls(t=traj.t - traj.t[0], q=traj.q, qd=traj.qd, qdd=traj.qdd, source=source)
 
 
+#: Power coefficients of σ(u), the rest-to-rest rise from 0 to 1: the row of y1 of
+#: the quintic Hermite interpolant.
+RISE = QUINTIC_HERMITE[3]
+
+
 def _quintic(u: Array) -> tuple[Array, Array, Array]:
-    """The rest-to-rest law σ(u) = 10u³ − 15u⁴ + 6u⁵ and its derivatives."""
+    """The rest-to-rest law σ(u) = 10u³ − 15u⁴ + 6u⁵ and its first two derivatives.
+
+    σ is the quintic Hermite interpolant from 0 to 1 at rest at both ends: its
+    coefficients are the row of y1 of the shared :data:`dynamics.hermite.QUINTIC_HERMITE`
+    (c_0 = c_1 = c_2 = 0). σ' = 30u²(1 − u)² and σ'' = 60u(1 − u)(1 − 2u) are
+    its derivatives factored (a test checks them against the row); the
+    factored forms keep the guess, and so the plans, as they were to the bit.
+    """
     u = np.clip(u, 0.0, 1.0)
+    c = RISE
     return (
-        u**3 * (10 - 15 * u + 6 * u**2),
+        u**3 * (c[3] + c[4] * u + c[5] * u**2),
         30 * u**2 * (1 - u) ** 2,
         60 * u * (1 - u) * (1 - 2 * u),
     )

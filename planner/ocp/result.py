@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from dynamics.trajectory import Trajectory
 from planner.casadi_model import CasadiModel
 from planner.ocp.problem import Control, Objective, OcpStatus, positive_int
@@ -79,6 +80,8 @@ class OcpResult:
         The fixed path.
     jerk_limits : ndarray, shape (n_joints,), or None
         Joint jerk limits, m/s³.
+    coordinates : PoseCoordinates
+        Which coordinates q is in (the machine's).
     recheck : Recheck or None
         The dense re-check with the exact model (filled by
         :func:`evaluate_plan`, which :func:`~planner.ocp.solve.solve_ocp` calls).
@@ -112,6 +115,7 @@ class OcpResult:
     guess: str
     path: SymbolicPath | None = None
     jerk_limits: Array | None = None
+    coordinates: PoseCoordinates = Z_ALPHA_BETA
     recheck: Recheck | None = None
     evaluation: InverseDynamicsResult | None = None
 
@@ -186,7 +190,7 @@ class OcpResult:
     def to_trajectory(self, density: int = 10) -> Trajectory:
         """The planned motion sampled exactly, ``density`` samples per interval and the end."""
         d = self.dense(density)
-        return Trajectory.from_arrays(d["t"], d["q"], d["qd"], d["qdd"], "plan")
+        return Trajectory.from_arrays(d["t"], d["q"], d["qd"], d["qdd"], "plan", self.coordinates)
 
     def retimed(self, density: int = 10) -> Retimed:
         """The same samples as a path parameterisation (s = t / T when rest-to-rest)."""
@@ -238,7 +242,7 @@ def evaluate_plan(
     positive_int(density, "plan.recheck_density", 10)
     method, options = recheck_allocation(result.allocation, limits, allocation)
     d = result.dense(density)
-    traj = Trajectory.from_arrays(d["t"], d["q"], d["qd"], d["qdd"], "plan")
+    traj = Trajectory.from_arrays(d["t"], d["q"], d["qd"], d["qdd"], "plan", mech.coordinates)
     evaluation = inverse_dynamics(mech, traj, method, options)
     jerk = None
     if result.jerk_limits is not None:

@@ -178,7 +178,7 @@ class OcpSolver:
         if self.spec.fixed_path:
             out[0] = 0.0 if which == 0 else 1.0
         else:
-            out[:3] = self.spec.poses[which]
+            out[: self.layout.nu] = self.spec.poses[which]
         return out
 
     def _force_guess(self, X: Array, U: Array, f: Array | None) -> Array:
@@ -231,7 +231,7 @@ class OcpSolver:
         X_lo[:, 0] = X_hi[:, 0] = self._endpoint(0)
         X_lo[:, N] = X_hi[:, N] = self._endpoint(-1)
         for i, k in enumerate(np.cumsum(lay.phases)[:-1]):
-            X_lo[:3, k] = X_hi[:3, k] = spec.poses[i + 1]
+            X_lo[: lay.nu, k] = X_hi[: lay.nu, k] = spec.poses[i + 1]
         U_inf = np.full((lay.nu, N), np.inf)
         F_inf = np.full((lay.nf, N + 1), np.inf)
         T_lo = np.full(len(lay.phases), _T_BOUNDS[0])
@@ -401,7 +401,9 @@ class OcpSolver:
         spec, lim = self.spec, self.limits
         poses = spec.poses[[0, -1]]
         zeros = np.zeros_like(poses)
-        traj = Trajectory.from_arrays([0.0, 1.0], poses, zeros, zeros, "plan")
+        traj = Trajectory.from_arrays(
+            [0.0, 1.0], poses, zeros, zeros, "plan", self.mech.coordinates
+        )
         method, options = recheck_allocation(spec.allocation, lim)
         res = inverse_dynamics(self.mech, traj, method, options)
         tol = 1e-9 * np.max(np.abs(lim.drive))
@@ -475,4 +477,5 @@ class OcpSolver:
             guess=source,
             path=spec.path,
             jerk_limits=spec.jerk,
+            coordinates=self.mech.coordinates,
         )

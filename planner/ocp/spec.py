@@ -34,7 +34,7 @@ Array = NDArray[np.float64]
 class Spec:
     """A validated problem: the poses, the path, the objective, the control."""
 
-    poses: Array  # (P + 1, 3): start, vias, goal (or the ends of the path)
+    poses: Array  # (P + 1, dimension): start, vias, goal (or the ends of the path)
     path: SymbolicPath | None
     guide: Path  # the fixed path, or a spline through the poses (guesses)
     objective: Objective
@@ -48,20 +48,6 @@ class Spec:
     def fixed_path(self) -> bool:
         """Whether the path is fixed (the states are s, ṡ[, s̈])."""
         return self.path is not None
-
-
-def _pose(value: Any, name: str) -> Array:
-    """A pose (z, α, β) of 3 finite numbers, refused naming ``name``."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        arr = np.empty(0)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ConfigError(
-            f"{name}: expected a pose [z m, alpha rad, beta rad] of 3 finite numbers, "
-            f"got {value!r}"
-        )
-    return arr
 
 
 def validate(mech: Mechanism, limits: Limits, problem: OcpProblem, options: OcpOptions) -> Spec:
@@ -140,9 +126,10 @@ def validate(mech: Mechanism, limits: Limits, problem: OcpProblem, options: OcpO
         return Spec(ends, SymbolicPath(problem.path), problem.path, *common)
     if problem.start is None or problem.goal is None:
         raise ConfigError("plan.start, plan.goal: a rest-to-rest problem needs both poses")
-    poses = [_pose(problem.start, "plan.start")]
-    poses += [_pose(v, f"plan.via[{i}]") for i, v in enumerate(problem.via)]
-    poses.append(_pose(problem.goal, "plan.goal"))
+    coords = mech.coordinates
+    poses = [coords.vector(problem.start, "plan.start")]
+    poses += [coords.vector(v, f"plan.via[{i}]") for i, v in enumerate(problem.via)]
+    poses.append(coords.vector(problem.goal, "plan.goal"))
     arr = np.array(poses)
     names = ["plan.start", *[f"plan.via[{i}]" for i in range(len(problem.via))], "plan.goal"]
     d = joint_displacements(mech, arr)

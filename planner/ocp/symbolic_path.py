@@ -14,6 +14,9 @@ from planner.path import ExpressionPath, Path
 
 __all__ = ["SymbolicPath"]
 
+#: Highest derivative in s of the jet, the third (the joint jerk needs it).
+_JET_ORDER = 3
+
 Array = NDArray[np.float64]
 
 
@@ -50,7 +53,7 @@ class SymbolicPath:
             self.breakpoints = grid
             q = self._hermite(s, grid)
         jet = [q]
-        for _ in range(3):
+        for _ in range(_JET_ORDER):
             jet.append(ca.jacobian(jet[-1], s))
         self._jet = jet
         self._s = s
@@ -69,23 +72,23 @@ class SymbolicPath:
                 p.ddq[1:] * delta**2,
             ],
             axis=1,
-        )  # (M, 6, 3)
-        coefficients = quintic_coefficients(ends)  # (M, 6 powers, 3)
+        )  # (M, 6, dimension)
+        coefficients = quintic_coefficients(ends)  # (M, 6 powers, dimension)
         inner = ca.DM(grid[1:-1])
         start = ca.pw_const(s, inner, ca.DM(grid[:-1]))
         u = (s - start) / ca.pw_const(s, inner, ca.DM(np.diff(grid)))
         q = []
-        for c in range(3):
+        for c in range(self.path.dimension):
             k = [ca.pw_const(s, inner, ca.DM(coefficients[:, i, c])) for i in range(6)]
             q.append(horner(k, u))
         return ca.vertcat(*q)
 
     def symbolic(self, s: Any) -> list[Any]:
-        """q(s), q'(s), q''(s), q'''(s) as CasADi column vectors (3,)."""
+        """q(s), q'(s), q''(s), q'''(s) as CasADi column vectors (dimension,)."""
         return list(ca.Function("path", [self._s], self._jet)(s))
 
     def jet(self, s: ArrayLike) -> Array:
-        """Q … q''' of the CasADi form at s, shape (4, n, 3)."""
+        """Q … q''' of the CasADi form at s, shape (4, n, dimension)."""
         s = np.atleast_1d(np.asarray(s, float))
         out = self._numeric.map(s.size)(s.reshape(1, -1))
         return np.stack([np.array(o).T for o in out])

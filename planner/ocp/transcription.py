@@ -21,7 +21,6 @@ from numpy.typing import NDArray
 
 from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
-from dynamics.trajectory import COORDINATES
 from planner.casadi_model import CasadiModel
 from planner.nlp import Block, StructuredNlp
 from planner.ocp.guess import InitialGuess
@@ -122,11 +121,16 @@ class Transcription:
 def motion(
     path: SymbolicPath | None, x: Any, u: Any, jerk_mode: bool
 ) -> tuple[Any, Any, Any, Any]:
-    """q, q̇, q̈, q⃛ at a node from the state and the control (of a fixed path when given)."""
+    """q, q̇, q̈, q⃛ at a node from the state and the control (of a fixed path when given).
+
+    Without a path the state is (q, q̇[, q̈]) and the control q̈ (q⃛), each of
+    the coordinates' dimension, the control's length.
+    """
     if path is None:
+        nq = u.shape[0]
         if jerk_mode:
-            return x[0:3], x[3:6], x[6:9], u
-        return x[0:3], x[3:6], u, ca.DM.zeros(3)
+            return x[0:nq], x[nq : 2 * nq], x[2 * nq : 3 * nq], u
+        return x[0:nq], x[nq : 2 * nq], u, ca.DM.zeros(nq)
     s, sd = x[0], x[1]
     sdd, sddd = (x[2], u[0]) if jerk_mode else (u[0], 0.0)
     p0, p1, p2, p3 = path.symbolic(s)
@@ -185,7 +189,8 @@ def transcribe(
     N = sum(phases)
     jerk_mode = spec.control is Control.JERK
     order = 3 if jerk_mode else 2
-    nq = 1 if spec.fixed_path else 3
+    coordinates = mech.coordinates.names
+    nq = 1 if spec.fixed_path else len(coordinates)
     nx, nu = nq * order, nq
     dyn = model.allocated_dynamics(spec.allocation)
     n_alloc = model.m if spec.allocation == "free" else 6
@@ -333,7 +338,7 @@ def transcribe(
     state_names = (
         ["s", "ds", "dds"][:nx]
         if spec.fixed_path
-        else [f"{d} {c}" for d in ("q", "qd", "qdd")[:order] for c in COORDINATES]
+        else [f"{d} {c}" for d in ("q", "qd", "qdd")[:order] for c in coordinates]
     )
     k_int = np.arange(N)
     blocks.append(
