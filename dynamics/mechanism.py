@@ -507,15 +507,17 @@ class Mechanism(ValueEquality):
             else:
                 causes.append(f"nothing holds the platform in rotation about {d} (through O_t)")
         if found < 6 - rank:
-            # a free motion that is not along a unit direction, for the message
+            # the free motions not along a unit direction: one of them, for the message
             basis = np.eye(6)[:, free]
             residual = null - basis @ (basis.T @ null)
             v = np.linalg.svd(residual)[0][:, 0]
             v = v / v[np.argmax(np.abs(v))]
+            more = 6 - rank - found
             causes.append(
-                "nothing holds the platform in the motion "
-                f"(translation {np.round(v[:3], 6).tolist()}, rotation "
-                f"{np.round(v[3:], 6).tolist()} about O_t)"
+                f"nothing holds the platform in {more} "
+                f"{'motion' if more == 1 else 'independent motions'}, e.g. "
+                f"translation {np.round(v[:3], 6).tolist()} with rotation "
+                f"{np.round(v[3:], 6).tolist()} about O_t"
             )
         raise ConfigError(
             f"mechanism: the platform is not held: {'; '.join(causes)}. The unknown force "
