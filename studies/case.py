@@ -11,6 +11,7 @@ import numpy as np
 from dynamics.friction import FrictionParams
 from dynamics.limits import Limits
 from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from dynamics.presets import default_friction, preset
 from dynamics.trajectory import (
     PAPER_ALPHA,
@@ -19,7 +20,7 @@ from dynamics.trajectory import (
     Trajectory,
     time_grid,
     trajectory_from_csv,
-    trajectory_from_expressions,
+    trajectory_from_formulas,
 )
 from posture_align.errors import ConfigError
 from studies.config import (
@@ -210,30 +211,78 @@ def _check_inertia(inertia: np.ndarray) -> None:
         )
 
 
-def build_trajectory(cfg: TrajectoryConfig, base_dir: Path) -> Trajectory:
+def coordinate_formulas(
+    cfg: Any,
+    table: str,
+    coordinates: PoseCoordinates,
+    *,
+    used: bool,
+    variable: str,
+) -> dict[str, str]:
+    """The formulas of the coordinates in a ``[trajectory]`` or ``[path]`` table.
+
+    The one place that reads the coordinate keys of a case file: today the
+    table's fields named after the coordinates (``z``, ``alpha``, ``beta``).
+
+    Parameters
+    ----------
+    cfg : TrajectoryConfig or PathConfig
+        The table; its ``kind`` is named in messages.
+    table : str
+        ``"trajectory"`` or ``"path"``, for messages.
+    coordinates : PoseCoordinates
+        The machine's coordinates, whose names are the keys.
+    used : bool
+        Whether the table's kind takes formulas (else none may be given).
+    variable : str
+        The formulas' variable (``t`` or ``s``), for messages.
+
+    Returns
+    -------
+    dict of str to str
+        Coordinate name → formula, in the coordinates' order; empty if not ``used``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first formula given where none is used, or the first
+        missing where all are needed.
+    """
+    given = {n: getattr(cfg, n, None) for n in coordinates.names}
+    if not used:
+        extra = [n for n, v in given.items() if v is not None]
+        if extra:
+            raise ConfigError(f"{table}.{extra[0]}: not used when {table}.kind = {cfg.kind!r}")
+        return {}
+    missing = [n for n, v in given.items() if v is None]
+    if missing:
+        raise ConfigError(
+            f"{table}.{missing[0]}: required when {table}.kind = "
+            f"'expression' (an expression of {variable})"
+        )
+    return {n: str(v) for n, v in given.items()}
+
+
+def build_trajectory(
+    cfg: TrajectoryConfig, base_dir: Path, coordinates: PoseCoordinates = Z_ALPHA_BETA
+) -> Trajectory:
     """The trajectory of a case; relative CSV paths are relative to the case file."""
     if cfg.kind == "csv":
         if cfg.file is None:
             raise ConfigError("trajectory.file: required when trajectory.kind = 'csv'")
-        extra = [k for k in ("z", "alpha", "beta") if getattr(cfg, k) is not None]
-        if extra:
-            raise ConfigError(f"trajectory.{extra[0]}: not used when trajectory.kind = 'csv'")
+        coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
         path = Path(cfg.file)
         return trajectory_from_csv(
-            path if path.is_absolute() else base_dir / path, smoothing=cfg.smoothing
+            path if path.is_absolute() else base_dir / path,
+            smoothing=cfg.smoothing,
+            coordinates=coordinates,
         )
     t = time_grid(cfg.time.start, cfg.time.stop, cfg.time.step)
     if cfg.kind == "paper":
-        exprs = (PAPER_Z, PAPER_ALPHA, PAPER_BETA)
+        formulas = {"z": PAPER_Z, "alpha": PAPER_ALPHA, "beta": PAPER_BETA}
     else:
-        missing = [k for k in ("z", "alpha", "beta") if getattr(cfg, k) is None]
-        if missing:
-            raise ConfigError(
-                f"trajectory.{missing[0]}: required when trajectory.kind = "
-                "'expression' (an expression of t)"
-            )
-        exprs = (cfg.z, cfg.alpha, cfg.beta)  # type: ignore[assignment]
-    return trajectory_from_expressions(t, *exprs)
+        formulas = coordinate_formulas(cfg, "trajectory", coordinates, used=True, variable="t")
+    return trajectory_from_formulas(t, formulas, coordinates=coordinates)
 
 
 def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
@@ -282,7 +331,7 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
 
     check_method(cfg.allocation.method)
     mech = build_mechanism(cfg.mechanism)
-    traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd())
+    traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd(), mech.coordinates)
     limits = build_limits(cfg, mech)
     return Case(
         name=cfg.name or name,

@@ -12,22 +12,50 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynamics.newton_euler import InverseDynamicsResult
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 
 if TYPE_CHECKING:
     from planner.problem import PlanResult
 
-#: Columns of a plan's ``trajectory.csv`` (and of its time series in a study), in order.
-TRAJECTORY_COLUMNS = (
-    "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot".split()
-)
+_TRANSLATIONS = ("x", "y", "z")
+
+
+def trajectory_columns(coordinates: PoseCoordinates) -> list[str]:
+    """Columns of a plan's ``trajectory.csv``: t, s, ṡ, s̈, then q, q̇, q̈ by coordinate name."""
+    names = coordinates.names
+    return [
+        "t",
+        "s",
+        "s_dot",
+        "s_ddot",
+        *names,
+        *(f"{n}_dot" for n in names),
+        *(f"{n}_ddot" for n in names),
+    ]
+
+
+#: :func:`trajectory_columns` of the paper's coordinates, in order (a plan's
+#: ``trajectory.csv`` and its time series in a study).
+TRAJECTORY_COLUMNS = trajectory_columns(Z_ALPHA_BETA)
+
+
+def pose_columns(coordinates: PoseCoordinates) -> list[str]:
+    """The pose columns of ``forces.csv``: the coordinates, then the dependent translations."""
+    return [*coordinates.names, *_dependent_translations(coordinates)]
+
+
+def _dependent_translations(coordinates: PoseCoordinates) -> list[str]:
+    return [n for n in coordinates.dependent if n in _TRANSLATIONS]
 
 
 def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray]:
     """Column names and values of ``forces.csv``, shape (n, n_columns), SI units."""
     mech_joints = result.joint_names
     ps, js = result.platform, result.joints
-    names = ["t", "z", "alpha", "beta", "x", "y"]
-    cols = [result.t, *result.traj.q.T, ps.P[:, 0], ps.P[:, 1]]
+    coords = result.traj.coordinates
+    names = ["t", *pose_columns(coords)]
+    cols = [result.t, *result.traj.q.T]
+    cols += [ps.P[:, _TRANSLATIONS.index(n)] for n in _dependent_translations(coords)]
     for j, name in enumerate(mech_joints):
         names += [f"d_{name}", f"v_{name}", f"a_{name}"]
         cols += [js.d[:, j], js.v[:, j], js.a[:, j]]
@@ -48,7 +76,7 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
 
 
 def trajectory_values(result: PlanResult) -> np.ndarray:
-    """A plan's dense samples in :data:`TRAJECTORY_COLUMNS` order, shape (k, 13), SI units.
+    """A plan's dense samples in :func:`trajectory_columns` order, shape (k, 4 + 3 dimension), SI.
 
     t (s), s, ṡ (1/s), s̈ (1/s²), then q, q̇, q̈ (m, rad and their rates); for a
     rest-to-rest plan s = t / T.
@@ -59,7 +87,8 @@ def trajectory_values(result: PlanResult) -> np.ndarray:
 
 def write_trajectory_csv(path: Path, result: PlanResult) -> None:
     """Write ``trajectory.csv``: the dense samples, floats at full (round-trip) precision."""
-    write_numeric_csv(path, TRAJECTORY_COLUMNS, trajectory_values(result))
+    columns = trajectory_columns(result.trajectory.coordinates)
+    write_numeric_csv(path, columns, trajectory_values(result))
 
 
 def status_column(result: InverseDynamicsResult) -> list[str]:

@@ -44,32 +44,27 @@ def build_path(cfg: PathConfig | None, mech: Mechanism) -> Path:
         If the table is missing, a key its kind needs is missing, or a key of
         the other kind is given.
     """
-    from planner.path import path_from_expressions, path_from_waypoints
+    from planner.path import ExpressionPath, path_from_waypoints
+    from studies.case import coordinate_formulas
 
+    coords = mech.coordinates
     if cfg is None:
         raise ConfigError(
-            "path: required by 'posture-align plan'; give a [path] table "
-            "(kind = 'waypoints' with points, or kind = 'expression' with z, alpha, beta of s)"
+            "path: required by 'posture-align plan'; give a [path] table (kind = "
+            f"'waypoints' with points, or kind = 'expression' with {', '.join(coords.names)} of s)"
         )
-    exprs = ("z", "alpha", "beta")
     if cfg.kind == "waypoints":
-        extra = [k for k in exprs if getattr(cfg, k) is not None]
-        if extra:
-            raise ConfigError(f"path.{extra[0]}: not used when path.kind = 'waypoints'")
+        coordinate_formulas(cfg, "path", coords, used=False, variable="s")
         if cfg.points is None:
             raise ConfigError(
                 "path.points: required when path.kind = 'waypoints' "
-                "(a list of [z, alpha, beta], m and rad)"
+                f"(a list of [{', '.join(coords.names)}], m and rad)"
             )
         return path_from_waypoints(cfg.points, mech)
     if cfg.points is not None:
         raise ConfigError("path.points: not used when path.kind = 'expression'")
-    missing = [k for k in exprs if getattr(cfg, k) is None]
-    if missing:
-        raise ConfigError(
-            f"path.{missing[0]}: required when path.kind = 'expression' (an expression of s)"
-        )
-    return path_from_expressions(cfg.z, cfg.alpha, cfg.beta)  # type: ignore[arg-type]
+    formulas = coordinate_formulas(cfg, "path", coords, used=True, variable="s")
+    return ExpressionPath(formulas, coords)
 
 
 def ocp_options(cfg: PlanConfig) -> OcpOptions:
