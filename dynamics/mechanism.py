@@ -448,6 +448,23 @@ class Mechanism(ValueEquality):
         """The redundancy r = m − 6: the dimension of the family of joint forces (MODEL.md §8)."""
         return self.n_unknowns - 6
 
+    def mobility(self) -> str:
+        """One line for a reader: DOF, independent coordinates, actuators, redundancy.
+
+        E.g. ``"3 DOF (6 - 3 constraints); coordinates z alpha beta; 5 actuators
+        1z 2x 2z 3z 4z; 8 unknown force components; redundancy r = 2"``.
+        """
+        if self.coordinates.dimension == self.dof:
+            coordinates = f"coordinates {' '.join(self.coordinates.names)}"
+        else:
+            coordinates = f"{self.dof} independent coordinates to choose"
+        return (
+            f"{self.dof} DOF (6 - {self.n_constraints} constraints); {coordinates}; "
+            f"{len(self.actuator_names)} actuators "
+            f"{' '.join(self.actuator_names)}; {self.n_unknowns} unknown force components; "
+            f"redundancy r = {self.redundancy}"
+        )
+
     def home_wrench_matrix(self) -> NDArray[np.float64]:
         """G at the home orientation, shape (6, m): columns [e; λ_i × e] (platform frame, O_t).
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -189,6 +190,7 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         external_moment=np.asarray(cfg.external.moment, float),
     )
     built.check_held()
+    logging.getLogger(__name__).info("machine: %s", built.mobility())
     return built
 
 

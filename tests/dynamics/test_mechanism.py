@@ -286,3 +286,13 @@ def test_a_free_motion_off_the_unit_directions_is_described():
         mech.check_held()
     assert "along x" in str(err.value)
     assert "hold 4 of the 6" in str(err.value)
+
+
+def test_mobility_states_dof_coordinates_actuators_and_redundancy():
+    line = wang2023().mobility()
+    assert line == (
+        "3 DOF (6 - 3 constraints); coordinates z alpha beta; 5 actuators 1z 2x 2z 3z 4z; "
+        "8 unknown force components; redundancy r = 2"
+    )
+    assert "6 DOF (6 - 0 constraints)" in ppps3().mobility()
+    assert "redundancy r = 6" in ppps4().mobility()
