@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from allocation.nullspace import nullspace_basis
 from studies.compare import MethodRun
 from studies.plots import _pyplot
 
@@ -68,7 +69,8 @@ def plot_polygon(
 ) -> float:
     """The feasible set in λ-coordinates at the sample nearest to ``at``, with each method's point.
 
-    λ are coordinates in an orthonormal basis N of the null space of G,
+    λ are coordinates in the orthonormal basis N of the null space of G that
+    the null-space allocations use (:func:`allocation.nullspace.nullspace_basis`),
     measured from the Moore–Penrose solution, so ‖f_int‖ = ‖λ‖ and the
     internal-force bound is a disc about the origin. The polygon is where
     every drive is within its bounds. Drawn with the first method's
@@ -83,9 +85,8 @@ def plot_polygon(
     ref = runs[0].result
     k = int(np.argmin(np.abs(ref.t - at)))
     prob = ref.problem
-    G, w = prob.G[k], prob.w[k]
-    f_mp = np.linalg.lstsq(G, w, rcond=None)[0]
-    N = np.linalg.svd(G)[2][G.shape[0] :].T  # (m, 2), orthonormal
+    bases, least_norm = nullspace_basis(prob.matrix, prob.w)  # the allocations' basis
+    N, f_mp = bases[k], least_norm[k]  # (m, 2) orthonormal, and G⁺ w
     D, d0 = prob.drive_matrix, prob.drive_offset[k]
     base = D @ f_mp + d0
     slope = D @ N  # drive = base + slope λ
