@@ -67,7 +67,7 @@ def _elementary(axis: int, angle: Any, library: Any) -> list[list[Any]]:
 
 def _is(value: Any, number: float) -> bool:
     """Whether ``value`` is the literal ``number`` (a Python float, not an array or symbol)."""
-    return isinstance(value, float) and value == number
+    return type(value) is float and value == number
 
 
 def _product(A: list[list[Any]], B: list[list[Any]]) -> list[list[Any]]:

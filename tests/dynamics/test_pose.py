@@ -129,3 +129,42 @@ def test_a_layout_that_does_not_fit_is_refused(rigid):
     loose = replace(rigid, positioners=(moved, *rigid.positioners[1:]))
     with pytest.raises(ConfigError, match="hold one spherical joint along each of x y"):
         joint_state(loose, platform_state(loose, smooth_motion(np.linspace(0, 1, 3))))
+
+
+def test_generic_pose_is_the_numpy_pose_and_the_casadi_pose(rigid):
+    """pose_expr on numpy columns and on CasADi symbols gives pose()'s P, R and ζ_p."""
+    import casadi as ca
+
+    from dynamics.pose import rotation, rotation_entries
+
+    q, _, _ = random_state(200, seed=3)
+    P, R = Z_ALPHA_BETA.pose(q, rigid.closure)
+    Pg, Rg, zeta = Z_ALPHA_BETA.pose_expr(list(q.T), rigid.closure, np)
+    n = q.shape[0]
+    column = [np.broadcast_to(c, (n,)) for c in Pg]
+    np.testing.assert_allclose(np.stack(column, axis=1), P, rtol=0, atol=ROUND_OFF)
+    entries = np.array([[np.broadcast_to(e, (n,)) for e in row] for row in Rg])
+    # the rotation is the same formula to the bit, in numpy and in generic form
+    np.testing.assert_array_equal(np.moveaxis(entries, -1, 0), R)
+    np.testing.assert_array_equal(rotation(q[:, 1], q[:, 2]), R)
+    one = rotation_entries(0.3, -0.2)  # scalars too
+    np.testing.assert_array_equal(np.array(one, float), rotation(np.array(0.3), np.array(-0.2)))
+    zeta_np = np.einsum("nij,pj->npi", R, rigid.closure.anchors)
+    np.testing.assert_allclose(np.moveaxis(np.array(zeta), -1, 0), zeta_np, atol=ROUND_OFF)
+    qs = ca.SX.sym("q", 3)
+    Ps, Rs, _ = Z_ALPHA_BETA.pose_expr(qs, rigid.closure, ca)
+    fn = ca.Function("pose", [qs], [ca.vertcat(*Ps), ca.vertcat(*[ca.horzcat(*r) for r in Rs])])
+    for k in range(0, n, 40):
+        Pk, Rk = fn(q[k])
+        np.testing.assert_allclose(np.array(Pk).ravel(), P[k], rtol=0, atol=ROUND_OFF)
+        np.testing.assert_allclose(np.array(Rk), R[k], rtol=0, atol=ROUND_OFF)
+
+
+def test_a_pose_by_name_or_in_order():
+    by_order = Z_ALPHA_BETA.vector([1.24, 0.01, 0.02], "plan.start")
+    by_name = Z_ALPHA_BETA.vector({"beta": 0.02, "z": 1.24, "alpha": 0.01}, "plan.start")
+    np.testing.assert_array_equal(by_order, [1.24, 0.01, 0.02])
+    np.testing.assert_array_equal(by_name, by_order)
+    for bad in ([1.24, 0.0], {"z": 1.24, "alpha": 0.0}, [1.24, 0.0, float("nan")], "x"):
+        with pytest.raises(ConfigError, match=r"plan.goal: .*\[z, alpha, beta\].* of 3 finite"):
+            Z_ALPHA_BETA.vector(bad, "plan.goal")

@@ -19,6 +19,7 @@ from planner.ocp import (
     OcpOptions,
     OcpProblem,
     OcpSolver,
+    OcpStatus,
     SymbolicPath,
     polynomial_guess,
     solve_ocp,
@@ -57,9 +58,9 @@ def test_pure_z_move_takes_the_bang_coast_bang_time(rigid):
     assert r.recheck is not None and r.recheck.ok(LIMIT_TOL)
 
 
-@pytest.mark.skipif("toppra" not in PLANNERS, reason="toppra not installed")
 @pytest.mark.parametrize("allocation", ["dc", "free"])
 def test_fixed_path_minimum_time_agrees_with_toppra(rigid, allocation):
+    pytest.importorskip("toppra")  # the registry names it whether or not it is installed
     path = path_from_expressions("1.240 + 0.060*sin(3*s)", "3*s/300", "3*s/600")
     lim = Limits.defaults(rigid)
     toppra = PLANNERS["toppra"](
@@ -297,3 +298,38 @@ def test_assembled_derivatives_equal_casadi_ad_of_the_whole_problem(
     )
     ours = np.array(ca.densify(nlp.hess_lag(x0, p, lam_f, lam_g)))
     np.testing.assert_allclose(ours, hess, rtol=1e-8, atol=1e-8 * np.abs(hess).max())
+
+
+def test_free_allocation_runs_with_a_y_actuator_when_every_drive_bound_is_given(rigid):
+    """Regression: the free OCP on a machine with a y drive, all bounds given by the user.
+
+    The default bounds were once computed before the user's, and failed for a
+    layout whose defaults the user had replaced.
+    """
+    from dynamics.mechanism import replace_axes
+
+    mech = replace_axes(rigid, **{"3y": {"active": True}, "2x": {"active": False}})
+    assert "3y" in mech.actuator_names and "2x" not in mech.actuator_names
+    bounds = np.array([[-2500.0, 2500.0]] * len(mech.actuator_names))
+    lim = replace(Limits.defaults(mech), drive=bounds)
+    problem = OcpProblem(start=[1.24, 0.0, 0.0], goal=[1.27, 0.01, 0.005], allocation="free")
+    r = solve_ocp(mech, lim, problem, OcpOptions(nodes=20))
+    assert r.status is OcpStatus.OPTIMAL
+    assert r.recheck is not None and r.recheck.ok(LIMIT_TOL)
+    assert np.all(np.abs(r.drive) <= 2500.0 * (1 + LIMIT_TOL))
+
+
+def test_the_polynomial_guess_rises_along_the_shared_quintic_hermite():
+    """σ, σ', σ'' of the guess are the row of y1 of QUINTIC_HERMITE and its derivatives."""
+    from dynamics.hermite import QUINTIC_HERMITE, horner
+    from planner.ocp.guess import RISE, _quintic
+
+    np.testing.assert_array_equal(RISE, QUINTIC_HERMITE[3])
+    u = np.linspace(0.0, 1.0, 1001)
+    dc = RISE[1:] * np.arange(1.0, 6.0)
+    ddc = dc[1:] * np.arange(1.0, 5.0)
+    for got, want in zip(
+        _quintic(u), (horner(RISE, u), horner(dc, u), horner(ddc, u)), strict=True
+    ):
+        # rounding of a quintic with coefficients up to 60 on [0, 1]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)

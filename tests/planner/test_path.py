@@ -75,3 +75,28 @@ def test_path_leaving_a_stroke_is_refused_naming_joint_and_s(rigid):
     path = path_from_expressions("1.24 + 0.5*s", "0", "0")
     with pytest.raises(ConfigError, match=r"joint 1z leaves its stroke .* at s = 0\.60"):
         check_path_strokes(rigid, lim, path)
+
+
+def test_expression_path_takes_its_coordinates_by_name(rigid):
+    """Expressions by coordinate name, in any order; q's columns follow the coordinates."""
+    from planner.path import ExpressionPath
+
+    texts = {"beta": "s*s/30", "z": "1.24 + 0.06*s", "alpha": "s/15"}
+    path = ExpressionPath(texts, rigid.coordinates)
+    same = path_from_expressions("1.24 + 0.06*s", "s/15", "s*s/30", coordinates=rigid.coordinates)
+    s = np.linspace(0.0, 1.0, 7)
+    np.testing.assert_array_equal(path.evaluate(s).q, same.evaluate(s).q)
+    np.testing.assert_allclose(path.evaluate(s).q[:, 2], s * s / 30, rtol=0, atol=1e-15)
+    traj = path.evaluate(s).trajectory()
+    assert traj.coordinates is rigid.coordinates and path.dimension == 3
+    with pytest.raises(ConfigError, match="path: .*for each of the 3 coordinates z alpha beta"):
+        ExpressionPath({"z": "1.24", "alpha": "0"}, rigid.coordinates)
+    with pytest.raises(ConfigError, match="path: 2 expressions; expected 3, one for each of z"):
+        path_from_expressions("1.24", "0")
+
+
+def test_waypoints_need_one_column_per_coordinate(rigid):
+    with pytest.raises(ConfigError, match=r"path.points: shape \(2, 2\); .*\[z, alpha, beta\]"):
+        path_from_waypoints([[1.24, 0.0], [1.25, 0.0]], rigid)
+    path = path_from_waypoints([[1.24, 0.0, 0.0], [1.25, 0.01, 0.0]], rigid)
+    assert path.evaluate(np.array([0.5])).coordinates is rigid.coordinates

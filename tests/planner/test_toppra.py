@@ -13,6 +13,7 @@ from planner.path import path_from_expressions, path_from_waypoints
 from posture_align.errors import ConfigError, InfeasibleError
 from tests._helpers import z_only_limits
 
+pytest.importorskip("toppra")
 plan = get_planner("toppra")
 PAPER = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
 
@@ -249,9 +250,17 @@ def test_overshoot_between_grid_points_is_backed_off(rigid):
 
 def test_free_plan_is_carried_by_a_limit_aware_allocation(rigid):
     from allocation import ALLOCATORS
+    from posture_align.errors import SolverError
 
-    if not {"polygon", "qp"} & set(ALLOCATORS):
-        pytest.skip("no limit-aware allocation registered: the free plan is re-checked with dc")
+    def loads(name):  # the lazy registry names every allocation; loading one may fail
+        try:
+            ALLOCATORS[name]
+        except SolverError:
+            return False
+        return True
+
+    if not any(loads(n) for n in ("polygon", "qp")):
+        pytest.skip("no limit-aware allocation loads: the free plan is re-checked with dc")
     path = path_from_waypoints([[1.10, 0.0, 0.0], [1.30, 0.03, -0.02], [1.20, 0.05, 0.01]], rigid)
     lim = replace(
         z_only_limits(rigid, vmax=0.5, amax=10.0),
