@@ -25,7 +25,6 @@ from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from posture_align.errors import ConfigError
 
 __all__ = [
-    "COORDINATES",
     "MAX_SAMPLES",
     "PAPER_ALPHA",
     "PAPER_BETA",
@@ -39,9 +38,6 @@ __all__ = [
     "trajectory_from_expressions",
 ]
 
-#: Names of the paper's independent coordinates, in the column order of ``q``: an alias
-#: of ``Z_ALPHA_BETA.names`` for modules that do not take a mechanism's coordinates yet.
-COORDINATES = Z_ALPHA_BETA.names
 #: Largest number of samples :func:`time_grid` produces.
 MAX_SAMPLES = 50_000_000
 #: The paper's reference motion (MODEL.md §7, Eq. 69): z in m, α and β in rad.

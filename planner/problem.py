@@ -191,8 +191,9 @@ class PlanProblem:
         poses = self.start is not None or self.goal is not None
         if (self.start is None) != (self.goal is None):
             missing, given = ("goal", "start") if self.goal is None else ("start", "goal")
+            names = ", ".join(self.mechanism.coordinates.names)
             raise ConfigError(
-                f"plan.{missing}: required with plan.{given} (a pose [z, alpha, beta], m and rad)"
+                f"plan.{missing}: required with plan.{given} (a pose [{names}], m and rad)"
             )
         if len(self.via) and not poses:
             raise ConfigError("plan.via: only with plan.start and plan.goal")

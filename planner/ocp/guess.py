@@ -34,7 +34,7 @@ class InitialGuess:
     ----------
     t : ndarray, shape (n,)
         Times from 0, s, increasing.
-    q, qd, qdd : ndarray, shape (n, 3)
+    q, qd, qdd : ndarray, shape (n, dimension)
         Pose and its derivatives.
     s, sd, sdd : ndarray, shape (n,), optional
         Path parameter and its derivatives, for a fixed-path problem (without

@@ -69,9 +69,10 @@ class OcpProblem:
 
     Attributes
     ----------
-    start, goal : array_like, shape (3,), optional
-        Poses (z m, α rad, β rad).
-    via : sequence of array_like, shape (3,) each
+    start, goal : array_like, shape (dimension,), or mapping, optional
+        Poses in the machine's coordinates (the paper's z m, α rad, β rad), in
+        their order or by name (:meth:`dynamics.pose.PoseCoordinates.vector`).
+    via : sequence of poses
         Poses to pass through, in order (the velocity there is free).
     path : planner.path.Path, optional
         A fixed path q(s), s ∈ [0, 1].

@@ -31,7 +31,7 @@ class OcpResult:
     ----------
     t : ndarray, shape (n,)
         Node times, s (n = nodes).
-    q, qd, qdd : ndarray, shape (n, 3)
+    q, qd, qdd : ndarray, shape (n, dimension)
         Pose and its derivatives at the nodes; in acceleration mode q̈ is the
         value just after the node (the control of the interval it starts).
     f : ndarray, shape (n, m)

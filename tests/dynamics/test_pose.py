@@ -11,7 +11,7 @@ from dynamics.kinematics import joint_state, platform_state
 from dynamics.mechanism import Axis
 from dynamics.pose import FULL_COORDINATES, Z_ALPHA_BETA, PoseCoordinates
 from dynamics.presets import H_DEPTH, L_SPACING, W_SPACING
-from dynamics.trajectory import COORDINATES, Trajectory
+from dynamics.trajectory import Trajectory
 from posture_align.errors import ConfigError
 from tests.conftest import smooth_motion
 
@@ -34,7 +34,7 @@ def random_state(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def test_names_dimension_and_full_coordinates():
-    assert Z_ALPHA_BETA.names == ("z", "alpha", "beta") == COORDINATES
+    assert Z_ALPHA_BETA.names == ("z", "alpha", "beta")
     assert Z_ALPHA_BETA.dimension == 3
     assert Z_ALPHA_BETA.full_names == FULL_COORDINATES == ("x", "y", "z", "alpha", "beta", "gamma")
     assert Z_ALPHA_BETA.dependent == ("x", "y", "gamma")
