@@ -1,4 +1,4 @@
-"""The study report's ranking: limit-breaking rows are never crowned, ties are ties, no wall time."""
+"""The study report's ranking: limit-breaking rows never win, ties are ties, no wall time."""
 
 from __future__ import annotations
 
