@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -224,3 +225,12 @@ def test_bad_layouts_exit_2_naming_the_field(tmp_path, capsys, text, expect):
     assert code == 2, err
     assert expect in err
     assert "Traceback" not in err
+
+
+def test_the_machine_states_its_mobility_when_a_case_builds_it(tmp_path, caplog):
+    caplog.set_level(logging.INFO, logger="studies.case")
+    build_mechanism(load_case(write(tmp_path, "[mechanism]\n" + LAYOUT)).mechanism)
+    assert (
+        "5 DOF (6 - 1 constraints); 5 independent coordinates to choose; 7 actuators "
+        "Ax Az B_2y B_2z C-3x C-3y C-3z; 8 unknown force components; redundancy r = 2"
+    ) in caplog.text
