@@ -115,6 +115,8 @@ def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
     Y = [E[:, j, None] - matrix.rmatvec_soa(y[:, j]) for j in range(d)]  # each (m, n)
     if d == 2:
         N, bad = _align_planar(Y[0], Y[1])
+    elif d == 0:  # G square (r = 0): the family is the one point f_mp
+        N, bad = np.zeros((n, m, 0)), np.zeros(n, dtype=bool)
     else:
         N, bad = _align(np.stack(Y, axis=2).transpose(1, 0, 2))
     if np.any(bad):
