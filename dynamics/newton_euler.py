@@ -41,7 +41,9 @@ class BranchInertia:
 
     The transmitted force of joint j is T_j = F_i + mu_j ⊙ a_Si − m_j g: every
     part the joint moves (its carriage and everything above it) accelerates
-    with S_i projected on the axes at or below it (MODEL.md §1, §4).
+    with S_i projected on the axes at or below it (MODEL.md §1, §4, §8): for
+    any stack, carriage k moves with the sum of the axis motions at or below
+    it, so it contributes its mass along exactly those directions.
 
     Attributes
     ----------
@@ -81,7 +83,7 @@ class InverseDynamicsResult:
     platform : PlatformState
         Platform kinematics.
     joints : JointState
-        Joint displacement, velocity, acceleration, shape (n, 9).
+        Joint displacement, velocity, acceleration, shape (n, n_joints).
     joint_force : ndarray, shape (n, n_pos, 3)
         F_i, force of spherical joint i on the platform, global frame, N.
     transmitted_force : ndarray, shape (n, n_joints, 3)
@@ -113,6 +115,8 @@ class InverseDynamicsResult:
         Joint names, in the order of the joint axes of the arrays.
     message : str
         The allocation's note on non-OK samples.
+    rod_axis : ndarray of int, shape (n_pos,)
+        Global axis (0, 1, 2) of each positioner's rod: its top axis's direction.
     """
 
     t: Array
@@ -134,11 +138,19 @@ class InverseDynamicsResult:
     method: str
     joint_names: tuple[str, ...]
     message: str
+    rod_axis: NDArray[np.intp]
 
     @cached_property
     def lateral_force(self) -> Array:
-        """‖F_i,⊥‖, the force across each rod (bending load), shape (n, n_pos), N."""
-        return np.asarray(np.hypot(self.joint_force[..., 0], self.joint_force[..., 1]))
+        """‖F_i,⊥‖, the force across each rod (bending load), shape (n, n_pos), N.
+
+        Across the rod's own axis (:attr:`rod_axis`, the top axis's direction),
+        not necessarily across z: the Euclidean norm of the two other components.
+        """
+        pos = np.arange(self.joint_force.shape[1])
+        first, second = (self.rod_axis + 1) % 3, (self.rod_axis + 2) % 3
+        lo, hi = np.minimum(first, second), np.maximum(first, second)
+        return np.asarray(np.hypot(self.joint_force[:, pos, lo], self.joint_force[:, pos, hi]))
 
     @property
     def n(self) -> int:
@@ -200,6 +212,12 @@ class _Model:
         self.default_drive_bounds = default_drive_bounds(mech)
 
     def _compliance(self) -> Array:
+        """The compliance of every component for `dc`, shape (n, 3 n_pos), m/N (MODEL.md §5, §8).
+
+        c_A along the rod's axis (the top axis's direction, not necessarily z),
+        c_L across it, both from the rod's own joint displacement; an active
+        axis's servo compliance adds along that axis.
+        """
         mech = self.mech
         n = self.js.d.shape[0]
         c = np.empty((n, 3 * len(mech.positioners)))
@@ -245,7 +263,14 @@ class _Model:
 
 
 def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
-    """Normal load on every guide from the transmitted forces (MODEL.md §3).
+    """Normal load on every guide from the transmitted forces (MODEL.md §3, §8).
+
+    For any stack: T_j is the force that the guide and the motor of axis j
+    together apply to everything j moves (its carriage and the axes above
+    it: their inertia, weight and friction, and F_i), so the guide reacts
+    T_j's two components across n_j, j's own direction (the part along n_j
+    is the drive or, on a passive axis, the friction). Which norm of them
+    is the axis's setting (:class:`dynamics.friction.NormalLoad`).
 
     Parameters
     ----------
@@ -295,7 +320,9 @@ def inverse_dynamics(
     mech : Mechanism
         The machine.
     traj : Trajectory
-        Samples of q = (z, α, β) with derivatives, shape (n, 3).
+        Samples of the machine's independent coordinates
+        (:attr:`Mechanism.coordinates`, e.g. z, α, β for the paper's machine,
+        all six for ``3ppps``) with derivatives, shape (n, dimension).
     method : str
         Allocation strategy name (see :data:`allocation.ALLOCATORS`).
     options : MethodOptions or mapping, optional
@@ -365,6 +392,7 @@ def inverse_dynamics(
         method=method,
         joint_names=mech.joint_names,
         message=alloc.message,
+        rod_axis=np.array([AXIS_INDEX[pos.axes[-1].direction] for pos in mech.positioners]),
     )
 
 
