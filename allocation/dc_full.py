@@ -1,15 +1,21 @@
-"""``dc-full`` — deformation compatibility as the assembled linear system (MODEL.md §5).
+"""``dc-full`` — deformation compatibility as the assembled linear system (MODEL.md §5, §8).
 
-Unknowns (22 for the paper's machine): every component of every joint force
-F (12), the small displacement of the rigid platform δM = (δP, δθ) about its
-centre of mass (6) and the slides of the passive axes δd (4). Equations:
+Unknowns: every component of every joint force F (3 n_pos), the small
+displacement of the rigid platform δM = (δP, δθ) about its centre of mass (6)
+and the slides of the passive axes δd (k, one per passive axis). Equations:
 
 - platform equilibrium, G_full F = w_full (6);
 - compatibility at every rod tip and direction c = (i, e),
   [e; r_i × e]ᵀ δM + c_c F_c − δd_c = 0, with δd_c present only along passive
-  axes (12) — the rod tip follows the platform, the rod bends or shortens by
-  c_c F_c, a passive carriage slides freely;
-- passive force balances, F_c = known value from friction and inertia (4).
+  axes (3 n_pos) — the rod tip follows the platform, the rod bends or shortens
+  by c_c F_c (c_A along the rod's own axis, c_L across it, plus an active
+  axis's servo compliance), a passive carriage slides freely;
+- passive force balances, F_c = known value from friction and inertia (k).
+
+A square system of 3 n_pos + 6 + k equations: 22 for the paper's machine
+(12 + 6 + 4), 9 + 6 + 0 = 15 for ``3ppps``, 12 + 6 + 0 = 18 for ``4ppps``.
+Any redundancy r = m − 6 ≥ 0 (m = 3 n_pos − k): with r = 0 the platform
+equations alone fix F, and δM follows from the compatibility rows.
 
 This is an independent formulation of :mod:`allocation.dc`; the two must agree.
 """

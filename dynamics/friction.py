@@ -62,6 +62,7 @@ __all__ = [
     "FrictionParams",
     "NormalLoad",
     "coulomb_force",
+    "default_normal_load",
     "elastoplastic_force",
     "friction_force",
     "is_stateful",
@@ -92,16 +93,44 @@ class FrictionModel(StrEnum):
 
 
 class NormalLoad(StrEnum):
-    """How the normal load ``N`` on an axis's guide is formed (MODEL.md §3).
+    """How the normal load ``N`` on an axis's guide is formed (MODEL.md §3, §8).
 
     ``EUCLIDEAN``: Euclidean norm of the transmitted force across the axis
     (rods, paper Eq. 57). ``SUM_ABS``: sum of the absolute values of the
     transmitted force along the two other global axes (carriages, paper
     Eqs. 24, 68).
+
+    On any stack (MODEL.md §8) "across" is across the axis's own direction
+    (:func:`dynamics.newton_euler.normal_loads`). The norm is a per-axis
+    setting whose default follows the axis's role, not its direction
+    (:func:`default_normal_load`): the top axis carries the rod, a round rod
+    in a bushing whose contact force is the magnitude of the lateral load
+    (``EUCLIDEAN``); every axis below it is a carriage on a linear guide whose
+    two rail pairs each carry one of the two components (``SUM_ABS``). On the
+    paper's machine and the presets the top axis is the only z axis, so by
+    role and by direction agree there.
     """
 
     EUCLIDEAN = "euclidean"
     SUM_ABS = "sum_abs"
+
+
+def default_normal_load(rod: bool) -> NormalLoad:
+    """The normal-load norm of an axis by its role in the stack (:class:`NormalLoad`).
+
+    Parameters
+    ----------
+    rod : bool
+        True for the top axis of a positioner's stack (the one that moves the
+        rod), whatever its direction; False for a carriage below it.
+
+    Returns
+    -------
+    NormalLoad
+        ``EUCLIDEAN`` for a rod (paper Eq. 57), ``SUM_ABS`` for a carriage
+        (paper Eqs. 24, 68).
+    """
+    return NormalLoad.EUCLIDEAN if rod else NormalLoad.SUM_ABS
 
 
 # field name -> (lower bound, lower bound included); every field must be finite.
