@@ -35,6 +35,7 @@ import numpy as np
 from dynamics.friction import NormalLoad
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.newton_euler import BranchInertia
+from planner.implicit_pose import implicit_pose_expr
 from planner.smooth_friction import (
     FrictionSmoothing,
     smooth_abs,
@@ -205,8 +206,12 @@ class CasadiModel:
 
     def _kinematics(self, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> dict[str, Any]:
         mech = self.mech
-        # The pose from the machine's coordinates: the formula of the numpy model.
-        P, rows, zetas = mech.coordinates.pose_expr(q, mech.closure, ca)
+        # The pose from the machine's coordinates: the formula of the numpy model,
+        # or, where its closure ties an angle implicitly, the unrolled Newton solve.
+        try:
+            P, rows, zetas = mech.coordinates.pose_expr(q, mech.closure, ca)
+        except ConfigError:
+            P, rows, zetas = implicit_pose_expr(mech.coordinates.names, mech.closure, q)
         R = ca.vertcat(*[ca.horzcat(*row) for row in rows])
         zeta = [ca.vertcat(*z) for z in zetas]
         P_vec = ca.vertcat(*P)
