@@ -161,6 +161,7 @@ class PlanProblem:
                 f"plan.allocation: {self.allocation!r} is not a fixed linear allocation or "
                 f"'free'; expected one of {', '.join(PLAN_ALLOCATIONS)}"
             )
+        self._check_redundancy()
         ints: dict[str, tuple[int, int]] = {
             "grid": (self.grid, 2),
             "friction_iterations": (self.friction_iterations, 1),
@@ -185,6 +186,29 @@ class PlanProblem:
                 raise ConfigError(
                     f"plan.{name}: expected a finite number {op} {floor}, got {number!r}"
                 )
+
+    def _check_redundancy(self) -> None:
+        """Refuse what needs the planar redundancy (r = 2) on a machine with another r."""
+        mech = self.mechanism
+        r = mech.redundancy
+        if r == 2:
+            return
+        machine = (
+            f"this machine has r = {len(mech.components)} - 6 = {r} "
+            f"({len(mech.actuator_names)} actuators {' '.join(mech.actuator_names)})"
+        )
+        if self.method == "toppra" and self.allocation == "free":
+            raise ConfigError(
+                "plan.allocation: 'free' with TOPPRA needs a redundancy r = m - 6 = 2 (the "
+                f"exact planar projection of the drive limits); {machine}; expected a fixed "
+                f"allocation ({', '.join(LINEAR_ALLOCATIONS)}), or plan.method = 'ocp', "
+                "whose forces are free for any r"
+            )
+        if self.recheck_allocation == "polygon":
+            raise ConfigError(
+                "plan.recheck_allocation: 'polygon' needs a redundancy r = m - 6 = 2; "
+                f"{machine}; expected qp or minmax, which take any r"
+            )
 
     def _check_ends(self) -> None:
         """Refuse a problem without a path or both poses, or with both."""

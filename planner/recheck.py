@@ -161,13 +161,15 @@ def recheck_allocation(
     name: str | None = None,
     options: Mapping[str, Any] | None = None,
     allocation_options: Mapping[str, Any] | None = None,
+    redundancy: int = 2,
 ) -> tuple[str, Mapping[str, Any]]:
     """The allocation (and options) the dense re-check of a plan runs.
 
     A plan for a fixed allocation re-checks itself (with its
     ``allocation_options``). A ``free`` plan is re-checked with ``name``, else
     the first of :data:`FREE_RECHECK` registered in
-    :data:`allocation.ALLOCATORS`; the limit-aware ones (:data:`LIMIT_AWARE`)
+    :data:`allocation.ALLOCATORS` that fits the machine's redundancy
+    (``polygon`` only for r = 2); the limit-aware ones (:data:`LIMIT_AWARE`)
     get the drive bounds and the internal-force bound unless ``options`` are
     given.
 
@@ -183,6 +185,8 @@ def recheck_allocation(
         Its options.
     allocation_options : mapping, optional
         Options of a fixed ``allocation``.
+    redundancy : int
+        The machine's r = m − 6, which decides whether ``polygon`` fits.
 
     Returns
     -------
@@ -197,7 +201,8 @@ def recheck_allocation(
 
     if allocation != "free":
         return allocation, allocation_options if allocation_options is not None else {}
-    chosen = name or next(m for m in FREE_RECHECK if m in ALLOCATORS)
+    fits = [m for m in FREE_RECHECK if m in ALLOCATORS and (m != "polygon" or redundancy == 2)]
+    chosen = name or fits[0]
     if chosen == "dc" and name is None:
         log.warning(
             "no limit-aware allocation (polygon, qp) is registered: the free plan is "

@@ -243,6 +243,7 @@ def plan(problem: PlanProblem) -> PlanResult:
         problem.recheck_allocation,
         problem.recheck_options,
         problem.options,
+        mech.redundancy,
     )
     now = lap("coefficients", start)
     friction = has_friction(mech)

@@ -240,7 +240,9 @@ def evaluate_plan(
         ``result`` with ``recheck`` and ``evaluation`` filled.
     """
     positive_int(density, "plan.recheck_density", 10)
-    method, options = recheck_allocation(result.allocation, limits, allocation)
+    method, options = recheck_allocation(
+        result.allocation, limits, allocation, redundancy=mech.redundancy
+    )
     d = result.dense(density)
     traj = Trajectory.from_arrays(d["t"], d["q"], d["qd"], d["qdd"], "plan", mech.coordinates)
     evaluation = inverse_dynamics(mech, traj, method, options)
