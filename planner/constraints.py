@@ -216,6 +216,50 @@ def inscribed_radius(radius: Any, sides: int) -> Any:
     return radius * np.cos(np.pi / sides)
 
 
+def planar_internal_force(
+    coef: PathCoefficients, radius: Array, fold: Array | None = None
+) -> tuple[Array, Array, Array, Array]:
+    """λ = a s̈ + b ṡ² + c and its bound ‖λ‖ ≤ r as a disc in a plane, for any redundancy d.
+
+    For d = 2 this is λ itself. Otherwise λ is split at each grid point along
+    an orthonormal pair Q (d × 2) whose plane holds a and b (the left singular
+    vectors of [a b]): λ = Q λ_Q + c_⊥ with c_⊥ = (I − Q Qᵀ) c fixed, so
+    ‖λ‖ ≤ r exactly when ‖λ_Q‖ ≤ √(r² − ‖c_⊥‖²). A negative r² − ‖c_⊥‖²
+    (no motion helps) gives the negative root, which no λ_Q meets. d < 2 pads
+    λ with zeros.
+
+    Parameters
+    ----------
+    coef : PathCoefficients
+        λ coefficients of a fixed allocation, shape (n, d) each.
+    radius : ndarray, shape (n,)
+        r, N.
+    fold : ndarray, shape (n, d), optional
+        Friction folded into c_λ(s), N.
+
+    Returns
+    -------
+    a, b, c : ndarray, shape (n, 2)
+        λ_Q = a s̈ + b ṡ² + c, N·s², N·s², N.
+    radius : ndarray, shape (n,)
+        The bound on ‖λ_Q‖, N.
+    """
+    a, b = coef.lam_a, coef.lam_b
+    c = coef.lam_c if fold is None else coef.lam_c + fold
+    n, d = a.shape
+    if d == 2:
+        return a, b, c, radius
+    if d < 2:
+        pad = np.zeros((n, 2 - d))
+        a, b, c = (np.concatenate([v, pad], axis=1) for v in (a, b, c))
+        return a, b, c, radius
+    Q = np.linalg.svd(np.stack([a, b], axis=2), full_matrices=False)[0]  # (n, d, 2)
+    a2, b2, c2 = (np.einsum("ndk,nd->nk", Q, v) for v in (a, b, c))
+    perp = c - np.einsum("ndk,nk->nd", Q, c2)
+    room = radius**2 - np.sum(perp**2, axis=1)
+    return a2, b2, c2, np.sign(room) * np.sqrt(np.abs(room))
+
+
 def internal_force_rows(
     coef: PathCoefficients, limits: GridLimits, sides: int, fold: Array | None = None
 ) -> Rows:
@@ -233,11 +277,11 @@ def internal_force_rows(
         Friction folded into c_λ(s), N.
     """
     U = polygon_normals(sides)
-    lc = coef.lam_c if fold is None else coef.lam_c + fold
-    rho = inscribed_radius(limits.internal_force, sides)[:, None]
+    la, lb, lc, radius = planar_internal_force(coef, limits.internal_force, fold)
+    rho = inscribed_radius(radius, sides)[:, None]
     rows = _fixed(
-        coef.lam_a @ U.T,
-        coef.lam_b @ U.T,
+        la @ U.T,
+        lb @ U.T,
         rho - lc @ U.T,
         limits.internal_force[:, None],
         [],
@@ -253,6 +297,7 @@ __all__ = [
     "drive_rows",
     "inscribed_radius",
     "internal_force_rows",
+    "planar_internal_force",
     "polygon_normals",
     "velocity_bound",
 ]

@@ -25,6 +25,7 @@ from planner.constraints import (
     drive_rows,
     inscribed_radius,
     internal_force_rows,
+    planar_internal_force,
     polygon_normals,
     velocity_bound,
 )
@@ -89,8 +90,9 @@ def _fixed_rest_check(
     if coef.allocation == "mp":
         return
     lc = coef.lam_c if lam_fold is None else coef.lam_c + lam_fold
-    worst = (lc @ polygon_normals(sides).T).max(axis=1)
-    rho = inscribed_radius(limits.internal_force, sides)
+    plane = planar_internal_force(coef, limits.internal_force, lam_fold)
+    worst = (plane[2] @ polygon_normals(sides).T).max(axis=1)
+    rho = inscribed_radius(plane[3], sides)
     if np.any(worst > rho):
         i = int(np.flatnonzero(worst > rho)[0])
         raise InfeasibleError(
