@@ -1,0 +1,136 @@
+"""The MuJoCo verification on layouts other than the paper's (MODEL.md §8): 3ppps.
+
+The same physics checks as the paper case's (tests/verification/test_simulate.py):
+every axis in position control shares the load as dc does with the servo
+compliance in series with the rods, and a compliance-blind mp is far off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dynamics.kinematics import joint_state, platform_state
+from dynamics.mechanism import Axis, Mechanism, without_friction
+from dynamics.newton_euler import inverse_dynamics
+from dynamics.presets import ppps3
+from dynamics.trajectory import Trajectory
+from posture_align.errors import ConfigError
+from verification.mjcf import build_mjcf
+from verification.options import SimulationOptions, held_rank, with_servo_compliance
+from verification.session import Session
+from verification.simulate import Simulator
+
+POSITION = SimulationOptions(force_controlled=())
+#: The paper case's standard: each drive within 1 % of its largest dc value.
+RTOL = 0.01
+#: How far a compliance-blind allocation must be for the check to mean something.
+DISCRIMINATION = 0.2
+HOME = {"x": 0.0, "y": 0.0, "z": 1.2, "alpha": 0.0, "beta": 0.0, "gamma": 0.0}
+
+
+def soft_bending(mech: Mechanism, name: str = "C", factor: float = 0.05) -> Mechanism:
+    """``mech`` with rod ``name``'s second moment (its bending stiffness) times ``factor``."""
+    return replace(
+        mech,
+        positioners=tuple(
+            replace(p, rod=replace(p.rod, I=p.rod.I * factor)) if p.name == name else p
+            for p in mech.positioners
+        ),
+    )
+
+
+def motion(mech: Mechanism, seconds: float = 0.5, step: float = 0.01) -> Trajectory:
+    """One period of a small sine in all six coordinates about the home pose, at 1 Hz."""
+    t = np.arange(0.0, seconds + step / 2, step)
+    w = 2 * np.pi
+    amp = {"x": 0.004, "y": -0.003, "z": 0.01, "alpha": 0.002, "beta": -0.001, "gamma": 0.002}
+    names = mech.coordinates.names
+    q = np.column_stack([HOME[n] + amp[n] * np.sin(w * t) for n in names])
+    qd = np.column_stack([amp[n] * w * np.cos(w * t) for n in names])
+    qdd = np.column_stack([-amp[n] * w * w * np.sin(w * t) for n in names])
+    return Trajectory.from_arrays(t, q, qd, qdd, coordinates=mech.coordinates)
+
+
+def relative(a, b):
+    """Largest |a − b| over the largest |b| per actuator, shape (k,)."""
+    return np.abs(a - b).max(axis=0) / np.abs(b).max(axis=0)
+
+
+@pytest.fixture(scope="module")
+def soft():
+    mech = soft_bending(without_friction(ppps3()))
+    traj = motion(mech)
+    return mech, traj, Simulator(mech, POSITION).run(traj)
+
+
+def test_3ppps_in_position_control_matches_dc_with_series_servo_compliance(soft):
+    mech, traj, sim = soft
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), traj, "dc")
+    assert relative(sim.drive, compliant.drive).max() < RTOL
+    # The horizontal axes carry the redundancy here (the three z rods share the
+    # weight statically determinately), and the compliance-blind mp is far off.
+    mp = inverse_dynamics(mech, traj, "mp")
+    horizontal = [k for k, n in enumerate(mech.actuator_names) if not n.endswith("z")]
+    assert relative(sim.drive[:, horizontal], mp.drive[:, horizontal]).max() > DISCRIMINATION
+    assert sim.positioners == ("A", "B", "C")
+
+
+def test_force_controlled_sets_are_checked_to_hold_the_3ppps_platform():
+    mech = ppps3()
+    assert held_rank(mech, ()) == 6
+    assert held_rank(mech, ("Ax", "Ay", "Bx")) == 6
+    # x of A and B, y of C: nothing holds the platform in x any more.
+    assert held_rank(mech, ("Ax", "Bx", "Cx")) == 5
+    with pytest.raises(ConfigError, match=r"force_controlled.*only 5 of its 6 directions"):
+        Simulator(mech, SimulationOptions(force_controlled=("Ax", "Bx", "Cx")))
+    with pytest.raises(ConfigError, match=r"'2x' is not an actuator; expected some of Ax"):
+        Simulator(mech, SimulationOptions())  # the paper's default set names other joints
+
+
+def rod_along_x(mech: Mechanism, name: str = "C") -> Mechanism:
+    """Positioner ``name`` stacked z, y, x from the ground up: its rod slides along x.
+
+    The rod's home reading is its x displacement at the home pose, 0.
+    """
+
+    def restack(p):
+        by = {a.direction: a for a in p.axes}
+        return replace(p, axes=tuple(by[d] for d in "zyx"), rod=replace(p.rod, home_height=0.0))
+
+    return replace(
+        mech, positioners=tuple(restack(p) if p.name == name else p for p in mech.positioners)
+    )
+
+
+def test_model_stacks_any_order_and_springs_the_rod_along_its_own_axis():
+    import mujoco
+
+    mech = rod_along_x(without_friction(ppps3()))
+    assert isinstance(mech.positioners[2].axes[-1], Axis)
+    traj = motion(mech, seconds=0.02)
+    ps = platform_state(mech, traj)
+    layout = build_mjcf(mech, ps.P[0], ps.R[0], (), 1e-4)
+    model = mujoco.MjModel.from_xml_string(layout.xml)
+    # The bodies of C nest from the ground up in its stack order, each on its own axis.
+    chain = []
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "carriageCx")
+    while body:
+        chain.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body))
+        body = int(model.body_parentid[body])
+    assert chain == ["carriageCx", "carriageCy", "carriageCz"]
+    for name, axis in (("Cz", [0, 0, 1]), ("Cy", [0, 1, 0]), ("Cx", [1, 0, 0])):
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        np.testing.assert_array_equal(model.jnt_axis[j], axis)
+    assert layout.rod_joints == ("Az", "Bz", "Cx")
+    # The tip spring is axial (1 / c_A) along x for C, lateral (1 / c_L) across it.
+    session = Session(mech, POSITION, ps, joint_state(mech, ps), np.zeros((traj.n, 0)), 1e-4, [])
+    k = -session.model.actuator_biasprm[session.spring_id, 1].reshape(3, 3)
+    d_rod = session.data.qpos[session.qadr[session.rod_index]]
+    for p, axis in enumerate((2, 2, 0)):
+        c_lat, c_ax = mech.positioners[p].rod.compliance(np.array([d_rod[p]]))
+        assert k[p, axis] == pytest.approx(1 / c_ax[0], rel=1e-12)
+        across = [e for e in range(3) if e != axis]
+        np.testing.assert_allclose(k[p, across], 1 / c_lat[0], rtol=1e-12)
