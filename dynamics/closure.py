@@ -162,7 +162,8 @@ class Closure:
     def __post_init__(self) -> None:
         n_pos = np.shape(self.origins)[0] if np.ndim(self.origins) else 0
         for name in ("origins", "anchors"):
-            arr = np.array(getattr(self, name), dtype=float)
+            arr = np.asarray(getattr(self, name), dtype=float)  # a read-only one is shared
+            arr = arr.copy() if arr.flags.writeable else arr
             if arr.shape != (n_pos, 3) or not np.all(np.isfinite(arr)):
                 raise ConfigError(
                     f"closure.{name}: expected finite numbers of shape ({n_pos}, 3), "

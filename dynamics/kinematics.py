@@ -133,6 +133,6 @@ def joint_state(mech: Mechanism, ps: PlatformState) -> JointState:
 
 def constraint_residual(mech: Mechanism, ps: PlatformState) -> Array:
     """Largest |(S_i − O_i)·e| over the held directions, shape (n,), m (zero by construction)."""
-    cols = mech.closure.held
-    rel = ps.S - mech.origins[None]
-    return np.max(np.abs(np.stack([rel[:, p, e] for p, e in cols], axis=1)), axis=1)
+    p, e = np.array(mech.closure.held, dtype=np.intp).reshape(-1, 2).T
+    rel = (ps.S - mech.origins[None])[:, p, e]
+    return np.max(np.abs(rel), axis=1, initial=0.0)

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dynamics.friction import FrictionParams
-from dynamics.pose import Z_ALPHA_BETA, Closure, PoseCoordinates
+from dynamics.pose import Closure, PoseCoordinates
 from posture_align.errors import ConfigError
 
 
@@ -312,7 +312,11 @@ class Mechanism(ValueEquality):
         Free moment in the global frame, N·m.
     coordinates : PoseCoordinates
         The independent pose coordinates of a trajectory on this machine
-        (MODEL.md §8); the paper's (z, α, β) by default.
+        (MODEL.md §8). By default the closure's default choice
+        (:meth:`~dynamics.closure.Closure.split`: the paper's machine gets
+        z, alpha, beta, a 6-DOF one all six), marked ``derived`` so that a
+        machine built from this one by :func:`dataclasses.replace` chooses
+        anew; a given choice is validated against the layout and kept.
 
     Every array, here and in the parts, is a read-only float64 copy, so the
     cached derived values (:attr:`origins`, :attr:`joints`, ...) cannot go
@@ -322,9 +326,12 @@ class Mechanism(ValueEquality):
     Raises
     ------
     ConfigError
-        On construction, for an array of the wrong shape, no positioner or two
-        positioners of the same name. Whether the platform is held is checked
-        by :meth:`check_held` (a case does it when it builds the machine).
+        On construction, for an array of the wrong shape, no positioner, two
+        positioners of the same name, or coordinates that do not fit the
+        layout (:meth:`~dynamics.closure.Closure.split`: their number is not the
+        DOF, J_d is singular for them, or the constraints are dependent).
+        Whether the platform is held is checked by :meth:`check_held` (a case
+        does it when it builds the machine).
     """
 
     positioners: tuple[Positioner, ...]
@@ -332,7 +339,7 @@ class Mechanism(ValueEquality):
     gravity: float = 9.8
     external_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     external_moment: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    coordinates: PoseCoordinates = Z_ALPHA_BETA
+    coordinates: PoseCoordinates = field(default_factory=lambda: PoseCoordinates((), True))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "positioners", tuple(self.positioners))
@@ -348,6 +355,9 @@ class Mechanism(ValueEquality):
                 f"mechanism.positioners: name {twice[0]!r} occurs twice; expected distinct "
                 f"positioner names (given: {' '.join(names)})"
             )
+        chosen = None if self.coordinates.derived else self.coordinates.names
+        independent, _ = self.closure.split(chosen)
+        object.__setattr__(self, "coordinates", PoseCoordinates(independent, chosen is None))
 
     @cached_property
     def joints(self) -> tuple[tuple[int, int], ...]:
@@ -431,11 +441,7 @@ class Mechanism(ValueEquality):
 
     @property
     def dof(self) -> int:
-        """Degrees of freedom of the platform, 6 − c (the constraints taken independent).
-
-        Whether they are independent, and which coordinates are independent,
-        is the closure's business (MODEL.md §8); for every preset they are.
-        """
+        """Degrees of freedom of the platform, 6 − c (construction checks the c independent)."""
         return 6 - self.n_constraints
 
     @property
@@ -454,12 +460,9 @@ class Mechanism(ValueEquality):
         E.g. ``"3 DOF (6 - 3 constraints); coordinates z alpha beta; 5 actuators
         1z 2x 2z 3z 4z; 8 unknown force components; redundancy r = 2"``.
         """
-        if self.coordinates.dimension == self.dof:
-            coordinates = f"coordinates {' '.join(self.coordinates.names)}"
-        else:
-            coordinates = f"{self.dof} independent coordinates to choose"
         return (
-            f"{self.dof} DOF (6 - {self.n_constraints} constraints); {coordinates}; "
+            f"{self.dof} DOF (6 - {self.n_constraints} constraints); "
+            f"coordinates {' '.join(self.coordinates.names)}; "
             f"{len(self.actuator_names)} actuators "
             f"{' '.join(self.actuator_names)}; {self.n_unknowns} unknown force components; "
             f"redundancy r = {self.redundancy}"
@@ -558,7 +561,7 @@ class Mechanism(ValueEquality):
         held = tuple(
             (p, AXIS_INDEX[d]) for p, pos in enumerate(self.positioners) for d in pos.constrained
         )
-        return Closure(origins=self.origins, anchors=self.anchors, held=held)
+        return Closure(self.origins, self.anchors, held, self.positioner_names)
 
     @property
     def gravity_vector(self) -> NDArray[np.float64]:

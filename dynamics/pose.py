@@ -5,28 +5,42 @@ position of O_t in the global frame and R = Rz(γ) Ry(β) Rx(α). A machine
 names some of them as its independent coordinates (those of a trajectory or
 a path); the others are dependent and follow from its closure, the
 constraints (S_p − O_p)·e = 0 along the directions e that positioner p's
-stack lacks (:class:`Closure`). :class:`PoseCoordinates` is that choice: the
-names, their number, and the pose and its rates from them, batched over
-samples.
+stack lacks (:class:`~dynamics.closure.Closure`). :class:`PoseCoordinates` is
+that choice: the names, their number, and the pose and its rates from them,
+batched over samples, by one of three routes (:meth:`PoseCoordinates.route`):
 
-:data:`Z_ALPHA_BETA` is the paper's choice (MODEL.md §1): q = (z, α, β), the
-platform does not turn about z (γ ≡ 0), and x, y follow from the joints held
-along x and y (paper Eq. 2), differentiated exactly: v_P and a_P come from
-the time derivatives of the closure, without finite differences.
+- ``"paper"``: z, α, β on a closure of the paper's structure (MODEL.md §1):
+  one joint held along x and two along y whose centres differ only along x,
+  so that γ ≡ 0, and x, y follow from the held joints in closed form
+  (Eq. 2), differentiated exactly, without finite differences;
+- ``"explicit"``: every angle independent and each dependent translation
+  held by exactly one joint, P·e = (O_p − R λ_p)·e (a 6-DOF machine has no
+  constraint at all);
+- ``"closure"``: anything else, solved by batched Newton and differentiated
+  exactly (:class:`~dynamics.closure.ClosedCoordinates`).
 
 This module depends on nothing of the mechanism: a layout passes its closure
-in (``Mechanism.closure``), so that the dependency runs mechanism → pose.
+in (``Mechanism.closure``), so that the dependency runs mechanism → pose →
+closure.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from dynamics.closure import (
+    ClosedCoordinates,
+    ClosedPose,
+    Closure,
+    angular_acceleration,
+    angular_velocity,
+)
 from posture_align.errors import ConfigError
 
 __all__ = [
@@ -46,7 +60,10 @@ Array = NDArray[np.float64]
 #: The six pose coordinates of MODEL.md §8, in this order: x, y, z (m) and α, β, γ (rad).
 FULL_COORDINATES = ("x", "y", "z", "alpha", "beta", "gamma")
 _TRANSLATIONS = ("x", "y", "z")
+_ANGLES = ("alpha", "beta", "gamma")
 _AXIS = {"x": 0, "y": 1, "z": 2}
+#: The paper's independent coordinates, as names.
+_PAPER = ("z", "alpha", "beta")
 
 
 def cross(a: Array, b: Array) -> Array:
@@ -93,13 +110,16 @@ def _product(A: list[list[Any]], B: list[list[Any]]) -> list[list[Any]]:
     return out
 
 
-def rotation_entries(alpha: Any, beta: Any, library: Any = np) -> list[list[Any]]:
-    """The entries of R = Ry(β) Rx(α) (γ = 0), rows of columns, in generic arithmetic.
+def rotation_entries(
+    alpha: Any, beta: Any, library: Any = np, gamma: Any = None
+) -> list[list[Any]]:
+    """The entries of R = Rz(γ) Ry(β) Rx(α), rows of columns, in generic arithmetic.
 
     The one formula of the rotation: the product of the elementary rotations,
-    their zeros and ones skipped. :func:`rotation` fills an array with it, the
-    optimal control (:mod:`planner.casadi_model`) builds CasADi expressions
-    from it.
+    their zeros and ones skipped; without ``gamma`` (γ = 0) Rz is left out, so
+    that the paper's R = Ry(β) Rx(α) keeps its structure. :func:`rotation`
+    fills an array with it, the optimal control (:mod:`planner.casadi_model`)
+    builds CasADi expressions from it.
 
     Parameters
     ----------
@@ -107,19 +127,22 @@ def rotation_entries(alpha: Any, beta: Any, library: Any = np) -> list[list[Any]
         α and β, rad; numpy arrays of any shape, or symbols.
     library : module
         Where ``sin`` and ``cos`` come from: :mod:`numpy` or :mod:`casadi`.
+    gamma : array_like or CasADi expression, optional
+        γ, rad, like ``alpha``; None for γ = 0.
 
     Returns
     -------
     list of list
-        ``R[i][j]``, each broadcast like ``alpha`` (the 0 is the number 0.0).
+        ``R[i][j]``, each broadcast like ``alpha`` (a 0 is the number 0.0).
     """
-    return _product(_elementary(1, beta, library), _elementary(0, alpha, library))
+    R = _product(_elementary(1, beta, library), _elementary(0, alpha, library))
+    return R if gamma is None else _product(_elementary(2, gamma, library), R)
 
 
-def rotation(alpha: Array, beta: Array) -> Array:
-    """R = Ry(β) Rx(α), shape (n, 3, 3), from angles of shape (n,) in rad (γ = 0)."""
+def rotation(alpha: Array, beta: Array, gamma: Array | None = None) -> Array:
+    """R = Rz(γ) Ry(β) Rx(α), shape (n, 3, 3), from angles of shape (n,) in rad (γ = 0 if None)."""
     R = np.empty(alpha.shape + (3, 3))
-    for i, row in enumerate(rotation_entries(alpha, beta)):
+    for i, row in enumerate(rotation_entries(alpha, beta, np, gamma)):
         for j, entry in enumerate(row):
             R[..., i, j] = entry
     return R
@@ -149,26 +172,6 @@ def angular_rates(
     omega = np.stack([cb * ad, bd, -sb * ad], axis=1)
     omega_dot = np.stack([cb * add - sb * ad * bd, bdd, -sb * add - cb * ad * bd], axis=1)
     return omega, omega_dot
-
-
-@dataclass(frozen=True, eq=False)
-class Closure:
-    """The constraints of a layout on the pose (MODEL.md §8, Closure and mobility).
-
-    Attributes
-    ----------
-    origins : ndarray, shape (n_pos, 3)
-        Positioner origins O_p in the global frame, m.
-    anchors : ndarray, shape (n_pos, 3)
-        Spherical-joint centres λ_p in the platform frame, m.
-    held : tuple of (int, int)
-        (positioner position p, global axis e) of every constraint
-        (S_p − O_p)·e = 0, in positioner order, then x, y, z.
-    """
-
-    origins: Array
-    anchors: Array
-    held: tuple[tuple[int, int], ...]
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,29 +205,68 @@ class PoseRates:
     zeta_dd: Array
 
 
+def _is_paper(closure: Closure) -> bool:
+    """Whether ``closure`` has the paper's structure, with γ ≡ 0 for every α, β (MODEL.md §1).
+
+    One constraint along x, two along y on joints whose centres λ differ only
+    along x (and whose origins share their y): the two y rows then read
+    cos α Δλ_y − sin α Δλ_z = ΔO_y at γ = 0, true for every α. Exact
+    comparisons: a layout close to it takes the closure route.
+    """
+    axes = sorted(e for _, e in closure.held)
+    if axes != [0, 1, 1]:
+        return False
+    p, q = (p for p, e in closure.held if e == 1)
+    d_lam, d_o = closure.anchors[p] - closure.anchors[q], closure.origins[p] - closure.origins[q]
+    return bool(d_lam[0] != 0.0 and d_lam[1] == 0.0 and d_lam[2] == 0.0 and d_o[1] == 0.0)
+
+
+@lru_cache(maxsize=256)
+def _route(names: tuple[str, ...], closure: Closure) -> str:
+    """The route of :meth:`PoseCoordinates.route`, cached by closure identity."""
+    if names == _PAPER and _is_paper(closure):
+        return "paper"
+    dependent = [n for n in FULL_COORDINATES if n not in names]
+    held = sorted(e for _, e in closure.held)
+    if set(dependent) <= set(_TRANSLATIONS) and held == sorted(_AXIS[n] for n in dependent):
+        return "explicit"
+    return "closure"
+
+
+@lru_cache(maxsize=256)
+def _solver(names: tuple[str, ...], closure: Closure) -> ClosedCoordinates:
+    """The validated closure solve of these coordinates, cached by closure identity."""
+    return ClosedCoordinates(closure, names)
+
+
 @dataclass(frozen=True)
 class PoseCoordinates:
     """A machine's independent pose coordinates and the pose they give (MODEL.md §8).
 
-    Only the paper's choice is implemented for now, :data:`Z_ALPHA_BETA`:
-    names ``("z", "alpha", "beta")``, γ ≡ 0, and x, y from the closure (Eq. 2).
-    A layout with other independent coordinates needs the closure solve of
-    MODEL.md §8 and is refused by name.
+    Any ordered choice of distinct names among :data:`FULL_COORDINATES`;
+    whether it fits a layout (as many as its degrees of freedom, J_d
+    nonsingular) is the closure's business (:meth:`Closure.split`), checked
+    when a :class:`~dynamics.mechanism.Mechanism` is built and by the
+    closure route on first use.
 
     Attributes
     ----------
     names : tuple of str
         The independent coordinates, in the column order of a trajectory's
         ``q``; a subset of :data:`FULL_COORDINATES`.
+    derived : bool
+        True when a machine chose them by default (:meth:`Closure.split`):
+        a machine built from it by :func:`dataclasses.replace` chooses anew.
+        Not compared: the paper's default choice equals :data:`Z_ALPHA_BETA`.
 
     Raises
     ------
     ConfigError
-        On construction, for names that are not pose coordinates, repeated,
-        or a choice not implemented yet.
+        On construction, for names that are not pose coordinates or repeated.
     """
 
     names: tuple[str, ...]
+    derived: bool = field(default=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         names = tuple(self.names)
@@ -234,11 +276,6 @@ class PoseCoordinates:
             raise ConfigError(
                 f"coordinates: {' '.join(names)}; expected distinct names among "
                 f"{' '.join(FULL_COORDINATES)}"
-            )
-        if names != ("z", "alpha", "beta"):
-            raise ConfigError(
-                f"coordinates: {' '.join(names)} are not implemented yet; "
-                "expected z alpha beta (MODEL.md §1)"
             )
 
     # ------------------------------------------------------------------ names
@@ -307,6 +344,17 @@ class PoseCoordinates:
 
     # ------------------------------------------------------------------ closure
 
+    def route(self, closure: Closure) -> str:
+        """How the pose follows from these coordinates on ``closure``.
+
+        Returns
+        -------
+        {"paper", "explicit", "closure"}
+            The paper's closed form (Eq. 2, γ ≡ 0), explicit dependent
+            translations, or the batched Newton solve (see the module text).
+        """
+        return _route(self.names, closure)
+
     def holding(self, closure: Closure) -> dict[int, int]:
         """For each dependent translation's global axis e, the positioner held along it.
 
@@ -323,21 +371,32 @@ class PoseCoordinates:
         Raises
         ------
         ConfigError
-            If a dependent translation is not held, or an independent one is
-            (the layout does not fit these coordinates).
+            If the dependent coordinates do not follow from held joints in
+            closed form (the ``"closure"`` route).
         """
+        if self.route(closure) == "closure":
+            raise ConfigError(
+                f"coordinates: {' '.join(self.names)}: the dependent "
+                f"{' '.join(self.dependent)} do not follow from held joints in closed form "
+                "on this layout; expected each dependent translation held by one joint"
+            )
         rows: dict[int, int] = {}
         for p, e in closure.held:
             rows.setdefault(e, p)
-        dependent = {_AXIS[n] for n in _TRANSLATIONS if n not in self.names}
-        if set(rows) != dependent:
-            held = " ".join("xyz"[e] for e in sorted(dependent))
-            raise ConfigError(
-                f"mechanism: the layout must hold one spherical joint along each of {held} "
-                f"and none along the other directions, so that {' '.join(self.names)} are "
-                "the independent coordinates"
-            )
         return rows
+
+    def _closed(
+        self, q: Array, qd: Array | None, qdd: Array | None, closure: Closure, guess: Any
+    ) -> ClosedPose:
+        return _solver(self.names, closure).solve(q, qd, qdd, guess)
+
+    def _angles6(self, q: Array) -> Array:
+        """Columns α, β, γ of the full pose from ``q`` (n, dimension) where independent, else 0."""
+        out = np.zeros((q.shape[0], 3))
+        for k, n in enumerate(self.names):
+            if n in _ANGLES:
+                out[:, _ANGLES.index(n)] = q[:, k]
+        return out
 
     # ------------------------------------------------------------------ pose
 
@@ -347,11 +406,16 @@ class PoseCoordinates:
         return self.names.index("alpha"), self.names.index("beta")
 
     def rotation(self, q: Array) -> Array:
-        """R from the coordinates, shape (n, 3, 3), for ``q`` of shape (n, dimension)."""
-        a, b = self._angles
-        return rotation(q[:, a], q[:, b])
+        """R from independent angles, shape (n, 3, 3), for ``q`` of shape (n, dimension).
 
-    def pose(self, q: Array, closure: Closure) -> tuple[Array, Array]:
+        Without γ among the names, γ = 0 (the paper's route); α and β must be
+        independent.
+        """
+        a, b = self._angles
+        g = q[:, self.names.index("gamma")] if "gamma" in self.names else None
+        return rotation(q[:, a], q[:, b], g)
+
+    def pose(self, q: Array, closure: Closure, guess: Any = None) -> tuple[Array, Array]:
         """Position of O_t and rotation from the coordinates.
 
         Parameters
@@ -360,6 +424,8 @@ class PoseCoordinates:
             The independent coordinates.
         closure : Closure
             The layout's constraints, which fix the dependent coordinates.
+        guess : array_like, shape (6,) or (n, 6), optional
+            Start of the closure route's Newton solve (R = I by default).
 
         Returns
         -------
@@ -368,6 +434,9 @@ class PoseCoordinates:
         R : ndarray, shape (n, 3, 3)
             Rotation from the platform frame to the global frame.
         """
+        if self.route(closure) == "closure":
+            cp = self._closed(q, None, None, closure, guess)
+            return cp.P, cp.R
         R = self.rotation(q)
         zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
         P = np.empty((q.shape[0], 3))
@@ -382,12 +451,13 @@ class PoseCoordinates:
     ) -> tuple[list[Any], list[list[Any]], list[list[Any]]]:
         """P, R and the ζ_p from the coordinates, in generic arithmetic (numpy or CasADi).
 
-        The formula of :meth:`pose` (which batches the sums ζ_p = R λ_p with
-        ``einsum``, so the two agree to rounding), entry by entry: R from
-        :func:`rotation_entries`, ζ_p = R λ_p summed left to right, and every
-        dependent translation from its held joint, P·e = (O_p − ζ_p)·e. The
-        optimal control's CasADi model (:mod:`planner.casadi_model`) is built
-        from it.
+        The formula of :meth:`pose` on the ``"paper"`` and ``"explicit"``
+        routes (which batches the sums ζ_p = R λ_p with ``einsum``, so the two
+        agree to rounding), entry by entry: R from :func:`rotation_entries`
+        (Rz only with γ among the names), ζ_p = R λ_p summed left to right,
+        and every dependent translation from its held joint,
+        P·e = (O_p − ζ_p)·e. The optimal control's CasADi model
+        (:mod:`planner.casadi_model`) is built from it.
 
         Parameters
         ----------
@@ -407,9 +477,23 @@ class PoseCoordinates:
             ``R[i][j]``, the rotation from the platform frame to the global frame.
         zeta : list of n_pos lists of 3
             ζ_p = R λ_p, m (the spherical joints are S_p = P + ζ_p).
+
+        Raises
+        ------
+        ConfigError
+            On the ``"closure"`` route (an implicit closure), naming the
+            coordinates: it would need the closure solved symbolically.
         """
+        if self.route(closure) == "closure":
+            angles = [n for n in self.dependent if n in _ANGLES] or list(self.dependent)
+            raise ConfigError(
+                f"coordinates: {' '.join(self.names)} (dependent {' '.join(self.dependent)}): "
+                f"the optimal control needs the closure solved symbolically for "
+                f"{' '.join(angles)}; not supported for this layout"
+            )
         a, b = self._angles
-        R = rotation_entries(q[a], q[b], library)
+        g = q[self.names.index("gamma")] if "gamma" in self.names else None
+        R = rotation_entries(q[a], q[b], library, g)
         zeta = [_product(R, [[float(c)] for c in lam]) for lam in closure.anchors]
         P: list[Any] = [None, None, None]
         for e, p in self.holding(closure).items():
@@ -418,18 +502,36 @@ class PoseCoordinates:
             P[e] = q[k]
         return P, R, [[z[0] for z in zp] for zp in zeta]
 
-    def full(self, q: Array, closure: Closure) -> Array:
+    def full(self, q: Array, closure: Closure, guess: Any = None) -> Array:
         """All six pose coordinates (x, y, z, α, β, γ), shape (n, 6), from ``q``."""
+        if self.route(closure) == "closure":
+            return self._closed(q, None, None, closure, guess).q
         P, _ = self.pose(q, closure)
-        a, b = self._angles
-        return np.column_stack([P, q[:, a], q[:, b], np.zeros(q.shape[0])])
+        return np.column_stack([P, self._angles6(q)])
 
-    def rates(self, q: Array, qd: Array, qdd: Array, closure: Closure) -> PoseRates:
+    def full_rates(
+        self, q: Array, qd: Array, qdd: Array, closure: Closure, guess: Any = None
+    ) -> tuple[Array, Array, Array]:
+        """The six pose coordinates and their rates, each shape (n, 6) (m, rad, per s, per s²)."""
+        if self.route(closure) == "closure":
+            cp = self._closed(q, qd, qdd, closure, guess)
+            return cp.q, cp.qd, cp.qdd
+        pr = self.rates(q, qd, qdd, closure)
+        return tuple(  # type: ignore[return-value]
+            np.column_stack([x, self._angles6(y)])
+            for x, y in ((pr.P, q), (pr.v_P, qd), (pr.a_P, qdd))
+        )
+
+    def rates(
+        self, q: Array, qd: Array, qdd: Array, closure: Closure, guess: Any = None
+    ) -> PoseRates:
         """The pose and its first and second time derivatives.
 
-        The closure's held components of S_p, differentiated twice, give the
-        dependent translations' rates exactly: v_P·e = −(ω × ζ_p)·e and
-        a_P·e = −(ω̇ × ζ_p + ω × (ω × ζ_p))·e.
+        On the ``"paper"`` and ``"explicit"`` routes, the closure's held
+        components of S_p, differentiated twice, give the dependent
+        translations' rates exactly: v_P·e = −(ω × ζ_p)·e and
+        a_P·e = −(ω̇ × ζ_p + ω × (ω × ζ_p))·e; on the ``"closure"`` route they
+        come from the exact derivatives of the solved closure.
 
         Parameters
         ----------
@@ -437,28 +539,45 @@ class PoseCoordinates:
             The coordinates and their first and second time derivatives.
         closure : Closure
             The layout's constraints.
+        guess : array_like, shape (6,) or (n, 6), optional
+            Start of the closure route's Newton solve (R = I by default).
 
         Returns
         -------
         PoseRates
             Arrays with the sample axis first.
         """
-        a, b = self._angles
-        R = rotation(q[:, a], q[:, b])
-        omega, omega_dot = angular_rates(q[:, b], qd[:, a], qd[:, b], qdd[:, a], qdd[:, b])
+        route = self.route(closure)
+        if route == "paper":
+            a, b = self._angles
+            R = rotation(q[:, a], q[:, b])
+            omega, omega_dot = angular_rates(q[:, b], qd[:, a], qd[:, b], qdd[:, a], qdd[:, b])
+        elif route == "explicit":
+            R = self.rotation(q)
+            q6, qd6, qdd6 = (
+                np.column_stack([np.zeros((x.shape[0], 3)), self._angles6(x)])
+                for x in (q, qd, qdd)
+            )
+            omega, omega_dot = angular_velocity(q6, qd6), angular_acceleration(q6, qd6, qdd6)
+        else:
+            cp = self._closed(q, qd, qdd, closure, guess)
+            R, omega, omega_dot = cp.R, cp.omega, cp.omega_dot
         zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
         zeta_d = cross(omega[:, None, :], zeta)
         zeta_dd = cross(omega_dot[:, None, :], zeta) + cross(omega[:, None, :], zeta_d)
-        P = np.empty((q.shape[0], 3))
-        v_P = np.empty_like(P)
-        a_P = np.empty_like(P)
-        # (S_p − O_p)·e = 0 along a held direction e, and its time derivatives.
-        for e, p in self.holding(closure).items():
-            P[:, e] = closure.origins[p, e] - zeta[:, p, e]
-            v_P[:, e] = -zeta_d[:, p, e]
-            a_P[:, e] = -zeta_dd[:, p, e]
-        for e, k in self._translations:
-            P[:, e], v_P[:, e], a_P[:, e] = q[:, k], qd[:, k], qdd[:, k]
+        if route == "closure":
+            P, v_P, a_P = cp.P, cp.v_P, cp.a_P
+        else:
+            P = np.empty((q.shape[0], 3))
+            v_P = np.empty_like(P)
+            a_P = np.empty_like(P)
+            # (S_p − O_p)·e = 0 along a held direction e, and its time derivatives.
+            for e, p in self.holding(closure).items():
+                P[:, e] = closure.origins[p, e] - zeta[:, p, e]
+                v_P[:, e] = -zeta_d[:, p, e]
+                a_P[:, e] = -zeta_dd[:, p, e]
+            for e, k in self._translations:
+                P[:, e], v_P[:, e], a_P[:, e] = q[:, k], qd[:, k], qdd[:, k]
         return PoseRates(
             R=R,
             P=P,
@@ -473,4 +592,4 @@ class PoseCoordinates:
 
 
 #: The paper's independent coordinates (MODEL.md §1): z (m), α, β (rad); γ ≡ 0.
-Z_ALPHA_BETA = PoseCoordinates(("z", "alpha", "beta"))
+Z_ALPHA_BETA = PoseCoordinates(_PAPER)

@@ -16,7 +16,6 @@ from numpy.typing import NDArray
 
 from dynamics.friction import FrictionModel, FrictionParams, NormalLoad
 from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
-from dynamics.pose import Z_ALPHA_BETA
 from posture_align.errors import ConfigError
 
 #: Geometry of the paper's machine, m (MODEL.md §1).
@@ -80,9 +79,8 @@ def wang2023() -> Mechanism:
         for i in (1, 2, 3, 4)
     )
     platform = Platform(mass=PLATFORM_MASS, com=np.zeros(3), inertia=np.diag(PLATFORM_INERTIA))
-    return Mechanism(
-        positioners=positioners, platform=platform, gravity=9.8, coordinates=Z_ALPHA_BETA
-    )
+    # The coordinates: the closure's default choice, z alpha beta (Z_ALPHA_BETA).
+    return Mechanism(positioners=positioners, platform=platform, gravity=9.8)
 
 
 #: 3-PPPS (assumed, MODEL.md §8): spherical-joint centres λ_A, λ_B, λ_C in frame t, m.
@@ -138,6 +136,7 @@ def ppps3() -> Mechanism:
         com=np.zeros(3),
         inertia=box_inertia(PPPS3_PLATFORM_MASS, PPPS3_BOX),
     )
+    # 6 DOF: the coordinates are all six, x y z alpha beta gamma (the default choice).
     return Mechanism(positioners=positioners, platform=platform, gravity=9.8)
 
 
@@ -153,6 +152,7 @@ def ppps4() -> Mechanism:
     positioners = tuple(
         replace(pos, axes=_active_stack("yxz", masses)) for pos in paper.positioners
     )
+    # The paper's coordinates were its default choice: the cradle chooses anew, all six.
     return replace(paper, positioners=positioners)
 
 

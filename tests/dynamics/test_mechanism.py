@@ -262,17 +262,17 @@ def test_a_platform_free_along_a_direction_is_refused_naming_it(direction):
 
 
 def test_a_platform_free_in_rotation_is_refused_naming_it():
-    """Three z rods only, on a line along x: nothing resists rotation about x... nor x, y, γ."""
+    """Three full x, y, z stacks with their joints on a line along x: nothing resists
+    rotation about that line (6 DOF, no closure: the coordinates are fine)."""
     positioners = tuple(
         Positioner(
             name=n,
-            axes=(Axis("z", True, 1.0),),
+            axes=tuple(Axis(d, True, 1.0) for d in "xyz"),
             origin=np.array([x, 0.0, 0.0]),
             anchor=np.array([x, 0.0, 0.0]),
         )
         for n, x in (("A", -1.0), ("B", 0.0), ("C", 1.0))
     )
-    # x and y components are unknown (the stacks lack x and y), so translations are held.
     mech = Mechanism(positioners=positioners, platform=ppps3().platform)
     with pytest.raises(ConfigError, match="rotation about x"):
         mech.check_held()

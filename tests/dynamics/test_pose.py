@@ -44,7 +44,9 @@ def test_names_dimension_and_full_coordinates():
 
 
 def test_default_of_the_mechanism_and_the_trajectory(rigid):
-    assert rigid.coordinates is Z_ALPHA_BETA
+    assert rigid.coordinates == Z_ALPHA_BETA
+    assert rigid.coordinates.derived and not Z_ALPHA_BETA.derived
+    assert Z_ALPHA_BETA.route(rigid.closure) == "paper"
     traj = smooth_motion(np.linspace(0.0, 1.0, 3))
     assert traj.coordinates == rigid.coordinates
 
@@ -54,7 +56,6 @@ def test_default_of_the_mechanism_and_the_trajectory(rigid):
     [
         (("z", "alpha", "delta"), "distinct names among"),
         (("z", "z", "beta"), "distinct names among"),
-        (("x", "y", "z", "alpha", "beta", "gamma"), "not implemented yet"),
     ],
 )
 def test_other_coordinates_are_refused_by_name(names, why):
@@ -123,11 +124,17 @@ def test_rates_are_finite_differences_of_the_pose(rigid):
 
 
 def test_a_layout_that_does_not_fit_is_refused(rigid):
-    """A machine whose first positioner also moves in x leaves x free: refused by name."""
+    """A machine whose first positioner also moves in x has 4 DOF: z alpha beta refused by name."""
     first = rigid.positioners[0]
     moved = replace(first, axes=(Axis("x", True, 75.9), *first.axes))
+    with pytest.raises(ConfigError, match="are 3; the closure leaves 4 degrees of freedom"):
+        replace(rigid, positioners=(moved, *rigid.positioners[1:]), coordinates=Z_ALPHA_BETA)
+    # the default choice is re-derived by replace: x joins the independent coordinates
     loose = replace(rigid, positioners=(moved, *rigid.positioners[1:]))
-    with pytest.raises(ConfigError, match="hold one spherical joint along each of x y"):
+    assert loose.coordinates.names == ("x", "z", "alpha", "beta")
+    with pytest.raises(ConfigError, match="do not follow from held joints in closed form"):
+        Z_ALPHA_BETA.holding(loose.closure)
+    with pytest.raises(ConfigError, match="coordinates z alpha beta do not match"):
         joint_state(loose, platform_state(loose, smooth_motion(np.linspace(0, 1, 3))))
 
 
