@@ -205,3 +205,46 @@ def test_a_choice_the_closure_does_not_fix_is_refused_by_name():
         ConfigError, match=r"coordinates: z alpha beta are 3; the closure leaves 6"
     ):
         implicit_pose_expr(("z", "alpha", "beta"), ppps3().closure, ca.SX.sym("q", 3))
+
+
+def yaw_from_closure():
+    """3ppps with B's y axis removed (stack x, z): 5 DOF, γ follows from S_B·y = 0 implicitly."""
+    mech = without_friction(ppps3())
+    b = mech.positioners[1]
+    axes = tuple(a for a in b.axes if a.direction != "y")
+    return replace(
+        mech, positioners=(mech.positioners[0], replace(b, axes=axes), mech.positioners[2])
+    )
+
+
+def test_casadi_model_is_the_numpy_model_with_the_yaw_from_closure():
+    mech = yaw_from_closure()
+    assert mech.coordinates.names == ("x", "y", "z", "alpha", "beta")
+    rng = np.random.default_rng(2)
+    n = 10
+    q = np.array([0.0, 0.0, 1.2, 0.0, 0.0]) + rng.uniform(-0.03, 0.03, (n, 5))
+    qd, qdd = rng.uniform(-0.03, 0.03, (n, 5)), rng.uniform(-0.2, 0.2, (n, 5))
+    traj = Trajectory.from_arrays(np.arange(n), q, qd, qdd, coordinates=mech.coordinates)
+    ref = inverse_dynamics(mech, traj, "dc")
+    model = CasadiModel(mech)
+    d, v, a = mapped(model.kinematics, n, q, qd, qdd)
+    np.testing.assert_allclose(d, ref.joints.d, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(v, ref.joints.v, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a, ref.joints.a, rtol=0, atol=1e-13)
+    out = mapped(model.dynamics, n, q, qd, qdd, ref.f)
+    scale = np.abs(ref.drive).max()
+    np.testing.assert_allclose(out[0], ref.drive, rtol=0, atol=CASADI_RTOL * scale)
+
+
+def test_toppra_and_ocp_agree_with_the_yaw_from_closure():
+    pytest.importorskip("toppra")
+    mech = yaw_from_closure()
+    lim = Limits.defaults(mech)
+    path = short_path(mech)
+    toppra = PLANNERS["toppra"](
+        PlanProblem(mechanism=mech, limits=lim, path=path, allocation="dc", grid=100)
+    )
+    ocp = solve_ocp(mech, lim, OcpProblem(path=path, allocation="dc"), OcpOptions(nodes=30))
+    assert toppra.duration >= kinematic_bound(mech, lim, path) * (1 - 1e-6)
+    assert toppra.check.ok(LIMIT_TOL) and ocp.recheck is not None and ocp.recheck.ok(LIMIT_TOL)
+    assert ocp.T == pytest.approx(toppra.duration, rel=DURATION_RTOL)
