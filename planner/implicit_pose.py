@@ -31,6 +31,7 @@ import numpy as np
 
 from dynamics.closure import FULL, ClosedCoordinates
 from dynamics.closure import Closure as ClosureConstraints
+from dynamics.pose import rotation_entries
 
 __all__ = ["NEWTON_STEPS", "implicit_pose_expr", "rotation_zyx"]
 
@@ -41,13 +42,9 @@ NEWTON_STEPS = 8
 
 
 def rotation_zyx(alpha: Any, beta: Any, gamma: Any) -> ca.SX:
-    """R = Rz(γ) Ry(β) Rx(α) (MODEL.md §8), a 3 × 3 ``SX`` from scalar expressions."""
-    ca_, sa, cb, sb = ca.cos(alpha), ca.sin(alpha), ca.cos(beta), ca.sin(beta)
-    cg, sg = ca.cos(gamma), ca.sin(gamma)
-    Rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, ca_, -sa), ca.horzcat(0, sa, ca_))
-    Ry = ca.vertcat(ca.horzcat(cb, 0, sb), ca.horzcat(0, 1, 0), ca.horzcat(-sb, 0, cb))
-    Rz = ca.vertcat(ca.horzcat(cg, -sg, 0), ca.horzcat(sg, cg, 0), ca.horzcat(0, 0, 1))
-    return ca.mtimes([Rz, Ry, Rx])
+    """R = Rz(γ) Ry(β) Rx(α), a 3 × 3 ``SX``, from :func:`dynamics.pose.rotation_entries`."""
+    rows = rotation_entries(alpha, beta, ca, gamma)
+    return ca.vertcat(*[ca.horzcat(*row) for row in rows])
 
 
 def _residual(closure: Any, q6: list[Any]) -> ca.SX:
