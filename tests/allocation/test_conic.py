@@ -1,0 +1,157 @@
+"""qp and minmax for a redundancy other than 2 (allocation/conic.py), and polygon's refusal.
+
+On ``3ppps`` (r = 3) and ``4ppps`` (r = 6) the limit-aware methods solve one
+cone programme per sample; on a layout without redundancy (r = 0) the family
+is the single point G⁻¹ w. Checks: equilibrium, every bound kept on the
+result, the bound really binding, qp = its reference where nothing binds,
+minmax no worse than any other feasible allocation, infeasible samples named.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from allocation import SampleStatus, get_allocator
+from allocation.bounds import bounds_from_options, scales
+from allocation.conic import REGULARISATION
+from allocation.linear import internal_force_norm
+from allocation.minmax import objective
+from allocation.nullspace import family, nullspace_basis
+from dynamics.mechanism import replace_axes, without_friction
+from dynamics.newton_euler import _Model
+from dynamics.presets import PPPS3_HOME, ppps3, ppps4
+from posture_align.errors import ConfigError
+from tests._helpers import TOL_BOUND, TOL_RESIDUAL, check_bounds
+from tests.dynamics.test_layouts import PAPER_HOME, motion
+
+# Tolerances TOL_RESIDUAL and TOL_BOUND are stated, with their reasons, in
+# tests/_helpers.py. qp against its reference where no bound binds: the cone
+# solver's 1e-10 gap in the scaled variables x = λ / r, r = 500 N.
+TOL_REFERENCE = 1e-6
+#: The cone solver's gap, 1e-10 relative (allocation/conic.py SETTINGS), with margin.
+RTOL_SOLVER = 1e-9
+
+#: Bounds per layout: none given (defaults, which do not bind), a binding ball,
+#: binding drive bounds, both.
+CASES = {
+    "3ppps": [
+        {},
+        {"internal_force": 3.0},
+        {"drive_bounds": {"Ax": [-5.0, 5.0], "Cx": [-5.0, 5.0], "By": [-5.0, 5.0]}},
+    ],
+    "4ppps": [
+        {},
+        {"internal_force": 1.0},
+        {"drive_bounds": {"1z": [-4000.0, 1650.0], "2x": [-3.0, 3.0]}},
+        {"drive_bounds": {"1z": [-4000.0, 1650.0]}, "internal_force": 200.0},
+    ],
+}
+
+
+def _problem(mech, home, seed=1):
+    """The allocation problem of a smooth motion with friction forces zero."""
+    mech = without_friction(mech)
+    t = np.linspace(0.0, 4.0, 21)
+    traj = motion(mech, home, t, seed)
+    return _Model(mech, traj).problem(np.zeros((t.size, len(mech.joints))), t)
+
+
+@pytest.fixture(scope="module")
+def problems():
+    r0 = replace_axes(ppps3(), Ax={"active": False}, Ay={"active": False}, Bx={"active": False})
+    return {
+        "3ppps": _problem(ppps3(), PPPS3_HOME),
+        "4ppps": _problem(ppps4(), PAPER_HOME),
+        "r0": _problem(r0, PPPS3_HOME),
+    }
+
+
+def test_redundancy_of_the_layouts(problems):
+    assert {k: p.m - 6 for k, p in problems.items()} == {"3ppps": 3, "4ppps": 6, "r0": 0}
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps", "r0"])
+def test_nullspace_basis_any_dimension(problems, name):
+    """N is orthonormal, G N = 0, and f_mp solves G f = w, for d = 3, 6 and 0."""
+    p = problems[name]
+    N, f_mp = nullspace_basis(p.matrix, p.w)
+    d = p.m - 6
+    assert N.shape == (p.n, p.m, d)
+    np.testing.assert_allclose(
+        np.swapaxes(N, 1, 2) @ N, np.broadcast_to(np.eye(d), (p.n, d, d)), atol=1e-12
+    )
+    np.testing.assert_allclose(p.G @ N, 0.0, atol=1e-12)
+    assert p.residual(f_mp).max() < TOL_RESIDUAL
+
+
+@pytest.mark.parametrize(
+    ("name", "options"), [(n, o) for n, cases in CASES.items() for o in cases]
+)
+@pytest.mark.parametrize("method", ["qp", "minmax"])
+def test_bounds_kept_on_the_result(problems, name, options, method):
+    p = problems[name]
+    alloc = get_allocator(method)(p, options)
+    assert (alloc.status == SampleStatus.OK).all(), alloc.message
+    check_bounds(p, alloc, options)
+    if options and method == "qp":  # dc violates the bounds: qp's point is on one
+        drive = p.drive(alloc.f)
+        f_int = internal_force_norm(p.matrix, alloc.f)
+        tight = []
+        if "internal_force" in options:
+            tight.append(np.max(f_int) > options["internal_force"] - TOL_BOUND)
+        for actuator, (lo, hi) in options.get("drive_bounds", {}).items():
+            k = p.actuator_names.index(actuator)
+            tight.append(drive[:, k].max() > hi - TOL_BOUND or drive[:, k].min() < lo + TOL_BOUND)
+        assert any(tight)
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps"])
+def test_qp_is_its_reference_where_nothing_binds(problems, name):
+    p = problems[name]
+    dc = get_allocator("dc")(p, None).f
+    np.testing.assert_allclose(get_allocator("qp")(p, {}).f, dc, atol=TOL_REFERENCE)
+    mp = get_allocator("mp")(p, None).f
+    np.testing.assert_allclose(get_allocator("qp")(p, {"f_ref": "mp"}).f, mp, atol=TOL_REFERENCE)
+
+
+@pytest.mark.parametrize(
+    ("name", "options"), [(n, o) for n, cases in CASES.items() for o in cases]
+)
+def test_minmax_is_no_worse_than_qp(problems, name, options):
+    """minmax's value is at most that of qp's (feasible) point, up to its regulariser.
+
+    conic.minmax minimises τ + (ε/2)‖x − x_ref‖² with x = λ / r, ‖x‖ ≤ 1, so
+    against any feasible point τ* ≤ τ + (ε/2)(1 + ‖x_ref‖)²: with a small ball
+    (r = 3 N, x_ref far outside it) that bias, not the solver, dominates.
+    """
+    p = problems[name]
+    bounds = bounds_from_options(p, options)
+    s = scales(p, options, bounds)  # max(|lb|, |ub|) per actuator, as minmax takes them
+    best = objective(p.drive(get_allocator("minmax")(p, options).f), s)
+    other = objective(p.drive(get_allocator("qp")(p, options).f), s)
+    fam = family(p, bounds)
+    x_ref = np.linalg.norm(fam.coordinates(get_allocator("dc")(p, None).f), axis=1) / fam.radius
+    bias = 0.5 * REGULARISATION * (1.0 + x_ref) ** 2
+    assert np.all(best <= other + bias + RTOL_SOLVER * other)
+    assert np.any(best < other * (1.0 - 1e-6))  # and really lower somewhere
+
+
+def test_infeasible_samples_are_named(problems):
+    p = problems["3ppps"]
+    options = {"drive_bounds": {"Cz": [-4000.0, 2400.0]}}
+    for method in ("qp", "minmax"):
+        alloc = get_allocator(method)(p, options)
+        bad = alloc.status == SampleStatus.INFEASIBLE
+        assert bad.any() and not bad.all()
+        assert "drive Cz upper 2400 N" in alloc.message
+        assert f"infeasible at {int(bad.sum())} of {p.n} samples" in alloc.message
+        check_bounds(p, alloc, options)  # the feasible samples keep every bound
+
+
+@pytest.mark.parametrize(("name", "r"), [("3ppps", 3), ("4ppps", 6), ("r0", 0)])
+def test_polygon_refuses_another_redundancy_by_name(problems, name, r):
+    with pytest.raises(
+        ConfigError, match=rf"polygon needs a redundancy m - 6 = 2; this machine has {r}"
+    ):
+        get_allocator("polygon")(problems[name], {})
