@@ -14,6 +14,7 @@ from dynamics.friction import (
     FrictionParams,
     NormalLoad,
     coulomb_force,
+    default_normal_load,
     elastoplastic_force,
     friction_force,
     is_stateful,
@@ -284,6 +285,22 @@ def test_defaults_and_string_enums() -> None:
     assert FrictionParams().normal is NormalLoad.SUM_ABS
     assert (p.mu_c, p.F_s, p.sigma0, p.sigma1, p.sigma2) == (0.005, 20.0, 1e6, 1e3, 50.0)
     assert (p.v_s, p.j_s, p.k_ba, p.F_c0, p.z0) == (1e-3, 2.0, 0.7, 0.0, 0.0)
+
+
+def test_normal_load_by_role_and_the_presets_agree() -> None:
+    """A rod (the top axis, any direction) is Euclidean, a carriage below it the sum.
+
+    The presets assign by direction (z Euclidean); on every preset the top
+    axis is the only z axis, so the two rules give the same machine there.
+    """
+    from dynamics.presets import PRESETS
+
+    assert default_normal_load(rod=True) is NormalLoad.EUCLIDEAN
+    assert default_normal_load(rod=False) is NormalLoad.SUM_ABS
+    for build in PRESETS.values():
+        for pos in build().positioners:
+            for k, axis in enumerate(pos.axes):
+                assert axis.friction.normal is default_normal_load(rod=k == len(pos.axes) - 1)
 
 
 @pytest.mark.parametrize(
