@@ -1,11 +1,12 @@
-"""Kinematics of the platform and the joints, batched over samples (MODEL.md §1).
+"""Kinematics of the platform and the joints, batched over samples (MODEL.md §1, §8).
 
 The pose and its rates come from the mechanism's independent coordinates
-(:attr:`Mechanism.coordinates`, :mod:`dynamics.pose`): today q = (z, α, β)
-with R = Ry(β) Rx(α) and γ ≡ 0, the platform position's x and y following
-from the constraints that the spherical joints cannot move along the
-directions their positioners lack. This module adds the spherical joints and
-the joint displacements and rates.
+(:attr:`Mechanism.coordinates`, :mod:`dynamics.pose`) on any layout: the
+paper's q = (z, α, β) with R = Ry(β) Rx(α), γ ≡ 0 and x, y in closed form,
+explicit held translations, or the closure solved per sample (batched
+Newton, :mod:`dynamics.closure`) and differentiated exactly. This module
+adds the spherical joints S_i = P + R λ_i and the joint displacements
+d_ij = (S_i − O_i)·n_j and their rates.
 """
 
 from __future__ import annotations
@@ -94,8 +95,8 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
     mech : Mechanism
         The machine; its :attr:`~Mechanism.coordinates` give the pose.
     traj : Trajectory
-        Samples of the mechanism's coordinates (today q = (z, α, β)) and their
-        derivatives, shape (n, dimension).
+        Samples of the mechanism's coordinates (``mech.coordinates.names``)
+        and their derivatives, shape (n, dimension).
 
     Returns
     -------
@@ -107,6 +108,8 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
     ConfigError
         If the trajectory's coordinates are not the mechanism's, or the layout
         does not fit them.
+    InfeasibleError
+        For a sample the closure cannot reach (naming it).
     """
     _check_coordinates(mech, traj)
     pr = mech.coordinates.rates(traj.q, traj.qd, traj.qdd, mech.closure)

@@ -2,9 +2,10 @@ import numpy as np
 import pytest
 
 from dynamics.kinematics import constraint_residual, joint_state, platform_state
-from dynamics.presets import H_DEPTH, L_SPACING, W_SPACING
+from dynamics.presets import H_DEPTH, L_SPACING, PPPS3_HOME, W_SPACING
 from dynamics.trajectory import Trajectory, trajectory_from_expressions
 from tests.conftest import smooth_motion
+from tests.dynamics.test_pose import LAYOUT_STACKS, layout, sine_motion
 
 #: Round-off on positions of order metres.
 ROUND_OFF = 1e-14
@@ -108,3 +109,68 @@ def test_joint_rates_match_finite_differences(rigid):
     for c, f in zip(coarse, fine, strict=True):
         assert f < 1e-5
         assert c / f == pytest.approx(4.0, rel=0.15)  # O(h²)
+
+
+# ---------------------------------------------------------------- any layout
+
+#: Central differences with h = 1e-5 s on motions of unit time scale (see
+#: tests/dynamics/test_pose.py): truncation ~1e-10, cancellation ~1e-11.
+FD_STEP, FD_RATE = 1e-5, 1e-9
+#: Closure residual after platform_state, m: the closure's round-off (1e-13 per metre).
+CLOSURE_ROUND_OFF = 1e-13
+
+
+def _layout_states(name, h):
+    mech = layout(name)
+    t = np.linspace(0.0, 3.0, 41)
+    motions = {dt: sine_motion(mech.coordinates, t + dt, seed=6) for dt in (-h, 0.0, h)}
+    states = {dt: platform_state(mech, tr) for dt, tr in motions.items()}
+    return mech, states, {dt: joint_state(mech, ps) for dt, ps in states.items()}
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUT_STACKS))
+def test_any_layout_closes_and_its_rates_are_finite_differences(name):
+    """platform_state of 3ppps, a 4-DOF layout and one whose γ follows from the closure."""
+    h = FD_STEP
+    mech, ps, js = _layout_states(name, h)
+    mid = ps[0.0]
+    for state in ps.values():
+        assert np.all(constraint_residual(mech, state) <= CLOSURE_ROUND_OFF)
+    np.testing.assert_allclose(mid.v_P, (ps[h].P - ps[-h].P) / (2 * h), rtol=0, atol=FD_RATE)
+    np.testing.assert_allclose(mid.a_P, (ps[h].v_P - ps[-h].v_P) / (2 * h), rtol=0, atol=FD_RATE)
+    skew = np.einsum("nij,nkj->nik", (ps[h].R - ps[-h].R) / (2 * h), mid.R)  # Ṙ Rᵀ = [ω]×
+    omega_fd = np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], axis=1)
+    np.testing.assert_allclose(mid.omega, omega_fd, rtol=0, atol=FD_RATE)
+    omega_dot_fd = (ps[h].omega - ps[-h].omega) / (2 * h)
+    np.testing.assert_allclose(mid.omega_dot, omega_dot_fd, rtol=0, atol=FD_RATE)
+    np.testing.assert_allclose(mid.S, mid.P[:, None] + mid.zeta, rtol=0, atol=0)
+    v_fd = (js[h].d - js[-h].d) / (2 * h)
+    np.testing.assert_allclose(js[0.0].v, v_fd, rtol=0, atol=FD_RATE)
+    np.testing.assert_allclose(js[0.0].a, (js[h].v - js[-h].v) / (2 * h), rtol=0, atol=FD_RATE)
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUT_STACKS))
+def test_joint_displacements_are_the_projections_on_the_axes(name):
+    """d_ij = (S_i − O_i)·n_j, in joint-name order, for any layout."""
+    mech, ps, js = _layout_states(name, FD_STEP)
+    mid = ps[0.0]
+    for j, joint in enumerate(mech.joint_names):
+        p = mech.positioner_names.index(joint[:-1])
+        e = "xyz".index(joint[-1])
+        np.testing.assert_array_equal(js[0.0].d[:, j], mid.S[:, p, e] - mech.origins[p, e])
+
+
+def test_the_3ppps_home_pose_reads_its_joint_zeros():
+    """P = (0, 0, 1.2), R = I: every d_z = 1.000, d_x = d_y = 0 (MODEL.md §8)."""
+    mech = layout("3ppps")
+    home = np.array([PPPS3_HOME] * 2)
+    tr = Trajectory.from_arrays(
+        np.array([0.0, 1.0]),
+        home,
+        np.zeros((2, 6)),
+        np.zeros((2, 6)),
+        coordinates=mech.coordinates,
+    )
+    js = joint_state(mech, platform_state(mech, tr))
+    expect = np.array([1.0 if n.endswith("z") else 0.0 for n in mech.joint_names])
+    np.testing.assert_allclose(js.d, np.broadcast_to(expect, js.d.shape), rtol=0, atol=ROUND_OFF)

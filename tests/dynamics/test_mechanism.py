@@ -296,3 +296,23 @@ def test_mobility_states_dof_coordinates_actuators_and_redundancy():
     )
     assert "6 DOF (6 - 0 constraints)" in ppps3().mobility()
     assert "redundancy r = 6" in ppps4().mobility()
+
+
+def test_dependent_constraints_are_refused_on_construction_naming_them():
+    """Three z rods only: six constraints of rank 3 (the x and y rows repeat)."""
+    positioners = tuple(
+        Positioner(
+            name=n,
+            axes=(Axis("z", True, 1.0),),
+            origin=np.array([x, y, 0.0]),
+            anchor=np.array([x, y, 0.0]),
+        )
+        for n, x, y in (("A", -1.0, 0.0), ("B", 1.0, 0.0), ("C", 0.0, 1.0))
+    )
+    with pytest.raises(ConfigError, match="constraints are dependent at R = I: positioner B"):
+        Mechanism(positioners=positioners, platform=ppps3().platform)
+
+
+def test_mobility_names_the_coordinates_of_any_layout():
+    assert "coordinates z alpha beta;" in wang2023().mobility()
+    assert "6 DOF (6 - 0 constraints); coordinates x y z alpha beta gamma;" in ppps3().mobility()

@@ -175,3 +175,189 @@ def test_a_pose_by_name_or_in_order():
     for bad in ([1.24, 0.0], {"z": 1.24, "alpha": 0.0}, [1.24, 0.0, float("nan")], "x"):
         with pytest.raises(ConfigError, match=r"plan.goal: .*\[z, alpha, beta\].* of 3 finite"):
             Z_ALPHA_BETA.vector(bad, "plan.goal")
+
+
+# ---------------------------------------------------------------- any layout
+#
+# Three layouts built from the 3ppps preset's positioners A, B, C (stacks x, y, z):
+# the preset itself (6 DOF, no closure), "4dof" (A lacks x, B lacks y: the
+# default choice x z alpha beta leaves y and gamma to the closure) and "gamma3"
+# (A only z, C lacks x: three constraints like the paper's, but with the two
+# held x joints apart along y, so gamma is not 0 and follows from the closure).
+
+#: Stacks of A, B, C per layout.
+LAYOUT_STACKS = {
+    "3ppps": ("xyz", "xyz", "xyz"),
+    "4dof": ("yz", "xz", "xyz"),
+    "gamma3": ("z", "xyz", "yz"),
+}
+#: Their default choice of independent coordinates (Closure.split()).
+LAYOUT_DEFAULTS = {
+    "3ppps": FULL_COORDINATES,
+    "4dof": ("x", "z", "alpha", "beta"),
+    "gamma3": ("z", "alpha", "beta"),
+}
+#: Closure residual after the solve, m: the closure's round-off (1e-13 per metre).
+CLOSURE_ROUND_OFF = 1e-13
+
+
+def layout(name: str, coordinates: PoseCoordinates | None = None):
+    """A machine of :data:`LAYOUT_STACKS` from the 3ppps preset by ``replace``."""
+    from dynamics.presets import ppps3
+
+    base = ppps3()
+    positioners = tuple(
+        replace(pos, axes=tuple(a for a in pos.axes if a.direction in stack))
+        for pos, stack in zip(base.positioners, LAYOUT_STACKS[name], strict=True)
+    )
+    if coordinates is None:
+        return replace(base, positioners=positioners)
+    return replace(base, positioners=positioners, coordinates=coordinates)
+
+
+def sine_motion(coordinates: PoseCoordinates, t: np.ndarray, seed: int = 0) -> Trajectory:
+    """q_k = base_k + A_k sin(w_k t + φ_k), exact rates; z about 1.2 m, ±0.03 m, ±0.05 rad."""
+    rng = np.random.default_rng(seed)
+    k = coordinates.dimension
+    base = np.array([1.2 if n == "z" else 0.0 for n in coordinates.names])
+    amp = np.array([0.03 if n in "xyz" else 0.05 for n in coordinates.names])
+    w, ph = rng.uniform(0.5, 2.0, k), rng.uniform(0.0, 2 * np.pi, k)
+    s, c = np.sin(np.outer(t, w) + ph), np.cos(np.outer(t, w) + ph)
+    return Trajectory.from_arrays(
+        t, base + amp * s, amp * w * c, -amp * w**2 * s, coordinates=coordinates
+    )
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUT_STACKS))
+def test_the_default_choice_of_each_layout(name):
+    mech = layout(name)
+    assert mech.coordinates.names == LAYOUT_DEFAULTS[name]
+    assert mech.coordinates.derived
+    assert mech.dof == mech.coordinates.dimension == 6 - len(mech.closure.held)
+    assert f"coordinates {' '.join(LAYOUT_DEFAULTS[name])};" in mech.mobility()
+
+
+def test_the_routes():
+    assert Z_ALPHA_BETA.route(layout("gamma3").closure) == "closure"
+    assert layout("3ppps").coordinates.route(layout("3ppps").closure) == "explicit"
+    four = layout("4dof")
+    assert four.coordinates.route(four.closure) == "closure"
+    explicit = PoseCoordinates(("z", "alpha", "beta", "gamma"))
+    assert explicit.route(four.closure) == "explicit"
+
+
+@pytest.mark.parametrize(
+    ("name", "names", "why"),
+    [
+        ("4dof", ("z", "alpha", "beta"), "are 3; the closure leaves 4 degrees of freedom"),
+        ("3ppps", ("x", "y", "z", "alpha", "beta"), "are 5; the closure leaves 6"),
+        ("4dof", ("x", "y", "alpha", "beta"), "J_d of the dependent z gamma is singular"),
+        ("gamma3", ("x", "y", "alpha"), "J_d of the dependent z beta gamma is singular"),
+    ],
+)
+def test_a_choice_that_does_not_fit_the_layout_is_refused_naming_the_cause(name, names, why):
+    with pytest.raises(ConfigError, match=why):
+        layout(name, PoseCoordinates(names))
+
+
+def test_a_given_choice_is_kept_by_replace_and_the_default_is_chosen_anew(rigid):
+    from dynamics.mechanism import replace_axes, without_friction
+
+    given = layout("4dof", PoseCoordinates(("z", "alpha", "beta", "gamma")))
+    assert given.coordinates.names == ("z", "alpha", "beta", "gamma")
+    assert not given.coordinates.derived
+    assert without_friction(given).coordinates == given.coordinates
+    assert replace_axes(given, Az={"mass": 40.0}).coordinates == given.coordinates
+    assert without_friction(rigid).coordinates == Z_ALPHA_BETA
+    six = replace(layout("4dof"), positioners=layout("3ppps").positioners)
+    assert six.coordinates.names == FULL_COORDINATES
+
+
+def test_the_general_path_is_the_closed_form_on_the_paper_machine(rigid):
+    """dynamics.closure's Newton solve equals the paper's closed form (Eq. 2) to 1e-12."""
+    from dynamics.closure import ClosedCoordinates
+
+    q, qd, qdd = random_state(300, seed=7)
+    pr = Z_ALPHA_BETA.rates(q, qd, qdd, rigid.closure)
+    cp = ClosedCoordinates(rigid.closure, Z_ALPHA_BETA.names).solve(q, qd, qdd)
+    for name in ("R", "P", "v_P", "a_P", "omega", "omega_dot"):
+        np.testing.assert_allclose(getattr(cp, name), getattr(pr, name), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cp.q[:, 5], 0.0, rtol=0, atol=1e-12)  # γ ≡ 0
+    q6, qd6, qdd6 = Z_ALPHA_BETA.full_rates(q, qd, qdd, rigid.closure)
+    np.testing.assert_array_equal(q6, Z_ALPHA_BETA.full(q, rigid.closure))
+    for mine, solved in ((q6, cp.q), (qd6, cp.qd), (qdd6, cp.qdd)):
+        np.testing.assert_allclose(mine, solved, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUT_STACKS))
+def test_full_rates_are_finite_differences_of_the_solved_pose(name):
+    """q̇6, q̈6 of any layout against central differences of full(); the pose agrees."""
+    mech = layout(name)
+    coords = mech.coordinates
+    t = np.linspace(0.0, 3.0, 31)
+    h, h2 = FD_STEP, FD_STEP_2
+    motion = {dt: sine_motion(coords, t + dt, seed=3) for dt in (-h2, -h, 0.0, h, h2)}
+    full = {dt: coords.full(tr.q, mech.closure) for dt, tr in motion.items()}
+    mid = motion[0.0]
+    q6, qd6, qdd6 = coords.full_rates(mid.q, mid.qd, mid.qdd, mech.closure)
+    np.testing.assert_array_equal(q6, full[0.0])
+    np.testing.assert_allclose(qd6, (full[h] - full[-h]) / (2 * h), rtol=0, atol=FD_RATE)
+    second = (full[h2] - 2 * full[0.0] + full[-h2]) / h2**2
+    np.testing.assert_allclose(qdd6, second, rtol=0, atol=FD_SECOND_RATE)
+    P, R = coords.pose(mid.q, mech.closure)
+    np.testing.assert_allclose(P, q6[:, :3], rtol=0, atol=ROUND_OFF)
+    from dynamics.closure import rotation as rotation6
+
+    np.testing.assert_allclose(R, rotation6(*q6[:, 3:].T), rtol=0, atol=ROUND_OFF)
+    residual = mech.closure.residual(q6)
+    assert np.abs(residual).max(initial=0.0) <= CLOSURE_ROUND_OFF
+    if name == "gamma3":
+        assert np.abs(q6[:, 5]).max() > 1e-3  # γ really follows from the closure
+
+
+@pytest.mark.parametrize(
+    ("name", "names"),
+    [
+        ("3ppps", None),
+        ("4dof", ("z", "alpha", "beta", "gamma")),
+        ("4dof", ("gamma", "beta", "z", "alpha")),
+    ],
+)
+def test_generic_pose_of_explicit_layouts_is_the_numpy_pose_and_the_casadi_pose(name, names):
+    """pose_expr where the dependent coordinates are explicit: R = Rz(γ) Ry(β) Rx(α)."""
+    import casadi as ca
+
+    mech = layout(name, None if names is None else PoseCoordinates(names))
+    coords = mech.coordinates
+    tr = sine_motion(coords, np.linspace(0.0, 4.0, 60), seed=4)
+    P, R = coords.pose(tr.q, mech.closure)
+    Pg, Rg, zeta = coords.pose_expr(list(tr.q.T), mech.closure, np)
+    n = tr.n
+    np.testing.assert_allclose(
+        np.stack([np.broadcast_to(c, (n,)) for c in Pg], axis=1), P, rtol=0, atol=ROUND_OFF
+    )
+    entries = np.array([[np.broadcast_to(e, (n,)) for e in row] for row in Rg])
+    np.testing.assert_array_equal(np.moveaxis(entries, -1, 0), R)
+    from dynamics.closure import rotation as rotation6
+
+    q6 = coords.full(tr.q, mech.closure)
+    np.testing.assert_allclose(R, rotation6(*q6[:, 3:].T), rtol=0, atol=ROUND_OFF)
+    zeta_np = np.einsum("nij,pj->npi", R, mech.closure.anchors)
+    np.testing.assert_allclose(np.moveaxis(np.array(zeta), -1, 0), zeta_np, atol=ROUND_OFF)
+    qs = ca.SX.sym("q", coords.dimension)
+    Ps, Rs, _ = coords.pose_expr(qs, mech.closure, ca)
+    fn = ca.Function("pose", [qs], [ca.vertcat(*Ps), ca.vertcat(*[ca.horzcat(*r) for r in Rs])])
+    for k in range(0, n, 15):
+        Pk, Rk = fn(tr.q[k])
+        np.testing.assert_allclose(np.array(Pk).ravel(), P[k], rtol=0, atol=ROUND_OFF)
+        np.testing.assert_allclose(np.array(Rk), R[k], rtol=0, atol=ROUND_OFF)
+
+
+@pytest.mark.parametrize("name", ["4dof", "gamma3"])
+def test_generic_pose_with_an_implicit_closure_is_refused_naming_the_coordinates(name):
+    mech = layout(name)
+    names = " ".join(mech.coordinates.names)
+    with pytest.raises(
+        ConfigError, match=rf"coordinates: {names} .*solved symbolically for gamma"
+    ):
+        mech.coordinates.pose_expr(list(np.zeros((mech.dof, 1))), mech.closure, np)

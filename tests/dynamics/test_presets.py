@@ -7,6 +7,7 @@ import pytest
 
 from dynamics.friction import FrictionModel
 from dynamics.mechanism import UNIT, Mechanism
+from dynamics.pose import PoseCoordinates
 from dynamics.presets import PRESETS, default_friction, ppps3, ppps4, preset, wang2023
 from posture_align.errors import ConfigError
 
@@ -86,3 +87,23 @@ def test_wang2023_keeps_its_names_and_stacks():
     mech = wang2023()
     assert mech.positioner_names == ("1", "2", "3", "4")
     assert stacks(mech)["3"] == (("y", False, 35.2), ("x", False, 75.9), ("z", True, 33.3))
+
+
+@pytest.mark.parametrize(
+    ("name", "names"),
+    [
+        ("wang2023", ("z", "alpha", "beta")),
+        ("3ppps", ("x", "y", "z", "alpha", "beta", "gamma")),
+        ("4ppps", ("x", "y", "z", "alpha", "beta", "gamma")),
+    ],
+)
+def test_each_preset_has_its_coordinates(name, names):
+    """The closure's default choice: the paper's z alpha beta (Z_ALPHA_BETA), or all six."""
+    from dynamics.pose import FULL_COORDINATES, Z_ALPHA_BETA
+
+    mech = preset(name)
+    assert mech.coordinates.names == names
+    assert mech.coordinates == (Z_ALPHA_BETA if name == "wang2023" else PoseCoordinates(names))
+    assert mech.coordinates.dimension == mech.dof
+    assert mech.coordinates.route(mech.closure) == ("paper" if name == "wang2023" else "explicit")
+    assert names == Z_ALPHA_BETA.names or names == FULL_COORDINATES
