@@ -248,3 +248,25 @@ def test_toppra_and_ocp_agree_with_the_yaw_from_closure():
     assert toppra.duration >= kinematic_bound(mech, lim, path) * (1 - 1e-6)
     assert toppra.check.ok(LIMIT_TOL) and ocp.recheck is not None and ocp.recheck.ok(LIMIT_TOL)
     assert ocp.T == pytest.approx(toppra.duration, rel=DURATION_RTOL)
+
+
+def test_a_binding_drive_bound_on_3ppps_costs_time_and_the_planners_agree(rigid3):
+    """Cz (2401 N at rest) bounded at 2430 N: the drives, not the joints, set the pace."""
+    pytest.importorskip("toppra")
+    lim = Limits.defaults(rigid3)
+    drive = lim.drive.copy()
+    k = rigid3.actuator_names.index("Cz")
+    drive[k, 1] = 2430.0
+    tight = replace(lim, drive=drive)
+    path = short_path(rigid3)
+    toppra = PLANNERS["toppra"](
+        PlanProblem(mechanism=rigid3, limits=tight, path=path, allocation="dc", grid=100)
+    )
+    dc = solve_ocp(rigid3, tight, OcpProblem(path=path, allocation="dc"), OcpOptions(nodes=30))
+    free = solve_ocp(rigid3, tight, OcpProblem(path=path, allocation="free"), OcpOptions(nodes=30))
+    assert toppra.duration > 1.1 * kinematic_bound(rigid3, tight, path)
+    assert toppra.evaluation.drive[:, k].max() == pytest.approx(2430.0, rel=LIMIT_TOL)
+    assert dc.T == pytest.approx(toppra.duration, rel=DURATION_RTOL)
+    assert free.T <= dc.T * (1 + 1e-6)
+    for r in (dc, free):
+        assert r.recheck is not None and r.recheck.ok(LIMIT_TOL), r.recheck.worst
