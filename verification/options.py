@@ -25,6 +25,7 @@ __all__ = [
     "SimulationOptions",
     "SimulationResult",
     "held_rank",
+    "holding_set",
     "moved_mass",
     "servo_damping_gain",
     "tip_stiffness",
@@ -70,6 +71,22 @@ def held_rank(mech: Mechanism, force_controlled: tuple[str, ...]) -> int:
                 unit = np.eye(3)[e]
                 columns.append(np.concatenate([unit, np.cross(lever, unit)]))
     return int(np.linalg.matrix_rank(np.array(columns).T)) if columns else 0
+
+
+def holding_set(mech: Mechanism) -> tuple[str, ...]:
+    """A largest force-controlled set that still holds the platform, for messages.
+
+    The paper's (:data:`PAPER_FORCE_CONTROLLED`) where it fits the machine,
+    else actuators taken greedily in name order while :func:`held_rank` stays 6.
+    """
+    if set(PAPER_FORCE_CONTROLLED) <= set(mech.actuator_names):
+        if held_rank(mech, PAPER_FORCE_CONTROLLED) == 6:
+            return PAPER_FORCE_CONTROLLED
+    chosen: tuple[str, ...] = ()
+    for name in mech.actuator_names:
+        if held_rank(mech, (*chosen, name)) == 6:
+            chosen = (*chosen, name)
+    return chosen
 
 
 @dataclass(frozen=True)
@@ -142,7 +159,7 @@ class SimulationOptions:
                 f"{field}.force_controlled: with {' '.join(self.force_controlled)} "
                 f"force-controlled the position-held axes and the ground hold the platform in "
                 f"only {rank} of its 6 directions (it would drift); expected a set such as "
-                f"{' '.join(PAPER_FORCE_CONTROLLED)}"
+                f"{' '.join(holding_set(mech)) or '() (every axis in position control)'}"
             )
         for pos in mech.positioners:
             for axis in pos.axes:

@@ -84,7 +84,9 @@ def test_force_controlled_sets_are_checked_to_hold_the_3ppps_platform():
     assert held_rank(mech, ("Ax", "Ay", "Bx")) == 6
     # x of A and B, y of C: nothing holds the platform in x any more.
     assert held_rank(mech, ("Ax", "Bx", "Cx")) == 5
-    with pytest.raises(ConfigError, match=r"force_controlled.*only 5 of its 6 directions"):
+    with pytest.raises(
+        ConfigError, match=r"force_controlled.*only 5 of its 6 directions.*such as Ax Ay Bx"
+    ):
         Simulator(mech, SimulationOptions(force_controlled=("Ax", "Bx", "Cx")))
     with pytest.raises(ConfigError, match=r"'2x' is not an actuator; expected some of Ax"):
         Simulator(mech, SimulationOptions())  # the paper's default set names other joints
