@@ -15,7 +15,7 @@ import pytest
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.mechanism import Axis, Mechanism, without_friction
 from dynamics.newton_euler import inverse_dynamics
-from dynamics.presets import ppps3
+from dynamics.presets import ppps3, ppps4
 from dynamics.trajectory import Trajectory
 from posture_align.errors import ConfigError
 from verification.mjcf import build_mjcf
@@ -28,6 +28,8 @@ POSITION = SimulationOptions(force_controlled=())
 RTOL = 0.01
 #: How far a compliance-blind allocation must be for the check to mean something.
 DISCRIMINATION = 0.2
+#: The paper case's absolute standard for a drive of a fraction of a newton (its 2x), N.
+SMALL_DRIVE_ATOL = 0.1
 HOME = {"x": 0.0, "y": 0.0, "z": 1.2, "alpha": 0.0, "beta": 0.0, "gamma": 0.0}
 
 
@@ -42,13 +44,19 @@ def soft_bending(mech: Mechanism, name: str = "C", factor: float = 0.05) -> Mech
     )
 
 
-def motion(mech: Mechanism, seconds: float = 0.5, step: float = 0.01) -> Trajectory:
-    """One period of a small sine in all six coordinates about the home pose, at 1 Hz."""
+def motion(
+    mech: Mechanism, seconds: float = 0.5, step: float = 0.01, home: dict | None = None
+) -> Trajectory:
+    """Half a period of a small 1 Hz sine in all six coordinates about a home pose.
+
+    ``home`` overrides coordinates of :data:`HOME` (3ppps's), m and rad.
+    """
+    at = {**HOME, **(home or {})}
     t = np.arange(0.0, seconds + step / 2, step)
     w = 2 * np.pi
     amp = {"x": 0.004, "y": -0.003, "z": 0.01, "alpha": 0.002, "beta": -0.001, "gamma": 0.002}
     names = mech.coordinates.names
-    q = np.column_stack([HOME[n] + amp[n] * np.sin(w * t) for n in names])
+    q = np.column_stack([at[n] + amp[n] * np.sin(w * t) for n in names])
     qd = np.column_stack([amp[n] * w * np.cos(w * t) for n in names])
     qdd = np.column_stack([-amp[n] * w * w * np.sin(w * t) for n in names])
     return Trajectory.from_arrays(t, q, qd, qdd, coordinates=mech.coordinates)
@@ -136,3 +144,20 @@ def test_model_stacks_any_order_and_springs_the_rod_along_its_own_axis():
         assert k[p, axis] == pytest.approx(1 / c_ax[0], rel=1e-12)
         across = [e for e in range(3) if e != axis]
         np.testing.assert_allclose(k[p, across], 1 / c_lat[0], rtol=1e-12)
+
+
+def test_4ppps_in_position_control_matches_dc_with_series_servo_compliance():
+    """r = 6, the paper's geometry with every positioner a full y, x, z stack."""
+    mech = soft_bending(without_friction(ppps4()), "3")
+    home = {"x": -4.410 / 2, "y": 2.050 / 2, "z": 1.24}
+    traj = motion(mech, home=home)
+    sim = Simulator(mech, POSITION).run(traj)
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), traj, "dc")
+    mp = inverse_dynamics(mech, traj, "mp")
+    error = np.abs(sim.drive - compliant.drive).max(axis=0)
+    peak = np.abs(compliant.drive).max(axis=0)
+    # The paper case's standard: 1 % of each drive's peak, and 0.1 N for the
+    # axes that carry about a newton (there 1 % would be below the simulation's
+    # dynamic ripple, as for the paper's 2x).
+    assert np.all((error < RTOL * peak) | (error < SMALL_DRIVE_ATOL)), error / peak
+    assert relative(sim.drive, mp.drive).max() > DISCRIMINATION
