@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from dynamics.limits import Limits
+from dynamics.trajectory import Trajectory
 
 # --------------------------------------------------------------------------- planning
 
@@ -195,3 +196,27 @@ def small_log(path: Path, rows: list[str], header: str = "t,1z,2x") -> Path:
 
 def good_rows(n: int = 10) -> list[str]:
     return [f"{0.1 * i!r},{1700.0 + i},{5.0 + i}" for i in range(n)]
+
+
+# --------------------------------------------------------------------------- layouts
+
+#: The paper's geometry for 4ppps: O_t at the home pose, z = 1.240 m.
+PAPER_HOME = (-4.410 / 2, 2.050 / 2, 1.240, 0.0, 0.0, 0.0)
+#: Amplitudes of the motion per coordinate: m for x, y, z and rad for the angles.
+AMPLITUDE = {"x": 0.02, "y": 0.02, "z": 0.03, "alpha": 0.01, "beta": 0.01, "gamma": 0.01}
+
+
+def motion(mech, home, t, seed=0):
+    """Two sines with random phases about ``home`` in each of ``mech``'s coordinates."""
+    names = mech.coordinates.names
+    full = ("x", "y", "z", "alpha", "beta", "gamma")
+    rng = np.random.default_rng(seed)
+    amp = rng.uniform(0.3, 1.0, size=(len(names), 2))
+    w = rng.uniform(0.5, 2.0, size=(len(names), 2))
+    ph = rng.uniform(0.0, 2 * np.pi, size=(len(names), 2))
+    arg = w[None] * t[:, None, None] + ph[None]
+    a = amp * np.array([AMPLITUDE[n] for n in names])[:, None]
+    q = np.array([home[full.index(n)] for n in names]) + np.sum(a * np.sin(arg), axis=2)
+    qd = np.sum(a * w * np.cos(arg), axis=2)
+    qdd = -np.sum(a * w * w * np.sin(arg), axis=2)
+    return Trajectory.from_arrays(t, q, qd, qdd, coordinates=mech.coordinates)

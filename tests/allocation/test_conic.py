@@ -22,8 +22,7 @@ from dynamics.mechanism import replace_axes, without_friction
 from dynamics.newton_euler import _Model
 from dynamics.presets import PPPS3_HOME, ppps3, ppps4
 from posture_align.errors import ConfigError
-from tests._helpers import TOL_BOUND, TOL_RESIDUAL, check_bounds
-from tests.dynamics.test_layouts import PAPER_HOME, motion
+from tests._helpers import PAPER_HOME, TOL_BOUND, TOL_RESIDUAL, check_bounds, motion
 
 # Tolerances TOL_RESIDUAL and TOL_BOUND are stated, with their reasons, in
 # tests/_helpers.py. qp against its reference where no bound binds: the cone

@@ -23,6 +23,7 @@ from dynamics.mechanism import AXIS_INDEX, Mechanism, replace_axes, without_fric
 from dynamics.newton_euler import FRICTION_TOL, InverseDynamicsResult, inverse_dynamics
 from dynamics.presets import PPPS3_HOME, ppps3, ppps4
 from dynamics.trajectory import Trajectory
+from tests._helpers import PAPER_HOME, motion
 
 LINEAR = ["mp", "wpinv", "dc", "dc-full"]
 #: Residual of G f = w and of the platform's equations: forces of order 2e3 N
@@ -37,11 +38,6 @@ DC_ATOL, DC_RTOL = 1e-8, 1e-10
 #: h = 1e-3 s (the paper machine's test, tests/dynamics/test_newton_euler.py).
 POWER_STEPS = (2e-3, 1e-3)
 POWER_RTOL = 1e-6
-
-#: The paper's geometry for 4ppps: O_t at the home pose, z = 1.240 m.
-PAPER_HOME = (-4.410 / 2, 2.050 / 2, 1.240, 0.0, 0.0, 0.0)
-#: Amplitudes of the motion per coordinate: m for x, y, z and rad for the angles.
-AMPLITUDE = {"x": 0.02, "y": 0.02, "z": 0.03, "alpha": 0.01, "beta": 0.01, "gamma": 0.01}
 
 
 def restack(mech: Mechanism, name: str, directions: str) -> Mechanism:
@@ -100,22 +96,6 @@ def machine(name: str, friction: bool = False) -> Mechanism:
     """The layout ``name`` with its default friction, or with friction off."""
     mech = LAYOUTS[name][0]
     return mech if friction else without_friction(mech)
-
-
-def motion(mech: Mechanism, home: tuple[float, ...], t: np.ndarray, seed: int = 0) -> Trajectory:
-    """Two sines with random phases about ``home`` in each of ``mech``'s coordinates."""
-    names = mech.coordinates.names
-    full = ("x", "y", "z", "alpha", "beta", "gamma")
-    rng = np.random.default_rng(seed)
-    amp = rng.uniform(0.3, 1.0, size=(len(names), 2))
-    w = rng.uniform(0.5, 2.0, size=(len(names), 2))
-    ph = rng.uniform(0.0, 2 * np.pi, size=(len(names), 2))
-    arg = w[None] * t[:, None, None] + ph[None]
-    a = amp * np.array([AMPLITUDE[n] for n in names])[:, None]
-    q = np.array([home[full.index(n)] for n in names]) + np.sum(a * np.sin(arg), axis=2)
-    qd = np.sum(a * w * np.cos(arg), axis=2)
-    qdd = -np.sum(a * w * w * np.sin(arg), axis=2)
-    return Trajectory.from_arrays(t, q, qd, qdd, coordinates=mech.coordinates)
 
 
 def run(
