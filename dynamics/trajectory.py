@@ -1,7 +1,8 @@
-"""Sampled platform trajectories q(t) = (z, α, β) with their time derivatives.
+"""Sampled platform trajectories q(t) in a machine's coordinates, with their time derivatives.
 
-A :class:`Trajectory` holds the independent coordinates of MODEL.md §1 (Pose)
-— a :class:`dynamics.pose.PoseCoordinates`, today :data:`Z_ALPHA_BETA` — and
+A :class:`Trajectory` holds the independent coordinates of MODEL.md §8 (Pose)
+— a :class:`dynamics.pose.PoseCoordinates`: the paper's z, α, β
+(:data:`Z_ALPHA_BETA`, the default), or any other machine's — and
 their first and second time derivatives at the sample times. It is built
 from formulas of ``t`` (exact derivatives, :mod:`dynamics.expression`), from a
 CSV file (derivatives of an interpolating or smoothing spline), or as the
@@ -64,12 +65,12 @@ class Trajectory:
     t : numpy.ndarray, shape (n,)
         Sample times, strictly increasing, s.
     q : numpy.ndarray, shape (n, dimension)
-        Coordinates, in the order of ``coordinates.names`` (today z m, α rad,
-        β rad).
+        Coordinates, in the order of ``coordinates.names`` (m for x, y, z; rad
+        for α, β, γ).
     qd : numpy.ndarray, shape (n, dimension)
-        First time derivatives (m/s, rad/s, rad/s).
+        First time derivatives (m/s, rad/s).
     qdd : numpy.ndarray, shape (n, dimension)
-        Second time derivatives (m/s², rad/s², rad/s²).
+        Second time derivatives (m/s², rad/s²).
     coordinates : PoseCoordinates
         Which coordinates the columns are; :data:`Z_ALPHA_BETA` by default.
     """
@@ -102,7 +103,7 @@ class Trajectory:
         t : array_like, shape (n,)
             Sample times, s; at least 2, finite and strictly increasing.
         q, qd, qdd : array_like, shape (n, dimension)
-            Coordinates (today z m, α rad, β rad) and their first and second
+            Coordinates (m for x, y, z; rad for α, β, γ) and their first and second
             time derivatives; finite.
         field : str, optional
             Configuration field named in error messages.
@@ -246,19 +247,34 @@ def time_grid(
 
 
 def trajectory_from_expressions(
-    t: ArrayLike, z: str, alpha: str, beta: str, field: str = "trajectory"
+    t: ArrayLike,
+    *expressions: str,
+    field: str = "trajectory",
+    coordinates: PoseCoordinates = Z_ALPHA_BETA,
+    **by_name: str,
 ) -> Trajectory:
     """Trajectory from formulas of time, with exact derivatives.
+
+    The formulas come in the order of ``coordinates.names`` or by coordinate
+    name: ``trajectory_from_expressions(t, "1.24", "t/300", "0")`` and
+    ``trajectory_from_expressions(t, z="1.24", alpha="t/300", beta="0")``
+    are the same paper-coordinate motion.
 
     Parameters
     ----------
     t : array_like, shape (n,)
         Sample times, s; at least 2, strictly increasing.
-    z, alpha, beta : str
-        Expressions of ``t`` for z (m), α (rad) and β (rad); see
+    *expressions : str
+        Expressions of ``t``, one per coordinate in ``coordinates.names``
+        order (m for x, y, z; rad for alpha, beta, gamma); see
         :func:`dynamics.expression.parse_expression` for the language.
     field : str, optional
         Configuration prefix; errors name ``<field>.z`` and so on.
+    coordinates : PoseCoordinates, optional
+        The machine's independent coordinates (:attr:`Mechanism.coordinates`);
+        the paper's z, alpha, beta by default.
+    **by_name : str
+        Expressions by coordinate name (instead of, or after, the positional ones).
 
     Returns
     -------
@@ -268,10 +284,21 @@ def trajectory_from_expressions(
     Raises
     ------
     ConfigError
-        If ``t`` is invalid, an expression does not parse, or an expression or
-        one of its derivatives is not finite somewhere on ``t``.
+        If more expressions than coordinates are given, one twice, one is
+        missing or not a coordinate, ``t`` is invalid, an expression does not
+        parse, or an expression or one of its derivatives is not finite
+        somewhere on ``t``.
     """
-    return trajectory_from_formulas(t, {"z": z, "alpha": alpha, "beta": beta}, field)
+    names = coordinates.names
+    if len(expressions) > len(names):
+        raise ConfigError(
+            f"{field}: {len(expressions)} expressions; expected one for each of {' '.join(names)}"
+        )
+    formulas = dict(zip(names, expressions, strict=False))
+    twice = [n for n in by_name if n in formulas]
+    if twice:
+        raise ConfigError(f"{field}.{twice[0]}: given twice (in order and by name)")
+    return trajectory_from_formulas(t, {**formulas, **by_name}, field, coordinates)
 
 
 def trajectory_from_formulas(
@@ -308,9 +335,12 @@ def trajectory_from_formulas(
     missing = [n for n in coordinates.names if n not in formulas]
     unknown = [n for n in formulas if n not in coordinates.names]
     if missing or unknown:
+        wrong = f"no formula for {' '.join(missing)}" if missing else ""
+        wrong += "; " if missing and unknown else ""
+        wrong += f"{' '.join(unknown)} not among the coordinates" if unknown else ""
         raise ConfigError(
-            f"{field}: formulas for {' '.join(formulas) or 'nothing'}; expected one for each "
-            f"of {' '.join(coordinates.names)}"
+            f"{field}: formulas for {' '.join(formulas) or 'nothing'} ({wrong}); expected "
+            f"one for each of {' '.join(coordinates.names)}"
         )
     times = check_times(t, f"{field}.time")
     jets = [
@@ -350,11 +380,12 @@ def trajectory_from_csv(
     """Trajectory from a CSV file of sampled coordinates.
 
     The file has a header row naming at least the columns ``t`` (s) and the
-    coordinates (today ``z`` (m), ``alpha`` and ``beta`` (rad)), in any order
-    and case; other columns are ignored, as are blank lines. Derivatives come from a spline through
-    the samples, evaluated at the file's own times: an interpolating spline
-    of degree 5 (C4) with 6 or more rows, else of the largest odd degree
-    below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
+    coordinates by name (``x``, ``y``, ``z`` in m; ``alpha``, ``beta``,
+    ``gamma`` in rad; e.g. ``t,z,alpha,beta`` for the paper's machine), in any
+    order and case; other columns are ignored, as are blank lines. Derivatives
+    come from a spline through the samples, evaluated at the file's own
+    times: an interpolating spline of degree 5 (C4) with 6 or more rows, else
+    of the largest odd degree below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
 
     Parameters
     ----------

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from dynamics.pose import Z_ALPHA_BETA
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from dynamics.trajectory import (
     MAX_SAMPLES,
     PAPER_ALPHA,
@@ -304,3 +304,70 @@ def test_formulas_by_coordinate_name_are_the_expressions():
         trajectory_from_formulas(t, {"z": "1.24", "alpha": "0"})
     with pytest.raises(ConfigError, match="expected one for each of z alpha beta"):
         trajectory_from_formulas(t, {**formulas, "gamma": "0"})
+
+
+SIX = PoseCoordinates(("x", "y", "z", "alpha", "beta", "gamma"))
+SIX_FORMULAS = {
+    "x": "0.02*sin(t)",
+    "y": "0.01*(1 - cos(t))",
+    "z": "1.2 + 0.03*sin(t)",
+    "alpha": "t/400",
+    "beta": "t/800",
+    "gamma": "0.005*sin(t)",
+}
+
+
+def test_expressions_of_any_coordinates_by_name_or_in_order():
+    t = np.linspace(0.0, 2.0, 9)
+    by_name = trajectory_from_expressions(t, coordinates=SIX, **SIX_FORMULAS)
+    in_order = trajectory_from_expressions(t, *SIX_FORMULAS.values(), coordinates=SIX)
+    assert by_name.coordinates is SIX and by_name.q.shape == (9, 6)
+    for name in ("q", "qd", "qdd"):
+        np.testing.assert_array_equal(getattr(by_name, name), getattr(in_order, name))
+    # gamma = 0.005 sin t, exactly differentiated
+    np.testing.assert_allclose(by_name.q[:, 5], 0.005 * np.sin(t), rtol=0, atol=EXACT)
+    np.testing.assert_allclose(by_name.qd[:, 5], 0.005 * np.cos(t), rtol=0, atol=EXACT)
+    np.testing.assert_allclose(by_name.qdd[:, 5], -0.005 * np.sin(t), rtol=0, atol=EXACT)
+    # the paper's keys keep working, by name and in order
+    paper = trajectory_from_expressions(t, z=PAPER_Z, alpha=PAPER_ALPHA, beta=PAPER_BETA)
+    np.testing.assert_array_equal(
+        paper.q, trajectory_from_expressions(t, PAPER_Z, PAPER_ALPHA, PAPER_BETA).q
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "kwargs", "message"),
+    [
+        (("0", "0", "0", "0"), {}, "4 expressions; expected one for each of z alpha beta"),
+        (("1.2",), {"z": "1.2", "alpha": "0", "beta": "0"}, r"trajectory\.z: given twice"),
+        ((), {"z": "1.2", "alpha": "0"}, r"no formula for beta\); expected one for each"),
+        (
+            ("1.2", "0", "0"),
+            {"gamma": "0"},
+            r"gamma not among the coordinates\); expected one for each of z alpha beta",
+        ),
+    ],
+)
+def test_expressions_name_a_wrong_coordinate(args, kwargs, message):
+    with pytest.raises(ConfigError, match=message):
+        trajectory_from_expressions(np.linspace(0.0, 1.0, 3), *args, **kwargs)
+
+
+def test_csv_columns_by_coordinate_name_in_any_order(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 21)
+    exact = trajectory_from_expressions(t, coordinates=SIX, **SIX_FORMULAS)
+    order = ["beta", "gamma", "t", "x", "alpha", "z", "y"]
+    columns = {"t": t, **{n: exact.q[:, k] for k, n in enumerate(SIX.names)}}
+    path = tmp_path / "six.csv"
+    lines = [
+        ",".join(order),
+        *(",".join(repr(float(columns[n][i])) for n in order) for i in range(t.size)),
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    read = trajectory_from_csv(path, coordinates=SIX)
+    assert read.coordinates is SIX
+    np.testing.assert_allclose(read.q, exact.q, rtol=0, atol=EXACT)
+    # a file without one of the machine's coordinates names it
+    path.write_text("\n".join(lines).replace("gamma,", "g,") + "\n")
+    with pytest.raises(ConfigError, match=r"lacks column\(s\) gamma"):
+        trajectory_from_csv(path, coordinates=SIX)
