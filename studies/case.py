@@ -25,6 +25,7 @@ from dynamics.trajectory import (
 )
 from posture_align.errors import ConfigError
 from studies.config import (
+    COORDINATE_KEYS,
     CaseConfig,
     FrictionAxisConfig,
     MechanismConfig,
@@ -126,7 +127,12 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
     """
     mech = preset(cfg.preset)
     if cfg.positioners is not None:
-        mech = replace(mech, positioners=layout_positioners(cfg.positioners))
+        # the layout's own default coordinates (MODEL.md §8), not the preset's
+        mech = replace(
+            mech,
+            positioners=layout_positioners(cfg.positioners),
+            coordinates=PoseCoordinates((), derived=True),
+        )
     names = mech.joint_names
     for table, keys in (
         ("mechanism.masses", cfg.masses),
@@ -190,7 +196,34 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         external_moment=np.asarray(cfg.external.moment, float),
     )
     built.check_held()
+    if cfg.coordinates is not None:
+        built = with_coordinates(built, cfg.coordinates)
     logging.getLogger(__name__).info("machine: %s", built.mobility())
+    return built
+
+
+def with_coordinates(mech: Mechanism, names: list[str]) -> Mechanism:
+    """The machine with ``[mechanism] coordinates`` as its independent coordinates.
+
+    Raises
+    ------
+    ConfigError
+        ``mechanism.coordinates: ...`` for names that are not pose coordinates,
+        a number other than the machine's DOF, or a choice the closure cannot
+        solve for (MODEL.md §8).
+    """
+    field = "mechanism.coordinates"
+    if len(names) != mech.dof:
+        raise ConfigError(
+            f"{field}: {' '.join(names)} are {len(names)}; this machine has {mech.dof} DOF "
+            f"(6 - {mech.n_constraints} constraints): name {mech.dof} of x y z alpha beta "
+            f"gamma (by default {' '.join(mech.coordinates.names)})"
+        )
+    try:
+        built = replace(mech, coordinates=PoseCoordinates(tuple(names)))
+    except ConfigError as exc:
+        message = str(exc).removeprefix("coordinates: ").removeprefix("mechanism: ")
+        raise ConfigError(f"{field}: {message}") from None
     return built
 
 
@@ -223,8 +256,10 @@ def coordinate_formulas(
 ) -> dict[str, str]:
     """The formulas of the coordinates in a ``[trajectory]`` or ``[path]`` table.
 
-    The one place that reads the coordinate keys of a case file: today the
-    table's fields named after the coordinates (``z``, ``alpha``, ``beta``).
+    The one place that reads the coordinate keys of a case file: the table's
+    fields named after the pose coordinates (``x`` … ``gamma``,
+    :data:`~studies.config.COORDINATE_KEYS`), of which exactly the machine's
+    independent coordinates must be given.
 
     Parameters
     ----------
@@ -247,32 +282,51 @@ def coordinate_formulas(
     Raises
     ------
     ConfigError
-        Naming the first formula given where none is used, or the first
-        missing where all are needed.
+        Naming the first formula given where none is used, a formula of a
+        coordinate that is not one of the machine's independent coordinates,
+        or the first missing where all are needed; listing the machine's
+        coordinates.
     """
-    given = {n: getattr(cfg, n, None) for n in coordinates.names}
+    given = {n: getattr(cfg, n) for n in COORDINATE_KEYS if getattr(cfg, n, None) is not None}
+    names = " ".join(coordinates.names)
     if not used:
-        extra = [n for n, v in given.items() if v is not None]
-        if extra:
-            raise ConfigError(f"{table}.{extra[0]}: not used when {table}.kind = {cfg.kind!r}")
+        if given:
+            first = next(iter(given))
+            raise ConfigError(f"{table}.{first}: not used when {table}.kind = {cfg.kind!r}")
         return {}
-    missing = [n for n, v in given.items() if v is None]
+    extra = [n for n in given if n not in coordinates.names]
+    if extra:
+        raise ConfigError(
+            f"{table}.{extra[0]}: not an independent coordinate of this machine; give "
+            f"an expression of {variable} for each of its coordinates, {names} "
+            "(mechanism.coordinates chooses them)"
+        )
+    missing = [n for n in coordinates.names if n not in given]
     if missing:
         raise ConfigError(
-            f"{table}.{missing[0]}: required when {table}.kind = "
-            f"'expression' (an expression of {variable})"
+            f"{table}.{missing[0]}: required when {table}.kind = 'expression' (an "
+            f"expression of {variable} for each of the machine's coordinates, {names})"
         )
-    return {n: str(v) for n, v in given.items()}
+    return {n: str(given[n]) for n in coordinates.names}
 
 
 def build_trajectory(
     cfg: TrajectoryConfig, base_dir: Path, coordinates: PoseCoordinates = Z_ALPHA_BETA
 ) -> Trajectory:
-    """The trajectory of a case; relative CSV paths are relative to the case file."""
+    """The trajectory of a case; relative CSV paths are relative to the case file.
+
+    Raises
+    ------
+    ConfigError
+        For coordinate keys that are not the machine's (see
+        :func:`coordinate_formulas`), the paper's motion on a machine whose
+        coordinates are not z, alpha, beta, or a bad file or formula.
+    """
+    if cfg.kind != "expression":
+        coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
     if cfg.kind == "csv":
         if cfg.file is None:
             raise ConfigError("trajectory.file: required when trajectory.kind = 'csv'")
-        coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
         path = Path(cfg.file)
         return trajectory_from_csv(
             path if path.is_absolute() else base_dir / path,
@@ -281,6 +335,12 @@ def build_trajectory(
         )
     t = time_grid(cfg.time.start, cfg.time.stop, cfg.time.step)
     if cfg.kind == "paper":
+        if coordinates.names != Z_ALPHA_BETA.names:
+            raise ConfigError(
+                "trajectory.kind: 'paper' is the paper's motion in z alpha beta (Eq. 69); "
+                f"this machine's coordinates are {' '.join(coordinates.names)}: give "
+                "kind = 'expression' with an expression of t for each, or kind = 'csv'"
+            )
         formulas = {"z": PAPER_Z, "alpha": PAPER_ALPHA, "beta": PAPER_BETA}
     else:
         formulas = coordinate_formulas(cfg, "trajectory", coordinates, used=True, variable="t")
@@ -333,8 +393,8 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
 
     check_method(cfg.allocation.method)
     mech = build_mechanism(cfg.mechanism)
+    limits = build_limits(cfg, mech)  # the machine's keys first, then the motion's
     traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd(), mech.coordinates)
-    limits = build_limits(cfg, mech)
     return Case(
         name=cfg.name or name,
         mechanism=mech,

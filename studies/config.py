@@ -13,13 +13,11 @@ from __future__ import annotations
 import difflib
 import math
 import re
-import tomllib
 import types
 import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -30,15 +28,16 @@ from pydantic import (
 )
 
 from posture_align.errors import ConfigError
+from studies.config_file import MAX_DEPTH as MAX_DEPTH  # re-exported: the limits of what is read
+from studies.config_file import (
+    MAX_ECHO,
+    echo,
+    read_mapping,
+)
+from studies.config_file import MAX_FILE_BYTES as MAX_FILE_BYTES
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
-#: Largest case or study file read, bytes: a configuration, not a data set.
-MAX_FILE_BYTES = 16 * 1024 * 1024
-#: Deepest nesting of tables and lists in a case or study file.
-MAX_DEPTH = 32
-#: Characters of a value echoed in an error message.
-MAX_ECHO = 200
 #: Problems listed in one error message; the rest are counted.
 MAX_ERRORS = 20
 #: Largest ``[plan] nodes`` (optimal-control intervals) and ``[plan] grid`` (TOPPRA points).
@@ -50,17 +49,6 @@ SAFE_NAME_RULE = (
     "expected a plain name (letters, digits, '_', '.', '+', '-'; at most 64 characters, "
     "starting with a letter or digit; no path separators or '..')"
 )
-
-
-def echo(value: Any, limit: int = MAX_ECHO) -> str:
-    """``repr(value)`` cut to ``limit`` characters, for error messages."""
-    try:
-        text = repr(value)
-    except Exception:  # noqa: BLE001 - a repr that fails must not hide the real error
-        text = f"<{type(value).__name__}>"
-    if len(text) > limit:
-        return f"{text[:limit]}… ({len(text)} characters)"
-    return text
 
 
 def check_safe_name(value: str, field: str) -> str:
@@ -80,6 +68,10 @@ def check_safe_name(value: str, field: str) -> str:
 #: TOML and YAML give lists; strict mode would refuse them as tuples.
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Bounds = Annotated[list[float], Field(min_length=2, max_length=2)]
+#: A pose: coordinates by name, or in the machine's order (checked by the machine).
+Pose = dict[str, float] | list[float]
+#: The keys of ``[trajectory]`` and ``[path]`` that name a pose coordinate (MODEL.md §8).
+COORDINATE_KEYS = ("x", "y", "z", "alpha", "beta", "gamma")
 
 
 def _is_number(v: Any) -> bool:
@@ -230,6 +222,8 @@ class MechanismConfig(_Model):
     servo_compliance: dict[str, float] = Field(default_factory=dict)
     friction: FrictionConfig = Field(default_factory=FrictionConfig)
     external: ExternalConfig = Field(default_factory=ExternalConfig)
+    #: The independent pose coordinates (MODEL.md §8); default: the machine's own choice.
+    coordinates: list[str] | None = Field(default=None, min_length=1, max_length=6)
 
 
 class TimeConfig(_Model):
@@ -241,13 +235,20 @@ class TimeConfig(_Model):
 
 
 class TrajectoryConfig(_Model):
-    """``[trajectory]``: ``paper`` (Eq. 69), ``expression`` of t, or ``csv`` samples."""
+    """``[trajectory]``: ``paper`` (Eq. 69), ``expression`` of t, or ``csv`` samples.
+
+    An expression per independent coordinate of the machine, by name (``x`` …
+    ``gamma``, :data:`COORDINATE_KEYS`).
+    """
 
     kind: Literal["paper", "expression", "csv"] = "paper"
     time: TimeConfig = Field(default_factory=TimeConfig)
+    x: str | None = None
+    y: str | None = None
     z: str | None = None
     alpha: str | None = None
     beta: str | None = None
+    gamma: str | None = None
     file: str | None = None
     smoothing: float | None = Field(default=None, ge=0)
 
@@ -282,13 +283,21 @@ class DynamicsConfig(_Model):
 
 
 class PathConfig(_Model):
-    """``[path]``: a geometric path q(s), s ∈ [0, 1], for planning."""
+    """``[path]``: a geometric path q(s), s ∈ [0, 1], for planning.
+
+    ``points`` are rows in the order ``coordinates`` names (default: the
+    machine's); expressions of s by coordinate name, as in ``[trajectory]``.
+    """
 
     kind: Literal["waypoints", "expression"] = "waypoints"
-    points: list[Vec3] | None = None
+    points: list[list[float]] | None = None
+    coordinates: list[str] | None = None
+    x: str | None = None
+    y: str | None = None
     z: str | None = None
     alpha: str | None = None
     beta: str | None = None
+    gamma: str | None = None
 
 
 class PlanConfig(_Model):
@@ -310,9 +319,10 @@ class PlanConfig(_Model):
     objective: Literal["time", "time+effort", "time+energy", "effort"] = "time"
     weights: dict[str, float] = Field(default_factory=dict)
     duration: float | None = Field(default=None, gt=0)
-    start: Vec3 | None = None
-    goal: Vec3 | None = None
-    via: list[Vec3] = Field(default_factory=list)
+    # poses: tables by coordinate name, or lists in the machine's order (PoseCoordinates.vector)
+    start: Pose | None = None
+    goal: Pose | None = None
+    via: list[Pose] = Field(default_factory=list)
     jerk: dict[str, float] = Field(default_factory=dict)
     # ocp only (planner.ocp.OcpOptions): the control, the initial guess, the width of
     # the smooth friction sign (m/s) and compiling the derivatives with the C compiler.
@@ -482,106 +492,6 @@ def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
         return CaseConfig.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(join_errors(source, error_lines(CaseConfig, exc, data))) from None
-
-
-class _YamlLoader(yaml.SafeLoader):
-    """A safe loader with YAML 1.2-style floats and no aliases.
-
-    ``2.05e11`` and ``1e-3`` are numbers, not strings. Aliases (``*name``, and
-    the ``<<`` merges that use them) are refused: a few hundred bytes of nested
-    aliases expand to billions of nodes.
-    """
-
-    def compose_node(self, parent: Any, index: Any) -> Any:  # noqa: D102 - PyYAML's hook
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise _AliasError(
-                f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) are not "
-                "supported in case and study files; write the values out"
-            )
-        return super().compose_node(parent, index)
-
-
-class _AliasError(Exception):
-    """An alias met while composing (turned into a ConfigError by :func:`read_mapping`)."""
-
-
-_YamlLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
-
-
-def _read_text(path: Path) -> str:
-    """The file's text, with every way of not being a readable UTF-8 file as a ConfigError."""
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a directory, not a case or study file")
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such file")
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ConfigError(
-                f"{path}: {size} bytes; a case or study file is at most {MAX_FILE_BYTES} bytes"
-            )
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})"
-        ) from None
-
-
-def read_mapping(path: Path) -> dict[str, Any]:
-    """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping.
-
-    Raises
-    ------
-    ConfigError
-        For a missing, unreadable, oversized (``MAX_FILE_BYTES``) or non-UTF-8
-        file, a syntax error, a YAML alias, nesting deeper than ``MAX_DEPTH``,
-        or a top level that is not a table.
-    """
-    text = _read_text(path)
-    kind = path.suffix.lstrip(".") or "toml"
-    try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            data = yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
-        else:
-            data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: not valid {kind}: {echo(str(exc), 400)}") from None
-    except _AliasError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-    except RecursionError:
-        raise ConfigError(
-            f"{path}: nested too deeply (at most {MAX_DEPTH} levels of tables and lists)"
-        ) from None
-    if data is None:
-        data = {}
-    data = _string_keys(data, path)
-    if not isinstance(data, dict):
-        raise ConfigError(
-            f"{path}: expected a table of keys at the top, got {type(data).__name__}"
-        )
-    return data
-
-
-def _string_keys(data: Any, path: Path, depth: int = 0) -> Any:
-    """Mapping keys as strings (YAML reads ``3:`` as the integer 3); refuse deep nesting."""
-    if depth > MAX_DEPTH:
-        raise ConfigError(
-            f"{path}: nested too deeply (at most {MAX_DEPTH} levels of tables and lists)"
-        )
-    if isinstance(data, dict):
-        return {str(k): _string_keys(v, path, depth + 1) for k, v in data.items()}
-    if isinstance(data, list):
-        return [_string_keys(v, path, depth + 1) for v in data]
-    return data
 
 
 def load_case(path: str | Path) -> CaseConfig:

@@ -27,6 +27,9 @@ if TYPE_CHECKING:
 
 __all__ = [
     "build_path",
+    "check_names",
+    "plan_pose",
+    "waypoint_rows",
     "build_plan_problem",
     "compare_with_toppra",
     "ocp_options",
@@ -58,13 +61,81 @@ def build_path(cfg: PathConfig | None, mech: Mechanism) -> Path:
         if cfg.points is None:
             raise ConfigError(
                 "path.points: required when path.kind = 'waypoints' "
-                f"(a list of [{', '.join(coords.names)}], m and rad)"
+                f"(a list of [{', '.join(coords.names)}], m and rad, or in the order "
+                "path.coordinates names)"
             )
-        return path_from_waypoints(cfg.points, mech)
+        return path_from_waypoints(waypoint_rows(cfg, coords.names), mech)
     if cfg.points is not None:
         raise ConfigError("path.points: not used when path.kind = 'expression'")
     formulas = coordinate_formulas(cfg, "path", coords, used=True, variable="s")
     return ExpressionPath(formulas, coords)
+
+
+def check_names(given: Any, names: tuple[str, ...], field: str) -> None:
+    """Refuse coordinate names that are not exactly the machine's, naming the wrong one.
+
+    Raises
+    ------
+    ConfigError
+        ``<field>: ...`` naming a name that is not one of ``names``, one
+        given twice or one missing, and listing ``names``.
+    """
+    given = list(given)
+    listed = " ".join(names)
+    for k, n in enumerate(given):
+        if n not in names:
+            raise ConfigError(
+                f"{field}: {n!r} is not an independent coordinate of this machine; "
+                f"its coordinates are {listed}"
+            )
+        if n in given[:k]:
+            raise ConfigError(f"{field}: {n!r} is named twice; expected each of {listed} once")
+    missing = [n for n in names if n not in given]
+    if missing:
+        raise ConfigError(
+            f"{field}: {' '.join(missing)} missing; expected each of the machine's "
+            f"coordinates {listed}"
+        )
+
+
+def waypoint_rows(cfg: PathConfig, names: tuple[str, ...]) -> list[list[float]]:
+    """``[path] points`` in the machine's coordinate order (``names``).
+
+    Each row is in the order ``[path] coordinates`` names, by default the
+    machine's own.
+
+    Raises
+    ------
+    ConfigError
+        For ``path.coordinates`` that are not exactly the machine's
+        coordinates (:func:`check_names`), or a row of another length.
+    """
+    points = cfg.points or []
+    order = names if cfg.coordinates is None else tuple(cfg.coordinates)
+    check_names(order, names, "path.coordinates")
+    for k, row in enumerate(points):
+        if len(row) != len(order):
+            raise ConfigError(
+                f"path.points[{k}]: {len(row)} values {row}; expected {len(order)}, "
+                f"[{', '.join(order)}] (m and rad)"
+            )
+    return [[row[order.index(n)] for n in names] for row in points]
+
+
+def plan_pose(value: Any, names: tuple[str, ...], field: str) -> Any:
+    """A ``[plan]`` pose as a list in the machine's order: a table by name, or a list as is.
+
+    Raises
+    ------
+    ConfigError
+        For a table whose keys are not exactly the machine's coordinates
+        (:func:`check_names`). A list is checked by the planner
+        (:meth:`~dynamics.pose.PoseCoordinates.vector`).
+    """
+    if not isinstance(value, dict):
+        return value
+    check_names(value, names, field)
+    return [value[n] for n in names]
 
 
 def ocp_options(cfg: PlanConfig) -> OcpOptions:
@@ -105,7 +176,12 @@ def build_plan_problem(case: Case) -> PlanProblem:
     poses = cfg.start is not None or cfg.goal is not None or bool(cfg.via)
     ends: dict[str, Any]
     if poses and case.config.path is None:
-        ends = {"start": cfg.start, "goal": cfg.goal, "via": [list(v) for v in cfg.via]}
+        names = case.mechanism.coordinates.names
+        ends = {
+            "start": plan_pose(cfg.start, names, "plan.start"),
+            "goal": plan_pose(cfg.goal, names, "plan.goal"),
+            "via": [plan_pose(v, names, f"plan.via[{i}]") for i, v in enumerate(cfg.via)],
+        }
     elif poses:
         raise ConfigError(
             "path: give either [path] or [plan] start/goal, not both (a path fixes its own ends)"

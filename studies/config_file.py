@@ -1,0 +1,134 @@
+"""Reading a case or study file: TOML or YAML text to a mapping, every failure a ConfigError.
+
+The limits of what is read (size, nesting) and :func:`echo`, the cut ``repr``
+of a value in error messages, live here; :mod:`studies.config` validates.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from posture_align.errors import ConfigError
+
+#: Largest case or study file read, bytes: a configuration, not a data set.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+#: Deepest nesting of tables and lists in a case or study file.
+MAX_DEPTH = 32
+#: Characters of a value echoed in an error message.
+MAX_ECHO = 200
+
+
+def echo(value: Any, limit: int = MAX_ECHO) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for error messages."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a repr that fails must not hide the real error
+        text = f"<{type(value).__name__}>"
+    if len(text) > limit:
+        return f"{text[:limit]}… ({len(text)} characters)"
+    return text
+
+
+class _YamlLoader(yaml.SafeLoader):
+    """A safe loader with YAML 1.2-style floats and no aliases.
+
+    ``2.05e11`` and ``1e-3`` are numbers, not strings. Aliases (``*name``, and
+    the ``<<`` merges that use them) are refused: a few hundred bytes of nested
+    aliases expand to billions of nodes.
+    """
+
+    def compose_node(self, parent: Any, index: Any) -> Any:  # noqa: D102 - PyYAML's hook
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise _AliasError(
+                f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) are not "
+                "supported in case and study files; write the values out"
+            )
+        return super().compose_node(parent, index)
+
+
+class _AliasError(Exception):
+    """An alias met while composing (turned into a ConfigError by :func:`read_mapping`)."""
+
+
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _read_text(path: Path) -> str:
+    """The file's text, with every way of not being a readable UTF-8 file as a ConfigError."""
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a case or study file")
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file")
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(
+                f"{path}: {size} bytes; a case or study file is at most {MAX_FILE_BYTES} bytes"
+            )
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})"
+        ) from None
+
+
+def read_mapping(path: Path) -> dict[str, Any]:
+    """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping.
+
+    Raises
+    ------
+    ConfigError
+        For a missing, unreadable, oversized (``MAX_FILE_BYTES``) or non-UTF-8
+        file, a syntax error, a YAML alias, nesting deeper than ``MAX_DEPTH``,
+        or a top level that is not a table.
+    """
+    text = _read_text(path)
+    kind = path.suffix.lstrip(".") or "toml"
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            data = yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
+        else:
+            data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: not valid {kind}: {echo(str(exc), 400)}") from None
+    except _AliasError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(
+            f"{path}: nested too deeply (at most {MAX_DEPTH} levels of tables and lists)"
+        ) from None
+    if data is None:
+        data = {}
+    data = _string_keys(data, path)
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{path}: expected a table of keys at the top, got {type(data).__name__}"
+        )
+    return data
+
+
+def _string_keys(data: Any, path: Path, depth: int = 0) -> Any:
+    """Mapping keys as strings (YAML reads ``3:`` as the integer 3); refuse deep nesting."""
+    if depth > MAX_DEPTH:
+        raise ConfigError(
+            f"{path}: nested too deeply (at most {MAX_DEPTH} levels of tables and lists)"
+        )
+    if isinstance(data, dict):
+        return {str(k): _string_keys(v, path, depth + 1) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_string_keys(v, path, depth + 1) for v in data]
+    return data
