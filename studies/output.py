@@ -12,57 +12,82 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynamics.newton_euler import InverseDynamicsResult
-from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
+from dynamics.pose import FULL_COORDINATES
 
 if TYPE_CHECKING:
+    from dynamics.closure import Closure
     from planner.problem import PlanResult
 
-_TRANSLATIONS = ("x", "y", "z")
+#: The pose columns of every output: all six coordinates of MODEL.md §8, x, y, z
+#: (m) and α, β, γ (rad) of R = Rz(γ) Ry(β) Rx(α), whichever are independent.
+POSE_COLUMNS = FULL_COORDINATES
+
+#: Columns of a plan's ``trajectory.csv``: t, s, ṡ, s̈, then the six pose
+#: coordinates, their first and their second time derivatives (also a plan's
+#: time series in a study).
+TRAJECTORY_COLUMNS = [
+    "t",
+    "s",
+    "s_dot",
+    "s_ddot",
+    *POSE_COLUMNS,
+    *(f"{n}_dot" for n in POSE_COLUMNS),
+    *(f"{n}_ddot" for n in POSE_COLUMNS),
+]
 
 
-def trajectory_columns(coordinates: PoseCoordinates) -> list[str]:
-    """Columns of a plan's ``trajectory.csv``: t, s, ṡ, s̈, then q, q̇, q̈ by coordinate name."""
-    names = coordinates.names
-    return [
-        "t",
-        "s",
-        "s_dot",
-        "s_ddot",
-        *names,
-        *(f"{n}_dot" for n in names),
-        *(f"{n}_ddot" for n in names),
-    ]
+def trajectory_columns() -> list[str]:
+    """Columns of a plan's ``trajectory.csv`` (:data:`TRAJECTORY_COLUMNS`), a new list."""
+    return list(TRAJECTORY_COLUMNS)
 
 
-#: :func:`trajectory_columns` of the paper's coordinates, in order (a plan's
-#: ``trajectory.csv`` and its time series in a study).
-TRAJECTORY_COLUMNS = trajectory_columns(Z_ALPHA_BETA)
+def pose_values(result: InverseDynamicsResult) -> np.ndarray:
+    """The six pose coordinates of every sample, shape (n, 6), m and rad (:data:`POSE_COLUMNS`).
+
+    An independent coordinate is the trajectory's own value; a dependent
+    translation is the platform's position P (the closure's, as the dynamics
+    used it); a dependent angle is read from R = Rz(γ) Ry(β) Rx(α) (γ ≡ 0 for
+    the paper's machine: R₁₀ is exactly 0).
+    """
+    ps, traj = result.platform, result.traj
+    R = ps.R
+    dependent = {
+        "x": ps.P[:, 0],
+        "y": ps.P[:, 1],
+        "z": ps.P[:, 2],
+        "alpha": np.arctan2(R[:, 2, 1], R[:, 2, 2]),
+        "beta": np.arctan2(-R[:, 2, 0], np.hypot(R[:, 0, 0], R[:, 1, 0])),
+        "gamma": np.arctan2(R[:, 1, 0], R[:, 0, 0]),
+    }
+    names = traj.coordinates.names
+    # + 0.0 turns a -0.0 (atan2 of a negative zero) into 0.0 in the file
+    return np.column_stack(
+        [traj.q[:, names.index(n)] if n in names else dependent[n] + 0.0 for n in POSE_COLUMNS]
+    )
 
 
-def pose_columns(coordinates: PoseCoordinates) -> list[str]:
-    """The pose columns of ``forces.csv``: the coordinates, then the dependent translations."""
-    return [*coordinates.names, *_dependent_translations(coordinates)]
-
-
-def _dependent_translations(coordinates: PoseCoordinates) -> list[str]:
-    return [n for n in coordinates.dependent if n in _TRANSLATIONS]
+def positioner_names(result: InverseDynamicsResult) -> list[str]:
+    """The positioners of a result, in its order: its joint names without the direction."""
+    return list(dict.fromkeys(name[:-1] for name in result.joint_names))
 
 
 def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray]:
-    """Column names and values of ``forces.csv``, shape (n, n_columns), SI units."""
+    """Column names and values of ``forces.csv``, shape (n, n_columns), SI units.
+
+    t, the six pose coordinates (:data:`POSE_COLUMNS`), ``d_J v_J a_J`` per
+    joint, ``F<positioner><x|y|z>`` per spherical joint, ``drive_J`` per
+    actuator, ``fric_J`` per joint, then ``f_int`` and ``residual``.
+    """
     mech_joints = result.joint_names
-    ps, js = result.platform, result.joints
-    coords = result.traj.coordinates
-    names = ["t", *pose_columns(coords)]
-    cols = [result.t, *result.traj.q.T]
-    cols += [ps.P[:, _TRANSLATIONS.index(n)] for n in _dependent_translations(coords)]
+    js = result.joints
+    names = ["t", *POSE_COLUMNS]
+    cols = [result.t, *pose_values(result).T]
     for j, name in enumerate(mech_joints):
         names += [f"d_{name}", f"v_{name}", f"a_{name}"]
         cols += [js.d[:, j], js.v[:, j], js.a[:, j]]
-    npos = result.joint_force.shape[1]
-    for i in range(npos):
+    for i, pos in enumerate(positioner_names(result)):
         for e, axis in enumerate("xyz"):
-            names.append(f"F{i + 1}{axis}")
+            names.append(f"F{pos}{axis}")
             cols.append(result.joint_force[:, i, e])
     for a, name in enumerate(result.problem.actuator_names):
         names.append(f"drive_{name}")
@@ -75,20 +100,26 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
     return names, np.column_stack(cols)
 
 
-def trajectory_values(result: PlanResult) -> np.ndarray:
-    """A plan's dense samples in :func:`trajectory_columns` order, shape (k, 4 + 3 dimension), SI.
+def trajectory_values(result: PlanResult, closure: Closure) -> np.ndarray:
+    """A plan's dense samples in :data:`TRAJECTORY_COLUMNS` order, shape (k, 22), SI.
 
-    t (s), s, ṡ (1/s), s̈ (1/s²), then q, q̇, q̈ (m, rad and their rates); for a
-    rest-to-rest plan s = t / T.
+    t (s), s, ṡ (1/s), s̈ (1/s²), then the six pose coordinates, their first
+    and second time derivatives (m, rad and their rates), the dependent ones
+    from the machine's ``closure`` (exact, MODEL.md §8); for a rest-to-rest
+    plan s = t / T.
     """
     r, tr = result.retimed, result.trajectory
-    return np.column_stack([r.t, r.s, r.sd, r.sdd, tr.q, tr.qd, tr.qdd])
+    q6, qd6, qdd6 = tr.coordinates.full_rates(tr.q, tr.qd, tr.qdd, closure)
+    return np.column_stack([r.t, r.s, r.sd, r.sdd, q6, qd6, qdd6])
 
 
-def write_trajectory_csv(path: Path, result: PlanResult) -> None:
-    """Write ``trajectory.csv``: the dense samples, floats at full (round-trip) precision."""
-    columns = trajectory_columns(result.trajectory.coordinates)
-    write_numeric_csv(path, columns, trajectory_values(result))
+def write_trajectory_csv(path: Path, result: PlanResult, closure: Closure) -> None:
+    """Write ``trajectory.csv``: the dense samples, floats at full (round-trip) precision.
+
+    ``closure`` is the machine's (:attr:`Mechanism.closure`), which gives the
+    dependent coordinates.
+    """
+    write_numeric_csv(path, TRAJECTORY_COLUMNS, trajectory_values(result, closure))
 
 
 def status_column(result: InverseDynamicsResult) -> list[str]:

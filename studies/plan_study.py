@@ -40,7 +40,7 @@ def plan_metrics(
     row["max_limit_excess"] = float(result.check.largest_excess)
     if result.iterations is not None:
         row["ipopt_iterations"] = int(result.iterations)
-    _write(store, case_id, f"{label}-{allocation}", result)
+    _write(store, case, case_id, f"{label}-{allocation}", result)
     if not result.ok(problem.violation_tol):
         worst = result.check.worst
         row["message"] = (
@@ -51,10 +51,10 @@ def plan_metrics(
     return row, "ok"
 
 
-def _write(store: StudyStore, case_id: str, name: str, result: Any) -> None:
+def _write(store: StudyStore, case: Any, case_id: str, name: str, result: Any) -> None:
     from studies.output import TRAJECTORY_COLUMNS, forces_columns, trajectory_values
 
-    values = trajectory_values(result)
+    values = trajectory_values(result, case.mechanism.closure)
     series: dict[str, Any] = {n: values[:, k] for k, n in enumerate(TRAJECTORY_COLUMNS)}
     names, cols = forces_columns(result.evaluation)
     series.update({f"force_{n}" if n in series else n: cols[:, k] for k, n in enumerate(names)})

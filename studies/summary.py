@@ -6,7 +6,23 @@ from typing import Any
 
 import numpy as np
 
+from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import InverseDynamicsResult
+
+
+def machine_facts(mech: Mechanism) -> dict[str, Any]:
+    """The machine's mobility for a summary: DOF, coordinates, actuators, r (MODEL.md §8).
+
+    ``mobility`` is :meth:`Mechanism.mobility`'s one line; the other keys are
+    its figures, JSON-ready.
+    """
+    return {
+        "mobility": mech.mobility(),
+        "dof": mech.dof,
+        "coordinates": list(mech.coordinates.names),
+        "actuators": list(mech.actuator_names),
+        "redundancy": mech.redundancy,
+    }
 
 
 def summarize(result: InverseDynamicsResult, seconds: float) -> dict[str, Any]:
@@ -50,8 +66,10 @@ def format_table(summary: dict[str, Any]) -> str:
     rows = [f"{'actuator':<10}{'peak |drive| N':>16}{'RMS |drive| N':>16}"]
     for name, peak in summary["peak_drive"].items():
         rows.append(f"{name:<10}{peak:>16.3f}{summary['rms_drive'][name]:>16.3f}")
+    rows.append("")
+    if "machine" in summary:
+        rows.append(f"machine               {summary['machine']['mobility']}")
     rows += [
-        "",
         f"method                {summary['method']}",
         f"samples               {summary['samples']}",
         f"peak internal force   {summary['peak_internal_force']:.6g} N",

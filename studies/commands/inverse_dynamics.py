@@ -16,7 +16,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.output import write_forces_csv, write_json
     from studies.plots import plot_drives
     from studies.run import run_inverse_dynamics
-    from studies.summary import format_table, summarize
+    from studies.summary import format_table, machine_facts, summarize
 
     case = load_case_arg(args.case)
     if args.method:
@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - start
     summary = summarize(result, seconds)
     summary["case"] = case.name
+    summary["machine"] = machine_facts(case.mechanism)
     write_forces_csv(out / "forces.csv", result)
     write_json(out / "summary.json", summary)
     if not args.no_plots:
@@ -51,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "inverse-dynamics",
         help="driving, joint and internal forces along a trajectory",
-        description="Compute spherical-joint forces, driving forces of the 5 actuators, "
+        description="Compute spherical-joint forces, driving forces of the actuators, "
         "friction, internal force and the equilibrium residual at every sample "
         "of a case's trajectory. Writes DIR/forces.csv (one row per sample, SI "
         "units), DIR/summary.json and DIR/drives.png, and prints a summary. "

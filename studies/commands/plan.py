@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     """Plan one case and write its outputs."""
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import compare_with_toppra, plan_case, plan_summary
+    from studies.summary import machine_facts
 
     case = load_case_arg(args.case)
     cfg = case.config.plan
@@ -80,9 +81,10 @@ def run(args: argparse.Namespace) -> int:
     problem, result = plan_case(case)
     out = FilePath(args.out)
     summary = plan_summary(result, case.name)
+    summary["machine"] = machine_facts(case.mechanism)
     if args.compare == "toppra":
         summary["compare"] = compare_with_toppra(problem, result)
-    write_trajectory_csv(out / "trajectory.csv", result)
+    write_trajectory_csv(out / "trajectory.csv", result, case.mechanism.closure)
     write_forces_csv(out / "forces.csv", result.evaluation)
     write_json(out / "summary.json", summary)
     written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
@@ -99,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         plot_drives_limits(out / "drives.png", result.evaluation, problem.limits, title)
         written += [out / "joints.png", out / "drives.png"]
     print(f"case {case.name}: {result.planner} plan, allocation {result.allocation}")
+    print(f"machine               {summary['machine']['mobility']}")
     print(format_summary(summary))
     if "compare" in summary:
         c = summary["compare"]

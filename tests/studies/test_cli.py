@@ -20,7 +20,7 @@ beta = "t/600"
 
 
 EXPECTED_COLUMNS = (
-    "t z alpha beta x y "
+    "t x y z alpha beta gamma "
     + " ".join(f"d_{j} v_{j} a_{j}" for j in "1z 2x 2z 3x 3y 3z 4x 4y 4z".split())
     + " F1x F1y F1z F2x F2y F2z F3x F3y F3z F4x F4y F4z"
     + " drive_1z drive_2x drive_2z drive_3z drive_4z "
@@ -63,6 +63,21 @@ def test_inverse_dynamics_writes_outputs(tmp_path, capsys):
     np.testing.assert_array_equal(peak.max(axis=0), list(summary["peak_drive"].values()))
     assert (tmp_path / "o" / "drives.png").stat().st_size > 10_000
     assert "peak |drive|" in out and "1z" in out
+    # the paper's machine does not turn about z, and the six coordinates close it: the
+    # spherical joints stay on their positioners' origins along every held direction
+    assert np.all(col["gamma"] == 0.0)
+    from dynamics.closure import rotation
+
+    R = rotation(col["alpha"], col["beta"], col["gamma"])
+    P = np.column_stack([col["x"], col["y"], col["z"]])
+    for pos in mech.positioners:
+        S = P + R @ pos.anchor
+        for e in pos.constrained:
+            k = "xyz".index(e)
+            np.testing.assert_allclose(S[:, k], pos.origin[k], rtol=0, atol=1e-12)
+    assert summary["machine"]["mobility"] == mech.mobility()
+    assert summary["machine"]["redundancy"] == 2 and summary["machine"]["dof"] == 3
+    assert mech.mobility() in out
 
 
 def test_floats_round_trip(tmp_path, capsys):

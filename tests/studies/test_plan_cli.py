@@ -20,9 +20,17 @@ beta = "20*s/600"
 grid = 80
 """
 
-COLUMNS = (
-    "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot".split()
-)
+#: The six pose coordinates of every output (MODEL.md §8).
+POSE = "x y z alpha beta gamma".split()
+COLUMNS = [
+    "t",
+    "s",
+    "s_dot",
+    "s_ddot",
+    *POSE,
+    *(f"{n}_dot" for n in POSE),
+    *(f"{n}_ddot" for n in POSE),
+]
 
 
 def read_csv(path):
@@ -39,7 +47,7 @@ def test_plan_writes_trajectory_forces_summary_and_plots(tmp_path, capsys):
     assert header == COLUMNS
     traj = np.array(rows, dtype=float)
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert traj.shape == (summary["recheck_samples"], 13)
+    assert traj.shape == (summary["recheck_samples"], 22)
     assert traj[0, 1] == 0.0 and traj[-1, 1] == 1.0
     assert traj[-1, 0] == pytest.approx(summary["duration"])
     assert summary["grid"] == 80 and summary["recheck_samples"] >= 10 * 79
@@ -53,8 +61,21 @@ def test_plan_writes_trajectory_forces_summary_and_plots(tmp_path, capsys):
     assert max(v["excess"] for v in summary["max_violation"].values()) <= 5e-3
     assert summary["plan_seconds"] > 0 and summary["iterations"]["friction"] == 1
     fheader, frows = read_csv(tmp_path / "o" / "forces.csv")
-    assert fheader[:4] == ["t", "z", "alpha", "beta"] and len(frows) == traj.shape[0]
-    np.testing.assert_array_equal(np.array([r[0] for r in frows], dtype=float), traj[:, 0])
+    assert fheader[:7] == ["t", *POSE] and len(frows) == traj.shape[0]
+    forces = np.array([r[:7] for r in frows], dtype=float)
+    np.testing.assert_array_equal(forces[:, 0], traj[:, 0])
+    col = {n: traj[:, k] for k, n in enumerate(COLUMNS)}
+    # the paper's machine: gamma is 0, and the dependent x, y of trajectory.csv (from
+    # the closure) are the platform's of forces.csv; x_dot integrates to x (the
+    # trapezoid rule, not a difference quotient: s'' jumps at TOPPRA's grid points)
+    assert np.all(col["gamma"] == 0.0) and np.all(col["gamma_dot"] == 0.0)
+    np.testing.assert_allclose(forces[:, 1:3], traj[:, 4:6], rtol=0, atol=1e-12)
+    rise = np.concatenate(
+        [[0.0], np.cumsum(np.diff(col["t"]) * (col["x_dot"][1:] + col["x_dot"][:-1]) / 2)]
+    )
+    span = np.ptp(col["x"])
+    assert span > 1e-4
+    np.testing.assert_allclose(rise, col["x"] - col["x"][0], rtol=0, atol=1e-3 * span)
     for name in ("phase.png", "joints.png", "drives.png"):
         assert (tmp_path / "o" / name).stat().st_size > 10_000
     assert "binding constraint along the path" in out
@@ -142,12 +163,7 @@ def test_ocp_rest_to_rest_writes_the_planner_outputs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "toppra" in text and "ocp" in text
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
-    assert (
-        header
-        == (
-            "t s s_dot s_ddot z alpha beta z_dot alpha_dot beta_dot z_ddot alpha_ddot beta_ddot"
-        ).split()
-    )
+    assert header == COLUMNS
     summary = json.loads((out / "summary.json").read_text())
     assert summary["planner"] == "ocp" and summary["ipopt"]["iterations"] > 0
     # every limit holds on the dense re-check with the exact model
@@ -172,26 +188,35 @@ def test_compare_needs_ocp(tmp_path, capsys):
     assert "--compare" in capsys.readouterr().err
 
 
-def test_toppra_plans_between_start_and_goal_without_a_path(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "poses",
+    [
+        "start = [1.24, 0.0, 0.0]\ngoal = [1.28, 0.02, 0.01]",
+        # by coordinate name, in any order
+        "start = { beta = 0.0, z = 1.24, alpha = 0.0 }\ngoal = { z = 1.28, alpha = 0.02, "
+        "beta = 0.01 }",
+    ],
+)
+def test_toppra_plans_between_start_and_goal_without_a_path(tmp_path, capsys, poses):
     # The same problem type for both planners: start/goal make toppra plan the
     # spline through the poses.
     case = write(
         tmp_path,
-        """
+        f"""
         [mechanism.friction]
         model = "none"
         [plan]
         grid = 60
-        start = [1.24, 0.0, 0.0]
-        goal = [1.28, 0.02, 0.01]
+        {poses}
         """,
     )
     code, out, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
     assert code == 0, err
     _, rows = read_csv(tmp_path / "o" / "trajectory.csv")
     traj = np.array(rows, dtype=float)
-    np.testing.assert_allclose(traj[0, 4:7], [1.24, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(traj[-1, 4:7], [1.28, 0.02, 0.01], atol=1e-9)
+    zab = [COLUMNS.index(n) for n in ("z", "alpha", "beta")]
+    np.testing.assert_allclose(traj[0, zab], [1.24, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(traj[-1, zab], [1.28, 0.02, 0.01], atol=1e-9)
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["planner"] == "toppra"
     assert max(v["excess"] for v in summary["max_violation"].values()) <= 5e-3
@@ -219,3 +244,72 @@ def test_planning_library_does_not_import_the_commands():
             if isinstance(node, ast.ImportFrom) and node.module
         ] + [a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names]
         assert not [m for m in imported if m.startswith("studies.commands")], name
+
+
+WAYPOINTS = """
+[mechanism.friction]
+model = "none"
+[path]
+kind = "waypoints"
+{points}
+[plan]
+grid = 40
+"""
+
+
+def test_path_points_in_the_order_path_coordinates_names(tmp_path, capsys):
+    # the same waypoints, once in the machine's order and once as [beta, z, alpha]
+    rows = []
+    for k, points in enumerate(
+        (
+            "points = [[1.24, 0.0, 0.0], [1.26, 0.01, 0.005], [1.27, 0.02, 0.01]]",
+            'coordinates = ["beta", "z", "alpha"]\n'
+            "points = [[0.0, 1.24, 0.0], [0.005, 1.26, 0.01], [0.01, 1.27, 0.02]]",
+        )
+    ):
+        case = write(tmp_path, WAYPOINTS.format(points=points), name=f"case{k}.toml")
+        code, _, err = run(capsys, "plan", case, "--out", tmp_path / f"o{k}", "--no-plots")
+        assert code == 0, err
+        rows.append(np.array(read_csv(tmp_path / f"o{k}" / "trajectory.csv")[1], dtype=float))
+    np.testing.assert_array_equal(rows[0], rows[1])
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        (
+            WAYPOINTS.format(
+                points='coordinates = ["z", "alpha", "gamma"]\npoints = [[1.24, 0, 0]]'
+            ),
+            "path.coordinates: 'gamma' is not an independent coordinate of this machine; "
+            "its coordinates are z alpha beta",
+        ),
+        (
+            WAYPOINTS.format(points='coordinates = ["z", "alpha"]\npoints = [[1.24, 0]]'),
+            "path.coordinates: beta missing",
+        ),
+        (
+            WAYPOINTS.format(points="points = [[1.24, 0.0], [1.26, 0.0]]"),
+            "path.points[0]: 2 values",
+        ),
+        (
+            "[plan]\nstart = { z = 1.24, alpha = 0.0, beta = 0.0 }\n"
+            "goal = { z = 1.28, alpha = 0.0, gamma = 0.0 }\n",
+            "plan.goal: 'gamma' is not an independent coordinate of this machine; "
+            "its coordinates are z alpha beta",
+        ),
+        (
+            "[plan]\nstart = { z = 1.24, alpha = 0.0 }\ngoal = [1.28, 0.0, 0.0]\n",
+            "plan.start: beta missing",
+        ),
+        (
+            '[path]\nkind = "expression"\nz = "1.24 + 0.02*s"\nalpha = "0"\nbeta = "0"\nx = "0"\n',
+            "path.x: not an independent coordinate of this machine",
+        ),
+    ],
+)
+def test_poses_and_paths_by_wrong_names_exit_2_naming_them(tmp_path, capsys, text, expect):
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 2, err
+    assert expect in err
