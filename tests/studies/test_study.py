@@ -383,3 +383,64 @@ def test_every_problem_of_a_study_file_at_once(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "study.name: input should be a valid string" in err
     assert "base: mechanism.platform.mass: input should be a valid number" in err
+
+
+LAYOUT_STUDY = """
+[study]
+name = "layout"
+base = "{base}"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["dc"]
+[sweep]
+mode = "grid"
+"mechanism.positioners.B.rod.A" = [5.5e-3, 2.75e-3]
+"mechanism.positioners.A.anchor" = [[-1.5, -0.8, -0.2], [-1.4, -0.8, -0.2]]
+"""
+
+
+def test_a_sweep_sets_a_layouts_positioners_by_name(tmp_path, capsys):
+    from studies.case import build_case
+    from studies.config import validate_case
+
+    path = tmp_path / "study.toml"
+    path.write_text(LAYOUT_STUDY.format(base=ROOT / "studies" / "examples" / "3ppps.toml"))
+    study = load_study(path)
+    assert len(study.cases) == 4
+    for c in study.cases:
+        mech = build_case(validate_case(c.data), ROOT / "studies" / "examples").mechanism
+        a, b, other = mech.positioners
+        assert b.rod.A == c.values["mechanism.positioners.B.rod.A"]
+        assert a.rod.A == other.rod.A == 5.5e-3  # only B's rod
+        assert a.anchor.tolist() == c.values["mechanism.positioners.A.anchor"]
+    # the base file is left as it is, and the study runs
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
+    assert len(summary(tmp_path / "o" / "summary.csv")) == 4
+
+
+@pytest.mark.parametrize(
+    ("key", "message"),
+    [
+        (
+            "mechanism.positioners.B2.rod.A",
+            "no entry of mechanism.positioners is named 'B2'; did you mean "
+            "mechanism.positioners.B? (the names: A B C)",
+        ),
+        (
+            "mechanism.positioners.A",
+            "mechanism.positioners is a list; name an entry and a key in it",
+        ),
+    ],
+)
+def test_a_sweep_by_a_positioner_name_that_is_not_there_exits_2(tmp_path, capsys, key, message):
+    path = tmp_path / "study.toml"
+    text = LAYOUT_STUDY.format(base=ROOT / "studies" / "examples" / "3ppps.toml")
+    path.write_text(text.replace('"mechanism.positioners.B.rod.A"', f'"{key}"'))
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_sweep_into_positioners_the_base_does_not_write_out_exits_2(tmp_path, capsys):
+    path = write_study(tmp_path, extra='"mechanism.positioners.B.rod.A" = [1e-3]\n')
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "the base case has no mechanism.positioners" in capsys.readouterr().err
