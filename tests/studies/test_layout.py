@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -231,6 +232,191 @@ def test_the_machine_states_its_mobility_when_a_case_builds_it(tmp_path, caplog)
     caplog.set_level(logging.INFO, logger="studies.case")
     build_mechanism(load_case(write(tmp_path, "[mechanism]\n" + LAYOUT)).mechanism)
     assert (
-        "5 DOF (6 - 1 constraints); 5 independent coordinates to choose; 7 actuators "
+        "5 DOF (6 - 1 constraints); coordinates x y z alpha beta; 7 actuators "
         "Ax Az B_2y B_2z C-3x C-3y C-3z; 8 unknown force components; redundancy r = 2"
     ) in caplog.text
+
+
+# ------------------------------------------------- trajectories by coordinate name
+
+SIX = ["x", "y", "z", "alpha", "beta", "gamma"]
+
+
+def forces_header(mech) -> list[str]:
+    """The forces.csv columns of a machine: the six coordinates, then its joints and drives."""
+    joints = mech.joint_names
+    return [
+        "t",
+        *SIX,
+        *(f"{k}_{j}" for j in joints for k in "dva"),
+        *(f"F{p}{e}" for p in mech.positioner_names for e in "xyz"),
+        *(f"drive_{a}" for a in mech.actuator_names),
+        *(f"fric_{j}" for j in joints),
+        "f_int",
+        "residual",
+        "status",
+    ]
+
+
+def read_forces(path: Path) -> tuple[list[str], dict[str, np.ndarray], list[str]]:
+    rows = [line.split(",") for line in path.read_text().splitlines()]
+    values = np.array([r[:-1] for r in rows[1:]], dtype=float)
+    return (
+        rows[0],
+        {n: values[:, k] for k, n in enumerate(rows[0][:-1])},
+        [r[-1] for r in rows[1:]],
+    )
+
+
+def test_the_3ppps_forces_csv_has_six_coordinates_and_9_joints_and_actuators():
+    mech = build_mechanism(load_case(EXAMPLES / "3ppps.toml").mechanism)
+    header = forces_header(mech)
+    assert len(mech.joint_names) == len(mech.actuator_names) == 9
+    assert header[:8] == ["t", *SIX, "d_Ax"]
+    k = header.index("drive_Ax")
+    assert header[k - 9 : k] == [f"F{p}{e}" for p in "ABC" for e in "xyz"]
+    assert header[k : k + 10] == [*(f"drive_{p}{e}" for p in "ABC" for e in "xyz"), "fric_Ax"]
+    assert len(header) == 1 + 6 + 27 + 9 + 9 + 9 + 3
+
+
+@pytest.mark.parametrize("method", ["mp", "dc", "dc-full", "wpinv"])
+@pytest.mark.parametrize("example", ["3ppps.toml", "4dof.toml"])
+def test_the_layout_examples_run(tmp_path, capsys, example, method):
+    """The examples' trajectories by coordinate name, and the six coordinates they give.
+
+    Every joint displacement is the pose's: d_J = (P + R λ_p − O_p)·n_J with
+    P = (x, y, z) and R = Rz(γ) Ry(β) Rx(α) of the file's own columns, and along
+    a direction a stack lacks the spherical joint stays at O_p (the closure).
+    """
+    from dynamics.closure import rotation
+
+    path = EXAMPLES / example
+    out = tmp_path / "o"
+    code, text, err = run(capsys, "inverse-dynamics", path, "--out", out, "--method", method)
+    assert code == 0, err
+    mech = build_mechanism(load_case(path).mechanism)
+    header, col, status = read_forces(out / "forces.csv")
+    assert header == forces_header(mech)
+    assert set(status) == {"ok"}
+    assert col["residual"].max() < 1e-9
+    t = col["t"]
+    np.testing.assert_allclose(col["z"], 1.2 + 0.03 * np.sin(t), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(col["x"], 0.02 * np.sin(t), rtol=0, atol=1e-15)
+    R = rotation(col["alpha"], col["beta"], col["gamma"])
+    P = np.column_stack([col["x"], col["y"], col["z"]])
+    for pos in mech.positioners:
+        S = P + R @ pos.anchor - pos.origin
+        for axis in pos.axes:
+            k = "xyz".index(axis.direction)
+            d = col[f"d_{pos.joint_name(axis)}"]
+            np.testing.assert_allclose(d, S[:, k], rtol=0, atol=1e-12)
+        for e in pos.constrained:
+            np.testing.assert_allclose(S[:, "xyz".index(e)], 0.0, rtol=0, atol=1e-12)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["machine"]["coordinates"] == list(mech.coordinates.names)
+    assert summary["machine"]["redundancy"] == 3
+    assert mech.mobility() in text
+    if example == "4dof.toml":  # gamma is dependent, and does move
+        assert mech.coordinates.names == ("z", "alpha", "beta", "x")
+        assert np.ptp(col["gamma"]) > 1e-5
+
+
+def test_3ppps_and_wang2023_give_each_coordinate_by_name():
+    case = pa.load_case(EXAMPLES / "3ppps.toml")
+    assert case.trajectory.coordinates.names == tuple(SIX)
+    t = case.trajectory.t
+    np.testing.assert_allclose(case.trajectory.q[:, 5], 0.005 * np.sin(t), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(case.trajectory.qd[:, 5], 0.005 * np.cos(t), rtol=0, atol=1e-15)
+    paper = pa.load_case(EXAMPLES / "paper.toml")
+    assert paper.trajectory.coordinates.names == ("z", "alpha", "beta")
+
+
+def six_dof(body: str) -> str:
+    """The 3ppps example's machine with another [trajectory]."""
+    text = (EXAMPLES / "3ppps.toml").read_text()
+    return text[: text.index("[trajectory]")] + body
+
+
+EXPRESSION = """
+[trajectory]
+kind = "expression"
+time = { start = 0.0, stop = 1.0, step = 0.1 }
+"""
+ALL_SIX = 'x = "0"\ny = "0"\nz = "1.2"\nalpha = "0"\nbeta = "0"\ngamma = "0"\n'
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        (
+            six_dof(EXPRESSION + ALL_SIX.replace('gamma = "0"\n', "")),
+            "trajectory.gamma: required when trajectory.kind = 'expression' (an expression of "
+            "t for each of the machine's coordinates, x y z alpha beta gamma)",
+        ),
+        (
+            EXPRESSION + 'z = "1.24"\nalpha = "0"\nbeta = "0"\nx = "0"\n',
+            "trajectory.x: not an independent coordinate of this machine; give an expression "
+            "of t for each of its coordinates, z alpha beta",
+        ),
+        (
+            EXPRESSION + 'z = "1.24"\nalpha = "0"\nbeta = "0"\ngamma = "0"\n',
+            "trajectory.gamma: not an independent coordinate of this machine",
+        ),
+        (
+            six_dof('[trajectory]\nkind = "paper"\n'),
+            "trajectory.kind: 'paper' is the paper's motion in z alpha beta (Eq. 69); this "
+            "machine's coordinates are x y z alpha beta gamma",
+        ),
+        ('[trajectory]\nz = "1.3"\n', "trajectory.z: not used when trajectory.kind = 'paper'"),
+        (
+            '[mechanism]\ncoordinates = ["z", "alpha"]\n',
+            "mechanism.coordinates: z alpha are 2; this machine has 3 DOF (6 - 3 constraints): "
+            "name 3 of x y z alpha beta gamma (by default z alpha beta)",
+        ),
+        ('[mechanism]\ncoordinates = ["z", "alpha", "delta"]\n', "mechanism.coordinates"),
+        (
+            (EXAMPLES / "4dof.toml")
+            .read_text()
+            .replace('["z", "alpha", "beta", "x"]', '["z", "alpha", "beta", "y"]'),
+            "mechanism.coordinates: ",
+        ),
+    ],
+)
+def test_wrong_coordinate_names_exit_2_naming_them(tmp_path, capsys, text, expect):
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 2, err
+    assert expect in err
+    assert "Traceback" not in err
+
+
+def test_mechanism_coordinates_choose_the_independent_ones(tmp_path, capsys):
+    # 4dof with gamma instead of x independent: x then follows from C's closure
+    text = (EXAMPLES / "4dof.toml").read_text()
+    text = text.replace('["z", "alpha", "beta", "x"]', '["z", "alpha", "beta", "gamma"]')
+    text = text.replace('x = "0.02*sin(t)"', 'gamma = "0.004*sin(t)"')
+    case = pa.load_case(write(tmp_path, text))
+    assert case.mechanism.coordinates.names == ("z", "alpha", "beta", "gamma")
+    code, _, err = run(capsys, "inverse-dynamics", write(tmp_path, text), "--out", tmp_path / "o")
+    assert code == 0, err
+    _, col, _ = read_forces(tmp_path / "o" / "forces.csv")
+    np.testing.assert_allclose(col["gamma"], 0.004 * np.sin(col["t"]), rtol=0, atol=1e-15)
+    assert np.ptp(col["x"]) > 1e-5
+
+
+def test_a_csv_trajectory_by_named_columns(tmp_path, capsys):
+    """The 3ppps motion sampled into a CSV whose columns are in another order."""
+    motion = pa.load_case(EXAMPLES / "3ppps.toml").trajectory
+    order = ["gamma", "t", "beta", "x", "z", "y", "alpha"]
+    table = np.column_stack([motion.t, motion.q])[:, [(["t", *SIX]).index(n) for n in order]]
+    lines = [",".join(order), *(",".join(repr(float(v)) for v in row) for row in table)]
+    (tmp_path / "motion.csv").write_text("\n".join(lines) + "\n")
+    text = six_dof('[trajectory]\nkind = "csv"\nfile = "motion.csv"\n')
+    case = pa.load_case(write(tmp_path, text))
+    assert case.trajectory.coordinates.names == tuple(SIX)
+    # the interpolating spline gives back the samples, to rounding
+    np.testing.assert_allclose(case.trajectory.q, motion.q, rtol=0, atol=1e-15)
+    # a missing coordinate column is named
+    (tmp_path / "motion.csv").write_text("\n".join(lines).replace("gamma,", "g,") + "\n")
+    code, _, err = run(capsys, "inverse-dynamics", write(tmp_path, text), "--out", tmp_path / "o")
+    assert code == 2 and "lacks column(s) gamma" in err
