@@ -120,6 +120,11 @@ def test_toppra_on_4ppps_holds_a_binding_internal_force_bound():
     slow = PLANNERS["toppra"](PlanProblem(mechanism=mech, limits=tight, path=path, grid=60))
     assert slow.duration > loose.duration * (1 + 1e-3)
     assert slow.check.ok(LIMIT_TOL), slow.check.worst
+    # The OCP holds the (here tiny, 7 N) internal-force bound at its nodes
+    # only; on the loose limits it agrees with TOPPRA and holds every limit.
+    ocp = solve_ocp(mech, lim, OcpProblem(path=path, allocation="dc"), OcpOptions(nodes=30))
+    assert ocp.T == pytest.approx(loose.duration, rel=DURATION_RTOL)
+    assert ocp.recheck is not None and ocp.recheck.ok(LIMIT_TOL), ocp.recheck.worst
 
 
 def test_casadi_model_is_the_numpy_model_on_3ppps():
