@@ -57,6 +57,19 @@ def test_forces_csv_reads_back_and_matches_the_model_exactly(tmp_path: Path) -> 
     assert np.all(comparison.max_deviation < 1e-6)
 
 
+def test_a_3ppps_forces_csv_reads_back_by_its_actuator_names(tmp_path: Path) -> None:
+    # nine drives Ax … Cz beside the six pose columns x … gamma and the joint forces FAx …
+    import posture_align as pa
+
+    case = pa.load_case(Path(__file__).resolve().parents[2] / "studies/examples/3ppps.toml")
+    result = pa.inverse_dynamics(case)
+    write_forces_csv(tmp_path / "forces.csv", result)
+    names = result.problem.actuator_names
+    assert len(names) == 9
+    log = read_log(tmp_path / "forces.csv", names)
+    np.testing.assert_array_equal(log.drive, result.drive)
+
+
 def test_current_log_with_force_constants_equals_the_force_log(tmp_path: Path) -> None:
     t = log_times()[:200]
     drive = noisy(t)
