@@ -47,8 +47,10 @@ class Case:
         Case name (from the config, or the file's stem).
     mechanism : Mechanism
         The machine.
-    trajectory : Trajectory
-        The motion.
+    motion : Trajectory or None
+        The motion; None for a case without ``[trajectory]`` on a machine whose
+        coordinates are not the paper's (a planning case: ``[path]`` or
+        ``[plan]`` poses give its motion), see :attr:`trajectory`.
     method : str
         Allocation strategy.
     options : MethodOptions
@@ -66,13 +68,32 @@ class Case:
 
     name: str
     mechanism: Mechanism
-    trajectory: Trajectory
+    motion: Trajectory | None
     method: str
     options: MethodOptions
     limits: Limits
     friction_tol: float
     max_iter: int
     config: CaseConfig
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """The case's motion (:attr:`motion`).
+
+        Raises
+        ------
+        ConfigError
+            For a case without one: no ``[trajectory]`` on a machine whose
+            coordinates are not z, alpha, beta (the built-in paper motion's).
+        """
+        if self.motion is None:
+            raise ConfigError(
+                "trajectory: required here; this machine's coordinates are "
+                f"{' '.join(self.mechanism.coordinates.names)} and the built-in paper motion "
+                "(the default [trajectory]) is in z alpha beta: give [trajectory] kind = "
+                "'expression' with an expression of t for each coordinate, or kind = 'csv'"
+            )
+        return self.motion
 
 
 def _set(obj: Any, changes: dict[str, Any]) -> Any:
@@ -394,11 +415,14 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
     check_method(cfg.allocation.method)
     mech = build_mechanism(cfg.mechanism)
     limits = build_limits(cfg, mech)  # the machine's keys first, then the motion's
-    traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd(), mech.coordinates)
+    traj: Trajectory | None = None
+    # no [trajectory] written on a machine the paper's motion does not fit: none (plan only)
+    if "trajectory" in cfg.model_fields_set or mech.coordinates.names == Z_ALPHA_BETA.names:
+        traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd(), mech.coordinates)
     return Case(
         name=cfg.name or name,
         mechanism=mech,
-        trajectory=traj,
+        motion=traj,
         method=cfg.allocation.method,
         options=allocation_options(cfg, limits, cfg.allocation.method),
         limits=limits,

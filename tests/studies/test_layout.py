@@ -369,6 +369,10 @@ ALL_SIX = 'x = "0"\ny = "0"\nz = "1.2"\nalpha = "0"\nbeta = "0"\ngamma = "0"\n'
         ),
         ('[trajectory]\nz = "1.3"\n', "trajectory.z: not used when trajectory.kind = 'paper'"),
         (
+            '[mechanism]\npreset = "3ppps"\n',
+            "trajectory: required here; this machine's coordinates are x y z alpha beta gamma",
+        ),
+        (
             '[mechanism]\ncoordinates = ["z", "alpha"]\n',
             "mechanism.coordinates: z alpha are 2; this machine has 3 DOF (6 - 3 constraints): "
             "name 3 of x y z alpha beta gamma (by default z alpha beta)",

@@ -1,11 +1,14 @@
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from studies.cli import main
 from tests._helpers import run, write
+
+ROOT = Path(__file__).resolve().parents[2]
 
 PAPER_PATH = """
 name = "paper-path"
@@ -313,3 +316,25 @@ def test_poses_and_paths_by_wrong_names_exit_2_naming_them(tmp_path, capsys, tex
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
     assert code == 2, err
     assert expect in err
+
+
+def test_a_6_dof_machine_plans_between_poses_by_name(tmp_path, capsys):
+    # 3ppps without a [trajectory]: a plan needs none; the poses name all six coordinates
+    layout = (ROOT / "studies" / "examples" / "3ppps.toml").read_text()
+    text = layout[: layout.index("[trajectory]")] + (
+        "[plan]\ngrid = 30\n"
+        "start = { x = 0.0, y = 0.0, z = 1.2, alpha = 0.0, beta = 0.0, gamma = 0.0 }\n"
+        "goal = { gamma = 0.01, x = 0.02, y = 0.01, z = 1.22, alpha = 0.005, beta = 0.002 }\n"
+    )
+    case = write(tmp_path, text)
+    code, out, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    header, rows = read_csv(tmp_path / "o" / "trajectory.csv")
+    assert header == COLUMNS
+    traj = np.array(rows, dtype=float)
+    six = [COLUMNS.index(n) for n in POSE]
+    np.testing.assert_allclose(traj[0, six], [0.0, 0.0, 1.2, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(traj[-1, six], [0.02, 0.01, 1.22, 0.005, 0.002, 0.01], atol=1e-9)
+    fheader, _ = read_csv(tmp_path / "o" / "forces.csv")
+    assert fheader[:7] == ["t", *POSE] and "drive_Cz" in fheader and "FCz" in fheader
+    assert "6 DOF (6 - 0 constraints); coordinates x y z alpha beta gamma" in out
