@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     for r in runs:
         write_forces_csv(out / f"forces_{r.label.replace(':', '-')}.csv", r.result)
     print(f"case {case.name}: {case.trajectory.n} samples, methods {args.methods}")
+    print(f"machine: {case.mechanism.mobility()}")
     print(format_comparison(rows))
     written = [out / "comparison.csv"]
     if not args.no_plots:

@@ -424,3 +424,18 @@ def test_a_csv_trajectory_by_named_columns(tmp_path, capsys):
     (tmp_path / "motion.csv").write_text("\n".join(lines).replace("gamma,", "g,") + "\n")
     code, _, err = run(capsys, "inverse-dynamics", write(tmp_path, text), "--out", tmp_path / "o")
     assert code == 2 and "lacks column(s) gamma" in err
+
+
+def test_compare_on_3ppps_states_the_machine_and_writes_its_columns(tmp_path, capsys):
+    path = EXAMPLES / "3ppps.toml"
+    out = tmp_path / "o"
+    code, text, err = run(
+        capsys, "compare", path, "--methods", "mp,dc", "--out", out, "--no-plots"
+    )
+    assert code == 0, err
+    mech = build_mechanism(load_case(path).mechanism)
+    assert mech.mobility() in text
+    for method in ("mp", "dc"):
+        header, col, _ = read_forces(out / f"forces_{method}.csv")
+        assert header == forces_header(mech)
+        assert col["residual"].max() < 1e-9
