@@ -21,7 +21,9 @@ from typing import Annotated, Any, Literal
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
+    Tag,
     ValidationError,
     field_validator,
     model_validator,
@@ -69,7 +71,12 @@ def check_safe_name(value: str, field: str) -> str:
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Bounds = Annotated[list[float], Field(min_length=2, max_length=2)]
 #: A pose: coordinates by name, or in the machine's order (checked by the machine).
-Pose = dict[str, float] | list[float]
+#: A table is validated as a table, anything else as a list: one message per problem.
+Pose = Annotated[
+    Annotated[dict[str, float], Tag("dict[str, float]")]
+    | Annotated[list[float], Tag("list[float]")],
+    Discriminator(lambda v: "dict[str, float]" if isinstance(v, dict) else "list[float]"),
+]
 #: The keys of ``[trajectory]`` and ``[path]`` that name a pose coordinate (MODEL.md §8).
 COORDINATE_KEYS = ("x", "y", "z", "alpha", "beta", "gamma")
 

@@ -152,3 +152,27 @@ def test_unsafe_names_are_refused(name):
 @pytest.mark.parametrize("name", ["id", "plan-toppra", "dc.v2", "A_1", "x" * 64])
 def test_plain_names_pass(name):
     assert check_safe_name(name, "label") == name
+
+
+@pytest.mark.parametrize(
+    ("plan", "message"),
+    [
+        ({"start": "abc"}, "case: plan.start: input should be a valid list, got 'abc'"),
+        ({"goal": {"z": "x"}}, "case: plan.goal.z: input should be a valid number, got 'x'"),
+        ({"via": [[1.25, 0, 0], {"beta": "q"}]}, "case: plan.via.1.beta: input should be"),
+    ],
+)
+def test_a_bad_pose_gives_one_message_naming_the_field(plan, message):
+    # a table is checked as a table, anything else as a list: never both messages
+    with pytest.raises(ConfigError) as err:
+        validate_case({"plan": plan})
+    lines = str(err.value).splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message)
+
+
+def test_poses_by_name_or_in_order_validate():
+    cfg = validate_case(
+        {"plan": {"start": {"z": 1.24, "alpha": 0, "beta": 0}, "goal": [1.28, 0.0, 0.0]}}
+    )
+    assert cfg.plan.start == {"z": 1.24, "alpha": 0.0, "beta": 0.0}
+    assert cfg.plan.goal == [1.28, 0.0, 0.0]
