@@ -151,7 +151,8 @@ class OutputSet:
         if not self.out.exists():
             return True
         names = {p.name for p in self.out.iterdir()}
-        return MARKER in names or names <= OUTPUT_NAMES
+        per_method = {n for n in names if n.startswith("forces_") and n.endswith(".csv")}
+        return MARKER in names or names - per_method <= OUTPUT_NAMES
 
     def _write_marker(self, files: Iterable[str]) -> None:
         marker = {"command": self.command, "version": version(), "files": sorted(files)}

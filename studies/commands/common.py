@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -24,10 +28,34 @@ def load_case_arg(case: str | None) -> Case:
     return load_case(case)
 
 
+@contextmanager
+def output_set(out: Path, command: str) -> Iterator[Path]:
+    """Stage a command's outputs and swap them into ``out`` as one set (:mod:`studies.outset`).
+
+    ``out`` is checked before the body runs (so a bad ``--out`` fails before
+    any computation); the body writes into the yielded staging folder. After
+    the swap, files of an earlier run that this run did not write are named.
+    """
+    from studies.outset import OutputSet
+
+    outputs = OutputSet(out, command)
+    with outputs as stage:
+        yield stage
+    if outputs.removed:
+        print(
+            f"note: {out}: removed from an earlier run: {', '.join(outputs.removed)}",
+            file=sys.stderr,
+        )
+    if outputs.merged:
+        print(
+            f"note: {out} holds files posture-align did not write; they were left alone and "
+            "the new files written beside them",
+            file=sys.stderr,
+        )
+
+
 def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
     """Print the allocation's note on non-OK samples; exit 3 if there are any, else 0."""
-    import sys
-
     import numpy as np
 
     from allocation import SampleStatus

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
+from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg, output_set
 
 DEFAULT_METHODS = "dc,mp,qp,minmax,polygon"
 
@@ -27,38 +27,44 @@ def run(args: argparse.Namespace) -> int:
             f"--at: t = {args.at:g} s is outside the trajectory "
             f"[{case.trajectory.t[0]:g}, {case.trajectory.t[-1]:g}] s"
         )
-    runs = run_methods(case, methods)
-    rows = [metrics(r, case) for r in runs]
     out = Path(args.out)
-    cols = list(rows[0])
-    text = (
-        ",".join(cols)
-        + "\n"
-        + "".join(
-            ",".join(str(row[c]) if isinstance(row[c], str) else repr(row[c]) for c in cols) + "\n"
-            for row in rows
+    with output_set(out, "compare") as stage:
+        runs = run_methods(case, methods)
+        rows = [metrics(r, case) for r in runs]
+        cols = list(rows[0])
+        text = (
+            ",".join(cols)
+            + "\n"
+            + "".join(
+                ",".join(str(row[c]) if isinstance(row[c], str) else repr(row[c]) for c in cols)
+                + "\n"
+                for row in rows
+            )
         )
-    )
-    atomic_write_text(out / "comparison.csv", text)
-    for r in runs:
-        write_forces_csv(out / f"forces_{r.label.replace(':', '-')}.csv", r.result)
-    print(f"case {case.name}: {case.trajectory.n} samples, methods {args.methods}")
-    print(f"machine: {case.mechanism.mobility()}")
-    print(format_comparison(rows))
-    written = [out / "comparison.csv"]
-    if not args.no_plots:
-        from studies.plots_compare import plot_drives_overlay, plot_internal_force, plot_polygon
+        atomic_write_text(stage / "comparison.csv", text)
+        for r in runs:
+            write_forces_csv(stage / f"forces_{r.label.replace(':', '-')}.csv", r.result)
+        print(f"case {case.name}: {case.trajectory.n} samples, methods {args.methods}")
+        print(f"machine: {case.mechanism.mobility()}")
+        print(format_comparison(rows))
+        written = [out / "comparison.csv"]
+        if not args.no_plots:
+            from studies.plots_compare import (
+                plot_drives_overlay,
+                plot_internal_force,
+                plot_polygon,
+            )
 
-        plot_drives_overlay(out / "drives.png", runs, case.limits.drive)
-        plot_internal_force(out / "internal_force.png", runs, case.limits.internal_force)
-        written += [out / "drives.png", out / "internal_force.png"]
-        at = args.at if args.at is not None else _busiest_time(runs)
-        t_drawn = plot_polygon(
-            out / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
-        )
-        written.append(out / "polygon.png")
-        print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
-    print("wrote " + ", ".join(str(p) for p in written) + f" and forces_<method>.csv in {out}")
+            plot_drives_overlay(stage / "drives.png", runs, case.limits.drive)
+            plot_internal_force(stage / "internal_force.png", runs, case.limits.internal_force)
+            written += [out / "drives.png", out / "internal_force.png"]
+            at = args.at if args.at is not None else _busiest_time(runs)
+            t_drawn = plot_polygon(
+                stage / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
+            )
+            written.append(out / "polygon.png")
+            print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
+        print("wrote " + ", ".join(str(p) for p in written) + f" and forces_<method>.csv in {out}")
     bad = [row for row in rows if row["infeasible_samples"]]
     for row in bad:
         print(

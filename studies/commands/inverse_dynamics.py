@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from studies.commands.common import infeasible_exit, load_case_arg
+from studies.commands.common import infeasible_exit, load_case_arg, output_set
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,16 +22,18 @@ def run(args: argparse.Namespace) -> int:
     if args.method:
         case = with_method(case, args.method)
     out = Path(args.out)
-    start = time.perf_counter()
-    result = run_inverse_dynamics(case)
-    seconds = time.perf_counter() - start
-    summary = summarize(result, seconds)
-    summary["case"] = case.name
-    summary["machine"] = machine_facts(case.mechanism)
-    write_forces_csv(out / "forces.csv", result)
-    write_json(out / "summary.json", summary)
-    if not args.no_plots:
-        plot_drives(out / "drives.png", result, f"Driving forces — {case.name} ({case.method})")
+    with output_set(out, "inverse-dynamics") as stage:
+        start = time.perf_counter()
+        result = run_inverse_dynamics(case)
+        seconds = time.perf_counter() - start
+        summary = summarize(result, seconds)
+        summary["case"] = case.name
+        summary["machine"] = machine_facts(case.mechanism)
+        write_forces_csv(stage / "forces.csv", result)
+        write_json(stage / "summary.json", summary)
+        if not args.no_plots:
+            title = f"Driving forces — {case.name} ({case.method})"
+            plot_drives(stage / "drives.png", result, title)
     print(f"case {case.name}: {result.n} samples, allocation {case.method}")
     print(format_table(summary))
     print(

@@ -13,7 +13,7 @@ from pathlib import Path as FilePath
 from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
+from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg, output_set
 
 
 def format_plan(summary: dict[str, Any]) -> str:
@@ -78,28 +78,29 @@ def run(args: argparse.Namespace) -> int:
     cfg = case.config.plan
     if args.compare and cfg.method != "ocp":
         raise ConfigError("--compare: only with [plan] method = 'ocp' (it solves TOPPRA beside)")
-    problem, result = plan_case(case)
     out = FilePath(args.out)
-    summary = plan_summary(result, case.name)
-    summary["machine"] = machine_facts(case.mechanism)
-    if args.compare == "toppra":
-        summary["compare"] = compare_with_toppra(problem, result)
-    write_trajectory_csv(out / "trajectory.csv", result, case.mechanism.closure)
-    write_forces_csv(out / "forces.csv", result.evaluation)
-    write_json(out / "summary.json", summary)
-    written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
-    if not args.no_plots:
-        from studies.plots_plan import plot_drives_limits, plot_joint_limits, plot_phase
+    with output_set(out, "plan") as stage:
+        problem, result = plan_case(case)
+        summary = plan_summary(result, case.name)
+        summary["machine"] = machine_facts(case.mechanism)
+        if args.compare == "toppra":
+            summary["compare"] = compare_with_toppra(problem, result)
+        write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
+        write_forces_csv(stage / "forces.csv", result.evaluation)
+        write_json(stage / "summary.json", summary)
+        written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
+        if not args.no_plots:
+            from studies.plots_plan import plot_drives_limits, plot_joint_limits, plot_phase
 
-        title = f"{case.name} ({result.planner}, {result.allocation})"
-        if result.ocp is not None:
-            title = f"{case.name} (ocp, {result.allocation}, {result.ocp.objective})"
-        if result.toppra is not None:  # the phase plane: toppra's feasible sets
-            plot_phase(out / "phase.png", result, title)
-            written.append(out / "phase.png")
-        plot_joint_limits(out / "joints.png", result.evaluation, problem.limits, title)
-        plot_drives_limits(out / "drives.png", result.evaluation, problem.limits, title)
-        written += [out / "joints.png", out / "drives.png"]
+            title = f"{case.name} ({result.planner}, {result.allocation})"
+            if result.ocp is not None:
+                title = f"{case.name} (ocp, {result.allocation}, {result.ocp.objective})"
+            if result.toppra is not None:  # the phase plane: toppra's feasible sets
+                plot_phase(stage / "phase.png", result, title)
+                written.append(out / "phase.png")
+            plot_joint_limits(stage / "joints.png", result.evaluation, problem.limits, title)
+            plot_drives_limits(stage / "drives.png", result.evaluation, problem.limits, title)
+            written += [out / "joints.png", out / "drives.png"]
     print(f"case {case.name}: {result.planner} plan, allocation {result.allocation}")
     print(f"machine               {summary['machine']['mobility']}")
     print(format_summary(summary))

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from studies.commands.common import EXIT_OK, infeasible_exit, load_case_arg
+from studies.commands.common import EXIT_OK, infeasible_exit, load_case_arg, output_set
 from studies.entry import SERVO_MODES
 
 
@@ -202,15 +202,15 @@ def run(args: argparse.Namespace) -> int:
     # Read the log first: a mistake in it must not wait for the simulation.
     given = None if measured is None else _read_measured(args, case, measured)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    report: dict[str, Any] = {"case": case.name, "allocation": method}
-    code = EXIT_OK
-    if not args.no_simulation:
-        report["simulation"], code = _simulate(args, case, method, out)
-    if given is not None:
-        report["measured"], measured_code = _measured(args, case, method, out, given)
-        code = max(code, measured_code)
-    write_json(out / "verify.json", report)
+    with output_set(out, "verify") as stage:
+        report: dict[str, Any] = {"case": case.name, "allocation": method}
+        code = EXIT_OK
+        if not args.no_simulation:
+            report["simulation"], code = _simulate(args, case, method, stage)
+        if given is not None:
+            report["measured"], measured_code = _measured(args, case, method, stage, given)
+            code = max(code, measured_code)
+        write_json(stage / "verify.json", report)
     print(f"wrote {out}/verify.json and the CSV files and plots beside it")
     return code
 

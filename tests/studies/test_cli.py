@@ -247,3 +247,28 @@ def test_no_traceback_from_the_console(tmp_path):
     )
     assert proc.returncode == 2
     assert "mechanism.platform.mass" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_bad_out_fails_before_any_computation(tmp_path, capsys):
+    (tmp_path / "file").write_text("not a folder")
+    for out in (tmp_path / "file", tmp_path / "file" / "o"):
+        code, _, err = run(capsys, "inverse-dynamics", "--out", out, "--no-plots")
+        assert code == 2 and "is a file" in err and "Traceback" not in err
+
+
+def test_outputs_are_one_set_and_stale_files_are_named(tmp_path, capsys):
+    case = write(tmp_path, SHORT)
+    out = tmp_path / "o"
+    assert run(capsys, "inverse-dynamics", case, "--out", out)[0] == 0
+    assert (out / "drives.png").exists()
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", out, "--no-plots")
+    assert code == 0
+    # drives.png of the first run is not this run's: it goes with the old set, and is named
+    assert not (out / "drives.png").exists()
+    assert "removed from an earlier run: drives.png" in err
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".posture-align.json",
+        "forces.csv",
+        "summary.json",
+    ]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".o.")] == []
