@@ -214,8 +214,9 @@ def run_study(
 
     from posture_align.errors import PostureAlignError
     from studies.executor import check_scheduler, execute, worker_count
+    from studies.output import atomic_write_text
     from studies.report import render
-    from studies.store import StudyStore, check_out_dir, summary_columns, write_text_durable
+    from studies.store import StudyStore, check_out_dir, summary_columns
     from studies.study_extras import extra_report_html
     from studies.sweep import Study, load_study
 
@@ -249,7 +250,7 @@ def run_study(
             )
         for w in caught:
             logging.getLogger(__name__).info("report: %s: %s", w.category.__name__, w.message)
-        write_text_durable(folder / "report.html", report)
+        atomic_write_text(folder / "report.html", report)
     except OSError as exc:
         raise PostureAlignError(
             f"{folder}: cannot write the summary or the report: {exc}; the cases are saved, "

@@ -127,14 +127,57 @@ def status_column(result: InverseDynamicsResult) -> list[str]:
     return [str(s) for s in result.status]
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
+def file_mode() -> int:
+    """The mode a new file gets under the process's umask: 0o644 under 022, never 0o600.
+
+    ``tempfile.mkstemp`` creates its files 0o600 whatever the umask, so a file
+    renamed into place from it would not be readable by colleagues on a
+    shared drive; every writer here sets this mode on its temporary file.
+    """
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def temporary_beside(path: Path) -> tuple[int, str]:
+    """A new temporary file in ``path``'s folder with the umask's mode: (descriptor, name)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    os.fchmod(fd, file_mode())
+    return fd, tmp
+
+
+def fsync_path(path: str | Path) -> None:
+    """Flush a file (or a folder's entries) to the disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def fsync_dir(path: Path) -> None:
+    """Flush a folder's entries (a rename into it) to the disk, where the system allows it."""
+    try:
+        fsync_path(path)
+    except OSError:  # pragma: no cover - folders cannot be fsync'ed on some systems
+        pass
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``: a temporary file, fsync, rename, fsync of the folder.
+
+    Whatever happens — a kill, a crash of the machine — ``path`` holds either
+    its old content or all of ``text``; its mode is the umask's (:func:`file_mode`).
+    """
+    fd, tmp = temporary_beside(path)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -24,7 +24,6 @@ import json
 import logging
 import os
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +31,7 @@ import numpy as np
 
 from posture_align.errors import ConfigError, PostureAlignError
 from studies.config import SAFE_NAME
+from studies.output import atomic_write_text, fsync_dir, fsync_path, temporary_beside
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ class StudyStore:
             if old.get("digest") != digest:
                 raise ConfigError(self._mismatch(old, name, inputs or {}, version))
             return
-        write_text_durable(
+        atomic_write_text(
             manifest,
             json.dumps(
                 {
@@ -155,7 +155,7 @@ class StudyStore:
             self.write_retry(case_id, rows)
             return
         text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
-        write_text_durable(self.case_dir(case_id) / "result.json", text)
+        atomic_write_text(self.case_dir(case_id) / "result.json", text)
         (self.case_dir(case_id) / "retry.json").unlink(missing_ok=True)
 
     def write_retry(self, case_id: str, rows: list[dict[str, Any]]) -> None:
@@ -164,7 +164,7 @@ class StudyStore:
             {**r, "error": _mark_transient(r["error"])} if _transient_row(r) else r for r in rows
         ]
         text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
-        write_text_durable(self.case_dir(case_id) / "retry.json", text)
+        atomic_write_text(self.case_dir(case_id) / "retry.json", text)
         (self.case_dir(case_id) / "result.json").unlink(missing_ok=True)  # a damaged one
 
     def read_rows(self, case_id: str) -> list[dict[str, Any]]:
@@ -215,13 +215,13 @@ class StudyStore:
         table = pa.table(
             {k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()}
         )
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        fd, tmp = temporary_beside(path)
         os.close(fd)
         try:
             pq.write_table(table, tmp)
-            _fsync_path(tmp)
+            fsync_path(tmp)
             os.replace(tmp, path)
-            _fsync_dir(path.parent)
+            fsync_dir(path.parent)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
@@ -238,43 +238,8 @@ class StudyStore:
                 {c: _cell(row.get(c), MAX_ERROR_CELL if c == "error" else None) for c in cols}
             )
         path = self.root / "summary.csv"
-        write_text_durable(path, buf.getvalue())
+        atomic_write_text(path, buf.getvalue())
         return path
-
-
-def write_text_durable(path: Path, text: str) -> None:
-    """Write ``text`` to ``path``: a temporary file, fsync, rename, fsync of the folder.
-
-    Whatever happens — a kill, a crash of the machine — ``path`` holds either
-    its old content or all of ``text``.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _fsync_path(path: str | Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        _fsync_path(path)
-    except OSError:  # pragma: no cover - folders cannot be fsync'ed on some systems
-        pass
 
 
 def retry_count(root: Path, case_ids: list[str]) -> int:

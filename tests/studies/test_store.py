@@ -7,7 +7,8 @@ import os
 import pytest
 
 from posture_align.errors import ConfigError, PostureAlignError
-from studies.store import StudyStore, check_out_dir, write_text_durable
+from studies.output import atomic_write_text
+from studies.store import StudyStore, check_out_dir
 
 
 def rows(case="case-0000", status="ok", error=""):
@@ -89,8 +90,8 @@ def test_series_and_case_names_cannot_leave_the_folder(tmp_path):
 
 def test_durable_write_replaces_whole_files(tmp_path):
     path = tmp_path / "a" / "f.json"
-    write_text_durable(path, json.dumps({"x": 1}))
-    write_text_durable(path, json.dumps({"x": 2}))
+    atomic_write_text(path, json.dumps({"x": 1}))
+    atomic_write_text(path, json.dumps({"x": 2}))
     assert json.loads(path.read_text()) == {"x": 2}
     assert [p.name for p in path.parent.iterdir()] == ["f.json"]
 
