@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.friction import FrictionModel, FrictionParams, NormalLoad
+from dynamics.friction import FrictionModel, FrictionParams, default_normal_load
 from dynamics.mechanism import Axis, Mechanism, Platform, Positioner, Rod
 from posture_align.errors import ConfigError
 
@@ -28,14 +28,23 @@ PLATFORM_INERTIA = (199.2, 911.9, 1105.6)
 HOME_POSE = (1.240, 0.0, 0.0)
 
 
-def default_friction(direction: str, active: bool) -> FrictionParams:
-    """Assumed friction of an axis (MODEL.md §3 defaults).
+def default_friction(active: bool, rod: bool) -> FrictionParams:
+    """Assumed friction of an axis (MODEL.md §3 defaults), by its role in the stack.
 
-    Rods (z) and the active x axis: Coulomb with μ_c = 0.005, normal load the
-    Euclidean norm across the axis for rods and the sum of absolute values for
-    carriages; passive carriages: elastoplastic.
+    Active axes: Coulomb with μ_c = 0.005; passive axes: elastoplastic. The
+    normal load is the Euclidean norm across the axis for a rod (the top axis
+    of a stack, whatever its direction; paper Eq. 57) and the sum of absolute
+    values for a carriage below it (Eqs. 24, 68): see
+    :func:`dynamics.friction.default_normal_load`.
+
+    Parameters
+    ----------
+    active : bool
+        Whether the axis is driven.
+    rod : bool
+        Whether it is the top axis of its stack.
     """
-    normal = NormalLoad.EUCLIDEAN if direction == "z" else NormalLoad.SUM_ABS
+    normal = default_normal_load(rod)
     if active:
         return FrictionParams(model=FrictionModel.COULOMB, mu_c=0.005, sigma2=0.0, normal=normal)
     return FrictionParams(
@@ -71,7 +80,7 @@ def wang2023() -> Mechanism:
     positioners = tuple(
         Positioner(
             name=str(i),
-            axes=tuple(Axis(d, act, m, default_friction(d, act)) for d, act, m in stacks[i]),
+            axes=_stack(stacks[i]),
             origin=np.array(origins[i]),
             anchor=np.array(anchors[i]),
             rod=Rod(),
@@ -107,9 +116,17 @@ def box_inertia(mass: float, sides: tuple[float, float, float]) -> NDArray[np.fl
     return np.diag([mass * (b * b + c * c), mass * (a * a + c * c), mass * (a * a + b * b)]) / 12
 
 
+def _stack(axes: tuple[tuple[str, bool, float], ...]) -> tuple[Axis, ...]:
+    """Axes (direction, active, mass) from the ground up, with the friction defaults by role."""
+    top = len(axes) - 1
+    return tuple(
+        Axis(d, act, m, default_friction(act, rod=k == top)) for k, (d, act, m) in enumerate(axes)
+    )
+
+
 def _active_stack(directions: str, masses: dict[str, float]) -> tuple[Axis, ...]:
     """Axes of a stack, all active, with the preset's friction defaults."""
-    return tuple(Axis(d, True, masses[d], default_friction(d, True)) for d in directions)
+    return _stack(tuple((d, True, masses[d]) for d in directions))
 
 
 def ppps3() -> Mechanism:

@@ -112,7 +112,7 @@ def _friction(base: FrictionParams, cfg: FrictionAxisConfig, field: str) -> Fric
 def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
     """The positioners of a written-out layout (``[[mechanism.positioners]]``, MODEL.md §8).
 
-    Every axis takes the presets' friction by direction and activity
+    Every axis takes the presets' friction by activity and role (rod or carriage)
     (:func:`dynamics.presets.default_friction`), every rod key not given the
     paper's value (:class:`dynamics.mechanism.Rod`).
 
@@ -123,9 +123,10 @@ def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
     """
     out = []
     for item in items:
+        top = len(item.axes) - 1
         axes = tuple(
-            Axis(a.direction, a.active, a.mass, default_friction(a.direction, a.active))
-            for a in item.axes
+            Axis(a.direction, a.active, a.mass, default_friction(a.active, rod=k == top))
+            for k, a in enumerate(item.axes)
         )
         out.append(
             Positioner(

@@ -76,11 +76,20 @@ def test_4ppps_is_the_papers_geometry_with_full_active_stacks():
 
 
 @pytest.mark.parametrize("make", [ppps3, ppps4])
-def test_friction_is_the_default_by_direction_and_activity(make):
+def test_friction_is_the_default_by_activity_and_role(make):
     for pos in make().positioners:
-        for axis in pos.axes:
-            assert axis.friction == default_friction(axis.direction, axis.active)
+        for k, axis in enumerate(pos.axes):
+            assert axis.friction == default_friction(axis.active, rod=k == len(pos.axes) - 1)
             assert axis.friction.model is FrictionModel.COULOMB
+
+
+def test_a_horizontal_rod_gets_the_rods_normal_load():
+    # The rule is the role in the stack (MODEL.md §3: rods Euclidean, carriages the sum of
+    # absolute values), not the direction: a z carriage under an x rod is a carriage.
+    from dynamics.friction import NormalLoad
+
+    assert default_friction(True, rod=True).normal is NormalLoad.EUCLIDEAN
+    assert default_friction(True, rod=False).normal is NormalLoad.SUM_ABS
 
 
 def test_wang2023_keeps_its_names_and_stacks():
