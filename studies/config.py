@@ -369,6 +369,22 @@ class VerifyConfig(_Model):
     measured: MeasuredConfig = Field(default_factory=MeasuredConfig)
 
 
+class AlignConfig(_Model):
+    """``[align]``: laser-tracker points, the target and the accuracy (MODEL.md §9).
+
+    ``nominal`` and ``target`` are CSV files (``point, x, y, z``, m) relative
+    to the case file; ``target_pose`` a pose by coordinate name (the machine's
+    independent coordinates, or all six) instead of ``target``.
+    """
+
+    nominal: str | None = None
+    target: str | None = None
+    target_pose: dict[str, float] | None = None
+    sigma: float = Field(default=5e-5, gt=0)
+    outlier_sigma: float = Field(default=3.0, gt=0)
+    tolerance: float = Field(default=5e-4, gt=0)
+
+
 class CaseConfig(_Model):
     """A whole case file."""
 
@@ -381,6 +397,7 @@ class CaseConfig(_Model):
     path: PathConfig | None = None
     plan: PlanConfig = Field(default_factory=PlanConfig)
     verify: VerifyConfig = Field(default_factory=VerifyConfig)
+    align: AlignConfig = Field(default_factory=AlignConfig)
 
 
 # --------------------------------------------------------------------------- errors

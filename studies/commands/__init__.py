@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from studies.commands import compare, inverse_dynamics, plan, study, verify
+from studies.commands import align, compare, inverse_dynamics, plan, study, verify
 
 #: Command modules, in the order ``--help`` lists them.
-COMMANDS = [inverse_dynamics, compare, study, plan, verify]
+COMMANDS = [inverse_dynamics, compare, study, plan, verify, align]

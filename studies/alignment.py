@@ -1,0 +1,430 @@
+"""From laser-tracker points to the pose to move to (MODEL.md §9), for ``posture-align align``.
+
+:func:`align_case` reads a case's ``[align]`` files and the measured points,
+and :func:`align_points` computes, in order: the free six-coordinate fit with
+outliers (:mod:`verification.tracker`), the fit on the machine and its
+distance from the free fit, the target pose (a best fit of nominal → target
+points, or given), the reachable pose within the strokes and what remains
+(:mod:`verification.machine_fit`). :meth:`Alignment.as_dict` is ``align.json``.
+
+Deviations: ``deviation_before`` of point k is ‖P_m + R_m p_k − m*_k‖ at the
+measured pose on the machine, ``deviation_after`` ‖P_r + R_r p_k − m*_k‖ at the
+reachable pose (predicted), m; ``measured_deviation`` ‖m_k − m*_k‖ from the
+measured coordinates themselves.
+"""
+
+from __future__ import annotations
+
+import csv
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.pose import FULL_COORDINATES
+from posture_align.errors import ConfigError, InfeasibleError
+from verification.machine_fit import (
+    MachineFit,
+    Reach,
+    fit_on_machine,
+    full_pose,
+    independent,
+    joint_displacements,
+    reachable_pose,
+)
+from verification.tracker import (
+    PointSet,
+    PoseFit,
+    fit_pose,
+    fit_with_outliers,
+    match,
+    point_residuals,
+    read_points,
+)
+
+if TYPE_CHECKING:
+    from dynamics.limits import Limits
+    from dynamics.mechanism import Mechanism
+    from studies.case import Case
+    from studies.config import AlignConfig
+
+__all__ = ["ALIGN_VERSION", "AlignStatus", "Alignment", "align_case", "align_points",
+           "pose_table", "target_from_pose"]
+
+Array = NDArray[np.float64]
+
+#: Version of the layout of ``align.json``.
+ALIGN_VERSION = 1
+
+
+class AlignStatus(enum.Enum):
+    """Whether the reachable pose meets the tolerance, and if not, why."""
+
+    WITHIN = "within tolerance"
+    STROKE = "beyond the tolerance: a joint's stroke stops the machine short of the target"
+    MOBILITY = (
+        "beyond the tolerance: the machine's independent coordinates cannot correct the "
+        "deviation (not a stroke)"
+    )
+
+
+def pose_table(q6: Array) -> dict[str, float]:
+    """The six coordinates by name (x y z alpha beta gamma), m and rad."""
+    return {n: float(v) + 0.0 for n, v in zip(FULL_COORDINATES, q6, strict=True)}
+
+
+@dataclass(frozen=True, eq=False)
+class Alignment:
+    """Everything ``posture-align align`` computes.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Every point reported: nominal points that are measured or have a
+        target, in the nominal file's order.
+    nominal : numpy.ndarray, shape (N, 3)
+        Their p_k, platform frame, m.
+    measured : numpy.ndarray, shape (N, 3)
+        m_k, global frame, m (NaN for a point not measured).
+    target : numpy.ndarray, shape (N, 3)
+        m*_k, global frame, m (NaN for a point without a target).
+    free, machine : PoseFit, MachineFit
+        The free fit (with outliers dropped) and the fit on the machine.
+    target_q6 : numpy.ndarray, shape (6,)
+        The target pose.
+    reach : Reach
+        The reachable pose and what remains.
+    tolerance : float
+        m.
+    joint_names : tuple of str
+        The machine's joints.
+    stroke : numpy.ndarray, shape (n_joints, 2)
+        Their strokes, m.
+    measured_d : numpy.ndarray, shape (n_joints,)
+        Joint displacements at the measured pose on the machine, m.
+    coordinates : tuple of str
+        The machine's independent coordinates.
+    notes : tuple of str
+        Points in one file only, and other remarks.
+    """
+
+    names: tuple[str, ...]
+    nominal: Array
+    measured: Array
+    target: Array
+    free: PoseFit
+    machine: MachineFit
+    target_q6: Array
+    reach: Reach
+    tolerance: float
+    joint_names: tuple[str, ...]
+    stroke: Array
+    measured_d: Array
+    coordinates: tuple[str, ...]
+    notes: tuple[str, ...] = ()
+
+    # ------------------------------------------------------------------ per point
+
+    def _at(self, q6: Array) -> Array:
+        """P + R p_k of every point, shape (N, 3), m."""
+        return point_residuals(q6, self.nominal, np.zeros_like(self.nominal)).reshape(-1, 3)
+
+    @property
+    def deviation_before(self) -> Array:
+        """‖P_m + R_m p_k − m*_k‖ at the measured pose on the machine, (N,), m; NaN: no target."""
+        return np.linalg.norm(self._at(self.machine.q6) - self.target, axis=1)
+
+    @property
+    def deviation_after(self) -> Array:
+        """‖P_r + R_r p_k − m*_k‖ at the reachable pose, shape (N,), m (NaN: no target)."""
+        return np.linalg.norm(self._at(self.reach.q6) - self.target, axis=1)
+
+    @property
+    def residual(self) -> Array:
+        """‖P_f + R_f p_k − m_k‖ at the free fit (outliers too), (N,), m; NaN: not measured."""
+        return np.linalg.norm(self._at(self.free.q6) - self.measured, axis=1)
+
+    @property
+    def free_vs_machine(self) -> Array:
+        """‖(P_f + R_f p_k) − (P_m + R_m p_k)‖, shape (N,), m: free against machine fit."""
+        return np.linalg.norm(self._at(self.free.q6) - self._at(self.machine.q6), axis=1)
+
+    @property
+    def worst_after(self) -> float:
+        """The largest predicted deviation after the move, m."""
+        dev = self.deviation_after
+        return float(np.nanmax(dev))
+
+    @property
+    def status(self) -> AlignStatus:
+        """Within tolerance; else stopped by a stroke, or beyond the machine's mobility."""
+        if self.worst_after <= self.tolerance:
+            return AlignStatus.WITHIN
+        free = np.linalg.norm(self.reach.free_deviation, axis=1).max()
+        if self.reach.excess and free < self.worst_after:
+            return AlignStatus.STROKE
+        return AlignStatus.MOBILITY
+
+    def message(self) -> str:
+        """The status in words: the joint that stops it and by how much, or what remains."""
+        worst = self.names[int(np.nanargmax(self.deviation_after))]
+        head = (f"point {worst} stays {1e3 * self.worst_after:.4g} mm from its target after the "
+                f"move (tolerance {1e3 * self.tolerance:.4g} mm)")
+        if self.status is AlignStatus.WITHIN:
+            return f"every point within {1e3 * self.tolerance:.4g} mm of its target after the move"
+        if self.status is AlignStatus.STROKE:
+            joints = "; ".join(
+                f"joint {x.joint} would need d = {x.needed:.6g} m, {1e3 * x.excess:.4g} mm "
+                f"beyond its stroke bound {x.bound:g} m" for x in self.reach.excess
+            )
+            free = 1e3 * np.linalg.norm(self.reach.free_deviation, axis=1).max()
+            return (f"{head}: stopped by a stroke ({joints}; without strokes the worst point "
+                    f"would be {free:.4g} mm off; see limits.stroke)")
+        return (f"{head}: this machine ({' '.join(self.coordinates)} independent) cannot "
+                "correct it; the target's other coordinates follow from its closure")
+
+    def require_within_tolerance(self) -> None:
+        """Raise unless every point meets the tolerance after the move.
+
+        Raises
+        ------
+        InfeasibleError
+            With :meth:`message`: the joint and its excess for a stroke, or the
+            remaining deviation for the machine's mobility.
+        """
+        if self.status is not AlignStatus.WITHIN:
+            raise InfeasibleError(self.message())
+
+    # ------------------------------------------------------------------ output
+
+    def as_dict(self) -> dict[str, Any]:
+        """``align.json`` without the version and the config (the command adds them)."""
+
+        def num(v: float) -> float | None:
+            return None if not np.isfinite(v) else float(v)
+
+        out = {d.name for d in self.free.dropped}
+        before, after = self.deviation_before, self.deviation_after
+        raw = np.linalg.norm(self.measured - self.target, axis=1)
+        resid, gap = self.residual, self.free_vs_machine
+        points = [
+            {"point": n, "measured": bool(np.isfinite(self.measured[k, 0])),
+             "outlier": n in out, "residual": num(resid[k]),
+             "free_vs_machine": num(gap[k]), "deviation_before": num(before[k]),
+             "measured_deviation": num(raw[k]), "deviation_after": num(after[k])}
+            for k, n in enumerate(self.names)
+        ]
+        d_meas = self.measured_d
+        joints = [
+            {"joint": j, "stroke": [float(v) for v in self.stroke[i]],
+             "measured": float(d_meas[i]), "reachable": float(self.reach.d[i]),
+             "without_strokes": float(self.reach.free_d[i])}
+            for i, j in enumerate(self.joint_names)
+        ]
+        return {
+            "coordinates": list(self.coordinates),
+            "measured_pose_free": pose_table(self.free.q6),
+            "measured_pose": pose_table(self.machine.q6),
+            "target_pose": pose_table(self.target_q6),
+            "reachable_pose": pose_table(self.reach.q6),
+            "reachable_pose_without_strokes": pose_table(self.reach.free_q6),
+            "outliers": [{"point": d.name, "residual": d.residual, "ratio": d.ratio}
+                         for d in self.free.dropped],
+            "rms_fit": self.free.rms,
+            "rms_machine": self.machine.rms,
+            "rms_free_vs_machine": float(np.sqrt(np.nanmean(gap[np.isfinite(resid)] ** 2))),
+            "covariance": self.machine.covariance.tolist(),
+            "covariance_free": self.free.covariance.tolist(),
+            "std": pose_table(np.sqrt(np.clip(np.diag(self.machine.covariance), 0, None))),
+            "points": points,
+            "joints": joints,
+            "active_strokes": list(self.reach.active),
+            "tolerance": self.tolerance,
+            "max_deviation_before": float(np.nanmax(before)),
+            "max_deviation_after": self.worst_after,
+            "within_tolerance": self.status is AlignStatus.WITHIN,
+            "status": self.status.value,
+            "message": self.message(),
+            "notes": list(self.notes),
+        }
+
+
+# --------------------------------------------------------------------------- the target
+
+
+def target_from_pose(mech: Mechanism, value: dict[str, float], field: str) -> Array:
+    """A ``target_pose`` table as six coordinates: the independent ones, or all six.
+
+    Raises
+    ------
+    ConfigError
+        For keys that are neither exactly the machine's independent coordinates
+        nor all six, naming them.
+    """
+    names = mech.coordinates.names
+    keys = set(value)
+    if keys == set(FULL_COORDINATES):
+        return np.array([float(value[n]) for n in FULL_COORDINATES])
+    if keys == set(names):
+        return full_pose(mech, [float(value[n]) for n in names])
+    unknown = sorted(keys - set(FULL_COORDINATES))
+    what = f"unknown {', '.join(unknown)}; " if unknown else ""
+    raise ConfigError(
+        f"{field}: {what}got {' '.join(sorted(keys))}; expected the machine's independent "
+        f"coordinates {' '.join(names)}, or all six {' '.join(FULL_COORDINATES)} (m, rad)"
+    )
+
+
+# --------------------------------------------------------------------------- files
+
+
+def _has_sigma(path: Path) -> bool:
+    """Whether the header of a point file has a ``sigma`` column."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            for line in fh:
+                text = line.strip()
+                if text and not text.startswith("#"):
+                    return "sigma" in [c.strip().lower() for c in next(csv.reader([line]))]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False  # read_points names the problem
+    return False
+
+
+def _file(base: Path, value: str | None, field: str) -> Path:
+    if not value:
+        raise ConfigError(f"{field}: required by 'posture-align align'; expected a CSV point file "
+                          "(columns point, x, y, z, m) relative to the case file")
+    p = Path(value)
+    return p if p.is_absolute() else base / p
+
+
+def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
+    """Read the ``[align]`` files of a case and the measured points, and align.
+
+    Parameters
+    ----------
+    case : Case
+        The loaded case (its machine, strokes and ``[align]``).
+    measured : path-like
+        The tracker's points (``point, x, y, z`` and optionally ``sigma``, m).
+    base_dir : Path
+        The case file's folder: ``nominal`` and ``target`` are relative to it.
+
+    Raises
+    ------
+    ConfigError
+        For a missing key or file, a bad file (naming file, line and column),
+        fewer than 3 common points, collinear points, ``target`` and
+        ``target_pose`` both or neither.
+    """
+    cfg = case.config.align
+    nominal = read_points(_file(base_dir, cfg.nominal, "align.nominal"), "align.nominal")
+    mpath = Path(measured)
+    meas = read_points(mpath, "--measured", with_sigma=_has_sigma(mpath))
+    if (cfg.target is None) == (cfg.target_pose is None):
+        raise ConfigError("align: give either target (a point file) or target_pose (a pose "
+                          "table), " + ("not both" if cfg.target else "one of them"))
+    target = None
+    if cfg.target is not None:
+        target = read_points(_file(base_dir, cfg.target, "align.target"), "align.target")
+    return align_points(case.mechanism, case.limits, cfg, nominal, meas, target,
+                        files=(str(mpath), cfg.nominal or "", cfg.target or ""))
+
+
+def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: PointSet,
+                 measured: PointSet, target: PointSet | None,
+                 files: tuple[str, str, str] = ("measured", "nominal", "target")) -> Alignment:
+    """The whole of MODEL.md §9 before the motion, from point sets.
+
+    Raises
+    ------
+    ConfigError
+        Fewer than 3 common points (naming the files and the points), or
+        collinear ones; a bad ``target_pose``.
+    """
+    notes: list[str] = []
+    names, i_nom, i_meas, only_nom, only_meas = match(nominal, measured)
+    if only_meas:
+        notes.append(f"{files[0]}: points not in {files[1]}, not used: {', '.join(only_meas)}")
+    if len(names) < 3:
+        raise ConfigError(
+            f"align: {files[0]} and {files[1]} have {len(names)} point(s) in common "
+            f"({', '.join(names) or 'none'}); expected at least 3 non-collinear points"
+        )
+    sigma = measured.sigma[i_meas] if measured.sigma is not None else None
+    free = fit_with_outliers(nominal.xyz[i_nom], measured.xyz[i_meas], sigma, cfg.sigma,
+                             outlier_sigma=cfg.outlier_sigma, names=names, field="align")
+    kept = i_nom[free.kept]
+    machine = fit_on_machine(mech, nominal.xyz[kept], measured.xyz[i_meas[free.kept]],
+                             free.sigma, free.q6)
+    # the target: points by name, or a pose applied to every nominal point
+    tgt: Array = np.full(nominal.xyz.shape, np.nan)
+    if target is not None:
+        t_names, t_nom, t_tgt, no_target, only_tgt = match(nominal, target)
+        if only_tgt:
+            notes.append(f"{files[2]}: points not in {files[1]}, not used: {', '.join(only_tgt)}")
+        if no_target:
+            notes.append(f"{files[1]}: points without a target: {', '.join(no_target)}")
+        if len(t_names) < 3:
+            raise ConfigError(
+                f"align: {files[2]} and {files[1]} have {len(t_names)} point(s) in common "
+                f"({', '.join(t_names) or 'none'}); expected at least 3 non-collinear points"
+            )
+        tfit = fit_pose(nominal.xyz[t_nom], target.xyz[t_tgt], sigma_default=cfg.sigma,
+                        names=t_names, field="align.target")
+        target_q6 = tfit.q6
+        tgt[t_nom] = target.xyz[t_tgt]
+    else:
+        target_q6 = target_from_pose(mech, cfg.target_pose or {}, "align.target_pose")
+        tgt = point_residuals(target_q6, nominal.xyz, np.zeros_like(nominal.xyz)).reshape(-1, 3)
+    has = np.isfinite(tgt[:, 0])
+    reach = reachable_pose(mech, limits.stroke, nominal.xyz[has], tgt[has], target_q6,
+                           scale=cfg.tolerance)
+    meas_all = np.full(nominal.xyz.shape, np.nan)
+    meas_all[i_nom] = measured.xyz[i_meas]
+    shown = np.isfinite(meas_all[:, 0]) | has
+    if not np.all(shown):
+        notes.append(f"{files[1]}: neither measured nor targeted: "
+                     + ", ".join(n for n, s in zip(nominal.names, shown, strict=True) if not s))
+    dropped = [d.name for d in free.dropped]
+    if dropped:
+        notes.append(f"outliers dropped from the fit: {', '.join(dropped)}")
+    result = Alignment(
+        names=tuple(n for n, s in zip(nominal.names, shown, strict=True) if s),
+        nominal=nominal.xyz[shown], measured=meas_all[shown], target=tgt[shown],
+        free=free, machine=machine, target_q6=target_q6, reach=reach,
+        tolerance=cfg.tolerance, joint_names=mech.joint_names,
+        stroke=np.asarray(limits.stroke, dtype=float),
+        measured_d=joint_displacements(mech, machine.q6), coordinates=mech.coordinates.names,
+        notes=tuple(notes),
+    )
+    return result
+
+
+def start_goal(alignment: Alignment, mech: Mechanism) -> tuple[Array, Array]:
+    """The motion's ends in the machine's independent coordinates: measured and reachable."""
+    return independent(mech, alignment.machine.q6), independent(mech, alignment.reach.q6)
+
+
+def motion_case(case: Case, alignment: Alignment) -> Case:
+    """The case planning from the measured pose on the machine to the reachable pose.
+
+    ``[plan] start`` and ``goal`` are their independent coordinates, no via and
+    no ``[path]``; every other ``[plan]`` key (method, allocation, grid, …) and
+    every limit is the case's.
+    """
+    from dataclasses import replace
+
+    mech = case.mechanism
+    start, goal = start_goal(alignment, mech)
+    names = mech.coordinates.names
+    plan = case.config.plan.model_copy(update={
+        "start": {n: float(v) for n, v in zip(names, start, strict=True)},
+        "goal": {n: float(v) for n, v in zip(names, goal, strict=True)},
+        "via": [],
+    })
+    return replace(case, config=case.config.model_copy(update={"plan": plan, "path": None}))

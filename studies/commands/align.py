@@ -1,0 +1,186 @@
+"""``posture-align align``: from laser-tracker points to the move that aligns the part.
+
+The computation is :mod:`studies.alignment` (MODEL.md §9) and, for the motion,
+:mod:`studies.planning` through the one planner API; this module reads the
+arguments, prints and writes (``align.json``, ``points.png`` and the plan's
+files), all as one output set (:mod:`studies.outset`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from posture_align.errors import InfeasibleError
+from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
+
+if TYPE_CHECKING:
+    from studies.alignment import Alignment
+    from studies.case import Case
+
+#: A motion shorter than this in every independent coordinate is not planned (m, rad).
+NO_MOTION = 1e-9
+
+
+def _mm(v: float | None) -> str:
+    return "–" if v is None else f"{1e3 * v:.4g}"
+
+
+def format_alignment(report: dict[str, Any]) -> str:
+    """``align.json`` as terminal text: the four poses, the points, the joints, the verdict."""
+    poses = ("measured_pose_free", "measured_pose", "target_pose", "reachable_pose")
+    rows = [
+        f"{'coordinate':<11}{'free fit':>14}{'on machine':>14}{'target':>14}{'reachable':>14}"
+        f"  {'± (machine)':>12}"
+    ]
+    for n in ("x", "y", "z", "alpha", "beta", "gamma"):
+        unit = "m" if n in "xyz" else "rad"
+        rows.append(f"{n + ' (' + unit + ')':<11}"
+                    + "".join(f"{report[p][n]:>14.7g}" for p in poses)
+                    + f"  {report['std'][n]:>12.3g}")
+    rows += [
+        "",
+        f"fit RMS {1e3 * report['rms_fit']:.4g} mm (free), {1e3 * report['rms_machine']:.4g} mm "
+        f"(on the machine); free against machine fit RMS "
+        f"{1e3 * report['rms_free_vs_machine']:.4g} mm",
+        "",
+        f"{'point':<10}{'residual':>10}{'free-mach':>11}{'before':>10}{'after':>10}  (mm)",
+    ]
+    for p in report["points"]:
+        flag = "  outlier" if p["outlier"] else ("" if p["measured"] else "  not measured")
+        rows.append(f"{p['point']:<10}{_mm(p['residual']):>10}{_mm(p['free_vs_machine']):>11}"
+                    f"{_mm(p['deviation_before']):>10}{_mm(p['deviation_after']):>10}{flag}")
+    for o in report["outliers"]:
+        rows.append(f"outlier {o['point']}: residual {1e3 * o['residual']:.4g} mm = "
+                    f"{o['ratio']:.3g} sigma in the fit it was dropped from")
+    if report["active_strokes"]:
+        rows.append("strokes active at the reachable pose: " + ", ".join(report["active_strokes"]))
+    rows += [
+        "",
+        f"largest deviation {1e3 * report['max_deviation_before']:.4g} mm before, "
+        f"{1e3 * report['max_deviation_after']:.4g} mm after the move; tolerance "
+        f"{1e3 * report['tolerance']:.4g} mm: {report['status']}",
+    ]
+    return "\n".join(rows)
+
+
+def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[dict[str, Any],
+                                                                             list[str], int]:
+    """Plan the move and write the plan's files: its summary, the names written, the exit."""
+    from studies.alignment import motion_case, start_goal
+    from studies.output import write_forces_csv, write_json, write_trajectory_csv
+    from studies.planning import plan_case, plan_summary
+    from studies.summary import machine_facts
+
+    start, goal = start_goal(alignment, case.mechanism)
+    if np.max(np.abs(goal - start)) < NO_MOTION:
+        return {"status": "no motion needed: the measured pose is the reachable pose"}, [], EXIT_OK
+    mcase = motion_case(case, alignment)
+    try:
+        problem, result = plan_case(mcase)
+    except InfeasibleError as exc:
+        return {"status": f"infeasible: {exc}"}, [], EXIT_INFEASIBLE
+    summary = plan_summary(result, case.name)
+    summary["machine"] = machine_facts(case.mechanism)
+    write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
+    write_forces_csv(stage / "forces.csv", result.evaluation)
+    write_json(stage / "summary.json", summary)
+    names = ["trajectory.csv", "forces.csv", "summary.json"]
+    if plots:
+        from studies.plots_plan import plot_drives_limits, plot_joint_limits, plot_phase
+
+        title = f"{case.name}: align ({result.planner}, {result.allocation})"
+        if result.toppra is not None:
+            plot_phase(stage / "phase.png", result, title)
+            names.append("phase.png")
+        plot_joint_limits(stage / "joints.png", result.evaluation, problem.limits, title)
+        plot_drives_limits(stage / "drives.png", result.evaluation, problem.limits, title)
+        names += ["joints.png", "drives.png"]
+    ok = result.ok(case.config.plan.violation_tol)
+    status = "ok" if ok else (f"the re-check finds {result.check.worst.kind} "
+                              f"{result.check.worst.name} beyond its bound by "
+                              f"{100 * result.check.worst.excess:.3g} %")
+    motion = {"status": status, "planner": result.planner, "duration": float(result.duration),
+              "summary": summary}
+    return motion, names, EXIT_OK if ok else EXIT_INFEASIBLE
+
+
+def run(args: argparse.Namespace) -> int:
+    """Align one case's part from its measured points and write the outputs."""
+    from studies.alignment import ALIGN_VERSION, align_case
+    from studies.output import write_json
+    from studies.outset import OutputSet
+
+    case = load_case_arg(args.case)
+    alignment = align_case(case, args.measured, Path(args.case).parent)
+    report: dict[str, Any] = {
+        "version": ALIGN_VERSION,
+        "case": case.name,
+        "measured_file": str(args.measured),
+        "config": case.config.align.model_dump(),
+        **alignment.as_dict(),
+    }
+    out = Path(args.out)
+    exit_code = EXIT_OK
+    written: list[str] = []
+    outputs = OutputSet(out, "align")
+    with outputs as stage:
+        if not args.no_plan:
+            motion, names, exit_code = _plan(case, alignment, stage, not args.no_plots)
+            report["motion"] = motion
+            written += names
+        write_json(stage / "align.json", report)
+        written.append("align.json")
+        if not args.no_plots:
+            from studies.plots_align import plot_points
+
+            plot_points(stage / "points.png", alignment, f"{case.name}: point deviations")
+            written.append("points.png")
+    print(f"case {case.name}: align, machine {' '.join(alignment.coordinates)} independent")
+    for note in alignment.notes:
+        print(f"note: {note}")
+    print(format_alignment(report))
+    planned = report.get("motion")
+    if planned is not None:
+        line = planned["status"]
+        if "duration" in planned:
+            line = f"{planned['planner']} plan, duration {planned['duration']:.6g} s: {line}"
+        print(f"motion: {line}")
+    print("wrote " + ", ".join(str(out / n) for n in written))
+    if outputs.removed:
+        print(f"note: {out}: removed from an earlier run: {', '.join(outputs.removed)}",
+              file=sys.stderr)
+    alignment.require_within_tolerance()  # exit 3 naming the stroke, or what remains
+    if exit_code != EXIT_OK:
+        print(f"infeasible: motion: {report['motion']['status']}", file=sys.stderr)
+    return exit_code
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the command to the ``posture-align`` parser."""
+    p = sub.add_parser(
+        "align",
+        help="measured tracker points -> pose on the machine, reachable target, the move",
+        description="Fit the measured laser-tracker points to the nominal ones ([align] "
+        "nominal), free (six coordinates, outliers dropped) and on the machine (its "
+        "independent coordinates, the rest from the closure); the target pose ([align] target "
+        "points or target_pose); the pose the machine can reach closest to it within the "
+        "strokes, and the deviation of every point before and after. Then plans the move with "
+        "the case's [plan] settings (rest-to-rest, every limit). Writes DIR/align.json, "
+        "DIR/points.png and the plan's trajectory.csv, forces.csv, summary.json and plots. "
+        "Exit 2 for bad input, 3 when a point stays beyond [align] tolerance after the move "
+        "(a stroke or the machine's mobility; named) or no motion meets the limits. "
+        "See docs/align.md.",
+    )
+    p.add_argument("case", metavar="CASE", help="case file (.toml, .yaml) with an [align] table")
+    p.add_argument("--measured", required=True, metavar="MEASURED.csv",
+                   help="the tracker's points: columns point, x, y, z (m), optional sigma (m)")
+    p.add_argument("--out", default="out", metavar="DIR",
+                   help="output directory (created; default: ./out)")
+    p.add_argument("--no-plan", action="store_true", help="skip the motion (align.json only)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.set_defaults(func=run)
