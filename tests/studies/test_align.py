@@ -1,0 +1,272 @@
+"""posture-align align: the fit on the machine, the reachable pose, align.json (MODEL.md §9)."""
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+from scipy.stats import chi2
+
+from dynamics.limits import Limits
+from dynamics.presets import preset
+from posture_align.errors import InfeasibleError
+from studies.alignment import AlignStatus, align_points
+from studies.config import AlignConfig
+from tests._helpers import run, write
+from verification.machine_fit import (
+    fit_on_machine,
+    full_pose,
+    pose_jacobian,
+    reachable_pose,
+)
+from verification.tracker import PointSet, fit_with_outliers, matrix_from_euler
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "studies" / "examples" / "align"
+POSE = ("x", "y", "z", "alpha", "beta", "gamma")
+SIGMA = 5e-5
+#: Eight tooling balls on a 4 x 2 m panel, platform frame, m (not coplanar).
+NOMINAL = np.array([
+    [2.0, -0.9, 0.05], [0.0, -0.95, 0.06], [-2.0, -0.9, 0.05], [-2.0, 0.9, 0.05],
+    [0.0, 0.95, 0.06], [2.0, 0.9, 0.05], [1.0, 0.0, 0.15], [-1.0, 0.1, 0.12],
+])
+NAMES = tuple(f"P{k + 1}" for k in range(len(NOMINAL)))
+#: Poses on each machine, in its independent coordinates.
+MACHINES = {
+    "wang2023": np.array([1.25, 0.004, -0.002]),
+    "3ppps": np.array([0.01, -0.02, 1.21, 0.003, 0.002, -0.004]),
+}
+#: Two least-squares solutions of the same smooth problem agree to far below
+#: a micrometre (both stop at ~1e-14 relative; 1e-9 m, 1e-9 rad is 1 nm on a 1 m lever).
+TOL_SAME = 1e-9
+
+
+def points_at(q6, nominal=NOMINAL):
+    """P + R p_k, computed here from the six coordinates (MODEL.md §8)."""
+    q6 = np.asarray(q6, dtype=float)
+    return q6[:3] + nominal @ matrix_from_euler(q6[3:]).T
+
+
+def point_set(xyz, names=NAMES, sigma=None):
+    return PointSet(names=tuple(names), xyz=np.asarray(xyz, dtype=float), sigma=sigma)
+
+
+# --------------------------------------------------------------------------- library
+
+
+@pytest.mark.parametrize("name", sorted(MACHINES))
+def test_pose_jacobian_matches_finite_differences(name):
+    mech = preset(name)
+    q = MACHINES[name]
+    A = pose_jacobian(mech, full_pose(mech, q))
+    h = 1e-6
+    fd = np.column_stack([
+        (full_pose(mech, q + h * e) - full_pose(mech, q - h * e)) / (2 * h)
+        for e in np.eye(q.size)
+    ])
+    assert np.abs(A - fd).max() < 1e-8  # central differences: O(h²) ≈ 1e-12, rounding 1e-10
+
+
+@pytest.mark.parametrize("name", sorted(MACHINES))
+def test_machine_fit_recovers_the_pose_within_its_covariance(name):
+    """Σ over seeded draws of (q̂ − q)ᵀ C_q⁻¹ (q̂ − q) is χ² with draws · dimension degrees."""
+    mech = preset(name)
+    q_true = MACHINES[name]
+    exact = points_at(full_pose(mech, q_true))
+    rng = np.random.default_rng(14)
+    draws, total = 30, 0.0
+    for _ in range(draws):
+        measured = exact + rng.normal(0.0, SIGMA, exact.shape)
+        free = fit_with_outliers(NOMINAL, measured, sigma_default=SIGMA)
+        fit = fit_on_machine(mech, NOMINAL, measured, np.full(len(NOMINAL), SIGMA), free.q6)
+        dq = fit.q - q_true
+        total += float(dq @ np.linalg.solve(fit.covariance_q, dq))
+        # on the machine: the dependent coordinates satisfy the closure
+        assert np.abs(mech.closure.residual(fit.q6[None])).max(initial=0.0) < 1e-12
+    dof = draws * q_true.size
+    assert chi2.ppf(0.001, dof) < total < chi2.ppf(0.999, dof)
+
+
+def test_outliers_are_found_and_only_them():
+    mech = preset("3ppps")
+    exact = points_at(full_pose(mech, MACHINES["3ppps"]))
+    rng = np.random.default_rng(3)
+    measured = exact + rng.normal(0.0, SIGMA, exact.shape)
+    measured[2] += [0.0, 0.0, 2e-3]
+    measured[6] += [1.5e-3, 0.0, 0.0]
+    cfg = AlignConfig(sigma=SIGMA, target_pose=dict(zip(POSE, MACHINES["3ppps"], strict=True)))
+    result = align_points(mech, Limits.defaults(mech), cfg, point_set(NOMINAL),
+                          point_set(measured), None)
+    assert sorted(d.name for d in result.free.dropped) == ["P3", "P7"]
+    report = result.as_dict()
+    assert [o["point"] for o in report["outliers"]] == [d.name for d in result.free.dropped]
+    assert {p["point"] for p in report["points"] if p["outlier"]} == {"P3", "P7"}
+
+
+@pytest.mark.parametrize("name", sorted(MACHINES))
+def test_reachable_pose_is_the_independent_least_squares(name):
+    """Off-machine target points; no stroke active: the plain least squares over q."""
+    mech = preset(name)
+    q = MACHINES[name]
+    target6 = full_pose(mech, q) + np.array([1e-3, -2e-3, 4e-3, 1e-3, -5e-4, 2e-3])
+    target = points_at(target6)
+    reach = reachable_pose(mech, Limits.defaults(mech).stroke, NOMINAL, target, target6)
+    assert reach.excess == () and reach.active == ()
+
+    def residual(x):
+        return (points_at(mech.coordinates.full(x[None], mech.closure)[0]) - target).ravel()
+
+    ref = least_squares(residual, q, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    assert np.abs(reach.q - ref).max() < TOL_SAME
+    # the predicted deviation is the geometry: ‖P + R p_k − m*_k‖ at the reachable pose
+    after = np.linalg.norm(points_at(reach.q6) - target, axis=1)
+    assert np.allclose(np.linalg.norm(reach.deviation, axis=1), after, rtol=0, atol=1e-12)
+
+
+def test_alignment_deviation_is_the_geometry():
+    mech = preset("wang2023")
+    rng = np.random.default_rng(5)
+    measured = points_at(full_pose(mech, MACHINES["wang2023"])) + rng.normal(0, SIGMA, (8, 3))
+    target = points_at(full_pose(mech, [1.27, 0.0, 0.001]) + [2e-4, 0, 0, 0, 0, 1e-4])
+    result = align_points(mech, Limits.defaults(mech), AlignConfig(sigma=SIGMA),
+                          point_set(NOMINAL), point_set(measured), point_set(target))
+    before = np.linalg.norm(points_at(result.machine.q6) - target, axis=1)
+    after = np.linalg.norm(points_at(result.reach.q6) - target, axis=1)
+    assert np.allclose(result.deviation_before, before, rtol=0, atol=1e-12)
+    assert np.allclose(result.deviation_after, after, rtol=0, atol=1e-12)
+    assert result.status is AlignStatus.WITHIN  # 0.2 mm in x, 0.1 mrad in gamma: < 0.5 mm
+
+
+def test_stroke_limited_target_stays_within_strokes_and_names_the_joints():
+    mech = preset("3ppps")
+    lim = Limits.defaults(mech)
+    target6 = np.array([0.0, 0.0, 1.55, 0.0, 0.01, 0.0])  # every rod ≈ 0.05 m beyond 1.3 m
+    reach = reachable_pose(mech, lim.stroke, NOMINAL, points_at(target6), target6)
+    assert {x.joint for x in reach.excess} == {"Az", "Bz", "Cz"}
+    assert np.all(reach.d <= lim.stroke[:, 1] + 1e-9) and np.all(reach.d >= lim.stroke[:, 0] - 1e-9)
+    assert set(reach.active) >= {"Az", "Bz", "Cz"}
+    cfg = AlignConfig(sigma=SIGMA, target_pose=dict(zip(POSE, target6, strict=True)))
+    exact = points_at(full_pose(mech, MACHINES["3ppps"]))
+    result = align_points(mech, lim, cfg, point_set(NOMINAL), point_set(exact), None)
+    assert result.status is AlignStatus.STROKE
+    with pytest.raises(InfeasibleError, match=r"joint [ABC]z would need d = .* mm beyond"):
+        result.require_within_tolerance()
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def write_points(path, names, xyz, sigma=None):
+    lines = ["point,x,y,z" + (",sigma" if sigma is not None else "")]
+    for k, n in enumerate(names):
+        row = n + "," + ",".join(repr(float(v)) for v in xyz[k])
+        lines.append(row + (f",{sigma!r}" if sigma is not None else ""))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def case_3ppps(tmp_path, target6, tolerance=5e-4):
+    shutil.copy(ROOT / "studies" / "examples" / "3ppps.toml", tmp_path / "machine.toml")
+    text = (tmp_path / "machine.toml").read_text()
+    text = text[: text.index("[trajectory]")]
+    pose = ", ".join(f"{n} = {float(v)!r}" for n, v in zip(POSE, target6, strict=True))
+    text += (f'\n[align]\nnominal = "nominal.csv"\ntarget_pose = {{ {pose} }}\n'
+             f"sigma = {SIGMA!r}\ntolerance = {tolerance!r}\n")
+    write_points(tmp_path / "nominal.csv", NAMES, NOMINAL)
+    return write(tmp_path, text)
+
+
+def test_cli_example_writes_align_json_and_the_motion(tmp_path, capsys):
+    out = tmp_path / "o"
+    code, stdout, err = run(capsys, "align", EXAMPLE / "case.toml", "--measured",
+                            EXAMPLE / "measured.csv", "--out", out)
+    assert code == 0, err
+    report = json.loads((out / "align.json").read_text())
+    assert {"version", "config", "measured_pose_free", "measured_pose", "target_pose",
+            "reachable_pose", "outliers", "rms_fit", "covariance", "points",
+            "within_tolerance"} <= set(report)
+    for key in ("measured_pose_free", "measured_pose", "target_pose", "reachable_pose"):
+        assert list(report[key]) == list(POSE)
+    assert np.array(report["covariance"]).shape == (6, 6)
+    assert [o["point"] for o in report["outliers"]] == ["TB5"]
+    assert {"point", "residual", "deviation_before", "deviation_after"} <= set(report["points"][0])
+    assert report["within_tolerance"] is True
+    assert "TB9" in stdout and "within tolerance" in stdout
+    for name in ("trajectory.csv", "forces.csv", "summary.json", "points.png"):
+        assert (out / name).is_file()
+    with open(out / "trajectory.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, data = rows[0], np.array(rows[1:], dtype=float)
+    cols = [header.index(n) for n in POSE]
+    first, last = data[0, cols], data[-1, cols]
+    assert np.allclose(first, [report["measured_pose"][n] for n in POSE], rtol=0, atol=1e-9)
+    assert np.allclose(last, [report["reachable_pose"][n] for n in POSE], rtol=0, atol=1e-9)
+
+
+def test_cli_3ppps_within_tolerance_and_stroke_limited(tmp_path, capsys):
+    measured = points_at(full_pose(preset("3ppps"), MACHINES["3ppps"]))
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    target6 = [0.0, 0.0, 1.22, 0.001, 0.0, 0.0]
+    case = case_3ppps(tmp_path, target6)
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "a", "--no-plan", "--no-plots")
+    assert code == 0, err
+    report = json.loads((tmp_path / "a" / "align.json").read_text())
+    assert np.allclose([report["reachable_pose"][n] for n in POSE], target6, atol=TOL_SAME)
+    assert max(p["deviation_after"] for p in report["points"]) < 1e-9
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.55, 0.0, 0.0, 0.0])
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "b", "--no-plan", "--no-plots")
+    assert code == 3
+    assert "infeasible:" in err and "joint Az would need d = 1.35 m" in err
+    report = json.loads((tmp_path / "b" / "align.json").read_text())
+    assert report["within_tolerance"] is False and set(report["active_strokes"]) >= {"Az"}
+
+
+def bad_case(tmp_path, measured_text, nominal_names=NAMES, nominal=NOMINAL):
+    case = write(tmp_path, '[align]\nnominal = "nominal.csv"\ntarget = "target.csv"\n')
+    write_points(tmp_path / "nominal.csv", nominal_names, nominal)
+    target = points_at(full_pose(preset("wang2023"), MACHINES["wang2023"]), nominal)
+    write_points(tmp_path / "target.csv", nominal_names, target)
+    (tmp_path / "measured.csv").write_text(measured_text, encoding="utf-8")
+    return case
+
+
+@pytest.mark.parametrize(("measured", "message"), [
+    ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nQ3,0,1,1\n", "2 point(s) in common (P1, P2)"),
+    ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nP3,abc,1,1\n", "line 4, column 'x' = 'abc'"),
+    ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nP1,0,1,1\n", "point 'P1' is on lines 2 and 4"),
+])
+def test_cli_bad_measured_file_exits_2(tmp_path, capsys, measured, message):
+    case = bad_case(tmp_path, measured)
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o", "--no-plan")
+    assert code == 2
+    assert message in err and "measured.csv" in err
+
+
+def test_cli_collinear_points_exit_2(tmp_path, capsys):
+    line = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
+    case = bad_case(tmp_path, "point,x,y,z\nP1,0,0,1\nP2,1,0,1\nP3,2,0,1\n",
+                    nominal_names=("P1", "P2", "P3"), nominal=line)
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o", "--no-plan")
+    assert code == 2 and "collinear" in err and "P1, P2, P3" in err
+
+
+def test_cli_missing_keys_exit_2(tmp_path, capsys):
+    (tmp_path / "m.csv").write_text("point,x,y,z\nP1,0,0,1\n", encoding="utf-8")
+    case = write(tmp_path, "[align]\ntolerance = 1e-3\n")
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "m.csv", "--no-plan",
+                       "--out", tmp_path / "o")
+    assert code == 2 and "align.nominal: required" in err
+    case = write(tmp_path, '[align]\nnominal = "n.csv"\ntarget_pose = { z = 1.2, x = 0.0 }\n')
+    write_points(tmp_path / "n.csv", NAMES, NOMINAL)
+    write_points(tmp_path / "m.csv", NAMES, points_at(full_pose(preset("wang2023"),
+                                                                MACHINES["wang2023"])))
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "m.csv", "--no-plan",
+                       "--out", tmp_path / "o")
+    assert code == 2 and "align.target_pose" in err and "z alpha beta" in err
