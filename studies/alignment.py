@@ -390,6 +390,15 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     if not np.all(shown):
         notes.append(f"{files[1]}: neither measured nor targeted: "
                      + ", ".join(n for n, s in zip(nominal.names, shown, strict=True) if not s))
+    gap = np.linalg.norm(
+        point_residuals(free.q6, nominal.xyz[kept], np.zeros((kept.size, 3)))
+        - point_residuals(machine.q6, nominal.xyz[kept], np.zeros((kept.size, 3))))
+    gap_rms = float(gap / np.sqrt(kept.size))
+    if gap_rms > cfg.outlier_sigma * float(np.median(free.sigma)):
+        notes.append(
+            f"the free and the machine fit differ by {1e3 * gap_rms:.3g} mm RMS at the points "
+            f"(more than outlier_sigma x sigma): a calibration error, or a point on the wrong "
+            "part?")
     dropped = [d.name for d in free.dropped]
     if dropped:
         notes.append(f"outliers dropped from the fit: {', '.join(dropped)}")

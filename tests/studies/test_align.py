@@ -146,7 +146,8 @@ def test_stroke_limited_target_stays_within_strokes_and_names_the_joints():
     target6 = np.array([0.0, 0.0, 1.55, 0.0, 0.01, 0.0])  # every rod ≈ 0.05 m beyond 1.3 m
     reach = reachable_pose(mech, lim.stroke, NOMINAL, points_at(target6), target6)
     assert {x.joint for x in reach.excess} == {"Az", "Bz", "Cz"}
-    assert np.all(reach.d <= lim.stroke[:, 1] + 1e-9) and np.all(reach.d >= lim.stroke[:, 0] - 1e-9)
+    lo, hi = lim.stroke.T
+    assert np.all(reach.d <= hi + 1e-9) and np.all(reach.d >= lo - 1e-9)  # STROKE_TOLERANCE
     assert set(reach.active) >= {"Az", "Bz", "Cz"}
     cfg = AlignConfig(sigma=SIGMA, target_pose=dict(zip(POSE, target6, strict=True)))
     exact = points_at(full_pose(mech, MACHINES["3ppps"]))
@@ -197,13 +198,35 @@ def test_cli_example_writes_align_json_and_the_motion(tmp_path, capsys):
     assert "TB9" in stdout and "within tolerance" in stdout
     for name in ("trajectory.csv", "forces.csv", "summary.json", "points.png"):
         assert (out / name).is_file()
+    check_motion_ends(out, report)
+
+
+def check_motion_ends(out, report):
+    """The motion's first and last poses are the measured and the reachable poses."""
     with open(out / "trajectory.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     header, data = rows[0], np.array(rows[1:], dtype=float)
     cols = [header.index(n) for n in POSE]
     first, last = data[0, cols], data[-1, cols]
+    # the planner's spline passes through its knots to rounding; dependent ones from the closure
     assert np.allclose(first, [report["measured_pose"][n] for n in POSE], rtol=0, atol=1e-9)
     assert np.allclose(last, [report["reachable_pose"][n] for n in POSE], rtol=0, atol=1e-9)
+    assert json.loads((out / "summary.json").read_text())["duration"] == pytest.approx(
+        data[-1, header.index("t")])
+
+
+@pytest.mark.parametrize("method", ["toppra", "ocp"])
+def test_cli_3ppps_motion_from_measured_to_reachable(tmp_path, capsys, method):
+    measured = points_at(full_pose(preset("3ppps"), MACHINES["3ppps"]))
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.22, 0.001, 0.0, 0.0])
+    case.write_text(case.read_text() + f'\n[plan]\nmethod = "{method}"\nnodes = 30\ngrid = 60\n')
+    code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                            "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["motion"]["planner"] == method and report["motion"]["status"] == "ok"
+    check_motion_ends(tmp_path / "o", report)
 
 
 def test_cli_3ppps_within_tolerance_and_stroke_limited(tmp_path, capsys):
@@ -224,6 +247,23 @@ def test_cli_3ppps_within_tolerance_and_stroke_limited(tmp_path, capsys):
     assert "infeasible:" in err and "joint Az would need d = 1.35 m" in err
     report = json.loads((tmp_path / "b" / "align.json").read_text())
     assert report["within_tolerance"] is False and set(report["active_strokes"]) >= {"Az"}
+
+
+def test_cli_beyond_the_mobility_exits_3(tmp_path, capsys):
+    """wang2023 cannot move x on its own: a target 2 mm off in x stays 2 mm off."""
+    for name in ("case.toml", "nominal.csv", "measured.csv"):
+        shutil.copy(EXAMPLE / name, tmp_path / name)
+    text = (tmp_path / "case.toml").read_text().replace(
+        'target = "target.csv"',
+        "target_pose = { x = -2.2026, y = 1.025, z = 1.262, alpha = 0.0, beta = 0.0015, "
+        "gamma = 0.0 }")
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o", "--no-plan", "--no-plots")
+    assert code == 3 and "cannot correct it" in err
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["within_tolerance"] is False and report["active_strokes"] == []
+    assert report["max_deviation_after"] == pytest.approx(2.0e-3, rel=0.05)
 
 
 def bad_case(tmp_path, measured_text, nominal_names=NAMES, nominal=NOMINAL):
