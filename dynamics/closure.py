@@ -27,7 +27,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from posture_align.errors import ConfigError, InfeasibleError
+from posture_align.errors import ConfigError, UnreachablePoseError
 
 __all__ = [
     "FULL",
@@ -511,11 +511,9 @@ class ClosedCoordinates:
         Raises
         ------
         ConfigError
-            For arrays of the wrong shape or not finite.
-        InfeasibleError
-            For a sample the closure cannot reach (Newton does not bring the
-            residual to round-off within :data:`MAX_ITERATIONS`, or J_d is
-            singular there), naming the sample and its residual.
+            For arrays of the wrong shape or not finite; UnreachablePoseError
+            (bad input, like a stroke) for a sample the closure cannot reach
+            (Newton stalls or J_d is singular), naming it and its residual.
         """
         qi = self._check(q, "q", None)
         n = qi.shape[0]
@@ -545,7 +543,7 @@ class ClosedCoordinates:
         return ClosedPose(q6, qd6, qdd6, c.residual(q6), iterations)
 
     def _refuse_singular(self, Jd: Array, r: Array, samples: NDArray[np.intp]) -> None:
-        """Raise InfeasibleError for the first of ``samples`` whose J_d (m, c, c) is singular.
+        """Raise ConfigError for the first of ``samples`` whose J_d (m, c, c) is singular.
 
         Singular: |det J_d| at most :data:`RANK_TOLERANCE` × the product of its row norms.
         """
@@ -553,10 +551,11 @@ class ClosedCoordinates:
         singular = ~(np.abs(np.linalg.det(Jd)) > RANK_TOLERANCE * hadamard)
         if singular.any():
             s = int(np.flatnonzero(singular)[0])
-            raise InfeasibleError(
+            raise UnreachablePoseError(
                 f"q: sample {int(samples[s])} is a pose the closure cannot reach: J_d of "
                 f"{' '.join(self.dependent)} is singular there (residual "
-                f"{float(np.max(np.abs(r[s]))):.3g} m)"
+                f"{float(np.max(np.abs(r[s]))):.3g} m)",
+                int(samples[s]),
             )
 
     def _newton(self, q6: Array) -> int:
@@ -591,9 +590,10 @@ class ClosedCoordinates:
         if not failed.any():
             return MAX_ITERATIONS
         bad, worst = active[failed], np.nan_to_num(worst[failed], nan=np.inf)
-        s = int(np.argmax(worst))
-        raise InfeasibleError(
+        s = int(np.argmin(bad))  # the first sample in time
+        raise UnreachablePoseError(
             f"q: sample {int(bad[s])} (and {bad.size - 1} other(s)) is a pose the closure cannot "
             f"reach: residual {worst[s]:.3g} m after {MAX_ITERATIONS} Newton iterations; "
-            f"expected ≤ {tol:.1g} m"
+            f"expected ≤ {tol:.1g} m",
+            int(bad[s]),
         )

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from dynamics.mechanism import Mechanism
 from dynamics.pose import cross, rotation
 from dynamics.trajectory import Trajectory
-from posture_align.errors import ConfigError
+from posture_align.errors import ConfigError, UnreachablePoseError
 
 __all__ = [
     "JointState",
@@ -112,7 +112,11 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
         For a sample the closure cannot reach (naming it).
     """
     _check_coordinates(mech, traj)
-    pr = mech.coordinates.rates(traj.q, traj.qd, traj.qdd, mech.closure)
+    try:
+        pr = mech.coordinates.rates(traj.q, traj.qd, traj.qdd, mech.closure)
+    except UnreachablePoseError as exc:
+        t = traj.t[exc.sample]
+        raise UnreachablePoseError(f"trajectory at t = {t:.6g} s: {exc}", exc.sample) from None
     return PlatformState(
         R=pr.R,
         P=pr.P,

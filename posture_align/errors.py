@@ -19,6 +19,21 @@ class ConfigError(PostureAlignError, ValueError):
     """
 
 
+class UnreachablePoseError(ConfigError):
+    """A pose the closure of the machine cannot reach, at one sample of a motion.
+
+    Attributes
+    ----------
+    sample : int
+        The first sample (0-based) that cannot be reached, so a caller that
+        knows the time can name it.
+    """
+
+    def __init__(self, message: str, sample: int) -> None:
+        super().__init__(message)
+        self.sample = sample
+
+
 class InfeasibleError(PostureAlignError):
     """The problem has no solution within the given limits (exit code 3)."""
 

@@ -17,7 +17,7 @@ from dynamics.pose import Z_ALPHA_BETA, angular_rates
 from dynamics.pose import rotation as rotation_gamma0
 from dynamics.presets import wang2023
 from dynamics.trajectory import paper_trajectory
-from posture_align.errors import ConfigError, InfeasibleError
+from posture_align.errors import ConfigError
 
 #: Round-off on quantities of order metres (or their rates) built from a few
 #: dozen floating-point operations on inputs of order 1–5 m.
@@ -316,7 +316,7 @@ def test_refuses_a_pose_the_closure_cannot_reach():
     cc = ClosedCoordinates(ppps_closure(LAYOUTS["B-lateral"][0]))
     q = np.tile([0.0, 0.0, 1.2, 0.0, 0.0], (4, 1))
     q[2, 1] = 3.0  # y = 3 m: the yaw would need |Rλ_B·y| = 3.8 m > |λ_B| = 1.71 m
-    with pytest.raises(InfeasibleError, match="sample 2 .* closure cannot reach: residual"):
+    with pytest.raises(ConfigError, match="sample 2 .* closure cannot reach: residual"):
         cc.solve(q)
 
 

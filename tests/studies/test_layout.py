@@ -439,3 +439,20 @@ def test_compare_on_3ppps_states_the_machine_and_writes_its_columns(tmp_path, ca
         header, col, _ = read_forces(out / f"forces_{method}.csv")
         assert header == forces_header(mech)
         assert col["residual"].max() < 1e-9
+
+
+def test_a_pose_the_closure_cannot_reach_exits_2_naming_the_time(tmp_path, capsys):
+    # 4dof: C is a z rod alone at y = 0.8 m, so the platform's x (independent) turns it
+    # about z: sin(gamma) ~ -x / 0.8, and |x| > 0.8 m cannot be reached at all.
+    from studies.cli import main
+
+    text = (Path(__file__).parents[2] / "studies" / "examples" / "4dof.toml").read_text()
+    lines = ['x = "0.5*t"' if line.startswith("x = ") else line for line in text.splitlines()]
+    case = tmp_path / "unreachable.toml"
+    case.write_text("\n".join(lines) + "\n")
+    code = main(["inverse-dynamics", str(case), "--out", str(tmp_path / "o"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert "closure cannot reach" in err and "trajectory at t = " in err
+    t_first = float(err.split("trajectory at t = ")[1].split(" s")[0])
+    assert 1.4 < t_first <= 2.0  # first unreachable beyond x = 0.8 m (t = 1.6 s), within the grid
