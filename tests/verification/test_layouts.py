@@ -30,6 +30,8 @@ RTOL = 0.01
 DISCRIMINATION = 0.2
 #: The paper case's absolute standard for a drive of a fraction of a newton (its 2x), N.
 SMALL_DRIVE_ATOL = 0.1
+#: Start-up window left out of the comparison on layouts with a passive carriage, s.
+START_UP = 0.1
 HOME = {"x": 0.0, "y": 0.0, "z": 1.2, "alpha": 0.0, "beta": 0.0, "gamma": 0.0}
 
 
@@ -161,3 +163,57 @@ def test_4ppps_in_position_control_matches_dc_with_series_servo_compliance():
     # dynamic ripple, as for the paper's 2x).
     assert np.all((error < RTOL * peak) | (error < SMALL_DRIVE_ATOL)), error / peak
     assert relative(sim.drive, mp.drive).max() > DISCRIMINATION
+
+
+def _without(mech: Mechanism, joint: str) -> Mechanism:
+    """``mech`` with axis ``joint`` (e.g. "By") removed from its positioner's stack."""
+    name, direction = joint[:-1], joint[-1]
+    return replace(
+        mech,
+        positioners=tuple(
+            replace(p, axes=tuple(a for a in p.axes if a.direction != direction))
+            if p.name == name
+            else p
+            for p in mech.positioners
+        ),
+    )
+
+
+def _layouts() -> dict[str, Mechanism]:
+    from dynamics.mechanism import replace_axes
+
+    base = ppps3()
+    return {
+        # 6 DOF with a passive axis (r = 2)
+        "3ppps-Bx-passive": replace_axes(base, Bx={"active": False}),
+        # 4 DOF: C a z rod alone, so x and y of C are held; y and gamma follow from closure
+        "4dof": _without(_without(base, "Cx"), "Cy"),
+        # 5 DOF: B lacks y, the yaw follows from closure
+        "5dof-yaw": _without(base, "By"),
+    }
+
+
+@pytest.mark.parametrize("name", sorted(_layouts()))
+def test_position_mode_matches_dc_with_servo_compliance_on_other_layouts(name):
+    # MODEL.md §8's three kinds beyond the paper's: the simulated machine (its own
+    # MuJoCo model, no shared code with Newton-Euler) shares the load as dc does
+    # with the servo compliance in series, to the paper case's 1 % standard.
+    mech = soft_bending(without_friction(_layouts()[name]))
+    traj = motion(mech)
+    ps = platform_state(mech, traj)
+    if mech.n_constraints:  # the dependent coordinates really move with the closure
+        assert np.ptp(mech.coordinates.full(traj.q, mech.closure), axis=0).max() > 1e-4
+    sim = Simulator(mech, POSITION).run(traj)
+    compliant = inverse_dynamics(with_servo_compliance(mech, POSITION), traj, "dc")
+    small = np.abs(compliant.drive).max(axis=0) < SMALL_DRIVE_ATOL / RTOL
+    # The motion starts at speed from a settled rest, and a passive carriage (a free
+    # mass between springs) rings for a few tens of ms: up to 1.1 N on Ax at t = 0.01 s
+    # with Bx passive. That start-up window is what `[verify] exclude_start` is for;
+    # after it the drives hold the 1 % standard.
+    settled = traj.t >= START_UP
+    err = np.abs(sim.drive[settled] - compliant.drive[settled]).max(axis=0)
+    scale = np.abs(compliant.drive).max(axis=0)
+    assert np.all(np.where(small, err < SMALL_DRIVE_ATOL, err < RTOL * scale)), dict(
+        zip(mech.actuator_names, err / scale, strict=True)
+    )
+    assert ps.P.shape == (traj.n, 3)
