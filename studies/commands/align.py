@@ -114,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
     from studies.alignment import ALIGN_VERSION, align_case
     from studies.output import write_json
     from studies.outset import OutputSet
+    from studies.store import check_out_dir
 
+    check_out_dir(Path(args.out))  # a bad --out fails before any computation
     case = load_case_arg(args.case)
     alignment = align_case(case, args.measured, Path(args.case).parent)
     report: dict[str, Any] = {

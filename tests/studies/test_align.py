@@ -310,3 +310,10 @@ def test_cli_missing_keys_exit_2(tmp_path, capsys):
     code, _, err = run(capsys, "align", case, "--measured", tmp_path / "m.csv", "--no-plan",
                        "--out", tmp_path / "o")
     assert code == 2 and "align.target_pose" in err and "z alpha beta" in err
+
+
+def test_cli_bad_out_exits_2_before_computing(tmp_path, capsys):
+    (tmp_path / "file").write_text("not a folder", encoding="utf-8")
+    code, _, err = run(capsys, "align", EXAMPLE / "case.toml", "--measured",
+                       EXAMPLE / "measured.csv", "--out", tmp_path / "file")
+    assert code == 2 and "file" in err
