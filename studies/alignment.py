@@ -34,6 +34,7 @@ from verification.machine_fit import (
     independent,
     joint_displacements,
     reachable_pose,
+    stroke_excess,
 )
 from verification.tracker import (
     PointSet,
@@ -399,6 +400,12 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
             f"the free and the machine fit differ by {1e3 * gap_rms:.3g} mm RMS at the points "
             f"(more than outlier_sigma x sigma): a calibration error, or a point on the wrong "
             "part?")
+    measured_d = joint_displacements(mech, machine.q6)
+    for x in stroke_excess(mech, np.asarray(limits.stroke, dtype=float), measured_d):
+        notes.append(
+            f"the measured pose puts joint {x.joint} at d = {x.needed:.6g} m, "
+            f"{1e3 * x.excess:.3g} mm beyond its stroke bound {x.bound:g} m: check the "
+            "measurement or limits.stroke (the motion from there is refused)")
     dropped = [d.name for d in free.dropped]
     if dropped:
         notes.append(f"outliers dropped from the fit: {', '.join(dropped)}")
@@ -408,7 +415,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         free=free, machine=machine, target_q6=target_q6, reach=reach,
         tolerance=cfg.tolerance, joint_names=mech.joint_names,
         stroke=np.asarray(limits.stroke, dtype=float),
-        measured_d=joint_displacements(mech, machine.q6), coordinates=mech.coordinates.names,
+        measured_d=measured_d, coordinates=mech.coordinates.names,
         notes=tuple(notes),
     )
     return result

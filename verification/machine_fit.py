@@ -34,7 +34,8 @@ from verification.tracker import point_jacobian, point_residuals
 
 __all__ = [
     "STROKE_TOLERANCE", "MachineFit", "Reach", "StrokeExcess", "fit_on_machine",
-    "full_pose", "joint_displacements", "joint_jacobian", "pose_jacobian", "reachable_pose",
+    "full_pose", "independent", "joint_displacements", "joint_jacobian", "pose_jacobian",
+    "reachable_pose", "stroke_excess",
 ]
 
 Array = NDArray[np.float64]
@@ -234,7 +235,8 @@ class Reach:
     active: tuple[str, ...]
 
 
-def _excess(mech: Mechanism, stroke: Array, d: Array) -> tuple[StrokeExcess, ...]:
+def stroke_excess(mech: Mechanism, stroke: Array, d: Array) -> tuple[StrokeExcess, ...]:
+    """The joints whose displacement ``d`` (n_joints,) lies beyond ``stroke`` (n_joints, 2), m."""
     out = []
     for j, name in enumerate(mech.joint_names):
         lo, hi = stroke[j]
@@ -283,7 +285,7 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
     q_free, q6_free = _least_squares(mech, p, m, s, np.asarray(start, dtype=float))
     d_free = joint_displacements(mech, q6_free)
     dev_free = point_residuals(q6_free, p, m).reshape(-1, 3)
-    excess = _excess(mech, lim, d_free)
+    excess = stroke_excess(mech, lim, d_free)
     q, q6 = q_free, q6_free
     if excess:
         # residuals and constraints in units of the excess: O(1) for SLSQP's line search
@@ -326,7 +328,7 @@ def _within_strokes(mech: Mechanism, lim: Array, p: Array, m: Array, s: Array,
                    constraints=constraints, options={"ftol": 1e-15, "maxiter": 500})
     q = np.asarray(sol.x, dtype=float)
     q6 = pose(q)
-    left = _excess(mech, lim, joint_displacements(mech, q6))
+    left = stroke_excess(mech, lim, joint_displacements(mech, q6))
     if left:
         worst = max(left, key=lambda x: x.excess)
         raise InfeasibleError(

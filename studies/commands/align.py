@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from posture_align.errors import InfeasibleError
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg
+from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, EXIT_USAGE, load_case_arg
 
 if TYPE_CHECKING:
     from studies.alignment import Alignment
@@ -75,8 +75,15 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import plan_case, plan_summary
     from studies.summary import machine_facts
+    from verification.machine_fit import stroke_excess
 
     start, goal = start_goal(alignment, case.mechanism)
+    beyond = stroke_excess(case.mechanism, alignment.stroke, alignment.measured_d)
+    if beyond:
+        x = max(beyond, key=lambda b: b.excess)
+        return {"status": f"not planned: the measured pose puts joint {x.joint} at d = "
+                f"{x.needed:.6g} m, {1e3 * x.excess:.3g} mm beyond its stroke bound {x.bound:g} m "
+                f"(see limits.stroke.{x.joint})"}, [], EXIT_USAGE
     if np.max(np.abs(goal - start)) < NO_MOTION:
         return {"status": "no motion needed: the measured pose is the reachable pose"}, [], EXIT_OK
     mcase = motion_case(case, alignment)
@@ -156,6 +163,9 @@ def run(args: argparse.Namespace) -> int:
     if outputs.removed:
         print(f"note: {out}: removed from an earlier run: {', '.join(outputs.removed)}",
               file=sys.stderr)
+    if exit_code == EXIT_USAGE:
+        print(f"error: motion: {report['motion']['status']}", file=sys.stderr)
+        return exit_code
     alignment.require_within_tolerance()  # exit 3 naming the stroke, or what remains
     if exit_code != EXIT_OK:
         print(f"infeasible: motion: {report['motion']['status']}", file=sys.stderr)

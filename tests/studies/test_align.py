@@ -317,3 +317,15 @@ def test_cli_bad_out_exits_2_before_computing(tmp_path, capsys):
     code, _, err = run(capsys, "align", EXAMPLE / "case.toml", "--measured",
                        EXAMPLE / "measured.csv", "--out", tmp_path / "file")
     assert code == 2 and "file" in err
+
+
+def test_cli_measured_pose_beyond_a_stroke_writes_align_json_and_exits_2(tmp_path, capsys):
+    measured = points_at(full_pose(preset("3ppps"), [0.0, 0.0, 1.52, 0.0, 0.0, 0.0]))
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.22, 0.001, 0.0, 0.0])
+    code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                            "--out", tmp_path / "o", "--no-plots")
+    assert code == 2 and "joint Az at d = 1.32 m, 20 mm beyond" in err
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["motion"]["status"].startswith("not planned")
+    assert not (tmp_path / "o" / "trajectory.csv").exists()
