@@ -53,7 +53,7 @@ if TYPE_CHECKING:
     from studies.config import AlignConfig
 
 __all__ = ["ALIGN_VERSION", "AlignStatus", "Alignment", "align_case", "align_points",
-           "pose_table", "target_from_pose"]
+           "pose_table", "resolve_file", "target_from_pose"]
 
 Array = NDArray[np.float64]
 
@@ -295,7 +295,14 @@ def _has_sigma(path: Path) -> bool:
     return False
 
 
-def _file(base: Path, value: str | None, field: str) -> Path:
+def resolve_file(base: Path, value: str | None, field: str) -> Path:
+    """An ``[align]`` file relative to the case file's folder ``base``.
+
+    Raises
+    ------
+    ConfigError
+        If ``value`` is not given.
+    """
     if not value:
         raise ConfigError(f"{field}: required by 'posture-align align'; expected a CSV point file "
                           "(columns point, x, y, z, m) relative to the case file")
@@ -323,7 +330,7 @@ def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
         ``target_pose`` both or neither.
     """
     cfg = case.config.align
-    nominal = read_points(_file(base_dir, cfg.nominal, "align.nominal"), "align.nominal")
+    nominal = read_points(resolve_file(base_dir, cfg.nominal, "align.nominal"), "align.nominal")
     mpath = Path(measured)
     meas = read_points(mpath, "--measured", with_sigma=_has_sigma(mpath))
     if (cfg.target is None) == (cfg.target_pose is None):
@@ -331,7 +338,7 @@ def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
                           "table), " + ("not both" if cfg.target else "one of them"))
     target = None
     if cfg.target is not None:
-        target = read_points(_file(base_dir, cfg.target, "align.target"), "align.target")
+        target = read_points(resolve_file(base_dir, cfg.target, "align.target"), "align.target")
     return align_points(case.mechanism, case.limits, cfg, nominal, meas, target,
                         files=(str(mpath), cfg.nominal or "", cfg.target or ""))
 

@@ -118,19 +118,25 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
 
 def run(args: argparse.Namespace) -> int:
     """Align one case's part from its measured points and write the outputs."""
-    from studies.alignment import ALIGN_VERSION, align_case
+    from studies.alignment import ALIGN_VERSION, align_case, resolve_file
     from studies.output import write_json
     from studies.outset import OutputSet
     from studies.store import check_out_dir
 
     check_out_dir(Path(args.out))  # a bad --out fails before any computation
     case = load_case_arg(args.case)
-    alignment = align_case(case, args.measured, Path(args.case).parent)
+    base, cfg = Path(args.case).parent, case.config.align
+    alignment = align_case(case, args.measured, base)
     report: dict[str, Any] = {
         "version": ALIGN_VERSION,
         "case": case.name,
-        "measured_file": str(args.measured),
         "config": case.config.align.model_dump(),
+        "files": {
+            "nominal": str(resolve_file(base, cfg.nominal, "align.nominal")),
+            "target": None if cfg.target is None else str(resolve_file(base, cfg.target,
+                                                                       "align.target")),
+            "measured": str(args.measured),
+        },
         **alignment.as_dict(),
     }
     out = Path(args.out)
