@@ -8,6 +8,7 @@ Exit codes: 0 success, 2 bad input (configuration, file, expression, stroke),
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import sys
 from collections.abc import Sequence
@@ -27,6 +28,10 @@ class _Version(argparse.Action):
 
         print(f"posture-align {version()}")
         parser.exit()
+
+
+#: Errors of writing an output that are the environment's, not a bug (exit 2, one line).
+_WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,6 +77,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.errno not in _WRITE_ERRNOS:
+            raise
+        # The machine, not the computation: a full disk, a file-size limit, a folder
+        # that became read-only. The output set is left as it was (studies.outset).
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: cannot write {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

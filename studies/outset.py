@@ -139,6 +139,10 @@ class OutputSet:
     ) -> None:
         if kind is not None:
             shutil.rmtree(self.stage, ignore_errors=True)
+            if isinstance(exc, OSError) and str(exc.filename or "").startswith(str(self.stage)):
+                # Name the output the user asked for, not the staging folder.
+                final = str(self.out) + str(exc.filename)[len(str(self.stage)) :]
+                raise OSError(exc.errno, exc.strerror, final) from exc
             return
         try:
             self._commit()

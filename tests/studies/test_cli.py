@@ -272,3 +272,25 @@ def test_outputs_are_one_set_and_stale_files_are_named(tmp_path, capsys):
         "summary.json",
     ]
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".o.")] == []
+
+
+def test_a_full_disk_is_one_line_and_exit_2(tmp_path):
+    # RLIMIT_FSIZE makes every write past 64 kB fail with EFBIG, as a full disk would
+    # (Python ignores SIGXFSZ, so the write raises instead of killing the process).
+    code = (
+        "import resource, sys; resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536)); "
+        "from studies.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    out = tmp_path / "o"
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "inverse-dynamics", "--out", str(out), "--no-plots"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert f"cannot write {out}/forces.csv" in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    # and nothing half-written is left: no set, no staging folder
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []
