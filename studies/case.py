@@ -32,6 +32,7 @@ from studies.config import (
     PositionerConfig,
     TrajectoryConfig,
 )
+from studies.resources import check_samples
 
 if TYPE_CHECKING:
     from allocation.options import MethodOptions
@@ -333,16 +334,32 @@ def coordinate_formulas(
 
 
 def build_trajectory(
-    cfg: TrajectoryConfig, base_dir: Path, coordinates: PoseCoordinates = Z_ALPHA_BETA
+    cfg: TrajectoryConfig,
+    base_dir: Path,
+    coordinates: PoseCoordinates = Z_ALPHA_BETA,
+    joints: int = 9,
 ) -> Trajectory:
     """The trajectory of a case; relative CSV paths are relative to the case file.
+
+    Parameters
+    ----------
+    cfg : TrajectoryConfig
+        The ``[trajectory]`` table.
+    base_dir : pathlib.Path
+        The case file's folder.
+    coordinates : PoseCoordinates
+        The machine's independent coordinates.
+    joints : int
+        The machine's number of joints, for the memory bound
+        (:func:`studies.resources.check_samples`).
 
     Raises
     ------
     ConfigError
         For coordinate keys that are not the machine's (see
         :func:`coordinate_formulas`), the paper's motion on a machine whose
-        coordinates are not z, alpha, beta, or a bad file or formula.
+        coordinates are not z, alpha, beta, a bad file or formula, or more
+        samples than the memory holds.
     """
     if cfg.kind != "expression":
         coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
@@ -350,12 +367,15 @@ def build_trajectory(
         if cfg.file is None:
             raise ConfigError("trajectory.file: required when trajectory.kind = 'csv'")
         path = Path(cfg.file)
-        return trajectory_from_csv(
+        traj = trajectory_from_csv(
             path if path.is_absolute() else base_dir / path,
             smoothing=cfg.smoothing,
             coordinates=coordinates,
         )
+        check_samples(traj.n, joints, "trajectory.file")
+        return traj
     t = time_grid(cfg.time.start, cfg.time.stop, cfg.time.step)
+    check_samples(t.size, joints, "trajectory.time")
     if cfg.kind == "paper":
         if coordinates.names != Z_ALPHA_BETA.names:
             raise ConfigError(
@@ -419,7 +439,9 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
     traj: Trajectory | None = None
     # no [trajectory] written on a machine the paper's motion does not fit: none (plan only)
     if "trajectory" in cfg.model_fields_set or mech.coordinates.names == Z_ALPHA_BETA.names:
-        traj = build_trajectory(cfg.trajectory, base_dir or Path.cwd(), mech.coordinates)
+        traj = build_trajectory(
+            cfg.trajectory, base_dir or Path.cwd(), mech.coordinates, len(mech.joint_names)
+        )
     return Case(
         name=cfg.name or name,
         mechanism=mech,

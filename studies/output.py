@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -127,6 +127,10 @@ def status_column(result: InverseDynamicsResult) -> list[str]:
     return [str(s) for s in result.status]
 
 
+#: Rows formatted at a time by the CSV writers (bounds the memory of a large file).
+CSV_CHUNK_ROWS = 10_000
+
+
 def file_mode() -> int:
     """The mode a new file gets under the process's umask: 0o644 under 022, never 0o600.
 
@@ -164,16 +168,19 @@ def fsync_dir(path: Path) -> None:
         pass
 
 
-def atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str | Iterable[str]) -> None:
     """Write ``text`` to ``path``: a temporary file, fsync, rename, fsync of the folder.
 
     Whatever happens — a kill, a crash of the machine — ``path`` holds either
     its old content or all of ``text``; its mode is the umask's (:func:`file_mode`).
+    ``text`` may be an iterable of chunks, written as they come (a large CSV is
+    never held as one string).
     """
     fd, tmp = temporary_beside(path)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+            for chunk in [text] if isinstance(text, str) else text:
+                fh.write(chunk)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -211,10 +218,20 @@ def write_numeric_csv(
         Name of the text column.
     """
     header = [*names, text_name] if text is not None else list(names)
-    cells = [",".join(repr(float(v)) for v in row) for row in values]
-    if text is not None:
-        cells = [f"{c},{s}" for c, s in zip(cells, text, strict=True)]
-    atomic_write_text(path, "\n".join([",".join(header), *cells]) + "\n")
+    if text is not None and len(text) != len(values):
+        raise ValueError(f"{path.name}: {len(text)} text cells for {len(values)} rows")
+
+    def lines() -> Iterator[str]:
+        yield ",".join(header) + "\n"
+        for start in range(0, len(values), CSV_CHUNK_ROWS):
+            block = values[start : start + CSV_CHUNK_ROWS]
+            rows = [",".join(repr(float(v)) for v in row) for row in block]
+            if text is not None:
+                tail = text[start : start + CSV_CHUNK_ROWS]
+                rows = [f"{r},{t}" for r, t in zip(rows, tail, strict=True)]
+            yield "\n".join(rows) + "\n"
+
+    atomic_write_text(path, lines())
 
 
 def write_forces_csv(path: Path, result: InverseDynamicsResult) -> None:

@@ -37,3 +37,46 @@ def test_every_output_of_a_command_is_0644_under_umask_022(tmp_path, umask_022, 
     assert {p.name for p in files} >= {"forces.csv", "summary.json", "drives.png"}
     assert {p.name: mode(p) for p in files} == {p.name: 0o644 for p in files}
     assert mode(out) == 0o755
+
+
+def test_the_streamed_csv_is_the_whole_csv(tmp_path, monkeypatch):
+    import numpy as np
+
+    import studies.output as output
+
+    monkeypatch.setattr(output, "CSV_CHUNK_ROWS", 7)  # many chunk boundaries, a short last one
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=(50, 4)) * 10.0 ** rng.integers(-12, 12, size=(50, 4))
+    text = [f"s{k}" for k in range(50)]
+    output.write_numeric_csv(tmp_path / "a.csv", ["a", "b", "c", "d"], values, text)
+    expected = "\n".join(
+        ["a,b,c,d,status"]
+        + [",".join(repr(float(v)) for v in row) + f",{s}" for row, s in zip(values, text, strict=True)]
+    )
+    assert (tmp_path / "a.csv").read_text() == expected + "\n"
+    back = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1, usecols=range(4))
+    np.testing.assert_array_equal(back, values)  # round-trip precision
+
+
+def test_a_motion_the_memory_cannot_hold_is_refused_before_it_is_computed(
+    tmp_path, capsys, monkeypatch
+):
+    import studies.resources as resources
+
+    # Pretend the computer has 64 MiB: 2001 samples x 9 joints x 400 B = 7.2 MB fits,
+    # 200001 samples (720 MB) do not.
+    monkeypatch.setattr(resources, "physical_memory", lambda: 64 * 2**20)
+    ok = tmp_path / "ok.toml"
+    ok.write_text(
+        '[trajectory]\nkind = "paper"\ntime = { start = 0.0, stop = 20.0, step = 0.01 }\n'
+    )
+    big = tmp_path / "big.toml"
+    big.write_text(
+        '[trajectory]\nkind = "paper"\ntime = { start = 0.0, stop = 20.0, step = 1e-4 }\n'
+    )
+    assert main(["inverse-dynamics", str(ok), "--out", str(tmp_path / "o1"), "--no-plots"]) == 0
+    code = main(["inverse-dynamics", str(big), "--out", str(tmp_path / "o2"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "trajectory.time: 200,001 samples would need about" in err and "GiB" in err
+    assert not (tmp_path / "o2").exists()
