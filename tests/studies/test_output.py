@@ -51,7 +51,10 @@ def test_the_streamed_csv_is_the_whole_csv(tmp_path, monkeypatch):
     output.write_numeric_csv(tmp_path / "a.csv", ["a", "b", "c", "d"], values, text)
     expected = "\n".join(
         ["a,b,c,d,status"]
-        + [",".join(repr(float(v)) for v in row) + f",{s}" for row, s in zip(values, text, strict=True)]
+        + [
+            ",".join(repr(float(v)) for v in row) + f",{s}"
+            for row, s in zip(values, text, strict=True)
+        ]
     )
     assert (tmp_path / "a.csv").read_text() == expected + "\n"
     back = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1, usecols=range(4))
