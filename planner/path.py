@@ -228,7 +228,10 @@ def joint_displacements(mech: Mechanism, q: Array) -> Array:
 
 
 def path_from_waypoints(
-    points: Sequence[Sequence[float]] | Array, mech: Mechanism, field: str = "path.points"
+    points: Sequence[Sequence[float]] | Array,
+    mech: Mechanism,
+    field: str = "path.points",
+    labels: Sequence[str] | None = None,
 ) -> WaypointPath:
     """A C²-or-better interpolating spline through waypoints (see the module notes).
 
@@ -242,6 +245,9 @@ def path_from_waypoints(
         joint displacements.
     field : str
         Configuration field named in messages.
+    labels : sequence of str, optional
+        The field of each point, when the points come from several
+        (``plan.start``, ``plan.via[0]``, ``plan.goal``); default ``field[k]``.
 
     Returns
     -------
@@ -259,15 +265,16 @@ def path_from_waypoints(
         raise ConfigError(
             f"{field}: shape {pts.shape}; expected at least 2 points [{', '.join(coords.names)}]"
         )
+    label = list(labels) if labels is not None else [f"{field}[{k}]" for k in range(len(pts))]
     if not np.all(np.isfinite(pts)):
         k = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-        raise ConfigError(f"{field}[{k}] = {pts[k].tolist()}; expected finite numbers")
+        raise ConfigError(f"{label[k]} = {pts[k].tolist()}; expected finite numbers")
     d = joint_displacements(mech, pts)
     chord = np.linalg.norm(np.diff(d, axis=0), axis=1)
     if np.any(chord <= 1e-12):
         k = int(np.flatnonzero(chord <= 1e-12)[0])
         raise ConfigError(
-            f"{field}[{k + 1}] = {pts[k + 1].tolist()} repeats {field}[{k}]; "
+            f"{label[k + 1]} = {pts[k + 1].tolist()} repeats {label[k]}; "
             "expected consecutive waypoints at different poses"
         )
     knots = np.concatenate([[0.0], np.cumsum(chord)])

@@ -143,7 +143,7 @@ def validate(mech: Mechanism, limits: Limits, problem: OcpProblem, options: OcpO
                 f"{name} = {arr[k].tolist()}: joint {joint} would be at d = {d[k, j]:.6g} m, "
                 f"outside its stroke [{lo[j]:g}, {hi[j]:g}] m (see limits.stroke.{joint})"
             )
-    guide = path_from_waypoints(arr, mech, "plan.start/via/goal")
+    guide = path_from_waypoints(arr, mech, "plan.start/via/goal", labels=names)
     return Spec(arr, None, guide, *common)
 
 
@@ -155,6 +155,10 @@ def jerk_limits(mech: Mechanism, raw: Any) -> Array | None:
     if isinstance(raw, Mapping):
         out = np.full(n, np.inf)
         for name, value in raw.items():
+            if name not in mech.joint_names:
+                raise ConfigError(
+                    f"plan.jerk.{name}: unknown joint; the joints are {' '.join(mech.joint_names)}"
+                )
             out[mech.joint_index(name)] = float(value)
     else:
         out = np.array(raw, dtype=float)

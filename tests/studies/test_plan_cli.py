@@ -338,3 +338,23 @@ def test_a_6_dof_machine_plans_between_poses_by_name(tmp_path, capsys):
     fheader, _ = read_csv(tmp_path / "o" / "forces.csv")
     assert fheader[:7] == ["t", *POSE] and "drive_Cz" in fheader and "FCz" in fheader
     assert "6 DOF (6 - 0 constraints); coordinates x y z alpha beta gamma" in out
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        (
+            '[plan]\nmethod = "ocp"\nstart = [1.24, 0.0, 0.0]\ngoal = [1.24, 0.0, 0.0]\n',
+            "plan.goal = [1.24, 0.0, 0.0] repeats plan.start",
+        ),
+        (
+            '[plan]\nmethod = "ocp"\nstart = [1.24, 0.0, 0.0]\ngoal = [1.25, 0.0, 0.0]\n'
+            'control = "jerk"\njerk = { 9z = 1.0 }\n',
+            "plan.jerk.9z: unknown joint",
+        ),
+    ],
+)
+def test_plan_messages_name_the_right_field(tmp_path, capsys, text, expect):
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 2 and expect in err and "Traceback" not in err
