@@ -12,18 +12,6 @@ import allocation
 from allocation import ALLOCATORS, OPTIONS, LazyRegistry, get_allocator
 from posture_align.errors import ConfigError, SolverError
 
-#: Packages the numerical core must not load (backends, plotting, storage).
-HEAVY = (
-    "osqp",
-    "qpsolvers",
-    "clarabel",
-    "casadi",
-    "toppra",
-    "mujoco",
-    "matplotlib",
-    "dask",
-    "pyarrow",
-)
 KNOWN = ("mp", "wpinv", "dc", "dc-full", "qp", "minmax", "polygon")
 
 
@@ -34,12 +22,7 @@ def _python(code: str) -> str:
     return out.stdout.strip()
 
 
-def test_importing_the_driver_loads_no_backend():
-    code = f"""
-        import dynamics.newton_euler, sys
-        print([m for m in {HEAVY!r} if m in sys.modules])
-    """
-    assert _python(code) == "[]"
+# That importing the driver loads no backend is checked with the facade in tests/test_api.py.
 
 
 def test_importing_the_registry_imports_no_strategy():
