@@ -4,8 +4,14 @@ At a grid point every joint-force solution is f = f_mp(w) + N λ with λ ∈ R²
 (MODEL.md §4–§5; N the orthonormal basis of null(G) of
 :func:`allocation.nullspace.nullspace_basis`, carried by the path
 coefficients, so ‖f_int‖₂ = ‖λ‖₂ and λ are the coordinates ``polygon`` uses).
-The elimination below is the planar case: a redundancy other than 2 is
-refused by name.
+The elimination below is the planar case (:func:`project` refuses another
+redundancy by name). For any other r, :func:`inner_hull` computes support
+points of the projected set in directions of the (u, x) plane — one Clarabel
+SOCP each, with the exact cone ‖λ‖ ≤ r and bounds tightened by
+:data:`SHRINK` — refined until the area between their convex hull (inner: the
+set is convex) and the tangent lines through them (outer) is at most
+:data:`GAP_RTOL` of the hull's area; toppra gets the hull's edges as rows.
+The r = 2 path is unchanged (the paper case's outputs are the same).
 The drives are then affine in (u, x, λ), u = s̈, x = ṡ²,
 
     drive_k = a_k u + b_k x + c_k + e_kᵀ λ ,   e_k = (D N)_k ,
@@ -35,6 +41,7 @@ of conv({p / p₀} ∪ {0})), see :mod:`planner.hull`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from itertools import combinations
@@ -45,7 +52,15 @@ from numpy.typing import NDArray
 from planner.coefficients import PathCoefficients
 from planner.constraints import GridLimits, Rows, inscribed_radius, polygon_normals
 from planner.hull import hull_mask
-from posture_align.errors import ConfigError
+from posture_align.errors import ConfigError, SolverError
+
+try:
+    import clarabel
+    import scipy.sparse as sp
+except ImportError as exc:  # a core dependency; named if it is missing all the same
+    raise SolverError(
+        f"plan: the free allocation with a redundancy other than 2 needs {exc.name!r}"
+    ) from exc
 
 Array = NDArray[np.float64]
 
@@ -361,11 +376,210 @@ def free_rows(
     return prune(proj, xmax, umax), proj
 
 
+# --------------------------------------------------------------------------- any redundancy
+
+#: Refinement stops when the area between the inner hull and the outer bound is
+#: below this fraction of the inner hull's area (at every grid point).
+GAP_RTOL = 1e-3
+#: Directions of the (s̈, ṡ²) plane at most, per grid point.
+MAX_DIRECTIONS = 96
+#: Support points are computed with bounds tightened by this fraction (Clarabel
+#: meets its constraints to ~1e-10; the hull stays inside the exact set).
+SHRINK = 1e-7
+_SOCP = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "verbose": False}
+
+
+@dataclass(frozen=True)
+class InnerHull:
+    """Inner approximation of the free allocation's (s̈, ṡ²) set, any redundancy.
+
+    Attributes
+    ----------
+    points : tuple of ndarray, length n
+        Support points (u, x) at each grid point, counter-clockwise, shape (k, 2),
+        1/s²; empty where no drive row can bind (the set is the box).
+    gap : ndarray, shape (n,)
+        Area between the inner hull and the outer bound (the tangent lines at
+        the support points) over the hull's area; 0 where nothing binds.
+    rest_margin : ndarray, shape (n,)
+        Smallest normalised margin of the rest state (u = x = 0) to a hull edge
+        (inf where nothing binds); ≤ :data:`STATIC_TOL` fails at rest.
+    """
+
+    points: tuple[Array, ...]
+    gap: Array
+    rest_margin: Array
+
+
+def _support_solver(
+    p: Array, e: Array, h: Array, r: float, xmax: float, umax: float
+) -> Callable[[Array], Array]:
+    """Support point max θ·(u, x) over drive rows, ‖λ‖ ≤ r and the box: a Clarabel SOCP."""
+    k, d = e.shape
+    box = np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]])
+    A = np.block(
+        [
+            [p, e],
+            [box, np.zeros((4, d))],
+            [np.zeros((1, d + 2))],
+            [np.zeros((d, 2)), -np.eye(d)],
+        ]
+    )
+    b = np.concatenate([h, [umax, umax, xmax, xmax, r], np.zeros(d)])
+    As, P = sp.csc_matrix(A), sp.csc_matrix((d + 2, d + 2))
+    cones = [clarabel.NonnegativeConeT(k + 4), clarabel.SecondOrderConeT(d + 1)]
+    settings = clarabel.DefaultSettings()
+    for key, value in _SOCP.items():
+        setattr(settings, key, value)
+
+    def solve(theta: Array) -> Array:
+        q = np.concatenate([-theta, np.zeros(d)])
+        sol = clarabel.DefaultSolver(P, q, As, b, cones, settings).solve()
+        if str(sol.status) not in ("Solved", "AlmostSolved"):
+            raise SolverError(f"plan: free allocation support programme: Clarabel {sol.status}")
+        return np.asarray(sol.x[:2], dtype=float)
+
+    return solve
+
+
+def _gaps(theta: Array, pts: Array) -> Array:
+    """Area of each triangle between the chord p_k p_k+1 and the tangent lines at both ends."""
+    n0, n1 = theta, np.roll(theta, -1, axis=0)
+    p0, p1 = pts, np.roll(pts, -1, axis=0)
+    h0, h1 = np.sum(n0 * p0, axis=1), np.sum(n1 * p1, axis=1)
+    det = n0[:, 0] * n1[:, 1] - n0[:, 1] * n1[:, 0]
+    v = np.stack([h0 * n1[:, 1] - h1 * n0[:, 1], n0[:, 0] * h1 - n1[:, 0] * h0], axis=1)
+    v = v / np.where(np.abs(det) > 1e-300, det, 1.0)[:, None]
+    a, b = p1 - p0, v - p0
+    return np.asarray(0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+
+
+def _area(pts: Array) -> float:
+    x, y = pts[:, 0], pts[:, 1]
+    return float(0.5 * abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+
+
+def support_hull(
+    solve: Callable[[Array], Array], gap_rtol: float = GAP_RTOL
+) -> tuple[Array, float]:
+    """Support points in refined directions until the relative area gap ≤ gap_rtol.
+
+    Returns the points (counter-clockwise, by direction) and the relative gap.
+    """
+    angles = list(2 * np.pi * np.arange(8) / 8)
+    pts = [solve(np.array([np.cos(t), np.sin(t)])) for t in angles]
+    while True:
+        theta = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        P = np.asarray(pts)
+        gaps = _gaps(theta, P)
+        area = _area(P)
+        rel = float(gaps.sum() / max(area, 1e-300))
+        if rel <= gap_rtol or len(angles) >= MAX_DIRECTIONS:
+            return P, rel
+        worst = np.flatnonzero(gaps > gap_rtol * area / len(angles))
+        for k in worst[::-1]:  # insert from the end so the indices stay valid
+            nxt = angles[k + 1] if k + 1 < len(angles) else angles[0] + 2 * np.pi
+            t = 0.5 * (angles[k] + nxt)
+            angles.insert(k + 1, t)
+            pts.insert(k + 1, solve(np.array([np.cos(t), np.sin(t)])))
+
+
+def inner_hull(
+    coef: PathCoefficients,
+    limits: GridLimits,
+    xmax: Array,
+    umax: Array,
+    fold: Array | None = None,
+    gap_rtol: float = GAP_RTOL,
+) -> InnerHull:
+    """Support points of the projected drive/internal-force set at every grid point (any r).
+
+    The exact set {(u, x): ∃λ, lb ≤ a u + b x + c + E λ ≤ ub, ‖λ‖ ≤ r} within the
+    box |u| ≤ umax, |x| ≤ xmax is convex; its support points in any directions
+    span an inner approximation, the tangent lines through them an outer one.
+    Grid points where no drive row can bind over the box are skipped.
+    """
+    n, n_act = coef.drive_a.shape
+    c = coef.drive_c if fold is None else coef.drive_c + fold
+    lb, ub = limits.drive_lower, limits.drive_upper
+    mag = limits.drive_magnitude
+    r = limits.internal_force
+    p = np.stack(
+        [
+            np.concatenate([coef.drive_a, -coef.drive_a], axis=1),
+            np.concatenate([coef.drive_b, -coef.drive_b], axis=1),
+        ],
+        axis=2,
+    )
+    e = np.concatenate([coef.drive_per_lambda, -coef.drive_per_lambda], axis=1)
+    h = np.concatenate([ub - c, c - lb], axis=1) - SHRINK * np.concatenate([mag, mag], axis=1)
+    cap = np.where(np.isfinite(umax), umax, 1e3 * np.maximum(xmax, 1.0))
+    worst = np.abs(p[..., 0]) * cap[:, None] + np.abs(p[..., 1]) * xmax[:, None]
+    live = ~(worst + r[:, None] * np.linalg.norm(e, axis=2) < h)
+    points: list[Array] = []
+    gap, rest = np.zeros(n), np.full(n, np.inf)
+    for i in range(n):
+        if not live[i].any():
+            points.append(np.zeros((0, 2)))
+            continue
+        solve = _support_solver(p[i], e[i], h[i], r[i] * (1 - SHRINK), xmax[i], cap[i])
+        P, gap[i] = support_hull(solve, gap_rtol)
+        points.append(P)
+        nrm, c0 = _edges(P)
+        scale = np.linalg.norm(nrm, axis=1) * max(float(np.abs(P).max()), 1e-300)
+        ok = scale > 0
+        rest[i] = float(np.min(c0[ok] / scale[ok])) if ok.any() else -np.inf
+    return InnerHull(tuple(points), gap, rest)
+
+
+def _edges(P: Array) -> tuple[Array, Array]:
+    """Outward normals and right-hand sides n·z ≤ c0 of a counter-clockwise polygon's edges."""
+    d = np.roll(P, -1, axis=0) - P
+    nrm = np.stack([d[:, 1], -d[:, 0]], axis=1)
+    return nrm, np.sum(nrm * P, axis=1)
+
+
+def hull_rows(hull: InnerHull, actuators: tuple[str, ...]) -> Rows:
+    """The inner hull's edges as rows A u + B x ≤ 1 (scaled by their rest margin)."""
+    n = len(hull.points)
+    edges = [_edges(P) if P.shape[0] else (np.zeros((0, 2)), np.zeros(0)) for P in hull.points]
+    keep = []
+    for nr, c0 in edges:
+        ok = (c0 > 0) & (np.linalg.norm(nr, axis=1) > 1e-12 * np.abs(c0).max(initial=1e-300))
+        keep.append((nr[ok], c0[ok]))
+    width = max(max((k[1].size for k in keep), default=0), 1)
+    A, B = np.zeros((n, width)), np.zeros((n, width))
+    label = np.ones((n, width), dtype=np.intp)
+    for i, (nr, c0) in enumerate(keep):
+        A[i, : c0.size], B[i, : c0.size] = nr[:, 0] / c0, nr[:, 1] / c0
+        label[i, : c0.size] = 0
+    name = f"drive {' '.join(actuators)} (free allocation, inner hull, internal-force bound)"
+    return Rows(A, B, np.ones((n, width)), np.ones((n, width)), label, (name, "none"))
+
+
+def free_rows_any(
+    coef: PathCoefficients,
+    limits: GridLimits,
+    xmax: Array,
+    fold: Array | None = None,
+    gap_rtol: float = GAP_RTOL,
+) -> tuple[Rows, InnerHull]:
+    """Inner-hull rows of the free allocation for any redundancy (see :func:`inner_hull`)."""
+    umax = acceleration_box(coef, limits, xmax)
+    hull = inner_hull(coef, limits, xmax, umax, fold, gap_rtol)
+    return hull_rows(hull, coef.actuator_names), hull
+
+
 __all__ = [
+    "GAP_RTOL",
     "STATIC_TOL",
+    "InnerHull",
     "Projection",
     "acceleration_box",
     "free_rows",
+    "free_rows_any",
+    "hull_rows",
+    "inner_hull",
     "project",
     "prune",
     "static_failure",

@@ -197,13 +197,6 @@ class PlanProblem:
             f"this machine has r = {len(mech.components)} - 6 = {r} "
             f"({len(mech.actuator_names)} actuators {' '.join(mech.actuator_names)})"
         )
-        if self.method == "toppra" and self.allocation == "free":
-            raise ConfigError(
-                "plan.allocation: 'free' with TOPPRA needs a redundancy r = m - 6 = 2 (the "
-                f"exact planar projection of the drive limits); {machine}; expected a fixed "
-                f"allocation ({', '.join(LINEAR_ALLOCATIONS)}), or plan.method = 'ocp', "
-                "whose forces are free for any r"
-            )
         if self.recheck_allocation == "polygon":
             raise ConfigError(
                 "plan.recheck_allocation: 'polygon' needs a redundancy r = m - 6 = 2; "

@@ -11,6 +11,7 @@ named with the actuator, the bound and s.
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -29,10 +30,12 @@ from planner.constraints import (
     polygon_normals,
     velocity_bound,
 )
-from planner.free import Projection, free_rows, static_failure
+from planner.free import STATIC_TOL, Projection, free_rows, free_rows_any, static_failure
 from planner.problem import Stretch
 from planner.retime import Retimed, segment_accelerations
 from posture_align.errors import InfeasibleError
+
+log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 
@@ -147,7 +150,20 @@ def build_rows(
     """
     xmax, vjoint = velocity_bound(coef, limits)
     parts = [acceleration_rows(coef, limits)]
-    if free:
+    if free and coef.drive_per_lambda.shape[2] != 2:
+        rows, hull = free_rows_any(coef, limits, xmax, fold)
+        bad = np.flatnonzero(hull.rest_margin <= STATIC_TOL)
+        if bad.size:
+            i = int(bad[0])
+            raise InfeasibleError(
+                f"no allocation found to hold the platform at s = {coef.s[i]:.6g}: the drives "
+                f"{' '.join(coef.actuator_names)} within limits.drive and ‖f_int‖ ≤ "
+                f"{limits.internal_force[i]:g} N (limits.internal_force) leave no margin at rest"
+            )
+        log.info("free allocation (r = %d): inner hull area gap at most %.3g of its area",
+                 coef.drive_per_lambda.shape[2], float(hull.gap.max(initial=0.0)))
+        parts.append(rows)
+    elif free:
         rows, proj = free_rows(coef, limits, sides, xmax, fold)
         failed = static_failure(proj)
         if failed is not None:

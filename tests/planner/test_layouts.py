@@ -148,13 +148,9 @@ def test_casadi_model_is_the_numpy_model_on_3ppps():
     np.testing.assert_allclose(out[1], 0.0, atol=CASADI_RTOL * scale)  # G f = w
 
 
-def test_toppra_free_and_a_polygon_recheck_refuse_r_other_than_2_by_name(rigid3):
+def test_a_polygon_recheck_refuses_r_other_than_2_by_name(rigid3):
     lim = Limits.defaults(rigid3)
     path = short_path(rigid3)
-    with pytest.raises(
-        ConfigError, match=r"plan.allocation: 'free' with TOPPRA needs .* r = 9 - 6 = 3"
-    ):
-        PlanProblem(mechanism=rigid3, limits=lim, path=path, allocation="free")
     with pytest.raises(
         ConfigError, match=r"plan.recheck_allocation: 'polygon' needs .* r = 9 - 6 = 3"
     ):
