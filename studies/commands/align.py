@@ -118,6 +118,7 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
 
 def run(args: argparse.Namespace) -> int:
     """Align one case's part from its measured points and write the outputs."""
+    from posture_align.version import version
     from studies.alignment import ALIGN_VERSION, align_case, resolve_file
     from studies.output import write_json
     from studies.outset import OutputSet
@@ -128,9 +129,11 @@ def run(args: argparse.Namespace) -> int:
     base, cfg = Path(args.case).parent, case.config.align
     alignment = align_case(case, args.measured, base)
     report: dict[str, Any] = {
-        "version": ALIGN_VERSION,
+        "version": version(),
+        "format": ALIGN_VERSION,
         "case": case.name,
-        "config": case.config.align.model_dump(),
+        # the validated case with every default filled in: as a case file it reproduces the run
+        "config": case.config.model_dump(mode="json"),
         "files": {
             "nominal": str(resolve_file(base, cfg.nominal, "align.nominal")),
             "target": None if cfg.target is None else str(resolve_file(base, cfg.target,

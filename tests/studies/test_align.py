@@ -192,6 +192,7 @@ def test_cli_example_writes_align_json_and_the_motion(tmp_path, capsys):
     for key in ("measured_pose_free", "measured_pose", "target_pose", "reachable_pose"):
         assert list(report[key]) == list(POSE)
     assert np.array(report["covariance"]).shape == (6, 6)
+    assert report["config"]["align"]["tolerance"] == 5e-4 and report["format"] == 1
     assert [o["point"] for o in report["outliers"]] == ["TB5"]
     assert {"point", "residual", "deviation_before", "deviation_after"} <= set(report["points"][0])
     assert report["within_tolerance"] is True
