@@ -35,6 +35,8 @@ if TYPE_CHECKING:  # what a type checker and an IDE see; at run time, __getattr_
     from posture_align import errors
     from posture_align.api import inverse_dynamics, plan
     from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError, SolverError
+    from studies.alignment import Alignment
+    from studies.alignment import align_case as align
     from studies.case import Case
     from studies.entry import StudyOutcome, load_case, run_study, simulation_options
     from studies.entry import verify_case as verify
@@ -77,6 +79,8 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "simulation_options": "studies.entry",
     "inverse_dynamics": "posture_align.api",
     "plan": "posture_align.api",
+    "align": ("studies.alignment", "align_case"),
+    "Alignment": "studies.alignment",
 }
 #: Subpackages and modules exposed as attributes.
 _MODULES: dict[str, str] = {"presets": "dynamics.presets", "errors": "posture_align.errors"}
@@ -113,6 +117,8 @@ __all__ = [
     "simulation_options",
     "inverse_dynamics",
     "plan",
+    "align",
+    "Alignment",
     "presets",
     "errors",
 ]
