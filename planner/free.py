@@ -386,6 +386,8 @@ MAX_DIRECTIONS = 96
 #: Support points are computed with bounds tightened by this fraction (Clarabel
 #: meets its constraints to ~1e-10; the hull stays inside the exact set).
 SHRINK = 1e-7
+#: Support points closer than this fraction of the set's extent are one vertex.
+DISTINCT_RTOL = 1e-7
 _SOCP = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "verbose": False}
 
 
@@ -524,12 +526,20 @@ def inner_hull(
             continue
         solve = _support_solver(p[i], e[i], h[i], r[i] * (1 - SHRINK), xmax[i], cap[i])
         P, gap[i] = support_hull(solve, gap_rtol)
+        P = _distinct(P)
         points.append(P)
         nrm, c0 = _edges(P)
         scale = np.linalg.norm(nrm, axis=1) * max(float(np.abs(P).max()), 1e-300)
         ok = scale > 0
         rest[i] = float(np.min(c0[ok] / scale[ok])) if ok.any() else -np.inf
     return InnerHull(tuple(points), gap, rest)
+
+
+def _distinct(P: Array) -> Array:
+    """The points without (near-)repeats of their successor: a vertex hit by several directions."""
+    step = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    keep = step > DISTINCT_RTOL * max(float(np.ptp(P, axis=0).max()), 1e-300)
+    return P[keep] if keep.any() else P[:1]
 
 
 def _edges(P: Array) -> tuple[Array, Array]:

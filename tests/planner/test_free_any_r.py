@@ -138,3 +138,26 @@ def test_support_hull_of_a_disc_meets_its_gap():
     area = 0.5 * abs(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
     assert np.pi * 4 <= area * (1 + gap) * (1 + 1e-12)  # the outer bound holds the disc
     assert area <= np.pi * 4
+
+
+def test_a_vertex_hit_by_several_directions_is_one_vertex():
+    """A box's support points repeat (with solver noise): the rows are its four edges."""
+    from planner.free import InnerHull, _distinct, hull_rows
+
+    rng = np.random.default_rng(1)
+    lo, hi = np.array([-1.0, -3.0]), np.array([2.0, 1.0])
+
+    def solve(theta):
+        return np.where(theta >= 0, hi, lo) + 1e-12 * rng.standard_normal(2)
+
+    P, gap = support_hull(solve)
+    assert gap <= GAP_RTOL
+    P = _distinct(P)
+    assert P.shape[0] == 4
+    rows = hull_rows(InnerHull((P,), np.zeros(1), np.zeros(1)), ("a",))
+    used = rows.label[0] == 0
+    assert used.sum() == 4
+    corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    for u, x in corners * (1 - 1e-9):
+        assert np.all(rows.slack(np.array([u]), np.array([x]))[0] >= 0)
+    assert np.all(rows.slack(np.array([2.1]), np.array([0.0]))[0, used].min() < 0)
