@@ -1,0 +1,133 @@
+"""TOPPRA's ``free`` allocation at r = 2, 3 and 6 against kinematic-only TOPPRA, one run.
+
+Run:  python benchmarks/plan_free_any_r.py [--grid 500] [--repeat 3]
+
+Machines (friction off): ``wang2023`` (r = 2, the exact Fourier–Motzkin
+projection) on the paper's path, ``3ppps`` (r = 3) and ``4ppps`` (r = 6, the
+inner hull of support points, :func:`planner.free.inner_hull`) on a short move
+about the home pose. Two sets of limits: the defaults, and ``tight`` — every z
+drive bounded just above its largest static load on the path, so the drive
+rows bind at every grid point and every point needs its hull. Each figure is
+the best of ``--repeat``: path coefficients + rows + one toppra pass, against
+the joint velocity and acceleration rows + toppra on the same grid. Prints
+the times, their ratio (goal at r = 6: at most 5 ×), the durations and the
+largest hull gap.
+"""
+
+from __future__ import annotations
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[var] = "1"
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from dynamics.limits import Limits  # noqa: E402
+from dynamics.mechanism import without_friction  # noqa: E402
+from dynamics.presets import ppps3, ppps4, wang2023  # noqa: E402
+from planner.coefficients import path_coefficients  # noqa: E402
+from planner.constraints import GridLimits, acceleration_rows, velocity_bound  # noqa: E402
+from planner.free import acceleration_box, inner_hull  # noqa: E402
+from planner.path import path_from_expressions  # noqa: E402
+from planner.stage import Stage, build_rows  # noqa: E402
+from planner.toppra_ import solve  # noqa: E402
+
+MOVES = {
+    "wang2023": {"z": "1.240 + 0.060*sin(20*s)", "alpha": "20*s/300", "beta": "20*s/600"},
+    "3ppps": {
+        "x": "0.02*s", "y": "-0.01*s", "z": "1.2 + 0.03*s",
+        "alpha": "0.01*s", "beta": "-0.01*s", "gamma": "0.02*s",
+    },
+    "4ppps": {
+        "x": "-2.205 + 0.02*s", "y": "1.025 - 0.01*s", "z": "1.24 + 0.03*s",
+        "alpha": "0.01*s", "beta": "-0.01*s", "gamma": "0.005*s",
+    },
+}  # fmt: skip
+MACHINES = {"wang2023": wang2023, "3ppps": ppps3, "4ppps": ppps4}
+#: Newtons above the largest static load of each z drive in the tight case.
+TIGHT_MARGIN = {"wang2023": 60.0, "3ppps": 30.0, "4ppps": 15.0}
+
+
+def best_of(repeat, fn, *args):
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def tight(mech, lim, path, margin):
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 30)), "dc")
+    drive = lim.drive.copy()
+    for k, name in enumerate(mech.actuator_names):
+        if name.endswith("z"):
+            drive[k, 1] = float(np.abs(coef.drive_c[:, k]).max()) + margin
+    return replace(lim, drive=drive)
+
+
+def kinematic(mech, lim, path, s):
+    coef = path_coefficients(mech, path.evaluate(s), "mp")
+    glim = GridLimits.of(lim, s.size)
+    xmax, vjoint = velocity_bound(coef, glim)
+    return solve(Stage(acceleration_rows(coef, glim), xmax, vjoint), path, s, 0.0, 0.0)
+
+
+def free(mech, lim, path, s):
+    coef = path_coefficients(mech, path.evaluate(s), "mp")
+    stage = build_rows(coef, GridLimits.of(lim, s.size), True, 16)
+    return solve(stage, path, s, 0.0, 0.0)
+
+
+def duration(stage, s) -> float:
+    sd = np.sqrt(stage.x)
+    return float(np.sum(2 * np.diff(s) / (sd[:-1] + sd[1:])))
+
+
+def largest_gap(mech, lim, path, s) -> float:
+    if mech.redundancy == 2:
+        return 0.0  # exact projection
+    coef = path_coefficients(mech, path.evaluate(s), "mp")
+    glim = GridLimits.of(lim, s.size)
+    xmax, _ = velocity_bound(coef, glim)
+    hull = inner_hull(coef, glim, xmax, acceleration_box(coef, glim, xmax))
+    return float(hull.gap.max(initial=0.0))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grid", type=int, default=500)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    s = np.linspace(0.0, 1.0, args.grid)
+    print(f"grid {args.grid}, one BLAS thread, best of {args.repeat}; times in ms")
+    head = f"{'machine':9s} {'r':>2s} {'limits':8s} {'kin.':>9s} {'free':>9s} {'x kin.':>7s}"
+    print(head + f" {'T kin. s':>9s} {'T free s':>9s} {'gap':>8s}")
+    for name, make in MACHINES.items():
+        mech = without_friction(make())
+        move = MOVES[name]
+        path = path_from_expressions(
+            *[move[c] for c in mech.coordinates.names], coordinates=mech.coordinates
+        )
+        defaults = Limits.defaults(mech)
+        for label, lim in (
+            ("default", defaults),
+            ("tight", tight(mech, defaults, path, TIGHT_MARGIN[name])),
+        ):
+            t_kin, kin = best_of(args.repeat, kinematic, mech, lim, path, s)
+            t_free, fr = best_of(args.repeat, free, mech, lim, path, s)
+            gap = largest_gap(mech, lim, path, s)
+            print(
+                f"{name:9s} {mech.redundancy:2d} {label:8s} {1e3 * t_kin:9.1f} "
+                f"{1e3 * t_free:9.1f} {t_free / t_kin:7.2f} {duration(kin, s):9.4f} "
+                f"{duration(fr, s):9.4f} {gap:8.1e}"
+            )
+
+
+if __name__ == "__main__":
+    main()
