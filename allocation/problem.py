@@ -27,13 +27,17 @@ class SampleStatus(StrEnum):
     ``OK``, ``INFEASIBLE`` and ``SOLVER_FAILED`` are an allocation's outcomes;
     ``FRICTION_NOT_CONVERGED`` is the Newton–Euler driver's, for a sample
     whose friction fixed point did not settle
-    (``InverseDynamicsResult.friction_status``).
+    (``InverseDynamicsResult.friction_status``). ``EXCEEDS_LIMITS`` is the
+    limits check's (``studies.limits_check``), not an allocation's: a sample
+    allocated ``OK`` whose drives or internal force leave the case's limits.
+    It never replaces ``INFEASIBLE`` or ``SOLVER_FAILED``.
     """
 
     OK = "ok"
     INFEASIBLE = "infeasible"
     SOLVER_FAILED = "solver-failed"
     FRICTION_NOT_CONVERGED = "friction-not-converged"
+    EXCEEDS_LIMITS = "exceeds-limits"
 
 
 def status_array(n: int, fill: SampleStatus = SampleStatus.OK) -> NDArray[np.object_]:

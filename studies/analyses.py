@@ -50,6 +50,8 @@ def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
     """
     from studies.case import build_case
     from studies.config import validate_case
+    from studies.output import write_json
+    from studies.provenance import resolved_config
 
     store = StudyStore(Path(payload["root"]))
     case_id, values = payload["case_id"], payload["values"]
@@ -63,6 +65,7 @@ def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
         rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]
         store.write_rows(case_id, rows)
         return rows
+    write_json(store.case_dir(case_id) / "case.json", resolved_config(case))
     for label, analysis in zip(labels, payload["analyses"], strict=True):
         rows += _run_analysis(store, case, case_id, label, analysis, values)
     store.write_rows(case_id, rows)
@@ -156,15 +159,17 @@ def _inverse_dynamics(
     names, cols = forces_columns(result)
     series: dict[str, Any] = {n: cols[:, k] for k, n in enumerate(names)}
     series["status"] = [str(s) for s in result.status]
-    store.write_series(case_id, f"{label}-{method.replace(':', '-')}", series)
-    bad = int(np.sum(result.status != SampleStatus.OK))
-    if bad:
-        row["message"] = (
-            f"{bad} samples infeasible; first at t = "
-            f"{result.t[np.flatnonzero(result.status != SampleStatus.OK)[0]]:.6g} s: "
-            f"{result.message}"
+    store.write_series(case_id, f"{label}-{method.replace(':', '-')}", series, case)
+    bad = np.flatnonzero(result.status != SampleStatus.OK)
+    if bad.size:
+        beyond = int(np.sum(result.status == SampleStatus.EXCEEDS_LIMITS))
+        what = (
+            f"{bad.size} samples infeasible"
+            if not beyond
+            else f"{bad.size} samples not ok ({beyond} exceed the [limits])"
         )
-        return row, "infeasible"
+        row["message"] = f"{what}; first at t = {result.t[bad[0]]:.6g} s: {result.message}"
+        return row, "infeasible"  # an exceeds-limits row counts as an infeasible one
     return row, "ok"
 
 

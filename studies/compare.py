@@ -102,7 +102,10 @@ def metrics(run: MethodRun, case: Case) -> dict[str, Any]:
         max_residual=float(r.residual.max()),
         max_drive_violation=v_drive,
         max_f_int_violation=v_int,
-        infeasible_samples=int(np.sum(r.status != SampleStatus.OK)),
+        infeasible_samples=int(
+            np.sum((r.status != SampleStatus.OK) & (r.status != SampleStatus.EXCEEDS_LIMITS))
+        ),
+        exceeds_limits_samples=int(np.sum(r.status == SampleStatus.EXCEEDS_LIMITS)),
         friction_not_converged=int(np.sum(~r.converged)),
         seconds=run.seconds,
         seconds_per_sample=run.seconds / r.n,

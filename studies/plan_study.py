@@ -20,9 +20,11 @@ def plan_metrics(
     the largest relative excess of any limit on the re-check
     (``max_limit_excess``) and, for a solver that iterates, its iterations
     (``ipopt_iterations``). A plan whose re-check exceeds ``[plan]
-    violation_tol`` is ``infeasible``.
+    violation_tol``, or whose samples exceed the [limits]
+    (:mod:`studies.limits_check`), is ``infeasible``.
     """
     from studies.compare import MethodRun, metrics
+    from studies.limits_check import mark_limits, plan_tolerance
     from studies.planning import plan_case
 
     config = case.config.model_copy(
@@ -34,7 +36,10 @@ def plan_metrics(
     )
     case = replace(case, config=config)
     problem, result = plan_case(case)
-    row = metrics(MethodRun(allocation, result.evaluation, result.seconds), case)
+    evaluation = mark_limits(
+        result.evaluation, problem.limits, plan_tolerance(problem.violation_tol)
+    )
+    row = metrics(MethodRun(allocation, evaluation, result.seconds), case)
     row.pop("method")
     row["duration"] = float(result.duration)
     row["max_limit_excess"] = float(result.check.largest_excess)
@@ -48,6 +53,12 @@ def plan_metrics(
             f"bound by {100 * worst.excess:.3g} %"
         )
         return row, "infeasible"
+    if row["exceeds_limits_samples"]:
+        row["message"] = (
+            f"{row['exceeds_limits_samples']} samples exceed the [limits] "
+            "(drives or internal force)"
+        )
+        return row, "infeasible"  # counted as an infeasible row
     return row, "ok"
 
 
@@ -58,4 +69,4 @@ def _write(store: StudyStore, case: Any, case_id: str, name: str, result: Any) -
     series: dict[str, Any] = {n: values[:, k] for k, n in enumerate(TRAJECTORY_COLUMNS)}
     names, cols = forces_columns(result.evaluation)
     series.update({f"force_{n}" if n in series else n: cols[:, k] for k, n in enumerate(names)})
-    store.write_series(case_id, name, series)
+    store.write_series(case_id, name, series, case)

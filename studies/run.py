@@ -1,4 +1,4 @@
-"""Running a case: the stroke check, then the inverse dynamics."""
+"""Running a case: the stroke check, the inverse dynamics, then the limits check."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from dynamics.kinematics import joint_state, platform_state
 from dynamics.limits import check_strokes
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
 from studies.case import Case
+from studies.limits_check import mark_limits
 
 
 def check_case_strokes(case: Case) -> None:
@@ -23,13 +24,17 @@ def check_case_strokes(case: Case) -> None:
 def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
     """Refuse a motion that leaves the strokes, then compute its inverse dynamics.
 
+    Samples whose drives or internal force leave the case's ``[limits]`` are
+    marked ``exceeds-limits`` (:func:`studies.limits_check.mark_limits`),
+    whatever the allocation.
+
     Raises
     ------
     ConfigError
         If a joint leaves its stroke (naming the joint and the time).
     """
     check_case_strokes(case)
-    return inverse_dynamics(
+    result = inverse_dynamics(
         case.mechanism,
         case.trajectory,
         case.method,
@@ -37,3 +42,4 @@ def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
         tol=case.friction_tol,
         max_iter=case.max_iter,
     )
+    return mark_limits(result, case.limits)

@@ -3,7 +3,10 @@
 Layout of ``DIR``::
 
     study.json                 name, digest of what determines the results, case count
-    cases/<case-id>/*.parquet  per-case time series, one file per analysis × method
+    cases/<case-id>/case.json  the case's resolved configuration (every default filled in;
+                               a case file: JSON is YAML, rename it .yaml to run it)
+    cases/<case-id>/*.parquet  per-case time series, one file per analysis × method; the
+                               schema metadata holds the version, the units and the config
     cases/<case-id>/result.json the case's summary rows — written last: it marks the case done
     cases/<case-id>/retry.json  the rows of a case that failed for a transient reason
                                (an OSError, MemoryError, a dead worker): not done, run again
@@ -204,17 +207,27 @@ class StudyStore:
             return None
         return data
 
-    def write_series(self, case_id: str, name: str, columns: dict[str, Any]) -> Path:
-        """Write a per-case time series as Parquet (atomically, flushed to disk)."""
+    def write_series(
+        self, case_id: str, name: str, columns: dict[str, Any], case: Any = None
+    ) -> Path:
+        """Write a per-case time series as Parquet (atomically, flushed to disk).
+
+        The schema metadata (:func:`studies.provenance.parquet_metadata`)
+        holds ``posture_align.version``, ``posture_align.units`` (a JSON
+        mapping column → SI unit) and, given the ``case``,
+        ``posture_align.config`` (its resolved configuration as JSON).
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
+
+        from studies.provenance import column_unit, parquet_metadata
 
         _plain(name, "series name")
         path = self.case_dir(case_id) / f"{name}.parquet"
         path.parent.mkdir(parents=True, exist_ok=True)
         table = pa.table(
             {k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()}
-        )
+        ).replace_schema_metadata(parquet_metadata({k: column_unit(k) for k in columns}, case))
         fd, tmp = temporary_beside(path)
         os.close(fd)
         try:

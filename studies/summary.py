@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import InverseDynamicsResult
 
@@ -25,7 +26,9 @@ def machine_facts(mech: Mechanism) -> dict[str, Any]:
     }
 
 
-def summarize(result: InverseDynamicsResult, seconds: float) -> dict[str, Any]:
+def summarize(
+    result: InverseDynamicsResult, seconds: float, limits: Limits | None = None
+) -> dict[str, Any]:
     """Peak and RMS |drive| per actuator, peak internal force, max residual and timing.
 
     Parameters
@@ -34,6 +37,9 @@ def summarize(result: InverseDynamicsResult, seconds: float) -> dict[str, Any]:
         The computed case.
     seconds : float
         Wall time of the computation, s.
+    limits : Limits, optional
+        The case's limits: adds ``exceeds_limits``
+        (:func:`studies.limits_check.limits_summary`).
 
     Returns
     -------
@@ -43,7 +49,7 @@ def summarize(result: InverseDynamicsResult, seconds: float) -> dict[str, Any]:
     names = result.problem.actuator_names
     drive = np.abs(result.drive)
     bad = np.flatnonzero(~result.converged)
-    return {
+    out: dict[str, Any] = {
         "method": result.method,
         "samples": result.n,
         "peak_drive": {n: float(v) for n, v in zip(names, drive.max(axis=0), strict=True)},
@@ -59,6 +65,11 @@ def summarize(result: InverseDynamicsResult, seconds: float) -> dict[str, Any]:
         "seconds": seconds,
         "seconds_per_sample": seconds / result.n,
     }
+    if limits is not None:
+        from studies.limits_check import limits_summary
+
+        out["exceeds_limits"] = limits_summary(result, limits)
+    return out
 
 
 def format_table(summary: dict[str, Any]) -> str:
@@ -84,4 +95,8 @@ def format_table(summary: dict[str, Any]) -> str:
         f"time                  {summary['seconds']:.4g} s "
         f"({1e6 * summary['seconds_per_sample']:.3g} µs per sample)",
     ]
+    if summary.get("exceeds_limits", {}).get("count"):
+        from studies.limits_check import format_limits
+
+        rows.append(format_limits(summary["exceeds_limits"]))
     return "\n".join(rows)

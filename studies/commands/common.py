@@ -55,7 +55,7 @@ def output_set(out: Path, command: str) -> Iterator[Path]:
 
 
 def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
-    """Print the allocation's note on non-OK samples; exit 3 if there are any, else 0."""
+    """Print the note on non-OK samples (infeasible, exceeds-limits); exit 3 if any, else 0."""
     import numpy as np
 
     from allocation import SampleStatus
@@ -65,6 +65,18 @@ def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
         return EXIT_OK
     k = int(bad[0])
     head = f"{label}: " if label else ""
+    beyond = np.flatnonzero(result.status == SampleStatus.EXCEEDS_LIMITS)
+    if beyond.size:
+        j = int(beyond[0])
+        print(
+            f"exceeds limits: {head}{beyond.size} of {result.n} samples beyond the [limits] "
+            f"(drives or internal force; first: sample {j}, t = {result.t[j]:.6g} s)",
+            file=sys.stderr,
+        )
+    if beyond.size == bad.size:
+        return EXIT_INFEASIBLE
+    bad = np.setdiff1d(bad, beyond)
+    k = int(bad[0])
     print(
         f"infeasible: {head}{bad.size} of {result.n} samples not allocated within the limits "
         f"(first: sample {k}, t = {result.t[k]:.6g} s, {result.status[k]}); "

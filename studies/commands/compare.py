@@ -16,7 +16,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from studies.compare import format_comparison, metrics, parse_methods, run_methods
-    from studies.output import atomic_write_text, write_forces_csv
+    from studies.output import atomic_write_text, write_forces_csv, write_json
+    from studies.provenance import provenance
 
     case = load_case_arg(args.case)
     methods = parse_methods(args.methods)
@@ -42,12 +43,16 @@ def run(args: argparse.Namespace) -> int:
             )
         )
         atomic_write_text(stage / "comparison.csv", text)
+        write_json(
+            stage / "comparison.json",
+            {"case": case.name, "methods": [r.label for r in runs], **provenance(case)},
+        )
         for r in runs:
             write_forces_csv(stage / f"forces_{r.label.replace(':', '-')}.csv", r.result)
         print(f"case {case.name}: {case.trajectory.n} samples, methods {args.methods}")
         print(f"machine: {case.mechanism.mobility()}")
         print(format_comparison(rows))
-        written = [out / "comparison.csv"]
+        written = [out / "comparison.csv", out / "comparison.json"]
         if not args.no_plots:
             from studies.plots_compare import (
                 plot_drives_overlay,
@@ -72,7 +77,14 @@ def run(args: argparse.Namespace) -> int:
             "allocated within the limits (status column of its forces CSV)",
             file=sys.stderr,
         )
-    return EXIT_INFEASIBLE if bad else EXIT_OK
+    beyond = [row for row in rows if row["exceeds_limits_samples"]]
+    for row in beyond:
+        print(
+            f"exceeds limits: {row['method']}: {row['exceeds_limits_samples']} samples beyond "
+            "the [limits] (drives or internal force; status column of its forces CSV)",
+            file=sys.stderr,
+        )
+    return EXIT_INFEASIBLE if bad or beyond else EXIT_OK
 
 
 def _busiest_time(runs: list[Any]) -> float:

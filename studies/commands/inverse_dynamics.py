@@ -15,6 +15,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.entry import with_method
     from studies.output import write_forces_csv, write_json
     from studies.plots import plot_drives
+    from studies.provenance import provenance
     from studies.run import run_inverse_dynamics
     from studies.summary import format_table, machine_facts, summarize
 
@@ -26,9 +27,10 @@ def run(args: argparse.Namespace) -> int:
         start = time.perf_counter()
         result = run_inverse_dynamics(case)
         seconds = time.perf_counter() - start
-        summary = summarize(result, seconds)
+        summary = summarize(result, seconds, case.limits)
         summary["case"] = case.name
         summary["machine"] = machine_facts(case.mechanism)
+        summary.update(provenance(case))
         write_forces_csv(stage / "forces.csv", result)
         write_json(stage / "summary.json", summary)
         if not args.no_plots:

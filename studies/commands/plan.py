@@ -70,8 +70,10 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Plan one case and write its outputs."""
+    from studies.limits_check import format_limits, limits_summary, mark_limits, plan_tolerance
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import compare_with_toppra, plan_case, plan_summary
+    from studies.provenance import provenance
     from studies.summary import machine_facts
 
     case = load_case_arg(args.case)
@@ -83,10 +85,14 @@ def run(args: argparse.Namespace) -> int:
         problem, result = plan_case(case)
         summary = plan_summary(result, case.name)
         summary["machine"] = machine_facts(case.mechanism)
+        tol = plan_tolerance(problem.violation_tol)
+        evaluation = mark_limits(result.evaluation, problem.limits, tol)
+        summary["exceeds_limits"] = limits_summary(evaluation, problem.limits, tol)
+        summary.update(provenance(case))
         if args.compare == "toppra":
             summary["compare"] = compare_with_toppra(problem, result)
         write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
-        write_forces_csv(stage / "forces.csv", result.evaluation)
+        write_forces_csv(stage / "forces.csv", evaluation)
         write_json(stage / "summary.json", summary)
         written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
         if not args.no_plots:
@@ -126,6 +132,9 @@ def run(args: argparse.Namespace) -> int:
             f"{100 * w.excess:.3g} % (allowed {100 * cfg.violation_tol:g} %)",
             file=sys.stderr,
         )
+        return EXIT_INFEASIBLE
+    if summary["exceeds_limits"]["count"]:
+        print(format_limits(summary["exceeds_limits"]), file=sys.stderr)
         return EXIT_INFEASIBLE
     return EXIT_OK
 

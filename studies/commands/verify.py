@@ -85,7 +85,11 @@ def _simulate(
     if result.step_change is not None:
         lines.append(f"step halving: the drives change by at most {result.step_change:.3g} N")
     print("\n".join(lines))
-    return summary, infeasible_exit(result.model, f"simulation setpoints ({method})")
+    from studies.limits_check import limits_summary, mark_limits
+
+    model = mark_limits(result.model, case.limits)
+    summary["exceeds_limits"] = limits_summary(model, case.limits)
+    return summary, infeasible_exit(model, f"simulation setpoints ({method})")
 
 
 @dataclass(frozen=True)
@@ -148,6 +152,9 @@ def _measured(
         max_lag=mcfg.max_lag,
     )
     summary = cmp.summary()
+    from studies.limits_check import limits_summary
+
+    summary["exceeds_limits"] = limits_summary(model, case.limits)
     names = ["t"]
     cols = [cmp.t]
     for a, name in enumerate(cmp.actuators):
@@ -183,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
     """Verify one case by simulation and/or against a measured log."""
     from allocation import get_allocator
     from studies.output import write_json
+    from studies.provenance import provenance
     from studies.run import check_case_strokes
 
     case = load_case_arg(args.case)
@@ -210,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
         if given is not None:
             report["measured"], measured_code = _measured(args, case, method, stage, given)
             code = max(code, measured_code)
+        report.update(provenance(case))
         write_json(stage / "verify.json", report)
     print(f"wrote {out}/verify.json and the CSV files and plots beside it")
     return code

@@ -112,6 +112,7 @@ def test_yaml_case(tmp_path, capsys):
             E: 2.05e11
             3: {A: 2.75e-3}
         trajectory: {kind: paper, time: {start: 0, stop: 1, step: 0.5}}
+        limits: {internal_force: 1000.0}
         """,
         "case.yaml",
     )
@@ -124,6 +125,8 @@ def test_yaml_case(tmp_path, capsys):
         [trajectory]
         kind = "paper"
         time = { start = 0, stop = 1, step = 0.5 }
+        [limits]
+        internal_force = 1000.0
         """,
     )
     stiff = write(
@@ -144,6 +147,7 @@ def test_yaml_case(tmp_path, capsys):
         )
     # The YAML values were applied: the same drives as the TOML case with the same values,
     # and not those of the preset's stiffer rod 3 (dc sheds load from a softer rod).
+    # (the softer rod 3 puts ~574 N into f_int: its 500 N default bound is raised to 1000 N)
     np.testing.assert_array_equal(drives["yaml"], drives["toml"])
     assert np.abs(drives["yaml"] - drives["stiff"]).max() > 1.0
 

@@ -25,6 +25,10 @@ kind = "paper"
 time = {{ start = 0.0, stop = {stop}, step = 0.05 }}
 [base.mechanism.friction]
 model = "none"
+# dc puts up to ~890 N of internal force into the softer rod 3 (800 kg): beyond
+# the 500 N default, which would mark those rows infeasible (exceeds-limits)
+[base.limits]
+internal_force = 2000.0
 [[analyses]]
 kind = "inverse-dynamics"
 allocations = ["dc", "mp"]
@@ -286,8 +290,23 @@ def test_plan_analysis_free_never_slower(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["paper", "mass", "planning"])
 def test_shipped_examples_run_by_name(tmp_path, capsys, name):
     out = tmp_path / name
-    assert main(["study", name, "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    code = main(["study", name, "--out", str(out), "--workers", "2", "--no-progress"])
     rows = summary(out / "summary.csv")
+    if name == "mass":
+        # dc with the softer rod 3 puts more than the 500 N default into f_int from
+        # 561 kg on (624 N ... 1111 N): those rows, and only they, exceed the limits
+        beyond = {(r["mechanism.platform.mass"], r["method"]) for r in rows if r["status"] != "ok"}
+        assert code == 3
+        assert beyond == {(m, "dc") for m in ("561.0", "700.0", "850.0", "1000.0")}
+        assert all(
+            float(r["peak_f_int"]) > 500.0 and "exceed the [limits]" in r["error"]
+            for r in rows
+            if r["status"] != "ok"
+        )
+        assert all(r["mechanism.rods.3.A"] == "0.00275" for r in rows if r["status"] != "ok")
+        rows = [r for r in rows if r["status"] == "ok"]
+    else:
+        assert code == 0
     assert rows and {r["status"] for r in rows} == {"ok"}
     html = (out / "report.html").read_text()
     if name == "paper":

@@ -20,10 +20,13 @@ beta = "t/600"
 [mechanism.rods.per_rod.3]
 A = 2.75e-4
 """
+#: dc puts ~2271 N of internal force into this soft rod 3, beyond the 500 N
+#: default: a bound that holds it, for the tests that expect exit 0.
+ROOMY = "\n[limits]\ninternal_force = 5000.0\n"
 
 
 def test_verify_simulates_and_writes_its_report(tmp_path, capsys):
-    case = write(tmp_path, CASE)
+    case = write(tmp_path, CASE + ROOMY)
     code, out, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position")
     assert code == 0, err
     report = json.loads((tmp_path / "o" / "verify.json").read_text())
@@ -238,7 +241,7 @@ def test_servo_compliance_from_the_case_file_is_what_dc_uses(tmp_path, capsys):
     servo = "[mechanism.servo_compliance]\n" + "\n".join(
         f"{a} = 1e-9" for a in ("1z", "2x", "2z", "3z", "4z")
     )
-    case = write(tmp_path, CASE + servo + "\n")
+    case = write(tmp_path, CASE + servo + "\n" + ROOMY)
     code, _, err = run(
         capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position", "--no-plots"
     )

@@ -1,0 +1,136 @@
+"""The limits check: every sample's drives and internal force against the case's ``[limits]``.
+
+One place for every command and study: whatever the allocation (the fixed
+ones, ``dc``, ``mp``, ``wpinv``, ``dc-full``, included), a sample allocated
+``ok`` whose drive or ‖f_int‖₂ leaves its bound is marked
+``exceeds-limits`` (:attr:`SampleStatus.EXCEEDS_LIMITS`); an ``infeasible``
+or ``solver-failed`` sample keeps its status.
+
+Round-off is not a violation: a value counts as beyond a bound b only by
+more than :func:`tolerance` (``REL_TOL`` × |b|, at least ``ABS_TOL`` N), so a
+bound equal to the peak drive, or 4.55e-13 N over it, is not flagged. A
+plan is checked with its ``[plan] violation_tol`` as the relative tolerance
+when that is larger (:func:`plan_tolerance`): the excess its re-check accepts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from allocation.problem import SampleStatus
+from dynamics.limits import Limits
+from dynamics.newton_euler import InverseDynamicsResult
+
+#: Relative tolerance on a bound (of its magnitude) and its floor, N.
+REL_TOL = 1e-9
+ABS_TOL = 1e-9
+
+
+def tolerance(bound: NDArray[np.float64] | float, rel_tol: float = REL_TOL) -> NDArray[np.float64]:
+    """How far past ``bound`` (N) a value may lie: max(rel_tol |b|, ABS_TOL), N.
+
+    ``rel_tol`` is :data:`REL_TOL` (round-off) for an inverse dynamics; a plan
+    passes its own ``[plan] violation_tol`` (the relative excess its re-check
+    accepts) when larger, so that its statuses and its exit code agree.
+    """
+    return np.maximum(rel_tol * np.abs(np.asarray(bound, dtype=float)), ABS_TOL)
+
+
+def plan_tolerance(violation_tol: float) -> float:
+    """The relative tolerance of a plan's limits check: max(REL_TOL, ``violation_tol``)."""
+    return max(REL_TOL, float(violation_tol))
+
+
+def drive_excess(
+    drive: NDArray[np.float64], limits: Limits, rel_tol: float = REL_TOL
+) -> NDArray[np.float64]:
+    """By how much each drive lies beyond its bounds, shape (n, n_act), N (0 within).
+
+    Within the round-off :func:`tolerance` counts as 0.
+    """
+    lo, hi = limits.drive[:, 0], limits.drive[:, 1]
+    over = np.maximum(drive - hi, 0.0) * (drive - hi > tolerance(hi, rel_tol))
+    under = np.maximum(lo - drive, 0.0) * (lo - drive > tolerance(lo, rel_tol))
+    return np.asarray(over + under, dtype=float)
+
+
+def internal_force_excess(
+    internal_force: NDArray[np.float64], limits: Limits, rel_tol: float = REL_TOL
+) -> NDArray[np.float64]:
+    """By how much ‖f_int‖₂ lies beyond its bound, shape (n,), N (0 within round-off)."""
+    b = limits.internal_force
+    ex = internal_force - b
+    return np.asarray(np.maximum(ex, 0.0) * (ex > tolerance(b, rel_tol)), dtype=float)
+
+
+def exceeding(
+    result: InverseDynamicsResult, limits: Limits, rel_tol: float = REL_TOL
+) -> NDArray[np.bool_]:
+    """Samples whose drives or internal force leave ``limits``, shape (n,)."""
+    return np.asarray(
+        (drive_excess(result.drive, limits, rel_tol) > 0).any(axis=1)
+        | (internal_force_excess(result.internal_force, limits, rel_tol) > 0)
+    )
+
+
+def mark_limits(
+    result: InverseDynamicsResult, limits: Limits, rel_tol: float = REL_TOL
+) -> InverseDynamicsResult:
+    """``result`` with its ``ok`` samples beyond ``limits`` marked ``exceeds-limits``.
+
+    ``infeasible`` and ``solver-failed`` samples keep their status.
+    """
+    beyond = exceeding(result, limits, rel_tol) & (result.status == SampleStatus.OK)
+    if not beyond.any():
+        return result
+    status = result.status.copy()
+    for k in np.flatnonzero(beyond):
+        status[k] = SampleStatus.EXCEEDS_LIMITS
+    note = f"{int(beyond.sum())} samples exceed the [limits] (drives or internal force)"
+    return replace(
+        result, status=status, message="; ".join(m for m in (result.message, note) if m)
+    )
+
+
+def limits_summary(
+    result: InverseDynamicsResult, limits: Limits, rel_tol: float = REL_TOL
+) -> dict[str, Any]:
+    """The ``exceeds_limits`` entry of a summary, JSON-ready (N and s).
+
+    ``count`` samples beyond the limits, ``drive`` the worst excess per
+    actuator, ``internal_force`` the worst excess of ‖f_int‖₂ (0 within),
+    ``first_time`` the first such sample's time (None if none), the bounds
+    and the tolerance used.
+    """
+    dex = drive_excess(result.drive, limits, rel_tol)
+    fex = internal_force_excess(result.internal_force, limits, rel_tol)
+    bad = np.flatnonzero((dex > 0).any(axis=1) | (fex > 0))
+    names = result.problem.actuator_names
+    return {
+        "count": int(bad.size),
+        "drive": {n: float(v) for n, v in zip(names, dex.max(axis=0), strict=True)},
+        "internal_force": float(fex.max()) if fex.size else 0.0,
+        "first_time": float(result.t[bad[0]]) if bad.size else None,
+        "drive_bounds": {
+            n: [float(lo), float(hi)] for n, (lo, hi) in zip(names, limits.drive, strict=True)
+        },
+        "internal_force_bound": float(limits.internal_force),
+        "tolerance": f"max({rel_tol:g} x |bound|, {ABS_TOL:g} N)",
+    }
+
+
+def format_limits(entry: dict[str, Any]) -> str:
+    """One terminal line on an ``exceeds_limits`` entry ('' when every sample is within)."""
+    if not entry["count"]:
+        return ""
+    worst = [f"{n} +{v:.6g} N" for n, v in entry["drive"].items() if v > 0]
+    if entry["internal_force"] > 0:
+        worst.append(f"f_int +{entry['internal_force']:.6g} N")
+    return (
+        f"exceeds limits: {entry['count']} samples (first at t = {entry['first_time']:.6g} s); "
+        f"worst excess {', '.join(worst)}"
+    )

@@ -1,0 +1,120 @@
+"""Provenance: version and resolved config in every JSON output, units and config in Parquet."""
+
+import csv
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import yaml
+
+from posture_align.version import version
+from studies.entry import load_case
+from studies.provenance import column_unit, resolved_config
+from studies.store import StudyStore
+from tests._helpers import run, write
+
+CASE = """
+[trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 1.0, step = 0.1 }
+
+[mechanism.platform]
+mass = 600.0
+"""
+
+
+def drives(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    names = [k for k in rows[0] if k.startswith("drive_")]
+    return np.array([[float(r[n]) for n in names] for r in rows])
+
+
+def test_summary_config_reproduces_the_run(tmp_path, capsys):
+    case = write(tmp_path, CASE)
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "a", "--no-plots")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["version"] == version()
+    config = summary["config"]
+    assert config["mechanism"]["platform"]["mass"] == 600.0
+    assert config["allocation"]["method"]  # the default filled in
+    # fed back as a case file, YAML and JSON (JSON is YAML), it gives the same drives
+    (tmp_path / "again.yaml").write_text(yaml.safe_dump(config))
+    (tmp_path / "again_json.yaml").write_text(json.dumps(config))
+    for name in ("again.yaml", "again_json.yaml"):
+        out = tmp_path / name.replace(".", "_")
+        code, _, err = run(capsys, "inverse-dynamics", tmp_path / name, "--out", out, "--no-plots")
+        assert code == 0, err
+        np.testing.assert_array_equal(
+            drives(out / "forces.csv"), drives(tmp_path / "a" / "forces.csv")
+        )
+        again = json.loads((out / "summary.json").read_text())["config"]
+        assert again == config
+
+
+def test_comparison_sidecar_carries_version_and_config(tmp_path, capsys):
+    case = write(tmp_path, CASE)
+    code, _, err = run(
+        capsys, "compare", case, "--out", tmp_path / "c", "--methods", "dc,mp", "--no-plots"
+    )
+    assert code == 0, err
+    side = json.loads((tmp_path / "c" / "comparison.json").read_text())
+    assert side["version"] == version()
+    assert side["config"] == resolved_config(load_case(case))
+    assert side["methods"] == ["dc", "mp"]
+
+
+def test_parquet_schema_holds_units_and_config(tmp_path):
+    case = load_case(write(tmp_path, CASE))
+    store = StudyStore(tmp_path / "s")
+    path = store.write_series(
+        "c0", "x", {"t": [0.0, 1.0], "drive_1z": [1.0, 2.0], "d_2x": [0.0, 0.1]}, case
+    )
+    meta = pq.read_schema(path).metadata
+    units = json.loads(meta[b"posture_align.units"])
+    assert units == {"t": "s", "drive_1z": "N", "d_2x": "m"}
+    assert json.loads(meta[b"posture_align.config"]) == resolved_config(case)
+    assert meta[b"posture_align.version"].decode() == version()
+
+
+def test_column_units():
+    assert column_unit("alpha_dot") == "rad/s"
+    assert column_unit("force_z") == "m"
+    assert column_unit("z_ddot") == "m/s²"
+    assert column_unit("s_dot") == "1/s"
+    assert column_unit("F3y") == "N"
+    assert column_unit("a_4z") == "m/s²"
+
+
+STUDY = """
+[study]
+name = "p"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 0.5, step = 0.1 }
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["dc"]
+[sweep]
+mode = "grid"
+"mechanism.platform.mass" = [500.0, 600.0]
+"""
+
+
+def test_study_case_folders_keep_their_resolved_case(tmp_path, capsys):
+    from studies.cli import main
+
+    (tmp_path / "study.toml").write_text(STUDY)
+    out = tmp_path / "o"
+    assert main(["study", str(tmp_path / "study.toml"), "--out", str(out), "--no-progress"]) == 0
+    folders = sorted(p for p in (out / "cases").iterdir() if p.is_dir())
+    assert len(folders) == 2
+    masses = set()
+    for folder in folders:
+        config = json.loads((folder / "case.json").read_text())
+        masses.add(config["mechanism"]["platform"]["mass"])
+        for parquet in folder.glob("*.parquet"):
+            meta = pq.read_schema(parquet).metadata
+            assert json.loads(meta[b"posture_align.config"]) == config
+    assert masses == {500.0, 600.0}
