@@ -5,7 +5,9 @@ With d = m − 6 ≠ 2 (``3ppps``: 3, ``4ppps``: 6, or the paper's machine with
 apply. In the coordinates x = λ / r of :mod:`allocation.nullspace` the
 internal-force bound is the unit ball ‖x‖ ≤ 1, a second-order cone, so each
 sample is a small second-order cone programme solved by Clarabel directly
-(not through qpsolvers, whose QPs have no cones):
+(not through qpsolvers, whose QPs have no cones), :data:`BLOCK_SAMPLES` at a
+time as one block-diagonal programme (a block that fails, or a sample whose
+answer misses a bound, is solved again alone):
 
 - ``qp``: minimise ½ xᵀ (Nᵀ W N) x + xᵀ Nᵀ W (f_mp − f_ref) / r subject to
   [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1;
@@ -26,6 +28,7 @@ backend of the planar case only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +57,8 @@ SETTINGS = {
 }
 #: An answer may miss a bound by at most 1e-9 of the force scale (as in ``qp``).
 ACCEPT_RTOL = 1e-9
+#: Samples per block-diagonal Clarabel programme (1: one programme per sample).
+BLOCK_SAMPLES = 64
 #: Weight of ``minmax``'s regulariser toward f_ref (as in :mod:`allocation.minmax`).
 REGULARISATION = 1e-6
 
@@ -88,30 +93,96 @@ class ConeBatch:
     d: int
 
 
-def solve(batch: ConeBatch) -> tuple[Array, list[str]]:
-    """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses."""
-    n, v = batch.q.shape
-    c, d = batch.h.shape[1], batch.d
-    ball = np.zeros((d + 1, v))
-    ball[0] = batch.t
-    ball[1:, :d] = -np.eye(d)
-    cones = [clarabel.NonnegativeConeT(c), clarabel.SecondOrderConeT(d + 1)]
+def _settings() -> clarabel.DefaultSettings:
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     for key, value in SETTINGS.items():
         setattr(settings, key, value)
+    return settings
+
+
+def _ball(batch: ConeBatch) -> tuple[Array, Array]:
+    """Rows and right-hand side of the cone ‖z[:d]‖ ≤ 1 − tᵀ z in Clarabel's A z + s = b."""
+    d, v = batch.d, batch.q.shape[1]
+    ball = np.zeros((d + 1, v))
+    ball[0] = batch.t
+    ball[1:, :d] = -np.eye(d)
     b_ball = np.zeros(d + 1)
     b_ball[0] = 1.0
+    return ball, b_ball
+
+
+def _held(batch: ConeBatch, k: NDArray[np.intp], z: Array) -> NDArray[np.bool_]:
+    """Which samples' z meet their bounds to :data:`ACCEPT_RTOL` (of 1 and of |h|)."""
+    tol = ACCEPT_RTOL * np.maximum(1.0, np.abs(batch.h[k]).max(axis=1))
+    lin = np.max(np.einsum("ncv,nv->nc", batch.G[k], z) - batch.h[k], axis=1) <= tol
+    cone = np.linalg.norm(z[:, : batch.d], axis=1) <= 1.0 - z @ batch.t + tol
+    return np.asarray(lin & cone & np.all(np.isfinite(z), axis=1))
+
+
+def _block_diagonal(M: Array) -> sp.csc_matrix:
+    """The block-diagonal sparse matrix of the blocks M, shape (B, R, C) -> (B R, B C)."""
+    B, R, C = M.shape
+    j, r, c = np.nonzero(M)
+    shape = (B * R, B * C)
+    return sp.csc_matrix((M[j, r, c], (j * R + r, j * C + c)), shape=shape)
+
+
+def _solve_block(batch: ConeBatch, k: NDArray[np.intp], settings: Any) -> Array | None:
+    """The samples k as one block-diagonal programme; None unless Clarabel solves it."""
+    c, d = batch.h.shape[1], batch.d
+    ball, b_ball = _ball(batch)
+    M = np.concatenate([batch.G[k], np.broadcast_to(ball, (k.size, *ball.shape))], axis=1)
+    A = _block_diagonal(M)
+    P = _block_diagonal(np.triu(batch.P[k]))
+    rhs = np.concatenate([batch.h[k], np.broadcast_to(b_ball, (k.size, b_ball.size))], axis=1)
+    rhs = rhs.ravel()
+    cones = [clarabel.NonnegativeConeT(c), clarabel.SecondOrderConeT(d + 1)] * k.size
+    sol = clarabel.DefaultSolver(P, batch.q[k].ravel(), A, rhs, cones, settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        return None
+    return np.asarray(sol.x).reshape(k.size, -1)
+
+
+def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]:
+    """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses.
+
+    With ``block`` > 1 (default :data:`BLOCK_SAMPLES`), samples are solved
+    ``block`` at a time as one block-diagonal programme; a block Clarabel does
+    not solve, and a sample whose answer misses a bound by more than
+    :data:`ACCEPT_RTOL`, is solved again alone (so statuses are per sample).
+    """
+    n, v = batch.q.shape
+    c, d = batch.h.shape[1], batch.d
+    ball, b_ball = _ball(batch)
+    cones = [clarabel.NonnegativeConeT(c), clarabel.SecondOrderConeT(d + 1)]
+    settings = _settings()
     x = np.full((n, v), np.nan)
-    status = []
-    for k in range(n):
-        A = sp.csc_matrix(np.vstack([batch.G[k], ball]))
-        P = sp.triu(sp.csc_matrix(batch.P[k])).tocsc()
-        rhs = np.concatenate([batch.h[k], b_ball])
-        sol = clarabel.DefaultSolver(P, batch.q[k], A, rhs, cones, settings).solve()
-        status.append(str(sol.status))
-        if status[-1] in ("Solved", "AlmostSolved"):
-            x[k] = np.asarray(sol.x)
+    status = ["Unsolved"] * n
+    size = BLOCK_SAMPLES if block is None else block
+    alone = np.arange(n)
+    if size > 1:
+        redo = []
+        for start in range(0, n, size):
+            k = np.arange(start, min(start + size, n))
+            z = _solve_block(batch, k, settings)
+            if z is None:
+                redo.append(k)
+                continue
+            ok = _held(batch, k, z)
+            x[k[ok]] = z[ok]
+            for j in k[ok]:
+                status[j] = "Solved"
+            redo.append(k[~ok])
+        alone = np.concatenate(redo) if redo else np.zeros(0, dtype=np.intp)
+    for j in alone:
+        A = sp.csc_matrix(np.vstack([batch.G[j], ball]))
+        P = sp.triu(sp.csc_matrix(batch.P[j])).tocsc()
+        rhs = np.concatenate([batch.h[j], b_ball])
+        sol = clarabel.DefaultSolver(P, batch.q[j], A, rhs, cones, settings).solve()
+        status[j] = str(sol.status)
+        if status[j] in ("Solved", "AlmostSolved"):
+            x[j] = np.asarray(sol.x)
     return x, status
 
 

@@ -28,6 +28,9 @@ from tests._helpers import PAPER_HOME, TOL_BOUND, TOL_RESIDUAL, check_bounds, mo
 # tests/_helpers.py. qp against its reference where no bound binds: the cone
 # solver's 1e-10 gap in the scaled variables x = λ / r, r = 500 N.
 TOL_REFERENCE = 1e-6
+#: A block's 1e-10 gap bounds its summed objective, not each sample's: one
+#: sample's f may differ from its own programme's by ~1e-8 of the ~1 kN loads.
+TOL_BLOCK = 1e-4
 #: The cone solver's gap, 1e-10 relative (allocation/conic.py SETTINGS), with margin.
 RTOL_SOLVER = 1e-9
 
@@ -154,3 +157,21 @@ def test_polygon_refuses_another_redundancy_by_name(problems, name, r):
         ConfigError, match=rf"polygon needs a redundancy m - 6 = 2; this machine has {r}"
     ):
         get_allocator("polygon")(problems[name], {})
+
+
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [(n, o) for n, cases in CASES.items() for o in cases]
+    + [("3ppps", {"drive_bounds": {"Cz": [-4000.0, 2400.0]}})],
+)
+def test_block_programmes_agree_with_one_per_sample(problems, name, options, monkeypatch):
+    """Block-diagonal programmes give the per-sample statuses and qp's f."""
+    import allocation.conic as conic
+
+    p = problems[name]
+    block = get_allocator("qp")(p, options)
+    monkeypatch.setattr(conic, "BLOCK_SAMPLES", 1)
+    alone = get_allocator("qp")(p, options)
+    np.testing.assert_array_equal(block.status, alone.status)
+    ok = alone.status == SampleStatus.OK
+    np.testing.assert_allclose(block.f[ok], alone.f[ok], rtol=0, atol=TOL_BLOCK)
