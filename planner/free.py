@@ -49,18 +49,12 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation.conic import ConeBatch
+from allocation.conic import solve as solve_cones
 from planner.coefficients import PathCoefficients
 from planner.constraints import GridLimits, Rows, inscribed_radius, polygon_normals
 from planner.hull import hull_mask
 from posture_align.errors import ConfigError, SolverError
-
-try:
-    import clarabel
-    import scipy.sparse as sp
-except ImportError as exc:  # a core dependency; named if it is missing all the same
-    raise SolverError(
-        f"plan: the free allocation with a redundancy other than 2 needs {exc.name!r}"
-    ) from exc
 
 Array = NDArray[np.float64]
 
@@ -388,7 +382,6 @@ MAX_DIRECTIONS = 96
 SHRINK = 1e-7
 #: Support points closer than this fraction of the set's extent are one vertex.
 DISTINCT_RTOL = 1e-7
-_SOCP = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "verbose": False}
 
 
 @dataclass(frozen=True)
@@ -413,37 +406,6 @@ class InnerHull:
     rest_margin: Array
 
 
-def _support_solver(
-    p: Array, e: Array, h: Array, r: float, xmax: float, umax: float
-) -> Callable[[Array], Array]:
-    """Support point max θ·(u, x) over drive rows, ‖λ‖ ≤ r and the box: a Clarabel SOCP."""
-    k, d = e.shape
-    box = np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]])
-    A = np.block(
-        [
-            [p, e],
-            [box, np.zeros((4, d))],
-            [np.zeros((1, d + 2))],
-            [np.zeros((d, 2)), -np.eye(d)],
-        ]
-    )
-    b = np.concatenate([h, [umax, umax, xmax, xmax, r], np.zeros(d)])
-    As, P = sp.csc_matrix(A), sp.csc_matrix((d + 2, d + 2))
-    cones = [clarabel.NonnegativeConeT(k + 4), clarabel.SecondOrderConeT(d + 1)]
-    settings = clarabel.DefaultSettings()
-    for key, value in _SOCP.items():
-        setattr(settings, key, value)
-
-    def solve(theta: Array) -> Array:
-        q = np.concatenate([-theta, np.zeros(d)])
-        sol = clarabel.DefaultSolver(P, q, As, b, cones, settings).solve()
-        if str(sol.status) not in ("Solved", "AlmostSolved"):
-            raise SolverError(f"plan: free allocation support programme: Clarabel {sol.status}")
-        return np.asarray(sol.x[:2], dtype=float)
-
-    return solve
-
-
 def _gaps(theta: Array, pts: Array) -> Array:
     """Area of each triangle between the chord p_k p_k+1 and the tangent lines at both ends."""
     n0, n1 = theta, np.roll(theta, -1, axis=0)
@@ -461,6 +423,23 @@ def _area(pts: Array) -> float:
     return float(0.5 * abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
 
 
+def _next_angles(angles: Array, P: Array, gap_rtol: float) -> tuple[float, list[float]]:
+    """The relative area gap of sorted directions' support points, and bisectors to add."""
+    theta = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    gaps, area = _gaps(theta, P), _area(P)
+    rel = float(gaps.sum() / max(area, 1e-300))
+    if rel <= gap_rtol or angles.size >= MAX_DIRECTIONS:
+        return rel, []
+    nxt = np.append(angles[1:], angles[0] + 2 * np.pi)
+    worst = gaps > gap_rtol * area / angles.size
+    return rel, list(0.5 * (angles + nxt)[worst])
+
+
+def _sorted(angles: list[float], pts: list[Array]) -> tuple[Array, Array]:
+    order = np.argsort(angles)
+    return np.asarray(angles)[order], np.asarray(pts)[order]
+
+
 def support_hull(
     solve: Callable[[Array], Array], gap_rtol: float = GAP_RTOL
 ) -> tuple[Array, float]:
@@ -471,19 +450,33 @@ def support_hull(
     angles = list(2 * np.pi * np.arange(8) / 8)
     pts = [solve(np.array([np.cos(t), np.sin(t)])) for t in angles]
     while True:
-        theta = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        P = np.asarray(pts)
-        gaps = _gaps(theta, P)
-        area = _area(P)
-        rel = float(gaps.sum() / max(area, 1e-300))
-        if rel <= gap_rtol or len(angles) >= MAX_DIRECTIONS:
+        A, P = _sorted(angles, pts)
+        rel, new = _next_angles(A, P, gap_rtol)
+        if not new:
             return P, rel
-        worst = np.flatnonzero(gaps > gap_rtol * area / len(angles))
-        for k in worst[::-1]:  # insert from the end so the indices stay valid
-            nxt = angles[k + 1] if k + 1 < len(angles) else angles[0] + 2 * np.pi
-            t = 0.5 * (angles[k] + nxt)
-            angles.insert(k + 1, t)
-            pts.insert(k + 1, solve(np.array([np.cos(t), np.sin(t)])))
+        angles += new
+        pts += [solve(np.array([np.cos(t), np.sin(t)])) for t in new]
+
+
+def _support_points(p: Array, e: Array, h: Array, box: Array, r: Array, angles: Array) -> Array:
+    """Max θ·(u, x) over drive rows, ‖λ‖ ≤ r and the box, one SOCP per (point, direction).
+
+    Inputs are per pair, shape (k, ...); z = (λ / r, u, x), :func:`allocation.conic.solve`.
+    """
+    k, c, d = e.shape
+    G = np.zeros((k, c + 4, d + 2))
+    G[:, :c, :d], G[:, :c, d:] = e * r[:, None, None], p
+    G[:, c:, d:] = [[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]]
+    q = np.zeros((k, d + 2))
+    q[:, d], q[:, d + 1] = -np.cos(angles), -np.sin(angles)
+    batch = ConeBatch(
+        np.zeros((k, d + 2, d + 2)), q, G, np.concatenate([h, box], 1), np.zeros(d + 2), d
+    )
+    z, status = solve_cones(batch)
+    bad = [s for s in status if s not in ("Solved", "AlmostSolved")]
+    if bad or not np.all(np.isfinite(z)):
+        raise SolverError(f"plan: free allocation support programme: Clarabel {bad[:1]}")
+    return z[:, d:]
 
 
 def inner_hull(
@@ -518,20 +511,31 @@ def inner_hull(
     cap = np.where(np.isfinite(umax), umax, 1e3 * np.maximum(xmax, 1.0))
     worst = np.abs(p[..., 0]) * cap[:, None] + np.abs(p[..., 1]) * xmax[:, None]
     live = ~(worst + r[:, None] * np.linalg.norm(e, axis=2) < h)
-    points: list[Array] = []
     gap, rest = np.zeros(n), np.full(n, np.inf)
-    for i in range(n):
-        if not live[i].any():
-            points.append(np.zeros((0, 2)))
-            continue
-        solve = _support_solver(p[i], e[i], h[i], r[i] * (1 - SHRINK), xmax[i], cap[i])
-        P, gap[i] = support_hull(solve, gap_rtol)
-        P = _distinct(P)
-        points.append(P)
-        nrm, c0 = _edges(P)
-        scale = np.linalg.norm(nrm, axis=1) * max(float(np.abs(P).max()), 1e-300)
-        ok = scale > 0
-        rest[i] = float(np.min(c0[ok] / scale[ok])) if ok.any() else -np.inf
+    points = [np.zeros((0, 2))] * n
+    box = np.stack([cap, cap, xmax, xmax], axis=1)
+    rr = r * (1 - SHRINK)
+    todo = {int(i): list(2 * np.pi * np.arange(8) / 8) for i in np.flatnonzero(live.any(axis=1))}
+    state: dict[int, tuple[list[float], list[Array]]] = {i: ([], []) for i in todo}
+    while todo:
+        idx = np.array([i for i, t in todo.items() for _ in t], dtype=np.intp)
+        ang = np.array([a for t in todo.values() for a in t])
+        z = _support_points(p[idx], e[idx], h[idx], box[idx], rr[idx], ang)
+        for i, t, pt in zip(idx, ang, z, strict=True):
+            state[int(i)][0].append(float(t))
+            state[int(i)][1].append(pt)
+        todo = {}
+        for i in {int(i) for i in idx}:
+            A, P = _sorted(*state[i])
+            gap[i], new = _next_angles(A, P, gap_rtol)
+            if new:
+                todo[i] = new
+            else:
+                points[i] = P = _distinct(P)
+                nrm, c0 = _edges(P)
+                scale = np.linalg.norm(nrm, axis=1) * max(float(np.abs(P).max()), 1e-300)
+                ok = scale > 0
+                rest[i] = float(np.min(c0[ok] / scale[ok])) if ok.any() else -np.inf
     return InnerHull(tuple(points), gap, rest)
 
 
