@@ -130,3 +130,33 @@ def plot_polygon(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return float(ref.t[k])
+
+
+def plot_margins(
+    path: Path, runs: list[MethodRun], drive_bounds: np.ndarray, bound: float
+) -> None:
+    """Per sample, each method's largest drive use and ‖f_int‖, each over its bound.
+
+    For a redundancy other than 2, where the feasible set of λ is not planar
+    (``compare`` draws this instead of ``polygon.png``). Drive use of actuator
+    k is drive_k / ub_k where positive, drive_k / lb_k where negative (bounds
+    of opposite signs; 1 = at a bound), its largest over the actuators.
+    """
+    plt = _pyplot()
+    lo, hi = drive_bounds[:, 0], drive_bounds[:, 1]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for run in runs:
+        d = run.result.drive
+        use = np.where(d >= 0, d / np.where(hi > 0, hi, np.inf), d / np.where(lo < 0, lo, -np.inf))
+        top.plot(run.result.t, use.max(axis=1), lw=1.1, label=run.label)
+        bottom.plot(run.result.t, run.result.internal_force / bound, lw=1.1, label=run.label)
+    for ax, what in ((top, "largest drive / its bound"), (bottom, f"‖f_int‖ / {bound:g} N")):
+        ax.axhline(1.0, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(what)
+        ax.grid(True, alpha=0.3)
+    top.legend(loc="best", fontsize=8, ncol=min(len(runs), 5))
+    bottom.set_xlabel("time t (s)")
+    fig.suptitle("Margins to the limits by allocation method (dashed: at the bound)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -63,12 +63,20 @@ def run(args: argparse.Namespace) -> int:
             plot_drives_overlay(stage / "drives.png", runs, case.limits.drive)
             plot_internal_force(stage / "internal_force.png", runs, case.limits.internal_force)
             written += [out / "drives.png", out / "internal_force.png"]
-            at = args.at if args.at is not None else _busiest_time(runs)
-            t_drawn = plot_polygon(
-                stage / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
-            )
-            written.append(out / "polygon.png")
-            print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
+            if case.mechanism.redundancy != 2:  # the feasible set of λ is not planar
+                from studies.plots_compare import plot_margins
+
+                plot_margins(
+                    stage / "margins.png", runs, case.limits.drive, case.limits.internal_force
+                )
+                written.append(out / "margins.png")
+            else:
+                at = args.at if args.at is not None else _busiest_time(runs)
+                t_drawn = plot_polygon(
+                    stage / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
+                )
+                written.append(out / "polygon.png")
+                print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
         print("wrote " + ", ".join(str(p) for p in written) + f" and forces_<method>.csv in {out}")
     bad = [row for row in rows if row["infeasible_samples"]]
     for row in bad:
