@@ -337,6 +337,8 @@ class PlanConfig(_Model):
     warm_start: Literal["auto", "toppra", "polynomial"] = "auto"
     friction_smoothing: float = Field(default=1e-4, gt=0)
     jit: bool = False
+    # setpoints.csv on a uniform grid of this step, s (plan --export-step; None: not written)
+    export_step: float | None = Field(default=None, gt=0, allow_inf_nan=False)
 
 
 class MeasuredConfig(_Model):

@@ -8,6 +8,7 @@ are written by :mod:`studies.output`.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path as FilePath
 from typing import Any
@@ -80,6 +81,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = case.config.plan
     if args.compare and cfg.method != "ocp":
         raise ConfigError("--compare: only with [plan] method = 'ocp' (it solves TOPPRA beside)")
+    step = args.export_step if args.export_step is not None else cfg.export_step
+    if step is not None and not (math.isfinite(step) and step > 0):
+        raise ConfigError(f"--export-step: expected a finite time step > 0 s, got {step!r}")
     out = FilePath(args.out)
     with output_set(out, "plan") as stage:
         problem, result = plan_case(case)
@@ -95,6 +99,13 @@ def run(args: argparse.Namespace) -> int:
         write_forces_csv(stage / "forces.csv", evaluation)
         write_json(stage / "summary.json", summary)
         written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
+        if step is not None:
+            from studies.output import write_numeric_csv
+            from studies.setpoints import setpoints
+
+            names, values = setpoints(problem, result, step)
+            write_numeric_csv(stage / "setpoints.csv", names, values)
+            written.append(out / "setpoints.csv")
         if not args.no_plots:
             from studies.plots_plan import plot_drives_limits, plot_joint_limits, plot_phase
 
@@ -163,6 +174,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "case",
         metavar="CASE",
         help="case file (.toml, .yaml) with a [path] table or [plan] start/goal",
+    )
+    p.add_argument(
+        "--export-step",
+        type=float,
+        default=None,
+        metavar="DT",
+        help="also write DIR/setpoints.csv: the planned motion and its drives at t = 0, DT, "
+        "2 DT, ... and the final time (s; overrides [plan] export_step)",
     )
     p.add_argument(
         "--compare",
