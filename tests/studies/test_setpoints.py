@@ -97,3 +97,14 @@ def test_export_times():
     t = export_times(1.0, 0.3)
     np.testing.assert_allclose(t, [0.0, 0.3, 0.6, 0.9, 1.0], atol=1e-15)
     assert export_times(0.9, 0.3)[-1] == 0.9 and export_times(0.9, 0.3).size == 4
+
+
+def test_export_step_from_the_case_file(tmp_path, capsys):
+    case = write(tmp_path, PATH_CASE + "export_step = 0.5\n")
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    _, values = read(tmp_path / "o" / "setpoints.csv")
+    np.testing.assert_allclose(np.diff(values[:-1, 0]), 0.5, rtol=0, atol=1e-12)
+    bad = write(tmp_path, PATH_CASE + "export_step = 0.0\n", "bad.toml")
+    code, _, err = run(capsys, "plan", bad, "--out", tmp_path / "b", "--no-plots")
+    assert code == 2 and "export_step" in err
