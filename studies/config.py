@@ -360,7 +360,8 @@ class MeasuredConfig(_Model):
 class VerifyConfig(_Model):
     """``[verify]``: the forward simulation (MuJoCo) and the measured-log comparison."""
 
-    force_controlled: list[str] = Field(default_factory=lambda: ["2x", "4z"])
+    #: None: the paper's 2x, 4z on a machine that has them, else every actuator held.
+    force_controlled: list[str] | None = None
     servo_stiffness: float = Field(default=1e9, gt=0)
     servo_damping: float = Field(default=1.0, gt=0)
     spring_damping: float = Field(default=1.0, gt=0)

@@ -298,7 +298,7 @@ def simulation_options(
     if mode is not None and mode not in SERVO_MODES:
         raise ConfigError(f"mode: expected one of {', '.join(SERVO_MODES)}, got {mode!r}")
     options = SimulationOptions(
-        force_controlled=tuple(cfg.force_controlled) if mode is None else SERVO_MODES[mode],
+        force_controlled=SERVO_MODES[mode] if mode is not None else _forced(case, cfg),
         servo_stiffness=cfg.servo_stiffness if servo_stiffness is None else servo_stiffness,
         servo_damping=cfg.servo_damping,
         spring_damping=cfg.spring_damping,
@@ -308,6 +308,19 @@ def simulation_options(
     )
     options.validate(case.mechanism)
     return options
+
+
+def _forced(case: Case, cfg: Any) -> tuple[str, ...]:
+    """``[verify] force_controlled``, or its default for this machine.
+
+    The default is the paper's set (2x, 4z) on a machine that has those
+    actuators, and otherwise none: every actuator held in position, which
+    holds any platform the machine can hold.
+    """
+    if cfg.force_controlled is not None:
+        return tuple(cfg.force_controlled)
+    paper = SERVO_MODES["paper"]
+    return paper if set(paper) <= set(case.mechanism.actuator_names) else ()
 
 
 def verify_case(

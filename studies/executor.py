@@ -317,10 +317,13 @@ def run_dask(
         else:
             try:
                 client = Client(scheduler, timeout=f"{connect_timeout}s")
-            except (OSError, ValueError, TypeError) as exc:
+            except Exception as exc:  # noqa: BLE001 - whatever answers there is not Dask
+                # Something that is not a Dask scheduler can answer with bytes Dask
+                # misreads (a 3 EiB allocation was seen): any failure to connect is
+                # the address's, named in one line.
                 raise ConfigError(
                     f"--scheduler {scheduler}: no Dask scheduler answered within "
-                    f"{connect_timeout:g} s ({type(exc).__name__}: {exc})"
+                    f"{connect_timeout:g} s ({type(exc).__name__}: {str(exc)[:200]})"
                 ) from None
         futures = []
         try:

@@ -156,7 +156,14 @@ class OutputSet:
             return True
         names = {p.name for p in self.out.iterdir()}
         per_method = {n for n in names if n.startswith("forces_") and n.endswith(".csv")}
-        return MARKER in names or names - per_method <= OUTPUT_NAMES
+        ours = set(OUTPUT_NAMES) | per_method
+        try:  # the files the last set recorded are ours too
+            marker = json.loads((self.out / MARKER).read_text(encoding="utf-8"))
+            ours |= set(marker.get("files", []))
+        except (OSError, ValueError, AttributeError):
+            pass
+        # A file nobody here wrote (notes, a colleague's file) makes the folder not ours.
+        return names <= ours
 
     def _write_marker(self, files: Iterable[str]) -> None:
         marker = {"command": self.command, "version": version(), "files": sorted(files)}

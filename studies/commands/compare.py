@@ -20,7 +20,16 @@ def run(args: argparse.Namespace) -> int:
     from studies.provenance import provenance
 
     case = load_case_arg(args.case)
-    methods = parse_methods(args.methods)
+    spec = args.methods
+    if spec == DEFAULT_METHODS and case.mechanism.redundancy != 2:
+        # polygon is the exact r = 2 method: the default list leaves it out elsewhere
+        spec = ",".join(m for m in DEFAULT_METHODS.split(",") if m != "polygon")
+        print(
+            f"note: polygon needs redundancy 2 (this machine has {case.mechanism.redundancy}); "
+            f"comparing {spec}",
+            file=sys.stderr,
+        )
+    methods = parse_methods(spec)
     if args.at is not None and not case.trajectory.t[0] <= args.at <= case.trajectory.t[-1]:
         from posture_align.errors import ConfigError
 
@@ -49,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         )
         for r in runs:
             write_forces_csv(stage / f"forces_{r.label.replace(':', '-')}.csv", r.result)
-        print(f"case {case.name}: {case.trajectory.n} samples, methods {args.methods}")
+        print(f"case {case.name}: {case.trajectory.n} samples, methods {spec}")
         print(f"machine: {case.mechanism.mobility()}")
         print(format_comparison(rows))
         written = [out / "comparison.csv", out / "comparison.json"]

@@ -456,3 +456,26 @@ def test_a_pose_the_closure_cannot_reach_exits_2_naming_the_time(tmp_path, capsy
     assert "closure cannot reach" in err and "trajectory at t = " in err
     t_first = float(err.split("trajectory at t = ")[1].split(" s")[0])
     assert 1.4 < t_first <= 2.0  # first unreachable beyond x = 0.8 m (t = 1.6 s), within the grid
+
+
+def test_the_defaults_of_verify_and_compare_suit_any_layout(tmp_path, capsys):
+    from studies.cli import main
+
+    examples = Path(__file__).parents[2] / "studies" / "examples"
+    paper, six = pa.load_case(), pa.load_case(examples / "3ppps.toml")
+    # verify: the paper's 2x, 4z where the machine has them, else every actuator held
+    assert pa.simulation_options(paper).force_controlled == ("2x", "4z")
+    assert pa.simulation_options(six).force_controlled == ()
+    # compare: the default list leaves out polygon (r = 2 only) on r = 3, and says so
+    code = main(
+        ["compare", str(examples / "3ppps.toml"), "--out", str(tmp_path / "c"), "--no-plots"]
+    )
+    err = capsys.readouterr().err
+    assert code in (0, 3), err
+    assert "polygon needs redundancy 2" in err
+    header = (tmp_path / "c" / "comparison.csv").read_text().splitlines()[0].split(",")
+    methods = [
+        row.split(",")[header.index("method")]
+        for row in (tmp_path / "c" / "comparison.csv").read_text().splitlines()[1:]
+    ]
+    assert methods == ["dc", "mp", "qp", "minmax"]

@@ -130,3 +130,14 @@ def test_sigkill_at_any_moment_leaves_one_whole_set(tmp_path):
         assert [p for p in tmp_path.iterdir() if p.name != "o"] == []
         write_set(out, dict.fromkeys(names, "old"))
     assert "old" in seen  # the early kills did hit the writing
+
+
+def test_a_file_someone_adds_to_an_owned_folder_survives(tmp_path):
+    out = tmp_path / "o"
+    write_set(out, {"forces.csv": "a", "drives.png": "png"})
+    (out / "notes.txt").write_text("mine")  # a colleague's file, after our set landed
+    outputs = OutputSet(out, "test")
+    with outputs as stage:
+        (stage / "forces.csv").write_text("b")
+    assert (out / "notes.txt").read_text() == "mine"
+    assert outputs.merged and (out / "forces.csv").read_text() == "b"
