@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -430,24 +431,50 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
 
 
 def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case") -> Case:
-    """Turn a validated configuration into a :class:`Case`."""
+    """Turn a validated configuration into a :class:`Case`.
+
+    Every independent problem is reported at once, one line each: the method,
+    the machine, and — when the machine could be built — its limits, its
+    trajectory and the allocation's options.
+
+    Raises
+    ------
+    ConfigError
+        One line per problem, each naming its field.
+    """
     from allocation import check_method
 
-    check_method(cfg.allocation.method)
-    mech = build_mechanism(cfg.mechanism)
-    limits = build_limits(cfg, mech)  # the machine's keys first, then the motion's
-    traj: Trajectory | None = None
-    # no [trajectory] written on a machine the paper's motion does not fit: none (plan only)
-    if "trajectory" in cfg.model_fields_set or mech.coordinates.names == Z_ALPHA_BETA.names:
-        traj = build_trajectory(
-            cfg.trajectory, base_dir or Path.cwd(), mech.coordinates, len(mech.joint_names)
-        )
+    problems: list[str] = []
+
+    def attempt(build: Callable[[], Any]) -> Any:
+        try:
+            return build()
+        except ConfigError as exc:
+            problems.extend(str(exc).splitlines())
+            return None
+
+    method_ok = attempt(lambda: check_method(cfg.allocation.method)) is not None
+    mech = attempt(lambda: build_mechanism(cfg.mechanism))
+    limits = traj = options = None
+    if mech is not None:
+        limits = attempt(lambda: build_limits(cfg, mech))  # the machine's keys, then the motion's
+        # no [trajectory] written on a machine the paper's motion does not fit: none (plan only)
+        if "trajectory" in cfg.model_fields_set or mech.coordinates.names == Z_ALPHA_BETA.names:
+            traj = attempt(
+                lambda: build_trajectory(
+                    cfg.trajectory, base_dir or Path.cwd(), mech.coordinates, len(mech.joint_names)
+                )
+            )
+        if limits is not None and method_ok:
+            options = attempt(lambda: allocation_options(cfg, limits, cfg.allocation.method))
+    if problems or mech is None or limits is None or options is None:
+        raise ConfigError("\n".join(problems))
     return Case(
         name=cfg.name or name,
         mechanism=mech,
         motion=traj,
         method=cfg.allocation.method,
-        options=allocation_options(cfg, limits, cfg.allocation.method),
+        options=options,
         limits=limits,
         friction_tol=cfg.dynamics.friction_tol,
         max_iter=cfg.dynamics.max_iter,

@@ -298,3 +298,15 @@ def test_a_full_disk_is_one_line_and_exit_2(tmp_path):
     # and nothing half-written is left: no set, no staging folder
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir()] == []
+
+
+def test_every_problem_of_a_case_at_once(tmp_path, capsys):
+    case = write(
+        tmp_path,
+        '[allocation]\nmethod = "magic"\n[limits.drive]\n9z = [-1.0, 1.0]\n'
+        '[trajectory]\nkind = "expression"\nz = "1.24"\nalpha = "t.real"\nbeta = "0"\n',
+    )
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 2 and "Traceback" not in err
+    for field in ("allocation.method", "limits.drive.9z", "trajectory.alpha"):
+        assert field in err
