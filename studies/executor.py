@@ -286,6 +286,33 @@ def check_scheduler(scheduler: str) -> None:
         )
 
 
+def _connect(client_type: Any, scheduler: str, timeout: float) -> Any:
+    """A Dask client of ``scheduler``, or TimeoutError when none answers in ``timeout`` s.
+
+    Dask's own timeout covers the TCP connection; a service that accepts it
+    but never speaks Dask (an HTTP server) would hold the handshake for ever,
+    so the whole connection runs in a thread given ``timeout`` + 5 s.
+    """
+    import threading
+
+    done: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            done["client"] = client_type(scheduler, timeout=f"{timeout}s")
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+            done["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 5.0)
+    if "error" in done:
+        raise done["error"]
+    if "client" not in done:
+        raise TimeoutError(f"no answer in {timeout + 5.0:g} s")
+    return done["client"]
+
+
 def run_dask(
     items: list[dict[str, Any]],
     workers: int,
@@ -316,7 +343,7 @@ def run_dask(
             client = Client(cluster)
         else:
             try:
-                client = Client(scheduler, timeout=f"{connect_timeout}s")
+                client = _connect(Client, scheduler, connect_timeout)
             except Exception as exc:  # noqa: BLE001 - whatever answers there is not Dask
                 # Something that is not a Dask scheduler can answer with bytes Dask
                 # misreads (a 3 EiB allocation was seen): any failure to connect is

@@ -158,6 +158,27 @@ def test_an_unreachable_scheduler_exits_2_quietly(tmp_path, capsys):
     assert "distributed." not in err and "Traceback" not in err
 
 
+def test_a_service_that_is_not_dask_exits_2_instead_of_hanging(tmp_path, capsys):
+    # An HTTP server accepts the TCP connection and never speaks Dask: the handshake
+    # would wait for ever; the whole connection is bounded by --connect-timeout + 5 s.
+    import http.server
+    import threading
+
+    pytest.importorskip("dask.distributed")
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.BaseHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        path, out = study(tmp_path), tmp_path / "out"
+        address = f"tcp://127.0.0.1:{server.server_address[1]}"
+        start = time.perf_counter()
+        code = run(path, out, "--scheduler", address, "--connect-timeout", "0.5")
+        assert code == 2 and time.perf_counter() - start < 30
+        err = capsys.readouterr().err
+        assert "no Dask scheduler answered" in err and "Traceback" not in err
+    finally:
+        server.shutdown()
+
+
 @pytest.mark.parametrize("address", ["not an address", "tcp://", "127.0.0.1", "tcp://h:x"])
 def test_a_malformed_scheduler_exits_2_before_anything(tmp_path, capsys, address):
     path, out = study(tmp_path), tmp_path / "out"
