@@ -210,8 +210,25 @@ def _normalise(name: str) -> str:
     return name.strip().lower()
 
 
-def _data_lines(path: str | PathLike[str], where: str) -> list[tuple[int, list[str]]]:
-    """The non-blank, non-comment lines of the file as (line number, cells)."""
+def data_lines(
+    path: str | PathLike[str], where: str, kind: str = "log"
+) -> list[tuple[int, list[str]]]:
+    """The non-blank, non-comment lines of a CSV file as (line number, cells).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    where : str
+        The field and file, for messages.
+    kind : str
+        What the file is (``"log"``, ``"point"``), for messages.
+
+    Raises
+    ------
+    ConfigError
+        For a missing, unreadable or non-text file, naming it.
+    """
     rows: list[tuple[int, list[str]]] = []
     try:
         with open(path, newline="", encoding="utf-8-sig") as handle:
@@ -221,10 +238,10 @@ def _data_lines(path: str | PathLike[str], where: str) -> list[tuple[int, list[s
                     continue
                 rows.append((number, next(csv.reader([line]))))
     except FileNotFoundError as error:
-        raise ConfigError(f"{where} does not exist; expected a CSV log file") from error
+        raise ConfigError(f"{where} does not exist; expected a CSV {kind} file") from error
     except OSError as error:
         raise ConfigError(
-            f"{where} cannot be read ({error.strerror or error}); expected a CSV log file"
+            f"{where} cannot be read ({error.strerror or error}); expected a CSV {kind} file"
         ) from error
     except (UnicodeDecodeError, csv.Error) as error:
         raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
@@ -240,7 +257,7 @@ def _read_table(
     field: str,
 ) -> tuple[list[int], NDArray[np.float64]]:
     """File line numbers (n,) and the table (n, 1 + k) of time and drive columns."""
-    rows = _data_lines(path, where)
+    rows = data_lines(path, where)
     if not rows:
         raise ConfigError(
             f"{where} has no header; expected a header row with {time_column!r} and "

@@ -14,7 +14,6 @@ constrained fit over the machine's independent coordinates). Angles are in
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -24,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from posture_align.errors import ConfigError
+from verification.measured import data_lines
 
 __all__ = [
     "COLLINEAR_TOLERANCE", "GIMBAL_TOLERANCE", "DroppedPoint", "PointSet", "PoseFit",
@@ -163,7 +163,7 @@ def read_points(path: str | PathLike[str], field: str, with_sigma: bool = False)
         name, a value that is not a finite number, a sigma ≤ 0, no points.
     """
     where = f"{field}: {str(path)!r}"
-    rows = _data_lines(path, where)
+    rows = data_lines(path, where, "point")
     wanted = _COLUMNS + (("sigma",) if with_sigma else ())
     if not rows:
         raise ConfigError(
@@ -240,26 +240,6 @@ def match(
     only_a = tuple(name for name in a.names if name not in common)
     only_b = tuple(name for name in b.names if name not in common)
     return names, ia, ib, only_a, only_b
-
-
-def _data_lines(path: str | PathLike[str], where: str) -> list[tuple[int, list[str]]]:
-    """The non-blank, non-comment lines of the file as (line number, cells)."""
-    rows: list[tuple[int, list[str]]] = []
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as handle:
-            for number, line in enumerate(handle, start=1):
-                text = line.strip()
-                if text and not text.startswith("#"):
-                    rows.append((number, next(csv.reader([line]))))
-    except FileNotFoundError as error:
-        raise ConfigError(f"{where} does not exist; expected a CSV point file") from error
-    except OSError as error:
-        raise ConfigError(
-            f"{where} cannot be read ({error.strerror or error}); expected a CSV point file"
-        ) from error
-    except (UnicodeDecodeError, csv.Error) as error:
-        raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
-    return rows
 
 
 def _number(row: list[str], column: int, label: str, where: str) -> float:
