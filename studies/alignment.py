@@ -52,13 +52,16 @@ if TYPE_CHECKING:
     from studies.case import Case
     from studies.config import AlignConfig
 
-__all__ = ["ALIGN_VERSION", "AlignStatus", "Alignment", "align_case", "align_points",
-           "pose_table", "resolve_file", "target_from_pose"]
+__all__ = ["ALIGN_VERSION", "NO_MOTION", "AlignStatus", "Alignment", "align_case",
+           "align_points", "motion_case", "pose_table", "read_inputs", "resolve_file",
+           "start_goal", "target_from_pose"]
 
 Array = NDArray[np.float64]
 
 #: Version of the layout of ``align.json``.
 ALIGN_VERSION = 1
+#: A motion shorter than this in every independent coordinate is not planned (m, rad).
+NO_MOTION = 1e-9
 
 
 class AlignStatus(enum.Enum):
@@ -330,6 +333,21 @@ def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
         ``target_pose`` both or neither.
     """
     cfg = case.config.align
+    nominal, meas, target = read_inputs(case, measured, base_dir)
+    return align_points(case.mechanism, case.limits, cfg, nominal, meas, target,
+                        files=(str(measured), cfg.nominal or "", cfg.target or ""))
+
+
+def read_inputs(case: Case, measured: str | Path,
+                base_dir: Path) -> tuple[PointSet, PointSet, PointSet | None]:
+    """The nominal, measured and target point sets of a case (target None: ``target_pose``).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`align_case`, for the files and the ``target``/``target_pose`` choice.
+    """
+    cfg = case.config.align
     nominal = read_points(resolve_file(base_dir, cfg.nominal, "align.nominal"), "align.nominal")
     mpath = Path(measured)
     meas = read_points(mpath, "--measured", with_sigma=_has_sigma(mpath))
@@ -339,8 +357,7 @@ def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
     target = None
     if cfg.target is not None:
         target = read_points(resolve_file(base_dir, cfg.target, "align.target"), "align.target")
-    return align_points(case.mechanism, case.limits, cfg, nominal, meas, target,
-                        files=(str(mpath), cfg.nominal or "", cfg.target or ""))
+    return nominal, meas, target
 
 
 def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: PointSet,

@@ -1,4 +1,8 @@
-"""The figure of ``posture-align align``: each point's deviation before and after the move."""
+"""The figures of ``posture-align align``: point deviations, and ``--simulate``'s convergence.
+
+:func:`plot_points` shows each point's deviation before and after the move;
+:func:`plot_convergence` the deviation per measure → move cycle.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ import numpy as np
 from studies.plots import _pyplot
 
 if TYPE_CHECKING:
+    from studies.align_simulate import Simulation
     from studies.alignment import Alignment
 
 
@@ -49,6 +54,70 @@ def plot_points(path: Path, alignment: Alignment, title: str = "") -> None:
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=3, fontsize=8, frameon=False)
     fig.suptitle(title or "Point deviations", y=0.995)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> None:
+    """The deviation per cycle of ``--simulate``, mm on a log axis.
+
+    Against the number of moves made: the true largest and RMS deviation of
+    the points from their targets (0: the start), the fitted deviation each
+    measurement showed before its cycle's move, the tolerance, the floor
+    (the reachable pose's deviation: what the machine cannot correct) and the
+    noise level a move leaves (the fit covariance, RMS over the points).
+    Values below a millionth of the tolerance are drawn at that floor.
+    """
+    plt = _pyplot()
+    cycles = simulation.cycles
+    tol = 1e3 * simulation.tolerance
+    clip = tol * 1e-6
+
+    def big(v: np.ndarray) -> float:
+        return float(np.nanmax(v)) if np.any(np.isfinite(v)) else np.nan
+
+    def rms(v: np.ndarray) -> float:
+        return float(np.sqrt(np.nanmean(v**2))) if np.any(np.isfinite(v)) else np.nan
+
+    # state after j moves: j = 0 (start) ... ; a cycle that did not move adds no state
+    states = [cycles[0].true_before, *(c.true_after for c in cycles if c.moved)]
+    x = np.arange(len(states))
+    true_max = 1e3 * np.array([big(v) for v in states])
+    true_rms = 1e3 * np.array([rms(v) for v in states])
+    moves_before = np.cumsum([0, *(int(c.moved) for c in cycles)])[:-1]
+    measured = 1e3 * np.array([big(c.measured_before) for c in cycles])
+    fig, ax = plt.subplots(figsize=(8.0, 6.0))
+    ax.plot(x, np.maximum(true_max, clip), "o-", color="tab:blue", label="true, largest point")
+    ax.plot(x, np.maximum(true_rms, clip), "o--", color="tab:blue", alpha=0.6, ms=4,
+            label="true, RMS over the points")
+    ax.plot(moves_before, np.maximum(measured, clip), "s", color="tab:orange", mfc="none",
+            ms=8, label="measured (fit), largest point, before the move")
+    ax.axhline(tol, color="tab:red", ls="--", lw=1.2, label=f"tolerance {tol:.3g} mm")
+    floor = 1e3 * big(simulation.floor)
+    ax.axhline(max(floor, clip), color="black", ls=":", lw=1.2,
+               label=f"floor: the machine cannot correct {floor:.3g} mm (reachable ≠ target)")
+    level = 1e3 * simulation.noise_level
+    if np.isfinite(level):
+        ax.axhline(max(level, clip), color="tab:gray", ls="-.", lw=1.0,
+                   label=f"noise level after a move {level:.3g} mm (fit covariance, RMS)")
+    for xi, v in zip(x, true_max, strict=True):
+        ax.annotate(f"{v:.3g}", (xi, max(v, clip)), textcoords="offset points", xytext=(4, 4),
+                    fontsize=7, color="tab:blue")
+    ax.set_yscale("log")
+    ax.set_xticks(x)
+    ax.set_xlabel("moves made (0: the start, the pose fitted to MEASURED)")
+    ax.set_ylabel("distance from the target (mm, log)")
+    ax.grid(True, which="both", axis="y", alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=7,
+              frameon=False)
+    sigma = 1e3 * float(np.max(simulation.noise))
+    fig.suptitle(title or "Convergence", y=0.995)
+    ax.set_title(f"tracking: {simulation.tracking}; noise σ {sigma:.3g} mm; seed "
+                 f"{simulation.options.seed}; {len(cycles)} cycle(s), {simulation.moves} "
+                 f"move(s); {'converged' if simulation.converged else 'not converged'}",
+                 fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -9,21 +9,20 @@ files), all as one output set (:mod:`studies.outset`).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from posture_align.errors import InfeasibleError
+from posture_align.errors import ConfigError, InfeasibleError
 from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, EXIT_USAGE, load_case_arg
 
 if TYPE_CHECKING:
+    from studies.align_simulate import Cycle, SimulateOptions, Simulation
     from studies.alignment import Alignment
     from studies.case import Case
-
-#: A motion shorter than this in every independent coordinate is not planned (m, rad).
-NO_MOTION = 1e-9
 
 
 def _mm(v: float | None) -> str:
@@ -71,7 +70,7 @@ def format_alignment(report: dict[str, Any]) -> str:
 def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[dict[str, Any],
                                                                              list[str], int]:
     """Plan the move and write the plan's files: its summary, the names written, the exit."""
-    from studies.alignment import motion_case, start_goal
+    from studies.alignment import NO_MOTION, motion_case, start_goal
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import plan_case, plan_summary
     from studies.summary import machine_facts
@@ -116,6 +115,119 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
     return motion, names, EXIT_OK if ok else EXIT_INFEASIBLE
 
 
+def _whole(value: str | None, field: str, least: int) -> int | None:
+    """A whole-number option as given on the command line, or None when not given."""
+    if value is None:
+        return None
+    try:
+        number = int(value.strip())
+    except ValueError:
+        number = None
+    if number is None or number < least:
+        raise ConfigError(f"{field}: {value!r}; expected a whole number >= {least}"
+                          + (" (measure-move cycles)" if field == "--simulate" else ""))
+    return number
+
+
+def _simulate_options(args: argparse.Namespace) -> SimulateOptions | None:
+    """The ``--simulate`` settings, checked before any computation (None: not asked)."""
+    from studies.align_simulate import DEFAULT_SEED, SimulateOptions
+
+    cycles = _whole(args.simulate, "--simulate", 1)
+    seed = _whole(args.seed, "--seed", 0)
+    noise = None
+    if args.noise is not None:
+        try:
+            noise = float(args.noise)
+        except ValueError:
+            noise = math.nan
+    if cycles is None:
+        given = [o for o, v in (("--seed", args.seed), ("--noise", args.noise),
+                                ("--tracking", args.tracking),
+                                ("--all-cycles", args.all_cycles or None)) if v is not None]
+        if given:
+            raise ConfigError(f"{', '.join(given)}: only with --simulate N; expected "
+                              "--simulate N as well")
+        return None
+    options = SimulateOptions(cycles=cycles, seed=DEFAULT_SEED if seed is None else seed,
+                              noise=noise, tracking=args.tracking or "auto",
+                              all_cycles=args.all_cycles, plan=not args.no_plan)
+    options.validate()
+    return options
+
+
+def _mm_cell(v: float | None, width: int) -> str:
+    return f"{'–' if v is None else f'{1e3 * v:.4g}':>{width}}"
+
+
+def format_simulation(report: dict[str, Any]) -> str:
+    """``simulate.json`` as terminal text: one row per cycle (mm) and the outcome."""
+    s = report["settings"]
+    noise = sorted(set(s["noise"].values()))
+    sigma = (f"{1e3 * noise[0]:.3g} mm" if len(noise) == 1
+             else f"{1e3 * noise[0]:.3g} to {1e3 * noise[-1]:.3g} mm")
+    rows = [
+        f"simulated measure -> move cycles: at most {s['cycles']}, noise sigma {sigma} per "
+        f"coordinate ({s['noise_source']}), seed {s['seed']}",
+        f"tracking: {report['tracking']}: {report['tracking_reason']}",
+        "",
+        f"{'':<6}{'---- true, before ----':>22}{'measured':>10}{'predicted':>11}"
+        f"{'---- true, after ----':>22}",
+        f"{'cycle':<6}{'max':>11}{'rms':>11}{'max':>10}{'max':>11}{'max':>11}{'rms':>11}"
+        f"  {'within':<7}action  (mm)",
+    ]
+    for c in report["cycles"]:
+        rows.append(
+            f"{c['cycle']:<6}{_mm_cell(c['true_max_before'], 11)}"
+            f"{_mm_cell(c['true_rms_before'], 11)}{_mm_cell(c['measured_max_before'], 10)}"
+            f"{_mm_cell(c['predicted_max_after'], 11)}{_mm_cell(c['true_max_after'], 11)}"
+            f"{_mm_cell(c['true_rms_after'], 11)}  "
+            f"{'yes' if c['within_tolerance_after'] else 'no':<7}{c['action']}")
+    floor, level = report["floor"]["max"], report["noise_level"]
+    rows += [
+        "",
+        f"floor (what the machine cannot correct: reachable != target): {_mm(floor)} mm; "
+        f"tolerance {_mm(report['tolerance'])} mm",
+        f"noise level a move leaves (fit covariance, RMS over the points): {_mm(level)} mm",
+        f"stopped: {report['stop']}",
+        f"simulation: {report['message']}",
+    ]
+    return "\n".join(rows)
+
+
+def _progress(cycle: Cycle, total: int) -> None:
+    """One line per finished cycle on stderr."""
+    after = (f", true deviation after {1e3 * np.nanmax(cycle.true_after):.4g} mm"
+             if cycle.moved else "")
+    print(f"cycle {cycle.index}/{total}: measured {1e3 * np.nanmax(cycle.measured_before):.4g} mm"
+          f", {cycle.action} ({cycle.seconds:.2f} s){after}", file=sys.stderr, flush=True)
+
+
+def _simulate(case: Case, args: argparse.Namespace, options: SimulateOptions,
+              alignment: Alignment, files: dict[str, Any], stage: Path,
+              plots: bool) -> tuple[dict[str, Any], Simulation, list[str]]:
+    """Run the cycles and write ``simulate.json``, ``simulate.csv`` and ``convergence.png``."""
+    from studies.align_simulate import SIMULATE_VERSION, simulate_alignment
+    from studies.alignment import read_inputs
+    from studies.output import atomic_write_text, write_json
+    from studies.provenance import provenance
+
+    nominal, measured, target = read_inputs(case, args.measured, Path(args.case).parent)
+    sim = simulate_alignment(case, alignment, nominal, measured, target, options, _progress)
+    report = {"format": SIMULATE_VERSION, "case": case.name, **provenance(case),
+              "files": files, **sim.as_dict()}
+    write_json(stage / "simulate.json", report)
+    atomic_write_text(stage / "simulate.csv", sim.csv_text())
+    names = ["simulate.json", "simulate.csv"]
+    if plots:
+        from studies.plots_align import plot_convergence
+
+        plot_convergence(stage / "convergence.png", sim,
+                         f"{case.name}: convergence of measure -> move cycles")
+        names.append("convergence.png")
+    return report, sim, names
+
+
 def run(args: argparse.Namespace) -> int:
     """Align one case's part from its measured points and write the outputs."""
     from posture_align.version import version
@@ -124,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.outset import OutputSet
     from studies.store import check_out_dir
 
+    sim_options = _simulate_options(args)  # a bad --simulate fails before anything else
     check_out_dir(Path(args.out))  # a bad --out fails before any computation
     case = load_case_arg(args.case)
     base, cfg = Path(args.case).parent, case.config.align
@@ -158,6 +271,12 @@ def run(args: argparse.Namespace) -> int:
 
             plot_points(stage / "points.png", alignment, f"{case.name}: point deviations")
             written.append("points.png")
+        simulated: Simulation | None = None
+        sim_report: dict[str, Any] = {}
+        if sim_options is not None:
+            sim_report, simulated, names = _simulate(case, args, sim_options, alignment,
+                                                     report["files"], stage, not args.no_plots)
+            written += names
     print(f"case {case.name}: align, machine {' '.join(alignment.coordinates)} independent")
     for note in alignment.notes:
         print(f"note: {note}")
@@ -168,10 +287,16 @@ def run(args: argparse.Namespace) -> int:
         if "duration" in planned:
             line = f"{planned['planner']} plan, duration {planned['duration']:.6g} s: {line}"
         print(f"motion: {line}")
+    if simulated is not None:
+        print()
+        print(format_simulation(sim_report))
     print("wrote " + ", ".join(str(out / n) for n in written))
     if outputs.removed:
         print(f"note: {out}: removed from an earlier run: {', '.join(outputs.removed)}",
               file=sys.stderr)
+    if simulated is not None and not simulated.within_tolerance:
+        print(f"infeasible: simulate: {simulated.message()}", file=sys.stderr)
+        exit_code = max(exit_code, EXIT_INFEASIBLE)
     if exit_code == EXIT_USAGE:
         print(f"error: motion: {report['motion']['status']}", file=sys.stderr)
         return exit_code
@@ -194,8 +319,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the case's [plan] settings (rest-to-rest, every limit). Writes DIR/align.json, "
         "DIR/points.png and the plan's trajectory.csv, forces.csv, summary.json and plots. "
         "Exit 2 for bad input, 3 when a point stays beyond [align] tolerance after the move "
-        "(a stroke or the machine's mobility; named) or no motion meets the limits. "
-        "See docs/align.md.",
+        "(a stroke or the machine's mobility; named) or no motion meets the limits, or when "
+        "--simulate ends with a point truly beyond it. See docs/align.md.",
     )
     p.add_argument("case", metavar="CASE", help="case file (.toml, .yaml) with an [align] table")
     p.add_argument("--measured", required=True, metavar="MEASURED.csv",
@@ -204,4 +329,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output directory (created; default: ./out)")
     p.add_argument("--no-plan", action="store_true", help="skip the motion (align.json only)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.add_argument("--simulate", metavar="N", default=None,
+                   help="then simulate N measure -> move cycles from the fitted pose: synthetic "
+                   "tracker points with noise, the fit, the plan, the machine's own tracking "
+                   "(MuJoCo where available); stops at a measurement within tolerance. Writes "
+                   "DIR/simulate.json, simulate.csv, convergence.png")
+    p.add_argument("--seed", metavar="S", default=None,
+                   help="seed of the simulated measurement noise (default: fixed, reproducible)")
+    p.add_argument("--noise", metavar="SIGMA", default=None,
+                   help="simulated tracker sigma per coordinate, m (default: the measurement's "
+                   "sigma column, else [align] sigma)")
+    p.add_argument("--tracking", choices=("auto", "mujoco", "ideal"), default=None,
+                   help="how the simulated machine moves: auto (MuJoCo where available, "
+                   "default), mujoco, or ideal (the planned joint increments exactly)")
+    p.add_argument("--all-cycles", action="store_true",
+                   help="run all N cycles, also after a measurement within tolerance")
     p.set_defaults(func=run)
