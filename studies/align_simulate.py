@@ -302,6 +302,10 @@ class Simulation:
         if floor > tol:
             return (f"{head}: beyond it; the machine cannot correct {floor:.4g} mm (the "
                     "reachable pose is not the target: see align.json)")
+        if self.noise_level > self.tolerance:
+            return (f"{head}: beyond it; the deviation a move leaves from the measurement noise "
+                    f"alone, {1e3 * self.noise_level:.4g} mm RMS, is above the tolerance (a "
+                    "more accurate tracker, or more points)")
         if self.converged:
             return (f"{head}: beyond it although the measurement was within it (noise "
                     f"{1e3 * float(np.max(self.noise)):.3g} mm per coordinate)")

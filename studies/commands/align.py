@@ -294,16 +294,17 @@ def run(args: argparse.Namespace) -> int:
     if outputs.removed:
         print(f"note: {out}: removed from an earlier run: {', '.join(outputs.removed)}",
               file=sys.stderr)
-    if simulated is not None and not simulated.within_tolerance:
-        print(f"infeasible: simulate: {simulated.message()}", file=sys.stderr)
-        exit_code = max(exit_code, EXIT_INFEASIBLE)
     if exit_code == EXIT_USAGE:
         print(f"error: motion: {report['motion']['status']}", file=sys.stderr)
         return exit_code
+    sim_code = EXIT_OK
+    if simulated is not None and not simulated.within_tolerance:
+        print(f"infeasible: simulate: {simulated.message()}", file=sys.stderr)
+        sim_code = EXIT_INFEASIBLE
     alignment.require_within_tolerance()  # exit 3 naming the stroke, or what remains
     if exit_code != EXIT_OK:
         print(f"infeasible: motion: {report['motion']['status']}", file=sys.stderr)
-    return exit_code
+    return max(exit_code, sim_code)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -238,6 +238,17 @@ def test_cli_floor_beyond_the_tolerance_exits_3(tmp_path, capsys):
     assert (tmp_path / "o" / "convergence.png").is_file()
 
 
+def test_cli_noise_above_the_tolerance_exits_3(tmp_path, capsys):
+    """A 3 mm tracker cannot align to 0.5 mm: the deviation a move leaves is the noise."""
+    code, _, err = run(capsys, "align", EXAMPLE / "case.toml", "--measured",
+                       EXAMPLE / "measured.csv", "--out", tmp_path / "o", "--simulate", "1",
+                       "--noise", "3e-3", "--no-plan", "--no-plots")
+    assert code == 3 and "infeasible: simulate:" in err and "measurement noise" in err
+    report = json.loads((tmp_path / "o" / "simulate.json").read_text())
+    assert report["noise_level"] > report["tolerance"] and report["within_tolerance"] is False
+    assert report["cycles"][0]["true_max_after"] > report["tolerance"]
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--simulate", "0"], "--simulate: '0'; expected a whole number >= 1"),
     (["--simulate", "-2"], "--simulate: '-2'"),
