@@ -118,6 +118,33 @@ def simulate_motion(mcase: Case, result: PlanResult, options: SimulationOptions,
 
     The error is E_end · E_start⁻¹, E_k = (R_sim R_planᵀ, P_sim − R_sim R_planᵀ P_plan)
     at the settled start (sample 0) and at the end of the hold.
+
+    Parameters
+    ----------
+    mcase : Case
+        The case of the motion (:func:`studies.alignment.motion_case`).
+    result : PlanResult
+        Its plan; simulated with ``verify_case`` and the plan's allocation
+        (the re-check's for ``free``), held at the goal for ``[verify] settle`` s.
+    options : SimulationOptions
+        The simulation settings.
+    points : numpy.ndarray, shape (K, 3)
+        The points at the planned end pose, global frame, m.
+
+    Returns
+    -------
+    error : tuple of numpy.ndarray, shapes (3, 3) and (3,)
+        (R_e, p_e) of the move, to apply with :func:`compose`.
+    info : dict
+        ``points_max`` (m: the largest distance the error moves ``points``),
+        ``position_max`` (m) and ``angle_max`` (rad) during the motion,
+        ``accuracy`` (verify's verdict), ``force_controlled``, ``timestep``
+        (s), ``wall_time`` (s).
+
+    Raises
+    ------
+    SolverError
+        If the simulation goes unstable.
     """
     from studies.entry import verify_case
 
