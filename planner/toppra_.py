@@ -60,10 +60,15 @@ STROKE_DENSITY = 20
 
 
 class _UnitPath(AbstractGeometricPath):
-    """The project's path as toppra's geometric path on [0, 1] (toppra reads its interval)."""
+    """The project's path as toppra's geometric path on [0, S] (toppra reads its interval).
 
-    def __init__(self, path: Path) -> None:
+    toppra only checks the interval against the grid; the rows are computed
+    here, so the path is never evaluated in toppra's parameter.
+    """
+
+    def __init__(self, path: Path, length: float = 1.0) -> None:
         self._path = path
+        self._length = length
 
     def __call__(self, s: Any, order: int = 0) -> Array:
         p = self._path.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))
@@ -76,19 +81,36 @@ class _UnitPath(AbstractGeometricPath):
 
     @property
     def path_interval(self) -> Array:
-        return np.array([0.0, 1.0])
+        return np.array([0.0, self._length])
 
     @property
     def duration(self) -> float:
-        return 1.0
+        return self._length
 
     def get_duration(self) -> float:
-        return 1.0
+        return self._length
 
 
 #: Rows per toppra constraint: seidel multiplies each constraint's rows by its
 #: F (here an identity), so k rows in one constraint cost n k², in chunks n k c.
 ROWS_PER_CONSTRAINT = 8
+
+
+#: toppra's seidel solver clips ṡ² and s̈ at 1e4 (``toppra.constants.MAXX``,
+#: ``MAXU``); a speed bound above that (a path of micrometres, an alignment's
+#: last correction) leaves the last controllable set empty. Such a path is
+#: solved in σ = S s with S chosen so that the largest ṡ_σ² bound is this.
+SCALED_XMAX = 1e3
+
+
+def parameter_scale(xmax: Array) -> float:
+    """S of σ = S s so that S² max(xmax) ≤ :data:`SCALED_XMAX` (1 when it already holds).
+
+    The time-optimal problem is the same in σ: ṡ_σ = S ṡ, s̈_σ = S s̈, and a
+    row A s̈ + B ṡ² ≤ C is (A / S) s̈_σ + (B / S²) ṡ_σ² ≤ C.
+    """
+    top = float(np.max(xmax, initial=0.0))
+    return 1.0 if top <= SCALED_XMAX else float(np.sqrt(SCALED_XMAX / top))
 
 
 class _RowConstraint(LinearConstraint):
@@ -111,15 +133,18 @@ class _RowConstraint(LinearConstraint):
         return self._params
 
 
-def row_constraints(rows: Rows, s: Array, dof: int) -> list[_RowConstraint]:
+def row_constraints(rows: Rows, s: Array, dof: int, scale: float = 1.0) -> list[_RowConstraint]:
     """Toppra constraints holding ``rows``, :data:`ROWS_PER_CONSTRAINT` rows each.
 
-    ``dof`` is the path's number of coordinates (toppra's degrees of freedom).
+    ``dof`` is the path's number of coordinates (toppra's degrees of freedom);
+    with ``scale`` S the rows are in σ = S s (:func:`parameter_scale`) on the
+    grid S s.
     """
+    A, B = (rows.A, rows.B) if scale == 1.0 else (rows.A / scale, rows.B / scale**2)
     out = []
     for k in range(0, rows.count, ROWS_PER_CONSTRAINT):
         cut = slice(k, k + ROWS_PER_CONSTRAINT)
-        out.append(_RowConstraint(rows.A[:, cut], rows.B[:, cut], rows.C[:, cut], s, dof))
+        out.append(_RowConstraint(A[:, cut], B[:, cut], rows.C[:, cut], scale * s, dof))
     return out
 
 
@@ -146,8 +171,10 @@ def has_friction(mech: Mechanism) -> bool:
 # --------------------------------------------------------------------------- toppra
 
 
-def _diagnose(stage: Stage, s: Array, sd_start: float, sd_end: float, code: Any) -> str:
-    X = stage.instance.compute_feasible_sets()
+def _diagnose(
+    stage: Stage, s: Array, sd_start: float, sd_end: float, code: Any, scale: float = 1.0
+) -> str:
+    X = stage.instance.compute_feasible_sets() / scale**2
     K = stage.K
     if sd_end**2 > X[-1, 1] * (1 + 1e-9) + 1e-12:
         return (
@@ -177,18 +204,25 @@ def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) ->
         With toppra's reason translated (start or end speed, or the s from
         which the path cannot be traversed).
     """
-    dof = path.dimension
-    constraints = [_SpeedBound(stage.xmax, dof), *row_constraints(stage.rows, s, dof)]
+    dof, S = path.dimension, parameter_scale(stage.xmax)
+    constraints = [
+        _SpeedBound(S**2 * stage.xmax, dof),
+        *row_constraints(stage.rows, s, dof, scale=S),
+    ]
+    grid = s
+    if S != 1.0:
+        grid = S * s
+        grid[-1] = S  # toppra compares the grid's ends with the interval exactly
     instance = toppra.algorithm.TOPPRA(
-        constraints, _UnitPath(path), gridpoints=s, solver_wrapper="seidel"
+        constraints, _UnitPath(path, S), gridpoints=grid, solver_wrapper="seidel"
     )
     stage.instance = instance
-    sdd, sd, _, K = instance.compute_parameterization(sd_start, sd_end, return_data=True)
-    stage.K = K
+    sdd, sd, _, K = instance.compute_parameterization(S * sd_start, S * sd_end, return_data=True)
+    stage.K = None if K is None else np.asarray(K) / S**2
     code = instance.problem_data.return_code
     if code != toppra.algorithm.ParameterizationReturnCode.Ok or sd is None:
-        raise InfeasibleError(_diagnose(stage, s, sd_start, sd_end, code))
-    stage.x = np.asarray(sd, dtype=float) ** 2
+        raise InfeasibleError(_diagnose(stage, s, sd_start, sd_end, code, S))
+    stage.x = (np.asarray(sd, dtype=float) / S) ** 2
     return stage
 
 
@@ -303,7 +337,7 @@ def plan(problem: PlanProblem) -> PlanResult:
             plans,
             durations,
         )
-    X = stage.instance.compute_feasible_sets()
+    X = stage.instance.compute_feasible_sets() / parameter_scale(stage.xmax) ** 2
     now = lap("feasible_sets", now)
     binding = binding_stretches(stage, s, stage.x, mech.joint_names)
     timings["total"] = time.perf_counter() - start
