@@ -218,7 +218,7 @@ def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) ->
     )
     stage.instance = instance
     sdd, sd, _, K = instance.compute_parameterization(S * sd_start, S * sd_end, return_data=True)
-    stage.K = K if K is None else K / S**2  # toppra's K: an array, or None
+    stage.K = K / S**2 if S != 1.0 and K is not None else K
     code = instance.problem_data.return_code
     if code != toppra.algorithm.ParameterizationReturnCode.Ok or sd is None:
         raise InfeasibleError(_diagnose(stage, s, sd_start, sd_end, code, S))
