@@ -3,51 +3,39 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from allocation.nullspace import nullspace_basis
 from studies.compare import MethodRun
-from studies.plots import _pyplot
+from studies.plots import Series, _pyplot, bounded_panels, drive_panels, internal_force_panel, save
 
 
-def plot_drives_overlay(path: Path, runs: list[MethodRun], drive_bounds: np.ndarray) -> None:
-    """Every method's driving forces against time, one panel per actuator, bounds dashed."""
-    plt = _pyplot()
+def plot_drives_overlay(
+    path: Path, runs: list[MethodRun], drive_bounds: np.ndarray, bound: float | None = None
+) -> Any:
+    """Every method's driving forces against time, one panel per actuator, against its bounds.
+
+    Bounds dashed and labelled per actuator, the region beyond shaded, each
+    method's samples beyond a bound marked (:func:`studies.plots.bounded_panels`);
+    the methods share a legend below the panels. Returns the figure.
+    """
     names = runs[0].result.problem.actuator_names
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.0 * len(names)), sharex=True)
-    for k, (ax, name) in enumerate(zip(axes, names, strict=True)):
-        for run in runs:
-            ax.plot(run.result.t, run.result.drive[:, k], lw=1.1, label=run.label)
-        lo, hi = drive_bounds[k]
-        lims = ax.get_ylim()
-        for b in (lo, hi):
-            if lims[0] - 0.2 * (lims[1] - lims[0]) <= b <= lims[1] + 0.2 * (lims[1] - lims[0]):
-                ax.axhline(b, color="k", ls="--", lw=0.8)
-        ax.set_ylabel(f"drive {name} (N)")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8, ncol=min(len(runs), 5))
-    axes[-1].set_xlabel("time t (s)")
-    fig.suptitle("Driving forces by allocation method (dashed: bounds within view)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    series = [Series(r.label, r.result.t, r.result.drive) for r in runs]
+    fig = bounded_panels(
+        series, drive_panels(names, drive_bounds), "Driving forces by allocation method"
+    )
+    return save(fig, path, dpi=110)
 
 
-def plot_internal_force(path: Path, runs: list[MethodRun], bound: float) -> None:
-    """‖f_int‖ against time per method, with the bound."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for run in runs:
-        ax.plot(run.result.t, run.result.internal_force, lw=1.2, label=run.label)
-    ax.axhline(bound, color="k", ls="--", lw=0.8, label=f"bound {bound:g} N")
-    ax.set_xlabel("time t (s)")
-    ax.set_ylabel("internal force ‖f_int‖ (N)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def plot_internal_force(path: Path, runs: list[MethodRun], bound: float) -> Any:
+    """‖f_int‖ against time per method, against its bound r_int; returns the figure."""
+    series = [Series(r.label, r.result.t, r.result.internal_force) for r in runs]
+    fig = bounded_panels(
+        series, [internal_force_panel(bound, series)], "Internal force by allocation method"
+    )
+    return save(fig, path, dpi=110)
 
 
 def _clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
@@ -64,72 +52,176 @@ def _clip(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
     return np.array(out).reshape(-1, 2)
 
 
+def polygon_sample(runs: list[MethodRun], at: float) -> int:
+    """Index of the sample nearest to ``at`` (s) that :func:`plot_polygon` draws."""
+    return int(np.argmin(np.abs(runs[0].result.t - at)))
+
+
+def _zoom(
+    pts: np.ndarray, lines: list[tuple[np.ndarray, float]], r_int: float, span: float
+) -> tuple[np.ndarray, float]:
+    """Centre and half-width of the view about the methods' points (k, 2), N.
+
+    Wide enough for every point with a margin (at least 2 % of the overview
+    ``span``, so coinciding points still get a view), widened to the nearest
+    bound (a drive-bound line a·λ = b, or the disc ‖λ‖ = r_int) when that lies
+    within three view widths, so the edge that decides there stays in view;
+    never wider than ``span``.
+    """
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    spread = float(np.max(np.abs(pts - centre))) if len(pts) else 0.0
+    gaps = [abs(float(a @ centre) - b) / float(np.linalg.norm(a)) for a, b in lines]
+    gaps.append(abs(r_int - float(np.linalg.norm(centre))))
+    half = max(1.6 * spread, 0.02 * span)
+    if min(gaps) <= 3 * half:  # a bound near the points: keep its edge in view
+        half = max(half, 1.25 * min(gaps))
+    return centre, min(half, span)
+
+
+def _bound_lines(
+    ax: Any,
+    names: tuple[str, ...],
+    slope: np.ndarray,
+    rhs: np.ndarray,
+    box: tuple[float, ...],
+    label: bool,
+) -> None:
+    """Each drive-bound line slope[a]·λ = rhs[a, side] across ``box`` (x0, x1, y0, y1)."""
+    x0, x1, y0, y1 = box
+    xs = np.array([x0, x1])
+    for a, name in enumerate(names):
+        for side, style in ((0, ":"), (1, "--")):
+            lim, s = rhs[a, side], slope[a]
+            if not np.isfinite(lim) or not np.any(np.abs(s) > 0):
+                continue
+            centre = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
+            seen = abs(float(s @ centre) - lim) / float(np.linalg.norm(s)) <= 0.18 * (
+                x1 - x0
+            )  # ~√2 × the view's half-width
+            text = f"{name} {('lower', 'upper')[side]} bound" if label and seen else "_nolegend_"
+            if abs(s[1]) >= abs(s[0]):
+                ax.plot(xs, (lim - s[0] * xs) / s[1], ls=style, lw=1.0, color=f"C{a}", label=text)
+            else:
+                ax.plot([lim / s[0]] * 2, [y0, y1], ls=style, lw=1.0, color=f"C{a}", label=text)
+
+
+def _coinciding(pts: dict[str, np.ndarray], tol: float) -> list[list[str]]:
+    """The methods grouped by point: points within ``tol`` (N) of a group's first are one."""
+    groups: list[tuple[np.ndarray, list[str]]] = []
+    for label, p in pts.items():
+        for q, members in groups:
+            if np.linalg.norm(p - q) <= tol:
+                members.append(label)
+                break
+        else:
+            groups.append((p, [label]))
+    return [members for _, members in groups]
+
+
 def plot_polygon(
     path: Path, runs: list[MethodRun], at: float, drive_bounds: np.ndarray, bound: float
-) -> float:
+) -> Any:
     """The feasible set in λ-coordinates at the sample nearest to ``at``, with each method's point.
 
     λ are coordinates in the orthonormal basis N of the null space of G that
     the null-space allocations use (:func:`allocation.nullspace.nullspace_basis`),
     measured from the Moore–Penrose solution, so ‖f_int‖ = ‖λ‖ and the
     internal-force bound is a disc about the origin. The polygon is where
-    every drive is within its bounds. Drawn with the first method's
-    allocation problem (friction differs slightly between methods).
-
-    Returns
-    -------
-    float
-        The time of the sample drawn, s.
+    every drive is within its bounds; each bound is a line in its actuator's
+    colour (dashed upper, dotted lower). Left, the overview; right, a zoom
+    about the methods' points wide enough for the nearest bound, so methods
+    that coincide or lie close stay distinguishable. Drawn with the first
+    method's allocation problem (friction differs slightly between methods).
+    Returns the figure (written and closed); :func:`polygon_sample` gives the
+    sample drawn.
     """
     plt = _pyplot()
     ref = runs[0].result
-    k = int(np.argmin(np.abs(ref.t - at)))
+    k = polygon_sample(runs, at)
     prob = ref.problem
     bases, least_norm = nullspace_basis(prob.matrix, prob.w)  # the allocations' basis
     N, f_mp = bases[k], least_norm[k]  # (m, 2) orthonormal, and G⁺ w
     D, d0 = prob.drive_matrix, prob.drive_offset[k]
     base = D @ f_mp + d0
     slope = D @ N  # drive = base + slope λ
+    rhs = np.asarray(drive_bounds, float) - base[:, None]  # slope λ within [rhs_lo, rhs_hi]
     pts = {run.label: N.T @ (run.result.f[k] - f_mp) for run in runs}
-    span = float(max([2.2 * bound, *(2.5 * float(np.linalg.norm(p)) for p in pts.values())]))
-    box = np.array([[-span, -span], [span, -span], [span, span], [-span, span]], float)
-    poly = box
-    for a in range(D.shape[0]):
-        lo, hi = drive_bounds[a]
-        poly = _clip(poly, slope[a], hi - base[a])
-        poly = _clip(poly, -slope[a], base[a] - lo)
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    if len(poly) >= 3:
-        ax.fill(poly[:, 0], poly[:, 1], color="tab:green", alpha=0.15, label="drive bounds met")
-    else:
-        ax.text(0.5, 0.95, "no λ meets every drive bound", transform=ax.transAxes, ha="center")
-    circle = plt.Circle(
-        (0, 0), bound, fill=False, ls="--", color="k", label=f"‖f_int‖ ≤ {bound:g} N"
-    )
-    ax.add_patch(circle)
-    xs = np.linspace(-span, span, 3)
-    for a in range(len(prob.actuator_names)):
-        for lim in drive_bounds[a]:
-            s = slope[a]
-            if abs(s[1]) > 1e-12 * max(abs(s[0]), 1e-300):
-                ax.plot(xs, (lim - base[a] - s[0] * xs) / s[1], lw=0.6, color="0.6")
-            elif abs(s[0]) > 0:
-                ax.axvline((lim - base[a]) / s[0], lw=0.6, color="0.6")
+    P = np.array(list(pts.values()))
+    span = float(max([2.2 * bound, *(2.5 * float(np.linalg.norm(p)) for p in P)]))
+    lines = [(slope[a], float(rhs[a, s])) for a in range(len(slope)) for s in (0, 1)]
+    lines = [(a, b) for a, b in lines if np.isfinite(b) and np.linalg.norm(a) > 0]
+    centre, half = _zoom(P, lines, bound, span)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.2), layout="constrained")
+    views = ((np.zeros(2), span, "overview"), (centre, half, "zoom about the methods"))
     markers = "os^Dvp*hX"
-    for i, (label, p) in enumerate(pts.items()):
-        ax.plot(p[0], p[1], markers[i % len(markers)], ms=8, label=label)
-    ax.set_xlim(-span, span)
-    ax.set_ylim(-span, span)
-    ax.set_aspect("equal")
-    ax.set_xlabel("λ₁ (N)")
-    ax.set_ylabel("λ₂ (N)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(f"Feasible allocations at t = {ref.t[k]:.4g} s (grey: drive-bound lines)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return float(ref.t[k])
+    for i, (ax, (c, h, what)) in enumerate(zip(axes, views, strict=True)):
+        big = 4 * h
+        poly = np.array(
+            [
+                [c[0] - big, c[1] - big],
+                [c[0] + big, c[1] - big],
+                [c[0] + big, c[1] + big],
+                [c[0] - big, c[1] + big],
+            ]
+        )
+        for a in range(D.shape[0]):
+            if np.isfinite(rhs[a, 1]):
+                poly = _clip(poly, slope[a], rhs[a, 1])
+            if np.isfinite(rhs[a, 0]):
+                poly = _clip(poly, -slope[a], -rhs[a, 0])
+        if len(poly) >= 3:
+            ax.fill(
+                poly[:, 0], poly[:, 1], color="tab:green", alpha=0.15, label="drive bounds met"
+            )
+        elif i == 0:
+            ax.text(0.5, 0.95, "no λ meets every drive bound", transform=ax.transAxes, ha="center")
+        ax.add_patch(
+            plt.Circle(
+                (0, 0),
+                bound,
+                fill=False,
+                ls="-",
+                lw=1.2,
+                color="k",
+                label=f"‖f_int‖ ≤ {bound:g} N",
+            )
+        )
+        box = (c[0] - big, c[0] + big, c[1] - big, c[1] + big)
+        _bound_lines(ax, prob.actuator_names, slope, rhs, box, label=i == 0)
+        for j, (label, p) in enumerate(pts.items()):
+            ax.plot(
+                p[0],
+                p[1],
+                markers[j % len(markers)],
+                ms=13 - 1.2 * (j % 6),
+                mfc="none",
+                mew=1.6,
+                color=f"C{j % 10}",
+                label=f"{label}: λ = ({p[0]:.4g}, {p[1]:.4g}) N" if i == 0 else "_nolegend_",
+            )
+        ax.set_xlim(c[0] - h, c[0] + h)
+        ax.set_ylim(c[1] - h, c[1] + h)
+        ax.set_aspect("equal")
+        ax.set_xlabel("λ₁ (N)")
+        ax.set_ylabel("λ₂ (N)")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(f"{what} (±{h:.3g} N)", fontsize=9)
+    if half < span:
+        axes[0].add_patch(
+            plt.Rectangle(
+                tuple(centre - half), 2 * half, 2 * half, fill=False, lw=0.8, color="0.3"
+            )
+        )
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right center", fontsize=8)
+    notes = [f"{', '.join(g)} coincide" for g in _coinciding(pts, 1e-6 * span) if len(g) > 1]
+    if not any(lab.endswith("bound") for lab in axes[0].get_legend_handles_labels()[1]):
+        notes.append("no drive bound within view")
+    fig.suptitle(
+        f"Feasible allocations at t = {ref.t[k]:.4g} s (dashed: upper, dotted: lower drive bound)"
+        + (f"\n{'; '.join(notes)}" if notes else ""),
+        fontsize=11,
+    )
+    return save(fig, path, dpi=110)
 
 
 def plot_margins(

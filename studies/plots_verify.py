@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from studies.plots import _pyplot
+from studies.plots import _pyplot, save
 from verification.compare import (
     DESIGN_ANGLE_ACCURACY,
     DESIGN_POSITION_ACCURACY,
@@ -15,34 +16,82 @@ from verification.compare import (
 )
 
 
-def plot_sim_drives(path: Path, cmp: SimulationComparison, title: str) -> None:
-    """Per actuator: model and simulated drive, and below it their difference in N."""
+def plot_sim_drives(
+    path: Path,
+    cmp: SimulationComparison,
+    title: str,
+    compliant: SimulationComparison | None = None,
+) -> Any:
+    """Per actuator: model and simulated drive, and below it their difference in N.
+
+    With ``compliant`` (every axis position-controlled: ``dc`` with the servo
+    compliance 1/k_p in series with the rods, the model of the machine that
+    is simulated), its drive is drawn beside the rigid model's, and its
+    difference from the simulation beside the rigid one's.
+    Returns the figure (written and closed).
+    """
     plt = _pyplot()
     k = len(cmp.actuators)
     fig, axes = plt.subplots(
-        2, k, figsize=(3.2 * k, 5.5), sharex=True, squeeze=False, height_ratios=[2, 1]
+        2,
+        k,
+        figsize=(3.4 * k, 6.0),
+        sharex=True,
+        squeeze=False,
+        height_ratios=[2, 1],
+        layout="constrained",
     )
     for a, name in enumerate(cmp.actuators):
         top, bottom = axes[0, a], axes[1, a]
         mode = "force" if name in cmp.force_controlled else "position"
-        top.plot(cmp.t, cmp.model_drive[:, a], lw=1.4, label=f"model ({cmp.method})")
-        top.plot(cmp.t, cmp.sim_drive[:, a], lw=1.0, ls="--", label="MuJoCo")
+        top.plot(
+            cmp.t, cmp.model_drive[:, a], lw=1.6, color="C0", label=f"rigid model ({cmp.method})"
+        )
+        if compliant is not None:
+            top.plot(
+                compliant.t,
+                compliant.model_drive[:, a],
+                lw=1.2,
+                ls="-.",
+                color="C2",
+                label="servo-compliant model (dc)",
+            )
+        top.plot(cmp.t, cmp.sim_drive[:, a], lw=1.0, ls="--", color="C1", label="MuJoCo")
         top.set_title(f"{name} ({mode} control)", fontsize=9)
-        bottom.plot(cmp.t, cmp.sim_drive[:, a] - cmp.model_drive[:, a], lw=1.0, color="C3")
         dev = cmp.deviations[a]
         pct = "" if dev.max_pct is None else f", {dev.max_pct:.3g} %"
-        bottom.set_title(f"max |diff| {dev.max_abs:.3g} N{pct}", fontsize=8)
+        bottom.plot(
+            cmp.t,
+            cmp.sim_drive[:, a] - cmp.model_drive[:, a],
+            lw=1.0,
+            color="C3",
+            label="MuJoCo − rigid model",
+        )
+        text = f"rigid: max {dev.max_abs:.3g} N{pct}"
+        if compliant is not None:
+            cdev = compliant.deviations[a]
+            bottom.plot(
+                compliant.t,
+                compliant.sim_drive[:, a] - compliant.model_drive[:, a],
+                lw=1.0,
+                ls="-.",
+                color="C2",
+                label="MuJoCo − servo-compliant model",
+            )
+            text += f"\ncompliant: max {cdev.max_abs:.3g} N"
+        bottom.set_title(text, fontsize=8)
         for ax in (top, bottom):
             ax.grid(True, alpha=0.3)
         bottom.set_xlabel("time t (s)")
     axes[0, 0].set_ylabel("driving force (N)")
     axes[1, 0].set_ylabel("simulated − model (N)")
-    axes[0, 0].legend(fontsize=7, loc="best")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    more, more_labels = axes[1, 0].get_legend_handles_labels()
+    fig.legend(
+        handles + more, labels + more_labels, loc="outside lower center", ncol=5, fontsize=8
+    )
     fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save(fig, path, dpi=110)
 
 
 def plot_tracking(path: Path, cmp: SimulationComparison) -> None:

@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
                 plot_drives_overlay,
                 plot_internal_force,
                 plot_polygon,
+                polygon_sample,
             )
 
             plot_drives_overlay(stage / "drives.png", runs, case.limits.drive)
@@ -81,10 +82,11 @@ def run(args: argparse.Namespace) -> int:
                 written.append(out / "margins.png")
             else:
                 at = args.at if args.at is not None else _busiest_time(runs)
-                t_drawn = plot_polygon(
+                plot_polygon(
                     stage / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
                 )
                 written.append(out / "polygon.png")
+                t_drawn = runs[0].result.t[polygon_sample(runs, at)]
                 print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
         print("wrote " + ", ".join(str(p) for p in written) + f" and forces_<method>.csv in {out}")
     bad = [row for row in rows if row["infeasible_samples"]]

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         write_json(stage / "summary.json", summary)
         if not args.no_plots:
             title = f"Driving forces — {case.name} ({case.method})"
-            plot_drives(stage / "drives.png", result, title)
+            plot_drives(stage / "drives.png", result, title, case.limits)
     print(f"case {case.name}: {result.n} samples, allocation {case.method}")
     print(format_table(summary))
     print(

@@ -95,6 +95,11 @@ def run(args: argparse.Namespace) -> int:
         summary.update(provenance(case))
         if args.compare == "toppra":
             summary["compare"] = compare_with_toppra(problem, result)
+            if cfg.jerk:  # toppra has no jerk constraint: it plans without them
+                summary["compare"]["jerk_limits"] = (
+                    "not applied to TOPPRA, which cannot take jerk limits: its duration is "
+                    f"without plan.jerk ({', '.join(sorted(cfg.jerk))}), the ocp's with them"
+                )
         write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
         write_forces_csv(stage / "forces.csv", evaluation)
         write_json(stage / "summary.json", summary)
@@ -112,12 +117,15 @@ def run(args: argparse.Namespace) -> int:
             title = f"{case.name} ({result.planner}, {result.allocation})"
             if result.ocp is not None:
                 title = f"{case.name} (ocp, {result.allocation}, {result.ocp.objective})"
-            if result.toppra is not None:  # the phase plane: toppra's feasible sets
-                plot_phase(stage / "phase.png", result, title)
-                written.append(out / "phase.png")
+            plot_phase(stage / "phase.png", result, title)
             plot_joint_limits(stage / "joints.png", result.evaluation, problem.limits, title)
-            plot_drives_limits(stage / "drives.png", result.evaluation, problem.limits, title)
-            written += [out / "joints.png", out / "drives.png"]
+            plot_drives_limits(stage / "drives.png", result.evaluation, problem.limits, title, tol)
+            written += [out / "phase.png", out / "joints.png", out / "drives.png"]
+            if result.ocp is not None and result.ocp.jerk_limits is not None:
+                from studies.plots_plan import plot_jerk
+
+                plot_jerk(stage / "jerk.png", problem, result, title)
+                written.append(out / "jerk.png")
     print(f"case {case.name}: {result.planner} plan, allocation {result.allocation}")
     print(f"machine               {summary['machine']['mobility']}")
     print(format_summary(summary))
@@ -128,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
             f"{'ocp':<10}{c['ocp_duration']:>14.6g}   ({100 * c['relative_difference']:+.3g} %"
             f" against toppra; {c['note']})"
         )
+        if "jerk_limits" in c:
+            print(f"note: jerk limits {c['jerk_limits']}")
     print("wrote " + ", ".join(str(p) for p in written))
     if result.toppra is not None and not result.toppra.friction_converged:
         print(
@@ -187,7 +197,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--compare",
         choices=["toppra"],
         default=None,
-        help="(ocp) also solve TOPPRA on the same path and limits and print both durations",
+        help="(ocp) also solve TOPPRA on the same path and limits and print both durations "
+        "(TOPPRA cannot take plan.jerk: it plans without them, and says so)",
     )
     p.add_argument(
         "--out", default="out", metavar="DIR", help="output directory (created; default: ./out)"

@@ -57,6 +57,7 @@ def _simulate(
             out / "sim_drives.png",
             result.comparison,
             f"MuJoCo against the model ({method}) — {case.name}, {mode}",
+            result.compliant_comparison,
         )
         plot_tracking(out / "tracking.png", result.comparison)
         plot_sim_internal_force(out / "sim_internal_force.png", result.comparison)

@@ -358,3 +358,64 @@ def test_plan_messages_name_the_right_field(tmp_path, capsys, text, expect):
     case = write(tmp_path, text)
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
     assert code == 2 and expect in err and "Traceback" not in err
+
+
+def _capture(monkeypatch, module, name):
+    """Wrap ``module.name`` so that the figures it returns are kept, in call order."""
+    figures = []
+    original = getattr(module, name)
+
+    def keep(*args, **kwargs):
+        figures.append(original(*args, **kwargs))
+        return figures[-1]
+
+    monkeypatch.setattr(module, name, keep)
+    return figures
+
+
+def test_ocp_with_jerk_limits_plots_phase_and_jerk_and_compare_says_so(
+    tmp_path, capsys, monkeypatch
+):
+    import studies.plots_plan as plots_plan
+
+    jerks = _capture(monkeypatch, plots_plan, "plot_jerk")
+    phases = _capture(monkeypatch, plots_plan, "plot_phase")
+    case = tmp_path / "ocp.toml"
+    case.write_text(OCP_R2R + "jerk = { 1z = 0.5, 3z = 0.5 }\n")
+    out = tmp_path / "o"
+    code = main(["plan", str(case), "--out", str(out), "--compare", "toppra"])
+    text = capsys.readouterr().out
+    assert code == 0
+    for name in ("phase.png", "jerk.png", "drives.png", "joints.png"):
+        assert (out / name).stat().st_size > 10_000
+    assert "TOPPRA, which cannot take jerk limits" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert "1z, 3z" in summary["compare"]["jerk_limits"]
+    (fig,) = jerks
+    panels = {a.get_ylabel(): a for a in fig.axes if a.get_visible()}
+    for joint in ("1z", "3z"):
+        ax = panels[f"jerk {joint} (m/s³)"]
+        flat = {
+            ln.get_label(): float(ln.get_ydata()[0])
+            for ln in ax.get_lines()
+            if "bound" in ln.get_label()
+        }
+        assert flat == {
+            f"lower bound {joint} -0.5 m/s³": -0.5,
+            f"upper bound {joint} 0.5 m/s³": 0.5,
+        }
+    # a joint without a jerk limit has no bound lines
+    assert not [ln for ln in panels["jerk 2z (m/s³)"].get_lines() if "bound" in ln.get_label()]
+    # rest to rest: one phase portrait per pose coordinate
+    (fig,) = phases
+    assert [a.get_xlabel() for a in fig.axes] == ["z (m)", "alpha (rad)", "beta (rad)"]
+
+
+def test_ocp_without_jerk_limits_writes_no_jerk_plot(tmp_path, capsys):
+    case = tmp_path / "ocp.toml"
+    case.write_text(OCP_R2R)
+    out = tmp_path / "o"
+    assert main(["plan", str(case), "--out", str(out), "--compare", "toppra"]) == 0
+    assert "cannot take jerk limits" not in capsys.readouterr().out
+    assert (out / "phase.png").is_file() and not (out / "jerk.png").exists()
+    assert "jerk_limits" not in json.loads((out / "summary.json").read_text())["compare"]

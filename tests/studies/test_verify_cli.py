@@ -25,10 +25,23 @@ A = 2.75e-4
 ROOMY = "\n[limits]\ninternal_force = 5000.0\n"
 
 
-def test_verify_simulates_and_writes_its_report(tmp_path, capsys):
+def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
+    import studies.plots_verify as plots_verify
+
+    figures = []
+    original = plots_verify.plot_sim_drives
+    monkeypatch.setattr(
+        plots_verify, "plot_sim_drives", lambda *a, **k: figures.append(original(*a, **k))
+    )
     case = write(tmp_path, CASE + ROOMY)
     code, out, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position")
     assert code == 0, err
+    # sim_drives.png draws the servo-compliant model beside the rigid one, and both differences
+    (fig,) = figures
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "servo-compliant model (dc)" in labels and "rigid model (dc)" in labels
+    assert "MuJoCo − servo-compliant model" in labels
+    assert all("compliant: max" in ax.get_title() for ax in fig.axes[5:])
     report = json.loads((tmp_path / "o" / "verify.json").read_text())
     sim = report["simulation"]
     assert sim["simulation"]["force_controlled"] == []
