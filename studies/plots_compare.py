@@ -224,9 +224,7 @@ def plot_polygon(
     return save(fig, path, dpi=110)
 
 
-def plot_margins(
-    path: Path, runs: list[MethodRun], drive_bounds: np.ndarray, bound: float
-) -> None:
+def plot_margins(path: Path, runs: list[MethodRun], drive_bounds: np.ndarray, bound: float) -> Any:
     """Per sample, each method's largest drive use and ‖f_int‖, each over its bound.
 
     For a redundancy other than 2, where the feasible set of λ is not planar
@@ -236,19 +234,17 @@ def plot_margins(
     """
     plt = _pyplot()
     lo, hi = drive_bounds[:, 0], drive_bounds[:, 1]
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout="constrained")
     for run in runs:
         d = run.result.drive
         use = np.where(d >= 0, d / np.where(hi > 0, hi, np.inf), d / np.where(lo < 0, lo, -np.inf))
         top.plot(run.result.t, use.max(axis=1), lw=1.1, label=run.label)
         bottom.plot(run.result.t, run.result.internal_force / bound, lw=1.1, label=run.label)
     for ax, what in ((top, "largest drive / its bound"), (bottom, f"‖f_int‖ / {bound:g} N")):
-        ax.axhline(1.0, color="k", ls="--", lw=0.8)
-        ax.set_ylabel(what)
+        ax.axhline(1.0, color="k", ls="--", lw=0.8, label="at the bound")
+        ax.set_ylabel(f"{what} (1)")
         ax.grid(True, alpha=0.3)
-    top.legend(loc="best", fontsize=8, ncol=min(len(runs), 5))
+    fig.legend(*top.get_legend_handles_labels(), loc="outside lower center", fontsize=8, ncol=6)
     bottom.set_xlabel("time t (s)")
     fig.suptitle("Margins to the limits by allocation method (dashed: at the bound)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save(fig, path, dpi=110)

@@ -37,6 +37,7 @@ def plot_measured(
         sharex=True,
         squeeze=False,
         height_ratios=[2.0] * k + [1.6],
+        layout="constrained",
     )
     t = comparison.t
     for a, (ax, name) in enumerate(zip(axes[:k, 0], names, strict=True)):
@@ -52,7 +53,9 @@ def plot_measured(
             fontsize=8,
             loc="left",
         )
-    axes[0, 0].legend(loc="best", fontsize=7, ncol=3)
+    fig.legend(
+        *axes[0, 0].get_legend_handles_labels(), loc="outside lower center", fontsize=7, ncol=3
+    )
     bottom = axes[k, 0]
     for a, name in enumerate(names):
         bottom.plot(t, comparison.deviation[:, a], lw=0.8, label=name)
@@ -60,9 +63,8 @@ def plot_measured(
     bottom.set_ylabel("deviation (N)")
     bottom.set_xlabel("time t on the model's time base (s)")
     bottom.grid(True, alpha=0.3)
-    bottom.legend(loc="best", fontsize=7, ncol=k)
+    bottom.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7)
     fig.suptitle(title or f"Measured against model drives (lag {comparison.lag:+.4g} s)")
-    fig.tight_layout()
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(target, dpi=120)

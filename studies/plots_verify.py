@@ -94,10 +94,10 @@ def plot_sim_drives(
     return save(fig, path, dpi=110)
 
 
-def plot_tracking(path: Path, cmp: SimulationComparison) -> None:
+def plot_tracking(path: Path, cmp: SimulationComparison) -> Any:
     """Position and orientation error of the platform on a log scale, with the design accuracy."""
     plt = _pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained")
     floor = 1e-9
     axes[0].semilogy(cmp.t, np.maximum(1e3 * cmp.position_error, floor), lw=1.1)
     axes[0].axhline(
@@ -120,24 +120,20 @@ def plot_tracking(path: Path, cmp: SimulationComparison) -> None:
     axes[1].set_xlabel("time t (s)")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.suptitle("Platform tracking error in simulation")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save(fig, path, dpi=110)
 
 
-def plot_sim_internal_force(path: Path, cmp: SimulationComparison) -> None:
+def plot_sim_internal_force(path: Path, cmp: SimulationComparison) -> Any:
     """‖f_int‖ of the simulated and the model's joint forces against time."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(9, 4), layout="constrained")
     ax.plot(cmp.t, cmp.internal_force_model, lw=1.4, label=f"model ({cmp.method})")
     ax.plot(cmp.t, cmp.internal_force_sim, lw=1.0, ls="--", label="MuJoCo")
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("internal force ‖f_int‖ (N)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.suptitle("Internal force of the spherical-joint forces")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save(fig, path, dpi=110)
