@@ -1,4 +1,7 @@
-"""Reading a case or study file: TOML or YAML text to a mapping, every failure a ConfigError.
+"""Reading a case or study file: TOML, YAML or JSON text to a mapping, every failure a ConfigError.
+
+JSON is read so that the resolved case an output folder keeps (``case.json``,
+the ``config`` of a ``summary.json``) loads back as a case file.
 
 The limits of what is read (size, nesting) and :func:`echo`, the cut ``repr``
 of a value in error messages, live here; :mod:`studies.config` validates.
@@ -6,6 +9,7 @@ of a value in error messages, live here; :mod:`studies.config` validates.
 
 from __future__ import annotations
 
+import json
 import re
 import tomllib
 from pathlib import Path
@@ -86,25 +90,44 @@ def _read_text(path: Path) -> str:
         ) from None
 
 
+def _json_constant(name: str) -> float:
+    """Refuse ``NaN`` and ``Infinity``, which are not JSON (Python's reader takes them)."""
+    raise ValueError(f"{name} is not a JSON number; write a finite number")
+
+
 def read_mapping(path: Path) -> dict[str, Any]:
-    """Parse a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file into a mapping.
+    """Parse a TOML (``.toml``), YAML (``.yaml``/``.yml``) or JSON (``.json``) file into a mapping.
+
+    Any other suffix is read as TOML.
 
     Raises
     ------
     ConfigError
         For a missing, unreadable, oversized (``MAX_FILE_BYTES``) or non-UTF-8
-        file, a syntax error, a YAML alias, nesting deeper than ``MAX_DEPTH``,
-        or a top level that is not a table.
+        file, a syntax error (JSON: with its line and column; ``NaN`` and
+        ``Infinity`` are not JSON), a YAML alias, nesting deeper than
+        ``MAX_DEPTH``, or a top level that is not a table.
     """
     text = _read_text(path)
+    suffix = path.suffix.lower()
     kind = path.suffix.lstrip(".") or "toml"
     try:
-        if path.suffix.lower() in (".yaml", ".yml"):
+        if suffix in (".yaml", ".yml"):
             data = yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
+        elif suffix == ".json":
+            data = json.loads(text, parse_constant=_json_constant)
         else:
             data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not valid JSON: line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from None
+    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:  # before ValueError: TOML's is one
         raise ConfigError(f"{path}: not valid {kind}: {echo(str(exc), 400)}") from None
+    except ValueError as exc:  # NaN or Infinity in a JSON file (_json_constant)
+        if suffix != ".json":
+            raise
+        raise ConfigError(f"{path}: not valid JSON: {exc}") from None
     except _AliasError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     except RecursionError:

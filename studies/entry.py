@@ -98,8 +98,15 @@ def with_method(case: Case, method: str) -> Case:
     from studies.case import allocation_options
 
     check_method(method)
+    # The config records the method too, so that its provenance (summary.json's
+    # config, case.json) reproduces the run it describes.
+    allocation = case.config.allocation.model_copy(update={"method": method})
+    config = case.config.model_copy(update={"allocation": allocation})
     return replace(
-        case, method=method, options=allocation_options(case.config, case.limits, method)
+        case,
+        method=method,
+        options=allocation_options(case.config, case.limits, method),
+        config=config,
     )
 
 

@@ -6,7 +6,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from dynamics.newton_euler import InverseDynamicsResult
@@ -52,6 +52,46 @@ def output_set(out: Path, command: str) -> Iterator[Path]:
             "the new files written beside them",
             file=sys.stderr,
         )
+
+
+#: Config fields that name a file relative to the case file's folder (section, key).
+FILE_FIELDS = (
+    ("trajectory", "file"),
+    ("verify", "measured", "file"),
+    ("align", "nominal"),
+    ("align", "target"),
+)
+
+
+def case_file_config(case: Case, source: str | None) -> dict[str, Any]:
+    """The resolved case (every default filled in) as a case file for ``DIR/case.json``.
+
+    The files it names (:data:`FILE_FIELDS`), relative to the folder of the
+    case file ``source``, are made absolute, so that the file loads back from
+    the output folder (``posture-align COMMAND DIR/case.json``) and reproduces
+    the run.
+    """
+    from studies.provenance import resolved_config
+
+    config = resolved_config(case)
+    base = Path(source).parent if source else Path.cwd()
+    for keys in FILE_FIELDS:
+        table = config
+        for key in keys[:-1]:
+            table = table.get(key) or {}
+        value = table.get(keys[-1]) if isinstance(table, dict) else None
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            table[keys[-1]] = str((base / value).resolve())
+    return config
+
+
+def write_case_file(stage: Path, case: Case, source: str | None) -> Path:
+    """Write ``stage/case.json`` (:func:`case_file_config`); returns its path."""
+    from studies.output import write_json
+
+    path = stage / "case.json"
+    write_json(path, case_file_config(case, source))
+    return path
 
 
 def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:

@@ -6,7 +6,13 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg, output_set
+from studies.commands.common import (
+    EXIT_INFEASIBLE,
+    EXIT_OK,
+    load_case_arg,
+    output_set,
+    write_case_file,
+)
 
 DEFAULT_METHODS = "dc,mp,qp,minmax,polygon"
 
@@ -56,12 +62,13 @@ def run(args: argparse.Namespace) -> int:
             stage / "comparison.json",
             {"case": case.name, "methods": [r.label for r in runs], **provenance(case)},
         )
+        write_case_file(stage, case, args.case)
         for r in runs:
             write_forces_csv(stage / f"forces_{r.label.replace(':', '-')}.csv", r.result)
         print(f"case {case.name}: {case.trajectory.n} samples, methods {spec}")
         print(f"machine: {case.mechanism.mobility()}")
         print(format_comparison(rows))
-        written = [out / "comparison.csv", out / "comparison.json"]
+        written = [out / "comparison.csv", out / "comparison.json", out / "case.json"]
         if not args.no_plots:
             from studies.plots_compare import (
                 plot_drives_overlay,

@@ -7,7 +7,12 @@ import sys
 import time
 from pathlib import Path
 
-from studies.commands.common import infeasible_exit, load_case_arg, output_set
+from studies.commands.common import (
+    infeasible_exit,
+    load_case_arg,
+    output_set,
+    write_case_file,
+)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,13 +38,14 @@ def run(args: argparse.Namespace) -> int:
         summary.update(provenance(case))
         write_forces_csv(stage / "forces.csv", result)
         write_json(stage / "summary.json", summary)
+        write_case_file(stage, case, args.case)
         if not args.no_plots:
             title = f"Driving forces — {case.name} ({case.method})"
             plot_drives(stage / "drives.png", result, title, case.limits)
     print(f"case {case.name}: {result.n} samples, allocation {case.method}")
     print(format_table(summary))
     print(
-        f"wrote {out / 'forces.csv'}, {out / 'summary.json'}"
+        f"wrote {out / 'forces.csv'}, {out / 'summary.json'}, {out / 'case.json'}"
         + ("" if args.no_plots else f", {out / 'drives.png'}")
     )
     if summary["friction_not_converged"]:
@@ -59,7 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Compute spherical-joint forces, driving forces of the actuators, "
         "friction, internal force and the equilibrium residual at every sample "
         "of a case's trajectory. Writes DIR/forces.csv (one row per sample, SI "
-        "units), DIR/summary.json and DIR/drives.png, and prints a summary. "
+        "units), DIR/summary.json, DIR/case.json (the resolved case: feed it back to "
+        "reproduce the run) and DIR/drives.png, and prints a summary. "
         "Without CASE it runs the built-in paper case (Eq. 69, t in [0, 20] s).",
     )
     p.add_argument(

@@ -14,7 +14,13 @@ from pathlib import Path as FilePath
 from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg, output_set
+from studies.commands.common import (
+    EXIT_INFEASIBLE,
+    EXIT_OK,
+    load_case_arg,
+    output_set,
+    write_case_file,
+)
 
 
 def format_plan(summary: dict[str, Any]) -> str:
@@ -84,6 +90,11 @@ def run(args: argparse.Namespace) -> int:
     step = args.export_step if args.export_step is not None else cfg.export_step
     if step is not None and not (math.isfinite(step) and step > 0):
         raise ConfigError(f"--export-step: expected a finite time step > 0 s, got {step!r}")
+    if args.export_step is not None:  # recorded in the config, so its provenance has it
+        from dataclasses import replace
+
+        plan_cfg = cfg.model_copy(update={"export_step": step})
+        case = replace(case, config=case.config.model_copy(update={"plan": plan_cfg}))
     out = FilePath(args.out)
     with output_set(out, "plan") as stage:
         problem, result = plan_case(case)
@@ -103,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
         write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
         write_forces_csv(stage / "forces.csv", evaluation)
         write_json(stage / "summary.json", summary)
+        write_case_file(stage, case, args.case)
         written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
+        written.append(out / "case.json")
         if step is not None:
             from studies.output import write_numeric_csv
             from studies.setpoints import setpoints
@@ -172,7 +185,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "[plan] allocation (dc, dc-full, mp, wpinv, or free: any allocation). Friction is "
         "folded in by iteration; the motion is re-checked on the full model at "
         "plan.recheck_density samples per grid segment. Writes DIR/trajectory.csv, "
-        "DIR/forces.csv, DIR/summary.json and the plots phase.png, joints.png, drives.png. "
+        "DIR/forces.csv, DIR/summary.json, DIR/case.json (the resolved case: feed it back to "
+        "reproduce the run) and the plots phase.png, joints.png, drives.png. "
         "With method = 'ocp': optimal control in CasADi/IPOPT, rest-to-rest from "
         "[plan] start to goal (through via), or along the [path]; the joint forces are "
         "decision variables (allocation 'free') or fixed by dc/mp; objective time, "

@@ -8,7 +8,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from studies.commands.common import EXIT_OK, infeasible_exit, load_case_arg, output_set
+from studies.commands.common import (
+    EXIT_OK,
+    infeasible_exit,
+    load_case_arg,
+    output_set,
+    write_case_file,
+)
 from studies.entry import SERVO_MODES
 
 
@@ -187,6 +193,39 @@ def _measured(
     return summary, infeasible_exit(model, f"model for the log ({method})")
 
 
+def _as_run(args: argparse.Namespace, case: Any, method: str) -> Any:
+    """The case with the command line's overrides written into its config.
+
+    Its provenance (``verify.json``'s ``config``, ``case.json``) then
+    describes the run made: the allocation, the servo modes, k_p, the step,
+    the step check and the measured log's file and denoising.
+    """
+    cfg = case.config
+    sim: dict[str, Any] = {}
+    if args.mode is not None:
+        sim["force_controlled"] = list(SERVO_MODES[args.mode])
+    if args.servo_stiffness is not None:
+        sim["servo_stiffness"] = args.servo_stiffness
+    if args.timestep is not None:
+        sim["timestep"] = args.timestep
+    if args.check_step:
+        sim["check_step"] = True
+    log: dict[str, Any] = {}
+    if args.measured is not None:
+        log["file"] = str(Path(args.measured).resolve())
+    if args.wavelet is not None:
+        log["wavelet"] = args.wavelet
+    if args.level is not None:
+        log["level"] = args.level
+    verify = cfg.verify.model_copy(
+        update={**sim, "measured": cfg.verify.measured.model_copy(update=log)}
+    )
+    allocation = cfg.allocation.model_copy(update={"method": method})
+    return replace(
+        case, config=cfg.model_copy(update={"verify": verify, "allocation": allocation})
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Verify one case by simulation and/or against a measured log."""
     from allocation import get_allocator
@@ -219,9 +258,11 @@ def run(args: argparse.Namespace) -> int:
         if given is not None:
             report["measured"], measured_code = _measured(args, case, method, stage, given)
             code = max(code, measured_code)
-        report.update(provenance(case))
+        ran = _as_run(args, case, method)
+        report.update(provenance(ran))
         write_json(stage / "verify.json", report)
-    print(f"wrote {out}/verify.json and the CSV files and plots beside it")
+        write_case_file(stage, ran, args.case)
+    print(f"wrote {out}/verify.json, {out}/case.json and the CSV files and plots beside it")
     return code
 
 

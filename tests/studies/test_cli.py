@@ -272,6 +272,7 @@ def test_outputs_are_one_set_and_stale_files_are_named(tmp_path, capsys):
     assert "removed from an earlier run: drives.png" in err
     assert sorted(p.name for p in out.iterdir()) == [
         ".posture-align.json",
+        "case.json",
         "forces.csv",
         "summary.json",
     ]

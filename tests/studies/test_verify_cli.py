@@ -57,6 +57,10 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
     assert len(rows) == 61
     assert {"sim_drive_1z", "model_drive_1z", "dc_servo_drive_1z", "sim_F3z"} <= set(rows[0])
     assert "simulation against dc with the servo compliance" in out
+    # --mode position is recorded in the resolved case the folder keeps
+    assert report["config"]["verify"]["force_controlled"] == []
+    recorded = json.loads((tmp_path / "o" / "case.json").read_text())
+    assert recorded == report["config"]
 
 
 def test_verify_in_the_papers_mode_matches_the_setpoint_allocation(tmp_path, capsys):

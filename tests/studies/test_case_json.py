@@ -1,0 +1,126 @@
+"""The resolved case an output folder keeps loads back and reproduces the run.
+
+``DIR/case.json`` (and the ``config`` of ``DIR/summary.json``) is a case file:
+fed back with ``--out DIR2`` it gives the same ``forces.csv`` byte for byte.
+JSON case files are read with the same validation as TOML and YAML, and a
+broken one is exit 2 with one clear message.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests._helpers import run, write
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "studies" / "examples"
+
+SHORT = """
+name = "short"
+[trajectory]
+kind = "expression"
+time = { start = 0.0, stop = 2.0, step = 0.1 }
+z = "1.240 + 0.060*sin(t)"
+alpha = "t/300"
+beta = "t/600"
+[limits]
+internal_force = 1.0
+"""
+
+
+def _same_files(a: Path, b: Path, *names: str) -> None:
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def test_inverse_dynamics_case_json_reproduces_the_run(tmp_path, capsys):
+    case = write(tmp_path, SHORT)
+    # a command-line override must be in the recorded config too
+    code, _, _ = run(capsys, "inverse-dynamics", case, "--method", "mp", "--out", tmp_path / "a")
+    assert code == 0
+    first = tmp_path / "a"
+    written = json.loads((first / "case.json").read_text())
+    assert written["allocation"]["method"] == "mp" and written["name"] == "short"
+    assert written == json.loads((first / "summary.json").read_text())["config"]
+    code, out, err = run(
+        capsys, "inverse-dynamics", first / "case.json", "--out", tmp_path / "b", "--no-plots"
+    )
+    assert code == 0, err
+    assert "allocation mp" in out
+    _same_files(first, tmp_path / "b", "forces.csv")
+    # summary.json's config, written out on its own, is the same case file
+    alone = tmp_path / "from_summary.json"
+    alone.write_text(json.dumps(json.loads((first / "summary.json").read_text())["config"]))
+    assert run(capsys, "inverse-dynamics", alone, "--out", tmp_path / "c", "--no-plots")[0] == 0
+    _same_files(first, tmp_path / "c", "forces.csv")
+
+
+def test_a_case_beyond_its_limits_reproduces_with_its_exit_code(tmp_path, capsys):
+    tight = EXAMPLES / "tight.toml"
+    args = ("--method", "dc", "--no-plots")
+    assert run(capsys, "inverse-dynamics", tight, *args, "--out", tmp_path / "a")[0] == 3
+    code, _, err = run(
+        capsys, "inverse-dynamics", tmp_path / "a" / "case.json", "--out", tmp_path / "b"
+    )
+    assert code == 3 and "exceeds limits" in err
+    _same_files(tmp_path / "a", tmp_path / "b", "forces.csv")
+
+
+def test_plan_case_json_reproduces_the_plan(tmp_path, capsys):
+    plan = EXAMPLES / "plan.toml"
+    code, _, err = run(
+        capsys, "plan", plan, "--export-step", "0.01", "--no-plots", "--out", tmp_path / "a"
+    )
+    assert code == 0, err
+    recorded = json.loads((tmp_path / "a" / "case.json").read_text())
+    assert recorded["plan"]["export_step"] == 0.01  # the flag is part of the run
+    code, _, err = run(
+        capsys, "plan", tmp_path / "a" / "case.json", "--no-plots", "--out", tmp_path / "b"
+    )
+    assert code == 0, err
+    for name in ("forces.csv", "trajectory.csv", "setpoints.csv"):
+        a = np.loadtxt(tmp_path / "a" / name, delimiter=",", skiprows=1, usecols=range(5))
+        b = np.loadtxt(tmp_path / "b" / name, delimiter=",", skiprows=1, usecols=range(5))
+        # the planner is deterministic: equal to round-off (in practice bit for bit)
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12, err_msg=name)
+
+
+def test_case_json_names_its_files_absolutely(tmp_path, capsys):
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    t = np.arange(0.0, 1.0 + 1e-9, 0.05)
+    rows = [f"{a!r},{1.24 + 0.03 * float(np.sin(a))!r},0.0,0.0" for a in t.tolist()]
+    (folder / "traj.csv").write_text("t,z,alpha,beta\n" + "\n".join(rows) + "\n")
+    case = write(folder, '[trajectory]\nkind = "csv"\nfile = "traj.csv"\n')
+    assert run(capsys, "inverse-dynamics", case, "--no-plots", "--out", tmp_path / "a")[0] == 0
+    recorded = json.loads((tmp_path / "a" / "case.json").read_text())
+    assert recorded["trajectory"]["file"] == str((folder / "traj.csv").resolve())
+    code, _, err = run(
+        capsys, "inverse-dynamics", tmp_path / "a" / "case.json", "--out", tmp_path / "b"
+    )
+    assert code == 0, err
+    _same_files(tmp_path / "a", tmp_path / "b", "forces.csv")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('{"trajectory": {"kind": "paper",}}', "not valid JSON: line 1, column"),
+        ('{"limits": {"internal_force": NaN}}', "NaN is not a JSON number"),
+        ('{"limits": {"internal_force": Infinity}}', "Infinity is not a JSON number"),
+        ("[1, 2]", "expected a table of keys at the top, got list"),
+        ('{"allocation": {"methd": "dc"}}', "allocation.methd"),
+        ('{"limits": {"internal_force": "big"}}', "limits.internal_force"),
+        ("", "not valid JSON: line 1, column 1"),
+    ],
+)
+def test_a_bad_json_case_is_exit_2_with_one_message(tmp_path, capsys, text, message):
+    case = tmp_path / "case.json"
+    case.write_text(text)
+    code, out, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 2
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
