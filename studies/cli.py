@@ -14,7 +14,9 @@ import sys
 from collections.abc import Sequence
 
 from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError
-from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_USAGE
+
+# Imported by main, inside its Ctrl-C guard: studies.commands loads every command module.
+EXIT_FAILURE, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_INTERRUPTED = 1, 2, 3, 130
 
 
 class _Version(argparse.Action):
@@ -34,26 +36,73 @@ class _Version(argparse.Action):
 _WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES})
 
 
+#: The documentation page of each command (in :func:`docs_dir`); config.md for the rest.
+COMMAND_DOCS = {"study": "study.md", "verify": "verify.md", "align": "align.md"}
+
+
+def docs_dir() -> str:
+    """Where this installation's documentation is: the ``docs`` folder shipped in the package.
+
+    ``studies/docs`` (package data, the repository's ``docs/``), so a pip-installed
+    user has the same pages as a clone.
+    """
+    from importlib import resources
+
+    return str(resources.files("studies") / "docs")
+
+
+def _docs_epilog(page: str | None) -> str:
+    """The help's pointer to the documentation: ``page`` (None: every page) and config.md."""
+    folder = docs_dir()
+    if page is None:
+        return (
+            f"Documentation: {folder}/ (config.md every key of a case file; model.md, "
+            "study.md, verify.md, align.md, api.md)."
+        )
+    extra = "" if page == "config.md" else f"; every key of a case file: {folder}/config.md"
+    return f"Documentation: {folder}/{page}{extra}."
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every command."""
+    """The argument parser with every command; each one's help names its documentation."""
     from studies.commands import COMMANDS
 
     parser = argparse.ArgumentParser(
         prog="posture-align",
         description="Inverse dynamics, force allocation and planning for redundantly actuated "
         "posture alignment mechanisms (PS-PPS-2PPPS preset 'wang2023').",
-        epilog="Exit codes: 0 ok, 2 bad input, 3 infeasible. Config reference: docs/config.md.",
+        epilog="Exit codes: 0 ok, 2 bad input, 3 infeasible. " + _docs_epilog(None),
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
         command.register(sub)
+    for name, command_parser in sub.choices.items():
+        page = _docs_epilog(COMMAND_DOCS.get(name, "config.md"))
+        command_parser.epilog = (
+            f"{command_parser.epilog} {page}" if command_parser.epilog else page
+        )
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit code."""
+    """Entry point of the console script; returns the exit code.
+
+    A Ctrl-C anywhere (parsing, loading, computing, writing, printing) ends
+    with one line, ``interrupted`` and what became of the outputs, and exit
+    130 — never a traceback. (Python itself may then end the process by
+    SIGINT, which a shell also reports as 130.)
+    """
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:
+        note = str(exc)
+        print("interrupted" + (f": {note}" if note else ""), file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -74,9 +123,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PostureAlignError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
     except OSError as exc:
         if exc.errno not in _WRITE_ERRNOS:
             raise

@@ -35,12 +35,22 @@ def output_set(out: Path, command: str) -> Iterator[Path]:
     ``out`` is checked before the body runs (so a bad ``--out`` fails before
     any computation); the body writes into the yielded staging folder. After
     the swap, files of an earlier run that this run did not write are named.
+    A Ctrl-C in the body becomes a KeyboardInterrupt that says ``out`` was
+    left as it was (printed by :func:`studies.cli.main`).
     """
     from studies.outset import OutputSet
 
     outputs = OutputSet(out, command)
-    with outputs as stage:
-        yield stage
+    try:
+        with outputs as stage:
+            yield stage
+    except KeyboardInterrupt as exc:
+        if str(exc):
+            raise
+        # The staging folder is gone; a swap cut short is put back by the next run.
+        raise KeyboardInterrupt(
+            f"nothing of this run was kept; {out} holds what it held before"
+        ) from None
     if outputs.removed:
         print(
             f"note: {out}: removed from an earlier run: {', '.join(outputs.removed)}",

@@ -2,12 +2,15 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from studies.cli import main
 from tests._helpers import run, write
+
+ROOT_EXAMPLES = Path(__file__).resolve().parents[2] / "studies" / "examples"
 
 SHORT = """
 [trajectory]
@@ -311,3 +314,133 @@ def test_every_problem_of_a_case_at_once(tmp_path, capsys):
     assert code == 2 and "Traceback" not in err
     for field in ("allocation.method", "limits.drive.9z", "trajectory.alpha"):
         assert field in err
+
+
+#: A motion long enough (20 001 samples with elastoplastic friction) to be
+#: interrupted while it loads, computes, writes and plots.
+LONG = """
+[trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 20.0, step = 0.001 }
+"""
+
+
+#: Exit of an interrupted run: 130, or death by SIGINT (-2, what a shell shows as 130), which
+#: Python chooses when a KeyboardInterrupt passed through code that a C extension ran at
+#: import (Py_RunMain's exit_sigint). Either way after the one "interrupted" line.
+INTERRUPTED = (130, -2)
+
+
+def _interrupt(args, delay):
+    """Run the CLI in a subprocess and send it SIGINT (a Ctrl-C) after ``delay`` s."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "studies.cli", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    finished = proc.poll() is not None
+    if not finished:
+        proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    return finished, proc.returncode, out, err
+
+
+@pytest.mark.parametrize("delay", [0.4, 1.0, 2.0, 3.5, 5.0])
+def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay):
+    case = write(tmp_path, LONG)
+    out = tmp_path / "o"
+    finished, code, _, err = _interrupt(["inverse-dynamics", case, "--out", out], delay)
+    assert "Traceback" not in err, err
+    if finished:  # the run ended before the signal: nothing to interrupt
+        assert code == 0, err
+        return
+    assert code in INTERRUPTED, err
+    assert err.strip().splitlines()[-1].startswith("interrupted"), err
+    if "nothing of this run was kept" in err:
+        assert not out.exists()  # the first run into it: it holds nothing
+    # nothing half-written is left beside it
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".o.")] == []
+
+
+@pytest.mark.parametrize("delay", [1.0, 1.2, 2.5])
+def test_ctrl_c_during_a_plan_is_one_line(tmp_path, delay):
+    plan = ROOT_EXAMPLES / "plan.toml"
+    finished, code, _, err = _interrupt(["plan", plan, "--out", tmp_path / "o"], delay)
+    assert "Traceback" not in err, err
+    assert code in ((0,) if finished else INTERRUPTED), err
+    if not finished:
+        assert err.strip().splitlines()[-1].startswith("interrupted"), err
+
+
+def test_the_exit_codes_of_the_cli_and_the_commands_agree():
+    from studies import cli
+    from studies.commands import common
+
+    assert (cli.EXIT_FAILURE, cli.EXIT_USAGE, cli.EXIT_INFEASIBLE) == (
+        common.EXIT_FAILURE,
+        common.EXIT_USAGE,
+        common.EXIT_INFEASIBLE,
+    )
+
+
+TINY_STUDY = """
+[study]
+name = "tiny"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 2.0, step = 0.1 }
+[base.mechanism.friction]
+model = "none"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["dc"]
+[sweep]
+"mechanism.platform.mass" = [400.0, 561.0]
+"""
+
+
+def test_dask_logs_only_with_verbose(tmp_path):
+    study = write(tmp_path, TINY_STUDY, "study.toml")
+    errs = {}
+    for flags in ([], ["-v"]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "studies.cli", *flags, "study", str(study)]
+            + ["--out", str(tmp_path / f"o{len(flags)}"), "--scheduler", "local"]
+            + ["--workers", "2", "--no-progress"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+        assert proc.returncode == 0, proc.stderr
+        errs[len(flags)] = proc.stderr
+    assert "distributed" not in errs[0], errs[0]  # Dask's own lines: hidden by default
+    assert "INFO" not in errs[0]
+    assert "distributed" in errs[1]  # and there with -v
+
+
+def test_help_names_the_docs_this_installation_ships():
+    from studies.cli import COMMAND_DOCS, build_parser, docs_dir
+
+    docs = Path(docs_dir())
+    for page in ("config.md", "model.md", "study.md", "verify.md", "align.md", "api.md"):
+        assert (docs / page).is_file(), page
+    # the shipped pages are the repository's docs/ (pyproject ships them as package data)
+    repo = ROOT_EXAMPLES.parents[1] / "docs"
+    assert (docs / "config.md").read_bytes() == (repo / "config.md").read_bytes()
+    pyproject = (ROOT_EXAMPLES.parents[1] / "pyproject.toml").read_text()
+    assert '"docs/*.md"' in pyproject
+    def squeezed(text):  # help is wrapped at spaces and hyphens: compare without whitespace
+        return "".join(text.split())
+
+    parser = build_parser()
+    assert squeezed(f"{docs}/") in squeezed(parser.format_help())
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name, command in sub.choices.items():
+        page = f"{docs}/{COMMAND_DOCS.get(name, 'config.md')}"
+        assert squeezed(page) in squeezed(command.format_help()), name
