@@ -130,10 +130,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Run the case's inverse dynamics once per allocation method and compare "
         "them: peak and RMS |drive| per actuator, peak internal force, peak rod lateral "
         "force, max residual, max bound violation, infeasible samples, time per sample. "
-        "Writes DIR/comparison.csv, DIR/forces_<method>.csv, and the plots DIR/drives.png, "
+        "Writes DIR/comparison.csv, DIR/comparison.json, DIR/case.json (the resolved case), "
+        "DIR/forces_<method>.csv, and the plots DIR/drives.png, "
         "DIR/internal_force.png and DIR/polygon.png (the feasible set of the redundancy "
-        "parameters at one sample, with each method's choice). Exit 3 if any method "
-        "leaves samples infeasible.",
+        "parameters at one sample, with each method's choice; margins.png instead when "
+        "r is not 2). Exit 3 if any method leaves samples infeasible or beyond the [limits].",
     )
     p.add_argument(
         "case", nargs="?", metavar="CASE", help="case file; default: the built-in paper case"

@@ -276,7 +276,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "ones) and compare the simulated drives, tracking and internal force with the "
         "model, as the paper's Fig. 5 does; and/or compare a measured drive-force or "
         "motor-current log, wavelet-denoised and aligned in time, with the model. Writes "
-        "DIR/verify.json, DIR/simulation.csv, DIR/measured.csv and plots. Friction is "
+        "DIR/verify.json, DIR/case.json (the resolved case), DIR/simulation.csv, "
+        "DIR/measured.csv and plots. Friction is "
         "left out of the simulation and of the model it is compared with; the measured "
         "log is compared with the full model. See docs/verify.md.",
     )
