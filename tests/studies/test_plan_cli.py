@@ -419,3 +419,23 @@ def test_ocp_without_jerk_limits_writes_no_jerk_plot(tmp_path, capsys):
     assert "cannot take jerk limits" not in capsys.readouterr().out
     assert (out / "phase.png").is_file() and not (out / "jerk.png").exists()
     assert "jerk_limits" not in json.loads((out / "summary.json").read_text())["compare"]
+
+
+def test_toppra_plan_plots_its_limits(tmp_path, capsys, monkeypatch):
+    import studies.plots_plan as plots_plan
+
+    drives = _capture(monkeypatch, plots_plan, "plot_drives_limits")
+    joints = _capture(monkeypatch, plots_plan, "plot_joint_limits")
+    case = write(tmp_path, PAPER_PATH)
+    assert run(capsys, "plan", case, "--out", tmp_path / "o")[0] == 0
+    assert (tmp_path / "o" / "phase.png").is_file()
+    (fig,) = drives
+    labels = {ln.get_label() for ax in fig.axes for ln in ax.get_lines()}
+    assert {
+        "upper bound 2z 4000 N (above view)",
+        "upper bound ‖f_int‖ 500 N (above view)",
+    } <= labels
+    (fig,) = joints
+    for ax in fig.axes:
+        flat = [ln for ln in ax.get_lines() if ln.get_label() == "±limit"]
+        assert flat and float(flat[0].get_ydata()[0]) == 1.0

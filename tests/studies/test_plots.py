@@ -161,3 +161,30 @@ def test_polygon_zooms_onto_methods_that_nearly_coincide(tmp_path):
     # dc and mp are a few N apart at t = 5 s against a 500 N disc: the zoom shows them apart
     assert np.ptp(zoom.get_xlim()) < 0.1 * np.ptp(overview.get_xlim())
     assert "dc, qp coincide" in fig.get_suptitle()
+
+
+def test_plan_drives_mark_against_the_plans_own_tolerance(tmp_path, tight):
+    from studies.plots_plan import plot_drives_limits
+
+    case, result = tight
+    # 2z reaches 2036.6 N against 1900 N: 7.2 % beyond. Within a 10 % tolerance it is not
+    # marked; within round-off it is.
+    loose = plot_drives_limits(tmp_path / "a.png", result, case.limits, "t", rel_tol=0.1)
+    assert _marked(_panel(loose, "drive 2z")) == 0
+    strict = plot_drives_limits(tmp_path / "b.png", result, case.limits, "t")
+    assert _marked(_panel(strict, "drive 2z")) == result.n
+    assert any("2z" in lab for lab in _bound_lines(_panel(strict, "drive 2z"), 1900.0))
+
+
+def test_margins_plot_draws_the_bound_at_one(tmp_path):
+    from studies.plots_compare import plot_margins
+
+    case = load_case(str(EXAMPLES / "3ppps.toml"))
+    runs = run_methods(case, parse_methods("dc,mp"))
+    fig = plot_margins(tmp_path / "margins.png", runs, case.limits.drive, 500.0)
+    assert (tmp_path / "margins.png").is_file()
+    for ax in fig.axes:
+        assert "at the bound" in _bound_lines(ax, 1.0)
+        assert ax.get_ylabel().endswith("(1)")
+    assert [t.get_text() for t in fig.legends[0].get_texts()][:2] == ["dc", "mp"]
+    _legends_outside(fig)
