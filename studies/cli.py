@@ -11,6 +11,7 @@ import argparse
 import errno
 import logging
 import sys
+import warnings
 from collections.abc import Sequence
 
 from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError
@@ -109,6 +110,10 @@ def _main(argv: Sequence[str] | None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    if not args.verbose:
+        # Dask's own notices (its dashboard port taken by another cluster on this
+        # machine, ...) are warnings, not log lines: hidden unless -v as well.
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"distributed(\.|$)")
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE

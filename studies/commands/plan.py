@@ -115,8 +115,7 @@ def run(args: argparse.Namespace) -> int:
         write_forces_csv(stage / "forces.csv", evaluation)
         write_json(stage / "summary.json", summary)
         write_case_file(stage, case, args.case)
-        written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
-        written.append(out / "case.json")
+        written = [out / n for n in ("trajectory.csv", "forces.csv", "summary.json", "case.json")]
         if step is not None:
             from studies.output import write_numeric_csv
             from studies.setpoints import setpoints
@@ -186,7 +185,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "folded in by iteration; the motion is re-checked on the full model at "
         "plan.recheck_density samples per grid segment. Writes DIR/trajectory.csv, "
         "DIR/forces.csv, DIR/summary.json, DIR/case.json (the resolved case: feed it back to "
-        "reproduce the run) and the plots phase.png, joints.png, drives.png. "
+        "reproduce the run) and the plots phase.png, joints.png, drives.png (jerk.png too "
+        "with [plan] jerk limits). "
         "With method = 'ocp': optimal control in CasADi/IPOPT, rest-to-rest from "
         "[plan] start to goal (through via), or along the [path]; the joint forces are "
         "decision variables (allocation 'free') or fixed by dc/mp; objective time, "

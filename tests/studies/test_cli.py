@@ -405,7 +405,16 @@ allocations = ["dc"]
 
 
 def test_dask_logs_only_with_verbose(tmp_path):
+    import socket
+
     study = write(tmp_path, TINY_STUDY, "study.toml")
+    # Another cluster's dashboard on Dask's default port makes Dask warn: quiet too.
+    taken = socket.socket()
+    try:
+        taken.bind(("", 8787))
+        taken.listen()
+    except OSError:  # already taken, by another cluster: the case this is about
+        pass
     errs = {}
     for flags in ([], ["-v"]):
         proc = subprocess.run(
@@ -419,6 +428,7 @@ def test_dask_logs_only_with_verbose(tmp_path):
         )
         assert proc.returncode == 0, proc.stderr
         errs[len(flags)] = proc.stderr
+    taken.close()
     assert "distributed" not in errs[0], errs[0]  # Dask's own lines: hidden by default
     assert "INFO" not in errs[0]
     assert "distributed" in errs[1]  # and there with -v
@@ -435,6 +445,7 @@ def test_help_names_the_docs_this_installation_ships():
     assert (docs / "config.md").read_bytes() == (repo / "config.md").read_bytes()
     pyproject = (ROOT_EXAMPLES.parents[1] / "pyproject.toml").read_text()
     assert '"docs/*.md"' in pyproject
+
     def squeezed(text):  # help is wrapped at spaces and hyphens: compare without whitespace
         return "".join(text.split())
 
