@@ -13,6 +13,7 @@ import logging
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 from posture_align.errors import ConfigError, InfeasibleError, PostureAlignError
 
@@ -95,12 +96,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     130 — never a traceback. (Python itself may then end the process by
     SIGINT, which a shell also reports as 130.)
     """
+    previous = sys.unraisablehook
+    sys.unraisablehook = _redeliver_interrupt
     try:
         return _main(argv)
     except KeyboardInterrupt as exc:
         note = str(exc)
         print("interrupted" + (f": {note}" if note else ""), file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        sys.unraisablehook = previous
+
+
+def _redeliver_interrupt(unraisable: Any) -> None:
+    """A Ctrl-C that lands in a callback Python cannot raise from is re-sent to the run.
+
+    (An import's module-lock callback, a finaliser: Python would print
+    "Exception ignored ... KeyboardInterrupt" with a traceback and carry on.)
+    """
+    if unraisable.exc_type is not None and issubclass(unraisable.exc_type, KeyboardInterrupt):
+        import _thread
+
+        _thread.interrupt_main()
+        return
+    sys.__unraisablehook__(unraisable)
 
 
 def _main(argv: Sequence[str] | None) -> int:

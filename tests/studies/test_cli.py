@@ -354,12 +354,15 @@ def _interrupt(args, delay):
 def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay):
     case = write(tmp_path, LONG)
     out = tmp_path / "o"
-    finished, code, _, err = _interrupt(["inverse-dynamics", case, "--out", out], delay)
-    assert "Traceback" not in err, err
+    finished, code, stdout, err = _interrupt(["inverse-dynamics", case, "--out", out], delay)
+    assert "Traceback" not in err and "Exception ignored" not in err, err
     if finished:  # the run ended before the signal: nothing to interrupt
         assert code == 0, err
         return
     assert code in INTERRUPTED, err
+    if "interrupted" not in err:  # the signal came as Python exited, its work all done
+        assert code == -2 and "wrote" in stdout and (out / "forces.csv").is_file()
+        return
     assert err.strip().splitlines()[-1].startswith("interrupted"), err
     if "nothing of this run was kept" in err:
         assert not out.exists()  # the first run into it: it holds nothing
@@ -370,10 +373,10 @@ def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay):
 @pytest.mark.parametrize("delay", [1.0, 1.2, 2.5])
 def test_ctrl_c_during_a_plan_is_one_line(tmp_path, delay):
     plan = ROOT_EXAMPLES / "plan.toml"
-    finished, code, _, err = _interrupt(["plan", plan, "--out", tmp_path / "o"], delay)
-    assert "Traceback" not in err, err
+    finished, code, stdout, err = _interrupt(["plan", plan, "--out", tmp_path / "o"], delay)
+    assert "Traceback" not in err and "Exception ignored" not in err, err
     assert code in ((0,) if finished else INTERRUPTED), err
-    if not finished:
+    if not finished and "wrote" not in stdout:
         assert err.strip().splitlines()[-1].startswith("interrupted"), err
 
 
@@ -455,3 +458,18 @@ def test_help_names_the_docs_this_installation_ships():
     for name, command in sub.choices.items():
         page = f"{docs}/{COMMAND_DOCS.get(name, 'config.md')}"
         assert squeezed(page) in squeezed(command.format_help()), name
+
+
+def test_an_interrupt_python_cannot_raise_is_redelivered_to_the_run():
+    # A Ctrl-C inside a callback (an import's module-lock callback, a finaliser) is
+    # "ignored" by Python, which prints a traceback and carries on; main's hook re-sends it.
+    import time
+    from types import SimpleNamespace
+
+    from studies.cli import _redeliver_interrupt
+
+    ignored = SimpleNamespace(exc_type=KeyboardInterrupt, exc_value=KeyboardInterrupt())
+    with pytest.raises(KeyboardInterrupt):
+        _redeliver_interrupt(ignored)
+        for _ in range(100):
+            time.sleep(0.01)  # the interrupt arrives at the next check of the main thread
