@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from studies.plots import _pyplot, save
+from studies.plots import Bounded, Series, _pyplot, bounded_panels, save
 from verification.compare import (
     DESIGN_ANGLE_ACCURACY,
     DESIGN_POSITION_ACCURACY,
@@ -125,15 +125,19 @@ def plot_tracking(path: Path, cmp: SimulationComparison) -> Any:
     return save(fig, path, dpi=110)
 
 
-def plot_sim_internal_force(path: Path, cmp: SimulationComparison) -> Any:
-    """‖f_int‖ of the simulated and the model's joint forces against time."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4), layout="constrained")
-    ax.plot(cmp.t, cmp.internal_force_model, lw=1.4, label=f"model ({cmp.method})")
-    ax.plot(cmp.t, cmp.internal_force_sim, lw=1.0, ls="--", label="MuJoCo")
-    ax.set_xlabel("time t (s)")
-    ax.set_ylabel("internal force ‖f_int‖ (N)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    fig.suptitle("Internal force of the spherical-joint forces")
+def plot_sim_internal_force(
+    path: Path, cmp: SimulationComparison, bound: float | None = None
+) -> Any:
+    """‖f_int‖ of the simulated and the model's joint forces against time, and its bound.
+
+    With ``bound`` (the case's r_int, N) the bound is drawn and labelled and
+    samples beyond it are marked (:func:`studies.plots.bounded_panels`).
+    Returns the figure (written and closed).
+    """
+    series = [
+        Series(f"model ({cmp.method})", cmp.t, cmp.internal_force_model),
+        Series("MuJoCo", cmp.t, cmp.internal_force_sim),
+    ]
+    panel = Bounded("‖f_int‖", "N", None, bound, None, "internal force ‖f_int‖", tuple(series))
+    fig = bounded_panels(series, [panel], "Internal force of the spherical-joint forces")
     return save(fig, path, dpi=110)

@@ -66,7 +66,9 @@ def _simulate(
             result.compliant_comparison,
         )
         plot_tracking(out / "tracking.png", result.comparison)
-        plot_sim_internal_force(out / "sim_internal_force.png", result.comparison)
+        plot_sim_internal_force(
+            out / "sim_internal_force.png", result.comparison, case.limits.internal_force
+        )
     sim = summary["simulation"]
     track = summary["model"]["tracking"]
     lines = [

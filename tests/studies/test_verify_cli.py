@@ -33,6 +33,13 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(
         plots_verify, "plot_sim_drives", lambda *a, **k: figures.append(original(*a, **k))
     )
+    internal = []
+    original_internal = plots_verify.plot_sim_internal_force
+    monkeypatch.setattr(
+        plots_verify,
+        "plot_sim_internal_force",
+        lambda *a, **k: internal.append(original_internal(*a, **k)),
+    )
     case = write(tmp_path, CASE + ROOMY)
     code, out, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position")
     assert code == 0, err
@@ -42,6 +49,10 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
     assert "servo-compliant model (dc)" in labels and "rigid model (dc)" in labels
     assert "MuJoCo − servo-compliant model" in labels
     assert all("compliant: max" in ax.get_title() for ax in fig.axes[5:])
+    # sim_internal_force.png draws the case's bound (ROOMY: 5000 N)
+    (fig,) = internal
+    bounds = [ln for ln in fig.axes[0].get_lines() if "bound" in ln.get_label()]
+    assert [float(ln.get_ydata()[0]) for ln in bounds] == [5000.0]
     report = json.loads((tmp_path / "o" / "verify.json").read_text())
     sim = report["simulation"]
     assert sim["simulation"]["force_controlled"] == []
