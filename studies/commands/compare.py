@@ -6,7 +6,13 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg, output_set
+from studies.commands.common import (
+    EXIT_INFEASIBLE,
+    EXIT_OK,
+    load_case_arg,
+    output_set,
+    write_case_file,
+)
 
 DEFAULT_METHODS = "dc,mp,qp,minmax,polygon"
 
@@ -56,17 +62,19 @@ def run(args: argparse.Namespace) -> int:
             stage / "comparison.json",
             {"case": case.name, "methods": [r.label for r in runs], **provenance(case)},
         )
+        write_case_file(stage, case, args.case)
         for r in runs:
             write_forces_csv(stage / f"forces_{r.label.replace(':', '-')}.csv", r.result)
         print(f"case {case.name}: {case.trajectory.n} samples, methods {spec}")
         print(f"machine: {case.mechanism.mobility()}")
         print(format_comparison(rows))
-        written = [out / "comparison.csv", out / "comparison.json"]
+        written = [out / "comparison.csv", out / "comparison.json", out / "case.json"]
         if not args.no_plots:
             from studies.plots_compare import (
                 plot_drives_overlay,
                 plot_internal_force,
                 plot_polygon,
+                polygon_sample,
             )
 
             plot_drives_overlay(stage / "drives.png", runs, case.limits.drive)
@@ -81,10 +89,11 @@ def run(args: argparse.Namespace) -> int:
                 written.append(out / "margins.png")
             else:
                 at = args.at if args.at is not None else _busiest_time(runs)
-                t_drawn = plot_polygon(
+                plot_polygon(
                     stage / "polygon.png", runs, at, case.limits.drive, case.limits.internal_force
                 )
                 written.append(out / "polygon.png")
+                t_drawn = runs[0].result.t[polygon_sample(runs, at)]
                 print(f"feasible polygon drawn at t = {t_drawn:.6g} s")
         print("wrote " + ", ".join(str(p) for p in written) + f" and forces_<method>.csv in {out}")
     bad = [row for row in rows if row["infeasible_samples"]]
@@ -121,10 +130,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Run the case's inverse dynamics once per allocation method and compare "
         "them: peak and RMS |drive| per actuator, peak internal force, peak rod lateral "
         "force, max residual, max bound violation, infeasible samples, time per sample. "
-        "Writes DIR/comparison.csv, DIR/forces_<method>.csv, and the plots DIR/drives.png, "
+        "Writes DIR/comparison.csv, DIR/comparison.json, DIR/case.json (the resolved case), "
+        "DIR/forces_<method>.csv, and the plots DIR/drives.png, "
         "DIR/internal_force.png and DIR/polygon.png (the feasible set of the redundancy "
-        "parameters at one sample, with each method's choice). Exit 3 if any method "
-        "leaves samples infeasible.",
+        "parameters at one sample, with each method's choice; margins.png instead when "
+        "r is not 2). Exit 3 if any method leaves samples infeasible or beyond the [limits].",
     )
     p.add_argument(
         "case", nargs="?", metavar="CASE", help="case file; default: the built-in paper case"

@@ -14,7 +14,13 @@ from pathlib import Path as FilePath
 from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, load_case_arg, output_set
+from studies.commands.common import (
+    EXIT_INFEASIBLE,
+    EXIT_OK,
+    load_case_arg,
+    output_set,
+    write_case_file,
+)
 
 
 def format_plan(summary: dict[str, Any]) -> str:
@@ -84,6 +90,11 @@ def run(args: argparse.Namespace) -> int:
     step = args.export_step if args.export_step is not None else cfg.export_step
     if step is not None and not (math.isfinite(step) and step > 0):
         raise ConfigError(f"--export-step: expected a finite time step > 0 s, got {step!r}")
+    if args.export_step is not None:  # recorded in the config, so its provenance has it
+        from dataclasses import replace
+
+        plan_cfg = cfg.model_copy(update={"export_step": step})
+        case = replace(case, config=case.config.model_copy(update={"plan": plan_cfg}))
     out = FilePath(args.out)
     with output_set(out, "plan") as stage:
         problem, result = plan_case(case)
@@ -95,10 +106,16 @@ def run(args: argparse.Namespace) -> int:
         summary.update(provenance(case))
         if args.compare == "toppra":
             summary["compare"] = compare_with_toppra(problem, result)
+            if cfg.jerk:  # toppra has no jerk constraint: it plans without them
+                summary["compare"]["jerk_limits"] = (
+                    "not applied to TOPPRA, which cannot take jerk limits: its duration is "
+                    f"without plan.jerk ({', '.join(sorted(cfg.jerk))}), the ocp's with them"
+                )
         write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
         write_forces_csv(stage / "forces.csv", evaluation)
         write_json(stage / "summary.json", summary)
-        written = [out / "trajectory.csv", out / "forces.csv", out / "summary.json"]
+        write_case_file(stage, case, args.case)
+        written = [out / n for n in ("trajectory.csv", "forces.csv", "summary.json", "case.json")]
         if step is not None:
             from studies.output import write_numeric_csv
             from studies.setpoints import setpoints
@@ -112,12 +129,15 @@ def run(args: argparse.Namespace) -> int:
             title = f"{case.name} ({result.planner}, {result.allocation})"
             if result.ocp is not None:
                 title = f"{case.name} (ocp, {result.allocation}, {result.ocp.objective})"
-            if result.toppra is not None:  # the phase plane: toppra's feasible sets
-                plot_phase(stage / "phase.png", result, title)
-                written.append(out / "phase.png")
+            plot_phase(stage / "phase.png", result, title)
             plot_joint_limits(stage / "joints.png", result.evaluation, problem.limits, title)
-            plot_drives_limits(stage / "drives.png", result.evaluation, problem.limits, title)
-            written += [out / "joints.png", out / "drives.png"]
+            plot_drives_limits(stage / "drives.png", result.evaluation, problem.limits, title, tol)
+            written += [out / "phase.png", out / "joints.png", out / "drives.png"]
+            if result.ocp is not None and result.ocp.jerk_limits is not None:
+                from studies.plots_plan import plot_jerk
+
+                plot_jerk(stage / "jerk.png", problem, result, title)
+                written.append(out / "jerk.png")
     print(f"case {case.name}: {result.planner} plan, allocation {result.allocation}")
     print(f"machine               {summary['machine']['mobility']}")
     print(format_summary(summary))
@@ -128,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
             f"{'ocp':<10}{c['ocp_duration']:>14.6g}   ({100 * c['relative_difference']:+.3g} %"
             f" against toppra; {c['note']})"
         )
+        if "jerk_limits" in c:
+            print(f"note: jerk limits {c['jerk_limits']}")
     print("wrote " + ", ".join(str(p) for p in written))
     if result.toppra is not None and not result.toppra.friction_converged:
         print(
@@ -162,7 +184,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "[plan] allocation (dc, dc-full, mp, wpinv, or free: any allocation). Friction is "
         "folded in by iteration; the motion is re-checked on the full model at "
         "plan.recheck_density samples per grid segment. Writes DIR/trajectory.csv, "
-        "DIR/forces.csv, DIR/summary.json and the plots phase.png, joints.png, drives.png. "
+        "DIR/forces.csv, DIR/summary.json, DIR/case.json (the resolved case: feed it back to "
+        "reproduce the run) and the plots phase.png, joints.png, drives.png (jerk.png too "
+        "with [plan] jerk limits). "
         "With method = 'ocp': optimal control in CasADi/IPOPT, rest-to-rest from "
         "[plan] start to goal (through via), or along the [path]; the joint forces are "
         "decision variables (allocation 'free') or fixed by dc/mp; objective time, "
@@ -187,7 +211,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--compare",
         choices=["toppra"],
         default=None,
-        help="(ocp) also solve TOPPRA on the same path and limits and print both durations",
+        help="(ocp) also solve TOPPRA on the same path and limits and print both durations "
+        "(TOPPRA cannot take plan.jerk: it plans without them, and says so)",
     )
     p.add_argument(
         "--out", default="out", metavar="DIR", help="output directory (created; default: ./out)"

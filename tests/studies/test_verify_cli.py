@@ -25,10 +25,34 @@ A = 2.75e-4
 ROOMY = "\n[limits]\ninternal_force = 5000.0\n"
 
 
-def test_verify_simulates_and_writes_its_report(tmp_path, capsys):
+def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
+    import studies.plots_verify as plots_verify
+
+    figures = []
+    original = plots_verify.plot_sim_drives
+    monkeypatch.setattr(
+        plots_verify, "plot_sim_drives", lambda *a, **k: figures.append(original(*a, **k))
+    )
+    internal = []
+    original_internal = plots_verify.plot_sim_internal_force
+    monkeypatch.setattr(
+        plots_verify,
+        "plot_sim_internal_force",
+        lambda *a, **k: internal.append(original_internal(*a, **k)),
+    )
     case = write(tmp_path, CASE + ROOMY)
     code, out, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--mode", "position")
     assert code == 0, err
+    # sim_drives.png draws the servo-compliant model beside the rigid one, and both differences
+    (fig,) = figures
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "servo-compliant model (dc)" in labels and "rigid model (dc)" in labels
+    assert "MuJoCo − servo-compliant model" in labels
+    assert all("compliant: max" in ax.get_title() for ax in fig.axes[5:])
+    # sim_internal_force.png draws the case's bound (ROOMY: 5000 N)
+    (fig,) = internal
+    bounds = [ln for ln in fig.axes[0].get_lines() if "bound" in ln.get_label()]
+    assert [float(ln.get_ydata()[0]) for ln in bounds] == [5000.0]
     report = json.loads((tmp_path / "o" / "verify.json").read_text())
     sim = report["simulation"]
     assert sim["simulation"]["force_controlled"] == []
@@ -44,6 +68,10 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys):
     assert len(rows) == 61
     assert {"sim_drive_1z", "model_drive_1z", "dc_servo_drive_1z", "sim_F3z"} <= set(rows[0])
     assert "simulation against dc with the servo compliance" in out
+    # --mode position is recorded in the resolved case the folder keeps
+    assert report["config"]["verify"]["force_controlled"] == []
+    recorded = json.loads((tmp_path / "o" / "case.json").read_text())
+    assert recorded == report["config"]
 
 
 def test_verify_in_the_papers_mode_matches_the_setpoint_allocation(tmp_path, capsys):
