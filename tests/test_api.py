@@ -47,6 +47,25 @@ def test_imports_load_no_backend(statement):
     assert _loaded_after(statement) == []
 
 
+def test_help_loads_no_numerics():
+    # `posture-align --help` builds the parser only: numpy alone is ~0.1 s of
+    # a 0.3 s budget. The probe can fail: numpy loads once a case is read.
+    code = (
+        "import sys; from studies.cli import build_parser; build_parser(); "
+        "print(' '.join(m for m in ('numpy', 'scipy', 'pydantic') if m in sys.modules))"
+    )
+
+    def loaded(statement: str) -> list[str]:
+        out = subprocess.run(
+            [sys.executable, "-c", statement], capture_output=True, text=True, check=True, cwd=ROOT
+        )
+        return out.stdout.split()
+
+    assert loaded(code) == []
+    case = "build_parser(); import posture_align as pa; pa.load_case(); "
+    assert "numpy" in loaded(code.replace("build_parser(); ", case))
+
+
 def test_a_backend_loads_when_first_used():
     # The check above can fail: the same probe sees osqp once qp has run.
     assert "osqp" in _loaded_after(

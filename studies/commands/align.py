@@ -14,8 +14,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from posture_align.errors import ConfigError, InfeasibleError
 from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, EXIT_USAGE, load_case_arg
 
@@ -70,6 +68,8 @@ def format_alignment(report: dict[str, Any]) -> str:
 def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[dict[str, Any],
                                                                              list[str], int]:
     """Plan the move and write the plan's files: its summary, the names written, the exit."""
+    import numpy as np
+
     from studies.alignment import NO_MOTION, motion_case, start_goal
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import plan_case, plan_summary
@@ -197,6 +197,8 @@ def format_simulation(report: dict[str, Any]) -> str:
 
 def _progress(cycle: Cycle, total: int) -> None:
     """One line per finished cycle on stderr."""
+    import numpy as np
+
     after = (f", true deviation after {1e3 * np.nanmax(cycle.true_after):.4g} mm"
              if cycle.moved else "")
     print(f"cycle {cycle.index}/{total}: measured {1e3 * np.nanmax(cycle.measured_before):.4g} mm"
