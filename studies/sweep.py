@@ -41,6 +41,14 @@ from studies.config import (
     read_mapping,
     validate_case,
 )
+from studies.sampling import (
+    SAMPLING_MODES,
+    Distribution,
+    SamplingPlan,
+    flat_values,
+    sampling_plan,
+    sweep_entries,
+)
 
 log = logging.getLogger(__name__)
 
@@ -84,10 +92,15 @@ class AnalysisConfig(BaseModel):
 
 
 class SweepConfig(BaseModel):
-    """``[sweep]``: ``mode`` and dotted paths mapped to value lists."""
+    """``[sweep]``: ``mode``, dotted paths mapped to value lists or distributions.
+
+    ``samples`` and ``seed`` go with the sampling modes (:mod:`studies.sampling`).
+    """
 
     model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False)
-    mode: Literal["grid", "zip"] = "grid"
+    mode: Literal["grid", "zip", "random", "sobol", "lhs"] = "grid"
+    samples: int | None = Field(default=None, ge=1, le=MAX_CASES)
+    seed: int | None = Field(default=None, ge=0)
 
 
 class StudyFile(BaseModel):
@@ -111,15 +124,22 @@ class CaseSpec:
     case_id : str
         ``case-0007``: the directory name of its results.
     values : dict
-        Swept dotted path → value.
+        Summary column → value: each swept dotted path, a list value one column
+        per element (``path[0]``, :func:`studies.sampling.flat_columns`); in a
+        sampling study also ``sample``, the index of the draw (the same draws at
+        every grid point).
     data : dict
         The case configuration with the values applied (validated).
+    limits : dict
+        The case's resolved limits: ``drive`` (actuator → [low, high], N) and
+        ``internal_force`` (N); for the report's limit lines.
     """
 
     index: int
     case_id: str
     values: dict[str, Any]
     data: dict[str, Any]
+    limits: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -133,7 +153,9 @@ class Study:
     analyses : list of AnalysisConfig
         What to compute on every case.
     paths : list of str
-        The swept dotted paths, in file order.
+        The summary columns of the swept values, in file order: each dotted
+        path, or one column per element of a list value (``path[0]`` …), and
+        ``sample`` in a sampling study.
     cases : list of CaseSpec
         Every case, in expansion order.
     source : dict
@@ -150,6 +172,10 @@ class Study:
         with a changed file names it.
     version : str
         The posture-align version that computes the results.
+    sampling : SamplingPlan or None
+        The draws of a sampling study (mode ``random``, ``sobol``, ``lhs``).
+    sampled : list of str
+        The summary columns of the sampled inputs (a subset of ``paths``).
     """
 
     name: str
@@ -161,6 +187,8 @@ class Study:
     digest: str
     inputs: dict[str, str] = field(default_factory=dict)
     version: str = ""
+    sampling: SamplingPlan | None = None
+    sampled: list[str] = field(default_factory=list)
 
 
 def set_path(data: dict[str, Any], path: str, value: Any) -> None:
@@ -261,19 +289,11 @@ def expand(mode: str, values: dict[str, list[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(paths, c, strict=True)) for c in combos]
 
 
-def _sweep_values(sweep: SweepConfig) -> tuple[dict[str, list[Any]], list[str]]:
-    """The swept paths and their value lists, and the problems found in them."""
-    out: dict[str, list[Any]] = {}
-    errors: list[str] = []
-    for path, vals in (sweep.model_extra or {}).items():
-        name = _short(path)
-        if not isinstance(vals, list) or not vals:
-            errors.append(f"sweep.{name}: expected a non-empty list of values, got {echo(vals)}")
-        elif not all(p for p in path.split(".")):
-            errors.append(f"sweep.{name}: not a dotted path")
-        else:
-            out[path] = vals
-    return out, errors
+def _sweep_values(
+    sweep: SweepConfig,
+) -> tuple[dict[str, list[Any]], list[Distribution], list[str]]:
+    """The swept paths' value lists, the sampled paths' distributions, and the problems."""
+    return sweep_entries(sweep.mode, sweep.model_extra or {}, sweep.samples, sweep.seed)
 
 
 def _file_digest(path: Path) -> str:
@@ -373,35 +393,45 @@ def _load_study(path: Path) -> Study:
         except ConfigError as exc:
             errors += str(exc).splitlines()
     values: dict[str, list[Any]] = {}
+    dists: list[Distribution] = []
     if sf is not None:
-        values, sweep_errors = _sweep_values(sf.sweep)
+        values, dists, sweep_errors = _sweep_values(sf.sweep)
         errors += sweep_errors
         errors += _check_allocations(sf.analyses)
     if sf is None or base is None or not base_ok:
         raise ConfigError(join_errors(str(path), _capped(errors)))
+    plan: SamplingPlan | None = None
     try:
-        combos = expand(sf.sweep.mode, values)
+        if sf.sweep.mode in SAMPLING_MODES:
+            plan = sampling_plan(sf.sweep.mode, sf.sweep.samples or 1, sf.sweep.seed, dists)
+            plan.check_count(count_cases("grid", values), MAX_CASES)
+            combos = expand("grid", values)
+        else:
+            combos = expand(sf.sweep.mode, values)
     except ConfigError as exc:
         raise ConfigError(join_errors(str(path), _capped([*errors, str(exc)]))) from None
+    keyed = plan.combine(combos) if plan is not None else [(c, c, "") for c in combos]
     cases = []
     case_errors: dict[str, list[str]] = {}  # problem → the cases that have it
-    for i, combo in enumerate(combos):
+    for i, (combo, shown, key) in enumerate(keyed):
         data = copy.deepcopy(base)
         label = ", ".join(f"{_short(p)} = {echo(v)}" for p, v in combo.items()) or "the base case"
+        limits: dict[str, Any] = {}
         try:
             for p, v in combo.items():
                 set_path(data, p, v)
             cfg = validate_case(data, "\0")
-            _build(cfg, base_dir, i, sf.analyses)
+            limits = _build(cfg, base_dir, i, sf.analyses)
             files.update(_case_inputs(cfg, base_dir))
         except ConfigError as exc:
             for line in str(exc).splitlines():
                 case_errors.setdefault(line.removeprefix("\0: "), []).append(label)
             if len(case_errors) > MAX_ERRORS:
                 break
-        cases.append(CaseSpec(i, f"case-{i:04d}", combo, data))
+        case_id = f"case-{i:04d}" + (f"-{key}" if key else "")
+        cases.append(CaseSpec(i, case_id, flat_values(shown), data, limits))
     for problem, labels in case_errors.items():
-        if len(labels) == len(combos) > 1:
+        if len(labels) == len(keyed) > 1:
             errors.append(f"sweep (every case): {problem}")
         else:
             more = f" and {len(labels) - 1} other cases" if len(labels) > 1 else ""
@@ -412,6 +442,8 @@ def _load_study(path: Path) -> Study:
     if input_errors:
         raise ConfigError(join_errors(str(path), input_errors))
     tool_version = version()
+    columns = list(dict.fromkeys(k for c in cases for k in c.values))
+    sampled = [c for c in columns if plan is not None and plan.samples_column(c)]
     digest = hashlib.sha256(
         json.dumps(
             {
@@ -427,13 +459,15 @@ def _load_study(path: Path) -> Study:
     return Study(
         sf.study.name,
         sf.analyses,
-        list(values),
+        columns if cases else list(values),
         cases,
         source,
         base_dir,
         digest,
         inputs,
         tool_version,
+        plan,
+        sampled,
     )
 
 
@@ -448,13 +482,27 @@ def _capped(lines: list[str]) -> list[str]:
     return lines
 
 
-def _build(cfg: CaseConfig, base_dir: Path, index: int, analyses: list[AnalysisConfig]) -> None:
-    """Build the case, and the planning problem of each plan analysis, without running them."""
+def _build(
+    cfg: CaseConfig, base_dir: Path, index: int, analyses: list[AnalysisConfig]
+) -> dict[str, Any]:
+    """Build the case, and the planning problem of each plan analysis, without running them.
+
+    Returns the case's resolved limits (:attr:`CaseSpec.limits`).
+    """
     from dataclasses import replace
 
     from studies.case import build_case
 
     case = build_case(cfg, base_dir, name=f"case-{index:04d}")
+    limits = {
+        "drive": {
+            name: [float(lo), float(hi)]
+            for name, (lo, hi) in zip(
+                case.mechanism.actuator_names, case.limits.drive, strict=True
+            )
+        },
+        "internal_force": float(case.limits.internal_force),
+    }
     for k, a in enumerate(analyses):
         if a.kind != "plan" or a.method is None:
             continue
@@ -465,6 +513,7 @@ def _build(cfg: CaseConfig, base_dir: Path, index: int, analyses: list[AnalysisC
                 _plan_problem(planned)
             except ConfigError as exc:
                 raise ConfigError(f"analyses[{k}] ({a.method}, {allocation}): {exc}") from None
+    return limits
 
 
 def _plan_problem(case: Any) -> None:

@@ -431,10 +431,17 @@ def test_a_sweep_sets_a_layouts_positioners_by_name(tmp_path, capsys):
         a, b, other = mech.positioners
         assert b.rod.A == c.values["mechanism.positioners.B.rod.A"]
         assert a.rod.A == other.rod.A == 5.5e-3  # only B's rod
-        assert a.anchor.tolist() == c.values["mechanism.positioners.A.anchor"]
+        # a vector value is one summary column per element, each a number
+        anchor = [c.values[f"mechanism.positioners.A.anchor[{k}]"] for k in range(3)]
+        assert a.anchor.tolist() == anchor
     # the base file is left as it is, and the study runs
     assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
-    assert len(summary(tmp_path / "o" / "summary.csv")) == 4
+    rows = summary(tmp_path / "o" / "summary.csv")
+    assert len(rows) == 4 and "mechanism.positioners.A.anchor" not in rows[0]
+    for r, c in zip(rows, study.cases, strict=True):
+        for k in range(3):
+            column = f"mechanism.positioners.A.anchor[{k}]"
+            assert float(r[column]) == c.values[column]
 
 
 @pytest.mark.parametrize(
