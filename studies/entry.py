@@ -247,6 +247,7 @@ def run_study(
                 spec.source,
                 seconds,
                 extra_report_html(spec, rows),
+                study=spec,
             )
         for w in caught:
             logging.getLogger(__name__).info("report: %s: %s", w.category.__name__, w.message)

@@ -1,17 +1,21 @@
-"""The study report: ``report.html``, self-contained (plots embedded as PNG data)."""
+"""The study report: ``report.html``, self-contained (plots embedded as PNG data).
+
+This module ranks the strategies and assembles the page; the figures are
+:mod:`studies.report_plots`, the probabilities, ECDFs and rank correlations of
+a sampling study :mod:`studies.report_uncertainty`.
+"""
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import json
 import platform
 from collections import defaultdict
 from importlib import metadata
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from studies.plots import _pyplot
+if TYPE_CHECKING:
+    from studies.sweep import Study
 
 #: Metrics where lower is better, shown in the plots and the best-strategy table, besides
 #: one ``peak_drive_<actuator>`` per actuator of the machine. Wall time is never ranked:
@@ -38,36 +42,11 @@ PACKAGES = (
 )
 
 
-def _png(fig: Any) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
 def _number(v: Any) -> float | None:
     if isinstance(v, bool) or v is None:
         return None
     if isinstance(v, int | float):
         return float(v)
-    return None
-
-
-def _axis(rows: list[dict[str, Any]], path: str) -> tuple[str, dict[int, float]] | None:
-    """The x-axis of a swept path: its number, or the one varying entry of a list value.
-
-    Returns the axis label and the x of each row (by position), or None when the
-    values cannot be placed on a number line.
-    """
-    values = [r.get(path) for r in rows]
-    numbers = [_number(v) for v in values]
-    if all(x is not None for x in numbers):
-        return path, {i: float(x) for i, x in enumerate(numbers) if x is not None}
-    lists = [v for v in values if isinstance(v, list) and all(_number(x) is not None for x in v)]
-    if len(lists) == len(values) and len({len(v) for v in lists}) == 1:
-        varying = [k for k in range(len(lists[0])) if len({v[k] for v in lists}) > 1]
-        if len(varying) == 1:
-            k = varying[0]
-            return f"{path}[{k}]", {i: float(v[k]) for i, v in enumerate(lists)}
     return None
 
 
@@ -93,44 +72,29 @@ def holds_limits(row: dict[str, Any]) -> bool:
     return True
 
 
-def metric_plots(rows: list[dict[str, Any]], paths: list[str]) -> list[tuple[str, str]]:
-    """(title, base64 PNG) per swept path: metrics against the value, a line per strategy."""
-    plt = _pyplot()
-    out = []
-    ok = [r for r in rows if r.get("status") == "ok"]
-    metrics = [m for m in ranked_metrics(ok) if any(_number(r.get(m)) is not None for r in ok)]
-    for path in paths:
-        axis = _axis(ok, path) if ok else None
-        if not metrics or axis is None:
-            continue
-        xlabel, xs = axis
-        others = [p for p in paths if p != path]
-        cols = min(3, len(metrics))
-        nrow = -(-len(metrics) // cols)
-        fig, axes = plt.subplots(nrow, cols, figsize=(4.2 * cols, 3.2 * nrow), squeeze=False)
-        for ax, metric in zip(axes.flat, metrics, strict=False):
-            lines: dict[str, list[tuple[float, float]]] = defaultdict(list)
-            for i, r in enumerate(ok):
-                y = _number(r.get(metric))
-                if y is None:
-                    continue
-                key = f"{r['analysis']}:{r['method']}" + "".join(
-                    f", {p.split('.')[-1]}={r[p]}" for p in others
-                )
-                lines[key].append((xs[i], y))
-            for key, pts in sorted(lines.items()):
-                pts.sort()
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, lw=1.2, label=key)
-            ax.set_xlabel(xlabel)
-            ax.set_ylabel(metric)
-            ax.grid(True, alpha=0.3)
-        for ax in list(axes.flat)[len(metrics) :]:
-            ax.set_visible(False)
-        axes.flat[0].legend(fontsize=7)
-        fig.tight_layout()
-        out.append((f"metrics against {path}", _png(fig)))
-        plt.close(fig)
-    return out
+def metric_figures(
+    rows: list[dict[str, Any]], paths: list[str], study: Study | None = None
+) -> list[tuple[str, str]]:
+    """(title, base64 PNG) of each metric against each swept column that varies.
+
+    Rows that were computed are drawn — those beyond a limit too, beside the
+    limit they break. In a sampling study only the grid columns are axes, and
+    each point is the mean over the samples.
+    """
+    from studies.report_plots import metric_plots
+
+    computed = [r for r in rows if r.get("status") in ("ok", "infeasible")]
+    metrics = [
+        m for m in ranked_metrics(computed) if any(_number(r.get(m)) is not None for r in computed)
+    ]
+    if not computed or not metrics:
+        return []
+    limits = {c.case_id: c.limits for c in study.cases} if study is not None else {}
+    sampled = study is not None and study.sampling is not None
+    columns = paths
+    if sampled and study is not None:
+        columns = [c for c in paths if c not in study.sampled and c != "sample"]
+    return metric_plots(computed, columns, metrics, limits, averaged=sampled)
 
 
 def _tied(values: dict[str, float]) -> list[str]:
@@ -203,9 +167,15 @@ def render(
     source: dict[str, Any],
     seconds: float,
     extra_html: str = "",
+    study: Study | None = None,
 ) -> str:
-    """The whole report as one HTML string."""
-    plots = metric_plots(rows, paths)
+    """The whole report as one HTML string.
+
+    Given the ``study``, the force plots draw each case's limits and a
+    sampling study gets its uncertainty section (probabilities of exceeding
+    each limit, ECDFs, rank correlations).
+    """
+    plots = metric_figures(rows, paths, study)
     best = best_strategies(rows)
     failed = [r for r in rows if r.get("status") != "ok"]
     breaking = sum(1 for r in rows if r.get("status") == "ok" and not holds_limits(r))
@@ -226,6 +196,10 @@ def render(
             [list(b) for b in best],
         ),
     ]
+    if study is not None and study.sampling is not None:
+        from studies.report_uncertainty import uncertainty_html
+
+        parts.append(uncertainty_html(rows, study))
     for title, png in plots:
         parts += [
             f"<h2>{html.escape(title)}</h2>",

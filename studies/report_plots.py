@@ -1,0 +1,378 @@
+"""The study report's figures: metrics against the swept values, ECDFs, sensitivity heat-maps.
+
+Every figure has units on both axes, draws the limits where the metric is a
+force, and keeps many lines apart by colour, line style and marker together
+(:func:`line_style`); the legend sits beside the axes, never over the data.
+matplotlib is imported lazily (:func:`studies.plots._pyplot`).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+from collections import defaultdict
+from typing import Any
+
+from studies.plots import _pyplot
+
+#: The unit of a case-file key (the last known key of a dotted path), for axis labels.
+UNITS = {
+    "mass": "kg",
+    "masses": "kg",
+    "com": "m",
+    "inertia": "kg·m²",
+    "gravity": "m/s²",
+    "E": "Pa",
+    "A": "m²",
+    "I": "m⁴",
+    "free_length": "m",
+    "guide_span": "m",
+    "home_height": "m",
+    "cantilever_factor": "1",
+    "anchor": "m",
+    "origin": "m",
+    "servo_compliance": "m/N",
+    "mu_c": "1",
+    "F_c0": "N",
+    "F_s": "N",
+    "sigma0": "N/m",
+    "sigma1": "N·s/m",
+    "sigma2": "N·s/m",
+    "v_s": "m/s",
+    "force": "N",
+    "moment": "N·m",
+    "stroke": "m",
+    "velocity": "m/s",
+    "acceleration": "m/s²",
+    "drive": "N",
+    "internal_force": "N",
+    "jerk": "m/s³",
+    "start": "s",
+    "stop": "s",
+    "step": "s",
+    "duration": "s",
+    "sample": "index",
+}
+_COLOURS = 10
+_STYLES = ("-", "--", "-.", ":")
+_MARKERS = ("o", "s", "^", "D", "v", "P")
+
+
+def png(fig: Any) -> str:
+    """The figure as base64 PNG, cropped to what it draws (legends outside included)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def line_style(i: int) -> dict[str, Any]:
+    """The i-th line's colour, line style and marker: 10 colours × 4 styles × 6 markers."""
+    return {
+        "color": f"C{i % _COLOURS}",
+        "linestyle": _STYLES[(i // _COLOURS) % len(_STYLES)],
+        "marker": _MARKERS[i % len(_MARKERS)],
+    }
+
+
+def unit_of(column: str) -> str:
+    """The unit of a swept column (``mechanism.platform.com[1]`` → ``m``), or ``""``."""
+    keys = column.split("[", 1)[0].split(".")
+    for key in reversed(keys):
+        if key in UNITS:
+            return UNITS[key]
+    return ""
+
+
+def axis_label(column: str) -> str:
+    """``column (unit)``; a column of unknown unit says so."""
+    unit = unit_of(column)
+    return f"{column} ({unit})" if unit else f"{column} (unit: docs/config.md)"
+
+
+def metric_label(metric: str) -> str:
+    """A metric's axis label with its unit."""
+    if metric.startswith("peak_drive_"):
+        return f"peak |drive| {metric.removeprefix('peak_drive_')} (N)"
+    if metric.startswith("rms_drive_"):
+        return f"RMS |drive| {metric.removeprefix('rms_drive_')} (N)"
+    return {
+        "peak_f_int": "peak internal force ‖f_int‖ (N)",
+        "duration": "plan duration (s)",
+        "peak_lateral_force": "peak rod lateral force (N)",
+    }.get(metric, metric)
+
+
+def bound_of(metric: str, limits: dict[str, Any]) -> list[tuple[str, float]]:
+    """The limit lines of a metric: (kind, value in N) — none for a metric not a force.
+
+    A peak |drive| is bounded by the upper bound and by the magnitude of the
+    lower one (kinds ``upper bound``, ``|lower bound|``); a symmetric pair is
+    one line (``bound ±``). The internal force's is ``internal-force bound``.
+    """
+    if not limits:
+        return []
+    if metric == "peak_f_int":
+        return [("internal-force bound", float(limits["internal_force"]))]
+    if metric.startswith("peak_drive_"):
+        name = metric.removeprefix("peak_drive_")
+        pair = limits.get("drive", {}).get(name)
+        if pair is None:
+            return []
+        lo, hi = float(pair[0]), float(pair[1])
+        if math.isclose(-lo, hi):
+            return [("bound ±", hi)]
+        return [("upper bound", hi), ("|lower bound|", -lo)]
+    return []
+
+
+def bound_label(kind: str, value: float) -> str:
+    """``upper bound 1900 N``, ``bound ±4000 N``."""
+    return f"{kind}{'' if kind.endswith('±') else ' '}{value:.6g} N"
+
+
+def _in_view(value: float, data: list[float]) -> bool:
+    """Whether a limit line drawn at ``value`` keeps the data readable.
+
+    It is when it lies within one data span (at least 10 % of the largest
+    value) of the data; a limit farther away is written as a note with its
+    margin instead of squashing the data into a flat line.
+    """
+    if not data:
+        return True
+    lo, hi = min(data), max(data)
+    span = max(hi - lo, 0.1 * max(abs(lo), abs(hi)), 1e-12)
+    return lo - span <= value <= hi + span
+
+
+def _off_view_note(label: str, value: float, data: list[float]) -> str:
+    margin = value - max(data) if value >= max(data) else min(data) - value
+    side = "above" if value >= max(data) else "below"
+    return f"{label}: {side} the data by {margin:.4g} N (not drawn to scale)"
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def _legend(fig: Any, axes: Any) -> None:
+    """One legend for the figure, beside the axes (never over the data)."""
+    handles: dict[str, Any] = {}
+    for ax in axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    if handles:
+        ncol = 1 if len(handles) <= 24 else 2
+        fig.legend(
+            list(handles.values()),
+            list(handles),
+            loc="upper left",
+            bbox_to_anchor=(1.0, 1.0),
+            fontsize=7,
+            ncol=ncol,
+        )
+
+
+def metric_plots(
+    rows: list[dict[str, Any]],
+    columns: list[str],
+    metrics: list[str],
+    limits: dict[str, dict[str, Any]],
+    averaged: bool = False,
+) -> list[tuple[str, str]]:
+    """(title, base64 PNG) per swept column that varies: each metric against it.
+
+    One line per strategy (analysis:method) and value of the other swept
+    columns; with ``averaged`` (a sampling study) each point is the mean over
+    the samples of that grid point. The limits of the force metrics are drawn
+    (dashed, black) from ``limits`` (case id → the case's limits): a bound
+    swept along the axis follows it. A column whose value is the same in
+    every row (a constant element of a vector) is not plotted.
+    """
+    plt = _pyplot()
+    out = []
+    varying = [c for c in columns if len({repr(r.get(c)) for r in rows}) > 1]
+    for column in varying:
+        if not all(_number(r.get(column)) is not None for r in rows):
+            continue
+        others = [c for c in varying if c != column]
+        cols = min(3, len(metrics))
+        nrow = -(-len(metrics) // cols)
+        fig, axes = plt.subplots(nrow, cols, figsize=(4.4 * cols, 3.3 * nrow), squeeze=False)
+        for ax, metric in zip(axes.flat, metrics, strict=False):
+            _metric_axis(ax, rows, column, others, metric, limits, averaged)
+        for ax in list(axes.flat)[len(metrics) :]:
+            ax.set_visible(False)
+        _legend(fig, list(axes.flat)[: len(metrics)])
+        fig.tight_layout()
+        what = "means over the samples against " if averaged else "metrics against "
+        out.append((what + column, png(fig)))
+        plt.close(fig)
+    return out
+
+
+def _metric_axis(
+    ax: Any,
+    rows: list[dict[str, Any]],
+    column: str,
+    others: list[str],
+    metric: str,
+    limits: dict[str, dict[str, Any]],
+    averaged: bool,
+) -> None:
+    lines: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    bounds: dict[str, dict[float, set[float]]] = defaultdict(lambda: defaultdict(set))
+    for r in rows:
+        x, y = _number(r.get(column)), _number(r.get(metric))
+        if x is None:
+            continue
+        for kind, value in bound_of(metric, limits.get(r["case"], {})):
+            bounds[kind][x].add(value)
+        if y is None:
+            continue
+        key = f"{r['analysis']}:{r['method']}" + "".join(
+            f", {o.split('.')[-1]}={r.get(o)}" for o in others
+        )
+        lines[key][x].append(y)
+    for i, (key, pts) in enumerate(sorted(lines.items())):
+        xs = sorted(pts)
+        ys = [sum(pts[x]) / len(pts[x]) for x in xs]
+        ax.plot(xs, ys, ms=3, lw=1.2, label=key, **line_style(i))
+    data = [v for pts in lines.values() for vals in pts.values() for v in vals]
+    notes = []
+    for j, (kind, by_x) in enumerate(sorted(bounds.items())):
+        if not all(len(v) == 1 for v in by_x.values()):
+            notes.append(f"{kind}: differs between rows at one value: not drawn")
+            continue
+        xs = sorted(by_x)
+        ys = [next(iter(by_x[x])) for x in xs]
+        label = bound_label(kind, ys[0]) if len(set(ys)) == 1 else f"{kind} (swept)"
+        if all(not _in_view(y, data) for y in ys):
+            notes.append(_off_view_note(label, ys[0], data))
+            continue
+        style = "--" if j == 0 else ":"
+        ax.plot(xs, ys, color="black", linestyle=style, lw=1.0, label=label)
+    if notes:
+        ax.text(0.02, 0.98, "\n".join(notes), transform=ax.transAxes, fontsize=6, va="top")
+    ax.set_xlabel(axis_label(column))
+    ax.set_ylabel(metric_label(metric) + (" (mean)" if averaged else ""))
+    ax.grid(True, alpha=0.3)
+
+
+def ecdf_plot(
+    title: str,
+    groups: dict[str, dict[str, list[float]]],
+    metrics: list[str],
+    bounds: dict[str, list[tuple[str, float]]],
+    notes: dict[str, str],
+) -> str:
+    """ECDFs of the peak metrics: a panel per metric, a step line per group, limits as lines.
+
+    Parameters
+    ----------
+    groups : dict
+        Group label → metric → the values of its rows (N).
+    bounds : dict
+        Metric → its limit lines (label, N), drawn vertical and labelled.
+    notes : dict
+        Metric → a note shown in its panel (why no line is drawn).
+    """
+    import numpy as np
+
+    plt = _pyplot()
+    cols = min(3, len(metrics))
+    nrow = -(-len(metrics) // cols)
+    fig, axes = plt.subplots(nrow, cols, figsize=(4.4 * cols, 3.3 * nrow), squeeze=False)
+    for ax, metric in zip(axes.flat, metrics, strict=False):
+        for i, (label, values) in enumerate(groups.items()):
+            x = np.sort(np.asarray(values.get(metric, []), float))
+            if x.size == 0:
+                continue
+            y = np.arange(1, x.size + 1) / x.size
+            style = line_style(i)
+            ax.step(
+                x,
+                y,
+                where="post",
+                color=style["color"],
+                linestyle=style["linestyle"],
+                lw=1.3,
+                label=label,
+            )
+        data = [v for values in groups.values() for v in values.get(metric, [])]
+        text = [notes[metric]] if metric in notes else []
+        for j, (label, value) in enumerate(bounds.get(metric, [])):
+            if not _in_view(value, data):
+                text.append(_off_view_note(label, value, data))
+                continue
+            ax.axvline(value, color="black", linestyle=("--", ":")[j % 2], lw=1.0, label=label)
+            ax.annotate(
+                label,
+                (value, 0.5),
+                rotation=90,
+                fontsize=7,
+                ha="right",
+                va="center",
+                xycoords=("data", "axes fraction"),
+            )
+        if text:
+            ax.text(0.02, 0.98, "\n".join(text), transform=ax.transAxes, fontsize=6, va="top")
+        ax.set_xlabel(metric_label(metric))
+        ax.set_ylabel("fraction of cases ≤ x (1)")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(True, alpha=0.3)
+    for ax in list(axes.flat)[len(metrics) :]:
+        ax.set_visible(False)
+    _legend(fig, list(axes.flat)[: len(metrics)])
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out = png(fig)
+    plt.close(fig)
+    return out
+
+
+def sensitivity_heatmap(title: str, rho: Any, metrics: list[str], inputs: list[str]) -> str:
+    """A heat-map of Spearman's ρ (metrics × sampled inputs), each cell annotated.
+
+    Parameters
+    ----------
+    rho : ndarray, shape (len(metrics), len(inputs))
+        Rank correlations in [-1, 1]; NaN (a constant column) is left blank.
+    """
+    import numpy as np
+
+    plt = _pyplot()
+    rho = np.asarray(rho, float)
+    fig, ax = plt.subplots(
+        figsize=(1.2 + 1.1 * len(inputs), 0.9 + 0.42 * len(metrics)),
+    )
+    image = ax.imshow(np.ma.masked_invalid(rho), cmap="RdBu_r", vmin=-1.0, vmax=1.0, aspect="auto")
+    for i in range(len(metrics)):
+        for j in range(len(inputs)):
+            if np.isfinite(rho[i, j]):
+                ax.text(
+                    j,
+                    i,
+                    f"{rho[i, j]:+.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white" if abs(rho[i, j]) > 0.6 else "black",
+                )
+    ax.set_xticks(
+        range(len(inputs)),
+        [c.removeprefix("mechanism.") for c in inputs],
+        rotation=30,
+        ha="right",
+        fontsize=7,
+    )
+    ax.set_yticks(range(len(metrics)), [metric_label(m) for m in metrics], fontsize=7)
+    ax.set_xlabel("sampled input")
+    fig.colorbar(image, ax=ax, label="Spearman ρ (1)")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    out = png(fig)
+    plt.close(fig)
+    return out
