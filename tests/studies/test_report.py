@@ -56,3 +56,133 @@ def test_wall_time_is_never_ranked():
     assert "seconds" not in {metric for metric, *_ in best_strategies(rows)}
     # the actuators come from the rows, whatever the machine
     assert ranked_metrics(rows)[:2] == ["peak_drive_1z", "peak_drive_2x"]
+
+
+# ----------------------------------------------------------------- sampling studies
+
+import math  # noqa: E402 - the sections below test the uncertainty report
+
+import pytest  # noqa: E402
+
+from studies.report_uncertainty import (  # noqa: E402
+    exceedances,
+    proportion_ci,
+    rank_correlations,
+)
+
+
+def test_clopper_pearson_interval_matches_its_closed_form_at_the_ends():
+    # 0 of n: [0, 1 - (α/2)^(1/n)]; n of n: [(α/2)^(1/n), 1]
+    low, high = proportion_ci(0, 64)
+    assert low == 0.0 and high == pytest.approx(1 - 0.025 ** (1 / 64), rel=1e-9)
+    low, high = proportion_ci(64, 64)
+    assert high == 1.0 and low == pytest.approx(0.025 ** (1 / 64), rel=1e-9)
+    low, high = proportion_ci(13, 64)
+    assert low < 13 / 64 < high
+
+
+def srow(case, method, peak_2z, f_int, violation=0.0, f_violation=0.0, status="ok"):
+    return {
+        "case": case,
+        "analysis": "id",
+        "method": method,
+        "peak_drive_1z": 1000.0,
+        "peak_drive_2z": peak_2z,
+        "peak_f_int": f_int,
+        "max_drive_violation": violation,
+        "max_f_int_violation": f_violation,
+        "status": status,
+    }
+
+
+def test_exceedance_counts_each_limit_and_only_actuators_the_summary_can_tell():
+    symmetric = {
+        "drive": {"1z": [-4000.0, 4000.0], "2z": [-1900.0, 1900.0]},
+        "internal_force": 500.0,
+    }
+    rows = [
+        srow("c0", "dc", 1950.0, 600.0, violation=50.0, f_violation=100.0, status="infeasible"),
+        srow("c1", "dc", 1800.0, 100.0),
+        srow("c2", "dc", 1800.0, 100.0),
+        srow("c3", "dc", 1800.0, 100.0, status="failed"),  # not counted
+        srow("c0", "mp", 1800.0, 0.0),
+    ]
+    limits = {c: symmetric for c in ("c0", "c1", "c2", "c3")}
+    found = {(e.group, e.limit): e for e in exceedances(rows, [], limits)}
+    dc = found[("id:dc", "drive bounds (any actuator)")]
+    assert (dc.exceeded, dc.cases) == (1, 3) and dc.low < 1 / 3 < dc.high
+    assert found[("id:dc", "drive bound 2z")].exceeded == 1
+    assert found[("id:dc", "drive bound 1z")].exceeded == 0
+    assert found[("id:dc", "internal-force bound")].exceeded == 1
+    assert found[("id:mp", "any limit, or infeasible")].exceeded == 0
+    # an asymmetric bound with the peak between its magnitudes: the summary cannot tell
+    # the actuator (the sign decides), so only the any-actuator figure is given
+    asym = {"drive": {"1z": [-4000.0, 4000.0], "2z": [-4000.0, 1900.0]}, "internal_force": 500.0}
+    found = {(e.group, e.limit) for e in exceedances(rows, [], dict.fromkeys(limits, asym))}
+    assert ("id:dc", "drive bound 2z") not in found
+    assert ("id:dc", "drive bounds (any actuator)") in found
+    # round-off over a bound is not an excess
+    tiny = [srow("c0", "qp", 1900.0, 0.0, violation=4.55e-13)]
+    [e] = [
+        e
+        for e in exceedances(tiny, [], {"c0": symmetric})
+        if e.limit == "drive bounds (any actuator)"
+    ]
+    assert e.exceeded == 0
+
+
+def test_rank_correlation_sees_monotone_relations_and_leaves_constants_blank():
+    rows = [{"x": float(i), "c": 1.0, "up": float(i**3), "down": -math.exp(i)} for i in range(10)]
+    rho = rank_correlations(rows, ["up", "down"], ["x", "c"])
+    assert rho[0][0] == pytest.approx(1.0) and rho[1][0] == pytest.approx(-1.0)
+    assert math.isnan(rho[0][1]) and math.isnan(rho[1][1])
+    assert all(math.isnan(v) for v in rank_correlations(rows[:3], ["up"], ["x"])[0])
+
+
+# ----------------------------------------------------------------- grid plots
+
+
+def test_grid_plots_keep_many_lines_apart_with_units_and_limits():
+    from studies.plots import _pyplot
+    from studies.report_plots import _metric_axis, axis_label, line_style, metric_label
+
+    # 40 lines, no two alike in colour, line style and marker together
+    styles = {tuple(line_style(i).values()) for i in range(40)}
+    assert len(styles) == 40
+    assert axis_label("mechanism.platform.com[1]") == "mechanism.platform.com[1] (m)"
+    assert axis_label("mechanism.rods.3.A") == "mechanism.rods.3.A (m²)"
+    assert axis_label("limits.drive.2z[1]") == "limits.drive.2z[1] (N)"
+    assert metric_label("peak_drive_2z") == "peak |drive| 2z (N)"
+    assert metric_label("duration") == "plan duration (s)"
+    # 12 strategies against the mass; the 2z upper bound is swept along with it
+    rows = []
+    for i, mass in enumerate((400.0, 600.0, 800.0)):
+        for k in range(12):
+            rows.append(
+                {
+                    "case": f"c{i}",
+                    "analysis": "a",
+                    "method": f"m{k:02d}",
+                    "mechanism.platform.mass": mass,
+                    "peak_drive_2z": mass * (2 + k / 100),
+                }
+            )
+    limits = {
+        f"c{i}": {"drive": {"2z": [-4000.0, 1500.0 + 300 * i]}, "internal_force": 500.0}
+        for i in range(3)
+    }
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _metric_axis(ax, rows, "mechanism.platform.mass", [], "peak_drive_2z", limits, False)
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert len(labels) == 13 and labels[-1] == "upper bound (swept)"
+    assert [tuple(ln.get_ydata()) for ln in ax.get_lines()][-1] == (1500.0, 1800.0, 2100.0)
+    assert (
+        len({(ln.get_color(), ln.get_linestyle(), ln.get_marker()) for ln in ax.get_lines()[:12]})
+        == 12
+    )
+    assert ax.get_xlabel() == "mechanism.platform.mass (kg)"
+    assert ax.get_ylabel() == "peak |drive| 2z (N)"
+    # the |lower bound| 4000 N is far above the data: a note with its margin, not a line
+    assert any("|lower bound| 4000 N: above the data" in t.get_text() for t in ax.texts)
+    plt.close(fig)

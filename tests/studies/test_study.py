@@ -287,7 +287,7 @@ def test_plan_analysis_free_never_slower(tmp_path, capsys):
     assert all(float(r["max_limit_excess"]) <= 5e-3 for r in rows if r["status"] == "ok")
 
 
-@pytest.mark.parametrize("name", ["paper", "mass", "planning"])
+@pytest.mark.parametrize("name", ["paper", "mass", "planning", "tolerance"])
 def test_shipped_examples_run_by_name(tmp_path, capsys, name):
     out = tmp_path / name
     code = main(["study", name, "--out", str(out), "--workers", "2", "--no-progress"])
@@ -304,6 +304,15 @@ def test_shipped_examples_run_by_name(tmp_path, capsys, name):
             if r["status"] != "ok"
         )
         assert all(r["mechanism.rods.3.A"] == "0.00275" for r in rows if r["status"] != "ok")
+        rows = [r for r in rows if r["status"] == "ok"]
+    elif name == "tolerance":
+        # 64 Latin-hypercube parts: dc breaks a limit on some, the limit-aware qp on none
+        assert code == 3 and len({r["case"] for r in rows}) == 64
+        beyond = {r["method"] for r in rows if r["status"] != "ok"}
+        assert beyond == {"dc"}
+        assert all(float(r["mechanism.platform.com[2]"]) <= 0.05 for r in rows)
+        html = (out / "report.html").read_text()
+        assert "Probability of exceeding each limit" in html and "Spearman" in html
         rows = [r for r in rows if r["status"] == "ok"]
     else:
         assert code == 0
