@@ -75,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "study",
         help="batch study: sweeps, analyses, resumable, local or Dask",
         description="Run a study: a base case, analyses (inverse-dynamics, compare, plan) and "
-        "a sweep over dotted config paths (grid or zip). Each case's results are written "
+        "a sweep over dotted config paths (grid or zip, or drawn from distributions: random, "
+        "sobol, lhs). Each case's results are written "
         "when it finishes (Parquet time series and its summary rows); rerunning the same "
         "command resumes an interrupted study. Writes DIR/summary.csv and DIR/report.html. "
         "STUDY is a file or the name of a shipped example "
