@@ -67,10 +67,15 @@ def png(fig: Any) -> str:
 
 
 def line_style(i: int) -> dict[str, Any]:
-    """The i-th line's colour, line style and marker: 10 colours × 4 styles × 6 markers."""
+    """The i-th line's colour, line style and marker, each cycling on its own.
+
+    10 colours, 4 line styles and 6 markers: the first 60 lines differ in the
+    three together, and two lines that coincide still show both (a dashed
+    line over a solid one).
+    """
     return {
         "color": f"C{i % _COLOURS}",
-        "linestyle": _STYLES[(i // _COLOURS) % len(_STYLES)],
+        "linestyle": _STYLES[i % len(_STYLES)],
         "marker": _MARKERS[i % len(_MARKERS)],
     }
 
@@ -233,7 +238,7 @@ def _metric_axis(
         if y is None:
             continue
         key = f"{r['analysis']}:{r['method']}" + "".join(
-            f", {o.split('.')[-1]}={r.get(o)}" for o in others
+            f", {o.removeprefix('mechanism.')}={r.get(o)}" for o in others
         )
         lines[key][x].append(y)
     for i, (key, pts) in enumerate(sorted(lines.items())):
@@ -254,8 +259,8 @@ def _metric_axis(
             continue
         style = "--" if j == 0 else ":"
         ax.plot(xs, ys, color="black", linestyle=style, lw=1.0, label=label)
-    if notes:
-        ax.text(0.02, 0.98, "\n".join(notes), transform=ax.transAxes, fontsize=6, va="top")
+    if notes:  # above the panel, never over the data
+        ax.set_title("\n".join(notes), fontsize=6)
     ax.set_xlabel(axis_label(column))
     ax.set_ylabel(metric_label(metric) + (" (mean)" if averaged else ""))
     ax.grid(True, alpha=0.3)
@@ -317,8 +322,8 @@ def ecdf_plot(
                 va="center",
                 xycoords=("data", "axes fraction"),
             )
-        if text:
-            ax.text(0.02, 0.98, "\n".join(text), transform=ax.transAxes, fontsize=6, va="top")
+        if text:  # above the panel, never over the data
+            ax.set_title("\n".join(text), fontsize=6)
         ax.set_xlabel(metric_label(metric))
         ax.set_ylabel("fraction of cases ≤ x (1)")
         ax.set_ylim(0.0, 1.02)

@@ -110,7 +110,7 @@ def _actuator_beyond(row: dict[str, Any], name: str, pair: list[float] | None) -
 
 def group_key(row: dict[str, Any], grid: list[str]) -> str:
     """``analysis:method`` and the row's grid values: the population a probability is of."""
-    where = ", ".join(f"{c.split('.')[-1]}={row.get(c)}" for c in grid)
+    where = ", ".join(f"{c.removeprefix('mechanism.')}={row.get(c)}" for c in grid)
     return f"{row['analysis']}:{row['method']}" + (f" ({where})" if where else "")
 
 

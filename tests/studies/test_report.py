@@ -146,9 +146,11 @@ def test_grid_plots_keep_many_lines_apart_with_units_and_limits():
     from studies.plots import _pyplot
     from studies.report_plots import _metric_axis, axis_label, line_style, metric_label
 
-    # 40 lines, no two alike in colour, line style and marker together
-    styles = {tuple(line_style(i).values()) for i in range(40)}
-    assert len(styles) == 40
+    # 60 lines, no two alike in colour, line style and marker together, and any two of
+    # the first 4 differ in line style (coinciding lines stay visible)
+    styles = {tuple(line_style(i).values()) for i in range(60)}
+    assert len(styles) == 60
+    assert len({line_style(i)["linestyle"] for i in range(4)}) == 4
     assert axis_label("mechanism.platform.com[1]") == "mechanism.platform.com[1] (m)"
     assert axis_label("mechanism.rods.3.A") == "mechanism.rods.3.A (m²)"
     assert axis_label("limits.drive.2z[1]") == "limits.drive.2z[1] (N)"
@@ -184,5 +186,5 @@ def test_grid_plots_keep_many_lines_apart_with_units_and_limits():
     assert ax.get_xlabel() == "mechanism.platform.mass (kg)"
     assert ax.get_ylabel() == "peak |drive| 2z (N)"
     # the |lower bound| 4000 N is far above the data: a note with its margin, not a line
-    assert any("|lower bound| 4000 N: above the data" in t.get_text() for t in ax.texts)
+    assert "|lower bound| 4000 N: above the data" in ax.get_title()
     plt.close(fig)
