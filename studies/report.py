@@ -14,16 +14,17 @@ from collections import defaultdict
 from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
+from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
+
 if TYPE_CHECKING:
     from studies.sweep import Study
+
+__all__ = ["LIMIT_RTOL", "TIE_RTOL", "best_strategies", "holds_limits", "ranked_metrics", "render"]
 
 #: Metrics where lower is better, shown in the plots and the best-strategy table, besides
 #: one ``peak_drive_<actuator>`` per actuator of the machine. Wall time is never ranked:
 #: it measures the machine the study ran on, not the strategy.
 RANKED = ("peak_f_int", "duration")
-#: Relative tolerance of a limit: an excess below LIMIT_RTOL × the row's largest force
-#: (peak drive or internal force, N) is round-off, not a violation (4.55e-13 N is not).
-LIMIT_RTOL = 1e-9
 #: Two means within TIE_RTOL of each other (relative) are a tie, reported as one.
 TIE_RTOL = 1e-6
 PACKAGES = (
@@ -42,34 +43,10 @@ PACKAGES = (
 )
 
 
-def _number(v: Any) -> float | None:
-    if isinstance(v, bool) or v is None:
-        return None
-    if isinstance(v, int | float):
-        return float(v)
-    return None
-
-
 def ranked_metrics(rows: list[dict[str, Any]]) -> list[str]:
     """The metrics to plot and rank: each actuator's peak drive, then :data:`RANKED`."""
     drives = sorted({k for r in rows for k in r if k.startswith("peak_drive_")})
     return [*drives, *RANKED]
-
-
-def holds_limits(row: dict[str, Any]) -> bool:
-    """Whether a row is ok and holds every drive and internal-force limit (see LIMIT_RTOL)."""
-    if row.get("status") != "ok":
-        return False
-    forces = [_number(v) for k, v in row.items() if k.startswith("peak_drive_")]
-    scale = max(
-        [abs(f) for f in forces if f is not None]
-        + [abs(_number(row.get("peak_f_int")) or 0.0), 1.0]
-    )
-    for key in ("max_drive_violation", "max_f_int_violation"):
-        excess = _number(row.get(key))
-        if excess is not None and excess > LIMIT_RTOL * scale:
-            return False
-    return True
 
 
 def metric_figures(
@@ -143,20 +120,6 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def _table(header: list[str], rows: list[list[Any]]) -> str:
-    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(_fmt(c))}</td>" for c in r) + "</tr>" for r in rows
-    )
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return "" if v is None else str(v)
 
 
 def render(

@@ -22,7 +22,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from studies.report import LIMIT_RTOL, _number, _table, holds_limits
+from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
 
 if TYPE_CHECKING:
     from studies.sweep import Study
