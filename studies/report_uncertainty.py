@@ -89,13 +89,8 @@ def _beyond(row: dict[str, Any], key: str) -> bool | None:
     return None if excess is None else excess > LIMIT_RTOL * _scale(row)
 
 
-def _actuator_beyond(row: dict[str, Any], name: str, pair: list[float] | None) -> bool | None:
-    """Whether the actuator's drive left its bounds; None when the summary cannot tell.
-
-    The summary has the peak |drive|: above both bound magnitudes it is
-    beyond, below both within; between them (an asymmetric pair) the sign
-    decides, and the summary does not have it.
-    """
+def _peak_verdict(row: dict[str, Any], name: str, pair: list[float] | None) -> bool | None:
+    """What the peak |drive| alone says: beyond both bound magnitudes, within both, or None."""
     peak = _number(row.get(f"peak_drive_{name}"))
     if peak is None or pair is None:
         return None
@@ -104,6 +99,40 @@ def _actuator_beyond(row: dict[str, Any], name: str, pair: list[float] | None) -
     if peak > large + tol:
         return True
     if peak <= small + tol:
+        return False
+    return None
+
+
+def _actuator_beyond(row: dict[str, Any], name: str, drive: dict[str, list[float]]) -> bool | None:
+    """Whether the actuator's drive left its bounds; None when the summary cannot tell.
+
+    The summary has the peak |drive| and the largest excess of any drive
+    (``max_drive_violation``, v). A peak above both bound magnitudes is
+    beyond, below both within. Between them (an asymmetric pair, the peak p
+    above the smaller magnitude b) the sign decides: had the peak been on the
+    side of b, the excess would be p − b, so v < p − b means it was on the
+    other side, within; and when every other actuator is within by these two
+    rules, v is this actuator's excess (beyond iff v > 0). Otherwise None.
+    """
+    v = _number(row.get("max_drive_violation"))
+    verdict = _side_verdict(row, name, drive.get(name), v)
+    if verdict is not None or v is None or drive.get(name) is None:
+        return verdict
+    others = [n for n in drive if n != name and f"peak_drive_{n}" in row]
+    if all(_side_verdict(row, n, drive[n], v) is False for n in others):
+        return v > LIMIT_RTOL * _scale(row)
+    return None
+
+
+def _side_verdict(
+    row: dict[str, Any], name: str, pair: list[float] | None, v: float | None
+) -> bool | None:
+    """The peak's verdict, or within when the largest excess rules out the near side."""
+    verdict = _peak_verdict(row, name, pair)
+    peak = _number(row.get(f"peak_drive_{name}"))
+    if verdict is not None or pair is None or v is None or peak is None:
+        return verdict
+    if v < peak - min(abs(pair[0]), abs(pair[1])) - LIMIT_RTOL * _scale(row):
         return False
     return None
 
@@ -148,7 +177,7 @@ def exceedances(
         )
         for name in names:
             events[f"drive bound {name}"] = [
-                _actuator_beyond(r, name, limits.get(r["case"], {}).get("drive", {}).get(name))
+                _actuator_beyond(r, name, limits.get(r["case"], {}).get("drive", {}))
                 for r in members
             ]
         events["internal-force bound"] = [_beyond(r, "max_f_int_violation") for r in members]
@@ -243,8 +272,10 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         "and <code>sobol</code> it is usually conservative (docs/study.md). "
         "'any limit, or infeasible' counts a row that is not "
         "<code>ok</code>: a limit-aware allocation that cannot hold the limits too. An "
-        "actuator's own bound is listed where the summary's peak |drive| tells it (a "
-        "symmetric bound, or a peak beyond both bound magnitudes or within both)."
+        "actuator's own bound is listed where the summary tells it for every case (its "
+        "peak |drive| beyond or within both bound magnitudes, or the largest excess ruling "
+        "out one side; docs/study.md): a case where two actuators could each own the "
+        "excess leaves the actuator's line out, the any-drive line still counts it."
         + (f" {n_failed} rows failed and are not counted." if n_failed else "")
         + "</p>",
         _table(

@@ -115,12 +115,17 @@ def test_exceedance_counts_each_limit_and_only_actuators_the_summary_can_tell():
     assert found[("id:dc", "drive bound 1z")].exceeded == 0
     assert found[("id:dc", "internal-force bound")].exceeded == 1
     assert found[("id:mp", "any limit, or infeasible")].exceeded == 0
-    # an asymmetric bound with the peak between its magnitudes: the summary cannot tell
-    # the actuator (the sign decides), so only the any-actuator figure is given
+    # an asymmetric bound with the peak between its magnitudes: the sign decides; 1z is
+    # within by its peak, so the 50 N excess is 2z's
     asym = {"drive": {"1z": [-4000.0, 4000.0], "2z": [-4000.0, 1900.0]}, "internal_force": 500.0}
-    found = {(e.group, e.limit) for e in exceedances(rows, [], dict.fromkeys(limits, asym))}
-    assert ("id:dc", "drive bound 2z") not in found
-    assert ("id:dc", "drive bounds (any actuator)") in found
+    found = {(e.group, e.limit): e for e in exceedances(rows, [], dict.fromkeys(limits, asym))}
+    assert found[("id:dc", "drive bound 2z")].exceeded == 1
+    # with 1z 50 N over its upper magnitude too, the 50 N excess could be either: the summary
+    # cannot tell the actuators: only the any-actuator figure is given
+    both = {"drive": {"1z": [-4000.0, 950.0], "2z": [-4000.0, 1900.0]}, "internal_force": 500.0}
+    found = {(e.group, e.limit): e for e in exceedances(rows, [], dict.fromkeys(limits, both))}
+    assert ("id:dc", "drive bound 2z") not in found and ("id:dc", "drive bound 1z") not in found
+    assert found[("id:dc", "drive bounds (any actuator)")].exceeded == 1
     # round-off over a bound is not an excess
     tiny = [srow("c0", "qp", 1900.0, 0.0, violation=4.55e-13)]
     [e] = [
@@ -188,3 +193,20 @@ def test_grid_plots_keep_many_lines_apart_with_units_and_limits():
     # the |lower bound| 4000 N is far above the data: a note with its margin, not a line
     assert "|lower bound| 4000 N: above the data" in ax.get_title()
     plt.close(fig)
+
+
+def test_an_asymmetric_bound_is_told_from_the_largest_excess_where_it_can_be():
+    from studies.report_uncertainty import _actuator_beyond
+
+    drive = {"1z": [-4000.0, 4000.0], "2z": [-4000.0, 1900.0], "4z": [-4000.0, 1900.0]}
+    # 2z at 1950 N with an excess of 50 N, the others within by their peaks: 2z is beyond
+    row = srow("c0", "dc", 1950.0, 0.0, violation=50.0) | {"peak_drive_4z": 1800.0}
+    assert _actuator_beyond(row, "2z", drive) is True
+    # the largest excess (10 N) is below 1950 - 1900: the 1950 N peak was a push (-1950 N)
+    row = srow("c0", "dc", 1950.0, 0.0, violation=10.0) | {"peak_drive_4z": 1910.0}
+    assert _actuator_beyond(row, "2z", drive) is False
+    assert _actuator_beyond(row, "4z", drive) is True  # so the 10 N is 4z's
+    # both above 1900 and an excess that either could have: not told
+    row = srow("c0", "dc", 1950.0, 0.0, violation=60.0) | {"peak_drive_4z": 1960.0}
+    assert _actuator_beyond(row, "2z", drive) is None
+    assert _actuator_beyond(row, "4z", drive) is None
