@@ -287,7 +287,7 @@ def test_plan_analysis_free_never_slower(tmp_path, capsys):
     assert all(float(r["max_limit_excess"]) <= 5e-3 for r in rows if r["status"] == "ok")
 
 
-@pytest.mark.parametrize("name", ["paper", "mass", "planning"])
+@pytest.mark.parametrize("name", ["paper", "mass", "planning", "tolerance"])
 def test_shipped_examples_run_by_name(tmp_path, capsys, name):
     out = tmp_path / name
     code = main(["study", name, "--out", str(out), "--workers", "2", "--no-progress"])
@@ -304,6 +304,15 @@ def test_shipped_examples_run_by_name(tmp_path, capsys, name):
             if r["status"] != "ok"
         )
         assert all(r["mechanism.rods.3.A"] == "0.00275" for r in rows if r["status"] != "ok")
+        rows = [r for r in rows if r["status"] == "ok"]
+    elif name == "tolerance":
+        # 64 Latin-hypercube parts: dc breaks a limit on some, the limit-aware qp on none
+        assert code == 3 and len({r["case"] for r in rows}) == 64
+        beyond = {r["method"] for r in rows if r["status"] != "ok"}
+        assert beyond == {"dc"}
+        assert all(float(r["mechanism.platform.com[2]"]) <= 0.05 for r in rows)
+        html = (out / "report.html").read_text()
+        assert "Probability of exceeding each limit" in html and "Spearman" in html
         rows = [r for r in rows if r["status"] == "ok"]
     else:
         assert code == 0
@@ -431,10 +440,17 @@ def test_a_sweep_sets_a_layouts_positioners_by_name(tmp_path, capsys):
         a, b, other = mech.positioners
         assert b.rod.A == c.values["mechanism.positioners.B.rod.A"]
         assert a.rod.A == other.rod.A == 5.5e-3  # only B's rod
-        assert a.anchor.tolist() == c.values["mechanism.positioners.A.anchor"]
+        # a vector value is one summary column per element, each a number
+        anchor = [c.values[f"mechanism.positioners.A.anchor[{k}]"] for k in range(3)]
+        assert a.anchor.tolist() == anchor
     # the base file is left as it is, and the study runs
     assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
-    assert len(summary(tmp_path / "o" / "summary.csv")) == 4
+    rows = summary(tmp_path / "o" / "summary.csv")
+    assert len(rows) == 4 and "mechanism.positioners.A.anchor" not in rows[0]
+    for r, c in zip(rows, study.cases, strict=True):
+        for k in range(3):
+            column = f"mechanism.positioners.A.anchor[{k}]"
+            assert float(r[column]) == c.values[column]
 
 
 @pytest.mark.parametrize(
