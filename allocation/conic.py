@@ -10,7 +10,11 @@ time as one block-diagonal programme (a block that fails, or a sample whose
 answer misses a bound, is solved again alone):
 
 - ``qp``: minimise ½ xᵀ (Nᵀ W N) x + xᵀ Nᵀ W (f_mp − f_ref) / r subject to
-  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1;
+  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1; samples answered exactly by
+  a small active set (no constraint, the one most violated drive row, or the
+  ball alone when W ∝ I: :func:`shortcut`) skip the solver;
+- rows the unit ball implies (‖row‖ ≤ right-hand side) are left out of the
+  block programmes (:func:`_live_rows`); every answer is checked on all rows;
 - ``minmax``: the same constraints with the epigraph variable τ,
   minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ;
 - a sample Clarabel reports primal infeasible is ``INFEASIBLE``, with f there
@@ -59,6 +63,8 @@ SETTINGS = {
 ACCEPT_RTOL = 1e-9
 #: Samples per block-diagonal Clarabel programme (1: one programme per sample).
 BLOCK_SAMPLES = 64
+#: A row the unit ball implies with this relative margin is left out of the blocks.
+IMPLIED_RTOL = 1e-6
 #: Weight of ``minmax``'s regulariser toward f_ref (as in :mod:`allocation.minmax`).
 REGULARISATION = 1e-6
 
@@ -128,29 +134,62 @@ def _block_diagonal(M: Array) -> sp.csc_matrix:
     return sp.csc_matrix((M[j, r, c], (j * R + r, j * C + c)), shape=shape)
 
 
-def _solve_block(batch: ConeBatch, k: NDArray[np.intp], settings: Any) -> Array | None:
-    """The samples k as one block-diagonal programme; None unless Clarabel solves it."""
-    c, d = batch.h.shape[1], batch.d
+def _live_rows(batch: ConeBatch) -> NDArray[np.bool_]:
+    """Which rows of G z ≤ h can bind, shape (n, c): all but those the unit ball implies.
+
+    A row in x = z[:d] alone with ‖G_k‖ (1 + :data:`IMPLIED_RTOL`) ≤ h_k holds
+    for every ‖x‖ ≤ 1 (Cauchy–Schwarz), so leaving it out changes nothing; only
+    when the ball is fixed (t = 0). Every answer is checked on all rows after.
+    """
+    G, h, d = batch.G, batch.h, batch.d
+    if np.any(batch.t != 0.0):
+        return np.ones(h.shape, dtype=bool)
+    x_only = ~np.any(G[:, :, d:] != 0.0, axis=2)
+    implied = np.linalg.norm(G[:, :, :d], axis=2) * (1.0 + IMPLIED_RTOL) <= h
+    return np.asarray(~(x_only & implied))
+
+
+def _solve_block(
+    batch: ConeBatch, k: NDArray[np.intp], settings: Any, live: NDArray[np.bool_]
+) -> Array | None:
+    """The samples k as one block-diagonal programme; None unless Clarabel solves it.
+
+    Only the rows ``live`` (shape (n, c)) of each sample enter, with its ball.
+    """
+    d = batch.d
     ball, b_ball = _ball(batch)
     M = np.concatenate([batch.G[k], np.broadcast_to(ball, (k.size, *ball.shape))], axis=1)
-    A = _block_diagonal(M)
+    B, R, C = M.shape
+    keep = np.concatenate([live[k], np.ones((B, d + 1), dtype=bool)], axis=1)
+    new_row = np.cumsum(keep.ravel()) - 1
+    j, r, col = np.nonzero(M * keep[..., None])
+    A = sp.csc_matrix(
+        (M[j, r, col], (new_row[j * R + r], j * C + col)), shape=(int(keep.sum()), B * C)
+    )
     P = _block_diagonal(np.triu(batch.P[k]))
-    rhs = np.concatenate([batch.h[k], np.broadcast_to(b_ball, (k.size, b_ball.size))], axis=1)
-    rhs = rhs.ravel()
-    cones = [clarabel.NonnegativeConeT(c), clarabel.SecondOrderConeT(d + 1)] * k.size
-    sol = clarabel.DefaultSolver(P, batch.q[k].ravel(), A, rhs, cones, settings).solve()
+    rhs = np.concatenate([batch.h[k], np.broadcast_to(b_ball, (B, b_ball.size))], axis=1)
+    count = live[k].sum(axis=1)
+    soc = clarabel.SecondOrderConeT(d + 1)
+    cones: list[Any] = []
+    for c_j in count.tolist():
+        if c_j:
+            cones.append(clarabel.NonnegativeConeT(c_j))
+        cones.append(soc)
+    sol = clarabel.DefaultSolver(P, batch.q[k].ravel(), A, rhs[keep], cones, settings).solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         return None
-    return np.asarray(sol.x).reshape(k.size, -1)
+    return np.asarray(sol.x).reshape(B, -1)
 
 
 def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]:
     """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses.
 
     With ``block`` > 1 (default :data:`BLOCK_SAMPLES`), samples are solved
-    ``block`` at a time as one block-diagonal programme; a block Clarabel does
-    not solve, and a sample whose answer misses a bound by more than
-    :data:`ACCEPT_RTOL`, is solved again alone (so statuses are per sample).
+    ``block`` at a time as one block-diagonal programme, without the rows the
+    ball implies (:func:`_live_rows`); a block Clarabel does not solve, and a
+    sample whose answer misses a bound (any row) by more than
+    :data:`ACCEPT_RTOL`, is solved again alone with every row (so statuses are
+    per sample).
     """
     n, v = batch.q.shape
     c, d = batch.h.shape[1], batch.d
@@ -162,10 +201,11 @@ def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]
     size = BLOCK_SAMPLES if block is None else block
     alone = np.arange(n)
     if size > 1:
+        live = _live_rows(batch)
         redo = []
         for start in range(0, n, size):
             k = np.arange(start, min(start + size, n))
-            z = _solve_block(batch, k, settings)
+            z = _solve_block(batch, k, settings, live)
             if z is None:
                 redo.append(k)
                 continue
@@ -245,6 +285,65 @@ def finish(
     return Allocation(fam.forces(lam), out, "; ".join(parts))
 
 
+def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """``qp``'s answer where one of three small active sets gives it, exactly.
+
+    The minimiser of ½ xᵀ P x + qᵀ x over a subset of the constraints that meets
+    every constraint is the optimum over all of them. Tried in order: no
+    constraint (x = −P⁻¹ q, as in the planar case); the single most violated
+    drive row as an equality (closed form); the unit ball alone, where P is a
+    multiple of I (x₀ / ‖x₀‖, the default W = I). Feasible means every margin
+    ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the planar kernels.
+
+    Returns
+    -------
+    x : ndarray, shape (n, d)
+        The answers (meaningless where not ``answered``), x = λ / r.
+    answered : ndarray of bool, shape (n,)
+        Where a shortcut gave the optimum; the other samples need the solver.
+    """
+    rho = fam.radius[:, None]
+    tol = fam.tolerance[:, None]
+    try:
+        x0 = np.asarray(-np.linalg.solve(P, q[..., None])[..., 0], dtype=np.float64)
+    except np.linalg.LinAlgError:  # a singular weight: every sample to the solver
+        return np.zeros(q.shape), np.zeros(q.shape[0], dtype=bool)
+    x = x0.copy()
+    answered = feasible_sub(fam, x0, rho, tol)
+    rest = np.flatnonzero(~answered)
+    if rest.size:
+        sub = fam.take(rest)
+        H, h = sub.half_planes()
+        h = h / rho[rest]
+        over = np.einsum("ncd,nd->nc", H, x0[rest]) - h
+        k = np.argmax(over / np.linalg.norm(H, axis=2).clip(1e-300), axis=1)
+        row = H[np.arange(rest.size), k]
+        Pinv_row = np.linalg.solve(P[rest], row[..., None])[..., 0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            step = over[np.arange(rest.size), k] / np.sum(row * Pinv_row, axis=1)
+        x1 = x0[rest] - step[:, None] * Pinv_row
+        ok = feasible_sub(sub, x1, rho[rest], tol[rest])
+        x[rest[ok]], answered[rest[ok]] = x1[ok], True
+    rest = np.flatnonzero(~answered)
+    if rest.size:
+        Pr = P[rest]
+        diag = Pr[:, 0, 0]
+        off = np.abs(Pr - diag[:, None, None] * np.eye(P.shape[1]))
+        iso = np.all(off <= 1e-12 * np.abs(diag)[:, None, None], axis=(1, 2))
+        norm = np.linalg.norm(x0[rest], axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            x2 = x0[rest] / norm[:, None]
+        ok = iso & (norm > 1.0) & feasible_sub(fam.take(rest), x2, rho[rest], tol[rest])
+        x[rest[ok]], answered[rest[ok]] = x2[ok], True
+    return x, answered
+
+
+def feasible_sub(fam: Family, x: Array, rho: Array, tol: Array) -> NDArray[np.bool_]:
+    """Whether x = λ / r meets every bound of ``fam`` to ``tol`` (N), shape (n,)."""
+    with np.errstate(invalid="ignore"):
+        return np.asarray(np.all(fam.margins(x * rho) >= -tol, axis=1))
+
+
 def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Allocation:
     """``qp`` for any redundancy: the nearest feasible f to f_ref in the W-norm.
 
@@ -264,8 +363,16 @@ def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Alloc
     P = np.swapaxes(fam.N, 1, 2) @ WN
     P = 0.5 * (P + np.swapaxes(P, 1, 2))
     q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref) / rho
-    H, h = fam.half_planes()
-    z, status = solve(ConeBatch(P, q, H, h / rho, np.zeros(fam.dim), fam.dim))
+    z, answered = shortcut(fam, P, q)
+    todo = np.flatnonzero(~answered)
+    status = ["Solved"] * problem.n
+    if todo.size:
+        sub = fam.take(todo)
+        H, h = sub.half_planes()
+        batch = ConeBatch(P[todo], q[todo], H, h / rho[todo], np.zeros(fam.dim), fam.dim)
+        z[todo], st = solve(batch)
+        for i, k in enumerate(todo):
+            status[k] = st[i]
     return finish(problem, fam, z, status, "qp")
 
 

@@ -5,10 +5,21 @@ Run from the repository root, on one core::
     python benchmarks/allocation_any_r.py [--samples 100000]
 
 Machines: ``wang2023`` (r = 2, the planar kernels), ``3ppps`` (r = 3) and
-``4ppps`` (r = 6, both one Clarabel SOCP per sample, :mod:`allocation.conic`),
-friction forces zero, default limits (MODEL.md §8), each on a short smooth
-motion about its home pose sampled ``--samples`` times. Prints seconds,
-microseconds per sample and the ratio to r = 2 of the same method.
+``4ppps`` (r = 6, both :mod:`allocation.conic`), friction forces zero, each
+on a short smooth motion about its home pose sampled ``--samples`` times,
+with three sets of limits:
+
+- ``default`` (MODEL.md §8): no bound binds, so ``qp`` answers every sample
+  by its unconstrained minimiser, without a solver, at every r;
+- ``tight``: the upper bound of the drive λ moves most at dc's smallest drive
+  on the motion less 5 % of its reach r ‖A_k‖: ``qp`` moves every sample; at
+  r ≠ 2 the one-row shortcut of :func:`allocation.conic.shortcut` answers
+  them, at r = 2 OSQP does;
+- ``two-rows``: the same for the two drives λ moves most: two rows bind, so
+  every sample goes to a solver at every r (Clarabel at r ≠ 2).
+
+Prints seconds, microseconds per sample, the ratio to r = 2 of the same
+method and limits, and how many samples are ``ok``.
 """
 
 from __future__ import annotations
@@ -23,7 +34,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from allocation import minmax, qp  # noqa: E402
+from allocation import dc, minmax, qp  # noqa: E402
+from allocation.bounds import bounds_from_options  # noqa: E402
+from allocation.nullspace import family  # noqa: E402
 from allocation.problem import AllocationProblem  # noqa: E402
 from dynamics.mechanism import Mechanism  # noqa: E402
 from dynamics.newton_euler import _Model  # noqa: E402
@@ -58,29 +71,55 @@ def problem(mech: Mechanism, name: str, n: int) -> AllocationProblem:
     return _Model(mech, traj).problem(np.zeros((n, len(mech.joints))), traj.t)
 
 
+def tight_options(p: AllocationProblem, rows: int) -> dict[str, object]:
+    """Upper bounds on the ``rows`` drives that move most with λ, just below dc's drive.
+
+    Each at dc's smallest drive on the motion less 5 % of the drive's reach
+    r ‖A_k‖ (the most λ can move it), so qp must move every sample.
+    """
+    fam = family(p, bounds_from_options(p, {}))
+    drive = fam.drive(fam.coordinates(dc.allocate(p).f))
+    reach = fam.radius[:, None] * np.linalg.norm(fam.A, axis=2)
+    picks = np.argsort(-reach.min(axis=0))[:rows]
+    bounds = {
+        p.actuator_names[k]: [
+            float(fam.lower[0, k]),
+            float(drive[:, k].min() - 0.05 * reach[:, k].min()),
+        ]
+        for k in picks
+    }
+    return {"drive_bounds": bounds}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
     args = ap.parse_args()
     print(
-        f"{'method':7s} {'machine':9s} {'r':>2s} {'seconds':>9s} {'us/sample':>10s} {'x r=2':>7s}"
+        f"{'method':7s} {'limits':8s} {'machine':9s} {'r':>2s} {'seconds':>9s} "
+        f"{'us/sample':>10s} {'x r=2':>7s}"
     )
+    problems = {}
+    for name, make in MACHINES.items():
+        mech = make()
+        p = problem(mech, name, args.samples)
+        problems[name] = (mech, p, {"tight": tight_options(p, 1), "two-rows": tight_options(p, 2)})
     for method in (qp, minmax):
-        base = None
-        for name, make in MACHINES.items():
-            mech = make()
-            p = problem(mech, name, args.samples)
-            t0 = time.perf_counter()
-            out = method.allocate(p, {})
-            dt = time.perf_counter() - t0
-            per = dt / p.n * 1e6
-            base = per if base is None else base
-            ok = int(np.sum([str(s) == str(out.status[0]) for s in out.status]))
-            name_m = method.__name__.split(".")[-1]
-            print(
-                f"{name_m:7s} {name:9s} {mech.redundancy:2d} {dt:9.3f} {per:10.2f} "
-                f"{per / base:7.1f}   ({ok}/{p.n} samples {out.status[0]})"
-            )
+        for label in ("default", "tight", "two-rows"):
+            base = None
+            for name, (mech, p, tight) in problems.items():
+                opts = tight.get(label, {})
+                t0 = time.perf_counter()
+                out = method.allocate(p, opts)
+                dt = time.perf_counter() - t0
+                per = dt / p.n * 1e6
+                base = per if base is None else base
+                ok = int(np.sum([str(s) == "ok" for s in out.status]))
+                name_m = method.__name__.split(".")[-1]
+                print(
+                    f"{name_m:7s} {label:8s} {name:9s} {mech.redundancy:2d} {dt:9.3f} "
+                    f"{per:10.2f} {per / base:7.1f}   ({ok}/{p.n} samples ok)"
+                )
 
 
 if __name__ == "__main__":

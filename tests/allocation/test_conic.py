@@ -175,3 +175,87 @@ def test_block_programmes_agree_with_one_per_sample(problems, name, options, mon
     np.testing.assert_array_equal(block.status, alone.status)
     ok = alone.status == SampleStatus.OK
     np.testing.assert_allclose(block.f[ok], alone.f[ok], rtol=0, atol=TOL_BLOCK)
+
+
+def _slsqp_qp(p, bounds, f_ref, k):
+    """Sample k's qp solved directly in f by SciPy's SLSQP (a second solver, other variables).
+
+    minimise ½ ‖f − f_ref‖² subject to G f = w, lb ≤ D f + d0 ≤ ub and
+    ‖f − G⁺ w‖² ≤ r² (f − G⁺ w is the internal force, in null(G)).
+    """
+    from scipy.optimize import minimize
+
+    G, w = p.G[k], p.w[k]
+    D, d0 = p.drive_matrix, p.drive_offset[k]
+    f_mp = np.linalg.lstsq(G, w, rcond=None)[0]
+    scale = 1e3  # N: the variables in kN keep SLSQP's tolerances meaningful
+    cons = [
+        {"type": "eq", "fun": lambda y: (G @ (scale * y) - w) / scale},
+        {"type": "ineq", "fun": lambda y: (bounds.upper - D @ (scale * y) - d0) / scale},
+        {"type": "ineq", "fun": lambda y: (D @ (scale * y) + d0 - bounds.lower) / scale},
+        {
+            "type": "ineq",
+            "fun": lambda y: (
+                (bounds.internal_force**2 - np.sum((scale * y - f_mp) ** 2)) / scale**2
+            ),
+        },
+    ]
+    res = minimize(
+        lambda y: 0.5 * np.sum((y - f_ref[k] / scale) ** 2),
+        f_ref[k] / scale,
+        jac=lambda y: y - f_ref[k] / scale,
+        constraints=cons,
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    assert res.success, res.message
+    return scale * res.x
+
+
+#: SLSQP's answer in f (kN variables, ftol 1e-14) against the cone solver's, N.
+TOL_SECOND_SOLVER = 1e-4
+
+
+@pytest.mark.parametrize(
+    ("name", "options"), [(n, o) for n, cases in CASES.items() for o in cases]
+)
+def test_qp_matches_a_direct_programme_in_f_by_a_second_solver(problems, name, options):
+    """qp (shortcuts and Clarabel in λ) = SLSQP's optimum over f itself, at r = 3 and 6."""
+    p = problems[name]
+    bounds = bounds_from_options(p, options)
+    f_ref = get_allocator("dc")(p).f
+    out = get_allocator("qp")(p, options)
+    assert np.all(out.status == SampleStatus.OK)
+    for k in (0, 7, 20):
+        f2 = _slsqp_qp(p, bounds, f_ref, k)
+        np.testing.assert_allclose(out.f[k], f2, rtol=0, atol=TOL_SECOND_SOLVER)
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "path"),
+    [
+        ("4ppps", {"internal_force": 1.0}, "ball"),
+        ("4ppps", {"drive_bounds": {"1z": [-4000.0, 1650.0]}}, "row"),
+    ],
+)
+def test_qp_shortcuts_apply_and_need_no_solver(problems, name, options, path, monkeypatch):
+    """Where only the ball (W = I) or one drive row binds, qp answers without Clarabel.
+
+    Exactness is :func:`test_qp_matches_a_direct_programme_in_f_by_a_second_solver`'s.
+    """
+    import allocation.conic as conic
+
+    calls = []
+    real = conic.solve
+    monkeypatch.setattr(conic, "solve", lambda *a, **k: calls.append(1) or real(*a, **k))
+    p = problems[name]
+    out = get_allocator("qp")(p, options)
+    assert np.all(out.status == SampleStatus.OK)
+    fam = family(p, bounds_from_options(p, options))
+    margins = fam.margins(fam.coordinates(out.f))
+    active = np.abs(margins) <= 1e-6 * 4000
+    binding = active[:, -1] if path == "ball" else active[:, :-1].any(axis=1)
+    moved = np.min(fam.margins(fam.coordinates(get_allocator("dc")(p).f)), axis=1) < 0
+    assert moved.sum() >= 5  # the reference breaks a bound at these samples,
+    assert binding[moved].all()  # and the shortcut put them on that bound
+    assert not calls
