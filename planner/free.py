@@ -511,6 +511,9 @@ def inner_hull(
     cap = np.where(np.isfinite(umax), umax, 1e3 * np.maximum(xmax, 1.0))
     worst = np.abs(p[..., 0]) * cap[:, None] + np.abs(p[..., 1]) * xmax[:, None]
     live = ~(worst + r[:, None] * np.linalg.norm(e, axis=2) < h)
+    # Rows that cannot bind become 0 ≤ 1, which the cone solver leaves out.
+    e_live, p_live = np.where(live[..., None], e, 0.0), np.where(live[..., None], p, 0.0)
+    h_live = np.where(live, h, 1.0)
     gap, rest = np.zeros(n), np.full(n, np.inf)
     points = [np.zeros((0, 2))] * n
     box = np.stack([cap, cap, xmax, xmax], axis=1)
@@ -520,7 +523,7 @@ def inner_hull(
     while todo:
         idx = np.array([i for i, t in todo.items() for _ in t], dtype=np.intp)
         ang = np.array([a for t in todo.values() for a in t])
-        z = _support_points(p[idx], e[idx], h[idx], box[idx], rr[idx], ang)
+        z = _support_points(p_live[idx], e_live[idx], h_live[idx], box[idx], rr[idx], ang)
         for i, t, pt in zip(idx, ang, z, strict=True):
             state[int(i)][0].append(float(t))
             state[int(i)][1].append(pt)
