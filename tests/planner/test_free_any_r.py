@@ -142,7 +142,7 @@ def test_support_hull_of_a_disc_meets_its_gap():
 
 def test_a_vertex_hit_by_several_directions_is_one_vertex():
     """A box's support points repeat (with solver noise): the rows are its four edges."""
-    from planner.free import InnerHull, _distinct, hull_rows
+    from planner.free_any import InnerHull, _distinct, hull_rows
 
     rng = np.random.default_rng(1)
     lo, hi = np.array([-1.0, -3.0]), np.array([2.0, 1.0])
@@ -161,3 +161,24 @@ def test_a_vertex_hit_by_several_directions_is_one_vertex():
     for u, x in corners * (1 - 1e-9):
         assert np.all(rows.slack(np.array([u]), np.array([x]))[0] >= 0)
     assert np.all(rows.slack(np.array([2.1]), np.array([0.0]))[0, used].min() < 0)
+
+
+@pytest.mark.parametrize(("name", "margin"), [("3ppps", 30.0), ("4ppps", 15.0)])
+def test_the_stage_carries_the_hull_gap_for_the_plan_summary(name, margin):
+    """build_rows keeps the inner hull's gap per grid point (r ≠ 2); None for fixed rows."""
+    from planner.stage import build_rows
+
+    mech = machine(name)
+    path = path_of(mech, name)
+    lim = tight_limits(mech, path, margin)
+    n = 12
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, n)), "mp")
+    grid = GridLimits.of(lim, n)
+    stage = build_rows(coef, grid, True, 16)
+    xmax, _ = velocity_bound(coef, grid)
+    hull = inner_hull(coef, grid, xmax, acceleration_box(coef, grid, xmax))
+    assert stage.hull_gap is not None and stage.hull_gap.shape == (n,)
+    np.testing.assert_array_equal(stage.hull_gap, hull.gap)
+    assert 0.0 < stage.hull_gap.max() <= GAP_RTOL  # refined, not exact: a gap is reported
+    fixed = path_coefficients(mech, path.evaluate(np.linspace(0, 1, n)), "dc")
+    assert build_rows(fixed, grid, False, 16).hull_gap is None
