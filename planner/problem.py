@@ -301,6 +301,10 @@ class ToppraDetails:
         Duration of every plan made, s.
     planning_limits : GridLimits
         The limits of the last plan at each grid point (backed off where needed).
+    free_hull_gap : ndarray, shape (N + 1,), or None
+        ``free`` allocation: the relative area gap of the (s̈, ṡ²) set's inner
+        hull at each grid point of the last plan (0 where exact: r = 2's
+        projection, or no drive row can bind); None for a fixed allocation.
     """
 
     max_velocity: Array
@@ -311,6 +315,7 @@ class ToppraDetails:
     backoffs: int
     durations: tuple[float, ...]
     planning_limits: GridLimits
+    free_hull_gap: Array | None = None
 
 
 @dataclass(frozen=True)

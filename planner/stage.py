@@ -60,9 +60,13 @@ class Stage:
         Planned ṡ² at the grid, 1/s², once solved.
     K : ndarray, shape (n, 2)
         toppra's controllable sets of ṡ², once solved.
+    hull_gap : ndarray, shape (n,), or None
+        ``free``: relative area gap of the inner hull at each grid point (0 where
+        exact, as r = 2's projection); None for a fixed allocation.
     """
 
     def __init__(self, rows: Rows, xmax: Array, vjoint: NDArray[np.intp]) -> None:
+        self.hull_gap: Array | None = None
         self.rows = rows
         self.xmax = xmax
         self.vjoint = vjoint
@@ -150,6 +154,7 @@ def build_rows(
     """
     xmax, vjoint = velocity_bound(coef, limits)
     parts = [acceleration_rows(coef, limits)]
+    gap = None
     if free and coef.drive_per_lambda.shape[2] != 2:
         rows, hull = free_rows_any(coef, limits, xmax, fold)
         bad = np.flatnonzero(hull.rest_margin <= STATIC_TOL)
@@ -163,18 +168,22 @@ def build_rows(
         log.info("free allocation (r = %d): inner hull area gap at most %.3g of its area",
                  coef.drive_per_lambda.shape[2], float(hull.gap.max(initial=0.0)))
         parts.append(rows)
+        gap = hull.gap
     elif free:
         rows, proj = free_rows(coef, limits, sides, xmax, fold)
         failed = static_failure(proj)
         if failed is not None:
             raise InfeasibleError(_free_rest_message(coef, limits, proj, *failed))
         parts.append(rows)
+        gap = np.zeros(coef.s.size)  # the exact projection
     else:
         _fixed_rest_check(coef, limits, sides, fold, lam_fold)
         parts.append(drive_rows(coef, limits, fold))
         if coef.allocation != "mp":
             parts.append(internal_force_rows(coef, limits, sides, lam_fold))
-    return Stage(Rows.concat(parts), xmax, vjoint)
+    stage = Stage(Rows.concat(parts), xmax, vjoint)
+    stage.hull_gap = gap
+    return stage
 
 
 # --------------------------------------------------------------------------- friction fold

@@ -93,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         evaluation = mark_limits(result.evaluation, problem.limits, tol)
         summary["exceeds_limits"] = limits_summary(evaluation, problem.limits, tol)
         summary.update(provenance(case))
+        if result.toppra is not None and result.toppra.free_hull_gap is not None:
+            summary["free_hull_gap_max"] = float(result.toppra.free_hull_gap.max(initial=0.0))
         if args.compare == "toppra":
             summary["compare"] = compare_with_toppra(problem, result)
         write_trajectory_csv(stage / "trajectory.csv", result, case.mechanism.closure)
