@@ -304,6 +304,8 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
     """
     rho = fam.radius[:, None]
     tol = fam.tolerance[:, None]
+    if fam.dim == 0:  # no redundancy: the one point, answered when it meets the bounds
+        return np.zeros(q.shape), feasible_sub(fam, np.zeros(q.shape), rho, tol)
     try:
         x0 = np.asarray(-np.linalg.solve(P, q[..., None])[..., 0], dtype=np.float64)
     except np.linalg.LinAlgError:  # a singular weight: every sample to the solver
