@@ -368,6 +368,7 @@ def plan(problem: PlanProblem) -> PlanResult:
             backoffs=backoffs,
             durations=tuple(durations),
             planning_limits=planning,
+            free_hull_gap=stage.hull_gap,
         ),
     )
 
