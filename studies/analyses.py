@@ -1,8 +1,9 @@
 """What a study computes on one case: runs its analyses and records rows and time series.
 
-:func:`run_case` is the unit of work a worker process (local or Dask) executes;
-it writes the case's files itself, so that the results of a finished case
-survive whatever happens to the process that scheduled it.
+:func:`run_case` is what a worker process (local or Dask) executes for each
+case of its batch (:mod:`studies.batch`); the worker writes the batch's files
+itself, so that the results of a finished batch survive whatever happens to
+the process that scheduled it.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ def analysis_labels(analyses: list[dict[str, Any]]) -> list[str]:
     return [b if base.count(b) == 1 else f"{b}-{i}" for i, b in enumerate(base)]
 
 
-def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
-    """Run every analysis of one case and write its files; returns its summary rows.
+def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[dict[str, Any]]:
+    """Run every analysis of one case and record its outputs; returns its summary rows.
 
     Parameters
     ----------
@@ -41,6 +42,9 @@ def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
         ``root`` (study directory), ``case_id``, ``values`` (swept path →
         value), ``data`` (the case mapping), ``base_dir``, ``analyses`` (list of
         dicts).
+    store : StudyStore, optional
+        Collects the case's rows, configuration and time series until its
+        batch is written (:mod:`studies.batch`); default a new one.
 
     Returns
     -------
@@ -50,10 +54,9 @@ def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
     """
     from studies.case import build_case
     from studies.config import validate_case
-    from studies.output import write_json
     from studies.provenance import resolved_config
 
-    store = StudyStore(Path(payload["root"]))
+    store = store if store is not None else StudyStore(Path(payload["root"]))
     case_id, values = payload["case_id"], payload["values"]
     rows: list[dict[str, Any]] = []
     labels = analysis_labels(payload["analyses"])
@@ -65,7 +68,7 @@ def run_case(payload: dict[str, Any]) -> list[dict[str, Any]]:
         rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]
         store.write_rows(case_id, rows)
         return rows
-    write_json(store.case_dir(case_id) / "case.json", resolved_config(case))
+    store.write_config(case_id, resolved_config(case))
     for label, analysis in zip(labels, payload["analyses"], strict=True):
         rows += _run_analysis(store, case, case_id, label, analysis, values)
     store.write_rows(case_id, rows)

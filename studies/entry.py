@@ -144,7 +144,7 @@ class StudyOutcome:
     name : str
         The study's name.
     out : Path
-        Its results folder (``summary.csv``, ``report.html``, ``cases/``).
+        Its results folder (``summary.csv``, ``report.html``, ``results/``).
     cases : int
         Number of cases in the study.
     ran, skipped : int
@@ -181,6 +181,7 @@ def run_study(
     scheduler: str | None = None,
     progress: bool = False,
     connect_timeout: float = 10.0,
+    batch: int | None = None,
 ) -> StudyOutcome:
     """Expand, validate and run (or resume) a study; write ``summary.csv`` and ``report.html``.
 
@@ -199,6 +200,8 @@ def run_study(
         Show a progress bar on stderr.
     connect_timeout : float
         Seconds to wait for the scheduler at an address.
+    batch : int, optional
+        Cases per worker task; default chosen from the measured time per case.
 
     Raises
     ------
@@ -231,7 +234,9 @@ def run_study(
     check_out_dir(folder)
     spec = study if isinstance(study, Study) else load_study(resolve_study(study))
     start = time.perf_counter()
-    ran, skipped = execute(spec, folder, n_workers, scheduler, progress, connect_timeout)
+    ran, skipped = execute(
+        spec, folder, n_workers, scheduler, progress, connect_timeout, batch=batch
+    )
     seconds = time.perf_counter() - start
     store = StudyStore(folder)
     rows = [row for c in spec.cases for row in store.read_rows(c.case_id)]

@@ -2,21 +2,25 @@
 
 Layout of ``DIR``::
 
-    study.json                 name, digest of what determines the results, case count
-    cases/<case-id>/case.json  the case's resolved configuration (every default filled in;
-                               a case file: JSON is YAML, rename it .yaml to run it)
-    cases/<case-id>/*.parquet  per-case time series, one file per analysis × method; the
-                               schema metadata holds the version, the units and the config
-    cases/<case-id>/result.json the case's summary rows — written last: it marks the case done
-    cases/<case-id>/retry.json  the rows of a case that failed for a transient reason
-                               (an OSError, MemoryError, a dead worker): not done, run again
-    summary.csv                every row, in case order (rebuilt at the end of each run)
-    report.html                the report
+    study.json     name, digest of what determines the results, case count, inputs, version
+    results/       one Parquet dataset: a row per case × analysis × method with its metrics,
+                   its resolved configuration and its time series, partitioned by analysis
+                   and method, one file per batch of cases (:mod:`studies.dataset`)
+    ledger.jsonl   the committed batches: which cases are finished, their summary rows and
+                   their files; the rows of cases that failed for a transient reason (an
+                   OSError, MemoryError, a dead worker): not done, run again
+                   (:mod:`studies.ledger`)
+    summary.csv    every row, in case order (rebuilt at the end of each run)
+    report.html    the report
 
 Every file is written to a temporary name, flushed to disk (fsync) and renamed
-into place, so a case killed mid-way leaves no partial result and is simply
-run again on resume; a ``result.json`` found empty or truncated all the same
-(a crash of the machine) marks its case as not done.
+into place, and a batch counts only once its ledger line is on the disk; so a
+study killed at any moment loses no finished batch and counts none twice: on
+resume the files of an uncommitted batch are removed and its cases run again.
+
+A :class:`StudyStore` also collects the outputs of the cases a worker runs
+(:meth:`StudyStore.write_rows`, :meth:`StudyStore.write_series`) until their
+batch is written.
 """
 
 from __future__ import annotations
@@ -34,7 +38,8 @@ import numpy as np
 
 from posture_align.errors import ConfigError, PostureAlignError
 from studies.config import SAFE_NAME
-from studies.output import atomic_write_text, fsync_dir, fsync_path, temporary_beside
+from studies.ledger import Ledger, LedgerState
+from studies.output import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -52,12 +57,12 @@ class StudyStore:
     """The results directory of one study."""
 
     def __init__(self, root: Path) -> None:
-        self.root = root
-
-    def case_dir(self, case_id: str) -> Path:
-        """Directory of one case's results (``case_id`` must be a plain name)."""
-        _plain(case_id, "case id")
-        return self.root / "cases" / case_id
+        self.root = Path(root)
+        self._state: LedgerState | None = None
+        #: Outputs of the cases being run, until their batch is written.
+        self.rows: dict[str, list[dict[str, Any]]] = {}
+        self.configs: dict[str, str] = {}
+        self.series: dict[str, dict[str, dict[str, Any]]] = {}
 
     def open(
         self,
@@ -138,49 +143,33 @@ class StudyStore:
             f"or this one with other settings); {advice}"
         )
 
+    def state(self) -> LedgerState:
+        """What the ledger holds (read once, then kept; :meth:`refresh` reads it again)."""
+        if self._state is None:
+            self._state = Ledger(self.root).load()
+        return self._state
+
+    def refresh(self) -> None:
+        """Forget the ledger read so far: the next question reads it again."""
+        self._state = None
+
     def done(self, case_id: str) -> bool:
-        """Whether the case finished: its ``result.json`` exists and holds its rows.
+        """Whether the case finished: a committed batch holds its rows.
 
-        An empty, truncated or otherwise unreadable ``result.json`` (a crash
-        of the machine before the data reached the disk) is not done: the
-        case is computed again.
+        A case whose batch was written but not committed (a crash between the
+        two) is not done: it is computed again, its files removed.
         """
-        return self._load(self.case_dir(case_id) / "result.json") is not None
-
-    def write_rows(self, case_id: str, rows: list[dict[str, Any]]) -> None:
-        """Record the case's summary rows: the last write of a case.
-
-        Rows that failed for a transient reason (``TRANSIENT_ERRORS``: the
-        error text starts with the name of such an exception) go to
-        ``retry.json`` instead: the case is not done and runs again on resume.
-        """
-        if any(_transient_row(r) for r in rows):
-            self.write_retry(case_id, rows)
-            return
-        text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
-        atomic_write_text(self.case_dir(case_id) / "result.json", text)
-        (self.case_dir(case_id) / "retry.json").unlink(missing_ok=True)
-
-    def write_retry(self, case_id: str, rows: list[dict[str, Any]]) -> None:
-        """Record the rows of a case that failed transiently; it stays not done."""
-        rows = [
-            {**r, "error": _mark_transient(r["error"])} if _transient_row(r) else r for r in rows
-        ]
-        text = json.dumps(rows, indent=1, default=_jsonable) + "\n"
-        atomic_write_text(self.case_dir(case_id) / "retry.json", text)
-        (self.case_dir(case_id) / "result.json").unlink(missing_ok=True)  # a damaged one
+        return case_id in self.state().done
 
     def read_rows(self, case_id: str) -> list[dict[str, Any]]:
         """The summary rows of a case: finished, else failed transiently in the last run.
 
-        A case with neither (never run, or its files lost) gives one ``failed``
-        row that says so, never no row at all.
+        A case with neither (never run, or killed before its batch was
+        committed) gives one ``failed`` row that says so, never no row at all.
         """
-        folder = self.case_dir(case_id)
-        for name in ("result.json", "retry.json"):
-            rows = self._load(folder / name)
-            if rows is not None:
-                return rows
+        rows = self.state().rows.get(case_id)
+        if rows:
+            return rows
         return [
             {
                 "case": case_id,
@@ -192,53 +181,51 @@ class StudyStore:
             }
         ]
 
-    @staticmethod
-    def _load(path: Path) -> list[dict[str, Any]] | None:
-        """The rows in ``path``, or None when it is missing, empty or not a list of rows."""
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            return None
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
-            log.warning("%s: unreadable (%s); the case is computed again", path, exc)
-            return None
-        if not isinstance(data, list) or not data or not all(isinstance(r, dict) for r in data):
-            log.warning("%s: holds no summary rows; the case is computed again", path)
-            return None
-        return data
+    # --- the outputs of the cases being run (by a worker), kept until their batch is written
+
+    def write_rows(self, case_id: str, rows: list[dict[str, Any]]) -> None:
+        """Record the case's summary rows (the last output of a case)."""
+        _plain(case_id, "case id")
+        self.rows[case_id] = rows
+
+    def write_config(self, case_id: str, config: dict[str, Any]) -> None:
+        """Record the case's resolved configuration (stored with its rows, as JSON)."""
+        _plain(case_id, "case id")
+        self.configs[case_id] = json.dumps(config, default=_jsonable, sort_keys=True)
 
     def write_series(
         self, case_id: str, name: str, columns: dict[str, Any], case: Any = None
-    ) -> Path:
-        """Write a per-case time series as Parquet (atomically, flushed to disk).
+    ) -> None:
+        """Record a time series of the case (``<analysis>-<method>``), column → samples.
 
-        The schema metadata (:func:`studies.provenance.parquet_metadata`)
-        holds ``posture_align.version``, ``posture_align.units`` (a JSON
-        mapping column → SI unit) and, given the ``case``,
-        ``posture_align.config`` (its resolved configuration as JSON).
+        It is written with the case's row into the batch file
+        (:func:`studies.dataset.write_batch`) as ``series_<column>`` lists;
+        ``case`` is accepted for the callers' sake, the configuration comes
+        from :meth:`write_config`.
         """
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        from studies.provenance import column_unit, parquet_metadata
-
+        _plain(case_id, "case id")
         _plain(name, "series name")
-        path = self.case_dir(case_id) / f"{name}.parquet"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        table = pa.table(
-            {k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()}
-        ).replace_schema_metadata(parquet_metadata({k: column_unit(k) for k in columns}, case))
-        fd, tmp = temporary_beside(path)
-        os.close(fd)
-        try:
-            pq.write_table(table, tmp)
-            fsync_path(tmp)
-            os.replace(tmp, path)
-            fsync_dir(path.parent)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        self.series.setdefault(case_id, {})[name] = {
+            k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()
+        }
+
+    def take(self, case_id: str) -> list[dict[str, Any]]:
+        """The records of a finished case for :func:`studies.dataset.write_batch`; forgets them.
+
+        One record per row: the row, the case's configuration (JSON) and the
+        time series written under the row's ``<analysis>-<method>`` name.
+        """
+        rows = self.rows.pop(case_id, [])
+        config = self.configs.pop(case_id, None)
+        series = self.series.pop(case_id, {})
+        return [
+            {
+                "row": row,
+                "config": config,
+                "series": series.get(series_name(str(row["analysis"]), str(row["method"]))),
+            }
+            for row in rows
+        ]
 
     def write_summary(self, rows: list[dict[str, Any]], paths: list[str]) -> Path:
         """Write ``summary.csv``: one row per case × analysis × method."""
@@ -255,12 +242,25 @@ class StudyStore:
         return path
 
 
+def series_name(analysis: str, method: str) -> str:
+    """The name a case's time series is written under: ``<analysis>-<method>``."""
+    return f"{analysis}-{method.replace(':', '-')}"
+
+
 def retry_count(root: Path, case_ids: list[str]) -> int:
-    """How many of the cases failed transiently in the last run (they have a retry.json)."""
-    store = StudyStore(root)
-    return sum(
-        1 for c in case_ids if not store.done(c) and (store.case_dir(c) / "retry.json").is_file()
-    )
+    """How many of the cases failed transiently in the last run (run again on resume)."""
+    state = StudyStore(root).state()
+    return sum(1 for c in case_ids if c not in state.done and c in state.rows)
+
+
+def is_transient_rows(rows: list[dict[str, Any]]) -> bool:
+    """Whether a case's rows record a transient failure (the case is not done)."""
+    return any(_transient_row(r) for r in rows)
+
+
+def mark_transient(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows with ``[transient: computed again on resume]`` in their transient errors."""
+    return [{**r, "error": _mark_transient(r["error"])} if _transient_row(r) else r for r in rows]
 
 
 def check_out_dir(path: Path) -> None:

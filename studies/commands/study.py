@@ -13,7 +13,7 @@ from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
 def run(args: argparse.Namespace) -> int:
     """Expand, validate, run (or resume) the study, then write summary.csv and report.html."""
     from studies.entry import resolve_study, run_study
-    from studies.executor import check_scheduler, worker_count
+    from studies.executor import check_batch, check_scheduler, worker_count
     from studies.store import StudyStore, check_out_dir, retry_count
     from studies.sweep import load_study
 
@@ -24,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--connect-timeout: expected seconds > 0, got {args.connect_timeout}")
     if args.scheduler:
         check_scheduler(args.scheduler)
+    check_batch(args.batch)
     out = Path(args.out)
     check_out_dir(out)
     study = load_study(resolve_study(args.study))
@@ -39,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
             args.scheduler,
             progress=not args.no_progress,
             connect_timeout=args.connect_timeout,
+            batch=args.batch,
         )
     except KeyboardInterrupt:
         store = StudyStore(out)
@@ -75,9 +77,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "study",
         help="batch study: sweeps, analyses, resumable, local or Dask",
         description="Run a study: a base case, analyses (inverse-dynamics, compare, plan) and "
-        "a sweep over dotted config paths (grid or zip). Each case's results are written "
-        "when it finishes (Parquet time series and its summary rows); rerunning the same "
-        "command resumes an interrupted study. Writes DIR/summary.csv and DIR/report.html. "
+        "a sweep over dotted config paths (grid or zip). Results are written in batches "
+        "of finished cases to one Parquet dataset, DIR/results/ (metrics, configuration and "
+        "time series, partitioned by analysis and method); rerunning the same command "
+        "resumes an interrupted study. Writes DIR/summary.csv and DIR/report.html. "
         "STUDY is a file or the name of a shipped example "
         "(studies/examples/study_<name>.toml). Exit 0 when every case succeeded, 3 when "
         "some were infeasible, 1 when some failed, 2 for a bad study file, an --out that is "
@@ -106,6 +109,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=10.0,
         metavar="SECONDS",
         help="how long to wait for a Dask scheduler at an address (default 10)",
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cases per worker task and per file of the results dataset (default: chosen "
+        "from the measured time per case, about 2 s of work per task)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

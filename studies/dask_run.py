@@ -1,0 +1,195 @@
+"""Running a study's tasks on Dask: a new ``LocalCluster`` or the scheduler at an address.
+
+At most two tasks per worker thread are submitted at a time, each a batch of
+cases (:mod:`studies.batch`); a finished task's result (the rows and file
+names, no time series) is released as soon as it is committed, so the
+scheduler holds a bounded number of small results whatever the study's size.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from typing import Any
+
+from posture_align.errors import ConfigError
+from studies.batch import IN_FLIGHT, Result, Task, failure_result, run_one, split
+
+log = logging.getLogger(__name__)
+
+#: Seconds to wait for a Dask scheduler at an address (``--connect-timeout``).
+CONNECT_TIMEOUT = 10.0
+#: One BLAS thread per worker: the cases are the parallelism.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: Loggers of Dask and its web stack: quiet unless ``-v``.
+_DASK_LOGGERS = ("distributed", "dask", "tornado", "bokeh", "asyncio")
+_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}")
+
+OnDone = Callable[[Result], None]
+
+
+@contextmanager
+def _quiet_dask() -> Iterator[None]:
+    """Dask's own log lines hidden unless the command line asked for ``-v``.
+
+    The levels stay set after the run: Dask's client thread may log after
+    the cluster closed (``Couldn't gather keys``), and that is noise too.
+    """
+    import distributed  # noqa: F401 - its import sets its loggers' levels: set ours after
+
+    if not log.isEnabledFor(logging.INFO):
+        # the worker processes of a LocalCluster read their logging config at import
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "critical")
+        names = [*_DASK_LOGGERS, *logging.root.manager.loggerDict]
+        for n in names:  # the children too: Dask's config gives some their own level
+            if n.partition(".")[0] in _DASK_LOGGERS:
+                logging.getLogger(n).setLevel(logging.CRITICAL)
+    yield
+
+
+def check_scheduler(scheduler: str) -> None:
+    """Refuse a ``--scheduler`` that is neither ``local`` nor an address ``[proto://]host:port``."""
+    if scheduler != "local" and not _ADDRESS.fullmatch(scheduler):
+        raise ConfigError(
+            f"--scheduler: expected 'local' or an address like tcp://host:8786, got "
+            f"{scheduler[:200]!r}"
+        )
+
+
+def _connect(client_type: Any, scheduler: str, timeout: float) -> Any:
+    """A Dask client of ``scheduler``, or TimeoutError when none answers in ``timeout`` s.
+
+    Dask's own timeout covers the TCP connection; a service that accepts it
+    but never speaks Dask (an HTTP server) would hold the handshake for ever,
+    so the whole connection runs in a thread given ``timeout`` + 5 s.
+    """
+    import threading
+
+    done: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            done["client"] = client_type(scheduler, timeout=f"{timeout}s")
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+            done["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 5.0)
+    if "error" in done:
+        raise done["error"]
+    if "client" not in done:
+        raise TimeoutError(f"no answer in {timeout + 5.0:g} s")
+    return done["client"]
+
+
+def run_dask(
+    tasks: Iterable[Task],
+    workers: int,
+    scheduler: str,
+    on_done: OnDone,
+    connect_timeout: float = CONNECT_TIMEOUT,
+) -> None:
+    """Run the tasks on a Dask cluster: a new ``LocalCluster`` or the scheduler at an address.
+
+    Raises
+    ------
+    ConfigError
+        For a malformed address, or a scheduler that does not answer within
+        ``connect_timeout`` seconds.
+    """
+    check_scheduler(scheduler)
+    with _quiet_dask():
+        from dask.distributed import Client, LocalCluster
+
+        cluster = None
+        if scheduler == "local":
+            for var in _THREAD_VARS:
+                os.environ.setdefault(var, "1")
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            client = Client(cluster)
+        else:
+            try:
+                client = _connect(Client, scheduler, connect_timeout)
+            except Exception as exc:  # noqa: BLE001 - whatever answers there is not Dask
+                # Something that is not a Dask scheduler can answer with bytes Dask
+                # misreads (a 3 EiB allocation was seen): any failure to connect is
+                # the address's, named in one line.
+                raise ConfigError(
+                    f"--scheduler {scheduler}: no Dask scheduler answered within "
+                    f"{connect_timeout:g} s ({type(exc).__name__}: {str(exc)[:200]})"
+                ) from None
+        try:
+            _run_tasks(client, iter(tasks), _threads(client, workers), on_done)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _threads(client: Any, workers: int) -> int:
+    """Worker threads of the cluster (at least ``workers``): the tasks it runs at once."""
+    try:
+        info = client.scheduler_info()
+        threads = sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values())
+    except Exception:  # noqa: BLE001 - a scheduler that does not say: the local figure
+        threads = 0
+    return max(workers, threads, 1)
+
+
+def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDone) -> None:
+    """Submit tasks as earlier ones finish, two per worker thread in flight."""
+    from dask.distributed import as_completed as dask_completed
+
+    running: dict[str, Task] = {}
+    front: list[Task] = []
+    completed = dask_completed()
+    futures: dict[str, Any] = {}
+
+    def submit(task: Task) -> None:
+        fut = client.submit(run_one, task, pure=False, key=f"batch-{task['batch_id']}")
+        running[fut.key] = task
+        futures[fut.key] = fut
+        completed.add(fut)
+
+    def fill() -> None:
+        while len(running) < IN_FLIGHT * threads:
+            task = front.pop(0) if front else next(source, None)
+            if task is None:
+                return
+            submit(task)
+
+    try:
+        fill()
+        for fut in completed:
+            task = running.pop(fut.key)
+            futures.pop(fut.key, None)
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, OSError, …: this task
+                fault = _as_transient(exc)
+                if isinstance(fault, BrokenProcessPool) and len(task["items"]) > 1:
+                    front[:0] = split(task)  # find the case that kills its worker
+                    result = None
+                else:
+                    result = failure_result(task, fault)
+            fut.release()
+            if result is not None:
+                on_done(result)
+            fill()
+    except BaseException:
+        client.cancel(list(futures.values()))
+        raise
+
+
+def _as_transient(exc: BaseException) -> BaseException:
+    """A Dask worker lost with its task counts as a dead worker."""
+    if type(exc).__name__ == "KilledWorker":
+        return BrokenProcessPool(str(exc))
+    return exc
