@@ -231,9 +231,8 @@ def _series_array(series: list[Any]) -> pa.Array:
     """A list column from one array (or None) per row: float64 or text samples."""
     import pyarrow as pa
 
-    first = next((s for s in series if s is not None), None)
-    text = first is not None and not isinstance(first, np.ndarray)
-    if text:
+    first = next((s for s in series if s is not None and len(s)), None)
+    if first is not None and np.asarray(first).dtype.kind not in "fiub":
         return pa.array(series, pa.list_(pa.string()))
     return pa.array(series, pa.list_(pa.float64()))
 

@@ -16,6 +16,7 @@ import pytest
 
 from studies.cli import main
 from studies.executor import FAULT_ENV, available_cores
+from studies.ledger import LEDGER, Ledger
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMING = {"seconds", "seconds_per_sample"}
@@ -62,12 +63,24 @@ def run(path, out, *extra):
     return main(["study", str(path), "--out", str(out), "--no-progress", *extra])
 
 
+def forget(out, case):
+    """Drop the ledger lines that hold ``case``: as after a kill before they were written."""
+    ledger = out / LEDGER
+    lines = ledger.read_bytes().splitlines(keepends=True)
+    ledger.write_bytes(b"".join(line for line in lines if f'"{case}"'.encode() not in line))
+
+
+def saved(out):
+    """Cases the ledger holds as finished."""
+    return len(Ledger(out).load().done) if (out / LEDGER).exists() else 0
+
+
 def test_a_changed_csv_refuses_the_resume_naming_it(tmp_path, capsys):
     path, out = study(tmp_path), tmp_path / "out"
     assert run(path, out, "--workers", "2") == 0
     before = (out / "summary.csv").read_text()
     # as after a kill mid-study: one case not finished, no summary yet
-    (out / "cases" / "case-0002" / "result.json").unlink()
+    forget(out, "case-0002")
     (out / "summary.csv").unlink()
     write_csv(tmp_path / "traj.csv", 0.02)
     capsys.readouterr()
@@ -98,11 +111,12 @@ def test_a_changed_base_file_is_named(tmp_path, capsys):
     assert "changed since: base.toml" in capsys.readouterr().err
 
 
-def test_an_empty_result_is_computed_again(tmp_path, capsys):
+def test_a_torn_ledger_line_is_computed_again(tmp_path, capsys):
     path, out = study(tmp_path), tmp_path / "out"
-    assert run(path, out, "--workers", "2") == 0
+    assert run(path, out, "--workers", "2", "--batch", "1") == 0
     ref = summary(out / "summary.csv")
-    (out / "cases" / "case-0001" / "result.json").write_text("")
+    data = (out / LEDGER).read_bytes()
+    (out / LEDGER).write_bytes(data[: len(data) - 20])  # the last line cut short
     capsys.readouterr()
     assert run(path, out, "--workers", "2") == 0
     assert "1 cases run, 2 already done" in capsys.readouterr().out
@@ -231,7 +245,7 @@ def test_ctrl_c_stops_at_once_and_counts_the_saved_cases(tmp_path):
         start_new_session=True,
     )
     deadline = time.time() + 120
-    while time.time() < deadline and not list(out.glob("cases/*/result.json")):
+    while time.time() < deadline and not saved(out):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
     start = time.perf_counter()
@@ -241,7 +255,7 @@ def test_ctrl_c_stops_at_once_and_counts_the_saved_cases(tmp_path):
     match = re.search(r"interrupted: (\d+) of 8 cases are saved", err)
     assert match, err
     time.sleep(1.0)  # no worker goes on writing after the count
-    assert int(match.group(1)) == len(list(out.glob("cases/*/result.json")))
+    assert int(match.group(1)) == saved(out)
     assert int(match.group(1)) < 8
     assert "Traceback" not in err
 
@@ -277,7 +291,8 @@ def test_dask_is_quiet_and_a_killed_worker_fails_only_its_case(tmp_path):
     assert "distributed" not in proc.stderr and "Traceback" not in proc.stderr
     rows = {r["case"]: r["status"] for r in summary(out / "summary.csv")}
     assert rows == {"case-0000": "ok", "case-0001": "failed", "case-0002": "ok"}
-    assert (out / "cases" / "case-0001" / "retry.json").is_file()
+    state = Ledger(out).load()
+    assert "case-0001" not in state.done and "case-0001" in state.rows  # to run again
 
 
 def test_library_warnings_in_workers_are_not_printed(tmp_path, capfd, monkeypatch):
@@ -286,3 +301,42 @@ def test_library_warnings_in_workers_are_not_printed(tmp_path, capfd, monkeypatc
     assert run(path, out, "--workers", "2") == 0
     err = capfd.readouterr().err
     assert "RuntimeWarning" not in err and "invalid value" not in err
+
+
+def test_a_scheduler_address_runs_the_study_as_local_processes_do(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    path = study(tmp_path)
+    local, remote = tmp_path / "local", tmp_path / "remote"
+    assert run(path, local, "--workers", "2") == 0
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp://",
+        dashboard_address=None,
+    ) as cluster:
+        address = cluster.scheduler_address
+        assert run(path, remote, "--scheduler", address, "--batch", "2") == 0
+    assert summary(local / "summary.csv") == summary(remote / "summary.csv")
+    assert len(Ledger(remote).load().done) == 3
+
+
+def test_batch_below_one_exits_2_before_anything(tmp_path, capsys):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--batch", "0") == 2
+    assert "--batch: expected at least 1" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_the_run_reports_the_peak_memory_of_each_worker(tmp_path):
+    from studies.executor import RunStats, execute
+    from studies.sweep import load_study
+
+    stats = RunStats()
+    ran, skipped = execute(
+        load_study(study(tmp_path)), tmp_path / "out", 2, None, False, stats=stats
+    )
+    assert (ran, skipped) == (3, 0) and stats.cases == 3 and sum(stats.batch_sizes) == 3
+    assert 1 <= len(stats.peak_rss) <= 2
+    assert all(50 * 2**20 < v < 4 * 2**30 for v in stats.peak_rss.values())  # a Python + numpy
+    assert 0 < stats.compute <= stats.task_seconds

@@ -66,16 +66,22 @@ def test_comparison_sidecar_carries_version_and_config(tmp_path, capsys):
 
 
 def test_parquet_schema_holds_units_and_config(tmp_path):
+    from studies.dataset import write_batch
+
     case = load_case(write(tmp_path, CASE))
     store = StudyStore(tmp_path / "s")
-    path = store.write_series(
-        "c0", "x", {"t": [0.0, 1.0], "drive_1z": [1.0, 2.0], "d_2x": [0.0, 0.1]}, case
-    )
-    meta = pq.read_schema(path).metadata
-    units = json.loads(meta[b"posture_align.units"])
-    assert units == {"t": "s", "drive_1z": "N", "d_2x": "m"}
-    assert json.loads(meta[b"posture_align.config"]) == resolved_config(case)
-    assert meta[b"posture_align.version"].decode() == version()
+    store.write_series("c0", "x-dc", {"t": [0.0, 1.0], "drive_1z": [1.0, 2.0], "d_2x": [0.0, 0.1]})
+    store.write_config("c0", resolved_config(case))
+    store.write_rows("c0", [{"case": "c0", "analysis": "x", "method": "dc", "status": "ok"}])
+    meta = {b"posture_align.version": version().encode()}
+    [path] = write_batch(tmp_path / "s", "b", store.take("c0"), {}, meta)
+    schema = pq.read_schema(tmp_path / "s" / path)
+    units = json.loads(schema.metadata[b"posture_align.units"])
+    assert units["series_t"] == "s" and units["series_drive_1z"] == "N"
+    assert units["series_d_2x"] == "m"
+    [row] = pq.read_table(tmp_path / "s" / path).to_pylist()
+    assert json.loads(row["config"]) == resolved_config(case)
+    assert schema.metadata[b"posture_align.version"].decode() == version()
 
 
 def test_column_units():
@@ -108,13 +114,13 @@ def test_study_case_folders_keep_their_resolved_case(tmp_path, capsys):
     (tmp_path / "study.toml").write_text(STUDY)
     out = tmp_path / "o"
     assert main(["study", str(tmp_path / "study.toml"), "--out", str(out), "--no-progress"]) == 0
-    folders = sorted(p for p in (out / "cases").iterdir() if p.is_dir())
-    assert len(folders) == 2
+    import pyarrow.dataset as ds
+
+    rows = ds.dataset(out / "results", partitioning="hive").to_table().to_pylist()
+    assert len(rows) == 2
     masses = set()
-    for folder in folders:
-        config = json.loads((folder / "case.json").read_text())
+    for row in rows:
+        config = json.loads(row["config"])
         masses.add(config["mechanism"]["platform"]["mass"])
-        for parquet in folder.glob("*.parquet"):
-            meta = pq.read_schema(parquet).metadata
-            assert json.loads(meta[b"posture_align.config"]) == config
+        assert config["mechanism"]["platform"]["mass"] == row["mechanism.platform.mass"]
     assert masses == {500.0, 600.0}

@@ -1,4 +1,4 @@
-"""The results folder: durable writes, damaged state files, one-line cells, --out checks."""
+"""The results folder: durable writes, a torn ledger, one-line cells, --out checks."""
 
 import csv
 import json
@@ -7,8 +7,15 @@ import os
 import pytest
 
 from posture_align.errors import ConfigError, PostureAlignError
+from studies.ledger import LEDGER, Ledger
 from studies.output import atomic_write_text
-from studies.store import StudyStore, check_out_dir
+from studies.store import (
+    StudyStore,
+    check_out_dir,
+    is_transient_rows,
+    mark_transient,
+    retry_count,
+)
 
 
 def rows(case="case-0000", status="ok", error=""):
@@ -24,15 +31,40 @@ def rows(case="case-0000", status="ok", error=""):
     ]
 
 
-@pytest.mark.parametrize("content", ["", "[", '[{"case": "case-0000"', "{}", "[]", "[1, 2]"])
-def test_a_damaged_result_is_not_done_and_reads_as_one_failed_row(tmp_path, content):
+def commit(root, case="case-0000"):
+    """Commit one batch of one finished case, as the executor does."""
+    Ledger(root).append({"batch": case, "files": [], "done": {case: rows(case)}})
+
+
+@pytest.mark.parametrize("tail", [b"", b"{", b'{"batch": "x", "done": {"case-0001"', b"\xff\xfe"])
+def test_a_torn_ledger_line_is_not_done_and_is_cut_off(tmp_path, tail):
+    commit(tmp_path)
+    commit(tmp_path, "case-0001")
+    whole = (tmp_path / LEDGER).read_bytes()
+    (tmp_path / LEDGER).write_bytes(whole[: whole.index(b"\n") + 1] + tail)  # killed mid-write
     store = StudyStore(tmp_path)
-    store.write_rows("case-0000", rows())
-    assert store.done("case-0000")
-    (store.case_dir("case-0000") / "result.json").write_text(content)
-    assert not store.done("case-0000")
-    [row] = store.read_rows("case-0000")
+    assert store.done("case-0000") and not store.done("case-0001")
+    [row] = store.read_rows("case-0001")
     assert row["status"] == "failed" and "no result recorded" in row["error"]
+    ledger = Ledger(tmp_path)
+    ledger.acquire()  # a new run: the torn tail goes before anything is appended
+    try:
+        assert (tmp_path / LEDGER).read_bytes() == whole[: whole.index(b"\n") + 1]
+        commit(tmp_path, "case-0001")
+    finally:
+        ledger.release()
+    assert StudyStore(tmp_path).done("case-0001")
+
+
+def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
+    first = Ledger(tmp_path)
+    first.acquire()
+    try:
+        with pytest.raises(ConfigError, match="another posture-align run is writing"):
+            Ledger(tmp_path).acquire()
+    finally:
+        first.release()
+    Ledger(tmp_path).acquire()  # free again
 
 
 def test_a_damaged_manifest_refuses_the_folder_with_a_clear_message(tmp_path):
@@ -57,16 +89,24 @@ def test_a_changed_input_is_named(tmp_path):
 
 
 def test_transient_failures_are_not_done(tmp_path):
+    for case, error in [
+        ("case-0000", "OSError: [Errno 28] disk full"),
+        ("case-0001", "MemoryError: (x)"),
+        ("case-0002", "stroke: leaves its stroke"),
+    ]:
+        rows_ = rows(case, "failed", error)
+        key = "retry" if is_transient_rows(rows_) else "done"
+        Ledger(tmp_path).append({"batch": case, "files": [], key: {case: mark_transient(rows_)}})
     store = StudyStore(tmp_path)
-    store.write_rows("case-0000", rows(status="failed", error="OSError: [Errno 28] disk full"))
-    store.write_rows("case-0001", rows("case-0001", "failed", "MemoryError: (x)"))
-    store.write_rows("case-0002", rows("case-0002", "failed", "stroke: leaves its stroke"))
     assert not store.done("case-0000") and not store.done("case-0001")
     assert store.done("case-0002")  # a permanent failure stays
     [row] = store.read_rows("case-0000")
     assert row["status"] == "failed" and "computed again on resume" in row["error"]
-    store.write_rows("case-0000", rows())  # the retry succeeds
-    assert store.done("case-0000") and not (store.case_dir("case-0000") / "retry.json").exists()
+    assert retry_count(tmp_path, ["case-0000", "case-0001", "case-0002"]) == 2
+    commit(tmp_path)  # the retry succeeds
+    store.refresh()
+    assert store.done("case-0000") and store.read_rows("case-0000")[0]["status"] == "ok"
+    assert retry_count(tmp_path, ["case-0000", "case-0001", "case-0002"]) == 1
 
 
 def test_summary_error_cells_are_one_line(tmp_path):
@@ -84,8 +124,18 @@ def test_series_and_case_names_cannot_leave_the_folder(tmp_path):
     with pytest.raises(PostureAlignError, match="not a plain file name"):
         store.write_series("case-0000", "../../escape", {"t": [0.0]})
     with pytest.raises(PostureAlignError, match="not a plain file name"):
-        store.case_dir("../x")
-    assert not (tmp_path / "escape.parquet").exists()
+        store.write_rows("../x", rows())
+    assert not (tmp_path / "out").exists()  # nothing is written until the batch is
+
+
+def test_a_case_s_outputs_are_taken_with_its_rows(tmp_path):
+    store = StudyStore(tmp_path)
+    store.write_series("case-0000", "a-polygon-center", {"t": [0.0, 1.0]})
+    store.write_config("case-0000", {"m": 1})
+    store.write_rows("case-0000", [{**rows()[0], "method": "polygon:center"}])
+    [record] = store.take("case-0000")
+    assert record["series"]["t"] == [0.0, 1.0] and record["config"] == '{"m": 1}'
+    assert store.take("case-0000") == []  # forgotten once taken
 
 
 def test_durable_write_replaces_whole_files(tmp_path):

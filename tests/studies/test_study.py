@@ -116,10 +116,11 @@ def test_run_writes_summary_and_physics_holds(tmp_path, capsys):
     )
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and "Best strategy per metric" in html
-    import pyarrow.parquet as pq
+    import pyarrow.dataset as ds
 
-    table = pq.read_table(out / "cases" / "case-0000" / "inverse-dynamics-dc.parquet")
-    assert table.num_rows == 41 and "drive_3z" in table.column_names
+    table = ds.dataset(out / "results", partitioning="hive").to_table()
+    [row] = [r for r in table.to_pylist() if r["case"] == "case-0000" and r["method"] == "dc"]
+    assert len(row["series_t"]) == 41 and len(row["series_drive_3z"]) == 41
 
 
 def test_bad_dotted_path_exits_2_before_running(tmp_path, capsys):
@@ -166,6 +167,12 @@ def _run_cli(args, **kw):
     return subprocess.Popen([sys.executable, "-m", "studies.cli", *args], env=env, **kw)
 
 
+def _saved(out):
+    from studies.ledger import LEDGER, Ledger
+
+    return len(Ledger(out).load().done) if (out / LEDGER).exists() else 0
+
+
 def test_resume_after_kill_gives_identical_summary(tmp_path):
     path = write_study(tmp_path, stop=20.0)
     ref, out = tmp_path / "ref", tmp_path / "out"
@@ -180,11 +187,11 @@ def test_resume_after_kill_gives_identical_summary(tmp_path):
         start_new_session=True,
     )
     deadline = time.time() + 120
-    while time.time() < deadline and not list(out.glob("cases/*/result.json")):
+    while time.time() < deadline and not _saved(out):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the scheduler and its worker, mid-study
     proc.wait()
-    done = len(list(out.glob("cases/*/result.json")))
+    done = _saved(out)
     assert 1 <= done < 6, "the kill should land mid-study"
     assert not (out / "summary.csv").exists()
     assert (
