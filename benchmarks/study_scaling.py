@@ -1,23 +1,41 @@
-"""Parallel speed-up of a study: 40 inverse-dynamics cases on 2 workers against 1.
+"""Parallel speed-up of a study: inverse-dynamics cases on 2 workers against 1, and at scale.
 
-Run:  python benchmarks/study_scaling.py [--cases 40] [--samples 2001]
+Run:  python benchmarks/study_scaling.py [--cases 200] [--samples 2001] [--workers 1,2]
+                                         [--executors processes,dask,dask-threads]
+                                         [--batch N] [--repeat 1]
+      python benchmarks/study_scaling.py --large 10000 [--workers 2]
 
-Each case is the paper's motion with a different platform mass (dc and mp).
-Reports wall time per worker count, the speed-up, and the per-case overhead
-(scheduling, serialisation, Parquet and JSON writes) beside the compute time
-the cases themselves report.
+Each case is the paper's motion (``--samples`` samples) with a different
+platform mass, dc and mp. For each executor and worker count it prints the
+cases per second, the compute per case (the rows' own seconds: the inverse
+dynamics and metrics of both methods) and the overhead per case, split into
+the part inside the worker tasks (building the case, writing the batch's
+Parquet files) and the rest (process start-up, scheduling, the ledger, the
+tail where workers wait), all as worker-seconds per case; and the peak
+resident memory of each worker. ``processes``: the local process pool
+(one process per worker); ``dask``: a Dask ``LocalCluster``, one process per
+worker with one thread; ``dask-threads``: one Dask worker process with one
+thread per worker (the GIL shared), reached through its scheduler address.
+
+``--large N`` runs one study of N cases on the largest worker count with the
+default executor and prints its rate, the time 10^4 cases take at that rate,
+the peak memory per worker and the dataset's size on disk.
+
+The machine's load average is printed with every figure: other processes on
+the same cores take their share, and the speed-up cannot exceed the cores
+that are free.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
+import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
-from studies.executor import execute
+from studies.executor import RunStats, execute
 from studies.sweep import load_study
 
 STUDY = """
@@ -34,40 +52,121 @@ allocations = ["dc", "mp"]
 """
 
 
+def load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
+
+
+def study_file(tmp: Path, cases: int, samples: int) -> Path:
+    masses = [400.0 + 400.0 * k / max(cases, 1) for k in range(cases)]
+    path = tmp / f"study-{cases}.toml"
+    path.write_text(STUDY.format(step=20.0 / (samples - 1), masses=masses))
+    return path
+
+
+def run(study, out: Path, workers: int, executor: str, batch: int | None) -> tuple:
+    stats = RunStats()
+    cluster = None
+    scheduler = None
+    start = time.perf_counter()  # a cluster's start-up counts
+    if executor == "dask":
+        scheduler = "local"
+    elif executor == "dask-threads":
+        from dask.distributed import LocalCluster
+
+        cluster = LocalCluster(
+            n_workers=1,
+            threads_per_worker=workers,
+            processes=True,
+            protocol="tcp://",
+            dashboard_address=None,
+        )
+        scheduler = cluster.scheduler_address
+    try:
+        execute(study, out, workers, scheduler, progress=False, batch=batch, stats=stats)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    return time.perf_counter() - start, stats
+
+
+def report(label: str, cases: int, wall: float, workers: int, stats: RunStats) -> float:
+    compute = stats.compute / cases
+    inside = (stats.task_seconds - stats.compute) / cases
+    outside = (wall * workers - stats.task_seconds) / cases
+    rss = ", ".join(f"{v / 2**20:.0f}" for v in sorted(stats.peak_rss.values()))
+    sizes = sorted(stats.batch_sizes)
+    print(
+        f"{label}: {cases / wall:.2f} cases/s ({wall:.1f} s for {cases}); compute "
+        f"{compute * 1e3:.1f} ms/case; overhead {(inside + outside) * 1e3:.1f} ms/case "
+        f"({100 * (inside + outside) / compute:.0f} % of compute: {inside * 1e3:.1f} in the "
+        f"tasks, {outside * 1e3:.1f} start-up/scheduling/tail); {stats.tasks} tasks of "
+        f"{sizes[0]}-{sizes[-1]} cases; peak RSS per worker {rss} MiB; {load()}",
+        flush=True,
+    )
+    return cases / wall
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=40)
+    parser.add_argument("--cases", type=int, default=200)
     parser.add_argument("--samples", type=int, default=2001)
     parser.add_argument("--workers", default="1,2")
+    parser.add_argument("--executors", default="processes,dask")
+    parser.add_argument("--batch", type=int, default=None)
+    parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--large", type=int, default=0, help="one study of this many cases")
+    parser.add_argument("--keep", action="store_true", help="keep the results folders")
     args = parser.parse_args()
-    tmp = Path(tempfile.mkdtemp())
-    masses = [400.0 + 10.0 * k for k in range(args.cases)]
-    path = tmp / "study.toml"
-    path.write_text(STUDY.format(step=20.0 / (args.samples - 1), masses=masses))
-    study = load_study(path)
-    wall = {}
-    for w in (int(x) for x in args.workers.split(",")):
-        out = tmp / f"out{w}"
-        start = time.perf_counter()
-        execute(study, out, w, progress=False)
-        wall[w] = time.perf_counter() - start
-        from studies.store import StudyStore
+    tmp = Path(tempfile.mkdtemp(prefix="study-scaling-"))
+    workers = [int(x) for x in args.workers.split(",")]
+    print(f"{load()}; results in {tmp}", flush=True)
+    try:
+        if args.large:
+            start = time.perf_counter()
+            study = load_study(study_file(tmp, args.large, args.samples))
+            print(
+                f"loading and validating {args.large} cases: {time.perf_counter() - start:.1f} s"
+            )
+            out = tmp / "large"
+            wall, stats = run(study, out, max(workers), args.executors.split(",")[0], args.batch)
+            rate = report(
+                f"{args.large} cases, {max(workers)} workers",
+                args.large,
+                wall,
+                max(workers),
+                stats,
+            )
+            size = sum(p.stat().st_size for p in (out / "results").rglob("*.parquet"))
+            print(
+                f"10^4 cases at this rate: {1e4 / rate / 60:.1f} min; dataset "
+                f"{size / 2**30:.2f} GiB ({size / args.large / 2**20:.2f} MiB per case) in "
+                f"{len(list((out / 'results').rglob('batch-*.parquet')))} files"
+            )
+            start = time.perf_counter()
+            from studies.dataset import read_results
 
-        store = StudyStore(out)
-        rows = [r for c in study.cases for r in store.read_rows(c.case_id)]
-        store.write_summary(rows, study.paths)
-        with open(out / "summary.csv", newline="") as fh:
-            compute = sum(float(r["seconds"]) for r in csv.DictReader(fh))
-        per_case = wall[w] * w / args.cases
-        print(
-            f"{w} worker(s): {wall[w]:.2f} s wall for {args.cases} cases; compute "
-            f"{compute / args.cases * 1e3:.1f} ms per case, overhead "
-            f"{(per_case - compute / args.cases) * 1e3:.1f} ms per case (worker-seconds "
-            "per case minus compute, including process start-up)"
-        )
-    if 1 in wall and 2 in wall:
-        print(f"speed-up 2 workers vs 1: {wall[1] / wall[2]:.2f}x")
-    shutil.rmtree(tmp)
+            table = read_results(out, columns=["case", "peak_drive_1z", "peak_f_int"])
+            print(
+                f"reading the summary columns of {table.num_rows} rows in one call: "
+                f"{time.perf_counter() - start:.2f} s"
+            )
+            return
+        study = load_study(study_file(tmp, args.cases, args.samples))
+        for executor in args.executors.split(","):
+            for rep in range(args.repeat):
+                rates = {}
+                for w in workers:
+                    out = tmp / f"{executor}-{w}-{rep}"
+                    wall, stats = run(study, out, w, executor, args.batch)
+                    rates[w] = report(f"{executor}, {w} worker(s)", args.cases, wall, w, stats)
+                    if not args.keep:
+                        shutil.rmtree(out)
+                if 1 in rates and 2 in rates:
+                    print(f"{executor}: speed-up 2 workers vs 1: {rates[2] / rates[1]:.2f}x")
+    finally:
+        if not args.keep:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

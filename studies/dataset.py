@@ -234,7 +234,13 @@ def _series_array(series: list[Any]) -> pa.Array:
     first = next((s for s in series if s is not None and len(s)), None)
     if first is not None and np.asarray(first).dtype.kind not in "fiub":
         return pa.array(series, pa.list_(pa.string()))
-    return pa.array(series, pa.list_(pa.float64()))
+    # flat values and offsets: no conversion sample by sample
+    parts = [np.asarray(s, dtype=float).ravel() for s in series if s is not None]
+    lengths = [0 if s is None else np.asarray(s).size for s in series]
+    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]), pa.int32())
+    values = pa.array(np.concatenate(parts) if parts else np.zeros(0), pa.float64())
+    mask = pa.array([s is None for s in series], pa.bool_())
+    return pa.ListArray.from_arrays(offsets, values, mask=mask if any(mask.to_pylist()) else None)
 
 
 def batch_table(
