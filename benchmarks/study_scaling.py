@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import tempfile
 import time
@@ -68,6 +69,7 @@ def run(study, out: Path, workers: int, executor: str, batch: int | None) -> tup
     stats = RunStats()
     cluster = None
     scheduler = None
+    usage = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()  # a cluster's start-up counts
     if executor == "dask":
         scheduler = "local"
@@ -87,10 +89,24 @@ def run(study, out: Path, workers: int, executor: str, batch: int | None) -> tup
     finally:
         if cluster is not None:
             cluster.close()
-    return time.perf_counter() - start, stats
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    client, workers_cpu = (
+        a.ru_utime + a.ru_stime - (b.ru_utime + b.ru_stime)
+        for a, b in zip(after, usage, strict=True)
+    )
+    return wall, stats, client, workers_cpu
 
 
-def report(label: str, cases: int, wall: float, workers: int, stats: RunStats) -> float:
+def report(
+    label: str,
+    cases: int,
+    wall: float,
+    workers: int,
+    stats: RunStats,
+    client_cpu: float,
+    workers_cpu: float,
+) -> float:
     compute = stats.compute / cases
     inside = (stats.task_seconds - stats.compute) / cases
     outside = (wall * workers - stats.task_seconds) / cases
@@ -102,6 +118,21 @@ def report(label: str, cases: int, wall: float, workers: int, stats: RunStats) -
         f"({100 * (inside + outside) / compute:.0f} % of compute: {inside * 1e3:.1f} in the "
         f"tasks, {outside * 1e3:.1f} start-up/scheduling/tail); {stats.tasks} tasks of "
         f"{sizes[0]}-{sizes[-1]} cases; peak RSS per worker {rss} MiB; {load()}",
+        flush=True,
+    )
+    # processor time: what the study costs whatever else runs on the cores
+    per = 1e3 / cases
+    case_cpu = stats.cases_cpu * per
+    in_tasks = (stats.task_cpu - stats.cases_cpu) * per
+    all_workers = workers_cpu * per
+    client = client_cpu * per
+    print(
+        f"    CPU per case: {case_cpu:.1f} ms in the cases (building each included), "
+        f"{in_tasks:.1f} ms more in the tasks (the batch's files), "
+        f"{client:.1f} ms in this process (scheduling, ledger, progress), "
+        f"{all_workers:.1f} ms in all worker processes (start-up included, known once they "
+        f"exit); overhead {(in_tasks + client) / case_cpu * 100:.1f} % of the cases' CPU "
+        "without start-up",
         flush=True,
     )
     return cases / wall
@@ -129,13 +160,16 @@ def main() -> None:
                 f"loading and validating {args.large} cases: {time.perf_counter() - start:.1f} s"
             )
             out = tmp / "large"
-            wall, stats = run(study, out, max(workers), args.executors.split(",")[0], args.batch)
+            wall, stats, *cpu = run(
+                study, out, max(workers), args.executors.split(",")[0], args.batch
+            )
             rate = report(
                 f"{args.large} cases, {max(workers)} workers",
                 args.large,
                 wall,
                 max(workers),
                 stats,
+                *cpu,
             )
             size = sum(p.stat().st_size for p in (out / "results").rglob("*.parquet"))
             print(
@@ -158,8 +192,10 @@ def main() -> None:
                 rates = {}
                 for w in workers:
                     out = tmp / f"{executor}-{w}-{rep}"
-                    wall, stats = run(study, out, w, executor, args.batch)
-                    rates[w] = report(f"{executor}, {w} worker(s)", args.cases, wall, w, stats)
+                    wall, stats, *cpu = run(study, out, w, executor, args.batch)
+                    rates[w] = report(
+                        f"{executor}, {w} worker(s)", args.cases, wall, w, stats, *cpu
+                    )
                     if not args.keep:
                         shutil.rmtree(out)
                 if 1 in rates and 2 in rates:

@@ -98,22 +98,27 @@ def run_batch(task: Task) -> Result:
     dict
         ``batch_id``, ``files`` (relative to the study folder), ``done`` and
         ``retry`` (case → rows), ``cases``, ``seconds`` (the task's wall time),
+        ``cpu`` (its processor time, s), ``cases_cpu`` (the part in the cases' own
+        runs, building each case included),
         ``compute`` (the rows' own seconds), ``nbytes`` (in memory, of the
         batch's tables), ``pid``, ``host`` and ``peak_rss`` (bytes).
     """
     from studies.dataset import write_batch
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     root = Path(task["root"])
     store = StudyStore(root)
     records: list[dict[str, Any]] = []
     done: dict[str, list[dict[str, Any]]] = {}
     retry: dict[str, list[dict[str, Any]]] = {}
+    cases_cpu = 0.0
     for payload in task["items"]:
         case_id = payload["case_id"]
+        before = time.process_time()
         try:
             _inject_fault(case_id)
             rows = run_case(payload, store)
+            cases_cpu += time.process_time() - before
         except Exception as exc:  # noqa: BLE001 - a fault of one case, recorded
             store.take(case_id)
             rows = transient_rows(case_id, analysis_labels(payload["analyses"]), exc)
@@ -126,7 +131,11 @@ def run_batch(task: Task) -> Result:
         done[case_id] = rows
         records += store.take(case_id)
     meta = {k.encode(): v.encode() for k, v in task.get("meta", {}).items()}
-    files = write_batch(root, task["batch_id"], records, task.get("kinds", {}), meta)
+    # not flushed here: the committing process flushes them before the ledger line,
+    # while this worker goes on with its next task
+    files = write_batch(
+        root, task["batch_id"], records, task.get("kinds", {}), meta, durable=False
+    )
     nbytes = sum(
         getattr(v, "nbytes", 0) for rec in records for v in (rec.get("series") or {}).values()
     )
@@ -137,6 +146,8 @@ def run_batch(task: Task) -> Result:
         "retry": retry,
         "cases": len(task["items"]),
         "seconds": time.perf_counter() - start,
+        "cpu": time.process_time() - cpu,
+        "cases_cpu": cases_cpu,
         "compute": sum(float(r.get("seconds") or 0.0) for rows in done.values() for r in rows),
         "nbytes": nbytes,
         "pid": os.getpid(),

@@ -284,12 +284,13 @@ def batch_table(
     return pa.table(data).replace_schema_metadata(meta)
 
 
-def _write_parquet(table: pa.Table, path: Path) -> None:
+def _write_parquet(table: pa.Table, path: Path, durable: bool = True) -> None:
     """One row group; floats byte-stream-split, LZ4: fast to write, about 0.6 of the raw size."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    floats, others = [], []
+    floats: list[str] = []
+    others: list[str] = []
     for field in table.schema:
         nested = pa.types.is_list(field.type)
         leaf = field.type.value_type if nested else field.type
@@ -306,9 +307,11 @@ def _write_parquet(table: pa.Table, path: Path) -> None:
             use_dictionary=others,
             use_byte_stream_split=floats or False,
         )
-        fsync_path(tmp)
+        if durable:
+            fsync_path(tmp)
         os.replace(tmp, path)
-        fsync_dir(path.parent)
+        if durable:
+            fsync_dir(path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -320,10 +323,15 @@ def write_batch(
     records: Sequence[dict[str, Any]],
     kinds: dict[str, list[str]],
     metadata: dict[bytes, bytes],
+    durable: bool = True,
 ) -> list[str]:
     """Write one batch of finished rows: one new file per partition; returns their paths.
 
     The paths are relative to ``root`` (``results/analysis=…/method=…/batch-<id>.parquet``).
+    Each file appears whole (a temporary name, then a rename); with
+    ``durable=False`` it is not flushed to the disk here: whoever commits
+    the batch calls :func:`make_durable` first (a worker then does not wait
+    for the disk).
     """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for rec in records:
@@ -334,9 +342,20 @@ def write_batch(
     for (analysis, method), recs in groups.items():
         path = partition_dir(root, analysis, method) / f"batch-{batch_id}.parquet"
         path.parent.mkdir(parents=True, exist_ok=True)
-        _write_parquet(batch_table(recs, kinds, meta), path)
+        _write_parquet(batch_table(recs, kinds, meta), path, durable)
         written.append(path.relative_to(root).as_posix())
     return written
+
+
+def make_durable(root: Path, files: Iterable[str]) -> None:
+    """Flush written files and their folders' entries to the disk (before they are committed)."""
+    folders = set()
+    for f in files:
+        path = Path(root) / f
+        fsync_path(path)
+        folders.add(path.parent)
+    for folder in folders:
+        fsync_dir(folder)
 
 
 def dataset_files(root: Path) -> list[Path]:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from posture_align.errors import ConfigError
+from posture_align.errors import ConfigError, PostureAlignError
 from studies.batch import (
     FAULT_ENV,
     IN_FLIGHT,
@@ -114,6 +114,10 @@ class RunStats:
         Sum of the rows' own seconds (the analyses), s.
     task_seconds : float
         Sum of the tasks' wall times in their workers, s.
+    task_cpu : float
+        Sum of the tasks' processor times in their workers, s.
+    cases_cpu : float
+        The part of it in the cases' own runs (building the case included), s.
     peak_rss : dict
         ``host:pid`` of each worker → its peak resident memory, bytes.
     batch_sizes : list of int
@@ -124,6 +128,8 @@ class RunStats:
     cases: int = 0
     compute: float = 0.0
     task_seconds: float = 0.0
+    task_cpu: float = 0.0
+    cases_cpu: float = 0.0
     peak_rss: dict[str, int] = field(default_factory=dict)
     batch_sizes: list[int] = field(default_factory=list)
 
@@ -133,6 +139,8 @@ class RunStats:
         self.cases += int(result.get("cases") or 0)
         self.compute += float(result.get("compute") or 0.0)
         self.task_seconds += float(result.get("seconds") or 0.0)
+        self.task_cpu += float(result.get("cpu") or 0.0)
+        self.cases_cpu += float(result.get("cases_cpu") or 0.0)
         self.batch_sizes.append(int(result.get("cases") or 0))
         if result.get("pid"):
             key = f"{result.get('host')}:{result['pid']}"
@@ -330,7 +338,7 @@ def execute(
         For a bad ``--batch`` or scheduler, a folder holding another study,
         or one another run is writing.
     """
-    from studies.dataset import remove_uncommitted, write_schema_files
+    from studies.dataset import make_durable, remove_uncommitted, write_schema_files
     from studies.ledger import Ledger
 
     check_batch(batch)
@@ -357,14 +365,21 @@ def execute(
 
         def on_done(result: Result) -> None:
             entry = {k: result[k] for k in ("batch_id", "files", "done", "retry")}
-            ledger.append(
-                {
-                    "batch": entry["batch_id"],
-                    "files": entry["files"],
-                    "done": entry["done"],
-                    "retry": entry["retry"],
-                }
-            )
+            try:
+                make_durable(root, entry["files"])
+                ledger.append(
+                    {
+                        "batch": entry["batch_id"],
+                        "files": entry["files"],
+                        "done": entry["done"],
+                        "retry": entry["retry"],
+                    }
+                )
+            except OSError as exc:
+                raise PostureAlignError(
+                    f"{ledger.path}: cannot record finished cases ({exc}); the cases "
+                    "recorded so far are saved: run the same command again to resume"
+                ) from None
             state.add({"files": entry["files"], "done": entry["done"], "retry": entry["retry"]})
             batcher.learn(result)
             run_stats.add(result)
@@ -380,6 +395,8 @@ def execute(
             bar.close()
         remove_uncommitted(root, state.files)
         write_schema_files(root, sorted(state.files))
+        if (root / RUNNING).is_dir() and not any((root / RUNNING).iterdir()):
+            (root / RUNNING).rmdir()
         if run_stats.peak_rss:
             log.info(
                 "peak memory per worker: %s MiB",
