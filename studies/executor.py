@@ -350,6 +350,12 @@ def execute(
     ledger.acquire()
     try:
         state = ledger.load()
+        if (root / "cases").is_dir() and not state.done:
+            log.warning(
+                "%s: its cases/ folder holds results of the per-case layout of an earlier "
+                "version; they are not read: the cases are computed into results/",
+                root,
+            )
         remove_uncommitted(root, state.files)
         for marker in (root / RUNNING).glob("*"):
             marker.unlink(missing_ok=True)
