@@ -68,6 +68,8 @@ SCHEMA_FILE = "0-schema.parquet"
 SERIES_PREFIX = "series_"
 #: Partition columns, in path order.
 PARTITIONS = ("analysis", "method")
+#: Longest ``[sweep]`` list written out in the files' metadata.
+MAX_LISTED = 16
 #: Columns that are never a swept value or a metric.
 TEXT_COLUMNS = ("case", "status", "error", "config")
 
@@ -160,15 +162,26 @@ def study_config(study: Any) -> dict[str, Any]:
 
     ``base`` is the base case validated with every default filled in (a case
     file: JSON is YAML); a case's own resolved configuration is its row's
-    ``config``.
+    ``config``. A ``[sweep]`` list longer than :data:`MAX_LISTED` is given by
+    its length (its values are the column of that path): every file carries
+    this metadata, and a 10⁴-value list in each would slow every read.
     """
     from studies.config import read_mapping, validate_case
 
+    source = dict(study.source) if isinstance(study.source, dict) else {}
+    if isinstance(source.get("sweep"), dict):
+        source["sweep"] = {
+            k: f"<{len(v)} values: the column {k!r}>"
+            if isinstance(v, list) and len(v) > MAX_LISTED
+            else v
+            for k, v in source["sweep"].items()
+        }
     out: dict[str, Any] = {
         "name": study.name,
         "digest": study.digest,
         "paths": list(study.paths),
-        "study": study.source,
+        "cases": len(study.cases),
+        "study": source,
     }
     header = study.source.get("study") if isinstance(study.source, dict) else None
     base_file = header.get("base") if isinstance(header, dict) else None
@@ -402,10 +415,14 @@ def unified_schema(root: Path, files: Sequence[str]) -> pa.Schema:
         When two files give one column types that do not widen to one
         (text in one, numbers in another).
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    schemas = [pq.read_schema(Path(root) / f) for f in files] or [pa.schema([])]
+    with ThreadPoolExecutor(8) as pool:  # footers read in parallel: the reads release the GIL
+        schemas = list(pool.map(lambda f: pq.read_schema(Path(root) / f), files))
+    schemas = schemas or [pa.schema([])]
     try:
         merged = pa.unify_schemas(schemas, promote_options="permissive")
     except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
@@ -457,6 +474,10 @@ def read_results(
         from studies.ledger import Ledger
 
         files = sorted(Ledger(root).load().files)
+    if not files:  # nothing committed yet: no rows, the columns asked for
+        import pyarrow as pa
+
+        return pa.table({c: pa.nulls(0) for c in columns or []})
     schema = unified_schema(root, files)
     dataset = ds.dataset(
         [str(root / f) for f in files],
