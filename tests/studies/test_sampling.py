@@ -148,27 +148,30 @@ def test_random_mode_draws_each_input_from_its_own_stream():
 
 
 def test_a_killed_sampling_study_resumes_to_the_same_samples(tmp_path, capsys):
+    from studies.dataset import read_results
+    from studies.ledger import LEDGER
+
     path = write(tmp_path, SWEEP, mode="lhs", samples=4)
     ref, out = tmp_path / "ref", tmp_path / "out"
-    args = ["--workers", "1", "--no-progress"]
+    args = ["--workers", "1", "--no-progress", "--batch", "1"]
     assert main(["study", str(path), "--out", str(ref), *args]) == 0
-    # a study killed after some cases: the others never wrote their result
+    # a study killed after some cases: the ledger (append-only) holds the first ones
     assert main(["study", str(path), "--out", str(out), *args]) == 0
-    cases = sorted((out / "cases").iterdir())
-    assert len(cases) == 8
-    lost = cases[1::3]
-    for folder in lost:
-        (folder / "result.json").unlink()
+    lines = (out / LEDGER).read_bytes().splitlines(keepends=True)
+    assert len(lines) == 8  # one batch per case
+    kept = 5
+    (out / LEDGER).write_bytes(b"".join(lines[:kept]))
     (out / "summary.csv").unlink()
     capsys.readouterr()
     assert main(["study", str(path), "--out", str(out), *args]) == 0
     report = capsys.readouterr().out
-    assert f"{len(lost)} cases run, {8 - len(lost)} already done" in report
+    assert f"{8 - kept} cases run, {kept} already done" in report
     rows = read_summary(out / "summary.csv")
     assert rows == read_summary(ref / "summary.csv")
     # one row per case and method: nothing counted twice, every sampled value the same
     assert len(rows) == len({r["case"] for r in rows}) == 8
-    assert sorted(p.name for p in (out / "cases").iterdir()) == [c.name for c in cases]
+    table = read_results(out, columns=["case"]).to_pydict()["case"]
+    assert sorted(table) == sorted(r["case"] for r in rows)
     mass = [float(r["mechanism.platform.mass"]) for r in rows]
     assert mass == [c.values["mechanism.platform.mass"] for c in load_study(path).cases]
 
