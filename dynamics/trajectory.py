@@ -16,14 +16,17 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from os import PathLike
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
 
 from dynamics.expression import parse_expression
 from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from posture_align.errors import ConfigError
+
+if TYPE_CHECKING:  # scipy is imported where splines are fitted, not on every start
+    from scipy.interpolate import BSpline
 
 __all__ = [
     "MAX_SAMPLES",
@@ -544,6 +547,8 @@ def _fit_splines(
     t: NDArray[np.float64], y: NDArray[np.float64], smoothing: float | None, where: str
 ) -> list[BSpline]:
     """One spline per column of ``y`` (shape (n, dimension)) over ``t`` (shape (n,))."""
+    from scipy.interpolate import make_interp_spline, make_smoothing_spline
+
     if smoothing is None:
         degree = 5 if t.size >= _QUINTIC_ROWS else (3 if t.size >= 4 else 1)
         return [make_interp_spline(t, y[:, j], k=degree) for j in range(y.shape[1])]
@@ -562,5 +567,7 @@ def _derivative(spline: BSpline, order: int) -> BSpline:
     if order == 0:
         return spline
     if order > spline.k:
+        from scipy.interpolate import BSpline
+
         return BSpline(spline.t, np.zeros_like(spline.c), spline.k)
     return spline.derivative(order)
