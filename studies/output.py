@@ -105,12 +105,33 @@ def trajectory_values(result: PlanResult, closure: Closure) -> np.ndarray:
 
     t (s), s, ṡ (1/s), s̈ (1/s²), then the six pose coordinates, their first
     and second time derivatives (m, rad and their rates), the dependent ones
-    from the machine's ``closure`` (exact, MODEL.md §8); for a rest-to-rest
-    plan s = t / T.
+    from the machine's ``closure`` (exact, MODEL.md §8), taken from the plan's
+    evaluation of these samples where it holds them; for a rest-to-rest plan
+    s = t / T.
     """
     r, tr = result.retimed, result.trajectory
-    q6, qd6, qdd6 = tr.coordinates.full_rates(tr.q, tr.qd, tr.qdd, closure)
+    ev, coords = result.evaluation, tr.coordinates
+    if ev is not None and ev.traj is tr and coords.route(closure) != "closure":
+        # the re-check evaluated these very samples: its P, v_P, a_P and the
+        # independent angles are the whole pose (what full_rates would recompute)
+        ps = ev.platform
+        q6, qd6, qdd6 = (
+            _with_angles(x, y, coords.names)
+            for x, y in ((ps.P, tr.q), (ps.v_P, tr.qd), (ps.a_P, tr.qdd))
+        )
+    else:
+        q6, qd6, qdd6 = coords.full_rates(tr.q, tr.qd, tr.qdd, closure)
     return np.column_stack([r.t, r.s, r.sd, r.sdd, q6, qd6, qdd6])
+
+
+def _with_angles(P: np.ndarray, q: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """x, y, z from ``P`` (n, 3) and α, β, γ from the columns of ``q`` they are, else 0: (n, 6)."""
+    out = np.zeros((P.shape[0], 6))
+    out[:, :3] = P
+    for k, name in enumerate(names):
+        if name in POSE_COLUMNS[3:]:
+            out[:, POSE_COLUMNS.index(name)] = q[:, k]
+    return out
 
 
 def write_trajectory_csv(path: Path, result: PlanResult, closure: Closure) -> None:
@@ -224,8 +245,9 @@ def write_numeric_csv(
     def lines() -> Iterator[str]:
         yield ",".join(header) + "\n"
         for start in range(0, len(values), CSV_CHUNK_ROWS):
-            block = values[start : start + CSV_CHUNK_ROWS]
-            rows = [",".join(repr(float(v)) for v in row) for row in block]
+            # tolist gives Python floats, whose repr is the shortest round-trip text
+            block = np.asarray(values[start : start + CSV_CHUNK_ROWS], dtype=float).tolist()
+            rows = [",".join(map(repr, row)) for row in block]
             if text is not None:
                 tail = text[start : start + CSV_CHUNK_ROWS]
                 rows = [f"{r},{t}" for r, t in zip(rows, tail, strict=True)]
