@@ -19,7 +19,13 @@ each figure is the best of ``--repeat`` runs, all measured in this one run:
 - the same rows from toppra's ``SecondOrderConstraint`` with a per-point
   inverse-dynamics callback (the alternative to the batched custom constraint);
 - the whole ``plan()`` with the preset's friction: friction iteration, dense
-  re-check on the full model at 10 × the grid, feasible sets.
+  re-check on the full model at 10 × the grid, feasible sets;
+- the whole ``plan`` as the command runs it (goal: at most 3 × the kinematic-only
+  time): that ``plan()``, then its outputs evaluated — the trajectory.csv and
+  forces.csv samples (:func:`studies.output.trajectory_values`,
+  :func:`studies.output.forces_columns`) and the limit marks — and, apart,
+  writing the two CSV files. Its parts are printed from the planner's own
+  timings, so the figure says where the time goes.
 """
 
 from __future__ import annotations
@@ -30,7 +36,9 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[var] = "1"
 
 import argparse  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path as FilePath  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -50,6 +58,13 @@ from planner.constraints import GridLimits, acceleration_rows, velocity_bound  #
 from planner.path import path_from_expressions  # noqa: E402
 from planner.stage import Stage, build_rows  # noqa: E402
 from planner.toppra_ import _UnitPath, solve  # noqa: E402
+from studies.limits_check import limits_summary, mark_limits, plan_tolerance  # noqa: E402
+from studies.output import (  # noqa: E402
+    forces_columns,
+    trajectory_values,
+    write_forces_csv,
+    write_trajectory_csv,
+)
 
 PAPER_PATH = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
 
@@ -113,6 +128,25 @@ def second_order(mech, lim, path, s):
     return drive.compute_constraint_params(_UnitPath(path), s)
 
 
+def whole_plan(problem: PlanProblem):
+    """``plan()`` and the outputs the ``plan`` command evaluates from it (no files)."""
+    start = time.perf_counter()
+    result = get_planner("toppra")(problem)
+    planned = time.perf_counter()
+    tol = plan_tolerance(problem.violation_tol)
+    evaluation = mark_limits(result.evaluation, problem.limits, tol)
+    limits_summary(evaluation, problem.limits, tol)
+    trajectory_values(result, problem.mechanism.closure)
+    forces_columns(evaluation)
+    return result, planned - start, time.perf_counter() - planned
+
+
+def write_outputs(result, closure, folder: FilePath) -> None:
+    """The two CSV files of the ``plan`` command."""
+    write_trajectory_csv(folder / "trajectory.csv", result, closure)
+    write_forces_csv(folder / "forces.csv", result.evaluation)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid", type=int, default=500)
@@ -133,6 +167,14 @@ def main() -> None:
     t_so, _ = best_of(max(1, args.repeat // 2), lambda: second_order(mech, lim, path, s))
     problem = PlanProblem(mechanism=mech, limits=lim, path=path, grid=n)
     t_plan, result = best_of(max(1, args.repeat // 2), lambda: get_planner("toppra")(problem))
+    t_whole, (result, t_planned, t_outputs) = best_of(
+        max(1, args.repeat // 2), lambda: whole_plan(problem)
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        t_write, _ = best_of(
+            max(1, args.repeat // 2),
+            lambda: write_outputs(result, mech.closure, FilePath(tmp)),
+        )
 
     def dur(stage) -> float:
         sd = np.sqrt(stage.x)
@@ -148,12 +190,23 @@ def main() -> None:
         ("  of which Newton–Euler path coefficients (dc, batched)", t_coef),
         ("drive rows by toppra SecondOrderConstraint (per point)", t_so),
         ("whole plan(), preset friction, dense re-check", t_plan),
+        ("whole plan command: plan() + outputs evaluated", t_whole),
     ]
+    parts = dict(result.timings)
+    total = parts.pop("total")
+    for name, t in parts.items():
+        rows.append((f"  of which plan() {name}", t))
+    rows.append(
+        ("  of which plan() other (stroke check, retime, rows)", total - sum(parts.values()))
+    )
+    rows.append(("  of which outputs (trajectory, forces, limit marks)", t_outputs))
+    rows.append(("writing trajectory.csv and forces.csv (apart)", t_write))
     for label, t in rows:
         print(f"{label:<58}{1e3 * t:>10.2f}{t / t_kin:>8.2f}")
     print(
         f"goal: dynamics ≤ 3 × kinematic only — dc {t_dc / t_kin:.2f} ×, "
-        f"free {t_free / t_kin:.2f} ×"
+        f"free {t_free / t_kin:.2f} ×; whole plan command {t_whole / t_kin:.2f} × "
+        f"({'met' if t_whole <= 3 * t_kin else 'missed'}; the parts are of its best run)"
     )
     print(
         f"durations: kinematic only {dur(kin):.4f} s, dc {dur(dc):.4f} s, "
