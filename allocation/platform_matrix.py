@@ -117,10 +117,111 @@ class PlatformMatrix:
         A[np.arange(6), np.arange(6)] *= 0.5
         return A
 
+    def gram_lower_soa(self, k: Array) -> list[list[Array | None]]:
+        """The lower triangle of G K Gᵀ, ``A[i][j]`` for j ≤ i, each (n,) or None where zero.
+
+        The entries of :meth:`gram_soa`, summed in the same order (so equal
+        bit for bit), without the structural zeros: every column has a single
+        1 in the force rows, so the force block is diagonal, and no column
+        has a moment about its own axis. k is (m, n) or (m, 1).
+        """
+        A: list[list[Array | None]] = [[None] * 6 for _ in range(6)]
+
+        def add(i: int, j: int, value: Array) -> None:
+            i, j = max(i, j), min(i, j)
+            entry = A[i][j]
+            if entry is None:
+                A[i][j] = value
+            else:
+                entry += value
+
+        for c, (e, ra, rb, _) in enumerate(self._entries):
+            va, vb = self._values(c)
+            kc = k[c]
+            kva, kvb = kc * va, kc * vb
+            add(e, e, kc.copy())
+            add(e, ra, kva)
+            add(e, rb, kvb)
+            add(ra, ra, kva * va)
+            add(ra, rb, kva * vb)
+            add(rb, rb, kvb * vb)
+        return A
+
     def weighted_pinv_soa(self, w: Array, k: Array) -> Array:
-        """Minimise Σ f_c² / k_c subject to G f = w; w (6, n), k (m, n) or (m, 1); f (m, n)."""
-        y = cholesky_solve_soa(self.gram_soa(k), w)
+        """Minimise Σ f_c² / k_c subject to G f = w; w (6, n), k (m, n) or (m, 1); f (m, n).
+
+        The same values as :func:`cholesky_solve_soa` of :meth:`gram_soa`,
+        bit for bit, from :meth:`gram_lower_soa` and :func:`sparse_cholesky_solve_soa`,
+        which skip the Gram matrix's structural zeros (about half the passes).
+        """
+        y = sparse_cholesky_solve_soa(self.gram_lower_soa(k), w)
         return k * self.rmatvec_soa(y)
+
+
+def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
+    """:func:`cholesky_solve_soa` of a lower triangle given entry by entry, None where zero.
+
+    The factor's zeros (those the pattern of A implies) are skipped, not
+    multiplied: every other operation is that of :func:`cholesky_solve_soa`,
+    in its order, so the solution is the same bit for bit (a singular A
+    likewise gives non-finite values, though not necessarily in the same
+    entries).
+
+    Parameters
+    ----------
+    A : list of list of ndarray or None
+        ``A[i][j]`` for j ≤ i, shape (n,) (or broadcastable), None for an exact zero.
+    b : ndarray, shape (r, n)
+        Right-hand sides.
+
+    Returns
+    -------
+    ndarray, shape (r, n)
+    """
+    r, n = len(A), b.shape[1]
+
+    def full(entry: Array) -> Array:
+        """A copy of ``entry`` at shape (n,) (a weight of shape (1,) broadcast)."""
+        return entry.copy() if entry.shape == (n,) else np.broadcast_to(entry, (n,)).copy()
+
+    L: list[list[Array | None]] = [[None] * r for _ in range(r)]
+    inv: list[Array] = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(r):
+            diag = A[j][j]
+            s = full(diag) if diag is not None else np.zeros(n)
+            for k in range(j):
+                ljk = L[j][k]
+                if ljk is not None:
+                    s -= ljk * ljk
+            inv.append(1.0 / np.sqrt(s))
+            for i in range(j + 1, r):
+                a = A[i][j]
+                s = full(a) if a is not None else None
+                for k in range(j):
+                    lik, ljk = L[i][k], L[j][k]
+                    if lik is not None and ljk is not None:
+                        if s is None:
+                            s = np.zeros(n)
+                        s -= lik * ljk
+                L[i][j] = None if s is None else s * inv[j]
+        z: list[Array] = []
+        for i in range(r):
+            s = b[i].copy()
+            for k in range(i):
+                lik = L[i][k]
+                if lik is not None:
+                    s -= lik * z[k]
+            z.append(s * inv[i])
+        x: list[Array] = [np.empty(0)] * r
+        for i in reversed(range(r)):
+            s = z[i]
+            for k in range(i + 1, r):
+                lki = L[k][i]
+                if lki is not None:
+                    s = s - lki * x[k]
+            x[i] = s * inv[i]
+    return np.stack(x)
 
 
 def cholesky_solve_soa(A: Array, b: Array) -> Array:
