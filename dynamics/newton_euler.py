@@ -197,12 +197,21 @@ class _Model:
         self.matrix_full = PlatformMatrix(lever, every // 3, every % 3)
         inertia = BranchInertia.of(mech)
         jp = mech.joint_positioner
-        self.load = inertia.mu[None] * ps.a_S[:, jp, :] - inertia.mass[None, :, None] * g
+        # mu ⊙ a_S − m g per joint, in place: (n, n_joints, 3) is the largest array here
+        load = np.take(ps.a_S, jp, axis=1)
+        load *= inertia.mu
+        load -= inertia.mass[:, None] * g
+        self.load = load
         comp = np.array([3 * p + e for p, e in mech.components])
         self.unknown = comp
         self.matrix = PlatformMatrix(lever, comp // 3, comp % 3)
         self.passive_joints = np.flatnonzero(~mech.active_mask)
         self.passive = 3 * jp[self.passive_joints] + mech.joint_direction[self.passive_joints]
+        # the known components are non-zero only at the passive ones: G_known f_known
+        # from their columns alone (the other columns would add exact zeros)
+        # (in increasing order, as the full matvec sums them)
+        self._known = np.sort(self.passive)
+        self._matrix_passive = PlatformMatrix(lever, self._known // 3, self._known % 3)
         self.active_joints = np.flatnonzero(mech.active_mask)
         self.compliance_full = self._compliance()
         D = np.zeros((self.active_joints.size, comp.size))
@@ -239,7 +248,8 @@ class _Model:
         pj = self.passive_joints
         e = mech.joint_direction[pj]
         known[:, self.passive] = -friction[:, pj] - self.load[:, pj, e]
-        w = self.w_full - self.matrix_full.matvec_soa(np.ascontiguousarray(known.T)).T
+        Gk = self._matrix_passive.matvec_soa(np.ascontiguousarray(known[:, self._known].T))
+        w = self.w_full - Gk.T
         aj = self.active_joints
         offset = self.load[:, aj, mech.joint_direction[aj]] + friction[:, aj]
         return AllocationProblem(

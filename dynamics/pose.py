@@ -77,8 +77,8 @@ def _elementary(axis: int, angle: Any, library: Any) -> list[list[Any]]:
     """The rotation by ``angle`` about global axis ``axis`` (0, 1, 2), as rows of entries."""
     i, j = (axis + 1) % 3, (axis + 2) % 3  # the plane it turns, right-handed
     R: list[list[Any]] = [[1.0 if r == c else 0.0 for c in range(3)] for r in range(3)]
-    R[i][i], R[i][j] = library.cos(angle), -library.sin(angle)
-    R[j][i], R[j][j] = library.sin(angle), library.cos(angle)
+    c, s = library.cos(angle), library.sin(angle)  # once each: a pass over numpy samples
+    R[i][i], R[i][j], R[j][i], R[j][j] = c, -s, s, c
     return R
 
 
