@@ -7,7 +7,10 @@ Every allocation runs with its default limits (MODEL.md §6), which the paper
 case meets: qp, minmax and polygon then do their bound checks but rarely move.
 Each method is timed end to end (kinematics, Newton–Euler, allocation,
 internal force) and for the allocation step alone; the best of ``--repeat``
-runs is reported, and ratios are taken within this one run.
+runs is reported, and ratios are taken within this one run. Beside them, as a
+yardstick measured in the same run (and so under the same load): one batched
+``numpy.linalg.solve`` of as many 6 × 6 systems as there are samples. Goal
+(``dc`` end to end): at least 10⁶ samples/s at 10⁵ samples.
 """
 
 from __future__ import annotations
@@ -41,6 +44,10 @@ METHODS = (
 )
 
 
+#: Goal of ``dc`` end to end, samples per second on one core (issue 17).
+GOAL = 1e6
+
+
 def best_of(repeat: int, fn) -> float:
     """Best wall time of ``repeat`` runs (one run when it takes over 2 s)."""
     times = []
@@ -65,7 +72,13 @@ def main() -> None:
     model = _Model(mech, traj)
     problem = model.problem(np.zeros((n, len(mech.joints))), traj.t)
     t_model = best_of(args.repeat, lambda: _Model(mech, traj))
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(n, 6, 6))
+    A = M @ np.swapaxes(M, 1, 2) + 6.0 * np.eye(6)
+    b = rng.normal(size=(n, 6, 1))
+    t_solve = best_of(args.repeat, lambda: np.linalg.solve(A, b))
     print(f"paper case, {n} samples, friction off, one BLAS thread, best of {args.repeat}")
+    print(f"yardstick: numpy.linalg.solve of {n} 6×6 systems: {t_solve:.4f} s")
     print(f"kinematics + Newton–Euler set-up: {t_model:.4f} s ({n / t_model:,.0f} samples/s)")
     print(
         f"{'method':<16}{'end to end s':>14}{'samples/s':>14}{'allocation s':>14}{'samples/s':>14}"
@@ -84,6 +97,12 @@ def main() -> None:
         print(
             f"{method:<16}{t_all:>14.4f}{n / t_all:>14,.0f}{t_alloc:>14.4f}{n / t_alloc:>14,.0f}"
         )
+        if method == "dc":
+            verdict = "met" if n / t_all >= GOAL else f"missed by {GOAL * t_all / n:.2f} ×"
+            print(
+                f"  dc end to end = {t_all / t_solve:.2f} × the 6×6 solve; goal "
+                f"{GOAL:,.0f} samples/s: {verdict}"
+            )
     if "dc" in alloc_time and "mp" in alloc_time:
         print(
             f"dc/mp allocation time ratio: {alloc_time['dc'] / alloc_time['mp']:.3f} "

@@ -133,9 +133,13 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
 
 def joint_state(mech: Mechanism, ps: PlatformState) -> JointState:
     """Joint displacements d_ij = (S_i − O_i)·n_j and their rates, shape (n, n_joints)."""
-    p, e = mech.joint_positioner, mech.joint_direction
-    d = (ps.S - mech.origins[None])[:, p, e]
-    return JointState(d=d, v=ps.v_S[:, p, e], a=ps.a_S[:, p, e])
+    flat = 3 * mech.joint_positioner + mech.joint_direction  # column of (n, 3 n_pos)
+
+    def take(x: Array) -> Array:  # np.take of columns: faster than fancy indexing
+        return np.take(x.reshape(x.shape[0], -1), flat, axis=1)
+
+    d = take(ps.S) - mech.origins.reshape(-1)[flat]
+    return JointState(d=d, v=take(ps.v_S), a=take(ps.a_S))
 
 
 def constraint_residual(mech: Mechanism, ps: PlatformState) -> Array:

@@ -244,18 +244,24 @@ class _Model:
     def problem(self, friction: Array, t: Array) -> AllocationProblem:
         """The allocation problem with the given friction forces, shape (n, n_joints)."""
         mech = self.mech
-        known = np.zeros_like(self.compliance_full)
-        pj = self.passive_joints
+        # np.take of whole columns: fancy indexing of a few columns is far slower
+        load = self.load.reshape(self.load.shape[0], -1)  # column 3 j + e: joint j, axis e
+        pj, aj = self.passive_joints, self.active_joints
         e = mech.joint_direction[pj]
-        known[:, self.passive] = -friction[:, pj] - self.load[:, pj, e]
-        Gk = self._matrix_passive.matvec_soa(np.ascontiguousarray(known[:, self._known].T))
+        value = -np.take(friction, pj, axis=1) - np.take(load, 3 * pj + e, axis=1)
+        known = np.zeros_like(self.compliance_full)
+        for k, c in enumerate(self.passive):
+            known[:, c] = value[:, k]
+        order = np.argsort(self.passive)
+        Gk = self._matrix_passive.matvec_soa(np.ascontiguousarray(value.T[order]))
         w = self.w_full - Gk.T
-        aj = self.active_joints
-        offset = self.load[:, aj, mech.joint_direction[aj]] + friction[:, aj]
+        offset = np.take(load, 3 * aj + mech.joint_direction[aj], axis=1) + np.take(
+            friction, aj, axis=1
+        )
         return AllocationProblem(
             matrix=self.matrix,
             w=w,
-            compliance=self.compliance_full[:, self.unknown],
+            compliance=np.take(self.compliance_full, self.unknown, axis=1),
             drive_matrix=self.drive_matrix,
             drive_offset=offset,
             matrix_full=self.matrix_full,
@@ -298,12 +304,12 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
     out = np.empty(transmitted.shape[:2])
     for j, (p, k) in enumerate(mech.joints):
         axis = mech.positioners[p].axes[k]
-        across = [e for e in range(3) if e != AXIS_INDEX[axis.direction]]
-        Tc = transmitted[:, j, across]
+        a, b = (e for e in range(3) if e != AXIS_INDEX[axis.direction])
+        Ta, Tb = transmitted[:, j, a], transmitted[:, j, b]
         if axis.friction.normal is NormalLoad.EUCLIDEAN:
-            out[:, j] = np.hypot(Tc[:, 0], Tc[:, 1])
+            np.hypot(Ta, Tb, out=out[:, j])
         else:
-            out[:, j] = np.abs(Tc).sum(axis=1)
+            out[:, j] = np.abs(Ta) + np.abs(Tb)
     return out
 
 
@@ -362,9 +368,11 @@ def inverse_dynamics(
         problem = model.problem(friction, t)
         alloc = allocator(problem, typed)
         F = problem.known_value.copy()
-        F[:, problem.unknown] = alloc.f
+        for k, c in enumerate(problem.unknown):
+            F[:, c] = alloc.f[:, k]
         F = F.reshape(traj.n, len(mech.positioners), 3)
-        T = F[:, jp, :] + model.load
+        T = np.take(F, jp, axis=1)
+        T += model.load
         N = normal_loads(mech, T)
         new = _friction(mech, t, model.js.v, N)
         delta = np.max(np.abs(new - friction), axis=1)
@@ -380,7 +388,7 @@ def inverse_dynamics(
             iteration,
         )
     aj = model.active_joints
-    drive = T[:, aj, jd[aj]] + friction[:, aj]
+    drive = np.take(T.reshape(traj.n, -1), 3 * aj + jd[aj], axis=1) + np.take(friction, aj, axis=1)
     f_int = internal_force_norm(problem.matrix, alloc.f)
     return InverseDynamicsResult(
         t=t,

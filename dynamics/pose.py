@@ -70,7 +70,11 @@ def cross(a: Array, b: Array) -> Array:
     """Cross product over the last axis (length 3), broadcast; faster than np.cross here."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for k, (p, q, r, s) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
+        np.multiply(p, q, out=out[..., k])
+        out[..., k] -= r * s
+    return out
 
 
 def _elementary(axis: int, angle: Any, library: Any) -> list[list[Any]]:
