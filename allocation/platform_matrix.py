@@ -213,15 +213,15 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
                 if lik is not None:
                     s -= lik * z[k]
             z.append(s * inv[i])
-        x: list[Array] = [np.empty(0)] * r
+        x = np.empty((r, n))
         for i in reversed(range(r)):
             s = z[i]
             for k in range(i + 1, r):
                 lki = L[k][i]
                 if lki is not None:
                     s = s - lki * x[k]
-            x[i] = s * inv[i]
-    return np.stack(x)
+            np.multiply(s, inv[i], out=x[i])
+    return x
 
 
 def cholesky_solve_soa(A: Array, b: Array) -> Array:
