@@ -163,9 +163,9 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
 
     The factor's zeros (those the pattern of A implies) are skipped, not
     multiplied: every other operation is that of :func:`cholesky_solve_soa`,
-    in its order, so the solution is the same bit for bit (a singular A
-    likewise gives non-finite values, though not necessarily in the same
-    entries).
+    in its order, so the solution is the same bit for bit. A sample with a
+    pivot that is not positive (a singular A) gets NaN in every entry (the
+    dense factor spreads non-finite values through the zeros it multiplies).
 
     Parameters
     ----------
@@ -186,6 +186,7 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
 
     L: list[list[Array | None]] = [[None] * r for _ in range(r)]
     inv: list[Array] = []
+    singular: NDArray[np.bool_] | None = None
     with np.errstate(invalid="ignore", divide="ignore"):
         for j in range(r):
             diag = A[j][j]
@@ -195,6 +196,7 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
                 if ljk is not None:
                     s -= ljk * ljk
             inv.append(1.0 / np.sqrt(s))
+            singular = ~(s > 0.0) if singular is None else singular | ~(s > 0.0)
             for i in range(j + 1, r):
                 a = A[i][j]
                 s = full(a) if a is not None else None
@@ -221,6 +223,8 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
                 if lki is not None:
                     s = s - lki * x[k]
             np.multiply(s, inv[i], out=x[i])
+    if singular is not None and singular.any():
+        x[:, singular] = np.nan  # a skipped zero would have spread the pivot's inf or nan
     return x
 
 
