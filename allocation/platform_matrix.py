@@ -199,14 +199,14 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
             singular = ~(s > 0.0) if singular is None else singular | ~(s > 0.0)
             for i in range(j + 1, r):
                 a = A[i][j]
-                s = full(a) if a is not None else None
+                t = full(a) if a is not None else None
                 for k in range(j):
                     lik, ljk = L[i][k], L[j][k]
                     if lik is not None and ljk is not None:
-                        if s is None:
-                            s = np.zeros(n)
-                        s -= lik * ljk
-                L[i][j] = None if s is None else s * inv[j]
+                        if t is None:
+                            t = np.zeros(n)
+                        t -= lik * ljk
+                L[i][j] = None if t is None else t * inv[j]
         z: list[Array] = []
         for i in range(r):
             s = b[i].copy()

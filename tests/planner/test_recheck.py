@@ -101,3 +101,23 @@ def test_the_recheck_allocation_of_a_free_plan_is_limit_aware(rigid):
         "wpinv",
         {"weights": [1.0]},
     )
+
+
+def test_the_outputs_reuse_the_rechecks_evaluation_unchanged(planned, rigid, tmp_path):
+    """trajectory.csv takes the pose of the re-check's evaluation: the values full_rates gives."""
+    from studies.output import TRAJECTORY_COLUMNS, trajectory_values, write_trajectory_csv
+
+    _, r = planned
+    tr = r.trajectory
+    assert r.evaluation.traj is tr  # the evaluation ran on these very samples
+    values = trajectory_values(r, rigid.closure)
+    q6, qd6, qdd6 = tr.coordinates.full_rates(tr.q, tr.qd, tr.qdd, rigid.closure)
+    np.testing.assert_array_equal(values[:, 4:], np.column_stack([q6, qd6, qdd6]))
+    np.testing.assert_array_equal(
+        values[:, :4].T, [r.retimed.t, r.retimed.s, r.retimed.sd, r.retimed.sdd]
+    )
+    # written at full precision: every value reads back exactly
+    write_trajectory_csv(tmp_path / "trajectory.csv", r, rigid.closure)
+    back = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
+    assert back.shape == (r.retimed.t.size, len(TRAJECTORY_COLUMNS))
+    np.testing.assert_array_equal(back, values)
