@@ -191,17 +191,21 @@ class _Model:
             - mech.external_moment
             + cross(rho, mech.external_force)
         )
-        self.w_full = np.concatenate([F_req, M_req], axis=1)
+        w_rows = np.concatenate([F_req.T, M_req.T])  # (6, n): samples last
+        self.w_rows = w_rows
+        self.w_full = w_rows.T
         lever = ps.S - (ps.P + rho)[:, None, :]
         every = np.arange(3 * npos)
         self.matrix_full = PlatformMatrix(lever, every // 3, every % 3)
         inertia = BranchInertia.of(mech)
         jp = mech.joint_positioner
-        # mu ⊙ a_S − m g per joint, in place: (n, n_joints, 3) is the largest array here
-        load = np.take(ps.a_S, jp, axis=1)
-        load *= inertia.mu
-        load -= inertia.mass[:, None] * g
-        self.load = load
+        # mu ⊙ a_S − m g per joint, in place, with the samples last (rows contiguous):
+        # (n_joints, 3, n) is the largest array here; self.load is its (n, n_joints, 3) view
+        load = np.ascontiguousarray(ps.a_S.transpose(1, 2, 0))[jp]
+        load *= inertia.mu[:, :, None]
+        load -= (inertia.mass[:, None] * g)[:, :, None]
+        self.load_soa = load
+        self.load = load.transpose(2, 0, 1)
         comp = np.array([3 * p + e for p, e in mech.components])
         self.unknown = comp
         self.matrix = PlatformMatrix(lever, comp // 3, comp % 3)
@@ -229,46 +233,44 @@ class _Model:
         """
         mech = self.mech
         n = self.js.d.shape[0]
-        c = np.empty((n, 3 * len(mech.positioners)))
+        c = np.empty((3 * len(mech.positioners), n))  # samples last: rows contiguous
         for p, pos in enumerate(mech.positioners):
             rod_axis = AXIS_INDEX[pos.axes[-1].direction]
             j = mech.joint_names.index(pos.joint_name(pos.axes[-1]))
             c_lat, c_ax = pos.rod.compliance(self.js.d[:, j])
             for e in range(3):
-                c[:, 3 * p + e] = c_ax if e == rod_axis else c_lat
+                c[3 * p + e] = c_ax if e == rod_axis else c_lat
             for axis in pos.axes:
                 if axis.active and axis.servo_compliance:
-                    c[:, 3 * p + AXIS_INDEX[axis.direction]] += axis.servo_compliance
-        return c
+                    c[3 * p + AXIS_INDEX[axis.direction]] += axis.servo_compliance
+        return c.T
 
     def problem(self, friction: Array, t: Array) -> AllocationProblem:
         """The allocation problem with the given friction forces, shape (n, n_joints)."""
         mech = self.mech
-        # np.take of whole columns: fancy indexing of a few columns is far slower
-        load = self.load.reshape(self.load.shape[0], -1)  # column 3 j + e: joint j, axis e
+        # rows with the samples last (contiguous): whole columns of (n, k) arrays
+        # are far slower to gather; the arrays handed on are (n, k) views of them
+        load = self.load_soa.reshape(-1, self.load_soa.shape[2])  # row 3 j + e
+        fr = friction.T
         pj, aj = self.passive_joints, self.active_joints
         e = mech.joint_direction[pj]
-        value = -np.take(friction, pj, axis=1) - np.take(load, 3 * pj + e, axis=1)
-        known = np.zeros_like(self.compliance_full)
-        for k, c in enumerate(self.passive):
-            known[:, c] = value[:, k]
-        order = np.argsort(self.passive)
-        Gk = self._matrix_passive.matvec_soa(np.ascontiguousarray(value.T[order]))
-        w = self.w_full - Gk.T
-        offset = np.take(load, 3 * aj + mech.joint_direction[aj], axis=1) + np.take(
-            friction, aj, axis=1
-        )
+        value = -fr[pj] - load[3 * pj + e]
+        known = np.zeros((self.compliance_full.shape[1], fr.shape[1]))
+        known[self.passive] = value
+        Gk = self._matrix_passive.matvec_soa(value[np.argsort(self.passive)])
+        w = (self.w_rows - Gk).T
+        offset = (load[3 * aj + mech.joint_direction[aj]] + fr[aj]).T
         return AllocationProblem(
             matrix=self.matrix,
             w=w,
-            compliance=np.take(self.compliance_full, self.unknown, axis=1),
+            compliance=self.compliance_full.T[self.unknown].T,
             drive_matrix=self.drive_matrix,
             drive_offset=offset,
             matrix_full=self.matrix_full,
             w_full=self.w_full,
             compliance_full=self.compliance_full,
             unknown=self.unknown,
-            known_value=known,
+            known_value=known.T,
             passive=self.passive,
             component_names=mech.component_names,
             actuator_names=mech.actuator_names,
@@ -301,23 +303,23 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
         N_j, N: the Euclidean norm (``euclidean``) or the sum of absolute values
         (``sum_abs``) of T_j across the axis.
     """
-    out = np.empty(transmitted.shape[:2])
+    out = np.empty(transmitted.shape[1::-1])  # samples last, returned as its (n, n_joints) view
     for j, (p, k) in enumerate(mech.joints):
         axis = mech.positioners[p].axes[k]
         a, b = (e for e in range(3) if e != AXIS_INDEX[axis.direction])
         Ta, Tb = transmitted[:, j, a], transmitted[:, j, b]
         if axis.friction.normal is NormalLoad.EUCLIDEAN:
-            np.hypot(Ta, Tb, out=out[:, j])
+            np.hypot(Ta, Tb, out=out[j])
         else:
-            out[:, j] = np.abs(Ta) + np.abs(Tb)
-    return out
+            np.add(np.abs(Ta), np.abs(Tb), out=out[j])
+    return out.T
 
 
 def _friction(mech: Mechanism, t: Array, v: Array, N: Array) -> Array:
-    out = np.zeros_like(v)
+    out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
     for j, (p, k) in enumerate(mech.joints):
-        out[:, j] = friction_force(mech.positioners[p].axes[k].friction, t, v[:, j], N[:, j])
-    return out
+        out[j] = friction_force(mech.positioners[p].axes[k].friction, t, v[:, j], N[:, j])
+    return out.T
 
 
 def inverse_dynamics(
@@ -367,12 +369,13 @@ def inverse_dynamics(
         iteration += 1
         problem = model.problem(friction, t)
         alloc = allocator(problem, typed)
-        F = problem.known_value.copy()
-        for k, c in enumerate(problem.unknown):
-            F[:, c] = alloc.f[:, k]
-        F = F.reshape(traj.n, len(mech.positioners), 3)
-        T = np.take(F, jp, axis=1)
-        T += model.load
+        # F_i and T_j with the samples last (rows contiguous), as (n, ...) views
+        F_rows = problem.known_value.T.copy()
+        F_rows[problem.unknown] = alloc.f.T
+        F_rows = F_rows.reshape(len(mech.positioners), 3, traj.n)
+        T_rows = F_rows[jp]
+        T_rows += model.load_soa
+        F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
         N = normal_loads(mech, T)
         new = _friction(mech, t, model.js.v, N)
         delta = np.max(np.abs(new - friction), axis=1)
@@ -388,7 +391,7 @@ def inverse_dynamics(
             iteration,
         )
     aj = model.active_joints
-    drive = np.take(T.reshape(traj.n, -1), 3 * aj + jd[aj], axis=1) + np.take(friction, aj, axis=1)
+    drive = (T_rows[aj, jd[aj]] + friction.T[aj]).T
     f_int = internal_force_norm(problem.matrix, alloc.f)
     return InverseDynamicsResult(
         t=t,
