@@ -194,7 +194,10 @@ class _Model:
         w_rows = np.concatenate([F_req.T, M_req.T])  # (6, n): samples last
         self.w_rows = w_rows
         self.w_full = w_rows.T
-        lever = ps.S - (ps.P + rho)[:, None, :]
+        # r_i = S_i − C with the samples last, which the three PlatformMatrix share
+        # as their rows (an (n, n_pos, 3) view: no transposed copy each)
+        lever_rows = np.ascontiguousarray(ps.S.transpose(1, 2, 0)) - (ps.P + rho).T[None]
+        lever = lever_rows.transpose(2, 0, 1)
         every = np.arange(3 * npos)
         self.matrix_full = PlatformMatrix(lever, every // 3, every % 3)
         inertia = BranchInertia.of(mech)
@@ -363,7 +366,7 @@ def inverse_dynamics(
     model = _Model(mech, traj)
     t = traj.t
     jp, jd = mech.joint_positioner, mech.joint_direction
-    friction = np.zeros((traj.n, len(mech.joints)))
+    friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as _friction returns
     iteration = 0
     while iteration < max_iter:
         iteration += 1
@@ -378,7 +381,7 @@ def inverse_dynamics(
         F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
         N = normal_loads(mech, T)
         new = _friction(mech, t, model.js.v, N)
-        delta = np.max(np.abs(new - friction), axis=1)
+        delta = np.max(np.abs(new.T - friction.T), axis=0)
         friction = new
         if np.all(delta <= tol):
             break
