@@ -471,13 +471,9 @@ def _elastoplastic_column(
     Z_sub = stribeck(params, v_sub, N_sub) / sigma0  # |z_ss|, m
     zb_sub = params.k_ba * (params.F_c0 + params.mu_c * N_sub) / sigma0  # z_ba, m
 
-    # The sequential loop runs on Python floats: cheaper than numpy scalars. The
-    # two closed-form outcomes of a step (a pure spring step, a saturated one)
-    # are inlined; the transition zone and the degenerate cases go to
-    # _backward_euler_step, which repeats these tests first (same result).
+    # The sequential loop runs on Python floats: cheaper than numpy scalars.
     zi = params.z0
     k, j = 1, 0  # next sample, sub-step within its interval
-    step = _backward_euler_step
     for vi, hi, hv, Z, zb in zip(
         v_sub.tolist(),
         h_sub.tolist(),
@@ -487,15 +483,11 @@ def _elastoplastic_column(
         strict=True,
     ):
         z_start = zi
-        if vi != 0.0:  # vi == 0: dz/dt = 0, the state holds.
-            u = zi if vi > 0.0 else -zi  # sgn(v) z
-            c = u + hv
-            if c <= (zb if Z > zb else Z):
-                u = c
-            else:
-                u_sat = c * Z / (Z + hv)
-                u = u_sat if u_sat >= Z else step(u, hv, Z, zb)
-            zi = u if vi > 0.0 else -u
+        if vi > 0.0:
+            zi = _backward_euler_step(zi, hv, Z, zb)
+        elif vi < 0.0:
+            zi = -_backward_euler_step(-zi, hv, Z, zb)
+        # vi == 0: dz/dt = 0, the state holds.
         j += 1
         if j == m:
             z[k] = zi

@@ -72,8 +72,7 @@ def cross(a: Array, b: Array) -> Array:
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     for k, (p, q, r, s) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
-        np.multiply(p, q, out=out[..., k])
-        out[..., k] -= r * s
+        np.subtract(np.multiply(p, q, out=out[..., k]), r * s, out=out[..., k])
     return out
 
 
@@ -568,7 +567,8 @@ class PoseCoordinates:
             R, omega, omega_dot = cp.R, cp.omega, cp.omega_dot
         zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
         zeta_d = cross(omega[:, None, :], zeta)
-        zeta_dd = cross(omega_dot[:, None, :], zeta) + cross(omega[:, None, :], zeta_d)
+        zeta_dd = cross(omega_dot[:, None, :], zeta)
+        zeta_dd += cross(omega[:, None, :], zeta_d)
         if route == "closure":
             P, v_P, a_P = cp.P, cp.v_P, cp.a_P
         else:
