@@ -117,6 +117,10 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
     except UnreachablePoseError as exc:
         t = traj.t[exc.sample]
         raise UnreachablePoseError(f"trajectory at t = {t:.6g} s: {exc}", exc.sample) from None
+
+    def plus(x: Array, z: Array) -> Array:  # x_i + z, in z's memory layout (samples last)
+        return np.add(x[:, None, :], z, out=np.empty_like(z))
+
     return PlatformState(
         R=pr.R,
         P=pr.P,
@@ -125,21 +129,21 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
         omega=pr.omega,
         omega_dot=pr.omega_dot,
         zeta=pr.zeta,
-        S=pr.P[:, None, :] + pr.zeta,
-        v_S=pr.v_P[:, None, :] + pr.zeta_d,
-        a_S=pr.a_P[:, None, :] + pr.zeta_dd,
+        S=plus(pr.P, pr.zeta),
+        v_S=plus(pr.v_P, pr.zeta_d),
+        a_S=plus(pr.a_P, pr.zeta_dd),
     )
 
 
 def joint_state(mech: Mechanism, ps: PlatformState) -> JointState:
     """Joint displacements d_ij = (S_i − O_i)·n_j and their rates, shape (n, n_joints)."""
-    flat = 3 * mech.joint_positioner + mech.joint_direction  # column of (n, 3 n_pos)
+    flat = 3 * mech.joint_positioner + mech.joint_direction  # row of (3 n_pos, n)
 
-    def take(x: Array) -> Array:  # np.take of columns: faster than fancy indexing
-        return np.take(x.reshape(x.shape[0], -1), flat, axis=1)
+    def rows(x: Array) -> Array:  # (n_joints, n): whole rows (no copy if stored samples last)
+        return np.ascontiguousarray(x.transpose(1, 2, 0)).reshape(-1, x.shape[0])[flat]
 
-    d = take(ps.S) - mech.origins.reshape(-1)[flat]
-    return JointState(d=d, v=take(ps.v_S), a=take(ps.a_S))
+    d = rows(ps.S) - mech.origins.reshape(-1)[flat][:, None]
+    return JointState(d=d.T, v=rows(ps.v_S).T, a=rows(ps.a_S).T)
 
 
 def constraint_residual(mech: Mechanism, ps: PlatformState) -> Array:

@@ -67,10 +67,10 @@ _PAPER = ("z", "alpha", "beta")
 
 
 def cross(a: Array, b: Array) -> Array:
-    """Cross product over the last axis (length 3), broadcast; faster than np.cross here."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    """Cross product over the last axis (length 3), broadcast; in ``b``'s memory layout."""
+    (a0, a1, a2), (b0, b1, b2) = np.moveaxis(a, -1, 0), np.moveaxis(b, -1, 0)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    out = np.empty_like(b, dtype=float) if b.shape == shape else np.empty(shape)
     for k, (p, q, r, s) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
         np.subtract(np.multiply(p, q, out=out[..., k]), r * s, out=out[..., k])
     return out
@@ -548,7 +548,8 @@ class PoseCoordinates:
         Returns
         -------
         PoseRates
-            Arrays with the sample axis first.
+            Arrays with the sample axis first (ζ_p and its rates are views of
+            arrays stored with the samples last, so that their rows are contiguous).
         """
         route = self.route(closure)
         if route == "paper":
@@ -565,16 +566,15 @@ class PoseCoordinates:
         else:
             cp = self._closed(q, qd, qdd, closure, guess)
             R, omega, omega_dot = cp.R, cp.omega, cp.omega_dot
-        zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
+        zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)  # then samples last:
+        zeta = np.ascontiguousarray(zeta.transpose(1, 2, 0)).transpose(2, 0, 1)  # row crosses
         zeta_d = cross(omega[:, None, :], zeta)
         zeta_dd = cross(omega_dot[:, None, :], zeta)
         zeta_dd += cross(omega[:, None, :], zeta_d)
         if route == "closure":
             P, v_P, a_P = cp.P, cp.v_P, cp.a_P
         else:
-            P = np.empty((q.shape[0], 3))
-            v_P = np.empty_like(P)
-            a_P = np.empty_like(P)
+            P, v_P, a_P = (np.empty((q.shape[0], 3)) for _ in range(3))
             # (S_p − O_p)·e = 0 along a held direction e, and its time derivatives.
             for e, p in self.holding(closure).items():
                 P[:, e] = closure.origins[p, e] - zeta[:, p, e]
