@@ -96,9 +96,11 @@ def test_the_dataset_round_trips_every_column_of_the_summary(tmp_path):
         for column, text in row.items():
             assert column in value, column
             assert same_cell(text, value[column]), (row["case"], column, text, value[column])
-    # the read in one call has every column, typed: the swept vector a list, the text text
+    # the read in one call has every column, typed: the swept vector one number per
+    # element (as in summary.csv), the text text
     schema = ds.dataset(out / "results", partitioning="hive").schema
-    assert schema.field("mechanism.platform.com").type == pa.list_(pa.float64())
+    for k in range(3):
+        assert schema.field(f"mechanism.platform.com[{k}]").type == pa.float64()
     assert schema.field("mechanism.platform.mass").type == pa.float64()
     assert schema.field("trajectory.z").type == pa.string()
     assert schema.field("series_drive_1z").type == pa.list_(pa.float64())
@@ -121,9 +123,11 @@ def test_the_metadata_carries_units_version_and_config(tmp_path):
         meta = pq.read_schema(path).metadata
         assert set(json.loads(meta[b"posture_align.units"])) == set(pq.read_schema(path).names)
         config = json.loads(meta[b"posture_align.config"])
-        assert config["paths"] == [
+        assert config["paths"] == [  # the sweep's summary columns, a vector per element
             "mechanism.platform.mass",
-            "mechanism.platform.com",
+            "mechanism.platform.com[0]",
+            "mechanism.platform.com[1]",
+            "mechanism.platform.com[2]",
             "trajectory.z",
         ]
         assert config["base"]["mechanism"]["friction"]["model"] == "none"
