@@ -260,6 +260,45 @@ def test_ctrl_c_stops_at_once_and_counts_the_saved_cases(tmp_path):
     assert "Traceback" not in err
 
 
+def test_sigint_at_random_moments_never_prints_a_traceback_and_a_rerun_resumes(tmp_path):
+    # Moments drawn (seeded) from the start-up (imports, loading the study) to
+    # the end of the run; each run is interrupted once, then finished by a rerun.
+    text = CSV_STUDY.replace(
+        '"mechanism.platform.mass" = [400.0, 561.0, 800.0]',
+        '"mechanism.platform.mass" = [400.0, 450.0, 500.0, 561.0, 600.0, 700.0]',
+    ).replace('kind = "csv"\nfile = "traj.csv"', 'kind = "paper"')
+    path = study(tmp_path, text)
+    ref = tmp_path / "ref"
+    assert run(path, ref, "--workers", "1") == 0
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "studies.cli", "study", str(path), "--workers", "1"]
+    delays = np.random.default_rng(15).uniform(0.05, 6.0, size=4)
+    interrupted = 0
+    for k, delay in enumerate(sorted(delays)):
+        out = tmp_path / f"out{k}"
+        proc = subprocess.Popen(
+            [*cmd, "--out", str(out)], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True, start_new_session=True,
+        )  # fmt: skip
+        time.sleep(delay)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert "Traceback" not in err, (delay, err)
+        assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
+        if proc.returncode != 0:
+            assert "interrupted" in err, (delay, err)
+            interrupted += 1
+        again = subprocess.run(
+            [*cmd, "--out", str(out), "--no-progress"], env=env, capture_output=True,
+            text=True, timeout=300,
+        )  # fmt: skip
+        assert again.returncode == 0, (delay, again.stderr)
+        assert summary(out / "summary.csv") == summary(ref / "summary.csv"), delay
+        assert saved(out) == 6
+    assert interrupted >= 2  # the moments did fall inside runs
+
+
 def test_plain_study_json_records_inputs_and_version(tmp_path):
     path, out = study(tmp_path), tmp_path / "out"
     assert run(path, out, "--workers", "1") == 0
