@@ -96,6 +96,10 @@ def metrics(run: MethodRun, case: Case) -> dict[str, Any]:
         row[f"peak_drive_{name}"] = float(drive[:, k].max())
     for k, name in enumerate(names):
         row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
+    lo, hi = case.limits.drive[:, 0], case.limits.drive[:, 1]
+    excess = np.maximum(np.maximum(r.drive - hi, lo - r.drive), 0.0).max(axis=0, initial=0.0)
+    for k, name in enumerate(names):  # signed bounds: the peak |drive| alone cannot tell
+        row[f"drive_excess_{name}"] = float(excess[k])
     row.update(
         peak_f_int=float(r.internal_force.max()),
         peak_lateral_force=float(r.lateral_force.max()),
@@ -122,7 +126,7 @@ def format_comparison(rows: list[dict[str, Any]]) -> str:
         f"{'method':<16}"
         + "".join(f"{'peak ' + a:>11}" for a in acts)
         + f"{'peak f_int':>12}{'lateral':>10}{'residual':>10}{'violation':>11}"
-        f"{'infeas.':>8}{'µs/sample':>11}"
+        f"{'infeas.':>8}{'exceeds':>8}{'µs/sample':>11}"
     )
     lines = [head, "-" * len(head)]
     for row in rows:
@@ -132,7 +136,11 @@ def format_comparison(rows: list[dict[str, Any]]) -> str:
             + "".join(f"{row['peak_drive_' + a]:>11.2f}" for a in acts)
             + f"{row['peak_f_int']:>12.3f}{row['peak_lateral_force']:>10.2f}"
             f"{row['max_residual']:>10.1e}{viol:>11.3g}{row['infeasible_samples']:>8d}"
-            f"{1e6 * row['seconds_per_sample']:>11.2f}"
+            f"{row['exceeds_limits_samples']:>8d}{1e6 * row['seconds_per_sample']:>11.2f}"
         )
-    lines.append("forces N; violation = largest excess over a drive or internal-force bound, N")
+    lines.append(
+        "forces N; violation = largest excess over a drive or internal-force bound, N; "
+        "infeas. = samples no allocation of the method could hold, exceeds = samples "
+        "beyond the [limits]"
+    )
     return "\n".join(lines)

@@ -122,10 +122,10 @@ def summary_unit(name: str) -> str:
     """The SI unit of a ``summary.csv`` column (``"1"`` for counts, ``""`` for text/unknown)."""
     if name in _UNITS:
         return _UNITS[name]
-    if name.startswith(("peak_drive_", "rms_drive_")):
+    if name.startswith(("peak_drive_", "rms_drive_", "drive_excess_")):
         return "N"
-    if "." in name:  # a swept configuration path
-        return _FIELD_UNITS.get(name.rpartition(".")[2], "")
+    if "." in name:  # a swept configuration path; an element ``com[0]`` has its vector's unit
+        return _FIELD_UNITS.get(name.rpartition(".")[2].partition("[")[0], "")
     return ""
 
 

@@ -3,7 +3,7 @@
 Per analysis, method (and grid point, when the sweep has grid keys too):
 
 - the empirical probability that a case exceeds each limit — any drive bound,
-  each actuator's drive bound where the summary tells it, the internal-force
+  each actuator's drive bound (its own ``drive_excess_<actuator>``), the internal-force
   bound, and any limit or an infeasible allocation — with its exact
   (Clopper–Pearson) confidence interval;
 - the ECDFs of the peak drives and the peak internal force, the limits drawn;
@@ -106,7 +106,9 @@ def _peak_verdict(row: dict[str, Any], name: str, pair: list[float] | None) -> b
 def _actuator_beyond(row: dict[str, Any], name: str, drive: dict[str, list[float]]) -> bool | None:
     """Whether the actuator's drive left its bounds; None when the summary cannot tell.
 
-    The summary has the peak |drive| and the largest excess of any drive
+    Rows with ``drive_excess_<actuator>`` (the actuator's own largest excess
+    over either bound, N) answer directly. For rows without it (older
+    studies): the summary has the peak |drive| and the largest excess of any drive
     (``max_drive_violation``, v). A peak above both bound magnitudes is
     beyond, below both within. Between them (an asymmetric pair, the peak p
     above the smaller magnitude b) the sign decides: had the peak been on the
@@ -114,6 +116,8 @@ def _actuator_beyond(row: dict[str, Any], name: str, drive: dict[str, list[float
     other side, within; and when every other actuator is within by these two
     rules, v is this actuator's excess (beyond iff v > 0). Otherwise None.
     """
+    if _number(row.get(f"drive_excess_{name}")) is not None:  # its own largest excess, N
+        return _beyond(row, f"drive_excess_{name}")
     v = _number(row.get("max_drive_violation"))
     verdict = _side_verdict(row, name, drive.get(name), v)
     if verdict is not None or v is None or drive.get(name) is None:
@@ -272,10 +276,8 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         "and <code>sobol</code> it is usually conservative (docs/study.md). "
         "'any limit, or infeasible' counts a row that is not "
         "<code>ok</code>: a limit-aware allocation that cannot hold the limits too. An "
-        "actuator's own bound is listed where the summary tells it for every case (its "
-        "peak |drive| beyond or within both bound magnitudes, or the largest excess ruling "
-        "out one side; docs/study.md): a case where two actuators could each own the "
-        "excess leaves the actuator's line out, the any-drive line still counts it."
+        "actuator's own bound counts the cases whose <code>drive_excess_&lt;actuator&gt;</code> "
+        "(its largest excess over either bound) is above round-off."
         + (f" {n_failed} rows failed and are not counted." if n_failed else "")
         + "</p>",
         _table(

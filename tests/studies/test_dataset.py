@@ -117,6 +117,8 @@ def test_the_metadata_carries_units_version_and_config(tmp_path):
     units = json.loads(schema.metadata[b"posture_align.units"])
     assert units["peak_drive_1z"] == "N" and units["seconds"] == "s"
     assert units["mechanism.platform.mass"] == "kg" and units["series_t"] == "s"
+    assert units["mechanism.platform.com[1]"] == "m"  # an element has its vector's unit
+    assert units["drive_excess_2z"] == "N"
     assert units["series_d_2x"] == "m" and units["infeasible_samples"] == "1"
     assert set(schema.names) - {"analysis", "method"} <= set(units)
     for path in sorted((out / "results").rglob("*.parquet")):

@@ -136,6 +136,45 @@ def test_exceedance_counts_each_limit_and_only_actuators_the_summary_can_tell():
     assert e.exceeded == 0
 
 
+def test_each_actuators_own_excess_decides_where_the_peaks_cannot():
+    # The ambiguous case above (1z and 2z each 50 N over their upper magnitude), now
+    # with the per-actuator excess the summary carries: each line is exact.
+    both = {"drive": {"1z": [-4000.0, 950.0], "2z": [-4000.0, 1900.0]}, "internal_force": 500.0}
+    row = srow("c0", "dc", 1950.0, 100.0, violation=50.0, status="infeasible")
+    rows = [{**row, "drive_excess_1z": 0.0, "drive_excess_2z": 50.0}]
+    found = {(e.group, e.limit): e for e in exceedances(rows, [], {"c0": both})}
+    assert found[("id:dc", "drive bound 2z")].exceeded == 1
+    assert found[("id:dc", "drive bound 1z")].exceeded == 0
+    # a summary cell left empty (a row without the column) falls back to the peaks
+    rows = [{**row, "drive_excess_1z": "", "drive_excess_2z": ""}]
+    found = {(e.group, e.limit): e for e in exceedances(rows, [], {"c0": both})}
+    assert ("id:dc", "drive bound 2z") not in found
+
+
+def test_compare_metrics_give_each_actuators_signed_excess(tmp_path):
+    from pathlib import Path
+
+    import numpy as np
+
+    import posture_align as pa
+    from studies.compare import MethodRun, metrics
+
+    root = Path(__file__).resolve().parents[2]
+    case = pa.load_case(root / "studies" / "examples" / "tight.toml")
+    result = pa.inverse_dynamics(case, method="dc")
+    row = metrics(MethodRun("dc", result, 1.0), case)
+    lo, hi = case.limits.drive[:, 0], case.limits.drive[:, 1]
+    for k, name in enumerate(result.problem.actuator_names):
+        d = result.drive[:, k]  # independent: over each side apart
+        expected = max(0.0, float((d - hi[k]).max()), float((lo[k] - d).max()))
+        assert row[f"drive_excess_{name}"] == expected
+    assert row["drive_excess_2z"] > 100.0 and row["drive_excess_1z"] == 0.0  # tight.toml: 2z
+    assert max(row[f"drive_excess_{n}"] for n in result.problem.actuator_names) == (
+        row["max_drive_violation"]
+    )
+    assert np.isfinite(row["drive_excess_4z"])
+
+
 def test_rank_correlation_sees_monotone_relations_and_leaves_constants_blank():
     rows = [{"x": float(i), "c": 1.0, "up": float(i**3), "down": -math.exp(i)} for i in range(10)]
     rho = rank_correlations(rows, ["up", "down"], ["x", "c"])
