@@ -1,14 +1,20 @@
 """What produced an output: the version and the resolved case configuration.
 
 Every ``summary.json``, ``verify.json`` and ``comparison.json`` carries
-:func:`provenance`: ``version`` (:func:`posture_align.version.version`) and
+:func:`provenance`: ``version`` (:func:`posture_align.version.version`),
 ``config``, the case's validated configuration with every default filled in
-(``case.config.model_dump(mode="json")``). Written out as a case file (YAML,
-of which JSON is a subset) it reproduces the run.
+(``case.config.model_dump(mode="json")``; written out as a case file — YAML,
+of which JSON is a subset — it reproduces the run), and ``resolved``: the
+machine and the limits the run used, every value given (a key the case file
+leaves to its preset is ``null`` in ``config``; here it has the preset's
+value), so a reader sees every rod, mass, friction parameter and bound
+without the preset's source.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import json
 from typing import TYPE_CHECKING, Any
 
@@ -23,9 +29,50 @@ def resolved_config(case: Case) -> dict[str, Any]:
     return dict(case.config.model_dump(mode="json"))
 
 
+def _jsonable(value: Any) -> Any:
+    """Dataclasses, arrays, enums and tuples as JSON values (numbers stay numbers)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.Enum):
+        return value.value
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return value.tolist()
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def resolved_machine(case: Case) -> dict[str, Any]:
+    """The machine and limits the run used, every value given, JSON-ready (SI units).
+
+    ``mechanism`` is the machine's data (positioners, their axes, rods and
+    friction, the platform); ``limits`` each bound by joint or actuator name:
+    ``stroke`` [m, m], ``velocity`` m/s, ``acceleration`` m/s², ``drive``
+    [N, N], ``internal_force`` N.
+    """
+    mech, lim = case.mechanism, case.limits
+    joints, acts = mech.joint_names, mech.actuator_names
+    return {
+        "mechanism": _jsonable(mech),
+        "limits": {
+            "stroke": {j: lim.stroke[k].tolist() for k, j in enumerate(joints)},
+            "velocity": {j: float(lim.velocity[k]) for k, j in enumerate(joints)},
+            "acceleration": {j: float(lim.acceleration[k]) for k, j in enumerate(joints)},
+            "drive": {a: lim.drive[k].tolist() for k, a in enumerate(acts)},
+            "internal_force": float(lim.internal_force),
+        },
+    }
+
+
 def provenance(case: Case) -> dict[str, Any]:
-    """``{"version": ..., "config": ...}`` for an output's JSON."""
-    return {"version": version(), "config": resolved_config(case)}
+    """``{"version": ..., "config": ..., "resolved": ...}`` for an output's JSON."""
+    return {
+        "version": version(),
+        "config": resolved_config(case),
+        "resolved": resolved_machine(case),
+    }
 
 
 def parquet_metadata(units: dict[str, str], case: Case | None = None) -> dict[bytes, bytes]:

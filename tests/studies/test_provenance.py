@@ -124,3 +124,26 @@ def test_study_case_folders_keep_their_resolved_case(tmp_path, capsys):
         masses.add(config["mechanism"]["platform"]["mass"])
         assert config["mechanism"]["platform"]["mass"] == row["mechanism.platform.mass"]
     assert masses == {500.0, 600.0}
+
+
+def test_resolved_gives_every_value_the_config_leaves_to_the_preset(tmp_path, capsys):
+    from pathlib import Path
+
+    import posture_align as pa
+    from studies.cli import main
+
+    root = Path(__file__).resolve().parents[2]
+    case_file = root / "studies" / "examples" / "tight.toml"
+    assert main(["inverse-dynamics", str(case_file), "--method", "dc", "--out",
+                 str(tmp_path / "o"), "--no-plots"]) == 3  # fmt: skip
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    config, resolved = summary["config"], summary["resolved"]
+    assert "1z" not in config["limits"]["drive"]  # left to the defaults ...
+    case = pa.load_case(case_file)
+    for k, name in enumerate(case.mechanism.actuator_names):  # ... given here
+        assert resolved["limits"]["drive"][name] == case.limits.drive[k].tolist()
+    for k, name in enumerate(case.mechanism.joint_names):
+        assert resolved["limits"]["stroke"][name] == case.limits.stroke[k].tolist()
+    rods = [p["rod"] for p in resolved["mechanism"]["positioners"]]
+    assert [r["A"] for r in rods] == [p.rod.A for p in case.mechanism.positioners]
+    assert resolved["mechanism"]["platform"]["mass"] == case.mechanism.platform.mass
