@@ -95,9 +95,11 @@ def _bound_lines(
             if not np.isfinite(lim) or not np.any(np.abs(s) > 0):
                 continue
             centre = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
-            seen = abs(float(s @ centre) - lim) / float(np.linalg.norm(s)) <= 0.18 * (
-                x1 - x0
-            )  # ~√2 × the view's half-width
+            # the line crosses the shown square (half-width h, the box is 4 h each
+            # side) iff its offset from the centre is within the square's support;
+            # one that only clips a corner (within 10 % of it) is not named
+            h = 0.125 * (x1 - x0)
+            seen = abs(float(s @ centre) - lim) <= 0.9 * h * float(np.abs(s).sum())
             text = f"{name} {('lower', 'upper')[side]} bound" if label and seen else "_nolegend_"
             if abs(s[1]) >= abs(s[0]):
                 ax.plot(xs, (lim - s[0] * xs) / s[1], ls=style, lw=1.0, color=f"C{a}", label=text)
