@@ -2,7 +2,7 @@
 
 The computation is :mod:`studies.alignment` (MODEL.md §9) and, for the motion,
 :mod:`studies.planning` through the one planner API; this module reads the
-arguments, prints and writes (``align.json``, ``points.png`` and the plan's
+arguments, prints and writes (``align.json``, ``case.json``, ``points.png`` and the plan's
 files), all as one output set (:mod:`studies.outset`).
 """
 
@@ -15,7 +15,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from posture_align.errors import ConfigError, InfeasibleError
-from studies.commands.common import EXIT_INFEASIBLE, EXIT_OK, EXIT_USAGE, load_case_arg
+from studies.commands.common import (
+    EXIT_INFEASIBLE,
+    EXIT_OK,
+    EXIT_USAGE,
+    case_file_config,
+    load_case_arg,
+    write_case_file,
+)
 
 if TYPE_CHECKING:
     from studies.align_simulate import Cycle, SimulateOptions, Simulation
@@ -209,15 +216,16 @@ def _simulate(case: Case, args: argparse.Namespace, options: SimulateOptions,
               alignment: Alignment, files: dict[str, Any], stage: Path,
               plots: bool) -> tuple[dict[str, Any], Simulation, list[str]]:
     """Run the cycles and write ``simulate.json``, ``simulate.csv`` and ``convergence.png``."""
+    from posture_align.version import version
     from studies.align_simulate import SIMULATE_VERSION, simulate_alignment
     from studies.alignment import read_inputs
     from studies.output import atomic_write_text, write_json
-    from studies.provenance import provenance
 
     nominal, measured, target = read_inputs(case, args.measured, Path(args.case).parent)
     sim = simulate_alignment(case, alignment, nominal, measured, target, options, _progress)
-    report = {"format": SIMULATE_VERSION, "case": case.name, **provenance(case),
-              "files": files, **sim.as_dict()}
+    # the config is case.json's: its files absolute, so it loads back from any folder
+    report = {"format": SIMULATE_VERSION, "case": case.name, "version": version(),
+              "config": case_file_config(case, args.case), "files": files, **sim.as_dict()}
     write_json(stage / "simulate.json", report)
     atomic_write_text(stage / "simulate.csv", sim.csv_text())
     names = ["simulate.json", "simulate.csv"]
@@ -247,8 +255,9 @@ def run(args: argparse.Namespace) -> int:
         "version": version(),
         "format": ALIGN_VERSION,
         "case": case.name,
-        # the validated case with every default filled in: as a case file it reproduces the run
-        "config": case.config.model_dump(mode="json"),
+        # the validated case with every default filled in and its files absolute (case.json):
+        # as a case file it reproduces the run from any folder
+        "config": case_file_config(case, args.case),
         "files": {
             "nominal": str(resolve_file(base, cfg.nominal, "align.nominal")),
             "target": None if cfg.target is None else str(resolve_file(base, cfg.target,
@@ -267,7 +276,8 @@ def run(args: argparse.Namespace) -> int:
             report["motion"] = motion
             written += names
         write_json(stage / "align.json", report)
-        written.append("align.json")
+        write_case_file(stage, case, args.case)
+        written += ["align.json", "case.json"]
         if not args.no_plots:
             from studies.plots_align import plot_points
 
@@ -320,7 +330,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "points or target_pose); the pose the machine can reach closest to it within the "
         "strokes, and the deviation of every point before and after. Then plans the move with "
         "the case's [plan] settings (rest-to-rest, every limit). Writes DIR/align.json, "
-        "DIR/points.png and the plan's trajectory.csv, forces.csv, summary.json and plots. "
+        "DIR/case.json (the resolved case, its files absolute: feed it back with the same "
+        "--measured to reproduce the run), DIR/points.png and the plan's trajectory.csv, "
+        "forces.csv, summary.json and plots. "
         "Exit 2 for bad input, 3 when a point stays beyond [align] tolerance after the move "
         "(a stroke or the machine's mobility; named) or no motion meets the limits, or when "
         "--simulate ends with a point truly beyond it. See docs/align.md.",

@@ -9,6 +9,7 @@ broken one is exit 2 with one clear message.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -124,3 +125,55 @@ def test_a_bad_json_case_is_exit_2_with_one_message(tmp_path, capsys, text, mess
     assert code == 2
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+ALIGN = EXAMPLES / "align"
+
+
+def _align_report(path: Path) -> dict:
+    """align.json without what may differ between two equal runs: timings, how files are named."""
+    report = json.loads(path.read_text())
+    summary = report["motion"]["summary"]
+    summary.pop("plan_seconds")
+    summary.pop("timings")
+    report["notes"] = [n.replace(f"{ALIGN}/", "") for n in report["notes"]]
+    return report
+
+
+def test_align_case_json_reproduces_the_run_from_another_folder(tmp_path, capsys):
+    measured = ("--measured", ALIGN / "measured.csv", "--no-plots")
+    code, out, err = run(capsys, "align", ALIGN / "case.toml", *measured, "--out", tmp_path / "a")
+    assert code == 0, err
+    assert f"{tmp_path / 'a' / 'case.json'}" in out
+    recorded = json.loads((tmp_path / "a" / "case.json").read_text())
+    assert recorded["align"]["nominal"] == str((ALIGN / "nominal.csv").resolve())
+    assert recorded["align"]["target"] == str((ALIGN / "target.csv").resolve())
+    assert recorded == json.loads((tmp_path / "a" / "align.json").read_text())["config"]
+    # fed back from a folder of its own, where no nominal.csv is beside it
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    shutil.copy(tmp_path / "a" / "case.json", elsewhere / "case.json")
+    code, _, err = run(capsys, "align", elsewhere / "case.json", *measured,
+                       "--out", tmp_path / "b")
+    assert code == 0, err
+    assert _align_report(tmp_path / "b" / "align.json") == _align_report(
+        tmp_path / "a" / "align.json"
+    )
+    _same_files(tmp_path / "a", tmp_path / "b", "trajectory.csv", "forces.csv", "case.json")
+
+
+def test_align_simulate_config_reproduces_the_simulation(tmp_path, capsys):
+    args = ("--measured", ALIGN / "measured.csv", "--no-plots", "--simulate", "2",
+            "--tracking", "ideal", "--all-cycles")
+    code, _, err = run(capsys, "align", ALIGN / "case.toml", *args, "--out", tmp_path / "a")
+    assert code == 0, err
+    report = json.loads((tmp_path / "a" / "simulate.json").read_text())
+    assert report["config"] == json.loads((tmp_path / "a" / "case.json").read_text())
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "case.json").write_text(json.dumps(report["config"]))
+    code, _, err = run(capsys, "align", elsewhere / "case.json", *args, "--out", tmp_path / "b")
+    assert code == 0, err
+    again = json.loads((tmp_path / "b" / "simulate.json").read_text())
+    assert again["config"] == report["config"]
+    _same_files(tmp_path / "a", tmp_path / "b", "simulate.csv", "trajectory.csv", "forces.csv")
