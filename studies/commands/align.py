@@ -220,12 +220,14 @@ def _simulate(case: Case, args: argparse.Namespace, options: SimulateOptions,
     from studies.align_simulate import SIMULATE_VERSION, simulate_alignment
     from studies.alignment import read_inputs
     from studies.output import atomic_write_text, write_json
+    from studies.provenance import resolved_machine
 
     nominal, measured, target = read_inputs(case, args.measured, Path(args.case).parent)
     sim = simulate_alignment(case, alignment, nominal, measured, target, options, _progress)
     # the config is case.json's: its files absolute, so it loads back from any folder
     report = {"format": SIMULATE_VERSION, "case": case.name, "version": version(),
-              "config": case_file_config(case, args.case), "files": files, **sim.as_dict()}
+              "config": case_file_config(case, args.case), "resolved": resolved_machine(case),
+              "files": files, **sim.as_dict()}
     write_json(stage / "simulate.json", report)
     atomic_write_text(stage / "simulate.csv", sim.csv_text())
     names = ["simulate.json", "simulate.csv"]
@@ -244,6 +246,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.alignment import ALIGN_VERSION, align_case, resolve_file
     from studies.output import write_json
     from studies.outset import OutputSet
+    from studies.provenance import resolved_machine
     from studies.store import check_out_dir
 
     sim_options = _simulate_options(args)  # a bad --simulate fails before anything else
@@ -258,6 +261,7 @@ def run(args: argparse.Namespace) -> int:
         # the validated case with every default filled in and its files absolute (case.json):
         # as a case file it reproduces the run from any folder
         "config": case_file_config(case, args.case),
+        "resolved": resolved_machine(case),
         "files": {
             "nominal": str(resolve_file(base, cfg.nominal, "align.nominal")),
             "target": None if cfg.target is None else str(resolve_file(base, cfg.target,
