@@ -18,6 +18,7 @@ from dynamics.newton_euler import inverse_dynamics
 from dynamics.trajectory import Trajectory
 from planner.casadi_model import CasadiModel
 from planner.ocp.guess import InitialGuess, polynomial_guess_on, toppra_guess
+from planner.ocp.interrupt import sigint_guard
 from planner.ocp.problem import Objective, OcpOptions, OcpProblem, OcpStatus
 from planner.ocp.result import OcpResult
 from planner.ocp.spec import validate
@@ -272,6 +273,9 @@ class OcpSolver:
         InfeasibleError
             If IPOPT does not report success; the message gives its status and
             the largest constraint violation at the last iterate, by name and node.
+        KeyboardInterrupt
+            If a SIGINT (Ctrl-C) arrived during the solve (IPOPT, stopped by it,
+            would report ``NonIpopt_Exception_Thrown``).
         """
         if guess is None and self.options.warm_start != "polynomial":
             guess = self._toppra_guess()
@@ -291,7 +295,8 @@ class OcpSolver:
         p = np.r_[1.0 / J0 if J0 > 0.0 else 1.0, weights, self.options.regularization]
         solver = self._ipopt(warm)
         start = time.perf_counter()
-        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self.layout.lbg, ubg=self.layout.ubg)
+        with sigint_guard():  # a Ctrl-C stops IPOPT with NonIpopt_Exception_Thrown: re-raised
+            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self.layout.lbg, ubg=self.layout.ubg)
         wall = time.perf_counter() - start
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))

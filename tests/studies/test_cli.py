@@ -380,6 +380,61 @@ def test_ctrl_c_during_a_plan_is_one_line(tmp_path, delay):
         assert err.strip().splitlines()[-1].startswith("interrupted"), err
 
 
+#: An optimal-control plan whose IPOPT solve lasts seconds (200 nodes with a jerk limit),
+#: warm-started from TOPPRA: its log line (with -v) comes just before IPOPT starts.
+OCP_PLAN = """
+[mechanism]
+preset = "wang2023"
+[path]
+kind = "waypoints"
+points = [[1.24, 0.0, 0.0], [1.27, 0.01, 0.005], [1.30, 0.02, 0.01]]
+[plan]
+method = "ocp"
+allocation = "dc"
+nodes = 200
+jerk = { 3z = 5.0 }
+warm_start = "toppra"
+"""
+
+
+def test_ctrl_c_during_the_ocp_solve_is_an_interrupt_not_an_infeasible_plan(tmp_path):
+    """CasADi turns the KeyboardInterrupt into an exception that IPOPT swallows
+    (status NonIpopt_Exception_Thrown): the solver re-raises it after the solve."""
+    import os
+    import signal
+    import time
+
+    case = write(tmp_path, OCP_PLAN)
+    args = ["-v", "plan", str(case), "--out", str(tmp_path / "o")]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "studies.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        assert proc.stderr is not None
+        head = []
+        for line in proc.stderr:  # the TOPPRA warm start is done: IPOPT starts next
+            head.append(line)
+            if "planner.toppra_" in line:
+                break
+        time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, rest = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    err = "".join(head) + rest
+    assert "KeyboardInterruptException" in err, err  # the signal did land in IPOPT
+    assert proc.returncode in INTERRUPTED, err
+    assert "Traceback" not in err and "infeasible" not in err, err
+    assert err.strip().splitlines()[-1].startswith("interrupted"), err
+    assert not (tmp_path / "o").exists()
+
+
 def test_the_exit_codes_of_the_cli_and_the_commands_agree():
     from studies import cli
     from studies.commands import common
