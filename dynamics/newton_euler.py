@@ -396,6 +396,17 @@ def inverse_dynamics(
     aj = model.active_joints
     drive = (T_rows[aj, jd[aj]] + friction.T[aj]).T
     f_int = internal_force_norm(problem.matrix, alloc.f)
+    status, message = alloc.status, alloc.message
+    broken = ~np.all(np.isfinite(alloc.f), axis=1)
+    if np.any(broken):  # a singular pose (G loses rank): never a silent NaN
+        status = status.copy()
+        status[broken] = SampleStatus.SOLVER_FAILED
+        k = int(np.flatnonzero(broken)[0])
+        message = (
+            f"{int(broken.sum())} samples have no finite joint forces (the platform matrix "
+            f"G is singular there: a pose where the components no longer hold the platform; "
+            f"first at t = {t[k]:.6g} s)" + (f"; {message}" if message else "")
+        )
     return InverseDynamicsResult(
         t=t,
         traj=traj,
@@ -410,12 +421,12 @@ def inverse_dynamics(
         residual=problem.residual(alloc.f),
         friction_status=friction_status(converged),
         iterations=iteration,
-        status=alloc.status,
+        status=status,
         problem=problem,
         f=alloc.f,
         method=method,
         joint_names=mech.joint_names,
-        message=alloc.message,
+        message=message,
         rod_axis=np.array([AXIS_INDEX[pos.axes[-1].direction] for pos in mech.positioners]),
     )
 
