@@ -250,15 +250,20 @@ def test_cli_3ppps_within_tolerance_and_stroke_limited(tmp_path, capsys):
     assert report["within_tolerance"] is False and set(report["active_strokes"]) >= {"Az"}
 
 
-def test_cli_beyond_the_mobility_exits_3(tmp_path, capsys):
-    """wang2023 cannot move x on its own: a target 2 mm off in x stays 2 mm off."""
+def x_off_case(tmp_path):
+    """The example case with a target pose 2 mm off in x, which wang2023 cannot move alone."""
     for name in ("case.toml", "nominal.csv", "measured.csv"):
         shutil.copy(EXAMPLE / name, tmp_path / name)
     text = (tmp_path / "case.toml").read_text().replace(
         'target = "target.csv"',
         "target_pose = { x = -2.2026, y = 1.025, z = 1.262, alpha = 0.0, beta = 0.0015, "
         "gamma = 0.0 }")
-    case = write(tmp_path, text)
+    return write(tmp_path, text)
+
+
+def test_cli_beyond_the_mobility_exits_3(tmp_path, capsys):
+    """wang2023 cannot move x on its own: a target 2 mm off in x stays 2 mm off."""
+    case = x_off_case(tmp_path)
     code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
                        "--out", tmp_path / "o", "--no-plan", "--no-plots")
     assert code == 3 and "cannot correct it" in err

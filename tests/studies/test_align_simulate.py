@@ -3,7 +3,6 @@
 import csv
 import importlib.util
 import json
-import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,8 +15,15 @@ from studies.align_simulate import CSV_COLUMNS, SimulateOptions, simulate_alignm
 from studies.align_tracking import joint_move
 from studies.alignment import align_case, align_points, read_inputs
 from studies.entry import load_case
-from tests._helpers import run, write
-from tests.studies.test_align import MACHINES, NAMES, case_3ppps, points_at, write_points
+from tests._helpers import run
+from tests.studies.test_align import (
+    MACHINES,
+    NAMES,
+    case_3ppps,
+    points_at,
+    write_points,
+    x_off_case,
+)
 from verification.compare import DESIGN_ANGLE_ACCURACY, DESIGN_POSITION_ACCURACY
 from verification.machine_fit import full_pose, independent, joint_displacements
 from verification.tracker import PointSet
@@ -218,13 +224,7 @@ def test_cli_ideal_run_is_reproducible_and_runs_all_cycles(tmp_path, capsys):
 
 def test_cli_floor_beyond_the_tolerance_exits_3(tmp_path, capsys):
     """wang2023 cannot move x: 2 mm off in x stays 2 mm off, cycle after cycle."""
-    for name in ("case.toml", "nominal.csv", "measured.csv"):
-        shutil.copy(EXAMPLE / name, tmp_path / name)
-    text = (tmp_path / "case.toml").read_text().replace(
-        'target = "target.csv"',
-        "target_pose = { x = -2.2026, y = 1.025, z = 1.262, alpha = 0.0, beta = 0.0015, "
-        "gamma = 0.0 }")
-    case = write(tmp_path, text)
+    case = x_off_case(tmp_path)
     code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
                        "--out", tmp_path / "o", "--no-plan", "--simulate", "3")
     assert code == 3 and "simulate:" in err and "cannot correct" in err
