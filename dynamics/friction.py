@@ -70,6 +70,7 @@ __all__ = [
 ]
 
 _E = TypeVar("_E", bound=StrEnum)
+_F64 = NDArray[np.float64]
 
 # Relative tolerance of the scalar root solve of one backward-Euler step.
 _ROOT_RTOL = 1e-15
@@ -406,6 +407,18 @@ def elastoplastic_force(
         If the shapes disagree, ``t`` is not strictly increasing, an input is
         not finite, ``N`` is negative, or ``substeps < 1``.
     """
+    h, v_arr, N_arr = _checked_inputs(t, v, N, substeps)
+    if v_arr.ndim == 1:
+        return _elastoplastic_column(params, h, v_arr, N_arr, int(substeps))
+    F, z = np.zeros(v_arr.shape), np.zeros(v_arr.shape)
+    for j in range(v_arr.shape[1]):
+        col = (v_arr[:, j], N_arr[:, j])
+        F[:, j], z[:, j] = _elastoplastic_column(params, h, *col, int(substeps))
+    return F, z
+
+
+def _checked_inputs(t: ArrayLike, v: ArrayLike, N: ArrayLike, substeps: int) -> tuple[_F64, ...]:
+    """Validate the inputs of :func:`elastoplastic_force`; return ``h`` (n-1,), ``v``, ``N``."""
     t_arr = np.asarray(t, float)
     v_arr = np.asarray(v, float)
     if t_arr.ndim != 1:
@@ -429,59 +442,28 @@ def elastoplastic_force(
     h = np.diff(t_arr)
     if np.any(h <= 0.0):
         raise ConfigError("t is not strictly increasing: expected t[k+1] > t[k] for every k")
-
-    if v_arr.ndim == 1:
-        return _elastoplastic_column(params, h, v_arr, N_arr, int(substeps))
-    if v_arr.shape[1] == 0:
-        return np.zeros(v_arr.shape), np.zeros(v_arr.shape)
-    F_cols, z_cols = zip(
-        *(
-            _elastoplastic_column(params, h, v_arr[:, j], N_arr[:, j], int(substeps))
-            for j in range(v_arr.shape[1])
-        ),
-        strict=True,
-    )
-    return np.stack(F_cols, axis=1), np.stack(z_cols, axis=1)
+    return h, v_arr, N_arr
 
 
 def _elastoplastic_column(
-    params: FrictionParams,
-    h: NDArray[np.float64],
-    v: NDArray[np.float64],
-    N: NDArray[np.float64],
-    m: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Integrate one axis; ``h`` shape (n-1,) s, ``v``, ``N`` shape (n,), ``m`` sub-steps."""
+    params: FrictionParams, h: _F64, v: _F64, N: _F64, m: int
+) -> tuple[_F64, _F64]:
+    """Integrate one axis; ``h`` shape (n-1,) s, ``v``, ``N`` shape (n,), ``m`` sub-steps.
+
+    The reference integrator, in pure Python (:mod:`dynamics.friction_kernel`
+    compiles the same loop).
+    """
     n = v.shape[0]
     z = np.empty(n)
     zdot = np.empty(n)
     if n == 0:
         return z, z.copy()
-    sigma0 = params.sigma0
-
-    # Sub-step grid: v, N at the end of every sub-step, flattened (n-1)*m.
-    frac = np.arange(1, m + 1) / m
-    v_sub = v[:-1, None] + frac[None, :] * np.diff(v)[:, None]
-    N_sub = N[:-1, None] + frac[None, :] * np.diff(N)[:, None]
-    v_sub[:, -1] = v[1:]  # exactly the sample values, so that v = 0 holds z exactly
-    N_sub[:, -1] = N[1:]
-    v_sub = v_sub.ravel()
-    N_sub = N_sub.ravel()
-    h_sub = np.repeat(h / m, m)
-    Z_sub = stribeck(params, v_sub, N_sub) / sigma0  # |z_ss|, m
-    zb_sub = params.k_ba * (params.F_c0 + params.mu_c * N_sub) / sigma0  # z_ba, m
-
+    h_sub, v_sub, hv_sub, Z_sub, zb_sub = _substep_inputs(params, h, v, N, m)
     # The sequential loop runs on Python floats: cheaper than numpy scalars.
     zi = params.z0
     k, j = 1, 0  # next sample, sub-step within its interval
-    for vi, hi, hv, Z, zb in zip(
-        v_sub.tolist(),
-        h_sub.tolist(),
-        (h_sub * np.abs(v_sub)).tolist(),
-        Z_sub.tolist(),
-        zb_sub.tolist(),
-        strict=True,
-    ):
+    steps = (v_sub.tolist(), h_sub.tolist(), hv_sub.tolist(), Z_sub.tolist(), zb_sub.tolist())
+    for vi, hi, hv, Z, zb in zip(*steps, strict=True):
         z_start = zi
         if vi > 0.0:
             zi = _backward_euler_step(zi, hv, Z, zb)
@@ -493,16 +475,38 @@ def _elastoplastic_column(
             z[k] = zi
             zdot[k] = (zi - z_start) / hi
             k, j = k + 1, 0
-
     z[0] = params.z0
-    zdot[0] = _bristle_rate(
-        params.z0,
-        float(v[0]),
-        float(stribeck(params, v[0], N[0])) / sigma0,
-        params.k_ba * (params.F_c0 + params.mu_c * float(N[0])) / sigma0,
-    )
-    F_fr = sigma0 * z + params.sigma1 * zdot + params.sigma2 * v
-    return F_fr, z
+    zdot[0] = _start_rate(params, float(v[0]), float(N[0]))
+    return params.sigma0 * z + params.sigma1 * zdot + params.sigma2 * v, z
+
+
+def _substep_inputs(params: FrictionParams, h: _F64, v: _F64, N: _F64, m: int) -> tuple[_F64, ...]:
+    """The sub-step grid of axes sharing ``params``: ``v``, ``N`` shape (n,) or (n, c), n >= 1.
+
+    Returns ``h_sub`` (s,) s, and ``v_sub`` m/s, ``h_sub |v_sub|`` m, ``|z_ss|``
+    m and ``z_ba`` m at the end of every sub-step, shape (s,) or (s, c), with
+    s = (n-1) m.
+    """
+    col = (slice(None), None) + (slice(None),) * (v.ndim - 1)  # a sub-step axis after the first
+    frac = (np.arange(1, m + 1) / m).reshape((1, m) + (1,) * (v.ndim - 1))
+    v_sub = v[:-1][col] + frac * np.diff(v, axis=0)[col]
+    N_sub = N[:-1][col] + frac * np.diff(N, axis=0)[col]
+    v_sub[:, -1] = v[1:]  # exactly the sample values, so that v = 0 holds z exactly
+    N_sub[:, -1] = N[1:]
+    v_sub = v_sub.reshape((-1,) + v.shape[1:])
+    N_sub = N_sub.reshape((-1,) + v.shape[1:])
+    h_sub = np.repeat(h / m, m)
+    hv_sub = h_sub.reshape((-1,) + (1,) * (v.ndim - 1)) * np.abs(v_sub)
+    Z_sub = stribeck(params, v_sub, N_sub) / params.sigma0
+    zb_sub = params.k_ba * (params.F_c0 + params.mu_c * N_sub) / params.sigma0
+    return h_sub, v_sub, hv_sub, Z_sub, zb_sub
+
+
+def _start_rate(params: FrictionParams, v0: float, N0: float) -> float:
+    """``dz/dt`` (m/s) at ``(z0, v0)``, velocity m/s, normal load ``N0`` N."""
+    Z = float(stribeck(params, v0, N0)) / params.sigma0
+    zb = params.k_ba * (params.F_c0 + params.mu_c * N0) / params.sigma0
+    return _bristle_rate(params.z0, v0, Z, zb)
 
 
 def _alpha(u: float, Z: float, zb: float) -> float:
