@@ -319,9 +319,25 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
 
 
 def _friction(mech: Mechanism, t: Array, v: Array, N: Array) -> Array:
+    """Friction of every joint, shape (n, n_joints), N, from ``v`` m/s and ``N`` N (n, n_joints).
+
+    The stateful (elastoplastic) axes are integrated together in one compiled
+    call (:mod:`dynamics.friction_kernel`, imported here: only a machine with
+    such friction pays for numba), the others by :func:`friction_force`.
+    """
     out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
-    for j, (p, k) in enumerate(mech.joints):
-        out[j] = friction_force(mech.positioners[p].axes[k].friction, t, v[:, j], N[:, j])
+    params = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
+    stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
+    for j, fp in enumerate(params):
+        if j not in stateful:
+            out[j] = friction_force(fp, t, v[:, j], N[:, j])
+    if stateful:
+        from dynamics.friction_kernel import elastoplastic_forces
+
+        F, _ = elastoplastic_forces(
+            [params[j] for j in stateful], t, v[:, stateful], N[:, stateful]
+        )
+        out[stateful] = F.T
     return out.T
 
 
