@@ -10,7 +10,7 @@ the loop runs to a fixed point and reports the samples that do not converge.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -22,7 +22,7 @@ from allocation import AllocationProblem, MethodOptions, SampleStatus, get_alloc
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
-from dynamics.friction import NormalLoad, friction_force, is_stateful
+from dynamics.friction import FrictionModel, NormalLoad, coulomb_force, is_stateful
 from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -318,27 +318,51 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
     return out.T
 
 
-def _friction(mech: Mechanism, t: Array, v: Array, N: Array) -> Array:
-    """Friction of every joint, shape (n, n_joints), N, from ``v`` m/s and ``N`` N (n, n_joints).
+def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
+    """Friction of every joint along one motion, as a function of the normal loads.
 
-    The stateful (elastoplastic) axes are integrated together in one compiled
-    call (:mod:`dynamics.friction_kernel`, imported here: only a machine with
-    such friction pays for numba), the others by :func:`friction_force`.
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine (each axis's friction).
+    t : ndarray, shape (n,)
+        Sample times, s.
+    v : ndarray, shape (n, n_joints)
+        Joint velocities, m/s.
+
+    Returns
+    -------
+    callable
+        ``N`` (n, n_joints), N -> friction forces (n, n_joints), N: the same
+        values as :func:`friction_force` axis by axis. What does not change
+        between the fixed point's iterations (the grouping of the axes, their
+        velocity columns) is set up once here. Coulomb axes that share their
+        parameters are evaluated together; the stateful (elastoplastic) ones
+        are integrated together in one compiled call
+        (:mod:`dynamics.friction_kernel`, imported here: only a machine with
+        such friction pays for numba).
     """
-    out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
     params = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
-    stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
+    coulomb: dict[tuple[float, ...], list[int]] = {}
     for j, fp in enumerate(params):
-        if j not in stateful:
-            out[j] = friction_force(fp, t, v[:, j], N[:, j])
+        if fp.model is FrictionModel.COULOMB:
+            coulomb.setdefault((fp.F_c0, fp.mu_c, fp.sigma2), []).append(j)
+    groups = [(params[cols[0]], cols, v[:, cols]) for cols in coulomb.values()]
+    stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
+    stateful_params, v_stateful = [params[j] for j in stateful], v[:, stateful]
     if stateful:
         from dynamics.friction_kernel import elastoplastic_forces
 
-        F, _ = elastoplastic_forces(
-            [params[j] for j in stateful], t, v[:, stateful], N[:, stateful]
-        )
-        out[stateful] = F.T
-    return out.T
+    def friction_of(N: Array) -> Array:
+        out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
+        for fp, cols, v_cols in groups:
+            out[cols] = coulomb_force(fp, v_cols, N[:, cols]).T
+        if stateful:
+            F, _ = elastoplastic_forces(stateful_params, t, v_stateful, N[:, stateful])
+            out[stateful] = F.T
+        return out.T
+
+    return friction_of
 
 
 def inverse_dynamics(
@@ -382,7 +406,8 @@ def inverse_dynamics(
     model = _Model(mech, traj)
     t = traj.t
     jp, jd = mech.joint_positioner, mech.joint_direction
-    friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as _friction returns
+    friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as friction_of returns
+    friction_of = _friction(mech, t, model.js.v)
     iteration = 0
     while iteration < max_iter:
         iteration += 1
@@ -396,7 +421,7 @@ def inverse_dynamics(
         T_rows += model.load_soa
         F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
         N = normal_loads(mech, T)
-        new = _friction(mech, t, model.js.v, N)
+        new = friction_of(N)
         delta = np.max(np.abs(new.T - friction.T), axis=0)
         friction = new
         if np.all(delta <= tol):
