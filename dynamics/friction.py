@@ -454,8 +454,7 @@ def _elastoplastic_column(
     compiles the same loop).
     """
     n = v.shape[0]
-    z = np.empty(n)
-    zdot = np.empty(n)
+    z, zdot = np.empty(n), np.empty(n)
     if n == 0:
         return z, z.copy()
     h_sub, v_sub, hv_sub, Z_sub, zb_sub = _substep_inputs(params, h, v, N, m)
@@ -493,8 +492,7 @@ def _substep_inputs(params: FrictionParams, h: _F64, v: _F64, N: _F64, m: int) -
     N_sub = N[:-1][col] + frac * np.diff(N, axis=0)[col]
     v_sub[:, -1] = v[1:]  # exactly the sample values, so that v = 0 holds z exactly
     N_sub[:, -1] = N[1:]
-    v_sub = v_sub.reshape((-1,) + v.shape[1:])
-    N_sub = N_sub.reshape((-1,) + v.shape[1:])
+    v_sub, N_sub = (x.reshape((-1,) + v.shape[1:]) for x in (v_sub, N_sub))
     h_sub = np.repeat(h / m, m)
     hv_sub = h_sub.reshape((-1,) + (1,) * (v.ndim - 1)) * np.abs(v_sub)
     Z_sub = stribeck(params, v_sub, N_sub) / params.sigma0
@@ -504,6 +502,8 @@ def _substep_inputs(params: FrictionParams, h: _F64, v: _F64, N: _F64, m: int) -
 
 def _start_rate(params: FrictionParams, v0: float, N0: float) -> float:
     """``dz/dt`` (m/s) at ``(z0, v0)``, velocity m/s, normal load ``N0`` N."""
+    if v0 == 0.0:  # at rest the state holds, whatever z_ss (a motion's usual start)
+        return 0.0
     Z = float(stribeck(params, v0, N0)) / params.sigma0
     zb = params.k_ba * (params.F_c0 + params.mu_c * N0) / params.sigma0
     return _bristle_rate(params.z0, v0, Z, zb)
