@@ -5,7 +5,9 @@ Run:  python benchmarks/plan_toppra.py [--grid 500] [--repeat 5]
 The path is the paper's Eq. 69 traced over t ∈ [0, 20] as a geometric path,
 z = 1.240 + 0.060 sin(20 s), α = 20 s / 300, β = 20 s / 600, s ∈ [0, 1], on a
 grid of ``--grid`` points. BLAS is pinned to one thread before numpy loads;
-each figure is the best of ``--repeat`` runs, all measured in this one run:
+each figure is the best of ``--repeat`` runs, all measured in this one run, the
+fast ones in turns (one run of each, ``--repeat`` rounds) so that the load of a
+shared machine weighs on them alike:
 
 - kinematic only, this planner: the joint velocity and acceleration limits of
   all 9 joints (J and h from the project's kinematics) and toppra;
@@ -25,7 +27,17 @@ each figure is the best of ``--repeat`` runs, all measured in this one run:
   forces.csv samples (:func:`studies.output.trajectory_values`,
   :func:`studies.output.forces_columns`) and the limit marks — and, apart,
   writing the two CSV files. Its parts are printed from the planner's own
-  timings, so the figure says where the time goes.
+  timings, so the figure says where the time goes;
+- inside its evaluation, on the plan's own samples: one inverse dynamics with
+  the preset's friction (the fixed point to 1e-9 N; the plan runs one per
+  friction plan), and one integration of the elastoplastic friction of the
+  passive axes at the evaluated normal loads, by the pure-Python reference
+  (:func:`dynamics.friction.elastoplastic_force`, axis by axis) and by the
+  compiled kernel (:func:`dynamics.friction_kernel.elastoplastic_forces`, all
+  axes in one call);
+- once, before anything else: the first compiled friction integration in the
+  process, numba's import and the load of its on-disk cache (what a single
+  ``plan`` command pays on top; not in the best-of figures).
 """
 
 from __future__ import annotations
@@ -46,6 +58,7 @@ import toppra  # noqa: E402
 import toppra.algorithm  # noqa: E402
 import toppra.constraint  # noqa: E402
 
+from dynamics.friction import elastoplastic_force, is_stateful  # noqa: E402
 from dynamics.kinematics import joint_state, platform_state  # noqa: E402
 from dynamics.limits import Limits  # noqa: E402
 from dynamics.mechanism import without_friction  # noqa: E402
@@ -70,12 +83,27 @@ PAPER_PATH = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
 
 
 def best_of(repeat: int, fn):
-    times, out = [], None
+    """The shortest of ``repeat`` runs of ``fn`` and that run's result."""
+    best, out = float("inf"), None
     for _ in range(repeat):
         start = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - start)
-    return min(times), out
+        value = fn()
+        took = time.perf_counter() - start
+        if took < best:
+            best, out = took, value
+    return best, out
+
+
+def interleaved(repeat: int, fns: dict):
+    """``best_of`` for each of ``fns``, taken in turns, so that a burst of load
+    on the shared machine hits every figure alike: name -> (seconds, result)."""
+    best = {name: (float("inf"), None) for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            took, value = best_of(1, fn)
+            if took < best[name][0]:
+                best[name] = (took, value)
+    return best
 
 
 def kinematic_only(mech, lim, path, s):
@@ -141,6 +169,29 @@ def whole_plan(problem: PlanProblem):
     return result, planned - start, time.perf_counter() - planned
 
 
+def first_kernel_call() -> float:
+    """Seconds to import the compiled friction kernel (numba) and run it once, tiny input."""
+    start = time.perf_counter()
+    from dynamics.friction_kernel import elastoplastic_forces
+    from dynamics.presets import default_friction
+
+    elastoplastic_forces([default_friction(False, False)], [0.0, 1.0], [[0.0], [1e-3]], 1.0)
+    return time.perf_counter() - start
+
+
+def stateful_axes(mech, evaluation):
+    """Parameters, velocities (k, c) and evaluated normal loads (k, c) of the stateful axes."""
+    axes = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
+    cols = [j for j, fp in enumerate(axes) if is_stateful(fp)]
+    v, N = evaluation.joints.v[:, cols], evaluation.normal_load[:, cols]
+    return [axes[j] for j in cols], v, N
+
+
+def reference_friction(params, t, v, N):
+    """The pure-Python reference, axis by axis."""
+    return [elastoplastic_force(p, t, v[:, j], N[:, j]) for j, p in enumerate(params)]
+
+
 def write_outputs(result, closure, folder: FilePath) -> None:
     """The two CSV files of the ``plan`` command."""
     write_trajectory_csv(folder / "trajectory.csv", result, closure)
@@ -152,6 +203,7 @@ def main() -> None:
     parser.add_argument("--grid", type=int, default=500)
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
+    t_first = first_kernel_call()
     mech = wang2023()
     rigid = without_friction(mech)
     lim = Limits.defaults(mech)
@@ -159,17 +211,47 @@ def main() -> None:
     s = np.linspace(0.0, 1.0, args.grid)
     n = args.grid
 
-    t_kin, kin = best_of(args.repeat, lambda: kinematic_only(rigid, lim, path, s))
-    t_stock, _ = best_of(args.repeat, lambda: stock_toppra(rigid, lim, path, s))
-    t_dc, dc = best_of(args.repeat, lambda: with_dynamics(rigid, lim, path, s, "dc"))
-    t_free, _ = best_of(args.repeat, lambda: with_dynamics(rigid, lim, path, s, "free"))
-    t_coef, _ = best_of(args.repeat, lambda: path_coefficients(rigid, path.evaluate(s), "dc"))
-    t_so, _ = best_of(max(1, args.repeat // 2), lambda: second_order(mech, lim, path, s))
     problem = PlanProblem(mechanism=mech, limits=lim, path=path, grid=n)
-    t_plan, result = best_of(max(1, args.repeat // 2), lambda: get_planner("toppra")(problem))
-    t_whole, (result, t_planned, t_outputs) = best_of(
-        max(1, args.repeat // 2), lambda: whole_plan(problem)
+    # the plan's own evaluation, for the evaluation and friction rows
+    ev0 = get_planner("toppra")(problem).evaluation
+    params, v_ep, N_ep = stateful_axes(mech, ev0)
+    from dynamics.friction_kernel import elastoplastic_forces
+
+    best = interleaved(
+        args.repeat,
+        {
+            "kin": lambda: kinematic_only(rigid, lim, path, s),
+            "stock": lambda: stock_toppra(rigid, lim, path, s),
+            "dc": lambda: with_dynamics(rigid, lim, path, s, "dc"),
+            "free": lambda: with_dynamics(rigid, lim, path, s, "free"),
+            "coef": lambda: path_coefficients(rigid, path.evaluate(s), "dc"),
+            "plan": lambda: get_planner("toppra")(problem),
+            "whole": lambda: whole_plan(problem),
+            "id": lambda: inverse_dynamics(
+                mech,
+                ev0.traj,
+                ev0.method,
+                problem.options,
+                tol=problem.friction_tol,
+                max_iter=problem.max_iter,
+            ),
+            "kernel": lambda: elastoplastic_forces(params, ev0.t, v_ep, N_ep),
+        },
     )
+    (t_kin, kin), (t_stock, _), (t_dc, dc), (t_free, _), (t_coef, _) = (
+        best[k] for k in ("kin", "stock", "dc", "free", "coef")
+    )
+    t_plan = best["plan"][0]
+    t_whole, (result, t_planned, t_outputs) = best["whole"]
+    t_id, ev = best["id"]
+    t_kernel, (F_kernel, _) = best["kernel"]
+    assert np.array_equal(ev.drive, ev0.drive)  # the plan's own evaluation, repeated
+    t_so, _ = best_of(max(1, args.repeat // 2), lambda: second_order(mech, lim, path, s))
+    t_ref, ref = best_of(
+        max(1, args.repeat // 2), lambda: reference_friction(params, ev.t, v_ep, N_ep)
+    )
+    F_ref = np.stack([F for F, _ in ref], axis=1)
+    kernel_dev = float(np.max(np.abs(F_kernel - F_ref)) / np.max(np.abs(F_ref)))
     with tempfile.TemporaryDirectory() as tmp:
         t_write, _ = best_of(
             max(1, args.repeat // 2),
@@ -201,6 +283,9 @@ def main() -> None:
     )
     rows.append(("  of which outputs (trajectory, forces, limit marks)", t_outputs))
     rows.append(("writing trajectory.csv and forces.csv (apart)", t_write))
+    rows.append((f"one evaluation, {ev.n} samples, {ev.iterations} fixed-point iterations", t_id))
+    rows.append((f"  friction of {len(params)} elastoplastic axes: Python reference", t_ref))
+    rows.append((f"  friction of {len(params)} elastoplastic axes: compiled kernel", t_kernel))
     for label, t in rows:
         print(f"{label:<58}{1e3 * t:>10.2f}{t / t_kin:>8.2f}")
     print(
@@ -215,6 +300,16 @@ def main() -> None:
         f"{100 * result.check.largest_excess:.3g} %)"
     )
     print("whole plan stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()))
+    floor = sum(parts[k] for k in ("coefficients", "toppra", "feasible_sets"))
+    print(
+        f"without any evaluation the plan's coefficients, toppra and feasible sets take "
+        f"{floor / t_kin:.2f} × kinematic only"
+    )
+    print(
+        f"friction kernel: {t_ref / t_kernel:.0f} × faster than the reference, largest deviation "
+        f"{kernel_dev:.1e} of the largest force; first use in a process (numba import, cache "
+        f"load) {1e3 * t_first:.0f} ms, outside the best-of figures"
+    )
 
 
 if __name__ == "__main__":
