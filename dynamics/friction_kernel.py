@@ -13,7 +13,8 @@ This module imports numba (about 0.3 s), so it is itself imported only where a
 stateful friction is integrated (:func:`dynamics.newton_euler.inverse_dynamics`),
 never by a command that does not integrate one. The compiled code is cached
 on disk (``cache=True``), so only the first run after a change of this file
-compiles it.
+compiles it; a process still pays about 0.3 s more at its first integration
+(numba's set-up and the cache's load). The integration releases the GIL.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def _step(
     return u
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # other threads run while it integrates
 def _integrate(
     v: Array,
     hv: Array,
