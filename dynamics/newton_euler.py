@@ -23,6 +23,7 @@ from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
 from dynamics.friction import FrictionModel, NormalLoad, coulomb_force, is_stateful
+from dynamics.friction_engine import stateful_friction_forces
 from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -338,9 +339,9 @@ def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
         between the fixed point's iterations (the grouping of the axes, their
         velocity columns) is set up once here. Coulomb axes that share their
         parameters are evaluated together; the stateful (elastoplastic) ones
-        are integrated together in one compiled call
-        (:mod:`dynamics.friction_kernel`, imported here: only a machine with
-        such friction pays for numba).
+        by :func:`dynamics.friction_engine.stateful_friction_forces`, in one
+        compiled call once the process has integrated enough of them to pay
+        for numba.
     """
     params = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
     coulomb: dict[tuple[float, ...], list[int]] = {}
@@ -350,16 +351,15 @@ def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
     groups = [(params[cols[0]], cols, v[:, cols]) for cols in coulomb.values()]
     stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
     stateful_params, v_stateful = [params[j] for j in stateful], v[:, stateful]
-    if stateful:
-        from dynamics.friction_kernel import elastoplastic_forces
 
     def friction_of(N: Array) -> Array:
         out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
         for fp, cols, v_cols in groups:
             out[cols] = coulomb_force(fp, v_cols, N[:, cols]).T
         if stateful:
-            F, _ = elastoplastic_forces(stateful_params, t, v_stateful, N[:, stateful])
-            out[stateful] = F.T
+            out[stateful] = stateful_friction_forces(
+                stateful_params, t, v_stateful, N[:, stateful]
+            ).T
         return out.T
 
     return friction_of

@@ -25,6 +25,7 @@ import pytest
 from numpy.typing import NDArray
 
 import dynamics.friction as friction
+import dynamics.friction_engine as friction_engine
 from dynamics.friction import FrictionModel, FrictionParams, elastoplastic_force
 from dynamics.friction_kernel import _step, elastoplastic_forces
 from posture_align.errors import ConfigError
@@ -213,10 +214,11 @@ def _loaded_after(statement: str) -> bool:
     return out.stdout.split()[-1] == "True"
 
 
-def test_numba_is_imported_only_to_integrate_a_stateful_friction() -> None:
-    # Both outcomes are checked, so the probe itself can fail.
+def test_numba_is_imported_only_once_stateful_friction_would_pay_for_it() -> None:
+    # Every outcome is checked, so the probe itself can fail.
     run = (
-        "import numpy as np; from dynamics.newton_euler import inverse_dynamics; "
+        "import numpy as np; import dynamics.friction_engine as engine; {budget}"
+        "from dynamics.newton_euler import inverse_dynamics; "
         "from dynamics.mechanism import without_friction; from dynamics.presets import wang2023; "
         "from dynamics.trajectory import Trajectory; m = {mech}; t = np.linspace(0, 1, 5); "
         "q = np.tile([1.24, 0.0, 0.0], (5, 1)); q[:, 0] += 0.01 * t; "
@@ -227,5 +229,27 @@ def test_numba_is_imported_only_to_integrate_a_stateful_friction() -> None:
     )
     assert not _loaded_after(help_)
     assert not _loaded_after("import posture_align, dynamics.newton_euler, planner.toppra_")
-    assert not _loaded_after(run.format(mech="without_friction(wang2023())"))
-    assert _loaded_after(run.format(mech="wang2023()"))
+    assert not _loaded_after(run.format(budget="", mech="without_friction(wang2023())"))
+    # a short stateful integration stays in Python; past the budget the kernel loads
+    assert not _loaded_after(run.format(budget="", mech="wang2023()"))
+    assert _loaded_after(run.format(budget="engine.PYTHON_STEP_BUDGET = 0; ", mech="wang2023()"))
+
+
+def test_engine_gives_the_reference_values_either_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(6)
+    t, v, N = wandering_motion(rng, 300)
+    params = [EP, replace(EP, z0=3e-6, sigma0=1e7)]
+    V, NN = np.stack([v, -v], axis=1), np.stack([N, N[::-1]], axis=1)
+    kernel = elastoplastic_forces(params, t, V, NN, substeps=2)[0]
+    monkeypatch.setattr(friction_engine, "_python_steps", 0)  # and restored after
+    assert_same(friction_engine.stateful_friction_forces(params, t, V, NN, 2), kernel)
+    assert friction_engine._python_steps == 0  # the kernel is loaded here: used at once
+    # As in a process that has not loaded the kernel, under its budget:
+    monkeypatch.setattr(friction_engine, "_KERNEL", "not.loaded")
+    python = friction_engine.stateful_friction_forces(params, t, V, NN, 2)
+    assert friction_engine._python_steps == 299 * 2 * 2
+    np.testing.assert_array_equal(python, reference(params, t, V, NN, 2)[0])
+    assert_same(python, kernel)
+    monkeypatch.setattr(friction_engine, "PYTHON_STEP_BUDGET", friction_engine._python_steps)
+    assert_same(friction_engine.stateful_friction_forces(params, t, V, NN, 2), kernel)
+    assert friction_engine._python_steps == 299 * 2 * 2  # past the budget: the kernel

@@ -1,0 +1,86 @@
+"""Which integrator runs the stateful friction: the Python reference or the compiled kernel.
+
+The two give the same values (the kernel repeats the reference's operations
+in its order, on its sub-step grid: :mod:`dynamics.friction_kernel`; the
+tests compare them to 1e-12 and they agree bit for bit here), so the choice
+is one of cost only. The kernel is about 15 times faster per step (its numpy
+sub-step grid included; ``benchmarks/plan_toppra.py``), but its first use in
+a process costs about 0.6 s on an idle core (numba's import, then its set-up
+and the load of the on-disk cache): more than a short command spends
+integrating in Python (the paper's ``inverse-dynamics`` case, 2001 samples,
+some 50k steps in all, well under 0.1 s). So a process integrates in Python
+until the steps it has integrated there would have cost about as much as
+that first use (:data:`PYTHON_STEP_BUDGET`), and with the kernel from then
+on, or at once when the kernel is already loaded. That is the ski-rental
+rule: a process never spends more than about twice the cheaper of the two
+choices, whatever it goes on to compute.
+
+A process-wide count is kept without a lock: two threads may both integrate
+in Python near the switch, which changes the cost a little, never a value
+(beyond round-off).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.friction import FrictionParams, elastoplastic_force
+
+__all__ = ["PYTHON_STEP_BUDGET", "stateful_friction_forces"]
+
+Array = NDArray[np.float64]
+
+#: Backward-Euler steps (sub-steps × axes) a process integrates in Python before
+#: it switches to the compiled kernel: about 0.6 s of numba's first use over
+#: about 1.2 µs per Python step.
+PYTHON_STEP_BUDGET = 500_000
+_KERNEL = "dynamics.friction_kernel"
+_python_steps = 0
+
+
+def stateful_friction_forces(
+    params: Sequence[FrictionParams], t: Array, v: Array, N: Array, substeps: int = 1
+) -> Array:
+    """Elastoplastic friction of several axes along a sampled motion.
+
+    Parameters
+    ----------
+    params : sequence of FrictionParams
+        Friction parameters of each axis, length c.
+    t : ndarray, shape (n,)
+        Sample times, s, strictly increasing.
+    v : ndarray, shape (n, c)
+        Axis velocities at the samples, m/s.
+    N : ndarray, shape (n, c)
+        Normal loads at the samples, N, >= 0.
+    substeps : int, optional
+        Backward-Euler sub-steps per sample interval, >= 1.
+
+    Returns
+    -------
+    ndarray, shape (n, c)
+        Friction forces, N: column j is
+        :func:`dynamics.friction.elastoplastic_force` of ``params[j]``, by the
+        reference or by :func:`dynamics.friction_kernel.elastoplastic_forces`
+        (see the module docstring for which).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`dynamics.friction.elastoplastic_force`.
+    """
+    global _python_steps
+    steps = max(np.shape(t)[0] - 1, 0) * substeps * len(params)
+    if _KERNEL not in sys.modules and _python_steps + steps <= PYTHON_STEP_BUDGET:
+        _python_steps += steps
+        out = np.zeros(np.shape(v))
+        for j, p in enumerate(params):
+            out[:, j] = elastoplastic_force(p, t, v[:, j], N[:, j], substeps)[0]
+        return out
+    from dynamics.friction_kernel import elastoplastic_forces
+
+    return elastoplastic_forces(params, t, v, N, substeps)[0]
