@@ -1,6 +1,6 @@
 """Plan time of TOPPRA on the paper's path geometry, against kinematic-only TOPPRA.
 
-Run:  python benchmarks/plan_toppra.py [--grid 500] [--repeat 5]
+Run:  python benchmarks/plan_toppra.py [--grid 500] [--repeat 5] [--clock wall|cpu]
 
 The path is the paper's Eq. 69 traced over t ∈ [0, 20] as a geometric path,
 z = 1.240 + 0.060 sin(20 s), α = 20 s / 300, β = 20 s / 600, s ∈ [0, 1], on a
@@ -36,8 +36,11 @@ shared machine weighs on them alike:
   compiled kernel (:func:`dynamics.friction_kernel.elastoplastic_forces`, all
   axes in one call);
 - once, before anything else: the first compiled friction integration in the
-  process, numba's import and the load of its on-disk cache (what a single
-  ``plan`` command pays on top; not in the best-of figures).
+  process, numba's import and the load of its on-disk cache (what a process
+  pays once when it switches from the Python reference to the kernel,
+  :mod:`dynamics.friction_engine`; a single ``plan`` of this size stays in
+  Python and never pays it). Loading the kernel first makes every figure
+  below use it. Not in the best-of figures.
 """
 
 from __future__ import annotations
@@ -80,15 +83,17 @@ from studies.output import (  # noqa: E402
 )
 
 PAPER_PATH = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
+#: The clock of the figures (``--clock``): wall time, or this process's CPU time.
+CLOCK = time.perf_counter
 
 
 def best_of(repeat: int, fn):
     """The shortest of ``repeat`` runs of ``fn`` and that run's result."""
     best, out = float("inf"), None
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = CLOCK()
         value = fn()
-        took = time.perf_counter() - start
+        took = CLOCK() - start
         if took < best:
             best, out = took, value
     return best, out
@@ -158,15 +163,15 @@ def second_order(mech, lim, path, s):
 
 def whole_plan(problem: PlanProblem):
     """``plan()`` and the outputs the ``plan`` command evaluates from it (no files)."""
-    start = time.perf_counter()
+    start = CLOCK()
     result = get_planner("toppra")(problem)
-    planned = time.perf_counter()
+    planned = CLOCK()
     tol = plan_tolerance(problem.violation_tol)
     evaluation = mark_limits(result.evaluation, problem.limits, tol)
     limits_summary(evaluation, problem.limits, tol)
     trajectory_values(result, problem.mechanism.closure)
     forces_columns(evaluation)
-    return result, planned - start, time.perf_counter() - planned
+    return result, planned - start, CLOCK() - planned
 
 
 def first_kernel_call() -> float:
@@ -202,7 +207,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid", type=int, default=500)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="wall time, or the process's CPU time (less hit by other jobs on a shared machine; "
+        "the plan's own parts stay wall time)",
+    )
     args = parser.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     t_first = first_kernel_call()
     mech = wang2023()
     rigid = without_friction(mech)
@@ -262,7 +276,10 @@ def main() -> None:
         sd = np.sqrt(stage.x)
         return float(np.sum(2 * np.diff(s) / (sd[:-1] + sd[1:])))
 
-    print(f"paper path (Eq. 69 as q(s)), grid {n}, one BLAS thread, best of {args.repeat}")
+    print(
+        f"paper path (Eq. 69 as q(s)), grid {n}, one BLAS thread, best of {args.repeat}, "
+        f"{args.clock} clock (the plan() parts: wall)"
+    )
     print(f"{'stage':<58}{'time ms':>10}{'× kin.':>8}")
     rows = [
         ("kinematic only: this planner (9 joints, v and a)", t_kin),
