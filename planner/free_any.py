@@ -21,11 +21,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation.conic import ConeBatch
-from allocation.conic import solve as solve_cones
 from planner.coefficients import PathCoefficients
 from planner.constraints import GridLimits, Rows
-from posture_align.errors import SolverError
+from planner.support import (
+    SELECT,
+    LiveRows,
+    box_bound,
+    certified,
+    compact,
+    compact_points,
+    dual_bound,
+    ordered_hull,
+    outer_area,
+    polygon_area,
+    refit,
+    slice_vertices,
+    solve_support,
+)
 
 Array = NDArray[np.float64]
 
@@ -124,25 +136,156 @@ def support_hull(
         pts += [solve(np.array([np.cos(t), np.sin(t)])) for t in new]
 
 
-def _support_points(p: Array, e: Array, h: Array, box: Array, r: Array, angles: Array) -> Array:
-    """Max θ·(u, x) over drive rows, ‖λ‖ ≤ r and the box, one SOCP per (point, direction).
+#: Support programmes are solved at every this many grid points (of those with live
+#: rows); the points between reuse their λ (slices) and multipliers (bounds).
+ANCHOR_STRIDE = 8
+#: A row is active at a support point where its multiplier exceeds this fraction of the largest.
+ACTIVE_RTOL = 1e-6
+#: Directions of the first round (equally spaced).
+FIRST_DIRECTIONS = 8
 
-    Inputs are per pair, shape (k, ...); z = (λ / r, u, x), :func:`allocation.conic.solve`.
+
+def _angles(count: int) -> Array:
+    return np.asarray(2 * np.pi * np.arange(count) / count)
+
+
+def _unit(angles: Array) -> Array:
+    return np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+
+
+Full = tuple[Array, Array, Array]
+
+
+def _slices(
+    rows: LiveRows, full: Full, lam: Array, select: NDArray[np.bool_] | None = None
+) -> Array:
+    """Certified vertices of the slices λ (n, m, d), NaN-padded, shape (n, V, 2).
+
+    ``select`` (n, m, L): the rows each slice forms its vertices from
+    (:func:`planner.support.slice_vertices`); all where None.
     """
-    k, c, d = e.shape
-    G = np.zeros((k, c + 4, d + 2))
-    G[:, :c, :d], G[:, :c, d:] = e * r[:, None, None], p
-    G[:, c:, d:] = [[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]]
-    q = np.zeros((k, d + 2))
-    q[:, d], q[:, d + 1] = -np.cos(angles), -np.sin(angles)
-    batch = ConeBatch(
-        np.zeros((k, d + 2, d + 2)), q, G, np.concatenate([h, box], 1), np.zeros(d + 2), d
-    )
-    z, status = solve_cones(batch)
-    bad = [s for s in status if s not in ("Solved", "AlmostSolved")]
-    if bad or not np.all(np.isfinite(z)):
-        raise SolverError(f"plan: free allocation support programme: Clarabel {bad[:1]}")
-    return z[:, d:]
+    n, m, d = lam.shape
+    v = slice_vertices(rows, lam, select)
+    V = v.shape[2]
+    w = v.reshape(n, m * V, 2)
+    lam_v = np.broadcast_to(lam[:, :, None, :], (n, m, V, d)).reshape(n, m * V, d)
+    w, lam_v = compact_points(w, lam_v)
+    ok = certified(*full, rows.r, w, lam_v)
+    return compact_points(np.where(ok[..., None], w, np.nan), lam_v)[0]
+
+
+def _gap(pts: Array, theta: Array, D: Array) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """Relative area gap of the points' hull to the outer polygon θ · w ≤ D, and the hull.
+
+    ``pts`` (n, V, 2) NaN-padded; ``theta`` (n, M, 2) and ``D`` (n, M), any order.
+    """
+    hull, used = ordered_hull(pts)
+    inner = polygon_area(hull, used)
+    outer = outer_area(theta, D)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gap = np.where(inner > 0, np.maximum(outer / inner - 1.0, 0.0), np.inf)
+    return gap, hull, used
+
+
+def _bounds(rows: LiveRows, theta: Array, y: Array) -> Array:
+    """min(box, dual bound of each y, raw and refitted) per grid point and direction, (n, M).
+
+    ``y`` (n, M, c, L): c candidate multipliers per direction (0 gives the box).
+    """
+    n, M, c, L = y.shape
+    big = rows.take(np.repeat(np.arange(n), M * c))
+    th = np.broadcast_to(theta[None, :, None, :], (n, M, c, 2)).reshape(-1, 2)
+    flat = y.reshape(-1, L)
+    D = np.minimum(dual_bound(big, refit(big, flat, th), th), dual_bound(big, flat, th))
+    return np.minimum(D.reshape(n, M, c).min(axis=2), rows.box @ np.abs(theta).T)
+
+
+def _between(
+    lam_a: Array, y_a: Array, solved: NDArray[np.bool_], anchors: NDArray[np.intp], r_inner: Array
+) -> tuple[Array, NDArray[np.bool_], Array]:
+    """Each grid point's λ (n, k, d), their rows (n, k, L) and y (n, M, 3, L) from its anchors.
+
+    λ: per direction solved at an anchor, linear in the index between the two
+    (the one anchor's where only one solved it), put on the sphere ‖λ‖ =
+    r_inner where both anchors' λ are on it; λ = 0 pads. Rows: those active
+    (y > 0) at either anchor, the largest y first. y: both anchors' and their
+    interpolation (0 where unsolved: the box).
+    """
+    m = r_inner.size
+    i = np.arange(m)
+    right = np.searchsorted(anchors, i)
+    left = np.where(anchors[right] == i, right, right - 1)
+    span = np.maximum(anchors[right] - anchors[left], 1)
+    t = ((i - anchors[left]) / span)[:, None]
+    sl, sr = solved[left], solved[right]
+    both = sl & sr
+    tl = np.where(both, 1 - t, sl.astype(float))
+    tr = np.where(both, t, sr.astype(float))
+    lam = tl[..., None] * lam_a[left] + tr[..., None] * lam_a[right]
+    rim = r_inner[anchors] * (1 - 1e-6)
+    on = both & (np.linalg.norm(lam_a[left], axis=2) >= rim[left, None])
+    on &= np.linalg.norm(lam_a[right], axis=2) >= rim[right, None]
+    norm = np.linalg.norm(lam, axis=2)
+    scale = np.where(on & (norm > 0), r_inner[:, None] / np.where(norm > 0, norm, 1.0), 1.0)
+    lam = lam * scale[..., None]
+    mask = sl | sr
+    width = max(int(mask.sum(axis=1).max(initial=0)), 1)
+    order = np.argsort(~mask, axis=1, kind="stable")[:, :width]
+    on = np.take_along_axis(mask, order, axis=1)
+    lam = np.where(on[..., None], np.take_along_axis(lam, order[..., None], axis=1), 0.0)
+    yl, yr = y_a[left], y_a[right]
+    ym = (1 - t[..., None]) * yl + t[..., None] * yr
+    y = np.stack([yl, yr, ym], axis=2)
+    weight = np.take_along_axis(np.maximum(yl, yr), order[..., None], axis=1)
+    active = weight > ACTIVE_RTOL * np.maximum(weight.max(axis=2, keepdims=True), 1e-300)
+    rank = np.argsort(np.argsort(-np.where(active, weight, -1.0), axis=2), axis=2)
+    return lam, active & (rank < SELECT) & on[..., None], y
+
+
+def _refine(rows: LiveRows, full: Full, pts: Array, gap_rtol: float) -> tuple[Array, Array, Array]:
+    """Own support programmes at these grid points, refined as :func:`support_hull` does.
+
+    Every round solves the pending directions of all the grid points at once;
+    a grid point stops when the tangent lines through its support points are
+    within ``gap_rtol`` of their hull (or at :data:`MAX_DIRECTIONS`). Returns
+    the points (n, V, 2) with the certified support points added, and each
+    grid point's directions (n, M, 2) with their dual bounds (n, M), padded by
+    repeating the last.
+    """
+    n, _, d = rows.E.shape
+    todo = {i: list(_angles(FIRST_DIRECTIONS)) for i in range(n)}
+    angles: dict[int, list[float]] = {i: [] for i in todo}
+    found: dict[int, list[Array]] = {i: [] for i in todo}
+    bounds: dict[int, list[float]] = {i: [] for i in todo}
+    lams: dict[int, list[Array]] = {i: [] for i in todo}
+    while todo:
+        k = np.array([i for i, t in todo.items() for _ in t], dtype=np.intp)
+        ang = np.array([a for t in todo.values() for a in t])
+        theta = _unit(ang)
+        sub = rows.take(k)
+        w, lam, y = solve_support(sub, theta)
+        bound = np.minimum(dual_bound(sub, y, theta), box_bound(sub.box, theta))
+        for j, i in enumerate(k.tolist()):
+            angles[i].append(float(ang[j]))
+            found[i].append(w[j])
+            bounds[i].append(float(bound[j]))
+            lams[i].append(lam[j])
+        todo = {}
+        for i in {int(i) for i in k}:
+            A, P = _sorted(angles[i], found[i])
+            _, new = _next_angles(A, P, gap_rtol)
+            if new:
+                todo[i] = new
+    width = max(len(a) for a in angles.values())
+    theta_all, D = np.zeros((n, width, 2)), np.zeros((n, width))
+    own_w, own_lam = np.full((n, width, 2), np.nan), np.zeros((n, width, d))
+    for i, a_i in angles.items():
+        pad = width - len(a_i)
+        theta_all[i] = _unit(np.asarray(a_i + [a_i[-1]] * pad))
+        D[i] = bounds[i] + [bounds[i][-1]] * pad
+        own_w[i, : len(a_i)], own_lam[i, : len(a_i)] = found[i], lams[i]
+    ok = certified(*full, rows.r, own_w, own_lam)
+    return np.concatenate([pts, np.where(ok[..., None], own_w, np.nan)], axis=1), theta_all, D
 
 
 def inner_hull(
@@ -153,12 +296,17 @@ def inner_hull(
     fold: Array | None = None,
     gap_rtol: float = GAP_RTOL,
 ) -> InnerHull:
-    """Support points of the projected drive/internal-force set at every grid point (any r).
+    """Certified inner polygon of the projected drive/internal-force set at every grid point.
 
-    The exact set {(u, x): ∃λ, lb ≤ a u + b x + c + E λ ≤ ub, ‖λ‖ ≤ r} within the
-    box |u| ≤ umax, |x| ≤ xmax is convex; its support points in any directions
-    span an inner approximation, the tangent lines through them an outer one.
-    Grid points where no drive row can bind over the box are skipped.
+    The exact set {(u, x): ∃λ, lb ≤ a u + b x + c + E λ ≤ ub, ‖λ‖ ≤ r} within
+    the box |u| ≤ umax, |x| ≤ xmax is convex. Its inner polygon is the hull of
+    the vertices of slices at fixed λ (λ = 0 and the λ of support programmes
+    at every :data:`ANCHOR_STRIDE`-th grid point, interpolated between them),
+    each vertex checked against every row and the cone; its outer polygon the
+    half-planes of the programmes' multipliers (:mod:`planner.support`). Where
+    their area gap exceeds ``gap_rtol`` the grid point gets its own support
+    programmes, refined as :func:`support_hull` does. Grid points where no
+    drive row can bind over the box are skipped.
     """
     n, n_act = coef.drive_a.shape
     c = coef.drive_c if fold is None else coef.drive_c + fold
@@ -173,38 +321,62 @@ def inner_hull(
         axis=2,
     )
     e = np.concatenate([coef.drive_per_lambda, -coef.drive_per_lambda], axis=1)
-    h = np.concatenate([ub - c, c - lb], axis=1) - SHRINK * np.concatenate([mag, mag], axis=1)
+    h_exact = np.concatenate([ub - c, c - lb], axis=1)
+    h = h_exact - SHRINK * np.concatenate([mag, mag], axis=1)
     cap = np.where(np.isfinite(umax), umax, 1e3 * np.maximum(xmax, 1.0))
     worst = np.abs(p[..., 0]) * cap[:, None] + np.abs(p[..., 1]) * xmax[:, None]
     live = ~(worst + r[:, None] * np.linalg.norm(e, axis=2) < h)
-    # Rows that cannot bind become 0 ≤ 1, which the cone solver leaves out.
-    e_live, p_live = np.where(live[..., None], e, 0.0), np.where(live[..., None], p, 0.0)
-    h_live = np.where(live, h, 1.0)
     gap, rest = np.zeros(n), np.full(n, np.inf)
     points = [np.zeros((0, 2))] * n
-    box = np.stack([cap, cap, xmax, xmax], axis=1)
-    rr = r * (1 - SHRINK)
-    todo = {int(i): list(2 * np.pi * np.arange(8) / 8) for i in np.flatnonzero(live.any(axis=1))}
-    state: dict[int, tuple[list[float], list[Array]]] = {i: ([], []) for i in todo}
-    while todo:
-        idx = np.array([i for i, t in todo.items() for _ in t], dtype=np.intp)
-        ang = np.array([a for t in todo.values() for a in t])
-        z = _support_points(p_live[idx], e_live[idx], h_live[idx], box[idx], rr[idx], ang)
-        for i, t, pt in zip(idx, ang, z, strict=True):
-            state[int(i)][0].append(float(t))
-            state[int(i)][1].append(pt)
-        todo = {}
-        for i in {int(i) for i in idx}:
-            A, P = _sorted(*state[i])
-            gap[i], new = _next_angles(A, P, gap_rtol)
-            if new:
-                todo[i] = new
-            else:
-                points[i] = P = _distinct(P)
-                nrm, c0 = _edges(P)
-                scale = np.linalg.norm(nrm, axis=1) * max(float(np.abs(P).max()), 1e-300)
-                ok = scale > 0
-                rest[i] = float(np.min(c0[ok] / scale[ok])) if ok.any() else -np.inf
+    idx = np.flatnonzero(live.any(axis=1))
+    if idx.size == 0:
+        return InnerHull(tuple(points), gap, rest)
+    box = np.stack([cap, xmax], axis=1)[idx]
+    rows = compact(p[idx], e[idx], h[idx], h_exact[idx], live[idx], box, r[idx], SHRINK)
+    full = (p[idx], e[idx], h_exact[idx])
+    m, L, d = rows.E.shape
+    theta = _unit(_angles(FIRST_DIRECTIONS))
+    M = theta.shape[0]
+    # Slice λ = 0 everywhere; where it reaches the box's support that is exact.
+    pts = _slices(rows, full, np.zeros((m, 1, d)))
+    with np.errstate(invalid="ignore"):
+        reach = np.nanmax(pts @ theta.T, axis=1, initial=-np.inf)
+    solved = ~(reach >= (rows.box @ np.abs(theta).T) * (1 - 1e-12))
+    anchors = np.unique(np.append(np.arange(0, m, ANCHOR_STRIDE), m - 1))
+    solved = solved[anchors]
+    lam_a, y_a = np.zeros((anchors.size, M, d)), np.zeros((anchors.size, M, L))
+    ai, aj = np.nonzero(solved)
+    if ai.size:
+        _, lam_a[ai, aj], y_a[ai, aj] = solve_support(rows.take(anchors[ai]), theta[aj])
+    lam_b, sel_b, y_b = _between(lam_a, y_a, solved, anchors, rows.r_inner)
+    pts = np.concatenate([pts, _slices(rows, full, lam_b, sel_b)], axis=1)
+    D = _bounds(rows, theta, y_b)
+    thetas = np.broadcast_to(theta, (m, M, 2))
+    g, hull, used = _gap(pts, thetas, D)
+    bad = np.flatnonzero(g > gap_rtol)
+    if bad.size:
+        sub = (rows.take(bad), (full[0][bad], full[1][bad], full[2][bad]))
+        pb, theta_b, Db = _refine(*sub, pts[bad], gap_rtol)
+        # The first round's bounds still hold: all of them bound the outer polygon.
+        both = np.concatenate([thetas[bad], theta_b], axis=1), np.concatenate([D[bad], Db], 1)
+        g[bad], hb, ub_ = _gap(pb, *both)
+        width = max(hb.shape[1], hull.shape[1])
+        hull = np.concatenate([hull, np.full((m, width - hull.shape[1], 2), np.nan)], 1)
+        used = np.concatenate([used, np.zeros((m, width - used.shape[1]), dtype=bool)], 1)
+        hull[bad], used[bad] = np.nan, False
+        hull[bad, : hb.shape[1]], used[bad, : hb.shape[1]] = hb, ub_
+    gap[idx] = g
+    hull, used = _distinct_padded(hull, used)
+    nrm, c0 = _padded_edges(hull, used)
+    top = np.abs(np.where(used[..., None], hull, 0.0)).max(axis=(1, 2))
+    scale = np.linalg.norm(nrm, axis=2) * np.maximum(top, 1e-300)[:, None]
+    ok = used & (scale > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rest[idx] = np.where(ok, c0 / np.where(ok, scale, 1.0), np.inf).min(axis=1, initial=np.inf)
+    rest[idx] = np.where(ok.any(axis=1), rest[idx], -np.inf)
+    count = used.sum(axis=1)
+    for k, i in enumerate(idx):
+        points[i] = hull[k, : count[k]]
     return InnerHull(tuple(points), gap, rest)
 
 
@@ -213,6 +385,38 @@ def _distinct(P: Array) -> Array:
     step = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
     keep = step > DISTINCT_RTOL * max(float(np.ptp(P, axis=0).max()), 1e-300)
     return P[keep] if keep.any() else P[:1]
+
+
+def _following(used: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Index of each point's successor in padded cyclic polygons (used first), shape (n, K)."""
+    k = used.sum(axis=1)[:, None]
+    j = np.arange(used.shape[1])[None, :]
+    return np.asarray(np.where(j + 1 < k, j + 1, 0))
+
+
+def _padded_edges(P: Array, used: NDArray[np.bool_]) -> tuple[Array, Array]:
+    """:func:`_edges` of padded polygons (n, K, 2), points first; 0 on padding."""
+    Q = np.where(used[..., None], P, 0.0)
+    d = np.take_along_axis(Q, _following(used)[..., None], axis=1) - Q
+    nrm = np.where(used[..., None], np.stack([d[..., 1], -d[..., 0]], axis=-1), 0.0)
+    return nrm, np.sum(nrm * Q, axis=2)
+
+
+def _distinct_padded(P: Array, used: NDArray[np.bool_]) -> tuple[Array, NDArray[np.bool_]]:
+    """:func:`_distinct` of padded polygons (n, K, 2), compacted again."""
+    Q = np.where(used[..., None], P, 0.0)
+    step = np.linalg.norm(np.take_along_axis(Q, _following(used)[..., None], axis=1) - Q, axis=2)
+    lo = np.where(used[..., None], P, np.inf).min(axis=1)
+    hi = np.where(used[..., None], P, -np.inf).max(axis=1)
+    extent = np.where(used.any(axis=1), (hi - lo).max(axis=1), 0.0)
+    keep = used & (step > DISTINCT_RTOL * np.maximum(extent, 1e-300)[:, None])
+    first = np.zeros_like(used)
+    first[:, 0] = used[:, 0]
+    keep = np.where(keep.any(axis=1)[:, None], keep, first)
+    order = np.argsort(~keep, axis=1, kind="stable")
+    out = np.take_along_axis(P, order[..., None], axis=1)
+    kept = np.take_along_axis(keep, order, axis=1)
+    return np.where(kept[..., None], out, np.nan), kept
 
 
 def _edges(P: Array) -> tuple[Array, Array]:
@@ -225,17 +429,21 @@ def _edges(P: Array) -> tuple[Array, Array]:
 def hull_rows(hull: InnerHull, actuators: tuple[str, ...]) -> Rows:
     """The inner hull's edges as rows A u + B x ≤ 1 (scaled by their rest margin)."""
     n = len(hull.points)
-    edges = [_edges(P) if P.shape[0] else (np.zeros((0, 2)), np.zeros(0)) for P in hull.points]
-    keep = []
-    for nr, c0 in edges:
-        ok = (c0 > 0) & (np.linalg.norm(nr, axis=1) > 1e-12 * np.abs(c0).max(initial=1e-300))
-        keep.append((nr[ok], c0[ok]))
-    width = max(max((k[1].size for k in keep), default=0), 1)
-    A, B = np.zeros((n, width)), np.zeros((n, width))
-    label = np.ones((n, width), dtype=np.intp)
-    for i, (nr, c0) in enumerate(keep):
-        A[i, : c0.size], B[i, : c0.size] = nr[:, 0] / c0, nr[:, 1] / c0
-        label[i, : c0.size] = 0
+    count = np.array([P.shape[0] for P in hull.points], dtype=np.intp)
+    P = np.zeros((n, max(int(count.max(initial=0)), 1), 2))
+    for i, Pi in enumerate(hull.points):
+        P[i, : count[i]] = Pi
+    used = np.arange(P.shape[1])[None, :] < count[:, None]
+    nr, c0 = _padded_edges(P, used)
+    top = np.where(used, np.abs(c0), 0.0).max(axis=1, initial=0.0)
+    ok = used & (c0 > 0) & (np.linalg.norm(nr, axis=2) > 1e-12 * np.maximum(top, 1e-300)[:, None])
+    width = max(int(ok.sum(axis=1).max(initial=0)), 1)
+    order = np.argsort(~ok, axis=1, kind="stable")[:, :width]
+    on = np.take_along_axis(ok, order, axis=1)
+    nr = np.take_along_axis(nr, order[..., None], axis=1)
+    c0 = np.where(on, np.take_along_axis(c0, order, axis=1), 1.0)
+    A, B = np.where(on, nr[..., 0] / c0, 0.0), np.where(on, nr[..., 1] / c0, 0.0)
+    label = np.where(on, 0, 1).astype(np.intp)
     name = f"drive {' '.join(actuators)} (free allocation, inner hull, internal-force bound)"
     return Rows(A, B, np.ones((n, width)), np.ones((n, width)), label, (name, "none"))
 
