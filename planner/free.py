@@ -6,9 +6,9 @@ At a grid point every joint-force solution is f = f_mp(w) + N λ with λ ∈ R²
 coefficients, so ‖f_int‖₂ = ‖λ‖₂ and λ are the coordinates ``polygon`` uses).
 The elimination below is the planar case (:func:`project` refuses another
 redundancy by name). For any other r, :func:`planner.free_any.inner_hull`
-computes an inner hull of support points whose area gap is bounded (at most
-:data:`planner.free_any.GAP_RTOL`) and reported; its names are re-exported
-here.
+computes a certified inner polygon whose area gap to a certified outer one is
+bounded (at most :data:`planner.free_any.GAP_RTOL`) and reported; its names
+are re-exported here.
 The drives are then affine in (u, x, λ), u = s̈, x = ṡ²,
 
     drive_k = a_k u + b_k x + c_k + e_kᵀ λ ,   e_k = (D N)_k ,

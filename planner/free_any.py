@@ -1,16 +1,26 @@
-"""The allocation-free bound for a redundancy other than 2: an inner hull of support points.
+"""The allocation-free bound for a redundancy other than 2: a certified inner polygon.
 
 For any r the admissible (s̈, ṡ²) set at a grid point, the projection of
-{(u, x, λ): lb ≤ a u + b x + c + E λ ≤ ub, ‖λ‖ ≤ r}, is convex. :func:`inner_hull`
-computes support points of it in directions of the (u, x) plane — one
-Clarabel SOCP each (:func:`allocation.conic.solve`, all grid points and
-directions of a refinement round at once), with the exact cone ‖λ‖ ≤ r and
-bounds tightened by :data:`SHRINK`, without the drive rows that cannot bind
-over the box of the velocity and acceleration limits — refined until the area
-between their convex hull (inner: the set is convex) and the tangent lines
-through them (outer) is at most :data:`GAP_RTOL` of the hull's area; toppra
-gets the hull's edges as rows (:func:`hull_rows`). The planar case r = 2 is
-projected exactly in :mod:`planner.free`.
+{(u, x, λ): lb ≤ a u + b x + c + E λ ≤ ub, ‖λ‖ ≤ r}, is convex (within the box
+of the velocity and acceleration limits, without the drive rows that cannot
+bind over it). :func:`inner_hull` brackets it between two polygons
+(:mod:`planner.support`):
+
+- inner: the hull of the vertices of slices at fixed λ — λ = 0, and the λ of
+  support programmes (one Clarabel SOCP per direction, the exact cone, bounds
+  tightened by :data:`SHRINK`) solved at every :data:`ANCHOR_STRIDE`-th grid
+  point and interpolated between — every vertex checked against every drive
+  row and ‖λ‖ ≤ r with the λ that carries it;
+- outer: the half-planes θ · w ≤ D(θ) that weak duality gives for the
+  programmes' multipliers (refitted at the grid points between) and the box.
+
+Directions where the λ = 0 slice already reaches the box need no programme.
+Where the relative area gap between the polygons exceeds :data:`GAP_RTOL` the
+grid point gets its own programmes, refined as :func:`support_hull` does.
+The gap reported (``free_hull_gap_max``) is that area gap: a bound on the
+inner polygon's error, not an estimate. toppra gets the inner polygon's edges
+as rows (:func:`hull_rows`). The planar case r = 2 is projected exactly in
+:mod:`planner.free`.
 """
 
 from __future__ import annotations
@@ -69,11 +79,13 @@ class InnerHull:
     Attributes
     ----------
     points : tuple of ndarray, length n
-        Support points (u, x) at each grid point, counter-clockwise, shape (k, 2),
-        1/s²; empty where no drive row can bind (the set is the box).
+        Vertices (u, x) of the inner polygon at each grid point, counter-clockwise,
+        shape (k, 2), 1/s², each one carried by a λ that meets every drive row
+        and the cone; empty where no drive row can bind (the set is the box).
     gap : ndarray, shape (n,)
-        Area between the inner hull and the outer bound (the tangent lines at
-        the support points) over the hull's area; 0 where nothing binds.
+        Area between the inner hull and the certified outer polygon (dual
+        bounds of the exact set, unshrunk) over the hull's area; 0 where
+        nothing binds, inf where the hull is empty.
     rest_margin : ndarray, shape (n,)
         Smallest normalised margin of the rest state (u = x = 0) to a hull edge
         (inf where nothing binds); ≤ :data:`planner.free.STATIC_TOL` fails at rest.
@@ -272,6 +284,8 @@ def _refine(rows: LiveRows, full: Full, pts: Array, gap_rtol: float) -> tuple[Ar
             lams[i].append(lam[j])
         todo = {}
         for i in {int(i) for i in k}:
+            if not np.all(np.isfinite(found[i])):
+                continue  # Clarabel finds the set empty: nothing to refine
             A, P = _sorted(angles[i], found[i])
             _, new = _next_angles(A, P, gap_rtol)
             if new:
@@ -286,6 +300,49 @@ def _refine(rows: LiveRows, full: Full, pts: Array, gap_rtol: float) -> tuple[Ar
         own_w[i, : len(a_i)], own_lam[i, : len(a_i)] = found[i], lams[i]
     ok = certified(*full, rows.r, own_w, own_lam)
     return np.concatenate([pts, np.where(ok[..., None], own_w, np.nan)], axis=1), theta_all, D
+
+
+def support_rows(
+    coef: PathCoefficients,
+    limits: GridLimits,
+    xmax: Array,
+    umax: Array,
+    fold: Array | None = None,
+) -> tuple[NDArray[np.intp], LiveRows, Full]:
+    """The grid points where a drive row can bind, their live rows and all their drive rows.
+
+    Returns
+    -------
+    idx : ndarray of int, shape (m,)
+        Grid points where some drive row can bind over the box |u| ≤ umax
+        (1e3 max(xmax, 1) where umax is inf), |x| ≤ xmax for some ‖λ‖ ≤ r.
+    rows : LiveRows
+        Their live rows (bounds tightened by :data:`SHRINK`) and box.
+    full : tuple of ndarray
+        All drive rows p · w + e · λ ≤ h at them, shapes (m, 2 n_act, 2),
+        (m, 2 n_act, d), (m, 2 n_act), N (exact bounds; upper rows then lower).
+    """
+    c = coef.drive_c if fold is None else coef.drive_c + fold
+    lb, ub = limits.drive_lower, limits.drive_upper
+    mag = limits.drive_magnitude
+    r = limits.internal_force
+    p = np.stack(
+        [
+            np.concatenate([coef.drive_a, -coef.drive_a], axis=1),
+            np.concatenate([coef.drive_b, -coef.drive_b], axis=1),
+        ],
+        axis=2,
+    )
+    e = np.concatenate([coef.drive_per_lambda, -coef.drive_per_lambda], axis=1)
+    h_exact = np.concatenate([ub - c, c - lb], axis=1)
+    h = h_exact - SHRINK * np.concatenate([mag, mag], axis=1)
+    cap = np.where(np.isfinite(umax), umax, 1e3 * np.maximum(xmax, 1.0))
+    worst = np.abs(p[..., 0]) * cap[:, None] + np.abs(p[..., 1]) * xmax[:, None]
+    live = ~(worst + r[:, None] * np.linalg.norm(e, axis=2) < h)
+    idx = np.flatnonzero(live.any(axis=1))
+    box = np.stack([cap, xmax], axis=1)[idx]
+    rows = compact(p[idx], e[idx], h[idx], h_exact[idx], live[idx], box, r[idx], SHRINK)
+    return idx, rows, (p[idx], e[idx], h_exact[idx])
 
 
 def inner_hull(
@@ -306,34 +363,14 @@ def inner_hull(
     half-planes of the programmes' multipliers (:mod:`planner.support`). Where
     their area gap exceeds ``gap_rtol`` the grid point gets its own support
     programmes, refined as :func:`support_hull` does. Grid points where no
-    drive row can bind over the box are skipped.
+    drive row can bind over the box are skipped (:func:`support_rows`).
     """
-    n, n_act = coef.drive_a.shape
-    c = coef.drive_c if fold is None else coef.drive_c + fold
-    lb, ub = limits.drive_lower, limits.drive_upper
-    mag = limits.drive_magnitude
-    r = limits.internal_force
-    p = np.stack(
-        [
-            np.concatenate([coef.drive_a, -coef.drive_a], axis=1),
-            np.concatenate([coef.drive_b, -coef.drive_b], axis=1),
-        ],
-        axis=2,
-    )
-    e = np.concatenate([coef.drive_per_lambda, -coef.drive_per_lambda], axis=1)
-    h_exact = np.concatenate([ub - c, c - lb], axis=1)
-    h = h_exact - SHRINK * np.concatenate([mag, mag], axis=1)
-    cap = np.where(np.isfinite(umax), umax, 1e3 * np.maximum(xmax, 1.0))
-    worst = np.abs(p[..., 0]) * cap[:, None] + np.abs(p[..., 1]) * xmax[:, None]
-    live = ~(worst + r[:, None] * np.linalg.norm(e, axis=2) < h)
+    n = coef.drive_a.shape[0]
     gap, rest = np.zeros(n), np.full(n, np.inf)
     points = [np.zeros((0, 2))] * n
-    idx = np.flatnonzero(live.any(axis=1))
+    idx, rows, full = support_rows(coef, limits, xmax, umax, fold)
     if idx.size == 0:
         return InnerHull(tuple(points), gap, rest)
-    box = np.stack([cap, xmax], axis=1)[idx]
-    rows = compact(p[idx], e[idx], h[idx], h_exact[idx], live[idx], box, r[idx], SHRINK)
-    full = (p[idx], e[idx], h_exact[idx])
     m, L, d = rows.E.shape
     theta = _unit(_angles(FIRST_DIRECTIONS))
     M = theta.shape[0]
@@ -469,4 +506,5 @@ __all__ = [
     "hull_rows",
     "inner_hull",
     "support_hull",
+    "support_rows",
 ]

@@ -147,8 +147,8 @@ def _programmes(rows: LiveRows, theta: Array) -> tuple[Array, Array, Mask]:
 
 def _solve_block(
     A: Array, b: Array, keep: Mask, q: Array, count: NDArray[np.intp], d: int, settings: Any
-) -> tuple[Array, Array] | None:
-    """One block-diagonal Clarabel programme: (x, z) per programme, or None if unsolved."""
+) -> tuple[Array, Array] | str:
+    """One block-diagonal Clarabel programme: (x, z) per programme, or its status if unsolved."""
     B, R, C = A.shape
     new_row = np.cumsum(keep.ravel()) - 1
     j, r, col = np.nonzero(A * keep[..., None])
@@ -162,7 +162,7 @@ def _solve_block(
     P = sp.csc_matrix((B * C, B * C))
     sol = clarabel.DefaultSolver(P, q.ravel(), M, b[keep], cones, settings).solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):
-        return None
+        return str(sol.status)
     x = np.asarray(sol.x).reshape(B, C)
     z = np.zeros((B, R))
     z[keep] = np.asarray(sol.z)
@@ -184,16 +184,18 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     Returns
     -------
     w : ndarray, shape (k, 2)
-        The support points (u, x), 1/s² (meet the rows to Clarabel's tolerance).
+        The support points (u, x), 1/s² (meet the rows to Clarabel's
+        tolerance); NaN where Clarabel finds the set empty.
     lam : ndarray, shape (k, d)
-        Their internal forces, scaled into ‖λ‖ ≤ r_inner, N.
+        Their internal forces, scaled into ‖λ‖ ≤ r_inner, N (0 where empty).
     y : ndarray, shape (k, L)
-        Multipliers of the live rows (≥ 0, 0 on padding), 1/(N s²).
+        Multipliers of the live rows (≥ 0, 0 on padding and where empty), 1/(N s²).
 
     Raises
     ------
     SolverError
-        When Clarabel solves a programme neither in its block nor alone.
+        When Clarabel solves a programme neither in its block nor alone, and
+        does not find it infeasible either.
     """
     k, L, d = rows.E.shape
     A, b, keep = _programmes(rows, theta)
@@ -205,17 +207,20 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     for start in range(0, k, max(block, 1)):
         s = slice(start, min(start + max(block, 1), k))
         out = _solve_block(A[s], b[s], keep[s], q[s], rows.count[s], d, settings)
-        if out is None:
+        if isinstance(out, str):
             redo += list(range(s.start, s.stop))
         else:
             x[s], z[s] = out
     for j in redo:
         s = slice(j, j + 1)
         out = _solve_block(A[s], b[s], keep[s], q[s], rows.count[s], d, settings)
-        if out is None or not np.all(np.isfinite(out[0])):
-            raise SolverError("plan: free allocation support programme: Clarabel did not solve it")
+        if out == "PrimalInfeasible":
+            continue  # the set is empty here: no point, no bound beyond the box
+        if isinstance(out, str) or not np.all(np.isfinite(out[0])):
+            why = out if isinstance(out, str) else "a non-finite solution"
+            raise SolverError(f"plan: free allocation support programme: Clarabel {why}")
         x[s], z[s] = out
-    unit = x[:, :d]
+    unit = np.where(np.isfinite(x[:, :d]), x[:, :d], 0.0)
     unit = unit / np.maximum(np.linalg.norm(unit, axis=1), 1.0)[:, None]
     return x[:, d:], unit * rows.r_inner[:, None], np.maximum(z[:, :L], 0.0)
 
