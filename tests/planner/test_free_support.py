@@ -1,0 +1,244 @@
+"""The certified polygons of the free allocation at r ≠ 2 (:mod:`planner.support`).
+
+The inner polygon must lie inside the exact set (every vertex carried by a λ
+that meets every drive row and the cone), the outer one must hold the exact
+set (weak duality), and the gap between them must bound the inner polygon's
+error; the batched support programmes must give what one-by-one Clarabel
+solves give.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import planner.free_any as free_any
+from allocation.conic import ConeBatch
+from allocation.conic import solve as solve_cones
+from dynamics.limits import Limits
+from planner.coefficients import path_coefficients
+from planner.constraints import GridLimits, velocity_bound
+from planner.free_any import GAP_RTOL, acceleration_box, inner_hull, support_rows
+from planner.support import (
+    LiveRows,
+    dual_bound,
+    outer_area,
+    polygon_area,
+    refit,
+    slice_vertices,
+    solve_support,
+)
+from posture_align.errors import InfeasibleError
+from tests.planner.test_free_any_r import (
+    machine,
+    min_internal_force,
+    path_of,
+    tight_limits,
+)
+
+#: Clarabel's objective agrees with itself across formulations to its gap
+#: tolerance (1e-10) times the problem's scale; a little room for the scale.
+VALUE_RTOL = 1e-8
+#: What SLSQP meets its constraints to, relative (as in test_free_any_r).
+SOLVER_RTOL = 1e-7
+
+
+def every_drive_tight(mech, path, margin):
+    """Every drive bounded ±(its largest static load + margin): many live rows, rank r."""
+    lim = Limits.defaults(mech)
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 30)), "dc")
+    drive = lim.drive.copy()
+    top = np.abs(coef.drive_c).max(axis=0) + margin
+    drive[:, 0], drive[:, 1] = -top, top
+    return replace(lim, drive=drive)
+
+
+CASES = {
+    "3ppps z": ("3ppps", lambda m, p: tight_limits(m, p, 30.0)),
+    "4ppps z": ("4ppps", lambda m, p: tight_limits(m, p, 15.0)),
+    "3ppps all": ("3ppps", lambda m, p: every_drive_tight(m, p, 20.0)),
+    "4ppps all": ("4ppps", lambda m, p: every_drive_tight(m, p, 20.0)),
+}
+
+
+def setting(case, n=12):
+    name, limits = CASES[case]
+    mech = machine(name)
+    path = path_of(mech, name)
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, n)), "mp")
+    grid = GridLimits.of(limits(mech, path), n)
+    xmax, _ = velocity_bound(coef, grid)
+    return coef, grid, xmax, acceleration_box(coef, grid, xmax)
+
+
+def one_by_one(rows: LiveRows, theta):
+    """The support points by :func:`allocation.conic.solve`, one programme per call, every row."""
+    k, L, d = rows.E.shape
+    G = np.zeros((k, L + 4, d + 2))
+    G[:, :L, :d] = rows.E * rows.r_inner[:, None, None]
+    G[:, :L, d:] = rows.P
+    G[:, L:, d:] = [[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]]
+    h = np.concatenate([rows.h, np.repeat(rows.box, 2, axis=1)], axis=1)
+    q = np.zeros((k, d + 2))
+    q[:, d:] = -theta
+    z, status = solve_cones(ConeBatch(np.zeros((k, d + 2, d + 2)), q, G, h, np.zeros(d + 2), d), 1)
+    assert all(s in ("Solved", "AlmostSolved") for s in status), status
+    return z[:, d:]
+
+
+def directions(count):
+    a = 2 * np.pi * (np.arange(count) + 0.37) / count
+    return np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_batched_support_values_equal_one_by_one_solves(case):
+    """Block-diagonal (32 at a time) against one by one, and against allocation.conic."""
+    coef, grid, xmax, umax = setting(case)
+    idx, rows, _ = support_rows(coef, grid, xmax, umax)
+    assert idx.size > 0
+    theta = directions(7)
+    k = np.repeat(np.arange(idx.size), theta.shape[0])
+    sub, th = rows.take(k), np.tile(theta, (idx.size, 1))
+    w_block, _, y = solve_support(sub, th)
+    w_single, _, _ = solve_support(sub, th, block=1)
+    w_conic = one_by_one(sub, th)
+    scale = np.abs(th) @ np.ones(2) * sub.box.max(axis=1)
+    value = np.sum(th * w_block, axis=1)
+    assert np.all(np.abs(value - np.sum(th * w_single, axis=1)) <= VALUE_RTOL * scale)
+    assert np.all(np.abs(value - np.sum(th * w_conic, axis=1)) <= VALUE_RTOL * scale)
+    # Strong duality: the multipliers' bound (exact, unshrunk set) is just above the value.
+    D = dual_bound(sub, y, th)
+    assert np.all(D >= value - VALUE_RTOL * scale)
+    # What the tightening by SHRINK gives away, for these multipliers.
+    lam_term = np.linalg.norm(np.einsum("kld,kl->kd", sub.E, y), axis=1)
+    shrink = np.sum(y * (sub.h_exact - sub.h), axis=1) + (sub.r - sub.r_inner) * lam_term
+    assert np.all(D - value <= VALUE_RTOL * scale + shrink)
+
+
+@pytest.mark.parametrize("case", ["4ppps z", "4ppps all"])
+def test_any_nonnegative_multipliers_bound_the_exact_support(case):
+    """Weak duality: random y ≥ 0, raw or refitted, never bound below the exact support value."""
+    coef, grid, xmax, umax = setting(case, n=5)
+    idx, rows, _ = support_rows(coef, grid, xmax, umax)
+    theta = directions(6)
+    k = np.repeat(np.arange(idx.size), theta.shape[0])
+    sub, th = rows.take(k), np.tile(theta, (idx.size, 1))
+    exact = replace(sub, h=sub.h_exact, r_inner=sub.r)  # the unshrunk set
+    value = np.sum(th * solve_support(exact, th)[0], axis=1)
+    scale = np.abs(th) @ np.ones(2) * sub.box.max(axis=1)
+    rng = np.random.default_rng(3)
+    live = np.arange(sub.P.shape[1])[None, :] < sub.count[:, None]
+    for _ in range(20):
+        y = rng.exponential(size=sub.h.shape) * rng.random(sub.h.shape) ** 4 * live
+        y *= 10.0 ** rng.uniform(-4, 0, size=(y.shape[0], 1))
+        for yy in (y, refit(sub, y, th)):
+            assert np.all(yy >= 0)
+            assert np.all(dual_bound(sub, yy, th) >= value - VALUE_RTOL * scale)
+
+
+def test_refit_meets_the_direction_on_two_active_rows():
+    """Two active rows of independent normals: the refitted y has Pᵀy = θ, y ≥ 0 kept."""
+    P = np.array([[[1.0, 0.2], [0.1, 1.0], [3.0, 3.0]]])
+    rows = LiveRows(
+        P, np.zeros((1, 3, 2)), np.ones((1, 3)), np.ones((1, 3)), np.array([3]),
+        np.ones((1, 2)), np.ones(1), np.ones(1),
+    )  # fmt: skip
+    theta = np.array([[0.6, 0.8]])
+    y = refit(rows, np.array([[0.5, 0.6, 0.0]]), theta)
+    assert y[0, 2] == 0.0 and np.all(y >= 0)
+    np.testing.assert_allclose(np.einsum("klc,kl->kc", P, y), theta, rtol=1e-12)
+
+
+def test_slice_vertices_of_a_box_cut_by_a_row():
+    """Box |u| ≤ 2, |x| ≤ 1 cut by u + x ≤ 1 − λ₁ at λ = (0.5, 0): five vertices."""
+    rows = LiveRows(
+        np.array([[[1.0, 1.0], [0.0, 0.0]]]), np.array([[[1.0, 0.0], [0.0, 0.0]]]),
+        np.array([[1.0, 1.0]]), np.array([[1.0, 1.0]]), np.array([1]),
+        np.array([[2.0, 1.0]]), np.array([1.0]), np.array([1.0]),
+    )  # fmt: skip
+    lam = np.array([[[0.5, 0.0]]])
+    expected = {(-2.0, -1.0), (1.5, -1.0), (-0.5, 1.0), (-2.0, 1.0)}
+    for select in (None, np.array([[[True, False]]])):
+        v = slice_vertices(rows, lam, select)[0, 0]
+        got = {tuple(np.round(p, 12)) for p in v[np.all(np.isfinite(v), axis=1)]}
+        assert got == expected, select
+
+
+def test_outer_area_of_known_polygons():
+    """A square from four half-planes, an octagon with four cuts, unbounded and empty as inf."""
+    a = 2 * np.pi * np.arange(8) / 8
+    theta = np.stack([np.cos(a), np.sin(a)], axis=1)[None]
+    square = np.array([[1.0, 9.0] * 4])  # diagonals far away: redundant
+    assert outer_area(theta, square)[0] == pytest.approx(4.0, rel=1e-12)
+    octagon = np.ones((1, 8))
+    assert outer_area(theta, octagon)[0] == pytest.approx(8 * np.tan(np.pi / 8), rel=1e-12)
+    half = theta[:, :4]  # directions 0..3π/4: unbounded
+    assert outer_area(half, np.ones((1, 4)))[0] == np.inf
+    assert outer_area(theta, -octagon)[0] == np.inf
+    # The area of the same square as a counter-clockwise polygon.
+    sq = np.array([[[1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0]]])
+    assert polygon_area(sq, np.ones((1, 4), dtype=bool))[0] == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("case", ["3ppps all", "4ppps all"])
+def test_inner_polygon_vertices_meet_every_row_and_the_cone(case):
+    """SLSQP (a second solver) finds a λ within ‖λ‖ ≤ r meeting every drive row at each vertex."""
+    coef, grid, xmax, umax = setting(case)
+    hull = inner_hull(coef, grid, xmax, umax)
+    checked = 0
+    for i, P in enumerate(hull.points):
+        if P.shape[0] == 0:
+            continue
+        assert hull.gap[i] <= GAP_RTOL
+        assert hull.rest_margin[i] > 0
+        for u, x in P:
+            norm, excess = min_internal_force(coef, grid, i, u, x)
+            assert norm <= grid.internal_force[i] * (1 + SOLVER_RTOL), (i, u, x, norm)
+            assert excess <= SOLVER_RTOL * grid.drive_magnitude[i].max(), (i, u, x, excess)
+            checked += 1
+    assert checked > 0
+
+
+def dense(rows: LiveRows, count=96):
+    """Exact support points of the unshrunk set in many directions: its inner and outer areas."""
+    theta = directions(count)
+    k = np.repeat(np.arange(rows.P.shape[0]), count)
+    exact = replace(rows, h=rows.h_exact, r_inner=rows.r)
+    w = one_by_one(exact.take(k), np.tile(theta, (rows.P.shape[0], 1))).reshape(-1, count, 2)
+    inner = polygon_area(w, np.ones(w.shape[:2], dtype=bool))  # by angle: counter-clockwise
+    D = np.einsum("kmc,mc->km", w, theta)
+    return inner, outer_area(np.broadcast_to(theta, (w.shape[0], count, 2)), D)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("stride", [1, 8, 1000])
+def test_the_reported_gap_bounds_the_inner_polygons_error(case, stride, monkeypatch):
+    """Area(inner) (1 + gap) holds a dense inner approximation of the exact set; area(inner)
+    stays inside a dense outer one. Whatever the anchor stride (every point solved, the
+    default, only the ends: most points refined on their own)."""
+    monkeypatch.setattr(free_any, "ANCHOR_STRIDE", stride)
+    coef, grid, xmax, umax = setting(case)
+    hull = inner_hull(coef, grid, xmax, umax)
+    idx, rows, _ = support_rows(coef, grid, xmax, umax)
+    dense_inner, dense_outer = dense(rows)
+    for k, i in enumerate(idx):
+        P = hull.points[i]
+        area = polygon_area(P[None], np.ones((1, P.shape[0]), dtype=bool))[0]
+        assert hull.gap[i] <= GAP_RTOL, (i, hull.gap[i])
+        assert area * (1 + hull.gap[i]) >= dense_inner[k] * (1 - 1e-12), (i, area, hull.gap[i])
+        assert area <= dense_outer[k] * (1 + 1e-12), (i, area, dense_outer[k])
+
+
+def test_an_empty_set_is_a_rest_failure_not_a_solver_error():
+    """Drives far below the static load: no (s̈, ṡ²) at all; build_rows names the limits."""
+    from planner.stage import build_rows
+
+    mech = machine("4ppps")
+    path = path_of(mech, "4ppps")
+    lim = tight_limits(mech, path, -200.0)
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 6)), "mp")
+    with pytest.raises(InfeasibleError, match="no margin at rest"):
+        build_rows(coef, GridLimits.of(lim, 6), True, 16)
