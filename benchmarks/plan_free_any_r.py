@@ -1,17 +1,22 @@
 """TOPPRA's ``free`` allocation at r = 2, 3 and 6 against kinematic-only TOPPRA, one run.
 
-Run:  python benchmarks/plan_free_any_r.py [--grid 500] [--repeat 3]
+Run:  python benchmarks/plan_free_any_r.py [--grid 500] [--repeat 3] [--stride 8] [--block 32]
 
 Machines (friction off): ``wang2023`` (r = 2, the exact Fourier–Motzkin
 projection) on the paper's path, ``3ppps`` (r = 3) and ``4ppps`` (r = 6, the
-inner hull of support points, :func:`planner.free.inner_hull`) on a short move
-about the home pose. Two sets of limits: the defaults, and ``tight`` — every z
+certified inner polygon, :func:`planner.free.inner_hull`) on a short move
+about the home pose. Three sets of limits: the defaults; ``tight`` — every z
 drive bounded just above its largest static load on the path, so the drive
-rows bind at every grid point and every point needs its hull. Each figure is
-the best of ``--repeat``: path coefficients + rows + one toppra pass, against
-the joint velocity and acceleration rows + toppra on the same grid. Prints
-the times, their ratio (goal at r = 6: at most 5 ×), the durations and the
-largest hull gap.
+rows bind at every grid point and every point needs its polygon; ``all`` —
+every drive bounded ±(its largest static load + 20 N), many live rows whose
+λ-part has full rank (curved boundaries). Each figure is the best of
+``--repeat``: path coefficients + rows + one toppra pass, against the joint
+velocity and acceleration rows + toppra on the same grid. Prints the times,
+their ratio (goal at r = 6: at most 5 ×), the durations, the largest
+certified hull gap and the number of support programmes (Clarabel SOCPs)
+solved. ``--stride`` sets :data:`planner.free_any.ANCHOR_STRIDE` (1: every
+grid point solves its own programmes) and ``--block`` the programmes per
+block-diagonal Clarabel call, to compare the choices in one run.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+import planner.free_any as free_any  # noqa: E402
+import planner.support as support  # noqa: E402
 from dynamics.limits import Limits  # noqa: E402
 from dynamics.mechanism import without_friction  # noqa: E402
 from dynamics.presets import ppps3, ppps4, wang2023  # noqa: E402
@@ -51,6 +58,14 @@ MOVES = {
 MACHINES = {"wang2023": wang2023, "3ppps": ppps3, "4ppps": ppps4}
 #: Newtons above the largest static load of each z drive in the tight case.
 TIGHT_MARGIN = {"wang2023": 60.0, "3ppps": 30.0, "4ppps": 15.0}
+
+
+def all_drives(mech, lim, path, margin=20.0):
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 30)), "dc")
+    top = np.abs(coef.drive_c).max(axis=0) + margin
+    drive = lim.drive.copy()
+    drive[:, 0], drive[:, 1] = -top, top
+    return replace(lim, drive=drive)
 
 
 def best_of(repeat, fn, *args):
@@ -89,25 +104,50 @@ def duration(stage, s) -> float:
     return float(np.sum(2 * np.diff(s) / (sd[:-1] + sd[1:])))
 
 
-def largest_gap(mech, lim, path, s) -> float:
+def largest_gap(mech, lim, path, s) -> tuple[float, int]:
+    """The largest certified gap, and how many support programmes the polygons took."""
     if mech.redundancy == 2:
-        return 0.0  # exact projection
+        return 0.0, 0  # exact projection
     coef = path_coefficients(mech, path.evaluate(s), "mp")
     glim = GridLimits.of(lim, s.size)
     xmax, _ = velocity_bound(coef, glim)
-    hull = inner_hull(coef, glim, xmax, acceleration_box(coef, glim, xmax))
-    return float(hull.gap.max(initial=0.0))
+    count = [0]
+    solve_support = free_any.solve_support
+
+    def counted(rows, theta, block=support.BLOCK):
+        count[0] += theta.shape[0]
+        return solve_support(rows, theta, block)
+
+    free_any.solve_support = counted
+    try:
+        hull = inner_hull(coef, glim, xmax, acceleration_box(coef, glim, xmax))
+    finally:
+        free_any.solve_support = solve_support
+    return float(hull.gap.max(initial=0.0)), count[0]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grid", type=int, default=500)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--stride", type=int, default=free_any.ANCHOR_STRIDE)
+    ap.add_argument("--block", type=int, default=support.BLOCK)
     args = ap.parse_args()
+    free_any.ANCHOR_STRIDE = args.stride
+    support.BLOCK = args.block
+    solve_support = support.solve_support
+
+    def blocked(rows, theta, block=args.block):
+        return solve_support(rows, theta, block)
+
+    free_any.solve_support = blocked
     s = np.linspace(0.0, 1.0, args.grid)
-    print(f"grid {args.grid}, one BLAS thread, best of {args.repeat}; times in ms")
+    print(
+        f"grid {args.grid}, one BLAS thread, best of {args.repeat}, anchor stride "
+        f"{args.stride}, {args.block} programmes per Clarabel call; times in ms"
+    )
     head = f"{'machine':9s} {'r':>2s} {'limits':8s} {'kin.':>9s} {'free':>9s} {'x kin.':>7s}"
-    print(head + f" {'T kin. s':>9s} {'T free s':>9s} {'gap':>8s}")
+    print(head + f" {'T kin. s':>9s} {'T free s':>9s} {'gap':>8s} {'SOCPs':>6s}")
     for name, make in MACHINES.items():
         mech = without_friction(make())
         move = MOVES[name]
@@ -118,14 +158,15 @@ def main() -> None:
         for label, lim in (
             ("default", defaults),
             ("tight", tight(mech, defaults, path, TIGHT_MARGIN[name])),
+            ("all", all_drives(mech, defaults, path)),
         ):
             t_kin, kin = best_of(args.repeat, kinematic, mech, lim, path, s)
             t_free, fr = best_of(args.repeat, free, mech, lim, path, s)
-            gap = largest_gap(mech, lim, path, s)
+            gap, socps = largest_gap(mech, lim, path, s)
             print(
                 f"{name:9s} {mech.redundancy:2d} {label:8s} {1e3 * t_kin:9.1f} "
                 f"{1e3 * t_free:9.1f} {t_free / t_kin:7.2f} {duration(kin, s):9.4f} "
-                f"{duration(fr, s):9.4f} {gap:8.1e}"
+                f"{duration(fr, s):9.4f} {gap:8.1e} {socps:6d}"
             )
 
 

@@ -231,10 +231,11 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
     ``lam`` has shape (n, m, d): m slices per grid point, each with
     ‖λ‖ ≤ r_inner. Every pairwise intersection of the slice's lines that
     meets all of its rows (to rounding, :data:`_ROUNDING`) is a vertex; NaN
-    otherwise. With ``select`` (n, m, L) only the selected drive rows (at most
-    :data:`SELECT` of them, the first) and the box form the pairs — the
-    vertices near a support point whose active rows they are — while every
-    row is still checked.
+    otherwise. Rows that hold over the whole box form no vertex and are left
+    out of the pairs. With ``select`` (n, m, L) only the selected drive rows
+    (at most :data:`SELECT` of them, the first) and the box form the pairs —
+    the vertices near a support point whose active rows they are. Every row is
+    still checked.
     """
     n, L, _ = rows.P.shape
     m = lam.shape[1]
@@ -243,21 +244,19 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
     rhs = rows.h[:, None, :] - lam @ np.swapaxes(rows.E, 1, 2)
     box = np.broadcast_to(np.repeat(rows.box, 2, axis=1)[:, None], (n, m, 4))
     b = np.concatenate([rhs, box], 2)
+    # A row that holds over the whole box at this λ forms no vertex.
+    binding = (np.abs(rows.P) @ rows.box[..., None])[:, None, :, 0] >= rhs
     if select is None:
-        Ap = np.broadcast_to(A[:, None], (n, m, L + 4, 2))
-        bp = b
+        select, cap = binding, L
     else:
-        width = min(max(int(select.sum(axis=2).max(initial=0)), 1), SELECT, L)
-        order = np.argsort(~select, axis=2, kind="stable")[..., :width]
-        on = np.take_along_axis(select, order, axis=2)
-        Ps = np.take_along_axis(
-            np.broadcast_to(rows.P[:, None], (n, m, L, 2)), order[..., None], 2
-        )
-        hs = np.take_along_axis(rhs, order, axis=2)
-        Ap = np.concatenate(
-            [np.where(on[..., None], Ps, 0.0), np.broadcast_to(eye, (n, m, 4, 2))], 2
-        )
-        bp = np.concatenate([np.where(on, hs, 1.0), box], 2)
+        select, cap = select & binding, SELECT
+    width = min(max(int(select.sum(axis=2).max(initial=0)), 1), cap, L)
+    order = np.argsort(~select, axis=2, kind="stable")[..., :width]
+    on = np.take_along_axis(select, order, axis=2)
+    Ps = np.take_along_axis(np.broadcast_to(rows.P[:, None], (n, m, L, 2)), order[..., None], 2)
+    hs = np.take_along_axis(rhs, order, axis=2)
+    Ap = np.concatenate([np.where(on[..., None], Ps, 0.0), np.broadcast_to(eye, (n, m, 4, 2))], 2)
+    bp = np.concatenate([np.where(on, hs, 1.0), box], 2)
     i, j = np.triu_indices(Ap.shape[2], k=1)
     a1, a2 = Ap[:, :, i], Ap[:, :, j]
     det = a1[..., 0] * a2[..., 1] - a1[..., 1] * a2[..., 0]
