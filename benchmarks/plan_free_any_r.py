@@ -1,6 +1,7 @@
 """TOPPRA's ``free`` allocation at r = 2, 3 and 6 against kinematic-only TOPPRA, one run.
 
 Run:  python benchmarks/plan_free_any_r.py [--grid 500] [--repeat 3] [--stride 8] [--block 32]
+      [--cpu]
 
 Machines (friction off): ``wang2023`` (r = 2, the exact Fourier–Motzkin
 projection) on the paper's path, ``3ppps`` (r = 3) and ``4ppps`` (r = 6, the
@@ -10,13 +11,16 @@ drive bounded just above its largest static load on the path, so the drive
 rows bind at every grid point and every point needs its polygon; ``all`` —
 every drive bounded ±(its largest static load + 20 N), many live rows whose
 λ-part has full rank (curved boundaries). Each figure is the best of
-``--repeat``: path coefficients + rows + one toppra pass, against the joint
-velocity and acceleration rows + toppra on the same grid. Prints the times,
+``--repeat`` (the two alternating, so that both see the same load): path
+coefficients + rows + one toppra pass, against the joint velocity and
+acceleration rows + toppra on the same grid. Prints the times,
 their ratio (goal at r = 6: at most 5 ×), the durations, the largest
 certified hull gap and the number of support programmes (Clarabel SOCPs)
 solved. ``--stride`` sets :data:`planner.free_any.ANCHOR_STRIDE` (1: every
 grid point solves its own programmes) and ``--block`` the programmes per
-block-diagonal Clarabel call, to compare the choices in one run.
+block-diagonal Clarabel call, to compare the choices in one run; ``--cpu``
+times the process's CPU time instead of the wall clock (steadier on a shared
+machine).
 """
 
 from __future__ import annotations
@@ -68,13 +72,18 @@ def all_drives(mech, lim, path, margin=20.0):
     return replace(lim, drive=drive)
 
 
-def best_of(repeat, fn, *args):
-    times, out = [], None
+CLOCK = time.perf_counter
+
+
+def best_of(repeat, fns, *args):
+    """The best time and the result of each function, alternating them so both see one load."""
+    times, out = [[] for _ in fns], [None] * len(fns)
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        times.append(time.perf_counter() - t0)
-    return min(times), out
+        for k, fn in enumerate(fns):
+            t0 = CLOCK()
+            out[k] = fn(*args)
+            times[k].append(CLOCK() - t0)
+    return [min(t) for t in times], out
 
 
 def tight(mech, lim, path, margin):
@@ -132,7 +141,10 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--stride", type=int, default=free_any.ANCHOR_STRIDE)
     ap.add_argument("--block", type=int, default=support.BLOCK)
+    ap.add_argument("--cpu", action="store_true", help="process CPU time, not wall-clock")
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.cpu else time.perf_counter
     free_any.ANCHOR_STRIDE = args.stride
     support.BLOCK = args.block
     solve_support = support.solve_support
@@ -144,7 +156,8 @@ def main() -> None:
     s = np.linspace(0.0, 1.0, args.grid)
     print(
         f"grid {args.grid}, one BLAS thread, best of {args.repeat}, anchor stride "
-        f"{args.stride}, {args.block} programmes per Clarabel call; times in ms"
+        f"{args.stride}, {args.block} programmes per Clarabel call; "
+        f"{'CPU' if args.cpu else 'wall-clock'} times in ms"
     )
     head = f"{'machine':9s} {'r':>2s} {'limits':8s} {'kin.':>9s} {'free':>9s} {'x kin.':>7s}"
     print(head + f" {'T kin. s':>9s} {'T free s':>9s} {'gap':>8s} {'SOCPs':>6s}")
@@ -160,8 +173,9 @@ def main() -> None:
             ("tight", tight(mech, defaults, path, TIGHT_MARGIN[name])),
             ("all", all_drives(mech, defaults, path)),
         ):
-            t_kin, kin = best_of(args.repeat, kinematic, mech, lim, path, s)
-            t_free, fr = best_of(args.repeat, free, mech, lim, path, s)
+            (t_kin, t_free), (kin, fr) = best_of(
+                args.repeat, (kinematic, free), mech, lim, path, s
+            )
             gap, socps = largest_gap(mech, lim, path, s)
             print(
                 f"{name:9s} {mech.redundancy:2d} {label:8s} {1e3 * t_kin:9.1f} "

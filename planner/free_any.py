@@ -205,11 +205,12 @@ def _bounds(rows: LiveRows, theta: Array, y: Array) -> Array:
     ``y`` (n, M, c, L): c candidate multipliers per direction (0 gives the box).
     """
     n, M, c, L = y.shape
-    big = rows.take(np.repeat(np.arange(n), M * c))
-    th = np.broadcast_to(theta[None, :, None, :], (n, M, c, 2)).reshape(-1, 2)
-    flat = y.reshape(-1, L)
-    D = np.minimum(dual_bound(big, refit(big, flat, th), th), dual_bound(big, flat, th))
-    return np.minimum(D.reshape(n, M, c).min(axis=2), rows.box @ np.abs(theta).T)
+    D = np.broadcast_to((rows.box @ np.abs(theta).T)[..., None], (n, M, c)).copy()
+    i, j, k = np.nonzero(y.any(axis=3))
+    if i.size:
+        sub, th, yy = rows.take(i), theta[j], y[i, j, k]
+        D[i, j, k] = np.minimum(dual_bound(sub, refit(sub, yy, th), th), dual_bound(sub, yy, th))
+    return np.minimum(D.min(axis=2), rows.box @ np.abs(theta).T)
 
 
 def _between(

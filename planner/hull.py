@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 
+#: Sets of more points than this are thinned by :func:`_outside_extremes` first.
+_EXTREMES_ABOVE = 32
 #: Turns below this fraction of the product of the edge lengths count as straight.
 _COLLINEAR = 1e-13
 
@@ -66,7 +68,8 @@ def hull_mask(points: Array, valid: Mask) -> Mask:
     """
     n, m, _ = points.shape
     points = np.where(valid[..., None], points, 0.0)
-    valid = _outside_extremes(points, valid)
+    if m > _EXTREMES_ABOVE:  # for a few points the exact pass alone is cheaper
+        valid = _outside_extremes(points, valid)
     # Compact the survivors to the front and drop the columns nobody uses.
     first = np.argsort(~valid, axis=1, kind="stable")
     width = max(int(valid.sum(axis=1).max(initial=0)), 1)
