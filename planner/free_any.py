@@ -186,17 +186,19 @@ def _slices(
     return compact_points(np.where(ok[..., None], w, np.nan), lam_v)[0]
 
 
-def _gap(pts: Array, theta: Array, D: Array) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """Relative area gap of the points' hull to the outer polygon θ · w ≤ D, and the hull.
+def _relative(outer: Array, inner: Array) -> Array:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(np.where(inner > 0, np.maximum(outer / inner - 1.0, 0.0), np.inf))
+
+
+def _gap(pts: Array, theta: Array, D: Array) -> tuple[Array, Array, NDArray[np.bool_], Array]:
+    """Relative area gap of the points' hull to the outer polygon θ · w ≤ D; hull; outer area.
 
     ``pts`` (n, V, 2) NaN-padded; ``theta`` (n, M, 2) and ``D`` (n, M), any order.
     """
     hull, used = ordered_hull(pts)
-    inner = polygon_area(hull, used)
     outer = outer_area(theta, D)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gap = np.where(inner > 0, np.maximum(outer / inner - 1.0, 0.0), np.inf)
-    return gap, hull, used
+    return _relative(outer, polygon_area(hull, used)), hull, used, outer
 
 
 def _bounds(rows: LiveRows, theta: Array, y: Array) -> Array:
@@ -390,21 +392,21 @@ def inner_hull(
     pts = np.concatenate([pts, _slices(rows, full, lam_b, sel_b)], axis=1)
     D = _bounds(rows, theta, y_b)
     thetas = np.broadcast_to(theta, (m, M, 2))
-    g, hull, used = _gap(pts, thetas, D)
+    g, hull, used, outer = _gap(pts, thetas, D)
     bad = np.flatnonzero(g > gap_rtol)
     if bad.size:
         sub = (rows.take(bad), (full[0][bad], full[1][bad], full[2][bad]))
         pb, theta_b, Db = _refine(*sub, pts[bad], gap_rtol)
         # The first round's bounds still hold: all of them bound the outer polygon.
         both = np.concatenate([thetas[bad], theta_b], axis=1), np.concatenate([D[bad], Db], 1)
-        g[bad], hb, ub_ = _gap(pb, *both)
+        g[bad], hb, ub_, outer[bad] = _gap(pb, *both)
         width = max(hb.shape[1], hull.shape[1])
         hull = np.concatenate([hull, np.full((m, width - hull.shape[1], 2), np.nan)], 1)
         used = np.concatenate([used, np.zeros((m, width - used.shape[1]), dtype=bool)], 1)
         hull[bad], used[bad] = np.nan, False
         hull[bad, : hb.shape[1]], used[bad, : hb.shape[1]] = hb, ub_
-    gap[idx] = g
     hull, used = _distinct_padded(hull, used)
+    gap[idx] = _relative(outer, polygon_area(hull, used))  # of the polygon handed on
     nrm, c0 = _padded_edges(hull, used)
     top = np.abs(np.where(used[..., None], hull, 0.0)).max(axis=(1, 2))
     scale = np.linalg.norm(nrm, axis=2) * np.maximum(top, 1e-300)[:, None]
