@@ -242,3 +242,32 @@ def test_an_empty_set_is_a_rest_failure_not_a_solver_error():
     coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 6)), "mp")
     with pytest.raises(InfeasibleError, match="no margin at rest"):
         build_rows(coef, GridLimits.of(lim, 6), True, 16)
+
+
+def test_padded_polygon_helpers_match_the_one_polygon_ones():
+    """The batched merging of near-repeated vertices and edges equal the per-polygon ones."""
+    from planner.free_any import _distinct, _distinct_padded, _edges, _padded_edges
+
+    rng = np.random.default_rng(5)
+    polys = []
+    for _ in range(40):
+        k = int(rng.integers(1, 8))
+        a = np.sort(rng.uniform(0, 2 * np.pi, k))
+        P = np.stack([np.cos(a), np.sin(a)], axis=1) * rng.uniform(0.5, 2.0, (k, 1))
+        if rng.random() < 0.5:  # a vertex hit twice, with solver noise
+            j = int(rng.integers(k))
+            P = np.insert(P, j + 1, P[j] + 1e-12, axis=0)
+        polys.append(P)
+    width = max(P.shape[0] for P in polys)
+    pad = np.full((len(polys), width, 2), np.nan)
+    used = np.zeros((len(polys), width), dtype=bool)
+    for i, P in enumerate(polys):
+        pad[i, : P.shape[0]], used[i, : P.shape[0]] = P, True
+    nrm, c0 = _padded_edges(pad, used)
+    merged, kept = _distinct_padded(pad, used)
+    for i, P in enumerate(polys):
+        n_i, c_i = _edges(P)
+        np.testing.assert_array_equal(nrm[i, : P.shape[0]], n_i)
+        np.testing.assert_array_equal(c0[i, : P.shape[0]], c_i)
+        np.testing.assert_array_equal(merged[i, kept[i]], _distinct(P))
+        assert np.all(kept[i, : kept[i].sum()])  # compacted to the front
