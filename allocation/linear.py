@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation import kernels
 from allocation.platform_matrix import PlatformMatrix
 
 Array = NDArray[np.float64]
@@ -43,15 +44,30 @@ def nullspace_projection(G: Array, f: Array) -> Array:
 
 
 def internal_force_norm(matrix: PlatformMatrix, f: Array) -> Array:
-    """‖f_int‖₂ = ‖(I − G⁺ G) f‖₂ per sample, shape (n,), from f of shape (n, m)."""
+    """‖f_int‖₂ = ‖(I − G⁺ G) f‖₂ per sample, shape (n,), from f of shape (n, m).
+
+    Compiled (:func:`allocation.kernels.internal_force_norm`) unless
+    :data:`allocation.kernels.COMPILED` is False; this numpy formula is the reference.
+    """
     fT = np.ascontiguousarray(f.T)
+    if kernels.compiled():
+        return kernels.internal_force_norm(matrix, fT)
     ones = np.ones((matrix.m, 1))
     d = fT - matrix.weighted_pinv_soa(matrix.matvec_soa(fT), ones)
     return np.asarray(np.sqrt(np.einsum("in,in->n", d, d)))
 
 
 def weighted_pinv(problem_matrix: PlatformMatrix, w: Array, k: Array) -> Array:
-    """:func:`weighted_pinv_solve` on the sparse-column G; w (n, 6), k (m,) or (n, m) → (n, m)."""
+    """:func:`weighted_pinv_solve` on the sparse-column G; w (n, 6), k (m,) or (n, m) → (n, m).
+
+    Compiled (:func:`allocation.kernels.weighted_pinv`) unless
+    :data:`allocation.kernels.COMPILED` is False; the reference is
+    :meth:`PlatformMatrix.weighted_pinv_soa` (equal bit for bit: same operations, same order).
+    The result is the (n, m) view of an (m, n) array.
+    """
     kk = np.asarray(k, dtype=float)
     kT = kk[:, None] if kk.ndim == 1 else np.ascontiguousarray(kk.T)
-    return problem_matrix.weighted_pinv_soa(np.ascontiguousarray(w.T), kT).T
+    wT = np.ascontiguousarray(w.T)
+    if kernels.compiled():
+        return kernels.weighted_pinv(problem_matrix, wT, kT).T
+    return problem_matrix.weighted_pinv_soa(wT, kT).T

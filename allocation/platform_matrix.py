@@ -47,14 +47,14 @@ class PlatformMatrix:
         ]
 
     @cached_property
-    def _lever_soa(self) -> Array:
+    def lever_soa(self) -> Array:
         """Lever arms as contiguous rows, shape (n_pos, 3, n)."""
         return np.ascontiguousarray(np.transpose(self.lever, (1, 2, 0)))
 
     def _values(self, c: int) -> tuple[Array, Array]:
         """The two moment-row values (r_b, −r_a) of column c, each shape (n,)."""
         e, _, _, p = self._entries[c]
-        lev = self._lever_soa[p]
+        lev = self.lever_soa[p]
         return lev[(e + 2) % 3], -lev[(e + 1) % 3]
 
     @property

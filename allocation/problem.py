@@ -16,6 +16,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation import kernels
 from allocation.platform_matrix import PlatformMatrix
 
 Array = NDArray[np.float64]
@@ -136,8 +137,15 @@ class AllocationProblem:
         return self.matrix.m
 
     def residual(self, f: Array) -> Array:
-        """‖G f − w‖₂ per sample, shape (n,); f has shape (n, m)."""
-        r = self.matrix.matvec_soa(np.ascontiguousarray(f.T)) - self.w.T
+        """‖G f − w‖₂ per sample, shape (n,); f has shape (n, m).
+
+        Compiled (:func:`allocation.kernels.residual_norm`) unless
+        :data:`allocation.kernels.COMPILED` is False; this numpy formula is the reference.
+        """
+        fT = np.ascontiguousarray(f.T)
+        if kernels.compiled():
+            return kernels.residual_norm(self.matrix, fT, self.w.T)
+        r = self.matrix.matvec_soa(fT) - self.w.T
         return np.asarray(np.sqrt(np.einsum("in,in->n", r, r)))
 
     def drive(self, f: Array) -> Array:

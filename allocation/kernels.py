@@ -1,0 +1,324 @@
+"""Compiled kernels of the linear allocations, one pass over the samples (numba).
+
+The numpy formulas of :class:`~allocation.platform_matrix.PlatformMatrix`
+(sample axis last, one array operation per scalar of the Gram matrix and of
+its Cholesky factor) are the reference; the kernels here do the same
+arithmetic sample by sample, in registers, so that each sample's inputs are
+read once and its outputs written once. They follow the reference's order of
+operations (the Gram entries summed column by column, the factor's and the
+triangular solves' sums in increasing index, a singular sample all NaN), so
+their results are the reference's to round-off; the tests compare the two
+(tests/allocation/test_kernels.py, tests/dynamics/test_kernels.py).
+
+numba is imported on the first call of a kernel, never at import (it takes
+about 0.3 s): ``posture-align --help`` and every numpy-only path stay free
+of it. Each kernel is compiled with ``cache=True``: the first call of a
+process loads the machine code from ``__pycache__`` instead of compiling it
+(a compile happens once per source change and machine).
+
+:data:`COMPILED` chooses the path; the environment variable
+``POSTURE_ALIGN_NUMPY=1`` sets it False at import (the numpy reference
+everywhere), and tests set it to compare the two.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from allocation.platform_matrix import PlatformMatrix
+
+__all__ = [
+    "COMPILED",
+    "compiled",
+    "internal_force_norm",
+    "jit",
+    "residual_norm",
+    "weighted_pinv",
+]
+
+Array = NDArray[np.float64]
+Index = NDArray[np.intp]
+
+#: Whether the compiled kernels run (True) or the numpy reference (False).
+COMPILED: bool = os.environ.get("POSTURE_ALIGN_NUMPY", "") in ("", "0")
+
+
+def compiled() -> bool:
+    """Whether the compiled kernels run (:data:`COMPILED`, read at each call)."""
+    return COMPILED
+
+
+def jit(namespace: dict[str, Any], names: tuple[str, ...]) -> None:
+    """Compile functions of a module with ``numba.njit(cache=True)``, in place.
+
+    Function ``name`` is compiled into ``namespace[name + "_c"]``, in the
+    order given, so that a kernel calling a helper's ``_c`` finds it
+    compiled: list helpers before their callers. numba is imported here,
+    lazily; with ``cache=True`` a process after the first loads the
+    machine code from ``__pycache__``.
+
+    Parameters
+    ----------
+    namespace : dict
+        The module's ``globals()``.
+    names : tuple of str
+        Function names, helpers before their callers.
+    """
+    import numba  # lazily: about 0.3 s, only for the compiled path
+
+    for name in names:
+        namespace[name + "_c"] = numba.njit(cache=True, error_model="numpy")(namespace[name])
+
+
+_READY = False
+
+
+def _ready() -> None:
+    """Compile (or load from the cache) this module's kernels, once per process."""
+    global _READY
+    if not _READY:
+        jit(
+            globals(),
+            (
+                "_gram",
+                "_block_solve",
+                "_block_matvec",
+                "_weighted_pinv",
+                "_internal_force_norm",
+                "_residual_norm",
+            ),
+        )
+        _READY = True
+
+
+def _layout(matrix: PlatformMatrix) -> tuple[Array, Index, Index]:
+    """The kernels' view of G: lever arms (n_pos, 3, n), positioners and axes (m,)."""
+    return (
+        np.ascontiguousarray(matrix.lever_soa, dtype=np.float64),
+        np.ascontiguousarray(matrix.positioner, dtype=np.intp),
+        np.ascontiguousarray(matrix.axis, dtype=np.intp),
+    )
+
+
+def weighted_pinv(matrix: PlatformMatrix, w: Array, k: Array) -> Array:
+    """:meth:`PlatformMatrix.weighted_pinv_soa`, compiled: min Σ f_c² / k_c s.t. G f = w.
+
+    Parameters
+    ----------
+    matrix : PlatformMatrix
+        G, n samples, m columns.
+    w : ndarray, shape (6, n)
+        Right-hand sides, N and N·m.
+    k : ndarray, shape (m, n) or (m, 1)
+        Positive diagonal of K.
+
+    Returns
+    -------
+    ndarray, shape (m, n)
+        f, N; all NaN at a sample whose G K Gᵀ is not positive definite.
+    """
+    _ready()
+    out = np.empty((matrix.m, w.shape[1]))
+    _weighted_pinv_c(
+        *_layout(matrix), np.ascontiguousarray(w, float), np.ascontiguousarray(k, float), out
+    )
+    return out
+
+
+def internal_force_norm(matrix: PlatformMatrix, f: Array) -> Array:
+    """‖(I − G⁺ G) f‖₂ per sample, compiled, shape (n,), from f of shape (m, n), N."""
+    _ready()
+    out = np.empty(f.shape[1])
+    _internal_force_norm_c(*_layout(matrix), np.ascontiguousarray(f, float), out)
+    return out
+
+
+def residual_norm(matrix: PlatformMatrix, f: Array, w: Array) -> Array:
+    """‖G f − w‖₂ per sample, compiled, shape (n,), from f (m, n) and w (6, n), N."""
+    _ready()
+    out = np.empty(f.shape[1])
+    _residual_norm_c(
+        *_layout(matrix), np.ascontiguousarray(f, float), np.ascontiguousarray(w, float), out
+    )
+    return out
+
+
+#: Samples per block. The kernels run a block's samples in their innermost
+#: loops (independent lanes, which the compiler may vectorise) and keep its
+#: working arrays in L1 (the Gram matrices of 64 samples: 18 kB).
+BLOCK = 64
+
+
+def _gram(
+    lever: Array, positioner: Index, axis: Index, k: Array, s0: int, nb: int, A: Array
+) -> None:
+    """Lower triangle of G K Gᵀ at samples s0 … s0 + nb − 1 into ``A`` (6, 6, BLOCK).
+
+    Column c of G is e_e in the force rows and r_b, −r_a at rows 3 + a, 3 + b,
+    (e, a, b) cyclic (MODEL.md §4); the columns are summed in order, as in
+    :meth:`PlatformMatrix.gram_lower_soa`. ``k`` is (m, n) or (m, 1).
+    """
+    for i in range(6):
+        for j in range(6):
+            for s in range(nb):
+                A[i, j, s] = 0.0
+    per_sample = k.shape[1] > 1
+    for c in range(positioner.shape[0]):
+        e = axis[c]
+        a, b = (e + 1) % 3, (e + 2) % 3
+        ra, rb = 3 + a, 3 + b
+        hi, lo = max(ra, rb), min(ra, rb)
+        row_a, row_b = lever[positioner[c], a], lever[positioner[c], b]
+        for s in range(nb):
+            kc = k[c, s0 + s] if per_sample else k[c, 0]
+            va, vb = row_b[s0 + s], -row_a[s0 + s]
+            kva, kvb = kc * va, kc * vb
+            A[e, e, s] += kc
+            A[ra, e, s] += kva
+            A[rb, e, s] += kvb
+            A[ra, ra, s] += kva * va
+            A[hi, lo, s] += kva * vb
+            A[rb, rb, s] += kvb * vb
+
+
+def _block_solve(A: Array, nb: int, y: Array, inv: Array, t: Array, ok: NDArray[np.bool_]) -> None:
+    """Solve A y = y in place for a block: A (6, 6, BLOCK) becomes its Cholesky factor.
+
+    The operations of :func:`sparse_cholesky_solve_soa` in its order (the
+    zeros it skips are exact zeros here); ``inv`` (6, BLOCK) receives the
+    reciprocals of the factor's diagonal, ``t`` (BLOCK,) is scratch, ``ok``
+    (BLOCK,) is False at a sample whose pivot is not positive (singular).
+    """
+    for s in range(nb):
+        ok[s] = True
+    for j in range(6):
+        for s in range(nb):
+            t[s] = A[j, j, s]
+        for q in range(j):
+            for s in range(nb):
+                t[s] -= A[j, q, s] * A[j, q, s]
+        for s in range(nb):
+            ok[s] = ok[s] and t[s] > 0.0
+            inv[j, s] = 1.0 / math.sqrt(t[s])
+        for i in range(j + 1, 6):
+            for s in range(nb):
+                t[s] = A[i, j, s]
+            for q in range(j):
+                for s in range(nb):
+                    t[s] -= A[i, q, s] * A[j, q, s]
+            for s in range(nb):
+                A[i, j, s] = t[s] * inv[j, s]
+    for i in range(6):
+        for q in range(i):
+            for s in range(nb):
+                y[i, s] -= A[i, q, s] * y[q, s]
+        for s in range(nb):
+            y[i, s] *= inv[i, s]
+    for i in range(5, -1, -1):
+        for q in range(i + 1, 6):
+            for s in range(nb):
+                y[i, s] = y[i, s] - A[q, i, s] * y[q, s]
+        for s in range(nb):
+            y[i, s] *= inv[i, s]
+
+
+def _block_matvec(
+    lever: Array, positioner: Index, axis: Index, f: Array, s0: int, nb: int, g: Array
+) -> None:
+    """G f at samples s0 … s0 + nb − 1 into ``g`` (6, BLOCK), in :meth:`matvec_soa`'s order."""
+    for i in range(6):
+        for s in range(nb):
+            g[i, s] = 0.0
+    for c in range(positioner.shape[0]):
+        e = axis[c]
+        a, b = (e + 1) % 3, (e + 2) % 3
+        row_a, row_b = lever[positioner[c], a], lever[positioner[c], b]
+        for s in range(nb):
+            fc = f[c, s0 + s]
+            g[e, s] += fc
+            g[3 + a, s] += row_b[s0 + s] * fc
+            g[3 + b, s] += -row_a[s0 + s] * fc
+
+
+def _weighted_pinv(
+    lever: Array, positioner: Index, axis: Index, w: Array, k: Array, out: Array
+) -> None:
+    """Write f = K Gᵀ (G K Gᵀ)⁻¹ w into ``out`` (m, n); see :func:`weighted_pinv`."""
+    n = w.shape[1]
+    A, y, inv = np.empty((6, 6, BLOCK)), np.empty((6, BLOCK)), np.empty((6, BLOCK))
+    t, ok = np.empty(BLOCK), np.empty(BLOCK, dtype=np.bool_)
+    per_sample = k.shape[1] > 1
+    for s0 in range(0, n, BLOCK):
+        nb = min(BLOCK, n - s0)
+        _gram_c(lever, positioner, axis, k, s0, nb, A)
+        for i in range(6):
+            for s in range(nb):
+                y[i, s] = w[i, s0 + s]
+        _block_solve_c(A, nb, y, inv, t, ok)
+        for c in range(positioner.shape[0]):
+            e = axis[c]
+            a, b = (e + 1) % 3, (e + 2) % 3
+            row_a, row_b = lever[positioner[c], a], lever[positioner[c], b]
+            for s in range(nb):
+                kc = k[c, s0 + s] if per_sample else k[c, 0]
+                Gty = y[e, s] + row_b[s0 + s] * y[3 + a, s] + -row_a[s0 + s] * y[3 + b, s]
+                out[c, s0 + s] = kc * Gty if ok[s] else math.nan
+
+
+def _internal_force_norm(
+    lever: Array, positioner: Index, axis: Index, f: Array, out: Array
+) -> None:
+    """‖(I − G⁺ G) f‖₂ into ``out`` (n,); see :func:`internal_force_norm`."""
+    m, n = f.shape
+    A, y, inv = np.empty((6, 6, BLOCK)), np.empty((6, BLOCK)), np.empty((6, BLOCK))
+    t, ok, total = np.empty(BLOCK), np.empty(BLOCK, dtype=np.bool_), np.empty(BLOCK)
+    ones = np.ones((m, 1))
+    for s0 in range(0, n, BLOCK):
+        nb = min(BLOCK, n - s0)
+        _block_matvec_c(lever, positioner, axis, f, s0, nb, y)
+        _gram_c(lever, positioner, axis, ones, s0, nb, A)
+        _block_solve_c(A, nb, y, inv, t, ok)
+        for s in range(nb):
+            total[s] = 0.0
+        for c in range(m):
+            e = axis[c]
+            a, b = (e + 1) % 3, (e + 2) % 3
+            row_a, row_b = lever[positioner[c], a], lever[positioner[c], b]
+            for s in range(nb):
+                Gty = y[e, s] + row_b[s0 + s] * y[3 + a, s] + -row_a[s0 + s] * y[3 + b, s]
+                d = f[c, s0 + s] - Gty
+                total[s] += d * d
+        for s in range(nb):
+            out[s0 + s] = math.sqrt(total[s]) if ok[s] else math.nan
+
+
+def _residual_norm(
+    lever: Array, positioner: Index, axis: Index, f: Array, w: Array, out: Array
+) -> None:
+    """‖G f − w‖₂ into ``out`` (n,); see :func:`residual_norm`."""
+    n = f.shape[1]
+    g = np.empty((6, BLOCK))
+    for s0 in range(0, n, BLOCK):
+        nb = min(BLOCK, n - s0)
+        _block_matvec_c(lever, positioner, axis, f, s0, nb, g)
+        for s in range(nb):
+            total = 0.0
+            for i in range(6):
+                r = g[i, s] - w[i, s0 + s]
+                total += r * r
+            out[s0 + s] = math.sqrt(total)
+
+
+# The kernels' compiled names, the Python functions until :func:`_ready` compiles them.
+_gram_c: Callable[..., Any] = _gram
+_block_solve_c: Callable[..., Any] = _block_solve
+_block_matvec_c: Callable[..., Any] = _block_matvec
+_weighted_pinv_c: Callable[..., Any] = _weighted_pinv
+_internal_force_norm_c: Callable[..., Any] = _internal_force_norm
+_residual_norm_c: Callable[..., Any] = _residual_norm
