@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from dynamics.kernels import joint_centres
 from dynamics.mechanism import Mechanism
 from dynamics.pose import cross, rotation
 from dynamics.trajectory import Trajectory
@@ -118,9 +119,7 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
         t = traj.t[exc.sample]
         raise UnreachablePoseError(f"trajectory at t = {t:.6g} s: {exc}", exc.sample) from None
 
-    def plus(x: Array, z: Array) -> Array:  # x_i + z, in z's memory layout (samples last)
-        return np.add(x[:, None, :], z, out=np.empty_like(z))
-
+    S, v_S, a_S = joint_centres(pr.P, pr.v_P, pr.a_P, pr.zeta, pr.zeta_d, pr.zeta_dd)
     return PlatformState(
         R=pr.R,
         P=pr.P,
@@ -129,9 +128,9 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
         omega=pr.omega,
         omega_dot=pr.omega_dot,
         zeta=pr.zeta,
-        S=plus(pr.P, pr.zeta),
-        v_S=plus(pr.v_P, pr.zeta_d),
-        a_S=plus(pr.a_P, pr.zeta_dd),
+        S=S,
+        v_S=v_S,
+        a_S=a_S,
     )
 
 

@@ -23,7 +23,8 @@ from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
 from dynamics.friction import NormalLoad, friction_force, is_stateful
-from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
+from dynamics.kernels import wrench_levers_loads
+from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.trajectory import Trajectory
@@ -177,36 +178,28 @@ class _Model:
         self.ps = ps
         self.js = joint_state(mech, ps)
         npos = len(mech.positioners)
+        plat, inertia, jp = mech.platform, BranchInertia.of(mech), mech.joint_positioner
         g = mech.gravity_vector
-        plat = mech.platform
-        rho = ps.R @ plat.com
-        omega, omega_dot = ps.omega, ps.omega_dot
-        a_C = ps.a_P + cross(omega_dot, rho) + cross(omega, cross(omega, rho))
-        I_b = np.einsum("nij,jk,nlk->nil", ps.R, plat.inertia, ps.R, optimize=True)
-        Iw = np.einsum("nij,nj->ni", I_b, omega)
-        F_req = plat.mass * (a_C - g) - mech.external_force
-        M_req = (
-            np.einsum("nij,nj->ni", I_b, omega_dot)
-            + cross(omega, Iw)
-            - mech.external_moment
-            + cross(rho, mech.external_force)
+        # the required wrench (F; M), the lever arms r_i = S_i − C and the branch
+        # loads mu ⊙ a_S − m g, all with the samples last (rows contiguous): one pass
+        w_rows, lever_rows, load = wrench_levers_loads(
+            ps.R,
+            ps.P,
+            ps.a_P,
+            ps.omega,
+            ps.omega_dot,
+            ps.S,
+            ps.a_S,
+            (plat.mass, plat.com, plat.inertia, g, mech.external_force, mech.external_moment),
+            (jp, inertia.mu, inertia.mass[:, None] * g),
         )
-        w_rows = np.concatenate([F_req.T, M_req.T])  # (6, n): samples last
         self.w_rows = w_rows
         self.w_full = w_rows.T
-        # r_i = S_i − C with the samples last, which the three PlatformMatrix share
-        # as their rows (an (n, n_pos, 3) view: no transposed copy each)
-        lever_rows = np.ascontiguousarray(ps.S.transpose(1, 2, 0)) - (ps.P + rho).T[None]
+        # the three PlatformMatrix share the lever rows (an (n, n_pos, 3) view)
         lever = lever_rows.transpose(2, 0, 1)
         every = np.arange(3 * npos)
         self.matrix_full = PlatformMatrix(lever, every // 3, every % 3)
-        inertia = BranchInertia.of(mech)
-        jp = mech.joint_positioner
-        # mu ⊙ a_S − m g per joint, in place, with the samples last (rows contiguous):
         # (n_joints, 3, n) is the largest array here; self.load is its (n, n_joints, 3) view
-        load = np.ascontiguousarray(ps.a_S.transpose(1, 2, 0))[jp]
-        load *= inertia.mu[:, :, None]
-        load -= (inertia.mass[:, None] * g)[:, :, None]
         self.load_soa = load
         self.load = load.transpose(2, 0, 1)
         comp = np.array([3 * p + e for p, e in mech.components])
@@ -221,6 +214,8 @@ class _Model:
         self._matrix_passive = PlatformMatrix(lever, self._known // 3, self._known % 3)
         self.active_joints = np.flatnonzero(mech.active_mask)
         self.compliance_full = self._compliance()
+        # the unknowns' compliances, friction-independent: gathered once, (n, m) view
+        self.compliance = self.compliance_full.T[comp].T
         D = np.zeros((self.active_joints.size, comp.size))
         for a, j in enumerate(self.active_joints):
             D[a, list(comp).index(3 * jp[j] + mech.joint_direction[j])] = 1.0
@@ -266,7 +261,7 @@ class _Model:
         return AllocationProblem(
             matrix=self.matrix,
             w=w,
-            compliance=self.compliance_full.T[self.unknown].T,
+            compliance=self.compliance,
             drive_matrix=self.drive_matrix,
             drive_offset=offset,
             matrix_full=self.matrix_full,

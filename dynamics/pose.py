@@ -41,6 +41,7 @@ from dynamics.closure import (
     angular_acceleration,
     angular_velocity,
 )
+from dynamics.kernels import cross, ring, ring_rates
 from posture_align.errors import ConfigError
 
 __all__ = [
@@ -64,16 +65,6 @@ _ANGLES = ("alpha", "beta", "gamma")
 _AXIS = {"x": 0, "y": 1, "z": 2}
 #: The paper's independent coordinates, as names.
 _PAPER = ("z", "alpha", "beta")
-
-
-def cross(a: Array, b: Array) -> Array:
-    """Cross product over the last axis (length 3), broadcast; in ``b``'s memory layout."""
-    (a0, a1, a2), (b0, b1, b2) = np.moveaxis(a, -1, 0), np.moveaxis(b, -1, 0)
-    shape = np.broadcast_shapes(a.shape, b.shape)
-    out = np.empty_like(b, dtype=float) if b.shape == shape else np.empty(shape)
-    for k, (p, q, r, s) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
-        np.subtract(np.multiply(p, q, out=out[..., k]), r * s, out=out[..., k])
-    return out
 
 
 def _elementary(axis: int, angle: Any, library: Any) -> list[list[Any]]:
@@ -441,7 +432,7 @@ class PoseCoordinates:
             cp = self._closed(q, None, None, closure, guess)
             return cp.P, cp.R
         R = self.rotation(q)
-        zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)
+        zeta = ring(R, closure.anchors)  # the sums of rates(), so that the two agree exactly
         P = np.empty((q.shape[0], 3))
         for e, p in self.holding(closure).items():
             P[:, e] = closure.origins[p, e] - zeta[:, p, e]
@@ -455,8 +446,8 @@ class PoseCoordinates:
         """P, R and the ζ_p from the coordinates, in generic arithmetic (numpy or CasADi).
 
         The formula of :meth:`pose` on the ``"paper"`` and ``"explicit"``
-        routes (which batches the sums ζ_p = R λ_p with ``einsum``, so the two
-        agree to rounding), entry by entry: R from :func:`rotation_entries`
+        routes (which batches the sums ζ_p = R λ_p, :func:`dynamics.kernels.ring`,
+        so the two agree to rounding), entry by entry: R from :func:`rotation_entries`
         (Rz only with γ among the names), ζ_p = R λ_p summed left to right,
         and every dependent translation from its held joint,
         P·e = (O_p − ζ_p)·e. The optimal control's CasADi model
@@ -566,11 +557,7 @@ class PoseCoordinates:
         else:
             cp = self._closed(q, qd, qdd, closure, guess)
             R, omega, omega_dot = cp.R, cp.omega, cp.omega_dot
-        zeta = np.einsum("nij,pj->npi", R, closure.anchors, optimize=True)  # then samples last:
-        zeta = np.ascontiguousarray(zeta.transpose(1, 2, 0)).transpose(2, 0, 1)  # row crosses
-        zeta_d = cross(omega[:, None, :], zeta)
-        zeta_dd = cross(omega_dot[:, None, :], zeta)
-        zeta_dd += cross(omega[:, None, :], zeta_d)
+        zeta, zeta_d, zeta_dd = ring_rates(R, omega, omega_dot, closure.anchors)
         if route == "closure":
             P, v_P, a_P = cp.P, cp.v_P, cp.a_P
         else:

@@ -1,0 +1,361 @@
+"""The rigid-body passes of the inverse dynamics: numpy references and compiled kernels.
+
+Two passes over the samples take most of the Newton–Euler set-up (MODEL.md
+§1, §4): the spherical joints' offsets ζ_p = R λ_p and their rates, and the
+platform's required wrench w with the lever arms r_i = S_i − C and the
+branch loads μ_j ⊙ a_S − m_j g. Each is written twice here: in numpy, one
+array operation per scalar with the samples last (the reference, which the
+tests compare against), and as a numba kernel that computes a sample's
+values in registers and writes each output once
+(:data:`allocation.kernels.COMPILED` chooses; numba loads on the first
+call, never at import, and the machine code is cached on disk). The kernels
+do the same arithmetic; where the reference sums through ``einsum`` or
+``matmul`` they sum left to right, so the two agree to round-off
+(tests/dynamics/test_kernels.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from allocation import kernels as _allocation_kernels
+
+__all__ = ["cross", "joint_centres", "ring", "ring_rates", "wrench_levers_loads"]
+
+Array = NDArray[np.float64]
+
+
+def cross(a: Array, b: Array) -> Array:
+    """Cross product over the last axis (length 3), broadcast; in ``b``'s memory layout."""
+    (a0, a1, a2), (b0, b1, b2) = np.moveaxis(a, -1, 0), np.moveaxis(b, -1, 0)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    out = np.empty_like(b, dtype=float) if b.shape == shape else np.empty(shape)
+    for k, (p, q, r, s) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
+        np.subtract(np.multiply(p, q, out=out[..., k]), r * s, out=out[..., k])
+    return out
+
+
+# ---------------------------------------------------------------------- ζ and its rates
+
+
+def ring_rates(
+    R: Array, omega: Array, omega_dot: Array, anchors: Array
+) -> tuple[Array, Array, Array]:
+    """ζ_p = R λ_p, ζ̇_p = ω × ζ_p and ζ̈_p = ω̇ × ζ_p + ω × ζ̇_p (MODEL.md §1).
+
+    Parameters
+    ----------
+    R : ndarray, shape (n, 3, 3)
+        Rotation from the platform frame to the global frame.
+    omega, omega_dot : ndarray, shape (n, 3)
+        ω (rad/s) and ω̇ (rad/s²), global frame.
+    anchors : ndarray, shape (n_pos, 3)
+        λ_p, the joint centres in the platform frame, m.
+
+    Returns
+    -------
+    zeta, zeta_d, zeta_dd : ndarray, shape (n, n_pos, 3)
+        m, m/s, m/s²; views of arrays stored with the samples last (n_pos, 3, n).
+    """
+    if not _allocation_kernels.compiled():
+        return ring_rates_numpy(R, omega, omega_dot, anchors)
+    _ready()
+    n, npos = R.shape[0], anchors.shape[0]
+    out = np.empty((3, npos, 3, n))
+    _ring_rates_c(*(np.ascontiguousarray(x, float) for x in (R, omega, omega_dot, anchors)), out)
+    zeta, zeta_d, zeta_dd = (x.transpose(2, 0, 1) for x in out)
+    return zeta, zeta_d, zeta_dd
+
+
+def ring(R: Array, anchors: Array) -> Array:
+    """ζ_p = R λ_p alone, shape (n, n_pos, 3), m: :func:`ring_rates`'s ζ, bit for bit.
+
+    With the reference, ``einsum`` (samples first); compiled, the kernel's sums
+    (samples last), those of :func:`ring_rates` on either path.
+    """
+    if not _allocation_kernels.compiled():
+        return np.asarray(np.einsum("nij,pj->npi", R, anchors, optimize=True))
+    _ready()
+    out = np.empty((anchors.shape[0], 3, R.shape[0]))
+    _ring_c(np.ascontiguousarray(R, float), np.ascontiguousarray(anchors, float), out)
+    return out.transpose(2, 0, 1)
+
+
+def _ring(R: Array, anchors: Array, out: Array) -> None:
+    """:func:`ring` into ``out`` (n_pos, 3, n), the sums of :func:`_ring_rates`."""
+    for s in range(R.shape[0]):
+        for p in range(anchors.shape[0]):
+            lx, ly, lz = anchors[p, 0], anchors[p, 1], anchors[p, 2]
+            out[p, 0, s] = R[s, 0, 0] * lx + R[s, 0, 1] * ly + R[s, 0, 2] * lz
+            out[p, 1, s] = R[s, 1, 0] * lx + R[s, 1, 1] * ly + R[s, 1, 2] * lz
+            out[p, 2, s] = R[s, 2, 0] * lx + R[s, 2, 1] * ly + R[s, 2, 2] * lz
+
+
+def ring_rates_numpy(
+    R: Array, omega: Array, omega_dot: Array, anchors: Array
+) -> tuple[Array, Array, Array]:
+    """The numpy reference of :func:`ring_rates` (same arguments and results)."""
+    zeta = np.einsum("nij,pj->npi", R, anchors, optimize=True)  # then samples last:
+    zeta = np.ascontiguousarray(zeta.transpose(1, 2, 0)).transpose(2, 0, 1)  # row crosses
+    zeta_d = cross(omega[:, None, :], zeta)
+    zeta_dd = cross(omega_dot[:, None, :], zeta)
+    zeta_dd += cross(omega[:, None, :], zeta_d)
+    return zeta, zeta_d, zeta_dd
+
+
+def _ring_rates(R: Array, omega: Array, omega_dot: Array, anchors: Array, out: Array) -> None:
+    """:func:`ring_rates` into ``out`` (3, n_pos, 3, n): ζ, ζ̇, ζ̈."""
+    for s in range(R.shape[0]):
+        w0, w1, w2 = omega[s, 0], omega[s, 1], omega[s, 2]
+        a0, a1, a2 = omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]
+        for p in range(anchors.shape[0]):
+            lx, ly, lz = anchors[p, 0], anchors[p, 1], anchors[p, 2]
+            z0 = R[s, 0, 0] * lx + R[s, 0, 1] * ly + R[s, 0, 2] * lz
+            z1 = R[s, 1, 0] * lx + R[s, 1, 1] * ly + R[s, 1, 2] * lz
+            z2 = R[s, 2, 0] * lx + R[s, 2, 1] * ly + R[s, 2, 2] * lz
+            d0, d1, d2 = w1 * z2 - w2 * z1, w2 * z0 - w0 * z2, w0 * z1 - w1 * z0
+            out[0, p, 0, s], out[0, p, 1, s], out[0, p, 2, s] = z0, z1, z2
+            out[1, p, 0, s], out[1, p, 1, s], out[1, p, 2, s] = d0, d1, d2
+            out[2, p, 0, s] = (a1 * z2 - a2 * z1) + (w1 * d2 - w2 * d1)
+            out[2, p, 1, s] = (a2 * z0 - a0 * z2) + (w2 * d0 - w0 * d2)
+            out[2, p, 2, s] = (a0 * z1 - a1 * z0) + (w0 * d1 - w1 * d0)
+
+
+def joint_centres(
+    P: Array, v_P: Array, a_P: Array, zeta: Array, zeta_d: Array, zeta_dd: Array
+) -> tuple[Array, Array, Array]:
+    """S_p = P + ζ_p and its rates v_S = v_P + ζ̇_p, a_S = a_P + ζ̈_p (MODEL.md §1).
+
+    Parameters
+    ----------
+    P, v_P, a_P : ndarray, shape (n, 3)
+        O_t (m), its velocity (m/s) and acceleration (m/s²).
+    zeta, zeta_d, zeta_dd : ndarray, shape (n, n_pos, 3)
+        ζ_p and its rates (:func:`ring_rates`).
+
+    Returns
+    -------
+    S, v_S, a_S : ndarray, shape (n, n_pos, 3)
+        m, m/s, m/s²; views of arrays stored with the samples last (n_pos, 3, n).
+    """
+    if not _allocation_kernels.compiled():
+        return joint_centres_numpy(P, v_P, a_P, zeta, zeta_d, zeta_dd)
+    _ready()
+    n, npos = zeta.shape[0], zeta.shape[1]
+    out = np.empty((3, npos, 3, n))
+    points = [np.ascontiguousarray(x.T, float) for x in (P, v_P, a_P)]
+    rows = [np.ascontiguousarray(x.transpose(1, 2, 0), float) for x in (zeta, zeta_d, zeta_dd)]
+    for k in range(3):
+        _offset_rows_c(points[k], rows[k], out[k])
+    S, v_S, a_S = (x.transpose(2, 0, 1) for x in out)
+    return S, v_S, a_S
+
+
+def joint_centres_numpy(
+    P: Array, v_P: Array, a_P: Array, zeta: Array, zeta_d: Array, zeta_dd: Array
+) -> tuple[Array, Array, Array]:
+    """The numpy reference of :func:`joint_centres` (same arguments and results)."""
+
+    def plus(x: Array, z: Array) -> Array:  # x_i + z, in z's memory layout (samples last)
+        return np.add(x[:, None, :], z, out=np.empty_like(z))
+
+    return plus(P, zeta), plus(v_P, zeta_d), plus(a_P, zeta_dd)
+
+
+def _offset_rows(x: Array, z: Array, out: Array) -> None:
+    """``out[p, i] = x[i] + z[p, i]``, rows (3, n), (n_pos, 3, n), (n_pos, 3, n)."""
+    for p in range(z.shape[0]):
+        for i in range(3):
+            for s in range(z.shape[2]):
+                out[p, i, s] = x[i, s] + z[p, i, s]
+
+
+# ---------------------------------------------------------------------- Newton–Euler set-up
+
+
+def wrench_levers_loads(
+    R: Array,
+    P: Array,
+    a_P: Array,
+    omega: Array,
+    omega_dot: Array,
+    S: Array,
+    a_S: Array,
+    body: tuple[float, Array, Array, Array, Array, Array],
+    branch: tuple[NDArray[np.intp], Array, Array],
+) -> tuple[Array, Array, Array]:
+    """The required wrench, the lever arms and the branch loads (MODEL.md §4).
+
+    With ρ = R c (c the centre of mass in the platform frame) and
+    a_C = a_P + ω̇ × ρ + ω × (ω × ρ), I = R I_t Rᵀ:
+    F = m (a_C − g) − F_ext, M = I ω̇ + ω × (I ω) − M_ext + ρ × F_ext; the
+    lever arm of joint i is r_i = S_i − (P + ρ) and branch j's load is
+    μ_j ⊙ a_S,p(j) − m_j g.
+
+    Parameters
+    ----------
+    R : ndarray, shape (n, 3, 3)
+        Rotation from the platform frame to the global frame.
+    P, a_P : ndarray, shape (n, 3)
+        O_t (m) and its acceleration (m/s²).
+    omega, omega_dot : ndarray, shape (n, 3)
+        rad/s, rad/s².
+    S, a_S : ndarray, shape (n, n_pos, 3)
+        Spherical joint centres (m) and their accelerations (m/s²).
+    body : tuple
+        (m, c, I_t, g, F_ext, M_ext): the platform's mass (kg), centre of
+        mass (3,) (m, frame t), inertia about it (3, 3) (kg·m², frame t),
+        gravity (3,) (m/s²) and the external force (N) and moment (N·m), (3,) each.
+    branch : tuple
+        (p(j), μ_j, m_j g): each joint's positioner (n_joints,), effective
+        masses (n_joints, 3) (kg) and weights (n_joints, 3) (N).
+
+    Returns
+    -------
+    w_rows : ndarray, shape (6, n)
+        (F; M), N and N·m, the samples last.
+    lever_rows : ndarray, shape (n_pos, 3, n)
+        r_i, m.
+    load : ndarray, shape (n_joints, 3, n)
+        μ_j ⊙ a_S − m_j g, N.
+    """
+    if not _allocation_kernels.compiled():
+        return wrench_levers_loads_numpy(R, P, a_P, omega, omega_dot, S, a_S, body, branch)
+    _ready()
+    mass, com, inertia, g, f_ext, m_ext = body
+    jp, mu, weight = branch
+    n, npos, nj = R.shape[0], S.shape[1], jp.shape[0]
+    w_rows, lever_rows, load = np.empty((6, n)), np.empty((npos, 3, n)), np.empty((nj, 3, n))
+    rows = [np.ascontiguousarray(x.transpose(1, 2, 0), float) for x in (S, a_S)]
+    vec = [np.ascontiguousarray(x, float) for x in (R, P, a_P, omega, omega_dot)]
+    const = [np.ascontiguousarray(x, float) for x in (com, inertia, g, f_ext, m_ext, mu, weight)]
+    _wrench_levers_loads_c(
+        *vec,
+        *rows,
+        float(mass),
+        *const,
+        np.ascontiguousarray(jp, np.intp),
+        w_rows,
+        lever_rows,
+        load,
+    )
+    return w_rows, lever_rows, load
+
+
+def wrench_levers_loads_numpy(
+    R: Array,
+    P: Array,
+    a_P: Array,
+    omega: Array,
+    omega_dot: Array,
+    S: Array,
+    a_S: Array,
+    body: tuple[float, Array, Array, Array, Array, Array],
+    branch: tuple[NDArray[np.intp], Array, Array],
+) -> tuple[Array, Array, Array]:
+    """The numpy reference of :func:`wrench_levers_loads` (same arguments and results)."""
+    mass, com, inertia, g, f_ext, m_ext = body
+    jp, mu, weight = branch
+    rho = R @ com
+    a_C = a_P + cross(omega_dot, rho) + cross(omega, cross(omega, rho))
+    I_b = np.einsum("nij,jk,nlk->nil", R, inertia, R, optimize=True)
+    Iw = np.einsum("nij,nj->ni", I_b, omega)
+    F_req = mass * (a_C - g) - f_ext
+    M_req = np.einsum("nij,nj->ni", I_b, omega_dot) + cross(omega, Iw) - m_ext + cross(rho, f_ext)
+    w_rows = np.concatenate([F_req.T, M_req.T])  # (6, n): samples last
+    # r_i = S_i − C with the samples last, which the three PlatformMatrix share
+    lever_rows = np.ascontiguousarray(S.transpose(1, 2, 0)) - (P + rho).T[None]
+    # mu ⊙ a_S − m g per joint, in place, with the samples last (rows contiguous)
+    load = np.ascontiguousarray(a_S.transpose(1, 2, 0))[jp]
+    load *= mu[:, :, None]
+    load -= weight[:, :, None]
+    return w_rows, lever_rows, load
+
+
+def _wrench_levers_loads(
+    R: Array,
+    P: Array,
+    a_P: Array,
+    omega: Array,
+    omega_dot: Array,
+    S: Array,
+    a_S: Array,
+    mass: float,
+    com: Array,
+    inertia: Array,
+    g: Array,
+    f_ext: Array,
+    m_ext: Array,
+    mu: Array,
+    weight: Array,
+    jp: NDArray[np.intp],
+    w_rows: Array,
+    lever_rows: Array,
+    load: Array,
+) -> None:
+    """:func:`wrench_levers_loads` into its three outputs; S, a_S as (n_pos, 3, n) rows.
+
+    Three passes: per sample the wrench (and C = P + ρ), then the lever arms
+    and the loads row by row: a single pass writing all 48 rows at once
+    would touch more pages per sample than the TLB holds (4 × slower).
+    """
+    n = R.shape[0]
+    rho, a_C, Iw, Iwd, RI = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3))
+    Ib, C = np.empty((3, 3)), np.empty((3, n))
+    for s in range(n):
+        for i in range(3):
+            rho[i] = R[s, i, 0] * com[0] + R[s, i, 1] * com[1] + R[s, i, 2] * com[2]
+            for k in range(3):
+                RI[i, k] = R[s, i, 0] * inertia[0, k] + R[s, i, 1] * inertia[1, k]
+                RI[i, k] += R[s, i, 2] * inertia[2, k]
+        for i in range(3):
+            for k in range(3):
+                Ib[i, k] = RI[i, 0] * R[s, k, 0] + RI[i, 1] * R[s, k, 1] + RI[i, 2] * R[s, k, 2]
+        w0, w1, w2 = omega[s, 0], omega[s, 1], omega[s, 2]
+        e0, e1, e2 = omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]
+        r0, r1, r2 = rho[0], rho[1], rho[2]
+        u0, u1, u2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # ω × ρ
+        a_C[0] = a_P[s, 0] + (e1 * r2 - e2 * r1) + (w1 * u2 - w2 * u1)
+        a_C[1] = a_P[s, 1] + (e2 * r0 - e0 * r2) + (w2 * u0 - w0 * u2)
+        a_C[2] = a_P[s, 2] + (e0 * r1 - e1 * r0) + (w0 * u1 - w1 * u0)
+        for i in range(3):
+            Iw[i] = Ib[i, 0] * w0 + Ib[i, 1] * w1 + Ib[i, 2] * w2
+            Iwd[i] = Ib[i, 0] * e0 + Ib[i, 1] * e1 + Ib[i, 2] * e2
+            w_rows[i, s] = mass * (a_C[i] - g[i]) - f_ext[i]
+            C[i, s] = P[s, i] + rho[i]
+        f0, f1, f2 = f_ext[0], f_ext[1], f_ext[2]
+        w_rows[3, s] = Iwd[0] + (w1 * Iw[2] - w2 * Iw[1]) - m_ext[0] + (r1 * f2 - r2 * f1)
+        w_rows[4, s] = Iwd[1] + (w2 * Iw[0] - w0 * Iw[2]) - m_ext[1] + (r2 * f0 - r0 * f2)
+        w_rows[5, s] = Iwd[2] + (w0 * Iw[1] - w1 * Iw[0]) - m_ext[2] + (r0 * f1 - r1 * f0)
+    for p in range(S.shape[0]):
+        for i in range(3):
+            for s in range(n):
+                lever_rows[p, i, s] = S[p, i, s] - C[i, s]
+    for j in range(jp.shape[0]):
+        for i in range(3):
+            for s in range(n):
+                load[j, i, s] = a_S[jp[j], i, s] * mu[j, i] - weight[j, i]
+
+
+# ---------------------------------------------------------------------- compilation
+
+_READY = False
+
+
+def _ready() -> None:
+    """Compile (or load from the cache) this module's kernels, once per process."""
+    global _READY
+    if not _READY:
+        _allocation_kernels.jit(globals(), ("_ring_rates", "_offset_rows", "_wrench_levers_loads"))
+        _READY = True
+
+
+# The kernels' compiled names, the Python functions until :func:`_ready` compiles them.
+_ring_c: Callable[..., Any] = _ring
+_ring_rates_c: Callable[..., Any] = _ring_rates
+_offset_rows_c: Callable[..., Any] = _offset_rows
+_wrench_levers_loads_c: Callable[..., Any] = _wrench_levers_loads
