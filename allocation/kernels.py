@@ -38,6 +38,7 @@ __all__ = [
     "compiled",
     "internal_force_norm",
     "jit",
+    "matvec",
     "residual_norm",
     "weighted_pinv",
 ]
@@ -89,6 +90,7 @@ def _ready() -> None:
                 "_gram",
                 "_block_solve",
                 "_block_matvec",
+                "_matvec",
                 "_weighted_pinv",
                 "_internal_force_norm",
                 "_residual_norm",
@@ -128,6 +130,14 @@ def weighted_pinv(matrix: PlatformMatrix, w: Array, k: Array) -> Array:
     _weighted_pinv_c(
         *_layout(matrix), np.ascontiguousarray(w, float), np.ascontiguousarray(k, float), out
     )
+    return out
+
+
+def matvec(matrix: PlatformMatrix, f: Array) -> Array:
+    """:meth:`PlatformMatrix.matvec_soa`, compiled (bit for bit): G f, (6, n), from f (m, n)."""
+    _ready()
+    out = np.empty((6, f.shape[1]))
+    _matvec_c(*_layout(matrix), np.ascontiguousarray(f, float), out)
     return out
 
 
@@ -246,6 +256,17 @@ def _block_matvec(
             g[3 + b, s] += -row_a[s0 + s] * fc
 
 
+def _matvec(lever: Array, positioner: Index, axis: Index, f: Array, out: Array) -> None:
+    """G f into ``out`` (6, n); see :func:`matvec`."""
+    g = np.empty((6, BLOCK))
+    for s0 in range(0, f.shape[1], BLOCK):
+        nb = min(BLOCK, f.shape[1] - s0)
+        _block_matvec_c(lever, positioner, axis, f, s0, nb, g)
+        for i in range(6):
+            for s in range(nb):
+                out[i, s0 + s] = g[i, s]
+
+
 def _weighted_pinv(
     lever: Array, positioner: Index, axis: Index, w: Array, k: Array, out: Array
 ) -> None:
@@ -319,6 +340,7 @@ def _residual_norm(
 _gram_c: Callable[..., Any] = _gram
 _block_solve_c: Callable[..., Any] = _block_solve
 _block_matvec_c: Callable[..., Any] = _block_matvec
+_matvec_c: Callable[..., Any] = _matvec
 _weighted_pinv_c: Callable[..., Any] = _weighted_pinv
 _internal_force_norm_c: Callable[..., Any] = _internal_force_norm
 _residual_norm_c: Callable[..., Any] = _residual_norm

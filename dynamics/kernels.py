@@ -65,8 +65,9 @@ def ring_rates(
         return ring_rates_numpy(R, omega, omega_dot, anchors)
     _ready()
     n, npos = R.shape[0], anchors.shape[0]
-    out = np.empty((3, npos, 3, n))
-    _ring_rates_c(*(np.ascontiguousarray(x, float) for x in (R, omega, omega_dot, anchors)), out)
+    # three arrays, not one: ζ must not keep the rates' memory alive
+    out = [np.empty((npos, 3, n)) for _ in range(3)]
+    _ring_rates_c(*(np.ascontiguousarray(x, float) for x in (R, omega, omega_dot, anchors)), *out)
     zeta, zeta_d, zeta_dd = (x.transpose(2, 0, 1) for x in out)
     return zeta, zeta_d, zeta_dd
 
@@ -107,8 +108,10 @@ def ring_rates_numpy(
     return zeta, zeta_d, zeta_dd
 
 
-def _ring_rates(R: Array, omega: Array, omega_dot: Array, anchors: Array, out: Array) -> None:
-    """:func:`ring_rates` into ``out`` (3, n_pos, 3, n): ζ, ζ̇, ζ̈."""
+def _ring_rates(
+    R: Array, omega: Array, omega_dot: Array, anchors: Array, zeta: Array, zd: Array, zdd: Array
+) -> None:
+    """:func:`ring_rates` into ζ, ζ̇, ζ̈, each (n_pos, 3, n)."""
     for s in range(R.shape[0]):
         w0, w1, w2 = omega[s, 0], omega[s, 1], omega[s, 2]
         a0, a1, a2 = omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]
@@ -118,11 +121,11 @@ def _ring_rates(R: Array, omega: Array, omega_dot: Array, anchors: Array, out: A
             z1 = R[s, 1, 0] * lx + R[s, 1, 1] * ly + R[s, 1, 2] * lz
             z2 = R[s, 2, 0] * lx + R[s, 2, 1] * ly + R[s, 2, 2] * lz
             d0, d1, d2 = w1 * z2 - w2 * z1, w2 * z0 - w0 * z2, w0 * z1 - w1 * z0
-            out[0, p, 0, s], out[0, p, 1, s], out[0, p, 2, s] = z0, z1, z2
-            out[1, p, 0, s], out[1, p, 1, s], out[1, p, 2, s] = d0, d1, d2
-            out[2, p, 0, s] = (a1 * z2 - a2 * z1) + (w1 * d2 - w2 * d1)
-            out[2, p, 1, s] = (a2 * z0 - a0 * z2) + (w2 * d0 - w0 * d2)
-            out[2, p, 2, s] = (a0 * z1 - a1 * z0) + (w0 * d1 - w1 * d0)
+            zeta[p, 0, s], zeta[p, 1, s], zeta[p, 2, s] = z0, z1, z2
+            zd[p, 0, s], zd[p, 1, s], zd[p, 2, s] = d0, d1, d2
+            zdd[p, 0, s] = (a1 * z2 - a2 * z1) + (w1 * d2 - w2 * d1)
+            zdd[p, 1, s] = (a2 * z0 - a0 * z2) + (w2 * d0 - w0 * d2)
+            zdd[p, 2, s] = (a0 * z1 - a1 * z0) + (w0 * d1 - w1 * d0)
 
 
 def joint_centres(
@@ -146,7 +149,7 @@ def joint_centres(
         return joint_centres_numpy(P, v_P, a_P, zeta, zeta_d, zeta_dd)
     _ready()
     n, npos = zeta.shape[0], zeta.shape[1]
-    out = np.empty((3, npos, 3, n))
+    out = [np.empty((npos, 3, n)) for _ in range(3)]
     points = [np.ascontiguousarray(x.T, float) for x in (P, v_P, a_P)]
     rows = [np.ascontiguousarray(x.transpose(1, 2, 0), float) for x in (zeta, zeta_d, zeta_dd)]
     for k in range(3):
@@ -170,8 +173,9 @@ def _offset_rows(x: Array, z: Array, out: Array) -> None:
     """``out[p, i] = x[i] + z[p, i]``, rows (3, n), (n_pos, 3, n), (n_pos, 3, n)."""
     for p in range(z.shape[0]):
         for i in range(3):
+            src, dst, offset = z[p, i], out[p, i], x[i]
             for s in range(z.shape[2]):
-                out[p, i, s] = x[i, s] + z[p, i, s]
+                dst[s] = offset[s] + src[s]
 
 
 # ---------------------------------------------------------------------- Newton–Euler set-up
@@ -331,14 +335,18 @@ def _wrench_levers_loads(
         w_rows[3, s] = Iwd[0] + (w1 * Iw[2] - w2 * Iw[1]) - m_ext[0] + (r1 * f2 - r2 * f1)
         w_rows[4, s] = Iwd[1] + (w2 * Iw[0] - w0 * Iw[2]) - m_ext[1] + (r2 * f0 - r0 * f2)
         w_rows[5, s] = Iwd[2] + (w0 * Iw[1] - w1 * Iw[0]) - m_ext[2] + (r0 * f1 - r1 * f0)
+    # rows and factors held in locals: the compiler cannot tell that the
+    # outputs do not alias them, and would reload them at every sample
     for p in range(S.shape[0]):
         for i in range(3):
+            src, dst, c = S[p, i], lever_rows[p, i], C[i]
             for s in range(n):
-                lever_rows[p, i, s] = S[p, i, s] - C[i, s]
+                dst[s] = src[s] - c[s]
     for j in range(jp.shape[0]):
         for i in range(3):
+            src, dst, m, mg = a_S[jp[j], i], load[j, i], mu[j, i], weight[j, i]
             for s in range(n):
-                load[j, i, s] = a_S[jp[j], i, s] * mu[j, i] - weight[j, i]
+                dst[s] = src[s] * m - mg
 
 
 # ---------------------------------------------------------------------- compilation

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation import AllocationProblem, MethodOptions, SampleStatus, get_allocator, options_for
+from allocation import kernels as allocation_kernels
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
@@ -255,7 +256,11 @@ class _Model:
         value = -fr[pj] - load[3 * pj + e]
         known = np.zeros((self.compliance_full.shape[1], fr.shape[1]))
         known[self.passive] = value
-        Gk = self._matrix_passive.matvec_soa(value[np.argsort(self.passive)])
+        known_sorted = value[np.argsort(self.passive)]
+        if allocation_kernels.compiled():  # equal bit for bit
+            Gk = allocation_kernels.matvec(self._matrix_passive, known_sorted)
+        else:
+            Gk = self._matrix_passive.matvec_soa(known_sorted)
         w = (self.w_rows - Gk).T
         offset = (load[3 * aj + mech.joint_direction[aj]] + fr[aj]).T
         return AllocationProblem(
