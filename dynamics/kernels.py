@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from allocation import kernels as _allocation_kernels
 
-__all__ = ["cross", "joint_centres", "ring", "ring_rates", "wrench_levers_loads"]
+__all__ = ["cross", "joint_centres", "paper_rates", "ring", "ring_rates", "wrench_levers_loads"]
 
 Array = NDArray[np.float64]
 
@@ -37,6 +37,66 @@ def cross(a: Array, b: Array) -> Array:
     for k, (p, q, r, s) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
         np.subtract(np.multiply(p, q, out=out[..., k]), r * s, out=out[..., k])
     return out
+
+
+# ---------------------------------------------------------------------- the paper's pose
+
+
+def paper_rates(
+    alpha: Array, beta: Array, alpha_d: Array, beta_d: Array, alpha_dd: Array, beta_dd: Array
+) -> tuple[Array, Array, Array]:
+    """R = Ry(β) Rx(α), ω and ω̇ of the paper's route in one pass (compiled; MODEL.md §1).
+
+    The numpy reference is :func:`dynamics.pose.rotation` and
+    :func:`dynamics.pose.angular_rates`; the sines and cosines are numpy's,
+    of the same arrays, and every entry is their product in the reference's
+    order: the results are the reference's bit for bit.
+
+    Parameters
+    ----------
+    alpha, beta : ndarray, shape (n,)
+        α, β, rad.
+    alpha_d, beta_d, alpha_dd, beta_dd : ndarray, shape (n,)
+        Their first (rad/s) and second (rad/s²) derivatives.
+
+    Returns
+    -------
+    R : ndarray, shape (n, 3, 3)
+    omega, omega_dot : ndarray, shape (n, 3)
+        rad/s, rad/s², global frame.
+    """
+    _ready()
+    n = alpha.shape[0]
+    trig = [np.ascontiguousarray(f(x)) for x in (alpha, beta) for f in (np.cos, np.sin)]
+    rates = [np.ascontiguousarray(x, float) for x in (alpha_d, beta_d, alpha_dd, beta_dd)]
+    R, omega, omega_dot = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3))
+    _paper_rates_c(*trig, *rates, R, omega, omega_dot)
+    return R, omega, omega_dot
+
+
+def _paper_rates(
+    ca: Array,
+    sa: Array,
+    cb: Array,
+    sb: Array,
+    ad: Array,
+    bd: Array,
+    add: Array,
+    bdd: Array,
+    R: Array,
+    omega: Array,
+    omega_dot: Array,
+) -> None:
+    """:func:`paper_rates` into R (n, 3, 3), ω and ω̇ (n, 3), from cos α, sin α, cos β, sin β."""
+    for s in range(ca.shape[0]):
+        c_a, s_a, c_b, s_b = ca[s], sa[s], cb[s], sb[s]
+        R[s, 0, 0], R[s, 0, 1], R[s, 0, 2] = c_b, s_b * s_a, s_b * c_a
+        R[s, 1, 0], R[s, 1, 1], R[s, 1, 2] = 0.0, c_a, -s_a
+        R[s, 2, 0], R[s, 2, 1], R[s, 2, 2] = -s_b, c_b * s_a, c_b * c_a
+        omega[s, 0], omega[s, 1], omega[s, 2] = c_b * ad[s], bd[s], -s_b * ad[s]
+        omega_dot[s, 0] = c_b * add[s] - s_b * ad[s] * bd[s]
+        omega_dot[s, 1] = bdd[s]
+        omega_dot[s, 2] = -s_b * add[s] - c_b * ad[s] * bd[s]
 
 
 # ---------------------------------------------------------------------- ζ and its rates
@@ -363,6 +423,7 @@ def _ready() -> None:
 
 
 # The kernels' compiled names, the Python functions until :func:`_ready` compiles them.
+_paper_rates_c: Callable[..., Any] = _paper_rates
 _ring_c: Callable[..., Any] = _ring
 _ring_rates_c: Callable[..., Any] = _ring_rates
 _offset_rows_c: Callable[..., Any] = _offset_rows

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation import kernels as allocation_kernels
 from dynamics.closure import (
     ClosedCoordinates,
     ClosedPose,
@@ -41,7 +42,7 @@ from dynamics.closure import (
     angular_acceleration,
     angular_velocity,
 )
-from dynamics.kernels import cross, ring, ring_rates
+from dynamics.kernels import cross, paper_rates, ring, ring_rates
 from posture_align.errors import ConfigError
 
 __all__ = [
@@ -543,7 +544,10 @@ class PoseCoordinates:
             arrays stored with the samples last, so that their rows are contiguous).
         """
         route = self.route(closure)
-        if route == "paper":
+        if route == "paper" and allocation_kernels.compiled():  # the same, bit for bit:
+            a, b = self._angles
+            R, omega, omega_dot = paper_rates(*(x[:, k] for x in (q, qd, qdd) for k in (a, b)))
+        elif route == "paper":
             a, b = self._angles
             R = rotation(q[:, a], q[:, b])
             omega, omega_dot = angular_rates(q[:, b], qd[:, a], qd[:, b], qdd[:, a], qdd[:, b])

@@ -22,6 +22,7 @@ from dynamics import kernels
 from dynamics.kinematics import platform_state
 from dynamics.mechanism import Mechanism, without_friction
 from dynamics.newton_euler import BranchInertia, inverse_dynamics
+from dynamics.pose import angular_rates, rotation
 from dynamics.presets import PPPS3_HOME, ppps3, ppps4, wang2023
 from tests._helpers import PAPER_HOME, motion
 
@@ -168,3 +169,15 @@ def test_the_paper_machine_friction_off_has_the_centre_of_mass_terms():
     w = inverse_dynamics(mech, traj, "dc").problem.w
     w0 = inverse_dynamics(plain, traj, "dc").problem.w
     assert np.max(np.abs(w - w0)) > 10.0
+
+
+def test_the_paper_rotation_and_rates_kernel_is_the_reference_bit_for_bit():
+    rng = np.random.default_rng(7)
+    q, qd, qdd = (rng.uniform(-0.5, 0.5, (T.size, 3)) for _ in range(3))
+    R, omega, omega_dot = kernels.paper_rates(
+        q[:, 1], q[:, 2], qd[:, 1], qd[:, 2], qdd[:, 1], qdd[:, 2]
+    )
+    np.testing.assert_array_equal(R, rotation(q[:, 1], q[:, 2]))
+    expected = angular_rates(q[:, 2], qd[:, 1], qd[:, 2], qdd[:, 1], qdd[:, 2])
+    np.testing.assert_array_equal(omega, expected[0])
+    np.testing.assert_array_equal(omega_dot, expected[1])
