@@ -23,6 +23,7 @@ everywhere), and tests set it to compare the two.
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 from collections.abc import Callable
@@ -55,26 +56,26 @@ def compiled() -> bool:
     return COMPILED
 
 
-def jit(namespace: dict[str, Any], names: tuple[str, ...]) -> None:
-    """Compile functions of a module with ``numba.njit(cache=True)``, in place.
+def jit(namespace: dict[str, Any]) -> None:
+    """Compile a module's kernels with ``numba.njit(cache=True)``, in place.
 
-    Function ``name`` is compiled into ``namespace[name + "_c"]``, in the
-    order given, so that a kernel calling a helper's ``_c`` finds it
-    compiled: list helpers before their callers. numba is imported here,
-    lazily; with ``cache=True`` a process after the first loads the
+    Every global ``_name_c`` bound to a plain Python function (the module
+    binds ``_name_c = _name`` at its end) is rebound to its compiled
+    dispatcher. numba compiles at a dispatcher's first call, once all are
+    rebound, so a kernel calling ``_helper_c`` finds it compiled. numba is
+    imported here, lazily; with ``cache=True`` a later process loads the
     machine code from ``__pycache__``.
 
     Parameters
     ----------
     namespace : dict
         The module's ``globals()``.
-    names : tuple of str
-        Function names, helpers before their callers.
     """
     import numba  # lazily: about 0.3 s, only for the compiled path
 
-    for name in names:
-        namespace[name + "_c"] = numba.njit(cache=True, error_model="numpy")(namespace[name])
+    for name, value in list(namespace.items()):
+        if name.startswith("_") and name.endswith("_c") and inspect.isfunction(value):
+            namespace[name] = numba.njit(cache=True, error_model="numpy")(value)
 
 
 _READY = False
@@ -84,18 +85,7 @@ def _ready() -> None:
     """Compile (or load from the cache) this module's kernels, once per process."""
     global _READY
     if not _READY:
-        jit(
-            globals(),
-            (
-                "_gram",
-                "_block_solve",
-                "_block_matvec",
-                "_matvec",
-                "_weighted_pinv",
-                "_internal_force_norm",
-                "_residual_norm",
-            ),
-        )
+        jit(globals())
         _READY = True
 
 

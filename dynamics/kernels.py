@@ -418,7 +418,7 @@ def _ready() -> None:
     """Compile (or load from the cache) this module's kernels, once per process."""
     global _READY
     if not _READY:
-        _allocation_kernels.jit(globals(), ("_ring_rates", "_offset_rows", "_wrench_levers_loads"))
+        _allocation_kernels.jit(globals())
         _READY = True
 
 

@@ -136,3 +136,11 @@ def test_numba_loads_only_when_a_kernel_runs():
         [sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert out.stdout.split() == ["False", "True"]
+
+
+def test_every_kernel_is_compiled_once_one_runs():
+    # a kernel left a Python function would give the same numbers, 100 × slower
+    weighted_pinv(random_matrix("paper", 3), np.ones((3, 6)), np.ones(8))
+    names = [n for n in vars(kernels) if n.startswith("_") and n.endswith("_c")]
+    assert len(names) >= 6
+    assert all(hasattr(getattr(kernels, n), "py_func") for n in names), names

@@ -181,3 +181,12 @@ def test_the_paper_rotation_and_rates_kernel_is_the_reference_bit_for_bit():
     expected = angular_rates(q[:, 2], qd[:, 1], qd[:, 2], qdd[:, 1], qdd[:, 2])
     np.testing.assert_array_equal(omega, expected[0])
     np.testing.assert_array_equal(omega_dot, expected[1])
+
+
+def test_every_kernel_is_compiled_once_one_runs():
+    # a kernel left a Python function would give the same numbers, 100 × slower
+    mech, traj = case("wang2023", friction=False)
+    platform_state(mech, traj)
+    names = [n for n in vars(kernels) if n.startswith("_") and n.endswith("_c")]
+    assert len(names) >= 5
+    assert all(hasattr(getattr(kernels, n), "py_func") for n in names), names
