@@ -18,7 +18,9 @@ process loads the machine code from ``__pycache__`` instead of compiling it
 
 :data:`COMPILED` chooses the path; the environment variable
 ``POSTURE_ALIGN_NUMPY=1`` sets it False at import (the numpy reference
-everywhere), and tests set it to compare the two.
+everywhere), and tests set it to compare the two. Below
+:data:`MIN_SAMPLES` samples the numpy path runs: there it is faster than
+numba's one-off load.
 """
 
 from __future__ import annotations
@@ -47,13 +49,21 @@ __all__ = [
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
 
-#: Whether the compiled kernels run (True) or the numpy reference (False).
+#: Whether the compiled kernels may run (True) or the numpy reference always (False).
 COMPILED: bool = os.environ.get("POSTURE_ALIGN_NUMPY", "") in ("", "0")
+#: Fewest samples for the compiled path. A process's first compiled call costs
+#: about 1.4 s (numba's import, 0.4 s, and loading the kernels from the cache,
+#: 1 s); below this size the numpy path takes under 0.15 s a call, and a small
+#: run (the CLI's 2001-sample examples) never loads numba.
+MIN_SAMPLES = 50_000
 
 
-def compiled() -> bool:
-    """Whether the compiled kernels run (:data:`COMPILED`, read at each call)."""
-    return COMPILED
+def compiled(n: int) -> bool:
+    """Whether the compiled kernels run for ``n`` samples.
+
+    :data:`COMPILED` and ``n`` ≥ :data:`MIN_SAMPLES` (both read at each call).
+    """
+    return COMPILED and n >= MIN_SAMPLES
 
 
 def jit(namespace: dict[str, Any]) -> None:

@@ -50,7 +50,7 @@ def internal_force_norm(matrix: PlatformMatrix, f: Array) -> Array:
     :data:`allocation.kernels.COMPILED` is False; this numpy formula is the reference.
     """
     fT = np.ascontiguousarray(f.T)
-    if kernels.compiled():
+    if kernels.compiled(fT.shape[1]):
         return kernels.internal_force_norm(matrix, fT)
     ones = np.ones((matrix.m, 1))
     d = fT - matrix.weighted_pinv_soa(matrix.matvec_soa(fT), ones)
@@ -68,6 +68,6 @@ def weighted_pinv(problem_matrix: PlatformMatrix, w: Array, k: Array) -> Array:
     kk = np.asarray(k, dtype=float)
     kT = kk[:, None] if kk.ndim == 1 else np.ascontiguousarray(kk.T)
     wT = np.ascontiguousarray(w.T)
-    if kernels.compiled():
+    if kernels.compiled(wT.shape[1]):
         return kernels.weighted_pinv(problem_matrix, wT, kT).T
     return problem_matrix.weighted_pinv_soa(wT, kT).T

@@ -143,7 +143,7 @@ class AllocationProblem:
         :data:`allocation.kernels.COMPILED` is False; this numpy formula is the reference.
         """
         fT = np.ascontiguousarray(f.T)
-        if kernels.compiled():
+        if kernels.compiled(fT.shape[1]):
             return kernels.residual_norm(self.matrix, fT, self.w.T)
         r = self.matrix.matvec_soa(fT) - self.w.T
         return np.asarray(np.sqrt(np.einsum("in,in->n", r, r)))

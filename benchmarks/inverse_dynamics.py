@@ -11,6 +11,14 @@ runs is reported, and ratios are taken within this one run. Beside them, as a
 yardstick measured in the same run (and so under the same load): one batched
 ``numpy.linalg.solve`` of as many 6 × 6 systems as there are samples. Goal
 (``dc`` end to end): at least 10⁶ samples/s at 10⁵ samples.
+
+The kinematics, the Newton–Euler set-up and the linear allocations run
+compiled kernels (numba, :mod:`dynamics.kernels`, :mod:`allocation.kernels`);
+``dc`` end to end is also timed on the numpy reference path
+(``allocation.kernels.COMPILED = False``, as ``POSTURE_ALIGN_NUMPY=1``), and
+the first call of the process (numba's import and the kernels loaded from
+their on-disk cache, or compiled if it is cold) is reported beside. Below
+``allocation.kernels.MIN_SAMPLES`` samples the numpy path runs.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from allocation import get_allocator  # noqa: E402
+from allocation import get_allocator, kernels  # noqa: E402
 from dynamics.mechanism import without_friction  # noqa: E402
 from dynamics.newton_euler import _Model, inverse_dynamics  # noqa: E402
 from dynamics.presets import wang2023  # noqa: E402
@@ -69,6 +77,9 @@ def main() -> None:
     mech = without_friction(wang2023())
     traj = paper_trajectory(step=20.0 / (args.samples - 1))
     n = traj.n
+    start = time.perf_counter()
+    inverse_dynamics(mech, traj, "dc")  # the first call: numba and the kernels load
+    t_first = time.perf_counter() - start
     model = _Model(mech, traj)
     problem = model.problem(np.zeros((n, len(mech.joints))), traj.t)
     t_model = best_of(args.repeat, lambda: _Model(mech, traj))
@@ -78,6 +89,8 @@ def main() -> None:
     b = rng.normal(size=(n, 6, 1))
     t_solve = best_of(args.repeat, lambda: np.linalg.solve(A, b))
     print(f"paper case, {n} samples, friction off, one BLAS thread, best of {args.repeat}")
+    path = "compiled" if kernels.compiled(n) else f"numpy: below {kernels.MIN_SAMPLES} samples"
+    print(f"first call of the process ({path}; numba's import and cache load): {t_first:.3f} s")
     print(f"yardstick: numpy.linalg.solve of {n} 6×6 systems: {t_solve:.4f} s")
     print(f"kinematics + Newton–Euler set-up: {t_model:.4f} s ({n / t_model:,.0f} samples/s)")
     print(
@@ -102,6 +115,14 @@ def main() -> None:
             print(
                 f"  dc end to end = {t_all / t_solve:.2f} × the 6×6 solve; goal "
                 f"{GOAL:,.0f} samples/s: {verdict}"
+            )
+            kernels.COMPILED = False
+            t_ref = best_of(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
+            kernels.COMPILED = True
+            print(
+                f"  dc end to end, numpy reference path: {t_ref:.4f} s "
+                f"({n / t_ref:,.0f} samples/s, {t_ref / t_solve:.2f} × the solve; "
+                f"compiled {t_ref / t_all:.2f} × faster)"
             )
     if "dc" in alloc_time and "mp" in alloc_time:
         print(

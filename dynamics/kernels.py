@@ -121,7 +121,7 @@ def ring_rates(
     zeta, zeta_d, zeta_dd : ndarray, shape (n, n_pos, 3)
         m, m/s, m/s²; views of arrays stored with the samples last (n_pos, 3, n).
     """
-    if not _allocation_kernels.compiled():
+    if not _allocation_kernels.compiled(R.shape[0]):
         return ring_rates_numpy(R, omega, omega_dot, anchors)
     _ready()
     n, npos = R.shape[0], anchors.shape[0]
@@ -138,7 +138,7 @@ def ring(R: Array, anchors: Array) -> Array:
     With the reference, ``einsum`` (samples first); compiled, the kernel's sums
     (samples last), those of :func:`ring_rates` on either path.
     """
-    if not _allocation_kernels.compiled():
+    if not _allocation_kernels.compiled(R.shape[0]):
         return np.asarray(np.einsum("nij,pj->npi", R, anchors, optimize=True))
     _ready()
     out = np.empty((anchors.shape[0], 3, R.shape[0]))
@@ -205,7 +205,7 @@ def joint_centres(
     S, v_S, a_S : ndarray, shape (n, n_pos, 3)
         m, m/s, m/s²; views of arrays stored with the samples last (n_pos, 3, n).
     """
-    if not _allocation_kernels.compiled():
+    if not _allocation_kernels.compiled(zeta.shape[0]):
         return joint_centres_numpy(P, v_P, a_P, zeta, zeta_d, zeta_dd)
     _ready()
     n, npos = zeta.shape[0], zeta.shape[1]
@@ -287,7 +287,7 @@ def wrench_levers_loads(
     load : ndarray, shape (n_joints, 3, n)
         μ_j ⊙ a_S − m_j g, N.
     """
-    if not _allocation_kernels.compiled():
+    if not _allocation_kernels.compiled(R.shape[0]):
         return wrench_levers_loads_numpy(R, P, a_P, omega, omega_dot, S, a_S, body, branch)
     _ready()
     mass, com, inertia, g, f_ext, m_ext = body

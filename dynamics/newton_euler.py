@@ -257,7 +257,7 @@ class _Model:
         known = np.zeros((self.compliance_full.shape[1], fr.shape[1]))
         known[self.passive] = value
         known_sorted = value[np.argsort(self.passive)]
-        if allocation_kernels.compiled():  # equal bit for bit
+        if allocation_kernels.compiled(fr.shape[1]):  # equal bit for bit
             Gk = allocation_kernels.matvec(self._matrix_passive, known_sorted)
         else:
             Gk = self._matrix_passive.matvec_soa(known_sorted)

@@ -544,7 +544,7 @@ class PoseCoordinates:
             arrays stored with the samples last, so that their rows are contiguous).
         """
         route = self.route(closure)
-        if route == "paper" and allocation_kernels.compiled():  # the same, bit for bit:
+        if route == "paper" and allocation_kernels.compiled(q.shape[0]):  # bit for bit:
             a, b = self._angles
             R, omega, omega_dot = paper_rates(*(x[:, k] for x in (q, qd, qdd) for k in (a, b)))
         elif route == "paper":

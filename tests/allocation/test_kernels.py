@@ -54,6 +54,7 @@ def reference(fn, *args):
 @pytest.fixture(autouse=True)
 def compiled(monkeypatch):
     monkeypatch.setattr(kernels, "COMPILED", True)
+    monkeypatch.setattr(kernels, "MIN_SAMPLES", 0)  # every size compiled
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -130,12 +131,22 @@ def test_numba_loads_only_when_a_kernel_runs():
         "G = PlatformMatrix(np.ones((3, 3, 3)), np.array([0, 0, 0, 1, 1, 1, 2]), "
         "np.array([0, 1, 2, 0, 1, 2, 2])); "
         "allocation.linear.weighted_pinv(G, np.ones((3, 6)), np.ones(7)); "
+        "print('numba' in sys.modules); allocation.kernels.MIN_SAMPLES = 3; "
+        "allocation.linear.weighted_pinv(G, np.ones((3, 6)), np.ones(7)); "
         "print('numba' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=ROOT
     )
-    assert out.stdout.split() == ["False", "True"]
+    # below MIN_SAMPLES (3 < 50 000) the numpy path runs: numba loads with the first kernel
+    assert out.stdout.split() == ["False", "False", "True"]
+
+
+def test_the_numpy_path_runs_below_the_threshold(monkeypatch):
+    monkeypatch.setattr(kernels, "MIN_SAMPLES", 10)
+    assert not kernels.compiled(9) and kernels.compiled(10)
+    monkeypatch.setattr(kernels, "COMPILED", False)
+    assert not kernels.compiled(10**9)
 
 
 def test_every_kernel_is_compiled_once_one_runs():

@@ -66,9 +66,16 @@ MACHINES = {
 T = np.linspace(0.0, 5.0, 2 * allocation_kernels.BLOCK + 23)
 
 
+@pytest.fixture(autouse=True)
+def every_size_compiled(monkeypatch):
+    """The compiled path at any sample count (these motions are below MIN_SAMPLES)."""
+    monkeypatch.setattr(allocation_kernels, "COMPILED", True)
+    monkeypatch.setattr(allocation_kernels, "MIN_SAMPLES", 0)
+
+
 @pytest.fixture
 def numpy_path(monkeypatch):
-    """Run the numpy reference everywhere until the test ends."""
+    """Run the numpy reference everywhere (True) or the compiled kernels (False)."""
 
     def use(flag: bool) -> None:
         monkeypatch.setattr(allocation_kernels, "COMPILED", not flag)
