@@ -23,8 +23,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation import kernels as _allocation_kernels
+from allocation.platform_matrix import PlatformMatrix
 
-__all__ = ["cross", "joint_centres", "paper_rates", "ring", "ring_rates", "wrench_levers_loads"]
+__all__ = [
+    "cross",
+    "joint_centres",
+    "known_wrench_offset",
+    "paper_rates",
+    "ring",
+    "ring_rates",
+    "wrench_levers_loads",
+]
 
 Array = NDArray[np.float64]
 
@@ -409,6 +418,130 @@ def _wrench_levers_loads(
                 dst[s] = src[s] * m - mg
 
 
+# ---------------------------------------------------------------------- the allocation problem
+
+
+def known_wrench_offset(
+    load: Array,
+    friction: Array,
+    w_rows: Array,
+    lever: Array,
+    passive: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
+    active: tuple[NDArray[np.intp], NDArray[np.intp]],
+    n_comp: int,
+) -> tuple[Array, Array, Array]:
+    """The known components, the wrench left to allocate and the drive offsets (MODEL.md §4, §5).
+
+    A passive axis's component is known, F_c = −F_fr,j − (μ_j ⊙ a_S − m_j g)_e;
+    the unknowns must hold w − G_known F_known; an actuator's drive is its
+    component plus d0 = (μ_j ⊙ a_S − m_j g)_e + F_fr,j.
+
+    Parameters
+    ----------
+    load : ndarray, shape (3 n_joints, n)
+        μ_j ⊙ a_S − m_j g, row 3 j + e, N.
+    friction : ndarray, shape (n_joints, n)
+        F_fr,j, N.
+    w_rows : ndarray, shape (6, n)
+        The required wrench, N and N·m.
+    lever : ndarray, shape (n_pos, 3, n)
+        r_i, m.
+    passive : tuple of 3 int arrays, shape (k,)
+        The passive joints, their rows in ``load`` and their components'
+        positions among the 3 n_pos; G_known sums them by increasing position.
+    active : tuple of 2 int arrays, shape (n_act,)
+        The active joints and their rows in ``load``.
+    n_comp : int
+        3 n_pos.
+
+    Returns
+    -------
+    known : ndarray, shape (3 n_pos, n)
+        The known components (0 at the others), N.
+    w : ndarray, shape (6, n)
+        w − G_known F_known.
+    offset : ndarray, shape (n_act, n)
+        d0, N.
+    """
+    n = w_rows.shape[1]
+    if not _allocation_kernels.compiled(n):
+        return known_wrench_offset_numpy(load, friction, w_rows, lever, passive, active, n_comp)
+    _ready()
+    joint, row, pos = passive
+    known, w, offset = np.zeros((n_comp, n)), np.empty((6, n)), np.empty((active[0].size, n))
+    index = [np.ascontiguousarray(x, np.intp) for x in (joint, row, pos, np.argsort(pos), *active)]
+    rows = [np.ascontiguousarray(x, float) for x in (load, friction, w_rows, lever)]
+    _known_wrench_offset_c(*rows, *index, known, w, offset)
+    return known, w, offset
+
+
+def known_wrench_offset_numpy(
+    load: Array,
+    friction: Array,
+    w_rows: Array,
+    lever: Array,
+    passive: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
+    active: tuple[NDArray[np.intp], NDArray[np.intp]],
+    n_comp: int,
+) -> tuple[Array, Array, Array]:
+    """The numpy reference of :func:`known_wrench_offset` (same arguments and results)."""
+    joint, row, pos = passive
+    value = -friction[joint] - load[row]
+    known = np.zeros((n_comp, w_rows.shape[1]))
+    known[pos] = value
+    # the known components are non-zero only at the passive ones: G_known F_known
+    # from their columns alone (the other columns would add exact zeros), in
+    # increasing order, as the full matvec sums them
+    order = np.sort(pos)
+    G_known = PlatformMatrix(lever.transpose(2, 0, 1), order // 3, order % 3)
+    w = w_rows - G_known.matvec_soa(value[np.argsort(pos)])
+    offset = load[active[1]] + friction[active[0]]
+    return known, w, offset
+
+
+def _known_wrench_offset(
+    load: Array,
+    friction: Array,
+    w_rows: Array,
+    lever: Array,
+    joint: NDArray[np.intp],
+    row: NDArray[np.intp],
+    pos: NDArray[np.intp],
+    order: NDArray[np.intp],
+    active_joint: NDArray[np.intp],
+    active_row: NDArray[np.intp],
+    known: Array,
+    w: Array,
+    offset: Array,
+) -> None:
+    """:func:`known_wrench_offset` into ``known`` (zeros), ``w`` and ``offset``.
+
+    G_known F_known summed as :meth:`PlatformMatrix.matvec_soa` sums it (by
+    increasing position, from 0): the reference's values, bit for bit.
+    """
+    k, n = joint.shape[0], w_rows.shape[1]
+    value, g = np.empty(k), np.empty(6)
+    for s in range(n):
+        for i in range(k):
+            value[i] = -friction[joint[i], s] - load[row[i], s]
+            known[pos[i], s] = value[i]
+        for i in range(6):
+            g[i] = 0.0
+        for c in range(k):
+            f = value[order[c]]
+            p, e = pos[order[c]] // 3, pos[order[c]] % 3
+            a, b = (e + 1) % 3, (e + 2) % 3
+            g[e] += f
+            g[3 + a] += lever[p, b, s] * f
+            g[3 + b] += -lever[p, a, s] * f
+        for i in range(6):
+            w[i, s] = w_rows[i, s] - g[i]
+    for i in range(active_joint.shape[0]):
+        src, fr, dst = load[active_row[i]], friction[active_joint[i]], offset[i]
+        for s in range(n):
+            dst[s] = src[s] + fr[s]
+
+
 # ---------------------------------------------------------------------- compilation
 
 _READY = False
@@ -424,6 +557,7 @@ def _ready() -> None:
 
 # The kernels' compiled names, the Python functions until :func:`_ready` compiles them.
 _paper_rates_c: Callable[..., Any] = _paper_rates
+_known_wrench_offset_c: Callable[..., Any] = _known_wrench_offset
 _ring_c: Callable[..., Any] = _ring
 _ring_rates_c: Callable[..., Any] = _ring_rates
 _offset_rows_c: Callable[..., Any] = _offset_rows

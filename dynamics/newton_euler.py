@@ -19,12 +19,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation import AllocationProblem, MethodOptions, SampleStatus, get_allocator, options_for
-from allocation import kernels as allocation_kernels
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
 from dynamics.friction import NormalLoad, friction_force, is_stateful
-from dynamics.kernels import wrench_levers_loads
+from dynamics.kernels import known_wrench_offset, wrench_levers_loads
 from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -208,11 +207,6 @@ class _Model:
         self.matrix = PlatformMatrix(lever, comp // 3, comp % 3)
         self.passive_joints = np.flatnonzero(~mech.active_mask)
         self.passive = 3 * jp[self.passive_joints] + mech.joint_direction[self.passive_joints]
-        # the known components are non-zero only at the passive ones: G_known f_known
-        # from their columns alone (the other columns would add exact zeros)
-        # (in increasing order, as the full matvec sums them)
-        self._known = np.sort(self.passive)
-        self._matrix_passive = PlatformMatrix(lever, self._known // 3, self._known % 3)
         self.active_joints = np.flatnonzero(mech.active_mask)
         self.compliance_full = self._compliance()
         # the unknowns' compliances, friction-independent: gathered once, (n, m) view
@@ -250,25 +244,23 @@ class _Model:
         # rows with the samples last (contiguous): whole columns of (n, k) arrays
         # are far slower to gather; the arrays handed on are (n, k) views of them
         load = self.load_soa.reshape(-1, self.load_soa.shape[2])  # row 3 j + e
-        fr = friction.T
         pj, aj = self.passive_joints, self.active_joints
-        e = mech.joint_direction[pj]
-        value = -fr[pj] - load[3 * pj + e]
-        known = np.zeros((self.compliance_full.shape[1], fr.shape[1]))
-        known[self.passive] = value
-        known_sorted = value[np.argsort(self.passive)]
-        if allocation_kernels.compiled(fr.shape[1]):  # equal bit for bit
-            Gk = allocation_kernels.matvec(self._matrix_passive, known_sorted)
-        else:
-            Gk = self._matrix_passive.matvec_soa(known_sorted)
-        w = (self.w_rows - Gk).T
-        offset = (load[3 * aj + mech.joint_direction[aj]] + fr[aj]).T
+        jd = mech.joint_direction
+        known, w, offset = known_wrench_offset(
+            load,
+            friction.T,
+            self.w_rows,
+            self.matrix.lever_soa,
+            (pj, 3 * pj + jd[pj], self.passive),
+            (aj, 3 * aj + jd[aj]),
+            self.compliance_full.shape[1],
+        )
         return AllocationProblem(
             matrix=self.matrix,
-            w=w,
+            w=w.T,
             compliance=self.compliance,
             drive_matrix=self.drive_matrix,
-            drive_offset=offset,
+            drive_offset=offset.T,
             matrix_full=self.matrix_full,
             w_full=self.w_full,
             compliance_full=self.compliance_full,

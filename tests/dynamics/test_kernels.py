@@ -197,3 +197,26 @@ def test_every_kernel_is_compiled_once_one_runs():
     names = [n for n in vars(kernels) if n.startswith("_") and n.endswith("_c")]
     assert len(names) >= 5
     assert all(hasattr(getattr(kernels, n), "py_func") for n in names), names
+
+
+@pytest.mark.parametrize("name", ["wang2023", "paper-com-loads", "3ppps"])
+def test_the_allocation_problem_kernel_is_the_reference_bit_for_bit(name):
+    from dynamics.newton_euler import _Model
+
+    mech, traj = case(name, friction=True)
+    model = _Model(mech, traj)
+    friction = np.random.default_rng(5).normal(size=(len(mech.joints), traj.n)) * 30.0
+    pj, aj, jd = model.passive_joints, model.active_joints, mech.joint_direction
+    args = (
+        model.load_soa.reshape(-1, traj.n),
+        friction,
+        model.w_rows,
+        model.matrix.lever_soa,
+        (pj, 3 * pj + jd[pj], model.passive),
+        (aj, 3 * aj + jd[aj]),
+        3 * len(mech.positioners),
+    )
+    got, want = kernels.known_wrench_offset(*args), kernels.known_wrench_offset_numpy(*args)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert pj.size == 0 or np.any(got[0] != 0.0)
