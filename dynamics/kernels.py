@@ -304,7 +304,7 @@ def wrench_levers_loads(
     n, npos, nj = R.shape[0], S.shape[1], jp.shape[0]
     w_rows, lever_rows, load = np.empty((6, n)), np.empty((npos, 3, n)), np.empty((nj, 3, n))
     rows = [np.ascontiguousarray(x.transpose(1, 2, 0), float) for x in (S, a_S)]
-    vec = [np.ascontiguousarray(x, float) for x in (R, P, a_P, omega, omega_dot)]
+    vec = [np.ascontiguousarray(x, float) for x in (R, P.T, a_P.T, omega, omega_dot)]
     const = [np.ascontiguousarray(x, float) for x in (com, inertia, g, f_ext, m_ext, mu, weight)]
     _wrench_levers_loads_c(
         *vec,
@@ -370,7 +370,7 @@ def _wrench_levers_loads(
     lever_rows: Array,
     load: Array,
 ) -> None:
-    """:func:`wrench_levers_loads` into its three outputs; S, a_S as (n_pos, 3, n) rows.
+    """:func:`wrench_levers_loads` into its outputs; P, a_P (3, n), S, a_S (n_pos, 3, n) rows.
 
     Three passes: per sample the wrench (and C = P + ρ), then the lever arms
     and the loads row by row: a single pass writing all 48 rows at once
@@ -392,14 +392,14 @@ def _wrench_levers_loads(
         e0, e1, e2 = omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]
         r0, r1, r2 = rho[0], rho[1], rho[2]
         u0, u1, u2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # ω × ρ
-        a_C[0] = a_P[s, 0] + (e1 * r2 - e2 * r1) + (w1 * u2 - w2 * u1)
-        a_C[1] = a_P[s, 1] + (e2 * r0 - e0 * r2) + (w2 * u0 - w0 * u2)
-        a_C[2] = a_P[s, 2] + (e0 * r1 - e1 * r0) + (w0 * u1 - w1 * u0)
+        a_C[0] = a_P[0, s] + (e1 * r2 - e2 * r1) + (w1 * u2 - w2 * u1)
+        a_C[1] = a_P[1, s] + (e2 * r0 - e0 * r2) + (w2 * u0 - w0 * u2)
+        a_C[2] = a_P[2, s] + (e0 * r1 - e1 * r0) + (w0 * u1 - w1 * u0)
         for i in range(3):
             Iw[i] = Ib[i, 0] * w0 + Ib[i, 1] * w1 + Ib[i, 2] * w2
             Iwd[i] = Ib[i, 0] * e0 + Ib[i, 1] * e1 + Ib[i, 2] * e2
             w_rows[i, s] = mass * (a_C[i] - g[i]) - f_ext[i]
-            C[i, s] = P[s, i] + rho[i]
+            C[i, s] = P[i, s] + rho[i]
         f0, f1, f2 = f_ext[0], f_ext[1], f_ext[2]
         w_rows[3, s] = Iwd[0] + (w1 * Iw[2] - w2 * Iw[1]) - m_ext[0] + (r1 * f2 - r2 * f1)
         w_rows[4, s] = Iwd[1] + (w2 * Iw[0] - w0 * Iw[2]) - m_ext[1] + (r2 * f0 - r0 * f2)

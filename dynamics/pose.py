@@ -565,7 +565,8 @@ class PoseCoordinates:
         if route == "closure":
             P, v_P, a_P = cp.P, cp.v_P, cp.a_P
         else:
-            P, v_P, a_P = (np.empty((q.shape[0], 3)) for _ in range(3))
+            # (n, 3) views of (3, n) arrays: the columns written below are contiguous
+            P, v_P, a_P = (np.empty((3, q.shape[0])).T for _ in range(3))
             # (S_p − O_p)·e = 0 along a held direction e, and its time derivatives.
             for e, p in self.holding(closure).items():
                 P[:, e] = closure.origins[p, e] - zeta[:, p, e]
