@@ -180,21 +180,28 @@ def ring_rates_numpy(
 def _ring_rates(
     R: Array, omega: Array, omega_dot: Array, anchors: Array, zeta: Array, zd: Array, zdd: Array
 ) -> None:
-    """:func:`ring_rates` into ζ, ζ̇, ζ̈, each (n_pos, 3, n)."""
-    for s in range(R.shape[0]):
-        w0, w1, w2 = omega[s, 0], omega[s, 1], omega[s, 2]
-        a0, a1, a2 = omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]
-        for p in range(anchors.shape[0]):
-            lx, ly, lz = anchors[p, 0], anchors[p, 1], anchors[p, 2]
+    """:func:`ring_rates` into ζ, ζ̇, ζ̈, each (n_pos, 3, n).
+
+    One pass per joint (nine output rows each): a pass writing all the
+    joints' rows at once would touch more pages per sample than the TLB holds.
+    """
+    for p in range(anchors.shape[0]):
+        lx, ly, lz = anchors[p, 0], anchors[p, 1], anchors[p, 2]
+        x0, x1, x2 = zeta[p, 0], zeta[p, 1], zeta[p, 2]
+        v0, v1, v2 = zd[p, 0], zd[p, 1], zd[p, 2]
+        c0, c1, c2 = zdd[p, 0], zdd[p, 1], zdd[p, 2]
+        for s in range(R.shape[0]):
+            w0, w1, w2 = omega[s, 0], omega[s, 1], omega[s, 2]
+            a0, a1, a2 = omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]
             z0 = R[s, 0, 0] * lx + R[s, 0, 1] * ly + R[s, 0, 2] * lz
             z1 = R[s, 1, 0] * lx + R[s, 1, 1] * ly + R[s, 1, 2] * lz
             z2 = R[s, 2, 0] * lx + R[s, 2, 1] * ly + R[s, 2, 2] * lz
             d0, d1, d2 = w1 * z2 - w2 * z1, w2 * z0 - w0 * z2, w0 * z1 - w1 * z0
-            zeta[p, 0, s], zeta[p, 1, s], zeta[p, 2, s] = z0, z1, z2
-            zd[p, 0, s], zd[p, 1, s], zd[p, 2, s] = d0, d1, d2
-            zdd[p, 0, s] = (a1 * z2 - a2 * z1) + (w1 * d2 - w2 * d1)
-            zdd[p, 1, s] = (a2 * z0 - a0 * z2) + (w2 * d0 - w0 * d2)
-            zdd[p, 2, s] = (a0 * z1 - a1 * z0) + (w0 * d1 - w1 * d0)
+            x0[s], x1[s], x2[s] = z0, z1, z2
+            v0[s], v1[s], v2[s] = d0, d1, d2
+            c0[s] = (a1 * z2 - a2 * z1) + (w1 * d2 - w2 * d1)
+            c1[s] = (a2 * z0 - a0 * z2) + (w2 * d0 - w0 * d2)
+            c2[s] = (a0 * z1 - a1 * z0) + (w0 * d1 - w1 * d0)
 
 
 def joint_centres(
@@ -520,22 +527,29 @@ def _known_wrench_offset(
     increasing position, from 0): the reference's values, bit for bit.
     """
     k, n = joint.shape[0], w_rows.shape[1]
-    value, g = np.empty(k), np.empty(6)
-    for s in range(n):
-        for i in range(k):
-            value[i] = -friction[joint[i], s] - load[row[i], s]
-            known[pos[i], s] = value[i]
-        for i in range(6):
-            g[i] = 0.0
-        for c in range(k):
-            f = value[order[c]]
-            p, e = pos[order[c]] // 3, pos[order[c]] % 3
-            a, b = (e + 1) % 3, (e + 2) % 3
-            g[e] += f
-            g[3 + a] += lever[p, b, s] * f
-            g[3 + b] += -lever[p, a, s] * f
-        for i in range(6):
-            w[i, s] = w_rows[i, s] - g[i]
+    # row by row, each row and factor held in a local (a pass per sample over
+    # the 36 rows would thrash the TLB, and aliasing would reload the indices)
+    for i in range(k):
+        dst, fr, ld = known[pos[i]], friction[joint[i]], load[row[i]]
+        for s in range(n):
+            dst[s] = -fr[s] - ld[s]
+    for i in range(6):
+        g = w[i]
+        for s in range(n):
+            g[s] = 0.0
+    for c in range(k):
+        p, e = pos[order[c]] // 3, pos[order[c]] % 3
+        a, b = (e + 1) % 3, (e + 2) % 3
+        f, r_a, r_b = known[pos[order[c]]], lever[p, a], lever[p, b]
+        g_e, g_a, g_b = w[e], w[3 + a], w[3 + b]
+        for s in range(n):
+            g_e[s] += f[s]
+            g_a[s] += r_b[s] * f[s]
+            g_b[s] += -r_a[s] * f[s]
+    for i in range(6):
+        g, wr = w[i], w_rows[i]
+        for s in range(n):
+            g[s] = wr[s] - g[s]
     for i in range(active_joint.shape[0]):
         src, fr, dst = load[active_row[i]], friction[active_joint[i]], offset[i]
         for s in range(n):
