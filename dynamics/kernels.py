@@ -205,7 +205,13 @@ def _ring_rates(
 
 
 def joint_centres(
-    P: Array, v_P: Array, a_P: Array, zeta: Array, zeta_d: Array, zeta_dd: Array
+    P: Array,
+    v_P: Array,
+    a_P: Array,
+    zeta: Array,
+    zeta_d: Array,
+    zeta_dd: Array,
+    overwrite_rates: bool = False,
 ) -> tuple[Array, Array, Array]:
     """S_p = P + ζ_p and its rates v_S = v_P + ζ̇_p, a_S = a_P + ζ̈_p (MODEL.md §1).
 
@@ -215,19 +221,24 @@ def joint_centres(
         O_t (m), its velocity (m/s) and acceleration (m/s²).
     zeta, zeta_d, zeta_dd : ndarray, shape (n, n_pos, 3)
         ζ_p and its rates (:func:`ring_rates`).
+    overwrite_rates : bool
+        Write v_S and a_S over ``zeta_d`` and ``zeta_dd`` (when the caller
+        owns them and needs them no more: 2 × 12 rows of fresh memory saved).
 
     Returns
     -------
     S, v_S, a_S : ndarray, shape (n, n_pos, 3)
-        m, m/s, m/s²; views of arrays stored with the samples last (n_pos, 3, n).
+        m, m/s, m/s²; stored like ``zeta`` (samples last from :func:`ring_rates`).
     """
     if not _allocation_kernels.compiled(zeta.shape[0]):
-        return joint_centres_numpy(P, v_P, a_P, zeta, zeta_d, zeta_dd)
+        return joint_centres_numpy(P, v_P, a_P, zeta, zeta_d, zeta_dd, overwrite_rates)
     _ready()
     n, npos = zeta.shape[0], zeta.shape[1]
-    out = [np.empty((npos, 3, n)) for _ in range(3)]
     points = [np.ascontiguousarray(x.T, float) for x in (P, v_P, a_P)]
     rows = [np.ascontiguousarray(x.transpose(1, 2, 0), float) for x in (zeta, zeta_d, zeta_dd)]
+    out = [np.empty((npos, 3, n))] + (
+        rows[1:] if overwrite_rates else [np.empty((npos, 3, n)) for _ in range(2)]
+    )
     for k in range(3):
         _offset_rows_c(points[k], rows[k], out[k])
     S, v_S, a_S = (x.transpose(2, 0, 1) for x in out)
@@ -235,14 +246,24 @@ def joint_centres(
 
 
 def joint_centres_numpy(
-    P: Array, v_P: Array, a_P: Array, zeta: Array, zeta_d: Array, zeta_dd: Array
+    P: Array,
+    v_P: Array,
+    a_P: Array,
+    zeta: Array,
+    zeta_d: Array,
+    zeta_dd: Array,
+    overwrite_rates: bool = False,
 ) -> tuple[Array, Array, Array]:
     """The numpy reference of :func:`joint_centres` (same arguments and results)."""
 
-    def plus(x: Array, z: Array) -> Array:  # x_i + z, in z's memory layout (samples last)
-        return np.add(x[:, None, :], z, out=np.empty_like(z))
+    def plus(x: Array, z: Array, overwrite: bool = False) -> Array:  # x_i + z, in z's layout
+        return np.add(x[:, None, :], z, out=z if overwrite else np.empty_like(z))
 
-    return plus(P, zeta), plus(v_P, zeta_d), plus(a_P, zeta_dd)
+    return (
+        plus(P, zeta),
+        plus(v_P, zeta_d, overwrite_rates),
+        plus(a_P, zeta_dd, overwrite_rates),
+    )
 
 
 def _offset_rows(x: Array, z: Array, out: Array) -> None:

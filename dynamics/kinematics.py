@@ -119,7 +119,8 @@ def platform_state(mech: Mechanism, traj: Trajectory) -> PlatformState:
         t = traj.t[exc.sample]
         raise UnreachablePoseError(f"trajectory at t = {t:.6g} s: {exc}", exc.sample) from None
 
-    S, v_S, a_S = joint_centres(pr.P, pr.v_P, pr.a_P, pr.zeta, pr.zeta_d, pr.zeta_dd)
+    # the rates ζ̇, ζ̈ are this call's own and not returned: v_S, a_S overwrite them
+    S, v_S, a_S = joint_centres(pr.P, pr.v_P, pr.a_P, pr.zeta, pr.zeta_d, pr.zeta_dd, True)
     return PlatformState(
         R=pr.R,
         P=pr.P,
