@@ -184,17 +184,21 @@ def _gram(
         a, b = (e + 1) % 3, (e + 2) % 3
         ra, rb = 3 + a, 3 + b
         hi, lo = max(ra, rb), min(ra, rb)
-        row_a, row_b = lever[positioner[c], a], lever[positioner[c], b]
+        # rows held in locals: the compiler cannot tell that they do not alias
+        row_a, row_b = lever[positioner[c], a][s0:], lever[positioner[c], b][s0:]
+        k_c = k[c, s0:] if per_sample else k[c, :1]
+        A_ee, A_ae, A_be = A[e, e], A[ra, e], A[rb, e]
+        A_aa, A_ab, A_bb = A[ra, ra], A[hi, lo], A[rb, rb]
         for s in range(nb):
-            kc = k[c, s0 + s] if per_sample else k[c, 0]
-            va, vb = row_b[s0 + s], -row_a[s0 + s]
+            kc = k_c[s] if per_sample else k_c[0]
+            va, vb = row_b[s], -row_a[s]
             kva, kvb = kc * va, kc * vb
-            A[e, e, s] += kc
-            A[ra, e, s] += kva
-            A[rb, e, s] += kvb
-            A[ra, ra, s] += kva * va
-            A[hi, lo, s] += kva * vb
-            A[rb, rb, s] += kvb * vb
+            A_ee[s] += kc
+            A_ae[s] += kva
+            A_be[s] += kvb
+            A_aa[s] += kva * va
+            A_ab[s] += kva * vb
+            A_bb[s] += kvb * vb
 
 
 def _block_solve(A: Array, nb: int, y: Array, inv: Array, t: Array, ok: NDArray[np.bool_]) -> None:
@@ -248,12 +252,13 @@ def _block_matvec(
     for c in range(positioner.shape[0]):
         e = axis[c]
         a, b = (e + 1) % 3, (e + 2) % 3
-        row_a, row_b = lever[positioner[c], a], lever[positioner[c], b]
+        row_a, row_b, f_c = lever[positioner[c], a][s0:], lever[positioner[c], b][s0:], f[c, s0:]
+        g_e, g_a, g_b = g[e], g[3 + a], g[3 + b]
         for s in range(nb):
-            fc = f[c, s0 + s]
-            g[e, s] += fc
-            g[3 + a, s] += row_b[s0 + s] * fc
-            g[3 + b, s] += -row_a[s0 + s] * fc
+            fc = f_c[s]
+            g_e[s] += fc
+            g_a[s] += row_b[s] * fc
+            g_b[s] += -row_a[s] * fc
 
 
 def _matvec(lever: Array, positioner: Index, axis: Index, f: Array, out: Array) -> None:
@@ -324,16 +329,19 @@ def _residual_norm(
 ) -> None:
     """‖G f − w‖₂ into ``out`` (n,); see :func:`residual_norm`."""
     n = f.shape[1]
-    g = np.empty((6, BLOCK))
+    g, total = np.empty((6, BLOCK)), np.empty(BLOCK)
     for s0 in range(0, n, BLOCK):
         nb = min(BLOCK, n - s0)
         _block_matvec_c(lever, positioner, axis, f, s0, nb, g)
         for s in range(nb):
-            total = 0.0
-            for i in range(6):
-                r = g[i, s] - w[i, s0 + s]
-                total += r * r
-            out[s0 + s] = math.sqrt(total)
+            total[s] = 0.0
+        for i in range(6):
+            g_i, w_i = g[i], w[i, s0:]
+            for s in range(nb):
+                r = g_i[s] - w_i[s]
+                total[s] += r * r
+        for s in range(nb):
+            out[s0 + s] = math.sqrt(total[s])
 
 
 # The kernels' compiled names, the Python functions until :func:`_ready` compiles them.

@@ -142,7 +142,8 @@ def joint_state(mech: Mechanism, ps: PlatformState) -> JointState:
     def rows(x: Array) -> Array:  # (n_joints, n): whole rows (no copy if stored samples last)
         return np.ascontiguousarray(x.transpose(1, 2, 0)).reshape(-1, x.shape[0])[flat]
 
-    d = rows(ps.S) - mech.origins.reshape(-1)[flat][:, None]
+    d = rows(ps.S)  # a gathered copy: the origins come off in place
+    d -= mech.origins.reshape(-1)[flat][:, None]
     return JointState(d=d.T, v=rows(ps.v_S).T, a=rows(ps.a_S).T)
 
 
