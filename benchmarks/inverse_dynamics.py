@@ -58,14 +58,25 @@ GOAL = 1e6
 
 def best_of(repeat: int, fn) -> float:
     """Best wall time of ``repeat`` runs (one run when it takes over 2 s)."""
-    times = []
+    return best_wall_and_cpu(repeat, fn)[0]
+
+
+def best_wall_and_cpu(repeat: int, fn) -> tuple[float, float]:
+    """Best wall time and best process CPU time of ``repeat`` runs, s.
+
+    The CPU time is this process's (user and system, page faults included):
+    on a shared machine it is less sensitive to the other processes than the
+    wall time, though not to their use of the caches and memory bus.
+    """
+    wall, cpu = [], []
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-        if times[-1] > 2.0:
+        cpu.append(time.process_time() - start_cpu)
+        wall.append(time.perf_counter() - start)
+        if wall[-1] > 2.0:
             break
-    return min(times)
+    return min(wall), min(cpu)
 
 
 def main() -> None:
@@ -87,7 +98,7 @@ def main() -> None:
     M = rng.normal(size=(n, 6, 6))
     A = M @ np.swapaxes(M, 1, 2) + 6.0 * np.eye(6)
     b = rng.normal(size=(n, 6, 1))
-    t_solve = best_of(args.repeat, lambda: np.linalg.solve(A, b))
+    t_solve, cpu_solve = best_wall_and_cpu(args.repeat, lambda: np.linalg.solve(A, b))
     print(f"paper case, {n} samples, friction off, one BLAS thread, best of {args.repeat}")
     path = "compiled" if kernels.compiled(n) else f"numpy: below {kernels.MIN_SAMPLES} samples"
     print(f"first call of the process ({path}; numba's import and cache load): {t_first:.3f} s")
@@ -115,6 +126,11 @@ def main() -> None:
             print(
                 f"  dc end to end = {t_all / t_solve:.2f} × the 6×6 solve; goal "
                 f"{GOAL:,.0f} samples/s: {verdict}"
+            )
+            _, cpu_all = best_wall_and_cpu(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
+            print(
+                f"  dc end to end, process CPU time: {cpu_all:.4f} s ({n / cpu_all:,.0f} "
+                f"samples/s) = {cpu_all / cpu_solve:.2f} × the solve's ({cpu_solve:.4f} s)"
             )
             kernels.COMPILED = False
             t_ref = best_of(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
