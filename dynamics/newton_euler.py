@@ -22,8 +22,8 @@ from allocation import AllocationProblem, MethodOptions, SampleStatus, get_alloc
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
+from dynamics.force_kernels import guide_loads, known_wrench_offset, wrench_levers_loads
 from dynamics.friction import NormalLoad, friction_force, is_stateful
-from dynamics.kernels import known_wrench_offset, wrench_levers_loads
 from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -298,6 +298,12 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
         N_j, N: the Euclidean norm (``euclidean``) or the sum of absolute values
         (``sum_abs``) of T_j across the axis.
     """
+    axes = [mech.positioners[p].axes[k] for p, k in mech.joints]
+    across = np.array([[e for e in range(3) if e != AXIS_INDEX[a.direction]] for a in axes])
+    euclidean = np.array([a.friction.normal is NormalLoad.EUCLIDEAN for a in axes], dtype=bool)
+    compiled = guide_loads(transmitted, across.reshape(-1, 2), euclidean)
+    if compiled is not None:  # the same, bit for bit
+        return compiled
     out = np.empty(transmitted.shape[1::-1])  # samples last, returned as its (n, n_joints) view
     for j, (p, k) in enumerate(mech.joints):
         axis = mech.positioners[p].axes[k]

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from allocation import kernels as allocation_kernels
-from dynamics import kernels
+from dynamics import force_kernels, kernels
 from dynamics.kinematics import platform_state
 from dynamics.mechanism import Mechanism, without_friction
-from dynamics.newton_euler import BranchInertia, inverse_dynamics
+from dynamics.newton_euler import BranchInertia, inverse_dynamics, normal_loads
 from dynamics.pose import angular_rates, rotation
 from dynamics.presets import PPPS3_HOME, ppps3, ppps4, wang2023
 from tests._helpers import PAPER_HOME, motion
@@ -64,6 +64,7 @@ MACHINES = {
 }
 #: One full block and a remainder, on an uneven grid of 5 s.
 T = np.linspace(0.0, 5.0, 2 * allocation_kernels.BLOCK + 23)
+T_SAMPLES = T.size
 
 
 @pytest.fixture(autouse=True)
@@ -129,8 +130,8 @@ def test_the_newton_euler_kernel_is_the_numpy_reference(name):
         (plat.mass, plat.com, plat.inertia, g, mech.external_force, mech.external_moment),
         (mech.joint_positioner, inertia.mu, inertia.mass[:, None] * g),
     )
-    got = kernels.wrench_levers_loads(*args)
-    want = kernels.wrench_levers_loads_numpy(*args)
+    got = force_kernels.wrench_levers_loads(*args)
+    want = force_kernels.wrench_levers_loads_numpy(*args)
     for a, b in zip(got, want, strict=True):
         close(a, b)
     # the loads are the same products and differences: equal bit for bit
@@ -193,10 +194,11 @@ def test_the_paper_rotation_and_rates_kernel_is_the_reference_bit_for_bit():
 def test_every_kernel_is_compiled_once_one_runs():
     # a kernel left a Python function would give the same numbers, 100 × slower
     mech, traj = case("wang2023", friction=False)
-    platform_state(mech, traj)
-    names = [n for n in vars(kernels) if n.startswith("_") and n.endswith("_c")]
-    assert len(names) >= 5
-    assert all(hasattr(getattr(kernels, n), "py_func") for n in names), names
+    inverse_dynamics(mech, traj, "dc")
+    for module, count in ((kernels, 4), (force_kernels, 3)):
+        names = [n for n in vars(module) if n.startswith("_") and n.endswith("_c")]
+        assert len(names) == count
+        assert all(hasattr(getattr(module, n), "py_func") for n in names), names
 
 
 @pytest.mark.parametrize("name", ["wang2023", "paper-com-loads", "3ppps"])
@@ -216,7 +218,21 @@ def test_the_allocation_problem_kernel_is_the_reference_bit_for_bit(name):
         (aj, 3 * aj + jd[aj]),
         3 * len(mech.positioners),
     )
-    got, want = kernels.known_wrench_offset(*args), kernels.known_wrench_offset_numpy(*args)
+    got, want = (
+        force_kernels.known_wrench_offset(*args),
+        force_kernels.known_wrench_offset_numpy(*args),
+    )
     for a, b in zip(got, want, strict=True):
         np.testing.assert_array_equal(a, b)
     assert pj.size == 0 or np.any(got[0] != 0.0)
+
+
+@pytest.mark.parametrize("name", ["wang2023", "3ppps", "5dof-yaw-closed"])
+def test_the_guide_loads_kernel_is_the_reference_bit_for_bit(name, numpy_path):
+    # the paper's machine has both norms: Euclidean on the rods, sum of |·| below
+    mech, _ = case(name, friction=True)
+    T = np.random.default_rng(8).normal(size=(T_SAMPLES, len(mech.joints), 3)) * 1e3
+    got = normal_loads(mech, T)
+    numpy_path(True)
+    np.testing.assert_array_equal(got, normal_loads(mech, T))
+    assert got.shape == (T_SAMPLES, len(mech.joints)) and np.all(got > 0.0)
