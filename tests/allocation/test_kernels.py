@@ -126,7 +126,8 @@ def test_a_singular_sample_is_nan_as_in_the_reference():
 def test_numba_loads_only_when_a_kernel_runs():
     probe = (
         "import sys, numpy as np; import allocation.linear, allocation.kernels, "
-        "dynamics.newton_euler; print('numba' in sys.modules); "
+        "dynamics.newton_euler; from studies.cli import build_parser; build_parser(); "
+        "print('numba' in sys.modules); "
         "from allocation.platform_matrix import PlatformMatrix; "
         "G = PlatformMatrix(np.ones((3, 3, 3)), np.array([0, 0, 0, 1, 1, 1, 2]), "
         "np.array([0, 1, 2, 0, 1, 2, 2])); "
