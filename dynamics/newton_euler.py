@@ -22,9 +22,10 @@ from allocation import AllocationProblem, MethodOptions, SampleStatus, get_alloc
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
+from dynamics.force_kernels import guide_loads, known_wrench_offset, wrench_levers_loads
 from dynamics.friction import FrictionModel, NormalLoad, coulomb_force, is_stateful
 from dynamics.friction_engine import stateful_friction_forces
-from dynamics.kinematics import JointState, PlatformState, cross, joint_state, platform_state
+from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.trajectory import Trajectory
@@ -178,36 +179,28 @@ class _Model:
         self.ps = ps
         self.js = joint_state(mech, ps)
         npos = len(mech.positioners)
+        plat, inertia, jp = mech.platform, BranchInertia.of(mech), mech.joint_positioner
         g = mech.gravity_vector
-        plat = mech.platform
-        rho = ps.R @ plat.com
-        omega, omega_dot = ps.omega, ps.omega_dot
-        a_C = ps.a_P + cross(omega_dot, rho) + cross(omega, cross(omega, rho))
-        I_b = np.einsum("nij,jk,nlk->nil", ps.R, plat.inertia, ps.R, optimize=True)
-        Iw = np.einsum("nij,nj->ni", I_b, omega)
-        F_req = plat.mass * (a_C - g) - mech.external_force
-        M_req = (
-            np.einsum("nij,nj->ni", I_b, omega_dot)
-            + cross(omega, Iw)
-            - mech.external_moment
-            + cross(rho, mech.external_force)
+        # the required wrench (F; M), the lever arms r_i = S_i − C and the branch
+        # loads mu ⊙ a_S − m g, all with the samples last (rows contiguous): one pass
+        w_rows, lever_rows, load = wrench_levers_loads(
+            ps.R,
+            ps.P,
+            ps.a_P,
+            ps.omega,
+            ps.omega_dot,
+            ps.S,
+            ps.a_S,
+            (plat.mass, plat.com, plat.inertia, g, mech.external_force, mech.external_moment),
+            (jp, inertia.mu, inertia.mass[:, None] * g),
         )
-        w_rows = np.concatenate([F_req.T, M_req.T])  # (6, n): samples last
         self.w_rows = w_rows
         self.w_full = w_rows.T
-        # r_i = S_i − C with the samples last, which the three PlatformMatrix share
-        # as their rows (an (n, n_pos, 3) view: no transposed copy each)
-        lever_rows = np.ascontiguousarray(ps.S.transpose(1, 2, 0)) - (ps.P + rho).T[None]
+        # the three PlatformMatrix share the lever rows (an (n, n_pos, 3) view)
         lever = lever_rows.transpose(2, 0, 1)
         every = np.arange(3 * npos)
         self.matrix_full = PlatformMatrix(lever, every // 3, every % 3)
-        inertia = BranchInertia.of(mech)
-        jp = mech.joint_positioner
-        # mu ⊙ a_S − m g per joint, in place, with the samples last (rows contiguous):
         # (n_joints, 3, n) is the largest array here; self.load is its (n, n_joints, 3) view
-        load = np.ascontiguousarray(ps.a_S.transpose(1, 2, 0))[jp]
-        load *= inertia.mu[:, :, None]
-        load -= (inertia.mass[:, None] * g)[:, :, None]
         self.load_soa = load
         self.load = load.transpose(2, 0, 1)
         comp = np.array([3 * p + e for p, e in mech.components])
@@ -215,13 +208,10 @@ class _Model:
         self.matrix = PlatformMatrix(lever, comp // 3, comp % 3)
         self.passive_joints = np.flatnonzero(~mech.active_mask)
         self.passive = 3 * jp[self.passive_joints] + mech.joint_direction[self.passive_joints]
-        # the known components are non-zero only at the passive ones: G_known f_known
-        # from their columns alone (the other columns would add exact zeros)
-        # (in increasing order, as the full matvec sums them)
-        self._known = np.sort(self.passive)
-        self._matrix_passive = PlatformMatrix(lever, self._known // 3, self._known % 3)
         self.active_joints = np.flatnonzero(mech.active_mask)
         self.compliance_full = self._compliance()
+        # the unknowns' compliances, friction-independent: gathered once, (n, m) view
+        self.compliance = self.compliance_full.T[comp].T
         D = np.zeros((self.active_joints.size, comp.size))
         for a, j in enumerate(self.active_joints):
             D[a, list(comp).index(3 * jp[j] + mech.joint_direction[j])] = 1.0
@@ -255,21 +245,23 @@ class _Model:
         # rows with the samples last (contiguous): whole columns of (n, k) arrays
         # are far slower to gather; the arrays handed on are (n, k) views of them
         load = self.load_soa.reshape(-1, self.load_soa.shape[2])  # row 3 j + e
-        fr = friction.T
         pj, aj = self.passive_joints, self.active_joints
-        e = mech.joint_direction[pj]
-        value = -fr[pj] - load[3 * pj + e]
-        known = np.zeros((self.compliance_full.shape[1], fr.shape[1]))
-        known[self.passive] = value
-        Gk = self._matrix_passive.matvec_soa(value[np.argsort(self.passive)])
-        w = (self.w_rows - Gk).T
-        offset = (load[3 * aj + mech.joint_direction[aj]] + fr[aj]).T
+        jd = mech.joint_direction
+        known, w, offset = known_wrench_offset(
+            load,
+            friction.T,
+            self.w_rows,
+            self.matrix.lever_soa,
+            (pj, 3 * pj + jd[pj], self.passive),
+            (aj, 3 * aj + jd[aj]),
+            self.compliance_full.shape[1],
+        )
         return AllocationProblem(
             matrix=self.matrix,
-            w=w,
-            compliance=self.compliance_full.T[self.unknown].T,
+            w=w.T,
+            compliance=self.compliance,
             drive_matrix=self.drive_matrix,
-            drive_offset=offset,
+            drive_offset=offset.T,
             matrix_full=self.matrix_full,
             w_full=self.w_full,
             compliance_full=self.compliance_full,
@@ -307,6 +299,12 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
         N_j, N: the Euclidean norm (``euclidean``) or the sum of absolute values
         (``sum_abs``) of T_j across the axis.
     """
+    axes = [mech.positioners[p].axes[k] for p, k in mech.joints]
+    across = np.array([[e for e in range(3) if e != AXIS_INDEX[a.direction]] for a in axes])
+    euclidean = np.array([a.friction.normal is NormalLoad.EUCLIDEAN for a in axes], dtype=bool)
+    compiled = guide_loads(transmitted, across.reshape(-1, 2), euclidean)
+    if compiled is not None:  # the same, bit for bit
+        return compiled
     out = np.empty(transmitted.shape[1::-1])  # samples last, returned as its (n, n_joints) view
     for j, (p, k) in enumerate(mech.joints):
         axis = mech.positioners[p].axes[k]
