@@ -247,13 +247,58 @@ def _series_array(series: list[Any]) -> pa.Array:
     first = next((s for s in series if s is not None and len(s)), None)
     if first is not None and np.asarray(first).dtype.kind not in "fiub":
         return pa.array(series, pa.list_(pa.string()))
-    # flat values and offsets: no conversion sample by sample
-    parts = [np.asarray(s, dtype=float).ravel() for s in series if s is not None]
-    lengths = [0 if s is None else np.asarray(s).size for s in series]
-    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]), pa.int32())
+    # flat values and offsets: no conversion sample by sample; reshape(-1) keeps a
+    # strided column a view, so that its values are copied once, by the concatenation
+    parts = [np.asarray(s, dtype=float).reshape(-1) for s in series if s is not None]
+    lengths = iter(p.size for p in parts)
+    offsets = np.zeros(len(series) + 1, np.int64)
+    offsets[1:] = np.cumsum([0 if s is None else next(lengths) for s in series])
     values = pa.array(np.concatenate(parts) if parts else np.zeros(0), pa.float64())
-    mask = pa.array([s is None for s in series], pa.bool_())
-    return pa.ListArray.from_arrays(offsets, values, mask=mask if any(mask.to_pylist()) else None)
+    nulls = [s is None for s in series]
+    mask = pa.array(nulls, pa.bool_()) if any(nulls) else None
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), values, mask=mask)
+
+
+def _block_columns(series: list[Any], names: list[str]) -> dict[str, pa.Array]:
+    """The list columns of ``names`` that every row holds in its float matrix, built at once.
+
+    Each row's series is a :class:`studies.store.CaseSeries` (or None: a null
+    list in every column). A name is taken when every row with series holds it
+    among its float columns (:attr:`~studies.store.CaseSeries.numeric`); the
+    values of all these columns are then copied into one (columns, samples)
+    buffer, one pass per row (its matrix transposed), and each column is a
+    zero-copy :meth:`pyarrow.ListArray.from_arrays` over its row of the buffer
+    with the offsets shared. The lists equal those :func:`_series_array` makes.
+    """
+    import pyarrow as pa
+
+    from studies.store import CaseSeries
+
+    present = [s for s in series if s is not None]
+    if not present or not all(isinstance(s, CaseSeries) for s in present):
+        return {}
+    held = set.intersection(*(set(s.numeric) for s in present))
+    block = [n for n in names if n in held]
+    if not block:
+        return {}
+    lengths = [0 if s is None else s.matrix.shape[0] for s in series]
+    offsets = np.zeros(len(series) + 1, np.int64)
+    offsets[1:] = np.cumsum(lengths)
+    flat = np.empty((len(block), int(offsets[-1])))
+    for s, start, stop in zip(series, offsets[:-1], offsets[1:], strict=True):
+        if s is None:
+            continue
+        if s.numeric == tuple(block):
+            flat[:, start:stop] = s.matrix.T
+        else:
+            flat[:, start:stop] = s.matrix[:, [s.numeric.index(n) for n in block]].T
+    nulls = [s is None for s in series]
+    mask = pa.array(nulls, pa.bool_()) if any(nulls) else None
+    shared = pa.array(offsets, pa.int32())
+    return {
+        n: pa.ListArray.from_arrays(shared, pa.array(flat[k], pa.float64()), mask=mask)
+        for k, n in enumerate(block)
+    }
 
 
 def batch_table(
@@ -289,9 +334,13 @@ def batch_table(
         for k in rec.get("series") or {}:
             if k not in names:
                 names.append(k)
+    series = [rec.get("series") or None for rec in records]
+    block = _block_columns(series, names)
     for name in names:
-        data[SERIES_PREFIX + name] = _series_array(
-            [(rec.get("series") or {}).get(name) for rec in records]
+        data[SERIES_PREFIX + name] = (
+            block[name]
+            if name in block
+            else _series_array([None if s is None else s.get(name) for s in series])
         )
     meta = {**metadata, b"posture_align.units": json.dumps(column_units(data)).encode()}
     return pa.table(data).replace_schema_metadata(meta)

@@ -31,6 +31,7 @@ import json
 import logging
 import os
 import re
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +63,7 @@ class StudyStore:
         #: Outputs of the cases being run, until their batch is written.
         self.rows: dict[str, list[dict[str, Any]]] = {}
         self.configs: dict[str, str] = {}
-        self.series: dict[str, dict[str, dict[str, Any]]] = {}
+        self.series: dict[str, dict[str, CaseSeries]] = {}
 
     def open(
         self,
@@ -201,13 +202,13 @@ class StudyStore:
         It is written with the case's row into the batch file
         (:func:`studies.dataset.write_batch`) as ``series_<column>`` lists;
         ``case`` is accepted for the callers' sake, the configuration comes
-        from :meth:`write_config`.
+        from :meth:`write_config`. The float columns are kept as one matrix
+        (:class:`CaseSeries`): the columns of one array, as
+        :func:`studies.output.forces_columns` gives them, without a copy.
         """
         _plain(case_id, "case id")
         _plain(name, "series name")
-        self.series.setdefault(case_id, {})[name] = {
-            k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()
-        }
+        self.series.setdefault(case_id, {})[name] = CaseSeries(columns)
 
     def take(self, case_id: str) -> list[dict[str, Any]]:
         """The records of a finished case for :func:`studies.dataset.write_batch`; forgets them.
@@ -240,6 +241,88 @@ class StudyStore:
         path = self.root / "summary.csv"
         atomic_write_text(path, buf.getvalue())
         return path
+
+
+class CaseSeries(Mapping[str, Any]):
+    """The time series of one row (a case × analysis × method): column → samples.
+
+    The float64 columns of the first float column's length are held as one
+    matrix :attr:`matrix`, shape (n_samples, n_columns), one column each in
+    :attr:`numeric` order (SI units, as the columns were given): a batch copies
+    a row's series into its Arrow columns in one pass
+    (:func:`studies.dataset.batch_table`) rather than column by column. When
+    the given columns are the columns of one array in order (``cols[:, k]``
+    of :func:`studies.output.forces_columns`), that array is the matrix, not
+    copied; else they are stacked once. Every other column (text, a list, an
+    other length or type) is kept as given, in :attr:`other`.
+
+    Read as a mapping, the columns come in the order given; a float column is
+    a view of its column of :attr:`matrix`.
+
+    Parameters
+    ----------
+    columns : mapping
+        Column name → samples: a 1-D array, or a list (kept as given).
+    """
+
+    def __init__(self, columns: Mapping[str, Any]) -> None:
+        given = {k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()}
+        arrays = {
+            k: v
+            for k, v in given.items()
+            if isinstance(v, np.ndarray) and v.ndim == 1 and v.dtype == np.float64
+        }
+        n = len(next(iter(arrays.values()))) if arrays else 0
+        floats = {k: v for k, v in arrays.items() if len(v) == n}
+        self.order: tuple[str, ...] = tuple(given)
+        self.numeric: tuple[str, ...] = tuple(floats)
+        self.matrix: np.ndarray = _as_matrix(list(floats.values()))
+        self._index = {k: j for j, k in enumerate(floats)}
+        self.other: dict[str, Any] = {k: v for k, v in given.items() if k not in self._index}
+
+    def __getitem__(self, name: str) -> Any:
+        if name in self._index:
+            return self.matrix[:, self._index[name]]
+        return self.other[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.order)
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the float matrix and of the other array columns (lists not counted)."""
+        return int(self.matrix.nbytes) + sum(
+            int(getattr(v, "nbytes", 0)) for v in self.other.values()
+        )
+
+
+def _as_matrix(columns: list[np.ndarray]) -> np.ndarray:
+    """1-D float64 columns of one length as one (n, k) matrix, theirs if they are its columns.
+
+    ``columns[j]`` is column ``j`` of a 2-D array ``a`` of shape (n, k) when it
+    is a view of ``a`` starting at ``a[0, j]`` with ``a``'s row stride; then
+    ``a`` is returned as it is (no copy), else the columns stacked.
+    """
+    if not columns:
+        return np.zeros((0, 0))
+    base = columns[0].base
+    if (
+        isinstance(base, np.ndarray)
+        and base.ndim == 2
+        and base.dtype == np.float64
+        and base.shape == (len(columns[0]), len(columns))
+        and all(
+            c.base is base
+            and c.strides == (base.strides[0],)
+            and c.ctypes.data == base.ctypes.data + j * base.strides[1]
+            for j, c in enumerate(columns)
+        )
+    ):
+        return base
+    return np.column_stack(columns)
 
 
 def series_name(analysis: str, method: str) -> str:
