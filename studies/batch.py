@@ -272,9 +272,12 @@ class Batcher:
         return max(1, min(int(n), tail, MAX_BATCH))
 
     def learn(self, result: Result) -> None:
-        """Update the time (and memory) per case from a finished task."""
+        """Update the time (and memory) per case from a finished task.
+
+        A task that failed as a whole (:func:`failure_result`: no time) says nothing.
+        """
         cases = int(result.get("cases") or 0)
-        if cases <= 0 or not result.get("done"):
+        if cases <= 0 or not result.get("done") or "seconds" not in result:
             return
         per_case = float(result["seconds"]) / cases
         self.per_case = per_case if self.per_case is None else 0.7 * self.per_case + 0.3 * per_case
