@@ -25,6 +25,19 @@ log = logging.getLogger(__name__)
 CONNECT_TIMEOUT = 10.0
 #: One BLAS thread per worker: the cases are the parallelism.
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: Dask settings of a run: what a study's long tasks do not need, at a cost of CPU on
+#: every core. The workers' statistical profiler samples every thread's stack each
+#: 10 ms (for the dashboard, which a study does not start) and the event loops check
+#: their health every 20 ms; with both, a worker's other threads took about 5 % of a
+#: core while its task ran, and the scheduler and nannies in this process as much
+#: again (benchmarks/study_scaling.py; about 1 % each with these). They apply to the
+#: ``LocalCluster`` a run starts (its worker processes get them from their nannies)
+#: and to this process's client; a cluster at an address keeps its own settings.
+DASK_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 #: Loggers of Dask and its web stack: quiet unless ``-v``.
 _DASK_LOGGERS = ("distributed", "dask", "tornado", "bokeh", "asyncio")
 _ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}")
@@ -102,17 +115,15 @@ def run_dask(
         For a malformed address, or a scheduler that does not answer within
         ``connect_timeout`` seconds.
     """
+    import dask
+
     check_scheduler(scheduler)
-    with _quiet_dask():
-        from dask.distributed import Client, LocalCluster
+    with _quiet_dask(), dask.config.set(DASK_CONFIG):
+        from dask.distributed import Client
 
         cluster = None
         if scheduler == "local":
-            for var in _THREAD_VARS:
-                os.environ.setdefault(var, "1")
-            cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-            )
+            cluster = local_cluster(workers)
             client = Client(cluster)
         else:
             try:
@@ -131,6 +142,23 @@ def run_dask(
             client.close()
             if cluster is not None:
                 cluster.close()
+
+
+def local_cluster(workers: int) -> Any:
+    """A new Dask ``LocalCluster``: ``workers`` processes of one thread (one BLAS thread each).
+
+    Its scheduler and nannies run in this process, its workers in their own;
+    all of them take :data:`DASK_CONFIG`.
+    """
+    import dask
+    from dask.distributed import LocalCluster
+
+    for var in _THREAD_VARS:
+        os.environ.setdefault(var, "1")
+    with dask.config.set(DASK_CONFIG):
+        return LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
 
 
 def _threads(client: Any, workers: int) -> int:
