@@ -106,6 +106,7 @@ def report(
     stats: RunStats,
     client_cpu: float,
     workers_cpu: float,
+    build_ms: float,
 ) -> float:
     compute = stats.compute / cases
     inside = (stats.task_seconds - stats.compute) / cases
@@ -122,20 +123,37 @@ def report(
     )
     # processor time: what the study costs whatever else runs on the cores
     per = 1e3 / cases
-    case_cpu = stats.cases_cpu * per
-    in_tasks = (stats.task_cpu - stats.cases_cpu) * per
+    case_cpu = stats.cases_cpu * per - build_ms
+    files = (stats.thread_cpu - stats.cases_cpu) * per
+    others = (stats.task_cpu - stats.thread_cpu) * per
     all_workers = workers_cpu * per
     client = client_cpu * per
+    overhead = build_ms + files + others + client
     print(
-        f"    CPU per case: {case_cpu:.1f} ms in the cases (building each included), "
-        f"{in_tasks:.1f} ms more in the tasks (the batch's files), "
-        f"{client:.1f} ms in this process (scheduling, ledger, progress), "
-        f"{all_workers:.1f} ms in all worker processes (start-up included, known once they "
-        f"exit); overhead {(in_tasks + client) / case_cpu * 100:.1f} % of the cases' CPU "
-        "without start-up",
+        f"    CPU per case: {case_cpu:.1f} ms computing the analyses, {build_ms:.1f} ms "
+        f"building the case (timed in this process), {files:.1f} ms writing the batch's "
+        f"files, {others:.1f} ms in the workers' other threads while tasks ran (Dask's "
+        f"event loop), {client:.1f} ms in this process (start-up, scheduling, ledger, "
+        f"progress); overhead {overhead:.1f} ms = {overhead / case_cpu * 100:.1f} % of the "
+        f"computing ({(overhead - build_ms) / case_cpu * 100:.1f} % without building); "
+        f"{all_workers:.1f} ms in all worker processes (their start-up included, known once "
+        "they exit)",
         flush=True,
     )
     return cases / wall
+
+
+def build_cpu(study, count: int = 20) -> float:
+    """CPU per case of validating and building a case as a worker does, ms (timed here)."""
+    from studies.case import build_case
+    from studies.config import validate_case
+
+    specs = study.cases[: max(1, count)]
+    build_case(validate_case(specs[0].data, specs[0].case_id), study.base_dir)  # imports
+    start = time.process_time()
+    for spec in specs:
+        build_case(validate_case(spec.data, spec.case_id), study.base_dir, name=spec.case_id)
+    return (time.process_time() - start) * 1e3 / len(specs)
 
 
 def main() -> None:
@@ -170,6 +188,7 @@ def main() -> None:
                 max(workers),
                 stats,
                 *cpu,
+                build_cpu(study),
             )
             size = sum(p.stat().st_size for p in (out / "results").rglob("*.parquet"))
             print(
@@ -187,6 +206,7 @@ def main() -> None:
             )
             return
         study = load_study(study_file(tmp, args.cases, args.samples))
+        build_ms = build_cpu(study)
         for executor in args.executors.split(","):
             for rep in range(args.repeat):
                 rates = {}
@@ -194,7 +214,7 @@ def main() -> None:
                     out = tmp / f"{executor}-{w}-{rep}"
                     wall, stats, *cpu = run(study, out, w, executor, args.batch)
                     rates[w] = report(
-                        f"{executor}, {w} worker(s)", args.cases, wall, w, stats, *cpu
+                        f"{executor}, {w} worker(s)", args.cases, wall, w, stats, *cpu, build_ms
                     )
                     if not args.keep:
                         shutil.rmtree(out)

@@ -98,14 +98,16 @@ def run_batch(task: Task) -> Result:
     dict
         ``batch_id``, ``files`` (relative to the study folder), ``done`` and
         ``retry`` (case → rows), ``cases``, ``seconds`` (the task's wall time),
-        ``cpu`` (its processor time, s), ``cases_cpu`` (the part in the cases' own
-        runs, building each case included),
+        ``cpu`` (the worker process's processor time while the task ran, s: every
+        thread of it), ``thread_cpu`` (the part in the thread that ran the task),
+        ``cases_cpu`` (the part of that in the cases' own runs, building each
+        case included),
         ``compute`` (the rows' own seconds), ``nbytes`` (in memory, of the
         batch's tables), ``pid``, ``host`` and ``peak_rss`` (bytes).
     """
     from studies.dataset import write_batch
 
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu, thread_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     root = Path(task["root"])
     store = StudyStore(root)
     records: list[dict[str, Any]] = []
@@ -114,11 +116,11 @@ def run_batch(task: Task) -> Result:
     cases_cpu = 0.0
     for payload in task["items"]:
         case_id = payload["case_id"]
-        before = time.process_time()
+        before = time.thread_time()  # this thread's: a Dask worker's others run beside it
         try:
             _inject_fault(case_id)
             rows = run_case(payload, store)
-            cases_cpu += time.process_time() - before
+            cases_cpu += time.thread_time() - before
         except Exception as exc:  # noqa: BLE001 - a fault of one case, recorded
             store.take(case_id)
             rows = transient_rows(case_id, analysis_labels(payload["analyses"]), exc)
@@ -147,6 +149,7 @@ def run_batch(task: Task) -> Result:
         "cases": len(task["items"]),
         "seconds": time.perf_counter() - start,
         "cpu": time.process_time() - cpu,
+        "thread_cpu": time.thread_time() - thread_cpu,
         "cases_cpu": cases_cpu,
         "compute": sum(float(r.get("seconds") or 0.0) for rows in done.values() for r in rows),
         "nbytes": nbytes,

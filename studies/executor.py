@@ -115,9 +115,14 @@ class RunStats:
     task_seconds : float
         Sum of the tasks' wall times in their workers, s.
     task_cpu : float
-        Sum of the tasks' processor times in their workers, s.
+        Sum of the worker processes' processor times while their tasks ran
+        (every thread), s.
+    thread_cpu : float
+        The part of it in the threads that ran the tasks, s; the rest is the
+        workers' other threads (a Dask worker's event loop, its heartbeats).
     cases_cpu : float
-        The part of it in the cases' own runs (building the case included), s.
+        The part of ``thread_cpu`` in the cases' own runs (building the case
+        included), s; the rest is writing the batches' files.
     peak_rss : dict
         ``host:pid`` of each worker → its peak resident memory, bytes.
     batch_sizes : list of int
@@ -129,6 +134,7 @@ class RunStats:
     compute: float = 0.0
     task_seconds: float = 0.0
     task_cpu: float = 0.0
+    thread_cpu: float = 0.0
     cases_cpu: float = 0.0
     peak_rss: dict[str, int] = field(default_factory=dict)
     batch_sizes: list[int] = field(default_factory=list)
@@ -140,6 +146,7 @@ class RunStats:
         self.compute += float(result.get("compute") or 0.0)
         self.task_seconds += float(result.get("seconds") or 0.0)
         self.task_cpu += float(result.get("cpu") or 0.0)
+        self.thread_cpu += float(result.get("thread_cpu") or 0.0)
         self.cases_cpu += float(result.get("cases_cpu") or 0.0)
         self.batch_sizes.append(int(result.get("cases") or 0))
         if result.get("pid"):
