@@ -347,17 +347,25 @@ def batch_table(
 
 
 def _write_parquet(table: pa.Table, path: Path, durable: bool = True) -> None:
-    """One row group; floats byte-stream-split, LZ4: fast to write, about 0.6 of the raw size."""
+    """One row group; floats byte-stream-split, LZ4: fast to write, about 0.6 of the raw size.
+
+    Statistics (a column chunk's min, max and nulls) are written for the scalar
+    columns, which a reader may filter on, not for the samples of the list
+    columns: computing them over every sample cost about an eighth of the write.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     floats: list[str] = []
     others: list[str] = []
+    scalars: list[str] = []
     for field in table.schema:
         nested = pa.types.is_list(field.type)
         leaf = field.type.value_type if nested else field.type
         name = f"{field.name}.list.element" if nested else field.name
         (floats if pa.types.is_floating(leaf) else others).append(name)
+        if not nested:
+            scalars.append(name)
     fd, tmp = temporary_beside(path)
     os.close(fd)
     try:
@@ -368,6 +376,7 @@ def _write_parquet(table: pa.Table, path: Path, durable: bool = True) -> None:
             compression="lz4",
             use_dictionary=others,
             use_byte_stream_split=floats or False,
+            write_statistics=scalars or False,
         )
         if durable:
             fsync_path(tmp)

@@ -145,3 +145,18 @@ def test_a_task_that_failed_whole_leaves_the_batch_size_as_it_was(tmp_path):
     assert result["done"]  # recorded as failed, not retried
     batcher.learn(result)
     assert batcher.per_case is None and batcher.size() == 1
+
+
+def test_statistics_are_written_for_the_scalar_columns_only(tmp_path):
+    store = StudyStore(tmp_path)
+    store.write_series("c0", "a-dc", columns(matrix(50, 20)))
+    store.write_rows("c0", [record("c0", None)["row"]])
+    [path] = write_batch(tmp_path, "b", store.take("c0"), {}, {})
+    group = pq.ParquetFile(tmp_path / path).metadata.row_group(0)
+    stats = {
+        group.column(i).path_in_schema: group.column(i).is_stats_set
+        for i in range(group.num_columns)
+    }
+    assert stats["peak"] and stats["case"]  # a reader may skip a file by them
+    assert not stats["series_t.list.element"] and not stats["series_status.list.element"]
+    assert pq.read_table(tmp_path / path).column("peak").to_pylist() == [1.5]
