@@ -12,7 +12,13 @@ dynamics and metrics of both methods) and the overhead per case, split into
 the part inside the worker tasks (building the case, writing the batch's
 Parquet files) and the rest (process start-up, scheduling, the ledger, the
 tail where workers wait), all as worker-seconds per case; and the peak
-resident memory of each worker. ``processes``: the local process pool
+resident memory of each worker. Then the same in processor time per case:
+the analyses (the task thread's CPU in the cases, less building the case),
+building the case (validated and built in this process, warm: a lower
+bound of its cost in a worker between two cases), writing the batch's
+files, the workers' other threads while a task ran (a Dask worker's event
+loop and heartbeats) and this process (start-up, scheduling, the ledger);
+the overhead is all but the analyses. ``processes``: the local process pool
 (one process per worker); ``dask``: a Dask ``LocalCluster``, one process per
 worker with one thread; ``dask-threads``: one Dask worker process with one
 thread per worker (the GIL shared), reached through its scheduler address.
