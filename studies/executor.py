@@ -21,9 +21,11 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable
+import signal
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -172,6 +174,27 @@ def payloads(study: Study, root: Path) -> list[dict[str, Any]]:
     ]
 
 
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT held back in this thread meanwhile: the processes it starts inherit it blocked.
+
+    A worker process is started on demand, when a task is submitted. A Ctrl-C
+    reaches the whole process group: a worker still importing would print a
+    ``KeyboardInterrupt`` traceback. Started with SIGINT blocked (a signal
+    mask survives fork and exec) a worker never sees it, and this process,
+    which stops the workers on a Ctrl-C, receives a Ctrl-C of the moment as
+    soon as the mask is restored: nothing is lost.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _terminate(pool: ProcessPoolExecutor) -> None:
     """Stop the pool now: cancel what has not started and kill the running workers."""
     processes = list(getattr(pool, "_processes", {}).values())
@@ -241,7 +264,8 @@ def _run_pool(
             if task is None:
                 exhausted = True
                 return
-            futures[pool.submit(run_one, task)] = task
+            with _sigint_blocked():  # a worker it starts ignores the Ctrl-C this process handles
+                futures[pool.submit(run_one, task)] = task
 
     try:
         fill()
