@@ -65,6 +65,18 @@ def peak_rss() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
+def warm_up() -> None:
+    """Import what a worker's first batch would: part of the worker's start-up, not of a task.
+
+    (pyarrow's Parquet writer, ≈ 80 ms: charged to the first task it would
+    inflate that task's time, from which the batch size is first chosen, and
+    its share of the overhead per case.) Run once in each worker process.
+    """
+    import pyarrow.parquet  # noqa: F401
+
+    import studies.dataset  # noqa: F401
+
+
 def run_one(task: Task) -> Result:
     """The unit of work of a worker: :func:`run_batch`, library warnings logged.
 

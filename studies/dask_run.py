@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.batch import IN_FLIGHT, Result, Task, failure_result, run_one, split
+from studies.batch import IN_FLIGHT, Result, Task, failure_result, run_one, split, warm_up
 
 log = logging.getLogger(__name__)
 
@@ -137,6 +137,7 @@ def run_dask(
                     f"{connect_timeout:g} s ({type(exc).__name__}: {str(exc)[:200]})"
                 ) from None
         try:
+            _warm_up(client)
             _run_tasks(client, iter(tasks), _threads(client, workers), on_done)
         finally:
             client.close()
@@ -159,6 +160,14 @@ def local_cluster(workers: int) -> Any:
         return LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
         )
+
+
+def _warm_up(client: Any) -> None:
+    """Run :func:`studies.batch.warm_up` on every worker the cluster has now (best effort)."""
+    try:
+        client.run(warm_up)
+    except Exception as exc:  # noqa: BLE001 - the tasks import what they need anyway
+        log.info("the workers' warm-up failed: %s", exc)
 
 
 def _threads(client: Any, workers: int) -> int:

@@ -22,6 +22,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -43,6 +44,7 @@ from studies.batch import (
     run_one,
     split,
     started,
+    warm_up,
 )
 from studies.dask_run import CONNECT_TIMEOUT, check_scheduler, run_dask
 from studies.store import StudyStore
@@ -129,6 +131,13 @@ class RunStats:
         ``host:pid`` of each worker → its peak resident memory, bytes.
     batch_sizes : list of int
         Cases per task, in the order they finished.
+    opened : float or None
+        ``time.perf_counter()`` when :func:`execute` began, s.
+    first_start : float or None
+        ``time.perf_counter()`` here when a worker began the first task to
+        finish (its result's arrival less its wall time), s: the start-up
+        (the pool or the cluster, the workers' imports) is ``first_start -
+        opened``.
     """
 
     tasks: int = 0
@@ -140,9 +149,13 @@ class RunStats:
     cases_cpu: float = 0.0
     peak_rss: dict[str, int] = field(default_factory=dict)
     batch_sizes: list[int] = field(default_factory=list)
+    opened: float | None = None
+    first_start: float | None = None
 
     def add(self, result: Result) -> None:
         """Count one finished task."""
+        if self.first_start is None and result.get("seconds") is not None:
+            self.first_start = time.perf_counter() - float(result["seconds"])
         self.tasks += 1
         self.cases += int(result.get("cases") or 0)
         self.compute += float(result.get("compute") or 0.0)
@@ -249,11 +262,16 @@ def run_local(tasks: Iterable[Task], workers: int, on_done: OnDone) -> None:
             on_done(failure_result(dead, BrokenProcessPool("worker died")))
 
 
+def new_pool(ctx: Any, workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes of ``ctx``, each warmed up (:func:`warm_up`) at start."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=warm_up)
+
+
 def _run_pool(
     ctx: Any, take: Callable[[], Task | None], workers: int, on_done: OnDone
 ) -> list[Task]:
     """Run tasks from ``take`` on a new pool, two per worker in flight; those lost if it broke."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = new_pool(ctx, workers)
     futures: dict[Future[Result], Task] = {}
     exhausted = False
 
@@ -372,6 +390,7 @@ def execute(
     from studies.dataset import make_durable, remove_uncommitted, write_schema_files
     from studies.ledger import Ledger
 
+    opened = time.perf_counter()
     check_batch(batch)
     if scheduler:
         check_scheduler(scheduler)
@@ -399,6 +418,7 @@ def execute(
         common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
         batcher = Batcher(items, workers, batch, common)
         run_stats = stats if stats is not None else RunStats()
+        run_stats.opened = opened
 
         def on_done(result: Result) -> None:
             entry = {k: result[k] for k in ("batch_id", "files", "done", "retry")}

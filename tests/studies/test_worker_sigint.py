@@ -1,4 +1,4 @@
-"""Local workers are started with Ctrl-C blocked: the scheduling process alone handles it."""
+"""Local workers: started with Ctrl-C blocked (this process handles it), then warmed up."""
 
 import multiprocessing
 import signal
@@ -36,3 +36,13 @@ def test_a_ctrl_c_while_blocked_is_raised_once_the_mask_is_restored():
             time.sleep(0.05)  # held back: nothing is raised here
             reached = True
     assert reached
+
+
+def test_a_local_worker_imports_the_parquet_writer_before_its_first_task():
+    from studies.executor import new_pool
+
+    probe = "'pyarrow.parquet' in __import__('sys').modules"
+    with new_pool(multiprocessing.get_context("spawn"), 1) as pool:
+        assert pool.submit(eval, probe).result(timeout=120)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        assert not pool.submit(eval, probe).result(timeout=120)  # not without the warm-up
