@@ -113,18 +113,30 @@ def report(
     client_cpu: float,
     workers_cpu: float,
     build_ms: float,
-) -> float:
+) -> tuple[float, float]:
+    """Print a run's figures; returns its cases per second, and after its start-up."""
     compute = stats.compute / cases
     inside = (stats.task_seconds - stats.compute) / cases
     outside = (wall * workers - stats.task_seconds) / cases
     rss = ", ".join(f"{v / 2**20:.0f}" for v in sorted(stats.peak_rss.values()))
     sizes = sorted(stats.batch_sizes)
+    start_up = (
+        stats.first_start - stats.opened
+        if stats.first_start is not None and stats.opened is not None
+        else 0.0
+    )
     print(
         f"{label}: {cases / wall:.2f} cases/s ({wall:.1f} s for {cases}); compute "
         f"{compute * 1e3:.1f} ms/case; overhead {(inside + outside) * 1e3:.1f} ms/case "
         f"({100 * (inside + outside) / compute:.0f} % of compute: {inside * 1e3:.1f} in the "
         f"tasks, {outside * 1e3:.1f} start-up/scheduling/tail); {stats.tasks} tasks of "
         f"{sizes[0]}-{sizes[-1]} cases; peak RSS per worker {rss} MiB; {load()}",
+        flush=True,
+    )
+    print(
+        f"    start-up {start_up:.2f} s (until a worker began the first task: the pool or "
+        f"cluster, the workers' imports); {cases / max(wall - start_up, 1e-9):.2f} cases/s "
+        "after it",
         flush=True,
     )
     # processor time: what the study costs whatever else runs on the cores
@@ -146,7 +158,7 @@ def report(
         "they exit)",
         flush=True,
     )
-    return cases / wall
+    return cases / wall, cases / max(wall - start_up, 1e-9)
 
 
 def build_cpu(study, count: int = 20) -> float:
@@ -187,7 +199,7 @@ def main() -> None:
             wall, stats, *cpu = run(
                 study, out, max(workers), args.executors.split(",")[0], args.batch
             )
-            rate = report(
+            rate, _ = report(
                 f"{args.large} cases, {max(workers)} workers",
                 args.large,
                 wall,
@@ -225,7 +237,11 @@ def main() -> None:
                     if not args.keep:
                         shutil.rmtree(out)
                 if 1 in rates and 2 in rates:
-                    print(f"{executor}: speed-up 2 workers vs 1: {rates[2] / rates[1]:.2f}x")
+                    (one, one_after), (two, two_after) = rates[1], rates[2]
+                    print(
+                        f"{executor}: speed-up 2 workers vs 1: {two / one:.2f}x "
+                        f"({two_after / one_after:.2f}x after the start-up)"
+                    )
     finally:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)
