@@ -23,6 +23,13 @@ the overhead is all but the analyses. ``processes``: the local process pool
 worker with one thread; ``dask-threads``: one Dask worker process with one
 thread per worker (the GIL shared), reached through its scheduler address.
 
+``--profile-batch N`` runs batches of N cases in this process as a worker
+does (``studies.batch.run_batch``, after a warm-up batch) and splits their
+thread's CPU per case by function: the inverse dynamics, building the case,
+the batch's Arrow table, the Parquet write and the rest (metrics, series,
+configuration); the overhead is all but the inverse dynamics. It needs no
+free core and holds under load better than the runs above.
+
 ``--large N`` runs one study of N cases on the largest worker count with the
 default executor and prints its rate, the time 10^4 cases take at that rate,
 the peak memory per worker and the dataset's size on disk.
@@ -174,6 +181,66 @@ def build_cpu(study, count: int = 20) -> float:
     return (time.process_time() - start) * 1e3 / len(specs)
 
 
+def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
+    """Print a worker's CPU per case by function over ``batches`` batches of ``n`` cases."""
+    import functools
+    import importlib
+    from collections import defaultdict
+
+    import studies.batch as batch_module
+    from studies.executor import _metadata, _value_kinds, payloads
+    from studies.store import StudyStore
+
+    study = load_study(study_file(tmp, n * (batches + 1), samples))
+    root = tmp / "profile"
+    StudyStore(root).open(study.name, study.digest, len(study.cases))
+    items = payloads(study, root)
+    common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
+
+    def task(k: int) -> dict:
+        chunk = items[n * k : n * (k + 1)]
+        return {**common, "batch_id": batch_module.new_batch_id(), "items": chunk}
+
+    batch_module.run_batch(task(0))  # imports, first calls
+    spent: dict[str, float] = defaultdict(float)
+    parts = [
+        ("studies.run", "run_inverse_dynamics"),
+        ("studies.case", "build_case"),
+        ("studies.dataset", "batch_table"),
+        ("studies.dataset", "_write_parquet"),
+    ]
+
+    def timed(f, name):
+        @functools.wraps(f)
+        def call(*args, **kwargs):
+            start = time.thread_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent[name] += time.thread_time() - start
+
+        return call
+
+    for module_name, name in parts:  # each looked up at call time by its caller
+        module = importlib.import_module(module_name)
+        setattr(module, name, timed(getattr(module, name), name))
+    start = time.thread_time()
+    for k in range(1, batches + 1):
+        batch_module.run_batch(task(k))
+    per = 1e3 / (n * batches)
+    total = (time.thread_time() - start) * per
+    compute = spent["run_inverse_dynamics"] * per
+    shown = {name: spent[name] * per for _, name in parts[1:]}
+    rest = total - compute - sum(shown.values())
+    print(
+        f"a worker's batch of {n} cases, CPU per case: {compute:.1f} ms in the inverse "
+        f"dynamics; overhead {total - compute:.1f} ms ({100 * (total - compute) / compute:.1f} "
+        "%): " + ", ".join(f"{k} {v:.2f}" for k, v in shown.items()) + f", the rest {rest:.2f} "
+        f"ms (metrics, series, configuration); {load()}",
+        flush=True,
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=200)
@@ -183,12 +250,19 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=None)
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--large", type=int, default=0, help="one study of this many cases")
+    parser.add_argument(
+        "--profile-batch", type=int, default=0, help="a worker's CPU by function, N-case batches"
+    )
     parser.add_argument("--keep", action="store_true", help="keep the results folders")
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="study-scaling-"))
     workers = [int(x) for x in args.workers.split(",")]
     print(f"{load()}; results in {tmp}", flush=True)
     try:
+        if args.profile_batch:
+            for _ in range(args.repeat):
+                profile_batch(tmp, args.profile_batch, args.samples)
+            return
         if args.large:
             start = time.perf_counter()
             study = load_study(study_file(tmp, args.large, args.samples))
