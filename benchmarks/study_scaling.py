@@ -12,10 +12,23 @@ dynamics and metrics of both methods) and the overhead per case, split into
 the part inside the worker tasks (building the case, writing the batch's
 Parquet files) and the rest (process start-up, scheduling, the ledger, the
 tail where workers wait), all as worker-seconds per case; and the peak
-resident memory of each worker. ``processes``: the local process pool
+resident memory of each worker. Then the same in processor time per case:
+the analyses (the task thread's CPU in the cases, less building the case),
+building the case (validated and built in this process, warm: a lower
+bound of its cost in a worker between two cases), writing the batch's
+files, the workers' other threads while a task ran (a Dask worker's event
+loop and heartbeats) and this process (start-up, scheduling, the ledger);
+the overhead is all but the analyses. ``processes``: the local process pool
 (one process per worker); ``dask``: a Dask ``LocalCluster``, one process per
 worker with one thread; ``dask-threads``: one Dask worker process with one
 thread per worker (the GIL shared), reached through its scheduler address.
+
+``--profile-batch N`` runs batches of N cases in this process as a worker
+does (``studies.batch.run_batch``, after a warm-up batch) and splits their
+thread's CPU per case by function: the inverse dynamics, building the case,
+the batch's Arrow table, the Parquet write and the rest (metrics, series,
+configuration); the overhead is all but the inverse dynamics. It needs no
+free core and holds under load better than the runs above.
 
 ``--large N`` runs one study of N cases on the largest worker count with the
 default executor and prints its rate, the time 10^4 cases take at that rate,
@@ -106,12 +119,19 @@ def report(
     stats: RunStats,
     client_cpu: float,
     workers_cpu: float,
-) -> float:
+    build_ms: float,
+) -> tuple[float, float]:
+    """Print a run's figures; returns its cases per second, and after its start-up."""
     compute = stats.compute / cases
     inside = (stats.task_seconds - stats.compute) / cases
     outside = (wall * workers - stats.task_seconds) / cases
     rss = ", ".join(f"{v / 2**20:.0f}" for v in sorted(stats.peak_rss.values()))
     sizes = sorted(stats.batch_sizes)
+    start_up = (
+        stats.first_start - stats.opened
+        if stats.first_start is not None and stats.opened is not None
+        else 0.0
+    )
     print(
         f"{label}: {cases / wall:.2f} cases/s ({wall:.1f} s for {cases}); compute "
         f"{compute * 1e3:.1f} ms/case; overhead {(inside + outside) * 1e3:.1f} ms/case "
@@ -120,22 +140,105 @@ def report(
         f"{sizes[0]}-{sizes[-1]} cases; peak RSS per worker {rss} MiB; {load()}",
         flush=True,
     )
-    # processor time: what the study costs whatever else runs on the cores
-    per = 1e3 / cases
-    case_cpu = stats.cases_cpu * per
-    in_tasks = (stats.task_cpu - stats.cases_cpu) * per
-    all_workers = workers_cpu * per
-    client = client_cpu * per
     print(
-        f"    CPU per case: {case_cpu:.1f} ms in the cases (building each included), "
-        f"{in_tasks:.1f} ms more in the tasks (the batch's files), "
-        f"{client:.1f} ms in this process (scheduling, ledger, progress), "
-        f"{all_workers:.1f} ms in all worker processes (start-up included, known once they "
-        f"exit); overhead {(in_tasks + client) / case_cpu * 100:.1f} % of the cases' CPU "
-        "without start-up",
+        f"    start-up {start_up:.2f} s (until a worker began the first task: the pool or "
+        f"cluster, the workers' imports); {cases / max(wall - start_up, 1e-9):.2f} cases/s "
+        "after it",
         flush=True,
     )
-    return cases / wall
+    # processor time: what the study costs whatever else runs on the cores
+    per = 1e3 / cases
+    case_cpu = stats.cases_cpu * per - build_ms
+    files = (stats.thread_cpu - stats.cases_cpu) * per
+    others = (stats.task_cpu - stats.thread_cpu) * per
+    all_workers = workers_cpu * per
+    client = client_cpu * per
+    overhead = build_ms + files + others + client
+    print(
+        f"    CPU per case: {case_cpu:.1f} ms computing the analyses, {build_ms:.1f} ms "
+        f"building the case (timed in this process), {files:.1f} ms writing the batch's "
+        f"files, {others:.1f} ms in the workers' other threads while tasks ran (Dask's "
+        f"event loop), {client:.1f} ms in this process (start-up, scheduling, ledger, "
+        f"progress); overhead {overhead:.1f} ms = {overhead / case_cpu * 100:.1f} % of the "
+        f"computing ({(overhead - build_ms) / case_cpu * 100:.1f} % without building); "
+        f"{all_workers:.1f} ms in all worker processes (their start-up included, known once "
+        "they exit)",
+        flush=True,
+    )
+    return cases / wall, cases / max(wall - start_up, 1e-9)
+
+
+def build_cpu(study, count: int = 20) -> float:
+    """CPU per case of validating and building a case as a worker does, ms (timed here)."""
+    from studies.case import build_case
+    from studies.config import validate_case
+
+    specs = study.cases[: max(1, count)]
+    build_case(validate_case(specs[0].data, specs[0].case_id), study.base_dir)  # imports
+    start = time.process_time()
+    for spec in specs:
+        build_case(validate_case(spec.data, spec.case_id), study.base_dir, name=spec.case_id)
+    return (time.process_time() - start) * 1e3 / len(specs)
+
+
+def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
+    """Print a worker's CPU per case by function over ``batches`` batches of ``n`` cases."""
+    import functools
+    import importlib
+    from collections import defaultdict
+
+    import studies.batch as batch_module
+    from studies.executor import _metadata, _value_kinds, payloads
+    from studies.store import StudyStore
+
+    study = load_study(study_file(tmp, n * (batches + 1), samples))
+    root = tmp / "profile"
+    StudyStore(root).open(study.name, study.digest, len(study.cases))
+    items = payloads(study, root)
+    common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
+
+    def task(k: int) -> dict:
+        chunk = items[n * k : n * (k + 1)]
+        return {**common, "batch_id": batch_module.new_batch_id(), "items": chunk}
+
+    batch_module.run_batch(task(0))  # imports, first calls
+    spent: dict[str, float] = defaultdict(float)
+    parts = [
+        ("studies.run", "run_inverse_dynamics"),
+        ("studies.case", "build_case"),
+        ("studies.dataset", "batch_table"),
+        ("studies.dataset", "_write_parquet"),
+    ]
+
+    def timed(f, name):
+        @functools.wraps(f)
+        def call(*args, **kwargs):
+            start = time.thread_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent[name] += time.thread_time() - start
+
+        return call
+
+    for module_name, name in parts:  # each looked up at call time by its caller
+        module = importlib.import_module(module_name)
+        setattr(module, name, timed(getattr(module, name), name))
+    start = time.thread_time()
+    for k in range(1, batches + 1):
+        batch_module.run_batch(task(k))
+    per = 1e3 / (n * batches)
+    total = (time.thread_time() - start) * per
+    compute = spent["run_inverse_dynamics"] * per
+    shown = {name: spent[name] * per for _, name in parts[1:]}
+    rest = total - compute - sum(shown.values())
+    print(
+        f"a worker's batch of {n} cases, CPU per case: {compute:.1f} ms in the inverse "
+        f"dynamics; overhead {total - compute:.1f} ms ({100 * (total - compute) / compute:.1f} "
+        "%): " + ", ".join(f"{k} {v:.2f}" for k, v in shown.items()) + f", the rest {rest:.2f} "
+        f"ms (metrics, series, configuration); {load()}",
+        flush=True,
+    )
 
 
 def main() -> None:
@@ -147,12 +250,19 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=None)
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--large", type=int, default=0, help="one study of this many cases")
+    parser.add_argument(
+        "--profile-batch", type=int, default=0, help="a worker's CPU by function, N-case batches"
+    )
     parser.add_argument("--keep", action="store_true", help="keep the results folders")
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="study-scaling-"))
     workers = [int(x) for x in args.workers.split(",")]
     print(f"{load()}; results in {tmp}", flush=True)
     try:
+        if args.profile_batch:
+            for _ in range(args.repeat):
+                profile_batch(tmp, args.profile_batch, args.samples)
+            return
         if args.large:
             start = time.perf_counter()
             study = load_study(study_file(tmp, args.large, args.samples))
@@ -163,13 +273,14 @@ def main() -> None:
             wall, stats, *cpu = run(
                 study, out, max(workers), args.executors.split(",")[0], args.batch
             )
-            rate = report(
+            rate, _ = report(
                 f"{args.large} cases, {max(workers)} workers",
                 args.large,
                 wall,
                 max(workers),
                 stats,
                 *cpu,
+                build_cpu(study),
             )
             size = sum(p.stat().st_size for p in (out / "results").rglob("*.parquet"))
             print(
@@ -187,6 +298,7 @@ def main() -> None:
             )
             return
         study = load_study(study_file(tmp, args.cases, args.samples))
+        build_ms = build_cpu(study)
         for executor in args.executors.split(","):
             for rep in range(args.repeat):
                 rates = {}
@@ -194,12 +306,16 @@ def main() -> None:
                     out = tmp / f"{executor}-{w}-{rep}"
                     wall, stats, *cpu = run(study, out, w, executor, args.batch)
                     rates[w] = report(
-                        f"{executor}, {w} worker(s)", args.cases, wall, w, stats, *cpu
+                        f"{executor}, {w} worker(s)", args.cases, wall, w, stats, *cpu, build_ms
                     )
                     if not args.keep:
                         shutil.rmtree(out)
                 if 1 in rates and 2 in rates:
-                    print(f"{executor}: speed-up 2 workers vs 1: {rates[2] / rates[1]:.2f}x")
+                    (one, one_after), (two, two_after) = rates[1], rates[2]
+                    print(
+                        f"{executor}: speed-up 2 workers vs 1: {two / one:.2f}x "
+                        f"({two_after / one_after:.2f}x after the start-up)"
+                    )
     finally:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -65,6 +65,18 @@ def peak_rss() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
+def warm_up() -> None:
+    """Import what a worker's first batch would: part of the worker's start-up, not of a task.
+
+    (pyarrow's Parquet writer, ≈ 80 ms: charged to the first task it would
+    inflate that task's time, from which the batch size is first chosen, and
+    its share of the overhead per case.) Run once in each worker process.
+    """
+    import pyarrow.parquet  # noqa: F401
+
+    import studies.dataset  # noqa: F401
+
+
 def run_one(task: Task) -> Result:
     """The unit of work of a worker: :func:`run_batch`, library warnings logged.
 
@@ -98,14 +110,16 @@ def run_batch(task: Task) -> Result:
     dict
         ``batch_id``, ``files`` (relative to the study folder), ``done`` and
         ``retry`` (case → rows), ``cases``, ``seconds`` (the task's wall time),
-        ``cpu`` (its processor time, s), ``cases_cpu`` (the part in the cases' own
-        runs, building each case included),
+        ``cpu`` (the worker process's processor time while the task ran, s: every
+        thread of it), ``thread_cpu`` (the part in the thread that ran the task),
+        ``cases_cpu`` (the part of that in the cases' own runs, building each
+        case included),
         ``compute`` (the rows' own seconds), ``nbytes`` (in memory, of the
         batch's tables), ``pid``, ``host`` and ``peak_rss`` (bytes).
     """
     from studies.dataset import write_batch
 
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu, thread_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     root = Path(task["root"])
     store = StudyStore(root)
     records: list[dict[str, Any]] = []
@@ -114,11 +128,11 @@ def run_batch(task: Task) -> Result:
     cases_cpu = 0.0
     for payload in task["items"]:
         case_id = payload["case_id"]
-        before = time.process_time()
+        before = time.thread_time()  # this thread's: a Dask worker's others run beside it
         try:
             _inject_fault(case_id)
             rows = run_case(payload, store)
-            cases_cpu += time.process_time() - before
+            cases_cpu += time.thread_time() - before
         except Exception as exc:  # noqa: BLE001 - a fault of one case, recorded
             store.take(case_id)
             rows = transient_rows(case_id, analysis_labels(payload["analyses"]), exc)
@@ -147,6 +161,7 @@ def run_batch(task: Task) -> Result:
         "cases": len(task["items"]),
         "seconds": time.perf_counter() - start,
         "cpu": time.process_time() - cpu,
+        "thread_cpu": time.thread_time() - thread_cpu,
         "cases_cpu": cases_cpu,
         "compute": sum(float(r.get("seconds") or 0.0) for rows in done.values() for r in rows),
         "nbytes": nbytes,
@@ -272,9 +287,12 @@ class Batcher:
         return max(1, min(int(n), tail, MAX_BATCH))
 
     def learn(self, result: Result) -> None:
-        """Update the time (and memory) per case from a finished task."""
+        """Update the time (and memory) per case from a finished task.
+
+        A task that failed as a whole (:func:`failure_result`: no time) says nothing.
+        """
         cases = int(result.get("cases") or 0)
-        if cases <= 0 or not result.get("done"):
+        if cases <= 0 or not result.get("done") or "seconds" not in result:
             return
         per_case = float(result["seconds"]) / cases
         self.per_case = per_case if self.per_case is None else 0.7 * self.per_case + 0.3 * per_case

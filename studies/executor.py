@@ -21,9 +21,12 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable
+import signal
+import time
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +44,7 @@ from studies.batch import (
     run_one,
     split,
     started,
+    warm_up,
 )
 from studies.dask_run import CONNECT_TIMEOUT, check_scheduler, run_dask
 from studies.store import StudyStore
@@ -115,13 +119,25 @@ class RunStats:
     task_seconds : float
         Sum of the tasks' wall times in their workers, s.
     task_cpu : float
-        Sum of the tasks' processor times in their workers, s.
+        Sum of the worker processes' processor times while their tasks ran
+        (every thread), s.
+    thread_cpu : float
+        The part of it in the threads that ran the tasks, s; the rest is the
+        workers' other threads (a Dask worker's event loop, its heartbeats).
     cases_cpu : float
-        The part of it in the cases' own runs (building the case included), s.
+        The part of ``thread_cpu`` in the cases' own runs (building the case
+        included), s; the rest is writing the batches' files.
     peak_rss : dict
         ``host:pid`` of each worker → its peak resident memory, bytes.
     batch_sizes : list of int
         Cases per task, in the order they finished.
+    opened : float or None
+        ``time.perf_counter()`` when :func:`execute` began, s.
+    first_start : float or None
+        ``time.perf_counter()`` here when a worker began the first task to
+        finish (its result's arrival less its wall time), s: the start-up
+        (the pool or the cluster, the workers' imports) is ``first_start -
+        opened``.
     """
 
     tasks: int = 0
@@ -129,17 +145,23 @@ class RunStats:
     compute: float = 0.0
     task_seconds: float = 0.0
     task_cpu: float = 0.0
+    thread_cpu: float = 0.0
     cases_cpu: float = 0.0
     peak_rss: dict[str, int] = field(default_factory=dict)
     batch_sizes: list[int] = field(default_factory=list)
+    opened: float | None = None
+    first_start: float | None = None
 
     def add(self, result: Result) -> None:
         """Count one finished task."""
+        if self.first_start is None and result.get("seconds") is not None:
+            self.first_start = time.perf_counter() - float(result["seconds"])
         self.tasks += 1
         self.cases += int(result.get("cases") or 0)
         self.compute += float(result.get("compute") or 0.0)
         self.task_seconds += float(result.get("seconds") or 0.0)
         self.task_cpu += float(result.get("cpu") or 0.0)
+        self.thread_cpu += float(result.get("thread_cpu") or 0.0)
         self.cases_cpu += float(result.get("cases_cpu") or 0.0)
         self.batch_sizes.append(int(result.get("cases") or 0))
         if result.get("pid"):
@@ -163,6 +185,27 @@ def payloads(study: Study, root: Path) -> list[dict[str, Any]]:
         for c in study.cases
         if not store.done(c.case_id)
     ]
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT held back in this thread meanwhile: the processes it starts inherit it blocked.
+
+    A worker process is started on demand, when a task is submitted. A Ctrl-C
+    reaches the whole process group: a worker still importing would print a
+    ``KeyboardInterrupt`` traceback. Started with SIGINT blocked (a signal
+    mask survives fork and exec) a worker never sees it, and this process,
+    which stops the workers on a Ctrl-C, receives a Ctrl-C of the moment as
+    soon as the mask is restored: nothing is lost.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
@@ -219,11 +262,16 @@ def run_local(tasks: Iterable[Task], workers: int, on_done: OnDone) -> None:
             on_done(failure_result(dead, BrokenProcessPool("worker died")))
 
 
+def new_pool(ctx: Any, workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes of ``ctx``, each warmed up (:func:`warm_up`) at start."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=warm_up)
+
+
 def _run_pool(
     ctx: Any, take: Callable[[], Task | None], workers: int, on_done: OnDone
 ) -> list[Task]:
     """Run tasks from ``take`` on a new pool, two per worker in flight; those lost if it broke."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = new_pool(ctx, workers)
     futures: dict[Future[Result], Task] = {}
     exhausted = False
 
@@ -234,7 +282,8 @@ def _run_pool(
             if task is None:
                 exhausted = True
                 return
-            futures[pool.submit(run_one, task)] = task
+            with _sigint_blocked():  # a worker it starts ignores the Ctrl-C this process handles
+                futures[pool.submit(run_one, task)] = task
 
     try:
         fill()
@@ -341,6 +390,7 @@ def execute(
     from studies.dataset import make_durable, remove_uncommitted, write_schema_files
     from studies.ledger import Ledger
 
+    opened = time.perf_counter()
     check_batch(batch)
     if scheduler:
         check_scheduler(scheduler)
@@ -368,6 +418,7 @@ def execute(
         common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
         batcher = Batcher(items, workers, batch, common)
         run_stats = stats if stats is not None else RunStats()
+        run_stats.opened = opened
 
         def on_done(result: Result) -> None:
             entry = {k: result[k] for k in ("batch_id", "files", "done", "retry")}
