@@ -218,7 +218,7 @@ def reference_forces(problem: AllocationProblem, raw: Any = "dc") -> Array:
     ``"dc"`` (default) and ``"mp"`` call those strategies; an array of shape
     (m,) is used at every sample.
     """
-    m = problem.G.shape[-1]
+    m = problem.m  # not problem.G: building the dense (n, 6, m) G costs more than dc
     if isinstance(raw, str):
         if raw == "dc":
             return dc.allocate(problem, {}).f

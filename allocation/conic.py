@@ -10,9 +10,12 @@ time as one block-diagonal programme (a block that fails, or a sample whose
 answer misses a bound, is solved again alone):
 
 - ``qp``: minimise ½ xᵀ (Nᵀ W N) x + xᵀ Nᵀ W (f_mp − f_ref) / r subject to
-  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1; samples answered exactly by
-  a small active set (no constraint, the one most violated drive row, or the
-  ball alone when W ∝ I: :func:`shortcut`) skip the solver;
+  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1. Samples whose unconstrained
+  minimiser keeps every bound are answered first, without a null-space basis
+  (:func:`free_answer`: two 6 × 6 solves, no eigendecomposition); the family
+  is built for the others only. Of these, samples answered exactly by a small
+  active set (the one most violated drive row, or the ball alone when W ∝ I:
+  :func:`shortcut`) skip the solver;
 - rows the unit ball implies (‖row‖ ≤ right-hand side) are left out of the
   block programmes (:func:`_live_rows`); every answer is checked on all rows;
 - ``minmax``: the same constraints with the epigraph variable τ,
@@ -37,7 +40,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation.nullspace import FEASIBILITY_RTOL, Family, infeasible_message
+from allocation.bounds import Bounds
+from allocation.nullspace import (
+    FEASIBILITY_RTOL,
+    Family,
+    family,
+    infeasible_message,
+    nearest_solution,
+    reference_basis,
+)
 from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array
 from posture_align.errors import SolverError
 
@@ -251,10 +262,35 @@ def max_margin(fam: Family) -> tuple[Array, Array]:
 
 
 def finish(
-    problem: AllocationProblem, fam: Family, z: Array, status: list[str], method: str
+    problem: AllocationProblem,
+    fam: Family,
+    z: Array,
+    status: list[str],
+    method: str,
+    samples: NDArray[np.intp] | None = None,
+    f: Array | None = None,
 ) -> Allocation:
-    """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported."""
+    """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        The problem.
+    fam : Family
+        The family of the solved samples.
+    z : ndarray, shape (n_fam, v)
+        Their solutions (NaN where unsolved).
+    status : list of str
+        Clarabel's status per solved sample.
+    method : str
+        For messages.
+    samples : ndarray of int, optional
+        The samples of ``problem`` that ``fam`` holds (default all).
+    f : ndarray, shape (n, m), optional
+        The joint forces of the other samples, N (all OK).
+    """
     d = fam.dim
+    idx = np.arange(problem.n) if samples is None else samples
     lam = z[:, :d] * fam.radius[:, None]
     infeasible = np.array([s == "PrimalInfeasible" for s in status], dtype=bool)
     solved = np.all(np.isfinite(lam), axis=1) & ~infeasible
@@ -262,14 +298,14 @@ def finish(
     worst = np.min(fam.margins(np.where(solved[:, None], lam, 0.0)), axis=1)
     failed = ~infeasible & (~solved | (worst < -ACCEPT_RTOL * scale))
     out = status_array(problem.n)
-    out[infeasible] = SampleStatus.INFEASIBLE
-    out[failed] = SampleStatus.SOLVER_FAILED
+    out[idx[infeasible]] = SampleStatus.INFEASIBLE
+    out[idx[failed]] = SampleStatus.SOLVER_FAILED
     bad = infeasible | failed
     parts = []
     if bad.any():
         lam[bad] = max_margin(fam.take(bad))[0]
     if infeasible.any():
-        parts.append(infeasible_message(problem, fam, infeasible, lam))
+        parts.append(infeasible_message(problem, fam, infeasible, lam, samples))
     if failed.any():
         k = int(np.flatnonzero(failed)[0])
         why = (
@@ -279,10 +315,14 @@ def finish(
         )
         parts.append(
             f"{method} (Clarabel, redundancy {d}) failed at {int(failed.sum())} of "
-            f"{problem.n} samples; first at sample {k} (t = {problem.t[k]:.6g} s): {why}; "
-            "the largest-margin point is returned there"
+            f"{problem.n} samples; first at sample {idx[k]} (t = {problem.t[idx[k]]:.6g} s): "
+            f"{why}; the largest-margin point is returned there"
         )
-    return Allocation(fam.forces(lam), out, "; ".join(parts))
+    if samples is None:
+        return Allocation(fam.forces(lam), out, "; ".join(parts))
+    forces = np.array(f, dtype=float)
+    forces[samples] = fam.forces(lam)
+    return Allocation(forces, out, "; ".join(parts))
 
 
 def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]:
@@ -346,28 +386,75 @@ def feasible_sub(fam: Family, x: Array, rho: Array, tol: Array) -> NDArray[np.bo
         return np.asarray(np.all(fam.margins(x * rho) >= -tol, axis=1))
 
 
-def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Allocation:
+def free_answer(
+    problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array
+) -> tuple[Array, NDArray[np.bool_]]:
+    """``qp``'s answer where its unconstrained minimiser keeps every bound, without a basis.
+
+    The point of G f = w nearest f_ref in the W-norm
+    (:func:`allocation.nullspace.nearest_solution`) is the optimum wherever it
+    meets every bound to the tolerance of :attr:`Family.tolerance` (the
+    test of :func:`shortcut`'s first step, on the same margins). No null-space
+    basis is built for these samples.
+
+    Returns
+    -------
+    f : ndarray, shape (n, m)
+        The unconstrained minimisers, N (meaningless where not ``answered``).
+    answered : ndarray of bool, shape (n,)
+        Where that is the optimum.
+    """
+    f, internal = nearest_solution(problem.matrix, problem.w, f_ref, W)
+    drive = problem.drive(f)
+    reach = float(np.max(np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))))
+    tol = FEASIBILITY_RTOL * max(reach, bounds.internal_force)
+    with np.errstate(invalid="ignore"):
+        answered = (
+            np.all(bounds.upper - drive >= -tol, axis=1)
+            & np.all(drive - bounds.lower >= -tol, axis=1)
+            & (bounds.internal_force - internal >= -tol)
+        )
+    return f, np.asarray(answered)
+
+
+def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Allocation:
     """``qp`` for any redundancy: the nearest feasible f to f_ref in the W-norm.
+
+    Samples whose unconstrained minimiser keeps every bound are answered by
+    :func:`free_answer`; the family is built for the others only, which go
+    to :func:`shortcut` and then to Clarabel.
 
     Parameters
     ----------
     problem : AllocationProblem
         The problem.
-    fam : Family
-        Its solution family with the bounds.
+    bounds : Bounds
+        Its drive and internal-force bounds.
     f_ref : ndarray, shape (n, m)
         Reference joint forces, N.
-    W : ndarray, shape (n, m)
-        Diagonal of the objective's weight.
+    W : ndarray, shape (m,) or (n, m)
+        Diagonal of the objective's weight (positive).
+
+    Raises
+    ------
+    ConfigError
+        When G has rank < 6 at the first sample (the platform is not held).
     """
+    reference_basis(problem.matrix)  # the platform is held, or a ConfigError
+    f, free = free_answer(problem, bounds, f_ref, W)
+    rest = np.flatnonzero(~free)
+    if rest.size == 0:
+        return Allocation.ok(f)
+    fam = family(problem, bounds, "qp", samples=rest)
+    Wr = W if W.ndim == 1 else W[rest]
     rho = fam.radius[:, None]
-    WN = W[..., None] * fam.N
+    WN = Wr[..., None] * fam.N
     P = np.swapaxes(fam.N, 1, 2) @ WN
     P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref) / rho
+    q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref[rest]) / rho
     z, answered = shortcut(fam, P, q)
     todo = np.flatnonzero(~answered)
-    status = ["Solved"] * problem.n
+    status = ["Solved"] * fam.n
     if todo.size:
         sub = fam.take(todo)
         H, h = sub.half_planes()
@@ -375,7 +462,7 @@ def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Alloc
         z[todo], st = solve(batch)
         for i, k in enumerate(todo):
             status[k] = st[i]
-    return finish(problem, fam, z, status, "qp")
+    return finish(problem, fam, z, status, "qp", samples=rest, f=f)
 
 
 def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) -> Allocation:
@@ -411,4 +498,4 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) 
     return finish(problem, fam, z, status, "minmax")
 
 
-__all__ = ["ConeBatch", "finish", "max_margin", "minmax", "qp", "solve"]
+__all__ = ["ConeBatch", "finish", "free_answer", "max_margin", "minmax", "qp", "solve"]

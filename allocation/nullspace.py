@@ -55,12 +55,25 @@ ALIGN_MIN = 1e-6
 # --------------------------------------------------------------------------- the basis
 
 
-def _rank_and_reference(matrix: PlatformMatrix) -> tuple[int, Array]:
-    """The rank of G at the first sample and the SVD basis E of its null space, (m, d)."""
+def reference_basis(matrix: PlatformMatrix) -> Array:
+    """The SVD basis E of null(G) at the first sample, shape (m, d), checked to hold the platform.
+
+    Raises
+    ------
+    ConfigError
+        When G has rank < 6 at the first sample: the components do not span
+        every wrench direction, so the platform is not held.
+    """
     G0 = matrix.take(slice(0, 1)).dense()[0]
     _, sv, Vt = np.linalg.svd(G0)
     rank = int(np.sum(sv > RANK_RTOL * max(float(sv[0]), 1e-300))) if sv.size else 0
-    return rank, np.ascontiguousarray(Vt[rank:].T)
+    if rank < 6:
+        raise ConfigError(
+            f"mechanism: the unknown joint-force components span only {rank} of the 6 "
+            "wrench directions (G has rank < 6), so the platform is not held; make another "
+            "axis active or add a positioner"
+        )
+    return np.ascontiguousarray(Vt[rank:].T)
 
 
 def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
@@ -96,13 +109,7 @@ def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
         every wrench direction, so the platform is not held.
     """
     n, m = matrix.n, matrix.m
-    rank, E = _rank_and_reference(matrix)
-    if rank < 6:
-        raise ConfigError(
-            f"mechanism: the unknown joint-force components span only {rank} of the 6 "
-            "wrench directions (G has rank < 6), so the platform is not held; make another "
-            "axis active or add a positioner"
-        )
+    E = reference_basis(matrix)
     d = E.shape[1]
     gram = matrix.gram_soa(np.ones((m, 1)))
     rhs = np.stack(
@@ -151,6 +158,42 @@ def _align(Y: Array) -> tuple[Array, NDArray[np.bool_]]:
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_sqrt = (V / np.sqrt(np.where(bad[:, None], 1.0, e))[:, None, :]) @ np.swapaxes(V, 1, 2)
     return np.asarray(Y @ inv_sqrt), bad
+
+
+def nearest_solution(
+    matrix: PlatformMatrix, w: Array, f_ref: Array, W: Array
+) -> tuple[Array, Array]:
+    """The solution of G f = w nearest f_ref in the W-norm, and its internal force, batched.
+
+    f = f_ref + K Gᵀ (G K Gᵀ)⁻¹ (w − G f_ref) with K = W⁻¹: the minimiser of
+    ½ (f − f_ref)ᵀ W (f − f_ref) over the whole family, no bound. It is
+    f_mp + N λ₀ with λ₀ = −(Nᵀ W N)⁻¹ Nᵀ W (f_mp − f_ref) for every orthonormal
+    basis N of null(G), but needs none: two 6 × 6 solves per sample. Its
+    internal force is f − f_mp ∈ null(G), so ‖f_int‖₂ = ‖f − f_mp‖₂ = ‖λ₀‖₂.
+
+    Parameters
+    ----------
+    matrix : PlatformMatrix
+        G, 6 × m per sample.
+    w : ndarray, shape (n, 6)
+        Right-hand sides, N and N·m.
+    f_ref : ndarray, shape (n, m)
+        Reference joint forces, N.
+    W : ndarray, shape (m,) or (n, m)
+        Positive diagonal of the weight.
+
+    Returns
+    -------
+    f : ndarray, shape (n, m)
+        The nearest solution, N (non-finite where G G ᵀ is singular).
+    internal : ndarray, shape (n,)
+        ‖f_int‖₂ of it, N.
+    """
+    fT, wT = np.ascontiguousarray(f_ref.T), np.ascontiguousarray(w.T)
+    k = 1.0 / (W[:, None] if W.ndim == 1 else np.ascontiguousarray(W.T))
+    f = fT + matrix.weighted_pinv_soa(wT - matrix.matvec_soa(fT), k)
+    f_int = f - matrix.weighted_pinv_soa(wT, np.ones((matrix.m, 1)))
+    return np.ascontiguousarray(f.T), np.sqrt(np.einsum("in,in->n", f_int, f_int))
 
 
 # --------------------------------------------------------------------------- the family
@@ -266,8 +309,9 @@ def family(
     method: str = "",
     *,
     dimension: int | None = None,
+    samples: NDArray[np.intp] | None = None,
 ) -> Family:
-    """The solution family of ``problem`` with ``bounds``.
+    """The solution family of ``problem`` with ``bounds`` (at ``samples``, default all).
 
     Parameters
     ----------
@@ -280,6 +324,9 @@ def family(
     dimension : int, optional
         The redundancy the method needs (2 for the planar kernels of
         :mod:`allocation.planar`); another is refused by name.
+    samples : ndarray of int, optional
+        Only these samples, in this order (the basis is aligned to the
+        first of them).
 
     Raises
     ------
@@ -291,13 +338,16 @@ def family(
             f"allocation.method: {method} needs a redundancy m - 6 = {dimension}; this machine "
             f"has {problem.m - 6} (components {' '.join(problem.component_names)})"
         )
-    N, f_mp = nullspace_basis(problem.matrix, problem.w)
-    n, a = problem.n, len(problem.actuator_names)
+    matrix, w, offset = problem.matrix, problem.w, problem.drive_offset
+    if samples is not None:
+        matrix, w, offset = matrix.take(samples), w[samples], offset[samples]
+    N, f_mp = nullspace_basis(matrix, w)
+    n, a = matrix.n, len(problem.actuator_names)
     return Family(
         N=N,
         f_mp=f_mp,
         A=np.asarray(problem.drive_matrix @ N),
-        b=problem.drive(f_mp),
+        b=np.asarray(f_mp @ problem.drive_matrix.T + offset),
         lower=np.broadcast_to(bounds.lower, (n, a)).copy(),
         upper=np.broadcast_to(bounds.upper, (n, a)).copy(),
         radius=np.full(n, bounds.internal_force),
@@ -306,7 +356,11 @@ def family(
 
 
 def infeasible_message(
-    problem: AllocationProblem, fam: Family, infeasible: NDArray[np.bool_], lam: Array
+    problem: AllocationProblem,
+    fam: Family,
+    infeasible: NDArray[np.bool_],
+    lam: Array,
+    samples: NDArray[np.intp] | None = None,
 ) -> str:
     """Describe the infeasible samples: how many, the first, and the bounds that conflict.
 
@@ -321,11 +375,15 @@ def infeasible_message(
     lam : ndarray, shape (n, d)
         The least-violation points (:func:`allocation.planar.least_violation`)
         at those samples.
+    samples : ndarray of int, optional
+        The samples of ``problem`` that ``fam`` holds (:func:`family`'s
+        ``samples``), for the sample numbers, times and count; default all.
     """
     idx = np.flatnonzero(infeasible)
     if idx.size == 0:
         return ""
     k = int(idx[0])
+    k_all, total = (k, fam.n) if samples is None else (int(samples[k]), problem.n)
     one = fam.take(np.array([k]))
     marg = one.margins(lam[k : k + 1])[0]
     worst = float(np.min(marg))
@@ -344,7 +402,7 @@ def infeasible_message(
         verb = "both" if len(drives) == 2 else "all"
         what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
     return (
-        f"infeasible at {idx.size} of {fam.n} samples; first at sample {k} "
-        f"(t = {problem.t[k]:.6g} s): {what}; the least-violation point (returned there) "
+        f"infeasible at {idx.size} of {total} samples; first at sample {k_all} "
+        f"(t = {problem.t[k_all]:.6g} s): {what}; the least-violation point (returned there) "
         f"misses them by {-worst:.6g} N"
     )

@@ -437,13 +437,14 @@ def allocate(
     opts = QpOptions.coerce(options)
     bounds = bounds_from_options(problem, opts)
     f_ref = reference_forces(problem, opts.f_ref)
-    W = np.broadcast_to(weights_from_options(problem, opts), f_ref.shape)
+    weights = weights_from_options(problem, opts)
+    W = np.broadcast_to(weights, f_ref.shape)
     solver = solver_name(opts.solver)
     settings = solver_settings(opts.solver_options, solver)
     how = opts.layout
+    if problem.m - 6 != 2:  # no planar kernels: one cone programme per sample
+        return conic.qp(problem, bounds, f_ref, weights)
     fam = family(problem, bounds, "qp")
-    if fam.dim != 2:  # no planar kernels: one cone programme per sample
-        return conic.qp(problem, fam, f_ref, np.ascontiguousarray(W))
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)

@@ -1,0 +1,151 @@
+"""The fast paths of ``qp`` at a redundancy other than 2 against the general route.
+
+- :func:`allocation.nullspace.nearest_solution` (no basis) is f_mp + N λ₀
+  with λ₀ the unconstrained minimiser in a basis, and ‖f_int‖ = ‖λ₀‖;
+- :func:`allocation.conic.free_answer` answers exactly the samples where the
+  basis route's unconstrained minimiser keeps every bound;
+- ``qp`` with the free path gives the f and statuses of ``qp`` without it, on
+  problems where some samples are free, some moved by a shortcut, some solved
+  by Clarabel and some infeasible, and its messages number the samples of the
+  whole problem.
+
+Random weights, references and bounds on the 3ppps (r = 3) and 4ppps (r = 6)
+motions of tests/allocation/test_conic.py.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+import allocation.conic as conic
+from allocation import SampleStatus, get_allocator
+from allocation.bounds import Bounds, bounds_from_options
+from allocation.nullspace import FEASIBILITY_RTOL, family, nearest_solution
+from dynamics.presets import PPPS3_HOME, ppps3, ppps4
+from tests._helpers import PAPER_HOME
+from tests.allocation.test_conic import TOL_BLOCK, _problem
+
+#: Two routes to one point, each a few 6 × 6 solves on forces of O(2e3) N.
+TOL_ROUNDING = 1e-9
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return {"3ppps": _problem(ppps3(), PPPS3_HOME), "4ppps": _problem(ppps4(), PAPER_HOME)}
+
+
+def _basis_route(fam, f_ref, W):
+    """λ₀ = −(NᵀWN)⁻¹ NᵀW (f_mp − f_ref), the unconstrained minimiser in the basis."""
+    WN = W[..., None] * fam.N
+    P = np.swapaxes(fam.N, 1, 2) @ WN
+    g = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref)
+    return -np.linalg.solve(P, g[..., None])[..., 0]
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps"])
+@pytest.mark.parametrize("per_sample", [False, True])
+def test_nearest_solution_is_the_basis_routes_minimiser(problems, name, per_sample):
+    p = problems[name]
+    rng = np.random.default_rng(7)
+    f_ref = get_allocator("dc")(p).f + rng.normal(scale=300.0, size=(p.n, p.m))
+    W = rng.uniform(0.2, 5.0, size=(p.n, p.m) if per_sample else p.m)
+    f, internal = nearest_solution(p.matrix, p.w, f_ref, W)
+    fam = family(p, bounds_from_options(p, {}))
+    lam = _basis_route(fam, f_ref, np.broadcast_to(W, f_ref.shape))
+    np.testing.assert_allclose(f, fam.forces(lam), rtol=0, atol=TOL_ROUNDING)
+    np.testing.assert_allclose(internal, np.linalg.norm(lam, axis=1), rtol=0, atol=TOL_ROUNDING)
+    assert np.all(p.residual(f) < TOL_ROUNDING)
+
+
+def _mixed_bounds(p, rng, lam):
+    """Bounds that the unconstrained minimisers λ meet at about half of the samples.
+
+    Each drive's upper bound at its median over the samples (plus noise), the
+    internal-force bound between the middle two ‖λ‖: every sample is on one side or
+    the other, by far more than the tolerance.
+    """
+    base = bounds_from_options(p, {})
+    fam = family(p, base)
+    drive = fam.drive(lam)
+    k = rng.choice(len(p.actuator_names), size=2, replace=False)
+    upper = base.upper.copy()
+    upper[k] = np.median(drive[:, k], axis=0) + rng.normal(scale=1.0, size=2)
+    size = np.sort(np.linalg.norm(lam, axis=1))
+    radius = float(0.5 * (size[p.n // 2 - 1] + size[p.n // 2]))  # between two samples
+    return Bounds(base.lower.copy(), upper, radius, p.actuator_names)
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_free_answer_flags_the_samples_the_basis_route_answers(problems, name, seed):
+    p = problems[name]
+    rng = np.random.default_rng(seed)
+    f_ref = get_allocator("dc")(p).f + rng.normal(scale=100.0, size=(p.n, p.m))
+    W = rng.uniform(0.5, 2.0, size=p.m)
+    fam0 = family(p, bounds_from_options(p, {}))
+    lam = _basis_route(fam0, f_ref, np.broadcast_to(W, f_ref.shape))
+    bounds = _mixed_bounds(p, rng, lam)
+    f, answered = conic.free_answer(p, bounds, f_ref, W)
+    fam = family(p, bounds)
+    margins = np.min(fam.margins(lam), axis=1)
+    assert np.all(np.abs(margins) > 1e-6 * fam.tolerance / FEASIBILITY_RTOL)  # none at the edge
+    np.testing.assert_array_equal(answered, margins >= 0.0)
+    assert 0 < answered.sum() < p.n  # both kinds of sample
+    np.testing.assert_allclose(f[answered], fam.forces(lam)[answered], atol=TOL_ROUNDING)
+
+
+def _without_free_path(monkeypatch):
+    """qp with free_answer answering no sample: every one through the family and shortcut."""
+    real = conic.free_answer
+
+    def none(*args):
+        f, answered = real(*args)
+        return f, np.zeros_like(answered)
+
+    monkeypatch.setattr(conic, "free_answer", none)
+
+
+#: (machine, options): some samples free, the others moved by a bound or infeasible.
+MIXED = [
+    ("3ppps", {"drive_bounds": {"Cz": [-4000.0, 2400.0]}}),
+    ("4ppps", {"drive_bounds": {"1z": [-4000.0, 1698.5], "2x": [-10.0, 10.0]}}),
+    ("4ppps", {"drive_bounds": {"1z": [-4000.0, 1698.5]}, "internal_force": 1.5}),
+]
+
+
+@pytest.mark.parametrize(("name", "options"), MIXED)
+def test_qp_with_the_free_path_is_qp_without_it(problems, name, options, monkeypatch):
+    p = problems[name]
+    solved = []
+    real = conic.solve
+    monkeypatch.setattr(conic, "solve", lambda batch: solved.append(1) or real(batch))
+    fast = get_allocator("qp")(p, options)
+    assert solved  # Clarabel has samples too
+    bounds = bounds_from_options(p, options)
+    free = conic.free_answer(p, bounds, get_allocator("dc")(p).f, np.ones(p.m))[1]
+    assert free.any() and not free.all()  # both paths are taken
+    _without_free_path(monkeypatch)
+    slow = get_allocator("qp")(p, options)
+    np.testing.assert_array_equal(fast.status, slow.status)
+    np.testing.assert_allclose(fast.f[free], slow.f[free], rtol=0, atol=TOL_ROUNDING)
+    ok = slow.status == SampleStatus.OK
+    # the others: Clarabel on a family aligned to another first sample, in other blocks
+    np.testing.assert_allclose(fast.f[ok], slow.f[ok], rtol=0, atol=TOL_BLOCK)
+    assert fast.message == slow.message
+
+
+def test_messages_number_the_samples_of_the_whole_problem(problems):
+    p = problems["3ppps"]
+    options = {"drive_bounds": {"Cz": [-4000.0, 2400.0]}}
+    out = get_allocator("qp")(p, options)
+    bad = np.flatnonzero(out.status == SampleStatus.INFEASIBLE)
+    bounds = bounds_from_options(p, options)
+    free = conic.free_answer(p, bounds, get_allocator("dc")(p).f, np.ones(p.m))[1]
+    assert free[: bad[0]].any()  # samples before the first infeasible one skip the family
+    k = int(bad[0])
+    assert f"infeasible at {bad.size} of {p.n} samples; first at sample {k} " in out.message
+    assert f"(t = {p.t[k]:.6g} s)" in out.message
+    assert re.search(r"first at sample (\d+)", out.message).group(1) == str(k)
