@@ -50,6 +50,13 @@ RANK_RTOL = 1e-10
 #: Smallest eigenvalue of YᵀY (Y the projected reference basis) below which a
 #: sample takes its own SVD basis instead of the aligned one.
 ALIGN_MIN = 1e-6
+#: (YᵀY)^{-1/2} by Newton–Schulz where ‖I − YᵀY‖_F is at most this (every
+#: eigenvalue in [0.5, 1.5]: at most 6 steps), else by ``eigh``.
+NEWTON_START = 0.5
+#: A Newton–Schulz step taken at ‖I − Z Y‖_F ≤ this is the last (error ≤ 4e-17).
+NEWTON_DONE = 1e-8
+#: Newton–Schulz steps before a sample falls back to ``eigh``.
+NEWTON_STEPS = 8
 
 
 # --------------------------------------------------------------------------- the basis
@@ -85,7 +92,8 @@ def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
     is continuous along a trajectory, so λ-coordinates of nearby samples are
     comparable. Where null(G) is nearly orthogonal to E (an eigenvalue of
     Yᵀ Y below :data:`ALIGN_MIN`) the sample's own SVD basis is used instead.
-    For d = 2, (Yᵀ Y)^{-1/2} is in closed form; otherwise from ``eigh``.
+    For d = 2, (Yᵀ Y)^{-1/2} is in closed form; otherwise by Newton–Schulz
+    where Yᵀ Y is near I, else from ``eigh`` (:func:`_align`).
 
     Parameters
     ----------
@@ -149,11 +157,81 @@ def _align_planar(Y0: Array, Y1: Array) -> tuple[Array, NDArray[np.bool_]]:
 
 
 def _align(Y: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """N = Y (YᵀY)^{-1/2} for any d, Y of shape (n, m, d) (symmetric eigendecomposition)."""
+    """N = Y (YᵀY)^{-1/2} for any d, Y of shape (n, m, d).
+
+    S = YᵀY; where ‖I − S‖_F ≤ :data:`NEWTON_START`, (the usual case along a
+    motion, S near I) S^{-1/2} by :func:`_inverse_sqrt_newton`, a few batched
+    d × d products; elsewhere, and where that has not converged, by the
+    symmetric eigendecomposition (:func:`_align_eigh`). Both give S^{-1/2}
+    to rounding.
+    """
     n, m, d = Y.shape
     if d == 0:
         return np.zeros((n, m, 0)), np.zeros(n, dtype=bool)
-    e, V = np.linalg.eigh(np.swapaxes(Y, 1, 2) @ Y)
+    S = np.swapaxes(Y, 1, 2) @ Y
+    off = S - np.eye(d)
+    near = np.einsum("nij,nij->n", off, off) <= NEWTON_START**2
+    Z = np.empty_like(S)
+    done = np.zeros(n, dtype=bool)
+    if near.all():
+        Z, done = _inverse_sqrt_newton(S)
+    elif near.any():
+        Z[near], done[near] = _inverse_sqrt_newton(S[near])
+    N = np.asarray(Y @ Z) if done.all() else np.empty_like(Y)
+    bad = np.zeros(n, dtype=bool)
+    if not done.all():
+        N[done] = Y[done] @ Z[done]
+        N[~done], bad[~done] = _align_eigh(Y[~done], S[~done])
+    return N, bad
+
+
+def _inverse_sqrt_newton(S: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """S^{-1/2} by the coupled Newton–Schulz iteration, S of shape (n, d, d), ‖I − S‖₂ < 1.
+
+    Y₀ = S, Z₀ = I, T = (3 I − Z Y) / 2, Y ← Y T, Z ← T Z: Z → S^{-1/2}
+    quadratically (Higham, Functions of Matrices, §6.3; the coupled form is
+    stable), each step 3 products. With ε = ‖I − Z Y‖_F the step leaves Z
+    within (3/8) ε² (relative) of S^{-1/2}, so a sample stops after the step
+    taken at ε ≤ :data:`NEWTON_DONE` (below 1e-16), which needs Z only. From
+    ‖I − S‖_F ≤ :data:`NEWTON_START` that is at most 6 steps.
+
+    Returns
+    -------
+    Z : ndarray, shape (n, d, d)
+        S^{-1/2} where ``done``.
+    done : ndarray of bool, shape (n,)
+        Converged within :data:`NEWTON_STEPS` steps.
+    """
+    n, d, _ = S.shape
+    Z = np.empty_like(S)
+    done = np.zeros(n, dtype=bool)
+    live = np.arange(n)
+    R, Yk, Zk = S.copy(), S, None  # R = Z Y at Z = I, Y = S
+    for _ in range(NEWTON_STEPS):
+        diag = R.reshape(-1, d * d)[:, :: d + 1]  # a view of the diagonals
+        diag -= 1.0  # R is now E = Z Y − I
+        stop = np.einsum("nij,nij->n", R, R) <= NEWTON_DONE**2  # ‖E‖_F
+        R *= -0.5
+        diag += 1.0  # R is now T = I − E / 2
+        Zk = R if Zk is None else R @ Zk
+        if stop.all():  # the usual case: every sample at the same step
+            Z[live], done[live] = Zk, True
+            break
+        if stop.any():
+            Z[live[stop]], done[live[stop]] = Zk[stop], True
+            keep = ~stop
+            live, R, Yk, Zk = live[keep], R[keep], Yk[keep], Zk[keep]
+        Yk = Yk @ R
+        R = Zk @ Yk
+    return Z, done
+
+
+def _align_eigh(Y: Array, S: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """N = Y S^{-1/2} from the eigendecomposition of S = YᵀY; Y (n, m, d), S (n, d, d).
+
+    Also flags the samples with an eigenvalue below :data:`ALIGN_MIN`.
+    """
+    e, V = np.linalg.eigh(S)
     bad = e[:, 0] < ALIGN_MIN
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_sqrt = (V / np.sqrt(np.where(bad[:, None], 1.0, e))[:, None, :]) @ np.swapaxes(V, 1, 2)

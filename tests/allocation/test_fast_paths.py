@@ -149,3 +149,52 @@ def test_messages_number_the_samples_of_the_whole_problem(problems):
     assert f"infeasible at {bad.size} of {p.n} samples; first at sample {k} " in out.message
     assert f"(t = {p.t[k]:.6g} s)" in out.message
     assert re.search(r"first at sample (\d+)", out.message).group(1) == str(k)
+
+
+# --------------------------------------------------------------------------- the basis
+
+
+def _near_orthonormal(rng, n, m, d, spread):
+    """Y = Q + noise with Q orthonormal columns: YᵀY within about ``spread`` of I."""
+    Q = np.linalg.qr(rng.normal(size=(n, m, d)))[0]
+    return Q + spread * rng.normal(size=Q.shape) / np.sqrt(m)
+
+
+@pytest.mark.parametrize(("m", "d"), [(9, 3), (12, 6)])
+@pytest.mark.parametrize("steps", [None, 2])
+def test_newton_alignment_is_the_eigendecomposition(m, d, steps, monkeypatch):
+    """_align (Newton–Schulz near I, eigh elsewhere) = the eigh route at every sample.
+
+    Samples near I (several spreads) and far from it (eigh) in one call; with
+    two Newton steps allowed, the near samples not converged fall back to eigh.
+    """
+    import allocation.nullspace as ns
+
+    if steps is not None:
+        monkeypatch.setattr(ns, "NEWTON_STEPS", steps)
+    rng = np.random.default_rng(11)
+    Y = np.concatenate([_near_orthonormal(rng, 40, m, d, s) for s in (1e-6, 1e-3, 0.1, 0.3, 1.0)])
+    S = np.swapaxes(Y, 1, 2) @ Y
+    near = np.linalg.norm(S - np.eye(d), axis=(1, 2)) <= ns.NEWTON_START
+    assert 40 < near.sum() < Y.shape[0] - 40  # both routes
+    done = ns._inverse_sqrt_newton(S[near])[1]
+    assert done.all() if steps is None else (done.any() and not done.all())
+    N, bad = ns._align(Y)
+    N_ref, bad_ref = ns._align_eigh(Y, S)
+    np.testing.assert_array_equal(bad, bad_ref)
+    np.testing.assert_allclose(N[~bad], N_ref[~bad], rtol=0, atol=1e-13)
+    NtN = np.swapaxes(N[near], 1, 2) @ N[near]
+    np.testing.assert_allclose(NtN, np.broadcast_to(np.eye(d), NtN.shape), atol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps"])
+def test_basis_of_the_motion_is_the_eigendecomposition_route(problems, name, monkeypatch):
+    """nullspace_basis with Newton–Schulz = with eigh, on the motions."""
+    import allocation.nullspace as ns
+
+    p = problems[name]
+    N, f_mp = ns.nullspace_basis(p.matrix, p.w)
+    monkeypatch.setattr(ns, "NEWTON_START", -1.0)  # no sample is near: eigh everywhere
+    N_ref, f_ref = ns.nullspace_basis(p.matrix, p.w)
+    np.testing.assert_allclose(N, N_ref, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(f_mp, f_ref)
