@@ -330,10 +330,13 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
 
     The minimiser of ½ xᵀ P x + qᵀ x over a subset of the constraints that meets
     every constraint is the optimum over all of them. Tried in order: no
-    constraint (x = −P⁻¹ q, as in the planar case); the single most violated
-    drive row as an equality (closed form); the unit ball alone, where P is a
-    multiple of I (x₀ / ‖x₀‖, the default W = I). Feasible means every margin
-    ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the planar kernels.
+    constraint (x = −P⁻¹ q, as in the planar case); the drive row x₀ violates
+    most (by its distance), active (closed form; the minimiser over that
+    half-space only where x₀ violates it, its multiplier ≥ 0: a row x₀ meets,
+    made active, gives a point that is not the optimum); the unit ball alone,
+    where P is a multiple of I (x₀ / ‖x₀‖, the default W = I). Feasible means
+    every margin ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the
+    planar kernels.
 
     Returns
     -------
@@ -364,7 +367,7 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
         with np.errstate(invalid="ignore", divide="ignore"):
             step = over[np.arange(rest.size), k] / np.sum(row * Pinv_row, axis=1)
         x1 = x0[rest] - step[:, None] * Pinv_row
-        ok = feasible_sub(sub, x1, rho[rest], tol[rest])
+        ok = (step >= 0.0) & feasible_sub(sub, x1, rho[rest], tol[rest])
         x[rest[ok]], answered[rest[ok]] = x1[ok], True
     rest = np.flatnonzero(~answered)
     if rest.size:

@@ -198,3 +198,36 @@ def test_basis_of_the_motion_is_the_eigendecomposition_route(problems, name, mon
     N_ref, f_ref = ns.nullspace_basis(p.matrix, p.w)
     np.testing.assert_allclose(N, N_ref, rtol=0, atol=1e-13)
     np.testing.assert_array_equal(f_mp, f_ref)
+
+
+# --------------------------------------------------------------------------- shortcuts
+
+
+def test_a_row_the_reference_meets_is_not_made_active(problems):
+    """Where x₀ breaks only the ball, the one-row shortcut must not answer.
+
+    At sample 0 of 4ppps: the ball radius ‖λ₀‖ / 1.2, and the bound of the row
+    most nearly opposite to x₀ halfway between the ball and the centre, so x₀
+    meets it. Its active-row point lies inside the ball and meets every bound
+    but is not the optimum (a negative multiplier): the ball's point is.
+    """
+    from tests.allocation.test_conic import _slsqp_qp
+
+    p, k = problems["4ppps"], 0
+    f_ref = get_allocator("dc")(p).f
+    lam0 = family(p, bounds_from_options(p, {})).coordinates(f_ref)[k]
+    r = float(np.linalg.norm(lam0)) / 1.2
+    fam = family(p, bounds_from_options(p, {"internal_force": r}))
+    u = lam0 / np.linalg.norm(lam0)
+    H, _ = fam.half_planes()
+    c = int(np.argmin(H[k] @ u / np.linalg.norm(H[k], axis=1)))
+    a = len(p.actuator_names)
+    edge = 0.5 * r * float(H[k, c] @ u)  # N, < 0: the bound's drive change from b
+    base = bounds_from_options(p, {})
+    lo, hi = float(base.lower[c % a]), float(base.upper[c % a])
+    lo, hi = (lo, float(fam.b[k, c] + edge)) if c < a else (float(fam.b[k, c - a] - edge), hi)
+    options = {"internal_force": r, "drive_bounds": {p.actuator_names[c % a]: [lo, hi]}}
+    out = get_allocator("qp")(p, options)
+    assert out.status[k] == SampleStatus.OK
+    f2 = _slsqp_qp(p, bounds_from_options(p, options), f_ref, k)
+    np.testing.assert_allclose(out.f[k], f2, rtol=0, atol=1e-4)
