@@ -76,6 +76,9 @@ ACCEPT_RTOL = 1e-9
 BLOCK_SAMPLES = 64
 #: A row the unit ball implies with this relative margin is left out of the blocks.
 IMPLIED_RTOL = 1e-6
+#: The two-row shortcut needs det(A P⁻¹ Aᵀ) above this fraction of the product
+#: of its diagonal (the sine² of the rows' angle in the P⁻¹ metric).
+TWO_ROWS_MIN = 1e-10
 #: Weight of ``minmax``'s regulariser toward f_ref (as in :mod:`allocation.minmax`).
 REGULARISATION = 1e-6
 
@@ -326,14 +329,16 @@ def finish(
 
 
 def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """``qp``'s answer where one of three small active sets gives it, exactly.
+    """``qp``'s answer where one of four small active sets gives it, exactly.
 
     The minimiser of ½ xᵀ P x + qᵀ x over a subset of the constraints that meets
     every constraint is the optimum over all of them. Tried in order: no
     constraint (x = −P⁻¹ q, as in the planar case); the drive row x₀ violates
     most (by its distance), active (closed form; the minimiser over that
     half-space only where x₀ violates it, its multiplier ≥ 0: a row x₀ meets,
-    made active, gives a point that is not the optimum); the unit ball alone,
+    made active, gives a point that is not the optimum); that row and the one
+    the point so found violates most, both active (:func:`_two_rows`, where
+    both multipliers are ≥ 0); the unit ball alone,
     where P is a multiple of I (x₀ / ‖x₀‖, the default W = I). Feasible means
     every margin ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the
     planar kernels.
@@ -360,15 +365,25 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
         sub = fam.take(rest)
         H, h = sub.half_planes()
         h = h / rho[rest]
-        over = np.einsum("ncd,nd->nc", H, x0[rest]) - h
-        k = np.argmax(over / np.linalg.norm(H, axis=2).clip(1e-300), axis=1)
-        row = H[np.arange(rest.size), k]
-        Pinv_row = np.linalg.solve(P[rest], row[..., None])[..., 0]
+        x0r, Pr, each = x0[rest], P[rest], np.arange(rest.size)
+        norms = np.linalg.norm(H, axis=2).clip(1e-300)
+        over = np.einsum("ncd,nd->nc", H, x0r) - h
+        k1 = np.argmax(over / norms, axis=1)
+        a1 = H[each, k1]
+        Pa1 = np.linalg.solve(Pr, a1[..., None])[..., 0]
+        m11 = np.sum(a1 * Pa1, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            step = over[np.arange(rest.size), k] / np.sum(row * Pinv_row, axis=1)
-        x1 = x0[rest] - step[:, None] * Pinv_row
-        ok = (step >= 0.0) & feasible_sub(sub, x1, rho[rest], tol[rest])
+            mu1 = over[each, k1] / m11
+        x1 = x0r - mu1[:, None] * Pa1
+        ok = (mu1 >= 0.0) & feasible_sub(sub, x1, rho[rest], tol[rest])
         x[rest[ok]], answered[rest[ok]] = x1[ok], True
+        two = np.flatnonzero(~ok & (mu1 >= 0.0))
+        if two.size:
+            rows = (H[two], h[two], norms[two], k1[two])
+            x12, ok2 = _two_rows(
+                sub.take(two), Pr[two], x0r[two], x1[two], *rows, Pa1[two], m11[two]
+            )
+            x[rest[two[ok2]]], answered[rest[two[ok2]]] = x12[ok2], True
     rest = np.flatnonzero(~answered)
     if rest.size:
         Pr = P[rest]
@@ -381,6 +396,72 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
         ok = iso & (norm > 1.0) & feasible_sub(fam.take(rest), x2, rho[rest], tol[rest])
         x[rest[ok]], answered[rest[ok]] = x2[ok], True
     return x, answered
+
+
+def _two_rows(
+    fam: Family,
+    P: Array,
+    x0: Array,
+    x1: Array,
+    H: Array,
+    h: Array,
+    norms: Array,
+    k1: NDArray[np.intp],
+    Pa1: Array,
+    m11: Array,
+) -> tuple[Array, NDArray[np.bool_]]:
+    """The shortcut's two-row step: rows k1 and the one x1 violates most, both active.
+
+    x = x₀ − P⁻¹ Aᵀ μ with A the two rows and μ = (A P⁻¹ Aᵀ)⁻¹ (A x₀ − h_A)
+    (a 2 × 2 solve). Where μ ≥ 0 that is the minimiser over the two
+    half-spaces (the KKT conditions of that relaxation), so the optimum where
+    it meets every bound. Rows nearly parallel (A P⁻¹ Aᵀ within
+    :data:`TWO_ROWS_MIN` of singular) are left to the solver.
+
+    Parameters
+    ----------
+    fam : Family
+        The samples tried (n of them).
+    P : ndarray, shape (n, d, d)
+        Hessians.
+    x0, x1 : ndarray, shape (n, d)
+        The unconstrained minimisers and the one-row points.
+    H, h : ndarray, shapes (n, c, d), (n, c)
+        Drive rows and right-hand sides (scaled by r), :meth:`Family.half_planes`.
+    norms : ndarray, shape (n, c)
+        ‖H_k‖.
+    k1 : ndarray of int, shape (n,)
+        The first row.
+    Pa1 : ndarray, shape (n, d)
+        P⁻¹ H_k1.
+    m11 : ndarray, shape (n,)
+        H_k1ᵀ P⁻¹ H_k1.
+
+    Returns
+    -------
+    x : ndarray, shape (n, d)
+        The two-row points (meaningless where not ``ok``).
+    ok : ndarray of bool, shape (n,)
+        Where that is the optimum.
+    """
+    each = np.arange(x0.shape[0])
+    over1 = np.einsum("ncd,nd->nc", H, x1) - h
+    k2 = np.argmax(over1 / norms, axis=1)
+    a2 = H[each, k2]
+    Pa2 = np.linalg.solve(P, a2[..., None])[..., 0]
+    m12 = np.sum(H[each, k1] * Pa2, axis=1)
+    m22 = np.sum(a2 * Pa2, axis=1)
+    r1 = np.einsum("nd,nd->n", H[each, k1], x0) - h[each, k1]
+    r2 = np.einsum("nd,nd->n", a2, x0) - h[each, k2]
+    det = m11 * m22 - m12 * m12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu1 = (m22 * r1 - m12 * r2) / det
+        mu2 = (m11 * r2 - m12 * r1) / det
+    x = x0 - mu1[:, None] * Pa1 - mu2[:, None] * Pa2
+    regular = (k2 != k1) & (det > TWO_ROWS_MIN * m11 * m22)
+    ok = regular & (mu1 >= 0.0) & (mu2 >= 0.0)
+    ok &= feasible_sub(fam, x, fam.radius[:, None], fam.tolerance[:, None])
+    return x, ok
 
 
 def feasible_sub(fam: Family, x: Array, rho: Array, tol: Array) -> NDArray[np.bool_]:

@@ -25,7 +25,7 @@ from allocation import SampleStatus, get_allocator
 from allocation.bounds import Bounds, bounds_from_options
 from allocation.nullspace import FEASIBILITY_RTOL, family, nearest_solution
 from dynamics.presets import PPPS3_HOME, ppps3, ppps4
-from tests._helpers import PAPER_HOME
+from tests._helpers import PAPER_HOME, check_bounds
 from tests.allocation.test_conic import TOL_BLOCK, _problem
 
 #: Two routes to one point, each a few 6 × 6 solves on forces of O(2e3) N.
@@ -111,7 +111,17 @@ def _without_free_path(monkeypatch):
 #: (machine, options): some samples free, the others moved by a bound or infeasible.
 MIXED = [
     ("3ppps", {"drive_bounds": {"Cz": [-4000.0, 2400.0]}}),
-    ("4ppps", {"drive_bounds": {"1z": [-4000.0, 1698.5], "2x": [-10.0, 10.0]}}),
+    (
+        "4ppps",
+        {
+            "drive_bounds": {
+                "1z": [-4000.0, 1698.5],
+                "2x": [-10.0, 10.0],
+                "4y": [-8.0, 8.0],
+                "3x": [-12.0, 12.0],
+            }
+        },
+    ),
     ("4ppps", {"drive_bounds": {"1z": [-4000.0, 1698.5]}, "internal_force": 1.5}),
 ]
 
@@ -231,3 +241,142 @@ def test_a_row_the_reference_meets_is_not_made_active(problems):
     assert out.status[k] == SampleStatus.OK
     f2 = _slsqp_qp(p, bounds_from_options(p, options), f_ref, k)
     np.testing.assert_allclose(out.f[k], f2, rtol=0, atol=1e-4)
+
+
+def _two_row_bounds(p, rng, f_ref):
+    """Upper bounds on three random drives, each at a random quantile of f_ref's drive."""
+    base = bounds_from_options(p, {})
+    drive = p.drive(f_ref)
+    k = rng.choice(len(p.actuator_names), size=3, replace=False)
+    upper = base.upper.copy()
+    upper[k] = [np.quantile(drive[:, j], rng.uniform(0.2, 0.8)) for j in k]
+    return {"drive_bounds": np.stack([base.lower, upper], axis=1)}
+
+
+#: Clarabel's answer is within its gap (1e-10 absolute + 1e-10 relative, conic.SETTINGS,
+#: on objectives far below 1 in x = λ / r) of the optimum; in f (N², times r²) with a
+#: factor 10 of margin.
+GAP_X = 2e-9
+
+
+def _objective(f, f_ref, W):
+    """½ (f − f_ref)ᵀ W (f − f_ref) per sample, N²."""
+    return 0.5 * np.sum(W * (f - f_ref) ** 2, axis=1)
+
+
+def _two_row_samples(p, options, f_ref):
+    """Which samples the shortcut answers with its two-row step (on the whole family)."""
+    fam = family(p, bounds_from_options(p, options))
+    W = options["weights"]
+    WN = W[:, None] * fam.N
+    P = np.swapaxes(fam.N, 1, 2) @ WN
+    q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref) / fam.radius[:, None]
+    with_step = conic.shortcut(fam, P, q)[1]
+    real = conic._two_rows
+    try:
+        conic._two_rows = lambda *a: (a[2], np.zeros(a[2].shape[0], bool))
+        without = conic.shortcut(fam, P, q)[1]
+    finally:
+        conic._two_rows = real
+    return with_step & ~without
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps"])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_two_row_shortcut_is_the_solvers_optimum(problems, name, weighted, monkeypatch):
+    """Where the two-row step answers, its point is optimal: Clarabel's is no better.
+
+    With the step disabled those samples go to Clarabel, whose point is feasible
+    and within its gap of the optimum. The step's point must keep every bound,
+    have an objective no larger than Clarabel's (to rounding), and so lie within
+    the distance that gap allows (strong convexity: ½ ‖f − f*‖²_W ≤ the gap).
+    Random weights and bounds; the step both answers and rejects samples.
+    (Samples 0, 7 and 20 of the 1z/2x case of test_conic.py, which this step
+    answers, are checked against SLSQP there.)
+    """
+    p = problems[name]
+    f_ref = get_allocator("dc")(p).f
+    count, rejected = 0, []
+    real = conic._two_rows
+
+    def spy(*args):
+        x, ok = real(*args)
+        rejected.append(int((~ok).sum()))
+        return x, ok
+
+    monkeypatch.setattr(conic, "_two_rows", spy)
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        options = _two_row_bounds(p, rng, f_ref)
+        options["weights"] = rng.uniform(0.3, 3.0, size=p.m) if weighted else np.ones(p.m)
+        two = _two_row_samples(p, options, f_ref)
+        count += int(two.sum())
+        fast = get_allocator("qp")(p, options)
+        with monkeypatch.context() as m:
+            m.setattr(conic, "_two_rows", lambda *a: (a[2], np.zeros(a[2].shape[0], bool)))
+            slow = get_allocator("qp")(p, options)  # those samples by Clarabel
+        np.testing.assert_array_equal(fast.status, slow.status)
+        assert np.all(fast.status[two] == SampleStatus.OK)
+        check_bounds(p, fast, options)
+        W = options["weights"]
+        mine, theirs = _objective(fast.f, f_ref, W)[two], _objective(slow.f, f_ref, W)[two]
+        assert np.all(mine <= theirs + 1e-9 * (1.0 + theirs))
+        gap = GAP_X * bounds_from_options(p, options).internal_force ** 2
+        assert np.all(theirs - mine <= gap)
+        dist = np.sqrt(np.sum(W * (fast.f - slow.f) ** 2, axis=1))[two]
+        assert np.all(dist <= np.sqrt(2.0 * gap))
+    assert count >= 10 and sum(rejected) > 0  # the step answered samples, and refused some
+
+
+def _random_family(rng, n, d, a):
+    """A synthetic family: random drive rows (N per N of λ), upper bounds 0 … 80 N above
+    the centre's drive, a ball of 100 N."""
+    from allocation.nullspace import Family
+
+    A = rng.normal(size=(n, a, d))
+    b = rng.normal(scale=10.0, size=(n, a))
+    return Family(
+        N=np.zeros((n, d, d)),
+        f_mp=np.zeros((n, d)),
+        A=A,
+        b=b,
+        lower=b - 1e3,
+        upper=b + rng.uniform(0.0, 80.0, size=(n, a)),
+        radius=np.full(n, 100.0),
+        actuator_names=tuple(f"a{k}" for k in range(a)),
+    )
+
+
+@pytest.mark.parametrize("d", [3, 6])
+def test_shortcut_answers_are_optima_on_random_problems(d, monkeypatch):
+    """Every sample :func:`shortcut` answers (any step) is Clarabel's optimum or better.
+
+    Random rows, bounds and Hessians (not multiples of I, so a row's distance
+    and its multiplier's sign are not tied): a shortcut point that keeps every
+    bound but is not the optimum (e.g. a negative multiplier accepted) has a
+    larger objective than Clarabel's, by far more than Clarabel's gap.
+    """
+    rng = np.random.default_rng(5)
+    n = 3000
+    fam = _random_family(rng, n, d, 4)
+    L = rng.normal(size=(n, d, d))
+    P = L @ np.swapaxes(L, 1, 2) + 0.2 * np.eye(d)
+    x_free = rng.normal(scale=0.5, size=(n, d))
+    q = -np.einsum("nij,nj->ni", P, x_free)
+    two, real = [], conic._two_rows
+    monkeypatch.setattr(conic, "_two_rows", lambda *a: two.append(real(*a)[1].sum()) or real(*a))
+    x, answered = conic.shortcut(fam, P, q)
+    H, h = fam.half_planes()
+    z, status = conic.solve(conic.ConeBatch(P, q, H, h / 100.0, np.zeros(d), d))
+    solved = np.array([s == "Solved" for s in status])
+    both = answered & solved
+    assert both.sum() > 0.3 * n and (solved & ~answered).sum() > 0.1 * n  # both kinds
+    assert sum(two) > 0.05 * n  # the two-row step among them
+
+    def objective(y):
+        Pb, qb = P[both], q[both]
+        return 0.5 * np.einsum("ni,nij,nj->n", y, Pb, y) + np.einsum("ni,ni->n", qb, y)
+
+    mine, theirs = objective(x[both]), objective(z[both, :d])
+    assert np.all(mine <= theirs + 1e-9 * (1.0 + np.abs(theirs)))
+    assert np.all(np.min(fam.take(both).margins(100.0 * x[both]), axis=1) >= -1e-7)
