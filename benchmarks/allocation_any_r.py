@@ -7,16 +7,21 @@ Run from the repository root, on one core::
 Machines: ``wang2023`` (r = 2, the planar kernels), ``3ppps`` (r = 3) and
 ``4ppps`` (r = 6, both :mod:`allocation.conic`), friction forces zero, each
 on a short smooth motion about its home pose sampled ``--samples`` times,
-with three sets of limits:
+with four sets of limits:
 
 - ``default`` (MODEL.md §8): no bound binds, so ``qp`` answers every sample
-  by its unconstrained minimiser, without a solver, at every r;
+  by its unconstrained minimiser, without a solver, at every r (at r ≠ 2
+  without a null-space basis: :func:`allocation.conic.free_answer`);
 - ``tight``: the upper bound of the drive λ moves most at dc's smallest drive
   on the motion less 5 % of its reach r ‖A_k‖: ``qp`` moves every sample; at
   r ≠ 2 the one-row shortcut of :func:`allocation.conic.shortcut` answers
   them, at r = 2 OSQP does;
-- ``two-rows``: the same for the two drives λ moves most: two rows bind, so
-  every sample goes to a solver at every r (Clarabel at r ≠ 2).
+- ``two-rows``: the same for the two drives λ moves most: two rows bind; at
+  r ≠ 2 the two-row shortcut answers them, at r = 2 OSQP does;
+- ``three-rows``: the same for three drives. At r ≠ 2 no shortcut applies and
+  Clarabel solves every sample; at r = 2 (two dimensions) no point keeps the
+  three bounds, so every sample is infeasible there and the ratio to r = 2 is
+  not like for like (the row is there to time the cone solver at r = 3, 6).
 
 Prints seconds, microseconds per sample, the ratio to r = 2 of the same
 method and limits, and how many samples are ``ok``.
@@ -95,17 +100,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
     args = ap.parse_args()
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(
-        f"{'method':7s} {'limits':8s} {'machine':9s} {'r':>2s} {'seconds':>9s} "
+        f"{'method':7s} {'limits':10s} {'machine':9s} {'r':>2s} {'seconds':>9s} "
         f"{'us/sample':>10s} {'x r=2':>7s}"
     )
     problems = {}
     for name, make in MACHINES.items():
         mech = make()
         p = problem(mech, name, args.samples)
-        problems[name] = (mech, p, {"tight": tight_options(p, 1), "two-rows": tight_options(p, 2)})
+        rows = {"tight": 1, "two-rows": 2, "three-rows": 3}
+        problems[name] = (mech, p, {label: tight_options(p, k) for label, k in rows.items()})
     for method in (qp, minmax):
-        for label in ("default", "tight", "two-rows"):
+        for label in ("default", "tight", "two-rows", "three-rows"):
             base = None
             for name, (mech, p, tight) in problems.items():
                 opts = tight.get(label, {})
@@ -117,9 +124,10 @@ def main() -> None:
                 ok = int(np.sum([str(s) == "ok" for s in out.status]))
                 name_m = method.__name__.split(".")[-1]
                 print(
-                    f"{name_m:7s} {label:8s} {name:9s} {mech.redundancy:2d} {dt:9.3f} "
+                    f"{name_m:7s} {label:10s} {name:9s} {mech.redundancy:2d} {dt:9.3f} "
                     f"{per:10.2f} {per / base:7.1f}   ({ok}/{p.n} samples ok)"
                 )
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":
