@@ -11,15 +11,18 @@ answer misses a bound, is solved again alone):
 
 - ``qp``: minimise ½ xᵀ (Nᵀ W N) x + xᵀ Nᵀ W (f_mp − f_ref) / r subject to
   [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1. Samples whose unconstrained
-  minimiser keeps every bound are answered first, without a null-space basis
-  (:func:`free_answer`: two 6 × 6 solves, no eigendecomposition); the family
-  is built for the others only. Of these, samples answered exactly by a small
-  active set (the one most violated drive row, or the ball alone when W ∝ I:
+  minimiser keeps every bound are answered first, without a null-space
+  basis (:func:`allocation.nullspace.free_answer`: two 6 × 6 solves, no
+  eigendecomposition); the family is built for the others only. Of these,
+  samples answered exactly by a small active set (the most violated drive
+  row; it and the row its point violates most; the ball alone when W ∝ I:
   :func:`shortcut`) skip the solver;
 - rows the unit ball implies (‖row‖ ≤ right-hand side) are left out of the
   block programmes (:func:`_live_rows`); every answer is checked on all rows;
 - ``minmax``: the same constraints with the epigraph variable τ,
-  minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ;
+  minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ; the
+  epigraph rows of drives that cannot reach the least possible τ over the
+  ball are left out too (:func:`_quiet_drives`);
 - a sample Clarabel reports primal infeasible is ``INFEASIBLE``, with f there
   the point of largest margin δ to every bound (maximise δ subject to
   ub − drive ≥ δ, drive − lb ≥ δ, r − ‖λ‖ ≥ δ, margins in N): the point of
@@ -45,8 +48,8 @@ from allocation.nullspace import (
     FEASIBILITY_RTOL,
     Family,
     family,
+    free_answer,
     infeasible_message,
-    nearest_solution,
     reference_basis,
 )
 from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array
@@ -195,15 +198,18 @@ def _solve_block(
     return np.asarray(sol.x).reshape(B, -1)
 
 
-def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]:
+def solve(
+    batch: ConeBatch, block: int | None = None, implied: NDArray[np.bool_] | None = None
+) -> tuple[Array, list[str]]:
     """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses.
 
     With ``block`` > 1 (default :data:`BLOCK_SAMPLES`), samples are solved
     ``block`` at a time as one block-diagonal programme, without the rows the
-    ball implies (:func:`_live_rows`); a block Clarabel does not solve, and a
-    sample whose answer misses a bound (any row) by more than
-    :data:`ACCEPT_RTOL`, is solved again alone with every row (so statuses are
-    per sample).
+    ball implies (:func:`_live_rows`) nor those ``implied`` (shape (n, c):
+    rows the caller knows the other rows and the ball imply); a block Clarabel
+    does not solve, and a sample whose answer misses a bound (any row) by more
+    than :data:`ACCEPT_RTOL`, is solved again alone with every row (so
+    statuses are per sample).
     """
     n, v = batch.q.shape
     c, d = batch.h.shape[1], batch.d
@@ -215,7 +221,7 @@ def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]
     size = BLOCK_SAMPLES if block is None else block
     alone = np.arange(n)
     if size > 1:
-        live = _live_rows(batch)
+        live = _live_rows(batch) if implied is None else _live_rows(batch) & ~implied
         redo = []
         for start in range(0, n, size):
             k = np.arange(start, min(start + size, n))
@@ -338,10 +344,9 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
     half-space only where x₀ violates it, its multiplier ≥ 0: a row x₀ meets,
     made active, gives a point that is not the optimum); that row and the one
     the point so found violates most, both active (:func:`_two_rows`, where
-    both multipliers are ≥ 0); the unit ball alone,
-    where P is a multiple of I (x₀ / ‖x₀‖, the default W = I). Feasible means
-    every margin ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the
-    planar kernels.
+    both multipliers are ≥ 0); the unit ball alone, where P is a multiple of
+    I (x₀ / ‖x₀‖, the default W = I). Feasible means every margin
+    ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the planar kernels.
 
     Returns
     -------
@@ -470,43 +475,12 @@ def feasible_sub(fam: Family, x: Array, rho: Array, tol: Array) -> NDArray[np.bo
         return np.asarray(np.all(fam.margins(x * rho) >= -tol, axis=1))
 
 
-def free_answer(
-    problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array
-) -> tuple[Array, NDArray[np.bool_]]:
-    """``qp``'s answer where its unconstrained minimiser keeps every bound, without a basis.
-
-    The point of G f = w nearest f_ref in the W-norm
-    (:func:`allocation.nullspace.nearest_solution`) is the optimum wherever it
-    meets every bound to the tolerance of :attr:`Family.tolerance` (the
-    test of :func:`shortcut`'s first step, on the same margins). No null-space
-    basis is built for these samples.
-
-    Returns
-    -------
-    f : ndarray, shape (n, m)
-        The unconstrained minimisers, N (meaningless where not ``answered``).
-    answered : ndarray of bool, shape (n,)
-        Where that is the optimum.
-    """
-    f, internal = nearest_solution(problem.matrix, problem.w, f_ref, W)
-    drive = problem.drive(f)
-    reach = float(np.max(np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))))
-    tol = FEASIBILITY_RTOL * max(reach, bounds.internal_force)
-    with np.errstate(invalid="ignore"):
-        answered = (
-            np.all(bounds.upper - drive >= -tol, axis=1)
-            & np.all(drive - bounds.lower >= -tol, axis=1)
-            & (bounds.internal_force - internal >= -tol)
-        )
-    return f, np.asarray(answered)
-
-
 def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Allocation:
     """``qp`` for any redundancy: the nearest feasible f to f_ref in the W-norm.
 
     Samples whose unconstrained minimiser keeps every bound are answered by
-    :func:`free_answer`; the family is built for the others only, which go
-    to :func:`shortcut` and then to Clarabel.
+    :func:`allocation.nullspace.free_answer`; the family is built for the
+    others only, which go to :func:`shortcut` and then to Clarabel.
 
     Parameters
     ----------
@@ -578,8 +552,26 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) 
     G[:, : 2 * a, d] = -1.0
     G[:, 2 * a :, :d] = H
     hc = np.concatenate([-fam.b / scale, fam.b / scale, h / rho], axis=1)
-    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d))
+    quiet = _quiet_drives(fam, scale)
+    implied = np.concatenate([quiet, quiet, np.zeros((n, 2 * a), dtype=bool)], axis=1)
+    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d), implied=implied)
     return finish(problem, fam, z, status, "minmax")
 
 
-__all__ = ["ConeBatch", "finish", "free_answer", "max_margin", "minmax", "qp", "solve"]
+def _quiet_drives(fam: Family, scale: Array) -> NDArray[np.bool_]:
+    """The drives whose epigraph rows ±drive_k / s_k ≤ τ of ``minmax`` cannot bind, (n, n_act).
+
+    Over the ball, |drive_k| / s_k lies in [lo_k, hi_k] = (|b_k| ∓ r ‖A_k‖) / s_k,
+    so τ ≥ max_j lo_j at every feasible point (the rows of the drive j that
+    attains it are kept: its hi_j ≥ lo_j). A drive with hi_k below that floor
+    (by :data:`IMPLIED_RTOL`) meets its rows wherever the others hold: leaving
+    them out changes neither the feasible set nor the optimum.
+    """
+    reach = fam.radius[:, None] * np.linalg.norm(fam.A, axis=2)
+    lo = (np.abs(fam.b) - reach) / scale
+    hi = (np.abs(fam.b) + reach) / scale
+    floor = np.max(lo, axis=1, keepdims=True)
+    return np.asarray((floor > 0.0) & (hi <= floor * (1.0 - IMPLIED_RTOL)))
+
+
+__all__ = ["ConeBatch", "finish", "max_margin", "minmax", "qp", "solve"]

@@ -433,6 +433,48 @@ def family(
     )
 
 
+def free_answer(
+    problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array
+) -> tuple[Array, NDArray[np.bool_]]:
+    """``qp``'s answer where its unconstrained minimiser keeps every bound, without a basis.
+
+    The point of G f = w nearest f_ref in the W-norm (:func:`nearest_solution`)
+    is the optimum wherever it meets every bound to the tolerance of
+    :attr:`Family.tolerance` (the test of the first step of
+    :func:`allocation.conic.shortcut`, on the same margins). No null-space
+    basis is built for these samples.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        The problem.
+    bounds : Bounds
+        Its drive and internal-force bounds.
+    f_ref : ndarray, shape (n, m)
+        Reference joint forces, N.
+    W : ndarray, shape (m,) or (n, m)
+        Positive diagonal of the weight.
+
+    Returns
+    -------
+    f : ndarray, shape (n, m)
+        The unconstrained minimisers, N (meaningless where not ``answered``).
+    answered : ndarray of bool, shape (n,)
+        Where that is the optimum.
+    """
+    f, internal = nearest_solution(problem.matrix, problem.w, f_ref, W)
+    drive = problem.drive(f)
+    reach = float(np.max(np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))))
+    tol = FEASIBILITY_RTOL * max(reach, bounds.internal_force)
+    with np.errstate(invalid="ignore"):
+        answered = (
+            np.all(bounds.upper - drive >= -tol, axis=1)
+            & np.all(drive - bounds.lower >= -tol, axis=1)
+            & (bounds.internal_force - internal >= -tol)
+        )
+    return f, np.asarray(answered)
+
+
 def infeasible_message(
     problem: AllocationProblem,
     fam: Family,

@@ -2,7 +2,7 @@
 
 - :func:`allocation.nullspace.nearest_solution` (no basis) is f_mp + N λ₀
   with λ₀ the unconstrained minimiser in a basis, and ‖f_int‖ = ‖λ₀‖;
-- :func:`allocation.conic.free_answer` answers exactly the samples where the
+- :func:`allocation.nullspace.free_answer` answers exactly the samples where the
   basis route's unconstrained minimiser keeps every bound;
 - ``qp`` with the free path gives the f and statuses of ``qp`` without it, on
   problems where some samples are free, some moved by a shortcut, some solved
@@ -16,6 +16,7 @@ motions of tests/allocation/test_conic.py.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ import pytest
 import allocation.conic as conic
 from allocation import SampleStatus, get_allocator
 from allocation.bounds import Bounds, bounds_from_options
-from allocation.nullspace import FEASIBILITY_RTOL, family, nearest_solution
+from allocation.nullspace import FEASIBILITY_RTOL, family, free_answer, nearest_solution
 from dynamics.presets import PPPS3_HOME, ppps3, ppps4
 from tests._helpers import PAPER_HOME, check_bounds
 from tests.allocation.test_conic import TOL_BLOCK, _problem
@@ -88,7 +89,7 @@ def test_free_answer_flags_the_samples_the_basis_route_answers(problems, name, s
     fam0 = family(p, bounds_from_options(p, {}))
     lam = _basis_route(fam0, f_ref, np.broadcast_to(W, f_ref.shape))
     bounds = _mixed_bounds(p, rng, lam)
-    f, answered = conic.free_answer(p, bounds, f_ref, W)
+    f, answered = free_answer(p, bounds, f_ref, W)
     fam = family(p, bounds)
     margins = np.min(fam.margins(lam), axis=1)
     assert np.all(np.abs(margins) > 1e-6 * fam.tolerance / FEASIBILITY_RTOL)  # none at the edge
@@ -135,7 +136,7 @@ def test_qp_with_the_free_path_is_qp_without_it(problems, name, options, monkeyp
     fast = get_allocator("qp")(p, options)
     assert solved  # Clarabel has samples too
     bounds = bounds_from_options(p, options)
-    free = conic.free_answer(p, bounds, get_allocator("dc")(p).f, np.ones(p.m))[1]
+    free = free_answer(p, bounds, get_allocator("dc")(p).f, np.ones(p.m))[1]
     assert free.any() and not free.all()  # both paths are taken
     _without_free_path(monkeypatch)
     slow = get_allocator("qp")(p, options)
@@ -153,7 +154,7 @@ def test_messages_number_the_samples_of_the_whole_problem(problems):
     out = get_allocator("qp")(p, options)
     bad = np.flatnonzero(out.status == SampleStatus.INFEASIBLE)
     bounds = bounds_from_options(p, options)
-    free = conic.free_answer(p, bounds, get_allocator("dc")(p).f, np.ones(p.m))[1]
+    free = free_answer(p, bounds, get_allocator("dc")(p).f, np.ones(p.m))[1]
     assert free[: bad[0]].any()  # samples before the first infeasible one skip the family
     k = int(bad[0])
     assert f"infeasible at {bad.size} of {p.n} samples; first at sample {k} " in out.message
@@ -380,3 +381,53 @@ def test_shortcut_answers_are_optima_on_random_problems(d, monkeypatch):
     mine, theirs = objective(x[both]), objective(z[both, :d])
     assert np.all(mine <= theirs + 1e-9 * (1.0 + np.abs(theirs)))
     assert np.all(np.min(fam.take(both).margins(100.0 * x[both]), axis=1) >= -1e-7)
+
+
+# --------------------------------------------------------------------------- minmax
+
+
+def test_quiet_drives_never_set_the_largest_scaled_drive():
+    """At every point of the ball, a drive _quiet_drives leaves out is below another's τ.
+
+    Synthetic families (random rows, centres and scales, so that the drives'
+    ranges over the ball overlap in every way); 4000 random points per sample,
+    on the sphere (the extreme ones) and inside.
+    """
+    rng = np.random.default_rng(3)
+    n, d, a = 200, 6, 8
+    fam = _random_family(rng, n, d, a)
+    fam = replace(fam, b=rng.normal(scale=600.0, size=(n, a)))
+    s = rng.uniform(0.5, 2.0, size=a)
+    quiet = conic._quiet_drives(fam, s)
+    assert 0.1 * n * a < quiet.sum() < 0.9 * n * a  # it leaves some out, not all
+    u = rng.normal(size=(4000, d))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u[2000:] *= rng.uniform(size=(2000, 1))
+    for k in range(n):
+        if not quiet[k].any():
+            continue
+        lam = fam.radius[k] * u
+        scaled = np.abs(lam @ fam.A[k].T + fam.b[k]) / s
+        assert np.all(scaled[:, quiet[k]].max(axis=1) < scaled[:, ~quiet[k]].max(axis=1))
+
+
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [("3ppps", {}), ("4ppps", {}), ("4ppps", {"drive_bounds": {"1z": [-4000.0, 1650.0]}})],
+)
+def test_minmax_without_the_quiet_rows_is_minmax_with_them(problems, name, options, monkeypatch):
+    """Same statuses and values (not points: minmax's are fixed only by its 1e-6 regulariser)."""
+    p = problems[name]
+    fast = get_allocator("minmax")(p, options)
+    monkeypatch.setattr(conic, "_quiet_drives", lambda fam, s: np.zeros(fam.b.shape, bool))
+    slow = get_allocator("minmax")(p, options)
+    np.testing.assert_array_equal(fast.status, slow.status)
+    assert np.all(fast.status == SampleStatus.OK)
+    check_bounds(p, fast, options)
+    from allocation.bounds import scales
+    from allocation.minmax import objective
+
+    s = scales(p, options, bounds_from_options(p, options))
+    np.testing.assert_allclose(
+        objective(p.drive(fast.f), s), objective(p.drive(slow.f), s), rtol=1e-8, atol=0
+    )
