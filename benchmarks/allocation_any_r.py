@@ -2,7 +2,10 @@
 
 Run from the repository root, on one core::
 
-    python benchmarks/allocation_any_r.py [--samples 100000]
+    python benchmarks/allocation_any_r.py [--samples 100000] [--repeat 1] [--methods qp minmax]
+
+``--repeat k`` times each case k times and keeps the fastest (on a shared
+machine the load changes within a run; the minimum is the least disturbed).
 
 Machines: ``wang2023`` (r = 2, the planar kernels), ``3ppps`` (r = 3) and
 ``4ppps`` (r = 6, both :mod:`allocation.conic`), friction forces zero, each
@@ -99,6 +102,8 @@ def tight_options(p: AllocationProblem, rows: int) -> dict[str, object]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
+    ap.add_argument("--repeat", type=int, default=1, help="time each case k times, keep the best")
+    ap.add_argument("--methods", nargs="+", default=["qp", "minmax"], choices=["qp", "minmax"])
     args = ap.parse_args()
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(
@@ -111,14 +116,16 @@ def main() -> None:
         p = problem(mech, name, args.samples)
         rows = {"tight": 1, "two-rows": 2, "three-rows": 3}
         problems[name] = (mech, p, {label: tight_options(p, k) for label, k in rows.items()})
-    for method in (qp, minmax):
+    for method in [{"qp": qp, "minmax": minmax}[m] for m in args.methods]:
         for label in ("default", "tight", "two-rows", "three-rows"):
             base = None
             for name, (mech, p, tight) in problems.items():
                 opts = tight.get(label, {})
-                t0 = time.perf_counter()
-                out = method.allocate(p, opts)
-                dt = time.perf_counter() - t0
+                dt = float("inf")
+                for _ in range(max(args.repeat, 1)):
+                    t0 = time.perf_counter()
+                    out = method.allocate(p, opts)
+                    dt = min(dt, time.perf_counter() - t0)
                 per = dt / p.n * 1e6
                 base = per if base is None else base
                 ok = int(np.sum([str(s) == "ok" for s in out.status]))
