@@ -1,4 +1,4 @@
-"""The fast paths of ``qp`` at a redundancy other than 2 against the general route.
+"""The fast paths of ``qp`` and ``minmax`` at a redundancy other than 2 against the general route.
 
 - :func:`allocation.nullspace.nearest_solution` (no basis) is f_mp + N λ₀
   with λ₀ the unconstrained minimiser in a basis, and ‖f_int‖ = ‖λ₀‖;
@@ -7,10 +7,16 @@
 - ``qp`` with the free path gives the f and statuses of ``qp`` without it, on
   problems where some samples are free, some moved by a shortcut, some solved
   by Clarabel and some infeasible, and its messages number the samples of the
-  whole problem.
+  whole problem;
+- the Newton–Schulz (YᵀY)^{-1/2} of the basis is the eigendecomposition's;
+- the shortcut's answers (one row, two rows, ball) are optima: no worse than
+  Clarabel's, on the motions and on random synthetic problems, and a row the
+  reference meets is not made active;
+- the epigraph rows ``minmax`` leaves out cannot bind, and leaving them out
+  changes no status or value.
 
 Random weights, references and bounds on the 3ppps (r = 3) and 4ppps (r = 6)
-motions of tests/allocation/test_conic.py.
+motions of tests/allocation/test_conic.py, and synthetic families.
 """
 
 from __future__ import annotations
