@@ -10,13 +10,19 @@ time as one block-diagonal programme (a block that fails, or a sample whose
 answer misses a bound, is solved again alone):
 
 - ``qp``: minimise ½ xᵀ (Nᵀ W N) x + xᵀ Nᵀ W (f_mp − f_ref) / r subject to
-  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1; samples answered exactly by
-  a small active set (no constraint, the one most violated drive row, or the
-  ball alone when W ∝ I: :func:`shortcut`) skip the solver;
+  [A; −A] x ≤ [ub − b; b − lb] / r and ‖x‖ ≤ 1. Samples whose unconstrained
+  minimiser keeps every bound are answered first, without a null-space
+  basis (:func:`allocation.nullspace.free_answer`: two 6 × 6 solves, no
+  eigendecomposition); the family is built for the others only. Of these,
+  samples answered exactly by a small active set (the most violated drive
+  row; it and the row its point violates most; the ball alone when W ∝ I:
+  :func:`shortcut`) skip the solver;
 - rows the unit ball implies (‖row‖ ≤ right-hand side) are left out of the
   block programmes (:func:`_live_rows`); every answer is checked on all rows;
 - ``minmax``: the same constraints with the epigraph variable τ,
-  minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ;
+  minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ; the
+  epigraph rows of drives that cannot reach the least possible τ over the
+  ball are left out too (:func:`_quiet_drives`);
 - a sample Clarabel reports primal infeasible is ``INFEASIBLE``, with f there
   the point of largest margin δ to every bound (maximise δ subject to
   ub − drive ≥ δ, drive − lb ≥ δ, r − ‖λ‖ ≥ δ, margins in N): the point of
@@ -37,7 +43,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation.nullspace import FEASIBILITY_RTOL, Family, infeasible_message
+from allocation.bounds import Bounds
+from allocation.nullspace import (
+    FEASIBILITY_RTOL,
+    Family,
+    family,
+    free_answer,
+    infeasible_message,
+    reference_basis,
+)
 from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array
 from posture_align.errors import SolverError
 
@@ -65,6 +79,9 @@ ACCEPT_RTOL = 1e-9
 BLOCK_SAMPLES = 64
 #: A row the unit ball implies with this relative margin is left out of the blocks.
 IMPLIED_RTOL = 1e-6
+#: The two-row shortcut needs det(A P⁻¹ Aᵀ) above this fraction of the product
+#: of its diagonal (the sine² of the rows' angle in the P⁻¹ metric).
+TWO_ROWS_MIN = 1e-10
 #: Weight of ``minmax``'s regulariser toward f_ref (as in :mod:`allocation.minmax`).
 REGULARISATION = 1e-6
 
@@ -181,15 +198,18 @@ def _solve_block(
     return np.asarray(sol.x).reshape(B, -1)
 
 
-def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]:
+def solve(
+    batch: ConeBatch, block: int | None = None, implied: NDArray[np.bool_] | None = None
+) -> tuple[Array, list[str]]:
     """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses.
 
     With ``block`` > 1 (default :data:`BLOCK_SAMPLES`), samples are solved
     ``block`` at a time as one block-diagonal programme, without the rows the
-    ball implies (:func:`_live_rows`); a block Clarabel does not solve, and a
-    sample whose answer misses a bound (any row) by more than
-    :data:`ACCEPT_RTOL`, is solved again alone with every row (so statuses are
-    per sample).
+    ball implies (:func:`_live_rows`) nor those ``implied`` (shape (n, c):
+    rows the caller knows the other rows and the ball imply); a block Clarabel
+    does not solve, and a sample whose answer misses a bound (any row) by more
+    than :data:`ACCEPT_RTOL`, is solved again alone with every row (so
+    statuses are per sample).
     """
     n, v = batch.q.shape
     c, d = batch.h.shape[1], batch.d
@@ -201,7 +221,7 @@ def solve(batch: ConeBatch, block: int | None = None) -> tuple[Array, list[str]]
     size = BLOCK_SAMPLES if block is None else block
     alone = np.arange(n)
     if size > 1:
-        live = _live_rows(batch)
+        live = _live_rows(batch) if implied is None else _live_rows(batch) & ~implied
         redo = []
         for start in range(0, n, size):
             k = np.arange(start, min(start + size, n))
@@ -251,10 +271,35 @@ def max_margin(fam: Family) -> tuple[Array, Array]:
 
 
 def finish(
-    problem: AllocationProblem, fam: Family, z: Array, status: list[str], method: str
+    problem: AllocationProblem,
+    fam: Family,
+    z: Array,
+    status: list[str],
+    method: str,
+    samples: NDArray[np.intp] | None = None,
+    f: Array | None = None,
 ) -> Allocation:
-    """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported."""
+    """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        The problem.
+    fam : Family
+        The family of the solved samples.
+    z : ndarray, shape (n_fam, v)
+        Their solutions (NaN where unsolved).
+    status : list of str
+        Clarabel's status per solved sample.
+    method : str
+        For messages.
+    samples : ndarray of int, optional
+        The samples of ``problem`` that ``fam`` holds (default all).
+    f : ndarray, shape (n, m), optional
+        The joint forces of the other samples, N (all OK).
+    """
     d = fam.dim
+    idx = np.arange(problem.n) if samples is None else samples
     lam = z[:, :d] * fam.radius[:, None]
     infeasible = np.array([s == "PrimalInfeasible" for s in status], dtype=bool)
     solved = np.all(np.isfinite(lam), axis=1) & ~infeasible
@@ -262,14 +307,14 @@ def finish(
     worst = np.min(fam.margins(np.where(solved[:, None], lam, 0.0)), axis=1)
     failed = ~infeasible & (~solved | (worst < -ACCEPT_RTOL * scale))
     out = status_array(problem.n)
-    out[infeasible] = SampleStatus.INFEASIBLE
-    out[failed] = SampleStatus.SOLVER_FAILED
+    out[idx[infeasible]] = SampleStatus.INFEASIBLE
+    out[idx[failed]] = SampleStatus.SOLVER_FAILED
     bad = infeasible | failed
     parts = []
     if bad.any():
         lam[bad] = max_margin(fam.take(bad))[0]
     if infeasible.any():
-        parts.append(infeasible_message(problem, fam, infeasible, lam))
+        parts.append(infeasible_message(problem, fam, infeasible, lam, samples))
     if failed.any():
         k = int(np.flatnonzero(failed)[0])
         why = (
@@ -279,20 +324,28 @@ def finish(
         )
         parts.append(
             f"{method} (Clarabel, redundancy {d}) failed at {int(failed.sum())} of "
-            f"{problem.n} samples; first at sample {k} (t = {problem.t[k]:.6g} s): {why}; "
-            "the largest-margin point is returned there"
+            f"{problem.n} samples; first at sample {idx[k]} (t = {problem.t[idx[k]]:.6g} s): "
+            f"{why}; the largest-margin point is returned there"
         )
-    return Allocation(fam.forces(lam), out, "; ".join(parts))
+    if samples is None:
+        return Allocation(fam.forces(lam), out, "; ".join(parts))
+    forces = np.array(f, dtype=float)
+    forces[samples] = fam.forces(lam)
+    return Allocation(forces, out, "; ".join(parts))
 
 
 def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """``qp``'s answer where one of three small active sets gives it, exactly.
+    """``qp``'s answer where one of four small active sets gives it, exactly.
 
     The minimiser of ½ xᵀ P x + qᵀ x over a subset of the constraints that meets
     every constraint is the optimum over all of them. Tried in order: no
-    constraint (x = −P⁻¹ q, as in the planar case); the single most violated
-    drive row as an equality (closed form); the unit ball alone, where P is a
-    multiple of I (x₀ / ‖x₀‖, the default W = I). Feasible means every margin
+    constraint (x = −P⁻¹ q, as in the planar case); the drive row x₀ violates
+    most (by its distance), active (closed form; the minimiser over that
+    half-space only where x₀ violates it, its multiplier ≥ 0: a row x₀ meets,
+    made active, gives a point that is not the optimum); that row and the one
+    the point so found violates most, both active (:func:`_two_rows`, where
+    both multipliers are ≥ 0); the unit ball alone, where P is a multiple of
+    I (x₀ / ‖x₀‖, the default W = I). Feasible means every margin
     ≥ −``fam.tolerance`` (:meth:`Family.margins`), as for the planar kernels.
 
     Returns
@@ -317,15 +370,25 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
         sub = fam.take(rest)
         H, h = sub.half_planes()
         h = h / rho[rest]
-        over = np.einsum("ncd,nd->nc", H, x0[rest]) - h
-        k = np.argmax(over / np.linalg.norm(H, axis=2).clip(1e-300), axis=1)
-        row = H[np.arange(rest.size), k]
-        Pinv_row = np.linalg.solve(P[rest], row[..., None])[..., 0]
+        x0r, Pr, each = x0[rest], P[rest], np.arange(rest.size)
+        norms = np.linalg.norm(H, axis=2).clip(1e-300)
+        over = np.einsum("ncd,nd->nc", H, x0r) - h
+        k1 = np.argmax(over / norms, axis=1)
+        a1 = H[each, k1]
+        Pa1 = np.linalg.solve(Pr, a1[..., None])[..., 0]
+        m11 = np.sum(a1 * Pa1, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            step = over[np.arange(rest.size), k] / np.sum(row * Pinv_row, axis=1)
-        x1 = x0[rest] - step[:, None] * Pinv_row
-        ok = feasible_sub(sub, x1, rho[rest], tol[rest])
+            mu1 = over[each, k1] / m11
+        x1 = x0r - mu1[:, None] * Pa1
+        ok = (mu1 >= 0.0) & feasible_sub(sub, x1, rho[rest], tol[rest])
         x[rest[ok]], answered[rest[ok]] = x1[ok], True
+        two = np.flatnonzero(~ok & (mu1 >= 0.0))
+        if two.size:
+            rows = (H[two], h[two], norms[two], k1[two])
+            x12, ok2 = _two_rows(
+                sub.take(two), Pr[two], x0r[two], x1[two], *rows, Pa1[two], m11[two]
+            )
+            x[rest[two[ok2]]], answered[rest[two[ok2]]] = x12[ok2], True
     rest = np.flatnonzero(~answered)
     if rest.size:
         Pr = P[rest]
@@ -340,34 +403,116 @@ def shortcut(fam: Family, P: Array, q: Array) -> tuple[Array, NDArray[np.bool_]]
     return x, answered
 
 
+def _two_rows(
+    fam: Family,
+    P: Array,
+    x0: Array,
+    x1: Array,
+    H: Array,
+    h: Array,
+    norms: Array,
+    k1: NDArray[np.intp],
+    Pa1: Array,
+    m11: Array,
+) -> tuple[Array, NDArray[np.bool_]]:
+    """The shortcut's two-row step: rows k1 and the one x1 violates most, both active.
+
+    x = x₀ − P⁻¹ Aᵀ μ with A the two rows and μ = (A P⁻¹ Aᵀ)⁻¹ (A x₀ − h_A)
+    (a 2 × 2 solve). Where μ ≥ 0 that is the minimiser over the two
+    half-spaces (the KKT conditions of that relaxation), so the optimum where
+    it meets every bound. Rows nearly parallel (A P⁻¹ Aᵀ within
+    :data:`TWO_ROWS_MIN` of singular) are left to the solver.
+
+    Parameters
+    ----------
+    fam : Family
+        The samples tried (n of them).
+    P : ndarray, shape (n, d, d)
+        Hessians.
+    x0, x1 : ndarray, shape (n, d)
+        The unconstrained minimisers and the one-row points.
+    H, h : ndarray, shapes (n, c, d), (n, c)
+        Drive rows and right-hand sides (scaled by r), :meth:`Family.half_planes`.
+    norms : ndarray, shape (n, c)
+        ‖H_k‖.
+    k1 : ndarray of int, shape (n,)
+        The first row.
+    Pa1 : ndarray, shape (n, d)
+        P⁻¹ H_k1.
+    m11 : ndarray, shape (n,)
+        H_k1ᵀ P⁻¹ H_k1.
+
+    Returns
+    -------
+    x : ndarray, shape (n, d)
+        The two-row points (meaningless where not ``ok``).
+    ok : ndarray of bool, shape (n,)
+        Where that is the optimum.
+    """
+    each = np.arange(x0.shape[0])
+    over1 = np.einsum("ncd,nd->nc", H, x1) - h
+    k2 = np.argmax(over1 / norms, axis=1)
+    a2 = H[each, k2]
+    Pa2 = np.linalg.solve(P, a2[..., None])[..., 0]
+    m12 = np.sum(H[each, k1] * Pa2, axis=1)
+    m22 = np.sum(a2 * Pa2, axis=1)
+    r1 = np.einsum("nd,nd->n", H[each, k1], x0) - h[each, k1]
+    r2 = np.einsum("nd,nd->n", a2, x0) - h[each, k2]
+    det = m11 * m22 - m12 * m12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu1 = (m22 * r1 - m12 * r2) / det
+        mu2 = (m11 * r2 - m12 * r1) / det
+    x = x0 - mu1[:, None] * Pa1 - mu2[:, None] * Pa2
+    regular = (k2 != k1) & (det > TWO_ROWS_MIN * m11 * m22)
+    ok = regular & (mu1 >= 0.0) & (mu2 >= 0.0)
+    ok &= feasible_sub(fam, x, fam.radius[:, None], fam.tolerance[:, None])
+    return x, ok
+
+
 def feasible_sub(fam: Family, x: Array, rho: Array, tol: Array) -> NDArray[np.bool_]:
     """Whether x = λ / r meets every bound of ``fam`` to ``tol`` (N), shape (n,)."""
     with np.errstate(invalid="ignore"):
         return np.asarray(np.all(fam.margins(x * rho) >= -tol, axis=1))
 
 
-def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Allocation:
+def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Allocation:
     """``qp`` for any redundancy: the nearest feasible f to f_ref in the W-norm.
+
+    Samples whose unconstrained minimiser keeps every bound are answered by
+    :func:`allocation.nullspace.free_answer`; the family is built for the
+    others only, which go to :func:`shortcut` and then to Clarabel.
 
     Parameters
     ----------
     problem : AllocationProblem
         The problem.
-    fam : Family
-        Its solution family with the bounds.
+    bounds : Bounds
+        Its drive and internal-force bounds.
     f_ref : ndarray, shape (n, m)
         Reference joint forces, N.
-    W : ndarray, shape (n, m)
-        Diagonal of the objective's weight.
+    W : ndarray, shape (m,) or (n, m)
+        Diagonal of the objective's weight (positive).
+
+    Raises
+    ------
+    ConfigError
+        When G has rank < 6 at the first sample (the platform is not held).
     """
+    reference_basis(problem.matrix)  # the platform is held, or a ConfigError
+    f, free = free_answer(problem, bounds, f_ref, W)
+    rest = np.flatnonzero(~free)
+    if rest.size == 0:
+        return Allocation.ok(f)
+    fam = family(problem, bounds, "qp", samples=rest)
+    Wr = W if W.ndim == 1 else W[rest]
     rho = fam.radius[:, None]
-    WN = W[..., None] * fam.N
+    WN = Wr[..., None] * fam.N
     P = np.swapaxes(fam.N, 1, 2) @ WN
     P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref) / rho
+    q = np.einsum("nmd,nm->nd", WN, fam.f_mp - f_ref[rest]) / rho
     z, answered = shortcut(fam, P, q)
     todo = np.flatnonzero(~answered)
-    status = ["Solved"] * problem.n
+    status = ["Solved"] * fam.n
     if todo.size:
         sub = fam.take(todo)
         H, h = sub.half_planes()
@@ -375,7 +520,7 @@ def qp(problem: AllocationProblem, fam: Family, f_ref: Array, W: Array) -> Alloc
         z[todo], st = solve(batch)
         for i, k in enumerate(todo):
             status[k] = st[i]
-    return finish(problem, fam, z, status, "qp")
+    return finish(problem, fam, z, status, "qp", samples=rest, f=f)
 
 
 def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) -> Allocation:
@@ -407,8 +552,26 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) 
     G[:, : 2 * a, d] = -1.0
     G[:, 2 * a :, :d] = H
     hc = np.concatenate([-fam.b / scale, fam.b / scale, h / rho], axis=1)
-    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d))
+    quiet = _quiet_drives(fam, scale)
+    implied = np.concatenate([quiet, quiet, np.zeros((n, 2 * a), dtype=bool)], axis=1)
+    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d), implied=implied)
     return finish(problem, fam, z, status, "minmax")
+
+
+def _quiet_drives(fam: Family, scale: Array) -> NDArray[np.bool_]:
+    """The drives whose epigraph rows ±drive_k / s_k ≤ τ of ``minmax`` cannot bind, (n, n_act).
+
+    Over the ball, |drive_k| / s_k lies in [lo_k, hi_k] = (|b_k| ∓ r ‖A_k‖) / s_k,
+    so τ ≥ max_j lo_j at every feasible point (the rows of the drive j that
+    attains it are kept: its hi_j ≥ lo_j). A drive with hi_k below that floor
+    (by :data:`IMPLIED_RTOL`) meets its rows wherever the others hold: leaving
+    them out changes neither the feasible set nor the optimum.
+    """
+    reach = fam.radius[:, None] * np.linalg.norm(fam.A, axis=2)
+    lo = (np.abs(fam.b) - reach) / scale
+    hi = (np.abs(fam.b) + reach) / scale
+    floor = np.max(lo, axis=1, keepdims=True)
+    return np.asarray((floor > 0.0) & (hi <= floor * (1.0 - IMPLIED_RTOL)))
 
 
 __all__ = ["ConeBatch", "finish", "max_margin", "minmax", "qp", "solve"]

@@ -50,17 +50,37 @@ RANK_RTOL = 1e-10
 #: Smallest eigenvalue of YᵀY (Y the projected reference basis) below which a
 #: sample takes its own SVD basis instead of the aligned one.
 ALIGN_MIN = 1e-6
+#: (YᵀY)^{-1/2} by Newton–Schulz where ‖I − YᵀY‖_F is at most this (every
+#: eigenvalue in [0.5, 1.5]: at most 6 steps), else by ``eigh``.
+NEWTON_START = 0.5
+#: A Newton–Schulz step taken at ‖I − Z Y‖_F ≤ this is the last (error ≤ 4e-17).
+NEWTON_DONE = 1e-8
+#: Newton–Schulz steps before a sample falls back to ``eigh``.
+NEWTON_STEPS = 8
 
 
 # --------------------------------------------------------------------------- the basis
 
 
-def _rank_and_reference(matrix: PlatformMatrix) -> tuple[int, Array]:
-    """The rank of G at the first sample and the SVD basis E of its null space, (m, d)."""
+def reference_basis(matrix: PlatformMatrix) -> Array:
+    """The SVD basis E of null(G) at the first sample, shape (m, d), checked to hold the platform.
+
+    Raises
+    ------
+    ConfigError
+        When G has rank < 6 at the first sample: the components do not span
+        every wrench direction, so the platform is not held.
+    """
     G0 = matrix.take(slice(0, 1)).dense()[0]
     _, sv, Vt = np.linalg.svd(G0)
     rank = int(np.sum(sv > RANK_RTOL * max(float(sv[0]), 1e-300))) if sv.size else 0
-    return rank, np.ascontiguousarray(Vt[rank:].T)
+    if rank < 6:
+        raise ConfigError(
+            f"mechanism: the unknown joint-force components span only {rank} of the 6 "
+            "wrench directions (G has rank < 6), so the platform is not held; make another "
+            "axis active or add a positioner"
+        )
+    return np.ascontiguousarray(Vt[rank:].T)
 
 
 def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
@@ -72,7 +92,8 @@ def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
     is continuous along a trajectory, so λ-coordinates of nearby samples are
     comparable. Where null(G) is nearly orthogonal to E (an eigenvalue of
     Yᵀ Y below :data:`ALIGN_MIN`) the sample's own SVD basis is used instead.
-    For d = 2, (Yᵀ Y)^{-1/2} is in closed form; otherwise from ``eigh``.
+    For d = 2, (Yᵀ Y)^{-1/2} is in closed form; otherwise by Newton–Schulz
+    where Yᵀ Y is near I, else from ``eigh`` (:func:`_align`).
 
     Parameters
     ----------
@@ -96,13 +117,7 @@ def nullspace_basis(matrix: PlatformMatrix, w: Array) -> tuple[Array, Array]:
         every wrench direction, so the platform is not held.
     """
     n, m = matrix.n, matrix.m
-    rank, E = _rank_and_reference(matrix)
-    if rank < 6:
-        raise ConfigError(
-            f"mechanism: the unknown joint-force components span only {rank} of the 6 "
-            "wrench directions (G has rank < 6), so the platform is not held; make another "
-            "axis active or add a positioner"
-        )
+    E = reference_basis(matrix)
     d = E.shape[1]
     gram = matrix.gram_soa(np.ones((m, 1)))
     rhs = np.stack(
@@ -142,15 +157,121 @@ def _align_planar(Y0: Array, Y1: Array) -> tuple[Array, NDArray[np.bool_]]:
 
 
 def _align(Y: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """N = Y (YᵀY)^{-1/2} for any d, Y of shape (n, m, d) (symmetric eigendecomposition)."""
+    """N = Y (YᵀY)^{-1/2} for any d, Y of shape (n, m, d).
+
+    S = YᵀY; where ‖I − S‖_F ≤ :data:`NEWTON_START`, (the usual case along a
+    motion, S near I) S^{-1/2} by :func:`_inverse_sqrt_newton`, a few batched
+    d × d products; elsewhere, and where that has not converged, by the
+    symmetric eigendecomposition (:func:`_align_eigh`). Both give S^{-1/2}
+    to rounding.
+    """
     n, m, d = Y.shape
     if d == 0:
         return np.zeros((n, m, 0)), np.zeros(n, dtype=bool)
-    e, V = np.linalg.eigh(np.swapaxes(Y, 1, 2) @ Y)
+    S = np.swapaxes(Y, 1, 2) @ Y
+    off = S - np.eye(d)
+    near = np.einsum("nij,nij->n", off, off) <= NEWTON_START**2
+    Z = np.empty_like(S)
+    done = np.zeros(n, dtype=bool)
+    if near.all():
+        Z, done = _inverse_sqrt_newton(S)
+    elif near.any():
+        Z[near], done[near] = _inverse_sqrt_newton(S[near])
+    N = np.asarray(Y @ Z) if done.all() else np.empty_like(Y)
+    bad = np.zeros(n, dtype=bool)
+    if not done.all():
+        N[done] = Y[done] @ Z[done]
+        N[~done], bad[~done] = _align_eigh(Y[~done], S[~done])
+    return N, bad
+
+
+def _inverse_sqrt_newton(S: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """S^{-1/2} by the coupled Newton–Schulz iteration, S of shape (n, d, d), ‖I − S‖₂ < 1.
+
+    Y₀ = S, Z₀ = I, T = (3 I − Z Y) / 2, Y ← Y T, Z ← T Z: Z → S^{-1/2}
+    quadratically (Higham, Functions of Matrices, §6.3; the coupled form is
+    stable), each step 3 products. With ε = ‖I − Z Y‖_F the step leaves Z
+    within (3/8) ε² (relative) of S^{-1/2}, so a sample stops after the step
+    taken at ε ≤ :data:`NEWTON_DONE` (below 1e-16), which needs Z only. From
+    ‖I − S‖_F ≤ :data:`NEWTON_START` that is at most 6 steps.
+
+    Returns
+    -------
+    Z : ndarray, shape (n, d, d)
+        S^{-1/2} where ``done``.
+    done : ndarray of bool, shape (n,)
+        Converged within :data:`NEWTON_STEPS` steps.
+    """
+    n, d, _ = S.shape
+    Z = np.empty_like(S)
+    done = np.zeros(n, dtype=bool)
+    live = np.arange(n)
+    R, Yk, Zk = S.copy(), S, None  # R = Z Y at Z = I, Y = S
+    for _ in range(NEWTON_STEPS):
+        diag = R.reshape(-1, d * d)[:, :: d + 1]  # a view of the diagonals
+        diag -= 1.0  # R is now E = Z Y − I
+        stop = np.einsum("nij,nij->n", R, R) <= NEWTON_DONE**2  # ‖E‖_F
+        R *= -0.5
+        diag += 1.0  # R is now T = I − E / 2
+        Zk = R if Zk is None else R @ Zk
+        if stop.all():  # the usual case: every sample at the same step
+            Z[live], done[live] = Zk, True
+            break
+        if stop.any():
+            Z[live[stop]], done[live[stop]] = Zk[stop], True
+            keep = ~stop
+            live, R, Yk, Zk = live[keep], R[keep], Yk[keep], Zk[keep]
+        Yk = Yk @ R
+        R = Zk @ Yk
+    return Z, done
+
+
+def _align_eigh(Y: Array, S: Array) -> tuple[Array, NDArray[np.bool_]]:
+    """N = Y S^{-1/2} from the eigendecomposition of S = YᵀY; Y (n, m, d), S (n, d, d).
+
+    Also flags the samples with an eigenvalue below :data:`ALIGN_MIN`.
+    """
+    e, V = np.linalg.eigh(S)
     bad = e[:, 0] < ALIGN_MIN
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_sqrt = (V / np.sqrt(np.where(bad[:, None], 1.0, e))[:, None, :]) @ np.swapaxes(V, 1, 2)
     return np.asarray(Y @ inv_sqrt), bad
+
+
+def nearest_solution(
+    matrix: PlatformMatrix, w: Array, f_ref: Array, W: Array
+) -> tuple[Array, Array]:
+    """The solution of G f = w nearest f_ref in the W-norm, and its internal force, batched.
+
+    f = f_ref + K Gᵀ (G K Gᵀ)⁻¹ (w − G f_ref) with K = W⁻¹: the minimiser of
+    ½ (f − f_ref)ᵀ W (f − f_ref) over the whole family, no bound. It is
+    f_mp + N λ₀ with λ₀ = −(Nᵀ W N)⁻¹ Nᵀ W (f_mp − f_ref) for every orthonormal
+    basis N of null(G), but needs none: two 6 × 6 solves per sample. Its
+    internal force is f − f_mp ∈ null(G), so ‖f_int‖₂ = ‖f − f_mp‖₂ = ‖λ₀‖₂.
+
+    Parameters
+    ----------
+    matrix : PlatformMatrix
+        G, 6 × m per sample.
+    w : ndarray, shape (n, 6)
+        Right-hand sides, N and N·m.
+    f_ref : ndarray, shape (n, m)
+        Reference joint forces, N.
+    W : ndarray, shape (m,) or (n, m)
+        Positive diagonal of the weight.
+
+    Returns
+    -------
+    f : ndarray, shape (n, m)
+        The nearest solution, N (non-finite where G G ᵀ is singular).
+    internal : ndarray, shape (n,)
+        ‖f_int‖₂ of it, N.
+    """
+    fT, wT = np.ascontiguousarray(f_ref.T), np.ascontiguousarray(w.T)
+    k = 1.0 / (W[:, None] if W.ndim == 1 else np.ascontiguousarray(W.T))
+    f = fT + matrix.weighted_pinv_soa(wT - matrix.matvec_soa(fT), k)
+    f_int = f - matrix.weighted_pinv_soa(wT, np.ones((matrix.m, 1)))
+    return np.ascontiguousarray(f.T), np.sqrt(np.einsum("in,in->n", f_int, f_int))
 
 
 # --------------------------------------------------------------------------- the family
@@ -266,8 +387,9 @@ def family(
     method: str = "",
     *,
     dimension: int | None = None,
+    samples: NDArray[np.intp] | None = None,
 ) -> Family:
-    """The solution family of ``problem`` with ``bounds``.
+    """The solution family of ``problem`` with ``bounds`` (at ``samples``, default all).
 
     Parameters
     ----------
@@ -280,6 +402,9 @@ def family(
     dimension : int, optional
         The redundancy the method needs (2 for the planar kernels of
         :mod:`allocation.planar`); another is refused by name.
+    samples : ndarray of int, optional
+        Only these samples, in this order (the basis is aligned to the
+        first of them).
 
     Raises
     ------
@@ -291,13 +416,16 @@ def family(
             f"allocation.method: {method} needs a redundancy m - 6 = {dimension}; this machine "
             f"has {problem.m - 6} (components {' '.join(problem.component_names)})"
         )
-    N, f_mp = nullspace_basis(problem.matrix, problem.w)
-    n, a = problem.n, len(problem.actuator_names)
+    matrix, w, offset = problem.matrix, problem.w, problem.drive_offset
+    if samples is not None:
+        matrix, w, offset = matrix.take(samples), w[samples], offset[samples]
+    N, f_mp = nullspace_basis(matrix, w)
+    n, a = matrix.n, len(problem.actuator_names)
     return Family(
         N=N,
         f_mp=f_mp,
         A=np.asarray(problem.drive_matrix @ N),
-        b=problem.drive(f_mp),
+        b=np.asarray(f_mp @ problem.drive_matrix.T + offset),
         lower=np.broadcast_to(bounds.lower, (n, a)).copy(),
         upper=np.broadcast_to(bounds.upper, (n, a)).copy(),
         radius=np.full(n, bounds.internal_force),
@@ -305,8 +433,54 @@ def family(
     )
 
 
+def free_answer(
+    problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array
+) -> tuple[Array, NDArray[np.bool_]]:
+    """``qp``'s answer where its unconstrained minimiser keeps every bound, without a basis.
+
+    The point of G f = w nearest f_ref in the W-norm (:func:`nearest_solution`)
+    is the optimum wherever it meets every bound to the tolerance of
+    :attr:`Family.tolerance` (the test of the first step of
+    :func:`allocation.conic.shortcut`, on the same margins). No null-space
+    basis is built for these samples.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        The problem.
+    bounds : Bounds
+        Its drive and internal-force bounds.
+    f_ref : ndarray, shape (n, m)
+        Reference joint forces, N.
+    W : ndarray, shape (m,) or (n, m)
+        Positive diagonal of the weight.
+
+    Returns
+    -------
+    f : ndarray, shape (n, m)
+        The unconstrained minimisers, N (meaningless where not ``answered``).
+    answered : ndarray of bool, shape (n,)
+        Where that is the optimum.
+    """
+    f, internal = nearest_solution(problem.matrix, problem.w, f_ref, W)
+    drive = problem.drive(f)
+    reach = float(np.max(np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))))
+    tol = FEASIBILITY_RTOL * max(reach, bounds.internal_force)
+    with np.errstate(invalid="ignore"):
+        answered = (
+            np.all(bounds.upper - drive >= -tol, axis=1)
+            & np.all(drive - bounds.lower >= -tol, axis=1)
+            & (bounds.internal_force - internal >= -tol)
+        )
+    return f, np.asarray(answered)
+
+
 def infeasible_message(
-    problem: AllocationProblem, fam: Family, infeasible: NDArray[np.bool_], lam: Array
+    problem: AllocationProblem,
+    fam: Family,
+    infeasible: NDArray[np.bool_],
+    lam: Array,
+    samples: NDArray[np.intp] | None = None,
 ) -> str:
     """Describe the infeasible samples: how many, the first, and the bounds that conflict.
 
@@ -321,11 +495,15 @@ def infeasible_message(
     lam : ndarray, shape (n, d)
         The least-violation points (:func:`allocation.planar.least_violation`)
         at those samples.
+    samples : ndarray of int, optional
+        The samples of ``problem`` that ``fam`` holds (:func:`family`'s
+        ``samples``), for the sample numbers, times and count; default all.
     """
     idx = np.flatnonzero(infeasible)
     if idx.size == 0:
         return ""
     k = int(idx[0])
+    k_all, total = (k, fam.n) if samples is None else (int(samples[k]), problem.n)
     one = fam.take(np.array([k]))
     marg = one.margins(lam[k : k + 1])[0]
     worst = float(np.min(marg))
@@ -344,7 +522,7 @@ def infeasible_message(
         verb = "both" if len(drives) == 2 else "all"
         what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
     return (
-        f"infeasible at {idx.size} of {fam.n} samples; first at sample {k} "
-        f"(t = {problem.t[k]:.6g} s): {what}; the least-violation point (returned there) "
+        f"infeasible at {idx.size} of {total} samples; first at sample {k_all} "
+        f"(t = {problem.t[k_all]:.6g} s): {what}; the least-violation point (returned there) "
         f"misses them by {-worst:.6g} N"
     )
