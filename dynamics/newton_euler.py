@@ -406,19 +406,33 @@ def inverse_dynamics(
     jp, jd = mech.joint_positioner, mech.joint_direction
     friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as friction_of returns
     friction_of = _friction(mech, t, model.js.v)
+    frictionless = all(
+        mech.positioners[p].axes[k].friction.model is FrictionModel.NONE for p, k in mech.joints
+    )
+    # the components G f does not solve for, and each joint's positioner
+    known = np.setdiff1d(np.arange(3 * len(mech.positioners)), model.unknown)
     iteration = 0
     while iteration < max_iter:
         iteration += 1
         problem = model.problem(friction, t)
         alloc = allocator(problem, typed)
-        # F_i and T_j with the samples last (rows contiguous), as (n, ...) views
-        F_rows = problem.known_value.T.copy()
+        # F_i and T_j with the samples last (rows contiguous), as (n, ...) views;
+        # each row written once: the known and the solved components, then
+        # T_j = F_p(j) + the branch load in one pass per joint
+        F_rows = np.empty((3 * len(mech.positioners), traj.n))
+        F_rows[known] = problem.known_value.T[known]
         F_rows[problem.unknown] = alloc.f.T
         F_rows = F_rows.reshape(len(mech.positioners), 3, traj.n)
-        T_rows = F_rows[jp]
-        T_rows += model.load_soa
+        # frictionless, this is the only iteration and the branch loads are not
+        # needed again: T is summed into them in place (no fresh 3 n_joints n array)
+        T_rows = model.load_soa if frictionless else np.empty_like(model.load_soa)
+        for j, p in enumerate(jp):
+            np.add(F_rows[p], model.load_soa[j], out=T_rows[j])
         F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
         N = normal_loads(mech, T)
+        if frictionless:  # every axis's friction is 0 whatever the loads: no fixed point
+            delta = np.zeros(traj.n)
+            break
         new = friction_of(N)
         delta = np.max(np.abs(new.T - friction.T), axis=0)
         friction = new
