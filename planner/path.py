@@ -26,12 +26,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline, make_interp_spline
 
 from dynamics.expression import Expression, parse_expression
-from dynamics.kinematics import joint_state, platform_state
+from dynamics.kernels import ring
 from dynamics.limits import Limits, check_strokes
 from dynamics.mechanism import Mechanism
 from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from dynamics.trajectory import Trajectory
-from posture_align.errors import ConfigError
+from posture_align.errors import ConfigError, UnreachablePoseError
 
 Array = NDArray[np.float64]
 
@@ -218,13 +218,20 @@ class ExpressionPath(Path):
 
 
 def joint_displacements(mech: Mechanism, q: Array) -> Array:
-    """Joint displacements at poses ``q`` (shape (n, dimension)), shape (n, n_joints), m."""
-    n = q.shape[0]
-    zero = np.zeros_like(q)
-    traj = Trajectory.from_arrays(
-        np.arange(n, dtype=float), q, zero, zero, "path", mech.coordinates
-    )
-    return joint_state(mech, platform_state(mech, traj)).d
+    """Joint displacements at poses ``q`` (shape (n, dimension)), shape (n, n_joints), m.
+
+    Positions only: the pose (P, R) of :meth:`~dynamics.pose.Coordinates.pose`,
+    the joint centres S_p = P + R λ_p and d_ij = (S_i − O_i)·n_j, without the
+    rates :func:`dynamics.kinematics.platform_state` also computes (the same
+    sums, so the same values; about a third of its cost).
+    """
+    try:
+        P, R = mech.coordinates.pose(q, mech.closure)
+    except UnreachablePoseError as exc:
+        raise UnreachablePoseError(f"path at sample {exc.sample}: {exc}", exc.sample) from None
+    jp, jd = mech.joint_positioner, mech.joint_direction
+    zeta = ring(R, mech.closure.anchors)  # (n, n_pos, 3)
+    return np.asarray(P[:, jd] + zeta[:, jp, jd] - mech.origins[jp, jd])
 
 
 def path_from_waypoints(
