@@ -42,6 +42,7 @@ __all__ = [
     "internal_force_norm",
     "jit",
     "matvec",
+    "njit_cached",
     "residual_norm",
     "weighted_pinv",
 ]
@@ -49,8 +50,30 @@ __all__ = [
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
 
-#: Whether the compiled kernels may run (True) or the numpy reference always (False).
-COMPILED: bool = os.environ.get("POSTURE_ALIGN_NUMPY", "") in ("", "0")
+
+
+def _numpy_only(value: str) -> bool:
+    """Whether ``POSTURE_ALIGN_NUMPY`` asks for the numpy reference everywhere.
+
+    ``1``/``true``/``yes``/``on`` do; empty, ``0``/``false``/``no``/``off`` do
+    not (any case); any other value is refused, naming it, rather than read as
+    either.
+    """
+    word = value.strip().lower()
+    if word in ("", "0", "false", "no", "off"):
+        return False
+    if word in ("1", "true", "yes", "on"):
+        return True
+    raise ValueError(
+        f"POSTURE_ALIGN_NUMPY = {value!r}: expected 1/true/yes/on (the numpy reference "
+        "everywhere) or 0/false/no/off (the compiled kernels where they pay)"
+    )
+
+
+#: Whether the compiled kernels may run (True) or the numpy reference always
+#: (False): the stateful friction's kernel (:mod:`dynamics.friction_engine`)
+#: obeys it too.
+COMPILED: bool = not _numpy_only(os.environ.get("POSTURE_ALIGN_NUMPY", ""))
 #: Fewest samples for the compiled path. A process's first compiled call costs
 #: about 1.4 s (numba's import, 0.4 s, and loading the kernels from the cache,
 #: 1 s); below this size the numpy path takes under 0.15 s a call, and a small
@@ -81,11 +104,27 @@ def jit(namespace: dict[str, Any]) -> None:
     namespace : dict
         The module's ``globals()``.
     """
-    import numba  # lazily: about 0.3 s, only for the compiled path
-
     for name, value in list(namespace.items()):
         if name.startswith("_") and name.endswith("_c") and inspect.isfunction(value):
-            namespace[name] = numba.njit(cache=True, error_model="numpy")(value)
+            namespace[name] = njit_cached(value, error_model="numpy")
+
+
+def njit_cached(fn: Callable[..., Any], **options: Any) -> Any:
+    """``numba.njit(cache=True, **options)(fn)``, or uncached where no cache can be written.
+
+    numba caches beside the source (``__pycache__``), else in the user's
+    cache folder (``NUMBA_CACHE_DIR`` chooses another); where none is
+    writable (a read-only install and home) it refuses ``cache=True``. The
+    kernel is then compiled in every process instead of failing.
+    """
+    import numba  # lazily: about 0.3 s, only for the compiled path
+
+    try:
+        return numba.njit(cache=True, **options)(fn)
+    except RuntimeError as exc:  # "cannot cache function ...: no locator available"
+        if "cannot cache" not in str(exc):
+            raise
+        return numba.njit(**options)(fn)
 
 
 _READY = False

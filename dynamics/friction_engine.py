@@ -28,6 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from allocation import kernels as allocation_kernels
 from dynamics.friction import FrictionParams, elastoplastic_force
 
 __all__ = ["PYTHON_STEP_BUDGET", "stateful_friction_forces"]
@@ -75,7 +76,10 @@ def stateful_friction_forces(
     """
     global _python_steps
     steps = max(np.shape(t)[0] - 1, 0) * substeps * len(params)
-    if _KERNEL not in sys.modules and _python_steps + steps <= PYTHON_STEP_BUDGET:
+    python = not allocation_kernels.COMPILED or (
+        _KERNEL not in sys.modules and _python_steps + steps <= PYTHON_STEP_BUDGET
+    )
+    if python:
         _python_steps += steps
         out = np.zeros(np.shape(v))
         for j, p in enumerate(params):

@@ -22,10 +22,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from allocation.kernels import njit_cached
 from dynamics.friction import (
     _NARROW_ZONE,
     _NEGLIGIBLE_STATE,
@@ -42,7 +42,6 @@ __all__ = ["elastoplastic_forces"]
 Array = NDArray[np.float64]
 
 
-@numba.njit(cache=True)
 def _step(
     u_n: float,
     hv: float,
@@ -93,7 +92,6 @@ def _step(
     return u
 
 
-@numba.njit(cache=True, nogil=True)  # other threads run while it integrates
 def _integrate(
     v: Array,
     hv: Array,
@@ -135,6 +133,12 @@ def _integrate(
                 zdot[k, col] = (zi - z_start) / h[i]
                 k += 1
                 j = 0
+
+
+# compiled (and cached on disk where it can be) as the module loads; _integrate
+# finds _step compiled at its own first call. It releases the GIL.
+_step = njit_cached(_step)
+_integrate = njit_cached(_integrate, nogil=True)
 
 
 def _group_key(p: FrictionParams) -> tuple[float, ...]:

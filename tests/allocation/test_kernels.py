@@ -9,6 +9,7 @@ sum of squares. And numba loads only when a kernel runs.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -136,8 +137,10 @@ def test_numba_loads_only_when_a_kernel_runs():
         "allocation.linear.weighted_pinv(G, np.ones((3, 6)), np.ones(7)); "
         "print('numba' in sys.modules)"
     )
+    env = {k: v for k, v in os.environ.items() if k != "POSTURE_ALIGN_NUMPY"}
     out = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=ROOT
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=ROOT,
+        env=env,
     )
     # below MIN_SAMPLES (3 < 50 000) the numpy path runs: numba loads with the first kernel
     assert out.stdout.split() == ["False", "False", "True"]
@@ -156,3 +159,49 @@ def test_every_kernel_is_compiled_once_one_runs():
     names = [n for n in vars(kernels) if n.startswith("_") and n.endswith("_c")]
     assert len(names) >= 6
     assert all(hasattr(getattr(kernels, n), "py_func") for n in names), names
+
+
+@pytest.mark.parametrize(
+    ("value", "numpy_only"),
+    [("", False), ("0", False), ("off", False), ("False", False), ("1", True), ("YES", True)],
+)
+def test_the_numpy_switch_reads_its_words(value, numpy_only):
+    assert kernels._numpy_only(value) is numpy_only
+
+
+def test_a_misspelt_numpy_switch_is_refused_naming_it():
+    with pytest.raises(ValueError, match="POSTURE_ALIGN_NUMPY = 'maybe': expected 1/true"):
+        kernels._numpy_only("maybe")
+
+
+def test_a_kernel_compiles_uncached_where_no_cache_can_be_written(monkeypatch):
+    """A read-only install and home: numba refuses cache=True; the kernel still runs.
+
+    numba's refusal is simulated (its message, from numba.core.caching); the
+    real one was seen in a read-only mount of the package.
+    """
+    import numba
+
+    real = numba.njit
+    calls = []
+
+    def njit(*args, **options):
+        calls.append(options.get("cache", False))
+        if options.get("cache"):
+            raise RuntimeError("cannot cache function '_twice': no locator available for file")
+        return real(*args, **options)
+
+    monkeypatch.setattr(numba, "njit", njit)
+
+    def _twice(x):
+        return 2.0 * x
+
+    twice = kernels.njit_cached(_twice, error_model="numpy")
+    assert twice(1.5) == 3.0 and calls == [True, False]
+
+    def other(*args, **options):  # any other RuntimeError is not swallowed
+        raise RuntimeError("something else")
+
+    monkeypatch.setattr(numba, "njit", other)
+    with pytest.raises(RuntimeError, match="something else"):
+        kernels.njit_cached(_twice)

@@ -253,3 +253,9 @@ def test_engine_gives_the_reference_values_either_way(monkeypatch: pytest.Monkey
     monkeypatch.setattr(friction_engine, "PYTHON_STEP_BUDGET", friction_engine._python_steps)
     assert_same(friction_engine.stateful_friction_forces(params, t, V, NN, 2), kernel)
     assert friction_engine._python_steps == 299 * 2 * 2  # past the budget: the kernel
+    # POSTURE_ALIGN_NUMPY=1 (COMPILED False): the reference, the kernel loaded or not
+    monkeypatch.setattr(friction_engine.allocation_kernels, "COMPILED", False)
+    monkeypatch.setattr(friction_engine, "_KERNEL", "dynamics.friction_kernel")
+    forced = friction_engine.stateful_friction_forces(params, t, V, NN, 2)
+    assert friction_engine._python_steps == 2 * 299 * 2 * 2
+    np.testing.assert_array_equal(forced, python)
