@@ -419,10 +419,10 @@ def inverse_dynamics(
         # F_i and T_j with the samples last (rows contiguous), as (n, ...) views;
         # each row written once: the known and the solved components, then
         # T_j = F_p(j) + the branch load in one pass per joint
-        F_rows = np.empty((3 * len(mech.positioners), traj.n))
-        F_rows[known] = problem.known_value.T[known]
-        F_rows[problem.unknown] = alloc.f.T
-        F_rows = F_rows.reshape(len(mech.positioners), 3, traj.n)
+        F_flat = np.empty((3 * len(mech.positioners), traj.n))
+        F_flat[known] = problem.known_value.T[known]
+        F_flat[problem.unknown] = alloc.f.T
+        F_rows = F_flat.reshape(len(mech.positioners), 3, traj.n)
         # frictionless, this is the only iteration and the branch loads are not
         # needed again: T is summed into them in place (no fresh 3 n_joints n array)
         T_rows = model.load_soa if frictionless else np.empty_like(model.load_soa)
