@@ -500,9 +500,12 @@ def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Al
     """
     reference_basis(problem.matrix)  # the platform is held, or a ConfigError
     f, free = free_answer(problem, bounds, f_ref, W)
-    rest = np.flatnonzero(~free)
+    # a singular pose (G loses rank at a later sample: the unconstrained
+    # answer is not finite) is that sample's failure, not the layout's
+    singular = ~free & ~np.all(np.isfinite(f), axis=1)
+    rest = np.flatnonzero(~free & ~singular)
     if rest.size == 0:
-        return Allocation.ok(f)
+        return _singular_failed(problem, Allocation.ok(f), singular)
     fam = family(problem, bounds, "qp", samples=rest)
     Wr = W if W.ndim == 1 else W[rest]
     rho = fam.radius[:, None]
@@ -520,7 +523,27 @@ def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Al
         z[todo], st = solve(batch)
         for i, k in enumerate(todo):
             status[k] = st[i]
-    return finish(problem, fam, z, status, "qp", samples=rest, f=f)
+    return _singular_failed(
+        problem, finish(problem, fam, z, status, "qp", samples=rest, f=f), singular
+    )
+
+
+def _singular_failed(
+    problem: AllocationProblem, alloc: Allocation, singular: NDArray[np.bool_]
+) -> Allocation:
+    """``alloc`` with the ``singular`` samples (shape (n,)) failed: NaN forces, a message."""
+    if not singular.any():
+        return alloc
+    f, status = np.array(alloc.f, dtype=float), alloc.status.copy()
+    f[singular] = np.nan
+    status[singular] = SampleStatus.SOLVER_FAILED
+    k = int(np.flatnonzero(singular)[0])
+    why = (
+        f"qp: G is singular at {int(singular.sum())} of {problem.n} samples (the components "
+        f"no longer hold the platform there); first at sample {k} "
+        f"(t = {problem.t[k]:.6g} s): no joint forces"
+    )
+    return Allocation(f, status, "; ".join(m for m in (why, alloc.message) if m))
 
 
 def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) -> Allocation:

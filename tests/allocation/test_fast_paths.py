@@ -437,3 +437,27 @@ def test_minmax_without_the_quiet_rows_is_minmax_with_them(problems, name, optio
     np.testing.assert_allclose(
         objective(p.drive(fast.f), s), objective(p.drive(slow.f), s), rtol=1e-8, atol=0
     )
+
+
+@pytest.mark.parametrize("options", [{}, {"internal_force": 1e-3}])
+@pytest.mark.parametrize("machine", ["3ppps", "4ppps"])
+def test_a_singular_later_sample_fails_alone_naming_it(machine, options):
+    """G of rank 3 at sample 10 (every lever arm zero): that sample fails, the others are qp's.
+
+    Before, the rank check of the family (run from the first sample qp's free
+    path left) blamed the layout ("the platform is not held") for a pose.
+    """
+    from allocation.platform_matrix import PlatformMatrix
+
+    p = _problem(ppps3(), PPPS3_HOME) if machine == "3ppps" else _problem(ppps4(), PAPER_HOME)
+    lever = np.array(p.matrix.lever, copy=True)
+    lever[10] = 0.0
+    broken = replace(p, matrix=PlatformMatrix(lever, p.matrix.positioner, p.matrix.axis))
+    out = get_allocator("qp")(broken, options)
+    assert out.status[10] == SampleStatus.SOLVER_FAILED
+    assert np.all(np.isnan(out.f[10]))
+    assert "G is singular at 1 of" in out.message and "first at sample 10" in out.message
+    keep = np.delete(np.arange(p.n), 10)
+    whole = get_allocator("qp")(p, options)
+    np.testing.assert_array_equal(out.status[keep], whole.status[keep])
+    np.testing.assert_allclose(out.f[keep], whole.f[keep], rtol=0, atol=1e-9)
