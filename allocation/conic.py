@@ -67,12 +67,7 @@ except ImportError as exc:  # a core dependency; named if it is missing all the 
 Array = NDArray[np.float64]
 
 #: Clarabel's tolerances (those of ``qp``'s Clarabel backend).
-SETTINGS = {
-    "tol_gap_abs": 1e-10,
-    "tol_gap_rel": 1e-10,
-    "tol_feas": 1e-10,
-    "tol_ktratio": 1e-8,
-}
+SETTINGS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "tol_ktratio": 1e-8}
 #: An answer may miss a bound by at most 1e-9 of the force scale (as in ``qp``).
 ACCEPT_RTOL = 1e-9
 #: Samples per block-diagonal Clarabel programme (1: one programme per sample).
@@ -116,7 +111,8 @@ class ConeBatch:
     d: int
 
 
-def _settings() -> clarabel.DefaultSettings:
+def clarabel_settings() -> clarabel.DefaultSettings:
+    """Clarabel's settings for every conic programme here: quiet, :data:`SETTINGS` tolerances."""
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     for key, value in SETTINGS.items():
@@ -215,7 +211,7 @@ def solve(
     c, d = batch.h.shape[1], batch.d
     ball, b_ball = _ball(batch)
     cones = [clarabel.NonnegativeConeT(c), clarabel.SecondOrderConeT(d + 1)]
-    settings = _settings()
+    settings = clarabel_settings()
     x = np.full((n, v), np.nan)
     status = ["Unsolved"] * n
     size = BLOCK_SAMPLES if block is None else block

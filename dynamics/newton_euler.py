@@ -351,6 +351,7 @@ def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
     stateful_params, v_stateful = [params[j] for j in stateful], v[:, stateful]
 
     def friction_of(N: Array) -> Array:
+        """Friction forces (n, n_joints), N, at normal loads ``N`` (n, n_joints), N."""
         out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
         for fp, cols, v_cols in groups:
             out[cols] = coulomb_force(fp, v_cols, N[:, cols]).T

@@ -109,6 +109,7 @@ def _gaps(theta: Array, pts: Array) -> Array:
 
 
 def _area(pts: Array) -> float:
+    """Area of a polygon given by its vertices in order, shape (V, 2) (shoelace)."""
     x, y = pts[:, 0], pts[:, 1]
     return float(0.5 * abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
 
@@ -126,6 +127,7 @@ def _next_angles(angles: Array, P: Array, gap_rtol: float) -> tuple[float, list[
 
 
 def _sorted(angles: list[float], pts: list[Array]) -> tuple[Array, Array]:
+    """Directions (rad) and their support points, both ordered by angle."""
     order = np.argsort(angles)
     return np.asarray(angles)[order], np.asarray(pts)[order]
 
@@ -158,10 +160,12 @@ FIRST_DIRECTIONS = 8
 
 
 def _angles(count: int) -> Array:
+    """``count`` evenly spaced directions on [0, 2π), rad, shape (count,)."""
     return np.asarray(2 * np.pi * np.arange(count) / count)
 
 
 def _unit(angles: Array) -> Array:
+    """Unit vectors (cos, sin) of ``angles`` (rad), shape (..., 2)."""
     return np.stack([np.cos(angles), np.sin(angles)], axis=-1)
 
 
@@ -187,6 +191,7 @@ def _slices(
 
 
 def _relative(outer: Array, inner: Array) -> Array:
+    """Relative area gap outer / inner − 1 (≥ 0), inf where the inner area is not positive."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.asarray(np.where(inner > 0, np.maximum(outer / inner - 1.0, 0.0), np.inf))
 

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from allocation.conic import clarabel_settings
 from planner.hull import hull_mask
 from posture_align.errors import SolverError
 
@@ -46,7 +47,6 @@ Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 
 #: Clarabel's tolerances (those of :mod:`allocation.conic`).
-SETTINGS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "tol_ktratio": 1e-8}
 #: Support programmes per block-diagonal Clarabel programme (measured: larger
 #: blocks take more iterations for all, smaller ones more calls).
 BLOCK = 32
@@ -113,14 +113,6 @@ def compact(
     hx = np.where(keep, np.take_along_axis(h_exact, order, axis=1), 1.0)
     count = keep.sum(axis=1).astype(np.intp)
     return LiveRows(P, E, hs, hx, count, box, r, r * (1 - shrink))
-
-
-def _settings() -> Any:
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    for key, value in SETTINGS.items():
-        setattr(settings, key, value)
-    return settings
 
 
 def _programmes(rows: LiveRows, theta: Array) -> tuple[Array, Array, Mask]:
@@ -201,7 +193,7 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     A, b, keep = _programmes(rows, theta)
     q = np.zeros((k, d + 2))
     q[:, d:] = -theta
-    settings = _settings()
+    settings = clarabel_settings()  # the allocation's tolerances
     x, z = np.full((k, d + 2), np.nan), np.zeros((k, A.shape[1]))
     redo: list[int] = []
     for start in range(0, k, max(block, 1)):

@@ -23,6 +23,7 @@ from planner.constraints import GridLimits, velocity_bound
 from planner.free_any import GAP_RTOL, acceleration_box, inner_hull, support_rows
 from planner.support import (
     LiveRows,
+    certified,
     dual_bound,
     outer_area,
     polygon_area,
@@ -271,3 +272,24 @@ def test_padded_polygon_helpers_match_the_one_polygon_ones():
         np.testing.assert_array_equal(c0[i, : P.shape[0]], c_i)
         np.testing.assert_array_equal(merged[i, kept[i]], _distinct(P))
         assert np.all(kept[i, : kept[i].sum()])  # compacted to the front
+
+
+def test_certified_has_no_tolerance():
+    """A point on a row or on the cone passes; one ulp-scale step beyond fails; NaN fails.
+
+    The inner polygons are sound because this check is exact: the SLSQP
+    re-check above has a solver tolerance, this one has none.
+    """
+    rng = np.random.default_rng(11)
+    p, e = rng.normal(size=(1, 5, 2)), rng.normal(size=(1, 5, 3))
+    lam = np.array([[[0.3, -0.2, 0.1]]])
+    w = np.array([[[0.7, -1.1]]])
+    h = (w @ p[0].T + lam @ e[0].T)[0]  # every row active at (w, λ)
+    r = np.array([np.linalg.norm(lam)])
+    assert certified(p, e, h, r, w, lam).tolist() == [[True]]
+    for k in range(5):
+        tight = h.copy()
+        tight[0, k] = np.nextafter(tight[0, k], -np.inf) - 1e-12 * abs(tight[0, k])
+        assert certified(p, e, tight, r, w, lam).tolist() == [[False]], k
+    assert certified(p, e, h, r * (1 - 1e-12), w, lam).tolist() == [[False]]
+    assert certified(p, e, h, r, np.full_like(w, np.nan), lam).tolist() == [[False]]
