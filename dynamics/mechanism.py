@@ -11,29 +11,22 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from dynamics.friction import FrictionParams
+from dynamics.frozen import ValueEquality, frozen_array, read_only
 from dynamics.pose import Closure, PoseCoordinates
 from posture_align.errors import ConfigError
 
-
-def _read_only(array: NDArray[Any]) -> NDArray[Any]:
-    """``array`` made read-only, so that nothing derived from it can go stale."""
-    array.setflags(write=False)
-    return array
-
-
 #: Global unit axes by name (read-only).
 UNIT = {
-    "x": _read_only(np.array([1.0, 0.0, 0.0])),
-    "y": _read_only(np.array([0.0, 1.0, 0.0])),
-    "z": _read_only(np.array([0.0, 0.0, 1.0])),
+    "x": read_only(np.array([1.0, 0.0, 0.0])),
+    "y": read_only(np.array([0.0, 1.0, 0.0])),
+    "z": read_only(np.array([0.0, 0.0, 1.0])),
 }
 #: Index of a global axis by name.
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
@@ -43,66 +36,6 @@ POSITIONER_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
 #: Singular values of G below this fraction of the largest count as zero
 #: (the rank test of :meth:`Mechanism.check_held`; G is O(1) in m).
 RANK_RTOL = 1e-9
-
-
-def frozen_array(value: ArrayLike, shape: tuple[int, ...], field: str) -> NDArray[np.float64]:
-    """A read-only float64 copy of ``value``, checked to have ``shape``.
-
-    Parameters
-    ----------
-    value : array_like
-        The data.
-    shape : tuple of int
-        The shape expected.
-    field : str
-        Name of the field, for messages.
-
-    Raises
-    ------
-    ConfigError
-        If ``value`` is not numeric or has another shape.
-    """
-    try:
-        array = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{field}: {value!r} is not numeric; expected shape {shape}") from exc
-    if array.shape != shape:
-        raise ConfigError(f"{field}: shape {array.shape}; expected {shape}")
-    return _read_only(array)
-
-
-def _value_key(value: object) -> object:
-    """A hashable stand-in for a field value that compares arrays by value."""
-    if isinstance(value, np.ndarray):
-        return ("ndarray", value.shape, tuple(value.ravel().tolist()))
-    return value
-
-
-class ValueEquality:
-    """``==`` and ``hash`` of a frozen dataclass over its fields, arrays by value.
-
-    The generated dataclass ``__eq__`` compares tuples of fields, which raises
-    for numpy arrays; the arrays here are read-only, so a hash over their
-    values stays valid.
-    """
-
-    def _key(self) -> tuple[object, ...]:
-        return tuple(_value_key(getattr(self, f.name)) for f in fields(self))  # type: ignore[arg-type]
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, ValueEquality) or other.__class__ is not self.__class__:
-            return NotImplemented
-        return self._key() == other._key()
-
-    def __hash__(self) -> int:
-        return hash(self._key())
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        """Unpickling and ``copy.deepcopy``: the arrays come back read-only."""
-        for value in state.values():
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-        self.__dict__.update(state)
 
 
 @dataclass(frozen=True)
@@ -395,19 +328,19 @@ class Mechanism(ValueEquality):
     @cached_property
     def active_mask(self) -> NDArray[np.bool_]:
         """Shape (n_joints,): True where the joint is active."""
-        return _read_only(np.array([self.positioners[p].axes[k].active for p, k in self.joints]))
+        return read_only(np.array([self.positioners[p].axes[k].active for p, k in self.joints]))
 
     @cached_property
     def joint_direction(self) -> NDArray[np.intp]:
         """Shape (n_joints,): global axis index (0, 1, 2) of each joint."""
-        return _read_only(
+        return read_only(
             np.array([AXIS_INDEX[self.positioners[p].axes[k].direction] for p, k in self.joints])
         )
 
     @cached_property
     def joint_positioner(self) -> NDArray[np.intp]:
         """Shape (n_joints,): position of each joint's positioner in ``positioners``."""
-        return _read_only(np.array([p for p, _ in self.joints]))
+        return read_only(np.array([p for p, _ in self.joints]))
 
     @cached_property
     def components(self) -> tuple[tuple[int, int], ...]:
@@ -548,12 +481,12 @@ class Mechanism(ValueEquality):
     @cached_property
     def origins(self) -> NDArray[np.float64]:
         """Shape (n_positioners, 3): O_i in the global frame, m."""
-        return _read_only(np.array([p.origin for p in self.positioners], dtype=float))
+        return read_only(np.array([p.origin for p in self.positioners], dtype=float))
 
     @cached_property
     def anchors(self) -> NDArray[np.float64]:
         """Shape (n_positioners, 3): λ_i in the platform frame, m."""
-        return _read_only(np.array([p.anchor for p in self.positioners], dtype=float))
+        return read_only(np.array([p.anchor for p in self.positioners], dtype=float))
 
     @cached_property
     def closure(self) -> Closure:
