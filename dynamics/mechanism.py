@@ -36,6 +36,29 @@ POSITIONER_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
 #: Singular values of G below this fraction of the largest count as zero
 #: (the rank test of :meth:`Mechanism.check_held`; G is O(1) in m).
 RANK_RTOL = 1e-9
+#: Layouts whose decomposition is remembered (:func:`_independent`, and those found
+#: held by :meth:`Mechanism.check_held`); each memo is emptied when full. A study's
+#: cases that differ in masses, friction, rods or the platform share a layout: each
+#: machine's construction and holding check then cost no SVD.
+LAYOUT_MEMO = 256
+_SPLITS: dict[tuple[object, ...], tuple[str, ...]] = {}
+_HELD: set[tuple[object, ...]] = set()
+
+
+def _independent(closure: Closure, chosen: tuple[str, ...] | None) -> tuple[str, ...]:
+    """``closure.split(chosen)``'s independent coordinates, remembered by geometry and choice.
+
+    The split reads only the closure's arrays and constraints (the names are for its
+    messages); a choice it refuses raises each time, never remembered.
+    """
+    key = (closure.origins.tobytes(), closure.anchors.tobytes(), closure.held, chosen)
+    found = _SPLITS.get(key)
+    if found is None:
+        found = closure.split(chosen)[0]
+        if len(_SPLITS) >= LAYOUT_MEMO:
+            _SPLITS.clear()
+        _SPLITS[key] = found
+    return found
 
 
 @dataclass(frozen=True)
@@ -289,7 +312,7 @@ class Mechanism(ValueEquality):
                 f"positioner names (given: {' '.join(names)})"
             )
         chosen = None if self.coordinates.derived else self.coordinates.names
-        independent, _ = self.closure.split(chosen)
+        independent = _independent(self.closure, chosen)
         object.__setattr__(self, "coordinates", PoseCoordinates(independent, chosen is None))
 
     @cached_property
@@ -430,11 +453,17 @@ class Mechanism(ValueEquality):
             the passive axes that leave it free), a rotation about one of them,
             or the motion's six numbers.
         """
+        key = (self.anchors.tobytes(), self.components)  # all that G is made of
+        if key in _HELD:
+            return
         G = self.home_wrench_matrix()
         U, s, _ = np.linalg.svd(G, full_matrices=True)
         scale = s.max() if s.size else 1.0
         rank = int(np.sum(s > RANK_RTOL * scale))
         if rank == 6:
+            if len(_HELD) >= LAYOUT_MEMO:
+                _HELD.clear()
+            _HELD.add(key)
             return
         null = U[:, rank:]  # orthonormal basis of the free motions
         free = []

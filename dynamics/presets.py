@@ -180,11 +180,20 @@ PRESETS: dict[str, Callable[[], Mechanism]] = {
 }
 
 
+#: The presets built so far, by name and builder: a :class:`Mechanism` is immutable, so
+#: every case of a process starts from the one object (built, decomposed, once).
+_BUILT: dict[tuple[str, Callable[[], Mechanism]], Mechanism] = {}
+
+
 def preset(name: str) -> Mechanism:
-    """Build a preset mechanism by name; an unknown name lists the known ones."""
+    """A preset mechanism by name, built once then shared; an unknown name lists the known ones."""
     try:
-        return PRESETS[name]()
+        build = PRESETS[name]
     except KeyError:
         raise ConfigError(
             f"mechanism.preset: unknown preset {name!r}; known: {', '.join(sorted(PRESETS))}"
         ) from None
+    key = (name, build)
+    if key not in _BUILT:
+        _BUILT[key] = build()
+    return _BUILT[key]

@@ -33,6 +33,7 @@ from studies.config import (
     PositionerConfig,
     TrajectoryConfig,
 )
+from studies.memo import BuiltMemo, canonical
 from studies.resources import check_samples
 
 if TYPE_CHECKING:
@@ -98,12 +99,23 @@ class Case:
         return self.motion
 
 
+#: The machines built, by :func:`canonical` mechanism configuration (:func:`build_mechanism`).
+MACHINES = BuiltMemo(64)
+#: The motions built from formulas, by configuration and coordinates (:func:`build_trajectory`).
+MOTIONS = BuiltMemo(64)
+
+
 def _set(obj: Any, changes: dict[str, Any]) -> Any:
-    return replace(obj, **{k: v for k, v in changes.items() if v is not None})
+    """``obj`` with the values given (not None) replaced; ``obj`` itself when there are none."""
+    given = {k: v for k, v in changes.items() if v is not None}
+    return replace(obj, **given) if given else obj
 
 
-def _friction(base: FrictionParams, cfg: FrictionAxisConfig, field: str) -> FrictionParams:
-    changes = {k: v for k, v in cfg.model_dump().items() if k != "axes" and v is not None}
+def _friction_changes(cfg: FrictionAxisConfig) -> dict[str, Any]:
+    return {k: v for k, v in cfg.model_dump().items() if k != "axes" and v is not None}
+
+
+def _friction(base: FrictionParams, changes: dict[str, Any], field: str) -> FrictionParams:
     if not changes:
         return base
     params = replace(base, **changes)
@@ -147,8 +159,22 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
 
     Given ``positioners`` replace the preset's; platform keys not given keep
     the preset's. The machine is checked to hold its platform
-    (:meth:`Mechanism.check_held`).
+    (:meth:`Mechanism.check_held`). It is built once per distinct
+    configuration in a process and then shared (:data:`MACHINES`): a
+    :class:`~dynamics.mechanism.Mechanism` is immutable.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field: an unknown joint, actuator or positioner, a bad mass,
+        compliance, friction or inertia, a platform not held, bad coordinates.
     """
+    built: Mechanism = MACHINES.get(canonical(cfg), lambda: _build_mechanism(cfg))
+    logging.getLogger(__name__).info("machine: %s", built.mobility())
+    return built
+
+
+def _build_mechanism(cfg: MechanismConfig) -> Mechanism:
     mech = preset(cfg.preset)
     if cfg.positioners is not None:
         # the layout's own default coordinates (MODEL.md §8), not the preset's
@@ -184,23 +210,29 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
                 f"mechanism.rods.{key}: unknown positioner; known: {' '.join(rod_ids)}"
             )
     all_rods = {k: v for k, v in cfg.rods.model_dump().items() if k != "per_rod"}
+    every_axis = _friction_changes(cfg.friction)
     positioners = []
-    for pos in mech.positioners:
+    for pos in mech.positioners:  # a part nothing changes is kept as it is
         rod = _set(pos.rod, all_rods)
         if pos.name in cfg.rods.per_rod:
             rod = _set(rod, cfg.rods.per_rod[pos.name].model_dump())
         axes = []
         for axis in pos.axes:
             name = pos.joint_name(axis)
-            fr = _friction(axis.friction, cfg.friction, "mechanism.friction")
+            fr = _friction(axis.friction, every_axis, "mechanism.friction")
             if name in cfg.friction.axes:
-                fr = _friction(fr, cfg.friction.axes[name], f"mechanism.friction.axes.{name}")
+                field = f"mechanism.friction.axes.{name}"
+                fr = _friction(fr, _friction_changes(cfg.friction.axes[name]), field)
             mass = cfg.masses.get(name, axis.mass)
             if not mass >= 0.0:
                 raise ConfigError(f"mechanism.masses.{name}: expected a mass >= 0 kg, got {mass}")
+            if fr is axis.friction and name not in cfg.masses and name not in cfg.servo_compliance:
+                axes.append(axis)
+                continue
             servo = cfg.servo_compliance.get(name, axis.servo_compliance)
             axes.append(replace(axis, friction=fr, mass=mass, servo_compliance=servo))
-        positioners.append(replace(pos, rod=rod, axes=tuple(axes)))
+        same = rod is pos.rod and all(a is b for a, b in zip(axes, pos.axes, strict=True))
+        positioners.append(pos if same else replace(pos, rod=rod, axes=tuple(axes)))
     pc = cfg.platform
     inertia = mech.platform.inertia if pc.inertia is None else np.asarray(pc.inertia, float)
     if inertia.shape == (3,):
@@ -222,7 +254,6 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
     built.check_held()
     if cfg.coordinates is not None:
         built = with_coordinates(built, cfg.coordinates)
-    logging.getLogger(__name__).info("machine: %s", built.mobility())
     return built
 
 
@@ -387,7 +418,11 @@ def build_trajectory(
         formulas = {"z": PAPER_Z, "alpha": PAPER_ALPHA, "beta": PAPER_BETA}
     else:
         formulas = coordinate_formulas(cfg, "trajectory", coordinates, used=True, variable="t")
-    return trajectory_from_formulas(t, formulas, coordinates=coordinates)
+    motion: Trajectory = MOTIONS.get(
+        f"{canonical(cfg)} {coordinates!r}",
+        lambda: trajectory_from_formulas(t, formulas, coordinates=coordinates),
+    )
+    return motion
 
 
 def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
