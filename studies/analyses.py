@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from posture_align.errors import InfeasibleError, PostureAlignError
-from studies.store import StudyStore
+from studies.store import CaseSeries, StudyStore
 
 #: Methods of a ``compare`` analysis that names none.
 COMPARE_METHODS = ("dc", "mp", "qp", "minmax", "polygon")
@@ -145,7 +145,7 @@ def _inverse_dynamics(
     from allocation import SampleStatus
     from studies.case import allocation_options
     from studies.compare import MethodRun, metrics
-    from studies.output import forces_columns
+    from studies.output import forces_columns, status_column
     from studies.run import run_inverse_dynamics
 
     name, _, rule = method.partition(":")
@@ -160,8 +160,7 @@ def _inverse_dynamics(
     row.pop("method")
     row["duration"] = None
     names, cols = forces_columns(result)
-    series: dict[str, Any] = {n: cols[:, k] for k, n in enumerate(names)}
-    series["status"] = [str(s) for s in result.status]
+    series = CaseSeries.from_matrix(names, cols, {"status": status_column(result)})
     store.write_series(case_id, f"{label}-{method.replace(':', '-')}", series, case)
     bad = np.flatnonzero(result.status != SampleStatus.OK)
     if bad.size:

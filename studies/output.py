@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from allocation.problem import SampleStatus
 from dynamics.newton_euler import InverseDynamicsResult
 from dynamics.pose import FULL_COORDINATES
 
@@ -77,27 +78,37 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
     t, the six pose coordinates (:data:`POSE_COLUMNS`), ``d_J v_J a_J`` per
     joint, ``F<positioner><x|y|z>`` per spherical joint, ``drive_J`` per
     actuator, ``fric_J`` per joint, then ``f_int`` and ``residual``.
+
+    The values are column-major (Fortran order): each column is contiguous,
+    as a study's batch copies them into its Arrow columns
+    (:func:`studies.dataset.batch_table`, one plain copy per row); filled a
+    block of columns at a time.
     """
-    mech_joints = result.joint_names
-    js = result.joints
+    joints = result.joint_names
+    positioners = positioner_names(result)
+    actuators = result.problem.actuator_names
     names = ["t", *POSE_COLUMNS]
-    cols = [result.t, *pose_values(result).T]
-    for j, name in enumerate(mech_joints):
+    for name in joints:
         names += [f"d_{name}", f"v_{name}", f"a_{name}"]
-        cols += [js.d[:, j], js.v[:, j], js.a[:, j]]
-    for i, pos in enumerate(positioner_names(result)):
-        for e, axis in enumerate("xyz"):
-            names.append(f"F{pos}{axis}")
-            cols.append(result.joint_force[:, i, e])
-    for a, name in enumerate(result.problem.actuator_names):
-        names.append(f"drive_{name}")
-        cols.append(result.drive[:, a])
-    for j, name in enumerate(mech_joints):
-        names.append(f"fric_{name}")
-        cols.append(result.friction[:, j])
+    names += [f"F{pos}{axis}" for pos in positioners for axis in "xyz"]
+    names += [f"drive_{name}" for name in actuators]
+    names += [f"fric_{name}" for name in joints]
     names += ["f_int", "residual"]
-    cols += [result.internal_force, result.residual]
-    return names, np.column_stack(cols)
+    n, nj, npos, nact = result.t.shape[0], len(joints), len(positioners), len(actuators)
+    out = np.empty((n, len(names)), order="F")
+    out[:, 0] = result.t
+    out[:, 1:7] = pose_values(result)
+    js, k = result.joints, 7
+    for offset, values in enumerate((js.d, js.v, js.a)):
+        out[:, k + offset : k + 3 * nj : 3] = values[:, :nj]
+    k += 3 * nj
+    out[:, k : k + 3 * npos] = result.joint_force[:, :npos, :].reshape(n, 3 * npos)
+    k += 3 * npos
+    out[:, k : k + nact] = result.drive[:, :nact]
+    out[:, k + nact : k + nact + nj] = result.friction[:, :nj]
+    out[:, -2] = result.internal_force
+    out[:, -1] = result.residual
+    return names, out
 
 
 def trajectory_values(result: PlanResult, closure: Closure) -> np.ndarray:
@@ -144,8 +155,18 @@ def write_trajectory_csv(path: Path, result: PlanResult, closure: Closure) -> No
 
 
 def status_column(result: InverseDynamicsResult) -> list[str]:
-    """The ``status`` column: the allocation's per-sample outcome (``ok``, ``infeasible``, ...)."""
-    return [str(s) for s in result.status]
+    """The ``status`` column: the allocation's per-sample outcome (``ok``, ``infeasible``, ...).
+
+    ``str`` of each sample's status, shape (n,): every sample ``"ok"``, then
+    the few that are not set one by one.
+    """
+    status = result.status
+    out = np.empty(status.shape, dtype=object)
+    out.fill(str(SampleStatus.OK))
+    bad = np.flatnonzero(status != SampleStatus.OK)
+    if bad.size:
+        out[bad] = [str(s) for s in status[bad]]
+    return list(out.tolist())
 
 
 #: Rows formatted at a time by the CSV writers (bounds the memory of a large file).

@@ -31,7 +31,7 @@ import json
 import logging
 import os
 import re
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -204,11 +204,13 @@ class StudyStore:
         ``case`` is accepted for the callers' sake, the configuration comes
         from :meth:`write_config`. The float columns are kept as one matrix
         (:class:`CaseSeries`): the columns of one array, as
-        :func:`studies.output.forces_columns` gives them, without a copy.
+        :func:`studies.output.forces_columns` gives them, without a copy; a
+        :class:`CaseSeries` is kept as it is (:meth:`CaseSeries.from_matrix`).
         """
         _plain(case_id, "case id")
         _plain(name, "series name")
-        self.series.setdefault(case_id, {})[name] = CaseSeries(columns)
+        series = columns if isinstance(columns, CaseSeries) else CaseSeries(columns)
+        self.series.setdefault(case_id, {})[name] = series
 
     def take(self, case_id: str) -> list[dict[str, Any]]:
         """The records of a finished case for :func:`studies.dataset.write_batch`; forgets them.
@@ -279,6 +281,42 @@ class CaseSeries(Mapping[str, Any]):
         self.matrix: np.ndarray = _as_matrix(list(floats.values()))
         self._index = {k: j for j, k in enumerate(floats)}
         self.other: dict[str, Any] = {k: v for k, v in given.items() if k not in self._index}
+
+    @classmethod
+    def from_matrix(
+        cls, names: Sequence[str], matrix: np.ndarray, other: Mapping[str, Any] | None = None
+    ) -> CaseSeries:
+        """The series of a matrix's columns, then ``other`` columns, without a look at each.
+
+        Equal to ``CaseSeries({**{n: matrix[:, k] for k, n in enumerate(names)}, **other})``
+        for a float64 ``matrix`` of shape (n_samples, len(names)) and ``other``
+        columns that are not float64 arrays of n_samples (text, lists), and
+        the matrix not copied.
+
+        Raises
+        ------
+        ValueError
+            For a matrix that is not 2-D float64 with one column per name, or
+            a name given twice.
+        """
+        other = dict(other or {})
+        if (
+            matrix.dtype != np.float64
+            or matrix.ndim != 2
+            or matrix.shape[1] != len(names)
+            or len({*names, *other}) != len(names) + len(other)
+        ):
+            raise ValueError(
+                f"series: a float64 matrix of {len(names)} distinct columns expected, got "
+                f"{matrix.dtype} {matrix.shape} for {len(names)} names and {len(other)} others"
+            )
+        series = cls({})
+        series.order = (*names, *other)
+        series.numeric = tuple(names)
+        series.matrix = matrix
+        series._index = {k: j for j, k in enumerate(names)}
+        series.other = other
+        return series
 
     def __getitem__(self, name: str) -> Any:
         if name in self._index:
