@@ -2,23 +2,39 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from dynamics.kinematics import joint_state, platform_state
 from dynamics.limits import check_strokes
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
 from studies.case import Case
 from studies.limits_check import mark_limits
 
+#: The machine, motion and limits last found within the strokes in this process (at
+#: most one entry): the methods of one case, each run on the same three immutable
+#: objects, check them once.
+_WITHIN: list[tuple[Any, ...]] = []
+
 
 def check_case_strokes(case: Case) -> None:
     """Refuse a motion that leaves the strokes.
+
+    The joints' motion is computed and checked unless this very machine,
+    motion and limits (the same objects, all immutable) were the last found
+    within the strokes.
 
     Raises
     ------
     ConfigError
         If a joint leaves its stroke (naming the joint and the time).
     """
+    checked = (case.mechanism, case.trajectory, case.limits)
+    last = _WITHIN[0] if _WITHIN else ()
+    if len(last) == 3 and all(a is b for a, b in zip(checked, last, strict=True)):
+        return
     js = joint_state(case.mechanism, platform_state(case.mechanism, case.trajectory))
     check_strokes(case.mechanism, case.limits, js.d, case.trajectory.t)
+    _WITHIN[:] = [checked]
 
 
 def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
