@@ -195,7 +195,7 @@ class StudyStore:
         self.configs[case_id] = json.dumps(config, default=_jsonable, sort_keys=True)
 
     def write_series(
-        self, case_id: str, name: str, columns: dict[str, Any], case: Any = None
+        self, case_id: str, name: str, columns: Mapping[str, Any], case: Any = None
     ) -> None:
         """Record a time series of the case (``<analysis>-<method>``), column → samples.
 
