@@ -26,8 +26,10 @@ thread per worker (the GIL shared), reached through its scheduler address.
 ``--profile-batch N`` runs batches of N cases in this process as a worker
 does (``studies.batch.run_batch``, after a warm-up batch) and splits their
 thread's CPU per case by function: the inverse dynamics, building the case,
-the batch's Arrow table, the Parquet write and the rest (metrics, series,
-configuration); the overhead is all but the inverse dynamics. It needs no
+the batch's Arrow table, the Parquet write, the metrics, the forces matrix,
+the status texts, validating the case and the rest (the series, the
+configuration JSON, the rows); the overhead is all but the inverse
+dynamics. It needs no
 free core and holds under load better than the runs above.
 
 ``--large N`` runs one study of N cases on the largest worker count with the
@@ -208,7 +210,13 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
         ("studies.case", "build_case"),
         ("studies.dataset", "batch_table"),
         ("studies.dataset", "_write_parquet"),
+        ("studies.compare", "metrics"),
+        ("studies.output", "forces_columns"),
+        ("studies.output", "status_column"),
+        ("studies.config", "validate_case"),
     ]
+    # a tree whose worker calls no such function (an older one) times it in the rest
+    parts = [(m, f) for m, f in parts if hasattr(importlib.import_module(m), f)]
 
     def timed(f, name):
         @functools.wraps(f)
@@ -236,7 +244,7 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
         f"a worker's batch of {n} cases, CPU per case: {compute:.1f} ms in the inverse "
         f"dynamics; overhead {total - compute:.1f} ms ({100 * (total - compute) / compute:.1f} "
         "%): " + ", ".join(f"{k} {v:.2f}" for k, v in shown.items()) + f", the rest {rest:.2f} "
-        f"ms (metrics, series, configuration); {load()}",
+        f"ms (series, configuration, rows); {load()}",
         flush=True,
     )
 

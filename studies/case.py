@@ -170,7 +170,9 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         compliance, friction or inertia, a platform not held, bad coordinates.
     """
     built: Mechanism = MACHINES.get(canonical(cfg), lambda: _build_mechanism(cfg))
-    logging.getLogger(__name__).info("machine: %s", built.mobility())
+    log = logging.getLogger(__name__)
+    if log.isEnabledFor(logging.INFO):
+        log.info("machine: %s", built.mobility())
     return built
 
 
@@ -234,10 +236,11 @@ def _build_mechanism(cfg: MechanismConfig) -> Mechanism:
         same = rod is pos.rod and all(a is b for a, b in zip(axes, pos.axes, strict=True))
         positioners.append(pos if same else replace(pos, rod=rod, axes=tuple(axes)))
     pc = cfg.platform
-    inertia = mech.platform.inertia if pc.inertia is None else np.asarray(pc.inertia, float)
-    if inertia.shape == (3,):
-        inertia = np.diag(inertia)
-    _check_inertia(inertia)
+    inertia = mech.platform.inertia  # the preset's: a rigid body's
+    if pc.inertia is not None:
+        inertia = np.asarray(pc.inertia, float)
+        inertia = np.diag(inertia) if inertia.shape == (3,) else inertia
+        _check_inertia(inertia)
     platform = Platform(
         mass=mech.platform.mass if pc.mass is None else pc.mass,
         com=mech.platform.com if pc.com is None else np.asarray(pc.com, float),
