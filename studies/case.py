@@ -101,8 +101,9 @@ class Case:
 
 #: The machines built, by :func:`canonical` mechanism configuration (:func:`build_mechanism`).
 MACHINES = BuiltMemo(64)
-#: The motions built from formulas, by configuration and coordinates (:func:`build_trajectory`).
-MOTIONS = BuiltMemo(64)
+#: The motions built from formulas, by configuration and coordinates (:func:`build_trajectory`),
+#: at most 64 MiB of samples (a sweep over the time step must not keep every grid).
+MOTIONS = BuiltMemo(64, 64 * 2**20, lambda m: sum(a.nbytes for a in (m.t, m.q, m.qd, m.qdd)))
 
 
 def _set(obj: Any, changes: dict[str, Any]) -> Any:

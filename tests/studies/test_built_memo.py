@@ -252,3 +252,28 @@ def test_build_case_uses_the_memo_module_level_objects():
     assert case_module.MACHINES is MACHINES
     build_case(case_config())
     assert len(MACHINES) == 1 and len(MOTIONS) == 1
+
+
+def test_the_memo_keeps_at_most_its_bytes_and_not_an_object_heavier_than_them():
+    memo = BuiltMemo(10, max_bytes=100, weigh=len)
+    a = memo.get("a", lambda: "x" * 60)
+    memo.get("b", lambda: "y" * 30)
+    assert memo.nbytes == 90 and len(memo) == 2
+    memo.get("c", lambda: "z" * 30)  # 120 > 100: a, used least recently, goes
+    assert memo.nbytes == 60 and len(memo) == 2
+    assert memo.get("a", lambda: "new") == "new"
+    big = memo.get("d", lambda: "w" * 101)
+    assert len(big) == 101 and memo.get("d", lambda: "again") == "again"
+    assert memo.nbytes <= 100
+    assert a == "x" * 60
+
+
+def test_motions_of_a_sweep_over_the_time_step_are_not_all_kept():
+    """Each fine grid is 2 MB (t, q, qd, qdd over 25001 samples): 64 MiB hold 33 of them,
+    fewer than the 64 entries the memo would keep by count."""
+    for k in range(100):
+        step = 1e-3 * (1 + k * 1e-6)
+        data = {"trajectory": {**TRAJECTORY, "time": {"start": 0.0, "stop": 25.0, "step": step}}}
+        build_case(validate_case(data, "c"))
+    assert MOTIONS.nbytes <= MOTIONS.max_bytes
+    assert 0 < len(MOTIONS) <= 33
