@@ -272,7 +272,16 @@ def test_sigint_at_random_moments_never_prints_a_traceback_and_a_rerun_resumes(t
     assert run(path, ref, "--workers", "1") == 0
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "studies.cli", "study", str(path), "--workers", "1"]
-    delays = np.random.default_rng(15).uniform(0.05, 6.0, size=4)
+    # The moments span this machine's own uninterrupted run of the command
+    # (start-up included), which a faster core or kernel shortens.
+    start = time.perf_counter()
+    whole = subprocess.run(
+        [*cmd, "--out", str(tmp_path / "timed"), "--no-progress"], env=env,
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    length = time.perf_counter() - start
+    assert whole.returncode == 0, whole.stderr
+    delays = np.random.default_rng(15).uniform(0.05, 0.9 * length, size=4)
     interrupted = 0
     for k, delay in enumerate(sorted(delays)):
         out = tmp_path / f"out{k}"
