@@ -170,10 +170,14 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         Naming the field: an unknown joint, actuator or positioner, a bad mass,
         compliance, friction or inertia, a platform not held, bad coordinates.
     """
-    built: Mechanism = MACHINES.get(canonical(cfg), lambda: _build_mechanism(cfg))
-    log = logging.getLogger(__name__)
-    if log.isEnabledFor(logging.INFO):
-        log.info("machine: %s", built.mobility())
+    def build() -> Mechanism:  # logged once per distinct machine, not per case of a study
+        made = _build_mechanism(cfg)
+        log = logging.getLogger(__name__)
+        if log.isEnabledFor(logging.INFO):
+            log.info("machine: %s", made.mobility())
+        return made
+
+    built: Mechanism = MACHINES.get(canonical(cfg), build)
     return built
 
 

@@ -229,12 +229,20 @@ def test_bad_layouts_exit_2_naming_the_field(tmp_path, capsys, text, expect):
 
 
 def test_the_machine_states_its_mobility_when_a_case_builds_it(tmp_path, caplog):
+    from studies.case import MACHINES
+
+    MACHINES.clear()  # built here, not taken from an earlier test's build
     caplog.set_level(logging.INFO, logger="studies.case")
-    build_mechanism(load_case(write(tmp_path, "[mechanism]\n" + LAYOUT)).mechanism)
+    cfg = load_case(write(tmp_path, "[mechanism]\n" + LAYOUT)).mechanism
+    build_mechanism(cfg)
     assert (
         "5 DOF (6 - 1 constraints); coordinates x y z alpha beta; 7 actuators "
         "Ax Az B_2y B_2z C-3x C-3y C-3z; 8 unknown force components; redundancy r = 2"
     ) in caplog.text
+    # once per distinct machine: a study's thousand cases on it do not repeat it
+    caplog.clear()
+    build_mechanism(cfg)
+    assert "DOF" not in caplog.text
 
 
 # ------------------------------------------------- trajectories by coordinate name
