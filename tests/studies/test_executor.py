@@ -295,7 +295,11 @@ def test_sigint_at_random_moments_never_prints_a_traceback_and_a_rerun_resumes(t
         _, err = proc.communicate(timeout=120)
         assert "Traceback" not in err, (delay, err)
         assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
-        if proc.returncode != 0:
+        if proc.returncode == -signal.SIGINT and "interrupted" not in err:
+            # the Ctrl-C landed after the run had returned (the interpreter's
+            # shutdown ends by SIGINT, as the CLI documents): all was written
+            assert summary(out / "summary.csv") == summary(ref / "summary.csv"), delay
+        elif proc.returncode != 0:
             assert "interrupted" in err, (delay, err)
             interrupted += 1
         again = subprocess.run(
