@@ -310,6 +310,52 @@ def _refine(rows: LiveRows, full: Full, pts: Array, gap_rtol: float) -> tuple[Ar
     return np.concatenate([pts, np.where(ok[..., None], own_w, np.nan)], axis=1), theta_all, D
 
 
+def _full_of(full: Full, idx: NDArray[np.intp]) -> Full:
+    """All drive rows (p, e, h_exact) of the grid points ``idx``."""
+    return full[0][idx], full[1][idx], full[2][idx]
+
+
+def _pad(a: NDArray[np.generic], width: int, fill: float | bool) -> NDArray[np.generic]:
+    """``a`` (m, K, ...) padded with ``fill`` along axis 1 to ``width`` columns."""
+    extra = np.full((a.shape[0], width - a.shape[1], *a.shape[2:]), fill, dtype=a.dtype)
+    return np.concatenate([a, extra], axis=1)
+
+
+def _patch(
+    rows: LiveRows,
+    full: Full,
+    pts: Array,
+    D: Array,
+    bad: NDArray[np.intp],
+    theta: Array,
+    gap_rtol: float,
+) -> tuple[Array, Array]:
+    """Own programmes at the grid points ``bad`` in the directions the slices fall short in.
+
+    A direction θ_j (of ``theta`` (M, 2)) is solved where the slices' points
+    reach less than (1 − ``gap_rtol``) of its bound D; the certified support
+    points join ``pts`` (m, V, 2) and the programmes' dual bounds tighten ``D``
+    (m, M). Returns both (``pts`` widened by one column per direction).
+    """
+    M = theta.shape[0]
+    with np.errstate(invalid="ignore"):
+        reach = np.nanmax(pts[bad] @ theta.T, axis=1, initial=-np.inf)
+    short = reach < (1.0 - gap_rtol) * D[bad]
+    i, j = np.nonzero(short)
+    new_w = np.full((bad.size, M, 2), np.nan)
+    if i.size:
+        sub, th = rows.take(i), theta[j]
+        w, lam, y = solve_support(sub, th)
+        bound = np.minimum(dual_bound(sub, y, th), box_bound(sub.box, th))
+        ok = certified(full[0][i], full[1][i], full[2][i], rows.r[i], w[:, None], lam[:, None])
+        new_w[i, j] = np.where(ok, w, np.nan)
+        D = D.copy()
+        D[bad[i], j] = np.minimum(D[bad[i], j], bound)
+    more = np.full((pts.shape[0], M, 2), np.nan)
+    more[bad] = new_w
+    return np.concatenate([pts, more], axis=1), D
+
+
 def support_rows(
     coef: PathCoefficients,
     limits: GridLimits,
@@ -400,14 +446,22 @@ def inner_hull(
     g, hull, used, outer = _gap(pts, thetas, D)
     bad = np.flatnonzero(g > gap_rtol)
     if bad.size:
-        sub = (rows.take(bad), (full[0][bad], full[1][bad], full[2][bad]))
-        pb, theta_b, Db = _refine(*sub, pts[bad], gap_rtol)
+        # Own programmes first only in the directions whose support the slices miss.
+        pts, D = _patch(rows.take(bad), _full_of(full, bad), pts, D, bad, theta, gap_rtol)
+        g[bad], hull_b, used_b, outer[bad] = _gap(pts[bad], thetas[bad], D[bad])
+        width = max(hull_b.shape[1], hull.shape[1])
+        hull = _pad(hull, width, np.nan)
+        used = _pad(used, width, False)
+        hull[bad], used[bad] = np.nan, False
+        hull[bad, : hull_b.shape[1]], used[bad, : hull_b.shape[1]] = hull_b, used_b
+        bad = bad[g[bad] > gap_rtol]
+    if bad.size:
+        pb, theta_b, Db = _refine(rows.take(bad), _full_of(full, bad), pts[bad], gap_rtol)
         # The first round's bounds still hold: all of them bound the outer polygon.
         both = np.concatenate([thetas[bad], theta_b], axis=1), np.concatenate([D[bad], Db], 1)
         g[bad], hb, ub_, outer[bad] = _gap(pb, *both)
         width = max(hb.shape[1], hull.shape[1])
-        hull = np.concatenate([hull, np.full((m, width - hull.shape[1], 2), np.nan)], 1)
-        used = np.concatenate([used, np.zeros((m, width - used.shape[1]), dtype=bool)], 1)
+        hull, used = _pad(hull, width, np.nan), _pad(used, width, False)
         hull[bad], used[bad] = np.nan, False
         hull[bad, : hb.shape[1]], used[bad, : hb.shape[1]] = hb, ub_
     hull, used = _distinct_padded(hull, used)
