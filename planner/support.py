@@ -52,8 +52,6 @@ Mask = NDArray[np.bool_]
 BLOCK = 32
 #: Drive rows a slice near a support point forms vertices from, at most.
 SELECT = 6
-#: Two lines meet at a vertex when |det| exceeds this fraction of their norms' product.
-_PARALLEL = 1e-12
 #: Rounding allowed on a slice's own (already tightened) rows, relative.
 _ROUNDING = 1e-12
 
@@ -217,17 +215,48 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     return x[:, d:], unit * rows.r_inner[:, None], np.maximum(z[:, :L], 0.0)
 
 
+def _clip(V: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Mask]:
+    """Convex polygons cut by one half-plane each (Sutherland–Hodgman), batched.
+
+    ``V`` (N, K, 2) counter-clockwise vertices, the first ``used`` (N, K) of
+    each row; ``a`` (N, 2), ``b`` (N,): keep a · w ≤ b. A vertex on the line
+    stays; where an edge crosses it the crossing is added. Returns the cut
+    polygons (N, K + 1, 2), compacted the same way (order kept).
+    """
+    N, K, _ = V.shape
+    s = np.einsum("nkc,nc->nk", V, a) - b[:, None]
+    inside = used & (s <= 0)
+    count = used.sum(axis=1)
+    j = np.arange(K)[None, :]
+    nxt = np.where(j + 1 < count[:, None], j + 1, 0)
+    s1 = np.take_along_axis(s, nxt, axis=1)
+    inside1 = np.take_along_axis(inside, nxt, axis=1)
+    cross = used & (inside != inside1)
+    den = np.where(cross, s - s1, 1.0)
+    t = np.where(cross, s / den, 0.0)
+    V1 = np.take_along_axis(V, nxt[..., None], axis=1)
+    P = V + t[..., None] * (V1 - V)
+    both = np.stack([V, P], axis=2).reshape(N, 2 * K, 2)
+    keep = np.stack([inside, cross], axis=2).reshape(N, 2 * K)
+    width = min(K + 1, 2 * K)
+    order = np.argsort(~keep, axis=1, kind="stable")[:, :width]
+    return (
+        np.take_along_axis(both, order[..., None], axis=1),
+        np.take_along_axis(keep, order, axis=1),
+    )
+
+
 def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Array:
     """Vertices of the slices Q(λ), padded with NaN, shape (n, m, V, 2).
 
     ``lam`` has shape (n, m, d): m slices per grid point, each with
-    ‖λ‖ ≤ r_inner. Every pairwise intersection of the slice's lines that
-    meets all of its rows (to rounding, :data:`_ROUNDING`) is a vertex; NaN
-    otherwise. Rows that hold over the whole box form no vertex and are left
-    out of the pairs. With ``select`` (n, m, L) only the selected drive rows
-    (at most :data:`SELECT` of them, the first) and the box form the pairs —
-    the vertices near a support point whose active rows they are. Every row is
-    still checked.
+    ‖λ‖ ≤ r_inner. The box is cut by the slice's lines one after another
+    (:func:`_clip`, batched); each vertex of the polygon that meets all of the
+    slice's rows (to rounding, :data:`_ROUNDING`) is a vertex, NaN otherwise.
+    Rows that hold over the whole box cut nothing and are left out. With
+    ``select`` (n, m, L) only the selected drive rows (at most :data:`SELECT`
+    of them, the first) cut the box — the vertices near a support point whose
+    active rows they are. Every row is still checked.
     """
     n, L, _ = rows.P.shape
     m = lam.shape[1]
@@ -236,7 +265,7 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
     rhs = rows.h[:, None, :] - lam @ np.swapaxes(rows.E, 1, 2)
     box = np.broadcast_to(np.repeat(rows.box, 2, axis=1)[:, None], (n, m, 4))
     b = np.concatenate([rhs, box], 2)
-    # A row that holds over the whole box at this λ forms no vertex.
+    # A row that holds over the whole box at this λ cuts nothing.
     binding = (np.abs(rows.P) @ rows.box[..., None])[:, None, :, 0] >= rhs
     if select is None:
         select, cap = binding, L
@@ -244,21 +273,21 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
         select, cap = select & binding, SELECT
     width = min(max(int(select.sum(axis=2).max(initial=0)), 1), cap, L)
     order = np.argsort(~select, axis=2, kind="stable")[..., :width]
-    on = np.take_along_axis(select, order, axis=2)
+    on = np.take_along_axis(select, order, axis=2).reshape(n * m, width)
     Ps = np.take_along_axis(np.broadcast_to(rows.P[:, None], (n, m, L, 2)), order[..., None], 2)
-    hs = np.take_along_axis(rhs, order, axis=2)
-    Ap = np.concatenate([np.where(on[..., None], Ps, 0.0), np.broadcast_to(eye, (n, m, 4, 2))], 2)
-    bp = np.concatenate([np.where(on, hs, 1.0), box], 2)
-    i, j = np.triu_indices(Ap.shape[2], k=1)
-    a1, a2 = Ap[:, :, i], Ap[:, :, j]
-    det = a1[..., 0] * a2[..., 1] - a1[..., 1] * a2[..., 0]
-    size = np.linalg.norm(a1, axis=-1) * np.linalg.norm(a2, axis=-1)
-    ok = np.abs(det) > _PARALLEL * size
-    det = np.where(ok, det, 1.0)
-    b1, b2 = bp[..., i], bp[..., j]
-    v = np.stack(
-        [(b1 * a2[..., 1] - b2 * a1[..., 1]) / det, (a1[..., 0] * b2 - a2[..., 0] * b1) / det], -1
-    )
+    Ps = Ps.reshape(n * m, width, 2)
+    hs = np.take_along_axis(rhs, order, axis=2).reshape(n * m, width)
+    u, x = np.repeat(rows.box, m, axis=0).T
+    V = np.stack([np.stack([u, u, -u, -u], 1), np.stack([-x, x, x, -x], 1)], axis=2)
+    used = np.ones((n * m, 4), dtype=bool)
+    for k in range(width):
+        # Rows not selected here are 0 · w ≤ 1: they cut nothing.
+        a_k = np.where(on[:, k, None], Ps[:, k], 0.0)
+        V, used = _clip(V, used, a_k, np.where(on[:, k], hs[:, k], 1.0))
+        K = max(int(used.sum(axis=1).max(initial=0)), 1)
+        V, used = V[:, :K], used[:, :K]
+    v = V.reshape(n, m, -1, 2)
+    ok = used.reshape(n, m, -1)
     At = np.swapaxes(A, 1, 2)[:, None]
     lhs = v @ At
     tol = _ROUNDING * (np.abs(v) @ np.abs(At) + np.abs(b)[:, :, None])

@@ -1,0 +1,66 @@
+"""The slices' vertices by clipping equal the brute-force pairwise enumeration.
+
+:func:`planner.support.slice_vertices` cuts the box by the slice's lines one
+after another; a vertex of the slice polygon is, equally, an intersection of
+two of its lines that meets every row. Random slices (many rows, some
+redundant, some cutting the polygon away entirely) must give the same vertex
+sets both ways, with and without ``select``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.support import SELECT, LiveRows, slice_vertices
+
+
+def pairwise(A: np.ndarray, b: np.ndarray, pairs_of: np.ndarray) -> set[tuple[float, ...]]:
+    """Intersections of two lines of ``pairs_of`` (indices into A, b) meeting every row."""
+    out = set()
+    for i in pairs_of:
+        for j in pairs_of:
+            if j <= i:
+                continue
+            M = np.array([A[i], A[j]])
+            if abs(np.linalg.det(M)) < 1e-9:
+                continue
+            v = np.linalg.solve(M, [b[i], b[j]])
+            if np.all(A @ v <= b + 1e-9 * (np.abs(A) @ np.abs(v) + np.abs(b))):
+                out.add(tuple(np.round(v, 7)))
+    return out
+
+
+def rows_of(rng: np.random.Generator, n: int, L: int, d: int) -> LiveRows:
+    """Random live rows about the origin in the box |u| ≤ 3, |x| ≤ 2."""
+    P = rng.normal(size=(n, L, 2))
+    E = rng.normal(size=(n, L, d))
+    h = rng.uniform(0.2, 4.0, size=(n, L))
+    box = np.broadcast_to([3.0, 2.0], (n, 2)).copy()
+    count = np.full(n, L, dtype=np.intp)
+    return LiveRows(P, E, h, h.copy(), count, box, np.ones(n), np.ones(n))
+
+
+@pytest.mark.parametrize("use_select", [False, True])
+def test_clipped_slices_have_the_pairwise_vertices(use_select):
+    rng = np.random.default_rng(7)
+    n, m, L, d = 12, 3, 9, 3
+    rows = rows_of(rng, n, L, d)
+    lam = 0.5 * rng.normal(size=(n, m, d))
+    select = rng.random((n, m, L)) < 0.5 if use_select else None
+    if select is not None:
+        # Only the first SELECT selected rows are used: keep it within the cap.
+        select &= np.cumsum(select, axis=2) <= SELECT
+    v = slice_vertices(rows, lam, select)
+    eye = np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]])
+    empty = 0
+    for i in range(n):
+        A = np.concatenate([rows.P[i], eye])
+        for k in range(m):
+            b = np.concatenate([rows.h[i] - rows.E[i] @ lam[i, k], [3.0, 3.0, 2.0, 2.0]])
+            chosen = np.arange(L) if select is None else np.flatnonzero(select[i, k])
+            expected = pairwise(A, b, np.concatenate([chosen, L + np.arange(4)]))
+            got = v[i, k][np.all(np.isfinite(v[i, k]), axis=1)]
+            assert {tuple(np.round(p, 7)) for p in got} == expected, (i, k)
+            empty += not expected
+    assert empty < n * m  # the test saw polygons, not only empty slices
