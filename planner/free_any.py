@@ -9,14 +9,15 @@ bind over it). :func:`inner_hull` brackets it between two polygons
 - inner: the hull of the vertices of slices at fixed λ — λ = 0, and the λ of
   support programmes (one Clarabel SOCP per direction, the exact cone, bounds
   tightened by :data:`SHRINK`) solved at every :data:`ANCHOR_STRIDE`-th grid
-  point and interpolated between — every vertex checked against every drive
-  row and ‖λ‖ ≤ r with the λ that carries it;
+  point and interpolated between, the intervals halved in the directions
+  that fall short where the gap is over — every vertex checked against every
+  drive row and ‖λ‖ ≤ r with the λ that carries it;
 - outer: the half-planes θ · w ≤ D(θ) that weak duality gives for the
   programmes' multipliers (refitted at the grid points between) and the box.
 
 Directions where the λ = 0 slice already reaches the box need no programme.
-Where the relative area gap between the polygons exceeds :data:`GAP_RTOL` the
-grid point gets its own programmes, refined as :func:`support_hull` does.
+Where the relative area gap between the polygons still exceeds :data:`GAP_RTOL`
+the grid point gets its own programmes, refined as :func:`support_hull` does.
 The gap reported (``free_hull_gap_max``) is that area gap: a bound on the
 inner polygon's error, not an estimate. toppra gets the inner polygon's edges
 as rows (:func:`hull_rows`). The planar case r = 2 is projected exactly in
@@ -150,9 +151,10 @@ def support_hull(
         pts += [solve(np.array([np.cos(t), np.sin(t)])) for t in new]
 
 
-#: Support programmes are solved at every this many grid points (of those with live
-#: rows); the points between reuse their λ (slices) and multipliers (bounds).
-ANCHOR_STRIDE = 8
+#: Support programmes are solved first at every this many grid points (of those with
+#: live rows); the points between reuse their λ (slices) and multipliers (bounds),
+#: and intervals are halved where that leaves the gap over (:func:`_anchored`).
+ANCHOR_STRIDE = 16
 #: A row is active at a support point where its multiplier exceeds this fraction of the largest.
 ACTIVE_RTOL = 1e-6
 #: Directions of the first round (equally spaced).
@@ -221,45 +223,123 @@ def _bounds(rows: LiveRows, theta: Array, y: Array) -> Array:
 
 
 def _between(
-    lam_a: Array, y_a: Array, solved: NDArray[np.bool_], anchors: NDArray[np.intp], r_inner: Array
+    have: NDArray[np.bool_], lam: Array, y: Array, q: NDArray[np.intp], r_inner: Array
 ) -> tuple[Array, NDArray[np.bool_], Array]:
-    """Each grid point's λ (n, k, d), their rows (n, k, L) and y (n, M, 3, L) from its anchors.
+    """One direction's λ (k, d), slice rows (k, L) and multipliers y (k, 1, L) at grid points q.
 
-    λ: per direction solved at an anchor, linear in the index between the two
-    (the one anchor's where only one solved it), put on the sphere ‖λ‖ =
-    r_inner where both anchors' λ are on it; λ = 0 pads. Rows: those active
-    (y > 0) at either anchor, the largest y first. y: both anchors' and their
-    interpolation (0 where unsolved: the box).
+    ``have`` (m,): the grid points whose own programme solved this direction,
+    ``lam`` (m, d) and ``y`` (m, L) its λ and multipliers there. λ: linear in
+    the index between the nearest solved points on either side (the one side's
+    where there is one), put on the sphere ‖λ‖ = r_inner where both are on it;
+    0 with no rows where none solved. Rows: those active (y > 0) at either, the
+    largest y first. y: their interpolation (refitted by :func:`_bounds`).
     """
-    m = r_inner.size
-    i = np.arange(m)
-    right = np.searchsorted(anchors, i)
-    left = np.where(anchors[right] == i, right, right - 1)
-    span = np.maximum(anchors[right] - anchors[left], 1)
-    t = ((i - anchors[left]) / span)[:, None]
-    sl, sr = solved[left], solved[right]
-    both = sl & sr
-    tl = np.where(both, 1 - t, sl.astype(float))
-    tr = np.where(both, t, sr.astype(float))
-    lam = tl[..., None] * lam_a[left] + tr[..., None] * lam_a[right]
-    rim = r_inner[anchors] * (1 - 1e-6)
-    on = both & (np.linalg.norm(lam_a[left], axis=2) >= rim[left, None])
-    on &= np.linalg.norm(lam_a[right], axis=2) >= rim[right, None]
-    norm = np.linalg.norm(lam, axis=2)
-    scale = np.where(on & (norm > 0), r_inner[:, None] / np.where(norm > 0, norm, 1.0), 1.0)
-    lam = lam * scale[..., None]
-    mask = sl | sr
-    width = max(int(mask.sum(axis=1).max(initial=0)), 1)
-    order = np.argsort(~mask, axis=1, kind="stable")[:, :width]
-    on = np.take_along_axis(mask, order, axis=1)
-    lam = np.where(on[..., None], np.take_along_axis(lam, order[..., None], axis=1), 0.0)
-    yl, yr = y_a[left], y_a[right]
-    ym = (1 - t[..., None]) * yl + t[..., None] * yr
-    y = np.stack([yl, yr, ym], axis=2)
-    weight = np.take_along_axis(np.maximum(yl, yr), order[..., None], axis=1)
-    active = weight > ACTIVE_RTOL * np.maximum(weight.max(axis=2, keepdims=True), 1e-300)
-    rank = np.argsort(np.argsort(-np.where(active, weight, -1.0), axis=2), axis=2)
-    return lam, active & (rank < SELECT) & on[..., None], y
+    a = np.flatnonzero(have)
+    k, L = q.size, y.shape[1]
+    if a.size == 0:
+        return np.zeros((k, lam.shape[1])), np.zeros((k, L), dtype=bool), np.zeros((k, 1, L))
+    right = np.minimum(np.searchsorted(a, q), a.size - 1)
+    left = np.where(a[right] <= q, right, right - 1)
+    has_l, has_r = left >= 0, a[right] >= q
+    al, ar = a[np.maximum(left, 0)], a[right]
+    t = np.where(has_l & has_r, (q - al) / np.maximum(ar - al, 1), np.where(has_l, 0.0, 1.0))
+    lam_q = (1 - t)[:, None] * lam[al] + t[:, None] * lam[ar]
+    rim = r_inner * (1 - 1e-6)
+    on = np.linalg.norm(lam[al], axis=1) >= rim[al]
+    on &= np.linalg.norm(lam[ar], axis=1) >= rim[ar]
+    norm = np.linalg.norm(lam_q, axis=1)
+    scale = np.where(on & (norm > 0), r_inner[q] / np.where(norm > 0, norm, 1.0), 1.0)
+    yl, yr = y[al], y[ar]
+    weight = np.maximum(yl, yr)
+    active = weight > ACTIVE_RTOL * np.maximum(weight.max(axis=1, keepdims=True), 1e-300)
+    rank = np.argsort(np.argsort(-np.where(active, weight, -1.0), axis=1), axis=1)
+    ym = (1 - t)[:, None] * yl + t[:, None] * yr
+    return lam_q * scale[:, None], active & (rank < SELECT), ym[:, None]
+
+
+def _asked(have: NDArray[np.bool_], short: NDArray[np.bool_], bad: NDArray[np.intp]) -> Array:
+    """Where to solve next for one direction: the middle of each interval holding a short point.
+
+    ``have`` (m,): solved grid points; ``short`` (k,): which of the grid
+    points ``bad`` fall short in this direction. An interval between two
+    solved points gets its middle; a point outside all of them or next to
+    one's ends (nothing between) its own. Returns the grid points (sorted,
+    unique), none already solved.
+    """
+    i = bad[short & ~have[bad]]
+    a = np.flatnonzero(have)
+    if a.size == 0:
+        return np.unique(i)
+    right = np.minimum(np.searchsorted(a, i), a.size - 1)
+    left = right - 1
+    inside = (left >= 0) & (a[right] > i)
+    mid = np.where(inside, (a[np.maximum(left, 0)] + a[right]) // 2, i)
+    return np.unique(np.where(have[mid], i, mid))
+
+
+def _anchored(
+    rows: LiveRows, full: Full, theta: Array, pts0: Array, need: NDArray[np.bool_], gap_rtol: float
+) -> tuple[Array, Array]:
+    """Slices and bounds from programmes at anchors, halving intervals where the gap is over.
+
+    The directions θ (M, 2) that ``need`` (m, M) marks (λ = 0 does not reach
+    the box) are solved at every :data:`ANCHOR_STRIDE`-th grid point; every
+    grid point gets slices at the interpolated λ (:func:`_between`) and the
+    dual bounds of the interpolated and refitted multipliers. Where its gap
+    exceeds ``gap_rtol``, each direction its slices fall short in (reach below
+    (1 − gap_rtol) of the bound) is solved in the middle of the interval
+    around it, and the points of that interval are redone — until no interval
+    is left to halve. Returns the points (m, V, 2) (``pts0`` (m, V0, 2) and
+    the slices' vertices, NaN-padded) and the bounds (m, M).
+    """
+    m, L, d = rows.E.shape
+    M = theta.shape[0]
+    have = np.zeros((m, M), dtype=bool)
+    lam_s, y_s = np.zeros((m, M, d)), np.zeros((m, M, L))
+    ask = np.zeros((m, M), dtype=bool)
+    first = np.unique(np.append(np.arange(0, m, ANCHOR_STRIDE), m - 1))
+    ask[first] = need[first]
+    pts, D = pts0, rows.box @ np.abs(theta).T
+    redo = np.ones(m, dtype=bool)
+    thetas = np.broadcast_to(theta, (m, M, 2))
+    while True:
+        i, j = np.nonzero(ask)
+        if i.size:
+            _, lam_s[i, j], y_s[i, j] = solve_support(rows.take(i), theta[j])
+            have |= ask
+        q = np.flatnonzero(redo)
+        used = np.flatnonzero(have.any(axis=0))  # the directions with a slice
+        parts = [_between(have[:, k], lam_s[:, k], y_s[:, k], q, rows.r_inner) for k in used]
+        y = np.zeros((q.size, M, 1, L))
+        sub, new = rows.take(q), pts0[q]
+        if parts:
+            lam = np.stack([p[0] for p in parts], axis=1)
+            sel = np.stack([p[1] for p in parts], axis=1)
+            y[:, used] = np.stack([p[2] for p in parts], axis=1)
+            new = np.concatenate([new, _slices(sub, _full_of(full, q), lam, sel)], axis=1)
+        D[q] = _bounds(sub, theta, y)
+        width = max(new.shape[1], pts.shape[1])
+        pts = _pad(pts, width, np.nan)
+        pts[q] = _pad(new, width, np.nan)
+        g = _gap(pts[q], thetas[q], D[q])[0]
+        bad = q[g > gap_rtol]
+        with np.errstate(invalid="ignore"):
+            reach = np.nanmax(pts[bad] @ theta.T, axis=1, initial=-np.inf)
+        short = reach < (1.0 - gap_rtol) * D[bad]
+        ask[:], redo[:] = False, False
+        for k in range(M):
+            mid = _asked(have[:, k], short[:, k], bad)
+            ask[mid, k] = True
+            # The points whose nearest solved points change: those up to mid's neighbours.
+            a = np.concatenate([[0], np.flatnonzero(have[:, k]), [m - 1]])
+            at = np.searchsorted(a, mid)
+            lo, hi = a[np.maximum(at - 1, 0)], a[np.minimum(at, a.size - 1)]
+            span = np.zeros(m + 1, dtype=np.intp)
+            np.add.at(span, lo, 1)
+            np.add.at(span, hi + 1, -1)
+            redo |= np.cumsum(span)[:m] > 0
+        if not ask.any():
+            return pts, D
 
 
 def _refine(rows: LiveRows, full: Full, pts: Array, gap_rtol: float) -> tuple[Array, Array, Array]:
@@ -321,41 +401,6 @@ def _pad(a: NDArray[np.generic], width: int, fill: float | bool) -> NDArray[np.g
     return np.concatenate([a, extra], axis=1)
 
 
-def _patch(
-    rows: LiveRows,
-    full: Full,
-    pts: Array,
-    D: Array,
-    bad: NDArray[np.intp],
-    theta: Array,
-    gap_rtol: float,
-) -> tuple[Array, Array]:
-    """Own programmes at the grid points ``bad`` in the directions the slices fall short in.
-
-    A direction θ_j (of ``theta`` (M, 2)) is solved where the slices' points
-    reach less than (1 − ``gap_rtol``) of its bound D; the certified support
-    points join ``pts`` (m, V, 2) and the programmes' dual bounds tighten ``D``
-    (m, M). Returns both (``pts`` widened by one column per direction).
-    """
-    M = theta.shape[0]
-    with np.errstate(invalid="ignore"):
-        reach = np.nanmax(pts[bad] @ theta.T, axis=1, initial=-np.inf)
-    short = reach < (1.0 - gap_rtol) * D[bad]
-    i, j = np.nonzero(short)
-    new_w = np.full((bad.size, M, 2), np.nan)
-    if i.size:
-        sub, th = rows.take(i), theta[j]
-        w, lam, y = solve_support(sub, th)
-        bound = np.minimum(dual_bound(sub, y, th), box_bound(sub.box, th))
-        ok = certified(full[0][i], full[1][i], full[2][i], rows.r[i], w[:, None], lam[:, None])
-        new_w[i, j] = np.where(ok, w, np.nan)
-        D = D.copy()
-        D[bad[i], j] = np.minimum(D[bad[i], j], bound)
-    more = np.full((pts.shape[0], M, 2), np.nan)
-    more[bad] = new_w
-    return np.concatenate([pts, more], axis=1), D
-
-
 def support_rows(
     coef: PathCoefficients,
     limits: GridLimits,
@@ -412,10 +457,10 @@ def inner_hull(
     The exact set {(u, x): ∃λ, lb ≤ a u + b x + c + E λ ≤ ub, ‖λ‖ ≤ r} within
     the box |u| ≤ umax, |x| ≤ xmax is convex. Its inner polygon is the hull of
     the vertices of slices at fixed λ (λ = 0 and the λ of support programmes
-    at every :data:`ANCHOR_STRIDE`-th grid point, interpolated between them),
+    at anchors, interpolated between them, :func:`_anchored`),
     each vertex checked against every row and the cone; its outer polygon the
     half-planes of the programmes' multipliers (:mod:`planner.support`). Where
-    their area gap exceeds ``gap_rtol`` the grid point gets its own support
+    their area gap still exceeds ``gap_rtol`` the grid point gets its own support
     programmes, refined as :func:`support_hull` does. Grid points where no
     drive row can bind over the box are skipped (:func:`support_rows`).
     """
@@ -432,29 +477,11 @@ def inner_hull(
     pts = _slices(rows, full, np.zeros((m, 1, d)))
     with np.errstate(invalid="ignore"):
         reach = np.nanmax(pts @ theta.T, axis=1, initial=-np.inf)
-    solved = ~(reach >= (rows.box @ np.abs(theta).T) * (1 - 1e-12))
-    anchors = np.unique(np.append(np.arange(0, m, ANCHOR_STRIDE), m - 1))
-    solved = solved[anchors]
-    lam_a, y_a = np.zeros((anchors.size, M, d)), np.zeros((anchors.size, M, L))
-    ai, aj = np.nonzero(solved)
-    if ai.size:
-        _, lam_a[ai, aj], y_a[ai, aj] = solve_support(rows.take(anchors[ai]), theta[aj])
-    lam_b, sel_b, y_b = _between(lam_a, y_a, solved, anchors, rows.r_inner)
-    pts = np.concatenate([pts, _slices(rows, full, lam_b, sel_b)], axis=1)
-    D = _bounds(rows, theta, y_b)
+    need = ~(reach >= (rows.box @ np.abs(theta).T) * (1 - 1e-12))
+    pts, D = _anchored(rows, full, theta, pts, need, gap_rtol)
     thetas = np.broadcast_to(theta, (m, M, 2))
     g, hull, used, outer = _gap(pts, thetas, D)
     bad = np.flatnonzero(g > gap_rtol)
-    if bad.size:
-        # Own programmes first only in the directions whose support the slices miss.
-        pts, D = _patch(rows.take(bad), _full_of(full, bad), pts, D, bad, theta, gap_rtol)
-        g[bad], hull_b, used_b, outer[bad] = _gap(pts[bad], thetas[bad], D[bad])
-        width = max(hull_b.shape[1], hull.shape[1])
-        hull = _pad(hull, width, np.nan)
-        used = _pad(used, width, False)
-        hull[bad], used[bad] = np.nan, False
-        hull[bad, : hull_b.shape[1]], used[bad, : hull_b.shape[1]] = hull_b, used_b
-        bad = bad[g[bad] > gap_rtol]
     if bad.size:
         pb, theta_b, Db = _refine(rows.take(bad), _full_of(full, bad), pts[bad], gap_rtol)
         # The first round's bounds still hold: all of them bound the outer polygon.

@@ -224,7 +224,7 @@ def _clip(V: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Mask]:
     polygons (N, K + 1, 2), compacted the same way (order kept).
     """
     N, K, _ = V.shape
-    s = np.einsum("nkc,nc->nk", V, a) - b[:, None]
+    s = V[..., 0] * a[:, 0, None] + V[..., 1] * a[:, 1, None] - b[:, None]
     inside = used & (s <= 0)
     count = used.sum(axis=1)
     j = np.arange(K)[None, :]
