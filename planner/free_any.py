@@ -28,12 +28,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from planner.coefficients import PathCoefficients
 from planner.constraints import GridLimits, Rows
+from planner.hull import distinct_padded, padded_edges
 from planner.support import (
     SELECT,
     LiveRows,
@@ -51,6 +53,7 @@ from planner.support import (
 )
 
 Array = NDArray[np.float64]
+G = TypeVar("G", bound=np.generic)
 
 
 def acceleration_box(coef: PathCoefficients, limits: GridLimits, xmax: Array) -> Array:
@@ -395,7 +398,7 @@ def _full_of(full: Full, idx: NDArray[np.intp]) -> Full:
     return full[0][idx], full[1][idx], full[2][idx]
 
 
-def _pad(a: NDArray[np.generic], width: int, fill: float | bool) -> NDArray[np.generic]:
+def _pad(a: NDArray[G], width: int, fill: float | bool) -> NDArray[G]:
     """``a`` (m, K, ...) padded with ``fill`` along axis 1 to ``width`` columns."""
     extra = np.full((a.shape[0], width - a.shape[1], *a.shape[2:]), fill, dtype=a.dtype)
     return np.concatenate([a, extra], axis=1)
@@ -491,9 +494,9 @@ def inner_hull(
         hull, used = _pad(hull, width, np.nan), _pad(used, width, False)
         hull[bad], used[bad] = np.nan, False
         hull[bad, : hb.shape[1]], used[bad, : hb.shape[1]] = hb, ub_
-    hull, used = _distinct_padded(hull, used)
+    hull, used = distinct_padded(hull, used, DISTINCT_RTOL)
     gap[idx] = _relative(outer, polygon_area(hull, used))  # of the polygon handed on
-    nrm, c0 = _padded_edges(hull, used)
+    nrm, c0 = padded_edges(hull, used)
     top = np.abs(np.where(used[..., None], hull, 0.0)).max(axis=(1, 2))
     scale = np.linalg.norm(nrm, axis=2) * np.maximum(top, 1e-300)[:, None]
     ok = used & (scale > 0)
@@ -513,38 +516,6 @@ def _distinct(P: Array) -> Array:
     return P[keep] if keep.any() else P[:1]
 
 
-def _following(used: NDArray[np.bool_]) -> NDArray[np.intp]:
-    """Index of each point's successor in padded cyclic polygons (used first), shape (n, K)."""
-    k = used.sum(axis=1)[:, None]
-    j = np.arange(used.shape[1])[None, :]
-    return np.asarray(np.where(j + 1 < k, j + 1, 0))
-
-
-def _padded_edges(P: Array, used: NDArray[np.bool_]) -> tuple[Array, Array]:
-    """:func:`_edges` of padded polygons (n, K, 2), points first; 0 on padding."""
-    Q = np.where(used[..., None], P, 0.0)
-    d = np.take_along_axis(Q, _following(used)[..., None], axis=1) - Q
-    nrm = np.where(used[..., None], np.stack([d[..., 1], -d[..., 0]], axis=-1), 0.0)
-    return nrm, np.sum(nrm * Q, axis=2)
-
-
-def _distinct_padded(P: Array, used: NDArray[np.bool_]) -> tuple[Array, NDArray[np.bool_]]:
-    """:func:`_distinct` of padded polygons (n, K, 2), compacted again."""
-    Q = np.where(used[..., None], P, 0.0)
-    step = np.linalg.norm(np.take_along_axis(Q, _following(used)[..., None], axis=1) - Q, axis=2)
-    lo = np.where(used[..., None], P, np.inf).min(axis=1)
-    hi = np.where(used[..., None], P, -np.inf).max(axis=1)
-    extent = np.where(used.any(axis=1), (hi - lo).max(axis=1), 0.0)
-    keep = used & (step > DISTINCT_RTOL * np.maximum(extent, 1e-300)[:, None])
-    first = np.zeros_like(used)
-    first[:, 0] = used[:, 0]
-    keep = np.where(keep.any(axis=1)[:, None], keep, first)
-    order = np.argsort(~keep, axis=1, kind="stable")
-    out = np.take_along_axis(P, order[..., None], axis=1)
-    kept = np.take_along_axis(keep, order, axis=1)
-    return np.where(kept[..., None], out, np.nan), kept
-
-
 def _edges(P: Array) -> tuple[Array, Array]:
     """Outward normals and right-hand sides n·z ≤ c0 of a counter-clockwise polygon's edges."""
     d = np.roll(P, -1, axis=0) - P
@@ -560,7 +531,7 @@ def hull_rows(hull: InnerHull, actuators: tuple[str, ...]) -> Rows:
     for i, Pi in enumerate(hull.points):
         P[i, : count[i]] = Pi
     used = np.arange(P.shape[1])[None, :] < count[:, None]
-    nr, c0 = _padded_edges(P, used)
+    nr, c0 = padded_edges(P, used)
     top = np.where(used, np.abs(c0), 0.0).max(axis=1, initial=0.0)
     ok = used & (c0 > 0) & (np.linalg.norm(nr, axis=2) > 1e-12 * np.maximum(top, 1e-300)[:, None])
     width = max(int(ok.sum(axis=1).max(initial=0)), 1)

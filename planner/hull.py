@@ -1,4 +1,4 @@
-"""Batched exact 2-D convex hulls, for pruning redundant constraint rows.
+"""Batched exact 2-D convex hulls (for pruning redundant constraint rows) and padded polygons.
 
 A set of half-planes pᵣ · z ≤ 1 (with z = 0 strictly inside) has, as its
 non-redundant members, the vertices of conv({pᵣ} ∪ {0}) other than 0 (polar
@@ -133,4 +133,39 @@ def _hull_mask(points: Array, valid: Mask) -> Mask:
     return out
 
 
-__all__ = ["hull_mask"]
+def following(used: Mask) -> NDArray[np.intp]:
+    """Index of each point's successor in padded cyclic polygons (used first), shape (n, K)."""
+    k = used.sum(axis=1)[:, None]
+    j = np.arange(used.shape[1])[None, :]
+    return np.asarray(np.where(j + 1 < k, j + 1, 0))
+
+
+def padded_edges(P: Array, used: Mask) -> tuple[Array, Array]:
+    """:func:`planner.free_any._edges` of padded polygons (n, K, 2), points first; 0 on padding."""
+    Q = np.where(used[..., None], P, 0.0)
+    d = np.take_along_axis(Q, following(used)[..., None], axis=1) - Q
+    nrm = np.where(used[..., None], np.stack([d[..., 1], -d[..., 0]], axis=-1), 0.0)
+    return nrm, np.sum(nrm * Q, axis=2)
+
+
+def distinct_padded(P: Array, used: Mask, rtol: float) -> tuple[Array, Mask]:
+    """:func:`planner.free_any._distinct` of padded polygons (n, K, 2), compacted again.
+
+    A point closer than ``rtol`` of its polygon's extent to its successor is dropped.
+    """
+    Q = np.where(used[..., None], P, 0.0)
+    step = np.linalg.norm(np.take_along_axis(Q, following(used)[..., None], axis=1) - Q, axis=2)
+    lo = np.where(used[..., None], P, np.inf).min(axis=1)
+    hi = np.where(used[..., None], P, -np.inf).max(axis=1)
+    extent = np.where(used.any(axis=1), (hi - lo).max(axis=1), 0.0)
+    keep = used & (step > rtol * np.maximum(extent, 1e-300)[:, None])
+    first = np.zeros_like(used)
+    first[:, 0] = used[:, 0]
+    keep = np.where(keep.any(axis=1)[:, None], keep, first)
+    order = np.argsort(~keep, axis=1, kind="stable")
+    out = np.take_along_axis(P, order[..., None], axis=1)
+    kept = np.take_along_axis(keep, order, axis=1)
+    return np.where(kept[..., None], out, np.nan), kept
+
+
+__all__ = ["distinct_padded", "following", "hull_mask", "padded_edges"]

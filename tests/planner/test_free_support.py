@@ -247,7 +247,8 @@ def test_an_empty_set_is_a_rest_failure_not_a_solver_error():
 
 def test_padded_polygon_helpers_match_the_one_polygon_ones():
     """The batched merging of near-repeated vertices and edges equal the per-polygon ones."""
-    from planner.free_any import _distinct, _distinct_padded, _edges, _padded_edges
+    from planner.free_any import DISTINCT_RTOL, _distinct, _edges
+    from planner.hull import distinct_padded, padded_edges
 
     rng = np.random.default_rng(5)
     polys = []
@@ -264,8 +265,8 @@ def test_padded_polygon_helpers_match_the_one_polygon_ones():
     used = np.zeros((len(polys), width), dtype=bool)
     for i, P in enumerate(polys):
         pad[i, : P.shape[0]], used[i, : P.shape[0]] = P, True
-    nrm, c0 = _padded_edges(pad, used)
-    merged, kept = _distinct_padded(pad, used)
+    nrm, c0 = padded_edges(pad, used)
+    merged, kept = distinct_padded(pad, used, DISTINCT_RTOL)
     for i, P in enumerate(polys):
         n_i, c_i = _edges(P)
         np.testing.assert_array_equal(nrm[i, : P.shape[0]], n_i)
