@@ -291,8 +291,8 @@ def _anchored(
     dual bounds of the interpolated and refitted multipliers. Where its gap
     exceeds ``gap_rtol``, each direction its slices fall short in (reach below
     (1 − gap_rtol) of the bound) is solved in the middle of the interval
-    around it, and the points of that interval are redone — until no interval
-    is left to halve. Returns the points (m, V, 2) (``pts0`` (m, V0, 2) and
+    around it, and such points are redone (the others are already within the
+    gap) — until no interval is left to halve. Returns the points (m, V, 2) (``pts0`` (m, V0, 2) and
     the slices' vertices, NaN-padded) and the bounds (m, M).
     """
     m, L, d = rows.E.shape
@@ -320,7 +320,7 @@ def _anchored(
             sel = np.stack([p[1] for p in parts], axis=1)
             y[:, used] = np.stack([p[2] for p in parts], axis=1)
             new = np.concatenate([new, _slices(sub, _full_of(full, q), lam, sel)], axis=1)
-        D[q] = _bounds(sub, theta, y)
+        D[q] = np.minimum(D[q], _bounds(sub, theta, y))  # all of them bound S
         width = max(new.shape[1], pts.shape[1])
         pts = _pad(pts, width, np.nan)
         pts[q] = _pad(new, width, np.nan)
@@ -329,18 +329,12 @@ def _anchored(
         with np.errstate(invalid="ignore"):
             reach = np.nanmax(pts[bad] @ theta.T, axis=1, initial=-np.inf)
         short = reach < (1.0 - gap_rtol) * D[bad]
-        ask[:], redo[:] = False, False
+        ask[:] = False
         for k in range(M):
-            mid = _asked(have[:, k], short[:, k], bad)
-            ask[mid, k] = True
-            # The points whose nearest solved points change: those up to mid's neighbours.
-            a = np.concatenate([[0], np.flatnonzero(have[:, k]), [m - 1]])
-            at = np.searchsorted(a, mid)
-            lo, hi = a[np.maximum(at - 1, 0)], a[np.minimum(at, a.size - 1)]
-            span = np.zeros(m + 1, dtype=np.intp)
-            np.add.at(span, lo, 1)
-            np.add.at(span, hi + 1, -1)
-            redo |= np.cumsum(span)[:m] > 0
+            ask[_asked(have[:, k], short[:, k], bad), k] = True
+        # The points already within the gap keep their slices and bounds.
+        redo[:] = False
+        redo[bad] = True
         if not ask.any():
             return pts, D
 
