@@ -238,12 +238,13 @@ def _clip(V: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Mask]:
     P = V + t[..., None] * (V1 - V)
     both = np.stack([V, P], axis=2).reshape(N, 2 * K, 2)
     keep = np.stack([inside, cross], axis=2).reshape(N, 2 * K)
-    width = min(K + 1, 2 * K)
-    order = np.argsort(~keep, axis=1, kind="stable")[:, :width]
-    return (
-        np.take_along_axis(both, order[..., None], axis=1),
-        np.take_along_axis(keep, order, axis=1),
-    )
+    # Compact in order: each kept point to its rank among its polygon's kept ones.
+    rank = np.cumsum(keep, axis=1) - 1
+    keep &= rank < K + 1
+    out = np.zeros((N, K + 1, 2))
+    row = np.broadcast_to(np.arange(N)[:, None], keep.shape)
+    out[row[keep], rank[keep]] = both[keep]
+    return out, np.arange(K + 1)[None, :] < keep.sum(axis=1)[:, None]
 
 
 def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Array:
