@@ -282,7 +282,7 @@ def _asked(have: NDArray[np.bool_], short: NDArray[np.bool_], bad: NDArray[np.in
 
 def _anchored(
     rows: LiveRows, full: Full, theta: Array, pts0: Array, need: NDArray[np.bool_], gap_rtol: float
-) -> tuple[Array, Array]:
+) -> tuple[Array, Array, tuple[Array, Array, NDArray[np.bool_], Array]]:
     """Slices and bounds from programmes at anchors, halving intervals where the gap is over.
 
     The directions θ (M, 2) that ``need`` (m, M) marks (λ = 0 does not reach
@@ -292,8 +292,10 @@ def _anchored(
     exceeds ``gap_rtol``, each direction its slices fall short in (reach below
     (1 − gap_rtol) of the bound) is solved in the middle of the interval
     around it, and such points are redone (the others are already within the
-    gap) — until no interval is left to halve. Returns the points (m, V, 2) (``pts0`` (m, V0, 2) and
-    the slices' vertices, NaN-padded) and the bounds (m, M).
+    gap) — until no interval is left to halve. Returns the points (m, V, 2)
+    (``pts0`` (m, V0, 2) and the slices' vertices, NaN-padded), the bounds
+    (m, M) and what :func:`_gap` gives for them (gap, hull, its mask, outer
+    area).
     """
     m, L, d = rows.E.shape
     M = theta.shape[0]
@@ -305,6 +307,8 @@ def _anchored(
     pts, D = pts0, rows.box @ np.abs(theta).T
     redo = np.ones(m, dtype=bool)
     thetas = np.broadcast_to(theta, (m, M, 2))
+    g, outer = np.zeros(m), np.zeros(m)
+    hull, used_h = np.zeros((m, 0, 2)), np.zeros((m, 0), dtype=bool)
     while True:
         i, j = np.nonzero(ask)
         if i.size:
@@ -324,8 +328,11 @@ def _anchored(
         width = max(new.shape[1], pts.shape[1])
         pts = _pad(pts, width, np.nan)
         pts[q] = _pad(new, width, np.nan)
-        g = _gap(pts[q], thetas[q], D[q])[0]
-        bad = q[g > gap_rtol]
+        g[q], hull_q, used_q, outer[q] = _gap(pts[q], thetas[q], D[q])
+        width = max(hull_q.shape[1], hull.shape[1])
+        hull, used_h = _pad(hull, width, np.nan), _pad(used_h, width, False)
+        hull[q], used_h[q] = _pad(hull_q, width, np.nan), _pad(used_q, width, False)
+        bad = q[g[q] > gap_rtol]
         with np.errstate(invalid="ignore"):
             reach = np.nanmax(pts[bad] @ theta.T, axis=1, initial=-np.inf)
         short = reach < (1.0 - gap_rtol) * D[bad]
@@ -336,7 +343,7 @@ def _anchored(
         redo[:] = False
         redo[bad] = True
         if not ask.any():
-            return pts, D
+            return pts, D, (g, hull, used_h, outer)
 
 
 def _refine(rows: LiveRows, full: Full, pts: Array, gap_rtol: float) -> tuple[Array, Array, Array]:
@@ -475,9 +482,8 @@ def inner_hull(
     with np.errstate(invalid="ignore"):
         reach = np.nanmax(pts @ theta.T, axis=1, initial=-np.inf)
     need = ~(reach >= (rows.box @ np.abs(theta).T) * (1 - 1e-12))
-    pts, D = _anchored(rows, full, theta, pts, need, gap_rtol)
+    pts, D, (g, hull, used, outer) = _anchored(rows, full, theta, pts, need, gap_rtol)
     thetas = np.broadcast_to(theta, (m, M, 2))
-    g, hull, used, outer = _gap(pts, thetas, D)
     bad = np.flatnonzero(g > gap_rtol)
     if bad.size:
         pb, theta_b, Db = _refine(rows.take(bad), _full_of(full, bad), pts[bad], gap_rtol)
