@@ -123,9 +123,9 @@ def largest_gap(mech, lim, path, s) -> tuple[float, int]:
     count = [0]
     solve_support = free_any.solve_support
 
-    def counted(rows, theta, block=support.BLOCK):
+    def counted(rows, theta, block=support.BLOCK, tol=None):
         count[0] += theta.shape[0]
-        return solve_support(rows, theta, block)
+        return solve_support(rows, theta, block, tol)
 
     free_any.solve_support = counted
     try:
@@ -149,8 +149,8 @@ def main() -> None:
     support.BLOCK = args.block
     solve_support = support.solve_support
 
-    def blocked(rows, theta, block=args.block):
-        return solve_support(rows, theta, block)
+    def blocked(rows, theta, block=args.block, tol=None):
+        return solve_support(rows, theta, block, tol)
 
     free_any.solve_support = blocked
     s = np.linspace(0.0, 1.0, args.grid)

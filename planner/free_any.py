@@ -158,6 +158,12 @@ def support_hull(
 #: live rows); the points between reuse their λ (slices) and multipliers (bounds),
 #: and intervals are halved where that leaves the gap over (:func:`_anchored`).
 ANCHOR_STRIDE = 16
+#: Clarabel's gap and feasibility tolerances at the anchors (the allocation's are
+#: 1e-10). Only their λ and multipliers are used, and the slices and bounds made
+#: from them are checked on their own; measured on 4ppps 'all' (stride 32), the
+#: slices at λ interpolated between 1e-8 solutions fall short at 31 of 500 grid
+#: points, between 1e-10 ones at 441 (the bounds are the same).
+ANCHOR_TOL = 1e-8
 #: A row is active at a support point where its multiplier exceeds this fraction of the largest.
 ACTIVE_RTOL = 1e-6
 #: Directions of the first round (equally spaced).
@@ -312,7 +318,7 @@ def _anchored(
     while True:
         i, j = np.nonzero(ask)
         if i.size:
-            _, lam_s[i, j], y_s[i, j] = solve_support(rows.take(i), theta[j])
+            _, lam_s[i, j], y_s[i, j] = solve_support(rows.take(i), theta[j], tol=ANCHOR_TOL)
             have |= ask
         q = np.flatnonzero(redo)
         used = np.flatnonzero(have.any(axis=0))  # the directions with a slice

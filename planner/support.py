@@ -159,7 +159,9 @@ def _solve_block(
     return x, z
 
 
-def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Array, Array, Array]:
+def solve_support(
+    rows: LiveRows, theta: Array, block: int = BLOCK, tol: float | None = None
+) -> tuple[Array, Array, Array]:
     """Support points of S in the directions θ, one Clarabel SOCP each (``block`` at a time).
 
     Parameters
@@ -170,6 +172,11 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
         Unit directions.
     block : int
         Programmes per block-diagonal Clarabel call (1: one by one).
+    tol : float, optional
+        Clarabel's gap and feasibility tolerances instead of the allocation's
+        (for programmes whose λ and y only seed slices and bounds that are
+        checked on their own; the support points then meet the rows only to
+        about this).
 
     Returns
     -------
@@ -192,6 +199,8 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     q = np.zeros((k, d + 2))
     q[:, d:] = -theta
     settings = clarabel_settings()  # the allocation's tolerances
+    if tol is not None:
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
     x, z = np.full((k, d + 2), np.nan), np.zeros((k, A.shape[1]))
     redo: list[int] = []
     for start in range(0, k, max(block, 1)):
