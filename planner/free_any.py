@@ -157,7 +157,7 @@ def support_hull(
 #: Support programmes are solved first at every this many grid points (of those with
 #: live rows); the points between reuse their λ (slices) and multipliers (bounds),
 #: and intervals are halved where that leaves the gap over (:func:`_anchored`).
-ANCHOR_STRIDE = 16
+ANCHOR_STRIDE = 32
 #: Clarabel's gap and feasibility tolerances at the anchors (the allocation's are
 #: 1e-10). Only their λ and multipliers are used, and the slices and bounds made
 #: from them are checked on their own; measured on 4ppps 'all' (stride 32), the
@@ -192,7 +192,7 @@ def _slices(
     (:func:`planner.support.slice_vertices`); all where None.
     """
     n, m, d = lam.shape
-    v = slice_vertices(rows, lam, select)
+    v = slice_vertices(rows, lam, select, check=False)  # certified() checks them exactly
     V = v.shape[2]
     w = v.reshape(n, m * V, 2)
     lam_v = np.broadcast_to(lam[:, :, None, :], (n, m, V, d)).reshape(n, m * V, d)

@@ -256,7 +256,9 @@ def _clip(V: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Mask]:
     return out, np.arange(K + 1)[None, :] < keep.sum(axis=1)[:, None]
 
 
-def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Array:
+def slice_vertices(
+    rows: LiveRows, lam: Array, select: Mask | None = None, check: bool = True
+) -> Array:
     """Vertices of the slices Q(λ), padded with NaN, shape (n, m, V, 2).
 
     ``lam`` has shape (n, m, d): m slices per grid point, each with
@@ -266,15 +268,14 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
     Rows that hold over the whole box cut nothing and are left out. With
     ``select`` (n, m, L) only the selected drive rows (at most :data:`SELECT`
     of them, the first) cut the box — the vertices near a support point whose
-    active rows they are. Every row is still checked.
+    active rows they are. Every row is still checked — unless ``check`` is
+    False, for a caller that checks every point exactly itself
+    (:func:`certified`): then the polygon's vertices come unchecked.
     """
     n, L, _ = rows.P.shape
     m = lam.shape[1]
     eye = np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]])
-    A = np.concatenate([rows.P, np.broadcast_to(eye, (n, 4, 2))], axis=1)
     rhs = rows.h[:, None, :] - lam @ np.swapaxes(rows.E, 1, 2)
-    box = np.broadcast_to(np.repeat(rows.box, 2, axis=1)[:, None], (n, m, 4))
-    b = np.concatenate([rhs, box], 2)
     # A row that holds over the whole box at this λ cuts nothing.
     binding = (np.abs(rows.P) @ rows.box[..., None])[:, None, :, 0] >= rhs
     if select is None:
@@ -298,6 +299,11 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
         V, used = V[:, :K], used[:, :K]
     v = V.reshape(n, m, -1, 2)
     ok = used.reshape(n, m, -1)
+    if not check:
+        return np.where(ok[..., None], v, np.nan)
+    A = np.concatenate([rows.P, np.broadcast_to(eye, (n, 4, 2))], axis=1)
+    box = np.broadcast_to(np.repeat(rows.box, 2, axis=1)[:, None], (n, m, 4))
+    b = np.concatenate([rhs, box], 2)
     At = np.swapaxes(A, 1, 2)[:, None]
     lhs = v @ At
     tol = _ROUNDING * (np.abs(v) @ np.abs(At) + np.abs(b)[:, :, None])

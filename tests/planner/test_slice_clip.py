@@ -64,3 +64,26 @@ def test_clipped_slices_have_the_pairwise_vertices(use_select):
             assert {tuple(np.round(p, 7)) for p in got} == expected, (i, k)
             empty += not expected
     assert empty < n * m  # the test saw polygons, not only empty slices
+
+
+def test_unchecked_slices_are_the_clipped_polygons_superset_of_the_checked():
+    """check=False adds only the selected rows' polygon vertices that break another row."""
+    rng = np.random.default_rng(11)
+    n, m, L, d = 10, 3, 9, 3
+    rows = rows_of(rng, n, L, d)
+    lam = 0.5 * rng.normal(size=(n, m, d))
+    select = rng.random((n, m, L)) < 0.5
+    select &= np.cumsum(select, axis=2) <= SELECT
+    extra = 0
+    for sel in (None, select):
+        checked = slice_vertices(rows, lam, sel)
+        loose = slice_vertices(rows, lam, sel, check=False)
+        for i in range(n):
+            for k in range(m):
+                a = {tuple(np.round(p, 9)) for p in checked[i, k] if np.all(np.isfinite(p))}
+                b = {tuple(np.round(p, 9)) for p in loose[i, k] if np.all(np.isfinite(p))}
+                assert a <= b
+                if sel is None:
+                    assert a == b  # every row cut the polygon: nothing to drop
+                extra += len(b - a)
+    assert extra > 0  # the selected case did have vertices to drop
