@@ -224,36 +224,39 @@ def solve_support(
     return x[:, d:], unit * rows.r_inner[:, None], np.maximum(z[:, :L], 0.0)
 
 
-def _clip(V: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Mask]:
+def _clip(U: Array, X: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Array, Mask]:
     """Convex polygons cut by one half-plane each (Sutherland–Hodgman), batched.
 
-    ``V`` (N, K, 2) counter-clockwise vertices, the first ``used`` (N, K) of
-    each row; ``a`` (N, 2), ``b`` (N,): keep a · w ≤ b. A vertex on the line
-    stays; where an edge crosses it the crossing is added. Returns the cut
-    polygons (N, K + 1, 2), compacted the same way (order kept).
+    ``U``, ``X`` (N, K): the u and x of counter-clockwise vertices, the first
+    ``used`` (N, K) of each row; ``a`` (N, 2), ``b`` (N,): keep a · w ≤ b. A
+    vertex on the line stays; where an edge crosses it the crossing is added.
+    Returns the cut polygons' U, X and mask (N, K + 1), compacted the same way
+    (order kept).
     """
-    N, K, _ = V.shape
-    s = V[..., 0] * a[:, 0, None] + V[..., 1] * a[:, 1, None] - b[:, None]
+    N, K = U.shape
+    s = U * a[:, 0, None] + X * a[:, 1, None] - b[:, None]
     inside = used & (s <= 0)
-    count = used.sum(axis=1)
     j = np.arange(K)[None, :]
-    nxt = np.where(j + 1 < count[:, None], j + 1, 0)
-    s1 = np.take_along_axis(s, nxt, axis=1)
-    inside1 = np.take_along_axis(inside, nxt, axis=1)
-    cross = used & (inside != inside1)
-    den = np.where(cross, s - s1, 1.0)
-    t = np.where(cross, s / den, 0.0)
-    V1 = np.take_along_axis(V, nxt[..., None], axis=1)
-    P = V + t[..., None] * (V1 - V)
-    both = np.stack([V, P], axis=2).reshape(N, 2 * K, 2)
-    keep = np.stack([inside, cross], axis=2).reshape(N, 2 * K)
-    # Compact in order: each kept point to its rank among its polygon's kept ones.
+    # Flat index of each vertex's successor (the first after the last used one).
+    nxt = np.where(j + 1 < used.sum(axis=1)[:, None], j + 1, 0) + (np.arange(N) * K)[:, None]
+    cross = used & (inside != inside.ravel()[nxt])
+    t = np.where(cross, s / np.where(cross, s - s.ravel()[nxt], 1.0), 0.0)
+    both_u, both_x = np.empty((N, K, 2)), np.empty((N, K, 2))
+    both_u[..., 0], both_x[..., 0] = U, X
+    both_u[..., 1] = U + t * (U.ravel()[nxt] - U)
+    both_x[..., 1] = X + t * (X.ravel()[nxt] - X)
+    keep = np.empty((N, K, 2), dtype=bool)
+    keep[..., 0], keep[..., 1] = inside, cross
+    keep = keep.reshape(N, 2 * K)
+    # Compact in order: each kept point to its rank among its polygon's kept ones,
+    # the dropped ones to a last column that is cut off.
     rank = np.cumsum(keep, axis=1) - 1
     keep &= rank < K + 1
-    out = np.zeros((N, K + 1, 2))
-    row = np.broadcast_to(np.arange(N)[:, None], keep.shape)
-    out[row[keep], rank[keep]] = both[keep]
-    return out, np.arange(K + 1)[None, :] < keep.sum(axis=1)[:, None]
+    dest = (np.where(keep, rank, K + 1) + (np.arange(N) * (K + 2))[:, None]).ravel()
+    out_u, out_x = np.zeros(N * (K + 2)), np.zeros(N * (K + 2))
+    out_u[dest], out_x[dest] = both_u.ravel(), both_x.ravel()
+    kept = np.arange(K + 1)[None, :] < keep.sum(axis=1)[:, None]
+    return out_u.reshape(N, K + 2)[:, : K + 1], out_x.reshape(N, K + 2)[:, : K + 1], kept
 
 
 def slice_vertices(
@@ -289,15 +292,15 @@ def slice_vertices(
     Ps = Ps.reshape(n * m, width, 2)
     hs = np.take_along_axis(rhs, order, axis=2).reshape(n * m, width)
     u, x = np.repeat(rows.box, m, axis=0).T
-    V = np.stack([np.stack([u, u, -u, -u], 1), np.stack([-x, x, x, -x], 1)], axis=2)
+    U, X = np.stack([u, u, -u, -u], 1), np.stack([-x, x, x, -x], 1)
     used = np.ones((n * m, 4), dtype=bool)
     for k in range(width):
         # Rows not selected here are 0 · w ≤ 1: they cut nothing.
         a_k = np.where(on[:, k, None], Ps[:, k], 0.0)
-        V, used = _clip(V, used, a_k, np.where(on[:, k], hs[:, k], 1.0))
+        U, X, used = _clip(U, X, used, a_k, np.where(on[:, k], hs[:, k], 1.0))
         K = max(int(used.sum(axis=1).max(initial=0)), 1)
-        V, used = V[:, :K], used[:, :K]
-    v = V.reshape(n, m, -1, 2)
+        U, X, used = U[:, :K], X[:, :K], used[:, :K]
+    v = np.stack([U, X], axis=-1).reshape(n, m, -1, 2)
     ok = used.reshape(n, m, -1)
     if not check:
         return np.where(ok[..., None], v, np.nan)
