@@ -245,9 +245,9 @@ def _clip(U: Array, X: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Ar
     both_u[..., 0], both_x[..., 0] = U, X
     both_u[..., 1] = U + t * (U.ravel()[nxt] - U)
     both_x[..., 1] = X + t * (X.ravel()[nxt] - X)
-    keep = np.empty((N, K, 2), dtype=bool)
-    keep[..., 0], keep[..., 1] = inside, cross
-    keep = keep.reshape(N, 2 * K)
+    pair = np.empty((N, K, 2), dtype=bool)
+    pair[..., 0], pair[..., 1] = inside, cross
+    keep = pair.reshape(N, 2 * K)
     # Compact in order: each kept point to its rank among its polygon's kept ones,
     # the dropped ones to a last column that is cut off.
     rank = np.cumsum(keep, axis=1) - 1
