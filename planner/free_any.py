@@ -41,6 +41,7 @@ from planner.support import (
     LiveRows,
     box_bound,
     certified,
+    certified_slices,
     compact,
     compact_points,
     dual_bound,
@@ -191,14 +192,11 @@ def _slices(
     ``select`` (n, m, L): the rows each slice forms its vertices from
     (:func:`planner.support.slice_vertices`); all where None.
     """
-    n, m, d = lam.shape
-    v = slice_vertices(rows, lam, select, check=False)  # certified() checks them exactly
-    V = v.shape[2]
-    w = v.reshape(n, m * V, 2)
-    lam_v = np.broadcast_to(lam[:, :, None, :], (n, m, V, d)).reshape(n, m * V, d)
-    w, lam_v = compact_points(w, lam_v)
-    ok = certified(*full, rows.r, w, lam_v)
-    return compact_points(np.where(ok[..., None], w, np.nan), lam_v)[0]
+    n, m, _ = lam.shape
+    v = slice_vertices(rows, lam, select, check=False)  # checked exactly here
+    ok = certified_slices(*full, rows.r, v, lam)
+    w = np.where(ok[..., None], v, np.nan).reshape(n, -1, 2)
+    return compact_points(w, w)[0]
 
 
 def _relative(outer: Array, inner: Array) -> Array:

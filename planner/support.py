@@ -338,6 +338,21 @@ def certified(p: Array, e: Array, h_exact: Array, r: Array, w: Array, lam: Array
     return np.asarray(rows & cone & np.all(np.isfinite(w), axis=2))
 
 
+def certified_slices(p: Array, e: Array, h_exact: Array, r: Array, w: Array, lam: Array) -> Mask:
+    """:func:`certified` for points grouped by slice: w (n, m, V, 2), one λ per slice (n, m, d).
+
+    The same test (w · p + λ · e ≤ h with no tolerance, ‖λ‖ ≤ r), the λ term
+    formed once per slice and w · p term by term. Returns (n, m, V).
+    """
+    with np.errstate(invalid="ignore"):
+        lam_term = (lam @ np.swapaxes(e, 1, 2))[:, :, None, :]
+        pu, px = p[:, None, None, :, 0], p[:, None, None, :, 1]
+        lhs = w[..., 0, None] * pu + w[..., 1, None] * px + lam_term
+        rows = np.all(lhs <= h_exact[:, None, None, :], axis=3)
+        cone = np.linalg.norm(lam, axis=2) <= r[:, None]
+    return np.asarray(rows & cone[:, :, None] & np.all(np.isfinite(w), axis=3))
+
+
 def refit(rows: LiveRows, y: Array, theta: Array) -> Array:
     """Multipliers y moved within their support to make Pᵀy = θ (least norm), clipped at 0.
 
@@ -462,6 +477,7 @@ __all__ = [
     "LiveRows",
     "box_bound",
     "certified",
+    "certified_slices",
     "compact",
     "compact_points",
     "dual_bound",

@@ -87,3 +87,29 @@ def test_unchecked_slices_are_the_clipped_polygons_superset_of_the_checked():
                     assert a == b  # every row cut the polygon: nothing to drop
                 extra += len(b - a)
     assert extra > 0  # the selected case did have vertices to drop
+
+
+def test_certified_slices_is_certified_with_one_lambda_per_slice():
+    """Points grouped by slice pass exactly where certified() passes them one by one.
+
+    Half the rows are made active at a third of the points (h = their
+    left-hand side, then one step inside or beyond), so the test decides at
+    the boundary; points beyond the cone and NaN fail too.
+    """
+    from planner.support import certified, certified_slices
+
+    rng = np.random.default_rng(5)
+    n, m, V, c, d = 4, 3, 5, 7, 3
+    p, e = rng.normal(size=(n, c, 2)), rng.normal(size=(n, c, d))
+    lam = 0.3 * rng.normal(size=(n, m, d))
+    w = rng.normal(size=(n, m, V, 2))
+    w[0, 0, 0] = np.nan
+    lhs = np.einsum("nmvc,nrc->nmvr", w, p) + np.einsum("nmd,nrd->nmr", lam, e)[:, :, None]
+    h = np.nanmax(lhs, axis=(1, 2)) * rng.uniform(0.7, 1.0, size=(n, c))
+    h[:, ::2] = lhs[:, 1, 2, ::2] + rng.choice([-1e-9, 1e-9], size=(n, (c + 1) // 2))
+    r = np.linalg.norm(lam, axis=2).max(axis=1) * 0.95
+    got = certified_slices(p, e, h, r, w, lam)
+    flat = np.broadcast_to(lam[:, :, None], (n, m, V, d)).reshape(n, m * V, d)
+    want = certified(p, e, h, r, w.reshape(n, m * V, 2), flat).reshape(n, m, V)
+    assert np.array_equal(got, want)
+    assert 0 < got.sum() < got.size  # both outcomes occur
