@@ -52,8 +52,6 @@ Mask = NDArray[np.bool_]
 BLOCK = 32
 #: Drive rows a slice near a support point forms vertices from, at most.
 SELECT = 6
-#: Two lines meet at a vertex when |det| exceeds this fraction of their norms' product.
-_PARALLEL = 1e-12
 #: Rounding allowed on a slice's own (already tightened) rows, relative.
 _ROUNDING = 1e-12
 
@@ -161,7 +159,9 @@ def _solve_block(
     return x, z
 
 
-def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Array, Array, Array]:
+def solve_support(
+    rows: LiveRows, theta: Array, block: int = BLOCK, tol: float | None = None
+) -> tuple[Array, Array, Array]:
     """Support points of S in the directions θ, one Clarabel SOCP each (``block`` at a time).
 
     Parameters
@@ -172,6 +172,11 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
         Unit directions.
     block : int
         Programmes per block-diagonal Clarabel call (1: one by one).
+    tol : float, optional
+        Clarabel's gap and feasibility tolerances instead of the allocation's
+        (for programmes whose λ and y only seed slices and bounds that are
+        checked on their own; the support points then meet the rows only to
+        about this).
 
     Returns
     -------
@@ -194,6 +199,8 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     q = np.zeros((k, d + 2))
     q[:, d:] = -theta
     settings = clarabel_settings()  # the allocation's tolerances
+    if tol is not None:
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
     x, z = np.full((k, d + 2), np.nan), np.zeros((k, A.shape[1]))
     redo: list[int] = []
     for start in range(0, k, max(block, 1)):
@@ -217,26 +224,62 @@ def solve_support(rows: LiveRows, theta: Array, block: int = BLOCK) -> tuple[Arr
     return x[:, d:], unit * rows.r_inner[:, None], np.maximum(z[:, :L], 0.0)
 
 
-def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Array:
+def _clip(U: Array, X: Array, used: Mask, a: Array, b: Array) -> tuple[Array, Array, Mask]:
+    """Convex polygons cut by one half-plane each (Sutherland–Hodgman), batched.
+
+    ``U``, ``X`` (N, K): the u and x of counter-clockwise vertices, the first
+    ``used`` (N, K) of each row; ``a`` (N, 2), ``b`` (N,): keep a · w ≤ b. A
+    vertex on the line stays; where an edge crosses it the crossing is added.
+    Returns the cut polygons' U, X and mask (N, K + 1), compacted the same way
+    (order kept).
+    """
+    N, K = U.shape
+    s = U * a[:, 0, None] + X * a[:, 1, None] - b[:, None]
+    inside = used & (s <= 0)
+    j = np.arange(K)[None, :]
+    # Flat index of each vertex's successor (the first after the last used one).
+    nxt = np.where(j + 1 < used.sum(axis=1)[:, None], j + 1, 0) + (np.arange(N) * K)[:, None]
+    cross = used & (inside != inside.ravel()[nxt])
+    t = np.where(cross, s / np.where(cross, s - s.ravel()[nxt], 1.0), 0.0)
+    both_u, both_x = np.empty((N, K, 2)), np.empty((N, K, 2))
+    both_u[..., 0], both_x[..., 0] = U, X
+    both_u[..., 1] = U + t * (U.ravel()[nxt] - U)
+    both_x[..., 1] = X + t * (X.ravel()[nxt] - X)
+    pair = np.empty((N, K, 2), dtype=bool)
+    pair[..., 0], pair[..., 1] = inside, cross
+    keep = pair.reshape(N, 2 * K)
+    # Compact in order: each kept point to its rank among its polygon's kept ones,
+    # the dropped ones to a last column that is cut off.
+    rank = np.cumsum(keep, axis=1) - 1
+    keep &= rank < K + 1
+    dest = (np.where(keep, rank, K + 1) + (np.arange(N) * (K + 2))[:, None]).ravel()
+    out_u, out_x = np.zeros(N * (K + 2)), np.zeros(N * (K + 2))
+    out_u[dest], out_x[dest] = both_u.ravel(), both_x.ravel()
+    kept = np.arange(K + 1)[None, :] < keep.sum(axis=1)[:, None]
+    return out_u.reshape(N, K + 2)[:, : K + 1], out_x.reshape(N, K + 2)[:, : K + 1], kept
+
+
+def slice_vertices(
+    rows: LiveRows, lam: Array, select: Mask | None = None, check: bool = True
+) -> Array:
     """Vertices of the slices Q(λ), padded with NaN, shape (n, m, V, 2).
 
     ``lam`` has shape (n, m, d): m slices per grid point, each with
-    ‖λ‖ ≤ r_inner. Every pairwise intersection of the slice's lines that
-    meets all of its rows (to rounding, :data:`_ROUNDING`) is a vertex; NaN
-    otherwise. Rows that hold over the whole box form no vertex and are left
-    out of the pairs. With ``select`` (n, m, L) only the selected drive rows
-    (at most :data:`SELECT` of them, the first) and the box form the pairs —
-    the vertices near a support point whose active rows they are. Every row is
-    still checked.
+    ‖λ‖ ≤ r_inner. The box is cut by the slice's lines one after another
+    (:func:`_clip`, batched); each vertex of the polygon that meets all of the
+    slice's rows (to rounding, :data:`_ROUNDING`) is a vertex, NaN otherwise.
+    Rows that hold over the whole box cut nothing and are left out. With
+    ``select`` (n, m, L) only the selected drive rows (at most :data:`SELECT`
+    of them, the first) cut the box — the vertices near a support point whose
+    active rows they are. Every row is still checked — unless ``check`` is
+    False, for a caller that checks every point exactly itself
+    (:func:`certified`): then the polygon's vertices come unchecked.
     """
     n, L, _ = rows.P.shape
     m = lam.shape[1]
     eye = np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]])
-    A = np.concatenate([rows.P, np.broadcast_to(eye, (n, 4, 2))], axis=1)
     rhs = rows.h[:, None, :] - lam @ np.swapaxes(rows.E, 1, 2)
-    box = np.broadcast_to(np.repeat(rows.box, 2, axis=1)[:, None], (n, m, 4))
-    b = np.concatenate([rhs, box], 2)
-    # A row that holds over the whole box at this λ forms no vertex.
+    # A row that holds over the whole box at this λ cuts nothing.
     binding = (np.abs(rows.P) @ rows.box[..., None])[:, None, :, 0] >= rhs
     if select is None:
         select, cap = binding, L
@@ -244,21 +287,26 @@ def slice_vertices(rows: LiveRows, lam: Array, select: Mask | None = None) -> Ar
         select, cap = select & binding, SELECT
     width = min(max(int(select.sum(axis=2).max(initial=0)), 1), cap, L)
     order = np.argsort(~select, axis=2, kind="stable")[..., :width]
-    on = np.take_along_axis(select, order, axis=2)
+    on = np.take_along_axis(select, order, axis=2).reshape(n * m, width)
     Ps = np.take_along_axis(np.broadcast_to(rows.P[:, None], (n, m, L, 2)), order[..., None], 2)
-    hs = np.take_along_axis(rhs, order, axis=2)
-    Ap = np.concatenate([np.where(on[..., None], Ps, 0.0), np.broadcast_to(eye, (n, m, 4, 2))], 2)
-    bp = np.concatenate([np.where(on, hs, 1.0), box], 2)
-    i, j = np.triu_indices(Ap.shape[2], k=1)
-    a1, a2 = Ap[:, :, i], Ap[:, :, j]
-    det = a1[..., 0] * a2[..., 1] - a1[..., 1] * a2[..., 0]
-    size = np.linalg.norm(a1, axis=-1) * np.linalg.norm(a2, axis=-1)
-    ok = np.abs(det) > _PARALLEL * size
-    det = np.where(ok, det, 1.0)
-    b1, b2 = bp[..., i], bp[..., j]
-    v = np.stack(
-        [(b1 * a2[..., 1] - b2 * a1[..., 1]) / det, (a1[..., 0] * b2 - a2[..., 0] * b1) / det], -1
-    )
+    Ps = Ps.reshape(n * m, width, 2)
+    hs = np.take_along_axis(rhs, order, axis=2).reshape(n * m, width)
+    u, x = np.repeat(rows.box, m, axis=0).T
+    U, X = np.stack([u, u, -u, -u], 1), np.stack([-x, x, x, -x], 1)
+    used = np.ones((n * m, 4), dtype=bool)
+    for k in range(width):
+        # Rows not selected here are 0 · w ≤ 1: they cut nothing.
+        a_k = np.where(on[:, k, None], Ps[:, k], 0.0)
+        U, X, used = _clip(U, X, used, a_k, np.where(on[:, k], hs[:, k], 1.0))
+        K = max(int(used.sum(axis=1).max(initial=0)), 1)
+        U, X, used = U[:, :K], X[:, :K], used[:, :K]
+    v = np.stack([U, X], axis=-1).reshape(n, m, -1, 2)
+    ok = used.reshape(n, m, -1)
+    if not check:
+        return np.where(ok[..., None], v, np.nan)
+    A = np.concatenate([rows.P, np.broadcast_to(eye, (n, 4, 2))], axis=1)
+    box = np.broadcast_to(np.repeat(rows.box, 2, axis=1)[:, None], (n, m, 4))
+    b = np.concatenate([rhs, box], 2)
     At = np.swapaxes(A, 1, 2)[:, None]
     lhs = v @ At
     tol = _ROUNDING * (np.abs(v) @ np.abs(At) + np.abs(b)[:, :, None])
@@ -288,6 +336,21 @@ def certified(p: Array, e: Array, h_exact: Array, r: Array, w: Array, lam: Array
         rows = np.all(lhs <= h_exact[:, None, :], axis=2)
         cone = np.linalg.norm(lam, axis=2) <= r[:, None]
     return np.asarray(rows & cone & np.all(np.isfinite(w), axis=2))
+
+
+def certified_slices(p: Array, e: Array, h_exact: Array, r: Array, w: Array, lam: Array) -> Mask:
+    """:func:`certified` for points grouped by slice: w (n, m, V, 2), one λ per slice (n, m, d).
+
+    The same test (w · p + λ · e ≤ h with no tolerance, ‖λ‖ ≤ r), the λ term
+    formed once per slice and w · p term by term. Returns (n, m, V).
+    """
+    with np.errstate(invalid="ignore"):
+        lam_term = (lam @ np.swapaxes(e, 1, 2))[:, :, None, :]
+        pu, px = p[:, None, None, :, 0], p[:, None, None, :, 1]
+        lhs = w[..., 0, None] * pu + w[..., 1, None] * px + lam_term
+        rows = np.all(lhs <= h_exact[:, None, None, :], axis=3)
+        cone = np.linalg.norm(lam, axis=2) <= r[:, None]
+    return np.asarray(rows & cone[:, :, None] & np.all(np.isfinite(w), axis=3))
 
 
 def refit(rows: LiveRows, y: Array, theta: Array) -> Array:
@@ -414,6 +477,7 @@ __all__ = [
     "LiveRows",
     "box_bound",
     "certified",
+    "certified_slices",
     "compact",
     "compact_points",
     "dual_bound",
