@@ -102,11 +102,18 @@ def jit(namespace: dict[str, Any]) -> None:
     Parameters
     ----------
     namespace : dict
-        The module's ``globals()``.
+        The module's ``globals()``; marked, so that a later call returns at once.
     """
+    if namespace.get(_COMPILED_MARK):
+        return
     for name, value in list(namespace.items()):
         if name.startswith("_") and name.endswith("_c") and inspect.isfunction(value):
             namespace[name] = njit_cached(value, error_model="numpy")
+    namespace[_COMPILED_MARK] = True
+
+
+#: The key :func:`jit` sets in a module's namespace once its kernels are compiled.
+_COMPILED_MARK = "__kernels_compiled__"
 
 
 def njit_cached(fn: Callable[..., Any], **options: Any) -> Any:
@@ -127,15 +134,9 @@ def njit_cached(fn: Callable[..., Any], **options: Any) -> Any:
         return numba.njit(**options)(fn)
 
 
-_READY = False
-
-
 def _ready() -> None:
     """Compile (or load from the cache) this module's kernels, once per process."""
-    global _READY
-    if not _READY:
-        jit(globals())
-        _READY = True
+    jit(globals())
 
 
 def _layout(matrix: PlatformMatrix) -> tuple[Array, Index, Index]:

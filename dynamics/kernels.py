@@ -267,15 +267,9 @@ def _offset_rows(x: Array, z: Array, out: Array) -> None:
 
 # ---------------------------------------------------------------------- compilation
 
-_READY = False
-
-
 def _ready() -> None:
     """Compile (or load from the cache) this module's kernels, once per process."""
-    global _READY
-    if not _READY:
-        _allocation_kernels.jit(globals())
-        _READY = True
+    _allocation_kernels.jit(globals())
 
 
 # The kernels' compiled names, the Python functions until :func:`_ready` compiles them.
