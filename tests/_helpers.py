@@ -15,6 +15,8 @@ from dynamics.trajectory import Trajectory
 
 #: A bound large enough never to bind, in any unit.
 HUGE = 1e6
+#: Summary columns that measure time: they differ between any two runs of a study.
+TIMING = frozenset({"seconds", "seconds_per_sample"})
 
 
 def z_only_limits(mech, vmax=0.1, amax=0.5):

@@ -21,9 +21,7 @@ from studies.dataset import (
 )
 from studies.ledger import LEDGER, Ledger
 from studies.store import _cell
-
-#: Columns that measure time: they differ between any two runs.
-TIMING = {"seconds", "seconds_per_sample"}
+from tests._helpers import TIMING
 
 # Mixed kinds on purpose: an int among the float masses, a vector, text (an
 # expression) and a case that leaves its stroke (a failed row, no metrics).

@@ -17,9 +17,9 @@ import pytest
 from studies.cli import main
 from studies.executor import FAULT_ENV, available_cores
 from studies.ledger import LEDGER, Ledger
+from tests._helpers import TIMING
 
 ROOT = Path(__file__).resolve().parents[2]
-TIMING = {"seconds", "seconds_per_sample"}
 
 CSV_STUDY = """
 [study]

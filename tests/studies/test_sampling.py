@@ -21,9 +21,9 @@ from studies.cli import main
 from studies.report_uncertainty import exceedances
 from studies.sampling import draw, flat_columns, parse_distribution
 from studies.sweep import load_study
+from tests._helpers import TIMING
 
 ROOT = Path(__file__).resolve().parents[2]
-TIMING = {"seconds", "seconds_per_sample"}
 
 STUDY = """
 [study]

@@ -12,10 +12,9 @@ import pytest
 from posture_align.errors import ConfigError
 from studies.cli import main
 from studies.sweep import expand, load_study
+from tests._helpers import TIMING
 
 ROOT = Path(__file__).resolve().parents[2]
-#: Columns that measure time: they differ between any two runs.
-TIMING = {"seconds", "seconds_per_sample"}
 
 STUDY = """
 [study]
