@@ -317,10 +317,11 @@ def main() -> None:
         f"{100 * result.check.largest_excess:.3g} %)"
     )
     print("whole plan stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()))
-    floor = sum(parts[k] for k in ("coefficients", "toppra", "feasible_sets"))
+    fixed = ("coefficients", "toppra", "certificate", "feasible_sets")
+    floor = sum(parts.get(k, 0.0) for k in fixed)
     print(
-        f"without any evaluation the plan's coefficients, toppra and feasible sets take "
-        f"{floor / t_kin:.2f} × kinematic only"
+        f"without any evaluation the plan's coefficients, toppra, friction certificate and "
+        f"feasible sets take {floor / t_kin:.2f} × kinematic only"
     )
     print(
         f"friction kernel: {t_ref / t_kernel:.0f} × faster than the reference, largest deviation "

@@ -295,6 +295,10 @@ class ToppraDetails:
         Plans made in the friction iteration (1 when the machine has no friction).
     friction_converged : bool
         Whether the duration settled to within ``friction_rtol``.
+    friction_certified : bool
+        Whether it settled without a further plan: the friction fold changed
+        only rows the last plan leaves slack, which proves that plan optimal
+        for the folded rows too (:mod:`planner.settled`).
     backoffs : int
         Re-plans with backed-off limits.
     durations : tuple of float
@@ -316,6 +320,7 @@ class ToppraDetails:
     durations: tuple[float, ...]
     planning_limits: GridLimits
     free_hull_gap: Array | None = None
+    friction_certified: bool = False
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,8 @@ class Stage:
         The joint that sets ``xmax``.
     instance : toppra.algorithm.TOPPRA or None
         The solver instance, once solved.
+    return_code : toppra.algorithm.ParameterizationReturnCode or None
+        toppra's return code, once solved.
     x : ndarray, shape (n,)
         Planned ṡ² at the grid, 1/s², once solved.
     K : ndarray, shape (n, 2)
@@ -71,6 +73,7 @@ class Stage:
         self.xmax = xmax
         self.vjoint = vjoint
         self.instance: Any = None
+        self.return_code: Any = None
         self.x = np.empty(0)
         self.K = np.empty((0, 2))
 
@@ -165,8 +168,11 @@ def build_rows(
                 f"{' '.join(coef.actuator_names)} within limits.drive and ‖f_int‖ ≤ "
                 f"{limits.internal_force[i]:g} N (limits.internal_force) leave no margin at rest"
             )
-        log.info("free allocation (r = %d): inner hull area gap at most %.3g of its area",
-                 coef.drive_per_lambda.shape[2], float(hull.gap.max(initial=0.0)))
+        log.info(
+            "free allocation (r = %d): inner hull area gap at most %.3g of its area",
+            coef.drive_per_lambda.shape[2],
+            float(hull.gap.max(initial=0.0)),
+        )
         parts.append(rows)
         gap = hull.gap
     elif free:
@@ -218,6 +224,25 @@ def friction_fold(
 # --------------------------------------------------------------------------- binding
 
 
+def segment_slacks(rows: Rows, s: Array, x: Array) -> tuple[Array, Array]:
+    """Relative slacks of the rows at each segment's two ends, as toppra holds them.
+
+    Segment i's s̈ is (x_{i+1} − x_i) / (2 Δs_i); its rows are those of grid
+    point i at (s̈_i, x_i) and of grid point i + 1 at (s̈_i, x_{i+1}).
+
+    Returns
+    -------
+    near, far : ndarray, shape (n − 1, R)
+        (C − A s̈ − B ṡ²) / scale at each segment's near and far end; < 0 is a violation.
+    """
+    u = segment_accelerations(s, x)
+    near = Rows(
+        rows.A[:-1], rows.B[:-1], rows.C[:-1], rows.scale[:-1], rows.label[:-1], rows.names
+    )
+    far = Rows(rows.A[1:], rows.B[1:], rows.C[1:], rows.scale[1:], rows.label[1:], rows.names)
+    return near.slack(u, x[:-1]), far.slack(u, x[1:])
+
+
 def binding_stretches(
     stage: Stage, s: Array, x: Array, joints: tuple[str, ...]
 ) -> tuple[Stretch, ...]:
@@ -229,12 +254,7 @@ def binding_stretches(
     is limited by what comes later (toppra's controllable set).
     """
     rows = stage.rows
-    u = segment_accelerations(s, x)
-    near = Rows(
-        rows.A[:-1], rows.B[:-1], rows.C[:-1], rows.scale[:-1], rows.label[:-1], rows.names
-    )
-    far = Rows(rows.A[1:], rows.B[1:], rows.C[1:], rows.scale[1:], rows.label[1:], rows.names)
-    both = np.concatenate([near.slack(u, x[:-1]), far.slack(u, x[1:])], axis=1)
+    both = np.concatenate(segment_slacks(rows, s, x), axis=1)
     labels = np.concatenate([rows.label[:-1], rows.label[1:]], axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         v0 = 1.0 - np.sqrt(x[:-1] / stage.xmax[:-1])
@@ -257,4 +277,11 @@ def binding_stretches(
     return tuple(out)
 
 
-__all__ = ["BINDING_SLACK", "Stage", "binding_stretches", "build_rows", "friction_fold"]
+__all__ = [
+    "BINDING_SLACK",
+    "Stage",
+    "binding_stretches",
+    "build_rows",
+    "friction_fold",
+    "segment_slacks",
+]

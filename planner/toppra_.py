@@ -19,7 +19,9 @@ Friction is not of the form a s̈ + b ṡ² + c. It is handled by iteration, not
 bounded: plan the rigid model, evaluate the full model (friction of every
 axis, stateful elastoplastic friction integrated along the retimed time) on
 the result, fold the difference into c(s) at every grid point, plan again,
-until the duration changes by less than ``friction_rtol`` (0.1 %). Then a
+until the duration changes by less than ``friction_rtol`` (0.1 %), or until a
+plan is proven optimal for its own folded rows, which needs no further plan
+(:mod:`planner.settled`: the fold moved only rows the plan leaves slack). Then a
 dense re-check on the full model measures every limit; an excess above
 ``violation_tol`` (0.5 %) — toppra's overshoot between grid points — backs the
 exceeded limits off at the grid points next to it
@@ -49,6 +51,7 @@ from planner.path import Path, check_path_strokes
 from planner.problem import PlanProblem, PlanResult, PlanStatus, ToppraDetails
 from planner.recheck import backed_off, recheck, recheck_allocation
 from planner.retime import retime, segment_accelerations
+from planner.settled import fold_leaves_optimum
 from planner.stage import Stage, binding_stretches, build_rows, friction_fold
 from posture_align.errors import ConfigError, InfeasibleError
 
@@ -195,15 +198,8 @@ def _diagnose(
     return f"toppra failed: {code}"
 
 
-def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) -> Stage:
-    """Run toppra on a stage's rows; fills ``stage.x`` (ṡ² at the grid) and ``stage.K``.
-
-    Raises
-    ------
-    InfeasibleError
-        With toppra's reason translated (start or end speed, or the s from
-        which the path cannot be traversed).
-    """
+def _instance(stage: Stage, path: Path, s: Array) -> tuple[Any, float]:
+    """A toppra instance holding a stage's rows (set as ``stage.instance``), and its S."""
     dof, S = path.dimension, parameter_scale(stage.xmax)
     constraints = [
         _SpeedBound(S**2 * stage.xmax, dof),
@@ -213,17 +209,53 @@ def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) ->
     if S != 1.0:
         grid = S * s
         grid[-1] = S  # toppra compares the grid's ends with the interval exactly
-    instance = toppra.algorithm.TOPPRA(
+    stage.instance = toppra.algorithm.TOPPRA(
         constraints, _UnitPath(path, S), gridpoints=grid, solver_wrapper="seidel"
     )
-    stage.instance = instance
+    return stage.instance, S
+
+
+def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) -> Stage:
+    """Run toppra on a stage's rows; fills ``stage.x`` (ṡ² at the grid) and ``stage.K``.
+
+    Raises
+    ------
+    InfeasibleError
+        With toppra's reason translated (start or end speed, or the s from
+        which the path cannot be traversed).
+    """
+    instance, S = _instance(stage, path, s)
     sdd, sd, _, K = instance.compute_parameterization(S * sd_start, S * sd_end, return_data=True)
     stage.K = K / S**2 if S != 1.0 and K is not None else K
     code = instance.problem_data.return_code
+    stage.return_code = code
     if code != toppra.algorithm.ParameterizationReturnCode.Ok or sd is None:
         raise InfeasibleError(_diagnose(stage, s, sd_start, sd_end, code, S))
     stage.x = (np.asarray(sd, dtype=float) / S) ** 2
     return stage
+
+
+def settle_without_plan(
+    planned: Stage, folded: Stage, path: Path, s: Array, sd_end: float
+) -> bool:
+    """Whether ``planned``'s ṡ² is provably the plan of ``folded``'s rows; if so, hand it on.
+
+    The proof is :func:`planner.settled.fold_leaves_optimum`; then ``planned.x``
+    must lie in toppra's controllable sets of the folded rows (computed here,
+    for the plan's phase plane, within 1e-9 relative). On success ``folded``
+    takes the plan (``x``, ``K``, its instance and return code), as if toppra
+    had solved it.
+    """
+    if not fold_leaves_optimum(planned, folded, s, planned.x):
+        return False
+    instance, S = _instance(folded, path, s)
+    K = instance.compute_controllable_sets(S * sd_end, S * sd_end) / S**2
+    x = planned.x
+    slack = 1e-9 * np.maximum(np.abs(K), 1.0)
+    if np.isnan(K).any() or np.any(x > K[:, 1] + slack[:, 1]) or np.any(x < K[:, 0] - slack[:, 0]):
+        return False
+    folded.x, folded.K, folded.return_code = x.copy(), K, planned.return_code
+    return True
 
 
 # --------------------------------------------------------------------------- the planner
@@ -287,19 +319,25 @@ def plan(problem: PlanProblem) -> PlanResult:
     durations: list[float] = []
     plans = backoffs = 0
     settled = not friction
+    certified = skip_plan = False
+    pending: Stage | None = None  # the next plan's rows, when already built
     while True:
-        stage = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
-        now = lap("constraints", now)
-        solve(stage, path, s, problem.start_velocity, problem.end_velocity)
-        now = lap("toppra", now)
-        retimed = retime(s, stage.x, problem.recheck_density)
-        traj = retimed.trajectory(path)
-        result = inverse_dynamics(
-            mech, traj, method, options, tol=problem.friction_tol, max_iter=problem.max_iter
-        )
-        now = lap("evaluation", now)
-        durations.append(retimed.duration)
-        plans += 1
+        if not skip_plan:
+            if pending is None:
+                stage = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
+                now = lap("constraints", now)
+            else:
+                stage, pending = pending, None
+            solve(stage, path, s, problem.start_velocity, problem.end_velocity)
+            now = lap("toppra", now)
+            retimed = retime(s, stage.x, problem.recheck_density)
+            traj = retimed.trajectory(path)
+            result = inverse_dynamics(
+                mech, traj, method, options, tol=problem.friction_tol, max_iter=problem.max_iter
+            )
+            now = lap("evaluation", now)
+            durations.append(retimed.duration)
+            plans += 1
         if friction and not settled:
             settled = len(durations) >= 2 and abs(durations[-1] - durations[-2]) <= (
                 problem.friction_rtol * durations[-1]
@@ -307,7 +345,16 @@ def plan(problem: PlanProblem) -> PlanResult:
             if not settled and plans < problem.friction_iterations:
                 fold, lam_fold = friction_fold(coef, result, retimed, free)
                 log.info("friction iteration %d: duration %.6g s", plans, durations[-1])
-                continue
+                folded = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
+                now = lap("constraints", now)
+                certified = settle_without_plan(stage, folded, path, s, problem.end_velocity)
+                now = lap("certificate", now)
+                if not certified:
+                    pending = folded
+                    continue
+                # the plan is the folded rows' optimum: a second plan would repeat it
+                log.info("friction iteration settled: the fold moves only slack rows")
+                stage, settled, skip_plan = folded, True, True
         check = recheck(result, lim, retimed)
         now = lap("recheck", now)
         if check.ok(problem.violation_tol):
@@ -328,6 +375,7 @@ def plan(problem: PlanProblem) -> PlanResult:
         )
         planning = backed_off(planning, check, retimed, lim)
         backoffs += 1
+        skip_plan = False
         if friction:
             fold, lam_fold = friction_fold(coef, result, retimed, free)
     if friction and not settled:
@@ -355,7 +403,7 @@ def plan(problem: PlanProblem) -> PlanResult:
         evaluation=result,
         check=check,
         status=PlanStatus.OPTIMAL,
-        solver_status=str(stage.instance.problem_data.return_code),
+        solver_status=str(stage.return_code),
         iterations=None,
         seconds=timings["total"],
         timings=timings,
@@ -365,6 +413,7 @@ def plan(problem: PlanProblem) -> PlanResult:
             binding=binding,
             friction_iterations=plans - backoffs,
             friction_converged=settled,
+            friction_certified=certified,
             backoffs=backoffs,
             durations=tuple(durations),
             planning_limits=planning,

@@ -286,6 +286,7 @@ def _toppra_summary(result: PlanResult, details: ToppraDetails, case_name: str) 
         "iterations": {
             "friction": details.friction_iterations,
             "friction_converged": details.friction_converged,
+            "friction_certified": details.friction_certified,
             "backoffs": details.backoffs,
             "durations": list(details.durations),
         },

@@ -1,0 +1,132 @@
+"""The friction certificate: a plan proven optimal for its folded rows is not planned again.
+
+The certificate (:mod:`planner.settled`) claims that when the fold changes only
+slack rows, toppra would return the same plan. These tests plan again anyway,
+with the certificate switched off, and compare: toppra itself is the second
+path. They also check the certificate refuses a fold that moves a binding row.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import planner.toppra_ as toppra_planner
+from dynamics.limits import Limits
+from planner import PlanProblem, get_planner
+from planner.constraints import Rows
+from planner.path import path_from_expressions, path_from_waypoints
+from planner.settled import CERTIFICATE_SLACK, fold_leaves_optimum
+from planner.stage import Stage
+from tests._helpers import z_only_limits
+
+pytest.importorskip("toppra")
+plan = get_planner("toppra")
+PAPER = ("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
+
+
+def _replanned(monkeypatch, problem):
+    monkeypatch.setattr(toppra_planner, "settle_without_plan", lambda *a, **k: False)
+    return plan(problem)
+
+
+@pytest.mark.parametrize("allocation", ["dc", "free"])
+def test_certified_plan_is_the_plan_toppra_gives_again(machine, monkeypatch, allocation):
+    problem = PlanProblem(
+        mechanism=machine,
+        limits=Limits.defaults(machine),
+        path=path_from_expressions(*PAPER),
+        grid=150,
+        allocation=allocation,
+    )
+    certified = plan(problem)
+    assert certified.toppra.friction_certified
+    assert certified.toppra.friction_iterations == 1
+    assert certified.toppra.friction_converged
+    again = _replanned(monkeypatch, problem)
+    assert not again.toppra.friction_certified
+    assert again.toppra.friction_iterations == 2
+    # the second plan is the first one: same duration, speeds and phase plane
+    assert again.toppra.durations[1] == pytest.approx(again.toppra.durations[0], rel=1e-9)
+    assert certified.duration == pytest.approx(again.duration, rel=1e-9)
+    np.testing.assert_allclose(certified.sd, again.sd, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(
+        certified.toppra.controllable, again.toppra.controllable, rtol=1e-7, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        certified.toppra.max_velocity, again.toppra.max_velocity, rtol=1e-12
+    )
+    assert certified.toppra.binding == again.toppra.binding
+    np.testing.assert_allclose(
+        certified.evaluation.drive, again.evaluation.drive, rtol=1e-7, atol=1e-6
+    )
+    assert certified.check.ok(5e-3) and again.check.ok(5e-3)
+
+
+def test_a_binding_drive_row_is_planned_again(machine):
+    # the drive bounds bind: the fold moves active rows, so the certificate must refuse
+    path = path_from_waypoints([[1.10, 0.0, 0.0], [1.25, 0.02, 0.0]], machine)
+    lim = replace(
+        z_only_limits(machine, vmax=1.0, amax=50.0),
+        drive=np.array(
+            [[0.0, 2000.0], [-50.0, 50.0], [0.0, 2000.0], [0.0, 2000.0], [0.0, 2000.0]]
+        ),
+    )
+    r = plan(PlanProblem(mechanism=machine, limits=lim, path=path, grid=120))
+    assert not r.toppra.friction_certified
+    assert r.toppra.friction_iterations >= 2
+    assert any("drive" in b.constraint for b in r.toppra.binding)
+
+
+def _stage(C, scale=None):
+    n, k = C.shape
+    A = np.ones((n, k))
+    B = np.zeros((n, k))
+    rows = Rows(
+        A,
+        B,
+        C,
+        np.ones((n, k)) if scale is None else scale,
+        np.zeros((n, k), dtype=np.intp),
+        ("row",),
+    )
+    return Stage(rows, np.full(n, 10.0), np.zeros(n, dtype=np.intp))
+
+
+def test_fold_leaves_optimum_needs_every_changed_entry_slack():
+    s = np.linspace(0.0, 1.0, 5)
+    x = np.array([0.0, 1.0, 2.0, 1.0, 0.0])  # u = ±2 on the segments
+    # row: u ≤ C. Binding where C = 2 on an accelerating segment's ends.
+    C = np.full((5, 2), 3.0)
+    C[:, 0] = 2.0  # column 0 binds on segments 0 and 1
+    before = _stage(C)
+    # fold moves only column 1, slack by 1 (relative to scale 1): certified
+    C1 = C.copy()
+    C1[:, 1] = 2.5
+    assert fold_leaves_optimum(before, _stage(C1), s, x)
+    # a move that brings the changed entry within the margin of binding: refused
+    C2 = C.copy()
+    C2[2, 1] = 2.0 + 0.5 * CERTIFICATE_SLACK
+    assert not fold_leaves_optimum(before, _stage(C2), s, x)
+    # a move of the binding column, however small: refused
+    C3 = C.copy()
+    C3[1, 0] = 2.0 + 1e-12
+    assert not fold_leaves_optimum(before, _stage(C3), s, x)
+    # a changed entry that is binding only before the fold: refused
+    C4 = C.copy()
+    C4[1, 0] = 5.0
+    assert not fold_leaves_optimum(before, _stage(C4), s, x)
+    # nothing changed: certified
+    assert fold_leaves_optimum(before, _stage(C.copy()), s, x)
+
+
+def test_fold_leaves_optimum_refuses_other_row_sets():
+    s = np.linspace(0.0, 1.0, 5)
+    x = np.array([0.0, 1.0, 2.0, 1.0, 0.0])
+    C = np.full((5, 2), 3.0)
+    before = _stage(C)
+    assert not fold_leaves_optimum(before, _stage(np.full((5, 3), 3.0)), s, x)
+    other = _stage(C.copy())
+    other.xmax = other.xmax * 0.5
+    assert not fold_leaves_optimum(before, other, s, x)
+    assert not fold_leaves_optimum(before, _stage(C.copy(), scale=np.full((5, 2), 2.0)), s, x)
