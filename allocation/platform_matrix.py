@@ -147,38 +147,66 @@ class PlatformMatrix:
             add(rb, rb, kvb * vb)
         return A
 
+    @cached_property
+    def _held(self) -> dict[str, tuple[Array, CholeskyFactor]]:
+        """The last factor of G K Gᵀ and its K (see :meth:`weighted_pinv_soa`)."""
+        return {}
+
     def weighted_pinv_soa(self, w: Array, k: Array) -> Array:
         """Minimise Σ f_c² / k_c subject to G f = w; w (6, n), k (m, n) or (m, 1); f (m, n).
 
         The same values as :func:`cholesky_solve_soa` of :meth:`gram_soa`,
         bit for bit, from :meth:`gram_lower_soa` and :func:`sparse_cholesky_solve_soa`,
         which skip the Gram matrix's structural zeros (about half the passes).
+
+        The factor of G K Gᵀ is kept, with a copy of k, until :meth:`release`:
+        a later call with equal k (the friction fixed point solves the same
+        G and K for new w at every iteration) substitutes only. The result is
+        the same bit for bit.
         """
-        y = sparse_cholesky_solve_soa(self.gram_lower_soa(k), w)
-        return k * self.rmatvec_soa(y)
+        held = self._held.get("factor")
+        if held is not None and held[0].shape == k.shape and np.array_equal(held[0], k):
+            factor = held[1]
+        else:
+            factor = sparse_cholesky_factor_soa(self.gram_lower_soa(k), self.n)
+            self._held["factor"] = (np.array(k, dtype=float), factor)
+        return k * self.rmatvec_soa(sparse_cholesky_substitute_soa(factor, w))
+
+    def release(self) -> None:
+        """Drop the factor :meth:`weighted_pinv_soa` keeps (about 21 n floats)."""
+        self._held.clear()
 
 
-def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
-    """:func:`cholesky_solve_soa` of a lower triangle given entry by entry, None where zero.
+@dataclass(frozen=True)
+class CholeskyFactor:
+    """A batched Cholesky factor L Lᵀ of a sparse lower triangle, the samples last.
 
-    The factor's zeros (those the pattern of A implies) are skipped, not
-    multiplied: every other operation is that of :func:`cholesky_solve_soa`,
-    in its order, so the solution is the same bit for bit. A sample with a
-    pivot that is not positive (a singular A) gets NaN in every entry (the
-    dense factor spreads non-finite values through the zeros it multiplies).
+    Attributes
+    ----------
+    L : list of list of ndarray or None
+        ``L[i][j]`` for j < i, shape (n,), None where the pattern makes it zero.
+    inv : list of ndarray
+        1 / L[j][j], each shape (n,).
+    singular : ndarray of bool, shape (n,), or None
+        Samples with a pivot that is not positive.
+    """
+
+    L: list[list[Array | None]]
+    inv: list[Array]
+    singular: NDArray[np.bool_] | None
+
+
+def sparse_cholesky_factor_soa(A: list[list[Array | None]], n: int) -> CholeskyFactor:
+    """The factor of :func:`sparse_cholesky_solve_soa`'s A, its operations in their order.
 
     Parameters
     ----------
     A : list of list of ndarray or None
         ``A[i][j]`` for j ≤ i, shape (n,) (or broadcastable), None for an exact zero.
-    b : ndarray, shape (r, n)
-        Right-hand sides.
-
-    Returns
-    -------
-    ndarray, shape (r, n)
+    n : int
+        Number of samples.
     """
-    r, n = len(A), b.shape[1]
+    r = len(A)
 
     def full(entry: Array) -> Array:
         """A copy of ``entry`` at shape (n,) (a weight of shape (1,) broadcast)."""
@@ -207,6 +235,17 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
                             t = np.zeros(n)
                         t -= lik * ljk
                 L[i][j] = None if t is None else t * inv[j]
+    return CholeskyFactor(L, inv, singular)
+
+
+def sparse_cholesky_substitute_soa(factor: CholeskyFactor, b: Array) -> Array:
+    """Solve L Lᵀ x = b by forward and back substitution; b (r, n) → x (r, n).
+
+    A singular sample (see :func:`sparse_cholesky_solve_soa`) gets NaN in every entry.
+    """
+    L, inv = factor.L, factor.inv
+    r, n = len(inv), b.shape[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
         z: list[Array] = []
         for i in range(r):
             s = b[i].copy()
@@ -223,9 +262,32 @@ def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
                 if lki is not None:
                     s = s - lki * x[k]
             np.multiply(s, inv[i], out=x[i])
-    if singular is not None and singular.any():
-        x[:, singular] = np.nan  # a skipped zero would have spread the pivot's inf or nan
+    if factor.singular is not None and factor.singular.any():
+        x[:, factor.singular] = np.nan  # a skipped zero would have spread the pivot's inf or nan
     return x
+
+
+def sparse_cholesky_solve_soa(A: list[list[Array | None]], b: Array) -> Array:
+    """:func:`cholesky_solve_soa` of a lower triangle given entry by entry, None where zero.
+
+    The factor's zeros (those the pattern of A implies) are skipped, not
+    multiplied: every other operation is that of :func:`cholesky_solve_soa`,
+    in its order, so the solution is the same bit for bit. A sample with a
+    pivot that is not positive (a singular A) gets NaN in every entry (the
+    dense factor spreads non-finite values through the zeros it multiplies).
+
+    Parameters
+    ----------
+    A : list of list of ndarray or None
+        ``A[i][j]`` for j ≤ i, shape (n,) (or broadcastable), None for an exact zero.
+    b : ndarray, shape (r, n)
+        Right-hand sides.
+
+    Returns
+    -------
+    ndarray, shape (r, n)
+    """
+    return sparse_cholesky_substitute_soa(sparse_cholesky_factor_soa(A, b.shape[1]), b)
 
 
 def cholesky_solve_soa(A: Array, b: Array) -> Array:

@@ -439,6 +439,7 @@ def inverse_dynamics(
         friction = new
         if np.all(delta <= tol):
             break
+    model.matrix.release()  # the Gram factor the iterations shared
     converged = delta <= tol
     if not np.all(converged):
         log.warning(
