@@ -297,8 +297,8 @@ class ToppraDetails:
         Whether the duration settled to within ``friction_rtol``.
     friction_certified : bool
         Whether it settled without a further plan: the friction fold changed
-        only rows the last plan leaves slack, which proves that plan optimal
-        for the folded rows too (:mod:`planner.settled`).
+        only rows the last plan leaves slack, which proves that toppra would
+        return the same plan on the folded rows (:mod:`planner.settled`).
     backoffs : int
         Re-plans with backed-off limits.
     durations : tuple of float

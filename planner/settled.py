@@ -1,30 +1,43 @@
-"""When the friction iteration may stop: a plan proven optimal for its own folded rows.
+"""When the friction iteration may stop: the next plan is known to repeat the last one.
 
 The friction iteration (:mod:`planner.toppra_`) plans the rigid model, folds
 what the full model adds (friction) into the rows, and plans again until the
-duration settles. When the fold changes only rows that the first plan leaves
-well slack, the second plan's answer is known without solving it:
+duration settles. When the fold changes only rows that the plan leaves well
+slack, the next plan's ṡ² is known without solving it: it is the same.
 
-The discretised time-optimal problem is convex — the duration
-Σ 2 Δs_i / (√x_i + √x_{i+1}) is a convex function of the squared path
-speeds x = ṡ² (1 / (√a + √b) is the reciprocal of a positive concave
-function), and every row A u + B x ≤ C with u_i = (x_{i+1} − x_i) / (2 Δs_i)
-is linear in x. toppra's x* is the optimum of the first plan's rows P₀. Drop
-from P₀ the rows D the fold changes: where they are strictly slack at x*, x*
-is still a local, hence (convexity) the global, optimum of P₀ − D. The folded
-rows are P₁ = (P₀ − D) ∪ D₁ with D₁ the changed rows' new values; if x*
-satisfies D₁, then x* ∈ P₁ ⊆ P₀ − D, so x* is optimal for P₁ too: a second
-plan would return the same duration (the settle test passes with a change
-of 0).
+Why. toppra's plan is its forward pass. From x_0 = ṡ²(0), step i takes the
+largest s̈_i that satisfies the segment's rows at (s̈_i, x_i) and keeps
+x_{i+1} = x_i + 2 Δs_i s̈_i inside the controllable set K_{i+1}. Planned again
+on the folded rows from the same x_i, step i takes the same s̈*_i when
 
-:func:`fold_leaves_optimum` checks exactly that on the rows as toppra sees
-them (each segment's rows at both of its ends, at the segment's own s̈):
-every entry (grid point, row) whose A, B or C the fold changed has a relative
-slack of at least :data:`CERTIFICATE_SLACK` at x*, before and after the fold,
-and the row sets and the speed bound are otherwise the same. The margin
-keeps the argument clear of toppra's own tolerance (its LPs are solved to
-about 1e-9). The caller then confirms x* inside toppra's controllable sets of
-the folded rows, a second, independent check of feasibility.
+- s̈*_i is still admissible: every changed row holds at the plan, and x*_{i+1}
+  lies in the folded rows' K_{i+1} (checked); and
+- whatever bounded it still bounds it. That is either a row active at
+  (s̈*_i, x*_i), which is unchanged because every changed entry is slack
+  there by at least :data:`CERTIFICATE_SLACK`, or the upper end of K_{i+1},
+  which x*_{i+1} then touches. That end is the optimum of a linear programme
+  over segment i + 1, and (complementary slackness) its dual certificate uses
+  only constraints active at the plan's own point of that programme: rows of
+  segment i + 1 active at (s̈*_{i+1}, x*_{i+1}), unchanged by the same check,
+  and, recursively, the upper end of K_{i+2}, down to the end condition both
+  plans share. So the folded K_{i+1} reaches no higher, and the step is the
+  same.
+
+By induction from x_0 the whole ṡ² is the same, and so is the duration: the
+settle test passes with a change of 0.
+
+(The discretised problem is convex, but toppra's greedy pass is its optimum
+only where the feasible set is closed under the componentwise maximum; the
+argument above is about the pass toppra makes, not about optimality.)
+
+:func:`fold_keeps_plan` checks the rows as toppra holds them (each
+segment's rows at both of its ends, at the segment's own s̈): every entry
+(grid point, row) whose A, B or C the fold changed is finite, has a positive
+scale and a relative slack of at least :data:`CERTIFICATE_SLACK` at the plan,
+before and after the fold; the row sets and the speed bound are otherwise
+the same. The margin keeps the argument clear of toppra's own tolerance (its
+LPs are solved to about 1e-9). The caller then confirms the plan inside
+toppra's controllable sets of the folded rows.
 """
 
 from __future__ import annotations
@@ -40,26 +53,28 @@ Array = NDArray[np.float64]
 CERTIFICATE_SLACK = 1e-3
 
 
-def fold_leaves_optimum(before: Stage, after: Stage, s: Array, x: Array) -> bool:
-    """Whether ``x``, optimal for ``before``'s rows, is provably optimal for ``after``'s.
+def fold_keeps_plan(before: Stage, after: Stage, s: Array, x: Array) -> bool:
+    """Whether toppra, planning ``after``'s rows, provably returns ``x``, its plan of ``before``'s.
 
     Parameters
     ----------
     before : Stage
-        The rows ``x`` was planned on (toppra's optimum of them).
+        The rows ``x`` was planned on (toppra's plan of them).
     after : Stage
         The same plan's rows with the friction folded in.
     s : ndarray, shape (n,)
         The grid.
     x : ndarray, shape (n,)
-        The planned ṡ² at the grid, 1/s².
+        toppra's ṡ² at the grid on ``before``'s rows, 1/s².
 
     Returns
     -------
     bool
-        True when the row sets have the same shape and speed bound, and every
-        entry the fold changed is slack by at least :data:`CERTIFICATE_SLACK`
-        (relative) at ``x`` in both; False otherwise (plan again).
+        True when the row sets have the same shape, scales, labels and speed
+        bound, and every entry the fold changed is finite, of positive scale and
+        slack by at least :data:`CERTIFICATE_SLACK` (relative) at ``x`` in both;
+        False otherwise (plan again). The caller must still check ``x`` inside
+        the folded rows' controllable sets.
     """
     a, b = before.rows, after.rows
     if a.A.shape != b.A.shape or not np.array_equal(before.xmax, after.xmax):
@@ -69,15 +84,21 @@ def fold_leaves_optimum(before: Stage, after: Stage, s: Array, x: Array) -> bool
     changed = (a.A != b.A) | (a.B != b.B) | (a.C != b.C)
     if not changed.any():
         return True
+    finite = np.isfinite(a.A) & np.isfinite(a.B) & np.isfinite(a.C)
+    finite &= np.isfinite(b.A) & np.isfinite(b.B) & np.isfinite(b.C)
+    if not np.all((finite & (a.scale > 0.0))[changed]):
+        return False  # NaN compares as changed; a zero scale makes any slack look large
     near0, far0 = segment_slacks(a, s, x)
     near1, far1 = segment_slacks(b, s, x)
-    for slack, moved in ((near0, changed[:-1]), (near1, changed[:-1])):
-        if np.any(slack[moved] < CERTIFICATE_SLACK):
-            return False
-    for slack, moved in ((far0, changed[1:]), (far1, changed[1:])):
-        if np.any(slack[moved] < CERTIFICATE_SLACK):
+    for slack, moved in (
+        (near0, changed[:-1]),
+        (near1, changed[:-1]),
+        (far0, changed[1:]),
+        (far1, changed[1:]),
+    ):
+        if not np.all(slack[moved] >= CERTIFICATE_SLACK):  # NaN fails too
             return False
     return True
 
 
-__all__ = ["CERTIFICATE_SLACK", "fold_leaves_optimum"]
+__all__ = ["CERTIFICATE_SLACK", "fold_keeps_plan"]

@@ -20,7 +20,7 @@ bounded: plan the rigid model, evaluate the full model (friction of every
 axis, stateful elastoplastic friction integrated along the retimed time) on
 the result, fold the difference into c(s) at every grid point, plan again,
 until the duration changes by less than ``friction_rtol`` (0.1 %), or until a
-plan is proven optimal for its own folded rows, which needs no further plan
+plan provably repeats on its own folded rows, which needs no further plan
 (:mod:`planner.settled`: the fold moved only rows the plan leaves slack). Then a
 dense re-check on the full model measures every limit; an excess above
 ``violation_tol`` (0.5 %) — toppra's overshoot between grid points — backs the
@@ -51,7 +51,7 @@ from planner.path import Path, check_path_strokes
 from planner.problem import PlanProblem, PlanResult, PlanStatus, ToppraDetails
 from planner.recheck import backed_off, recheck, recheck_allocation
 from planner.retime import retime, segment_accelerations
-from planner.settled import fold_leaves_optimum
+from planner.settled import fold_keeps_plan
 from planner.stage import Stage, binding_stretches, build_rows, friction_fold
 from posture_align.errors import ConfigError, InfeasibleError
 
@@ -240,13 +240,13 @@ def settle_without_plan(
 ) -> bool:
     """Whether ``planned``'s ṡ² is provably the plan of ``folded``'s rows; if so, hand it on.
 
-    The proof is :func:`planner.settled.fold_leaves_optimum`; then ``planned.x``
+    The proof is :func:`planner.settled.fold_keeps_plan`; then ``planned.x``
     must lie in toppra's controllable sets of the folded rows (computed here,
     for the plan's phase plane, within 1e-9 relative). On success ``folded``
     takes the plan (``x``, ``K``, its instance and return code), as if toppra
     had solved it.
     """
-    if not fold_leaves_optimum(planned, folded, s, planned.x):
+    if not fold_keeps_plan(planned, folded, s, planned.x):
         return False
     instance, S = _instance(folded, path, s)
     K = instance.compute_controllable_sets(S * sd_end, S * sd_end) / S**2
@@ -352,7 +352,7 @@ def plan(problem: PlanProblem) -> PlanResult:
                 if not certified:
                     pending = folded
                     continue
-                # the plan is the folded rows' optimum: a second plan would repeat it
+                # toppra on the folded rows would return this plan again
                 log.info("friction iteration settled: the fold moves only slack rows")
                 stage, settled, skip_plan = folded, True, True
         check = recheck(result, lim, retimed)
