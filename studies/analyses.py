@@ -11,12 +11,15 @@ from __future__ import annotations
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from posture_align.errors import InfeasibleError, PostureAlignError
-from studies.store import CaseSeries, StudyStore
+from studies.store import StudyStore
+
+if TYPE_CHECKING:
+    from studies.series_select import SeriesSetting
 
 #: Methods of a ``compare`` analysis that names none.
 COMPARE_METHODS = ("dc", "mp", "qp", "minmax", "polygon")
@@ -41,7 +44,8 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
     payload : dict
         ``root`` (study directory), ``case_id``, ``values`` (swept path →
         value), ``data`` (the case mapping), ``base_dir``, ``analyses`` (list of
-        dicts).
+        dicts) and ``series``, the time series to store (``[study] series``,
+        :mod:`studies.series_select`; default ``"all"``).
     store : StudyStore, optional
         Collects the case's rows, configuration and time series until its
         batch is written (:mod:`studies.batch`); default a new one.
@@ -69,8 +73,9 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
         store.write_rows(case_id, rows)
         return rows
     store.write_config(case_id, resolved_config(case))
+    series = payload.get("series", "all")
     for label, analysis in zip(labels, payload["analyses"], strict=True):
-        rows += _run_analysis(store, case, case_id, label, analysis, values)
+        rows += _run_analysis(store, case, case_id, label, analysis, values, series)
     store.write_rows(case_id, rows)
     return rows
 
@@ -112,15 +117,16 @@ def _run_analysis(
     label: str,
     analysis: dict[str, Any],
     values: dict[str, Any],
+    series: SeriesSetting = "all",
 ) -> list[dict[str, Any]]:
     rows = []
     for method in _methods(analysis, case):
         start = time.perf_counter()
         try:
             if analysis["kind"] == "plan":
-                metrics, status = _plan(store, case, case_id, label, analysis, method)
+                metrics, status = _plan(store, case, case_id, label, analysis, method, series)
             else:
-                metrics, status = _inverse_dynamics(store, case, case_id, label, method)
+                metrics, status = _inverse_dynamics(store, case, case_id, label, method, series)
             error = "" if status == "ok" else metrics.pop("message", "")
         except InfeasibleError as exc:
             metrics, status, error = {}, "infeasible", str(exc)
@@ -138,15 +144,20 @@ def _run_analysis(
 
 
 def _inverse_dynamics(
-    store: StudyStore, case: Any, case_id: str, label: str, method: str
+    store: StudyStore,
+    case: Any,
+    case_id: str,
+    label: str,
+    method: str,
+    series: SeriesSetting = "all",
 ) -> tuple[dict[str, Any], str]:
     from dataclasses import replace
 
     from allocation import SampleStatus
     from studies.case import allocation_options
     from studies.compare import MethodRun, metrics
-    from studies.output import forces_columns, status_column
     from studies.run import run_inverse_dynamics
+    from studies.series_select import inverse_dynamics_series
 
     name, _, rule = method.partition(":")
     options = allocation_options(
@@ -159,9 +170,9 @@ def _inverse_dynamics(
     row = metrics(MethodRun(method, result, seconds), c)
     row.pop("method")
     row["duration"] = None
-    names, cols = forces_columns(result)
-    series = CaseSeries.from_matrix(names, cols, {"status": status_column(result)})
-    store.write_series(case_id, f"{label}-{method.replace(':', '-')}", series, case)
+    stored = inverse_dynamics_series(result, series)  # only the columns kept are made
+    if stored is not None:
+        store.write_series(case_id, f"{label}-{method.replace(':', '-')}", stored, case)
     bad = np.flatnonzero(result.status != SampleStatus.OK)
     if bad.size:
         beyond = int(np.sum(result.status == SampleStatus.EXCEEDS_LIMITS))
@@ -176,8 +187,14 @@ def _inverse_dynamics(
 
 
 def _plan(
-    store: StudyStore, case: Any, case_id: str, label: str, analysis: dict[str, Any], method: str
+    store: StudyStore,
+    case: Any,
+    case_id: str,
+    label: str,
+    analysis: dict[str, Any],
+    method: str,
+    series: SeriesSetting = "all",
 ) -> tuple[dict[str, Any], str]:
     from studies.plan_study import plan_metrics
 
-    return plan_metrics(store, case, case_id, label, analysis["method"], method)
+    return plan_metrics(store, case, case_id, label, analysis["method"], method, series)

@@ -72,6 +72,25 @@ def positioner_names(result: InverseDynamicsResult) -> list[str]:
     return list(dict.fromkeys(name[:-1] for name in result.joint_names))
 
 
+def forces_names(joints: Sequence[str], actuators: Sequence[str]) -> list[str]:
+    """The column names of ``forces.csv`` (:func:`forces_columns`) for these joints and actuators.
+
+    Known from the machine alone (:attr:`Mechanism.joint_names`,
+    :attr:`Mechanism.actuator_names`), before anything runs: t, the pose, ``d_J
+    v_J a_J`` per joint, ``F<positioner><x|y|z>``, ``drive_J``, ``fric_J``,
+    ``f_int``, ``residual``.
+    """
+    positioners = dict.fromkeys(name[:-1] for name in joints)
+    names = ["t", *POSE_COLUMNS]
+    for name in joints:
+        names += [f"d_{name}", f"v_{name}", f"a_{name}"]
+    names += [f"F{pos}{axis}" for pos in positioners for axis in "xyz"]
+    names += [f"drive_{name}" for name in actuators]
+    names += [f"fric_{name}" for name in joints]
+    names += ["f_int", "residual"]
+    return names
+
+
 def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray]:
     """Column names and values of ``forces.csv``, shape (n, n_columns), SI units.
 
@@ -87,13 +106,7 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
     joints = result.joint_names
     positioners = positioner_names(result)
     actuators = result.problem.actuator_names
-    names = ["t", *POSE_COLUMNS]
-    for name in joints:
-        names += [f"d_{name}", f"v_{name}", f"a_{name}"]
-    names += [f"F{pos}{axis}" for pos in positioners for axis in "xyz"]
-    names += [f"drive_{name}" for name in actuators]
-    names += [f"fric_{name}" for name in joints]
-    names += ["f_int", "residual"]
+    names = forces_names(joints, actuators)
     n, nj, npos, nact = result.t.shape[0], len(joints), len(positioners), len(actuators)
     out = np.empty((n, len(names)), order="F")
     out[:, 0] = result.t
@@ -109,6 +122,56 @@ def forces_columns(result: InverseDynamicsResult) -> tuple[list[str], np.ndarray
     out[:, -2] = result.internal_force
     out[:, -1] = result.residual
     return names, out
+
+
+def forces_subset(result: InverseDynamicsResult, keep: Sequence[str]) -> np.ndarray:
+    """The columns ``keep`` of :func:`forces_columns`, in that order, and only they computed.
+
+    Shape (n, len(keep)), column-major; each column equals its column of
+    :func:`forces_columns` exactly (the pose is computed only when one of
+    its coordinates is kept).
+
+    Raises
+    ------
+    ValueError
+        For a name that is not a column of ``forces.csv``.
+    """
+    joints, actuators = result.joint_names, result.problem.actuator_names
+    nj, npos = len(joints), len(positioner_names(result))
+    # where each column of forces_columns comes from, in its order
+    sources = [("t", 0), *(("pose", k) for k in range(len(POSE_COLUMNS)))]
+    sources += [(q, j) for j in range(nj) for q in ("d", "v", "a")]
+    sources += [("F", k) for k in range(3 * npos)]
+    sources += [("drive", k) for k in range(len(actuators))]
+    sources += [("fric", j) for j in range(nj)]
+    sources += [("f_int", 0), ("residual", 0)]
+    where = dict(zip(forces_names(joints, actuators), sources, strict=True))
+    pose: np.ndarray | None = None
+    out = np.empty((result.t.shape[0], len(keep)), order="F")
+    for c, name in enumerate(keep):
+        if name not in where:
+            raise ValueError(f"{name!r}: not a column of forces.csv")
+        block, k = where[name]
+        if block == "pose":
+            pose = pose_values(result) if pose is None else pose
+            out[:, c] = pose[:, k]
+        else:
+            out[:, c] = _forces_column(result, block, k)
+    return out
+
+
+def _forces_column(result: InverseDynamicsResult, block: str, k: int) -> np.ndarray:
+    """Column ``k`` of one block of :func:`forces_columns` (not the pose)."""
+    js = result.joints
+    if block in ("d", "v", "a"):
+        return np.asarray(getattr(js, block)[:, k])
+    if block == "F":
+        return result.joint_force[:, k // 3, k % 3]
+    if block == "drive":
+        return result.drive[:, k]
+    if block == "fric":
+        return result.friction[:, k]
+    return {"t": result.t, "f_int": result.internal_force, "residual": result.residual}[block]
 
 
 def trajectory_values(result: PlanResult, closure: Closure) -> np.ndarray:

@@ -3,15 +3,24 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from studies.store import StudyStore
 
+if TYPE_CHECKING:
+    from studies.series_select import SeriesSetting
+
 
 def plan_metrics(
-    store: StudyStore, case: Any, case_id: str, label: str, planner: str, allocation: str
+    store: StudyStore,
+    case: Any,
+    case_id: str,
+    label: str,
+    planner: str,
+    allocation: str,
+    series: SeriesSetting = "all",
 ) -> tuple[dict[str, Any], str]:
-    """Plan the case and return (metrics, status); writes the trajectory as Parquet.
+    """Plan the case and return (metrics, status); records the series ``series`` keeps.
 
     The case is planned with ``planner`` (``[plan] method``) for
     ``allocation`` through the one planner API (:func:`studies.planning.plan_case`).
@@ -21,7 +30,9 @@ def plan_metrics(
     (``max_limit_excess``) and, for a solver that iterates, its iterations
     (``ipopt_iterations``). A plan whose re-check exceeds ``[plan]
     violation_tol``, or whose samples exceed the [limits]
-    (:mod:`studies.limits_check`), is ``infeasible``.
+    (:mod:`studies.limits_check`), is ``infeasible``. The time series stored
+    are those the study's ``series`` setting keeps (:func:`studies.series_select.plan_series`);
+    the metrics are computed from the whole result whatever it keeps.
     """
     from studies.compare import MethodRun, metrics
     from studies.limits_check import mark_limits, plan_tolerance
@@ -45,7 +56,7 @@ def plan_metrics(
     row["max_limit_excess"] = float(result.check.largest_excess)
     if result.iterations is not None:
         row["ipopt_iterations"] = int(result.iterations)
-    _write(store, case, case_id, f"{label}-{allocation}", result)
+    _write(store, case, case_id, f"{label}-{allocation}", result, series)
     if not result.ok(problem.violation_tol):
         worst = result.check.worst
         row["message"] = (
@@ -62,11 +73,11 @@ def plan_metrics(
     return row, "ok"
 
 
-def _write(store: StudyStore, case: Any, case_id: str, name: str, result: Any) -> None:
-    from studies.output import TRAJECTORY_COLUMNS, forces_columns, trajectory_values
+def _write(
+    store: StudyStore, case: Any, case_id: str, name: str, result: Any, setting: SeriesSetting
+) -> None:
+    from studies.series_select import plan_series
 
-    values = trajectory_values(result, case.mechanism.closure)
-    series: dict[str, Any] = {n: values[:, k] for k, n in enumerate(TRAJECTORY_COLUMNS)}
-    names, cols = forces_columns(result.evaluation)
-    series.update({f"force_{n}" if n in series else n: cols[:, k] for k, n in enumerate(names)})
-    store.write_series(case_id, name, series, case)
+    series = plan_series(result, case.mechanism.closure, setting)
+    if series is not None:
+        store.write_series(case_id, name, series, case)

@@ -49,6 +49,7 @@ from studies.sampling import (
     sampling_plan,
     sweep_entries,
 )
+from studies.series_select import analysis_columns, check_patterns, check_setting
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +72,14 @@ class StudyHeader(BaseModel):
     name: str = "study"
     base: str | None = None
     description: str = ""
+    #: The time series stored: ``"all"``, ``"none"`` or names / glob patterns
+    #: (:mod:`studies.series_select`).
+    series: str | list[str] = "all"
+
+    @field_validator("series", mode="before")
+    @classmethod
+    def _series(cls, value: Any) -> str | list[str]:
+        return check_setting(value)
 
 
 class AnalysisConfig(BaseModel):
@@ -176,6 +185,9 @@ class Study:
         The draws of a sampling study (mode ``random``, ``sobol``, ``lhs``).
     sampled : list of str
         The summary columns of the sampled inputs (a subset of ``paths``).
+    series : str or list of str
+        The time series its rows store: ``"all"``, ``"none"`` or column
+        names and glob patterns (``[study] series``, :mod:`studies.series_select`).
     """
 
     name: str
@@ -189,6 +201,7 @@ class Study:
     version: str = ""
     sampling: SamplingPlan | None = None
     sampled: list[str] = field(default_factory=list)
+    series: str | list[str] = "all"
 
 
 def set_path(data: dict[str, Any], path: str, value: Any) -> None:
@@ -413,6 +426,8 @@ def _load_study(path: Path) -> Study:
     keyed = plan.combine(combos) if plan is not None else [(c, c, "") for c in combos]
     cases = []
     case_errors: dict[str, list[str]] = {}  # problem → the cases that have it
+    pick = isinstance(sf.study.series, list)  # the series columns are checked against the cases'
+    known: dict[str, list[str]] = {}
     for i, (combo, shown, key) in enumerate(keyed):
         data = copy.deepcopy(base)
         label = ", ".join(f"{_short(p)} = {echo(v)}" for p, v in combo.items()) or "the base case"
@@ -421,7 +436,7 @@ def _load_study(path: Path) -> Study:
             for p, v in combo.items():
                 set_path(data, p, v)
             cfg = validate_case(data, "\0")
-            limits = _build(cfg, base_dir, i, sf.analyses)
+            limits = _build(cfg, base_dir, i, sf.analyses, known if pick else None)
             files.update(_case_inputs(cfg, base_dir))
         except ConfigError as exc:
             for line in str(exc).splitlines():
@@ -436,6 +451,8 @@ def _load_study(path: Path) -> Study:
         else:
             more = f" and {len(labels) - 1} other cases" if len(labels) > 1 else ""
             errors.append(f"sweep ({labels[0]}{more}): {problem}")
+    if not errors:
+        errors += check_patterns(sf.study.series, known)
     if errors:
         raise ConfigError(join_errors(str(path), _capped(errors)))
     inputs, input_errors = _digest_inputs(files)
@@ -444,17 +461,16 @@ def _load_study(path: Path) -> Study:
     tool_version = version()
     columns = list(dict.fromkeys(k for c in cases for k in c.values))
     sampled = [c for c in columns if plan is not None and plan.samples_column(c)]
+    digested: dict[str, Any] = {
+        "analyses": [a.model_dump() for a in sf.analyses],
+        "cases": [c.data for c in cases],
+        "inputs": inputs,
+        "version": tool_version,
+    }
+    if sf.study.series != "all":  # what the rows store; the default leaves the digest as it was
+        digested["series"] = sf.study.series
     digest = hashlib.sha256(
-        json.dumps(
-            {
-                "analyses": [a.model_dump() for a in sf.analyses],
-                "cases": [c.data for c in cases],
-                "inputs": inputs,
-                "version": tool_version,
-            },
-            sort_keys=True,
-            default=str,
-        ).encode()
+        json.dumps(digested, sort_keys=True, default=str).encode()
     ).hexdigest()[:16]
     return Study(
         sf.study.name,
@@ -468,6 +484,7 @@ def _load_study(path: Path) -> Study:
         tool_version,
         plan,
         sampled,
+        sf.study.series,
     )
 
 
@@ -483,17 +500,28 @@ def _capped(lines: list[str]) -> list[str]:
 
 
 def _build(
-    cfg: CaseConfig, base_dir: Path, index: int, analyses: list[AnalysisConfig]
+    cfg: CaseConfig,
+    base_dir: Path,
+    index: int,
+    analyses: list[AnalysisConfig],
+    known: dict[str, list[str]] | None = None,
 ) -> dict[str, Any]:
     """Build the case, and the planning problem of each plan analysis, without running them.
 
-    Returns the case's resolved limits (:attr:`CaseSpec.limits`).
+    Returns the case's resolved limits (:attr:`CaseSpec.limits`). ``known``,
+    when given, gains the series columns each analysis would store for this
+    case (:func:`studies.series_select.analysis_columns`).
     """
     from dataclasses import replace
 
     from studies.case import build_case
 
     case = build_case(cfg, base_dir, name=f"case-{index:04d}")
+    if known is not None:
+        for label, cols in analysis_columns(
+            case.mechanism, [a.model_dump() for a in analyses]
+        ).items():
+            known[label] = list(dict.fromkeys([*known.get(label, []), *cols]))
     limits = {
         "drive": {
             name: [float(lo), float(hi)]
