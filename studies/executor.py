@@ -181,6 +181,7 @@ def payloads(study: Study, root: Path) -> list[dict[str, Any]]:
             "data": c.data,
             "base_dir": str(study.base_dir),
             "analyses": analyses,
+            "series": study.series,
         }
         for c in study.cases
         if not store.done(c.case_id)
@@ -395,7 +396,9 @@ def execute(
     if scheduler:
         check_scheduler(scheduler)
     store = StudyStore(root)
-    store.open(study.name, study.digest, len(study.cases), study.inputs, study.version)
+    store.open(
+        study.name, study.digest, len(study.cases), study.inputs, study.version, study.series
+    )
     ledger = Ledger(root)
     ledger.acquire()
     try:

@@ -72,36 +72,36 @@ class StudyStore:
         n_cases: int,
         inputs: dict[str, str] | None = None,
         version: str = "",
+        series: str | list[str] = "all",
     ) -> None:
         """Create the directory, or check it holds this same study (for resuming).
+
+        ``series`` (``[study] series``) is recorded when it is not ``"all"``.
 
         Raises
         ------
         ConfigError
             If the directory holds another study, or this one computed from
-            other input files (named) or by another posture-align version, or
-            its ``study.json`` is unreadable.
+            other input files (named), by another posture-align version, or
+            storing other time series (``study.series``), or its
+            ``study.json`` is unreadable.
         """
         manifest = self.root / "study.json"
         if manifest.exists():
             old = self._manifest(manifest)
             if old.get("digest") != digest:
-                raise ConfigError(self._mismatch(old, name, inputs or {}, version))
+                raise ConfigError(self._mismatch(old, name, inputs or {}, version, series))
             return
-        atomic_write_text(
-            manifest,
-            json.dumps(
-                {
-                    "name": name,
-                    "digest": digest,
-                    "cases": n_cases,
-                    "version": version,
-                    "inputs": inputs or {},
-                },
-                indent=2,
-            )
-            + "\n",
-        )
+        record: dict[str, Any] = {
+            "name": name,
+            "digest": digest,
+            "cases": n_cases,
+            "version": version,
+            "inputs": inputs or {},
+        }
+        if series != "all":
+            record["series"] = series
+        atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
 
     def _manifest(self, manifest: Path) -> dict[str, Any]:
         try:
@@ -119,7 +119,12 @@ class StudyStore:
         return old
 
     def _mismatch(
-        self, old: dict[str, Any], name: str, inputs: dict[str, str], version: str
+        self,
+        old: dict[str, Any],
+        name: str,
+        inputs: dict[str, str],
+        version: str,
+        series: str | list[str] = "all",
     ) -> str:
         advice = "choose another --out, or remove the folder to compute the study afresh"
         old_inputs = old.get("inputs")
@@ -138,6 +143,13 @@ class StudyStore:
                     f"{self.root}: holds results of study {name!r} computed by posture-align "
                     f"{old.get('version')}, this is {version}; resuming would mix results of "
                     f"two versions: {advice}"
+                )
+            if old.get("series", "all") != series:
+                return (
+                    f"{self.root}: holds results of study {name!r} that store the time series "
+                    f"study.series = {json.dumps(old.get('series', 'all'))}, this run asks for "
+                    f"{json.dumps(series)}; resuming would mix rows with different series "
+                    f"columns: put the old setting back to resume, or {advice}"
                 )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "
