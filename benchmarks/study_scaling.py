@@ -4,6 +4,7 @@ Run:  python benchmarks/study_scaling.py [--cases 200] [--samples 2001] [--worke
                                          [--executors processes,dask,dask-threads]
                                          [--batch N] [--repeat 1]
       python benchmarks/study_scaling.py --large 10000 [--workers 2]
+      python benchmarks/study_scaling.py --profile-batch 20 [--series none|all|t,drive_*,...]
 
 Each case is the paper's motion (``--samples`` samples) with a different
 platform mass, dc and mp. For each executor and worker count it prints the
@@ -26,11 +27,16 @@ thread per worker (the GIL shared), reached through its scheduler address.
 ``--profile-batch N`` runs batches of N cases in this process as a worker
 does (``studies.batch.run_batch``, after a warm-up batch) and splits their
 thread's CPU per case by function: the inverse dynamics, building the case,
-the batch's Arrow table, the Parquet write, the metrics, the forces matrix,
-the status texts, validating the case and the rest (the series, the
-configuration JSON, the rows); the overhead is all but the inverse
-dynamics. It needs no
-free core and holds under load better than the runs above.
+the batch's Arrow table, the Parquet write, the metrics, the forces matrix
+(whole, or the columns ``--series`` keeps), the status texts, validating
+the case and the rest (the series, the configuration JSON, the rows); the
+overhead is all but the inverse dynamics. It prints the batch files' size
+on disk per case too. It needs no free core and holds under load better
+than the runs above.
+
+``--series`` sets the study's ``[study] series`` (default ``all``: every
+time series stored; ``none``; or comma-separated column names and glob
+patterns, e.g. ``t,drive_*,f_int,status``), for every mode.
 
 ``--large N`` runs one study of N cases on the largest worker count with the
 default executor and prints its rate, the time 10^4 cases take at that rate,
@@ -57,7 +63,7 @@ from studies.sweep import load_study
 STUDY = """
 [study]
 name = "scaling"
-[base.trajectory]
+{series}[base.trajectory]
 kind = "paper"
 time = {{ start = 0.0, stop = 20.0, step = {step} }}
 [[analyses]]
@@ -73,10 +79,22 @@ def load() -> str:
     return f"load {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
 
 
-def study_file(tmp: Path, cases: int, samples: int) -> Path:
+def series_line(series: str) -> str:
+    """The ``[study] series`` line of ``--series`` (none for the default ``all``)."""
+    import json
+
+    if series == "all":
+        return ""
+    value = series if series == "none" else [p.strip() for p in series.split(",") if p.strip()]
+    return f"series = {json.dumps(value)}\n"
+
+
+def study_file(tmp: Path, cases: int, samples: int, series: str = "all") -> Path:
     masses = [400.0 + 400.0 * k / max(cases, 1) for k in range(cases)]
     path = tmp / f"study-{cases}.toml"
-    path.write_text(STUDY.format(step=20.0 / (samples - 1), masses=masses))
+    path.write_text(
+        STUDY.format(step=20.0 / (samples - 1), masses=masses, series=series_line(series))
+    )
     return path
 
 
@@ -183,7 +201,7 @@ def build_cpu(study, count: int = 20) -> float:
     return (time.process_time() - start) * 1e3 / len(specs)
 
 
-def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
+def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str = "all") -> None:
     """Print a worker's CPU per case by function over ``batches`` batches of ``n`` cases."""
     import functools
     import importlib
@@ -193,9 +211,10 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
     from studies.executor import _metadata, _value_kinds, payloads
     from studies.store import StudyStore
 
-    study = load_study(study_file(tmp, n * (batches + 1), samples))
+    study = load_study(study_file(tmp, n * (batches + 1), samples, series))
     root = tmp / "profile"
-    StudyStore(root).open(study.name, study.digest, len(study.cases))
+    shutil.rmtree(root, ignore_errors=True)
+    StudyStore(root).open(study.name, study.digest, len(study.cases), series=study.series)
     items = payloads(study, root)
     common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
 
@@ -212,6 +231,7 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
         ("studies.dataset", "_write_parquet"),
         ("studies.compare", "metrics"),
         ("studies.output", "forces_columns"),
+        ("studies.output", "forces_subset"),
         ("studies.output", "status_column"),
         ("studies.config", "validate_case"),
     ]
@@ -240,6 +260,12 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2) -> None:
     compute = spent["run_inverse_dynamics"] * per
     shown = {name: spent[name] * per for _, name in parts[1:]}
     rest = total - compute - sum(shown.values())
+    size = sum(p.stat().st_size for p in (root / "results").rglob("batch-*.parquet"))
+    print(
+        f"series = {study.series!r}: batch files {size / (n * (batches + 1)) / 1024:.1f} KiB "
+        f"per case ({len(study.analyses[0].allocations or [])} rows, {samples} samples each)",
+        flush=True,
+    )
     print(
         f"a worker's batch of {n} cases, CPU per case: {compute:.1f} ms in the inverse "
         f"dynamics; overhead {total - compute:.1f} ms ({100 * (total - compute) / compute:.1f} "
@@ -262,6 +288,11 @@ def main() -> None:
         "--profile-batch", type=int, default=0, help="a worker's CPU by function, N-case batches"
     )
     parser.add_argument("--keep", action="store_true", help="keep the results folders")
+    parser.add_argument(
+        "--series",
+        default="all",
+        help='[study] series: "all" (default), "none" or comma-separated names/globs',
+    )
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="study-scaling-"))
     workers = [int(x) for x in args.workers.split(",")]
@@ -269,11 +300,11 @@ def main() -> None:
     try:
         if args.profile_batch:
             for _ in range(args.repeat):
-                profile_batch(tmp, args.profile_batch, args.samples)
+                profile_batch(tmp, args.profile_batch, args.samples, series=args.series)
             return
         if args.large:
             start = time.perf_counter()
-            study = load_study(study_file(tmp, args.large, args.samples))
+            study = load_study(study_file(tmp, args.large, args.samples, args.series))
             print(
                 f"loading and validating {args.large} cases: {time.perf_counter() - start:.1f} s"
             )
@@ -305,7 +336,7 @@ def main() -> None:
                 f"{time.perf_counter() - start:.2f} s"
             )
             return
-        study = load_study(study_file(tmp, args.cases, args.samples))
+        study = load_study(study_file(tmp, args.cases, args.samples, args.series))
         build_ms = build_cpu(study)
         for executor in args.executors.split(","):
             for rep in range(args.repeat):
