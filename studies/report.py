@@ -122,6 +122,14 @@ def versions() -> dict[str, str]:
     return out
 
 
+def _series_note(study: Study | None) -> str:
+    """A paragraph on the time series the dataset holds, when not all of them."""
+    from studies.series_select import describe
+
+    text = describe(study.series) if study is not None else ""
+    return f"<p>{html.escape(text)}</p>" if text else ""
+
+
 def render(
     name: str,
     rows: list[dict[str, Any]],
@@ -146,6 +154,7 @@ def render(
         f"<h1>Study {html.escape(name)}</h1>",
         f"<p>{len({r['case'] for r in rows})} cases, {len(rows)} rows, "
         f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
+        _series_note(study),
         extra_html,
         "<h2>Best strategy per metric</h2>",
         "<p>Lower is better; the mean over the cases where the strategy ran without error "

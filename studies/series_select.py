@@ -36,6 +36,7 @@ __all__ = [
     "analysis_columns",
     "check_patterns",
     "check_setting",
+    "describe",
     "inverse_dynamics_series",
     "patterns",
     "plan_names",
@@ -89,6 +90,23 @@ def patterns(setting: SeriesSetting) -> tuple[str, ...] | None:
     if setting == SERIES_NONE:
         return ()
     return tuple(setting)
+
+
+def describe(setting: SeriesSetting) -> str:
+    """What the dataset holds of the time series, in a sentence; ``""`` for ``"all"``."""
+    pats = patterns(setting)
+    if pats is None:
+        return ""
+    if not pats:
+        return (
+            'Time series: none stored (study.series = "none"); results/ holds the metrics '
+            "and each case's configuration, which reruns the case alone to get them."
+        )
+    return (
+        f"Time series: only the columns matching {json.dumps(list(pats))} are stored in "
+        "results/ (study.series); each case's configuration reruns the case alone to get "
+        "the others."
+    )
 
 
 @functools.lru_cache(maxsize=256)
