@@ -133,19 +133,21 @@ def plan_names(joints: Sequence[str], actuators: Sequence[str]) -> list[str]:
     return [*TRAJECTORY_COLUMNS, *(f"force_{n}" if n in own else n for n in forces)]
 
 
-def analysis_columns(mechanism: Any, analyses: list[dict[str, Any]]) -> dict[str, list[str]]:
+def analysis_columns(
+    mechanism: Any, analyses: list[dict[str, Any]], labels: list[str]
+) -> dict[str, list[str]]:
     """Each analysis label → the series columns its rows would store with ``"all"``.
 
     Known from the machine (its joint and actuator names), before any case
     runs: an inverse-dynamics or compare row the columns of ``forces.csv``
-    and ``status``, a plan row :func:`plan_names`.
+    and ``status``, a plan row :func:`plan_names`. ``labels`` are the
+    analyses' (:func:`studies.analyses.analysis_labels`).
     """
-    from studies.analyses import analysis_labels
     from studies.output import forces_names
 
     joints, actuators = mechanism.joint_names, mechanism.actuator_names
     out = {}
-    for label, a in zip(analysis_labels(analyses), analyses, strict=True):
+    for label, a in zip(labels, analyses, strict=True):
         out[label] = (
             plan_names(joints, actuators)
             if a["kind"] == "plan"

@@ -518,9 +518,11 @@ def _build(
 
     case = build_case(cfg, base_dir, name=f"case-{index:04d}")
     if known is not None:
-        for label, cols in analysis_columns(
-            case.mechanism, [a.model_dump() for a in analyses]
-        ).items():
+        from studies.analyses import analysis_labels
+
+        dumped = [a.model_dump() for a in analyses]
+        columns = analysis_columns(case.mechanism, dumped, analysis_labels(dumped))
+        for label, cols in columns.items():
             known[label] = list(dict.fromkeys([*known.get(label, []), *cols]))
     limits = {
         "drive": {
