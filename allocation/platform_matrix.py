@@ -11,6 +11,8 @@ samples at once. This is the hot path of the linear allocations.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -149,8 +151,25 @@ class PlatformMatrix:
 
     @cached_property
     def _held(self) -> dict[str, tuple[Array, CholeskyFactor]]:
-        """The last factor of G K Gᵀ and its K (see :meth:`weighted_pinv_soa`)."""
+        """While :meth:`keeping_factor` is open: the last factor of G K Gᵀ and its K."""
         return {}
+
+    @contextmanager
+    def keeping_factor(self) -> Iterator[None]:
+        """Within this block :meth:`weighted_pinv_soa` keeps its factor of G K Gᵀ.
+
+        A later call with an equal K (the friction fixed point solves the same
+        G and K for a new w at every iteration) then substitutes only; the
+        result is the same bit for bit. The factor (about 21 n floats) is
+        dropped when the block ends, so a result holding this matrix holds none.
+        """
+        self._held.clear()
+        self.__dict__["_keeping"] = True
+        try:
+            yield
+        finally:
+            self.__dict__["_keeping"] = False
+            self._held.clear()
 
     def weighted_pinv_soa(self, w: Array, k: Array) -> Array:
         """Minimise Σ f_c² / k_c subject to G f = w; w (6, n), k (m, n) or (m, 1); f (m, n).
@@ -158,12 +177,11 @@ class PlatformMatrix:
         The same values as :func:`cholesky_solve_soa` of :meth:`gram_soa`,
         bit for bit, from :meth:`gram_lower_soa` and :func:`sparse_cholesky_solve_soa`,
         which skip the Gram matrix's structural zeros (about half the passes).
-
-        The factor of G K Gᵀ is kept, with a copy of k, until :meth:`release`:
-        a later call with equal k (the friction fixed point solves the same
-        G and K for new w at every iteration) substitutes only. The result is
-        the same bit for bit.
+        Inside :meth:`keeping_factor` the factor is reused for an equal k.
         """
+        if not self.__dict__.get("_keeping", False):
+            factor = sparse_cholesky_factor_soa(self.gram_lower_soa(k), self.n)
+            return k * self.rmatvec_soa(sparse_cholesky_substitute_soa(factor, w))
         held = self._held.get("factor")
         if held is not None and held[0].shape == k.shape and np.array_equal(held[0], k):
             factor = held[1]
@@ -171,10 +189,6 @@ class PlatformMatrix:
             factor = sparse_cholesky_factor_soa(self.gram_lower_soa(k), self.n)
             self._held["factor"] = (np.array(k, dtype=float), factor)
         return k * self.rmatvec_soa(sparse_cholesky_substitute_soa(factor, w))
-
-    def release(self) -> None:
-        """Drop the factor :meth:`weighted_pinv_soa` keeps (about 21 n floats)."""
-        self._held.clear()
 
 
 @dataclass(frozen=True)

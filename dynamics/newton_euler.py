@@ -413,33 +413,33 @@ def inverse_dynamics(
     # the components G f does not solve for, and each joint's positioner
     known = np.setdiff1d(np.arange(3 * len(mech.positioners)), model.unknown)
     iteration = 0
-    while iteration < max_iter:
-        iteration += 1
-        problem = model.problem(friction, t)
-        alloc = allocator(problem, typed)
-        # F_i and T_j with the samples last (rows contiguous), as (n, ...) views;
-        # each row written once: the known and the solved components, then
-        # T_j = F_p(j) + the branch load in one pass per joint
-        F_flat = np.empty((3 * len(mech.positioners), traj.n))
-        F_flat[known] = problem.known_value.T[known]
-        F_flat[problem.unknown] = alloc.f.T
-        F_rows = F_flat.reshape(len(mech.positioners), 3, traj.n)
-        # frictionless, this is the only iteration and the branch loads are not
-        # needed again: T is summed into them in place (no fresh 3 n_joints n array)
-        T_rows = model.load_soa if frictionless else np.empty_like(model.load_soa)
-        for j, p in enumerate(jp):
-            np.add(F_rows[p], model.load_soa[j], out=T_rows[j])
-        F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
-        N = normal_loads(mech, T)
-        if frictionless:  # every axis's friction is 0 whatever the loads: no fixed point
-            delta = np.zeros(traj.n)
-            break
-        new = friction_of(N)
-        delta = np.max(np.abs(new.T - friction.T), axis=0)
-        friction = new
-        if np.all(delta <= tol):
-            break
-    model.matrix.release()  # the Gram factor the iterations shared
+    with model.matrix.keeping_factor():  # the iterations share G K Gᵀ's factor
+        while iteration < max_iter:
+            iteration += 1
+            problem = model.problem(friction, t)
+            alloc = allocator(problem, typed)
+            # F_i and T_j with the samples last (rows contiguous), as (n, ...) views;
+            # each row written once: the known and the solved components, then
+            # T_j = F_p(j) + the branch load in one pass per joint
+            F_flat = np.empty((3 * len(mech.positioners), traj.n))
+            F_flat[known] = problem.known_value.T[known]
+            F_flat[problem.unknown] = alloc.f.T
+            F_rows = F_flat.reshape(len(mech.positioners), 3, traj.n)
+            # frictionless, this is the only iteration and the branch loads are not
+            # needed again: T is summed into them in place (no fresh 3 n_joints n array)
+            T_rows = model.load_soa if frictionless else np.empty_like(model.load_soa)
+            for j, p in enumerate(jp):
+                np.add(F_rows[p], model.load_soa[j], out=T_rows[j])
+            F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
+            N = normal_loads(mech, T)
+            if frictionless:  # every axis's friction is 0 whatever the loads: no fixed point
+                delta = np.zeros(traj.n)
+                break
+            new = friction_of(N)
+            delta = np.max(np.abs(new.T - friction.T), axis=0)
+            friction = new
+            if np.all(delta <= tol):
+                break
     converged = delta <= tol
     if not np.all(converged):
         log.warning(

@@ -80,20 +80,24 @@ def test_a_kept_gram_factor_gives_the_fresh_answer_and_never_a_stale_one(shape):
     k = weights(G.m, shape, seed=7)
     rng = np.random.default_rng(8)
     first, second = rng.normal(size=(2, 6, N)) * 1e3
-    G.weighted_pinv_soa(first, k)  # keeps the factor of G K Gᵀ
-    again = G.weighted_pinv_soa(second, k.copy())  # equal K, another array: substitutes only
-    fresh = random_matrix("paper", seed=6)
-    np.testing.assert_array_equal(again, fresh.weighted_pinv_soa(second, k))
-    # another K (one weight changed in place in the caller's array) is factored anew
-    k[0] *= 2.0
-    np.testing.assert_array_equal(
-        G.weighted_pinv_soa(second, k), random_matrix("paper", seed=6).weighted_pinv_soa(second, k)
-    )
-    G.release()
-    assert not G._held
-    np.testing.assert_array_equal(
-        G.weighted_pinv_soa(second, k), fresh.weighted_pinv_soa(second, k)
-    )
+
+    def fresh(w, k):
+        return random_matrix("paper", seed=6).weighted_pinv_soa(w, k)
+
+    G.weighted_pinv_soa(first, k)
+    assert not G._held  # outside keeping_factor nothing is kept
+    with G.keeping_factor():
+        G.weighted_pinv_soa(first, k)  # keeps the factor of G K Gᵀ
+        kept = G._held["factor"][1]
+        again = G.weighted_pinv_soa(second, k.copy())  # equal K, another array
+        assert G._held["factor"][1] is kept  # substituted only
+        np.testing.assert_array_equal(again, fresh(second, k))
+        # another K (one weight changed in place in the caller's array) is factored anew
+        k[0] *= 2.0
+        np.testing.assert_array_equal(G.weighted_pinv_soa(second, k), fresh(second, k))
+        assert G._held["factor"][1] is not kept
+    assert not G._held  # dropped with the block
+    np.testing.assert_array_equal(G.weighted_pinv_soa(second, k), fresh(second, k))
 
 
 def test_sparse_lower_gram_holds_exactly_the_lower_triangle():
