@@ -3,10 +3,10 @@
 The certificate (:mod:`planner.settled`) claims that when the fold changes only
 slack rows, toppra would return the same plan. These tests plan again anyway,
 with the certificate switched off, and compare: toppra itself is the second
-path. They also check the certificate refuses a fold that moves a binding row.
+path. They also check the certificate refuses a fold that moves a binding row
+(the case where friction matters, with binding drive bounds, is
+``tests/planner/test_toppra.py::test_friction_iteration_converges``).
 """
-
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -108,21 +108,6 @@ def test_certified_free_plan_at_r3_and_a_moving_end(monkeypatch):
     certified = plan(moving)
     assert certified.sd[-1] == pytest.approx(0.3, rel=1e-9)
     _same_plan(certified, _replanned(monkeypatch, moving))
-
-
-def test_a_binding_drive_row_is_planned_again(machine):
-    # the drive bounds bind: the fold moves active rows, so the certificate must refuse
-    path = path_from_waypoints([[1.10, 0.0, 0.0], [1.25, 0.02, 0.0]], machine)
-    lim = replace(
-        z_only_limits(machine, vmax=1.0, amax=50.0),
-        drive=np.array(
-            [[0.0, 2000.0], [-50.0, 50.0], [0.0, 2000.0], [0.0, 2000.0], [0.0, 2000.0]]
-        ),
-    )
-    r = plan(PlanProblem(mechanism=machine, limits=lim, path=path, grid=120))
-    assert not r.toppra.friction_certified
-    assert r.toppra.friction_iterations >= 2
-    assert any("drive" in b.constraint for b in r.toppra.binding)
 
 
 def _stage(C, scale=None):

@@ -130,6 +130,9 @@ def test_friction_iteration_converges(machine):
     )
     r = plan(PlanProblem(mechanism=machine, limits=lim, path=path, grid=120))
     assert r.toppra.friction_converged
+    # the fold moves binding drive rows: no certificate, the iteration plans again
+    assert not r.toppra.friction_certified
+    assert any("drive" in b.constraint for b in r.toppra.binding)
     assert 2 <= r.toppra.friction_iterations <= 10
     d = np.array(r.toppra.durations[: r.toppra.friction_iterations])
     assert abs(d[-1] - d[-2]) <= 1e-3 * d[-1]
