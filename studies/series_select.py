@@ -73,6 +73,8 @@ def check_setting(value: Any) -> SeriesSetting:
     if isinstance(value, str):
         if value in (SERIES_ALL, SERIES_NONE):
             return value
+        if value.strip().lower() in (SERIES_ALL, SERIES_NONE):
+            raise ValueError(f'{expected} (lower case: "{value.strip().lower()}")')
         raise ValueError(f"{expected} (a single pattern goes in a list: [{json.dumps(value)}])")
     if not isinstance(value, list):
         raise ValueError(expected)

@@ -149,7 +149,7 @@ class StudyStore:
                     f"{self.root}: holds results of study {name!r} that store the time series "
                     f"study.series = {json.dumps(old.get('series', 'all'))}, this run asks for "
                     f"{json.dumps(series)}; resuming would mix rows with different series "
-                    f"columns: put the old setting back to resume, or {advice}"
+                    f"columns: {advice}"
                 )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "

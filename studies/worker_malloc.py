@@ -11,11 +11,12 @@ Dask's nanny starts every worker with ``MALLOC_TRIM_THRESHOLD_=65536``
 worker the paper's inverse dynamics (2001 samples, preset friction) took
 12.9 ms instead of 8.9 ms, with 2.3 times the page faults.
 
-:func:`tune` fixes the thresholds where glibc's adaptation would take them
-(mmap 32 MiB, trim 64 MiB). Memory is still returned beyond 64 MiB free at the
-top of a heap. It runs once per worker process, before its first batch. Off
-glibc (macOS, Windows, musl), or with ``POSTURE_ALIGN_MALLOC=keep``, it does
-nothing.
+:func:`tune` fixes the thresholds at the ceiling of glibc's adaptation (mmap
+32 MiB, trim 64 MiB). A heap still returns memory to the system beyond 64 MiB
+free at its top, but it keeps more free memory than the adaptive default,
+which settles near the largest block freed. It runs once per worker process,
+before its first batch. Off glibc (macOS, Windows, musl), or with
+``POSTURE_ALIGN_MALLOC=keep`` in the worker's environment, it does nothing.
 """
 
 from __future__ import annotations
@@ -36,14 +37,27 @@ TRIM_THRESHOLD = 2 * MMAP_THRESHOLD
 #: Environment variable: ``keep`` leaves the allocator as the process started it.
 ENV = "POSTURE_ALIGN_MALLOC"
 
-_done = False
+#: The outcome of this process's one attempt (None: not tried yet).
+_outcome: bool | None = None
 
 
 def tune() -> bool:
-    """Set glibc's mmap and trim thresholds once per process; whether they were set."""
-    global _done
-    if _done:
-        return True
+    """Set glibc's mmap and trim thresholds, once per process.
+
+    Returns
+    -------
+    bool
+        Whether they are set. Only the first call tries (``mallopt``, after
+        loading the C library); later calls return its outcome.
+    """
+    global _outcome
+    if _outcome is None:
+        _outcome = _set_thresholds()
+    return _outcome
+
+
+def _set_thresholds() -> bool:
+    """Call ``mallopt`` for both thresholds; False off glibc or with ``keep``."""
     if os.environ.get(ENV, "").strip().lower() == "keep":
         return False
     try:
@@ -56,7 +70,6 @@ def tune() -> bool:
     ok = mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
     ok = mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1 and ok
     log.debug("malloc thresholds: mmap %d, trim %d bytes (%s)", MMAP_THRESHOLD, TRIM_THRESHOLD, ok)
-    _done = ok
     return ok
 
 

@@ -277,3 +277,6 @@ def test_selection_helpers():
     assert check_setting(["t"]) == ["t"]
     with pytest.raises(ValueError, match="a list"):
         check_setting("t")
+    for slip, word in (("ALL", "all"), (" None", "none")):
+        with pytest.raises(ValueError, match=f'lower case: "{word}"'):
+            check_setting(slip)

@@ -1,6 +1,7 @@
 """The study workers' allocator thresholds (studies.worker_malloc)."""
 
 import os
+import platform
 import subprocess
 import sys
 import textwrap
@@ -9,10 +10,7 @@ import pytest
 
 from studies import worker_malloc
 
-glibc = pytest.mark.skipif(
-    not sys.platform.startswith("linux") or os.confstr("CS_GNU_LIBC_VERSION") is None,
-    reason="glibc's mallopt",
-)
+glibc = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
 
 FAULTS = textwrap.dedent(
     """
@@ -59,10 +57,40 @@ def test_keep_leaves_the_allocator_alone():
     assert after > before / 2  # still faulting
 
 
-@glibc
-def test_tune_is_once_per_process(monkeypatch):
-    monkeypatch.setattr(worker_malloc, "_done", False)
+class _FakeLibc:
+    """A C library whose ``mallopt`` only counts its calls (the process is left alone)."""
+
+    def __init__(self, calls):
+        def mallopt(param, value):
+            calls.append((param, value))
+            return 1
+
+        self.mallopt = mallopt
+
+
+def test_tune_calls_mallopt_once_per_process(monkeypatch):
+    calls = []
+    monkeypatch.setattr(worker_malloc, "_outcome", None)
     monkeypatch.delenv(worker_malloc.ENV, raising=False)
+    monkeypatch.setattr(worker_malloc.ctypes, "CDLL", lambda name: _FakeLibc(calls))
     assert worker_malloc.tune()
-    assert worker_malloc._done
-    assert worker_malloc.tune()  # the second call does nothing and reports it done
+    assert worker_malloc.tune()
+    assert calls == [
+        (worker_malloc.M_MMAP_THRESHOLD, worker_malloc.MMAP_THRESHOLD),
+        (worker_malloc.M_TRIM_THRESHOLD, worker_malloc.TRIM_THRESHOLD),
+    ]
+
+
+def test_a_failed_attempt_is_not_repeated_every_task(monkeypatch):
+    tries = []
+
+    def no_libc(name):
+        tries.append(name)
+        raise OSError("no C library here")
+
+    monkeypatch.setattr(worker_malloc, "_outcome", None)
+    monkeypatch.delenv(worker_malloc.ENV, raising=False)
+    monkeypatch.setattr(worker_malloc.ctypes, "CDLL", no_libc)
+    assert not worker_malloc.tune()
+    assert not worker_malloc.tune()
+    assert len(tries) == 1
