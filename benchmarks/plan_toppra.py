@@ -21,12 +21,14 @@ shared machine weighs on them alike:
 - the same rows from toppra's ``SecondOrderConstraint`` with a per-point
   inverse-dynamics callback (the alternative to the batched custom constraint);
 - the whole ``plan()`` with the preset's friction: friction iteration, dense
-  re-check on the full model at 10 × the grid, feasible sets;
+  re-check on the full model at 10 × the grid;
 - the whole ``plan`` as the command runs it (goal: at most 3 × the kinematic-only
   time): that ``plan()``, then its outputs evaluated — the trajectory.csv and
   forces.csv samples (:func:`studies.output.trajectory_values`,
   :func:`studies.output.forces_columns`) and the limit marks — and, apart,
-  writing the two CSV files. Its parts are printed from the planner's own
+  writing the two CSV files, and the phase plane (toppra's feasible and
+  controllable sets, which only ``phase.png`` reads and which are computed
+  when first read). Its parts are printed from the planner's own
   timings, so the figure says where the time goes;
 - inside its evaluation, on the plan's own samples: one inverse dynamics with
   the preset's friction (the fixed point to 1e-9 N; the plan runs one per
@@ -266,6 +268,14 @@ def main() -> None:
     )
     F_ref = np.stack([F for F, _ in ref], axis=1)
     kernel_dev = float(np.max(np.abs(F_kernel - F_ref)) / np.max(np.abs(F_ref)))
+
+    def phase_plane():
+        fresh = get_planner("toppra")(problem)
+        start = CLOCK()
+        assert fresh.toppra.max_velocity.size and fresh.toppra.controllable.size  # first read
+        return CLOCK() - start
+
+    t_phase = min(phase_plane() for _ in range(max(1, args.repeat // 2)))
     with tempfile.TemporaryDirectory() as tmp:
         t_write, _ = best_of(
             max(1, args.repeat // 2),
@@ -299,6 +309,7 @@ def main() -> None:
         ("  of which plan() other (stroke check, retime, rows)", total - sum(parts.values()))
     )
     rows.append(("  of which outputs (trajectory, forces, limit marks)", t_outputs))
+    rows.append(("phase plane for phase.png: feasible, controllable sets (apart)", t_phase))
     rows.append(("writing trajectory.csv and forces.csv (apart)", t_write))
     rows.append((f"one evaluation, {ev.n} samples, {ev.iterations} fixed-point iterations", t_id))
     rows.append((f"  friction of {len(params)} elastoplastic axes: Python reference", t_ref))
@@ -317,11 +328,11 @@ def main() -> None:
         f"{100 * result.check.largest_excess:.3g} %)"
     )
     print("whole plan stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()))
-    fixed = ("coefficients", "toppra", "certificate", "feasible_sets")
+    fixed = ("coefficients", "toppra", "certificate")
     floor = sum(parts.get(k, 0.0) for k in fixed)
     print(
-        f"without any evaluation the plan's coefficients, toppra, friction certificate and "
-        f"feasible sets take {floor / t_kin:.2f} × kinematic only"
+        f"without any evaluation the plan's coefficients, toppra and friction certificate "
+        f"take {floor / t_kin:.2f} × kinematic only"
     )
     print(
         f"friction kernel: {t_ref / t_kernel:.0f} × faster than the reference, largest deviation "

@@ -278,6 +278,53 @@ class PlanStatus(StrEnum):
     ACCEPTABLE = "acceptable"
 
 
+class PhasePlane:
+    """toppra's feasible and controllable sets of a plan, computed when first read.
+
+    Only the phase-plane plot reads them. The feasible sets take a pass of
+    LPs over the grid (≈ 2.6 ms at grid 500), and so do the controllable sets
+    of a plan the friction certificate settled without solving (≈ 5 ms), so
+    a plan made without plots, as in a study, does not pay for them.
+
+    Parameters
+    ----------
+    instance : toppra.algorithm.TOPPRA
+        The last plan's solver instance (its rows).
+    scale : float
+        S of the parameter σ = S s the instance works in (:func:`planner.toppra_.parameter_scale`).
+    end_velocity : float
+        ṡ at s = 1, 1/s (the controllable sets end there).
+    K : ndarray, shape (N + 1, 2), optional
+        The controllable sets of ṡ², 1/s², when the plan's solve computed them.
+    """
+
+    def __init__(
+        self, instance: Any, scale: float, end_velocity: float, K: NDArray[np.float64] | None
+    ) -> None:
+        self._instance, self._scale, self._end, self._K = instance, scale, end_velocity, K
+        self._max_velocity: NDArray[np.float64] | None = None
+        self._controllable: NDArray[np.float64] | None = None
+
+    @property
+    def max_velocity(self) -> NDArray[np.float64]:
+        """Largest feasible ṡ at each grid point, shape (N + 1,), 1/s."""
+        if self._max_velocity is None:
+            X = self._instance.compute_feasible_sets() / self._scale**2
+            self._max_velocity = np.sqrt(np.maximum(X[:, 1], 0.0))
+        return self._max_velocity
+
+    @property
+    def controllable(self) -> NDArray[np.float64]:
+        """Controllable ṡ range at each grid point, shape (N + 1, 2), 1/s."""
+        if self._controllable is None:
+            K = self._K
+            if K is None:
+                S = self._scale
+                K = self._instance.compute_controllable_sets(S * self._end, S * self._end) / S**2
+            self._controllable = np.sqrt(np.maximum(K, 0.0))
+        return self._controllable
+
+
 @dataclass(frozen=True)
 class ToppraDetails:
     """What only TOPPRA produces: the phase plane, the binding limits, its iterations.
@@ -286,9 +333,10 @@ class ToppraDetails:
     ----------
     max_velocity : ndarray, shape (N + 1,)
         Largest feasible ṡ at each grid point (the maximum-velocity curve,
-        from toppra's feasible sets), 1/s.
+        from toppra's feasible sets), 1/s; computed when first read (:class:`PhasePlane`).
     controllable : ndarray, shape (N + 1, 2)
-        Controllable ṡ range at each grid point (toppra's controllable sets), 1/s.
+        Controllable ṡ range at each grid point (toppra's controllable sets),
+        1/s; computed when first read where the plan's solve did not.
     binding : tuple of Stretch
         The active constraint along the path.
     friction_iterations : int
@@ -311,8 +359,7 @@ class ToppraDetails:
         projection, or no drive row can bind); None for a fixed allocation.
     """
 
-    max_velocity: Array
-    controllable: Array
+    phase: PhasePlane
     binding: tuple[Stretch, ...]
     friction_iterations: int
     friction_converged: bool
@@ -321,6 +368,16 @@ class ToppraDetails:
     planning_limits: GridLimits
     free_hull_gap: Array | None = None
     friction_certified: bool = False
+
+    @property
+    def max_velocity(self) -> Array:
+        """Largest feasible ṡ at each grid point, shape (N + 1,), 1/s."""
+        return self.phase.max_velocity
+
+    @property
+    def controllable(self) -> Array:
+        """Controllable ṡ range at each grid point, shape (N + 1, 2), 1/s."""
+        return self.phase.controllable
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,10 @@ largest s̈_i that satisfies the segment's rows at (s̈_i, x_i) and keeps
 x_{i+1} = x_i + 2 Δs_i s̈_i inside the controllable set K_{i+1}. Planned again
 on the folded rows from the same x_i, step i takes the same s̈*_i when
 
-- s̈*_i is still admissible: every changed row holds at the plan, and x*_{i+1}
-  lies in the folded rows' K_{i+1} (checked); and
+- s̈*_i is still admissible: every changed row holds at the plan, the others
+  are as before, so the plan satisfies every folded row on every segment and
+  reaches the end speed; each x*_{i+1} is therefore in the folded rows'
+  K_{i+1}, by that set's definition; and
 - whatever bounded it still bounds it. That is either a row active at
   (s̈*_i, x*_i), which is unchanged because every changed entry is slack
   there by at least :data:`CERTIFICATE_SLACK`, or the upper end of K_{i+1},
@@ -36,8 +38,7 @@ segment's rows at both of its ends, at the segment's own s̈): every entry
 scale and a relative slack of at least :data:`CERTIFICATE_SLACK` at the plan,
 before and after the fold; the row sets and the speed bound are otherwise
 the same. The margin keeps the argument clear of toppra's own tolerance (its
-LPs are solved to about 1e-9). The caller then confirms the plan inside
-toppra's controllable sets of the folded rows.
+LPs are solved to about 1e-9).
 """
 
 from __future__ import annotations
@@ -73,8 +74,7 @@ def fold_keeps_plan(before: Stage, after: Stage, s: Array, x: Array) -> bool:
         True when the row sets have the same shape, scales, labels and speed
         bound, and every entry the fold changed is finite, of positive scale and
         slack by at least :data:`CERTIFICATE_SLACK` (relative) at ``x`` in both;
-        False otherwise (plan again). The caller must still check ``x`` inside
-        the folded rows' controllable sets.
+        False otherwise (plan again).
     """
     a, b = before.rows, after.rows
     if a.A.shape != b.A.shape or not np.array_equal(before.xmax, after.xmax):

@@ -60,8 +60,9 @@ class Stage:
         toppra's return code, once solved.
     x : ndarray, shape (n,)
         Planned ṡ² at the grid, 1/s², once solved.
-    K : ndarray, shape (n, 2)
-        toppra's controllable sets of ṡ², once solved.
+    K : ndarray, shape (n, 2), or None
+        toppra's controllable sets of ṡ², once solved; None where the friction
+        certificate settled the plan without a solve (computed when read).
     hull_gap : ndarray, shape (n,), or None
         ``free``: relative area gap of the inner hull at each grid point (0 where
         exact, as r = 2's projection); None for a fixed allocation.
@@ -75,7 +76,7 @@ class Stage:
         self.instance: Any = None
         self.return_code: Any = None
         self.x = np.empty(0)
-        self.K = np.empty((0, 2))
+        self.K: Array | None = np.empty((0, 2))
 
 
 def _fixed_rest_check(

@@ -48,7 +48,7 @@ from dynamics.newton_euler import inverse_dynamics
 from planner.coefficients import path_coefficients
 from planner.constraints import GridLimits, Rows
 from planner.path import Path, check_path_strokes
-from planner.problem import PlanProblem, PlanResult, PlanStatus, ToppraDetails
+from planner.problem import PhasePlane, PlanProblem, PlanResult, PlanStatus, ToppraDetails
 from planner.recheck import backed_off, recheck, recheck_allocation
 from planner.retime import retime, segment_accelerations
 from planner.settled import fold_keeps_plan
@@ -240,21 +240,15 @@ def settle_without_plan(
 ) -> bool:
     """Whether ``planned``'s ṡ² is provably the plan of ``folded``'s rows; if so, hand it on.
 
-    The proof is :func:`planner.settled.fold_keeps_plan`; then ``planned.x``
-    must lie in toppra's controllable sets of the folded rows (computed here,
-    for the plan's phase plane, within 1e-9 relative). On success ``folded``
-    takes the plan (``x``, ``K``, its instance and return code), as if toppra
-    had solved it.
+    The proof is :func:`planner.settled.fold_keeps_plan`. On success ``folded``
+    takes the plan (``x``, its return code and a toppra instance of its own
+    rows, whose controllable sets ``K`` are left to be computed when read:
+    :class:`planner.problem.PhasePlane`), as if toppra had solved it.
     """
     if not fold_keeps_plan(planned, folded, s, planned.x):
         return False
-    instance, S = _instance(folded, path, s)
-    K = instance.compute_controllable_sets(S * sd_end, S * sd_end) / S**2
-    x = planned.x
-    slack = 1e-9 * np.maximum(np.abs(K), 1.0)
-    if np.isnan(K).any() or np.any(x > K[:, 1] + slack[:, 1]) or np.any(x < K[:, 0] - slack[:, 0]):
-        return False
-    folded.x, folded.K, folded.return_code = x.copy(), K, planned.return_code
+    _instance(folded, path, s)  # for the phase plane, computed when read
+    folded.x, folded.K, folded.return_code = planned.x.copy(), None, planned.return_code
     return True
 
 
@@ -385,8 +379,7 @@ def plan(problem: PlanProblem) -> PlanResult:
             plans,
             durations,
         )
-    X = stage.instance.compute_feasible_sets() / parameter_scale(stage.xmax) ** 2
-    now = lap("feasible_sets", now)
+    phase = PhasePlane(stage.instance, parameter_scale(stage.xmax), problem.end_velocity, stage.K)
     binding = binding_stretches(stage, s, stage.x, mech.joint_names)
     timings["total"] = time.perf_counter() - start
     return PlanResult(
@@ -408,8 +401,7 @@ def plan(problem: PlanProblem) -> PlanResult:
         seconds=timings["total"],
         timings=timings,
         toppra=ToppraDetails(
-            max_velocity=np.sqrt(np.maximum(X[:, 1], 0.0)),
-            controllable=np.sqrt(np.maximum(stage.K, 0.0)),
+            phase=phase,
             binding=binding,
             friction_iterations=plans - backoffs,
             friction_converged=settled,

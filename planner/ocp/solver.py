@@ -409,9 +409,7 @@ class OcpSolver:
         traj = Trajectory.from_arrays(
             [0.0, 1.0], poses, zeros, zeros, "plan", self.mech.coordinates
         )
-        method, options = recheck_allocation(
-            spec.allocation, lim, redundancy=self.mech.redundancy
-        )
+        method, options = recheck_allocation(spec.allocation, lim, redundancy=self.mech.redundancy)
         res = inverse_dynamics(self.mech, traj, method, options)
         tol = 1e-9 * np.max(np.abs(lim.drive))
         for k, which in enumerate(("start", "goal")):
