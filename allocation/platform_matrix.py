@@ -161,15 +161,23 @@ class PlatformMatrix:
         A later call with an equal K (the friction fixed point solves the same
         G and K for a new w at every iteration) then substitutes only; the
         result is the same bit for bit. The factor (about 21 n floats) is
-        dropped when the block ends, so a result holding this matrix holds none.
+        dropped when the outermost block ends, so a result holding this matrix
+        holds none; blocks may nest, and a copy made inside one is outside it.
         """
-        self._held.clear()
-        self.__dict__["_keeping"] = True
+        depth = self.__dict__.get("_keeping", 0)
+        if depth == 0:
+            self._held.clear()
+        self.__dict__["_keeping"] = depth + 1
         try:
             yield
         finally:
-            self.__dict__["_keeping"] = False
-            self._held.clear()
+            self.__dict__["_keeping"] = depth
+            if depth == 0:
+                self._held.clear()
+
+    def __getstate__(self) -> dict[str, object]:
+        """A copy or pickle keeps no factor and is outside any :meth:`keeping_factor` block."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("_held", "_keeping")}
 
     def weighted_pinv_soa(self, w: Array, k: Array) -> Array:
         """Minimise Σ f_c² / k_c subject to G f = w; w (6, n), k (m, n) or (m, 1); f (m, n).
@@ -179,7 +187,7 @@ class PlatformMatrix:
         which skip the Gram matrix's structural zeros (about half the passes).
         Inside :meth:`keeping_factor` the factor is reused for an equal k.
         """
-        if not self.__dict__.get("_keeping", False):
+        if not self.__dict__.get("_keeping", 0):
             factor = sparse_cholesky_factor_soa(self.gram_lower_soa(k), self.n)
             return k * self.rmatvec_soa(sparse_cholesky_substitute_soa(factor, w))
         held = self._held.get("factor")

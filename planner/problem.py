@@ -311,6 +311,7 @@ class PhasePlane:
         if self._max_velocity is None:
             X = self._instance.compute_feasible_sets() / self._scale**2
             self._max_velocity = np.sqrt(np.maximum(X[:, 1], 0.0))
+            self._release()
         return self._max_velocity
 
     @property
@@ -322,7 +323,18 @@ class PhasePlane:
                 S = self._scale
                 K = self._instance.compute_controllable_sets(S * self._end, S * self._end) / S**2
             self._controllable = np.sqrt(np.maximum(K, 0.0))
+            self._release()
         return self._controllable
+
+    def _release(self) -> None:
+        """Drop the solver instance once both sets are known."""
+        if self._max_velocity is not None and self._controllable is not None:
+            self._instance = self._K = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Both sets, computed, without the solver instance (which does not pickle)."""
+        self.max_velocity, self.controllable  # noqa: B018 - computed for the copy
+        return dict(self.__dict__)
 
 
 @dataclass(frozen=True)

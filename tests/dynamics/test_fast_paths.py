@@ -100,6 +100,28 @@ def test_a_kept_gram_factor_gives_the_fresh_answer_and_never_a_stale_one(shape):
     np.testing.assert_array_equal(G.weighted_pinv_soa(second, k), fresh(second, k))
 
 
+def test_kept_factor_blocks_nest_and_copies_stay_outside():
+    import copy
+    import pickle
+
+    G = random_matrix("paper", seed=9)
+    k = weights(G.m, "per sample", seed=10)
+    w = np.random.default_rng(11).normal(size=(6, N))
+    with G.keeping_factor():
+        G.weighted_pinv_soa(w, k)
+        kept = G._held["factor"][1]
+        with G.keeping_factor():  # an inner block keeps the outer one's factor
+            G.weighted_pinv_soa(w, k)
+            assert G._held["factor"][1] is kept
+        G.weighted_pinv_soa(w, k)
+        assert G._held["factor"][1] is kept  # still keeping after the inner block
+        for twin in (copy.copy(G), pickle.loads(pickle.dumps(G))):
+            assert not twin.__dict__.get("_keeping") and "_held" not in twin.__dict__
+            np.testing.assert_array_equal(twin.weighted_pinv_soa(w, k), G.weighted_pinv_soa(w, k))
+            assert not twin._held  # a copy is outside the block: keeps nothing
+    assert not G._held
+
+
 def test_sparse_lower_gram_holds_exactly_the_lower_triangle():
     G = random_matrix("paper")
     k = weights(G.m, "per sample")

@@ -181,3 +181,23 @@ def test_fold_keeps_plan_refuses_other_row_sets():
     other.xmax = other.xmax * 0.5
     assert not fold_keeps_plan(before, other, s, x)
     assert not fold_keeps_plan(before, _stage(C.copy(), scale=np.full((5, 2), 2.0)), s, x)
+
+
+def test_a_plan_pickles_and_copies_with_its_phase_plane(machine):
+    import copy
+    import pickle
+
+    problem = PlanProblem(
+        mechanism=machine,
+        limits=Limits.defaults(machine),
+        path=path_from_expressions(*PAPER),
+        grid=120,
+    )
+    r = plan(problem)
+    back = pickle.loads(pickle.dumps(r))  # the solver instance does not pickle: the sets do
+    np.testing.assert_array_equal(back.toppra.max_velocity, r.toppra.max_velocity)
+    np.testing.assert_array_equal(back.toppra.controllable, r.toppra.controllable)
+    np.testing.assert_array_equal(back.sd, r.sd)
+    again = copy.deepcopy(plan(problem).toppra)
+    np.testing.assert_array_equal(again.controllable, r.toppra.controllable)
+    assert r.toppra.phase._instance is None  # released once both sets were read
