@@ -235,9 +235,7 @@ def solve(stage: Stage, path: Path, s: Array, sd_start: float, sd_end: float) ->
     return stage
 
 
-def settle_without_plan(
-    planned: Stage, folded: Stage, path: Path, s: Array, sd_end: float
-) -> bool:
+def settle_without_plan(planned: Stage, folded: Stage, path: Path, s: Array) -> bool:
     """Whether ``planned``'s ṡ² is provably the plan of ``folded``'s rows; if so, hand it on.
 
     The proof is :func:`planner.settled.fold_keeps_plan`. On success ``folded``
@@ -313,25 +311,24 @@ def plan(problem: PlanProblem) -> PlanResult:
     durations: list[float] = []
     plans = backoffs = 0
     settled = not friction
-    certified = skip_plan = False
+    certified = False
     pending: Stage | None = None  # the next plan's rows, when already built
     while True:
-        if not skip_plan:
-            if pending is None:
-                stage = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
-                now = lap("constraints", now)
-            else:
-                stage, pending = pending, None
-            solve(stage, path, s, problem.start_velocity, problem.end_velocity)
-            now = lap("toppra", now)
-            retimed = retime(s, stage.x, problem.recheck_density)
-            traj = retimed.trajectory(path)
-            result = inverse_dynamics(
-                mech, traj, method, options, tol=problem.friction_tol, max_iter=problem.max_iter
-            )
-            now = lap("evaluation", now)
-            durations.append(retimed.duration)
-            plans += 1
+        if pending is None:
+            stage = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
+            now = lap("constraints", now)
+        else:
+            stage, pending = pending, None
+        solve(stage, path, s, problem.start_velocity, problem.end_velocity)
+        now = lap("toppra", now)
+        retimed = retime(s, stage.x, problem.recheck_density)
+        traj = retimed.trajectory(path)
+        result = inverse_dynamics(
+            mech, traj, method, options, tol=problem.friction_tol, max_iter=problem.max_iter
+        )
+        now = lap("evaluation", now)
+        durations.append(retimed.duration)
+        plans += 1
         if friction and not settled:
             settled = len(durations) >= 2 and abs(durations[-1] - durations[-2]) <= (
                 problem.friction_rtol * durations[-1]
@@ -341,14 +338,15 @@ def plan(problem: PlanProblem) -> PlanResult:
                 log.info("friction iteration %d: duration %.6g s", plans, durations[-1])
                 folded = build_rows(coef, planning, free, problem.polygon_sides, fold, lam_fold)
                 now = lap("constraints", now)
-                certified = settle_without_plan(stage, folded, path, s, problem.end_velocity)
+                certified = settle_without_plan(stage, folded, path, s)
                 now = lap("certificate", now)
                 if not certified:
                     pending = folded
                     continue
-                # toppra on the folded rows would return this plan again
+                # toppra on the folded rows would return this plan again: it is
+                # re-checked as theirs (a back-off after it plans anew)
                 log.info("friction iteration settled: the fold moves only slack rows")
-                stage, settled, skip_plan = folded, True, True
+                stage, settled = folded, True
         check = recheck(result, lim, retimed)
         now = lap("recheck", now)
         if check.ok(problem.violation_tol):
@@ -369,7 +367,6 @@ def plan(problem: PlanProblem) -> PlanResult:
         )
         planning = backed_off(planning, check, retimed, lim)
         backoffs += 1
-        skip_plan = False
         if friction:
             fold, lam_fold = friction_fold(coef, result, retimed, free)
     if friction and not settled:
