@@ -187,15 +187,14 @@ class PlatformMatrix:
         which skip the Gram matrix's structural zeros (about half the passes).
         Inside :meth:`keeping_factor` the factor is reused for an equal k.
         """
-        if not self.__dict__.get("_keeping", 0):
-            factor = sparse_cholesky_factor_soa(self.gram_lower_soa(k), self.n)
-            return k * self.rmatvec_soa(sparse_cholesky_substitute_soa(factor, w))
-        held = self._held.get("factor")
+        keeping = self.__dict__.get("_keeping", 0) > 0
+        held = self._held.get("factor") if keeping else None
         if held is not None and held[0].shape == k.shape and np.array_equal(held[0], k):
             factor = held[1]
         else:
             factor = sparse_cholesky_factor_soa(self.gram_lower_soa(k), self.n)
-            self._held["factor"] = (np.array(k, dtype=float), factor)
+            if keeping:
+                self._held["factor"] = (np.array(k, dtype=float), factor)
         return k * self.rmatvec_soa(sparse_cholesky_substitute_soa(factor, w))
 
 
