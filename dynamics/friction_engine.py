@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +32,7 @@ from numpy.typing import NDArray
 from allocation import kernels as allocation_kernels
 from dynamics.friction import FrictionParams, elastoplastic_force
 
-__all__ = ["PYTHON_STEP_BUDGET", "stateful_friction_forces"]
+__all__ = ["PYTHON_STEP_BUDGET", "StatefulFriction", "stateful_friction_forces"]
 
 Array = NDArray[np.float64]
 
@@ -41,6 +42,57 @@ Array = NDArray[np.float64]
 PYTHON_STEP_BUDGET = 500_000
 _KERNEL = "dynamics.friction_kernel"
 _python_steps = 0
+
+
+class StatefulFriction:
+    """Elastoplastic friction of several axes along one motion, as a function of the normal loads.
+
+    Each call chooses the integrator as :func:`stateful_friction_forces` does
+    (the module docstring); the compiled one keeps what the motion alone gives
+    (:class:`dynamics.friction_kernel.ElastoplasticMotion`) across the calls,
+    as the friction fixed point makes one per iteration on the same motion.
+
+    Parameters
+    ----------
+    params : sequence of FrictionParams
+        Friction parameters of each axis, length c.
+    t : ndarray, shape (n,)
+        Sample times, s, strictly increasing.
+    v : ndarray, shape (n, c)
+        Axis velocities at the samples, m/s.
+    substeps : int, optional
+        Backward-Euler sub-steps per sample interval, >= 1.
+    """
+
+    def __init__(
+        self, params: Sequence[FrictionParams], t: Array, v: Array, substeps: int = 1
+    ) -> None:
+        self.params, self.t, self.v, self.substeps = list(params), t, v, substeps
+        self._motion: Any = None
+
+    def __call__(self, N: Array) -> Array:
+        """Friction forces (n, c), N, at the normal loads ``N`` (n, c), N, >= 0.
+
+        Column j is :func:`dynamics.friction.elastoplastic_force` of
+        ``params[j]``; raises ``ConfigError`` as it does.
+        """
+        global _python_steps
+        params, t, v, substeps = self.params, self.t, self.v, self.substeps
+        steps = max(np.shape(t)[0] - 1, 0) * substeps * len(params)
+        python = not allocation_kernels.COMPILED or (
+            _KERNEL not in sys.modules and _python_steps + steps <= PYTHON_STEP_BUDGET
+        )
+        if python:
+            _python_steps += steps
+            out = np.zeros(np.shape(v))
+            for j, p in enumerate(params):
+                out[:, j] = elastoplastic_force(p, t, v[:, j], N[:, j], substeps)[0]
+            return out
+        if self._motion is None:
+            from dynamics.friction_kernel import ElastoplasticMotion
+
+            self._motion = ElastoplasticMotion(params, t, v, substeps)
+        return np.asarray(self._motion.forces(N)[0])
 
 
 def stateful_friction_forces(
@@ -74,17 +126,4 @@ def stateful_friction_forces(
     ConfigError
         As :func:`dynamics.friction.elastoplastic_force`.
     """
-    global _python_steps
-    steps = max(np.shape(t)[0] - 1, 0) * substeps * len(params)
-    python = not allocation_kernels.COMPILED or (
-        _KERNEL not in sys.modules and _python_steps + steps <= PYTHON_STEP_BUDGET
-    )
-    if python:
-        _python_steps += steps
-        out = np.zeros(np.shape(v))
-        for j, p in enumerate(params):
-            out[:, j] = elastoplastic_force(p, t, v[:, j], N[:, j], substeps)[0]
-        return out
-    from dynamics.friction_kernel import elastoplastic_forces
-
-    return elastoplastic_forces(params, t, v, N, substeps)[0]
+    return StatefulFriction(params, t, v, substeps)(N)

@@ -5,8 +5,9 @@ The same backward-Euler scheme as the pure-Python reference in
 ``_backward_euler_step``: see that module's docstring), step for step and
 operation for operation, for every axis of a motion in one compiled call.
 The sub-step grid (``v``, ``h |v|``, ``|z_ss|``, ``z_ba`` at the end of every
-sub-step) is computed by the reference's own numpy code, so only the
-sequential loop is compiled. The kernel reproduces the reference to round-off;
+sub-step) is computed in numpy by the reference's operations
+(:class:`ElastoplasticMotion` computes its velocity part once per motion),
+so only the sequential loop is compiled. The kernel reproduces the reference to round-off;
 ``tests/dynamics/test_friction_kernel.py`` compares them.
 
 This module imports numba (about 0.3 s), so it is itself imported only where a
@@ -32,12 +33,12 @@ from dynamics.friction import (
     _ROOT_MAXITER,
     _ROOT_RTOL,
     FrictionParams,
+    _bristle_rate,
     _checked_inputs,
-    _start_rate,
-    _substep_inputs,
 )
+from posture_align.errors import ConfigError
 
-__all__ = ["elastoplastic_forces"]
+__all__ = ["ElastoplasticMotion", "elastoplastic_forces"]
 
 Array = NDArray[np.float64]
 
@@ -146,6 +147,184 @@ def _group_key(p: FrictionParams) -> tuple[float, ...]:
     return (p.mu_c, p.F_c0, p.F_s, p.sigma0, p.v_s, p.j_s, p.k_ba)
 
 
+class ElastoplasticMotion:
+    """Elastoplastic friction of several axes along one sampled motion, for many normal loads.
+
+    What depends on the motion alone (the checks of ``t`` and ``v``, the
+    grouping of the axes, the sub-step velocities and slides and the
+    Stribeck curve's velocity factor ``exp(-|v / v_s|^j_s)``) is computed
+    once here; :meth:`forces` adds what the normal loads give and integrates.
+    The friction fixed point of :func:`dynamics.newton_euler.inverse_dynamics`
+    calls :meth:`forces` once per iteration on the same motion.
+
+    Every array is the one :func:`dynamics.friction._substep_inputs` computes
+    for the same axes, by the same numpy operations in the same order (the
+    Stribeck curve ``F_c + (F_s - F_c) E`` with ``E`` computed once instead of
+    at every call), so the results are those of
+    :func:`elastoplastic_forces` before this split, bit for bit.
+
+    Parameters
+    ----------
+    params : sequence of FrictionParams
+        Friction parameters of each axis, length c (the model field is not
+        consulted).
+    t : array_like
+        Sample times, shape (n,), s, strictly increasing.
+    v : array_like
+        Axis velocities at the samples, shape (n, c), m/s.
+    substeps : int, optional
+        Number of equal backward-Euler sub-steps per sample interval, >= 1.
+
+    Raises
+    ------
+    ConfigError
+        As :func:`dynamics.friction.elastoplastic_force`, for ``t``, ``v``
+        and ``substeps``.
+    ValueError
+        If ``v`` is not two-dimensional or ``params`` does not have one entry
+        per column.
+    """
+
+    def __init__(
+        self, params: Sequence[FrictionParams], t: ArrayLike, v: ArrayLike, substeps: int = 1
+    ) -> None:
+        h, v_arr, _ = _checked_inputs(t, v, 0.0, substeps)
+        if v_arr.ndim != 2 or v_arr.shape[1] != len(params):
+            raise ValueError(
+                f"v has shape {v_arr.shape}: expected (n, {len(params)}), "
+                "a column per parameter set"
+            )
+        self.params = list(params)
+        self.v = v_arr
+        self.m = m = int(substeps)
+        n, c = v_arr.shape
+        groups: dict[tuple[float, ...], list[int]] = {}
+        for j, p in enumerate(params):
+            groups.setdefault(_group_key(p), []).append(j)
+        self._groups: list[tuple[list[int], FrictionParams, Array, Array, Array]] = []
+        if n == 0 or c == 0:
+            return
+        # as _substep_inputs: a sub-step axis after the first, the last sub-step
+        # exactly at the sample; h_sub, v_sub and h_sub |v_sub| are the motion's
+        col = (slice(None), None, slice(None))
+        self._frac = (np.arange(1, m + 1) / m).reshape((1, m, 1))
+        self.h_sub = np.repeat(h / m, m)
+        for cols in groups.values():
+            p, v_g = params[cols[0]], v_arr[:, cols]
+            v_sub = v_g[:-1][col] + self._frac * np.diff(v_g, axis=0)[col]
+            v_sub[:, -1] = v_g[1:]
+            v_sub = v_sub.reshape((-1, len(cols)))
+            hv_sub = self.h_sub.reshape((-1, 1)) * np.abs(v_sub)
+            E_sub = np.exp(-(np.abs(v_sub / p.v_s) ** p.j_s))  # stribeck's velocity factor
+            self._groups.append((cols, p, v_sub, hv_sub, E_sub))
+        if len(self._groups) == 1:
+            self._v_sub, self._hv_sub = self._groups[0][2], self._groups[0][3]
+        else:
+            self._v_sub, self._hv_sub = np.empty(((n - 1) * m, c)), np.empty(((n - 1) * m, c))
+            for cols, _, v_sub, hv_sub, _ in self._groups:
+                self._v_sub[:, cols], self._hv_sub[:, cols] = v_sub, hv_sub
+        self._z0 = np.array([p.z0 for p in params])
+        sigmas = np.array([(p.sigma0, p.sigma1, p.sigma2) for p in params]).T
+        self._sigma0, self._sigma1, self._sigma2 = sigmas
+        self._viscous = self._sigma2 * v_arr
+        # the start rate's Stribeck factor at v[0] (as _start_rate computes it)
+        self._start = [
+            None
+            if float(v_arr[0, j]) == 0.0
+            else float(np.exp(-(np.abs(np.asarray(float(v_arr[0, j])) / p.v_s) ** p.j_s)))
+            for j, p in enumerate(params)
+        ]
+
+    def forces(self, N: ArrayLike) -> tuple[Array, Array]:
+        """Friction forces and bristle states at the normal loads ``N``.
+
+        Parameters
+        ----------
+        N : array_like
+            Normal loads at the samples, N, >= 0, broadcastable to (n, c).
+
+        Returns
+        -------
+        F_fr : numpy.ndarray
+            Friction forces ``sigma0 z + sigma1 dz/dt + sigma2 v``, shape (n, c), N.
+        z : numpy.ndarray
+            Bristle states at the samples, shape (n, c), m.
+
+        Raises
+        ------
+        ConfigError
+            If ``N`` has non-finite or negative entries or does not broadcast.
+        """
+        v_arr, m = self.v, self.m
+        N_arr = _checked_loads(N, v_arr.shape)
+        n, c = v_arr.shape
+        z = np.empty((n, c))
+        zdot = np.empty((n, c))
+        if n == 0 or c == 0:
+            return z, zdot
+        col = (slice(None), None, slice(None))
+        parts = []
+        for cols, p, _, _, E_sub in self._groups:
+            N_g = N_arr[:, cols]
+            N_sub = N_g[:-1][col] + self._frac * np.diff(N_g, axis=0)[col]
+            N_sub[:, -1] = N_g[1:]
+            N_sub = N_sub.reshape((-1, len(cols)))
+            F_c = p.F_c0 + p.mu_c * N_sub
+            Z_sub = (F_c + (p.F_s - F_c) * E_sub) / p.sigma0
+            zb_sub = p.k_ba * (p.F_c0 + p.mu_c * N_sub) / p.sigma0
+            parts.append((cols, Z_sub, zb_sub))
+        if len(parts) == 1:
+            Z_all, zb_all = parts[0][1], parts[0][2]
+        else:
+            Z_all, zb_all = np.empty(((n - 1) * m, c)), np.empty(((n - 1) * m, c))
+            for cols, Z_sub, zb_sub in parts:
+                Z_all[:, cols], zb_all[:, cols] = Z_sub, zb_sub
+        _integrate(
+            self._v_sub,
+            self._hv_sub,
+            Z_all,
+            zb_all,
+            self.h_sub,
+            self._z0,
+            m,
+            z,
+            zdot,
+            _ROOT_RTOL,
+            _NARROW_ZONE,
+            _NEGLIGIBLE_STATE,
+            _ROOT_MAXITER,
+        )
+        z[0] = self._z0
+        zdot[0] = [
+            0.0 if e is None else _start_rate_from(p, float(v_arr[0, j]), float(N_arr[0, j]), e)
+            for j, (p, e) in enumerate(zip(self.params, self._start, strict=True))
+        ]
+        return self._sigma0 * z + self._sigma1 * zdot + self._viscous, z
+
+
+def _checked_loads(N: ArrayLike, shape: tuple[int, ...]) -> Array:
+    """``N`` broadcast to ``shape``, checked as :func:`dynamics.friction._checked_inputs` does."""
+    try:
+        N_arr = np.broadcast_to(np.asarray(N, float), shape)
+    except ValueError:
+        raise ConfigError(
+            f"N has shape {np.shape(N)}: expected a shape broadcastable to v's {shape}"
+        ) from None
+    if not np.all(np.isfinite(N_arr)):
+        raise ConfigError("N has non-finite entries: expected finite values")
+    if np.any(N_arr < 0.0):
+        raise ConfigError(f"N has negative entries (min {N_arr.min()!r}): expected N >= 0")
+    return N_arr
+
+
+def _start_rate_from(p: FrictionParams, v0: float, N0: float, e0: float) -> float:
+    """:func:`dynamics.friction._start_rate` at v0 != 0 from its Stribeck factor ``e0``."""
+    F_c = p.F_c0 + p.mu_c * N0
+    Z = (F_c + (p.F_s - F_c) * e0) / p.sigma0
+    zb = p.k_ba * (p.F_c0 + p.mu_c * N0) / p.sigma0
+    return _bristle_rate(p.z0, v0, Z, zb)
+
+
 def elastoplastic_forces(
     params: Sequence[FrictionParams],
     t: ArrayLike,
@@ -159,7 +338,8 @@ def elastoplastic_forces(
     ``params[j]`` on ``v[:, j]``, ``N[:, j]``, to round-off; all the columns
     are integrated in one compiled call. Columns whose parameters share the
     sub-step grid's (all but ``sigma1``, ``sigma2``, ``z0``) share its numpy
-    evaluation.
+    evaluation. :class:`ElastoplasticMotion` keeps the motion's part for
+    further normal loads.
 
     Parameters
     ----------
@@ -190,51 +370,4 @@ def elastoplastic_forces(
         If ``v`` is not two-dimensional or ``params`` does not have one entry
         per column.
     """
-    h, v_arr, N_arr = _checked_inputs(t, v, N, substeps)
-    if v_arr.ndim != 2 or v_arr.shape[1] != len(params):
-        raise ValueError(
-            f"v has shape {v_arr.shape}: expected (n, {len(params)}), a column per parameter set"
-        )
-    n, c = v_arr.shape
-    m = int(substeps)
-    z = np.empty((n, c))
-    zdot = np.empty((n, c))
-    if n == 0 or c == 0:
-        return z, zdot
-    groups: dict[tuple[float, ...], list[int]] = {}
-    for j, p in enumerate(params):
-        groups.setdefault(_group_key(p), []).append(j)
-    grids = [
-        (cols, _substep_inputs(params[cols[0]], h, v_arr[:, cols], N_arr[:, cols], m))
-        for cols in groups.values()
-    ]
-    if len(grids) == 1:  # the common case: one set of parameters for every column
-        h_sub, v_sub, hv_sub, Z_sub, zb_sub = grids[0][1]
-    else:
-        h_sub = grids[0][1][0]
-        v_sub, hv_sub, Z_sub, zb_sub = (np.empty(((n - 1) * m, c)) for _ in range(4))
-        for cols, (_, *parts) in grids:
-            for whole, part in zip((v_sub, hv_sub, Z_sub, zb_sub), parts, strict=True):
-                whole[:, cols] = part
-    z0 = np.array([p.z0 for p in params])
-    _integrate(
-        v_sub,
-        hv_sub,
-        Z_sub,
-        zb_sub,
-        h_sub,
-        z0,
-        m,
-        z,
-        zdot,
-        _ROOT_RTOL,
-        _NARROW_ZONE,
-        _NEGLIGIBLE_STATE,
-        _ROOT_MAXITER,
-    )
-    z[0] = z0
-    zdot[0] = [
-        _start_rate(p, float(v_arr[0, j]), float(N_arr[0, j])) for j, p in enumerate(params)
-    ]
-    sigma0, sigma1, sigma2 = np.array([(p.sigma0, p.sigma1, p.sigma2) for p in params]).T
-    return sigma0 * z + sigma1 * zdot + sigma2 * v_arr, z
+    return ElastoplasticMotion(params, t, v, substeps).forces(N)

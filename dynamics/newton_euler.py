@@ -24,7 +24,7 @@ from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
 from dynamics.force_kernels import guide_loads, known_wrench_offset, wrench_levers_loads
 from dynamics.friction import FrictionModel, NormalLoad, coulomb_force, is_stateful
-from dynamics.friction_engine import stateful_friction_forces
+from dynamics.friction_engine import StatefulFriction
 from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -335,11 +335,11 @@ def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
         ``N`` (n, n_joints), N -> friction forces (n, n_joints), N: the same
         values as :func:`friction_force` axis by axis. What does not change
         between the fixed point's iterations (the grouping of the axes, their
-        velocity columns) is set up once here. Coulomb axes that share their
-        parameters are evaluated together; the stateful (elastoplastic) ones
-        by :func:`dynamics.friction_engine.stateful_friction_forces`, in one
-        compiled call once the process has integrated enough of them to pay
-        for numba.
+        velocity columns, the stateful axes' sub-step velocities) is set up
+        once here. Coulomb axes that share their parameters are evaluated
+        together; the stateful (elastoplastic) ones by
+        :class:`dynamics.friction_engine.StatefulFriction`, in one compiled
+        call once the process has integrated enough of them to pay for numba.
     """
     params = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
     coulomb: dict[tuple[float, ...], list[int]] = {}
@@ -348,7 +348,7 @@ def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
             coulomb.setdefault((fp.F_c0, fp.mu_c, fp.sigma2), []).append(j)
     groups = [(params[cols[0]], cols, v[:, cols]) for cols in coulomb.values()]
     stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
-    stateful_params, v_stateful = [params[j] for j in stateful], v[:, stateful]
+    stateful_friction = StatefulFriction([params[j] for j in stateful], t, v[:, stateful])
 
     def friction_of(N: Array) -> Array:
         """Friction forces (n, n_joints), N, at normal loads ``N`` (n, n_joints), N."""
@@ -356,9 +356,7 @@ def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
         for fp, cols, v_cols in groups:
             out[cols] = coulomb_force(fp, v_cols, N[:, cols]).T
         if stateful:
-            out[stateful] = stateful_friction_forces(
-                stateful_params, t, v_stateful, N[:, stateful]
-            ).T
+            out[stateful] = stateful_friction(N[:, stateful]).T
         return out.T
 
     return friction_of

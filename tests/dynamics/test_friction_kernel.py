@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 import dynamics.friction as friction
 import dynamics.friction_engine as friction_engine
 from dynamics.friction import FrictionModel, FrictionParams, elastoplastic_force
-from dynamics.friction_kernel import _step, elastoplastic_forces
+from dynamics.friction_kernel import ElastoplasticMotion, _step, elastoplastic_forces
 from posture_align.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -183,6 +183,27 @@ def test_truncated_root_iterations_follow_the_same_path(monkeypatch: pytest.Monk
     assert BISECTION in seen
     assert sum(a != b for a, b in zip(got, converged, strict=True)) > 100  # truncation bites
     np.testing.assert_allclose(got, ref, rtol=RTOL, atol=0.0)
+
+
+def test_a_motion_set_up_once_integrates_many_loads_as_the_reference() -> None:
+    # The friction fixed point calls forces() once per iteration on one motion:
+    # each call must be the reference's for its loads, whatever came before.
+    rng = np.random.default_rng(21)
+    t, v, N = wandering_motion(rng, 400)
+    params = [EP, replace(EP, sigma0=2e4, k_ba=0.3), replace(EP, z0=-4e-6)]  # two grids
+    V = np.stack([v, -v, np.roll(v, 7)], axis=1)
+    V[0] = [0.0, 0.02, -0.01]  # a start at rest and two in motion (the start rate)
+    loads = [np.stack([N, 0.3 * N, N[::-1]], axis=1), np.stack([N[::-1], N, 2.0 * N], axis=1)]
+    motion = ElastoplasticMotion(params, t, V, substeps=2)
+    first = motion.forces(loads[0])
+    for NN in (*loads, loads[0]):
+        F, z = motion.forces(NN)
+        F_ref, z_ref = reference(params, t, V, NN, 2)
+        assert_same(F, F_ref)
+        assert_same(z, z_ref)
+    np.testing.assert_array_equal(motion.forces(loads[0])[0], first[0])
+    with pytest.raises(ConfigError, match="N has non-finite entries"):
+        motion.forces(np.full(V.shape, np.nan))
 
 
 def test_short_motions_and_no_axes() -> None:
