@@ -173,11 +173,24 @@ class InverseDynamicsResult:
 class _Model:
     """The friction-independent parts of the inverse dynamics on one trajectory."""
 
-    def __init__(self, mech: Mechanism, traj: Trajectory) -> None:
+    def __init__(
+        self,
+        mech: Mechanism,
+        traj: Trajectory,
+        kinematics: tuple[PlatformState, JointState] | None = None,
+    ) -> None:
         self.mech = mech
-        ps = platform_state(mech, traj)
-        self.ps = ps
-        self.js = joint_state(mech, ps)
+        if kinematics is None:
+            ps = platform_state(mech, traj)
+            js = joint_state(mech, ps)
+        else:
+            ps, js = kinematics
+            if ps.P.shape[0] != traj.n or js.d.shape != (traj.n, len(mech.joints)):
+                raise ValueError(
+                    f"kinematics of {ps.P.shape[0]} samples and {js.d.shape[1]} joints given "
+                    f"for a trajectory of {traj.n} samples and {len(mech.joints)} joints"
+                )
+        self.ps, self.js = ps, js
         npos = len(mech.positioners)
         plat, inertia, jp = mech.platform, BranchInertia.of(mech), mech.joint_positioner
         g = mech.gravity_vector
@@ -370,6 +383,7 @@ def inverse_dynamics(
     *,
     tol: float = FRICTION_TOL,
     max_iter: int = 50,
+    kinematics: tuple[PlatformState, JointState] | None = None,
 ) -> InverseDynamicsResult:
     """Driving forces, joint forces and friction along a trajectory.
 
@@ -392,6 +406,10 @@ def inverse_dynamics(
         Fixed-point tolerance on the friction forces, N.
     max_iter : int
         Largest number of fixed-point iterations.
+    kinematics : (PlatformState, JointState), optional
+        ``platform_state(mech, traj)`` and ``joint_state`` of it, when the
+        caller has them (several methods on one motion): they are used as
+        given, never written, and shared by the result. Default: computed here.
 
     Returns
     -------
@@ -400,7 +418,7 @@ def inverse_dynamics(
     """
     allocator = get_allocator(method)
     typed = options_for(method, options)
-    model = _Model(mech, traj)
+    model = _Model(mech, traj, kinematics)
     t = traj.t
     jp, jd = mech.joint_positioner, mech.joint_direction
     friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as friction_of returns

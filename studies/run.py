@@ -2,39 +2,62 @@
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
-from dynamics.kinematics import joint_state, platform_state
+from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import check_strokes
 from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
 from studies.case import Case
 from studies.limits_check import mark_limits
 
-#: The machine, motion and limits last found within the strokes in this process (at
-#: most one entry): the methods of one case, each run on the same three immutable
-#: objects, check them once.
+#: The machine, motion and limits last found within the strokes in this process, with
+#: the motion's platform and joint states (at most one entry): the methods of one case,
+#: each run on the same three immutable objects, check them and compute the states
+#: once. The motion is held by a weak reference whose end drops the entry, so the
+#: states live no longer than the case's trajectory.
 _WITHIN: list[tuple[Any, ...]] = []
 
 
-def check_case_strokes(case: Case) -> None:
-    """Refuse a motion that leaves the strokes.
+def _forget(_: object) -> None:
+    _WITHIN.clear()
 
-    The joints' motion is computed and checked unless this very machine,
-    motion and limits (the same objects, all immutable) were the last found
-    within the strokes.
+
+def case_kinematics(case: Case) -> tuple[PlatformState, JointState]:
+    """The case motion's platform and joint states, once it is found within the strokes.
+
+    Computed unless this very machine, motion and limits (the same objects,
+    all immutable) were the last found within the strokes; then the states
+    found then are returned. :func:`run_inverse_dynamics` hands them to every
+    method of a case, so a case's kinematics are computed once, not once per
+    method.
 
     Raises
     ------
     ConfigError
         If a joint leaves its stroke (naming the joint and the time).
     """
-    checked = (case.mechanism, case.trajectory, case.limits)
-    last = _WITHIN[0] if _WITHIN else ()
-    if len(last) == 3 and all(a is b for a, b in zip(checked, last, strict=True)):
-        return
-    js = joint_state(case.mechanism, platform_state(case.mechanism, case.trajectory))
+    for mech, motion, limits, ps, js in _WITHIN[:1]:  # a copy: another thread may clear it
+        if mech is case.mechanism and motion() is case.trajectory and limits is case.limits:
+            return ps, js
+    _WITHIN.clear()
+    ps = platform_state(case.mechanism, case.trajectory)
+    js = joint_state(case.mechanism, ps)
     check_strokes(case.mechanism, case.limits, js.d, case.trajectory.t)
-    _WITHIN[:] = [checked]
+    motion = weakref.ref(case.trajectory, _forget)
+    _WITHIN[:] = [(case.mechanism, motion, case.limits, ps, js)]
+    return ps, js
+
+
+def check_case_strokes(case: Case) -> None:
+    """Refuse a motion that leaves the strokes (:func:`case_kinematics`, its states kept).
+
+    Raises
+    ------
+    ConfigError
+        If a joint leaves its stroke (naming the joint and the time).
+    """
+    case_kinematics(case)
 
 
 def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
@@ -49,7 +72,7 @@ def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
     ConfigError
         If a joint leaves its stroke (naming the joint and the time).
     """
-    check_case_strokes(case)
+    kinematics = case_kinematics(case)
     result = inverse_dynamics(
         case.mechanism,
         case.trajectory,
@@ -57,5 +80,6 @@ def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
         case.options,
         tol=case.friction_tol,
         max_iter=case.max_iter,
+        kinematics=kinematics,
     )
     return mark_limits(result, case.limits)

@@ -159,3 +159,38 @@ def test_each_method_of_a_case_is_refused_when_its_motion_leaves_a_stroke():
     assert beyond.mechanism is good.mechanism
     with pytest.raises(ConfigError, match="leaves its stroke"):
         check_case_strokes(replace(beyond, limits=good.limits))
+
+
+def test_the_methods_of_a_case_share_its_kinematics_and_get_the_values_of_their_own():
+    import gc
+
+    import studies.run as run_module
+    from dynamics.newton_euler import inverse_dynamics
+
+    cfg = validate_case({"trajectory": PAPER}, "c")
+    case = build_case(cfg, Path.cwd())
+    dc, mp = (
+        run_inverse_dynamics(
+            replace(case, method=m, options=allocation_options(cfg, case.limits, m))
+        )
+        for m in ("dc", "mp")
+    )
+    assert mp.platform is dc.platform and mp.joints is dc.joints  # computed once
+    for method, shared in (("dc", dc), ("mp", mp)):
+        opts = allocation_options(cfg, case.limits, method)
+        own = inverse_dynamics(
+            case.mechanism, case.trajectory, method, opts, tol=case.friction_tol
+        )  # its own kinematics, as without the sharing
+        assert own.platform is not shared.platform
+        for name in ("drive", "friction", "joint_force", "internal_force", "normal_load"):
+            np.testing.assert_array_equal(getattr(shared, name), getattr(own, name))
+    with pytest.raises(ValueError, match="kinematics of 21 samples"):
+        short = replace(case.trajectory, t=case.trajectory.t[:5])
+        inverse_dynamics(case.mechanism, short, "dc", kinematics=(dc.platform, dc.joints))
+    # the states live no longer than the case's trajectory (one no memo holds here)
+    fresh = replace(case, motion=replace(case.trajectory))
+    run_inverse_dynamics(fresh)
+    assert run_module._WITHIN[0][1]() is fresh.trajectory
+    del fresh
+    gc.collect()
+    assert not run_module._WITHIN
