@@ -27,7 +27,7 @@ thread per worker (the GIL shared), reached through its scheduler address.
 ``--profile-batch N`` runs batches of N cases in this process as a worker
 does (``studies.batch.run_batch``, after a warm-up batch) and splits their
 thread's CPU per case by function: the inverse dynamics (with the case's
-kinematics, computed once for its methods), building the case,
+kinematics and Newton–Euler set-up, computed once for its methods), building the case,
 the batch's Arrow table, the Parquet write, the metrics, the forces matrix
 (whole, or the columns ``--series`` keeps), the status texts, validating
 the case and the rest (the series, the configuration JSON, the rows); the
@@ -227,7 +227,7 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str
     spent: dict[str, float] = defaultdict(float)
     parts = [
         ("studies.run", "run_inverse_dynamics"),
-        ("studies.run", "case_kinematics"),  # the case's kinematics, once for its methods
+        ("studies.run", "case_motion"),  # the case's kinematics and set-up, once for its methods
         ("studies.case", "build_case"),
         ("studies.dataset", "batch_table"),
         ("studies.dataset", "_write_parquet"),
@@ -259,8 +259,8 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str
         batch_module.run_batch(task(k))
     per = 1e3 / (n * batches)
     total = (time.thread_time() - start) * per
-    # a method's memo hit of case_kinematics is timed in both: microseconds
-    compute = (spent["run_inverse_dynamics"] + spent["case_kinematics"]) * per
+    # a method's memo hit of case_motion is timed in both: microseconds
+    compute = (spent["run_inverse_dynamics"] + spent["case_motion"]) * per
     shown = {name: spent[name] * per for _, name in parts[2:]}
     rest = total - compute - sum(shown.values())
     size = sum(p.stat().st_size for p in (root / "results").rglob("batch-*.parquet"))

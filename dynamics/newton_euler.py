@@ -10,6 +10,7 @@ the loop runs to a fixed point and reports the samples that do not converge.
 from __future__ import annotations
 
 import logging
+import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
@@ -289,6 +290,58 @@ class _Model:
         )
 
 
+class MotionDynamics:
+    """The method- and friction-independent part of the inverse dynamics of one motion.
+
+    The platform and joint states, the required wrench, the lever arms, the
+    branch loads and the compliances of one machine on one trajectory: what
+    every allocation method computes first. Handed to :func:`inverse_dynamics`
+    as ``motion``, it is computed once for several methods on the same motion
+    (a study's case, the ``compare`` command); the methods only read it.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    traj : Trajectory
+        The motion.
+    kinematics : (PlatformState, JointState), optional
+        ``platform_state(mech, traj)`` and ``joint_state`` of it, when the
+        caller has them; default computed here.
+
+    Raises
+    ------
+    ValueError
+        If ``kinematics`` does not have the trajectory's samples and the
+        machine's joints.
+    """
+
+    def __init__(
+        self,
+        mech: Mechanism,
+        traj: Trajectory,
+        kinematics: tuple[PlatformState, JointState] | None = None,
+    ) -> None:
+        self.mechanism = mech
+        # by a weak reference: a cache of this object does not keep the motion alive
+        self._trajectory = weakref.ref(traj)
+        self._model = _Model(mech, traj, kinematics)
+
+    def of(self, mech: Mechanism, traj: Trajectory) -> bool:
+        """Whether this is the set-up of this very machine and trajectory (the same objects)."""
+        return self.mechanism is mech and self._trajectory() is traj
+
+    @property
+    def platform(self) -> PlatformState:
+        """The platform's kinematics along the motion."""
+        return self._model.ps
+
+    @property
+    def joints(self) -> JointState:
+        """The joints' displacements and rates along the motion."""
+        return self._model.js
+
+
 def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
     """Normal load on every guide from the transmitted forces (MODEL.md §3, §8).
 
@@ -383,7 +436,7 @@ def inverse_dynamics(
     *,
     tol: float = FRICTION_TOL,
     max_iter: int = 50,
-    kinematics: tuple[PlatformState, JointState] | None = None,
+    motion: MotionDynamics | None = None,
 ) -> InverseDynamicsResult:
     """Driving forces, joint forces and friction along a trajectory.
 
@@ -406,10 +459,11 @@ def inverse_dynamics(
         Fixed-point tolerance on the friction forces, N.
     max_iter : int
         Largest number of fixed-point iterations.
-    kinematics : (PlatformState, JointState), optional
-        ``platform_state(mech, traj)`` and ``joint_state`` of it, when the
-        caller has them (several methods on one motion): they are used as
-        given, never written, and shared by the result. Default: computed here.
+    motion : MotionDynamics, optional
+        The motion's method-independent part, when the caller runs several
+        methods on it: of this very ``mech`` and ``traj`` (the same objects);
+        read, never written, and shared by the result (its platform and joint
+        states). Default: computed here.
 
     Returns
     -------
@@ -418,7 +472,12 @@ def inverse_dynamics(
     """
     allocator = get_allocator(method)
     typed = options_for(method, options)
-    model = _Model(mech, traj, kinematics)
+    if motion is None:
+        model, shared = _Model(mech, traj), False
+    elif motion.of(mech, traj):
+        model, shared = motion._model, True
+    else:
+        raise ValueError("motion: the MotionDynamics of another machine or trajectory")
     t = traj.t
     jp, jd = mech.joint_positioner, mech.joint_direction
     friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as friction_of returns
@@ -441,9 +500,11 @@ def inverse_dynamics(
             F_flat[known] = problem.known_value.T[known]
             F_flat[problem.unknown] = alloc.f.T
             F_rows = F_flat.reshape(len(mech.positioners), 3, traj.n)
-            # frictionless, this is the only iteration and the branch loads are not
-            # needed again: T is summed into them in place (no fresh 3 n_joints n array)
-            T_rows = model.load_soa if frictionless else np.empty_like(model.load_soa)
+            # frictionless, this is the only iteration and the branch loads of a
+            # model of this call's own are not needed again: T is summed into them
+            # in place (no fresh 3 n_joints n array)
+            in_place = frictionless and not shared
+            T_rows = model.load_soa if in_place else np.empty_like(model.load_soa)
             for j, p in enumerate(jp):
                 np.add(F_rows[p], model.load_soa[j], out=T_rows[j])
             F, T = F_rows.transpose(2, 0, 1), T_rows.transpose(2, 0, 1)
@@ -522,6 +583,7 @@ __all__ = [
     "FRICTION_TOL",
     "BranchInertia",
     "InverseDynamicsResult",
+    "MotionDynamics",
     "SampleStatus",
     "inverse_dynamics",
     "normal_loads",

@@ -156,7 +156,7 @@ def _inverse_dynamics(
     from allocation import SampleStatus
     from studies.case import allocation_options
     from studies.compare import MethodRun, metrics
-    from studies.run import case_kinematics, run_inverse_dynamics
+    from studies.run import case_motion, run_inverse_dynamics
     from studies.series_select import inverse_dynamics_series
 
     name, _, rule = method.partition(":")
@@ -164,7 +164,7 @@ def _inverse_dynamics(
         case.config, case.limits, name, **({"rule": rule} if rule else {})
     )
     c = replace(case, method=name, options=options)
-    case_kinematics(c)  # once per case, outside every method's seconds_per_sample
+    case_motion(c)  # once per case, outside every method's seconds_per_sample
     start = time.perf_counter()
     result = run_inverse_dynamics(c)
     seconds = time.perf_counter() - start

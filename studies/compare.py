@@ -12,7 +12,7 @@ from allocation import SampleStatus, get_allocator
 from dynamics.newton_euler import InverseDynamicsResult
 from posture_align.errors import ConfigError
 from studies.case import Case, allocation_options
-from studies.run import case_kinematics, run_inverse_dynamics
+from studies.run import case_motion, run_inverse_dynamics
 
 
 @dataclass(frozen=True)
@@ -68,11 +68,12 @@ def parse_methods(text: str) -> list[tuple[str, str, dict[str, Any]]]:
 def run_methods(case: Case, methods: list[tuple[str, str, dict[str, Any]]]) -> list[MethodRun]:
     """Run the case once per strategy (stroke check included).
 
-    The motion's kinematics (and the stroke check) are computed once, before
-    the strategies and outside their timings: every strategy's seconds are its
-    own inverse dynamics on them (:func:`studies.run.case_kinematics`).
+    The motion's kinematics, stroke check and Newton–Euler set-up are
+    computed once, before the strategies and outside their timings: every
+    strategy's seconds are its own allocation and friction fixed point on them
+    (:func:`studies.run.case_motion`).
     """
-    case_kinematics(case)
+    case_motion(case)
     runs = []
     for label, method, extra in methods:
         options = allocation_options(case.config, case.limits, method, **extra)

@@ -2,51 +2,93 @@
 
 from __future__ import annotations
 
+import threading
 import weakref
 from typing import Any
 
 from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import check_strokes
-from dynamics.newton_euler import InverseDynamicsResult, inverse_dynamics
+from dynamics.newton_euler import InverseDynamicsResult, MotionDynamics, inverse_dynamics
 from studies.case import Case
 from studies.limits_check import mark_limits
 
-#: The machine, motion and limits last found within the strokes in this process, with
-#: the motion's platform and joint states (at most one entry): the methods of one case,
-#: each run on the same three immutable objects, check them and compute the states
-#: once. The motion is held by a weak reference whose end drops the entry, so the
-#: states live no longer than the case's trajectory.
-_WITHIN: list[tuple[Any, ...]] = []
+
+class _Last(threading.local):
+    """Per thread: the machine, motion and limits last found within the strokes, and more.
+
+    ``entry`` is (machine, weak reference to the motion, limits, platform
+    state, joint state, :class:`MotionDynamics` or None), or None: the
+    methods of one case, each run on the same three immutable objects, check
+    them and compute the motion's states and dynamics set-up once. The
+    motion's end drops the entry (the weak reference's callback), so they live
+    no longer than the case's trajectory; each thread (a Dask worker's) keeps
+    its own, so no two threads share a set-up.
+    """
+
+    entry: tuple[Any, ...] | None = None
+
+
+_LAST = _Last()
 
 
 def _forget(_: object) -> None:
-    _WITHIN.clear()
+    _LAST.entry = None
+
+
+def _last(case: Case) -> tuple[Any, ...] | None:
+    entry = _LAST.entry
+    if entry is None:
+        return None
+    mech, motion, limits = entry[:3]
+    if mech is case.mechanism and motion() is case.trajectory and limits is case.limits:
+        return entry
+    return None
 
 
 def case_kinematics(case: Case) -> tuple[PlatformState, JointState]:
     """The case motion's platform and joint states, once it is found within the strokes.
 
     Computed unless this very machine, motion and limits (the same objects,
-    all immutable) were the last found within the strokes; then the states
-    found then are returned. :func:`run_inverse_dynamics` hands them to every
-    method of a case, so a case's kinematics are computed once, not once per
-    method.
+    all immutable) were the last found within the strokes in this thread;
+    then the states found then are returned.
 
     Raises
     ------
     ConfigError
         If a joint leaves its stroke (naming the joint and the time).
     """
-    for mech, motion, limits, ps, js in _WITHIN[:1]:  # a copy: another thread may clear it
-        if mech is case.mechanism and motion() is case.trajectory and limits is case.limits:
-            return ps, js
-    _WITHIN.clear()
+    entry = _last(case)
+    if entry is not None:
+        return entry[3], entry[4]
+    _LAST.entry = None
     ps = platform_state(case.mechanism, case.trajectory)
     js = joint_state(case.mechanism, ps)
     check_strokes(case.mechanism, case.limits, js.d, case.trajectory.t)
     motion = weakref.ref(case.trajectory, _forget)
-    _WITHIN[:] = [(case.mechanism, motion, case.limits, ps, js)]
+    _LAST.entry = (case.mechanism, motion, case.limits, ps, js, None)
     return ps, js
+
+
+def case_motion(case: Case) -> MotionDynamics:
+    """The case motion's method-independent dynamics, once it is found within the strokes.
+
+    :func:`run_inverse_dynamics` hands it to every method of a case, so the
+    kinematics and the Newton–Euler set-up of a case are computed once, not
+    once per method (:class:`dynamics.newton_euler.MotionDynamics`).
+
+    Raises
+    ------
+    ConfigError
+        If a joint leaves its stroke (naming the joint and the time).
+    """
+    ps, js = case_kinematics(case)
+    entry = _last(case)
+    if entry is not None and entry[5] is not None:
+        return entry[5]
+    prepared = MotionDynamics(case.mechanism, case.trajectory, (ps, js))
+    if entry is not None:
+        _LAST.entry = (*entry[:5], prepared)
+    return prepared
 
 
 def check_case_strokes(case: Case) -> None:
@@ -72,7 +114,7 @@ def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
     ConfigError
         If a joint leaves its stroke (naming the joint and the time).
     """
-    kinematics = case_kinematics(case)
+    motion = case_motion(case)
     result = inverse_dynamics(
         case.mechanism,
         case.trajectory,
@@ -80,6 +122,6 @@ def run_inverse_dynamics(case: Case) -> InverseDynamicsResult:
         case.options,
         tol=case.friction_tol,
         max_iter=case.max_iter,
-        kinematics=kinematics,
+        motion=motion,
     )
     return mark_limits(result, case.limits)

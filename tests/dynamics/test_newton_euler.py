@@ -225,3 +225,42 @@ def test_every_stored_status_is_a_sample_status_member(machine):
     np.testing.assert_array_equal(r.converged, r.friction_status == SampleStatus.OK)
     # the readable values (the status column of forces.csv) are unchanged
     assert {str(s) for s in r_qp.status} == {"ok", "infeasible"}
+
+
+def _read_only(obj, seen: set[int]) -> None:
+    """Make every array reachable from ``obj`` (attributes, fields, sequences) read-only."""
+    import dataclasses
+
+    if id(obj) in seen:
+        return
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        obj.flags.writeable = False
+        return
+    children = list(getattr(obj, "__dict__", {}).values())
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        children += [getattr(obj, f.name) for f in dataclasses.fields(obj)]
+    if isinstance(obj, list | tuple):
+        children += list(obj)
+    for child in children:
+        _read_only(child, seen)
+
+
+@pytest.mark.parametrize("friction", [True, False])
+def test_every_method_only_reads_a_shared_motion_set_up(machine, rigid, friction):
+    # A study's case hands one MotionDynamics to each of its methods: none may
+    # write into it (an in-place write would change the next method's forces).
+    from allocation import ALLOCATORS
+    from dynamics.newton_euler import MotionDynamics
+
+    mech, tr = (machine if friction else rigid), paper_trajectory(step=1.0)
+    motion = MotionDynamics(mech, tr)
+    _read_only(motion._model, set())
+    for method in sorted(ALLOCATORS):
+        shared = inverse_dynamics(mech, tr, method, motion=motion)  # raises on a write
+        own = inverse_dynamics(mech, tr, method)
+        assert shared.platform is motion.platform
+        np.testing.assert_array_equal(shared.f, own.f)
+        np.testing.assert_array_equal(shared.drive, own.drive)
+    with pytest.raises(ValueError, match="another machine or trajectory"):
+        inverse_dynamics(mech, paper_trajectory(step=1.0), "dc", motion=motion)

@@ -161,36 +161,40 @@ def test_each_method_of_a_case_is_refused_when_its_motion_leaves_a_stroke():
         check_case_strokes(replace(beyond, limits=good.limits))
 
 
-def test_the_methods_of_a_case_share_its_kinematics_and_get_the_values_of_their_own():
+def test_the_methods_of_a_case_share_its_set_up_and_get_the_values_of_their_own():
     import gc
 
     import studies.run as run_module
-    from dynamics.newton_euler import inverse_dynamics
+    from dynamics.newton_euler import MotionDynamics, inverse_dynamics
 
     cfg = validate_case({"trajectory": PAPER}, "c")
-    case = build_case(cfg, Path.cwd())
-    dc, mp = (
-        run_inverse_dynamics(
-            replace(case, method=m, options=allocation_options(cfg, case.limits, m))
-        )
-        for m in ("dc", "mp")
-    )
-    assert mp.platform is dc.platform and mp.joints is dc.joints  # computed once
-    for method, shared in (("dc", dc), ("mp", mp)):
-        opts = allocation_options(cfg, case.limits, method)
-        own = inverse_dynamics(
-            case.mechanism, case.trajectory, method, opts, tol=case.friction_tol
-        )  # its own kinematics, as without the sharing
-        assert own.platform is not shared.platform
-        for name in ("drive", "friction", "joint_force", "internal_force", "normal_load"):
-            np.testing.assert_array_equal(getattr(shared, name), getattr(own, name))
-    with pytest.raises(ValueError, match="kinematics of 21 samples"):
-        short = replace(case.trajectory, t=case.trajectory.t[:5])
-        inverse_dynamics(case.mechanism, short, "dc", kinematics=(dc.platform, dc.joints))
-    # the states live no longer than the case's trajectory (one no memo holds here)
+    frictionless = {"trajectory": PAPER, "mechanism": {"friction": {"model": "none"}}}
+    for data in ({"trajectory": PAPER}, frictionless):
+        cfg = validate_case(data, "c")
+        case = build_case(cfg, Path.cwd())
+        runs = [
+            run_inverse_dynamics(
+                replace(case, method=m, options=allocation_options(cfg, case.limits, m))
+            )
+            for m in ("dc", "mp", "dc")  # dc again: after mp, on the same set-up
+        ]
+        assert runs[1].platform is runs[0].platform and runs[1].joints is runs[0].joints
+        assert runs[1].problem.matrix is runs[0].problem.matrix  # set up once
+        for method, shared in zip(("dc", "mp", "dc"), runs, strict=True):
+            opts = allocation_options(cfg, case.limits, method)
+            own = inverse_dynamics(
+                case.mechanism, case.trajectory, method, opts, tol=case.friction_tol
+            )  # its own set-up, as without the sharing
+            assert own.platform is not shared.platform
+            for name in ("drive", "friction", "joint_force", "transmitted_force", "f"):
+                np.testing.assert_array_equal(getattr(shared, name), getattr(own, name))
+    other = MotionDynamics(case.mechanism, replace(case.trajectory))
+    with pytest.raises(ValueError, match="another machine or trajectory"):
+        inverse_dynamics(case.mechanism, case.trajectory, "dc", motion=other)
+    # the set-up lives no longer than the case's trajectory (one no memo holds here)
     fresh = replace(case, motion=replace(case.trajectory))
     run_inverse_dynamics(fresh)
-    assert run_module._WITHIN[0][1]() is fresh.trajectory
+    assert run_module._LAST.entry[1]() is fresh.trajectory
     del fresh
     gc.collect()
-    assert not run_module._WITHIN
+    assert run_module._LAST.entry is None
