@@ -12,31 +12,18 @@ from dynamics.newton_euler import InverseDynamicsResult, MotionDynamics, inverse
 from studies.case import Case
 from studies.limits_check import mark_limits
 
-
-class _Last(threading.local):
-    """Per thread: the machine, motion and limits last found within the strokes, and more.
-
-    ``entry`` is (machine, weak reference to the motion, limits, platform
-    state, joint state, :class:`MotionDynamics` or None), or None: the
-    methods of one case, each run on the same three immutable objects, check
-    them and compute the motion's states and dynamics set-up once. The
-    motion's end drops the entry (the weak reference's callback), so they live
-    no longer than the case's trajectory; each thread (a Dask worker's) keeps
-    its own, so no two threads share a set-up.
-    """
-
-    entry: tuple[Any, ...] | None = None
-
-
-_LAST = _Last()
-
-
-def _forget(_: object) -> None:
-    _LAST.entry = None
+#: Per thread (by its ident): the machine, motion and limits last found within the
+#: strokes, with the motion's platform state, joint state and MotionDynamics (or
+#: None). The methods of one case, each run on the same three immutable objects,
+#: check them and compute the states and the dynamics set-up once. The motion is held
+#: by a weak reference whose callback drops its entry, whatever thread collects it,
+#: so they live no longer than the case's trajectory; each thread (a Dask worker's)
+#: has its own entry, so no two threads share a set-up.
+_LAST: dict[int, tuple[Any, ...]] = {}
 
 
 def _last(case: Case) -> tuple[Any, ...] | None:
-    entry = _LAST.entry
+    entry = _LAST.get(threading.get_ident())
     if entry is None:
         return None
     mech, motion, limits = entry[:3]
@@ -45,12 +32,23 @@ def _last(case: Case) -> tuple[Any, ...] | None:
     return None
 
 
+def _forget_when_gone(owner: int) -> Any:
+    """The weak reference callback that drops ``owner``'s entry if it still holds that motion."""
+
+    def forget(ref: weakref.ref[Any]) -> None:
+        entry = _LAST.get(owner)
+        if entry is not None and entry[1] is ref:
+            _LAST.pop(owner, None)
+
+    return forget
+
+
 def case_kinematics(case: Case) -> tuple[PlatformState, JointState]:
     """The case motion's platform and joint states, once it is found within the strokes.
 
     Computed unless this very machine, motion and limits (the same objects,
-    all immutable) were the last found within the strokes in this thread;
-    then the states found then are returned.
+    all immutable) were the last found within the strokes in this thread
+    (:data:`_LAST`); then the states found then are returned.
 
     Raises
     ------
@@ -60,12 +58,13 @@ def case_kinematics(case: Case) -> tuple[PlatformState, JointState]:
     entry = _last(case)
     if entry is not None:
         return entry[3], entry[4]
-    _LAST.entry = None
+    owner = threading.get_ident()
+    _LAST.pop(owner, None)
     ps = platform_state(case.mechanism, case.trajectory)
     js = joint_state(case.mechanism, ps)
     check_strokes(case.mechanism, case.limits, js.d, case.trajectory.t)
-    motion = weakref.ref(case.trajectory, _forget)
-    _LAST.entry = (case.mechanism, motion, case.limits, ps, js, None)
+    motion = weakref.ref(case.trajectory, _forget_when_gone(owner))
+    _LAST[owner] = (case.mechanism, motion, case.limits, ps, js, None)
     return ps, js
 
 
@@ -87,7 +86,7 @@ def case_motion(case: Case) -> MotionDynamics:
         return entry[5]
     prepared = MotionDynamics(case.mechanism, case.trajectory, (ps, js))
     if entry is not None:
-        _LAST.entry = (*entry[:5], prepared)
+        _LAST[threading.get_ident()] = (*entry[:5], prepared)
     return prepared
 
 

@@ -194,7 +194,20 @@ def test_the_methods_of_a_case_share_its_set_up_and_get_the_values_of_their_own(
     # the set-up lives no longer than the case's trajectory (one no memo holds here)
     fresh = replace(case, motion=replace(case.trajectory))
     run_inverse_dynamics(fresh)
-    assert run_module._LAST.entry[1]() is fresh.trajectory
+    import threading
+
+    me = threading.get_ident()
+    assert run_module._LAST[me][1]() is fresh.trajectory
     del fresh
     gc.collect()
-    assert run_module._LAST.entry is None
+    assert me not in run_module._LAST
+    # another thread's case leaves this thread's entry alone, and its own goes with it
+    run_inverse_dynamics(case)
+    mine = run_module._LAST[me]
+    worker = threading.Thread(
+        target=lambda: run_inverse_dynamics(replace(case, motion=replace(case.trajectory)))
+    )
+    worker.start()
+    worker.join()
+    gc.collect()
+    assert run_module._LAST[me] is mine and worker.ident not in run_module._LAST
