@@ -11,6 +11,9 @@ more than :func:`tolerance` (``REL_TOL`` × |b|, at least ``ABS_TOL`` N), so a
 bound equal to the peak drive, or 4.55e-13 N over it, is not flagged. A
 plan is checked with its ``[plan] violation_tol`` as the relative tolerance
 when that is larger (:func:`plan_tolerance`): the excess its re-check accepts.
+
+A value that is not a finite number (NaN, ±inf) is never within a bound: its
+excess is inf, and an ``ok`` sample with one is marked ``exceeds-limits``.
 """
 
 from __future__ import annotations
@@ -50,21 +53,30 @@ def drive_excess(
 ) -> NDArray[np.float64]:
     """By how much each drive lies beyond its bounds, shape (n, n_act), N (0 within).
 
-    Within the round-off :func:`tolerance` counts as 0.
+    Within the :func:`tolerance` counts as 0; a drive that is not finite
+    (NaN, ±inf) is beyond by inf.
     """
+    drive = np.asarray(drive, dtype=float)
     lo, hi = limits.drive[:, 0], limits.drive[:, 1]
-    over = np.maximum(drive - hi, 0.0) * (drive - hi > tolerance(hi, rel_tol))
-    under = np.maximum(lo - drive, 0.0) * (lo - drive > tolerance(lo, rel_tol))
-    return np.asarray(over + under, dtype=float)
+    with np.errstate(invalid="ignore"):
+        over = np.where(drive - hi > tolerance(hi, rel_tol), drive - hi, 0.0)
+        under = np.where(lo - drive > tolerance(lo, rel_tol), lo - drive, 0.0)
+    return np.asarray(np.where(np.isfinite(drive), over + under, np.inf), dtype=float)
 
 
 def internal_force_excess(
     internal_force: NDArray[np.float64], limits: Limits, rel_tol: float = REL_TOL
 ) -> NDArray[np.float64]:
-    """By how much ‖f_int‖₂ lies beyond its bound, shape (n,), N (0 within round-off)."""
+    """By how much ‖f_int‖₂ lies beyond its bound, shape (n,), N.
+
+    0 within the :func:`tolerance`; inf where ‖f_int‖₂ is not finite.
+    """
+    internal_force = np.asarray(internal_force, dtype=float)
     b = limits.internal_force
-    ex = internal_force - b
-    return np.asarray(np.maximum(ex, 0.0) * (ex > tolerance(b, rel_tol)), dtype=float)
+    with np.errstate(invalid="ignore"):
+        ex = internal_force - b
+        beyond = np.where(ex > tolerance(b, rel_tol), ex, 0.0)
+    return np.asarray(np.where(np.isfinite(internal_force), beyond, np.inf), dtype=float)
 
 
 def exceeding(
