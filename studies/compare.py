@@ -12,6 +12,7 @@ from allocation import SampleStatus, get_allocator
 from dynamics.newton_euler import InverseDynamicsResult
 from posture_align.errors import ConfigError
 from studies.case import Case, allocation_options
+from studies.limits_check import REL_TOL, drive_excess, internal_force_excess
 from studies.run import case_motion, run_inverse_dynamics
 
 
@@ -84,27 +85,40 @@ def run_methods(case: Case, methods: list[tuple[str, str, dict[str, Any]]]) -> l
     return runs
 
 
-def bound_violation(result: InverseDynamicsResult, case: Case) -> tuple[float, float]:
-    """Largest excess of any drive over its bounds and of ‖f_int‖ over its bound, N (≥ 0)."""
-    lo, hi = case.limits.drive[:, 0], case.limits.drive[:, 1]
-    drive = np.max(np.maximum(result.drive - hi, lo - result.drive), initial=0.0)
-    internal = np.max(result.internal_force - case.limits.internal_force, initial=0.0)
-    return float(max(drive, 0.0)), float(max(internal, 0.0))
+def bound_violation(
+    result: InverseDynamicsResult, case: Case, rel_tol: float = REL_TOL
+) -> tuple[float, float]:
+    """Largest excess of any drive over its bounds and of ‖f_int‖ over its bound, N (≥ 0).
+
+    As the limits check counts it (:mod:`studies.limits_check`): an excess
+    within its tolerance max(``rel_tol`` × |bound|, ABS_TOL) is 0, a value
+    that is not finite is beyond by inf.
+    """
+    drive = drive_excess(result.drive, case.limits, rel_tol)
+    internal = internal_force_excess(result.internal_force, case.limits, rel_tol)
+    return float(np.max(drive, initial=0.0)), float(np.max(internal, initial=0.0))
 
 
-def metrics(run: MethodRun, case: Case) -> dict[str, Any]:
-    """One row of the comparison table."""
+def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, Any]:
+    """One row of the comparison table.
+
+    Its excesses (``drive_excess_<act>``, ``max_drive_violation``,
+    ``max_f_int_violation``) are the limits check's at the relative tolerance
+    ``rel_tol`` (:data:`~studies.limits_check.REL_TOL` for an inverse
+    dynamics, :func:`~studies.limits_check.plan_tolerance` for a plan), which
+    the row records as ``limits_rel_tol``: they are above 0 exactly when a
+    sample is beyond the limits, as its statuses say.
+    """
     r = run.result
     names = r.problem.actuator_names
     drive = np.abs(r.drive)
-    v_drive, v_int = bound_violation(r, case)
+    v_drive, v_int = bound_violation(r, case, rel_tol)
     row: dict[str, Any] = {"method": run.label}
     for k, name in enumerate(names):
         row[f"peak_drive_{name}"] = float(drive[:, k].max())
     for k, name in enumerate(names):
         row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
-    lo, hi = case.limits.drive[:, 0], case.limits.drive[:, 1]
-    excess = np.maximum(np.maximum(r.drive - hi, lo - r.drive), 0.0).max(axis=0, initial=0.0)
+    excess = drive_excess(r.drive, case.limits, rel_tol).max(axis=0, initial=0.0)
     for k, name in enumerate(names):  # signed bounds: the peak |drive| alone cannot tell
         row[f"drive_excess_{name}"] = float(excess[k])
     row.update(
@@ -113,6 +127,7 @@ def metrics(run: MethodRun, case: Case) -> dict[str, Any]:
         max_residual=float(r.residual.max()),
         max_drive_violation=v_drive,
         max_f_int_violation=v_int,
+        limits_rel_tol=float(rel_tol),
         infeasible_samples=int(
             np.sum((r.status != SampleStatus.OK) & (r.status != SampleStatus.EXCEEDS_LIMITS))
         ),

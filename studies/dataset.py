@@ -82,6 +82,7 @@ _UNITS = {
     "max_residual": "N, N·m",
     "max_drive_violation": "N",
     "max_f_int_violation": "N",
+    "limits_rel_tol": "1",
     "infeasible_samples": "1",
     "exceeds_limits_samples": "1",
     "friction_not_converged": "1",

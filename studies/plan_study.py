@@ -25,7 +25,9 @@ def plan_metrics(
     The case is planned with ``planner`` (``[plan] method``) for
     ``allocation`` through the one planner API (:func:`studies.planning.plan_case`).
     The metrics are those of an inverse-dynamics row evaluated densely on the
-    plan (peak and RMS drives, internal force, ...), the ``duration`` (s),
+    plan (peak and RMS drives, internal force, ...; its excesses at the plan's
+    tolerance :func:`studies.limits_check.plan_tolerance`, recorded as
+    ``limits_rel_tol``, so that they agree with its status), the ``duration`` (s),
     the largest relative excess of any limit on the re-check
     (``max_limit_excess``) and, for a solver that iterates, its iterations
     (``ipopt_iterations``). A plan whose re-check exceeds ``[plan]
@@ -47,10 +49,9 @@ def plan_metrics(
     )
     case = replace(case, config=config)
     problem, result = plan_case(case)
-    evaluation = mark_limits(
-        result.evaluation, problem.limits, plan_tolerance(problem.violation_tol)
-    )
-    row = metrics(MethodRun(allocation, evaluation, result.seconds), case)
+    tol = plan_tolerance(problem.violation_tol)  # the excess the plan's re-check accepts
+    evaluation = mark_limits(result.evaluation, problem.limits, tol)
+    row = metrics(MethodRun(allocation, evaluation, result.seconds), case, tol)
     row.pop("method")
     row["duration"] = float(result.duration)
     row["max_limit_excess"] = float(result.check.largest_excess)

@@ -158,8 +158,11 @@ def render(
         extra_html,
         "<h2>Best strategy per metric</h2>",
         "<p>Lower is better; the mean over the cases where the strategy ran without error "
-        "<em>and held every drive and internal-force limit</em> (an excess below "
-        f"{LIMIT_RTOL:g} of the row's largest force is round-off). Means within a relative "
+        "<em>and held every drive and internal-force limit</em> (within the tolerance "
+        "its status is set by: max(r × |bound|, 1e-9 N), r the row's "
+        "<code>limits_rel_tol</code>, 1e-9 for an inverse dynamics and the plan's "
+        "<code>violation_tol</code> for a plan; in a summary without that column an "
+        f"excess below {LIMIT_RTOL:g} of the row's largest force). Means within a relative "
         f"{TIE_RTOL:g} are a tie, listed as <code>a = b</code>. Wall time is not ranked."
         + (f" {breaking} rows break a limit and are not ranked." if breaking else "")
         + "</p>",

@@ -1,12 +1,24 @@
-"""What the report modules share: the limit verdict of a summary row and HTML tables."""
+"""What the report modules share: the limit verdict of a summary row and HTML tables.
+
+A row with ``limits_rel_tol`` has its excesses (``drive_excess_<act>``,
+``max_drive_violation``, ``max_f_int_violation``) from the limits check
+(:mod:`studies.limits_check`) at that relative tolerance — 1e-9 for an inverse
+dynamics, the plan's ``[plan] violation_tol`` for a plan — so any excess
+above 0 is beyond a limit, as the row's status and ``exceeds_limits_samples``
+say. A row written before that column existed has the raw excesses: an excess
+above :data:`LIMIT_RTOL` × the row's largest finite force is beyond. Either
+way an excess that is not a finite number (NaN, inf) is beyond.
+"""
 
 from __future__ import annotations
 
 import html
+import math
 from typing import Any
 
-#: Relative tolerance of a limit: an excess below LIMIT_RTOL × the row's largest force
-#: (peak drive or internal force, N) is round-off, not a violation (4.55e-13 N is not).
+#: Relative tolerance of a limit in a summary without ``limits_rel_tol``: an excess
+#: below LIMIT_RTOL × the row's largest force (peak drive or internal force, N) is
+#: round-off, not a violation (4.55e-13 N is not).
 LIMIT_RTOL = 1e-9
 
 
@@ -18,20 +30,35 @@ def _number(v: Any) -> float | None:
     return None
 
 
+def force_scale(row: dict[str, Any]) -> float:
+    """The row's largest finite force (peak drive or internal force, N), at least 1."""
+    forces = [_number(v) for k, v in row.items() if k.startswith("peak_drive_")]
+    forces.append(_number(row.get("peak_f_int")))
+    return max([abs(f) for f in forces if f is not None and math.isfinite(f)] + [1.0])
+
+
+def beyond(row: dict[str, Any], key: str) -> bool | None:
+    """Whether the row's excess ``key`` (N) is beyond its limit; None without a number.
+
+    Above 0 for a row with ``limits_rel_tol`` (already the limits check's),
+    above :data:`LIMIT_RTOL` × :func:`force_scale` for an older row; an
+    excess that is not finite always.
+    """
+    excess = _number(row.get(key))
+    if excess is None:
+        return None
+    if not math.isfinite(excess):
+        return True
+    if _number(row.get("limits_rel_tol")) is not None:
+        return excess > 0.0
+    return excess > LIMIT_RTOL * force_scale(row)
+
+
 def holds_limits(row: dict[str, Any]) -> bool:
-    """Whether a row is ok and holds every drive and internal-force limit (see LIMIT_RTOL)."""
+    """Whether a row is ok and holds every drive and internal-force limit (:func:`beyond`)."""
     if row.get("status") != "ok":
         return False
-    forces = [_number(v) for k, v in row.items() if k.startswith("peak_drive_")]
-    scale = max(
-        [abs(f) for f in forces if f is not None]
-        + [abs(_number(row.get("peak_f_int")) or 0.0), 1.0]
-    )
-    for key in ("max_drive_violation", "max_f_int_violation"):
-        excess = _number(row.get(key))
-        if excess is not None and excess > LIMIT_RTOL * scale:
-            return False
-    return True
+    return not any(beyond(row, k) for k in ("max_drive_violation", "max_f_int_violation"))
 
 
 def _table(header: list[str], rows: list[list[Any]]) -> str:

@@ -22,7 +22,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
+from studies.report_rows import LIMIT_RTOL, _number, _table, beyond, force_scale, holds_limits
 
 if TYPE_CHECKING:
     from studies.sweep import Study
@@ -78,23 +78,12 @@ def proportion_ci(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float
     return float(ci.low), float(ci.high)
 
 
-def _scale(row: dict[str, Any]) -> float:
-    forces = [_number(v) for k, v in row.items() if k.startswith("peak_drive_")]
-    forces.append(_number(row.get("peak_f_int")))
-    return max([abs(f) for f in forces if f is not None] + [1.0])
-
-
-def _beyond(row: dict[str, Any], key: str) -> bool | None:
-    excess = _number(row.get(key))
-    return None if excess is None else excess > LIMIT_RTOL * _scale(row)
-
-
 def _peak_verdict(row: dict[str, Any], name: str, pair: list[float] | None) -> bool | None:
     """What the peak |drive| alone says: beyond both bound magnitudes, within both, or None."""
     peak = _number(row.get(f"peak_drive_{name}"))
     if peak is None or pair is None:
         return None
-    tol = LIMIT_RTOL * _scale(row)
+    tol = LIMIT_RTOL * force_scale(row)
     small, large = sorted((abs(pair[0]), abs(pair[1])))
     if peak > large + tol:
         return True
@@ -117,14 +106,14 @@ def _actuator_beyond(row: dict[str, Any], name: str, drive: dict[str, list[float
     rules, v is this actuator's excess (beyond iff v > 0). Otherwise None.
     """
     if _number(row.get(f"drive_excess_{name}")) is not None:  # its own largest excess, N
-        return _beyond(row, f"drive_excess_{name}")
+        return beyond(row, f"drive_excess_{name}")
     v = _number(row.get("max_drive_violation"))
     verdict = _side_verdict(row, name, drive.get(name), v)
     if verdict is not None or v is None or drive.get(name) is None:
         return verdict
     others = [n for n in drive if n != name and f"peak_drive_{n}" in row]
     if all(_side_verdict(row, n, drive[n], v) is False for n in others):
-        return v > LIMIT_RTOL * _scale(row)
+        return beyond(row, "max_drive_violation")
     return None
 
 
@@ -136,7 +125,7 @@ def _side_verdict(
     peak = _number(row.get(f"peak_drive_{name}"))
     if verdict is not None or pair is None or v is None or peak is None:
         return verdict
-    if v < peak - min(abs(pair[0]), abs(pair[1])) - LIMIT_RTOL * _scale(row):
+    if v < peak - min(abs(pair[0]), abs(pair[1])) - LIMIT_RTOL * force_scale(row):
         return False
     return None
 
@@ -161,15 +150,19 @@ def exceedances(
 ) -> list[Exceedance]:
     """The probability of exceeding each limit, per group, with its interval.
 
-    A case exceeds a limit when its excess is above the round-off tolerance
-    of the best-strategy ranking (``LIMIT_RTOL`` × the row's largest force).
-    An actuator's own bound is listed only when every row of the group tells
-    (see :func:`_actuator_beyond`).
+    A case exceeds a limit when its excess is beyond it by
+    :func:`studies.report_rows.beyond`: above 0 for a row with
+    ``limits_rel_tol`` (its excesses are the limits check's, at 1e-9 for an
+    inverse dynamics and the plan's ``violation_tol`` for a plan, so they agree
+    with the row's status), above ``LIMIT_RTOL`` × the row's largest force for
+    an older summary; an excess that is not finite always. An actuator's own
+    bound is listed only when every row of the group tells (see
+    :func:`_actuator_beyond`).
     """
     out = []
     for key, members in groups(rows, grid).items():
         events: dict[str, list[bool | None]] = {
-            "drive bounds (any actuator)": [_beyond(r, "max_drive_violation") for r in members],
+            "drive bounds (any actuator)": [beyond(r, "max_drive_violation") for r in members],
         }
         names = sorted(
             {
@@ -184,7 +177,7 @@ def exceedances(
                 _actuator_beyond(r, name, limits.get(r["case"], {}).get("drive", {}))
                 for r in members
             ]
-        events["internal-force bound"] = [_beyond(r, "max_f_int_violation") for r in members]
+        events["internal-force bound"] = [beyond(r, "max_f_int_violation") for r in members]
         events["any limit, or infeasible"] = [not holds_limits(r) for r in members]
         for limit, flags in events.items():
             if any(f is None for f in flags) or not flags:
@@ -267,7 +260,11 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     parts += [
         "<h2>Probability of exceeding each limit</h2>",
         "<p>Per analysis and method: the fraction of the sampled cases whose motion exceeds "
-        "the limit (beyond the round-off tolerance of the ranking), with its exact "
+        "the limit by more than the tolerance its status is set by, max(r × |bound|, "
+        "1e-9 N) with r the row's <code>limits_rel_tol</code> (1e-9 for an inverse "
+        "dynamics, max(1e-9, <code>[plan] violation_tol</code>) for a plan; an excess that "
+        "is not a finite number always counts), "
+        "with its exact "
         f"Clopper–Pearson {100 * CONFIDENCE:.0f} % confidence interval — the true "
         "probability of the population the inputs are drawn from lies in it in at least "
         f"{100 * CONFIDENCE:.0f} % of such studies. With 0 of n exceeded the upper end "
@@ -277,7 +274,7 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         "'any limit, or infeasible' counts a row that is not "
         "<code>ok</code>: a limit-aware allocation that cannot hold the limits too. An "
         "actuator's own bound counts the cases whose <code>drive_excess_&lt;actuator&gt;</code> "
-        "(its largest excess over either bound) is above round-off."
+        "(its largest excess over either bound) is above that tolerance."
         + (f" {n_failed} rows failed and are not counted." if n_failed else "")
         + "</p>",
         _table(
