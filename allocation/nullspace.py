@@ -504,8 +504,20 @@ def infeasible_message(
         return ""
     k = int(idx[0])
     k_all, total = (k, fam.n) if samples is None else (int(samples[k]), problem.n)
+    head = (
+        f"infeasible at {idx.size} of {total} samples; first at sample {k_all} "
+        f"(t = {problem.t[k_all]:.6g} s): "
+    )
     one = fam.take(np.array([k]))
-    marg = one.margins(lam[k : k + 1])[0]
+    with np.errstate(invalid="ignore", over="ignore"):
+        marg = one.margins(lam[k : k + 1])[0]
+    if not np.all(np.isfinite(marg)):  # NaN or inf: no bound can be told from another
+        load = float(np.max(np.abs(problem.w[k_all])))
+        return head + (
+            f"the margins of its bounds are not finite numbers ({_count_non_finite(marg)}); "
+            f"its platform load (largest |w| = {load:.6g}) is too large for floating-point "
+            "arithmetic or not a number: check the case's inputs (masses, loads, geometry)"
+        )
     worst = float(np.min(marg))
     conflict = np.flatnonzero(marg <= worst + max(1e-6 * abs(worst), float(one.tolerance[0])))
     disc = 2 * len(fam.actuator_names)
@@ -516,13 +528,19 @@ def infeasible_message(
             + " excludes every point meeting "
             + (" and ".join(drives) if drives else "the drive bounds")
         )
+    elif not drives:
+        what = "no bound can be named"
     elif len(drives) == 1:
         what = f"{drives[0]} cannot hold"
     else:
         verb = "both" if len(drives) == 2 else "all"
         what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
     return (
-        f"infeasible at {idx.size} of {total} samples; first at sample {k_all} "
-        f"(t = {problem.t[k_all]:.6g} s): {what}; the least-violation point (returned there) "
-        f"misses them by {-worst:.6g} N"
+        head + f"{what}; the least-violation point (returned there) misses them by {-worst:.6g} N"
     )
+
+
+def _count_non_finite(values: Array) -> str:
+    """``"2 NaN, 1 inf"``: how many of ``values`` are NaN and how many ±inf."""
+    nan, inf = int(np.isnan(values).sum()), int(np.isinf(values).sum())
+    return ", ".join(f"{n} {what}" for n, what in ((nan, "NaN"), (inf, "inf")) if n)

@@ -168,6 +168,18 @@ def test_infeasible_message_names_sample_time_and_bounds(soft_problem):
     assert "internal-force bound 3 N" in msg and "drive 1z upper 1715 N" in msg
 
 
+def test_infeasible_message_with_margins_not_finite_says_so(soft_problem):
+    # A platform of ~1e303 kg: the margins overflow to inf or NaN and no bound can be
+    # named; the message says why instead of an IndexError on an empty list of bounds.
+    fam = family(soft_problem, bounds_from_options(soft_problem, CLASH), "qp")
+    bad = np.ones(fam.n, dtype=bool)
+    for lam in (np.full((fam.n, 2), np.nan), np.full((fam.n, 2), np.inf)):
+        msg = infeasible_message(soft_problem, fam, bad, lam)
+        assert f"infeasible at {fam.n} of {fam.n} samples; first at sample 0 " in msg
+        assert "margins of its bounds are not finite numbers" in msg
+        assert "NaN" in msg or "inf" in msg
+
+
 def test_basis_of_a_three_dimensional_redundancy():
     # 3y driven as well: m = 9 unknown components, redundancy 3.
     from dynamics.mechanism import replace_axes

@@ -169,3 +169,37 @@ def test_a_plan_within_its_recheck_tolerance_is_ok_everywhere(tmp_path):
     limits = {"drive": {"2z": [-4000.0, 1745.0]}, "internal_force": math.inf}
     found = exceedances(rows, [], {r["case"]: limits for r in rows})  # type: ignore[misc]
     assert found and all(e.exceeded == 0 for e in found)
+
+
+def test_a_platform_beyond_floating_point_range_is_never_ok(tmp_path):
+    # ~1e304 kg (a lognormal's mu given as 700 instead of ln 700): forces overflow to
+    # inf. Every row is infeasible with a message, qp's included, and the report's
+    # probabilities count every limit exceeded.
+    path = tmp_path / "huge.toml"
+    path.write_text(
+        textwrap.dedent("""
+        [base.mechanism.friction]
+        model = "none"
+        [base.trajectory]
+        kind = "paper"
+        time = { start = 0.0, stop = 2.0, step = 0.5 }
+        [base.limits]
+        internal_force = 500.0
+        [[analyses]]
+        kind = "inverse-dynamics"
+        allocations = ["dc", "qp"]
+        [sweep]
+        "mechanism.platform.mass" = [1e304, 3e305]
+        """)
+    )
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--workers", "1", "--no-progress"]) == 3
+    with open(out / "summary.csv", newline="") as fh:
+        rows = [_numbers(r) for r in csv.DictReader(fh)]
+    assert {r["status"] for r in rows} == {"infeasible"}, [r["error"] for r in rows]
+    assert not any("Error" in str(r["error"]) for r in rows)
+    assert any("not finite" in str(r["error"]) for r in rows if r["method"] == "qp")
+    assert all(not holds_limits(r) and beyond(r, "max_f_int_violation") for r in rows)
+    limits = {"drive": {}, "internal_force": 500.0}
+    found = exceedances(rows, [], {r["case"]: limits for r in rows})  # type: ignore[misc]
+    assert found and all(e.exceeded == e.cases == 2 for e in found)
