@@ -17,14 +17,18 @@ cases' resolved limits; no time series is read.
 from __future__ import annotations
 
 import html
+import json
 import math
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from studies.report_rows import LIMIT_RTOL, _number, _table, beyond, force_scale, holds_limits
 
 if TYPE_CHECKING:
+    from studies.sampling import Distribution
     from studies.sweep import Study
 
 #: Confidence level of the intervals.
@@ -35,6 +39,10 @@ MIN_ROWS_FOR_CORRELATION = 5
 MAX_HEATMAPS = 12
 #: Statuses of rows whose figures were computed (a ``failed`` row has none).
 COMPUTED = ("ok", "infeasible")
+#: Values of a ``choice`` listed in the sampled-inputs table; the rest are counted.
+MAX_CHOICES_SHOWN = 8
+#: Characters of one listed choice (a long list or table is cut, with "…").
+MAX_CHOICE_CHARS = 40
 
 
 @dataclass(frozen=True)
@@ -128,6 +136,43 @@ def _side_verdict(
     if v < peak - min(abs(pair[0]), abs(pair[1])) - LIMIT_RTOL * force_scale(row):
         return False
     return None
+
+
+def describe_input(d: Distribution) -> str:
+    """A sampled input's distribution as the report lists it.
+
+    A ``choice`` lists its values with their probabilities (``choice of 3:
+    0.00275 (p = 0.2), 0.004 (p = 0.3), 0.0055 (p = 0.5)``; ``equally likely``
+    when all are), at most :data:`MAX_CHOICES_SHOWN` values, each cut to
+    :data:`MAX_CHOICE_CHARS` characters; any other distribution as
+    :meth:`~studies.sampling.Distribution.describe` writes it.
+    """
+    if d.kind != "choice":
+        return d.describe()
+    equal = bool(np.allclose(d.weights, d.weights[0], rtol=1e-12, atol=0.0))
+    shown = [
+        _choice_text(v) + ("" if equal else f" (p = {w:.3g})")
+        for v, w in zip(d.choices[:MAX_CHOICES_SHOWN], d.weights, strict=False)
+    ]
+    rest = len(d.choices) - len(shown)
+    if rest:
+        shown.append(f"… {rest} more")
+    return (
+        f"choice of {len(d.choices)}"
+        + (", equally likely" if equal else "")
+        + ": "
+        + (", ".join(shown))
+    )
+
+
+def _choice_text(v: Any) -> str:
+    if isinstance(v, float):
+        text = f"{v:.6g}"
+    elif isinstance(v, str):
+        text = v
+    else:
+        text = json.dumps(v, default=str)
+    return text if len(text) <= MAX_CHOICE_CHARS else text[: MAX_CHOICE_CHARS - 1] + "…"
 
 
 def group_key(row: dict[str, Any], grid: list[str]) -> str:
@@ -254,7 +299,9 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         + f", seed {plan.seed}. "
         + " ".join(html.escape(n) for n in plan.notes)
         + "</p>",
-        _table(["input", "distribution"], [[d.path, d.describe()] for d in plan.distributions]),
+        _table(
+            ["input", "distribution"], [[d.path, describe_input(d)] for d in plan.distributions]
+        ),
     ]
     found = exceedances(rows, grid, limits)
     parts += [

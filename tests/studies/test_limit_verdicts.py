@@ -203,3 +203,20 @@ def test_a_platform_beyond_floating_point_range_is_never_ok(tmp_path):
     limits = {"drive": {}, "internal_force": 500.0}
     found = exceedances(rows, [], {r["case"]: limits for r in rows})  # type: ignore[misc]
     assert found and all(e.exceeded == e.cases == 2 for e in found)
+
+
+def test_a_choice_input_is_listed_with_its_values_and_probabilities():
+    from studies.report_uncertainty import MAX_CHOICES_SHOWN, describe_input
+    from studies.sampling import parse_distribution
+
+    d = parse_distribution("x", {"choice": [2.75e-3, 4.0e-3, 5.5e-3], "weights": [1, 1, 2]})
+    text = describe_input(d)
+    assert text.startswith("choice of 3: ")
+    for value, p in (("0.00275", "0.25"), ("0.004", "0.25"), ("0.0055", "0.5")):
+        assert f"{value} (p = {p})" in text
+    even = describe_input(parse_distribution("m", {"choice": ["none", "lugre", [1, 2]]}))
+    assert even == "choice of 3, equally likely: none, lugre, [1, 2]"
+    many = list(range(MAX_CHOICES_SHOWN + 5))
+    long = describe_input(parse_distribution("n", {"choice": [[0.0] * 100, *many]}))
+    assert long.endswith(f"… {len(many) + 1 - MAX_CHOICES_SHOWN} more")
+    assert "0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0" not in long
