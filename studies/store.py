@@ -25,12 +25,14 @@ batch is written.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import logging
 import os
 import re
+import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -101,7 +103,13 @@ class StudyStore:
         }
         if series != "all":
             record["series"] = series
-        atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+        try:
+            atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+        except OSError as exc:
+            raise ConfigError(
+                f"--out {self.root}: cannot make the folder or its study.json: "
+                f"{exc.strerror or exc}"
+            ) from None
 
     def _manifest(self, manifest: Path) -> dict[str, Any]:
         try:
@@ -399,24 +407,57 @@ def mark_transient(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def check_out_dir(path: Path) -> None:
     """Check that ``path`` is, or can be created as, a writable folder; create nothing.
 
+    Besides the checks of the path's kind and permissions, the missing folders
+    are made and a file written in the deepest, then all of it removed: what
+    only the system can tell (a read-only or virtual file system, a name too
+    long) is found here, before anything is computed.
+
     Raises
     ------
     ConfigError
-        When ``path`` is a file, lies under a file, or the folder (or the
-        nearest existing one above it) is not writable.
+        When ``path`` is a file, a symbolic link to nothing, lies under a
+        file, the folder (or the nearest existing one above it) is not
+        writable, or making the folder or a file in it fails; one line that
+        names ``--out``, the path and the reason.
     """
-    where = Path(path)
+    try:
+        _check_out_dir(Path(path))
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
+        raise ConfigError(f"--out {path}: cannot make a folder there: {reason}{where}") from None
+
+
+def _check_out_dir(where: Path) -> None:
+    if where.is_symlink() and not where.exists():
+        raise ConfigError(
+            f"--out {where}: a symbolic link to {os.readlink(where)}, which does not exist"
+        )
     if where.exists() and not where.is_dir():
-        raise ConfigError(f"--out {path}: is a file, not a folder")
+        raise ConfigError(f"--out {where}: is a file, not a folder")
     probe = where
+    missing: list[Path] = []
     while not probe.exists():
         if probe.parent == probe:
             break
+        missing.append(probe)
         probe = probe.parent
     if not probe.is_dir():
-        raise ConfigError(f"--out {path}: {probe} is a file, so no folder can be made under it")
+        raise ConfigError(f"--out {where}: {probe} is a file, so no folder can be made under it")
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise ConfigError(f"--out {path}: {probe} is not writable")
+        raise ConfigError(f"--out {where}: {probe} is not writable")
+    made: list[Path] = []
+    try:
+        for folder in reversed(missing):
+            folder.mkdir()
+            made.append(folder)
+        fd, tmp = tempfile.mkstemp(dir=where, prefix=".posture-align-probe.")
+        os.close(fd)
+        os.unlink(tmp)
+    finally:
+        for folder in reversed(made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 def is_transient(exc: BaseException) -> bool:

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -169,3 +170,31 @@ def test_a_read_only_out_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "access", lambda path, mode: False)  # as for a non-root user
     with pytest.raises(ConfigError, match="is not writable"):
         check_out_dir(tmp_path / "out")
+
+
+def test_a_dangling_symlink_out_is_refused_in_one_line(tmp_path):
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "dir")
+    with pytest.raises(ConfigError, match="symbolic link to .*nowhere.*which does not exist"):
+        check_out_dir(tmp_path / "dangling")
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_an_out_the_system_refuses_is_a_config_error_and_leaves_nothing(tmp_path):
+    long = tmp_path / "x" / ("a" * 300)
+    with pytest.raises(ConfigError, match=r"^--out .*: cannot make a folder there: File name"):
+        check_out_dir(long)
+    assert not (tmp_path / "x").exists()  # the folders made to probe are removed
+    if os.path.isdir("/proc/self"):
+        with pytest.raises(ConfigError, match="--out /proc/nope: cannot make a folder there"):
+            check_out_dir(Path("/proc/nope"))
+
+
+def test_a_failure_to_write_study_json_names_out(tmp_path, monkeypatch):
+    import studies.store as store_module
+
+    def refuse(path, text):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(store_module, "atomic_write_text", refuse)
+    with pytest.raises(ConfigError, match="--out .*study.json: No space left on device"):
+        StudyStore(tmp_path / "out").open("s", "d", 1)
