@@ -117,11 +117,26 @@ def _friction_changes(cfg: FrictionAxisConfig) -> dict[str, Any]:
 
 
 def _friction(base: FrictionParams, changes: dict[str, Any], field: str) -> FrictionParams:
+    """``base`` with ``changes``, validated (errors name ``field``); ``base`` for no changes.
+
+    The results are kept (:data:`_FRICTIONS`): every case of a study asks for
+    the same few, and validating them took a third of a study's loading.
+    """
     if not changes:
         return base
-    params = replace(base, **changes)
-    params.validate(field)
+    key = (base, repr(sorted(changes.items())), field)  # repr: -0.0 is not 0.0
+    params = _FRICTIONS.get(key)
+    if params is None:
+        params = replace(base, **changes)
+        params.validate(field)
+        if len(_FRICTIONS) >= 256:
+            _FRICTIONS.clear()
+        _FRICTIONS[key] = params
     return params
+
+
+#: The friction sets made by :func:`_friction`, by their inputs (frozen values, shared).
+_FRICTIONS: dict[tuple[FrictionParams, str, str], FrictionParams] = {}
 
 
 def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
@@ -170,6 +185,7 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         Naming the field: an unknown joint, actuator or positioner, a bad mass,
         compliance, friction or inertia, a platform not held, bad coordinates.
     """
+
     def build() -> Mechanism:  # logged once per distinct machine, not per case of a study
         made = _build_mechanism(cfg)
         log = logging.getLogger(__name__)

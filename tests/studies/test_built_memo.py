@@ -277,3 +277,26 @@ def test_motions_of_a_sweep_over_the_time_step_are_not_all_kept():
         build_case(validate_case(data, "c"))
     assert MOTIONS.nbytes <= MOTIONS.max_bytes
     assert 0 < len(MOTIONS) <= 33
+
+
+def test_the_cases_of_a_sweep_share_their_friction_sets_and_a_bad_one_is_refused_each_time():
+    # a study's cases set the same friction on every axis: it is validated once, not per case
+    friction = {"model": "coulomb", "mu_c": 0.01}
+    machines = [
+        _build_mechanism(
+            case_config(mechanism={"friction": friction, "platform": {"mass": m}}).mechanism
+        )
+        for m in (500.0, 510.0)
+    ]
+    first, second = ([a.friction for p in m.positioners for a in p.axes] for m in machines)
+    assert all(a is b for a, b in zip(first, second, strict=True))
+    assert all(f.mu_c == 0.01 and f.model.value == "coulomb" for f in first)
+    signed = _build_mechanism(
+        case_config(mechanism={"friction": {**friction, "z0": -0.0}}).mechanism
+    )
+    z0 = signed.positioners[0].axes[0].friction.z0
+    assert np.copysign(1.0, z0) == -1.0  # not the kept set of z0 = 0.0
+    bad = {"model": "elastoplastic", "F_s": 0.0}
+    for _ in range(2):
+        with pytest.raises(ConfigError, match=r"F_s = 0.0: expected a value > 0"):
+            _build_mechanism(case_config(mechanism={"friction": bad}).mechanism)
