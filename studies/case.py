@@ -117,11 +117,7 @@ def _friction_changes(cfg: FrictionAxisConfig) -> dict[str, Any]:
 
 
 def _friction(base: FrictionParams, changes: dict[str, Any], field: str) -> FrictionParams:
-    """``base`` with ``changes``, validated (errors name ``field``); ``base`` for no changes.
-
-    The results are kept (:data:`_FRICTIONS`): every case of a study asks for
-    the same few, and validating them took a third of a study's loading.
-    """
+    """``base`` with ``changes``, validated, kept: a study's cases all ask for the same few."""
     if not changes:
         return base
     key = (base, repr(sorted(changes.items())), field)  # repr: -0.0 is not 0.0
