@@ -470,6 +470,11 @@ def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
 _NO_DATA: Any = object()
 
 
+def error_field(err: Any, data: Any) -> str:
+    """The dotted field a pydantic error (of ``exc.errors()``) is about, as the user wrote it."""
+    return _dotted(_clean_loc(tuple(err["loc"]), data))
+
+
 def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA) -> str:
     loc = _clean_loc(tuple(err["loc"]), data)
     field = prefix + _dotted(loc)

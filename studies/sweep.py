@@ -17,23 +17,21 @@ import itertools
 import json
 import logging
 import math
-import typing
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from posture_align.errors import ConfigError, PostureAlignError
+from posture_align.errors import ConfigError
 from posture_align.version import version
 from studies.config import (
     MAX_ECHO,
     MAX_ERRORS,
     SAFE_NAME,
     SAFE_NAME_RULE,
-    AllocationConfig,
     CaseConfig,
     echo,
     error_lines,
@@ -50,18 +48,13 @@ from studies.sampling import (
     sweep_entries,
 )
 from studies.series_select import analysis_columns, check_patterns, check_setting
+from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
+from studies.sweep_checks import check_allocations, draw_problems
 
 log = logging.getLogger(__name__)
 
 #: Most cases one study may expand to (counted before any case is built).
 MAX_CASES = 10_000
-#: The polygon rules an allocation ``polygon:<rule>`` may name.
-POLYGON_RULES: tuple[str, ...] = tuple(
-    a
-    for t in typing.get_args(AllocationConfig.model_fields["rule"].annotation)
-    for a in typing.get_args(t)
-)
-
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
@@ -346,12 +339,29 @@ def _digest_inputs(files: dict[str, Path]) -> tuple[dict[str, str], list[str]]:
     return digests, errors
 
 
-def load_study(path: Path) -> Study:
+#: ``progress(name, checked, cases)`` of :func:`load_study`.
+Checking = Callable[[str, int, int], None]
+#: Cases validated between two calls of a ``progress`` callback.
+CHECK_STEP = 500
+
+
+def load_study(path: Path, progress: Checking | None = None) -> Study:
     """Read, expand and validate a study file; every case is validated before returning.
 
     Every problem found is reported together: the study file's fields, the
     base case, the analyses, and (for up to ``MAX_ERRORS`` lines) the swept
-    cases that are invalid.
+    cases that are invalid; a problem of every case once (``sweep (every
+    case): …``), a sampled path whose draws its field cannot take (a wrong
+    length or type) once, naming the path and the distribution.
+
+    Parameters
+    ----------
+    path : Path
+        The study file.
+    progress : callable, optional
+        ``progress(name, checked, cases)``: called once the number of cases
+        is known, before they are drawn and validated (``checked`` 0), then
+        every :data:`CHECK_STEP` cases validated and at the end.
 
     Raises
     ------
@@ -361,13 +371,13 @@ def load_study(path: Path) -> Study:
     """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        study = _load_study(path)
+        study = _load_study(path, progress or (lambda name, checked, cases: None))
     for w in caught:
         log.info("%s: %s (while loading the study)", w.category.__name__, w.message)
     return study
 
 
-def _load_study(path: Path) -> Study:
+def _load_study(path: Path, progress: Checking) -> Study:
     source = read_mapping(path)
     errors: list[str] = []
     sf: StudyFile | None = None
@@ -410,7 +420,7 @@ def _load_study(path: Path) -> Study:
     if sf is not None:
         values, dists, sweep_errors = _sweep_values(sf.sweep)
         errors += sweep_errors
-        errors += _check_allocations(sf.analyses)
+        errors += check_allocations(sf.analyses)
     if sf is None or base is None or not base_ok:
         raise ConfigError(join_errors(str(path), _capped(errors)))
     plan: SamplingPlan | None = None
@@ -423,7 +433,19 @@ def _load_study(path: Path) -> Study:
             combos = expand(sf.sweep.mode, values)
     except ConfigError as exc:
         raise ConfigError(join_errors(str(path), _capped([*errors, str(exc)]))) from None
+    n_cases = len(combos) * (plan.samples if plan is not None else 1)
+    progress(sf.study.name, 0, n_cases)
     keyed = plan.combine(combos) if plan is not None else [(c, c, "") for c in combos]
+    if plan is not None and keyed:  # a draw its field cannot take is said once, not per draw
+        first = copy.deepcopy(base)
+        try:
+            for p, v in keyed[0][0].items():
+                set_path(first, p, v)
+            errors += draw_problems(first, plan.distributions)
+        except ConfigError:
+            pass  # the case's own check says it
+        if errors:
+            raise ConfigError(join_errors(str(path), _capped(errors)))
     cases = []
     case_errors: dict[str, list[str]] = {}  # problem → the cases that have it
     pick = isinstance(sf.study.series, list)  # the series columns are checked against the cases'
@@ -440,11 +462,15 @@ def _load_study(path: Path) -> Study:
             files.update(_case_inputs(cfg, base_dir))
         except ConfigError as exc:
             for line in str(exc).splitlines():
-                case_errors.setdefault(line.removeprefix("\0: "), []).append(label)
+                problem = _drawn_value_cut(line.removeprefix("\0: "), combo, plan)
+                case_errors.setdefault(problem, []).append(label)
             if len(case_errors) > MAX_ERRORS:
                 break
         case_id = f"case-{i:04d}" + (f"-{key}" if key else "")
         cases.append(CaseSpec(i, case_id, flat_values(shown), data, limits))
+        if (i + 1) % CHECK_STEP == 0:
+            progress(sf.study.name, i + 1, n_cases)
+    progress(sf.study.name, len(cases), n_cases)
     for problem, labels in case_errors.items():
         if len(labels) == len(keyed) > 1:
             errors.append(f"sweep (every case): {problem}")
@@ -486,6 +512,14 @@ def _load_study(path: Path) -> Study:
         sampled,
         sf.study.series,
     )
+
+
+def _drawn_value_cut(problem: str, combo: dict[str, Any], plan: SamplingPlan | None) -> str:
+    """A case's problem without the value drawn for its field: alike for every draw."""
+    for d in plan.distributions if plan is not None else []:
+        if d.kind != "choice" and d.path in combo and problem.startswith(f"{_short(d.path)}: "):
+            return problem.removesuffix(f", got {echo(combo[d.path])}")
+    return problem
 
 
 def _short(name: str) -> str:
@@ -551,32 +585,3 @@ def _plan_problem(case: Any) -> None:
     from studies.planning import build_plan_problem
 
     build_plan_problem(case)
-
-
-def _check_allocations(analyses: list[AnalysisConfig]) -> list[str]:
-    """The problems of the analyses' methods: unknown names, bad polygon rules, no planner."""
-    from allocation import OPTIONS, get_allocator
-
-    errors = []
-    for k, a in enumerate(analyses):
-        for j, m in enumerate(a.allocations or []):
-            where = f"analyses[{k}].allocations[{j}]"
-            method, colon, rule = m.partition(":")
-            if a.kind == "plan" and method == "free" and not colon:
-                continue
-            try:
-                get_allocator(method)
-            except PostureAlignError as exc:
-                errors.append(f"{where}: {exc}")
-                continue
-            if colon:
-                if "rule" not in OPTIONS.get(method, ()):
-                    errors.append(f"{where}: {echo(m)}: method {method!r} takes no ':<rule>'")
-                elif rule not in POLYGON_RULES:
-                    errors.append(
-                        f"{where}: {echo(m)}: unknown rule; expected one of "
-                        f"{', '.join(POLYGON_RULES)}"
-                    )
-        if a.kind == "plan" and a.method is None:
-            errors.append(f"analyses[{k}].method: required for kind 'plan' (toppra or ocp)")
-    return errors

@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     check_batch(args.batch)
     out = Path(args.out)
     check_out_dir(out)
-    study = load_study(resolve_study(args.study))
+    study = load_study(resolve_study(args.study), _Checking(not args.no_progress))
     print(
         f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
         f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
@@ -69,6 +69,28 @@ def run(args: argparse.Namespace) -> int:
     if failed:
         return EXIT_FAILURE
     return EXIT_INFEASIBLE if infeasible else EXIT_OK
+
+
+class _Checking:
+    """What a study's loading is doing: its case count first, then the cases checked.
+
+    The count of cases checked is shown on a terminal only, on one line of
+    stderr overwritten as it goes and cleared at the end.
+    """
+
+    def __init__(self, progress: bool) -> None:
+        self.progress = progress and sys.stderr.isatty()
+        self.shown = False
+
+    def __call__(self, name: str, checked: int, cases: int) -> None:
+        if checked == 0:
+            print(f"study {name}: expanding and checking {cases} cases …", flush=True)
+        elif self.progress and checked < cases:
+            print(f"\r  checked {checked} of {cases} cases", end="", file=sys.stderr, flush=True)
+            self.shown = True
+        elif self.shown:
+            print("\r" + " " * 40 + "\r", end="", file=sys.stderr, flush=True)
+            self.shown = False
 
 
 def register(sub: argparse._SubParsersAction) -> None:

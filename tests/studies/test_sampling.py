@@ -336,6 +336,52 @@ def test_a_draw_that_makes_a_case_invalid_names_it(tmp_path, capsys):
     assert "mechanism.platform.mass = -" in err and "greater than 0" in err
 
 
+@pytest.mark.parametrize(
+    ("sweep", "message"),
+    [
+        (
+            '"mechanism.platform.com" = { uniform = [[-0.1, -0.05], [0.1, 0.05]] }',
+            "sweep.mechanism.platform.com: uniform(low=[-0.1, -0.05], high=[0.1, 0.05]) draws "
+            "lists of 2 numbers; mechanism.platform.com expects at least 3 elements",
+        ),
+        (
+            '"plan.grid" = { uniform = [50, 150] }',
+            "sweep.plan.grid: uniform(low=50, high=150) draws real numbers; plan.grid takes "
+            "whole numbers: draw them with choice",
+        ),
+    ],
+)
+def test_a_draw_its_field_cannot_take_is_said_once(tmp_path, capsys, sweep, message):
+    path = write(tmp_path, sweep, samples=10)
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_a_problem_of_every_draw_is_one_line_without_the_drawn_values(tmp_path, capsys):
+    path = write(tmp_path, '"mechanism.platform.mass" = { normal = [-100.0, 1.0] }', samples=10)
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sweep (every case): mechanism.platform.mass: " in err[0], err
+
+
+def test_the_case_count_is_said_before_the_cases_are_checked(tmp_path, capsys):
+    path = write(tmp_path, SWEEP, samples=600)
+    calls = []
+    study = load_study(path, lambda name, checked, cases: calls.append((name, checked, cases)))
+    assert calls == [
+        ("tol", 0, 1200),
+        ("tol", 500, 1200),
+        ("tol", 1000, 1200),
+        ("tol", 1200, 1200),
+    ]
+    assert len(study.cases) == 1200
+    bad = write(tmp_path, '"mechanism.platform.mass" = { normal = [-100.0, 1.0] }', name="b.toml")
+    assert main(["study", str(bad), "--out", str(tmp_path / "o")]) == 2
+    out = capsys.readouterr().out
+    assert out == "study tol: expanding and checking 8 cases …\n"
+
+
 # ----------------------------------------------------------------- a known probability
 
 

@@ -1,0 +1,118 @@
+"""Checks of a study's sweep and analyses made once, not once per case (:mod:`studies.sweep`).
+
+A problem every case of a study shares is stated once: an allocation method
+no analysis can run, or a sampled path whose draws the field cannot take at
+all (a list of the wrong length, real numbers for an integer field) — found
+on the first drawn case, named with the path and the distribution, rather
+than once per draw with its random values.
+"""
+
+from __future__ import annotations
+
+import typing
+from typing import Any
+
+from pydantic import ValidationError
+
+from posture_align.errors import PostureAlignError
+from studies.config import AllocationConfig, CaseConfig, echo, error_field
+from studies.sampling import Distribution
+
+#: The polygon rules an allocation ``polygon:<rule>`` may name.
+POLYGON_RULES: tuple[str, ...] = tuple(
+    a
+    for t in typing.get_args(AllocationConfig.model_fields["rule"].annotation)
+    for a in typing.get_args(t)
+)
+#: pydantic error types that say a value has the wrong type or length, whatever its value.
+SHAPE_ERRORS = frozenset(
+    {"too_short", "too_long", "int_type", "int_from_float", "float_type", "list_type"}
+    | {"tuple_type", "bool_type", "string_type", "dict_type", "model_type"}
+)
+
+
+def draw_problems(data: dict[str, Any], distributions: list[Distribution]) -> list[str]:
+    """The sampled paths whose every draw the case's field refuses: one line each.
+
+    Parameters
+    ----------
+    data : dict
+        The first case of the study: the base with its swept and drawn values set.
+    distributions : list of Distribution
+        The sampled inputs.
+
+    Returns
+    -------
+    list of str
+        ``sweep.<path>: <distribution> draws …; <field> …`` for a draw of the
+        wrong length (naming the length expected) or type (an integer field:
+        use ``choice``); none when the case is valid or fails for its values.
+    """
+    try:
+        CaseConfig.model_validate(data)
+        return []
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+    lines = []
+    for d in distributions:
+        if d.kind == "choice":  # its values are written out: the cases' own messages say it
+            continue
+        for err in errors:
+            where = error_field(err, data)
+            if err["type"] in SHAPE_ERRORS and (
+                where == d.path or where.startswith(f"{d.path}.") and d.vector
+            ):
+                lines.append(f"sweep.{d.path}: {_shape_message(d, err, where)}")
+                break
+    return lines
+
+
+def _shape_message(d: Distribution, err: Any, where: str) -> str:
+    width = d.dims
+    drawn = f"lists of {width} numbers" if d.vector else "real numbers"
+    head = f"{d.describe()} draws {drawn}"
+    ctx = err.get("ctx") or {}
+    kind = err["type"]
+    if kind in ("too_short", "too_long"):
+        bound = ctx.get("min_length" if kind == "too_short" else "max_length")
+        return (
+            f"{head}; {where} expects {'at least' if kind == 'too_short' else 'at most'} "
+            f"{bound} elements: write each parameter as a list of {bound} numbers"
+        )
+    if kind in ("int_type", "int_from_float"):
+        return (
+            f"{head}; {where} takes whole numbers: draw them with choice "
+            "(e.g. { choice = [50, 100, 150] }), or list the values in a grid key"
+        )
+    if kind == "list_type" and not d.vector:
+        return f"{head}; {where} expects a list: write each parameter as a list, one per element"
+    return f"{head}; {where}: {str(err['msg'])[:1].lower()}{str(err['msg'])[1:]}"
+
+
+def check_allocations(analyses: list[Any]) -> list[str]:
+    """The problems of the analyses' methods: unknown names, bad polygon rules, no planner."""
+    from allocation import OPTIONS, get_allocator
+
+    errors = []
+    for k, a in enumerate(analyses):
+        for j, m in enumerate(a.allocations or []):
+            where = f"analyses[{k}].allocations[{j}]"
+            method, colon, rule = m.partition(":")
+            if a.kind == "plan" and method == "free" and not colon:
+                continue
+            try:
+                get_allocator(method)
+            except PostureAlignError as exc:
+                errors.append(f"{where}: {exc}")
+                continue
+            if colon:
+                if "rule" not in OPTIONS.get(method, ()):
+                    errors.append(f"{where}: {echo(m)}: method {method!r} takes no ':<rule>'")
+                elif rule not in POLYGON_RULES:
+                    errors.append(
+                        f"{where}: {echo(m)}: unknown rule; expected one of "
+                        f"{', '.join(POLYGON_RULES)}"
+                    )
+        if a.kind == "plan" and a.method is None:
+            errors.append(f"analyses[{k}].method: required for kind 'plan' (toppra or ocp)")
+    return errors
