@@ -240,6 +240,16 @@ def run_study(
     folder = Path(out)
     check_out_dir(folder)
     spec = study if isinstance(study, Study) else load_study(resolve_study(study))
+    # opened here (the executor finds it open) to record, or compare, the sampling settings
+    StudyStore(folder).open(
+        spec.name,
+        spec.digest,
+        len(spec.cases),
+        spec.inputs,
+        spec.version,
+        spec.series,
+        sampling=_sampling_settings(spec),
+    )
     start = time.perf_counter()
     ran, skipped = execute(
         spec, folder, n_workers, scheduler, progress, connect_timeout, batch=batch
@@ -270,6 +280,19 @@ def run_study(
             "run the same command again to write them"
         ) from None
     return StudyOutcome(spec.name, folder, len(spec.cases), ran, skipped, rows, seconds)
+
+
+def _sampling_settings(study: Study) -> dict[str, Any]:
+    """The sweep's ``mode``, and a sampling mode's ``seed`` and ``samples`` (for ``study.json``).
+
+    Not part of the digest; recorded so that a refused folder names the setting changed.
+    """
+    if study.sampling is not None:
+        plan = study.sampling
+        return {"mode": plan.mode, "seed": plan.seed, "samples": plan.requested}
+    sweep = study.source.get("sweep")
+    mode = sweep.get("mode", "grid") if isinstance(sweep, dict) else "grid"
+    return {"mode": mode}
 
 
 def simulation_options(

@@ -2,7 +2,8 @@
 
 Layout of ``DIR``::
 
-    study.json     name, digest of what determines the results, case count, inputs, version
+    study.json     name, digest of what determines the results, case count, inputs, version,
+                   the sweep's sampling settings (mode, seed, samples; not in the digest)
     results/       one Parquet dataset: a row per case × analysis × method with its metrics,
                    its resolved configuration and its time series, partitioned by analysis
                    and method, one file per batch of cases (:mod:`studies.dataset`)
@@ -75,10 +76,13 @@ class StudyStore:
         inputs: dict[str, str] | None = None,
         version: str = "",
         series: str | list[str] = "all",
+        sampling: dict[str, Any] | None = None,
     ) -> None:
         """Create the directory, or check it holds this same study (for resuming).
 
-        ``series`` (``[study] series``) is recorded when it is not ``"all"``.
+        ``series`` (``[study] series``) is recorded when it is not ``"all"``;
+        ``sampling`` (the sweep's ``mode``, and ``seed`` and ``samples`` of a
+        sampling mode) when given, so that a refusal names the setting changed.
 
         Raises
         ------
@@ -92,7 +96,9 @@ class StudyStore:
         if manifest.exists():
             old = self._manifest(manifest)
             if old.get("digest") != digest:
-                raise ConfigError(self._mismatch(old, name, inputs or {}, version, series))
+                raise ConfigError(
+                    self._mismatch(old, name, inputs or {}, version, series, sampling)
+                )
             return
         record: dict[str, Any] = {
             "name": name,
@@ -103,6 +109,8 @@ class StudyStore:
         }
         if series != "all":
             record["series"] = series
+        if sampling is not None:
+            record["sampling"] = sampling
         try:
             atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
         except OSError as exc:
@@ -133,6 +141,7 @@ class StudyStore:
         inputs: dict[str, str],
         version: str,
         series: str | list[str] = "all",
+        sampling: dict[str, Any] | None = None,
     ) -> str:
         advice = "choose another --out, or remove the folder to compute the study afresh"
         old_inputs = old.get("inputs")
@@ -158,6 +167,18 @@ class StudyStore:
                     f"study.series = {json.dumps(old.get('series', 'all'))}, this run asks for "
                     f"{json.dumps(series)}; resuming would mix rows with different series "
                     f"columns: {advice}"
+                )
+            was = old.get("sampling")
+            if isinstance(was, dict) and sampling is not None and was != sampling:
+                named = "; ".join(
+                    f"sweep.{k} = {_setting(was.get(k))} there, {_setting(sampling.get(k))} "
+                    "in this run"
+                    for k in dict.fromkeys([*was, *sampling])
+                    if was.get(k) != sampling.get(k)
+                )
+                return (
+                    f"{self.root}: holds results of study {name!r} drawn with other sampling "
+                    f"settings ({named}); resuming would mix cases of two sweeps: {advice}"
                 )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "
@@ -544,6 +565,10 @@ def _cell(v: Any, limit: int | None = None) -> str:
     if limit is not None and len(text) > limit:
         text = text[:limit] + "…"
     return text
+
+
+def _setting(value: Any) -> str:
+    return "not set" if value is None else json.dumps(value)
 
 
 def _jsonable(v: Any) -> Any:

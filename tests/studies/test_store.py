@@ -198,3 +198,51 @@ def test_a_failure_to_write_study_json_names_out(tmp_path, monkeypatch):
     monkeypatch.setattr(store_module, "atomic_write_text", refuse)
     with pytest.raises(ConfigError, match="--out .*study.json: No space left on device"):
         StudyStore(tmp_path / "out").open("s", "d", 1)
+
+
+def test_a_changed_sampling_setting_is_named(tmp_path):
+    drawn = {"mode": "random", "seed": 1, "samples": 90}
+    StudyStore(tmp_path).open("kill", "d1", 90, sampling=drawn)
+    assert json.loads((tmp_path / "study.json").read_text())["sampling"] == drawn
+    with pytest.raises(ConfigError, match=r"sweep\.seed = 1 there, 2 in this run\)"):
+        StudyStore(tmp_path).open("kill", "d2", 90, sampling={**drawn, "seed": 2})
+    with pytest.raises(ConfigError, match=r"sweep\.samples = 90 there, 91 in this run\)"):
+        StudyStore(tmp_path).open("kill", "d3", 91, sampling={**drawn, "samples": 91})
+    StudyStore(tmp_path).open("kill", "d1", 90, sampling=drawn)  # the same study resumes
+
+
+def test_a_folder_without_sampling_settings_keeps_the_general_message(tmp_path):
+    StudyStore(tmp_path).open("kill", "d1", 90)  # as written before the field existed
+    with pytest.raises(ConfigError, match=r"a different study \('kill', or this one with other"):
+        StudyStore(tmp_path).open("kill", "d2", 90, sampling={"mode": "random", "seed": 2})
+
+
+def test_run_study_records_the_sampling_settings_and_names_a_changed_seed(tmp_path):
+    from studies.entry import run_study
+    from studies.sweep import load_study
+
+    text = """
+[study]
+name = "kill"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 0.5, step = 0.5 }
+[base.mechanism.friction]
+model = "none"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["mp"]
+[sweep]
+mode = "random"
+samples = 2
+seed = 1
+"mechanism.platform.mass" = { normal = [561.0, 20.0] }
+"""
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    run_study(load_study(path), tmp_path / "o", workers=1)
+    manifest = json.loads((tmp_path / "o" / "study.json").read_text())
+    assert manifest["sampling"] == {"mode": "random", "seed": 1, "samples": 2}
+    path.write_text(text.replace("seed = 1", "seed = 2"))
+    with pytest.raises(ConfigError, match=r"sweep\.seed = 1 there, 2 in this run"):
+        run_study(load_study(path), tmp_path / "o", workers=1)
