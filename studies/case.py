@@ -117,11 +117,22 @@ def _friction_changes(cfg: FrictionAxisConfig) -> dict[str, Any]:
 
 
 def _friction(base: FrictionParams, changes: dict[str, Any], field: str) -> FrictionParams:
+    """``base`` with ``changes``, validated, kept: a study's cases all ask for the same few."""
     if not changes:
         return base
-    params = replace(base, **changes)
-    params.validate(field)
+    key = (base, repr(sorted(changes.items())), field)  # repr: -0.0 is not 0.0
+    params = _FRICTIONS.get(key)
+    if params is None:
+        params = replace(base, **changes)
+        params.validate(field)
+        if len(_FRICTIONS) >= 256:
+            _FRICTIONS.clear()
+        _FRICTIONS[key] = params
     return params
+
+
+#: The friction sets made by :func:`_friction`, by their inputs (frozen values, shared).
+_FRICTIONS: dict[tuple[FrictionParams, str, str], FrictionParams] = {}
 
 
 def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
@@ -170,6 +181,7 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         Naming the field: an unknown joint, actuator or positioner, a bad mass,
         compliance, friction or inertia, a platform not held, bad coordinates.
     """
+
     def build() -> Mechanism:  # logged once per distinct machine, not per case of a study
         made = _build_mechanism(cfg)
         log = logging.getLogger(__name__)

@@ -2,7 +2,8 @@
 
 Layout of ``DIR``::
 
-    study.json     name, digest of what determines the results, case count, inputs, version
+    study.json     name, digest of what determines the results, case count, inputs, version,
+                   the sweep's sampling settings (mode, seed, samples; not in the digest)
     results/       one Parquet dataset: a row per case × analysis × method with its metrics,
                    its resolved configuration and its time series, partitioned by analysis
                    and method, one file per batch of cases (:mod:`studies.dataset`)
@@ -25,12 +26,14 @@ batch is written.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import logging
 import os
 import re
+import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -73,10 +76,13 @@ class StudyStore:
         inputs: dict[str, str] | None = None,
         version: str = "",
         series: str | list[str] = "all",
+        sampling: dict[str, Any] | None = None,
     ) -> None:
         """Create the directory, or check it holds this same study (for resuming).
 
-        ``series`` (``[study] series``) is recorded when it is not ``"all"``.
+        ``series`` (``[study] series``) is recorded when it is not ``"all"``;
+        ``sampling`` (the sweep's ``mode``, and ``seed`` and ``samples`` of a
+        sampling mode) when given, so that a refusal names the setting changed.
 
         Raises
         ------
@@ -90,7 +96,9 @@ class StudyStore:
         if manifest.exists():
             old = self._manifest(manifest)
             if old.get("digest") != digest:
-                raise ConfigError(self._mismatch(old, name, inputs or {}, version, series))
+                raise ConfigError(
+                    self._mismatch(old, name, inputs or {}, version, series, sampling)
+                )
             return
         record: dict[str, Any] = {
             "name": name,
@@ -101,7 +109,15 @@ class StudyStore:
         }
         if series != "all":
             record["series"] = series
-        atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+        if sampling is not None:
+            record["sampling"] = sampling
+        try:
+            atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+        except OSError as exc:
+            raise ConfigError(
+                f"--out {self.root}: cannot make the folder or its study.json: "
+                f"{exc.strerror or exc}"
+            ) from None
 
     def _manifest(self, manifest: Path) -> dict[str, Any]:
         try:
@@ -125,6 +141,7 @@ class StudyStore:
         inputs: dict[str, str],
         version: str,
         series: str | list[str] = "all",
+        sampling: dict[str, Any] | None = None,
     ) -> str:
         advice = "choose another --out, or remove the folder to compute the study afresh"
         old_inputs = old.get("inputs")
@@ -150,6 +167,18 @@ class StudyStore:
                     f"study.series = {json.dumps(old.get('series', 'all'))}, this run asks for "
                     f"{json.dumps(series)}; resuming would mix rows with different series "
                     f"columns: {advice}"
+                )
+            was = old.get("sampling")
+            if isinstance(was, dict) and sampling is not None and was != sampling:
+                named = "; ".join(
+                    f"sweep.{k} = {_setting(was.get(k))} there, {_setting(sampling.get(k))} "
+                    "in this run"
+                    for k in dict.fromkeys([*was, *sampling])
+                    if was.get(k) != sampling.get(k)
+                )
+                return (
+                    f"{self.root}: holds results of study {name!r} drawn with other sampling "
+                    f"settings ({named}); resuming would mix cases of two sweeps: {advice}"
                 )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "
@@ -399,24 +428,57 @@ def mark_transient(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def check_out_dir(path: Path) -> None:
     """Check that ``path`` is, or can be created as, a writable folder; create nothing.
 
+    Besides the checks of the path's kind and permissions, the missing folders
+    are made and a file written in the deepest, then all of it removed: what
+    only the system can tell (a read-only or virtual file system, a name too
+    long) is found here, before anything is computed.
+
     Raises
     ------
     ConfigError
-        When ``path`` is a file, lies under a file, or the folder (or the
-        nearest existing one above it) is not writable.
+        When ``path`` is a file, a symbolic link to nothing, lies under a
+        file, the folder (or the nearest existing one above it) is not
+        writable, or making the folder or a file in it fails; one line that
+        names ``--out``, the path and the reason.
     """
-    where = Path(path)
+    try:
+        _check_out_dir(Path(path))
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
+        raise ConfigError(f"--out {path}: cannot make a folder there: {reason}{where}") from None
+
+
+def _check_out_dir(where: Path) -> None:
+    if where.is_symlink() and not where.exists():
+        raise ConfigError(
+            f"--out {where}: a symbolic link to {os.readlink(where)}, which does not exist"
+        )
     if where.exists() and not where.is_dir():
-        raise ConfigError(f"--out {path}: is a file, not a folder")
+        raise ConfigError(f"--out {where}: is a file, not a folder")
     probe = where
+    missing: list[Path] = []
     while not probe.exists():
         if probe.parent == probe:
             break
+        missing.append(probe)
         probe = probe.parent
     if not probe.is_dir():
-        raise ConfigError(f"--out {path}: {probe} is a file, so no folder can be made under it")
+        raise ConfigError(f"--out {where}: {probe} is a file, so no folder can be made under it")
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise ConfigError(f"--out {path}: {probe} is not writable")
+        raise ConfigError(f"--out {where}: {probe} is not writable")
+    made: list[Path] = []
+    try:
+        for folder in reversed(missing):
+            folder.mkdir()
+            made.append(folder)
+        fd, tmp = tempfile.mkstemp(dir=where, prefix=".posture-align-probe.")
+        os.close(fd)
+        os.unlink(tmp)
+    finally:
+        for folder in reversed(made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 def is_transient(exc: BaseException) -> bool:
@@ -503,6 +565,10 @@ def _cell(v: Any, limit: int | None = None) -> str:
     if limit is not None and len(text) > limit:
         text = text[:limit] + "…"
     return text
+
+
+def _setting(value: Any) -> str:
+    return "not set" if value is None else json.dumps(value)
 
 
 def _jsonable(v: Any) -> Any:

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -169,3 +170,79 @@ def test_a_read_only_out_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "access", lambda path, mode: False)  # as for a non-root user
     with pytest.raises(ConfigError, match="is not writable"):
         check_out_dir(tmp_path / "out")
+
+
+def test_a_dangling_symlink_out_is_refused_in_one_line(tmp_path):
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "dir")
+    with pytest.raises(ConfigError, match="symbolic link to .*nowhere.*which does not exist"):
+        check_out_dir(tmp_path / "dangling")
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_an_out_the_system_refuses_is_a_config_error_and_leaves_nothing(tmp_path):
+    long = tmp_path / "x" / ("a" * 300)
+    with pytest.raises(ConfigError, match=r"^--out .*: cannot make a folder there: File name"):
+        check_out_dir(long)
+    assert not (tmp_path / "x").exists()  # the folders made to probe are removed
+    if os.path.isdir("/proc/self"):
+        with pytest.raises(ConfigError, match="--out /proc/nope: cannot make a folder there"):
+            check_out_dir(Path("/proc/nope"))
+
+
+def test_a_failure_to_write_study_json_names_out(tmp_path, monkeypatch):
+    import studies.store as store_module
+
+    def refuse(path, text):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(store_module, "atomic_write_text", refuse)
+    with pytest.raises(ConfigError, match="--out .*study.json: No space left on device"):
+        StudyStore(tmp_path / "out").open("s", "d", 1)
+
+
+def test_a_changed_sampling_setting_is_named(tmp_path):
+    drawn = {"mode": "random", "seed": 1, "samples": 90}
+    StudyStore(tmp_path).open("kill", "d1", 90, sampling=drawn)
+    assert json.loads((tmp_path / "study.json").read_text())["sampling"] == drawn
+    with pytest.raises(ConfigError, match=r"sweep\.seed = 1 there, 2 in this run\)"):
+        StudyStore(tmp_path).open("kill", "d2", 90, sampling={**drawn, "seed": 2})
+    with pytest.raises(ConfigError, match=r"sweep\.samples = 90 there, 91 in this run\)"):
+        StudyStore(tmp_path).open("kill", "d3", 91, sampling={**drawn, "samples": 91})
+    StudyStore(tmp_path).open("kill", "d1", 90, sampling=drawn)  # the same study resumes
+
+
+def test_a_folder_without_sampling_settings_keeps_the_general_message(tmp_path):
+    StudyStore(tmp_path).open("kill", "d1", 90)  # as written before the field existed
+    with pytest.raises(ConfigError, match=r"a different study \('kill', or this one with other"):
+        StudyStore(tmp_path).open("kill", "d2", 90, sampling={"mode": "random", "seed": 2})
+
+
+def test_run_study_records_the_sampling_settings_and_names_a_changed_seed(tmp_path):
+    from studies.entry import run_study
+    from studies.sweep import load_study
+
+    text = """
+[study]
+name = "kill"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 0.5, step = 0.5 }
+[base.mechanism.friction]
+model = "none"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["mp"]
+[sweep]
+mode = "random"
+samples = 2
+seed = 1
+"mechanism.platform.mass" = { normal = [561.0, 20.0] }
+"""
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    run_study(load_study(path), tmp_path / "o", workers=1)
+    manifest = json.loads((tmp_path / "o" / "study.json").read_text())
+    assert manifest["sampling"] == {"mode": "random", "seed": 1, "samples": 2}
+    path.write_text(text.replace("seed = 1", "seed = 2"))
+    with pytest.raises(ConfigError, match=r"sweep\.seed = 1 there, 2 in this run"):
+        run_study(load_study(path), tmp_path / "o", workers=1)
