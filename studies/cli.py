@@ -1,8 +1,8 @@
 """The ``posture-align`` command line.
 
 Exit codes: 0 success, 2 bad input (configuration, file, expression, stroke),
-3 an infeasible problem, 1 an unexpected failure. Each command is a module of
-:mod:`studies.commands`.
+3 an infeasible problem, 1 an unexpected failure, 130 Ctrl-C, 143 SIGTERM. Each
+command is a module of :mod:`studies.commands`.
 """
 
 from __future__ import annotations
@@ -94,16 +94,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     A Ctrl-C anywhere (parsing, loading, computing, writing, printing) ends
     with one line, ``interrupted`` and what became of the outputs, and exit
     130 — never a traceback. (Python itself may then end the process by
-    SIGINT, which a shell also reports as 130.)
+    SIGINT, which a shell also reports as 130.) A SIGTERM does the same, with
+    exit 143 (:mod:`studies.interrupt`).
     """
+    from studies.interrupt import exit_code, sigterm_as_interrupt
+
     previous = sys.unraisablehook
     sys.unraisablehook = _redeliver_interrupt
     try:
-        return _main(argv)
-    except KeyboardInterrupt as exc:
-        note = str(exc)
-        print("interrupted" + (f": {note}" if note else ""), file=sys.stderr)
-        return EXIT_INTERRUPTED
+        with sigterm_as_interrupt():
+            try:
+                return _main(argv)
+            except KeyboardInterrupt as exc:
+                note = str(exc)
+                print("interrupted" + (f": {note}" if note else ""), file=sys.stderr)
+                return exit_code()
     finally:
         sys.unraisablehook = previous
 

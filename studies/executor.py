@@ -21,12 +21,10 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-import signal
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +45,7 @@ from studies.batch import (
     warm_up,
 )
 from studies.dask_run import CONNECT_TIMEOUT, check_scheduler, run_dask
+from studies.interrupt import sigint_blocked as _sigint_blocked
 from studies.store import StudyStore
 from studies.sweep import Study
 
@@ -186,27 +185,6 @@ def payloads(study: Study, root: Path) -> list[dict[str, Any]]:
         for c in study.cases
         if not store.done(c.case_id)
     ]
-
-
-@contextmanager
-def _sigint_blocked() -> Iterator[None]:
-    """SIGINT held back in this thread meanwhile: the processes it starts inherit it blocked.
-
-    A worker process is started on demand, when a task is submitted. A Ctrl-C
-    reaches the whole process group: a worker still importing would print a
-    ``KeyboardInterrupt`` traceback. Started with SIGINT blocked (a signal
-    mask survives fork and exec) a worker never sees it, and this process,
-    which stops the workers on a Ctrl-C, receives a Ctrl-C of the moment as
-    soon as the mask is restored: nothing is lost.
-    """
-    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
@@ -393,7 +371,7 @@ def execute(
 
     opened = time.perf_counter()
     check_batch(batch)
-    if scheduler:
+    if scheduler is not None:
         check_scheduler(scheduler)
     store = StudyStore(root)
     store.open(
@@ -447,7 +425,7 @@ def execute(
 
         try:
             if items:
-                if scheduler:
+                if scheduler is not None:
                     run_dask(batcher, workers, scheduler, on_done, connect_timeout)
                 else:
                     run_local(batcher, workers, on_done)
