@@ -11,13 +11,16 @@ from __future__ import annotations
 import logging
 import os
 import re
+import threading
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import CancelledError
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from typing import Any
 
-from posture_align.errors import ConfigError
+from posture_align.errors import ConfigError, PostureAlignError
 from studies.batch import IN_FLIGHT, Result, Task, failure_result, run_one, split, warm_up
+from studies.interrupt import sigint_blocked
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +48,14 @@ _ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:
 OnDone = Callable[[Result], None]
 
 
+class SchedulerLost(PostureAlignError):
+    """The connection to the Dask scheduler was lost during the run.
+
+    The tasks in flight are not committed: their cases run again on resume,
+    as after a Ctrl-C.
+    """
+
+
 @contextmanager
 def _quiet_dask() -> Iterator[None]:
     """Dask's own log lines hidden unless the command line asked for ``-v``.
@@ -65,11 +76,30 @@ def _quiet_dask() -> Iterator[None]:
 
 
 def check_scheduler(scheduler: str) -> None:
-    """Refuse a ``--scheduler`` that is neither ``local`` nor an address ``[proto://]host:port``."""
-    if scheduler != "local" and not _ADDRESS.fullmatch(scheduler):
+    """Refuse a ``--scheduler`` that is neither ``local`` nor an address ``[proto://]host:port``.
+
+    The port must be 1–65535.
+    """
+    if scheduler == "local":
+        return
+    if not _ADDRESS.fullmatch(scheduler):
         raise ConfigError(
             f"--scheduler: expected 'local' or an address like tcp://host:8786, got "
             f"{scheduler[:200]!r}"
+        )
+    port = int(scheduler.rpartition(":")[2])
+    if not 1 <= port <= 65535:
+        raise ConfigError(
+            f"--scheduler {scheduler[:200]}: expected a port from 1 to 65535, got {port}"
+        )
+
+
+def check_connect_timeout(timeout: float) -> None:
+    """Refuse a ``--connect-timeout`` that is not a finite number of seconds > 0."""
+    # the connection's thread is joined for timeout + 5 s: at most threading.TIMEOUT_MAX
+    if not (0 < timeout <= threading.TIMEOUT_MAX - 5.0):  # also NaN and inf
+        raise ConfigError(
+            f"--connect-timeout: expected a finite number of seconds > 0, got {timeout:g}"
         )
 
 
@@ -80,8 +110,6 @@ def _connect(client_type: Any, scheduler: str, timeout: float) -> Any:
     but never speaks Dask (an HTTP server) would hold the handshake for ever,
     so the whole connection runs in a thread given ``timeout`` + 5 s.
     """
-    import threading
-
     done: dict[str, Any] = {}
 
     def connect() -> None:
@@ -123,8 +151,11 @@ def run_dask(
 
         cluster = None
         if scheduler == "local":
-            cluster = local_cluster(workers)
-            client = Client(cluster)
+            # its event loop's thread, which starts (and restarts) the worker processes,
+            # inherits SIGINT blocked: a Ctrl-C reaches this process alone
+            with sigint_blocked():
+                cluster = local_cluster(workers)
+                client = Client(cluster)
         else:
             try:
                 client = _connect(Client, scheduler, connect_timeout)
@@ -181,7 +212,14 @@ def _threads(client: Any, workers: int) -> int:
 
 
 def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDone) -> None:
-    """Submit tasks as earlier ones finish, two per worker thread in flight."""
+    """Submit tasks as earlier ones finish, two per worker thread in flight.
+
+    Raises
+    ------
+    SchedulerLost
+        When the client loses its scheduler: the tasks in flight are not
+        committed (their cases run again on resume).
+    """
     from dask.distributed import as_completed as dask_completed
 
     running: dict[str, Task] = {}
@@ -190,7 +228,12 @@ def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDon
     futures: dict[str, Any] = {}
 
     def submit(task: Task) -> None:
-        fut = client.submit(run_one, task, pure=False, key=f"batch-{task['batch_id']}")
+        try:
+            fut = client.submit(run_one, task, pure=False, key=f"batch-{task['batch_id']}")
+        except Exception as exc:  # noqa: BLE001 - a closed client: its scheduler is gone
+            if _connected(client):
+                raise
+            raise SchedulerLost(_lost_message(client, exc)) from None
         running[fut.key] = task
         futures[fut.key] = fut
         completed.add(fut)
@@ -210,6 +253,8 @@ def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDon
             try:
                 result = fut.result()
             except Exception as exc:  # noqa: BLE001 - KilledWorker, OSError, …: this task
+                if isinstance(exc, CancelledError) and not _connected(client):
+                    raise SchedulerLost(_lost_message(client, exc)) from None
                 fault = _as_transient(exc)
                 if isinstance(fault, BrokenProcessPool) and len(task["items"]) > 1:
                     front[:0] = split(task)  # find the case that kills its worker
@@ -221,12 +266,30 @@ def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDon
                 on_done(result)
             fill()
     except BaseException:
-        client.cancel(list(futures.values()))
+        if _connected(client):  # a lost scheduler has cancelled them itself
+            client.cancel(list(futures.values()))
         raise
 
 
+def _connected(client: Any) -> bool:
+    """Whether the client still speaks to its scheduler (not reconnecting, not closed)."""
+    return getattr(client, "status", "running") == "running"
+
+
+def _lost_message(client: Any, exc: BaseException) -> str:
+    """The line that says the scheduler was lost, with Dask's reason."""
+    address = getattr(getattr(client, "scheduler", None), "address", None) or "its address"
+    reason = getattr(exc, "reason", None) or f"{type(exc).__name__}: {exc}"
+    reason = " ".join(str(reason).split())[:200]
+    return f"lost the connection to the Dask scheduler at {address} ({reason})"
+
+
 def _as_transient(exc: BaseException) -> BaseException:
-    """A Dask worker lost with its task counts as a dead worker."""
+    """A Dask worker lost with its task counts as a dead worker.
+
+    A cancelled task (``FutureCancelledError``) is transient as it is
+    (:data:`studies.store.TRANSIENT_ERRORS`): it says nothing about its cases.
+    """
     if type(exc).__name__ == "KilledWorker":
         return BrokenProcessPool(str(exc))
     return exc

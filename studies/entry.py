@@ -223,6 +223,7 @@ def run_study(
     import warnings
 
     from posture_align.errors import PostureAlignError
+    from studies.dask_run import check_connect_timeout
     from studies.executor import check_scheduler, execute, worker_count
     from studies.output import atomic_write_text
     from studies.report import render
@@ -233,12 +234,11 @@ def run_study(
     n_workers, warning = worker_count(workers)
     if warning:
         logging.getLogger(__name__).warning("%s", warning)
-    if not connect_timeout > 0:
-        raise ConfigError(f"--connect-timeout: expected seconds > 0, got {connect_timeout}")
-    if scheduler:
+    check_connect_timeout(connect_timeout)
+    if scheduler is not None:
         check_scheduler(scheduler)
+    check_out_dir(out)
     folder = Path(out)
-    check_out_dir(folder)
     spec = study if isinstance(study, Study) else load_study(resolve_study(study))
     start = time.perf_counter()
     ran, skipped = execute(

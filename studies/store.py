@@ -32,6 +32,7 @@ import logging
 import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,8 @@ from studies.output import atomic_write_text
 log = logging.getLogger(__name__)
 
 #: Exceptions whose failure of a case says nothing about the case: it is run again on resume.
-TRANSIENT_ERRORS: tuple[type[BaseException], ...] = (OSError, MemoryError)
+#: (``CancelledError``: a task cancelled under it, a Dask scheduler lost with its futures.)
+TRANSIENT_ERRORS: tuple[type[BaseException], ...] = (OSError, MemoryError, CancelledError)
 #: Characters of an ``error`` cell in ``summary.csv`` (one line).
 MAX_ERROR_CELL = 500
 
@@ -396,15 +398,18 @@ def mark_transient(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{**r, "error": _mark_transient(r["error"])} if _transient_row(r) else r for r in rows]
 
 
-def check_out_dir(path: Path) -> None:
+def check_out_dir(path: str | os.PathLike[str]) -> None:
     """Check that ``path`` is, or can be created as, a writable folder; create nothing.
 
     Raises
     ------
     ConfigError
-        When ``path`` is a file, lies under a file, or the folder (or the
-        nearest existing one above it) is not writable.
+        When ``path`` is empty (``--out ''``: not the current folder), is a
+        file, lies under a file, or the folder (or the nearest existing one
+        above it) is not writable.
     """
+    if not str(path).strip():
+        raise ConfigError(f"--out: expected a folder, got {str(path)!r}")
     where = Path(path)
     if where.exists() and not where.is_dir():
         raise ConfigError(f"--out {path}: is a file, not a folder")

@@ -6,32 +6,45 @@ import argparse
 import sys
 from pathlib import Path
 
-from posture_align.errors import ConfigError
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
 
 
 def run(args: argparse.Namespace) -> int:
     """Expand, validate, run (or resume) the study, then write summary.csv and report.html."""
+    from studies.dask_run import CONNECT_TIMEOUT, SchedulerLost, check_connect_timeout
     from studies.entry import resolve_study, run_study
     from studies.executor import check_batch, check_scheduler, worker_count
+    from studies.interrupt import exit_code
     from studies.store import StudyStore, check_out_dir, retry_count
     from studies.sweep import load_study
 
     workers, warning = worker_count(args.workers)
     if warning:
         print(f"warning: {warning}", file=sys.stderr)
-    if not args.connect_timeout > 0:
-        raise ConfigError(f"--connect-timeout: expected seconds > 0, got {args.connect_timeout}")
-    if args.scheduler:
+    if args.connect_timeout is not None:
+        check_connect_timeout(args.connect_timeout)
+        if args.scheduler is None or args.scheduler == "local":
+            print(
+                f"warning: --connect-timeout {args.connect_timeout:g}: ignored without "
+                "--scheduler ADDRESS (it is how long to wait for a scheduler at an address)",
+                file=sys.stderr,
+            )
+    if args.scheduler is not None:
         check_scheduler(args.scheduler)
     check_batch(args.batch)
+    check_out_dir(args.out)
     out = Path(args.out)
-    check_out_dir(out)
     study = load_study(resolve_study(args.study))
     print(
         f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
         f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
     )
+
+    def saved() -> str:
+        store = StudyStore(out)
+        done = sum(store.done(c.case_id) for c in study.cases)
+        return f"{done} of {len(study.cases)} cases are saved in {out}"
+
     try:
         outcome = run_study(
             study,
@@ -39,18 +52,21 @@ def run(args: argparse.Namespace) -> int:
             workers,
             args.scheduler,
             progress=not args.no_progress,
-            connect_timeout=args.connect_timeout,
+            connect_timeout=CONNECT_TIMEOUT
+            if args.connect_timeout is None
+            else args.connect_timeout,
             batch=args.batch,
         )
-    except KeyboardInterrupt:
-        store = StudyStore(out)
-        done = sum(store.done(c.case_id) for c in study.cases)
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (studies.interrupt)
+        print(f"interrupted: {saved()}; run the same command again to resume", file=sys.stderr)
+        return exit_code()
+    except SchedulerLost as exc:
         print(
-            f"interrupted: {done} of {len(study.cases)} cases are saved in {out}; "
-            "run the same command again to resume",
+            f"error: {exc}; {saved()}; run the same command again, with the scheduler back, "
+            "to resume",
             file=sys.stderr,
         )
-        return 130
+        return EXIT_FAILURE
     failed, infeasible = outcome.failed, outcome.infeasible
     print(
         f"{outcome.ran} cases run, {outcome.skipped} already done; {len(outcome.rows)} rows, "
@@ -86,7 +102,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "STUDY is a file or the name of a shipped example "
         "(studies/examples/study_<name>.toml). Exit 0 when every case succeeded, 3 when "
         "some were infeasible, 1 when some failed, 2 for a bad study file, an --out that is "
-        "not a writable folder or an unreachable scheduler; 130 on Ctrl-C.",
+        "not a writable folder or an unreachable scheduler; 130 on Ctrl-C, 143 on SIGTERM.",
     )
     p.add_argument("study", metavar="STUDY", help="study file (.toml/.yaml) or example name")
     p.add_argument(
@@ -108,9 +124,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--connect-timeout",
         type=float,
-        default=10.0,
+        default=None,
         metavar="SECONDS",
-        help="how long to wait for a Dask scheduler at an address (default 10)",
+        help="how long to wait for a Dask scheduler at an address (default 10; only with "
+        "--scheduler ADDRESS)",
     )
     p.add_argument(
         "--batch",
