@@ -35,6 +35,7 @@ import os
 import re
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +49,8 @@ from studies.output import atomic_write_text
 log = logging.getLogger(__name__)
 
 #: Exceptions whose failure of a case says nothing about the case: it is run again on resume.
-TRANSIENT_ERRORS: tuple[type[BaseException], ...] = (OSError, MemoryError)
+#: (``CancelledError``: a task cancelled under it, a Dask scheduler lost with its futures.)
+TRANSIENT_ERRORS: tuple[type[BaseException], ...] = (OSError, MemoryError, CancelledError)
 #: Characters of an ``error`` cell in ``summary.csv`` (one line).
 MAX_ERROR_CELL = 500
 
@@ -425,7 +427,7 @@ def mark_transient(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{**r, "error": _mark_transient(r["error"])} if _transient_row(r) else r for r in rows]
 
 
-def check_out_dir(path: Path) -> None:
+def check_out_dir(path: str | os.PathLike[str]) -> None:
     """Check that ``path`` is, or can be created as, a writable folder; create nothing.
 
     Besides the checks of the path's kind and permissions, the missing folders
@@ -436,11 +438,14 @@ def check_out_dir(path: Path) -> None:
     Raises
     ------
     ConfigError
-        When ``path`` is a file, a symbolic link to nothing, lies under a
-        file, the folder (or the nearest existing one above it) is not
-        writable, or making the folder or a file in it fails; one line that
-        names ``--out``, the path and the reason.
+        When ``path`` is empty (``--out ''``: not the current folder), is a
+        file, a symbolic link to nothing, lies under a file, the folder (or the
+        nearest existing one above it) is not writable, or making the folder or
+        a file in it fails; one line that names ``--out``, the path and the
+        reason.
     """
+    if not str(path).strip():
+        raise ConfigError(f"--out: expected a folder, got {str(path)!r}")
     try:
         _check_out_dir(Path(path))
     except OSError as exc:
