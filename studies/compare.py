@@ -85,20 +85,6 @@ def run_methods(case: Case, methods: list[tuple[str, str, dict[str, Any]]]) -> l
     return runs
 
 
-def bound_violation(
-    result: InverseDynamicsResult, case: Case, rel_tol: float = REL_TOL
-) -> tuple[float, float]:
-    """Largest excess of any drive over its bounds and of ‖f_int‖ over its bound, N (≥ 0).
-
-    As the limits check counts it (:mod:`studies.limits_check`): an excess
-    within its tolerance max(``rel_tol`` × |bound|, ABS_TOL) is 0, a value
-    that is not finite is beyond by inf.
-    """
-    drive = drive_excess(result.drive, case.limits, rel_tol)
-    internal = internal_force_excess(result.internal_force, case.limits, rel_tol)
-    return float(np.max(drive, initial=0.0)), float(np.max(internal, initial=0.0))
-
-
 def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, Any]:
     """One row of the comparison table.
 
@@ -112,13 +98,18 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
     r = run.result
     names = r.problem.actuator_names
     drive = np.abs(r.drive)
-    v_drive, v_int = bound_violation(r, case, rel_tol)
-    row: dict[str, Any] = {"method": run.label}
-    for k, name in enumerate(names):
-        row[f"peak_drive_{name}"] = float(drive[:, k].max())
-    for k, name in enumerate(names):
-        row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
+    # the largest excesses as the limits check counts them: within the tolerance
+    # max(rel_tol × |bound|, ABS_TOL) 0, a value that is not finite beyond by inf
     excess = drive_excess(r.drive, case.limits, rel_tol).max(axis=0, initial=0.0)
+    v_drive = float(np.max(excess, initial=0.0))
+    internal = internal_force_excess(r.internal_force, case.limits, rel_tol)
+    v_int = float(np.max(internal, initial=0.0))
+    row: dict[str, Any] = {"method": run.label}
+    peak = drive.max(axis=0)
+    for k, name in enumerate(names):
+        row[f"peak_drive_{name}"] = float(peak[k])
+    for k, name in enumerate(names):  # column by column: numpy's pairwise sums of each
+        row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
     for k, name in enumerate(names):  # signed bounds: the peak |drive| alone cannot tell
         row[f"drive_excess_{name}"] = float(excess[k])
     row.update(
