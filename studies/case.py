@@ -120,7 +120,7 @@ def _friction(base: FrictionParams, changes: dict[str, Any], field: str) -> Fric
     """``base`` with ``changes``, validated, kept: a study's cases all ask for the same few."""
     if not changes:
         return base
-    key = (base, repr(sorted(changes.items())), field)  # repr: -0.0 is not 0.0
+    key = (repr(base), repr(sorted(changes.items())), field)  # repr: -0.0 is not 0.0
     params = _FRICTIONS.get(key)
     if params is None:
         params = replace(base, **changes)
@@ -132,7 +132,7 @@ def _friction(base: FrictionParams, changes: dict[str, Any], field: str) -> Fric
 
 
 #: The friction sets made by :func:`_friction`, by their inputs (frozen values, shared).
-_FRICTIONS: dict[tuple[FrictionParams, str, str], FrictionParams] = {}
+_FRICTIONS: dict[tuple[str, str, str], FrictionParams] = {}
 
 
 def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:

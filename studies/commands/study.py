@@ -34,7 +34,11 @@ def run(args: argparse.Namespace) -> int:
     check_batch(args.batch)
     check_out_dir(args.out)
     out = Path(args.out)
-    study = load_study(resolve_study(args.study), _Checking(not args.no_progress))
+    checking = _Checking(not args.no_progress)
+    try:
+        study = load_study(resolve_study(args.study), checking)
+    finally:  # stopped early (too many invalid cases, an error): no count left on the line
+        checking.clear()
     print(
         f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
         f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
@@ -104,7 +108,12 @@ class _Checking:
         elif self.progress and checked < cases:
             print(f"\r  checked {checked} of {cases} cases", end="", file=sys.stderr, flush=True)
             self.shown = True
-        elif self.shown:
+        else:
+            self.clear()
+
+    def clear(self) -> None:
+        """Clear the count from its line, if one is shown."""
+        if self.shown:
             print("\r" + " " * 40 + "\r", end="", file=sys.stderr, flush=True)
             self.shown = False
 

@@ -300,3 +300,15 @@ def test_the_cases_of_a_sweep_share_their_friction_sets_and_a_bad_one_is_refused
     for _ in range(2):
         with pytest.raises(ConfigError, match=r"F_s = 0.0: expected a value > 0"):
             _build_mechanism(case_config(mechanism={"friction": bad}).mechanism)
+
+
+def test_the_friction_memo_keeps_a_signed_zero_of_the_base_apart():
+    import math
+
+    from dynamics.friction import FrictionModel, FrictionParams
+    from studies.case import _friction
+
+    base = FrictionParams(model=FrictionModel.ELASTOPLASTIC)
+    plus = _friction(replace(base, z0=0.0), {"mu_c": 0.02}, "f")
+    minus = _friction(replace(base, z0=-0.0), {"mu_c": 0.02}, "f")
+    assert math.copysign(1.0, plus.z0) == 1.0 and math.copysign(1.0, minus.z0) == -1.0
