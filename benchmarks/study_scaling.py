@@ -259,7 +259,7 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str
         batch_module.run_batch(task(k))
     per = 1e3 / (n * batches)
     total = (time.thread_time() - start) * per
-    # a method's memo hit of case_motion is timed in both: microseconds
+    # the case set-up (case_motion), made once per analysis before its first method
     compute = (spent["run_inverse_dynamics"] + spent["case_motion"]) * per
     shown = {name: spent[name] * per for _, name in parts[2:]}
     rest = total - compute - sum(shown.values())

@@ -308,6 +308,10 @@ class MotionDynamics:
     kinematics : (PlatformState, JointState), optional
         ``platform_state(mech, traj)`` and ``joint_state`` of it, when the
         caller has them; default computed here.
+    read_only : bool, optional
+        Make every array of the set-up (those given in ``kinematics`` too)
+        read-only, so that no holder of a result that shares them can change
+        another's (default False).
 
     Raises
     ------
@@ -321,11 +325,15 @@ class MotionDynamics:
         mech: Mechanism,
         traj: Trajectory,
         kinematics: tuple[PlatformState, JointState] | None = None,
+        *,
+        read_only: bool = False,
     ) -> None:
         self.mechanism = mech
         # by a weak reference: a cache of this object does not keep the motion alive
         self._trajectory = weakref.ref(traj)
         self._model = _Model(mech, traj, kinematics)
+        if read_only:
+            _read_only(self._model, set())
 
     def of(self, mech: Mechanism, traj: Trajectory) -> bool:
         """Whether this is the set-up of this very machine and trajectory (the same objects)."""
@@ -340,6 +348,26 @@ class MotionDynamics:
     def joints(self) -> JointState:
         """The joints' displacements and rates along the motion."""
         return self._model.js
+
+
+def _read_only(obj: object, seen: set[int]) -> None:
+    """Make every array reachable from ``obj`` (attributes, fields, sequences) read-only."""
+    if id(obj) in seen:
+        return
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        obj.flags.writeable = False
+        return
+    if isinstance(obj, list | tuple):
+        children = list(obj)
+    elif isinstance(obj, dict):
+        children = list(obj.values())
+    elif isinstance(obj, _Model | PlatformState | JointState | PlatformMatrix):
+        children = list(vars(obj).values())
+    else:
+        return
+    for child in children:
+        _read_only(child, seen)
 
 
 def normal_loads(mech: Mechanism, transmitted: Array) -> Array:

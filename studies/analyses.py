@@ -120,13 +120,16 @@ def _run_analysis(
     series: SeriesSetting = "all",
 ) -> list[dict[str, Any]]:
     rows = []
+    shared: dict[str, Any] = {}  # the case's set-up, made by its first method, for the rest
     for method in _methods(analysis, case):
         start = time.perf_counter()
         try:
             if analysis["kind"] == "plan":
                 metrics, status = _plan(store, case, case_id, label, analysis, method, series)
             else:
-                metrics, status = _inverse_dynamics(store, case, case_id, label, method, series)
+                metrics, status = _inverse_dynamics(
+                    store, case, case_id, label, method, series, shared
+                )
             error = "" if status == "ok" else metrics.pop("message", "")
         except InfeasibleError as exc:
             metrics, status, error = {}, "infeasible", str(exc)
@@ -150,7 +153,9 @@ def _inverse_dynamics(
     label: str,
     method: str,
     series: SeriesSetting = "all",
+    shared: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], str]:
+    """One method's row; ``shared`` keeps the case's set-up for its next methods."""
     from dataclasses import replace
 
     from allocation import SampleStatus
@@ -164,9 +169,11 @@ def _inverse_dynamics(
         case.config, case.limits, name, **({"rule": rule} if rule else {})
     )
     c = replace(case, method=name, options=options)
-    case_motion(c)  # once per case, outside every method's seconds_per_sample
+    shared = {} if shared is None else shared
+    if "motion" not in shared:  # once per analysis, outside every seconds_per_sample
+        shared["motion"] = case_motion(c)
     start = time.perf_counter()
-    result = run_inverse_dynamics(c)
+    result = run_inverse_dynamics(c, shared["motion"])
     seconds = time.perf_counter() - start
     row = metrics(MethodRun(method, result, seconds), c)
     row.pop("method")

@@ -74,13 +74,13 @@ def run_methods(case: Case, methods: list[tuple[str, str, dict[str, Any]]]) -> l
     strategy's seconds are its own allocation and friction fixed point on them
     (:func:`studies.run.case_motion`).
     """
-    case_motion(case)
+    motion = case_motion(case)
     runs = []
     for label, method, extra in methods:
         options = allocation_options(case.config, case.limits, method, **extra)
         c = replace(case, method=method, options=options)
         start = time.perf_counter()
-        result = run_inverse_dynamics(c)
+        result = run_inverse_dynamics(c, motion)
         runs.append(MethodRun(label, result, time.perf_counter() - start))
     return runs
 

@@ -162,19 +162,17 @@ def test_each_method_of_a_case_is_refused_when_its_motion_leaves_a_stroke():
 
 
 def test_the_methods_of_a_case_share_its_set_up_and_get_the_values_of_their_own():
-    import gc
-
-    import studies.run as run_module
     from dynamics.newton_euler import MotionDynamics, inverse_dynamics
+    from studies.run import case_motion
 
-    cfg = validate_case({"trajectory": PAPER}, "c")
     frictionless = {"trajectory": PAPER, "mechanism": {"friction": {"model": "none"}}}
     for data in ({"trajectory": PAPER}, frictionless):
         cfg = validate_case(data, "c")
         case = build_case(cfg, Path.cwd())
+        motion = case_motion(case)
         runs = [
             run_inverse_dynamics(
-                replace(case, method=m, options=allocation_options(cfg, case.limits, m))
+                replace(case, method=m, options=allocation_options(cfg, case.limits, m)), motion
             )
             for m in ("dc", "mp", "dc")  # dc again: after mp, on the same set-up
         ]
@@ -188,26 +186,31 @@ def test_the_methods_of_a_case_share_its_set_up_and_get_the_values_of_their_own(
             assert own.platform is not shared.platform
             for name in ("drive", "friction", "joint_force", "transmitted_force", "f"):
                 np.testing.assert_array_equal(getattr(shared, name), getattr(own, name))
+        # no result can change the next one's: the shared arrays are read-only
+        p0 = runs[0].problem
+        for shared_array in (runs[0].joints.v, runs[0].platform.a_S, p0.w_full, p0.compliance):
+            with pytest.raises(ValueError, match="read-only"):
+                shared_array[:] *= 2.0
     other = MotionDynamics(case.mechanism, replace(case.trajectory))
     with pytest.raises(ValueError, match="another machine or trajectory"):
         inverse_dynamics(case.mechanism, case.trajectory, "dc", motion=other)
-    # the set-up lives no longer than the case's trajectory (one no memo holds here)
-    fresh = replace(case, motion=replace(case.trajectory))
-    run_inverse_dynamics(fresh)
-    import threading
 
-    me = threading.get_ident()
-    assert run_module._LAST[me][1]() is fresh.trajectory
-    del fresh
-    gc.collect()
-    assert me not in run_module._LAST
-    # another thread's case leaves this thread's entry alone, and its own goes with it
-    run_inverse_dynamics(case)
-    mine = run_module._LAST[me]
-    worker = threading.Thread(
-        target=lambda: run_inverse_dynamics(replace(case, motion=replace(case.trajectory)))
-    )
-    worker.start()
-    worker.join()
-    gc.collect()
-    assert run_module._LAST[me] is mine and worker.ident not in run_module._LAST
+
+def test_a_study_analysis_sets_its_case_up_once_for_all_its_methods(monkeypatch, tmp_path):
+    import studies.run as run_module
+    from studies.analyses import run_case
+
+    made = []
+    real = run_module.case_motion
+    monkeypatch.setattr(run_module, "case_motion", lambda case: made.append(case) or real(case))
+    payload = {
+        "root": str(tmp_path),
+        "case_id": "case-0000",
+        "values": {},
+        "data": {"trajectory": PAPER},
+        "base_dir": str(Path.cwd()),
+        "analyses": [{"kind": "inverse-dynamics", "allocations": ["dc", "mp", "wpinv"]}],
+    }
+    rows = run_case(payload)
+    assert [r["status"] for r in rows] == ["ok", "ok", "ok"]
+    assert len(made) == 1
