@@ -180,7 +180,8 @@ class StudyStore:
                 )
                 return (
                     f"{self.root}: holds results of study {name!r} drawn with other sampling "
-                    f"settings ({named}); resuming would mix cases of two sweeps: {advice}"
+                    f"settings ({named}; other settings may differ too); resuming would mix "
+                    f"cases of two sweeps: {advice}"
                 )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "
