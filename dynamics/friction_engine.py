@@ -1,4 +1,8 @@
-"""Which integrator runs the stateful friction: the Python reference or the compiled kernel.
+"""The friction of a motion's joints, and which integrator runs the stateful friction.
+
+:func:`joint_friction` gives every joint's friction as a function of the normal
+loads, for the friction fixed point of the inverse dynamics. The stateful
+(elastoplastic) axes run on the Python reference or on the compiled kernel.
 
 The two give the same values (the kernel repeats the reference's operations
 in its order, on its sub-step grid: :mod:`dynamics.friction_kernel`; the
@@ -23,16 +27,28 @@ in Python near the switch, which changes the cost a little, never a value
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from allocation import kernels as allocation_kernels
-from dynamics.friction import FrictionParams, elastoplastic_force
+from dynamics.friction import (
+    FrictionModel,
+    FrictionParams,
+    coulomb_force,
+    elastoplastic_force,
+    is_stateful,
+)
+from dynamics.mechanism import Mechanism
 
-__all__ = ["PYTHON_STEP_BUDGET", "StatefulFriction", "stateful_friction_forces"]
+__all__ = [
+    "PYTHON_STEP_BUDGET",
+    "StatefulFriction",
+    "joint_friction",
+    "stateful_friction_forces",
+]
 
 Array = NDArray[np.float64]
 
@@ -127,3 +143,48 @@ def stateful_friction_forces(
         As :func:`dynamics.friction.elastoplastic_force`.
     """
     return StatefulFriction(params, t, v, substeps)(N)
+
+
+def joint_friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
+    """Friction of every joint along one motion, as a function of the normal loads.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine (each axis's friction).
+    t : ndarray, shape (n,)
+        Sample times, s.
+    v : ndarray, shape (n, n_joints)
+        Joint velocities, m/s.
+
+    Returns
+    -------
+    callable
+        ``N`` (n, n_joints), N -> friction forces (n, n_joints), N: the same
+        values as :func:`dynamics.friction.friction_force` axis by axis. What does not change
+        between the fixed point's iterations (the grouping of the axes, their
+        velocity columns, the stateful axes' sub-step velocities) is set up
+        once here. Coulomb axes that share their parameters are evaluated
+        together; the stateful (elastoplastic) ones by
+        :class:`StatefulFriction`, in one compiled
+        call once the process has integrated enough of them to pay for numba.
+    """
+    params = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
+    coulomb: dict[tuple[float, ...], list[int]] = {}
+    for j, fp in enumerate(params):
+        if fp.model is FrictionModel.COULOMB:
+            coulomb.setdefault((fp.F_c0, fp.mu_c, fp.sigma2), []).append(j)
+    groups = [(params[cols[0]], cols, v[:, cols]) for cols in coulomb.values()]
+    stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
+    stateful_friction = StatefulFriction([params[j] for j in stateful], t, v[:, stateful])
+
+    def friction_of(N: Array) -> Array:
+        """Friction forces (n, n_joints), N, at normal loads ``N`` (n, n_joints), N."""
+        out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
+        for fp, cols, v_cols in groups:
+            out[cols] = coulomb_force(fp, v_cols, N[:, cols]).T
+        if stateful:
+            out[stateful] = stateful_friction(N[:, stateful]).T
+        return out.T
+
+    return friction_of

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -24,8 +24,8 @@ from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
 from dynamics.force_kernels import guide_loads, known_wrench_offset, wrench_levers_loads
-from dynamics.friction import FrictionModel, NormalLoad, coulomb_force, is_stateful
-from dynamics.friction_engine import StatefulFriction
+from dynamics.friction import FrictionModel, NormalLoad, is_stateful
+from dynamics.friction_engine import joint_friction
 from dynamics.kinematics import JointState, PlatformState, joint_state, platform_state
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
@@ -411,51 +411,6 @@ def normal_loads(mech: Mechanism, transmitted: Array) -> Array:
     return out.T
 
 
-def _friction(mech: Mechanism, t: Array, v: Array) -> Callable[[Array], Array]:
-    """Friction of every joint along one motion, as a function of the normal loads.
-
-    Parameters
-    ----------
-    mech : Mechanism
-        The machine (each axis's friction).
-    t : ndarray, shape (n,)
-        Sample times, s.
-    v : ndarray, shape (n, n_joints)
-        Joint velocities, m/s.
-
-    Returns
-    -------
-    callable
-        ``N`` (n, n_joints), N -> friction forces (n, n_joints), N: the same
-        values as :func:`friction_force` axis by axis. What does not change
-        between the fixed point's iterations (the grouping of the axes, their
-        velocity columns, the stateful axes' sub-step velocities) is set up
-        once here. Coulomb axes that share their parameters are evaluated
-        together; the stateful (elastoplastic) ones by
-        :class:`dynamics.friction_engine.StatefulFriction`, in one compiled
-        call once the process has integrated enough of them to pay for numba.
-    """
-    params = [mech.positioners[p].axes[k].friction for p, k in mech.joints]
-    coulomb: dict[tuple[float, ...], list[int]] = {}
-    for j, fp in enumerate(params):
-        if fp.model is FrictionModel.COULOMB:
-            coulomb.setdefault((fp.F_c0, fp.mu_c, fp.sigma2), []).append(j)
-    groups = [(params[cols[0]], cols, v[:, cols]) for cols in coulomb.values()]
-    stateful = [j for j, fp in enumerate(params) if is_stateful(fp)]
-    stateful_friction = StatefulFriction([params[j] for j in stateful], t, v[:, stateful])
-
-    def friction_of(N: Array) -> Array:
-        """Friction forces (n, n_joints), N, at normal loads ``N`` (n, n_joints), N."""
-        out = np.zeros(v.shape[::-1])  # samples last, returned as its (n, n_joints) view
-        for fp, cols, v_cols in groups:
-            out[cols] = coulomb_force(fp, v_cols, N[:, cols]).T
-        if stateful:
-            out[stateful] = stateful_friction(N[:, stateful]).T
-        return out.T
-
-    return friction_of
-
-
 def inverse_dynamics(
     mech: Mechanism,
     traj: Trajectory,
@@ -509,7 +464,7 @@ def inverse_dynamics(
     t = traj.t
     jp, jd = mech.joint_positioner, mech.joint_direction
     friction = np.zeros((len(mech.joints), traj.n)).T  # samples last, as friction_of returns
-    friction_of = _friction(mech, t, model.js.v)
+    friction_of = joint_friction(mech, t, model.js.v)
     frictionless = all(
         mech.positioners[p].axes[k].friction.model is FrictionModel.NONE for p, k in mech.joints
     )

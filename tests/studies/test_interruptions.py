@@ -20,12 +20,26 @@ LONG_STUDY = CSV_STUDY.replace(
     '"mechanism.platform.mass" = [400.0, 450.0, 500.0, 561.0, 600.0, 700.0, 800.0, 900.0]',
 ).replace('kind = "csv"\nfile = "traj.csv"', 'kind = "paper"')
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+#: The process groups the tests started: whatever a test's outcome, none outlives it.
+STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _reap():
+    yield
+    while STARTED:
+        proc = STARTED.pop()
+        try:  # the whole group: a leader killed by the test may leave its children
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            proc.kill()
+        proc.wait(timeout=30)
 
 
 def start(path, out, *extra):
     """The study command in its own process group (as from a terminal)."""
     cmd = [sys.executable, "-m", "studies.cli", "study", str(path), "--out", str(out)]
-    return subprocess.Popen(
+    proc = subprocess.Popen(
         [*cmd, "--workers", "1", "--no-progress", *extra],
         env=ENV,
         stdout=subprocess.PIPE,
@@ -33,6 +47,8 @@ def start(path, out, *extra):
         text=True,
         start_new_session=True,
     )
+    STARTED.append(proc)
+    return proc
 
 
 def wait_saved(out, proc, n=1):
@@ -91,7 +107,12 @@ def test_ctrl_c_on_a_local_dask_cluster_prints_one_line(tmp_path):
 def dask_cluster(tmp_path, name):
     """A scheduler and one worker, each its own process, as `dask scheduler`/`dask worker`."""
     file = tmp_path / f"{name}.json"
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": ENV}
+    quiet = {
+        "stdout": subprocess.DEVNULL,
+        "stderr": subprocess.DEVNULL,
+        "env": ENV,
+        "start_new_session": True,
+    }
     scheduler = subprocess.Popen(
         [sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", "0",
          "--no-dashboard", "--scheduler-file", str(file)], **quiet,
@@ -100,6 +121,7 @@ def dask_cluster(tmp_path, name):
         [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(file),
          "--nthreads", "1", "--no-dashboard"], **quiet,
     )  # fmt: skip
+    STARTED.extend([scheduler, worker])
     import json
 
     from dask.distributed import Client

@@ -204,9 +204,10 @@ def test_a_changed_sampling_setting_is_named(tmp_path):
     drawn = {"mode": "random", "seed": 1, "samples": 90}
     StudyStore(tmp_path).open("kill", "d1", 90, sampling=drawn)
     assert json.loads((tmp_path / "study.json").read_text())["sampling"] == drawn
-    with pytest.raises(ConfigError, match=r"sweep\.seed = 1 there, 2 in this run\)"):
+    also = "; other settings may differ too"
+    with pytest.raises(ConfigError, match=rf"sweep\.seed = 1 there, 2 in this run{also}\)"):
         StudyStore(tmp_path).open("kill", "d2", 90, sampling={**drawn, "seed": 2})
-    with pytest.raises(ConfigError, match=r"sweep\.samples = 90 there, 91 in this run\)"):
+    with pytest.raises(ConfigError, match=rf"sweep\.samples = 90 there, 91 in this run{also}\)"):
         StudyStore(tmp_path).open("kill", "d3", 91, sampling={**drawn, "samples": 91})
     StudyStore(tmp_path).open("kill", "d1", 90, sampling=drawn)  # the same study resumes
 
