@@ -15,7 +15,10 @@ A crash between writing a batch's files and its line leaves files no line
 names: they are removed when the study is next opened
 (:func:`studies.dataset.remove_uncommitted`) and their cases run again, so
 nothing is lost and nothing is counted twice. A last line cut short by a
-crash is dropped (and cut off the file before anything is appended).
+crash is dropped (and cut off the file before anything is appended). A
+complete line that is not a JSON object (damage from outside: a crash tears
+only the last line) is ignored with a warning, and the lines after it are
+kept: its batch's files are then uncommitted and its cases run again.
 """
 
 from __future__ import annotations
@@ -93,18 +96,26 @@ class Ledger:
         except FileNotFoundError:
             return [], 0
         entries, good, pos = [], 0, 0
-        for line in data.splitlines(keepends=True):
+        for number, line in enumerate(data.splitlines(keepends=True), 1):
             pos += len(line)
             if not line.endswith(b"\n"):
                 break  # a line cut short by a crash
             try:
                 entry = json.loads(line)
             except (UnicodeDecodeError, ValueError):
-                log.warning("%s: a damaged line after %d bytes; ignored", self.path, good)
-                break
-            if isinstance(entry, dict):
-                entries.append(entry)
-                good = pos
+                entry = None
+            if not isinstance(entry, dict):
+                # not a crash's (only the last line can be torn): damage from outside.
+                # The lines after it are commits of their own and are kept.
+                log.warning(
+                    "%s: line %d is damaged (not a JSON object) and ignored: the cases of "
+                    "that batch, if any, are computed again",
+                    self.path,
+                    number,
+                )
+                continue
+            entries.append(entry)
+            good = pos
         return entries, good
 
     def acquire(self) -> None:

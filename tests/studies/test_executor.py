@@ -123,6 +123,21 @@ def test_a_torn_ledger_line_is_computed_again(tmp_path, capsys):
     assert summary(out / "summary.csv") == ref
 
 
+def test_a_damaged_middle_ledger_line_reruns_only_its_batch(tmp_path, capsys, caplog):
+    path, out = study(tmp_path), tmp_path / "out"
+    assert run(path, out, "--workers", "1", "--batch", "1") == 0
+    ref = summary(out / "summary.csv")
+    lines = (out / LEDGER).read_bytes().splitlines(keepends=True)
+    assert len(lines) == 3  # one batch per case
+    lines[1] = b"{not json, damaged from outside}\n"
+    (out / LEDGER).write_bytes(b"".join(lines))
+    capsys.readouterr()
+    assert run(path, out, "--workers", "1") == 0
+    assert "1 cases run, 2 already done" in capsys.readouterr().out  # not the lines after it
+    assert "line 2 is damaged" in caplog.text
+    assert summary(out / "summary.csv") == ref
+
+
 def test_a_truncated_manifest_is_refused_clearly(tmp_path, capsys):
     path, out = study(tmp_path), tmp_path / "out"
     out.mkdir()
