@@ -196,6 +196,12 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
             p.terminate()
     for p in processes:
         p.join(timeout=5)
+    # The pool's manager thread closes its wake-up pipe as it ends; the interpreter's
+    # exit hook writes to that pipe unlocked (CPython 3.11), so a pipe closed under it
+    # printed "Bad file descriptor" after the "interrupted" line: wait for the thread.
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=10)
 
 
 def run_local(tasks: Iterable[Task], workers: int, on_done: OnDone) -> None:
