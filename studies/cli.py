@@ -141,6 +141,10 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
+    out = getattr(args, "out", None)
+    if isinstance(out, str) and not out.strip():  # Path("") would be the current folder
+        print(f"error: --out: expected a folder, got {out!r}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         return int(args.func(args))
     except ConfigError as exc:

@@ -263,6 +263,24 @@ def test_a_bad_out_fails_before_any_computation(tmp_path, capsys):
         assert code == 2 and "is a file" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["inverse-dynamics"],
+        ["compare"],
+        ["plan", "case.toml"],
+        ["verify"],
+        ["align", "case.toml", "--measured", "m.csv"],
+    ],
+)
+@pytest.mark.parametrize("out", ["", "  "])
+def test_an_empty_out_is_refused_by_every_command(tmp_path, capsys, monkeypatch, command, out):
+    monkeypatch.chdir(tmp_path)  # Path("") is the current folder: nothing may be written there
+    code, _, err = run(capsys, *command, "--out", out)
+    assert code == 2 and f"--out: expected a folder, got {out!r}" in err, err
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []
+
+
 def test_outputs_are_one_set_and_stale_files_are_named(tmp_path, capsys):
     case = write(tmp_path, SHORT)
     out = tmp_path / "o"
