@@ -55,6 +55,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dynamics.friction_inputs import checked_inputs
 from posture_align.errors import ConfigError
 
 __all__ = [
@@ -407,7 +408,7 @@ def elastoplastic_force(
         If the shapes disagree, ``t`` is not strictly increasing, an input is
         not finite, ``N`` is negative, or ``substeps < 1``.
     """
-    h, v_arr, N_arr = _checked_inputs(t, v, N, substeps)
+    h, v_arr, N_arr = checked_inputs(t, v, N, substeps)
     if v_arr.ndim == 1:
         return _elastoplastic_column(params, h, v_arr, N_arr, int(substeps))
     F, z = np.zeros(v_arr.shape), np.zeros(v_arr.shape)
@@ -415,34 +416,6 @@ def elastoplastic_force(
         col = (v_arr[:, j], N_arr[:, j])
         F[:, j], z[:, j] = _elastoplastic_column(params, h, *col, int(substeps))
     return F, z
-
-
-def _checked_inputs(t: ArrayLike, v: ArrayLike, N: ArrayLike, substeps: int) -> tuple[_F64, ...]:
-    """Validate the inputs of :func:`elastoplastic_force`; return ``h`` (n-1,), ``v``, ``N``."""
-    t_arr = np.asarray(t, float)
-    v_arr = np.asarray(v, float)
-    if t_arr.ndim != 1:
-        raise ConfigError(f"t has shape {t_arr.shape}: expected a flat array of shape (n,)")
-    n = t_arr.shape[0]
-    if v_arr.ndim not in (1, 2) or v_arr.shape[0] != n:
-        raise ConfigError(f"v has shape {v_arr.shape}: expected ({n},) or ({n}, m) to match t")
-    try:
-        N_arr = np.broadcast_to(np.asarray(N, float), v_arr.shape)
-    except ValueError:
-        raise ConfigError(
-            f"N has shape {np.shape(N)}: expected a shape broadcastable to v's {v_arr.shape}"
-        ) from None
-    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
-        raise ConfigError(f"substeps = {substeps!r}: expected an integer >= 1")
-    for name, arr in (("t", t_arr), ("v", v_arr), ("N", N_arr)):
-        if not np.all(np.isfinite(arr)):
-            raise ConfigError(f"{name} has non-finite entries: expected finite values")
-    if np.any(N_arr < 0.0):
-        raise ConfigError(f"N has negative entries (min {N_arr.min()!r}): expected N >= 0")
-    h = np.diff(t_arr)
-    if np.any(h <= 0.0):
-        raise ConfigError("t is not strictly increasing: expected t[k+1] > t[k] for every k")
-    return h, v_arr, N_arr
 
 
 def _elastoplastic_column(

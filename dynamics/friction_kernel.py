@@ -34,9 +34,8 @@ from dynamics.friction import (
     _ROOT_RTOL,
     FrictionParams,
     _bristle_rate,
-    _checked_inputs,
 )
-from posture_align.errors import ConfigError
+from dynamics.friction_inputs import checked_inputs, checked_loads
 
 __all__ = ["ElastoplasticMotion", "elastoplastic_forces"]
 
@@ -188,7 +187,7 @@ class ElastoplasticMotion:
     def __init__(
         self, params: Sequence[FrictionParams], t: ArrayLike, v: ArrayLike, substeps: int = 1
     ) -> None:
-        h, v_arr, _ = _checked_inputs(t, v, 0.0, substeps)
+        h, v_arr, _ = checked_inputs(t, v, 0.0, substeps)
         if v_arr.ndim != 2 or v_arr.shape[1] != len(params):
             raise ValueError(
                 f"v has shape {v_arr.shape}: expected (n, {len(params)}), "
@@ -256,7 +255,7 @@ class ElastoplasticMotion:
             If ``N`` has non-finite or negative entries or does not broadcast.
         """
         v_arr, m = self.v, self.m
-        N_arr = _checked_loads(N, v_arr.shape)
+        N_arr = checked_loads(N, v_arr.shape)
         n, c = v_arr.shape
         z = np.empty((n, c))
         zdot = np.empty((n, c))
@@ -300,21 +299,6 @@ class ElastoplasticMotion:
             for j, (p, e) in enumerate(zip(self.params, self._start, strict=True))
         ]
         return self._sigma0 * z + self._sigma1 * zdot + self._viscous, z
-
-
-def _checked_loads(N: ArrayLike, shape: tuple[int, ...]) -> Array:
-    """``N`` broadcast to ``shape``, checked as :func:`dynamics.friction._checked_inputs` does."""
-    try:
-        N_arr = np.broadcast_to(np.asarray(N, float), shape)
-    except ValueError:
-        raise ConfigError(
-            f"N has shape {np.shape(N)}: expected a shape broadcastable to v's {shape}"
-        ) from None
-    if not np.all(np.isfinite(N_arr)):
-        raise ConfigError("N has non-finite entries: expected finite values")
-    if np.any(N_arr < 0.0):
-        raise ConfigError(f"N has negative entries (min {N_arr.min()!r}): expected N >= 0")
-    return N_arr
 
 
 def _start_rate_from(p: FrictionParams, v0: float, N0: float, e0: float) -> float:
