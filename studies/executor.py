@@ -190,6 +190,8 @@ def payloads(study: Study, root: Path) -> list[dict[str, Any]]:
 def _terminate(pool: ProcessPoolExecutor) -> None:
     """Stop the pool now: cancel what has not started and kill the running workers."""
     processes = list(getattr(pool, "_processes", {}).values())
+    # taken before shutdown(), which drops the pool's reference to it
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in processes:
         if p.is_alive():
@@ -199,7 +201,6 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
     # The pool's manager thread closes its wake-up pipe as it ends; the interpreter's
     # exit hook writes to that pipe unlocked (CPython 3.11), so a pipe closed under it
     # printed "Bad file descriptor" after the "interrupted" line: wait for the thread.
-    manager = getattr(pool, "_executor_manager_thread", None)
     if manager is not None:
         manager.join(timeout=10)
 

@@ -407,3 +407,23 @@ def test_the_run_reports_the_peak_memory_of_each_worker(tmp_path):
     assert 1 <= len(stats.peak_rss) <= 2
     assert all(50 * 2**20 < v < 4 * 2**30 for v in stats.peak_rss.values())  # a Python + numpy
     assert 0 < stats.compute <= stats.task_seconds
+
+
+def test_a_terminated_pool_leaves_no_wakeup_pipe_open_for_the_exit_hook():
+    # CPython 3.11's exit hook writes to every live pool's wake-up pipe without the
+    # pool's lock; a manager thread closing it meanwhile printed "Bad file descriptor"
+    # after a Ctrl-C. _terminate must return only once that thread has closed it.
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import process as cf_process
+
+    from studies.executor import _terminate
+
+    pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+    pool.submit(time.sleep, 30)
+    time.sleep(0.5)  # the manager thread and the worker are up
+    managers = [t for t in cf_process._threads_wakeups if t.is_alive()]
+    assert managers, "no live manager thread: the test sees nothing"
+    _terminate(pool)
+    assert not any(t.is_alive() for t in managers)
+    assert all(w._closed for t, w in cf_process._threads_wakeups.items() if t in managers)
