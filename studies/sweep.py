@@ -14,7 +14,6 @@ import copy
 import difflib
 import hashlib
 import itertools
-import json
 import logging
 import math
 import warnings
@@ -48,6 +47,7 @@ from studies.sampling import (
     sweep_entries,
 )
 from studies.series_select import analysis_columns, check_patterns, check_setting
+from studies.study_digest import study_digest
 from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
 from studies.sweep_checks import check_allocations, draw_problems
 
@@ -135,6 +135,9 @@ class CaseSpec:
     limits : dict
         The case's resolved limits: ``drive`` (actuator → [low, high], N) and
         ``internal_force`` (N); for the report's limit lines.
+    inputs : tuple of str
+        The files the case is built from, as named (``study.base``, those it
+        reads): the keys of :attr:`Study.inputs` its results depend on.
     """
 
     index: int
@@ -142,6 +145,7 @@ class CaseSpec:
     values: dict[str, Any]
     data: dict[str, Any]
     limits: dict[str, Any] = field(default_factory=dict)
+    inputs: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -454,12 +458,14 @@ def _load_study(path: Path, progress: Checking) -> Study:
         data = copy.deepcopy(base)
         label = ", ".join(f"{_short(p)} = {echo(v)}" for p, v in combo.items()) or "the base case"
         limits: dict[str, Any] = {}
+        read: dict[str, Path] = {}
         try:
             for p, v in combo.items():
                 set_path(data, p, v)
             cfg = validate_case(data, "\0")
             limits = _build(cfg, base_dir, i, sf.analyses, known if pick else None)
-            files.update(_case_inputs(cfg, base_dir))
+            read = _case_inputs(cfg, base_dir)
+            files.update(read)
         except ConfigError as exc:
             for line in str(exc).splitlines():
                 problem = _drawn_value_cut(line.removeprefix("\0: "), combo, plan)
@@ -467,7 +473,8 @@ def _load_study(path: Path, progress: Checking) -> Study:
             if len(case_errors) > MAX_ERRORS:
                 break
         case_id = f"case-{i:04d}" + (f"-{key}" if key else "")
-        cases.append(CaseSpec(i, case_id, flat_values(shown), data, limits))
+        built_from = (*([base_name] if base_name is not None else []), *read)
+        cases.append(CaseSpec(i, case_id, flat_values(shown), data, limits, built_from))
         if (i + 1) % CHECK_STEP == 0:
             progress(sf.study.name, i + 1, n_cases)
     progress(sf.study.name, len(cases), n_cases)
@@ -487,17 +494,9 @@ def _load_study(path: Path, progress: Checking) -> Study:
     tool_version = version()
     columns = list(dict.fromkeys(k for c in cases for k in c.values))
     sampled = [c for c in columns if plan is not None and plan.samples_column(c)]
-    digested: dict[str, Any] = {
-        "analyses": [a.model_dump() for a in sf.analyses],
-        "cases": [c.data for c in cases],
-        "inputs": inputs,
-        "version": tool_version,
-    }
-    if sf.study.series != "all":  # what the rows store; the default leaves the digest as it was
-        digested["series"] = sf.study.series
-    digest = hashlib.sha256(
-        json.dumps(digested, sort_keys=True, default=str).encode()
-    ).hexdigest()[:16]
+    dumped = [a.model_dump() for a in sf.analyses]
+    cased = [c.data for c in cases]
+    digest = study_digest(dumped, cased, inputs, tool_version, sf.study.series)
     return Study(
         sf.study.name,
         sf.analyses,

@@ -1,0 +1,58 @@
+"""The digest of a study: one hash of everything that determines its results.
+
+A results folder records it (``study.json``); a study resumes there only when
+its digest is the same (:meth:`studies.store.StudyStore.open`). It is computed
+by :func:`study_digest` alone: when a study is loaded (:mod:`studies.sweep`),
+and for the first samples of a larger sampling study, to tell whether a folder
+holds them (:mod:`studies.extend`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+
+def study_digest(
+    analyses: Sequence[Mapping[str, Any]],
+    cases: Sequence[Mapping[str, Any]],
+    inputs: Mapping[str, str],
+    version: str,
+    series: str | list[str] = "all",
+) -> str:
+    """16 hex digits of the SHA-256 of what determines a study's results.
+
+    Parameters
+    ----------
+    analyses : sequence of mapping
+        The analyses, each as its ``model_dump()``.
+    cases : sequence of mapping
+        Every case's configuration mapping (the swept values applied), in case order.
+    inputs : mapping
+        Each file the cases read (as named in their configuration) → the
+        SHA-256 of its content.
+    version : str
+        The posture-align version that computes the results.
+    series : str or list of str
+        ``[study] series``: the time series the rows store. The default
+        ``"all"`` is left out, so folders written before the key existed keep
+        their digest.
+
+    Returns
+    -------
+    str
+        The digest, 16 hex digits.
+    """
+    digested: dict[str, Any] = {
+        "analyses": list(analyses),
+        "cases": list(cases),
+        "inputs": dict(inputs),
+        "version": version,
+    }
+    if series != "all":  # what the rows store; the default leaves the digest as it was
+        digested["series"] = series
+    return hashlib.sha256(json.dumps(digested, sort_keys=True, default=str).encode()).hexdigest()[
+        :16
+    ]
