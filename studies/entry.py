@@ -198,7 +198,9 @@ def run_study(
         A loaded study, a study file, or the name of a shipped example
         (``paper``, ``mass``, …).
     out : path-like
-        The results folder; a folder holding this same study is resumed.
+        The results folder; a folder holding this same study is resumed, one
+        holding its first samples (fewer ``samples``, mode ``random`` or
+        ``sobol``) is extended to it (:mod:`studies.extend`).
     workers : int, optional
         Worker processes (default, and at most: the number of cores).
     scheduler : str, optional
@@ -215,7 +217,8 @@ def run_study(
     ConfigError
         For a bad study file or sweep, naming the field; an ``out`` that is
         not a writable folder; a malformed or unreachable scheduler; a folder
-        holding another study or this one computed from other input files.
+        holding another study or this one computed from other input files, or
+        fewer samples of it that cannot be extended (mode ``lhs``, a grid).
     PostureAlignError
         When the summary or the report cannot be written.
     """
@@ -225,6 +228,7 @@ def run_study(
     from posture_align.errors import PostureAlignError
     from studies.dask_run import check_connect_timeout
     from studies.executor import check_scheduler, execute, worker_count
+    from studies.extend import extend_folder
     from studies.output import atomic_write_text
     from studies.report import render
     from studies.store import StudyStore, check_out_dir, summary_columns
@@ -240,6 +244,9 @@ def run_study(
     check_out_dir(out)
     folder = Path(out)
     spec = study if isinstance(study, Study) else load_study(resolve_study(study))
+    sampling = _sampling_settings(spec)
+    # a folder holding this study's first samples becomes this study (studies.extend)
+    extend_folder(folder, spec, sampling)
     # opened here (the executor finds it open) to record, or compare, the sampling settings
     StudyStore(folder).open(
         spec.name,
@@ -248,7 +255,7 @@ def run_study(
         spec.inputs,
         spec.version,
         spec.series,
-        sampling=_sampling_settings(spec),
+        sampling=sampling,
     )
     start = time.perf_counter()
     ran, skipped = execute(
