@@ -275,3 +275,28 @@ def test_a_ledger_with_other_cases_is_refused(tmp_path, four):
     with pytest.raises(ConfigError, match=r"1 cases that are not among them \(case-0009"):
         extend_folder(out, study, _sampling_settings(study))
     assert manifest(out)["cases"] == 4
+
+
+def test_a_base_file_is_an_input_of_the_first_samples_and_a_changed_one_is_named(tmp_path, capsys):
+    base = tmp_path / "case.toml"
+    base.write_text(
+        '[trajectory]\nkind = "paper"\ntime = { start = 0.0, stop = 1.0, step = 0.5 }\n'
+        '[mechanism.friction]\nmodel = "none"\n'
+    )
+
+    def study(samples):
+        path = write(tmp_path, samples)
+        text = path.read_text().split("[[analyses]]", 1)[1]
+        path.write_text(f'[study]\nname = "tol"\nbase = "case.toml"\n[[analyses]]{text}')
+        return path
+
+    out = tmp_path / "out"
+    assert run(study(2), out, capsys)[0] == 0
+    assert list(manifest(out)["inputs"]) == ["case.toml"]
+    changed = tmp_path / "changed"
+    shutil.copytree(out, changed)
+    code, text, _ = run(study(4), out, capsys)
+    assert code == 0 and "2 cases run, 2 already done" in text
+    base.write_text(base.read_text() + "# an edit\n")
+    code, _, err = run(study(4), changed, capsys)
+    assert code == 2 and "changed since: case.toml" in err
