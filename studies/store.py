@@ -3,7 +3,8 @@
 Layout of ``DIR``::
 
     study.json     name, digest of what determines the results, case count, inputs, version,
-                   the sweep's sampling settings (mode, seed, samples; not in the digest)
+                   the sweep's sampling settings (mode, seed, samples; not in the digest),
+                   ``extended``: what it held before more samples (:mod:`studies.extend`)
     results/       one Parquet dataset: a row per case × analysis × method with its metrics,
                    its resolved configuration and its time series, partitioned by analysis
                    and method, one file per batch of cases (:mod:`studies.dataset`)
