@@ -39,6 +39,16 @@ than the runs above.
 time series stored; ``none``; or comma-separated column names and glob
 patterns, e.g. ``t,drive_*,f_int,status``), for every mode.
 
+``--ceiling`` adds, after each executor's runs, what the machine itself
+gives this work on 2 cores against 1 at that moment: the workers' own job
+(``studies.batch.run_batch`` on batches of the same cases, files written,
+no scheduler, pool or ledger) run bare in one process, then in as many
+processes at once as the largest worker count, all starting together; the
+ratio of their summed rates to the one process's. On a machine whose cores
+share caches, memory bandwidth or a host with other guests, this is below
+the worker count, and no study can beat it: the study's own speed-up over
+this ceiling is the part the study machinery is answerable for.
+
 ``--large N`` runs one study of N cases on the largest worker count with the
 default executor and prints its rate, the time 10^4 cases take at that rate,
 the peak memory per worker and the dataset's size on disk.
@@ -92,6 +102,7 @@ def series_line(series: str) -> str:
 
 def study_file(tmp: Path, cases: int, samples: int, series: str = "all") -> Path:
     masses = [400.0 + 400.0 * k / max(cases, 1) for k in range(cases)]
+    tmp.mkdir(parents=True, exist_ok=True)
     path = tmp / f"study-{cases}.toml"
     path.write_text(
         STUDY.format(step=20.0 / (samples - 1), masses=masses, series=series_line(series))
@@ -202,6 +213,101 @@ def build_cpu(study, count: int = 20) -> float:
     return (time.process_time() - start) * 1e3 / len(specs)
 
 
+def bare_worker(study_path: str, start: int, count: int, n: int, barrier, queue) -> None:
+    """The workers' job alone: ``count`` cases in batches of ``n`` after one warm-up batch.
+
+    Runs in a process of its own (spawned); waits at ``barrier`` with the
+    others, then puts (wall s, process CPU s, cases) on ``queue``.
+    """
+    import studies.batch as batch_module
+    from studies.executor import _metadata, _value_kinds, payloads
+    from studies.store import StudyStore
+
+    study = load_study(Path(study_path))
+    root = Path(tempfile.mkdtemp(prefix="bare-", dir=Path(study_path).parent))
+    try:
+        StudyStore(root).open(study.name, study.digest, len(study.cases), series=study.series)
+        items = payloads(study, root)
+        common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
+
+        def task(lo: int, hi: int) -> dict:
+            return {**common, "batch_id": batch_module.new_batch_id(), "items": items[lo:hi]}
+
+        batch_module.warm_up()
+        batch_module.run_batch(task(0, n))  # first calls, outside the timing
+        barrier.wait()
+        wall, cpu = time.perf_counter(), time.process_time()
+        for lo in range(start, start + count, n):
+            batch_module.run_batch(task(lo, min(lo + n, start + count)))
+        queue.put((time.perf_counter() - wall, time.process_time() - cpu, count))
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def ceiling(study_path: Path, cases: int, workers: int, n: int = 20) -> float:
+    """The machine's own speed-up of the workers' job on ``workers`` processes against one.
+
+    Each process runs ``cases`` cases of the study (different ones, batches
+    of ``n``) bare (:func:`bare_worker`); printed with the figures, returned.
+    """
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    rates = {}
+    for k in (1, workers):
+        barrier, queue = ctx.Barrier(k), ctx.Queue()
+        procs = [
+            ctx.Process(
+                target=bare_worker,
+                args=(str(study_path), n + i * cases, cases, n, barrier, queue),
+            )
+            for i in range(k)
+        ]
+        for proc in procs:
+            proc.start()
+        got = [queue.get() for _ in procs]
+        for proc in procs:
+            proc.join()
+        rates[k] = sum(c / wall for wall, _, c in got)
+        cpu = ", ".join(f"{1e3 * c_cpu / c:.1f}" for _, c_cpu, c in got)
+        print(
+            f"    the workers' job bare, {k} process(es) at once: {rates[k]:.2f} cases/s "
+            f"(CPU per case {cpu} ms); {load()}",
+            flush=True,
+        )
+    ratio = rates[workers] / rates[1]
+    print(
+        f"    the machine's own speed-up of this work, {workers} processes vs 1: {ratio:.2f}x",
+        flush=True,
+    )
+    return ratio
+
+
+def summarise(executor: str, ratios: list[float], limits: list[float]) -> None:
+    """The median speed-up over the rounds (alternating runs), and the machine's beside it.
+
+    On a machine whose speed drifts by tens of per cent within a minute, one
+    pair of runs says little; the rounds alternate 1 and 2 workers (and the
+    bare job) so that a drift falls on both sides.
+    """
+    import statistics
+
+    if len(ratios) > 1:
+        print(
+            f"{executor}: speed-up after the start-up over {len(ratios)} alternating rounds: "
+            f"median {statistics.median(ratios):.2f}x (range {min(ratios):.2f}-{max(ratios):.2f})",
+            flush=True,
+        )
+    if limits and ratios:
+        study, machine = statistics.median(ratios), statistics.median(limits)
+        print(
+            f"{executor}: the machine's own speed-up of the bare job over {len(limits)} rounds: "
+            f"median {machine:.2f}x (range {min(limits):.2f}-{max(limits):.2f}); the study's "
+            f"median is {100 * study / machine:.0f} % of it",
+            flush=True,
+        )
+
+
 def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str = "all") -> None:
     """Print a worker's CPU per case by function over ``batches`` batches of ``n`` cases."""
     import functools
@@ -292,6 +398,11 @@ def main() -> None:
     )
     parser.add_argument("--keep", action="store_true", help="keep the results folders")
     parser.add_argument(
+        "--ceiling",
+        action="store_true",
+        help="also measure the workers' job bare on 1 and on N processes at once",
+    )
+    parser.add_argument(
         "--series",
         default="all",
         help='[study] series: "all" (default), "none" or comma-separated names/globs',
@@ -341,7 +452,12 @@ def main() -> None:
             return
         study = load_study(study_file(tmp, args.cases, args.samples, args.series))
         build_ms = build_cpu(study)
+        # the bare runs' cases: a warm-up batch, then a share of the study's size per process
+        share = max(20, args.cases // 4)
+        bare_study = study_file(tmp / "bare", 20 + max(workers) * share, args.samples, args.series)
         for executor in args.executors.split(","):
+            ratios: list[float] = []
+            limits: list[float] = []
             for rep in range(args.repeat):
                 rates = {}
                 for w in workers:
@@ -358,6 +474,10 @@ def main() -> None:
                         f"{executor}: speed-up 2 workers vs 1: {two / one:.2f}x "
                         f"({two_after / one_after:.2f}x after the start-up)"
                     )
+                    ratios.append(two_after / one_after)
+                if args.ceiling and max(workers) > 1:
+                    limits.append(ceiling(bare_study, share, max(workers)))
+            summarise(executor, ratios, limits)
     finally:
         if not args.keep:
             shutil.rmtree(tmp, ignore_errors=True)
