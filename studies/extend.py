@@ -91,6 +91,9 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
     plan = study.sampling
     if old is None or old.get("digest") == study.digest or plan is None:
         return None
+    if _earlier(old, study.digest) is not None:
+        _back_to_earlier(root, study, sampling, old)
+        return None
     was = old.get("sampling")
     if not isinstance(was, dict) or old.get("name") != study.name:
         return None
@@ -160,7 +163,7 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
             "sampling": sampling,
             "extended": [
                 *(history if isinstance(history, list) else []),
-                {"samples": recorded, "digest": old.get("digest")},
+                {"samples": recorded, "drawn": k, "digest": old.get("digest")},
             ],
         }
         try:
@@ -179,6 +182,80 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
         sum(1 for c in prefix if c.case_id in state.done),
     )
     return k
+
+
+def _earlier(old: dict[str, Any], digest: str) -> int | None:
+    """The index in ``old``'s ``extended`` history of the study with ``digest``, if any."""
+    history = old.get("extended")
+    for i, entry in enumerate(history if isinstance(history, list) else []):
+        if isinstance(entry, dict) and entry.get("digest") == digest:
+            return i
+    return None
+
+
+def _back_to_earlier(
+    root: Path, study: Study, sampling: dict[str, Any], old: dict[str, Any]
+) -> None:
+    """The folder was extended from ``study``: make it ``study`` again if nothing beyond it ran.
+
+    An extension recorded but never computed (the run stopped before its
+    first new case: a scheduler that did not answer, a Ctrl-C) leaves the
+    folder holding exactly ``study``'s cases: it is recorded as ``study``
+    again and resumes. Once a case beyond ``study``'s is finished, the folder
+    is the larger study's and this is refused, saying so.
+
+    Raises
+    ------
+    ConfigError
+        When the folder holds cases that are not ``study``'s.
+    """
+    manifest = Path(root) / "study.json"
+    ledger = Ledger(root)
+    ledger.acquire()
+    try:
+        current = _read(manifest)
+        index = None if current is None else _earlier(current, study.digest)
+        if current is None or index is None:
+            return  # changed meanwhile: StudyStore.open judges it afresh
+        state = ledger.load()
+        ids = {c.case_id for c in study.cases}
+        beyond = sorted((set(state.rows) | state.done) - ids)
+        cases = current.get("cases")
+        if beyond:
+            held = current.get("sampling")
+            samples = held.get("samples") if isinstance(held, dict) else None
+            raise ConfigError(
+                f"{root}: holds study {study.name!r} extended to {cases} cases "
+                f"(samples = {samples}), of which {len(beyond)} finished ones are not among "
+                f"the {len(ids)} of this run ({beyond[0]}, …): run the study with samples = "
+                f"{samples} or more to go on, or choose another --out"
+            )
+        record = {
+            **current,
+            "digest": study.digest,
+            "cases": len(study.cases),
+            "inputs": study.inputs,
+            "version": study.version,
+            "sampling": sampling,
+            "extended": current["extended"][:index],
+        }
+        if not record["extended"]:
+            del record["extended"]
+        try:
+            atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+        except OSError as exc:
+            raise ConfigError(
+                f"{manifest}: cannot record the study: {exc.strerror or exc}"
+            ) from None
+    finally:
+        ledger.release()
+    log.warning(
+        "study %s: the folder was extended to %s cases but none beyond this run's %d was "
+        "computed; it holds this study again",
+        study.name,
+        cases,
+        len(study.cases),
+    )
 
 
 def _read(manifest: Path) -> dict[str, Any] | None:

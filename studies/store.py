@@ -186,7 +186,7 @@ class StudyStore:
                 )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "
-            f"or this one with other settings); {advice}"
+            f"or this one with other settings; this run is study {name!r}); {advice}"
         )
 
     def state(self) -> LedgerState:

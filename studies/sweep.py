@@ -349,7 +349,7 @@ Checking = Callable[[str, int, int], None]
 CHECK_STEP = 500
 
 
-def load_study(path: Path, progress: Checking | None = None) -> Study:
+def load_study(path: str | Path, progress: Checking | None = None) -> Study:
     """Read, expand and validate a study file; every case is validated before returning.
 
     Every problem found is reported together: the study file's fields, the
@@ -360,7 +360,7 @@ def load_study(path: Path, progress: Checking | None = None) -> Study:
 
     Parameters
     ----------
-    path : Path
+    path : str or Path
         The study file.
     progress : callable, optional
         ``progress(name, checked, cases)``: called once the number of cases
@@ -375,7 +375,7 @@ def load_study(path: Path, progress: Checking | None = None) -> Study:
     """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        study = _load_study(path, progress or (lambda name, checked, cases: None))
+        study = _load_study(Path(path), progress or (lambda name, checked, cases: None))
     for w in caught:
         log.info("%s: %s (while loading the study)", w.category.__name__, w.message)
     return study

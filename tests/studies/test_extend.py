@@ -154,7 +154,7 @@ def test_an_extended_study_computes_only_the_new_samples_and_equals_a_fresh_one(
     # the folder is now the 8-sample study, its history kept
     new, fresh = manifest(out), manifest(ref)
     assert {k: v for k, v in new.items() if k != "extended"} == fresh
-    assert new["extended"] == [{"samples": 4, "digest": old["digest"]}]
+    assert new["extended"] == [{"samples": 4, "drawn": 4, "digest": old["digest"]}]
     # and resumes as it: nothing left to compute
     again = run(write(tmp_path, 8, mode), out, capsys)
     assert again[0] == 0 and "0 cases run, 8 already done" in again[1]
@@ -183,6 +183,55 @@ def test_an_extension_killed_after_study_json_is_rewritten_resumes(
     assert dataset(out) == dataset(ref)
 
 
+def test_an_extension_that_computed_nothing_goes_back_to_the_smaller_study(
+    tmp_path, capsys, caplog, monkeypatch, four
+):
+    # as when the scheduler does not answer: study.json rewritten, no new case run
+    import studies.executor
+
+    out = copy(four, tmp_path)
+    before, rows = manifest(out), summary(out)
+
+    def unreachable(*args, **kwargs):
+        raise RuntimeError("no scheduler")
+
+    monkeypatch.setattr(studies.executor, "execute", unreachable)
+    with pytest.raises(RuntimeError):
+        run_study(write(tmp_path, 8), out, workers=1)
+    monkeypatch.undo()
+    assert manifest(out)["cases"] == 8
+    code, text, err = run(write(tmp_path, 4), out, capsys)
+    assert code == 0 and "0 cases run, 4 already done" in text, err
+    assert "none beyond this run's 4 was computed" in caplog.text
+    assert manifest(out) == before and summary(out) == rows
+
+
+def test_the_smaller_study_on_a_completed_extension_is_refused_naming_the_samples(
+    tmp_path, capsys, four
+):
+    out = copy(four, tmp_path)
+    assert run(write(tmp_path, 8), out, capsys)[0] == 0
+    before = (out / "study.json").read_text()
+    code, _, err = run(write(tmp_path, 4), out, capsys)
+    assert code == 2 and "Traceback" not in err
+    assert "extended to 8 cases (samples = 8)" in err
+    assert "4 finished ones are not among the 4 of this run" in err
+    assert "samples = 8 or more" in err
+    assert (out / "study.json").read_text() == before
+
+
+def test_a_sobol_extension_records_the_samples_written_and_drawn(tmp_path, capsys, caplog):
+    out = tmp_path / "out"
+    assert run(write(tmp_path, 3, "sobol"), out, capsys)[0] == 0  # drawn: 4
+    assert run(write(tmp_path, 8, "sobol"), out, capsys)[0] == 0
+    assert "from 4 to 8 samples" in caplog.text
+    assert manifest(out)["extended"][0] | {"digest": None} == {
+        "samples": 3,
+        "drawn": 4,
+        "digest": None,
+    }
+
+
 def test_extending_twice_keeps_both_steps(tmp_path, capsys, four):
     out = copy(four, tmp_path)
     study8, study16 = load_study(write(tmp_path, 8)), load_study(write(tmp_path, 16))
@@ -191,8 +240,8 @@ def test_extending_twice_keeps_both_steps(tmp_path, capsys, four):
     assert extend_folder(out, study8, _sampling_settings(study8)) is None  # already it
     assert extend_folder(out, study16, _sampling_settings(study16)) == 8
     assert manifest(out)["extended"] == [
-        {"samples": 4, "digest": four_digest},
-        {"samples": 8, "digest": study8.digest},
+        {"samples": 4, "drawn": 4, "digest": four_digest},
+        {"samples": 8, "drawn": 8, "digest": study8.digest},
     ]
     assert manifest(out)["digest"] == study16.digest and manifest(out)["cases"] == 16
 
