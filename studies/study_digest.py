@@ -53,6 +53,5 @@ def study_digest(
     }
     if series != "all":  # what the rows store; the default leaves the digest as it was
         digested["series"] = series
-    return hashlib.sha256(json.dumps(digested, sort_keys=True, default=str).encode()).hexdigest()[
-        :16
-    ]
+    text = json.dumps(digested, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
