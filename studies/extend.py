@@ -154,24 +154,16 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
                 f"({foreign[0]}, …); {ADVICE}"
             )
         history = old.get("extended")
-        record = {
-            **old,
-            "digest": study.digest,
-            "cases": len(study.cases),
-            "inputs": study.inputs,
-            "version": study.version,
-            "sampling": sampling,
-            "extended": [
+        _record(
+            manifest,
+            old,
+            study,
+            sampling,
+            [
                 *(history if isinstance(history, list) else []),
                 {"samples": recorded, "drawn": k, "digest": old.get("digest")},
             ],
-        }
-        try:
-            atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
-        except OSError as exc:
-            raise ConfigError(
-                f"{manifest}: cannot record the extended study: {exc.strerror or exc}"
-            ) from None
+        )
     finally:
         ledger.release()
     log.warning(
@@ -230,23 +222,7 @@ def _back_to_earlier(
                 f"the {len(ids)} of this run ({beyond[0]}, …): run the study with samples = "
                 f"{samples} or more to go on, or choose another --out"
             )
-        record = {
-            **current,
-            "digest": study.digest,
-            "cases": len(study.cases),
-            "inputs": study.inputs,
-            "version": study.version,
-            "sampling": sampling,
-            "extended": current["extended"][:index],
-        }
-        if not record["extended"]:
-            del record["extended"]
-        try:
-            atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
-        except OSError as exc:
-            raise ConfigError(
-                f"{manifest}: cannot record the study: {exc.strerror or exc}"
-            ) from None
+        _record(manifest, current, study, sampling, current["extended"][:index])
     finally:
         ledger.release()
     log.warning(
@@ -256,6 +232,37 @@ def _back_to_earlier(
         cases,
         len(study.cases),
     )
+
+
+def _record(
+    manifest: Path,
+    old: dict[str, Any],
+    study: Study,
+    sampling: dict[str, Any],
+    history: list[dict[str, Any]],
+) -> None:
+    """Rewrite ``study.json`` (atomically) as ``study``'s, with ``history`` as ``extended``.
+
+    Raises
+    ------
+    ConfigError
+        When the file cannot be written.
+    """
+    record = {
+        **old,
+        "digest": study.digest,
+        "cases": len(study.cases),
+        "inputs": study.inputs,
+        "version": study.version,
+        "sampling": sampling,
+        "extended": history,
+    }
+    if not history:
+        del record["extended"]
+    try:
+        atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+    except OSError as exc:
+        raise ConfigError(f"{manifest}: cannot record the study: {exc.strerror or exc}") from None
 
 
 def _read(manifest: Path) -> dict[str, Any] | None:
