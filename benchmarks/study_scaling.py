@@ -2,7 +2,8 @@
 
 Run:  python benchmarks/study_scaling.py [--cases 200] [--samples 2001] [--workers 1,2]
                                          [--executors processes,dask,dask-threads]
-                                         [--batch N] [--repeat 1]
+                                         [--batch N] [--repeat 1] [--ceiling]
+                                         [--series all|none|t,drive_*,...]
       python benchmarks/study_scaling.py --large 10000 [--workers 2]
       python benchmarks/study_scaling.py --profile-batch 20 [--series none|all|t,drive_*,...]
 
@@ -39,15 +40,20 @@ than the runs above.
 time series stored; ``none``; or comma-separated column names and glob
 patterns, e.g. ``t,drive_*,f_int,status``), for every mode.
 
-``--ceiling`` adds, after each executor's runs, what the machine itself
-gives this work on 2 cores against 1 at that moment: the workers' own job
-(``studies.batch.run_batch`` on batches of the same cases, files written,
-no scheduler, pool or ledger) run bare in one process, then in as many
-processes at once as the largest worker count, all starting together; the
-ratio of their summed rates to the one process's. On a machine whose cores
-share caches, memory bandwidth or a host with other guests, this is below
-the worker count, and no study can beat it: the study's own speed-up over
-this ceiling is the part the study machinery is answerable for.
+``--ceiling`` adds to each round (with ``--workers`` holding 1 and 2)
+what the machine itself gives this work on 2 processes against 1 at that
+moment: the workers' own job (``studies.batch.run_batch`` in batches of
+``--batch`` or 50 cases, files written; no pool, scheduler or ledger) run
+bare on every other case of the study, in one process and then dealt to two
+processes started together; the rate is the cases over the time from their
+common start to the last one's end, and each process's first batch, with
+its first calls, is timed as a study worker's first task is. Rounds
+alternate their order (odd rounds run the bare job first and 2 workers
+before 1), so that a drift of the machine falls on both sides; the medians
+over ``--repeat`` rounds are printed. The bare ratio is not a bound (the
+machine drifts within a round), but over rounds the study's ratio against
+it is what the study machinery — pool or Dask, batching, scheduling, the
+ledger — is answerable for.
 
 ``--large N`` runs one study of N cases on the largest worker count with the
 default executor and prints its rate, the time 10^4 cases take at that rate,
@@ -213,11 +219,15 @@ def build_cpu(study, count: int = 20) -> float:
     return (time.process_time() - start) * 1e3 / len(specs)
 
 
-def bare_worker(study_path: str, start: int, count: int, n: int, barrier, queue) -> None:
-    """The workers' job alone: ``count`` cases in batches of ``n`` after one warm-up batch.
+def bare_worker(study_path: str, which: slice, n: int, barrier, queue) -> None:
+    """The workers' job alone: the study's cases ``which``, in batches of ``n``.
 
-    Runs in a process of its own (spawned); waits at ``barrier`` with the
-    others, then puts (wall s, process CPU s, cases) on ``queue``.
+    Runs in a process of its own (spawned): loads the study and imports what
+    a study worker imports before its first task (``warm_up``), waits at
+    ``barrier`` with the others, then runs the batches — the first one with
+    its first calls, as a study worker's first task is — and puts (start,
+    end: ``time.monotonic``, which every process shares; process CPU s;
+    cases) on ``queue``.
     """
     import studies.batch as batch_module
     from studies.executor import _metadata, _value_kinds, payloads
@@ -227,68 +237,80 @@ def bare_worker(study_path: str, start: int, count: int, n: int, barrier, queue)
     root = Path(tempfile.mkdtemp(prefix="bare-", dir=Path(study_path).parent))
     try:
         StudyStore(root).open(study.name, study.digest, len(study.cases), series=study.series)
-        items = payloads(study, root)
+        items = payloads(study, root)[which]
         common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
-
-        def task(lo: int, hi: int) -> dict:
-            return {**common, "batch_id": batch_module.new_batch_id(), "items": items[lo:hi]}
-
         batch_module.warm_up()
-        batch_module.run_batch(task(0, n))  # first calls, outside the timing
-        barrier.wait()
-        wall, cpu = time.perf_counter(), time.process_time()
-        for lo in range(start, start + count, n):
-            batch_module.run_batch(task(lo, min(lo + n, start + count)))
-        queue.put((time.perf_counter() - wall, time.process_time() - cpu, count))
+        barrier.wait(timeout=600)
+        start, cpu = time.monotonic(), time.process_time()
+        for lo in range(0, len(items), n):
+            chunk = items[lo : lo + n]
+            batch_module.run_batch(
+                {**common, "batch_id": batch_module.new_batch_id(), "items": chunk}
+            )
+        queue.put((start, time.monotonic(), time.process_time() - cpu, len(items)))
     finally:
         shutil.rmtree(root, ignore_errors=True)
 
 
-def ceiling(study_path: Path, cases: int, workers: int, n: int = 20) -> float:
-    """The machine's own speed-up of the workers' job on ``workers`` processes against one.
+def ceiling(study_path: Path, stride: int, n: int, order: tuple[int, int] = (1, 2)) -> float:
+    """The machine's own speed-up of the workers' job on 2 processes against 1.
 
-    Each process runs ``cases`` cases of the study (different ones, batches
-    of ``n``) bare (:func:`bare_worker`); printed with the figures, returned.
+    The work is the study's: every ``stride``-th case of its own file, all
+    in one process, then the same cases dealt to two processes as a study
+    deals them to two workers (every other one each), batches of ``n``;
+    the processes start together (a barrier) and the rate is the cases over
+    the time from their common start to the last one's end. ``order``: which
+    count runs first (alternated from round to round). Printed; returned.
     """
     import multiprocessing as mp
+    import queue as queue_module
 
     ctx = mp.get_context("spawn")
     rates = {}
-    for k in (1, workers):
+    for k in order:
         barrier, queue = ctx.Barrier(k), ctx.Queue()
         procs = [
             ctx.Process(
                 target=bare_worker,
-                args=(str(study_path), n + i * cases, cases, n, barrier, queue),
+                args=(str(study_path), slice(i * stride, None, k * stride), n, barrier, queue),
             )
             for i in range(k)
         ]
         for proc in procs:
             proc.start()
-        got = [queue.get() for _ in procs]
+        got: list[tuple[float, float, float, int]] = []
+        while len(got) < k:  # a worker that dies stops the benchmark, not hangs it
+            try:
+                got.append(queue.get(timeout=1.0))
+            except queue_module.Empty:
+                codes = [proc.exitcode for proc in procs]
+                if any(code not in (None, 0) for code in codes):
+                    for proc in procs:
+                        proc.terminate()
+                    message = f"--ceiling: a bare worker failed (exit codes {codes})"
+                    raise SystemExit(message) from None
         for proc in procs:
             proc.join()
-        rates[k] = sum(c / wall for wall, _, c in got)
-        cpu = ", ".join(f"{1e3 * c_cpu / c:.1f}" for _, c_cpu, c in got)
+        start, end = min(g[0] for g in got), max(g[1] for g in got)
+        rates[k] = sum(g[3] for g in got) / (end - start)
+        cpu = ", ".join(f"{1e3 * c_cpu / c:.1f}" for _, _, c_cpu, c in got)
         print(
             f"    the workers' job bare, {k} process(es) at once: {rates[k]:.2f} cases/s "
             f"(CPU per case {cpu} ms); {load()}",
             flush=True,
         )
-    ratio = rates[workers] / rates[1]
-    print(
-        f"    the machine's own speed-up of this work, {workers} processes vs 1: {ratio:.2f}x",
-        flush=True,
-    )
+    ratio = rates[2] / rates[1]
+    print(f"    the machine's own speed-up of this work, 2 processes vs 1: {ratio:.2f}x")
     return ratio
 
 
 def summarise(executor: str, ratios: list[float], limits: list[float]) -> None:
-    """The median speed-up over the rounds (alternating runs), and the machine's beside it.
+    """The median speed-up over the rounds, and the machine's beside it.
 
     On a machine whose speed drifts by tens of per cent within a minute, one
-    pair of runs says little; the rounds alternate 1 and 2 workers (and the
-    bare job) so that a drift falls on both sides.
+    pair of runs says little; the rounds alternate their order (odd ones run
+    the bare job first and 2 workers before 1) so that a drift falls on both
+    sides.
     """
     import statistics
 
@@ -450,17 +472,21 @@ def main() -> None:
                 f"{time.perf_counter() - start:.2f} s"
             )
             return
-        study = load_study(study_file(tmp, args.cases, args.samples, args.series))
+        study_path = study_file(tmp, args.cases, args.samples, args.series)
+        study = load_study(study_path)
         build_ms = build_cpu(study)
-        # the bare runs' cases: a warm-up batch, then a share of the study's size per process
-        share = max(20, args.cases // 4)
-        bare_study = study_file(tmp / "bare", 20 + max(workers) * share, args.samples, args.series)
+        # the bare runs: every other case of the study's own file (half its work)
+        stride, bare_batch = (2 if args.cases >= 40 else 1), args.batch or 50
         for executor in args.executors.split(","):
             ratios: list[float] = []
             limits: list[float] = []
+            compare = args.ceiling and 1 in workers and 2 in workers
             for rep in range(args.repeat):
                 rates = {}
-                for w in workers:
+                odd = rep % 2 == 1  # odd rounds run in the reverse order: a drift falls both ways
+                if compare and odd:
+                    limits.append(ceiling(study_path, stride, bare_batch, (2, 1)))
+                for w in reversed(workers) if odd else workers:
                     out = tmp / f"{executor}-{w}-{rep}"
                     wall, stats, *cpu = run(study, out, w, executor, args.batch)
                     rates[w] = report(
@@ -475,8 +501,8 @@ def main() -> None:
                         f"({two_after / one_after:.2f}x after the start-up)"
                     )
                     ratios.append(two_after / one_after)
-                if args.ceiling and max(workers) > 1:
-                    limits.append(ceiling(bare_study, share, max(workers)))
+                if compare and not odd:
+                    limits.append(ceiling(study_path, stride, bare_batch))
             summarise(executor, ratios, limits)
     finally:
         if not args.keep:
