@@ -16,7 +16,19 @@ _F64 = NDArray[np.float64]
 
 
 def checked_loads(N: ArrayLike, shape: tuple[int, ...]) -> _F64:
-    """``N`` broadcast to ``shape`` (v's), finite and ≥ 0, N.
+    """The normal loads broadcast to the velocities' shape, checked finite and ≥ 0.
+
+    Parameters
+    ----------
+    N : array_like
+        Normal loads, N, broadcastable to ``shape``.
+    shape : tuple of int
+        The sliding velocities' shape, (n,) or (n, m).
+
+    Returns
+    -------
+    ndarray, shape ``shape``
+        N as floats (a read-only broadcast view when ``N`` is smaller).
 
     Raises
     ------

@@ -227,7 +227,7 @@ def run_study(
 
     from posture_align.errors import PostureAlignError
     from studies.dask_run import check_connect_timeout
-    from studies.executor import check_scheduler, execute, worker_count
+    from studies.executor import check_batch, check_scheduler, execute, worker_count
     from studies.extend import extend_folder
     from studies.output import atomic_write_text
     from studies.report import render
@@ -239,6 +239,7 @@ def run_study(
     if warning:
         logging.getLogger(__name__).warning("%s", warning)
     check_connect_timeout(connect_timeout)
+    check_batch(batch)  # every option checked before the folder is touched (an extension)
     if scheduler is not None:
         check_scheduler(scheduler)
     check_out_dir(out)

@@ -387,6 +387,10 @@ def execute(
     ledger = Ledger(root)
     ledger.acquire()
     try:
+        # again under the lock: another run may have rewritten study.json meanwhile
+        store.open(
+            study.name, study.digest, len(study.cases), study.inputs, study.version, study.series
+        )
         state = ledger.load()
         if (root / "cases").is_dir() and not state.done:
             log.warning(

@@ -36,6 +36,7 @@ from posture_align.errors import ConfigError
 from studies.ledger import Ledger
 from studies.output import atomic_write_text
 from studies.sampling import effective_samples
+from studies.store import StudyStore
 from studies.study_digest import study_digest
 from studies.sweep import CaseSpec, Study
 
@@ -71,6 +72,10 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
         Its sampling settings as ``study.json`` records them (``mode``,
         ``seed``, ``samples`` as written).
 
+    A folder extended from this very study (its digest in ``extended``) is
+    recorded as this study again when no case beyond it has run
+    (:func:`_back_to_earlier`), and ``None`` is returned.
+
     Returns
     -------
     int or None
@@ -81,10 +86,13 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
     ConfigError
         For a study of the same name, mode and seed with more samples that
         cannot extend the folder: mode ``lhs``; a grid combined with the
-        samples (the case ids shift); first samples that are not those the
-        folder holds (a distribution, the base case or an analysis changed);
-        cases in its ledger that are not among them. Or when another run is
-        writing to the folder.
+        samples (the case ids shift); first samples computed from other input
+        files, by another version or storing other series (named, as
+        :meth:`studies.store.StudyStore.mismatch` does), or otherwise not
+        those the folder holds (a distribution, the base case or an analysis
+        changed); cases in its ledger that are not among them. For this
+        study on a folder extended from it once cases beyond it have run.
+        Or when another run is writing to the folder.
     """
     manifest = Path(root) / "study.json"
     old = _read(manifest)
@@ -92,7 +100,7 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
     if old is None or old.get("digest") == study.digest or plan is None:
         return None
     if _earlier(old, study.digest) is not None:
-        _back_to_earlier(root, study, sampling, old)
+        _back_to_earlier(root, study, sampling)
         return None
     was = old.get("sampling")
     if not isinstance(was, dict) or old.get("name") != study.name:
@@ -135,8 +143,10 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
             old.get("inputs") != inputs
             or old.get("version") != study.version
             or old.get("series", "all") != study.series
-        ):
-            return None  # StudyStore.open names the changed input file, version or series
+        ):  # named over the first samples' own inputs, not files only the new ones read
+            raise ConfigError(
+                StudyStore(root).mismatch(old, study.name, inputs, study.version, study.series)
+            )
         raise ConfigError(
             f"{where}; this run asks for {n}, but its first {k} samples are not those in "
             f"the folder (a distribution, the base case or an analysis changed); {ADVICE}"
@@ -185,9 +195,7 @@ def _earlier(old: dict[str, Any], digest: str) -> int | None:
     return None
 
 
-def _back_to_earlier(
-    root: Path, study: Study, sampling: dict[str, Any], old: dict[str, Any]
-) -> None:
+def _back_to_earlier(root: Path, study: Study, sampling: dict[str, Any]) -> None:
     """The folder was extended from ``study``: make it ``study`` again if nothing beyond it ran.
 
     An extension recorded but never computed (the run stopped before its
@@ -218,9 +226,9 @@ def _back_to_earlier(
             samples = held.get("samples") if isinstance(held, dict) else None
             raise ConfigError(
                 f"{root}: holds study {study.name!r} extended to {cases} cases "
-                f"(samples = {samples}), of which {len(beyond)} finished ones are not among "
-                f"the {len(ids)} of this run ({beyond[0]}, …): run the study with samples = "
-                f"{samples} or more to go on, or choose another --out"
+                f"(samples = {samples}), {len(beyond)} of them computed (or to be computed "
+                f"again) beyond the {len(ids)} of this run ({beyond[0]}, …): run the study "
+                "with more samples to go on, or choose another --out"
             )
         _record(manifest, current, study, sampling, current["extended"][:index])
     finally:

@@ -100,7 +100,7 @@ class StudyStore:
             old = self._manifest(manifest)
             if old.get("digest") != digest:
                 raise ConfigError(
-                    self._mismatch(old, name, inputs or {}, version, series, sampling)
+                    self.mismatch(old, name, inputs or {}, version, series, sampling)
                 )
             return
         record: dict[str, Any] = {
@@ -137,7 +137,7 @@ class StudyStore:
             )
         return old
 
-    def _mismatch(
+    def mismatch(
         self,
         old: dict[str, Any],
         name: str,
@@ -146,6 +146,11 @@ class StudyStore:
         series: str | list[str] = "all",
         sampling: dict[str, Any] | None = None,
     ) -> str:
+        """The refusal of a folder whose ``study.json`` (``old``) is not this study's.
+
+        Names what differs, in this order: the input files, the version, the
+        stored series, the sampling settings; else the study's name.
+        """
         advice = "choose another --out, or remove the folder to compute the study afresh"
         old_inputs = old.get("inputs")
         if old.get("name") == name and isinstance(old_inputs, dict):

@@ -271,6 +271,7 @@ def test_a_bad_out_fails_before_any_computation(tmp_path, capsys):
         ["plan", "case.toml"],
         ["verify"],
         ["align", "case.toml", "--measured", "m.csv"],
+        ["study", "study.toml"],
     ],
 )
 @pytest.mark.parametrize("out", ["", "  "])

@@ -422,8 +422,8 @@ def test_a_terminated_pool_leaves_no_wakeup_pipe_open_for_the_exit_hook():
     pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
     pool.submit(time.sleep, 30)
     time.sleep(0.5)  # the manager thread and the worker are up
-    managers = [t for t in cf_process._threads_wakeups if t.is_alive()]
-    assert managers, "no live manager thread: the test sees nothing"
+    manager = pool._executor_manager_thread  # this pool's, not another test's
+    assert manager is not None and manager.is_alive(), "no live manager thread: nothing seen"
+    wakeup = cf_process._threads_wakeups[manager]
     _terminate(pool)
-    assert not any(t.is_alive() for t in managers)
-    assert all(w._closed for t, w in cf_process._threads_wakeups.items() if t in managers)
+    assert not manager.is_alive() and wakeup._closed

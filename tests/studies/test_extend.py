@@ -215,8 +215,8 @@ def test_the_smaller_study_on_a_completed_extension_is_refused_naming_the_sample
     code, _, err = run(write(tmp_path, 4), out, capsys)
     assert code == 2 and "Traceback" not in err
     assert "extended to 8 cases (samples = 8)" in err
-    assert "4 finished ones are not among the 4 of this run" in err
-    assert "samples = 8 or more" in err
+    assert "4 of them computed (or to be computed again) beyond the 4 of this run" in err
+    assert "with more samples to go on" in err
     assert (out / "study.json").read_text() == before
 
 
