@@ -349,3 +349,48 @@ def test_a_base_file_is_an_input_of_the_first_samples_and_a_changed_one_is_named
     base.write_text(base.read_text() + "# an edit\n")
     code, _, err = run(study(4), changed, capsys)
     assert code == 2 and "changed since: case.toml" in err
+
+
+CSV_CHOICE = """
+[study]
+name = "files"
+[base.trajectory]
+kind = "csv"
+file = "a.csv"
+[base.mechanism.friction]
+model = "none"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["mp"]
+[sweep]
+mode = "random"
+samples = {samples}
+seed = {seed}
+"trajectory.file" = {{ choice = ["a.csv", "b.csv"] }}
+"""
+
+
+def test_a_file_only_the_new_samples_read_does_not_refuse_the_extension(tmp_path, capsys):
+    # the first samples' inputs are compared, not the larger study's (which adds b.csv)
+    from studies.sampling import draw
+
+    choice = parse_distribution("trajectory.file", {"choice": ["a.csv", "b.csv"]})
+    seed = next(
+        s
+        for s in range(1, 500)
+        if [d["trajectory.file"] for d in draw("random", 6, [choice], s)][:2] == ["a.csv"] * 2
+        and "b.csv" in [d["trajectory.file"] for d in draw("random", 6, [choice], s)]
+    )
+    for name, amplitude in (("a.csv", 0.01), ("b.csv", 0.02)):
+        t = np.arange(0.0, 1.0 + 1e-9, 0.25)
+        rows = [f"{a!r},{float(1.24 + amplitude * np.sin(a))!r},0.0,0.0" for a in t.tolist()]
+        (tmp_path / name).write_text("t,z,alpha,beta\n" + "\n".join(rows) + "\n")
+    small, large = tmp_path / "small.toml", tmp_path / "large.toml"
+    small.write_text(CSV_CHOICE.format(samples=2, seed=seed))
+    large.write_text(CSV_CHOICE.format(samples=6, seed=seed))
+    out = tmp_path / "out"
+    assert run(small, out, capsys)[0] == 0
+    assert "b.csv" not in manifest(out)["inputs"]
+    code, text, err = run(large, out, capsys)
+    assert code == 0 and "4 cases run, 2 already done" in text, err
+    assert "b.csv" in manifest(out)["inputs"]
