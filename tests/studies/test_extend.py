@@ -274,31 +274,23 @@ def test_grid_keys_with_sampling_are_refused(tmp_path, capsys):
     assert (out / "study.json").read_text() == before
 
 
-def test_fewer_samples_are_refused_as_before(tmp_path, capsys, four):
+@pytest.mark.parametrize(
+    ("samples", "changed", "message"),
+    [
+        (2, {}, "sweep.samples = 4 there, 2 in this run"),  # fewer: refused as before
+        (8, {"seed": 2}, "sweep.seed = 1 there, 2 in this run"),  # as before
+        # more samples, but a distribution changed: the first 4 are not those computed
+        (8, {"mean": 570.0}, "its first 4 samples are not those in the folder"),
+    ],
+)
+def test_a_study_that_is_not_an_extension_is_refused_and_the_folder_kept(
+    tmp_path, capsys, four, samples, changed, message
+):
     out = copy(four, tmp_path)
     before = (out / "study.json").read_text()
-    code, _, err = run(write(tmp_path, 2), out, capsys)
+    code, _, err = run(write(tmp_path, samples, **changed), out, capsys)
     assert code == 2 and "Traceback" not in err
-    assert "sweep.samples = 4 there, 2 in this run" in err
-    assert (out / "study.json").read_text() == before
-
-
-def test_a_changed_seed_is_refused_as_before(tmp_path, capsys, four):
-    out = copy(four, tmp_path)
-    before = (out / "study.json").read_text()
-    code, _, err = run(write(tmp_path, 8, seed=2), out, capsys)
-    assert code == 2
-    assert "sweep.seed = 1 there, 2 in this run" in err
-    assert (out / "study.json").read_text() == before
-
-
-def test_other_first_samples_are_refused(tmp_path, capsys, four):
-    # more samples, but a distribution changed: the first 4 are not those computed
-    out = copy(four, tmp_path)
-    before = (out / "study.json").read_text()
-    code, _, err = run(write(tmp_path, 8, mean=570.0), out, capsys)
-    assert code == 2
-    assert "its first 4 samples are not those in the folder" in err
+    assert message in err
     assert (out / "study.json").read_text() == before
 
 
