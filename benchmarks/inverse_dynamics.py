@@ -19,6 +19,12 @@ compiled kernels (numba, :mod:`dynamics.kernels`, :mod:`allocation.kernels`);
 the first call of the process (numba's import and the kernels loaded from
 their on-disk cache, or compiled if it is cold) is reported beside. Below
 ``allocation.kernels.MIN_SAMPLES`` samples the numpy path runs.
+
+The allocator: ``dc`` end to end is first timed with glibc's default
+thresholds, with the minor page faults per call; then the thresholds are
+fixed as the ``posture-align`` command and every study worker fix them
+(:func:`studies.malloc_tuning.tune`), and every other figure, the goal's
+among them, is taken so (a script calls ``posture_align.tune_allocator()``).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[var] = "1"
 
 import argparse  # noqa: E402
+import resource  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -38,6 +45,7 @@ from dynamics.mechanism import without_friction  # noqa: E402
 from dynamics.newton_euler import _Model, inverse_dynamics  # noqa: E402
 from dynamics.presets import wang2023  # noqa: E402
 from dynamics.trajectory import paper_trajectory  # noqa: E402
+from studies.malloc_tuning import tune  # noqa: E402
 
 METHODS = (
     "dc",
@@ -59,6 +67,14 @@ GOAL = 1e6
 def best_of(repeat: int, fn) -> float:
     """Best wall time of ``repeat`` runs (one run when it takes over 2 s)."""
     return best_wall_and_cpu(repeat, fn)[0]
+
+
+def faults_per_call(fn, calls: int = 5) -> float:
+    """Minor page faults of this process per call of ``fn`` (mean of ``calls``)."""
+    start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(calls):
+        fn()
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - start) / calls
 
 
 def best_wall_and_cpu(repeat: int, fn) -> tuple[float, float]:
@@ -91,6 +107,14 @@ def main() -> None:
     start = time.perf_counter()
     inverse_dynamics(mech, traj, "dc")  # the first call: numba and the kernels load
     t_first = time.perf_counter() - start
+
+    def dc() -> None:
+        inverse_dynamics(mech, traj, "dc")
+
+    # glibc's default thresholds first: the process has not fixed them yet
+    t_default, cpu_default = best_wall_and_cpu(args.repeat, dc)
+    faults_default = faults_per_call(dc)
+    tuned = tune()
     model = _Model(mech, traj)
     problem = model.problem(np.zeros((n, len(mech.joints))), traj.t)
     t_model = best_of(args.repeat, lambda: _Model(mech, traj))
@@ -132,6 +156,15 @@ def main() -> None:
                 f"  dc end to end, process CPU time: {cpu_all:.4f} s ({n / cpu_all:,.0f} "
                 f"samples/s) = {cpu_all / cpu_solve:.2f} × the solve's ({cpu_solve:.4f} s)"
             )
+            if tuned:
+                print(
+                    f"  dc end to end, glibc's default allocator thresholds: {t_default:.4f} s "
+                    f"({n / t_default:,.0f} samples/s, CPU {cpu_default:.4f} s), "
+                    f"{faults_default:,.0f} page faults a call; fixed as the command fixes "
+                    f"them: {faults_per_call(dc):,.0f} a call ({t_default / t_all:.2f} × faster)"
+                )
+            else:
+                print("  (allocator thresholds not set: not glibc, or POSTURE_ALIGN_MALLOC)")
             kernels.COMPILED = False
             t_ref = best_of(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
             kernels.COMPILED = True

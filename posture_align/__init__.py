@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # what a type checker and an IDE see; at run time, __getattr_
     from studies.case import Case
     from studies.entry import StudyOutcome, load_case, run_study, simulation_options
     from studies.entry import verify_case as verify
+    from studies.malloc_tuning import tune as tune_allocator
 
     __version__: str
 
@@ -81,6 +82,8 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "plan": "posture_align.api",
     "align": ("studies.alignment", "align_case"),
     "Alignment": "studies.alignment",
+    # the process
+    "tune_allocator": ("studies.malloc_tuning", "tune"),
 }
 #: Subpackages and modules exposed as attributes.
 _MODULES: dict[str, str] = {"presets": "dynamics.presets", "errors": "posture_align.errors"}
@@ -119,6 +122,7 @@ __all__ = [
     "plan",
     "align",
     "Alignment",
+    "tune_allocator",
     "presets",
     "errors",
 ]

@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from studies import worker_malloc
+from studies import malloc_tuning
 from studies.analyses import analysis_labels, run_case
 from studies.store import (
     StudyStore,
@@ -72,13 +72,13 @@ def warm_up() -> None:
     (pyarrow's Parquet writer, ≈ 80 ms: charged to the first task it would
     inflate that task's time, from which the batch size is first chosen, and
     its share of the overhead per case.) Run once in each worker process. Also
-    fixes the allocator's thresholds (:func:`studies.worker_malloc.tune`).
+    fixes the allocator's thresholds (:func:`studies.malloc_tuning.tune`).
     """
     import pyarrow.parquet  # noqa: F401
 
     import studies.dataset  # noqa: F401
 
-    worker_malloc.tune()
+    malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
 
 
 def run_one(task: Task) -> Result:
@@ -88,7 +88,8 @@ def run_one(task: Task) -> Result:
     run again one case at a time). Library warnings (a scipy
     ``RuntimeWarning``, …) are logged at INFO rather than printed.
     """
-    worker_malloc.tune()  # once per process: a worker that joined after the warm-up
+    # once per process: a worker that joined after the warm-up
+    malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
     marker = Path(task["root"]) / RUNNING / task["batch_id"]
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(str(os.getpid()), encoding="utf-8")

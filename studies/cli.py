@@ -145,6 +145,9 @@ def _main(argv: Sequence[str] | None) -> int:
     if isinstance(out, str) and not out.strip():  # Path("") would be the current folder
         print(f"error: --out: expected a folder, got {out!r}", file=sys.stderr)
         return EXIT_USAGE
+    from studies.malloc_tuning import tune  # here, not at import: --help never loads ctypes
+
+    tune()  # large arrays kept in the heap between calls (studies/malloc_tuning.py)
     try:
         return int(args.func(args))
     except ConfigError as exc:
