@@ -28,7 +28,9 @@ from __future__ import annotations
 import inspect
 import math
 import os
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -39,6 +41,7 @@ from allocation.platform_matrix import PlatformMatrix
 __all__ = [
     "COMPILED",
     "compiled",
+    "compiled_from",
     "internal_force_norm",
     "jit",
     "matvec",
@@ -81,12 +84,36 @@ COMPILED: bool = not _numpy_only(os.environ.get("POSTURE_ALIGN_NUMPY", ""))
 MIN_SAMPLES = 50_000
 
 
+#: A thread's own fewest samples for the compiled path, set by :func:`compiled_from`.
+_override = threading.local()
+
+
 def compiled(n: int) -> bool:
     """Whether the compiled kernels run for ``n`` samples.
 
-    :data:`COMPILED` and ``n`` ≥ :data:`MIN_SAMPLES` (both read at each call).
+    :data:`COMPILED` and ``n`` ≥ :data:`MIN_SAMPLES`, or ≥ the threshold a
+    :func:`compiled_from` block of this thread sets (read at each call).
     """
-    return COMPILED and n >= MIN_SAMPLES
+    least = getattr(_override, "min_samples", None)
+    return COMPILED and n >= (MIN_SAMPLES if least is None else least)
+
+
+@contextmanager
+def compiled_from(min_samples: int | None) -> Iterator[None]:
+    """Run this thread's calls in the block compiled from ``min_samples`` samples.
+
+    For work whose size makes numba's one-off load pay although each call is
+    small: a large study's cases (:mod:`studies.batch`). ``None`` leaves
+    :data:`MIN_SAMPLES` in force. :data:`COMPILED` False (``POSTURE_ALIGN_NUMPY=1``)
+    still wins. The block's calls give the numpy path's results to round-off,
+    not bit for bit (the module docstring).
+    """
+    previous = getattr(_override, "min_samples", None)
+    _override.min_samples = min_samples
+    try:
+        yield
+    finally:
+        _override.min_samples = previous
 
 
 def jit(namespace: dict[str, Any]) -> None:

@@ -230,7 +230,7 @@ def bare_worker(study_path: str, which: slice, n: int, barrier, queue) -> None:
     cases) on ``queue``.
     """
     import studies.batch as batch_module
-    from studies.executor import _metadata, _value_kinds, payloads
+    from studies.executor import payloads, task_common
     from studies.store import StudyStore
 
     study = load_study(Path(study_path))
@@ -238,7 +238,7 @@ def bare_worker(study_path: str, which: slice, n: int, barrier, queue) -> None:
     try:
         StudyStore(root).open(study.name, study.digest, len(study.cases), series=study.series)
         items = payloads(study, root)[which]
-        common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
+        common = task_common(study, root)
         batch_module.warm_up()
         barrier.wait(timeout=600)
         start, cpu = time.monotonic(), time.process_time()
@@ -337,7 +337,7 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str
     from collections import defaultdict
 
     import studies.batch as batch_module
-    from studies.executor import _metadata, _value_kinds, payloads
+    from studies.executor import payloads, task_common
     from studies.store import StudyStore
 
     study = load_study(study_file(tmp, n * (batches + 1), samples, series))
@@ -345,7 +345,7 @@ def profile_batch(tmp: Path, n: int, samples: int, batches: int = 2, series: str
     shutil.rmtree(root, ignore_errors=True)
     StudyStore(root).open(study.name, study.digest, len(study.cases), series=study.series)
     items = payloads(study, root)
-    common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
+    common = task_common(study, root)
 
     def task(k: int) -> dict:
         chunk = items[n * k : n * (k + 1)]

@@ -24,6 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from allocation import kernels
 from studies import malloc_tuning
 from studies.analyses import analysis_labels, run_case
 from studies.store import (
@@ -52,8 +53,27 @@ MAX_BATCH_BYTES = 256 * 2**20
 #: Tasks in flight per worker: one running, one queued, so that no worker waits.
 IN_FLIGHT = 2
 
+#: Fewest cases for which a study runs the compiled kernels in every case (its
+#: cases are below :data:`allocation.kernels.MIN_SAMPLES`): numba's load, about
+#: 1.4 s per worker from its cache (16 s the first time on a machine, when it
+#: compiles), against about 7 ms less CPU per case (the paper's motion, 2001
+#: samples, dc and mp with friction: 14 against 21.5 ms).
+COMPILED_STUDY_CASES = 1000
+
 Task = dict[str, Any]
 Result = dict[str, Any]
+
+
+def kernels_from(cases: int) -> int | None:
+    """The ``kernels_from`` of a study's tasks: 0 (every case compiled) or None.
+
+    Decided by the number of cases alone (:data:`COMPILED_STUDY_CASES`), never
+    by what a worker has run before: a resumed or re-run study computes each
+    case on the same path as a fresh one. The two paths agree to round-off,
+    not bit for bit, so a study extended across the threshold holds cases of
+    both.
+    """
+    return 0 if cases >= COMPILED_STUDY_CASES else None
 
 
 def new_batch_id() -> str:
@@ -137,7 +157,8 @@ def run_batch(task: Task) -> Result:
         before = time.thread_time()  # this thread's: a Dask worker's others run beside it
         try:
             _inject_fault(case_id)
-            rows = run_case(payload, store)
+            with kernels.compiled_from(task.get("kernels_from")):
+                rows = run_case(payload, store)
             cases_cpu += time.thread_time() - before
         except Exception as exc:  # noqa: BLE001 - a fault of one case, recorded
             store.take(case_id)

@@ -39,6 +39,7 @@ from studies.batch import (
     Task,
     clear_started,
     failure_result,
+    kernels_from,
     run_one,
     split,
     started,
@@ -321,6 +322,23 @@ def _progress(total: int, done: int, enabled: bool) -> Any:
     )
 
 
+def task_common(study: Study, root: Path) -> dict[str, Any]:
+    """What every task of ``study`` in ``root`` carries beside its cases.
+
+    ``root``; ``kinds`` (each swept value's kinds, :func:`_value_kinds`);
+    ``meta`` (the files' schema metadata, :func:`_metadata`); and
+    ``kernels_from`` (:func:`studies.batch.kernels_from`: whether every case
+    runs the compiled kernels), decided by the study's size alone, so that a
+    resumed study runs its cases as a fresh run does.
+    """
+    return {
+        "root": str(root),
+        "kinds": _value_kinds(study),
+        "meta": _metadata(study),
+        "kernels_from": kernels_from(len(study.cases)),
+    }
+
+
 def _value_kinds(study: Study) -> dict[str, list[str]]:
     """Each swept (or sampled) value's kinds over the whole study: one column type for all."""
     from studies.dataset import value_kinds
@@ -407,8 +425,7 @@ def execute(
         if skipped:
             log.info("resuming: %d of %d cases already done", skipped, len(study.cases))
         bar = _progress(len(study.cases), skipped, progress)
-        common = {"root": str(root), "kinds": _value_kinds(study), "meta": _metadata(study)}
-        batcher = Batcher(items, workers, batch, common)
+        batcher = Batcher(items, workers, batch, task_common(study, root))
         run_stats = stats if stats is not None else RunStats()
         run_stats.opened = opened
 

@@ -205,3 +205,28 @@ def test_a_kernel_compiles_uncached_where_no_cache_can_be_written(monkeypatch):
     monkeypatch.setattr(numba, "njit", other)
     with pytest.raises(RuntimeError, match="something else"):
         kernels.njit_cached(_twice)
+
+
+def test_a_compiled_from_block_lowers_the_threshold_for_its_thread_only(monkeypatch):
+    import threading
+
+    monkeypatch.setattr(kernels, "MIN_SAMPLES", 50_000)  # the module's own (autouse sets 0)
+    small = kernels.MIN_SAMPLES - 1
+    assert not kernels.compiled(small)
+    seen = []
+    with kernels.compiled_from(0):
+        assert kernels.compiled(small) and kernels.compiled(1)
+        other = threading.Thread(target=lambda: seen.append(kernels.compiled(small)))
+        other.start()
+        other.join()
+        with kernels.compiled_from(None):  # None: MIN_SAMPLES again, then restored
+            assert not kernels.compiled(small)
+        assert kernels.compiled(small)
+    assert seen == [False]
+    assert not kernels.compiled(small)
+    with pytest.raises(RuntimeError), kernels.compiled_from(0):
+        raise RuntimeError("a failing case")
+    assert not kernels.compiled(small)  # restored on the way out of an error
+    monkeypatch.setattr(kernels, "COMPILED", False)  # POSTURE_ALIGN_NUMPY=1 still wins
+    with kernels.compiled_from(0):
+        assert not kernels.compiled(kernels.MIN_SAMPLES)
