@@ -20,11 +20,14 @@ the first call of the process (numba's import and the kernels loaded from
 their on-disk cache, or compiled if it is cold) is reported beside. Below
 ``allocation.kernels.MIN_SAMPLES`` samples the numpy path runs.
 
-The allocator: ``dc`` end to end is first timed with glibc's default
-thresholds, with the minor page faults per call; then the thresholds are
-fixed as the ``posture-align`` command and every study worker fix them
-(:func:`studies.malloc_tuning.tune`), and every other figure, the goal's
-among them, is taken so (a script calls ``posture_align.tune_allocator()``).
+The allocator: this process fixes glibc's allocator thresholds first, as
+the ``posture-align`` command does (:func:`studies.malloc_tuning.tune`,
+trim 1 GiB); a script gets them from ``posture_align.tune_allocator()``.
+With ``dc`` among the methods, ``dc`` end to end is then also timed in
+fresh processes, ``--allocator-rounds`` pairs of them taken in turns: one
+with glibc's default thresholds (``POSTURE_ALIGN_MALLOC=keep``, what a
+script gets without the call) and one fixing them at its start, each with
+its minor page faults per call; the medians are printed.
 """
 
 from __future__ import annotations
@@ -35,8 +38,13 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[var] = "1"
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import resource  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -69,7 +77,7 @@ def best_of(repeat: int, fn) -> float:
     return best_wall_and_cpu(repeat, fn)[0]
 
 
-def faults_per_call(fn, calls: int = 5) -> float:
+def faults_per_call(fn: Callable[[], object], calls: int = 5) -> float:
     """Minor page faults of this process per call of ``fn`` (mean of ``calls``)."""
     start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(calls):
@@ -95,26 +103,62 @@ def best_wall_and_cpu(repeat: int, fn) -> tuple[float, float]:
     return min(wall), min(cpu)
 
 
+def dc_probe(samples: int, repeat: int) -> dict[str, float | bool]:
+    """``dc`` end to end in this (fresh) process: best wall s, faults per call, tuned or not."""
+    tuned = tune()  # at the start, as the command; a no-op with POSTURE_ALIGN_MALLOC=keep
+    mech = without_friction(wang2023())
+    traj = paper_trajectory(step=20.0 / (samples - 1))
+
+    def dc() -> None:
+        inverse_dynamics(mech, traj, "dc")
+
+    dc()  # numba and the kernels load
+    wall = best_of(repeat, dc)
+    return {"wall": wall, "faults": faults_per_call(dc), "tuned": tuned}
+
+
+def allocator_rounds(samples: int, repeat: int, rounds: int) -> dict[str, list[dict]]:
+    """:func:`dc_probe` in fresh processes, default and tuned thresholds in turns."""
+    found: dict[str, list[dict]] = {"default": [], "tuned": []}
+    for k in range(rounds):
+        order = ("default", "tuned") if k % 2 == 0 else ("tuned", "default")
+        for which in order:
+            env = {**os.environ, "POSTURE_ALIGN_MALLOC": "keep" if which == "default" else ""}
+            out = subprocess.run(
+                [sys.executable, __file__, "--samples", str(samples), "--repeat", str(repeat)]
+                + ["--dc-probe"],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            found[which].append(json.loads(out.stdout.splitlines()[-1]))
+    return found
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=100_000)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument(
+        "--allocator-rounds",
+        type=int,
+        default=2,
+        help="pairs of fresh processes timing dc with glibc's default and fixed thresholds",
+    )
+    parser.add_argument("--dc-probe", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.dc_probe:
+        print(json.dumps(dc_probe(args.samples, args.repeat)))
+        return
+    tuned = tune()  # as the posture-align command, before anything is computed
     mech = without_friction(wang2023())
     traj = paper_trajectory(step=20.0 / (args.samples - 1))
     n = traj.n
     start = time.perf_counter()
     inverse_dynamics(mech, traj, "dc")  # the first call: numba and the kernels load
     t_first = time.perf_counter() - start
-
-    def dc() -> None:
-        inverse_dynamics(mech, traj, "dc")
-
-    # glibc's default thresholds first: the process has not fixed them yet
-    t_default, cpu_default = best_wall_and_cpu(args.repeat, dc)
-    faults_default = faults_per_call(dc)
-    tuned = tune()
     model = _Model(mech, traj)
     problem = model.problem(np.zeros((n, len(mech.joints))), traj.t)
     t_model = best_of(args.repeat, lambda: _Model(mech, traj))
@@ -156,14 +200,7 @@ def main() -> None:
                 f"  dc end to end, process CPU time: {cpu_all:.4f} s ({n / cpu_all:,.0f} "
                 f"samples/s) = {cpu_all / cpu_solve:.2f} × the solve's ({cpu_solve:.4f} s)"
             )
-            if tuned:
-                print(
-                    f"  dc end to end, glibc's default allocator thresholds: {t_default:.4f} s "
-                    f"({n / t_default:,.0f} samples/s, CPU {cpu_default:.4f} s), "
-                    f"{faults_default:,.0f} page faults a call; fixed as the command fixes "
-                    f"them: {faults_per_call(dc):,.0f} a call ({t_default / t_all:.2f} × faster)"
-                )
-            else:
+            if not tuned:
                 print("  (allocator thresholds not set: not glibc, or POSTURE_ALIGN_MALLOC)")
             kernels.COMPILED = False
             t_ref = best_of(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
@@ -173,6 +210,21 @@ def main() -> None:
                 f"({n / t_ref:,.0f} samples/s, {t_ref / t_solve:.2f} × the solve; "
                 f"compiled {t_ref / t_all:.2f} × faster)"
             )
+    if "dc" in alloc_time and args.allocator_rounds > 0:
+        found = allocator_rounds(args.samples, args.repeat, args.allocator_rounds)
+        if all(r["tuned"] for r in found["tuned"]):
+            wall = {k: statistics.median(r["wall"] for r in v) for k, v in found.items()}
+            faults = {k: statistics.median(r["faults"] for r in v) for k, v in found.items()}
+            print(
+                f"dc end to end in fresh processes, {args.allocator_rounds} of each in turns "
+                f"(medians of their best of {args.repeat}): glibc's default thresholds "
+                f"{wall['default']:.4f} s ({n / wall['default']:,.0f} samples/s, "
+                f"{faults['default']:,.0f} page faults a call); fixed at the start as the "
+                f"command fixes them {wall['tuned']:.4f} s ({n / wall['tuned']:,.0f} samples/s, "
+                f"{faults['tuned']:,.0f} a call): {wall['default'] / wall['tuned']:.2f} × faster"
+            )
+            for k, v in found.items():
+                print(f"  {k}: " + ", ".join(f"{r['wall']:.4f} s/{r['faults']:,.0f}" for r in v))
     if "dc" in alloc_time and "mp" in alloc_time:
         print(
             f"dc/mp allocation time ratio: {alloc_time['dc'] / alloc_time['mp']:.3f} "

@@ -15,7 +15,7 @@ default both thresholds adapt (mmap rises to the largest block freed, up to
   a worker the paper's inverse dynamics (2001 samples, preset friction) took
   12.9 ms instead of 8.9 ms, with 2.3 times the page faults.
 - With the adaptive default, ``dc`` at 10⁵ samples (friction off) faulted
-  about 8 000 pages in per call, some 20 ms of system time in 85 ms
+  7 000–9 000 pages in per call, some 20 ms of system time in 85–95 ms
   (``benchmarks/inverse_dynamics.py`` prints both allocators' figures).
 
 :func:`tune` fixes the mmap threshold at the ceiling of glibc's adaptation
@@ -29,12 +29,16 @@ default both thresholds adapt (mmap rises to the largest block freed, up to
   before it runs (not for ``--help``), and a script calling
   ``posture_align.tune_allocator()``. A call of 10⁵ samples peaks near
   350 MB resident; with 64 MiB the heap still handed most of it back after a
-  call when the process had fixed the thresholds late (8 000–9 000 faults a
-  call), with 1 GiB about 700 faults a call.
+  call (8 000–9 000 faults a call when the thresholds were fixed late in the
+  process), with 1 GiB fixed at the start between none and a few hundred.
 
-Memory is only kept that the process has used: its peak resident memory does
-not grow. The first call in a process sets
-the thresholds; later calls return its outcome. Off glibc (macOS, Windows,
+The price is memory: what the process has freed stays resident, up to the
+trim threshold at the top of its heap, and with the mmap threshold fixed,
+blocks up to 32 MiB come from the heap, where a hole below a live block is
+never returned. The peak can grow a little: at 2 × 10⁵ samples one review
+measured 562 MiB against 531–533 MiB with glibc's defaults, at 10⁵ no clear
+difference. A later call with another threshold sets that one (the last call
+wins); with the same one it returns at once. Off glibc (macOS, Windows,
 musl), or with ``POSTURE_ALIGN_MALLOC=keep`` in the environment, it does
 nothing.
 """
@@ -42,9 +46,10 @@ nothing.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import logging
 import os
+from collections.abc import Callable
+from typing import Literal
 
 log = logging.getLogger(__name__)
 
@@ -59,12 +64,14 @@ TRIM_THRESHOLD = 2**30
 #: Environment variable: ``keep`` leaves the allocator as the process started it.
 ENV = "POSTURE_ALIGN_MALLOC"
 
-#: The outcome of this process's one attempt (None: not tried yet).
-_outcome: bool | None = None
+#: glibc's ``mallopt``, once looked up (None: not yet; False: there is none, or ``keep``).
+_mallopt: Callable[[int, int], int] | Literal[False] | None = None
+#: The trim threshold this process has set, bytes (None: none yet).
+_trim: int | None = None
 
 
 def tune(trim_threshold: int = TRIM_THRESHOLD) -> bool:
-    """Set glibc's mmap and trim thresholds, once per process.
+    """Set glibc's mmap threshold and the given trim threshold for this process.
 
     Parameters
     ----------
@@ -76,30 +83,40 @@ def tune(trim_threshold: int = TRIM_THRESHOLD) -> bool:
     Returns
     -------
     bool
-        Whether they are set. Only the first call tries (``mallopt``, after
-        loading the C library); later calls return its outcome.
+        Whether the thresholds are now as asked. The C library is looked up
+        once per process (a failure is not retried); a call asking for the
+        threshold already set returns at once, one asking for another sets it.
     """
-    global _outcome
-    if _outcome is None:
-        _outcome = _set_thresholds(trim_threshold)
-    return _outcome
-
-
-def _set_thresholds(trim_threshold: int) -> bool:
-    """Call ``mallopt`` for both thresholds; False off glibc or with ``keep``."""
-    if os.environ.get(ENV, "").strip().lower() == "keep":
+    global _trim
+    if _trim == trim_threshold:
+        return True
+    mallopt = _load()
+    if mallopt is None:
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # not glibc: nothing to tune
-        return False
-    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    mallopt.restype = ctypes.c_int
-    ok = mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
-    ok = mallopt(M_TRIM_THRESHOLD, trim_threshold) == 1 and ok
+    ok = (_trim is not None or mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1) and (
+        mallopt(M_TRIM_THRESHOLD, trim_threshold) == 1
+    )
     log.debug("malloc thresholds: mmap %d, trim %d bytes (%s)", MMAP_THRESHOLD, trim_threshold, ok)
+    if ok:
+        _trim = trim_threshold
     return ok
+
+
+def _load() -> Callable[[int, int], int] | None:
+    """The process's ``mallopt``, looked up once; None off glibc or with ``keep``."""
+    global _mallopt
+    if _mallopt is None:
+        _mallopt = False
+        if os.environ.get(ENV, "").strip().lower() != "keep":
+            try:  # the symbols the process has loaded: libc's among them, no ldconfig run
+                function = ctypes.CDLL(None).mallopt
+            except (OSError, AttributeError, TypeError):  # not glibc: nothing to tune
+                function = None
+            if function is not None:
+                function.argtypes = [ctypes.c_int, ctypes.c_int]
+                function.restype = ctypes.c_int
+                _mallopt = function
+    return _mallopt if _mallopt is not False else None
 
 
 __all__ = ["ENV", "MMAP_THRESHOLD", "TRIM_THRESHOLD", "WORKER_TRIM_THRESHOLD", "tune"]

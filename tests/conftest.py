@@ -10,6 +10,19 @@ from dynamics.presets import wang2023
 from dynamics.trajectory import Trajectory, trajectory_from_expressions
 
 
+@pytest.fixture(autouse=True)
+def _allocator_of_this_process_untouched(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No test fixes the pytest process's malloc thresholds (an in-process CLI run would).
+
+    The thresholds would hold for the rest of the session and keep its freed
+    memory; processes a test starts tune as they would
+    (tests/studies/test_malloc_tuning.py tests the function itself).
+    """
+    from studies import malloc_tuning
+
+    monkeypatch.setattr(malloc_tuning, "_mallopt", False)
+
+
 @pytest.fixture
 def machine() -> Mechanism:
     """The paper's machine with the preset's (assumed) friction."""

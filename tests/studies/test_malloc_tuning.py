@@ -35,7 +35,12 @@ FAULTS = textwrap.dedent(
 def _run(env_extra):
     env = {**os.environ, **env_extra}
     out = subprocess.run(
-        [sys.executable, "-c", FAULTS], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", FAULTS],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
     )
     before, after, tuned = out.stdout.split()
     return int(before), int(after), tuned == "True"
@@ -68,17 +73,36 @@ class _FakeLibc:
         self.mallopt = mallopt
 
 
-def test_tune_calls_mallopt_once_per_process(monkeypatch):
-    calls = []
-    monkeypatch.setattr(malloc_tuning, "_outcome", None)
+def _fresh(monkeypatch, cdll):
+    """This process as if it had not looked ``mallopt`` up yet, with ``cdll`` for ctypes.CDLL."""
+    monkeypatch.setattr(malloc_tuning, "_mallopt", None)
+    monkeypatch.setattr(malloc_tuning, "_trim", None)
     monkeypatch.delenv(malloc_tuning.ENV, raising=False)
-    monkeypatch.setattr(malloc_tuning.ctypes, "CDLL", lambda name: _FakeLibc(calls))
+    monkeypatch.setattr(malloc_tuning.ctypes, "CDLL", cdll)
+
+
+def test_tune_sets_each_threshold_once_and_a_later_other_one_too(monkeypatch):
+    calls = []
+    _fresh(monkeypatch, lambda name: _FakeLibc(calls))
     assert malloc_tuning.tune()
     assert malloc_tuning.tune()
     assert calls == [
         (malloc_tuning.M_MMAP_THRESHOLD, malloc_tuning.MMAP_THRESHOLD),
         (malloc_tuning.M_TRIM_THRESHOLD, malloc_tuning.TRIM_THRESHOLD),
     ]
+    # a study worker in this very process (an in-process Dask scheduler) asks for its own
+    assert malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
+    assert malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
+    assert calls[2:] == [(malloc_tuning.M_TRIM_THRESHOLD, malloc_tuning.WORKER_TRIM_THRESHOLD)]
+
+
+def test_keep_is_read_once_and_leaves_mallopt_alone(monkeypatch):
+    calls = []
+    _fresh(monkeypatch, lambda name: _FakeLibc(calls))
+    monkeypatch.setenv(malloc_tuning.ENV, "keep")
+    assert not malloc_tuning.tune()
+    assert not malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
+    assert calls == []
 
 
 def test_a_failed_attempt_is_not_repeated_every_task(monkeypatch):
@@ -88,9 +112,7 @@ def test_a_failed_attempt_is_not_repeated_every_task(monkeypatch):
         tries.append(name)
         raise OSError("no C library here")
 
-    monkeypatch.setattr(malloc_tuning, "_outcome", None)
-    monkeypatch.delenv(malloc_tuning.ENV, raising=False)
-    monkeypatch.setattr(malloc_tuning.ctypes, "CDLL", no_libc)
+    _fresh(monkeypatch, no_libc)
     assert not malloc_tuning.tune()
     assert not malloc_tuning.tune()
     assert len(tries) == 1
@@ -121,15 +143,42 @@ LARGE = textwrap.dedent(
 
 def _run_large(trim):
     env = {**os.environ, malloc_tuning.ENV: ""}
-    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    for name in ALLOCATOR_ENV:
+        env.pop(name, None)
     out = subprocess.run(
-        [sys.executable, "-c", LARGE, trim], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", LARGE, trim],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
     )
     before, after, tuned = out.stdout.split()
     return int(before), int(after), tuned == "True"
 
 
+#: The environment that changes glibc's allocator (removed for the large-call test).
+ALLOCATOR_ENV = (
+    "MALLOC_TRIM_THRESHOLD_",
+    "MALLOC_MMAP_THRESHOLD_",
+    "MALLOC_TOP_PAD_",
+    "MALLOC_ARENA_MAX",
+    "GLIBC_TUNABLES",
+)
+
+
+def _pages_fault_one_by_one() -> bool:
+    """False where a heap page fault may map 2 MiB (transparent huge pages ``always``)."""
+    try:
+        with open("/sys/kernel/mm/transparent_hugepage/enabled", encoding="ascii") as fh:
+            return "[always]" not in fh.read()
+    except OSError:
+        return True
+
+
 @glibc
+@pytest.mark.skipif(not _pages_fault_one_by_one(), reason="huge pages fault 2 MiB at a time")
+@pytest.mark.skipif("LD_PRELOAD" in os.environ, reason="another allocator may be preloaded")
 def test_a_command_keeps_a_large_call_s_memory_which_the_default_hands_back():
     pages = 10 * 48 * 2**18 * 8 // 4096  # every page of every round
     before, after, tuned = _run_large("-")  # glibc's adaptive default throughout
@@ -148,9 +197,7 @@ def test_a_study_worker_keeps_less_free_memory_than_a_command(monkeypatch):
     from studies import batch
 
     calls = []
-    monkeypatch.setattr(malloc_tuning, "_outcome", None)
-    monkeypatch.delenv(malloc_tuning.ENV, raising=False)
-    monkeypatch.setattr(malloc_tuning.ctypes, "CDLL", lambda name: _FakeLibc(calls))
+    _fresh(monkeypatch, lambda name: _FakeLibc(calls))
     batch.warm_up()
     assert calls == [
         (malloc_tuning.M_MMAP_THRESHOLD, malloc_tuning.MMAP_THRESHOLD),
@@ -162,12 +209,13 @@ def test_a_study_worker_keeps_less_free_memory_than_a_command(monkeypatch):
 def test_the_command_tunes_before_it_runs_and_help_does_not(monkeypatch, capsys, tmp_path):
     from studies import cli
 
-    seen = []
-    monkeypatch.setattr(malloc_tuning, "tune", lambda *a: seen.append(a) or True)
-    code = cli.main(["inverse-dynamics", "--out", str(tmp_path / "out")])
+    out = tmp_path / "out"
+    seen = []  # at each call: whether the command had written its folder yet
+    monkeypatch.setattr(malloc_tuning, "tune", lambda *a: seen.append((a, out.exists())) or True)
+    code = cli.main(["inverse-dynamics", "--out", str(out)])
     capsys.readouterr()
-    assert code == 0
-    assert seen == [()]  # the default: the command's threshold
+    assert code == 0 and (out / "forces.csv").is_file()
+    assert seen == [((), False)]  # the command's threshold (the default), before it ran
     code = subprocess.run(
         [
             sys.executable,
@@ -179,5 +227,6 @@ def test_the_command_tunes_before_it_runs_and_help_does_not(monkeypatch, capsys,
         capture_output=True,
         text=True,
         check=True,
+        timeout=120,
     )
     assert code.stdout.split()[-1] == "False"
