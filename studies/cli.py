@@ -99,8 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from studies.interrupt import exit_code, sigterm_as_interrupt
 
-    previous = sys.unraisablehook
+    previous, stdout = sys.unraisablehook, sys.stdout
     sys.unraisablehook = _redeliver_interrupt
+    sys.stdout = _PipeTolerant(stdout)  # type: ignore[assignment]
     try:
         with sigterm_as_interrupt():
             try:
@@ -110,7 +111,53 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print("interrupted" + (f": {note}" if note else ""), file=sys.stderr)
                 return exit_code()
     finally:
-        sys.unraisablehook = previous
+        sys.stdout.flush()  # through the wrapper: a closed pipe cannot fail the exit's flush
+        sys.unraisablehook, sys.stdout = previous, stdout
+
+
+class _PipeTolerant:
+    """Standard output that a reader closing it early (``| head``) cannot break.
+
+    What a command prints on standard output is for the person reading it;
+    the files it writes are the results. A ``BrokenPipeError`` from a print
+    would abort the command half-way (a ``compare`` then discarded its staged
+    files): the stream's file descriptor is pointed at the null device
+    instead, and the command goes on, its exit code unchanged.
+    """
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return int(self._stream.write(text))
+        except BrokenPipeError:
+            self._to_null()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._to_null()
+
+    def _to_null(self) -> None:
+        import os
+
+        try:
+            fd = self._stream.fileno()
+        except (AttributeError, OSError, ValueError):  # not a file (a test's capture)
+            return
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, fd)
+        os.close(null)
+        try:  # what the stream still holds goes to the null device now
+            self._stream.flush()
+        except OSError:
+            pass
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
 
 
 def _redeliver_interrupt(unraisable: Any) -> None:
