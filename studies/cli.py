@@ -101,7 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     previous, stdout = sys.unraisablehook, sys.stdout
     sys.unraisablehook = _redeliver_interrupt
-    sys.stdout = _PipeTolerant(stdout)  # type: ignore[assignment]
+    sys.stdout = _PipeTolerant(stdout)
     try:
         with sigterm_as_interrupt():
             try:
