@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from studies.plots import Bounded, Series, _pyplot, bounded_panels, save
+from studies.limits_check import REL_TOL
+from studies.plots import Bounded, Series, _pyplot, bounded_panels, draw_bounded, save
 from verification.compare import (
     DESIGN_ANGLE_ACCURACY,
     DESIGN_POSITION_ACCURACY,
@@ -21,13 +22,17 @@ def plot_sim_drives(
     cmp: SimulationComparison,
     title: str,
     compliant: SimulationComparison | None = None,
+    bounds: np.ndarray | None = None,
 ) -> Any:
-    """Per actuator: model and simulated drive, and below it their difference in N.
+    """Per actuator: model and simulated drive with its bounds, and below it their difference in N.
 
     With ``compliant`` (every axis position-controlled: ``dc`` with the servo
     compliance 1/k_p in series with the rods, the model of the machine that
     is simulated), its drive is drawn beside the rigid model's, and its
-    difference from the simulation beside the rigid one's.
+    difference from the simulation beside the rigid one's. ``bounds``
+    (n_actuators, 2), N, in ``cmp.actuators`` order (the case's
+    ``limits.drive``): each is drawn, named and shaded beyond, and samples
+    beyond it are marked (:func:`studies.plots.draw_bounded`).
     Returns the figure (written and closed).
     """
     plt = _pyplot()
@@ -44,19 +49,20 @@ def plot_sim_drives(
     for a, name in enumerate(cmp.actuators):
         top, bottom = axes[0, a], axes[1, a]
         mode = "force" if name in cmp.force_controlled else "position"
-        top.plot(
-            cmp.t, cmp.model_drive[:, a], lw=1.6, color="C0", label=f"rigid model ({cmp.method})"
-        )
+        curves = [Series(f"rigid model ({cmp.method})", cmp.t, cmp.model_drive)]
         if compliant is not None:
-            top.plot(
-                compliant.t,
-                compliant.model_drive[:, a],
-                lw=1.2,
-                ls="-.",
-                color="C2",
-                label="servo-compliant model (dc)",
-            )
-        top.plot(cmp.t, cmp.sim_drive[:, a], lw=1.0, ls="--", color="C1", label="MuJoCo")
+            curves.append(Series("servo-compliant model (dc)", compliant.t, compliant.model_drive))
+        curves.append(Series("MuJoCo", cmp.t, cmp.sim_drive))
+        lower, upper = (None, None) if bounds is None else (bounds[a, 0], bounds[a, 1])
+        panel = Bounded(name, "N", lower, upper, a, "driving force")
+        colours = ["C0", "C2", "C1"] if compliant is not None else ["C0", "C1"]
+        draw_bounded(top, curves, panel, colours, REL_TOL)
+        if a:
+            top.set_ylabel("")
+        marks = [(h, lab) for h, lab in zip(*top.get_legend_handles_labels(), strict=True)]
+        marks = [(h, lab) for h, lab in marks if "bound" in lab]  # this actuator's own
+        if marks:
+            top.legend(*zip(*marks, strict=True), fontsize=6, loc="best")
         top.set_title(f"{name} ({mode} control)", fontsize=9)
         dev = cmp.deviations[a]
         pct = "" if dev.max_pct is None else f", {dev.max_pct:.3g} %"
@@ -83,13 +89,14 @@ def plot_sim_drives(
         for ax in (top, bottom):
             ax.grid(True, alpha=0.3)
         bottom.set_xlabel("time t (s)")
-    axes[0, 0].set_ylabel("driving force (N)")
     axes[1, 0].set_ylabel("simulated − model (N)")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    more, more_labels = axes[1, 0].get_legend_handles_labels()
-    fig.legend(
-        handles + more, labels + more_labels, loc="outside lower center", ncol=5, fontsize=8
-    )
+    curves = [
+        (h, lab)
+        for ax in (axes[0, 0], axes[1, 0])
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True)
+        if "bound" not in lab
+    ]
+    fig.legend(*zip(*curves, strict=True), loc="outside lower center", ncol=5, fontsize=8)
     fig.suptitle(title)
     return save(fig, path, dpi=110)
 

@@ -64,6 +64,7 @@ def _simulate(
             result.comparison,
             f"MuJoCo against the model ({method}) — {case.name}, {mode}",
             result.compliant_comparison,
+            case.limits.drive,
         )
         plot_tracking(out / "tracking.png", result.comparison)
         plot_sim_internal_force(

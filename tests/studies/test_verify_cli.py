@@ -49,6 +49,14 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
     assert "servo-compliant model (dc)" in labels and "rigid model (dc)" in labels
     assert "MuJoCo − servo-compliant model" in labels
     assert all("compliant: max" in ax.get_title() for ax in fig.axes[5:])
+    # each drive panel draws that actuator's bounds of the case
+    from studies.entry import load_case
+
+    expected = load_case(case).limits.drive
+    for a, ax in enumerate(fig.axes[:5]):
+        lines = [ln for ln in ax.get_lines() if "bound" in ln.get_label()]
+        drawn = sorted(float(ln.get_ydata()[0]) for ln in lines)
+        assert drawn == sorted(float(b) for b in expected[a]) and drawn[0] < 0.0 < drawn[1]
     # sim_internal_force.png draws the case's bound (ROOMY: 5000 N)
     (fig,) = internal
     bounds = [ln for ln in fig.axes[0].get_lines() if "bound" in ln.get_label()]
