@@ -51,6 +51,8 @@ import os
 from collections.abc import Callable
 from typing import Literal
 
+from posture_align.errors import ConfigError
+
 log = logging.getLogger(__name__)
 
 #: glibc's ``mallopt`` parameters (malloc.h).
@@ -61,6 +63,8 @@ MMAP_THRESHOLD = 32 * 2**20
 WORKER_TRIM_THRESHOLD = 2 * MMAP_THRESHOLD
 #: Free memory a process other than a study worker keeps at the top of its heap, bytes.
 TRIM_THRESHOLD = 2**30
+#: The largest threshold ``mallopt`` takes (a C ``int``).
+INT_MAX = 2**31 - 1
 #: Environment variable: ``keep`` leaves the allocator as the process started it.
 ENV = "POSTURE_ALIGN_MALLOC"
 
@@ -86,8 +90,22 @@ def tune(trim_threshold: int = TRIM_THRESHOLD) -> bool:
         Whether the thresholds are now as asked. The C library is looked up
         once per process (a failure is not retried); a call asking for the
         threshold already set returns at once, one asking for another sets it.
+
+    Raises
+    ------
+    ConfigError
+        For a threshold that is not a whole number from 0 to 2³¹ − 1.
     """
     global _trim
+    if (
+        not isinstance(trim_threshold, int)
+        or isinstance(trim_threshold, bool)
+        or not 0 <= trim_threshold <= INT_MAX
+    ):
+        raise ConfigError(
+            f"trim_threshold: {trim_threshold!r}; expected a whole number of bytes from 0 "
+            f"to {INT_MAX} (glibc takes a C int), e.g. {TRIM_THRESHOLD}"
+        )
     if _trim == trim_threshold:
         return True
     mallopt = _load()

@@ -90,13 +90,13 @@ def plot_sim_drives(
             ax.grid(True, alpha=0.3)
         bottom.set_xlabel("time t (s)")
     axes[1, 0].set_ylabel("simulated − model (N)")
-    curves = [
+    shared = [
         (h, lab)
         for ax in (axes[0, 0], axes[1, 0])
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True)
         if "bound" not in lab
     ]
-    fig.legend(*zip(*curves, strict=True), loc="outside lower center", ncol=5, fontsize=8)
+    fig.legend(*zip(*shared, strict=True), loc="outside lower center", ncol=5, fontsize=8)
     fig.suptitle(title)
     return save(fig, path, dpi=110)
 

@@ -230,3 +230,14 @@ def test_the_command_tunes_before_it_runs_and_help_does_not(monkeypatch, capsys,
         timeout=120,
     )
     assert code.stdout.split()[-1] == "False"
+
+
+@pytest.mark.parametrize("value", [2**32, -1, 1.5, True, "1GiB"])
+def test_a_threshold_glibc_cannot_take_is_refused_naming_it(monkeypatch, value):
+    from posture_align.errors import ConfigError
+
+    calls = []
+    _fresh(monkeypatch, lambda name: _FakeLibc(calls))
+    with pytest.raises(ConfigError, match=r"trim_threshold: .*expected a whole number"):
+        malloc_tuning.tune(value)
+    assert calls == []
