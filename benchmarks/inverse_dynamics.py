@@ -202,14 +202,17 @@ def main() -> None:
             )
             if not tuned:
                 print("  (allocator thresholds not set: not glibc, or POSTURE_ALIGN_MALLOC)")
-            kernels.COMPILED = False
-            t_ref = best_of(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
-            kernels.COMPILED = True
-            print(
-                f"  dc end to end, numpy reference path: {t_ref:.4f} s "
-                f"({n / t_ref:,.0f} samples/s, {t_ref / t_solve:.2f} × the solve; "
-                f"compiled {t_ref / t_all:.2f} × faster)"
-            )
+            if kernels.compiled(n):
+                kernels.COMPILED = False
+                t_ref = best_of(args.repeat, lambda: inverse_dynamics(mech, traj, "dc"))
+                kernels.COMPILED = True
+                print(
+                    f"  dc end to end, numpy reference path: {t_ref:.4f} s "
+                    f"({n / t_ref:,.0f} samples/s, {t_ref / t_solve:.2f} × the solve; "
+                    f"compiled {t_ref / t_all:.2f} × faster)"
+                )
+            else:
+                print(f"  (the numpy path ran: below {kernels.MIN_SAMPLES} samples a call)")
     if "dc" in alloc_time and args.allocator_rounds > 0:
         found = allocator_rounds(args.samples, args.repeat, args.allocator_rounds)
         if all(r["tuned"] for r in found["tuned"]):
