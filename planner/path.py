@@ -273,15 +273,20 @@ def path_from_waypoints(
             f"{field}: shape {pts.shape}; expected at least 2 points [{', '.join(coords.names)}]"
         )
     label = list(labels) if labels is not None else [f"{field}[{k}]" for k in range(len(pts))]
+
+    def named(row: Array) -> str:  # by name: the point may have been given in another order
+        pairs = zip(coords.names, row, strict=True)
+        return "{" + ", ".join(f"{n}: {float(v)!r}" for n, v in pairs) + "}"
+
     if not np.all(np.isfinite(pts)):
         k = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-        raise ConfigError(f"{label[k]} = {pts[k].tolist()}; expected finite numbers")
+        raise ConfigError(f"{label[k]} = {named(pts[k])}; expected finite numbers")
     d = joint_displacements(mech, pts)
     chord = np.linalg.norm(np.diff(d, axis=0), axis=1)
     if np.any(chord <= 1e-12):
         k = int(np.flatnonzero(chord <= 1e-12)[0])
         raise ConfigError(
-            f"{label[k + 1]} = {pts[k + 1].tolist()} repeats {label[k]}; "
+            f"{label[k + 1]} = {named(pts[k + 1])} repeats {label[k]}; "
             "expected consecutive waypoints at different poses"
         )
     knots = np.concatenate([[0.0], np.cumsum(chord)])

@@ -345,7 +345,7 @@ def test_a_6_dof_machine_plans_between_poses_by_name(tmp_path, capsys):
     [
         (
             '[plan]\nmethod = "ocp"\nstart = [1.24, 0.0, 0.0]\ngoal = [1.24, 0.0, 0.0]\n',
-            "plan.goal = [1.24, 0.0, 0.0] repeats plan.start",
+            "plan.goal = {z: 1.24, alpha: 0.0, beta: 0.0} repeats plan.start",
         ),
         (
             '[plan]\nmethod = "ocp"\nstart = [1.24, 0.0, 0.0]\ngoal = [1.25, 0.0, 0.0]\n'
