@@ -55,9 +55,11 @@ IN_FLIGHT = 2
 
 #: Fewest cases for which a study runs the compiled kernels in every case (its
 #: cases are below :data:`allocation.kernels.MIN_SAMPLES`): numba's load, about
-#: 1.4 s per worker from its cache (16 s the first time on a machine, when it
-#: compiles), against about 7 ms less CPU per case (the paper's motion, 2001
-#: samples, dc and mp with friction: 14 against 21.5 ms).
+#: 0.8–1.4 s per worker from its cache (10–16 s in each worker that starts
+#: before the kernels were ever compiled on the machine, or where no cache can be
+#: written), against about 6 ms less CPU per case (the paper's motion, 2001
+#: samples, dc and mp, the preset friction: 16–18 against 21–24 ms in a study).
+#: It pays from about 150–250 cases per worker: 1000 cases suit 2–4 workers.
 COMPILED_STUDY_CASES = 1000
 
 Task = dict[str, Any]
@@ -70,8 +72,20 @@ def kernels_from(cases: int) -> int | None:
     Decided by the number of cases alone (:data:`COMPILED_STUDY_CASES`), never
     by what a worker has run before: a resumed or re-run study computes each
     case on the same path as a fresh one. The two paths agree to round-off,
-    not bit for bit, so a study extended across the threshold holds cases of
-    both.
+    not bit for bit: a study extended across the threshold holds cases of
+    both, and a row's ``case.json`` rerun alone (numpy below
+    :data:`allocation.kernels.MIN_SAMPLES`) gives a large study's row to
+    round-off.
+
+    Parameters
+    ----------
+    cases : int
+        The study's number of cases.
+
+    Returns
+    -------
+    int or None
+        The ``min_samples`` of :func:`allocation.kernels.compiled_from`.
     """
     return 0 if cases >= COMPILED_STUDY_CASES else None
 
@@ -101,6 +115,33 @@ def warm_up() -> None:
     malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
 
 
+_kernels_loaded = False
+
+
+def load_kernels() -> None:
+    """Load the compiled kernels in this process (once): numba, then each from its cache.
+
+    A tiny inverse dynamics of the paper's machine by ``dc`` and ``mp`` on the
+    compiled path, about 0.8–1.4 s the first time in a process (10–16 s where
+    the kernels have never been compiled on this machine), so that the first
+    task of a study that runs them (:func:`kernels_from`) is timed like the
+    others. A machine of another layout calls the same kernels.
+    """
+    global _kernels_loaded
+    if _kernels_loaded:
+        return
+    from dynamics.mechanism import without_friction
+    from dynamics.newton_euler import inverse_dynamics
+    from dynamics.presets import wang2023
+    from dynamics.trajectory import paper_trajectory
+
+    mech, traj = without_friction(wang2023()), paper_trajectory(step=0.5)
+    with kernels.compiled_from(0):
+        for method in ("dc", "mp"):
+            inverse_dynamics(mech, traj, method)
+    _kernels_loaded = True
+
+
 def run_one(task: Task) -> Result:
     """The unit of work of a worker: :func:`run_batch`, library warnings logged.
 
@@ -110,6 +151,8 @@ def run_one(task: Task) -> Result:
     """
     # once per process: a worker that joined after the warm-up
     malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
+    if task.get("kernels_from") is not None:
+        load_kernels()  # before the task's clock: its time sizes the next batches
     marker = Path(task["root"]) / RUNNING / task["batch_id"]
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(str(os.getpid()), encoding="utf-8")
@@ -284,7 +327,8 @@ class Batcher:
         (at most :data:`MAX_BATCH`, and at most :data:`MAX_BATCH_BYTES` of
         time series), never so many that the last tasks leave workers idle.
     common : dict
-        Keys every task carries (``root``, ``kinds``, ``meta``).
+        Keys every task carries (``root``, ``kinds``, ``meta``, ``kernels_from``:
+        :func:`studies.executor.task_common`).
     """
 
     def __init__(

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from posture_align.errors import ConfigError
+from studies.batch import COMPILED_STUDY_CASES, kernels_from
 from studies.ledger import Ledger
 from studies.output import atomic_write_text
 from studies.sampling import effective_samples
@@ -183,6 +184,15 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
         n,
         sum(1 for c in prefix if c.case_id in state.done),
     )
+    if kernels_from(len(prefix)) != kernels_from(len(study.cases)):
+        log.warning(
+            "study %s: its first %d cases ran on the numpy path, the new ones run on the "
+            "compiled kernels (a study of %d cases or more): the two agree to round-off, "
+            "not bit for bit",
+            study.name,
+            len(prefix),
+            COMPILED_STUDY_CASES,
+        )
     return k
 
 

@@ -77,3 +77,28 @@ def test_a_task_runs_its_cases_as_it_says_and_both_paths_agree(monkeypatch, tmp_
         for name in numbers:  # the residual is round-off itself: to 1e-9 N
             assert np.isclose(row[name], other[name], rtol=1e-9, atol=1e-9), (key, name)
     assert not kernels.compiled(10)  # the block ended with the batch
+
+
+def test_every_task_of_a_large_study_carries_the_choice(monkeypatch, tmp_path):
+    study = _study(tmp_path)
+    monkeypatch.setattr(batch, "COMPILED_STUDY_CASES", 3)
+    batcher = batch.Batcher(payloads(study, tmp_path), 2, None, task_common(study, tmp_path))
+    tasks = list(batcher)
+    assert tasks and all(t["kernels_from"] == 0 for t in tasks)
+    # a dead worker's task run again one case at a time keeps it
+    assert all(t["kernels_from"] == 0 for t in batch.split(tasks[0]))
+
+
+def test_an_extension_across_the_threshold_says_its_cases_mix_the_paths(
+    monkeypatch, tmp_path, capsys, caplog
+):
+    from tests.studies.test_extend import run, write
+
+    monkeypatch.setattr(batch, "COMPILED_STUDY_CASES", 6)  # read here, sent in the tasks
+    out = tmp_path / "out"
+    assert run(write(tmp_path, 4), out, capsys)[0] == 0
+    assert "numpy path" not in caplog.text
+    assert run(write(tmp_path, 8), out, capsys)[0] == 0
+    assert "its first 4 cases ran on the numpy path, the new ones run on the compiled" in (
+        caplog.text
+    )
