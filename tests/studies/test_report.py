@@ -27,11 +27,81 @@ def test_a_row_that_breaks_a_limit_is_never_crowned():
         row("c0", "qp", 1600.0, 200.0),
         row("c0", "mp", 1700.0, 0.0),
     ]
-    best = {metric: strategy for metric, strategy, *_ in best_strategies(rows)}
+    best = {b.metric: b.best for b in best_strategies(rows)}
     assert best["peak_drive_1z"] == "compare:qp"
     assert best["peak_f_int"] == "compare:mp"
     assert "dc" not in " ".join(best.values())
     assert not holds_limits(rows[0]) and holds_limits(rows[1])
+
+
+def test_a_strategy_that_breaks_limits_where_it_would_look_worse_is_not_crowned():
+    # A is the lowest in the easy cases c0, c1 and breaks a limit in the hard ones c2, c3,
+    # where it would be the highest. Averaged over its own ok cases only, A (100 N) would
+    # beat B (205 N); like for like, A is not eligible and B is best over all 4 cases.
+    rows = [
+        row("c0", "A", 100.0, 10.0),
+        row("c1", "A", 100.0, 10.0),
+        row("c2", "A", 900.0, 10.0, drive_violation=50.0, status="infeasible"),
+        row("c3", "A", 900.0, 10.0, drive_violation=50.0),  # ok status, excess: still beyond
+        row("c0", "B", 110.0, 20.0),
+        row("c1", "B", 110.0, 20.0),
+        row("c2", "B", 300.0, 20.0),
+        row("c3", "B", 300.0, 20.0),
+    ]
+    ranking = {b.metric: b for b in best_strategies(rows)}
+    peak = ranking["peak_drive_1z"]
+    assert peak.best == "compare:B" and peak.mean == 205.0
+    assert (peak.used, peak.cases, peak.idle) == (4, 4, 0)
+    assert peak.flagged == {"compare:A": (2, 0)} and peak.eligible == ("compare:B",)
+    assert all("compare:A" not in b.best for b in ranking.values())
+    # the table says so
+    from studies.report_rank import ranking_html
+
+    text = ranking_html(rows)
+    assert "compare:A: beyond a limit in 2 of 4" in text and "not eligible" in text
+    assert "<td>4 of 4</td>" in text
+
+
+def test_the_means_are_over_the_same_cases_and_what_is_left_out_is_counted():
+    rows = [
+        row("c0", "dc", 100.0, 10.0),
+        row("c0", "mp", 120.0, 10.0),
+        row("c1", "dc", 500.0, 10.0),
+        row("c1", "mp", 200.0, None),  # no internal force here: c1 is left out for it only
+        row("c2", "dc", 300.0, 10.0),
+        row("c2", "mp", 250.0, 10.0),
+        row("c2", "qp", 0.0, 0.0, status="failed"),  # qp failed: not eligible
+        {"case": "c3", "analysis": "compare", "method": "-", "status": "failed"},  # no run
+    ]
+    ranking = {b.metric: b for b in best_strategies(rows)}
+    peak, f_int = ranking["peak_drive_1z"], ranking["peak_f_int"]
+    # dc and mp over c0, c1, c2 (dc 300, mp 190); c3, where nothing ran, is counted
+    assert (peak.best, peak.mean) == ("compare:mp", 190.0)
+    assert (peak.used, peak.cases, peak.idle) == (3, 4, 1)
+    assert peak.flagged == {"compare:qp": (0, 3)}  # no row in c0, c1; failed in c2
+    assert (f_int.used, f_int.best) == (2, "compare:dc = compare:mp")
+    from studies.report_rank import ranking_html
+
+    text = ranking_html(rows)
+    assert "compare:qp: failed in 3 of 3" in text
+    left = "1 where no strategy ran, 1 without a value of every eligible strategy"
+    assert f"2 of 4 (left out: {left})" in text
+
+
+def test_strategies_of_different_analyses_are_ranked_apart_and_none_may_be_eligible():
+    rows = [
+        row("c0", "dc", 100.0, 10.0, drive_violation=5.0, status="infeasible"),
+        row("c0", "mp", 120.0, 10.0, f_int_violation=5.0, status="infeasible"),
+        {**row("c0", "dc", 90.0, 10.0), "analysis": "plan"},
+    ]
+    ranking = {(b.analysis, b.metric): b for b in best_strategies(rows)}
+    none = ranking[("compare", "peak_drive_1z")]
+    assert none.best == "" and none.mean is None and none.eligible == ()
+    assert none.flagged == {"compare:dc": (1, 0), "compare:mp": (1, 0)}
+    assert ranking[("plan", "peak_drive_1z")].best == "plan:dc"
+    from studies.report_rank import ranking_html
+
+    assert "none eligible" in ranking_html(rows)
 
 
 def test_round_off_is_not_a_violation():
@@ -45,7 +115,7 @@ def test_ties_are_reported_as_ties():
     # 4e-15 N apart: a tie, not a win; both are best in the case.
     rows = [row("c0", "dc", 1500.0, 100.0), row("c0", "wpinv", 1500.0 + 4e-15, 100.0)]
     rows.append(row("c0", "mp", 1500.0 * (1 + 10 * TIE_RTOL), 100.0))
-    out = {metric: (strategy, wins) for metric, strategy, _, wins, _ in best_strategies(rows)}
+    out = {b.metric: (b.best, b.wins) for b in best_strategies(rows)}
     assert out["peak_drive_1z"] == ("compare:dc = compare:wpinv", 1)
     assert out["peak_f_int"][0] == "compare:dc = compare:mp = compare:wpinv"
 
@@ -53,7 +123,7 @@ def test_ties_are_reported_as_ties():
 def test_wall_time_is_never_ranked():
     rows = [row("c0", "dc", 1500.0, 100.0), row("c0", "mp", 1600.0, 0.0)]
     assert "seconds" not in ranked_metrics(rows)
-    assert "seconds" not in {metric for metric, *_ in best_strategies(rows)}
+    assert "seconds" not in {b.metric for b in best_strategies(rows)}
     # the actuators come from the rows, whatever the machine
     assert ranked_metrics(rows)[:2] == ["peak_drive_1z", "peak_drive_2x"]
 

@@ -1,0 +1,235 @@
+"""The report's best strategy per metric: like for like, never a strategy beyond a limit.
+
+The strategies of one analysis (``analysis:method``) are compared on the same
+cases. A strategy that broke a limit (a row not ``ok``, or an excess above
+its tolerance: :func:`studies.report_rows.holds_limits`) or failed in any
+case is *not eligible*: it is never named best, and the table says in how
+many cases of how many it broke a limit or failed. The eligible strategies
+held every limit in every case, so each is averaged over all the cases (those
+where no strategy ran are left out, and counted): the means are over the same
+cases. Leaving out instead the cases where some strategy broke a limit would
+compare the others on the easier cases only.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
+
+__all__ = ["RANKED", "TIE_RTOL", "Ranking", "best_strategies", "ranked_metrics", "ranking_html"]
+
+#: Metrics where lower is better, shown in the plots and the best-strategy table, besides
+#: one ``peak_drive_<actuator>`` per actuator of the machine. Wall time is never ranked:
+#: it measures the machine the study ran on, not the strategy.
+RANKED = ("peak_f_int", "duration")
+#: Two means within TIE_RTOL of each other (relative) are a tie, reported as one.
+TIE_RTOL = 1e-6
+
+
+class Ranking(NamedTuple):
+    """One line of the best-strategy table: one metric of one analysis.
+
+    Attributes
+    ----------
+    analysis : str
+        The analysis label; its strategies are compared with each other only.
+    metric : str
+        The metric (lower is better).
+    best : str
+        The eligible strategies of lowest mean, ties joined by ``" = "``;
+        ``""`` when no strategy is eligible or no case has a value of each.
+    mean : float or None
+        Their mean over the ``used`` cases.
+    wins : int
+        The used cases in which a best strategy is within :data:`TIE_RTOL` of
+        the case's best eligible value.
+    used : int
+        The cases the means are over: every eligible strategy has a finite value.
+    cases : int
+        The cases of the analysis.
+    idle : int
+        Cases left out because no strategy ran there (every row failed).
+    eligible : tuple of str
+        The strategies that held every limit in every case where some strategy ran.
+    flagged : dict
+        Each strategy that is not eligible → (cases beyond a limit, cases
+        failed or without a row), of the cases where some strategy ran.
+    """
+
+    analysis: str
+    metric: str
+    best: str
+    mean: float | None
+    wins: int
+    used: int
+    cases: int
+    idle: int
+    eligible: tuple[str, ...]
+    flagged: dict[str, tuple[int, int]]
+
+
+def ranked_metrics(rows: list[dict[str, Any]]) -> list[str]:
+    """The metrics to plot and rank: each actuator's peak drive, then :data:`RANKED`."""
+    drives = sorted({k for r in rows for k in r if k.startswith("peak_drive_")})
+    return [*drives, *RANKED]
+
+
+def _tied(values: dict[str, float]) -> list[str]:
+    """The keys whose value is within TIE_RTOL of the smallest (relative to its size)."""
+    low = min(values.values())
+    tol = TIE_RTOL * max(abs(low), 1e-300)
+    return sorted(k for k, v in values.items() if v - low <= tol)
+
+
+def _finite(v: Any) -> float | None:
+    y = _number(v)
+    return y if y is not None and math.isfinite(y) else None
+
+
+def _by_analysis(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[str, Any]]]]:
+    """Rows by analysis, case and strategy; a failed case's ``-`` rows register the case only."""
+    out: dict[str, dict[str, dict[str, dict[str, Any]]]] = {}
+    for r in rows:
+        label = str(r.get("analysis", "-"))
+        if label == "-":  # a case with no result recorded: no analysis to rank it in
+            continue
+        cases = out.setdefault(label, {}).setdefault(str(r["case"]), {})
+        if r.get("method") not in (None, "-"):
+            cases[f"{label}:{r['method']}"] = r
+    return out
+
+
+def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) -> list[Ranking]:
+    strategies = sorted({s for rows in by_case.values() for s in rows})
+    ran = [
+        c for c, rows in by_case.items() if any(r.get("status") != "failed" for r in rows.values())
+    ]
+    flagged: dict[str, tuple[int, int]] = {}
+    for s in strategies:
+        broke = failed = 0
+        for c in ran:
+            r = by_case[c].get(s)
+            if r is None or r.get("status") == "failed":
+                failed += 1
+            elif not holds_limits(r):
+                broke += 1
+        if broke or failed:
+            flagged[s] = (broke, failed)
+    eligible = [s for s in strategies if s not in flagged]
+    computed = [r for c in ran for r in by_case[c].values() if r.get("status") != "failed"]
+    out = []
+    for metric in ranked_metrics(computed):
+        if not any(_finite(r.get(metric)) is not None for r in computed):
+            continue
+        table = {c: {s: _finite(by_case[c][s].get(metric)) for s in eligible} for c in ran}
+        used = {
+            c: {s: y for s, y in vals.items() if y is not None}
+            for c, vals in table.items()
+            if eligible and all(y is not None for y in vals.values())
+        }
+        best, mean, wins = "", None, 0
+        if used:
+            means = {s: sum(used[c][s] for c in used) / len(used) for s in eligible}
+            tied = _tied(means)
+            best, mean = " = ".join(tied), means[tied[0]]
+            wins = sum(1 for vals in used.values() if set(tied) & set(_tied(vals)))
+        out.append(
+            Ranking(
+                analysis=label,
+                metric=metric,
+                best=best,
+                mean=mean,
+                wins=wins,
+                used=len(used),
+                cases=len(by_case),
+                idle=len(by_case) - len(ran),
+                eligible=tuple(eligible),
+                flagged=flagged,
+            )
+        )
+    return out
+
+
+def best_strategies(rows: list[dict[str, Any]]) -> list[Ranking]:
+    """Per analysis and metric, the best eligible strategy over the same cases.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Summary rows (``case``, ``analysis``, ``method``, ``status``, the metrics
+        and the limit excesses).
+
+    Returns
+    -------
+    list of Ranking
+        One per analysis (in the order of the rows) and metric that some
+        computed row of it has. Only strategies that held every limit
+        (:func:`studies.report_rows.holds_limits`) in every case where some
+        strategy ran are eligible; their means are over the same cases, those
+        where each has a finite value. Means within :data:`TIE_RTOL` are a
+        tie, listed together (``"id:dc = id:wpinv"``). Lower is better.
+    """
+    out = []
+    for label, by_case in _by_analysis(rows).items():
+        out += _rank_analysis(label, by_case)
+    return out
+
+
+def _flag_text(flagged: dict[str, tuple[int, int]], cases: int) -> str:
+    parts = []
+    for s, (broke, failed) in flagged.items():
+        what = [f"beyond a limit in {broke} of {cases}"] if broke else []
+        what += [f"failed in {failed} of {cases}"] if failed else []
+        parts.append(f"{s}: {', '.join(what)}")
+    return "; ".join(parts) or "none"
+
+
+def ranking_html(rows: list[dict[str, Any]]) -> str:
+    """The report's section "Best strategy per metric": its rule and its table."""
+    best = best_strategies(rows)
+    lines = []
+    for b in best:
+        ran = b.cases - b.idle
+        left = [f"{b.idle} where no strategy ran"] if b.idle else []
+        if b.used < ran:
+            left.append(f"{ran - b.used} without a value of every eligible strategy")
+        compared = f"{b.used} of {b.cases}" + (f" (left out: {', '.join(left)})" if left else "")
+        if b.best:
+            name = b.best
+        elif not b.eligible:
+            name = "none eligible: each strategy broke a limit or failed in some case"
+        else:
+            name = "none: no case has a value of every eligible strategy"
+        lines.append(
+            [b.metric, b.analysis, name, b.mean, b.wins, compared, _flag_text(b.flagged, ran)]
+        )
+    return "".join(
+        [
+            "<h2>Best strategy per metric</h2>",
+            "<p>Lower is better. The strategies of each analysis are compared like for like: "
+            "a strategy that broke a drive or internal-force limit (or was infeasible) "
+            "in any case, or failed in any case, is <strong>not eligible</strong> — never "
+            "named best; the last column says in how many cases. The eligible strategies "
+            "held every limit in every case, and each mean is over the same cases: every "
+            "case where some strategy ran. A limit is broken beyond the tolerance its "
+            "status is set by: max(r × |bound|, 1e-9 N), r the row's "
+            "<code>limits_rel_tol</code>, 1e-9 for an inverse dynamics and the plan's "
+            "<code>violation_tol</code> for a plan; in a summary without that column an "
+            f"excess above {LIMIT_RTOL:g} of the row's largest force. Means within a relative "
+            f"{TIE_RTOL:g} are a tie, listed as <code>a = b</code>. Wall time is not ranked.</p>",
+            _table(
+                [
+                    "metric",
+                    "analysis",
+                    "best eligible strategy (ties joined by =)",
+                    "mean",
+                    "cases it is best in",
+                    "cases compared",
+                    "not eligible (cases beyond a limit or failed, of the cases run)",
+                ],
+                lines,
+            ),
+        ]
+    )
