@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from posture_align.errors import InfeasibleError, PostureAlignError
-from studies.store import StudyStore
+from studies.store import StudyStore, series_name
 
 if TYPE_CHECKING:
     from studies.series_select import SeriesSetting
@@ -72,12 +72,56 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
         rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]
         store.write_rows(case_id, rows)
         return rows
-    store.write_config(case_id, resolved_config(case))
+    config = resolved_config(case)
+    store.write_config(case_id, config)
     series = payload.get("series", "all")
     for label, analysis in zip(labels, payload["analyses"], strict=True):
-        rows += _run_analysis(store, case, case_id, label, analysis, values, series)
+        done = _run_analysis(store, case, case_id, label, analysis, values, series)
+        for r in done:  # each row's config reruns that row: its method selected
+            name = series_name(label, r["method"])
+            store.write_config(case_id, row_config(config, analysis, r["method"]), name)
+        rows += done
     store.write_rows(case_id, rows)
     return rows
+
+
+def row_config(config: dict[str, Any], analysis: dict[str, Any], method: str) -> dict[str, Any]:
+    """The resolved case configuration that reruns one row of an analysis.
+
+    Parameters
+    ----------
+    config : dict
+        The case's resolved configuration (:func:`studies.provenance.resolved_config`).
+    analysis : dict
+        The analysis (``kind``; ``method``, the planner, for a plan).
+    method : str
+        The row's method: an allocation (``"polygon:center"`` names its rule),
+        or for a plan its ``[plan] allocation`` (``"free"`` too).
+
+    Returns
+    -------
+    dict
+        A copy of ``config``: for a plan with ``[plan] method`` and
+        ``allocation`` the row's (``posture-align plan``); otherwise with
+        ``[allocation] method`` the row's and, as the study ran it, only the
+        ``[allocation]`` keys that method reads when it is not the case's own,
+        the rule given (``posture-align inverse-dynamics``).
+    """
+    from allocation import OPTIONS
+
+    if analysis["kind"] == "plan":
+        return {
+            **config,
+            "plan": {**config["plan"], "method": analysis["method"], "allocation": method},
+        }
+    name, _, rule = method.partition(":")
+    allocation = dict(config["allocation"])
+    if name != allocation["method"]:  # the keys it does not read were not passed on
+        allocation = {k: v if k in OPTIONS.get(name, ()) else None for k, v in allocation.items()}
+    allocation["method"] = name
+    if rule:
+        allocation["rule"] = rule
+    return {**config, "allocation": allocation}
 
 
 def _row(

@@ -68,7 +68,7 @@ class StudyStore:
         self._state: LedgerState | None = None
         #: Outputs of the cases being run, until their batch is written.
         self.rows: dict[str, list[dict[str, Any]]] = {}
-        self.configs: dict[str, str] = {}
+        self.configs: dict[str, dict[str, str]] = {}  # case → row name ("": the case's) → JSON
         self.series: dict[str, dict[str, CaseSeries]] = {}
 
     def open(
@@ -239,10 +239,16 @@ class StudyStore:
         _plain(case_id, "case id")
         self.rows[case_id] = rows
 
-    def write_config(self, case_id: str, config: dict[str, Any]) -> None:
-        """Record the case's resolved configuration (stored with its rows, as JSON)."""
+    def write_config(self, case_id: str, config: dict[str, Any], row: str | None = None) -> None:
+        """Record a resolved configuration of the case (stored with its rows, as JSON).
+
+        With ``row``, a ``<analysis>-<method>`` name (:func:`series_name`), it
+        is that row's: it selects the row's method. Without, it is the case's,
+        for the rows that have none of their own.
+        """
         _plain(case_id, "case id")
-        self.configs[case_id] = json.dumps(config, default=_jsonable, sort_keys=True)
+        text = json.dumps(config, default=_jsonable, sort_keys=True)
+        self.configs.setdefault(case_id, {})["" if row is None else row] = text
 
     def write_series(
         self, case_id: str, name: str, columns: Mapping[str, Any], case: Any = None
@@ -265,19 +271,17 @@ class StudyStore:
     def take(self, case_id: str) -> list[dict[str, Any]]:
         """The records of a finished case for :func:`studies.dataset.write_batch`; forgets them.
 
-        One record per row: the row, the case's configuration (JSON) and the
-        time series written under the row's ``<analysis>-<method>`` name.
+        One record per row: the row, its configuration (JSON: the one written
+        for the row's ``<analysis>-<method>`` name, else the case's) and the
+        time series written under that name.
         """
         rows = self.rows.pop(case_id, [])
-        config = self.configs.pop(case_id, None)
+        configs = self.configs.pop(case_id, {})
         series = self.series.pop(case_id, {})
+        names = [series_name(str(r["analysis"]), str(r["method"])) for r in rows]
         return [
-            {
-                "row": row,
-                "config": config,
-                "series": series.get(series_name(str(row["analysis"]), str(row["method"]))),
-            }
-            for row in rows
+            {"row": r, "config": configs.get(n, configs.get("")), "series": series.get(n)}
+            for r, n in zip(rows, names, strict=True)
         ]
 
     def write_summary(self, rows: list[dict[str, Any]], paths: list[str]) -> Path:

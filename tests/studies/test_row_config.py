@@ -1,0 +1,119 @@
+"""A study row's ``config``, saved as a case file, reruns that row: its method, not the case's."""
+
+import json
+import textwrap
+
+import pyarrow.dataset as ds
+import pytest
+
+from studies.analyses import row_config
+from studies.cli import main
+from studies.entry import load_case
+
+# The tight limits of tight.toml, with the case's own method qp and a key only qp reads:
+# dc is beyond 1900 N on 2z, qp holds it, so the rows differ.
+STUDY = """
+[study]
+name = "rows"
+[base.mechanism.friction]
+model = "none"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 2.0, step = 0.1 }
+[base.limits]
+internal_force = 500.0
+[base.limits.drive]
+2z = [-4000.0, 1900.0]
+4z = [-4000.0, 1900.0]
+[base.allocation]
+method = "qp"
+solver = "osqp"
+[[analyses]]
+kind = "inverse-dynamics"
+allocations = ["dc", "qp", "polygon:center"]
+[[analyses]]
+kind = "compare"
+allocations = ["mp"]
+[sweep]
+"mechanism.rods.3.A" = [2.75e-3]
+"""
+
+PLAN = """
+[study]
+name = "plan-rows"
+[base.path]
+kind = "waypoints"
+points = [[1.24, 0.0, 0.0], [1.27, 0.01, 0.005], [1.30, 0.02, 0.01]]
+[base.plan]
+grid = 30
+[base.limits.drive]
+2z = [-4000.0, 1760.0]
+[[analyses]]
+kind = "plan"
+method = "toppra"
+allocations = ["dc", "free"]
+[sweep]
+"mechanism.platform.mass" = [561.0]
+"""
+
+
+def _rows(tmp_path, text):
+    (tmp_path / "study.toml").write_text(textwrap.dedent(text))
+    out = tmp_path / "out"
+    main(["study", str(tmp_path / "study.toml"), "--out", str(out), "--no-progress"])
+    rows = ds.dataset(out / "results", partitioning="hive").to_table().to_pylist()
+    assert rows and all(r["status"] in ("ok", "infeasible") for r in rows)
+    return rows
+
+
+def _saved(tmp_path, row):
+    path = tmp_path / f"{row['analysis']}-{row['method'].replace(':', '-')}.json"
+    path.write_text(row["config"])
+    return path
+
+
+def test_each_rows_config_selects_its_allocation_and_reruns_it(tmp_path, capsys):
+    rows = _rows(tmp_path, STUDY)
+    assert {(r["analysis"], r["method"]) for r in rows} == {
+        ("inverse-dynamics", "dc"),
+        ("inverse-dynamics", "qp"),
+        ("inverse-dynamics", "polygon:center"),
+        ("compare", "mp"),
+    }
+    for row in rows:
+        case = load_case(_saved(tmp_path, row))  # loads: keys dc does not read are dropped
+        name, _, rule = row["method"].partition(":")
+        assert case.method == name == case.config.allocation.method
+        assert case.config.allocation.rule == (rule or None)
+        assert case.config.allocation.solver == ("osqp" if name == "qp" else None)
+    dc = next(r for r in rows if r["method"] == "dc")
+    qp = next(r for r in rows if r["method"] == "qp")
+    assert dc["status"] == "infeasible" and qp["status"] == "ok"
+    assert dc["peak_drive_2z"] > 1900.0 >= qp["peak_drive_2z"] - 1e-6
+    # the dc row's config run alone gives the dc row, not the case's qp
+    out = tmp_path / "dc"
+    main(["inverse-dynamics", str(_saved(tmp_path, dc)), "--out", str(out), "--no-plots"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["method"] == "dc"
+    for act, peak in summary["peak_drive"].items():
+        assert peak == pytest.approx(dc[f"peak_drive_{act}"], rel=1e-9)
+
+
+def test_a_plan_rows_config_selects_its_planner_and_allocation(tmp_path, capsys):
+    rows = _rows(tmp_path, PLAN)
+    for row in rows:
+        plan = load_case(_saved(tmp_path, row)).config.plan
+        assert (plan.method, plan.allocation) == ("toppra", row["method"])
+    free = next(r for r in rows if r["method"] == "free")
+    out = tmp_path / "free"
+    main(["plan", str(_saved(tmp_path, free)), "--out", str(out), "--no-plots"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["allocation"] == "free"
+    assert summary["duration"] == pytest.approx(free["duration"], rel=1e-9)
+    # an ocp analysis selects its planner the same way
+    config = json.loads(free["config"])
+    assert row_config(config, {"kind": "plan", "method": "ocp"}, "dc")["plan"] == {
+        **config["plan"],
+        "method": "ocp",
+        "allocation": "dc",
+    }
