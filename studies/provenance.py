@@ -25,8 +25,18 @@ if TYPE_CHECKING:
 
 
 def resolved_config(case: Case) -> dict[str, Any]:
-    """The case's configuration with every default filled in, JSON-ready."""
-    return dict(case.config.model_dump(mode="json"))
+    """The case's configuration with every default filled in, JSON-ready.
+
+    A case without a motion (no ``[trajectory]`` on a machine whose
+    coordinates are not the paper's: a planning or alignment case,
+    :attr:`studies.case.Case.motion`) has no ``trajectory`` table: the default
+    one is the paper's motion, which such a machine refuses, so writing it
+    would neither load back nor describe the run.
+    """
+    config = dict(case.config.model_dump(mode="json"))
+    if case.motion is None:
+        del config["trajectory"]
+    return config
 
 
 def _jsonable(value: Any) -> Any:

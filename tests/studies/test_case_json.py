@@ -177,3 +177,86 @@ def test_align_simulate_config_reproduces_the_simulation(tmp_path, capsys):
     again = json.loads((tmp_path / "b" / "simulate.json").read_text())
     assert again["config"] == report["config"]
     _same_files(tmp_path / "a", tmp_path / "b", "simulate.csv", "trajectory.csv", "forces.csv")
+
+
+# --------------------------------------------------------------------------- other machines
+
+#: A machine without the paper's coordinates and no [trajectory]: the plan's [path] or the
+#: alignment's poses give the motion, and the case.json of the run must not add the paper's.
+LAYOUTS = {
+    "3ppps": "[[0, 0, 1.2, 0, 0, 0], [0.01, 0, 1.22, 0.002, 0, 0]]",  # x y z alpha beta gamma
+    "4dof": "[[1.2, 0, 0, 0], [1.22, 0.002, 0, 0.01]]",  # z alpha beta x
+}
+
+
+def _without_trajectory(name: str) -> str:
+    """The example machine ``name`` with its ``[trajectory]`` (and what follows) cut off."""
+    text = (EXAMPLES / f"{name}.toml").read_text()
+    return text[: text.index("[trajectory]")]
+
+
+@pytest.mark.parametrize("machine", sorted(LAYOUTS))
+def test_plan_case_json_reproduces_the_plan_on_another_machine(tmp_path, capsys, machine):
+    path = f'[path]\nkind = "waypoints"\npoints = {LAYOUTS[machine]}\n'
+    text = _without_trajectory(machine) + path
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "plan", case, "--no-plots", "--out", tmp_path / "a")
+    assert code == 0, err
+    recorded = json.loads((tmp_path / "a" / "case.json").read_text())
+    assert "trajectory" not in recorded  # the run had none: the paper's is not made up
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    shutil.copy(tmp_path / "a" / "case.json", elsewhere / "case.json")
+    code, _, err = run(
+        capsys, "plan", elsewhere / "case.json", "--no-plots", "--out", tmp_path / "b"
+    )
+    assert code == 0, err
+    _same_files(tmp_path / "a", tmp_path / "b", "trajectory.csv", "forces.csv", "case.json")
+    # a command that runs a trajectory still says the case has none
+    code, _, err = run(
+        capsys, "inverse-dynamics", elsewhere / "case.json", "--out", tmp_path / "c"
+    )
+    assert code == 2 and "trajectory: required here" in err
+
+
+def _measured_points(path: Path, pose: tuple[float, ...]) -> Path:
+    """The example's nominal points moved to ``pose`` (x y z alpha beta gamma), as measured."""
+    x, y, z, a, b, g = pose
+    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
+    rz = np.array([[cg, -sg, 0], [sg, cg, 0], [0, 0, 1]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    names = np.loadtxt(ALIGN / "nominal.csv", delimiter=",", skiprows=2, usecols=0, dtype=str)
+    nominal = np.loadtxt(ALIGN / "nominal.csv", delimiter=",", skiprows=2, usecols=(1, 2, 3))
+    moved = np.array([x, y, z]) + nominal @ (rz @ ry @ rx).T
+    rows = [f"{n},{p[0]!r},{p[1]!r},{p[2]!r}" for n, p in zip(names, moved.tolist(), strict=True)]
+    path.write_text("point,x,y,z\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_align_case_json_reproduces_the_run_on_another_machine(tmp_path, capsys):
+    text = _without_trajectory("3ppps") + (
+        "[align]\n"
+        f'nominal = "{ALIGN / "nominal.csv"}"\n'
+        "target_pose = { x = 0.0, y = 0.0, z = 1.21, alpha = 0.0, beta = 0.001, gamma = 0.0 }\n"
+        "[plan]\ngrid = 60\n"
+    )
+    case = write(tmp_path, text)
+    measured = _measured_points(tmp_path / "measured.csv", (2e-3, -1e-3, 1.205, 1e-3, 0, 3e-4))
+    args = ("--measured", measured, "--no-plots")
+    code, _, err = run(capsys, "align", case, *args, "--out", tmp_path / "a")
+    assert code == 0, err
+    report = json.loads((tmp_path / "a" / "align.json").read_text())
+    assert report["motion"]["status"] == "ok" and report["motion"]["duration"] > 0
+    assert "trajectory" not in report["config"]
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    shutil.copy(tmp_path / "a" / "case.json", elsewhere / "case.json")
+    code, _, err = run(capsys, "align", elsewhere / "case.json", *args, "--out", tmp_path / "b")
+    assert code == 0, err
+    again = json.loads((tmp_path / "b" / "align.json").read_text())
+    for r in (report, again):
+        r["motion"]["summary"].pop("plan_seconds")
+        r["motion"]["summary"].pop("timings")
+    assert again == report
+    _same_files(tmp_path / "a", tmp_path / "b", "trajectory.csv", "forces.csv", "case.json")
