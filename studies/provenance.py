@@ -31,9 +31,12 @@ def resolved_config(case: Case) -> dict[str, Any]:
     coordinates are not the paper's: a planning or alignment case,
     :attr:`studies.case.Case.motion`) has no ``trajectory`` table: the default
     one is the paper's motion, which such a machine refuses, so writing it
-    would neither load back nor describe the run.
+    would neither load back nor describe the run. ``name`` is the case's name,
+    the file's stem when the file gives none: read back from ``case.json`` the
+    case keeps its name.
     """
     config = dict(case.config.model_dump(mode="json"))
+    config["name"] = case.name
     if case.motion is None:
         del config["trajectory"]
     return config

@@ -59,6 +59,21 @@ def test_inverse_dynamics_case_json_reproduces_the_run(tmp_path, capsys):
     _same_files(first, tmp_path / "c", "forces.csv")
 
 
+def test_case_json_keeps_the_name_a_case_takes_from_its_file(tmp_path, capsys):
+    text = SHORT.split("[limits]")[0].replace('name = "short"', "")
+    case = write(tmp_path, text, "nameless.toml")
+    assert run(capsys, "inverse-dynamics", case, "--no-plots", "--out", tmp_path / "a")[0] == 0
+    assert json.loads((tmp_path / "a" / "case.json").read_text())["name"] == "nameless"
+    code, _, err = run(
+        capsys, "inverse-dynamics", tmp_path / "a" / "case.json", "--no-plots", "--out",
+        tmp_path / "b",
+    )
+    assert code == 0, err
+    for folder in ("a", "b"):
+        assert json.loads((tmp_path / folder / "summary.json").read_text())["case"] == "nameless"
+    _same_files(tmp_path / "a", tmp_path / "b", "forces.csv", "case.json")
+
+
 def test_a_case_beyond_its_limits_reproduces_with_its_exit_code(tmp_path, capsys):
     tight = EXAMPLES / "tight.toml"
     args = ("--method", "dc", "--no-plots")
