@@ -191,7 +191,7 @@ def study_config(study: Any) -> dict[str, Any]:
             base = read_mapping(Path(study.base_dir) / Path(base_file).name)
         else:
             base = study.source.get("base") or {}
-        out["base"] = validate_case(base, "base").model_dump(mode="json")
+        out["base"] = validate_case(base, "base").model_dump(mode="json", exclude_none=True)
     except Exception as exc:  # noqa: BLE001 - provenance is best effort: say why it is missing
         out["base"] = None
         log.info("study metadata: the base case could not be resolved: %s", exc)

@@ -3,12 +3,12 @@
 Every ``summary.json``, ``verify.json`` and ``comparison.json`` carries
 :func:`provenance`: ``version`` (:func:`posture_align.version.version`),
 ``config``, the case's validated configuration with every default filled in
-(``case.config.model_dump(mode="json")``; written out as a case file — YAML,
-of which JSON is a subset — it reproduces the run), and ``resolved``: the
-machine and the limits the run used, every value given (a key the case file
-leaves to its preset is ``null`` in ``config``; here it has the preset's
-value), so a reader sees every rod, mass, friction parameter and bound
-without the preset's source.
+(:func:`resolved_config`; written out as a case file — YAML, of which JSON is
+a subset — it reproduces the run), and ``resolved``: the machine and the
+limits the run used, every value given (a key the case file leaves to its
+preset, or to an automatic choice, is left out of ``config``; here it has the
+preset's value), so a reader sees every rod, mass, friction parameter and
+bound without the preset's source.
 """
 
 from __future__ import annotations
@@ -27,6 +27,12 @@ if TYPE_CHECKING:
 def resolved_config(case: Case) -> dict[str, Any]:
     """The case's configuration with every default filled in, JSON-ready.
 
+    A key that is None in the validated case (left to the preset or to an
+    automatic choice: ``mechanism.platform.mass``, ``limits.internal_force``,
+    ``plan.start``) is left out, as in a case file: a case file refuses an
+    explicit null (:mod:`studies.config_blank`), and leaving the key out means
+    the same.
+
     A case without a motion (no ``[trajectory]`` on a machine whose
     coordinates are not the paper's: a planning or alignment case,
     :attr:`studies.case.Case.motion`) has no ``trajectory`` table: the default
@@ -35,11 +41,11 @@ def resolved_config(case: Case) -> dict[str, Any]:
     the file's stem when the file gives none: read back from ``case.json`` the
     case keeps its name.
     """
-    config = dict(case.config.model_dump(mode="json"))
-    config["name"] = case.name
+    config = case.config.model_dump(mode="json", exclude_none=True)
+    config.pop("name", None)
     if case.motion is None:
         del config["trajectory"]
-    return config
+    return {"name": case.name, **config}  # first, where a case.json read back has it
 
 
 def _jsonable(value: Any) -> Any:
