@@ -1,10 +1,12 @@
 """The case configuration: schema, loading and field-level error messages.
 
-A case file (TOML, or YAML) describes the machine, the trajectory, the
+A case file (TOML, YAML or JSON) describes the machine, the trajectory, the
 allocation and the limits. Validation is done by pydantic in strict mode with
-unknown keys forbidden and non-finite numbers refused; every failure becomes a
-:class:`~posture_align.errors.ConfigError` whose message names the dotted field, the
-value and what was expected, with a near-miss suggestion for unknown keys.
+unknown keys forbidden, non-finite numbers refused and explicit nulls too (a
+YAML key left blank, :mod:`studies.config_blank`); every failure becomes a
+:class:`~posture_align.errors.ConfigError` whose message names the dotted
+field, the value and what was expected, with a near-miss suggestion for
+unknown keys.
 The reference of every key, with units and defaults, is ``docs/config.md``.
 """
 
@@ -25,11 +27,13 @@ from pydantic import (
     Field,
     Tag,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 
 from posture_align.errors import ConfigError
+from studies.config_blank import BLANK, refuse_blank
 from studies.config_file import MAX_DEPTH as MAX_DEPTH  # re-exported: the limits of what is read
 from studies.config_file import (
     MAX_ECHO,
@@ -87,6 +91,12 @@ def _is_number(v: Any) -> bool:
 
 class _Model(BaseModel):
     model_config = _STRICT
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _not_blank(cls, value: Any, info: ValidationInfo) -> Any:
+        # a YAML key left blank, a JSON null: refused, never the default (studies.config_blank)
+        return refuse_blank(cls, value, info)
 
 
 class PlatformConfig(_Model):
@@ -488,6 +498,8 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
         hint = f"; did you mean {'.'.join([*map(str, loc[:-1]), near[0]])!r}?" if near else ""
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
+    if err["type"] == BLANK:  # says what the field expects; the value, None, is in the words
+        return f"{field}: {err['msg']}"
     msg = str(err["msg"]).removeprefix("Value error, ")
     return f"{field}: {msg[:1].lower()}{msg[1:]}, got {echo(value)}"
 

@@ -64,10 +64,8 @@ def test_case_json_keeps_the_name_a_case_takes_from_its_file(tmp_path, capsys):
     case = write(tmp_path, text, "nameless.toml")
     assert run(capsys, "inverse-dynamics", case, "--no-plots", "--out", tmp_path / "a")[0] == 0
     assert json.loads((tmp_path / "a" / "case.json").read_text())["name"] == "nameless"
-    code, _, err = run(
-        capsys, "inverse-dynamics", tmp_path / "a" / "case.json", "--no-plots", "--out",
-        tmp_path / "b",
-    )
+    again = (tmp_path / "a" / "case.json", "--no-plots", "--out", tmp_path / "b")
+    code, _, err = run(capsys, "inverse-dynamics", *again)
     assert code == 0, err
     for folder in ("a", "b"):
         assert json.loads((tmp_path / folder / "summary.json").read_text())["case"] == "nameless"
