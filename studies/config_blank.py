@@ -23,7 +23,6 @@ import types
 import typing
 from typing import Any
 
-from annotated_types import MaxLen, MinLen
 from pydantic import BaseModel, ValidationInfo
 from pydantic_core import PydanticCustomError
 
@@ -93,9 +92,9 @@ EXPECTED = {
 
 
 def _lengths(metadata: typing.Iterable[Any]) -> int | None:
-    """The fixed length ``n`` that ``MinLen(n)`` and ``MaxLen(n)`` in ``metadata`` give."""
-    low = next((m.min_length for m in metadata if isinstance(m, MinLen)), None)
-    high = next((m.max_length for m in metadata if isinstance(m, MaxLen)), None)
+    """The fixed length ``n`` that the ``min_length`` and ``max_length`` constraints give."""
+    low = next((m.min_length for m in metadata if hasattr(m, "min_length")), None)
+    high = next((m.max_length for m in metadata if hasattr(m, "max_length")), None)
     return low if low is not None and low == high else None
 
 
