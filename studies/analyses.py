@@ -117,7 +117,7 @@ def row_config(config: dict[str, Any], analysis: dict[str, Any], method: str) ->
     name, _, rule = method.partition(":")
     allocation = dict(config["allocation"])
     if name != allocation["method"]:  # the keys it does not read were not passed on
-        allocation = {k: v if k in OPTIONS.get(name, ()) else None for k, v in allocation.items()}
+        allocation = {k: v for k, v in allocation.items() if k in OPTIONS.get(name, ())}
     allocation["method"] = name
     if rule:
         allocation["rule"] = rule
