@@ -22,7 +22,8 @@ answer misses a bound, is solved again alone):
 - ``minmax``: the same constraints with the epigraph variable τ,
   minimise τ + (ε/2) ‖x − x_ref‖² subject to ±(A r x + b)_k / s_k ≤ τ; the
   epigraph rows of drives that cannot reach the least possible τ over the
-  ball are left out too (:func:`_quiet_drives`);
+  ball are left out too (:func:`_quiet_drives`). That is stage 1; stage 2,
+  the least internal force near its optimum, is :mod:`allocation.minmax_tiebreak`;
 - a sample Clarabel reports primal infeasible is ``INFEASIBLE``, with f there
   the point of largest margin δ to every bound (maximise δ subject to
   ub − drive ≥ δ, drive − lb ≥ δ, r − ‖λ‖ ≥ δ, margins in N): the point of
@@ -543,7 +544,7 @@ def _singular_failed(
 
 
 def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) -> Allocation:
-    """``minmax`` for any redundancy: the least largest scaled drive, regularised toward f_ref.
+    """``minmax``'s stage 1 for any redundancy: the least largest scaled drive, near f_ref.
 
     Parameters
     ----------

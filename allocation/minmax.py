@@ -2,9 +2,19 @@
 
 Minimise max_k |drive_k| / s_k subject to G f = w, lb ≤ drive ≤ ub and
 ‖f_int‖₂ ≤ r (MODEL.md §5). Options: :class:`allocation.options.MinmaxOptions`
-(``scale`` gives s_k, default max(|lb_k|, |ub_k|)). Below is the planar case
-(redundancy 2); any other is one cone programme per sample
-(:mod:`allocation.conic`).
+(``scale`` gives s_k, default max(|lb_k|, |ub_k|)). Two stages:
+
+1. the optimum τ₁ (below for the planar case, redundancy 2; any other is
+   one cone programme per sample, :mod:`allocation.conic`);
+2. the tie-break (:mod:`allocation.minmax_tiebreak`): of the forces within
+   every bound whose largest scaled drive is at most τ₁ (1 + 1e-3) + 1e-9,
+   the one of least internal force ‖f_int‖₂. Stage 1's point is often not
+   unique, or spends the whole internal-force budget to gain a fraction of
+   a newton; stage 2's is unique, never has more internal force than stage
+   1's, and is ``mp`` wherever ``mp`` is within the tolerance.
+
+``f_ref`` only picks stage 1's point (the regulariser below) and, in the
+planar case, the least-violation point of an infeasible sample.
 
 Formulation
 -----------
@@ -22,12 +32,12 @@ vertical "twist" coordinate of λ and 2x's only on the horizontal "squeeze"
 one, so once the rods fix the optimal value λ may slide along a segment on
 which the objective is constant (exactly so at α = β = 0) or changes by
 1e-8 of itself. With ε = 1e-6 (x and τ are of order 1) the term picks, among
-these, a point near f_ref (default ``dc``); the value moves by at most
-(ε/2) ‖x* − x_ref‖², below 1e-7 of it here. :mod:`allocation.polygon`
-(``rule="minmax"``) returns the exact minimum and, among the minimisers, the
-one nearest f_ref: the two agree in value to 1e-7 relative (the tests) while
-the points may differ by a few hundredths of a newton along the flat
-direction, so compare values, not points.
+these, a point near f_ref (default ``dc``), which stage 2 then replaces; the
+value moves by at most (ε/2) ‖x* − x_ref‖², below 1e-7 of it here.
+:mod:`allocation.polygon` (``rule="minmax"``) returns the exact minimum
+and, among the minimisers, the one nearest f_ref: stage 1 agrees with it in
+value to 1e-7 relative (the tests), and stage 2's value is at most 0.1 %
+above it.
 
 Where the disc is active the LP optimum sits at a vertex of the cuts and the
 cutting planes converge more slowly than for ``qp`` (about 15 rounds to 1e-9
@@ -56,6 +66,7 @@ import qpsolvers
 
 from allocation import conic
 from allocation.bounds import bounds_from_options, reference_forces, scales
+from allocation.minmax_tiebreak import least_internal, objective
 from allocation.nullspace import family
 from allocation.options import MinmaxOptions
 from allocation.planar import project
@@ -68,11 +79,6 @@ log = logging.getLogger(__name__)
 REGULARISATION = 1e-6
 #: Default backend when clarabel is installed (see the module docstring).
 PREFERRED_SOLVER = "clarabel"
-
-
-def objective(drive: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """max_k |drive_k| / s_k per sample, shape (n,), from drives (n, n_act) and scales (n_act,)."""
-    return np.asarray(np.max(np.abs(drive) / scale, axis=-1))
 
 
 def allocate(
@@ -91,7 +97,7 @@ def allocate(
     how = opts.layout
     fam = family(problem, bounds, "minmax")
     if fam.dim != 2:  # no planar kernels: one cone programme per sample
-        return conic.minmax(problem, fam, f_ref, s)
+        return least_internal(fam, conic.minmax(problem, fam, f_ref, s), s)
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)
@@ -111,4 +117,8 @@ def allocate(
     hc = np.concatenate([-sub.b / s, sub.b / s, h / rho], axis=1)
     batch = QPBatch(P=P, q=q, Gc=Gc, h=hc)
     solution = solve_batch(batch, solver, settings, how)
-    return finish(problem, fam, lam_ref, feasible, solution.x[:, :2] * rho, solution, solver)
+    first = finish(problem, fam, lam_ref, feasible, solution.x[:, :2] * rho, solution, solver)
+    return least_internal(fam, first, s)
+
+
+__all__ = ["PREFERRED_SOLVER", "REGULARISATION", "allocate", "objective"]

@@ -17,6 +17,7 @@ from allocation.bounds import bounds_from_options, scales
 from allocation.conic import REGULARISATION
 from allocation.linear import internal_force_norm
 from allocation.minmax import objective
+from allocation.minmax_tiebreak import level
 from allocation.nullspace import family, nullspace_basis
 from dynamics.mechanism import replace_axes, without_friction
 from dynamics.newton_euler import _Model
@@ -121,11 +122,12 @@ def test_qp_is_its_reference_where_nothing_binds(problems, name):
     ("name", "options"), [(n, o) for n, cases in CASES.items() for o in cases]
 )
 def test_minmax_is_no_worse_than_qp(problems, name, options):
-    """minmax's value is at most that of qp's (feasible) point, up to its regulariser.
+    """minmax's value is at most qp's (feasible) point's, up to its regulariser and tie-break.
 
     conic.minmax minimises τ + (ε/2)‖x − x_ref‖² with x = λ / r, ‖x‖ ≤ 1, so
     against any feasible point τ* ≤ τ + (ε/2)(1 + ‖x_ref‖)²: with a small ball
-    (r = 3 N, x_ref far outside it) that bias, not the solver, dominates.
+    (r = 3 N, x_ref far outside it) that bias, not the solver, dominates. The
+    tie-break then accepts up to τ* (1 + 1e-3) + 1e-9 (:func:`level`).
     """
     p = problems[name]
     bounds = bounds_from_options(p, options)
@@ -135,7 +137,7 @@ def test_minmax_is_no_worse_than_qp(problems, name, options):
     fam = family(p, bounds)
     x_ref = np.linalg.norm(fam.coordinates(get_allocator("dc")(p, None).f), axis=1) / fam.radius
     bias = 0.5 * REGULARISATION * (1.0 + x_ref) ** 2
-    assert np.all(best <= other + bias + RTOL_SOLVER * other)
+    assert np.all(best <= level(other + bias + RTOL_SOLVER * other))
     assert np.any(best < other * (1.0 - 1e-6))  # and really lower somewhere
 
 

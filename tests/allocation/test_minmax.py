@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from allocation import dc, minmax, polygon, qp
+from allocation import dc, minmax, minmax_tiebreak, polygon, qp
 from allocation.bounds import bounds_from_options, scales
+from allocation.minmax_tiebreak import level
 from allocation.problem import SampleStatus
 from dynamics.mechanism import without_friction
 from dynamics.presets import wang2023
@@ -25,6 +26,17 @@ pytestmark = pytest.mark.skipif(
 # from outside the disc, so the value agrees with the exact enumeration of
 # polygon to 1e-7 relative.
 RTOL_OBJECTIVE = 1e-7
+
+
+def within_tie_break(value, optimum):
+    """Whether ``value`` is at most the tie-break's level above ``optimum`` (both (n,))."""
+    return np.all(value <= level(optimum * (1.0 + RTOL_OBJECTIVE)))
+
+
+@pytest.fixture
+def exact_stage_two(monkeypatch):
+    """The tie-break without its tolerance: stage 2 then keeps stage 1's value (to 1e-9)."""
+    monkeypatch.setattr(minmax_tiebreak, "OPTIMUM_RTOL", 0.0)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +64,22 @@ def test_holds_platform_and_respects_bounds(soft_problem, opts):
 @pytest.mark.parametrize(
     "opts", [{}, TIGHT, CLASH, {**TIGHT, "scale": [4000, 100, 4000, 4000, 4000]}]
 )
-def test_objective_equals_exact_polygon_minimum(soft_problem, opts):
+def test_objective_is_the_exact_polygon_minimum_within_the_tie_break(soft_problem, opts):
+    a = minmax.allocate(soft_problem, opts)
+    b = polygon.allocate(soft_problem, {**opts, "rule": "minmax"})
+    np.testing.assert_array_equal(a.status, b.status)
+    ok = a.status == SampleStatus.OK
+    mine, exact = objective(soft_problem, a, opts)[ok], objective(soft_problem, b, opts)[ok]
+    assert np.all(mine >= exact * (1.0 - RTOL_OBJECTIVE))
+    assert within_tie_break(mine, exact)
+
+
+@pytest.mark.parametrize(
+    "opts", [{}, TIGHT, CLASH, {**TIGHT, "scale": [4000, 100, 4000, 4000, 4000]}]
+)
+def test_objective_equals_exact_polygon_minimum_without_tolerance(
+    soft_problem, opts, exact_stage_two
+):
     a = minmax.allocate(soft_problem, opts)
     b = polygon.allocate(soft_problem, {**opts, "rule": "minmax"})
     np.testing.assert_array_equal(a.status, b.status)
@@ -65,14 +92,15 @@ def test_objective_equals_exact_polygon_minimum(soft_problem, opts):
 
 
 def test_no_feasible_allocation_has_a_smaller_largest_drive(soft_problem):
-    # Compare with other feasible allocations: qp's and polygon's centre.
+    # Compare with other feasible allocations: qp's and polygon's centre (up to
+    # the tie-break's tolerance, which may give a little back for less f_int).
     a = minmax.allocate(soft_problem, TIGHT)
     mine = objective(soft_problem, a, TIGHT)
     for other in (
         qp.allocate(soft_problem, TIGHT),
         polygon.allocate(soft_problem, {**TIGHT, "rule": "center"}),
     ):
-        assert np.all(mine <= objective(soft_problem, other, TIGHT) * (1 + RTOL_OBJECTIVE))
+        assert within_tie_break(mine, objective(soft_problem, other, TIGHT))
 
 
 def test_minmax_lowers_the_peak_rod_force_of_dc(soft_problem):
@@ -122,5 +150,5 @@ def test_minmax_of_a_redundancy_of_3_is_no_worse_than_any_feasible_allocation():
     mine = objective(problem, a, TIGHT)
     other = qp.allocate(problem, TIGHT)
     assert np.all(other.status == SampleStatus.OK)
-    assert np.all(mine <= objective(problem, other, TIGHT) * (1 + RTOL_OBJECTIVE))
+    assert within_tie_break(mine, objective(problem, other, TIGHT))
     assert np.any(mine < objective(problem, other, TIGHT) * (1 - 1e-3))  # and really lower

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from allocation import dc, minmax, mp, polygon, qp
+from allocation import dc, minmax, minmax_tiebreak, mp, polygon, qp
 from allocation.bounds import bounds_from_options, scales
 from allocation.nullspace import family
 from allocation.planar import max_margin
@@ -68,7 +68,10 @@ def test_nearest_equals_qp_with_unit_weights(soft_problem, rigid_problem, opts):
 
 @needs_clarabel
 @pytest.mark.parametrize("opts", CASES)
-def test_minmax_objective_equals_minmax(soft_problem, opts):
+def test_minmax_objective_equals_minmax(soft_problem, opts, monkeypatch):
+    # minmax's tie-break may give back 0.1 % of the optimum for less internal
+    # force (allocation/minmax_tiebreak.py); without that tolerance it is exact.
+    monkeypatch.setattr(minmax_tiebreak, "OPTIMUM_RTOL", 0.0)
     a = polygon.allocate(soft_problem, {**opts, "rule": "minmax"})
     b = minmax.allocate(soft_problem, opts)
     s = scales(soft_problem, opts, bounds_from_options(soft_problem, opts))
