@@ -20,8 +20,8 @@ Its minimiser is unique, and no farther from 0 than stage 1's point, which
 lies in the set, so ‖λ‖ ≤ r holds without being imposed and the internal
 force never grows. Where ``mp`` itself is within τ̄ the answer is ``mp``.
 The projection is exact for d = 2 (:func:`allocation.planar.project`) and
-otherwise :func:`allocation.conic.shortcut` (the unconstrained point λ = 0,
-one row, two rows), then Clarabel for the rest. A sample whose stage-2 answer
+otherwise by an active set (:func:`active_rows`, from λ = 0), then
+Clarabel for the samples it does not answer. A sample whose stage-2 answer
 misses a bound, is not found, or is farther from 0 than stage 1's keeps
 stage 1's point.
 """
@@ -50,6 +50,13 @@ OPTIMUM_RTOL = 1e-3
 #: Absolute tolerance on the optimum, in units of the scales s_k (1e-9 s_k: 4 µN
 #: at 4000 N), for samples whose optimum is near zero.
 OPTIMUM_ATOL = 1e-9
+#: :func:`active_rows` leaves to the solver an active set whose Gram matrix has a
+#: determinant below this fraction of the product of its diagonal (rows nearly
+#: dependent; as :data:`allocation.conic.TWO_ROWS_MIN`).
+DET_MIN = 1e-10
+#: :func:`active_rows` leaves to the solver a sample not answered in this many
+#: steps per dimension of λ.
+ACTIVE_STEPS = 3
 
 
 def objective(drive: Array, scale: Array) -> Array:
@@ -98,21 +105,79 @@ def least_norm(fam: Family) -> tuple[Array, NDArray[np.bool_]]:
     if d == 2:
         lam, found = project(fam, np.zeros((n, 2)))
     else:
-        rho = fam.radius[:, None]
-        P = np.broadcast_to(np.eye(d), (n, d, d)).copy()
-        q = np.zeros((n, d))
-        x, answered = conic.shortcut(fam, P, q)
+        lam, answered = active_rows(fam)
         todo = np.flatnonzero(~answered)
         if todo.size:
             sub = fam.take(todo)
+            rho = sub.radius[:, None]
             H, h = sub.half_planes()
-            batch = conic.ConeBatch(P[todo], q[todo], H, h / rho[todo], np.zeros(d), d)
-            x[todo] = conic.solve(batch)[0]
-        lam, found = x * rho, np.ones(n, dtype=bool)
+            eye = np.broadcast_to(np.eye(d), (todo.size, d, d)).copy()
+            batch = conic.ConeBatch(eye, np.zeros((todo.size, d)), H, h / rho, np.zeros(d), d)
+            lam[todo] = conic.solve(batch)[0] * rho
+        found = np.ones(n, dtype=bool)
     scale = fam.tolerance / FEASIBILITY_RTOL
     with np.errstate(invalid="ignore"):
         worst = np.min(fam.margins(lam), axis=1)
     return lam, np.asarray(found & (worst >= -conic.ACCEPT_RTOL * scale))
+
+
+def active_rows(fam: Family) -> tuple[Array, NDArray[np.bool_]]:
+    """Least ‖λ‖ over the drive bounds of ``fam`` by an active set, where that is exact.
+
+    A primal active-set iteration, batched: from λ = 0 and no row, drop the
+    row of the most negative multiplier if there is one, else add the row the
+    point violates most (by its distance), and put λ at the least-norm point
+    of the rows taken as equalities, λ = H_Sᵀ ν with (H_S H_Sᵀ) ν = h_S and
+    multipliers −ν. A point that meets every bound (to ``fam.tolerance``)
+    with every multiplier ≥ −``fam.tolerance`` satisfies the optimality
+    conditions of this convex programme, so it is the answer. A sample whose
+    set would exceed d rows or repeat a row, whose Gram matrix is nearly
+    singular (:data:`DET_MIN`), or that is not answered in
+    :data:`ACTIVE_STEPS` · d steps is left to the solver. Each step is one
+    d × d solve per sample (the set's rows in d slots, empty ones padded with
+    the identity). The ball is not imposed: see the module docstring.
+
+    Returns
+    -------
+    lam : ndarray, shape (n, d)
+        The answers, N (meaningless where not ``answered``).
+    answered : ndarray of bool, shape (n,)
+        Where the active set gave the optimum.
+    """
+    H, h = fam.half_planes()
+    n, _, d = H.shape
+    tol = fam.tolerance
+    norms = np.linalg.norm(H, axis=2).clip(1e-300)
+    lam = np.zeros((n, d))
+    nu = np.zeros((n, d))  # per slot; a slot holds a row index, or −1 when empty
+    slots = np.full((n, d), -1, dtype=np.intp)
+    answered = np.zeros(n, dtype=bool)
+    live = np.arange(n)
+    for _ in range(ACTIVE_STEPS * d + 1):
+        each = np.arange(live.size)
+        over = np.einsum("ncd,nd->nc", H[live], lam[live]) - h[live]
+        worst = np.argmax(over / norms[live], axis=1)
+        violated = over[each, worst] > tol[live]
+        drop = np.max(nu[live], axis=1) > tol[live]  # a multiplier −ν below −tol
+        answered[live[~violated & ~drop]] = True
+        add = violated & ~drop
+        free = slots[live] < 0
+        give_up = add & (np.any(slots[live] == worst[:, None], axis=1) | ~free.any(axis=1))
+        add &= ~give_up
+        slots[live[drop], np.argmax(nu[live[drop]], axis=1)] = -1
+        slots[live[add], np.argmax(free[add], axis=1)] = worst[add]
+        live = live[(violated | drop) & ~give_up]
+        if live.size == 0:
+            break
+        taken = slots[live] >= 0
+        HS = np.where(taken[..., None], H[live[:, None], slots[live].clip(0)], 0.0)
+        M = HS @ np.swapaxes(HS, 1, 2) + np.eye(d) * ~taken[:, None, :]
+        ok = np.linalg.det(M) > DET_MIN * np.prod(np.diagonal(M, axis1=1, axis2=2), axis=1)
+        live, taken, HS, M = live[ok], taken[ok], HS[ok], M[ok]
+        rhs = np.where(taken, h[live[:, None], slots[live].clip(0)], 0.0)
+        nu[live] = np.linalg.solve(M, rhs[..., None])[..., 0]
+        lam[live] = np.einsum("nkd,nk->nd", HS, nu[live])
+    return lam, answered
 
 
 def least_internal(fam: Family, alloc: Allocation, scale: Array) -> Allocation:

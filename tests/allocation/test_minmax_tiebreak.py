@@ -19,10 +19,10 @@ import pytest
 from scipy.optimize import linprog, minimize
 
 import allocation.minmax as minmax_module
-from allocation import SampleStatus, get_allocator, minmax
+from allocation import SampleStatus, conic, get_allocator, minmax
 from allocation.bounds import bounds_from_options, scales
 from allocation.linear import internal_force_norm
-from allocation.minmax_tiebreak import OPTIMUM_ATOL, OPTIMUM_RTOL, level
+from allocation.minmax_tiebreak import OPTIMUM_ATOL, OPTIMUM_RTOL, active_rows, level, near_optimal
 from allocation.nullspace import family
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import _Model
@@ -109,6 +109,24 @@ def test_within_tolerance_less_internal_force_bounds_kept(problems, name, option
     assert np.all(f_int_new <= f_int_old + TOL_INTERNAL)  # (b)
     check_bounds(p, new, options)  # (c)
     np.testing.assert_array_equal(new.f[~ok], old.f[~ok])  # infeasible samples untouched
+
+
+@pytest.mark.parametrize(("name", "options"), [c for c in CASES if not c[0].startswith("wang")])
+def test_active_set_answers_are_the_solvers(problems, name, options):
+    """Where the active set answers stage 2 (r = 3, 6), Clarabel finds the same point."""
+    p = problems[name]
+    bounds = bounds_from_options(p, options)
+    old = stage_one(p, options)
+    ok = np.flatnonzero(old.status == SampleStatus.OK)
+    fam = family(p, bounds).take(ok)
+    sub = near_optimal(fam, fam.coordinates(old.f[ok]), scales(p, options, bounds))
+    lam, answered = active_rows(sub)
+    assert answered.any()
+    H, h = sub.half_planes()
+    rho, d = sub.radius[:, None], sub.dim
+    eye = np.broadcast_to(np.eye(d), (sub.n, d, d)).copy()
+    x, _ = conic.solve(conic.ConeBatch(eye, np.zeros((sub.n, d)), H, h / rho, np.zeros(d), d))
+    np.testing.assert_allclose(lam[answered], (x * rho)[answered], atol=TOL_LAMBDA)
 
 
 def test_the_stated_tolerance():
