@@ -84,7 +84,12 @@ PREFERRED_SOLVER = "clarabel"
 def allocate(
     problem: AllocationProblem, options: MinmaxOptions | Mapping[str, Any] | None = None
 ) -> Allocation:
-    """Joint forces that minimise the largest scaled driving force within the bounds."""
+    """Joint forces whose largest scaled driving force is within ``optimum_rtol`` of its minimum.
+
+    Of those, the forces of least internal force (:mod:`allocation.minmax_tiebreak`):
+    the largest |drive_k| / s_k is at most τ₁ (1 + optimum_rtol) + 1e-9, τ₁ the
+    minimum within the bounds.
+    """
     opts = MinmaxOptions.coerce(options)
     bounds = bounds_from_options(problem, opts)
     s = scales(problem, opts, bounds)
@@ -97,7 +102,7 @@ def allocate(
     how = opts.layout
     fam = family(problem, bounds, "minmax")
     if fam.dim != 2:  # no planar kernels: one cone programme per sample
-        return least_internal(fam, conic.minmax(problem, fam, f_ref, s), s)
+        return least_internal(fam, conic.minmax(problem, fam, f_ref, s), s, opts.optimum_rtol)
     lam_ref = fam.coordinates(f_ref)
     feasible = project(fam, lam_ref)[1]
     sub = fam.take(feasible)
@@ -118,7 +123,7 @@ def allocate(
     batch = QPBatch(P=P, q=q, Gc=Gc, h=hc)
     solution = solve_batch(batch, solver, settings, how)
     first = finish(problem, fam, lam_ref, feasible, solution.x[:, :2] * rho, solution, solver)
-    return least_internal(fam, first, s)
+    return least_internal(fam, first, s, opts.optimum_rtol)
 
 
 __all__ = ["PREFERRED_SOLVER", "REGULARISATION", "allocate", "objective"]

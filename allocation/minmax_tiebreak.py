@@ -64,12 +64,16 @@ def objective(drive: Array, scale: Array) -> Array:
     return np.asarray(np.max(np.abs(drive) / scale, axis=-1))
 
 
-def level(value: Array) -> Array:
-    """τ̄ = τ₁ (1 + rtol) + atol: the largest scaled drive stage 2 accepts, shape (n,)."""
-    return np.asarray(value * (1.0 + OPTIMUM_RTOL) + OPTIMUM_ATOL)
+def level(value: Array, rtol: float | None = None) -> Array:
+    """τ̄ = τ₁ (1 + rtol) + atol: the largest scaled drive stage 2 accepts, shape (n,).
+
+    ``rtol`` defaults to :data:`OPTIMUM_RTOL` (the ``optimum_rtol`` option).
+    """
+    r = OPTIMUM_RTOL if rtol is None else rtol
+    return np.asarray(value * (1.0 + r) + OPTIMUM_ATOL)
 
 
-def near_optimal(fam: Family, lam: Array, scale: Array) -> Family:
+def near_optimal(fam: Family, lam: Array, scale: Array, rtol: float | None = None) -> Family:
     """``fam`` with its drive bounds tightened to ±τ̄ s_k, τ̄ from stage 1's points.
 
     Parameters
@@ -86,7 +90,7 @@ def near_optimal(fam: Family, lam: Array, scale: Array) -> Family:
     Family
         The same samples with lower = max(lb, −τ̄ s), upper = min(ub, τ̄ s), N.
     """
-    cap = level(objective(fam.drive(lam), scale))[:, None] * scale
+    cap = level(objective(fam.drive(lam), scale), rtol)[:, None] * scale
     return replace(fam, lower=np.maximum(fam.lower, -cap), upper=np.minimum(fam.upper, cap))
 
 
@@ -106,6 +110,9 @@ def least_norm(fam: Family) -> tuple[Array, NDArray[np.bool_]]:
         lam, found = project(fam, np.zeros((n, 2)))
     else:
         lam, answered = active_rows(fam)
+        scale = fam.tolerance / FEASIBILITY_RTOL
+        with np.errstate(invalid="ignore"):  # an answer acceptance would refuse goes on too
+            answered &= np.min(fam.margins(lam), axis=1) >= -conic.ACCEPT_RTOL * scale
         todo = np.flatnonzero(~answered)
         if todo.size:
             sub = fam.take(todo)
@@ -180,7 +187,9 @@ def active_rows(fam: Family) -> tuple[Array, NDArray[np.bool_]]:
     return lam, answered
 
 
-def least_internal(fam: Family, alloc: Allocation, scale: Array) -> Allocation:
+def least_internal(
+    fam: Family, alloc: Allocation, scale: Array, rtol: float | None = None
+) -> Allocation:
     """Stage 2 on stage 1's allocation: at each ``OK`` sample, the least internal force within τ̄.
 
     Parameters
@@ -191,26 +200,37 @@ def least_internal(fam: Family, alloc: Allocation, scale: Array) -> Allocation:
         Stage 1's answer (forces (n, m) N, statuses); samples not ``OK`` are kept.
     scale : ndarray, shape (n_act,)
         Scales s_k, N.
+    rtol : float, optional
+        Relative tolerance on the optimum (``optimum_rtol``); default
+        :data:`OPTIMUM_RTOL`.
 
     Returns
     -------
     Allocation
-        The same statuses and message; forces with ‖f_int‖₂ no larger than
-        stage 1's and largest scaled drive at most τ̄ (:func:`level`).
+        The same statuses and message (with a note where stage 1's point is
+        kept); forces with ‖f_int‖₂ no larger than stage 1's and largest scaled
+        drive at most τ̄ (:func:`level`).
     """
     idx = np.flatnonzero(alloc.status == SampleStatus.OK)
     if idx.size == 0 or fam.dim == 0:
         return alloc
     sub = fam.take(idx)
     lam1 = sub.coordinates(alloc.f[idx])
-    lam2, found = least_norm(near_optimal(sub, lam1, scale))
+    lam2, found = least_norm(near_optimal(sub, lam1, scale, rtol))
     with np.errstate(invalid="ignore"):
         found &= np.linalg.norm(lam2, axis=1) <= np.linalg.norm(lam1, axis=1) + sub.tolerance
+    message = alloc.message
     if not found.all():
-        log.debug("minmax: stage 2 kept stage 1's point at %d samples", int((~found).sum()))
+        kept = int((~found).sum())
+        log.warning("minmax: the tie-break kept stage 1's point at %d samples", kept)
+        note = (
+            f"minmax: at {kept} samples the least internal force within the optimum's "
+            "tolerance was not found; the optimum's own point is kept there"
+        )
+        message = f"{message}; {note}" if message else note
     f = np.array(alloc.f, dtype=float)
     f[idx[found]] = sub.take(found).forces(lam2[found])
-    return Allocation(f, alloc.status, alloc.message)
+    return Allocation(f, alloc.status, message)
 
 
 __all__ = ["OPTIMUM_ATOL", "OPTIMUM_RTOL", "least_internal", "least_norm", "level", "near_optimal"]

@@ -312,6 +312,12 @@ class MinmaxOptions(LimitOptions):
         Extra backend settings.
     layout : {"block", "sample"}
         As for ``qp``.
+    optimum_rtol : float, optional
+        How far above its minimum τ₁ the largest scaled drive may be, relative,
+        to take the forces of least internal force (the tie-break): the result's
+        is at most τ₁ (1 + optimum_rtol) + 1e-9. Default (None)
+        :data:`allocation.minmax_tiebreak.OPTIMUM_RTOL`, 1e-3 (0.1 %); 0 keeps
+        the minimum itself, of least internal force among its ties. From 0 to 0.1.
     """
 
     method: ClassVar[str] = "minmax"
@@ -319,11 +325,23 @@ class MinmaxOptions(LimitOptions):
     solver: str | None = None
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     layout: str = "block"
+    optimum_rtol: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         _check_solver(self.solver, self.solver_options)
         _check_choice("layout", self.layout, LAYOUTS)
+        raw = self.optimum_rtol
+        if raw is not None and (
+            isinstance(raw, bool)
+            or not isinstance(raw, int | float)
+            or not math.isfinite(raw)
+            or not 0.0 <= raw <= 0.1
+        ):
+            raise ConfigError(
+                f"allocation.optimum_rtol: {raw!r}; expected a number from 0 (the minimum "
+                "itself) to 0.1 (10 % above it), e.g. 0.001"
+            )
 
 
 @dataclass(frozen=True, eq=False)

@@ -280,6 +280,7 @@ class AllocationConfig(_Model):
     layout: Literal["block", "sample"] | None = None
     rule: Literal["nearest", "center", "minmax"] | None = None
     scale: dict[str, float] | None = None
+    optimum_rtol: float | None = Field(default=None, ge=0.0, le=0.1)
 
 
 class LimitsConfig(_Model):

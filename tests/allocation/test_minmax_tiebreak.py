@@ -69,7 +69,7 @@ def problems(example):
 def stage_one(problem, options):
     """minmax without its tie-break: what it returned before."""
     keep = minmax_module.least_internal
-    minmax_module.least_internal = lambda fam, alloc, scale: alloc
+    minmax_module.least_internal = lambda fam, alloc, scale, rtol=None: alloc
     try:
         return minmax.allocate(problem, options)
     finally:
@@ -227,3 +227,48 @@ def test_two_stages_agree_with_scipy(problems, name, options):
         tau, lam_ref = _scipy_two_stage(fam, k, scale, tau_1[k])
         assert abs(tau_1[k] - tau) <= TOL_TAU, k
         np.testing.assert_allclose(lam[k], lam_ref, atol=TOL_LAMBDA, err_msg=f"sample {k}")
+
+
+def test_optimum_rtol_is_an_option_checked_and_zero_keeps_the_minimum():
+    import pytest as _pytest
+
+    from allocation.options import MinmaxOptions
+    from posture_align.errors import ConfigError
+
+    assert MinmaxOptions().optimum_rtol is None and OPTIMUM_RTOL == 1e-3  # the default
+    for bad in (-1e-3, 0.5, float("nan"), True, "0.1"):
+        with _pytest.raises(ConfigError, match="allocation.optimum_rtol"):
+            MinmaxOptions(optimum_rtol=bad)
+    assert level(np.array([2.0]), 0.0)[0] == 2.0 + OPTIMUM_ATOL
+    assert level(np.array([2.0]), 0.01)[0] == 2.0 * 1.01 + OPTIMUM_ATOL
+
+
+@pytest.mark.parametrize("name", ["3ppps-example", "4ppps"])
+def test_the_solver_fallback_gives_the_active_set_s_answer(problems, monkeypatch, name):
+    # with no active-set steps every sample goes to the cone solver (Clarabel)
+    from allocation import minmax_tiebreak
+
+    p = problems[name]
+    ours = minmax.allocate(p, {})
+    monkeypatch.setattr(minmax_tiebreak, "ACTIVE_STEPS", 0)
+    theirs = minmax.allocate(p, {})
+    assert np.all(theirs.status == ours.status)
+    check_bounds(p, theirs, {})
+    # Clarabel's points are ~1e-6 of the 1 kN scale off the exact ones: compare the norms, N
+    a, b = (internal_force_norm(p.matrix, x.f) for x in (ours, theirs))
+    np.testing.assert_allclose(b, a, atol=1e-3)
+
+
+def test_a_sample_stage_2_cannot_answer_keeps_stage_1_and_says_so(problems, monkeypatch):
+    from allocation import minmax_tiebreak
+
+    p = problems["3ppps"]
+    old = stage_one(p, {})
+    monkeypatch.setattr(
+        minmax_tiebreak,
+        "least_norm",
+        lambda fam: (np.full((fam.n, fam.dim), np.nan), np.zeros(fam.n, dtype=bool)),
+    )
+    new = minmax.allocate(p, {})
+    np.testing.assert_array_equal(new.f, old.f)
+    assert "the optimum's own point is kept there" in new.message

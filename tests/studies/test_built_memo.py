@@ -119,7 +119,8 @@ def test_the_key_tells_apart_what_json_would_merge():
     """A missing value, the tiniest and the nearest floats, -0.0 and 0.0: all different."""
     from studies.config import PlatformConfig
 
-    keys = {canonical(PlatformConfig(mass=m)) for m in (None, 1e-300, 400.0, 400.0 + 1e-13)}
+    given = [PlatformConfig(mass=m) for m in (1e-300, 400.0, 400.0 + 1e-13)]
+    keys = {canonical(c) for c in [PlatformConfig(), *given]}  # the first: mass left out
     assert len(keys) == 4
     com = {canonical(PlatformConfig(com=[0.0, 0.0, z])) for z in (0.0, -0.0)}
     assert len(com) == 2
