@@ -32,10 +32,10 @@ FAULTS = textwrap.dedent(
 )
 
 
-def _run(env_extra):
-    env = {**os.environ, **env_extra}
+def _faults(code, env, *args):
+    """Run ``code`` in a fresh Python: (faults before tuning, after, whether tuned)."""
     out = subprocess.run(
-        [sys.executable, "-c", FAULTS],
+        [sys.executable, "-c", code, *args],
         env=env,
         capture_output=True,
         text=True,
@@ -44,6 +44,10 @@ def _run(env_extra):
     )
     before, after, tuned = out.stdout.split()
     return int(before), int(after), tuned == "True"
+
+
+def _run(env_extra):
+    return _faults(FAULTS, {**os.environ, **env_extra})
 
 
 @glibc
@@ -145,16 +149,7 @@ def _run_large(trim):
     env = {**os.environ, malloc_tuning.ENV: ""}
     for name in ALLOCATOR_ENV:
         env.pop(name, None)
-    out = subprocess.run(
-        [sys.executable, "-c", LARGE, trim],
-        env=env,
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=120,
-    )
-    before, after, tuned = out.stdout.split()
-    return int(before), int(after), tuned == "True"
+    return _faults(LARGE, env, trim)
 
 
 #: The environment that changes glibc's allocator (removed for the large-call test).
