@@ -78,8 +78,9 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
     for label, analysis in zip(labels, payload["analyses"], strict=True):
         done = _run_analysis(store, case, case_id, label, analysis, values, series)
         for r in done:  # each row's config reruns that row: its method selected
-            name = series_name(label, r["method"])
-            store.write_config(case_id, row_config(config, analysis, r["method"]), name)
+            own = row_config(config, analysis, r["method"])
+            if own != config:  # else the case's, written once above, is the row's
+                store.write_config(case_id, own, series_name(label, r["method"]))
         rows += done
     store.write_rows(case_id, rows)
     return rows

@@ -128,7 +128,7 @@ def load_kernels() -> None:
     others. A machine of another layout calls the same kernels.
     """
     global _kernels_loaded
-    if _kernels_loaded:
+    if _kernels_loaded or not kernels.COMPILED:  # POSTURE_ALIGN_NUMPY=1: nothing to load
         return
     from dynamics.mechanism import without_friction
     from dynamics.newton_euler import inverse_dynamics

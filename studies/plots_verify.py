@@ -49,18 +49,19 @@ def plot_sim_drives(
     for a, name in enumerate(cmp.actuators):
         top, bottom = axes[0, a], axes[1, a]
         mode = "force" if name in cmp.force_controlled else "position"
-        curves = [Series(f"rigid model ({cmp.method})", cmp.t, cmp.model_drive)]
+        curves, colours = [Series(f"rigid model ({cmp.method})", cmp.t, cmp.model_drive)], ["C0"]
         if compliant is not None:
             curves.append(Series("servo-compliant model (dc)", compliant.t, compliant.model_drive))
+            colours.append("C2")
         curves.append(Series("MuJoCo", cmp.t, cmp.sim_drive))
+        colours.append("C1")
         lower, upper = (None, None) if bounds is None else (bounds[a, 0], bounds[a, 1])
         panel = Bounded(name, "N", lower, upper, a, "driving force")
-        colours = ["C0", "C2", "C1"] if compliant is not None else ["C0", "C1"]
         draw_bounded(top, curves, panel, colours, REL_TOL)
         if a:
             top.set_ylabel("")
-        marks = [(h, lab) for h, lab in zip(*top.get_legend_handles_labels(), strict=True)]
-        marks = [(h, lab) for h, lab in marks if "bound" in lab]  # this actuator's own
+        handles = zip(*top.get_legend_handles_labels(), strict=True)
+        marks = [(h, lab) for h, lab in handles if "bound" in lab]  # this actuator's own
         if marks:
             top.legend(*zip(*marks, strict=True), fontsize=6, loc="best")
         top.set_title(f"{name} ({mode} control)", fontsize=9)
