@@ -394,6 +394,10 @@ def test_ctrl_c_during_a_plan_is_one_line(tmp_path, delay):
     plan = ROOT_EXAMPLES / "plan.toml"
     finished, code, stdout, err = _interrupt(["plan", plan, "--out", tmp_path / "o"], delay)
     assert "Traceback" not in err and "Exception ignored" not in err, err
+    if not finished and code == 0:  # the signal landed as Python exited, past its last check
+        assert "wrote" in stdout and "interrupted" not in err, err
+        assert (tmp_path / "o" / "forces.csv").is_file()
+        return
     assert code in ((0,) if finished else INTERRUPTED), err
     if not finished and "wrote" not in stdout:
         assert err.strip().splitlines()[-1].startswith("interrupted"), err
