@@ -32,6 +32,7 @@ from planner.constraints import (
 )
 from planner.free import STATIC_TOL, Projection, free_rows, free_rows_any, static_failure
 from planner.problem import Stretch
+from planner.rest_conflict import rest_conflict_message, single_drive_conflict
 from planner.retime import Retimed, segment_accelerations
 from posture_align.errors import InfeasibleError
 
@@ -117,26 +118,12 @@ def _fixed_rest_check(
 def _free_rest_message(
     coef: PathCoefficients, limits: GridLimits, proj: Projection, i: int, k: int
 ) -> str:
-    n_act = len(coef.actuator_names)
-    s = coef.s[i]
-    r = limits.internal_force[i]
-    if k < 2 * n_act:
-        a, upper = k % n_act, k < n_act
-        name = coef.actuator_names[a]
-        best = r * np.linalg.norm(coef.drive_per_lambda[i, a])
-        c = coef.drive_c[i, a]
-        if upper:
-            side, bound, what = "upper", limits.drive_upper[i, a], f"at least {c - best:.6g} N"
-        else:
-            side, bound, what = "lower", limits.drive_lower[i, a], f"at most {c + best:.6g} N"
-        return (
-            f"no allocation can hold the platform at s = {s:.6g}: drive {name} is {what} for "
-            f"every allocation with ‖f_int‖ ≤ {r:g} N (limits.internal_force), beyond its "
-            f"{side} bound {bound:g} N (limits.drive.{name})"
-        )
+    single = single_drive_conflict(coef, limits, i) if k < 2 * len(coef.actuator_names) else None
+    if single is not None:
+        return single
     return (
-        f"no allocation can hold the platform at s = {s:.6g}: {proj.names[k]} cannot be met "
-        f"together (limits.drive, limits.internal_force = {r:g} N)"
+        f"no allocation can hold the platform at s = {coef.s[i]:.6g}: {proj.names[k]} cannot be "
+        f"met together (limits.drive, limits.internal_force = {limits.internal_force[i]:g} N)"
     )
 
 
@@ -163,12 +150,7 @@ def build_rows(
         rows, hull = free_rows_any(coef, limits, xmax, fold)
         bad = np.flatnonzero(hull.rest_margin <= STATIC_TOL)
         if bad.size:
-            i = int(bad[0])
-            raise InfeasibleError(
-                f"no allocation found to hold the platform at s = {coef.s[i]:.6g}: the drives "
-                f"{' '.join(coef.actuator_names)} within limits.drive and ‖f_int‖ ≤ "
-                f"{limits.internal_force[i]:g} N (limits.internal_force) leave no margin at rest"
-            )
+            raise InfeasibleError(rest_conflict_message(coef, limits, int(bad[0])))
         log.info(
             "free allocation (r = %d): inner hull area gap at most %.3g of its area",
             coef.drive_per_lambda.shape[2],

@@ -241,8 +241,118 @@ def test_an_empty_set_is_a_rest_failure_not_a_solver_error():
     path = path_of(mech, "4ppps")
     lim = tight_limits(mech, path, -200.0)
     coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 6)), "mp")
-    with pytest.raises(InfeasibleError, match="no margin at rest"):
+    with pytest.raises(InfeasibleError, match="cannot all be within their bounds") as err:
         build_rows(coef, GridLimits.of(lim, 6), True, 16)
+    assert_an_irreducible_conflict(str(err.value), mech, coef, lim)
+
+
+def test_a_rest_failure_names_two_drives_a_larger_internal_force_would_free():
+    """r = 3: Ax and Bx each bounded to at least 300 N, each within its reach at ‖f_int‖ ≤
+    500 N, but not both at once (their internal-force directions oppose): both named, and
+    the message says a larger internal-force bound would let them."""
+    from planner.stage import build_rows
+
+    mech = machine("3ppps")
+    path = path_of(mech, "3ppps")
+    lim = Limits.defaults(mech)
+    drive = lim.drive.copy()
+    for name in ("Ax", "Bx"):
+        drive[mech.actuator_names.index(name)] = [300.0, 1000.0]
+    lim = replace(lim, drive=drive)
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 6)), "mp")
+    with pytest.raises(InfeasibleError, match="drives Ax Bx cannot all") as err:
+        build_rows(coef, GridLimits.of(lim, 6), True, 16)
+    assert_an_irreducible_conflict(str(err.value), mech, coef, lim)
+
+
+def assert_an_irreducible_conflict(text, mech, coef, lim):
+    """The drives the message names hold no λ together (scipy's LP, no bound on λ when it
+    says "whatever the internal force"), and any one of them dropped, the rest hold with
+    ‖λ‖ ≤ r (SLSQP): solvers apart from the planner's Clarabel."""
+    import re
+
+    from scipy.optimize import linprog, minimize
+
+    names = re.search(r"drives (.+?) cannot all", text).group(1).split()
+    assert len(names) >= 2, text
+    at = [mech.actuator_names.index(n) for n in names]
+    s0 = float(re.search(r"at s = (\S+?):", text).group(1))
+    i = int(np.argmin(np.abs(coef.s - s0)))
+    c, D, lo, up = coef.drive_c[i], coef.drive_per_lambda[i], lim.drive[:, 0], lim.drive[:, 1]
+    r = lim.internal_force
+    A = np.vstack([D[at], -D[at]])
+    b = np.concatenate([up[at] - c[at], c[at] - lo[at]])
+    lp = linprog(np.zeros(D.shape[1]), A_ub=A, b_ub=b, bounds=(None, None))
+    if "whatever the internal force" in text:
+        assert lp.status == 2, lp.message  # infeasible
+    else:  # a larger internal-force bound would let them; within r not even SLSQP finds one
+        assert "a larger bound would let them" in text, text
+        assert lp.status == 0 and np.linalg.norm(lp.x) > r, lp.message
+        cons = [
+            {"type": "ineq", "fun": lambda x: b - A @ x},
+            {"type": "ineq", "fun": lambda x: r**2 - x @ x},
+        ]
+        found = minimize(lambda x: 0.0, np.zeros(D.shape[1]), constraints=cons, method="SLSQP")
+        assert not found.success or np.any(A @ found.x > b + 1e-6) or found.x @ found.x > r**2
+    for drop in at:
+        keep = [a for a in at if a != drop]
+        cons = [
+            {
+                "type": "ineq",
+                "fun": lambda x, k=keep: np.concatenate(
+                    [up[k] - c[k] - D[k] @ x, c[k] + D[k] @ x - lo[k]]
+                ),
+            },
+            {"type": "ineq", "fun": lambda x: r**2 - x @ x},
+        ]
+        found = minimize(lambda x: 0.0, np.zeros(D.shape[1]), constraints=cons, method="SLSQP")
+        x = found.x
+        assert np.linalg.norm(x) <= r * (1 + 1e-9), (drop, x)
+        value = c[keep] + D[keep] @ x
+        assert np.all(value <= up[keep] + 1e-6) and np.all(value >= lo[keep] - 1e-6), (drop, x)
+
+
+@pytest.mark.parametrize(
+    ("name", "bounds", "side"),
+    [("Az", (-100.0, 100.0), "upper"), ("Ax", (600.0, 700.0), "lower")],
+)
+def test_a_rest_failure_names_the_one_drive_out_of_reach(name, bounds, side):
+    """r = 3: one drive bounded beyond its reach at rest is named, with the bound and the
+    extreme value any allocation within the internal-force bound gives it; that value is
+    the extreme over the internal forces of the ball (sampled here, not the closed form).
+    Az is fixed by statics (no internal force moves it), Ax only by them."""
+    import re
+
+    from planner.stage import build_rows
+
+    mech = machine("3ppps")
+    path = path_of(mech, "3ppps")
+    lim = Limits.defaults(mech)
+    a = mech.actuator_names.index(name)
+    drive = lim.drive.copy()
+    drive[a] = bounds
+    lim = replace(lim, drive=drive)
+    coef = path_coefficients(mech, path.evaluate(np.linspace(0, 1, 6)), "mp")
+    with pytest.raises(InfeasibleError) as err:
+        build_rows(coef, GridLimits.of(lim, 6), True, 16)
+    text = str(err.value)
+    bound = bounds[1] if side == "upper" else bounds[0]
+    assert f"drive {name} is" in text, text
+    assert f"{side} bound {bound:g} N (limits.drive.{name})" in text, text
+    word = "least" if side == "upper" else "most"
+    extreme = float(re.search(rf"at {word} (\S+) N", text).group(1))
+    # the drive over internal forces λ of ‖λ‖ ≤ r, r the bound: sampled on the sphere
+    rng = np.random.default_rng(3)
+    lam = rng.normal(size=(20000, coef.drive_per_lambda.shape[2]))
+    lam *= lim.internal_force / np.linalg.norm(lam, axis=1, keepdims=True)
+    values = coef.drive_c[0, a] + lam @ coef.drive_per_lambda[0, a]
+    span, scale = values.max() - values.min(), 1e-9 * max(1.0, abs(extreme))
+    if side == "upper":
+        assert extreme > bound
+        assert extreme - scale <= values.min() <= extreme + 0.01 * span + scale
+    else:
+        assert extreme < bound
+        assert extreme - 0.01 * span - scale <= values.max() <= extreme + scale
 
 
 def test_padded_polygon_helpers_match_the_one_polygon_ones():

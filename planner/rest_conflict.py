@@ -1,0 +1,195 @@
+"""Which drive bounds keep a `free` plan from holding the platform at rest.
+
+At rest at a grid point the drives of any allocation are ``c + D λ``: ``c``
+(n_act,) N the drives of the least-norm allocation, ``D`` (n_act, r) the
+drive per unit of internal force in an orthonormal basis, so that
+‖λ‖ = ‖f_int‖ ≤ r_int (:class:`planner.coefficients.PathCoefficients`). When
+no λ meets every drive's bounds the planner refuses the path; these helpers
+name what to relax:
+
+- one drive whose whole reach ``c_a ± r_int ‖D_a‖`` misses a bound
+  (:func:`single_drive_conflict`), for any redundancy;
+- otherwise a smallest set of drives whose bounds cannot hold together
+  (:func:`conflicting_drives`): a deletion filter over second-order-cone
+  programmes (Clarabel) of the largest margin to every bound of the set.
+  Dropping any one drive of the set makes the rest feasible.
+
+Only the failure path runs them (a few small cone programmes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.coefficients import PathCoefficients
+from planner.constraints import GridLimits
+
+__all__ = ["conflicting_drives", "rest_conflict_message", "single_drive_conflict"]
+
+Array = NDArray[np.float64]
+
+#: Margin (N, relative to the largest drive value or bound at the point) below
+#: which a set of drive bounds counts as not holding together at rest.
+MARGIN_RTOL = 1e-9
+
+
+def single_drive_conflict(coef: PathCoefficients, limits: GridLimits, i: int) -> str | None:
+    """The message naming one drive that no allocation at rest brings within its bounds.
+
+    Parameters
+    ----------
+    coef : PathCoefficients
+        The path's coefficients (``drive_c`` (n, n_act) N, ``drive_per_lambda``
+        (n, n_act, r) N per N).
+    limits : GridLimits
+        The grid's drive bounds (n, n_act) N and internal-force bound (n,) N.
+    i : int
+        The grid point.
+
+    Returns
+    -------
+    str or None
+        The first drive whose span ``c_a ± r ‖D_a‖`` misses one of its bounds,
+        with the bound and the drive's least (or largest) value; None if every
+        drive alone can be brought within its bounds.
+    """
+    s, r = coef.s[i], limits.internal_force[i]
+    for a, name in enumerate(coef.actuator_names):
+        best = r * np.linalg.norm(coef.drive_per_lambda[i, a])
+        c = coef.drive_c[i, a]
+        if c - best > limits.drive_upper[i, a]:
+            side, bound, what = "upper", limits.drive_upper[i, a], f"at least {c - best:.6g} N"
+        elif c + best < limits.drive_lower[i, a]:
+            side, bound, what = "lower", limits.drive_lower[i, a], f"at most {c + best:.6g} N"
+        else:
+            continue
+        return (
+            f"no allocation can hold the platform at s = {s:.6g}: drive {name} is {what} for "
+            f"every allocation with ‖f_int‖ ≤ {r:g} N (limits.internal_force), beyond its "
+            f"{side} bound {bound:g} N (limits.drive.{name})"
+        )
+    return None
+
+
+def rest_margin(
+    c: Array, D: Array, lower: Array, upper: Array, radius: float | None, members: list[int]
+) -> float:
+    """The largest margin t (N) of drives ``members`` to their bounds at rest.
+
+    max t such that ``lower_a + t ≤ c_a + D_a λ ≤ upper_a − t`` for every member a
+    (infinite bounds left out) and ‖λ‖ ≤ ``radius`` (None: no bound on λ);
+    inf when no member has a finite bound, -inf when the programme is infeasible.
+    """
+    import clarabel
+    from scipy import sparse
+
+    r_dim = D.shape[1]
+    rows: list[Array] = []
+    rhs: list[float] = []
+    for a in members:
+        if np.isfinite(upper[a]):  # D λ + t ≤ upper − c
+            rows.append(np.append(D[a], 1.0))
+            rhs.append(float(upper[a] - c[a]))
+        if np.isfinite(lower[a]):  # −D λ + t ≤ c − lower
+            rows.append(np.append(-D[a], 1.0))
+            rhs.append(float(c[a] - lower[a]))
+    if not rows:
+        return float("inf")
+    A = np.array(rows)
+    b = np.array(rhs)
+    cones = [clarabel.NonnegativeConeT(len(rows))]
+    if radius is not None:  # (radius, λ) in the second-order cone: s = b − A x
+        cone_rows = np.zeros((r_dim + 1, r_dim + 1))
+        cone_rows[1:, :r_dim] = -np.eye(r_dim)
+        A = np.vstack([A, cone_rows])
+        b = np.concatenate([b, [radius], np.zeros(r_dim)])
+        cones.append(clarabel.SecondOrderConeT(r_dim + 1))
+    q = np.zeros(r_dim + 1)
+    q[-1] = -1.0  # maximise t
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    n_var = r_dim + 1
+    solver = clarabel.DefaultSolver(
+        sparse.csc_matrix((n_var, n_var)), q, sparse.csc_matrix(A), b, cones, settings
+    )
+    solution = solver.solve()
+    status = str(solution.status)
+    if "Solved" in status and "Infeasible" not in status:
+        return float(solution.x[-1])
+    if "Unbounded" in status or "DualInfeasible" in status:
+        return float("inf")
+    return float("-inf")
+
+
+def conflicting_drives(
+    coef: PathCoefficients, limits: GridLimits, i: int, radius: float | None = None
+) -> list[int] | None:
+    """A smallest set of drives whose bounds cannot hold together at rest at point ``i``.
+
+    Parameters
+    ----------
+    coef, limits, i
+        As :func:`single_drive_conflict`.
+    radius : float, optional
+        Bound on ‖f_int‖, N (default the grid's internal-force bound at ``i``).
+
+    Returns
+    -------
+    list of int or None
+        Actuator indices: together their bounds leave no margin, and dropping
+        any one of them leaves some (a deletion filter). None if every drive's
+        bounds hold together (the hull's verdict not confirmed).
+    """
+    c, D = coef.drive_c[i], coef.drive_per_lambda[i]
+    lower, upper = limits.drive_lower[i], limits.drive_upper[i]
+    r = float(limits.internal_force[i]) if radius is None else radius
+    finite = np.concatenate([np.abs(c), np.abs(lower[np.isfinite(lower)]), [1.0]])
+    tol = MARGIN_RTOL * float(np.max(np.concatenate([finite, np.abs(upper[np.isfinite(upper)])])))
+    members = [a for a in range(c.size) if np.isfinite(lower[a]) or np.isfinite(upper[a])]
+    if rest_margin(c, D, lower, upper, r, members) >= tol:
+        return None
+    for a in list(members):
+        trial = [m for m in members if m != a]
+        if rest_margin(c, D, lower, upper, r, trial) < tol:
+            members = trial
+    return members
+
+
+def rest_conflict_message(coef: PathCoefficients, limits: GridLimits, i: int) -> str:
+    """What keeps the platform from being held at rest at point ``i``, naming what to relax."""
+    single = single_drive_conflict(coef, limits, i)
+    if single is not None:
+        return single
+    s, r = coef.s[i], float(limits.internal_force[i])
+    members = conflicting_drives(coef, limits, i)
+    if not members:
+        return (
+            f"no allocation found to hold the platform at s = {s:.6g}: the drives "
+            f"{' '.join(coef.actuator_names)} within limits.drive and ‖f_int‖ ≤ {r:g} N "
+            f"(limits.internal_force) leave no margin at rest"
+        )
+    names = [coef.actuator_names[a] for a in members]
+    bounds = ", ".join(
+        f"{coef.actuator_names[a]} [{limits.drive_lower[i, a]:g}, {limits.drive_upper[i, a]:g}]"
+        for a in members
+    )
+    c, D = coef.drive_c[i], coef.drive_per_lambda[i]
+    lower, upper = limits.drive_lower[i], limits.drive_upper[i]
+    any_force = rest_margin(c, D, lower, upper, None, members)
+    ball = (
+        f"with ‖f_int‖ ≤ {r:g} N (limits.internal_force; a larger bound would let them)"
+        if any_force > 0.0
+        else "whatever the internal force"
+    )
+    if len(members) == 1:
+        return (
+            f"no allocation can hold the platform at s = {s:.6g}: drive {names[0]} cannot be "
+            f"within its bounds (limits.drive: {bounds} N) {ball}"
+        )
+    rest = "either alone can" if len(members) == 2 else f"any {len(members) - 1} of them can"
+    return (
+        f"no allocation can hold the platform at s = {s:.6g}: drives {' '.join(names)} cannot "
+        f"all be within their bounds (limits.drive: {bounds} N) {ball}; {rest}: relax one "
+        f"of these bounds"
+    )
