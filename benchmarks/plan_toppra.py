@@ -37,6 +37,10 @@ shared machine weighs on them alike:
   (:func:`dynamics.friction.elastoplastic_force`, axis by axis) and by the
   compiled kernel (:func:`dynamics.friction_kernel.elastoplastic_forces`, all
   axes in one call);
+- the floor of the command as built: its every part as measured but the
+  evaluation, and of the evaluation only the compiled friction integrations
+  its fixed point runs (one per iteration) — what the command would take if
+  everything else in the evaluation cost nothing;
 - once, before anything else: the first compiled friction integration in the
   process, numba's import and the load of its on-disk cache (what a process
   pays once when it switches from the Python reference to the kernel,
@@ -333,6 +337,15 @@ def main() -> None:
     print(
         f"without any evaluation the plan's coefficients, toppra and friction certificate "
         f"take {floor / t_kin:.2f} × kinematic only"
+    )
+    # the floor of the command as it is built: every part but the evaluation as
+    # measured, and of the evaluation only its compiled friction integrations
+    rest = t_whole - parts.get("evaluation", 0.0)
+    integration = ev.iterations * t_kernel
+    print(
+        f"floor: the plan command without its evaluation but for the {ev.iterations} compiled "
+        f"friction integrations of its fixed point ({1e3 * integration:.1f} ms) would take "
+        f"{(rest + integration) / t_kin:.2f} × kinematic only"
     )
     print(
         f"friction kernel: {t_ref / t_kernel:.0f} × faster than the reference, largest deviation "
