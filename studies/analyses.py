@@ -104,11 +104,12 @@ def row_config(config: dict[str, Any], analysis: dict[str, Any], method: str) ->
     dict
         A copy of ``config``: for a plan with ``[plan] method`` and
         ``allocation`` the row's (``posture-align plan``); otherwise with
-        ``[allocation] method`` the row's and, as the study ran it, only the
-        ``[allocation]`` keys that method reads when it is not the case's own,
-        the rule given (``posture-align inverse-dynamics``).
+        ``[allocation] method`` the row's and, as the study ran it, the
+        ``[allocation]`` keys :func:`studies.allocation_keys.allocation_keys`
+        passes to that method, the rule given (``posture-align
+        inverse-dynamics``).
     """
-    from allocation import OPTIONS
+    from studies.allocation_keys import allocation_keys
 
     if analysis["kind"] == "plan":
         return {
@@ -116,10 +117,9 @@ def row_config(config: dict[str, Any], analysis: dict[str, Any], method: str) ->
             "plan": {**config["plan"], "method": analysis["method"], "allocation": method},
         }
     name, _, rule = method.partition(":")
-    allocation = dict(config["allocation"])
-    if name != allocation["method"]:  # the keys it does not read were not passed on
-        allocation = {k: v for k, v in allocation.items() if k in OPTIONS.get(name, ())}
-    allocation["method"] = name
+    # as the run's options were built (studies.case.allocation_options): the keys the
+    # row's method was not given are left out
+    allocation = {"method": name, **allocation_keys(config["allocation"], name)}
     if rule:
         allocation["rule"] = rule
     return {**config, "allocation": allocation}

@@ -542,10 +542,11 @@ def allocation_options(
 ) -> MethodOptions:
     """The typed options of ``method``: the case's limits and the [allocation] keys it reads.
 
-    A key set in ``[allocation]`` for the configured method is passed on even
-    if the method does not read it, so that it is refused by name
-    (``allocation.<key>: not an option of ...``); when another method is
-    chosen (on the command line, in a comparison) only the keys it reads go.
+    Which ``[allocation]`` keys go is :func:`studies.allocation_keys.allocation_keys`'s
+    rule: every key set for the configured method, even one it does not read,
+    so that it is refused by name (``allocation.<key>: not an option of
+    ...``); when another method is chosen (on the command line, in a
+    comparison) only the keys it reads.
 
     Parameters
     ----------
@@ -569,20 +570,11 @@ def allocation_options(
         For an unknown method or an option it does not read, naming the field.
     """
     from allocation import OPTIONS, options_for
+    from studies.allocation_keys import allocation_keys
 
-    known = OPTIONS.get(method, ())
-    given = {
-        k: v for k, v in cfg.allocation.model_dump().items() if k != "method" and v is not None
-    }
-    options: dict[str, Any] = {
-        "drive_bounds": limits.drive,
-        "internal_force": limits.internal_force,
-        **given,
-    }
-    if method != cfg.allocation.method:
-        chosen = {k: v for k, v in options.items() if k in known}
-    else:
-        chosen = {k: v for k, v in options.items() if k in known or k in given}
+    bounds = {"drive_bounds": limits.drive, "internal_force": limits.internal_force}
+    chosen = {k: v for k, v in bounds.items() if k in OPTIONS.get(method, ())}
+    chosen.update(allocation_keys(cfg.allocation.model_dump(), method))
     return options_for(method, {**chosen, **extra})
 
 
