@@ -26,60 +26,10 @@ from typing import Any
 from pydantic import BaseModel, ValidationInfo
 from pydantic_core import PydanticCustomError
 
+from studies.units import DIMENSIONLESS, field_unit
+
 #: The pydantic error type of an explicit null (``studies.config`` prints its message alone).
 BLANK = "blank"
-
-#: The unit of a field, by ``Model.field`` (looked up along the model's bases).
-UNITS = {
-    "MechanismConfig.gravity": "m/s²",
-    "PlatformConfig.mass": "kg",
-    "PlatformConfig.com": "m",
-    "PlatformConfig.inertia": "kg·m²",
-    "RodConfig.E": "Pa",
-    "RodConfig.A": "m²",
-    "RodConfig.I": "m⁴",
-    "RodConfig.free_length": "m",
-    "RodConfig.guide_span": "m",
-    "RodConfig.home_height": "m",
-    "AxisConfig.mass": "kg",
-    "PositionerConfig.origin": "m",
-    "PositionerConfig.anchor": "m",
-    "MechanismConfig.masses": "kg",
-    "MechanismConfig.servo_compliance": "m/N",
-    "FrictionAxisConfig.F_c0": "N",
-    "FrictionAxisConfig.F_s": "N",
-    "FrictionAxisConfig.sigma0": "N/m",
-    "FrictionAxisConfig.sigma1": "N·s/m",
-    "FrictionAxisConfig.sigma2": "N·s/m",
-    "FrictionAxisConfig.v_s": "m/s",
-    "FrictionAxisConfig.z0": "m",
-    "ExternalConfig.force": "N",
-    "ExternalConfig.moment": "N·m",
-    "TimeConfig.start": "s",
-    "TimeConfig.stop": "s",
-    "TimeConfig.step": "s",
-    "LimitsConfig.stroke": "m",
-    "LimitsConfig.velocity": "m/s",
-    "LimitsConfig.acceleration": "m/s²",
-    "LimitsConfig.drive": "N",
-    "LimitsConfig.internal_force": "N",
-    "DynamicsConfig.friction_tol": "N",
-    "PlanConfig.start_velocity": "1/s",
-    "PlanConfig.end_velocity": "1/s",
-    "PlanConfig.duration": "s",
-    "PlanConfig.jerk": "m/s³",
-    "PlanConfig.friction_smoothing": "m/s",
-    "PlanConfig.export_step": "s",
-    "VerifyConfig.servo_stiffness": "N/m",
-    "VerifyConfig.timestep": "s",
-    "VerifyConfig.settle": "s",
-    "VerifyConfig.exclude_start": "s",
-    "MeasuredConfig.force_constant": "N/A",
-    "MeasuredConfig.time_offset": "s",
-    "MeasuredConfig.max_lag": "s",
-    "AlignConfig.sigma": "m",
-    "AlignConfig.tolerance": "m",
-}
 
 #: What a field expects where its type does not say it well, by ``Model.field``.
 EXPECTED = {
@@ -145,20 +95,23 @@ def describe(annotation: Any, length: int | None = None) -> str:
     return words.get(annotation, "a value")
 
 
-def _lookup(table: dict[str, str], model: type[BaseModel], field: str) -> str | None:
+def _expected(model: type[BaseModel], field: str) -> str | None:
     for cls in model.__mro__:
-        found = table.get(f"{cls.__name__}.{field}")
+        found = EXPECTED.get(f"{cls.__name__}.{field}")
         if found is not None:
             return found
     return None
 
 
 def expectation(model: type[BaseModel], field: str) -> str:
-    """What ``model.field`` expects, with its unit (``"a number in kg"``)."""
+    """What ``model.field`` expects, with its unit (``"a number in kg"``, :mod:`studies.units`).
+
+    A dimensionless field's unit is not said (``"a number"``).
+    """
     info = model.model_fields[field]
-    kind = _lookup(EXPECTED, model, field) or describe(info.annotation, _lengths(info.metadata))
-    unit = _lookup(UNITS, model, field)
-    if unit is None:
+    kind = _expected(model, field) or describe(info.annotation, _lengths(info.metadata))
+    unit = field_unit(model, field)
+    if unit is None or unit == DIMENSIONLESS:
         return kind
     return f"{kind} with values in {unit}" if kind == "a table" else f"{kind} in {unit}"
 

@@ -73,61 +73,20 @@ MAX_LISTED = 16
 #: Columns that are never a swept value or a metric.
 TEXT_COLUMNS = ("case", "status", "error", "config")
 
-_UNITS = {
-    "seconds": "s",
-    "seconds_per_sample": "s",
-    "duration": "s",
-    "peak_f_int": "N",
-    "peak_lateral_force": "N",
-    "max_residual": "N, N·m",
-    "max_drive_violation": "N",
-    "max_f_int_violation": "N",
-    "limits_rel_tol": "1",
-    "infeasible_samples": "1",
-    "exceeds_limits_samples": "1",
-    "friction_not_converged": "1",
-    "ipopt_iterations": "1",
-    "max_limit_excess": "1",
-}
-#: Units of swept configuration fields, by their last key (docs/config.md).
-_FIELD_UNITS = {
-    "mass": "kg",
-    "com": "m",
-    "inertia": "kg·m²",
-    "E": "Pa",
-    "A": "m²",
-    "I": "m⁴",
-    "free_length": "m",
-    "guide_span": "m",
-    "home_height": "m",
-    "origin": "m",
-    "anchor": "m",
-    "gravity": "m/s²",
-    "force": "N",
-    "moment": "N·m",
-    "internal_force": "N",
-    "start": "s",
-    "stop": "s",
-    "step": "s",
-    "F_c0": "N",
-    "F_s": "N",
-    "mu_c": "1",
-    "v_s": "m/s",
-    "sigma0": "N/m",
-    "sigma1": "N·s/m",
-    "sigma2": "N·s/m",
-}
-
 
 def summary_unit(name: str) -> str:
-    """The SI unit of a ``summary.csv`` column (``"1"`` for counts, ``""`` for text/unknown)."""
-    if name in _UNITS:
-        return _UNITS[name]
-    if name.startswith(("peak_drive_", "rms_drive_", "drive_excess_")):
-        return "N"
-    if "." in name:  # a swept configuration path; an element ``com[0]`` has its vector's unit
-        return _FIELD_UNITS.get(name.rpartition(".")[2].partition("[")[0], "")
-    return ""
+    """The SI unit of a ``summary.csv`` column (``"1"`` for counts, ``""`` for text/unknown).
+
+    A metric's from :func:`studies.units.metric_unit`; a swept configuration
+    path's (an element ``com[0]`` has its vector's) the field's
+    (:func:`studies.units.path_unit`), as the validation messages give it.
+    """
+    from studies.config import CaseConfig
+    from studies.units import metric_unit, path_unit
+
+    if "." in name:
+        return path_unit(CaseConfig, name)
+    return metric_unit(name)
 
 
 def column_units(names: Iterable[str]) -> dict[str, str]:

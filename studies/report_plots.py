@@ -16,44 +16,8 @@ from typing import Any
 
 from studies.plots import _pyplot
 
-#: The unit of a case-file key (the last known key of a dotted path), for axis labels.
-UNITS = {
-    "mass": "kg",
-    "masses": "kg",
-    "com": "m",
-    "inertia": "kg·m²",
-    "gravity": "m/s²",
-    "E": "Pa",
-    "A": "m²",
-    "I": "m⁴",
-    "free_length": "m",
-    "guide_span": "m",
-    "home_height": "m",
-    "cantilever_factor": "1",
-    "anchor": "m",
-    "origin": "m",
-    "servo_compliance": "m/N",
-    "mu_c": "1",
-    "F_c0": "N",
-    "F_s": "N",
-    "sigma0": "N/m",
-    "sigma1": "N·s/m",
-    "sigma2": "N·s/m",
-    "v_s": "m/s",
-    "force": "N",
-    "moment": "N·m",
-    "stroke": "m",
-    "velocity": "m/s",
-    "acceleration": "m/s²",
-    "drive": "N",
-    "internal_force": "N",
-    "jerk": "m/s³",
-    "start": "s",
-    "stop": "s",
-    "step": "s",
-    "duration": "s",
-    "sample": "index",
-}
+#: The unit of a study column that is not a case-file field (a sampling study's index).
+_COLUMN_UNITS = {"sample": "index"}
 _COLOURS = 10
 _STYLES = ("-", "--", "-.", ":")
 _MARKERS = ("o", "s", "^", "D", "v", "P")
@@ -81,12 +45,15 @@ def line_style(i: int) -> dict[str, Any]:
 
 
 def unit_of(column: str) -> str:
-    """The unit of a swept column (``mechanism.platform.com[1]`` → ``m``), or ``""``."""
-    keys = column.split("[", 1)[0].split(".")
-    for key in reversed(keys):
-        if key in UNITS:
-            return UNITS[key]
-    return ""
+    """The unit of a swept column (``mechanism.platform.com[1]`` → ``m``), or ``""``.
+
+    The field's unit from :mod:`studies.units`, as the validation messages
+    and the dataset's metadata give it.
+    """
+    from studies.config import CaseConfig
+    from studies.units import path_unit
+
+    return _COLUMN_UNITS.get(column) or path_unit(CaseConfig, column)
 
 
 def axis_label(column: str) -> str:
