@@ -349,14 +349,13 @@ def _value_kinds(study: Study) -> dict[str, list[str]]:
 
 def _metadata(study: Study) -> dict[str, str]:
     """Schema metadata of the study's files: the version and the study as resolved."""
-    import json
-
     from posture_align.version import version
+    from studies import standard_json
     from studies.dataset import study_config
 
     return {
         "posture_align.version": version(),
-        "posture_align.config": json.dumps(study_config(study), default=str),
+        "posture_align.config": standard_json.dumps(study_config(study), default=str),
     }
 
 

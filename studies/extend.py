@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from posture_align.errors import ConfigError
+from studies import standard_json
 from studies.batch import COMPILED_STUDY_CASES, kernels_from
 from studies.ledger import Ledger
 from studies.output import atomic_write_text
@@ -278,7 +279,7 @@ def _record(
     if not history:
         del record["extended"]
     try:
-        atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+        atomic_write_text(manifest, standard_json.dumps(record, indent=2) + "\n")
     except OSError as exc:
         raise ConfigError(f"{manifest}: cannot record the study: {exc.strerror or exc}") from None
 

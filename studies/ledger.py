@@ -23,16 +23,14 @@ kept: its batch's files are then uncommitted and its cases run again.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
-
 from posture_align.errors import ConfigError
+from studies import standard_json
 from studies.output import fsync_dir
 
 __all__ = ["LEDGER", "Ledger", "LedgerState"]
@@ -101,7 +99,7 @@ class Ledger:
             if not line.endswith(b"\n"):
                 break  # a line cut short by a crash
             try:
-                entry = json.loads(line)
+                entry = standard_json.loads(line)
             except (UnicodeDecodeError, ValueError):
                 entry = None
             if not isinstance(entry, dict):
@@ -153,7 +151,8 @@ class Ledger:
 
     def append(self, entry: dict[str, Any]) -> None:
         """Commit one batch: its line written in one call and flushed to the disk."""
-        line = (json.dumps(entry, default=_jsonable, separators=(",", ":")) + "\n").encode()
+        text = standard_json.dumps(entry, default=str, separators=(",", ":"))
+        line = (text + "\n").encode()
         created = not self.path.exists()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
         try:
@@ -165,11 +164,3 @@ class Ledger:
             os.close(fd)
         if created:
             fsync_dir(self.root)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    return str(v)

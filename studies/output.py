@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+import logging
 import os
 import tempfile
 from collections.abc import Iterable, Iterator, Sequence
@@ -14,10 +14,13 @@ import numpy as np
 from allocation.problem import SampleStatus
 from dynamics.newton_euler import InverseDynamicsResult
 from dynamics.pose import FULL_COORDINATES
+from studies.standard_json import encode
 
 if TYPE_CHECKING:
     from dynamics.closure import Closure
     from planner.problem import PlanResult
+
+log = logging.getLogger(__name__)
 
 #: The pose columns of every output: all six coordinates of MODEL.md §8, x, y, z
 #: (m) and α, β, γ (rad) of R = Rz(γ) Ry(β) Rx(α), whichever are independent.
@@ -347,5 +350,20 @@ def write_forces_csv(path: Path, result: InverseDynamicsResult) -> None:
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write a JSON file atomically."""
-    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+    """Write a standard JSON file atomically (:func:`studies.standard_json.dumps`).
+
+    A number that is not finite (an overflow: ``mechanism.platform.mass =
+    1e300``) is written as null, named in the file's ``non_finite`` note and
+    in a logged warning: never as ``Infinity`` or ``NaN``, which standard JSON
+    readers refuse.
+    """
+    text, replaced = encode(data, indent=2)
+    atomic_write_text(path, text + "\n")
+    if replaced:
+        shown = ", ".join(list(replaced)[:6]) + (" …" if len(replaced) > 6 else "")
+        log.warning(
+            "%s: %d values not finite (overflow or undefined), written as null: %s",
+            path.name,
+            len(replaced),
+            shown,
+        )

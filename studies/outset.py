@@ -32,6 +32,7 @@ from pathlib import Path
 from types import TracebackType
 
 from posture_align.version import version
+from studies import standard_json
 from studies.store import check_out_dir
 
 __all__ = ["MARKER", "OUTPUT_NAMES", "OutputSet"]
@@ -169,7 +170,7 @@ class OutputSet:
         marker = {"command": self.command, "version": version(), "files": sorted(files)}
         path = self.stage / MARKER
         with open(path, "w", encoding="utf-8") as fh:
-            fh.write(json.dumps(marker, indent=2) + "\n")
+            fh.write(standard_json.dumps(marker, indent=2) + "\n")
             fh.flush()
             os.fsync(fh.fileno())
 

@@ -19,6 +19,7 @@ import json
 from typing import TYPE_CHECKING, Any
 
 from posture_align.version import version
+from studies import standard_json
 
 if TYPE_CHECKING:
     from studies.case import Case
@@ -99,7 +100,7 @@ def parquet_metadata(units: dict[str, str], case: Case | None = None) -> dict[by
     meta = {b"posture_align.version": version().encode()}
     meta[b"posture_align.units"] = json.dumps(units).encode()
     if case is not None:
-        meta[b"posture_align.config"] = json.dumps(resolved_config(case)).encode()
+        meta[b"posture_align.config"] = standard_json.dumps(resolved_config(case)).encode()
     return meta
 
 

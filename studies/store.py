@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from posture_align.errors import ConfigError, PostureAlignError
+from studies import standard_json
 from studies.config import SAFE_NAME
 from studies.ledger import Ledger, LedgerState
 from studies.output import atomic_write_text
@@ -115,7 +116,7 @@ class StudyStore:
         if sampling is not None:
             record["sampling"] = sampling
         try:
-            atomic_write_text(manifest, json.dumps(record, indent=2) + "\n")
+            atomic_write_text(manifest, standard_json.dumps(record, indent=2) + "\n")
         except OSError as exc:
             raise ConfigError(
                 f"--out {self.root}: cannot make the folder or its study.json: "
@@ -247,7 +248,7 @@ class StudyStore:
         for the rows that have none of their own.
         """
         _plain(case_id, "case id")
-        text = json.dumps(config, default=_jsonable, sort_keys=True)
+        text = standard_json.dumps(config, default=str, sort_keys=True)
         self.configs.setdefault(case_id, {})["" if row is None else row] = text
 
     def write_series(
@@ -585,11 +586,3 @@ def _cell(v: Any, limit: int | None = None) -> str:
 
 def _setting(value: Any) -> str:
     return "not set" if value is None else json.dumps(value)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    return str(v)
