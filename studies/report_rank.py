@@ -9,6 +9,12 @@ held every limit in every case, so each is averaged over all the cases (those
 where no strategy ran are left out, and counted): the means are over the same
 cases. Leaving out instead the cases where some strategy broke a limit would
 compare the others on the easier cases only.
+
+Two values that differ by round-off only are a tie (:func:`tie_tolerance`):
+by at most :data:`TIE_RTOL` of the largest of them, or, for a force (N), by at
+most :data:`ROUNDOFF_RTOL` of the largest force of the rows compared — the
+peak internal force of a strategy with none (``mp``) is some 1e-13 N and that
+of another (``wpinv``, ``qp``) 1e-12 N: both are zero, and neither wins.
 """
 
 from __future__ import annotations
@@ -16,16 +22,31 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
+from studies.report_rows import LIMIT_RTOL, _number, _table, force_scale, holds_limits
+from studies.units import metric_unit
 
-__all__ = ["RANKED", "TIE_RTOL", "Ranking", "best_strategies", "ranked_metrics", "ranking_html"]
+__all__ = [
+    "RANKED",
+    "ROUNDOFF_RTOL",
+    "TIE_RTOL",
+    "Ranking",
+    "best_strategies",
+    "ranked_metrics",
+    "ranking_html",
+    "tie_tolerance",
+]
 
 #: Metrics where lower is better, shown in the plots and the best-strategy table, besides
 #: one ``peak_drive_<actuator>`` per actuator of the machine. Wall time is never ranked:
 #: it measures the machine the study ran on, not the strategy.
 RANKED = ("peak_f_int", "duration")
-#: Two means within TIE_RTOL of each other (relative) are a tie, reported as one.
+#: Two values within TIE_RTOL of the largest of those compared are a tie, reported as one.
 TIE_RTOL = 1e-6
+#: Round-off of a force (N): two forces within ROUNDOFF_RTOL × the largest force of the rows
+#: compared (their peak drives and peak internal force, at least 1 N: so at least 1e-9 N) are
+#: a tie. The rule the limits check and :func:`studies.report_rows.beyond` call round-off: a
+#: force computed from kN drives carries some 1e-13 N of it, whatever its own size.
+ROUNDOFF_RTOL = LIMIT_RTOL
 
 
 class Ranking(NamedTuple):
@@ -43,7 +64,7 @@ class Ranking(NamedTuple):
     mean : float or None
         Their mean over the ``used`` cases.
     wins : int
-        The used cases in which a best strategy is within :data:`TIE_RTOL` of
+        The used cases in which a best strategy ties (:func:`tie_tolerance`)
         the case's best eligible value.
     used : int
         The cases the means are over: every eligible strategy has a finite value.
@@ -56,6 +77,9 @@ class Ranking(NamedTuple):
     flagged : dict
         Each strategy that is not eligible → (cases beyond a limit, cases
         failed or without a row), of the cases where some strategy ran.
+    tie : float or None
+        The tie tolerance of the means (:func:`tie_tolerance`, the metric's
+        unit); None without means.
     """
 
     analysis: str
@@ -68,6 +92,7 @@ class Ranking(NamedTuple):
     idle: int
     eligible: tuple[str, ...]
     flagged: dict[str, tuple[int, int]]
+    tie: float | None = None
 
 
 def ranked_metrics(rows: list[dict[str, Any]]) -> list[str]:
@@ -76,11 +101,39 @@ def ranked_metrics(rows: list[dict[str, Any]]) -> list[str]:
     return [*drives, *RANKED]
 
 
-def _tied(values: dict[str, float]) -> list[str]:
-    """The keys whose value is within TIE_RTOL of the smallest (relative to its size)."""
+def tie_tolerance(metric: str, values: list[float], rows: list[dict[str, Any]]) -> float:
+    """How far apart two values of ``metric`` may be and still tie: their round-off.
+
+    Parameters
+    ----------
+    metric : str
+        The metric compared (its unit from :func:`studies.units.metric_unit`).
+    values : list of float
+        The finite values compared (the strategies' means, or one case's values).
+    rows : list of dict
+        The summary rows they come from (their forces give a force's round-off).
+
+    Returns
+    -------
+    float
+        :data:`TIE_RTOL` × the largest ``|value|``; for a force (N) at least
+        :data:`ROUNDOFF_RTOL` × the largest force of ``rows``
+        (:func:`studies.report_rows.force_scale`, at least 1 N).
+    """
+    tol = TIE_RTOL * max((abs(v) for v in values), default=0.0)
+    if metric_unit(metric) == "N":
+        scale = max((force_scale(r) for r in rows), default=1.0)
+        tol = max(tol, ROUNDOFF_RTOL * scale)
+    return tol
+
+
+def _lowest(
+    metric: str, values: dict[str, float], rows: list[dict[str, Any]]
+) -> tuple[list[str], float]:
+    """The keys whose value ties the smallest (:func:`tie_tolerance`), and that tolerance."""
+    tol = tie_tolerance(metric, list(values.values()), rows)
     low = min(values.values())
-    tol = TIE_RTOL * max(abs(low), 1e-300)
-    return sorted(k for k, v in values.items() if v - low <= tol)
+    return sorted(k for k, v in values.items() if v - low <= tol), tol
 
 
 def _finite(v: Any) -> float | None:
@@ -129,12 +182,16 @@ def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) ->
             for c, vals in table.items()
             if eligible and all(y is not None for y in vals.values())
         }
-        best, mean, wins = "", None, 0
+        best, mean, wins, tie = "", None, 0, None
         if used:
             means = {s: sum(used[c][s] for c in used) / len(used) for s in eligible}
-            tied = _tied(means)
+            tied, tie = _lowest(metric, means, [by_case[c][s] for c in used for s in eligible])
             best, mean = " = ".join(tied), means[tied[0]]
-            wins = sum(1 for vals in used.values() if set(tied) & set(_tied(vals)))
+            wins = sum(
+                1
+                for c, vals in used.items()
+                if set(tied) & set(_lowest(metric, vals, [by_case[c][s] for s in vals])[0])
+            )
         out.append(
             Ranking(
                 analysis=label,
@@ -147,6 +204,7 @@ def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) ->
                 idle=len(by_case) - len(ran),
                 eligible=tuple(eligible),
                 flagged=flagged,
+                tie=tie,
             )
         )
     return out
@@ -168,8 +226,9 @@ def best_strategies(rows: list[dict[str, Any]]) -> list[Ranking]:
         computed row of it has. Only strategies that held every limit
         (:func:`studies.report_rows.holds_limits`) in every case where some
         strategy ran are eligible; their means are over the same cases, those
-        where each has a finite value. Means within :data:`TIE_RTOL` are a
-        tie, listed together (``"id:dc = id:wpinv"``). Lower is better.
+        where each has a finite value. Means that differ by round-off only
+        (:func:`tie_tolerance`) are a tie, listed together (``"id:dc =
+        id:wpinv"``). Lower is better.
     """
     out = []
     for label, by_case in _by_analysis(rows).items():
@@ -202,8 +261,9 @@ def ranking_html(rows: list[dict[str, Any]]) -> str:
             name = "none eligible: each strategy broke a limit or failed in some case"
         else:
             name = "none: no case has a value of every eligible strategy"
+        tie = "" if b.tie is None else f"{b.tie:.3g}"
         lines.append(
-            [b.metric, b.analysis, name, b.mean, b.wins, compared, _flag_text(b.flagged, ran)]
+            [b.metric, b.analysis, name, b.mean, tie, b.wins, compared, _flag_text(b.flagged, ran)]
         )
     return "".join(
         [
@@ -217,14 +277,21 @@ def ranking_html(rows: list[dict[str, Any]]) -> str:
             "status is set by: max(r × |bound|, 1e-9 N), r the row's "
             "<code>limits_rel_tol</code>, 1e-9 for an inverse dynamics and the plan's "
             "<code>violation_tol</code> for a plan; in a summary without that column an "
-            f"excess above {LIMIT_RTOL:g} of the row's largest force. Means within a relative "
-            f"{TIE_RTOL:g} are a tie, listed as <code>a = b</code>. Wall time is not ranked.</p>",
+            f"excess above {LIMIT_RTOL:g} of the row's largest force. Values that differ by "
+            "round-off only are a tie, listed as <code>a = b</code>, never a win: by at most "
+            f"{TIE_RTOL:g} of the largest of the values compared or, for a force (N), by at most "
+            f"{ROUNDOFF_RTOL:g} of the largest force of the rows compared (peak drives and "
+            "internal force, at least 1 N) — a peak internal force of 3e-13 N does not beat one "
+            "of 1e-12 N: both are zero to round-off. The column <em>tie within</em> gives that "
+            "tolerance for the means, in the metric's unit; a case counts as one a strategy is "
+            "best in by the same rule. Wall time is not ranked.</p>",
             _table(
                 [
                     "metric",
                     "analysis",
                     "best eligible strategy (ties joined by =)",
                     "mean",
+                    "tie within",
                     "cases it is best in",
                     "cases compared",
                     "not eligible (cases beyond a limit or failed, of the cases run)",

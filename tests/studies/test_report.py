@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from studies.report import LIMIT_RTOL, TIE_RTOL, best_strategies, holds_limits, ranked_metrics
+from studies.report_rank import ROUNDOFF_RTOL, tie_tolerance
 
 
 def row(case, method, peak, f_int, drive_violation=0.0, f_int_violation=0.0, status="ok"):
@@ -319,3 +320,59 @@ def test_an_asymmetric_bound_is_told_from_the_largest_excess_where_it_can_be():
     row = srow("c0", "dc", 1950.0, 0.0, violation=60.0) | {"peak_drive_4z": 1960.0}
     assert _actuator_beyond(row, "2z", drive) is None
     assert _actuator_beyond(row, "4z", drive) is None
+
+
+def test_round_off_in_the_internal_force_is_a_tie_not_a_win():
+    # mp, wpinv and qp hold no internal force: their peaks are round-off of kN drives, some
+    # 1e-13 to 1e-12 N apart. None of them beats the others; dc, lower still, broke a limit.
+    rows = [
+        row("c0", "mp", 1500.0, 3e-13),
+        row("c0", "wpinv", 1500.0, 1.2e-12),
+        row("c0", "qp", 1490.0, 8e-13),
+        row("c0", "dc", 1400.0, 1e-14, drive_violation=50.0),
+        row("c1", "mp", 1600.0, 2e-13),
+        row("c1", "wpinv", 1600.0, 9e-13),
+        row("c1", "qp", 1580.0, 1.1e-12),
+        row("c1", "dc", 1450.0, 0.0),
+    ]
+    ranking = {b.metric: b for b in best_strategies(rows)}
+    f_int = ranking["peak_f_int"]
+    assert f_int.best == "compare:mp = compare:qp = compare:wpinv"
+    assert f_int.wins == 2  # a best strategy ties the case's best in each case
+    assert "compare:dc" not in f_int.best and "compare:dc" in f_int.flagged
+    # the tolerance is the force round-off of the rows compared, not the values' own size
+    assert f_int.tie == ROUNDOFF_RTOL * 1600.0
+    # a drive that is lower by more than round-off still wins
+    assert ranking["peak_drive_1z"].best == "compare:qp"
+
+
+def test_a_small_internal_force_above_round_off_is_not_a_tie():
+    # 1e-3 N is small but real beside 1.5 kN drives (round-off there is 1.5e-6 N)
+    rows = [row("c0", "mp", 1500.0, 3e-13), row("c0", "wpinv", 1500.0, 1e-3)]
+    f_int = {b.metric: b for b in best_strategies(rows)}["peak_f_int"]
+    assert f_int.best == "compare:mp"
+    assert 3e-13 < f_int.tie < 1e-3
+
+
+def test_the_tie_tolerance_follows_the_metrics_scale_and_unit():
+    small = [row("c0", "a", 1500.0, 0.0)]
+    large = [row("c0", "a", 1.5e6, 0.0)]
+    # a force: round-off of the largest force of the rows, at least that of 1 N
+    assert tie_tolerance("peak_f_int", [3e-13, 1e-12], small) == ROUNDOFF_RTOL * 1500.0
+    assert tie_tolerance("peak_f_int", [3e-13, 1e-12], large) == ROUNDOFF_RTOL * 1.5e6
+    idle = [{**row("c0", "a", 0.0, 0.0), "peak_drive_2x": 0.0}]
+    assert tie_tolerance("peak_f_int", [0.0], idle) == ROUNDOFF_RTOL * 1.0
+    # relative to the largest value when that is larger
+    assert tie_tolerance("peak_drive_1z", [1500.0, 1600.0], small) == TIE_RTOL * 1600.0
+    # a duration (s) has no force round-off
+    assert tie_tolerance("duration", [10.0, 10.5], large) == TIE_RTOL * 10.5
+
+
+def test_the_report_says_round_off_is_a_tie():
+    from studies.report_rank import ranking_html
+
+    rows = [row("c0", "mp", 1500.0, 3e-13), row("c0", "wpinv", 1500.0, 1.2e-12)]
+    text = ranking_html(rows)
+    assert "round-off" in text and "never a win" in text and "tie within" in text
+    assert "<td>compare:mp = compare:wpinv</td>" in text
+    assert f"<td>{ROUNDOFF_RTOL * 1500.0:.3g}</td>" in text
