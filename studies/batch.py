@@ -16,6 +16,7 @@ import math
 import os
 import resource
 import socket
+import threading
 import time
 import uuid
 import warnings
@@ -115,6 +116,38 @@ def warm_up() -> None:
     malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
 
 
+#: Seconds between a local worker's checks that the study's process is still its parent.
+PARENT_POLL = 1.0
+
+
+def local_worker_start(parent: int) -> None:
+    """Start a local pool worker: :func:`warm_up`, and exit when the study's process is gone.
+
+    A pool's workers end with the process that started them, except when it
+    is killed outright (SIGKILL, the out-of-memory killer, a batch system's
+    kill of its process alone): they would then be re-parented and run on,
+    holding a core each. A daemon thread here checks every
+    :data:`PARENT_POLL` s that ``parent`` (the study's process id) is still
+    this process's parent and otherwise ends it at once; its batch, never
+    committed, runs again on resume.
+
+    Parameters
+    ----------
+    parent : int
+        The process id of the study's process.
+    """
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        log.warning("the study's process %d is gone: this worker ends", parent)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    warm_up()
+
+
 _kernels_loaded = False
 
 
@@ -142,6 +175,35 @@ def load_kernels() -> None:
     _kernels_loaded = True
 
 
+#: The case a thread of this process is running, named in its log records (:func:`case_logging`).
+_running_case = threading.local()
+_record_factory: Any = None
+
+
+def case_logging() -> None:
+    """Name the running case in every log record this process makes from now on (once).
+
+    A library's warning in a worker (``friction did not converge at 40 of 201
+    samples after 50 iterations``) would otherwise reach the terminal without
+    saying which case it is about: each record made while a thread runs a case
+    (:func:`run_batch`) gets ``case-0007: `` before its message, whatever
+    logger and handler take it.
+    """
+    global _record_factory
+    if _record_factory is not None:
+        return
+    _record_factory = previous = logging.getLogRecordFactory()
+
+    def factory(*args: Any, **kwargs: Any) -> logging.LogRecord:
+        record = previous(*args, **kwargs)
+        case = getattr(_running_case, "case_id", None)
+        if case is not None and isinstance(record.msg, str):
+            record.msg = f"{case}: {record.msg}"
+        return record
+
+    logging.setLogRecordFactory(factory)
+
+
 def run_one(task: Task) -> Result:
     """The unit of work of a worker: :func:`run_batch`, library warnings logged.
 
@@ -151,6 +213,7 @@ def run_one(task: Task) -> Result:
     """
     # once per process: a worker that joined after the warm-up
     malloc_tuning.tune(malloc_tuning.WORKER_TRIM_THRESHOLD)
+    case_logging()
     if task.get("kernels_from") is not None:
         load_kernels()  # before the task's clock: its time sizes the next batches
     marker = Path(task["root"]) / RUNNING / task["batch_id"]
@@ -195,25 +258,29 @@ def run_batch(task: Task) -> Result:
     done: dict[str, list[dict[str, Any]]] = {}
     retry: dict[str, list[dict[str, Any]]] = {}
     cases_cpu = 0.0
-    for payload in task["items"]:
-        case_id = payload["case_id"]
-        before = time.thread_time()  # this thread's: a Dask worker's others run beside it
-        try:
-            _inject_fault(case_id)
-            with kernels.compiled_from(task.get("kernels_from")):
-                rows = run_case(payload, store)
-            cases_cpu += time.thread_time() - before
-        except Exception as exc:  # noqa: BLE001 - a fault of one case, recorded
-            store.take(case_id)
-            rows = transient_rows(case_id, analysis_labels(payload["analyses"]), exc)
-            if not is_transient(exc):
-                rows = [{**r, "error": f"{type(exc).__name__}: {exc}"} for r in rows]
-        if is_transient_rows(rows):
-            store.take(case_id)
-            retry[case_id] = mark_transient(rows)
-            continue
-        done[case_id] = rows
-        records += store.take(case_id)
+    try:
+        for payload in task["items"]:
+            case_id = payload["case_id"]
+            before = time.thread_time()  # this thread's: a Dask worker's others run beside it
+            _running_case.case_id = case_id
+            try:
+                _inject_fault(case_id)
+                with kernels.compiled_from(task.get("kernels_from")):
+                    rows = run_case(payload, store)
+                cases_cpu += time.thread_time() - before
+            except Exception as exc:  # noqa: BLE001 - a fault of one case, recorded
+                store.take(case_id)
+                rows = transient_rows(case_id, analysis_labels(payload["analyses"]), exc)
+                if not is_transient(exc):
+                    rows = [{**r, "error": f"{type(exc).__name__}: {exc}"} for r in rows]
+            if is_transient_rows(rows):
+                store.take(case_id)
+                retry[case_id] = mark_transient(rows)
+                continue
+            done[case_id] = rows
+            records += store.take(case_id)
+    finally:
+        _running_case.case_id = None
     meta = {k.encode(): v.encode() for k, v in task.get("meta", {}).items()}
     # not flushed here: the committing process flushes them before the ledger line,
     # while this worker goes on with its next task

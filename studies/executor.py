@@ -40,10 +40,10 @@ from studies.batch import (
     clear_started,
     failure_result,
     kernels_from,
+    local_worker_start,
     run_one,
     split,
     started,
-    warm_up,
 )
 from studies.dask_run import CONNECT_TIMEOUT, check_scheduler, run_dask
 from studies.interrupt import sigint_blocked as _sigint_blocked
@@ -250,8 +250,17 @@ def run_local(tasks: Iterable[Task], workers: int, on_done: OnDone) -> None:
 
 
 def new_pool(ctx: Any, workers: int) -> ProcessPoolExecutor:
-    """A pool of ``workers`` processes of ``ctx``, each warmed up (:func:`warm_up`) at start."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=warm_up)
+    """A pool of ``workers`` processes of ``ctx``, warmed up, ending with this process.
+
+    Each worker starts with :func:`studies.batch.local_worker_start`: warmed
+    up, and ending when this process is gone, even killed outright.
+    """
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=local_worker_start,
+        initargs=(os.getpid(),),
+    )
 
 
 def _run_pool(

@@ -92,6 +92,31 @@ def test_sigterm_stops_the_workers_and_counts_the_saved_cases(tmp_path, where):
     assert run(path, out) == 0 and saved(out) == 8
 
 
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+def test_the_pool_workers_end_when_the_study_process_is_killed_outright(tmp_path):
+    """SIGKILL of the study's process alone (an out-of-memory kill): its pool workers,
+    re-parented, see it gone and end within a few seconds instead of running on; the
+    study then resumes to all its cases."""
+    import psutil
+
+    path, out = study(tmp_path, LONG_STUDY), tmp_path / "out"
+    proc = start(path, out, "--workers", "2")
+    wait_saved(out, proc)
+    workers = [
+        c.pid
+        for c in psutil.Process(proc.pid).children(recursive=True)
+        if "resource_tracker" not in " ".join(c.cmdline())
+    ]
+    assert workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.time() + 15
+    while time.time() < deadline and any(running(p) for p in workers):
+        time.sleep(0.1)
+    assert not [p for p in workers if running(p)]
+    assert run(path, out) == 0 and saved(out) == 8
+
+
 def test_ctrl_c_on_a_local_dask_cluster_prints_one_line(tmp_path):
     pytest.importorskip("dask.distributed")
     path, out = study(tmp_path, LONG_STUDY), tmp_path / "out"
