@@ -168,6 +168,8 @@ def run_dask(
                     f"{connect_timeout:g} s ({type(exc).__name__}: {str(exc)[:200]})"
                 ) from None
         try:
+            if cluster is None:
+                _wait_for_workers(client, scheduler, connect_timeout)
             _warm_up(client)
             _run_tasks(client, iter(tasks), _threads(client, workers), on_done)
         finally:
@@ -191,6 +193,47 @@ def local_cluster(workers: int) -> Any:
         return LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
         )
+
+
+def _wait_for_workers(client: Any, scheduler: str, timeout: float) -> None:
+    """Wait up to ``timeout`` s for a worker at a scheduler that has none yet, saying so.
+
+    A scheduler at an address may be up before its workers (or be restarted
+    after a loss without them: Dask workers end with their scheduler); its
+    tasks would then wait for ever, silently.
+
+    Raises
+    ------
+    ConfigError
+        When no worker joins within ``timeout`` seconds (``--connect-timeout``).
+    """
+    if _worker_count(client) > 0:
+        log.info("the scheduler at %s has %d workers", scheduler, _worker_count(client))
+        return
+    log.warning(
+        "--scheduler %s: no worker has joined this scheduler yet; waiting up to %g s "
+        "(--connect-timeout) for one: start them with `dask worker %s`",
+        scheduler,
+        timeout,
+        scheduler,
+    )
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except TimeoutError:
+        raise ConfigError(
+            f"--scheduler {scheduler}: no worker joined the scheduler within {timeout:g} s "
+            f"(--connect-timeout); start workers with `dask worker {scheduler}`, then run "
+            "the same command again"
+        ) from None
+    log.info("the scheduler at %s has %d workers", scheduler, _worker_count(client))
+
+
+def _worker_count(client: Any) -> int:
+    """The workers the scheduler has now (0 when it does not say)."""
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:  # noqa: BLE001 - a scheduler that does not say: none known
+        return 0
 
 
 def _warm_up(client: Any) -> None:

@@ -39,9 +39,15 @@ def run(args: argparse.Namespace) -> int:
         study = load_study(resolve_study(args.study), checking)
     finally:  # stopped early (too many invalid cases, an error): no count left on the line
         checking.clear()
+    if args.scheduler is None or args.scheduler == "local":
+        where = f"{workers} worker{'s' * (workers != 1)}" + (
+            ", Dask LocalCluster" if args.scheduler else ""
+        )
+    else:  # the cluster's own workers, whatever --workers says
+        where = f"on the workers of the Dask scheduler at {args.scheduler}"
     print(
-        f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
-        f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
+        f"study {study.name}: {len(study.cases)} case{'s' * (len(study.cases) != 1)} × "
+        f"{len(study.analyses)} analys{'es' if len(study.analyses) != 1 else 'is'}, {where}"
     )
 
     def saved() -> str:
