@@ -38,12 +38,17 @@ def resolved_config(case: Case) -> dict[str, Any]:
     coordinates are not the paper's: a planning or alignment case,
     :attr:`studies.case.Case.motion`) has no ``trajectory`` table: the default
     one is the paper's motion, which such a machine refuses, so writing it
-    would neither load back nor describe the run. ``name`` is the case's name,
+    would neither load back nor describe the run. A rod's overrides are the
+    ``mechanism.rods.<name>`` tables of a case file (the model keeps them
+    under ``per_rod``). ``name`` is the case's name,
     the file's stem when the file gives none: read back from ``case.json`` the
     case keeps its name.
     """
     config = case.config.model_dump(mode="json", exclude_none=True)
     config.pop("name", None)
+    rods = config.get("mechanism", {}).get("rods")
+    if isinstance(rods, dict):  # overrides as a case file writes them: [mechanism.rods.<name>]
+        rods.update(rods.pop("per_rod", None) or {})
     if case.motion is None:
         del config["trajectory"]
     return {"name": case.name, **config}  # first, where a case.json read back has it

@@ -147,3 +147,34 @@ def test_resolved_gives_every_value_the_config_leaves_to_the_preset(tmp_path, ca
     rods = [p["rod"] for p in resolved["mechanism"]["positioners"]]
     assert [r["A"] for r in rods] == [p.rod.A for p in case.mechanism.positioners]
     assert resolved["mechanism"]["platform"]["mass"] == case.mechanism.platform.mass
+
+
+def test_a_rod_override_is_written_as_the_case_file_writes_it(tmp_path, capsys):
+    """[mechanism.rods.3] comes back as mechanism.rods."3" (not the model's per_rod), and
+    the written case reruns to the same drives, which differ from the rods' defaults."""
+    rods = CASE + "\n[mechanism.rods]\nE = 2.0e11\n[mechanism.rods.3]\nA = 2.75e-3\n"
+    case = write(tmp_path, rods)
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "a", "--no-plots")
+    assert code in (0, 3), err
+    written = json.loads((tmp_path / "a" / "case.json").read_text())
+    assert written["mechanism"]["rods"] == {"E": 2.0e11, "3": {"A": 2.75e-3}}
+    code, _, err = run(
+        capsys, "inverse-dynamics", tmp_path / "a" / "case.json", "--out", tmp_path / "b",
+        "--no-plots",
+    )  # fmt: skip
+    assert code in (0, 3), err
+    np.testing.assert_array_equal(
+        drives(tmp_path / "b" / "forces.csv"), drives(tmp_path / "a" / "forces.csv")
+    )
+    code, _, err = run(
+        capsys,
+        "inverse-dynamics",
+        write(tmp_path, CASE, "plain.toml"),
+        "--out",
+        tmp_path / "c",
+        "--no-plots",
+    )
+    assert code == 0, err
+    assert not np.array_equal(
+        drives(tmp_path / "c" / "forces.csv"), drives(tmp_path / "a" / "forces.csv")
+    )
