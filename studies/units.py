@@ -171,19 +171,24 @@ def path_unit(root: type[BaseModel], path: str) -> str:
     """
     model = root
     selects = False  # the next key names an element of a list or table of models
-    for key in (k for k in re.split(r"[.\[\]]+", path) if k):
-        if key in model.model_fields:
+    for match in re.finditer(r"[^.\[\]]+", path):
+        key = match.group()
+        if selects:  # a list index or a table key (a positioner may be named "A" or "E")
+            selects = False
+            continue
+        table = path[match.end() : match.end() + 1] == "."  # keys below it, not an element
+        if "per_rod" in model.model_fields and key != "per_rod" and table:
+            # RodsConfig: a key with keys below it is a [mechanism.rods.<name>] table, as
+            # a case file reads it, even when the name is also a rod field's (A, E, I)
+            inner, _ = _inner_model(model.model_fields["per_rod"].annotation)
+            if inner is None:
+                return ""
+            model = inner
+        elif key in model.model_fields:
             unit = field_unit(model, key)
             inner, selects = _inner_model(model.model_fields[key].annotation)
             if inner is None:  # a value, or a vector or table of them: the field's unit
                 return unit or ""
-            model = inner
-        elif selects:  # a list index or a table key
-            selects = False
-        elif "per_rod" in model.model_fields:  # RodsConfig: a [mechanism.rods.<name>] table
-            inner, _ = _inner_model(model.model_fields["per_rod"].annotation)
-            if inner is None:
-                return ""
             model = inner
         else:
             return ""

@@ -31,7 +31,10 @@ def _fields(model: type[BaseModel], prefix: str = "") -> Iterator[tuple[str, typ
         if name == "per_rod":  # [mechanism.rods.<name>]: a rod's table, named by positioner
             inner, _ = _inner_model(info.annotation)
             assert inner is not None
+            # a positioner named as a rod field (3ppps has A, B, C) is a table too
             yield from _fields(inner, f"{prefix}3.")
+            yield from _fields(inner, f"{prefix}A.")
+            yield from _fields(inner, f"{prefix}I.")
             continue
         path = f"{prefix}{name}"
         yield path, model, name
@@ -49,6 +52,8 @@ def test_the_walk_reaches_the_nested_fields():
     assert {
         "mechanism.positioners[0].axes[0].mass",
         "mechanism.rods.3.A",
+        "mechanism.rods.A.E",
+        "mechanism.rods.I.E",
         "mechanism.friction.axes[0].mu_c",
         "verify.measured.max_lag",
     } <= paths
