@@ -287,7 +287,7 @@ def _record(
 def _read(manifest: Path) -> dict[str, Any] | None:
     """The folder's ``study.json``; None when there is none, or it is unreadable (said later)."""
     try:
-        old = json.loads(manifest.read_text(encoding="utf-8"))
+        old = standard_json.loads(manifest.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
     return old if isinstance(old, dict) else None

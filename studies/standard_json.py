@@ -53,7 +53,8 @@ _PLAIN_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
 def _child(path: str, key: Any) -> str:
-    text = str(key)
+    # a key as json writes it: True -> "true", None -> "null", 1.5 -> "1.5"
+    text = json.dumps(key) if isinstance(key, bool) or key is None else str(key)
     if not _PLAIN_KEY.fullmatch(text):
         text = json.dumps(text, ensure_ascii=False)
     return f"{path}.{text}" if path else text
@@ -137,10 +138,32 @@ def encode(data: Mapping[str, Any], **kwargs: Any) -> tuple[str, dict[str, str]]
     """
     if NON_FINITE_KEY in data:
         raise ValueError(f"{NON_FINITE_KEY!r}: a key this writer keeps for its own note")
+    try:  # the usual case, every number finite: json's own pass, no walk in Python
+        return json.dumps(data, allow_nan=False, **{**kwargs, "default": _numbers(kwargs)}), {}
+    except ValueError:  # a non-finite number (or what json refuses anyway): the walk below
+        pass
     cleaned, replaced = without_non_finite(data)
     if replaced:
         cleaned = {NON_FINITE_KEY: {"note": NON_FINITE_NOTE, "values": replaced}, **cleaned}
     return json.dumps(cleaned, allow_nan=False, **kwargs), replaced
+
+
+def _numbers(kwargs: Mapping[str, Any]) -> Any:
+    """A ``default`` for :func:`json.dumps` that turns numpy values into Python ones first.
+
+    As :func:`without_non_finite` does before its ``json.dumps``, so that both
+    passes write the same text; anything else goes to the caller's ``default``.
+    """
+    default = kwargs.get("default")
+
+    def convert(value: Any) -> Any:
+        if isinstance(value, np.ndarray | np.generic):
+            return value.tolist()
+        if default is None:
+            raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+        return default(value)
+
+    return convert
 
 
 def dumps(data: Mapping[str, Any], **kwargs: Any) -> str:

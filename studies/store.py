@@ -125,7 +125,7 @@ class StudyStore:
 
     def _manifest(self, manifest: Path) -> dict[str, Any]:
         try:
-            old = json.loads(manifest.read_text(encoding="utf-8"))
+            old = standard_json.loads(manifest.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ConfigError(
                 f"{manifest}: unreadable or truncated ({type(exc).__name__}: {exc}); the "

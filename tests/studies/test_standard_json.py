@@ -151,3 +151,33 @@ def test_loads_restores_what_dumps_wrote():
     assert back["a"]["b[0]"] == -math.inf and back["a.x"] == {"y": [None]}
     assert math.isnan(back["n"]) and NON_FINITE_KEY not in back
     assert loads(json.dumps({"a": 1})) == {"a": 1}
+
+
+def test_keys_json_writes_otherwise_name_their_value():
+    """A bool or None key is "true"/"null" in the text and in the note's path alike."""
+    from studies import standard_json
+
+    text = standard_json.dumps({True: float("inf"), None: float("nan"), "x": {False: 1.0}})
+    assert json.loads(text)["non_finite"]["values"] == {"true": "Infinity", "null": "NaN"}
+    back = standard_json.loads(text)
+    assert back["true"] == float("inf") and back["null"] != back["null"]  # NaN
+    assert back["x"] == {"false": 1.0}
+
+
+def test_finite_data_is_written_as_the_walk_would_write_it():
+    """The fast pass (json's own, numpy values turned into Python ones) gives the text the
+    walk gives, for numpy scalars and arrays, nested, with the caller's default too."""
+    import numpy as np
+
+    from studies import standard_json
+
+    data = {
+        "a": np.float32(1.5),
+        "b": np.arange(3),
+        "c": {"d": [np.int64(4), np.float64(0.1), (1, 2)]},
+        "e": object(),
+    }
+    cleaned, replaced = standard_json.without_non_finite(data)
+    assert not replaced
+    walk = json.dumps(cleaned, allow_nan=False, default=str, sort_keys=True)
+    assert standard_json.dumps(data, default=str, sort_keys=True) == walk
