@@ -11,7 +11,8 @@ cases. Leaving out instead the cases where some strategy broke a limit would
 compare the others on the easier cases only.
 
 Two values that differ by round-off only are a tie (:func:`tie_tolerance`):
-by at most :data:`TIE_RTOL` of the largest of them, or, for a force (N), by at
+each value is compared with the smallest, and ties it when the two differ by
+at most :data:`TIE_RTOL` of the larger of them, or, for a force (N), by at
 most :data:`ROUNDOFF_RTOL` of the largest force of the rows compared — the
 peak internal force of a strategy with none (``mp``) is some 1e-13 N and that
 of another (``wpinv``, ``qp``) 1e-12 N: both are zero, and neither wins.
@@ -40,7 +41,7 @@ __all__ = [
 #: one ``peak_drive_<actuator>`` per actuator of the machine. Wall time is never ranked:
 #: it measures the machine the study ran on, not the strategy.
 RANKED = ("peak_f_int", "duration")
-#: Two values within TIE_RTOL of the largest of those compared are a tie, reported as one.
+#: Two values within TIE_RTOL of the larger of the two are a tie, reported as one.
 TIE_RTOL = 1e-6
 #: Round-off of a force (N): two forces within ROUNDOFF_RTOL × the largest force of the rows
 #: compared (their peak drives and peak internal force, at least 1 N: so at least 1e-9 N) are
@@ -130,10 +131,19 @@ def tie_tolerance(metric: str, values: list[float], rows: list[dict[str, Any]]) 
 def _lowest(
     metric: str, values: dict[str, float], rows: list[dict[str, Any]]
 ) -> tuple[list[str], float]:
-    """The keys whose value ties the smallest (:func:`tie_tolerance`), and that tolerance."""
-    tol = tie_tolerance(metric, list(values.values()), rows)
+    """The keys whose value ties the smallest, and the largest tolerance that tied one.
+
+    Each value is compared with the smallest alone (:func:`tie_tolerance` of the
+    two): a third strategy's value, however large, widens no tie.
+    """
     low = min(values.values())
-    return sorted(k for k, v in values.items() if v - low <= tol), tol
+    tied, tol = [], tie_tolerance(metric, [low], rows)
+    for k, v in values.items():
+        pair = tie_tolerance(metric, [v, low], rows)
+        if v - low <= pair:
+            tied.append(k)
+            tol = max(tol, pair)
+    return sorted(tied), tol
 
 
 def _finite(v: Any) -> float | None:
@@ -278,8 +288,9 @@ def ranking_html(rows: list[dict[str, Any]]) -> str:
             "<code>limits_rel_tol</code>, 1e-9 for an inverse dynamics and the plan's "
             "<code>violation_tol</code> for a plan; in a summary without that column an "
             f"excess above {LIMIT_RTOL:g} of the row's largest force. Values that differ by "
-            "round-off only are a tie, listed as <code>a = b</code>, never a win: by at most "
-            f"{TIE_RTOL:g} of the largest of the values compared or, for a force (N), by at most "
+            "round-off only are a tie, listed as <code>a = b</code>, never a win: each value "
+            f"against the smallest, by at most {TIE_RTOL:g} of the larger of the two or, for a "
+            "force (N), by at most "
             f"{ROUNDOFF_RTOL:g} of the largest force of the rows compared (peak drives and "
             "internal force, at least 1 N) — a peak internal force of 3e-13 N does not beat one "
             "of 1e-12 N: both are zero to round-off. The column <em>tie within</em> gives that "

@@ -354,6 +354,17 @@ def test_a_small_internal_force_above_round_off_is_not_a_tie():
     assert 3e-13 < f_int.tie < 1e-3
 
 
+def test_a_third_strategy_widens_no_tie():
+    """mp at 1e-12 N beats wpinv at 2e-4 N (200 × the force round-off of 1.5 kN drives);
+    a third strategy at 400 N changes nothing about those two (the review's case)."""
+    two = [row("c0", "mp", 1500.0, 1e-12), row("c0", "wpinv", 1500.0, 2e-4)]
+    three = [*two, row("c0", "qp", 1500.0, 400.0)]
+    for rows in (two, three):
+        f_int = {b.metric: b for b in best_strategies(rows)}["peak_f_int"]
+        assert f_int.best == "compare:mp", rows
+        assert f_int.tie < 2e-4
+
+
 def test_the_tie_tolerance_follows_the_metrics_scale_and_unit():
     small = [row("c0", "a", 1500.0, 0.0)]
     large = [row("c0", "a", 1.5e6, 0.0)]
