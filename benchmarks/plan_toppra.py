@@ -340,13 +340,17 @@ def main() -> None:
     )
     # the floor of the command as it is built: every part but the evaluation as
     # measured, and of the evaluation only its compiled friction integrations
-    rest = t_whole - parts.get("evaluation", 0.0)
-    integration = ev.iterations * t_kernel
-    print(
-        f"floor: the plan command without its evaluation but for the {ev.iterations} compiled "
-        f"friction integrations of its fixed point ({1e3 * integration:.1f} ms) would take "
-        f"{(rest + integration) / t_kin:.2f} × kinematic only"
-    )
+    evaluations = result.toppra.friction_iterations + result.toppra.backoffs
+    if evaluations == 1:  # the evaluation time is this one evaluation's
+        rest = t_whole - parts.get("evaluation", 0.0)
+        integration = ev.iterations * t_kernel
+        print(
+            f"floor: the plan command without its evaluation but for the {ev.iterations} "
+            f"compiled friction integrations of its fixed point ({1e3 * integration:.1f} ms) "
+            f"would take {(rest + integration) / t_kin:.2f} × kinematic only"
+        )
+    else:
+        print(f"floor: not computed ({evaluations} evaluations in the plan, not one)")
     print(
         f"friction kernel: {t_ref / t_kernel:.0f} × faster than the reference, largest deviation "
         f"{kernel_dev:.1e} of the largest force; first use in a process (numba import, cache "

@@ -9,10 +9,11 @@ name what to relax:
 
 - one drive whose whole reach ``c_a ± r_int ‖D_a‖`` misses a bound
   (:func:`single_drive_conflict`), for any redundancy;
-- otherwise a smallest set of drives whose bounds cannot hold together
+- otherwise a minimal set of drives whose bounds cannot hold together
   (:func:`conflicting_drives`): a deletion filter over second-order-cone
   programmes (Clarabel) of the largest margin to every bound of the set.
-  Dropping any one drive of the set makes the rest feasible.
+  Dropping any one drive of the set makes the rest feasible; when the drives
+  left out still conflict, a second set is named, and so on.
 
 Only the failure path runs them (a few small cone programmes).
 """
@@ -115,45 +116,92 @@ def rest_margin(
     )
     solution = solver.solve()
     status = str(solution.status)
-    if "Solved" in status and "Infeasible" not in status:
+    # t is free and λ = 0 meets the cone, so the programme is always feasible: solved, or
+    # unbounded (no row binds λ's direction); anything else is the solver's failure
+    if status in ("Solved", "AlmostSolved"):
         return float(solution.x[-1])
-    if "Unbounded" in status or "DualInfeasible" in status:
+    if status in ("DualInfeasible", "AlmostDualInfeasible"):
         return float("inf")
-    return float("-inf")
+    raise RuntimeError(f"Clarabel: {status}")
+
+
+def _tolerance(c: Array, lower: Array, upper: Array) -> float:
+    """The margin (N) below which bounds count as not holding together: round-off of the point."""
+    values = [np.abs(c), np.abs(lower[np.isfinite(lower)]), np.abs(upper[np.isfinite(upper)])]
+    return MARGIN_RTOL * float(np.max(np.concatenate([*values, [1.0]])))
 
 
 def conflicting_drives(
     coef: PathCoefficients, limits: GridLimits, i: int, radius: float | None = None
-) -> list[int] | None:
-    """A smallest set of drives whose bounds cannot hold together at rest at point ``i``.
+) -> list[list[int]] | None:
+    """Minimal sets of drives whose bounds cannot hold together at rest at point ``i``.
 
     Parameters
     ----------
     coef, limits, i
         As :func:`single_drive_conflict`.
     radius : float, optional
-        Bound on ‖f_int‖, N (default the grid's internal-force bound at ``i``).
+        Bound on ‖f_int‖, N (default the grid's internal-force bound at ``i``;
+        an infinite one is no bound).
 
     Returns
     -------
-    list of int or None
-        Actuator indices: together their bounds leave no margin, and dropping
-        any one of them leaves some (a deletion filter). None if every drive's
-        bounds hold together (the hull's verdict not confirmed).
+    list of list of int, or None
+        Disjoint sets of actuator indices. The first is found by a deletion
+        filter over every drive: together its bounds leave no margin, and
+        dropping any one of them leaves some (minimal, not necessarily the
+        smallest such set). The next is found the same way among the drives
+        left out of the sets before it, as long as those still conflict: one
+        bound relaxed in each set is needed. None if every drive's bounds hold
+        together (the hull's verdict not confirmed).
+
+    Raises
+    ------
+    RuntimeError
+        When Clarabel fails on one of the programmes.
     """
     c, D = coef.drive_c[i], coef.drive_per_lambda[i]
     lower, upper = limits.drive_lower[i], limits.drive_upper[i]
-    r = float(limits.internal_force[i]) if radius is None else radius
-    finite = np.concatenate([np.abs(c), np.abs(lower[np.isfinite(lower)]), [1.0]])
-    tol = MARGIN_RTOL * float(np.max(np.concatenate([finite, np.abs(upper[np.isfinite(upper)])])))
-    members = [a for a in range(c.size) if np.isfinite(lower[a]) or np.isfinite(upper[a])]
-    if rest_margin(c, D, lower, upper, r, members) >= tol:
-        return None
-    for a in list(members):
-        trial = [m for m in members if m != a]
-        if rest_margin(c, D, lower, upper, r, trial) < tol:
-            members = trial
-    return members
+    r: float | None = float(limits.internal_force[i]) if radius is None else radius
+    if r is not None and not np.isfinite(r):
+        r = None
+    tol = _tolerance(c, lower, upper)
+    left = [a for a in range(c.size) if np.isfinite(lower[a]) or np.isfinite(upper[a])]
+    sets: list[list[int]] = []
+    while left and rest_margin(c, D, lower, upper, r, left) < tol:
+        members = list(left)
+        for a in list(members):
+            trial = [m for m in members if m != a]
+            if rest_margin(c, D, lower, upper, r, trial) < tol:
+                members = trial
+        sets.append(members)
+        left = [a for a in left if a not in members]
+    return sets or None
+
+
+def _set_text(coef: PathCoefficients, limits: GridLimits, i: int, members: list[int]) -> str:
+    """One conflicting set: its drives, their bounds, whether internal force would free it."""
+    names = [coef.actuator_names[a] for a in members]
+    bounds = ", ".join(
+        f"{coef.actuator_names[a]} [{limits.drive_lower[i, a]:g}, {limits.drive_upper[i, a]:g}]"
+        for a in members
+    )
+    c, D = coef.drive_c[i], coef.drive_per_lambda[i]
+    lower, upper = limits.drive_lower[i], limits.drive_upper[i]
+    free = rest_margin(c, D, lower, upper, None, members) >= _tolerance(c, lower, upper)
+    r = float(limits.internal_force[i])
+    ball = (
+        f"with ‖f_int‖ ≤ {r:g} N (limits.internal_force; a larger bound would let them)"
+        if free
+        else "whatever the internal force"
+    )
+    if len(members) == 1:
+        return f"drive {names[0]} cannot be within its bounds (limits.drive: {bounds} N) {ball}"
+    rest = "either alone can" if len(members) == 2 else f"any {len(members) - 1} of them can"
+    return (
+        f"drives {' '.join(names)} cannot all be within their bounds (limits.drive: {bounds} N) "
+        f"{ball}; {rest}"
+    )
 
 
 def rest_conflict_message(coef: PathCoefficients, limits: GridLimits, i: int) -> str:
@@ -162,34 +210,22 @@ def rest_conflict_message(coef: PathCoefficients, limits: GridLimits, i: int) ->
     if single is not None:
         return single
     s, r = coef.s[i], float(limits.internal_force[i])
-    members = conflicting_drives(coef, limits, i)
-    if not members:
+    try:
+        sets = conflicting_drives(coef, limits, i)
+    except RuntimeError:  # a solver failure: the verdict stands, without a culprit
+        sets = None
+    if not sets:
         return (
             f"no allocation found to hold the platform at s = {s:.6g}: the drives "
             f"{' '.join(coef.actuator_names)} within limits.drive and ‖f_int‖ ≤ {r:g} N "
             f"(limits.internal_force) leave no margin at rest"
         )
-    names = [coef.actuator_names[a] for a in members]
-    bounds = ", ".join(
-        f"{coef.actuator_names[a]} [{limits.drive_lower[i, a]:g}, {limits.drive_upper[i, a]:g}]"
-        for a in members
+    texts = [_set_text(coef, limits, i, m) for m in sets]
+    relax = (
+        "relax one of these bounds"
+        if len(sets) == 1
+        else f"relax one bound in each of these {len(sets)} sets"
     )
-    c, D = coef.drive_c[i], coef.drive_per_lambda[i]
-    lower, upper = limits.drive_lower[i], limits.drive_upper[i]
-    any_force = rest_margin(c, D, lower, upper, None, members)
-    ball = (
-        f"with ‖f_int‖ ≤ {r:g} N (limits.internal_force; a larger bound would let them)"
-        if any_force > 0.0
-        else "whatever the internal force"
-    )
-    if len(members) == 1:
-        return (
-            f"no allocation can hold the platform at s = {s:.6g}: drive {names[0]} cannot be "
-            f"within its bounds (limits.drive: {bounds} N) {ball}"
-        )
-    rest = "either alone can" if len(members) == 2 else f"any {len(members) - 1} of them can"
-    return (
-        f"no allocation can hold the platform at s = {s:.6g}: drives {' '.join(names)} cannot "
-        f"all be within their bounds (limits.drive: {bounds} N) {ball}; {rest}: relax one "
-        f"of these bounds"
+    return f"no allocation can hold the platform at s = {s:.6g}: " + "; and ".join(texts) + (
+        f": {relax}"
     )

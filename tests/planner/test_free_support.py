@@ -345,7 +345,8 @@ def test_a_rest_failure_names_the_one_drive_out_of_reach(name, bounds, side):
     rng = np.random.default_rng(3)
     lam = rng.normal(size=(20000, coef.drive_per_lambda.shape[2]))
     lam *= lim.internal_force / np.linalg.norm(lam, axis=1, keepdims=True)
-    values = coef.drive_c[0, a] + lam @ coef.drive_per_lambda[0, a]
+    i = int(np.argmin(np.abs(coef.s - float(re.search(r"at s = (\S+?):", text).group(1)))))
+    values = coef.drive_c[i, a] + lam @ coef.drive_per_lambda[i, a]
     span, scale = values.max() - values.min(), 1e-9 * max(1.0, abs(extreme))
     if side == "upper":
         assert extreme > bound
