@@ -233,86 +233,37 @@ def _metric_axis(
     ax.grid(True, alpha=0.3)
 
 
-def ecdf_plot(
+def sensitivity_heatmap(
     title: str,
-    groups: dict[str, dict[str, list[float]]],
+    rho: Any,
     metrics: list[str],
-    bounds: dict[str, list[tuple[str, float]]],
-    notes: dict[str, str],
+    inputs: list[str],
+    counts: list[int] | None = None,
 ) -> str:
-    """ECDFs of the peak metrics: a panel per metric, a step line per group, limits as lines.
-
-    Parameters
-    ----------
-    groups : dict
-        Group label → metric → the values of its rows (N).
-    bounds : dict
-        Metric → its limit lines (label, N), drawn vertical and labelled.
-    notes : dict
-        Metric → a note shown in its panel (why no line is drawn).
-    """
-    import numpy as np
-
-    plt = _pyplot()
-    cols = min(3, len(metrics))
-    nrow = -(-len(metrics) // cols)
-    fig, axes = plt.subplots(nrow, cols, figsize=(4.4 * cols, 3.3 * nrow), squeeze=False)
-    for ax, metric in zip(axes.flat, metrics, strict=False):
-        for i, (label, values) in enumerate(groups.items()):
-            x = np.sort(np.asarray(values.get(metric, []), float))
-            if x.size == 0:
-                continue
-            y = np.arange(1, x.size + 1) / x.size
-            style = line_style(i)
-            ax.step(
-                x,
-                y,
-                where="post",
-                color=style["color"],
-                linestyle=style["linestyle"],
-                lw=1.3,
-                label=label,
-            )
-        data = [v for values in groups.values() for v in values.get(metric, [])]
-        text = [notes[metric]] if metric in notes else []
-        for j, (label, value) in enumerate(bounds.get(metric, [])):
-            if not _in_view(value, data):
-                text.append(_off_view_note(label, value, data))
-                continue
-            ax.axvline(value, color="black", linestyle=("--", ":")[j % 2], lw=1.0, label=label)
-            ax.annotate(
-                label,
-                (value, 0.5),
-                rotation=90,
-                fontsize=7,
-                ha="right",
-                va="center",
-                xycoords=("data", "axes fraction"),
-            )
-        if text:  # above the panel, never over the data
-            ax.set_title("\n".join(text), fontsize=6)
-        ax.set_xlabel(metric_label(metric))
-        ax.set_ylabel("fraction of cases ≤ x (1)")
-        ax.set_ylim(0.0, 1.02)
-        ax.grid(True, alpha=0.3)
-    for ax in list(axes.flat)[len(metrics) :]:
-        ax.set_visible(False)
-    _legend(fig, list(axes.flat)[: len(metrics)])
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    out = png(fig)
-    plt.close(fig)
-    return out
-
-
-def sensitivity_heatmap(title: str, rho: Any, metrics: list[str], inputs: list[str]) -> str:
-    """A heat-map of Spearman's ρ (metrics × sampled inputs), each cell annotated.
+    """A heat-map of Spearman's ρ (metrics × sampled inputs), each cell annotated, as base64 PNG.
 
     Parameters
     ----------
     rho : ndarray, shape (len(metrics), len(inputs))
         Rank correlations in [-1, 1]; NaN (a constant column) is left blank.
+    counts : list of int, optional
+        The cases each metric's ρ is over, shown beside its name (``n = 12``).
     """
+    plt = _pyplot()
+    fig = sensitivity_figure(title, rho, metrics, inputs, counts)
+    out = png(fig)
+    plt.close(fig)
+    return out
+
+
+def sensitivity_figure(
+    title: str,
+    rho: Any,
+    metrics: list[str],
+    inputs: list[str],
+    counts: list[int] | None = None,
+) -> Any:
+    """The figure of :func:`sensitivity_heatmap` (the caller closes it)."""
     import numpy as np
 
     plt = _pyplot()
@@ -340,11 +291,12 @@ def sensitivity_heatmap(title: str, rho: Any, metrics: list[str], inputs: list[s
         ha="right",
         fontsize=7,
     )
-    ax.set_yticks(range(len(metrics)), [metric_label(m) for m in metrics], fontsize=7)
+    labels = [metric_label(m) for m in metrics]
+    if counts is not None:
+        labels = [f"{label}, n = {n}" for label, n in zip(labels, counts, strict=True)]
+    ax.set_yticks(range(len(metrics)), labels, fontsize=7)
     ax.set_xlabel("sampled input")
     fig.colorbar(image, ax=ax, label="Spearman ρ (1)")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    out = png(fig)
-    plt.close(fig)
-    return out
+    return fig

@@ -19,30 +19,47 @@ from __future__ import annotations
 import html
 import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from studies.report_rows import LIMIT_RTOL, _number, _table, beyond, force_scale, holds_limits
+from studies.report_sensitivity import (
+    MAX_HEATMAPS,
+    MIN_ROWS_FOR_CORRELATION,
+    rank_correlations,
+    sensitivity_section,
+)
 
 if TYPE_CHECKING:
     from studies.sampling import Distribution
     from studies.sweep import Study
 
+__all__ = [
+    "CONFIDENCE",
+    "MAX_HEATMAPS",
+    "MIN_ROWS_FOR_CORRELATION",
+    "Exceedance",
+    "describe_input",
+    "exceedances",
+    "groups",
+    "proportion_ci",
+    "rank_correlations",
+    "uncertainty_html",
+]
+
 #: Confidence level of the intervals.
 CONFIDENCE = 0.95
-#: Fewest rows of a group for a rank correlation.
-MIN_ROWS_FOR_CORRELATION = 5
-#: Heat-maps drawn at most (groups beyond are in the table only).
-MAX_HEATMAPS = 12
 #: Statuses of rows whose figures were computed (a ``failed`` row has none).
 COMPUTED = ("ok", "infeasible")
 #: Values of a ``choice`` listed in the sampled-inputs table; the rest are counted.
 MAX_CHOICES_SHOWN = 8
 #: Characters of one listed choice (a long list or table is cut, with "…").
 MAX_CHOICE_CHARS = 40
+#: Characters of the error quoted for the cases without a value.
+MAX_ERROR_CHARS = 120
 
 
 @dataclass(frozen=True)
@@ -57,11 +74,21 @@ class Exceedance:
         Which limit: ``drive bounds (any actuator)``, ``drive bound <actuator>``,
         ``internal-force bound``, ``any limit, or infeasible``.
     exceeded, cases : int
-        Cases that exceed it, and cases counted (computed rows of the group).
+        Cases that exceed it, and cases counted: the computed rows of the group
+        that have a value for this limit.
     probability : float
         ``exceeded / cases``.
     low, high : float
         The exact two-sided Clopper–Pearson interval at :data:`CONFIDENCE`.
+    without_value : int
+        Computed rows of the group with no value for this limit (an allocation
+        infeasible at rest has no forces): not in ``cases``, counted in
+        ``any limit, or infeasible``.
+    at_most, at_most_high : float
+        With the rows without a value counted as exceeding:
+        ``(exceeded + without_value) / (cases + without_value)`` and the upper
+        end of its interval — the most the data allow; equal to
+        ``probability`` and ``high`` when every row has a value.
     """
 
     group: str
@@ -71,6 +98,9 @@ class Exceedance:
     probability: float
     low: float
     high: float
+    without_value: int = 0
+    at_most: float = math.nan
+    at_most_high: float = math.nan
 
 
 def proportion_ci(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -206,8 +236,12 @@ def exceedances(
     """
     out = []
     for key, members in groups(rows, grid).items():
-        events: dict[str, list[bool | None]] = {
-            "drive bounds (any actuator)": [beyond(r, "max_drive_violation") for r in members],
+        # limit -> (the row's verdict, whether the row has a value for it)
+        events: dict[str, list[tuple[bool | None, bool]]] = {
+            "drive bounds (any actuator)": [
+                (beyond(r, "max_drive_violation"), _has_value(r, "max_drive_violation"))
+                for r in members
+            ],
         }
         names = sorted(
             {
@@ -219,46 +253,48 @@ def exceedances(
         )
         for name in names:
             events[f"drive bound {name}"] = [
-                _actuator_beyond(r, name, limits.get(r["case"], {}).get("drive", {}))
+                (
+                    _actuator_beyond(r, name, limits.get(r["case"], {}).get("drive", {})),
+                    _has_value(r, f"drive_excess_{name}", f"peak_drive_{name}"),
+                )
                 for r in members
             ]
-        events["internal-force bound"] = [beyond(r, "max_f_int_violation") for r in members]
-        events["any limit, or infeasible"] = [not holds_limits(r) for r in members]
-        for limit, flags in events.items():
-            if any(f is None for f in flags) or not flags:
-                continue
-            k, n = sum(bool(f) for f in flags), len(flags)
-            low, high = proportion_ci(k, n)
-            out.append(Exceedance(key, limit, k, n, k / n, low, high))
+        events["internal-force bound"] = [
+            (beyond(r, "max_f_int_violation"), _has_value(r, "max_f_int_violation"))
+            for r in members
+        ]
+        events["any limit, or infeasible"] = [(not holds_limits(r), True) for r in members]
+        for limit, verdicts in events.items():
+            found = _exceedance(key, limit, verdicts)
+            if found is not None:
+                out.append(found)
     return out
 
 
-def rank_correlations(
-    members: list[dict[str, Any]], metrics: list[str], inputs: list[str]
-) -> list[list[float]]:
-    """Spearman's ρ of each metric (rows) with each sampled input (columns).
+def _has_value(row: dict[str, Any], *keys: str) -> bool:
+    """Whether the row has a number in any of ``keys`` (a row infeasible at rest has none)."""
+    return any(_number(row.get(k)) is not None for k in keys)
 
-    NaN where either column is constant, or fewer than
-    :data:`MIN_ROWS_FOR_CORRELATION` rows have both numbers.
+
+def _exceedance(
+    group: str, limit: str, verdicts: list[tuple[bool | None, bool]]
+) -> Exceedance | None:
+    """One limit's line from each row's (verdict, has a value).
+
+    The rows without a value are left out of ``cases`` and counted in
+    ``without_value``; a row with a value the summary cannot decide on (an
+    older summary, see :func:`_actuator_beyond`) leaves the line out. When no
+    row has a value the probability and its interval are NaN (nothing to
+    estimate from) and ``at_most`` is 1.
     """
-    from scipy.stats import spearmanr
-
-    out = []
-    for metric in metrics:
-        line = []
-        for column in inputs:
-            pairs = [
-                (x, y)
-                for x, y in ((_number(r.get(column)), _number(r.get(metric))) for r in members)
-                if x is not None and y is not None
-            ]
-            xs, ys = [p[0] for p in pairs], [p[1] for p in pairs]
-            if len(pairs) < MIN_ROWS_FOR_CORRELATION or len(set(xs)) < 2 or len(set(ys)) < 2:
-                line.append(math.nan)
-            else:
-                line.append(float(spearmanr(xs, ys).statistic))
-        out.append(line)
-    return out
+    known = [bool(f) for f, has in verdicts if has and f is not None]
+    if any(has and f is None for f, has in verdicts) or not verdicts:
+        return None
+    k, n, m = sum(known), len(known), len(verdicts) - len(known)
+    low, high = proportion_ci(k, n) if n else (math.nan, math.nan)
+    at_most_high = proportion_ci(k + m, n + m)[1] if m else high
+    p = k / n if n else math.nan
+    return Exceedance(group, limit, k, n, p, low, high, m, (k + m) / (n + m), at_most_high)
 
 
 def _peak_metrics(rows: list[dict[str, Any]]) -> list[str]:
@@ -269,21 +305,9 @@ def _peak_metrics(rows: list[dict[str, Any]]) -> list[str]:
     return [*drives, *extra]
 
 
-def _common_bounds(
-    metric: str, members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]
-) -> tuple[list[tuple[str, float]], str | None]:
-    """The limit lines of a metric when every case has the same, else a note why none."""
-    from studies.report_plots import bound_label, bound_of
-
-    seen = {tuple(bound_of(metric, limits.get(r["case"], {}))) for r in members}
-    if len(seen) == 1:
-        return [(bound_label(kind, v), v) for kind, v in next(iter(seen))], None
-    return [], "the limit differs between cases: not drawn"
-
-
 def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     """The report section of a sampling study (empty for a grid or zip study)."""
-    from studies.report_plots import ecdf_plot, sensitivity_heatmap
+    from studies.report_ecdf import ecdf_curves, ecdf_section
 
     plan = study.sampling
     if plan is None:
@@ -324,71 +348,92 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         "(its largest excess over either bound) is above that tolerance."
         + (f" {n_failed} rows failed and are not counted." if n_failed else "")
         + "</p>",
-        _table(
-            [
-                "analysis:method",
-                "limit",
-                "exceeded",
-                "cases",
-                "probability",
-                f"{100 * CONFIDENCE:.0f} % CI low",
-                f"{100 * CONFIDENCE:.0f} % CI high",
-            ],
-            [[e.group, e.limit, e.exceeded, e.cases, e.probability, e.low, e.high] for e in found],
-        ),
+        exceedance_table(found),
+        without_value_note(groups(rows, grid), found),
     ]
-    by_group = groups(rows, grid)
-    by_analysis: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(dict)
-    for key, members in by_group.items():
-        by_analysis[members[0]["analysis"]][key] = members
-    for analysis, members_by in by_analysis.items():
-        members = [r for m in members_by.values() for r in m]
-        metrics = [m for m in _peak_metrics(members) if m != "duration"]
-        if not metrics:
-            continue
-        bounds, notes = {}, {}
-        for m in metrics:
-            bounds[m], note = _common_bounds(m, members, limits)
-            if note:
-                notes[m] = note
-        values = {
-            key: {m: [v for r in ms if (v := _number(r.get(m))) is not None] for m in metrics}
-            for key, ms in members_by.items()
-        }
-        title = f"ECDF of the peak forces: {analysis}"
-        parts += [
-            f"<h2>{html.escape(title)}</h2>",
-            "<p>Fraction of the sampled cases whose peak is at most x; the dashed lines "
-            "are the limits (a peak |drive| is bounded by the upper bound and by the "
-            "magnitude of the lower one).</p>",
-            _img(title, ecdf_plot(title, values, metrics, bounds, notes)),
-        ]
+    for analysis in dict.fromkeys(str(r["analysis"]) for r in rows):
+        of_analysis = [r for r in rows if r.get("analysis") == analysis]
+        metrics = [m for m in _peak_metrics(of_analysis) if m != "duration"]
+        if metrics:
+            curves = ecdf_curves(of_analysis, lambda r: group_key(r, grid), metrics, limits)
+            parts += ecdf_section(analysis, curves, metrics)
     inputs = [c for c in study.sampled if any(_number(r.get(c)) is not None for r in rows)]
     if inputs:
-        parts += [
-            "<h2>Sensitivity: rank correlation with the sampled inputs</h2>",
-            "<p>Spearman's ρ of each metric with each sampled input over the cases of a "
-            "group: +1 the metric rises with the input, −1 it falls, 0 no monotone "
-            "relation. With n cases, |ρ| below about 2/√n is indistinguishable from 0 "
-            "(95 %). Blank: a constant column.</p>",
-        ]
-        table_rows, maps = [], 0
-        for key, members in by_group.items():
-            metrics = _peak_metrics(members)
-            rho = rank_correlations(members, metrics, inputs)
-            for m, line in zip(metrics, rho, strict=True):
-                table_rows.append([key, m, len(members), *[_rho(v) for v in line]])
-            if maps < MAX_HEATMAPS and any(math.isfinite(v) for line in rho for v in line):
-                title = f"Spearman ρ: {key} (n = {len(members)})"
-                parts.append(_img(title, sensitivity_heatmap(title, rho, metrics, inputs)))
-                maps += 1
-        parts.append(_table(["analysis:method", "metric", "n", *inputs], table_rows))
+        every: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for r in rows:
+            every[group_key(r, grid)].append(r)
+        parts += sensitivity_section(dict(every), inputs, _peak_metrics)
     return "".join(parts)
 
 
-def _rho(v: float) -> str:
-    return "" if not math.isfinite(v) else f"{v:+.3f}"
+def exceedance_table(found: list[Exceedance]) -> str:
+    """The probability table: a line per group and limit.
+
+    A limit some rows have no value for gives its estimate over the rows with
+    one, the count of those without, and the probability with them counted
+    as exceeding (the most the data allow) with the upper end of its interval.
+    """
+    pct = f"{100 * CONFIDENCE:.0f} %"
+    return _table(
+        [
+            "analysis:method",
+            "limit",
+            "exceeded",
+            "cases with a value",
+            "probability",
+            f"{pct} CI low",
+            f"{pct} CI high",
+            "cases without a value",
+            "probability, those counted as exceeding",
+            f"its {pct} CI high",
+        ],
+        [
+            [
+                e.group,
+                e.limit,
+                e.exceeded,
+                e.cases,
+                _finite(e.probability),
+                _finite(e.low),
+                _finite(e.high),
+                e.without_value or "",
+                e.at_most if e.without_value else "",
+                e.at_most_high if e.without_value else "",
+            ]
+            for e in found
+        ],
+    )
 
 
-def _img(title: str, png: str) -> str:
-    return f'<img alt="{html.escape(title)}" src="data:image/png;base64,{png}">'
+def without_value_note(by_group: dict[str, list[dict[str, Any]]], found: list[Exceedance]) -> str:
+    """A paragraph per group some of whose rows have no value for a limit: how many, and why."""
+    lines = []
+    for key, members in by_group.items():
+        if not any(e.without_value for e in found if e.group == key):
+            continue
+        missing = [
+            r
+            for r in members
+            if not (_has_value(r, "max_drive_violation") and _has_value(r, "max_f_int_violation"))
+        ]
+        m = len(missing)
+        statuses = ", ".join(
+            f"{c} {s}" for s, c in sorted(Counter(str(r.get("status")) for r in missing).items())
+        )
+        error = next((str(r["error"]) for r in missing if r.get("error")), "")
+        if len(error) > MAX_ERROR_CHARS:
+            error = error[: MAX_ERROR_CHARS - 1] + "…"
+        lines.append(
+            f"{key}: {m} of {len(members)} cases have no value ({statuses}"
+            + (f"; e.g. “{error}”" if error else "")
+            + "). Each limit's line estimates over the cases with a value; "
+            "the last two columns count the others as exceeding it — the most the data allow, "
+            "since a case without a value may have broken any limit; 'any limit, or infeasible' "
+            "counts them."
+        )
+    return "".join(f"<p><strong>{html.escape(t)}</strong></p>" for t in lines)
+
+
+def _finite(v: float) -> float | str:
+    """A number for the table, or "—" where there is nothing to estimate from (NaN)."""
+    return v if math.isfinite(v) else "—"

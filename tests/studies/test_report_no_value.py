@@ -1,0 +1,202 @@
+"""A sampling study's report when some cases have no value (infeasible at rest, failed).
+
+The acceptance case: a plan whose dc and mp allocations cannot hold the
+platform at rest in 4 of 16 draws (``drive 2z = 1830.61 N at rest is outside
+[-4000, 1745] N``) has empty metric cells in those rows. The ECDFs, the
+probability table and the rank correlations must show that those cases are
+missing, never a population that looks safer than the data.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from studies.plots import _pyplot
+from studies.report_ecdf import _ecdf_axis, ecdf_curves
+from studies.report_plots import sensitivity_figure
+from studies.report_sensitivity import correlation_counts, heatmap_title, sensitivity_section
+from studies.report_uncertainty import exceedances, proportion_ci
+
+LIMITS = {"drive": {"1z": [-4000.0, 4000.0], "2z": [-4000.0, 1745.0]}, "internal_force": 500.0}
+ERROR = "drive 2z = 1830.61 N at rest is outside [-4000, 1745] N"
+
+
+def _rows(method: str = "dc", n: int = 16, missing: int = 4) -> list[dict[str, object]]:
+    """n sampled rows of one method; the last ``missing`` infeasible at rest, no metrics."""
+    rows: list[dict[str, object]] = []
+    for i in range(n):
+        row: dict[str, object] = {
+            "case": f"c{i}",
+            "analysis": "plan-toppra",
+            "method": method,
+            "mechanism.platform.mass": 500.0 + 10.0 * i,
+            "status": "ok",
+            "error": "",
+            "limits_rel_tol": 0.005,
+        }
+        if i < n - missing:
+            row.update(
+                {
+                    "peak_drive_1z": 1500.0 + 5.0 * i,
+                    "peak_drive_2z": 1600.0 + 10.0 * i,  # up to 1710 N: within 1745 N
+                    "peak_f_int": 1.0 + i,
+                    "drive_excess_1z": 0.0,
+                    "drive_excess_2z": 0.0,
+                    "max_drive_violation": 0.0,
+                    "max_f_int_violation": 0.0,
+                }
+            )
+        else:
+            row.update({"status": "infeasible", "error": ERROR})
+        rows.append(row)
+    return rows
+
+
+def _group(r: dict[str, object]) -> str:
+    return f"{r['analysis']}:{r['method']}"
+
+
+def test_an_ecdf_tops_out_at_the_fraction_of_cases_with_a_value():
+    rows = _rows()
+    limits = {f"c{i}": LIMITS for i in range(16)}
+    metrics = ["peak_drive_1z", "peak_drive_2z", "peak_f_int"]
+    curves = ecdf_curves(rows, _group, metrics, limits)
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _ecdf_axis(ax, curves, "peak_drive_2z", metrics)
+    [step] = [ln for ln in ax.get_lines() if ln.get_label().startswith("plan-toppra:dc")]
+    y = np.asarray(step.get_ydata(), float)
+    # over all 16 sampled cases: 12 with a value, never 1 left of the bound
+    assert y.max() == pytest.approx(12 / 16) and y.min() == pytest.approx(1 / 16)
+    assert step.get_label() == "plan-toppra:dc: 12 of 16 cases (4 infeasible: no value)"
+    bounds = [ln for ln in ax.get_lines() if ln.get_label() == "upper bound 1745 N"]
+    assert len(bounds) == 1 and tuple(bounds[0].get_xdata()) == (1745.0, 1745.0)
+    assert ax.get_ylabel() == "fraction of all sampled cases ≤ x (1)"
+    plt.close(fig)
+
+
+def test_a_failed_case_keeps_the_curve_below_one_too_and_a_curve_of_no_values_is_named():
+    rows = _rows(n=8, missing=0)
+    rows[-1] = {**rows[-1], "status": "failed", "peak_drive_2z": None, "peak_f_int": None}
+    rows += [{**r, "method": "mp"} for r in _rows(n=4, missing=4)]
+    limits = {f"c{i}": LIMITS for i in range(8)}
+    metrics = ["peak_drive_2z", "peak_f_int"]
+    curves = ecdf_curves(rows, _group, metrics, limits)
+    assert curves["plan-toppra:dc"].reached("peak_drive_2z") == pytest.approx(7 / 8)
+    assert curves["plan-toppra:dc"].missing["peak_drive_2z"] == {"failed": 1}
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _ecdf_axis(ax, curves, "peak_drive_2z", metrics)
+    assert not [ln for ln in ax.get_lines() if ln.get_label().startswith("plan-toppra:mp")]
+    assert "plan-toppra:mp: 0 of 4 cases (4 infeasible: no value)" in ax.get_title()
+    plt.close(fig)
+
+
+def test_every_bound_keeps_its_line_with_the_cases_without_a_value_counted_beside_it():
+    rows = _rows()
+    found = {
+        (e.group, e.limit): e for e in exceedances(rows, [], {r["case"]: LIMITS for r in rows})
+    }
+    for limit in ("drive bounds (any actuator)", "drive bound 2z", "internal-force bound"):
+        e = found[("plan-toppra:dc", limit)]
+        # the estimate over the 12 cases with a value, with its own interval ...
+        assert (e.exceeded, e.cases, e.without_value) == (0, 12, 4)
+        assert (e.low, e.high) == pytest.approx(proportion_ci(0, 12))
+        # ... and with the 4 counted as exceeding: the most the data allow
+        assert e.at_most == pytest.approx(4 / 16)
+        assert e.at_most_high == pytest.approx(proportion_ci(4, 16)[1])
+    anything = found[("plan-toppra:dc", "any limit, or infeasible")]
+    assert (anything.exceeded, anything.cases, anything.without_value) == (4, 16, 0)
+    assert anything.at_most == anything.probability
+
+
+def test_a_group_with_no_value_at_all_keeps_its_lines_with_nothing_estimated():
+    rows = _rows(n=3, missing=3)
+    found = {
+        (e.group, e.limit): e for e in exceedances(rows, [], {r["case"]: LIMITS for r in rows})
+    }
+    e = found[("plan-toppra:dc", "drive bounds (any actuator)")]
+    assert (e.cases, e.without_value, e.at_most) == (0, 3, 1.0)
+    assert math.isnan(e.probability) and math.isnan(e.high)
+
+
+def test_the_probability_table_shows_the_cases_without_a_value():
+    from studies.report_uncertainty import exceedance_table, groups, without_value_note
+
+    rows = _rows()
+    found = exceedances(rows, [], {r["case"]: LIMITS for r in rows})
+    table = exceedance_table(found)
+    assert "<td>drive bound 2z</td><td>0</td><td>12</td><td>0</td>" in table
+    assert "<td>4</td><td>0.25</td>" in table
+    note = without_value_note(groups(rows, []), found)
+    assert "4 of 16 cases have no value (4 infeasible" in note and "1830.61 N" in note
+
+
+def test_rank_correlations_give_the_n_they_are_over():
+    rows = _rows()
+    by_group = {"plan-toppra:dc": rows}
+    inputs = ["mechanism.platform.mass"]
+    counts = correlation_counts(rows, ["peak_drive_2z"], inputs)
+    assert counts == [[12]]
+    assert heatmap_title("plan-toppra:dc", [12], 16) == (
+        "Spearman ρ: plan-toppra:dc (n = 12 of 16: 4 without a value)"
+    )
+    html = "".join(sensitivity_section(by_group, inputs, lambda _: ["peak_drive_2z"]))
+    assert "<td>peak_drive_2z</td><td>12</td><td>4 of 16 (4 infeasible: no value)</td>" in html
+    assert "n = 16" not in html
+    fig = sensitivity_figure("t", [[1.0]], ["peak_drive_2z"], inputs, [12])
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["peak |drive| 2z (N), n = 12"]
+    _pyplot().close(fig)
+
+
+def test_a_bound_swept_as_a_grid_key_is_drawn_per_curve_in_its_colour():
+    # 3ppps: "limits.drive.Cz" = [[-4000, 2500], [-4000, 2420]] as a grid key: one bound per curve
+    rows, limits = [], {}
+    for g, hi in enumerate((2500.0, 2420.0)):
+        for i in range(6):
+            case = f"g{g}-{i}"
+            limits[case] = {"drive": {"Cz": [-4000.0, hi]}, "internal_force": 500.0}
+            rows.append(
+                {
+                    "case": case,
+                    "analysis": "id",
+                    "method": "dc",
+                    "grid": hi,
+                    "status": "ok",
+                    "peak_drive_Cz": 2300.0 + 20.0 * i,
+                }
+            )
+
+    def by_grid(r: dict[str, object]) -> str:
+        return f"id:dc (Cz={r['grid']})"
+
+    curves = ecdf_curves(rows, by_grid, ["peak_drive_Cz"], limits)
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _ecdf_axis(ax, curves, "peak_drive_Cz", ["peak_drive_Cz"])
+    steps = {ln.get_label(): ln for ln in ax.get_lines() if "bound" not in ln.get_label()}
+    bounds = {ln.get_label(): ln for ln in ax.get_lines() if "upper bound" in ln.get_label()}
+    assert set(bounds) == {
+        "id:dc (Cz=2500.0): upper bound 2500 N",
+        "id:dc (Cz=2420.0): upper bound 2420 N",
+    }
+    for key, value in (("id:dc (Cz=2500.0)", 2500.0), ("id:dc (Cz=2420.0)", 2420.0)):
+        line = bounds[f"{key}: upper bound {value:.6g} N"]
+        assert tuple(line.get_xdata()) == (value, value)
+        assert line.get_color() == steps[key].get_color()
+    # the lower bound, the same in every case, is one note for the panel (far from the data)
+    assert ax.get_title() == "|lower bound| 4000 N: above the data by 1600 N (not drawn to scale)"
+    plt.close(fig)
+    # a bound that varies within a curve is not drawn, and the note names the curve
+    limits["g0-0"] = {"drive": {"Cz": [-4000.0, 2600.0]}, "internal_force": 500.0}
+    curves = ecdf_curves(rows, by_grid, ["peak_drive_Cz"], limits)
+    fig, ax = plt.subplots()
+    _ecdf_axis(ax, curves, "peak_drive_Cz", ["peak_drive_Cz"])
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert "id:dc (Cz=2420.0): upper bound 2420 N" in labels
+    assert not any(lb.startswith("id:dc (Cz=2500.0): upper") for lb in labels)
+    assert "upper bound varies within id:dc (Cz=2500.0): not drawn" in ax.get_title()
+    plt.close(fig)
