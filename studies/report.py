@@ -79,6 +79,42 @@ def metric_figures(
     return metric_plots(computed, columns, metrics, limits, averaged=sampled)
 
 
+def friction_note(rows: list[dict[str, Any]]) -> str:
+    """A paragraph on the rows whose friction fixed point did not converge, or ``""``.
+
+    Per analysis and method: the rows with ``friction_not_converged`` above 0
+    (of the rows of that strategy) and their samples in all. At those samples
+    the forces are the fixed point's last iterate, not converged to
+    ``[dynamics] friction_tol``; the rows' status is left as it is.
+    """
+    rows_of: dict[str, int] = {}
+    hit: dict[str, list[int]] = {}
+    for r in rows:
+        key = f"{r['analysis']}:{r['method']}"
+        rows_of[key] = rows_of.get(key, 0) + 1
+        n = _number(r.get("friction_not_converged"))
+        if n is not None and n > 0:
+            hit.setdefault(key, []).append(int(n))
+    if not hit:
+        return ""
+    lines = [
+        f"{key}: {len(counts)} of {rows_of[key]} rows, {sum(counts)} samples in all"
+        for key, counts in hit.items()
+    ]
+    return (
+        "<h2>Friction fixed point not converged</h2><p>"
+        + html.escape(
+            "Rows with samples where the friction–normal-load fixed point did not converge "
+            "(summary column friction_not_converged): "
+            + "; ".join(lines)
+            + ". At those samples the forces are the iteration's last iterate, not converged "
+            "to [dynamics] friction_tol within max_iter iterations; the rows' status is "
+            "unchanged. More max_iter, or a looser friction_tol, may converge them."
+        )
+        + "</p>"
+    )
+
+
 def versions() -> dict[str, str]:
     """Installed versions of the packages that shape the results."""
     out = {"python": platform.python_version()}
@@ -123,6 +159,7 @@ def render(
         _series_note(study),
         extra_html,
         ranking_html(rows),
+        friction_note(rows),
     ]
     if study is not None and study.sampling is not None:
         from studies.report_uncertainty import uncertainty_html

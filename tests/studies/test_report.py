@@ -376,3 +376,24 @@ def test_the_report_says_round_off_is_a_tie():
     assert "round-off" in text and "never a win" in text and "tie within" in text
     assert "<td>compare:mp = compare:wpinv</td>" in text
     assert f"<td>{ROUNDOFF_RTOL * 1500.0:.3g}</td>" in text
+
+
+# ----------------------------------------------------------------- friction
+
+
+def test_rows_whose_friction_did_not_converge_are_named_per_strategy():
+    from studies.report import friction_note, render
+
+    rows = [
+        {**row("c0", "minmax", 1800.0, 0.0), "friction_not_converged": 80},
+        {**row("c1", "minmax", 1800.0, 0.0), "friction_not_converged": 102},
+        {**row("c2", "minmax", 1800.0, 0.0), "friction_not_converged": 0},
+        {**row("c0", "dc", 1800.0, 0.0), "friction_not_converged": 0},
+    ]
+    note = friction_note(rows)
+    assert "compare:minmax: 2 of 3 rows, 182 samples in all" in note
+    assert "compare:dc" not in note and "last iterate" in note
+    assert [r["status"] for r in rows] == ["ok"] * 4  # the rows' status is left alone
+    page = render("s", rows, ["case", "status"], [], {}, 0.0)
+    assert "Friction fixed point not converged" in page
+    assert friction_note([{**r, "friction_not_converged": 0} for r in rows]) == ""
