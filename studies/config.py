@@ -486,6 +486,24 @@ def error_field(err: Any, data: Any) -> str:
     return _dotted(_clean_loc(tuple(err["loc"]), data))
 
 
+def did_you_mean(name: str, known: list[str] | tuple[str, ...], where: str = "") -> str:
+    """The near-miss hint of an unknown key: ``"; did you mean 'where.key'?"``, or ``""``.
+
+    Parameters
+    ----------
+    name : str
+        The key as written (cut to ``MAX_ECHO`` characters before comparing).
+    known : sequence of str
+        The keys allowed there.
+    where : str, optional
+        The dotted table the key is in (``"mechanism.platform"``), prefixed to the suggestion.
+    """
+    near = difflib.get_close_matches(name[:MAX_ECHO], known, n=1, cutoff=0.6)
+    if not near:
+        return ""
+    return f"; did you mean {'.'.join([where, near[0]] if where else [near[0]])!r}?"
+
+
 def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA) -> str:
     loc = _clean_loc(tuple(err["loc"]), data)
     field = prefix + _dotted(loc)
@@ -495,8 +513,7 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
     if err["type"] == "extra_forbidden" and loc:
         owner = _model_at(root, loc[:-1])
         known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
-        near = difflib.get_close_matches(str(loc[-1])[:MAX_ECHO], known, n=1, cutoff=0.6)
-        hint = f"; did you mean {'.'.join([*map(str, loc[:-1]), near[0]])!r}?" if near else ""
+        hint = did_you_mean(str(loc[-1]), known, ".".join(map(str, loc[:-1])))
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
     if err["type"] == BLANK:  # says what the field expects; the value, None, is in the words
