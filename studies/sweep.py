@@ -11,7 +11,6 @@ study never mixes results computed from other inputs.
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import logging
@@ -50,6 +49,8 @@ from studies.series_select import analysis_columns, check_patterns, check_settin
 from studies.study_digest import study_digest
 from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
 from studies.sweep_checks import check_allocations, draw_problems
+from studies.sweep_paths import overlapping_paths
+from studies.sweep_paths import set_path as set_path  # re-exported
 
 log = logging.getLogger(__name__)
 
@@ -199,62 +200,6 @@ class Study:
     sampling: SamplingPlan | None = None
     sampled: list[str] = field(default_factory=list)
     series: str | list[str] = "all"
-
-
-def set_path(data: dict[str, Any], path: str, value: Any) -> None:
-    """Set ``data[a][b][c] = value`` for ``path = "a.b.c"``, creating tables on the way.
-
-    In a list of named tables (``[[mechanism.positioners]]``) a key is the
-    ``name`` of an entry: ``mechanism.positioners.B.rod.A`` is the rod area of
-    the positioner named ``B``.
-
-    Raises
-    ------
-    ConfigError
-        ``sweep.<path>: ...`` for a key under a plain value, a name no entry of
-        the list has (with the nearest name, and the names), or a list of
-        named tables the base case does not write out.
-    """
-    keys = path.split(".")
-    node: Any = data
-    for i, key in enumerate(keys[:-1]):
-        where = ".".join(keys[: i + 1])
-        if isinstance(node, list):
-            node = _named_entry(node, key, path, ".".join(keys[:i]))
-            continue
-        if key not in node and key in _NAMED_LISTS:
-            raise ConfigError(
-                f"sweep.{_short(path)}: the base case has no {where} (write the layout out in "
-                f"[[{where}]] to sweep its entries by name)"
-            )
-        nxt = node.setdefault(key, {})
-        if not isinstance(nxt, dict | list):
-            raise ConfigError(f"sweep.{_short(path)}: {where} is a value, not a table")
-        node = nxt
-    if isinstance(node, list):
-        raise ConfigError(
-            f"sweep.{_short(path)}: {'.'.join(keys[:-1])} is a list; name an entry and a key "
-            f"in it ({'.'.join(keys[:-1])}.<name>.<key>)"
-        )
-    node[keys[-1]] = value
-
-
-#: Lists of tables whose entries a sweep names by their ``name``.
-_NAMED_LISTS = ("positioners",)
-
-
-def _named_entry(items: list[Any], name: str, path: str, where: str) -> dict[str, Any]:
-    """The entry of ``items`` whose ``name`` is ``name``; a miss names the nearest and all."""
-    names = [str(e.get("name")) for e in items if isinstance(e, dict) and "name" in e]
-    for entry in items:
-        if isinstance(entry, dict) and entry.get("name") == name:
-            return entry
-    near = difflib.get_close_matches(name, names, n=1, cutoff=0.5)
-    hint = f"; did you mean {where}.{near[0]}?" if near else ""
-    raise ConfigError(
-        f"sweep.{_short(path)}: no entry of {where} is named {echo(name)}{hint} "
-        f"(the names: {' '.join(names) or 'none'})"
-    )
 
 
 def count_cases(mode: str, values: dict[str, list[Any]]) -> int:
@@ -423,7 +368,9 @@ def _load_study(path: Path, progress: Checking) -> Study:
     dists: list[Distribution] = []
     if sf is not None:
         values, dists, sweep_errors = _sweep_values(sf.sweep)
+        swept = {*values, *(d.path for d in dists)}
         errors += sweep_errors
+        errors += overlapping_paths(p for p in sf.sweep.model_extra or {} if p in swept)
         errors += check_allocations(sf.analyses)
     if sf is None or base is None or not base_ok:
         raise ConfigError(join_errors(str(path), _capped(errors)))

@@ -1,0 +1,115 @@
+"""Rules between a sweep's paths, its settings and the analyses, checked before anything runs.
+
+Each study here is refused at load (exit 2) with one line naming what is
+wrong, and writes nothing.
+"""
+
+import textwrap
+
+import pytest
+
+from studies.cli import main
+from studies.sweep import load_study
+
+HEAD = """
+[study]
+name = "rules"
+[base.trajectory]
+kind = "paper"
+time = { start = 0.0, stop = 0.5, step = 0.05 }
+"""
+ID_DC_MP = '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["dc", "mp"]\n'
+
+
+def refused(tmp_path, capsys, text):
+    """Run the study; assert exit 2 and nothing written; return the error lines."""
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent(text))
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--no-progress"]) == 2
+    assert not out.exists()
+    return [line.removeprefix(f"error: {path}: ") for line in capsys.readouterr().err.splitlines()]
+
+
+OVERLAPS = [
+    (  # grid: a table and a key inside it
+        "grid",
+        '"mechanism.rods.3" = [{ A = 2.75e-3 }]\n"mechanism.rods.3.E" = [1.0e11, 2.05e11]\n',
+        "mechanism.rods.3.E",
+        "mechanism.rods.3",
+    ),
+    (  # zip: the same, element-wise
+        "zip",
+        '"mechanism.rods.3" = [{ A = 2.75e-3 }, { A = 5.5e-3 }]\n'
+        '"mechanism.rods.3.E" = [1.0e11, 2.05e11]\n',
+        "mechanism.rods.3.E",
+        "mechanism.rods.3",
+    ),
+    (  # sampled both
+        "lhs",
+        'samples = 4\n"mechanism.friction" = { choice = [{ model = "coulomb" }] }\n'
+        '"mechanism.friction.mu_c" = { uniform = [0.005, 0.05] }\n',
+        "mechanism.friction.mu_c",
+        "mechanism.friction",
+    ),
+    (  # the inner key written first
+        "random",
+        'samples = 4\n"mechanism.platform.mass" = { uniform = [400.0, 600.0] }\n'
+        '"mechanism.platform" = { choice = [{ mass = 500.0 }, { mass = 561.0 }] }\n',
+        "mechanism.platform.mass",
+        "mechanism.platform",
+    ),
+    (  # a grid table and a sampled key inside it
+        "sobol",
+        'samples = 4\n"mechanism.platform" = [{ mass = 500.0 }, { mass = 561.0 }]\n'
+        '"mechanism.platform.mass" = { uniform = [400.0, 600.0] }\n',
+        "mechanism.platform.mass",
+        "mechanism.platform",
+    ),
+]
+
+
+@pytest.mark.parametrize(("mode", "sweep", "inner", "outer"), OVERLAPS)
+def test_a_path_inside_another_swept_path_is_refused(tmp_path, capsys, mode, sweep, inner, outer):
+    lines = refused(tmp_path, capsys, HEAD + ID_DC_MP + f'[sweep]\nmode = "{mode}"\n' + sweep)
+    assert lines == [
+        f"sweep.{inner}: inside sweep.{outer}, which is swept too (each case would set one "
+        f"over the other, and the summary would record values that did not run): sweep "
+        f"{inner} alone, or put {inner.rpartition('.')[2]} inside the values of {outer}"
+    ]
+
+
+def test_two_spellings_of_one_rod_field_are_refused(tmp_path, capsys):
+    # [mechanism.rods.3] is read as mechanism.rods.per_rod.3: both names set one field
+    lines = refused(
+        tmp_path,
+        capsys,
+        HEAD + ID_DC_MP + '[sweep]\n"mechanism.rods.3.A" = [5.5e-3, 2.75e-3]\n'
+        '"mechanism.rods.per_rod.3.A" = [1e-3]\n',
+    )
+    assert lines == [
+        "sweep.mechanism.rods.per_rod.3.A: the same field as sweep.mechanism.rods.3.A: "
+        "sweep it once"
+    ]
+
+
+def test_disjoint_paths_and_siblings_still_load(tmp_path):
+    # a rod default and a rod's override, and two keys of one table, do not overlap
+    path = tmp_path / "s.toml"
+    path.write_text(
+        HEAD + ID_DC_MP + '[sweep]\n"mechanism.rods.E" = [2.05e11]\n'
+        '"mechanism.rods.3" = [{ A = 2.75e-3 }]\n"mechanism.platform.mass" = [500.0]\n'
+        '"mechanism.platform.com" = [[0.0, 0.0, 0.0]]\n'
+    )
+    assert len(load_study(path).cases) == 1
+
+
+def test_a_swept_table_is_not_shared_between_cases(tmp_path):
+    # every case holds its own copy of a swept table: changing one changes no other
+    path = tmp_path / "s.toml"
+    path.write_text(
+        HEAD + ID_DC_MP + '[sweep]\n"mechanism.rods.3" = [{ A = 2.75e-3 }]\n'
+        '"mechanism.platform.mass" = [500.0, 561.0]\n'
+    )
+    a, b = load_study(path).cases
+    assert a.data["mechanism"]["rods"]["3"] is not b.data["mechanism"]["rods"]["3"]
