@@ -48,7 +48,7 @@ from studies.sampling import (
 from studies.series_select import analysis_columns, check_patterns, check_setting
 from studies.study_digest import study_digest
 from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
-from studies.sweep_checks import check_allocations, draw_problems
+from studies.sweep_checks import check_allocations, draw_problems, overridden_paths
 from studies.sweep_paths import overlapping_paths
 from studies.sweep_paths import set_path as set_path  # re-exported
 
@@ -372,6 +372,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
         errors += sweep_errors
         errors += overlapping_paths(p for p in sf.sweep.model_extra or {} if p in swept)
         errors += check_allocations(sf.analyses)
+        errors += overridden_paths(sorted(swept), sf.analyses)
     if sf is None or base is None or not base_ok:
         raise ConfigError(join_errors(str(path), _capped(errors)))
     plan: SamplingPlan | None = None

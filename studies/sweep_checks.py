@@ -116,3 +116,64 @@ def check_allocations(analyses: list[Any]) -> list[str]:
         if a.kind == "plan" and a.method is None:
             errors.append(f"analyses[{k}].method: required for kind 'plan' (toppra or ocp)")
     return errors
+
+
+def overridden_paths(paths: list[str], analyses: list[Any]) -> list[str]:
+    """The swept method paths that no analysis runs, each analysis running its own instead.
+
+    ``allocation.method`` is run only by an ``inverse-dynamics`` analysis
+    without ``allocations``; ``plan.allocation`` only by a ``plan`` analysis
+    without them; ``plan.method`` by none (a plan analysis names its
+    planner). Sweeping one that every analysis overrides would record, in
+    every row, a method the row did not run.
+
+    Parameters
+    ----------
+    paths : list of str
+        The swept dotted paths (grid and sampled).
+    analyses : list of AnalysisConfig
+        The study's analyses.
+
+    Returns
+    -------
+    list of str
+        ``sweep.<path>: no analysis runs it (analyses[k] (<kind>) runs …), …``:
+        one line per such path; none for ``plan.*`` in a study without a plan.
+    """
+    from studies.analyses import COMPARE_METHODS
+
+    def runs(a: Any, key: str) -> str:
+        if key == "plan.method":
+            return f"its method {a.method}"
+        if a.allocations:
+            return f"its allocations {', '.join(a.allocations)}"
+        if a.kind == "compare":
+            return f"{', '.join(COMPARE_METHODS)}, its default"
+        return "[allocation] method" if a.kind == "inverse-dynamics" else "[plan] allocation"
+
+    readers = {
+        "allocation.method": ("inverse-dynamics", "leave allocations out of an inverse-dynamics"),
+        "plan.allocation": ("plan", "leave allocations out of a plan"),
+        "plan.method": ("plan", ""),
+    }
+    lines = []
+    for key in (k for k in readers if k in paths):
+        kind, fix = readers[key]
+        concerned = [a for a in analyses if key == "allocation.method" or a.kind == kind]
+        read = [a for a in concerned if a.kind == kind and not a.allocations]
+        if not concerned or (read and key != "plan.method"):
+            continue
+        what = "; ".join(
+            f"analyses[{analyses.index(a)}] ({a.kind}) runs {runs(a, key)}" for a in concerned
+        )
+        advice = (
+            "write one plan analysis per planner instead"
+            if key == "plan.method"
+            else f"sweep the methods in an analysis's allocations, or {fix} analysis to run "
+            f"[{key.partition('.')[0]}] {key.partition('.')[2]}"
+        )
+        lines.append(
+            f"sweep.{key}: no analysis runs it ({what}), so each row would record a method "
+            f"it did not run: {advice}"
+        )
+    return lines

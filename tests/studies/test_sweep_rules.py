@@ -28,7 +28,8 @@ def refused(tmp_path, capsys, text):
     out = tmp_path / "out"
     assert main(["study", str(path), "--out", str(out), "--no-progress"]) == 2
     assert not out.exists()
-    return [line.removeprefix(f"error: {path}: ") for line in capsys.readouterr().err.splitlines()]
+    err = capsys.readouterr().err
+    return [line.partition(f"{path}: ")[2] for line in err.splitlines() if f"{path}: " in line]
 
 
 OVERLAPS = [
@@ -113,3 +114,57 @@ def test_a_swept_table_is_not_shared_between_cases(tmp_path):
     )
     a, b = load_study(path).cases
     assert a.data["mechanism"]["rods"]["3"] is not b.data["mechanism"]["rods"]["3"]
+
+
+def test_a_swept_allocation_method_no_analysis_runs_is_refused(tmp_path, capsys):
+    compare = '[[analyses]]\nkind = "compare"\n'
+    lines = refused(
+        tmp_path,
+        capsys,
+        HEAD + ID_DC_MP + compare + '[sweep]\n"allocation.method" = ["dc", "qp"]\n',
+    )
+    assert lines == [
+        "sweep.allocation.method: no analysis runs it (analyses[0] (inverse-dynamics) runs "
+        "its allocations dc, mp; analyses[1] (compare) runs dc, mp, qp, minmax, polygon, its "
+        "default), so each row would record a method it did not run: sweep the methods in "
+        "an analysis's allocations, or leave allocations out of an inverse-dynamics "
+        "analysis to run [allocation] method"
+    ]
+
+
+def test_a_swept_allocation_method_is_refused_when_drawn_too(tmp_path, capsys):
+    sweep = (
+        '[sweep]\nmode = "random"\nsamples = 2\n'
+        '"allocation.method" = { choice = ["dc", "qp"] }\n'
+        '"mechanism.platform.mass" = { uniform = [500.0, 600.0] }\n'
+    )
+    [line] = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
+    assert line.startswith("sweep.allocation.method: no analysis runs it (analyses[0] ")
+
+
+def test_a_swept_allocation_method_one_analysis_runs_loads(tmp_path):
+    # the second analysis runs [allocation] method: the sweep is meaningful for its rows
+    path = tmp_path / "s.toml"
+    path.write_text(
+        HEAD + ID_DC_MP + '[[analyses]]\nkind = "inverse-dynamics"\n'
+        '[sweep]\n"allocation.method" = ["dc", "qp"]\n'
+    )
+    study = load_study(path)
+    assert [c.data["allocation"]["method"] for c in study.cases] == ["dc", "qp"]
+
+
+def test_a_swept_plan_allocation_every_plan_analysis_overrides_is_refused(tmp_path, capsys):
+    plan = '[[analyses]]\nkind = "plan"\nmethod = "toppra"\nallocations = ["dc", "free"]\n'
+    sweep = '[sweep]\n"plan.allocation" = ["mp"]\n"plan.method" = ["ocp"]\n'
+    lines = refused(tmp_path, capsys, HEAD + plan + sweep)  # (the base has no [path] either)
+    assert (
+        "sweep.plan.allocation: no analysis runs it (analyses[0] (plan) runs its allocations "
+        "dc, free), so each row would record a method it did not run: sweep the methods in "
+        "an analysis's allocations, or leave allocations out of a plan analysis to run "
+        "[plan] allocation"
+    ) in lines
+    assert (
+        "sweep.plan.method: no analysis runs it (analyses[0] (plan) runs its method toppra), "
+        "so each row would record a method it did not run: write one plan analysis per "
+        "planner instead"
+    ) in lines
