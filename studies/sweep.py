@@ -48,7 +48,12 @@ from studies.sampling import (
 from studies.series_select import analysis_columns, check_patterns, check_setting
 from studies.study_digest import study_digest
 from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
-from studies.sweep_checks import check_allocations, draw_problems, overridden_paths
+from studies.sweep_checks import (
+    check_allocations,
+    choice_problems,
+    draw_problems,
+    overridden_paths,
+)
 from studies.sweep_paths import overlapping_paths
 from studies.sweep_paths import set_path as set_path  # re-exported
 
@@ -394,6 +399,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
             for p, v in keyed[0][0].items():
                 set_path(first, p, v)
             errors += draw_problems(first, plan.distributions)
+            errors += choice_problems(first, plan.distributions)
         except ConfigError:
             pass  # the case's own check says it
         if errors:

@@ -9,12 +9,13 @@ than once per draw with its random values.
 
 from __future__ import annotations
 
+import copy
 import typing
 from typing import Any
 
 from pydantic import ValidationError
 
-from posture_align.errors import PostureAlignError
+from posture_align.errors import ConfigError, PostureAlignError
 from studies.config import AllocationConfig, CaseConfig, echo, error_field
 from studies.sampling import Distribution
 
@@ -176,4 +177,39 @@ def overridden_paths(paths: list[str], analyses: list[Any]) -> list[str]:
             f"sweep.{key}: no analysis runs it ({what}), so each row would record a method "
             f"it did not run: {advice}"
         )
+    return lines
+
+
+def choice_problems(data: dict[str, Any], distributions: list[Distribution]) -> list[str]:
+    """The values of every ``choice`` the case file refuses, drawn or not: one line each.
+
+    Each listed value is set, alone, into the first case of the study and
+    validated as a case file is (:func:`studies.config.validate_case`), so a
+    value that no draw happens to pick (``choice = [500.0, "600"]``) is
+    refused all the same.
+
+    Parameters
+    ----------
+    data : dict
+        The first case of the study: the base with its swept and drawn values set.
+    distributions : list of Distribution
+        The sampled inputs; only the ``choice`` ones are checked.
+
+    Returns
+    -------
+    list of str
+        ``sweep.<path>: choice[<index>]: <field>: <what is wrong>, got <value>``.
+    """
+    from studies.config import validate_case
+    from studies.sweep_paths import set_path
+
+    lines = []
+    for d in (d for d in distributions if d.kind == "choice"):
+        for j, value in enumerate(d.choices):
+            case = copy.deepcopy(data)
+            try:
+                set_path(case, d.path, value)
+                validate_case(case, f"sweep.{d.path}: choice[{j}]")
+            except ConfigError as exc:
+                lines += str(exc).splitlines()
     return lines

@@ -168,3 +168,26 @@ def test_a_swept_plan_allocation_every_plan_analysis_overrides_is_refused(tmp_pa
         "so each row would record a method it did not run: write one plan analysis per "
         "planner instead"
     ) in lines
+
+
+def test_a_choice_value_no_draw_picks_is_validated_too(tmp_path, capsys):
+    # weight 0: "600" is never drawn, yet a case file refuses mass = "600"
+    sweep = (
+        '[sweep]\nmode = "random"\nsamples = 4\n'
+        '"mechanism.platform.mass" = { choice = [500.0, "600"], weights = [1, 0] }\n'
+    )
+    lines = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
+    assert lines == [
+        "sweep.mechanism.platform.mass: choice[1]: mechanism.platform.mass: input should be "
+        "a valid number, got '600'"
+    ]
+
+
+def test_a_choice_of_tables_names_the_field_inside(tmp_path, capsys):
+    sweep = (
+        '[sweep]\nmode = "lhs"\nsamples = 2\n"mechanism.friction" = { choice = '
+        '[{ model = "coulomb" }, { model = "coulomb", mu_c = -1.0 }], weights = [1, 0] }\n'
+    )
+    [line] = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
+    assert line.startswith("sweep.mechanism.friction: choice[1]: mechanism.friction.mu_c: ")
+    assert line.endswith("got -1.0")
