@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from posture_align.errors import ConfigError
 from studies.config_file import MAX_ECHO, echo
+from studies.sweep_paths import setting_typo
 
 log = logging.getLogger(__name__)
 
@@ -365,9 +366,14 @@ def sweep_entries(
     dists: list[Distribution] = []
     errors: list[str] = []
     sampling = mode in SAMPLING_MODES
+    typos = set()  # the settings misspelt (sed = 3: did you mean 'seed'?)
     for path, vals in entries.items():
         name = _short(path)
-        if not all(p for p in path.split(".")):
+        typo = setting_typo(path)
+        if typo is not None:
+            typos.add(typo[0])
+            errors.append(typo[1])
+        elif not all(p for p in path.split(".")):
             errors.append(f"sweep.{name}: not a dotted path")
         elif is_distribution(vals) and not sampling:
             errors.append(
@@ -386,7 +392,7 @@ def sweep_entries(
             )
         else:
             out[path] = vals
-    if sampling and samples is None:
+    if sampling and samples is None and "samples" not in typos:  # said once, as the typo
         errors.append(f"sweep.samples: required for mode {mode!r} (how many draws)")
     if sampling and not any(is_distribution(v) for v in entries.values()):
         errors.append(

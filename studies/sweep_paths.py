@@ -16,9 +16,11 @@ from collections.abc import Iterable
 from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.config import RodConfig
+from studies.config import CaseConfig, RodConfig, did_you_mean
 from studies.config_file import MAX_ECHO, echo
 
+#: The keys of ``[sweep]`` that are settings, not swept paths (``SweepConfig``'s fields).
+SWEEP_SETTINGS = ("mode", "samples", "seed")
 #: Lists of tables whose entries a sweep names by their ``name``.
 NAMED_LISTS = ("positioners",)
 
@@ -78,6 +80,29 @@ def _named_entry(items: list[Any], name: str, path: str, where: str) -> dict[str
     raise ConfigError(
         f"sweep.{_short(path)}: no entry of {where} is named {echo(name)}{hint} "
         f"(the names: {' '.join(names) or 'none'})"
+    )
+
+
+def setting_typo(key: str) -> tuple[str, str] | None:
+    """The setting a ``[sweep]`` key looks like a misspelling of, and the message; else None.
+
+    A key without a dot that is neither a setting nor a top-level case table
+    (``"trajectory"`` swept whole is a path) and is close to a setting
+    (``sed`` for ``seed``) is said to be unknown, with the suggestion.
+
+    Returns
+    -------
+    tuple of str, or None
+        The setting (``"seed"``) and ``sweep.<key>: unknown key; did you mean 'seed'? (…)``.
+    """
+    if "." in key or key in SWEEP_SETTINGS or key in CaseConfig.model_fields:
+        return None
+    near = difflib.get_close_matches(key[:MAX_ECHO], SWEEP_SETTINGS, n=1, cutoff=0.6)
+    if not near:
+        return None
+    return near[0], (
+        f"sweep.{_short(key)}: unknown key{did_you_mean(key, SWEEP_SETTINGS)} (the settings "
+        f"of [sweep]: {', '.join(SWEEP_SETTINGS)}; any other key is a dotted case-file path)"
     )
 
 

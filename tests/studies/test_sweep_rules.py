@@ -9,7 +9,8 @@ import textwrap
 import pytest
 
 from studies.cli import main
-from studies.sweep import load_study
+from studies.sweep import SweepConfig, load_study
+from studies.sweep_paths import SWEEP_SETTINGS
 
 HEAD = """
 [study]
@@ -191,3 +192,37 @@ def test_a_choice_of_tables_names_the_field_inside(tmp_path, capsys):
     [line] = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
     assert line.startswith("sweep.mechanism.friction: choice[1]: mechanism.friction.mu_c: ")
     assert line.endswith("got -1.0")
+
+
+def test_the_settings_are_those_of_the_sweep_table():
+    assert set(SWEEP_SETTINGS) == set(SweepConfig.model_fields)
+
+
+@pytest.mark.parametrize(
+    ("mode", "typo", "setting"),
+    [
+        ("lhs", "sed = 3", "seed"),
+        ("lhs", "sample = 8", "samples"),
+        ("grid", "mod = 'zip'", "mode"),
+    ],
+)
+def test_a_misspelt_setting_gets_a_suggestion(tmp_path, capsys, mode, typo, setting):
+    samples = "" if "sample" in typo or mode == "grid" else "samples = 4\n"
+    sweep = f'[sweep]\nmode = "{mode}"\n{samples}{typo}\n' + (
+        '"mechanism.platform.mass" = { uniform = [500.0, 600.0] }\n' if mode != "grid" else ""
+    )
+    lines = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
+    assert lines == [
+        f"sweep.{typo.split()[0]}: unknown key; did you mean {setting!r}? (the settings of "
+        "[sweep]: mode, samples, seed; any other key is a dotted case-file path)"
+    ]
+
+
+def test_a_whole_top_level_table_is_still_a_path(tmp_path):
+    # "plan" is close to no setting, "trajectory" is a case table: both are swept paths
+    path = tmp_path / "s.toml"
+    path.write_text(
+        HEAD + ID_DC_MP + '[sweep]\n"trajectory" = [{ kind = "paper", time = '
+        "{ start = 0.0, stop = 0.5, step = 0.05 } }]\n"
+    )
+    assert load_study(path).paths == ["trajectory"]
