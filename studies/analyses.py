@@ -208,6 +208,7 @@ def _inverse_dynamics(
     from studies.compare import MethodRun, metrics
     from studies.run import case_motion, run_inverse_dynamics
     from studies.series_select import inverse_dynamics_series
+    from studies.wording import count
 
     name, _, rule = method.partition(":")
     options = allocation_options(
@@ -230,9 +231,9 @@ def _inverse_dynamics(
     if bad.size:
         beyond = int(np.sum(result.status == SampleStatus.EXCEEDS_LIMITS))
         what = (
-            f"{bad.size} samples infeasible"
+            f"{count(int(bad.size), 'sample')} infeasible"
             if not beyond
-            else f"{bad.size} samples not ok ({beyond} exceed the [limits])"
+            else f"{count(int(bad.size), 'sample')} not ok ({beyond} exceed the [limits])"
         )
         row["message"] = f"{what}; first at t = {result.t[bad[0]]:.6g} s: {result.message}"
         return row, "infeasible"  # an exceeds-limits row counts as an infeasible one

@@ -41,6 +41,7 @@ from studies.config_file import (
     read_mapping,
 )
 from studies.config_file import MAX_FILE_BYTES as MAX_FILE_BYTES
+from studies.wording import count
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
@@ -516,6 +517,8 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
         hint = did_you_mean(str(loc[-1]), known, ".".join(map(str, loc[:-1])))
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
+    if err["type"] == "missing":  # the input is the table it is missing from: not echoed
+        return f"{field}: field required"
     if err["type"] == BLANK:  # says what the field expects; the value, None, is in the words
         return f"{field}: {err['msg']}"
     msg = str(err["msg"]).removeprefix("Value error, ")
@@ -532,7 +535,7 @@ def error_lines(
     errors = exc.errors(include_url=False)
     lines = list(dict.fromkeys(_message(root, e, prefix, data) for e in errors))
     if len(lines) > MAX_ERRORS:
-        lines = [*lines[:MAX_ERRORS], f"… and {len(lines) - MAX_ERRORS} more problems"]
+        lines = [*lines[:MAX_ERRORS], f"… and {count(len(lines) - MAX_ERRORS, 'more problem')}"]
     return lines
 
 

@@ -56,11 +56,17 @@ from studies.sweep_checks import (
 )
 from studies.sweep_paths import overlapping_paths
 from studies.sweep_paths import set_path as set_path  # re-exported
+from studies.wording import count
 
 log = logging.getLogger(__name__)
 
 #: Most cases one study may expand to (counted before any case is built).
 MAX_CASES = 10_000
+#: A study file without ``[[analyses]]``: what the table looks like.
+NO_ANALYSES = (
+    "analyses: missing: a study needs at least one [[analyses]] table, e.g. "
+    '[[analyses]] kind = "inverse-dynamics" allocations = ["dc", "mp"] (docs/study.md)'
+)
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
@@ -338,7 +344,8 @@ def _load_study(path: Path, progress: Checking) -> Study:
     try:
         sf = StudyFile.model_validate(source)
     except ValidationError as exc:
-        errors += error_lines(StudyFile, exc, source)
+        lines = error_lines(StudyFile, exc, source)
+        errors += [NO_ANALYSES if line == "analyses: field required" else line for line in lines]
     # the base, read even when other study fields are wrong, so its problems show too
     header = source.get("study")
     header = header if isinstance(header, dict) else {}
@@ -436,7 +443,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
         if len(labels) == len(keyed) > 1:
             errors.append(f"sweep (every case): {problem}")
         else:
-            more = f" and {len(labels) - 1} other cases" if len(labels) > 1 else ""
+            more = f" and {count(len(labels) - 1, 'other case')}" if len(labels) > 1 else ""
             errors.append(f"sweep ({labels[0]}{more}): {problem}")
     if not errors:
         errors += check_patterns(sf.study.series, known)
@@ -482,7 +489,7 @@ def _short(name: str) -> str:
 
 def _capped(lines: list[str]) -> list[str]:
     if len(lines) > MAX_ERRORS:
-        return [*lines[:MAX_ERRORS], f"… and {len(lines) - MAX_ERRORS} more problems"]
+        return [*lines[:MAX_ERRORS], f"… and {count(len(lines) - MAX_ERRORS, 'more problem')}"]
     return lines
 
 

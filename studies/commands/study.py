@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
+from studies.wording import count
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,8 +41,9 @@ def run(args: argparse.Namespace) -> int:
     finally:  # stopped early (too many invalid cases, an error): no count left on the line
         checking.clear()
     print(
-        f"study {study.name}: {len(study.cases)} cases × {len(study.analyses)} analyses, "
-        f"{workers} workers" + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
+        f"study {study.name}: {count(len(study.cases), 'case')} × "
+        f"{count(len(study.analyses), 'analysis', 'analyses')}, {count(workers, 'worker')}"
+        + (f", Dask scheduler {args.scheduler}" if args.scheduler else "")
     )
 
     def saved() -> str:
@@ -73,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_FAILURE
     failed, infeasible = outcome.failed, outcome.infeasible
     print(
-        f"{outcome.ran} cases run, {outcome.skipped} already done; {len(outcome.rows)} rows, "
+        f"{count(outcome.ran, 'case')} run, {outcome.skipped} already done; "
+        f"{count(len(outcome.rows), 'row')}, "
         f"{len(failed)} failed, {len(infeasible)} infeasible; {outcome.seconds:.1f} s"
     )
     print(f"wrote {out / 'summary.csv'}, {out / 'report.html'}")
@@ -104,7 +107,7 @@ class _Checking:
 
     def __call__(self, name: str, checked: int, cases: int) -> None:
         if checked == 0:
-            print(f"study {name}: expanding and checking {cases} cases …", flush=True)
+            print(f"study {name}: expanding and checking {count(cases, 'case')} …", flush=True)
         elif self.progress and checked < cases:
             print(f"\r  checked {checked} of {cases} cases", end="", file=sys.stderr, flush=True)
             self.shown = True

@@ -226,3 +226,29 @@ def test_a_whole_top_level_table_is_still_a_path(tmp_path):
         "{ start = 0.0, stop = 0.5, step = 0.05 } }]\n"
     )
     assert load_study(path).paths == ["trajectory"]
+
+
+def test_a_study_without_analyses_says_so_without_echoing_the_file(tmp_path, capsys):
+    lines = refused(tmp_path, capsys, HEAD + '[sweep]\n"mechanism.platform.mass" = [500.0]\n')
+    assert lines == [
+        "analyses: missing: a study needs at least one [[analyses]] table, e.g. "
+        '[[analyses]] kind = "inverse-dynamics" allocations = ["dc", "mp"] (docs/study.md)'
+    ]
+
+
+def test_counts_of_one_are_singular(tmp_path, capsys):
+    from studies.wording import count
+
+    assert (count(1, "case"), count(2, "case"), count(0, "case")) == (
+        "1 case",
+        "2 cases",
+        "0 cases",
+    )
+    assert count(1, "analysis", "analyses") == "1 analysis"
+    # one case of two shares a problem with one other: "and 1 other case"
+    sweep = (
+        '[sweep]\n"mechanism.platform.mass" = [-1.0, 561.0]\n'
+        '"mechanism.rods.3.A" = [5.5e-3, 2.75e-3]\n'
+    )
+    [line] = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
+    assert " and 1 other case)" in line
