@@ -11,7 +11,6 @@ study never mixes results computed from other inputs.
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import logging
@@ -49,12 +48,25 @@ from studies.sampling import (
 from studies.series_select import analysis_columns, check_patterns, check_setting
 from studies.study_digest import study_digest
 from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
-from studies.sweep_checks import check_allocations, draw_problems
+from studies.sweep_checks import (
+    check_allocations,
+    choice_problems,
+    draw_problems,
+    overridden_paths,
+)
+from studies.sweep_paths import overlapping_paths
+from studies.sweep_paths import set_path as set_path  # re-exported
+from studies.wording import count
 
 log = logging.getLogger(__name__)
 
 #: Most cases one study may expand to (counted before any case is built).
 MAX_CASES = 10_000
+#: A study file without ``[[analyses]]``: what the table looks like.
+NO_ANALYSES = (
+    "analyses: missing: a study needs at least one [[analyses]] table, e.g. "
+    '[[analyses]] kind = "inverse-dynamics" allocations = ["dc", "mp"] (docs/study.md)'
+)
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
@@ -201,62 +213,6 @@ class Study:
     series: str | list[str] = "all"
 
 
-def set_path(data: dict[str, Any], path: str, value: Any) -> None:
-    """Set ``data[a][b][c] = value`` for ``path = "a.b.c"``, creating tables on the way.
-
-    In a list of named tables (``[[mechanism.positioners]]``) a key is the
-    ``name`` of an entry: ``mechanism.positioners.B.rod.A`` is the rod area of
-    the positioner named ``B``.
-
-    Raises
-    ------
-    ConfigError
-        ``sweep.<path>: ...`` for a key under a plain value, a name no entry of
-        the list has (with the nearest name, and the names), or a list of
-        named tables the base case does not write out.
-    """
-    keys = path.split(".")
-    node: Any = data
-    for i, key in enumerate(keys[:-1]):
-        where = ".".join(keys[: i + 1])
-        if isinstance(node, list):
-            node = _named_entry(node, key, path, ".".join(keys[:i]))
-            continue
-        if key not in node and key in _NAMED_LISTS:
-            raise ConfigError(
-                f"sweep.{_short(path)}: the base case has no {where} (write the layout out in "
-                f"[[{where}]] to sweep its entries by name)"
-            )
-        nxt = node.setdefault(key, {})
-        if not isinstance(nxt, dict | list):
-            raise ConfigError(f"sweep.{_short(path)}: {where} is a value, not a table")
-        node = nxt
-    if isinstance(node, list):
-        raise ConfigError(
-            f"sweep.{_short(path)}: {'.'.join(keys[:-1])} is a list; name an entry and a key "
-            f"in it ({'.'.join(keys[:-1])}.<name>.<key>)"
-        )
-    node[keys[-1]] = value
-
-
-#: Lists of tables whose entries a sweep names by their ``name``.
-_NAMED_LISTS = ("positioners",)
-
-
-def _named_entry(items: list[Any], name: str, path: str, where: str) -> dict[str, Any]:
-    """The entry of ``items`` whose ``name`` is ``name``; a miss names the nearest and all."""
-    names = [str(e.get("name")) for e in items if isinstance(e, dict) and "name" in e]
-    for entry in items:
-        if isinstance(entry, dict) and entry.get("name") == name:
-            return entry
-    near = difflib.get_close_matches(name, names, n=1, cutoff=0.5)
-    hint = f"; did you mean {where}.{near[0]}?" if near else ""
-    raise ConfigError(
-        f"sweep.{_short(path)}: no entry of {where} is named {echo(name)}{hint} "
-        f"(the names: {' '.join(names) or 'none'})"
-    )
-
-
 def count_cases(mode: str, values: dict[str, list[Any]]) -> int:
     """How many cases :func:`expand` gives, without expanding (0 for unequal zip lists)."""
     lengths = [len(v) for v in values.values()]
@@ -388,7 +344,8 @@ def _load_study(path: Path, progress: Checking) -> Study:
     try:
         sf = StudyFile.model_validate(source)
     except ValidationError as exc:
-        errors += error_lines(StudyFile, exc, source)
+        lines = error_lines(StudyFile, exc, source)
+        errors += [NO_ANALYSES if line == "analyses: field required" else line for line in lines]
     # the base, read even when other study fields are wrong, so its problems show too
     header = source.get("study")
     header = header if isinstance(header, dict) else {}
@@ -423,8 +380,11 @@ def _load_study(path: Path, progress: Checking) -> Study:
     dists: list[Distribution] = []
     if sf is not None:
         values, dists, sweep_errors = _sweep_values(sf.sweep)
+        swept = {*values, *(d.path for d in dists)}
         errors += sweep_errors
+        errors += overlapping_paths(p for p in sf.sweep.model_extra or {} if p in swept)
         errors += check_allocations(sf.analyses)
+        errors += overridden_paths(sorted(swept), sf.analyses)
     if sf is None or base is None or not base_ok:
         raise ConfigError(join_errors(str(path), _capped(errors)))
     plan: SamplingPlan | None = None
@@ -446,6 +406,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
             for p, v in keyed[0][0].items():
                 set_path(first, p, v)
             errors += draw_problems(first, plan.distributions)
+            errors += choice_problems(first, plan.distributions)
         except ConfigError:
             pass  # the case's own check says it
         if errors:
@@ -482,7 +443,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
         if len(labels) == len(keyed) > 1:
             errors.append(f"sweep (every case): {problem}")
         else:
-            more = f" and {len(labels) - 1} other cases" if len(labels) > 1 else ""
+            more = f" and {count(len(labels) - 1, 'other case')}" if len(labels) > 1 else ""
             errors.append(f"sweep ({labels[0]}{more}): {problem}")
     if not errors:
         errors += check_patterns(sf.study.series, known)
@@ -528,7 +489,7 @@ def _short(name: str) -> str:
 
 def _capped(lines: list[str]) -> list[str]:
     if len(lines) > MAX_ERRORS:
-        return [*lines[:MAX_ERRORS], f"… and {len(lines) - MAX_ERRORS} more problems"]
+        return [*lines[:MAX_ERRORS], f"… and {count(len(lines) - MAX_ERRORS, 'more problem')}"]
     return lines
 
 

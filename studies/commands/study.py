@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
+from studies.wording import count
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,14 +41,12 @@ def run(args: argparse.Namespace) -> int:
     finally:  # stopped early (too many invalid cases, an error): no count left on the line
         checking.clear()
     if args.scheduler is None or args.scheduler == "local":
-        where = f"{workers} worker{'s' * (workers != 1)}" + (
-            ", Dask LocalCluster" if args.scheduler else ""
-        )
+        where = count(workers, "worker") + (", Dask LocalCluster" if args.scheduler else "")
     else:  # the cluster's own workers, whatever --workers says
         where = f"on the workers of the Dask scheduler at {args.scheduler}"
     print(
-        f"study {study.name}: {len(study.cases)} case{'s' * (len(study.cases) != 1)} × "
-        f"{len(study.analyses)} analys{'es' if len(study.analyses) != 1 else 'is'}, {where}"
+        f"study {study.name}: {count(len(study.cases), 'case')} × "
+        f"{count(len(study.analyses), 'analysis', 'analyses')}, {where}"
     )
 
     def saved() -> str:
@@ -110,7 +109,7 @@ class _Checking:
 
     def __call__(self, name: str, checked: int, cases: int) -> None:
         if checked == 0:
-            print(f"study {name}: expanding and checking {cases} cases …", flush=True)
+            print(f"study {name}: expanding and checking {count(cases, 'case')} …", flush=True)
         elif self.progress and checked < cases:
             print(f"\r  checked {checked} of {cases} cases", end="", file=sys.stderr, flush=True)
             self.shown = True
