@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_FAILURE
     failed, infeasible = outcome.failed, outcome.infeasible
     print(
-        f"{outcome.ran} cases run, {outcome.skipped} already done; {len(outcome.rows)} rows, "
+        f"{count(outcome.ran, 'case')} run, {outcome.skipped} already done; "
+        f"{count(len(outcome.rows), 'row')}, "
         f"{len(failed)} failed, {len(infeasible)} infeasible; {outcome.seconds:.1f} s"
     )
     print(f"wrote {out / 'summary.csv'}, {out / 'report.html'}")

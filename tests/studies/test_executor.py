@@ -119,7 +119,7 @@ def test_a_torn_ledger_line_is_computed_again(tmp_path, capsys):
     (out / LEDGER).write_bytes(data[: len(data) - 20])  # the last line cut short
     capsys.readouterr()
     assert run(path, out, "--workers", "2") == 0
-    assert "1 cases run, 2 already done" in capsys.readouterr().out
+    assert "1 case run, 2 already done" in capsys.readouterr().out
     assert summary(out / "summary.csv") == ref
 
 
@@ -133,7 +133,7 @@ def test_a_damaged_middle_ledger_line_reruns_only_its_batch(tmp_path, capsys, ca
     (out / LEDGER).write_bytes(b"".join(lines))
     capsys.readouterr()
     assert run(path, out, "--workers", "1") == 0
-    assert "1 cases run, 2 already done" in capsys.readouterr().out  # not the lines after it
+    assert "1 case run, 2 already done" in capsys.readouterr().out  # not the lines after it
     assert "line 2 is damaged" in caplog.text
     assert summary(out / "summary.csv") == ref
 
@@ -159,7 +159,7 @@ def test_a_dead_worker_fails_only_its_case_and_is_retried(tmp_path, capsys, monk
     assert "worker process died" in rows["case-0001"]["error"]
     monkeypatch.delenv(FAULT_ENV)
     assert run(path, out, "--workers", "2") == 0
-    assert "1 cases run, 2 already done" in capsys.readouterr().out
+    assert "1 case run, 2 already done" in capsys.readouterr().out
     assert {r["status"] for r in summary(out / "summary.csv")} == {"ok"}
 
 
