@@ -110,6 +110,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 note = str(exc)
                 print("interrupted" + (f": {note}" if note else ""), file=sys.stderr)
                 return exit_code()
+            except Exception as exc:
+                if not _from_interrupt(exc):
+                    raise
+                # a Ctrl-C Python wrapped in another error: during an import, a class's
+                # __set_name__ makes it "RuntimeError: Error calling __set_name__"
+                print("interrupted", file=sys.stderr)
+                return exit_code()
     finally:
         sys.stdout.flush()  # through the wrapper: a closed pipe cannot fail the exit's flush
         sys.unraisablehook, sys.stdout = previous, stdout
@@ -158,6 +165,18 @@ class _PipeTolerant:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._stream, name)
+
+
+def _from_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised because of a KeyboardInterrupt (its cause or context)."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _redeliver_interrupt(unraisable: Any) -> None:

@@ -551,3 +551,30 @@ def test_an_interrupt_python_cannot_raise_is_redelivered_to_the_run():
         _redeliver_interrupt(ignored)
         for _ in range(100):
             time.sleep(0.01)  # the interrupt arrives at the next check of the main thread
+
+
+@pytest.mark.parametrize("wrapped", [True, False])
+def test_a_ctrl_c_python_wraps_in_another_error_is_an_interruption(monkeypatch, capsys, wrapped):
+    """A Ctrl-C during an import can surface as "RuntimeError: Error calling __set_name__"
+    (a class body's descriptor): one line and exit 130, as any Ctrl-C; a RuntimeError of
+    its own stays an error with its traceback."""
+    import studies.cli as cli
+
+    def raising(argv):
+        if not wrapped:
+            raise RuntimeError("a bug")
+
+        class Descriptor:
+            def __set_name__(self, owner, name):
+                raise KeyboardInterrupt
+
+        type("Axes", (), {"get_xticklabels": Descriptor()})
+        return 0
+
+    monkeypatch.setattr(cli, "_main", raising)
+    if wrapped:
+        assert main(["inverse-dynamics"]) == 130
+        assert capsys.readouterr().err == "interrupted\n"
+    else:
+        with pytest.raises(RuntimeError, match="a bug"):
+            main(["inverse-dynamics"])
