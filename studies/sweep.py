@@ -385,6 +385,17 @@ def _load_study(path: Path, progress: Checking) -> Study:
         errors += overlapping_paths(p for p in sf.sweep.model_extra or {} if p in swept)
         errors += check_allocations(sf.analyses)
         errors += overridden_paths(sorted(swept), sf.analyses)
+    if sf is not None and base is not None and base_ok and errors:
+        # a problem of the sweep itself is said before thousands of cases are expanded,
+        # with what setting each path's first value in the base case says
+        for p, listed in values.items():
+            try:
+                set_path(copy.deepcopy(base), p, listed[0])
+            except ConfigError as exc:
+                errors.append(str(exc))
+            except (IndexError, TypeError):
+                pass  # an empty or malformed list: already said
+        raise ConfigError(join_errors(str(path), _capped(errors)))
     if sf is None or base is None or not base_ok:
         raise ConfigError(join_errors(str(path), _capped(errors)))
     plan: SamplingPlan | None = None

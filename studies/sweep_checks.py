@@ -203,6 +203,11 @@ def choice_problems(data: dict[str, Any], distributions: list[Distribution]) -> 
     from studies.config import validate_case
     from studies.sweep_paths import set_path
 
+    try:
+        validate_case(copy.deepcopy(data), "")
+        clean = True  # the first case holds: whatever a value breaks is the value's
+    except ConfigError:
+        clean = False
     lines = []
     for d in (d for d in distributions if d.kind == "choice"):
         for j, value in enumerate(d.choices):
@@ -210,6 +215,23 @@ def choice_problems(data: dict[str, Any], distributions: list[Distribution]) -> 
             try:
                 set_path(case, d.path, value)
                 validate_case(case, f"sweep.{d.path}: choice[{j}]")
+                continue
             except ConfigError as exc:
-                lines += str(exc).splitlines()
+                said = str(exc).splitlines()
+            if clean:
+                lines += said
+                continue
+            # the case has problems of its own, said once by the cases' check: keep
+            # only those the value gives, at its path or below it
+            try:
+                CaseConfig.model_validate(case)
+                errors = []
+            except ValidationError as exc:
+                errors = exc.errors(include_url=False)
+            fields = [
+                f
+                for f in (error_field(e, case) for e in errors)
+                if f == d.path or f.startswith(f"{d.path}.")
+            ]
+            lines += [ln for ln in said if any(f": {f}:" in ln for f in fields)]
     return lines

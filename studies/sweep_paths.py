@@ -45,7 +45,7 @@ def set_path(data: dict[str, Any], path: str, value: Any) -> None:
         the list has (with the nearest name, and the names), or a list of
         named tables the base case does not write out.
     """
-    keys = path.split(".")
+    keys = _case_file_spelling(data, path.split("."))
     node: Any = data
     for i, key in enumerate(keys[:-1]):
         where = ".".join(keys[: i + 1])
@@ -106,16 +106,43 @@ def setting_typo(key: str) -> tuple[str, str] | None:
     )
 
 
+def _case_file_spelling(data: dict[str, Any], keys: list[str]) -> list[str]:
+    """A rod override's keys as a case file writes them, and ``data``'s rods likewise.
+
+    ``mechanism.rods.per_rod.<name>.<key>`` (the model's spelling, which an
+    older ``case.json`` wrote) becomes ``mechanism.rods.<name>.<key>``, and a
+    ``per_rod`` table in ``data`` is merged into the ``<name>`` tables beside
+    it (these win, as :class:`studies.config.RodsConfig` reads them): one
+    table per rod, so that a swept key is never lost to a shallow merge of
+    the two spellings.
+    """
+    if keys[:2] != ["mechanism", "rods"]:
+        return keys
+    rods = data.get("mechanism", {}).get("rods")
+    if isinstance(rods, dict) and isinstance(rods.get("per_rod"), dict):
+        for name, table in rods.pop("per_rod").items():
+            mine = rods.get(name)
+            if isinstance(table, dict) and isinstance(mine, dict):
+                rods[name] = {**table, **mine}
+            elif mine is None:
+                rods[name] = table
+    if len(keys) > 3 and keys[2] == "per_rod":
+        return keys[:2] + keys[3:]
+    return keys
+
+
 def field_key(path: str) -> tuple[str, ...]:
     """The field a swept path sets, one spelling for all: its keys, ``per_rod`` made explicit.
 
     ``[mechanism.rods.<name>]`` is read as ``mechanism.rods.per_rod.<name>``
-    (:class:`studies.config.RodsConfig`); the other keys of ``mechanism.rods``
-    are values for every rod.
+    (:class:`studies.config.RodsConfig`): a key with keys below it is a rod's
+    table, even when the rod is named as a rod field (``A``, ``E``, ``I``:
+    3ppps's rods are A, B and C); the other keys of ``mechanism.rods`` are
+    values for every rod.
     """
     keys = path.split(".")
-    if keys[:2] == ["mechanism", "rods"] and len(keys) > 2:
-        if keys[2] != "per_rod" and keys[2] not in RodConfig.model_fields:
+    if keys[:2] == ["mechanism", "rods"] and len(keys) > 2 and keys[2] != "per_rod":
+        if len(keys) > 3 or keys[2] not in RodConfig.model_fields:
             keys.insert(2, "per_rod")
     return tuple(keys)
 

@@ -95,6 +95,59 @@ def test_two_spellings_of_one_rod_field_are_refused(tmp_path, capsys):
     ]
 
 
+def test_a_rod_named_as_a_rod_field_has_one_spelling_too(tmp_path, capsys):
+    # 3ppps's rods are A, B, C: mechanism.rods.A.E is rod A's E, as is per_rod.A.E
+    lines = refused(
+        tmp_path,
+        capsys,
+        HEAD.replace("[base.trajectory]", '[base.mechanism]\npreset = "3ppps"\n[base.trajectory]')
+        + ID_DC_MP
+        + '[sweep]\n"mechanism.rods.A.E" = [1e11]\n"mechanism.rods.per_rod.A.E" = [2e11]\n',
+    )
+    assert lines == [
+        "sweep.mechanism.rods.per_rod.A.E: the same field as sweep.mechanism.rods.A.E: "
+        "sweep it once"
+    ]
+
+
+def test_two_keys_of_one_rod_in_two_spellings_both_run(tmp_path):
+    """rods.3.A and rods.per_rod.3.E are two fields of rod 3: each case's validated rod
+    holds both swept values (one spelling's table replaced the other's before)."""
+    path = tmp_path / "s.toml"
+    path.write_text(
+        HEAD + ID_DC_MP + '[sweep]\n"mechanism.rods.3.A" = [2.75e-3]\n'
+        '"mechanism.rods.per_rod.3.E" = [1.0e11, 2.05e11]\n'
+    )
+    from studies.config import validate_case
+
+    rods = [validate_case(c.data).mechanism.rods.per_rod["3"] for c in load_study(path).cases]
+    assert [(r.A, r.E) for r in rods] == [(2.75e-3, 1.0e11), (2.75e-3, 2.05e11)]
+
+
+def test_a_choice_value_is_not_blamed_for_the_case_s_own_problem(tmp_path, capsys):
+    # the grid's mass of -1 is the cases' problem, said once as theirs, not per choice value
+    lines = refused(
+        tmp_path,
+        capsys,
+        HEAD + ID_DC_MP + '[sweep]\nmode = "random"\nsamples = 2\n'
+        '"mechanism.platform.mass" = [-1.0, 561.0]\n'
+        '"mechanism.friction.model" = { choice = ["none", "coulomb"] }\n',
+    )
+    assert lines and not any("choice[" in line for line in lines), lines
+    assert any("mechanism.platform.mass: input should be greater than 0" in ln for ln in lines)
+
+
+def test_a_sweep_problem_is_said_before_the_cases_are_expanded(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        HEAD + ID_DC_MP + '[sweep]\n"mechanism.rods.3" = [{ A = 2.75e-3 }]\n'
+        '"mechanism.rods.3.E" = [1.0e11, 2.05e11]\n'
+    )
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out)]) == 2
+    assert "expanding and checking" not in capsys.readouterr().out
+
+
 def test_disjoint_paths_and_siblings_still_load(tmp_path):
     # a rod default and a rod's override, and two keys of one table, do not overlap
     path = tmp_path / "s.toml"
