@@ -91,14 +91,17 @@ def friction_note(rows: list[dict[str, Any]]) -> str:
     hit: dict[str, list[int]] = {}
     for r in rows:
         key = f"{r['analysis']}:{r['method']}"
-        rows_of[key] = rows_of.get(key, 0) + 1
         n = _number(r.get("friction_not_converged"))
-        if n is not None and n > 0:
+        if n is None:  # no motion computed (infeasible at rest, failed): nothing to say
+            continue
+        rows_of[key] = rows_of.get(key, 0) + 1
+        if n > 0:
             hit.setdefault(key, []).append(int(n))
     if not hit:
         return ""
     lines = [
-        f"{key}: {len(counts)} of {rows_of[key]} rows, {sum(counts)} samples in all"
+        f"{key}: {len(counts)} of the {rows_of[key]} rows with a motion, "
+        f"{sum(counts)} samples in all"
         for key, counts in hit.items()
     ]
     return (

@@ -19,6 +19,7 @@ from __future__ import annotations
 import html
 import json
 import math
+import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -211,13 +212,58 @@ def group_key(row: dict[str, Any], grid: list[str]) -> str:
     return f"{row['analysis']}:{row['method']}" + (f" ({where})" if where else "")
 
 
-def groups(rows: list[dict[str, Any]], grid: list[str]) -> dict[str, list[dict[str, Any]]]:
-    """The computed rows by :func:`group_key`, in first-seen order."""
+def groups(
+    rows: list[dict[str, Any]], grid: list[str], computed: bool = True
+) -> dict[str, list[dict[str, Any]]]:
+    """The rows by :func:`group_key`, in first-seen order: the computed ones, or all."""
     out: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
-        if r.get("status") in COMPUTED:
+        if not computed or r.get("status") in COMPUTED:
             out[group_key(r, grid)].append(r)
     return dict(out)
+
+
+#: The one drive bound a rest check's message names (``(limits.drive.2z)``).
+_REST_BOUND = re.compile(r"\(limits\.drive\.([^)\s]+)\)")
+#: What a rest check's message says (planner.stage): the platform is not held still.
+_AT_REST = ("at rest", "hold the platform")
+
+
+def rest_breach(row: dict[str, Any]) -> str | None:
+    """The actuator whose bound an infeasible row broke at rest, when its error names one.
+
+    A plan the machine cannot even hold still has no motion and so no metrics;
+    its error names the drive and bound (``drive 2z = 1830.61 N at rest is
+    outside [-4000, 1745] N (limits.drive.2z)``): a known breach of that bound.
+    """
+    if row.get("status") != "infeasible" or _number(row.get("max_drive_violation")) is not None:
+        return None
+    error = str(row.get("error") or "")
+    found = _REST_BOUND.findall(error) if any(w in error for w in _AT_REST) else []
+    return found[0] if len(set(found)) == 1 else None
+
+
+def with_case_failures(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` with a case that failed whole (one row, method ``-``) given to each method.
+
+    Such a case has one row per analysis; each method of that analysis (as
+    the other rows give them) gets a copy, so that it is a case without a
+    value of every method, not a group of its own.
+    """
+    methods: dict[str, list[str]] = {}
+    for r in rows:
+        if r.get("method") not in (None, "-"):
+            methods.setdefault(str(r.get("analysis")), [])
+            if r["method"] not in methods[str(r.get("analysis"))]:
+                methods[str(r.get("analysis"))].append(r["method"])
+    out = []
+    for r in rows:
+        listed = methods.get(str(r.get("analysis")))
+        if r.get("method") in (None, "-") and listed:
+            out += [{**r, "method": m} for m in listed]
+        else:
+            out.append(r)
+    return out
 
 
 def exceedances(
@@ -235,12 +281,17 @@ def exceedances(
     :func:`_actuator_beyond`).
     """
     out = []
-    for key, members in groups(rows, grid).items():
-        # limit -> (the row's verdict, whether the row has a value for it)
+    for key, members in groups(rows, grid, computed=False).items():
+        # limit -> (the row's verdict, whether the row has a value for it); a failed row
+        # has none; an infeasible one that names the bound it broke at rest has that
+        breach = [rest_breach(r) for r in members]
+        failed = [r.get("status") not in COMPUTED for r in members]
         events: dict[str, list[tuple[bool | None, bool]]] = {
             "drive bounds (any actuator)": [
-                (beyond(r, "max_drive_violation"), _has_value(r, "max_drive_violation"))
-                for r in members
+                (True, True)
+                if b
+                else (beyond(r, "max_drive_violation"), _has_value(r, "max_drive_violation"))
+                for r, b in zip(members, breach, strict=True)
             ],
         }
         names = sorted(
@@ -253,11 +304,13 @@ def exceedances(
         )
         for name in names:
             events[f"drive bound {name}"] = [
-                (
+                (True, True)
+                if b == name
+                else (
                     _actuator_beyond(r, name, limits.get(r["case"], {}).get("drive", {})),
                     _has_value(r, f"drive_excess_{name}", f"peak_drive_{name}"),
                 )
-                for r in members
+                for r, b in zip(members, breach, strict=True)
             ]
         events["internal-force bound"] = [
             (beyond(r, "max_f_int_violation"), _has_value(r, "max_f_int_violation"))
@@ -265,6 +318,8 @@ def exceedances(
         ]
         events["any limit, or infeasible"] = [(not holds_limits(r), True) for r in members]
         for limit, verdicts in events.items():
+            # a failed row's values, if any, are not a result: a case without a value
+            verdicts = [(None, False) if f else v for v, f in zip(verdicts, failed, strict=True)]
             found = _exceedance(key, limit, verdicts)
             if found is not None:
                 out.append(found)
@@ -327,6 +382,7 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
             ["input", "distribution"], [[d.path, describe_input(d)] for d in plan.distributions]
         ),
     ]
+    rows = with_case_failures(rows)
     found = exceedances(rows, grid, limits)
     parts += [
         "<h2>Probability of exceeding each limit</h2>",
@@ -346,10 +402,17 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         "<code>ok</code>: a limit-aware allocation that cannot hold the limits too. An "
         "actuator's own bound counts the cases whose <code>drive_excess_&lt;actuator&gt;</code> "
         "(its largest excess over either bound) is above that tolerance."
-        + (f" {n_failed} rows failed and are not counted." if n_failed else "")
+        + (
+            f" {n_failed} rows failed: each is a case without a value (not counted as "
+            "within any limit)."
+            if n_failed
+            else ""
+        )
+        + " An infeasible plan whose error names the one drive bound it cannot hold "
+        "still within counts as exceeding that bound."
         + "</p>",
         exceedance_table(found),
-        without_value_note(groups(rows, grid), found),
+        without_value_note(groups(rows, grid, computed=False), found),
     ]
     for analysis in dict.fromkeys(str(r["analysis"]) for r in rows):
         of_analysis = [r for r in rows if r.get("analysis") == analysis]
@@ -371,7 +434,7 @@ def exceedance_table(found: list[Exceedance]) -> str:
 
     A limit some rows have no value for gives its estimate over the rows with
     one, the count of those without, and the probability with them counted
-    as exceeding (the most the data allow) with the upper end of its interval.
+    as exceeding, with the upper end of its interval.
     """
     pct = f"{100 * CONFIDENCE:.0f} %"
     return _table(

@@ -175,13 +175,14 @@ def test_exceedance_counts_each_limit_and_only_actuators_the_summary_can_tell():
         srow("c0", "dc", 1950.0, 600.0, violation=50.0, f_violation=100.0, status="infeasible"),
         srow("c1", "dc", 1800.0, 100.0),
         srow("c2", "dc", 1800.0, 100.0),
-        srow("c3", "dc", 1800.0, 100.0, status="failed"),  # not counted
+        srow("c3", "dc", 1800.0, 100.0, status="failed"),  # a case without a value
         srow("c0", "mp", 1800.0, 0.0),
     ]
     limits = {c: symmetric for c in ("c0", "c1", "c2", "c3")}
     found = {(e.group, e.limit): e for e in exceedances(rows, [], limits)}
     dc = found[("id:dc", "drive bounds (any actuator)")]
     assert (dc.exceeded, dc.cases) == (1, 3) and dc.low < 1 / 3 < dc.high
+    assert dc.without_value == 1 and dc.at_most == 2 / 4  # the failed case counted too
     assert found[("id:dc", "drive bound 2z")].exceeded == 1
     assert found[("id:dc", "drive bound 1z")].exceeded == 0
     assert found[("id:dc", "internal-force bound")].exceeded == 1
@@ -400,11 +401,13 @@ def test_rows_whose_friction_did_not_converge_are_named_per_strategy():
         {**row("c1", "minmax", 1800.0, 0.0), "friction_not_converged": 102},
         {**row("c2", "minmax", 1800.0, 0.0), "friction_not_converged": 0},
         {**row("c0", "dc", 1800.0, 0.0), "friction_not_converged": 0},
+        # infeasible at rest: no motion, so neither converged nor not
+        {**row("c3", "minmax", 1800.0, 0.0), "friction_not_converged": None},
     ]
     note = friction_note(rows)
-    assert "compare:minmax: 2 of 3 rows, 182 samples in all" in note
+    assert "compare:minmax: 2 of the 3 rows with a motion, 182 samples in all" in note
     assert "compare:dc" not in note and "last iterate" in note
-    assert [r["status"] for r in rows] == ["ok"] * 4  # the rows' status is left alone
+    assert [r["status"] for r in rows] == ["ok"] * 5  # the rows' status is left alone
     page = render("s", rows, ["case", "status"], [], {}, 0.0)
     assert "Friction fixed point not converged" in page
     assert friction_note([{**r, "friction_not_converged": 0} for r in rows]) == ""

@@ -200,3 +200,46 @@ def test_a_bound_swept_as_a_grid_key_is_drawn_per_curve_in_its_colour():
     assert not any(lb.startswith("id:dc (Cz=2500.0): upper") for lb in labels)
     assert "upper bound varies within id:dc (Cz=2500.0): not drawn" in ax.get_title()
     plt.close(fig)
+
+
+REST_ERROR = (
+    "the dc allocation cannot hold the platform at s = 0: drive 2z = 1790.43 N at rest is "
+    "outside [-4000, 1745] N (limits.drive.2z); first of 60 grid points"
+)
+
+
+def test_a_plan_that_cannot_hold_still_counts_as_exceeding_the_bound_it_names():
+    """The 4 rows infeasible at rest name 2z's bound: they exceed it (known breaches), not
+    cases without a value; 1z's bound and the internal force stay unknown for them."""
+    rows = [{**r, "error": REST_ERROR} if r["status"] == "infeasible" else r for r in _rows()]
+    found = {
+        (e.group, e.limit): e for e in exceedances(rows, [], {r["case"]: LIMITS for r in rows})
+    }
+    for limit in ("drive bound 2z", "drive bounds (any actuator)"):
+        e = found[("plan-toppra:dc", limit)]
+        assert (e.exceeded, e.cases, e.without_value) == (4, 16, 0), limit
+        assert (e.low, e.high) == pytest.approx(proportion_ci(4, 16))
+    e = found[("plan-toppra:dc", "internal-force bound")]
+    assert (e.exceeded, e.cases, e.without_value) == (0, 12, 4)
+
+
+def test_a_case_that_failed_whole_is_a_case_without_a_value_of_every_method():
+    """A failed case has one row, method '-': each method's curve and table count it."""
+    from studies.report_uncertainty import with_case_failures
+
+    rows = _rows(n=8, missing=0) + [{**r, "method": "mp"} for r in _rows(n=8, missing=0)]
+    rows = [r for r in rows if r["case"] != "c7"]
+    rows.append(
+        {"case": "c7", "analysis": "plan-toppra", "method": "-", "status": "failed",
+         "error": "OSError: disk"}
+    )  # fmt: skip
+    expanded = with_case_failures(rows)
+    limits = {f"c{i}": LIMITS for i in range(8)}
+    curves = ecdf_curves(expanded, _group, ["peak_drive_2z"], limits)
+    assert set(curves) == {"plan-toppra:dc", "plan-toppra:mp"}
+    for key in curves:
+        assert curves[key].reached("peak_drive_2z") == pytest.approx(7 / 8)
+    found = {(e.group, e.limit): e for e in exceedances(expanded, [], limits)}
+    for method in ("dc", "mp"):
+        e = found[(f"plan-toppra:{method}", "any limit, or infeasible")]
+        assert (e.cases, e.without_value) == (7, 1)
