@@ -195,7 +195,8 @@ def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list
     text: list[str] = []
     data = [v for c in curves.values() for v in c.values.get(metric, [])]
     shared, note = common_bounds(metric, curves)
-    written: set[float] = set()
+    # a bound several curves share (the methods at one grid point) is one line
+    own_lines: dict[tuple[str, float], list[tuple[str, str]]] = {}
     if note:
         text.append(note)
     for i, (key, curve) in enumerate(curves.items()):
@@ -218,15 +219,16 @@ def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list
             text.append(
                 f"{key}: {x.size} of {curve.cases} cases ({missing_text(missing)}: no value)"
             )
-        own = [b for b in curve.bounds.get(metric, []) if b not in shared]
-        for j, (bound, value) in enumerate(own):
-            if not _in_view(value, data):
-                text.append(_off_view_note(f"{key}: {bound}", value, data))
-                continue
-            # the legend names the curve; along the line, its bound once per value
-            note = None if value in written else bound
-            written.add(value)
-            _bound_line(ax, value, f"{key}: {bound}", style["color"], j, note)
+        for bound, value in (b for b in curve.bounds.get(metric, []) if b not in shared):
+            own_lines.setdefault((bound, value), []).append((key, style["color"]))
+    for j, ((bound, value), owners) in enumerate(own_lines.items()):
+        names = ", ".join(k for k, _ in owners)
+        if not _in_view(value, data):
+            text.append(_off_view_note(f"{names}: {bound}", value, data))
+            continue
+        # one curve: in its colour; several: grey, the legend naming them
+        colour = owners[0][1] if len(owners) == 1 else "dimgray"
+        _bound_line(ax, value, f"{names}: {bound}", colour, j, bound)
     for j, (bound, value) in enumerate(shared):
         if not _in_view(value, data):
             text.append(_off_view_note(bound, value, data))

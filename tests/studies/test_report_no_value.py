@@ -243,3 +243,34 @@ def test_a_case_that_failed_whole_is_a_case_without_a_value_of_every_method():
     for method in ("dc", "mp"):
         e = found[(f"plan-toppra:{method}", "any limit, or infeasible")]
         assert (e.cases, e.without_value) == (7, 1)
+
+
+def test_a_bound_two_methods_share_at_a_grid_point_is_one_line():
+    """dc and mp at each grid point share its bound: one grey line per grid point, the
+    legend naming both curves (it was drawn once per curve, its label in another colour)."""
+    rows, limits = [], {}
+    for g, hi in enumerate((2500.0, 2420.0)):
+        for i in range(6):
+            case = f"g{g}-{i}"
+            limits[case] = {"drive": {"Cz": [-4000.0, hi]}, "internal_force": 500.0}
+            for method in ("dc", "mp"):
+                rows.append(
+                    {"case": case, "analysis": "id", "method": method, "grid": hi,
+                     "status": "ok", "peak_drive_Cz": 2300.0 + 20.0 * i}
+                )  # fmt: skip
+
+    def by_grid(r: dict[str, object]) -> str:
+        return f"id:{r['method']} (Cz={r['grid']})"
+
+    curves = ecdf_curves(rows, by_grid, ["peak_drive_Cz"], limits)
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _ecdf_axis(ax, curves, "peak_drive_Cz", ["peak_drive_Cz"])
+    bounds = [ln for ln in ax.get_lines() if "upper bound" in ln.get_label()]
+    assert sorted(ln.get_xdata()[0] for ln in bounds) == [2420.0, 2500.0]
+    assert {ln.get_label() for ln in bounds} == {
+        "id:dc (Cz=2500.0), id:mp (Cz=2500.0): upper bound 2500 N",
+        "id:dc (Cz=2420.0), id:mp (Cz=2420.0): upper bound 2420 N",
+    }
+    assert {ln.get_color() for ln in bounds} == {"dimgray"}
+    plt.close(fig)
