@@ -456,10 +456,11 @@ def _two_rows(
     r1 = np.einsum("nd,nd->n", H[each, k1], x0) - h[each, k1]
     r2 = np.einsum("nd,nd->n", a2, x0) - h[each, k2]
     det = m11 * m22 - m12 * m12
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         mu1 = (m22 * r1 - m12 * r2) / det
         mu2 = (m11 * r2 - m12 * r1) / det
-    x = x0 - mu1[:, None] * Pa1 - mu2[:, None] * Pa2
+        # where det = 0 (not ``regular``) x is inf or NaN: meaningless, never ``ok``
+        x = x0 - mu1[:, None] * Pa1 - mu2[:, None] * Pa2
     regular = (k2 != k1) & (det > TWO_ROWS_MIN * m11 * m22)
     ok = regular & (mu1 >= 0.0) & (mu2 >= 0.0)
     ok &= feasible_sub(fam, x, fam.radius[:, None], fam.tolerance[:, None])

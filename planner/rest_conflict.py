@@ -20,6 +20,8 @@ Only the failure path runs them (a few small cone programmes).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,6 +35,20 @@ Array = NDArray[np.float64]
 #: Margin (N, relative to the largest drive value or bound at the point) below
 #: which a set of drive bounds counts as not holding together at rest.
 MARGIN_RTOL = 1e-9
+
+
+def _out_of_reach(coef: PathCoefficients, limits: GridLimits, i: int) -> tuple[int, str] | None:
+    """The first drive whose whole reach at rest at point ``i`` misses a bound, and which one."""
+    r = limits.internal_force[i]
+    for a in range(len(coef.actuator_names)):
+        norm = np.linalg.norm(coef.drive_per_lambda[i, a])
+        best = r * norm if norm > 0.0 else 0.0  # a drive no internal force moves: 0, r = inf too
+        c = coef.drive_c[i, a]
+        if c - best > limits.drive_upper[i, a]:
+            return a, "upper"
+        if c + best < limits.drive_lower[i, a]:
+            return a, "lower"
+    return None
 
 
 def single_drive_conflict(coef: PathCoefficients, limits: GridLimits, i: int) -> str | None:
@@ -52,25 +68,33 @@ def single_drive_conflict(coef: PathCoefficients, limits: GridLimits, i: int) ->
     -------
     str or None
         The first drive whose span ``c_a ± r ‖D_a‖`` misses one of its bounds,
-        with the bound and the drive's least (or largest) value; None if every
+        with the bound and the drive's least (or largest) value there, and
+        the most the whole path asks of it when that is more (so that a bound
+        relaxed to the value named holds along the path); None if every
         drive alone can be brought within its bounds.
     """
-    s, r = coef.s[i], limits.internal_force[i]
-    for a, name in enumerate(coef.actuator_names):
-        best = r * np.linalg.norm(coef.drive_per_lambda[i, a])
-        c = coef.drive_c[i, a]
-        if c - best > limits.drive_upper[i, a]:
-            side, bound, what = "upper", limits.drive_upper[i, a], f"at least {c - best:.6g} N"
-        elif c + best < limits.drive_lower[i, a]:
-            side, bound, what = "lower", limits.drive_lower[i, a], f"at most {c + best:.6g} N"
-        else:
-            continue
-        return (
-            f"no allocation can hold the platform at s = {s:.6g}: drive {name} is {what} for "
-            f"every allocation with ‖f_int‖ ≤ {r:g} N (limits.internal_force), beyond its "
-            f"{side} bound {bound:g} N (limits.drive.{name})"
-        )
-    return None
+    found = _out_of_reach(coef, limits, i)
+    if found is None:
+        return None
+    a, side = found
+    name, s, r = coef.actuator_names[a], coef.s[i], limits.internal_force[i]
+    norm = np.linalg.norm(coef.drive_per_lambda[:, a], axis=1)
+    safe = np.where(norm > 0.0, norm, 1.0)
+    reach = np.where(norm > 0.0, limits.internal_force * safe, 0.0)
+    if side == "upper":  # the least drive any allocation gives, point by point
+        need, bound, word = coef.drive_c[:, a] - reach, limits.drive_upper[i, a], "at least"
+        k = int(np.argmax(need))
+    else:
+        need, bound, word = coef.drive_c[:, a] + reach, limits.drive_lower[i, a], "at most"
+        k = int(np.argmin(need))
+    text = (
+        f"no allocation can hold the platform at s = {s:.6g}: drive {name} is {word} "
+        f"{need[i]:.6g} N for every allocation with ‖f_int‖ ≤ {r:g} N (limits.internal_force), "
+        f"beyond its {side} bound {bound:g} N (limits.drive.{name})"
+    )
+    if abs(need[k] - need[i]) > 1e-9 * max(1.0, abs(need[i])):
+        text += f"; along the path it must reach {need[k]:.6g} N (at s = {coef.s[k]:.6g})"
+    return text
 
 
 def rest_margin(
@@ -132,7 +156,11 @@ def _tolerance(c: Array, lower: Array, upper: Array) -> float:
 
 
 def conflicting_drives(
-    coef: PathCoefficients, limits: GridLimits, i: int, radius: float | None = None
+    coef: PathCoefficients,
+    limits: GridLimits,
+    i: int,
+    radius: float | None = None,
+    drop: Iterable[int] = (),
 ) -> list[list[int]] | None:
     """Minimal sets of drives whose bounds cannot hold together at rest at point ``i``.
 
@@ -143,6 +171,8 @@ def conflicting_drives(
     radius : float, optional
         Bound on ‖f_int‖, N (default the grid's internal-force bound at ``i``;
         an infinite one is no bound).
+    drop : iterable of int, optional
+        Actuators left out (a drive already named, whose bounds are to be relaxed).
 
     Returns
     -------
@@ -166,7 +196,12 @@ def conflicting_drives(
     if r is not None and not np.isfinite(r):
         r = None
     tol = _tolerance(c, lower, upper)
-    left = [a for a in range(c.size) if np.isfinite(lower[a]) or np.isfinite(upper[a])]
+    dropped = set(drop)
+    left = [
+        a
+        for a in range(c.size)
+        if a not in dropped and (np.isfinite(lower[a]) or np.isfinite(upper[a]))
+    ]
     sets: list[list[int]] = []
     while left and rest_margin(c, D, lower, upper, r, left) < tol:
         members = list(left)
@@ -208,7 +243,25 @@ def rest_conflict_message(coef: PathCoefficients, limits: GridLimits, i: int) ->
     """What keeps the platform from being held at rest at point ``i``, naming what to relax."""
     single = single_drive_conflict(coef, limits, i)
     if single is not None:
-        return single
+        found = _out_of_reach(coef, limits, i)
+        assert found is not None
+        try:  # the other drives may conflict too: relaxing the one named would not do
+            others = conflicting_drives(coef, limits, i, drop=[found[0]])
+        except RuntimeError:
+            others = None
+        if not others:
+            return single
+        texts = [_set_text(coef, limits, i, m) for m in others]
+        return (
+            single
+            + "; and, that drive's bounds relaxed, "
+            + "; and ".join(texts)
+            + (
+                ": relax that bound and one of these"
+                if len(others) == 1
+                else f": relax that bound and one in each of these {len(others)} sets"
+            )
+        )
     s, r = coef.s[i], float(limits.internal_force[i])
     try:
         sets = conflicting_drives(coef, limits, i)

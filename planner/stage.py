@@ -11,6 +11,7 @@ named with the actuator, the bound and s.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from typing import Any
 
@@ -115,6 +116,11 @@ def _fixed_rest_check(
         )
 
 
+def _folded(coef: PathCoefficients, fold: Array | None) -> PathCoefficients:
+    """The coefficients with the friction fold in the drives at rest, as the rows hold them."""
+    return coef if fold is None else dataclasses.replace(coef, drive_c=coef.drive_c + fold)
+
+
 def _free_rest_message(
     coef: PathCoefficients, limits: GridLimits, proj: Projection, i: int, k: int
 ) -> str:
@@ -150,7 +156,7 @@ def build_rows(
         rows, hull = free_rows_any(coef, limits, xmax, fold)
         bad = np.flatnonzero(hull.rest_margin <= STATIC_TOL)
         if bad.size:
-            raise InfeasibleError(rest_conflict_message(coef, limits, int(bad[0])))
+            raise InfeasibleError(rest_conflict_message(_folded(coef, fold), limits, int(bad[0])))
         log.info(
             "free allocation (r = %d): inner hull area gap at most %.3g of its area",
             coef.drive_per_lambda.shape[2],
@@ -162,7 +168,7 @@ def build_rows(
         rows, proj = free_rows(coef, limits, sides, xmax, fold)
         failed = static_failure(proj)
         if failed is not None:
-            raise InfeasibleError(_free_rest_message(coef, limits, proj, *failed))
+            raise InfeasibleError(_free_rest_message(_folded(coef, fold), limits, proj, *failed))
         parts.append(rows)
         gap = np.zeros(coef.s.size)  # the exact projection
     else:

@@ -99,3 +99,62 @@ def test_an_unsolved_programme_raises(monkeypatch):
     monkeypatch.setattr(clarabel, "DefaultSettings", no_iterations)
     with pytest.raises(RuntimeError, match="Clarabel: MaxIterations"):
         rc.rest_margin(np.zeros(1), np.array([[1.0, 0.0]]), np.zeros(1), np.ones(1), 1.0, [0])
+
+
+def test_a_drive_out_of_reach_and_a_conflict_apart_are_both_named():
+    """Drive c is fixed at 5 N above its 1 N bound; a and b conflict apart from it: relaxing
+    c alone would not do, so the message names both."""
+    D = [[1.0, 0.0], [1.0, 0.0], [0.0, 0.0]]
+    coef, limits = point(D, [1.0, -INF, -INF], [INF, -1.0, 1.0])
+    coef.drive_c[0, 2] = 5.0
+    text = rc.rest_conflict_message(coef, limits, 0)
+    assert text.startswith(
+        "no allocation can hold the platform at s = 0.25: drive c is at least 5 N"
+    )
+    assert "drives a b cannot all be within their bounds" in text
+    assert text.endswith("relax that bound and one of these"), text
+
+
+def test_the_value_named_is_what_the_whole_path_asks():
+    """At the first failing point drive a needs 5 N, further on 7 N: both are said, so a
+    bound relaxed to the value named holds along the path."""
+    coef = SimpleNamespace(
+        s=np.array([0.0, 0.5, 1.0]),
+        drive_c=np.array([[5.0], [7.0], [6.0]]),
+        drive_per_lambda=np.zeros((3, 1, 2)),
+        actuator_names=["a"],
+    )
+    limits = SimpleNamespace(
+        drive_lower=np.full((3, 1), -10.0),
+        drive_upper=np.full((3, 1), 1.0),
+        internal_force=np.full(3, 100.0),
+    )
+    text = rc.single_drive_conflict(coef, limits, 0)
+    assert "drive a is at least 5 N" in text
+    assert text.endswith("along the path it must reach 7 N (at s = 0.5)"), text
+
+
+def test_the_friction_fold_is_in_the_drives_the_message_names():
+    """3ppps, Az bounded to 100 N: at rest Az is 1372 N by statics; with a friction fold of
+    +5 N on Az (what the full model adds) the message says 1377 N, as the rows hold it."""
+    from dataclasses import replace
+
+    from dynamics.limits import Limits
+    from planner.coefficients import path_coefficients
+    from planner.constraints import GridLimits
+    from planner.stage import build_rows
+    from posture_align.errors import InfeasibleError
+    from tests.planner.test_free_any_r import machine, path_of
+
+    mech = machine("3ppps")
+    lim = Limits.defaults(mech)
+    a = mech.actuator_names.index("Az")
+    drive = lim.drive.copy()
+    drive[a] = [-100.0, 100.0]
+    lim = replace(lim, drive=drive)
+    coef = path_coefficients(mech, path_of(mech, "3ppps").evaluate(np.linspace(0, 1, 6)), "mp")
+    fold = np.zeros_like(coef.drive_c)
+    fold[:, a] = 5.0
+    for f, value in ((None, "1372"), (fold, "1377")):
+        with pytest.raises(InfeasibleError, match=f"drive Az is at least {value} N"):
+            build_rows(coef, GridLimits.of(lim, 6), True, 16, f)
