@@ -382,7 +382,17 @@ def _load_study(path: Path, progress: Checking) -> Study:
         values, dists, sweep_errors = _sweep_values(sf.sweep)
         swept = {*values, *(d.path for d in dists)}
         errors += sweep_errors
-        errors += overlapping_paths(p for p in sf.sweep.model_extra or {} if p in swept)
+        tables = [
+            p
+            for p, listed in values.items()
+            if listed and all(isinstance(v, dict) for v in listed)
+        ]
+        tables += [
+            d.path
+            for d in dists
+            if d.kind == "choice" and all(isinstance(v, dict) for v in d.choices)
+        ]
+        errors += overlapping_paths((p for p in sf.sweep.model_extra or {} if p in swept), tables)
         errors += check_allocations(sf.analyses)
         errors += overridden_paths(sorted(swept), sf.analyses)
     if sf is not None and base is not None and base_ok and errors:

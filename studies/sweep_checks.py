@@ -208,9 +208,18 @@ def choice_problems(data: dict[str, Any], distributions: list[Distribution]) -> 
         clean = True  # the first case holds: whatever a value breaks is the value's
     except ConfigError:
         clean = False
+    from allocation import OPTION_CLASSES
+
     lines = []
     for d in (d for d in distributions if d.kind == "choice"):
         for j, value in enumerate(d.choices):
+            # a method name is a plain string to the schema: the registry decides
+            if d.path == "allocation.method" and value not in OPTION_CLASSES:
+                lines.append(
+                    f"sweep.{d.path}: choice[{j}]: allocation.method: unknown method "
+                    f"{value!r}; known: {', '.join(OPTION_CLASSES)}"
+                )
+                continue
             case = copy.deepcopy(data)
             try:
                 set_path(case, d.path, value)

@@ -131,7 +131,7 @@ def _case_file_spelling(data: dict[str, Any], keys: list[str]) -> list[str]:
     return keys
 
 
-def field_key(path: str) -> tuple[str, ...]:
+def field_key(path: str, table: bool = False) -> tuple[str, ...]:
     """The field a swept path sets, one spelling for all: its keys, ``per_rod`` made explicit.
 
     ``[mechanism.rods.<name>]`` is read as ``mechanism.rods.per_rod.<name>``
@@ -142,18 +142,20 @@ def field_key(path: str) -> tuple[str, ...]:
     """
     keys = path.split(".")
     if keys[:2] == ["mechanism", "rods"] and len(keys) > 2 and keys[2] != "per_rod":
-        if len(keys) > 3 or keys[2] not in RodConfig.model_fields:
+        if len(keys) > 3 or table or keys[2] not in RodConfig.model_fields:
             keys.insert(2, "per_rod")
     return tuple(keys)
 
 
-def overlapping_paths(paths: Iterable[str]) -> list[str]:
+def overlapping_paths(paths: Iterable[str], tables: Iterable[str] = ()) -> list[str]:
     """One line per swept path that names the same field as another, or a part of one.
 
     Parameters
     ----------
     paths : iterable of str
         The swept dotted paths (grid, zip and sampled alike), in file order.
+    tables : iterable of str, optional
+        The paths whose every value is a table (:func:`field_key`).
 
     Returns
     -------
@@ -162,13 +164,13 @@ def overlapping_paths(paths: Iterable[str]) -> list[str]:
         key inside a table swept whole; ``sweep.<b>: the same field as
         sweep.<a>: sweep it once`` for two spellings of one field.
     """
-    listed = list(paths)
+    listed, tabled = list(paths), set(tables)
     first: dict[tuple[str, ...], str] = {}
     for path in listed:
-        first.setdefault(field_key(path), path)
+        first.setdefault(field_key(path, path in tabled), path)
     lines = []
     for path in listed:
-        key = field_key(path)
+        key = field_key(path, path in tabled)
         if first[key] != path:
             lines.append(
                 f"sweep.{_short(path)}: the same field as sweep.{_short(first[key])}: "

@@ -110,6 +110,20 @@ def test_a_rod_named_as_a_rod_field_has_one_spelling_too(tmp_path, capsys):
     ]
 
 
+def test_a_rod_named_as_a_rod_field_swept_whole_is_its_table(tmp_path, capsys):
+    # 3ppps: "mechanism.rods.A" with table values is rod A's table, so rods.A.E is inside it
+    lines = refused(
+        tmp_path,
+        capsys,
+        HEAD.replace("[base.trajectory]", '[base.mechanism]\npreset = "3ppps"\n[base.trajectory]')
+        + ID_DC_MP
+        + '[sweep]\n"mechanism.rods.A" = [{ E = 1.0e11 }]\n"mechanism.rods.A.E" = [1e11, 2e11]\n',
+    )
+    assert len(lines) == 1 and lines[0].startswith(
+        "sweep.mechanism.rods.A.E: inside sweep.mechanism.rods.A, which is swept too"
+    ), lines
+
+
 def test_two_keys_of_one_rod_in_two_spellings_both_run(tmp_path):
     """rods.3.A and rods.per_rod.3.E are two fields of rod 3: each case's validated rod
     holds both swept values (one spelling's table replaced the other's before)."""
@@ -305,3 +319,18 @@ def test_counts_of_one_are_singular(tmp_path, capsys):
     )
     [line] = refused(tmp_path, capsys, HEAD + ID_DC_MP + sweep)
     assert " and 1 other case)" in line
+
+
+def test_an_allocation_method_no_draw_picks_is_checked_too(tmp_path, capsys):
+    lines = refused(
+        tmp_path,
+        capsys,
+        HEAD + '[[analyses]]\nkind = "inverse-dynamics"\n[sweep]\nmode = "random"\nsamples = 2\n'
+        '"allocation.method" = { choice = ["dc", "bogus"], weights = [1, 0] }\n',
+    )
+    assert any(
+        line.startswith(
+            "sweep.allocation.method: choice[1]: allocation.method: unknown method 'bogus'"
+        )
+        for line in lines
+    ), lines
