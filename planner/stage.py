@@ -116,6 +116,23 @@ def _fixed_rest_check(
         )
 
 
+#: Largest static drive (N) the cone programmes of a ``free`` plan are given: far above
+#: any machine's (kN), far below where their floating-point arithmetic fails (1e300 kg).
+REPRESENTABLE_DRIVE = 1e100
+
+
+def _refuse_unrepresentable(coef: PathCoefficients) -> None:
+    """Refuse a ``free`` path whose drives at rest are beyond floating-point arithmetic."""
+    big = float(np.max(np.abs(coef.drive_c), initial=0.0))
+    if not np.isfinite(big) or big > REPRESENTABLE_DRIVE:
+        raise InfeasibleError(
+            f"no allocation can hold the platform: its drives at rest reach {big:.6g} N, "
+            f"beyond {REPRESENTABLE_DRIVE:g} N, where the free allocation's cone programmes "
+            "lose their floating-point arithmetic: check the case's inputs (masses, loads, "
+            "geometry)"
+        )
+
+
 def _folded(coef: PathCoefficients, fold: Array | None) -> PathCoefficients:
     """The coefficients with the friction fold in the drives at rest, as the rows hold them."""
     return coef if fold is None else dataclasses.replace(coef, drive_c=coef.drive_c + fold)
@@ -152,6 +169,8 @@ def build_rows(
     xmax, vjoint = velocity_bound(coef, limits)
     parts = [acceleration_rows(coef, limits)]
     gap = None
+    if free:
+        _refuse_unrepresentable(coef)
     if free and coef.drive_per_lambda.shape[2] != 2:
         rows, hull = free_rows_any(coef, limits, xmax, fold)
         bad = np.flatnonzero(hull.rest_margin <= STATIC_TOL)

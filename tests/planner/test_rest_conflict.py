@@ -158,3 +158,24 @@ def test_the_friction_fold_is_in_the_drives_the_message_names():
     for f, value in ((None, "1372"), (fold, "1377")):
         with pytest.raises(InfeasibleError, match=f"drive Az is at least {value} N"):
             build_rows(coef, GridLimits.of(lim, 6), True, 16, f)
+
+
+def test_drives_beyond_floating_point_are_refused_by_name_not_as_a_solver_failure():
+    """A 1e300 kg platform: the free plan says its drives at rest are beyond what the cone
+    programmes can hold (it was 'Clarabel NumericalError', exit 1)."""
+    from dataclasses import replace
+
+    from dynamics.limits import Limits
+    from planner.coefficients import path_coefficients
+    from planner.constraints import GridLimits
+    from planner.stage import build_rows
+    from posture_align.errors import InfeasibleError
+    from tests.planner.test_free_any_r import machine, path_of
+
+    mech = machine("3ppps")
+    coef = path_coefficients(mech, path_of(mech, "3ppps").evaluate(np.linspace(0, 1, 6)), "mp")
+    huge = replace(coef, drive_c=coef.drive_c * 1e297)
+    grid = GridLimits.of(Limits.defaults(mech), 6)
+    with pytest.raises(InfeasibleError, match=r"drives at rest reach .*e\+300 N, beyond 1e\+100"):
+        build_rows(huge, grid, True, 16)
+    build_rows(coef, grid, True, 16)  # the machine's own drives pass
