@@ -262,9 +262,11 @@ def ranking_html(rows: list[dict[str, Any]]) -> str:
     for b in best:
         ran = b.cases - b.idle
         left = [f"{b.idle} where no strategy ran"] if b.idle else []
-        if b.used < ran:
+        if b.used < ran and b.eligible:
             left.append(f"{ran - b.used} without a value of every eligible strategy")
         compared = f"{b.used} of {b.cases}" + (f" (left out: {', '.join(left)})" if left else "")
+        if not b.eligible:  # nothing to compare: no count of cases "without a value" of none
+            compared = f"none of {b.cases}: no strategy eligible"
         if b.best:
             name = b.best
         elif not b.eligible:

@@ -411,3 +411,17 @@ def test_rows_whose_friction_did_not_converge_are_named_per_strategy():
     page = render("s", rows, ["case", "status"], [], {}, 0.0)
     assert "Friction fixed point not converged" in page
     assert friction_note([{**r, "friction_not_converged": 0} for r in rows]) == ""
+
+
+def test_with_no_eligible_strategy_the_table_says_so_without_counting_cases_of_none():
+    from studies.report_rank import ranking_html
+
+    rows = [
+        row("c0", "dc", 1400.0, 10.0, drive_violation=50.0),
+        row("c1", "dc", 1450.0, 10.0),
+        row("c0", "mp", 1500.0, 0.0, drive_violation=20.0),
+        row("c1", "mp", 1500.0, 0.0),
+    ]
+    text = ranking_html(rows)
+    assert "none eligible" in text and "none of 2: no strategy eligible" in text
+    assert "without a value of every eligible strategy" not in text
