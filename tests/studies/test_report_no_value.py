@@ -152,23 +152,25 @@ def test_rank_correlations_give_the_n_they_are_over():
     _pyplot().close(fig)
 
 
-def test_a_bound_swept_as_a_grid_key_is_drawn_per_curve_in_its_colour():
-    # 3ppps: "limits.drive.Cz" = [[-4000, 2500], [-4000, 2420]] as a grid key: one bound per curve
+def swept_cz_rows(methods):
+    """3ppps-like rows with "limits.drive.Cz" = [[-4000, 2500], [-4000, 2420]] as a grid
+    key: 6 cases per grid point, each with a row per method; and each case's limits."""
     rows, limits = [], {}
     for g, hi in enumerate((2500.0, 2420.0)):
         for i in range(6):
             case = f"g{g}-{i}"
             limits[case] = {"drive": {"Cz": [-4000.0, hi]}, "internal_force": 500.0}
-            rows.append(
-                {
-                    "case": case,
-                    "analysis": "id",
-                    "method": "dc",
-                    "grid": hi,
-                    "status": "ok",
-                    "peak_drive_Cz": 2300.0 + 20.0 * i,
-                }
-            )
+            rows += [
+                {"case": case, "analysis": "id", "method": method, "grid": hi,
+                 "status": "ok", "peak_drive_Cz": 2300.0 + 20.0 * i}
+                for method in methods
+            ]  # fmt: skip
+    return rows, limits
+
+
+def test_a_bound_swept_as_a_grid_key_is_drawn_per_curve_in_its_colour():
+    # 3ppps: "limits.drive.Cz" = [[-4000, 2500], [-4000, 2420]] as a grid key: one bound per curve
+    rows, limits = swept_cz_rows(("dc",))
 
     def by_grid(r: dict[str, object]) -> str:
         return f"id:dc (Cz={r['grid']})"
@@ -248,16 +250,7 @@ def test_a_case_that_failed_whole_is_a_case_without_a_value_of_every_method():
 def test_a_bound_two_methods_share_at_a_grid_point_is_one_line():
     """dc and mp at each grid point share its bound: one grey line per grid point, the
     legend naming both curves (it was drawn once per curve, its label in another colour)."""
-    rows, limits = [], {}
-    for g, hi in enumerate((2500.0, 2420.0)):
-        for i in range(6):
-            case = f"g{g}-{i}"
-            limits[case] = {"drive": {"Cz": [-4000.0, hi]}, "internal_force": 500.0}
-            for method in ("dc", "mp"):
-                rows.append(
-                    {"case": case, "analysis": "id", "method": method, "grid": hi,
-                     "status": "ok", "peak_drive_Cz": 2300.0 + 20.0 * i}
-                )  # fmt: skip
+    rows, limits = swept_cz_rows(("dc", "mp"))
 
     def by_grid(r: dict[str, object]) -> str:
         return f"id:{r['method']} (Cz={r['grid']})"

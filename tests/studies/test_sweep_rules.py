@@ -19,6 +19,10 @@ name = "rules"
 kind = "paper"
 time = { start = 0.0, stop = 0.5, step = 0.05 }
 """
+#: The same on the 3ppps preset, whose rods are named A, B, C (A is also a rod field).
+HEAD_3PPPS = HEAD.replace(
+    "[base.trajectory]", '[base.mechanism]\npreset = "3ppps"\n[base.trajectory]'
+)
 ID_DC_MP = '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["dc", "mp"]\n'
 
 
@@ -100,7 +104,7 @@ def test_a_rod_named_as_a_rod_field_has_one_spelling_too(tmp_path, capsys):
     lines = refused(
         tmp_path,
         capsys,
-        HEAD.replace("[base.trajectory]", '[base.mechanism]\npreset = "3ppps"\n[base.trajectory]')
+        HEAD_3PPPS
         + ID_DC_MP
         + '[sweep]\n"mechanism.rods.A.E" = [1e11]\n"mechanism.rods.per_rod.A.E" = [2e11]\n',
     )
@@ -115,7 +119,7 @@ def test_a_rod_named_as_a_rod_field_swept_whole_is_its_table(tmp_path, capsys):
     lines = refused(
         tmp_path,
         capsys,
-        HEAD.replace("[base.trajectory]", '[base.mechanism]\npreset = "3ppps"\n[base.trajectory]')
+        HEAD_3PPPS
         + ID_DC_MP
         + '[sweep]\n"mechanism.rods.A" = [{ E = 1.0e11 }]\n"mechanism.rods.A.E" = [1e11, 2e11]\n',
     )
