@@ -26,7 +26,7 @@ from typing import Any
 from pydantic import BaseModel, ValidationInfo
 from pydantic_core import PydanticCustomError
 
-from studies.units import DIMENSIONLESS, field_unit
+from studies.units import DIMENSIONLESS, by_model_field, field_unit
 
 #: The pydantic error type of an explicit null (``studies.config`` prints its message alone).
 BLANK = "blank"
@@ -95,21 +95,14 @@ def describe(annotation: Any, length: int | None = None) -> str:
     return words.get(annotation, "a value")
 
 
-def _expected(model: type[BaseModel], field: str) -> str | None:
-    for cls in model.__mro__:
-        found = EXPECTED.get(f"{cls.__name__}.{field}")
-        if found is not None:
-            return found
-    return None
-
-
 def expectation(model: type[BaseModel], field: str) -> str:
     """What ``model.field`` expects, with its unit (``"a number in kg"``, :mod:`studies.units`).
 
     A dimensionless field's unit is not said (``"a number"``).
     """
     info = model.model_fields[field]
-    kind = _expected(model, field) or describe(info.annotation, _lengths(info.metadata))
+    kind = by_model_field(EXPECTED, model, field)
+    kind = kind or describe(info.annotation, _lengths(info.metadata))
     unit = field_unit(model, field)
     if unit is None or unit == DIMENSIONLESS:
         return kind

@@ -18,6 +18,7 @@ from __future__ import annotations
 import re
 import types
 import typing
+from collections.abc import Mapping
 from typing import Any
 
 from pydantic import BaseModel
@@ -26,6 +27,7 @@ __all__ = [
     "DIMENSIONLESS",
     "FIELD_UNITS",
     "SUMMARY_UNITS",
+    "by_model_field",
     "field_unit",
     "metric_unit",
     "path_unit",
@@ -112,13 +114,18 @@ SUMMARY_UNITS = {
 _FORCE_PREFIXES = ("peak_drive_", "rms_drive_", "drive_excess_")
 
 
-def field_unit(model: type[BaseModel], field: str) -> str | None:
-    """The unit of ``model.field`` (:data:`FIELD_UNITS`, along the model's bases), or None."""
+def by_model_field(table: Mapping[str, str], model: type[BaseModel], field: str) -> str | None:
+    """``table["<Model>.<field>"]`` for ``model`` or the first of its bases that has one."""
     for cls in model.__mro__:
-        found = FIELD_UNITS.get(f"{cls.__name__}.{field}")
+        found = table.get(f"{cls.__name__}.{field}")
         if found is not None:
             return found
     return None
+
+
+def field_unit(model: type[BaseModel], field: str) -> str | None:
+    """The unit of ``model.field`` (:data:`FIELD_UNITS`, along the model's bases), or None."""
+    return by_model_field(FIELD_UNITS, model, field)
 
 
 def metric_unit(name: str) -> str:
