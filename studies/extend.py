@@ -41,6 +41,7 @@ from studies.sampling import effective_samples
 from studies.store import StudyStore
 from studies.study_digest import study_digest
 from studies.sweep import CaseSpec, Study
+from studies.wording import count, verb
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +163,8 @@ def extend_folder(root: Path, study: Study, sampling: dict[str, Any]) -> int | N
         foreign = sorted((set(state.rows) | state.done) - {c.case_id for c in prefix})
         if foreign:
             raise ConfigError(
-                f"{where}, but also {len(foreign)} cases that are not among them "
+                f"{where}, but also {count(len(foreign), 'case')} that "
+                f"{verb(len(foreign), 'is', 'are')} not among them "
                 f"({foreign[0]}, …); {ADVICE}"
             )
         history = old.get("extended")

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from allocation.problem import SampleStatus
 from dynamics.limits import Limits
 from dynamics.newton_euler import InverseDynamicsResult
+from studies.wording import samples_exceed_limits
 
 #: Relative tolerance on a bound (of its magnitude) and its floor, N.
 REL_TOL = 1e-9
@@ -102,7 +103,7 @@ def mark_limits(
     status = result.status.copy()
     for k in np.flatnonzero(beyond):
         status[k] = SampleStatus.EXCEEDS_LIMITS
-    note = f"{int(beyond.sum())} samples exceed the [limits] (drives or internal force)"
+    note = samples_exceed_limits(int(beyond.sum()))
     return replace(
         result, status=status, message="; ".join(m for m in (result.message, note) if m)
     )

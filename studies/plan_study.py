@@ -6,6 +6,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from studies.store import StudyStore
+from studies.wording import samples_exceed_limits
 
 if TYPE_CHECKING:
     from studies.series_select import SeriesSetting
@@ -66,10 +67,7 @@ def plan_metrics(
         )
         return row, "infeasible"
     if row["exceeds_limits_samples"]:
-        row["message"] = (
-            f"{row['exceeds_limits_samples']} samples exceed the [limits] "
-            "(drives or internal force)"
-        )
+        row["message"] = samples_exceed_limits(int(row["exceeds_limits_samples"]))
         return row, "infeasible"  # counted as an infeasible row
     return row, "ok"
 

@@ -23,6 +23,7 @@ from studies.report_rank import (
     ranking_html,
 )
 from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
+from studies.wording import count
 
 if TYPE_CHECKING:
     from studies.sweep import Study
@@ -157,7 +158,7 @@ def render(
     failed = [r for r in rows if r.get("status") != "ok"]
     parts = [
         f"<h1>Study {html.escape(name)}</h1>",
-        f"<p>{len({r['case'] for r in rows})} cases, {len(rows)} rows, "
+        f"<p>{count(len({r['case'] for r in rows}), 'case')}, {count(len(rows), 'row')}, "
         f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
         _series_note(study),
         extra_html,

@@ -33,6 +33,7 @@ from studies.report_sensitivity import (
     rank_correlations,
     sensitivity_section,
 )
+from studies.wording import verb
 
 if TYPE_CHECKING:
     from studies.sampling import Distribution
@@ -487,7 +488,7 @@ def without_value_note(by_group: dict[str, list[dict[str, Any]]], found: list[Ex
         if len(error) > MAX_ERROR_CHARS:
             error = error[: MAX_ERROR_CHARS - 1] + "…"
         lines.append(
-            f"{key}: {m} of {len(members)} cases have no value ({statuses}"
+            f"{key}: {m} of {len(members)} cases {verb(m, 'has', 'have')} no value ({statuses}"
             + (f"; e.g. “{error}”" if error else "")
             + "). Each limit's line estimates over the cases with a value; "
             "the last two columns count the others as exceeding it — the most the data allow, "

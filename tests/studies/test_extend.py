@@ -313,7 +313,7 @@ def test_a_ledger_with_other_cases_is_refused(tmp_path, four):
     with open(out / LEDGER, "a") as fh:
         fh.write(json.dumps(line) + "\n")
     study = load_study(write(tmp_path, 8))
-    with pytest.raises(ConfigError, match=r"1 cases that are not among them \(case-0009"):
+    with pytest.raises(ConfigError, match=r"1 case that is not among them \(case-0009"):
         extend_folder(out, study, _sampling_settings(study))
     assert manifest(out)["cases"] == 4
 

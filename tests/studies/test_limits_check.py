@@ -95,6 +95,13 @@ def test_round_off_at_the_bound_is_not_flagged(tmp_path):
         limits.stroke, limits.velocity, limits.acceleration, drive, limits.internal_force
     )
     assert limits_summary(result, limits)["count"] >= 1
+    marked = mark_limits(result, limits)
+    n = int(np.sum(marked.status == SampleStatus.EXCEEDS_LIMITS))
+    assert n >= 1
+    # the note's noun and verb agree with the count ("1 sample exceeds", "3 samples exceed")
+    one = n == 1
+    words = f"{n} sample{'' if one else 's'} exceed{'s' if one else ''} the [limits]"
+    assert words in marked.message
     assert tolerance(0.0) == ABS_TOL and tolerance(4000.0) == REL_TOL * 4000.0
 
 

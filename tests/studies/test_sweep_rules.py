@@ -308,8 +308,10 @@ def test_a_study_without_analyses_says_so_without_echoing_the_file(tmp_path, cap
 
 
 def test_counts_of_one_are_singular(tmp_path, capsys):
-    from studies.wording import count
+    from studies.wording import count, samples_exceed_limits
 
+    assert samples_exceed_limits(1).startswith("1 sample exceeds the [limits]")
+    assert samples_exceed_limits(2).startswith("2 samples exceed the [limits]")
     assert (count(1, "case"), count(2, "case"), count(0, "case")) == (
         "1 case",
         "2 cases",
