@@ -98,7 +98,8 @@ def _fixed_rest_check(
         raise InfeasibleError(
             f"the {coef.allocation} allocation cannot hold the platform at s = {coef.s[i]:.6g}: "
             f"drive {name} = {c[i, k]:.6g} N at rest is outside [{lb[i, k]:g}, {ub[i, k]:g}] N "
-            f"(limits.drive.{name}); first of {int(bad.any(axis=1).sum())} grid points"
+            f"(limits.drive.{name}); first of {int(bad.any(axis=1).sum())} grid points",
+            limit=f"limits.drive.{name}",
         )
     if coef.allocation == "mp":
         return

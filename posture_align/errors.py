@@ -33,9 +33,29 @@ class UnreachablePoseError(ConfigError):
         super().__init__(message)
         self.sample = sample
 
+    def __reduce__(self) -> tuple[type, tuple[str, int]]:
+        # pickled with its sample (a Dask or process-pool worker hands it on)
+        return type(self), (str(self.args[0]), self.sample)
+
 
 class InfeasibleError(PostureAlignError):
-    """The problem has no solution within the given limits (exit code 3)."""
+    """The problem has no solution within the given limits (exit code 3).
+
+    Attributes
+    ----------
+    limit : str or None
+        The one limit every motion would break, by its case-file path
+        (``"limits.drive.2z"``), when the problem knows it: a fixed allocation
+        whose drive at rest is outside its bounds somewhere on the path. None
+        when no single limit is to blame (or it is not known).
+    """
+
+    def __init__(self, message: str, limit: str | None = None) -> None:
+        super().__init__(message)
+        self.limit = limit
+
+    def __reduce__(self) -> tuple[type, tuple[str, str | None]]:
+        return type(self), (str(self.args[0]), self.limit)
 
 
 class SolverError(PostureAlignError):

@@ -177,7 +177,8 @@ def _run_analysis(
                 )
             error = "" if status == "ok" else metrics.pop("message", "")
         except InfeasibleError as exc:
-            metrics, status, error = {}, "infeasible", str(exc)
+            # the one limit every motion breaks, when the planner knows it (the report counts it)
+            metrics, status, error = {"broken_limit": exc.limit or ""}, "infeasible", str(exc)
         except PostureAlignError as exc:
             metrics, status, error = {}, "failed", str(exc)
         except Exception as exc:  # noqa: BLE001 - a study records a case's bug and goes on

@@ -71,7 +71,7 @@ PARTITIONS = ("analysis", "method")
 #: Longest ``[sweep]`` list written out in the files' metadata.
 MAX_LISTED = 16
 #: Columns that are never a swept value or a metric.
-TEXT_COLUMNS = ("case", "status", "error", "config")
+TEXT_COLUMNS = ("case", "status", "error", "broken_limit", "config")
 
 
 def summary_unit(name: str) -> str:

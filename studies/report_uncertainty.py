@@ -231,16 +231,25 @@ _AT_REST = ("at rest", "hold the platform")
 
 
 def rest_breach(row: dict[str, Any]) -> str | None:
-    """The actuator whose bound an infeasible row broke at rest, when its error names one.
+    """The actuator whose bound an infeasible row broke at rest, when the row names one.
 
     A plan the machine cannot even hold still has no motion and so no metrics;
-    its error names the drive and bound (``drive 2z = 1830.61 N at rest is
-    outside [-4000, 1745] N (limits.drive.2z)``): a known breach of that bound.
+    its ``broken_limit`` column names the bound (``limits.drive.2z``), as its
+    error does (``drive 2z = 1830.61 N at rest is outside [-4000, 1745] N
+    (limits.drive.2z)``): a known breach of that bound. A row without that
+    column (a summary written before it) is read from the error's text, where
+    a drive named beside the internal-force bound (a ``free`` plan: the drive
+    or that bound would break) is no single breach either.
     """
     if row.get("status") != "infeasible" or _number(row.get("max_drive_violation")) is not None:
         return None
+    limit = str(row.get("broken_limit") or "")
+    if limit:  # the planner's own word
+        return limit.removeprefix("limits.drive.") if limit.startswith("limits.drive.") else None
     error = str(row.get("error") or "")
-    found = _REST_BOUND.findall(error) if any(w in error for w in _AT_REST) else []
+    if "(limits.internal_force" in error or not any(w in error for w in _AT_REST):
+        return None
+    found = _REST_BOUND.findall(error)
     return found[0] if len(set(found)) == 1 else None
 
 

@@ -267,3 +267,48 @@ def test_a_bound_two_methods_share_at_a_grid_point_is_one_line():
     }
     assert {ln.get_color() for ln in bounds} == {"dimgray"}
     plt.close(fig)
+
+
+def test_the_broken_limit_column_names_the_breach_and_a_free_plans_drive_is_none():
+    """The row's ``broken_limit`` (the planner's word) decides, whatever the error's text;
+    without the column, a drive named beside the internal-force bound (a free plan: the drive
+    or that bound breaks) is no single breach."""
+    from studies.report_uncertainty import rest_breach
+
+    base = {"status": "infeasible", "error": "no motion", "broken_limit": "limits.drive.2z"}
+    assert rest_breach(base) == "2z"
+    assert rest_breach({**base, "broken_limit": "", "error": REST_ERROR}) == "2z"  # old rows
+    free = (
+        "no allocation can hold the platform at s = 0: drive Az is at least 1372 N for every "
+        "allocation with ‖f_int‖ ≤ 500 N (limits.internal_force), beyond its upper bound "
+        "100 N (limits.drive.Az)"
+    )
+    assert rest_breach({**base, "broken_limit": "", "error": free}) is None
+    assert rest_breach({**base, "status": "ok"}) is None
+
+
+def test_an_infeasible_plan_at_rest_names_its_limit_and_keeps_it_through_pickling():
+    """The planner's InfeasibleError carries the limit it names, and a worker hands it on."""
+    import pickle
+
+    from dynamics.limits import Limits
+    from dynamics.presets import wang2023
+    from planner import PlanProblem, get_planner
+    from planner.path import path_from_expressions
+    from posture_align.errors import InfeasibleError, UnreachablePoseError
+
+    mech = wang2023()
+    lim = Limits.defaults(mech)
+    drive = lim.drive.copy()
+    k = list(mech.actuator_names).index("2z")
+    drive[k, 1] = 100.0  # far below what 2z needs to hold the platform still
+    lim = type(lim)(lim.stroke, lim.velocity, lim.acceleration, drive, lim.internal_force)
+    path = path_from_expressions("1.240 + 0.060*sin(20*s)", "20*s/300", "20*s/600")
+    problem = PlanProblem(mechanism=mech, limits=lim, path=path, grid=50, allocation="dc")
+    with pytest.raises(InfeasibleError, match=r"at rest .*\(limits\.drive\.2z\)") as info:
+        get_planner("toppra")(problem)
+    assert info.value.limit == "limits.drive.2z"
+    again = pickle.loads(pickle.dumps(info.value))
+    assert (str(again), again.limit) == (str(info.value), "limits.drive.2z")
+    lost = pickle.loads(pickle.dumps(UnreachablePoseError("out of reach", 7)))
+    assert (str(lost), lost.sample) == ("out of reach", 7)

@@ -288,6 +288,10 @@ def test_plan_analysis_free_never_slower(tmp_path, capsys):
         ("case-0001", "free"): "ok",
     }
     assert all("limits.drive.2z" in r["error"] for r in rows if r["status"] == "infeasible")
+    # the limit as a column of its own too (the report counts those rows as breaches of it)
+    broken = {(r["case"], r["method"]): r["broken_limit"] for r in rows}
+    assert broken[("case-0001", "dc")] == broken[("case-0001", "mp")] == "limits.drive.2z"
+    assert broken[("case-0000", "dc")] == broken[("case-0001", "free")] == ""
     d = {r["method"]: float(r["duration"]) for r in rows if r["case"] == "case-0000"}
     assert d["free"] <= min(d["dc"], d["mp"]) * (1 + 1e-6)
     assert all(float(r["max_limit_excess"]) <= 5e-3 for r in rows if r["status"] == "ok")
