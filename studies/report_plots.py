@@ -268,8 +268,13 @@ def sensitivity_figure(
 
     plt = _pyplot()
     rho = np.asarray(rho, float)
+    labels = [metric_label(m) for m in metrics]
+    if counts is not None:
+        labels = [f"{label}, n = {n}" for label, n in zip(labels, counts, strict=True)]
+    # the metric labels' width (about 0.055 in a character at 7 pt) beside the cells and bar
+    label_width = 0.055 * max((len(label) for label in labels), default=0)
     fig, ax = plt.subplots(
-        figsize=(1.2 + 1.1 * len(inputs), 0.9 + 0.42 * len(metrics)),
+        figsize=(1.2 + label_width + 1.1 * len(inputs), 0.9 + 0.42 * len(metrics)),
     )
     image = ax.imshow(np.ma.masked_invalid(rho), cmap="RdBu_r", vmin=-1.0, vmax=1.0, aspect="auto")
     for i in range(len(metrics)):
@@ -291,9 +296,6 @@ def sensitivity_figure(
         ha="right",
         fontsize=7,
     )
-    labels = [metric_label(m) for m in metrics]
-    if counts is not None:
-        labels = [f"{label}, n = {n}" for label, n in zip(labels, counts, strict=True)]
     ax.set_yticks(range(len(metrics)), labels, fontsize=7)
     ax.set_xlabel("sampled input")
     fig.colorbar(image, ax=ax, label="Spearman ρ (1)")

@@ -13,12 +13,14 @@ import math
 from collections import Counter
 from typing import Any
 
-from studies.report_rows import _number, _table
+from studies.report_rows import _number, _table, holds_limits
 
 #: Fewest rows of a group for a rank correlation.
 MIN_ROWS_FOR_CORRELATION = 5
 #: Heat-maps drawn at most (groups beyond are in the table only).
 MAX_HEATMAPS = 12
+#: The 0/1 column correlated beside the metrics: 1 where a case holds every limit.
+HOLDS = "holds every limit (1/0)"
 
 
 def _pairs(members: list[dict[str, Any]], metric: str, column: str) -> list[tuple[float, float]]:
@@ -106,12 +108,19 @@ def sensitivity_section(
         "|ρ| below about 2/√n is indistinguishable from 0 (95 %). A case without a value "
         "(infeasible at rest, failed) is left out and counted under 'cases left out': ρ "
         "then describes the cases that have one, which need not be like the others. "
+        f"'{HOLDS}' is 1 for a case that is ok within every limit, 0 otherwise (infeasible, "
+        "failed, beyond a bound); its ρ tells which inputs decide that. "
         "Blank: a constant column, or fewer than "
         f"{MIN_ROWS_FOR_CORRELATION} cases.</p>",
     ]
-    table_rows, maps = [], 0
+    table_rows, maps, notes = [], 0, []
     for key, members in by_group.items():
         metrics = metrics_of(members)
+        notes += constant_where_valued(key, members, metrics, inputs)
+        held = [1.0 if holds_limits(r) else 0.0 for r in members]
+        if len(set(held)) > 1:  # which inputs decide whether a case holds its limits at all
+            members = [{**r, HOLDS: h} for r, h in zip(members, held, strict=True)]
+            metrics = [*metrics, HOLDS]
         rho = rank_correlations(members, metrics, inputs)
         counts = correlation_counts(members, metrics, inputs)
         used = [min(c) for c in counts]
@@ -125,7 +134,37 @@ def sensitivity_section(
             parts.append(f'<img alt="{html.escape(title)}" src="data:image/png;base64,{png}">')
             maps += 1
     parts.append(_table(["analysis:method", "metric", "n", "cases left out", *inputs], table_rows))
+    if notes:
+        parts.append("<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>")
     return parts
+
+
+def constant_where_valued(
+    key: str, members: list[dict[str, Any]], metrics: list[str], inputs: list[str]
+) -> list[str]:
+    """A note for each input that is one value over the cases with a value, not over all.
+
+    Its ρ is blank (a constant column), yet it may be what decides whether a
+    case has a value at all: every case with other values of it has none.
+    """
+    valued = [
+        r
+        for r in members
+        if any((v := _number(r.get(m))) is not None and math.isfinite(v) for m in metrics)
+    ]
+    out = []
+    for column in inputs:
+        seen = {_number(r.get(column)) for r in valued} - {None}
+        every = {_number(r.get(column)) for r in members} - {None}
+        if len(seen) == 1 and len(every) > 1:
+            (value,) = seen
+            others = sum(_number(r.get(column)) != value for r in members)
+            out.append(
+                f"{key}: {column} is {value:.6g} in every case with a value, and other values "
+                f"only in cases without one ({others} of {len(members)}): its ρ is blank, yet "
+                "it may decide whether a case has a value at all"
+            )
+    return out
 
 
 def heatmap_title(key: str, used: list[int], cases: int) -> str:

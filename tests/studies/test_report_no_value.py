@@ -152,6 +152,33 @@ def test_rank_correlations_give_the_n_they_are_over():
     _pyplot().close(fig)
 
 
+def test_the_sensitivity_tells_which_input_decides_whether_a_case_holds_its_limits():
+    """The 4 heaviest draws are infeasible: ρ(mass, holds every limit) is strongly negative;
+    an input that is one value over the cases with a value (and another only where there is
+    none) is named rather than left a blank cell without a word."""
+    from studies.report_sensitivity import HOLDS
+
+    rows = [
+        {**r, "fixture": 1.0 if r["status"] == "ok" else 2.0, "noise": float(i % 3)}
+        for i, r in enumerate(_rows())
+    ]
+    inputs = ["mechanism.platform.mass", "fixture", "noise"]
+    html = "".join(
+        sensitivity_section({"plan-toppra:dc": rows}, inputs, lambda _: ["peak_drive_2z"])
+    )
+    [line] = [r for r in html.split("<tr>") if f"<td>{HOLDS}</td>" in r]
+    cells = [c.split("</td>")[0] for c in line.split("<td>")[1:]]
+    assert cells[2] == "16" and cells[3] == ""  # over every case: each has a verdict
+    rho_mass, rho_fixture = float(cells[4]), float(cells[5])
+    assert rho_mass < -0.6 and rho_fixture == pytest.approx(-1.0)
+    assert "fixture is 1 in every case with a value, and other values only in cases " in html
+    assert "(4 of 16)" in html and "noise is" not in html
+    # every case ok: no such row (it would be a constant column)
+    ok = [r for r in rows if r["status"] == "ok"]
+    html = "".join(sensitivity_section({"g": ok}, inputs, lambda _: ["peak_drive_2z"]))
+    assert f"<td>{HOLDS}</td>" not in html
+
+
 def swept_cz_rows(methods):
     """3ppps-like rows with "limits.drive.Cz" = [[-4000, 2500], [-4000, 2420]] as a grid
     key: 6 cases per grid point, each with a row per method; and each case's limits."""
