@@ -62,7 +62,8 @@ def metric_figures(
 
     Rows that were computed are drawn — those beyond a limit too, beside the
     limit they break. In a sampling study only the grid columns are axes, and
-    each point is the mean over the samples.
+    each point is the mean over the samples with a value, the others (failed,
+    infeasible at rest) counted in the legend.
     """
     from studies.report_plots import metric_plots
 
@@ -77,7 +78,12 @@ def metric_figures(
     columns = paths
     if sampled and study is not None:
         columns = [c for c in paths if c not in study.sampled and c != "sample"]
-    return metric_plots(computed, columns, metrics, limits, averaged=sampled)
+        # the means are over the cases with a value: every row is counted, a failed
+        # case (one row, method '-') once for each method
+        from studies.report_uncertainty import with_case_failures
+
+        return metric_plots(with_case_failures(rows), columns, metrics, limits, averaged=True)
+    return metric_plots(computed, columns, metrics, limits)
 
 
 def friction_note(rows: list[dict[str, Any]]) -> str:

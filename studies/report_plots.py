@@ -158,7 +158,8 @@ def metric_plots(
 
     One line per strategy (analysis:method) and value of the other swept
     columns; with ``averaged`` (a sampling study) each point is the mean over
-    the samples of that grid point. The limits of the force metrics are drawn
+    the samples of that grid point that have a value, a band their range, and
+    the legend counts the cases without a value. The limits of the force metrics are drawn
     (dashed, black) from ``limits`` (case id → the case's limits): a bound
     swept along the axis follows it. A column whose value is the same in
     every row (a constant element of a vector) is not plotted.
@@ -195,6 +196,7 @@ def _metric_axis(
     averaged: bool,
 ) -> None:
     lines: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    cases: dict[str, dict[float, int]] = defaultdict(lambda: defaultdict(int))
     bounds: dict[str, dict[float, set[float]]] = defaultdict(lambda: defaultdict(set))
     for r in rows:
         x, y = _number(r.get(column)), _number(r.get(metric))
@@ -202,16 +204,25 @@ def _metric_axis(
             continue
         for kind, value in bound_of(metric, limits.get(r["case"], {})):
             bounds[kind][x].add(value)
-        if y is None:
-            continue
         key = f"{r['analysis']}:{r['method']}" + "".join(
             f", {o.removeprefix('mechanism.')}={r.get(o)}" for o in others
         )
+        cases[key][x] += 1
+        if y is None:
+            continue
         lines[key][x].append(y)
     for i, (key, pts) in enumerate(sorted(lines.items())):
         xs = sorted(pts)
         ys = [sum(pts[x]) / len(pts[x]) for x in xs]
-        ax.plot(xs, ys, ms=3, lw=1.2, label=key, **line_style(i))
+        label = key
+        if averaged:  # the mean of the cases with a value; the band their range
+            style = line_style(i)
+            lo, hi = [min(pts[x]) for x in xs], [max(pts[x]) for x in xs]
+            ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.15, lw=0)
+            used, every = sum(len(pts[x]) for x in xs), sum(cases[key].values())
+            if used < every:
+                label += f" ({every - used} of {every} cases without a value)"
+        ax.plot(xs, ys, ms=3, lw=1.2, label=label, **line_style(i))
     data = [v for pts in lines.values() for vals in pts.values() for v in vals]
     notes = []
     for j, (kind, by_x) in enumerate(sorted(bounds.items())):
@@ -229,7 +240,7 @@ def _metric_axis(
     if notes:  # above the panel, never over the data
         ax.set_title("\n".join(notes), fontsize=6)
     ax.set_xlabel(axis_label(column))
-    ax.set_ylabel(metric_label(metric) + (" (mean)" if averaged else ""))
+    ax.set_ylabel(metric_label(metric) + (" (mean; band: range)" if averaged else ""))
     ax.grid(True, alpha=0.3)
 
 

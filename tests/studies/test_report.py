@@ -306,6 +306,36 @@ def test_grid_plots_keep_many_lines_apart_with_units_and_limits():
     plt.close(fig)
 
 
+def test_a_sampling_studys_means_say_what_they_are_over():
+    """Each point the mean of the samples with a value, a band their range, and the legend
+    counting the cases without a value (infeasible at rest)."""
+    from studies.plots import _pyplot
+    from studies.report_plots import _metric_axis
+
+    rows = []
+    for g, grid in enumerate((1.0, 2.0)):
+        for i in range(3):
+            rows.append(
+                {
+                    "case": f"c{g}{i}",
+                    "analysis": "a",
+                    "method": "dc",
+                    "k": grid,
+                    "peak_drive_2z": None if (g, i) == (1, 2) else 100.0 * grid + 10.0 * i,
+                }
+            )
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _metric_axis(ax, rows, "k", [], "peak_drive_2z", {}, True)
+    [line] = ax.get_lines()
+    assert line.get_label() == "a:dc (1 of 6 cases without a value)"
+    assert list(line.get_ydata()) == [110.0, 205.0]  # over the cases with a value
+    [band] = ax.collections
+    assert band.get_paths()[0].get_extents().bounds[1::2] == pytest.approx((100.0, 110.0))
+    assert ax.get_ylabel() == "peak |drive| 2z (N) (mean; band: range)"
+    plt.close(fig)
+
+
 def test_an_asymmetric_bound_is_told_from_the_largest_excess_where_it_can_be():
     from studies.report_uncertainty import _actuator_beyond
 
