@@ -216,9 +216,8 @@ def _metric_axis(
         ys = [sum(pts[x]) / len(pts[x]) for x in xs]
         label = key
         if averaged:  # the mean of the cases with a value; the band their range
-            style = line_style(i)
             lo, hi = [min(pts[x]) for x in xs], [max(pts[x]) for x in xs]
-            ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.15, lw=0)
+            ax.fill_between(xs, lo, hi, color=line_style(i)["color"], alpha=0.15, lw=0)
             used, every = sum(len(pts[x]) for x in xs), sum(cases[key].values())
             if used < every:
                 label += f" ({every - used} of {every} cases without a value)"
