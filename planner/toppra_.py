@@ -36,11 +36,7 @@ import time
 from typing import Any
 
 import numpy as np
-import toppra
-import toppra.algorithm
 from numpy.typing import NDArray
-from toppra.constraint import DiscretizationType, LinearConstraint
-from toppra.interpolator import AbstractGeometricPath
 
 from dynamics.friction import FrictionModel
 from dynamics.mechanism import Mechanism
@@ -53,6 +49,7 @@ from planner.recheck import backed_off, recheck, recheck_allocation
 from planner.retime import retime, segment_accelerations
 from planner.settled import fold_keeps_plan
 from planner.stage import Stage, binding_stretches, build_rows, friction_fold
+from planner.toppra_lib import AbstractGeometricPath, DiscretizationType, LinearConstraint, toppra
 from posture_align.errors import ConfigError, InfeasibleError
 
 log = logging.getLogger(__name__)
