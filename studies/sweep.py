@@ -395,6 +395,13 @@ def _load_study(path: Path, progress: Checking) -> Study:
         errors += overlapping_paths((p for p in sf.sweep.model_extra or {} if p in swept), tables)
         errors += check_allocations(sf.analyses)
         errors += overridden_paths(sorted(swept), sf.analyses)
+        # a method inside a table swept whole ("allocation" = [{ method = "qp" }]) too
+        listed_of = {**values, **{d.path: d.choices for d in dists if d.kind == "choice"}}
+        inside = {f"{p}.{k}": p for p in tables for v in listed_of[p] for k in v}
+        for line in overridden_paths(sorted(set(inside) - swept), sf.analyses):
+            key = line.split(":", 1)[0].removeprefix("sweep.")
+            field = key.removeprefix(inside[key] + ".")
+            errors.append(f"sweep.{inside[key]} (its {field}){line.removeprefix('sweep.' + key)}")
     if sf is not None and base is not None and base_ok and errors:
         # a problem of the sweep itself is said before thousands of cases are expanded,
         # with what setting each path's first value in the base case says

@@ -214,6 +214,25 @@ def test_a_swept_allocation_method_is_refused_when_drawn_too(tmp_path, capsys):
     assert line.startswith("sweep.allocation.method: no analysis runs it (analyses[0] ")
 
 
+@pytest.mark.parametrize(
+    "swept",
+    [
+        '"allocation" = [{ method = "qp" }, { method = "dc" }]\n',
+        'mode = "random"\nsamples = 2\n"allocation" = { choice = [{ method = "qp" }] }\n',
+    ],
+)
+def test_a_method_inside_a_table_swept_whole_is_refused_too(tmp_path, capsys, swept):
+    [line] = refused(tmp_path, capsys, HEAD + ID_DC_MP + "[sweep]\n" + swept)
+    assert line.startswith(
+        "sweep.allocation (its method): no analysis runs it (analyses[0] (inverse-dynamics) "
+        "runs its allocations dc, mp)"
+    )
+    # read by an analysis without allocations, the same sweep runs
+    path = tmp_path / "ok.toml"
+    path.write_text(HEAD + '[[analyses]]\nkind = "inverse-dynamics"\n[sweep]\n' + swept)
+    assert {c.data["allocation"]["method"] for c in load_study(path).cases} <= {"qp", "dc"}
+
+
 def test_a_swept_allocation_method_one_analysis_runs_loads(tmp_path):
     # the second analysis runs [allocation] method: the sweep is meaningful for its rows
     path = tmp_path / "s.toml"
