@@ -58,7 +58,7 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
     """
     from studies.case import build_case
     from studies.config import validate_case
-    from studies.provenance import resolved_config
+    from studies.provenance import resolved_config, with_absolute_files
 
     store = store if store is not None else StudyStore(Path(payload["root"]))
     case_id, values = payload["case_id"], payload["values"]
@@ -72,7 +72,8 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
         rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]
         store.write_rows(case_id, rows)
         return rows
-    config = resolved_config(case)
+    # its files absolute: a row's config reruns it from any folder (the dataset's `config`)
+    config = with_absolute_files(resolved_config(case), Path(payload["base_dir"]))
     store.write_config(case_id, config)
     series = payload.get("series", "all")
     for label, analysis in zip(labels, payload["analyses"], strict=True):

@@ -243,7 +243,8 @@ def run_study(
     if scheduler is not None:
         check_scheduler(scheduler)
     check_out_dir(out)
-    folder = Path(out)
+    # absolute: the workers of a remote scheduler have working folders of their own
+    folder = Path(out).absolute()
     spec = study if isinstance(study, Study) else load_study(resolve_study(study))
     sampling = _sampling_settings(spec)
     # a folder holding this study's first samples becomes this study (studies.extend)

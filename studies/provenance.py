@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from posture_align.version import version
@@ -23,6 +24,40 @@ from studies import standard_json
 
 if TYPE_CHECKING:
     from studies.case import Case
+
+
+#: Config fields that name a file relative to the case file's folder (section, key).
+FILE_FIELDS = (
+    ("trajectory", "file"),
+    ("verify", "measured", "file"),
+    ("align", "nominal"),
+    ("align", "target"),
+)
+
+
+def with_absolute_files(config: dict[str, Any], base: Path) -> dict[str, Any]:
+    """``config`` with the files it names (:data:`FILE_FIELDS`) absolute, changed in place.
+
+    Parameters
+    ----------
+    config : dict
+        A resolved configuration (:func:`resolved_config`).
+    base : pathlib.Path
+        The folder the relative names are relative to: the case file's.
+
+    Returns
+    -------
+    dict
+        ``config``, whose file names load from any folder.
+    """
+    for keys in FILE_FIELDS:
+        table: Any = config
+        for key in keys[:-1]:
+            table = table.get(key) or {} if isinstance(table, dict) else {}
+        value = table.get(keys[-1]) if isinstance(table, dict) else None
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            table[keys[-1]] = str((base / value).resolve())
+    return config
 
 
 def resolved_config(case: Case) -> dict[str, Any]:

@@ -351,14 +351,15 @@ def _load_study(path: Path, progress: Checking) -> Study:
     header = header if isinstance(header, dict) else {}
     base_name = header.get("base") if isinstance(header.get("base"), str) else None
     inline = source.get("base")
-    base_dir = path.parent
+    # absolute: a worker of a remote scheduler reads the files from a folder of its own
+    base_dir = path.absolute().parent
     files: dict[str, Path] = {}
     base: dict[str, Any] | None = None
     if base_name is not None and inline is not None:
         errors.append("study.base and an inline [base] table are both given")
     elif base_name is not None:
         base_path = Path(base_name)
-        base_path = base_path if base_path.is_absolute() else path.parent / base_path
+        base_path = base_path if base_path.is_absolute() else base_dir / base_path
         base_dir = base_path.parent
         files[base_name] = base_path
         try:

@@ -64,35 +64,19 @@ def output_set(out: Path, command: str) -> Iterator[Path]:
         )
 
 
-#: Config fields that name a file relative to the case file's folder (section, key).
-FILE_FIELDS = (
-    ("trajectory", "file"),
-    ("verify", "measured", "file"),
-    ("align", "nominal"),
-    ("align", "target"),
-)
-
-
 def case_file_config(case: Case, source: str | None) -> dict[str, Any]:
     """The resolved case (every default filled in) as a case file for ``DIR/case.json``.
 
-    The files it names (:data:`FILE_FIELDS`), relative to the folder of the
-    case file ``source``, are made absolute, so that the file loads back from
-    the output folder (``posture-align COMMAND DIR/case.json``) and reproduces
-    the run.
+    The files it names (:data:`studies.provenance.FILE_FIELDS`), relative to
+    the folder of the case file ``source``, are made absolute, so that the
+    file loads back from the output folder (``posture-align COMMAND
+    DIR/case.json``) and reproduces the run.
     """
-    from studies.provenance import resolved_config
+    from studies.provenance import resolved_config, with_absolute_files
 
-    config = resolved_config(case)
-    base = Path(source).parent if source else Path.cwd()
-    for keys in FILE_FIELDS:
-        table = config
-        for key in keys[:-1]:
-            table = table.get(key) or {}
-        value = table.get(keys[-1]) if isinstance(table, dict) else None
-        if isinstance(value, str) and value and not Path(value).is_absolute():
-            table[keys[-1]] = str((base / value).resolve())
-    return config
+    return with_absolute_files(
+        resolved_config(case), Path(source).parent if source else Path.cwd()
+    )
 
 
 def write_case_file(stage: Path, case: Case, source: str | None) -> Path:

@@ -117,3 +117,48 @@ def test_a_plan_rows_config_selects_its_planner_and_allocation(tmp_path, capsys)
         "method": "ocp",
         "allocation": "dc",
     }
+
+
+def test_a_study_in_a_relative_folder_runs_where_the_worker_stands(tmp_path, monkeypatch):
+    """A remote scheduler's worker has a working folder of its own: the case's files and the
+    results folder reach it absolute, and each row's config names its file absolute, so that
+    it reruns from any folder."""
+    from studies.analyses import run_case
+    from studies.entry import run_study
+    from studies.executor import payloads
+    from studies.store import StudyStore
+    from studies.sweep import load_study
+
+    here = tmp_path / "here"
+    here.mkdir()
+    rows = "\n".join(f"{0.5 * k},{1.24 + 0.01 * k},{0.001 * k},{0.0005 * k}" for k in range(5))
+    (here / "traj.csv").write_text("t,z,alpha,beta\n" + rows + "\n")
+    (here / "base.toml").write_text(
+        '[mechanism.friction]\nmodel = "none"\n[trajectory]\nkind = "csv"\nfile = "traj.csv"\n'
+    )
+    (here / "study.toml").write_text(
+        '[study]\nname = "csv"\nbase = "base.toml"\nseries = "none"\n'
+        '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["dc"]\n'
+        '[sweep]\n"mechanism.platform.mass" = [500.0, 600.0]\n'
+    )
+    monkeypatch.chdir(here)
+    study = load_study("study.toml")
+    outcome = run_study(study, "out")
+    assert outcome.out == here / "out" and outcome.out.is_absolute()
+    [payload] = payloads(study, (tmp_path / "elsewhere-out").absolute())[:1]
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # the worker's own folder
+    store = StudyStore(tmp_path / "elsewhere-out")
+    [row] = run_case(payload, store)
+    assert row["status"] == "ok", row["error"]
+    config = json.loads(store.configs[payload["case_id"]][""])
+    assert config["trajectory"]["file"] == str(here / "traj.csv")
+    # the dataset's config of the study run in `here` too, rerun from another folder
+    table = ds.dataset(here / "out" / "results", partitioning="hive").to_table(
+        columns=["config"]
+    )
+    saved = json.loads(table.column("config")[0].as_py())
+    assert saved["trajectory"]["file"] == str(here / "traj.csv")
+    (elsewhere / "case.json").write_text(json.dumps(saved))
+    assert main(["inverse-dynamics", "case.json", "--out", "rerun", "--no-plots"]) == 0
