@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation.platform_matrix import PlatformMatrix
+from posture_align.errors import ConfigError
 
 __all__ = [
     "COMPILED",
@@ -60,14 +61,15 @@ def _numpy_only(value: str) -> bool:
 
     ``1``/``true``/``yes``/``on`` do; empty, ``0``/``false``/``no``/``off`` do
     not (any case); any other value is refused, naming it, rather than read as
-    either.
+    either (a :class:`~posture_align.errors.ConfigError`: the command line's
+    one line and exit 2).
     """
     word = value.strip().lower()
     if word in ("", "0", "false", "no", "off"):
         return False
     if word in ("1", "true", "yes", "on"):
         return True
-    raise ValueError(
+    raise ConfigError(
         f"POSTURE_ALIGN_NUMPY = {value!r}: expected 1/true/yes/on (the numpy reference "
         "everywhere) or 0/false/no/off (the compiled kernels where they pay)"
     )

@@ -170,8 +170,26 @@ def test_the_numpy_switch_reads_its_words(value, numpy_only):
 
 
 def test_a_misspelt_numpy_switch_is_refused_naming_it():
-    with pytest.raises(ValueError, match="POSTURE_ALIGN_NUMPY = 'maybe': expected 1/true"):
+    from posture_align.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="POSTURE_ALIGN_NUMPY = 'maybe': expected 1/true"):
         kernels._numpy_only("maybe")
+
+
+def test_a_misspelt_numpy_switch_is_one_line_and_exit_2_on_the_command_line(tmp_path):
+    import subprocess
+    import sys
+
+    env = {**os.environ, "POSTURE_ALIGN_NUMPY": "maybe"}
+    done = subprocess.run(
+        [sys.executable, "-m", "studies.cli", "inverse-dynamics", "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, env=env, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "error: POSTURE_ALIGN_NUMPY = 'maybe': expected 1/true/yes/on (the numpy reference "
+        "everywhere) or 0/false/no/off (the compiled kernels where they pay)"
+    ]
 
 
 def test_a_kernel_compiles_uncached_where_no_cache_can_be_written(monkeypatch):
