@@ -540,6 +540,12 @@ def _build(
     from studies.case import build_case
 
     case = build_case(cfg, base_dir, name=f"case-{index:04d}")
+    for k, a in enumerate(analyses):
+        if a.kind != "plan" and case.motion is None:  # run on the case's motion: it needs one
+            try:
+                _ = case.trajectory  # raises, naming what [trajectory] to give
+            except ConfigError as exc:
+                raise ConfigError(f"analyses[{k}] ({a.kind}): {exc}") from None
     if known is not None:
         from studies.analyses import analysis_labels
 

@@ -359,3 +359,15 @@ def test_an_allocation_method_no_draw_picks_is_checked_too(tmp_path, capsys):
         )
         for line in lines
     ), lines
+
+
+def test_a_base_without_the_motion_an_analysis_runs_on_is_refused_at_load(tmp_path, capsys):
+    """A 3ppps base with no [trajectory]: an inverse dynamics has no motion to run on; said
+    once before any case runs, not as a failed row of each."""
+    head = '[study]\nname = "b"\n[base]\nmechanism = { preset = "3ppps" }\n'
+    sweep = '[sweep]\n"mechanism.platform.mass" = [400.0, 420.0, 440.0]\n'
+    [line] = refused(tmp_path, capsys, head + '[[analyses]]\nkind = "inverse-dynamics"\n' + sweep)
+    assert line.startswith(
+        "sweep (every case): analyses[0] (inverse-dynamics): trajectory: required here; this "
+        "machine's coordinates are x y z alpha beta gamma"
+    )
