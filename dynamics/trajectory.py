@@ -456,7 +456,8 @@ def _read_columns(
             missing = [name for name in required if name not in names]
             if missing:
                 raise ConfigError(
-                    f"{where}: header {header} lacks column(s) {', '.join(missing)}; "
+                    f"{where}: header {header} lacks the column{'s' if len(missing) > 1 else ''} "
+                    f"{', '.join(missing)}; "
                     f"expected columns {', '.join(required)}"
                 )
             columns = [names.index(name) for name in required]
@@ -498,7 +499,8 @@ def check_file_times(
         Naming the count, or the row, its time and the previous one.
     """
     if times.size < minimum:
-        raise ConfigError(f"{where} has {times.size} data rows; expected at least {minimum}")
+        rows = f"{times.size} data row{'' if times.size == 1 else 's'}"
+        raise ConfigError(f"{where} has {rows}; expected at least {minimum}")
     steps = np.diff(times)
     if np.any(steps <= 0.0):
         i = int(np.flatnonzero(steps <= 0.0)[0]) + 1
@@ -554,7 +556,8 @@ def _fit_splines(
         return [make_interp_spline(t, y[:, j], k=degree) for j in range(y.shape[1])]
     if t.size < _SMOOTHING_ROWS:
         raise ConfigError(
-            f"{where} has {t.size} data rows; smoothing needs at least {_SMOOTHING_ROWS}"
+            f"{where} has {t.size} data row{'' if t.size == 1 else 's'}; smoothing needs at "
+            f"least {_SMOOTHING_ROWS}"
         )
     try:
         return [make_smoothing_spline(t, y[:, j], lam=float(smoothing)) for j in range(y.shape[1])]

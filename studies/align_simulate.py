@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from posture_align.errors import ConfigError, InfeasibleError
 from studies.align_tracking import TRACKING, compose, joint_move, resolve_tracking, simulate_motion
 from studies.alignment import NO_MOTION, align_points, motion_case, pose_table, start_goal
+from studies.wording import count
 from verification.machine_fit import full_pose, independent, stroke_excess
 from verification.tracker import PointSet, match, point_jacobian, point_residuals
 
@@ -294,7 +295,8 @@ class Simulation:
     def message(self) -> str:
         """The outcome in words: where it ended and why it is or is not within tolerance."""
         tol, last = 1e3 * self.tolerance, 1e3 * _max(self.final)
-        head = (f"after {len(self.cycles)} cycle(s) and {self.moves} move(s) the largest true "
+        head = (f"after {count(len(self.cycles), 'cycle')} and {count(self.moves, 'move')} "
+                f"the largest true "
                 f"deviation is {last:.4g} mm (tolerance {tol:.4g} mm)")
         if self.within_tolerance:
             return f"{head}: within tolerance"
@@ -475,7 +477,7 @@ def simulate_alignment(case: Case, alignment: Alignment, nominal: PointSet, meas
         if worst <= tol and not options.all_cycles:
             cycle = _unmoved(common, start_time, "within tolerance: not moved")
             stop = (f"cycle {k}: the measured deviation {1e3 * worst:.4g} mm is within the "
-                    f"tolerance {1e3 * tol:.4g} mm; stopped after {k - 1} move(s)")
+                    f"tolerance {1e3 * tol:.4g} mm; stopped after {count(k - 1, 'move')}")
             converged = True
         beyond = stroke_excess(mech, a.stroke, a.measured_d) if cycle is None else ()
         if beyond:
@@ -498,8 +500,9 @@ def simulate_alignment(case: Case, alignment: Alignment, nominal: PointSet, meas
         if stop:
             break
     if not stop:
-        stop = (f"ran all {options.cycles} cycle(s)" if options.all_cycles else
-                f"ran all {options.cycles} cycle(s) without a measurement within tolerance")
+        every = count(options.cycles, "cycle")
+        stop = (f"ran all {every}" if options.all_cycles else
+                f"ran all {every} without a measurement within tolerance")
     return Simulation(
         names=alignment.names, tolerance=tol, cycles=tuple(cycles),
         floor=deviation(alignment.reach.q6),

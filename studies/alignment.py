@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from dynamics.pose import FULL_COORDINATES
 from posture_align.errors import ConfigError, InfeasibleError
+from studies.wording import count
 from verification.machine_fit import (
     MachineFit,
     Reach,
@@ -377,7 +378,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         notes.append(f"{files[0]}: points not in {files[1]}, not used: {', '.join(only_meas)}")
     if len(names) < 3:
         raise ConfigError(
-            f"align: {files[0]} and {files[1]} have {len(names)} point(s) in common "
+            f"align: {files[0]} and {files[1]} have {count(len(names), 'point')} in common "
             f"({', '.join(names) or 'none'}); expected at least 3 non-collinear points"
         )
     sigma = measured.sigma[i_meas] if measured.sigma is not None else None
@@ -396,7 +397,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
             notes.append(f"{files[1]}: points without a target: {', '.join(no_target)}")
         if len(t_names) < 3:
             raise ConfigError(
-                f"align: {files[2]} and {files[1]} have {len(t_names)} point(s) in common "
+                f"align: {files[2]} and {files[1]} have {count(len(t_names), 'point')} in common "
                 f"({', '.join(t_names) or 'none'}); expected at least 3 non-collinear points"
             )
         tfit = fit_pose(nominal.xyz[t_nom], target.xyz[t_tgt], sigma_default=cfg.sigma,

@@ -210,7 +210,7 @@ def _inverse_dynamics(
     from studies.compare import MethodRun, metrics
     from studies.run import case_motion, run_inverse_dynamics
     from studies.series_select import inverse_dynamics_series
-    from studies.wording import count
+    from studies.wording import count, samples_exceed_limits, verb
 
     name, _, rule = method.partition(":")
     options = allocation_options(
@@ -232,12 +232,19 @@ def _inverse_dynamics(
     bad = np.flatnonzero(result.status != SampleStatus.OK)
     if bad.size:
         beyond = int(np.sum(result.status == SampleStatus.EXCEEDS_LIMITS))
-        what = (
-            f"{count(int(bad.size), 'sample')} infeasible"
-            if not beyond
-            else f"{count(int(bad.size), 'sample')} not ok ({beyond} exceed the [limits])"
+        note = samples_exceed_limits(beyond)
+        if not beyond:
+            what = f"{count(int(bad.size), 'sample')} infeasible"
+        elif beyond == bad.size:
+            what = note
+        else:
+            exceed = verb(beyond, "exceeds", "exceed")
+            what = f"{count(int(bad.size), 'sample')} not ok ({beyond} {exceed} the [limits])"
+        # the limits check's note (studies.limits_check.mark_limits) is said once, above
+        rest = result.message.removesuffix(note).rstrip("; ") if beyond else result.message
+        row["message"] = f"{what}; first at t = {result.t[bad[0]]:.6g} s" + (
+            f": {rest}" if rest else ""
         )
-        row["message"] = f"{what}; first at t = {result.t[bad[0]]:.6g} s: {result.message}"
         return row, "infeasible"  # an exceeds-limits row counts as an infeasible one
     return row, "ok"
 

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from allocation.problem import SampleStatus
 from dynamics.limits import Limits
 from dynamics.newton_euler import InverseDynamicsResult
-from studies.wording import samples_exceed_limits
+from studies.wording import count, samples_exceed_limits
 
 #: Relative tolerance on a bound (of its magnitude) and its floor, N.
 REL_TOL = 1e-9
@@ -144,6 +144,7 @@ def format_limits(entry: dict[str, Any]) -> str:
     if entry["internal_force"] > 0:
         worst.append(f"f_int +{entry['internal_force']:.6g} N")
     return (
-        f"exceeds limits: {entry['count']} samples (first at t = {entry['first_time']:.6g} s); "
+        f"exceeds limits: {count(entry['count'], 'sample')} "
+        f"(first at t = {entry['first_time']:.6g} s); "
         f"worst excess {', '.join(worst)}"
     )

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from studies.plots import _pyplot
+from studies.wording import count
 
 if TYPE_CHECKING:
     from studies.align_simulate import Simulation
@@ -114,9 +115,10 @@ def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> Non
               frameon=False)
     sigma = 1e3 * float(np.max(simulation.noise))
     fig.suptitle(title or "Convergence", y=0.995)
+    verdict = "converged" if simulation.converged else "not converged"
     ax.set_title(f"tracking: {simulation.tracking}; noise σ {sigma:.3g} mm; seed "
-                 f"{simulation.options.seed}; {len(cycles)} cycle(s), {simulation.moves} "
-                 f"move(s); {'converged' if simulation.converged else 'not converged'}",
+                 f"{simulation.options.seed}; {count(len(cycles), 'cycle')}, "
+                 f"{count(simulation.moves, 'move')}; {verdict}",
                  fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

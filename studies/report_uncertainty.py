@@ -33,7 +33,7 @@ from studies.report_sensitivity import (
     rank_correlations,
     sensitivity_section,
 )
-from studies.wording import verb
+from studies.wording import count, verb
 
 if TYPE_CHECKING:
     from studies.sampling import Distribution
@@ -383,7 +383,7 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     n_failed = sum(1 for r in rows if r.get("status") not in COMPUTED)
     parts = [
         "<h2>Uncertainty: sampled inputs</h2>",
-        f"<p>Mode <code>{html.escape(plan.mode)}</code>, {plan.samples} samples"
+        f"<p>Mode <code>{html.escape(plan.mode)}</code>, {count(plan.samples, 'sample')}"
         + (f" at each of {len(study.cases) // plan.samples} grid points" if grid else "")
         + f", seed {plan.seed}. "
         + " ".join(html.escape(n) for n in plan.notes)

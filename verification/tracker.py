@@ -510,7 +510,8 @@ def _check_inputs(
         raise ConfigError(f"{field}: {len(point_names)} names for {k} points; expected {k}")
     if k < 3:
         raise ConfigError(
-            f"{field}: {k} common point(s) ({', '.join(point_names) or 'none'}); expected at "
+            f"{field}: {k} common point{'' if k == 1 else 's'} "
+            f"({', '.join(point_names) or 'none'}); expected at "
             "least 3 non-collinear points to fix a pose"
         )
     if sigma is None:

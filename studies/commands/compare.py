@@ -24,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.compare import format_comparison, metrics, parse_methods, run_methods
     from studies.output import atomic_write_text, write_forces_csv, write_json
     from studies.provenance import provenance
+    from studies.wording import count
 
     case = load_case_arg(args.case)
     spec = args.methods
@@ -99,15 +100,15 @@ def run(args: argparse.Namespace) -> int:
     bad = [row for row in rows if row["infeasible_samples"]]
     for row in bad:
         print(
-            f"infeasible: {row['method']}: {row['infeasible_samples']} samples could not be "
-            "allocated within the limits (status column of its forces CSV)",
+            f"infeasible: {row['method']}: {count(row['infeasible_samples'], 'sample')} "
+            "could not be allocated within the limits (status column of its forces CSV)",
             file=sys.stderr,
         )
     beyond = [row for row in rows if row["exceeds_limits_samples"]]
     for row in beyond:
         print(
-            f"exceeds limits: {row['method']}: {row['exceeds_limits_samples']} samples beyond "
-            "the [limits] (drives or internal force; status column of its forces CSV)",
+            f"exceeds limits: {row['method']}: {count(row['exceeds_limits_samples'], 'sample')} "
+            "beyond the [limits] (drives or internal force; status column of its forces CSV)",
             file=sys.stderr,
         )
     return EXIT_INFEASIBLE if bad or beyond else EXIT_OK

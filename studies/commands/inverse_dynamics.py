@@ -23,6 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.provenance import provenance
     from studies.run import run_inverse_dynamics
     from studies.summary import format_table, machine_facts, summarize
+    from studies.wording import count
 
     case = load_case_arg(args.case)
     if args.method:
@@ -50,8 +51,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if summary["friction_not_converged"]:
         print(
-            f"warning: friction did not converge at {summary['friction_not_converged']} "
-            f"samples (first at t = {summary['friction_not_converged_times'][0]:.6g} s)",
+            "warning: friction did not converge at "
+            f"{count(summary['friction_not_converged'], 'sample')} "
+            f"(first at t = {summary['friction_not_converged_times'][0]:.6g} s)",
             file=sys.stderr,
         )
     return infeasible_exit(result)

@@ -262,9 +262,9 @@ def test_csv_smoothing_needs_five_rows(tmp_path: Path) -> None:
     ("content", "text"),
     [
         ("", "is empty"),
-        ("t,z,alpha\n0,1,0\n1,1,0\n", "lacks column(s) beta"),
+        ("t,z,alpha\n0,1,0\n1,1,0\n", "lacks the column beta"),
         ("t,z,alpha,beta\n", "has 0 data rows"),
-        ("t,z,alpha,beta\n0,1,0,0\n", "has 1 data rows"),
+        ("t,z,alpha,beta\n0,1,0,0\n", "has 1 data row;"),
         ("t,z,alpha,beta\n0,1,0,0\n1,abc,0,0\n", "row 3: z = 'abc'; expected a number"),
         ("t,z,alpha,beta\n0,1,0,0\n1,1,nan,0\n", "row 3: alpha = 'nan'; expected a finite"),
         ("t,z,alpha,beta\n0,1,0,0\n1,1,0\n", "row 3: beta = ''"),
@@ -369,5 +369,5 @@ def test_csv_columns_by_coordinate_name_in_any_order(tmp_path: Path) -> None:
     np.testing.assert_allclose(read.q, exact.q, rtol=0, atol=EXACT)
     # a file without one of the machine's coordinates names it
     path.write_text("\n".join(lines).replace("gamma,", "g,") + "\n")
-    with pytest.raises(ConfigError, match=r"lacks column\(s\) gamma"):
+    with pytest.raises(ConfigError, match=r"lacks the column gamma"):
         trajectory_from_csv(path, coordinates=SIX)

@@ -282,7 +282,7 @@ def bad_case(tmp_path, measured_text, nominal_names=NAMES, nominal=NOMINAL):
 
 
 @pytest.mark.parametrize(("measured", "message"), [
-    ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nQ3,0,1,1\n", "2 point(s) in common (P1, P2)"),
+    ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nQ3,0,1,1\n", "2 points in common (P1, P2)"),
     ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nP3,abc,1,1\n", "line 4, column 'x' = 'abc'"),
     ("point,x,y,z\nP1,0,0,1\nP2,1,0,1\nP1,0,1,1\n", "point 'P1' is on lines 2 and 4"),
 ])

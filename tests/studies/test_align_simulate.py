@@ -219,7 +219,7 @@ def test_cli_ideal_run_is_reproducible_and_runs_all_cycles(tmp_path, capsys):
     assert [r["moved"] for r in rows] == ["1", "1", "1"]
     report = json.loads((tmp_path / "a" / "simulate.json").read_text())
     assert report["settings"]["seed"] == 7 and report["tracking"] == "ideal"
-    assert report["stop"] == "ran all 3 cycle(s)"
+    assert report["stop"] == "ran all 3 cycles"
 
 
 def test_cli_floor_beyond_the_tolerance_exits_3(tmp_path, capsys):

@@ -431,7 +431,7 @@ def test_a_csv_trajectory_by_named_columns(tmp_path, capsys):
     # a missing coordinate column is named
     (tmp_path / "motion.csv").write_text("\n".join(lines).replace("gamma,", "g,") + "\n")
     code, _, err = run(capsys, "inverse-dynamics", write(tmp_path, text), "--out", tmp_path / "o")
-    assert code == 2 and "lacks column(s) gamma" in err
+    assert code == 2 and "lacks the column gamma" in err
 
 
 def test_compare_on_3ppps_states_the_machine_and_writes_its_columns(tmp_path, capsys):

@@ -129,3 +129,26 @@ def test_compare_counts_and_exits_3_for_a_fixed_allocation_beyond_its_limits(tmp
     assert int(rows["qp"]["exceeds_limits_samples"]) == 0
     assert "exceeds limits: dc" in err
     assert "exceeds-limits" in set(statuses(tmp_path / "c" / "forces_dc.csv"))
+
+
+def test_a_study_row_beyond_the_limits_says_so_once_in_the_singular(tmp_path):
+    """Two samples, the second beyond 2z's bound: the row's error says '1 sample exceeds the
+    [limits]' once (not '1 sample not ok (1 exceed …): 1 samples exceed …')."""
+    from studies.cli import main
+
+    study = tmp_path / "s.toml"
+    study.write_text(
+        '[study]\nname = "one"\nseries = "none"\n'
+        '[base.mechanism.friction]\nmodel = "none"\n'
+        '[base.trajectory]\nkind = "paper"\ntime = { start = 0.0, stop = 20.0, step = 20.0 }\n'
+        '[base.limits.drive]\n2z = [-4000.0, 1701.0]\n'
+        '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["dc"]\n'
+        '[sweep]\n"mechanism.platform.mass" = [561.0]\n'
+    )
+    assert main(["study", str(study), "--out", str(tmp_path / "o"), "--no-progress"]) == 3
+    with open(tmp_path / "o" / "summary.csv", newline="") as fh:
+        [row] = list(csv.DictReader(fh))
+    assert row["status"] == "infeasible"
+    assert row["error"] == (
+        "1 sample exceeds the [limits] (drives or internal force); first at t = 20 s"
+    )

@@ -268,7 +268,7 @@ def test_at_most_k_minus_3_points_are_dropped() -> None:
 def test_refuses_fewer_than_three_points_and_collinear_points() -> None:
     rng = np.random.default_rng(12)
     nominal = _panel(rng, 2)
-    with pytest.raises(ConfigError, match=r"2 common point\(s\) \(a, b\).*at least 3"):
+    with pytest.raises(ConfigError, match=r"2 common points \(a, b\).*at least 3"):
         fit_pose(nominal, nominal, sigma_default=SIGMA, names=["a", "b"])
     line = np.outer(np.linspace(-1, 1, 4), [1.0, 2.0, 0.5])
     line[2] += COLLINEAR_TOLERANCE * 0.1 * np.array([0.0, 0.0, 1.0])  # within the tolerance
@@ -350,7 +350,7 @@ def test_files_with_fewer_than_three_common_points_are_refused_naming_them(
     b = read_points(_write(tmp_path / "b.csv", "point,x,y,z\nC,0,1,0\nA,0,0,0\nZ,1,0,0\n"), "m")
     names, ia, ib, only_a, only_b = match(a, b)
     assert names == ("A", "C") and only_a == ("B",) and only_b == ("Z",)
-    with pytest.raises(ConfigError, match=r"align: 2 common point\(s\) \(A, C\)"):
+    with pytest.raises(ConfigError, match=r"align: 2 common points \(A, C\)"):
         fit_pose(a.xyz[ia], b.xyz[ib], sigma_default=SIGMA, names=names)
 
 
