@@ -22,7 +22,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from allocation.problem import SampleStatus
 from dynamics.limits import Limits
@@ -44,6 +44,19 @@ def tolerance(bound: NDArray[np.float64] | float, rel_tol: float = REL_TOL) -> N
     return np.maximum(rel_tol * np.abs(np.asarray(bound, dtype=float)), ABS_TOL)
 
 
+def bound_scale(lower: ArrayLike, upper: ArrayLike) -> NDArray[np.float64]:
+    """The magnitude a pair of bounds is measured against: max(|lower|, |upper|), N.
+
+    The planner's re-check (:func:`planner.recheck.recheck`) takes a drive's
+    relative excess over this larger magnitude, so a bound near 0 (``[-4000,
+    0]``) is not held to 0 N; the limits check takes its tolerance over it
+    too, so that both say *beyond* of the same drives. An infinite bound (none)
+    counts as 0.
+    """
+    a, b = np.abs(np.asarray(lower, dtype=float)), np.abs(np.asarray(upper, dtype=float))
+    return np.maximum(np.where(np.isfinite(a), a, 0.0), np.where(np.isfinite(b), b, 0.0))
+
+
 def plan_tolerance(violation_tol: float) -> float:
     """The relative tolerance of a plan's limits check: max(REL_TOL, ``violation_tol``)."""
     return max(REL_TOL, float(violation_tol))
@@ -54,14 +67,16 @@ def drive_excess(
 ) -> NDArray[np.float64]:
     """By how much each drive lies beyond its bounds, shape (n, n_act), N (0 within).
 
-    Within the :func:`tolerance` counts as 0; a drive that is not finite
-    (NaN, ±inf) is beyond by inf.
+    Within the :func:`tolerance` of the drive's :func:`bound_scale` (its
+    larger bound magnitude) counts as 0; a drive that is not finite (NaN,
+    ±inf) is beyond by inf.
     """
     drive = np.asarray(drive, dtype=float)
     lo, hi = limits.drive[:, 0], limits.drive[:, 1]
+    allowed = tolerance(bound_scale(lo, hi), rel_tol)
     with np.errstate(invalid="ignore"):
-        over = np.where(drive - hi > tolerance(hi, rel_tol), drive - hi, 0.0)
-        under = np.where(lo - drive > tolerance(lo, rel_tol), lo - drive, 0.0)
+        over = np.where(drive - hi > allowed, drive - hi, 0.0)
+        under = np.where(lo - drive > allowed, lo - drive, 0.0)
     return np.asarray(np.where(np.isfinite(drive), over + under, np.inf), dtype=float)
 
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from studies.limits_check import REL_TOL, tolerance
+from studies.limits_check import REL_TOL, bound_scale, tolerance
 
 if TYPE_CHECKING:
     from dynamics.limits import Limits
@@ -94,10 +94,13 @@ def draw_bounded(
         ax.plot(s.t, y, color=colour, ls=style, lw=1.2, label=s.label, zorder=3)
         ys.append(y)
         beyond = np.zeros(y.shape, bool)
+        # as the limits check: the tolerance is of the larger bound magnitude
+        scale = bound_scale(np.inf if lo is None else lo, np.inf if hi is None else hi)
+        allowed = tolerance(scale, rel_tol)
         if hi is not None:
-            beyond |= y - hi > tolerance(hi, rel_tol)
+            beyond |= y - hi > allowed
         if lo is not None:
-            beyond |= lo - y > tolerance(lo, rel_tol)
+            beyond |= lo - y > allowed
         if beyond.any():
             marked += int(beyond.sum())
             ax.plot(

@@ -35,14 +35,10 @@ def format_plan(summary: dict[str, Any]) -> str:
         + f", back-offs {it['backoffs']}",
         f"plan time             {summary['plan_seconds']:.4g} s",
         "",
-        f"{'limit':<16}{'where':<8}{'worst value':>14}{'bound':>12}  {'excess':>9}  at s",
+        *limits_table(summary, at_s=True),
+        "",
+        "binding constraint along the path:",
     ]
-    for kind, c in summary["max_violation"].items():
-        rows.append(
-            f"{kind:<16}{c['name']:<8}{c['value']:>14.6g}{c['bound']:>12.6g}  "
-            f"{100 * c['excess']:>8.3g}%  {c['s']:.4g}   ({c['unit']})"
-        )
-    rows += ["", "binding constraint along the path:"]
     for b in summary["binding"]:
         rows.append(f"  s {b['s_start']:.4f} – {b['s_end']:.4f}  {b['constraint']}")
     return "\n".join(rows)
@@ -60,14 +56,31 @@ def format_ocp(summary: dict[str, Any]) -> str:
         f"{ip['setup_seconds']:.3g} s; start from {ip['initial_guess']})",
         f"effort, energy        {summary['effort']:.6g} N²·s, {summary['energy']:.6g} J",
         "",
-        f"{'limit':<16}{'where':<8}{'worst value':>14}{'bound':>12}  {'excess':>9}",
+        *limits_table(summary, at_s=False),
+    ]
+    return "\n".join(rows)
+
+
+#: What the limits table's excess is relative to (planner.recheck), said under the table.
+EXCESS_NOTE = (
+    "excess: over the bound, as a fraction of the drive's larger bound magnitude "
+    "max(|lower|, |upper|), of a stroke's length, else of the bound (negative: the margin)"
+)
+
+
+def limits_table(summary: dict[str, Any], at_s: bool) -> list[str]:
+    """The re-check's worst value of each kind of limit, one line each, and the note."""
+    rows = [
+        f"{'limit':<16}{'where':<8}{'worst value':>14}{'bound':>12}  {'excess':>9}"
+        + ("  at s" if at_s else "")
     ]
     for kind, c in summary["max_violation"].items():
         rows.append(
             f"{kind:<16}{c['name']:<8}{c['value']:>14.6g}{c['bound']:>12.6g}  "
-            f"{100 * c['excess']:>8.3g}%   ({c['unit']})"
+            f"{100 * c['excess']:>8.3g}%  " + (f"{c['s']:.4g}   " if at_s else " ")
+            + f"({c['unit']})"
         )
-    return "\n".join(rows)
+    return [*rows, EXCESS_NOTE]
 
 
 def format_summary(summary: dict[str, Any]) -> str:

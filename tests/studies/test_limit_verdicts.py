@@ -115,14 +115,18 @@ def test_compare_metrics_agree_with_the_status_at_each_tolerance():
     k = result.problem.actuator_names.index("2z")
     raw = float(np.max(result.drive[:, k] - case.limits.drive[k, 1]))  # 2z over its 1900 N
     assert raw > 0
-    for tol in (1e-9, 0.5 * raw / 1900.0, 2.0 * raw / 1900.0):
+    # the tolerance is of the drive's larger bound magnitude, 4000 N of [-4000, 1900]: the
+    # scale the plan's re-check measures a drive's excess in
+    scale = float(np.max(np.abs(case.limits.drive[k])))
+    assert scale == 4000.0
+    for tol in (1e-9, 0.5 * raw / scale, 2.0 * raw / scale):
         row = metrics(MethodRun("dc", result, 1.0), case, tol)
         assert row["limits_rel_tol"] == tol
         flagged = bool(exceeding(result, case.limits, tol).any())
         said = row["max_drive_violation"] > 0 or row["max_f_int_violation"] > 0
         assert said == flagged, tol
         # the actuator's excess is the raw one where beyond, 0 within
-        assert row["drive_excess_2z"] == (raw if raw > tol * 1900.0 else 0.0)
+        assert row["drive_excess_2z"] == (raw if raw > tol * scale else 0.0)
 
 
 def _numbers(row: dict[str, str]) -> dict[str, object]:
