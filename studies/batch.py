@@ -177,6 +177,11 @@ def load_kernels() -> None:
 
 #: The case a thread of this process is running, named in its log records (:func:`case_logging`).
 _running_case = threading.local()
+#: A task's key naming the study run it belongs to (a Dask run's log topic,
+#: :mod:`studies.dask_logging`); each log record made while one of its cases runs
+#: carries it as the attribute of the same name. None outside a case, and in the
+#: local pool, whose tasks have none.
+LOG_TOPIC = "log_topic"
 _record_factory: Any = None
 
 
@@ -187,7 +192,9 @@ def case_logging() -> None:
     samples after 50 iterations``) would otherwise reach the terminal without
     saying which case it is about: each record made while a thread runs a case
     (:func:`run_batch`) gets ``case-0007: `` before its message, whatever
-    logger and handler take it.
+    logger and handler take it, and the task's :data:`LOG_TOPIC` as an
+    attribute (None outside a case), by which a Dask worker forwards it to
+    the study that runs the case alone.
     """
     global _record_factory
     if _record_factory is not None:
@@ -199,6 +206,7 @@ def case_logging() -> None:
         case = getattr(_running_case, "case_id", None)
         if case is not None and isinstance(record.msg, str):
             record.msg = f"{case}: {record.msg}"
+        setattr(record, LOG_TOPIC, getattr(_running_case, "topic", None) if case else None)
         return record
 
     logging.setLogRecordFactory(factory)
@@ -262,7 +270,7 @@ def run_batch(task: Task) -> Result:
         for payload in task["items"]:
             case_id = payload["case_id"]
             before = time.thread_time()  # this thread's: a Dask worker's others run beside it
-            _running_case.case_id = case_id
+            _running_case.case_id, _running_case.topic = case_id, task.get(LOG_TOPIC)
             try:
                 _inject_fault(case_id)
                 with kernels.compiled_from(task.get("kernels_from")):
@@ -280,7 +288,7 @@ def run_batch(task: Task) -> Result:
             done[case_id] = rows
             records += store.take(case_id)
     finally:
-        _running_case.case_id = None
+        _running_case.case_id = _running_case.topic = None
     meta = {k.encode(): v.encode() for k, v in task.get("meta", {}).items()}
     # not flushed here: the committing process flushes them before the ledger line,
     # while this worker goes on with its next task
