@@ -4,6 +4,12 @@ At most two tasks per worker thread are submitted at a time, each a batch of
 cases (:mod:`studies.batch`); a finished task's result (the rows and file
 names, no time series) is released as soon as it is committed, so the
 scheduler holds a bounded number of small results whatever the study's size.
+
+A scheduler at an address is watched while tasks are pending: one left
+without any worker for ``--connect-timeout`` seconds stops the run
+(:class:`WorkersLost`), as one that loses the connection does
+(:class:`SchedulerLost`); the workers' log records are handled in this process
+(:mod:`studies.dask_logging`).
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import logging
 import os
 import re
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import CancelledError
 from concurrent.futures.process import BrokenProcessPool
@@ -19,7 +26,16 @@ from contextlib import contextmanager
 from typing import Any
 
 from posture_align.errors import ConfigError, PostureAlignError
-from studies.batch import IN_FLIGHT, Result, Task, failure_result, run_one, split, warm_up
+from studies.batch import (
+    IN_FLIGHT,
+    LOG_TOPIC,
+    Result,
+    Task,
+    failure_result,
+    run_one,
+    split,
+    warm_up,
+)
 from studies.interrupt import sigint_blocked
 
 log = logging.getLogger(__name__)
@@ -43,6 +59,10 @@ DASK_CONFIG: dict[str, Any] = {
 }
 #: Loggers of Dask and its web stack: quiet unless ``-v``.
 _DASK_LOGGERS = ("distributed", "dask", "tornado", "bokeh", "asyncio")
+#: Most seconds between two counts of a scheduler's workers while the run waits for a task.
+WATCH_INTERVAL = 1.0
+#: Longest wait for a finished task before the run looks at its scheduler again, s.
+_POLL = 0.1
 _ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}")
 
 OnDone = Callable[[Result], None]
@@ -53,6 +73,14 @@ class SchedulerLost(PostureAlignError):
 
     The tasks in flight are not committed: their cases run again on resume,
     as after a Ctrl-C.
+    """
+
+
+class WorkersLost(PostureAlignError):
+    """The scheduler at an address had no worker for ``--connect-timeout`` s with tasks pending.
+
+    As after a Ctrl-C, the tasks in flight are not committed: their cases
+    run again on resume.
     """
 
 
@@ -167,12 +195,21 @@ def run_dask(
                     f"--scheduler {scheduler}: no Dask scheduler answered within "
                     f"{connect_timeout:g} s ({type(exc).__name__}: {str(exc)[:200]})"
                 ) from None
+        topic = None
         try:
+            watch = None
             if cluster is None:
                 _wait_for_workers(client, scheduler, connect_timeout)
+                watch = WorkerWatch(client, scheduler, connect_timeout)
+            topic = _forward_logging(client)
             _warm_up(client)
-            _run_tasks(client, iter(tasks), _threads(client, workers), on_done)
+            source = (task if topic is None else {**task, LOG_TOPIC: topic} for task in tasks)
+            _run_tasks(client, source, _threads(client, workers), on_done, watch)
         finally:
+            if topic is not None and cluster is None and _connected(client):
+                from studies import dask_logging
+
+                dask_logging.stop(client, topic)  # the plugin off a scheduler that stays
             client.close()
             if cluster is not None:
                 cluster.close()
@@ -236,6 +273,113 @@ def _worker_count(client: Any) -> int:
         return 0
 
 
+def _workers_now(client: Any) -> int | None:
+    """The workers the scheduler has now, without their details; None when it does not say."""
+    try:
+        try:
+            info = client.scheduler_info(n_workers=0)
+        except TypeError:  # a client without the argument: every worker's details
+            info = client.scheduler_info()
+        return int(info.get("n_workers", len(info.get("workers", {}))))
+    except Exception:  # noqa: BLE001 - a scheduler that does not say (or is lost): not known
+        return None
+
+
+class WorkerWatch:
+    """Whether a scheduler at an address still has workers while the run waits for tasks.
+
+    Looked at (:meth:`check`) while no task is finished, at most every
+    :data:`WATCH_INTERVAL` s, and after a loss as each task finishes
+    (:meth:`finished`): when the scheduler is seen without a worker a
+    warning says so once (naming the address and ``dask worker ADDRESS``);
+    a worker that joins within ``timeout`` s lets the run go on (saying so),
+    else :class:`WorkersLost` is raised. A client that lost its scheduler is
+    not judged here: its tasks are cancelled, which ends the run
+    (:class:`SchedulerLost`).
+
+    Parameters
+    ----------
+    client : distributed.Client
+        The run's client.
+    scheduler : str
+        The address, as given (``--scheduler``).
+    timeout : float
+        Seconds without any worker before the run stops (``--connect-timeout``).
+    clock : callable, optional
+        Monotonic seconds (for tests).
+    """
+
+    def __init__(
+        self,
+        client: Any,
+        scheduler: str,
+        timeout: float,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.client, self.scheduler, self.timeout, self.clock = client, scheduler, timeout, clock
+        self.interval = min(WATCH_INTERVAL, max(timeout / 4, _POLL))
+        self.next_look = clock()
+        #: When the scheduler was first seen without a worker (None: it has one).
+        self.gone_since: float | None = None
+
+    def check(self, pending: int) -> None:
+        """Look at the scheduler's workers if it is time; ``pending`` tasks wait for one.
+
+        Raises
+        ------
+        WorkersLost
+            When no worker was seen for ``timeout`` s.
+        """
+        now = self.clock()
+        if now < self.next_look:
+            return
+        self._look(now, pending)
+
+    def finished(self) -> None:
+        """A task finished: after a loss, look whether a worker is back (to say so) now."""
+        if self.gone_since is not None:
+            self._look(self.clock(), 0)
+
+    def _look(self, now: float, pending: int) -> None:
+        if not _connected(self.client):
+            return
+        self.next_look = now + self.interval
+        count = _workers_now(self.client)
+        if count is None:
+            return
+        if count > 0:
+            if self.gone_since is not None:
+                log.warning(
+                    "--scheduler %s: a worker joined this scheduler again; the study goes on",
+                    self.scheduler,
+                )
+                self.gone_since = None
+            return
+        if self.gone_since is None:
+            self.gone_since = now
+            log.warning(
+                "--scheduler %s: the last worker left this scheduler with %d tasks pending; "
+                "waiting up to %g s (--connect-timeout) for one: start workers with "
+                "`dask worker %s`",
+                self.scheduler,
+                pending,
+                self.timeout,
+                self.scheduler,
+            )
+        elif now - self.gone_since >= self.timeout:
+            raise WorkersLost(
+                f"--scheduler {self.scheduler}: no worker for {self.timeout:g} s "
+                "(--connect-timeout) with cases still to run"
+            )
+
+
+def _forward_logging(client: Any) -> str | None:
+    """Handle the workers' log records in this process (:mod:`studies.dask_logging`)."""
+    from studies import dask_logging
+
+    return dask_logging.start(client)
+
+
 def _warm_up(client: Any) -> None:
     """Run :func:`studies.batch.warm_up` on every worker the cluster has now (best effort)."""
     try:
@@ -254,14 +398,25 @@ def _threads(client: Any, workers: int) -> int:
     return max(workers, threads, 1)
 
 
-def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDone) -> None:
+def _run_tasks(
+    client: Any,
+    source: Iterator[Task],
+    threads: int,
+    on_done: OnDone,
+    watch: WorkerWatch | None = None,
+) -> None:
     """Submit tasks as earlier ones finish, two per worker thread in flight.
+
+    While none is finished, ``watch`` (if any) looks at the scheduler's workers.
 
     Raises
     ------
     SchedulerLost
         When the client loses its scheduler: the tasks in flight are not
         committed (their cases run again on resume).
+    WorkersLost
+        When ``watch`` sees the scheduler without a worker for its timeout:
+        likewise.
     """
     from dask.distributed import as_completed as dask_completed
 
@@ -290,11 +445,12 @@ def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDon
 
     try:
         fill()
-        for fut in completed:
+        for fut in _finished(completed, watch):
             task = running.pop(fut.key)
-            futures.pop(fut.key, None)
             try:
-                result = fut.result()
+                result = _result(fut, watch, len(running) + 1)
+            except WorkersLost:
+                raise
             except Exception as exc:  # noqa: BLE001 - KilledWorker, OSError, …: this task
                 if isinstance(exc, CancelledError) and not _connected(client):
                     raise SchedulerLost(_lost_message(client, exc)) from None
@@ -304,6 +460,7 @@ def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDon
                     result = None
                 else:
                     result = failure_result(task, fault)
+            futures.pop(fut.key, None)
             fut.release()
             if result is not None:
                 on_done(result)
@@ -312,6 +469,45 @@ def _run_tasks(client: Any, source: Iterator[Task], threads: int, on_done: OnDon
         if _connected(client):  # a lost scheduler has cancelled them itself
             client.cancel(list(futures.values()))
         raise
+
+
+def _finished(completed: Any, watch: WorkerWatch | None) -> Iterator[Any]:
+    """The futures of ``completed`` as they finish; ``watch`` checked while none is."""
+    if watch is None:
+        yield from completed
+        return
+    wake = getattr(completed, "thread_condition", None)
+    while True:
+        if completed.has_ready():
+            yield next(completed)
+            watch.finished()
+        elif completed.is_empty():
+            return
+        else:
+            watch.check(completed.count())
+            if wake is None:
+                time.sleep(_POLL)
+            else:
+                with wake:  # notified when a future finishes
+                    wake.wait(timeout=_POLL)
+
+
+def _result(fut: Any, watch: WorkerWatch | None, pending: int) -> Any:
+    """The result of a finished task; with a watch, looking at the workers while it comes.
+
+    A finished task's result is fetched from the worker that holds it: a
+    worker lost meanwhile takes it along, and Dask computes it again, which
+    needs a worker as well.
+    """
+    if watch is None:
+        return fut.result()
+    while True:
+        try:
+            return fut.result(timeout=watch.interval)
+        except TimeoutError:
+            if getattr(fut, "status", None) == "error":
+                raise  # the task's own TimeoutError
+            watch.check(pending)
 
 
 def _connected(client: Any) -> bool:

@@ -6,13 +6,18 @@ import argparse
 import sys
 from pathlib import Path
 
-from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK
+from studies.commands.common import EXIT_FAILURE, EXIT_INFEASIBLE, EXIT_OK, EXIT_USAGE
 from studies.wording import count
 
 
 def run(args: argparse.Namespace) -> int:
     """Expand, validate, run (or resume) the study, then write summary.csv and report.html."""
-    from studies.dask_run import CONNECT_TIMEOUT, SchedulerLost, check_connect_timeout
+    from studies.dask_run import (
+        CONNECT_TIMEOUT,
+        SchedulerLost,
+        WorkersLost,
+        check_connect_timeout,
+    )
     from studies.entry import resolve_study, run_study
     from studies.executor import check_batch, check_scheduler, worker_count
     from studies.interrupt import exit_code
@@ -76,6 +81,13 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILURE
+    except WorkersLost as exc:  # as a scheduler without workers at the start: exit 2
+        print(
+            f"error: {exc}; {saved()}; start workers with `dask worker {args.scheduler}`, "
+            "then run the same command again to resume",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     failed, infeasible = outcome.failed, outcome.infeasible
     print(
         f"{count(outcome.ran, 'case')} run, {outcome.skipped} already done; "
@@ -139,7 +151,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "STUDY is a file or the name of a shipped example "
         "(studies/examples/study_<name>.toml). Exit 0 when every case succeeded, 3 when "
         "some were infeasible, 1 when some failed, 2 for a bad study file, an --out that is "
-        "not a writable folder or an unreachable scheduler; 130 on Ctrl-C, 143 on SIGTERM.",
+        "not a writable folder, an unreachable scheduler or one left without workers for "
+        "--connect-timeout seconds; 130 on Ctrl-C, 143 on SIGTERM.",
     )
     p.add_argument("study", metavar="STUDY", help="study file (.toml/.yaml) or example name")
     p.add_argument(
@@ -163,7 +176,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         metavar="SECONDS",
-        help="how long to wait for a Dask scheduler at an address (default 10; only with "
+        help="how long to wait for a Dask scheduler at an address, and for a worker when it "
+        "has none, at the start or after losing them all (default 10; only with "
         "--scheduler ADDRESS)",
     )
     p.add_argument(
