@@ -138,6 +138,10 @@ def local_worker_start(parent: int) -> None:
     """
     import threading
 
+    from studies.log_format import configure
+
+    configure(verbose=False)  # a case's warning reads as the study's own (studies.log_format)
+
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(PARENT_POLL)

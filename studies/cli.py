@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import logging
 import sys
 import warnings
 from collections.abc import Sequence
@@ -196,10 +195,9 @@ def _redeliver_interrupt(unraisable: Any) -> None:
 def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    from studies.log_format import configure
+
+    configure(args.verbose)
     if not args.verbose:
         # Dask's own notices (its dashboard port taken by another cluster on this
         # machine, ...) are warnings, not log lines: hidden unless -v as well.

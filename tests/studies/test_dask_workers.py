@@ -283,8 +283,7 @@ def test_the_case_warnings_are_printed_once_on_the_study_s_terminal(tmp_path, wh
     )
     assert proc.returncode == 0, proc.stderr
     said = sorted(line for line in proc.stderr.splitlines() if UNCONVERGED in line)
-    if where:  # handled by the study's process: its log format
-        expected = [f"WARNING dynamics.newton_euler: case-000{k}: {UNCONVERGED}" for k in range(3)]
-    else:  # printed by each pool worker on the terminal it shares, as before
-        expected = [f"case-000{k}: {UNCONVERGED}" for k in range(3)]
+    # the same line wherever it ran: forwarded to the study's process (Dask) or printed by
+    # a pool worker on the terminal it shares, in the command line's format
+    expected = [f"warning: case-000{k}: {UNCONVERGED}" for k in range(3)]
     assert said == expected, proc.stderr
