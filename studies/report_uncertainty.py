@@ -397,8 +397,9 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     parts += [
         "<h2>Probability of exceeding each limit</h2>",
         "<p>Per analysis and method: the fraction of the sampled cases whose motion exceeds "
-        "the limit by more than the tolerance its status is set by, max(r × |bound|, "
-        "1e-9 N) with r the row's <code>limits_rel_tol</code> (1e-9 for an inverse "
+        "the limit by more than the tolerance its status is set by, max(r × m, 1e-9 N), "
+        "m a drive's larger bound magnitude max(|lower|, |upper|) (the internal force's "
+        "bound), r the row's <code>limits_rel_tol</code> (1e-9 for an inverse "
         "dynamics, max(1e-9, <code>[plan] violation_tol</code>) for a plan; an excess that "
         "is not a finite number always counts), "
         "with its exact "
