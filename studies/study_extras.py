@@ -11,8 +11,18 @@ from studies.sweep import Study
 PAPER_TABLE_II_MS = {"dc": 13.85, "mp": 31.68}
 
 
+def _papers_machine(data: dict[str, Any]) -> bool:
+    """Whether a case's machine is the paper's as the preset gives it: nothing changed."""
+    mechanism = data.get("mechanism") or {}
+    return set(mechanism) <= {"preset"} and mechanism.get("preset", "wang2023") == "wang2023"
+
+
 def extra_report_html(study: Study, rows: list[dict[str, Any]]) -> str:
     """The paper's Table II when the study compares dc and mp — without a timing of ours.
+
+    Only for a study of the paper's machine as its preset gives it (no mass,
+    friction, rod or layout of its own): the table describes that machine;
+    beside a tolerance study of varied parts it would be beside the point.
 
     A study's per-case wall time is not a measurement of a method's speed
     (whichever method runs first pays the warm-up; nothing is repeated or
@@ -20,7 +30,9 @@ def extra_report_html(study: Study, rows: list[dict[str, Any]]) -> str:
     measures it properly is named instead.
     """
     methods = {r["method"] for r in rows if r.get("status") == "ok"}
-    if not set(PAPER_TABLE_II_MS) <= methods:
+    if not set(PAPER_TABLE_II_MS) <= methods or not all(
+        _papers_machine(c.data) for c in study.cases
+    ):
         return ""
     body = "".join(
         f"<tr><td>{html.escape(m)}</td><td>{t:.2f}</td></tr>" for m, t in PAPER_TABLE_II_MS.items()

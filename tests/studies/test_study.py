@@ -323,6 +323,7 @@ def test_shipped_examples_run_by_name(tmp_path, capsys, name):
         assert all(float(r["mechanism.platform.com[2]"]) <= 0.05 for r in rows)
         html = (out / "report.html").read_text()
         assert "Probability of exceeding each limit" in html and "Spearman" in html
+        assert "Table II" not in html  # the paper's timings are of its machine, not varied parts
         rows = [r for r in rows if r["status"] == "ok"]
     else:
         assert code == 0
