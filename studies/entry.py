@@ -130,15 +130,24 @@ def resolve_study(arg: str | os.PathLike[str]) -> Path:
     ConfigError
         If ``arg`` is neither a file nor an example's name (listing the examples).
     """
+    from difflib import get_close_matches
+
     path = Path(arg)
     if path.is_file():
         return path
     example = example_study_path(str(arg))
     if example is not None:
         return example
+    names = example_studies()
+    if path.is_dir():
+        raise ConfigError(
+            f"{arg}: a folder, not a study file: expected a study file (TOML or YAML) or "
+            f"the name of an example ({', '.join(names)})"
+        )
+    near = get_close_matches(str(arg), names, n=1)
     raise ConfigError(
         f"{arg}: no such study file, and no example of that name "
-        f"(examples: {', '.join(example_studies())})"
+        f"(examples: {', '.join(names)})" + (f"; did you mean {near[0]!r}?" if near else "")
     )
 
 

@@ -490,3 +490,13 @@ def test_a_sweep_into_positioners_the_base_does_not_write_out_exits_2(tmp_path, 
     path = write_study(tmp_path, extra='"mechanism.positioners.B.rod.A" = [1e-3]\n')
     assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     assert "the base case has no mechanism.positioners" in capsys.readouterr().err
+
+
+def test_a_study_argument_that_is_a_folder_or_a_misspelt_example_is_told_so(tmp_path, capsys):
+    (tmp_path / "adir").mkdir()
+    assert main(["study", str(tmp_path / "adir"), "--out", str(tmp_path / "o")]) == 2
+    assert "adir: a folder, not a study file" in capsys.readouterr().err
+    assert main(["study", "tolerence", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "tolerence: no such study file" in err and "did you mean 'tolerance'?" in err
+    assert not (tmp_path / "o").exists()
