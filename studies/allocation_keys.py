@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["allocation_keys"]
+__all__ = ["allocation_keys", "method_and_rule"]
 
 
 def allocation_keys(allocation: Mapping[str, Any], method: str) -> dict[str, Any]:
@@ -43,3 +43,43 @@ def allocation_keys(allocation: Mapping[str, Any], method: str) -> dict[str, Any
         return given
     reads = OPTIONS.get(method, ())
     return {k: v for k, v in given.items() if k in reads}
+
+
+def method_and_rule(spelled: str, field: str) -> tuple[str, str | None]:
+    """``"polygon:center"`` → ``("polygon", "center")``; ``"dc"`` → ``("dc", None)``, checked.
+
+    The spelling every command and study accepts for a method with its
+    polygon rule.
+
+    Parameters
+    ----------
+    spelled : str
+        A method name, ``polygon`` with a ``:rule`` suffix allowed.
+    field : str
+        What to name in an error (``--method``, ``--methods``).
+
+    Raises
+    ------
+    ConfigError
+        For an unknown method (listing the known ones), a rule on a method
+        other than polygon, or an unknown rule (listing the rules).
+    """
+    from allocation import check_method
+    from posture_align.errors import ConfigError
+    from studies.sweep_checks import POLYGON_RULES
+
+    method, colon, rule = spelled.partition(":")
+    try:
+        check_method(method)  # the strategy's backend is not imported here
+    except ConfigError as exc:
+        raise ConfigError(f"{field}: {str(exc).removeprefix('allocation.method: ')}") from None
+    if not colon:
+        return method, None
+    if method != "polygon":
+        raise ConfigError(f"{field}: {spelled!r}: only polygon takes a ':rule' suffix")
+    if rule not in POLYGON_RULES:
+        raise ConfigError(
+            f"{field}: {spelled!r}: unknown polygon rule {rule!r}; expected one of "
+            f"{', '.join(POLYGON_RULES)}"
+        )
+    return method, rule

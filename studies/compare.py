@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from allocation import SampleStatus, get_allocator
+from allocation import SampleStatus
 from dynamics.newton_euler import InverseDynamicsResult
 from posture_align.errors import ConfigError
+from studies.allocation_keys import method_and_rule
 from studies.case import Case, allocation_options
 from studies.limits_check import REL_TOL, drive_excess, internal_force_excess
 from studies.run import case_motion, run_inverse_dynamics
@@ -44,19 +45,8 @@ def parse_methods(text: str) -> list[tuple[str, str, dict[str, Any]]]:
     for raw in (m.strip() for m in text.split(",")):
         if not raw:
             continue
-        method, _, rule = raw.partition(":")
-        try:
-            get_allocator(method)
-        except ConfigError as exc:
-            raise ConfigError(
-                f"--methods: {str(exc).removeprefix('allocation.method: ')}"
-            ) from None
-        extra: dict[str, Any] = {}
-        if rule:
-            if method != "polygon":
-                raise ConfigError(f"--methods: {raw!r}: only polygon takes a ':rule' suffix")
-            extra["rule"] = rule
-        out.append((raw, method, extra))
+        method, rule = method_and_rule(raw, "--methods")
+        out.append((raw, method, {} if rule is None else {"rule": rule}))
     if not out:
         raise ConfigError(f"--methods: {text!r} names no method")
     labels = [label for label, _, _ in out]

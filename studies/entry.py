@@ -79,33 +79,40 @@ def with_method(case: Case, method: str) -> Case:
     case : Case
         A loaded case.
     method : str
-        A registered allocation method; its backend is not imported here.
+        A registered allocation method, ``polygon:<rule>`` naming the polygon's
+        rule (as ``compare --methods`` and a study's ``allocations``); its
+        backend is not imported here.
 
     Returns
     -------
     Case
         A copy with ``method`` and that method's typed options (the case's
-        limits and the ``[allocation]`` keys it reads).
+        limits and the ``[allocation]`` keys it reads, the rule given).
 
     Raises
     ------
     ConfigError
-        For an unknown method (listing the known ones) or options it cannot read.
+        For an unknown method (listing the known ones), an unknown rule, or
+        options it cannot read.
     """
     from dataclasses import replace
 
-    from allocation import check_method
+    from studies.allocation_keys import method_and_rule
     from studies.case import allocation_options
 
-    check_method(method)
+    name, rule = method_and_rule(method, "allocation.method")
     # The config records the method too, so that its provenance (summary.json's
     # config, case.json) reproduces the run it describes.
-    allocation = case.config.allocation.model_copy(update={"method": method})
+    update: dict[str, Any] = {"method": name} | ({} if rule is None else {"rule": rule})
+    allocation = case.config.allocation.model_copy(update=update)
     config = case.config.model_copy(update={"allocation": allocation})
     return replace(
         case,
-        method=method,
-        options=allocation_options(case.config, case.limits, method),
+        method=name,
+        # the case's own [allocation] decides which keys go to the method (allocation_keys)
+        options=allocation_options(
+            case.config, case.limits, name, **({} if rule is None else {"rule": rule})
+        ),
         config=config,
     )
 

@@ -162,3 +162,24 @@ def test_a_study_in_a_relative_folder_runs_where_the_worker_stands(tmp_path, mon
     assert saved["trajectory"]["file"] == str(here / "traj.csv")
     (elsewhere / "case.json").write_text(json.dumps(saved))
     assert main(["inverse-dynamics", "case.json", "--out", "rerun", "--no-plots"]) == 0
+
+
+def test_a_polygon_rule_is_spelt_alike_on_every_command(tmp_path, capsys):
+    """``polygon:center`` as compare and a study take it runs with inverse-dynamics --method
+    too, its case.json naming the rule; an unknown rule is refused by name on both."""
+    out = tmp_path / "p"
+    assert main(["inverse-dynamics", "--method", "polygon:center", "--out", str(out),
+                 "--no-plots"]) == 0  # fmt: skip
+    saved = json.loads((out / "case.json").read_text())
+    assert saved["allocation"] == {"method": "polygon", "rule": "center"}
+    capsys.readouterr()
+    rows = [["inverse-dynamics", "--method", "polygon:centre"], ["compare", "--methods",
+            "polygon:centre"], ["inverse-dynamics", "--method", "dc:center"]]  # fmt: skip
+    for argv in rows:
+        assert main([*argv, "--out", str(tmp_path / "x"), "--no-plots"]) == 2
+        err = capsys.readouterr().err
+        assert (
+            "unknown polygon rule 'centre'; expected one of nearest, center, minmax" in err
+            if "centre" in argv[-1]
+            else "'dc:center': only polygon takes a ':rule' suffix" in err
+        ), err
