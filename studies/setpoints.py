@@ -45,10 +45,10 @@ def export_times(duration: float, step: float) -> Array:
         If ``step`` is not finite and > 0, or is longer than the plan.
     """
     if not (isinstance(step, int | float) and math.isfinite(step) and step > 0):
-        raise ConfigError(f"export_step: expected a finite time step > 0 s, got {step!r}")
+        raise ConfigError(f"plan.export_step: expected a finite time step > 0 s, got {step!r}")
     if step > duration:
         raise ConfigError(
-            f"export_step: {step:g} s is longer than the plan ({duration:.6g} s); "
+            f"plan.export_step: {step:g} s is longer than the plan ({duration:.6g} s); "
             "expected a step <= the plan's duration"
         )
     n = int(math.floor(duration / step * (1 + 1e-12)))

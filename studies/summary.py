@@ -93,10 +93,19 @@ def format_table(summary: dict[str, Any]) -> str:
             else ""
         ),
         f"time                  {summary['seconds']:.4g} s "
-        f"({1e6 * summary['seconds_per_sample']:.3g} µs per sample)",
+        f"({per_sample(summary['seconds_per_sample'])} per sample)",
     ]
     if summary.get("exceeds_limits", {}).get("count"):
         from studies.limits_check import format_limits
 
         rows.append(format_limits(summary["exceeds_limits"]))
     return "\n".join(rows)
+
+
+def per_sample(seconds: float) -> str:
+    """A time per sample in the unit that reads best: ``39.7 µs``, ``3.68 ms``, ``1.2 s``."""
+    if seconds >= 1.0:
+        return f"{seconds:.3g} s"
+    if seconds >= 1e-3:
+        return f"{1e3 * seconds:.3g} ms"
+    return f"{1e6 * seconds:.3g} µs"

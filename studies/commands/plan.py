@@ -135,7 +135,14 @@ def run(args: argparse.Namespace) -> int:
             from studies.output import write_numeric_csv
             from studies.setpoints import setpoints
 
-            names, values = setpoints(problem, result, step)
+            try:
+                names, values = setpoints(problem, result, step)
+            except ConfigError as exc:  # name the option given, when it was the command line's
+                if args.export_step is None:
+                    raise
+                raise ConfigError(
+                    str(exc).replace("plan.export_step:", "--export-step:", 1)
+                ) from None
             write_numeric_csv(stage / "setpoints.csv", names, values)
             written.append(out / "setpoints.csv")
         if not args.no_plots:

@@ -129,6 +129,16 @@ def test_plan_refuses_with_a_named_reason(tmp_path, capsys, extra, code, expect)
     assert expect in err
 
 
+def test_an_export_step_longer_than_the_plan_names_where_it_was_given(tmp_path, capsys):
+    case = write(tmp_path, PAPER_PATH + "export_step = 1e4\n")
+    got, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert got == 2 and err.startswith("error: plan.export_step: 10000 s is longer than the plan")
+    case = write(tmp_path, PAPER_PATH)
+    argv = ["plan", case, "--out", tmp_path / "o", "--no-plots", "--export-step", "1e4"]
+    got, _, err = run(capsys, *argv)
+    assert got == 2 and err.startswith("error: --export-step: 10000 s is longer than the plan")
+
+
 def test_plan_without_a_path_table(tmp_path, capsys):
     case = write(tmp_path, "[plan]\ngrid = 40\n")
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o")

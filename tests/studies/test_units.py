@@ -104,3 +104,9 @@ def test_no_other_module_holds_a_table_of_field_units():
                 if any(k in names and v in units for k, v in pairs):
                     found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert found == []
+
+
+def test_a_time_per_sample_reads_in_its_own_unit():
+    from studies.summary import per_sample
+
+    assert [per_sample(x) for x in (3.97e-5, 6.76e-3, 1.2)] == ["39.7 µs", "6.76 ms", "1.2 s"]
