@@ -62,13 +62,22 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     Raises
     ------
     ConfigError
-        For a missing file or a configuration that fails validation, naming the field.
+        For a missing file or a configuration that fails validation or does
+        not build (a trajectory the machine cannot follow), naming the file
+        and the field.
     """
+    from posture_align.errors import ConfigError
     from studies.case import build_case
     from studies.config import load_case as load_config
 
     file = Path(path) if path is not None else builtin_case_path()
-    return build_case(load_config(file), base_dir=file.parent, name=file.stem)
+    config = load_config(file)
+    try:
+        return build_case(config, base_dir=file.parent, name=file.stem)
+    except ConfigError as exc:  # named by its file, as a validation error is
+        if path is not None and exc.args and not str(exc.args[0]).startswith(f"{file}: "):
+            exc.args = (f"{file}: {exc.args[0]}", *exc.args[1:])
+        raise
 
 
 def with_method(case: Case, method: str) -> Case:

@@ -578,3 +578,13 @@ def test_a_ctrl_c_python_wraps_in_another_error_is_an_interruption(monkeypatch, 
     else:
         with pytest.raises(RuntimeError, match="a bug"):
             main(["inverse-dynamics"])
+
+
+def test_a_case_that_does_not_build_is_named_by_its_file_as_when_invalid(tmp_path, capsys):
+    case = tmp_path / "b3.toml"
+    case.write_text("[trajectory]\ntime = {start = 0.0, stop = -1.0, step = 0.1}\n")
+    assert main(["inverse-dynamics", str(case), "--out", str(tmp_path / "o"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"error: {case}: trajectory.time: stop = -1.0 s with start = 0.0 s; expected stop > start"
+    )
