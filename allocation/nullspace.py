@@ -536,7 +536,8 @@ def infeasible_message(
         verb = "both" if len(drives) == 2 else "all"
         what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
     return (
-        head + f"{what}; the least-violation point (returned there) misses them by {-worst:.6g} N"
+        head + f"{what}; the least-violation point (returned there) misses them by "
+        f"{-worst:.6g} N at that sample"
     )
 
 

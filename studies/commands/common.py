@@ -111,10 +111,13 @@ def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
         return EXIT_INFEASIBLE
     bad = np.setdiff1d(bad, beyond)
     k = int(bad[0])
-    print(
-        f"infeasible: {head}{bad.size} of {result.n} samples not allocated within the limits "
-        f"(first: sample {k}, t = {result.t[k]:.6g} s, {result.status[k]}); "
-        f"{result.message or 'no allocation meets the bounds there'}",
-        file=sys.stderr,
-    )
+    message = result.message or "no allocation meets the bounds there"
+    if message.startswith("infeasible at "):  # it gives the count and the first sample
+        message = message.removeprefix("infeasible at ")
+    else:
+        message = (
+            f"{bad.size} of {result.n} samples not allocated within the limits "
+            f"(first: sample {k}, t = {result.t[k]:.6g} s, {result.status[k]}); {message}"
+        )
+    print(f"infeasible: {head}{message}", file=sys.stderr)
     return EXIT_INFEASIBLE

@@ -152,3 +152,20 @@ def test_a_study_row_beyond_the_limits_says_so_once_in_the_singular(tmp_path):
     assert row["error"] == (
         "1 sample exceeds the [limits] (drives or internal force); first at t = 20 s"
     )
+
+
+def test_a_limit_aware_allocation_that_cannot_hold_says_where_once(tmp_path, capsys):
+    """qp with 2z and 4z held to 1200 N: every sample infeasible; the line gives the count and
+    the first sample once, and the shortfall as that sample's."""
+    case = write(
+        tmp_path,
+        '[mechanism.friction]\nmodel = "none"\n[trajectory]\nkind = "paper"\n'
+        "time = { start = 0.0, stop = 20.0, step = 1.0 }\n"
+        '[allocation]\nmethod = "qp"\n[limits]\ninternal_force = 500.0\n'
+        "[limits.drive]\n2z = [-4000.0, 1200.0]\n4z = [-4000.0, 1200.0]\n",
+    )
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 3
+    [line] = [x for x in err.splitlines() if x.startswith("infeasible:")]
+    assert line.startswith("infeasible: 21 of 21 samples; first at sample 0 (t = 0 s): ")
+    assert line.count("first") == 1 and line.endswith(" N at that sample")
