@@ -451,7 +451,13 @@ def _model_at(root: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | 
 
 
 def _dotted(loc: tuple[Any, ...]) -> str:
-    return ".".join(str(k) for k in loc if k != "per_rod")
+    """``mechanism.positioners[0].axes[1].mass``: keys dotted, list indices in brackets."""
+    out = ""
+    for k in loc:
+        if k == "per_rod":
+            continue
+        out += f"[{k}]" if isinstance(k, int) else (f".{k}" if out else str(k))
+    return out
 
 
 def _is_tag(key: Any) -> bool:
@@ -514,7 +520,7 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
     if err["type"] == "extra_forbidden" and loc:
         owner = _model_at(root, loc[:-1])
         known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
-        hint = did_you_mean(str(loc[-1]), known, ".".join(map(str, loc[:-1])))
+        hint = did_you_mean(str(loc[-1]), known, _dotted(loc[:-1]))
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
     if err["type"] == "missing":  # the input is the table it is missing from: not echoed

@@ -61,7 +61,7 @@ def draw_problems(data: dict[str, Any], distributions: list[Distribution]) -> li
         for err in errors:
             where = error_field(err, data)
             if err["type"] in SHAPE_ERRORS and (
-                where == d.path or where.startswith(f"{d.path}.") and d.vector
+                where == d.path or where.startswith((f"{d.path}.", f"{d.path}[")) and d.vector
             ):
                 lines.append(f"sweep.{d.path}: {_shape_message(d, err, where)}")
                 break
@@ -240,7 +240,7 @@ def choice_problems(data: dict[str, Any], distributions: list[Distribution]) -> 
             fields = [
                 f
                 for f in (error_field(e, case) for e in errors)
-                if f == d.path or f.startswith(f"{d.path}.")
+                if f == d.path or f.startswith((f"{d.path}.", f"{d.path}["))
             ]
             lines += [ln for ln in said if any(f": {f}:" in ln for f in fields)]
     return lines

@@ -101,7 +101,7 @@ def test_every_problem_is_reported_each_naming_its_field():
     assert len(lines) == 4
     for field in (
         "mechanism.platform.mass",
-        "mechanism.platform.com.1",
+        "mechanism.platform.com[1]",
         "trajectory.time.step",
         "plan.nodes",
     ):
@@ -159,7 +159,7 @@ def test_plain_names_pass(name):
     [
         ({"start": "abc"}, "case: plan.start: input should be a valid list, got 'abc'"),
         ({"goal": {"z": "x"}}, "case: plan.goal.z: input should be a valid number, got 'x'"),
-        ({"via": [[1.25, 0, 0], {"beta": "q"}]}, "case: plan.via.1.beta: input should be"),
+        ({"via": [[1.25, 0, 0], {"beta": "q"}]}, "case: plan.via[1].beta: input should be"),
     ],
 )
 def test_a_bad_pose_gives_one_message_naming_the_field(plan, message):

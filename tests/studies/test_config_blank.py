@@ -96,7 +96,7 @@ def test_every_blank_is_named_at_once_and_a_required_key_has_no_default():
     assert "c: mechanism.platform.mass: blank (null); expected a number in kg" + DEFAULT in lines
     assert "c: limits.internal_force: blank (null); expected a number in N" + DEFAULT in lines
     # origin has no default: the message does not offer one
-    assert "c: mechanism.positioners.0.origin: blank (null); expected 3 numbers in m" in lines
+    assert "c: mechanism.positioners[0].origin: blank (null); expected 3 numbers in m" in lines
 
 
 def test_keys_left_out_still_take_their_defaults():

@@ -190,26 +190,26 @@ def three(ax: str = "true") -> str:
             ),
             "mechanism.positioners.A.axes: direction 'z' twice in one stack",
         ),
-        (positioner(axes=""), "mechanism.positioners.0.axes: list should have at least 1 item"),
-        (positioner(name="a/b"), "mechanism.positioners.0.name: expected 1 to 32 letters"),
-        (positioner(name=".."), "mechanism.positioners.0.name: expected 1 to 32 letters"),
+        (positioner(axes=""), "mechanism.positioners[0].axes: list should have at least 1 item"),
+        (positioner(name="a/b"), "mechanism.positioners[0].name: expected 1 to 32 letters"),
+        (positioner(name=".."), "mechanism.positioners[0].name: expected 1 to 32 letters"),
         (three() + positioner("B"), "mechanism.positioners: name 'B' occurs twice"),
         (
             positioner(axes='{ direction = "w", active = true, mass = 1.0 }'),
-            "mechanism.positioners.0.axes.0.direction",
+            "mechanism.positioners[0].axes[0].direction",
         ),
         (
             positioner(axes='{ direction = "z", active = true, mas = 1.0 }'),
-            "mechanism.positioners.0.axes.0.mas: unknown key; did you mean "
-            "'mechanism.positioners.0.axes.0.mass'?",
+            "mechanism.positioners[0].axes[0].mas: unknown key; did you mean "
+            "'mechanism.positioners[0].axes[0].mass'?",
         ),
         (
             positioner(extra="ancor = [0.0, 0.0, 0.0]"),
-            "did you mean 'mechanism.positioners.0.anchor'",
+            "did you mean 'mechanism.positioners[0].anchor'",
         ),
         (
             positioner(axes='{ direction = "z", active = true, mass = -1.0 }'),
-            "mechanism.positioners.0.axes.0.mass",
+            "mechanism.positioners[0].axes[0].mass",
         ),
         (three() + "[mechanism.masses]\n1z = 3.0\n", "mechanism.masses.1z: unknown joint"),
         (

@@ -361,7 +361,7 @@ def test_a_label_cannot_escape_out(tmp_path, capsys):
     out = tmp_path / "a" / "b" / "out"
     assert main(["study", str(path), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "analyses.0.label: expected a plain name" in err and "'../../escape'" in err
+    assert "analyses[0].label: expected a plain name" in err and "'../../escape'" in err
     assert not list(tmp_path.rglob("*.parquet")) and not out.exists()
 
 
