@@ -69,9 +69,11 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     from posture_align.errors import ConfigError
     from studies.case import build_case
     from studies.config import load_case as load_config
+    from studies.layout_overrides import note_replaced
 
     file = Path(path) if path is not None else builtin_case_path()
     config = load_config(file)
+    note_replaced(config.mechanism)  # a layout value an override table replaces is said
     try:
         return build_case(config, base_dir=file.parent, name=file.stem)
     except ConfigError as exc:  # named by its file, as a validation error is

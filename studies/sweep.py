@@ -538,7 +538,9 @@ def _build(
     from dataclasses import replace
 
     from studies.case import build_case
+    from studies.layout_overrides import note_replaced
 
+    note_replaced(cfg.mechanism)  # said here, at load, once; not again in the workers
     case = build_case(cfg, base_dir, name=f"case-{index:04d}")
     for k, a in enumerate(analyses):
         if a.kind != "plan" and case.motion is None:  # run on the case's motion: it needs one

@@ -487,3 +487,28 @@ def test_the_defaults_of_verify_and_compare_suit_any_layout(tmp_path, capsys):
         for row in (tmp_path / "c" / "comparison.csv").read_text().splitlines()[1:]
     ]
     assert methods == ["dc", "mp", "qp", "minmax"]
+
+
+def test_an_override_table_that_replaces_a_layout_value_says_so_once(tmp_path, caplog):
+    """[mechanism.rods] and [mechanism.masses] win over a positioner's own rod and axis
+    mass (as on a preset, as a sweep needs), and the replaced values are named."""
+    from studies import layout_overrides
+    from studies.entry import load_case
+
+    text = (EXAMPLES / "3ppps.toml").read_text().replace("I = 4.0e-6", "I = 1.0e-6", 1)
+    text += "\n[mechanism.rods]\nI = 4.0e-6\n[mechanism.masses]\nAx = 10.0\n"
+    path = tmp_path / "case.toml"
+    path.write_text(text)
+    layout_overrides._NOTED.clear()
+    with caplog.at_level(logging.WARNING, "studies.layout_overrides"):
+        case = load_case(path)
+        load_case(path)  # said once per process and field
+    said = [r.getMessage() for r in caplog.records if r.name == "studies.layout_overrides"]
+    assert said == [
+        "mechanism.rods.I = 4e-06 replaces mechanism.positioners[0].rod.I = 1e-06: the "
+        "override tables win over the layout's own values (set the value in one place)",
+        "mechanism.masses.Ax = 10 replaces mechanism.positioners[0].axes[0].mass = 90: the "
+        "override tables win over the layout's own values (set the value in one place)",
+    ]
+    a = case.mechanism.positioners[0]
+    assert a.rod.I == 4.0e-6 and a.axes[0].mass == 10.0
