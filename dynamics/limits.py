@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.mechanism import Axis, Mechanism, ValueEquality, frozen_array
+from dynamics.frozen import frozen_array
+from dynamics.mechanism import Axis, Mechanism, ValueEquality
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]

@@ -18,7 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.friction import FrictionParams
-from dynamics.frozen import ValueEquality, frozen_array, read_only
+from dynamics.frozen import ValueEquality, read_only
+from dynamics.part_checks import (
+    check_axis,
+    check_inertia,
+    check_number,
+    check_rod,
+    finite_array,
+)
 from dynamics.pose import Closure, PoseCoordinates
 from posture_align.errors import ConfigError
 
@@ -206,8 +213,12 @@ class Positioner(ValueEquality):
                     "x, y, z at most once"
                 )
             seen.append(axis.direction)
-        object.__setattr__(self, "origin", frozen_array(self.origin, (3,), f"{where}.origin"))
-        object.__setattr__(self, "anchor", frozen_array(self.anchor, (3,), f"{where}.anchor"))
+        for k, axis in enumerate(self.axes):
+            check_axis(axis, f"{where}.axes[{k}]")
+        check_rod(self.rod, f"{where}.rod")
+        for name in ("origin", "anchor"):
+            value = finite_array(getattr(self, name), (3,), f"{where}.{name}")
+            object.__setattr__(self, name, value)
 
     def joint_name(self, axis: Axis) -> str:
         """Name of an axis of this positioner, e.g. ``"3x"``."""
@@ -242,10 +253,11 @@ class Platform(ValueEquality):
     inertia: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "com", frozen_array(self.com, (3,), "mechanism.platform.com"))
-        object.__setattr__(
-            self, "inertia", frozen_array(self.inertia, (3, 3), "mechanism.platform.inertia")
-        )
+        check_number(self.mass, "mechanism.platform.mass", "kg")
+        object.__setattr__(self, "com", finite_array(self.com, (3,), "mechanism.platform.com"))
+        inertia = finite_array(self.inertia, (3, 3), "mechanism.platform.inertia")
+        check_inertia(inertia)
+        object.__setattr__(self, "inertia", inertia)
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,17 +312,22 @@ class Mechanism(ValueEquality):
     def __post_init__(self) -> None:
         object.__setattr__(self, "positioners", tuple(self.positioners))
         for name in ("external_force", "external_moment"):
-            value = frozen_array(getattr(self, name), (3,), f"mechanism.{name}")
+            value = finite_array(getattr(self, name), (3,), f"mechanism.{name}")
             object.__setattr__(self, name, value)
         if not self.positioners:
             raise ConfigError("mechanism.positioners: empty; expected at least one positioner")
         names = [pos.name for pos in self.positioners]
-        twice = [n for k, n in enumerate(names) if n in names[:k]]
+        folded = [n.casefold() for n in names]
+        twice = [n for k, n in enumerate(names) if n.casefold() in folded[:k]]
         if twice:
+            first = names[folded.index(twice[0].casefold())]
             raise ConfigError(
-                f"mechanism.positioners: name {twice[0]!r} occurs twice; expected distinct "
-                f"positioner names (given: {' '.join(names)})"
+                f"mechanism.positioners: name {twice[0]!r} occurs twice"
+                + ("" if first == twice[0] else f" (as {first!r}: letter case aside)")
+                + "; expected distinct positioner names, also regardless of letter case (they "
+                f"name the columns of a measured log, read without it) (given: {' '.join(names)})"
             )
+        check_number(self.gravity, "mechanism.gravity", "m/s²", strict=False)
         chosen = None if self.coordinates.derived else self.coordinates.names
         independent = _independent(self.closure, chosen)
         object.__setattr__(self, "coordinates", PoseCoordinates(independent, chosen is None))

@@ -180,6 +180,7 @@ class _Model:
         traj: Trajectory,
         kinematics: tuple[PlatformState, JointState] | None = None,
     ) -> None:
+        mech.check_held()  # a machine built in Python too: never an allocation of a free platform
         self.mech = mech
         if kinematics is None:
             ps = platform_state(mech, traj)

@@ -257,7 +257,6 @@ def _build_mechanism(cfg: MechanismConfig) -> Mechanism:
     if pc.inertia is not None:
         inertia = np.asarray(pc.inertia, float)
         inertia = np.diag(inertia) if inertia.shape == (3,) else inertia
-        _check_inertia(inertia)
     platform = Platform(
         mass=mech.platform.mass if pc.mass is None else pc.mass,
         com=mech.platform.com if pc.com is None else np.asarray(pc.com, float),
@@ -300,25 +299,6 @@ def with_coordinates(mech: Mechanism, names: list[str]) -> Mechanism:
         message = str(exc).removeprefix("coordinates: ").removeprefix("mechanism: ")
         raise ConfigError(f"{field}: {message}") from None
     return built
-
-
-def _check_inertia(inertia: np.ndarray) -> None:
-    if not np.allclose(inertia, inertia.T, rtol=0, atol=1e-9 * np.abs(inertia).max()):
-        raise ConfigError(
-            f"mechanism.platform.inertia: expected a symmetric matrix, got {inertia.tolist()}"
-        )
-    eig = np.linalg.eigvalsh(inertia)
-    if eig.min() <= 0:
-        raise ConfigError(
-            f"mechanism.platform.inertia: expected a positive definite matrix "
-            f"(principal moments {eig.tolist()} kg·m²)"
-        )
-    if eig[0] + eig[1] < eig[2] * (1 - 1e-12):
-        raise ConfigError(
-            f"mechanism.platform.inertia: principal moments {eig.tolist()} kg·m² break the "
-            "triangle inequality (the two smaller must add up to at least the largest, as for "
-            "any rigid body)"
-        )
 
 
 def coordinate_formulas(

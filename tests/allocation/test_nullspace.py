@@ -215,11 +215,17 @@ def test_planar_closed_form_is_the_general_alignment(soft_problem):
     np.testing.assert_allclose(N2, N, atol=1e-12)
 
 
-def test_a_platform_the_components_do_not_hold_is_refused():
-    # Every rod passive: no unknown component along z, G has rank < 6.
-    from dynamics.mechanism import replace_axes
+def test_a_platform_the_components_do_not_hold_is_refused(monkeypatch):
+    # Every rod passive: no unknown component along z, G has rank < 6. The inverse dynamics
+    # refuses such a machine before it allocates (Mechanism.check_held); the allocation's own
+    # guard is tested here past it.
+    from dynamics.mechanism import Mechanism, replace_axes
 
     rods = {name: {"active": False} for name in ("1z", "2z", "3z", "4z")}
-    problem = make_problem(replace_axes(without_friction(wang2023()), **rods), step=1.0)
+    mech = replace_axes(without_friction(wang2023()), **rods)
+    with pytest.raises(ConfigError, match="the platform is not held"):
+        make_problem(mech, step=1.0)
+    monkeypatch.setattr(Mechanism, "check_held", lambda self: None)
+    problem = make_problem(mech, step=1.0)
     with pytest.raises(ConfigError, match="the platform is not held"):
         nullspace_basis(problem.matrix, problem.w)
