@@ -504,10 +504,11 @@ def inverse_dynamics(
     converged = delta <= tol
     if not np.all(converged):
         log.warning(
-            "friction did not converge at %d of %d samples after %d iterations",
+            "friction did not converge at %d of %d samples after %d iteration%s",
             int(np.sum(~converged)),
             traj.n,
             iteration,
+            "" if iteration == 1 else "s",
         )
     aj = model.active_joints
     drive = (T_rows[aj, jd[aj]] + friction.T[aj]).T

@@ -109,11 +109,14 @@ def _fixed_rest_check(
     rho = inscribed_radius(plane[3], sides)
     if np.any(worst > rho):
         i = int(np.flatnonzero(worst > rho)[0])
+        norm = float(np.linalg.norm(lc[i]))
         raise InfeasibleError(
             f"the {coef.allocation} allocation cannot hold the platform at s = {coef.s[i]:.6g}: "
-            f"the internal force at rest ‖f_int‖ = {np.linalg.norm(lc[i]):.6g} N exceeds the "
+            f"the internal force at rest ‖f_int‖ = {norm:.6g} N exceeds the "
             f"bound r = {limits.internal_force[i]:g} N (limits.internal_force; the planner keeps "
-            f"f_int in the {sides}-gon inscribed in the disc, {rho[i]:.6g} N from the centre)"
+            f"f_int in the {sides}-gon inscribed in the disc, {rho[i]:.6g} N from the centre)",
+            # beyond the disc itself, a breach whatever the polygon; else the planner's own
+            limit="limits.internal_force" if norm > limits.internal_force[i] else None,
         )
 
 

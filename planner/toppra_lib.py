@@ -31,6 +31,11 @@ class _Deferred(types.ModuleType):
     def __getattr__(self, attr: str) -> Any:
         if attr.startswith("__"):  # importlib's own probes (__path__, __spec__, …)
             raise AttributeError(attr)
+        # read while the stand-ins are in place (another thread, during toppra's import):
+        # out of the way first, or the import would find this module again
+        for name in (self._real, self._real.partition(".")[0]):
+            if isinstance(sys.modules.get(name), _Deferred):
+                del sys.modules[name]
         return getattr(importlib.import_module(self._real), attr)
 
 

@@ -120,7 +120,7 @@ def warm_up() -> None:
 PARENT_POLL = 1.0
 
 
-def local_worker_start(parent: int) -> None:
+def local_worker_start(parent: int, verbose: bool = False) -> None:
     """Start a local pool worker: :func:`warm_up`, and exit when the study's process is gone.
 
     A pool's workers end with the process that started them, except when it
@@ -135,12 +135,15 @@ def local_worker_start(parent: int) -> None:
     ----------
     parent : int
         The process id of the study's process.
+    verbose : bool
+        The study's ``-v``: log lines in full and INFO too
+        (:func:`studies.log_format.configure`).
     """
     import threading
 
     from studies.log_format import configure
 
-    configure(verbose=False)  # a case's warning reads as the study's own (studies.log_format)
+    configure(verbose)  # a case's warning reads as the study's own (studies.log_format)
 
     def watch() -> None:
         while os.getppid() == parent:

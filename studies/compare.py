@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from allocation import SampleStatus
+from allocation import SampleStatus, get_allocator
 from dynamics.newton_euler import InverseDynamicsResult
-from posture_align.errors import ConfigError
+from posture_align.errors import ConfigError, PostureAlignError
 from studies.allocation_keys import method_and_rule
 from studies.case import Case, allocation_options
 from studies.limits_check import REL_TOL, drive_excess, internal_force_excess
@@ -46,6 +46,10 @@ def parse_methods(text: str) -> list[tuple[str, str, dict[str, Any]]]:
         if not raw:
             continue
         method, rule = method_and_rule(raw, "--methods")
+        try:  # its backend too (a missing package), before any method runs
+            get_allocator(method)
+        except PostureAlignError as exc:
+            raise type(exc)(f"--methods: {raw}: {exc}") from None
         out.append((raw, method, {} if rule is None else {"rule": rule}))
     if not out:
         raise ConfigError(f"--methods: {text!r} names no method")
@@ -89,7 +93,8 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
     names = r.problem.actuator_names
     drive = np.abs(r.drive)
     # the largest excesses as the limits check counts them: within the tolerance
-    # max(rel_tol × |bound|, ABS_TOL) 0, a value that is not finite beyond by inf
+    # max(rel_tol × the drive's larger bound magnitude, ABS_TOL) 0, a value that is not
+    # finite beyond by inf
     excess = drive_excess(r.drive, case.limits, rel_tol).max(axis=0, initial=0.0)
     v_drive = float(np.max(excess, initial=0.0))
     internal = internal_force_excess(r.internal_force, case.limits, rel_tol)

@@ -266,11 +266,8 @@ def _wait_for_workers(client: Any, scheduler: str, timeout: float) -> None:
 
 
 def _worker_count(client: Any) -> int:
-    """The workers the scheduler has now (0 when it does not say)."""
-    try:
-        return len(client.scheduler_info().get("workers", {}))
-    except Exception:  # noqa: BLE001 - a scheduler that does not say: none known
-        return 0
+    """The workers the scheduler has now (0 when it does not say: :func:`_workers_now`)."""
+    return _workers_now(client) or 0
 
 
 def _workers_now(client: Any) -> int | None:

@@ -259,7 +259,8 @@ def new_pool(ctx: Any, workers: int) -> ProcessPoolExecutor:
         max_workers=workers,
         mp_context=ctx,
         initializer=local_worker_start,
-        initargs=(os.getpid(),),
+        # the study's -v (its root logger at INFO): the workers' log lines in the same form
+        initargs=(os.getpid(), logging.getLogger().isEnabledFor(logging.INFO)),
     )
 
 

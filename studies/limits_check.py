@@ -6,9 +6,11 @@ ones, ``dc``, ``mp``, ``wpinv``, ``dc-full``, included), a sample allocated
 ``exceeds-limits`` (:attr:`SampleStatus.EXCEEDS_LIMITS`); an ``infeasible``
 or ``solver-failed`` sample keeps its status.
 
-Round-off is not a violation: a value counts as beyond a bound b only by
-more than :func:`tolerance` (``REL_TOL`` × |b|, at least ``ABS_TOL`` N), so a
-bound equal to the peak drive, or 4.55e-13 N over it, is not flagged. A
+Round-off is not a violation: a value counts as beyond a bound only by more
+than :func:`tolerance` of its scale (``REL_TOL`` × m, at least ``ABS_TOL`` N;
+m a drive's larger bound magnitude max(|lower|, |upper|), :func:`bound_scale`,
+and the internal force's bound), so a bound equal to the peak drive, or
+4.55e-13 N over it, is not flagged. A
 plan is checked with its ``[plan] violation_tol`` as the relative tolerance
 when that is larger (:func:`plan_tolerance`): the excess its re-check accepts.
 

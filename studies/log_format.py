@@ -35,13 +35,14 @@ class TerseFormatter(logging.Formatter):
 def configure(verbose: bool) -> None:
     """The root logger's handler on stderr: INFO in full with ``verbose``, else WARNING tersely.
 
-    A handler already set (a test's capture, an embedding program's) is kept:
-    only its level is set, as :func:`logging.basicConfig` does.
+    A root logger that already has a handler (a test's capture, an embedding
+    program's) is left as it is, level and all, as :func:`logging.basicConfig`
+    leaves it.
     """
     root = logging.getLogger()
-    root.setLevel(logging.INFO if verbose else logging.WARNING)
     if root.handlers:
         return
+    root.setLevel(logging.INFO if verbose else logging.WARNING)
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter(VERBOSE) if verbose else TerseFormatter(TERSE))
     root.addHandler(handler)

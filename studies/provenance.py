@@ -56,7 +56,12 @@ def with_absolute_files(config: dict[str, Any], base: Path) -> dict[str, Any]:
             table = table.get(key) or {} if isinstance(table, dict) else {}
         value = table.get(keys[-1]) if isinstance(table, dict) else None
         if isinstance(value, str) and value and not Path(value).is_absolute():
-            table[keys[-1]] = str((base / value).resolve())
+            # the case file's folder first; a file found only as named (a study's measured
+            # log may be, studies.sweep) where it was found
+            here = base / value
+            table[keys[-1]] = str(
+                (here if here.exists() or not Path(value).exists() else Path(value)).resolve()
+            )
     return config
 
 

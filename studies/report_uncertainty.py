@@ -225,32 +225,39 @@ def groups(
 
 
 #: The one drive bound a rest check's message names (``(limits.drive.2z)``).
-_REST_BOUND = re.compile(r"\(limits\.drive\.([^)\s]+)\)")
+_REST_BOUND = re.compile(r"\((?:see )?limits\.drive\.([^)\s]+)\)")
 #: What a rest check's message says (planner.stage): the platform is not held still.
 _AT_REST = ("at rest", "hold the platform")
 
 
-def rest_breach(row: dict[str, Any]) -> str | None:
-    """The actuator whose bound an infeasible row broke at rest, when the row names one.
+def broken_limit(row: dict[str, Any]) -> str | None:
+    """The one limit an infeasible row broke at rest, when the row names one (its path).
 
     A plan the machine cannot even hold still has no motion and so no metrics;
-    its ``broken_limit`` column names the bound (``limits.drive.2z``), as its
-    error does (``drive 2z = 1830.61 N at rest is outside [-4000, 1745] N
-    (limits.drive.2z)``): a known breach of that bound. A row without that
-    column (a summary written before it) is read from the error's text, where
-    a drive named beside the internal-force bound (a ``free`` plan: the drive
-    or that bound would break) is no single breach either.
+    its ``broken_limit`` column names the limit every motion breaks
+    (``limits.drive.2z``, ``limits.internal_force``), as its error does
+    (``drive 2z = 1830.61 N at rest is outside [-4000, 1745] N
+    (limits.drive.2z)``): a known breach of it. An empty cell: no single limit
+    is to blame. A row without the column (a summary written before it) is
+    read from the error's text, drives only, where a drive named beside the
+    internal-force bound (a ``free`` plan: the drive or that bound would
+    break) is no single breach either.
     """
     if row.get("status") != "infeasible" or _number(row.get("max_drive_violation")) is not None:
         return None
-    limit = str(row.get("broken_limit") or "")
-    if limit:  # the planner's own word
-        return limit.removeprefix("limits.drive.") if limit.startswith("limits.drive.") else None
+    if "broken_limit" in row:  # the planner's own word
+        return str(row.get("broken_limit") or "") or None
     error = str(row.get("error") or "")
     if "(limits.internal_force" in error or not any(w in error for w in _AT_REST):
         return None
     found = _REST_BOUND.findall(error)
-    return found[0] if len(set(found)) == 1 else None
+    return f"limits.drive.{found[0]}" if len(set(found)) == 1 else None
+
+
+def rest_breach(row: dict[str, Any]) -> str | None:
+    """The actuator whose bound an infeasible row broke at rest (:func:`broken_limit`)."""
+    limit = broken_limit(row) or ""
+    return limit.removeprefix("limits.drive.") if limit.startswith("limits.drive.") else None
 
 
 def with_case_failures(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -323,7 +330,9 @@ def exceedances(
                 for r, b in zip(members, breach, strict=True)
             ]
         events["internal-force bound"] = [
-            (beyond(r, "max_f_int_violation"), _has_value(r, "max_f_int_violation"))
+            (True, True)
+            if broken_limit(r) == "limits.internal_force"
+            else (beyond(r, "max_f_int_violation"), _has_value(r, "max_f_int_violation"))
             for r in members
         ]
         events["any limit, or infeasible"] = [(not holds_limits(r), True) for r in members]

@@ -14,6 +14,10 @@ import json
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+#: The version of the limits check's rule, in the digest: 2 since a drive's tolerance is of its
+#: larger bound magnitude max(|lower|, |upper|) (1: of each bound's own magnitude).
+LIMITS_RULE = 2
+
 
 def study_digest(
     analyses: Sequence[Mapping[str, Any]],
@@ -50,6 +54,9 @@ def study_digest(
         "cases": list(cases),
         "inputs": dict(inputs),
         "version": version,
+        # the rule that says "beyond a bound" (studies.limits_check.bound_scale): a folder
+        # whose rows were judged by another is not resumed into one table with these
+        "limits_rule": LIMITS_RULE,
     }
     if series != "all":  # what the rows store; the default leaves the digest as it was
         digested["series"] = series

@@ -104,6 +104,7 @@ def format_table(summary: dict[str, Any]) -> str:
 
 def per_sample(seconds: float) -> str:
     """A time per sample in the unit that reads best: ``39.7 µs``, ``3.68 ms``, ``1.2 s``."""
+    seconds = float(f"{seconds:.3g}")  # rounded first: 9.996e-4 s is 1 ms, not 1e+03 µs
     if seconds >= 1.0:
         return f"{seconds:.3g} s"
     if seconds >= 1e-3:

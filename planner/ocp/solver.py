@@ -422,13 +422,15 @@ class OcpSolver:
                 raise InfeasibleError(
                     f"plan: {where}: drive {name} = {res.drive[k, j]:.6g} N is outside "
                     f"[{lim.drive[j, 0]:g}, {lim.drive[j, 1]:g}] N with the {method} allocation "
-                    f"(see limits.drive.{name})"
+                    f"(see limits.drive.{name})",
+                    limit=f"limits.drive.{name}",
                 )
             if res.internal_force[k] > lim.internal_force * (1 + 1e-9):
                 raise InfeasibleError(
                     f"plan: {where}: the {method} allocation needs an internal force of "
                     f"{res.internal_force[k]:.6g} N > limits.internal_force = "
-                    f"{lim.internal_force:g} N"
+                    f"{lim.internal_force:g} N",
+                    limit="limits.internal_force",
                 )
 
     def _result(

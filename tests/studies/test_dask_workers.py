@@ -50,7 +50,7 @@ allocations = ["dc"]
 [sweep]
 "mechanism.platform.mass" = [400.0, 561.0, 800.0]
 """
-UNCONVERGED = "friction did not converge at 11 of 11 samples after 1 iterations"
+UNCONVERGED = "friction did not converge at 11 of 11 samples after 1 iteration"
 
 
 # ------------------------------------------------------------------ the watch, alone
@@ -268,12 +268,13 @@ def test_the_case_warnings_of_workers_at_an_address_reach_the_study_once(tmp_pat
     assert not [p for p in plugins if p.startswith("posture-align")], plugins
 
 
+@pytest.mark.parametrize("verbose", [[], ["-v"]], ids=["terse", "verbose"])
 @pytest.mark.parametrize("where", [[], ["--scheduler", "local"]], ids=["pool", "dask-local"])
-def test_the_case_warnings_are_printed_once_on_the_study_s_terminal(tmp_path, where):
+def test_the_case_warnings_are_printed_once_on_the_study_s_terminal(tmp_path, where, verbose):
     if where:
         pytest.importorskip("dask.distributed")
     path, out = study(tmp_path, UNCONVERGED_STUDY), tmp_path / "out"
-    cmd = [sys.executable, "-m", "studies.cli", "study", str(path), "--out", str(out)]
+    cmd = [sys.executable, "-m", "studies.cli", *verbose, "study", str(path), "--out", str(out)]
     proc = subprocess.run(
         [*cmd, "--workers", "2", "--no-progress", *where],
         env={**os.environ, "PYTHONPATH": str(ROOT)},
@@ -285,5 +286,7 @@ def test_the_case_warnings_are_printed_once_on_the_study_s_terminal(tmp_path, wh
     said = sorted(line for line in proc.stderr.splitlines() if UNCONVERGED in line)
     # the same line wherever it ran: forwarded to the study's process (Dask) or printed by
     # a pool worker on the terminal it shares, in the command line's format
-    expected = [f"warning: case-000{k}: {UNCONVERGED}" for k in range(3)]
+    # (with -v, in full: the level and the logger's name)
+    head = "WARNING dynamics.newton_euler: " if verbose else "warning: "
+    expected = [f"{head}case-000{k}: {UNCONVERGED}" for k in range(3)]
     assert said == expected, proc.stderr

@@ -304,14 +304,28 @@ def test_the_broken_limit_column_names_the_breach_and_a_free_plans_drive_is_none
 
     base = {"status": "infeasible", "error": "no motion", "broken_limit": "limits.drive.2z"}
     assert rest_breach(base) == "2z"
-    assert rest_breach({**base, "broken_limit": "", "error": REST_ERROR}) == "2z"  # old rows
+    # an empty cell is the planner's "no single limit", whatever the text
+    assert rest_breach({**base, "broken_limit": "", "error": REST_ERROR}) is None
+    old = {"status": "infeasible", "error": REST_ERROR}  # a summary written before the column
+    assert rest_breach(old) == "2z"
+    ocp = "plan: the platform cannot be held at rest …: drive 2z = 1800 N … (see limits.drive.2z)"
+    assert rest_breach({**old, "error": ocp}) == "2z"
     free = (
         "no allocation can hold the platform at s = 0: drive Az is at least 1372 N for every "
         "allocation with ‖f_int‖ ≤ 500 N (limits.internal_force), beyond its upper bound "
         "100 N (limits.drive.Az)"
     )
-    assert rest_breach({**base, "broken_limit": "", "error": free}) is None
+    assert rest_breach({**old, "error": free}) is None
     assert rest_breach({**base, "status": "ok"}) is None
+    # a fixed allocation whose internal force at rest is beyond its bound: that bound's breach
+    rows = [
+        {**r, "broken_limit": "limits.internal_force"} if r["status"] == "infeasible" else r
+        for r in _rows()
+    ]
+    found = {e.limit: e for e in exceedances(rows, [], {r["case"]: LIMITS for r in rows})}
+    e = found["internal-force bound"]
+    assert (e.exceeded, e.cases, e.without_value) == (4, 16, 0)
+    assert found["drive bound 2z"].without_value == 4  # not a drive's breach
 
 
 def test_an_infeasible_plan_at_rest_names_its_limit_and_keeps_it_through_pickling():
@@ -335,6 +349,12 @@ def test_an_infeasible_plan_at_rest_names_its_limit_and_keeps_it_through_picklin
     with pytest.raises(InfeasibleError, match=r"at rest .*\(limits\.drive\.2z\)") as info:
         get_planner("toppra")(problem)
     assert info.value.limit == "limits.drive.2z"
+    ocp = PlanProblem(
+        mechanism=mech, limits=lim, path=path, grid=50, allocation="dc", method="ocp"
+    )
+    with pytest.raises(InfeasibleError, match=r"at rest .*\(see limits\.drive\.2z\)") as got:
+        get_planner("ocp")(ocp)  # refused at its start pose, before any solve
+    assert got.value.limit == "limits.drive.2z"
     again = pickle.loads(pickle.dumps(info.value))
     assert (str(again), again.limit) == (str(info.value), "limits.drive.2z")
     lost = pickle.loads(pickle.dumps(UnreachablePoseError("out of reach", 7)))

@@ -183,3 +183,17 @@ def test_a_polygon_rule_is_spelt_alike_on_every_command(tmp_path, capsys):
             if "centre" in argv[-1]
             else "'dc:center': only polygon takes a ':rule' suffix" in err
         ), err
+
+
+def test_a_method_whose_backend_is_missing_is_refused_before_any_runs(monkeypatch):
+    from posture_align.errors import SolverError
+    from studies import compare
+
+    def missing(name):
+        if name == "qp":
+            raise SolverError("allocation 'qp' needs the package osqp, which is not installed")
+        return object()
+
+    monkeypatch.setattr(compare, "get_allocator", missing)
+    with pytest.raises(SolverError, match=r"^--methods: qp: allocation 'qp' needs the package"):
+        compare.parse_methods("dc,qp")

@@ -110,3 +110,4 @@ def test_a_time_per_sample_reads_in_its_own_unit():
     from studies.summary import per_sample
 
     assert [per_sample(x) for x in (3.97e-5, 6.76e-3, 1.2)] == ["39.7 µs", "6.76 ms", "1.2 s"]
+    assert [per_sample(x) for x in (9.996e-4, 0.9996)] == ["1 ms", "1 s"]  # rounded, then unit
