@@ -95,9 +95,22 @@ def _fixed_rest_check(
     if bad.any():
         i, k = np.argwhere(bad)[0]
         name = coef.actuator_names[k]
+        friction = 0.0 if fold is None else float(fold[i, k])
+        # with friction the rows' constant term is the load at rest and the friction the
+        # motion meets there (the fold): say which, so that a breakaway is not read as weight
+        at_rest = abs(friction) <= 1e-9 * max(1.0, abs(float(c[i, k])))
+        head, what = (
+            (f"cannot hold the platform at s = {coef.s[i]:.6g}", "at rest")
+            if at_rest
+            else (
+                f"cannot move the platform past s = {coef.s[i]:.6g}, even slowly",
+                f"there ({float(coef.drive_c[i, k]):.6g} N to hold it at rest, "
+                f"{friction:+.6g} N the friction of the motion)",
+            )
+        )
         raise InfeasibleError(
-            f"the {coef.allocation} allocation cannot hold the platform at s = {coef.s[i]:.6g}: "
-            f"drive {name} = {c[i, k]:.6g} N at rest is outside [{lb[i, k]:g}, {ub[i, k]:g}] N "
+            f"the {coef.allocation} allocation {head}: "
+            f"drive {name} = {c[i, k]:.6g} N {what} is outside [{lb[i, k]:g}, {ub[i, k]:g}] N "
             f"(limits.drive.{name}); first of {int(bad.any(axis=1).sum())} grid points",
             limit=f"limits.drive.{name}",
         )

@@ -53,8 +53,8 @@ def summarize(
         "method": result.method,
         "samples": result.n,
         "peak_drive": {n: float(v) for n, v in zip(names, drive.max(axis=0), strict=True)},
-        "rms_drive": {
-            n: float(v) for n, v in zip(names, np.sqrt((drive**2).mean(axis=0)), strict=True)
+        "rms_drive": {  # a drive near the float range squares to inf: that rms is inf
+            n: float(v) for n, v in zip(names, _rms(drive), strict=True)
         },
         "peak_internal_force": float(result.internal_force.max()),
         "peak_lateral_force": float(result.lateral_force.max()),
@@ -110,3 +110,9 @@ def per_sample(seconds: float) -> str:
     if seconds >= 1e-3:
         return f"{1e3 * seconds:.3g} ms"
     return f"{1e6 * seconds:.3g} µs"
+
+
+def _rms(values: np.ndarray) -> np.ndarray:
+    """Root mean square of each column, without numpy's overflow warning (inf stays inf)."""
+    with np.errstate(over="ignore"):
+        return np.asarray(np.sqrt((values**2).mean(axis=0)))

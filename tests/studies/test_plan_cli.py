@@ -139,6 +139,18 @@ def test_an_export_step_longer_than_the_plan_names_where_it_was_given(tmp_path, 
     assert got == 2 and err.startswith("error: --export-step: 10000 s is longer than the plan")
 
 
+def test_a_drive_the_friction_of_the_motion_breaks_is_not_said_to_fail_at_rest(tmp_path, capsys):
+    """2x holds the platform still with ~0 N; the passive axes' friction needs 12.5 N of it
+    as soon as the platform moves: the message names the friction, not the rest."""
+    examples = Path(__file__).resolve().parents[2] / "studies" / "examples"
+    text = (examples / "plan.toml").read_text() + "\n[limits.drive]\n2x = [-5.0, 5.0]\n"
+    case = write(tmp_path, text)
+    got, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert got == 3
+    assert "the dc allocation cannot move the platform past s = " in err and "even slowly" in err
+    assert "N to hold it at rest, +" in err and "N the friction of the motion)" in err
+
+
 def test_plan_without_a_path_table(tmp_path, capsys):
     case = write(tmp_path, "[plan]\ngrid = 40\n")
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o")
