@@ -11,16 +11,13 @@ returns NaN or a status ``ok`` on nonsense.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.frozen import frozen_array
 from posture_align.errors import ConfigError
-
-if TYPE_CHECKING:
-    from dynamics.mechanism import Axis, Rod
 
 __all__ = ["check_axis", "check_inertia", "check_number", "check_rod", "finite_array"]
 
@@ -45,13 +42,17 @@ def check_number(value: Any, field: str, unit: str, low: float = 0.0, strict: bo
         )
 
 
-def check_axis(axis: Axis, where: str) -> None:
-    """An axis's carriage mass (kg, >= 0) and servo compliance (m/N, >= 0)."""
+def check_axis(axis: Any, where: str) -> None:
+    """An axis's carriage mass (kg, >= 0) and servo compliance (m/N, >= 0).
+
+    ``axis`` is a :class:`dynamics.mechanism.Axis` (not imported here: the
+    mechanism module imports this one).
+    """
     check_number(axis.mass, f"{where}.mass", "kg", strict=False)
     check_number(axis.servo_compliance, f"{where}.servo_compliance", "m/N", strict=False)
 
 
-def check_rod(rod: Rod, where: str) -> None:
+def check_rod(rod: Any, where: str) -> None:
     """A rod's elastic data: every field finite; > 0 but ``guide_span`` (>= 0), ``home_height``.
 
     ``home_height`` is a joint displacement (a horizontal rod's may be 0 or

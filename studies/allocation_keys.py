@@ -66,7 +66,7 @@ def method_and_rule(spelled: str, field: str) -> tuple[str, str | None]:
     """
     from allocation import check_method
     from posture_align.errors import ConfigError
-    from studies.sweep_checks import POLYGON_RULES
+    from studies.config import POLYGON_RULES
 
     method, colon, rule = spelled.partition(":")
     try:

@@ -284,6 +284,14 @@ class AllocationConfig(_Model):
     optimum_rtol: float | None = Field(default=None, ge=0.0, le=0.1)
 
 
+#: The polygon rules an allocation ``polygon:<rule>`` may name.
+POLYGON_RULES: tuple[str, ...] = tuple(
+    a
+    for t in typing.get_args(AllocationConfig.model_fields["rule"].annotation)
+    for a in typing.get_args(t)
+)
+
+
 class LimitsConfig(_Model):
     """``[limits]``: strokes (m), velocities (m/s), accelerations (m/s²), drives (N)."""
 

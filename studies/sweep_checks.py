@@ -10,21 +10,14 @@ than once per draw with its random values.
 from __future__ import annotations
 
 import copy
-import typing
 from typing import Any
 
 from pydantic import ValidationError
 
 from posture_align.errors import ConfigError, PostureAlignError
-from studies.config import AllocationConfig, CaseConfig, echo, error_field
+from studies.config import POLYGON_RULES, CaseConfig, echo, error_field
 from studies.sampling import Distribution
 
-#: The polygon rules an allocation ``polygon:<rule>`` may name.
-POLYGON_RULES: tuple[str, ...] = tuple(
-    a
-    for t in typing.get_args(AllocationConfig.model_fields["rule"].annotation)
-    for a in typing.get_args(t)
-)
 #: pydantic error types that say a value has the wrong type or length, whatever its value.
 SHAPE_ERRORS = frozenset(
     {"too_short", "too_long", "int_type", "int_from_float", "float_type", "list_type"}

@@ -17,6 +17,7 @@ from posture_align.version import version
 from studies.cli import main
 from studies.dataset import SCHEMA_FILE, SERIES_PREFIX, read_results
 from studies.series_select import check_setting, selected
+from studies.study_digest import LIMITS_RULE
 from studies.sweep import load_study
 from tests._helpers import TIMING
 
@@ -112,8 +113,8 @@ def reference(tmp_path_factory):
 def test_the_default_stores_every_series_and_keeps_the_digest(reference, tmp_path):
     study = load_study(write(tmp_path))
     assert study.series == "all"
-    # the digest of a study without the key is computed as before the key existed,
-    # so that folders written before it resume
+    # the digest of a study without the key is computed as before the key existed
+    # (with the limits check's rule, which it has held since that rule changed)
     old = hashlib.sha256(
         json.dumps(
             {
@@ -121,6 +122,7 @@ def test_the_default_stores_every_series_and_keeps_the_digest(reference, tmp_pat
                 "cases": [c.data for c in study.cases],
                 "inputs": study.inputs,
                 "version": version(),
+                "limits_rule": LIMITS_RULE,
             },
             sort_keys=True,
             default=str,
