@@ -144,5 +144,11 @@ def check_strokes(
         f"joint {mech.joint_names[j]} leaves its stroke [{lo[j]:g}, {hi[j]:g}] m at "
         f"{variable} = {t[k]:.6g}{unit} (sample {k}): d = {d[k, j]:.6g} m "
         f"({int(bad[:, j].sum())} samples out of stroke on this joint; "
-        f"see limits.stroke.{mech.joint_names[j]})"
+        f"see limits.stroke.{mech.joint_names[j]})" + _others_out(mech, bad, j)
     )
+
+
+def _others_out(mech: Mechanism, bad: NDArray[np.bool_], first: int) -> str:
+    """``; also out of stroke: 2z 3z`` — the other joints that leave theirs, or ``""``."""
+    others = [mech.joint_names[j] for j in np.flatnonzero(bad.any(axis=0)) if j != first]
+    return f"; also out of stroke: {' '.join(others)}" if others else ""

@@ -358,9 +358,10 @@ def coordinate_formulas(
         )
     missing = [n for n in coordinates.names if n not in given]
     if missing:
+        also = f"; {' '.join(missing[1:])} too" if len(missing) > 1 else ""
         raise ConfigError(
             f"{table}.{missing[0]}: required when {table}.kind = 'expression' (an "
-            f"expression of {variable} for each of the machine's coordinates, {names})"
+            f"expression of {variable} for each of the machine's coordinates, {names}){also}"
         )
     return {n: str(given[n]) for n in coordinates.names}
 

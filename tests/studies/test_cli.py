@@ -588,3 +588,20 @@ def test_a_case_that_does_not_build_is_named_by_its_file_as_when_invalid(tmp_pat
     assert err == (
         f"error: {case}: trajectory.time: stop = -1.0 s with start = 0.0 s; expected stop > start"
     )
+
+
+def test_every_joint_out_of_stroke_and_every_missing_coordinate_is_named(tmp_path, capsys):
+    """Not only the first: the strokes of all joints out of theirs, the coordinates missing."""
+    low = tmp_path / "low.toml"
+    low.write_text('[trajectory]\nkind = "expression"\nz = "0.56"\nalpha = "0"\nbeta = "0"\n')
+    assert main(["inverse-dynamics", str(low), "--out", str(tmp_path / "a"), "--no-plots"]) == 2
+    assert capsys.readouterr().err.rstrip().endswith("; also out of stroke: 2z 3z 4z")
+    six = tmp_path / "six.toml"
+    six.write_text(
+        '[mechanism]\npreset = "3ppps"\n'
+        '[trajectory]\nkind = "expression"\nz = "1.0"\nalpha = "0"\nbeta = "0"\n'
+    )
+    assert main(["inverse-dynamics", str(six), "--out", str(tmp_path / "b"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.rstrip()
+    assert "trajectory.x: required when trajectory.kind = 'expression'" in err
+    assert err.endswith("; y gamma too")
