@@ -162,13 +162,18 @@ def render(
     """
     plots = metric_figures(rows, paths, study)
     failed = [r for r in rows if r.get("status") != "ok"]
+    grid: list[str] = []  # a sampling study's grid points are ranked one by one
+    if study is not None and study.sampling is not None:
+        from studies.report_uncertainty import grid_columns
+
+        grid = grid_columns(study, rows)
     parts = [
         f"<h1>Study {html.escape(name)}</h1>",
         f"<p>{count(len({r['case'] for r in rows}), 'case')}, {count(len(rows), 'row')}, "
         f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
         _series_note(study),
         extra_html,
-        ranking_html(rows),
+        ranking_html(rows, grid),
         friction_note(rows),
     ]
     if study is not None and study.sampling is not None:

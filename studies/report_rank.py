@@ -21,6 +21,7 @@ of another (``wpinv``, ``qp``) 1e-12 N: both are zero, and neither wins.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 from studies.report_rows import LIMIT_RTOL, _number, _table, force_scale, holds_limits
@@ -151,14 +152,23 @@ def _finite(v: Any) -> float | None:
     return y if y is not None and math.isfinite(y) else None
 
 
-def _by_analysis(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[str, Any]]]]:
-    """Rows by analysis, case and strategy; a failed case's ``-`` rows register the case only."""
+def _by_analysis(
+    rows: list[dict[str, Any]], grid: Sequence[str] = ()
+) -> dict[str, dict[str, dict[str, dict[str, Any]]]]:
+    """Rows by analysis (and grid point), case and strategy.
+
+    A failed case's ``-`` rows register the case only. With ``grid`` (the
+    grid keys of a sampling study) each grid point is ranked on its own:
+    ``plan-toppra (limits.drive.2z=[-4000.0, 1745.0])``.
+    """
     out: dict[str, dict[str, dict[str, dict[str, Any]]]] = {}
     for r in rows:
         label = str(r.get("analysis", "-"))
         if label == "-":  # a case with no result recorded: no analysis to rank it in
             continue
-        cases = out.setdefault(label, {}).setdefault(str(r["case"]), {})
+        where = ", ".join(f"{c.removeprefix('mechanism.')}={r.get(c)}" for c in grid)
+        group = label + (f" ({where})" if where else "")
+        cases = out.setdefault(group, {}).setdefault(str(r["case"]), {})
         if r.get("method") not in (None, "-"):
             cases[f"{label}:{r['method']}"] = r
     return out
@@ -220,7 +230,7 @@ def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) ->
     return out
 
 
-def best_strategies(rows: list[dict[str, Any]]) -> list[Ranking]:
+def best_strategies(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> list[Ranking]:
     """Per analysis and metric, the best eligible strategy over the same cases.
 
     Parameters
@@ -228,6 +238,10 @@ def best_strategies(rows: list[dict[str, Any]]) -> list[Ranking]:
     rows : list of dict
         Summary rows (``case``, ``analysis``, ``method``, ``status``, the metrics
         and the limit excesses).
+    grid : sequence of str
+        The grid keys of a sampling study: each grid point is ranked on its
+        own (a swept bound's tightest point would otherwise make every
+        strategy ineligible for all of them). Default none: all cases together.
 
     Returns
     -------
@@ -241,7 +255,7 @@ def best_strategies(rows: list[dict[str, Any]]) -> list[Ranking]:
         id:wpinv"``). Lower is better.
     """
     out = []
-    for label, by_case in _by_analysis(rows).items():
+    for label, by_case in _by_analysis(rows, grid).items():
         out += _rank_analysis(label, by_case)
     return out
 
@@ -255,9 +269,12 @@ def _flag_text(flagged: dict[str, tuple[int, int]], cases: int) -> str:
     return "; ".join(parts) or "none"
 
 
-def ranking_html(rows: list[dict[str, Any]]) -> str:
-    """The report's section "Best strategy per metric": its rule and its table."""
-    best = best_strategies(rows)
+def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
+    """The report's section "Best strategy per metric": its rule and its table.
+
+    ``grid``: a sampling study's grid keys, each grid point ranked on its own.
+    """
+    best = best_strategies(rows, grid)
     lines = []
     for b in best:
         ran = b.cases - b.idle

@@ -207,6 +207,12 @@ def _choice_text(v: Any) -> str:
     return text if len(text) <= MAX_CHOICE_CHARS else text[: MAX_CHOICE_CHARS - 1] + "…"
 
 
+def grid_columns(study: Study, rows: list[dict[str, Any]]) -> list[str]:
+    """The grid keys of a sampling study that vary among ``rows`` (each grid point a group)."""
+    grid = [c for c in study.paths if c not in study.sampled and c != "sample"]
+    return [c for c in grid if len({repr(r.get(c)) for r in rows}) > 1]
+
+
 def group_key(row: dict[str, Any], grid: list[str]) -> str:
     """``analysis:method`` and the row's grid values: the population a probability is of."""
     where = ", ".join(f"{c.removeprefix('mechanism.')}={row.get(c)}" for c in grid)
@@ -387,8 +393,7 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     if plan is None:
         return ""
     limits = {c.case_id: c.limits for c in study.cases}
-    grid = [c for c in study.paths if c not in study.sampled and c != "sample"]
-    grid = [c for c in grid if len({repr(r.get(c)) for r in rows}) > 1]
+    grid = grid_columns(study, rows)
     n_failed = sum(1 for r in rows if r.get("status") not in COMPUTED)
     parts = [
         "<h2>Uncertainty: sampled inputs</h2>",

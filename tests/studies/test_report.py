@@ -455,3 +455,29 @@ def test_with_no_eligible_strategy_the_table_says_so_without_counting_cases_of_n
     text = ranking_html(rows)
     assert "none eligible" in text and "none of 2: no strategy eligible" in text
     assert "without a value of every eligible strategy" not in text
+
+
+def test_a_sampling_study_ranks_each_grid_point_on_its_own():
+    """2z's bound swept as a grid key: at the tight point dc breaks it in some draws, at the
+    loose one it holds; pooled, dc would be ineligible everywhere."""
+    from studies.report_rank import best_strategies, ranking_html
+
+    rows = []
+    for hi in (2500.0, 2420.0):
+        for i in range(4):
+            for method, peak in (("dc", 2300.0 + 60.0 * i), ("qp", 2400.0)):
+                broke = method == "dc" and peak > hi
+                rows.append(
+                    {"case": f"{hi}-{i}", "analysis": "id", "method": method,
+                     "limits.drive.Cz": hi, "status": "infeasible" if broke else "ok",
+                     "peak_drive_Cz": peak, "limits_rel_tol": 1e-9,
+                     "max_drive_violation": max(0.0, peak - hi), "max_f_int_violation": 0.0}
+                )  # fmt: skip
+    pooled = {b.metric: b for b in best_strategies(rows)}
+    assert pooled["peak_drive_Cz"].best == "id:qp"  # dc broke 2z somewhere: not eligible
+    by_point = {(b.analysis, b.metric): b for b in best_strategies(rows, ["limits.drive.Cz"])}
+    loose = by_point[("id (limits.drive.Cz=2500.0)", "peak_drive_Cz")]
+    tight = by_point[("id (limits.drive.Cz=2420.0)", "peak_drive_Cz")]
+    assert loose.best == "id:dc" and loose.mean == pytest.approx(2390.0)
+    assert tight.best == "id:qp" and "id:dc" in tight.flagged
+    assert "id (limits.drive.Cz=2420.0)" in ranking_html(rows, ["limits.drive.Cz"])
