@@ -103,8 +103,9 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
     peak = drive.max(axis=0)
     for k, name in enumerate(names):
         row[f"peak_drive_{name}"] = float(peak[k])
-    for k, name in enumerate(names):  # column by column: numpy's pairwise sums of each
-        row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
+    with np.errstate(over="ignore"):  # a drive near the float range: its rms is inf, no warning
+        for k, name in enumerate(names):  # column by column: numpy's pairwise sums of each
+            row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
     for k, name in enumerate(names):  # signed bounds: the peak |drive| alone cannot tell
         row[f"drive_excess_{name}"] = float(excess[k])
     row.update(
