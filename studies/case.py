@@ -287,6 +287,13 @@ def with_coordinates(mech: Mechanism, names: list[str]) -> Mechanism:
         solve for (MODEL.md §8).
     """
     field = "mechanism.coordinates"
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError(
+            f"{field}: {' '.join(names)} names {' '.join(twice)} twice; expected "
+            f"{mech.dof} distinct coordinates of x y z alpha beta gamma "
+            f"(by default {' '.join(mech.coordinates.names)})"
+        )
     if len(names) != mech.dof:
         raise ConfigError(
             f"{field}: {' '.join(names)} are {len(names)}; this machine has {mech.dof} DOF "

@@ -387,6 +387,10 @@ ALL_SIX = 'x = "0"\ny = "0"\nz = "1.2"\nalpha = "0"\nbeta = "0"\ngamma = "0"\n'
         ),
         ('[mechanism]\ncoordinates = ["z", "alpha", "delta"]\n', "mechanism.coordinates"),
         (
+            '[mechanism]\ncoordinates = ["z", "z", "alpha"]\n',
+            "mechanism.coordinates: z z alpha names z twice; expected 3 distinct coordinates",
+        ),
+        (
             (EXAMPLES / "4dof.toml")
             .read_text()
             .replace('["z", "alpha", "beta", "x"]', '["z", "alpha", "beta", "y"]'),
