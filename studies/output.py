@@ -329,16 +329,26 @@ def write_numeric_csv(
     if text is not None and len(text) != len(values):
         raise ValueError(f"{path.name}: {len(text)} text cells for {len(values)} rows")
 
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    # Arrow's writer formats a double as its shortest round-trip text (``0``,
+    # ``0.00001``, ``1.5e+22``), some six times faster than Python's repr per value;
+    # "none" quoting refuses a text cell that would need quotes rather than write it
+    options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
+    width = len(header)
+
     def lines() -> Iterator[str]:
         yield ",".join(header) + "\n"
         for start in range(0, len(values), CSV_CHUNK_ROWS):
-            # tolist gives Python floats, whose repr is the shortest round-trip text
-            block = np.asarray(values[start : start + CSV_CHUNK_ROWS], dtype=float).tolist()
-            rows = [",".join(map(repr, row)) for row in block]
+            block = np.asarray(values[start : start + CSV_CHUNK_ROWS], dtype=float)
+            columns = [pa.array(block[:, k]) for k in range(block.shape[1])]
             if text is not None:
-                tail = text[start : start + CSV_CHUNK_ROWS]
-                rows = [f"{r},{t}" for r, t in zip(rows, tail, strict=True)]
-            yield "\n".join(rows) + "\n"
+                columns.append(pa.array(list(text[start : start + CSV_CHUNK_ROWS]), pa.string()))
+            batch = pa.RecordBatch.from_arrays(columns, names=[f"c{k}" for k in range(width)])
+            sink = pa.BufferOutputStream()
+            pa_csv.write_csv(batch, sink, options)
+            yield sink.getvalue().to_pybytes().decode("utf-8")
 
     atomic_write_text(path, lines())
 

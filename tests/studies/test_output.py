@@ -44,21 +44,34 @@ def test_the_streamed_csv_is_the_whole_csv(tmp_path, monkeypatch):
 
     import studies.output as output
 
-    monkeypatch.setattr(output, "CSV_CHUNK_ROWS", 7)  # many chunk boundaries, a short last one
     rng = np.random.default_rng(3)
     values = rng.normal(size=(50, 4)) * 10.0 ** rng.integers(-12, 12, size=(50, 4))
+    values[0] = [0.0, -0.0, 1.0, 5e-324]  # zero, its sign, an integer, the smallest subnormal
+    values[1] = [np.nan, np.inf, -np.inf, 1e22]
     text = [f"s{k}" for k in range(50)]
+    output.write_numeric_csv(tmp_path / "whole.csv", ["a", "b", "c", "d"], values, text)
+    monkeypatch.setattr(output, "CSV_CHUNK_ROWS", 7)  # many chunk boundaries, a short last one
     output.write_numeric_csv(tmp_path / "a.csv", ["a", "b", "c", "d"], values, text)
-    expected = "\n".join(
-        ["a,b,c,d,status"]
-        + [
-            ",".join(repr(float(v)) for v in row) + f",{s}"
-            for row, s in zip(values, text, strict=True)
-        ]
-    )
-    assert (tmp_path / "a.csv").read_text() == expected + "\n"
-    back = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1, usecols=range(4))
-    np.testing.assert_array_equal(back, values)  # round-trip precision
+    streamed = (tmp_path / "a.csv").read_text()
+    assert streamed == (tmp_path / "whole.csv").read_text()
+    lines = streamed.splitlines()
+    assert lines[0] == "a,b,c,d,status" and len(lines) == 51 and streamed.endswith("\n")
+    assert [line.rsplit(",", 1)[1] for line in lines[1:]] == text
+    back = np.array([[float(v) for v in line.split(",")[:4]] for line in lines[1:]])
+    np.testing.assert_array_equal(back, values)  # round-trip precision, nan and inf included
+    assert np.signbit(back[0, 1])  # -0.0 keeps its sign
+
+
+def test_a_csv_text_cell_that_would_need_quotes_is_refused(tmp_path):
+    import numpy as np
+    import pyarrow as pa
+    import pytest
+
+    import studies.output as output
+
+    with pytest.raises(pa.ArrowInvalid):
+        output.write_numeric_csv(tmp_path / "a.csv", ["a"], np.zeros((1, 1)), ["x,y"])
+    assert not (tmp_path / "a.csv").exists()
 
 
 def test_a_motion_the_memory_cannot_hold_is_refused_before_it_is_computed(
