@@ -10,6 +10,8 @@ than once per draw with its random values.
 from __future__ import annotations
 
 import copy
+import types
+import typing
 from typing import Any
 
 from pydantic import ValidationError
@@ -69,9 +71,11 @@ def _shape_message(d: Distribution, err: Any, where: str) -> str:
     kind = err["type"]
     if kind in ("too_short", "too_long"):
         bound = ctx.get("min_length" if kind == "too_short" else "max_length")
+        exact = fixed_length(where) == bound
+        how = "exactly" if exact else "at least" if kind == "too_short" else "at most"
         return (
-            f"{head}; {where} expects {'at least' if kind == 'too_short' else 'at most'} "
-            f"{bound} elements: write each parameter as a list of {bound} numbers"
+            f"{head}; {where} expects {how} {bound} elements: write each parameter as a "
+            f"list of {bound} numbers"
         )
     if kind in ("int_type", "int_from_float"):
         return (
@@ -81,6 +85,51 @@ def _shape_message(d: Distribution, err: Any, where: str) -> str:
     if kind == "list_type" and not d.vector:
         return f"{head}; {where} expects a list: write each parameter as a list, one per element"
     return f"{head}; {where}: {str(err['msg'])[:1].lower()}{str(err['msg'])[1:]}"
+
+
+def fixed_length(where: str) -> int | None:
+    """The one length a list field of the case takes (a 3-vector's 3), or None.
+
+    ``where`` is a field's dotted path in the case (list indices in brackets,
+    :func:`studies.config.error_field`); None when the path leaves the typed
+    models or the field's length may vary.
+    """
+    model: Any = CaseConfig
+    field = None
+    for part in where.split("."):
+        name = part.split("[", 1)[0]
+        fields = getattr(model, "model_fields", None)
+        if not fields or name not in fields:
+            return None
+        field = fields[name]
+        model = _model_of(field.annotation)
+    if field is None:
+        return None
+    marks = _length_marks(field)
+    low = {m.min_length for m in marks if getattr(m, "min_length", None) is not None}
+    high = {m.max_length for m in marks if getattr(m, "max_length", None) is not None}
+    return low.pop() if len(low) == 1 and low == high else None
+
+
+def _length_marks(field: Any) -> list[Any]:
+    """A field's own metadata and that of an ``Annotated`` in its union (``Vec3 | None``)."""
+    marks = list(field.metadata)
+    union = typing.get_origin(field.annotation) in (typing.Union, types.UnionType)
+    for arg in typing.get_args(field.annotation) if union else ():
+        for extra in getattr(arg, "__metadata__", ()):
+            marks.extend(getattr(extra, "metadata", [extra]))
+    return marks
+
+
+def _model_of(annotation: Any) -> Any:
+    """The pydantic model inside an annotation (``X | None``, ``list[X]``), or None."""
+    if isinstance(annotation, type) and hasattr(annotation, "model_fields"):
+        return annotation
+    for arg in typing.get_args(annotation):
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None
 
 
 def check_allocations(analyses: list[Any]) -> list[str]:

@@ -342,7 +342,11 @@ def test_a_draw_that_makes_a_case_invalid_names_it(tmp_path, capsys):
         (
             '"mechanism.platform.com" = { uniform = [[-0.1, -0.05], [0.1, 0.05]] }',
             "sweep.mechanism.platform.com: uniform(low=[-0.1, -0.05], high=[0.1, 0.05]) draws "
-            "lists of 2 numbers; mechanism.platform.com expects at least 3 elements",
+            "lists of 2 numbers; mechanism.platform.com expects exactly 3 elements",
+        ),
+        (
+            '"mechanism.platform.com" = { uniform = [[0, 0, 0, 0], [1, 1, 1, 1]] }',
+            "draws lists of 4 numbers; mechanism.platform.com expects exactly 3 elements",
         ),
         (
             '"plan.grid" = { uniform = [50, 150] }',
@@ -446,3 +450,14 @@ def test_the_estimated_probability_covers_the_exact_one(tmp_path):
             assert (c.case_id in beyond) == (m > threshold)
     html = (tmp_path / "o" / "report.html").read_text()
     assert "Probability of exceeding each limit" in html and "Clopper" in html
+
+
+def test_the_one_length_of_a_list_field_is_read_from_the_case_models():
+    from studies.sweep_checks import fixed_length
+
+    assert fixed_length("mechanism.platform.com") == 3  # Vec3 | None
+    assert fixed_length("mechanism.positioners[0].anchor") == 3
+    assert fixed_length("mechanism.positioners") is None  # at least one, no most
+    assert fixed_length("mechanism.coordinates") is None  # 1 to 6
+    assert fixed_length("limits.drive.2z") is None  # inside a table keyed by name
+    assert fixed_length("no.such.field") is None
