@@ -42,7 +42,7 @@ from posture_align.errors import ConfigError, InfeasibleError
 from studies.align_tracking import TRACKING, compose, joint_move, resolve_tracking, simulate_motion
 from studies.alignment import NO_MOTION, align_points, motion_case, pose_table, start_goal
 from studies.wording import count
-from verification.machine_fit import full_pose, independent, stroke_excess
+from verification.machine_fit import also_beyond, full_pose, independent, stroke_excess
 from verification.tracker import PointSet, match, point_jacobian, point_residuals
 
 if TYPE_CHECKING:
@@ -484,7 +484,7 @@ def simulate_alignment(case: Case, alignment: Alignment, nominal: PointSet, meas
             x = max(beyond, key=lambda b: b.excess)
             cycle = _unmoved(common, start_time, "not moved: the measured pose is beyond a stroke")
             stop = (f"cycle {k}: the measured pose puts joint {x.joint} {1e3 * x.excess:.3g} mm "
-                    "beyond its stroke; no motion from there")
+                    f"beyond its stroke{also_beyond(beyond, x)}; no motion from there")
         start, goal = start_goal(a, mech)
         if cycle is None and np.max(np.abs(goal - start)) < NO_MOTION:
             cycle = _unmoved(common, start_time,

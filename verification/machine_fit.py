@@ -33,7 +33,7 @@ from posture_align.errors import InfeasibleError, SolverError
 from verification.tracker import point_jacobian, point_residuals
 
 __all__ = [
-    "STROKE_TOLERANCE", "MachineFit", "Reach", "StrokeExcess", "fit_on_machine",
+    "STROKE_TOLERANCE", "MachineFit", "also_beyond", "Reach", "StrokeExcess", "fit_on_machine",
     "full_pose", "independent", "joint_displacements", "joint_jacobian", "pose_jacobian",
     "reachable_pose", "stroke_excess",
 ]
@@ -245,6 +245,12 @@ def stroke_excess(mech: Mechanism, stroke: Array, d: Array) -> tuple[StrokeExces
         elif d[j] < lo - STROKE_TOLERANCE:
             out.append(StrokeExcess(name, float(d[j]), float(lo), float(lo - d[j])))
     return tuple(out)
+
+
+def also_beyond(beyond: tuple[StrokeExcess, ...], named: StrokeExcess) -> str:
+    """``"; also beyond its stroke: 1z 2z"``: the joints of ``beyond`` but ``named``, or ``""``."""
+    rest = [b.joint for b in beyond if b is not named]
+    return f"; also beyond its stroke: {' '.join(rest)}" if rest else ""
 
 
 def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, target: ArrayLike,

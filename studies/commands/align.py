@@ -81,7 +81,7 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import plan_case, plan_summary
     from studies.summary import machine_facts
-    from verification.machine_fit import stroke_excess
+    from verification.machine_fit import also_beyond, stroke_excess
 
     start, goal = start_goal(alignment, case.mechanism)
     beyond = stroke_excess(case.mechanism, alignment.stroke, alignment.measured_d)
@@ -89,7 +89,7 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
         x = max(beyond, key=lambda b: b.excess)
         return {"status": f"not planned: the measured pose puts joint {x.joint} at d = "
                 f"{x.needed:.6g} m, {1e3 * x.excess:.3g} mm beyond its stroke bound {x.bound:g} m "
-                f"(see limits.stroke.{x.joint})"}, [], EXIT_USAGE
+                f"(see limits.stroke.{x.joint}){also_beyond(beyond, x)}"}, [], EXIT_USAGE
     if np.max(np.abs(goal - start)) < NO_MOTION:
         return {"status": "no motion needed: the measured pose is the reachable pose"}, [], EXIT_OK
     mcase = motion_case(case, alignment)

@@ -332,6 +332,9 @@ def test_cli_measured_pose_beyond_a_stroke_writes_align_json_and_exits_2(tmp_pat
     code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
                             "--out", tmp_path / "o", "--no-plots")
     assert code == 2 and "joint Az at d = 1.32 m, 20 mm beyond" in err
+    # the platform 0.3 m up lifts all three z axes alike: each is named, not only the first
+    assert "also beyond its stroke: Bz Cz" in err
     report = json.loads((tmp_path / "o" / "align.json").read_text())
     assert report["motion"]["status"].startswith("not planned")
+    assert report["motion"]["status"].endswith("also beyond its stroke: Bz Cz")
     assert not (tmp_path / "o" / "trajectory.csv").exists()
