@@ -37,6 +37,7 @@ from studies.config import (
     read_mapping,
     validate_case,
 )
+from studies.config import POLYGON_RULES as POLYGON_RULES  # re-exported
 from studies.sampling import (
     SAMPLING_MODES,
     Distribution,
@@ -47,7 +48,6 @@ from studies.sampling import (
 )
 from studies.series_select import analysis_columns, check_patterns, check_setting
 from studies.study_digest import study_digest
-from studies.sweep_checks import POLYGON_RULES as POLYGON_RULES  # re-exported
 from studies.sweep_checks import (
     check_allocations,
     choice_problems,

@@ -17,7 +17,8 @@ from typing import Any
 from pydantic import ValidationError
 
 from posture_align.errors import ConfigError, PostureAlignError
-from studies.config import POLYGON_RULES, CaseConfig, echo, error_field
+from studies.allocation_keys import method_and_rule
+from studies.config import CaseConfig, error_field
 from studies.sampling import Distribution
 
 #: pydantic error types that say a value has the wrong type or length, whatever its value.
@@ -133,29 +134,26 @@ def _model_of(annotation: Any) -> Any:
 
 
 def check_allocations(analyses: list[Any]) -> list[str]:
-    """The problems of the analyses' methods: unknown names, bad polygon rules, no planner."""
-    from allocation import OPTIONS, get_allocator
+    """The problems of the analyses' methods: unknown names, bad polygon rules, no planner.
+
+    Each entry is checked by :func:`studies.allocation_keys.method_and_rule`,
+    the rule and wording of every command's ``--method``, and its strategy
+    loaded (a backend that is not installed is named here, not in every case).
+    """
+    from allocation import get_allocator
 
     errors = []
     for k, a in enumerate(analyses):
         for j, m in enumerate(a.allocations or []):
-            where = f"analyses[{k}].allocations[{j}]"
-            method, colon, rule = m.partition(":")
-            if a.kind == "plan" and method == "free" and not colon:
+            if a.kind == "plan" and m == "free":
                 continue
+            where = f"analyses[{k}].allocations[{j}]"
             try:
-                get_allocator(method)
+                get_allocator(method_and_rule(m, where)[0])
+            except ConfigError as exc:
+                errors.append(str(exc))
             except PostureAlignError as exc:
                 errors.append(f"{where}: {exc}")
-                continue
-            if colon:
-                if "rule" not in OPTIONS.get(method, ()):
-                    errors.append(f"{where}: {echo(m)}: method {method!r} takes no ':<rule>'")
-                elif rule not in POLYGON_RULES:
-                    errors.append(
-                        f"{where}: {echo(m)}: unknown rule; expected one of "
-                        f"{', '.join(POLYGON_RULES)}"
-                    )
         if a.kind == "plan" and a.method is None:
             errors.append(f"analyses[{k}].method: required for kind 'plan' (toppra or ocp)")
     return errors

@@ -370,10 +370,14 @@ def test_a_label_cannot_escape_out(tmp_path, capsys):
     [
         (
             'kind = "compare"\nallocations = ["polygon:bogus"]',
-            "analyses[0].allocations[0]: 'polygon:bogus': unknown rule",
+            "analyses[0].allocations[0]: 'polygon:bogus': unknown polygon rule 'bogus'; "
+            "expected one of",
         ),
-        ('kind = "compare"\nallocations = ["polygon:../../x"]', "unknown rule"),
-        ('kind = "compare"\nallocations = ["dc:center"]', "method 'dc' takes no ':<rule>'"),
+        ('kind = "compare"\nallocations = ["polygon:../../x"]', "unknown polygon rule '../../x'"),
+        (
+            'kind = "compare"\nallocations = ["dc:center"]',
+            "analyses[0].allocations[0]: 'dc:center': only polygon takes a ':rule' suffix",
+        ),
         ('kind = "compare"\nallocations = ["nope"]', "analyses[0].allocations[0]:"),
         (
             'kind = "plan"\nmethod = "toppra"\nallocations = ["dc"]',
