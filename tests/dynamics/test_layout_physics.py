@@ -17,6 +17,11 @@ data, solved with numpy). The only input taken from the code is the six pose
 coordinates and their rates (``PoseCoordinates.full_rates``), and those are
 checked against central differences first.
 
+With friction on, the drives' power less the friction's (every axis, in the
+direction of motion) is the energy's rate; and the drives of the layout with
+elastoplastic passive carriages converge at first order (backward Euler) as
+the sample step halves.
+
 Tolerances: quantities compared at round-off get a bound from the size of
 the quantity times a few hundred ulps; derivative checks get the order of
 their discretisation (central differences are O(h²): the error must fall by
@@ -428,7 +433,7 @@ def run(
     return mech, r, reference_of(mech, traj)
 
 
-@pytest.mark.parametrize("method", LINEAR)
+@pytest.mark.parametrize("method", [*LINEAR, "qp", "minmax"])
 @pytest.mark.parametrize("name", MACHINE_NAMES)
 def test_newton_euler_of_the_platform_about_its_centre_of_mass(name, method):
     """Σ F_i + m g + F_ext = m a_C; Σ (S_i − C)×F_i + M_ext + (P − C)×F_ext = I_b ω̇ + ω×I_b ω.
@@ -503,6 +508,21 @@ def test_power_of_the_drives_is_the_rate_of_the_energy(name, method):
     power = _power(mech, r)
     assert np.abs(power).max() > 1.0
     np.testing.assert_allclose(power, dE, rtol=0, atol=POWER_ROUND_OFF)
+
+
+@pytest.mark.parametrize("name", MACHINE_NAMES)
+def test_with_friction_the_drives_power_is_the_energy_rate_plus_the_dissipation(name):
+    """Σ drive·v + loads' power − Σ_j F_fr,j v_j (every axis, passive ones too) = dE/dt.
+
+    Active: drive_j = T_j·n_j + F_fr,j; passive: T_j·n_j = −F_fr,j; so the
+    friction of every axis, in the direction of motion, is what is dissipated.
+    """
+    mech, r, ref = run(name, "dc", friction=True)
+    assert r.converged.all()
+    _, dE = energy_and_rate(mech, ref)
+    dissipated = np.sum(r.friction * ref.v, axis=1)
+    assert np.abs(dissipated).max() > 1e-2  # W: friction does work
+    np.testing.assert_allclose(_power(mech, r) - dissipated, dE, rtol=0, atol=POWER_ROUND_OFF)
 
 
 @pytest.mark.parametrize("name", MACHINE_NAMES)
@@ -720,3 +740,26 @@ def test_minmax_keeps_the_bounds_and_is_no_worse_than_qp(name, actuator):
     tau, tau_qp = (np.max(np.abs(x) / scale, axis=1) for x in (drive, qp))
     assert np.all(tau <= tau_qp * (1 + MINMAX_RTOL) + 1e-9)
     assert np.mean(tau < tau_qp) > 0.5  # it does improve on qp's point
+
+
+# --------------------------------------------------------------------------- refinement
+
+#: Backward Euler of the bristle state is first order: successive differences
+#: of a step-halving sequence shrink by 2 (1.8 ... 2.2, as tests/dynamics/test_friction.py).
+RATIO_FIRST_ORDER = (1.8, 2.2)
+FRICTION_STEPS = (0.02, 0.01, 0.005)
+
+
+def test_stateful_friction_drives_converge_at_first_order_as_the_step_halves():
+    """wang2023_layout (elastoplastic passive carriages): drives at common times, steps halving."""
+    machine = load("example-wang2023_layout")
+    coarse = FRICTION_STEPS[0]
+    drive = []
+    for h in FRICTION_STEPS:
+        t = np.linspace(0.0, 8.0, round(8.0 / h) + 1)
+        r = inverse_dynamics(machine.mech, machine.trajectory(t), "dc")
+        assert r.converged.all()
+        drive.append(r.drive[:: round(coarse / h)])
+    d1, d2 = (np.abs(b - a).max() for a, b in zip(drive, drive[1:], strict=False))
+    assert d2 > 1e-3  # N: the passive axes' friction does depend on the step
+    assert RATIO_FIRST_ORDER[0] < d1 / d2 < RATIO_FIRST_ORDER[1]
