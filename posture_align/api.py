@@ -35,7 +35,9 @@ def inverse_dynamics(
     options : mapping or typed options, optional
         The method's options; with a case they are read from its config.
     **kwargs
-        ``tol`` (N) and ``max_iter`` of the friction fixed point, with a machine.
+        With a machine: ``limits`` (:class:`dynamics.limits.Limits`, default
+        the machine's own, as a case without ``[limits]``), and ``tol`` (N)
+        and ``max_iter`` of the friction fixed point.
 
     Returns
     -------
@@ -46,7 +48,9 @@ def inverse_dynamics(
     Raises
     ------
     ConfigError
-        For bad arguments (naming them), an unknown method or a motion out of stroke.
+        For bad arguments (naming them), an unknown method or a motion out of
+        stroke: a machine's motion is checked against its limits' strokes, and
+        its samples beyond their bounds are marked, as a case's are.
     """
     from dynamics.mechanism import Mechanism
     from posture_align.errors import ConfigError
@@ -54,9 +58,9 @@ def inverse_dynamics(
     if isinstance(case, Mechanism):
         if trajectory is None:
             raise ConfigError("inverse_dynamics: a machine needs a trajectory")
-        from dynamics.newton_euler import inverse_dynamics as run
+        from studies.run import machine_inverse_dynamics
 
-        return run(case, trajectory, method or "dc", options or {}, **kwargs)
+        return machine_inverse_dynamics(case, trajectory, method or "dc", options, **kwargs)
     if trajectory is not None or options is not None or kwargs:
         raise ConfigError(
             "inverse_dynamics: a case carries its own trajectory, options and tolerances; "

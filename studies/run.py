@@ -5,8 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 from dynamics.kinematics import joint_state, platform_state
-from dynamics.limits import check_strokes
+from dynamics.limits import Limits, check_strokes
+from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import InverseDynamicsResult, MotionDynamics, inverse_dynamics
+from dynamics.trajectory import Trajectory
 from studies.case import Case
 from studies.limits_check import mark_limits
 
@@ -88,3 +90,49 @@ def run_inverse_dynamics(
         motion=motion,
     )
     return mark_limits(result, case.limits)
+
+
+def machine_inverse_dynamics(
+    mech: Mechanism,
+    traj: Trajectory,
+    method: str = "dc",
+    options: Any = None,
+    limits: Limits | None = None,
+    **kwargs: Any,
+) -> InverseDynamicsResult:
+    """A machine's inverse dynamics along a trajectory, checked as a case's is.
+
+    What :func:`run_inverse_dynamics` does for a case file, for a machine and
+    a motion built in Python: the motion is refused when a joint leaves its
+    stroke, and the samples beyond the drive or internal-force bounds are
+    marked ``exceeds-limits``.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    traj : Trajectory
+        Its independent coordinates with derivatives, shape (n, dimension).
+    method : str
+        Allocation method.
+    options : mapping or typed options, optional
+        The method's options.
+    limits : Limits, optional
+        Strokes and bounds; default :meth:`dynamics.limits.Limits.defaults`
+        of the machine, as a case without ``[limits]`` has.
+    **kwargs
+        ``tol`` (N) and ``max_iter`` of the friction fixed point.
+
+    Raises
+    ------
+    ConfigError
+        If a joint leaves its stroke (naming the joint and the time), or for
+        an unknown method or bad options.
+    """
+    limits = Limits.defaults(mech) if limits is None else limits
+    ps = platform_state(mech, traj)
+    js = joint_state(mech, ps)
+    check_strokes(mech, limits, js.d, traj.t)
+    motion = MotionDynamics(mech, traj, (ps, js), read_only=True)
+    result = inverse_dynamics(mech, traj, method, options or {}, motion=motion, **kwargs)
+    return mark_limits(result, limits)

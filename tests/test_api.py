@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -135,3 +136,32 @@ def test_loading_a_case_loads_no_solver():
         _loaded_after("import posture_align as pa; pa.load_case('studies/examples/tight.toml')")
         == []
     )
+
+
+def test_a_machines_motion_out_of_stroke_is_refused_and_its_excess_marked():
+    import numpy as np
+
+    import posture_align as pa
+
+    tri = pa.presets.preset("3ppps")
+    t = np.linspace(0.0, 2.0, 51)
+
+    def motion(z: str):
+        return pa.trajectory_from_expressions(
+            t, coordinates=tri.coordinates, x="0", y="0", z=z, alpha="0", beta="0", gamma="0"
+        )
+
+    # a height typed in mm: the command line refuses it, and so does the API
+    with pytest.raises(pa.ConfigError, match=r"joint Az leaves its stroke .* d = 1249\.8 m"):
+        pa.inverse_dynamics(tri, motion("1250"))
+    ok = pa.inverse_dynamics(tri, motion("1.0 + 0.01*t"))
+    assert {str(s) for s in ok.status} == {"ok"}
+    # the limits given are the ones checked: a bound below Az's share marks every sample
+    limits = pa.Limits.defaults(tri)
+    drive = limits.drive.copy()
+    az = tri.actuator_names.index("Az")
+    drive[az] = [-100.0, 100.0]
+    low = pa.inverse_dynamics(tri, motion("1.0 + 0.01*t"), limits=replace(limits, drive=drive))
+    assert np.all(ok.drive[:, az] > 100.0)
+    assert {str(s) for s in low.status} == {"exceeds-limits"}
+    np.testing.assert_array_equal(low.drive, ok.drive)  # marked, not changed
