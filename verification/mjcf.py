@@ -54,7 +54,9 @@ class ModelLayout:
     spring_names : tuple of str
         Spring actuators ``"spring<i><e>"``, positioner-major, e in x, y, z.
     servo_names, motor_names : tuple of str
-        Position-controlled and force-controlled actuators, by joint name.
+        Position-controlled actuators, by joint name in the machine's actuator
+        order, and force-controlled ones in the order of ``force_controlled``
+        (that of the setpoints' columns).
     rod_joints : tuple of str
         The joint that carries each positioner's rod, in positioner order.
     """
@@ -178,10 +180,7 @@ def build_mjcf(
             )
             springs.append(name)
     for name in mech.actuator_names:
-        if name in force_controlled:
-            ET.SubElement(actuators, "motor", name=f"force{name}", joint=name, gear="1")
-            motors.append(name)
-        else:
+        if name not in force_controlled:
             ET.SubElement(
                 actuators,
                 "general",
@@ -192,6 +191,11 @@ def build_mjcf(
                 biasprm="0 0 0",
             )
             servos.append(name)
+    # the motors in the order the setpoints' columns come in (force_controlled's), not
+    # the actuators': a setpoint column k drives motor k
+    for name in force_controlled:
+        ET.SubElement(actuators, "motor", name=f"force{name}", joint=name, gear="1")
+        motors.append(name)
     ET.indent(root)
     return ModelLayout(
         xml=ET.tostring(root, encoding="unicode"),

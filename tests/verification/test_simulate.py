@@ -93,6 +93,18 @@ def test_force_controlled_axes_at_an_allocations_setpoints(method, motion):
     np.testing.assert_allclose(sim.drive[:, forced], model.drive[:, forced], rtol=1e-12)
 
 
+def test_force_setpoints_go_to_their_axes_whatever_the_order_they_are_named_in(motion):
+    # 4z before 2x: setpoint column k drives force_controlled[k], by name, not the k-th
+    # force-controlled actuator in the machine's order (which drove 2x with 4z's 1700 N)
+    mech = soft_rod(without_friction(wang2023()))
+    short = head(motion, 0.3)
+    ordered, _ = simulate(mech, short, SimulationOptions(force_controlled=("2x", "4z")))
+    swapped, model = simulate(mech, short, SimulationOptions(force_controlled=("4z", "2x")))
+    np.testing.assert_allclose(swapped.drive, ordered.drive, rtol=1e-12, atol=1e-9)
+    forced = [mech.actuator_names.index(a) for a in ("4z", "2x")]
+    np.testing.assert_allclose(swapped.drive[:, forced], model.drive[:, forced], rtol=1e-12)
+
+
 def test_softening_a_rod_shifts_the_sharing_as_dc_predicts(
     nominal_position, soft_position, motion
 ):
