@@ -21,8 +21,12 @@ internal_force : float
 f_ref : {"dc", "mp"} or array_like, shape (n, m) or (m,)
     Reference joint forces, N.
 scale : array_like, shape (n_act,), or mapping of actuator name to scale
-    Scales s_k of ``minmax`` (and ``polygon``'s minmax rule), N. Default
-    max(|lb_k|, |ub_k|).
+    Scales s_k of ``minmax`` (and ``polygon``'s minmax rule), N, one for both
+    signs of a drive. Default the bound on the side the drive is on: s⁺_k =
+    ub_k for a drive ≥ 0 and s⁻_k = −lb_k for one < 0 (:class:`DriveScales`),
+    so that a scaled drive of 1 is a drive at its bound on either side; a
+    side whose bound is not beyond 0 (ub_k ≤ 0, lb_k ≥ 0: the drive never
+    has that sign) takes max(|lb_k|, |ub_k|).
 """
 
 from __future__ import annotations
@@ -242,18 +246,62 @@ def reference_forces(problem: AllocationProblem, raw: Any = "dc") -> Array:
     return f
 
 
+@dataclass(frozen=True)
+class DriveScales:
+    """The ``minmax`` scales of each actuator's drive, one per sign, N.
+
+    A drive d_k ≥ 0 is scaled by s⁺_k, one < 0 by s⁻_k: the scaled drive is
+    max(d_k / s⁺_k, −d_k / s⁻_k), |d_k| / s_k when both are s_k.
+
+    Attributes
+    ----------
+    negative : ndarray, shape (n_act,)
+        s⁻_k, N, finite and > 0.
+    positive : ndarray, shape (n_act,)
+        s⁺_k, N, finite and > 0.
+    """
+
+    negative: Array
+    positive: Array
+
+    @classmethod
+    def of(cls, scale: DriveScales | Array) -> DriveScales:
+        """``scale`` itself, or one scale per actuator (n_act,) for both signs."""
+        if isinstance(scale, DriveScales):
+            return scale
+        s = np.asarray(scale, dtype=float)
+        return cls(s, s)
+
+    def scaled(self, drive: Array) -> Array:
+        """max(d / s⁺, −d / s⁻) of drives (..., n_act), N: the same shape, 1 at a bound."""
+        return np.asarray(np.maximum(drive / self.positive, -drive / self.negative))
+
+
+#: What the ``minmax`` functions take as scales: both signs', or one s_k per actuator (n_act,).
+ScaleLike = DriveScales | Array
+
+
 def scales(
     problem: AllocationProblem, options: MethodOptions | Mapping[str, Any] | None, bounds: Bounds
-) -> Array:
-    """The validated ``minmax`` scales s_k, shape (n_act,), N (option ``scale``)."""
+) -> DriveScales:
+    """The validated ``minmax`` scales s⁻_k and s⁺_k, each (n_act,), N (option ``scale``).
+
+    An actuator the ``scale`` option names gets its value for both signs; the
+    others the bound on each side (the module docstring).
+    """
     names = problem.actuator_names
-    default = np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))
-    out = per_actuator(
-        "allocation.scale", option(options, "scale"), names, default, _scale, "a scale in N"
-    )
+    larger = np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))
+    raw = option(options, "scale")
+    given = per_actuator("allocation.scale", raw, names, larger, _scale, "a scale in N")
+    # the actuators whose scale the option gives (a full array gives every one)
+    every = raw is not None and not isinstance(raw, Mapping)
+    named = np.array([every or (raw is not None and k in raw) for k in names], dtype=bool)
+    positive = np.where(named, given, np.where(bounds.upper > 0.0, bounds.upper, larger))
+    negative = np.where(named, given, np.where(bounds.lower < 0.0, -bounds.lower, larger))
     for k, name in enumerate(names):
-        if not (math.isfinite(out[k]) and out[k] > 0.0):
-            raise ConfigError(
-                f"allocation.scale.{name}: expected a finite scale > 0 in N, got {out[k]:g}"
-            )
-    return out
+        for value in (negative[k], positive[k]):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(
+                    f"allocation.scale.{name}: expected a finite scale > 0 in N, got {value:g}"
+                )
+    return DriveScales(negative, positive)

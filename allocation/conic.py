@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation.bounds import Bounds
+from allocation.bounds import Bounds, DriveScales, ScaleLike
 from allocation.nullspace import (
     FEASIBILITY_RTOL,
     Family,
@@ -544,7 +544,7 @@ def _singular_failed(
     return Allocation(f, status, "; ".join(m for m in (why, alloc.message) if m))
 
 
-def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) -> Allocation:
+def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: ScaleLike) -> Allocation:
     """``minmax``'s stage 1 for any redundancy: the least largest scaled drive, near f_ref.
 
     Parameters
@@ -555,8 +555,8 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) 
         Its solution family with the bounds.
     f_ref : ndarray, shape (n, m)
         Reference joint forces, N.
-    scale : ndarray, shape (n_act,)
-        Scales s_k, N.
+    scale : DriveScales or ndarray, shape (n_act,)
+        Scales s⁻_k and s⁺_k (or one s_k for both signs), N.
     """
     n, a = fam.b.shape
     d = fam.dim
@@ -565,32 +565,33 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: Array) 
     P = np.zeros((n, d + 1, d + 1))
     P[:, np.arange(d), np.arange(d)] = eps
     q = np.concatenate([-eps * fam.coordinates(f_ref) / rho, np.ones((n, 1))], axis=1)
-    piece = fam.A * (rho / scale)[..., None]
+    s = DriveScales.of(scale)  # rows drive / s⁺ ≤ τ, then −drive / s⁻ ≤ τ
     H, h = fam.half_planes()
     G = np.zeros((n, 4 * a, d + 1))
-    G[:, :a, :d] = piece
-    G[:, a : 2 * a, :d] = -piece
+    G[:, :a, :d] = fam.A * (rho / s.positive)[..., None]
+    G[:, a : 2 * a, :d] = -fam.A * (rho / s.negative)[..., None]
     G[:, : 2 * a, d] = -1.0
     G[:, 2 * a :, :d] = H
-    hc = np.concatenate([-fam.b / scale, fam.b / scale, h / rho], axis=1)
-    quiet = _quiet_drives(fam, scale)
+    hc = np.concatenate([-fam.b / s.positive, fam.b / s.negative, h / rho], axis=1)
+    quiet = _quiet_drives(fam, s)
     implied = np.concatenate([quiet, quiet, np.zeros((n, 2 * a), dtype=bool)], axis=1)
     z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d), implied=implied)
     return finish(problem, fam, z, status, "minmax")
 
 
-def _quiet_drives(fam: Family, scale: Array) -> NDArray[np.bool_]:
+def _quiet_drives(fam: Family, scale: ScaleLike) -> NDArray[np.bool_]:
     """The drives whose epigraph rows ±drive_k / s_k ≤ τ of ``minmax`` cannot bind, (n, n_act).
 
-    Over the ball, |drive_k| / s_k lies in [lo_k, hi_k] = (|b_k| ∓ r ‖A_k‖) / s_k,
-    so τ ≥ max_j lo_j at every feasible point (the rows of the drive j that
+    Over the ball drive_k spans b_k ± R_k (R_k = r ‖A_k‖): its scaled value lies in [lo_k, hi_k],
+    lo_k = max((b_k − R_k) / s⁺_k, (−b_k − R_k) / s⁻_k), hi_k = max((b_k + R_k) / s⁺_k,
+    (R_k − b_k) / s⁻_k), so τ ≥ max_j lo_j at every feasible point (the rows of the drive j that
     attains it are kept: its hi_j ≥ lo_j). A drive with hi_k below that floor
     (by :data:`IMPLIED_RTOL`) meets its rows wherever the others hold: leaving
     them out changes neither the feasible set nor the optimum.
     """
-    reach = fam.radius[:, None] * np.linalg.norm(fam.A, axis=2)
-    lo = (np.abs(fam.b) - reach) / scale
-    hi = (np.abs(fam.b) + reach) / scale
+    reach, s = fam.radius[:, None] * np.linalg.norm(fam.A, axis=2), DriveScales.of(scale)
+    lo = np.maximum((fam.b - reach) / s.positive, (-fam.b - reach) / s.negative)
+    hi = np.maximum((fam.b + reach) / s.positive, (reach - fam.b) / s.negative)
     floor = np.max(lo, axis=1, keepdims=True)
     return np.asarray((floor > 0.0) & (hi <= floor * (1.0 - IMPLIED_RTOL)))
 

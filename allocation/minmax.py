@@ -2,7 +2,9 @@
 
 Minimise max_k |drive_k| / s_k subject to G f = w, lb ≤ drive ≤ ub and
 ‖f_int‖₂ ≤ r (MODEL.md §5). Options: :class:`allocation.options.MinmaxOptions`
-(``scale`` gives s_k, default max(|lb_k|, |ub_k|)). Two stages:
+(``scale`` gives s_k; by default a drive is scaled by its bound on its own
+side, ub_k when ≥ 0 and −lb_k when < 0, :class:`allocation.bounds.DriveScales`,
+so that 1 is a drive at its bound whichever it is). Two stages:
 
 1. the optimum τ₁ (below for the planar case, redundancy 2; any other is
    one cone programme per sample, :mod:`allocation.conic`);
@@ -22,7 +24,8 @@ In null-space coordinates f = f_mp + N λ, x = λ / r (:mod:`allocation.qp`),
 with the epigraph variable τ:
 
     minimise τ + (ε/2) ‖x − x_ref‖²
-    subject to ±(A r x + b)_k / s_k ≤ τ ,  [A; −A] x ≤ [ub − b; b − lb] / r ,  ‖x‖ ≤ 1
+    subject to (A r x + b)_k / s⁺_k ≤ τ ,  −(A r x + b)_k / s⁻_k ≤ τ ,
+               [A; −A] x ≤ [ub − b; b − lb] / r ,  ‖x‖ ≤ 1
 
 solved through qpsolvers as a QP, the disc by cutting planes as in ``qp``.
 
@@ -112,14 +115,14 @@ def allocate(
     P = np.zeros((nf, 3, 3))
     P[:, 0, 0] = P[:, 1, 1] = eps
     q = np.concatenate([-eps * lam_ref[feasible] / rho, np.ones((nf, 1))], axis=1)
-    piece = sub.A * (rho / s)[..., None]
+    sp, sn = s.positive, s.negative  # drive / s⁺ ≤ τ and −drive / s⁻ ≤ τ
     H, h = sub.half_planes()
     Gc = np.zeros((nf, 4 * a, 3))
-    Gc[:, :a, :2] = piece
-    Gc[:, a : 2 * a, :2] = -piece
+    Gc[:, :a, :2] = sub.A * (rho / sp)[..., None]
+    Gc[:, a : 2 * a, :2] = -sub.A * (rho / sn)[..., None]
     Gc[:, : 2 * a, 2] = -1.0
     Gc[:, 2 * a :, :2] = H
-    hc = np.concatenate([-sub.b / s, sub.b / s, h / rho], axis=1)
+    hc = np.concatenate([-sub.b / sp, sub.b / sn, h / rho], axis=1)
     batch = QPBatch(P=P, q=q, Gc=Gc, h=hc)
     solution = solve_batch(batch, solver, settings, how)
     first = finish(problem, fam, lam_ref, feasible, solution.x[:, :2] * rho, solution, solver)

@@ -14,7 +14,7 @@ is at most
 (τ₁ that of stage 1's point) within every bound, the one of least internal
 force ‖f_int‖₂ = ‖λ‖₂: the projection of λ = 0 (``mp``) on
 
-    {λ : max(lb_k, −τ̄ s_k) ≤ (A λ + b)_k ≤ min(ub_k, τ̄ s_k)}.
+    {λ : max(lb_k, −τ̄ s⁻_k) ≤ (A λ + b)_k ≤ min(ub_k, τ̄ s⁺_k)}.
 
 Its minimiser is unique, and no farther from 0 than stage 1's point, which
 lies in the set, so ‖λ‖ ≤ r holds without being imposed and the internal
@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation import conic
+from allocation.bounds import DriveScales
 from allocation.nullspace import FEASIBILITY_RTOL, Family
 from allocation.planar import project
 from allocation.problem import Allocation, SampleStatus
@@ -59,9 +60,13 @@ DET_MIN = 1e-10
 ACTIVE_STEPS = 3
 
 
-def objective(drive: Array, scale: Array) -> Array:
-    """max_k |drive_k| / s_k, shape (n,), from drives (n, n_act) and scales (n_act,), both N."""
-    return np.asarray(np.max(np.abs(drive) / scale, axis=-1))
+def objective(drive: Array, scale: DriveScales | Array) -> Array:
+    """The largest scaled drive, shape (n,), from drives (n, n_act), N.
+
+    max_k max(drive_k / s⁺_k, −drive_k / s⁻_k) (:class:`allocation.bounds.DriveScales`);
+    max_k |drive_k| / s_k for one scale per actuator (n_act,), N.
+    """
+    return np.asarray(np.max(DriveScales.of(scale).scaled(drive), axis=-1))
 
 
 def level(value: Array, rtol: float | None = None) -> Array:
@@ -73,8 +78,10 @@ def level(value: Array, rtol: float | None = None) -> Array:
     return np.asarray(value * (1.0 + r) + OPTIMUM_ATOL)
 
 
-def near_optimal(fam: Family, lam: Array, scale: Array, rtol: float | None = None) -> Family:
-    """``fam`` with its drive bounds tightened to ±τ̄ s_k, τ̄ from stage 1's points.
+def near_optimal(
+    fam: Family, lam: Array, scale: DriveScales | Array, rtol: float | None = None
+) -> Family:
+    """``fam`` with its drive bounds tightened to [−τ̄ s⁻_k, τ̄ s⁺_k], τ̄ from stage 1's points.
 
     Parameters
     ----------
@@ -82,16 +89,21 @@ def near_optimal(fam: Family, lam: Array, scale: Array, rtol: float | None = Non
         The feasible sets, n samples.
     lam : ndarray, shape (n, d)
         Stage 1's points, N.
-    scale : ndarray, shape (n_act,)
-        Scales s_k, N.
+    scale : DriveScales or ndarray, shape (n_act,)
+        Scales s⁻_k and s⁺_k (or one s_k for both signs), N.
 
     Returns
     -------
     Family
-        The same samples with lower = max(lb, −τ̄ s), upper = min(ub, τ̄ s), N.
+        The same samples with lower = max(lb, −τ̄ s⁻), upper = min(ub, τ̄ s⁺), N.
     """
-    cap = level(objective(fam.drive(lam), scale), rtol)[:, None] * scale
-    return replace(fam, lower=np.maximum(fam.lower, -cap), upper=np.minimum(fam.upper, cap))
+    s = DriveScales.of(scale)
+    cap = level(objective(fam.drive(lam), s), rtol)[:, None]
+    return replace(
+        fam,
+        lower=np.maximum(fam.lower, -cap * s.negative),
+        upper=np.minimum(fam.upper, cap * s.positive),
+    )
 
 
 def least_norm(fam: Family) -> tuple[Array, NDArray[np.bool_]]:
@@ -188,7 +200,7 @@ def active_rows(fam: Family) -> tuple[Array, NDArray[np.bool_]]:
 
 
 def least_internal(
-    fam: Family, alloc: Allocation, scale: Array, rtol: float | None = None
+    fam: Family, alloc: Allocation, scale: DriveScales | Array, rtol: float | None = None
 ) -> Allocation:
     """Stage 2 on stage 1's allocation: at each ``OK`` sample, the least internal force within τ̄.
 
@@ -198,8 +210,8 @@ def least_internal(
         The problem's family with its bounds, all n samples.
     alloc : Allocation
         Stage 1's answer (forces (n, m) N, statuses); samples not ``OK`` are kept.
-    scale : ndarray, shape (n_act,)
-        Scales s_k, N.
+    scale : DriveScales or ndarray, shape (n_act,)
+        Scales s⁻_k and s⁺_k (or one s_k for both signs), N.
     rtol : float, optional
         Relative tolerance on the optimum (``optimum_rtol``); default
         :data:`OPTIMUM_RTOL`.

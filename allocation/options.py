@@ -304,7 +304,8 @@ class MinmaxOptions(LimitOptions):
     Attributes
     ----------
     scale : array_like, shape (n_act,), or mapping of actuator name to scale, optional
-        Scales s_k, N. Default max(|lb_k|, |ub_k|).
+        Scales s_k, N, one for both signs of the drive. Default the bound on
+        the drive's side (:func:`allocation.bounds.scales`).
     solver : str, optional
         A qpsolvers backend name. Default ``"clarabel"`` when installed, else
         ``"osqp"`` (see :mod:`allocation.minmax`).

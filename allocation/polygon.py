@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from allocation.bounds import bounds_from_options, reference_forces, scales
+from allocation.bounds import DriveScales, bounds_from_options, reference_forces, scales
 from allocation.nullspace import Family, family, infeasible_message
 from allocation.options import PolygonOptions
 from allocation.planar import (
@@ -68,7 +68,7 @@ Array = NDArray[np.float64]
 
 
 def minmax_candidates(
-    pl: Planar, scale: Array, pieces: NDArray[np.intp], lines: NDArray[np.intp]
+    pl: Planar, scale: DriveScales | Array, pieces: NDArray[np.intp], lines: NDArray[np.intp]
 ) -> tuple[Array, Array]:
     """Every point where max_k |drive_k| / s_k can attain its minimum on the set, (C, n).
 
@@ -79,10 +79,11 @@ def minmax_candidates(
     ``lines`` select the ones that can matter; with all of them C = 730 for
     5 actuators.
     """
-    s = scale[:, None]
-    P0 = np.concatenate([pl.A0 / s, -pl.A0 / s])[pieces]
-    P1 = np.concatenate([pl.A1 / s, -pl.A1 / s])[pieces]
-    q = np.concatenate([pl.b / s, -pl.b / s])[pieces]
+    s = DriveScales.of(scale)
+    sp, sn = s.positive[:, None], s.negative[:, None]  # pieces k: + (s⁺), a + k: − (s⁻)
+    P0 = np.concatenate([pl.A0 / sp, -pl.A0 / sn])[pieces]
+    P1 = np.concatenate([pl.A1 / sp, -pl.A1 / sn])[pieces]
+    q = np.concatenate([pl.b / sp, -pl.b / sn])[pieces]
     L0, L1, c = (x[lines] for x in pl.lines())
     r = pl.r
     p = pieces.size
@@ -118,15 +119,17 @@ def signed_pieces(pl: Planar) -> NDArray[np.intp]:
     return np.flatnonzero(np.concatenate([~negative, ~positive]))
 
 
-def minmax_value(fam: Family, scale: Array) -> tuple[Array, Array, NDArray[np.bool_]]:
+def minmax_value(
+    fam: Family, scale: DriveScales | Array
+) -> tuple[Array, Array, NDArray[np.bool_]]:
     """The exact minimum of max_k |drive_k| / s_k over the feasible set, batched.
 
     Parameters
     ----------
     fam : Family
         Feasible sets.
-    scale : ndarray, shape (n_act,)
-        s_k, N.
+    scale : DriveScales or ndarray, shape (n_act,)
+        s⁻_k and s⁺_k (or one s_k for both signs), N.
 
     Returns
     -------
@@ -141,7 +144,7 @@ def minmax_value(fam: Family, scale: Array) -> tuple[Array, Array, NDArray[np.bo
     value = np.full(fam.n, np.inf)
     if fam.n == 0:
         return lam, value, np.isfinite(value)
-    a = fam.A.shape[1]
+    a, s = fam.A.shape[1], DriveScales.of(scale)
     whole = Planar.of(fam, slice(None))
     pieces, lines = signed_pieces(whole), whole.cutting_lines()
     p, nl = pieces.size, lines.size
@@ -149,12 +152,13 @@ def minmax_value(fam: Family, scale: Array) -> tuple[Array, Array, NDArray[np.bo
     per = pairs * max(p - 2, 0) // 3 + pairs * (nl + 2) + nl * nl + p + 2 * nl
     for sl in chunks(fam.n, per):
         pl = Planar.of(fam, sl)
-        X, Y = minmax_candidates(pl, scale, pieces, lines)
+        X, Y = minmax_candidates(pl, s, pieces, lines)
         with np.errstate(invalid="ignore"):
             obj = np.zeros_like(X)
             for k in range(a):
-                d = np.abs(pl.A0[k] * X + pl.A1[k] * Y + pl.b[k]) / scale[k]
-                np.maximum(obj, d, out=obj)
+                drive = pl.A0[k] * X + pl.A1[k] * Y + pl.b[k]
+                np.maximum(obj, drive / s.positive[k], out=obj)
+                np.maximum(obj, -drive / s.negative[k], out=obj)
         obj = np.where(pl.feasible(X, Y) & np.isfinite(obj), obj, np.inf)
         best = np.argmin(obj, axis=0)
         cols = np.arange(best.size)
@@ -165,11 +169,13 @@ def minmax_value(fam: Family, scale: Array) -> tuple[Array, Array, NDArray[np.bo
     return lam, value, np.isfinite(value)
 
 
-def minmax_point(fam: Family, lam_ref: Array, scale: Array) -> tuple[Array, NDArray[np.bool_]]:
+def minmax_point(
+    fam: Family, lam_ref: Array, scale: DriveScales | Array
+) -> tuple[Array, NDArray[np.bool_]]:
     """The minimiser of max_k |drive_k| / s_k nearest λ_ref, batched.
 
     Stage 1 is :func:`minmax_value`; stage 2 projects λ_ref on the level set
-    {λ : |drive_k| ≤ value · s_k} within the bounds.
+    {λ : −value · s⁻_k ≤ drive_k ≤ value · s⁺_k} within the bounds.
 
     Returns
     -------
@@ -179,8 +185,12 @@ def minmax_point(fam: Family, lam_ref: Array, scale: Array) -> tuple[Array, NDAr
         Whether the set is non-empty.
     """
     lam1, value, found = minmax_value(fam, scale)
-    level = np.where(found, value, 0.0)[:, None] * scale
-    moved = replace(fam, lower=np.maximum(fam.lower, -level), upper=np.minimum(fam.upper, level))
+    level, s = np.where(found, value, 0.0)[:, None], DriveScales.of(scale)
+    moved = replace(
+        fam,
+        lower=np.maximum(fam.lower, -level * s.negative),
+        upper=np.minimum(fam.upper, level * s.positive),
+    )
     lam2, found2 = project(moved, lam_ref)
     lam = np.where(found2[:, None], lam2, lam1)
     return np.where(found[:, None], lam, lam_ref), found

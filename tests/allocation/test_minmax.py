@@ -120,9 +120,52 @@ def test_infeasible_samples_are_reported(soft_problem):
     assert np.all(soft_problem.residual(alloc.f) < 1e-8)
 
 
-def test_default_scale_is_bound_magnitude(rigid_problem):
+def test_default_scales_are_the_bound_on_each_side(rigid_problem):
     b = bounds_from_options(rigid_problem, {})
-    np.testing.assert_array_equal(scales(rigid_problem, {}, b), [4000, 1500, 4000, 4000, 4000])
+    s = scales(rigid_problem, {}, b)
+    np.testing.assert_array_equal(s.positive, [4000, 1500, 4000, 4000, 4000])
+    np.testing.assert_array_equal(s.negative, [4000, 1500, 4000, 4000, 4000])
+    # 2z lifts at most 1346 N and pushes 4000 N; 2x never pushes (its lower bound is 0);
+    # 4z's scale is given, for both signs
+    opts = {
+        "drive_bounds": {"2z": [-4000.0, 1346.0], "2x": [0.0, 1500.0]},
+        "scale": {"4z": 500.0},
+    }
+    s = scales(rigid_problem, opts, bounds_from_options(rigid_problem, opts))
+    np.testing.assert_array_equal(s.positive, [4000, 1500, 1346, 4000, 500])
+    np.testing.assert_array_equal(s.negative, [4000, 1500, 4000, 4000, 500])
+    # a drive at either of its bounds scales to 1
+    drive = np.array([[4000.0, 1500.0, 1346.0, -4000.0, -500.0], [0, 0, -4000.0, 0, 500.0]])
+    np.testing.assert_array_equal(minmax.objective(drive, s), [1.0, 1.0])
+
+
+def test_the_minimum_is_that_of_the_scaled_drives_on_a_grid_of_the_feasible_set(soft_problem):
+    """polygon's exact minimum of max_k max(d_k / s⁺_k, −d_k / s⁻_k) against a dense grid.
+
+    The scaled drives are written here, from the bounds (2z and 4z lift at most
+    1900 N, push 4000 N), not from the code's scales. The grid's spacing h bounds
+    how far above the minimum its best point may be: by max_k ‖A_k‖ h / s_k.
+    """
+    from allocation.nullspace import family
+
+    bounds = bounds_from_options(soft_problem, TIGHT)
+    fam = family(soft_problem, bounds, "polygon", dimension=2)
+    lam, value, found = polygon.minmax_value(fam, scales(soft_problem, TIGHT, bounds))
+    lo, hi = bounds.lower, bounds.upper
+    for k in np.flatnonzero(found)[:: max(1, int(found.sum()) // 8)][:8]:
+        one = fam.take(np.array([k]))
+        r = float(one.radius[0])
+        h = r / 400.0
+        g = np.arange(-r, r + h, h)
+        X, Y = np.meshgrid(g, g)
+        pts = np.column_stack([X.ravel(), Y.ravel()])
+        pts = pts[np.linalg.norm(pts, axis=1) <= r]
+        d = one.A[0] @ pts.T + one.b[0][:, None]  # (n_act, points), N
+        inside = np.all((d >= lo[:, None] - 1e-9) & (d <= hi[:, None] + 1e-9), axis=0)
+        scaled = np.max(np.maximum(d / hi[:, None], -d / -lo[:, None]), axis=0)[inside]
+        slack = np.max(np.linalg.norm(one.A[0], axis=1) / np.minimum(hi, -lo)) * h * np.sqrt(2)
+        assert value[k] <= scaled.min() + 1e-9
+        assert value[k] >= scaled.min() - slack
 
 
 @pytest.mark.parametrize(

@@ -177,11 +177,12 @@ def _scipy_two_stage(fam, k, scale, tau_1):
     A, b, lo, hi, r = fam.A[k], fam.b[k], fam.lower[k], fam.upper[k], float(fam.radius[k])
     a, d = A.shape
     col = -np.ones((a, 1))
+    sp, sn = scale.positive, scale.negative  # drive / s⁺ ≤ τ and −drive / s⁻ ≤ τ
     G = np.vstack(
-        [np.hstack([A / scale[:, None], col]), np.hstack([-A / scale[:, None], col])]
+        [np.hstack([A / sp[:, None], col]), np.hstack([-A / sn[:, None], col])]
         + [np.hstack([A, np.zeros((a, 1))]), np.hstack([-A, np.zeros((a, 1))])]
     )
-    h = np.concatenate([-b / scale, b / scale, hi - b, b - lo])
+    h = np.concatenate([-b / sp, b / sn, hi - b, b - lo])
     c = np.zeros(d + 1)
     c[-1] = 1.0
     if r >= 1e5:  # the LP alone: its optimum is the programme's if the ball holds there
@@ -190,7 +191,7 @@ def _scipy_two_stage(fam, k, scale, tau_1):
         tau = lp.fun
     else:
         z0 = np.zeros(d + 1)
-        z0[-1] = np.max(np.abs(b) / scale)
+        z0[-1] = np.max(np.maximum(b / sp, -b / sn))
         cons = [
             {"type": "ineq", "fun": lambda z: h - G @ z, "jac": lambda z: -G},
             {"type": "ineq", "fun": lambda z: r * r - z[:d] @ z[:d]},
@@ -200,8 +201,8 @@ def _scipy_two_stage(fam, k, scale, tau_1):
             options={"ftol": 1e-15, "maxiter": 1000},
         )  # fmt: skip
         tau = res.x[-1]
-    cap = level(np.array([tau_1]))[0] * scale
-    up, dn = np.minimum(hi, cap), np.maximum(lo, -cap)
+    cap = level(np.array([tau_1]))[0]
+    up, dn = np.minimum(hi, cap * sp), np.maximum(lo, -cap * sn)
     G2, h2 = np.vstack([A, -A]), np.concatenate([up - b, b - dn])
     res2 = minimize(
         lambda x: 0.5 * x @ x, np.zeros(d), jac=lambda x: x, method="SLSQP",
@@ -213,7 +214,13 @@ def _scipy_two_stage(fam, k, scale, tau_1):
 
 @pytest.mark.parametrize(
     ("name", "options"),
-    [("3ppps-example", {}), ("3ppps-example", {"internal_force": 1e5}), ("4ppps", {})],
+    [
+        ("3ppps-example", {}),
+        ("3ppps-example", {"internal_force": 1e5}),
+        ("4ppps", {}),
+        # asymmetric bounds: each sign of a drive scaled by its own bound
+        ("3ppps-example", {"drive_bounds": {"Cz": [-4000.0, 2450.0], "Az": [-900.0, 4000.0]}}),
+    ],
 )
 def test_two_stages_agree_with_scipy(problems, name, options):
     p = problems[name]
