@@ -55,7 +55,11 @@ class LimitCheck:
     name : str
         Joint or actuator (``"f_int"`` for the internal force).
     excess : float
-        Relative excess over the bound (≤ 0: within, by that margin).
+        Relative excess over the bound (≤ 0: within, by that margin): of the
+        drive's larger bound magnitude, a stroke's length, else the bound.
+    beyond : float
+        The same excess in the limit's unit: how far the value is beyond its
+        bound (≤ 0: within, by that margin).
     value : float
         The value there (m/s, m/s², m/s³, N or m).
     bound : float
@@ -69,6 +73,7 @@ class LimitCheck:
     kind: str
     name: str
     excess: float
+    beyond: float
     value: float
     bound: float
     unit: str
@@ -80,6 +85,7 @@ class LimitCheck:
         return {
             "name": self.name,
             "excess": self.excess,
+            "beyond": self.beyond,
             "value": self.value,
             "bound": self.bound,
             "unit": self.unit,
@@ -228,12 +234,20 @@ def _worst(
     unit: str,
     s: Array,
     t: Array,
+    scale: Array | float | None = None,
 ) -> LimitCheck:
+    """The sample of largest relative ``excess`` (k, n); ``scale``: what it is relative to.
+
+    ``scale`` (default ``bound``) turns the relative excess back into the
+    limit's unit (``beyond``).
+    """
     k, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    per = np.abs(np.broadcast_to(bound if scale is None else scale, excess.shape)[k, j])
     return LimitCheck(
         kind=kind,
         name=names[j],
         excess=float(excess[k, j]),
+        beyond=float(excess[k, j] * per),
         value=float(value[k, j]),
         bound=float(bound[k, j]),
         unit=unit,
@@ -309,7 +323,7 @@ def recheck(
             s,
             t,
         ),
-        _worst("drive", drive_ex, result.drive, drive_bound, actuators, "N", s, t),
+        _worst("drive", drive_ex, result.drive, drive_bound, actuators, "N", s, t, mag),
         _worst(
             "internal_force",
             f_ex[:, None],
@@ -320,7 +334,7 @@ def recheck(
             s,
             t,
         ),
-        _worst("stroke", st_ex, js.d, stroke_bound, joints, "m", s, t),
+        _worst("stroke", st_ex, js.d, stroke_bound, joints, "m", s, t, hi_d - lo_d),
     ]
     jerk_max = None
     if jerk_limits is not None and np.any(np.isfinite(jerk_limits)):

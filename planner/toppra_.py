@@ -353,7 +353,7 @@ def plan(problem: PlanProblem) -> PlanResult:
             raise InfeasibleError(
                 f"after {backoffs} back-offs the re-checked motion still exceeds "
                 f"{worst.kind} {worst.name}: {worst.value:.6g} {worst.unit} against "
-                f"{worst.bound:.6g} {worst.unit} ({100 * worst.excess:.3g} %) at "
+                f"{worst.bound:.6g} {worst.unit} ({worst.beyond:.3g} {worst.unit} beyond it) at "
                 f"s = {worst.s:.6g}, t = {worst.t:.6g} s; refine plan.grid"
             )
         log.info(

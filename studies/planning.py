@@ -11,6 +11,7 @@ the same problem with TOPPRA beside.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -25,8 +26,11 @@ if TYPE_CHECKING:
     from studies.case import Case
     from studies.config import PathConfig, PlanConfig
 
+log = logging.getLogger(__name__)
+
 __all__ = [
     "build_path",
+    "warn_unread_resolution",
     "check_names",
     "plan_pose",
     "waypoint_rows",
@@ -213,6 +217,26 @@ def build_plan_problem(case: Case) -> PlanProblem:
         friction_tol=case.friction_tol,
         max_iter=case.max_iter,
     )
+
+
+def warn_unread_resolution(cfg: PlanConfig, compare: bool) -> None:
+    """Warn when the case file sets the other planner's resolution (grid or nodes) only.
+
+    ``[plan] grid`` is TOPPRA's (and that of ``--compare toppra``), ``nodes``
+    the optimal control's; a study's analyses choose their planner, so a case
+    of a study may set both and is not warned.
+    """
+    unread, read = ("grid", "nodes") if cfg.method == "ocp" else ("nodes", "grid")
+    if unread in cfg.model_fields_set and not (compare and unread == "grid"):
+        log.warning(
+            "plan.%s = %s is for method %r, not used by %r (it plans on plan.%s = %s)",
+            unread,
+            getattr(cfg, unread),
+            "toppra" if cfg.method == "ocp" else "ocp",
+            cfg.method,
+            read,
+            getattr(cfg, read),
+        )
 
 
 def plan_case(case: Case) -> tuple[PlanProblem, PlanResult]:

@@ -8,7 +8,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from studies.limits_check import REL_TOL
-from studies.plots import Bounded, Series, _pyplot, bounded_panels, plot_drives, save
+from studies.plots import (
+    LINE_STYLES,
+    Bounded,
+    Series,
+    _pyplot,
+    bounded_panels,
+    plot_drives,
+    save,
+)
 
 if TYPE_CHECKING:
     from dynamics.limits import Limits
@@ -141,8 +149,9 @@ def plot_joint_limits(
         (axes[0], js.v, limits.velocity, "m/s", "velocity"),
         (axes[1], js.a, limits.acceleration, "m/s²", "acceleration"),
     ):
-        for j, name in enumerate(names):
-            ax.plot(t, values[:, j] / bounds[j], lw=1.0, label=name)
+        for j, name in enumerate(names):  # past 10 joints the colours repeat: the style does not
+            style = LINE_STYLES[(j // 10) % len(LINE_STYLES)]
+            ax.plot(t, values[:, j] / bounds[j], lw=1.0, ls=style, color=f"C{j % 10}", label=name)
         ax.axhline(1.0, color="k", ls="--", lw=0.8, label="±limit")
         ax.axhline(-1.0, color="k", ls="--", lw=0.8)
         ax.set_ylabel(f"{what} / its limit (1)")

@@ -61,24 +61,27 @@ def format_ocp(summary: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
-#: What the limits table's excess is relative to (planner.recheck), said under the table.
+#: What the limits table's columns are (planner.recheck), said under the table.
 EXCESS_NOTE = (
-    "excess: over the bound, as a fraction of the drive's larger bound magnitude "
-    "max(|lower|, |upper|), of a stroke's length, else of the bound (negative: the margin)"
+    "beyond: how far the worst value is past its bound, in its unit (negative: the margin); "
+    "%: of that bound (a stroke's: of its length). The re-check accepts a drive up to "
+    "violation_tol x its larger bound magnitude max(|lower|, |upper|) beyond a bound"
 )
 
 
 def limits_table(summary: dict[str, Any], at_s: bool) -> list[str]:
     """The re-check's worst value of each kind of limit, one line each, and the note."""
     rows = [
-        f"{'limit':<16}{'where':<8}{'worst value':>14}{'bound':>12}  {'excess':>9}"
-        + ("  at s" if at_s else "")
+        f"{'limit':<16}{'where':<8}{'worst value':>14}{'bound':>12}{'beyond':>12}{'%':>11}"
+        + ("  at s    " if at_s else "  ")
+        + "unit"
     ]
     for kind, c in summary["max_violation"].items():
+        beyond = c.get("beyond", c["excess"] * abs(c["bound"]))
+        own = c["excess"] if kind == "stroke" or c["bound"] == 0 else beyond / abs(c["bound"])
         rows.append(
-            f"{kind:<16}{c['name']:<8}{c['value']:>14.6g}{c['bound']:>12.6g}  "
-            f"{100 * c['excess']:>8.3g}%  " + (f"{c['s']:.4g}   " if at_s else " ")
-            + f"({c['unit']})"
+            f"{kind:<16}{c['name']:<8}{c['value']:>14.6g}{c['bound']:>12.6g} {beyond:>11.4g}"
+            f" {100 * own:>9.3g}%" + (f"  {c['s']:<8.4g}" if at_s else "") + f"  {c['unit']}"
         )
     return [*rows, EXCESS_NOTE]
 
@@ -92,7 +95,12 @@ def run(args: argparse.Namespace) -> int:
     """Plan one case and write its outputs."""
     from studies.limits_check import format_limits, limits_summary, mark_limits, plan_tolerance
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
-    from studies.planning import compare_with_toppra, plan_case, plan_summary
+    from studies.planning import (
+        compare_with_toppra,
+        plan_case,
+        plan_summary,
+        warn_unread_resolution,
+    )
     from studies.provenance import provenance
     from studies.summary import machine_facts
 
@@ -100,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = case.config.plan
     if args.compare and cfg.method != "ocp":
         raise ConfigError("--compare: only with [plan] method = 'ocp' (it solves TOPPRA beside)")
+    warn_unread_resolution(cfg, compare=args.compare == "toppra")
     step = args.export_step if args.export_step is not None else cfg.export_step
     if step is not None and not (math.isfinite(step) and step > 0):
         raise ConfigError(f"--export-step: expected a finite time step > 0 s, got {step!r}")

@@ -46,6 +46,31 @@ def test_every_kind_reports_its_largest_excess(planned):
     assert check.samples == r.retimed.t.size
 
 
+def test_each_worst_value_says_how_far_it_is_past_its_own_bound_in_its_unit(planned):
+    lim, r = planned
+    ev = r.evaluation
+    # an asymmetric bound just under the plan's largest lift on one actuator
+    k = int(np.argmax(np.max(ev.drive, axis=0)))
+    peak = float(ev.drive[:, k].max())
+    drive = lim.drive.copy()
+    drive[k] = [-4000.0, peak - 3.0]
+    check = recheck(ev, replace(lim, drive=drive), r.retimed).by_kind()
+    d = check["drive"]
+    assert d.name == ev.problem.actuator_names[k] and d.bound == peak - 3.0
+    assert d.beyond == pytest.approx(3.0, abs=1e-9)  # N past its own 'peak - 3' bound
+    assert d.excess == pytest.approx(3.0 / 4000.0)  # of the larger bound magnitude
+    for kind in ("velocity", "acceleration", "internal_force"):
+        c = check[kind]
+        assert c.beyond == pytest.approx(abs(c.value) - c.bound, abs=1e-12), kind
+    st = check["stroke"]
+    j = r.evaluation.joint_names.index(st.name)
+    length = lim.stroke[j, 1] - lim.stroke[j, 0]
+    assert st.beyond == pytest.approx(st.excess * length, abs=1e-15)
+    assert st.beyond == pytest.approx(
+        max(st.value - lim.stroke[j, 1], lim.stroke[j, 0] - st.value), abs=1e-15
+    )
+
+
 def test_jerk_is_checked_only_when_limited(planned):
     lim, r = planned
     n, joints = r.retimed.t.size, r.evaluation.joint_names

@@ -461,3 +461,63 @@ def test_toppra_plan_plots_its_limits(tmp_path, capsys, monkeypatch):
     for ax in fig.axes:
         flat = [ln for ln in ax.get_lines() if ln.get_label() == "±limit"]
         assert flat and float(flat[0].get_ydata()[0]) == 1.0
+
+
+def test_the_limits_table_gives_a_drive_past_its_own_bound_in_newtons_and_percent_of_it():
+    from studies.commands.plan import EXCESS_NOTE, limits_table
+
+    # 2z lifts 1346.47 N against an upper bound of 1346 N of [-4000, 1346]: 0.47 N, which is
+    # 0.0349 % of 1346 N (the re-check's excess, 0.47 / 4000, is what its tolerance reads)
+    drive = {"name": "2z", "value": 1346.47, "bound": 1346.0, "excess": 0.47 / 4000.0,
+             "beyond": 0.47, "unit": "N", "s": 0.5, "t": 1.0}  # fmt: skip
+    stroke = {"name": "3z", "value": 1.1, "bound": 1.3, "excess": -0.2 / 0.6,
+              "beyond": -0.2, "unit": "m", "s": 1.0, "t": 2.0}  # fmt: skip
+    rows = limits_table({"max_violation": {"drive": drive, "stroke": stroke}}, at_s=True)
+    assert rows[0].split() == ["limit", "where", "worst", "value", "bound", "beyond", "%",
+                               "at", "s", "unit"]  # fmt: skip
+    assert rows[1].split() == ["drive", "2z", "1346.47", "1346", "0.47", "0.0349%", "0.5", "N"]
+    assert rows[2].split()[5] == "-33.3%"  # a stroke's: of its length, 0.6 m
+    assert rows[-1] == EXCESS_NOTE and "violation_tol" in EXCESS_NOTE
+
+
+def test_joint_rate_lines_stay_distinct_past_ten_joints(tmp_path):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from studies.plots_plan import plot_joint_limits
+
+    n, names = 50, tuple(f"{p}{a}" for p in "1234" for a in "yxz")  # 4ppps: 12 joints
+    t = np.linspace(0.0, 1.0, n)
+    rates = np.outer(np.sin(t), np.arange(1, 13))
+    evaluation = SimpleNamespace(joints=SimpleNamespace(v=rates, a=rates), t=t, joint_names=names)
+    limits = SimpleNamespace(velocity=np.full(12, 20.0), acceleration=np.full(12, 20.0))
+    fig = plot_joint_limits(tmp_path / "joints.png", evaluation, limits)
+    for ax in fig.axes:
+        lines = [ln for ln in ax.get_lines() if ln.get_label() in names]
+        assert [ln.get_label() for ln in lines] == list(names)
+        looks = {(ln.get_color(), str(ln.get_linestyle())) for ln in lines}
+        assert len(looks) == 12  # no two joints drawn alike
+    assert (tmp_path / "joints.png").is_file()
+
+
+@pytest.mark.parametrize(
+    ("plan", "compare", "said"),
+    [
+        ({"method": "ocp", "grid": 300}, False, "plan.grid = 300 is for method 'toppra'"),
+        ({"method": "ocp", "grid": 300}, True, None),  # --compare toppra plans on it
+        ({"method": "ocp", "nodes": 30}, False, None),
+        ({"method": "toppra", "nodes": 30}, False, "plan.nodes = 30 is for method 'ocp'"),
+        ({"method": "toppra", "grid": 300}, False, None),
+    ],
+)
+def test_the_other_planners_resolution_set_alone_is_named(caplog, plan, compare, said):
+    import logging
+
+    from studies.config import PlanConfig
+    from studies.planning import warn_unread_resolution
+
+    with caplog.at_level(logging.WARNING, logger="studies.planning"):
+        warn_unread_resolution(PlanConfig.model_validate(plan), compare=compare)
+    messages = [r.getMessage() for r in caplog.records]
+    assert (messages == []) if said is None else (len(messages) == 1 and said in messages[0])
