@@ -204,8 +204,17 @@ class StudyOutcome:
 
     @property
     def infeasible(self) -> list[dict[str, Any]]:
-        """Rows with samples that no allocation holds within the limits."""
+        """Rows with samples that no allocation holds within the limits, or beyond the limits."""
         return [r for r in self.rows if r["status"] == "infeasible"]
+
+    def __repr__(self) -> str:
+        """One line: the name, folder and counts (the rows are in ``rows``, not printed)."""
+        return (
+            f"StudyOutcome(name={self.name!r}, out={str(self.out)!r}, cases={self.cases}, "
+            f"ran={self.ran}, skipped={self.skipped}, rows={len(self.rows)} "
+            f"({len(self.infeasible)} infeasible, {len(self.failed)} failed), "
+            f"seconds={self.seconds:.3g})"
+        )
 
 
 def run_study(

@@ -129,6 +129,7 @@ def machine_inverse_dynamics(
         If a joint leaves its stroke (naming the joint and the time), or for
         an unknown method or bad options.
     """
+    mech.check_held()  # a platform nothing holds is named first, as load_case names it
     limits = Limits.defaults(mech) if limits is None else limits
     ps = platform_state(mech, traj)
     js = joint_state(mech, ps)

@@ -165,3 +165,17 @@ def test_a_machines_motion_out_of_stroke_is_refused_and_its_excess_marked():
     assert np.all(ok.drive[:, az] > 100.0)
     assert {str(s) for s in low.status} == {"exceeds-limits"}
     np.testing.assert_array_equal(low.drive, ok.drive)  # marked, not changed
+
+
+def test_a_study_outcome_prints_as_one_line_of_counts():
+    from pathlib import Path
+
+    from studies.entry import StudyOutcome
+
+    rows = [{"status": "ok"}] * 1000 + [{"status": "infeasible"}] * 3 + [{"status": "failed"}]
+    text = repr(StudyOutcome("tol", Path("/tmp/x"), 502, 300, 202, rows, 12.345))
+    assert text == (
+        "StudyOutcome(name='tol', out='/tmp/x', cases=502, ran=300, skipped=202, "
+        "rows=1004 (3 infeasible, 1 failed), seconds=12.3)"
+    )
+    assert str(StudyOutcome("tol", Path("/tmp/x"), 502, 300, 202, rows, 12.345)) == text
