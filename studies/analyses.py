@@ -208,6 +208,7 @@ def _inverse_dynamics(
     from allocation import SampleStatus
     from studies.case import allocation_options
     from studies.compare import MethodRun, metrics
+    from studies.limits_check import limits_summary, worst_excess
     from studies.run import case_motion, run_inverse_dynamics
     from studies.series_select import inverse_dynamics_series
     from studies.wording import count, samples_exceed_limits, verb
@@ -233,13 +234,17 @@ def _inverse_dynamics(
     if bad.size:
         beyond = int(np.sum(result.status == SampleStatus.EXCEEDS_LIMITS))
         note = samples_exceed_limits(beyond)
+        worst = worst_excess(limits_summary(result, c.limits)) if beyond else ""
         if not beyond:
             what = f"{count(int(bad.size), 'sample')} infeasible"
         elif beyond == bad.size:
-            what = note
+            what = f"{note}, {worst}"
         else:
             exceed = verb(beyond, "exceeds", "exceed")
-            what = f"{count(int(bad.size), 'sample')} not ok ({beyond} {exceed} the [limits])"
+            what = (
+                f"{count(int(bad.size), 'sample')} not ok ({beyond} {exceed} the [limits], "
+                f"{worst})"
+            )
         # the limits check's note (studies.limits_check.mark_limits) is said once, above
         rest = result.message.removesuffix(note).rstrip("; ") if beyond else result.message
         row["message"] = f"{what}; first at t = {result.t[bad[0]]:.6g} s" + (

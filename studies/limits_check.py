@@ -157,11 +157,15 @@ def format_limits(entry: dict[str, Any]) -> str:
     """One terminal line on an ``exceeds_limits`` entry ('' when every sample is within)."""
     if not entry["count"]:
         return ""
+    return (
+        f"exceeds limits: {count(entry['count'], 'sample')} "
+        f"(first at t = {entry['first_time']:.6g} s); {worst_excess(entry)}"
+    )
+
+
+def worst_excess(entry: dict[str, Any]) -> str:
+    """``worst excess 2z +33.9 N, f_int +2 N`` of an ``exceeds_limits`` entry ('' within)."""
     worst = [f"{n} +{v:.6g} N" for n, v in entry["drive"].items() if v > 0]
     if entry["internal_force"] > 0:
         worst.append(f"f_int +{entry['internal_force']:.6g} N")
-    return (
-        f"exceeds limits: {count(entry['count'], 'sample')} "
-        f"(first at t = {entry['first_time']:.6g} s); "
-        f"worst excess {', '.join(worst)}"
-    )
+    return f"worst excess {', '.join(worst)}" if worst else ""

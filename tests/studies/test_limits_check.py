@@ -149,8 +149,14 @@ def test_a_study_row_beyond_the_limits_says_so_once_in_the_singular(tmp_path):
     with open(tmp_path / "o" / "summary.csv", newline="") as fh:
         [row] = list(csv.DictReader(fh))
     assert row["status"] == "infeasible"
+    # and which actuator, by how much: the row's own excess column
+    excess = float(row["drive_excess_2z"])
+    assert excess > 0 and all(
+        float(v) == 0.0 for k, v in row.items() if k.startswith("drive_excess_") and k[-2:] != "2z"
+    )
     assert row["error"] == (
-        "1 sample exceeds the [limits] (drives or internal force); first at t = 20 s"
+        f"1 sample exceeds the [limits] (drives or internal force), worst excess 2z "
+        f"+{excess:.6g} N; first at t = 20 s"
     )
 
 
