@@ -38,6 +38,26 @@ def echo(value: Any, limit: int = MAX_ECHO) -> str:
     return text
 
 
+def _yaml_problem(exc: yaml.MarkedYAMLError) -> str:
+    """A YAML parse error on one line: ``line 4, column 4: expected …, but found … (while …)``.
+
+    PyYAML's own text spans several lines, with the offending line quoted and
+    a caret under it; lines and columns here count from 1, as editors do.
+    """
+
+    def at(mark: Any) -> str:
+        return f"line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+
+    problem = " ".join(str(exc.problem or "").split()) or "cannot be read"
+    where = at(exc.problem_mark)
+    context = " ".join(str(exc.context or "").split())
+    mark = exc.context_mark
+    started = f" ({context} that starts at {at(mark)})" if context and mark else (
+        f" ({context})" if context else ""
+    )
+    return f"{where}: {problem}{started}" if where else f"{problem}{started}"
+
+
 class _YamlLoader(yaml.SafeLoader):
     """A safe loader with YAML 1.2-style floats and no aliases.
 
@@ -122,6 +142,8 @@ def read_mapping(path: Path) -> dict[str, Any]:
         raise ConfigError(
             f"{path}: not valid JSON: line {exc.lineno}, column {exc.colno}: {exc.msg}"
         ) from None
+    except yaml.MarkedYAMLError as exc:
+        raise ConfigError(f"{path}: not valid {kind}: {_yaml_problem(exc)}") from None
     except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:  # before ValueError: TOML's is one
         raise ConfigError(f"{path}: not valid {kind}: {echo(str(exc), 400)}") from None
     except ValueError as exc:  # NaN or Infinity in a JSON file (_json_constant)

@@ -69,6 +69,19 @@ def test_hostile_files_give_a_config_error(tmp_path, name, content, message):
         load_case(path)
 
 
+def test_a_yaml_syntax_error_is_one_line_naming_where(tmp_path):
+    path = tmp_path / "indent.yaml"
+    path.write_text("mechanism:\n  platform:\n    mass: 500\n   com: [0, 0, 0]\n")
+    with pytest.raises(ConfigError) as err:
+        load_case(path)
+    text = str(err.value)
+    assert "\n" not in text and "\\n" not in text and "^" not in text
+    assert text == (
+        f"{path}: not valid yaml: line 4, column 4: expected <block end>, but found "
+        "'<block mapping start>' (while parsing a block mapping that starts at line 2, column 3)"
+    )
+
+
 def test_a_directory_or_missing_file(tmp_path):
     (tmp_path / "d.toml").mkdir()
     with pytest.raises(ConfigError, match="is a directory"):
