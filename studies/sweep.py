@@ -52,6 +52,7 @@ from studies.sweep_checks import (
     check_allocations,
     choice_problems,
     draw_problems,
+    not_a_case_file,
     overridden_paths,
 )
 from studies.sweep_paths import overlapping_paths
@@ -339,6 +340,7 @@ def load_study(path: str | Path, progress: Checking | None = None) -> Study:
 
 def _load_study(path: Path, progress: Checking) -> Study:
     source = read_mapping(path)
+    not_a_case_file(path, source)
     errors: list[str] = []
     sf: StudyFile | None = None
     try:

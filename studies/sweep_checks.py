@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
@@ -284,3 +285,20 @@ def choice_problems(data: dict[str, Any], distributions: list[Distribution]) -> 
             ]
             lines += [ln for ln in said if any(f": {f}:" in ln for f in fields)]
     return lines
+
+
+#: Top-level tables of a case file that a study file never has (docs/config.md).
+CASE_TABLES = ("mechanism", "trajectory", "allocation", "limits", "plan", "path", "align")
+
+
+def not_a_case_file(path: Path, source: dict[str, Any]) -> None:
+    """Refuse a case file given where a study file is expected, in one line."""
+    if any(k in source for k in ("study", "base", "analyses", "sweep")):
+        return
+    found = [f"[{k}]" for k in CASE_TABLES if k in source]
+    if found:
+        raise ConfigError(
+            f"{path}: a case file ({' '.join(found)}), not a study: run it with "
+            "inverse-dynamics, compare or plan, or sweep it from a study file whose "
+            f'[study] base = "{path.name}" (docs/study.md)'
+        )

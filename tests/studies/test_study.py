@@ -504,3 +504,13 @@ def test_a_study_argument_that_is_a_folder_or_a_misspelt_example_is_told_so(tmp_
     err = capsys.readouterr().err
     assert "tolerence: no such study file" in err and "did you mean 'tolerance'?" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_case_file_given_as_a_study_is_named_so_in_one_line(tmp_path, capsys):
+    case = ROOT / "studies" / "examples" / "3ppps.toml"
+    code = main(["study", str(case), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "3ppps.toml: a case file ([mechanism] [trajectory] [allocation]), not a study" in err[0]
+    assert '[study] base = "3ppps.toml"' in err[0]
+    assert not (tmp_path / "o").exists()
