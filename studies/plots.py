@@ -28,6 +28,9 @@ if TYPE_CHECKING:
 BEYOND_COLOUR = "red"
 #: Line styles of several series on one panel, so curves that coincide stay visible.
 LINE_STYLES = ("-", "--", "-.", ":", (0, (6, 2, 1, 2)))
+#: Markers of the samples beyond a bound, one per series of a panel (all red), so that
+#: the legend tells whose samples they are.
+BEYOND_MARKERS = ("x", "+", "1", "2", "3", "4")
 
 
 def _pyplot() -> Any:
@@ -83,12 +86,13 @@ def draw_bounded(
     (or ``lower``), always drawn; the view is the data's range, widened to a
     bound that lies near it — a bound far from the data is named in the
     legend as out of view rather than flattening the curves. The region beyond a
-    bound is shaded; samples beyond it by more than the tolerance are red ×.
+    bound is shaded; samples beyond it by more than the tolerance are red × (with several
+    series, a marker of its own each: ×, +, …).
     """
     lo, hi = _finite(panel.lower), _finite(panel.upper)
     ys: list[NDArray[np.float64]] = []
     marked = 0
-    for s, colour in zip(series, colours, strict=True):
+    for k, (s, colour) in enumerate(zip(series, colours, strict=True)):
         y = s.values if panel.column is None else s.values[:, panel.column]
         style = LINE_STYLES[len(ys) % len(LINE_STYLES)] if len(series) > 1 else "-"
         ax.plot(s.t, y, color=colour, ls=style, lw=1.2, label=s.label, zorder=3)
@@ -107,8 +111,8 @@ def draw_bounded(
                 s.t[beyond],
                 y[beyond],
                 ls="none",
-                marker="x",
-                ms=3.5,
+                marker=BEYOND_MARKERS[k % len(BEYOND_MARKERS)],
+                ms=3.5 if len(series) == 1 else 4.5,
                 mew=0.8,
                 zorder=2,
                 color=BEYOND_COLOUR,

@@ -14,6 +14,7 @@ import platform
 from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
+from studies.report_base import base_html
 from studies.report_rank import (
     RANKED,
     TIE_RTOL,
@@ -22,7 +23,7 @@ from studies.report_rank import (
     ranked_metrics,
     ranking_html,
 )
-from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits
+from studies.report_rows import LIMIT_RTOL, _number, _table, holds_limits, with_unit
 from studies.wording import count
 
 if TYPE_CHECKING:
@@ -173,6 +174,7 @@ def render(
         f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
         _series_note(study),
         extra_html,
+        base_html(study),
         ranking_html(rows, grid),
         friction_note(rows),
     ]
@@ -195,7 +197,8 @@ def render(
         ]
     parts += [
         "<h2>Summary</h2>",
-        _table(columns, [[r.get(c) for c in columns] for r in rows]),
+        "<p>Units in brackets; the same columns as <code>summary.csv</code>.</p>",
+        _table([with_unit(c) for c in columns], [[r.get(c) for c in columns] for r in rows]),
         "<h2>Study configuration</h2>",
         f"<pre>{html.escape(json.dumps(source, indent=2, default=str))}</pre>",
         "<h2>Versions</h2>",

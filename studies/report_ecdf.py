@@ -235,7 +235,7 @@ def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list
             continue
         _bound_line(ax, value, bound, "black", j, bound)
     if text:  # above the panel, never over the data
-        ax.set_title("\n".join(text), fontsize=6)
+        ax.set_title("\n".join(text), fontsize=8)
     ax.set_xlabel(metric_label(metric))
     ax.set_ylabel("fraction of all sampled cases ≤ x (1)")
     ax.set_ylim(0.0, 1.02)

@@ -237,7 +237,7 @@ def _metric_axis(
         style = "--" if j == 0 else ":"
         ax.plot(xs, ys, color="black", linestyle=style, lw=1.0, label=label)
     if notes:  # above the panel, never over the data
-        ax.set_title("\n".join(notes), fontsize=6)
+        ax.set_title("\n".join(notes), fontsize=8)
     ax.set_xlabel(axis_label(column))
     ax.set_ylabel(metric_label(metric) + (" (mean; band: range)" if averaged else ""))
     ax.grid(True, alpha=0.3)

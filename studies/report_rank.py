@@ -24,7 +24,14 @@ import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
-from studies.report_rows import LIMIT_RTOL, _number, _table, force_scale, holds_limits
+from studies.report_rows import (
+    LIMIT_RTOL,
+    _number,
+    _table,
+    force_scale,
+    holds_limits,
+    with_unit,
+)
 from studies.units import metric_unit
 
 __all__ = [
@@ -291,8 +298,17 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
         else:
             name = "none: no case has a value of every eligible strategy"
         tie = "" if b.tie is None else f"{b.tie:.3g}"
-        lines.append(
-            [b.metric, b.analysis, name, b.mean, tie, b.wins, compared, _flag_text(b.flagged, ran)]
+        lines.append(  # the metric with its unit, which its mean and tie are in
+            [
+                with_unit(b.metric),
+                b.analysis,
+                name,
+                b.mean,
+                tie,
+                b.wins,
+                compared,
+                _flag_text(b.flagged, ran),
+            ]
         )
     return "".join(
         [
@@ -321,8 +337,8 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
                     "metric",
                     "analysis",
                     "best eligible strategy (ties joined by =)",
-                    "mean",
-                    "tie within",
+                    "mean [the metric's unit]",
+                    "tie within [the metric's unit]",
                     "cases it is best in",
                     "cases compared",
                     "not eligible (cases beyond a limit or failed, of the cases run)",

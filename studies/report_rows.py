@@ -61,6 +61,14 @@ def holds_limits(row: dict[str, Any]) -> bool:
     return not any(beyond(row, k) for k in ("max_drive_violation", "max_f_int_violation"))
 
 
+def with_unit(column: str) -> str:
+    """``peak_drive_1z [N]``: a summary column's name with its unit (the dataset's), if any."""
+    from studies.dataset import summary_unit
+
+    unit = summary_unit(column)
+    return f"{column} [{unit}]" if unit and unit != "1" else column
+
+
 def _table(header: list[str], rows: list[list[Any]]) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
     body = "".join(

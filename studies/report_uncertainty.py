@@ -387,6 +387,7 @@ def _peak_metrics(rows: list[dict[str, Any]]) -> list[str]:
 
 def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     """The report section of a sampling study (empty for a grid or zip study)."""
+    from studies.dataset import summary_unit
     from studies.report_ecdf import ecdf_curves, ecdf_section
 
     plan = study.sampling
@@ -403,7 +404,8 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         + " ".join(html.escape(n) for n in plan.notes)
         + "</p>",
         _table(
-            ["input", "distribution"], [[d.path, describe_input(d)] for d in plan.distributions]
+            ["input", "unit", "distribution"],
+            [[d.path, summary_unit(d.path), describe_input(d)] for d in plan.distributions],
         ),
     ]
     rows = with_case_failures(rows)

@@ -16,7 +16,7 @@ import pytest
 from studies.compare import parse_methods, run_methods
 from studies.entry import load_case, with_method
 from studies.limits_check import drive_excess, internal_force_excess
-from studies.plots import BEYOND_COLOUR, plot_drives
+from studies.plots import BEYOND_COLOUR, BEYOND_MARKERS, plot_drives
 from studies.plots_compare import plot_drives_overlay, plot_internal_force, plot_polygon
 from studies.run import run_inverse_dynamics
 
@@ -43,7 +43,7 @@ def _marked(ax):
     return sum(
         len(ln.get_xdata())
         for ln in ax.get_lines()
-        if ln.get_marker() == "x" and ln.get_color() == BEYOND_COLOUR
+        if ln.get_marker() in BEYOND_MARKERS and ln.get_color() == BEYOND_COLOUR
     )
 
 
@@ -123,7 +123,7 @@ def test_compare_drives_and_internal_force_mark_only_the_method_beyond(tmp_path,
     assert (tmp_path / "drives.png").is_file()
     ax = _panel(fig, "drive 2z")
     assert any("2z" in lab for lab in _bound_lines(ax, 1900.0))
-    beyond = [ln.get_label() for ln in ax.get_lines() if ln.get_marker() == "x"]
+    beyond = [ln.get_label() for ln in ax.get_lines() if ln.get_marker() in BEYOND_MARKERS]
     assert beyond == ["beyond a bound of 2z (dc)"]  # qp and polygon hold the bound
     assert [t.get_text() for t in fig.legends[0].get_texts()] == ["dc", "qp", "polygon"]
     _legends_outside(fig)
@@ -188,3 +188,20 @@ def test_margins_plot_draws_the_bound_at_one(tmp_path):
         assert ax.get_ylabel().endswith("(1)")
     assert [t.get_text() for t in fig.legends[0].get_texts()][:2] == ["dc", "mp"]
     _legends_outside(fig)
+
+
+def test_samples_of_two_series_beyond_a_bound_are_told_apart(tmp_path):
+    import numpy as np
+
+    from studies.plots import Bounded, Series, bounded_panels
+
+    t = np.linspace(0.0, 1.0, 20)
+    series = [Series("dc", t, 2000.0 + 0 * t), Series("mp", t, 1950.0 + 0 * t)]
+    fig = bounded_panels(series, [Bounded("2z", "N", -4000.0, 1900.0, None, "drive 2z")], "t")
+    marks = [ln for ln in fig.axes[0].get_lines() if ln.get_marker() in BEYOND_MARKERS]
+    assert [m.get_label() for m in marks] == [
+        "beyond a bound of 2z (dc)",
+        "beyond a bound of 2z (mp)",
+    ]
+    assert {m.get_color() for m in marks} == {BEYOND_COLOUR}
+    assert len({m.get_marker() for m in marks}) == 2  # one marker each
