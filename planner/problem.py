@@ -186,6 +186,12 @@ class PlanProblem:
                 raise ConfigError(
                     f"plan.{name}: expected a finite number {op} {floor}, got {number!r}"
                 )
+        for name in ("start_velocity", "end_velocity"):  # never silently planned from rest
+            if self.method == "ocp" and getattr(self, name) != 0.0:
+                raise ConfigError(
+                    f"plan.{name}: {getattr(self, name)!r}, but method 'ocp' plans rest to "
+                    "rest (ṡ = 0 at both ends); a moving start or end is for method 'toppra'"
+                )
 
     def _check_redundancy(self) -> None:
         """Refuse what needs the planar redundancy (r = 2) on a machine with another r."""

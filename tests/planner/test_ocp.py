@@ -230,6 +230,21 @@ def test_bad_problems_are_config_errors(rigid, problem, message):
         OcpSolver(rigid, Limits.defaults(rigid), problem, FAST)
 
 
+@pytest.mark.parametrize("end", ["start_velocity", "end_velocity"])
+def test_a_moving_start_or_end_is_refused_by_the_optimal_control_not_planned_from_rest(
+    rigid, end
+):
+    path = path_from_expressions("1.240 + 0.060*sin(3*s)", "3*s/300", "3*s/600")
+    lim = Limits.defaults(rigid)
+    with pytest.raises(ConfigError, match=rf"plan.{end}: 5.0, but method 'ocp' plans rest"):
+        PlanProblem(mechanism=rigid, limits=lim, path=path, method="ocp", **{end: 5.0})
+    # toppra takes it
+    moving = PlanProblem(mechanism=rigid, limits=lim, path=path, **{end: 0.05}, grid=50)
+    assert PLANNERS["toppra"](moving).sd[0 if end == "start_velocity" else -1] == pytest.approx(
+        0.05
+    )
+
+
 @pytest.mark.parametrize("kind", ["waypoints", "expression"])
 def test_symbolic_path_is_the_path(rigid, kind):
     if kind == "waypoints":  # 7 points: a quintic not-a-knot spline
