@@ -47,9 +47,12 @@ def export_times(duration: float, step: float) -> Array:
     if not (isinstance(step, int | float) and math.isfinite(step) and step > 0):
         raise ConfigError(f"plan.export_step: expected a finite time step > 0 s, got {step!r}")
     if step > duration:
+        digits = next(  # digits enough to tell the two apart
+            (d for d in range(6, 17) if f"{step:.{d}g}" != f"{duration:.{d}g}"), 17
+        )
         raise ConfigError(
-            f"plan.export_step: {step:g} s is longer than the plan ({duration:.6g} s); "
-            "expected a step <= the plan's duration"
+            f"plan.export_step: {step:.{digits}g} s is longer than the plan "
+            f"({duration:.{digits}g} s); expected a step <= the plan's duration"
         )
     n = int(math.floor(duration / step * (1 + 1e-12)))
     t = step * np.arange(n + 1)
@@ -109,8 +112,13 @@ def setpoints(problem: PlanProblem, result: PlanResult, step: float) -> tuple[li
     from dynamics.kinematics import joint_state, platform_state
     from dynamics.newton_euler import inverse_dynamics
     from planner.recheck import recheck_allocation
+    from studies.resources import check_samples
 
     mech = problem.mechanism
+    if isinstance(step, int | float) and math.isfinite(step) and step > 0:
+        # refused before any array of that length is made
+        rows = float(result.duration) / step + 2.0
+        check_samples(int(min(rows, 2**62)), len(mech.joints), "plan.export_step")
     t = export_times(float(result.duration), step)
     traj = planned_motion(problem, result, t)
     method, options = recheck_allocation(

@@ -521,3 +521,33 @@ def test_the_other_planners_resolution_set_alone_is_named(caplog, plan, compare,
         warn_unread_resolution(PlanConfig.model_validate(plan), compare=compare)
     messages = [r.getMessage() for r in caplog.records]
     assert (messages == []) if said is None else (len(messages) == 1 and said in messages[0])
+
+
+def test_an_export_step_too_fine_for_the_memory_is_refused_before_it_is_computed(
+    tmp_path, capsys, monkeypatch
+):
+    import studies.resources as resources
+
+    monkeypatch.setattr(resources, "physical_memory", lambda: 64 * 2**20)  # 64 MiB
+    case = write(tmp_path, PAPER_PATH)
+    code, _, err = run(
+        capsys, "plan", case, "--out", tmp_path / "o", "--no-plots", "--export-step", "1e-9"
+    )
+    assert code == 2
+    assert err.startswith("error: --export-step: ") and "samples would need about" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_export_step_just_longer_than_the_plan_shows_the_digits_that_differ():
+    import numpy as np
+
+    from posture_align.errors import ConfigError
+    from studies.setpoints import export_times
+
+    duration = 1.255680794011267
+    step = float(np.nextafter(duration, 2.0))
+    with pytest.raises(ConfigError, match=r"1\.255680794011267\d s is longer than the plan "
+                                          r"\(1\.255680794011267\d? s\)"):  # fmt: skip
+        export_times(duration, step)
+    with pytest.raises(ConfigError, match=r"10000 s is longer than the plan \(10\.4 s\)"):
+        export_times(10.4, 10000.0)
