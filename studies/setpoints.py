@@ -68,6 +68,10 @@ def _toppra_motion(problem: PlanProblem, result: PlanResult, t: Array) -> Trajec
     tau = t - tg[i]
     ss = np.clip(s[i] + sd[i] * tau + 0.5 * u[i] * tau**2, s[0], s[-1])
     sds = np.maximum(sd[i] + u[i] * tau, 0.0)
+    # the end is the plan's own last point: s = 1 and its end velocity exactly (at rest 0,
+    # not the 1e-18 the last segment's formula leaves, whose friction would slide)
+    end = t >= tg[-1]
+    ss[end], sds[end] = s[-1], sd[-1]
     r = Retimed(t=t, s=ss, sd=sds, sdd=u[i], grid_index=np.zeros(0, dtype=np.intp))
     return r.trajectory(problem.geometric_path())
 

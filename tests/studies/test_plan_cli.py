@@ -551,3 +551,22 @@ def test_an_export_step_just_longer_than_the_plan_shows_the_digits_that_differ()
         export_times(duration, step)
     with pytest.raises(ConfigError, match=r"10000 s is longer than the plan \(10\.4 s\)"):
         export_times(10.4, 10000.0)
+
+
+def test_the_last_setpoint_row_is_the_plans_end_at_rest(tmp_path, capsys):
+    """At a rest end the setpoints' last row has v = 0 exactly (a 1e-18 left by the last
+    segment's formula made the friction slide there), and without friction its drives are
+    forces.csv's last row. On grid 200 the last segment's ṡ comes out at +3.6e-16."""
+    case = write(tmp_path, PAPER_PATH.replace("grid = 80", "grid = 200"))
+    out = tmp_path / "o"
+    assert run(capsys, "plan", case, "--out", out, "--no-plots", "--export-step", "0.05")[0] == 0
+
+    def last(name):
+        with open(out / name, newline="") as fh:
+            return list(csv.DictReader(fh))[-1]
+
+    sp, fc = last("setpoints.csv"), last("forces.csv")
+    assert float(sp["t"]) == float(fc["t"])
+    assert all(float(v) == 0.0 for k, v in sp.items() if k.startswith("v_"))
+    drives = [k for k in sp if k.startswith("drive_")]
+    assert max(abs(float(sp[k]) - float(fc[k])) for k in drives) < 1e-9
