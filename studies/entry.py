@@ -39,6 +39,8 @@ __all__ = [
 
 #: ``--mode`` of ``verify`` → the force-controlled actuators.
 SERVO_MODES: dict[str, tuple[str, ...]] = {"paper": ("2x", "4z"), "position": ()}
+#: The actuators of the paper's machine, on which ``[verify]`` defaults to its servo modes.
+PAPER_ACTUATORS = ("1z", "2x", "2z", "3z", "4z")
 
 
 def builtin_case_path() -> Path:
@@ -394,14 +396,16 @@ def simulation_options(
 def _forced(case: Case, cfg: Any) -> tuple[str, ...]:
     """``[verify] force_controlled``, or its default for this machine.
 
-    The default is the paper's set (2x, 4z) on a machine that has those
-    actuators, and otherwise none: every actuator held in position, which
-    holds any platform the machine can hold.
+    The default is the paper's set (2x, 4z) on a machine whose actuators are
+    the paper's five (1z 2x 2z 3z 4z), and otherwise none: every actuator held
+    in position, which holds any platform the machine can hold. (On 4ppps,
+    which has a 2x and a 4z among its twelve, the paper's set would leave four
+    of its six redundancies to the simulated compliances, unannounced.)
     """
     if cfg.force_controlled is not None:
         return tuple(cfg.force_controlled)
     paper = SERVO_MODES["paper"]
-    return paper if set(paper) <= set(case.mechanism.actuator_names) else ()
+    return paper if set(case.mechanism.actuator_names) == set(PAPER_ACTUATORS) else ()
 
 
 def verify_case(

@@ -296,8 +296,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--mode",
         choices=sorted(SERVO_MODES),
         default=None,
-        help="paper: 1z 2z 3z position-, 2x 4z force-controlled; position: all five "
-        "position-controlled (default: verify.force_controlled, i.e. paper)",
+        help="paper: 2x and 4z force-controlled, the other actuators position-controlled "
+        "(the paper's machine: 1z 2z 3z); position: every actuator position-controlled "
+        "(default: verify.force_controlled, whose own default is paper on the paper's five "
+        "actuators and position on any other machine)",
     )
     p.add_argument(
         "--servo-stiffness",

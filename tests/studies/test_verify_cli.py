@@ -311,3 +311,26 @@ def test_a_bad_log_is_reported_before_the_simulation_runs(tmp_path, capsys):
     assert code == 2
     assert "missing.csv" in err
     assert "simulated" not in out
+
+
+@pytest.mark.parametrize(
+    ("mechanism", "forced"),
+    [
+        ("", ("2x", "4z")),  # the paper's machine: its servo modes
+        ('[mechanism]\npreset = "4ppps"\n', ()),  # has a 2x and a 4z, but twelve actuators
+        ('[mechanism]\npreset = "3ppps"\n', ()),
+    ],
+)
+def test_the_papers_servo_modes_are_the_default_on_the_papers_actuators_only(
+    tmp_path, mechanism, forced
+):
+    import posture_align as pa
+
+    path = tmp_path / "c.toml"
+    trajectory = (
+        '[trajectory]\nkind = "expression"\ntime = { start = 0.0, stop = 1.0, step = 0.1 }\n'
+        'z = "1.2"\n' + ("" if not mechanism else 'x = "0"\ny = "0"\ngamma = "0"\n')
+        + 'alpha = "0"\nbeta = "0"\n'
+    )  # fmt: skip
+    path.write_text(mechanism + trajectory)
+    assert pa.simulation_options(pa.load_case(path)).force_controlled == forced
