@@ -15,6 +15,8 @@ import logging
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from posture_align.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -316,6 +318,7 @@ def _toppra_summary(result: PlanResult, details: ToppraDetails, case_name: str) 
         },
         "max_violation": {c.kind: c.as_dict() for c in result.check.checks},
         "recheck_infeasible_samples": result.check.infeasible_samples,
+        "friction_not_converged_samples": int(np.sum(~result.evaluation.converged)),
         "binding": [
             {"s_start": b.s_start, "s_end": b.s_end, "constraint": b.constraint}
             for b in details.binding
@@ -347,4 +350,6 @@ def _ocp_summary(result: PlanResult, ocp: OcpResult, case_name: str) -> dict[str
         "recheck_allocation": result.recheck_allocation,
         "recheck_samples": result.check.samples,
         "max_violation": {c.kind: c.as_dict() for c in result.check.checks},
+        "recheck_infeasible_samples": result.check.infeasible_samples,
+        "friction_not_converged_samples": int(np.sum(~result.evaluation.converged)),
     }

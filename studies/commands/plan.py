@@ -21,6 +21,7 @@ from studies.commands.common import (
     output_set,
     write_case_file,
 )
+from studies.wording import count
 
 
 def format_plan(summary: dict[str, Any]) -> str:
@@ -84,6 +85,33 @@ def limits_table(summary: dict[str, Any], at_s: bool) -> list[str]:
             f" {100 * own:>9.3g}%" + (f"  {c['s']:<8.4g}" if at_s else "") + f"  {c['unit']}"
         )
     return [*rows, EXCESS_NOTE]
+
+
+def recheck_notes(summary: dict[str, Any], allocation: str) -> list[str]:
+    """Lines on re-check samples that forces.csv marks although the plan holds its limits.
+
+    A limit-aware re-check allocation that finds no forces within every bound
+    at a sample (or whose solver fails there) keeps its least-violation point,
+    and the plan is accepted when that point is within ``violation_tol``; a
+    sample whose friction fixed point did not settle keeps its last iterate.
+    Either is said, with the count, rather than left to the file's status column.
+    """
+    lines = []
+    infeasible = int(summary.get("recheck_infeasible_samples", 0))
+    if infeasible:
+        lines.append(
+            f"note: the re-check's allocation ({allocation}) finds no forces within every bound "
+            f"at {count(infeasible, 'sample')} (forces.csv marks them); their least-violation "
+            "forces are what the limits table measures"
+        )
+    unsettled = int(summary.get("friction_not_converged_samples", 0))
+    if unsettled:
+        lines.append(
+            f"warning: the friction of {count(unsettled, 'sample')} of the re-check did not "
+            "converge (summary.json friction_not_converged_samples; forces.csv keeps its last "
+            "iterate there; see [mechanism.friction] and [dynamics] max_iter)"
+        )
+    return lines
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -189,6 +217,8 @@ def run(args: argparse.Namespace) -> int:
             "limit was still re-checked",
             file=sys.stderr,
         )
+    for line in recheck_notes(summary, result.recheck_allocation):
+        print(line, file=sys.stderr)
     if not result.ok(cfg.violation_tol):
         w = result.check.worst
         print(

@@ -570,3 +570,34 @@ def test_the_last_setpoint_row_is_the_plans_end_at_rest(tmp_path, capsys):
     assert all(float(v) == 0.0 for k, v in sp.items() if k.startswith("v_"))
     drives = [k for k in sp if k.startswith("drive_")]
     assert max(abs(float(sp[k]) - float(fc[k])) for k in drives) < 1e-9
+
+
+def test_recheck_samples_forces_csv_marks_are_said_with_their_count():
+    from studies.commands.plan import recheck_notes
+
+    assert recheck_notes({"recheck_infeasible_samples": 0}, "qp") == []
+    notes = recheck_notes(
+        {"recheck_infeasible_samples": 15, "friction_not_converged_samples": 639}, "qp"
+    )
+    assert notes[0].startswith("note: the re-check's allocation (qp) finds no forces within")
+    assert "at 15 samples (forces.csv marks them)" in notes[0]
+    assert notes[1].startswith("warning: the friction of 639 samples of the re-check did not")
+
+
+def test_a_plans_summary_counts_the_samples_whose_friction_did_not_converge(tmp_path, capsys):
+    case = write(tmp_path, PAPER_PATH.replace('model = "none"', 'model = "coulomb"'))
+    out = tmp_path / "o"
+    assert run(capsys, "plan", case, "--out", out, "--no-plots")[0] == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["friction_not_converged_samples"] == 0
+    assert summary["recheck_infeasible_samples"] == 0
+    # one fixed-point iteration cannot settle the friction: counted and said
+    once = write(
+        tmp_path,
+        PAPER_PATH.replace('model = "none"', 'model = "coulomb"') + "[dynamics]\nmax_iter = 1\n",
+    )
+    code, _, err = run(capsys, "plan", once, "--out", tmp_path / "o1", "--no-plots")
+    summary = json.loads((tmp_path / "o1" / "summary.json").read_text())
+    n = summary["friction_not_converged_samples"]
+    assert 0 < n <= summary["recheck_samples"]
+    assert f"warning: the friction of {n} samples of the re-check did not converge" in err
