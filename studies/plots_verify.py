@@ -16,6 +16,9 @@ from verification.compare import (
     SimulationComparison,
 )
 
+#: Most actuators side by side in ``sim_drives.png``; more wrap to another row.
+SIM_COLUMNS = 6
+
 
 def plot_sim_drives(
     path: Path,
@@ -37,17 +40,22 @@ def plot_sim_drives(
     """
     plt = _pyplot()
     k = len(cmp.actuators)
+    cols = min(k, SIM_COLUMNS)  # more actuators wrap to further rows of panels
+    blocks = -(-k // cols)
     fig, axes = plt.subplots(
-        2,
-        k,
-        figsize=(3.4 * k, 6.0),
+        2 * blocks,
+        cols,
+        figsize=(3.4 * cols, 6.0 * blocks),
         sharex=True,
         squeeze=False,
-        height_ratios=[2, 1],
+        height_ratios=[2, 1] * blocks,
         layout="constrained",
     )
+    for a in range(k, blocks * cols):  # the empty places of the last row
+        axes[2 * (a // cols), a % cols].set_visible(False)
+        axes[2 * (a // cols) + 1, a % cols].set_visible(False)
     for a, name in enumerate(cmp.actuators):
-        top, bottom = axes[0, a], axes[1, a]
+        top, bottom = axes[2 * (a // cols), a % cols], axes[2 * (a // cols) + 1, a % cols]
         mode = "force" if name in cmp.force_controlled else "position"
         curves, colours = [Series(f"rigid model ({cmp.method})", cmp.t, cmp.model_drive)], ["C0"]
         if compliant is not None:
@@ -58,7 +66,7 @@ def plot_sim_drives(
         lower, upper = (None, None) if bounds is None else (bounds[a, 0], bounds[a, 1])
         panel = Bounded(name, "N", lower, upper, a, "driving force")
         draw_bounded(top, curves, panel, colours, REL_TOL)
-        if a:
+        if a % cols:
             top.set_ylabel("")
         handles = zip(*top.get_legend_handles_labels(), strict=True)
         marks = [(h, lab) for h, lab in handles if "bound" in lab]  # this actuator's own
@@ -90,7 +98,9 @@ def plot_sim_drives(
         for ax in (top, bottom):
             ax.grid(True, alpha=0.3)
         bottom.set_xlabel("time t (s)")
-    axes[1, 0].set_ylabel("simulated − model (N)")
+        bottom.tick_params(labelbottom=True)  # every row of panels has its time axis
+    for b in range(blocks):
+        axes[2 * b + 1, 0].set_ylabel("simulated − model (N)")
     shared = [
         (h, lab)
         for ax in (axes[0, 0], axes[1, 0])

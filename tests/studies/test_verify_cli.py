@@ -334,3 +334,29 @@ def test_the_papers_servo_modes_are_the_default_on_the_papers_actuators_only(
     )  # fmt: skip
     path.write_text(mechanism + trajectory)
     assert pa.simulation_options(pa.load_case(path)).force_controlled == forced
+
+
+def test_twelve_actuators_wrap_to_rows_of_six_panels(tmp_path, capsys, monkeypatch):
+    import studies.plots_verify as plots_verify
+
+    figures = []
+    original = plots_verify.plot_sim_drives
+    monkeypatch.setattr(
+        plots_verify, "plot_sim_drives", lambda *a, **k: figures.append(original(*a, **k))
+    )
+    case = tmp_path / "v4.toml"
+    case.write_text(
+        '[mechanism]\npreset = "4ppps"\n[trajectory]\nkind = "expression"\n'
+        "time = { start = 0.0, stop = 0.2, step = 0.01 }\n"
+        'x = "-2.205"\ny = "1.025"\nz = "1.24 + 0.01*sin(t)"\nalpha = "t/300"\n'
+        'beta = "0"\ngamma = "0"\n'
+    )
+    code, _, err = run(capsys, "verify", case, "--out", tmp_path / "o")
+    assert code == 0, err
+    (fig,) = figures
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == 24  # a drive and a difference panel per actuator
+    columns = {round(ax.get_position().x0, 3) for ax in shown}
+    assert len(columns) == plots_verify.SIM_COLUMNS == 6
+    titles = [ax.get_title() for ax in shown if "control" in ax.get_title()]
+    assert len(titles) == 12 and titles[0] == "1x (position control)"
