@@ -15,8 +15,6 @@ import logging
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from posture_align.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -31,7 +29,9 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "DRIVE_STEP_NOTE",
     "build_path",
+    "largest_drive_step",
     "warn_unread_resolution",
     "check_names",
     "plan_pose",
@@ -284,6 +284,51 @@ def compare_with_toppra(problem: PlanProblem, result: PlanResult) -> dict[str, A
     }
 
 
+#: A free plan's re-check drive that changes by more than this fraction of its bound range
+#: between two samples is said (its allocation is chosen sample by sample).
+DRIVE_STEP_NOTE = 0.5
+
+
+def largest_drive_step(drive: Any, t: Any, names: tuple[str, ...], bounds: Any) -> dict[str, Any]:
+    """The largest change of a drive between consecutive samples, against its bound range.
+
+    Parameters
+    ----------
+    drive : ndarray, shape (n, n_act)
+        Drives, N.
+    t : ndarray, shape (n,)
+        Sample times, s.
+    names : tuple of str
+        Actuator names.
+    bounds : ndarray, shape (n_act, 2)
+        [lower, upper] of each, N (an infinite range counts as none).
+
+    Returns
+    -------
+    dict
+        ``actuator``, ``step`` (N), ``range`` (N), ``fraction`` (of the range; 0 when
+        no range is finite) and ``t`` (s, the later sample); JSON-ready.
+    """
+    import numpy as np
+
+    d = np.asarray(drive, dtype=float)
+    if d.shape[0] < 2:
+        return {"actuator": "", "step": 0.0, "range": 0.0, "fraction": 0.0, "t": 0.0}
+    steps = np.abs(np.diff(d, axis=0))
+    span = np.asarray(bounds, dtype=float)[:, 1] - np.asarray(bounds, dtype=float)[:, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(np.isfinite(span) & (span > 0), steps / span, 0.0)
+    frac = np.nan_to_num(frac, nan=0.0)
+    k, a = np.unravel_index(int(np.argmax(frac)), frac.shape)
+    return {
+        "actuator": names[a],
+        "step": float(steps[k, a]),
+        "range": float(span[a]),
+        "fraction": float(frac[k, a]),
+        "t": float(np.asarray(t)[k + 1]),
+    }
+
+
 def plan_summary(result: PlanResult, case_name: str) -> dict[str, Any]:
     """The JSON-ready summary of a plan (durations in s, forces in N).
 
@@ -301,6 +346,8 @@ def plan_summary(result: PlanResult, case_name: str) -> dict[str, Any]:
 
 
 def _toppra_summary(result: PlanResult, details: ToppraDetails, case_name: str) -> dict[str, Any]:
+    import numpy as np
+
     return {
         "case": case_name,
         "planner": result.planner,
@@ -329,6 +376,8 @@ def _toppra_summary(result: PlanResult, details: ToppraDetails, case_name: str) 
 
 
 def _ocp_summary(result: PlanResult, ocp: OcpResult, case_name: str) -> dict[str, Any]:
+    import numpy as np
+
     return {
         "case": case_name,
         "planner": result.planner,

@@ -87,7 +87,7 @@ def limits_table(summary: dict[str, Any], at_s: bool) -> list[str]:
     return [*rows, EXCESS_NOTE]
 
 
-def recheck_notes(summary: dict[str, Any], allocation: str) -> list[str]:
+def recheck_notes(summary: dict[str, Any], allocation: str, free: bool = False) -> list[str]:
     """Lines on re-check samples that forces.csv marks although the plan holds its limits.
 
     A limit-aware re-check allocation that finds no forces within every bound
@@ -95,8 +95,23 @@ def recheck_notes(summary: dict[str, Any], allocation: str) -> list[str]:
     and the plan is accepted when that point is within ``violation_tol``; a
     sample whose friction fixed point did not settle keeps its last iterate.
     Either is said, with the count, rather than left to the file's status column.
+    A ``free`` plan's re-check allocation, chosen sample by sample, may jump
+    where the bounds leave it little room: a drive that changes by more than
+    half its bound range between two samples is said too.
     """
+    from studies.planning import DRIVE_STEP_NOTE
+
     lines = []
+    step = summary.get("largest_drive_step") or {}
+    if free and step.get("fraction", 0.0) > DRIVE_STEP_NOTE:
+        lines.append(
+            f"warning: the re-check's drive {step['actuator']} changes by {step['step']:.4g} N "
+            f"between two samples at t = {step['t']:.6g} s ({100 * step['fraction']:.3g} % of "
+            f"its {step['range']:.4g} N bound range): the free plan's allocation ({allocation}) "
+            "is chosen at each sample on its own, nearest its reference within the bounds, and "
+            "need not be smooth where they leave little room; for setpoints, plan with a fixed "
+            "allocation (plan.allocation = dc) or give the bounds more room"
+        )
     infeasible = int(summary.get("recheck_infeasible_samples", 0))
     if infeasible:
         lines.append(
@@ -125,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import (
         compare_with_toppra,
+        largest_drive_step,
         plan_case,
         plan_summary,
         warn_unread_resolution,
@@ -153,6 +169,9 @@ def run(args: argparse.Namespace) -> int:
         tol = plan_tolerance(problem.violation_tol)
         evaluation = mark_limits(result.evaluation, problem.limits, tol)
         summary["exceeds_limits"] = limits_summary(evaluation, problem.limits, tol)
+        summary["largest_drive_step"] = largest_drive_step(
+            evaluation.drive, evaluation.t, evaluation.problem.actuator_names, problem.limits.drive
+        )
         summary.update(provenance(case))
         if result.toppra is not None and result.toppra.free_hull_gap is not None:
             summary["free_hull_gap_max"] = float(result.toppra.free_hull_gap.max(initial=0.0))
@@ -217,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
             "limit was still re-checked",
             file=sys.stderr,
         )
-    for line in recheck_notes(summary, result.recheck_allocation):
+    for line in recheck_notes(summary, result.recheck_allocation, result.allocation == "free"):
         print(line, file=sys.stderr)
     if not result.ok(cfg.violation_tol):
         w = result.check.worst

@@ -601,3 +601,21 @@ def test_a_plans_summary_counts_the_samples_whose_friction_did_not_converge(tmp_
     n = summary["friction_not_converged_samples"]
     assert 0 < n <= summary["recheck_samples"]
     assert f"warning: the friction of {n} samples of the re-check did not converge" in err
+
+
+def test_a_free_plans_drive_that_jumps_across_its_range_between_samples_is_said():
+    from studies.commands.plan import recheck_notes
+    from studies.planning import largest_drive_step
+
+    t = np.arange(5) * 0.01
+    drive = np.array([[50.0, 10.0], [50.0, 11.0], [-50.0, 12.0], [-50.0, 12.0], [49.0, 12.5]])
+    bounds = np.array([[-50.0, 50.0], [-4000.0, np.inf]])
+    step = largest_drive_step(drive, t, ("1x", "3x"), bounds)
+    assert step == {"actuator": "1x", "step": 100.0, "range": 100.0, "fraction": 1.0, "t": 0.02}
+    summary = {"largest_drive_step": step}
+    [line] = recheck_notes(summary, "qp", free=True)
+    assert line.startswith("warning: the re-check's drive 1x changes by 100 N between two")
+    assert "(100 % of its 100 N bound range)" in line
+    assert recheck_notes(summary, "dc", free=False) == []  # a fixed allocation's own steps
+    half = {"largest_drive_step": {**step, "fraction": 0.4}}
+    assert recheck_notes(half, "qp", free=True) == []
