@@ -88,8 +88,10 @@ def refuse_unknown_options(
     """Raise ConfigError for an option ``method`` does not read (a typo would pass silently)."""
     for key in options:
         if key not in known:
+            shown = repr(options[key])
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
             raise ConfigError(
-                f"allocation.{key}: not an option of method {method!r}; "
+                f"allocation.{key}: not an option of method {method!r} (got {shown}); "
                 + (f"known: {', '.join(known)}" if known else "it takes none")
             )
 

@@ -14,6 +14,7 @@ matplotlib is already imported nothing is put in its place.
 from __future__ import annotations
 
 import importlib
+import logging
 import sys
 import types
 from collections.abc import Iterator
@@ -63,6 +64,24 @@ with matplotlib_deferred():
     import toppra.parametrizer  # noqa: F401 - imports pyplot too: under the stand-ins
     from toppra.constraint import DiscretizationType, LinearConstraint
     from toppra.interpolator import AbstractGeometricPath
+
+
+
+class _SaidByThePlanner(logging.Filter):
+    """Drops toppra's own "initial velocity is not controllable" warning.
+
+    The planner says the same in the case's terms (``plan.start_velocity =
+    100 1/s is too fast: … only for ṡ ≤ 1.23 1/s``); toppra's line gives ṡ²
+    in its own parameter, which beside it reads as a contradiction.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "initial velocity is not controllable" not in record.getMessage()
+
+
+logging.getLogger("toppra.algorithm.reachabilitybased.reachability_algorithm").addFilter(
+    _SaidByThePlanner()
+)
 
 __all__ = [
     "AbstractGeometricPath",

@@ -163,7 +163,12 @@ def run(args: argparse.Namespace) -> int:
         case = replace(case, config=case.config.model_copy(update={"plan": plan_cfg}))
     out = FilePath(args.out)
     with output_set(out, "plan") as stage:
-        problem, result = plan_case(case)
+        try:
+            problem, result = plan_case(case)
+        except ConfigError as exc:  # a [path] or [plan] key: named with its file, as at load
+            if args.case is None or not str(exc).startswith(("plan.", "path.")):
+                raise
+            raise ConfigError(f"{args.case}: {exc}") from None
         summary = plan_summary(result, case.name)
         summary["machine"] = machine_facts(case.mechanism)
         tol = plan_tolerance(problem.violation_tol)

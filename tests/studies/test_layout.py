@@ -516,3 +516,22 @@ def test_an_override_table_that_replaces_a_layout_value_says_so_once(tmp_path, c
     ]
     a = case.mechanism.positioners[0]
     assert a.rod.I == 4.0e-6 and a.axes[0].mass == 10.0
+
+
+@pytest.mark.parametrize("methods", ["polygon", "dc,polygon:center"])
+def test_compare_names_its_methods_option_for_polygon_on_another_redundancy(
+    tmp_path, capsys, methods
+):
+    case = tmp_path / "c.toml"
+    case.write_text(
+        '[mechanism]\npreset = "4ppps"\n[trajectory]\nkind = "expression"\n'
+        "time = { start = 0.0, stop = 1.0, step = 0.1 }\n"
+        'x = "-2.205"\ny = "1.025"\nz = "1.24"\nalpha = "0"\nbeta = "0"\ngamma = "0"\n'
+    )
+    from studies.cli import main
+
+    code = main(["compare", str(case), "--methods", methods, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "r = 6" in err
+    assert err.startswith("error: --methods: polygon needs a redundancy m - 6 = 2")
+    assert not (tmp_path / "o").exists()

@@ -619,3 +619,12 @@ def test_a_free_plans_drive_that_jumps_across_its_range_between_samples_is_said(
     assert recheck_notes(summary, "dc", free=False) == []  # a fixed allocation's own steps
     half = {"largest_drive_step": {**step, "fraction": 0.4}}
     assert recheck_notes(half, "qp", free=True) == []
+
+
+def test_a_start_too_fast_is_said_once_in_the_plans_terms(tmp_path, capsys):
+    case = write(tmp_path, PAPER_PATH + "start_velocity = 100.0\n")
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 3
+    assert "plan.start_velocity = 100 1/s is too fast" in err
+    assert "not controllable" not in err  # toppra's own line, in ṡ², is not repeated
+    [line] = [ln for ln in err.splitlines() if ln.strip()]
