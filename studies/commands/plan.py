@@ -87,6 +87,10 @@ def limits_table(summary: dict[str, Any], at_s: bool) -> list[str]:
     return [*rows, EXCESS_NOTE]
 
 
+#: A plan longer than this (s, a day) is said: a limit in the wrong unit, more often than not.
+LONG_PLAN = 86400.0
+
+
 def recheck_notes(summary: dict[str, Any], allocation: str, free: bool = False) -> list[str]:
     """Lines on re-check samples that forces.csv marks although the plan holds its limits.
 
@@ -102,6 +106,13 @@ def recheck_notes(summary: dict[str, Any], allocation: str, free: bool = False) 
     from studies.planning import DRIVE_STEP_NOTE
 
     lines = []
+    duration = float(summary.get("duration", 0.0))
+    if duration > LONG_PLAN:
+        lines.append(
+            f"warning: the plan takes {duration:.4g} s ({duration / 86400:.3g} days): a limit "
+            "in the wrong unit? (limits.velocity m/s, limits.acceleration m/s², "
+            "limits.drive N)"
+        )
     step = summary.get("largest_drive_step") or {}
     if free and step.get("fraction", 0.0) > DRIVE_STEP_NOTE:
         lines.append(

@@ -628,3 +628,11 @@ def test_a_start_too_fast_is_said_once_in_the_plans_terms(tmp_path, capsys):
     assert "plan.start_velocity = 100 1/s is too fast" in err
     assert "not controllable" not in err  # toppra's own line, in ṡ², is not repeated
     [line] = [ln for ln in err.splitlines() if ln.strip()]
+
+
+def test_a_plan_longer_than_a_day_asks_about_the_units():
+    from studies.commands.plan import recheck_notes
+
+    [line] = recheck_notes({"duration": 6.9e10}, "dc")
+    assert line.startswith("warning: the plan takes 6.9e+10 s (7.99e+05 days): a limit in")
+    assert recheck_notes({"duration": 3600.0}, "dc") == []
