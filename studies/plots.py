@@ -197,7 +197,7 @@ def bounded_panels(
         lines = [first[s.label] for s in series]
         fig.legend(
             lines,
-            [s.label for s in series],
+            coinciding_labels([s.label for s in series], [s.values for s in series]),
             loc="outside lower center",
             ncol=min(len(series), 6),
             fontsize=8,
@@ -205,6 +205,34 @@ def bounded_panels(
     note = f"; red ×: {total} values beyond a bound" if total else ""
     fig.suptitle(f"{title}\n(dashed: bounds, shaded beyond{note})", fontsize=10)
     return fig
+
+
+def coinciding_labels(labels: Sequence[str], values: Sequence[NDArray[np.float64]]) -> list[str]:
+    """``labels``, each whose values equal an earlier one's marked ``"qp (= minmax)"``.
+
+    Equal to within 1e-6 of the later one's largest magnitude (round-off of
+    solvers that find the same forces): a curve drawn under another is named,
+    never silently hidden.
+    """
+    out = []
+    for k, (label, v) in enumerate(zip(labels, values, strict=True)):
+        same = next(
+            (
+                labels[j]
+                for j in range(k)
+                if np.shape(values[j]) == np.shape(v)
+                and np.allclose(
+                    values[j],
+                    v,
+                    rtol=0.0,
+                    atol=1e-6 * max(float(np.nanmax(np.abs(v), initial=0.0)), 1e-12),
+                    equal_nan=True,
+                )
+            ),
+            None,
+        )
+        out.append(label if same is None else f"{label} (= {same})")
+    return out
 
 
 def drive_panels(names: Sequence[str], bounds: NDArray[np.float64]) -> list[Bounded]:

@@ -9,7 +9,16 @@ import numpy as np
 
 from allocation.nullspace import nullspace_basis
 from studies.compare import MethodRun
-from studies.plots import Series, _pyplot, bounded_panels, drive_panels, internal_force_panel, save
+from studies.plots import (
+    LINE_STYLES,
+    Series,
+    _pyplot,
+    bounded_panels,
+    coinciding_labels,
+    drive_panels,
+    internal_force_panel,
+    save,
+)
 
 
 def plot_drives_overlay(
@@ -237,11 +246,19 @@ def plot_margins(path: Path, runs: list[MethodRun], drive_bounds: np.ndarray, bo
     plt = _pyplot()
     lo, hi = drive_bounds[:, 0], drive_bounds[:, 1]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout="constrained")
+    uses, internal = [], []
     for run in runs:
         d = run.result.drive
         use = np.where(d >= 0, d / np.where(hi > 0, hi, np.inf), d / np.where(lo < 0, lo, -np.inf))
-        top.plot(run.result.t, use.max(axis=1), lw=1.1, label=run.label)
-        bottom.plot(run.result.t, run.result.internal_force / bound, lw=1.1, label=run.label)
+        uses.append(use.max(axis=1))
+        internal.append(run.result.internal_force / bound)
+    labels = [r.label for r in runs]
+    both = [np.column_stack([u, f]) for u, f in zip(uses, internal, strict=True)]
+    shown = coinciding_labels(labels, both)
+    for k, run in enumerate(runs):
+        style = LINE_STYLES[k % len(LINE_STYLES)]  # curves that coincide stay visible
+        top.plot(run.result.t, uses[k], lw=1.1, ls=style, label=shown[k])
+        bottom.plot(run.result.t, internal[k], lw=1.1, ls=style, label=shown[k])
     for ax, what in ((top, "largest drive / its bound"), (bottom, f"‖f_int‖ / {bound:g} N")):
         ax.axhline(1.0, color="k", ls="--", lw=0.8, label="at the bound")
         ax.set_ylabel(f"{what} (1)")

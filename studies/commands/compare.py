@@ -37,13 +37,13 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     methods = parse_methods(spec)
-    r = case.mechanism.redundancy
-    if r != 2 and any(method == "polygon" for _, method, _ in methods):
+    redundancy = case.mechanism.redundancy
+    if redundancy != 2 and any(method == "polygon" for _, method, _ in methods):
         from posture_align.errors import ConfigError
 
         raise ConfigError(
             f"--methods: polygon needs a redundancy m - 6 = 2 (its feasible set is a polygon); "
-            f"this machine has r = {r}; expected methods that take any r, such as "
+            f"this machine has r = {redundancy}; expected methods that take any r, such as "
             "dc,mp,qp,minmax"
         )
     if args.at is not None and not case.trajectory.t[0] <= args.at <= case.trajectory.t[-1]:

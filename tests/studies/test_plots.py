@@ -125,7 +125,8 @@ def test_compare_drives_and_internal_force_mark_only_the_method_beyond(tmp_path,
     assert any("2z" in lab for lab in _bound_lines(ax, 1900.0))
     beyond = [ln.get_label() for ln in ax.get_lines() if ln.get_marker() in BEYOND_MARKERS]
     assert beyond == ["beyond a bound of 2z (dc)"]  # qp and polygon hold the bound
-    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["dc", "qp", "polygon"]
+    # polygon's nearest rule is qp's point: the legend says so, not a curve hidden under another
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["dc", "qp", "polygon (= qp)"]
     _legends_outside(fig)
     fig = plot_internal_force(tmp_path / "internal_force.png", runs, 500.0)
     ax = fig.axes[0]
@@ -205,3 +206,15 @@ def test_samples_of_two_series_beyond_a_bound_are_told_apart(tmp_path):
     ]
     assert {m.get_color() for m in marks} == {BEYOND_COLOUR}
     assert len({m.get_marker() for m in marks}) == 2  # one marker each
+
+
+def test_a_curve_equal_to_an_earlier_one_is_named_so_in_the_legend():
+    import numpy as np
+
+    from studies.plots import coinciding_labels
+
+    a = np.linspace(0.0, 2000.0, 11)
+    labels = coinciding_labels(
+        ["minmax", "qp", "dc", "mp"], [a, a + 1e-4, a + 5.0, np.column_stack([a, a])]
+    )
+    assert labels == ["minmax", "qp (= minmax)", "dc", "mp"]  # 1e-4 N of 2000 N: the same
