@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from dynamics.limits import Limits
     from dynamics.newton_euler import InverseDynamicsResult
     from studies.case import Case
 
@@ -88,8 +89,14 @@ def write_case_file(stage: Path, case: Case, source: str | None) -> Path:
     return path
 
 
-def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
-    """Print the note on non-OK samples (infeasible, exceeds-limits); exit 3 if any, else 0."""
+def infeasible_exit(
+    result: InverseDynamicsResult, label: str = "", limits: Limits | None = None
+) -> int:
+    """Print the note on non-OK samples (infeasible, exceeds-limits); exit 3 if any, else 0.
+
+    With the ``limits`` the samples were marked against, the note gives the
+    worst excess of each actuator beyond them (``worst excess 4z +0.09 N``).
+    """
     import numpy as np
 
     from allocation import SampleStatus
@@ -102,9 +109,15 @@ def infeasible_exit(result: InverseDynamicsResult, label: str = "") -> int:
     beyond = np.flatnonzero(result.status == SampleStatus.EXCEEDS_LIMITS)
     if beyond.size:
         j = int(beyond[0])
+        worst = ""
+        if limits is not None:
+            from studies.limits_check import limits_summary, worst_excess
+
+            worst = worst_excess(limits_summary(result, limits))
         print(
             f"exceeds limits: {head}{beyond.size} of {result.n} samples beyond the [limits] "
-            f"(drives or internal force; first: sample {j}, t = {result.t[j]:.6g} s)",
+            f"(drives or internal force; first: sample {j}, t = {result.t[j]:.6g} s)"
+            + (f"; {worst}" if worst else ""),
             file=sys.stderr,
         )
     if beyond.size == bad.size:

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
             f"(first at t = {summary['friction_not_converged_times'][0]:.6g} s)",
             file=sys.stderr,
         )
-    return infeasible_exit(result)
+    return infeasible_exit(result)  # its table above gives the worst excess
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -99,7 +99,7 @@ def _simulate(
 
     model = mark_limits(result.model, case.limits)
     summary["exceeds_limits"] = limits_summary(model, case.limits)
-    return summary, infeasible_exit(model, f"simulation setpoints ({method})")
+    return summary, infeasible_exit(model, f"simulation setpoints ({method})", case.limits)
 
 
 @dataclass(frozen=True)
@@ -193,7 +193,7 @@ def _measured(
         )
     rows += [f"note: {n}" for n in cmp.notes]
     print("\n".join(rows))
-    return summary, infeasible_exit(model, f"model for the log ({method})")
+    return summary, infeasible_exit(model, f"model for the log ({method})", case.limits)
 
 
 def _as_run(args: argparse.Namespace, case: Any, method: str) -> Any:

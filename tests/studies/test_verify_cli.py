@@ -360,3 +360,16 @@ def test_twelve_actuators_wrap_to_rows_of_six_panels(tmp_path, capsys, monkeypat
     assert len(columns) == plots_verify.SIM_COLUMNS == 6
     titles = [ax.get_title() for ax in shown if "control" in ax.get_title()]
     assert len(titles) == 12 and titles[0] == "1x (position control)"
+
+
+def test_verify_setpoints_beyond_the_limits_say_which_actuator_and_by_how_much(tmp_path, capsys):
+    # a 2z bound below what dc gives it: the line names 2z and its excess, as verify.json has it
+    tight = CASE + '[allocation]\nmethod = "dc"\n[limits.drive]\n2z = [-4000.0, 1650.0]\n'
+    case = write(tmp_path, tight)
+    code, _, err = run(capsys, "verify", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 3
+    [line] = [ln for ln in err.splitlines() if ln.startswith("exceeds limits:")]
+    assert "simulation setpoints (dc)" in line
+    excess = json.loads((tmp_path / "o" / "verify.json").read_text())
+    worst = excess["simulation"]["exceeds_limits"]["drive"]["2z"]
+    assert worst > 0 and f"; worst excess 2z +{worst:.6g} N" in line
