@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 from dynamics.kinematics import joint_state, platform_state
@@ -129,11 +131,51 @@ def machine_inverse_dynamics(
         If a joint leaves its stroke (naming the joint and the time), or for
         an unknown method or bad options.
     """
+    from allocation import OPTIONS
+    from posture_align.errors import ConfigError
+
+    unknown = sorted(set(kwargs) - {"tol", "max_iter"})
+    if unknown:
+        raise ConfigError(
+            f"inverse_dynamics: {', '.join(unknown)}: not taken with a machine; expected "
+            "limits, tol, max_iter"
+        )
     mech.check_held()  # a platform nothing holds is named first, as load_case names it
-    limits = Limits.defaults(mech) if limits is None else limits
+    given = dict(options or {})  # a typed options object is a mapping too
+    limits = _limits_of(mech, given) if limits is None else limits
+    # as a case's: a limit-aware method holds the limits that its samples are checked against
+    reads = OPTIONS.get(method, ())
+    for key, value in (("drive_bounds", limits.drive), ("internal_force", limits.internal_force)):
+        if key in reads and given.get(key) is None:
+            given[key] = value
     ps = platform_state(mech, traj)
     js = joint_state(mech, ps)
     check_strokes(mech, limits, js.d, traj.t)
     motion = MotionDynamics(mech, traj, (ps, js), read_only=True)
-    result = inverse_dynamics(mech, traj, method, options or {}, motion=motion, **kwargs)
+    result = inverse_dynamics(mech, traj, method, given, motion=motion, **kwargs)
     return mark_limits(result, limits)
+
+
+def _limits_of(mech: Mechanism, given: dict[str, Any]) -> Limits:
+    """The machine's default limits with the bounds the options give (the samples' check).
+
+    An entry the options cannot give (an unknown actuator, a bad pair) is left
+    at its default here: the allocation refuses it by name.
+    """
+    import numpy as np
+
+    limits = Limits.defaults(mech)
+    drive = limits.drive.copy()
+    raw = given.get("drive_bounds")
+    try:
+        if isinstance(raw, Mapping):
+            for name, pair in raw.items():
+                if name in mech.actuator_names:
+                    drive[mech.actuator_names.index(name)] = np.asarray(pair, dtype=float)
+        elif raw is not None and np.shape(raw) == drive.shape:
+            drive = np.asarray(raw, dtype=float)
+        bound = given.get("internal_force")
+        internal = limits.internal_force if bound is None else float(bound)
+    except (TypeError, ValueError):
+        return limits
+    return replace(limits, drive=drive, internal_force=internal)

@@ -179,3 +179,33 @@ def test_a_study_outcome_prints_as_one_line_of_counts():
         "rows=1004 (3 infeasible, 1 failed), seconds=12.3)"
     )
     assert str(StudyOutcome("tol", Path("/tmp/x"), 502, 300, 202, rows, 12.345)) == text
+
+
+def test_a_machines_limits_are_the_ones_a_limit_aware_method_holds():
+    import numpy as np
+
+    import posture_align as pa
+
+    mech, traj = pa.presets.wang2023(), pa.paper_trajectory(0.1)
+    limits = pa.Limits.defaults(mech)
+    k = mech.actuator_names.index("2z")
+    cap = 0.95 * float(pa.inverse_dynamics(mech, traj, "dc").drive[:, k].max())
+    drive = limits.drive.copy()
+    drive[k, 1] = cap
+    mine = replace(limits, drive=drive)
+    held = pa.inverse_dynamics(mech, traj, "qp", limits=mine)  # as a case's [limits]
+    assert float(held.drive[:, k].max()) <= cap + 1e-6
+    assert {str(s) for s in held.status} == {"ok"}
+    assert {str(s) for s in pa.inverse_dynamics(mech, traj, "dc", limits=mine).status} == {
+        "exceeds-limits"
+    }
+    # bounds given as options are what the samples are checked against: 2z held to 80 % of
+    # its load takes some 690 N of internal force, within the 5000 N the options allow
+    # (beyond the 500 N default, against which every sample was marked before)
+    options = {"drive_bounds": {"2z": [-4000.0, 0.8 * cap / 0.95]}, "internal_force": 5000.0}
+    wide = pa.inverse_dynamics(mech, traj, "qp", options)
+    assert float(wide.internal_force.max()) > 600.0
+    assert {str(s) for s in wide.status} == {"ok"}
+    with pytest.raises(pa.ConfigError, match="motion: not taken with a machine"):
+        pa.inverse_dynamics(mech, traj, "dc", motion=None)
+    assert np.isfinite(held.drive).all()
