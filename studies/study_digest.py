@@ -17,6 +17,9 @@ from typing import Any
 #: The version of the limits check's rule, in the digest: 2 since a drive's tolerance is of its
 #: larger bound magnitude max(|lower|, |upper|) (1: of each bound's own magnitude).
 LIMITS_RULE = 2
+#: The version of the minmax objective's default scales, in the digest: 2 since a drive is
+#: scaled by its bound on its own side (1: by max(|lower|, |upper|) for both signs).
+MINMAX_SCALE_RULE = 2
 
 
 def study_digest(
@@ -57,6 +60,8 @@ def study_digest(
         # the rule that says "beyond a bound" (studies.limits_check.bound_scale): a folder
         # whose rows were judged by another is not resumed into one table with these
         "limits_rule": LIMITS_RULE,
+        # minmax's (and polygon:minmax's) objective: rows of another are not mixed in
+        "minmax_scale_rule": MINMAX_SCALE_RULE,
     }
     if series != "all":  # what the rows store; the default leaves the digest as it was
         digested["series"] = series

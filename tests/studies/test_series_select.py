@@ -17,7 +17,7 @@ from posture_align.version import version
 from studies.cli import main
 from studies.dataset import SCHEMA_FILE, SERIES_PREFIX, read_results
 from studies.series_select import check_setting, selected
-from studies.study_digest import LIMITS_RULE
+from studies.study_digest import LIMITS_RULE, MINMAX_SCALE_RULE
 from studies.sweep import load_study
 from tests._helpers import TIMING
 
@@ -114,7 +114,7 @@ def test_the_default_stores_every_series_and_keeps_the_digest(reference, tmp_pat
     study = load_study(write(tmp_path))
     assert study.series == "all"
     # the digest of a study without the key is computed as before the key existed
-    # (with the limits check's rule, which it has held since that rule changed)
+    # (with the rules of the limits check and of minmax's scales, held since each changed)
     old = hashlib.sha256(
         json.dumps(
             {
@@ -123,6 +123,7 @@ def test_the_default_stores_every_series_and_keeps_the_digest(reference, tmp_pat
                 "inputs": study.inputs,
                 "version": version(),
                 "limits_rule": LIMITS_RULE,
+                "minmax_scale_rule": MINMAX_SCALE_RULE,
             },
             sort_keys=True,
             default=str,
@@ -282,3 +283,15 @@ def test_selection_helpers():
     for slip, word in (("ALL", "all"), (" None", "none")):
         with pytest.raises(ValueError, match=f'lower case: "{word}"'):
             check_setting(slip)
+
+
+def test_a_changed_rule_of_the_results_changes_the_digest(tmp_path, monkeypatch):
+    """A folder computed under another limits or minmax-scale rule is not resumed into it."""
+    import studies.study_digest as digest
+
+    path = write(tmp_path)
+    now = load_study(path).digest
+    for rule in ("LIMITS_RULE", "MINMAX_SCALE_RULE"):
+        with monkeypatch.context() as m:
+            m.setattr(digest, rule, getattr(digest, rule) - 1)
+            assert load_study(path).digest != now, rule
