@@ -224,12 +224,18 @@ def build_plan_problem(case: Case) -> PlanProblem:
 def warn_unread_resolution(cfg: PlanConfig, compare: bool) -> None:
     """Warn when the case file sets the other planner's resolution (grid or nodes) only.
 
+    Only a value other than the default is named: the ``case.json`` a plan
+    writes holds every key, and feeding it back must not warn.
+
     ``[plan] grid`` is TOPPRA's (and that of ``--compare toppra``), ``nodes``
     the optimal control's; a study's analyses choose their planner, so a case
     of a study may set both and is not warned.
     """
     unread, read = ("grid", "nodes") if cfg.method == "ocp" else ("nodes", "grid")
-    if unread in cfg.model_fields_set and not (compare and unread == "grid"):
+    # set, and not to its default: a case.json the tool wrote holds both, at their defaults
+    default = type(cfg).model_fields[unread].default
+    changed = unread in cfg.model_fields_set and getattr(cfg, unread) != default
+    if changed and not (compare and unread == "grid"):
         log.warning(
             "plan.%s = %s is for method %r, not used by %r (it plans on plan.%s = %s)",
             unread,

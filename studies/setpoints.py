@@ -93,6 +93,11 @@ def _ocp_motion(ocp: OcpResult, t: Array) -> Trajectory:
             value = value + blocks[j] * tau[:, None] ** (j - i) / factorial
             factorial *= j - i + 1
         derivatives.append(value)
+    end = t >= ocp.t[-1]
+    if end.any():  # the last node's own states (at rest exactly 0), not the last interval's
+        last = ocp.states[-1]  # polynomial at its end, whose 1e-17 would slide the friction
+        for i in range(order):
+            derivatives[i][end] = last[i * nq : (i + 1) * nq]
     if ocp.path is None:
         q, qd, qdd = derivatives
     else:
@@ -123,7 +128,8 @@ def setpoints(problem: PlanProblem, result: PlanResult, step: float) -> tuple[li
         # refused before any array of that length is made
         rows = float(result.duration) / step + 2.0
         check_samples(int(min(rows, 2**62)), len(mech.joints), "plan.export_step")
-    t = export_times(float(result.duration), step)
+    # the plan's last sample time, as forces.csv and trajectory.csv have it
+    t = export_times(float(result.trajectory.t[-1]), step)
     traj = planned_motion(problem, result, t)
     method, options = recheck_allocation(
         problem.allocation,

@@ -158,6 +158,10 @@ class OcpResult:
                 value = value + blocks[j] * tau[:, None] ** (j - i) / factorial
                 factorial *= j - i + 1
             derivatives.append(value)
+        # the end sample is the last node itself: its states exactly (0 at rest), not the
+        # last interval's polynomial at its end, whose 1e-20 would make friction slide there
+        for i in range(order):
+            derivatives[i][-1] = self.states[-1, i * nq : (i + 1) * nq]
         derivatives += [np.zeros_like(u)] * (4 - len(derivatives))
         if self.path is None:
             q, qd, qdd, qddd = derivatives

@@ -348,3 +348,17 @@ def test_the_polynomial_guess_rises_along_the_shared_quintic_hermite():
     ):
         # rounding of a quintic with coefficients up to 60 on [0, 1]
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)
+
+
+def test_the_dense_samples_end_at_the_last_nodes_state_exactly(rigid):
+    """At a rest end the last sample's rates are 0, not the last interval's polynomial at its end
+    (1e-20, whose sign made the Coulomb friction of the re-check slide at rest)."""
+    lim = Limits.defaults(rigid)
+    r = solve_ocp(rigid, lim, OcpProblem(start=START, goal=GOAL), FAST)
+    d = r.dense(10)
+    assert np.all(d["qd"][-1] == 0.0) and d["t"][-1] == r.t[-1]
+    np.testing.assert_array_equal(d["q"][-1], r.states[-1, : d["q"].shape[1]])
+    path = path_from_expressions("1.240 + 0.060*sin(3*s)", "3*s/300", "3*s/600")
+    along = solve_ocp(rigid, lim, OcpProblem(path=path), FAST)
+    d = along.dense(10)
+    assert d["sd"][-1] == 0.0 and d["s"][-1] == along.states[-1, 0]

@@ -509,6 +509,7 @@ def test_joint_rate_lines_stay_distinct_past_ten_joints(tmp_path):
         ({"method": "ocp", "nodes": 30}, False, None),
         ({"method": "toppra", "nodes": 30}, False, "plan.nodes = 30 is for method 'ocp'"),
         ({"method": "toppra", "grid": 300}, False, None),
+        ({"method": "toppra", "nodes": 100, "grid": 200}, False, None),  # case.json: defaults
     ],
 )
 def test_the_other_planners_resolution_set_alone_is_named(caplog, plan, compare, said):
