@@ -1,6 +1,7 @@
 """``minmax`` — joint forces that minimise the largest scaled driving force.
 
-Minimise max_k |drive_k| / s_k subject to G f = w, lb ≤ drive ≤ ub and
+Minimise the largest scaled drive max_k max(drive_k / s⁺_k, −drive_k / s⁻_k) subject to
+G f = w, lb ≤ drive ≤ ub and
 ‖f_int‖₂ ≤ r (MODEL.md §5). Options: :class:`allocation.options.MinmaxOptions`
 (``scale`` gives s_k; by default a drive is scaled by its bound on its own
 side, ub_k when ≥ 0 and −lb_k when < 0, :class:`allocation.bounds.DriveScales`,
@@ -90,7 +91,7 @@ def allocate(
     """Joint forces whose largest scaled driving force is within ``optimum_rtol`` of its minimum.
 
     Of those, the forces of least internal force (:mod:`allocation.minmax_tiebreak`):
-    the largest |drive_k| / s_k is at most τ₁ (1 + optimum_rtol) + 1e-9, τ₁ the
+    the largest scaled drive is at most τ₁ (1 + optimum_rtol) + 1e-9, τ₁ the
     minimum within the bounds.
     """
     opts = MinmaxOptions.coerce(options)

@@ -1,6 +1,7 @@
 """``minmax``'s second stage: the least internal force among the near-optimal forces.
 
-With a redundancy, min max_k |drive_k| / s_k rarely has one minimiser. Where
+With a redundancy, the least largest scaled drive (max_k max(drive_k / s⁺_k, −drive_k /
+s⁻_k), :class:`allocation.bounds.DriveScales`) rarely has one minimiser. Where
 the largest scaled drive barely depends on λ (the rods' vertical loads of
 ``3ppps`` are statically determined but for the platform's small tilt), the
 optimum is a whole face, or is gained by a fraction of a newton at the

@@ -14,7 +14,8 @@ Rules (option ``rule``)
     The Euclidean projection of λ_ref = Nᵀ (f_ref − f_mp): the feasible f
     nearest f_ref, which is ``qp`` with W = I. Unique.
 ``minmax``
-    Minimise max_k |drive_k| / s_k (as ``minmax``). The minimiser is often not
+    Minimise the largest scaled drive max_k max(drive_k / s⁺_k, −drive_k / s⁻_k) (as
+    ``minmax``). The minimiser is often not
     unique on this machine (see :mod:`allocation.minmax`); the one returned is
     the point nearest λ_ref among those whose objective is within the
     feasibility tolerance of the optimum (stage 2: a projection onto the
@@ -70,7 +71,7 @@ Array = NDArray[np.float64]
 def minmax_candidates(
     pl: Planar, scale: DriveScales | Array, pieces: NDArray[np.intp], lines: NDArray[np.intp]
 ) -> tuple[Array, Array]:
-    """Every point where max_k |drive_k| / s_k can attain its minimum on the set, (C, n).
+    """Every point where the largest scaled drive can attain its minimum on the set, (C, n).
 
     With the signed pieces σ (A_k λ + b_k) / s_k: where three pieces are
     equal; where two are equal on a bound line, and on the circle; the
@@ -122,7 +123,7 @@ def signed_pieces(pl: Planar) -> NDArray[np.intp]:
 def minmax_value(
     fam: Family, scale: DriveScales | Array
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """The exact minimum of max_k |drive_k| / s_k over the feasible set, batched.
+    """The exact minimum of the largest scaled drive over the feasible set, batched.
 
     Parameters
     ----------
@@ -172,7 +173,7 @@ def minmax_value(
 def minmax_point(
     fam: Family, lam_ref: Array, scale: DriveScales | Array
 ) -> tuple[Array, NDArray[np.bool_]]:
-    """The minimiser of max_k |drive_k| / s_k nearest λ_ref, batched.
+    """The minimiser of the largest scaled drive nearest λ_ref, batched.
 
     Stage 1 is :func:`minmax_value`; stage 2 projects λ_ref on the level set
     {λ : −value · s⁻_k ≤ drive_k ≤ value · s⁺_k} within the bounds.

@@ -55,7 +55,8 @@ def _yaml_problem(exc: yaml.MarkedYAMLError) -> str:
     started = f" ({context} that starts at {at(mark)})" if context and mark else (
         f" ({context})" if context else ""
     )
-    return f"{where}: {problem}{started}" if where else f"{problem}{started}"
+    text = f"{where}: {problem}{started}" if where else f"{problem}{started}"
+    return text if len(text) <= 400 else text[:399] + "…"  # a long quoted scalar, cut
 
 
 class _YamlLoader(yaml.SafeLoader):

@@ -98,16 +98,34 @@ def fixed_length(where: str) -> int | None:
     """
     model: Any = CaseConfig
     field = None
-    for part in where.split("."):
+    parts = where.split(".")
+    for k, part in enumerate(parts):
         name = part.split("[", 1)[0]
         fields = getattr(model, "model_fields", None)
         if not fields or name not in fields:
-            return None
+            # the last key of a table of values by name (limits.drive.2z): the values' type
+            entry = _table_entry(field) if field is not None and k == len(parts) - 1 else None
+            return None if entry is None else _length_of(entry)
         field = fields[name]
         model = _model_of(field.annotation)
-    if field is None:
-        return None
-    marks = _length_marks(field)
+    return None if field is None else _length_of(_length_marks(field))
+
+
+def _table_entry(field: Any) -> list[Any] | None:
+    """The length marks of the values of a ``dict[str, X]`` field, or None."""
+    annotation = field.annotation
+    union = typing.get_origin(annotation) in (typing.Union, types.UnionType)
+    for arg in typing.get_args(annotation) if union else (annotation,):
+        if typing.get_origin(arg) is dict:
+            value = typing.get_args(arg)[-1]
+            marks = [m for extra in getattr(value, "__metadata__", ()) for m in
+                     getattr(extra, "metadata", [extra])]  # fmt: skip
+            return marks
+    return None
+
+
+def _length_of(marks: list[Any]) -> int | None:
+    """The one length the marks allow (min_length = max_length), or None."""
     low = {m.min_length for m in marks if getattr(m, "min_length", None) is not None}
     high = {m.max_length for m in marks if getattr(m, "max_length", None) is not None}
     return low.pop() if len(low) == 1 and low == high else None

@@ -65,8 +65,10 @@ def format_ocp(summary: dict[str, Any]) -> str:
 #: What the limits table's columns are (planner.recheck), said under the table.
 EXCESS_NOTE = (
     "beyond: how far the worst value is past its bound, in its unit (negative: the margin); "
-    "%: of that bound (a stroke's: of its length). The re-check accepts a drive up to "
-    "violation_tol x its larger bound magnitude max(|lower|, |upper|) beyond a bound"
+    "%: of that bound (a stroke's: of its length; a bound at 0: of the drive's larger bound "
+    "magnitude). The worst drive is the one furthest beyond relative to its larger bound "
+    "magnitude max(|lower|, |upper|), and the re-check accepts a drive up to violation_tol "
+    "x that beyond a bound"
 )
 
 
@@ -78,7 +80,7 @@ def limits_table(summary: dict[str, Any], at_s: bool) -> list[str]:
         + "unit"
     ]
     for kind, c in summary["max_violation"].items():
-        beyond = c.get("beyond", c["excess"] * abs(c["bound"]))
+        beyond = c["beyond"]
         own = c["excess"] if kind == "stroke" or c["bound"] == 0 else beyond / abs(c["bound"])
         rows.append(
             f"{kind:<16}{c['name']:<8}{c['value']:>14.6g}{c['bound']:>12.6g} {beyond:>11.4g}"
@@ -177,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             problem, result = plan_case(case)
         except ConfigError as exc:  # a [path] or [plan] key: named with its file, as at load
-            if args.case is None or not str(exc).startswith(("plan.", "path.")):
+            if not str(exc).startswith(("plan.", "path.")):
                 raise
             raise ConfigError(f"{args.case}: {exc}") from None
         summary = plan_summary(result, case.name)

@@ -131,7 +131,7 @@ def test_minmax_is_no_worse_than_qp(problems, name, options):
     """
     p = problems[name]
     bounds = bounds_from_options(p, options)
-    s = scales(p, options, bounds)  # max(|lb|, |ub|) per actuator, as minmax takes them
+    s = scales(p, options, bounds)  # each drive's bound on its own side, as minmax takes them
     best = objective(p.drive(get_allocator("minmax")(p, options).f), s)
     other = objective(p.drive(get_allocator("qp")(p, options).f), s)
     fam = family(p, bounds)

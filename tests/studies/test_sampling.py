@@ -459,5 +459,7 @@ def test_the_one_length_of_a_list_field_is_read_from_the_case_models():
     assert fixed_length("mechanism.positioners[0].anchor") == 3
     assert fixed_length("mechanism.positioners") is None  # at least one, no most
     assert fixed_length("mechanism.coordinates") is None  # 1 to 6
-    assert fixed_length("limits.drive.2z") is None  # inside a table keyed by name
+    assert fixed_length("limits.drive.2z") == 2  # an entry of a table keyed by name: a pair
+    assert fixed_length("limits.drive") is None  # the table itself
+    assert fixed_length("limits.velocity.2z") is None  # a number, not a list
     assert fixed_length("no.such.field") is None
