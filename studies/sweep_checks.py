@@ -93,35 +93,35 @@ def fixed_length(where: str) -> int | None:
     """The one length a list field of the case takes (a 3-vector's 3), or None.
 
     ``where`` is a field's dotted path in the case (list indices in brackets,
-    :func:`studies.config.error_field`); None when the path leaves the typed
-    models or the field's length may vary.
+    :func:`studies.config.error_field`), walked as :func:`studies.units.field_at`
+    walks it; an entry of a table keyed by name (``limits.drive.2z``) has its
+    values' length. None when the path names no field, an element of one, or
+    a field whose length may vary.
     """
-    model: Any = CaseConfig
-    field = None
-    parts = where.split(".")
-    for k, part in enumerate(parts):
-        name = part.split("[", 1)[0]
-        fields = getattr(model, "model_fields", None)
-        if not fields or name not in fields:
-            # the last key of a table of values by name (limits.drive.2z): the values' type
-            entry = _table_entry(field) if field is not None and k == len(parts) - 1 else None
-            return None if entry is None else _length_of(entry)
-        field = fields[name]
-        model = _model_of(field.annotation)
-    return None if field is None else _length_of(_length_marks(field))
+    from studies.units import field_at
+
+    found = field_at(CaseConfig, where)
+    if found is None:
+        return None
+    model, key, rest = found
+    if rest and ("[" in rest or "." in rest):  # an element, or deeper than one table key
+        return None
+    return _length_of(_length_marks(model.model_fields[key], entry=bool(rest)))
 
 
-def _table_entry(field: Any) -> list[Any] | None:
-    """The length marks of the values of a ``dict[str, X]`` field, or None."""
+def _length_marks(field: Any, entry: bool = False) -> list[Any]:
+    """A field's length marks (its own, or through ``X | None``), or its table's values'."""
     annotation = field.annotation
+    marks: list[Any] = [] if entry else list(field.metadata)  # pydantic keeps Vec3's here
     union = typing.get_origin(annotation) in (typing.Union, types.UnionType)
     for arg in typing.get_args(annotation) if union else (annotation,):
-        if typing.get_origin(arg) is dict:
-            value = typing.get_args(arg)[-1]
-            marks = [m for extra in getattr(value, "__metadata__", ()) for m in
-                     getattr(extra, "metadata", [extra])]  # fmt: skip
-            return marks
-    return None
+        if entry:  # dict[str, X]: X's marks
+            if typing.get_origin(arg) is not dict:
+                continue
+            arg = typing.get_args(arg)[-1]
+        for extra in getattr(arg, "__metadata__", ()):
+            marks.extend(getattr(extra, "metadata", [extra]))
+    return marks
 
 
 def _length_of(marks: list[Any]) -> int | None:
@@ -129,27 +129,6 @@ def _length_of(marks: list[Any]) -> int | None:
     low = {m.min_length for m in marks if getattr(m, "min_length", None) is not None}
     high = {m.max_length for m in marks if getattr(m, "max_length", None) is not None}
     return low.pop() if len(low) == 1 and low == high else None
-
-
-def _length_marks(field: Any) -> list[Any]:
-    """A field's own metadata and that of an ``Annotated`` in its union (``Vec3 | None``)."""
-    marks = list(field.metadata)
-    union = typing.get_origin(field.annotation) in (typing.Union, types.UnionType)
-    for arg in typing.get_args(field.annotation) if union else ():
-        for extra in getattr(arg, "__metadata__", ()):
-            marks.extend(getattr(extra, "metadata", [extra]))
-    return marks
-
-
-def _model_of(annotation: Any) -> Any:
-    """The pydantic model inside an annotation (``X | None``, ``list[X]``), or None."""
-    if isinstance(annotation, type) and hasattr(annotation, "model_fields"):
-        return annotation
-    for arg in typing.get_args(annotation):
-        found = _model_of(arg)
-        if found is not None:
-            return found
-    return None
 
 
 def check_allocations(analyses: list[Any]) -> list[str]:

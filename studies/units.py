@@ -28,6 +28,7 @@ __all__ = [
     "FIELD_UNITS",
     "SUMMARY_UNITS",
     "by_model_field",
+    "field_at",
     "field_unit",
     "metric_unit",
     "path_unit",
@@ -176,6 +177,20 @@ def path_unit(root: type[BaseModel], path: str) -> str:
         The field's unit (:data:`FIELD_UNITS`); ``""`` for a path that names
         no field, or a field without a unit.
     """
+    found = field_at(root, path)
+    return "" if found is None else field_unit(found[0], found[1]) or ""
+
+
+def field_at(root: type[BaseModel], path: str) -> tuple[type[BaseModel], str, str] | None:
+    """The value field a dotted case-file path reaches: its model, its name and the rest.
+
+    The walk of :func:`path_unit`: down the models by key (a list index or a
+    table key selects one of a list or table of models); the first key that
+    holds values — a number, a vector, a table of them — ends it. ``rest`` is
+    what the path has beyond that field (``"2z"`` of ``limits.drive.2z``,
+    ``"[1]"`` of ``mechanism.platform.com[1]``; ``""`` for the field itself).
+    None for a path that names no field.
+    """
     model = root
     selects = False  # the next key names an element of a list or table of models
     for match in re.finditer(r"[^.\[\]]+", path):
@@ -189,14 +204,13 @@ def path_unit(root: type[BaseModel], path: str) -> str:
             # a case file reads it, even when the name is also a rod field's (A, E, I)
             inner, _ = _inner_model(model.model_fields["per_rod"].annotation)
             if inner is None:
-                return ""
+                return None
             model = inner
         elif key in model.model_fields:
-            unit = field_unit(model, key)
             inner, selects = _inner_model(model.model_fields[key].annotation)
-            if inner is None:  # a value, or a vector or table of them: the field's unit
-                return unit or ""
+            if inner is None:  # a value, or a vector or table of them
+                return model, key, path[match.end() :].lstrip(".")
             model = inner
         else:
-            return ""
-    return ""
+            return None
+    return None
