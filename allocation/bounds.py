@@ -171,6 +171,26 @@ def drive_bounds(problem: AllocationProblem, raw: Any) -> Array:
                 f"AllocationProblem.default_drive_bounds: expected shape ({len(names)}, 2), "
                 f"[lower, upper] N for each of {' '.join(names)}; got shape {base.shape}"
             )
+    return resolve_drive_bounds(names, base, raw)
+
+
+def resolve_drive_bounds(names: tuple[str, ...], base: Array, raw: Any) -> Array:
+    """``raw`` drive bounds over ``base`` (n_act, 2), N, checked: finite, lower <= upper.
+
+    Parameters
+    ----------
+    names : tuple of str
+        Actuator names, in the order of the rows.
+    base : ndarray, shape (n_act, 2)
+        The bounds of the actuators ``raw`` does not name, N.
+    raw : array_like, mapping of actuator name to [lower, upper], or None
+        As given (``drive_bounds``).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``limits.drive.<actuator>`` and the value.
+    """
     out = per_actuator("limits.drive", raw, names, base, _pair, "[lower, upper] N")
     for k, name in enumerate(names):
         lo, hi = out[k]

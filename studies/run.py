@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -159,23 +158,17 @@ def machine_inverse_dynamics(
 def _limits_of(mech: Mechanism, given: dict[str, Any]) -> Limits:
     """The machine's default limits with the bounds the options give (the samples' check).
 
-    An entry the options cannot give (an unknown actuator, a bad pair) is left
-    at its default here: the allocation refuses it by name.
+    The drive bounds are resolved as the allocation resolves them
+    (:func:`allocation.bounds.resolve_drive_bounds`, naming a bad entry); an
+    internal-force bound that is not a number is left to the allocation to refuse.
     """
-    import numpy as np
+    from allocation.bounds import resolve_drive_bounds
 
     limits = Limits.defaults(mech)
-    drive = limits.drive.copy()
-    raw = given.get("drive_bounds")
+    drive = resolve_drive_bounds(mech.actuator_names, limits.drive, given.get("drive_bounds"))
+    bound = given.get("internal_force")
     try:
-        if isinstance(raw, Mapping):
-            for name, pair in raw.items():
-                if name in mech.actuator_names:
-                    drive[mech.actuator_names.index(name)] = np.asarray(pair, dtype=float)
-        elif raw is not None and np.shape(raw) == drive.shape:
-            drive = np.asarray(raw, dtype=float)
-        bound = given.get("internal_force")
         internal = limits.internal_force if bound is None else float(bound)
     except (TypeError, ValueError):
-        return limits
+        internal = limits.internal_force
     return replace(limits, drive=drive, internal_force=internal)
