@@ -72,16 +72,19 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     from studies.case import build_case
     from studies.config import load_case as load_config
     from studies.layout_overrides import note_replaced
+    from studies.sanity import note_suspicious
 
     file = Path(path) if path is not None else builtin_case_path()
     config = load_config(file)
     note_replaced(config.mechanism)  # a layout value an override table replaces is said
     try:
-        return build_case(config, base_dir=file.parent, name=file.stem)
+        case = build_case(config, base_dir=file.parent, name=file.stem)
     except ConfigError as exc:  # named by its file, as a validation error is
         if path is not None and exc.args and not str(exc.args[0]).startswith(f"{file}: "):
             exc.args = (f"{file}: {exc.args[0]}", *exc.args[1:])
         raise
+    note_suspicious(case.mechanism)  # a value that looks like a slip of units is said
+    return case
 
 
 def with_method(case: Case, method: str) -> Case:
