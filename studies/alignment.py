@@ -30,12 +30,15 @@ from studies.wording import count
 from verification.machine_fit import (
     MachineFit,
     Reach,
+    StrokeExcess,
+    also_beyond,
     fit_on_machine,
     full_pose,
     independent,
     joint_displacements,
     reachable_pose,
     stroke_excess,
+    stroke_excess_of,
 )
 from verification.tracker import (
     PointSet,
@@ -69,6 +72,10 @@ class AlignStatus(enum.Enum):
     """Whether the reachable pose meets the tolerance, and if not, why."""
 
     WITHIN = "within tolerance"
+    START_BEYOND = (
+        "not alignable from this measurement: the measured pose puts a joint beyond its "
+        "stroke, and no move is made from there"
+    )
     STROKE = "beyond the tolerance: a joint's stroke stops the machine short of the target"
     MOBILITY = (
         "beyond the tolerance: the machine's independent coordinates cannot correct the "
@@ -164,8 +171,20 @@ class Alignment:
         return float(np.nanmax(dev))
 
     @property
+    def start_beyond(self) -> tuple[StrokeExcess, ...]:
+        """The joints the measured pose puts beyond their strokes (none: the move can start)."""
+        return stroke_excess_of(self.joint_names, self.stroke, self.measured_d)
+
+    @property
     def status(self) -> AlignStatus:
-        """Within tolerance; else stopped by a stroke, or beyond the machine's mobility."""
+        """Within tolerance, or why not.
+
+        Not movable from the measurement (a joint beyond its stroke there), else
+        within tolerance after the move, else stopped by a stroke, else beyond
+        the machine's mobility.
+        """
+        if self.start_beyond:  # whatever the reachable pose would give: no move from here
+            return AlignStatus.START_BEYOND
         if self.worst_after <= self.tolerance:
             return AlignStatus.WITHIN
         free = np.linalg.norm(self.reach.free_deviation, axis=1).max()
@@ -178,6 +197,13 @@ class Alignment:
         worst = self.names[int(np.nanargmax(self.deviation_after))]
         head = (f"point {worst} stays {1e3 * self.worst_after:.4g} mm from its target after the "
                 f"move (tolerance {1e3 * self.tolerance:.4g} mm)")
+        if self.status is AlignStatus.START_BEYOND:
+            beyond = self.start_beyond
+            x = max(beyond, key=lambda b: b.excess)
+            return (f"the measured pose puts joint {x.joint} at d = {x.needed:.6g} m, "
+                    f"{1e3 * x.excess:.3g} mm beyond its stroke bound {x.bound:g} m"
+                    f"{also_beyond(beyond, x)}: no move is made from there (check the "
+                    "measurement, or limits.stroke)")
         if self.status is AlignStatus.WITHIN:
             return f"every point within {1e3 * self.tolerance:.4g} mm of its target after the move"
         if self.status is AlignStatus.STROKE:

@@ -35,7 +35,7 @@ from verification.tracker import point_jacobian, point_residuals
 __all__ = [
     "STROKE_TOLERANCE", "MachineFit", "also_beyond", "Reach", "StrokeExcess", "fit_on_machine",
     "full_pose", "independent", "joint_displacements", "joint_jacobian", "pose_jacobian",
-    "reachable_pose", "stroke_excess",
+    "reachable_pose", "stroke_excess", "stroke_excess_of",
 ]
 
 Array = NDArray[np.float64]
@@ -237,8 +237,15 @@ class Reach:
 
 def stroke_excess(mech: Mechanism, stroke: Array, d: Array) -> tuple[StrokeExcess, ...]:
     """The joints whose displacement ``d`` (n_joints,) lies beyond ``stroke`` (n_joints, 2), m."""
+    return stroke_excess_of(mech.joint_names, stroke, d)
+
+
+def stroke_excess_of(
+    names: tuple[str, ...], stroke: Array, d: Array
+) -> tuple[StrokeExcess, ...]:
+    """:func:`stroke_excess` by joint names (n_joints,), for a caller without the machine."""
     out = []
-    for j, name in enumerate(mech.joint_names):
+    for j, name in enumerate(names):
         lo, hi = stroke[j]
         if d[j] > hi + STROKE_TOLERANCE:
             out.append(StrokeExcess(name, float(d[j]), float(hi), float(d[j] - hi)))

@@ -36,6 +36,8 @@ def _mm(v: float | None) -> str:
 
 def format_alignment(report: dict[str, Any]) -> str:
     """``align.json`` as terminal text: the four poses, the points, the joints, the verdict."""
+    from studies.alignment import AlignStatus
+
     poses = ("measured_pose_free", "measured_pose", "target_pose", "reachable_pose")
     rows = [
         f"{'coordinate':<11}{'free fit':>14}{'on machine':>14}{'target':>14}{'reachable':>14}"
@@ -63,10 +65,13 @@ def format_alignment(report: dict[str, Any]) -> str:
                     f"{o['ratio']:.3g} sigma in the fit it was dropped from")
     if report["active_strokes"]:
         rows.append("strokes active at the reachable pose: " + ", ".join(report["active_strokes"]))
+    # a move that cannot start has no "after": its prediction is not the verdict's
+    moved = report["status"] != AlignStatus.START_BEYOND.value
+    after = "the move" if moved else "the move, were it made"
     rows += [
         "",
         f"largest deviation {1e3 * report['max_deviation_before']:.4g} mm before, "
-        f"{1e3 * report['max_deviation_after']:.4g} mm after the move; tolerance "
+        f"{1e3 * report['max_deviation_after']:.4g} mm after {after}; tolerance "
         f"{1e3 * report['tolerance']:.4g} mm: {report['status']}",
     ]
     return "\n".join(rows)

@@ -337,4 +337,13 @@ def test_cli_measured_pose_beyond_a_stroke_writes_align_json_and_exits_2(tmp_pat
     report = json.loads((tmp_path / "o" / "align.json").read_text())
     assert report["motion"]["status"].startswith("not planned")
     assert report["motion"]["status"].endswith("also beyond its stroke: Bz Cz")
+    # the verdict is not the prediction of a move that cannot start (it said "within")
+    assert report["within_tolerance"] is False
+    assert report["status"].startswith("not alignable from this measurement")
+    assert report["message"].startswith("the measured pose puts joint Az at d = 1.32 m")
+    assert "not alignable from this measurement" in stdout and "were it made" in stdout
+    # without a plan it is the alignment's own verdict: exit 3, naming the joint
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o2", "--no-plots", "--no-plan")
+    assert code == 3 and "the measured pose puts joint Az at d = 1.32 m" in err
     assert not (tmp_path / "o" / "trajectory.csv").exists()
