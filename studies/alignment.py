@@ -340,6 +340,52 @@ def resolve_file(base: Path, value: str | None, field: str) -> Path:
     return p if p.is_absolute() else base / p
 
 
+#: The measured (or target) points' distances may differ from the nominal ones' by this
+#: factor at most (their median ratio) before the files are refused as of other units.
+SCALE_RATIO = 1.5
+
+
+def check_scale(nominal: Array, other: Array, other_file: str, nominal_file: str) -> None:
+    """Refuse points whose distances are not the nominal ones' (a file in mm, not m).
+
+    A rigid part keeps its points' distances; the median ratio of the pairs'
+    distances (other over nominal) far from 1 is a file in other units, which
+    a fit would turn into outliers and a pose a kilometre away.
+
+    Parameters
+    ----------
+    nominal, other : ndarray, shape (K, 3)
+        The same points, by row: nominal (platform frame) and measured or
+        target (global frame), m.
+    other_file, nominal_file : str
+        The files, for the message.
+
+    Raises
+    ------
+    ConfigError
+        Naming the ratio, the pairs it is over and the likely units.
+    """
+    i, j = np.triu_indices(nominal.shape[0], 1)
+    d_nom = np.linalg.norm(nominal[i] - nominal[j], axis=1)
+    d_other = np.linalg.norm(other[i] - other[j], axis=1)
+    keep = d_nom > 1e-9
+    if not keep.any():
+        return
+    ratio = float(np.median(d_other[keep] / d_nom[keep]))
+    if 1.0 / SCALE_RATIO <= ratio <= SCALE_RATIO:
+        return
+    guess = (
+        f"{other_file} in mm?" if 500 <= ratio <= 2000
+        else f"{nominal_file} in mm?" if 5e-4 <= ratio <= 2e-3
+        else "other units, or another part?"
+    )
+    raise ConfigError(
+        f"align: the points of {other_file} lie {ratio:.4g} times as far apart as those of "
+        f"{nominal_file} (median over {count(int(keep.sum()), 'pair')} of points): {guess} "
+        "both are expected in m"
+    )
+
+
 def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
     """Read the ``[align]`` files of a case and the measured points, and align.
 
@@ -403,10 +449,12 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     if only_meas:
         notes.append(f"{files[0]}: points not in {files[1]}, not used: {', '.join(only_meas)}")
     if len(names) < 3:
+        theirs = f"; {files[0]} has {', '.join(only_meas[:12])}" if only_meas else ""
         raise ConfigError(
             f"align: {files[0]} and {files[1]} have {count(len(names), 'point')} in common "
-            f"({', '.join(names) or 'none'}); expected at least 3 non-collinear points"
+            f"({', '.join(names) or 'none'}){theirs}; expected at least 3 non-collinear points"
         )
+    check_scale(nominal.xyz[i_nom], measured.xyz[i_meas], files[0], files[1])
     sigma = measured.sigma[i_meas] if measured.sigma is not None else None
     free = fit_with_outliers(nominal.xyz[i_nom], measured.xyz[i_meas], sigma, cfg.sigma,
                              outlier_sigma=cfg.outlier_sigma, names=names, field="align")
@@ -426,6 +474,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
                 f"align: {files[2]} and {files[1]} have {count(len(t_names), 'point')} in common "
                 f"({', '.join(t_names) or 'none'}); expected at least 3 non-collinear points"
             )
+        check_scale(nominal.xyz[t_nom], target.xyz[t_tgt], files[2], files[1])
         tfit = fit_pose(nominal.xyz[t_nom], target.xyz[t_tgt], sigma_default=cfg.sigma,
                         names=t_names, field="align.target")
         target_q6 = tfit.q6

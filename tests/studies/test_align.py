@@ -347,3 +347,29 @@ def test_cli_measured_pose_beyond_a_stroke_writes_align_json_and_exits_2(tmp_pat
                        "--out", tmp_path / "o2", "--no-plots", "--no-plan")
     assert code == 3 and "the measured pose puts joint Az at d = 1.32 m" in err
     assert not (tmp_path / "o" / "trajectory.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("factor", "guess"),
+    [(1000.0, "measured.csv in mm?"), (1e-3, "nominal.csv in mm?"), (3.0, "another part?")],
+)
+def test_points_in_other_units_are_refused_before_any_fit(tmp_path, capsys, factor, guess):
+    measured = points_at(full_pose(preset("3ppps"), [0.0, 0.0, 1.22, 0.0, 0.0, 0.0])) * factor
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.22, 0.001, 0.0, 0.0])
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o", "--no-plots")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"lie {factor:.4g} times as far apart as those of nominal.csv" in err
+    assert guess in err and not (tmp_path / "o").exists()
+
+
+def test_no_point_in_common_names_the_measured_files_points(tmp_path, capsys):
+    measured = points_at(full_pose(preset("3ppps"), [0.0, 0.0, 1.22, 0.0, 0.0, 0.0]))
+    write_points(tmp_path / "measured.csv", tuple(f"Q{k + 1}" for k in range(len(NAMES))),
+                 measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.22, 0.001, 0.0, 0.0])
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o", "--no-plots")
+    assert code == 2 and "0 points in common (none);" in err
+    assert "measured.csv has Q1, Q2, Q3, Q4, Q5, Q6, Q7, Q8; expected at least 3" in err
