@@ -28,6 +28,7 @@ from verification.measured import data_lines
 __all__ = [
     "COLLINEAR_TOLERANCE", "GIMBAL_TOLERANCE", "DroppedPoint", "PointSet", "PoseFit",
     "euler_from_matrix", "fit_pose", "fit_with_outliers", "match", "matrix_from_euler",
+    "norm_threshold",
     "point_jacobian", "point_residuals", "read_points",
 ]
 
@@ -438,12 +439,16 @@ def fit_with_outliers(
     outlier_sigma: float = 3.0, names: Sequence[str] | None = None,
     reweight: bool = False, field: str = "align",
 ) -> PoseFit:
-    """:func:`fit_pose`, dropping points whose ‖e_k‖ exceeds ``outlier_sigma`` · σ_k.
+    """:func:`fit_pose`, dropping points whose ‖e_k‖ lies beyond ``outlier_sigma``'s level.
 
-    The point with the largest ‖e_k‖ / σ_k above the threshold is dropped and
-    the fit repeated, until none exceeds it or three points are left (at most
-    K − 3 are dropped). The threshold uses the given σ_k, also when
-    ``reweight`` is True.
+    ``outlier_sigma`` k is the one-coordinate "k sigma": a point is dropped
+    when its 3-D residual norm is as unlikely for σ_k per coordinate as a
+    single coordinate beyond k σ_k, ‖e_k‖ / σ_k > √(χ²₃ quantile of
+    erf(k / √2)) (:func:`norm_threshold`: 3.76 for k = 3, a false drop per
+    point 0.27 % of the time; ‖e_k‖ / σ_k > 3 itself would be 2.9 %). The point
+    with the largest ‖e_k‖ / σ_k above it is dropped and the fit repeated,
+    until none exceeds it or three points are left (at most K − 3 are
+    dropped). The threshold uses the given σ_k, also when ``reweight`` is True.
 
     Parameters
     ----------
@@ -463,9 +468,10 @@ def fit_with_outliers(
         As :func:`fit_pose`; for a bad ``outlier_sigma``; or if dropping an
         outlier leaves collinear points (the dropped points are named).
     """
-    threshold = float(outlier_sigma)
-    if not (math.isfinite(threshold) and threshold > 0.0):
+    level = float(outlier_sigma)
+    if not (math.isfinite(level) and level > 0.0):
         raise ConfigError(f"{field}.outlier_sigma = {outlier_sigma!r}; expected a number > 0")
+    threshold = norm_threshold(level)
     p, m, s, point_names = _check_inputs(nominal, measured, sigma, sigma_default, names, field)
     kept = np.arange(p.shape[0])
     fit = _fit(p, m, s, point_names, kept, reweight, field)
@@ -485,6 +491,17 @@ def fit_with_outliers(
             gone = ", ".join(d.name for d in dropped)
             raise ConfigError(f"{error} (after dropping the outliers {gone})") from error
     return replace(fit, dropped=tuple(dropped))
+
+
+def norm_threshold(k: float) -> float:
+    """‖e‖ / σ that an isotropic 3-D error of σ per coordinate exceeds as often as |e_x| > k σ.
+
+    √(χ²₃ quantile of erf(k / √2)), by the regularised incomplete gamma
+    function (χ²₃'s CDF is P(3/2, x/2)): 3.763 for k = 3, 2.833 for k = 2.
+    """
+    from scipy.special import erf, gammaincinv
+
+    return float(np.sqrt(2.0 * gammaincinv(1.5, erf(k / np.sqrt(2.0)))))
 
 
 def _check_inputs(

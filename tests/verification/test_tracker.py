@@ -17,6 +17,7 @@ from verification.tracker import (
     fit_with_outliers,
     match,
     matrix_from_euler,
+    norm_threshold,
     point_jacobian,
     point_residuals,
     read_points,
@@ -234,24 +235,37 @@ def test_two_points_displaced_by_20_sigma_are_found_and_dropped() -> None:
         assert np.all(fit.normalised <= 4.0)
 
 
-def test_no_point_is_dropped_from_clean_data_at_four_sigma() -> None:
-    """False alarms at outlier_sigma = 4.
+def test_outlier_sigma_3_drops_a_clean_point_as_rarely_as_a_coordinate_beyond_3_sigma() -> None:
+    """False alarms at the default outlier_sigma = 3.
 
-    A residual ‖e_k‖ / σ_k of a point is at most a χ₃ variable (the fit only
-    shrinks residuals): P(χ²₃ > 16) = 1.1e-3, so a draw of 10 points raises a
-    false alarm with probability ≤ 1.1e-2. One fixed seed must give none; over
-    300 draws the count is ≤ 11 (mean ≤ 3.4, Poisson tail < 1e-3).
+    A point's ‖e_k‖ / σ_k is at most a χ₃ variable (the fit only shrinks
+    residuals), and the threshold is where χ₃ has the tail of one coordinate
+    beyond 3 σ, 0.27 %: a draw of 10 points raises a false alarm with
+    probability ≤ 2.7 %, so over 300 draws the count is ≤ 17 (mean ≤ 8.1,
+    Poisson tail < 3e-3). ‖e_k‖ / σ_k > 3 itself has a 2.9 % tail: some 75
+    alarms in 300 draws.
     """
     rng = np.random.default_rng(10)
     alarms = 0
     for i in range(300):
         nominal = _panel(rng, 10)
         measured = _measure(_random_pose(rng), nominal) + rng.standard_normal((10, 3)) * SIGMA
-        fit = fit_with_outliers(nominal, measured, sigma_default=SIGMA, outlier_sigma=4.0)
+        fit = fit_with_outliers(nominal, measured, sigma_default=SIGMA, outlier_sigma=3.0)
         if i == 0:
             assert fit.dropped == () and fit.kept.size == 10
         alarms += len(fit.dropped) > 0
-    assert alarms <= 11
+    assert alarms <= 17
+
+
+def test_the_norm_threshold_has_the_tail_of_one_coordinate_beyond_k_sigma() -> None:
+    """Against χ²₃ (scipy.stats, another path than the incomplete gamma) and a Monte Carlo draw."""
+    for k in (1.0, 2.0, 3.0, 4.0):
+        tail = 2.0 * stats.norm.sf(k)  # one coordinate beyond k sigma
+        assert stats.chi2.sf(norm_threshold(k) ** 2, 3) == pytest.approx(tail, rel=1e-9)
+    rng = np.random.default_rng(4)
+    e = rng.standard_normal((1_000_000, 3))
+    rate = float(np.mean(np.linalg.norm(e, axis=1) > norm_threshold(3.0)))
+    assert abs(rate - 2.0 * stats.norm.sf(3.0)) < 4 * np.sqrt(0.0027 / 1e6)  # 4 binomial sd
 
 
 def test_at_most_k_minus_3_points_are_dropped() -> None:
