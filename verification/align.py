@@ -176,6 +176,33 @@ def estimate_lag(
             "expected the same actuators in both"
         )
     h = float(np.median(np.diff(tl)))
+    coarse = _lag_once(tl, yl, tm, ym, h, max_lag, field)
+    if abs(coarse) <= REFINE_STEPS * h:
+        return coarse
+    # far from 0, the lags searched cut the segments compared short: once the log is shifted
+    # by the first estimate, the overlap is (nearly) all of it, and a second, small search
+    # refines the estimate on it (the same accuracy whatever the clock offset)
+    try:
+        return coarse + _lag_once(tl - coarse, yl, tm, ym, h, REFINE_STEPS * h, field)
+    except ConfigError:  # the shifted spans too short to refine on: the first estimate
+        return coarse
+
+
+#: Grid steps of the second, refining search of :func:`estimate_lag` (a lag farther than
+#: this from 0 is estimated again on the log shifted by it).
+REFINE_STEPS = 4
+
+
+def _lag_once(
+    tl: NDArray[np.float64],
+    yl: NDArray[np.float64],
+    tm: NDArray[np.float64],
+    ym: NDArray[np.float64],
+    h: float,
+    max_lag: float,
+    field: str,
+) -> float:
+    """One cross-correlation search of :func:`estimate_lag` over |τ| <= ``max_lag``, s."""
     grid = _overlap_grid(tl, tm, h, field)
     steps = _lag_steps(max_lag, h, grid.size, field)
     a = np.column_stack([np.interp(grid, tl, yl[:, c]) for c in range(yl.shape[1])])

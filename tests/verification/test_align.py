@@ -47,6 +47,20 @@ def test_lag_of_a_noisy_log(tau: float) -> None:
     assert abs(lag - tau) < 5e-3
 
 
+@pytest.mark.parametrize("offset", [0.5, 2.0])
+def test_a_clock_offset_far_from_zero_is_found_as_accurately_as_a_small_one(offset: float) -> None:
+    # the same noisy log, its clock offset by up to 2 s more: the search over |τ| <= 3 s cuts
+    # the compared segments short far from 0 (at 2 s the error was 2.8 ms against 1.4 ms at
+    # 0); the second search on the shifted log compares (nearly) all of it, and the error is
+    # the small offset's to 0.3 ms (measured: within 0.06 ms)
+    t = log_times()
+    denoised = wavelet_denoise(noisy(t, seed=2, lag=TAU))
+    model_t, model_y = model_times(), truth(model_times())
+    near = estimate_lag(t, denoised, model_t, model_y, 3.0) - TAU
+    far = estimate_lag(t + offset, denoised, model_t, model_y, 3.0) - (TAU + offset)
+    assert abs(near) < 5e-3 and abs(far - near) < 3e-4
+
+
 def test_constant_model_has_no_identifiable_lag() -> None:
     t = log_times()
     flat = np.full((model_times().size, 2), 1700.0)
