@@ -310,9 +310,13 @@ def _locate(
         reader[column] = label
         index.append(column)
     if missing:
+        time_missing = missing[0].startswith(f"{field}.time_column ")
+        drives_missing = len(missing) > int(time_missing)
+        hints = ([f"set {field}.time_column to the time column's name"] if time_missing else [])
+        hints += [f"set {field}.columns to map actuators to columns"] if drives_missing else []
         raise ConfigError(
             f"{where} lacks column(s) for {'; '.join(missing)}; the file has columns "
-            f"{', '.join(cell.strip() for cell in header)}; expected them, or set "
-            f"{field}.columns to map actuators to columns"
+            f"{', '.join(cell.strip() for cell in header)}; expected them, or "
+            + " and ".join(hints)
         )
     return index

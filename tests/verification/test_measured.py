@@ -97,8 +97,10 @@ def test_missing_columns_are_all_named_with_the_file_columns(tmp_path: Path) -> 
 
 def test_missing_time_column(tmp_path: Path) -> None:
     path = small_log(tmp_path / "log.csv", good_rows())
-    with pytest.raises(ConfigError, match=r"verify\.measured\.time_column \('time'\)"):
+    with pytest.raises(ConfigError, match=r"verify\.measured\.time_column \('time'\)") as err:
         read_log(path, ["1z"], time_column="time")
+    # the hint is the key that names the time column, not the actuators' mapping
+    assert str(err.value).endswith("or set verify.measured.time_column to the time column's name")
 
 
 def test_non_monotonic_time_names_the_line_and_both_times(tmp_path: Path) -> None:
