@@ -92,11 +92,15 @@ class MeasuredComparison:
         dict
             ``lag_s``, ``samples``, ``t_start_s``, ``t_stop_s``, and per
             actuator (dicts keyed by name) ``max_deviation_N``,
-            ``max_deviation_pct``, ``rms_deviation_N``, ``peak_model_N``;
-            ``notes`` as a list. A non-finite figure (the percentage of a
-            zero model drive) is None.
+            ``max_deviation_pct``, ``rms_deviation_N``, ``p99_deviation_N``
+            (the 99th percentile of |denoised − model|: what a few spikes
+            the denoising keeps leave of the largest), ``t_max_deviation_s``
+            (the model time of the largest), ``peak_model_N``; ``notes`` as a
+            list. A non-finite figure (the percentage of a zero model drive)
+            is None.
         """
         peak = np.max(np.abs(self.model), axis=0)
+        dev = np.abs(self.deviation)
 
         def per_actuator(values: NDArray[np.float64]) -> dict[str, float | None]:
             return {
@@ -113,6 +117,8 @@ class MeasuredComparison:
             "max_deviation_N": per_actuator(self.max_deviation),
             "max_deviation_pct": per_actuator(self.max_deviation_pct),
             "rms_deviation_N": per_actuator(self.rms_deviation),
+            "p99_deviation_N": per_actuator(np.percentile(dev, 99.0, axis=0)),
+            "t_max_deviation_s": per_actuator(self.t[np.argmax(dev, axis=0)]),
             "peak_model_N": per_actuator(peak),
             "notes": list(self.notes),
         }

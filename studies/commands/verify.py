@@ -183,13 +183,16 @@ def _measured(
         f"measured log {given.path}: {log.t.size} samples, lag {cmp.lag:.4g} s "
         f"({'given' if mcfg.time_offset is not None else 'estimated'}), model {method} "
         "with friction",
-        f"  {'actuator':<9}{'max dev N':>12}{'max dev %':>12}{'RMS N':>12}",
+        f"  {'actuator':<9}{'max dev N':>12}{'max dev %':>12}{'RMS N':>12}{'99 % N':>12}"
+        f"{'at t s':>10}",
     ]
+    p99, at = summary["p99_deviation_N"], summary["t_max_deviation_s"]
     for a, name in enumerate(cmp.actuators):
         pct = cmp.max_deviation_pct[a]
         pct_s = "–" if pct is None or not math.isfinite(pct) else f"{pct:.3f}"
         rows.append(
             f"  {name:<9}{cmp.max_deviation[a]:>12.3f}{pct_s:>12}{cmp.rms_deviation[a]:>12.3f}"
+            f"{p99[name]:>12.3f}{at[name]:>10.4g}"
         )
     rows += [f"note: {n}" for n in cmp.notes]
     print("\n".join(rows))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from tests._helpers import run, write
@@ -189,6 +190,14 @@ def test_verify_a_measured_log(tmp_path, capsys):
     assert (tmp_path / "o" / "measured.png").stat().st_size > 10_000
     assert (tmp_path / "o" / "measured.csv").exists()
     assert "lag" in out
+    # the 99th percentile and the time of the largest deviation, from the file's own columns
+    data = np.genfromtxt(tmp_path / "o" / "measured.csv", delimiter=",", names=True)
+    for name in ("1z", "2z"):
+        dev = np.abs(data[f"denoised_{name}"] - data[f"model_{name}"])
+        assert report["p99_deviation_N"][name] == pytest.approx(np.percentile(dev, 99.0))
+        assert report["t_max_deviation_s"][name] == data["t"][np.argmax(dev)]
+        assert report["p99_deviation_N"][name] <= report["max_deviation_N"][name]
+    assert "99 % N" in out and "at t s" in out
 
 
 def test_verify_a_current_log_with_force_constants(tmp_path, capsys):
