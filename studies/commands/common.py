@@ -80,6 +80,18 @@ def case_file_config(case: Case, source: str | None) -> dict[str, Any]:
     )
 
 
+def output_provenance(case: Case, source: str | None) -> dict[str, Any]:
+    """``version``, ``config`` and ``resolved`` for an output's JSON, its files absolute.
+
+    :func:`studies.provenance.provenance` with the ``config`` of ``case.json``
+    (:func:`case_file_config`): a file the case names (a measured log, a CSV
+    trajectory) is named so that a colleague finds it from any folder.
+    """
+    from studies.provenance import provenance
+
+    return {**provenance(case), "config": case_file_config(case, source)}
+
+
 def write_case_file(stage: Path, case: Case, source: str | None) -> Path:
     """Write ``stage/case.json`` (:func:`case_file_config`); returns its path."""
     from studies.output import write_json

@@ -10,6 +10,7 @@ from studies.commands.common import (
     EXIT_INFEASIBLE,
     EXIT_OK,
     load_case_arg,
+    output_provenance,
     output_set,
     write_case_file,
 )
@@ -23,7 +24,6 @@ def run(args: argparse.Namespace) -> int:
 
     from studies.compare import format_comparison, metrics, parse_methods, run_methods
     from studies.output import atomic_write_text, write_forces_csv, write_json
-    from studies.provenance import provenance
     from studies.wording import count
 
     case = load_case_arg(args.case)
@@ -70,7 +70,11 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(stage / "comparison.csv", text)
         write_json(
             stage / "comparison.json",
-            {"case": case.name, "methods": [r.label for r in runs], **provenance(case)},
+            {
+                "case": case.name,
+                "methods": [r.label for r in runs],
+                **output_provenance(case, args.case),
+            },
         )
         write_case_file(stage, case, args.case)
         for r in runs:

@@ -10,6 +10,7 @@ from pathlib import Path
 from studies.commands.common import (
     infeasible_exit,
     load_case_arg,
+    output_provenance,
     output_set,
     write_case_file,
 )
@@ -20,7 +21,6 @@ def run(args: argparse.Namespace) -> int:
     from studies.entry import with_method
     from studies.output import write_forces_csv, write_json
     from studies.plots import plot_drives
-    from studies.provenance import provenance
     from studies.run import run_inverse_dynamics
     from studies.summary import format_table, machine_facts, summarize
     from studies.wording import count
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
         summary = summarize(result, seconds, case.limits)
         summary["case"] = case.name
         summary["machine"] = machine_facts(case.mechanism)
-        summary.update(provenance(case))
+        summary.update(output_provenance(case, args.case))
         write_forces_csv(stage / "forces.csv", result)
         write_json(stage / "summary.json", summary)
         write_case_file(stage, case, args.case)

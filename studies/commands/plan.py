@@ -18,6 +18,7 @@ from studies.commands.common import (
     EXIT_INFEASIBLE,
     EXIT_OK,
     load_case_arg,
+    output_provenance,
     output_set,
     write_case_file,
 )
@@ -158,7 +159,6 @@ def run(args: argparse.Namespace) -> int:
         plan_summary,
         warn_unread_resolution,
     )
-    from studies.provenance import provenance
     from studies.summary import machine_facts
 
     case = load_case_arg(args.case)
@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         summary["largest_drive_step"] = largest_drive_step(
             evaluation.drive, evaluation.t, evaluation.problem.actuator_names, problem.limits.drive
         )
-        summary.update(provenance(case))
+        summary.update(output_provenance(case, args.case))
         if result.toppra is not None and result.toppra.free_hull_gap is not None:
             summary["free_hull_gap_max"] = float(result.toppra.free_hull_gap.max(initial=0.0))
         if args.compare == "toppra":

@@ -12,6 +12,7 @@ from studies.commands.common import (
     EXIT_OK,
     infeasible_exit,
     load_case_arg,
+    output_provenance,
     output_set,
     write_case_file,
 )
@@ -236,7 +237,6 @@ def run(args: argparse.Namespace) -> int:
     """Verify one case by simulation and/or against a measured log."""
     from allocation import get_allocator
     from studies.output import write_json
-    from studies.provenance import provenance
     from studies.run import check_case_strokes
 
     case = load_case_arg(args.case)
@@ -265,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
             report["measured"], measured_code = _measured(args, case, method, stage, given)
             code = max(code, measured_code)
         ran = _as_run(args, case, method)
-        report.update(provenance(ran))
+        report.update(output_provenance(ran, args.case))
         write_json(stage / "verify.json", report)
         write_case_file(stage, ran, args.case)
     print(f"wrote {out}/verify.json, {out}/case.json and the CSV files and plots beside it")

@@ -382,3 +382,14 @@ def test_verify_setpoints_beyond_the_limits_say_which_actuator_and_by_how_much(t
     excess = json.loads((tmp_path / "o" / "verify.json").read_text())
     worst = excess["simulation"]["exceeds_limits"]["drive"]["2z"]
     assert worst > 0 and f"; worst excess 2z +{worst:.6g} N" in line
+
+
+def test_the_reports_config_names_the_log_so_that_it_is_found_from_any_folder(tmp_path, capsys):
+    log, names = synthetic_log(tmp_path)
+    case = measured_case(tmp_path, names, extra='file = "log.csv"')  # relative to the case
+    code, _, err = run(capsys, "verify", case, "--no-simulation", "--out", tmp_path / "o")
+    assert code == 0, err
+    config = json.loads((tmp_path / "o" / "verify.json").read_text())["config"]
+    assert config["verify"]["measured"]["file"] == str(log.resolve())
+    case_json = json.loads((tmp_path / "o" / "case.json").read_text())
+    assert case_json == config  # the report's config is the case file it writes
