@@ -39,6 +39,7 @@ __all__ = [
     "RULES",
     "SPACING_TOLERANCE",
     "DenoiseOptions",
+    "noise_sigma",
     "spacing_note",
     "wavelet_denoise",
 ]
@@ -157,6 +158,31 @@ class DenoiseOptions:
         return self.level
 
 
+def noise_sigma(
+    x: ArrayLike, options: DenoiseOptions | None = None, field: str = "verify.measured"
+) -> NDArray[np.float64]:
+    """The noise σ :func:`wavelet_denoise` estimates for each column, shape (k,), x's unit.
+
+    The median absolute finest detail coefficient over 0.6745 (Donoho and
+    Johnstone), at the level and wavelet ``options`` give: what the threshold
+    is scaled by, and what a report can state beside the deviations.
+    """
+    options = DenoiseOptions() if options is None else options
+    options.validate(field)
+    columns = _check_signal(x, field)
+    columns = columns.reshape(columns.shape[0], -1)
+    level = options.resolve_level(columns.shape[0], field)
+    coefficients = pywt.wavedec(
+        columns, options.wavelet, mode=options.signal_extension, level=level, axis=0
+    )
+    return _sigma(coefficients)
+
+
+def _sigma(coefficients: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """σ per column from the finest detail coefficients (MAD / 0.6745), shape (k,)."""
+    return np.asarray(np.median(np.abs(coefficients[-1]), axis=0) / _MAD_TO_SIGMA)
+
+
 def wavelet_denoise(
     x: ArrayLike, options: DenoiseOptions | None = None, field: str = "verify.measured"
 ) -> NDArray[np.float64]:
@@ -194,7 +220,7 @@ def wavelet_denoise(
     coefficients = pywt.wavedec(
         columns, options.wavelet, mode=options.signal_extension, level=level, axis=0
     )
-    sigma = np.median(np.abs(coefficients[-1]), axis=0) / _MAD_TO_SIGMA  # (k,)
+    sigma = _sigma(coefficients)  # (k,)
     details = [
         _shrink(d, _threshold(d, sigma, options.rule, n), options.mode) for d in coefficients[1:]
     ]

@@ -163,6 +163,18 @@ def _measured(
         max_lag=mcfg.max_lag,
     )
     summary = cmp.summary()
+    from verification.denoise import noise_sigma
+
+    n_log = log.t.size
+    summary["denoise"] = {  # what was used, the level resolved, and the noise it estimated
+        "wavelet": given.denoise.wavelet,
+        "level": given.denoise.resolve_level(n_log, "verify.measured"),
+        "rule": given.denoise.rule,
+        "mode": given.denoise.mode,
+        "noise_sigma_N": dict(
+            zip(log.actuators, map(float, noise_sigma(log.drive, given.denoise)), strict=True)
+        ),
+    }
     from studies.limits_check import limits_summary
 
     summary["exceeds_limits"] = limits_summary(model, case.limits)

@@ -198,6 +198,10 @@ def test_verify_a_measured_log(tmp_path, capsys):
         assert report["t_max_deviation_s"][name] == data["t"][np.argmax(dev)]
         assert report["p99_deviation_N"][name] <= report["max_deviation_N"][name]
     assert "99 % N" in out and "at t s" in out
+    # what the denoising used and estimated: the level resolved, σ near the log's 5 N
+    denoise = report["denoise"]
+    assert denoise["wavelet"] == "sym8" and isinstance(denoise["level"], int)
+    assert all(3.0 < s < 7.0 for s in denoise["noise_sigma_N"].values())
 
 
 def test_verify_a_current_log_with_force_constants(tmp_path, capsys):
