@@ -373,3 +373,21 @@ def test_no_point_in_common_names_the_measured_files_points(tmp_path, capsys):
                        "--out", tmp_path / "o", "--no-plots")
     assert code == 2 and "0 points in common (none);" in err
     assert "measured.csv has Q1, Q2, Q3, Q4, Q5, Q6, Q7, Q8; expected at least 3" in err
+
+
+def test_points_png_names_the_outlier_and_the_floor_its_small_bars_are_drawn_at(tmp_path):
+    from studies.alignment import align_case
+    from studies.entry import load_case
+    from studies.plots_align import plot_points
+
+    case = load_case(EXAMPLE / "case.toml")
+    alignment = align_case(case, EXAMPLE / "measured.csv", EXAMPLE)
+    fig = plot_points(tmp_path / "points.png", alignment)
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert "TB5 (outlier)" in labels and "TB1" in labels  # TB5 is the example's outlier
+    hatched = [b.get_x() for b in ax.patches if b.get_hatch()]
+    assert len(hatched) == 2  # its two bars
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(t.startswith("values below 0.0005 mm drawn here") for t in legend)
+    assert (tmp_path / "points.png").is_file()
