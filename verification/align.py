@@ -364,10 +364,16 @@ def _overlap_grid(
     """Uniform grid of spacing h (s) over the overlap of the two time spans."""
     start, stop = max(t_log[0], t_model[0]), min(t_log[-1], t_model[-1])
     if stop <= start:
+        def span(t: NDArray[np.float64]) -> str:  # digits enough to show its length
+            digits = max(6, math.ceil(math.log10(max(abs(t[0]), abs(t[-1]), 1.0))) + 4)
+            return f"{t[0]:.{digits}g} to {t[-1]:.{digits}g} s"
+
+        far = " (a clock of another origin, such as Unix time?)" if abs(
+            t_log[0] - t_model[0]
+        ) > 1e6 else ""
         raise ConfigError(
-            f"{field}: the log ({t_log[0]:g} to {t_log[-1]:g} s) and the model "
-            f"({t_model[0]:g} to {t_model[-1]:g} s) do not overlap in time; expected "
-            f"overlapping spans, or set {field}.time_offset"
+            f"{field}: the log ({span(t_log)}) and the model ({span(t_model)}) do not "
+            f"overlap in time{far}; expected overlapping spans, or set {field}.time_offset"
         )
     return start + h * np.arange(math.floor((stop - start) / h + 1e-9) + 1)
 

@@ -112,7 +112,8 @@ class DenoiseOptions:
             isinstance(level, bool) or not isinstance(level, int) or level < 1
         ):
             raise ConfigError(
-                f"{field}.level = {level!r}; expected None (automatic) or an integer >= 1"
+                f"{field}.level = {level!r}; expected an integer >= 1, or no level "
+                "(leave the key out) for the automatic one"
             )
         _check_choice(self.rule, RULES, f"{field}.rule")
         _check_choice(self.mode, MODES, f"{field}.mode")

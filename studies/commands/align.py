@@ -9,7 +9,6 @@ files), all as one output set (:mod:`studies.outset`).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -152,7 +151,10 @@ def _simulate_options(args: argparse.Namespace) -> SimulateOptions | None:
         try:
             noise = float(args.noise)
         except ValueError:
-            noise = math.nan
+            raise ConfigError(
+                f"--noise: {args.noise!r}; expected the tracker's standard uncertainty per "
+                "coordinate, a number > 0 in m (25 µm is 2.5e-5)"
+            ) from None
     if cycles is None:
         given = [o for o, v in (("--seed", args.seed), ("--noise", args.noise),
                                 ("--tracking", args.tracking),

@@ -257,6 +257,7 @@ def test_cli_noise_above_the_tolerance_exits_3(tmp_path, capsys):
     (["--simulate", "2", "--seed", "x"], "--seed: 'x'; expected a whole number >= 0"),
     (["--simulate", "2", "--noise=-1e-5"], "--noise: -1e-05"),
     (["--simulate", "2", "--noise", "nan"], "--noise: nan"),
+    (["--simulate", "2", "--noise", "25um"], "--noise: '25um'; expected the tracker's"),
     (["--seed", "3"], "--seed: only with --simulate N"),
     (["--simulate", "2", "--no-plan", "--tracking", "mujoco"], "--tracking mujoco: no motion"),
 ])

@@ -145,3 +145,12 @@ def test_an_exact_log_keeps_every_sample() -> None:
     cmp = compare_measured(log, t, drive, denoise=DenoiseOptions())
     assert cmp.t.size == t.size
     assert not any("outside" in note for note in cmp.notes)
+
+
+def test_a_log_on_unix_time_is_named_with_its_span_readable() -> None:
+    t = log_times()
+    with pytest.raises(ConfigError) as err:
+        estimate_lag(t + 1.718e9, truth(t), model_times(), truth(model_times()), 1.0)
+    text = str(err.value)
+    assert "the log (1718000000 to 1718000020 s) and the model (0 to 20 s)" in text
+    assert "a clock of another origin, such as Unix time?" in text
