@@ -464,7 +464,8 @@ def _read_columns(
             for row in reader:
                 if not any(cell.strip() for cell in row):
                     continue
-                rows.append(parse_cells(row, columns, required, f"{where}: row {reader.line_num}"))
+                at = f"{where}: line {reader.line_num}"
+                rows.append(parse_cells(row, columns, required, at))
                 lines.append(reader.line_num)
     except OSError as error:
         raise ConfigError(
@@ -505,8 +506,8 @@ def check_file_times(
     if np.any(steps <= 0.0):
         i = int(np.flatnonzero(steps <= 0.0)[0]) + 1
         raise ConfigError(
-            f"{where}: row {lines[i]}: {name} = {float(times[i])!r} s is not after "
-            f"{float(times[i - 1])!r} s on row {lines[i - 1]}; expected strictly increasing times"
+            f"{where}: line {lines[i]}: {name} = {float(times[i])!r} s is not after "
+            f"{float(times[i - 1])!r} s on line {lines[i - 1]}; expected strictly increasing times"
         )
 
 

@@ -268,7 +268,7 @@ def _read_table(
     labels = [header[i].strip() for i in index]
     table = np.empty((len(data), len(index)), dtype=np.float64)
     for r, (number, cells) in enumerate(data):
-        table[r] = parse_cells(cells, index, labels, f"{where}: row {number}")
+        table[r] = parse_cells(cells, index, labels, f"{where}: line {number}")
     return [number for number, _ in data], table
 
 

@@ -265,14 +265,14 @@ def test_csv_smoothing_needs_five_rows(tmp_path: Path) -> None:
         ("t,z,alpha\n0,1,0\n1,1,0\n", "lacks the column beta"),
         ("t,z,alpha,beta\n", "has 0 data rows"),
         ("t,z,alpha,beta\n0,1,0,0\n", "has 1 data row;"),
-        ("t,z,alpha,beta\n0,1,0,0\n1,abc,0,0\n", "row 3: z = 'abc'; expected a number"),
-        ("t,z,alpha,beta\n0,1,0,0\n1,1,nan,0\n", "row 3: alpha = 'nan'; expected a finite"),
-        ("t,z,alpha,beta\n0,1,0,0\n1,1,0\n", "row 3: beta = ''"),
+        ("t,z,alpha,beta\n0,1,0,0\n1,abc,0,0\n", "line 3: z = 'abc'; expected a number"),
+        ("t,z,alpha,beta\n0,1,0,0\n1,1,nan,0\n", "line 3: alpha = 'nan'; expected a finite"),
+        ("t,z,alpha,beta\n0,1,0,0\n1,1,0\n", "line 3: beta = ''"),
         (
             "t,z,alpha,beta\n0,1,0,0\n\n1,1,0,0\n1,1,0,0\n",
-            "row 5: t = 1.0 s is not after 1.0 s on row 4",
+            "line 5: t = 1.0 s is not after 1.0 s on line 4",
         ),
-        ("t,z,alpha,beta\n2,1,0,0\n1,1,0,0\n", "row 3: t = 1.0 s is not after 2.0 s on row 2"),
+        ("t,z,alpha,beta\n2,1,0,0\n1,1,0,0\n", "line 3: t = 1.0 s is not after 2.0 s on line 2"),
     ],
 )
 def test_csv_errors_name_the_problem(tmp_path: Path, content: str, text: str) -> None:

@@ -110,17 +110,17 @@ def test_non_monotonic_time_names_the_line_and_both_times(tmp_path: Path) -> Non
     with pytest.raises(ConfigError) as info:
         read_log(path, ["1z", "2x"])
     message = str(info.value)
-    assert "row 8: t = 0.5 s is not after 0.5 s on row 7" in message
+    assert "line 8: t = 0.5 s is not after 0.5 s on line 7" in message
     assert "strictly increasing" in message
 
 
 def test_non_numeric_and_non_finite_values_name_line_and_column(tmp_path: Path) -> None:
     rows = good_rows()
     rows[3] = "0.3,1703,n/a"
-    with pytest.raises(ConfigError, match=r"row 5: 2x = 'n/a'; expected a number"):
+    with pytest.raises(ConfigError, match=r"line 5: 2x = 'n/a'; expected a number"):
         read_log(small_log(tmp_path / "a.csv", rows), ["1z", "2x"])
     rows[3] = "0.3,inf,5"
-    with pytest.raises(ConfigError, match=r"row 5: 1z = 'inf'; expected a finite"):
+    with pytest.raises(ConfigError, match=r"line 5: 1z = 'inf'; expected a finite"):
         read_log(small_log(tmp_path / "b.csv", rows), ["1z", "2x"])
 
 
