@@ -112,7 +112,7 @@ def plot_sim_drives(
     return save(fig, path, dpi=110)
 
 
-def plot_tracking(path: Path, cmp: SimulationComparison) -> Any:
+def plot_tracking(path: Path, cmp: SimulationComparison, title: str = "") -> Any:
     """Position and orientation error of the platform on a log scale, with the design accuracy."""
     plt = _pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained")
@@ -139,7 +139,7 @@ def plot_tracking(path: Path, cmp: SimulationComparison) -> Any:
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    fig.suptitle("Platform tracking error in simulation")
+    fig.suptitle(title or "Platform tracking error in simulation")
     return save(fig, path, dpi=110)
 
 

@@ -67,7 +67,11 @@ def _simulate(
             result.compliant_comparison,
             case.limits.drive,
         )
-        plot_tracking(out / "tracking.png", result.comparison)
+        plot_tracking(
+            out / "tracking.png",
+            result.comparison,
+            f"Platform tracking error in simulation — {case.name}, {mode}",
+        )
         plot_sim_internal_force(
             out / "sim_internal_force.png", result.comparison, case.limits.internal_force
         )
