@@ -26,7 +26,8 @@ scale : array_like, shape (n_act,), or mapping of actuator name to scale
     ub_k for a drive ≥ 0 and s⁻_k = −lb_k for one < 0 (:class:`DriveScales`),
     so that a scaled drive of 1 is a drive at its bound on either side; a
     side whose bound is not beyond 0 (ub_k ≤ 0, lb_k ≥ 0: the drive never
-    has that sign) takes max(|lb_k|, |ub_k|).
+    has that sign) takes max(|lb_k|, |ub_k|), and a drive held at 0 ([0, 0])
+    1 N (its scaled drive is 0 whatever the scale).
 """
 
 from __future__ import annotations
@@ -311,6 +312,8 @@ def scales(
     """
     names = problem.actuator_names
     larger = np.maximum(np.abs(bounds.lower), np.abs(bounds.upper))
+    # an actuator held at 0 ([0, 0]) has a scaled drive of 0 whatever its scale: 1 N
+    larger = np.where(larger == 0.0, 1.0, larger)
     raw = option(options, "scale")
     given = per_actuator("allocation.scale", raw, names, larger, _scale, "a scale in N")
     # the actuators whose scale the option gives (a full array gives every one)

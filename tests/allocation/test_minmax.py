@@ -139,6 +139,17 @@ def test_default_scales_are_the_bound_on_each_side(rigid_problem):
     np.testing.assert_array_equal(minmax.objective(drive, s), [1.0, 1.0])
 
 
+def test_an_actuator_held_at_zero_is_no_scale_error_and_stays_at_zero(rigid_problem):
+    # 2x bounded [0, 0] (locked): its scale is no bound's magnitude, and its drive is 0 anyway
+    opts = {"drive_bounds": {"2x": [0.0, 0.0]}}
+    s = scales(rigid_problem, opts, bounds_from_options(rigid_problem, opts))
+    assert s.positive[1] == s.negative[1] == 1.0
+    alloc = minmax.allocate(rigid_problem, opts)
+    assert np.all(alloc.status == SampleStatus.OK), alloc.message
+    assert np.max(np.abs(rigid_problem.drive(alloc.f)[:, 1])) < 1e-6
+    check_bounds(rigid_problem, alloc, opts)
+
+
 def test_the_minimum_is_that_of_the_scaled_drives_on_a_grid_of_the_feasible_set(soft_problem):
     """polygon's exact minimum of max_k max(d_k / s⁺_k, −d_k / s⁻_k) against a dense grid.
 
