@@ -9,6 +9,7 @@ import numpy as np
 
 from allocation.nullspace import nullspace_basis
 from studies.compare import MethodRun
+from studies.limits_check import bound_scale, tolerance
 from studies.plots import (
     LINE_STYLES,
     Series,
@@ -116,6 +117,22 @@ def _bound_lines(
                 ax.plot([lim / s[0]] * 2, [y0, y1], ls=style, lw=1.0, color=f"C{a}", label=text)
 
 
+def _beyond_at(run: MethodRun, k: int, drive_bounds: np.ndarray, bound: float) -> str:
+    """The bounds a method's sample k breaks, as a legend suffix: ``"; beyond 2z upper"``.
+
+    By the limits check's tolerance (:mod:`studies.limits_check`); ``""`` within.
+    """
+    d = run.result.drive[k]
+    lo, hi = np.asarray(drive_bounds, float)[:, 0], np.asarray(drive_bounds, float)[:, 1]
+    allowed = tolerance(bound_scale(lo, hi))
+    names = run.result.problem.actuator_names
+    out = [f"{n} upper" for n, v, h, a in zip(names, d, hi, allowed, strict=True) if v - h > a]
+    out += [f"{n} lower" for n, v, q, a in zip(names, d, lo, allowed, strict=True) if q - v > a]
+    if run.result.internal_force[k] - bound > float(tolerance(bound)):
+        out.append("‖f_int‖")
+    return f"; beyond {', '.join(out)}" if out else ""
+
+
 def _coinciding(pts: dict[str, np.ndarray], tol: float) -> list[list[str]]:
     """The methods grouped by point: points within ``tol`` (N) of a group's first are one."""
     groups: list[tuple[np.ndarray, list[str]]] = []
@@ -162,6 +179,7 @@ def plot_polygon(
     lines = [(slope[a], float(rhs[a, s])) for a in range(len(slope)) for s in (0, 1)]
     lines = [(a, b) for a, b in lines if np.isfinite(b) and np.linalg.norm(a) > 0]
     centre, half = _zoom(P, lines, bound, span)
+    broken = {run.label: _beyond_at(run, k, drive_bounds, bound) for run in runs}
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.2), layout="constrained")
     views = ((np.zeros(2), span, "overview"), (centre, half, "zoom about the methods"))
     markers = "os^Dvp*hX"
@@ -208,7 +226,9 @@ def plot_polygon(
                 mfc="none",
                 mew=1.6,
                 color=f"C{j % 10}",
-                label=f"{label}: λ = ({p[0]:.4g}, {p[1]:.4g}) N" if i == 0 else "_nolegend_",
+                label=f"{label}: λ = ({p[0]:.4g}, {p[1]:.4g}) N{broken[label]}"
+                if i == 0
+                else "_nolegend_",
             )
         ax.set_xlim(c[0] - h, c[0] + h)
         ax.set_ylim(c[1] - h, c[1] + h)

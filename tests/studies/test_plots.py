@@ -144,6 +144,10 @@ def test_polygon_labels_bounds_by_actuator_and_zooms(tmp_path, tight_runs):
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "2z upper bound" in labels and "4z upper bound" in labels
     assert any(lab.startswith("dc: λ") for lab in labels)
+    # dc is beyond 2z's and 4z's upper bounds and the internal-force disc there; qp holds them
+    [dc] = [lab for lab in labels if lab.startswith("dc: λ")]
+    assert dc.endswith("; beyond 2z upper, 4z upper, ‖f_int‖"), dc
+    assert not any("beyond" in lab for lab in labels if lab.startswith(("qp:", "polygon:")))
     assert np.ptp(zoom.get_xlim()) < np.ptp(overview.get_xlim())
     # every method's point lies within the zoom
     for ln in zoom.get_lines():
