@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,6 +37,7 @@ from verification.machine_fit import (
     full_pose,
     independent,
     joint_displacements,
+    joint_jacobian,
     reachable_pose,
     stroke_excess,
     stroke_excess_of,
@@ -66,6 +68,11 @@ Array = NDArray[np.float64]
 ALIGN_VERSION = 1
 #: A motion shorter than this in every independent coordinate is not planned (m, rad).
 NO_MOTION = 1e-9
+
+
+#: A measured pose is refused as beyond a stroke only by more than this many of the
+#: joint's fitted σ (the fit's own noise, not a move the machine made).
+START_SIGMAS = 3.0
 
 
 class AlignStatus(enum.Enum):
@@ -117,6 +124,9 @@ class Alignment:
         Their strokes, m.
     measured_d : numpy.ndarray, shape (n_joints,)
         Joint displacements at the measured pose on the machine, m.
+    measured_d_sigma : numpy.ndarray, shape (n_joints,)
+        Their standard uncertainty from the fit, √diag(J_d C J_dᵀ) (C the
+        machine fit's covariance of the six coordinates), m.
     coordinates : tuple of str
         The machine's independent coordinates.
     notes : tuple of str
@@ -135,6 +145,7 @@ class Alignment:
     joint_names: tuple[str, ...]
     stroke: Array
     measured_d: Array
+    measured_d_sigma: Array
     coordinates: tuple[str, ...]
     notes: tuple[str, ...] = ()
 
@@ -172,8 +183,14 @@ class Alignment:
 
     @property
     def start_beyond(self) -> tuple[StrokeExcess, ...]:
-        """The joints the measured pose puts beyond their strokes (none: the move can start)."""
-        return stroke_excess_of(self.joint_names, self.stroke, self.measured_d)
+        """The joints the measured pose puts beyond their strokes, beyond the fit's noise.
+
+        By more than :data:`START_SIGMAS` of their fitted σ: a machine parked
+        on an end stop, measured a few µm past it, is not refused for its noise.
+        """
+        beyond = stroke_excess_of(self.joint_names, self.stroke, self.measured_d)
+        sigma = dict(zip(self.joint_names, self.measured_d_sigma, strict=True))
+        return tuple(b for b in beyond if b.excess > START_SIGMAS * sigma[b.joint])
 
     @property
     def status(self) -> AlignStatus:
@@ -340,6 +357,12 @@ def resolve_file(base: Path, value: str | None, field: str) -> Path:
     return p if p.is_absolute() else base / p
 
 
+def _listed(names: Sequence[str], most: int = 12) -> str:
+    """``P1, P2, … (20 in all)``: at most ``most`` names, and how many when cut."""
+    shown = ", ".join(names[:most])
+    return shown if len(names) <= most else f"{shown}, … ({len(names)} in all)"
+
+
 #: The measured (or target) points' distances may differ from the nominal ones' by this
 #: factor at most (their median ratio) before the files are refused as of other units.
 SCALE_RATIO = 1.5
@@ -381,7 +404,7 @@ def check_scale(nominal: Array, other: Array, other_file: str, nominal_file: str
     )
     raise ConfigError(
         f"align: the points of {other_file} lie {ratio:.4g} times as far apart as those of "
-        f"{nominal_file} (median over {count(int(keep.sum()), 'pair')} of points): {guess} "
+        f"{nominal_file} (median over {count(int(keep.sum()), 'pair')} of points): {guess}; "
         "both are expected in m"
     )
 
@@ -449,7 +472,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     if only_meas:
         notes.append(f"{files[0]}: points not in {files[1]}, not used: {', '.join(only_meas)}")
     if len(names) < 3:
-        theirs = f"; {files[0]} has {', '.join(only_meas[:12])}" if only_meas else ""
+        theirs = f"; {files[0]} has {_listed(only_meas)}" if only_meas else ""
         raise ConfigError(
             f"align: {files[0]} and {files[1]} have {count(len(names), 'point')} in common "
             f"({', '.join(names) or 'none'}){theirs}; expected at least 3 non-collinear points"
@@ -470,9 +493,11 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         if no_target:
             notes.append(f"{files[1]}: points without a target: {', '.join(no_target)}")
         if len(t_names) < 3:
+            theirs = f"; {files[2]} has {_listed(only_tgt)}" if only_tgt else ""
             raise ConfigError(
                 f"align: {files[2]} and {files[1]} have {count(len(t_names), 'point')} in common "
-                f"({', '.join(t_names) or 'none'}); expected at least 3 non-collinear points"
+                f"({', '.join(t_names) or 'none'}){theirs}; expected at least 3 non-collinear "
+                "points"
             )
         check_scale(nominal.xyz[t_nom], target.xyz[t_tgt], files[2], files[1])
         tfit = fit_pose(nominal.xyz[t_nom], target.xyz[t_tgt], sigma_default=cfg.sigma,
@@ -501,6 +526,8 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
             f"(more than outlier_sigma x sigma): a calibration error, or a point on the wrong "
             "part?")
     measured_d = joint_displacements(mech, machine.q6)
+    jd = joint_jacobian(mech, machine.q6)
+    d_sigma = np.sqrt(np.clip(np.einsum("jk,kl,jl->j", jd, machine.covariance, jd), 0, None))
     for x in stroke_excess(mech, np.asarray(limits.stroke, dtype=float), measured_d):
         notes.append(
             f"the measured pose puts joint {x.joint} at d = {x.needed:.6g} m, "
@@ -515,7 +542,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         free=free, machine=machine, target_q6=target_q6, reach=reach,
         tolerance=cfg.tolerance, joint_names=mech.joint_names,
         stroke=np.asarray(limits.stroke, dtype=float),
-        measured_d=measured_d, coordinates=mech.coordinates.names,
+        measured_d=measured_d, measured_d_sigma=d_sigma, coordinates=mech.coordinates.names,
         notes=tuple(notes),
     )
     return result

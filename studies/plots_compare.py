@@ -126,9 +126,14 @@ def _beyond_at(run: MethodRun, k: int, drive_bounds: np.ndarray, bound: float) -
     lo, hi = np.asarray(drive_bounds, float)[:, 0], np.asarray(drive_bounds, float)[:, 1]
     allowed = tolerance(bound_scale(lo, hi))
     names = run.result.problem.actuator_names
-    out = [f"{n} upper" for n, v, h, a in zip(names, d, hi, allowed, strict=True) if v - h > a]
-    out += [f"{n} lower" for n, v, q, a in zip(names, d, lo, allowed, strict=True) if q - v > a]
-    if run.result.internal_force[k] - bound > float(tolerance(bound)):
+    rows = zip(names, d, lo, hi, allowed, strict=True)
+    out = [f"{n} not finite" for n, v, *_ in rows if not np.isfinite(v)]
+    rows = zip(names, d, lo, hi, allowed, strict=True)
+    out += [f"{n} upper" for n, v, _, h, a in rows if np.isfinite(v) and v - h > a]
+    rows = zip(names, d, lo, hi, allowed, strict=True)
+    out += [f"{n} lower" for n, v, q, _, a in rows if np.isfinite(v) and q - v > a]
+    f_int = run.result.internal_force[k]
+    if not np.isfinite(f_int) or f_int - bound > float(tolerance(bound)):
         out.append("‖f_int‖")
     return f"; beyond {', '.join(out)}" if out else ""
 

@@ -189,9 +189,10 @@ def estimate_lag(
     # by the first estimate, the overlap is (nearly) all of it, and a second, small search
     # refines the estimate on it (the same accuracy whatever the clock offset)
     try:
-        return coarse + _lag_once(tl - coarse, yl, tm, ym, h, REFINE_STEPS * h, field)
+        refined = coarse + _lag_once(tl - coarse, yl, tm, ym, h, REFINE_STEPS * h, field)
     except ConfigError:  # the shifted spans too short to refine on: the first estimate
         return coarse
+    return refined if abs(refined) <= max_lag else coarse  # never beyond the range searched
 
 
 #: Grid steps of the second, refining search of :func:`estimate_lag` (a lag farther than

@@ -69,7 +69,7 @@ class DroppedPoint:
 
     Its ``name``, its ``index`` in the points given to :func:`fit_with_outliers`,
     and, in the fit it was dropped from, its ``residual`` ‖e_k‖ (m) and
-    ``ratio`` ‖e_k‖ / σ_k (above ``outlier_sigma``).
+    ``ratio`` ‖e_k‖ / σ_k (above ``norm_threshold(outlier_sigma)``, 3.76 for 3).
     """
 
     name: str

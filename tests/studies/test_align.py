@@ -391,3 +391,31 @@ def test_points_png_names_the_outlier_and_the_floor_its_small_bars_are_drawn_at(
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
     assert any(t.startswith("values below 0.0005 mm drawn here") for t in legend)
     assert (tmp_path / "points.png").is_file()
+
+
+def test_a_machine_parked_on_an_end_stop_is_not_refused_for_the_trackers_noise():
+    """Az sits exactly on its upper stroke bound; noise puts the fitted d µm past it about half
+    the time. Only an excess beyond 3 fitted σ of d is 'not alignable' (40 draws: none)."""
+    import dataclasses
+
+    from verification.machine_fit import joint_displacements
+
+    mech = preset("3ppps")
+    q = MACHINES["3ppps"]
+    q6 = full_pose(mech, q)
+    lim = Limits.defaults(mech)
+    d = joint_displacements(mech, q6)
+    stroke = np.array(lim.stroke, float)
+    j = mech.joint_names.index("Az")
+    stroke[j, 1] = d[j]
+    lim = dataclasses.replace(lim, stroke=stroke)
+    cfg = AlignConfig(sigma=SIGMA, target_pose=dict(zip(POSE, q, strict=True)), tolerance=5e-4)
+    rng = np.random.default_rng(1)
+    past = 0
+    for _ in range(40):
+        measured = points_at(q6) + rng.normal(0.0, SIGMA, (len(NOMINAL), 3))
+        a = align_points(mech, lim, cfg, point_set(NOMINAL), point_set(measured), None)
+        assert a.status is AlignStatus.WITHIN, a.message()
+        past += a.measured_d[j] > stroke[j, 1]
+        assert a.measured_d[j] - stroke[j, 1] < 3.0 * a.measured_d_sigma[j]
+    assert 5 < past < 35  # the noise did put it past the bound, often
