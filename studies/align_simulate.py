@@ -42,7 +42,7 @@ from posture_align.errors import ConfigError, InfeasibleError
 from studies.align_tracking import TRACKING, compose, joint_move, resolve_tracking, simulate_motion
 from studies.alignment import NO_MOTION, align_points, motion_case, pose_table, start_goal
 from studies.wording import count
-from verification.machine_fit import also_beyond, full_pose, independent, stroke_excess
+from verification.machine_fit import also_beyond, full_pose, independent
 from verification.tracker import PointSet, match, point_jacobian, point_residuals
 
 if TYPE_CHECKING:
@@ -479,7 +479,7 @@ def simulate_alignment(case: Case, alignment: Alignment, nominal: PointSet, meas
             stop = (f"cycle {k}: the measured deviation {1e3 * worst:.4g} mm is within the "
                     f"tolerance {1e3 * tol:.4g} mm; stopped after {count(k - 1, 'move')}")
             converged = True
-        beyond = stroke_excess(mech, a.stroke, a.measured_d) if cycle is None else ()
+        beyond = a.start_beyond if cycle is None else ()  # within the noise: from the stop
         if beyond:
             x = max(beyond, key=lambda b: b.excess)
             cycle = _unmoved(common, start_time, "not moved: the measured pose is beyond a stroke")
@@ -535,7 +535,7 @@ def _move(case: Case, a: Alignment, q_true: Array, tracking: str,
 
     simulated = None
     if not plan:
-        start6, end6 = a.machine.q6, a.reach.q6
+        start6, end6 = a.start_q6, a.reach.q6
         used = "ideal"
     else:
         mcase = motion_case(case, a)
@@ -553,7 +553,7 @@ def _move(case: Case, a: Alignment, q_true: Array, tracking: str,
                         f"the plan's re-check finds {w.kind} {w.name} beyond its bound by "
                         f"{100 * w.excess:.3g} %")
         traj = result.trajectory
-        start6 = full_pose(mech, traj.q[0], a.machine.q6)
+        start6 = full_pose(mech, traj.q[0], a.start_q6)
         end6 = full_pose(mech, traj.q[-1], a.reach.q6)
         used = tracking
         if tracking == "mujoco" and sim_options is not None:

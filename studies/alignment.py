@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import enum
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +26,7 @@ from numpy.typing import NDArray
 
 from dynamics.pose import FULL_COORDINATES
 from posture_align.errors import ConfigError, InfeasibleError
+from studies.align_checks import check_scale, listed
 from studies.wording import count
 from verification.machine_fit import (
     MachineFit,
@@ -38,6 +38,7 @@ from verification.machine_fit import (
     independent,
     joint_displacements,
     joint_jacobian,
+    nearest_within_strokes,
     reachable_pose,
     stroke_excess,
     stroke_excess_of,
@@ -129,6 +130,13 @@ class Alignment:
         machine fit's covariance of the six coordinates), m.
     coordinates : tuple of str
         The machine's independent coordinates.
+    start_q6 : numpy.ndarray, shape (6,)
+        Where the motion starts: the measured pose on the machine, or, when it
+        puts a joint past a stroke by no more than :data:`START_SIGMAS` fitted
+        σ (a machine on its end stop, measured past it), the nearest pose
+        within the strokes (:func:`~verification.machine_fit.nearest_within_strokes`).
+    start_d : numpy.ndarray, shape (n_joints,)
+        Joint displacements there, m.
     notes : tuple of str
         Points in one file only, and other remarks.
     """
@@ -147,6 +155,8 @@ class Alignment:
     measured_d: Array
     measured_d_sigma: Array
     coordinates: tuple[str, ...]
+    start_q6: Array
+    start_d: Array
     notes: tuple[str, ...] = ()
 
     # ------------------------------------------------------------------ per point
@@ -265,10 +275,11 @@ class Alignment:
              "measured_deviation": num(raw[k]), "deviation_after": num(after[k])}
             for k, n in enumerate(self.names)
         ]
-        d_meas = self.measured_d
+        d_meas, d_start = self.measured_d, self.start_d
         joints = [
             {"joint": j, "stroke": [float(v) for v in self.stroke[i]],
-             "measured": float(d_meas[i]), "reachable": float(self.reach.d[i]),
+             "measured": float(d_meas[i]), "measured_std": float(self.measured_d_sigma[i]),
+             "start": float(d_start[i]), "reachable": float(self.reach.d[i]),
              "without_strokes": float(self.reach.free_d[i])}
             for i, j in enumerate(self.joint_names)
         ]
@@ -276,6 +287,7 @@ class Alignment:
             "coordinates": list(self.coordinates),
             "measured_pose_free": pose_table(self.free.q6),
             "measured_pose": pose_table(self.machine.q6),
+            "start_pose": pose_table(self.start_q6),
             "target_pose": pose_table(self.target_q6),
             "reachable_pose": pose_table(self.reach.q6),
             "reachable_pose_without_strokes": pose_table(self.reach.free_q6),
@@ -357,58 +369,6 @@ def resolve_file(base: Path, value: str | None, field: str) -> Path:
     return p if p.is_absolute() else base / p
 
 
-def _listed(names: Sequence[str], most: int = 12) -> str:
-    """``P1, P2, … (20 in all)``: at most ``most`` names, and how many when cut."""
-    shown = ", ".join(names[:most])
-    return shown if len(names) <= most else f"{shown}, … ({len(names)} in all)"
-
-
-#: The measured (or target) points' distances may differ from the nominal ones' by this
-#: factor at most (their median ratio) before the files are refused as of other units.
-SCALE_RATIO = 1.5
-
-
-def check_scale(nominal: Array, other: Array, other_file: str, nominal_file: str) -> None:
-    """Refuse points whose distances are not the nominal ones' (a file in mm, not m).
-
-    A rigid part keeps its points' distances; the median ratio of the pairs'
-    distances (other over nominal) far from 1 is a file in other units, which
-    a fit would turn into outliers and a pose a kilometre away.
-
-    Parameters
-    ----------
-    nominal, other : ndarray, shape (K, 3)
-        The same points, by row: nominal (platform frame) and measured or
-        target (global frame), m.
-    other_file, nominal_file : str
-        The files, for the message.
-
-    Raises
-    ------
-    ConfigError
-        Naming the ratio, the pairs it is over and the likely units.
-    """
-    i, j = np.triu_indices(nominal.shape[0], 1)
-    d_nom = np.linalg.norm(nominal[i] - nominal[j], axis=1)
-    d_other = np.linalg.norm(other[i] - other[j], axis=1)
-    keep = d_nom > 1e-9
-    if not keep.any():
-        return
-    ratio = float(np.median(d_other[keep] / d_nom[keep]))
-    if 1.0 / SCALE_RATIO <= ratio <= SCALE_RATIO:
-        return
-    guess = (
-        f"{other_file} in mm?" if 500 <= ratio <= 2000
-        else f"{nominal_file} in mm?" if 5e-4 <= ratio <= 2e-3
-        else "other units, or another part?"
-    )
-    raise ConfigError(
-        f"align: the points of {other_file} lie {ratio:.4g} times as far apart as those of "
-        f"{nominal_file} (median over {count(int(keep.sum()), 'pair')} of points): {guess}; "
-        "both are expected in m"
-    )
-
-
 def align_case(case: Case, measured: str | Path, base_dir: Path) -> Alignment:
     """Read the ``[align]`` files of a case and the measured points, and align.
 
@@ -472,7 +432,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     if only_meas:
         notes.append(f"{files[0]}: points not in {files[1]}, not used: {', '.join(only_meas)}")
     if len(names) < 3:
-        theirs = f"; {files[0]} has {_listed(only_meas)}" if only_meas else ""
+        theirs = f"; {files[0]} has {listed(only_meas)}" if only_meas else ""
         raise ConfigError(
             f"align: {files[0]} and {files[1]} have {count(len(names), 'point')} in common "
             f"({', '.join(names) or 'none'}){theirs}; expected at least 3 non-collinear points"
@@ -493,7 +453,7 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         if no_target:
             notes.append(f"{files[1]}: points without a target: {', '.join(no_target)}")
         if len(t_names) < 3:
-            theirs = f"; {files[2]} has {_listed(only_tgt)}" if only_tgt else ""
+            theirs = f"; {files[2]} has {listed(only_tgt)}" if only_tgt else ""
             raise ConfigError(
                 f"align: {files[2]} and {files[1]} have {count(len(t_names), 'point')} in common "
                 f"({', '.join(t_names) or 'none'}){theirs}; expected at least 3 non-collinear "
@@ -528,11 +488,25 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     measured_d = joint_displacements(mech, machine.q6)
     jd = joint_jacobian(mech, machine.q6)
     d_sigma = np.sqrt(np.clip(np.einsum("jk,kl,jl->j", jd, machine.covariance, jd), 0, None))
-    for x in stroke_excess(mech, np.asarray(limits.stroke, dtype=float), measured_d):
+    stroke = np.asarray(limits.stroke, dtype=float)
+    excess = stroke_excess(mech, stroke, measured_d)
+    noise = dict(zip(mech.joint_names, START_SIGMAS * d_sigma, strict=True))
+    for x in excess:
+        within = x.excess <= noise[x.joint]
         notes.append(
             f"the measured pose puts joint {x.joint} at d = {x.needed:.6g} m, "
-            f"{1e3 * x.excess:.3g} mm beyond its stroke bound {x.bound:g} m: check the "
-            "measurement or limits.stroke (the motion from there is refused)")
+            f"{1e3 * x.excess:.3g} mm beyond its stroke bound {x.bound:g} m"
+            + (f", within {START_SIGMAS:g} fitted sigma of d ({1e3 * noise[x.joint]:.3g} mm): "
+               "the tracker's noise, the machine taken to be on its stop" if within else
+               ": check the measurement or limits.stroke (the motion from there is refused)"))
+    start_q6 = machine.q6
+    if excess and all(x.excess <= noise[x.joint] for x in excess):
+        start_q6 = nearest_within_strokes(mech, stroke, nominal.xyz, machine.q6).q6
+        moved = point_residuals(start_q6, nominal.xyz, np.zeros_like(nominal.xyz))
+        moved -= point_residuals(machine.q6, nominal.xyz, np.zeros_like(nominal.xyz))
+        notes.append(
+            "the motion starts from the nearest pose within the strokes, "
+            f"{1e3 * float(np.abs(moved).max()):.3g} mm from the measured pose at the points")
     dropped = [d.name for d in free.dropped]
     if dropped:
         notes.append(f"outliers dropped from the fit: {', '.join(dropped)}")
@@ -540,17 +514,20 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         names=tuple(n for n, s in zip(nominal.names, shown, strict=True) if s),
         nominal=nominal.xyz[shown], measured=meas_all[shown], target=tgt[shown],
         free=free, machine=machine, target_q6=target_q6, reach=reach,
-        tolerance=cfg.tolerance, joint_names=mech.joint_names,
-        stroke=np.asarray(limits.stroke, dtype=float),
+        tolerance=cfg.tolerance, joint_names=mech.joint_names, stroke=stroke,
         measured_d=measured_d, measured_d_sigma=d_sigma, coordinates=mech.coordinates.names,
-        notes=tuple(notes),
+        start_q6=start_q6, start_d=joint_displacements(mech, start_q6), notes=tuple(notes),
     )
     return result
 
 
 def start_goal(alignment: Alignment, mech: Mechanism) -> tuple[Array, Array]:
-    """The motion's ends in the machine's independent coordinates: measured and reachable."""
-    return independent(mech, alignment.machine.q6), independent(mech, alignment.reach.q6)
+    """The motion's ends in the machine's independent coordinates: its start and reachable.
+
+    The start is :attr:`Alignment.start_q6`: the measured pose on the machine, or
+    the nearest one within the strokes when the noise puts it past an end stop.
+    """
+    return independent(mech, alignment.start_q6), independent(mech, alignment.reach.q6)
 
 
 def motion_case(case: Case, alignment: Alignment) -> Case:

@@ -35,7 +35,7 @@ from verification.tracker import point_jacobian, point_residuals
 __all__ = [
     "STROKE_TOLERANCE", "MachineFit", "also_beyond", "Reach", "StrokeExcess", "fit_on_machine",
     "full_pose", "independent", "joint_displacements", "joint_jacobian", "pose_jacobian",
-    "reachable_pose", "stroke_excess", "stroke_excess_of",
+    "nearest_within_strokes", "reachable_pose", "stroke_excess", "stroke_excess_of",
 ]
 
 Array = NDArray[np.float64]
@@ -43,6 +43,9 @@ Array = NDArray[np.float64]
 #: A joint displacement within this of a stroke bound counts as on it, m
 #: (SLSQP meets its constraints to about 1e-10 m here; 1 nm is far below any tolerance).
 STROKE_TOLERANCE = 1e-9
+#: How far inside its strokes :func:`nearest_within_strokes` puts a pose, m: more than
+#: ``STROKE_TOLERANCE``, so that the pose is within them to the planner's 1e-12 m.
+INSIDE_MARGIN = 1e-8
 #: Stopping tolerances of the least squares (relative; the residuals are O(1) after scaling).
 _TOL = 1e-14
 
@@ -312,6 +315,48 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
     return Reach(q=q, q6=q6, deviation=point_residuals(q6, p, m).reshape(-1, 3), d=d,
                  free_q6=q6_free, free_deviation=dev_free, free_d=d_free, excess=excess,
                  active=active)
+
+
+def nearest_within_strokes(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike,
+                           q6: ArrayLike) -> Reach:
+    """The pose within the strokes whose points are closest to those of the pose ``q6``.
+
+    min_q Σ_k ‖P(q) + R(q) p_k − (P₀ + R₀ p_k)‖² subject to the strokes, each
+    bound moved :data:`INSIDE_MARGIN` inward (at most a quarter of the
+    stroke): :func:`reachable_pose` with the points of ``q6`` as its target.
+    For a measured pose a few µm past an end stop (the tracker's noise, not
+    a move of the machine), the pose a motion can start from.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    stroke : array_like, shape (n_joints, 2)
+        [d_lo, d_hi] of every joint, m.
+    nominal : array_like, shape (K, 3)
+        p_k, platform frame, m: the points whose distance is minimised.
+    q6 : array_like, shape (6,)
+        The pose to move onto the strokes, on the machine (its closure met).
+
+    Returns
+    -------
+    Reach
+        ``q6`` itself (``excess`` empty) when its joints are within the strokes.
+
+    Raises
+    ------
+    InfeasibleError
+        If no pose within the strokes is found.
+    """
+    lim = np.asarray(stroke, dtype=float)
+    margin = np.minimum(INSIDE_MARGIN, 0.25 * (lim[:, 1] - lim[:, 0]))
+    inner = np.column_stack([lim[:, 0] + margin, lim[:, 1] - margin])
+    p = np.asarray(nominal, dtype=float)
+    start = np.asarray(q6, dtype=float)
+    if not stroke_excess(mech, lim, joint_displacements(mech, start)):
+        inner = lim  # nothing to move: the pose itself, not one 10 nm inside
+    return reachable_pose(mech, inner, p, point_residuals(start, p, np.zeros_like(p))
+                          .reshape(-1, 3), start)
 
 
 def _within_strokes(mech: Mechanism, lim: Array, p: Array, m: Array, s: Array,

@@ -85,10 +85,10 @@ def _plan(case: Case, alignment: Alignment, stage: Path, plots: bool) -> tuple[d
     from studies.output import write_forces_csv, write_json, write_trajectory_csv
     from studies.planning import plan_case, plan_summary
     from studies.summary import machine_facts
-    from verification.machine_fit import also_beyond, stroke_excess
+    from verification.machine_fit import also_beyond
 
     start, goal = start_goal(alignment, case.mechanism)
-    beyond = stroke_excess(case.mechanism, alignment.stroke, alignment.measured_d)
+    beyond = alignment.start_beyond  # within the fit's noise, it starts on the stop instead
     if beyond:
         x = max(beyond, key=lambda b: b.excess)
         return {"status": f"not planned: the measured pose puts joint {x.joint} at d = "

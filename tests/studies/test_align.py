@@ -203,14 +203,15 @@ def test_cli_example_writes_align_json_and_the_motion(tmp_path, capsys):
 
 
 def check_motion_ends(out, report):
-    """The motion's first and last poses are the measured and the reachable poses."""
+    """The motion's first and last poses are its start (the measured pose, or the nearest within
+    the strokes when the noise puts it past a stop) and the reachable pose."""
     with open(out / "trajectory.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     header, data = rows[0], np.array(rows[1:], dtype=float)
     cols = [header.index(n) for n in POSE]
     first, last = data[0, cols], data[-1, cols]
     # the planner's spline passes through its knots to rounding; dependent ones from the closure
-    assert np.allclose(first, [report["measured_pose"][n] for n in POSE], rtol=0, atol=1e-9)
+    assert np.allclose(first, [report["start_pose"][n] for n in POSE], rtol=0, atol=1e-9)
     assert np.allclose(last, [report["reachable_pose"][n] for n in POSE], rtol=0, atol=1e-9)
     assert json.loads((out / "summary.json").read_text())["duration"] == pytest.approx(
         data[-1, header.index("t")])
@@ -419,3 +420,81 @@ def test_a_machine_parked_on_an_end_stop_is_not_refused_for_the_trackers_noise()
         past += a.measured_d[j] > stroke[j, 1]
         assert a.measured_d[j] - stroke[j, 1] < 3.0 * a.measured_d_sigma[j]
     assert 5 < past < 35  # the noise did put it past the bound, often
+
+
+def parked_on_az(seed=1):
+    """3ppps with Az's upper stroke bound at its d, and a noisy measurement that puts the fitted
+    d past it: the machine, the limits, the true pose and the measured points."""
+    import dataclasses
+
+    from verification.machine_fit import joint_displacements
+
+    mech = preset("3ppps")
+    q6 = full_pose(mech, MACHINES["3ppps"])
+    lim = Limits.defaults(mech)
+    stroke = np.array(lim.stroke, float)
+    j = mech.joint_names.index("Az")
+    stroke[j, 1] = joint_displacements(mech, q6)[j]
+    cfg = AlignConfig(sigma=SIGMA, target_pose=dict(zip(POSE, MACHINES["3ppps"], strict=True)),
+                      tolerance=5e-4)
+    rng = np.random.default_rng(seed)
+    while True:  # a draw that puts it past the bound (about half of them do)
+        measured = points_at(q6) + rng.normal(0.0, SIGMA, (len(NOMINAL), 3))
+        a = align_points(mech, dataclasses.replace(lim, stroke=stroke), cfg, point_set(NOMINAL),
+                         point_set(measured), None)
+        if a.measured_d[j] > stroke[j, 1] + 1e-7:
+            return mech, a, stroke, j, measured
+
+
+@pytest.mark.filterwarnings("ignore:delta_grad == 0.0")  # trust-constr's quasi-Newton, benign
+def test_a_start_past_its_stop_within_the_noise_is_the_nearest_pose_within_the_strokes():
+    """A second solver (trust-constr on the objective written here) finds the same pose."""
+    from scipy.optimize import NonlinearConstraint, minimize
+
+    from verification.machine_fit import INSIDE_MARGIN, independent, joint_displacements
+
+    mech, a, stroke, j, _ = parked_on_az()
+    assert a.status is AlignStatus.WITHIN and not a.start_beyond
+    d = joint_displacements(mech, a.start_q6)
+    assert np.array_equal(d, a.start_d)
+    assert np.all(d <= stroke[:, 1] + 1e-12) and np.all(d >= stroke[:, 0] - 1e-12)
+    assert stroke[j, 1] - d[j] == pytest.approx(INSIDE_MARGIN, abs=2e-9)  # on its (inner) stop
+    assert any("nearest pose within the strokes" in n for n in a.notes)
+    p0 = points_at(a.machine.q6)
+
+    def cost(q):
+        return 1e8 * float(np.sum((points_at(full_pose(mech, q)) - p0) ** 2))
+
+    bound = NonlinearConstraint(
+        lambda q: joint_displacements(mech, full_pose(mech, q))[j], -np.inf,
+        stroke[j, 1] - INSIDE_MARGIN)
+    other = minimize(cost, independent(mech, a.machine.q6), method="trust-constr",
+                     constraints=[bound], options={"xtol": 1e-14, "gtol": 1e-14,
+                                                   "maxiter": 2000})
+    assert other.constr_violation <= 1e-12
+    # trust-constr on finite-difference gradients stops within ~1e-8 of the optimum; the
+    # pose found here is as close to the measured points, or closer
+    assert np.abs(full_pose(mech, other.x) - a.start_q6).max() < 1e-7
+    assert cost(independent(mech, a.start_q6)) <= cost(other.x) * (1 + 1e-9)
+    # the move is the noise's size: µm, not mm
+    moved = np.linalg.norm(points_at(a.start_q6) - p0, axis=1).max()
+    assert 0.0 < moved < 3.0 * a.measured_d_sigma[j] * 10
+
+
+def test_cli_plans_from_the_stop_when_the_noise_puts_the_measured_pose_past_it(tmp_path, capsys):
+    """It said 'within tolerance' and then refused to plan the move (exit 2)."""
+    mech, a, stroke, j, measured = parked_on_az()
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    target6 = [0.0, 0.0, 1.20, 0.001, 0.0, 0.0]
+    case = case_3ppps(tmp_path, target6)
+    case.write_text(case.read_text() + f"\n[limits]\nstroke.Az = [{float(stroke[j, 0])!r}, "
+                    f"{float(stroke[j, 1])!r}]\n[plan]\ngrid = 60\n")
+    code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                            "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["within_tolerance"] is True and report["motion"]["status"] == "ok"
+    az = report["joints"][j]
+    assert az["measured"] > stroke[j, 1] and az["start"] <= stroke[j, 1]
+    assert "within 3 fitted sigma of d" in stdout and "nearest pose within the strokes" in stdout
+    check_motion_ends(tmp_path / "o", report)
