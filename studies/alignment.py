@@ -43,11 +43,11 @@ from verification.machine_fit import (
     stroke_excess,
     stroke_excess_of,
 )
+from verification.outliers import fit_with_outliers
 from verification.tracker import (
     PointSet,
     PoseFit,
     fit_pose,
-    fit_with_outliers,
     match,
     point_residuals,
     read_points,
@@ -510,6 +510,13 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     dropped = [d.name for d in free.dropped]
     if dropped:
         notes.append(f"outliers dropped from the fit: {', '.join(dropped)}")
+        used = f"{free.kept.size} of {free.kept.size + len(dropped)} points"
+        if free.kept.size == 3:
+            notes.append(f"the fit uses {used}: three points fit exactly, so a further bad "
+                         "point cannot show; measure more points")
+        elif 3 * len(dropped) > free.kept.size + len(dropped):
+            notes.append(f"the fit uses only {used}: more than a third were outliers (a "
+                         "moved part, a wrong reference or nominal file?)")
     result = Alignment(
         names=tuple(n for n, s in zip(nominal.names, shown, strict=True) if s),
         nominal=nominal.xyz[shown], measured=meas_all[shown], target=tgt[shown],

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from os import PathLike
 
 import numpy as np
@@ -27,9 +27,8 @@ from verification.measured import data_lines
 
 __all__ = [
     "COLLINEAR_TOLERANCE", "GIMBAL_TOLERANCE", "DroppedPoint", "PointSet", "PoseFit",
-    "euler_from_matrix", "fit_pose", "fit_with_outliers", "match", "matrix_from_euler",
-    "norm_threshold",
-    "point_jacobian", "point_residuals", "read_points",
+    "checked_points", "euler_from_matrix", "fit_pose", "fit_subset", "match",
+    "matrix_from_euler", "point_jacobian", "point_residuals", "read_points",
 ]
 
 Array = NDArray[np.float64]
@@ -67,9 +66,10 @@ class PointSet:
 class DroppedPoint:
     """A point dropped as an outlier.
 
-    Its ``name``, its ``index`` in the points given to :func:`fit_with_outliers`,
-    and, in the fit it was dropped from, its ``residual`` ‖e_k‖ (m) and
-    ``ratio`` ‖e_k‖ / σ_k (above ``norm_threshold(outlier_sigma)``, 3.76 for 3).
+    Its ``name``, its ``index`` in the points given to
+    :func:`verification.outliers.fit_with_outliers`,
+    and, in the fit of the points kept, its ``residual`` ‖e_k‖ (m) and ``ratio``
+    ‖e_k‖ / σ_k (above ``norm_threshold(outlier_sigma)``, 3.76 for 3).
     """
 
     name: str
@@ -429,86 +429,15 @@ def fit_pose(
         singular value ≤ :data:`COLLINEAR_TOLERANCE` × the first; the points
         are named).
     """
-    p, m, s, point_names = _check_inputs(nominal, measured, sigma, sigma_default, names, field)
-    return _fit(p, m, s, point_names, np.arange(p.shape[0]), reweight, field)
+    p, m, s, point_names = checked_points(nominal, measured, sigma, sigma_default, names, field)
+    return fit_subset(p, m, s, point_names, np.arange(p.shape[0]), reweight, field)
 
 
-def fit_with_outliers(
-    nominal: ArrayLike, measured: ArrayLike,
-    sigma: ArrayLike | None = None, sigma_default: float | None = None, *,
-    outlier_sigma: float = 3.0, names: Sequence[str] | None = None,
-    reweight: bool = False, field: str = "align",
-) -> PoseFit:
-    """:func:`fit_pose`, dropping points whose ‖e_k‖ lies beyond ``outlier_sigma``'s level.
-
-    ``outlier_sigma`` k is the one-coordinate "k sigma": a point is dropped
-    when its 3-D residual norm is as unlikely for σ_k per coordinate as a
-    single coordinate beyond k σ_k, ‖e_k‖ / σ_k > √(χ²₃ quantile of
-    erf(k / √2)) (:func:`norm_threshold`: 3.76 for k = 3, a false drop per
-    point 0.27 % of the time; ‖e_k‖ / σ_k > 3 itself would be 2.9 %). The point
-    with the largest ‖e_k‖ / σ_k above it is dropped and the fit repeated,
-    until none exceeds it or three points are left (at most K − 3 are
-    dropped). The threshold uses the given σ_k, also when ``reweight`` is True.
-
-    Parameters
-    ----------
-    nominal, measured, sigma, sigma_default, names, reweight, field
-        As :func:`fit_pose`.
-    outlier_sigma : float, optional
-        The threshold in units of σ_k, finite and > 0.
-
-    Returns
-    -------
-    PoseFit
-        The fit of the points kept; ``dropped`` lists the outliers in order.
-
-    Raises
-    ------
-    ConfigError
-        As :func:`fit_pose`; for a bad ``outlier_sigma``; or if dropping an
-        outlier leaves collinear points (the dropped points are named).
-    """
-    level = float(outlier_sigma)
-    if not (math.isfinite(level) and level > 0.0):
-        raise ConfigError(f"{field}.outlier_sigma = {outlier_sigma!r}; expected a number > 0")
-    threshold = norm_threshold(level)
-    p, m, s, point_names = _check_inputs(nominal, measured, sigma, sigma_default, names, field)
-    kept = np.arange(p.shape[0])
-    fit = _fit(p, m, s, point_names, kept, reweight, field)
-    dropped: list[DroppedPoint] = []
-    while kept.size > 3:
-        ratio = fit.normalised
-        worst = int(np.argmax(ratio))
-        if ratio[worst] <= threshold:
-            break
-        index = int(kept[worst])
-        norm = float(fit.residual_norm[worst])
-        dropped.append(DroppedPoint(point_names[index], index, norm, float(ratio[worst])))
-        kept = np.delete(kept, worst)
-        try:
-            fit = _fit(p, m, s, point_names, kept, reweight, field)
-        except ConfigError as error:
-            gone = ", ".join(d.name for d in dropped)
-            raise ConfigError(f"{error} (after dropping the outliers {gone})") from error
-    return replace(fit, dropped=tuple(dropped))
-
-
-def norm_threshold(k: float) -> float:
-    """‖e‖ / σ that an isotropic 3-D error of σ per coordinate exceeds as often as |e_x| > k σ.
-
-    √(χ²₃ quantile of erf(k / √2)), by the regularised incomplete gamma
-    function (χ²₃'s CDF is P(3/2, x/2)): 3.763 for k = 3, 2.833 for k = 2.
-    """
-    from scipy.special import erf, gammaincinv
-
-    return float(np.sqrt(2.0 * gammaincinv(1.5, erf(k / np.sqrt(2.0)))))
-
-
-def _check_inputs(
+def checked_points(
     nominal: ArrayLike, measured: ArrayLike, sigma: ArrayLike | None,
     sigma_default: float | None, names: Sequence[str] | None, field: str,
 ) -> tuple[Array, Array, Array, tuple[str, ...]]:
-    """The validated p (K, 3), m (K, 3), σ (K,) and names."""
+    """The validated p (K, 3), m (K, 3), σ (K,) and names, as :func:`fit_pose` checks them."""
     p = np.asarray(nominal, dtype=float)
     m = np.asarray(measured, dtype=float)
     for label, a in (("nominal", p), ("measured", m)):
@@ -552,11 +481,11 @@ def _check_inputs(
     return p, m, s, point_names
 
 
-def _fit(
+def fit_subset(
     p_all: Array, m_all: Array, s_all: Array, names_all: tuple[str, ...],
     kept: NDArray[np.intp], reweight: bool, field: str,
 ) -> PoseFit:
-    """The weighted Kabsch–Umeyama fit of the points ``kept``."""
+    """The weighted Kabsch–Umeyama fit of the points ``kept`` (indices into the ``*_all``)."""
     p, m, s = p_all[kept], m_all[kept], s_all[kept]
     names = tuple(names_all[i] for i in kept)
     w = 1.0 / s**2

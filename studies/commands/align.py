@@ -61,7 +61,7 @@ def format_alignment(report: dict[str, Any]) -> str:
                     f"{_mm(p['deviation_before']):>10}{_mm(p['deviation_after']):>10}{flag}")
     for o in report["outliers"]:
         rows.append(f"outlier {o['point']}: residual {1e3 * o['residual']:.4g} mm = "
-                    f"{o['ratio']:.3g} sigma in the fit it was dropped from")
+                    f"{o['ratio']:.3g} sigma in the fit of the points kept")
     if report["active_strokes"]:
         rows.append("strokes active at the reachable pose: " + ", ".join(report["active_strokes"]))
     # a move that cannot start has no "after": its prediction is not the verdict's

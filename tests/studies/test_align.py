@@ -22,7 +22,8 @@ from verification.machine_fit import (
     pose_jacobian,
     reachable_pose,
 )
-from verification.tracker import PointSet, fit_with_outliers, matrix_from_euler
+from verification.outliers import fit_with_outliers
+from verification.tracker import PointSet, matrix_from_euler
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "studies" / "examples" / "align"

@@ -10,14 +10,13 @@ from scipy import stats
 from scipy.optimize import least_squares
 
 from posture_align.errors import ConfigError
+from verification.outliers import fit_with_outliers, norm_threshold
 from verification.tracker import (
     COLLINEAR_TOLERANCE,
     euler_from_matrix,
     fit_pose,
-    fit_with_outliers,
     match,
     matrix_from_euler,
-    norm_threshold,
     point_jacobian,
     point_residuals,
     read_points,
@@ -219,18 +218,22 @@ def test_two_points_displaced_by_20_sigma_are_found_and_dropped() -> None:
         bad = rng.choice(8, 2, replace=False)
         direction = rng.standard_normal((2, 3))
         measured[bad] += 20 * SIGMA * direction / np.linalg.norm(direction, axis=1)[:, None]
-        first = fit_pose(nominal, measured, sigma_default=SIGMA, names=names)
         fit = fit_with_outliers(nominal, measured, sigma_default=SIGMA, names=names,
                                 outlier_sigma=4.0)
         assert {d.index for d in fit.dropped} == set(bad.tolist())
         assert [d.name for d in fit.dropped] == [names[d.index] for d in fit.dropped]
-        # The worst first: the first one dropped had the largest ratio of the full fit.
-        assert fit.dropped[0].ratio == pytest.approx(first.normalised.max(), rel=1e-12)
-        assert all(d.ratio > 4.0 and d.residual == pytest.approx(d.ratio * SIGMA)
-                   for d in fit.dropped)
         keep = np.setdiff1d(np.arange(8), bad)
         np.testing.assert_array_equal(fit.kept, keep)
         clean = fit_pose(nominal[keep], measured[keep], sigma_default=SIGMA)
+        # each dropped point's residual and ratio are of the fit of the points kept, the
+        # worst first
+        for d in fit.dropped:
+            e = clean.P + clean.R @ nominal[d.index] - measured[d.index]
+            assert d.residual == pytest.approx(np.linalg.norm(e), rel=1e-9)
+        assert [d.ratio for d in fit.dropped] == sorted((d.ratio for d in fit.dropped),
+                                                        reverse=True)
+        assert all(d.ratio > 4.0 and d.residual == pytest.approx(d.ratio * SIGMA)
+                   for d in fit.dropped)
         np.testing.assert_allclose(fit.q6, clean.q6, atol=1e-14)
         assert np.all(fit.normalised <= 4.0)
 
@@ -266,6 +269,76 @@ def test_the_norm_threshold_has_the_tail_of_one_coordinate_beyond_k_sigma() -> N
     e = rng.standard_normal((1_000_000, 3))
     rate = float(np.mean(np.linalg.norm(e, axis=1) > norm_threshold(3.0)))
     assert abs(rate - 2.0 * stats.norm.sf(3.0)) < 4 * np.sqrt(0.0027 / 1e6)  # 4 binomial sd
+
+
+def _two_gross_errors_at_opposite_corners():
+    """Six points on a 2.8 m x 1.8 m panel, two of them 1.5 mm and 2 mm off in z at
+    opposite corners, noise 0.03 mm: the least squares of all six spreads the two errors so
+    that the greedy rule drops three good points and keeps the bad ones (an acceptance
+    test's measurement)."""
+    nominal = np.array([[-1.4, -0.9, 0.05], [0.0, -0.95, 0.06], [1.4, -0.9, 0.05],
+                        [1.4, 0.9, 0.08], [0.0, 0.95, 0.09], [-1.4, 0.9, 0.08]])
+    q = np.array([0.0036, -0.0021, 1.19, 0.0012, -0.0009, 0.0025])
+    return nominal, q
+
+
+def test_two_gross_errors_that_mislead_the_greedy_rule_are_found_by_consensus() -> None:
+    nominal, q = _two_gross_errors_at_opposite_corners()
+    rng = np.random.default_rng(21)
+    sigma = 3e-5
+    for _ in range(50):
+        measured = _measure(q, nominal) + rng.standard_normal((6, 3)) * sigma
+        measured[0, 2] -= 1.5e-3
+        measured[3, 2] += 2.0e-3
+        fit = fit_with_outliers(nominal, measured, sigma_default=sigma)
+        assert sorted(d.index for d in fit.dropped) == [0, 3]
+        assert np.abs(fit.q6 - q).max() < 2e-4  # the pose of the four good points, not 2 mm off
+        assert np.all(fit.normalised <= norm_threshold(3.0))
+    # the greedy rule alone (drop the worst, fit again) drops good points here
+    measured = _measure(q, nominal)
+    measured[0, 2] -= 1.5e-3
+    measured[3, 2] += 2.0e-3
+    kept = list(range(6))
+    while len(kept) > 3:
+        f = fit_pose(nominal[kept], measured[kept], sigma_default=sigma)
+        if f.normalised.max() <= norm_threshold(3.0):
+            break
+        kept.pop(int(np.argmax(f.normalised)))
+    assert 0 in kept or 3 in kept
+
+
+def test_two_gross_errors_among_six_points_are_the_points_dropped() -> None:
+    """Two errors of 1-3 mm in random directions, noise 0.03 mm, on random 6-point panels:
+    the two dropped, exactly, in 99.8 % of 1000 draws (0.4 failures expected in 200; the
+    greedy rule alone fails in 8.5 %, 17 expected)."""
+    rng = np.random.default_rng(7)
+    sigma, failures = 3e-5, 0
+    for _ in range(200):
+        nominal = rng.uniform(-0.5, 0.5, (6, 3)) * np.array([3.0, 1.5, 0.2])
+        q = np.r_[rng.uniform(-1, 1, 3), rng.uniform(-0.1, 0.1, 3)]
+        measured = _measure(q, nominal) + rng.standard_normal((6, 3)) * sigma
+        bad = rng.choice(6, 2, replace=False)
+        direction = rng.standard_normal((2, 3))
+        direction /= np.linalg.norm(direction, axis=1)[:, None]
+        measured[bad] += rng.uniform(1e-3, 3e-3, (2, 1)) * direction
+        fit = fit_with_outliers(nominal, measured, sigma_default=sigma)
+        failures += {d.index for d in fit.dropped} != set(bad.tolist())
+    assert failures <= 3
+
+
+def test_the_consensus_keeps_what_the_greedy_rule_keeps_for_one_outlier() -> None:
+    """One gross error among 8 points: both rules drop just that point (200 draws)."""
+    rng = np.random.default_rng(22)
+    for _ in range(200):
+        nominal = _panel(rng, 8)
+        q = _random_pose(rng)
+        measured = _measure(q, nominal) + rng.standard_normal((8, 3)) * SIGMA
+        bad = int(rng.integers(8))
+        direction = rng.standard_normal(3)
+        measured[bad] += 30 * SIGMA * direction / np.linalg.norm(direction)
+        fit = fit_with_outliers(nominal, measured, sigma_default=SIGMA)
+        assert bad in {d.index for d in fit.dropped}
+        assert len(fit.dropped) <= 2  # a false alarm besides, at most (0.27 % per point)
 
 
 def test_at_most_k_minus_3_points_are_dropped() -> None:
