@@ -49,6 +49,7 @@ from verification.tracker import (
     PoseFit,
     fit_pose,
     match,
+    point_jacobian,
     point_residuals,
     read_points,
 )
@@ -74,6 +75,9 @@ NO_MOTION = 1e-9
 #: A measured pose is refused as beyond a stroke only by more than this many of the
 #: joint's fitted σ (the fit's own noise, not a move the machine made).
 START_SIGMAS = 3.0
+#: The measurement can tell the verdict when this many σ of every point's position
+#: uncertainty (:func:`point_uncertainty`) lie within the tolerance.
+UNCERTAINTY_SIGMAS = 3.0
 
 
 class AlignStatus(enum.Enum):
@@ -266,13 +270,15 @@ class Alignment:
 
         out = {d.name for d in self.free.dropped}
         before, after = self.deviation_before, self.deviation_after
+        spread = point_uncertainty(self.machine.q6, self.machine.covariance, self.nominal)
         raw = np.linalg.norm(self.measured - self.target, axis=1)
         resid, gap = self.residual, self.free_vs_machine
         points = [
             {"point": n, "measured": bool(np.isfinite(self.measured[k, 0])),
              "outlier": n in out, "residual": num(resid[k]),
              "free_vs_machine": num(gap[k]), "deviation_before": num(before[k]),
-             "measured_deviation": num(raw[k]), "deviation_after": num(after[k])}
+             "measured_deviation": num(raw[k]), "deviation_after": num(after[k]),
+             "uncertainty": num(spread[k])}
             for k, n in enumerate(self.names)
         ]
         d_meas, d_start = self.measured_d, self.start_d
@@ -306,6 +312,9 @@ class Alignment:
             "max_deviation_before": float(np.nanmax(before)),
             "max_deviation_after": self.worst_after,
             "within_tolerance": self.status is AlignStatus.WITHIN,
+            "max_uncertainty": num(float(spread.max())),
+            "uncertainty_within_tolerance": bool(
+                UNCERTAINTY_SIGMAS * spread.max() <= self.tolerance),
             "status": self.status.value,
             "message": self.message(),
             "notes": list(self.notes),
@@ -508,15 +517,24 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
             "the motion starts from the nearest pose within the strokes, "
             f"{1e3 * float(np.abs(moved).max()):.3g} mm from the measured pose at the points")
     dropped = [d.name for d in free.dropped]
+    used = f"{free.kept.size} of {free.kept.size + len(dropped)} points"
     if dropped:
         notes.append(f"outliers dropped from the fit: {', '.join(dropped)}")
-        used = f"{free.kept.size} of {free.kept.size + len(dropped)} points"
-        if free.kept.size == 3:
-            notes.append(f"the fit uses {used}: three points fit exactly, so a further bad "
-                         "point cannot show; measure more points")
-        elif 3 * len(dropped) > free.kept.size + len(dropped):
-            notes.append(f"the fit uses only {used}: more than a third were outliers (a "
-                         "moved part, a wrong reference or nominal file?)")
+    if free.kept.size == 3:
+        notes.append(f"the fit uses {used}: a bad point among three barely shows (a rigid "
+                     "motion takes up most of its error); measure more points")
+    elif 3 * len(dropped) > free.kept.size + len(dropped):
+        notes.append(f"the fit uses only {used}: more than a third were outliers (a "
+                     "moved part, a wrong reference or nominal file?)")
+    spread = point_uncertainty(machine.q6, machine.covariance, nominal.xyz[shown])
+    worst = int(np.argmax(spread))
+    if UNCERTAINTY_SIGMAS * spread[worst] > cfg.tolerance:
+        notes.append(
+            f"the measured pose is uncertain by up to {1e3 * spread[worst]:.3g} mm (1 sigma) "
+            f"at point {np.array(nominal.names)[shown][worst]}: its {UNCERTAINTY_SIGMAS:g} "
+            "sigma exceeds the "
+            f"tolerance {1e3 * cfg.tolerance:.3g} mm, so the verdict cannot be trusted; "
+            "measure more points, spread wider")
     result = Alignment(
         names=tuple(n for n, s in zip(nominal.names, shown, strict=True) if s),
         nominal=nominal.xyz[shown], measured=meas_all[shown], target=tgt[shown],
@@ -526,6 +544,19 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         start_q6=start_q6, start_d=joint_displacements(mech, start_q6), notes=tuple(notes),
     )
     return result
+
+
+def point_uncertainty(q6: Array, covariance: Array, nominal: Array) -> Array:
+    """√tr(J_k C J_kᵀ) of each point P + R p_k, shape (K,), m (C the pose's covariance, 6 × 6).
+
+    The standard uncertainty of where the fitted pose puts each point (the
+    root of the sum of its three coordinates' variances); ``inf`` where the
+    covariance is (at gimbal lock).
+    """
+    J = point_jacobian(q6, nominal).reshape(-1, 3, 6)
+    with np.errstate(invalid="ignore"):
+        var = np.einsum("kia,ab,kib->k", J, covariance, J)
+    return np.where(np.isfinite(var), np.sqrt(np.clip(var, 0.0, None)), np.inf)
 
 
 def start_goal(alignment: Alignment, mech: Mechanism) -> tuple[Array, Array]:

@@ -71,7 +71,10 @@ def format_alignment(report: dict[str, Any]) -> str:
         "",
         f"largest deviation {1e3 * report['max_deviation_before']:.4g} mm before, "
         f"{1e3 * report['max_deviation_after']:.4g} mm after {after}; tolerance "
-        f"{1e3 * report['tolerance']:.4g} mm: {report['status']}",
+        f"{1e3 * report['tolerance']:.4g} mm: {report['status']}"
+        + ("" if report["uncertainty_within_tolerance"] else
+           f" (but the measured pose is uncertain by up to "
+           f"{1e3 * report['max_uncertainty']:.3g} mm, 1 sigma: see the note)"),
     ]
     return "\n".join(rows)
 

@@ -499,3 +499,56 @@ def test_cli_plans_from_the_stop_when_the_noise_puts_the_measured_pose_past_it(t
     assert az["measured"] > stroke[j, 1] and az["start"] <= stroke[j, 1]
     assert "within 3 fitted sigma of d" in stdout and "nearest pose within the strokes" in stdout
     check_motion_ends(tmp_path / "o", report)
+
+
+def test_point_uncertainty_is_the_spread_of_the_fitted_points_over_noisy_draws():
+    """√tr(J_k C J_kᵀ) against the empirical RMS distance of the fitted points from the true
+    ones over 400 seeded draws (a Monte Carlo: another path than the covariance)."""
+    from studies.alignment import point_uncertainty
+    from verification.machine_fit import fit_on_machine
+
+    mech = preset("3ppps")
+    q6 = full_pose(mech, MACHINES["3ppps"])
+    exact = points_at(q6)
+    rng = np.random.default_rng(31)
+    far = np.array([[0.0, 0.0, 0.0], [3.0, 2.0, 0.1]])  # an unmeasured point far off the panel
+    errors, predicted = [], None
+    for _ in range(400):
+        measured = exact + rng.normal(0.0, SIGMA, exact.shape)
+        free = fit_with_outliers(NOMINAL, measured, sigma_default=SIGMA, outlier_sigma=50.0)
+        fit = fit_on_machine(mech, NOMINAL, measured, free.sigma, free.q6)
+        errors.append(points_at(fit.q6, far) - points_at(q6, far))
+        if predicted is None:
+            predicted = point_uncertainty(fit.q6, fit.covariance, far)
+    rms = np.sqrt(np.mean(np.sum(np.array(errors) ** 2, axis=2), axis=0))
+    # 400 draws: the RMS of a 3-D error is within about 5 % of its expectation
+    np.testing.assert_allclose(rms, predicted, rtol=0.12)
+
+
+def test_three_points_nearly_on_a_line_are_flagged_as_unable_to_tell_the_verdict(tmp_path,
+                                                                               capsys):
+    """Three points along one edge of the panel (5 cm sag over 4 m): the pose about that edge
+    is uncertain by more than the tolerance. It said 'within tolerance' and nothing else."""
+    mech = preset("3ppps")
+    q6 = full_pose(mech, MACHINES["3ppps"])
+    edge = [0, 1, 2]
+    rng = np.random.default_rng(3)
+    measured = points_at(q6)[edge] + rng.normal(0.0, SIGMA, (3, 3))
+    write_points(tmp_path / "measured.csv", [NAMES[k] for k in edge], measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, MACHINES["3ppps"])
+    code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                            "--out", tmp_path / "o", "--no-plots", "--no-plan")
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["uncertainty_within_tolerance"] is False
+    assert 3 * report["max_uncertainty"] > report["tolerance"]
+    assert "the fit uses 3 of 3 points" in stdout and "cannot be trusted" in stdout
+    assert "but the measured pose is uncertain by up to" in stdout
+    # eight points spread over the panel: no such note
+    write_points(tmp_path / "all.csv", NAMES, points_at(q6) + rng.normal(0, SIGMA, (8, 3)),
+                 sigma=SIGMA)
+    code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "all.csv",
+                            "--out", tmp_path / "o2", "--no-plots", "--no-plan")
+    report = json.loads((tmp_path / "o2" / "align.json").read_text())
+    assert code == 0 and report["uncertainty_within_tolerance"] is True
+    assert "cannot be trusted" not in stdout
+    assert all(p["uncertainty"] < report["tolerance"] / 3 for p in report["points"])
