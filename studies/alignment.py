@@ -75,6 +75,10 @@ NO_MOTION = 1e-9
 #: A measured pose is refused as beyond a stroke only by more than this many of the
 #: joint's fitted σ (the fit's own noise, not a move the machine made).
 START_SIGMAS = 3.0
+#: A target angle beyond this (rad, 20°) or a tolerance beyond this (m) is noted as a
+#: likely slip of units (degrees, mm): a positioner's strokes tilt a panel by degrees.
+PLAUSIBLE_ANGLE = 0.35
+PLAUSIBLE_TOLERANCE = 0.01
 #: The measurement can tell the verdict when this many σ of every point's position
 #: uncertainty (:func:`point_uncertainty`) lie within the tolerance.
 UNCERTAINTY_SIGMAS = 3.0
@@ -476,9 +480,16 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
     else:
         target_q6 = target_from_pose(mech, cfg.target_pose or {}, "align.target_pose")
         tgt = point_residuals(target_q6, nominal.xyz, np.zeros_like(nominal.xyz)).reshape(-1, 3)
+        notes += [f"align.target_pose.{n} = {v:g} rad ({np.degrees(v):.4g} deg): in degrees? "
+                  f"expected rad ({v:g} deg = {np.radians(v):.4g} rad)"
+                  for n, v in (cfg.target_pose or {}).items()
+                  if n in ("alpha", "beta", "gamma") and abs(v) > PLAUSIBLE_ANGLE]
+    if cfg.tolerance > PLAUSIBLE_TOLERANCE:
+        notes.append(f"align.tolerance = {cfg.tolerance:g} m ({1e3 * cfg.tolerance:g} mm): in "
+                     f"mm? expected m ({cfg.tolerance:g} mm = {1e-3 * cfg.tolerance:g} m)")
     has = np.isfinite(tgt[:, 0])
     reach = reachable_pose(mech, limits.stroke, nominal.xyz[has], tgt[has], target_q6,
-                           scale=cfg.tolerance)
+                           scale=cfg.tolerance, within=machine.q6)
     meas_all = np.full(nominal.xyz.shape, np.nan)
     meas_all[i_nom] = measured.xyz[i_meas]
     shown = np.isfinite(meas_all[:, 0]) | has

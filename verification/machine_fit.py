@@ -264,13 +264,15 @@ def also_beyond(beyond: tuple[StrokeExcess, ...], named: StrokeExcess) -> str:
 
 
 def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, target: ArrayLike,
-                   start: ArrayLike, scale: float = 1e-3) -> Reach:
+                   start: ArrayLike, scale: float = 1e-3,
+                   within: ArrayLike | None = None) -> Reach:
     """The pose on the machine closest to ``target`` in the least squares of the points.
 
     min_q Σ_k ‖P(q) + R(q) p_k − m*_k‖² (equal weights: the target is
     geometry, not a measurement), first without strokes; if that pose moves a
     joint beyond its stroke, again subject to d_lo ≤ d(q) ≤ d_hi by SLSQP,
-    started from it.
+    started from it, and, if SLSQP ends outside the strokes from there (a
+    target far out of reach), from ``within``.
 
     Parameters
     ----------
@@ -284,6 +286,9 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
         Where the iteration starts (the target pose's six coordinates).
     scale : float, optional
         Residual scale, m (only for the solver's numerics).
+    within : array_like, shape (6,), optional
+        A pose on the machine within (or near) the strokes, the second start
+        (the measured pose).
 
     Returns
     -------
@@ -292,7 +297,9 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
     Raises
     ------
     InfeasibleError
-        If no pose within the strokes is found (SLSQP ends outside them).
+        If no pose within the strokes is found (SLSQP ends outside them from
+        every start), naming the joints the stroke-free optimum would need
+        beyond their strokes.
     """
     p = np.asarray(nominal, dtype=float)
     m = np.asarray(target, dtype=float)
@@ -306,7 +313,22 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
     if excess:
         # residuals and constraints in units of the excess: O(1) for SLSQP's line search
         wide = np.full_like(s, max(float(scale), max(x.excess for x in excess)))
-        q, q6 = _within_strokes(mech, lim, p, m, wide, q_free, q6_free)
+        starts = [(q_free, q6_free)]
+        if within is not None:
+            q6_in = np.asarray(within, dtype=float)
+            starts.append((independent(mech, q6_in), q6_in))
+        for k, (q0, q6_0) in enumerate(starts):
+            try:
+                q, q6 = _within_strokes(mech, lim, p, m, wide, q0, q6_0)
+                break
+            except InfeasibleError:
+                if k == len(starts) - 1:
+                    worst = max(excess, key=lambda x: x.excess)
+                    raise InfeasibleError(
+                        f"no pose within the strokes found near the target: without strokes "
+                        f"it needs joint {worst.joint} at d = {worst.needed:.6g} m, "
+                        f"{worst.excess:.4g} m beyond its stroke bound {worst.bound:g} m"
+                        f"{also_beyond(excess, worst)}") from None
     d = joint_displacements(mech, q6)
     active = tuple(
         name for j, name in enumerate(mech.joint_names)

@@ -552,3 +552,30 @@ def test_three_points_nearly_on_a_line_are_flagged_as_unable_to_tell_the_verdict
     assert code == 0 and report["uncertainty_within_tolerance"] is True
     assert "cannot be trusted" not in stdout
     assert all(p["uncertainty"] < report["tolerance"] / 3 for p in report["points"])
+
+
+def test_a_target_in_degrees_is_noted_and_stopped_by_the_strokes_with_every_output(tmp_path,
+                                                                                   capsys):
+    """alpha = 2 (degrees meant): SLSQP from the stroke-free pose ended outside the strokes and
+    the run stopped with scipy's words, a joint '23.8 m beyond' and no output at all."""
+    measured = points_at(full_pose(preset("3ppps"), MACHINES["3ppps"]))
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.2, 2.0, 0.0, 0.0])
+    code, stdout, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                            "--out", tmp_path / "o", "--no-plots", "--no-plan")
+    assert code == 3 and "stopped by a stroke" in err and "linesearch" not in err
+    assert "align.target_pose.alpha = 2 rad (114.6 deg): in degrees?" in stdout
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["within_tolerance"] is False
+    hi = {j["joint"]: j["stroke"] for j in report["joints"]}
+    for j in report["joints"]:  # the reachable pose is within every stroke
+        assert hi[j["joint"]][0] - 1e-9 <= j["reachable"] <= hi[j["joint"]][1] + 1e-9
+
+
+def test_a_tolerance_in_mm_is_noted(tmp_path, capsys):
+    measured = points_at(full_pose(preset("3ppps"), MACHINES["3ppps"]))
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, MACHINES["3ppps"], tolerance=0.5)
+    code, stdout, _ = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                          "--out", tmp_path / "o", "--no-plots", "--no-plan")
+    assert code == 0 and "align.tolerance = 0.5 m (500 mm): in mm?" in stdout
