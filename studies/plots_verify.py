@@ -144,18 +144,26 @@ def plot_tracking(path: Path, cmp: SimulationComparison, title: str = "") -> Any
 
 
 def plot_sim_internal_force(
-    path: Path, cmp: SimulationComparison, bound: float | None = None
+    path: Path,
+    cmp: SimulationComparison,
+    bound: float | None = None,
+    compliant: SimulationComparison | None = None,
+    title: str = "",
 ) -> Any:
     """‖f_int‖ of the simulated and the model's joint forces against time, and its bound.
 
     With ``bound`` (the case's r_int, N) the bound is drawn and labelled and
-    samples beyond it are marked (:func:`studies.plots.bounded_panels`).
-    Returns the figure (written and closed).
+    samples beyond it are marked (:func:`studies.plots.bounded_panels`). With
+    ``compliant`` (the comparison with ``dc`` with the servo compliance in
+    series with the rods, which the simulated servos have) its model's
+    ‖f_int‖ too, as ``sim_drives.png`` draws its drives. Returns the figure
+    (written and closed).
     """
-    series = [
-        Series(f"model ({cmp.method})", cmp.t, cmp.internal_force_model),
-        Series("MuJoCo", cmp.t, cmp.internal_force_sim),
-    ]
+    series = [Series(f"model ({cmp.method})", cmp.t, cmp.internal_force_model)]
+    if compliant is not None:
+        series.append(Series("dc with the servo compliance", compliant.t,
+                             compliant.internal_force_model))
+    series.append(Series("MuJoCo", cmp.t, cmp.internal_force_sim))
     panel = Bounded("‖f_int‖", "N", None, bound, None, "internal force ‖f_int‖", tuple(series))
-    fig = bounded_panels(series, [panel], "Internal force of the spherical-joint forces")
+    fig = bounded_panels(series, [panel], title or "Internal force of the spherical-joint forces")
     return save(fig, path, dpi=110)

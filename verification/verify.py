@@ -157,4 +157,7 @@ def simulation_columns(v: SimulationVerification) -> tuple[list[str], np.ndarray
         cmp.internal_force_sim,
         cmp.internal_force_model,
     ]
+    if v.compliant_comparison is not None:
+        names.append("dc_servo_f_int")
+        cols.append(v.compliant_comparison.internal_force_model)
     return names, np.column_stack(cols)

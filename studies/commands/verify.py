@@ -73,7 +73,11 @@ def _simulate(
             f"Platform tracking error in simulation — {case.name}, {mode}",
         )
         plot_sim_internal_force(
-            out / "sim_internal_force.png", result.comparison, case.limits.internal_force
+            out / "sim_internal_force.png",
+            result.comparison,
+            case.limits.internal_force,
+            result.compliant_comparison,
+            f"Internal force of the spherical-joint forces — {case.name}, {mode}",
         )
     sim = summary["simulation"]
     track = summary["model"]["tracking"]
@@ -95,7 +99,13 @@ def _simulate(
         f"{track['max_angle_error_deg']:.4g}° (design accuracy 0.5 mm, 0.5°: "
         f"{track['accuracy'].upper() if track['accuracy'] != 'within' else 'within'})",
         f"internal force: simulation max {summary['model']['internal_force']['sim_max_N']:.4g} N, "
-        f"model max {summary['model']['internal_force']['model_max_N']:.4g} N",
+        f"model ({method}) max {summary['model']['internal_force']['model_max_N']:.4g} N"
+        + (
+            ""
+            if summary["dc_with_servo_compliance"] is None
+            else ", dc with the servo compliance max "
+            f"{summary['dc_with_servo_compliance']['internal_force']['model_max_N']:.4g} N"
+        ),
     ]
     if result.step_change is not None:
         lines.append(f"step halving: the drives change by at most {result.step_change:.3g} N")

@@ -62,6 +62,10 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
     (fig,) = internal
     bounds = [ln for ln in fig.axes[0].get_lines() if "bound" in ln.get_label()]
     assert [float(ln.get_ydata()[0]) for ln in bounds] == [5000.0]
+    # and the servo-compliant model's ‖f_int‖ beside the rigid one's (only the rigid one
+    # was drawn: a 2x disagreement on a soft rod that the servo springs explain)
+    curves = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert "dc with the servo compliance" in curves and "model (dc)" in curves
     report = json.loads((tmp_path / "o" / "verify.json").read_text())
     sim = report["simulation"]
     assert sim["simulation"]["force_controlled"] == []
@@ -76,6 +80,11 @@ def test_verify_simulates_and_writes_its_report(tmp_path, capsys, monkeypatch):
         rows = list(csv.DictReader(fh))
     assert len(rows) == 61
     assert {"sim_drive_1z", "model_drive_1z", "dc_servo_drive_1z", "sim_F3z"} <= set(rows[0])
+    f_int = {k: np.array([float(r[k]) for r in rows]) for k in
+             ("sim_f_int", "model_f_int", "dc_servo_f_int")}
+    assert (np.abs(f_int["sim_f_int"] - f_int["dc_servo_f_int"]).max()
+            < np.abs(f_int["sim_f_int"] - f_int["model_f_int"]).max())
+    assert "dc with the servo compliance max" in out
     assert "simulation against dc with the servo compliance" in out
     # --mode position is recorded in the resolved case the folder keeps
     assert report["config"]["verify"]["force_controlled"] == []
