@@ -8,6 +8,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import posture_align as pa
@@ -209,3 +210,39 @@ def test_a_machines_limits_are_the_ones_a_limit_aware_method_holds():
     with pytest.raises(pa.ConfigError, match="motion: not taken with a machine"):
         pa.inverse_dynamics(mech, traj, "dc", motion=None)
     assert np.isfinite(held.drive).all()
+
+
+def test_docs_api_machine_in_python_is_the_same_machine_as_its_case_file(tmp_path, capsys):
+    """The block that builds a machine in Python gives the drives of the same layout written
+    as a case file (the friction included: an Axis has none unless it is given)."""
+    text = (ROOT / "docs" / "api.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S)
+                if "pa.Mechanism(" in b]
+    scope: dict = {"__name__": "docs_api"}
+    exec(compile(block, "docs/api.md", "exec"), scope)
+    mech = scope["mech"]
+    corners = [(-1.5, -1.0), (1.5, -1.0), (1.5, 1.0), (-1.5, 1.0)]
+    positioners = "".join(
+        f'\n[[mechanism.positioners]]\nname = "P{i + 1}"\norigin = [{x}, {y}, 0.0]\n'
+        f"anchor = [{x}, {y}, -0.2]\naxes = [\n"
+        + "".join(f'  {{ direction = "{d}", active = {str(d == "z" or i < 2).lower()}, '
+                  f"mass = {m} }},\n" for d, m in (("x", 80.0), ("y", 50.0), ("z", 30.0)))
+        + f"]\nrod = {{ E = 2.05e11, A = {5.5e-3 if i < 2 else 3e-3}, "
+        f"I = {4e-6 if i < 2 else 2e-6} }}\n"
+        for i, (x, y) in enumerate(corners)
+    )
+    case_text = (
+        '[mechanism]\ngravity = 9.81\n[mechanism.platform]\nmass = 600.0\n'
+        'com = [0.0, 0.0, 0.0]\ninertia = [[200.0, 0, 0], [0, 500.0, 0], [0, 0, 650.0]]\n'
+        + positioners
+        + '\n[trajectory]\nkind = "expression"\ntime = { start = 0.0, stop = 2.0, step = 0.01 }\n'
+        'x = "0.01*t"\ny = "0"\nz = "1.0 + 0.02*t*t"\n'
+        'alpha = "0.001*t"\nbeta = "0"\ngamma = "0"\n'
+    )
+    (tmp_path / "case.toml").write_text(case_text, encoding="utf-8")
+    case = pa.load_case(tmp_path / "case.toml")
+    assert case.mechanism == mech
+    by_file = pa.inverse_dynamics(case, method="dc")
+    by_python = pa.inverse_dynamics(mech, case.trajectory, method="dc")
+    assert np.array_equal(by_file.drive, by_python.drive)
+    assert np.abs(by_python.friction).max() > 1.0  # the default friction, not none
