@@ -15,12 +15,24 @@ import numpy as np
 
 from dynamics.mechanism import Mechanism
 
-__all__ = ["COM_REACH", "note_suspicious"]
+__all__ = ["COM_REACH", "LAYOUT_REACH", "ROD_PLAUSIBLE", "note_suspicious"]
 
 log = logging.getLogger(__name__)
 #: A platform centre of mass farther from O_t than this many times the farthest
 #: spherical joint is named.
 COM_REACH = 10.0
+#: A positioner origin or anchor farther than this from the origin of its frame, m.
+LAYOUT_REACH = 100.0
+#: Rod values outside (low, high) and the slip each suggests: a steel or aluminium rod
+#: of a positioner, E 10 to 1000 GPa, A below 0.1 m² (a 0.3 m square), I below 1e-3 m⁴,
+#: free length and guide span below 10 m.
+ROD_PLAUSIBLE = {
+    "E": (1e10, 1e12, "Pa", "in GPa or MPa? expected Pa"),
+    "A": (0.0, 0.1, "m²", "in mm²? expected m²"),
+    "I": (0.0, 1e-3, "m⁴", "in mm⁴? expected m⁴"),
+    "free_length": (-np.inf, 10.0, "m", "in mm? expected m"),
+    "guide_span": (-np.inf, 10.0, "m", "in mm? expected m"),
+}
 #: The fields already noted in this process (a study's thousand cases, one note).
 _NOTED: set[str] = set()
 
@@ -41,3 +53,29 @@ def note_suspicious(mech: Mechanism) -> None:
             dist / reach,
             reach,
         )
+    _note_layout(mech)
+
+
+def _once(field: str, text: str, *args: object) -> None:
+    """Warn ``text % args`` unless ``field`` was noted before in this process."""
+    if field not in _NOTED:
+        _NOTED.add(field)
+        log.warning(text, *args)
+
+
+def _note_layout(mech: Mechanism) -> None:
+    """Rod values and positioner points far outside what such a machine has (units)."""
+    for pos in mech.positioners:
+        base = f"mechanism.positioners.{pos.name}"
+        for key, (low, high, unit, slip) in ROD_PLAUSIBLE.items():
+            value = float(getattr(pos.rod, key))
+            if not low <= value <= high:
+                _once(f"rod.{key}", "%s.rod.%s = %g %s lies outside %g to %g %s, what a "
+                      "positioner's rod has: %s", base, key, value, unit, low, high, unit, slip)
+        for key in ("origin", "anchor"):
+            point = np.asarray(getattr(pos, key), dtype=float)
+            dist = float(np.linalg.norm(point))
+            if dist > LAYOUT_REACH:
+                _once(f"layout.{key}", "%s.%s = [%s] m lies %.4g m from the origin of its "
+                      "frame (more than %g m): a value in mm? expected m", base, key,
+                      ", ".join(f"{x:g}" for x in point), dist, LAYOUT_REACH)

@@ -36,3 +36,53 @@ def test_a_centre_of_mass_on_the_platform_says_nothing(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="studies.sanity"):
         load_case(_case(tmp_path, "[0.1, -0.05, 0.05]"))
     assert not caplog.records
+
+
+def _with_rod(mech, name, **rod):
+    import dataclasses
+
+    return dataclasses.replace(mech, positioners=tuple(
+        dataclasses.replace(p, rod=dataclasses.replace(p.rod, **rod)) if p.name == name else p
+        for p in mech.positioners))
+
+
+@pytest.mark.parametrize(
+    ("rod", "expect"),
+    [({"A": 3000.0}, "rod.A = 3000 m² lies outside 0 to 0.1 m², what a positioner's rod has: "
+                     "in mm²? expected m²"),
+     ({"I": 4e6}, "in mm⁴? expected m⁴"),
+     ({"E": 205.0}, "rod.E = 205 Pa lies outside 1e+10 to 1e+12 Pa, what a positioner's rod "
+                    "has: in GPa or MPa? expected Pa"),
+     ({"free_length": 382.5}, "rod.free_length = 382.5 m lies outside -inf to 10 m")],
+)
+def test_a_rod_value_in_other_units_is_named_once(caplog, rod, expect):
+    from dynamics.presets import preset
+
+    mech = _with_rod(preset("3ppps"), "B", **rod)
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        sanity.note_suspicious(mech)
+        sanity.note_suspicious(mech)
+    [record] = caplog.records
+    assert record.getMessage().startswith("mechanism.positioners.B.rod.")
+    assert expect in record.getMessage()
+
+
+def test_a_layout_in_millimetres_is_named_and_the_presets_say_nothing(caplog):
+    import dataclasses
+
+    import numpy as np
+
+    from dynamics.presets import PRESETS, preset
+
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        for name in PRESETS:
+            sanity.note_suspicious(preset(name))
+    assert not caplog.records
+    mech = preset("3ppps")
+    mm = dataclasses.replace(mech, positioners=tuple(
+        dataclasses.replace(p, origin=1000 * np.asarray(p.origin)) for p in mech.positioners))
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        sanity.note_suspicious(mm)
+    [record] = caplog.records
+    text = record.getMessage()
+    assert "origin = [" in text and "a value in mm? expected m" in text
