@@ -67,6 +67,10 @@ def _note_layout(mech: Mechanism) -> None:
     """Rod values and positioner points far outside what such a machine has (units)."""
     for pos in mech.positioners:
         base = f"mechanism.positioners.{pos.name}"
+        if not any(axis.active for axis in pos.axes):
+            _once(f"{base}.axes", "%s.axes: no active axis: positioner %s supports nothing; "
+                  "it follows the platform, which carries its carriages' weight, inertia "
+                  "and friction (meant? set active = true on one)", base, pos.name)
         for key, (low, high, unit, slip) in ROD_PLAUSIBLE.items():
             value = float(getattr(pos.rod, key))
             if not low <= value <= high:

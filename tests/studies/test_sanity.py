@@ -86,3 +86,19 @@ def test_a_layout_in_millimetres_is_named_and_the_presets_say_nothing(caplog):
     [record] = caplog.records
     text = record.getMessage()
     assert "origin = [" in text and "a value in mm? expected m" in text
+
+
+def test_a_positioner_without_an_active_axis_is_named(caplog):
+    import dataclasses
+
+    from dynamics.presets import preset
+
+    mech = preset("4ppps")
+    last = mech.positioners[-1]
+    passive = dataclasses.replace(
+        last, axes=tuple(dataclasses.replace(a, active=False) for a in last.axes))
+    mech = dataclasses.replace(mech, positioners=(*mech.positioners[:-1], passive))
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        sanity.note_suspicious(mech)
+    [record] = caplog.records
+    assert f"positioner {last.name} supports nothing" in record.getMessage()
