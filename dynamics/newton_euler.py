@@ -30,6 +30,7 @@ from dynamics.kinematics import JointState, PlatformState, joint_state, platform
 from dynamics.limits import INTERNAL_FORCE, default_drive_bounds
 from dynamics.mechanism import AXIS_INDEX, Mechanism
 from dynamics.trajectory import Trajectory
+from posture_align.errors import ConfigError
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
@@ -193,6 +194,7 @@ class _Model:
                     f"for a trajectory of {traj.n} samples and {len(mech.joints)} joints"
                 )
         self.ps, self.js = ps, js
+        self.t = traj.t
         npos = len(mech.positioners)
         plat, inertia, jp = mech.platform, BranchInertia.of(mech), mech.joint_positioner
         g = mech.gravity_vector
@@ -246,7 +248,16 @@ class _Model:
         for p, pos in enumerate(mech.positioners):
             rod_axis = AXIS_INDEX[pos.axes[-1].direction]
             j = mech.joint_names.index(pos.joint_name(pos.axes[-1]))
-            c_lat, c_ax = pos.rod.compliance(self.js.d[:, j])
+            try:
+                c_lat, c_ax = pos.rod.compliance(self.js.d[:, j])
+            except ConfigError as exc:  # which rod, and when
+                L_f = pos.rod.free_length + (self.js.d[:, j] - pos.rod.home_height)
+                k = int(np.argmax(L_f <= 0.0))
+                raise ConfigError(
+                    f"mechanism.positioners.{pos.name}.rod: {exc} (joint "
+                    f"{mech.joint_names[j]} at d = {self.js.d[k, j]:.6g} m, t = "
+                    f"{self.t[k]:.6g} s)"
+                ) from None
             for e in range(3):
                 c[3 * p + e] = c_ax if e == rod_axis else c_lat
             for axis in pos.axes:

@@ -452,6 +452,11 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
         for key, value in values.items():
             if key not in names:
                 what = "actuator" if table == "drive" else "joint"
+                if table == "drive" and key in mech.joint_names:
+                    raise ConfigError(
+                        f"limits.drive.{key}: {key} is a passive axis (no drive to bound); "
+                        f"actuators: {' '.join(names)}"
+                    )
                 raise ConfigError(
                     f"limits.{table}.{key}: unknown {what}; known: {' '.join(names)}"
                 )

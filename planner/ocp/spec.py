@@ -137,11 +137,16 @@ def validate(mech: Mechanism, limits: Limits, problem: OcpProblem, options: OcpO
     for k, name in enumerate(names):
         bad = np.flatnonzero((d[k] < lo - 1e-12) | (d[k] > hi + 1e-12))
         if bad.size:
-            j = int(bad[0])
+            past = np.maximum(lo[bad] - d[k, bad], d[k, bad] - hi[bad])
+            order = bad[np.argsort(-past, kind="stable")]  # the farthest out first
+            j = int(order[0])
             joint = mech.joint_names[j]
+            others = "".join(f"; also {mech.joint_names[i]} at d = {d[k, i]:.6g} m, outside "
+                             f"[{lo[i]:g}, {hi[i]:g}] m" for i in order[1:])
             raise ConfigError(
                 f"{name} = {arr[k].tolist()}: joint {joint} would be at d = {d[k, j]:.6g} m, "
                 f"outside its stroke [{lo[j]:g}, {hi[j]:g}] m (see limits.stroke.{joint})"
+                + others
             )
     guide = path_from_waypoints(arr, mech, "plan.start/via/goal", labels=names)
     return Spec(arr, None, guide, *common)

@@ -195,6 +195,13 @@ def test_yaml_case(tmp_path, capsys):
         ),
         ("[limits.stroke]\n1z = [1.2, 0.8]\n", "lower < upper"),
         ("[limits.drive]\n9z = [-1.0, 1.0]\n", "limits.drive.9z: unknown actuator"),
+        ("[limits.drive]\n3x = [-1.0, 1.0]\n", "limits.drive.3x: 3x is a passive axis (no drive"),
+        (
+            '[mechanism.rods]\nfree_length = 0.2\n[trajectory]\nkind = "expression"\n'
+            'z = "0.96"\nalpha = "0"\nbeta = "0"\n'
+            "time = { start = 0.0, stop = 1.0, step = 0.1 }\n",
+            "mechanism.positioners.1.rod: rod free length L_f = -0.0",
+        ),
         ("name = 3\n", "name"),
         ("this is not toml\n", "not valid toml"),
     ],

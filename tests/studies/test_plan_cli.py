@@ -374,6 +374,10 @@ def test_a_6_dof_machine_plans_between_poses_by_name(tmp_path, capsys):
             'control = "jerk"\njerk = { 9z = 1.0 }\n',
             "plan.jerk.9z: unknown joint",
         ),
+        (  # every z out at 1.6 m: the farthest named first, then the others
+            '[plan]\nmethod = "ocp"\nstart = [1.24, 0.0, 0.0]\ngoal = [1.6, 0.0, 0.01]\n',
+            "m, outside [0.7, 1.3] m; also ",
+        ),
     ],
 )
 def test_plan_messages_name_the_right_field(tmp_path, capsys, text, expect):
