@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from studies.plots import _pyplot
+from studies.plots import _pyplot, save
 from studies.wording import count
 
 if TYPE_CHECKING:
@@ -72,13 +72,10 @@ def plot_points(path: Path, alignment: Alignment, title: str = "") -> Any:
     ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=2, fontsize=8, frameon=False)
     fig.suptitle(title or "Point deviations", y=0.995)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return fig  # written and closed (for tests)
+    return save(fig, path)  # written and closed (for tests)
 
 
-def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> None:
+def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> Any:
     """The deviation per cycle of ``--simulate``, mm on a log axis.
 
     Against the number of moves made: the true largest and RMS deviation of
@@ -86,7 +83,8 @@ def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> Non
     measurement showed before its cycle's move, the tolerance, the floor
     (the reachable pose's deviation: what the machine cannot correct) and the
     noise level a move leaves (the fit covariance, RMS over the points).
-    Values below a millionth of the tolerance are drawn at that floor.
+    Values below a millionth of the tolerance are drawn at that floor, and
+    the legend says so. Returns the figure (written and closed).
     """
     plt = _pyplot()
     cycles = simulation.cycles
@@ -114,8 +112,10 @@ def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> Non
             ms=8, label="measured (fit), largest point, before the move")
     ax.axhline(tol, color="tab:red", ls="--", lw=1.2, label=f"tolerance {tol:.3g} mm")
     floor = 1e3 * big(simulation.floor)
+    drawn = "" if floor >= clip else f", drawn at {clip:.2g} mm"
     ax.axhline(max(floor, clip), color="black", ls=":", lw=1.2,
-               label=f"floor: the machine cannot correct {floor:.3g} mm (reachable ≠ target)")
+               label=f"floor: the machine cannot correct {floor:.3g} mm (reachable ≠ target)"
+               + drawn)
     level = 1e3 * simulation.noise_level
     if np.isfinite(level):
         ax.axhline(max(level, clip), color="tab:gray", ls="-.", lw=1.0,
@@ -123,6 +123,9 @@ def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> Non
     for xi, v in zip(x, true_max, strict=True):
         ax.annotate(f"{v:.3g}", (xi, max(v, clip)), textcoords="offset points", xytext=(4, 4),
                     fontsize=7, color="tab:blue")
+    if np.nanmin([*true_max, *true_rms, *measured, floor]) < clip:
+        ax.axhspan(clip / 3.0, clip, color="0.9", lw=0,
+                   label=f"values below {clip:.2g} mm drawn at {clip:.2g} mm (labels: the value)")
     ax.set_yscale("log")
     ax.set_xticks(x)
     ax.set_xlabel("moves made (0: the start, the pose fitted to MEASURED)")
@@ -138,6 +141,4 @@ def plot_convergence(path: Path, simulation: Simulation, title: str = "") -> Non
                  f"{count(simulation.moves, 'move')}; {verdict}",
                  fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return save(fig, path)

@@ -266,3 +266,22 @@ def test_cli_bad_simulate_options_exit_2(tmp_path, capsys, args, message):
                        EXAMPLE / "measured.csv", "--out", tmp_path / "o", *args)
     assert code == 2 and message in err, err
     assert "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+def test_convergence_png_says_where_values_below_its_floor_are_drawn(tmp_path):
+    """A reachable target's floor is round-off (7e-15 mm): it was drawn at 5e-7 mm and
+    labelled 7.33e-15 mm."""
+    from studies.plots_align import plot_convergence
+
+    q6 = full_pose(preset("3ppps"), MACHINES["3ppps"])
+    write_points(tmp_path / "measured.csv", NAMES, points_at(q6), sigma=5e-5)
+    case = load_case(case_3ppps(tmp_path, [0.0, 0.0, 1.22, 0.001, 0.0, 0.0]))
+    alignment = align_case(case, tmp_path / "measured.csv", tmp_path)
+    nominal, measured, target = read_inputs(case, tmp_path / "measured.csv", tmp_path)
+    sim = simulate_alignment(case, alignment, nominal, measured, target,
+                             SimulateOptions(cycles=2, tracking="ideal", plan=False))
+    fig = plot_convergence(tmp_path / "c.png", sim)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    floor = next(t for t in labels if t.startswith("floor:"))
+    assert "drawn at 5e-07 mm" in floor
+    assert any(t.startswith("values below 5e-07 mm drawn at 5e-07 mm") for t in labels)
