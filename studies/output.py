@@ -341,7 +341,8 @@ def write_numeric_csv(
     def lines() -> Iterator[str]:
         yield ",".join(header) + "\n"
         for start in range(0, len(values), CSV_CHUNK_ROWS):
-            block = np.asarray(values[start : start + CSV_CHUNK_ROWS], dtype=float)
+            # + 0.0 turns -0.0 (a rounded-off 0, e.g. a sine's sign at t = 0) into 0
+            block = np.asarray(values[start : start + CSV_CHUNK_ROWS], dtype=float) + 0.0
             columns = [pa.array(block[:, k]) for k in range(block.shape[1])]
             if text is not None:
                 columns.append(pa.array(list(text[start : start + CSV_CHUNK_ROWS]), pa.string()))

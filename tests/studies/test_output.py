@@ -59,7 +59,8 @@ def test_the_streamed_csv_is_the_whole_csv(tmp_path, monkeypatch):
     assert [line.rsplit(",", 1)[1] for line in lines[1:]] == text
     back = np.array([[float(v) for v in line.split(",")[:4]] for line in lines[1:]])
     np.testing.assert_array_equal(back, values)  # round-trip precision, nan and inf included
-    assert np.signbit(back[0, 1])  # -0.0 keeps its sign
+    # -0.0 (a rounded-off zero) is written 0, as a colleague reads it: equal, sign dropped
+    assert lines[1].split(",")[:2] == ["0", "0"] and not np.signbit(back[0, 1])
 
 
 def test_a_csv_text_cell_that_would_need_quotes_is_refused(tmp_path):
