@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from allocation.conic import clarabel_settings
+from allocation.cone_batch import clarabel_settings
 from planner.hull import hull_mask
 from posture_align.errors import SolverError
 
@@ -46,7 +46,7 @@ except ImportError as exc:  # a core dependency; named if it is missing all the 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 
-#: Clarabel's tolerances (those of :mod:`allocation.conic`).
+#: Clarabel's tolerances (those of :mod:`allocation.cone_batch`).
 #: Support programmes per block-diagonal Clarabel programme (measured: larger
 #: blocks take more iterations for all, smaller ones more calls).
 BLOCK = 32

@@ -168,11 +168,11 @@ def test_polygon_refuses_another_redundancy_by_name(problems, name, r):
 )
 def test_block_programmes_agree_with_one_per_sample(problems, name, options, monkeypatch):
     """Block-diagonal programmes give the per-sample statuses and qp's f."""
-    import allocation.conic as conic
+    import allocation.cone_batch as cone_batch
 
     p = problems[name]
     block = get_allocator("qp")(p, options)
-    monkeypatch.setattr(conic, "BLOCK_SAMPLES", 1)
+    monkeypatch.setattr(cone_batch, "BLOCK_SAMPLES", 1)
     alone = get_allocator("qp")(p, options)
     np.testing.assert_array_equal(block.status, alone.status)
     ok = alone.status == SampleStatus.OK

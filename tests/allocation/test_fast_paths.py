@@ -260,7 +260,7 @@ def _two_row_bounds(p, rng, f_ref):
     return {"drive_bounds": np.stack([base.lower, upper], axis=1)}
 
 
-#: Clarabel's answer is within its gap (1e-10 absolute + 1e-10 relative, conic.SETTINGS,
+#: Clarabel's answer is within its gap (1e-10 absolute + 1e-10 relative, cone_batch.SETTINGS,
 #: on objectives far below 1 in x = λ / r) of the optimum; in f (N², times r²) with a
 #: factor 10 of margin.
 GAP_X = 2e-9

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import planner.free_any as free_any
-from allocation.conic import ConeBatch
-from allocation.conic import solve as solve_cones
+from allocation.cone_batch import ConeBatch
+from allocation.cone_batch import solve as solve_cones
 from dynamics.limits import Limits
 from planner.coefficients import path_coefficients
 from planner.constraints import GridLimits, velocity_bound
@@ -75,7 +75,7 @@ def setting(case, n=12):
 
 
 def one_by_one(rows: LiveRows, theta):
-    """The support points by :func:`allocation.conic.solve`, one programme per call, every row."""
+    """The support points by :func:`allocation.cone_batch.solve`, one per call, all rows."""
     k, L, d = rows.E.shape
     G = np.zeros((k, L + 4, d + 2))
     G[:, :L, :d] = rows.E * rows.r_inner[:, None, None]
