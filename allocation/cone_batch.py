@@ -9,6 +9,7 @@ solved :data:`BLOCK_SAMPLES` at a time as one block-diagonal programme
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,7 +153,10 @@ def _solve_block(
 
 
 def solve(
-    batch: ConeBatch, block: int | None = None, implied: NDArray[np.bool_] | None = None
+    batch: ConeBatch,
+    block: int | None = None,
+    implied: NDArray[np.bool_] | None = None,
+    screen: Callable[[NDArray[np.intp]], NDArray[np.bool_]] | None = None,
 ) -> tuple[Array, list[str]]:
     """Solve every sample; the solutions (NaN where unsolved) and Clarabel's statuses.
 
@@ -162,7 +166,11 @@ def solve(
     rows the caller knows the other rows and the ball imply); a block Clarabel
     does not solve, and a sample whose answer misses a bound (any row) by more
     than :data:`ACCEPT_RTOL`, is solved again alone with every row (so
-    statuses are per sample).
+    statuses are per sample). With ``screen`` (sample indices (k,) -> which of
+    them have no feasible point, (k,) bool), a block Clarabel does not solve
+    is screened first: those samples are ``PrimalInfeasible`` without a
+    solve of their own, and the others are solved again as one block (a
+    block of infeasible samples otherwise costs one programme per sample).
     """
     n, v = batch.q.shape
     c, d = batch.h.shape[1], batch.d
@@ -179,6 +187,12 @@ def solve(
         for start in range(0, n, size):
             k = np.arange(start, min(start + size, n))
             z = _solve_block(batch, k, settings, live)
+            if z is None and screen is not None and k.size > 1:
+                empty = screen(k)  # samples with no feasible point, told apart in one block
+                for j in k[empty]:
+                    status[j] = "PrimalInfeasible"
+                k = k[~empty]
+                z = _solve_block(batch, k, settings, live) if k.size else np.zeros((0, v))
             if z is None:
                 redo.append(k)
                 continue

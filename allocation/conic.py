@@ -25,10 +25,8 @@ answer misses a bound, is solved again alone):
   ball are left out too (:func:`_quiet_drives`). That is stage 1; stage 2,
   the least internal force near its optimum, is :mod:`allocation.minmax_tiebreak`;
 - a sample Clarabel reports primal infeasible is ``INFEASIBLE``, with f there
-  the point of largest margin δ to every bound (maximise δ subject to
-  ub − drive ≥ δ, drive − lb ≥ δ, r − ‖λ‖ ≥ δ, margins in N): the point of
-  least violation (not necessarily the one nearest f_ref, as in the planar
-  case);
+  the point of least drive excess with the internal force held, nearest
+  f_ref (:mod:`allocation.least_violation`);
 - a sample it fails on, or whose answer misses a bound by more than 1e-9 of
   the force scale, is ``SOLVER_FAILED``, with the largest-margin point.
 
@@ -43,6 +41,7 @@ from numpy.typing import NDArray
 
 from allocation.bounds import Bounds, DriveScales, ScaleLike
 from allocation.cone_batch import ACCEPT_RTOL, IMPLIED_RTOL, ConeBatch, solve
+from allocation.least_violation import held_least_violation, no_feasible_point
 from allocation.nullspace import (
     FEASIBILITY_RTOL,
     Family,
@@ -94,6 +93,7 @@ def finish(
     method: str,
     samples: NDArray[np.intp] | None = None,
     f: Array | None = None,
+    lam_ref: Array | None = None,
 ) -> Allocation:
     """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported.
 
@@ -113,6 +113,10 @@ def finish(
         The samples of ``problem`` that ``fam`` holds (default all).
     f : ndarray, shape (n, m), optional
         The joint forces of the other samples, N (all OK).
+    lam_ref : ndarray, shape (n_fam, d), optional
+        The reference's coordinates on the family, for the points of the
+        infeasible samples (:func:`allocation.least_violation.held_least_violation`;
+        default 0, ``mp``'s point).
     """
     d = fam.dim
     idx = np.arange(problem.n) if samples is None else samples
@@ -125,10 +129,12 @@ def finish(
     out = status_array(problem.n)
     out[idx[infeasible]] = SampleStatus.INFEASIBLE
     out[idx[failed]] = SampleStatus.SOLVER_FAILED
-    bad = infeasible | failed
     parts = []
-    if bad.any():
-        lam[bad] = max_margin(fam.take(bad))[0]
+    if failed.any():  # a feasible sample: the point of largest margin
+        lam[failed] = max_margin(fam.take(failed))[0]
+    if infeasible.any():
+        ref = np.zeros((fam.n, d)) if lam_ref is None else lam_ref
+        lam[infeasible] = held_least_violation(fam.take(infeasible), ref[infeasible])[0]
     if infeasible.any():
         parts.append(infeasible_message(problem, fam, infeasible, lam, samples))
     if failed.any():
@@ -337,11 +343,14 @@ def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Al
         sub = fam.take(todo)
         H, h = sub.half_planes()
         batch = ConeBatch(P[todo], q[todo], H, h / rho[todo], np.zeros(fam.dim), fam.dim)
-        z[todo], st = solve(batch)
+        z[todo], st = solve(batch, screen=lambda k: no_feasible_point(sub.take(k)))
         for i, k in enumerate(todo):
             status[k] = st[i]
     return _singular_failed(
-        problem, finish(problem, fam, z, status, "qp", samples=rest, f=f), singular
+        problem,
+        finish(problem, fam, z, status, "qp", samples=rest, f=f,
+               lam_ref=fam.coordinates(f_ref[rest])),
+        singular,
     )
 
 
@@ -394,8 +403,9 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: ScaleLi
     hc = np.concatenate([-fam.b / s.positive, fam.b / s.negative, h / rho], axis=1)
     quiet = _quiet_drives(fam, s)
     implied = np.concatenate([quiet, quiet, np.zeros((n, 2 * a), dtype=bool)], axis=1)
-    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d), implied=implied)
-    return finish(problem, fam, z, status, "minmax")
+    z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d), implied=implied,
+                      screen=lambda k: no_feasible_point(fam.take(k)))
+    return finish(problem, fam, z, status, "minmax", lam_ref=fam.coordinates(f_ref))
 
 
 def _quiet_drives(fam: Family, scale: ScaleLike) -> NDArray[np.bool_]:

@@ -493,8 +493,8 @@ def infeasible_message(
     infeasible : ndarray of bool, shape (n,)
         Samples whose set is empty.
     lam : ndarray, shape (n, d)
-        The least-violation points (:func:`allocation.planar.least_violation`)
-        at those samples.
+        The points returned at those samples
+        (:func:`allocation.least_violation.held_least_violation`).
     samples : ndarray of int, optional
         The samples of ``problem`` that ``fam`` holds (:func:`family`'s
         ``samples``), for the sample numbers, times and count; default all.
@@ -535,9 +535,11 @@ def infeasible_message(
     else:
         verb = "both" if len(drives) == 2 else "all"
         what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
+    if disc not in conflict:
+        what += f" within {fam.constraint_label(k, disc)}"
     return (
-        head + f"{what}; the least-violation point (returned there) misses them by "
-        f"{-worst:.6g} N at that sample"
+        head + f"{what}; the point returned there (the least drive excess, the internal "
+        f"force held: allocation.least_violation) misses them by {-worst:.6g} N at that sample"
     )
 
 

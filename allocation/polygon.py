@@ -24,9 +24,9 @@ Rules (option ``rule``)
     The point of largest margin δ to every bound in N (ub − drive ≥ δ,
     drive − lb ≥ δ, r − ‖λ‖ ≥ δ), the nearest λ_ref among such points.
 
-Where the set is empty the sample is ``INFEASIBLE`` and f there is the
-least-violation point of :func:`allocation.planar.least_violation` (the
-``center`` point, which then minimises the largest violation).
+Where the set is empty the sample is ``INFEASIBLE`` and f there is, for
+every rule, the point of least drive excess with the internal-force bound
+held, nearest λ_ref (:mod:`allocation.least_violation`).
 
 Bound lines that cannot cut the disc at any sample, and signed pieces that
 cannot be the largest anywhere in the disc, are left out of the candidates
@@ -52,6 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation.bounds import DriveScales, bounds_from_options, reference_forces, scales
+from allocation.least_violation import held_least_violation
 from allocation.nullspace import Family, family, infeasible_message
 from allocation.options import PolygonOptions
 from allocation.planar import (
@@ -218,8 +219,7 @@ def allocate(
     message = ""
     if not feasible.all():
         bad = ~feasible
-        if how != "center":
-            lam[bad] = least_violation(fam.take(bad), lam_ref[bad])[0]
+        lam[bad] = held_least_violation(fam.take(bad), lam_ref[bad])[0]
         status[bad] = SampleStatus.INFEASIBLE
         message = infeasible_message(problem, fam, bad, lam)
     return Allocation(fam.forces(lam), status, message)

@@ -27,9 +27,9 @@ Samples where the unconstrained minimiser x = −P⁻¹ q meets every bound are
 answered without the solver (it is the optimum). Samples whose feasible set
 is empty are found beforehand, exactly, by the planar geometry of
 :mod:`allocation.nullspace`; they are not sent to the solver and are reported
-as ``INFEASIBLE``, with f there the least-violation point
-(:func:`allocation.planar.least_violation`: the point minimising the largest
-violation of any bound, in N, nearest f_ref). A sample the solver fails on is
+as ``INFEASIBLE``, with f there the point of least drive excess with the
+internal-force bound held, nearest f_ref
+(:mod:`allocation.least_violation`). A sample the solver fails on is
 ``SOLVER_FAILED``, with f there the largest-margin point (feasible, not
 optimal). A solver's answer that misses a bound by more than 1e-9 of the force
 scale counts as a failure.
@@ -83,6 +83,7 @@ from numpy.typing import NDArray
 
 from allocation import conic
 from allocation.bounds import bounds_from_options, reference_forces
+from allocation.least_violation import held_least_violation
 from allocation.nullspace import FEASIBILITY_RTOL, Family, family, infeasible_message
 from allocation.options import QpOptions
 from allocation.planar import least_violation, project
@@ -412,9 +413,10 @@ def finish(
     failed = np.zeros(n, dtype=bool)
     failed[fidx[~ok]] = True
     lam[fidx] = lam_solved
-    bad = ~feasible | failed
-    if bad.any():
-        lam[bad] = least_violation(fam.take(bad), lam_ref[bad])[0]
+    if failed.any():  # feasible samples: the point of largest margin nearest λ_ref
+        lam[failed] = least_violation(fam.take(failed), lam_ref[failed])[0]
+    if (~feasible).any():  # the least drive excess, the internal force held
+        lam[~feasible] = held_least_violation(fam.take(~feasible), lam_ref[~feasible])[0]
     status[~feasible] = SampleStatus.INFEASIBLE
     status[failed] = SampleStatus.SOLVER_FAILED
     parts = []

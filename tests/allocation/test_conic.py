@@ -261,3 +261,53 @@ def test_qp_shortcuts_apply_and_need_no_solver(problems, name, options, path, mo
     assert moved.sum() >= 5  # the reference breaks a bound at these samples,
     assert binding[moved].all()  # and the shortcut put them on that bound
     assert not calls
+
+
+@pytest.mark.parametrize("name", ["3ppps", "4ppps"])
+@pytest.mark.parametrize("method", ["qp", "minmax"])
+def test_an_infeasible_sample_holds_the_internal_force_and_exceeds_no_more_than_mp(
+    problems, name, method
+):
+    """A z drive bound no allocation meets: the point written there never breaks the
+    internal-force bound (mp's never does) and exceeds the drive bound no more than mp.
+    It was the minimax of every bound: 3ppps Cz and ‖f_int‖ both 52.5 N beyond."""
+    p = problems[name]
+    mp_drive = get_allocator("mp")(p, {}).f @ p.drive_matrix.T + p.drive_offset
+    # every z drive capped 30 N below mp's least: together they cannot carry the weight
+    caps = {a: [-4000.0, float(mp_drive[:, k].min()) - 30.0]
+            for k, a in enumerate(p.actuator_names) if a.endswith("z")}
+    options = {"drive_bounds": caps}
+    alloc = get_allocator(method)(p, options)
+    bad = alloc.status == SampleStatus.INFEASIBLE
+    assert bad.all(), alloc.message
+    bounds = bounds_from_options(p, options)
+    drive = alloc.f @ p.drive_matrix.T + p.drive_offset
+    f_int = internal_force_norm(p.matrix, alloc.f)
+    assert np.all(f_int <= bounds.internal_force * (1 + 1e-9))
+
+    def worst(d):
+        return np.max(np.maximum(d - bounds.upper, bounds.lower - d), axis=1)
+
+    assert np.all(worst(drive) <= worst(mp_drive) + 1e-6)
+    assert np.all(worst(drive) > 0.0)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", p.G, alloc.f), p.w, atol=TOL_RESIDUAL)
+
+
+@pytest.mark.parametrize("method", ["qp", "minmax"])
+def test_screening_a_failed_block_changes_no_answer(problems, method, monkeypatch):
+    """A block holding infeasible samples is screened and the rest solved as one block; the
+    statuses and forces are those of solving every sample of the failed block alone."""
+    import allocation.conic as conic
+
+    p = problems["3ppps"]
+    caps = {"Cz": [-4000.0, 2400.0]}  # infeasible at some samples only
+    screened = get_allocator(method)(p, {"drive_bounds": caps})
+    real = conic.solve
+    monkeypatch.setattr(conic, "solve", lambda batch, **kw: real(
+        batch, **{k: v for k, v in kw.items() if k != "screen"}))
+    alone = get_allocator(method)(p, {"drive_bounds": caps})
+    bad = screened.status == SampleStatus.INFEASIBLE
+    assert bad.any() and not bad.all()
+    np.testing.assert_array_equal(screened.status, alone.status)
+    np.testing.assert_allclose(screened.f, alone.f, rtol=0, atol=TOL_BLOCK)
+    assert screened.message == alone.message

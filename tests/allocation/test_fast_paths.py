@@ -138,7 +138,7 @@ def test_qp_with_the_free_path_is_qp_without_it(problems, name, options, monkeyp
     p = problems[name]
     solved = []
     real = conic.solve
-    monkeypatch.setattr(conic, "solve", lambda batch: solved.append(1) or real(batch))
+    monkeypatch.setattr(conic, "solve", lambda batch, **kw: solved.append(1) or real(batch, **kw))
     fast = get_allocator("qp")(p, options)
     assert solved  # Clarabel has samples too
     bounds = bounds_from_options(p, options)

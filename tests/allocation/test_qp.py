@@ -9,7 +9,6 @@ import qpsolvers
 from allocation import dc, qp
 from allocation.bounds import bounds_from_options
 from allocation.nullspace import family
-from allocation.planar import least_violation
 from allocation.problem import SampleStatus, status_array
 from dynamics.mechanism import without_friction
 from dynamics.newton_euler import inverse_dynamics
@@ -132,12 +131,34 @@ def test_infeasible_samples_are_reported_not_violated(soft_problem):
     assert f"t = {soft_problem.t[k]:.6g} s" in alloc.message
     assert "drive 1z upper 1715 N" in alloc.message
     check_bounds(soft_problem, alloc, CLASH)
-    # there f is the least-violation point, still holding the platform
-    fam = family(soft_problem, bounds_from_options(soft_problem, CLASH), "qp")
-    lam_ref = fam.coordinates(dc.allocate(soft_problem, {}).f)
-    lam_lv, delta = least_violation(fam.take(bad), lam_ref[bad])
-    np.testing.assert_allclose(fam.coordinates(alloc.f)[bad], lam_lv, atol=1e-9)
-    assert np.all(delta < 0.0)
+    assert "within the internal-force bound" in alloc.message
+    # there f holds the platform and the internal-force bound, and its largest drive excess
+    # is at most mp's and within EXCESS_RTOL of the least: against a dense polar grid of
+    # the disc (a second path, brute force)
+    from allocation.least_violation import EXCESS_RTOL
+
+    fam = family(soft_problem, bounds_from_options(soft_problem, CLASH), "qp").take(bad)
+    lam = fam.coordinates(alloc.f[bad])
+    assert np.all(np.linalg.norm(lam, axis=1) <= fam.radius * (1 + 1e-9))
+    np.testing.assert_allclose(fam.forces(lam), alloc.f[bad], atol=1e-9)  # in the family
+
+    def excess(points):  # largest drive excess at λ points (n, k, 2), N
+        drive = np.einsum("nad,nkd->nka", fam.A, points) + fam.b[:, None, :]
+        over = np.maximum(drive - fam.upper[:, None], fam.lower[:, None] - drive)
+        return np.maximum(over.max(axis=2), 0.0)
+
+    got = excess(lam[:, None, :])[:, 0]
+    assert np.all(got <= excess(np.zeros((fam.n, 1, 2)))[:, 0] + 1e-9)  # never worse than mp
+    radius, angle = np.meshgrid(np.linspace(0, 1, 201), np.linspace(0, 2 * np.pi, 720))
+    unit = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1).reshape(-1, 2)
+    grid = excess(fam.radius[:, None, None] * unit[None])
+    best = grid.min(axis=1)  # an upper bound of the least excess
+    lipschitz = np.linalg.norm(fam.A, axis=2).max(axis=1)
+    spacing = fam.radius * max(1 / 200, 2 * np.pi / 720)
+    scale = np.maximum(np.abs(fam.lower).max(axis=1), np.abs(fam.upper).max(axis=1))
+    assert np.all(got <= best + EXCESS_RTOL * np.maximum(scale, fam.radius) + 1e-6)
+    assert np.all(got >= best - lipschitz * spacing - 1e-6)  # no better than the least
+    assert np.all(got > 0.0)
 
 
 def test_solver_failure_is_reported(soft_problem):
