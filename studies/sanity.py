@@ -15,12 +15,18 @@ import numpy as np
 
 from dynamics.mechanism import Mechanism
 
-__all__ = ["COM_REACH", "LAYOUT_REACH", "ROD_PLAUSIBLE", "note_suspicious"]
+__all__ = [
+    "CARRIAGE_MASS_MAX", "COM_REACH", "LAYOUT_REACH", "PLATFORM_MASS_MAX", "ROD_PLAUSIBLE",
+    "note_suspicious",
+]
 
 log = logging.getLogger(__name__)
 #: A platform centre of mass farther from O_t than this many times the farthest
 #: spherical joint is named.
 COM_REACH = 10.0
+#: A platform (the part and its fixture) or one carriage heavier than this, kg.
+PLATFORM_MASS_MAX = 1e5
+CARRIAGE_MASS_MAX = 1e4
 #: A positioner origin or anchor farther than this from the origin of its frame, m.
 LAYOUT_REACH = 100.0
 #: Rod values outside (low, high) and the slip each suggests: a steel or aluminium rod
@@ -64,7 +70,17 @@ def _once(field: str, text: str, *args: object) -> None:
 
 
 def _note_layout(mech: Mechanism) -> None:
-    """Rod values and positioner points far outside what such a machine has (units)."""
+    """Masses, rod values and positioner points far outside what such a machine has (units)."""
+    if mech.platform.mass > PLATFORM_MASS_MAX:
+        _once("platform.mass", "mechanism.platform.mass = %g kg: more than %g t, beyond what "
+              "a positioner carries: a value in g? expected kg", mech.platform.mass,
+              PLATFORM_MASS_MAX / 1e3)
+    for pos in mech.positioners:
+        for axis in pos.axes:
+            if axis.mass > CARRIAGE_MASS_MAX:
+                _once("axis.mass", "mechanism.positioners.%s: the %s axis's mass = %g kg: more "
+                      "than %g t for one carriage: a value in g? expected kg", pos.name,
+                      axis.direction, axis.mass, CARRIAGE_MASS_MAX / 1e3)
     for pos in mech.positioners:
         base = f"mechanism.positioners.{pos.name}"
         if not any(axis.active for axis in pos.axes):

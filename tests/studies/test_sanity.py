@@ -102,3 +102,17 @@ def test_a_positioner_without_an_active_axis_is_named(caplog):
         sanity.note_suspicious(mech)
     [record] = caplog.records
     assert f"positioner {last.name} supports nothing" in record.getMessage()
+
+
+def test_a_mass_in_grams_is_named(caplog):
+    import dataclasses
+
+    from dynamics.presets import preset
+
+    mech = preset("wang2023")
+    heavy = dataclasses.replace(mech, platform=dataclasses.replace(mech.platform, mass=561e3))
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        sanity.note_suspicious(heavy)
+    [record] = caplog.records
+    assert "mechanism.platform.mass = 561000 kg" in record.getMessage()
+    assert "a value in g? expected kg" in record.getMessage()
