@@ -4,13 +4,15 @@ A colleague handed ``report.html`` alone should not need the study's files to
 know which machine was computed and which bounds its verdicts are against:
 the machine's mobility (degrees of freedom, coordinates, actuators,
 redundancy) as its first case builds it, each actuator's drive bounds and
-the internal-force bound (marked where the cases differ, a bound swept), and
-the files the cases read with their SHA-256.
+the internal-force bound (marked where the cases differ, a bound swept), the
+first case as run (every default filled in), and the files the cases read
+with their SHA-256.
 """
 
 from __future__ import annotations
 
 import html
+import json
 from typing import TYPE_CHECKING, Any
 
 from posture_align.errors import PostureAlignError
@@ -48,17 +50,23 @@ def _spread(seen: set[tuple[Any, ...]]) -> str:
     return f"varies over the cases ({len(seen)} values)" if len(seen) > 1 else ""
 
 
-def _mobility(study: Study) -> str:
-    """The first case's machine in one line (:meth:`Mechanism.mobility`), or why not."""
+def _first_case(study: Study) -> tuple[str, str]:
+    """The first case's machine in one line, and the case as run as indented JSON.
+
+    The line is :meth:`Mechanism.mobility`, or why the case does not build
+    (the JSON is then ''); the JSON is :func:`studies.provenance.resolved_config`.
+    """
     from studies.case import build_case
     from studies.config import validate_case
+    from studies.provenance import resolved_config
 
     first = study.cases[0]
     try:
         case = build_case(validate_case(first.data), study.base_dir, first.case_id)
     except PostureAlignError as exc:
-        return f"the first case does not build ({exc})"
-    return case.mechanism.mobility()
+        return f"the first case does not build ({exc})", ""
+    text = json.dumps(resolved_config(case), indent=1, ensure_ascii=False, default=str)
+    return case.mechanism.mobility(), text
 
 
 def base_html(study: Study | None) -> str:
@@ -69,12 +77,20 @@ def base_html(study: Study | None) -> str:
     layout = "its own positioners" if mechanism.get("positioners") else (
         f"preset {mechanism.get('preset', 'wang2023')}"
     )
+    mobility, resolved = _first_case(study)
     parts = [
         "<h2>Machine and limits</h2>",
         f"<p>Machine of the first case ({html.escape(layout)}): "
-        f"{html.escape(_mobility(study))}. The verdicts of every table and plot are against "
+        f"{html.escape(mobility)}. The verdicts of every table and plot are against "
         "the bounds below (N), each case's own where a bound is swept.</p>",
     ]
+    if resolved:
+        parts.append(
+            "<details><summary>The first case as run, every default filled in (SI units: "
+            "its trajectory, friction, masses, rods, limits and allocation; the swept values "
+            "differ by case, see the summary)</summary><pre>"
+            + html.escape(resolved) + "</pre></details>"
+        )
     rows = bound_rows(study)
     if rows:
         parts.append(_table(["bound", "lower (N)", "upper (N)", "over the cases"], rows))

@@ -62,3 +62,14 @@ def test_the_report_names_the_machine_its_bounds_the_files_and_the_units(tmp_pat
     # units: the ranking's metrics and the summary's columns
     assert "peak_drive_1z [N] inverse-dynamics" in text
     assert "mechanism.platform.mass [kg]" in text and "seconds [s]" in text
+    # the first case as run, every default filled in: what the base file alone would not say
+    page = (tmp_path / "o" / "report.html").read_text()
+    block = page[page.index("The first case as run"):page.index("</details>")]
+    import html as html_module
+    import json as json_module
+
+    resolved = json_module.loads(html_module.unescape(block[block.index("<pre>") + 5:
+                                                             block.index("</pre>")]))
+    assert {"mechanism", "trajectory", "limits", "allocation"} <= set(resolved)
+    assert resolved["limits"]["drive"]["2z"] == [-4000.0, 1800.0]
+    assert "friction" in json_module.dumps(resolved["mechanism"])
