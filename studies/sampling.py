@@ -211,6 +211,15 @@ def _check_parameters(where: str, kind: str, p: NDArray[np.float64], raw: Any) -
         checks.append((bool(np.all(p[1] > 0)), "sd > 0"))
     if kind == "lognormal":
         checks.append((bool(np.all(p[1] > 0)), "sigma > 0 (the sd of log x)"))
+        # mu is the log of the median: a median written in its place draws exp(2e11) = inf
+        top = p[0] + 10.0 * np.abs(p[1])
+        if not np.all(top < np.log(np.finfo(float).max)):
+            k = int(np.argmax(~(top < np.log(np.finfo(float).max))))
+            raise ConfigError(
+                f"{where}: lognormal [mu, sigma] takes mu = log of the median, and "
+                f"exp(mu = {p[0][k]:g}) is beyond the float range, {got}; for a median "
+                f"of {p[0][k]:g} give mu = ln({p[0][k]:g}) = {np.log(abs(p[0][k]) or 1.0):.6g}"
+            )
     if kind == "uniform":
         checks.append((bool(np.all(p[0] < p[1])), "low < high"))
     if kind == "truncnormal":
