@@ -299,6 +299,7 @@ def run_study(
         spec.version,
         spec.series,
         sampling=sampling,
+        source=spec.source,
     )
     start = time.perf_counter()
     ran, skipped = execute(

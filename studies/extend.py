@@ -276,6 +276,7 @@ def _record(
         "inputs": study.inputs,
         "version": study.version,
         "sampling": sampling,
+        "study_file": json.loads(standard_json.dumps(study.source, default=str)),
         "extended": history,
     }
     if not history:

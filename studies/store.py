@@ -81,12 +81,14 @@ class StudyStore:
         version: str = "",
         series: str | list[str] = "all",
         sampling: dict[str, Any] | None = None,
+        source: dict[str, Any] | None = None,
     ) -> None:
         """Create the directory, or check it holds this same study (for resuming).
 
         ``series`` (``[study] series``) is recorded when it is not ``"all"``;
         ``sampling`` (the sweep's ``mode``, and ``seed`` and ``samples`` of a
-        sampling mode) when given, so that a refusal names the setting changed.
+        sampling mode) and ``source`` (the study file as read) when given, so
+        that a refusal names the setting changed.
 
         Raises
         ------
@@ -101,7 +103,7 @@ class StudyStore:
             old = self._manifest(manifest)
             if old.get("digest") != digest:
                 raise ConfigError(
-                    self.mismatch(old, name, inputs or {}, version, series, sampling)
+                    self.mismatch(old, name, inputs or {}, version, series, sampling, source)
                 )
             return
         record: dict[str, Any] = {
@@ -115,6 +117,8 @@ class StudyStore:
             record["series"] = series
         if sampling is not None:
             record["sampling"] = sampling
+        if source is not None:
+            record["study_file"] = json.loads(standard_json.dumps(source, default=str))
         try:
             atomic_write_text(manifest, standard_json.dumps(record, indent=2) + "\n")
         except OSError as exc:
@@ -146,11 +150,13 @@ class StudyStore:
         version: str,
         series: str | list[str] = "all",
         sampling: dict[str, Any] | None = None,
+        source: dict[str, Any] | None = None,
     ) -> str:
         """The refusal of a folder whose ``study.json`` (``old``) is not this study's.
 
         Names what differs, in this order: the input files, the version, the
-        stored series, the sampling settings; else the study's name.
+        stored series, the sampling settings, the study file's values (a
+        distribution, an inline base value); else the study's name.
         """
         advice = "choose another --out, or remove the folder to compute the study afresh"
         old_inputs = old.get("inputs")
@@ -190,6 +196,17 @@ class StudyStore:
                     f"settings ({named}; other settings may differ too); resuming would mix "
                     f"cases of two sweeps: {advice}"
                 )
+            was_file = old.get("study_file")
+            if isinstance(was_file, dict) and source is not None:
+                now = json.loads(standard_json.dumps(source, default=str))
+                differ = _differences(was_file, now)
+                if differ:
+                    shown = "; ".join(differ[:4]) + (
+                        f"; and {len(differ) - 4} more" if len(differ) > 4 else "")
+                    return (
+                        f"{self.root}: holds results of study {name!r} from another study "
+                        f"file ({shown}); resuming would mix cases of two studies: {advice}"
+                    )
         return (
             f"{self.root}: holds results of a different study ({old.get('name')!r}, "
             f"or this one with other settings; this run is study {name!r}); {advice}"
@@ -586,3 +603,22 @@ def _cell(v: Any, limit: int | None = None) -> str:
 
 def _setting(value: Any) -> str:
     return "not set" if value is None else json.dumps(value)
+
+
+def _differences(was: Any, now: Any, path: str = "") -> list[str]:
+    """``key = old there, new in this run`` for each differing leaf of two JSON values."""
+    if isinstance(was, dict) and isinstance(now, dict):
+        out: list[str] = []
+        for key in dict.fromkeys([*was, *now]):
+            sub = f"{path}.{key}" if path else str(key)
+            if "." in str(key):
+                sub = f'{path}."{key}"' if path else f'"{key}"'
+            if key not in was or key not in now:
+                out.append(f"{sub} = {_setting(was.get(key))} there, "
+                           f"{_setting(now.get(key))} in this run")
+            else:
+                out += _differences(was[key], now[key], sub)
+        return out
+    if was != now:
+        return [f"{path} = {_setting(was)} there, {_setting(now)} in this run"]
+    return []

@@ -299,6 +299,7 @@ def test_a_folder_without_recorded_sampling_is_refused_as_before(tmp_path, capsy
     out = copy(four, tmp_path)
     record = manifest(out)
     del record["sampling"]
+    del record["study_file"]  # nor the study file (a folder of an earlier version)
     (out / "study.json").write_text(json.dumps(record))
     code, _, err = run(write(tmp_path, 8), out, capsys)
     assert code == 2

@@ -252,7 +252,10 @@ def test_other_study_in_the_same_directory_is_refused(tmp_path, capsys):
         )
         == 2
     )
-    assert "different study" in capsys.readouterr().err
+    # the study file's changed value named (it said only "a different study")
+    err = capsys.readouterr().err
+    assert "holds results of study 't' from another study file" in err
+    assert "[0.0055] there, [0.002] in this run" in err
 
 
 def test_plan_analysis_free_never_slower(tmp_path, capsys):
