@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from posture_align.errors import InfeasibleError, PostureAlignError
+from studies.running import running_row
 from studies.store import StudyStore, series_name
 
 if TYPE_CHECKING:
@@ -170,12 +171,13 @@ def _run_analysis(
     for method in _methods(analysis, case):
         start = time.perf_counter()
         try:
-            if analysis["kind"] == "plan":
-                metrics, status = _plan(store, case, case_id, label, analysis, method, series)
-            else:
-                metrics, status = _inverse_dynamics(
-                    store, case, case_id, label, method, series, shared
-                )
+            with running_row(f"{label} {method}"):  # named in the log records it makes
+                if analysis["kind"] == "plan":
+                    metrics, status = _plan(store, case, case_id, label, analysis, method, series)
+                else:
+                    metrics, status = _inverse_dynamics(
+                        store, case, case_id, label, method, series, shared
+                    )
             error = "" if status == "ok" else metrics.pop("message", "")
         except InfeasibleError as exc:
             # the one limit every motion breaks, when the planner knows it (the report counts it)

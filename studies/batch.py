@@ -28,6 +28,7 @@ from typing import Any
 from allocation import kernels
 from studies import malloc_tuning
 from studies.analyses import analysis_labels, run_case
+from studies.running import THREAD_CASE
 from studies.store import (
     StudyStore,
     is_transient,
@@ -139,8 +140,6 @@ def local_worker_start(parent: int, verbose: bool = False) -> None:
         The study's ``-v``: log lines in full and INFO too
         (:func:`studies.log_format.configure`).
     """
-    import threading
-
     from studies.log_format import configure
 
     configure(verbose)  # a case's warning reads as the study's own (studies.log_format)
@@ -183,7 +182,7 @@ def load_kernels() -> None:
 
 
 #: The case a thread of this process is running, named in its log records (:func:`case_logging`).
-_running_case = threading.local()
+_running_case = THREAD_CASE
 #: A task's key naming the study run it belongs to (a Dask run's log topic,
 #: :mod:`studies.dask_logging`); each log record made while one of its cases runs
 #: carries it as the attribute of the same name. None outside a case, and in the
@@ -198,7 +197,9 @@ def case_logging() -> None:
     A library's warning in a worker (``friction did not converge at 40 of 201
     samples after 50 iterations``) would otherwise reach the terminal without
     saying which case it is about: each record made while a thread runs a case
-    (:func:`run_batch`) gets ``case-0007: `` before its message, whatever
+    (:func:`run_batch`) gets ``case-0007: `` before its message, or
+    ``case-0007 (inverse-dynamics qp): `` inside one of its rows
+    (:func:`studies.running.running_row`), whatever
     logger and handler take it, and the task's :data:`LOG_TOPIC` as an
     attribute (None outside a case), by which a Dask worker forwards it to
     the study that runs the case alone.
@@ -212,7 +213,8 @@ def case_logging() -> None:
         record = previous(*args, **kwargs)
         case = getattr(_running_case, "case_id", None)
         if case is not None and isinstance(record.msg, str):
-            record.msg = f"{case}: {record.msg}"
+            row = getattr(_running_case, "row", None)
+            record.msg = f"{case} ({row}): {record.msg}" if row else f"{case}: {record.msg}"
         setattr(record, LOG_TOPIC, getattr(_running_case, "topic", None) if case else None)
         return record
 
