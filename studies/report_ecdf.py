@@ -174,20 +174,51 @@ def ecdf_plot(
     cols = min(3, len(metrics))
     nrow = -(-len(metrics) // cols)
     fig, axes = plt.subplots(nrow, cols, figsize=(4.4 * cols, 3.3 * nrow), squeeze=False)
+    names = coinciding_curves(curves, metrics)
     for ax, metric in zip(axes.flat, metrics, strict=False):
-        _ecdf_axis(ax, curves, metric, metrics)
+        _ecdf_axis(ax, curves, metric, metrics, names)
     for ax in list(axes.flat)[len(metrics) :]:
         ax.set_visible(False)
     _legend(fig, list(axes.flat)[: len(metrics)])
-    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    # above the figure's top edge, so never over a panel's own title (the crop keeps it)
+    fig.suptitle(title, fontsize=10, y=1.0, va="bottom")
     out = png(fig)
     plt.close(fig)
     return out
 
 
-def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list[str]) -> None:
-    """One panel: each curve's steps, its cases without a value, and the limits."""
+def coinciding_curves(curves: dict[str, EcdfCurve], metrics: list[str]) -> dict[str, str]:
+    """Each curve's legend name, marked where another hides it: ``compare:wpinv (= compare:mp)``.
+
+    A curve drawn under an earlier one in every panel
+    (:func:`studies.plots.coinciding_labels` of the sorted values of all the
+    metrics) is named, never hidden without a word.
+    """
+    import numpy as np
+
+    from studies.plots import coinciding_labels
+
+    keys = list(curves)
+    values = [
+        np.concatenate([np.sort(np.asarray(curves[k].values.get(m, []), float)) for m in metrics]
+                       + [np.array([float(curves[k].cases)])])
+        for k in keys
+    ]
+    return dict(zip(keys, coinciding_labels(keys, values), strict=True))
+
+
+def _ecdf_axis(
+    ax: Any,
+    curves: dict[str, EcdfCurve],
+    metric: str,
+    metrics: list[str],
+    names: dict[str, str] | None = None,
+) -> None:
+    """One panel: each curve's steps, its cases without a value, and the limits.
+
+    ``names`` (curve → legend name, default the curve's key) marks coinciding curves.
+    """
     import numpy as np
 
     from studies.report_plots import _in_view, _off_view_note, line_style, metric_label
@@ -202,7 +233,7 @@ def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list
     for i, (key, curve) in enumerate(curves.items()):
         style = line_style(i)
         x = np.sort(np.asarray(curve.values.get(metric, []), float))
-        label = curve_label(key, curve, metrics)
+        label = curve_label((names or {}).get(key, key), curve, metrics)
         if x.size:
             y = np.arange(1, x.size + 1) / curve.cases
             ax.step(
@@ -222,13 +253,13 @@ def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list
         for bound, value in (b for b in curve.bounds.get(metric, []) if b not in shared):
             own_lines.setdefault((bound, value), []).append((key, style["color"]))
     for j, ((bound, value), owners) in enumerate(own_lines.items()):
-        names = ", ".join(k for k, _ in owners)
+        whose = owners_text([k for k, _ in owners])
         if not _in_view(value, data):
-            text.append(_off_view_note(f"{names}: {bound}", value, data))
+            text.append(_off_view_note(f"{whose}: {bound}", value, data))
             continue
         # one curve: in its colour; several: grey, the legend naming them
         colour = owners[0][1] if len(owners) == 1 else "dimgray"
-        _bound_line(ax, value, f"{names}: {bound}", colour, j, bound)
+        _bound_line(ax, value, f"{whose}: {bound}", colour, j, bound)
     for j, (bound, value) in enumerate(shared):
         if not _in_view(value, data):
             text.append(_off_view_note(bound, value, data))
@@ -240,6 +271,23 @@ def _ecdf_axis(ax: Any, curves: dict[str, EcdfCurve], metric: str, metrics: list
     ax.set_ylabel("fraction of all sampled cases ≤ x (1)")
     ax.set_ylim(0.0, 1.02)
     ax.grid(True, alpha=0.3)
+
+
+def owners_text(keys: list[str]) -> str:
+    """The curves a bound line is for, short: what their labels share when they are several.
+
+    ``inverse-dynamics:dc (limits.drive.Cz[1]=2450.0)``, ``…:mp (…=2450.0)``, … →
+    ``the 4 curves of limits.drive.Cz[1]=2450.0``: the grid point they share, not
+    every label again (a legend entry as wide as the figure).
+    """
+    if len(keys) <= 1:
+        return ", ".join(keys)
+    tails = {
+        k.rsplit(" (", 1)[1].rstrip(")") if k.endswith(")") and " (" in k else "" for k in keys
+    }
+    if len(tails) == 1 and "" not in tails:
+        return f"the {len(keys)} curves of {tails.pop()}"
+    return ", ".join(keys) if len(keys) <= 2 else f"{len(keys)} curves ({keys[0]}, …)"
 
 
 def _bound_line(ax: Any, value: float, label: str, colour: str, j: int, note: str | None) -> None:

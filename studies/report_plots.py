@@ -130,20 +130,28 @@ def _number(v: Any) -> float | None:
 
 
 def _legend(fig: Any, axes: Any) -> None:
-    """One legend for the figure, beside the axes (never over the data)."""
+    """One legend for the figure, below the axes (never over the data).
+
+    Below rather than beside: long labels beside the panels widened the
+    image until the panels took half of it. As many columns as labels of the
+    longest one fit across the figure (about 1.3 mm a character at 7 pt).
+    """
     handles: dict[str, Any] = {}
     for ax in axes:
         for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(label, h)
     if handles:
-        ncol = 1 if len(handles) <= 24 else 2
+        width_chars = fig.get_figwidth() * 25.4 / 1.3
+        longest = max(len(label) for label in handles) + 6  # the line sample
+        ncol = int(max(1, min(len(handles), 4, width_chars // longest)))
         fig.legend(
             list(handles.values()),
             list(handles),
-            loc="upper left",
-            bbox_to_anchor=(1.0, 1.0),
+            loc="upper center",
+            bbox_to_anchor=(0.5, 0.0),
             fontsize=7,
             ncol=ncol,
+            frameon=False,
         )
 
 

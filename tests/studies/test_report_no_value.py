@@ -288,9 +288,11 @@ def test_a_bound_two_methods_share_at_a_grid_point_is_one_line():
     _ecdf_axis(ax, curves, "peak_drive_Cz", ["peak_drive_Cz"])
     bounds = [ln for ln in ax.get_lines() if "upper bound" in ln.get_label()]
     assert sorted(ln.get_xdata()[0] for ln in bounds) == [2420.0, 2500.0]
+    # named by the grid point the curves share (every label again made an entry as wide
+    # as the figure)
     assert {ln.get_label() for ln in bounds} == {
-        "id:dc (Cz=2500.0), id:mp (Cz=2500.0): upper bound 2500 N",
-        "id:dc (Cz=2420.0), id:mp (Cz=2420.0): upper bound 2420 N",
+        "the 2 curves of Cz=2500.0: upper bound 2500 N",
+        "the 2 curves of Cz=2420.0: upper bound 2420 N",
     }
     assert {ln.get_color() for ln in bounds} == {"dimgray"}
     plt.close(fig)
@@ -359,3 +361,26 @@ def test_an_infeasible_plan_at_rest_names_its_limit_and_keeps_it_through_picklin
     assert (str(again), again.limit) == (str(info.value), "limits.drive.2z")
     lost = pickle.loads(pickle.dumps(UnreachablePoseError("out of reach", 7)))
     assert (str(lost), lost.sample) == ("out of reach", 7)
+
+
+def test_an_ecdf_curve_hidden_under_another_is_named_and_the_legend_is_below():
+    """compare:wpinv = compare:mp and dc-full = dc were drawn over each other unnamed, and the
+    legend beside the panels took half the figure's width."""
+    from studies.report_ecdf import EcdfCurve, coinciding_curves, ecdf_plot
+
+    def curve(values):
+        return EcdfCurve({"peak_drive_Cz": values}, len(values), {}, {}, {})
+
+    curves = {"c:mp": curve([1.0, 2.0, 3.0]), "c:dc": curve([1.5, 2.0, 3.5]),
+              "c:wpinv": curve([3.0, 1.0, 2.0 + 1e-12])}
+    names = coinciding_curves(curves, ["peak_drive_Cz"])
+    assert names == {"c:mp": "c:mp", "c:dc": "c:dc", "c:wpinv": "c:wpinv (= c:mp)"}
+    import base64
+    import io
+
+    from PIL import Image
+
+    image = Image.open(io.BytesIO(base64.b64decode(ecdf_plot("t", curves, ["peak_drive_Cz"]))))
+    width, height = image.size
+    # one 4.4 x 3.3 in panel at 100 dpi and the legend under it: no wider than the panel
+    assert width <= 1.1 * 440 and height > 330
