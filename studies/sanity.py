@@ -17,7 +17,7 @@ from dynamics.mechanism import Mechanism
 
 __all__ = [
     "CARRIAGE_MASS_MAX", "COM_REACH", "LAYOUT_REACH", "PLATFORM_MASS_MAX", "ROD_PLAUSIBLE",
-    "note_suspicious",
+    "forget", "note_suspicious", "noted",
 ]
 
 log = logging.getLogger(__name__)
@@ -39,8 +39,9 @@ ROD_PLAUSIBLE = {
     "free_length": (-np.inf, 10.0, "m", "in mm? expected m"),
     "guide_span": (-np.inf, 10.0, "m", "in mm? expected m"),
 }
-#: The fields already noted in this process (a study's thousand cases, one note).
-_NOTED: set[str] = set()
+#: The fields already noted in this process (a study's thousand cases, one note), and
+#: what was said.
+_NOTED: dict[str, str] = {}
 
 
 def note_suspicious(mech: Mechanism) -> None:
@@ -48,9 +49,9 @@ def note_suspicious(mech: Mechanism) -> None:
     reach = max((float(np.linalg.norm(p.anchor)) for p in mech.positioners), default=0.0)
     dist = float(np.linalg.norm(mech.platform.com))
     field = "mechanism.platform.com"
-    if reach > 0.0 and dist > COM_REACH * reach and field not in _NOTED:
-        _NOTED.add(field)
-        log.warning(
+    if reach > 0.0 and dist > COM_REACH * reach:
+        _once(
+            field,
             "%s = %s m lies %.4g m from O_t, %.3g times as far as the farthest spherical "
             "joint (%.4g m): a value in mm? expected m",
             field,
@@ -65,8 +66,18 @@ def note_suspicious(mech: Mechanism) -> None:
 def _once(field: str, text: str, *args: object) -> None:
     """Warn ``text % args`` unless ``field`` was noted before in this process."""
     if field not in _NOTED:
-        _NOTED.add(field)
+        _NOTED[field] = text % args
         log.warning(text, *args)
+
+
+def forget() -> None:
+    """Forget the notes said so far: a study loaded next says its own again."""
+    _NOTED.clear()
+
+
+def noted() -> list[str]:
+    """The notes said in this process so far, in order (a study's report lists them)."""
+    return list(_NOTED.values())
 
 
 def _note_layout(mech: Mechanism) -> None:

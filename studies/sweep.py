@@ -330,6 +330,9 @@ def load_study(path: str | Path, progress: Checking | None = None) -> Study:
         Naming the study field, or the swept dotted path and value that make a
         case invalid; for more than ``MAX_CASES`` cases.
     """
+    from studies.sanity import forget
+
+    forget()  # each study says its own load-time notes, and its report lists them alone
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         study = _load_study(Path(path), progress or (lambda name, checked, cases: None))

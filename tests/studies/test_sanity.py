@@ -12,7 +12,7 @@ from studies.entry import load_case
 
 @pytest.fixture(autouse=True)
 def fresh(monkeypatch):
-    monkeypatch.setattr(sanity, "_NOTED", set())
+    monkeypatch.setattr(sanity, "_NOTED", {})
 
 
 def _case(tmp_path, com):
@@ -116,3 +116,21 @@ def test_a_mass_in_grams_is_named(caplog):
     [record] = caplog.records
     assert "mechanism.platform.mass = 561000 kg" in record.getMessage()
     assert "a value in g? expected kg" in record.getMessage()
+
+
+def test_a_studys_report_lists_the_warnings_of_its_cases_loading(tmp_path):
+    """A centre of mass in mm was warned about on the terminal only; the report of its
+    study, every case infeasible, did not say it."""
+    from studies.cli import main
+
+    (tmp_path / "s.toml").write_text(
+        '[study]\nname = "mm"\n[base.mechanism]\npreset = "wang2023"\n'
+        '[base.mechanism.platform]\ncom = [100.0, 50.0, -50.0]\n'
+        '[base.trajectory]\nkind = "paper"\ntime = { start = 0.0, stop = 1.0, step = 0.1 }\n'
+        '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["mp"]\n'
+        '[sweep]\n"mechanism.platform.mass" = [561.0, 600.0]\n'
+    )
+    main(["study", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o"), "--no-progress"])
+    page = (tmp_path / "o" / "report.html").read_text()
+    assert "Warnings when the cases were loaded" in page
+    assert "mechanism.platform.com = [100, 50, -50] m lies 122.5 m from O_t" in page
