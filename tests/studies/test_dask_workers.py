@@ -256,7 +256,7 @@ def test_the_case_warnings_of_workers_at_an_address_reach_the_study_once(tmp_pat
     with caplog.at_level(logging.WARNING):
         assert run(path, out, "--scheduler", address) == 0
     said = sorted(r.getMessage() for r in caplog.records if UNCONVERGED in r.getMessage())
-    assert said == [f"case-000{k}: {UNCONVERGED}" for k in range(3)]
+    assert said == [f"case-000{k} (inverse-dynamics dc): {UNCONVERGED}" for k in range(3)]
     assert {r.name for r in caplog.records if UNCONVERGED in r.getMessage()} == {
         "dynamics.newton_euler"
     }
@@ -288,5 +288,5 @@ def test_the_case_warnings_are_printed_once_on_the_study_s_terminal(tmp_path, wh
     # a pool worker on the terminal it shares, in the command line's format
     # (with -v, in full: the level and the logger's name)
     head = "WARNING dynamics.newton_euler: " if verbose else "warning: "
-    expected = [f"{head}case-000{k}: {UNCONVERGED}" for k in range(3)]
+    expected = [f"{head}case-000{k} (inverse-dynamics dc): {UNCONVERGED}" for k in range(3)]
     assert said == expected, proc.stderr
