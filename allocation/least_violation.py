@@ -26,12 +26,19 @@ point that breaks it to gain on a drive breaks a limit ``mp`` keeps. On
 This point never exceeds a drive bound by more than ``mp``'s point does and
 never exceeds the internal-force bound.
 
-Both stages are small cone programmes (:mod:`allocation.cone_batch`), in the
-scaled coordinates x = λ / r of :mod:`allocation.nullspace`. A sample where
-Clarabel fails on either keeps λ = 0 (``mp``'s point).
+At a redundancy of 2 both stages are exact planar kernels (candidate points,
+as :func:`allocation.planar.max_margin`, and :func:`allocation.planar.project`);
+at any other, small cone programmes (:mod:`allocation.cone_batch`) in the
+scaled coordinates x = λ / r of :mod:`allocation.nullspace`. Where stage 1
+fails λ = 0 (``mp``'s point) is its answer; where stage 2 fails, λ = 0 if it
+meets stage 2's floor, else stage 1's point. "Nearest" is the Euclidean
+distance in λ = the internal-force coordinates (``qp``'s weights W do not
+enter).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +56,9 @@ Array = NDArray[np.float64]
 EXCESS_RTOL = 1e-3
 
 
-def held_least_violation(fam: Family, lam_ref: Array) -> tuple[Array, Array]:
+def held_least_violation(
+    fam: Family, lam_ref: Array, force_cones: bool = False
+) -> tuple[Array, Array]:
     """The least drive excess with ‖f_int‖₂ ≤ r, nearest λ_ref (the module docstring).
 
     Parameters
@@ -58,6 +67,10 @@ def held_least_violation(fam: Family, lam_ref: Array) -> tuple[Array, Array]:
         The samples' solution families with their bounds (n samples, dimension d).
     lam_ref : ndarray, shape (n, d)
         Reference coordinates, N (the method's f_ref on the family).
+    force_cones : bool, optional
+        Solve d = 2 by the cone programmes too, not by the exact planar
+        kernels (:func:`held_margin_planar` and
+        :func:`allocation.planar.project`): the tests' second path.
 
     Returns
     -------
@@ -69,25 +82,34 @@ def held_least_violation(fam: Family, lam_ref: Array) -> tuple[Array, Array]:
     n, d = fam.n, fam.dim
     if n == 0:
         return np.zeros((0, d)), np.zeros(0)
-    rho = fam.radius[:, None]
-    H, h = fam.half_planes()
-    hs = h / rho
-    lam1, delta = held_margin(fam)
+    planar = d == 2 and not force_cones
+    lam1, delta = held_margin_planar(fam) if planar else held_margin(fam)
     # stage 2: nearest λ_ref with every drive margin ≥ the floor, within the ball
     tol = fam.tolerance
     scale = tol / FEASIBILITY_RTOL
     floor = np.maximum(np.minimum(delta, 0.0) - EXCESS_RTOL * scale,
                        _drive_margin(fam, np.zeros_like(lam1)))
     floor = np.minimum(floor, delta)  # stage 1's point meets it
-    relaxed = hs - (floor - tol)[:, None] / rho
-    P = np.broadcast_to(np.eye(d), (n, d, d)).copy()
-    x_ref = lam_ref / rho
-    x_ref = np.where(np.isfinite(x_ref), x_ref, 0.0)
-    z2, _ = solve(ConeBatch(P, -x_ref, H, relaxed, np.zeros(d), d))
-    lam2 = z2 * rho
+    ref = np.where(np.isfinite(lam_ref), lam_ref, 0.0)
+    if planar:  # the exact projection on the half-planes moved by the floor and the disc
+        from allocation.planar import project
+
+        moved = replace(fam, lower=fam.lower + floor[:, None], upper=fam.upper - floor[:, None])
+        lam2, found = project(moved, ref)
+        lam2 = np.where(found[:, None], lam2, np.nan)
+    else:
+        rho = fam.radius[:, None]
+        H, h = fam.half_planes()
+        relaxed = (h - (floor - tol)[:, None]) / rho
+        P = np.broadcast_to(np.eye(d), (n, d, d)).copy()
+        z2, _ = solve(ConeBatch(P, -ref / rho, H, relaxed, np.zeros(d), d))
+        lam2 = z2 * rho
     ok = np.all(np.isfinite(lam2), axis=1)
     ok[ok] &= _drive_margin(fam.take(ok), lam2[ok]) >= floor[ok] - 2 * tol[ok]
-    lam = np.where(ok[:, None], lam2, lam1)
+    # where stage 2 fails: λ = 0 (mp) if it meets the floor, else stage 1's point
+    zero_ok = _drive_margin(fam, np.zeros_like(lam1)) >= floor - 2 * tol
+    fallback = np.where(zero_ok[:, None], 0.0, lam1)
+    lam = np.where(ok[:, None], lam2, fallback)
     return lam, np.maximum(-_drive_margin(fam, lam), 0.0)
 
 
@@ -114,6 +136,72 @@ def held_margin(fam: Family) -> tuple[Array, Array]:
     q[:, d] = -1.0
     z, _ = solve(ConeBatch(np.zeros((n, d + 1, d + 1)), q, G, h / rho, np.zeros(d + 1), d))
     lam = _better_than_mp(fam, np.where(np.isfinite(z[:, :d]), z[:, :d], 0.0) * rho)
+    return lam, _drive_margin(fam, lam)
+
+
+def held_margin_planar(fam: Family) -> tuple[Array, Array]:
+    """:func:`held_margin` for d = 2, exactly: the largest drive margin over the disc.
+
+    The margin δ(λ) = min_k (h_k − H_k λ) over the 2a half-planes H λ ≤ h is
+    concave and piecewise linear, so its maximum over ‖λ‖ ≤ r lies where three
+    half-plane margins are equal (a 2 × 2 solve, inside the disc), where two
+    are equal on the circle (:func:`allocation.planar.line_circle`), or where
+    one is largest on the circle (λ = −r H_k / ‖H_k‖); every candidate is
+    evaluated and the best kept, batched over the samples as
+    :func:`allocation.planar.max_margin` does (it also weighs the disc's own margin).
+
+    Returns
+    -------
+    lam : ndarray, shape (n, 2)
+        A maximiser, N.
+    delta : ndarray, shape (n,)
+        Its smallest drive margin, N.
+    """
+    from itertools import combinations
+
+    from allocation.planar import Planar, chunks, line_circle, meet
+
+    lam = np.zeros((fam.n, 2))
+    if fam.n == 0:
+        return lam, np.zeros(0)
+    whole = Planar.of(fam, slice(None))
+    H0a, H1a = np.concatenate([whole.A0, -whole.A0]), np.concatenate([whole.A1, -whole.A1])
+    ha = np.concatenate([whole.hi, -whole.lo])
+    # a half-plane can be the smallest margin at the maximiser only if its least margin over
+    # the disc, h − ‖H‖ r, is at most the least of the largest ones, min (h + ‖H‖ r) ≥ δ*
+    reach = np.sqrt(H0a * H0a + H1a * H1a) * whole.r
+    top = np.min(ha + reach, axis=0)
+    live = np.flatnonzero(np.any(ha - reach <= top + whole.tol, axis=1))
+    p = live.size
+    per = p * (p - 1) * (p - 2) // 6 + p * (p - 1) + p + 1
+    tri = np.array(list(combinations(range(p), 3)), dtype=np.intp).reshape(-1, 3)
+    pair = np.array(list(combinations(range(p), 2)), dtype=np.intp).reshape(-1, 2)
+    for s in chunks(fam.n, per):
+        H0, H1, h = H0a[live][:, s], H1a[live][:, s], ha[live][:, s]
+        r = whole.r[s]
+        i, j, k = tri.T
+        tx, ty = meet(H0[i] - H0[j], H1[i] - H1[j], h[i] - h[j],
+                      H0[i] - H0[k], H1[i] - H1[k], h[i] - h[k])
+        i, j = pair.T
+        cx, cy = line_circle(H0[i] - H0[j], H1[i] - H1[j], h[i] - h[j], r)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            unit = r / np.sqrt(H0 * H0 + H1 * H1)
+        X = np.concatenate([tx, cx, -unit * H0, np.zeros((1, r.size))])
+        Y = np.concatenate([ty, cy, -unit * H1, np.zeros((1, r.size))])
+        # every half-plane's margin (the pruned ones too), one at a time in place
+        value = np.full(X.shape, np.inf)
+        with np.errstate(invalid="ignore", over="ignore"):
+            for q in range(ha.shape[0]):
+                np.minimum(value, ha[q, s] - H0a[q, s] * X - H1a[q, s] * Y, out=value)
+            inside = X * X + Y * Y <= (r * (1.0 + 1e-12)) ** 2
+        value = np.where(inside & np.isfinite(value), value, -np.inf)
+        best = np.argmax(value, axis=0)
+        cols = np.arange(best.size)
+        lam[s, 0], lam[s, 1] = X[best, cols], Y[best, cols]
+    lam = np.where(np.isfinite(lam), lam, 0.0)
+    norm = np.linalg.norm(lam, axis=1)
+    lam *= np.minimum(1.0, fam.radius / np.where(norm > 0, norm, 1.0))[:, None]  # on the disc
+    lam = _better_than_mp(fam, lam)
     return lam, _drive_margin(fam, lam)
 
 

@@ -161,6 +161,22 @@ def test_infeasible_samples_are_reported_not_violated(soft_problem):
     assert np.all(got > 0.0)
 
 
+def test_the_planar_least_violation_is_the_cone_programmes(soft_problem):
+    """At r = 2 the held least-violation point is found by exact planar kernels; the cone
+    programmes of any redundancy (a second path: Clarabel) find the same point."""
+    from allocation.least_violation import held_least_violation
+
+    alloc = qp.allocate(soft_problem, CLASH)
+    bad = alloc.status == SampleStatus.INFEASIBLE
+    fam = family(soft_problem, bounds_from_options(soft_problem, CLASH), "qp").take(bad)
+    ref = fam.coordinates(dc.allocate(soft_problem, {}).f[bad])
+    exact, excess = held_least_violation(fam, ref)
+    cones, excess_c = held_least_violation(fam, ref, force_cones=True)
+    assert np.all(excess > 0.0)
+    np.testing.assert_allclose(excess, excess_c, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(exact, cones, rtol=0, atol=1e-5 * fam.radius.max())
+
+
 def test_solver_failure_is_reported(soft_problem):
     alloc = qp.allocate(soft_problem, {**TIGHT, "solver_options": {"max_iter": 1}})
     failed = alloc.status == SampleStatus.SOLVER_FAILED
