@@ -49,8 +49,8 @@ from verification.tracker import (
     PoseFit,
     fit_pose,
     match,
-    point_jacobian,
     point_residuals,
+    point_uncertainty,
     read_points,
 )
 
@@ -520,13 +520,18 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
                "the tracker's noise, the machine taken to be on its stop" if within else
                ": check the measurement or limits.stroke (the motion from there is refused)"))
     start_q6 = machine.q6
-    if excess and all(x.excess <= noise[x.joint] for x in excess):
-        start_q6 = nearest_within_strokes(mech, stroke, nominal.xyz, machine.q6).q6
+    past = bool(np.any((measured_d > stroke[:, 1]) | (measured_d < stroke[:, 0])))
+    if past and all(x.excess <= noise[x.joint] for x in excess):  # past by any amount
+        try:
+            start_q6 = nearest_within_strokes(mech, stroke, nominal.xyz, machine.q6).q6
+        except InfeasibleError as exc:  # kept: the motion from it is refused by the planner
+            notes.append(f"no pose within the strokes found near the measured pose ({exc})")
         moved = point_residuals(start_q6, nominal.xyz, np.zeros_like(nominal.xyz))
         moved -= point_residuals(machine.q6, nominal.xyz, np.zeros_like(nominal.xyz))
-        notes.append(
-            "the motion starts from the nearest pose within the strokes, "
-            f"{1e3 * float(np.abs(moved).max()):.3g} mm from the measured pose at the points")
+        if excess:  # not for a round-off past a bound
+            notes.append(
+                "the motion starts from the nearest pose within the strokes, "
+                f"{1e3 * float(np.abs(moved).max()):.3g} mm from the measured pose at the points")
     dropped = [d.name for d in free.dropped]
     used = f"{free.kept.size} of {free.kept.size + len(dropped)} points"
     if dropped:
@@ -555,19 +560,6 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
         start_q6=start_q6, start_d=joint_displacements(mech, start_q6), notes=tuple(notes),
     )
     return result
-
-
-def point_uncertainty(q6: Array, covariance: Array, nominal: Array) -> Array:
-    """√tr(J_k C J_kᵀ) of each point P + R p_k, shape (K,), m (C the pose's covariance, 6 × 6).
-
-    The standard uncertainty of where the fitted pose puts each point (the
-    root of the sum of its three coordinates' variances); ``inf`` where the
-    covariance is (at gimbal lock).
-    """
-    J = point_jacobian(q6, nominal).reshape(-1, 3, 6)
-    with np.errstate(invalid="ignore"):
-        var = np.einsum("kia,ab,kib->k", J, covariance, J)
-    return np.where(np.isfinite(var), np.sqrt(np.clip(var, 0.0, None)), np.inf)
 
 
 def start_goal(alignment: Alignment, mech: Mechanism) -> tuple[Array, Array]:

@@ -35,7 +35,8 @@ from verification.tracker import point_jacobian, point_residuals
 __all__ = [
     "STROKE_TOLERANCE", "MachineFit", "also_beyond", "Reach", "StrokeExcess", "fit_on_machine",
     "full_pose", "independent", "joint_displacements", "joint_jacobian", "pose_jacobian",
-    "nearest_within_strokes", "reachable_pose", "stroke_excess", "stroke_excess_of",
+    "inner_strokes", "nearest_within_strokes", "reachable_pose", "stroke_excess",
+    "stroke_excess_of",
 ]
 
 Array = NDArray[np.float64]
@@ -244,15 +245,18 @@ def stroke_excess(mech: Mechanism, stroke: Array, d: Array) -> tuple[StrokeExces
 
 
 def stroke_excess_of(
-    names: tuple[str, ...], stroke: Array, d: Array
+    names: tuple[str, ...], stroke: Array, d: Array, tolerance: float = STROKE_TOLERANCE
 ) -> tuple[StrokeExcess, ...]:
-    """:func:`stroke_excess` by joint names (n_joints,), for a caller without the machine."""
+    """:func:`stroke_excess` by joint names (n_joints,), for a caller without the machine.
+
+    ``tolerance`` (m) is how far past a bound a joint may be and count as on it.
+    """
     out = []
     for j, name in enumerate(names):
         lo, hi = stroke[j]
-        if d[j] > hi + STROKE_TOLERANCE:
+        if d[j] > hi + tolerance:
             out.append(StrokeExcess(name, float(d[j]), float(hi), float(d[j] - hi)))
-        elif d[j] < lo - STROKE_TOLERANCE:
+        elif d[j] < lo - tolerance:
             out.append(StrokeExcess(name, float(d[j]), float(lo), float(lo - d[j])))
     return tuple(out)
 
@@ -270,9 +274,12 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
 
     min_q Σ_k ‖P(q) + R(q) p_k − m*_k‖² (equal weights: the target is
     geometry, not a measurement), first without strokes; if that pose moves a
-    joint beyond its stroke, again subject to d_lo ≤ d(q) ≤ d_hi by SLSQP,
+    joint past its stroke by any amount, again subject to d_lo ≤ d(q) ≤ d_hi
+    with each bound moved :data:`INSIDE_MARGIN` inward (:func:`inner_strokes`:
+    the planner holds a motion's ends to the strokes within 1e-12 m) by SLSQP,
     started from it, and, if SLSQP ends outside the strokes from there (a
-    target far out of reach), from ``within``.
+    target far out of reach), from ``within``. ``excess`` names the joints past
+    by more than :data:`STROKE_TOLERANCE`.
 
     Parameters
     ----------
@@ -310,30 +317,32 @@ def reachable_pose(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLike, targe
     dev_free = point_residuals(q6_free, p, m).reshape(-1, 3)
     excess = stroke_excess(mech, lim, d_free)
     q, q6 = q_free, q6_free
-    if excess:
+    past = bool(np.any((d_free > lim[:, 1]) | (d_free < lim[:, 0])))
+    if past:  # by any amount: the planner holds the strokes to 1e-12 m
         # residuals and constraints in units of the excess: O(1) for SLSQP's line search
-        wide = np.full_like(s, max(float(scale), max(x.excess for x in excess)))
+        wide = np.full_like(s, max([float(scale), *(x.excess for x in excess)]))
         starts = [(q_free, q6_free)]
         if within is not None:
             q6_in = np.asarray(within, dtype=float)
             starts.append((independent(mech, q6_in), q6_in))
         for k, (q0, q6_0) in enumerate(starts):
-            try:
-                q, q6 = _within_strokes(mech, lim, p, m, wide, q0, q6_0)
+            try:  # within the strokes moved INSIDE_MARGIN inward: inside them, not on them
+                q, q6 = _within_strokes(mech, inner_strokes(lim), p, m, wide, q0, q6_0)
                 break
             except InfeasibleError:
                 if k == len(starts) - 1:
-                    worst = max(excess, key=lambda x: x.excess)
+                    named = excess or stroke_excess_of(mech.joint_names, lim, d_free, 0.0)
+                    worst = max(named, key=lambda x: x.excess)
                     raise InfeasibleError(
                         f"no pose within the strokes found near the target: without strokes "
                         f"it needs joint {worst.joint} at d = {worst.needed:.6g} m, "
                         f"{worst.excess:.4g} m beyond its stroke bound {worst.bound:g} m"
-                        f"{also_beyond(excess, worst)}") from None
+                        f"{also_beyond(named, worst)}") from None
     d = joint_displacements(mech, q6)
     active = tuple(
         name for j, name in enumerate(mech.joint_names)
         if min(d[j] - lim[j, 0], lim[j, 1] - d[j]) <= 1e3 * STROKE_TOLERANCE
-    ) if excess else ()
+    ) if past else ()
     return Reach(q=q, q6=q6, deviation=point_residuals(q6, p, m).reshape(-1, 3), d=d,
                  free_q6=q6_free, free_deviation=dev_free, free_d=d_free, excess=excess,
                  active=active)
@@ -371,14 +380,20 @@ def nearest_within_strokes(mech: Mechanism, stroke: ArrayLike, nominal: ArrayLik
         If no pose within the strokes is found.
     """
     lim = np.asarray(stroke, dtype=float)
-    margin = np.minimum(INSIDE_MARGIN, 0.25 * (lim[:, 1] - lim[:, 0]))
-    inner = np.column_stack([lim[:, 0] + margin, lim[:, 1] - margin])
     p = np.asarray(nominal, dtype=float)
     start = np.asarray(q6, dtype=float)
-    if not stroke_excess(mech, lim, joint_displacements(mech, start)):
-        inner = lim  # nothing to move: the pose itself, not one 10 nm inside
-    return reachable_pose(mech, inner, p, point_residuals(start, p, np.zeros_like(p))
+    return reachable_pose(mech, lim, p, point_residuals(start, p, np.zeros_like(p))
                           .reshape(-1, 3), start)
+
+
+def inner_strokes(stroke: Array) -> Array:
+    """The strokes (n_joints, 2), m, each bound moved :data:`INSIDE_MARGIN` inward.
+
+    At most a quarter of the stroke: a pose solved within them is within the
+    strokes themselves, to the planner's 1e-12 m.
+    """
+    margin = np.minimum(INSIDE_MARGIN, 0.25 * (stroke[:, 1] - stroke[:, 0]))
+    return np.column_stack([stroke[:, 0] + margin, stroke[:, 1] - margin])
 
 
 def _within_strokes(mech: Mechanism, lim: Array, p: Array, m: Array, s: Array,

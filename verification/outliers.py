@@ -14,7 +14,8 @@ fitted exactly, and the triple whose fit leaves the smallest truncated cost
 fitted by least squares and the points within the level of that fit kept, to
 a fixed point. The greedy drops then run from there, and from all points; of
 the two results the one that keeps more points is taken (the lower χ² on a
-tie), so the consensus never keeps fewer points than the greedy rule alone.
+tie), so the consensus never keeps fewer points than the greedy rule alone;
+where one of the two ends on collinear points, the other stands.
 """
 
 from __future__ import annotations
@@ -95,17 +96,24 @@ def fit_with_outliers(
     whole = fit_subset(p, m, s, point_names, every, reweight, field)
     if whole.normalised.max() <= threshold:
         return whole
-    greedy = _greedy(p, m, s, point_names, whole, threshold, reweight, field)
+    found: list[PoseFit] = []
+    failure: ConfigError | None = None
+    try:
+        found.append(_greedy(p, m, s, point_names, whole, threshold, reweight, field))
+    except ConfigError as exc:  # its drops left collinear points: the consensus may not
+        failure = exc
     start = _consensus(p, m, s, threshold)
     if start is not None and start.size > 3:
         try:
             fit = _admit(p, m, s, point_names, start, threshold, reweight, field)
-            fit = _greedy(p, m, s, point_names, fit, threshold, reweight, field)
-        except ConfigError:  # the consensus's points collinear: the greedy result stands
-            fit = greedy
-        if (fit.kept.size, -fit.chi2) > (greedy.kept.size, -greedy.chi2):
-            greedy = fit
-    return _with_dropped(greedy, p, m, s, point_names)
+            found.append(_greedy(p, m, s, point_names, fit, threshold, reweight, field))
+        except ConfigError as exc:  # the consensus's points collinear: the greedy result stands
+            failure = failure or exc
+    if not found:
+        assert failure is not None
+        raise failure
+    best = max(found, key=lambda f: (f.kept.size, -f.chi2))
+    return _with_dropped(best, p, m, s, point_names)
 
 
 def norm_threshold(k: float) -> float:

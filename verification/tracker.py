@@ -28,7 +28,8 @@ from verification.measured import data_lines
 __all__ = [
     "COLLINEAR_TOLERANCE", "GIMBAL_TOLERANCE", "DroppedPoint", "PointSet", "PoseFit",
     "checked_points", "euler_from_matrix", "fit_pose", "fit_subset", "match",
-    "matrix_from_euler", "point_jacobian", "point_residuals", "read_points",
+    "matrix_from_euler", "point_jacobian", "point_residuals", "point_uncertainty",
+    "read_points",
 ]
 
 Array = NDArray[np.float64]
@@ -522,3 +523,29 @@ def _covariance(q6: Array, p: Array, s: Array, scale: float) -> Array:
     except np.linalg.LinAlgError:
         return np.full((6, 6), np.inf)
     return C
+
+
+def point_uncertainty(q6: ArrayLike, covariance: ArrayLike, nominal: ArrayLike) -> Array:
+    """√tr(J_k C J_kᵀ) of each point P + R p_k: where a fitted pose puts it, how uncertain.
+
+    Parameters
+    ----------
+    q6 : array_like, shape (6,)
+        The pose, m and rad.
+    covariance : array_like, shape (6, 6)
+        Its covariance C (m², m·rad, rad²).
+    nominal : array_like, shape (K, 3)
+        p_k, platform frame, m.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        The standard uncertainty of each point's position (the root of the sum
+        of its three coordinates' variances), m; ``inf`` where the covariance
+        is not finite (at gimbal lock).
+    """
+    J = point_jacobian(q6, nominal).reshape(-1, 3, 6)
+    C = np.asarray(covariance, dtype=float)
+    with np.errstate(invalid="ignore"):
+        var = np.einsum("kia,ab,kib->k", J, C, J)
+    return np.where(np.isfinite(var), np.sqrt(np.clip(var, 0.0, None)), np.inf)

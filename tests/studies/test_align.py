@@ -504,8 +504,8 @@ def test_cli_plans_from_the_stop_when_the_noise_puts_the_measured_pose_past_it(t
 def test_point_uncertainty_is_the_spread_of_the_fitted_points_over_noisy_draws():
     """√tr(J_k C J_kᵀ) against the empirical RMS distance of the fitted points from the true
     ones over 400 seeded draws (a Monte Carlo: another path than the covariance)."""
-    from studies.alignment import point_uncertainty
     from verification.machine_fit import fit_on_machine
+    from verification.tracker import point_uncertainty
 
     mech = preset("3ppps")
     q6 = full_pose(mech, MACHINES["3ppps"])
@@ -579,3 +579,29 @@ def test_a_tolerance_in_mm_is_noted(tmp_path, capsys):
     code, stdout, _ = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
                           "--out", tmp_path / "o", "--no-plots", "--no-plan")
     assert code == 0 and "align.tolerance = 0.5 m (500 mm): in mm?" in stdout
+
+
+@pytest.mark.parametrize("past", [2e-12, 5e-10, 2e-9, 2e-6])
+def test_a_start_past_its_stop_by_any_amount_within_the_noise_is_planned(tmp_path, capsys, past):
+    """Past by less than the 1e-9 m STROKE_TOLERANCE the start was taken as on the stop, and
+    the planner (1e-12 m) refused it: exit 2, no align.json (review)."""
+    mech = preset("3ppps")
+    q6 = full_pose(mech, MACHINES["3ppps"])
+    rng = np.random.default_rng(5)
+    measured = points_at(q6) + rng.normal(0.0, SIGMA, (len(NOMINAL), 3))
+    cfg = AlignConfig(sigma=SIGMA, target_pose=dict(zip(POSE, MACHINES["3ppps"], strict=True)),
+                      tolerance=5e-4)
+    first = align_points(mech, Limits.defaults(mech), cfg, point_set(NOMINAL),
+                         point_set(measured), None)
+    j = mech.joint_names.index("Az")
+    lo = float(Limits.defaults(mech).stroke[j, 0])
+    hi = float(first.measured_d[j]) - past
+    write_points(tmp_path / "measured.csv", NAMES, measured, sigma=SIGMA)
+    case = case_3ppps(tmp_path, [0.0, 0.0, 1.20, 0.001, 0.0, 0.0])
+    case.write_text(case.read_text() + f"\n[limits]\nstroke.Az = [{lo!r}, {hi!r}]\n"
+                    "[plan]\ngrid = 60\n")
+    code, _, err = run(capsys, "align", case, "--measured", tmp_path / "measured.csv",
+                       "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    report = json.loads((tmp_path / "o" / "align.json").read_text())
+    assert report["joints"][j]["start"] <= hi and report["motion"]["status"] == "ok"

@@ -449,3 +449,15 @@ def test_at_gimbal_lock_the_pose_is_exact_and_the_angle_covariance_is_infinite()
     np.testing.assert_allclose(fit.R, matrix_from_euler(q[3:]), atol=EXACT)
     np.testing.assert_allclose(fit.P, q[:3], atol=EXACT)
     assert fit.q6[5] == 0.0 and np.all(np.isinf(fit.covariance))
+
+
+def test_a_greedy_path_ending_on_collinear_points_leaves_the_consensus_its_answer() -> None:
+    """Four points on a line and two off it, one of those 3 mm off: the greedy drops from all
+    points left the line alone and the whole fit failed (review)."""
+    p = np.array([[-0.8, 0, 0], [-0.1, 0, 0], [0.4, 0, 0], [0.6, 0, 0],
+                  [0.5, -0.58, -0.08], [0.83, 0.78, -0.08]])
+    m = p.copy()
+    m[5, 2] += 3e-3
+    fit = fit_with_outliers(p, m, sigma_default=5e-5)
+    assert [d.index for d in fit.dropped] == [5]
+    np.testing.assert_allclose(fit.q6, np.zeros(6), atol=1e-12)
