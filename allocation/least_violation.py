@@ -83,7 +83,7 @@ def held_least_violation(
     if n == 0:
         return np.zeros((0, d)), np.zeros(0)
     planar = d == 2 and not force_cones
-    lam1, delta = held_margin_planar(fam) if planar else held_margin(fam)
+    lam1, delta = held_margin_planar(fam) if planar else held_margin(fam)[:2]
     # stage 2: nearest λ_ref with every drive margin ≥ the floor, within the ball
     tol = fam.tolerance
     scale = tol / FEASIBILITY_RTOL
@@ -113,7 +113,7 @@ def held_least_violation(
     return lam, np.maximum(-_drive_margin(fam, lam), 0.0)
 
 
-def held_margin(fam: Family) -> tuple[Array, Array]:
+def held_margin(fam: Family) -> tuple[Array, Array, NDArray[np.bool_]]:
     """Stage 1: the largest drive margin within ‖λ‖ ≤ r, and a point of it.
 
     Maximise δ subject to ub − drive ≥ δ, drive − lb ≥ δ and ‖λ‖ ≤ r (the
@@ -126,6 +126,8 @@ def held_margin(fam: Family) -> tuple[Array, Array]:
         A maximiser, N (λ = 0 where Clarabel's answer is not better than it).
     delta : ndarray, shape (n,)
         Its smallest drive margin, N.
+    solved : ndarray of bool, shape (n,)
+        Where Clarabel solved the programme (elsewhere ``lam`` is 0).
     """
     n, d = fam.n, fam.dim
     rho = fam.radius[:, None]
@@ -134,9 +136,10 @@ def held_margin(fam: Family) -> tuple[Array, Array]:
     G = np.concatenate([H, np.ones((n, H.shape[1], 1))], axis=2)
     q = np.zeros((n, d + 1))
     q[:, d] = -1.0
-    z, _ = solve(ConeBatch(np.zeros((n, d + 1, d + 1)), q, G, h / rho, np.zeros(d + 1), d))
+    z, status = solve(ConeBatch(np.zeros((n, d + 1, d + 1)), q, G, h / rho, np.zeros(d + 1), d))
     lam = _better_than_mp(fam, np.where(np.isfinite(z[:, :d]), z[:, :d], 0.0) * rho)
-    return lam, _drive_margin(fam, lam)
+    solved = np.array([st in ("Solved", "AlmostSolved") for st in status], dtype=bool)
+    return lam, _drive_margin(fam, lam), solved
 
 
 def held_margin_planar(fam: Family) -> tuple[Array, Array]:
@@ -206,10 +209,24 @@ def held_margin_planar(fam: Family) -> tuple[Array, Array]:
 
 
 def no_feasible_point(fam: Family) -> NDArray[np.bool_]:
-    """Which samples have no point within every drive bound and the ball, shape (n,)."""
+    """Which samples have no point within every drive bound and the ball.
+
+    Parameters
+    ----------
+    fam : Family
+        The samples' families with their bounds (n samples).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        True where stage 1 (:func:`held_margin`) was solved and its largest
+        drive margin is below −tolerance; a sample Clarabel did not solve is
+        never called infeasible (the caller solves it on its own).
+    """
     if fam.n == 0:
         return np.zeros(0, dtype=bool)
-    return np.asarray(held_margin(fam)[1] < -fam.tolerance)
+    _, delta, solved = held_margin(fam)
+    return np.asarray((delta < -fam.tolerance) & solved)
 
 
 def _drive_margin(fam: Family, lam: Array) -> Array:

@@ -535,7 +535,7 @@ def infeasible_message(
     else:
         verb = "both" if len(drives) == 2 else "all"
         what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
-    if disc not in conflict:
+    if disc not in conflict and fam.dim > 0:  # r = 0: one point, no internal force
         what += f" within {fam.constraint_label(k, disc)}"
     return (
         head + f"{what}; the point returned there (the least drive excess, the internal "

@@ -91,13 +91,12 @@ def base_html(study: Study | None) -> str:
             "differ by case, see the summary)</summary><pre>"
             + html.escape(resolved) + "</pre></details>"
         )
-    from studies.sanity import noted
-
-    said = noted()
+    said = study.notes
     if said:  # what loading the cases warned about, with the run, not only on its terminal
         parts.append(
             "<p><b>Warnings when the cases were loaded</b> (values that look like a slip of "
-            "units):</p><ul>" + "".join(f"<li>{html.escape(t)}</li>" for t in said) + "</ul>"
+            "units, a positioner without an actuator):</p><ul>"
+            + "".join(f"<li>{html.escape(t)}</li>" for t in said) + "</ul>"
         )
     rows = bound_rows(study)
     if rows:

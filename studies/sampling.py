@@ -216,8 +216,9 @@ def _check_parameters(where: str, kind: str, p: NDArray[np.float64], raw: Any) -
         if not np.all(top < np.log(np.finfo(float).max)):
             k = int(np.argmax(~(top < np.log(np.finfo(float).max))))
             raise ConfigError(
-                f"{where}: lognormal [mu, sigma] takes mu = log of the median, and "
-                f"exp(mu = {p[0][k]:g}) is beyond the float range, {got}; for a median "
+                f"{where}: lognormal [mu, sigma] takes mu = log of the median, and its "
+                f"draws reach exp(mu + 10 sigma) = exp({top[k]:g}), beyond the float range, "
+                f"{got}; for a median "
                 f"of {p[0][k]:g} give mu = ln({p[0][k]:g}) = {np.log(abs(p[0][k]) or 1.0):.6g}"
             )
     if kind == "uniform":

@@ -198,6 +198,8 @@ class Study:
     series : str or list of str
         The time series its rows store: ``"all"``, ``"none"`` or column
         names and glob patterns (``[study] series``, :mod:`studies.series_select`).
+    notes : list of str
+        What loading its cases warned about (:func:`studies.sanity.noted`).
     """
 
     name: str
@@ -212,6 +214,7 @@ class Study:
     sampling: SamplingPlan | None = None
     sampled: list[str] = field(default_factory=list)
     series: str | list[str] = "all"
+    notes: list[str] = field(default_factory=list)
 
 
 def count_cases(mode: str, values: dict[str, list[Any]]) -> int:
@@ -330,12 +333,15 @@ def load_study(path: str | Path, progress: Checking | None = None) -> Study:
         Naming the study field, or the swept dotted path and value that make a
         case invalid; for more than ``MAX_CASES`` cases.
     """
-    from studies.sanity import forget
+    from dataclasses import replace
 
-    forget()  # each study says its own load-time notes, and its report lists them alone
+    from studies.sanity import forget, noted
+
+    forget()  # each study says its own load-time notes, and keeps them for its report
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         study = _load_study(Path(path), progress or (lambda name, checked, cases: None))
+    study = replace(study, notes=noted())
     for w in caught:
         log.info("%s: %s (while loading the study)", w.category.__name__, w.message)
     return study

@@ -73,6 +73,8 @@ def format_alignment(report: dict[str, Any]) -> str:
         f"{1e3 * report['max_deviation_after']:.4g} mm after {after}; tolerance "
         f"{1e3 * report['tolerance']:.4g} mm: {report['status']}"
         + ("" if report["uncertainty_within_tolerance"] else
+           " (but the measured pose's uncertainty is not defined: see the covariance)"
+           if report["max_uncertainty"] is None else
            f" (but the measured pose is uncertain by up to "
            f"{1e3 * report['max_uncertainty']:.3g} mm, 1 sigma: see the note)"),
     ]

@@ -257,9 +257,9 @@ BAD = [
     (  # the median written where mu, its log, belongs: every draw was inf
         '"mechanism.rods.3.E" = { lognormal = [2.05e11, 0.05] }',
         "random",
-        "lognormal [mu, sigma] takes mu = log of the median, and exp(mu = 2.05e+11) is beyond "
-        "the float range, got lognormal = [205000000000.0, 0.05]; for a median of 2.05e+11 "
-        "give mu = ln(2.05e+11) = 26.0463",
+        "lognormal [mu, sigma] takes mu = log of the median, and its draws reach exp(mu + 10 "
+        "sigma) = exp(2.05e+11), beyond the float range, got lognormal = [205000000000.0, "
+        "0.05]; for a median of 2.05e+11 give mu = ln(2.05e+11) = 26.0463",
     ),
     (
         '"mechanism.platform.mass" = { normal = [561.0, -20.0] }',

@@ -134,3 +134,23 @@ def test_a_studys_report_lists_the_warnings_of_its_cases_loading(tmp_path):
     page = (tmp_path / "o" / "report.html").read_text()
     assert "Warnings when the cases were loaded" in page
     assert "mechanism.platform.com = [100, 50, -50] m lies 122.5 m from O_t" in page
+
+
+def test_each_loaded_study_keeps_its_own_warnings(tmp_path):
+    """Through the API two studies loaded in turn: the warnings went with the last loaded."""
+    from studies.sweep import load_study
+
+    def study(name, com):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(
+            f'[study]\nname = "{name}"\n[base.mechanism.platform]\ncom = {com}\n'
+            '[base.trajectory]\nkind = "paper"\ntime = { start = 0.0, stop = 1.0, step = 0.1 }\n'
+            '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["mp"]\n'
+            '[sweep]\n"mechanism.platform.mass" = [561.0, 600.0]\n'
+        )
+        return path
+
+    mm = load_study(study("mm", "[100.0, 50.0, -50.0]"))
+    clean = load_study(study("clean", "[0.0, 0.0, 0.0]"))
+    assert len(mm.notes) == 1 and "mechanism.platform.com" in mm.notes[0]
+    assert clean.notes == []
