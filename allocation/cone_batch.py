@@ -23,8 +23,8 @@ try:
     import scipy.sparse as sp
 except ImportError as exc:  # a core dependency; named if it is missing all the same
     raise SolverError(
-        f"allocation: qp and minmax with a redundancy other than 2 need the package "
-        f"{exc.name!r}, which is not installed"
+        f"allocation: qp and minmax with a redundancy other than 2, and the forces of an "
+        f"infeasible sample there, need the package {exc.name!r}, which is not installed"
     ) from exc
 
 Array = NDArray[np.float64]

@@ -16,8 +16,8 @@ so that 1 is a drive at its bound whichever it is). Two stages:
    a newton; stage 2's is unique, never has more internal force than stage
    1's, and is ``mp`` wherever ``mp`` is within the tolerance.
 
-``f_ref`` only picks stage 1's point (the regulariser below) and, in the
-planar case, the least-violation point of an infeasible sample.
+``f_ref`` only picks stage 1's point (the regulariser below) and the point
+written at an infeasible sample (:mod:`allocation.least_violation`).
 
 Formulation
 -----------

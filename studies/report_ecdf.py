@@ -194,6 +194,18 @@ def coinciding_curves(curves: dict[str, EcdfCurve], metrics: list[str]) -> dict[
     A curve drawn under an earlier one in every panel
     (:func:`studies.plots.coinciding_labels` of the sorted values of all the
     metrics) is named, never hidden without a word.
+
+    Parameters
+    ----------
+    curves : dict
+        Group label → its :class:`EcdfCurve`.
+    metrics : list of str
+        The panels' metrics.
+
+    Returns
+    -------
+    dict
+        Group label → its legend name.
     """
     import numpy as np
 
@@ -279,6 +291,16 @@ def owners_text(keys: list[str]) -> str:
     ``inverse-dynamics:dc (limits.drive.Cz[1]=2450.0)``, ``…:mp (…=2450.0)``, … →
     ``the 4 curves of limits.drive.Cz[1]=2450.0``: the grid point they share, not
     every label again (a legend entry as wide as the figure).
+
+    Parameters
+    ----------
+    keys : list of str
+        The curves' labels.
+
+    Returns
+    -------
+    str
+        Their name in the bound's legend entry.
     """
     if len(keys) <= 1:
         return ", ".join(keys)

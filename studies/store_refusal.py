@@ -32,6 +32,21 @@ def refusal(
     Names what differs, in this order: the input files, the version, the
     stored series, the sampling settings, the study file's values (a
     distribution, an inline base value); else the study's name.
+
+    Parameters
+    ----------
+    root : Path
+        The results folder.
+    old : dict
+        Its ``study.json``.
+    name, inputs, version, series, sampling, source
+        This run's study: its name, input files' SHA-256 by name, posture-align
+        version, ``[study] series``, sampling settings and study file as read.
+
+    Returns
+    -------
+    str
+        The one-line refusal, with what to do.
     """
     advice = "choose another --out, or remove the folder to compute the study afresh"
     old_inputs = old.get("inputs")
