@@ -202,10 +202,9 @@ def test_a_platform_beyond_floating_point_range_is_never_ok(tmp_path):
         rows = [_numbers(r) for r in csv.DictReader(fh)]
     assert {r["status"] for r in rows} == {"infeasible"}, [r["error"] for r in rows]
     assert not any("Error" in str(r["error"]) for r in rows)
-    # qp's point there holds the internal-force bound, so its margins are finite: the message
-    # names the drive bounds and the excess, 2.45e+304 N (the minimax point's were not finite)
-    assert all("cannot all hold within the internal-force bound 500 N" in str(r["error"])
-               and "misses them by" in str(r["error"]) for r in rows if r["method"] == "qp")
+    # at r = 2 the exact planar kernels overflow on such loads, and the message says so
+    assert all("too large for floating-point arithmetic" in str(r["error"])
+               for r in rows if r["method"] == "qp")
     assert all(not holds_limits(r) and beyond(r, "max_f_int_violation") for r in rows)
     limits = {"drive": {}, "internal_force": 500.0}
     found = exceedances(rows, [], {r["case"]: limits for r in rows})  # type: ignore[misc]
