@@ -526,9 +526,9 @@ def align_points(mech: Mechanism, limits: Limits, cfg: AlignConfig, nominal: Poi
             start_q6 = nearest_within_strokes(mech, stroke, nominal.xyz, machine.q6).q6
         except InfeasibleError as exc:  # kept: the motion from it is refused by the planner
             notes.append(f"no pose within the strokes found near the measured pose ({exc})")
-        moved = point_residuals(start_q6, nominal.xyz, np.zeros_like(nominal.xyz))
-        moved -= point_residuals(machine.q6, nominal.xyz, np.zeros_like(nominal.xyz))
         if excess:  # not for a round-off past a bound
+            moved = point_residuals(start_q6, nominal.xyz, np.zeros_like(nominal.xyz))
+            moved -= point_residuals(machine.q6, nominal.xyz, np.zeros_like(nominal.xyz))
             notes.append(
                 "the motion starts from the nearest pose within the strokes, "
                 f"{1e3 * float(np.abs(moved).max()):.3g} mm from the measured pose at the points")
