@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from allocation.bounds import Bounds, DriveScales, ScaleLike
 from allocation.cone_batch import ACCEPT_RTOL, IMPLIED_RTOL, ConeBatch, solve
-from allocation.least_violation import held_least_violation, no_feasible_point
+from allocation.least_violation import StageOneScreen, held_least_violation
 from allocation.nullspace import (
     FEASIBILITY_RTOL,
     Family,
@@ -94,6 +94,7 @@ def finish(
     samples: NDArray[np.intp] | None = None,
     f: Array | None = None,
     lam_ref: Array | None = None,
+    screen: StageOneScreen | None = None,
 ) -> Allocation:
     """The allocation from the solved x = z[:, :d] (scaled by r), statuses checked and reported.
 
@@ -117,6 +118,9 @@ def finish(
         The reference's coordinates on the family, for the points of the
         infeasible samples (:func:`allocation.least_violation.held_least_violation`;
         default 0, ``mp``'s point).
+    screen : StageOneScreen, optional
+        The screen of ``fam``'s samples the solve used: the stage 1 it kept
+        is not solved again for the infeasible samples' points.
     """
     d = fam.dim
     idx = np.arange(problem.n) if samples is None else samples
@@ -134,7 +138,10 @@ def finish(
         lam[failed] = max_margin(fam.take(failed))[0]
     if infeasible.any():
         ref = np.zeros((fam.n, d)) if lam_ref is None else lam_ref
-        lam[infeasible] = held_least_violation(fam.take(infeasible), ref[infeasible])[0]
+        known = None if screen is None else screen.stage_one(infeasible)
+        lam[infeasible] = held_least_violation(
+            fam.take(infeasible), ref[infeasible], stage_one=known
+        )[0]
     if infeasible.any():
         parts.append(infeasible_message(problem, fam, infeasible, lam, samples))
     if failed.any():
@@ -339,17 +346,18 @@ def qp(problem: AllocationProblem, bounds: Bounds, f_ref: Array, W: Array) -> Al
     z, answered = shortcut(fam, P, q)
     todo = np.flatnonzero(~answered)
     status = ["Solved"] * fam.n
+    screen = StageOneScreen(fam, todo)
     if todo.size:
         sub = fam.take(todo)
         H, h = sub.half_planes()
         batch = ConeBatch(P[todo], q[todo], H, h / rho[todo], np.zeros(fam.dim), fam.dim)
-        z[todo], st = solve(batch, screen=lambda k: no_feasible_point(sub.take(k)))
+        z[todo], st = solve(batch, screen=screen)
         for i, k in enumerate(todo):
             status[k] = st[i]
     return _singular_failed(
         problem,
         finish(problem, fam, z, status, "qp", samples=rest, f=f,
-               lam_ref=fam.coordinates(f_ref[rest])),
+               lam_ref=fam.coordinates(f_ref[rest]), screen=screen),
         singular,
     )
 
@@ -403,9 +411,11 @@ def minmax(problem: AllocationProblem, fam: Family, f_ref: Array, scale: ScaleLi
     hc = np.concatenate([-fam.b / s.positive, fam.b / s.negative, h / rho], axis=1)
     quiet = _quiet_drives(fam, s)
     implied = np.concatenate([quiet, quiet, np.zeros((n, 2 * a), dtype=bool)], axis=1)
+    screen = StageOneScreen(fam)
     z, status = solve(ConeBatch(P, q, G, hc, np.zeros(d + 1), d), implied=implied,
-                      screen=lambda k: no_feasible_point(fam.take(k)))
-    return finish(problem, fam, z, status, "minmax", lam_ref=fam.coordinates(f_ref))
+                      screen=screen)
+    return finish(problem, fam, z, status, "minmax", lam_ref=fam.coordinates(f_ref),
+                  screen=screen)
 
 
 def _quiet_drives(fam: Family, scale: ScaleLike) -> NDArray[np.bool_]:

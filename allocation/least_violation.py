@@ -46,7 +46,9 @@ from numpy.typing import NDArray
 from allocation.cone_batch import ConeBatch, solve
 from allocation.nullspace import FEASIBILITY_RTOL, Family
 
-__all__ = ["EXCESS_RTOL", "held_least_violation", "held_margin", "no_feasible_point"]
+__all__ = [
+    "EXCESS_RTOL", "StageOneScreen", "held_least_violation", "held_margin", "no_feasible_point",
+]
 
 Array = NDArray[np.float64]
 
@@ -57,7 +59,10 @@ EXCESS_RTOL = 1e-3
 
 
 def held_least_violation(
-    fam: Family, lam_ref: Array, force_cones: bool = False
+    fam: Family,
+    lam_ref: Array,
+    force_cones: bool = False,
+    stage_one: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array]:
     """The least drive excess with ‖f_int‖₂ ≤ r, nearest λ_ref (the module docstring).
 
@@ -71,6 +76,9 @@ def held_least_violation(
         Solve d = 2 by the cone programmes too, not by the exact planar
         kernels (:func:`held_margin_planar` and
         :func:`allocation.planar.project`): the tests' second path.
+    stage_one : tuple of ndarray, shapes (n, d) and (n,), optional
+        Stage 1's point and margin where already known (NaN where not), as a
+        :class:`StageOneScreen` keeps them: stage 1 is solved only where not.
 
     Returns
     -------
@@ -83,7 +91,10 @@ def held_least_violation(
     if n == 0:
         return np.zeros((0, d)), np.zeros(0)
     planar = d == 2 and not force_cones
-    lam1, delta = held_margin_planar(fam) if planar else held_margin(fam)[:2]
+    if planar:
+        lam1, delta = held_margin_planar(fam)
+    else:
+        lam1, delta = _stage_one(fam, stage_one)
     # stage 2: nearest λ_ref with every drive margin ≥ the floor, within the ball
     tol = fam.tolerance
     scale = tol / FEASIBILITY_RTOL
@@ -206,6 +217,58 @@ def held_margin_planar(fam: Family) -> tuple[Array, Array]:
     lam *= np.minimum(1.0, fam.radius / np.where(norm > 0, norm, 1.0))[:, None]  # on the disc
     lam = _better_than_mp(fam, lam)
     return lam, _drive_margin(fam, lam)
+
+
+def _stage_one(fam: Family, known: tuple[Array, Array] | None) -> tuple[Array, Array]:
+    """Stage 1's point and margin: ``known``'s where finite, :func:`held_margin`'s elsewhere."""
+    if known is None:
+        return held_margin(fam)[:2]
+    lam, delta = np.array(known[0], dtype=float), np.array(known[1], dtype=float)
+    todo = ~(np.isfinite(delta) & np.all(np.isfinite(lam), axis=1))
+    if todo.any():
+        lam[todo], delta[todo] = held_margin(fam.take(todo))[:2]
+    return lam, delta
+
+
+class StageOneScreen:
+    """The infeasible-sample screen of :func:`allocation.cone_batch.solve` that keeps stage 1.
+
+    Called with a block's sample indices k (the batch's sample j is the
+    family's sample ``rows[j]``), it tells which have no feasible point, as
+    :func:`no_feasible_point`, and keeps stage 1's point and margin of every
+    sample Clarabel solved there: the point then written at an infeasible
+    sample (:func:`held_least_violation` with :meth:`stage_one`) does not
+    solve stage 1 a second time.
+
+    Parameters
+    ----------
+    fam : Family
+        The samples' families with their bounds (n samples, dimension d).
+    rows : ndarray of int, shape (n_batch,), optional
+        The family's sample of each of the batch's samples (default all, in order).
+    """
+
+    def __init__(self, fam: Family, rows: NDArray[np.intp] | None = None) -> None:
+        self.fam = fam
+        self.rows = np.arange(fam.n) if rows is None else np.asarray(rows, dtype=np.intp)
+        self.lam = np.full((fam.n, fam.dim), np.nan)
+        self.delta = np.full(fam.n, np.nan)
+
+    def __call__(self, k: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """Which of the batch's samples ``k`` (shape (b,)) have no feasible point, (b,) bool."""
+        rows = self.rows[k]
+        sub = self.fam.take(rows)
+        lam, delta, solved = held_margin(sub)
+        self.lam[rows[solved]] = lam[solved]
+        self.delta[rows[solved]] = delta[solved]
+        return np.asarray((delta < -sub.tolerance) & solved)
+
+    def stage_one(self, samples: NDArray[np.bool_] | NDArray[np.intp]) -> tuple[Array, Array]:
+        """Stage 1's point (shape (k, d), N) and margin ((k,), N) of the family's ``samples``.
+
+        NaN where the screen did not solve it.
+        """
+        return self.lam[samples], self.delta[samples]
 
 
 def no_feasible_point(fam: Family) -> NDArray[np.bool_]:

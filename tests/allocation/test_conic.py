@@ -311,3 +311,31 @@ def test_screening_a_failed_block_changes_no_answer(problems, method, monkeypatc
     np.testing.assert_array_equal(screened.status, alone.status)
     np.testing.assert_allclose(screened.f, alone.f, rtol=0, atol=TOL_BLOCK)
     assert screened.message == alone.message
+
+
+@pytest.mark.parametrize("method", ["qp", "minmax"])
+def test_the_screen_solves_stage_one_once_per_sample(problems, method, monkeypatch):
+    """Every sample of a screened block has stage 1 of the least violation solved once: the
+    points written at its infeasible samples take the screen's, and they are the points
+    stage 1 solved afresh gives (the same forces, to the cone solver's block gap)."""
+    import allocation.least_violation as lv
+
+    p = problems["3ppps"]
+    options = {"drive_bounds": {"Cz": [-4000.0, 2350.0]}}  # infeasible at every sample
+    solved: list[int] = []
+    real = lv.held_margin
+
+    def counted(fam):
+        solved.append(fam.n)
+        return real(fam)
+
+    monkeypatch.setattr(lv, "held_margin", counted)
+    kept = get_allocator(method)(p, options)
+    assert np.all(kept.status == SampleStatus.INFEASIBLE), kept.message
+    assert sum(solved) == p.n  # by the screen, none again for the points
+    solved.clear()
+    monkeypatch.setattr(lv.StageOneScreen, "stage_one", lambda self, samples: None)
+    afresh = get_allocator(method)(p, options)
+    assert sum(solved) == 2 * p.n  # the screen's, then the points' own
+    np.testing.assert_array_equal(kept.status, afresh.status)
+    np.testing.assert_allclose(kept.f, afresh.f, rtol=0, atol=TOL_BLOCK)
