@@ -13,6 +13,7 @@ The reference of every key, with units and defaults, is ``docs/config.md``.
 from __future__ import annotations
 
 import difflib
+import logging
 import math
 import re
 import types
@@ -574,6 +575,17 @@ def validate_case(data: dict[str, Any], source: str = "case") -> CaseConfig:
 
 
 def load_case(path: str | Path) -> CaseConfig:
-    """Read and validate a case file."""
+    """Read and validate a case file.
+
+    A file that sets no value at all (empty, or only comments) validates to
+    every default, the built-in paper case: that is said, as it is more
+    often a file truncated or saved empty than a wish for the defaults.
+    """
     p = Path(path)
-    return validate_case(read_mapping(p), str(p))
+    data = read_mapping(p)
+    if not data:
+        logging.getLogger(__name__).warning(
+            "%s sets no value (an empty file, or only comments): every value is the "
+            "default, so this is the built-in paper case (Wang, Li, Sun 2023)", p
+        )
+    return validate_case(data, str(p))

@@ -154,3 +154,24 @@ def test_each_loaded_study_keeps_its_own_warnings(tmp_path):
     clean = load_study(study("clean", "[0.0, 0.0, 0.0]"))
     assert len(mm.notes) == 1 and "mechanism.platform.com" in mm.notes[0]
     assert clean.notes == []
+
+
+@pytest.mark.parametrize(("name", "text"), [("c.toml", ""), ("c.toml", "# all commented\n"),
+                                            ("c.yaml", "# nothing\n"), ("c.json", "{}")])
+def test_a_case_file_that_sets_nothing_says_it_is_the_paper_case(tmp_path, caplog, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    with caplog.at_level(logging.WARNING, logger="studies.config"):
+        case = load_case(path)
+    [record] = caplog.records
+    assert record.getMessage().startswith(f"{path} sets no value")
+    assert "built-in paper case" in record.getMessage()
+    assert case.mechanism.joint_names == load_case().mechanism.joint_names
+
+
+def test_a_case_file_that_sets_a_value_says_nothing_of_defaults(tmp_path, caplog):
+    path = tmp_path / "c.toml"
+    path.write_text('name = "mine"\n')
+    with caplog.at_level(logging.WARNING, logger="studies.config"):
+        load_case(path)
+    assert not caplog.records
