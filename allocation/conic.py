@@ -41,13 +41,16 @@ from numpy.typing import NDArray
 
 from allocation.bounds import Bounds, DriveScales, ScaleLike
 from allocation.cone_batch import ACCEPT_RTOL, IMPLIED_RTOL, ConeBatch, solve
-from allocation.least_violation import StageOneScreen, held_least_violation
+from allocation.least_violation import (
+    StageOneScreen,
+    held_least_violation,
+    infeasible_message,
+)
 from allocation.nullspace import (
     FEASIBILITY_RTOL,
     Family,
     family,
     free_answer,
-    infeasible_message,
     reference_basis,
 )
 from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array

@@ -45,9 +45,11 @@ from numpy.typing import NDArray
 
 from allocation.cone_batch import ConeBatch, solve
 from allocation.nullspace import FEASIBILITY_RTOL, Family
+from allocation.problem import AllocationProblem
 
 __all__ = [
-    "EXCESS_RTOL", "StageOneScreen", "held_least_violation", "held_margin", "no_feasible_point",
+    "EXCESS_RTOL", "StageOneScreen", "held_least_violation", "held_margin", "infeasible_message",
+    "internal_force_to_hold", "no_feasible_point",
 ]
 
 Array = NDArray[np.float64]
@@ -309,3 +311,124 @@ def _better_than_mp(fam: Family, lam: Array) -> Array:
     keep = _drive_margin(fam, lam) >= _drive_margin(fam, zero) - fam.tolerance
     keep &= np.linalg.norm(lam, axis=1) <= fam.radius * (1.0 + 1e-9)
     return np.where(keep[:, None], lam, zero)
+
+
+def infeasible_message(
+    problem: AllocationProblem,
+    fam: Family,
+    infeasible: NDArray[np.bool_],
+    lam: Array,
+    samples: NDArray[np.intp] | None = None,
+) -> str:
+    """Describe the infeasible samples: how many, the first, and the bounds that conflict.
+
+    At the first, it says too whether a larger internal-force bound would let
+    every drive bound hold there (and from what ‖f_int‖₂ on), or whether no
+    internal force would and a drive bound must be relaxed
+    (:func:`internal_force_to_hold`).
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+        For the sample times.
+    fam : Family
+        The feasible sets, all samples.
+    infeasible : ndarray of bool, shape (n,)
+        Samples whose set is empty.
+    lam : ndarray, shape (n, d)
+        The points returned at those samples (:func:`held_least_violation`).
+    samples : ndarray of int, optional
+        The samples of ``problem`` that ``fam`` holds (:func:`family`'s
+        ``samples``), for the sample numbers, times and count; default all.
+    """
+    idx = np.flatnonzero(infeasible)
+    if idx.size == 0:
+        return ""
+    k = int(idx[0])
+    k_all, total = (k, fam.n) if samples is None else (int(samples[k]), problem.n)
+    head = (
+        f"infeasible at {idx.size} of {total} samples; first at sample {k_all} "
+        f"(t = {problem.t[k_all]:.6g} s): "
+    )
+    one = fam.take(np.array([k]))
+    with np.errstate(invalid="ignore", over="ignore"):
+        marg = one.margins(lam[k : k + 1])[0]
+    if not np.all(np.isfinite(marg)):  # NaN or inf: no bound can be told from another
+        load = float(np.max(np.abs(problem.w[k_all])))
+        return head + (
+            f"the margins of its bounds are not finite numbers ({_count_non_finite(marg)}); "
+            f"its platform load (largest |w| = {load:.6g}) is too large for floating-point "
+            "arithmetic or not a number: check the case's inputs (masses, loads, geometry)"
+        )
+    worst = float(np.min(marg))
+    conflict = np.flatnonzero(marg <= worst + max(1e-6 * abs(worst), float(one.tolerance[0])))
+    disc = 2 * len(fam.actuator_names)
+    drives = [fam.constraint_label(k, int(c)) for c in conflict if c != disc]
+    if disc in conflict:
+        what = (
+            fam.constraint_label(k, disc)
+            + " excludes every point meeting "
+            + (" and ".join(drives) if drives else "the drive bounds")
+        )
+    elif not drives:
+        what = "no bound can be named"
+    elif len(drives) == 1:
+        what = f"{drives[0]} cannot hold"
+    else:
+        verb = "both" if len(drives) == 2 else "all"
+        what = f"{', '.join(drives[:-1])} and {drives[-1]} cannot {verb} hold"
+    if disc not in conflict and fam.dim > 0:  # r = 0: one point, no internal force
+        what += f" within {fam.constraint_label(k, disc)}"
+    if fam.dim > 0:
+        what += _what_would_hold(one)
+    return (
+        head + f"{what}; the point returned there (the least drive excess, the internal "
+        f"force held: allocation.least_violation) misses them by {-worst:.6g} N at that sample"
+    )
+
+
+def _count_non_finite(values: Array) -> str:
+    """``"2 NaN, 1 inf"``: how many of ``values`` are NaN and how many ±inf."""
+    nan, inf = int(np.isnan(values).sum()), int(np.isinf(values).sum())
+    return ", ".join(f"{n} {what}" for n, what in ((nan, "NaN"), (inf, "inf")) if n)
+
+
+def _what_would_hold(one: Family) -> str:
+    """What would let the drive bounds of the one sample of ``one`` hold: a clause."""
+    need = float(internal_force_to_hold(one)[0])
+    if need == np.inf:
+        return " (no internal force lets the drive bounds all hold there: relax a drive bound)"
+    if np.isfinite(need) and need > one.radius[0] + one.tolerance[0]:
+        return (
+            f" (every drive bound holds there from ‖f_int‖₂ = {need:.6g} N on: a larger "
+            "internal-force bound would do)"
+        )
+    return ""  # unknown (the solver failed), or within the bound to the tolerance
+
+
+def internal_force_to_hold(fam: Family) -> Array:
+    """The least ‖f_int‖₂ at which every drive bound holds, shape (n,), N.
+
+    minimise ‖λ‖ subject to H λ ≤ h (:meth:`Family.half_planes`), as the
+    cone programme in z = (x, u), x = λ / r: minimise u subject to
+    H x ≤ h / r and ‖x‖ ≤ 1 + u, so ‖λ‖ = r (1 + u). The internal-force
+    bound does not enter.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The least ‖λ‖ = ‖f_int‖₂, N; inf where no λ meets the drive bounds,
+        NaN where Clarabel solved neither.
+    """
+    n, d = fam.n, fam.dim
+    rho = fam.radius[:, None]
+    H, h = fam.half_planes()
+    G = np.concatenate([H, np.zeros((n, H.shape[1], 1))], axis=2)
+    q = np.zeros((n, d + 1))
+    q[:, d] = 1.0
+    t = np.zeros(d + 1)
+    t[d] = -1.0
+    z, status = solve(ConeBatch(np.zeros((n, d + 1, d + 1)), q, G, h / rho, t, d), block=1)
+    out = fam.radius * (1.0 + z[:, d])
+    infeasible = np.array([st == "PrimalInfeasible" for st in status], dtype=bool)
+    return np.asarray(np.where(infeasible, np.inf, out))

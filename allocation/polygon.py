@@ -52,8 +52,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocation.bounds import DriveScales, bounds_from_options, reference_forces, scales
-from allocation.least_violation import held_least_violation
-from allocation.nullspace import Family, family, infeasible_message
+from allocation.least_violation import held_least_violation, infeasible_message
+from allocation.nullspace import Family, family
 from allocation.options import PolygonOptions
 from allocation.planar import (
     Planar,

@@ -83,8 +83,8 @@ from numpy.typing import NDArray
 
 from allocation import conic
 from allocation.bounds import bounds_from_options, reference_forces
-from allocation.least_violation import held_least_violation
-from allocation.nullspace import FEASIBILITY_RTOL, Family, family, infeasible_message
+from allocation.least_violation import held_least_violation, infeasible_message
+from allocation.nullspace import FEASIBILITY_RTOL, Family, family
 from allocation.options import QpOptions
 from allocation.planar import least_violation, project
 from allocation.problem import Allocation, AllocationProblem, SampleStatus, status_array

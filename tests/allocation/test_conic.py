@@ -339,3 +339,48 @@ def test_the_screen_solves_stage_one_once_per_sample(problems, method, monkeypat
     assert sum(solved) == 2 * p.n  # the screen's, then the points' own
     np.testing.assert_array_equal(kept.status, afresh.status)
     np.testing.assert_allclose(kept.f, afresh.f, rtol=0, atol=TOL_BLOCK)
+
+
+def test_drive_bounds_no_internal_force_can_meet_are_named_so(problems):
+    """On 3ppps a Cz bound 50 N below Cz's load: λ moves Cz by under 0.01 N per N, so the
+    drive bounds cannot all hold at any internal force (HiGHS finds their polytope in λ
+    empty at every sample: a second path), and the message says to relax a drive bound,
+    not that the internal-force bound is short. At 4ppps, where caps above need more
+    internal force, the least ‖f_int‖₂ is that of SLSQP's nearest point to 0 in the drive
+    bounds (a third path)."""
+    from scipy.optimize import linprog, minimize
+
+    from allocation.least_violation import internal_force_to_hold
+
+    p = problems["3ppps"]
+    options = {"drive_bounds": {"Cz": [-4000.0, 2350.0]}}
+    fam = family(p, bounds_from_options(p, options))
+    H, h = fam.half_planes()
+    for k in range(fam.n):
+        lp = linprog(np.zeros(fam.dim), A_ub=H[k], b_ub=h[k], bounds=[(None, None)] * fam.dim)
+        assert lp.status == 2  # infeasible
+    assert np.all(internal_force_to_hold(fam) == np.inf)
+    message = get_allocator("qp")(p, options).message
+    assert "no internal force lets the drive bounds all hold there: relax a drive bound" in (
+        message
+    )
+    assert "a larger internal-force bound would do" not in message
+
+    p = problems["4ppps"]
+    options = {"drive_bounds": {"1z": [-4000.0, 1650.0]}, "internal_force": 20.0}
+    fam = family(p, bounds_from_options(p, options))
+    need = internal_force_to_hold(fam)
+    H, h = fam.half_planes()
+    s = 100.0  # λ = s y: SLSQP on numbers of order 1
+    for k in range(0, fam.n, 5):
+        cons = {"type": "ineq", "fun": lambda y, k=k: (h[k] - s * H[k] @ y) / s,
+                "jac": lambda y, k=k: -H[k]}
+        res = minimize(lambda y: y @ y, np.zeros(fam.dim), jac=lambda y: 2 * y,
+                       constraints=[cons], method="SLSQP", options={"ftol": 1e-14})
+        assert res.success, res.message
+        assert need[k] == pytest.approx(s * np.linalg.norm(res.x), rel=1e-6, abs=1e-6)
+    assert np.all(need > 20.0)
+    message = get_allocator("qp")(p, options).message
+    assert f"from ‖f_int‖₂ = {need[0]:.6g} N on: a larger internal-force bound would do" in (
+        message
+    )

@@ -8,8 +8,9 @@ from scipy.optimize import minimize
 
 from allocation import dc, mp, polygon
 from allocation.bounds import bounds_from_options
+from allocation.least_violation import infeasible_message
 from allocation.linear import internal_force_norm
-from allocation.nullspace import family, infeasible_message, nullspace_basis
+from allocation.nullspace import family, nullspace_basis
 from allocation.planar import least_violation, max_margin, project
 from dynamics.mechanism import without_friction
 from dynamics.presets import wang2023

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import qpsolvers
@@ -348,3 +350,22 @@ def test_qp_of_a_redundancy_of_3_agrees_with_the_direct_cone_programme(redundanc
         bad = alloc.status == SampleStatus.INFEASIBLE
         assert bad.any() and not bad.all()
         assert "internal-force bound 3 N" in alloc.message
+
+
+def test_an_infeasible_sample_says_from_what_internal_force_the_drives_hold(soft_problem):
+    """CLASH caps ‖f_int‖ at 3 N where 1z ≤ 1715 N needs more: the message gives the least
+    ‖f_int‖₂ at which every drive bound holds at the first infeasible sample, and qp there is
+    feasible just above that bound and infeasible just below it (a second path: qp's own
+    feasibility test with the bound moved)."""
+    alloc = qp.allocate(soft_problem, CLASH)
+    bad = alloc.status == SampleStatus.INFEASIBLE
+    k = int(np.flatnonzero(bad)[0])
+    found = re.search(r"from ‖f_int‖₂ = ([0-9.e+-]+) N on: a larger internal-force bound "
+                      r"would do", alloc.message)
+    assert found, alloc.message
+    need = float(found.group(1))
+    assert need > CLASH["internal_force"]
+    above = qp.allocate(soft_problem, {**CLASH, "internal_force": need * (1 + 1e-4)})
+    below = qp.allocate(soft_problem, {**CLASH, "internal_force": need * (1 - 1e-4)})
+    assert above.status[k] == SampleStatus.OK, above.message
+    assert below.status[k] == SampleStatus.INFEASIBLE
