@@ -208,6 +208,7 @@ def _inverse_dynamics(
     from dataclasses import replace
 
     from allocation import SampleStatus
+    from allocation.problem import status_count, status_not
     from studies.case import allocation_options
     from studies.compare import MethodRun, metrics
     from studies.limits_check import limits_summary, worst_excess
@@ -232,9 +233,9 @@ def _inverse_dynamics(
     stored = inverse_dynamics_series(result, series)  # only the columns kept are made
     if stored is not None:
         store.write_series(case_id, f"{label}-{method.replace(':', '-')}", stored, case)
-    bad = np.flatnonzero(result.status != SampleStatus.OK)
+    bad = np.flatnonzero(status_not(result.status, SampleStatus.OK))
     if bad.size:
-        beyond = int(np.sum(result.status == SampleStatus.EXCEEDS_LIMITS))
+        beyond = status_count(result.status, SampleStatus.EXCEEDS_LIMITS)
         note = samples_exceed_limits(beyond)
         worst = worst_excess(limits_summary(result, c.limits)) if beyond else ""
         if not beyond:

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from allocation import SampleStatus, get_allocator
+from allocation.problem import status_count
 from dynamics.newton_euler import InverseDynamicsResult
 from posture_align.errors import ConfigError, PostureAlignError
 from studies.allocation_keys import method_and_rule
@@ -100,6 +101,7 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
     internal = internal_force_excess(r.internal_force, case.limits, rel_tol)
     v_int = float(np.max(internal, initial=0.0))
     row: dict[str, Any] = {"method": run.label}
+    exceeding = status_count(r.status, SampleStatus.EXCEEDS_LIMITS)
     peak = drive.max(axis=0)
     for k, name in enumerate(names):
         row[f"peak_drive_{name}"] = float(peak[k])
@@ -115,11 +117,9 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
         max_drive_violation=v_drive,
         max_f_int_violation=v_int,
         limits_rel_tol=float(rel_tol),
-        infeasible_samples=int(
-            np.sum((r.status != SampleStatus.OK) & (r.status != SampleStatus.EXCEEDS_LIMITS))
-        ),
-        exceeds_limits_samples=int(np.sum(r.status == SampleStatus.EXCEEDS_LIMITS)),
-        friction_not_converged=int(np.sum(~r.converged)),
+        infeasible_samples=r.n - status_count(r.status, SampleStatus.OK) - exceeding,
+        exceeds_limits_samples=exceeding,
+        friction_not_converged=r.n - status_count(r.friction_status, SampleStatus.OK),
         seconds=run.seconds,
         seconds_per_sample=run.seconds / r.n,
     )

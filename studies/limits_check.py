@@ -114,7 +114,10 @@ def mark_limits(
 
     ``infeasible`` and ``solver-failed`` samples keep their status.
     """
-    beyond = exceeding(result, limits, rel_tol) & (result.status == SampleStatus.OK)
+    beyond = exceeding(result, limits, rel_tol)
+    if not beyond.any():  # no status compared: the common case costs no pass over them
+        return result
+    beyond &= result.status == SampleStatus.OK
     if not beyond.any():
         return result
     status = result.status.copy()

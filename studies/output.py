@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from allocation.problem import SampleStatus
+from allocation.problem import SampleStatus, status_not
 from dynamics.newton_euler import InverseDynamicsResult
 from dynamics.pose import FULL_COORDINATES
 from studies.standard_json import encode
@@ -229,7 +229,7 @@ def status_column(result: InverseDynamicsResult) -> list[str]:
     status = result.status
     out = np.empty(status.shape, dtype=object)
     out.fill(str(SampleStatus.OK))
-    bad = np.flatnonzero(status != SampleStatus.OK)
+    bad = np.flatnonzero(status_not(status, SampleStatus.OK))
     if bad.size:
         out[bad] = [str(s) for s in status[bad]]
     return list(out.tolist())
