@@ -245,7 +245,33 @@ def data_lines(
         ) from error
     except (UnicodeDecodeError, csv.Error) as error:
         raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
+    check_widths(rows, where)
     return rows
+
+
+def check_widths(rows: list[tuple[int, list[str]]], where: str) -> None:
+    """Refuse a data row with more cells than the header (the first row) has.
+
+    A cell more is a value with no column: a decimal comma (``1234,5``), a
+    stray delimiter or a column the header lost. Which cell belongs where is
+    then a guess, so it is refused, naming the line. A row with fewer cells
+    is its reader's to refuse, naming the empty column.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first such line, its cell count and the header's.
+    """
+    if not rows:
+        return
+    (_, header), width = rows[0], len(rows[0][1])
+    for number, cells in rows[1:]:
+        if len(cells) > width and any(cell.strip() for cell in cells[width:]):
+            raise ConfigError(
+                f"{where}: line {number} has {len(cells)} cells and the header {width} "
+                f"({', '.join(cell.strip() for cell in header)}); expected one cell per "
+                "column (a decimal comma, or a delimiter too many?)"
+            )
 
 
 def _read_table(
@@ -290,6 +316,13 @@ def _locate(
     reader: dict[int, str] = {}
     missing: list[str] = []
     for label, candidates in requests:
+        present = [c for c in candidates if _normalise(c) in names]
+        if len(present) > 1:  # "1z" and "drive_1z": which one is the drive is a guess
+            raise ConfigError(
+                f"{where}: columns {' and '.join(repr(c) for c in present)} could each be "
+                f"{label}'s drive; expected one of them (set {field}.columns.{label} to the "
+                "one to read)"
+            )
         found = next((_normalise(c) for c in candidates if _normalise(c) in names), None)
         if found is None:
             tried = " or ".join(repr(c) for c in candidates)

@@ -148,3 +148,28 @@ def test_two_actuators_on_one_column_are_refused(tmp_path: Path) -> None:
     path = small_log(tmp_path / "a.csv", good_rows())
     with pytest.raises(ConfigError, match="1z and 2x would both read column '1z'"):
         read_log(path, ["1z", "2x"], columns={"2x": "1z"})
+
+
+def test_a_row_with_a_cell_more_than_the_header_is_refused_naming_its_line(
+    tmp_path: Path,
+) -> None:
+    rows = good_rows()
+    rows[4] = "0.4,1704,5,9"  # a value with no column: which is 2x's is a guess
+    path = small_log(tmp_path / "a.csv", rows)
+    with pytest.raises(ConfigError, match=r"line 6 has 4 cells and the header 3 \(t, 1z, 2x\)"):
+        read_log(path, ["1z", "2x"])
+    rows[4] = "0.4,1704,9,"  # a trailing delimiter, nothing in it: read
+    log = read_log(small_log(tmp_path / "b.csv", rows), ["1z", "2x"])
+    assert log.drive[4, 1] == 9.0
+
+
+def test_a_drive_two_columns_could_hold_is_refused_unless_columns_picks_one(
+    tmp_path: Path,
+) -> None:
+    rows = [f"{0.1 * i!r},{1700.0 + i},{1800.0 + i},{5.0 + i}" for i in range(10)]
+    path = small_log(tmp_path / "a.csv", rows, header="t,1z,drive_1z,2x")
+    with pytest.raises(ConfigError, match=r"columns '1z' and 'drive_1z' could each be 1z's "
+                       r"drive; .*set verify\.measured\.columns\.1z"):
+        read_log(path, ["1z", "2x"])
+    log = read_log(path, ["1z", "2x"], columns={"1z": "drive_1z"})
+    assert log.drive[0, 0] == 1800.0

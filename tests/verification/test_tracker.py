@@ -461,3 +461,11 @@ def test_a_greedy_path_ending_on_collinear_points_leaves_the_consensus_its_answe
     fit = fit_with_outliers(p, m, sigma_default=5e-5)
     assert [d.index for d in fit.dropped] == [5]
     np.testing.assert_allclose(fit.q6, np.zeros(6), atol=1e-12)
+
+
+def test_a_point_row_with_a_cell_more_than_the_header_is_refused(tmp_path: Path) -> None:
+    """``A,0,0,0,5`` under ``point,x,y,z``: a decimal comma (``0,5`` for z = 0.5?) or a
+    stray delimiter; which cell is z is a guess."""
+    path = _write(tmp_path / "m.csv", "point,x,y,z\nA,0,0,0,5\nB,1,0,0\nC,0,1,0\n")
+    with pytest.raises(ConfigError, match=r"line 2 has 5 cells and the header 4 .*decimal comma"):
+        read_points(path, "align.measured")
