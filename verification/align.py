@@ -13,7 +13,7 @@ compared times reported are t − τ, on the model's time base.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -25,14 +25,11 @@ from dynamics.trajectory import check_times
 from posture_align.errors import ConfigError
 from verification.compare import SMALL_DRIVE_SHARE
 from verification.denoise import DenoiseOptions, spacing_note, wavelet_denoise
+from verification.log_checks import CONSTANT_TOLERANCE, check_scale, suspect_channels, varying
 from verification.measured import MIN_ROWS, MeasuredLog
 
 __all__ = ["MeasuredComparison", "compare_measured", "estimate_lag"]
 
-#: A model channel whose standard deviation over the window is at most this
-#: fraction of its largest magnitude is taken as constant: it carries no
-#: information on the lag (1e-6 is far above rounding, far below any motion).
-CONSTANT_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,7 +62,12 @@ class MeasuredComparison:
         Root mean square of denoised − model over ``t``, N.
     notes : tuple of str
         Warnings and facts worth reporting (uneven sampling, samples dropped
-        outside the model's span, how the lag was found).
+        outside the model's span, how the lag was found, channels that do not
+        follow their model drive and why).
+    suspect : tuple of str
+        The actuators whose log does not follow their model drive at the lag
+        (:func:`verification.log_checks.suspect_channels`: a sign flipped,
+        columns swapped, a loose fit); an estimated lag is that of the others.
     """
 
     actuators: tuple[str, ...]
@@ -78,6 +80,7 @@ class MeasuredComparison:
     max_deviation_pct: NDArray[np.float64]
     rms_deviation: NDArray[np.float64]
     notes: tuple[str, ...] = ()
+    suspect: tuple[str, ...] = ()
 
     @property
     def deviation(self) -> NDArray[np.float64]:
@@ -95,9 +98,9 @@ class MeasuredComparison:
             ``max_deviation_pct``, ``rms_deviation_N``, ``p99_deviation_N``
             (the 99th percentile of |denoised − model|: what a few spikes
             the denoising keeps leave of the largest), ``t_max_deviation_s``
-            (the model time of the largest), ``peak_model_N``; ``notes`` as a
-            list. A non-finite figure (the percentage of a zero model drive)
-            is None.
+            (the model time of the largest), ``peak_model_N``;
+            ``suspect_channels`` and ``notes`` as lists. A non-finite figure
+            (the percentage of a zero model drive) is None.
         """
         peak = np.max(np.abs(self.model), axis=0)
         dev = np.abs(self.deviation)
@@ -120,6 +123,7 @@ class MeasuredComparison:
             "p99_deviation_N": per_actuator(np.percentile(dev, 99.0, axis=0)),
             "t_max_deviation_s": per_actuator(self.t[np.argmax(dev, axis=0)]),
             "peak_model_N": per_actuator(peak),
+            "suspect_channels": list(self.suspect),
             "notes": list(self.notes),
         }
 
@@ -283,12 +287,29 @@ def compare_measured(
         )
     notes = [note for note in (spacing_note(log.t),) if note is not None]
     denoised = wavelet_denoise(log.drive, denoise, field)
+    notes += check_scale(denoised, ym, log.actuators, field)
     if time_offset is None:
         lag = estimate_lag(log.t, denoised, tm, ym, max_lag, field=field)
-        notes.append(f"lag {lag:+.6g} s estimated by least squares within ±{max_lag:g} s")
+        said = f"lag {lag:+.6g} s estimated by least squares within ±{max_lag:g} s"
+        suspect, why = _suspects(log, denoised, tm, ym, lag)
+        kept = ~suspect & varying(ym)
+        if suspect.any() and kept.any():  # the lag again, on the channels that follow the model
+            first = lag
+            lag = estimate_lag(log.t, denoised[:, kept], tm, ym[:, kept], max_lag, field=field)
+            suspect, why = _suspects(log, denoised, tm, ym, lag)
+            names = [a for a, s in zip(log.actuators, suspect, strict=True) if s]
+            said = (
+                f"lag {lag:+.6g} s estimated by least squares within ±{max_lag:g} s on "
+                f"{', '.join(a for a, k in zip(log.actuators, kept, strict=True) if k)}, "
+                f"without {', '.join(names) or 'the channels below'}, which do not follow "
+                f"their model drives (on all the channels it came out {first:+.6g} s)"
+            )
+        notes += [said, *why]
     else:
         lag = _check_offset(time_offset, field)
         notes.append(f"lag {lag:+.6g} s given by {field}.time_offset")
+        suspect, why = _suspects(log, denoised, tm, ym, lag)
+        notes += why
     shifted = log.t - lag
     # A round-off lag (an exact log) must not drop the end samples.
     slack = 1e-9 * float(np.median(np.diff(log.t)))
@@ -304,7 +325,25 @@ def compare_measured(
         notes.append(f"{log.n - count} of {log.n} log samples lie outside the model's span")
     t = shifted[inside]
     model = np.asarray(CubicSpline(tm, ym, axis=0)(t), dtype=np.float64)
-    return _comparison(log.actuators, lag, t, model, log.drive[inside], denoised[inside], notes)
+    cmp = _comparison(log.actuators, lag, t, model, log.drive[inside], denoised[inside], notes)
+    kept_out = tuple(a for a, s in zip(log.actuators, suspect, strict=True) if s)
+    return replace(cmp, suspect=kept_out)
+
+
+def _suspects(
+    log: MeasuredLog,
+    denoised: NDArray[np.float64],
+    tm: NDArray[np.float64],
+    ym: NDArray[np.float64],
+    lag: float,
+) -> tuple[NDArray[np.bool_], list[str]]:
+    """:func:`~verification.log_checks.suspect_channels` on the log shifted by ``lag``, s."""
+    shifted = log.t - lag
+    inside = (shifted >= tm[0]) & (shifted <= tm[-1])
+    if np.count_nonzero(inside) < MIN_ROWS:  # too little overlap: the caller says so
+        return np.zeros(len(log.actuators), dtype=bool), []
+    model = np.asarray(CubicSpline(tm, ym, axis=0)(shifted[inside]), dtype=np.float64)
+    return suspect_channels(denoised[inside], model, log.actuators)
 
 
 def _comparison(

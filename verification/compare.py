@@ -194,7 +194,10 @@ class SimulationComparison:
             },
             "internal_force": {
                 "sim_max_N": float(self.internal_force_sim.max()),
+                "t_sim_max_s": float(self.t[np.argmax(self.internal_force_sim)]),
+                "sim_p99_N": float(np.percentile(self.internal_force_sim, 99.0)),
                 "model_max_N": float(self.internal_force_model.max()),
+                "t_model_max_s": float(self.t[np.argmax(self.internal_force_model)]),
                 "max_abs_difference_N": float(
                     np.abs(self.internal_force_sim - self.internal_force_model).max()
                 ),

@@ -23,15 +23,20 @@ def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
     rows = [
         heading,
         f"  {'actuator':<9}{'control':<10}{'max |diff| N':>14}{'max %':>10}{'RMS N':>10}"
-        f"{'99 % N':>10}",
+        f"{'99 % N':>10}{'at t s':>11}",
     ]
     for name, d in summary["drives"].items():
         pct = "–" if d["max_pct"] is None else f"{d['max_pct']:.4f}"
         rows.append(
             f"  {name:<9}{d['controlled']:<10}{d['max_abs_N']:>14.4f}{pct:>10}"
-            f"{d['rms_N']:>10.4f}{d['p99_N']:>10.4f}"
+            f"{d['rms_N']:>10.4f}{d['p99_N']:>10.4f} {_time(d['t_max']):>10}"
         )
     return rows
+
+
+def _time(t: float) -> str:
+    """A time for a table column, s: 6 significant digits, and 0 for round-off (|t| < 1 ns)."""
+    return f"{(t if abs(t) >= 1e-9 else 0.0):.6g}"
 
 
 def _simulate(
@@ -81,6 +86,7 @@ def _simulate(
         )
     sim = summary["simulation"]
     track = summary["model"]["tracking"]
+    inner = summary["model"]["internal_force"]
     lines = [
         f"simulated {case.trajectory.t[-1] - case.trajectory.t[0]:.6g} s in "
         f"{sim['wall_time_s']:.2f} s ({sim['steps']} steps of {sim['timestep_s']:.3g} s); "
@@ -98,8 +104,10 @@ def _simulate(
         f"tracking: max {track['max_position_error_mm']:.4g} mm, "
         f"{track['max_angle_error_deg']:.4g}° (design accuracy 0.5 mm, 0.5°: "
         f"{track['accuracy'].upper() if track['accuracy'] != 'within' else 'within'})",
-        f"internal force: simulation max {summary['model']['internal_force']['sim_max_N']:.4g} N, "
-        f"model ({method}) max {summary['model']['internal_force']['model_max_N']:.4g} N"
+        f"internal force: simulation max {inner['sim_max_N']:.4g} N at t = "
+        f"{_time(inner['t_sim_max_s'])} s (99 % of samples within {inner['sim_p99_N']:.4g} N), "
+        f"model ({method}) max {inner['model_max_N']:.4g} N at t = "
+        f"{_time(inner['t_model_max_s'])} s"
         + (
             ""
             if summary["dc_with_servo_compliance"] is None
@@ -207,11 +215,11 @@ def _measured(
             f"Measured (denoised, {mcfg.wavelet}) against the model ({method}) — {case.name}",
         )
     rows = [
-        f"measured log {given.path}: {log.t.size} samples, lag {cmp.lag:.4g} s "
+        f"measured log {given.path}: {log.t.size} samples, lag {_time(cmp.lag)} s "
         f"({'given' if mcfg.time_offset is not None else 'estimated'}), model {method} "
         "with friction",
         f"  {'actuator':<9}{'max dev N':>12}{'max dev %':>12}{'RMS N':>12}{'99 % N':>12}"
-        f"{'at t s':>10}",
+        f"{'at t s':>11}",
     ]
     p99, at = summary["p99_deviation_N"], summary["t_max_deviation_s"]
     for a, name in enumerate(cmp.actuators):
@@ -219,7 +227,7 @@ def _measured(
         pct_s = "–" if pct is None or not math.isfinite(pct) else f"{pct:.3f}"
         rows.append(
             f"  {name:<9}{cmp.max_deviation[a]:>12.3f}{pct_s:>12}{cmp.rms_deviation[a]:>12.3f}"
-            f"{p99[name]:>12.3f}{at[name]:>10.4g}"
+            f"{p99[name]:>12.3f} {_time(at[name]):>10}"
         )
     rows += [f"note: {n}" for n in cmp.notes]
     print("\n".join(rows))

@@ -154,3 +154,74 @@ def test_a_log_on_unix_time_is_named_with_its_span_readable() -> None:
     text = str(err.value)
     assert "the log (1718000000 to 1718000020 s) and the model (0 to 20 s)" in text
     assert "a clock of another origin, such as Unix time?" in text
+
+
+@pytest.fixture(scope="module")
+def paper_drives() -> tuple[np.ndarray, np.ndarray]:
+    """The paper case's model drives (1z, 2x, 2z, 3z, 4z), rigid, no friction: t (n,), (n, 5)."""
+    from dynamics.mechanism import without_friction
+    from dynamics.newton_euler import inverse_dynamics
+    from dynamics.presets import wang2023
+    from dynamics.trajectory import paper_trajectory
+
+    result = inverse_dynamics(without_friction(wang2023()), paper_trajectory(), "dc")
+    return result.t, result.drive
+
+
+@pytest.mark.parametrize(("how", "named", "said"), [
+    ("sign", ("3z",), "3z correlates with its model drive at r = -1.000: its sign flipped"),
+    ("swap", ("2z", "3z"), "2z follows the model's 3z (r = 1.000) more closely than its own"),
+])
+def test_a_wrong_channel_is_named_and_the_lag_is_that_of_the_others(
+    paper_drives, how, named, said
+) -> None:
+    """The paper's drives logged 0.25 s late at 1 kHz, 3z's sign flipped or 2z and 3z
+    swapped: on all the channels the least-squares lag is pulled off by the wrong ones
+    (measured: 0.368 s and 0.303 s); the comparison names them, estimates the lag on the
+    others, and the others then match the model as the clean log does."""
+    from scipy.interpolate import CubicSpline
+
+    tm, ym = paper_drives
+    names = ("1z", "2x", "2z", "3z", "4z")
+    t = np.arange(0.25, 20.0, 1e-3)
+    drive = CubicSpline(tm, ym, axis=0)(t - 0.25)
+    wrong = drive.copy()
+    if how == "sign":
+        wrong[:, 3] = -wrong[:, 3]
+    else:
+        wrong[:, [2, 3]] = wrong[:, [3, 2]]
+    all_channels = estimate_lag(t, wrong, tm, ym, 1.0)
+    assert abs(all_channels - 0.25) > 0.02  # the bias the check removes
+    cmp = compare_measured(MeasuredLog(t, wrong, names, "log", "N"), tm, ym,
+                           denoise=DenoiseOptions())
+    clean = compare_measured(MeasuredLog(t, drive, names, "log", "N"), tm, ym,
+                             denoise=DenoiseOptions())
+    assert cmp.suspect == named and clean.suspect == ()
+    assert any(said in note for note in cmp.notes), cmp.notes
+    assert abs(cmp.lag - 0.25) < 1e-4 and abs(clean.lag - 0.25) < 1e-4
+    good = [k for k, a in enumerate(names) if a not in named]
+    np.testing.assert_allclose(cmp.max_deviation[good], clean.max_deviation[good], atol=1e-3)
+    assert cmp.summary()["suspect_channels"] == list(named)
+
+
+def test_a_noisy_clean_log_names_no_channel() -> None:
+    """No false alarm: 40 noisy logs (σ = 1 % of each level, 2x's 8 N swing against 0.2 N of
+    noise) name no suspect channel."""
+    for seed in range(40):
+        cmp = compare_measured(synthetic_log(seed=seed), model_times(), truth(model_times()),
+                               denoise=DenoiseOptions())
+        assert cmp.suspect == (), (seed, cmp.notes)
+
+
+def test_a_log_in_kilonewtons_is_refused_with_the_unit_named() -> None:
+    t = log_times()
+    log = MeasuredLog(t, noisy(t, seed=3, lag=TAU) / 1000.0, ACTUATORS, "synthetic", "N")
+    with pytest.raises(ConfigError, match=r"the log's drives are 0\.001 times the model's "
+                       r"\(peaks 1z 1\.7\d+ against 1760 N.*in kN, or motor currents"):
+        compare_measured(log, model_times(), truth(model_times()), denoise=DenoiseOptions())
+    one = noisy(t, seed=3, lag=TAU)
+    one[:, 0] /= 1000.0  # one channel only: a note, the comparison goes on
+    cmp = compare_measured(MeasuredLog(t, one, ACTUATORS, "synthetic", "N"), model_times(),
+                           truth(model_times()), denoise=DenoiseOptions())
+    assert any(note.startswith("1z: the log's peak |drive| 1.7") and "another unit" in note
+               for note in cmp.notes), cmp.notes
