@@ -156,6 +156,54 @@ def limits_summary(
     }
 
 
+def log_limits_summary(
+    comparison: Any, limits: Limits, rel_tol: float = REL_TOL
+) -> dict[str, Any]:
+    """Where a measured log's denoised drives leave the drive bounds, JSON-ready (N and s).
+
+    Parameters
+    ----------
+    comparison : MeasuredComparison
+        The log against the model (:func:`verification.align.compare_measured`):
+        its ``t`` (n,), s, on the model's clock, and ``denoised`` (n, k), N, in
+        the order of ``limits.drive``.
+    limits : Limits
+        The case's limits.
+    rel_tol : float, optional
+        The tolerance of the limits check (:func:`tolerance`).
+
+    Returns
+    -------
+    dict
+        ``count`` samples beyond a bound, ``first_t_s`` (None if none),
+        ``drive`` the largest excess per actuator, N, and ``worst``: the
+        ``actuator``, ``value_N``, ``side`` (``lower``/``upper``),
+        ``bound_N``, ``excess_N`` and ``t_s`` of the largest (None if none).
+    """
+    drive = np.asarray(comparison.denoised, dtype=float)
+    dex = drive_excess(drive, limits, rel_tol)
+    beyond = np.flatnonzero((dex > 0).any(axis=1))
+    names = tuple(comparison.actuators)
+    worst = None
+    if beyond.size:
+        i, a = np.unravel_index(int(np.argmax(dex)), dex.shape)
+        upper = drive[i, a] > limits.drive[a, 1]
+        worst = {
+            "actuator": names[a],
+            "value_N": float(drive[i, a]),
+            "side": "upper" if upper else "lower",
+            "bound_N": float(limits.drive[a, 1 if upper else 0]),
+            "excess_N": float(dex[i, a]),
+            "t_s": float(comparison.t[i]),
+        }
+    return {
+        "count": int(beyond.size),
+        "first_t_s": float(comparison.t[beyond[0]]) if beyond.size else None,
+        "drive": {n: float(v) for n, v in zip(names, dex.max(axis=0, initial=0.0), strict=True)},
+        "worst": worst,
+    }
+
+
 def format_limits(entry: dict[str, Any]) -> str:
     """One terminal line on an ``exceeds_limits`` entry ('' when every sample is within)."""
     if not entry["count"]:

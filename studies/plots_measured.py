@@ -5,18 +5,28 @@ from __future__ import annotations
 from os import PathLike
 from pathlib import Path
 
-from studies.plots import _pyplot
+import numpy as np
+from numpy.typing import NDArray
+
+from studies.limits_check import REL_TOL
+from studies.plots import Bounded, Series, _pyplot, draw_bounded
 from verification.align import MeasuredComparison
 
 
 def plot_measured(
-    path: str | PathLike[str], comparison: MeasuredComparison, title: str = ""
+    path: str | PathLike[str],
+    comparison: MeasuredComparison,
+    title: str = "",
+    bounds: NDArray[np.float64] | None = None,
 ) -> None:
     """Measured and model drives per actuator, and their deviation, as a PNG.
 
     One panel per actuator shows the raw log (light), the denoised log and
-    the model against the compared time (model time base); a bottom panel
-    shows the deviation denoised − model of every actuator, N.
+    the model against the compared time (model time base), with the
+    actuator's drive bounds as every force plot draws them
+    (:func:`studies.plots.draw_bounded`: a bound far from the data named as
+    out of view, samples beyond it marked); a bottom panel shows the
+    deviation denoised − model of every actuator, N.
 
     Parameters
     ----------
@@ -26,6 +36,8 @@ def plot_measured(
         The comparison to draw.
     title : str, optional
         Figure title; a default naming the lag when empty.
+    bounds : ndarray, shape (k, 2), optional
+        Lower and upper drive bound of each actuator, N (default: none drawn).
     """
     plt = _pyplot()
     names = comparison.actuators
@@ -33,7 +45,7 @@ def plot_measured(
     fig, axes = plt.subplots(
         k + 1,
         1,
-        figsize=(8, 1.9 * k + 2.2),
+        figsize=(9, 1.9 * k + 2.2),
         sharex=True,
         squeeze=False,
         height_ratios=[2.0] * k + [1.6],
@@ -42,20 +54,30 @@ def plot_measured(
     t = comparison.t
     for a, (ax, name) in enumerate(zip(axes[:k, 0], names, strict=True)):
         ax.plot(t, comparison.raw[:, a], color="0.75", lw=0.5, label="measured (raw)")
-        ax.plot(t, comparison.denoised[:, a], color="C0", lw=1.0, label="measured (denoised)")
-        ax.plot(t, comparison.model[:, a], color="C3", lw=1.0, ls="--", label="model")
-        ax.set_ylabel(f"drive {name} (N)")
-        ax.grid(True, alpha=0.3)
+        panel = Bounded(
+            name=name,
+            unit="N",
+            lower=None if bounds is None else float(bounds[a, 0]),
+            upper=None if bounds is None else float(bounds[a, 1]),
+            column=a,
+            what=f"drive {name}",
+        )
+        series = [
+            Series("measured (denoised)", t, comparison.denoised),
+            Series("model", t, comparison.model),
+        ]
+        draw_bounded(ax, series, panel, ["C0", "C1"], REL_TOL)
         pct = float(comparison.max_deviation_pct[a])
+        suspect = " — does not follow its model drive (see the notes)" if (
+            name in comparison.suspect
+        ) else ""
         ax.set_title(
             f"{name}: max |deviation| {float(comparison.max_deviation[a]):.3g} N ({pct:.3g} %), "
-            f"RMS {float(comparison.rms_deviation[a]):.3g} N",
+            f"RMS {float(comparison.rms_deviation[a]):.3g} N{suspect}",
             fontsize=8,
             loc="left",
         )
-    fig.legend(
-        *axes[0, 0].get_legend_handles_labels(), loc="outside lower center", fontsize=7, ncol=3
-    )
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=6)
     bottom = axes[k, 0]
     for a, name in enumerate(names):
         bottom.plot(t, comparison.deviation[:, a], lw=0.8, label=name)

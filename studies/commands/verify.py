@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from studies.commands.common import (
+    EXIT_INFEASIBLE,
     EXIT_OK,
     infeasible_exit,
     load_case_arg,
@@ -197,9 +198,10 @@ def _measured(
             zip(log.actuators, map(float, noise_sigma(log.drive, given.denoise)), strict=True)
         ),
     }
-    from studies.limits_check import limits_summary
+    from studies.limits_check import limits_summary, log_limits_summary
 
     summary["exceeds_limits"] = limits_summary(model, case.limits)
+    summary["log_exceeds_limits"] = log_beyond = log_limits_summary(cmp, case.limits)
     names = ["t"]
     cols = [cmp.t]
     for a, name in enumerate(cmp.actuators):
@@ -213,6 +215,7 @@ def _measured(
             out / "measured.png",
             cmp,
             f"Measured (denoised, {mcfg.wavelet}) against the model ({method}) — {case.name}",
+            bounds=case.limits.drive,
         )
     rows = [
         f"measured log {given.path}: {log.t.size} samples, lag {_time(cmp.lag)} s "
@@ -230,8 +233,18 @@ def _measured(
             f"{p99[name]:>12.3f} {_time(at[name]):>10}"
         )
     rows += [f"note: {n}" for n in cmp.notes]
+    if log_beyond["count"]:
+        worst = log_beyond["worst"]
+        rows.append(
+            f"the log leaves the drive bounds at {log_beyond['count']} of {cmp.t.size} samples "
+            f"(denoised; first at t = {_time(log_beyond['first_t_s'])} s): worst "
+            f"{worst['actuator']} "
+            f"{worst['value_N']:.6g} N, {worst['excess_N']:.4g} N beyond its {worst['side']} "
+            f"bound {worst['bound_N']:g} N at t = {_time(worst['t_s'])} s"
+        )
     print("\n".join(rows))
-    return summary, infeasible_exit(model, f"model for the log ({method})", case.limits)
+    code = infeasible_exit(model, f"model for the log ({method})", case.limits)
+    return summary, code if code != EXIT_OK or not log_beyond["count"] else EXIT_INFEASIBLE
 
 
 def _as_run(args: argparse.Namespace, case: Any, method: str) -> Any:

@@ -406,3 +406,41 @@ def test_the_reports_config_names_the_log_so_that_it_is_found_from_any_folder(tm
     assert config["verify"]["measured"]["file"] == str(log.resolve())
     case_json = json.loads((tmp_path / "o" / "case.json").read_text())
     assert case_json == config  # the report's config is the case file it writes
+
+
+def test_a_log_beyond_a_drive_bound_is_said_exits_3_and_is_drawn(tmp_path, capsys, monkeypatch):
+    """1z logged 2600 N above the model for 1 s (about 4.3 kN against its 4000 N bound): the
+    log is checked against [limits] as the model is, exit 3, and measured.png draws the
+    bounds (the check's own count, from measured.csv's denoised column: a second path)."""
+    import studies.plots_measured as plots_measured
+
+    log, names = synthetic_log(tmp_path)
+    lines = log.read_text().splitlines()
+    out_lines = [lines[0]]
+    for line in lines[1:]:
+        cells = line.split(",")
+        if 2.0 <= float(cells[0]) <= 3.0:
+            cells[1 + names.index("1z")] = repr(float(cells[1 + names.index("1z")]) + 2600.0)
+        out_lines.append(",".join(cells))
+    log.write_text("\n".join(out_lines) + "\n")
+    drawn = {}
+    real = plots_measured.draw_bounded
+
+    def spy(ax, series, panel, colours, rel_tol):
+        drawn[panel.name] = (panel.lower, panel.upper)
+        return real(ax, series, panel, colours, rel_tol)
+
+    monkeypatch.setattr(plots_measured, "draw_bounded", spy)
+    code, out, err = verify_log(tmp_path, capsys, log, names)
+    assert code == 3, err
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())["measured"]
+    beyond = report["log_exceeds_limits"]
+    data = np.genfromtxt(tmp_path / "o" / "measured.csv", delimiter=",", names=True)
+    assert beyond["count"] == int(np.sum(data["denoised_1z"] > 4000.0 * (1 + 1e-9)))
+    assert beyond["count"] > 500
+    assert beyond["worst"]["actuator"] == "1z" and beyond["worst"]["side"] == "upper"
+    assert beyond["worst"]["excess_N"] == pytest.approx(data["denoised_1z"].max() - 4000.0)
+    assert "the log leaves the drive bounds at" in out and "beyond its upper bound 4000 N" in out
+    assert drawn["1z"] == (-4000.0, 4000.0) and set(drawn) == set(names)
+    assert report["suspect_channels"] == ["1z"]  # and the lag is the others'
+    assert abs(report["lag_s"] - 0.05) < 5e-3
