@@ -376,6 +376,8 @@ class MeasuredConfig(_Model):
     mode: Literal["soft", "hard"] = "soft"
     time_offset: float | None = None
     max_lag: float = Field(default=1.0, gt=0)
+    #: Largest accepted max deviation, % of each actuator's peak |model drive| (None: no verdict).
+    acceptance_pct: float | None = Field(default=None, gt=0)
 
 
 class VerifyConfig(_Model):

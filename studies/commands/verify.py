@@ -146,6 +146,7 @@ def _read_measured(args: argparse.Namespace, case: Any, measured: str) -> _Log:
     if args.level is not None:
         mcfg = mcfg.model_copy(update={"level": args.level})
     path = Path(measured)
+    _check_force_constants(mcfg, case.mechanism.actuator_names)
     log = read_log(
         path,
         case.mechanism.actuator_names,
@@ -160,6 +161,25 @@ def _read_measured(args: argparse.Namespace, case: Any, measured: str) -> _Log:
     denoise.validate("verify.measured")
     denoise.resolve_level(log.n, "verify.measured")
     return _Log(path=path, log=log, denoise=denoise, config=mcfg)
+
+
+def _check_force_constants(mcfg: Any, actuators: tuple[str, ...]) -> None:
+    """Refuse a force constant of no actuator of the machine; say those a log in N ignores."""
+    import logging
+
+    from posture_align.errors import ConfigError
+
+    unknown = [name for name in mcfg.force_constant if name not in actuators]
+    if unknown:
+        raise ConfigError(
+            f"verify.measured.force_constant.{unknown[0]}: {unknown[0]!r} is not an actuator "
+            f"of this machine; expected one of {', '.join(actuators)}"
+        )
+    if mcfg.force_constant and mcfg.unit == "N":
+        logging.getLogger(__name__).warning(
+            "verify.measured.force_constant is given but unit = 'N': the log is read as "
+            "forces in N and the force constants are not used (set unit = 'A' for currents)"
+        )
 
 
 def _measured(
@@ -233,6 +253,10 @@ def _measured(
             f"{p99[name]:>12.3f} {_time(at[name]):>10}"
         )
     rows += [f"note: {n}" for n in cmp.notes]
+    verdict = _acceptance(cmp, mcfg.acceptance_pct)
+    if verdict is not None:
+        summary["acceptance"] = verdict
+        rows.append(verdict["line"])
     if log_beyond["count"]:
         worst = log_beyond["worst"]
         rows.append(
@@ -244,7 +268,43 @@ def _measured(
         )
     print("\n".join(rows))
     code = infeasible_exit(model, f"model for the log ({method})", case.limits)
-    return summary, code if code != EXIT_OK or not log_beyond["count"] else EXIT_INFEASIBLE
+    failed = log_beyond["count"] or (verdict is not None and verdict["beyond"])
+    return summary, code if code != EXIT_OK or not failed else EXIT_INFEASIBLE
+
+
+def _acceptance(cmp: Any, accept_pct: float | None) -> dict[str, Any] | None:
+    """The verdict of ``[verify.measured] acceptance_pct`` on the comparison (None without it).
+
+    Each actuator whose largest deviation has a percentage (it carries a
+    share of the load) is within or beyond the accepted percentage of its
+    peak model drive; one without (2x, a few N) is not judged.
+    """
+    if accept_pct is None:
+        return None
+    within: list[str] = []
+    beyond: list[str] = []
+    unjudged: list[str] = []
+    for a, name in enumerate(cmp.actuators):
+        pct = float(cmp.max_deviation_pct[a])
+        (unjudged if not math.isfinite(pct) else within if pct <= accept_pct else beyond).append(
+            name
+        )
+    pct_of = dict(zip(cmp.actuators, map(float, cmp.max_deviation_pct), strict=True))
+    said = (
+        f"beyond the accepted {accept_pct:g} %: "
+        + ", ".join(f"{n} {pct_of[n]:.3g} %" for n in beyond)
+        if beyond
+        else f"within the accepted {accept_pct:g} %"
+    )
+    if unjudged:
+        said += f" ({', '.join(unjudged)} not judged: under 1 % of the largest drive, read in N)"
+    return {
+        "accept_pct": accept_pct,
+        "within": within,
+        "beyond": beyond,
+        "not_judged": unjudged,
+        "line": f"acceptance: the log's largest deviations are {said}",
+    }
 
 
 def _as_run(args: argparse.Namespace, case: Any, method: str) -> Any:

@@ -444,3 +444,52 @@ def test_a_log_beyond_a_drive_bound_is_said_exits_3_and_is_drawn(tmp_path, capsy
     assert drawn["1z"] == (-4000.0, 4000.0) and set(drawn) == set(names)
     assert report["suspect_channels"] == ["1z"]  # and the lag is the others'
     assert abs(report["lag_s"] - 0.05) < 5e-3
+
+
+@pytest.mark.parametrize(("accept", "code", "said"), [
+    (20.0, 0, "acceptance: the log's largest deviations are within the accepted 20 %"),
+    (0.01, 3, "acceptance: the log's largest deviations are beyond the accepted 0.01 %: 1z "),
+])
+def test_an_acceptance_percentage_gives_a_verdict_and_its_exit_code(
+    tmp_path, capsys, accept, code, said
+):
+    """σ = 5 N: the denoised log's largest deviations are about 0.1 % of the z drives' 1.7 kN
+    and about 9 % of 2x's 30 N (test above), so all within 20 % and all beyond 0.01 %."""
+    log, names = synthetic_log(tmp_path)
+    case = write(tmp_path, MEASURED_CASE.format(step=0.01) + MEASURED_KEYS.format(
+        columns=", ".join(f'"{n}" = "I_{n}"' for n in names), extra=f"acceptance_pct = {accept}"))
+    got, out, err = run(capsys, "verify", case, "--measured", log, "--no-simulation", "--out",
+                        tmp_path / "o", "--no-plots")
+    assert got == code, err
+    assert said in out
+    report = json.loads((tmp_path / "o" / "verify.json").read_text())["measured"]
+    verdict = report["acceptance"]
+    pct = report["max_deviation_pct"]
+    assert verdict["not_judged"] == [n for n in names if pct[n] is None] == []
+    assert sorted(verdict["within"] + verdict["beyond"]) == sorted(names)
+    assert all(pct[n] <= accept for n in verdict["within"])
+    assert all(pct[n] > accept for n in verdict["beyond"])
+    assert (verdict["beyond"] == []) == (code == 0)
+
+
+def test_force_constants_of_no_actuator_are_refused_and_unused_ones_said(
+    tmp_path, capsys, caplog
+):
+    import logging
+
+    log, names = synthetic_log(tmp_path)
+    columns = ", ".join(f'"{n}" = "I_{n}"' for n in names)
+    bad = write(tmp_path, MEASURED_CASE.format(step=0.01) + MEASURED_KEYS.format(
+        columns=columns, extra='unit = "A"\nforce_constant = { "5z" = 3.0 }'), "bad.toml")
+    code, _, err = run(capsys, "verify", bad, "--measured", log, "--no-simulation", "--out",
+                       tmp_path / "o", "--no-plots")
+    assert code == 2
+    assert "verify.measured.force_constant.5z: '5z' is not an actuator of this machine" in err
+    unused = write(tmp_path, MEASURED_CASE.format(step=0.01) + MEASURED_KEYS.format(
+        columns=columns, extra='force_constant = { "1z" = 3.0 }'), "unused.toml")
+    with caplog.at_level(logging.WARNING):
+        code, _, err = run(capsys, "verify", unused, "--measured", log, "--no-simulation",
+                           "--out", tmp_path / "o2", "--no-plots")
+    assert code == 0, err
+    assert any("force constants are not used (set unit = 'A' for currents)" in r.getMessage()
+               for r in caplog.records)
