@@ -81,6 +81,11 @@ class Ranking(NamedTuple):
         The cases of the analysis.
     idle : int
         Cases left out because no strategy ran there (every row failed).
+    hopeless : int
+        Cases left out because no strategy held every limit there (every row
+        infeasible, beyond a limit or failed, not all failed): they tell no
+        strategy from another, and counted against each they would leave none
+        eligible.
     eligible : tuple of str
         The strategies that held every limit in every case where some strategy ran.
     flagged : dict
@@ -102,6 +107,7 @@ class Ranking(NamedTuple):
     eligible: tuple[str, ...]
     flagged: dict[str, tuple[int, int]]
     tie: float | None = None
+    hopeless: int = 0
 
 
 def ranked_metrics(rows: list[dict[str, Any]]) -> list[str]:
@@ -186,6 +192,8 @@ def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) ->
     ran = [
         c for c, rows in by_case.items() if any(r.get("status") != "failed" for r in rows.values())
     ]
+    hopeless = [c for c in ran if not any(holds_limits(r) for r in by_case[c].values())]
+    ran = [c for c in ran if c not in hopeless]
     flagged: dict[str, tuple[int, int]] = {}
     for s in strategies:
         broke = failed = 0
@@ -228,10 +236,11 @@ def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) ->
                 wins=wins,
                 used=len(used),
                 cases=len(by_case),
-                idle=len(by_case) - len(ran),
+                idle=len(by_case) - len(ran) - len(hopeless),
                 eligible=tuple(eligible),
                 flagged=flagged,
                 tie=tie,
+                hopeless=len(hopeless),
             )
         )
     return out
@@ -284,13 +293,17 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
     best = best_strategies(rows, grid)
     lines = []
     for b in best:
-        ran = b.cases - b.idle
+        ran = b.cases - b.idle - b.hopeless
         left = [f"{b.idle} where no strategy ran"] if b.idle else []
+        if b.hopeless:
+            left.append(f"{b.hopeless} where no strategy held every limit")
         if b.used < ran and b.eligible:
             left.append(f"{ran - b.used} without a value of every eligible strategy")
         compared = f"{b.used} of {b.cases}" + (f" (left out: {', '.join(left)})" if left else "")
         if not b.eligible:  # nothing to compare: no count of cases "without a value" of none
-            compared = f"none of {b.cases}: no strategy eligible"
+            compared = f"none of {b.cases}: no strategy eligible" + (
+                f" (left out: {', '.join(left)})" if left else ""
+            )
         if b.best:
             name = b.best
         elif not b.eligible:
@@ -316,9 +329,14 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
             "<p>Lower is better. The strategies of each analysis are compared like for like: "
             "a strategy that broke a drive or internal-force limit (or was infeasible) "
             "in any case, or failed in any case, is <strong>not eligible</strong> — never "
-            "named best; the last column says in how many cases. The eligible strategies "
-            "held every limit in every case, and each mean is over the same cases: every "
-            "case where some strategy ran. A limit is broken beyond the tolerance its "
+            "named best; the last column says in how many cases. A plan row with samples "
+            "its re-check found infeasible (<code>infeasible_samples</code>) is not eligible "
+            "either, even within its <code>violation_tol</code>. A case where no strategy "
+            "held every limit (a load no strategy carries) tells none from another: it is "
+            "left out and counted. The eligible strategies "
+            "held every limit in every other case, and each mean is over the same cases: every "
+            "case where some strategy ran and one held the limits. A limit is broken beyond "
+            "the tolerance its "
             "status is set by: max(r × m, 1e-9 N), m a drive's larger bound magnitude "
             "max(|lower|, |upper|) (the internal force's bound), r the row's "
             "<code>limits_rel_tol</code>, 1e-9 for an inverse dynamics and the plan's "

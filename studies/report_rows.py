@@ -55,8 +55,19 @@ def beyond(row: dict[str, Any], key: str) -> bool | None:
 
 
 def holds_limits(row: dict[str, Any]) -> bool:
-    """Whether a row is ok and holds every drive and internal-force limit (:func:`beyond`)."""
+    """Whether a row is ok and holds every drive and internal-force limit (:func:`beyond`).
+
+    A row with ``infeasible_samples`` does not, even when its excesses are
+    within its tolerance: a plan re-checked by a limit-aware allocation that
+    found samples no allocation holds within the strict bounds (a free plan
+    riding a bound between its grid points) is ``ok`` at its
+    ``violation_tol``, but it is beyond a bound there, and a ranking crowns
+    no such row.
+    """
     if row.get("status") != "ok":
+        return False
+    infeasible = _number(row.get("infeasible_samples"))
+    if infeasible is not None and infeasible > 0:
         return False
     return not any(beyond(row, k) for k in ("max_drive_violation", "max_f_int_violation"))
 

@@ -92,17 +92,57 @@ def test_the_means_are_over_the_same_cases_and_what_is_left_out_is_counted():
 def test_strategies_of_different_analyses_are_ranked_apart_and_none_may_be_eligible():
     rows = [
         row("c0", "dc", 100.0, 10.0, drive_violation=5.0, status="infeasible"),
-        row("c0", "mp", 120.0, 10.0, f_int_violation=5.0, status="infeasible"),
+        row("c0", "mp", 120.0, 10.0),
+        row("c1", "dc", 100.0, 10.0),
+        row("c1", "mp", 120.0, 10.0, f_int_violation=5.0, status="infeasible"),
         {**row("c0", "dc", 90.0, 10.0), "analysis": "plan"},
     ]
     ranking = {(b.analysis, b.metric): b for b in best_strategies(rows)}
     none = ranking[("compare", "peak_drive_1z")]
     assert none.best == "" and none.mean is None and none.eligible == ()
     assert none.flagged == {"compare:dc": (1, 0), "compare:mp": (1, 0)}
+    assert none.hopeless == 0  # each case has a strategy that held
     assert ranking[("plan", "peak_drive_1z")].best == "plan:dc"
     from studies.report_rank import ranking_html
 
     assert "none eligible" in ranking_html(rows)
+
+
+def test_a_case_no_strategy_holds_is_left_out_and_counted_not_held_against_each():
+    """c0 is a load no strategy carries (every row infeasible): held against each strategy it
+    left none eligible and erased the ranking of the other cases. It is left out, counted,
+    and the strategies are ranked on the cases where one held."""
+    from studies.report_rank import ranking_html
+
+    rows = [
+        row("c0", "dc", 1400.0, 10.0, drive_violation=50.0, status="infeasible"),
+        row("c0", "mp", 1500.0, 0.0, drive_violation=20.0, status="infeasible"),
+        row("c1", "dc", 1450.0, 10.0),
+        row("c1", "mp", 1500.0, 0.0),
+        row("c2", "dc", 1460.0, 10.0),
+        row("c2", "mp", 1480.0, 0.0, drive_violation=1.0, status="infeasible"),
+    ]
+    ranking = {b.metric: b for b in best_strategies(rows)}["peak_drive_1z"]
+    assert ranking.hopeless == 1 and ranking.idle == 0
+    assert ranking.flagged == {"compare:mp": (1, 0)}  # c2, not c0
+    assert ranking.best == "compare:dc" and ranking.used == 2
+    assert ranking.mean == pytest.approx((1450.0 + 1460.0) / 2)
+    text = ranking_html(rows)
+    assert "2 of 3 (left out: 1 where no strategy held every limit)" in text
+    assert "compare:mp: beyond a limit in 1 of 2" in text
+
+
+def test_a_plan_row_with_infeasible_samples_within_its_tolerance_is_not_eligible():
+    """A free plan whose re-check found 8 samples no allocation holds (Cz 0.62 N over its
+    2470 N bound, within violation_tol's 20 N): ok at its tolerance, but never crowned."""
+    ok = {**row("c0", "free", 2470.62, 100.0), "analysis": "plan", "infeasible_samples": 8,
+          "duration": 1.438, "limits_rel_tol": 5e-3}
+    dc = {**row("c0", "dc", 2460.0, 0.0), "analysis": "plan", "infeasible_samples": 0,
+          "duration": 1.447, "limits_rel_tol": 5e-3}
+    assert not holds_limits(ok) and holds_limits(dc)
+    ranking = {b.metric: b for b in best_strategies([ok, dc])}
+    assert ranking["duration"].best == "plan:dc"
+    assert ranking["duration"].flagged == {"plan:free": (1, 0)}
 
 
 def test_round_off_is_not_a_violation():
@@ -449,8 +489,8 @@ def test_with_no_eligible_strategy_the_table_says_so_without_counting_cases_of_n
     rows = [
         row("c0", "dc", 1400.0, 10.0, drive_violation=50.0),
         row("c1", "dc", 1450.0, 10.0),
-        row("c0", "mp", 1500.0, 0.0, drive_violation=20.0),
-        row("c1", "mp", 1500.0, 0.0),
+        row("c0", "mp", 1500.0, 0.0),
+        row("c1", "mp", 1500.0, 0.0, drive_violation=20.0),
     ]
     text = ranking_html(rows)
     assert "none eligible" in text and "none of 2: no strategy eligible" in text
