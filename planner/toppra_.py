@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from dynamics.friction import FrictionModel
 from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import inverse_dynamics
-from planner.coefficients import path_coefficients
+from planner.coefficients import LINEAR_ALLOCATIONS, path_coefficients
 from planner.constraints import GridLimits, Rows
 from planner.path import Path, check_path_strokes
 from planner.problem import PhasePlane, PlanProblem, PlanResult, PlanStatus, ToppraDetails
@@ -250,6 +250,19 @@ def settle_without_plan(planned: Stage, folded: Stage, path: Path, s: Array) -> 
 # --------------------------------------------------------------------------- the planner
 
 
+def _remedy(free: bool, method: str, kind: str) -> str:
+    """What to change when the back-offs do not bring the re-check within the limits."""
+    if free and method in LINEAR_ALLOCATIONS and kind in ("drive", "internal_force"):
+        # the motion needs the redundancy chosen per instant; a finer grid plans the same one
+        return (
+            f"the free plan's motion needs the redundancy chosen at every instant, which the "
+            f"re-check's fixed allocation {method} does not do: plan with plan.allocation = "
+            f"{method!r} for a motion {method} carries, or re-check with a limit-aware one "
+            "(plan.recheck_allocation = 'qp' or 'minmax')"
+        )
+    return "refine plan.grid"
+
+
 def plan(problem: PlanProblem) -> PlanResult:
     """Plan the time-optimal motion along a path and re-check it on the full model.
 
@@ -354,7 +367,7 @@ def plan(problem: PlanProblem) -> PlanResult:
                 f"after {backoffs} back-offs the re-checked motion still exceeds "
                 f"{worst.kind} {worst.name}: {worst.value:.6g} {worst.unit} against "
                 f"{worst.bound:.6g} {worst.unit} ({worst.beyond:.3g} {worst.unit} beyond it) at "
-                f"s = {worst.s:.6g}, t = {worst.t:.6g} s; refine plan.grid"
+                f"s = {worst.s:.6g}, t = {worst.t:.6g} s; {_remedy(free, method, worst.kind)}"
             )
         log.info(
             "re-check: %s %s exceeded by %.3g %%; backing off",

@@ -269,3 +269,40 @@ def test_a_plan_longer_than_a_day_asks_about_the_units():
     [line] = recheck_notes({"duration": 6.9e10}, "dc")
     assert line.startswith("warning: the plan takes 6.9e+10 s (7.99e+05 days): a limit in")
     assert recheck_notes({"duration": 3600.0}, "dc") == []
+
+
+FREE_DC = """
+name = "free-dc"
+[mechanism]
+preset = "3ppps"
+[path]
+kind = "waypoints"
+coordinates = ["x","y","z","alpha","beta","gamma"]
+points = [[0.0,0.0,1.20,0.0,0.0,0.0],[0.03,0.01,1.23,0.005,0.003,0.004],
+          [0.06,0.02,1.26,0.01,0.006,0.008]]
+[limits]
+internal_force = 300.0
+drive.Cz = [-4000.0, 2470.0]
+drive.Ax = [-120.0, 120.0]
+[plan]
+allocation = "free"
+recheck_allocation = "dc"
+grid = {grid}
+"""
+
+
+def test_a_free_plan_dc_cannot_carry_says_to_plan_for_dc_not_to_refine_the_grid(tmp_path, capsys):
+    """The free plan's motion re-checked by dc leaves Ax's bound near the end whatever the
+    grid (it said "refine plan.grid", and grid 1000 failed the same): the message says to
+    plan for dc, and planning for dc then succeeds."""
+    for grid in (200, 600):
+        case = write(tmp_path, FREE_DC.format(grid=grid), f"g{grid}.toml")
+        code, _, err = run(capsys, "plan", case, "--out", tmp_path / f"o{grid}", "--no-plots")
+        assert code == 3, err
+        assert "still exceeds drive Ax" in err and "refine plan.grid" not in err
+        assert "plan with plan.allocation = 'dc' for a motion dc carries" in err
+    dc = write(tmp_path, FREE_DC.format(grid=200).replace('allocation = "free"\n'
+                                                          'recheck_allocation = "dc"\n',
+                                                          'allocation = "dc"\n'), "dc.toml")
+    code, _, err = run(capsys, "plan", dc, "--out", tmp_path / "dc", "--no-plots")
+    assert code == 0, err
