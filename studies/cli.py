@@ -37,8 +37,11 @@ class _Version(argparse.Action):
 _WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES})
 
 
-#: The documentation page of each command (in :func:`docs_dir`); config.md for the rest.
-COMMAND_DOCS = {"study": "study.md", "verify": "verify.md", "align": "align.md"}
+#: The documentation page of each command (in :func:`docs_dir`), beside config.md.
+COMMAND_DOCS = {
+    "inverse-dynamics": "commands.md", "compare": "commands.md", "plan": "commands.md",
+    "study": "study.md", "verify": "verify.md", "align": "align.md",
+}
 
 
 def docs_dir() -> str:
@@ -57,8 +60,8 @@ def _docs_epilog(page: str | None) -> str:
     folder = docs_dir()
     if page is None:
         return (
-            f"Documentation: {folder}/ (config.md every key of a case file; model.md, "
-            "study.md, verify.md, align.md, api.md)."
+            f"Documentation: {folder}/ (commands.md what each command writes; config.md "
+            "every key of a case file; model.md, study.md, verify.md, align.md, api.md)."
         )
     extra = "" if page == "config.md" else f"; every key of a case file: {folder}/config.md"
     return f"Documentation: {folder}/{page}{extra}."

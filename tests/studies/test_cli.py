@@ -405,7 +405,8 @@ def test_help_names_the_docs_this_installation_ships():
     from studies.cli import COMMAND_DOCS, build_parser, docs_dir
 
     docs = Path(docs_dir())
-    for page in ("config.md", "model.md", "study.md", "verify.md", "align.md", "api.md"):
+    for page in ("commands.md", "config.md", "model.md", "study.md", "verify.md", "align.md",
+                 "api.md"):
         assert (docs / page).is_file(), page
     # the shipped pages are the repository's docs/ (pyproject ships them as package data)
     repo = ROOT_EXAMPLES.parents[1] / "docs"
