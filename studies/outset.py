@@ -27,7 +27,9 @@ import json
 import logging
 import os
 import shutil
+import sys
 from collections.abc import Iterable
+from datetime import UTC, datetime
 from pathlib import Path
 from types import TracebackType
 
@@ -69,6 +71,11 @@ OUTPUT_NAMES = frozenset(
         MARKER,
     }
 )
+
+
+def _is_cli() -> bool:
+    """Whether this process is the ``posture-align`` command (not a Python caller or a test)."""
+    return Path(sys.argv[0]).name in ("posture-align", "posture-align.exe", "__main__.py")
 
 
 class OutputSet:
@@ -167,7 +174,14 @@ class OutputSet:
         return names <= ours
 
     def _write_marker(self, files: Iterable[str]) -> None:
-        marker = {"command": self.command, "version": version(), "files": sorted(files)}
+        marker = {
+            "command": self.command,
+            # the command line as typed, and when: what to run again to make this set
+            "argv": ["posture-align", *sys.argv[1:]] if _is_cli() else None,
+            "written_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            "version": version(),
+            "files": sorted(files),
+        }
         path = self.stage / MARKER
         with open(path, "w", encoding="utf-8") as fh:
             fh.write(standard_json.dumps(marker, indent=2) + "\n")

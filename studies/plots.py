@@ -43,12 +43,27 @@ def _pyplot() -> Any:
 
 
 def save(fig: Any, path: Path, dpi: int = 120) -> Any:
-    """Write ``fig`` to ``path`` (its folder created), close it and return it (for tests)."""
+    """Write ``fig`` to ``path`` (its folder created), close it and return it (for tests).
+
+    The PNG's ``Software`` text chunk names what drew it (``posture-align 0.1.0``), and
+    its ``Title`` the figure's title: a plot handed on alone still says where it came from.
+    """
     plt = _pyplot()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    fig.savefig(path, dpi=dpi, metadata=png_metadata(fig))
     plt.close(fig)
     return fig
+
+
+def png_metadata(fig: Any) -> dict[str, str]:
+    """The PNG text chunks of a figure: ``Software`` (this tool and its version), ``Title``."""
+    from posture_align.version import version
+
+    title = fig._suptitle.get_text() if getattr(fig, "_suptitle", None) is not None else ""
+    out = {"Software": f"posture-align {version()} (matplotlib)"}
+    if title:
+        out["Title"] = title
+    return out
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from studies.limits_check import REL_TOL
-from studies.plots import Bounded, Series, _pyplot, draw_bounded
+from studies.plots import Bounded, Series, _pyplot, draw_bounded, save
 from verification.align import MeasuredComparison
 
 
@@ -87,7 +87,4 @@ def plot_measured(
     bottom.grid(True, alpha=0.3)
     bottom.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7)
     fig.suptitle(title or f"Measured against model drives (lag {comparison.lag:+.4g} s)")
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(target, dpi=120)
-    plt.close(fig)
+    save(fig, Path(path))

@@ -141,3 +141,20 @@ def test_a_file_someone_adds_to_an_owned_folder_survives(tmp_path):
         (stage / "forces.csv").write_text("b")
     assert (out / "notes.txt").read_text() == "mine"
     assert outputs.merged and (out / "forces.csv").read_text() == "b"
+
+
+def test_the_marker_records_the_command_line_and_when(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    from studies.cli import main
+
+    args = ["inverse-dynamics", "--out", str(tmp_path / "o"), "--no-plots"]
+    monkeypatch.setattr(sys, "argv", ["/usr/bin/posture-align", *args])
+    assert main(args) == 0
+    marker = json.loads((tmp_path / "o" / ".posture-align.json").read_text())
+    assert marker["argv"] == ["posture-align", *args]
+    assert marker["written_utc"].endswith("+00:00") and marker["command"] == "inverse-dynamics"
+    monkeypatch.setattr(sys, "argv", ["pytest"])  # a Python caller: no command line to name
+    assert main([*args[:2], str(tmp_path / "p"), "--no-plots"]) == 0
+    assert json.loads((tmp_path / "p" / ".posture-align.json").read_text())["argv"] is None

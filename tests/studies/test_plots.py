@@ -222,3 +222,28 @@ def test_a_curve_equal_to_an_earlier_one_is_named_so_in_the_legend():
         ["minmax", "qp", "dc", "mp"], [a, a + 1e-4, a + 5.0, np.column_stack([a, a])]
     )
     assert labels == ["minmax", "qp (= minmax)", "dc", "mp"]  # 1e-4 N of 2000 N: the same
+
+
+def test_a_png_says_what_drew_it_and_its_title(tmp_path, capsys):
+    """A plot handed on alone: its Software text chunk names posture-align and its version,
+    its Title the figure's title (read back from the PNG's chunks, not from matplotlib)."""
+    import struct
+
+    from posture_align.version import version
+    from studies.cli import main
+
+    assert main(["inverse-dynamics", "--out", str(tmp_path / "o")]) == 0
+    data = (tmp_path / "o" / "drives.png").read_bytes()
+    chunks, i = {}, 8
+    while i < len(data):
+        n = struct.unpack(">I", data[i : i + 4])[0]
+        kind, body = data[i + 4 : i + 8], data[i + 8 : i + 8 + n]
+        if kind == b"tEXt":
+            key, _, value = body.partition(b"\0")
+            chunks[key.decode()] = value.decode("latin-1")
+        elif kind == b"iTXt":
+            key, _, rest = body.partition(b"\0")
+            chunks[key.decode()] = rest[2:].split(b"\0", 2)[-1].decode("utf-8")
+        i += 12 + n
+    assert chunks["Software"] == f"posture-align {version()} (matplotlib)"
+    assert chunks["Title"].startswith("Driving forces — paper (dc)")
