@@ -13,11 +13,12 @@ import logging
 
 import numpy as np
 
+from dynamics.limits import Limits
 from dynamics.mechanism import Mechanism
 
 __all__ = [
-    "CARRIAGE_MASS_MAX", "COM_REACH", "LAYOUT_REACH", "PLATFORM_MASS_MAX", "ROD_PLAUSIBLE",
-    "forget", "note_suspicious", "noted",
+    "CARRIAGE_MASS_MAX", "COM_REACH", "LAYOUT_REACH", "LIMIT_PLAUSIBLE", "PLATFORM_MASS_MAX",
+    "ROD_PLAUSIBLE", "forget", "note_limits", "note_suspicious", "noted",
 ]
 
 log = logging.getLogger(__name__)
@@ -38,6 +39,16 @@ ROD_PLAUSIBLE = {
     "I": (0.0, 1e-3, "m⁴", "in mm⁴? expected m⁴"),
     "free_length": (-np.inf, 10.0, "m", "in mm? expected m"),
     "guide_span": (-np.inf, 10.0, "m", "in mm? expected m"),
+}
+#: Limits beyond what a positioner axis reaches, the slip each suggests: a joint speed
+#: above 10 m/s, an acceleration above 100 m/s² (10 g), a drive or an internal-force
+#: bound above 1 MN, a stroke bound beyond 100 m.
+LIMIT_PLAUSIBLE = {
+    "velocity": (10.0, "m/s", "in mm/s? expected m/s"),
+    "acceleration": (100.0, "m/s²", "in mm/s²? expected m/s²"),
+    "drive": (1e6, "N", "in mN? expected N"),
+    "internal_force": (1e6, "N", "in mN? expected N"),
+    "stroke": (100.0, "m", "in mm? expected m"),
 }
 #: The fields already noted in this process (a study's thousand cases, one note), and
 #: what was said.
@@ -61,6 +72,28 @@ def note_suspicious(mech: Mechanism) -> None:
             reach,
         )
     _note_layout(mech)
+
+
+def note_limits(limits: Limits, joints: tuple[str, ...], actuators: tuple[str, ...]) -> None:
+    """Warn once per kind of limit far beyond a positioner axis (:data:`LIMIT_PLAUSIBLE`)."""
+    named = {
+        "velocity": (limits.velocity, joints),
+        "acceleration": (limits.acceleration, joints),
+        "drive": (np.max(np.abs(limits.drive), axis=1), actuators),
+        "stroke": (np.max(np.abs(limits.stroke), axis=1), joints),
+    }
+    for kind, (values, names) in named.items():
+        high, unit, slip = LIMIT_PLAUSIBLE[kind]
+        big = np.flatnonzero(np.isfinite(values) & (np.asarray(values) > high))
+        if big.size:
+            k = int(big[0])
+            _once(f"limits.{kind}", "limits.%s.%s = %g %s: more than %g %s, beyond what a "
+                  "positioner axis reaches: %s", kind, names[k], float(values[k]), unit, high,
+                  unit, slip)
+    high, unit, slip = LIMIT_PLAUSIBLE["internal_force"]
+    if np.isfinite(limits.internal_force) and limits.internal_force > high:
+        _once("limits.internal_force", "limits.internal_force = %g %s: more than %g %s: %s",
+              limits.internal_force, unit, high, unit, slip)
 
 
 def _once(field: str, text: str, *args: object) -> None:

@@ -175,3 +175,28 @@ def test_a_case_file_that_sets_a_value_says_nothing_of_defaults(tmp_path, caplog
     with caplog.at_level(logging.WARNING, logger="studies.config"):
         load_case(path)
     assert not caplog.records
+
+
+def test_limits_far_beyond_a_positioner_axis_are_named_once_each(tmp_path, caplog):
+    """velocity in mm/s, a drive in mN, f_int in mN (the tester's u1.toml, planned silently)."""
+    path = tmp_path / "c.toml"
+    path.write_text("[limits]\nvelocity.3z = 100.0\nacceleration.1z = 500.0\n"
+                    "drive.2z = [-4e6, 4e6]\ninternal_force = 5e5\n")
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        load_case(path)
+        load_case(path)
+    said = [r.getMessage() for r in caplog.records]
+    assert said == [
+        "limits.velocity.3z = 100 m/s: more than 10 m/s, beyond what a positioner axis "
+        "reaches: in mm/s? expected m/s",
+        "limits.acceleration.1z = 500 m/s²: more than 100 m/s², beyond what a positioner "
+        "axis reaches: in mm/s²? expected m/s²",
+        "limits.drive.2z = 4e+06 N: more than 1e+06 N, beyond what a positioner axis "
+        "reaches: in mN? expected N",
+    ]
+
+
+def test_the_default_limits_say_nothing(tmp_path, caplog):
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        load_case()
+    assert not caplog.records
