@@ -199,6 +199,9 @@ def estimate_lag(
     return refined if abs(refined) <= max_lag else coarse  # never beyond the range searched
 
 
+#: A log that covers less than this fraction of the model's time span is noted.
+PARTIAL_COVERAGE = 0.9
+
 #: Grid steps of the second, refining search of :func:`estimate_lag` (a lag farther than
 #: this from 0 is estimated again on the log shifted by it).
 REFINE_STEPS = 4
@@ -324,6 +327,13 @@ def compare_measured(
     if count < log.n:
         notes.append(f"{log.n - count} of {log.n} log samples lie outside the model's span")
     t = shifted[inside]
+    covered = (t[-1] - t[0]) / (tm[-1] - tm[0])
+    if covered < PARTIAL_COVERAGE:
+        notes.append(
+            f"the log covers {t[0] + 0.0 if abs(t[0]) > 1e-9 else 0.0:.6g} to {t[-1]:.6g} s "
+            f"of the model's {tm[0]:.6g} to "
+            f"{tm[-1]:.6g} s ({100 * covered:.3g} %): the deviations are of that part only"
+        )
     model = np.asarray(CubicSpline(tm, ym, axis=0)(t), dtype=np.float64)
     cmp = _comparison(log.actuators, lag, t, model, log.drive[inside], denoised[inside], notes)
     kept_out = tuple(a for a, s in zip(log.actuators, suspect, strict=True) if s)

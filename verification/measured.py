@@ -205,6 +205,15 @@ def _force_constants(
     return np.array(values, dtype=np.float64)
 
 
+def _is_number(cell: str) -> bool:
+    """Whether a CSV cell reads as a float."""
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
 def _normalise(name: str) -> str:
     """A column name as it is matched: stripped and lower-case."""
     return name.strip().lower()
@@ -294,7 +303,15 @@ def _read_table(
     labels = [header[i].strip() for i in index]
     table = np.empty((len(data), len(index)), dtype=np.float64)
     for r, (number, cells) in enumerate(data):
-        table[r] = parse_cells(cells, index, labels, f"{where}: line {number}")
+        try:
+            table[r] = parse_cells(cells, index, labels, f"{where}: line {number}")
+        except ConfigError as exc:
+            if r > 0 or all(_is_number(cell) for cell in cells if cell.strip()):
+                raise
+            # the first row under the header holds text: a units row (s, N, ...)?
+            raise ConfigError(
+                f"{exc} (a units row under the header? make it a comment: start it with #)"
+            ) from None
     return [number for number, _ in data], table
 
 
@@ -347,6 +364,9 @@ def _locate(
         drives_missing = len(missing) > int(time_missing)
         hints = ([f"set {field}.time_column to the time column's name"] if time_missing else [])
         hints += [f"set {field}.columns to map actuators to columns"] if drives_missing else []
+        delimiter = next((d for d in (";", "\t", "|") if any(d in c for c in header)), None)
+        if delimiter is not None:  # cells holding several names: not a comma-separated file
+            hints = [f"write the file with commas (its header is separated by {delimiter!r})"]
         raise ConfigError(
             f"{where} lacks column(s) for {'; '.join(missing)}; the file has columns "
             f"{', '.join(cell.strip() for cell in header)}; expected them, or "

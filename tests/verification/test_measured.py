@@ -24,7 +24,7 @@ from tests._helpers import (
 )
 from verification.align import compare_measured
 from verification.denoise import DenoiseOptions
-from verification.measured import read_log
+from verification.measured import MeasuredLog, read_log
 
 
 def test_read_log_matches_columns_in_any_case_and_ignores_comments(tmp_path: Path) -> None:
@@ -173,3 +173,28 @@ def test_a_drive_two_columns_could_hold_is_refused_unless_columns_picks_one(
         read_log(path, ["1z", "2x"])
     log = read_log(path, ["1z", "2x"], columns={"1z": "drive_1z"})
     assert log.drive[0, 0] == 1800.0
+
+
+def test_a_semicolon_log_and_a_units_row_say_what_they_look_like(tmp_path: Path) -> None:
+    rows = good_rows()
+    semi = small_log(tmp_path / "semi.csv", [r.replace(",", ";") for r in rows],
+                     header="t;1z;2x")
+    with pytest.raises(ConfigError, match=r"write the file with commas \(its header is "
+                       r"separated by ';'\)$"):
+        read_log(semi, ["1z", "2x"])
+    units = small_log(tmp_path / "units.csv", ["s,N,N", *rows])
+    with pytest.raises(ConfigError, match=r"line 2: t = 's'; expected a number \(a units row "
+                       r"under the header\? make it a comment: start it with #\)"):
+        read_log(units, ["1z", "2x"])
+    later = small_log(tmp_path / "later.csv", [*rows[:3], "x,1,2", *rows[3:]])
+    with pytest.raises(ConfigError, match=r"line 5: t = 'x'; expected a number$"):
+        read_log(later, ["1z", "2x"])  # a text cell further down is just that
+
+
+def test_a_log_that_covers_part_of_the_model_says_which_part() -> None:
+    t = log_times()[:5001]  # 0 to 5 s of the model's 20
+    model_t = np.linspace(0.0, 20.0, 2001)
+    log_ = compare_measured(MeasuredLog(t, truth(t), ACTUATORS, "part", "N"), model_t,
+                            truth(model_t), denoise=DenoiseOptions(), time_offset=0.0)
+    assert any(n.startswith("the log covers 0 to 5 s of the model's 0 to 20 s (25 %)")
+               for n in log_.notes), log_.notes
