@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # what a type checker and an IDE see; at run time, __getattr_
     from studies.case import Case
     from studies.entry import StudyOutcome, load_case, run_study, simulation_options
     from studies.entry import verify_case as verify
+    from studies.log_compare import compare_log
     from studies.malloc_tuning import tune as tune_allocator
 
     __version__: str
@@ -77,6 +78,7 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "run_study": "studies.entry",
     "StudyOutcome": "studies.entry",
     "verify": ("studies.entry", "verify_case"),
+    "compare_log": "studies.log_compare",
     "simulation_options": "studies.entry",
     "inverse_dynamics": "posture_align.api",
     "plan": "posture_align.api",
@@ -117,6 +119,7 @@ __all__ = [
     "run_study",
     "StudyOutcome",
     "verify",
+    "compare_log",
     "simulation_options",
     "inverse_dynamics",
     "plan",

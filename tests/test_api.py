@@ -246,3 +246,24 @@ def test_docs_api_machine_in_python_is_the_same_machine_as_its_case_file(tmp_pat
     by_python = pa.inverse_dynamics(mech, case.trajectory, method="dc")
     assert np.array_equal(by_file.drive, by_python.drive)
     assert np.abs(by_python.friction).max() > 1.0  # the default friction, not none
+
+
+def test_compare_log_is_what_verify_measured_writes(tmp_path):
+    """The API's log comparison and the command's verify.json agree figure for figure (one
+    path shared, studies.log_compare; the command's JSON is written from it)."""
+    import json
+
+    from studies.cli import main
+
+    assert main(["inverse-dynamics", "--out", str(tmp_path / "m"), "--no-plots"]) == 0
+    log = tmp_path / "m" / "forces.csv"
+    cmp = pa.compare_log(pa.load_case(), log)
+    assert main(["verify", "--measured", str(log), "--no-simulation", "--out",
+                 str(tmp_path / "v"), "--no-plots"]) == 0
+    written = json.loads((tmp_path / "v" / "verify.json").read_text())["measured"]
+    summary = cmp.summary()
+    for key in ("lag_s", "max_deviation_N", "rms_deviation_N", "suspect_channels", "notes"):
+        assert written[key] == summary[key], key
+    assert abs(cmp.lag) < 1e-9 and cmp.suspect == ()
+    with pytest.raises(pa.ConfigError, match="verify.measured.file: no log given"):
+        pa.compare_log(pa.load_case())

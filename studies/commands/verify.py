@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ from studies.commands.common import (
     write_case_file,
 )
 from studies.entry import SERVO_MODES
+from studies.log_compare import CaseLog, read_case_log
 
 
 def _format_deviations(summary: dict[str, Any], heading: str) -> list[str]:
@@ -126,85 +127,16 @@ def _simulate(
     return summary, infeasible_exit(model, f"simulation setpoints ({method})", case.limits)
 
 
-@dataclass(frozen=True)
-class _Log:
-    """A measured log read and its options checked, before anything runs."""
-
-    path: Path
-    log: Any
-    denoise: Any
-    config: Any
-
-
-def _read_measured(args: argparse.Namespace, case: Any, measured: str) -> _Log:
-    from verification.denoise import DenoiseOptions
-    from verification.measured import read_log
-
-    mcfg = case.config.verify.measured
-    if args.wavelet is not None:
-        mcfg = mcfg.model_copy(update={"wavelet": args.wavelet})
-    if args.level is not None:
-        mcfg = mcfg.model_copy(update={"level": args.level})
-    path = Path(measured)
-    _check_force_constants(mcfg, case.mechanism.actuator_names)
-    log = read_log(
-        path,
-        case.mechanism.actuator_names,
-        time_column=mcfg.time_column,
-        columns=mcfg.columns or None,
-        unit=mcfg.unit,
-        force_constant=mcfg.force_constant or None,
-    )
-    denoise = DenoiseOptions(
-        wavelet=mcfg.wavelet, level=mcfg.level, rule=mcfg.rule, mode=mcfg.mode
-    )
-    denoise.validate("verify.measured")
-    denoise.resolve_level(log.n, "verify.measured")
-    return _Log(path=path, log=log, denoise=denoise, config=mcfg)
-
-
-def _check_force_constants(mcfg: Any, actuators: tuple[str, ...]) -> None:
-    """Refuse a force constant of no actuator of the machine; say those a log in N ignores."""
-    import logging
-
-    from posture_align.errors import ConfigError
-
-    unknown = [name for name in mcfg.force_constant if name not in actuators]
-    if unknown:
-        raise ConfigError(
-            f"verify.measured.force_constant.{unknown[0]}: {unknown[0]!r} is not an actuator "
-            f"of this machine; expected one of {', '.join(actuators)}"
-        )
-    if mcfg.force_constant and mcfg.unit == "N":
-        logging.getLogger(__name__).warning(
-            "verify.measured.force_constant is given but unit = 'N': the log is read as "
-            "forces in N and the force constants are not used (set unit = 'A' for currents)"
-        )
-
-
 def _measured(
-    args: argparse.Namespace, case: Any, method: str, out: Path, given: _Log
+    args: argparse.Namespace, case: Any, method: str, out: Path, given: CaseLog
 ) -> tuple[dict[str, Any], int]:
     import numpy as np
 
-    from studies.case import allocation_options
+    from studies.log_compare import compare_case_log
     from studies.output import write_numeric_csv
-    from studies.run import run_inverse_dynamics
-    from verification.align import compare_measured
 
     mcfg, log = given.config, given.log
-    model_case = replace(
-        case, method=method, options=allocation_options(case.config, case.limits, method)
-    )
-    model = run_inverse_dynamics(model_case)
-    cmp = compare_measured(
-        log,
-        model.t,
-        model.drive,
-        denoise=given.denoise,
-        time_offset=mcfg.time_offset,
-        max_lag=mcfg.max_lag,
-    )
+    model, cmp = compare_case_log(case, given, method)
     summary = cmp.summary()
     from verification.denoise import noise_sigma
 
@@ -361,7 +293,11 @@ def run(args: argparse.Namespace) -> int:
             "nothing to verify"
         )
     # Read the log first: a mistake in it must not wait for the simulation.
-    given = None if measured is None else _read_measured(args, case, measured)
+    given = (
+        None
+        if measured is None
+        else read_case_log(case, measured, wavelet=args.wavelet, level=args.level)
+    )
     out = Path(args.out)
     with output_set(out, "verify") as stage:
         report: dict[str, Any] = {"case": case.name, "allocation": method}
