@@ -443,6 +443,7 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
         lim.acceleration.copy(),
         lim.drive.copy(),
     )
+    problems = []  # every bad entry at once, one line each
     for table, values, names, target in (
         ("stroke", lc.stroke, mech.joint_names, stroke),
         ("velocity", lc.velocity, mech.joint_names, vel),
@@ -453,22 +454,27 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
             if key not in names:
                 what = "actuator" if table == "drive" else "joint"
                 if table == "drive" and key in mech.joint_names:
-                    raise ConfigError(
+                    problems.append(
                         f"limits.drive.{key}: {key} is a passive axis (no drive to bound); "
                         f"actuators: {' '.join(names)}"
                     )
-                raise ConfigError(
-                    f"limits.{table}.{key}: unknown {what}; known: {' '.join(names)}"
-                )
+                else:
+                    problems.append(
+                        f"limits.{table}.{key}: unknown {what}; known: {' '.join(names)}"
+                    )
+                continue
             arr = np.asarray(value, float)
             if arr.ndim == 1 and not arr[0] < arr[1]:
-                raise ConfigError(
+                problems.append(
                     f"limits.{table}.{key}: expected [lower, upper] with "
                     f"lower < upper, got {arr.tolist()}"
                 )
-            if arr.ndim == 0 and not arr > 0:
-                raise ConfigError(f"limits.{table}.{key}: expected a bound > 0, got {value}")
-            target[names.index(key)] = arr
+            elif arr.ndim == 0 and not arr > 0:
+                problems.append(f"limits.{table}.{key}: expected a bound > 0, got {value}")
+            else:
+                target[names.index(key)] = arr
+    if problems:
+        raise ConfigError("\n".join(problems))
     return Limits(
         stroke=stroke,
         velocity=vel,

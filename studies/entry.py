@@ -79,9 +79,13 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     note_replaced(config.mechanism)  # a layout value an override table replaces is said
     try:
         case = build_case(config, base_dir=file.parent, name=file.stem)
-    except ConfigError as exc:  # named by its file, as a validation error is
-        if path is not None and exc.args and not str(exc.args[0]).startswith(f"{file}: "):
-            exc.args = (f"{file}: {exc.args[0]}", *exc.args[1:])
+    except ConfigError as exc:  # named by its file, as a validation error is, line by line
+        if path is not None and exc.args:
+            lines = str(exc.args[0]).split("\n")
+            exc.args = (
+                "\n".join(ln if ln.startswith(f"{file}: ") else f"{file}: {ln}" for ln in lines),
+                *exc.args[1:],
+            )
         raise
     note_suspicious(case.mechanism)  # a value that looks like a slip of units is said
     note_limits(case.limits, case.mechanism.joint_names, case.mechanism.actuator_names)

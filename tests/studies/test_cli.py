@@ -342,6 +342,21 @@ def test_every_problem_of_a_case_at_once(tmp_path, capsys):
         assert field in err
 
 
+def test_every_bad_limit_at_once_each_on_its_line_named_by_the_file(tmp_path, capsys):
+    """limits.velocity.9z and limits.drive.2q both unknown, a stroke reversed, a passive axis
+    bounded: all four said in one run (only the first was, one per run)."""
+    case = write(tmp_path, '[limits]\nvelocity.9z = 0.1\ndrive.2q = [-10.0, 10.0]\n'
+                           'stroke.1z = [1.3, 0.7]\ndrive.3x = [-1.0, 1.0]\n')
+    code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o")
+    assert code == 2 and "Traceback" not in err
+    lines = [ln.removeprefix("error: ") for ln in err.strip().splitlines()]
+    assert all(ln.startswith(f"{case}: limits.") for ln in lines), lines
+    for said in ("limits.velocity.9z: unknown joint", "limits.drive.2q: unknown actuator",
+                 "limits.stroke.1z: expected [lower, upper] with lower < upper",
+                 "limits.drive.3x: 3x is a passive axis"):
+        assert sum(said in ln for ln in lines) == 1, (said, lines)
+
+
 #: A motion long enough (20 001 samples with elastoplastic friction) to be
 #: interrupted while it loads, computes, writes and plots.
 def test_the_exit_codes_of_the_cli_and_the_commands_agree():
