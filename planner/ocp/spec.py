@@ -172,6 +172,10 @@ def jerk_limits(mech: Mechanism, raw: Any) -> Array | None:
                 f"plan.jerk: expected {n} limits (joints {' '.join(mech.joint_names)}), "
                 f"got shape {out.shape}"
             )
-    if np.any(np.isnan(out)) or np.any(out <= 0.0):
-        raise ConfigError(f"plan.jerk: expected limits > 0 in m/s³, got {out.tolist()}")
+    bad = np.flatnonzero(np.isnan(out) | (out <= 0.0))
+    if bad.size:
+        said = "; ".join(
+            f"plan.jerk.{mech.joint_names[k]} = {float(out[k])!r}" for k in bad
+        )
+        raise ConfigError(f"{said}: expected a jerk limit > 0 in m/s³")
     return out if np.any(np.isfinite(out)) else None

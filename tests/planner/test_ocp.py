@@ -362,3 +362,14 @@ def test_the_dense_samples_end_at_the_last_nodes_state_exactly(rigid):
     along = solve_ocp(rigid, lim, OcpProblem(path=path), FAST)
     d = along.dense(10)
     assert d["sd"][-1] == 0.0 and d["s"][-1] == along.states[-1, 0]
+
+
+def test_a_jerk_limit_not_above_zero_is_named_by_its_joint():
+    from dynamics.presets import wang2023
+    from planner.ocp.spec import jerk_limits
+
+    mech = wang2023()
+    with pytest.raises(ConfigError, match=r"^plan\.jerk\.1z = -2\.0; plan\.jerk\.3z = 0\.0: "
+                       r"expected a jerk limit > 0 in m/s³$"):
+        jerk_limits(mech, {"1z": -2.0, "3z": 0.0, "2z": 1.0})
+    assert jerk_limits(mech, {"2z": 1.0})[mech.joint_index("2z")] == 1.0
