@@ -55,9 +55,17 @@ def export_times(duration: float, step: float) -> Array:
             f"({duration:.{digits}g} s); expected a step <= the plan's duration"
         )
     n = int(math.floor(duration / step * (1 + 1e-12)))
-    t = step * np.arange(n + 1)
+    # k DT to the digits DT is written with: 351 x 0.004 is 1.404, not 1.4040000000000001
+    t = np.round(step * np.arange(n + 1), _decimals(step))
     t = t[t < duration - 1e-9 * step]
     return np.concatenate([t, [duration]])
+
+
+def _decimals(step: float) -> int:
+    """Decimal places of the shortest ``repr`` of ``step``: 3 for 0.004, 5 for 1e-05."""
+    mantissa, _, exponent = repr(float(step)).partition("e")
+    places = len(mantissa.partition(".")[2].rstrip("0"))
+    return max(0, places - int(exponent or 0))
 
 
 def _toppra_motion(problem: PlanProblem, result: PlanResult, t: Array) -> Trajectory:

@@ -108,3 +108,15 @@ def test_export_step_from_the_case_file(tmp_path, capsys):
     bad = write(tmp_path, PATH_CASE + "export_step = 0.0\n", "bad.toml")
     code, _, err = run(capsys, "plan", bad, "--out", tmp_path / "b", "--no-plots")
     assert code == 2 and "export_step" in err
+
+
+@pytest.mark.parametrize("step", [0.004, 0.01, 1e-3, 2.5e-3])
+def test_export_times_are_the_steps_digits_not_their_float_products(step):
+    """351 x 0.004 is 1.4040000000000001 in floats; the setpoint is written at 1.404 (its
+    repr, in the CSV, as short as the step's)."""
+    t = export_times(2.0, step)
+    k = np.arange(t.size - 1)
+    assert all(repr(float(x)) == repr(round(int(i) * step, 10))
+               for i, x in zip(k, t[:-1], strict=True))
+    np.testing.assert_allclose(t[:-1], k * step, rtol=0, atol=1e-15)
+    assert t[-1] == 2.0
