@@ -74,7 +74,7 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     from studies.layout_overrides import note_replaced
     from studies.sanity import note_limits, note_suspicious
 
-    file = Path(path) if path is not None else builtin_case_path()
+    file = resolve_case(path) if path is not None else builtin_case_path()
     config = load_config(file)
     note_replaced(config.mechanism)  # a layout value an override table replaces is said
     try:
@@ -135,6 +135,40 @@ def with_method(case: Case, method: str) -> Case:
             case.config, case.limits, name, **({} if rule is None else {"rule": rule})
         ),
         config=config,
+    )
+
+
+def example_cases() -> list[str]:
+    """Names of the shipped example cases (``studies/examples/<name>.toml``, not the studies)."""
+    folder = Path(str(resources.files("studies") / "examples"))
+    return sorted(p.stem for p in folder.glob("*.toml") if not p.stem.startswith("study_"))
+
+
+def resolve_case(arg: str | os.PathLike[str]) -> Path:
+    """A case file path, or the name of a shipped example case (``plan``, ``3ppps``, ``tight``).
+
+    A file of that name comes first; a name that is neither is refused, listing the
+    examples (a path that names no file is refused by the reader, naming it).
+
+    Raises
+    ------
+    ConfigError
+        For a bare name (no folder, no suffix) that is no file and no example.
+    """
+    from difflib import get_close_matches
+
+    path = Path(arg)
+    if path.exists() or path.suffix or len(path.parts) > 1:
+        return path
+    example = Path(str(resources.files("studies") / "examples" / f"{path.name}.toml"))
+    if example.is_file() and not path.name.startswith("study_"):
+        return example
+    names = example_cases()
+    near = get_close_matches(str(arg), names, n=1)
+    raise ConfigError(
+        f"{arg}: no such file, nor a shipped example case"
+        + (f" (did you mean {near[0]!r}?)" if near else "")
+        + f"; expected a case file (TOML, YAML, JSON) or one of {', '.join(names)}"
     )
 
 

@@ -465,3 +465,20 @@ def test_every_joint_out_of_stroke_and_every_missing_coordinate_is_named(tmp_pat
     err = capsys.readouterr().err.rstrip()
     assert "trajectory.x: required when trajectory.kind = 'expression'" in err
     assert err.endswith("; y gamma too")
+
+
+def test_a_shipped_example_case_runs_by_its_name_and_a_near_miss_is_named(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # no file of that name here
+    code, out, err = run(capsys, "inverse-dynamics", "3ppps", "--out", tmp_path / "o",
+                         "--no-plots")
+    assert code == 0, err
+    assert "case 3ppps:" in out
+    code, _, err = run(capsys, "inverse-dynamics", "tigt", "--out", tmp_path / "o")
+    assert code == 2
+    assert "tigt: no such file, nor a shipped example case (did you mean 'tight'?)" in err
+    (tmp_path / "3ppps").write_text('name = "mine"\n')  # a file of that name comes first
+    code, out, _ = run(capsys, "inverse-dynamics", "3ppps", "--out", tmp_path / "p",
+                       "--no-plots")
+    assert code == 0 and "case mine:" in out
