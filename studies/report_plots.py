@@ -205,45 +205,62 @@ def _metric_axis(
 ) -> None:
     lines: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
     cases: dict[str, dict[float, int]] = defaultdict(lambda: defaultdict(int))
-    bounds: dict[str, dict[float, set[float]]] = defaultdict(lambda: defaultdict(set))
+    # each bound by the values of the other swept columns: a bound another column sweeps
+    # is drawn once per value of it, not left out
+    bounds: dict[str, dict[str, dict[float, set[float]]]] = defaultdict(
+        lambda: defaultdict(lambda: defaultdict(set))
+    )
     for r in rows:
         x, y = _number(r.get(column)), _number(r.get(metric))
         if x is None:
             continue
+        where = "".join(f", {o.removeprefix('mechanism.')}={r.get(o)}" for o in others)
         for kind, value in bound_of(metric, limits.get(r["case"], {})):
-            bounds[kind][x].add(value)
-        key = f"{r['analysis']}:{r['method']}" + "".join(
-            f", {o.removeprefix('mechanism.')}={r.get(o)}" for o in others
-        )
+            bounds[kind][where][x].add(value)
+        key = f"{r['analysis']}:{r['method']}" + where
         cases[key][x] += 1
         if y is None:
             continue
         lines[key][x].append(y)
-    for i, (key, pts) in enumerate(sorted(lines.items())):
+    missing: list[float] = []
+    for i, key in enumerate(sorted(cases)):
+        pts = lines.get(key, {})
         xs = sorted(pts)
-        ys = [sum(pts[x]) / len(pts[x]) for x in xs]
         label = key
+        used, every = sum(len(v) for v in pts.values()), sum(cases[key].values())
+        if used < every:  # a case without a value (infeasible, failed) is counted, not hidden
+            label += f" ({every - used} of {every} cases without a value)"
+            missing += [x for x, n in cases[key].items() if len(pts.get(x, ())) < n]
+        if not xs:
+            continue
+        ys = [sum(pts[x]) / len(pts[x]) for x in xs]
         if averaged:  # the mean of the cases with a value; the band their range
             lo, hi = [min(pts[x]) for x in xs], [max(pts[x]) for x in xs]
             ax.fill_between(xs, lo, hi, color=line_style(i)["color"], alpha=0.15, lw=0)
-            used, every = sum(len(pts[x]) for x in xs), sum(cases[key].values())
-            if used < every:
-                label += f" ({every - used} of {every} cases without a value)"
         ax.plot(xs, ys, ms=3, lw=1.2, label=label, **line_style(i))
+    if missing:  # at the foot of the panel, where the value would be
+        ax.plot(sorted(set(missing)), [0.03] * len(set(missing)), ls="none", marker="x",
+                color="red", ms=6, transform=ax.get_xaxis_transform(), clip_on=False,
+                label="a case without a value here (infeasible, failed)")
     data = [v for pts in lines.values() for vals in pts.values() for v in vals]
     notes = []
-    for j, (kind, by_x) in enumerate(sorted(bounds.items())):
-        if not all(len(v) == 1 for v in by_x.values()):
-            notes.append(f"{kind}: differs between rows at one value: not drawn")
-            continue
-        xs = sorted(by_x)
-        ys = [next(iter(by_x[x])) for x in xs]
-        label = bound_label(kind, ys[0]) if len(set(ys)) == 1 else f"{kind} (swept)"
-        if all(not _in_view(y, data) for y in ys):
-            notes.append(_off_view_note(label, ys[0], data))
-            continue
+    for j, (kind, by_where) in enumerate(sorted(bounds.items())):
         style = "--" if j == 0 else ":"
-        ax.plot(xs, ys, color="black", linestyle=style, lw=1.0, label=label)
+        same = all(by == next(iter(by_where.values())) for by in by_where.values())
+        groups = [("", next(iter(by_where.values())))] if same else sorted(by_where.items())
+        for g, (where, by_x) in enumerate(groups):
+            if not all(len(v) == 1 for v in by_x.values()):
+                notes.append(f"{kind}{where}: differs between rows at one value: not drawn")
+                continue
+            xs = sorted(by_x)
+            ys = [next(iter(by_x[x])) for x in xs]
+            label = bound_label(kind, ys[0]) if len(set(ys)) == 1 else f"{kind} (swept)"
+            label += where
+            if all(not _in_view(y, data) for y in ys):
+                notes.append(_off_view_note(label, ys[0], data))
+                continue
+            shade = str(0.55 * g / max(1, len(groups) - 1))  # black to grey, one per group
+            ax.plot(xs, ys, color=shade, linestyle=style, lw=1.0, label=label)
     if notes:  # above the panel, never over the data
         ax.set_title("\n".join(notes), fontsize=8)
     ax.set_xlabel(axis_label(column))

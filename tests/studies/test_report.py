@@ -367,8 +367,11 @@ def test_a_sampling_studys_means_say_what_they_are_over():
     plt = _pyplot()
     fig, ax = plt.subplots()
     _metric_axis(ax, rows, "k", [], "peak_drive_2z", {}, True)
-    [line] = ax.get_lines()
+    line, marks = ax.get_lines()
     assert line.get_label() == "a:dc (1 of 6 cases without a value)"
+    # the case without a value is marked where it would be, not left out silently
+    assert list(marks.get_xdata()) == [2.0] and marks.get_marker() == "x"
+    assert marks.get_label() == "a case without a value here (infeasible, failed)"
     assert list(line.get_ydata()) == [110.0, 205.0]  # over the cases with a value
     [band] = ax.collections
     assert band.get_paths()[0].get_extents().bounds[1::2] == pytest.approx((100.0, 110.0))
@@ -521,3 +524,29 @@ def test_a_sampling_study_ranks_each_grid_point_on_its_own():
     assert loose.best == "id:dc" and loose.mean == pytest.approx(2390.0)
     assert tight.best == "id:qp" and "id:dc" in tight.flagged
     assert "id (limits.drive.Cz=2420.0)" in ranking_html(rows, ["limits.drive.Cz"])
+
+
+def test_a_bound_another_column_sweeps_is_drawn_once_per_value_of_it():
+    """A 2-D sweep: mass along the axis, 2z's upper bound the other column. The bound differs
+    between rows at one mass: it was not drawn; now one line per bound value, each named."""
+    from studies.plots import _pyplot
+    from studies.report_plots import _metric_axis
+
+    rows, limits = [], {}
+    for b, hi in enumerate((1700.0, 1800.0)):
+        for m, mass in enumerate((500.0, 600.0)):
+            case = f"c{b}{m}"
+            rows.append({"case": case, "analysis": "a", "method": "dc", "mass": mass,
+                         "limits.drive.2z": hi, "peak_drive_2z": 1600.0 + 50.0 * m})
+            limits[case] = {"drive": {"2z": [-4000.0, hi]}, "internal_force": 500.0}
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _metric_axis(ax, rows, "mass", ["limits.drive.2z"], "peak_drive_2z", limits, False)
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    bounds = [lb for lb in labels if "bound" in lb]
+    assert len(bounds) == 2, labels
+    assert any("1700" in lb and "limits.drive.2z=1700.0" in lb for lb in bounds), bounds
+    assert any("1800" in lb and "limits.drive.2z=1800.0" in lb for lb in bounds), bounds
+    assert "differs between rows" not in ax.get_title()
+    plt.close(fig)
+
