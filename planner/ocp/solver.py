@@ -283,6 +283,9 @@ class OcpSolver:
             log.info("ocp: the guess has no path parameter; using the polynomial guess")
             guess = None
         warm = guess is not None and guess.source != "polynomial"
+        fastest = float(guess.t[-1] - guess.t[0]) if guess is not None and (
+            guess.source == "toppra"
+        ) else None
         if warm and self.options.guess_slowdown > 0.0:
             assert guess is not None
             guess = guess.slowed(1.0 + self.options.guess_slowdown)
@@ -306,7 +309,7 @@ class OcpSolver:
             g = np.array(sol["g"]).ravel()
             raise InfeasibleError(
                 f"plan (ocp): IPOPT stopped with status {status} after {iterations} iterations "
-                f"({wall:.2f} s); {self._worst_violation(x, g)}"
+                f"({wall:.2f} s); {self._worst_violation(x, g)}{self._too_short(fastest)}"
             )
         log.info("ocp: %s in %d iterations, %.3f s (guess: %s)", status, iterations, wall, source)
         timing = {
@@ -316,6 +319,19 @@ class OcpSolver:
         }
         timing["total"] = wall
         return self._result(x, status, iterations, timing, source, weights)
+
+    def _too_short(self, fastest: float | None) -> str:
+        """A clause when a fixed ``plan.duration`` is shorter than TOPPRA's fastest motion."""
+        fixed = self.problem.duration
+        if fastest is None or fixed is None or not fixed < fastest:
+            return ""
+        where = "along the path" if self.spec.fixed_path else "along the straight path"
+        return (
+            f"; plan.duration = {fixed:.6g} s is shorter than TOPPRA's fastest motion {where} "
+            f"within the limits ({fastest:.6g} s): expected "
+            + ("at least that" if self.spec.fixed_path else "about that or longer (a curved "
+               "motion may be a little faster than the straight one)")
+        )
 
     def _toppra_guess(self) -> InitialGuess | None:
         """TOPPRA's motion on the straight (or fixed) path, None when it cannot give one."""

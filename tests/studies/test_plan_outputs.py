@@ -306,3 +306,15 @@ def test_a_free_plan_dc_cannot_carry_says_to_plan_for_dc_not_to_refine_the_grid(
                                                           'allocation = "dc"\n'), "dc.toml")
     code, _, err = run(capsys, "plan", dc, "--out", tmp_path / "dc", "--no-plots")
     assert code == 0, err
+
+
+def test_a_fixed_duration_below_the_fastest_motion_says_so(tmp_path, capsys):
+    """effort at 0.01 s for a 20 mm move: IPOPT says only Infeasible_Problem_Detected and a
+    continuity row; the message adds TOPPRA's fastest motion (0.40 s) to compare with."""
+    case = write(tmp_path, '[mechanism]\npreset = "wang2023"\n[plan]\nmethod = "ocp"\n'
+                           'start = [1.24, 0.0, 0.0]\ngoal = [1.26, 0.0, 0.0]\n'
+                           'objective = "effort"\nduration = 0.01\n')
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 3
+    assert "plan.duration = 0.01 s is shorter than TOPPRA's fastest motion along the " \
+           "straight path within the limits (0.4" in err
