@@ -189,24 +189,27 @@ def _by_analysis(
 
 def _rank_analysis(label: str, by_case: dict[str, dict[str, dict[str, Any]]]) -> list[Ranking]:
     strategies = sorted({s for rows in by_case.values() for s in rows})
-    ran = [
+    some_ran = [
         c for c, rows in by_case.items() if any(r.get("status") != "failed" for r in rows.values())
     ]
-    hopeless = [c for c in ran if not any(holds_limits(r) for r in by_case[c].values())]
-    ran = [c for c in ran if c not in hopeless]
+    # a case where no strategy held every limit tells none from another: it is left out of
+    # the limits counted and of the means; a strategy that failed there still failed
+    hopeless = [c for c in some_ran if not any(holds_limits(r) for r in by_case[c].values())]
+    ran = [c for c in some_ran if c not in hopeless]
     flagged: dict[str, tuple[int, int]] = {}
     for s in strategies:
         broke = failed = 0
-        for c in ran:
+        for c in some_ran:
             r = by_case[c].get(s)
             if r is None or r.get("status") == "failed":
                 failed += 1
-            elif not holds_limits(r):
+            elif c in ran and not holds_limits(r):
                 broke += 1
         if broke or failed:
             flagged[s] = (broke, failed)
-    eligible = [s for s in strategies if s not in flagged]
-    computed = [r for c in ran for r in by_case[c].values() if r.get("status") != "failed"]
+    # with no case where one held, none is eligible (nothing to compare them on)
+    eligible = [s for s in strategies if s not in flagged] if ran else []
+    computed = [r for c in some_ran for r in by_case[c].values() if r.get("status") != "failed"]
     out = []
     for metric in ranked_metrics(computed):
         if not any(_finite(r.get(metric)) is not None for r in computed):
@@ -276,11 +279,16 @@ def best_strategies(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> lis
     return out
 
 
-def _flag_text(flagged: dict[str, tuple[int, int]], cases: int) -> str:
+def _flag_text(flagged: dict[str, tuple[int, int]], cases: int, ran: int | None = None) -> str:
+    """``s: beyond a limit in 3 of 10, failed in 1 of 12``, each strategy's counts.
+
+    Limits are counted of the ``cases`` where one held them, failures of the
+    ``ran`` where some strategy ran (default the same).
+    """
     parts = []
     for s, (broke, failed) in flagged.items():
         what = [f"beyond a limit in {broke} of {cases}"] if broke else []
-        what += [f"failed in {failed} of {cases}"] if failed else []
+        what += [f"failed in {failed} of {cases if ran is None else ran}"] if failed else []
         parts.append(f"{s}: {', '.join(what)}")
     return "; ".join(parts) or "none"
 
@@ -306,6 +314,8 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
             )
         if b.best:
             name = b.best
+        elif not ran:
+            name = "none: no strategy held every limit in any case"
         elif not b.eligible:
             name = "none eligible: each strategy broke a limit or failed in some case"
         else:
@@ -320,7 +330,7 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
                 tie,
                 b.wins,
                 compared,
-                _flag_text(b.flagged, ran),
+                _flag_text(b.flagged, ran, ran + b.hopeless),
             ]
         )
     return "".join(

@@ -290,24 +290,10 @@ def compare_measured(
         )
     notes = [note for note in (spacing_note(log.t),) if note is not None]
     denoised = wavelet_denoise(log.drive, denoise, field)
-    notes += check_scale(denoised, ym, log.actuators, field)
+    notes += check_scale(denoised, ym, log.actuators, field, log.unit)
     if time_offset is None:
-        lag = estimate_lag(log.t, denoised, tm, ym, max_lag, field=field)
-        said = f"lag {lag:+.6g} s estimated by least squares within ±{max_lag:g} s"
-        suspect, why = _suspects(log, denoised, tm, ym, lag)
-        kept = ~suspect & varying(ym)
-        if suspect.any() and kept.any():  # the lag again, on the channels that follow the model
-            first = lag
-            lag = estimate_lag(log.t, denoised[:, kept], tm, ym[:, kept], max_lag, field=field)
-            suspect, why = _suspects(log, denoised, tm, ym, lag)
-            names = [a for a, s in zip(log.actuators, suspect, strict=True) if s]
-            said = (
-                f"lag {lag:+.6g} s estimated by least squares within ±{max_lag:g} s on "
-                f"{', '.join(a for a, k in zip(log.actuators, kept, strict=True) if k)}, "
-                f"without {', '.join(names) or 'the channels below'}, which do not follow "
-                f"their model drives (on all the channels it came out {first:+.6g} s)"
-            )
-        notes += [said, *why]
+        lag, suspect, said = _lag_without_suspects(log, denoised, tm, ym, max_lag, field)
+        notes += said
     else:
         lag = _check_offset(time_offset, field)
         notes.append(f"lag {lag:+.6g} s given by {field}.time_offset")
@@ -338,6 +324,64 @@ def compare_measured(
     cmp = _comparison(log.actuators, lag, t, model, log.drive[inside], denoised[inside], notes)
     kept_out = tuple(a for a, s in zip(log.actuators, suspect, strict=True) if s)
     return replace(cmp, suspect=kept_out)
+
+
+def _lag_without_suspects(
+    log: MeasuredLog,
+    denoised: NDArray[np.float64],
+    tm: NDArray[np.float64],
+    ym: NDArray[np.float64],
+    max_lag: float,
+    field: str,
+) -> tuple[float, NDArray[np.bool_], list[str]]:
+    """The lag estimated on the channels that follow their model drive, those that do not, notes.
+
+    The lag on every channel first; the channels that do not follow their
+    model drive there (:func:`~verification.log_checks.suspect_channels`) are
+    left out and the lag estimated again, at most twice, a channel found at a
+    new lag joining those left out. A first estimate refused (a dominant
+    wrong channel can put the best lag on the bound of the search) is
+    checked at lag 0: a channel found there is left out and the rest
+    estimated; with none found the refusal stands.
+    """
+    moving = varying(ym)
+    try:
+        first, refused = estimate_lag(log.t, denoised, tm, ym, max_lag, field=field), None
+    except ConfigError as exc:
+        first, refused = 0.0, exc
+    searched = f"estimated by least squares within ±{max_lag:g} s"
+    suspect, why = _suspects(log, denoised, tm, ym, first)
+    if not (suspect.any() and (~suspect & moving).any()):
+        if refused is not None:
+            raise refused
+        return first, suspect, [f"lag {first:+.6g} s {searched}", *why]
+    lag, excluded = first, suspect
+    for _ in range(2):
+        kept = ~excluded & moving
+        try:
+            lag = estimate_lag(log.t, denoised[:, kept], tm, ym[:, kept], max_lag, field=field)
+        except ConfigError as exc:
+            if refused is not None:
+                raise refused from None
+            return first, suspect, [
+                f"lag {first:+.6g} s {searched} on all the channels: without those below "
+                f"it could not be estimated ({exc})", *why
+            ]
+        suspect, why = _suspects(log, denoised, tm, ym, lag)
+        if not (suspect & ~excluded & moving).any():  # nothing new at this lag
+            break
+        excluded = excluded | suspect
+    names = ", ".join(a for a, s in zip(log.actuators, excluded, strict=True) if s)
+    kept_names = ", ".join(a for a, k in zip(log.actuators, ~excluded & moving, strict=True) if k)
+    before = (
+        "was refused: its best alignment on the bound of the search"
+        if refused is not None
+        else f"came out {first:+.6g} s"
+    )
+    return lag, suspect, [
+        f"lag {lag:+.6g} s {searched} on {kept_names}, without {names}, which do not follow "
+        f"their model drives (on all the channels it {before})", *why
+    ]
 
 
 def _suspects(

@@ -39,7 +39,11 @@ SWAP_MARGIN = 0.05
 
 
 def check_scale(
-    log_drive: Array, model_drive: Array, actuators: tuple[str, ...], field: str
+    log_drive: Array,
+    model_drive: Array,
+    actuators: tuple[str, ...],
+    field: str,
+    unit: str = "N",
 ) -> list[str]:
     """Refuse a log whose drives are all ten times off the model's; note single channels.
 
@@ -53,6 +57,9 @@ def check_scale(
         The k actuator names.
     field : str
         The configuration prefix, for messages.
+    unit : {"N", "A"}, optional
+        What the log's columns held (``A``: currents, already multiplied by
+        the force constants): the advice differs.
 
     Returns
     -------
@@ -78,13 +85,20 @@ def check_scale(
         f"{name} {p_log[i]:.4g} against {p_model[i]:.4g} N"
         for i, name in enumerate(actuators) if carries[i]
     )
+    unit_read = unit
     for off, unit in ((low, "kN"), (high, "mN")):
         if carries.any() and np.array_equal(off, carries):
             times = float(np.median(ratio[carries]))
+            advice = (
+                f"check {field}.force_constant (N/A): the currents times them should be the "
+                "drives in N"
+                if unit_read == "A"
+                else f"expected newtons: in {unit}, or motor currents (set {field}.unit = 'A' "
+                "with force_constant)?"
+            )
             raise ConfigError(
                 f"{field}: the log's drives are {times:.3g} times the model's (peaks {peaks}); "
-                f"expected newtons: in {unit}, or motor currents (set {field}.unit = 'A' "
-                "with force_constant)?"
+                + advice
             )
     return [
         f"{name}: the log's peak |drive| {p_log[i]:.4g} N is {ratio[i]:.3g} times the "
@@ -130,8 +144,11 @@ def suspect_channels(
     Returns
     -------
     suspect : ndarray of bool, shape (k,)
-        Channels with a varying model drive whose log correlates with it at
-        or below −:data:`CONSISTENT_CORRELATION` (a sign flipped), that follow
+        Channels with a varying model drive that carries a share of the load
+        (its peak at least :data:`~verification.compare.SMALL_DRIVE_SHARE` of
+        the largest) whose log correlates with it at or below
+        −:data:`CONSISTENT_CORRELATION` (a sign flipped, when the level flipped
+        too; else a log that varies against the model), that follow
         another actuator's model drive better (:data:`SWAP_CORRELATION`,
         :data:`SWAP_MARGIN`: columns swapped), or that correlate with their
         own below :data:`CONSISTENT_CORRELATION`.
@@ -139,8 +156,14 @@ def suspect_channels(
         One line per suspect channel, naming it, the correlation and the guess.
     """
     k = len(actuators)
-    moving = varying(model_drive)
+    peak = np.max(np.abs(model_drive), axis=0)
+    # as the other checks: a channel that carries almost none of the load (2x, a few N) is
+    # drowned by ordinary sensor noise, and tells nothing of sign, order or lag
+    carries = peak >= SMALL_DRIVE_SHARE * peak.max(initial=0.0)
+    moving = varying(model_drive) & carries
     C = channel_correlations(log_drive, model_drive)
+    mean_log, mean_model = log_drive.mean(axis=0), model_drive.mean(axis=0)
+    spread = np.std(model_drive, axis=0)
     suspect = np.zeros(k, dtype=bool)
     notes = []
     for i in np.flatnonzero(moving):
@@ -150,8 +173,16 @@ def suspect_channels(
         if not np.isfinite(r):
             continue  # the log channel is constant: its deviations say so
         if r <= -CONSISTENT_CORRELATION:
-            notes.append(f"{actuators[i]} correlates with its model drive at r = {r:.3f}: "
-                         "its sign flipped in the log?")
+            # a sign flipped flips the level too: where the model's level stands clear of 0
+            # and the log's has its sign, the log varies against the model at the right level
+            level = abs(mean_model[i]) > 3.0 * spread[i]
+            if level and np.sign(mean_log[i]) == np.sign(mean_model[i]):
+                notes.append(f"{actuators[i]} varies against its model drive (r = {r:.3f}) "
+                             f"about the right level ({mean_log[i]:.6g} N against "
+                             f"{mean_model[i]:.6g} N)")
+            else:
+                notes.append(f"{actuators[i]} correlates with its model drive at r = "
+                             f"{r:.3f}: its sign flipped in the log?")
         elif j is not None and C[i, j] >= SWAP_CORRELATION and C[i, j] > r + SWAP_MARGIN:
             notes.append(f"{actuators[i]} follows the model's {actuators[j]} (r = "
                          f"{float(C[i, j]):.3f}) more closely than its own (r = {r:.3f}): "

@@ -225,3 +225,63 @@ def test_a_log_in_kilonewtons_is_refused_with_the_unit_named() -> None:
                            truth(model_times()), denoise=DenoiseOptions())
     assert any(note.startswith("1z: the log's peak |drive| 1.7") and "another unit" in note
                for note in cmp.notes), cmp.notes
+
+
+def test_a_log_varying_against_the_model_at_the_right_level_is_not_called_sign_flipped(
+    paper_drives,
+) -> None:
+    """3z = 2 mean − model: the log's level is the model's, its variation opposite. A sign
+    flip would flip the level too; the note says what it is."""
+    tm, ym = paper_drives
+    names = ("1z", "2x", "2z", "3z", "4z")
+    drive = ym.copy()
+    drive[:, 3] = 2.0 * ym[:, 3].mean() - ym[:, 3]
+    cmp = compare_measured(MeasuredLog(tm, drive, names, "log", "N"), tm, ym,
+                           denoise=DenoiseOptions(), time_offset=0.0)
+    assert cmp.suspect == ("3z",)
+    assert any(n.startswith("3z varies against its model drive (r = -1.000) about the right "
+                            "level") for n in cmp.notes), cmp.notes
+    assert not any("sign flipped" in n for n in cmp.notes)
+
+
+def test_a_channel_that_carries_almost_nothing_is_not_judged_by_its_noise(paper_drives):
+    """2x peaks at 0.3 N without friction; 2 N of sensor noise drowns it (the review saw it
+    flagged in 8 of 10 seeds). It carries under 1 % of the largest drive: not judged."""
+    from dynamics.mechanism import without_friction
+    from dynamics.newton_euler import inverse_dynamics
+    from dynamics.presets import wang2023
+    from dynamics.trajectory import paper_trajectory
+
+    r = inverse_dynamics(without_friction(wang2023()), paper_trajectory(), "dc")
+    assert np.max(np.abs(r.drive[:, 1])) < 0.01 * np.max(np.abs(r.drive))
+    names = ("1z", "2x", "2z", "3z", "4z")
+    for seed in range(10):
+        noise = np.random.default_rng(seed).normal(0.0, 2.0, r.drive.shape)
+        cmp = compare_measured(MeasuredLog(r.t, r.drive + noise, names, "log", "N"), r.t,
+                               r.drive, denoise=DenoiseOptions())
+        assert cmp.suspect == (), (seed, cmp.notes)
+
+
+def test_a_dominant_wrong_channel_is_found_where_the_lag_search_gives_up(paper_drives):
+    """3z flipped and ten times as large: on all channels the best lag is on the bound and
+    was refused; checked at lag 0 the channel is named and the others give the lag."""
+    from scipy.interpolate import CubicSpline
+
+    tm, ym = paper_drives
+    names = ("1z", "2x", "2z", "3z", "4z")
+    t = np.arange(0.05, 20.0, 1e-3)
+    drive = CubicSpline(tm, ym, axis=0)(t - 0.05)
+    drive[:, 3] = -10.0 * drive[:, 3]
+    with pytest.raises(ConfigError, match="lies on the bound"):
+        estimate_lag(t, drive, tm, ym, 0.2)
+    cmp = compare_measured(MeasuredLog(t, drive, names, "log", "N"), tm, ym,
+                           denoise=DenoiseOptions(), max_lag=0.2)
+    assert "3z" in cmp.suspect and abs(cmp.lag - 0.05) < 1e-4
+    assert any("on all the channels it was refused" in n for n in cmp.notes), cmp.notes
+
+
+def test_a_current_log_ten_times_off_asks_about_the_force_constants() -> None:
+    t = log_times()
+    log = MeasuredLog(t, noisy(t, seed=3, lag=TAU) / 1000.0, ACTUATORS, "synthetic", "A")
+    with pytest.raises(ConfigError, match=r"check verify\.measured\.force_constant \(N/A\)"):
+        compare_measured(log, model_times(), truth(model_times()), denoise=DenoiseOptions())
