@@ -99,8 +99,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     SIGINT, which a shell also reports as 130.) A SIGTERM does the same, with
     exit 143 (:mod:`studies.interrupt`).
     """
+    from studies import invocation
     from studies.interrupt import exit_code, sigterm_as_interrupt
 
+    invocation.record(sys.argv[1:] if argv is None else argv)  # what the outputs record
     previous, stdout = sys.unraisablehook, sys.stdout
     sys.unraisablehook = _redeliver_interrupt
     sys.stdout = _PipeTolerant(stdout)
@@ -120,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print("interrupted", file=sys.stderr)
                 return exit_code()
     finally:
+        invocation.record(None)
         sys.stdout.flush()  # through the wrapper: a closed pipe cannot fail the exit's flush
         sys.unraisablehook, sys.stdout = previous, stdout
 

@@ -27,7 +27,6 @@ import json
 import logging
 import os
 import shutil
-import sys
 from collections.abc import Iterable
 from datetime import UTC, datetime
 from pathlib import Path
@@ -35,6 +34,7 @@ from types import TracebackType
 
 from posture_align.version import version
 from studies import standard_json
+from studies.invocation import command_line
 from studies.store import check_out_dir
 
 __all__ = ["MARKER", "OUTPUT_NAMES", "OutputSet"]
@@ -71,11 +71,6 @@ OUTPUT_NAMES = frozenset(
         MARKER,
     }
 )
-
-
-def _is_cli() -> bool:
-    """Whether this process is the ``posture-align`` command (not a Python caller or a test)."""
-    return Path(sys.argv[0]).name in ("posture-align", "posture-align.exe", "__main__.py")
 
 
 class OutputSet:
@@ -176,8 +171,8 @@ class OutputSet:
     def _write_marker(self, files: Iterable[str]) -> None:
         marker = {
             "command": self.command,
-            # the command line as typed, and when: what to run again to make this set
-            "argv": ["posture-align", *sys.argv[1:]] if _is_cli() else None,
+            # the command line it ran (None from Python), and when: what makes this set again
+            "argv": command_line(),
             "written_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "version": version(),
             "files": sorted(files),

@@ -144,17 +144,19 @@ def test_a_file_someone_adds_to_an_owned_folder_survives(tmp_path):
 
 
 def test_the_marker_records_the_command_line_and_when(tmp_path, monkeypatch):
+    """The arguments studies.cli.main ran (not sys.argv: a program calling main with its
+    own list records that list); a Python caller of the library records none."""
     import json
-    import sys
 
     from studies.cli import main
+    from studies.outset import OutputSet
 
     args = ["inverse-dynamics", "--out", str(tmp_path / "o"), "--no-plots"]
-    monkeypatch.setattr(sys, "argv", ["/usr/bin/posture-align", *args])
+    monkeypatch.setattr("sys.argv", ["python", "-m", "other", "--secret-flag"])
     assert main(args) == 0
     marker = json.loads((tmp_path / "o" / ".posture-align.json").read_text())
     assert marker["argv"] == ["posture-align", *args]
     assert marker["written_utc"].endswith("+00:00") and marker["command"] == "inverse-dynamics"
-    monkeypatch.setattr(sys, "argv", ["pytest"])  # a Python caller: no command line to name
-    assert main([*args[:2], str(tmp_path / "p"), "--no-plots"]) == 0
+    with OutputSet(tmp_path / "p", "api") as stage:  # the library, called from Python
+        (stage / "x.txt").write_text("x")
     assert json.loads((tmp_path / "p" / ".posture-align.json").read_text())["argv"] is None
