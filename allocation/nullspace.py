@@ -473,5 +473,3 @@ def free_answer(
             & (bounds.internal_force - internal >= -tol)
         )
     return f, np.asarray(answered)
-
-

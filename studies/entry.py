@@ -158,11 +158,13 @@ def resolve_case(arg: str | os.PathLike[str]) -> Path:
     from difflib import get_close_matches
 
     path = Path(arg)
-    if path.exists() or path.suffix or len(path.parts) > 1:
+    if path.is_file() or path.suffix or len(path.parts) > 1:
         return path
     example = Path(str(resources.files("studies") / "examples" / f"{path.name}.toml"))
     if example.is_file() and not path.name.startswith("study_"):
-        return example
+        return example  # a folder of that name (an output folder, --out plan) is no case
+    if path.exists():
+        return path  # a folder: the reader says so
     names = example_cases()
     near = get_close_matches(str(arg), names, n=1)
     raise ConfigError(

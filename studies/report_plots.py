@@ -231,7 +231,8 @@ def _metric_axis(
         if used < every:  # a case without a value (infeasible, failed) is counted, not hidden
             label += f" ({every - used} of {every} cases without a value)"
             missing += [x for x, n in cases[key].items() if len(pts.get(x, ())) < n]
-        if not xs:
+        if not xs:  # no value anywhere: in the legend all the same, with its count
+            ax.plot([], [], ms=3, lw=1.2, label=label, **line_style(i))
             continue
         ys = [sum(pts[x]) / len(pts[x]) for x in xs]
         if averaged:  # the mean of the cases with a value; the band their range

@@ -151,7 +151,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "r is not 2). Exit 3 if any method leaves samples infeasible or beyond the [limits].",
     )
     p.add_argument(
-        "case", nargs="?", metavar="CASE", help="case file; default: the built-in paper case"
+        "case",
+        nargs="?",
+        metavar="CASE",
+        help="case file, or a shipped example's name (tight); default: the built-in paper case",
     )
     p.add_argument(
         "--methods",

@@ -75,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "case",
         nargs="?",
         metavar="CASE",
-        help="case file (.toml, .yaml); default: the built-in paper case",
+        help="case file (.toml, .yaml), or a shipped example's name (3ppps); default: the "
+        "built-in paper case",
     )
     p.add_argument(
         "--out", default="out", metavar="DIR", help="output directory (created; default: ./out)"

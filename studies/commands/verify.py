@@ -330,7 +330,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "left out of the simulation and of the model it is compared with; the measured "
         "log is compared with the full model. See docs/verify.md.",
     )
-    p.add_argument("case", nargs="?", metavar="CASE", help="case file; default: the paper case")
+    p.add_argument(
+        "case",
+        nargs="?",
+        metavar="CASE",
+        help="case file, or a shipped example's name; default: the paper case",
+    )
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     p.add_argument(
         "--allocation",

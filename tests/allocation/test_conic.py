@@ -384,3 +384,32 @@ def test_drive_bounds_no_internal_force_can_meet_are_named_so(problems):
     assert f"from ‖f_int‖₂ = {need[0]:.6g} N on: a larger internal-force bound would do" in (
         message
     )
+
+
+def test_the_kept_stage_one_maps_a_partial_screen_to_its_samples(problems, monkeypatch):
+    """Cz <= 2400 on 3ppps: some samples infeasible, others answered by a shortcut, so the
+    screened batch is a subset (rows = todo) of the family: the kept stage 1 of each screened
+    sample is its own (forces and statuses bit for bit those of stage 1 solved afresh)."""
+    import allocation.least_violation as lv
+
+    p = problems["3ppps"]
+    options = {"drive_bounds": {"Cz": [-4000.0, 2400.0]}}
+    kept = get_allocator("qp")(p, options)
+    bad = kept.status == SampleStatus.INFEASIBLE
+    assert bad.any() and not bad.all()
+    screens = []
+    real = lv.StageOneScreen.__init__
+
+    def spy(self, fam, rows=None):
+        real(self, fam, rows)
+        screens.append(self)
+
+    monkeypatch.setattr(lv.StageOneScreen, "__init__", spy)
+    again = get_allocator("qp")(p, options)
+    [screen] = screens
+    assert screen.rows.size < screen.fam.n  # a partial screen: rows is not arange
+    monkeypatch.setattr(lv.StageOneScreen, "stage_one", lambda self, samples: None)
+    afresh = get_allocator("qp")(p, options)
+    np.testing.assert_array_equal(again.status, afresh.status)
+    np.testing.assert_array_equal(again.f, afresh.f)
+    np.testing.assert_array_equal(kept.f, again.f)

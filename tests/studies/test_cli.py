@@ -478,6 +478,9 @@ def test_a_shipped_example_case_runs_by_its_name_and_a_near_miss_is_named(
     code, _, err = run(capsys, "inverse-dynamics", "tigt", "--out", tmp_path / "o")
     assert code == 2
     assert "tigt: no such file, nor a shipped example case (did you mean 'tight'?)" in err
+    (tmp_path / "plan").mkdir()  # a folder of an example's name (an --out): the example
+    code, _, err = run(capsys, "plan", "plan", "--out", tmp_path / "q", "--no-plots")
+    assert code == 0, err
     (tmp_path / "3ppps").write_text('name = "mine"\n')  # a file of that name comes first
     code, out, _ = run(capsys, "inverse-dynamics", "3ppps", "--out", tmp_path / "p",
                        "--no-plots")

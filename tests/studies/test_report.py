@@ -550,3 +550,18 @@ def test_a_bound_another_column_sweeps_is_drawn_once_per_value_of_it():
     assert "differs between rows" not in ax.get_title()
     plt.close(fig)
 
+
+def test_a_strategy_with_no_value_anywhere_keeps_its_legend_entry():
+    from studies.plots import _pyplot
+    from studies.report_plots import _metric_axis
+
+    rows = [{"case": f"c{i}", "analysis": "a", "method": m, "k": float(i),
+             "peak_drive_2z": (100.0 + i) if m == "dc" else None}
+            for i in range(3) for m in ("dc", "qp")]
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _metric_axis(ax, rows, "k", [], "peak_drive_2z", {}, False)
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert "a:qp (3 of 3 cases without a value)" in labels, labels
+    plt.close(fig)
+
