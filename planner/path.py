@@ -342,12 +342,59 @@ def check_path_strokes(
     check_strokes(mech, limits, d, s, variable="s")
 
 
+def pose_names(via: int) -> list[str]:
+    """``plan.start``, ``plan.via[0]`` … ``plan.goal``: the names of a rest-to-rest's poses."""
+    return ["plan.start", *[f"plan.via[{i}]" for i in range(via)], "plan.goal"]
+
+
+def check_pose_strokes(
+    mech: Mechanism, limits: Limits, poses: NDArray[np.float64], names: list[str]
+) -> None:
+    """Refuse a pose whose joints leave a stroke, naming it, the joint and d, farthest first.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        The machine.
+    limits : Limits
+        Its strokes.
+    poses : ndarray, shape (P, dimension)
+        Poses in the machine's coordinates.
+    names : list of str
+        What to call each (:func:`pose_names`).
+
+    Raises
+    ------
+    ConfigError
+        ``plan.goal = [1.62, 0.0, 0.0]: joint 1z would be at d = 1.38 m, outside its
+        stroke [0.7, 1.3] m (see limits.stroke.1z); also 2z at …``.
+    """
+    d = joint_displacements(mech, poses)
+    lo, hi = limits.stroke[:, 0], limits.stroke[:, 1]
+    for k, name in enumerate(names):
+        bad = np.flatnonzero((d[k] < lo - 1e-12) | (d[k] > hi + 1e-12))
+        if bad.size:
+            past = np.maximum(lo[bad] - d[k, bad], d[k, bad] - hi[bad])
+            order = bad[np.argsort(-past, kind="stable")]  # the farthest out first
+            j = int(order[0])
+            joint = mech.joint_names[j]
+            others = "".join(f"; also {mech.joint_names[i]} at d = {d[k, i]:.6g} m, outside "
+                             f"[{lo[i]:g}, {hi[i]:g}] m" for i in order[1:])
+            raise ConfigError(
+                f"{name} = {poses[k].tolist()}: joint {joint} would be at d = {d[k, j]:.6g} m, "
+                f"outside its stroke [{lo[j]:g}, {hi[j]:g}] m (see limits.stroke.{joint})"
+                + others
+            )
+
+
 __all__ = [
     "ExpressionPath",
     "Path",
     "PathPoints",
     "WaypointPath",
     "check_path_strokes",
+    "check_pose_strokes",
+    "pose_names",
     "joint_displacements",
     "path_from_expressions",
     "path_from_waypoints",

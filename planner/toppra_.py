@@ -43,7 +43,7 @@ from dynamics.mechanism import Mechanism
 from dynamics.newton_euler import inverse_dynamics
 from planner.coefficients import LINEAR_ALLOCATIONS, path_coefficients
 from planner.constraints import GridLimits, Rows
-from planner.path import Path, check_path_strokes
+from planner.path import Path, check_path_strokes, check_pose_strokes, pose_names
 from planner.problem import PhasePlane, PlanProblem, PlanResult, PlanStatus, ToppraDetails
 from planner.recheck import backed_off, recheck, recheck_allocation
 from planner.retime import retime, segment_accelerations
@@ -300,6 +300,8 @@ def plan(problem: PlanProblem) -> PlanResult:
         log.info("toppra minimises the time: plan.objective = %r is not used", problem.objective)
     free = problem.allocation == "free"
     s = np.linspace(0.0, 1.0, problem.grid)
+    if problem.path is None:  # the poses first: a goal out of stroke is named as the goal
+        check_pose_strokes(mech, lim, problem.poses, pose_names(len(problem.via)))
     check_path_strokes(mech, lim, path, STROKE_DENSITY * problem.grid)
     points = path.evaluate(s)
     coef = path_coefficients(mech, points, "mp" if free else problem.allocation, problem.options)

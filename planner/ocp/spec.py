@@ -22,7 +22,13 @@ from planner.ocp.problem import (
     positive_int,
 )
 from planner.ocp.symbolic_path import SymbolicPath
-from planner.path import Path, check_path_strokes, joint_displacements, path_from_waypoints
+from planner.path import (
+    Path,
+    check_path_strokes,
+    check_pose_strokes,
+    path_from_waypoints,
+    pose_names,
+)
 from posture_align.errors import ConfigError
 
 __all__ = ["Spec", "jerk_limits", "validate"]
@@ -131,23 +137,8 @@ def validate(mech: Mechanism, limits: Limits, problem: OcpProblem, options: OcpO
     poses += [coords.vector(v, f"plan.via[{i}]") for i, v in enumerate(problem.via)]
     poses.append(coords.vector(problem.goal, "plan.goal"))
     arr = np.array(poses)
-    names = ["plan.start", *[f"plan.via[{i}]" for i in range(len(problem.via))], "plan.goal"]
-    d = joint_displacements(mech, arr)
-    lo, hi = limits.stroke[:, 0], limits.stroke[:, 1]
-    for k, name in enumerate(names):
-        bad = np.flatnonzero((d[k] < lo - 1e-12) | (d[k] > hi + 1e-12))
-        if bad.size:
-            past = np.maximum(lo[bad] - d[k, bad], d[k, bad] - hi[bad])
-            order = bad[np.argsort(-past, kind="stable")]  # the farthest out first
-            j = int(order[0])
-            joint = mech.joint_names[j]
-            others = "".join(f"; also {mech.joint_names[i]} at d = {d[k, i]:.6g} m, outside "
-                             f"[{lo[i]:g}, {hi[i]:g}] m" for i in order[1:])
-            raise ConfigError(
-                f"{name} = {arr[k].tolist()}: joint {joint} would be at d = {d[k, j]:.6g} m, "
-                f"outside its stroke [{lo[j]:g}, {hi[j]:g}] m (see limits.stroke.{joint})"
-                + others
-            )
+    names = pose_names(len(problem.via))
+    check_pose_strokes(mech, limits, arr, names)
     guide = path_from_waypoints(arr, mech, "plan.start/via/goal", labels=names)
     return Spec(arr, None, guide, *common)
 

@@ -318,3 +318,13 @@ def test_a_fixed_duration_below_the_fastest_motion_says_so(tmp_path, capsys):
     assert code == 3
     assert "plan.duration = 0.01 s is shorter than TOPPRA's fastest motion along the " \
            "straight path within the limits (0.4" in err
+
+
+@pytest.mark.parametrize("method", ["toppra", "ocp"])
+def test_a_goal_out_of_stroke_is_named_as_the_goal_by_either_planner(tmp_path, capsys, method):
+    case = write(tmp_path, f'[mechanism]\npreset = "wang2023"\n[plan]\nmethod = "{method}"\n'
+                           'start = [1.24, 0.0, 0.0]\ngoal = [1.62, 0.0, 0.0]\n')
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
+    assert code == 2
+    assert "plan.goal = [1.62, 0.0, 0.0]: joint 1z would be at d = 1.38 m, outside its stroke " \
+           "[0.7, 1.3] m (see limits.stroke.1z)" in err
