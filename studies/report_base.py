@@ -65,7 +65,14 @@ def _first_case(study: Study) -> tuple[str, str]:
         case = build_case(validate_case(first.data), study.base_dir, first.case_id)
     except PostureAlignError as exc:
         return f"the first case does not build ({exc})", ""
-    text = json.dumps(resolved_config(case), indent=1, ensure_ascii=False, default=str)
+    config = resolved_config(case)
+    kinds = {a.kind for a in study.analyses}
+    if kinds == {"plan"}:  # a plan study runs the planned motion: the default trajectory,
+        config.pop("trajectory", None)  # shown, would read as what the cases ran
+    elif "plan" not in kinds:  # and an inverse-dynamics study plans nothing
+        config.pop("plan", None)
+        config.pop("path", None)
+    text = json.dumps(config, indent=1, ensure_ascii=False, default=str)
     return case.mechanism.mobility(), text
 
 
@@ -87,8 +94,9 @@ def base_html(study: Study | None) -> str:
     if resolved:
         parts.append(
             "<details><summary>The first case as run, every default filled in (SI units: "
-            "its trajectory, friction, masses, rods, limits and allocation; the swept values "
-            "differ by case, see the summary)</summary><pre>"
+            "its trajectory or path and plan, friction, masses, rods, limits and allocation, "
+            "the tables its analyses do not read left out; the swept values differ by case, "
+            "see the summary)</summary><pre>"
             + html.escape(resolved) + "</pre></details>"
         )
     said = study.notes

@@ -73,3 +73,21 @@ def test_the_report_names_the_machine_its_bounds_the_files_and_the_units(tmp_pat
     assert {"mechanism", "trajectory", "limits", "allocation"} <= set(resolved)
     assert resolved["limits"]["drive"]["2z"] == [-4000.0, 1800.0]
     assert "friction" in json_module.dumps(resolved["mechanism"])
+
+
+def test_the_first_case_as_run_leaves_out_the_tables_its_analyses_do_not_read():
+    """A plan study runs the planned motion: the default trajectory the resolved case has
+    would read as what it ran; an inverse-dynamics study plans nothing."""
+    import json
+
+    from studies.report_base import _first_case
+    from studies.sweep import load_study
+
+    plans = load_study(ROOT / "studies" / "examples" / "study_planning.toml")
+    assert {a.kind for a in plans.analyses} == {"plan"}
+    shown = json.loads(_first_case(plans)[1])
+    assert "trajectory" not in shown and "plan" in shown
+    ids = load_study(ROOT / "studies" / "examples" / "study_paper.toml")
+    assert "plan" not in {a.kind for a in ids.analyses}
+    shown = json.loads(_first_case(ids)[1])
+    assert "trajectory" in shown and "plan" not in shown and "path" not in shown
