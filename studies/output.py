@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from allocation.problem import SampleStatus, status_not
 from dynamics.newton_euler import InverseDynamicsResult
@@ -343,15 +344,35 @@ def write_numeric_csv(
         for start in range(0, len(values), CSV_CHUNK_ROWS):
             # + 0.0 turns -0.0 (a rounded-off 0, e.g. a sine's sign at t = 0) into 0
             block = np.asarray(values[start : start + CSV_CHUNK_ROWS], dtype=float) + 0.0
-            columns = [pa.array(block[:, k]) for k in range(block.shape[1])]
+            columns = [_float_array(pa, block[:, k]) for k in range(block.shape[1])]
             if text is not None:
-                columns.append(pa.array(list(text[start : start + CSV_CHUNK_ROWS]), pa.string()))
+                columns.append(_string_array(pa, text[start : start + CSV_CHUNK_ROWS]))
             batch = pa.RecordBatch.from_arrays(columns, names=[f"c{k}" for k in range(width)])
             sink = pa.BufferOutputStream()
             pa_csv.write_csv(batch, sink, options)
             yield sink.getvalue().to_pybytes().decode("utf-8")
 
     atomic_write_text(path, lines())
+
+
+def _float_array(pa: Any, x: NDArray[np.float64]) -> Any:
+    """An Arrow float64 array over ``x`` (n,), built from its buffer.
+
+    Not ``pa.array``, which looks for pandas objects first and so imports
+    pandas wherever it is installed (0.2 s of a small command's start).
+    """
+    data = np.ascontiguousarray(x, dtype=np.float64)
+    return pa.Array.from_buffers(pa.float64(), data.size, [None, pa.py_buffer(data)])
+
+
+def _string_array(pa: Any, texts: Sequence[str]) -> Any:
+    """An Arrow string array of ``texts``, from its UTF-8 bytes and offsets (no pandas import)."""
+    encoded = [s.encode("utf-8") for s in texts]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+    np.cumsum([len(b) for b in encoded], out=offsets[1:])
+    return pa.StringArray.from_buffers(
+        len(encoded), pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))
+    )
 
 
 def write_forces_csv(path: Path, result: InverseDynamicsResult) -> None:

@@ -485,3 +485,26 @@ def test_a_shipped_example_case_runs_by_its_name_and_a_near_miss_is_named(
     code, out, _ = run(capsys, "inverse-dynamics", "3ppps", "--out", tmp_path / "p",
                        "--no-plots")
     assert code == 0 and "case mine:" in out
+
+
+def test_writing_a_csv_never_imports_pandas_where_it_is_installed(tmp_path):
+    """pyarrow's pa.array looks for pandas objects first, importing pandas wherever it is
+    installed: 0.2 s of a small command's 0.9 s. A stand-in pandas on the path records any
+    import of it (the test venv has no real one to notice)."""
+    fake = tmp_path / "site" / "pandas"
+    fake.mkdir(parents=True)
+    marker = tmp_path / "imported"
+    (fake / "__init__.py").write_text(
+        f"open({str(marker)!r}, 'w').close()\nraise ImportError('stand-in pandas')\n"
+    )
+    import os
+
+    root = ROOT_EXAMPLES.parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), str(root)])}
+    out = subprocess.run(
+        [sys.executable, "-m", "studies.cli", "inverse-dynamics", "--out", str(tmp_path / "o"),
+         "--no-plots"], env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "o" / "forces.csv").stat().st_size > 0
+    assert not marker.exists()
