@@ -110,6 +110,7 @@ SUMMARY_UNITS = {
     "friction_not_converged": DIMENSIONLESS,
     "ipopt_iterations": DIMENSIONLESS,
     "max_limit_excess": DIMENSIONLESS,
+    "sample": DIMENSIONLESS,  # a sampling study's draw number, 0, 1, …
 }
 #: Per-actuator summary columns, ``<prefix><actuator>``: forces, N.
 _FORCE_PREFIXES = ("peak_drive_", "rms_drive_", "drive_excess_")

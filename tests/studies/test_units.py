@@ -111,3 +111,11 @@ def test_a_time_per_sample_reads_in_its_own_unit():
 
     assert [per_sample(x) for x in (3.97e-5, 6.76e-3, 1.2)] == ["39.7 µs", "6.76 ms", "1.2 s"]
     assert [per_sample(x) for x in (9.996e-4, 0.9996)] == ["1 ms", "1 s"]  # rounded, then unit
+
+
+def test_a_sampling_studys_draw_number_is_a_count():
+    """docs/scale.md: "1" for counts and ratios, "" for text or a unit not known."""
+    from studies.dataset import summary_unit
+
+    assert summary_unit("sample") == "1"
+    assert summary_unit("case") == "" and summary_unit("status") == ""
