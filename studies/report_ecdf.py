@@ -233,7 +233,13 @@ def _ecdf_axis(
     """
     import numpy as np
 
-    from studies.report_plots import _in_view, _off_view_note, line_style, metric_label
+    from studies.report_plots import (
+        _in_view,
+        _off_view_note,
+        line_style,
+        metric_label,
+        panel_title,
+    )
 
     text: list[str] = []
     data = [v for c in curves.values() for v in c.values.get(metric, [])]
@@ -278,7 +284,7 @@ def _ecdf_axis(
             continue
         _bound_line(ax, value, bound, "black", j, bound)
     if text:  # above the panel, never over the data
-        ax.set_title("\n".join(text), fontsize=8)
+        ax.set_title(panel_title(text), fontsize=8)
     ax.set_xlabel(metric_label(metric))
     ax.set_ylabel("fraction of all sampled cases ≤ x (1)")
     ax.set_ylim(0.0, 1.02)

@@ -129,6 +129,18 @@ def _number(v: Any) -> float | None:
     return float(v)
 
 
+#: Characters of a panel's title line at fontsize 8 in a 4.4-inch panel: a longer note is
+#: wrapped, so it never runs into the next panel's title.
+TITLE_WIDTH = 62
+
+
+def panel_title(notes: list[str]) -> str:
+    """The notes above a panel, one per line, each wrapped at :data:`TITLE_WIDTH`."""
+    import textwrap
+
+    return "\n".join(line for note in notes for line in textwrap.wrap(note, TITLE_WIDTH))
+
+
 def _legend(fig: Any, axes: Any) -> None:
     """One legend for the figure, below the axes (never over the data).
 
@@ -263,7 +275,7 @@ def _metric_axis(
             shade = str(0.55 * g / max(1, len(groups) - 1))  # black to grey, one per group
             ax.plot(xs, ys, color=shade, linestyle=style, lw=1.0, label=label)
     if notes:  # above the panel, never over the data
-        ax.set_title("\n".join(notes), fontsize=8)
+        ax.set_title(panel_title(notes), fontsize=8)
     ax.set_xlabel(axis_label(column))
     ax.set_ylabel(metric_label(metric) + (" (mean; band: range)" if averaged else ""))
     ax.grid(True, alpha=0.3)

@@ -565,3 +565,14 @@ def test_a_strategy_with_no_value_anywhere_keeps_its_legend_entry():
     assert "a:qp (3 of 3 cases without a value)" in labels, labels
     plt.close(fig)
 
+
+
+def test_a_long_panel_note_is_wrapped_to_the_panel_and_loses_no_word():
+    """A note wider than its panel ran into the next panel's title (the audit's ECDFs)."""
+    from studies.report_plots import TITLE_WIDTH, panel_title
+
+    notes = ["plan-toppra:dc, limits.internal_force=400.0: internal-force bound 400 N: above "
+             "the data by 312.5 N (not drawn to scale)", "short"]
+    text = panel_title(notes)
+    assert all(len(line) <= TITLE_WIDTH for line in text.splitlines())
+    assert " ".join(text.split()) == " ".join(" ".join(notes).split())

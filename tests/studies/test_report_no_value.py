@@ -91,7 +91,8 @@ def test_a_failed_case_keeps_the_curve_below_one_too_and_a_curve_of_no_values_is
     fig, ax = plt.subplots()
     _ecdf_axis(ax, curves, "peak_drive_2z", metrics)
     assert not [ln for ln in ax.get_lines() if ln.get_label().startswith("plan-toppra:mp")]
-    assert "plan-toppra:mp: 0 of 4 cases (4 infeasible: no value)" in ax.get_title()
+    title = " ".join(ax.get_title().splitlines())
+    assert "plan-toppra:mp: 0 of 4 cases (4 infeasible: no value)" in title
     plt.close(fig)
 
 
@@ -217,7 +218,8 @@ def test_a_bound_swept_as_a_grid_key_is_drawn_per_curve_in_its_colour():
         assert tuple(line.get_xdata()) == (value, value)
         assert line.get_color() == steps[key].get_color()
     # the lower bound, the same in every case, is one note for the panel (far from the data)
-    assert ax.get_title() == "|lower bound| 4000 N: above the data by 1600 N (not drawn to scale)"
+    title = " ".join(ax.get_title().splitlines())
+    assert title == "|lower bound| 4000 N: above the data by 1600 N (not drawn to scale)"
     plt.close(fig)
     # a bound that varies within a curve is not drawn, and the note names the curve
     limits["g0-0"] = {"drive": {"Cz": [-4000.0, 2600.0]}, "internal_force": 500.0}
@@ -227,7 +229,8 @@ def test_a_bound_swept_as_a_grid_key_is_drawn_per_curve_in_its_colour():
     labels = [ln.get_label() for ln in ax.get_lines()]
     assert "id:dc (Cz=2420.0): upper bound 2420 N" in labels
     assert not any(lb.startswith("id:dc (Cz=2500.0): upper") for lb in labels)
-    assert "upper bound varies within id:dc (Cz=2500.0): not drawn" in ax.get_title()
+    title = " ".join(ax.get_title().splitlines())
+    assert "upper bound varies within id:dc (Cz=2500.0): not drawn" in title
     plt.close(fig)
 
 
