@@ -166,6 +166,11 @@ def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
     return tuple(out)
 
 
+#: The mobility lines logged in this process (each machine's masses differ in a
+#: tolerance study; its mobility does not).
+_MOBILITY_SAID: set[str] = set()
+
+
 def build_mechanism(cfg: MechanismConfig) -> Mechanism:
     """The preset, or the layout written out, with every configured value applied.
 
@@ -182,11 +187,14 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         compliance, friction or inertia, a platform not held, bad coordinates.
     """
 
-    def build() -> Mechanism:  # logged once per distinct machine, not per case of a study
+    def build() -> Mechanism:  # logged once per distinct mobility, not per case of a study
         made = _build_mechanism(cfg)
         log = logging.getLogger(__name__)
         if log.isEnabledFor(logging.INFO):
-            log.info("machine: %s", made.mobility())
+            line = made.mobility()
+            if line not in _MOBILITY_SAID:  # a 10⁴-case tolerance study: one line, not 10⁴
+                _MOBILITY_SAID.add(line)
+                log.info("machine: %s", line)
         return made
 
     built: Mechanism = MACHINES.get(canonical(cfg), build)

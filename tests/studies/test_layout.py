@@ -229,9 +229,11 @@ def test_bad_layouts_exit_2_naming_the_field(tmp_path, capsys, text, expect):
 
 
 def test_the_machine_states_its_mobility_when_a_case_builds_it(tmp_path, caplog):
+    from studies import case as case_module
     from studies.case import MACHINES
 
     MACHINES.clear()  # built here, not taken from an earlier test's build
+    case_module._MOBILITY_SAID.clear()
     caplog.set_level(logging.INFO, logger="studies.case")
     cfg = load_case(write(tmp_path, "[mechanism]\n" + LAYOUT)).mechanism
     build_mechanism(cfg)
@@ -242,6 +244,10 @@ def test_the_machine_states_its_mobility_when_a_case_builds_it(tmp_path, caplog)
     # once per distinct machine: a study's thousand cases on it do not repeat it
     caplog.clear()
     build_mechanism(cfg)
+    assert "DOF" not in caplog.text
+    # nor does another machine of the same mobility (a tolerance study's masses)
+    heavier = cfg.model_copy(update={"platform": cfg.platform.model_copy(update={"mass": 900.0})})
+    assert build_mechanism(heavier).platform.mass == 900.0
     assert "DOF" not in caplog.text
 
 
