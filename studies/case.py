@@ -35,6 +35,7 @@ from studies.config import (
 )
 from studies.memo import BuiltMemo, canonical
 from studies.resources import check_samples
+from studies.sanity import first_time
 
 if TYPE_CHECKING:
     from allocation.options import MethodOptions
@@ -166,11 +167,6 @@ def layout_positioners(items: list[PositionerConfig]) -> tuple[Positioner, ...]:
     return tuple(out)
 
 
-#: The mobility lines logged in this process (each machine's masses differ in a
-#: tolerance study; its mobility does not).
-_MOBILITY_SAID: set[str] = set()
-
-
 def build_mechanism(cfg: MechanismConfig) -> Mechanism:
     """The preset, or the layout written out, with every configured value applied.
 
@@ -191,10 +187,9 @@ def build_mechanism(cfg: MechanismConfig) -> Mechanism:
         made = _build_mechanism(cfg)
         log = logging.getLogger(__name__)
         if log.isEnabledFor(logging.INFO):
-            line = made.mobility()
-            if line not in _MOBILITY_SAID:  # a 10⁴-case tolerance study: one line, not 10⁴
-                _MOBILITY_SAID.add(line)
-                log.info("machine: %s", line)
+            line = f"machine: {made.mobility()}"
+            if first_time(line):  # a 10⁴-case tolerance study: one line, not 10⁴
+                log.info("%s", line)
         return made
 
     built: Mechanism = MACHINES.get(canonical(cfg), build)

@@ -9,18 +9,21 @@ never passes through :func:`studies.cli.main`, has none.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextvars import ContextVar
 
 __all__ = ["command_line", "record"]
 
-_COMMAND_LINE: list[str] | None = None
+#: The command line of this thread's (context's) :func:`studies.cli.main` call, if any:
+#: two threads running ``main`` at once each record their own.
+_COMMAND_LINE: ContextVar[tuple[str, ...] | None] = ContextVar("command_line", default=None)
 
 
 def record(args: Sequence[str] | None) -> None:
     """Remember ``posture-align ARGS...`` (None: forget it, as a call returns)."""
-    global _COMMAND_LINE
-    _COMMAND_LINE = None if args is None else ["posture-align", *map(str, args)]
+    _COMMAND_LINE.set(None if args is None else ("posture-align", *map(str, args)))
 
 
 def command_line() -> list[str] | None:
     """The command line being run, or None outside :func:`studies.cli.main`."""
-    return None if _COMMAND_LINE is None else list(_COMMAND_LINE)
+    line = _COMMAND_LINE.get()
+    return None if line is None else list(line)

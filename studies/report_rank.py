@@ -1,7 +1,10 @@
 """The report's best strategy per metric: like for like, never a strategy beyond a limit.
 
 The strategies of one analysis (``analysis:method``) are compared on the same
-cases. A strategy that broke a limit (a row not ``ok``, or an excess above
+cases. A case where no strategy held every limit (a load none of them
+carries) tells no strategy from another: it is left out of the limits
+counted and of the means, and counted; a strategy that failed there still
+failed. A strategy that broke a limit (a row not ``ok``, or an excess above
 its tolerance: :func:`studies.report_rows.holds_limits`) or failed in any
 case is *not eligible*: it is never named best, and the table says in how
 many cases of how many it broke a limit or failed. The eligible strategies
@@ -87,10 +90,12 @@ class Ranking(NamedTuple):
         strategy from another, and counted against each they would leave none
         eligible.
     eligible : tuple of str
-        The strategies that held every limit in every case where some strategy ran.
+        The strategies that held every limit in every case where one held them
+        and failed in none where some strategy ran (none when no case is such).
     flagged : dict
-        Each strategy that is not eligible → (cases beyond a limit, cases
-        failed or without a row), of the cases where some strategy ran.
+        Each strategy that is not eligible → (cases beyond a limit, of the
+        cases where some strategy held every limit; cases failed or without a
+        row, of the cases where some strategy ran).
     tie : float or None
         The tie tolerance of the means (:func:`tie_tolerance`, the metric's
         unit); None without means.
@@ -279,16 +284,18 @@ def best_strategies(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> lis
     return out
 
 
-def _flag_text(flagged: dict[str, tuple[int, int]], cases: int, ran: int | None = None) -> str:
+def _flag_text(
+    flagged: dict[str, tuple[int, int]], held: int, ran: int | None = None
+) -> str:
     """``s: beyond a limit in 3 of 10, failed in 1 of 12``, each strategy's counts.
 
-    Limits are counted of the ``cases`` where one held them, failures of the
-    ``ran`` where some strategy ran (default the same).
+    Limits are counted of the ``held`` cases, where some strategy held every
+    limit; failures of the ``ran``, where some strategy ran (default the same).
     """
     parts = []
     for s, (broke, failed) in flagged.items():
-        what = [f"beyond a limit in {broke} of {cases}"] if broke else []
-        what += [f"failed in {failed} of {cases if ran is None else ran}"] if failed else []
+        what = [f"beyond a limit in {broke} of {held}"] if broke else []
+        what += [f"failed in {failed} of {held if ran is None else ran}"] if failed else []
         parts.append(f"{s}: {', '.join(what)}")
     return "; ".join(parts) or "none"
 
@@ -369,7 +376,8 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
                     "tie within [the metric's unit]",
                     "cases it is best in",
                     "cases compared",
-                    "not eligible (cases beyond a limit or failed, of the cases run)",
+                    "not eligible (cases beyond a limit, of those where one held; failed, "
+                    "of the cases run)",
                 ],
                 lines,
             ),

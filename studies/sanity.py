@@ -18,7 +18,7 @@ from dynamics.mechanism import Mechanism
 
 __all__ = [
     "CARRIAGE_MASS_MAX", "COM_REACH", "LAYOUT_REACH", "LIMIT_PLAUSIBLE", "PLATFORM_MASS_MAX",
-    "ROD_PLAUSIBLE", "forget", "note_limits", "note_suspicious", "noted",
+    "ROD_PLAUSIBLE", "first_time", "forget", "note_limits", "note_suspicious", "noted",
 ]
 
 log = logging.getLogger(__name__)
@@ -53,6 +53,8 @@ LIMIT_PLAUSIBLE = {
 #: The fields already noted in this process (a study's thousand cases, one note), and
 #: what was said.
 _NOTED: dict[str, str] = {}
+#: The INFO lines said since the last :func:`forget` (:func:`first_time`).
+_SAID: set[str] = set()
 
 
 def note_suspicious(mech: Mechanism) -> None:
@@ -104,8 +106,21 @@ def _once(field: str, text: str, *args: object) -> None:
 
 
 def forget() -> None:
-    """Forget the notes said so far: a study loaded next says its own again."""
+    """Forget the notes and lines said so far: a study loaded next says its own again."""
     _NOTED.clear()
+    _SAID.clear()
+
+
+def first_time(line: str) -> bool:
+    """Whether ``line`` was not said since the last :func:`forget`; it counts as said now.
+
+    For an INFO line a study's every case would repeat (its machine's
+    mobility, the same for 10⁴ masses).
+    """
+    if line in _SAID:
+        return False
+    _SAID.add(line)
+    return True
 
 
 def noted() -> list[str]:

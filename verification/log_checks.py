@@ -17,8 +17,9 @@ from posture_align.errors import ConfigError
 from verification.compare import SMALL_DRIVE_SHARE
 
 __all__ = [
-    "CONSISTENT_CORRELATION", "CONSTANT_TOLERANCE", "SCALE_SLIP", "SWAP_CORRELATION",
-    "SWAP_MARGIN", "channel_correlations", "check_scale", "suspect_channels", "varying",
+    "CONSISTENT_CORRELATION", "CONSTANT_TOLERANCE", "LOADED_SHARE", "SCALE_SLIP",
+    "SWAP_CORRELATION", "SWAP_MARGIN", "channel_correlations", "check_scale", "judged",
+    "suspect_channels", "varying",
 ]
 
 Array = NDArray[np.float64]
@@ -36,6 +37,9 @@ CONSISTENT_CORRELATION = 0.5
 #: and more closely than its own by :data:`SWAP_MARGIN`, looks swapped with it.
 SWAP_CORRELATION = 0.9
 SWAP_MARGIN = 0.05
+#: A channel whose model drive carries almost nothing but whose log peaks at this share of
+#: the largest model drive holds another actuator's load (a column swapped).
+LOADED_SHARE = 0.1
 
 
 def check_scale(
@@ -44,7 +48,7 @@ def check_scale(
     actuators: tuple[str, ...],
     field: str,
     unit: str = "N",
-) -> list[str]:
+) -> tuple[list[str], NDArray[np.bool_]]:
     """Refuse a log whose drives are all ten times off the model's; note single channels.
 
     Parameters
@@ -63,9 +67,12 @@ def check_scale(
 
     Returns
     -------
-    list of str
+    notes : list of str
         A note per channel whose peak |drive| is :data:`SCALE_SLIP` times the
         model's or smaller by as much, when not every channel is.
+    off : ndarray of bool, shape (k,)
+        Those channels: their scale alone would pull a least-squares lag off,
+        so the lag is estimated without them.
 
     Raises
     ------
@@ -104,7 +111,18 @@ def check_scale(
         f"{name}: the log's peak |drive| {p_log[i]:.4g} N is {ratio[i]:.3g} times the "
         f"model's {p_model[i]:.4g} N: another unit, or another actuator's column?"
         for i, name in enumerate(actuators) if low[i] or high[i]
-    ]
+    ], np.asarray(low | high)
+
+
+def judged(model_drive: Array) -> NDArray[np.bool_]:
+    """The channels whose shape tells sign, order and lag, shape (k,).
+
+    Those whose model drive varies (:func:`varying`) and carries a share of
+    the load: its peak at least
+    :data:`~verification.compare.SMALL_DRIVE_SHARE` of the largest.
+    """
+    peak = np.max(np.abs(model_drive), axis=0)
+    return np.asarray(varying(model_drive) & (peak >= SMALL_DRIVE_SHARE * peak.max(initial=0.0)))
 
 
 def varying(model_drive: Array) -> NDArray[np.bool_]:
@@ -144,52 +162,63 @@ def suspect_channels(
     Returns
     -------
     suspect : ndarray of bool, shape (k,)
-        Channels with a varying model drive that carries a share of the load
-        (its peak at least :data:`~verification.compare.SMALL_DRIVE_SHARE` of
-        the largest) whose log correlates with it at or below
-        −:data:`CONSISTENT_CORRELATION` (a sign flipped, when the level flipped
-        too; else a log that varies against the model), that follow
-        another actuator's model drive better (:data:`SWAP_CORRELATION`,
-        :data:`SWAP_MARGIN`: columns swapped), or that correlate with their
-        own below :data:`CONSISTENT_CORRELATION`.
+        Of the :func:`judged` channels: those that follow another actuator's
+        model drive better (:data:`SWAP_CORRELATION`, :data:`SWAP_MARGIN`:
+        columns swapped), whose log correlates with their own at or below
+        −:data:`CONSISTENT_CORRELATION` (a sign flipped when the level flipped
+        too; else a log that varies against the model, at its level or
+        another), or below :data:`CONSISTENT_CORRELATION` (a loose fit). Of
+        the channels whose model carries almost nothing: those whose log
+        peaks at :data:`LOADED_SHARE` of the largest model drive (another
+        actuator's column).
     notes : list of str
         One line per suspect channel, naming it, the correlation and the guess.
     """
     k = len(actuators)
     peak = np.max(np.abs(model_drive), axis=0)
-    # as the other checks: a channel that carries almost none of the load (2x, a few N) is
-    # drowned by ordinary sensor noise, and tells nothing of sign, order or lag
-    carries = peak >= SMALL_DRIVE_SHARE * peak.max(initial=0.0)
-    moving = varying(model_drive) & carries
+    largest = float(peak.max(initial=0.0))
+    judge = judged(model_drive)
     C = channel_correlations(log_drive, model_drive)
+    log_peak = np.max(np.abs(log_drive), axis=0)
     mean_log, mean_model = log_drive.mean(axis=0), model_drive.mean(axis=0)
     spread = np.std(model_drive, axis=0)
     suspect = np.zeros(k, dtype=bool)
     notes = []
-    for i in np.flatnonzero(moving):
+    for i in range(k):
+        name = actuators[i]
+        if peak[i] < SMALL_DRIVE_SHARE * largest:
+            # the model says it carries almost nothing (2x, a few N): its shape is drowned by
+            # sensor noise and tells nothing, but a log that carries a share of the load does
+            if log_peak[i] >= LOADED_SHARE * largest:
+                notes.append(f"{name}: the log peaks at {log_peak[i]:.4g} N where its model "
+                             f"drive carries under {100 * SMALL_DRIVE_SHARE:g} % of the "
+                             f"largest ({peak[i]:.4g} against {largest:.4g} N): another "
+                             "actuator's column?")
+                suspect[i] = True
+            continue
         r = float(C[i, i])
-        others = [j for j in np.flatnonzero(moving) if j != i and np.isfinite(C[i, j])]
+        if not judge[i] or not np.isfinite(r):
+            continue  # a constant model or log: nothing to correlate; its deviations say so
+        others = [j for j in np.flatnonzero(judge) if j != i and np.isfinite(C[i, j])]
         j = max(others, key=lambda j: C[i, j]) if others else None
-        if not np.isfinite(r):
-            continue  # the log channel is constant: its deviations say so
-        if r <= -CONSISTENT_CORRELATION:
-            # a sign flipped flips the level too: where the model's level stands clear of 0
-            # and the log's has its sign, the log varies against the model at the right level
-            level = abs(mean_model[i]) > 3.0 * spread[i]
-            if level and np.sign(mean_log[i]) == np.sign(mean_model[i]):
-                notes.append(f"{actuators[i]} varies against its model drive (r = {r:.3f}) "
-                             f"about the right level ({mean_log[i]:.6g} N against "
-                             f"{mean_model[i]:.6g} N)")
-            else:
-                notes.append(f"{actuators[i]} correlates with its model drive at r = "
-                             f"{r:.3f}: its sign flipped in the log?")
-        elif j is not None and C[i, j] >= SWAP_CORRELATION and C[i, j] > r + SWAP_MARGIN:
-            notes.append(f"{actuators[i]} follows the model's {actuators[j]} (r = "
+        near = max(3.0 * spread[i], 0.1 * abs(mean_model[i]))  # a level "about" another
+        if j is not None and C[i, j] >= SWAP_CORRELATION and C[i, j] > r + SWAP_MARGIN:
+            notes.append(f"{name} follows the model's {actuators[j]} (r = "
                          f"{float(C[i, j]):.3f}) more closely than its own (r = {r:.3f}): "
                          "columns swapped?")
+        elif r <= -CONSISTENT_CORRELATION:
+            # a sign flipped flips the level too (where the model's stands clear of 0)
+            if abs(mean_model[i]) <= 3.0 * spread[i] or abs(mean_log[i] + mean_model[i]) <= near:
+                notes.append(f"{name} correlates with its model drive at r = {r:.3f}: its "
+                             "sign flipped in the log?")
+            elif abs(mean_log[i] - mean_model[i]) <= near:
+                notes.append(f"{name} varies against its model drive (r = {r:.3f}) about the "
+                             f"right level ({mean_log[i]:.6g} N against {mean_model[i]:.6g} N)")
+            else:
+                notes.append(f"{name} runs against its model drive (r = {r:.3f}) at another "
+                             f"level ({mean_log[i]:.6g} N against {mean_model[i]:.6g} N)")
         elif r < CONSISTENT_CORRELATION:
-            notes.append(f"{actuators[i]} follows its model drive only loosely "
-                         f"(r = {r:.3f})")
+            notes.append(f"{name} follows its model drive only loosely (r = {r:.3f})")
         else:
             continue
         suspect[i] = True

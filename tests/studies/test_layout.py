@@ -229,11 +229,11 @@ def test_bad_layouts_exit_2_naming_the_field(tmp_path, capsys, text, expect):
 
 
 def test_the_machine_states_its_mobility_when_a_case_builds_it(tmp_path, caplog):
-    from studies import case as case_module
     from studies.case import MACHINES
+    from studies.sanity import forget
 
     MACHINES.clear()  # built here, not taken from an earlier test's build
-    case_module._MOBILITY_SAID.clear()
+    forget()  # and said here: a study loaded next says its own
     caplog.set_level(logging.INFO, logger="studies.case")
     cfg = load_case(write(tmp_path, "[mechanism]\n" + LAYOUT)).mechanism
     build_mechanism(cfg)

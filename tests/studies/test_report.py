@@ -576,3 +576,30 @@ def test_a_long_panel_note_is_wrapped_to_the_panel_and_loses_no_word():
     text = panel_title(notes)
     assert all(len(line) <= TITLE_WIDTH for line in text.splitlines())
     assert " ".join(text.split()) == " ".join(" ".join(notes).split())
+
+
+def test_every_case_hopeless_says_so_and_a_failure_there_still_counts():
+    """Every case beyond a limit for every strategy gives a line naming none (it gave no line
+    at all); a strategy that failed in a case the others broke a limit in is still flagged
+    as failed there (it was named best), counted of the cases where some strategy ran."""
+    from studies.report_rank import ranking_html
+
+    rows = [row("c0", "dc", 1400.0, 10.0, drive_violation=50.0, status="infeasible"),
+            row("c1", "dc", 1450.0, 10.0, drive_violation=50.0, status="infeasible")]
+    [first, *_] = best_strategies(rows)
+    assert first.best == "" and first.eligible == () and first.hopeless == 2
+    text = ranking_html(rows)
+    assert "none: no strategy held every limit in any case" in text
+    assert "left out: 2 where no strategy held every limit" in text
+
+    rows = [row("c0", "dc", 1400.0, 10.0, drive_violation=50.0, status="infeasible"),
+            {**row("c0", "qp", 0.0, 0.0), "status": "failed"},
+            row("c1", "dc", 1450.0, 10.0), row("c1", "qp", 1300.0, 10.0),
+            row("c2", "dc", 1460.0, 10.0), row("c2", "qp", 1310.0, 10.0, drive_violation=5.0,
+                                                  status="infeasible")]
+    ranking = {b.metric: b for b in best_strategies(rows)}["peak_drive_1z"]
+    assert ranking.hopeless == 1
+    assert ranking.flagged == {"compare:qp": (1, 1)}
+    assert ranking.best == "compare:dc" and ranking.used == 2
+    text = ranking_html(rows)
+    assert "compare:qp: beyond a limit in 1 of 2, failed in 1 of 3" in text

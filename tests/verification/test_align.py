@@ -263,15 +263,16 @@ def test_a_channel_that_carries_almost_nothing_is_not_judged_by_its_noise(paper_
 
 
 def test_a_dominant_wrong_channel_is_found_where_the_lag_search_gives_up(paper_drives):
-    """3z flipped and ten times as large: on all channels the best lag is on the bound and
-    was refused; checked at lag 0 the channel is named and the others give the lag."""
+    """3z flipped and three times as large (within the scale check's factor 10): on all
+    channels the best lag is on the bound and was refused; checked at lag 0 the channel is
+    named and the others give the lag."""
     from scipy.interpolate import CubicSpline
 
     tm, ym = paper_drives
     names = ("1z", "2x", "2z", "3z", "4z")
     t = np.arange(0.05, 20.0, 1e-3)
     drive = CubicSpline(tm, ym, axis=0)(t - 0.05)
-    drive[:, 3] = -10.0 * drive[:, 3]
+    drive[:, 3] = -3.0 * drive[:, 3]
     with pytest.raises(ConfigError, match="lies on the bound"):
         estimate_lag(t, drive, tm, ym, 0.2)
     cmp = compare_measured(MeasuredLog(t, drive, names, "log", "N"), tm, ym,
@@ -285,3 +286,42 @@ def test_a_current_log_ten_times_off_asks_about_the_force_constants() -> None:
     log = MeasuredLog(t, noisy(t, seed=3, lag=TAU) / 1000.0, ACTUATORS, "synthetic", "A")
     with pytest.raises(ConfigError, match=r"check verify\.measured\.force_constant \(N/A\)"):
         compare_measured(log, model_times(), truth(model_times()), denoise=DenoiseOptions())
+
+
+@pytest.mark.parametrize("friction", [False, True])
+@pytest.mark.parametrize(("what", "named"), [
+    ("swap 1z/2x", ("1z", "2x")), ("2x x100", None), ("swap 2z/3z", ("2z", "3z")),
+])
+def test_a_wrong_column_of_a_small_drive_neither_moves_the_lag_nor_hides(friction, what, named):
+    """The review's cases, 2 N of noise, the log 0.05 s late: 2x carries 0.26 N without
+    friction (under 1 %: not judged by its shape) and 31 N with it. Swapped with 1z, or 100
+    times too large, it gave a lag of the wrong sign or 10 ms off and was not named; the lag
+    is now within 3 ms (the noise's) and every wrong column named."""
+    from scipy.interpolate import CubicSpline
+
+    from dynamics.mechanism import without_friction
+    from dynamics.newton_euler import inverse_dynamics
+    from dynamics.presets import wang2023
+    from dynamics.trajectory import paper_trajectory
+
+    mech = wang2023() if friction else without_friction(wang2023())
+    r = inverse_dynamics(mech, paper_trajectory(), "dc")
+    names = ("1z", "2x", "2z", "3z", "4z")
+    t = np.arange(0.05, 20.0, 1e-3)
+    y = CubicSpline(r.t, r.drive, axis=0)(t - 0.05)
+    y += np.random.default_rng(1).normal(0.0, 2.0, y.shape)
+    if what == "swap 1z/2x":
+        y[:, [0, 1]] = y[:, [1, 0]]
+    elif what == "swap 2z/3z":
+        y[:, [2, 3]] = y[:, [3, 2]]
+    else:
+        y[:, 1] *= 100.0
+    cmp = compare_measured(MeasuredLog(t, y, names, "log", "N"), r.t, r.drive,
+                           denoise=DenoiseOptions(), max_lag=0.5)
+    assert abs(cmp.lag - 0.05) < 3e-3, cmp.notes
+    if named is not None:
+        assert cmp.suspect == named, cmp.notes
+    elif friction:  # 2x x100 at 31 N is a scale slip the check names
+        assert cmp.suspect == ("2x",), cmp.notes
+    if what == "swap 1z/2x" and friction:  # the swap is called a swap, not a sign flip
+        assert any(n.startswith("1z follows the model's 2x") for n in cmp.notes), cmp.notes
