@@ -365,12 +365,16 @@ def _float_array(pa: Any, x: NDArray[np.float64]) -> Any:
     return pa.Array.from_buffers(pa.float64(), data.size, [None, pa.py_buffer(data)])
 
 
-def _string_array(pa: Any, texts: Sequence[str]) -> Any:
-    """An Arrow string array of ``texts``, from its UTF-8 bytes and offsets (no pandas import)."""
-    encoded = [s.encode("utf-8") for s in texts]
-    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+def _string_array(pa: Any, texts: Sequence[str | None]) -> Any:
+    """An Arrow string array of ``texts`` (None: an empty cell), from its UTF-8 bytes and offsets.
+
+    64-bit offsets (``large_string``), so no size of text can wrap them; no
+    pandas import, unlike ``pa.array``.
+    """
+    encoded = [b"" if s is None else str(s).encode("utf-8") for s in texts]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int64)
     np.cumsum([len(b) for b in encoded], out=offsets[1:])
-    return pa.StringArray.from_buffers(
+    return pa.LargeStringArray.from_buffers(
         len(encoded), pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))
     )
 

@@ -138,7 +138,13 @@ def panel_title(notes: list[str]) -> str:
     """The notes above a panel, one per line, each wrapped at :data:`TITLE_WIDTH`."""
     import textwrap
 
-    return "\n".join(line for note in notes for line in textwrap.wrap(note, TITLE_WIDTH))
+    return "\n".join(
+        line
+        for note in notes
+        for line in textwrap.wrap(  # a strategy's name (plan-toppra:dc) is never split
+            note, TITLE_WIDTH, break_on_hyphens=False, break_long_words=False
+        )
+    )
 
 
 def _legend(fig: Any, axes: Any) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import stat
 
+import numpy as np
 import pytest
 
 from studies.cli import main
@@ -97,3 +98,25 @@ def test_a_motion_the_memory_cannot_hold_is_refused_before_it_is_computed(
     assert code == 2
     assert "trajectory.time: 200,001 samples would need about" in err and "GiB" in err
     assert not (tmp_path / "o2").exists()
+
+
+def test_text_cells_of_any_script_and_empty_ones_are_written_as_given(tmp_path):
+    """The text column goes to Arrow from its UTF-8 bytes (no pandas import): non-ASCII
+    text, an empty string and None (an empty cell) are written as given, at a chunk edge."""
+    import csv
+
+    import studies.output as output
+    from studies.output import write_numeric_csv
+
+    n = output.CSV_CHUNK_ROWS + 2
+    values = np.arange(2 * n, dtype=float).reshape(n, 2)
+    text = ["ok"] * n
+    text[0], text[1], text[output.CSV_CHUNK_ROWS] = "écart-Ω", "", None
+    path = tmp_path / "t.csv"
+    write_numeric_csv(path, ["a", "b"], values, text)
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["a", "b", "status"] and len(rows) == n + 1
+    assert rows[1][2] == "écart-Ω" and rows[2][2] == ""
+    assert rows[output.CSV_CHUNK_ROWS + 1][2] == ""
+    assert [float(x) for x in rows[-1][:2]] == list(values[-1]) and rows[-1][2] == "ok"

@@ -576,6 +576,9 @@ def test_a_long_panel_note_is_wrapped_to_the_panel_and_loses_no_word():
     text = panel_title(notes)
     assert all(len(line) <= TITLE_WIDTH for line in text.splitlines())
     assert " ".join(text.split()) == " ".join(" ".join(notes).split())
+    # a strategy's name is never split at its hyphen (the review's case)
+    text = panel_title(["a" * 55 + " plan-toppra:dc"])
+    assert text.splitlines()[-1] == "plan-toppra:dc"
 
 
 def test_every_case_hopeless_says_so_and_a_failure_there_still_counts():
