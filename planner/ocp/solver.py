@@ -325,7 +325,12 @@ class OcpSolver:
         fixed = self.problem.duration
         if fastest is None or fixed is None or not fixed < fastest:
             return ""
-        where = "along the path" if self.spec.fixed_path else "along the straight path"
+        where = (
+            "along the path"
+            if self.spec.fixed_path
+            else "along the spline through the poses" if self.problem.via else
+            "along the straight path"
+        )
         return (
             f"; plan.duration = {fixed:.6g} s is shorter than TOPPRA's fastest motion {where} "
             f"within the limits ({fastest:.6g} s): expected "
