@@ -219,6 +219,12 @@ def _main(argv: Sequence[str] | None) -> int:
 
     tune()  # large arrays kept in the heap between calls (studies/malloc_tuning.py)
     try:
+        if isinstance(getattr(args, "case", None), str):
+            from studies.entry import resolve_case
+
+            # a shipped example's name becomes its file here, so every command takes the
+            # base of relative paths (a log, point files) from the file's folder
+            args.case = str(resolve_case(args.case))
         return int(args.func(args))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

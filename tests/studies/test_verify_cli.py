@@ -493,3 +493,24 @@ def test_force_constants_of_no_actuator_are_refused_and_unused_ones_said(
     assert code == 0, err
     assert any("force constants are not used (set unit = 'A' for currents)" in r.getMessage()
                for r in caplog.records)
+
+
+def test_a_case_named_as_an_example_reads_its_log_beside_its_file(tmp_path, capsys, monkeypatch):
+    """A shipped example's name resolves to its file before the command runs, so a relative
+    [verify.measured] file is read beside the case file, not in the current folder."""
+    import studies.entry as entry
+
+    code, _, err = run(capsys, "inverse-dynamics", "--out", tmp_path / "m", "--no-plots")
+    assert code == 0, err
+    folder = tmp_path / "examples"
+    folder.mkdir()
+    (folder / "log.csv").write_bytes((tmp_path / "m" / "forces.csv").read_bytes())
+    (folder / "mine.toml").write_text('[verify.measured]\nfile = "log.csv"\n')
+    real = entry.resolve_case
+    monkeypatch.setattr(entry, "resolve_case",
+                        lambda arg: folder / "mine.toml" if str(arg) == "mine" else real(arg))
+    monkeypatch.chdir(tmp_path)  # no log.csv here
+    code, out, err = run(capsys, "verify", "mine", "--no-simulation", "--out", tmp_path / "v",
+                         "--no-plots")
+    assert code == 0, err
+    assert "measured log" in out and str(folder / "log.csv") in out
