@@ -101,13 +101,17 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
     internal = internal_force_excess(r.internal_force, case.limits, rel_tol)
     v_int = float(np.max(internal, initial=0.0))
     row: dict[str, Any] = {"method": run.label}
-    exceeding = status_count(r.status, SampleStatus.EXCEEDS_LIMITS)
+    statuses = r.status.tolist()  # counted by list.count (allocation.problem.status_count)
+    exceeding = statuses.count(SampleStatus.EXCEEDS_LIMITS)
     peak = drive.max(axis=0)
     for k, name in enumerate(names):
         row[f"peak_drive_{name}"] = float(peak[k])
     with np.errstate(over="ignore"):  # a drive near the float range: its rms is inf, no warning
-        for k, name in enumerate(names):  # column by column: numpy's pairwise sums of each
-            row[f"rms_drive_{name}"] = float(np.sqrt(np.mean(drive[:, k] ** 2)))
+        # each actuator's column a contiguous row: numpy's pairwise sum of each, as of
+        # the column alone (a reduction down the sample axis would add row by row)
+        rms = np.sqrt(np.mean(np.ascontiguousarray(drive.T) ** 2, axis=1))
+    for k, name in enumerate(names):
+        row[f"rms_drive_{name}"] = float(rms[k])
     for k, name in enumerate(names):  # signed bounds: the peak |drive| alone cannot tell
         row[f"drive_excess_{name}"] = float(excess[k])
     row.update(
@@ -117,7 +121,7 @@ def metrics(run: MethodRun, case: Case, rel_tol: float = REL_TOL) -> dict[str, A
         max_drive_violation=v_drive,
         max_f_int_violation=v_int,
         limits_rel_tol=float(rel_tol),
-        infeasible_samples=r.n - status_count(r.status, SampleStatus.OK) - exceeding,
+        infeasible_samples=r.n - statuses.count(SampleStatus.OK) - exceeding,
         exceeds_limits_samples=exceeding,
         friction_not_converged=r.n - status_count(r.friction_status, SampleStatus.OK),
         seconds=run.seconds,

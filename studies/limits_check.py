@@ -77,9 +77,12 @@ def drive_excess(
     lo, hi = limits.drive[:, 0], limits.drive[:, 1]
     allowed = tolerance(bound_scale(lo, hi), rel_tol)
     with np.errstate(invalid="ignore"):
-        over = np.where(drive - hi > allowed, drive - hi, 0.0)
-        under = np.where(lo - drive > allowed, lo - drive, 0.0)
-    return np.asarray(np.where(np.isfinite(drive), over + under, np.inf), dtype=float)
+        # lo <= hi: at most one side is beyond, so the larger of the two is its excess;
+        # a NaN drive (or ±inf against the bound of its own sign) gives NaN here
+        beyond = np.maximum(drive - hi, lo - drive)
+        excess = np.where(beyond > allowed, beyond, 0.0)
+    excess[~np.isfinite(drive)] = np.inf
+    return excess
 
 
 def internal_force_excess(
