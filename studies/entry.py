@@ -158,7 +158,18 @@ def resolve_case(arg: str | os.PathLike[str]) -> Path:
     from difflib import get_close_matches
 
     path = Path(arg)
-    if path.is_file() or path.suffix or len(path.parts) > 1:
+    if path.is_file() or len(path.parts) > 1:
+        return path
+    if path.suffix:
+        shipped = Path(str(resources.files("studies") / "examples" / path.name))
+        if shipped.is_file() and not path.exists():  # the example's file name, typed here
+            if path.stem.startswith("study_"):  # a study: posture-align study <name>
+                hint = f"a study, run as: posture-align study {path.stem[6:]}"
+            else:
+                hint = f"given by its name alone: {path.stem!r}"
+            raise ConfigError(
+                f"{arg}: no such file here; the shipped example of that name is {hint}"
+            )
         return path
     example = Path(str(resources.files("studies") / "examples" / f"{path.name}.toml"))
     if example.is_file() and not path.name.startswith("study_"):
@@ -207,6 +218,12 @@ def resolve_study(arg: str | os.PathLike[str]) -> Path:
         raise ConfigError(
             f"{arg}: a folder, not a study file: expected a study file (TOML or YAML) or "
             f"the name of an example ({', '.join(names)})"
+        )
+    stem = path.stem.removeprefix("study_")
+    if len(path.parts) == 1 and path.suffix and stem in names:  # an example's file name
+        raise ConfigError(
+            f"{arg}: no such study file here; the shipped example study {stem!r} is given "
+            f"by its name alone: posture-align study {stem}"
         )
     near = get_close_matches(str(arg), names, n=1)
     raise ConfigError(

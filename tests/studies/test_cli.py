@@ -478,6 +478,20 @@ def test_a_shipped_example_case_runs_by_its_name_and_a_near_miss_is_named(
     code, _, err = run(capsys, "inverse-dynamics", "tigt", "--out", tmp_path / "o")
     assert code == 2
     assert "tigt: no such file, nor a shipped example case (did you mean 'tight'?)" in err
+
+
+def test_an_examples_file_name_typed_where_there_is_no_such_file_names_the_example(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # no 3ppps.toml here: the shipped one is named 3ppps
+    code, _, err = run(capsys, "plan", "3ppps.toml", "--out", tmp_path / "o")
+    assert code == 2
+    assert "3ppps.toml: no such file here" in err and "by its name alone: '3ppps'" in err
+    code, _, err = run(capsys, "plan", "study_mass.toml", "--out", tmp_path / "o")
+    assert code == 2 and "a study, run as: posture-align study mass" in err
+    (tmp_path / "3ppps.toml").write_text("name = 'mine'\n")  # a file of that name comes first
+    code, _, err = run(capsys, "plan", "3ppps.toml", "--out", tmp_path / "o")
+    assert "no such file" not in err
     (tmp_path / "plan").mkdir()  # a folder of an example's name (an --out): the example
     code, _, err = run(capsys, "plan", "plan", "--out", tmp_path / "q", "--no-plots")
     assert code == 0, err

@@ -506,6 +506,9 @@ def test_a_study_argument_that_is_a_folder_or_a_misspelt_example_is_told_so(tmp_
     assert main(["study", "tolerence", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "tolerence: no such study file" in err and "did you mean 'tolerance'?" in err
+    assert main(["study", "study_tolerance.toml", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err  # the shipped file's name, typed in a folder without it
+    assert "no such study file here" in err and "posture-align study tolerance" in err
     assert not (tmp_path / "o").exists()
 
 
