@@ -4,10 +4,12 @@ The same backward-Euler scheme as the pure-Python reference in
 :mod:`dynamics.friction` (``_elastoplastic_column`` and
 ``_backward_euler_step``: see that module's docstring), step for step and
 operation for operation, for every axis of a motion in one compiled call.
-The sub-step grid (``v``, ``h |v|``, ``|z_ss|``, ``z_ba`` at the end of every
-sub-step) is computed in numpy by the reference's operations
-(:class:`ElastoplasticMotion` computes its velocity part once per motion),
-so only the sequential loop is compiled. The kernel reproduces the reference to round-off;
+The sub-step grid's velocity part (``v``, ``h |v|`` and the Stribeck
+velocity factor at the end of every sub-step) is computed in numpy by the
+reference's operations, once per motion (:class:`ElastoplasticMotion`); the
+part the normal loads give (``|z_ss|``, ``z_ba``) is made by the same
+expressions inside the compiled loop, at each call, as it reaches the sub-step.
+The kernel reproduces the reference to round-off;
 ``tests/dynamics/test_friction_kernel.py`` compares them.
 
 This module imports numba (about 0.3 s), so it is itself imported only where a
@@ -92,11 +94,13 @@ def _step(
     return u
 
 
-def _integrate(
+def _integrate_loads(
     v: Array,
     hv: Array,
-    Z: Array,
-    zb: Array,
+    E: Array,
+    N: Array,
+    frac: Array,
+    curve: Array,
     h: Array,
     z0: Array,
     m: int,
@@ -110,23 +114,41 @@ def _integrate(
     """Integrate every column; inputs shape (s, c), ``h`` (s,), outputs (n, c) from row 1.
 
     ``z`` and ``zdot`` get the state (m) and its backward difference (m/s) at
-    the samples 1 … n-1; row 0 is the caller's.
+    the samples 1 … n-1; row 0 is the caller's. ``N`` (n, c) are the loads at
+    the samples, N; ``frac`` (m,) the sub-steps' fractions of an interval;
+    ``E`` (s, c) the Stribeck velocity factor at the sub-steps; ``curve``
+    (5, c) each column's ``F_c0``, ``mu_c``, ``F_s``, ``k_ba`` and ``sigma0``.
+    A sub-step's load, ``F_c``, ``|z_ss|`` and ``z_ba`` are the numpy
+    expressions of :func:`dynamics.friction._substep_inputs`, operation for
+    operation (the last sub-step's load the sample's own), made as the loop
+    reaches the sub-step: the states are those of that grid made in numpy,
+    bit for bit, without its arrays of (n - 1) m rows at every call.
     """
     for col in range(v.shape[1]):
+        F_c0, mu_c, F_s, k_ba, sigma0 = (
+            curve[0, col],
+            curve[1, col],
+            curve[2, col],
+            curve[3, col],
+            curve[4, col],
+        )
         zi = z0[col]
         k = 1
         j = 0
         for i in range(v.shape[0]):
             z_start = zi
             vi = v[i, col]
-            if vi > 0.0:
-                zi = _step(
-                    zi, hv[i, col], Z[i, col], zb[i, col], rtol, narrow, negligible, maxiter
-                )
-            elif vi < 0.0:
-                zi = -_step(
-                    -zi, hv[i, col], Z[i, col], zb[i, col], rtol, narrow, negligible, maxiter
-                )
+            if vi != 0.0:
+                a = N[k - 1, col]
+                b = N[k, col]
+                N_sub = b if j == m - 1 else a + frac[j] * (b - a)
+                F_c = F_c0 + mu_c * N_sub
+                Z = (F_c + (F_s - F_c) * E[i, col]) / sigma0
+                zb = k_ba * (F_c0 + mu_c * N_sub) / sigma0
+                if vi > 0.0:
+                    zi = _step(zi, hv[i, col], Z, zb, rtol, narrow, negligible, maxiter)
+                else:
+                    zi = -_step(-zi, hv[i, col], Z, zb, rtol, narrow, negligible, maxiter)
             j += 1
             if j == m:
                 z[k, col] = zi
@@ -135,10 +157,10 @@ def _integrate(
                 j = 0
 
 
-# compiled (and cached on disk where it can be) as the module loads; _integrate
+# compiled (and cached on disk where it can be) as the module loads; _integrate_loads
 # finds _step compiled at its own first call. It releases the GIL.
 _step = njit_cached(_step)
-_integrate = njit_cached(_integrate, nogil=True)
+_integrate_loads = njit_cached(_integrate_loads, nogil=True)
 
 
 def _group_key(p: FrictionParams) -> tuple[float, ...]:
@@ -217,11 +239,16 @@ class ElastoplasticMotion:
             E_sub = np.exp(-(np.abs(v_sub / p.v_s) ** p.j_s))  # stribeck's velocity factor
             self._groups.append((cols, p, v_sub, hv_sub, E_sub))
         if len(self._groups) == 1:
-            self._v_sub, self._hv_sub = self._groups[0][2], self._groups[0][3]
+            self._v_sub, self._hv_sub, self._E_sub = self._groups[0][2:]
         else:
-            self._v_sub, self._hv_sub = np.empty(((n - 1) * m, c)), np.empty(((n - 1) * m, c))
-            for cols, _, v_sub, hv_sub, _ in self._groups:
+            shape = ((n - 1) * m, c)
+            self._v_sub, self._hv_sub, self._E_sub = (np.empty(shape) for _ in range(3))
+            for cols, _, v_sub, hv_sub, E_sub in self._groups:
                 self._v_sub[:, cols], self._hv_sub[:, cols] = v_sub, hv_sub
+                self._E_sub[:, cols] = E_sub
+        # each column's Stribeck curve and bristle-zone constants, for the kernel
+        self._curve = np.array([(p.F_c0, p.mu_c, p.F_s, p.k_ba, p.sigma0) for p in params]).T
+        self._frac_flat = np.ascontiguousarray(self._frac.ravel())
         self._z0 = np.array([p.z0 for p in params])
         sigmas = np.array([(p.sigma0, p.sigma1, p.sigma2) for p in params]).T
         self._sigma0, self._sigma1, self._sigma2 = sigmas
@@ -261,28 +288,13 @@ class ElastoplasticMotion:
         zdot = np.empty((n, c))
         if n == 0 or c == 0:
             return z, zdot
-        col = (slice(None), None, slice(None))
-        parts = []
-        for cols, p, _, _, E_sub in self._groups:
-            N_g = N_arr[:, cols]
-            N_sub = N_g[:-1][col] + self._frac * np.diff(N_g, axis=0)[col]
-            N_sub[:, -1] = N_g[1:]
-            N_sub = N_sub.reshape((-1, len(cols)))
-            F_c = p.F_c0 + p.mu_c * N_sub
-            Z_sub = (F_c + (p.F_s - F_c) * E_sub) / p.sigma0
-            zb_sub = p.k_ba * (p.F_c0 + p.mu_c * N_sub) / p.sigma0
-            parts.append((cols, Z_sub, zb_sub))
-        if len(parts) == 1:
-            Z_all, zb_all = parts[0][1], parts[0][2]
-        else:
-            Z_all, zb_all = np.empty(((n - 1) * m, c)), np.empty(((n - 1) * m, c))
-            for cols, Z_sub, zb_sub in parts:
-                Z_all[:, cols], zb_all[:, cols] = Z_sub, zb_sub
-        _integrate(
+        _integrate_loads(  # the sub-steps' |z_ss| and z_ba made from N in the loop
             self._v_sub,
             self._hv_sub,
-            Z_all,
-            zb_all,
+            self._E_sub,
+            np.ascontiguousarray(N_arr, dtype=float),
+            self._frac_flat,
+            self._curve,
             self.h_sub,
             self._z0,
             m,
