@@ -321,6 +321,12 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
             )
         if b.best:
             name = b.best
+            if b.hopeless:  # held every limit where one held: not where none did
+                they = "they too are" if " = " in b.best else "it too is"
+                name += (
+                    f" — {they} beyond a limit in {b.hopeless} of {ran + b.hopeless} cases: "
+                    "those where no strategy held every limit"
+                )
         elif not ran:
             name = "none: no strategy held every limit in any case"
         elif not b.eligible:
@@ -350,7 +356,9 @@ def ranking_html(rows: list[dict[str, Any]], grid: Sequence[str] = ()) -> str:
             "its re-check found infeasible (<code>infeasible_samples</code>) is not eligible "
             "either, even within its <code>violation_tol</code>. A case where no strategy "
             "held every limit (a load no strategy carries) tells none from another: it is "
-            "left out and counted. The eligible strategies "
+            "left out and counted, and the strategy named best is said to be beyond a limit "
+            "there too (the probability table gives each strategy's chance of exceeding a "
+            "limit over every case). The eligible strategies "
             "held every limit in every other case, and each mean is over the same cases: every "
             "case where some strategy ran and one held the limits. A limit is broken beyond "
             "the tolerance its "

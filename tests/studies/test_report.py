@@ -130,6 +130,11 @@ def test_a_case_no_strategy_holds_is_left_out_and_counted_not_held_against_each(
     text = ranking_html(rows)
     assert "2 of 3 (left out: 1 where no strategy held every limit)" in text
     assert "compare:mp: beyond a limit in 1 of 2" in text
+    # the strategy named best held every limit only where one held: it says so beside it
+    assert (
+        "compare:dc — it too is beyond a limit in 1 of 3 cases: those where no strategy "
+        "held every limit" in text
+    )
 
 
 def test_a_plan_row_with_infeasible_samples_within_its_tolerance_is_not_eligible():
