@@ -109,7 +109,7 @@ def friction_note(rows: list[dict[str, Any]]) -> str:
         return ""
     lines = [
         f"{key}: {len(counts)} of the {rows_of[key]} rows with a motion, "
-        f"{sum(counts)} samples in all"
+        f"{count(sum(counts), 'sample')} in all"
         for key, counts in hit.items()
     ]
     return (

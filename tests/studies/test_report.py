@@ -489,6 +489,8 @@ def test_rows_whose_friction_did_not_converge_are_named_per_strategy():
     page = render("s", rows, ["case", "status"], [], {}, 0.0)
     assert "Friction fixed point not converged" in page
     assert friction_note([{**r, "friction_not_converged": 0} for r in rows]) == ""
+    one = [{**rows[0], "friction_not_converged": 1}, rows[2]]
+    assert "compare:minmax: 1 of the 2 rows with a motion, 1 sample in all" in friction_note(one)
 
 
 def test_with_no_eligible_strategy_the_table_says_so_without_counting_cases_of_none():
