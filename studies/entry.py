@@ -335,7 +335,7 @@ def run_study(
     from studies.sweep import Study, load_study
 
     n_workers, warning = worker_count(workers)
-    if warning:
+    if warning and (scheduler is None or scheduler == "local"):  # else the cluster's workers
         logging.getLogger(__name__).warning("%s", warning)
     check_connect_timeout(connect_timeout)
     check_batch(batch)  # every option checked before the folder is touched (an extension)
@@ -348,6 +348,8 @@ def run_study(
     sampling = _sampling_settings(spec)
     # a folder holding this study's first samples becomes this study (studies.extend)
     extend_folder(folder, spec, sampling)
+    existed = folder.exists()
+    fresh = not existed or not any(folder.iterdir())
     # opened here (the executor finds it open) to record, or compare, the sampling settings
     StudyStore(folder).open(
         spec.name,
@@ -360,9 +362,14 @@ def run_study(
         source=spec.source,
     )
     start = time.perf_counter()
-    ran, skipped = execute(
-        spec, folder, n_workers, scheduler, progress, connect_timeout, batch=batch
-    )
+    try:
+        ran, skipped = execute(
+            spec, folder, n_workers, scheduler, progress, connect_timeout, batch=batch
+        )
+    except ConfigError:  # before any case (no scheduler answered): the folder claims nothing
+        if fresh:
+            _forget_opened(folder, spec, remove_folder=not existed)
+        raise
     seconds = time.perf_counter() - start
     store = StudyStore(folder)
     rows = [row for c in spec.cases for row in store.read_rows(c.case_id)]
@@ -389,6 +396,34 @@ def run_study(
             "run the same command again to write them"
         ) from None
     return StudyOutcome(spec.name, folder, len(spec.cases), ran, skipped, rows, seconds)
+
+
+def _forget_opened(folder: Path, study: Study, remove_folder: bool) -> None:
+    """Undo :meth:`StudyStore.open` of a folder that was new or empty, if no case is saved.
+
+    A run that stops before its first case (a scheduler address that does not
+    answer) leaves the folder as it found it, so that it does not hold "a
+    different study" against the next run into it. Only the files the opening
+    makes are removed (``study.json``, the lock, an empty ledger and an empty
+    ``results/``), and the folder itself when this run made it and it is then
+    empty.
+    """
+    from studies.ledger import LEDGER, LOCK
+    from studies.store import StudyStore
+
+    store = StudyStore(folder)
+    if any(store.done(c.case_id) for c in study.cases):
+        return
+    try:
+        for name in ("study.json", LOCK, LEDGER):
+            path = folder / name
+            if path.is_file() and (name != LEDGER or path.stat().st_size == 0):
+                path.unlink()
+        for sub in (folder / "results", folder) if remove_folder else (folder / "results",):
+            if sub.is_dir() and not any(sub.iterdir()):
+                sub.rmdir()
+    except OSError:  # pragma: no cover - left as it is: the next run says what it finds
+        pass
 
 
 def _sampling_settings(study: Study) -> dict[str, Any]:

@@ -25,7 +25,14 @@ def run(args: argparse.Namespace) -> int:
     from studies.sweep import load_study
 
     workers, warning = worker_count(args.workers)
-    if warning:
+    remote = args.scheduler is not None and args.scheduler != "local"
+    if remote and args.workers is not None:  # the cluster's own workers run it
+        print(
+            f"warning: --workers {args.workers}: ignored with --scheduler ADDRESS (the "
+            "scheduler's own workers run the cases)",
+            file=sys.stderr,
+        )
+    elif warning:
         print(f"warning: {warning}", file=sys.stderr)
     if args.connect_timeout is not None:
         check_connect_timeout(args.connect_timeout)

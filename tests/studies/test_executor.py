@@ -185,6 +185,17 @@ def test_an_unreachable_scheduler_exits_2_quietly(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no Dask scheduler answered within 0.5 s" in err
     assert "distributed." not in err and "Traceback" not in err
+    # no case ran: the new folder is not left behind to claim "a different study" later
+    assert not out.exists()
+    (tmp_path / "empty").mkdir()  # an empty folder given is kept, and kept empty
+    run(path, tmp_path / "empty", "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5")
+    assert list((tmp_path / "empty").iterdir()) == []
+    capsys.readouterr()
+    # --workers is the local pool's: with an address the cluster's workers run the cases
+    run(path, out, "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5", "--workers",
+        "99")
+    err = capsys.readouterr().err
+    assert "--workers 99: ignored with --scheduler ADDRESS" in err and "cores available" not in err
 
 
 def test_a_service_that_is_not_dask_exits_2_instead_of_hanging(tmp_path, capsys):
