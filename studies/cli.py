@@ -83,6 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
     for command in COMMANDS:
         command.register(sub)
     for name, command_parser in sub.choices.items():
+        # -v after the command too (posture-align study x.toml -v); SUPPRESS: not given
+        # there, the subparser leaves the one before the command as it was
+        command_parser.add_argument(
+            "-v",
+            "--verbose",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="log progress details (also before the command)",
+        )
         page = _docs_epilog(COMMAND_DOCS.get(name, "config.md"))
         command_parser.epilog = (
             f"{command_parser.epilog} {page}" if command_parser.epilog else page

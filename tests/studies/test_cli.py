@@ -522,3 +522,13 @@ def test_writing_a_csv_never_imports_pandas_where_it_is_installed(tmp_path):
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "o" / "forces.csv").stat().st_size > 0
     assert not marker.exists()
+
+
+def test_verbose_is_taken_before_or_after_the_command():
+    from studies.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["-v", "plan", "x.toml"], ["plan", "x.toml", "-v"], ["plan", "-v", "x.toml"]):
+        assert parser.parse_args(argv).verbose is True, argv
+    assert parser.parse_args(["plan", "x.toml"]).verbose is False  # not given: quiet
+    assert parser.parse_args(["study", "s.toml", "--verbose"]).verbose is True
