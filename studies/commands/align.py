@@ -353,7 +353,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(a stroke or the machine's mobility; named) or no motion meets the limits, or when "
         "--simulate ends with a point truly beyond it. See docs/align.md.",
     )
-    p.add_argument("case", metavar="CASE", help="case file (.toml, .yaml) with an [align] table")
+    p.add_argument(
+        "case", metavar="CASE", help="case file (.toml, .yaml, .json) with an [align] table"
+    )
     p.add_argument("--measured", required=True, metavar="MEASURED.csv",
                    help="the tracker's points: columns point, x, y, z (m), optional sigma (m)")
     p.add_argument("--out", default="out", metavar="DIR",

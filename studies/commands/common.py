@@ -15,6 +15,10 @@ if TYPE_CHECKING:
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
 
+#: The allocation strategies' names, for ``--help`` without importing numpy
+#: (``allocation.ALLOCATORS``, in its order; a test keeps the two the same).
+METHOD_NAMES = ("mp", "wpinv", "dc", "dc-full", "qp", "minmax", "polygon")
+
 
 def load_case_arg(case: str | None) -> Case:
     """Load and build the case named on the command line (the built-in one if None).

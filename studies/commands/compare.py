@@ -9,6 +9,7 @@ from typing import Any
 from studies.commands.common import (
     EXIT_INFEASIBLE,
     EXIT_OK,
+    METHOD_NAMES,
     load_case_arg,
     output_provenance,
     output_set,
@@ -160,8 +161,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--methods",
         default=DEFAULT_METHODS,
         metavar="LIST",
-        help=f"comma-separated methods, polygon:RULE for a polygon rule "
-        f"(default: {DEFAULT_METHODS})",
+        help="comma-separated methods of " + ", ".join(METHOD_NAMES) + ", polygon:RULE for "
+        f"a polygon rule (default: {DEFAULT_METHODS})",
     )
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     p.add_argument(

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from studies.commands.common import (
+    METHOD_NAMES,
     infeasible_exit,
     load_case_arg,
     output_provenance,
@@ -75,7 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "case",
         nargs="?",
         metavar="CASE",
-        help="case file (.toml, .yaml), or a shipped example's name (3ppps); default: the "
+        help="case file (.toml, .yaml, .json), or a shipped example's name (3ppps); default: "
+        "the "
         "built-in paper case",
     )
     p.add_argument(
@@ -85,7 +87,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--method",
         default=None,
         metavar="NAME",
-        help="override [allocation] method (see allocation.ALLOCATORS)",
+        help="override [allocation] method: one of " + ", ".join(METHOD_NAMES)
+        + " (polygon only for a redundancy of 2; polygon:RULE names its rule)",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG")
     p.set_defaults(func=run)

@@ -295,8 +295,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "case",
         metavar="CASE",
-        help="case file (.toml, .yaml) with a [path] table or [plan] start/goal, or a shipped "
-        "example's name (plan)",
+        help="case file (.toml, .yaml, .json) with a [path] table or [plan] start/goal, or a "
+        "shipped example's name (plan)",
     )
     p.add_argument(
         "--export-step",

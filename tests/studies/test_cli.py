@@ -532,3 +532,10 @@ def test_verbose_is_taken_before_or_after_the_command():
         assert parser.parse_args(argv).verbose is True, argv
     assert parser.parse_args(["plan", "x.toml"]).verbose is False  # not given: quiet
     assert parser.parse_args(["study", "s.toml", "--verbose"]).verbose is True
+
+
+def test_the_method_names_help_lists_are_the_registrys():
+    from allocation import ALLOCATORS
+    from studies.commands.common import METHOD_NAMES
+
+    assert METHOD_NAMES == tuple(ALLOCATORS)
