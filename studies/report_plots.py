@@ -15,6 +15,7 @@ from collections import defaultdict
 from typing import Any
 
 from studies.plots import _pyplot
+from studies.report_rows import grid_point
 
 #: The unit of a study column that is not a case-file field (a sampling study's index).
 _COLUMN_UNITS = {"sample": "index"}
@@ -232,7 +233,7 @@ def _metric_axis(
         x, y = _number(r.get(column)), _number(r.get(metric))
         if x is None:
             continue
-        where = "".join(f", {o.removeprefix('mechanism.')}={r.get(o)}" for o in others)
+        where = "".join(", " + grid_point([o], r) for o in others)
         for kind, value in bound_of(metric, limits.get(r["case"], {})):
             bounds[kind][where][x].add(value)
         key = f"{r['analysis']}:{r['method']}" + where

@@ -32,6 +32,7 @@ from studies.report_rows import (
     _number,
     _table,
     force_scale,
+    grid_point,
     holds_limits,
     with_unit,
 )
@@ -184,7 +185,7 @@ def _by_analysis(
         label = str(r.get("analysis", "-"))
         if label == "-":  # a case with no result recorded: no analysis to rank it in
             continue
-        where = ", ".join(f"{c.removeprefix('mechanism.')}={r.get(c)}" for c in grid)
+        where = grid_point(list(grid), r)
         group = label + (f" ({where})" if where else "")
         cases = out.setdefault(group, {}).setdefault(str(r["case"]), {})
         if r.get("method") not in (None, "-"):

@@ -12,6 +12,7 @@ way an excess that is not a finite number (NaN, inf) is beyond.
 
 from __future__ import annotations
 
+import functools
 import html
 import math
 from typing import Any
@@ -78,6 +79,47 @@ def with_unit(column: str) -> str:
 
     unit = summary_unit(column)
     return f"{column} [{unit}]" if unit and unit != "1" else column
+
+
+def short_number(value: float) -> str:
+    """The shortest text that reads back as ``value``: ``1700``, ``0.005``, ``2.05e+11``.
+
+    Python's shortest round-trip digits, positional from 1e-4 to 1e6 (without
+    a trailing ``.0``), in the ``%g`` style beyond.
+    """
+    if value != 0.0 and not 1e-4 <= abs(value) < 1e6:
+        for digits in range(1, 18):
+            text = f"{value:.{digits}g}"
+            if float(text) == value:
+                return text
+    text = repr(value)
+    return text[:-2] if text.endswith(".0") else text
+
+
+def grid_point(paths: list[str], row: dict[str, Any]) -> str:
+    """A row's grid values as a label: ``rods.3.E=2.05e+11 Pa, allocation.method=dc``.
+
+    Each path without its ``mechanism.`` prefix, each number at the fewest
+    digits that still tell it from any other value (it reads back as itself,
+    so two grid points never share a label) and with its field's unit.
+    """
+    parts = []
+    for path in paths:
+        value = row.get(path)
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        unit = _unit(path) if number else ""
+        if isinstance(value, float) and math.isfinite(value):
+            value = short_number(value)
+        label = f"{path.removeprefix('mechanism.')}={value}"
+        parts.append(label + (f" {unit}" if unit not in ("", "1") else ""))
+    return ", ".join(parts)
+
+
+@functools.lru_cache(maxsize=256)
+def _unit(path: str) -> str:
+    from studies.dataset import summary_unit
+
+    return summary_unit(path)
 
 
 def _table(header: list[str], rows: list[list[Any]]) -> str:

@@ -26,7 +26,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from studies.report_rows import LIMIT_RTOL, _number, _table, beyond, force_scale, holds_limits
+from studies.report_rows import (
+    LIMIT_RTOL,
+    _number,
+    _table,
+    beyond,
+    force_scale,
+    grid_point,
+    holds_limits,
+)
 from studies.report_sensitivity import (
     MAX_HEATMAPS,
     MIN_ROWS_FOR_CORRELATION,
@@ -215,7 +223,7 @@ def grid_columns(study: Study, rows: list[dict[str, Any]]) -> list[str]:
 
 def group_key(row: dict[str, Any], grid: list[str]) -> str:
     """``analysis:method`` and the row's grid values: the population a probability is of."""
-    where = ", ".join(f"{c.removeprefix('mechanism.')}={row.get(c)}" for c in grid)
+    where = grid_point(grid, row)
     return f"{row['analysis']}:{row['method']}" + (f" ({where})" if where else "")
 
 
@@ -396,10 +404,16 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
     limits = {c.case_id: c.limits for c in study.cases}
     grid = grid_columns(study, rows)
     n_failed = sum(1 for r in rows if r.get("status") not in COMPUTED)
+    points = list(dict.fromkeys(grid_point(grid, r) for r in rows)) if grid else []
     parts = [
         "<h2>Uncertainty: sampled inputs</h2>",
         f"<p>Mode <code>{html.escape(plan.mode)}</code>, {count(plan.samples, 'sample')}"
-        + (f" at each of {len(study.cases) // plan.samples} grid points" if grid else "")
+        + (
+            f" at each of {len(study.cases) // plan.samples} grid points "
+            f"({html.escape('; '.join(points))})"
+            if grid
+            else ""
+        )
         + f", seed {plan.seed}. "
         + " ".join(html.escape(n) for n in plan.notes)
         + "</p>",

@@ -526,11 +526,11 @@ def test_a_sampling_study_ranks_each_grid_point_on_its_own():
     pooled = {b.metric: b for b in best_strategies(rows)}
     assert pooled["peak_drive_Cz"].best == "id:qp"  # dc broke 2z somewhere: not eligible
     by_point = {(b.analysis, b.metric): b for b in best_strategies(rows, ["limits.drive.Cz"])}
-    loose = by_point[("id (limits.drive.Cz=2500.0)", "peak_drive_Cz")]
-    tight = by_point[("id (limits.drive.Cz=2420.0)", "peak_drive_Cz")]
+    loose = by_point[("id (limits.drive.Cz=2500 N)", "peak_drive_Cz")]
+    tight = by_point[("id (limits.drive.Cz=2420 N)", "peak_drive_Cz")]
     assert loose.best == "id:dc" and loose.mean == pytest.approx(2390.0)
     assert tight.best == "id:qp" and "id:dc" in tight.flagged
-    assert "id (limits.drive.Cz=2420.0)" in ranking_html(rows, ["limits.drive.Cz"])
+    assert "id (limits.drive.Cz=2420 N)" in ranking_html(rows, ["limits.drive.Cz"])
 
 
 def test_a_bound_another_column_sweeps_is_drawn_once_per_value_of_it():
@@ -552,8 +552,8 @@ def test_a_bound_another_column_sweeps_is_drawn_once_per_value_of_it():
     labels = [ln.get_label() for ln in ax.get_lines()]
     bounds = [lb for lb in labels if "bound" in lb]
     assert len(bounds) == 2, labels
-    assert any("1700" in lb and "limits.drive.2z=1700.0" in lb for lb in bounds), bounds
-    assert any("1800" in lb and "limits.drive.2z=1800.0" in lb for lb in bounds), bounds
+    assert any("1700" in lb and "limits.drive.2z=1700 N" in lb for lb in bounds), bounds
+    assert any("1800" in lb and "limits.drive.2z=1800 N" in lb for lb in bounds), bounds
     assert "differs between rows" not in ax.get_title()
     plt.close(fig)
 
@@ -613,3 +613,17 @@ def test_every_case_hopeless_says_so_and_a_failure_there_still_counts():
     assert ranking.best == "compare:dc" and ranking.used == 2
     text = ranking_html(rows)
     assert "compare:qp: beyond a limit in 1 of 2, failed in 1 of 3" in text
+
+
+def test_a_grid_point_is_labelled_with_short_numbers_and_units_that_keep_points_apart():
+    from studies.report_rows import grid_point, short_number
+
+    row = {"mechanism.rods.3.E": 2.05e11, "limits.internal_force": 300.0,
+           "allocation.method": "qp", "mechanism.platform.mass": 561.5}  # fmt: skip
+    assert grid_point(list(row), row) == (
+        "rods.3.E=2.05e+11 Pa, limits.internal_force=300 N, allocation.method=qp, "
+        "platform.mass=561.5 kg"
+    )
+    for value in (2.05e11, 2.0500000000000003e11, 0.1 + 0.2, 1e-5, 1234567.0, -0.0):
+        assert float(short_number(value)) == value  # reads back: no two points share a label
+    assert short_number(2.05e11) != short_number(2.0500000000000003e11)
