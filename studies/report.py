@@ -11,6 +11,7 @@ from __future__ import annotations
 import html
 import json
 import platform
+import shlex
 from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
@@ -137,6 +138,23 @@ def versions() -> dict[str, str]:
     return out
 
 
+def _written_by() -> str:
+    """``Written <UTC> by posture-align <version>: <command line>`` (from Python: said so)."""
+    from datetime import UTC, datetime
+
+    from posture_align.version import version
+    from studies.invocation import command_line
+
+    line = command_line()
+    run = (
+        f"<code>{html.escape(shlex.join(line))}</code>"
+        if line is not None
+        else "from Python (no command line)"
+    )
+    when = datetime.now(UTC).isoformat(timespec="seconds")
+    return f"<p>Written {when} by posture-align {html.escape(version())}: {run}.</p>"
+
+
 def _series_note(study: Study | None) -> str:
     """A paragraph on the time series the dataset holds, when not all of them."""
     from studies.series_select import describe
@@ -172,6 +190,7 @@ def render(
         f"<h1>Study {html.escape(name)}</h1>",
         f"<p>{count(len({r['case'] for r in rows}), 'case')}, {count(len(rows), 'row')}, "
         f"{len(failed)} not ok; run time {seconds:.1f} s (this invocation).</p>",
+        _written_by(),
         _series_note(study),
         extra_html,
         base_html(study),

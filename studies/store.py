@@ -106,12 +106,19 @@ class StudyStore:
                     self.mismatch(old, name, inputs or {}, version, series, sampling, source)
                 )
             return
+        from datetime import UTC, datetime
+
+        from studies.invocation import command_line
+
         record: dict[str, Any] = {
             "name": name,
             "digest": digest,
             "cases": n_cases,
             "version": version,
             "inputs": inputs or {},
+            # when and by what command line (None from Python) the study was begun
+            "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            "argv": command_line(),
         }
         if series != "all":
             record["series"] = series

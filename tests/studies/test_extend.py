@@ -153,7 +153,11 @@ def test_an_extended_study_computes_only_the_new_samples_and_equals_a_fresh_one(
     assert "8 samples, seed 1" in (out / "report.html").read_text()
     # the folder is now the 8-sample study, its history kept
     new, fresh = manifest(out), manifest(ref)
-    assert {k: v for k, v in new.items() if k != "extended"} == fresh
+    begun = ("extended", "created_utc", "argv")  # when and how each folder was begun
+    assert {k: v for k, v in new.items() if k not in begun} == {
+        k: v for k, v in fresh.items() if k not in begun
+    }
+    assert (new["created_utc"], new["argv"]) == (old["created_utc"], old["argv"])  # kept
     assert new["extended"] == [{"samples": 4, "drawn": 4, "digest": old["digest"]}]
     # and resumes as it: nothing left to compute
     again = run(write(tmp_path, 8, mode), out, capsys)

@@ -39,8 +39,10 @@ def _reap():
 def start(path, out, *extra):
     """The study command in its own process group (as from a terminal)."""
     cmd = [sys.executable, "-m", "studies.cli", "study", str(path), "--out", str(out)]
+    at = list(extra).index("--scheduler") if "--scheduler" in extra else None
+    remote = at is not None and extra[at + 1] != "local"  # its own workers: no --workers
     proc = subprocess.Popen(
-        [*cmd, "--workers", "1", "--no-progress", *extra],
+        [*cmd, *([] if remote else ["--workers", "1"]), "--no-progress", *extra],
         env=ENV,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
