@@ -15,10 +15,12 @@ case ids.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +29,7 @@ from numpy.typing import NDArray
 
 from posture_align.errors import ConfigError
 from studies.config_file import MAX_ECHO, echo
-from studies.sweep_paths import setting_typo
+from studies.sweep_paths import SWEEP_SETTINGS, setting_typo
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +47,8 @@ PARAMETERS: dict[str, tuple[str, ...]] = {
 }
 #: Every distribution a sweep path may name.
 DISTRIBUTIONS = (*PARAMETERS, "choice")
+#: The grid modes (values listed, not drawn).
+GRID_MODES = ("grid", "zip")
 #: Unit-cube coordinates are kept this far from 0 and 1 (an inverse CDF is infinite there).
 _EDGE = 2.0**-53
 
@@ -161,16 +165,19 @@ def parse_distribution(path: str, spec: dict[str, Any]) -> Distribution:
     ------
     ConfigError
         ``sweep.<path>: ...`` naming the distribution, the value and what was
-        expected: an unknown or missing distribution, a wrong number of
-        parameters, lists of unequal length, sd <= 0, low >= high, ...
+        expected: an unknown or missing distribution (a near miss, ``normel``
+        or ``Uniform``, with the name it is close to), a wrong number of
+        parameters, lists of unequal length, sd <= 0, low >= high (a vector
+        naming the elements), ...
     """
     where = f"sweep.{_short(path)}"
     kinds = [k for k in spec if k in DISTRIBUTIONS]
     unknown = [k for k in spec if k not in DISTRIBUTIONS and k != "weights"]
     if unknown or len(kinds) != 1:
+        hint = next((h for h in map(_near_distribution, unknown) if h), "")
         raise ConfigError(
             f"{where}: expected one distribution ({', '.join(DISTRIBUTIONS)}; 'weights' "
-            f"with choice), got {echo(spec)}"
+            f"with choice), got {echo(spec)}{hint}"
         )
     kind = kinds[0]
     if "weights" in spec and kind != "choice":
@@ -202,15 +209,69 @@ def parse_distribution(path: str, spec: dict[str, Any]) -> Distribution:
     return Distribution(path, kind, params, vector, [], np.zeros(0), dict(spec))
 
 
+def _near_distribution(key: Any) -> str:
+    """``"; did you mean 'normal'?"`` for a near miss of a distribution's name, or ``""``.
+
+    The name is compared in lower case: ``Uniform`` is told ``uniform``.
+    """
+    known = [*DISTRIBUTIONS, "weights"]
+    near = difflib.get_close_matches(str(key)[:MAX_ECHO].lower(), known, n=1, cutoff=0.6)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
+def _says(template: str, *columns: NDArray[np.float64]) -> Callable[[int], str]:
+    """How element k breaks a rule: ``template`` filled with each column's value there."""
+    return lambda k: template.format(*(f"{c[k]:g}" for c in columns))
+
+
+#: Elements of a vector distribution named in one message (the rest counted).
+MAX_ELEMENTS = 3
+
+
 def _check_parameters(where: str, kind: str, p: NDArray[np.float64], raw: Any) -> None:
-    """The parameter relations of each distribution, element-wise."""
+    """The parameter relations of each distribution, element-wise.
+
+    Every relation that fails is said in one message; for a vector, the
+    elements that break it with their values (``element 0: low 0.1 >= high
+    -0.1``), unless the parameters involved are single numbers for all.
+    """
     names = PARAMETERS[kind]
-    got = f"got {kind} = {echo(raw)}"
-    checks: list[tuple[bool, str]] = []
-    if kind in ("normal", "truncnormal"):
-        checks.append((bool(np.all(p[1] > 0)), "sd > 0"))
+    col = {n: p[k] for k, n in enumerate(names)}
+    listed = {n for n, r in zip(names, raw, strict=True) if isinstance(r, list)}
+    # (relation, the parameters it involves, which elements break it, how each breaks it)
+    rules: list[tuple[str, tuple[str, ...], NDArray[np.bool_], Callable[[int], str]]] = []
+    for sd in ("sd", "sigma"):
+        if sd in col:
+            rule = "sd > 0" if sd == "sd" else "sigma > 0 (the sd of log x)"
+            rules.append((rule, (sd,), ~(col[sd] > 0), _says(f"{sd} {{}} <= 0", col[sd])))
+    reversed_ = np.zeros(p.shape[1], bool)
+    if "low" in col:
+        low, high = col["low"], col["high"]
+        reversed_ = ~(low < high)
+        says = _says("low {} >= high {}", low, high)
+        rules.append(("low < high", ("low", "high"), reversed_, says))
+    if kind == "triangular":  # an element with low >= high is said once, by the rule above
+        mode = col["mode"]
+        outside = ~((low <= mode) & (mode <= high)) & ~reversed_
+        says = _says("mode {} outside [{}, {}]", mode, low, high)
+        rules.append(("low <= mode <= high", names, outside, says))
+    broken = [(rule, used, bad, say) for rule, used, bad, say in rules if bad.any()]
+    if broken:
+        details = [
+            f"element {k}: {say(k)}"
+            for _, used, bad, say in broken
+            if listed & set(used)
+            for k in map(int, np.flatnonzero(bad))
+        ]
+        if len(details) > MAX_ELEMENTS:
+            more = len(details) - MAX_ELEMENTS
+            details = [*details[:MAX_ELEMENTS], f"{more} more"]
+        which = f" ({'; '.join(details)})" if details else ""
+        raise ConfigError(
+            f"{where}: {kind} [{', '.join(names)}] needs "
+            f"{' and '.join(b[0] for b in broken)}{which}, got {kind} = {echo(raw)}"
+        )
     if kind == "lognormal":
-        checks.append((bool(np.all(p[1] > 0)), "sigma > 0 (the sd of log x)"))
         # mu is the log of the median: a median written in its place draws exp(2e11) = inf
         top = p[0] + 10.0 * np.abs(p[1])
         if not np.all(top < np.log(np.finfo(float).max)):
@@ -218,19 +279,9 @@ def _check_parameters(where: str, kind: str, p: NDArray[np.float64], raw: Any) -
             raise ConfigError(
                 f"{where}: lognormal [mu, sigma] takes mu = log of the median, and its "
                 f"draws reach exp(mu + 10 sigma) = exp({top[k]:g}), beyond the float range, "
-                f"{got}; for a median "
+                f"got lognormal = {echo(raw)}; for a median "
                 f"of {p[0][k]:g} give mu = ln({p[0][k]:g}) = {np.log(abs(p[0][k]) or 1.0):.6g}"
             )
-    if kind == "uniform":
-        checks.append((bool(np.all(p[0] < p[1])), "low < high"))
-    if kind == "truncnormal":
-        checks.append((bool(np.all(p[2] < p[3])), "low < high"))
-    if kind == "triangular":
-        checks.append((bool(np.all(p[0] < p[2])), "low < high"))
-        checks.append((bool(np.all((p[0] <= p[1]) & (p[1] <= p[2]))), "low <= mode <= high"))
-    for ok, rule in checks:
-        if not ok:
-            raise ConfigError(f"{where}: {kind} [{', '.join(names)}] needs {rule}, {got}")
 
 
 def _parse_choice(path: str, where: str, spec: dict[str, Any]) -> Distribution:
@@ -416,6 +467,25 @@ def sweep_entries(
             if value is not None
         ]
     return out, dists, errors
+
+
+def sweep_table_problems(table: Any) -> list[str]:
+    """The problems of a ``[sweep]`` table's paths when its settings are themselves wrong.
+
+    A study file whose own keys fail (``samples = 0``, ``seed = -2``, or a
+    field elsewhere) is not read into a ``SweepConfig``; its paths'
+    distributions and value lists are checked from the table as written, so
+    their problems are listed with the settings' (:func:`sweep_entries`),
+    not after those are fixed. An unknown ``mode`` (said by the file's check)
+    leaves the paths unchecked: what they should be depends on it.
+    """
+    if not isinstance(table, dict):
+        return []
+    mode = table.get("mode", "grid")
+    if mode not in (*GRID_MODES, *SAMPLING_MODES):
+        return []
+    entries = {k: v for k, v in table.items() if k not in SWEEP_SETTINGS}
+    return sweep_entries(mode, entries, table.get("samples"), table.get("seed"))[2]
 
 
 @dataclass(frozen=True)

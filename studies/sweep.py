@@ -45,10 +45,12 @@ from studies.sampling import (
     flat_values,
     sampling_plan,
     sweep_entries,
+    sweep_table_problems,
 )
 from studies.series_select import analysis_columns, check_patterns, check_setting
 from studies.study_digest import study_digest
 from studies.sweep_checks import (
+    case_problem,
     check_allocations,
     choice_problems,
     draw_problems,
@@ -414,6 +416,8 @@ def _load_study(path: Path, progress: Checking) -> Study:
             key = line.split(":", 1)[0].removeprefix("sweep.")
             field = key.removeprefix(inside[key] + ".")
             errors.append(f"sweep.{inside[key]} (its {field}){line.removeprefix('sweep.' + key)}")
+    else:  # the paths' problems are listed with those of the settings (samples = 0)
+        errors += sweep_table_problems(source.get("sweep"))
     if sf is not None and base is not None and base_ok and errors:
         # a problem of the sweep itself is said before thousands of cases are expanded,
         # with what setting each path's first value in the base case says
@@ -453,6 +457,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
             raise ConfigError(join_errors(str(path), _capped(errors)))
     cases = []
     case_errors: dict[str, list[str]] = {}  # problem → the cases that have it
+    drawn = plan.distributions if plan is not None else []
     pick = isinstance(sf.study.series, list)  # the series columns are checked against the cases'
     known: dict[str, list[str]] = {}
     for i, (combo, shown, key) in enumerate(keyed):
@@ -469,7 +474,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
             files.update(read)
         except ConfigError as exc:
             for line in str(exc).splitlines():
-                problem = _drawn_value_cut(line.removeprefix("\0: "), combo, plan)
+                problem = case_problem(line.removeprefix("\0: "), combo, drawn)
                 case_errors.setdefault(problem, []).append(label)
             if len(case_errors) > MAX_ERRORS:
                 break
@@ -512,14 +517,6 @@ def _load_study(path: Path, progress: Checking) -> Study:
         sampled,
         sf.study.series,
     )
-
-
-def _drawn_value_cut(problem: str, combo: dict[str, Any], plan: SamplingPlan | None) -> str:
-    """A case's problem without the value drawn for its field: alike for every draw."""
-    for d in plan.distributions if plan is not None else []:
-        if d.kind != "choice" and d.path in combo and problem.startswith(f"{_short(d.path)}: "):
-            return problem.removesuffix(f", got {echo(combo[d.path])}")
-    return problem
 
 
 def _short(name: str) -> str:

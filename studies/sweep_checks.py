@@ -2,14 +2,18 @@
 
 A problem every case of a study shares is stated once: an allocation method
 no analysis can run, or a sampled path whose draws the field cannot take at
-all (a list of the wrong length, real numbers for an integer field) — found
-on the first drawn case, named with the path and the distribution, rather
-than once per draw with its random values.
+all (a list of the wrong length, real numbers for an integer field or for a
+field of words) — found on the first drawn case, named with the path and the
+distribution, rather than once per draw with its random values. A draw
+beyond its field's bound is said with what to draw instead
+(:func:`case_problem`).
 """
 
 from __future__ import annotations
 
 import copy
+import json
+import math
 import types
 import typing
 from pathlib import Path
@@ -20,12 +24,19 @@ from pydantic import ValidationError
 from posture_align.errors import ConfigError, PostureAlignError
 from studies.allocation_keys import method_and_rule
 from studies.config import CaseConfig, error_field
+from studies.config_file import MAX_ECHO, echo
 from studies.sampling import Distribution
+
+
+def _short(path: str) -> str:
+    """A user-written path cut to ``MAX_ECHO`` characters, as the case's messages cut it."""
+    return path if len(path) <= MAX_ECHO else f"{path[:MAX_ECHO]}…"
+
 
 #: pydantic error types that say a value has the wrong type or length, whatever its value.
 SHAPE_ERRORS = frozenset(
     {"too_short", "too_long", "int_type", "int_from_float", "float_type", "list_type"}
-    | {"tuple_type", "bool_type", "string_type", "dict_type", "model_type"}
+    | {"tuple_type", "bool_type", "string_type", "dict_type", "model_type", "literal_error"}
 )
 
 
@@ -43,8 +54,9 @@ def draw_problems(data: dict[str, Any], distributions: list[Distribution]) -> li
     -------
     list of str
         ``sweep.<path>: <distribution> draws …; <field> …`` for a draw of the
-        wrong length (naming the length expected) or type (an integer field:
-        use ``choice``); none when the case is valid or fails for its values.
+        wrong length (naming the length expected) or type (an integer field,
+        or one of words or text: use ``choice``, of the field's words when it
+        has them); none when the case is valid or fails for its values.
     """
     try:
         CaseConfig.model_validate(data)
@@ -84,9 +96,142 @@ def _shape_message(d: Distribution, err: Any, where: str) -> str:
             f"{head}; {where} takes whole numbers: draw them with choice "
             "(e.g. { choice = [50, 100, 150] }), or list the values in a grid key"
         )
+    if kind == "literal_error" or (kind == "string_type" and not d.vector):
+        return f"{head}; {_text_field(where, kind)}"
+    if kind == "bool_type" and not d.vector:
+        return f"{head}; {where} takes true or false: draw it with {{ choice = [true, false] }}"
     if kind == "list_type" and not d.vector:
         return f"{head}; {where} expects a list: write each parameter as a list, one per element"
     return f"{head}; {where}: {str(err['msg'])[:1].lower()}{str(err['msg'])[1:]}"
+
+
+def _text_field(where: str, kind: str) -> str:
+    """What a field of words or text takes, and the ``choice`` that draws it."""
+    words = literal_values(where) if kind == "literal_error" else []
+    if where in ("allocation.method", "mechanism.preset") and not words:
+        from allocation import OPTION_CLASSES
+        from dynamics.presets import PRESETS
+
+        names = OPTION_CLASSES if where == "allocation.method" else PRESETS
+        words, what = list(names)[:3], f"a name ({', '.join(names)})"
+    else:
+        what = f"one of the words {', '.join(map(repr, words))}" if words else "text"
+    example = ", ".join(json.dumps(w) for w in words or ["one", "another"])
+    return (
+        f"{where} takes {what}: draw it with choice "
+        f"(e.g. {{ choice = [{example}] }}), or list the values in a grid key"
+    )
+
+
+def literal_values(where: str) -> list[Any]:
+    """The values a field of given words takes (``trajectory.kind``'s ``paper``, …), or []."""
+    from studies.units import field_at
+
+    found = field_at(CaseConfig, where)
+    if found is None or found[2]:
+        return []
+    model, key, _ = found
+    annotation = model.model_fields[key].annotation
+    union = typing.get_origin(annotation) in (typing.Union, types.UnionType)
+    return [
+        v
+        for arg in (typing.get_args(annotation) if union else (annotation,))
+        if typing.get_origin(arg) is typing.Literal
+        for v in typing.get_args(arg)
+    ]
+
+
+#: A bound of a field's schema → the rule it sets and what breaks it.
+_BOUNDS = {"gt": (">", "<="), "ge": (">=", "<"), "lt": ("<", ">="), "le": ("<=", ">")}
+
+
+def field_bounds(where: str) -> list[tuple[str, float]]:
+    """The bounds of a number field of the case (``[("gt", 0.0)]`` for a mass), or [].
+
+    Read from the field's schema marks (``Field(gt=0)``), as :func:`fixed_length`
+    reads its length; none for an element of a list or a table entry.
+    """
+    from studies.units import field_at
+
+    found = field_at(CaseConfig, where)
+    if found is None or found[2]:
+        return []
+    model, key, _ = found
+    return [
+        (name, float(getattr(m, name)))
+        for m in _length_marks(model.model_fields[key])
+        for name in _BOUNDS
+        if isinstance(getattr(m, name, None), int | float)
+    ]
+
+
+def case_problem(problem: str, combo: dict[str, Any], distributions: list[Distribution]) -> str:
+    """A case's problem as its draws share it: without the drawn value, with what to change.
+
+    A problem of a sampled path's field drops the value drawn (alike for
+    every draw, the case's label names it); a drawn value beyond the field's
+    bound (a normal mass drawing values <= 0) gains what to draw instead:
+    ``truncnormal`` for an unbounded distribution, a narrower range for a
+    bounded one (:func:`range_hint`).
+    """
+    for d in distributions:
+        if d.kind != "choice" and d.path in combo and problem.startswith(f"{_short(d.path)}: "):
+            cut = problem.removesuffix(f", got {echo(combo[d.path])}")
+            return cut + range_hint(d, combo[d.path])
+    return problem
+
+
+def range_hint(d: Distribution, value: Any) -> str:
+    """``"; normal(mean=100, sd=200) draws values <= 0 here: …"``, or ``""``.
+
+    ``value`` is a draw of ``d``; the hint is given when it breaks a bound of
+    the field (:func:`field_bounds`), and names only the bound broken, not
+    the value, so that every draw that breaks it shares the one line.
+    """
+    if d.vector or not isinstance(value, int | float) or isinstance(value, bool):
+        return ""
+    bounds = field_bounds(d.path)
+    rule = " and ".join(f"{_BOUNDS[n][0]} {b:g}" for n, b in bounds)
+    broken = [(n, b) for n, b in bounds if not _holds(n, b, value)]
+    if not broken:
+        return ""
+    name, bound = broken[0]
+    beyond = f"values {_BOUNDS[name][1]} {bound:g}"
+    p = d.params[:, 0]
+    if d.kind in ("normal", "lognormal"):  # unbounded: its tail crosses any bound
+        centre, what = (p[0], "mean") if d.kind == "normal" else (math.exp(p[0]), "median")
+        if not _holds(name, bound, centre):
+            return (
+                f"; {d.describe()} draws {beyond} here: its {what} {centre:g} itself is "
+                f"outside the field's range ({rule})"
+            )
+        return (
+            f"; {d.describe()} draws {beyond} here: draw it from truncnormal = "
+            f"[mean, sd, low, high] to keep it within the field's range ({rule})"
+        )
+    low, high = {"uniform": (0, 1), "triangular": (0, 2)}.get(d.kind, (2, 3))  # truncnormal
+    end = p[low] if name in ("gt", "ge") else p[high]
+    other = p[high] if name in ("gt", "ge") else p[low]
+    if not _holds(name, bound, other):
+        return (
+            f"; {d.describe()} draws only {beyond}: its whole range is outside the "
+            f"field's ({rule})"
+        )
+    side = "low" if name in ("gt", "ge") else "high"
+    return (
+        f"; {d.describe()} draws {beyond} here ({side} {end:g}): narrow its range to "
+        f"within the field's ({rule})"
+    )
+
+
+def _holds(name: str, bound: float, value: float) -> bool:
+    """Whether ``value`` keeps the bound ``name`` (``gt``, ``ge``, ``lt``, ``le``) of ``bound``."""
+    return {
+        "gt": value > bound,
+        "ge": value >= bound,
+        "lt": value < bound,
+        "le": value <= bound,
+    }[name]
 
 
 def fixed_length(where: str) -> int | None:

@@ -282,6 +282,36 @@ BAD = [
         "random",
         "expected one distribution (normal, uniform, truncnormal",
     ),
+    (  # a near miss of a distribution's name is told the name, whatever its case
+        '"mechanism.platform.mass" = { normel = [561.0, 20.0] }',
+        "random",
+        "got {'normel': [561.0, 20.0]}; did you mean 'normal'?",
+    ),
+    (
+        '"mechanism.platform.mass" = { Uniform = [500.0, 600.0] }',
+        "random",
+        "got {'Uniform': [500.0, 600.0]}; did you mean 'uniform'?",
+    ),
+    (  # a vector's relations name the elements that break them
+        '"mechanism.platform.com" = { uniform = [[0.1, -0.05, -0.05], [-0.1, 0.05, 0.05]] }',
+        "random",
+        "sweep.mechanism.platform.com: uniform [low, high] needs low < high (element 0: low "
+        "0.1 >= high -0.1), got uniform = [[0.1, -0.05, -0.05], [-0.1, 0.05, 0.05]]",
+    ),
+    (
+        '"mechanism.platform.com" = { truncnormal = [0.0, [0.01, -0.01, 0.01], '
+        "[-0.1, -0.1, 0.1], [0.1, 0.1, -0.1]] }",
+        "random",
+        "truncnormal [mean, sd, low, high] needs sd > 0 and low < high (element 1: sd -0.01 "
+        "<= 0; element 2: low 0.1 >= high -0.1)",
+    ),
+    (
+        '"mechanism.platform.com" = { triangular = [[0.1, 0.0, 0.0], [0.0, 0.2, 0.0], '
+        "[0.0, 0.1, 0.1]] }",
+        "random",
+        "needs low < high and low <= mode <= high (element 0: low 0.1 >= high 0; element 1: "
+        "mode 0.2 outside [0, 0.1])",
+    ),
     ('"mechanism.platform.mass" = { normal = [561.0] }', "random", "normal expects [mean, sd]"),
     (
         '"mechanism.platform.mass" = { triangular = [500.0, 700.0, 600.0] }',
@@ -320,6 +350,23 @@ def test_a_bad_distribution_exits_2_naming_path_value_and_expectation(
     assert not (tmp_path / "o").exists()
 
 
+def test_the_paths_problems_are_listed_with_those_of_the_settings(tmp_path, capsys):
+    # samples and seed fail the study file's own check; the paths are checked all the same
+    sweep = """
+    "mechanism.platform.mass" = { normal = [561.0, -20.0] }
+    "mechanism.friction.mu_c" = { choice = [] }
+    """
+    path = write(tmp_path, sweep, samples=0, seed="seed = -2")
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 4 and "Traceback" not in err, lines
+    assert "sweep.samples: input should be greater than or equal to 1, got 0" in lines[0]
+    assert "sweep.seed: input should be greater than or equal to 0, got -2" in lines[1]
+    assert "sweep.mechanism.platform.mass: normal [mean, sd] needs sd > 0" in lines[2]
+    assert "sweep.mechanism.friction.mu_c: choice expects a non-empty list" in lines[3]
+
+
 def test_samples_and_seed_belong_to_sampling_modes(tmp_path, capsys):
     path = write(tmp_path, '"mechanism.platform.mass" = [500.0, 600.0]', mode="grid")
     assert main(["study", str(path), "--out", str(tmp_path / "o")]) == 2
@@ -346,6 +393,38 @@ def test_a_draw_that_makes_a_case_invalid_names_it(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("sweep", "message"),
     [
+        (  # unbounded: truncnormal keeps the draws within the field's range
+            '"mechanism.platform.mass" = { normal = [100.0, 200.0] }',
+            "mechanism.platform.mass: input should be greater than 0; normal(mean=100, sd=200) "
+            "draws values <= 0 here: draw it from truncnormal = [mean, sd, low, high] to keep "
+            "it within the field's range (> 0)",
+        ),
+        (  # bounded, its range across the field's bound: narrow it
+            '"mechanism.platform.mass" = { uniform = [-300.0, 600.0] }',
+            "mechanism.platform.mass: input should be greater than 0; uniform(low=-300, "
+            "high=600) draws values <= 0 here (low -300): narrow its range to within the "
+            "field's (> 0)",
+        ),
+        (
+            '"mechanism.friction.k_ba" = { uniform = [2.0, 3.0] }',
+            "sweep (every case): mechanism.friction.k_ba: input should be less than 1; "
+            "uniform(low=2, high=3) draws only values >= 1: its whole range is outside the "
+            "field's (> 0 and < 1)",
+        ),
+    ],
+)
+def test_a_draw_beyond_its_fields_bound_says_what_to_draw_instead(
+    tmp_path, capsys, sweep, message
+):
+    path = write(tmp_path, sweep, samples=64)
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and "Traceback" not in err[0], err
+
+
+@pytest.mark.parametrize(
+    ("sweep", "message"),
+    [
         (
             '"mechanism.platform.com" = { uniform = [[-0.1, -0.05], [0.1, 0.05]] }',
             "sweep.mechanism.platform.com: uniform(low=[-0.1, -0.05], high=[0.1, 0.05]) draws "
@@ -359,6 +438,17 @@ def test_a_draw_that_makes_a_case_invalid_names_it(tmp_path, capsys):
             '"plan.grid" = { uniform = [50, 150] }',
             "sweep.plan.grid: uniform(low=50, high=150) draws real numbers; plan.grid takes "
             "whole numbers: draw them with choice",
+        ),
+        (  # a field of given words: choice of them
+            '"trajectory.kind" = { normal = [0.0, 1.0] }',
+            "sweep.trajectory.kind: normal(mean=0, sd=1) draws real numbers; trajectory.kind "
+            "takes one of the words 'paper', 'expression', 'csv': draw it with choice (e.g. "
+            '{ choice = ["paper", "expression", "csv"] })',
+        ),
+        (
+            '"mechanism.preset" = { uniform = [0.0, 1.0] }',
+            "sweep.mechanism.preset: uniform(low=0, high=1) draws real numbers; "
+            "mechanism.preset takes a name (wang2023, 3ppps, 4ppps): draw it with choice",
         ),
     ],
 )
