@@ -5,18 +5,15 @@ A :class:`Trajectory` holds the independent coordinates of MODEL.md §8 (Pose)
 (:data:`Z_ALPHA_BETA`, the default), or any other machine's — and
 their first and second time derivatives at the sample times. It is built
 from formulas of ``t`` (exact derivatives, :mod:`dynamics.expression`), from a
-CSV file (derivatives of an interpolating or smoothing spline), or as the
-paper's reference case (MODEL.md §7, Eq. 69).
+CSV file (:mod:`dynamics.trajectory_csv`), or as the paper's reference case
+(MODEL.md §7, Eq. 69).
 """
 
 from __future__ import annotations
 
-import csv
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
-from os import PathLike
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,9 +21,6 @@ from numpy.typing import ArrayLike, NDArray
 from dynamics.expression import parse_expression
 from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
 from posture_align.errors import ConfigError
-
-if TYPE_CHECKING:  # scipy is imported where splines are fitted, not on every start
-    from scipy.interpolate import BSpline
 
 __all__ = [
     "MAX_SAMPLES",
@@ -38,7 +32,6 @@ __all__ = [
     "paper_trajectory",
     "trajectory_from_formulas",
     "time_grid",
-    "trajectory_from_csv",
     "trajectory_from_expressions",
 ]
 
@@ -52,8 +45,6 @@ PAPER_BETA = "t/600"
 PAPER_DURATION = 20.0
 
 _INTEGRAL_TOLERANCE = 1e-9
-_QUINTIC_ROWS = 6
-_SMOOTHING_ROWS = 5
 
 
 @dataclass(frozen=True, eq=False)
@@ -372,206 +363,3 @@ def paper_trajectory(step: float = 0.01) -> Trajectory:
     """
     times = time_grid(0.0, PAPER_DURATION, step)
     return trajectory_from_expressions(times, PAPER_Z, PAPER_ALPHA, PAPER_BETA)
-
-
-def trajectory_from_csv(
-    path: str | PathLike[str],
-    field: str = "trajectory.file",
-    smoothing: float | None = None,
-    coordinates: PoseCoordinates = Z_ALPHA_BETA,
-) -> Trajectory:
-    """Trajectory from a CSV file of sampled coordinates.
-
-    The file has a header row naming at least the columns ``t`` (s) and the
-    coordinates by name (``x``, ``y``, ``z`` in m; ``alpha``, ``beta``,
-    ``gamma`` in rad; e.g. ``t,z,alpha,beta`` for the paper's machine), in any
-    order and case; other columns are ignored, as are blank lines. Derivatives
-    come from a spline through the samples, evaluated at the file's own
-    times: an interpolating spline of degree 5 (C4) with 6 or more rows, else
-    of the largest odd degree below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The CSV file.
-    field : str, optional
-        Configuration field named in error messages.
-    smoothing : float or None, optional
-        If given (>= 0), fit a cubic smoothing spline with this regularisation
-        ``lam`` (:func:`scipy.interpolate.make_smoothing_spline`) instead of
-        interpolating, for noisy measured data; needs at least 5 rows.
-    coordinates : PoseCoordinates, optional
-        The coordinate columns to read.
-
-    Returns
-    -------
-    Trajectory
-        q from the spline at the file's times (equal to the file's values
-        when interpolating), q̇ and q̈ from its derivatives.
-
-    Raises
-    ------
-    ConfigError
-        If the file cannot be read, a column is missing, a value is not a
-        finite number (the row is named), there are fewer than 2 rows, the
-        times are not strictly increasing (the row is named) or ``smoothing``
-        is invalid.
-    """
-    if smoothing is not None:
-        if isinstance(smoothing, bool) or not (
-            isinstance(smoothing, int | float) and math.isfinite(smoothing) and smoothing >= 0
-        ):
-            raise ConfigError(
-                f"{field}: smoothing = {smoothing!r}; expected None or a finite number >= 0"
-            )
-    lines, table = _read_columns(path, field, coordinates)
-    times, values = table[:, 0], table[:, 1:]
-    where = f"{field}: {str(path)!r}"
-    check_file_times(times, lines, where, "t", minimum=2)
-    splines = _fit_splines(times, values, smoothing, where)
-    q, qd, qdd = (
-        np.column_stack([_derivative(spline, order)(times) for spline in splines])
-        for order in range(3)
-    )
-    return Trajectory.from_arrays(times, q, qd, qdd, field, coordinates)
-
-
-def _read_columns(
-    path: str | PathLike[str], field: str, coordinates: PoseCoordinates
-) -> tuple[list[int], NDArray[np.float64]]:
-    """Read the t and coordinate columns: file line numbers and a (n, 1 + dimension) table."""
-    where = f"{field}: {str(path)!r}"
-    required = ("t", *coordinates.names)
-    lines: list[int] = []
-    rows: list[list[float]] = []
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as handle:
-            reader = csv.reader(handle)
-            header = next((row for row in reader if any(cell.strip() for cell in row)), None)
-            if header is None:
-                raise ConfigError(
-                    f"{where} is empty; expected a header with {', '.join(required)}"
-                )
-            names = [cell.strip().lower() for cell in header]
-            missing = [name for name in required if name not in names]
-            if missing:
-                raise ConfigError(
-                    f"{where}: header {header} lacks the column{'s' if len(missing) > 1 else ''} "
-                    f"{', '.join(missing)}; "
-                    f"expected columns {', '.join(required)}"
-                )
-            columns = [names.index(name) for name in required]
-            for row in reader:
-                if not any(cell.strip() for cell in row):
-                    continue
-                at = f"{where}: line {reader.line_num}"
-                rows.append(parse_cells(row, columns, required, at))
-                lines.append(reader.line_num)
-    except OSError as error:
-        raise ConfigError(
-            f"{where} cannot be read ({error.strerror or error}); expected a CSV file"
-        ) from error
-    except (UnicodeDecodeError, csv.Error) as error:
-        raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
-    return lines, np.array(rows, dtype=np.float64).reshape(-1, len(required))
-
-
-def check_file_times(
-    times: NDArray[np.float64], lines: list[int], where: str, name: str, minimum: int
-) -> None:
-    """Refuse a file's time column with too few rows or times that do not increase.
-
-    Parameters
-    ----------
-    times : ndarray, shape (n,)
-        The times read, s.
-    lines : list of int
-        The file row of each time, for messages.
-    where : str
-        The field and file, for messages.
-    name : str
-        The time column's name.
-    minimum : int
-        Fewest rows accepted.
-
-    Raises
-    ------
-    ConfigError
-        Naming the count, or the row, its time and the previous one.
-    """
-    if times.size < minimum:
-        rows = f"{times.size} data row{'' if times.size == 1 else 's'}"
-        raise ConfigError(f"{where} has {rows}; expected at least {minimum}")
-    steps = np.diff(times)
-    if np.any(steps <= 0.0):
-        i = int(np.flatnonzero(steps <= 0.0)[0]) + 1
-        raise ConfigError(
-            f"{where}: line {lines[i]}: {name} = {float(times[i])!r} s is not after "
-            f"{float(times[i - 1])!r} s on line {lines[i - 1]}; expected strictly increasing times"
-        )
-
-
-def parse_cells(
-    row: list[str], columns: list[int], names: Sequence[str], where: str
-) -> list[float]:
-    """The cells of one CSV row at ``columns`` as finite floats.
-
-    Parameters
-    ----------
-    row : list of str
-        The row's cells.
-    columns : list of int
-        Positions of the cells to read.
-    names : sequence of str
-        Their column names, for messages.
-    where : str
-        File and line, for messages.
-
-    Raises
-    ------
-    ConfigError
-        Naming the row, the column and the cell for a missing, non-numeric or
-        non-finite cell.
-    """
-    values = []
-    for column, name in zip(columns, names, strict=True):
-        cell = row[column].strip() if column < len(row) else ""
-        try:
-            value = float(cell)
-        except ValueError:
-            raise ConfigError(f"{where}: {name} = {cell!r}; expected a number") from None
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}: {name} = {cell!r}; expected a finite number")
-        values.append(value)
-    return values
-
-
-def _fit_splines(
-    t: NDArray[np.float64], y: NDArray[np.float64], smoothing: float | None, where: str
-) -> list[BSpline]:
-    """One spline per column of ``y`` (shape (n, dimension)) over ``t`` (shape (n,))."""
-    from scipy.interpolate import make_interp_spline, make_smoothing_spline
-
-    if smoothing is None:
-        degree = 5 if t.size >= _QUINTIC_ROWS else (3 if t.size >= 4 else 1)
-        return [make_interp_spline(t, y[:, j], k=degree) for j in range(y.shape[1])]
-    if t.size < _SMOOTHING_ROWS:
-        raise ConfigError(
-            f"{where} has {t.size} data row{'' if t.size == 1 else 's'}; smoothing needs at "
-            f"least {_SMOOTHING_ROWS}"
-        )
-    try:
-        return [make_smoothing_spline(t, y[:, j], lam=float(smoothing)) for j in range(y.shape[1])]
-    except ValueError as error:
-        raise ConfigError(f"{where}: smoothing = {smoothing!r} failed ({error})") from error
-
-
-def _derivative(spline: BSpline, order: int) -> BSpline:
-    """Differentiate ``spline`` ``order`` times; zero beyond its degree."""
-    if order == 0:
-        return spline
-    if order > spline.k:
-        from scipy.interpolate import BSpline
-
-        return BSpline(spline.t, np.zeros_like(spline.c), spline.k)
-    return spline.derivative(order)

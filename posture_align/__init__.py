@@ -28,9 +28,9 @@ if TYPE_CHECKING:  # what a type checker and an IDE see; at run time, __getattr_
     from dynamics.trajectory import (
         Trajectory,
         paper_trajectory,
-        trajectory_from_csv,
         trajectory_from_expressions,
     )
+    from dynamics.trajectory_csv import trajectory_from_csv
     from planner import PLANNERS, PlanProblem, PlanResult
     from posture_align import errors
     from posture_align.api import inverse_dynamics, plan
@@ -64,7 +64,7 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "Trajectory": "dynamics.trajectory",
     "paper_trajectory": "dynamics.trajectory",
     "trajectory_from_expressions": "dynamics.trajectory",
-    "trajectory_from_csv": "dynamics.trajectory",
+    "trajectory_from_csv": "dynamics.trajectory_csv",
     "InverseDynamicsResult": "dynamics.newton_euler",
     # allocation and planning
     "ALLOCATORS": "allocation",

@@ -21,9 +21,9 @@ from dynamics.trajectory import (
     PAPER_Z,
     Trajectory,
     time_grid,
-    trajectory_from_csv,
     trajectory_from_formulas,
 )
+from dynamics.trajectory_csv import trajectory_from_csv
 from posture_align.errors import ConfigError
 from studies.config import (
     COORDINATE_KEYS,
@@ -414,6 +414,7 @@ def build_trajectory(
             path if path.is_absolute() else base_dir / path,
             smoothing=cfg.smoothing,
             coordinates=coordinates,
+            derivatives=cfg.derivatives,
         )
         check_samples(traj.n, joints, "trajectory.file")
         return traj

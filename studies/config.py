@@ -270,6 +270,7 @@ class TrajectoryConfig(_Model):
     gamma: str | None = None
     file: str | None = None
     smoothing: float | None = Field(default=None, ge=0)
+    derivatives: Literal["auto", "spline", "columns"] = "auto"
 
 
 class AllocationConfig(_Model):

@@ -18,7 +18,7 @@ from os import PathLike
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.trajectory import check_file_times, parse_cells
+from dynamics.trajectory_csv import check_file_times, parse_cells
 from posture_align.errors import ConfigError
 
 __all__ = ["MIN_ROWS", "UNITS", "MeasuredLog", "read_log"]

@@ -17,10 +17,10 @@ from dynamics.trajectory import (
     Trajectory,
     paper_trajectory,
     time_grid,
-    trajectory_from_csv,
     trajectory_from_expressions,
     trajectory_from_formulas,
 )
+from dynamics.trajectory_csv import trajectory_from_csv
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
@@ -371,3 +371,67 @@ def test_csv_columns_by_coordinate_name_in_any_order(tmp_path: Path) -> None:
     path.write_text("\n".join(lines).replace("gamma,", "g,") + "\n")
     with pytest.raises(ConfigError, match=r"lacks the column gamma"):
         trajectory_from_csv(path, coordinates=SIX)
+
+
+# ----------------------------------------------------------- CSV derivative columns
+
+
+def _write_with_rates(
+    path: Path, t: Array, q: Array, qd: Array, qdd: Array, drop: str = ""
+) -> Path:
+    """A plan-like trajectory.csv: t, the coordinates and their _dot and _ddot columns."""
+    names = ["t", "z", "alpha", "beta"]
+    names += [f"{c}_dot" for c in names[1:4]] + [f"{c}_ddot" for c in names[1:4]]
+    table = np.column_stack([t, q, qd, qdd])
+    keep = [k for k, n in enumerate(names) if n != drop]
+    lines = [",".join(names[k] for k in keep)]
+    lines += [",".join(repr(float(row[k])) for k in keep) for row in table]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _jumping_rates(t: Array) -> tuple[Array, Array, Array]:
+    """Exact piecewise-constant accelerations (as TOPPRA's) that no smooth spline follows."""
+    qdd = np.column_stack([np.sign(np.sin(3.0 * t)), 0.5 * np.ones_like(t), np.cos(t)])
+    qd = np.cumsum(qdd, axis=0) * 0.01
+    q = np.cumsum(qd, axis=0) * 0.01
+    return q, qd, qdd
+
+
+def test_csv_auto_takes_the_file_rates_exactly(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    q, qd, qdd = _jumping_rates(t)
+    path = _write_with_rates(tmp_path / "plan.csv", t, q, qd, qdd)
+    for derivatives in ("auto", "columns"):
+        read = trajectory_from_csv(path, derivatives=derivatives)
+        np.testing.assert_array_equal(read.q, q)
+        np.testing.assert_array_equal(read.qd, qd)
+        np.testing.assert_array_equal(read.qdd, qdd)
+    # the spline through the same positions does not follow the jumps
+    spline = trajectory_from_csv(path, derivatives="spline")
+    np.testing.assert_allclose(spline.q, q, rtol=0, atol=1e-15)
+    assert np.max(np.abs(spline.qdd - qdd)) > 0.1
+
+
+def test_csv_smoothing_fits_a_spline_even_with_rate_columns(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    q, qd, qdd = _jumping_rates(t)
+    path = _write_with_rates(tmp_path / "plan.csv", t, q, qd, qdd)
+    smoothed = trajectory_from_csv(path, smoothing=1e-6)
+    assert np.max(np.abs(smoothed.qdd - qdd)) > 0.1
+    with pytest.raises(ConfigError, match=r"derivatives = 'columns'.*smoothing.*one of the two"):
+        trajectory_from_csv(path, smoothing=1e-6, derivatives="columns")
+
+
+def test_csv_partial_rate_columns(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    q, qd, qdd = _jumping_rates(t)
+    path = _write_with_rates(tmp_path / "part.csv", t, q, qd, qdd, drop="beta_ddot")
+    # auto falls back to the spline when a column is missing
+    auto = trajectory_from_csv(path)
+    spline = trajectory_from_csv(path, derivatives="spline")
+    np.testing.assert_array_equal(auto.qdd, spline.qdd)
+    with pytest.raises(ConfigError, match=r"needs the column beta_ddot; expected <coord"):
+        trajectory_from_csv(path, derivatives="columns")
+    with pytest.raises(ConfigError, match=r"derivatives = 'both'; expected 'auto'"):
+        trajectory_from_csv(path, derivatives="both")

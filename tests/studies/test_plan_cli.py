@@ -384,3 +384,32 @@ def test_plan_messages_name_the_right_field(tmp_path, capsys, text, expect):
     case = write(tmp_path, text)
     code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o", "--no-plots")
     assert code == 2 and expect in err and "Traceback" not in err
+
+
+def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
+    # a plan's trajectory.csv fed back as [trajectory] kind = "csv" takes the file's
+    # _dot and _ddot columns: the same drives as the plan's forces.csv, where a
+    # spline through the positions misses TOPPRA's jumps in s'' by newtons
+    assert run(capsys, "plan", write(tmp_path, PAPER_PATH), "--out", tmp_path / "o")[0] == 0
+    replay = """
+    name = "replay"
+    [mechanism.friction]
+    model = "none"
+    [trajectory]
+    kind = "csv"
+    file = "o/trajectory.csv"
+    """
+    drives = {}
+    for derivatives in ("auto", "spline"):
+        text = replay + f'derivatives = "{derivatives}"\n'
+        case = write(tmp_path, text, name=f"{derivatives}.toml")
+        code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / derivatives)
+        assert code == 0, err
+        header, rows = read_csv(tmp_path / derivatives / "forces.csv")
+        columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
+        drives[derivatives] = np.array([[row[k] for k in columns] for row in rows], dtype=float)
+    header, rows = read_csv(tmp_path / "o" / "forces.csv")
+    columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
+    planned = np.array([[row[k] for k in columns] for row in rows], dtype=float)
+    np.testing.assert_allclose(drives["auto"], planned, rtol=0, atol=1e-9)
+    assert np.max(np.abs(drives["spline"] - planned)) > 1.0

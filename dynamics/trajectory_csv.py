@@ -1,0 +1,280 @@
+"""A :class:`~dynamics.trajectory.Trajectory` from a CSV file of sampled coordinates.
+
+Positions by name, in any order; the rates from an interpolating (or
+smoothing) spline through them, or from the file's own ``<coordinate>_dot``
+and ``<coordinate>_ddot`` columns (a plan's ``trajectory.csv``). The cell and
+time checks are shared with the measured logs (:mod:`verification.measured`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from os import PathLike
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
+from dynamics.trajectory import Trajectory
+from posture_align.errors import ConfigError
+
+if TYPE_CHECKING:  # scipy is imported where splines are fitted, not on every start
+    from scipy.interpolate import BSpline
+
+__all__ = ["check_file_times", "parse_cells", "trajectory_from_csv"]
+
+_QUINTIC_ROWS = 6
+_SMOOTHING_ROWS = 5
+
+
+def trajectory_from_csv(
+    path: str | PathLike[str],
+    field: str = "trajectory.file",
+    smoothing: float | None = None,
+    coordinates: PoseCoordinates = Z_ALPHA_BETA,
+    derivatives: str = "auto",
+) -> Trajectory:
+    """Trajectory from a CSV file of sampled coordinates.
+
+    The file has a header row naming at least the columns ``t`` (s) and the
+    coordinates by name (``x``, ``y``, ``z`` in m; ``alpha``, ``beta``,
+    ``gamma`` in rad; e.g. ``t,z,alpha,beta`` for the paper's machine), in any
+    order and case; other columns are ignored, as are blank lines. Derivatives
+    come from a spline through the samples, evaluated at the file's own
+    times: an interpolating spline of degree 5 (C4) with 6 or more rows, else
+    of the largest odd degree below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
+    Or, from the file itself: its columns ``<coordinate>_dot`` (m/s, rad/s)
+    and ``<coordinate>_ddot`` (m/s², rad/s²) of every coordinate, as a plan's
+    ``trajectory.csv`` has them. A planned motion's accelerations jump at its
+    grid points (TOPPRA's s̈ is constant per segment), which no smooth spline
+    through its positions reproduces: its drives would be off by several
+    newtons there.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+    field : str, optional
+        Configuration field named in error messages.
+    smoothing : float or None, optional
+        If given (>= 0), fit a cubic smoothing spline with this regularisation
+        ``lam`` (:func:`scipy.interpolate.make_smoothing_spline`) instead of
+        interpolating, for noisy measured data; needs at least 5 rows.
+    coordinates : PoseCoordinates, optional
+        The coordinate columns to read.
+    derivatives : {"auto", "spline", "columns"}, optional
+        Where q̇ and q̈ come from: the file's derivative columns
+        (``"columns"``, which the file must have), the spline (``"spline"``),
+        or the columns when the file has both of every coordinate and no
+        ``smoothing`` is asked for, else the spline (``"auto"``, default).
+
+    Returns
+    -------
+    Trajectory
+        q from the spline at the file's times (equal to the file's values
+        when interpolating; the file's values with its derivative columns),
+        q̇ and q̈ from its derivatives or the file's columns.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read, a column is missing, a value is not a
+        finite number (the row is named), there are fewer than 2 rows, the
+        times are not strictly increasing (the row is named), ``smoothing``
+        is invalid, or ``derivatives`` is ``"columns"`` with columns missing
+        or given with ``smoothing``.
+    """
+    if smoothing is not None:
+        if isinstance(smoothing, bool) or not (
+            isinstance(smoothing, int | float) and math.isfinite(smoothing) and smoothing >= 0
+        ):
+            raise ConfigError(
+                f"{field}: smoothing = {smoothing!r}; expected None or a finite number >= 0"
+            )
+    if derivatives not in ("auto", "spline", "columns"):
+        raise ConfigError(
+            f"{field}: derivatives = {derivatives!r}; expected 'auto', 'spline' or 'columns'"
+        )
+    rates = [f"{c}_{d}" for d in ("dot", "ddot") for c in coordinates.names]
+    where = f"{field}: {str(path)!r}"
+    if derivatives == "columns" and smoothing is not None:
+        raise ConfigError(
+            f"{where}: derivatives = 'columns' takes the file's rates as they are; a "
+            f"smoothing ({smoothing!r}) smooths positions only: give one of the two"
+        )
+    wanted = () if derivatives == "spline" or smoothing is not None else rates
+    lines, table, present = _read_columns(path, field, coordinates, wanted)
+    times, values = table[:, 0], table[:, 1:]
+    check_file_times(times, lines, where, "t", minimum=2)
+    if derivatives == "columns" and len(present) < len(rates):
+        missing = [r for r in rates if r not in present]
+        raise ConfigError(
+            f"{where}: derivatives = 'columns' needs the column{'s' if len(missing) > 1 else ''} "
+            f"{', '.join(missing)}; expected <coordinate>_dot and <coordinate>_ddot of each of "
+            f"{', '.join(coordinates.names)} (as a plan's trajectory.csv has them)"
+        )
+    if wanted and len(present) == len(rates):  # the file's own rates: a planned motion's
+        d = len(coordinates.names)
+        rate = np.column_stack([present[r] for r in rates])
+        return Trajectory.from_arrays(times, values, rate[:, :d], rate[:, d:], field, coordinates)
+    splines = _fit_splines(times, values, smoothing, where)
+    q, qd, qdd = (
+        np.column_stack([_derivative(spline, order)(times) for spline in splines])
+        for order in range(3)
+    )
+    return Trajectory.from_arrays(times, q, qd, qdd, field, coordinates)
+
+
+def _read_columns(
+    path: str | PathLike[str],
+    field: str,
+    coordinates: PoseCoordinates,
+    optional: Sequence[str] = (),
+) -> tuple[list[int], NDArray[np.float64], dict[str, NDArray[np.float64]]]:
+    """Read the t and coordinate columns, and those of ``optional`` the header has.
+
+    Returns the file line numbers, a (n, 1 + dimension) table and each
+    optional column found, by name, shape (n,).
+    """
+    where = f"{field}: {str(path)!r}"
+    required = ("t", *coordinates.names)
+    lines: list[int] = []
+    rows: list[list[float]] = []
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as handle:
+            reader = csv.reader(handle)
+            header = next((row for row in reader if any(cell.strip() for cell in row)), None)
+            if header is None:
+                raise ConfigError(
+                    f"{where} is empty; expected a header with {', '.join(required)}"
+                )
+            names = [cell.strip().lower() for cell in header]
+            missing = [name for name in required if name not in names]
+            if missing:
+                raise ConfigError(
+                    f"{where}: header {header} lacks the column{'s' if len(missing) > 1 else ''} "
+                    f"{', '.join(missing)}; "
+                    f"expected columns {', '.join(required)}"
+                )
+            found = [name for name in optional if name in names]
+            read = (*required, *found)
+            columns = [names.index(name) for name in read]
+            for row in reader:
+                if not any(cell.strip() for cell in row):
+                    continue
+                at = f"{where}: line {reader.line_num}"
+                rows.append(parse_cells(row, columns, read, at))
+                lines.append(reader.line_num)
+    except OSError as error:
+        raise ConfigError(
+            f"{where} cannot be read ({error.strerror or error}); expected a CSV file"
+        ) from error
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
+    table = np.array(rows, dtype=np.float64).reshape(-1, len(read))
+    extra = {name: table[:, len(required) + k] for k, name in enumerate(found)}
+    return lines, table[:, : len(required)], extra
+
+
+def check_file_times(
+    times: NDArray[np.float64], lines: list[int], where: str, name: str, minimum: int
+) -> None:
+    """Refuse a file's time column with too few rows or times that do not increase.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        The times read, s.
+    lines : list of int
+        The file row of each time, for messages.
+    where : str
+        The field and file, for messages.
+    name : str
+        The time column's name.
+    minimum : int
+        Fewest rows accepted.
+
+    Raises
+    ------
+    ConfigError
+        Naming the count, or the row, its time and the previous one.
+    """
+    if times.size < minimum:
+        rows = f"{times.size} data row{'' if times.size == 1 else 's'}"
+        raise ConfigError(f"{where} has {rows}; expected at least {minimum}")
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        i = int(np.flatnonzero(steps <= 0.0)[0]) + 1
+        raise ConfigError(
+            f"{where}: line {lines[i]}: {name} = {float(times[i])!r} s is not after "
+            f"{float(times[i - 1])!r} s on line {lines[i - 1]}; expected strictly increasing times"
+        )
+
+
+def parse_cells(
+    row: list[str], columns: list[int], names: Sequence[str], where: str
+) -> list[float]:
+    """The cells of one CSV row at ``columns`` as finite floats.
+
+    Parameters
+    ----------
+    row : list of str
+        The row's cells.
+    columns : list of int
+        Positions of the cells to read.
+    names : sequence of str
+        Their column names, for messages.
+    where : str
+        File and line, for messages.
+
+    Raises
+    ------
+    ConfigError
+        Naming the row, the column and the cell for a missing, non-numeric or
+        non-finite cell.
+    """
+    values = []
+    for column, name in zip(columns, names, strict=True):
+        cell = row[column].strip() if column < len(row) else ""
+        try:
+            value = float(cell)
+        except ValueError:
+            raise ConfigError(f"{where}: {name} = {cell!r}; expected a number") from None
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: {name} = {cell!r}; expected a finite number")
+        values.append(value)
+    return values
+
+
+def _fit_splines(
+    t: NDArray[np.float64], y: NDArray[np.float64], smoothing: float | None, where: str
+) -> list[BSpline]:
+    """One spline per column of ``y`` (shape (n, dimension)) over ``t`` (shape (n,))."""
+    from scipy.interpolate import make_interp_spline, make_smoothing_spline
+
+    if smoothing is None:
+        degree = 5 if t.size >= _QUINTIC_ROWS else (3 if t.size >= 4 else 1)
+        return [make_interp_spline(t, y[:, j], k=degree) for j in range(y.shape[1])]
+    if t.size < _SMOOTHING_ROWS:
+        raise ConfigError(
+            f"{where} has {t.size} data row{'' if t.size == 1 else 's'}; smoothing needs at "
+            f"least {_SMOOTHING_ROWS}"
+        )
+    try:
+        return [make_smoothing_spline(t, y[:, j], lam=float(smoothing)) for j in range(y.shape[1])]
+    except ValueError as error:
+        raise ConfigError(f"{where}: smoothing = {smoothing!r} failed ({error})") from error
+
+
+def _derivative(spline: BSpline, order: int) -> BSpline:
+    """Differentiate ``spline`` ``order`` times; zero beyond its degree."""
+    if order == 0:
+        return spline
+    if order > spline.k:
+        from scipy.interpolate import BSpline
+
+        return BSpline(spline.t, np.zeros_like(spline.c), spline.k)
+    return spline.derivative(order)
