@@ -54,7 +54,7 @@ def build_path(cfg: PathConfig | None, mech: Mechanism) -> Path:
         the other kind is given.
     """
     from planner.path import ExpressionPath, path_from_waypoints
-    from studies.case import coordinate_formulas
+    from studies.case_motion import coordinate_formulas
 
     coords = mech.coordinates
     if cfg is None:

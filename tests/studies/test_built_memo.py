@@ -17,7 +17,8 @@ import studies.case as case_module
 from dynamics import presets
 from dynamics.limits import Limits
 from posture_align.errors import ConfigError
-from studies.case import MACHINES, MOTIONS, _build_mechanism, build_case, build_mechanism
+from studies.case import MACHINES, _build_mechanism, build_case, build_mechanism
+from studies.case_motion import MOTIONS
 from studies.config import validate_case
 from studies.memo import BuiltMemo, canonical
 from studies.provenance import resolved_machine

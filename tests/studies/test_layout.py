@@ -383,6 +383,20 @@ ALL_SIX = 'x = "0"\ny = "0"\nz = "1.2"\nalpha = "0"\nbeta = "0"\ngamma = "0"\n'
         ),
         ('[trajectory]\nz = "1.3"\n', "trajectory.z: not used when trajectory.kind = 'paper'"),
         (
+            '[trajectory]\nsmoothing = 0.1\n',
+            "trajectory.smoothing = 0.1: not used when trajectory.kind = 'paper' (it is read "
+            "with kind 'csv')",
+        ),
+        (
+            EXPRESSION + 'z = "1.24"\nalpha = "0"\nbeta = "0"\nderivatives = "columns"\n',
+            "trajectory.derivatives = 'columns': not used when trajectory.kind = 'expression'",
+        ),
+        ('[trajectory]\nfile = "a.csv"\n', "trajectory.file = 'a.csv': not used when"),
+        (
+            '[trajectory]\nkind = "csv"\nfile = "a.csv"\ntime = { step = 0.1 }\n',
+            "trajectory.time: not used when trajectory.kind = 'csv' (the file's t column",
+        ),
+        (
             '[mechanism]\npreset = "3ppps"\n',
             "trajectory: required here; this machine's coordinates are x y z alpha beta gamma",
         ),
