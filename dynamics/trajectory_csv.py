@@ -9,10 +9,11 @@ time checks are shared with the measured logs (:mod:`verification.measured`).
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from collections.abc import Sequence
 from os import PathLike
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +27,8 @@ if TYPE_CHECKING:  # scipy is imported where splines are fitted, not on every st
 
 __all__ = ["check_file_times", "parse_cells", "trajectory_from_csv"]
 
+log = logging.getLogger(__name__)
+
 _QUINTIC_ROWS = 6
 _SMOOTHING_ROWS = 5
 
@@ -35,14 +38,14 @@ def trajectory_from_csv(
     field: str = "trajectory.file",
     smoothing: float | None = None,
     coordinates: PoseCoordinates = Z_ALPHA_BETA,
-    derivatives: str = "auto",
+    derivatives: Literal["auto", "spline", "columns"] = "auto",
 ) -> Trajectory:
     """Trajectory from a CSV file of sampled coordinates.
 
     The file has a header row naming at least the columns ``t`` (s) and the
     coordinates by name (``x``, ``y``, ``z`` in m; ``alpha``, ``beta``,
     ``gamma`` in rad; e.g. ``t,z,alpha,beta`` for the paper's machine), in any
-    order and case; other columns are ignored, as are blank lines. Derivatives
+    order and case, each once; other columns are ignored, as are blank lines. Derivatives
     come from a spline through the samples, evaluated at the file's own
     times: an interpolating spline of degree 5 (C4) with 6 or more rows, else
     of the largest odd degree below the number of rows (3 for 4–5 rows, 1 for 2–3 rows).
@@ -58,7 +61,9 @@ def trajectory_from_csv(
     path : str or os.PathLike
         The CSV file.
     field : str, optional
-        Configuration field named in error messages.
+        Configuration field of the file, named in error messages; its table
+        (``trajectory`` of ``trajectory.file``) names ``smoothing`` and
+        ``derivatives``.
     smoothing : float or None, optional
         If given (>= 0), fit a cubic smoothing spline with this regularisation
         ``lam`` (:func:`scipy.interpolate.make_smoothing_spline`) instead of
@@ -81,29 +86,31 @@ def trajectory_from_csv(
     Raises
     ------
     ConfigError
-        If the file cannot be read, a column is missing, a value is not a
+        If the file cannot be read, a column is missing or named twice, a value is not a
         finite number (the row is named), there are fewer than 2 rows, the
         times are not strictly increasing (the row is named), ``smoothing``
         is invalid, or ``derivatives`` is ``"columns"`` with columns missing
         or given with ``smoothing``.
     """
+    section = field.rpartition(".")[0] or field
     if smoothing is not None:
         if isinstance(smoothing, bool) or not (
             isinstance(smoothing, int | float) and math.isfinite(smoothing) and smoothing >= 0
         ):
             raise ConfigError(
-                f"{field}: smoothing = {smoothing!r}; expected None or a finite number >= 0"
+                f"{section}.smoothing = {smoothing!r}; expected None or a finite number >= 0"
             )
     if derivatives not in ("auto", "spline", "columns"):
         raise ConfigError(
-            f"{field}: derivatives = {derivatives!r}; expected 'auto', 'spline' or 'columns'"
+            f"{section}.derivatives = {derivatives!r}; expected 'auto', 'spline' or 'columns'"
         )
     rates = [f"{c}_{d}" for d in ("dot", "ddot") for c in coordinates.names]
     where = f"{field}: {str(path)!r}"
     if derivatives == "columns" and smoothing is not None:
         raise ConfigError(
-            f"{where}: derivatives = 'columns' takes the file's rates as they are; a "
-            f"smoothing ({smoothing!r}) smooths positions only: give one of the two"
+            f"{section}.derivatives = 'columns' takes the file's rates as they are and "
+            f"{section}.smoothing = {smoothing!r} smooths the positions to derive them: give one "
+            "of the two"
         )
     wanted = () if derivatives == "spline" or smoothing is not None else rates
     lines, table, present = _read_columns(path, field, coordinates, wanted)
@@ -117,9 +124,16 @@ def trajectory_from_csv(
             f"{', '.join(coordinates.names)} (as a plan's trajectory.csv has them)"
         )
     if wanted and len(present) == len(rates):  # the file's own rates: a planned motion's
+        log.info("%s: q̇ and q̈ from the file's columns %s", where, " ".join(rates))
         d = len(coordinates.names)
         rate = np.column_stack([present[r] for r in rates])
         return Trajectory.from_arrays(times, values, rate[:, :d], rate[:, d:], field, coordinates)
+    if derivatives == "auto" and present:
+        log.info(
+            "%s: q̇ and q̈ from a spline (the file lacks %s of the rate columns)",
+            where,
+            ", ".join(r for r in rates if r not in present),
+        )
     splines = _fit_splines(times, values, smoothing, where)
     q, qd, qdd = (
         np.column_stack([_derivative(spline, order)(times) for spline in splines])
@@ -161,12 +175,27 @@ def _read_columns(
                 )
             found = [name for name in optional if name in names]
             read = (*required, *found)
+            twice = next((name for name in read if names.count(name) > 1), None)
+            if twice is not None:
+                at = [i + 1 for i, name in enumerate(names) if name == twice]
+                raise ConfigError(
+                    f"{where}: column {twice!r} appears {len(at)} times (columns "
+                    f"{', '.join(map(str, at))}, names compared in lower case); expected it once"
+                )
             columns = [names.index(name) for name in read]
             for row in reader:
                 if not any(cell.strip() for cell in row):
                     continue
-                at = f"{where}: line {reader.line_num}"
-                rows.append(parse_cells(row, columns, read, at))
+                at_line = f"{where}: line {reader.line_num}"
+                cells = parse_cells(row, columns[: len(required)], required, at_line)
+                try:
+                    cells += parse_cells(row, columns[len(required) :], found, at_line)
+                except ConfigError as error:  # a rate the spline would not need
+                    raise ConfigError(
+                        f"{error}; or set derivatives = 'spline' to derive the rates from the "
+                        "positions instead"
+                    ) from None
+                rows.append(cells)
                 lines.append(reader.line_num)
     except OSError as error:
         raise ConfigError(

@@ -20,6 +20,9 @@ LIMITS_RULE = 2
 #: The version of the minmax objective's default scales, in the digest: 2 since a drive is
 #: scaled by its bound on its own side (1: by max(|lower|, |upper|) for both signs).
 MINMAX_SCALE_RULE = 2
+#: The version of a csv trajectory's rates, in the digest of a study with one: 2 since a file
+#: with every ``<coordinate>_dot`` and ``_ddot`` column gives q̇ and q̈ (1: always a spline).
+CSV_RATES_RULE = 2
 
 
 def study_digest(
@@ -63,7 +66,16 @@ def study_digest(
         # minmax's (and polygon:minmax's) objective: rows of another are not mixed in
         "minmax_scale_rule": MINMAX_SCALE_RULE,
     }
+    if any(_trajectory_kind(case) == "csv" for case in cases):
+        # a csv motion's rates (dynamics.trajectory_csv): only such studies' digests change
+        digested["csv_rates_rule"] = CSV_RATES_RULE
     if series != "all":  # what the rows store; the default leaves the digest as it was
         digested["series"] = series
     text = json.dumps(digested, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _trajectory_kind(case: Mapping[str, Any]) -> Any:
+    """The case's ``trajectory.kind`` as written, or None."""
+    trajectory = case.get("trajectory")
+    return trajectory.get("kind") if isinstance(trajectory, Mapping) else None

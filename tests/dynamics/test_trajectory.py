@@ -247,7 +247,7 @@ def test_csv_smoothing_spline_reduces_noise(tmp_path: Path) -> None:
 def test_csv_bad_smoothing(tmp_path: Path, smoothing: object) -> None:
     t = np.linspace(0.0, 1.0, 10)
     path = _write_csv(tmp_path / "s.csv", t, _smooth(t)[0])
-    with pytest.raises(ConfigError, match=r"trajectory\.file: smoothing = "):
+    with pytest.raises(ConfigError, match=r"^trajectory\.smoothing = "):
         trajectory_from_csv(path, smoothing=smoothing)  # type: ignore[arg-type]
 
 
@@ -435,3 +435,34 @@ def test_csv_partial_rate_columns(tmp_path: Path) -> None:
         trajectory_from_csv(path, derivatives="columns")
     with pytest.raises(ConfigError, match=r"derivatives = 'both'; expected 'auto'"):
         trajectory_from_csv(path, derivatives="both")
+
+
+def test_csv_a_column_named_twice_is_refused(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 21)
+    q, qd, qdd = _jumping_rates(t)
+    path = _write_with_rates(tmp_path / "plan.csv", t, q, qd, qdd)
+    lines = path.read_text().splitlines()
+    # a second z_ddot in another case (names are compared in lower case)
+    path.write_text("\n".join([lines[0] + ",Z_DDOT", *(r + ",0.0" for r in lines[1:])]) + "\n")
+    with pytest.raises(ConfigError, match=r"column 'z_ddot' appears 2 times \(columns 8, 11"):
+        trajectory_from_csv(path)
+    # the spline reads no rate column: the duplicate does not matter to it
+    trajectory_from_csv(path, derivatives="spline")
+
+
+def test_csv_a_bad_rate_cell_names_the_spline_as_the_way_out(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 21)
+    q, qd, qdd = _jumping_rates(t)
+    qdd[5, 1] = np.nan
+    path = _write_with_rates(tmp_path / "plan.csv", t, q, qd, qdd)
+    with pytest.raises(ConfigError, match=r"line 7: alpha_ddot = 'nan'.*derivatives = 'spline'"):
+        trajectory_from_csv(path)
+    assert np.all(np.isfinite(trajectory_from_csv(path, derivatives="spline").qdd))
+
+
+def test_csv_setting_messages_name_their_own_key(tmp_path: Path) -> None:
+    path = tmp_path / "p.csv"
+    with pytest.raises(ConfigError, match=r"^run\.trajectory\.smoothing = -1\.0; expected"):
+        trajectory_from_csv(path, field="run.trajectory.file", smoothing=-1.0)
+    with pytest.raises(ConfigError, match=r"^trajectory\.derivatives = 'columns' takes"):
+        trajectory_from_csv(path, smoothing=0.1, derivatives="columns")

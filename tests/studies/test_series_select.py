@@ -295,3 +295,35 @@ def test_a_changed_rule_of_the_results_changes_the_digest(tmp_path, monkeypatch)
         with monkeypatch.context() as m:
             m.setattr(digest, rule, getattr(digest, rule) - 1)
             assert load_study(path).digest != now, rule
+    # the csv rates' rule is only in the digest of a study with a csv motion
+    with monkeypatch.context() as m:
+        m.setattr(digest, "CSV_RATES_RULE", digest.CSV_RATES_RULE - 1)
+        assert load_study(path).digest == now
+
+
+def test_a_study_of_a_csv_motion_holds_the_rule_of_its_rates(tmp_path, monkeypatch):
+    """A folder whose csv motion was splined (rule 1) is not resumed by one reading its rates."""
+    import studies.study_digest as digest
+
+    lines = ["t,z,alpha,beta"] + [f"{0.1 * k!r},1.24,0.0,0.0" for k in range(11)]
+    (tmp_path / "m.csv").write_text("\n".join(lines) + "\n")
+    path = tmp_path / "csv.toml"
+    path.write_text(
+        textwrap.dedent(
+            """
+            [study]
+            name = "csv"
+            [base]
+            trajectory = { kind = "csv", file = "m.csv" }
+            [[analyses]]
+            kind = "inverse-dynamics"
+            allocations = ["dc"]
+            [sweep]
+            "mechanism.platform.mass" = [500.0, 600.0]
+            """
+        )
+    )
+    now = load_study(path).digest
+    with monkeypatch.context() as m:
+        m.setattr(digest, "CSV_RATES_RULE", digest.CSV_RATES_RULE - 1)
+        assert load_study(path).digest != now
