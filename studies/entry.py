@@ -348,8 +348,9 @@ def run_study(
     sampling = _sampling_settings(spec)
     # a folder holding this study's first samples becomes this study (studies.extend)
     extend_folder(folder, spec, sampling)
-    existed = folder.exists()
-    fresh = not existed or not any(folder.iterdir())
+    # the top folder this run makes (--out new/a/b: new), and whether a study was there
+    made = next((p for p in (*reversed(folder.parents), folder) if not p.exists()), None)
+    fresh = not (folder / "study.json").exists()
     # opened here (the executor finds it open) to record, or compare, the sampling settings
     StudyStore(folder).open(
         spec.name,
@@ -368,7 +369,7 @@ def run_study(
         )
     except ConfigError:  # before any case (no scheduler answered): the folder claims nothing
         if fresh:
-            _forget_opened(folder, spec, remove_folder=not existed)
+            _forget_opened(folder, spec, made)
         raise
     seconds = time.perf_counter() - start
     store = StudyStore(folder)
@@ -398,15 +399,15 @@ def run_study(
     return StudyOutcome(spec.name, folder, len(spec.cases), ran, skipped, rows, seconds)
 
 
-def _forget_opened(folder: Path, study: Study, remove_folder: bool) -> None:
-    """Undo :meth:`StudyStore.open` of a folder that was new or empty, if no case is saved.
+def _forget_opened(folder: Path, study: Study, made: Path | None) -> None:
+    """Undo :meth:`StudyStore.open` of a folder that held no study, if no case is saved.
 
     A run that stops before its first case (a scheduler address that does not
     answer) leaves the folder as it found it, so that it does not hold "a
     different study" against the next run into it. Only the files the opening
     makes are removed (``study.json``, the lock, an empty ledger and an empty
-    ``results/``), and the folder itself when this run made it and it is then
-    empty.
+    ``results/``), and the folders this run made (``made``, the top one, and
+    those below it down to ``folder``) when they are then empty.
     """
     from studies.ledger import LEDGER, LOCK
     from studies.store import StudyStore
@@ -419,7 +420,8 @@ def _forget_opened(folder: Path, study: Study, remove_folder: bool) -> None:
             path = folder / name
             if path.is_file() and (name != LEDGER or path.stat().st_size == 0):
                 path.unlink()
-        for sub in (folder / "results", folder) if remove_folder else (folder / "results",):
+        ours = [p for p in (folder, *folder.parents) if made in (p, *p.parents)]
+        for sub in (folder / "results", *ours):  # the deepest first
             if sub.is_dir() and not any(sub.iterdir()):
                 sub.rmdir()
     except OSError:  # pragma: no cover - left as it is: the next run says what it finds

@@ -190,6 +190,14 @@ def test_an_unreachable_scheduler_exits_2_quietly(tmp_path, capsys):
     (tmp_path / "empty").mkdir()  # an empty folder given is kept, and kept empty
     run(path, tmp_path / "empty", "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5")
     assert list((tmp_path / "empty").iterdir()) == []
+    # nested new folders go too; a folder of other files keeps them and only them
+    run(path, tmp_path / "new" / "a" / "b", "--scheduler", "tcp://127.0.0.1:9",
+        "--connect-timeout", "0.5")
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "notes.txt").write_text("mine")
+    run(path, tmp_path / "notes", "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5")
+    assert [p.name for p in (tmp_path / "notes").iterdir()] == ["notes.txt"]
     capsys.readouterr()
     # --workers is the local pool's: with an address the cluster's workers run the cases
     run(path, out, "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5", "--workers",
