@@ -20,7 +20,7 @@ import hashlib
 import json
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -485,7 +485,19 @@ def sweep_table_problems(table: Any) -> list[str]:
     if mode not in (*GRID_MODES, *SAMPLING_MODES):
         return []
     entries = {k: v for k, v in table.items() if k not in SWEEP_SETTINGS}
-    return sweep_entries(mode, entries, table.get("samples"), table.get("seed"))[2]
+    problems = sweep_entries(mode, entries, table.get("samples"), table.get("seed"))[2]
+    lists = {p: v for p, v in entries.items() if isinstance(v, list)}
+    unequal = zip_length_problem(lists) if mode == "zip" else None
+    return problems + ([unequal] if unequal else [])
+
+
+def zip_length_problem(values: Mapping[str, Sequence[Any]]) -> str | None:
+    """What is wrong with a ``zip`` sweep's value lists of unequal length, or None."""
+    lengths = {p: len(v) for p, v in values.items()}
+    if len(set(lengths.values())) <= 1:
+        return None
+    detail = ", ".join(f"{p}: {n}" for p, n in lengths.items())
+    return f"sweep: mode 'zip' needs lists of equal length, got {detail}"
 
 
 @dataclass(frozen=True)

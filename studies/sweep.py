@@ -46,6 +46,7 @@ from studies.sampling import (
     sampling_plan,
     sweep_entries,
     sweep_table_problems,
+    zip_length_problem,
 )
 from studies.series_select import analysis_columns, check_patterns, check_setting
 from studies.study_digest import study_digest
@@ -241,11 +242,9 @@ def expand(mode: str, values: dict[str, list[Any]]) -> list[dict[str, Any]]:
     paths = list(values)
     if not paths:
         return [{}]
-    if mode == "zip":
-        lengths = {p: len(v) for p, v in values.items()}
-        if len(set(lengths.values())) > 1:
-            detail = ", ".join(f"{p}: {n}" for p, n in lengths.items())
-            raise ConfigError(f"sweep: mode 'zip' needs lists of equal length, got {detail}")
+    unequal = zip_length_problem(values) if mode == "zip" else None
+    if unequal:
+        raise ConfigError(unequal)
     n = count_cases(mode, values)
     if n > MAX_CASES:
         detail = " × ".join(str(len(v)) for v in values.values())

@@ -350,6 +350,24 @@ def test_a_bad_distribution_exits_2_naming_path_value_and_expectation(
     assert not (tmp_path / "o").exists()
 
 
+def test_unequal_zip_lists_are_listed_with_the_file_s_other_problems(tmp_path, capsys):
+    path = tmp_path / "zip.toml"
+    text = STUDY.format(
+        mode="zip", samples=8, seed="", stop=1.0, step=0.5, limits="", allocations='["mp"]'
+    ).replace("samples = 8\n", "")
+    text = text.replace('name = "tol"', 'name = "tol"\nbogus = 1')
+    text += '"mechanism.platform.mass" = [500.0, 600.0]\n"mechanism.rods.3.A" = [5.5e-3]\n'
+    path.write_text(text)
+    assert main(["study", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2, lines
+    assert "study.bogus: unknown key" in lines[0]
+    assert lines[1].endswith(
+        "sweep: mode 'zip' needs lists of equal length, got mechanism.platform.mass: 2, "
+        "mechanism.rods.3.A: 1"
+    )
+
+
 def test_the_paths_problems_are_listed_with_those_of_the_settings(tmp_path, capsys):
     # samples and seed fail the study file's own check; the paths are checked all the same
     sweep = """
