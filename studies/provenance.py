@@ -82,7 +82,8 @@ def resolved_config(case: Case) -> dict[str, Any]:
     ``mechanism.rods.<name>`` tables of a case file (the model keeps them
     under ``per_rod``). ``name`` is the case's name,
     the file's stem when the file gives none: read back from ``case.json`` the
-    case keeps its name.
+    case keeps its name. A ``trajectory`` table holds the keys its kind
+    reads: no ``time`` for kind ``csv``, no ``derivatives`` for the others.
     """
     config = case.config.model_dump(mode="json", exclude_none=True)
     config.pop("name", None)
@@ -91,6 +92,10 @@ def resolved_config(case: Case) -> dict[str, Any]:
         rods.update(rods.pop("per_rod", None) or {})
     if case.motion is None:
         del config["trajectory"]
+    elif config["trajectory"]["kind"] == "csv":  # only the keys the kind reads: the file's
+        config["trajectory"].pop("time", None)  # t column gives the times
+    else:
+        config["trajectory"].pop("derivatives", None)
     return {"name": case.name, **config}  # first, where a case.json read back has it
 
 

@@ -178,3 +178,22 @@ def test_a_rod_override_is_written_as_the_case_file_writes_it(tmp_path, capsys):
     assert not np.array_equal(
         drives(tmp_path / "c" / "forces.csv"), drives(tmp_path / "a" / "forces.csv")
     )
+
+
+def test_the_trajectory_table_holds_the_keys_its_kind_reads(tmp_path, capsys):
+    (tmp_path / "m.csv").write_text(
+        "\n".join(["t,z,alpha,beta", *(f"{0.1 * k!r},1.24,0.0,0.0" for k in range(11))]) + "\n"
+    )
+    csv_case = write(tmp_path, '[trajectory]\nkind = "csv"\nfile = "m.csv"\n', name="csv.toml")
+    paper = write(tmp_path, CASE, name="paper.toml")
+    for case, unread, read in ((csv_case, "time", "derivatives"), (paper, "derivatives", "time")):
+        config = resolved_config(load_case(case))
+        assert unread not in config["trajectory"] and read in config["trajectory"]
+        # and the case.json written loads back to the same run
+        out = tmp_path / case.stem
+        assert run(capsys, "inverse-dynamics", case, "--out", out, "--no-plots")[0] == 0
+        again = tmp_path / f"{case.stem}-again"
+        assert run(capsys, "inverse-dynamics", out / "case.json", "--out", again, "--no-plots")[
+            0
+        ] == 0
+        np.testing.assert_array_equal(drives(again / "forces.csv"), drives(out / "forces.csv"))
