@@ -28,6 +28,8 @@ if TYPE_CHECKING:  # scipy is imported where splines are fitted, not on every st
 __all__ = ["check_file_times", "parse_cells", "trajectory_from_csv"]
 
 log = logging.getLogger(__name__)
+#: The warnings said in this process: a file's is said once, not by every case read from it.
+_SAID: set[str] = set()
 
 _QUINTIC_ROWS = 6
 _SMOOTHING_ROWS = 5
@@ -113,7 +115,7 @@ def trajectory_from_csv(
             "of the two"
         )
     wanted = () if derivatives == "spline" or smoothing is not None else rates
-    lines, table, present = _read_columns(path, field, coordinates, wanted)
+    lines, table, present, header = _read_columns(path, field, coordinates, wanted)
     times, values = table[:, 0], table[:, 1:]
     check_file_times(times, lines, where, "t", minimum=2)
     if derivatives == "columns" and len(present) < len(rates):
@@ -127,13 +129,25 @@ def trajectory_from_csv(
         log.info("%s: q̇ and q̈ from the file's columns %s", where, " ".join(rates))
         d = len(coordinates.names)
         rate = np.column_stack([present[r] for r in rates])
+        gap = _rates_gap(times, values, rate[:, :d], rate[:, d:], coordinates.names)
+        if gap:
+            _warn_once(
+                f"{where}: {gap}; check the columns' units (m/s, rad/s, m/s², rad/s²), or set "
+                "derivatives = 'spline' to derive the rates from the positions"
+            )
         return Trajectory.from_arrays(times, values, rate[:, :d], rate[:, d:], field, coordinates)
-    if derivatives == "auto" and present:
-        log.info(
-            "%s: q̇ and q̈ from a spline (the file lacks %s of the rate columns)",
-            where,
-            ", ".join(r for r in rates if r not in present),
-        )
+    if derivatives == "auto" and (present or smoothing is not None):
+        given = [r for r in rates if r in header]
+        if given:  # some rate columns, or all with a smoothing: said, not silently dropped
+            why = (
+                f"smoothing = {smoothing!r} smooths the positions"
+                if smoothing is not None and len(given) == len(rates)
+                else f"the file lacks {', '.join(r for r in rates if r not in header)}"
+            )
+            _warn_once(
+                f"{where}: q̇ and q̈ from a spline through the positions, not the file's "
+                f"{' '.join(given)} ({why})"
+            )
     splines = _fit_splines(times, values, smoothing, where)
     q, qd, qdd = (
         np.column_stack([_derivative(spline, order)(times) for spline in splines])
@@ -147,11 +161,12 @@ def _read_columns(
     field: str,
     coordinates: PoseCoordinates,
     optional: Sequence[str] = (),
-) -> tuple[list[int], NDArray[np.float64], dict[str, NDArray[np.float64]]]:
+) -> tuple[list[int], NDArray[np.float64], dict[str, NDArray[np.float64]], list[str]]:
     """Read the t and coordinate columns, and those of ``optional`` the header has.
 
-    Returns the file line numbers, a (n, 1 + dimension) table and each
-    optional column found, by name, shape (n,).
+    Returns the file line numbers, a (n, 1 + dimension) table, each
+    optional column found, by name, shape (n,), and the header's names in
+    lower case.
     """
     where = f"{field}: {str(path)!r}"
     required = ("t", *coordinates.names)
@@ -205,7 +220,54 @@ def _read_columns(
         raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
     table = np.array(rows, dtype=np.float64).reshape(-1, len(read))
     extra = {name: table[:, len(required) + k] for k, name in enumerate(found)}
-    return lines, table[:, : len(required)], extra
+    return lines, table[:, : len(required)], extra, names
+
+
+def _warn_once(message: str) -> None:
+    """Log ``message`` as a warning unless this process has said it already."""
+    if message not in _SAID:
+        _SAID.add(message)
+        log.warning("%s", message)
+
+
+def _rates_gap(
+    t: NDArray[np.float64],
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    qdd: NDArray[np.float64],
+    names: Sequence[str],
+) -> str:
+    """What says that a file's rates do not belong to its positions, or ``""``.
+
+    Each rate is integrated by the trapezoid rule over the file's times and
+    compared with the change of what it is the rate of: q̇ with q, q̈ with
+    q̇. A gap beyond 5 % of that quantity's span (a column in mm/s, or of
+    another coordinate) is named, the worst first.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Times, s.
+    q, qd, qdd : ndarray, shape (n, dimension)
+        The file's positions and rates.
+    names : sequence of str
+        The coordinates' names.
+    """
+    steps = np.diff(t)[:, None]
+    worst: tuple[float, str] = (0.0, "")
+    for rate, of, suffix in ((qd, q, "_dot"), (qdd, qd, "_ddot")):
+        rise = np.vstack([np.zeros_like(of[:1]), np.cumsum(steps * (rate[1:] + rate[:-1]) / 2, 0)])
+        gap = np.max(np.abs(rise - (of - of[0])), axis=0)
+        span = np.maximum(np.ptp(of, axis=0), 1e-9)
+        k = int(np.argmax(gap / span))
+        if gap[k] > 0.05 * span[k] + 1e-9 and gap[k] / span[k] > worst[0]:
+            what = names[k] if suffix == "_dot" else f"{names[k]}_dot"
+            worst = (
+                float(gap[k] / span[k]),
+                f"{names[k]}{suffix} does not integrate to {what} (largest gap "
+                f"{float(gap[k]):.3g} against its span {float(span[k]):.3g})",
+            )
+    return worst[1]
 
 
 def check_file_times(

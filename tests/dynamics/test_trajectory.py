@@ -466,3 +466,28 @@ def test_csv_setting_messages_name_their_own_key(tmp_path: Path) -> None:
         trajectory_from_csv(path, field="run.trajectory.file", smoothing=-1.0)
     with pytest.raises(ConfigError, match=r"^trajectory\.derivatives = 'columns' takes"):
         trajectory_from_csv(path, smoothing=0.1, derivatives="columns")
+
+
+def test_csv_rates_that_are_not_used_or_do_not_fit_are_said(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    q, qd, qdd = _jumping_rates(t)
+    with caplog.at_level("WARNING", logger="dynamics.trajectory_csv"):
+        trajectory_from_csv(_write_with_rates(tmp_path / "fits.csv", t, q, qd, qdd))
+        assert caplog.records == []  # rates that are those of the positions: nothing said
+        partial = _write_with_rates(tmp_path / "part.csv", t, q, qd, qdd, drop="beta_ddot")
+        trajectory_from_csv(partial)
+        trajectory_from_csv(partial)  # said once per process, not by every case reading it
+        whole = _write_with_rates(tmp_path / "whole.csv", t, q, qd, qdd)
+        trajectory_from_csv(whole, smoothing=1e-6)
+        scaled = qd.copy()
+        scaled[:, 0] *= 1e3  # z_dot in mm/s
+        trajectory_from_csv(_write_with_rates(tmp_path / "mm.csv", t, q, scaled, qdd))
+    said = [r.getMessage() for r in caplog.records]
+    assert len(said) == 3, said
+    assert "part.csv" in said[0] and "not the file's z_dot" in said[0]
+    assert said[0].endswith("(the file lacks beta_ddot)")
+    assert "whole.csv" in said[1] and "(smoothing = 1e-06 smooths the positions)" in said[1]
+    assert "mm.csv" in said[2] and "z_dot does not integrate to z" in said[2]
+    assert "check the columns' units" in said[2]
