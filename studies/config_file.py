@@ -146,6 +146,12 @@ def read_mapping(path: Path) -> dict[str, Any]:
     except yaml.MarkedYAMLError as exc:
         raise ConfigError(f"{path}: not valid {kind}: {_yaml_problem(exc)}") from None
     except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:  # before ValueError: TOML's is one
+        if suffix == ".csv":  # a motion or a log given where a case file is asked for
+            raise ConfigError(
+                f"{path}: a CSV file is not a case file (TOML, YAML or JSON); to run a "
+                f"sampled motion, write a case with [trajectory] kind = \"csv\" and "
+                f"file = {str(path)!r}"
+            ) from None
         raise ConfigError(f"{path}: not valid {kind}: {echo(str(exc), 400)}") from None
     except ValueError as exc:  # NaN or Infinity in a JSON file (_json_constant)
         if suffix != ".json":

@@ -311,7 +311,8 @@ def run(args: argparse.Namespace) -> int:
         report.update(output_provenance(ran, args.case))
         write_json(stage / "verify.json", report)
         write_case_file(stage, ran, args.case)
-    print(f"wrote {out}/verify.json, {out}/case.json and the CSV files and plots beside it")
+    beside = "the CSV files" if args.no_plots else "the CSV files and plots"
+    print(f"wrote {out}/verify.json, {out}/case.json and {beside} beside it")
     return code
 
 

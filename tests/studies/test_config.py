@@ -60,6 +60,12 @@ def test_plain_yaml_still_reads(tmp_path):
         ("deep2.toml", ("a = " + "[" * 40 + "]" * 40).encode(), "nested too deeply"),
         ("list.yaml", b"- 1\n- 2\n", "expected a table"),
         ("syntax.toml", b"a = = 1", "not valid toml"),
+        (  # a motion given where the case is asked for
+            "trajectory.csv",
+            b"t,z,alpha,beta\n0,1.24,0,0\n",
+            r"a CSV file is not a case file \(TOML, YAML or JSON\); to run a sampled motion, "
+            r"write a case with \[trajectory\] kind = \"csv\" and file = ",
+        ),
     ],
 )
 def test_hostile_files_give_a_config_error(tmp_path, name, content, message):

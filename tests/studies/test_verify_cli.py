@@ -113,6 +113,8 @@ def test_verify_in_the_papers_mode_matches_the_setpoint_allocation(tmp_path, cap
     assert report["dc_with_servo_compliance"] is None
     assert report["step_halving"]["max_drive_change_N"] < 1e-2
     assert "step halving" in out
+    assert "and the CSV files beside it" in out and "plots" not in out.splitlines()[-1]
+    assert not list((tmp_path / "o").glob("*.png"))
 
 
 @pytest.mark.parametrize(
