@@ -124,9 +124,14 @@ def build_trajectory(
         coordinates are not z, alpha, beta, a bad file or formula, or more
         samples than the memory holds.
     """
+    problems = _unread_keys(cfg)
     if cfg.kind != "expression":
-        coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
-    _refuse_unread_keys(cfg)
+        try:
+            coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
+        except ConfigError as error:
+            problems.insert(0, str(error))
+    if problems:  # every key the kind does not read, one line each
+        raise ConfigError("\n".join(problems))
     if cfg.kind == "csv":
         if cfg.file is None:
             raise ConfigError("trajectory.file: required when trajectory.kind = 'csv'")
@@ -162,22 +167,22 @@ def build_trajectory(
 _CSV_KEYS: dict[str, Any] = {"file": None, "smoothing": None, "derivatives": "auto"}
 
 
-def _refuse_unread_keys(cfg: TrajectoryConfig) -> None:
-    """Refuse a key the trajectory's kind does not read (never silently ignored).
+def _unread_keys(cfg: TrajectoryConfig) -> list[str]:
+    """What is wrong with each key the trajectory's kind does not read, one line each.
 
-    A key at its default is taken as not given: a written-out ``case.json``
-    has every key.
+    A key at its default is taken as not given: a ``case.json`` of an
+    earlier version has every key.
     """
     if cfg.kind == "csv":
         if cfg.time != TimeConfig():
-            raise ConfigError(
+            return [
                 "trajectory.time: not used when trajectory.kind = 'csv' (the file's t "
                 "column gives the times)"
-            )
-        return
-    for key, default in _CSV_KEYS.items():
-        if getattr(cfg, key) != default:
-            raise ConfigError(
-                f"trajectory.{key} = {getattr(cfg, key)!r}: not used when trajectory.kind = "
-                f"{cfg.kind!r} (it is read with kind 'csv')"
-            )
+            ]
+        return []
+    return [
+        f"trajectory.{key} = {getattr(cfg, key)!r}: not used when trajectory.kind = "
+        f"{cfg.kind!r} (it is read with kind 'csv')"
+        for key, default in _CSV_KEYS.items()
+        if getattr(cfg, key) != default
+    ]
