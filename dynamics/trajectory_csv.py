@@ -25,11 +25,9 @@ from posture_align.errors import ConfigError
 if TYPE_CHECKING:  # scipy is imported where splines are fitted, not on every start
     from scipy.interpolate import BSpline
 
-__all__ = ["check_file_times", "parse_cells", "trajectory_from_csv"]
+__all__ = ["check_file_times", "parse_cells", "read_csv_motion", "trajectory_from_csv"]
 
 log = logging.getLogger(__name__)
-#: The warnings said in this process: a file's is said once, not by every case read from it.
-_SAID: set[str] = set()
 
 _QUINTIC_ROWS = 6
 _SMOOTHING_ROWS = 5
@@ -42,7 +40,26 @@ def trajectory_from_csv(
     coordinates: PoseCoordinates = Z_ALPHA_BETA,
     derivatives: Literal["auto", "spline", "columns"] = "auto",
 ) -> Trajectory:
-    """Trajectory from a CSV file of sampled coordinates.
+    """Trajectory from a CSV file of sampled coordinates; its notes logged as warnings.
+
+    :func:`read_csv_motion`, each of its notes (rate columns not used, rates
+    that do not fit their positions) logged as a warning of this module's
+    logger at every call. Parameters, return and errors as there.
+    """
+    motion, notes = read_csv_motion(path, field, smoothing, coordinates, derivatives)
+    for note in notes:
+        log.warning("%s", note)
+    return motion
+
+
+def read_csv_motion(
+    path: str | PathLike[str],
+    field: str = "trajectory.file",
+    smoothing: float | None = None,
+    coordinates: PoseCoordinates = Z_ALPHA_BETA,
+    derivatives: Literal["auto", "spline", "columns"] = "auto",
+) -> tuple[Trajectory, list[str]]:
+    """Trajectory from a CSV file of sampled coordinates, and what to tell of its rates.
 
     The file has a header row naming at least the columns ``t`` (s) and the
     coordinates by name (``x``, ``y``, ``z`` in m; ``alpha``, ``beta``,
@@ -84,6 +101,11 @@ def trajectory_from_csv(
         q from the spline at the file's times (equal to the file's values
         when interpolating; the file's values with its derivative columns),
         q̇ and q̈ from its derivatives or the file's columns.
+    list of str
+        Notes for the user, each naming the file: rate columns the file has
+        that are not used (some missing, or a ``smoothing``), or rates that
+        do not fit their positions (:func:`_rates_misfit`: a column in mm/s,
+        in degrees, of the wrong sign).
 
     Raises
     ------
@@ -129,31 +151,32 @@ def trajectory_from_csv(
         log.info("%s: q̇ and q̈ from the file's columns %s", where, " ".join(rates))
         d = len(coordinates.names)
         rate = np.column_stack([present[r] for r in rates])
-        gap = _rates_gap(times, values, rate[:, :d], rate[:, d:], coordinates.names)
-        if gap:
-            _warn_once(
-                f"{where}: {gap}; check the columns' units (m/s, rad/s, m/s², rad/s²), or set "
-                "derivatives = 'spline' to derive the rates from the positions"
-            )
-        return Trajectory.from_arrays(times, values, rate[:, :d], rate[:, d:], field, coordinates)
-    if derivatives == "auto" and (present or smoothing is not None):
-        given = [r for r in rates if r in header]
-        if given:  # some rate columns, or all with a smoothing: said, not silently dropped
-            why = (
-                f"smoothing = {smoothing!r} smooths the positions"
-                if smoothing is not None and len(given) == len(rates)
-                else f"the file lacks {', '.join(r for r in rates if r not in header)}"
-            )
-            _warn_once(
-                f"{where}: q̇ and q̈ from a spline through the positions, not the file's "
-                f"{' '.join(given)} ({why})"
-            )
+        misfit = _rates_misfit(times, values, rate[:, :d], rate[:, d:], coordinates.names)
+        told = [
+            f"{where}: {m}; check the columns' units (m/s, rad/s, m/s², rad/s²) and names"
+            for m in misfit
+        ]
+        qd, qdd = rate[:, :d], rate[:, d:]
+        return Trajectory.from_arrays(times, values, qd, qdd, field, coordinates), told
+    notes: list[str] = []
+    given = [r for r in rates if r in header]
+    if derivatives == "auto" and given:  # rate columns the spline replaces: said, not dropped
+        why = (
+            f"{section}.smoothing = {smoothing!r} smooths the positions; set "
+            f"{section}.derivatives = 'spline' to say so"
+            if smoothing is not None
+            else f"the file lacks {', '.join(r for r in rates if r not in header)}"
+        )
+        notes.append(
+            f"{where}: q̇ and q̈ from a spline through the positions, not the file's "
+            f"{' '.join(given)} ({why})"
+        )
     splines = _fit_splines(times, values, smoothing, where)
     q, qd, qdd = (
         np.column_stack([_derivative(spline, order)(times) for spline in splines])
         for order in range(3)
     )
-    return Trajectory.from_arrays(times, q, qd, qdd, field, coordinates)
+    return Trajectory.from_arrays(times, q, qd, qdd, field, coordinates), notes
 
 
 def _read_columns(
@@ -223,26 +246,33 @@ def _read_columns(
     return lines, table[:, : len(required)], extra, names
 
 
-def _warn_once(message: str) -> None:
-    """Log ``message`` as a warning unless this process has said it already."""
-    if message not in _SAID:
-        _SAID.add(message)
-        log.warning("%s", message)
+#: How far the rates' motion may be from the positions' before it is told, as a factor
+#: either way: a unit slip is 1000 (mm), 57 (degrees) or -1 (a sign); TOPPRA's steps of s̈,
+#: a coarse file or noise leave well under 1.5.
+_MISFIT_FACTOR = 2.0
+#: Motion below which a coordinate is taken to stand still (m, rad; m/s, rad/s).
+_STILL = 1e-6
 
 
-def _rates_gap(
+def _rates_misfit(
     t: NDArray[np.float64],
     q: NDArray[np.float64],
     qd: NDArray[np.float64],
     qdd: NDArray[np.float64],
     names: Sequence[str],
-) -> str:
-    """What says that a file's rates do not belong to its positions, or ``""``.
+) -> list[str]:
+    """The rates of a file that do not belong to its positions, one line each.
 
     Each rate is integrated by the trapezoid rule over the file's times and
-    compared with the change of what it is the rate of: q̇ with q, q̈ with
-    q̇. A gap beyond 5 % of that quantity's span (a column in mm/s, or of
-    another coordinate) is named, the worst first.
+    the change of what it is the rate of (q̇ of q, q̈ of q̇) is fitted to it
+    by least squares, ``change ≈ k × integral``: a rate in another unit or
+    of the other sign gives k far from 1 (0.001, 57, -1), the
+    discretisation of a coarse file, TOPPRA's jumps of s̈ at its grid points
+    and noise do not. A rate is named when k is beyond
+    :data:`_MISFIT_FACTOR` either way (or negative), or when one side moves
+    (beyond :data:`_STILL`) and the other stands still. A coordinate whose
+    position and rate both stand still is not judged, nor a file of fewer
+    than 6 rows.
 
     Parameters
     ----------
@@ -252,22 +282,40 @@ def _rates_gap(
         The file's positions and rates.
     names : sequence of str
         The coordinates' names.
+
+    Returns
+    -------
+    list of str
+        E.g. ``"z_dot does not fit z: its integral is 1000 times z's change"``.
     """
+    if t.size < _QUINTIC_ROWS:  # too few rows for a trapezoid integral to judge by
+        return []
     steps = np.diff(t)[:, None]
-    worst: tuple[float, str] = (0.0, "")
-    for rate, of, suffix in ((qd, q, "_dot"), (qdd, qd, "_ddot")):
+    out = []
+    for rate, of, suffix, what in ((qd, q, "_dot", ""), (qdd, qd, "_ddot", "_dot")):
         rise = np.vstack([np.zeros_like(of[:1]), np.cumsum(steps * (rate[1:] + rate[:-1]) / 2, 0)])
-        gap = np.max(np.abs(rise - (of - of[0])), axis=0)
-        span = np.maximum(np.ptp(of, axis=0), 1e-9)
-        k = int(np.argmax(gap / span))
-        if gap[k] > 0.05 * span[k] + 1e-9 and gap[k] / span[k] > worst[0]:
-            what = names[k] if suffix == "_dot" else f"{names[k]}_dot"
-            worst = (
-                float(gap[k] / span[k]),
-                f"{names[k]}{suffix} does not integrate to {what} (largest gap "
-                f"{float(gap[k]):.3g} against its span {float(span[k]):.3g})",
-            )
-    return worst[1]
+        change = of - of[0]
+        for k, name in enumerate(names):
+            moves = float(np.max(np.abs(rise[:, k]))), float(np.max(np.abs(change[:, k])))
+            if max(moves) <= _STILL:
+                continue
+            if min(moves) <= _STILL:
+                out.append(
+                    f"{name}{suffix} does not fit {name}{what}: "
+                    + (
+                        f"{name}{what} stands still while its rate moves it by {moves[0]:.3g}"
+                        if moves[0] > _STILL
+                        else f"{name}{what} changes by {moves[1]:.3g} while its rate is 0"
+                    )
+                )
+                continue
+            factor = float(rise[:, k] @ change[:, k] / (rise[:, k] @ rise[:, k]))
+            if not 1.0 / _MISFIT_FACTOR <= factor <= _MISFIT_FACTOR:
+                out.append(
+                    f"{name}{suffix} does not fit {name}{what}: {name}{what}'s change is "
+                    f"{factor:.3g} times its integral"
+                )
+    return out
 
 
 def check_file_times(

@@ -58,6 +58,10 @@ class Case:
         Fixed-point iteration cap.
     config : CaseConfig
         The validated configuration (for provenance).
+    notes : tuple of str
+        What building it found worth telling the user, not an error (a CSV
+        motion's rate columns not used or not fitting its positions); said
+        once by the command or study that loads it (:func:`studies.sanity.note_case`).
     """
 
     name: str
@@ -69,6 +73,7 @@ class Case:
     friction_tol: float
     max_iter: int
     config: CaseConfig
+    notes: tuple[str, ...] = ()
 
     @property
     def trajectory(self) -> Trajectory:
@@ -375,13 +380,18 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
     method_ok = attempt(lambda: check_method(cfg.allocation.method)) is not None
     mech = attempt(lambda: build_mechanism(cfg.mechanism))
     limits = traj = options = None
+    notes: list[str] = []
     if mech is not None:
         limits = attempt(lambda: build_limits(cfg, mech))  # the machine's keys, then the motion's
         # no [trajectory] written on a machine the paper's motion does not fit: none (plan only)
         if "trajectory" in cfg.model_fields_set or mech.coordinates.names == Z_ALPHA_BETA.names:
             traj = attempt(
                 lambda: build_trajectory(
-                    cfg.trajectory, base_dir or Path.cwd(), mech.coordinates, len(mech.joint_names)
+                    cfg.trajectory,
+                    base_dir or Path.cwd(),
+                    mech.coordinates,
+                    len(mech.joint_names),
+                    notes,
                 )
             )
         if limits is not None and method_ok:
@@ -398,6 +408,7 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
         friction_tol=cfg.dynamics.friction_tol,
         max_iter=cfg.dynamics.max_iter,
         config=cfg,
+        notes=tuple(notes),
     )
 
 

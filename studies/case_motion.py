@@ -18,7 +18,7 @@ from dynamics.trajectory import (
     time_grid,
     trajectory_from_formulas,
 )
-from dynamics.trajectory_csv import trajectory_from_csv
+from dynamics.trajectory_csv import read_csv_motion
 from posture_align.errors import ConfigError
 from studies.config import COORDINATE_KEYS, TimeConfig, TrajectoryConfig
 from studies.memo import BuiltMemo, canonical
@@ -67,7 +67,7 @@ def coordinate_formulas(
     Raises
     ------
     ConfigError
-        Naming the first formula given where none is used, a formula of a
+        Naming each formula given where none is used, a formula of a
         coordinate that is not one of the machine's independent coordinates,
         or the first missing where all are needed; listing the machine's
         coordinates.
@@ -75,9 +75,10 @@ def coordinate_formulas(
     given = {n: getattr(cfg, n) for n in COORDINATE_KEYS if getattr(cfg, n, None) is not None}
     names = " ".join(coordinates.names)
     if not used:
-        if given:
-            first = next(iter(given))
-            raise ConfigError(f"{table}.{first}: not used when {table}.kind = {cfg.kind!r}")
+        if given:  # each, one line
+            raise ConfigError(
+                "\n".join(f"{table}.{n}: not used when {table}.kind = {cfg.kind!r}" for n in given)
+            )
         return {}
     extra = [n for n in given if n not in coordinates.names]
     if extra:
@@ -101,6 +102,7 @@ def build_trajectory(
     base_dir: Path,
     coordinates: PoseCoordinates = Z_ALPHA_BETA,
     joints: int = 9,
+    notes: list[str] | None = None,
 ) -> Trajectory:
     """The trajectory of a case; relative CSV paths are relative to the case file.
 
@@ -115,6 +117,9 @@ def build_trajectory(
     joints : int
         The machine's number of joints, for the memory bound
         (:func:`studies.resources.check_samples`).
+    notes : list of str, optional
+        Gains what the CSV reader tells of the file's rates
+        (:func:`dynamics.trajectory_csv.read_csv_motion`); else they are dropped.
 
     Raises
     ------
@@ -130,19 +135,21 @@ def build_trajectory(
             coordinate_formulas(cfg, "trajectory", coordinates, used=False, variable="t")
         except ConfigError as error:
             problems.insert(0, str(error))
-    if problems:  # every key the kind does not read, one line each
+    if cfg.kind == "csv" and cfg.file is None:
+        problems.append("trajectory.file: required when trajectory.kind = 'csv'")
+    if problems:  # every key the kind does not read or needs, one line each
         raise ConfigError("\n".join(problems))
-    if cfg.kind == "csv":
-        if cfg.file is None:
-            raise ConfigError("trajectory.file: required when trajectory.kind = 'csv'")
+    if cfg.kind == "csv" and cfg.file is not None:
         path = Path(cfg.file)
-        traj = trajectory_from_csv(
+        traj, told = read_csv_motion(
             path if path.is_absolute() else base_dir / path,
             smoothing=cfg.smoothing,
             coordinates=coordinates,
             derivatives=cfg.derivatives,
         )
         check_samples(traj.n, joints, "trajectory.file")
+        if notes is not None:
+            notes += told
         return traj
     t = time_grid(cfg.time.start, cfg.time.stop, cfg.time.step)
     check_samples(t.size, joints, "trajectory.time")

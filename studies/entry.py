@@ -72,7 +72,7 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     from studies.case import build_case
     from studies.config import load_case as load_config
     from studies.layout_overrides import note_replaced
-    from studies.sanity import note_limits, note_suspicious
+    from studies.sanity import note_case, note_limits, note_suspicious
 
     file = resolve_case(path) if path is not None else builtin_case_path()
     config = load_config(file)
@@ -88,6 +88,7 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
             )
         raise
     note_suspicious(case.mechanism)  # a value that looks like a slip of units is said
+    note_case(case.notes)  # and what the case's motion file tells
     note_limits(case.limits, case.mechanism.joint_names, case.mechanism.actuator_names)
     return case
 

@@ -18,7 +18,8 @@ from dynamics.mechanism import Mechanism
 
 __all__ = [
     "CARRIAGE_MASS_MAX", "COM_REACH", "LAYOUT_REACH", "LIMIT_PLAUSIBLE", "PLATFORM_MASS_MAX",
-    "ROD_PLAUSIBLE", "first_time", "forget", "note_limits", "note_suspicious", "noted",
+    "ROD_PLAUSIBLE", "first_time", "forget", "note_case", "note_limits", "note_suspicious",
+    "noted",
 ]
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,16 @@ def note_limits(limits: Limits, joints: tuple[str, ...], actuators: tuple[str, .
     if np.isfinite(limits.internal_force) and limits.internal_force > high:
         _once("limits.internal_force", "limits.internal_force = %g %s: more than %g %s: %s",
               limits.internal_force, unit, high, unit, slip)
+
+
+def note_case(notes: tuple[str, ...]) -> None:
+    """Warn once per note of what building a case found (:attr:`studies.case.Case.notes`).
+
+    A study's cases read from one CSV file give the same note: said once,
+    and listed in its report with the other load-time notes.
+    """
+    for note in notes:
+        _once(note, "%s", note)
 
 
 def _once(field: str, text: str, *args: object) -> None:

@@ -546,11 +546,12 @@ def _build(
 
     from studies.case import build_case
     from studies.layout_overrides import note_replaced
-    from studies.sanity import note_limits, note_suspicious
+    from studies.sanity import note_case, note_limits, note_suspicious
 
     note_replaced(cfg.mechanism)  # said here, at load, once; not again in the workers
     case = build_case(cfg, base_dir, name=f"case-{index:04d}")
     note_suspicious(case.mechanism)
+    note_case(case.notes)
     note_limits(case.limits, case.mechanism.joint_names, case.mechanism.actuator_names)
     for k, a in enumerate(analyses):
         if a.kind != "plan" and case.motion is None:  # run on the case's motion: it needs one

@@ -20,7 +20,7 @@ from dynamics.trajectory import (
     trajectory_from_expressions,
     trajectory_from_formulas,
 )
-from dynamics.trajectory_csv import trajectory_from_csv
+from dynamics.trajectory_csv import read_csv_motion, trajectory_from_csv
 from posture_align.errors import ConfigError
 
 Array = NDArray[np.float64]
@@ -468,26 +468,67 @@ def test_csv_setting_messages_name_their_own_key(tmp_path: Path) -> None:
         trajectory_from_csv(path, smoothing=0.1, derivatives="columns")
 
 
-def test_csv_rates_that_are_not_used_or_do_not_fit_are_said(
+def test_csv_rates_that_are_not_used_or_do_not_fit_are_told(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    q, qd, qdd = _jumping_rates(t)
+    # rates that are those of the positions (accelerations that jump): nothing told
+    assert read_csv_motion(_write_with_rates(tmp_path / "fits.csv", t, q, qd, qdd))[1] == []
+    partial = _write_with_rates(tmp_path / "part.csv", t, q, qd, qdd, drop="beta_ddot")
+    (note,) = read_csv_motion(partial)[1]
+    assert "part.csv" in note and "not the file's z_dot" in note
+    assert note.endswith("(the file lacks beta_ddot)")
+    whole = _write_with_rates(tmp_path / "whole.csv", t, q, qd, qdd)
+    (note,) = read_csv_motion(whole, smoothing=1e-6)[1]
+    assert "(trajectory.smoothing = 1e-06 smooths the positions; set trajectory.deriv" in note
+    assert read_csv_motion(whole, smoothing=1e-6, derivatives="spline")[1] == []
+
+
+@pytest.mark.parametrize(
+    ("change", "told"),
+    [
+        (lambda qd, qdd: (qd * [1e3, 1, 1], qdd), "z_dot does not fit z: z's change is 0.001"),
+        (lambda qd, qdd: (qd * [1, 180 / np.pi, 1], qdd), "alpha_dot does not fit alpha"),
+        (lambda qd, qdd: (qd * [1, 1, -1], qdd), "beta_dot does not fit beta: beta's change"),
+        (lambda qd, qdd: (qd, qdd * [1, 0, 1]), "alpha_ddot does not fit alpha_dot: alpha_dot"),
+    ],
+)
+def test_csv_rates_of_another_unit_or_sign_are_told(tmp_path: Path, change, told) -> None:
+    t = np.linspace(0.0, 2.0, 201)
+    q, qd, qdd = _jumping_rates(t)
+    qd, qdd = change(qd, qdd)
+    notes = read_csv_motion(_write_with_rates(tmp_path / "bad.csv", t, q, qd, qdd))[1]
+    assert len(notes) >= 1 and told in notes[0], notes
+    assert "check the columns' units" in notes[0]
+
+
+def test_csv_rates_of_coarse_still_or_noisy_files_are_not_told(tmp_path: Path) -> None:
+    # a rest-to-rest quintic with exact rates on 6 rows; a coordinate standing still with
+    # 1e-7 rad of noise; a moving one with 1 µrad of noise and finite-difference rates
+    rng = np.random.default_rng(3)
+    for rows in (3, 6, 11):  # 3: too few rows to judge
+        t = np.linspace(0.0, 1.0, rows)
+        u = t
+        q = np.column_stack([1.24 + 0.1 * (10 * u**3 - 15 * u**4 + 6 * u**5), 0 * t, 0 * t])
+        qd = np.column_stack([0.1 * (30 * u**2 - 60 * u**3 + 30 * u**4), 0 * t, 0 * t])
+        qdd = np.column_stack([0.1 * (60 * u - 180 * u**2 + 120 * u**3), 0 * t, 0 * t])
+        q[:, 1] += rng.normal(0.0, 1e-7, rows)
+        path = _write_with_rates(tmp_path / f"coarse{rows}.csv", t, q, qd, qdd)
+        assert read_csv_motion(path)[1] == [], rows
+    t = np.linspace(0.0, 2.0, 201)
+    q = np.column_stack([1.24 + 0.05 * np.sin(t), 0.01 * t, 0.005 * t**2])
+    q += rng.normal(0.0, 1e-6, q.shape)
+    qd = np.gradient(q, t, axis=0)
+    qdd = np.gradient(qd, t, axis=0)
+    assert read_csv_motion(_write_with_rates(tmp_path / "noisy.csv", t, q, qd, qdd))[1] == []
+
+
+def test_csv_reader_logs_its_notes_at_every_call(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     t = np.linspace(0.0, 2.0, 201)
     q, qd, qdd = _jumping_rates(t)
+    partial = _write_with_rates(tmp_path / "part.csv", t, q, qd, qdd, drop="beta_ddot")
     with caplog.at_level("WARNING", logger="dynamics.trajectory_csv"):
-        trajectory_from_csv(_write_with_rates(tmp_path / "fits.csv", t, q, qd, qdd))
-        assert caplog.records == []  # rates that are those of the positions: nothing said
-        partial = _write_with_rates(tmp_path / "part.csv", t, q, qd, qdd, drop="beta_ddot")
         trajectory_from_csv(partial)
-        trajectory_from_csv(partial)  # said once per process, not by every case reading it
-        whole = _write_with_rates(tmp_path / "whole.csv", t, q, qd, qdd)
-        trajectory_from_csv(whole, smoothing=1e-6)
-        scaled = qd.copy()
-        scaled[:, 0] *= 1e3  # z_dot in mm/s
-        trajectory_from_csv(_write_with_rates(tmp_path / "mm.csv", t, q, scaled, qdd))
-    said = [r.getMessage() for r in caplog.records]
-    assert len(said) == 3, said
-    assert "part.csv" in said[0] and "not the file's z_dot" in said[0]
-    assert said[0].endswith("(the file lacks beta_ddot)")
-    assert "whole.csv" in said[1] and "(smoothing = 1e-06 smooths the positions)" in said[1]
-    assert "mm.csv" in said[2] and "z_dot does not integrate to z" in said[2]
-    assert "check the columns' units" in said[2]
+        trajectory_from_csv(partial)
+    assert [r.getMessage() for r in caplog.records] == read_csv_motion(partial)[1] * 2

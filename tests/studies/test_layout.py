@@ -427,12 +427,14 @@ def test_wrong_coordinate_names_exit_2_naming_them(tmp_path, capsys, text, expec
 
 
 def test_every_key_the_trajectory_kind_does_not_read_is_named_in_one_run(tmp_path, capsys):
-    case = write(tmp_path, '[trajectory]\nz = "1"\nfile = "a.csv"\nsmoothing = 0.1\n')
+    case = write(tmp_path, '[trajectory]\nz = "1"\nalpha = "0"\nfile = "a.csv"\nsmoothing = 0.1\n')
     code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / "o", "--no-plots")
     assert code == 2
     lines = err.strip().splitlines()
-    assert len(lines) == 3, lines
+    assert len(lines) == 4, lines
     assert lines[0].endswith("trajectory.z: not used when trajectory.kind = 'paper'")
+    assert lines[1].endswith("trajectory.alpha: not used when trajectory.kind = 'paper'")
+    lines = lines[1:]
     assert lines[1].endswith("trajectory.file = 'a.csv': not used when trajectory.kind = 'paper' "
                              "(it is read with kind 'csv')")
     assert lines[2].endswith("trajectory.smoothing = 0.1: not used when trajectory.kind = 'paper' "

@@ -405,6 +405,7 @@ def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
         case = write(tmp_path, text, name=f"{derivatives}.toml")
         code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / derivatives)
         assert code == 0, err
+        assert "warning" not in err  # the plan's rates fit its positions; none is dropped
         header, rows = read_csv(tmp_path / derivatives / "forces.csv")
         columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
         drives[derivatives] = np.array([[row[k] for k in columns] for row in rows], dtype=float)

@@ -200,3 +200,30 @@ def test_the_default_limits_say_nothing(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="studies.sanity"):
         load_case()
     assert not caplog.records
+
+
+def test_a_motion_file_s_rates_in_other_units_are_noted_once_and_in_the_report(tmp_path, caplog):
+    """A study of 2 cases on one CSV whose z_dot is in mm/s: one note, said and reported."""
+    import numpy as np
+
+    from studies.cli import main
+
+    t = np.linspace(0.0, 1.0, 21)
+    z, z_dot = 1.24 + 0.01 * np.sin(t), 0.01 * np.cos(t) * 1e3  # mm/s
+    cells = zip(t.tolist(), z.tolist(), z_dot.tolist(), strict=True)
+    rows = [f"{a!r},{b!r},0.0,0.0,{c!r},0.0,0.0,0.0,0.0,0.0" for a, b, c in cells]
+    header = "t,z,alpha,beta,z_dot,alpha_dot,beta_dot,z_ddot,alpha_ddot,beta_ddot"
+    (tmp_path / "m.csv").write_text("\n".join([header, *rows]) + "\n")
+    (tmp_path / "s.toml").write_text(
+        '[study]\nname = "mm"\n[base.mechanism.friction]\nmodel = "none"\n'
+        '[base.trajectory]\nkind = "csv"\nfile = "m.csv"\n'
+        '[[analyses]]\nkind = "inverse-dynamics"\nallocations = ["mp"]\n'
+        '[sweep]\n"mechanism.platform.mass" = [561.0, 600.0]\n'
+    )
+    with caplog.at_level(logging.WARNING, logger="studies.sanity"):
+        main(["study", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o"), "--no-progress",
+              "--workers", "1"])
+    told = [r.getMessage() for r in caplog.records if "z_dot does not fit z" in r.getMessage()]
+    assert len(told) == 1, told
+    page = (tmp_path / "o" / "report.html").read_text()
+    assert "Warnings when the cases were loaded" in page and "z_dot does not fit z" in page
