@@ -354,12 +354,17 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
     )
 
 
-def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case") -> Case:
+def build_case(
+    cfg: CaseConfig, base_dir: Path | None = None, name: str = "case", motion: bool = True
+) -> Case:
     """Turn a validated configuration into a :class:`Case`.
 
     Every independent problem is reported at once, one line each: the method,
     the machine, and — when the machine could be built — its limits, its
-    trajectory and the allocation's options.
+    trajectory and the allocation's options. ``motion=False`` leaves the
+    trajectory unbuilt (:attr:`Case.motion` None): for a command that does
+    not run it (``plan``, whose motion is its ``[path]`` or poses; a
+    ``[trajectory]`` replaying the plan's own output may not exist yet).
 
     Raises
     ------
@@ -384,7 +389,8 @@ def build_case(cfg: CaseConfig, base_dir: Path | None = None, name: str = "case"
     if mech is not None:
         limits = attempt(lambda: build_limits(cfg, mech))  # the machine's keys, then the motion's
         # no [trajectory] written on a machine the paper's motion does not fit: none (plan only)
-        if "trajectory" in cfg.model_fields_set or mech.coordinates.names == Z_ALPHA_BETA.names:
+        written = "trajectory" in cfg.model_fields_set
+        if motion and (written or mech.coordinates.names == Z_ALPHA_BETA.names):
             traj = attempt(
                 lambda: build_trajectory(
                     cfg.trajectory,

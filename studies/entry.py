@@ -48,13 +48,16 @@ def builtin_case_path() -> Path:
     return Path(str(resources.files("studies") / "examples" / "paper.toml"))
 
 
-def load_case(path: str | os.PathLike[str] | None = None) -> Case:
+def load_case(path: str | os.PathLike[str] | None = None, *, motion: bool = True) -> Case:
     """Read, validate and build a case file (TOML or YAML), as the command line does.
 
     Parameters
     ----------
     path : path-like, optional
         The case file; None loads the built-in paper case.
+    motion : bool, optional
+        Build its ``[trajectory]`` (default); False leaves it unread, as
+        ``plan`` does (:func:`studies.case.build_case`).
 
     Returns
     -------
@@ -78,7 +81,7 @@ def load_case(path: str | os.PathLike[str] | None = None) -> Case:
     config = load_config(file)
     note_replaced(config.mechanism)  # a layout value an override table replaces is said
     try:
-        case = build_case(config, base_dir=file.parent, name=file.stem)
+        case = build_case(config, base_dir=file.parent, name=file.stem, motion=motion)
     except ConfigError as exc:  # named by its file, as a validation error is, line by line
         if path is not None and exc.args:
             lines = str(exc.args[0]).split("\n")

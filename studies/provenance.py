@@ -76,9 +76,10 @@ def resolved_config(case: Case) -> dict[str, Any]:
 
     A case without a motion (no ``[trajectory]`` on a machine whose
     coordinates are not the paper's: a planning or alignment case,
-    :attr:`studies.case.Case.motion`) has no ``trajectory`` table: the default
-    one is the paper's motion, which such a machine refuses, so writing it
-    would neither load back nor describe the run. A rod's overrides are the
+    :attr:`studies.case.Case.motion`; or one loaded for ``plan``, which does
+    not read it) has no ``trajectory`` table unless its file wrote one: the
+    default one is the paper's motion, which such a machine refuses, so
+    writing it would neither load back nor describe the run. A rod's overrides are the
     ``mechanism.rods.<name>`` tables of a case file (the model keeps them
     under ``per_rod``). ``name`` is the case's name,
     the file's stem when the file gives none: read back from ``case.json`` the
@@ -90,7 +91,7 @@ def resolved_config(case: Case) -> dict[str, Any]:
     rods = config.get("mechanism", {}).get("rods")
     if isinstance(rods, dict):  # overrides as a case file writes them: [mechanism.rods.<name>]
         rods.update(rods.pop("per_rod", None) or {})
-    if case.motion is None:
+    if case.motion is None and "trajectory" not in case.config.model_fields_set:
         del config["trajectory"]
     elif config["trajectory"]["kind"] == "csv":  # only the keys the kind reads: the file's
         config["trajectory"].pop("time", None)  # t column gives the times

@@ -20,8 +20,10 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
 METHOD_NAMES = ("mp", "wpinv", "dc", "dc-full", "qp", "minmax", "polygon")
 
 
-def load_case_arg(case: str | None) -> Case:
+def load_case_arg(case: str | None, motion: bool = True) -> Case:
     """Load and build the case named on the command line (the built-in one if None).
+
+    ``motion=False`` leaves its ``[trajectory]`` unbuilt (``plan``).
 
     Raises
     ------
@@ -30,7 +32,7 @@ def load_case_arg(case: str | None) -> Case:
     """
     from studies.entry import load_case
 
-    return load_case(case)
+    return load_case(case, motion=motion)
 
 
 @contextmanager

@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from studies.summary import machine_facts
 
-    case = load_case_arg(args.case)
+    case = load_case_arg(args.case, motion=False)  # its motion is its [path] or poses
     cfg = case.config.plan
     if args.compare and cfg.method != "ocp":
         raise ConfigError("--compare: only with [plan] method = 'ocp' (it solves TOPPRA beside)")

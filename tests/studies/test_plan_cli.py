@@ -414,3 +414,24 @@ def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
     planned = np.array([[row[k] for k in columns] for row in rows], dtype=float)
     np.testing.assert_allclose(drives["auto"], planned, rtol=0, atol=1e-9)
     assert np.max(np.abs(drives["spline"] - planned)) > 1.0
+
+
+def test_one_case_file_plans_and_then_replays_its_own_plan(tmp_path, capsys):
+    # plan reads [path], not [trajectory]: a [trajectory] replaying the plan's own
+    # output is not read (it does not exist yet), and is kept in the plan's case.json
+    text = PAPER_PATH + '[trajectory]\nkind = "csv"\nfile = "o/trajectory.csv"\n'
+    case = write(tmp_path, text)
+    code, _, err = run(capsys, "plan", case, "--out", tmp_path / "o")
+    assert code == 0, err
+    kept = json.loads((tmp_path / "o" / "case.json").read_text())["trajectory"]
+    assert kept == {"kind": "csv", "file": str(tmp_path / "o" / "trajectory.csv"),
+                    "derivatives": "auto"}
+    for source, out in ((case, "r"), (tmp_path / "o" / "case.json", "r2")):
+        code, _, err = run(capsys, "inverse-dynamics", source, "--out", tmp_path / out)
+        assert code == 0, err
+        header, rows = read_csv(tmp_path / out / "forces.csv")
+        columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
+        replayed = np.array([[row[k] for k in columns] for row in rows], dtype=float)
+        _, rows = read_csv(tmp_path / "o" / "forces.csv")
+        planned = np.array([[row[k] for k in columns] for row in rows], dtype=float)
+        np.testing.assert_allclose(replayed, planned, rtol=0, atol=1e-9)
