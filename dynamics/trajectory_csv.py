@@ -105,7 +105,7 @@ def read_csv_motion(
         Notes for the user, each naming the file: rate columns the file has
         that are not used (some missing, or a ``smoothing``), or rates that
         do not fit their positions (:func:`_rates_misfit`: a column in mm/s,
-        in degrees, of the wrong sign).
+        in degrees, of the wrong sign or of another coordinate).
 
     Raises
     ------
@@ -153,7 +153,9 @@ def read_csv_motion(
         rate = np.column_stack([present[r] for r in rates])
         misfit = _rates_misfit(times, values, rate[:, :d], rate[:, d:], coordinates.names)
         told = [
-            f"{where}: {m}; check the columns' units (m/s, rad/s, m/s², rad/s²) and names"
+            f"{where}: {m}; the file's rates are used as given: check the columns' units "
+            f"(m/s, rad/s, m/s², rad/s²) and names, or set {section}.derivatives = 'spline' "
+            "to derive them from the positions"
             for m in misfit
         ]
         qd, qdd = rate[:, :d], rate[:, d:]
@@ -246,12 +248,16 @@ def _read_columns(
     return lines, table[:, : len(required)], extra, names
 
 
-#: How far the rates' motion may be from the positions' before it is told, as a factor
-#: either way: a unit slip is 1000 (mm), 57 (degrees) or -1 (a sign); TOPPRA's steps of s̈,
-#: a coarse file or noise leave well under 1.5.
-_MISFIT_FACTOR = 2.0
-#: Motion below which a coordinate is taken to stand still (m, rad; m/s, rad/s).
-_STILL = 1e-6
+#: How far an integrated rate may scale from its position's change before it is told, as a
+#: factor either way: a unit slip is 1000 (mm), 57 (degrees), -1 (a sign) or a swapped
+#: column; a plan's own file (TOPPRA's steps of s̈, a coarse grid) stays within 1.1.
+_MISFIT_FACTOR = 1.25
+#: How far, as a fraction of its span, the scaled integral may stray from the position's
+#: change (a rate of another shape: lagging, of another coordinate: 0.8-1.1); a plan's file, up
+#: to 0.46 on a grid far too coarse for its path (the paper path at grid 3).
+_MISFIT_SHAPE = 0.5
+#: Motion below which a coordinate is not judged (m, rad; m/s, rad/s): 10 µm, 10 µrad.
+_STILL = 1e-5
 
 
 def _rates_misfit(
@@ -264,15 +270,15 @@ def _rates_misfit(
     """The rates of a file that do not belong to its positions, one line each.
 
     Each rate is integrated by the trapezoid rule over the file's times and
-    the change of what it is the rate of (q̇ of q, q̈ of q̇) is fitted to it
-    by least squares, ``change ≈ k × integral``: a rate in another unit or
-    of the other sign gives k far from 1 (0.001, 57, -1), the
-    discretisation of a coarse file, TOPPRA's jumps of s̈ at its grid points
-    and noise do not. A rate is named when k is beyond
-    :data:`_MISFIT_FACTOR` either way (or negative), or when one side moves
-    (beyond :data:`_STILL`) and the other stands still. A coordinate whose
-    position and rate both stand still is not judged, nor a file of fewer
-    than 6 rows.
+    the change of what it is the rate of (q̇ of q, then q̈ of q̇) is fitted
+    to it by least squares, ``change ≈ k × integral``. A rate is named when
+    k is beyond :data:`_MISFIT_FACTOR` either way or negative (another unit,
+    the other sign, another coordinate's), when the fitted integral strays
+    from the change by more than :data:`_MISFIT_SHAPE` of its span (another
+    shape), or when it moves the coordinate while the positions hold it, or
+    the reverse. A coordinate that moves less than :data:`_STILL` either way
+    is not judged, nor a file of fewer than 6 rows, nor q̈ where q̇ was told
+    or where q̇ changes by less than a tenth of its size.
 
     Parameters
     ----------
@@ -286,35 +292,50 @@ def _rates_misfit(
     Returns
     -------
     list of str
-        E.g. ``"z_dot does not fit z: its integral is 1000 times z's change"``.
+        E.g. ``"z_dot does not fit z: integrated, it moves z 1000 times as far as
+        the z column does"``.
     """
     if t.size < _QUINTIC_ROWS:  # too few rows for a trapezoid integral to judge by
         return []
     steps = np.diff(t)[:, None]
-    out = []
+    out: list[str] = []
+    told: set[int] = set()
     for rate, of, suffix, what in ((qd, q, "_dot", ""), (qdd, qd, "_ddot", "_dot")):
         rise = np.vstack([np.zeros_like(of[:1]), np.cumsum(steps * (rate[1:] + rate[:-1]) / 2, 0)])
         change = of - of[0]
         for k, name in enumerate(names):
-            moves = float(np.max(np.abs(rise[:, k]))), float(np.max(np.abs(change[:, k])))
-            if max(moves) <= _STILL:
+            moved, changed = float(np.max(np.abs(rise[:, k]))), float(np.max(np.abs(change[:, k])))
+            if k in told or max(moved, changed) <= _STILL:
                 continue
-            if min(moves) <= _STILL:
-                out.append(
-                    f"{name}{suffix} does not fit {name}{what}: "
-                    + (
-                        f"{name}{what} stands still while its rate moves it by {moves[0]:.3g}"
-                        if moves[0] > _STILL
-                        else f"{name}{what} changes by {moves[1]:.3g} while its rate is 0"
+            if suffix == "_ddot" and changed < 0.1 * float(np.max(np.abs(of[:, k]))):
+                continue  # a near-constant q̇ (a cruise, noise about one): nothing to judge q̈ by
+            col, of_col = f"{name}{suffix}", f"{name}{what}"
+            if min(moved, changed) <= 1e-3 * max(moved, changed):
+                why = (
+                    f"integrated, it moves {of_col} by {moved:.3g} while the {of_col} column "
+                    "holds still"
+                    if moved > changed
+                    else f"the {of_col} column changes by {changed:.3g} while {col} is 0"
+                )
+            else:
+                factor = float(rise[:, k] @ change[:, k] / (rise[:, k] @ rise[:, k]))
+                stray = float(np.max(np.abs(change[:, k] - factor * rise[:, k]))) / changed
+                if factor <= 0.0:
+                    why = f"integrated, it moves {of_col} the other way from the {of_col} column"
+                elif not 1.0 / _MISFIT_FACTOR <= factor <= _MISFIT_FACTOR:
+                    why = (
+                        f"integrated, it moves {of_col} {1.0 / factor:.3g} times as far as the "
+                        f"{of_col} column does"
                     )
-                )
-                continue
-            factor = float(rise[:, k] @ change[:, k] / (rise[:, k] @ rise[:, k]))
-            if not 1.0 / _MISFIT_FACTOR <= factor <= _MISFIT_FACTOR:
-                out.append(
-                    f"{name}{suffix} does not fit {name}{what}: {name}{what}'s change is "
-                    f"{factor:.3g} times its integral"
-                )
+                elif stray > _MISFIT_SHAPE:
+                    why = (
+                        f"integrated, it strays from the {of_col} column by {stray:.0%} of its "
+                        "span (another shape, or another coordinate's)"
+                    )
+                else:
+                    continue
+            told.add(k)
+            out.append(f"{col} does not fit {of_col}: {why}")
     return out
 
 

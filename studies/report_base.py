@@ -103,7 +103,8 @@ def base_html(study: Study | None) -> str:
     if said:  # what loading the cases warned about, with the run, not only on its terminal
         parts.append(
             "<p><b>Warnings when the cases were loaded</b> (values that look like a slip of "
-            "units, a positioner without an actuator):</p><ul>"
+            "units, a positioner without an actuator, a motion file's rate columns not used "
+            "or not fitting its positions):</p><ul>"
             + "".join(f"<li>{html.escape(t)}</li>" for t in said) + "</ul>"
         )
     rows = bound_rows(study)

@@ -483,22 +483,63 @@ def test_csv_rates_that_are_not_used_or_do_not_fit_are_told(tmp_path: Path) -> N
     assert read_csv_motion(whole, smoothing=1e-6, derivatives="spline")[1] == []
 
 
+def _slowed(t: Array, qd: Array, qdd: Array) -> tuple[Array, Array, Array]:
+    return t * 1.8, qd, qdd  # the times of a slower motion, the rates of the fast one
+
+
+def _lagging(t: Array, qd: Array, qdd: Array) -> tuple[Array, Array, Array]:
+    return t, np.roll(qd, 40, axis=0), qdd  # q̇ 0.4 s late
+
+
 @pytest.mark.parametrize(
     ("change", "told"),
     [
-        (lambda qd, qdd: (qd * [1e3, 1, 1], qdd), "z_dot does not fit z: z's change is 0.001"),
-        (lambda qd, qdd: (qd * [1, 180 / np.pi, 1], qdd), "alpha_dot does not fit alpha"),
-        (lambda qd, qdd: (qd * [1, 1, -1], qdd), "beta_dot does not fit beta: beta's change"),
-        (lambda qd, qdd: (qd, qdd * [1, 0, 1]), "alpha_ddot does not fit alpha_dot: alpha_dot"),
+        (
+            lambda t, qd, qdd: (t, qd * [1e3, 1, 1], qdd),
+            "z_dot does not fit z: integrated, it moves z 1e+03 times as far as the z column",
+        ),
+        (lambda t, qd, qdd: (t, qd * [1, 180 / np.pi, 1], qdd), "alpha_dot does not fit alpha"),
+        (
+            lambda t, qd, qdd: (t, qd * [1, 1, -1], qdd),
+            "beta_dot does not fit beta: integrated, it moves beta the other way",
+        ),
+        (
+            lambda t, qd, qdd: (t, qd, qdd * [1, 0, 1]),
+            "alpha_ddot does not fit alpha_dot: the alpha_dot column changes by",
+        ),
+        (_slowed, "z_dot does not fit z: integrated, it moves z 1.8 times as far"),
+        (_lagging, "does not fit"),
     ],
 )
-def test_csv_rates_of_another_unit_or_sign_are_told(tmp_path: Path, change, told) -> None:
-    t = np.linspace(0.0, 2.0, 201)
-    q, qd, qdd = _jumping_rates(t)
-    qd, qdd = change(qd, qdd)
+def test_csv_rates_of_another_unit_sign_time_or_shape_are_told(
+    tmp_path: Path, change, told
+) -> None:
+    t = np.linspace(0.0, 4.0, 401)
+    q = np.column_stack([1.24 + 0.05 * np.sin(t), 0.01 * t, 0.005 * np.sin(2 * t)])
+    qd = np.column_stack([0.05 * np.cos(t), 0.01 + 0 * t, 0.01 * np.cos(2 * t)])
+    qdd = np.column_stack([-0.05 * np.sin(t), 0 * t + 1e-9, -0.02 * np.sin(2 * t)])
+    qdd[:, 1] = 0.0
+    if told.startswith("alpha_ddot"):  # a coordinate that accelerates, its q̈ zeroed
+        q[:, 1], qd[:, 1], qdd[:, 1] = 0.01 * t**2, 0.02 * t, 0.02
+    t, qd, qdd = change(t, qd, qdd)
     notes = read_csv_motion(_write_with_rates(tmp_path / "bad.csv", t, q, qd, qdd))[1]
     assert len(notes) >= 1 and told in notes[0], notes
-    assert "check the columns' units" in notes[0]
+    assert "the file's rates are used as given" in notes[0]
+    # one slip, one note: z_ddot is not judged against the z_dot told of
+    if "z_dot does" in notes[0]:
+        assert not any("z_ddot does not fit" in n for n in notes)
+
+
+def test_csv_rates_told_in_none_of_the_plans_files(tmp_path: Path) -> None:
+    t = np.linspace(0.0, 4.0, 401)
+    q = np.column_stack([1.24 + 0.05 * np.sin(t), 0.01 * t, 0.005 * np.sin(2 * t)])
+    qd = np.column_stack([0.05 * np.cos(t), 0.01 + 0 * t, 0.01 * np.cos(2 * t)])
+    qdd = np.column_stack([-0.05 * np.sin(t), 0 * t, -0.02 * np.sin(2 * t)])
+    assert read_csv_motion(_write_with_rates(tmp_path / "exact.csv", t, q, qd, qdd))[1] == []
+    # a coordinate that moves 2 µrad in all: below what is judged
+    q[:, 1], qd[:, 1] = 2e-6 * t / 4, 2e-6 / 4 + 0 * t
+    qd[:, 1] *= 1.08  # as TOPPRA's steps may leave it
+    assert read_csv_motion(_write_with_rates(tmp_path / "tiny.csv", t, q, qd, qdd))[1] == []
 
 
 def test_csv_rates_of_coarse_still_or_noisy_files_are_not_told(tmp_path: Path) -> None:
