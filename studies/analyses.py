@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 import traceback
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +27,16 @@ if TYPE_CHECKING:
 COMPARE_METHODS = ("dc", "mp", "qp", "minmax", "polygon")
 #: The metric columns every inverse-dynamics row carries.
 DRIVE_METRICS = ("peak_drive", "rms_drive")
+
+
+def runs_motion(analyses: Sequence[Any]) -> bool:
+    """Whether one of a study's analyses runs its cases' ``[trajectory]`` (all but plans).
+
+    ``analyses`` are :class:`~studies.config.AnalysisConfig` or their mappings.
+    """
+    return any(
+        (a["kind"] if isinstance(a, Mapping) else a.kind) != "plan" for a in analyses
+    )
 
 
 def analysis_labels(analyses: list[dict[str, Any]]) -> list[str]:
@@ -67,7 +78,10 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
     labels = analysis_labels(payload["analyses"])
     try:
         case = build_case(
-            validate_case(payload["data"], case_id), Path(payload["base_dir"]), name=case_id
+            validate_case(payload["data"], case_id),
+            Path(payload["base_dir"]),
+            name=case_id,
+            motion=runs_motion(payload["analyses"]),
         )
     except PostureAlignError as exc:
         rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]

@@ -85,6 +85,14 @@ class Case:
             For a case without one: no ``[trajectory]`` on a machine whose
             coordinates are not z, alpha, beta (the built-in paper motion's).
         """
+        if self.motion is None and (
+            "trajectory" in self.config.model_fields_set
+            or self.mechanism.coordinates.names == Z_ALPHA_BETA.names
+        ):
+            raise ConfigError(
+                "trajectory: not built: the case was loaded with motion=False (as plan loads "
+                "it, which does not run it); load it again with motion=True to run its motion"
+            )
         if self.motion is None:
             raise ConfigError(
                 "trajectory: required here; this machine's coordinates are "

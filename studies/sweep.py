@@ -275,15 +275,18 @@ def _file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def _case_inputs(cfg: CaseConfig, base_dir: Path) -> dict[str, Path]:
+def _case_inputs(
+    cfg: CaseConfig, base_dir: Path, analyses: list[AnalysisConfig]
+) -> dict[str, Path]:
     """The files a case reads, as named in its configuration → where they are.
 
-    The CSV trajectory is relative to the base case's folder (and was read when
-    the case was built); a measured log, which no analysis of a study reads,
-    counts when it is found there or as named.
+    The CSV trajectory (unless only plans run: they do not read it) is relative to the base
+    case's folder; a measured log, which no analysis reads, counts when found there or as named.
     """
+    from studies.analyses import runs_motion
+
     out = {}
-    if cfg.trajectory.kind == "csv" and cfg.trajectory.file is not None:
+    if runs_motion(analyses) and cfg.trajectory.kind == "csv" and cfg.trajectory.file:
         p = Path(cfg.trajectory.file)
         out[cfg.trajectory.file] = p if p.is_absolute() else base_dir / p
     if cfg.verify.measured.file is not None:
@@ -469,7 +472,7 @@ def _load_study(path: Path, progress: Checking) -> Study:
                 set_path(data, p, v)
             cfg = validate_case(data, "\0")
             limits = _build(cfg, base_dir, i, sf.analyses, known if pick else None)
-            read = _case_inputs(cfg, base_dir)
+            read = _case_inputs(cfg, base_dir, sf.analyses)
             files.update(read)
         except ConfigError as exc:
             for line in str(exc).splitlines():
@@ -544,12 +547,14 @@ def _build(
     """
     from dataclasses import replace
 
+    from studies.analyses import runs_motion
     from studies.case import build_case
     from studies.layout_overrides import note_replaced
     from studies.sanity import note_case, note_limits, note_suspicious
 
     note_replaced(cfg.mechanism)  # said here, at load, once; not again in the workers
-    case = build_case(cfg, base_dir, name=f"case-{index:04d}")
+    # a study of plans only never runs the case's [trajectory], as the plan command
+    case = build_case(cfg, base_dir, name=f"case-{index:04d}", motion=runs_motion(analyses))
     note_suspicious(case.mechanism)
     note_case(case.notes)
     note_limits(case.limits, case.mechanism.joint_names, case.mechanism.actuator_names)

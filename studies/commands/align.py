@@ -263,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
 
     sim_options = _simulate_options(args)  # a bad --simulate fails before anything else
     check_out_dir(Path(args.out))  # a bad --out fails before any computation
-    case = load_case_arg(args.case)
+    case = load_case_arg(args.case, motion=False)  # it plans its own motion
     base, cfg = Path(args.case).parent, case.config.align
     alignment = align_case(case, args.measured, base)
     report: dict[str, Any] = {

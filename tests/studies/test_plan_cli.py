@@ -435,3 +435,45 @@ def test_one_case_file_plans_and_then_replays_its_own_plan(tmp_path, capsys):
         _, rows = read_csv(tmp_path / "o" / "forces.csv")
         planned = np.array([[row[k] for k in columns] for row in rows], dtype=float)
         np.testing.assert_allclose(replayed, planned, rtol=0, atol=1e-9)
+
+
+def test_a_study_of_plans_does_not_read_the_cases_trajectory(tmp_path, capsys):
+    # as the plan command: the base's [trajectory] replays a plan not made yet
+    text = PAPER_PATH + '[trajectory]\nkind = "csv"\nfile = "nowhere/trajectory.csv"\n'
+    write(tmp_path, text, name="case.toml")
+    study = write(
+        tmp_path,
+        """
+        [study]
+        name = "plans"
+        base = "case.toml"
+        [[analyses]]
+        kind = "plan"
+        method = "toppra"
+        allocations = ["dc"]
+        [sweep]
+        "mechanism.platform.mass" = [561.0, 600.0]
+        """,
+        name="study.toml",
+    )
+    out = tmp_path / "s"
+    code, _, err = run(capsys, "study", study, "--out", out, "--no-progress", "--workers", "1")
+    assert code == 0, err
+    with open(out / "summary.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    inputs = json.loads((out / "study.json").read_text())["inputs"]
+    assert list(inputs) == ["case.toml"]  # the base case, not the motion no plan reads
+    # an analysis that runs the motion reads it, and names the file it cannot read
+    code, _, err = run(capsys, "inverse-dynamics", tmp_path / "case.toml", "--out", tmp_path / "i")
+    assert code == 2 and "nowhere" in err and "cannot be read" in err
+
+
+def test_a_case_loaded_without_its_motion_says_so_when_asked_for_it(tmp_path):
+    from posture_align.errors import ConfigError
+    from studies.entry import load_case
+
+    case = load_case(write(tmp_path, PAPER_PATH), motion=False)
+    assert case.motion is None
+    with pytest.raises(ConfigError, match=r"^trajectory: not built: the case was loaded with "):
+        _ = case.trajectory
