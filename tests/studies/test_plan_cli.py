@@ -386,6 +386,13 @@ def test_plan_messages_name_the_right_field(tmp_path, capsys, text, expect):
     assert code == 2 and expect in err and "Traceback" not in err
 
 
+def drives_of(path):
+    """The drive_* columns of a forces.csv, shape (n, n_actuators), N."""
+    header, rows = read_csv(path)
+    columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
+    return np.array([[row[k] for k in columns] for row in rows], dtype=float)
+
+
 def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
     # a plan's trajectory.csv fed back as [trajectory] kind = "csv" takes the file's
     # _dot and _ddot columns: the same drives as the plan's forces.csv, where a
@@ -406,12 +413,8 @@ def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
         code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / derivatives)
         assert code == 0, err
         assert "warning" not in err  # the plan's rates fit its positions; none is dropped
-        header, rows = read_csv(tmp_path / derivatives / "forces.csv")
-        columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
-        drives[derivatives] = np.array([[row[k] for k in columns] for row in rows], dtype=float)
-    header, rows = read_csv(tmp_path / "o" / "forces.csv")
-    columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
-    planned = np.array([[row[k] for k in columns] for row in rows], dtype=float)
+        drives[derivatives] = drives_of(tmp_path / derivatives / "forces.csv")
+    planned = drives_of(tmp_path / "o" / "forces.csv")
     np.testing.assert_allclose(drives["auto"], planned, rtol=0, atol=1e-9)
     assert np.max(np.abs(drives["spline"] - planned)) > 1.0
 
@@ -429,12 +432,12 @@ def test_one_case_file_plans_and_then_replays_its_own_plan(tmp_path, capsys):
     for source, out in ((case, "r"), (tmp_path / "o" / "case.json", "r2")):
         code, _, err = run(capsys, "inverse-dynamics", source, "--out", tmp_path / out)
         assert code == 0, err
-        header, rows = read_csv(tmp_path / out / "forces.csv")
-        columns = [k for k, name in enumerate(header) if name.startswith("drive_")]
-        replayed = np.array([[row[k] for k in columns] for row in rows], dtype=float)
-        _, rows = read_csv(tmp_path / "o" / "forces.csv")
-        planned = np.array([[row[k] for k in columns] for row in rows], dtype=float)
-        np.testing.assert_allclose(replayed, planned, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            drives_of(tmp_path / out / "forces.csv"),
+            drives_of(tmp_path / "o" / "forces.csv"),
+            rtol=0,
+            atol=1e-9,
+        )
 
 
 def test_a_study_of_plans_does_not_read_the_cases_trajectory(tmp_path, capsys):
