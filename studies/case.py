@@ -83,7 +83,8 @@ class Case:
         ------
         ConfigError
             For a case without one: no ``[trajectory]`` on a machine whose
-            coordinates are not z, alpha, beta (the built-in paper motion's).
+            coordinates are not z, alpha, beta (the built-in paper motion's),
+            or one built with ``motion=False`` (:func:`build_case`).
         """
         if self.motion is None and (
             "trajectory" in self.config.model_fields_set
