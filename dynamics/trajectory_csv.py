@@ -151,14 +151,13 @@ def read_csv_motion(
         log.info("%s: q̇ and q̈ from the file's columns %s", where, " ".join(rates))
         d = len(coordinates.names)
         rate = np.column_stack([present[r] for r in rates])
-        misfit = _rates_misfit(times, values, rate[:, :d], rate[:, d:], coordinates.names)
+        qd, qdd = rate[:, :d], rate[:, d:]
         told = [
             f"{where}: {m}; the file's rates are used as given: check the columns' units "
             f"(m/s, rad/s, m/s², rad/s²) and names, or set {section}.derivatives = 'spline' "
             "to derive them from the positions"
-            for m in misfit
+            for m in _rates_misfit(times, values, qd, qdd, coordinates.names)
         ]
-        qd, qdd = rate[:, :d], rate[:, d:]
         return Trajectory.from_arrays(times, values, qd, qdd, field, coordinates), told
     notes: list[str] = []
     given = [r for r in rates if r in header]
