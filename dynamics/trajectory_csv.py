@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
+from dynamics.pose import FULL_COORDINATES, Z_ALPHA_BETA, Closure, PoseCoordinates
 from dynamics.trajectory import Trajectory
 from posture_align.errors import ConfigError
 
@@ -58,6 +58,7 @@ def read_csv_motion(
     smoothing: float | None = None,
     coordinates: PoseCoordinates = Z_ALPHA_BETA,
     derivatives: Literal["auto", "spline", "columns"] = "auto",
+    closure: Closure | None = None,
 ) -> tuple[Trajectory, list[str]]:
     """Trajectory from a CSV file of sampled coordinates, and what to tell of its rates.
 
@@ -94,6 +95,13 @@ def read_csv_motion(
         (``"columns"``, which the file must have), the spline (``"spline"``),
         or the columns when the file has both of every coordinate and no
         ``smoothing`` is asked for, else the spline (``"auto"``, default).
+    closure : Closure, optional
+        The machine's closure (:attr:`dynamics.mechanism.Mechanism.closure`):
+        then the file's columns of the pose coordinates the machine does not
+        move by itself (x, y, gamma for the paper's machine), which are never
+        read, are compared with the values the closure gives them, and a
+        note names those that differ (the file may be another machine's
+        motion). Default: not compared.
 
     Returns
     -------
@@ -103,9 +111,10 @@ def read_csv_motion(
         q̇ and q̈ from its derivatives or the file's columns.
     list of str
         Notes for the user, each naming the file: rate columns the file has
-        that are not used (some missing, or a ``smoothing``), or rates that
+        that are not used (some missing, or a ``smoothing``), rates that
         do not fit their positions (:func:`_rates_misfit`: a column in mm/s,
-        in degrees, of the wrong sign or of another coordinate).
+        in degrees, of the wrong sign or of another coordinate), or, with
+        ``closure``, dependent coordinates that are not the closure's.
 
     Raises
     ------
@@ -137,7 +146,12 @@ def read_csv_motion(
             "of the two"
         )
     wanted = () if derivatives == "spline" or smoothing is not None else rates
-    lines, table, present, header = _read_columns(path, field, coordinates, wanted)
+    dependent = (
+        [] if closure is None else [c for c in FULL_COORDINATES if c not in coordinates.names]
+    )
+    lines, table, read, header = _read_columns(path, field, coordinates, wanted, dependent)
+    present = {name: column for name, column in read.items() if name in rates}
+    compared = {name: read[name] for name in dependent if name in read}
     times, values = table[:, 0], table[:, 1:]
     check_file_times(times, lines, where, "t", minimum=2)
     if derivatives == "columns" and len(present) < len(rates):
@@ -158,7 +172,8 @@ def read_csv_motion(
             "to derive them from the positions"
             for m in _rates_misfit(times, values, qd, qdd, coordinates.names)
         ]
-        return Trajectory.from_arrays(times, values, qd, qdd, field, coordinates), told
+        motion = Trajectory.from_arrays(times, values, qd, qdd, field, coordinates)
+        return motion, told + _dependent_misfit(motion, closure, compared, where)
     notes: list[str] = []
     given = [r for r in rates if r in header]
     if derivatives == "auto" and given:  # rate columns the spline replaces: said, not dropped
@@ -177,7 +192,53 @@ def read_csv_motion(
         np.column_stack([_derivative(spline, order)(times) for spline in splines])
         for order in range(3)
     )
-    return Trajectory.from_arrays(times, q, qd, qdd, field, coordinates), notes
+    motion = Trajectory.from_arrays(times, q, qd, qdd, field, coordinates)
+    return motion, notes + _dependent_misfit(motion, closure, compared, where)
+
+
+#: Largest difference between a file's dependent coordinate and the closure's
+#: that goes unsaid: 1 µm (x, y, z) or 1 µrad (alpha, beta, gamma); a plan's
+#: own file differs by round-off.
+DEPENDENT_TOLERANCE = 1e-6
+
+
+def _dependent_misfit(
+    motion: Trajectory,
+    closure: Closure | None,
+    columns: dict[str, NDArray[np.float64]],
+    where: str,
+) -> list[str]:
+    """A note when the file's dependent coordinates are not those the closure gives.
+
+    ``columns`` are the file's columns of pose coordinates that ``motion``
+    does not hold (by name, shape (n,)). Empty when there are none, they all
+    agree to :data:`DEPENDENT_TOLERANCE`, or the closure cannot be solved
+    along the motion (the run that needs it says why).
+    """
+    if closure is None or not columns:
+        return []
+    coordinates = motion.coordinates
+    try:
+        pose = coordinates.full_rates(motion.q, motion.qd, motion.qdd, closure)[0]
+    except (ConfigError, ArithmeticError, ValueError):
+        return []
+    off = []
+    for name, column in columns.items():
+        gap = np.abs(column - pose[:, FULL_COORDINATES.index(name)])
+        k = int(np.argmax(gap))
+        if gap[k] > DEPENDENT_TOLERANCE:
+            unit = "m" if name in FULL_COORDINATES[:3] else "rad"
+            off.append(f"{name} by up to {gap[k]:.3g} {unit} (t = {motion.t[k]:.6g} s)")
+    if not off:
+        return []
+    many = len(columns) > 1
+    return [
+        f"{where}: its column{'s' if many else ''} {', '.join(columns)} "
+        f"{'are' if many else 'is'} not read (this machine moves {', '.join(coordinates.names)}; "
+        f"its {', '.join(coordinates.dependent)} follow from its closure), and the file's "
+        f"differ from the closure's: {'; '.join(off)}; check that the file is this machine's "
+        "motion"
+    ]
 
 
 def _read_columns(
@@ -185,12 +246,15 @@ def _read_columns(
     field: str,
     coordinates: PoseCoordinates,
     optional: Sequence[str] = (),
+    lenient: Sequence[str] = (),
 ) -> tuple[list[int], NDArray[np.float64], dict[str, NDArray[np.float64]], list[str]]:
-    """Read the t and coordinate columns, and those of ``optional`` the header has.
+    """Read the t and coordinate columns, and those of ``optional`` and ``lenient`` the header has.
 
     Returns the file line numbers, a (n, 1 + dimension) table, each
     optional column found, by name, shape (n,), and the header's names in
-    lower case.
+    lower case. A ``lenient`` column (one only compared, never used) is
+    among the optional ones when every cell of it is a finite number, else
+    left out; one named twice is left out too.
     """
     where = f"{field}: {str(path)!r}"
     required = ("t", *coordinates.names)
@@ -222,6 +286,9 @@ def _read_columns(
                     f"{', '.join(map(str, at))}, names compared in lower case); expected it once"
                 )
             columns = [names.index(name) for name in read]
+            loose = [n for n in lenient if n not in read and names.count(n) == 1]
+            loose_at = [names.index(name) for name in loose]
+            loose_cells: list[list[str]] = []
             for row in reader:
                 if not any(cell.strip() for cell in row):
                     continue
@@ -236,6 +303,7 @@ def _read_columns(
                     ) from None
                 rows.append(cells)
                 lines.append(reader.line_num)
+                loose_cells.append([row[c] if c < len(row) else "" for c in loose_at])
     except OSError as error:
         raise ConfigError(
             f"{where} cannot be read ({error.strerror or error}); expected a CSV file"
@@ -244,6 +312,13 @@ def _read_columns(
         raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
     table = np.array(rows, dtype=np.float64).reshape(-1, len(read))
     extra = {name: table[:, len(required) + k] for k, name in enumerate(found)}
+    for k, name in enumerate(loose):
+        try:
+            column = np.array([float(row[k]) for row in loose_cells])
+        except ValueError:
+            continue
+        if np.all(np.isfinite(column)):
+            extra[name] = column
     return lines, table[:, : len(required)], extra, names
 
 

@@ -407,6 +407,7 @@ def build_case(
                     mech.coordinates,
                     len(mech.joint_names),
                     notes,
+                    mech.closure,
                 )
             )
         if limits is not None and method_ok:

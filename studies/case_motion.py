@@ -1,15 +1,17 @@
 """A case's motion: the ``[trajectory]`` table to a :class:`~dynamics.trajectory.Trajectory`.
 
 Also the coordinate formulas that ``[trajectory]`` and ``[path]`` share, and
-the memo of motions built from formulas (a sweep's cases share them).
+the memos of motions built from formulas or read from CSV files (a sweep's
+cases share them).
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
-from dynamics.pose import Z_ALPHA_BETA, PoseCoordinates
+from dynamics.pose import Z_ALPHA_BETA, Closure, PoseCoordinates
 from dynamics.trajectory import (
     PAPER_ALPHA,
     PAPER_BETA,
@@ -24,11 +26,35 @@ from studies.config import COORDINATE_KEYS, TimeConfig, TrajectoryConfig
 from studies.memo import BuiltMemo, canonical
 from studies.resources import check_samples
 
-__all__ = ["MOTIONS", "build_trajectory", "coordinate_formulas"]
+__all__ = ["CSV_MOTIONS", "MOTIONS", "build_trajectory", "coordinate_formulas"]
 
 #: The motions built from formulas, by configuration and coordinates (:func:`build_trajectory`),
 #: at most 64 MiB of samples (a sweep over the time step must not keep every grid).
 MOTIONS = BuiltMemo(64, 64 * 2**20, lambda m: sum(a.nbytes for a in (m.t, m.q, m.qd, m.qdd)))
+
+#: The motions read from CSV files, with their notes, by the file's content,
+#: the reading options, coordinates and closure: a study's cases replaying one
+#: file parse it once per process (a changed file is read anew).
+CSV_MOTIONS = BuiltMemo(16, 64 * 2**20, lambda read: MOTIONS.weigh(read[0]))
+
+
+def _csv_key(
+    file: Path, cfg: TrajectoryConfig, coordinates: PoseCoordinates, closure: Closure | None
+) -> str | None:
+    """The key of a CSV motion in :data:`CSV_MOTIONS`; None when the file cannot be read."""
+    try:
+        content = hashlib.blake2b(file.read_bytes(), digest_size=16).hexdigest()
+    except OSError:
+        return None  # the reader says why
+    machine = (
+        "-"
+        if closure is None
+        else f"{closure.origins.tobytes().hex()} {closure.anchors.tobytes().hex()} {closure.held}"
+    )
+    return (
+        f"{file} {content} {cfg.smoothing!r} {cfg.derivatives} {coordinates!r} "
+        f"{machine}"
+    )
 
 
 def coordinate_formulas(
@@ -103,6 +129,7 @@ def build_trajectory(
     coordinates: PoseCoordinates = Z_ALPHA_BETA,
     joints: int = 9,
     notes: list[str] | None = None,
+    closure: Closure | None = None,
 ) -> Trajectory:
     """The trajectory of a case; relative CSV paths are relative to the case file.
 
@@ -120,6 +147,9 @@ def build_trajectory(
     notes : list of str, optional
         Gains what the CSV reader tells of the file's rates
         (:func:`dynamics.trajectory_csv.read_csv_motion`); else they are dropped.
+    closure : Closure, optional
+        The machine's closure: a CSV file's columns of the coordinates it
+        gives are compared with it (a note when they differ).
 
     Raises
     ------
@@ -141,12 +171,20 @@ def build_trajectory(
         raise ConfigError("\n".join(problems))
     if cfg.kind == "csv" and cfg.file is not None:
         path = Path(cfg.file)
-        traj, told = read_csv_motion(
-            path if path.is_absolute() else base_dir / path,
-            smoothing=cfg.smoothing,
-            coordinates=coordinates,
-            derivatives=cfg.derivatives,
-        )
+        file = path if path.is_absolute() else base_dir / path
+
+        def read() -> tuple[Trajectory, tuple[str, ...]]:
+            motion, said = read_csv_motion(
+                file,
+                smoothing=cfg.smoothing,
+                coordinates=coordinates,
+                derivatives=cfg.derivatives,
+                closure=closure,
+            )
+            return motion, tuple(said)
+
+        key = _csv_key(file, cfg, coordinates, closure)
+        traj, told = read() if key is None else CSV_MOTIONS.get(key, read)
         check_samples(traj.n, joints, "trajectory.file")
         if notes is not None:
             notes += told

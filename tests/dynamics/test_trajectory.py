@@ -573,3 +573,47 @@ def test_csv_reader_logs_its_notes_at_every_call(
         trajectory_from_csv(partial)
         trajectory_from_csv(partial)
     assert [r.getMessage() for r in caplog.records] == read_csv_motion(partial)[1] * 2
+
+
+# ------------------------------------------------- dependent coordinates against the closure
+
+
+def _with_dependent(path: Path, shift: dict[str, float], bad: str = "") -> Path:
+    """The paper's motion with x, y, gamma as the closure gives them, each moved by ``shift``."""
+    from dynamics.presets import wang2023
+
+    traj = paper_trajectory(0.5)  # 41 samples over 20 s
+    pose = traj.coordinates.full_rates(traj.q, traj.qd, traj.qdd, wang2023().closure)[0]
+    names = ["t", "x", "y", "z", "alpha", "beta", "gamma"]
+    table = np.column_stack([traj.t, pose])
+    for name, by in shift.items():
+        table[:, names.index(name)] += by
+    rows = [[repr(float(v)) for v in row] for row in table]
+    if bad:  # a cell of a column that is never read
+        rows[3][names.index(bad)] = "n/a"
+    path.write_text("\n".join([",".join(names)] + [",".join(r) for r in rows]) + "\n")
+    return path
+
+
+def test_dependent_columns_are_compared_with_the_closure(tmp_path: Path) -> None:
+    from dynamics.presets import wang2023
+
+    closure = wang2023().closure
+    # the paper machine's own x, y, gamma (as a plan's trajectory.csv has them): nothing said
+    same = _with_dependent(tmp_path / "same.csv", {})
+    assert read_csv_motion(same, closure=closure)[1] == []
+    # another machine's motion: the columns that differ are named, with their gap and unit
+    other = _with_dependent(tmp_path / "other.csv", {"x": 2e-3, "gamma": 0.01})
+    motion, (note,) = read_csv_motion(other, closure=closure)
+    assert "columns x, y, gamma are not read" in note
+    assert "x by up to 0.002 m" in note and "gamma by up to 0.01 rad" in note
+    assert "y by" not in note  # y agrees with the closure
+    # the positions read are the file's z, alpha, beta all the same
+    np.testing.assert_array_equal(motion.q, read_csv_motion(same)[0].q)
+    # under the tolerance (a micrometre): not said
+    near = _with_dependent(tmp_path / "near.csv", {"y": 5e-7})
+    assert read_csv_motion(near, closure=closure)[1] == []
+    # without the closure nothing is compared; a column that is never read may hold anything
+    assert read_csv_motion(other)[1] == []
+    broken = _with_dependent(tmp_path / "broken.csv", {"x": 2e-3}, bad="x")
+    assert read_csv_motion(broken, closure=closure)[1] == []

@@ -18,7 +18,7 @@ from dynamics import presets
 from dynamics.limits import Limits
 from posture_align.errors import ConfigError
 from studies.case import MACHINES, _build_mechanism, build_case, build_mechanism
-from studies.case_motion import MOTIONS
+from studies.case_motion import CSV_MOTIONS, MOTIONS
 from studies.config import validate_case
 from studies.memo import BuiltMemo, canonical
 from studies.provenance import resolved_machine
@@ -36,9 +36,11 @@ def fresh_memos():
     """Each test starts from empty memos, whatever ran before in this process."""
     MACHINES.clear()
     MOTIONS.clear()
+    CSV_MOTIONS.clear()
     yield
     MACHINES.clear()
     MOTIONS.clear()
+    CSV_MOTIONS.clear()
 
 
 #: One change per table of [mechanism]: each gives another machine than the base's.
@@ -185,7 +187,7 @@ def test_a_preset_is_built_once_and_a_new_builder_is_used(monkeypatch):
     assert presets.preset("wang2023") is lighter
 
 
-def test_motions_by_formula_are_shared_and_a_csv_is_read_each_time(tmp_path):
+def test_motions_by_formula_are_shared_and_a_csv_is_read_again_when_it_changes(tmp_path):
     a = build_case(case_config()).motion
     assert build_case(case_config(mechanism={"platform": {"mass": 700.0}})).motion is a
     finer = validate_case(
@@ -200,6 +202,10 @@ def test_motions_by_formula_are_shared_and_a_csv_is_read_each_time(tmp_path):
     )
     np.savetxt(path, motion, delimiter=",", header="t,z,alpha,beta", comments="")
     first = build_case(cfg, tmp_path).motion
+    # the same file (by content), the same machine: parsed once, one motion shared
+    assert build_case(case_config(mechanism={"platform": {"mass": 700.0}}).model_copy(
+        update={"trajectory": cfg.trajectory}), tmp_path).motion is first
+    # rewritten at once (the same size, perhaps the same modification time): read anew
     np.savetxt(path, motion + [0, 0.01, 0, 0], delimiter=",", header="t,z,alpha,beta", comments="")
     second = build_case(cfg, tmp_path).motion
     np.testing.assert_allclose(second.q[:, 0] - first.q[:, 0], 0.01, rtol=1e-12)

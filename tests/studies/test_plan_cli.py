@@ -393,7 +393,7 @@ def drives_of(path):
     return np.array([[row[k] for k in columns] for row in rows], dtype=float)
 
 
-def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
+def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys, caplog):
     # a plan's trajectory.csv fed back as [trajectory] kind = "csv" takes the file's
     # _dot and _ddot columns: the same drives as the plan's forces.csv, where a
     # spline through the positions misses TOPPRA's jumps in s'' by newtons
@@ -412,11 +412,34 @@ def test_a_planned_trajectory_replays_to_the_plan_s_drives(tmp_path, capsys):
         case = write(tmp_path, text, name=f"{derivatives}.toml")
         code, _, err = run(capsys, "inverse-dynamics", case, "--out", tmp_path / derivatives)
         assert code == 0, err
-        assert "warning" not in err  # the plan's rates fit its positions; none is dropped
+        # the plan's rates fit its positions, none is dropped, and its x, y, gamma are the
+        # closure's: nothing is said (in-process, warnings reach the log, not stderr)
+        assert "warning" not in err
+        assert not [r.getMessage() for r in caplog.records if r.levelno >= 30]
         drives[derivatives] = drives_of(tmp_path / derivatives / "forces.csv")
     planned = drives_of(tmp_path / "o" / "forces.csv")
     np.testing.assert_allclose(drives["auto"], planned, rtol=0, atol=1e-9)
     assert np.max(np.abs(drives["spline"] - planned)) > 1.0
+
+
+def test_a_motion_file_of_another_machine_is_told(tmp_path, capsys, caplog):
+    # the paper machine reads z, alpha, beta of a file; its x, y, gamma follow from its
+    # closure: a file whose x is not the closure's (another machine's plan) is said, and run
+    assert run(capsys, "plan", write(tmp_path, PAPER_PATH), "--out", tmp_path / "o")[0] == 0
+    lines = (tmp_path / "o" / "trajectory.csv").read_text().splitlines()
+    x = lines[0].split(",").index("x")
+    moved = [lines[0]]
+    for line in lines[1:]:
+        cells = line.split(",")
+        cells[x] = repr(float(cells[x]) + 0.05)
+        moved.append(",".join(cells))
+    (tmp_path / "other.csv").write_text("\n".join(moved) + "\n")
+    text = 'name = "other"\n[trajectory]\nkind = "csv"\nfile = "other.csv"\n'
+    code, _, err = run(capsys, "inverse-dynamics", write(tmp_path, text), "--out", tmp_path / "r")
+    assert code == 0, err
+    (told,) = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert "columns x, y, gamma are not read" in told
+    assert "x by up to 0.05 m" in told and "y by" not in told
 
 
 def test_one_case_file_plans_and_then_replays_its_own_plan(tmp_path, capsys):
