@@ -182,10 +182,13 @@ def render(
     plots = metric_figures(rows, paths, study)
     failed = [r for r in rows if r.get("status") != "ok"]
     grid: list[str] = []  # a sampling study's grid points are ranked one by one
+    verdict = ""
     if study is not None and study.sampling is not None:
         from studies.report_uncertainty import grid_columns
+        from studies.report_verdict import study_verdict
 
         grid = grid_columns(study, rows)
+        verdict = study_verdict(rows, study, grid)
     parts = [
         f"<h1>Study {html.escape(name)}</h1>",
         f"<p>{count(len({r['case'] for r in rows}), 'case')}, {count(len(rows), 'row')}, "
@@ -194,6 +197,7 @@ def render(
         _series_note(study),
         extra_html,
         base_html(study),
+        verdict,
         ranking_html(rows, grid),
         friction_note(rows),
     ]

@@ -565,6 +565,10 @@ def test_the_estimated_probability_covers_the_exact_one(tmp_path):
             assert (c.case_id in beyond) == (m > threshold)
     html = (tmp_path / "o" / "report.html").read_text()
     assert "Probability of exceeding each limit" in html and "Clopper" in html
+    # the headline: mp broke the 2z bound in some cases, so it is not said to hold them
+    k = len(beyond)
+    assert 0 < k < 200
+    assert f"Fewest beyond a limit: mp, {k} of 200" in html
 
 
 def test_the_one_length_of_a_list_field_is_read_from_the_case_models():

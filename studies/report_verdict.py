@@ -1,0 +1,283 @@
+"""Which strategy keeps the limits: a sampling study's strategies ordered by their risk.
+
+The question a tolerance study asks first — with what probability does each
+allocation break a limit on the parts drawn, and how much room does it keep —
+answered in one table per analysis (and grid point): each strategy's
+probability of exceeding any limit or being infeasible, with its
+Clopper–Pearson interval in percent, and the margins it keeps to the drive
+and internal-force bounds, worst and over 99 % of the cases. The order is by
+that probability, then by the worst margin; nothing is named best (a
+strategy that broke a limit in some case is never crowned: the best-strategy
+table says which held every limit), so the line under the table says which
+has the fewest cases beyond a limit and whether any held every limit.
+
+The drive margin of a case is min over its actuators of
+min(|lower|, |upper|) − peak |drive|, N: the summary keeps the peak of |drive|
+only, not its sign, so it is the margin to the nearer bound magnitude, a
+lower bound on the true one where the bounds are unequal. The internal-force
+margin is the bound − the peak ‖f_int‖, N. A negative margin is an excess.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from studies.report_rows import LIMIT_RTOL, _number, _table, grid_point
+from studies.report_uncertainty import (
+    CONFIDENCE,
+    exceedances,
+    groups,
+    proportion_ci,
+    with_case_failures,
+)
+from studies.wording import count
+
+if TYPE_CHECKING:
+    from studies.sweep import Study
+
+__all__ = ["MARGIN_QUANTILE", "Margins", "margins", "percent", "study_verdict", "summary_line"]
+
+#: The share of cases whose margin the "kept by 99 %" column gives (its 1 % quantile).
+MARGIN_QUANTILE = 0.99
+
+#: The limit of :func:`studies.report_uncertainty.exceedances` the verdict orders by.
+ANY_LIMIT = "any limit, or infeasible"
+
+
+def percent(p: float) -> str:
+    """A probability as a percentage with the digits it needs: 20.3 %, 0.21 %, 0 %."""
+    if not math.isfinite(p):
+        return "—"
+    if p == 0.0:
+        return "0 %"
+    v = 100.0 * p
+    digits = 1 if v >= 1.0 else 2 if v >= 0.1 else 3
+    return f"{v:.{digits}f} %"
+
+
+class Margins:
+    """The drive and internal-force margins of one group's cases, N.
+
+    Attributes
+    ----------
+    drive, internal : ndarray, shape (k,)
+        Per case with a value: the drive margin (the smallest over its
+        actuators, to the nearer bound magnitude) and the internal-force
+        margin, N; negative where the case exceeds.
+    """
+
+    def __init__(self, drive: Sequence[float], internal: Sequence[float]) -> None:
+        self.drive = np.asarray(drive, dtype=float)
+        self.internal = np.asarray(internal, dtype=float)
+
+    @staticmethod
+    def _worst(values: np.ndarray) -> float:
+        return float(values.min()) if values.size else math.nan
+
+    @staticmethod
+    def _kept(values: np.ndarray) -> float:
+        """The margin at least MARGIN_QUANTILE of the cases keep (the lower quantile)."""
+        if not values.size:
+            return math.nan
+        return float(np.quantile(values, 1.0 - MARGIN_QUANTILE, method="inverted_cdf"))
+
+    @property
+    def worst_drive(self) -> float:
+        """The smallest drive margin, N (NaN with no case)."""
+        return self._worst(self.drive)
+
+    @property
+    def kept_drive(self) -> float:
+        """The drive margin MARGIN_QUANTILE of the cases keep, N."""
+        return self._kept(self.drive)
+
+    @property
+    def worst_internal(self) -> float:
+        """The smallest internal-force margin, N."""
+        return self._worst(self.internal)
+
+    @property
+    def kept_internal(self) -> float:
+        """The internal-force margin MARGIN_QUANTILE of the cases keep, N."""
+        return self._kept(self.internal)
+
+
+def margins(members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]) -> Margins:
+    """The margins of a group's computed rows (``ok`` or ``infeasible`` with values).
+
+    Parameters
+    ----------
+    members : list of dict
+        The group's summary rows.
+    limits : dict
+        Case id → its resolved limits (``drive``: actuator → [lower, upper], N;
+        ``internal_force``, N).
+    """
+    drive, internal = [], []
+    for r in members:
+        if r.get("status") not in ("ok", "infeasible"):
+            continue
+        bounds = limits.get(str(r.get("case")), {})
+        room = []
+        for name, pair in bounds.get("drive", {}).items():
+            peak = _number(r.get(f"peak_drive_{name}"))
+            if peak is not None and pair is not None:
+                lo, hi = abs(float(pair[0])), abs(float(pair[1]))
+                room.append(_rounded(min(lo, hi) - peak, max(lo, hi)))
+        if room and all(math.isfinite(x) for x in room):
+            drive.append(min(room))
+        peak_int, bound = _number(r.get("peak_f_int")), bounds.get("internal_force")
+        if peak_int is not None and bound is not None and math.isfinite(peak_int):
+            internal.append(_rounded(float(bound) - peak_int, float(bound)))
+    return Margins(drive, internal)
+
+
+def _rounded(margin: float, scale: float) -> float:
+    """0 for a margin within round-off of the bound (LIMIT_RTOL × its scale, ≥ 1e-9 N), N.
+
+    A limit-aware allocation holding a drive at its bound leaves −3e-10 N: on it, not
+    beyond. Only round-off is cleared: a plan over a bound within its ``violation_tol``
+    keeps its negative margin.
+    """
+    return 0.0 if abs(margin) <= max(LIMIT_RTOL * scale, 1e-9) else margin
+
+
+def _newtons(v: float) -> str:
+    return "—" if not math.isfinite(v) else f"{v:.4g}"
+
+
+class _Line(NamedTuple):
+    """One strategy's line of the verdict table."""
+
+    strategy: str
+    beyond: int  # cases beyond a limit, infeasible or failed
+    cases: int
+    probability: float
+    low: float
+    high: float
+    margins: Margins
+    unconverged: int
+
+    @property
+    def order(self) -> tuple[float, float, str]:
+        worst = self.margins.worst_drive
+        return (self.probability, -worst if math.isfinite(worst) else math.inf, self.strategy)
+
+
+def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> str:
+    """The section of a sampling study's report (empty for a grid or zip study).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The summary rows.
+    study : Study
+        The study (its cases' resolved limits).
+    grid : list of str
+        Its grid keys that vary (:func:`studies.report_uncertainty.grid_columns`):
+        each grid point is a population of its own.
+    """
+    if study.sampling is None:
+        return ""
+    limits = {c.case_id: c.limits for c in study.cases}
+    rows = with_case_failures(rows)
+    risk = {e.group: e for e in exceedances(rows, grid, limits) if e.limit == ANY_LIMIT}
+    populations: dict[str, list[_Line]] = {}
+    for group, members in groups(rows, grid, computed=False).items():
+        e = risk.get(group)
+        if e is None or not members:
+            continue
+        first = members[0]
+        where = grid_point(grid, first)
+        population = str(first["analysis"]) + (f" ({where})" if where else "")
+        # a failed case may have broken any limit: counted as beyond
+        k, n = e.exceeded + e.without_value, e.cases + e.without_value
+        low, high = proportion_ci(k, n) if n else (math.nan, math.nan)
+        unconverged = sum(1 for r in members if (_number(r.get("friction_not_converged")) or 0))
+        share = k / n if n else math.nan
+        margin = margins(members, limits)
+        line = _Line(str(first["method"]), k, n, share, low, high, margin, unconverged)
+        populations.setdefault(population, []).append(line)
+    if not populations:
+        return ""
+    pct = f"{100 * CONFIDENCE:.0f} %"
+    kept = f"{100 * MARGIN_QUANTILE:.0f} %"
+    parts = [
+        "<h2>Which strategy keeps the limits</h2>",
+        "<p>Per analysis: each strategy's cases beyond any limit or infeasible (a failed "
+        "case counted as beyond, since it may have broken any), that probability with its "
+        f"exact {pct} interval, and the margins it keeps, N: to the nearer drive bound "
+        "magnitude (the smallest over the actuators of min(|lower|, |upper|) − peak |drive|, "
+        "a lower bound on the true margin where a drive's bounds are unequal, as the "
+        "summary keeps the peak of |drive| only) and to the internal-force bound (bound − "
+        f"peak ‖f_int‖); 'kept by {kept}' is the margin {kept} of the cases keep (their "
+        "1 % quantile). A negative margin is an excess. Ordered by the probability, then by "
+        "the worst drive margin; none is named best here (the best-strategy table names "
+        "only a strategy that held every limit). Cases whose friction fixed point did not "
+        "converge are counted like the others: a limit-aware allocation bounds the drives "
+        "at the friction of its last iteration, so such a case may exceed a bound by up "
+        "to that iteration's change.</p>",
+    ]
+    for population, lines in populations.items():
+        lines.sort(key=lambda line: line.order)
+        parts += [
+            f"<h3>{html.escape(population)}</h3>",
+            _table(
+                [
+                    "strategy",
+                    "cases beyond a limit or infeasible",
+                    f"probability ({pct} CI)",
+                    "worst drive margin [N]",
+                    f"drive margin kept by {kept} [N]",
+                    "worst internal-force margin [N]",
+                    f"internal-force margin kept by {kept} [N]",
+                    "cases with friction not converged",
+                ],
+                [
+                    [
+                        line.strategy,
+                        f"{line.beyond} of {line.cases}",
+                        f"{percent(line.probability)} ({percent(line.low)}–"
+                        f"{percent(line.high)})",
+                        _newtons(line.margins.worst_drive),
+                        _newtons(line.margins.kept_drive),
+                        _newtons(line.margins.worst_internal),
+                        _newtons(line.margins.kept_internal),
+                        line.unconverged or "",
+                    ]
+                    for line in lines
+                ],
+            ),
+            f"<p><strong>{html.escape(summary_line(lines))}</strong></p>",
+        ]
+    return "".join(parts)
+
+
+def summary_line(lines: list[_Line]) -> str:
+    """Which strategies held every limit, or which has the fewest cases beyond one.
+
+    ``lines`` are ordered (:attr:`_Line.order`). Strategies tie when they have as
+    many cases beyond a limit of as many cases.
+    """
+    held = [line for line in lines if line.beyond == 0 and line.cases > 0]
+    confidence = f"{100 * CONFIDENCE:.0f} %"
+    if held:
+        names = ", ".join(line.strategy for line in held)
+        return (
+            f"{names} held every limit in all {count(held[0].cases, 'case')}: the probability "
+            f"of exceeding one is below {percent(held[0].high)} ({confidence} upper bound)."
+        )
+    first = lines[0]
+    same = (first.beyond, first.cases)
+    ties = [line.strategy for line in lines if (line.beyond, line.cases) == same]
+    return (
+        "No strategy held every limit in every case. Fewest beyond a limit: "
+        f"{' = '.join(ties)}, {first.beyond} of {first.cases} ({percent(first.probability)}, "
+        f"{confidence} CI {percent(first.low)}–{percent(first.high)}); worst drive margin "
+        f"{_newtons(first.margins.worst_drive)} N."
+    )
