@@ -47,6 +47,7 @@ from studies.batch import (
 )
 from studies.dask_run import CONNECT_TIMEOUT, check_scheduler, run_dask
 from studies.interrupt import sigint_blocked as _sigint_blocked
+from studies.progress import CaseProgress
 from studies.store import StudyStore
 from studies.sweep import Study
 
@@ -318,20 +319,6 @@ def _run_pool(
     return lost
 
 
-def _progress(total: int, done: int, enabled: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total,
-        initial=done,
-        unit="case",
-        desc="cases",
-        disable=not enabled,
-        dynamic_ncols=True,
-        smoothing=0.1,
-    )
-
-
 def task_common(study: Study, root: Path) -> dict[str, Any]:
     """What every task of ``study`` in ``root`` carries beside its cases.
 
@@ -433,8 +420,15 @@ def execute(
         skipped = len(study.cases) - len(items)
         if skipped:
             log.info("resuming: %d of %d cases already done", skipped, len(study.cases))
-        bar = _progress(len(study.cases), skipped, progress)
-        batcher = Batcher(items, workers, batch, task_common(study, root))
+        bar = CaseProgress(len(study.cases), skipped, progress)
+        common = task_common(study, root)
+        if items and common["kernels_from"] is not None:
+            log.info(
+                "the workers load the compiled kernels before their first case (numba: about "
+                "a minute on the first run after an install, while it compiles them; seconds "
+                "after); the time left is shown from the first result"
+            )
+        batcher = Batcher(items, workers, batch, common)
         run_stats = stats if stats is not None else RunStats()
         run_stats.opened = opened
 
