@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from studies.report_rows import LIMIT_RTOL, _number, _table, grid_point
+from studies.report_rows import LIMIT_RTOL, _number, _table, grid_point, holds_limits
 from studies.report_uncertainty import (
     CONFIDENCE,
     exceedances,
@@ -162,6 +162,7 @@ class _Line(NamedTuple):
     high: float
     margins: Margins
     unconverged: int
+    unconverged_beyond: int  # of the cases beyond a limit, those whose friction did not converge
 
     @property
     def order(self) -> tuple[float, float, str]:
@@ -198,10 +199,13 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
         # a failed case may have broken any limit: counted as beyond
         k, n = e.exceeded + e.without_value, e.cases + e.without_value
         low, high = proportion_ci(k, n) if n else (math.nan, math.nan)
-        unconverged = sum(1 for r in members if (_number(r.get("friction_not_converged")) or 0))
+        rubbing = [r for r in members if _number(r.get("friction_not_converged")) or 0]
+        doubtful = sum(1 for r in rubbing if not holds_limits(r))
         share = k / n if n else math.nan
         margin = margins(members, limits)
-        line = _Line(str(first["method"]), k, n, share, low, high, margin, unconverged)
+        line = _Line(
+            str(first["method"]), k, n, share, low, high, margin, len(rubbing), doubtful
+        )
         populations.setdefault(population, []).append(line)
     if not populations:
         return ""
@@ -219,9 +223,11 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
         "1 % quantile). A negative margin is an excess. Ordered by the probability, then by "
         "the worst drive margin; none is named best here (the best-strategy table names "
         "only a strategy that held every limit). Cases whose friction fixed point did not "
-        "converge are counted like the others: a limit-aware allocation bounds the drives "
-        "at the friction of its last iteration, so such a case may exceed a bound by up "
-        "to that iteration's change.</p>",
+        "converge within <code>[dynamics] max_iter</code> are counted like the others, and "
+        "said beside the count: a limit-aware allocation bounds the drives at the friction "
+        "of its last iteration, and the drives reported add that iteration's change, so "
+        "such a case may exceed a bound by up to that change (a case's "
+        "<code>case.json</code> rerun with a larger <code>max_iter</code> tells).</p>",
     ]
     for population, lines in populations.items():
         lines.sort(key=lambda line: line.order)
@@ -241,7 +247,12 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
                 [
                     [
                         line.strategy,
-                        f"{line.beyond} of {line.cases}",
+                        f"{line.beyond} of {line.cases}"
+                        + (
+                            f" ({line.unconverged_beyond} with friction not converged)"
+                            if line.unconverged_beyond
+                            else ""
+                        ),
                         f"{percent(line.probability)} ({percent(line.low)}–"
                         f"{percent(line.high)})",
                         _newtons(line.margins.worst_drive),

@@ -80,7 +80,8 @@ def test_the_strategies_are_ordered_by_risk_and_none_that_broke_a_limit_is_named
     assert order == sorted(order)  # 1, then 2 (failed counted as beyond), then 10 of 40
     low, high = proportion_ci(10, 40)
     assert f"10 of 40</td><td>25.0 % ({percent(low)}–{percent(high)})" in body
-    assert "2 of 40" in body and "1 of 40" in body
+    assert "2 of 40" in body
+    assert "1 of 40 (1 with friction not converged)" in body  # qp's one excess is doubtful
     assert "No strategy held every limit in every case. Fewest beyond a limit: qp, 1 of 40" in html
     assert "best:" not in html.lower()
     # one that held in every case is said so, with the bound the study can promise
