@@ -27,6 +27,11 @@ from studies.report_rows import _number
 Bound = tuple[str, float]
 
 
+#: A peak within this fraction of a bound (at least 1 N × it) is at the bound: held
+#: there by a limit-aware allocation (1e-6: a micronewton of 1 kN).
+AT_BOUND_RTOL = 1e-6
+
+
 @dataclass(frozen=True)
 class EcdfCurve:
     """One group's step line in each panel.
@@ -268,6 +273,11 @@ def _ecdf_axis(
             text.append(
                 f"{key}: {x.size} of {curve.cases} cases ({missing_text(missing)}: no value)"
             )
+        for bound, value in curve.bounds.get(metric, []):
+            # cases held at a bound rise as one step under its line: said, not hidden
+            at = int(np.sum(np.abs(x - value) <= AT_BOUND_RTOL * max(1.0, abs(value))))
+            if at:
+                text.append(f"{key}: {at} of {curve.cases} cases at {bound}")
         for bound, value in (b for b in curve.bounds.get(metric, []) if b not in shared):
             own_lines.setdefault((bound, value), []).append((key, style["color"]))
     for j, ((bound, value), owners) in enumerate(own_lines.items()):
@@ -286,7 +296,7 @@ def _ecdf_axis(
     if text:  # above the panel, never over the data
         ax.set_title(panel_title(text), fontsize=8)
     ax.set_xlabel(metric_label(metric))
-    ax.set_ylabel("fraction of all sampled cases ≤ x (1)")
+    ax.set_ylabel("fraction of all sampled cases ≤ x")
     ax.set_ylim(0.0, 1.02)
     ax.grid(True, alpha=0.3)
 
@@ -319,17 +329,21 @@ def owners_text(keys: list[str]) -> str:
 
 
 def _bound_line(ax: Any, value: float, label: str, colour: str, j: int, note: str | None) -> None:
-    """A vertical dashed (or, the second bound, dotted) limit line, ``note`` written along it."""
+    """A vertical dashed (or, the second bound, dotted) limit line, ``note`` written along it.
+
+    The note stands from the foot of the panel: left of a bound near the data
+    the curves are high (most cases within), so the foot is where they are not.
+    """
     ax.axvline(value, color=colour, linestyle=("--", ":")[j % 2], lw=1.0, label=label)
     if note is None:
         return
     ax.annotate(
         note,
-        (value, 0.5),
+        (value, 0.02),
         rotation=90,
         fontsize=7,
         ha="right",
-        va="center",
+        va="bottom",
         color=colour,
         xycoords=("data", "axes fraction"),
     )

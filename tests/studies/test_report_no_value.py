@@ -74,7 +74,25 @@ def test_an_ecdf_tops_out_at_the_fraction_of_cases_with_a_value():
     assert step.get_label() == "plan-toppra:dc: 12 of 16 cases (4 infeasible: no value)"
     bounds = [ln for ln in ax.get_lines() if ln.get_label() == "upper bound 1745 N"]
     assert len(bounds) == 1 and tuple(bounds[0].get_xdata()) == (1745.0, 1745.0)
-    assert ax.get_ylabel() == "fraction of all sampled cases ≤ x (1)"
+    assert ax.get_ylabel() == "fraction of all sampled cases ≤ x"
+    plt.close(fig)
+
+
+def test_cases_held_at_a_bound_are_counted_above_the_panel():
+    # a limit-aware allocation holding 2z at 1745 N: its curve rises as one step under
+    # the bound's dashed line, so the panel says how many cases sit there
+    rows = _rows(missing=0)
+    for r in rows[:5]:
+        r["peak_drive_2z"] = 1745.0 - 1e-7  # at the bound to round-off
+    rows[5]["peak_drive_2z"] = 1744.0  # a newton inside: not at it
+    limits = {f"c{i}": LIMITS for i in range(16)}
+    metrics = ["peak_drive_2z"]
+    curves = ecdf_curves(rows, _group, metrics, limits)
+    plt = _pyplot()
+    fig, ax = plt.subplots()
+    _ecdf_axis(ax, curves, "peak_drive_2z", metrics)
+    title = " ".join(ax.get_title().splitlines())
+    assert "plan-toppra:dc: 5 of 16 cases at upper bound 1745 N" in title
     plt.close(fig)
 
 
