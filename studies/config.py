@@ -12,7 +12,6 @@ The reference of every key, with units and defaults, is ``docs/config.md``.
 
 from __future__ import annotations
 
-import difflib
 import logging
 import math
 import re
@@ -42,7 +41,7 @@ from studies.config_file import (
     read_mapping,
 )
 from studies.config_file import MAX_FILE_BYTES as MAX_FILE_BYTES
-from studies.wording import count
+from studies.wording import count, did_you_mean, nearest_option
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
@@ -505,24 +504,6 @@ def error_field(err: Any, data: Any) -> str:
     return _dotted(_clean_loc(tuple(err["loc"]), data))
 
 
-def did_you_mean(name: str, known: list[str] | tuple[str, ...], where: str = "") -> str:
-    """The near-miss hint of an unknown key: ``"; did you mean 'where.key'?"``, or ``""``.
-
-    Parameters
-    ----------
-    name : str
-        The key as written (cut to ``MAX_ECHO`` characters before comparing).
-    known : sequence of str
-        The keys allowed there.
-    where : str, optional
-        The dotted table the key is in (``"mechanism.platform"``), prefixed to the suggestion.
-    """
-    near = difflib.get_close_matches(name[:MAX_ECHO], known, n=1, cutoff=0.6)
-    if not near:
-        return ""
-    return f"; did you mean {'.'.join([where, near[0]] if where else [near[0]])!r}?"
-
-
 def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA) -> str:
     loc = _clean_loc(tuple(err["loc"]), data)
     field = prefix + _dotted(loc)
@@ -533,6 +514,12 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
         owner = _model_at(root, loc[:-1])
         known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
         hint = did_you_mean(str(loc[-1]), known, _dotted(loc[:-1]))
+        for name in known if not hint else ():  # platform.mass: in mechanism, one level down
+            inner = _model_at(owner, (name,)) if owner else None
+            if inner is not None and loc[-1] in inner.model_fields:
+                there = ".".join(filter(None, [_dotted(loc[:-1]), name, str(loc[-1])]))
+                hint = f"; did you mean {there!r}?"
+                break
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
     if err["type"] == "missing":  # the input is the table it is missing from: not echoed
@@ -540,7 +527,10 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
     if err["type"] == BLANK:  # says what the field expects; the value, None, is in the words
         return f"{field}: {err['msg']}"
     msg = str(err["msg"]).removeprefix("Value error, ")
-    return f"{field}: {msg[:1].lower()}{msg[1:]}, got {echo(value)}"
+    near = ""  # mode = "LHS": did you mean 'lhs'?
+    if err["type"] == "literal_error" and isinstance(value, str):
+        near = nearest_option(value, str(err.get("ctx", {}).get("expected", "")))
+    return f"{field}: {msg[:1].lower()}{msg[1:]}, got {echo(value)}{near}"
 
 
 def error_lines(

@@ -466,6 +466,11 @@ def sweep_entries(
             for key, value in (("samples", samples), ("seed", seed))
             if value is not None
         ]
+        if samples is not None or seed is not None or any(map(is_distribution, entries.values())):
+            errors.append(
+                f"sweep.mode: {mode!r} lists the values of each path; to draw samples from "
+                'distributions, write mode = "random", "sobol" or "lhs" in [sweep]'
+            )
     return out, dists, errors
 
 
@@ -537,10 +542,16 @@ class SamplingPlan:
         """
         n = grid_points * self.samples
         if n > max_cases:
+            fits = max_cases // grid_points
+            if self.mode == "sobol":  # balanced at a power of 2 only
+                fits = 2 ** int(math.log2(fits)) if fits >= 1 else 0
+            fewer = f", or draw at most samples = {fits}" if fits >= 1 else ""
+            if fewer and self.mode == "sobol":
+                fewer += " (a power of 2, as mode 'sobol' needs)"
             raise ConfigError(
                 f"sweep: {n} cases ({grid_points} grid points × {self.samples} samples, mode "
                 f"{self.mode!r}); a study has at most {max_cases} cases: split it into "
-                "several studies"
+                f"several studies{fewer}"
             )
 
     def combine(

@@ -16,8 +16,9 @@ from collections.abc import Iterable
 from typing import Any
 
 from posture_align.errors import ConfigError
-from studies.config import CaseConfig, RodConfig, did_you_mean
+from studies.config import CaseConfig, RodConfig
 from studies.config_file import MAX_ECHO, echo
+from studies.wording import did_you_mean
 
 #: The keys of ``[sweep]`` that are settings, not swept paths (``SweepConfig``'s fields).
 SWEEP_SETTINGS = ("mode", "samples", "seed")

@@ -195,3 +195,10 @@ def test_poses_by_name_or_in_order_validate():
     )
     assert cfg.plan.start == {"z": 1.24, "alpha": 0.0, "beta": 0.0}
     assert cfg.plan.goal == [1.28, 0.0, 0.0]
+
+
+def test_a_key_one_table_too_high_is_pointed_to_where_it_belongs():
+    # "platform" is a key of [mechanism], not of the case: named with its table
+    hint = r"platform: unknown key; did you mean 'mechanism.platform'\?"
+    with pytest.raises(ConfigError, match=hint):
+        validate_case({"platform": {"mass": 500.0}})

@@ -21,7 +21,7 @@ from studies.cli import main
 from studies.report_uncertainty import exceedances
 from studies.sampling import draw, flat_columns, parse_distribution
 from studies.sweep import load_study
-from tests._helpers import TIMING
+from tests._helpers import TIMING, run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -582,3 +582,37 @@ def test_the_one_length_of_a_list_field_is_read_from_the_case_models():
     assert fixed_length("limits.drive") is None  # the table itself
     assert fixed_length("limits.velocity.2z") is None  # a number, not a list
     assert fixed_length("no.such.field") is None
+
+
+def test_a_sampling_table_without_a_mode_says_which_mode_to_write(tmp_path, capsys):
+    # the default mode lists values: a distribution, samples or seed under it says what to write
+    path = tmp_path / "s.toml"
+    path.write_text(
+        '[study]\nname = "s"\n[[analyses]]\nkind = "inverse-dynamics"\n[sweep]\nsamples = 8\n'
+        '"mechanism.platform.mass" = { normal = [561.0, 20.0] }\n'
+    )
+    code, _, err = run(capsys, "study", path, "--out", tmp_path / "o")
+    assert code == 2 and "Traceback" not in err
+    assert "sweep.mode: 'grid' lists the values of each path; to draw samples from " \
+        'distributions, write mode = "random", "sobol" or "lhs" in [sweep]' in err
+
+
+@pytest.mark.parametrize(
+    ("mode", "hint"), [("LHS", "did you mean 'lhs'?"), ("sobel", "did you mean 'sobol'?")]
+)
+def test_a_mode_in_the_wrong_case_or_misspelt_is_named(tmp_path, capsys, mode, hint):
+    path = tmp_path / "s.toml"
+    path.write_text(f'[study]\nname = "s"\n[sweep]\nmode = "{mode}"\nsamples = 8\n')
+    code, _, err = run(capsys, "study", path, "--out", tmp_path / "o")
+    assert code == 2 and "sweep.mode: input should be" in err and hint in err
+
+
+def test_too_many_sobol_samples_are_told_the_power_of_2_that_fits(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(
+        '[study]\nname = "s"\n[[analyses]]\nkind = "inverse-dynamics"\n[sweep]\n'
+        'mode = "sobol"\nsamples = 9000\n"mechanism.platform.mass" = { normal = [561.0, 20.0] }\n'
+    )
+    code, _, err = run(capsys, "study", path, "--out", tmp_path / "o")
+    assert code == 2
+    assert "or draw at most samples = 8192 (a power of 2, as mode 'sobol' needs)" in err
