@@ -326,10 +326,22 @@ def sensitivity_figure(
     labels = [metric_label(m) for m in metrics]
     if counts is not None:
         labels = [f"{label}, n = {n}" for label, n in zip(labels, counts, strict=True)]
-    # the metric labels' width (about 0.055 in a character at 7 pt) beside the cells and bar
+    from studies.dataset import summary_unit
+
+    def with_unit(c: str) -> str:
+        unit = summary_unit(c)
+        return c.removeprefix("mechanism.") + (f" ({unit})" if unit else "")
+
+    names = [with_unit(c) for c in inputs]
+    # the metric labels' width (about 0.055 in a character at 7 pt) beside the cells and bar,
+    # and the inputs' below them, at 30°: half their width in height
     label_width = 0.055 * max((len(label) for label in labels), default=0)
+    name_height = 0.5 * 0.055 * max((len(name) for name in names), default=0)
     fig, ax = plt.subplots(
-        figsize=(1.2 + label_width + 1.1 * len(inputs), 0.9 + 0.42 * len(metrics)),
+        figsize=(
+            1.2 + label_width + 1.1 * len(inputs),
+            0.9 + name_height + 0.42 * len(metrics),
+        ),
     )
     image = ax.imshow(np.ma.masked_invalid(rho), cmap="RdBu_r", vmin=-1.0, vmax=1.0, aspect="auto")
     for i in range(len(metrics)):
@@ -346,7 +358,7 @@ def sensitivity_figure(
                 )
     ax.set_xticks(
         range(len(inputs)),
-        [c.removeprefix("mechanism.") for c in inputs],
+        names,
         rotation=30,
         ha="right",
         fontsize=7,
