@@ -173,7 +173,8 @@ def read_csv_motion(
             for m in _rates_misfit(times, values, qd, qdd, coordinates.names)
         ]
         motion = Trajectory.from_arrays(times, values, qd, qdd, field, coordinates)
-        return motion, told + _dependent_misfit(motion, closure, compared, where)
+        told += _dependent_misfit(times, values, coordinates, closure, compared, where)
+        return motion, told
     notes: list[str] = []
     given = [r for r in rates if r in header]
     if derivatives == "auto" and given:  # rate columns the spline replaces: said, not dropped
@@ -193,42 +194,65 @@ def read_csv_motion(
         for order in range(3)
     )
     motion = Trajectory.from_arrays(times, q, qd, qdd, field, coordinates)
-    return motion, notes + _dependent_misfit(motion, closure, compared, where)
+    notes += _dependent_misfit(times, values, coordinates, closure, compared, where)
+    return motion, notes
 
 
-#: Largest difference between a file's dependent coordinate and the closure's
-#: that goes unsaid: 1 µm (x, y, z) or 1 µrad (alpha, beta, gamma); a plan's
-#: own file differs by round-off.
-DEPENDENT_TOLERANCE = 1e-6
+#: Largest difference between a file's dependent coordinate and the closure's that goes
+#: unsaid, relative to the column's largest magnitude (at least 1): 1e-5, 10 µm or 10 µrad
+#: on the paper machine — a file written with 6 significant digits is off by up to 5e-6
+#: of its values, a plan's own file by round-off, another machine's by millimetres.
+DEPENDENT_RTOL = 1e-5
 
 
 def _dependent_misfit(
-    motion: Trajectory,
+    times: NDArray[np.float64],
+    values: NDArray[np.float64],
+    coordinates: PoseCoordinates,
     closure: Closure | None,
     columns: dict[str, NDArray[np.float64]],
     where: str,
 ) -> list[str]:
     """A note when the file's dependent coordinates are not those the closure gives.
 
-    ``columns`` are the file's columns of pose coordinates that ``motion``
-    does not hold (by name, shape (n,)). Empty when there are none, they all
-    agree to :data:`DEPENDENT_TOLERANCE`, or the closure cannot be solved
-    along the motion (the run that needs it says why).
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        The file's times, s.
+    values : ndarray, shape (n, dimension)
+        Its positions of ``coordinates``, as written (not smoothed), m and rad.
+    coordinates : PoseCoordinates
+        The machine's independent coordinates.
+    closure : Closure or None
+        The machine's closure; None: nothing compared.
+    columns : dict
+        The file's columns of the other pose coordinates, by name, shape (n,),
+        NaN where a cell is not a number (such a cell is not compared).
+
+    Returns
+    -------
+    list of str
+        One note naming each column whose difference exceeds
+        :data:`DEPENDENT_RTOL` of its largest magnitude (at least 1), with the
+        gap and its time; empty when they agree, or when the closure cannot be
+        solved at the file's positions (the run that needs it says why).
     """
     if closure is None or not columns:
         return []
-    coordinates = motion.coordinates
-    try:
-        pose = coordinates.full_rates(motion.q, motion.qd, motion.qdd, closure)[0]
+    zero = np.zeros_like(values)
+    try:  # the positions as written: a smoothing of them is not the file's motion
+        pose = coordinates.full_rates(values, zero, zero, closure)[0]
     except (ConfigError, ArithmeticError, ValueError):
         return []
     off = []
     for name, column in columns.items():
         gap = np.abs(column - pose[:, FULL_COORDINATES.index(name)])
-        k = int(np.argmax(gap))
-        if gap[k] > DEPENDENT_TOLERANCE:
+        if not np.any(np.isfinite(gap)):
+            continue
+        k = int(np.nanargmax(gap))
+        if gap[k] > DEPENDENT_RTOL * max(1.0, float(np.nanmax(np.abs(column)))):
             unit = "m" if name in FULL_COORDINATES[:3] else "rad"
-            off.append(f"{name} by up to {gap[k]:.3g} {unit} (t = {motion.t[k]:.6g} s)")
+            off.append(f"{name} by up to {gap[k]:.3g} {unit} (t = {times[k]:.6g} s)")
     if not off:
         return []
     many = len(columns) > 1
@@ -253,8 +277,8 @@ def _read_columns(
     Returns the file line numbers, a (n, 1 + dimension) table, each
     optional column found, by name, shape (n,), and the header's names in
     lower case. A ``lenient`` column (one only compared, never used) is
-    among the optional ones when every cell of it is a finite number, else
-    left out; one named twice is left out too.
+    among the optional ones, NaN at a cell that is not a finite number, when
+    any cell is one; one named twice is left out.
     """
     where = f"{field}: {str(path)!r}"
     required = ("t", *coordinates.names)
@@ -312,12 +336,9 @@ def _read_columns(
         raise ConfigError(f"{where} is not a readable CSV text file ({error})") from error
     table = np.array(rows, dtype=np.float64).reshape(-1, len(read))
     extra = {name: table[:, len(required) + k] for k, name in enumerate(found)}
-    for k, name in enumerate(loose):
-        try:
-            column = np.array([float(row[k]) for row in loose_cells])
-        except ValueError:
-            continue
-        if np.all(np.isfinite(column)):
+    for k, name in enumerate(loose):  # a cell that is not a finite number is NaN there
+        column = np.array([_loose_number(row[k]) for row in loose_cells])
+        if np.any(np.isfinite(column)):
             extra[name] = column
     return lines, table[:, : len(required)], extra, names
 
@@ -446,6 +467,15 @@ def check_file_times(
             f"{where}: line {lines[i]}: {name} = {float(times[i])!r} s is not after "
             f"{float(times[i - 1])!r} s on line {lines[i - 1]}; expected strictly increasing times"
         )
+
+
+def _loose_number(cell: str) -> float:
+    """A cell of a column that is only compared: its number, or NaN when it is not a finite one."""
+    try:
+        value = float(cell)
+    except ValueError:
+        return math.nan
+    return value if math.isfinite(value) else math.nan
 
 
 def parse_cells(

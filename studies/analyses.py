@@ -82,6 +82,7 @@ def run_case(payload: dict[str, Any], store: StudyStore | None = None) -> list[d
             Path(payload["base_dir"]),
             name=case_id,
             motion=runs_motion(payload["analyses"]),
+            compare_file=False,  # compared once, at load (its notes are said there)
         )
     except PostureAlignError as exc:
         rows = [_row(case_id, lab, "-", values, {}, 0.0, "failed", str(exc)) for lab in labels]

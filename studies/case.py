@@ -364,7 +364,11 @@ def build_limits(cfg: CaseConfig, mech: Mechanism) -> Limits:
 
 
 def build_case(
-    cfg: CaseConfig, base_dir: Path | None = None, name: str = "case", motion: bool = True
+    cfg: CaseConfig,
+    base_dir: Path | None = None,
+    name: str = "case",
+    motion: bool = True,
+    compare_file: bool = True,
 ) -> Case:
     """Turn a validated configuration into a :class:`Case`.
 
@@ -374,6 +378,9 @@ def build_case(
     trajectory unbuilt (:attr:`Case.motion` None): for a command that does
     not run it (``plan``, whose motion is its ``[path]`` or poses; a
     ``[trajectory]`` replaying the plan's own output may not exist yet).
+    ``compare_file=False`` does not compare a CSV motion's dependent
+    coordinates with the machine's closure (a study's cases after its first:
+    parts whose geometry is drawn would each be told of their own gap).
 
     Raises
     ------
@@ -407,7 +414,7 @@ def build_case(
                     mech.coordinates,
                     len(mech.joint_names),
                     notes,
-                    mech.closure,
+                    mech.closure if compare_file else None,
                 )
             )
         if limits is not None and method_ok:

@@ -513,13 +513,14 @@ def _message(root: type[BaseModel], err: Any, prefix: str, data: Any = _NO_DATA)
     if err["type"] == "extra_forbidden" and loc:
         owner = _model_at(root, loc[:-1])
         known = [k for k in owner.model_fields if k != "per_rod"] if owner else []
-        hint = did_you_mean(str(loc[-1]), known, _dotted(loc[:-1]))
-        for name in known if not hint else ():  # platform.mass: in mechanism, one level down
+        hint = ""  # the key exactly, one table down (mass: mechanism.platform.mass), first
+        for name in known:
             inner = _model_at(owner, (name,)) if owner else None
             if inner is not None and loc[-1] in inner.model_fields:
                 there = ".".join(filter(None, [_dotted(loc[:-1]), name, str(loc[-1])]))
                 hint = f"; did you mean {there!r}?"
                 break
+        hint = hint or did_you_mean(str(loc[-1]), known, _dotted(loc[:-1]))
         allowed = f" (allowed here: {', '.join(known)})" if known else ""
         return f"{field}: unknown key{hint}{allowed}"
     if err["type"] == "missing":  # the input is the table it is missing from: not echoed

@@ -420,13 +420,13 @@ def execute(
         skipped = len(study.cases) - len(items)
         if skipped:
             log.info("resuming: %d of %d cases already done", skipped, len(study.cases))
-        bar = CaseProgress(len(study.cases), skipped, progress)
+        bar = CaseProgress(len(study.cases), skipped, progress, workers)
         common = task_common(study, root)
         if items and common["kernels_from"] is not None:
-            log.info(
-                "the workers load the compiled kernels before their first case (numba: about "
+            bar.note(
+                "the workers load the compiled kernels before their first case (numba: up to "
                 "a minute on the first run after an install, while it compiles them; seconds "
-                "after); the time left is shown from the first result"
+                "after); the time left is shown once each worker has sent a result"
             )
         batcher = Batcher(items, workers, batch, common)
         run_stats = stats if stats is not None else RunStats()

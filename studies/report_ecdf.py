@@ -27,8 +27,8 @@ from studies.report_rows import _number
 Bound = tuple[str, float]
 
 
-#: A peak within this fraction of a bound (at least 1 N × it) is at the bound: held
-#: there by a limit-aware allocation (1e-6: a micronewton of 1 kN).
+#: A peak within this fraction of a bound's magnitude (at least 1 N × it) is at the bound:
+#: held there by a limit-aware allocation (1e-6: a millinewton of 1 kN).
 AT_BOUND_RTOL = 1e-6
 
 

@@ -11,11 +11,13 @@ strategy that broke a limit in some case is never crowned: the best-strategy
 table says which held every limit), so the line under the table says which
 has the fewest cases beyond a limit and whether any held every limit.
 
-The drive margin of a case is min over its actuators of
-min(|lower|, |upper|) − peak |drive|, N: the summary keeps the peak of |drive|
-only, not its sign, so it is the margin to the nearer bound magnitude, a
-lower bound on the true one where the bounds are unequal. The internal-force
-margin is the bound − the peak ‖f_int‖, N. A negative margin is an excess.
+The drive margin of a case is the smallest over its actuators: minus the
+actuator's excess where it is beyond a bound (exact), else
+min(|lower|, |upper|) − peak |drive| clipped at 0 — the summary keeps the
+peak of |drive| only, not its sign, so the margin to the nearer bound
+magnitude, a lower bound on the true one where the bounds are unequal. The
+internal-force margin is the bound − the peak ‖f_int‖, N. A negative margin
+is an excess, and only an excess is negative.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ if TYPE_CHECKING:
 
 __all__ = ["MARGIN_QUANTILE", "Margins", "margins", "percent", "study_verdict", "summary_line"]
 
-#: The share of cases whose margin the "kept by 99 %" column gives (its 1 % quantile).
+#: The share of cases that keep the margin of the "kept by 99 %" columns.
 MARGIN_QUANTILE = 0.99
 
 #: The limit of :func:`studies.report_uncertainty.exceedances` the verdict orders by.
@@ -50,13 +52,14 @@ ANY_LIMIT = "any limit, or infeasible"
 
 
 def percent(p: float) -> str:
-    """A probability as a percentage with the digits it needs: 20.3 %, 0.21 %, 0 %."""
+    """A probability as a percentage with the digits it needs: 20.3 %, 0.21 %, 0.0025 %, 0 %."""
     if not math.isfinite(p):
         return "—"
     if p == 0.0:
         return "0 %"
     v = 100.0 * p
-    digits = 1 if v >= 1.0 else 2 if v >= 0.1 else 3
+    # one decimal from 1 %, else two significant digits (a CI's low end of 2.5e-6: 0.00025 %)
+    digits = 1 if v >= 1.0 else 1 - math.floor(math.log10(v))
     return f"{v:.{digits}f} %"
 
 
@@ -81,10 +84,15 @@ class Margins:
 
     @staticmethod
     def _kept(values: np.ndarray) -> float:
-        """The margin at least MARGIN_QUANTILE of the cases keep (the lower quantile)."""
+        """The largest margin at least MARGIN_QUANTILE of the cases keep, N.
+
+        Of n cases, ⌈0.99 n⌉ keep at least the (n − ⌈0.99 n⌉ + 1)-th smallest
+        margin: the 3rd smallest of 200, the smallest of fewer than 100.
+        """
         if not values.size:
             return math.nan
-        return float(np.quantile(values, 1.0 - MARGIN_QUANTILE, method="inverted_cdf"))
+        keep = math.ceil(MARGIN_QUANTILE * values.size - 1e-9)  # 0.99 × 200 is 198, not 198.0…03
+        return float(np.sort(values)[values.size - keep])
 
     @property
     def worst_drive(self) -> float:
@@ -117,6 +125,13 @@ def margins(members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]) ->
     limits : dict
         Case id → its resolved limits (``drive``: actuator → [lower, upper], N;
         ``internal_force``, N).
+
+    Returns
+    -------
+    Margins
+        A case beyond a drive bound has minus its excess (``drive_excess_<a>``,
+        exact); one within has min(|lower|, |upper|) − peak |drive| clipped at
+        0, a lower bound of its margin (the peak's sign is not kept).
     """
     drive, internal = [], []
     for r in members:
@@ -126,8 +141,15 @@ def margins(members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]) ->
         room = []
         for name, pair in bounds.get("drive", {}).items():
             peak = _number(r.get(f"peak_drive_{name}"))
-            if peak is not None and pair is not None:
-                lo, hi = abs(float(pair[0])), abs(float(pair[1]))
+            if peak is None or pair is None:
+                continue
+            lo, hi = abs(float(pair[0])), abs(float(pair[1]))
+            excess = _number(r.get(f"drive_excess_{name}"))
+            if excess is not None and excess > 0.0:  # beyond: the excess is exact
+                room.append(-excess)
+            elif excess is not None:  # within: -2000 N of [-4000, 1800] is not 200 N over
+                room.append(max(_rounded(min(lo, hi) - peak, max(lo, hi)), 0.0))
+            else:  # a summary without the excess columns: the peak alone
                 room.append(_rounded(min(lo, hi) - peak, max(lo, hi)))
         if room and all(math.isfinite(x) for x in room):
             drive.append(min(room))
@@ -182,6 +204,12 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
     grid : list of str
         Its grid keys that vary (:func:`studies.report_uncertainty.grid_columns`):
         each grid point is a population of its own.
+
+    Returns
+    -------
+    str
+        The HTML: a heading, what the table shows, and per population its table
+        and :func:`summary_line`.
     """
     if study.sampling is None:
         return ""
@@ -191,8 +219,8 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
     populations: dict[str, list[_Line]] = {}
     for group, members in groups(rows, grid, computed=False).items():
         e = risk.get(group)
-        if e is None or not members:
-            continue
+        if e is None or not members or members[0].get("method") in (None, "-"):
+            continue  # "-": a case that failed whole, counted in each strategy's group
         first = members[0]
         where = grid_point(grid, first)
         population = str(first["analysis"]) + (f" ({where})" if where else "")
@@ -215,12 +243,13 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
         "<h2>Which strategy keeps the limits</h2>",
         "<p>Per analysis: each strategy's cases beyond any limit or infeasible (a failed "
         "case counted as beyond, since it may have broken any), that probability with its "
-        f"exact {pct} interval, and the margins it keeps, N: to the nearer drive bound "
-        "magnitude (the smallest over the actuators of min(|lower|, |upper|) − peak |drive|, "
-        "a lower bound on the true margin where a drive's bounds are unequal, as the "
-        "summary keeps the peak of |drive| only) and to the internal-force bound (bound − "
-        f"peak ‖f_int‖); 'kept by {kept}' is the margin {kept} of the cases keep (their "
-        "1 % quantile). A negative margin is an excess. Ordered by the probability, then by "
+        f"exact {pct} interval, and the margins it keeps, N: to the drive bounds (the "
+        "smallest over the actuators: minus the excess of one beyond a bound, else "
+        "min(|lower|, |upper|) − peak |drive|, at least 0 — a lower bound on the true "
+        "margin where a drive's bounds are unequal, as the summary keeps the peak of "
+        "|drive| only) and to the internal-force bound (bound − peak ‖f_int‖); 'kept by "
+        f"{kept}' is the largest margin at least {kept} of the cases keep. Only an "
+        "excess is negative. Ordered by the probability, then by "
         "the worst drive margin; none is named best here (the best-strategy table names "
         "only a strategy that held every limit). Cases whose friction fixed point did not "
         "converge within <code>[dynamics] max_iter</code> are counted like the others, and "
@@ -273,7 +302,13 @@ def summary_line(lines: list[_Line]) -> str:
     """Which strategies held every limit, or which has the fewest cases beyond one.
 
     ``lines`` are ordered (:attr:`_Line.order`). Strategies tie when they have as
-    many cases beyond a limit of as many cases.
+    many cases beyond a limit of as many cases; the worst margin given is the
+    first one's.
+
+    Returns
+    -------
+    str
+        One sentence.
     """
     held = [line for line in lines if line.beyond == 0 and line.cases > 0]
     confidence = f"{100 * CONFIDENCE:.0f} %"

@@ -553,8 +553,8 @@ def _build(
     from studies.sanity import note_case, note_limits, note_suspicious
 
     note_replaced(cfg.mechanism)  # said here, at load, once; not again in the workers
-    # a study of plans only never runs the case's [trajectory], as the plan command
-    case = build_case(cfg, base_dir, name=f"case-{index:04d}", motion=runs_motion(analyses))
+    # plans only never run [trajectory]; a CSV motion is compared with case 0's machine only
+    case = build_case(cfg, base_dir, f"case-{index:04d}", runs_motion(analyses), not index)
     note_suspicious(case.mechanism)
     note_case(case.notes)
     note_limits(case.limits, case.mechanism.joint_names, case.mechanism.actuator_names)

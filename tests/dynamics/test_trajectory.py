@@ -610,10 +610,17 @@ def test_dependent_columns_are_compared_with_the_closure(tmp_path: Path) -> None
     assert "y by" not in note  # y agrees with the closure
     # the positions read are the file's z, alpha, beta all the same
     np.testing.assert_array_equal(motion.q, read_csv_motion(same)[0].q)
-    # under the tolerance (a micrometre): not said
-    near = _with_dependent(tmp_path / "near.csv", {"y": 5e-7})
+    # within 1e-5 of the column's magnitude (at least 1): not said — a file written with
+    # 6 significant digits is off by up to 5e-6 of its values
+    near = _with_dependent(tmp_path / "near.csv", {"y": 5e-6})
     assert read_csv_motion(near, closure=closure)[1] == []
-    # without the closure nothing is compared; a column that is never read may hold anything
+    # the positions as written are compared, not a smoothing of them
+    assert read_csv_motion(same, smoothing=1.0, closure=closure)[1] == []
+    # without the closure nothing is compared
     assert read_csv_motion(other)[1] == []
+    # a column never read may hold text: its other cells are compared
     broken = _with_dependent(tmp_path / "broken.csv", {"x": 2e-3}, bad="x")
-    assert read_csv_motion(broken, closure=closure)[1] == []
+    (note,) = read_csv_motion(broken, closure=closure)[1]
+    assert "x by up to 0.002 m" in note
+    text = _with_dependent(tmp_path / "text.csv", {}, bad="gamma")
+    assert read_csv_motion(text, closure=closure)[1] == []

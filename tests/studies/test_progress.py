@@ -57,3 +57,27 @@ def test_to_a_log_file_the_bar_is_redrawn_at_most_every_30_s(monkeypatch, capsys
     err = capsys.readouterr().err
     assert err.count("\r") < 10  # the first lines, one every 30 s and the last
     assert "1000/1000" in err
+
+
+def test_with_two_workers_the_clock_restarts_at_the_second_worker_s_first_result(monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(tqdm.std, "time", lambda: clock[0])
+    monkeypatch.setattr(progress_module, "_terminal", lambda: True)
+    progress = CaseProgress(1000, 0, enabled=True, workers=2)
+    clock[0] = 56.0
+    progress.update(10)  # worker 1's first batch, its start-up in it
+    assert progress._bar.desc == STARTING
+    clock[0] = 57.0
+    progress.update(10)  # worker 2's, a moment later: the start-up is over
+    assert progress._bar.desc == RUNNING and progress._bar.n == 20
+    for k in range(1, 4):
+        clock[0] = 57.0 + k
+        progress.update(10)  # 10 cases a second from here
+    left = (1000 - progress._bar.n) / progress._bar.format_dict["rate"]
+    assert 90.0 < left < 100.0
+    progress.close()
+    # fewer cases left than workers: the first result ends the start-up
+    few = CaseProgress(1000, 999, enabled=True, workers=4)
+    few.update(1)
+    assert few._bar.desc == RUNNING
+    few.close()

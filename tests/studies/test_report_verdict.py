@@ -14,10 +14,23 @@ from studies.report_verdict import margins, percent, study_verdict
 LIMITS = {"drive": {"2z": [-4000.0, 1800.0], "3z": [-1500.0, 1500.0]}, "internal_force": 500.0}
 
 
-def row(case, method, *, status="ok", p2z=1000.0, p3z=1000.0, f_int=100.0, unconverged=0):
-    """A summary row of analysis ``id``: its peaks, and excesses that agree with them."""
-    over = max(p2z - 1800.0, p3z - 1500.0, 0.0)
+def _excess(value: float, scale: float) -> float:
+    """The limits check's excess: above max(1e-9 × the larger bound magnitude, 1e-9 N), else 0."""
+    return value if value > max(1e-9 * scale, 1e-9) else 0.0
+
+
+def row(case, method, *, status="ok", p2z=1000.0, p3z=1000.0, f_int=100.0, unconverged=0,
+        ex2z=None):
+    """A summary row of analysis ``id``: its peaks, and excesses that agree with them.
+
+    ``ex2z`` gives 2z's excess where the peak alone does not tell (a negative drive).
+    """
+    e2z = _excess(p2z - 1800.0, 4000.0) if ex2z is None else ex2z
+    e3z = _excess(p3z - 1500.0, 1500.0)
+    over = max(e2z, e3z, 0.0)
     return {
+        "drive_excess_2z": e2z,
+        "drive_excess_3z": e3z,
         "case": case,
         "analysis": "id",
         "method": method,
@@ -26,7 +39,7 @@ def row(case, method, *, status="ok", p2z=1000.0, p3z=1000.0, f_int=100.0, uncon
         "peak_drive_3z": p3z,
         "peak_f_int": f_int,
         "max_drive_violation": over,
-        "max_f_int_violation": max(f_int - 500.0, 0.0),
+        "max_f_int_violation": _excess(f_int - 500.0, 500.0),
         "limits_rel_tol": 1e-9,
         "friction_not_converged": unconverged,
     }
@@ -53,12 +66,28 @@ def test_the_margins_are_to_the_nearer_bound_magnitude_and_clear_only_round_off(
     np.testing.assert_array_equal(m.drive, [100.0, 0.0, -50.0])
     np.testing.assert_array_equal(m.internal, [50.0, 0.0, 480.0])
     assert m.worst_drive == -50.0 and m.worst_internal == 0.0
-    # the 1 % quantile of three cases is their smallest
+    # of three cases, 99 % is all three: their smallest
     assert m.kept_drive == -50.0 and m.kept_internal == 0.0
     # round-off is 1e-9 of the larger bound magnitude, 4e-6 N for 2z's [-4000, 1800]:
     # 1e-5 N over stays an excess
     (left,) = margins([row("e", "qp", p2z=1800.0 + 1e-5)], {"e": LIMITS}).drive
     assert left == pytest.approx(-1e-5, rel=1e-6)
+    # a drive of -2000 N within [-4000, 1800] (peak |drive| 2000, excess 0) is no excess:
+    # its margin is not known from the peak, and at least 0
+    (negative,) = margins([row("f", "qp", p2z=2000.0, ex2z=0.0)], {"f": LIMITS}).drive
+    assert negative == 0.0
+    # a summary without the excess columns falls back on the peak alone
+    old = {k: v for k, v in row("g", "qp", p2z=1700.0).items() if not k.startswith("drive_")}
+    assert margins([old], {"g": LIMITS}).drive.tolist() == [100.0]
+
+
+def test_the_margin_kept_by_99_percent_is_the_largest_that_99_percent_keep():
+    # 200 cases of margins 1, 2, …, 200 N to 3z's bound: 198 (99 %) keep at least 3 N,
+    # 197 at least 4 N
+    rows = [row(f"c{k}", "dc", p2z=0.0, p3z=1500.0 - (k + 1)) for k in range(200)]
+    m = margins(rows, {f"c{k}": LIMITS for k in range(200)})
+    assert m.worst_drive == 1.0 and m.kept_drive == 3.0
+    assert np.sum(m.drive >= m.kept_drive) >= 0.99 * 200 > np.sum(m.drive >= 4.0)
 
 
 def test_the_strategies_are_ordered_by_risk_and_none_that_broke_a_limit_is_named_best():
