@@ -51,8 +51,8 @@ class CaseProgress:
     def __init__(self, total: int, done: int, enabled: bool, workers: int = 1) -> None:
         self.total, self.enabled = total, enabled
         self.n = done
-        self._bar = self._new(done, STARTING, leave=False)
-        self._running = False
+        self._running = done >= total  # nothing left to run: no start-up to wait for
+        self._bar = self._new(done, RUNNING) if self._running else self._new(done, STARTING, False)
         # each worker's first result carries its own start-up: the clock restarts at the
         # last of them (a run of fewer tasks than workers restarts at its first)
         self._starting = max(1, min(workers, total - done))

@@ -42,7 +42,16 @@ from studies.wording import count
 if TYPE_CHECKING:
     from studies.sweep import Study
 
-__all__ = ["MARGIN_QUANTILE", "Margins", "margins", "percent", "study_verdict", "summary_line"]
+__all__ = [
+    "LEAST_CASES",
+    "MARGIN_QUANTILE",
+    "Margins",
+    "least_margins",
+    "margins",
+    "percent",
+    "study_verdict",
+    "summary_line",
+]
 
 #: The share of cases that keep the margin of the "kept by 99 %" columns.
 MARGIN_QUANTILE = 0.99
@@ -74,9 +83,17 @@ class Margins:
         margin, N; negative where the case exceeds.
     """
 
-    def __init__(self, drive: Sequence[float], internal: Sequence[float]) -> None:
+    def __init__(
+        self, drive: Sequence[float], internal: Sequence[float], cases: Sequence[str] = ()
+    ) -> None:
         self.drive = np.asarray(drive, dtype=float)
         self.internal = np.asarray(internal, dtype=float)
+        self.cases = list(cases)  # the case of each drive margin
+
+    def least(self, k: int) -> list[tuple[str, float]]:
+        """The ``k`` cases of least drive margin, smallest first: (case id, margin in N)."""
+        order = np.argsort(self.drive, kind="stable")[:k]
+        return [(self.cases[i], float(self.drive[i])) for i in order]
 
     @staticmethod
     def _worst(values: np.ndarray) -> float:
@@ -133,7 +150,7 @@ def margins(members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]) ->
         exact); one within has min(|lower|, |upper|) − peak |drive| clipped at
         0, a lower bound of its margin (the peak's sign is not kept).
     """
-    drive, internal = [], []
+    drive, internal, cases = [], [], []
     for r in members:
         if r.get("status") not in ("ok", "infeasible"):
             continue
@@ -153,10 +170,11 @@ def margins(members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]) ->
                 room.append(_rounded(min(lo, hi) - peak, max(lo, hi)))
         if room and all(math.isfinite(x) for x in room):
             drive.append(min(room))
+            cases.append(str(r.get("case")))
         peak_int, bound = _number(r.get("peak_f_int")), bounds.get("internal_force")
         if peak_int is not None and bound is not None and math.isfinite(peak_int):
             internal.append(_rounded(float(bound) - peak_int, float(bound)))
-    return Margins(drive, internal)
+    return Margins(drive, internal, cases)
 
 
 def _rounded(margin: float, scale: float) -> float:
@@ -294,8 +312,58 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
                 ],
             ),
             f"<p><strong>{html.escape(summary_line(lines))}</strong></p>",
+            least_margins(lines, rows, study.sampled, population),
         ]
     return "".join(parts)
+
+
+#: Cases of least drive margin listed per strategy.
+LEAST_CASES = 3
+
+
+def least_margins(
+    lines: list[_Line], rows: list[dict[str, Any]], inputs: list[str], population: str
+) -> str:
+    """Each strategy's :data:`LEAST_CASES` cases of least drive margin, with their inputs.
+
+    Parameters
+    ----------
+    lines : list of _Line
+        The population's strategies, in the table's order.
+    rows : list of dict
+        The study's summary rows (any population): a case's sampled inputs are read
+        from its row.
+    inputs : list of str
+        The sampled inputs' summary columns.
+    population : str
+        The population's name, for the caption.
+
+    Returns
+    -------
+    str
+        A caption and a table: strategy, case, drive margin (N) and each
+        input's value; ``""`` when no strategy has a drive margin.
+    """
+    from studies.dataset import summary_unit
+
+    values = {str(r.get("case")): r for r in rows}
+    body = [
+        [line.strategy, case, _newtons(margin)]
+        + [values.get(case, {}).get(name) for name in inputs]
+        for line in lines
+        for case, margin in line.margins.least(LEAST_CASES)
+    ]
+    if not body:
+        return ""
+    units = [summary_unit(name) for name in inputs]
+    header = ["strategy", "case", "drive margin [N]"] + [
+        f"{name} [{unit}]" if unit else name for name, unit in zip(inputs, units, strict=True)
+    ]
+    return (
+        f"<p>{html.escape(population)}: each strategy's {LEAST_CASES} cases of least drive "
+        "margin and the inputs drawn for them (the case ids of summary.csv and the "
+        "dataset; a case's row config reruns it).</p>" + _table(header, body)
+    )
 
 
 def summary_line(lines: list[_Line]) -> str:

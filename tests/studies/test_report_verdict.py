@@ -98,9 +98,12 @@ def test_the_strategies_are_ordered_by_risk_and_none_that_broke_a_limit_is_named
         rows.append(row(case, "dc", p2z=1900.0 if k < 10 else 1500.0))  # 10 beyond
         rows.append(row(case, "qp", p2z=1800.0 if k else 1800.3, unconverged=int(k == 0)))
         rows.append(row(case, "mp", status="failed" if k < 2 else "ok"))  # 2 failed
+    for r in rows:  # the input drawn for each case
+        r["mechanism.platform.mass"] = 500.0 + int(r["case"][-4:])
     study = SimpleNamespace(
         sampling=object(),
         cases=[SimpleNamespace(case_id=c, limits=v) for c, v in limits.items()],
+        sampled=["mechanism.platform.mass"],
     )
     html = study_verdict(rows, study, [])
     assert "<h2>Which strategy keeps the limits</h2>" in html
@@ -113,10 +116,18 @@ def test_the_strategies_are_ordered_by_risk_and_none_that_broke_a_limit_is_named
     assert "1 of 40 (1 with friction not converged)" in body  # qp's one excess is doubtful
     assert "No strategy held every limit in every case. Fewest beyond a limit: qp, 1 of 40" in html
     assert "best:" not in html.lower()
+    # each strategy's cases of least drive margin, with the inputs drawn for them: dc's
+    # are its 10 beyond 2z by 100 N (the first three by case), qp's the one 0.3 N over
+    least = html[html.index("cases of least drive margin") :]
+    assert "<th>mechanism.platform.mass [kg]</th>" in least
+    assert "<td>dc</td><td>case-0000</td><td>-100</td><td>500</td>" in least
+    assert "<td>dc</td><td>case-0002</td><td>-100</td><td>502</td>" in least
+    assert "<td>qp</td><td>case-0000</td><td>-0.3</td><td>500</td>" in least
+    assert least.count("<td>dc</td>") == 3
     # one that held in every case is said so, with the bound the study can promise
     held = [r for r in rows if r["method"] == "dc" and r["peak_drive_2z"] < 1800.0]
     text = study_verdict(held, study, [])
     assert f"dc held every limit in all 30 cases: the probability of exceeding one is below " \
         f"{percent(proportion_ci(0, 30)[1])}" in text
     # a grid or zip study has no such section
-    assert study_verdict(rows, SimpleNamespace(sampling=None, cases=[]), []) == ""
+    assert study_verdict(rows, SimpleNamespace(sampling=None, cases=[], sampled=[]), []) == ""
