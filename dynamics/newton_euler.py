@@ -23,6 +23,7 @@ from allocation import AllocationProblem, MethodOptions, SampleStatus, get_alloc
 from allocation.linear import internal_force_norm
 from allocation.platform_matrix import PlatformMatrix
 from allocation.problem import status_array
+from dynamics.fixed_point import relaxed
 from dynamics.force_kernels import guide_loads, known_wrench_offset, wrench_levers_loads
 from dynamics.friction import FrictionModel, NormalLoad, is_stateful
 from dynamics.friction_engine import joint_friction
@@ -483,6 +484,7 @@ def inverse_dynamics(
     # the components G f does not solve for, and each joint's positioner
     known = np.setdiff1d(np.arange(3 * len(mech.positioners)), model.unknown)
     iteration = 0
+    last_step: Array | None = None
     with model.matrix.keeping_factor():  # the iterations share G K Gᵀ's factor
         while iteration < max_iter:
             iteration += 1
@@ -508,10 +510,12 @@ def inverse_dynamics(
                 delta = np.zeros(traj.n)
                 break
             new = friction_of(N)
-            delta = np.max(np.abs(new.T - friction.T), axis=0)
-            friction = new
+            step = new.T - friction.T  # (n_joints, n): the samples last
+            delta = np.max(np.abs(step), axis=0)
             if np.all(delta <= tol):
+                friction = new
                 break
+            friction, last_step = relaxed(friction, new, step, last_step, delta > tol)
     converged = delta <= tol
     if not np.all(converged):
         log.warning(
