@@ -113,6 +113,13 @@ def run(args: argparse.Namespace) -> int:
         )
     if failed:
         return EXIT_FAILURE
+    if infeasible:  # a tolerance study's usual finding: said, so a script can tell it apart
+        print(
+            f"note: exit {EXIT_INFEASIBLE}: {count(len(infeasible), 'row')} beyond a limit or "
+            "infeasible — the study's finding, not an error (report.html says which and how "
+            f"likely); exit {EXIT_OK} only when every row holds every limit",
+            file=sys.stderr,
+        )
     return EXIT_INFEASIBLE if infeasible else EXIT_OK
 
 

@@ -317,6 +317,9 @@ def test_shipped_examples_run_by_name(tmp_path, capsys, name):
             if r["status"] != "ok"
         )
         assert all(r["mechanism.rods.3.A"] == "0.00275" for r in rows if r["status"] != "ok")
+        # exit 3 is said to be the study's finding, not an error
+        err = capsys.readouterr().err
+        assert "note: exit 3: 4 rows beyond a limit or infeasible — the study's finding" in err
         rows = [r for r in rows if r["status"] == "ok"]
     elif name == "tolerance":
         # 64 Latin-hypercube parts: dc breaks a limit on some, the limit-aware qp on none
