@@ -182,13 +182,16 @@ def render(
     plots = metric_figures(rows, paths, study)
     failed = [r for r in rows if r.get("status") != "ok"]
     grid: list[str] = []  # a sampling study's grid points are ranked one by one
-    verdict = ""
+    verdict, found = "", None
     if study is not None and study.sampling is not None:
-        from studies.report_uncertainty import grid_columns
+        from studies.report_uncertainty import exceedances, grid_columns, with_case_failures
         from studies.report_verdict import study_verdict
 
         grid = grid_columns(study, rows)
-        verdict = study_verdict(rows, study, grid)
+        # the probabilities, once: the verdict and the uncertainty section both read them
+        limits = {c.case_id: c.limits for c in study.cases}
+        found = exceedances(with_case_failures(rows), grid, limits)
+        verdict = study_verdict(rows, study, grid, found)
     parts = [
         f"<h1>Study {html.escape(name)}</h1>",
         f"<p>{count(len({r['case'] for r in rows}), 'case')}, {count(len(rows), 'row')}, "
@@ -204,7 +207,7 @@ def render(
     if study is not None and study.sampling is not None:
         from studies.report_uncertainty import uncertainty_html
 
-        parts.append(uncertainty_html(rows, study))
+        parts.append(uncertainty_html(rows, study, found))
     for title, png in plots:
         parts += [
             f"<h2>{html.escape(title)}</h2>",

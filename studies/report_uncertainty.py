@@ -393,8 +393,13 @@ def _peak_metrics(rows: list[dict[str, Any]]) -> list[str]:
     return [*drives, *extra]
 
 
-def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
-    """The report section of a sampling study (empty for a grid or zip study)."""
+def uncertainty_html(
+    rows: list[dict[str, Any]], study: Study, found: list[Exceedance] | None = None
+) -> str:
+    """The report section of a sampling study (empty for a grid or zip study).
+
+    ``found``: :func:`exceedances` of these rows, when the caller has them.
+    """
     from studies.dataset import summary_unit
     from studies.report_ecdf import ecdf_curves, ecdf_section
 
@@ -423,7 +428,7 @@ def uncertainty_html(rows: list[dict[str, Any]], study: Study) -> str:
         ),
     ]
     rows = with_case_failures(rows)
-    found = exceedances(rows, grid, limits)
+    found = exceedances(rows, grid, limits) if found is None else found
     parts += [
         "<h2>Probability of exceeding each limit</h2>",
         "<p>Per analysis and method: the fraction of the sampled cases whose motion exceeds "

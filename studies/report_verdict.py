@@ -32,6 +32,7 @@ import numpy as np
 from studies.report_rows import LIMIT_RTOL, _number, _table, grid_point, holds_limits
 from studies.report_uncertainty import (
     CONFIDENCE,
+    Exceedance,
     exceedances,
     groups,
     proportion_ci,
@@ -210,7 +211,12 @@ class _Line(NamedTuple):
         return (self.probability, -worst if math.isfinite(worst) else math.inf, self.strategy)
 
 
-def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> str:
+def study_verdict(
+    rows: list[dict[str, Any]],
+    study: Study,
+    grid: list[str],
+    found: list[Exceedance] | None = None,
+) -> str:
     """The section of a sampling study's report (empty for a grid or zip study).
 
     Parameters
@@ -222,6 +228,9 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
     grid : list of str
         Its grid keys that vary (:func:`studies.report_uncertainty.grid_columns`):
         each grid point is a population of its own.
+    found : list of Exceedance, optional
+        :func:`studies.report_uncertainty.exceedances` of these rows (with
+        their failed cases) and grid, when the caller has them; else computed.
 
     Returns
     -------
@@ -233,7 +242,8 @@ def study_verdict(rows: list[dict[str, Any]], study: Study, grid: list[str]) -> 
         return ""
     limits = {c.case_id: c.limits for c in study.cases}
     rows = with_case_failures(rows)
-    risk = {e.group: e for e in exceedances(rows, grid, limits) if e.limit == ANY_LIMIT}
+    found = exceedances(rows, grid, limits) if found is None else found
+    risk = {e.group: e for e in found if e.limit == ANY_LIMIT}
     populations: dict[str, list[_Line]] = {}
     for group, members in groups(rows, grid, computed=False).items():
         e = risk.get(group)
