@@ -31,6 +31,7 @@ import numpy as np
 
 from studies.report_rows import LIMIT_RTOL, _number, _table, grid_point, holds_limits
 from studies.report_uncertainty import (
+    COMPUTED,
     CONFIDENCE,
     Exceedance,
     exceedances,
@@ -82,6 +83,8 @@ class Margins:
         Per case with a value: the drive margin (the smallest over its
         actuators, to the nearer bound magnitude) and the internal-force
         margin, N; negative where the case exceeds.
+    cases : list of str
+        The case id of each drive margin.
     """
 
     def __init__(
@@ -153,7 +156,7 @@ def margins(members: list[dict[str, Any]], limits: dict[str, dict[str, Any]]) ->
     """
     drive, internal, cases = [], [], []
     for r in members:
-        if r.get("status") not in ("ok", "infeasible"):
+        if r.get("status") not in COMPUTED:
             continue
         bounds = limits.get(str(r.get("case")), {})
         room = []
